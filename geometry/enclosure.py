@@ -1,0 +1,237 @@
+"""Boxes that enclose the platform-frame cable end A_i = R(θ)ᵀ(a_i − p) over a workspace.
+
+Two methods:
+
+* ``sampled``: the paper's grid, n samples per axis, n⁶ poses, min and max per axis.
+  Not certified: the true extremes can lie between samples.
+* ``certified``: a rigorous enclosure over the continuous workspace (MATH.md §1–2).
+
+Certified bound (MATH.md §1): for fixed θ each coordinate of Rᵀ(a − p) is affine
+in p, so its extremes over the position box are at the box corners c; with
+v_c = a − c the problem becomes max over θ of g_c(θ) = e_kᵀ R(θ)ᵀ v_c.
+
+(MATH.md §2): every first and second partial of R has operator norm ≤ 1, so
+|∂g/∂θ_j| ≤ |v| and |∂²g/∂θ_i∂θ_j| ≤ |v|, and on a sub-box θ_c ± h
+
+    g(θ) ≤ g(θ_c) + Σ_j |∂_j g(θ_c)| h_j + ½ |v| (Σ_j h_j)²
+
+(Taylor with the Lagrange remainder). Branch and bound splits sub-boxes whose
+upper bound exceeds the best attained value by more than the tolerance. The
+reported extreme is the largest remaining upper bound plus a rounding allowance,
+rounded outward; never an attained value.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from geometry.errors import BudgetExceeded, InputError
+from geometry.robot import Robot
+from geometry.tolerances import DEFAULT, EPS, Tolerances
+from geometry.workspace import Workspace
+
+METHODS = ("certified", "sampled")
+
+
+@dataclass(frozen=True)
+class Enclosure:
+    """Per-cable axis-aligned boxes holding every A_i in the platform frame.
+
+    box_min, box_max : (n, 3) float, metres, platform frame; certified bounds when
+        ``certified`` (rounded outward), sampled extremes otherwise
+    attained_min, attained_max : (n, 3) float, metres: extremes reached at actual
+        evaluated poses (for ``sampled`` these equal the box)
+    gap : (n,) float, metres: largest distance between a certified bound and the
+        attained extreme on the same side (0 for ``sampled``)
+    nodes : number of branch-and-bound sub-boxes evaluated (0 for ``sampled``)
+    poses : number of poses evaluated (sampled) or 0
+    """
+
+    method: str
+    certified: bool
+    box_min: np.ndarray
+    box_max: np.ndarray
+    attained_min: np.ndarray
+    attained_max: np.ndarray
+    gap: np.ndarray
+    nodes: int
+    poses: int
+    tolerance_m: float
+
+
+def enclose(
+    robot: Robot,
+    workspace: Workspace,
+    method: str = "certified",
+    samples: int = 9,
+    tolerances: Tolerances = DEFAULT,
+) -> Enclosure:
+    """Dispatch to `certified_enclosure` or `sampled_enclosure`."""
+    if method == "certified":
+        return certified_enclosure(robot, workspace, tolerances)
+    if method == "sampled":
+        return sampled_enclosure(robot, workspace, samples)
+    raise InputError("method", f"unknown method {method!r}; expected one of {list(METHODS)}")
+
+
+def sampled_enclosure(robot: Robot, workspace: Workspace, samples: int = 9) -> Enclosure:
+    """The paper's grid: `samples` values per workspace axis, samples⁶ poses.
+
+    Not certified: the continuous extremes may lie outside the returned boxes.
+    """
+    if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 1:
+        raise InputError("samples", f"= {samples!r}; expected an integer >= 1")
+    n = int(samples)
+    if n > 40:
+        raise InputError("samples", f"= {n}; at most 40 per axis (40⁶ = 4.1e9 poses)")
+
+    def grid(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        if n == 1:
+            axes = [np.array([0.5 * (lo[k] + hi[k])]) for k in range(3)]
+        else:
+            axes = [np.linspace(lo[k], hi[k], n) for k in range(3)]
+        g = np.meshgrid(*axes, indexing="ij")
+        return np.stack([x.ravel() for x in g], axis=1)
+
+    positions = grid(workspace.position_min, workspace.position_max)  # (n³, 3)
+    angles = grid(workspace.angle_min, workspace.angle_max)  # (n³, 3)
+    a = robot.base_anchors
+    lo = np.full((robot.n_cables, 3), np.inf)
+    hi = np.full((robot.n_cables, 3), -np.inf)
+    chunk = max(1, 2_000_000 // positions.shape[0])
+    for start in range(0, angles.shape[0], chunk):
+        rt = np.swapaxes(robot.euler.matrices(angles[start : start + chunk]), 1, 2)  # Rᵀ
+        rt_p = np.einsum("kij,pj->kpi", rt, positions)  # (k, n³, 3)
+        rt_a = np.einsum("kij,cj->kci", rt, a)  # (k, cables, 3)
+        for i in range(robot.n_cables):
+            pts = rt_a[:, i, None, :] - rt_p
+            lo[i] = np.minimum(lo[i], pts.min(axis=(0, 1)))
+            hi[i] = np.maximum(hi[i], pts.max(axis=(0, 1)))
+    return Enclosure(
+        method="sampled",
+        certified=False,
+        box_min=lo,
+        box_max=hi,
+        attained_min=lo.copy(),
+        attained_max=hi.copy(),
+        gap=np.zeros(robot.n_cables),
+        nodes=0,
+        poses=positions.shape[0] * angles.shape[0],
+        tolerance_m=float("nan"),
+    )
+
+
+def certified_enclosure(
+    robot: Robot, workspace: Workspace, tolerances: Tolerances = DEFAULT
+) -> Enclosure:
+    """Certified boxes over the continuous workspace, see the module docstring.
+
+    One maximisation problem per (cable i, coordinate k, sign s): maximise
+    s·(R(θ)ᵀ v_c)_k over θ in the angle box and the position corners c. All
+    problems run as one vectorised, level-synchronous branch and bound.
+    """
+    tol = float(tolerances.enclosure_m)
+    if not np.isfinite(tol) or tol <= 0:
+        raise InputError("tolerance", f"= {tol!r}; expected a positive number of metres")
+    corners = workspace.position_corners  # (m, 3)
+    v = robot.base_anchors[:, None, :] - corners[None, :, :]  # (n, m, 3)
+    vnorm = np.linalg.norm(v, axis=2)  # (n, m)
+    n_cables = robot.n_cables
+    n_prob = n_cables * 6
+    prob_cable = np.repeat(np.arange(n_cables), 6)
+    prob_coord = np.tile(np.repeat(np.arange(3), 2), n_cables)
+    prob_sign = np.tile(np.array([1.0, -1.0]), n_cables * 3)
+    # Coordinate k of Rᵀv = v·(M1 M2 M3 e_k) does not depend on the last factor's
+    # angle when that factor rotates about axis k (M3 e_k = e_k exactly): that axis
+    # is neither split nor counted in the remainder.
+    last_angle, last_axis = robot.euler.factors[2]
+    depends = np.ones((3, 3), dtype=bool)  # [coordinate k, angle j]
+    depends[last_axis, last_angle] = False
+    prob_depends = depends[prob_coord]  # (P, 3)
+
+    # Angle box, widened outward to cover the degree-to-radian rounding.
+    lo, hi = workspace.angle_min, workspace.angle_max
+    center0 = 0.5 * (lo + hi)
+    half0 = 0.5 * (hi - lo) + 8.0 * EPS * (np.abs(lo) + np.abs(hi) + 1.0)
+    ulps = tolerances.enclosure_rounding_ulps
+
+    def evaluate(prob: np.ndarray, center: np.ndarray, half: np.ndarray):
+        """Upper bound and attained value of each node's problem."""
+        rows = np.arange(prob.shape[0])
+        cab, k, s = prob_cable[prob], prob_coord[prob], prob_sign[prob]
+        vn = v[cab]  # (N, m, 3)
+        r, dr = robot.euler.matrices_and_derivatives(center)
+        g = s[:, None] * np.einsum("nmc,nc->nm", vn, r[rows, :, k])
+        grads = s[None, :, None] * np.einsum("nmc,njc->jnm", vn, dr[:, rows, :, k])
+        half = half * prob_depends[prob]
+        hsum = half.sum(axis=1)
+        norms = vnorm[cab]
+        quad = 0.5 * norms * (hsum * hsum)[:, None]
+        allowance = ulps * EPS * norms * (1.0 + hsum + hsum * hsum)[:, None]
+        bound_c = g + np.einsum("jnm,nj->nm", np.abs(grads), half) + quad + allowance
+        best_c = np.argmax(bound_c, axis=1)
+        bound = bound_c[rows, best_c]
+        # Attained: the centre, and the maximiser of the linear model of the best corner.
+        step = np.sign(grads[:, rows, best_c]).T * half
+        r2 = robot.euler.matrices(center + step)
+        g2 = s[:, None] * np.einsum("nmc,nc->nm", vn, r2[rows, :, k])
+        attained = np.maximum(g.max(axis=1), g2.max(axis=1))
+        return bound, attained
+
+    best = np.full(n_prob, -np.inf)
+    settled = np.full(n_prob, -np.inf)
+    # Seed: split every problem's box in two along each non-zero axis.
+    splits = np.where(half0 > 1e-9, 2, 1)
+    offs = [(np.arange(q) + 0.5) / q * 2.0 - 1.0 for q in splits]
+    mesh = np.meshgrid(*offs, indexing="ij")
+    unit = np.stack([m.ravel() for m in mesh], axis=1)  # (q, 3) in [-1, 1]
+    seed_half = half0 / splits
+    prob = np.repeat(np.arange(n_prob), unit.shape[0])
+    center = center0 + np.tile(unit, (n_prob, 1)) * half0
+    half = np.tile(seed_half, (prob.shape[0], 1))
+    nodes = 0
+    budget = tolerances.enclosure_max_nodes
+    while prob.shape[0]:
+        nodes += prob.shape[0]
+        if nodes > budget:
+            raise BudgetExceeded(
+                f"certified enclosure exceeded {budget} nodes at tolerance {tol:g} m"
+            )
+        bound, attained = evaluate(prob, center, half)
+        np.maximum.at(best, prob, attained)
+        eff_half = half * prob_depends[prob]
+        split = (bound > best[prob] + tol) & (eff_half.max(axis=1) > 0)
+        done = ~split
+        np.maximum.at(settled, prob[done], bound[done])
+        prob, center, half = prob[split], center[split], half[split]
+        if not prob.shape[0]:
+            break
+        axis = np.argmax(eff_half[split], axis=1)
+        rows = np.arange(prob.shape[0])
+        half = half.copy()
+        half[rows, axis] *= 0.5
+        delta = np.zeros_like(center)
+        delta[rows, axis] = half[rows, axis]
+        prob = np.concatenate([prob, prob])
+        center = np.concatenate([center - delta, center + delta])
+        half = np.concatenate([half, half])
+
+    upper = np.nextafter(np.maximum(settled, best), np.inf).reshape(n_cables, 3, 2)
+    att = best.reshape(n_cables, 3, 2)
+    box_max, box_min = upper[:, :, 0], -upper[:, :, 1]
+    att_max, att_min = att[:, :, 0], -att[:, :, 1]
+    gap = np.maximum((box_max - att_max).max(axis=1), (att_min - box_min).max(axis=1))
+    return Enclosure(
+        method="certified",
+        certified=True,
+        box_min=box_min,
+        box_max=box_max,
+        attained_min=att_min,
+        attained_max=att_max,
+        gap=gap,
+        nodes=nodes,
+        poses=0,
+        tolerance_m=tol,
+    )

@@ -1,0 +1,105 @@
+"""Euler-angle conventions: rotation matrices and their angle derivatives.
+
+Any of scipy's twelve sequences, uppercase intrinsic ('XYZ' is R = Rx(a) Ry(b) Rz(c),
+CASPR's SPATIAL_EULER_XYZ), lowercase extrinsic ('xyz' is R = Rz(c) Ry(b) Rx(a)).
+Angles are in radians here; angle j always belongs to letter j of the sequence.
+
+MATH.md §2: R = M1 M2 M3 with each factor a rotation about a fixed unit axis, so
+every first and second partial derivative of R has operator norm <= 1.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from geometry.errors import InputError
+
+_AXES = {"x": 0, "y": 1, "z": 2}
+SEQUENCES = tuple(
+    s
+    for base in ("xyz", "xzy", "yxz", "yzx", "zxy", "zyx", "xyx", "xzx", "yxy", "yzy", "zxz", "zyz")
+    for s in (base.upper(), base)
+)
+
+
+@dataclass(frozen=True)
+class EulerConvention:
+    """An Euler sequence in scipy's spelling."""
+
+    sequence: str = "XYZ"
+
+    def __post_init__(self) -> None:
+        if self.sequence not in SEQUENCES:
+            raise InputError(
+                "euler",
+                f"unknown Euler sequence {self.sequence!r}; expected one of scipy's twelve, "
+                "uppercase intrinsic (e.g. 'XYZ') or lowercase extrinsic (e.g. 'xyz')",
+            )
+
+    @property
+    def intrinsic(self) -> bool:
+        return self.sequence.isupper()
+
+    @property
+    def factors(self) -> tuple[tuple[int, int], ...]:
+        """(angle index, axis index) of the factors of R, left to right."""
+        axes = [_AXES[c] for c in self.sequence.lower()]
+        order = (0, 1, 2) if self.intrinsic else (2, 1, 0)
+        return tuple((j, axes[j]) for j in order)
+
+    def matrices(self, angles: np.ndarray) -> np.ndarray:
+        """Rotation matrices.
+
+        angles : (k, 3) float, radians
+        returns : (k, 3, 3) float
+        """
+        angles = np.asarray(angles, dtype=np.float64)
+        c, s = np.cos(angles), np.sin(angles)
+        out = None
+        for j, axis in self.factors:
+            m = _elementary(axis, c[:, j], s[:, j])
+            out = m if out is None else out @ m
+        return out
+
+    def matrices_and_derivatives(self, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Rotation matrices and their first partial derivatives.
+
+        angles : (k, 3) float, radians
+        returns : R (k, 3, 3) and dR (3, k, 3, 3) with dR[j] = dR/d(angle j)
+        """
+        angles = np.asarray(angles, dtype=np.float64)
+        c, s = np.cos(angles), np.sin(angles)
+        mats, ders = [], []
+        for j, axis in self.factors:
+            mats.append(_elementary(axis, c[:, j], s[:, j]))
+            ders.append(_elementary_derivative(axis, c[:, j], s[:, j]))
+        m01 = mats[0] @ mats[1]
+        r = m01 @ mats[2]
+        d = np.empty((3, *r.shape))
+        d[self.factors[0][0]] = ders[0] @ mats[1] @ mats[2]
+        d[self.factors[1][0]] = mats[0] @ ders[1] @ mats[2]
+        d[self.factors[2][0]] = m01 @ ders[2]
+        return r, d
+
+
+def _elementary(axis: int, c: np.ndarray, s: np.ndarray) -> np.ndarray:
+    m = np.zeros((c.shape[0], 3, 3))
+    i, k = (axis + 1) % 3, (axis + 2) % 3
+    m[:, axis, axis] = 1.0
+    m[:, i, i] = c
+    m[:, k, k] = c
+    m[:, i, k] = -s
+    m[:, k, i] = s
+    return m
+
+
+def _elementary_derivative(axis: int, c: np.ndarray, s: np.ndarray) -> np.ndarray:
+    m = np.zeros((c.shape[0], 3, 3))
+    i, k = (axis + 1) % 3, (axis + 2) % 3
+    m[:, i, i] = -s
+    m[:, k, k] = -s
+    m[:, i, k] = -c
+    m[:, k, i] = c
+    return m

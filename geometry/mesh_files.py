@@ -1,0 +1,57 @@
+"""Mesh export and import through trimesh, from and to bytes (never client paths).
+
+File types are allow-listed; units are explicit because STL and OBJ carry none.
+"""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+import trimesh
+
+from geometry.errors import InputError
+
+EXPORT_TYPES = ("stl", "obj", "glb")
+IMPORT_TYPES = ("stl", "obj", "ply", "glb", "off")
+UNIT_SCALE = {"m": 1.0, "mm": 1e-3}
+
+
+def export_mesh(vertices: np.ndarray, triangles: np.ndarray, file_type: str) -> bytes:
+    """Encode a triangle mesh as STL (binary), OBJ or GLB bytes, in metres."""
+    if file_type not in EXPORT_TYPES:
+        raise InputError("format", f"= {file_type!r}; expected one of {list(EXPORT_TYPES)}")
+    tm = trimesh.Trimesh(
+        vertices=np.asarray(vertices, dtype=np.float64), faces=triangles, process=False
+    )
+    data = tm.export(file_type=file_type)
+    return data if isinstance(data, bytes) else data.encode()
+
+
+def load_mesh(
+    data: bytes, file_type: str, units: str, field: str = "mesh"
+) -> tuple[np.ndarray, np.ndarray]:
+    """Decode mesh bytes into float64 vertices (metres) and int64 triangles.
+
+    file_type : one of IMPORT_TYPES; units : 'm' or 'mm'. A scene (GLB, OBJ with
+    groups) is flattened with its node transforms.
+    """
+    ft = str(file_type).lower().lstrip(".")
+    if ft not in IMPORT_TYPES:
+        raise InputError(
+            f"{field}.format", f"= {file_type!r}; expected one of {list(IMPORT_TYPES)}"
+        )
+    if units not in UNIT_SCALE:
+        raise InputError(
+            f"{field}.units",
+            f"= {units!r}; expected one of {list(UNIT_SCALE)} (STL/OBJ carry no units)",
+        )
+    try:
+        loaded = trimesh.load(io.BytesIO(data), file_type=ft, force="mesh", process=False)
+    except Exception as exc:  # trimesh raises many types on corrupt input
+        raise InputError(field, f"could not be read as {ft.upper()}: {exc}") from None
+    vertices = np.asarray(getattr(loaded, "vertices", np.empty((0, 3))), dtype=np.float64)
+    faces = np.asarray(getattr(loaded, "faces", np.empty((0, 3))), dtype=np.int64)
+    if vertices.size == 0 or faces.size == 0:
+        raise InputError(field, f"{ft.upper()} data holds no triangles")
+    return vertices * UNIT_SCALE[units], faces

@@ -1,0 +1,50 @@
+"""Checks shared by every boundary parser: finite numbers of the right shape.
+
+Each check raises `InputError` naming the field, the value and what was expected.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from geometry.errors import InputError
+
+
+def require(mapping: Any, key: str, field: str) -> Any:
+    """The value of `key` in `mapping`, or an InputError naming `field.key`."""
+    if not isinstance(mapping, Mapping):
+        raise InputError(field, f"expected an object, got {type(mapping).__name__}")
+    if key not in mapping:
+        raise InputError(f"{field}.{key}" if field else key, "is required")
+    return mapping[key]
+
+
+def finite_number(value: Any, field: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise InputError(field, f"expected a number, got {value!r}")
+    x = float(value)
+    if not math.isfinite(x):
+        raise InputError(field, f"= {value!r} is not finite")
+    return x
+
+
+def vector3(value: Any, field: str) -> np.ndarray:
+    """A length-3 float64 vector of finite numbers."""
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    if not isinstance(value, (list, tuple)) or len(value) != 3:
+        raise InputError(field, f"expected a list of 3 numbers, got {value!r}")
+    return np.array([finite_number(v, f"{field}[{i}]") for i, v in enumerate(value)])
+
+
+def ordered_range(lo: np.ndarray, hi: np.ndarray, field: str) -> None:
+    """Raise when any lo[k] > hi[k]."""
+    for k in range(lo.shape[0]):
+        if lo[k] > hi[k]:
+            raise InputError(
+                f"{field}.min[{k}]", f"= {lo[k]:g} is above {field}.max[{k}] = {hi[k]:g}"
+            )
