@@ -6,6 +6,7 @@ File types are allow-listed; units are explicit because STL and OBJ carry none.
 from __future__ import annotations
 
 import io
+import struct
 
 import numpy as np
 import trimesh
@@ -26,6 +27,18 @@ def export_mesh(vertices: np.ndarray, triangles: np.ndarray, file_type: str) -> 
     )
     data = tm.export(file_type=file_type)
     return data if isinstance(data, bytes) else data.encode()
+
+
+def stl_triangle_count(data: bytes) -> int | None:
+    """The triangle count of binary STL bytes, read from the header without parsing;
+    None when the bytes are not binary STL of consistent length (e.g. ASCII STL).
+
+    Lets a caller refuse an oversized mesh before trimesh decodes it.
+    """
+    if len(data) < 84:
+        return None
+    (n,) = struct.unpack_from("<I", data, 80)
+    return int(n) if len(data) == 84 + 50 * n else None
 
 
 def load_mesh(

@@ -1,0 +1,653 @@
+"""An on-board device: links with triangle meshes on a kinematic tree of joints.
+
+The tree is rooted at the platform (or, for a keyframed sweep, at the device's
+own root frame, which the keyframes place in the platform frame). Metres and
+radians inside; the JSON form takes the device's declared units and degrees.
+
+Frames. Joint j's frame is ``tf_parent_joint = origin`` in its parent link's frame
+(the platform frame when the parent is None). The child link's frame is the joint
+frame moved by the joint value q_j: a rotation by q_j about ``axis`` through the
+joint frame's origin (revolute), or a translation q_j·axis (prismatic). So
+
+    tf_platform_child = tf_platform_parent @ origin @ motion(q_j).
+"""
+
+from __future__ import annotations
+
+import base64
+import binascii
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from functools import cached_property
+from typing import Any
+
+import numpy as np
+from scipy.spatial import ConvexHull, QhullError
+from scipy.spatial.transform import Rotation
+
+from geometry.errors import InputError
+from geometry.mesh_files import IMPORT_TYPES, UNIT_SCALE, load_mesh, stl_triangle_count
+from geometry.validation import finite_number, require, vector3
+
+JOINT_KINDS = ("fixed", "revolute", "prismatic")
+
+# A triangle is degenerate when twice its area, |(b - a) × (c - a)|, is at most this
+# fraction of its longest edge squared (or it repeats a vertex index). Such a
+# triangle is a segment or a point up to rounding; the vertices stay in the link.
+DEGENERATE_AREA_REL = 1e-12
+# A closed mesh is convex when |hull volume - mesh volume| <= this x hull volume.
+CONVEX_VOLUME_REL = 1e-9
+
+
+@dataclass(frozen=True)
+class DeviceLimits:
+    """Caps applied while parsing a device."""
+
+    max_triangles: int = 200_000  # per mesh, before degenerate triangles are dropped
+    max_links: int = 64
+    max_vertices: int = 1_000_000  # per mesh
+
+
+@dataclass(frozen=True)
+class Link:
+    """A rigid body of the device.
+
+    vertices : (V, 3) float64, metres, link frame. Every vertex counts as part of
+        the link, referenced by a triangle or not (bounds only grow).
+    triangles : (T, 3) int64, degenerate triangles already dropped
+    hull_vertices : (H, 3) float64, vertices of the convex hull of ``vertices``
+    convex : the mesh is closed and consistently oriented, and its volume equals the
+        hull's to CONVEX_VOLUME_REL relative: it is (numerically) its own hull
+    dropped_degenerate : how many zero-area or repeated-index triangles were dropped
+    """
+
+    name: str
+    vertices: np.ndarray
+    triangles: np.ndarray
+    hull_vertices: np.ndarray
+    convex: bool
+    dropped_degenerate: int
+
+
+@dataclass(frozen=True)
+class Joint:
+    """A joint placing its child link in its parent link's frame.
+
+    kind : "fixed" | "revolute" | "prismatic"
+    parent : parent link name; None is the platform (or the device root frame)
+    origin : (4, 4) float64, tf_parent_joint
+    axis : (3,) float64, unit vector, joint frame
+    lower, upper : radians (revolute) or metres (prismatic); 0 for fixed
+    """
+
+    name: str
+    kind: str
+    parent: str | None
+    child: str
+    origin: np.ndarray
+    axis: np.ndarray
+    lower: float
+    upper: float
+
+
+@dataclass(frozen=True)
+class Device:
+    """Links on a tree of joints, parents listed before children.
+
+    Every link is the child of exactly one joint (a rigidly mounted link uses a
+    fixed joint). ``units`` records the unit the device was written in (for poses
+    of a keyframed sweep given in the same file); every array is in metres.
+    """
+
+    name: str
+    links: tuple[Link, ...]
+    joints: tuple[Joint, ...]
+    units: str = "m"
+
+    def __post_init__(self) -> None:
+        _check_tree(self.links, self.joints, "device")
+
+    @property
+    def moving(self) -> tuple[int, ...]:
+        """Indices of the non-fixed joints: the configuration coordinates, in order."""
+        return tuple(j for j, joint in enumerate(self.joints) if joint.kind != "fixed")
+
+    @cached_property
+    def link_index(self) -> dict[str, int]:
+        return {link.name: i for i, link in enumerate(self.links)}
+
+    @cached_property
+    def joint_of_link(self) -> tuple[int, ...]:
+        """joint_of_link[l] : index of the joint whose child is link l."""
+        out = [0] * len(self.links)
+        for j, joint in enumerate(self.joints):
+            out[self.link_index[joint.child]] = j
+        return tuple(out)
+
+    @cached_property
+    def parent_joint(self) -> tuple[int | None, ...]:
+        """parent_joint[j] : index of the joint whose child is joint j's parent (None: root)."""
+        out: list[int | None] = []
+        for joint in self.joints:
+            if joint.parent is None:
+                out.append(None)
+            else:
+                out.append(self.joint_of_link[self.link_index[joint.parent]])
+        return tuple(out)
+
+    def chain(self, link: int) -> tuple[int, ...]:
+        """Joint indices from the root down to link ``link``'s own joint."""
+        out = []
+        j: int | None = self.joint_of_link[link]
+        while j is not None:
+            out.append(j)
+            j = self.parent_joint[j]
+        return tuple(reversed(out))
+
+    def link_transforms(self, q: np.ndarray) -> np.ndarray:
+        """tfs_platform_link for a stack of configurations.
+
+        q : (k, J) float, values of the moving joints (radians or metres), J = len(moving)
+        returns : (k, L, 4, 4) float64, tf_platform_link of every link
+        """
+        q = np.asarray(q, dtype=np.float64)
+        moving = self.moving
+        if q.ndim != 2 or q.shape[1] != len(moving):
+            raise ValueError(f"q must have shape (k, {len(moving)}), got {q.shape}")
+        k = q.shape[0]
+        column = {j: c for c, j in enumerate(moving)}
+        tfs_joint = np.empty((k, len(self.joints), 4, 4))
+        out = np.empty((k, len(self.links), 4, 4))
+        for j, joint in enumerate(self.joints):
+            parent = self.parent_joint[j]
+            base = joint.origin if parent is None else tfs_joint[:, parent] @ joint.origin
+            if joint.kind == "fixed":
+                tf = np.broadcast_to(base, (k, 4, 4)).copy()
+            else:
+                tf = base @ joint_motion(joint.kind, joint.axis, q[:, column[j]])
+            tfs_joint[:, j] = tf
+            out[:, self.link_index[joint.child]] = tf
+        return out
+
+
+def joint_motion(kind: str, axis: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """(k,) joint values -> (k, 4, 4) motion transforms in the joint frame.
+
+    Revolute: rotation by the value about ``axis`` (Rodrigues). Prismatic:
+    translation value·axis. Fixed: identity.
+    """
+    values = np.asarray(values, dtype=np.float64)
+    k = values.shape[0]
+    out = np.broadcast_to(np.eye(4), (k, 4, 4)).copy()
+    if kind == "revolute":
+        x, y, z = axis
+        cross = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+        outer = np.outer(axis, axis)
+        c, s = np.cos(values), np.sin(values)
+        out[:, :3, :3] = (
+            c[:, None, None] * np.eye(3)
+            + s[:, None, None] * cross
+            + (1.0 - c)[:, None, None] * outer
+        )
+    elif kind == "prismatic":
+        out[:, :3, 3] = values[:, None] * axis
+    return out
+
+
+def pose_matrix(xyz: np.ndarray, rpy_rad: np.ndarray) -> np.ndarray:
+    """(4, 4) transform from a translation and URDF roll-pitch-yaw (extrinsic x-y-z)."""
+    tf = np.eye(4)
+    tf[:3, :3] = Rotation.from_euler("xyz", rpy_rad).as_matrix()
+    tf[:3, 3] = xyz
+    return tf
+
+
+# --------------------------------------------------------------------------- links
+
+
+def make_link(
+    name: str,
+    vertices: np.ndarray,
+    triangles: np.ndarray,
+    field: str = "link",
+) -> Link:
+    """A Link from raw arrays: validate, drop degenerate triangles, compute the hull.
+
+    vertices : (V, 3) float, metres, link frame
+    triangles : (T, 3) int, indices into vertices
+    Raises InputError (naming ``field``) on non-finite values, bad shapes,
+    out-of-range indices or a mesh with no non-degenerate triangle.
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    t = np.asarray(triangles)
+    if v.ndim != 2 or v.shape[1] != 3 or v.shape[0] == 0:
+        raise InputError(f"{field}.vertices", f"expected a non-empty (V, 3) array, got {v.shape}")
+    if not np.all(np.isfinite(v)):
+        bad = int(np.flatnonzero(~np.all(np.isfinite(v), axis=1))[0])
+        raise InputError(f"{field}.vertices[{bad}]", f"= {v[bad].tolist()} is not finite")
+    if t.ndim != 2 or t.shape[1] != 3 or t.shape[0] == 0:
+        raise InputError(f"{field}.triangles", f"expected a non-empty (T, 3) array, got {t.shape}")
+    if not np.issubdtype(t.dtype, np.integer):
+        raise InputError(f"{field}.triangles", "expected integer vertex indices")
+    t = t.astype(np.int64)
+    bad_rows = np.flatnonzero(np.any((t < 0) | (t >= v.shape[0]), axis=1))
+    if bad_rows.size:
+        r = int(bad_rows[0])
+        raise InputError(
+            f"{field}.triangles[{r}]",
+            f"= {t[r].tolist()} has an index outside [0, {v.shape[0] - 1}]",
+        )
+    keep = ~_degenerate(v, t)
+    dropped = int(t.shape[0] - np.count_nonzero(keep))
+    t = np.ascontiguousarray(t[keep])
+    if t.shape[0] == 0:
+        raise InputError(field, f"all {dropped} triangles are degenerate (zero area)")
+    hull_vertices, hull_volume = _hull(v)
+    convex = _closed_oriented(t) and abs(hull_volume - abs(_mesh_volume(v, t))) <= (
+        CONVEX_VOLUME_REL * hull_volume
+    )
+    v = np.ascontiguousarray(v)
+    return Link(str(name), v, t, hull_vertices, bool(convex and hull_volume > 0), dropped)
+
+
+def _degenerate(v: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """(T,) bool: repeated index, or twice the area <= DEGENERATE_AREA_REL x longest edge²."""
+    repeated = (t[:, 0] == t[:, 1]) | (t[:, 1] == t[:, 2]) | (t[:, 0] == t[:, 2])
+    a, b, c = v[t[:, 0]], v[t[:, 1]], v[t[:, 2]]
+    area2 = np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    edge2 = np.max(
+        np.stack(
+            [
+                np.sum((b - a) ** 2, axis=1),
+                np.sum((c - b) ** 2, axis=1),
+                np.sum((a - c) ** 2, axis=1),
+            ]
+        ),
+        axis=0,
+    )
+    return repeated | (area2 <= DEGENERATE_AREA_REL * edge2)
+
+
+def _hull(v: np.ndarray) -> tuple[np.ndarray, float]:
+    """Vertices of conv(v) and its volume. A flat or collinear set keeps all its
+    distinct points (their hull is the same set's hull) and has volume 0."""
+    try:
+        hull = ConvexHull(v)
+    except (QhullError, ValueError):
+        return np.unique(v, axis=0), 0.0
+    return np.ascontiguousarray(v[hull.vertices]), float(hull.volume)
+
+
+def _closed_oriented(t: np.ndarray) -> bool:
+    """Every directed edge appears once and its reverse once: closed and consistently
+    oriented (a 2-manifold without boundary, up to pinched vertices)."""
+    directed = np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]])
+    uniq, counts = np.unique(directed, axis=0, return_counts=True)
+    if np.any(counts != 1):
+        return False
+    reverse = uniq[:, ::-1]
+    width = int(t.max()) + 1
+    keys = uniq[:, 0] * width + uniq[:, 1]
+    rkeys = reverse[:, 0] * width + reverse[:, 1]
+    return bool(np.all(np.isin(rkeys, keys)))
+
+
+def _mesh_volume(v: np.ndarray, t: np.ndarray) -> float:
+    """Signed volume of a closed mesh (divergence theorem), about its centroid."""
+    centre = v.mean(axis=0)
+    a, b, c = v[t[:, 0]] - centre, v[t[:, 1]] - centre, v[t[:, 2]] - centre
+    return float(np.sum(np.einsum("ij,ij->i", a, np.cross(b, c))) / 6.0)
+
+
+# ---------------------------------------------------------------------- the tree
+
+
+def _check_tree(links: tuple[Link, ...], joints: tuple[Joint, ...], fp: str) -> None:
+    """Names unique, every link the child of exactly one joint, parents listed first."""
+    if not links:
+        raise InputError(f"{fp}.links", "must contain at least one link")
+    index: dict[str, int] = {}
+    for i, link in enumerate(links):
+        if link.name in index:
+            raise InputError(
+                f"{fp}.links[{i}].name",
+                f"duplicate link name {link.name!r} (also links[{index[link.name]}])",
+            )
+        index[link.name] = i
+    seen_joint: dict[str, int] = {}
+    child_of: dict[str, int] = {}
+    placed: set[str] = set()
+    for j, joint in enumerate(joints):
+        jf = f"{fp}.joints[{j}]"
+        if joint.name in seen_joint:
+            raise InputError(
+                f"{jf}.name",
+                f"duplicate joint name {joint.name!r} (also joints[{seen_joint[joint.name]}])",
+            )
+        seen_joint[joint.name] = j
+        if joint.kind not in JOINT_KINDS:
+            raise InputError(f"{jf}.type", f"= {joint.kind!r}; expected one of {list(JOINT_KINDS)}")
+        if joint.child not in index:
+            raise InputError(f"{jf}.child", f"= {joint.child!r} is not a link name")
+        if joint.parent is not None and joint.parent not in index:
+            raise InputError(f"{jf}.parent", f"= {joint.parent!r} is not a link name")
+        if joint.child in child_of:
+            raise InputError(
+                f"{jf}.child",
+                f"link {joint.child!r} already has a parent joint "
+                f"(joints[{child_of[joint.child]}]); a link has exactly one",
+            )
+        if joint.parent is not None and joint.parent not in placed:
+            raise InputError(
+                f"{jf}.parent",
+                f"link {joint.parent!r} is not placed by an earlier joint "
+                "(joints must list parents before children)",
+            )
+        child_of[joint.child] = j
+        placed.add(joint.child)
+        o, a = np.asarray(joint.origin), np.asarray(joint.axis)
+        if o.shape != (4, 4) or not np.all(np.isfinite(o)):
+            raise InputError(f"{jf}.origin", "expected a finite (4, 4) transform")
+        if a.shape != (3,) or not np.all(np.isfinite(a)) or abs(np.linalg.norm(a) - 1) > 1e-12:
+            raise InputError(f"{jf}.axis", "expected a finite unit (3,) vector")
+        if not (math.isfinite(joint.lower) and math.isfinite(joint.upper)):
+            raise InputError(f"{jf}.range", "limits must be finite")
+        if joint.lower > joint.upper:
+            raise InputError(f"{jf}.range", f"min = {joint.lower:g} is above max = {joint.upper:g}")
+    for i, link in enumerate(links):
+        if link.name not in child_of:
+            raise InputError(
+                f"{fp}.links[{i}]",
+                f"link {link.name!r} is the child of no joint; mount it with a fixed joint",
+            )
+
+
+# ------------------------------------------------------------------------- JSON
+
+
+def device_from_dict(
+    data: Any,
+    resolve: Callable[[dict, str], bytes] | None = None,
+    limits: DeviceLimits = DeviceLimits(),
+    field_prefix: str = "device",
+) -> Device:
+    """Parse the device JSON contract, naming the offending field on error.
+
+    ::
+
+        {"name": "stabilizer",
+         "units": "m" | "mm",            # required: unit of inline arrays, origins, ranges
+         "links": [{"name": "arm", "mesh": MESH}, ...],
+         "joints": [{"name": "spin", "type": "fixed" | "revolute" | "prismatic",
+                     "parent": null | "link name",   # null (or absent): the platform
+                     "child": "link name",
+                     "origin": {"xyz": [x, y, z], "rpy_deg": [r, p, y]},  # optional
+                     "axis": [x, y, z],              # revolute/prismatic; any length > 0
+                     "range_deg": [lo, hi]           # revolute, degrees
+                     "range": [lo, hi]}],            # prismatic, device units
+         "sweep": ...}                   # read by sweep.sweep_from_dict, not here
+
+    ``origin`` is tf_parent_joint: ``xyz`` in device units, ``rpy_deg`` the URDF
+    roll-pitch-yaw in degrees (extrinsic x-y-z, scipy ``"xyz"``). Joints must list
+    parents before children; every link is the child of exactly one joint.
+
+    MESH is one of
+
+    * inline ``{"vertices": [[x, y, z], ...], "triangles": [[i, j, k], ...], "units"?}``
+      (units default to the device's);
+    * base64 ``{"data_base64": "...", "format": "stl"|"obj"|"ply"|"glb"|"off", "units"}``;
+    * a reference ``{"file": "arm.stl", "units", "format"?}`` or
+      ``{"upload": "field", "format", "units"}`` whose bytes come from
+      ``resolve(spec, field)``, supplied by the edge (CLI: a file relative to the
+      device file; HTTP: a multipart upload). geometry/ never opens files. The
+      format of a file defaults to its extension.
+
+    ``units`` ("m" or "mm") is mandatory for STL and OBJ, which carry none. GLB
+    defaults to "m" (glTF is metric); PLY and OFF default to the device's units.
+
+    Validation raises InputError naming the field (``device.links[1].mesh.units``,
+    ``device.joints[0].axis``): unknown or missing unit, unreadable mesh bytes, an
+    empty mesh, non-finite values, out-of-range or negative triangle indices, more
+    triangles than ``limits.max_triangles``, a zero-length axis, a range min above
+    max, an unknown joint type, unknown parent/child link, a link with zero or two
+    parent joints, a cycle, duplicate names. Degenerate triangles are dropped and
+    counted in ``Link.dropped_degenerate``; open meshes are accepted (convex=False).
+    """
+    fp = field_prefix
+    if not isinstance(data, Mapping):
+        raise InputError(fp, f"expected an object, got {type(data).__name__}")
+    name = data.get("name", "device")
+    if not isinstance(name, str) or not name:
+        raise InputError(f"{fp}.name", f"expected a non-empty string, got {name!r}")
+    units = require(data, "units", fp)
+    if units not in UNIT_SCALE:
+        raise InputError(f"{fp}.units", f"= {units!r}; expected one of {list(UNIT_SCALE)}")
+    scale = UNIT_SCALE[units]
+    links_data = require(data, "links", fp)
+    if not isinstance(links_data, list) or not links_data:
+        raise InputError(f"{fp}.links", "expected a non-empty list of links")
+    if len(links_data) > limits.max_links:
+        raise InputError(
+            f"{fp}.links", f"has {len(links_data)} links; at most {limits.max_links} allowed"
+        )
+    links = []
+    for i, ld in enumerate(links_data):
+        lf = f"{fp}.links[{i}]"
+        lname = _name(require(ld, "name", lf), f"{lf}.name")
+        mesh = require(ld, "mesh", lf)
+        vertices, triangles = _mesh(mesh, units, resolve, limits, f"{lf}.mesh")
+        links.append(make_link(lname, vertices, triangles, f"{lf}.mesh"))
+    joints_data = data.get("joints", [])
+    if not isinstance(joints_data, list):
+        raise InputError(f"{fp}.joints", f"expected a list, got {type(joints_data).__name__}")
+    joints = [_joint(jd, scale, f"{fp}.joints[{j}]") for j, jd in enumerate(joints_data)]
+    _check_order(links, joints, fp)
+    return Device(name, tuple(links), tuple(joints), units)
+
+
+def _name(value: Any, field: str) -> str:
+    if not isinstance(value, str) or not value:
+        raise InputError(field, f"expected a non-empty string, got {value!r}")
+    return value
+
+
+def _joint(jd: Any, scale: float, jf: str) -> Joint:
+    name = _name(require(jd, "name", jf), f"{jf}.name")
+    kind = require(jd, "type", jf)
+    if kind not in JOINT_KINDS:
+        raise InputError(f"{jf}.type", f"= {kind!r}; expected one of {list(JOINT_KINDS)}")
+    parent = jd.get("parent")
+    if parent is not None:
+        parent = _name(parent, f"{jf}.parent")
+    child = _name(require(jd, "child", jf), f"{jf}.child")
+    origin = np.eye(4)
+    if "origin" in jd:
+        od = jd["origin"]
+        if not isinstance(od, Mapping):
+            raise InputError(f"{jf}.origin", f"expected an object, got {type(od).__name__}")
+        unknown = set(od) - {"xyz", "rpy_deg"}
+        if unknown:
+            raise InputError(
+                f"{jf}.origin", f"unknown keys {sorted(unknown)}; expected 'xyz' and 'rpy_deg'"
+            )
+        xyz = vector3(od.get("xyz", [0, 0, 0]), f"{jf}.origin.xyz") * scale
+        rpy = vector3(od.get("rpy_deg", [0, 0, 0]), f"{jf}.origin.rpy_deg")
+        origin = pose_matrix(xyz, np.deg2rad(rpy))
+    if kind == "fixed":
+        axis = np.array([0.0, 0.0, 1.0])
+        if "axis" in jd:
+            axis = _axis(jd["axis"], f"{jf}.axis")
+        return Joint(name, kind, parent, child, origin, axis, 0.0, 0.0)
+    axis = _axis(require(jd, "axis", jf), f"{jf}.axis")
+    if kind == "revolute":
+        key, factor, other = "range_deg", math.pi / 180.0, "range"
+    else:
+        key, factor, other = "range", scale, "range_deg"
+    if key not in jd and other in jd:
+        raise InputError(f"{jf}.{other}", f"a {kind} joint takes '{key}', not '{other}'")
+    rng = require(jd, key, jf)
+    if not isinstance(rng, (list, tuple)) or len(rng) != 2:
+        raise InputError(f"{jf}.{key}", f"expected [min, max], got {rng!r}")
+    lo = finite_number(rng[0], f"{jf}.{key}[0]")
+    hi = finite_number(rng[1], f"{jf}.{key}[1]")
+    if lo > hi:
+        raise InputError(f"{jf}.{key}", f"min = {lo:g} is above max = {hi:g}")
+    return Joint(name, kind, parent, child, origin, axis, lo * factor, hi * factor)
+
+
+def _axis(value: Any, field: str) -> np.ndarray:
+    a = vector3(value, field)
+    norm = float(np.linalg.norm(a))
+    if not norm > 0.0 or not math.isfinite(norm):
+        raise InputError(field, f"= {a.tolist()} has zero length; expected a direction")
+    return a / norm
+
+
+def _check_order(links: list[Link], joints: list[Joint], fp: str) -> None:
+    """Reject cycles and unknown names with a message naming the joint; then the
+    Device constructor checks the rest (which also needs parents before children)."""
+    names = {link.name for link in links}
+    parent_of: dict[str, str | None] = {}
+    for j, joint in enumerate(joints):
+        if joint.child not in names:
+            raise InputError(f"{fp}.joints[{j}].child", f"= {joint.child!r} is not a link name")
+        if joint.parent is not None and joint.parent not in names:
+            raise InputError(f"{fp}.joints[{j}].parent", f"= {joint.parent!r} is not a link name")
+        if joint.child in parent_of:
+            raise InputError(
+                f"{fp}.joints[{j}].child",
+                f"link {joint.child!r} already has a parent joint; a link has exactly one",
+            )
+        parent_of[joint.child] = joint.parent
+    for j, joint in enumerate(joints):
+        seen = {joint.child}
+        p = joint.parent
+        while p is not None:
+            if p in seen:
+                raise InputError(
+                    f"{fp}.joints[{j}].parent",
+                    f"joint {joint.name!r} closes a cycle through link {p!r}",
+                )
+            seen.add(p)
+            p = parent_of.get(p)
+    _check_tree(tuple(links), tuple(joints), fp)
+
+
+def _mesh(
+    spec: Any,
+    device_units: str,
+    resolve: Callable[[dict, str], bytes] | None,
+    limits: DeviceLimits,
+    mf: str,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(vertices metres, triangles) of one MESH spec (see device_from_dict)."""
+    if not isinstance(spec, Mapping):
+        raise InputError(mf, f"expected an object, got {type(spec).__name__}")
+    kinds = [k for k in ("vertices", "data_base64", "file", "upload") if k in spec]
+    if len(kinds) != 1:
+        raise InputError(
+            mf,
+            "expected exactly one of 'vertices' (inline), 'data_base64', 'file' or 'upload'"
+            + (f", got {kinds}" if kinds else ""),
+        )
+    kind = kinds[0]
+    if kind == "vertices":
+        units = spec.get("units", device_units)
+        if units not in UNIT_SCALE:
+            raise InputError(f"{mf}.units", f"= {units!r}; expected one of {list(UNIT_SCALE)}")
+        return _inline(spec, UNIT_SCALE[units], limits, mf)
+    fmt = spec.get("format")
+    if fmt is None and kind == "file" and isinstance(spec["file"], str) and "." in spec["file"]:
+        fmt = spec["file"].rsplit(".", 1)[1]
+    if not isinstance(fmt, str) or fmt.lower().lstrip(".") not in IMPORT_TYPES:
+        raise InputError(f"{mf}.format", f"= {fmt!r}; expected one of {list(IMPORT_TYPES)}")
+    fmt = fmt.lower().lstrip(".")
+    if "units" in spec:
+        units = spec["units"]
+    elif fmt in ("stl", "obj"):
+        raise InputError(
+            f"{mf}.units", f"is required for {fmt.upper()} (it carries no units): 'm' or 'mm'"
+        )
+    else:
+        units = "m" if fmt == "glb" else device_units
+    if units not in UNIT_SCALE:
+        raise InputError(f"{mf}.units", f"= {units!r}; expected one of {list(UNIT_SCALE)}")
+    if kind == "data_base64":
+        raw = spec["data_base64"]
+        if not isinstance(raw, str):
+            raise InputError(f"{mf}.data_base64", "expected a base64 string")
+        try:
+            data = base64.b64decode(raw, validate=True)
+        except (binascii.Error, ValueError) as exc:
+            raise InputError(f"{mf}.data_base64", f"is not valid base64: {exc}") from None
+    else:
+        ref = spec[kind]
+        if not isinstance(ref, str) or not ref:
+            raise InputError(f"{mf}.{kind}", f"expected a non-empty string, got {ref!r}")
+        if resolve is None:
+            raise InputError(
+                f"{mf}.{kind}",
+                f"mesh {kind} references need the caller to supply their bytes; "
+                "use inline arrays or data_base64 here",
+            )
+        try:
+            data = resolve(dict(spec), f"{mf}.{kind}")
+        except InputError:
+            raise
+        except (OSError, KeyError, ValueError) as exc:
+            raise InputError(f"{mf}.{kind}", f"= {ref!r} could not be read: {exc}") from None
+        if not isinstance(data, (bytes, bytearray)):
+            raise InputError(f"{mf}.{kind}", f"= {ref!r} did not resolve to bytes")
+        data = bytes(data)
+    if fmt == "stl":
+        n = stl_triangle_count(data)
+        if n is not None and n > limits.max_triangles:
+            raise InputError(
+                mf, f"has {n} triangles; at most {limits.max_triangles} allowed per mesh"
+            )
+    vertices, triangles = load_mesh(data, fmt, units, mf)
+    _check_size(vertices.shape[0], triangles.shape[0], limits, mf)
+    return vertices, triangles
+
+
+def _inline(
+    spec: Mapping, scale: float, limits: DeviceLimits, mf: str
+) -> tuple[np.ndarray, np.ndarray]:
+    vs, ts = spec["vertices"], require(spec, "triangles", mf)
+    if not isinstance(vs, list) or not vs:
+        raise InputError(f"{mf}.vertices", "expected a non-empty list of [x, y, z]")
+    if not isinstance(ts, list) or not ts:
+        raise InputError(f"{mf}.triangles", "expected a non-empty list of [i, j, k]")
+    _check_size(len(vs), len(ts), limits, mf)
+    try:
+        v = np.array(vs, dtype=np.float64)
+    except (TypeError, ValueError):
+        v = None
+    if v is None or v.shape != (len(vs), 3):
+        for i, row in enumerate(vs):
+            vector3(row, f"{mf}.vertices[{i}]")
+        raise InputError(f"{mf}.vertices", "expected a list of [x, y, z]")
+    if not np.all(np.isfinite(v)):
+        bad = int(np.flatnonzero(~np.all(np.isfinite(v), axis=1))[0])
+        raise InputError(f"{mf}.vertices[{bad}]", f"= {vs[bad]!r} is not finite")
+    for r, row in enumerate(ts):
+        if (
+            not isinstance(row, (list, tuple))
+            or len(row) != 3
+            or not all(isinstance(x, int) and not isinstance(x, bool) for x in row)
+        ):
+            raise InputError(f"{mf}.triangles[{r}]", f"expected 3 integer indices, got {row!r}")
+    t = np.array(ts, dtype=np.int64)
+    return v * scale, t
+
+
+def _check_size(n_vertices: int, n_triangles: int, limits: DeviceLimits, mf: str) -> None:
+    if n_triangles > limits.max_triangles:
+        raise InputError(
+            mf, f"has {n_triangles} triangles; at most {limits.max_triangles} allowed per mesh"
+        )
+    if n_vertices > limits.max_vertices:
+        raise InputError(
+            mf, f"has {n_vertices} vertices; at most {limits.max_vertices} allowed per mesh"
+        )
