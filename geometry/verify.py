@@ -1,0 +1,442 @@
+"""Certified clearance between every cable span and every link of a moving device.
+
+For cable i and link ℓ the question is m = min over configurations q of the sweep
+of dist(P_i, link_ℓ(q)). It is answered as a certified interval [lower, upper]
+by best-first branch and bound over the configuration box (MATH.md §4–6):
+
+* upper: at a sub-box's centre q_c, FCL's nearest point y on the link is a point
+  of link_ℓ(q_c); its exact distance to P_i (geometry.distance, no FCL) is an
+  attained value, hence an upper bound on m.
+* lower at q_c (MATH.md §6): with n the unit vector between FCL's nearest points,
+  g = min over link hull vertices of n·y − max over span vertices of n·w is a
+  lower bound on the distance whatever GJK's error (the plane separates the two
+  convex hulls). A non-convex link is split into clusters of triangles, each
+  certified by its own plane, halfspace or cluster-hull bound, so the bound
+  stays tight. A link vertex inside P_i (halfspace test) means distance 0.
+* lower over the sub-box q_c ± h (MATH.md §5): every point of the link moves at
+  most δ = Σ_j c_ℓj h_j (the sweep's proven motion bound), so m ≥ g − δ.
+  When the link turns about one fixed axis (one revolute coordinate), the arc of
+  every point lies within its sagitta ρ(1 − cos h) of the chord between the
+  sub-box's end positions, so m ≥ min(n·y at both ends) − max n·w − ρ(1 − cos h):
+  a second-order bound that lets the search close with few nodes.
+
+Sub-boxes whose lower bound is within the tolerance of the best upper bound are
+settled; the search stops when the interval is closed to the tolerance and the
+verdict is decided, or the budget runs out (verdict ``undecided``).
+
+Verdicts, with margin = cable radius + safety margin: ``clear`` when
+lower > margin (never wrong), ``contact`` when upper <= margin (the link enters
+the span grown by the margin: a possible collision, refined by exact mode),
+``undecided`` otherwise.
+
+No use of `fcl.continuousCollide` (unsound in python-fcl 0.7).
+"""
+
+from __future__ import annotations
+
+import heapq
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from geometry import fcl_adapter
+from geometry.device import Link
+from geometry.distance import closest_point_on_polyhedron
+from geometry.errors import InputError
+from geometry.polyhedron import SpanPolyhedron
+from geometry.spans import SpanSet
+from geometry.sweep import JointSweep, Sweep
+
+VERDICTS = ("clear", "contact", "undecided")
+# Float rounding allowance of a plane certificate n·y − n·w, relative to the
+# coordinates' magnitude (metres per metre).
+_PLANE_ROUNDING = 64 * np.finfo(np.float64).eps
+_CLUSTER_TRIANGLES = 128
+
+
+@dataclass(frozen=True)
+class VerifyOptions:
+    """tolerance_m : target width of [lower, upper] (> 0)
+    safety_margin_m : added to each cable's radius to form the margin (>= 0)
+    max_nodes : sub-boxes per (cable, link) pair before giving up (undecided)
+    time_limit_s : wall-clock budget of the whole call
+    """
+
+    tolerance_m: float = 1e-3
+    safety_margin_m: float = 0.0
+    max_nodes: int = 20_000
+    time_limit_s: float = 60.0
+
+    def __post_init__(self) -> None:
+        tol = self.tolerance_m
+        if not isinstance(tol, (int, float)) or not np.isfinite(tol) or tol <= 0:
+            raise InputError("tolerance_m", f"= {tol!r}; expected a positive number of metres")
+        sm = self.safety_margin_m
+        if not isinstance(sm, (int, float)) or not np.isfinite(sm) or sm < 0:
+            raise InputError("safety_margin_m", f"= {sm!r}; expected a number >= 0 (metres)")
+        if not isinstance(self.max_nodes, int) or self.max_nodes < 1:
+            raise InputError("max_nodes", f"= {self.max_nodes!r}; expected an integer >= 1")
+        tl = self.time_limit_s
+        if not isinstance(tl, (int, float)) or not np.isfinite(tl) or tl <= 0:
+            raise InputError("time_limit_s", f"= {tl!r}; expected a positive number of seconds")
+
+
+@dataclass(frozen=True)
+class PairResult:
+    """Certified clearance of one (cable, link) pair over the whole sweep.
+
+    lower_m, upper_m : the minimum distance between span and link lies in [lower, upper]
+    witness : (J,) configuration where `upper_m` is attained
+    nearest_span, nearest_link : (3,) platform frame, the points at the witness
+    """
+
+    cable: str
+    link: str
+    verdict: str
+    lower_m: float
+    upper_m: float
+    margin_m: float
+    witness: np.ndarray
+    nearest_span: np.ndarray
+    nearest_link: np.ndarray
+    nodes: int
+    queries: int
+
+
+@dataclass(frozen=True)
+class Verification:
+    pairs: tuple[PairResult, ...]
+    config_names: tuple[str, ...]
+    elapsed_s: float
+    queries: int
+    options: VerifyOptions = field(default_factory=VerifyOptions)
+
+    def counts(self) -> dict[str, int]:
+        return {v: sum(p.verdict == v for p in self.pairs) for v in VERDICTS}
+
+    def worst(self) -> PairResult:
+        """The pair with the smallest clearance above its margin (lower − margin)."""
+        return min(self.pairs, key=lambda p: (p.lower_m - p.margin_m, p.upper_m))
+
+
+class _SpanGeometry:
+    def __init__(self, poly: SpanPolyhedron) -> None:
+        self.poly = poly
+        self.obj = fcl_adapter.collision_object(fcl_adapter.convex(poly.vertices, poly.faces))
+        self.vertices = poly.vertices
+        self.tris = poly.triangles()
+        self.scale = float(np.abs(poly.vertices).max())
+
+    def support(self, n: np.ndarray) -> float:
+        return float(np.max(self.vertices @ n))
+
+    def closest(self, point: np.ndarray) -> tuple[np.ndarray, float]:
+        return closest_point_on_polyhedron(
+            point, self.vertices, self.tris, self.poly.normals, self.poly.offsets
+        )
+
+    def excess(self, point: np.ndarray) -> float:
+        """Largest halfspace violation of a point (<= 0 inside)."""
+        return float(np.max(self.poly.normals @ point - self.poly.offsets))
+
+
+class _LinkGeometry:
+    """FCL geometry of a link, its hull vertices and (non-convex) triangle clusters."""
+
+    def __init__(self, link: Link) -> None:
+        self.link = link
+        self.hull = np.ascontiguousarray(link.hull_vertices, dtype=np.float64)
+        self.convex = bool(link.convex)
+        # FCL's Convex-Convex GJK in python-fcl 0.7 can return a far-from-minimal
+        # pair (seen: 0.866 m for a true 0.689 m), so links always go in as BVH
+        # meshes, whose triangle-vs-convex queries were accurate in our tests; the
+        # bounds below never trust either value.
+        self.obj = fcl_adapter.collision_object(fcl_adapter.mesh(link.vertices, link.triangles))
+        self.clusters = None if self.convex else _clusters(link.vertices, link.triangles)
+        self.scale = float(np.abs(link.vertices).max()) + 1.0
+
+
+@dataclass
+class _Clusters:
+    vertex_index: np.ndarray  # concatenated vertex ids of all clusters
+    starts: np.ndarray  # (C,) start of each cluster in vertex_index
+    points: list  # (m_c, 3) vertices of each cluster
+
+
+def _clusters(vertices: np.ndarray, triangles: np.ndarray) -> _Clusters:
+    """Split triangles into spatially coherent groups by recursive median cuts."""
+    centroids = vertices[triangles].mean(axis=1)
+    groups = [np.arange(triangles.shape[0])]
+    done = []
+    while groups:
+        g = groups.pop()
+        if g.shape[0] <= _CLUSTER_TRIANGLES:
+            done.append(g)
+            continue
+        c = centroids[g]
+        axis = int(np.argmax(c.max(axis=0) - c.min(axis=0)))
+        order = g[np.argsort(c[:, axis], kind="stable")]
+        half = order.shape[0] // 2
+        groups.extend([order[:half], order[half:]])
+    vids = [np.unique(triangles[g].ravel()) for g in done]
+    starts = np.cumsum([0] + [v.shape[0] for v in vids[:-1]])
+    return _Clusters(
+        vertex_index=np.concatenate(vids),
+        starts=np.asarray(starts, dtype=np.int64),
+        points=[vertices[v] for v in vids],
+    )
+
+
+class _PairOracle:
+    """Certified distance bounds between one span and one link at one placement."""
+
+    def __init__(self, span: _SpanGeometry, link: _LinkGeometry, slack: float) -> None:
+        self.span = span
+        self.link = link
+        self.slack = slack
+        self.queries = 0
+        self.rounding = _PLANE_ROUNDING * (span.scale + link.scale + 1.0)
+
+    def evaluate(self, tf: np.ndarray):
+        """→ (lower, upper, p_span, p_link, n) for the link placed by tf (4, 4).
+
+        FCL supplies a candidate nearest point on the link (its nearest-point
+        order is not reliable between shape and mesh, so the point outside the
+        span is taken as the link's). Its exact closest point on the span gives
+        the upper bound and the certificate direction n.
+        """
+        rot, t = tf[:3, :3], tf[:3, 3]
+        fcl_adapter.set_transform(self.link.obj, tf)
+        d, pa, pb = fcl_adapter.distance(self.span.obj, self.link.obj)
+        self.queries += 1
+        p_link = pb if self.span.excess(pb) >= self.span.excess(pa) else pa
+        probe = rot @ self.link.hull[0] + t
+        if d <= 0 or self.span.excess(probe) <= 0:
+            inside = probe if self.span.excess(probe) <= 0 else p_link
+            p_span, upper = self.span.closest(inside)
+            return 0.0, upper, p_span, inside, None
+        p_span, upper = self.span.closest(p_link)
+        if upper == 0.0:
+            return 0.0, 0.0, p_span, p_link, None
+        n = (p_link - p_span) / upper
+        wmax = self.span.support(n)
+        if self.link.convex:
+            ymin = float(np.min(self.link.hull @ (rot.T @ n))) + float(t @ n)
+            lower = ymin - wmax - self.rounding
+        else:
+            lower = self._cluster_lower(rot, t, n, wmax, upper)
+        return max(min(lower, upper), 0.0), upper, p_span, p_link, n
+
+    def _cluster_lower(self, rot, t, n, wmax, d) -> float:
+        cl = self.link.clusters
+        proj = self.link.link.vertices @ (rot.T @ n) + float(t @ n)
+        bounds = np.minimum.reduceat(proj[cl.vertex_index], cl.starts) - wmax - self.rounding
+        weak = np.flatnonzero(bounds < d - self.slack)
+        if weak.size:
+            poly = self.span.poly
+            for c in weak:
+                pts = cl.points[c] @ rot.T + t
+                # Halfspace bound: each face's plane separates P from what lies beyond it.
+                hs = float(np.max(np.min(pts @ poly.normals.T - poly.offsets, axis=0)))
+                best = max(bounds[c], hs - self.rounding)
+                if best < d - self.slack:
+                    best = max(best, self._cluster_gjk(c, rot, t, pts))
+                bounds[c] = best
+        return float(np.min(bounds))
+
+    def _cluster_gjk(self, c: int, rot, t, pts: np.ndarray) -> float:
+        """Plane bound of one cluster along the direction from its vertex nearest
+        to the span (by halfspace excess) to that vertex's closest span point."""
+        del c, rot, t
+        poly = self.span.poly
+        k = int(np.argmin(np.max(pts @ poly.normals.T - poly.offsets, axis=1)))
+        q, dist = self.span.closest(pts[k])
+        if dist == 0.0:
+            return 0.0
+        n = (pts[k] - q) / dist
+        return float(np.min(pts @ n)) - self.span.support(n) - self.rounding
+
+
+def verify_spans(
+    spans: SpanSet,
+    sweep: Sweep,
+    options: VerifyOptions | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> Verification:
+    """`verify` on a SpanSet: its polyhedra, cable names and cable radii."""
+    return verify(spans.polyhedra, spans.robot.names, spans.robot.radii, sweep, options, progress)
+
+
+def verify(
+    polyhedra: Sequence[SpanPolyhedron],
+    cable_names: Sequence[str],
+    cable_radii: np.ndarray,
+    sweep: Sweep,
+    options: VerifyOptions | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> Verification:
+    """Certified clearance for every (cable, link) pair, in cable-major order.
+
+    polyhedra : one convex span per cable (halfspace and vertex form)
+    cable_names : (n,) names; cable_radii : (n,) float, metres
+    sweep : the device and its motion (configuration box and motion bounds)
+    progress : called as progress(pairs_done, pairs_total)
+    """
+    options = options or VerifyOptions()
+    start = time.perf_counter()
+    deadline = start + options.time_limit_s
+    links = [_LinkGeometry(link) for link in sweep.device.links]
+    span_geoms = [_SpanGeometry(p) for p in polyhedra]
+    lower_box = np.asarray(sweep.lower, dtype=np.float64)
+    upper_box = np.asarray(sweep.upper, dtype=np.float64)
+    coeffs = sweep.motion_bounds(lower_box[None, :], upper_box[None, :])[0]  # (L, J)
+    revolute = _revolute_coordinates(sweep)
+    results = []
+    total = len(span_geoms) * len(links)
+    queries = 0
+    for i, span in enumerate(span_geoms):
+        margin = float(cable_radii[i]) + options.safety_margin_m
+        for ell, link in enumerate(links):
+            oracle = _PairOracle(span, link, options.tolerance_m / 4)
+            res = _search_pair(
+                oracle,
+                sweep,
+                ell,
+                coeffs[ell],
+                revolute,
+                lower_box,
+                upper_box,
+                margin,
+                options,
+                deadline,
+            )
+            queries += oracle.queries
+            results.append(
+                PairResult(
+                    cable=str(cable_names[i]),
+                    link=link.link.name,
+                    margin_m=margin,
+                    queries=oracle.queries,
+                    **res,
+                )
+            )
+            if progress is not None:
+                progress(len(results), total)
+    return Verification(
+        pairs=tuple(results),
+        config_names=tuple(sweep.names),
+        elapsed_s=time.perf_counter() - start,
+        queries=queries,
+        options=options,
+    )
+
+
+def _revolute_coordinates(sweep: Sweep) -> np.ndarray:
+    """(J,) bool: coordinate j turns its downstream links about one fixed axis."""
+    j = len(sweep.names)
+    if isinstance(sweep, JointSweep):
+        kinds = [sweep.device.joints[k].kind for k in sweep.device.moving]
+        return np.array([k == "revolute" for k in kinds], dtype=bool)
+    return np.zeros(j, dtype=bool)
+
+
+def _search_pair(
+    oracle: _PairOracle,
+    sweep: Sweep,
+    ell: int,
+    coeff: np.ndarray,
+    revolute: np.ndarray,
+    lo_box: np.ndarray,
+    hi_box: np.ndarray,
+    margin: float,
+    options: VerifyOptions,
+    deadline: float,
+) -> dict:
+    tol = options.tolerance_m
+    dims = np.flatnonzero((coeff > 0) & (hi_box > lo_box))
+    base = 0.5 * (lo_box + hi_box)
+    # One revolute coordinate alone moving this link: the sagitta bound applies.
+    sagitta = dims.shape[0] == 1 and bool(revolute[dims[0]])
+    rho = float(coeff[dims[0]]) if sagitta else 0.0
+
+    def config(values: np.ndarray) -> np.ndarray:
+        q = np.repeat(base[None, :], values.shape[0], axis=0)
+        q[:, dims] = values
+        return q
+
+    def place(values: np.ndarray) -> np.ndarray:
+        return sweep.link_transforms(config(values))[:, ell]
+
+    best = {"upper": np.inf}
+
+    def evaluate(lo: np.ndarray, hi: np.ndarray, tf_c: np.ndarray, tf_lo, tf_hi) -> float:
+        half = 0.5 * (hi - lo)
+        lower_c, upper_c, p_span, p_link, n = oracle.evaluate(tf_c)
+        if upper_c < best["upper"]:
+            best.update(upper=upper_c, q=config(0.5 * (lo + hi)[None, :])[0], ps=p_span, pl=p_link)
+        bound = lower_c - float(np.dot(coeff[dims], half))
+        if sagitta and n is not None:
+            h = min(float(half[0]), np.pi)
+            ends = min(_ymin(oracle, tf_lo, n), _ymin(oracle, tf_hi, n))
+            sag = ends - oracle.span.support(n) - rho * (1.0 - np.cos(h)) - oracle.rounding
+            bound = max(bound, sag)
+        return max(bound, 0.0)
+
+    lo0, hi0 = lo_box[dims], hi_box[dims]
+    tfs = place(np.stack([0.5 * (lo0 + hi0), lo0, hi0]))
+    heap: list = []
+    counter = 0
+    root = evaluate(lo0, hi0, tfs[0], tfs[1], tfs[2])
+    heap.append((root, counter, lo0, hi0, tfs[0], tfs[1], tfs[2]))
+    nodes = 1
+    while heap:
+        low = heap[0][0]
+        upper = best["upper"]
+        closed = low >= upper - tol
+        decided = low > margin or upper <= margin
+        if closed and decided:
+            break
+        if nodes >= options.max_nodes or time.perf_counter() > deadline or dims.shape[0] == 0:
+            break
+        _, _, lo, hi, tf_c, tf_lo, tf_hi = heapq.heappop(heap)
+        widths = (hi - lo) * coeff[dims]
+        k = int(np.argmax(widths))
+        mid = 0.5 * (lo[k] + hi[k])
+        lo1, hi1 = lo.copy(), hi.copy()
+        hi1[k] = mid
+        lo2, hi2 = lo.copy(), hi.copy()
+        lo2[k] = mid
+        centers = np.stack([0.5 * (lo1 + hi1), 0.5 * (lo2 + hi2)])
+        tf_new = place(centers)
+        # With one coordinate the parent's centre is the children's shared end.
+        for lo_c, hi_c, tf_child, end_lo, end_hi in (
+            (lo1, hi1, tf_new[0], tf_lo, tf_c),
+            (lo2, hi2, tf_new[1], tf_c, tf_hi),
+        ):
+            counter += 1
+            b = evaluate(lo_c, hi_c, tf_child, end_lo, end_hi)
+            heapq.heappush(heap, (b, counter, lo_c, hi_c, tf_child, end_lo, end_hi))
+        nodes += 2
+    upper = best["upper"]
+    lower = min(heap[0][0], upper) if heap else upper
+    if lower > margin:
+        verdict = "clear"
+    elif upper <= margin:
+        verdict = "contact"
+    else:
+        verdict = "undecided"
+    return {
+        "verdict": verdict,
+        "lower_m": float(lower),
+        "upper_m": float(upper),
+        "witness": best["q"],
+        "nearest_span": np.asarray(best["ps"], dtype=np.float64),
+        "nearest_link": np.asarray(best["pl"], dtype=np.float64),
+        "nodes": nodes,
+    }
+
+
+def _ymin(oracle: _PairOracle, tf: np.ndarray, n: np.ndarray) -> float:
+    return float(np.min(oracle.link.hull @ (tf[:3, :3].T @ n))) + float(tf[:3, 3] @ n)

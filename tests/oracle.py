@@ -1,0 +1,136 @@
+"""Independent, hand-written distance computations used to cross-check the core.
+
+Nothing here imports geometry.distance or FCL: point–segment, segment–segment
+(clamped closed form), point–triangle (projection + edges), segment–triangle
+(Möller–Trumbore crossing test + features) and triangle–triangle distances in
+plain numpy, vectorised over the leading axis.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.sum(a * b, axis=-1)
+
+
+def point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    ab = b - a
+    denom = _dot(ab, ab)
+    t = np.where(denom > 0, _dot(p - a, ab) / np.where(denom > 0, denom, 1.0), 0.0)
+    t = np.clip(t, 0.0, 1.0)
+    return np.linalg.norm(p - (a + ab * t[..., None]), axis=-1)
+
+
+def segment_segment_distance(p0, p1, q0, q1) -> np.ndarray:
+    """Closest distance between segments p0p1 and q0q1 (broadcast over leading axes)."""
+    d1, d2, r = p1 - p0, q1 - q0, p0 - q0
+    a, e, f = _dot(d1, d1), _dot(d2, d2), _dot(d2, r)
+    c, b = _dot(d1, r), _dot(d1, d2)
+    denom = a * e - b * b
+    safe = np.where(denom > 1e-300, denom, 1.0)
+    s = np.where(denom > 1e-300, np.clip((b * f - c * e) / safe, 0.0, 1.0), 0.0)
+    e_safe = np.where(e > 0, e, 1.0)
+    t = np.where(e > 0, (b * s + f) / e_safe, 0.0)
+    a_safe = np.where(a > 0, a, 1.0)
+    s = np.where(t < 0, np.clip(-c / a_safe, 0.0, 1.0), s)
+    s = np.where(t > 1, np.clip((b - c) / a_safe, 0.0, 1.0), s)
+    t = np.clip(t, 0.0, 1.0)
+    best = np.linalg.norm((p0 + d1 * s[..., None]) - (q0 + d2 * t[..., None]), axis=-1)
+    # The clamped solution is exact except in degenerate corner cases; take the
+    # minimum with the four endpoint-to-segment distances, which are exact.
+    for cand in (
+        point_segment_distance(p0, q0, q1),
+        point_segment_distance(p1, q0, q1),
+        point_segment_distance(q0, p0, p1),
+        point_segment_distance(q1, p0, p1),
+    ):
+        best = np.minimum(best, cand)
+    return best
+
+
+def point_triangle_distance(p, a, b, c) -> np.ndarray:
+    n = np.cross(b - a, c - a)
+    nn = _dot(n, n)
+    nn_safe = np.where(nn > 0, nn, 1.0)
+    h = _dot(p - a, n) / nn_safe
+    proj = p - n * h[..., None]
+    # Barycentric inside test via signed areas.
+    c0 = _dot(np.cross(b - a, proj - a), n)
+    c1 = _dot(np.cross(c - b, proj - b), n)
+    c2 = _dot(np.cross(a - c, proj - c), n)
+    inside = (c0 >= 0) & (c1 >= 0) & (c2 >= 0) & (nn > 0)
+    plane = np.abs(h) * np.sqrt(nn)
+    edges = np.minimum(
+        np.minimum(point_segment_distance(p, a, b), point_segment_distance(p, b, c)),
+        point_segment_distance(p, c, a),
+    )
+    return np.where(inside, plane, edges)
+
+
+def segment_crosses_triangle(p0, p1, a, b, c) -> np.ndarray:
+    """Möller–Trumbore with the parameter restricted to the segment."""
+    d = p1 - p0
+    e1, e2 = b - a, c - a
+    h = np.cross(d, e2)
+    det = _dot(e1, h)
+    ok = np.abs(det) > 1e-300
+    inv = 1.0 / np.where(ok, det, 1.0)
+    s = p0 - a
+    u = _dot(s, h) * inv
+    q = np.cross(s, e1)
+    v = _dot(d, q) * inv
+    t = _dot(e2, q) * inv
+    return ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t >= 0) & (t <= 1)
+
+
+def segment_triangle_distance(p0, p1, a, b, c) -> np.ndarray:
+    dist = np.minimum(point_triangle_distance(p0, a, b, c), point_triangle_distance(p1, a, b, c))
+    for e0, e1 in ((a, b), (b, c), (c, a)):
+        dist = np.minimum(dist, segment_segment_distance(p0, p1, e0, e1))
+    return np.where(segment_crosses_triangle(p0, p1, a, b, c), 0.0, dist)
+
+
+def triangle_triangle_distance(t1: np.ndarray, t2: np.ndarray) -> np.ndarray:
+    """t1, t2 : (..., 3, 3) triangles → (...) distances."""
+    best = np.full(np.broadcast_shapes(t1.shape[:-2], t2.shape[:-2]), np.inf)
+    for i in range(3):
+        j = (i + 1) % 3
+        best = np.minimum(
+            best, segment_triangle_distance(t1[..., i, :], t1[..., j, :], *np.moveaxis(t2, -2, 0))
+        )
+        best = np.minimum(
+            best, segment_triangle_distance(t2[..., i, :], t2[..., j, :], *np.moveaxis(t1, -2, 0))
+        )
+    return best
+
+
+def polyhedron_mesh_distance(
+    poly_vertices: np.ndarray,
+    poly_triangles: np.ndarray,
+    normals: np.ndarray,
+    offsets: np.ndarray,
+    mesh_vertices: np.ndarray,
+    mesh_triangles: np.ndarray,
+) -> float:
+    """Distance between a closed convex polyhedron and a triangle mesh (0 if a
+    mesh vertex lies inside the polyhedron), by brute force over triangle pairs."""
+    if np.any(np.all(mesh_vertices @ normals.T - offsets <= 0, axis=1)):
+        return 0.0
+    tp = poly_vertices[poly_triangles]  # (A, 3, 3)
+    tm = mesh_vertices[mesh_triangles]  # (B, 3, 3)
+    best = np.inf
+    for start in range(0, tm.shape[0], 256):
+        chunk = tm[start : start + 256]
+        d = triangle_triangle_distance(tp[:, None], chunk[None, :])
+        best = min(best, float(d.min()))
+    return best
+
+
+def segment_mesh_distance(
+    p0: np.ndarray, p1: np.ndarray, vertices: np.ndarray, triangles: np.ndarray
+) -> float:
+    """Distance between one segment (a cable) and a triangle mesh."""
+    a, b, c = (vertices[triangles[:, k]] for k in range(3))
+    return float(segment_triangle_distance(p0[None], p1[None], a, b, c).min())
