@@ -1,0 +1,32 @@
+"""Write the service's OpenAPI document: ``python -m service.openapi_export PATH``.
+
+Deterministic: sorted keys, two-space indent, UTF-8, trailing newline.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+
+def openapi_text() -> str:
+    from service.app import openapi_document
+
+    return json.dumps(openapi_document(), indent=2, sort_keys=True, ensure_ascii=False) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = sys.argv[1:] if argv is None else argv
+    if len(args) != 1:
+        print("usage: python -m service.openapi_export PATH", file=sys.stderr)
+        return 2
+    path = Path(args[0])
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(openapi_text(), encoding="utf-8")
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,177 @@
+"""Pydantic models of the HTTP request and response bodies, for the OpenAPI document.
+
+They describe the JSON contract; they do not validate requests. Values go through
+`geometry.robot.robot_from_dict` and `geometry.workspace.workspace_from_dict` so
+the CLI and HTTP report the same messages for the same mistakes. The response
+models forbid unknown keys so that a test can check `SpanSet.to_dict()` against
+them and catch drift.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from geometry.euler import SEQUENCES
+from geometry.polyhedron import CASES, FACE_NAMES
+
+Vector3 = list[float]
+_VECTOR3 = {"min_length": 3, "max_length": 3}
+BoxFace = Literal[FACE_NAMES]  # type: ignore[valid-type]
+SpanCase = Literal[CASES]  # type: ignore[valid-type]
+
+
+class Cable(BaseModel):
+    """One cable, from its base anchor a_i to its platform anchor b_i."""
+
+    name: str | int = Field(description="Unique cable name (an integer is read as text).")
+    base_anchor: Vector3 = Field(description="a_i, metres, base frame.", **_VECTOR3)
+    platform_anchor: Vector3 = Field(description="b_i, metres, platform frame.", **_VECTOR3)
+    radius: float | None = Field(
+        None, ge=0, description="Cable radius, metres (default `cable_radius_assumed`, else 0)."
+    )
+
+
+class RobotDocument(BaseModel):
+    """A CDPR in metres. Other keys (``description``, ``platform``...) are ignored."""
+
+    model_config = ConfigDict(extra="allow")
+
+    name: str = Field("robot", description="Robot name, echoed in the output.")
+    units: Literal["m"] = Field("m", description="Coordinates are in metres.")
+    euler: str = Field(
+        "XYZ",
+        description=(
+            "Euler sequence in scipy's spelling: uppercase intrinsic ('XYZ' is "
+            "R = Rx·Ry·Rz, CASPR's SPATIAL_EULER_XYZ), lowercase extrinsic "
+            "('xyz' is R = Rz·Ry·Rx)."
+        ),
+        json_schema_extra={"enum": list(SEQUENCES)},
+    )
+    cables: list[Cable] = Field(min_length=1, description="At least one cable, unique names.")
+    cable_radius_assumed: float | None = Field(
+        None, ge=0, description="Radius of cables that give none, metres."
+    )
+    default_workspace: Workspace | None = Field(
+        None, description="Workspace used when the request gives none."
+    )
+
+
+class Range3(BaseModel):
+    """A box: min[k] <= max[k] on each axis; zero width is allowed."""
+
+    min: Vector3 = Field(**_VECTOR3)
+    max: Vector3 = Field(**_VECTOR3)
+
+
+class Workspace(BaseModel):
+    """The paper's box workspace: a position box times an Euler-angle box."""
+
+    position: Range3 = Field(description="Platform position p, metres, base frame.")
+    orientation: Range3 = Field(
+        description="Euler angles, degrees; angle j belongs to letter j of the robot's sequence."
+    )
+
+
+class SpansRequest(BaseModel):
+    """Body of ``POST /v1/spans``. Every key is optional; unknown keys are refused."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    robot: RobotDocument | None = Field(None, description="Default: the embedded CoGiRo.")
+    workspace: Workspace | None = Field(
+        None,
+        description="Default: the robot's `default_workspace`, else CoGiRo's.",
+    )
+    method: Literal["certified", "sampled"] = Field(
+        "certified",
+        description=(
+            "`certified`: rigorous enclosure over the continuous workspace. "
+            "`sampled`: the paper's grid of `samples`⁶ poses (not certified)."
+        ),
+    )
+    samples: int = Field(9, ge=1, le=40, description="Grid values per axis (sampled only).")
+    tolerance_m: float = Field(
+        1e-6, gt=0, description="Branch-and-bound stopping gap, metres (certified only)."
+    )
+
+
+class Box(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    min: Vector3 = Field(**_VECTOR3)
+    max: Vector3 = Field(**_VECTOR3)
+
+
+class Face(BaseModel):
+    """A polygon face: x is on the inner side iff normal · (x − point) <= 0."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    vertices: list[int] = Field(
+        description="Indices into `vertices`, counter-clockwise from outside."
+    )
+    normal: Vector3 = Field(description="Outward unit normal.", **_VECTOR3)
+    point: Vector3 = Field(description="A point of the face (one of its vertices).", **_VECTOR3)
+
+
+class Span(BaseModel):
+    """P_i = conv(B_i ∪ {b_i}), platform frame, metres."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    cable: str
+    apex: Vector3 = Field(description="b_i, the platform anchor.", **_VECTOR3)
+    box: Box = Field(description="B_i: certified (rounded outward) or sampled extremes of A_i.")
+    attained_box: Box = Field(description="Extremes of A_i reached at evaluated poses.")
+    certified_gap: float = Field(
+        description="Largest distance between `box` and `attained_box`, metres (0 if sampled)."
+    )
+    visible_faces: list[BoxFace] = Field(description="Box faces the apex lies strictly beyond.")
+    coplanar_faces: list[BoxFace] = Field(description="Box faces whose plane holds the apex.")
+    case: SpanCase = Field(description="Face structure of the polyhedron.")
+    padded: bool = Field(description="Zero-width box axes were widened (outward) by 1 nm.")
+    vertices: list[Vector3]
+    faces: list[Face]
+    volume: float = Field(description="Cubic metres.")
+
+
+class SpansResponse(BaseModel):
+    """The spans JSON, identical to ``cablespan spans --json``.
+
+    A point x lies in span k iff ``normal · (x − point) <= 0`` for every face of k.
+    """
+
+    model_config = ConfigDict(extra="forbid")
+
+    robot: str
+    method: Literal["certified", "sampled"]
+    certified: bool = Field(description="True iff every cable position lies in its span.")
+    tolerance_m: float | None = Field(description="Stopping gap (null if sampled).")
+    samples_per_axis: int | None = Field(description="Grid values per axis (null if certified).")
+    nodes: int = Field(description="Branch-and-bound nodes evaluated (0 if sampled).")
+    poses: int = Field(description="Grid poses evaluated (0 if certified).")
+    spans: list[Span] = Field(description="One span per cable, in the robot's cable order.")
+
+
+class Health(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    status: Literal["ok"]
+    version: str
+
+
+class ValidationIssue(BaseModel):
+    loc: list[str | int] = Field(description='Path of the field, e.g. ["body", "samples"].')
+    msg: str
+    type: str
+
+
+class ValidationErrorBody(BaseModel):
+    """FastAPI's usual 422 shape; ``msg`` is the same text the CLI prints."""
+
+    detail: list[ValidationIssue]
+
+
+RobotDocument.model_rebuild()
