@@ -68,3 +68,20 @@ def collide(obj1: fcl.CollisionObject, obj2: fcl.CollisionObject) -> bool:
     request = fcl.CollisionRequest()
     result = fcl.CollisionResult()
     return fcl.collide(obj1, obj2, request, result) > 0
+
+
+def capsule_between(p0: np.ndarray, p1: np.ndarray, radius: float) -> fcl.CollisionObject:
+    """A capsule of `radius` around the segment p0–p1 (FCL's capsule runs along local z).
+
+    A zero radius is replaced by 1e-12 m (FCL needs a positive radius).
+    """
+    axis = np.asarray(p1, dtype=np.float64) - np.asarray(p0, dtype=np.float64)
+    length = float(np.linalg.norm(axis))
+    z = axis / length if length > 0 else np.array([0.0, 0.0, 1.0])
+    helper = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x = np.cross(helper, z)
+    x /= np.linalg.norm(x)
+    tf = np.eye(4)
+    tf[:3, :3] = np.column_stack([x, np.cross(z, x), z])
+    tf[:3, 3] = 0.5 * (np.asarray(p0, dtype=np.float64) + np.asarray(p1, dtype=np.float64))
+    return collision_object(fcl.Capsule(max(float(radius), 1e-12), length), tf)
