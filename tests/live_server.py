@@ -4,7 +4,7 @@ The server runs ``uvicorn service.app:app`` in a subprocess on 127.0.0.1 and a f
 port, is ready once ``GET /healthz`` answers 200, and is stopped at the end of the
 test session. Use it from a test module with::
 
-    from live_server import live_server  # noqa: F401  (pytest fixture)
+    from live_server import live_server_fixture  # noqa: F401  (provides `live_server`)
 
 or, outside pytest, ``with LiveServer() as url: ...``.
 """
@@ -88,8 +88,8 @@ class LiveServer:
         self._log.close()
 
 
-@pytest.fixture(scope="session")
-def live_server() -> Iterator[str]:
+@pytest.fixture(scope="session", name="live_server")
+def live_server_fixture() -> Iterator[str]:
     """Base URL of a real uvicorn server running the app, e.g. http://127.0.0.1:41234."""
     with LiveServer() as url:
         yield url
