@@ -16,10 +16,15 @@ vertex of P exactly when it touches a hidden face. With no visible face the apex
 is in the closed box and P is the box. A box flat on one axis with the apex off
 its plane is a rectangle-based pyramid. Any other flat case would have zero
 volume: its zero-width axes are widened outward by ``Tolerances.degenerate_pad_m``
-(P only grows, so soundness holds) and it is then handled as above.
+(by at least one ulp where the pad is below it; P only grows, so soundness holds)
+and it is then handled as above.
 
 Every comparison that picks the case is exact; normals are exact axis vectors for
-box-plane faces and e_m × (apex − c) for triangles, accurate to rounding.
+box-plane faces and e_m × (apex − c) for triangles, accurate to rounding. Offsets
+are rounded outward (``_OFFSET_ROUNDING_ULPS``): a computed n·x carries an error of
+at most 1.5·eps·|x|₁ (a 3-term dot product with |n_i| <= 1), and |x|₁ <= max |v|₁
+for x ∈ P, so the largest computed n·v plus 8·eps·max |v|₁ is at or above n·x for
+every x ∈ P, computed or exact.
 """
 
 from __future__ import annotations
@@ -29,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from geometry.errors import InputError
-from geometry.tolerances import DEFAULT, Tolerances
+from geometry.tolerances import DEFAULT, EPS, Tolerances
 
 FACE_NAMES = ("-x", "+x", "-y", "+y", "-z", "+z")
 CASES = (
@@ -39,6 +44,9 @@ CASES = (
     "three_visible",
     "flat_pyramid",
 )
+# Outward rounding of the halfspace offsets, in units of eps · max |v|₁ (module docstring:
+# 1.5 for the stored support value, 1.5 for the query's dot product, the rest spare).
+_OFFSET_ROUNDING_ULPS = 8.0
 
 
 @dataclass(frozen=True)
@@ -51,7 +59,9 @@ class SpanPolyhedron:
     faces : tuple of vertex-index tuples, counter-clockwise seen from outside
     normals : (F, 3) float, outward unit normals
     points : (F, 3) float, a vertex of each face
-    offsets : (F,) float, normals · points; x ∈ P ⟺ normals @ x <= offsets
+    offsets : (F,) float, normals · points rounded outward: the largest normals · v
+        over all vertices plus a rounding cover, so that every x ∈ P (its vertices
+        included) passes normals @ x <= offsets in floating point
     case : one of CASES
     visible_faces, coplanar_faces : names of box faces ("-x" ... "+z")
     volume : float, cubic metres
@@ -124,8 +134,8 @@ def span_polyhedron(
     padded = False
     if flat.any():
         pad = tolerances.degenerate_pad_m
-        lo = np.where(flat, lo - pad, lo)
-        hi = np.where(flat, hi + pad, hi)
+        lo = np.where(flat, np.minimum(lo - pad, np.nextafter(lo, -np.inf)), lo)
+        hi = np.where(flat, np.maximum(hi + pad, np.nextafter(hi, np.inf)), hi)
         padded = True
     return _solid(lo, hi, a, padded)
 
@@ -199,7 +209,7 @@ def _solid(lo: np.ndarray, hi: np.ndarray, a: np.ndarray, padded: bool) -> SpanP
                 faces.append([c2, c1, apex_id])
                 edge = corners[c1] - corners[c2]
                 n = np.cross(edge, a - corners[c2])
-                normals.append(n / np.linalg.norm(n))
+                normals.append(_unit(n))
     volume = box_volume
     for f in visible:
         m, side = f // 2, f % 2
@@ -234,6 +244,12 @@ def _shared_face(c1: int, c2: int, f: int) -> int:
     raise AssertionError("corners do not form an edge of face f")
 
 
+def _unit(n: np.ndarray) -> np.ndarray:
+    """n / |n|, scaled first so that tiny edges (|n|² below the float range) give no NaN."""
+    n = n / np.abs(n).max()
+    return n / np.linalg.norm(n)
+
+
 def _axis_normal(f: int) -> np.ndarray:
     n = np.zeros(3)
     n[f // 2] = 1.0 if f % 2 else -1.0
@@ -252,7 +268,7 @@ def _flat_pyramid(lo: np.ndarray, hi: np.ndarray, a: np.ndarray, m: int) -> Span
         c2 = loop[(j + 1) % 4]
         faces.append([c2, c1, 8])
         n = np.cross(corners[c1] - corners[c2], a - corners[c2])
-        normals.append(n / np.linalg.norm(n))
+        normals.append(_unit(n))
     u, w = (m + 1) % 3, (m + 2) % 3
     volume = (hi[u] - lo[u]) * (hi[w] - lo[w]) * abs(a[m] - lo[m]) / 3.0
     visible = [2 * m + (1 - side)]
@@ -298,6 +314,9 @@ def _assemble(
     faces_t = tuple(tuple(index[c] for c in face) for face in faces)
     normals_a = np.array(normals)
     points = vertices[[face[0] for face in faces_t]]
+    # Outward rounding (module docstring): support over all vertices plus a cover.
+    support = (vertices @ normals_a.T).max(axis=0)
+    cover = _OFFSET_ROUNDING_ULPS * EPS * float(np.abs(vertices).sum(axis=1).max())
     return SpanPolyhedron(
         apex=apex,
         box_min=lo,
@@ -306,7 +325,7 @@ def _assemble(
         faces=faces_t,
         normals=normals_a,
         points=points,
-        offsets=np.einsum("fi,fi->f", normals_a, points),
+        offsets=support + cover,
         case=case,
         visible_faces=tuple(FACE_NAMES[f] for f in visible),
         coplanar_faces=tuple(FACE_NAMES[f] for f in coplanar),
