@@ -18,13 +18,20 @@ IMPORT_TYPES = ("stl", "obj", "ply", "glb", "off")
 UNIT_SCALE = {"m": 1.0, "mm": 1e-3}
 
 
-def export_mesh(vertices: np.ndarray, triangles: np.ndarray, file_type: str) -> bytes:
-    """Encode a triangle mesh as STL (binary), OBJ or GLB bytes, in metres."""
+def export_mesh(
+    vertices: np.ndarray, triangles: np.ndarray, file_type: str, units: str = "m"
+) -> bytes:
+    """Encode a triangle mesh as STL (binary), OBJ or GLB bytes.
+
+    vertices : (V, 3) float, metres; written in ``units`` ('m' or 'mm'; GLB is
+    always metres by the glTF spec). Binary STL stores float32 coordinates.
+    """
     if file_type not in EXPORT_TYPES:
         raise InputError("format", f"= {file_type!r}; expected one of {list(EXPORT_TYPES)}")
-    tm = trimesh.Trimesh(
-        vertices=np.asarray(vertices, dtype=np.float64), faces=triangles, process=False
-    )
+    if units not in UNIT_SCALE or (file_type == "glb" and units != "m"):
+        raise InputError("units", f"= {units!r}; expected 'm' or 'mm' ('m' for GLB)")
+    v = np.asarray(vertices, dtype=np.float64) / UNIT_SCALE[units]
+    tm = trimesh.Trimesh(vertices=v, faces=triangles, process=False)
     data = tm.export(file_type=file_type)
     return data if isinstance(data, bytes) else data.encode()
 
@@ -67,4 +74,25 @@ def load_mesh(
     faces = np.asarray(getattr(loaded, "faces", np.empty((0, 3))), dtype=np.int64)
     if vertices.size == 0 or faces.size == 0:
         raise InputError(field, f"{ft.upper()} data holds no triangles")
+    if faces.ndim != 2 or faces.shape[1] != 3:
+        raise InputError(field, f"{ft.upper()} data must hold triangles, got faces {faces.shape}")
+    if faces.min() < 0 or faces.max() >= vertices.shape[0]:
+        raise InputError(field, f"{ft.upper()} data has a face index out of range")
+    vertices, faces = merge_identical_vertices(vertices, faces)
     return vertices * UNIT_SCALE[units], faces
+
+
+def merge_identical_vertices(
+    vertices: np.ndarray, triangles: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Merge vertices with bit-identical coordinates (STL repeats every vertex per
+    triangle), keeping first-occurrence order. No tolerance: geometry is unchanged.
+    Non-finite coordinates are left for the caller's validation to name."""
+    if not np.all(np.isfinite(vertices)):
+        return vertices, triangles
+    v = np.ascontiguousarray(vertices, dtype=np.float64) + 0.0  # -0.0 -> 0.0
+    _, first, inverse = np.unique(v, axis=0, return_index=True, return_inverse=True)
+    order = np.argsort(first)
+    rank = np.empty_like(order)
+    rank[order] = np.arange(order.shape[0])
+    return v[first[order]], rank[inverse.reshape(-1)][triangles]
