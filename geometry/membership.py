@@ -1,0 +1,267 @@
+"""Which spans contain which points: the paper's dot-product test, for many points at once.
+
+Point x lies in span i when n_f·x − P_f <= tol for every face f of P_i (the
+halfspace form of `SpanPolyhedron`: ``normals @ x <= offsets``, MATH.md §3). The
+tolerance errs towards "inside" (`Tolerances.membership_m`): vertices and points
+on a face count as inside, and the rounding of a dot product cannot push a
+point of P out of it.
+
+Two implementations of the same contract:
+
+* `points_in_spans`: a compiled kernel (numba, float64, one thread). For each
+  point and span it first checks a bounding box of the span, then the
+  remaining halfspaces, and moves on to the next span as soon as the box
+  rejects the point or a block of four faces does. (Inside a block the faces
+  are tested without branches: a branch per face mispredicts on scattered
+  points and measured slower.)
+* `points_in_spans_numpy`: plain vectorised numpy, the reference and baseline:
+  every face of every span stacked, one matrix product, a segmented max.
+
+The bounding box never changes an answer. Each of its six sides s·x_m <= c
+(s = ±1) is either
+
+* a face of P with normal exactly s·e_m (the hidden and coplanar box faces).
+  The kernel tests it as ``s·x_m − P_f > tol``, which is bit for bit the dot
+  product n_f·x − P_f (the other two products are exact zeros), so that face
+  is dropped from the halfspace list; or
+* a bound by weak LP duality on the set the test accepts, P_tol = {x : N x <=
+  o + tol}: for λ >= 0 with Σ_f λ_f n_f = s·e_m, every x in P_tol has
+  s·x_m <= Σ_f λ_f (o_f + tol). λ is taken among the basic solutions (three
+  faces at a time; they contain the LP optimum), and the bound is rounded
+  outward for the residual of the 3×3 solve and for the rounding of the
+  kernel's dot products. A side with no such λ is not bounded.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from geometry.errors import InputError
+from geometry.polyhedron import SpanPolyhedron
+from geometry.tolerances import DEFAULT, EPS
+
+# Rows of points per block in the numpy reference: bounds its (rows, faces) scratch.
+_NUMPY_BLOCK_ROWS = 65_536
+# Faces tested without a branch between two early-exit checks in the kernel.
+_FACE_BLOCK = 4
+# Triples of faces whose normals are this close to coplanar are not used for a bound.
+_MIN_TRIPLE_DET = 1e-9
+
+
+def points_in_spans(
+    points: np.ndarray,
+    polyhedra: Sequence[SpanPolyhedron],
+    tol: float = DEFAULT.membership_m,
+) -> np.ndarray:
+    """Membership of every point in every span (compiled kernel, one thread).
+
+    points : (N, 3) float, metres, platform frame
+    polyhedra : n spans
+    tol : metres, >= 0; a point is inside when n·x − P <= tol on every face
+    returns : (N, n) bool, True where point k lies in span i
+    """
+    pts = _check_points(points)
+    tol = _check_tol(tol)
+    table = _pack(polyhedra, tol)
+    out = np.zeros((pts.shape[0], table.n_spans), dtype=np.bool_)
+    if out.size:
+        _membership_kernel(
+            pts, table.box, table.normals, table.offsets, table.starts, tol, _FACE_BLOCK, out
+        )
+    return out
+
+
+def points_in_spans_numpy(
+    points: np.ndarray,
+    polyhedra: Sequence[SpanPolyhedron],
+    tol: float = DEFAULT.membership_m,
+) -> np.ndarray:
+    """The same answer as `points_in_spans`, in plain numpy (the reference).
+
+    points : (N, 3) float, metres, platform frame
+    returns : (N, n) bool
+    """
+    pts = _check_points(points)
+    tol = _check_tol(tol)
+    normals, offsets, starts = _stack(_check_polyhedra(polyhedra))
+    n = len(starts) - 1
+    out = np.zeros((pts.shape[0], n), dtype=np.bool_)
+    if not out.size:
+        return out
+    for begin in range(0, pts.shape[0], _NUMPY_BLOCK_ROWS):
+        block = pts[begin : begin + _NUMPY_BLOCK_ROWS]
+        excess = block @ normals.T - offsets  # (rows, total faces)
+        worst = np.maximum.reduceat(excess, starts[:-1], axis=1)  # (rows, n)
+        out[begin : begin + block.shape[0]] = worst <= tol
+    return out
+
+
+@dataclass(frozen=True)
+class _Table:
+    """Spans packed for the kernel.
+
+    box : (n, 6) float; side 2m + (s > 0) rejects x when s·x_m − box > tol
+    normals : (F, 3), offsets : (F,): the faces not already tested by the box
+    starts : (n + 1,) int64; span i's faces are starts[i]:starts[i + 1]
+    """
+
+    box: np.ndarray
+    normals: np.ndarray
+    offsets: np.ndarray
+    starts: np.ndarray
+
+    @property
+    def n_spans(self) -> int:
+        return self.box.shape[0]
+
+
+def _check_points(points: np.ndarray) -> np.ndarray:
+    try:
+        pts = np.asarray(points, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InputError("points", "expected an (N, 3) array of numbers") from None
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise InputError("points", f"has shape {pts.shape}; expected (N, 3)")
+    bad = ~np.isfinite(pts)
+    if bad.any():
+        k, m = np.argwhere(bad)[0]
+        raise InputError(f"points[{k}][{m}]", f"= {pts[k, m]!r} is not finite")
+    return np.ascontiguousarray(pts)
+
+
+def _check_tol(tol: float) -> float:
+    if isinstance(tol, bool) or not isinstance(tol, (int, float, np.floating, np.integer)):
+        raise InputError("tol", f"expected a number of metres, got {tol!r}")
+    value = float(tol)
+    if not np.isfinite(value) or value < 0:
+        raise InputError("tol", f"= {tol!r}; expected a finite number of metres >= 0")
+    return value
+
+
+def _check_polyhedra(polyhedra: Sequence[SpanPolyhedron]) -> list[tuple[np.ndarray, ...]]:
+    """(normals, offsets, vertices) of each polyhedron, validated."""
+    if isinstance(polyhedra, SpanPolyhedron) or not isinstance(polyhedra, Sequence):
+        raise InputError("polyhedra", "expected a sequence of SpanPolyhedron")
+    faces = []
+    for i, poly in enumerate(polyhedra):
+        if not isinstance(poly, SpanPolyhedron):
+            raise InputError(
+                f"polyhedra[{i}]", f"expected a SpanPolyhedron, got {type(poly).__name__}"
+            )
+        nrm = np.asarray(poly.normals, dtype=np.float64)
+        off = np.asarray(poly.offsets, dtype=np.float64)
+        if nrm.ndim != 2 or nrm.shape[1] != 3 or off.shape != (nrm.shape[0],) or not len(off):
+            raise InputError(f"polyhedra[{i}]", "expected normals (F, 3) and offsets (F,), F > 0")
+        verts = np.asarray(poly.vertices, dtype=np.float64)
+        if not (np.all(np.isfinite(nrm)) and np.all(np.isfinite(off))):
+            raise InputError(f"polyhedra[{i}]", "normals and offsets must be finite")
+        if verts.ndim != 2 or verts.shape[1] != 3 or not len(verts):
+            raise InputError(f"polyhedra[{i}]", "expected vertices (V, 3), V > 0")
+        faces.append((nrm, off, verts))
+    return faces
+
+
+def _stack(faces: list[tuple[np.ndarray, ...]]):
+    starts = np.zeros(len(faces) + 1, dtype=np.int64)
+    starts[1:] = np.cumsum([len(face[1]) for face in faces])
+    if not faces:
+        return np.zeros((0, 3)), np.zeros(0), starts
+    normals = np.ascontiguousarray(np.concatenate([face[0] for face in faces]))
+    offsets = np.ascontiguousarray(np.concatenate([face[1] for face in faces]))
+    return normals, offsets, starts
+
+
+def _pack(polyhedra: Sequence[SpanPolyhedron], tol: float) -> _Table:
+    faces = _check_polyhedra(polyhedra)
+    box = np.full((len(faces), 6), np.inf)
+    rest = []
+    for i, (nrm, off, verts) in enumerate(faces):
+        # |x|_∞ of any accepted point, with room: P_tol is P grown by about tol.
+        scale = 1.0 + 2.0 * float(np.abs(verts).max()) + 1e6 * tol
+        keep = np.ones(len(off), dtype=bool)
+        for side in range(6):
+            m, sign = side // 2, (1.0 if side % 2 else -1.0)
+            axis = np.zeros(3)
+            axis[m] = sign
+            exact = np.flatnonzero(np.all(nrm == axis, axis=1) & keep)
+            if len(exact):
+                box[i, side] = off[exact[0]]
+                keep[exact[0]] = False
+            else:
+                box[i, side] = _dual_bound(nrm, off, axis, tol, scale)
+        rest.append((nrm[keep], off[keep]))
+    normals, offsets, starts = _stack(rest)
+    return _Table(box=box, normals=normals, offsets=offsets, starts=starts)
+
+
+def _dual_bound(
+    normals: np.ndarray, offsets: np.ndarray, direction: np.ndarray, tol: float, scale: float
+) -> float:
+    """An upper bound on direction·x over every x the halfspace test accepts, or +inf.
+
+    normals : (F, 3) unit, offsets : (F,), direction : (3,) = ±e_m
+    scale : a bound on |x|_∞ of the accepted points, for the rounding allowances
+    """
+    n_faces = normals.shape[0]
+    if n_faces < 3:
+        return np.inf
+    triples = np.array(list(itertools.combinations(range(n_faces), 3)), dtype=np.int64)
+    mats = normals[triples]  # (T, 3 faces, 3 coords)
+    ok = np.abs(np.linalg.det(mats)) > _MIN_TRIPLE_DET
+    triples, mats = triples[ok], mats[ok]
+    if not len(triples):
+        return np.inf
+    # λ with Σ_f λ_f n_f = direction: matsᵀ λ = direction.
+    rhs = np.broadcast_to(direction, (len(mats), 3))[:, :, None]
+    lam = np.linalg.solve(np.swapaxes(mats, 1, 2), rhs)[:, :, 0]
+    feasible = np.all(lam >= 0.0, axis=1)
+    if not feasible.any():
+        return np.inf
+    lam, mats, triples = lam[feasible], mats[feasible], triples[feasible]
+    # The computed n·x − o of an accepted x is within slack of the exact value,
+    # so x lies in P_{tol + slack}.
+    slack = 8.0 * EPS * scale
+    resid = np.abs(np.einsum("tfc,tf->tc", mats, lam) - direction).sum(axis=1)
+    terms = lam * (offsets[triples] + (tol + slack))
+    # direction·x = λ·(N x) − r·x <= λ·(o + tol + slack) + |r|₁ |x|_∞, rounded up.
+    bounds = terms.sum(axis=1) + (resid + 16.0 * EPS) * scale
+    bounds = bounds + 8.0 * EPS * (np.abs(terms).sum(axis=1) + np.abs(bounds))
+    return float(bounds.min())
+
+
+@njit(cache=True)
+def _membership_kernel(points, box, normals, offsets, starts, tol, face_block, out):
+    """out[k, i] = point k passes span i's box sides and every face in starts[i]:starts[i+1]."""
+    n_spans = box.shape[0]
+    for k in range(points.shape[0]):
+        x = points[k, 0]
+        y = points[k, 1]
+        z = points[k, 2]
+        for i in range(n_spans):
+            # Non-short-circuit | : one branch per span, not six.
+            rejected = (
+                ((-x - box[i, 0]) > tol)
+                | ((x - box[i, 1]) > tol)
+                | ((-y - box[i, 2]) > tol)
+                | ((y - box[i, 3]) > tol)
+                | ((-z - box[i, 4]) > tol)
+                | ((z - box[i, 5]) > tol)
+            )
+            if rejected:
+                continue
+            inside = True
+            f = starts[i]
+            end = starts[i + 1]
+            while inside and f < end:
+                stop = min(f + face_block, end)
+                for g in range(f, stop):
+                    inside &= (
+                        normals[g, 0] * x + normals[g, 1] * y + normals[g, 2] * z - offsets[g]
+                    ) <= tol
+                f = stop
+            out[k, i] = inside
