@@ -218,10 +218,11 @@ def span_table(spans: SpanSet, elapsed_s: float) -> str:
     else:
         per_axis = round(enc.poses ** (1 / 6))
         method = f"sampled, {per_axis} samples per axis, {enc.poses} poses"
+    width = max(5, *(len(name) for name in spans.robot.names))
     lines = [
         f"robot {spans.robot.name}, {spans.robot.n_cables} cables; method {method}; "
         f"certified: {'yes' if spans.certified else 'no'}; {elapsed_s * 1e3:.0f} ms",
-        f"{'cable':<8} {'case':<14} {'faces':>5}  {'box min x y z (m)':^26}  "
+        f"{'cable':<{width}} {'case':<13} {'faces':>5}  {'box min x y z (m)':^26}  "
         f"{'box max x y z (m)':^26}  {'volume (m³)':>11}  {'gap (µm)':>8}",
     ]
     for i, poly in enumerate(spans.polyhedra):
@@ -229,7 +230,7 @@ def span_table(spans: SpanSet, elapsed_s: float) -> str:
         hi = " ".join(f"{v:8.4f}" for v in poly.box_max)
         gap = f"{enc.gap[i] * 1e6:8.3f}" if spans.certified else f"{'-':>8}"
         lines.append(
-            f"{spans.robot.names[i]:<8} {poly.case:<14} {len(poly.faces):>5}  {lo}  {hi}  "
+            f"{spans.robot.names[i]:<{width}} {poly.case:<13} {len(poly.faces):>5}  {lo}  {hi}  "
             f"{poly.volume:11.3f}  {gap}"
         )
     return "\n".join(lines)

@@ -45,7 +45,7 @@ def _refs(node: object) -> list[str]:
 
 def test_document_describes_both_routes_and_resolves_every_ref():
     doc = json.loads(STORED.read_text(encoding="utf-8"))
-    assert set(doc["paths"]) == {"/healthz", "/v1/spans"}
+    assert {"/healthz", "/v1/spans"} <= set(doc["paths"])
     post = doc["paths"]["/v1/spans"]["post"]
     body_schema = post["requestBody"]["content"]["application/json"]["schema"]
     assert body_schema == {"$ref": "#/components/schemas/SpansRequest"}

@@ -1,0 +1,131 @@
+"""README examples run as written.
+
+Every line starting with ``$ `` in a ```` ```console ```` block is run with bash, in
+order, in one scratch directory that holds the README's ```` ```json file=NAME ````
+blocks and a link to the repository's ``tests/data`` (for the CASPR example).
+``cablespan`` is the virtualenv's console script; ``http://127.0.0.1:8000`` is replaced
+by the URL of a live uvicorn server. Each command must exit 0, and the output lines the
+README shows after it must appear in its output (stdout and stderr), in order, with
+whitespace collapsed and durations (``47 ms``) ignored; ``...`` stands for lines left
+out.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pytest
+from live_server import live_server_fixture  # noqa: F401  (provides `live_server`)
+
+REPO = Path(__file__).resolve().parents[1]
+README = REPO / "README.md"
+DOCUMENTED_URL = "http://127.0.0.1:8000"
+FENCE = re.compile(r"^```(.*)$")
+DURATION = re.compile(r"\b\d+(\.\d+)? ms\b")
+
+
+@dataclass
+class Example:
+    command: str
+    expected: list[str] = field(default_factory=list)
+    line: int = 0
+
+
+def readme_blocks() -> list[tuple[str, list[str], int]]:
+    """(info string, lines, line number of the first line) of every fenced block."""
+    blocks, info, body, start = [], None, [], 0
+    for number, text in enumerate(README.read_text(encoding="utf-8").splitlines(), 1):
+        fence = FENCE.match(text)
+        if fence and info is None:
+            info, body, start = fence.group(1).strip(), [], number + 1
+        elif fence:
+            blocks.append((info, body, start))
+            info = None
+        elif info is not None:
+            body.append(text)
+    assert info is None, "README.md has an unclosed code fence"
+    return blocks
+
+
+def readme_files() -> dict[str, str]:
+    files = {}
+    for info, body, _ in readme_blocks():
+        words = info.split()
+        for word in words[1:]:
+            if word.startswith("file="):
+                files[word.removeprefix("file=")] = "\n".join(body) + "\n"
+    return files
+
+
+def readme_examples() -> list[Example]:
+    examples: list[Example] = []
+    for info, body, start in readme_blocks():
+        if info.split()[:1] != ["console"]:
+            continue
+        for offset, text in enumerate(body):
+            if text.startswith("$ "):
+                examples.append(Example(text[2:], line=start + offset))
+            elif examples and examples[-1].line >= start and text.strip():
+                examples[-1].expected.append(text)
+    return examples
+
+
+EXAMPLES = readme_examples()
+
+
+def normalise(text: str) -> str:
+    return " ".join(DURATION.sub("<duration>", text).split())
+
+
+@pytest.fixture(scope="module")
+def scratch(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("readme")
+    for name, text in readme_files().items():
+        (root / name).write_text(text, encoding="utf-8")
+    (root / "tests").mkdir()
+    (root / "tests" / "data").symlink_to(REPO / "tests" / "data")
+    return root
+
+
+def test_readme_has_runnable_examples_of_both_interfaces():
+    commands = [e.command for e in EXAMPLES]
+    assert sum(c.startswith("cablespan ") for c in commands) >= 5
+    assert sum(DOCUMENTED_URL in c for c in commands) >= 4
+    assert {"robot.json", "workspace.json", "bad_workspace.json"} <= set(readme_files())
+    for heading in ("## Benchmarks", "## How it works", "## Two commands"):
+        assert heading in README.read_text(encoding="utf-8").splitlines()
+
+
+@pytest.mark.parametrize("example", EXAMPLES, ids=[f"line{e.line}" for e in EXAMPLES])
+def test_readme_command(example: Example, scratch: Path, live_server: str):
+    if re.search(r"\bjq\b", example.command) and shutil.which("jq") is None:
+        pytest.skip("jq is not installed")
+    env = dict(os.environ)
+    env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env.get('PATH', '')}"
+    done = subprocess.run(
+        ["bash", "-o", "pipefail", "-c", example.command.replace(DOCUMENTED_URL, live_server)],
+        cwd=scratch,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        timeout=60,
+    )
+    assert done.returncode == 0, f"README line {example.line}: {example.command}\n{done.stdout}"
+    actual = [normalise(line) for line in done.stdout.splitlines()]
+    position = 0
+    for expected in example.expected:
+        if expected.strip() == "...":
+            continue
+        want = normalise(expected)
+        assert want in actual[position:], (
+            f"README line {example.line}: {example.command}\n"
+            f"expected line not in output (in order):\n{expected}\noutput:\n{done.stdout}"
+        )
+        position = actual.index(want, position) + 1
