@@ -264,7 +264,18 @@ def export_spans(spans: SpanSet, directory: Path, file_type: str) -> list[Path]:
 
 # ------------------------------------------------------------------------------ main
 
-SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (add_spans_command,)
+
+def add_verify_command(subparsers: argparse._SubParsersAction) -> None:
+    """`cablespan verify`, defined in `service.verify_command` (which imports this module)."""
+    from service.verify_command import add_verify_command as add
+
+    add(subparsers)
+
+
+SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
+    add_spans_command,
+    add_verify_command,
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

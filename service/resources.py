@@ -1,9 +1,10 @@
-"""Input documents of the edge: the embedded CoGiRo default and JSON text.
+"""Input documents of the edge: the embedded CoGiRo and stabilizer defaults and JSON text.
 
 CoGiRo ships inside the package as ``geometry/data/cogiro.json`` (coordinates from
 the CASPR model library, see its ``description``); its ``default_workspace`` key is
-the default workspace. CLI files and HTTP bodies are parsed by `parse_json` so both
-report malformed JSON the same way.
+the default workspace. The example stabilizer ships as
+``geometry/data/stabilizer/device.json`` with its STL meshes beside it. CLI files
+and HTTP bodies are parsed by `parse_json` so both report malformed JSON the same way.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import json
 import math
 from functools import lru_cache
 from importlib import resources
+from pathlib import PurePosixPath, PureWindowsPath
 from typing import Any
 
 from geometry.errors import InputError
@@ -34,6 +36,46 @@ def default_robot_dict() -> dict[str, Any]:
 def default_workspace_dict() -> dict[str, Any]:
     """CoGiRo's default workspace document: positions in metres, angles in degrees."""
     return default_robot_dict()["default_workspace"]
+
+
+def default_device_dict() -> dict[str, Any]:
+    """The embedded stabilizer device document (a fresh copy); its meshes are
+    ``file`` references read by `default_device_mesh`."""
+    return json.loads(_stabilizer().joinpath("device.json").read_text("utf-8"))
+
+
+def default_device_mesh(spec: dict, field: str) -> bytes:
+    """The bytes of a ``file`` mesh of the embedded stabilizer (a ``resolve``
+    callback for `geometry.device.device_from_dict`)."""
+    ref = relative_mesh_path(spec.get("file"), field)
+    entry = _stabilizer().joinpath(*ref.parts)
+    if not entry.is_file():
+        raise InputError(field, f"= {spec.get('file')!r}: no such file in the embedded stabilizer")
+    return entry.read_bytes()
+
+
+def relative_mesh_path(ref: Any, field: str) -> PurePosixPath:
+    """A mesh ``file`` reference as a relative path that stays in its directory.
+
+    Refuses absolute paths (POSIX or Windows, including drive letters) and any
+    ``..`` component, naming ``field``.
+    """
+    if not isinstance(ref, str) or not ref:
+        raise InputError(field, f"expected a non-empty relative path, got {ref!r}")
+    if "\0" in ref:
+        raise InputError(field, f"= {ref!r} contains a NUL character")
+    if PurePosixPath(ref).is_absolute() or PureWindowsPath(ref).anchor:
+        raise InputError(
+            field, f"= {ref!r} is absolute; expected a path relative to the device file"
+        )
+    path = PurePosixPath(ref.replace("\\", "/"))
+    if ".." in path.parts:
+        raise InputError(field, f"= {ref!r} leaves the device file's directory ('..')")
+    return path
+
+
+def _stabilizer():  # importlib.resources Traversable
+    return resources.files("geometry").joinpath("data", "stabilizer")
 
 
 def resolve_workspace(workspace_data: Any | None, robot_data: Any | None) -> Workspace:

@@ -1,0 +1,367 @@
+"""``cablespan verify`` and the verification report shared with ``POST /v1/verify``.
+
+The command computes the span polyhedra of a robot over a workspace (default: the
+embedded CoGiRo), then certifies the clearance between every cable span and every
+link of a device over its whole sweep (default: the embedded stabilizer), and
+prints a table or, with ``--json``, the same JSON as ``POST /v1/verify``.
+
+A device file references its meshes by ``file`` paths relative to the device
+file's directory; absolute paths and paths leaving that directory are refused.
+`verification_report` is the one place both edges turn inputs into the report.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from geometry.device import Device, DeviceLimits, device_from_dict
+from geometry.errors import InputError
+from geometry.robot import Robot
+from geometry.spans import compute_spans
+from geometry.sweep import JointSweep, Sweep, sweep_from_dict
+from geometry.verify import VERDICTS, PairResult, VerifyOptions, verify_spans
+from geometry.workspace import Workspace
+from service.resources import (
+    default_device_dict,
+    default_device_mesh,
+    parse_json,
+    relative_mesh_path,
+)
+
+DEFAULTS = VerifyOptions()
+# Verification option fields as the command line names them.
+OPTION_NAMES = {
+    "tolerance_m": "--tolerance",
+    "safety_margin_m": "--margin",
+    "max_nodes": "--max-nodes",
+    "time_limit_s": "--time-limit",
+    "max_triangles": "--max-triangles",
+}
+# Smallest time budget handed to a later device once the request's budget is spent:
+# it then reports "undecided" pairs instead of failing.
+_MIN_TIME_S = 1e-3
+
+
+@dataclass(frozen=True)
+class DeviceSweep:
+    """One device to verify and the sweep of its configurations."""
+
+    device: Device
+    sweep: Sweep
+
+
+# ---------------------------------------------------------------------- the report
+
+
+def verification_report(
+    robot: Robot,
+    workspace: Workspace,
+    devices: Sequence[DeviceSweep],
+    options: VerifyOptions,
+    method: Any = "certified",
+    samples: Any = 9,
+    started: float | None = None,
+) -> dict[str, Any]:
+    """Spans of `robot` over `workspace`, then `verify_spans` for each device.
+
+    The time limit of `options` covers all devices together. ``started`` is the
+    `time.perf_counter` at which the caller began parsing (for ``total_s``).
+    Returns the JSON of ``POST /v1/verify`` (see `service.schemas.VerifyResponse`);
+    witness values are radians (revolute), metres (prismatic) or the keyframe
+    parameter ``s``.
+    """
+    started = time.perf_counter() if started is None else started
+    t0 = time.perf_counter()
+    spans = compute_spans(robot, workspace, method=method, samples=samples)
+    t1 = time.perf_counter()
+    rows: list[tuple[str, PairResult, tuple[str, ...]]] = []
+    queries = 0
+    for entry in devices:
+        remaining = options.time_limit_s - (time.perf_counter() - t1)
+        budget = VerifyOptions(
+            tolerance_m=options.tolerance_m,
+            safety_margin_m=options.safety_margin_m,
+            max_nodes=options.max_nodes,
+            time_limit_s=max(remaining, _MIN_TIME_S),
+        )
+        verification = verify_spans(spans, entry.sweep, budget)
+        queries += verification.queries
+        rows.extend((entry.device.name, p, verification.config_names) for p in verification.pairs)
+    t2 = time.perf_counter()
+    results = [_result(name, pair, config) for name, pair, config in rows]
+    worst_name, worst, _ = min(rows, key=lambda r: (r[1].lower_m - r[1].margin_m, r[1].upper_m))
+    return {
+        "results": results,
+        "summary": {
+            "worst": {
+                "device": worst_name,
+                "cable": worst.cable,
+                "link": worst.link,
+                "lower_m": worst.lower_m,
+                "upper_m": worst.upper_m,
+            },
+            "min_clearance_m": min(r["lower_m"] for r in results),
+            "verdicts": {v: sum(r["verdict"] == v for r in results) for v in VERDICTS},
+        },
+        "timing": {"spans_s": t1 - t0, "verify_s": t2 - t1, "total_s": t2 - started},
+        "queries": queries,
+    }
+
+
+def _result(device: str, pair: PairResult, config_names: tuple[str, ...]) -> dict[str, Any]:
+    return {
+        "device": device,
+        "cable": pair.cable,
+        "link": pair.link,
+        "verdict": pair.verdict,
+        "lower_m": float(pair.lower_m),
+        "upper_m": float(pair.upper_m),
+        "margin_m": float(pair.margin_m),
+        "witness": {n: float(v) for n, v in zip(config_names, pair.witness, strict=True)},
+        "nearest_span": [float(v) for v in pair.nearest_span],
+        "nearest_link": [float(v) for v in pair.nearest_link],
+        "nodes": int(pair.nodes),
+        "queries": int(pair.queries),
+    }
+
+
+def verify_options(
+    tolerance_m: Any, safety_margin_m: Any, max_nodes: Any, time_limit_s: Any
+) -> VerifyOptions:
+    """VerifyOptions from raw values, naming the option field on error."""
+    number = {"tolerance_m": tolerance_m, "safety_margin_m": safety_margin_m}
+    number["time_limit_s"] = time_limit_s
+    for name, value in number.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise InputError(name, f"expected a number, got {value!r}")
+        if not math.isfinite(value):
+            raise InputError(name, f"= {value!r} is not finite")
+    return VerifyOptions(
+        tolerance_m=float(tolerance_m),
+        safety_margin_m=float(safety_margin_m),
+        max_nodes=positive_int(max_nodes, "max_nodes"),
+        time_limit_s=float(time_limit_s),
+    )
+
+
+def positive_int(value: Any, field: str, at_most: int | None = None) -> int:
+    """An integer >= 1 (and <= at_most), naming `field` otherwise; booleans refused."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise InputError(field, f"= {value!r}; expected an integer >= 1")
+    if at_most is not None and value > at_most:
+        raise InputError(field, f"= {value!r}; at most {at_most} allowed")
+    return value
+
+
+def parse_device(
+    data: Any,
+    resolve: Callable[[dict, str], bytes] | None,
+    limits: DeviceLimits,
+    field_prefix: str,
+) -> DeviceSweep:
+    """A device document and its optional ``sweep`` key."""
+    device = device_from_dict(data, resolve, limits, field_prefix)
+    sweep = sweep_from_dict(device, data.get("sweep"), f"{field_prefix}.sweep")
+    return DeviceSweep(device, sweep)
+
+
+def directory_resolver(directory: Path) -> Callable[[dict, str], bytes]:
+    """A ``resolve`` callback reading ``file`` meshes relative to `directory`.
+
+    Refuses absolute paths, ``..`` and anything (a symlink) whose real path lies
+    outside `directory`; ``upload`` references belong to HTTP multipart requests.
+    """
+    root = directory.resolve()
+
+    def resolve(spec: dict, field: str) -> bytes:
+        if "file" not in spec:
+            raise InputError(
+                field,
+                "upload references only work in a multipart HTTP request; "
+                "a device file names its meshes with 'file'",
+            )
+        ref = spec["file"]
+        path = (root / Path(*relative_mesh_path(ref, field).parts)).resolve()
+        if not path.is_relative_to(root):
+            raise InputError(field, f"= {ref!r} leaves the device file's directory {root}")
+        if not path.is_file():
+            raise InputError(field, f"= {ref!r}: no such file {path}")
+        try:
+            return path.read_bytes()
+        except OSError as exc:
+            raise InputError(field, f"= {ref!r}: cannot read {path}: {exc.strerror}") from None
+
+    return resolve
+
+
+# -------------------------------------------------------------------- the command
+
+
+def add_verify_command(subparsers: argparse._SubParsersAction) -> None:
+    from service.cli import add_robot_arguments
+
+    parser = subparsers.add_parser(
+        "verify",
+        help="certify that a device's moving links never touch a cable span",
+        description=(
+            "Compute the span of every cable over the workspace, then the certified "
+            "minimum distance [lower, upper] between each span and each link of the "
+            "device over its whole sweep, with a verdict: clear (lower > margin), "
+            "contact (upper <= margin) or undecided (budget spent)."
+        ),
+    )
+    add_robot_arguments(parser)
+    parser.add_argument(
+        "--device",
+        metavar="FILE",
+        type=Path,
+        help="device JSON file; mesh 'file' paths are relative to it "
+        "(default: the embedded 3-arm stabilizer)",
+    )
+    parser.add_argument(
+        "--method",
+        choices=("certified", "sampled"),
+        default="certified",
+        help="spans: certified (default) or sampled (the paper's grid, not certified)",
+    )
+    parser.add_argument(
+        "--samples",
+        metavar="N",
+        type=int,
+        default=9,
+        help="grid values per workspace axis for --method sampled (default 9)",
+    )
+    parser.add_argument(
+        "--tolerance",
+        metavar="METRES",
+        type=float,
+        default=DEFAULTS.tolerance_m,
+        help=f"width of each certified interval (default {DEFAULTS.tolerance_m:g})",
+    )
+    parser.add_argument(
+        "--margin",
+        metavar="METRES",
+        type=float,
+        default=DEFAULTS.safety_margin_m,
+        help="safety margin added to each cable radius (default 0)",
+    )
+    parser.add_argument(
+        "--max-nodes",
+        metavar="N",
+        type=int,
+        default=DEFAULTS.max_nodes,
+        help=f"sub-boxes per (cable, link) pair before 'undecided' (default {DEFAULTS.max_nodes})",
+    )
+    parser.add_argument(
+        "--time-limit",
+        metavar="S",
+        type=float,
+        default=DEFAULTS.time_limit_s,
+        help=f"wall-clock budget of the verification, seconds (default {DEFAULTS.time_limit_s:g})",
+    )
+    parser.add_argument(
+        "--max-triangles",
+        metavar="N",
+        type=int,
+        default=DeviceLimits().max_triangles,
+        help=f"triangle cap per mesh (default {DeviceLimits().max_triangles})",
+    )
+    parser.add_argument("--json", action="store_true", help="print the machine JSON format")
+    parser.set_defaults(run=run_verify)
+
+
+def run_verify(args: argparse.Namespace) -> int:
+    from service.cli import load_robot_and_workspace, read_text
+
+    started = time.perf_counter()
+    try:
+        options = verify_options(args.tolerance, args.margin, args.max_nodes, args.time_limit)
+        limits = DeviceLimits(max_triangles=positive_int(args.max_triangles, "max_triangles"))
+    except InputError as exc:
+        raise InputError(OPTION_NAMES.get(exc.field, exc.field), exc.message) from None
+    robot, workspace = load_robot_and_workspace(args)
+    if args.device is None:
+        data, resolve = default_device_dict(), default_device_mesh
+    else:
+        data = parse_json(read_text(args.device, "--device"), str(args.device))
+        resolve = directory_resolver(args.device.parent)
+    entry = parse_device(data, resolve, limits, "device")
+    report = verification_report(
+        robot, workspace, [entry], options, args.method, args.samples, started
+    )
+    if args.json:
+        print(json.dumps(report))
+    else:
+        print(verify_table(report, robot, entry, options))
+    return 0
+
+
+def verify_table(
+    report: dict[str, Any], robot: Robot, entry: DeviceSweep, options: VerifyOptions
+) -> str:
+    """The readable table of `cablespan verify`: one row per (cable, link), then a
+    summary line. Lengths in millimetres; witness angles in degrees."""
+    kinds = _coordinate_kinds(entry.sweep)
+    rows = [
+        [
+            r["cable"],
+            r["link"],
+            r["verdict"],
+            f"{r['lower_m'] * 1e3:.3f}",
+            f"{r['upper_m'] * 1e3:.3f}",
+            f"{r['margin_m'] * 1e3:.3f}",
+            " ".join(_witness(name, value, kinds[name]) for name, value in r["witness"].items()),
+            str(r["nodes"]),
+        ]
+        for r in report["results"]
+    ]
+    header = ["cable", "link", "verdict", "lower mm", "upper mm", "margin mm", "witness", "nodes"]
+    widths = [max(len(h), *(len(row[k]) for row in rows)) for k, h in enumerate(header)]
+    right = {3, 4, 5, 7}
+
+    def line(cells: list[str]) -> str:
+        return "  ".join(
+            c.rjust(w) if k in right else c.ljust(w)
+            for k, (c, w) in enumerate(zip(cells, widths, strict=True))
+        ).rstrip()
+
+    summary, timing = report["summary"], report["timing"]
+    worst, counts = summary["worst"], summary["verdicts"]
+    title = (
+        f"robot {robot.name}, {robot.n_cables} cables; device {entry.device.name}, "
+        f"{len(entry.device.links)} links; tolerance {options.tolerance_m * 1e3:g} mm, "
+        f"safety margin {options.safety_margin_m * 1e3:g} mm"
+    )
+    footer = (
+        f"verdicts: {counts['clear']} clear, {counts['contact']} contact, "
+        f"{counts['undecided']} undecided; worst: cable {worst['cable']} × {worst['link']} "
+        f"[{worst['lower_m'] * 1e3:.3f}, {worst['upper_m'] * 1e3:.3f}] mm; "
+        f"minimum clearance {summary['min_clearance_m'] * 1e3:.3f} mm; "
+        f"spans {timing['spans_s'] * 1e3:.0f} ms, verify {timing['verify_s'] * 1e3:.0f} ms; "
+        f"{report['queries']} distance queries"
+    )
+    return "\n".join([title, line(header), *(line(r) for r in rows), footer])
+
+
+def _coordinate_kinds(sweep: Sweep) -> dict[str, str]:
+    """Configuration name -> 'revolute' | 'prismatic' | 'keyframe'."""
+    if isinstance(sweep, JointSweep):
+        return {
+            sweep.device.joints[j].name: sweep.device.joints[j].kind for j in sweep.device.moving
+        }
+    return {name: "keyframe" for name in sweep.names}
+
+
+def _witness(name: str, value: float, kind: str) -> str:
+    if kind == "revolute":
+        return f"{name}={math.degrees(value):.2f}°"
+    if kind == "prismatic":
+        return f"{name}={value * 1e3:.3f}mm"
+    return f"{name}={value:.4f}"
