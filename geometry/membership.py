@@ -8,12 +8,14 @@ point of P out of it.
 
 Two implementations of the same contract:
 
-* `points_in_spans`: a compiled kernel (numba, float64, one thread). For each
-  point and span it first checks a bounding box of the span, then the
-  remaining halfspaces, and moves on to the next span as soon as the box
-  rejects the point or a block of four faces does. (Inside a block the faces
-  are tested without branches: a branch per face mispredicts on scattered
-  points and measured slower.)
+* `points_in_spans`: a compiled kernel (numba, float64, one thread). It takes
+  the points in blocks of 256; for each span it first tests the block against
+  a bounding box of the span, skips the span when no point of the block passes,
+  then tests the remaining halfspaces four at a time and stops as soon as no
+  point of the block is left inside. Within a block the loops are branch-free
+  (a running max of the excess n·x − P), which the compiler turns into SIMD
+  code: on scattered points a branch per point and face mispredicts, and the
+  per-point early-exit version measured about half as fast.
 * `points_in_spans_numpy`: plain vectorised numpy, the reference and baseline:
   every face of every span stacked, one matrix product, a segmented max.
 
@@ -47,7 +49,9 @@ from geometry.tolerances import DEFAULT, EPS
 
 # Rows of points per block in the numpy reference: bounds its (rows, faces) scratch.
 _NUMPY_BLOCK_ROWS = 65_536
-# Faces tested without a branch between two early-exit checks in the kernel.
+# Points per block in the kernel (its four scratch rows stay in the L1 cache).
+_BLOCK_ROWS = 256
+# Faces tested between two early-exit checks in the kernel.
 _FACE_BLOCK = 4
 # Triples of faces whose normals are this close to coplanar are not used for a bound.
 _MIN_TRIPLE_DET = 1e-9
@@ -71,7 +75,15 @@ def points_in_spans(
     out = np.zeros((pts.shape[0], table.n_spans), dtype=np.bool_)
     if out.size:
         _membership_kernel(
-            pts, table.box, table.normals, table.offsets, table.starts, tol, _FACE_BLOCK, out
+            pts,
+            table.box,
+            table.normals,
+            table.offsets,
+            table.starts,
+            tol,
+            _BLOCK_ROWS,
+            _FACE_BLOCK,
+            out,
         )
     return out
 
@@ -235,33 +247,57 @@ def _dual_bound(
 
 
 @njit(cache=True)
-def _membership_kernel(points, box, normals, offsets, starts, tol, face_block, out):
-    """out[k, i] = point k passes span i's box sides and every face in starts[i]:starts[i+1]."""
+def _membership_kernel(points, box, normals, offsets, starts, tol, block_rows, face_block, out):
+    """out[k, i] = point k passes span i's six box sides and its faces starts[i]:starts[i+1].
+
+    Points go in blocks of `block_rows`. For each span, the largest excess
+    (s·x_m − box, n·x − P) of every point of the block is accumulated over the box
+    sides, then over the faces `face_block` at a time; the span is left as soon
+    as no point of the block is still inside. The loops over a block have no
+    branches, so they compile to SIMD code.
+    """
+    n_points = points.shape[0]
     n_spans = box.shape[0]
-    for k in range(points.shape[0]):
-        x = points[k, 0]
-        y = points[k, 1]
-        z = points[k, 2]
+    xs = np.empty(block_rows)
+    ys = np.empty(block_rows)
+    zs = np.empty(block_rows)
+    worst = np.empty(block_rows)
+    for begin in range(0, n_points, block_rows):
+        rows = min(block_rows, n_points - begin)
+        for k in range(rows):
+            xs[k] = points[begin + k, 0]
+            ys[k] = points[begin + k, 1]
+            zs[k] = points[begin + k, 2]
         for i in range(n_spans):
-            # Non-short-circuit | : one branch per span, not six.
-            rejected = (
-                ((-x - box[i, 0]) > tol)
-                | ((x - box[i, 1]) > tol)
-                | ((-y - box[i, 2]) > tol)
-                | ((y - box[i, 3]) > tol)
-                | ((-z - box[i, 4]) > tol)
-                | ((z - box[i, 5]) > tol)
+            b0, b1, b2, b3, b4, b5 = (
+                box[i, 0],
+                box[i, 1],
+                box[i, 2],
+                box[i, 3],
+                box[i, 4],
+                box[i, 5],
             )
-            if rejected:
-                continue
-            inside = True
+            alive = 0
+            for k in range(rows):
+                x, y, z = xs[k], ys[k], zs[k]
+                excess = max(max(max(-x - b0, x - b1), max(-y - b2, y - b3)), max(-z - b4, z - b5))
+                worst[k] = excess
+                alive += excess <= tol
+            if alive == 0:
+                continue  # out stays False for the whole block
             f = starts[i]
             end = starts[i + 1]
-            while inside and f < end:
+            while f < end and alive > 0:
                 stop = min(f + face_block, end)
                 for g in range(f, stop):
-                    inside &= (
-                        normals[g, 0] * x + normals[g, 1] * y + normals[g, 2] * z - offsets[g]
-                    ) <= tol
+                    nx, ny, nz, off = normals[g, 0], normals[g, 1], normals[g, 2], offsets[g]
+                    for k in range(rows):
+                        worst[k] = max(worst[k], nx * xs[k] + ny * ys[k] + nz * zs[k] - off)
                 f = stop
-            out[k, i] = inside
+                if f < end:
+                    alive = 0
+                    for k in range(rows):
+                        alive += worst[k] <= tol
+            if alive > 0:
+                for k in range(rows):
+                    out[begin + k, i] = worst[k] <= tol
