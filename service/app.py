@@ -1,4 +1,4 @@
-"""The HTTP service: ``GET /healthz`` and ``POST /v1/spans``.
+"""The HTTP service: ``GET /healthz``, ``POST /v1/spans`` and ``POST /v1/verify``.
 
 Run it with ``uvicorn service.app:app``. Routes stay thin: parse the body, call
 `geometry.spans.compute_spans`, return ``SpanSet.to_dict()``. The body is read raw
@@ -25,7 +25,14 @@ from geometry.validation import finite_number
 from service import __version__
 from service.errors import install_handlers
 from service.resources import default_robot_dict, parse_json, resolve_workspace
-from service.schemas import Health, SpansRequest, SpansResponse, ValidationErrorBody
+from service.schemas import (
+    Health,
+    SpansRequest,
+    SpansResponse,
+    ValidationErrorBody,
+    VerifyRequest,
+)
+from service.verify_api import router as verify_router
 
 DESCRIPTION = (
     "Certified cable-span polyhedra of cable-driven parallel robots "
@@ -38,6 +45,7 @@ CORE_FIELD_NAMES = {"tolerance": "tolerance_m"}
 
 app = FastAPI(title="cablespan", version=__version__, description=DESCRIPTION)
 install_handlers(app)
+app.include_router(verify_router)
 
 
 def _request_body(model: type[BaseModel]) -> dict[str, Any]:
@@ -101,9 +109,10 @@ def openapi_document() -> dict[str, Any]:
             title=app.title, version=app.version, description=app.description, routes=app.routes
         )
         schemas = doc.setdefault("components", {}).setdefault("schemas", {})
-        model_schema = SpansRequest.model_json_schema(ref_template="#/components/schemas/{model}")
-        schemas.update(model_schema.pop("$defs", {}))
-        schemas[SpansRequest.__name__] = model_schema
+        for model in (SpansRequest, VerifyRequest):
+            model_schema = model.model_json_schema(ref_template="#/components/schemas/{model}")
+            schemas.update(model_schema.pop("$defs", {}))
+            schemas[model.__name__] = model_schema
         app.openapi_schema = doc
     return app.openapi_schema
 

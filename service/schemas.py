@@ -174,4 +174,149 @@ class ValidationErrorBody(BaseModel):
     detail: list[ValidationIssue]
 
 
+# ---------------------------------------------------------------- POST /v1/verify
+
+LengthUnit = Literal["m", "mm"]
+
+
+class MeshSpec(BaseModel):
+    """Exactly one of: inline ``vertices`` + ``triangles``; ``data_base64`` + ``format``;
+    ``upload`` (multipart requests only: the name of a file field) + ``format``.
+    ``units`` is required for STL and OBJ, which carry none."""
+
+    vertices: list[Vector3] | None = Field(None, description="Inline vertices, link frame.")
+    triangles: list[list[int]] | None = Field(None, description="Inline triangles (indices).")
+    data_base64: str | None = Field(None, description="Mesh file bytes, base64.")
+    upload: str | None = Field(None, description="Name of a multipart file field.")
+    format: Literal["stl", "obj", "ply", "glb", "off"] | None = None
+    units: LengthUnit | None = Field(None, description="Default: the device's units.")
+
+
+class DeviceLinkDocument(BaseModel):
+    name: str
+    mesh: MeshSpec
+
+
+class JointOrigin(BaseModel):
+    xyz: Vector3 = Field([0, 0, 0], description="Device units.", **_VECTOR3)
+    rpy_deg: Vector3 = Field([0, 0, 0], description="URDF roll-pitch-yaw, degrees.", **_VECTOR3)
+
+
+class JointDocument(BaseModel):
+    """tf_parent_joint = origin; the child turns about (or slides along) ``axis``."""
+
+    name: str
+    type: Literal["fixed", "revolute", "prismatic"]
+    parent: str | None = Field(None, description="Parent link; null is the platform.")
+    child: str
+    origin: JointOrigin | None = None
+    axis: Vector3 | None = Field(None, description="Any non-zero length.", **_VECTOR3)
+    range_deg: list[float] | None = Field(
+        None, description="Revolute: [min, max], degrees.", min_length=2, max_length=2
+    )
+    range: list[float] | None = Field(
+        None, description="Prismatic: [min, max], device units.", min_length=2, max_length=2
+    )
+
+
+class DeviceDocument(BaseModel):
+    """A device: links with meshes on a tree of joints (parents listed first)."""
+
+    model_config = ConfigDict(extra="allow")
+
+    name: str = "device"
+    units: LengthUnit = Field(description="Unit of inline arrays, origins and ranges.")
+    links: list[DeviceLinkDocument] = Field(min_length=1)
+    joints: list[JointDocument] = []
+    sweep: dict | None = Field(
+        None,
+        description=(
+            "Default (null or {'type': 'joints'}): every configuration in the box of joint "
+            "ranges. Or {'type': 'keyframes', 'poses': [{'xyz', 'rpy_deg'}, ...], "
+            "'joint_values'?: {name: value}, 'units'?}."
+        ),
+    )
+
+
+class VerifyRequest(BaseModel):
+    """Body of ``POST /v1/verify`` (or its multipart field ``request``).
+    Unknown keys are refused."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    robot: RobotDocument | None = Field(None, description="Default: the embedded CoGiRo.")
+    workspace: Workspace | None = Field(
+        None, description="Default: the robot's `default_workspace`, else CoGiRo's."
+    )
+    method: Literal["certified", "sampled"] = Field("certified", description="Span method.")
+    samples: int = Field(9, ge=1, le=40, description="Grid values per axis (sampled only).")
+    devices: list[DeviceDocument] = Field(min_length=1, description="At least one device.")
+    tolerance_m: float = Field(1e-3, gt=0, description="Width of each [lower, upper], metres.")
+    safety_margin_m: float = Field(0.0, ge=0, description="Added to each cable radius, metres.")
+    max_nodes: int = Field(20_000, ge=1, description="Sub-boxes per (cable, link) pair.")
+    time_limit_s: float = Field(60.0, gt=0, description="Budget of the whole verification.")
+    max_triangles: int = Field(200_000, ge=1, description="Triangle cap per mesh.")
+
+
+class VerifyResult(BaseModel):
+    """Certified minimum distance between one cable span and one link over the sweep."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    device: str
+    cable: str
+    link: str
+    verdict: Literal["clear", "contact", "undecided"] = Field(
+        description="clear: lower > margin; contact: upper <= margin; undecided: budget spent."
+    )
+    lower_m: float
+    upper_m: float
+    margin_m: float = Field(description="Cable radius plus the safety margin.")
+    witness: dict[str, float] = Field(
+        description="Configuration attaining upper_m: radians (revolute), metres "
+        "(prismatic) or the keyframe parameter s."
+    )
+    nearest_span: Vector3 = Field(description="Platform frame, metres.", **_VECTOR3)
+    nearest_link: Vector3 = Field(description="Platform frame, metres.", **_VECTOR3)
+    nodes: int
+    queries: int
+
+
+class WorstPair(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    device: str
+    cable: str
+    link: str
+    lower_m: float
+    upper_m: float
+
+
+class VerifySummary(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    worst: WorstPair = Field(description="Smallest lower_m − margin_m.")
+    min_clearance_m: float = Field(description="Smallest lower_m over all results.")
+    verdicts: dict[Literal["clear", "contact", "undecided"], int]
+
+
+class VerifyTiming(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    spans_s: float
+    verify_s: float
+    total_s: float
+
+
+class VerifyResponse(BaseModel):
+    """The verify JSON, identical in shape to ``cablespan verify --json``."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    results: list[VerifyResult] = Field(description="Device-major, then cable, then link.")
+    summary: VerifySummary
+    timing: VerifyTiming
+    queries: int = Field(description="Distance queries made.")
+
+
 RobotDocument.model_rebuild()
