@@ -40,6 +40,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial import ConvexHull
 
 from geometry import fcl_adapter
 from geometry.device import Link
@@ -54,6 +55,9 @@ VERDICTS = ("clear", "contact", "undecided")
 # coordinates' magnitude (metres per metre).
 _PLANE_ROUNDING = 64 * np.finfo(np.float64).eps
 _CLUSTER_TRIANGLES = 128
+_COARSE_VERTICES = 512
+# Refinement steps of the certificate direction for convex links.
+_REFINE_STEPS = 4
 
 
 @dataclass(frozen=True)
@@ -127,14 +131,21 @@ class _SpanGeometry:
         self.obj = fcl_adapter.collision_object(fcl_adapter.convex(poly.vertices, poly.faces))
         self.vertices = poly.vertices
         self.tris = poly.triangles()
+        # Face of each fan triangle: the closest point to an outside point lies
+        # on a face whose plane it is beyond, so only those faces are searched.
+        self.tri_face = np.repeat(
+            np.arange(len(poly.faces)), [len(face) - 2 for face in poly.faces]
+        )
         self.scale = float(np.abs(poly.vertices).max())
 
     def support(self, n: np.ndarray) -> float:
         return float(np.max(self.vertices @ n))
 
     def closest(self, point: np.ndarray) -> tuple[np.ndarray, float]:
+        beyond = self.poly.normals @ point - self.poly.offsets > 0
+        tris = self.tris[beyond[self.tri_face]] if beyond.any() else self.tris
         return closest_point_on_polyhedron(
-            point, self.vertices, self.tris, self.poly.normals, self.poly.offsets
+            point, self.vertices, tris, self.poly.normals, self.poly.offsets
         )
 
     def excess(self, point: np.ndarray) -> float:
@@ -143,19 +154,39 @@ class _SpanGeometry:
 
 
 class _LinkGeometry:
-    """FCL geometry of a link, its hull vertices and (non-convex) triangle clusters."""
+    """FCL geometry of a link, its hull vertices and (non-convex) triangle clusters.
+
+    A convex link also gets a coarse FCL Convex on at most `_COARSE_VERTICES` of
+    its hull vertices: its hull lies inside the solid link, so any point of it is
+    a point of the link (an attained distance), and it only seeds the direction
+    that the certificate then refines on every hull vertex.
+    """
 
     def __init__(self, link: Link) -> None:
         self.link = link
         self.hull = np.ascontiguousarray(link.hull_vertices, dtype=np.float64)
         self.convex = bool(link.convex)
-        # FCL's Convex-Convex GJK in python-fcl 0.7 can return a far-from-minimal
-        # pair (seen: 0.866 m for a true 0.689 m), so links always go in as BVH
-        # meshes, whose triangle-vs-convex queries were accurate in our tests; the
-        # bounds below never trust either value.
         self.obj = fcl_adapter.collision_object(fcl_adapter.mesh(link.vertices, link.triangles))
         self.clusters = None if self.convex else _clusters(link.vertices, link.triangles)
+        self.coarse = None
+        if self.convex:
+            k = self.hull.shape[0]
+            pick = np.unique(np.linspace(0, k - 1, min(k, _COARSE_VERTICES)).astype(np.int64))
+            try:
+                self.coarse = fcl_adapter.collision_object(_hull_convex(self.hull[pick]))
+            except Exception:  # flat subset: scipy cannot hull it; use the BVH mesh
+                self.coarse = None
         self.scale = float(np.abs(link.vertices).max()) + 1.0
+
+
+def _hull_convex(points: np.ndarray):
+    """FCL Convex of the convex hull of points, triangles oriented outward."""
+    hull = ConvexHull(points)
+    tri = hull.simplices.copy()
+    a, b, c = points[tri[:, 0]], points[tri[:, 1]], points[tri[:, 2]]
+    flip = np.einsum("ij,ij->i", np.cross(b - a, c - a), hull.equations[:, :3]) < 0
+    tri[flip] = tri[flip][:, [0, 2, 1]]
+    return fcl_adapter.convex(points, tuple(map(tuple, tri.tolist())))
 
 
 @dataclass
@@ -205,29 +236,63 @@ class _PairOracle:
         FCL supplies a candidate nearest point on the link (its nearest-point
         order is not reliable between shape and mesh, so the point outside the
         span is taken as the link's). Its exact closest point on the span gives
-        the upper bound and the certificate direction n.
+        an upper bound and a certificate direction n. For a convex link the
+        direction is refined: the link's extreme vertex along −n, and its exact
+        closest span point, give a new attained distance and a new n.
         """
         rot, t = tf[:3, :3], tf[:3, 3]
+        probe = rot @ self.link.hull[0] + t
+        if self.span.excess(probe) <= 0:
+            p_span, _ = self.span.closest(probe)
+            return 0.0, 0.0, p_span, probe, None
+        if self.link.convex and self.link.coarse is not None:
+            found = self._convex_bounds(self.link.coarse, rot, t, tf)
+            if found is not None and found[1] - found[0] <= self.slack / 2:
+                return found
+            precise = self._convex_bounds(self.link.obj, rot, t, tf)
+            if found is None or precise is None:
+                return precise or found or (0.0, 0.0, probe, probe, None)
+            best = precise if precise[1] <= found[1] else found
+            return max(found[0], precise[0]), best[1], best[2], best[3], best[4]
         fcl_adapter.set_transform(self.link.obj, tf)
         d, pa, pb = fcl_adapter.distance(self.span.obj, self.link.obj)
         self.queries += 1
         p_link = pb if self.span.excess(pb) >= self.span.excess(pa) else pa
-        probe = rot @ self.link.hull[0] + t
-        if d <= 0 or self.span.excess(probe) <= 0:
-            inside = probe if self.span.excess(probe) <= 0 else p_link
-            p_span, upper = self.span.closest(inside)
-            return 0.0, upper, p_span, inside, None
         p_span, upper = self.span.closest(p_link)
-        if upper == 0.0:
-            return 0.0, 0.0, p_span, p_link, None
+        if d <= 0 or upper == 0.0:
+            return 0.0, upper, p_span, p_link, None
         n = (p_link - p_span) / upper
-        wmax = self.span.support(n)
-        if self.link.convex:
-            ymin = float(np.min(self.link.hull @ (rot.T @ n))) + float(t @ n)
-            lower = ymin - wmax - self.rounding
-        else:
-            lower = self._cluster_lower(rot, t, n, wmax, upper)
+        lower = self._cluster_lower(rot, t, n, self.span.support(n), upper)
         return max(min(lower, upper), 0.0), upper, p_span, p_link, n
+
+    def _convex_bounds(self, obj, rot, t, tf):
+        """Certified (lower, upper, p_span, p_link, n) for a convex link, or None
+        when FCL reports contact (the caller then falls back)."""
+        fcl_adapter.set_transform(obj, tf)
+        d, pa, pb = fcl_adapter.distance(self.span.obj, obj)
+        self.queries += 1
+        p_link = pb if self.span.excess(pb) >= self.span.excess(pa) else pa
+        p_span, upper = self.span.closest(p_link)
+        if d <= 0 or upper == 0.0:
+            return (0.0, upper, p_span, p_link, None) if obj is self.link.obj else None
+        n = (p_link - p_span) / upper
+        lower, best_n = -np.inf, n
+        for _ in range(_REFINE_STEPS):
+            proj = self.link.hull @ (rot.T @ n)
+            k = int(np.argmin(proj))
+            g = float(proj[k]) + float(t @ n) - self.span.support(n) - self.rounding
+            if g > lower:
+                lower, best_n = g, n
+            if upper - lower <= self.slack / 4:
+                break
+            y = rot @ self.link.hull[k] + t
+            q, dist = self.span.closest(y)
+            if dist == 0.0:
+                return 0.0, 0.0, q, y, None
+            if dist < upper:
+                upper, p_span, p_link = dist, q, y
+            n = (y - q) / dist
+        return max(min(lower, upper), 0.0), upper, p_span, p_link, best_n
 
     def _cluster_lower(self, rot, t, n, wmax, d) -> float:
         cl = self.link.clusters
