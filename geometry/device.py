@@ -49,7 +49,7 @@ class DeviceLimits:
     max_vertices: int = 1_000_000  # per mesh
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Link:
     """A rigid body of the device.
 
@@ -70,7 +70,7 @@ class Link:
     dropped_degenerate: int
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Joint:
     """A joint placing its child link in its parent link's frame.
 
@@ -91,7 +91,7 @@ class Joint:
     upper: float
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Device:
     """Links on a tree of joints, parents listed before children.
 
@@ -432,9 +432,15 @@ def device_from_dict(
             f"{fp}.links", f"has {len(links_data)} links; at most {limits.max_links} allowed"
         )
     links = []
+    seen: dict[str, int] = {}
     for i, ld in enumerate(links_data):
         lf = f"{fp}.links[{i}]"
         lname = _name(require(ld, "name", lf), f"{lf}.name")
+        if lname in seen:
+            raise InputError(
+                f"{lf}.name", f"duplicate link name {lname!r} (also links[{seen[lname]}])"
+            )
+        seen[lname] = i
         mesh = require(ld, "mesh", lf)
         vertices, triangles = _mesh(mesh, units, resolve, limits, f"{lf}.mesh")
         links.append(make_link(lname, vertices, triangles, f"{lf}.mesh"))

@@ -60,7 +60,7 @@ def _sub_boxes(lower: np.ndarray, upper: np.ndarray, n: int) -> tuple[np.ndarray
     return lo, hi
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class JointSweep:
     """Every configuration in the box of the moving joints' ranges.
 
@@ -189,7 +189,7 @@ def _axis_distance(p: np.ndarray, a: np.ndarray) -> np.ndarray:
     return np.linalg.norm(p - along[:, None] * a, axis=1)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class KeyframeSweep:
     """A keyframed trajectory of the device's root frame, joints held fixed.
 
