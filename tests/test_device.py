@@ -20,7 +20,6 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 from geometry.device import Device, DeviceLimits, Joint, device_from_dict, make_link
-from geometry.distance import closest_point_on_polyhedron
 from geometry.errors import InputError
 from geometry.mesh_files import export_mesh, load_mesh, stl_triangle_count
 from geometry.robot import robot_from_dict
@@ -562,21 +561,21 @@ def test_stabilizer_arm_x_clears_every_span_by_more_than_6_cm(cogiro_spans):
     spaced Δ apart a vertex moves at most r_max·Δ/2 from the nearest sample, and
     max_k (n_k·x − o_k) is 1-Lipschitz and a lower bound on the distance."""
     dev = shipped_device()
-    samples = 7200
+    samples = 1440
     angles = np.linspace(0.0, 2 * np.pi, samples, endpoint=False)
     pts = arm_points(dev, 0, angles)
     r_max = float(np.max(np.linalg.norm(dev.links[0].hull_vertices, axis=1)))
-    slack = r_max * (2 * np.pi / samples) / 2
-    lows = []
+    slack = r_max * (2 * np.pi / samples) / 2  # 1.3 mm
+    sampled = []
     for poly in cogiro_spans.polyhedra:
-        excess = np.max(pts @ poly.normals.T - poly.offsets, axis=2)
-        assert not poly.contains(pts.reshape(-1, 3)).any()
-        lows.append(float(excess.min()) - slack)
-    assert min(lows) > 0.06
+        excess = np.max(pts @ poly.normals.T - poly.offsets, axis=2)  # > 0: outside
+        sampled.append(float(excess.min()))
+    assert min(sampled) - slack > 0.06
     # regression: cable 1 is nearest, at 6.87 cm (the plane bound is the exact
-    # distance here: the nearest span feature is a face)
-    assert min(lows) == pytest.approx(0.0687, abs=1e-3)
-    assert int(np.argmin(lows)) == 0
+    # distance here: the nearest span feature is a face), then cable 5 at 10.5 cm
+    assert sampled[0] == pytest.approx(0.0687, abs=2e-4)
+    assert sampled[4] == pytest.approx(0.1054, abs=2e-4)
+    assert int(np.argmin(sampled)) == 0
 
 
 @pytest.mark.parametrize("link", [1, 2])
@@ -591,13 +590,11 @@ def test_stabilizer_arms_y_and_z_enter_spans_over_part_of_their_turn(cogiro_span
     assert entering == [1, 4, 5, 8]
     fraction = inside.any(axis=1).mean()
     assert 0.2 < fraction < 0.8  # inside over part of the turn, clear over the rest
-    # at a clear angle the exact distance to every span is positive
-    k = int(np.flatnonzero(~inside.any(axis=1))[0])
-    for poly in cogiro_spans.polyhedra:
-        d = min(
-            closest_point_on_polyhedron(
-                p, poly.vertices, poly.triangles(), poly.normals, poly.offsets
-            )[1]
-            for p in pts[k]
-        )
-        assert d > 0.0
+    # at a clear angle a face plane of each span separates it from the whole arm (the
+    # arm is convex): min over arm vertices of n_k·y − o_k > 0 for some face k
+    clear = np.flatnonzero(~inside.any(axis=1))
+    separation = np.full((clear.shape[0], len(cogiro_spans.polyhedra)), -np.inf)
+    for i, poly in enumerate(cogiro_spans.polyhedra):
+        gap = np.min(pts[clear] @ poly.normals.T - poly.offsets, axis=1)  # (clear, faces)
+        separation[:, i] = gap.max(axis=1)
+    assert np.any(np.all(separation > 0.01, axis=1))
