@@ -1,5 +1,5 @@
 # Two commands from a fresh clone:
-#   make run    set up .venv and print CoGiRo's certified cable spans (the main job)
+#   make run    set up .venv, print CoGiRo's certified spans and verify the stabilizer
 #   make test   set up .venv, lint, and run the test suite
 PY ?= python3
 VENV := .venv
@@ -16,6 +16,7 @@ $(STAMP): pyproject.toml
 
 run: $(STAMP)
 	$(BIN)/cablespan spans
+	$(BIN)/cablespan verify
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
@@ -26,6 +27,7 @@ test: lint
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_spans.py
+	$(BIN)/python benchmarks/bench_verify.py
 
 openapi: $(STAMP)
 	$(BIN)/python -m service.openapi_export openapi/openapi.json
