@@ -26,7 +26,10 @@ def require(mapping: Any, key: str, field: str) -> Any:
 def finite_number(value: Any, field: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
         raise InputError(field, f"expected a number, got {value!r}")
-    x = float(value)
+    try:
+        x = float(value)
+    except OverflowError:  # an int beyond the float range, e.g. a 400-digit JSON integer
+        x = math.inf
     if not math.isfinite(x):
         raise InputError(field, f"= {value!r} is not finite")
     return x
