@@ -125,7 +125,7 @@ class Verification:
         return min(self.pairs, key=lambda p: (p.lower_m - p.margin_m, p.upper_m))
 
 
-class _SpanGeometry:
+class SpanGeometry:
     def __init__(self, poly: SpanPolyhedron) -> None:
         self.poly = poly
         self.obj = fcl_adapter.collision_object(fcl_adapter.convex(poly.vertices, poly.faces))
@@ -153,7 +153,7 @@ class _SpanGeometry:
         return float(np.max(self.poly.normals @ point - self.poly.offsets))
 
 
-class _LinkGeometry:
+class LinkGeometry:
     """FCL geometry of a link, its hull vertices and (non-convex) triangle clusters.
 
     A convex link also gets a coarse FCL Convex on at most `_COARSE_VERTICES` of
@@ -220,10 +220,10 @@ def _clusters(vertices: np.ndarray, triangles: np.ndarray) -> _Clusters:
     )
 
 
-class _PairOracle:
+class PairOracle:
     """Certified distance bounds between one span and one link at one placement."""
 
-    def __init__(self, span: _SpanGeometry, link: _LinkGeometry, slack: float) -> None:
+    def __init__(self, span: SpanGeometry, link: LinkGeometry, slack: float) -> None:
         self.span = span
         self.link = link
         self.slack = slack
@@ -352,8 +352,8 @@ def verify(
     options = options or VerifyOptions()
     start = time.perf_counter()
     deadline = start + options.time_limit_s
-    links = [_LinkGeometry(link) for link in sweep.device.links]
-    span_geoms = [_SpanGeometry(p) for p in polyhedra]
+    links = [LinkGeometry(link) for link in sweep.device.links]
+    span_geoms = [SpanGeometry(p) for p in polyhedra]
     lower_box = np.asarray(sweep.lower, dtype=np.float64)
     upper_box = np.asarray(sweep.upper, dtype=np.float64)
     coeffs = sweep.motion_bounds(lower_box[None, :], upper_box[None, :])[0]  # (L, J)
@@ -364,7 +364,7 @@ def verify(
     for i, span in enumerate(span_geoms):
         margin = float(cable_radii[i]) + options.safety_margin_m
         for ell, link in enumerate(links):
-            oracle = _PairOracle(span, link, options.tolerance_m / 4)
+            oracle = PairOracle(span, link, options.tolerance_m / 4)
             res = _search_pair(
                 oracle,
                 sweep,
@@ -408,7 +408,7 @@ def _revolute_coordinates(sweep: Sweep) -> np.ndarray:
 
 
 def _search_pair(
-    oracle: _PairOracle,
+    oracle: PairOracle,
     sweep: Sweep,
     ell: int,
     coeff: np.ndarray,
@@ -503,5 +503,5 @@ def _search_pair(
     }
 
 
-def _ymin(oracle: _PairOracle, tf: np.ndarray, n: np.ndarray) -> float:
+def _ymin(oracle: PairOracle, tf: np.ndarray, n: np.ndarray) -> float:
     return float(np.min(oracle.link.hull @ (tf[:3, :3].T @ n))) + float(tf[:3, 3] @ n)
