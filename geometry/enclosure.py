@@ -235,3 +235,63 @@ def certified_enclosure(
         poses=0,
         tolerance_m=tol,
     )
+
+
+def subbox_enclosure(
+    anchor: np.ndarray,
+    euler,
+    position_lo: np.ndarray,
+    position_hi: np.ndarray,
+    angle_lo: np.ndarray,
+    angle_hi: np.ndarray,
+    tolerances: Tolerances = DEFAULT,
+) -> tuple[np.ndarray, np.ndarray]:
+    """One-shot certified boxes of A = R(θ)ᵀ(a − p) over k workspace sub-boxes.
+
+    anchor : (3,) float, metres, base frame (a_i)
+    euler : the robot's `EulerConvention`
+    position_lo, position_hi : (k, 3) float, metres; angle_lo, angle_hi : (k, 3) radians
+    returns : box_min, box_max (k, 3) float, metres, platform frame, rounded outward
+
+    No branch and bound: one Taylor step per sub-box, cheap enough to call at every
+    node of exact mode's search. Proof (MATH.md §1–2): each coordinate of Rᵀ(a − p)
+    is affine in p, so its extremes over the position box are at the 8 corners c;
+    with v = a − c and g(θ) = e_kᵀ R(θ)ᵀ v, on θ_c ± h both
+
+        g(θ) ≤ g(θ_c) + Σ_j |∂_j g(θ_c)| h_j + ½ |v| (Σ_j h_j)²   (Lagrange remainder)
+        g(θ) ≤ g(θ_c) + |v| Σ_j h_j                              (mean value, |∂_j g| ≤ |v|)
+
+    hold, so their minimum does (the lower side is symmetric). The half-widths are
+    widened by a few ulps so that θ_c ± h covers [angle_lo, angle_hi] despite the
+    rounding of θ_c and h; the allowance of `certified_enclosure`
+    (enclosure_rounding_ulps · eps · |v| · (1 + Σh + (Σh)²)) covers the float
+    evaluation, and the result is rounded outward by one more ulp.
+    """
+    a = np.asarray(anchor, dtype=np.float64)
+    plo = np.asarray(position_lo, dtype=np.float64)
+    phi = np.asarray(position_hi, dtype=np.float64)
+    alo = np.asarray(angle_lo, dtype=np.float64)
+    ahi = np.asarray(angle_hi, dtype=np.float64)
+    k = plo.shape[0]
+    center = 0.5 * (alo + ahi)
+    half = 0.5 * (ahi - alo) + 4.0 * EPS * (np.abs(alo) + np.abs(ahi) + 1.0)
+    bits = np.arange(8)[:, None] >> np.arange(3)[None, :] & 1  # (8, 3) corner pattern
+    corners = np.where(bits[None].astype(bool), phi[:, None, :], plo[:, None, :])  # (k, 8, 3)
+    v = a[None, None, :] - corners  # (k, 8, 3)
+    vnorm = np.sqrt(np.einsum("kmc,kmc->km", v, v))  # (k, 8)
+    r, dr = euler.matrices_and_derivatives(center)  # (k, 3, 3), (3, k, 3, 3)
+    g = np.einsum("kmc,kcj->kmj", v, r)  # (k, 8, 3): (Rᵀ v)_j = Σ_c R_cj v_c
+    grads = np.einsum("kmc,ikcj->ikmj", v, dr)  # (3, k, 8, 3)
+    hsum = half.sum(axis=1)  # (k,)
+    first = np.einsum("ikmj,ki->kmj", np.abs(grads), half)
+    quad = 0.5 * vnorm * (hsum * hsum)[:, None]  # (k, 8)
+    taylor = first + quad[:, :, None]
+    mean_value = (vnorm * hsum[:, None])[:, :, None]
+    reach = np.minimum(taylor, mean_value)
+    allowance = (
+        tolerances.enclosure_rounding_ulps * EPS * vnorm * (1.0 + hsum + hsum * hsum)[:, None]
+    )[:, :, None]
+    box_max = np.nextafter(np.max(g + reach + allowance, axis=1), np.inf)
+    box_min = np.nextafter(np.min(g - reach - allowance, axis=1), -np.inf)
+    del k
+    return box_min, box_max
