@@ -1,0 +1,341 @@
+"""Exact mode: scenes whose answer is known by construction, witnesses re-checked with
+the independent segment–triangle distance of tests/oracle.py, and random scenes
+cross-checked against brute-force sampling of poses × configurations."""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import pytest
+import trimesh
+from oracle import segment_mesh_distance
+
+from geometry.device import Device, Joint, make_link
+from geometry.enclosure import subbox_enclosure
+from geometry.errors import Cancelled, InputError
+from geometry.euler import EulerConvention
+from geometry.exact import ExactOptions, segment_mesh_closest, verify_exact
+from geometry.robot import Robot
+from geometry.spans import compute_spans
+from geometry.sweep import JointSweep
+from geometry.workspace import Workspace
+
+Z = np.array([0.0, 0.0, 1.0])
+
+
+def tf(xyz) -> np.ndarray:
+    out = np.eye(4)
+    out[:3, 3] = xyz
+    return out
+
+
+def fan_robot(radius: float = 0.005) -> Robot:
+    """One cable from the platform origin to a base anchor 5 m out and 10 m up."""
+    return Robot(
+        name="fan",
+        euler=EulerConvention("XYZ"),
+        names=("c",),
+        base_anchors=np.array([[5.0, 0.0, 10.0]]),
+        platform_anchors=np.zeros((1, 3)),
+        radii=np.array([radius]),
+    )
+
+
+def yaw_workspace(yaw_deg: float = 30.0, dx: float = 0.0) -> Workspace:
+    """Yaw only (A_i sweeps an arc of the plane z = 10); positions fixed or ±dx in x."""
+    a = np.deg2rad(yaw_deg)
+    return Workspace(
+        np.array([-dx, 0.0, 0.0]),
+        np.array([dx, 0.0, 0.0]),
+        np.array([0.0, 0.0, -a]),
+        np.array([0.0, 0.0, a]),
+    )
+
+
+def cube(size: float) -> trimesh.Trimesh:
+    return trimesh.creation.box(extents=(size, size, size))
+
+
+def fixed_device(name: str, mesh: trimesh.Trimesh, at) -> Device:
+    link = make_link(name, mesh.vertices, mesh.faces)
+    return Device("d", (link,), (Joint(f"j_{name}", "fixed", None, name, tf(at), Z, 0.0, 0.0),))
+
+
+def arm_device(hub, radius: float, size: float, lo: float, hi: float) -> Device:
+    """A cube of edge `size` at distance `radius` from a vertical axis through `hub`."""
+    mesh = cube(size)
+    mesh.apply_translation([radius, 0.0, 0.0])
+    link = make_link("arm", mesh.vertices, mesh.faces)
+    return Device("d", (link,), (Joint("q", "revolute", None, "arm", tf(hub), Z, lo, hi),))
+
+
+def cable_end(robot: Robot, i: int, position, angles) -> np.ndarray:
+    rot = robot.euler.matrices(np.asarray(angles, dtype=float)[None])[0]
+    return rot.T @ (robot.base_anchors[i] - np.asarray(position, dtype=float))
+
+
+def oracle_distance(robot: Robot, i: int, sweep, ell: int, position, angles, q) -> float:
+    """Independent: segment b_i → R(θ)ᵀ(a_i − p) against the link mesh at q (tests/oracle.py)."""
+    end = cable_end(robot, i, position, angles)
+    tfl = sweep.link_transforms(np.asarray(q, dtype=float)[None])[0, ell]
+    link = sweep.device.links[ell]
+    verts = link.vertices @ tfl[:3, :3].T + tfl[:3, 3]
+    return segment_mesh_distance(robot.platform_anchors[i], end, verts, link.triangles)
+
+
+def check_witness(robot, sweep, pair) -> float:
+    i = robot.names.index(pair.cable)
+    ell = [lk.name for lk in sweep.device.links].index(pair.link)
+    w = pair.witness
+    d = oracle_distance(robot, i, sweep, ell, w.position_m, w.angles_rad, w.config)
+    assert d == pytest.approx(w.distance_m, abs=1e-9)
+    assert w.distance_m == pytest.approx(pair.upper_m, abs=0.0)
+    # The nearest points are the distance apart, in both frames.
+    assert np.linalg.norm(w.cable_platform - w.link_platform) == pytest.approx(d, abs=1e-9)
+    rot = robot.euler.matrices(w.angles_rad[None])[0]
+    assert np.allclose(w.cable_base, w.position_m + rot @ w.cable_platform, atol=1e-12)
+    assert np.allclose(w.link_base, w.position_m + rot @ w.link_platform, atol=1e-12)
+    assert np.allclose(w.angles_deg, np.rad2deg(w.angles_rad))
+    return d
+
+
+# ------------------------------------------------------------------ the bounds
+
+
+def test_subbox_enclosure_holds_sampled_poses():
+    rng = np.random.default_rng(3)
+    euler = EulerConvention("zyx")
+    anchor = np.array([6.0, -4.0, 5.0])
+    for _ in range(50):
+        c, w = rng.uniform(-1, 1, 3), rng.uniform(0, 0.5, 3)
+        ac, aw = rng.uniform(-0.5, 0.5, 3), rng.uniform(0, 0.4, 3)
+        lo, hi = subbox_enclosure(
+            anchor, euler, (c - w)[None], (c + w)[None], (ac - aw)[None], (ac + aw)[None]
+        )
+        p = rng.uniform(c - w, c + w, (500, 3))
+        th = rng.uniform(ac - aw, ac + aw, (500, 3))
+        ends = np.einsum("ki,kij->kj", anchor - p, euler.matrices(th))
+        assert np.all(ends >= lo[0]) and np.all(ends <= hi[0])
+        # and it is not absurdly loose: at most the mean-value reach |v|·Σh + corners
+        assert np.all(hi[0] - lo[0] <= 2 * (np.linalg.norm(anchor) + 2) * aw.sum() + 4 * w.sum())
+
+
+def test_segment_mesh_closest_matches_oracle():
+    rng = np.random.default_rng(5)
+    mesh = trimesh.creation.icosphere(subdivisions=1, radius=0.3)
+    for _ in range(200):
+        p0, p1 = rng.uniform(-1, 1, 3), rng.uniform(-1, 1, 3)
+        d, ps, pm = segment_mesh_closest(p0, p1, mesh.vertices, mesh.faces)
+        ref = segment_mesh_distance(p0, p1, mesh.vertices, mesh.faces)
+        assert d == pytest.approx(ref, abs=1e-12)
+        assert np.linalg.norm(ps - pm) == pytest.approx(d, abs=1e-12)
+
+
+# --------------------------------------------------- answers known by construction
+
+
+def test_span_contact_but_cable_never_reaches_it():
+    """A cube in the corner of the span that no cable position reaches: the cable at
+    t = 0.8 runs on the circle of radius 4 about z (z = 8); the cube sits at
+    (4, 2, 8), |(4, 2)| − 4 = 0.472 m from it, minus its half-diagonal in xy."""
+    robot = fan_robot()
+    ws = yaw_workspace(30.0)
+    spans = compute_spans(robot, ws)
+    dev = fixed_device("box", cube(0.1), [4.0, 2.0, 8.0])
+    sweep = JointSweep(dev)
+    assert spans.polyhedra[0].contains(np.array([[4.0, 2.0, 8.0]]))[0]
+    res = verify_exact(spans, sweep, ExactOptions(clearance=True, tolerance_m=1e-3))
+    pair = res.pairs[0]
+    assert pair.span_verdict == "contact"
+    assert pair.verdict == "clear"
+    assert pair.lower_m > 0.3
+    assert pair.upper_m - pair.lower_m <= 1e-3
+    check_witness(robot, sweep, pair)
+    # Brute force over the yaw range: nothing below the certified lower bound.
+    yaws = np.linspace(ws.angle_min[2], ws.angle_max[2], 721)
+    sampled = min(oracle_distance(robot, 0, sweep, 0, [0, 0, 0], [0, 0, y], []) for y in yaws)
+    assert sampled >= pair.lower_m
+    assert sampled <= pair.upper_m + 1e-4  # the grid spacing is 0.083°
+    # Decide mode stops earlier with the same verdict.
+    quick = verify_exact(spans, sweep, ExactOptions()).pairs[0]
+    assert quick.verdict == "clear"
+    assert quick.margin_m < quick.lower_m <= pair.lower_m
+    assert quick.nodes <= pair.nodes
+
+
+def test_collision_only_in_a_corner_of_workspace_and_joint_range():
+    """A 3 cm cube on an arm meets the cable only near yaw −28° (of ±30°) and near
+    q = 85° (of [0°, 90°])."""
+    robot = fan_robot(radius=0.002)
+    ws = yaw_workspace(30.0, dx=0.01)
+    spans = compute_spans(robot, ws)
+    yaw, q_star, r = np.deg2rad(-28.0), np.deg2rad(85.0), 0.5
+    target = 0.5 * cable_end(robot, 0, [0, 0, 0], [0, 0, yaw])  # cable point at t = 0.5
+    hub = target - r * np.array([np.cos(q_star), np.sin(q_star), 0.0])
+    dev = arm_device(hub, r, 0.03, 0.0, np.deg2rad(90.0))
+    sweep = JointSweep(dev)
+    res = verify_exact(spans, sweep, ExactOptions(max_nodes=20_000))
+    pair = res.pairs[0]
+    assert pair.verdict == "collision"
+    d = check_witness(robot, sweep, pair)
+    assert d <= pair.margin_m + 1e-9
+    w = pair.witness
+    assert abs(w.angles_deg[2] - (-28.0)) < 1.0
+    assert abs(np.rad2deg(w.config[0]) - 85.0) < 5.0
+    # The workspace centre and the joint centre are far from any contact.
+    assert oracle_distance(robot, 0, sweep, 0, [0, 0, 0], [0, 0, 0], [np.pi / 4]) > 0.3
+
+
+def test_real_collision_through_the_link_gives_distance_zero_witness():
+    robot = fan_robot(radius=0.0)
+    ws = yaw_workspace(10.0)
+    spans = compute_spans(robot, ws)
+    mid = 0.5 * cable_end(robot, 0, [0, 0, 0], [0, 0, np.deg2rad(4.0)])
+    dev = fixed_device("box", cube(0.2), mid)
+    sweep = JointSweep(dev)
+    pair = verify_exact(spans, sweep, ExactOptions()).pairs[0]
+    assert pair.verdict == "collision"
+    assert pair.margin_m == 0.0
+    assert check_witness(robot, sweep, pair) == 0.0
+
+
+def test_span_clear_pairs_keep_their_verdict_and_get_an_attained_upper():
+    robot = fan_robot()
+    spans = compute_spans(robot, yaw_workspace(30.0))
+    dev = fixed_device("far", cube(0.1), [-3.0, 0.0, 0.0])
+    sweep = JointSweep(dev)
+    pair = verify_exact(spans, sweep, ExactOptions()).pairs[0]
+    assert pair.span_verdict == "clear" and pair.verdict == "clear"
+    assert pair.nodes == 0
+    assert pair.lower_m == pair.span_lower_m
+    d = check_witness(robot, sweep, pair)
+    assert d == pytest.approx(np.linalg.norm([-3.0, 0.0, 0.0]) - 0.05, abs=1e-9)
+
+
+# ----------------------------------------------------- random scenes vs sampling
+
+
+def random_scene(seed: int):
+    rng = np.random.default_rng(seed)
+    base = rng.uniform([-6, -6, 6], [6, 6, 9], (2, 3))
+    plat = rng.uniform(-0.3, 0.3, (2, 3))
+    robot = Robot(
+        "random",
+        EulerConvention("XYZ"),
+        ("a", "b"),
+        base,
+        plat,
+        np.array([0.003, 0.003]),
+    )
+    half_p = rng.uniform(0.0, 0.15, 3)
+    half_a = np.deg2rad(rng.uniform(0.0, 6.0, 3))
+    ws = Workspace(-half_p, half_p, -half_a, half_a)
+    # An arm whose cube passes near cable "a" at mid-length.
+    t = rng.uniform(0.2, 0.5)
+    near = plat[0] + t * (base[0] - plat[0]) + rng.uniform(-0.4, 0.4, 3)
+    r = rng.uniform(0.2, 0.5)
+    hub = near - r * np.array([1.0, 0.0, 0.0])
+    dev = arm_device(hub, r, rng.uniform(0.03, 0.1), -np.pi / 3, np.pi / 3)
+    return robot, ws, dev, rng
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_random_scenes_against_brute_force_sampling(seed):
+    robot, ws, dev, rng = random_scene(seed)
+    spans = compute_spans(robot, ws)
+    sweep = JointSweep(dev)
+    res = verify_exact(
+        spans,
+        sweep,
+        ExactOptions(clearance=True, tolerance_m=2e-2, max_nodes=600, time_limit_s=20.0),
+    )
+    k = 400
+    pos = rng.uniform(ws.position_min, ws.position_max, (k, 3))
+    ang = rng.uniform(ws.angle_min, ws.angle_max, (k, 3))
+    qs = rng.uniform(sweep.lower, sweep.upper, (k, 1))
+    for pair in res.pairs:
+        i = robot.names.index(pair.cable)
+        d_w = check_witness(robot, sweep, pair)
+        if pair.verdict == "collision":
+            assert d_w <= pair.margin_m + 1e-9
+        if pair.verdict == "clear":
+            assert pair.lower_m > pair.margin_m
+        samples = [
+            oracle_distance(robot, i, sweep, 0, p, a, q)
+            for p, a, q in zip(pos, ang, qs, strict=True)
+        ]
+        assert min(samples) >= pair.lower_m - 1e-12
+        assert pair.lower_m <= pair.upper_m
+
+
+# ------------------------------------------------- budget, progress, cancel, purity
+
+
+def corner_scene():
+    robot = fan_robot(radius=0.002)
+    spans = compute_spans(robot, yaw_workspace(30.0, dx=0.01))
+    yaw, q_star, r = np.deg2rad(-28.0), np.deg2rad(85.0), 0.5
+    target = 0.5 * cable_end(robot, 0, [0, 0, 0], [0, 0, yaw])
+    hub = target - r * np.array([np.cos(q_star), np.sin(q_star), 0.0])
+    return robot, spans, JointSweep(arm_device(hub, r, 0.03, 0.0, np.deg2rad(90.0)))
+
+
+def test_budget_gives_undecided_with_valid_bounds():
+    robot, spans, sweep = corner_scene()
+    pair = verify_exact(spans, sweep, ExactOptions(max_nodes=3)).pairs[0]
+    assert pair.verdict == "undecided"
+    assert pair.nodes == 3
+    assert pair.lower_m <= pair.margin_m < pair.upper_m
+    check_witness(robot, sweep, pair)
+
+
+def test_progress_reports_and_determinism():
+    _, spans, sweep = corner_scene()
+    seen = []
+    opts = ExactOptions(progress_every=50)
+    a = verify_exact(spans, sweep, opts, progress=seen.append)
+    b = verify_exact(spans, sweep, opts)
+    pa, pb = a.pairs[0], b.pairs[0]
+    key = ("verdict", "lower_m", "upper_m", "nodes")
+    assert [getattr(pa, k) for k in key] == [getattr(pb, k) for k in key]
+    assert np.array_equal(pa.witness.config, pb.witness.config)
+    assert np.array_equal(pa.witness.angles_rad, pb.witness.angles_rad)
+    nodes = [p.nodes for p in seen]
+    assert len(seen) >= 2 and nodes == sorted(nodes)
+    assert seen[-1].nodes == pa.nodes and seen[-1].upper_m == pa.upper_m
+    assert all(p.lower_m <= p.upper_m for p in seen)
+    uppers = [p.upper_m for p in seen[:-1]]
+    assert uppers == sorted(uppers, reverse=True)
+
+
+def test_cancel_flag_raises_cancelled():
+    _, spans, sweep = corner_scene()
+    flag = threading.Event()
+    flag.set()
+    with pytest.raises(Cancelled):
+        verify_exact(spans, sweep, ExactOptions(), cancel=flag)
+    calls = []
+
+    def after_some():
+        calls.append(1)
+        return len(calls) > 20
+
+    with pytest.raises(Cancelled):
+        verify_exact(spans, sweep, ExactOptions(), cancel=after_some)
+    assert len(calls) == 21
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [
+        ({"tolerance_m": 0.0}, "tolerance_m"),
+        ({"max_nodes": 0}, "max_nodes"),
+        ({"clearance": "yes"}, "clearance"),
+        ({"progress_every": 0}, "progress_every"),
+    ],
+)
+def test_options_errors_name_the_field(kwargs, field):
+    with pytest.raises(InputError) as err:
+        ExactOptions(**kwargs)
+    assert err.value.field == field
