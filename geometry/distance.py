@@ -7,6 +7,7 @@ to the polyhedron, computed without FCL.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 
 def closest_points_on_triangles(
@@ -53,19 +54,105 @@ def closest_points_on_triangles(
     return out
 
 
+@njit(cache=True)
+def _closest_on_triangle(p, a, b, c):
+    """Ericson's closest point on triangle (a, b, c) to p (Real-Time Collision Detection, 5.1.5)."""
+    ab0, ab1, ab2 = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+    ac0, ac1, ac2 = c[0] - a[0], c[1] - a[1], c[2] - a[2]
+    ap0, ap1, ap2 = p[0] - a[0], p[1] - a[1], p[2] - a[2]
+    d1 = ab0 * ap0 + ab1 * ap1 + ab2 * ap2
+    d2 = ac0 * ap0 + ac1 * ap1 + ac2 * ap2
+    if d1 <= 0.0 and d2 <= 0.0:
+        return a[0], a[1], a[2]
+    bp0, bp1, bp2 = p[0] - b[0], p[1] - b[1], p[2] - b[2]
+    d3 = ab0 * bp0 + ab1 * bp1 + ab2 * bp2
+    d4 = ac0 * bp0 + ac1 * bp1 + ac2 * bp2
+    if d3 >= 0.0 and d4 <= d3:
+        return b[0], b[1], b[2]
+    vc = d1 * d4 - d3 * d2
+    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
+        v = d1 / (d1 - d3)
+        return a[0] + v * ab0, a[1] + v * ab1, a[2] + v * ab2
+    cp0, cp1, cp2 = p[0] - c[0], p[1] - c[1], p[2] - c[2]
+    d5 = ab0 * cp0 + ab1 * cp1 + ab2 * cp2
+    d6 = ac0 * cp0 + ac1 * cp1 + ac2 * cp2
+    if d6 >= 0.0 and d5 <= d6:
+        return c[0], c[1], c[2]
+    vb = d5 * d2 - d1 * d6
+    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
+        w = d2 / (d2 - d6)
+        return a[0] + w * ac0, a[1] + w * ac1, a[2] + w * ac2
+    va = d3 * d6 - d5 * d4
+    if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
+        w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        return b[0] + w * (c[0] - b[0]), b[1] + w * (c[1] - b[1]), b[2] + w * (c[2] - b[2])
+    denom = 1.0 / (va + vb + vc)
+    v = vb * denom
+    w = vc * denom
+    return (
+        a[0] + ab0 * v + ac0 * w,
+        a[1] + ab1 * v + ac1 * w,
+        a[2] + ab2 * v + ac2 * w,
+    )
+
+
+@njit(cache=True)
+def _closest_on_polyhedron(point, vertices, triangles, normals, offsets, tri_face):
+    """Compiled kernel of `closest_point_on_polyhedron` (see there)."""
+    nf = normals.shape[0]
+    beyond = np.zeros(nf, dtype=np.bool_)
+    any_beyond = False
+    for f in range(nf):
+        e = normals[f, 0] * point[0] + normals[f, 1] * point[1] + normals[f, 2] * point[2]
+        if e - offsets[f] > 0.0:
+            beyond[f] = True
+            any_beyond = True
+    out = np.empty(3)
+    if not any_beyond:
+        out[:] = point
+        return out, 0.0
+    best = np.inf
+    for t in range(triangles.shape[0]):
+        if not beyond[tri_face[t]]:
+            continue
+        q0, q1, q2 = _closest_on_triangle(
+            point, vertices[triangles[t, 0]], vertices[triangles[t, 1]], vertices[triangles[t, 2]]
+        )
+        d2 = (q0 - point[0]) ** 2 + (q1 - point[1]) ** 2 + (q2 - point[2]) ** 2
+        if d2 < best:
+            best = d2
+            out[0], out[1], out[2] = q0, q1, q2
+    return out, np.sqrt(best)
+
+
 def closest_point_on_polyhedron(
     point: np.ndarray,
     vertices: np.ndarray,
     triangles: np.ndarray,
     normals: np.ndarray,
     offsets: np.ndarray,
+    tri_face: np.ndarray | None = None,
 ) -> tuple[np.ndarray, float]:
     """Closest point of a closed convex polyhedron to `point`, and the distance.
 
     vertices : (V, 3); triangles : (T, 3) a triangulation of its boundary;
     normals, offsets : its halfspace form (the point itself is returned, at
     distance 0, when it satisfies every halfspace).
+    tri_face : (T,) optional face index of each triangle; with it, only faces
+        whose plane the point is beyond are searched (the closest point of a
+        convex polyhedron to an outside point lies on such a face), in a
+        compiled kernel.
     """
+    if tri_face is not None:
+        q, d = _closest_on_polyhedron(
+            np.ascontiguousarray(point, dtype=np.float64),
+            vertices,
+            triangles,
+            normals,
+            offsets,
+            tri_face,
+        )
+        return q, float(d)
     if np.all(normals @ point - offsets <= 0.0):
         return point.copy(), 0.0
     a, b, c = vertices[triangles[:, 0]], vertices[triangles[:, 1]], vertices[triangles[:, 2]]
@@ -73,3 +160,98 @@ def closest_point_on_polyhedron(
     d2 = np.einsum("ij,ij->i", q - point, q - point)
     k = int(np.argmin(d2))
     return q[k], float(np.sqrt(d2[k]))
+
+
+@njit(cache=True)
+def extreme_along(points, rot, t, n):
+    """min over points y of n·(rot y + t): the placed set's extent along −n.
+
+    points : (H, 3); rot : (3, 3); t, n : (3,)
+    """
+    m0 = rot[0, 0] * n[0] + rot[1, 0] * n[1] + rot[2, 0] * n[2]
+    m1 = rot[0, 1] * n[0] + rot[1, 1] * n[1] + rot[2, 1] * n[2]
+    m2 = rot[0, 2] * n[0] + rot[1, 2] * n[1] + rot[2, 2] * n[2]
+    best = np.inf
+    for i in range(points.shape[0]):
+        v = points[i, 0] * m0 + points[i, 1] * m1 + points[i, 2] * m2
+        if v < best:
+            best = v
+    return best + t[0] * n[0] + t[1] * n[1] + t[2] * n[2]
+
+
+@njit(cache=True)
+def refine_plane_certificate(
+    hull,
+    rot,
+    t,
+    n,
+    upper,
+    p_span,
+    p_link,
+    vertices,
+    triangles,
+    normals,
+    offsets,
+    tri_face,
+    steps,
+    stop_gap,
+    rounding,
+):
+    """Separating-plane lower bound between a convex polyhedron and a placed
+    convex point set, with the direction refined by alternating extremes.
+
+    Each step: g = min over the placed hull of n·y − max over the polyhedron's
+    vertices of n·w − rounding is a lower bound on their distance for ANY unit n
+    (MATH.md §6); the hull's extreme vertex y along −n and its exact closest
+    polyhedron point q give an attained distance |y − q| and the next direction.
+    Returns (lower, upper, p_span, p_link, n_best); lower = upper = 0 when a
+    vertex lies in the polyhedron.
+    """
+    lower = -np.inf
+    best_n = n.copy()
+    m = np.empty(3)
+    y = np.empty(3)
+    for _ in range(steps):
+        for c in range(3):
+            m[c] = rot[0, c] * n[0] + rot[1, c] * n[1] + rot[2, c] * n[2]
+        k = 0
+        low = np.inf
+        for i in range(hull.shape[0]):
+            v = hull[i, 0] * m[0] + hull[i, 1] * m[1] + hull[i, 2] * m[2]
+            if v < low:
+                low = v
+                k = i
+        support = -np.inf
+        for i in range(vertices.shape[0]):
+            w = vertices[i, 0] * n[0] + vertices[i, 1] * n[1] + vertices[i, 2] * n[2]
+            if w > support:
+                support = w
+        g = low + t[0] * n[0] + t[1] * n[1] + t[2] * n[2] - support - rounding
+        if g > lower:
+            lower = g
+            best_n[:] = n
+        if upper - lower <= stop_gap:
+            break
+        for c in range(3):
+            y[c] = rot[c, 0] * hull[k, 0] + rot[c, 1] * hull[k, 1] + rot[c, 2] * hull[k, 2] + t[c]
+        q, dist = _closest_on_polyhedron(y, vertices, triangles, normals, offsets, tri_face)
+        if dist == 0.0:
+            return 0.0, 0.0, q, y.copy(), best_n
+        if dist < upper:
+            upper = dist
+            p_span = q
+            p_link = y.copy()
+        n = (y - q) / dist
+    return max(min(lower, upper), 0.0), upper, p_span, p_link, best_n
+
+
+@njit(cache=True)
+def max_excess(normals, offsets, point):
+    """Largest halfspace violation max_k n_k·x − o_k of a point (<= 0 inside)."""
+    best = -np.inf
+    for f in range(normals.shape[0]):
+        e = normals[f, 0] * point[0] + normals[f, 1] * point[1] + normals[f, 2] * point[2]
+        e -= offsets[f]
+        if e > best:
+            best = e
+    return best

@@ -50,14 +50,16 @@ def set_transform(obj: fcl.CollisionObject, transform: np.ndarray) -> None:
 
 
 def distance(
-    obj1: fcl.CollisionObject, obj2: fcl.CollisionObject
+    obj1: fcl.CollisionObject, obj2: fcl.CollisionObject, signed: bool = True
 ) -> tuple[float, np.ndarray, np.ndarray]:
     """GJK/BVH distance and nearest points (world frame of the objects).
 
     Approximate: the value can be off by about 1e-6 m. Returns a distance <= 0 when
-    FCL finds the objects in contact (nearest points are then unreliable).
+    FCL finds the objects in contact (nearest points are then unreliable). With
+    ``signed=False`` contact is reported without a penetration depth, which is
+    much cheaper for meshes (no EPA).
     """
-    request = fcl.DistanceRequest(enable_nearest_points=True, enable_signed_distance=True)
+    request = fcl.DistanceRequest(enable_nearest_points=True, enable_signed_distance=signed)
     result = fcl.DistanceResult()
     d = fcl.distance(obj1, obj2, request, result)
     return float(d), np.array(result.nearest_points[0]), np.array(result.nearest_points[1])

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import heapq
 import time
+import weakref
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -44,7 +45,12 @@ from scipy.spatial import ConvexHull
 
 from geometry import fcl_adapter
 from geometry.device import Link
-from geometry.distance import closest_point_on_polyhedron
+from geometry.distance import (
+    closest_point_on_polyhedron,
+    extreme_along,
+    max_excess,
+    refine_plane_certificate,
+)
 from geometry.errors import InputError
 from geometry.polyhedron import SpanPolyhedron
 from geometry.spans import SpanSet
@@ -129,8 +135,10 @@ class SpanGeometry:
     def __init__(self, poly: SpanPolyhedron) -> None:
         self.poly = poly
         self.obj = fcl_adapter.collision_object(fcl_adapter.convex(poly.vertices, poly.faces))
-        self.vertices = poly.vertices
-        self.tris = poly.triangles()
+        self.vertices = np.ascontiguousarray(poly.vertices, dtype=np.float64)
+        self.normals = np.ascontiguousarray(poly.normals, dtype=np.float64)
+        self.offsets = np.ascontiguousarray(poly.offsets, dtype=np.float64)
+        self.tris = np.ascontiguousarray(poly.triangles(), dtype=np.int64)
         # Face of each fan triangle: the closest point to an outside point lies
         # on a face whose plane it is beyond, so only those faces are searched.
         self.tri_face = np.repeat(
@@ -142,15 +150,13 @@ class SpanGeometry:
         return float(np.max(self.vertices @ n))
 
     def closest(self, point: np.ndarray) -> tuple[np.ndarray, float]:
-        beyond = self.poly.normals @ point - self.poly.offsets > 0
-        tris = self.tris[beyond[self.tri_face]] if beyond.any() else self.tris
         return closest_point_on_polyhedron(
-            point, self.vertices, tris, self.poly.normals, self.poly.offsets
+            point, self.vertices, self.tris, self.normals, self.offsets, self.tri_face
         )
 
     def excess(self, point: np.ndarray) -> float:
         """Largest halfspace violation of a point (<= 0 inside)."""
-        return float(np.max(self.poly.normals @ point - self.poly.offsets))
+        return float(max_excess(self.normals, self.offsets, point))
 
 
 class LinkGeometry:
@@ -247,7 +253,11 @@ class PairOracle:
             return 0.0, 0.0, p_span, probe, None
         if self.link.convex and self.link.coarse is not None:
             found = self._convex_bounds(self.link.coarse, rot, t, tf)
-            if found is not None and found[1] - found[0] <= self.slack / 2:
+            if found is None:
+                # The coarse hull (inside the solid link) meets the span: the
+                # distance is 0; look for a hull vertex inside for an attained 0.
+                return self._contact_bounds(rot, t)
+            if found[1] - found[0] <= self.slack / 2:
                 return found
             precise = self._convex_bounds(self.link.obj, rot, t, tf)
             if found is None or precise is None:
@@ -255,7 +265,7 @@ class PairOracle:
             best = precise if precise[1] <= found[1] else found
             return max(found[0], precise[0]), best[1], best[2], best[3], best[4]
         fcl_adapter.set_transform(self.link.obj, tf)
-        d, pa, pb = fcl_adapter.distance(self.span.obj, self.link.obj)
+        d, pa, pb = fcl_adapter.distance(self.span.obj, self.link.obj, signed=False)
         self.queries += 1
         p_link = pb if self.span.excess(pb) >= self.span.excess(pa) else pa
         p_span, upper = self.span.closest(p_link)
@@ -265,34 +275,47 @@ class PairOracle:
         lower = self._cluster_lower(rot, t, n, self.span.support(n), upper)
         return max(min(lower, upper), 0.0), upper, p_span, p_link, n
 
+    def _contact_bounds(self, rot, t):
+        """Bounds when FCL reports the convex link meeting the span: lower 0, and
+        as upper the exact distance of the hull vertex deepest in the span."""
+        pts = self.link.hull @ rot.T + t
+        excess = np.max(pts @ self.span.normals.T - self.span.offsets, axis=1)
+        k = int(np.argmin(excess))
+        p_span, upper = self.span.closest(pts[k])
+        return 0.0, upper, p_span, pts[k], None
+
     def _convex_bounds(self, obj, rot, t, tf):
         """Certified (lower, upper, p_span, p_link, n) for a convex link, or None
         when FCL reports contact (the caller then falls back)."""
         fcl_adapter.set_transform(obj, tf)
-        d, pa, pb = fcl_adapter.distance(self.span.obj, obj)
+        d, pa, pb = fcl_adapter.distance(self.span.obj, obj, signed=False)
         self.queries += 1
         p_link = pb if self.span.excess(pb) >= self.span.excess(pa) else pa
         p_span, upper = self.span.closest(p_link)
         if d <= 0 or upper == 0.0:
             return (0.0, upper, p_span, p_link, None) if obj is self.link.obj else None
         n = (p_link - p_span) / upper
-        lower, best_n = -np.inf, n
-        for _ in range(_REFINE_STEPS):
-            proj = self.link.hull @ (rot.T @ n)
-            k = int(np.argmin(proj))
-            g = float(proj[k]) + float(t @ n) - self.span.support(n) - self.rounding
-            if g > lower:
-                lower, best_n = g, n
-            if upper - lower <= self.slack / 4:
-                break
-            y = rot @ self.link.hull[k] + t
-            q, dist = self.span.closest(y)
-            if dist == 0.0:
-                return 0.0, 0.0, q, y, None
-            if dist < upper:
-                upper, p_span, p_link = dist, q, y
-            n = (y - q) / dist
-        return max(min(lower, upper), 0.0), upper, p_span, p_link, best_n
+        span = self.span
+        lower, upper, p_span, p_link, best_n = refine_plane_certificate(
+            self.link.hull,
+            np.ascontiguousarray(rot),
+            np.ascontiguousarray(t),
+            n,
+            upper,
+            p_span,
+            p_link,
+            span.vertices,
+            span.tris,
+            span.normals,
+            span.offsets,
+            span.tri_face,
+            _REFINE_STEPS,
+            self.slack / 4,
+            self.rounding,
+        )
+        if upper == 0.0:
+            return 0.0, 0.0, p_span, p_link, None
+        return lower, upper, p_span, p_link, best_n
 
     def _cluster_lower(self, rot, t, n, wmax, d) -> float:
         cl = self.link.clusters
@@ -352,8 +375,8 @@ def verify(
     options = options or VerifyOptions()
     start = time.perf_counter()
     deadline = start + options.time_limit_s
-    links = [LinkGeometry(link) for link in sweep.device.links]
-    span_geoms = [SpanGeometry(p) for p in polyhedra]
+    links = [_cached(link, LinkGeometry) for link in sweep.device.links]
+    span_geoms = [_cached(p, SpanGeometry) for p in polyhedra]
     lower_box = np.asarray(sweep.lower, dtype=np.float64)
     upper_box = np.asarray(sweep.upper, dtype=np.float64)
     coeffs = sweep.motion_bounds(lower_box[None, :], upper_box[None, :])[0]  # (L, J)
@@ -398,6 +421,25 @@ def verify(
     )
 
 
+_CACHE: dict[tuple[int, type], tuple[weakref.ref, object]] = {}
+_CACHE_SIZE = 256
+
+
+def _cached(obj, build):
+    """`build(obj)`, memoised per live object: design loops call verify thousands of
+    times with the same device and spans, and the FCL objects and hulls of a link
+    cost more than a verification. Entries die with their object."""
+    key = (id(obj), build)
+    hit = _CACHE.get(key)
+    if hit is not None and hit[0]() is obj:
+        return hit[1]
+    value = build(obj)
+    if len(_CACHE) >= _CACHE_SIZE:
+        _CACHE.pop(next(iter(_CACHE)))
+    _CACHE[key] = (weakref.ref(obj), value)
+    return value
+
+
 def _revolute_coordinates(sweep: Sweep) -> np.ndarray:
     """(J,) bool: coordinate j turns its downstream links about one fixed axis."""
     j = len(sweep.names)
@@ -434,6 +476,12 @@ def _search_pair(
     def place(values: np.ndarray) -> np.ndarray:
         return sweep.link_transforms(config(values))[:, ell]
 
+    axis_u = None
+    if sagitta:
+        fast = _revolute_placer(sweep, ell, int(dims[0]), config)
+        if fast is not None:
+            place, axis_u = fast
+
     best = {"upper": np.inf}
 
     def evaluate(lo: np.ndarray, hi: np.ndarray, tf_c: np.ndarray, tf_lo, tf_hi) -> float:
@@ -445,7 +493,12 @@ def _search_pair(
         if sagitta and n is not None:
             h = min(float(half[0]), np.pi)
             ends = min(_ymin(oracle, tf_lo, n), _ymin(oracle, tf_hi, n))
-            sag = ends - oracle.span.support(n) - rho * (1.0 - np.cos(h)) - oracle.rounding
+            # n·X(θ) of a point at radius ρ_y oscillates with amplitude ρ_y·|n × u|.
+            amp = rho
+            if axis_u is not None:
+                along = float(n @ axis_u)
+                amp = rho * np.sqrt(max(0.0, 1.0 - along * along))
+            sag = ends - oracle.span.support(n) - amp * (1.0 - np.cos(h)) - oracle.rounding
             bound = max(bound, sag)
         return max(bound, 0.0)
 
@@ -503,5 +556,40 @@ def _search_pair(
     }
 
 
+def _revolute_placer(sweep: Sweep, ell: int, coord: int, config):
+    """Fast placement of a link turned by one revolute joint about a fixed axis.
+
+    With A the joint's frame at q = 0 (platform frame), u = A_R·axis and o = A_t,
+    tf_ℓ(q) = [R(u, q) | o − R(u, q) o] · tf_ℓ(0): one Rodrigues rotation instead
+    of the whole kinematic chain. Only for a JointSweep whose coordinate `coord`
+    is the only one moving link ℓ. Returns (place, u) or None.
+    """
+    if not isinstance(sweep, JointSweep):
+        return None
+    device = sweep.device
+    joint = device.joints[device.moving[coord]]
+    child = device.link_index[joint.child]
+    zero = config(np.zeros((1, 1)))
+    tfs0 = sweep.link_transforms(zero)[0]
+    frame, tf0 = tfs0[child], tfs0[ell]
+    u = frame[:3, :3] @ joint.axis
+    u = u / np.linalg.norm(u)
+    o = frame[:3, 3]
+    cross = np.array([[0.0, -u[2], u[1]], [u[2], 0.0, -u[0]], [-u[1], u[0], 0.0]])
+    outer = np.outer(u, u)
+
+    def place(values: np.ndarray) -> np.ndarray:
+        q = values[:, 0]
+        c, s = np.cos(q)[:, None, None], np.sin(q)[:, None, None]
+        rot = c * np.eye(3) + s * cross + (1.0 - c) * outer
+        out = np.empty((q.shape[0], 4, 4))
+        out[:, :3, :3] = rot @ tf0[:3, :3]
+        out[:, :3, 3] = rot @ (tf0[:3, 3] - o) + o
+        out[:, 3] = (0.0, 0.0, 0.0, 1.0)
+        return out
+
+    return place, u
+
+
 def _ymin(oracle: PairOracle, tf: np.ndarray, n: np.ndarray) -> float:
-    return float(np.min(oracle.link.hull @ (tf[:3, :3].T @ n))) + float(tf[:3, 3] @ n)
+    return float(extreme_along(oracle.link.hull, tf[:3, :3], tf[:3, 3], n))

@@ -260,3 +260,42 @@ def test_budget_exhaustion_reports_undecided_with_bounds():
     assert pair.verdict == "undecided"
     assert pair.nodes <= 5
     assert pair.lower_m <= 0.2998 < pair.upper_m
+
+
+@pytest.mark.parametrize("seed", [10, 11, 12, 13])
+def test_single_revolute_fast_path_never_beaten_by_dense_sampling(seed):
+    # One revolute joint with a random axis: the sagitta bound and the closed-form
+    # placement are used; 720 sampled angles must never beat the lower bound.
+    rng = np.random.default_rng(seed)
+    lo = rng.uniform(-1, 0, 3)
+    poly = span_polyhedron(lo, lo + rng.uniform(0.3, 1.0, 3), rng.uniform(-1.5, 1.5, 3))
+    arm = trimesh.creation.capsule(height=0.8, radius=0.05, count=[12, 12])
+    arm.apply_translation([0, 0, 0.45])
+    rot = Rotation.random(random_state=rng).as_matrix()
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    joint = Joint(
+        "q", "revolute", None, "arm", tf(rng.uniform(-1.5, 1.5, 3), rot), axis, -np.pi, np.pi
+    )
+    sweep = JointSweep(Device("arm", (make_link("arm", arm.vertices, arm.faces),), (joint,)))
+    assert sweep.device.links[0].convex
+    (pair,) = run([poly], sweep).pairs
+    assert pair.verdict != "undecided"
+    assert pair.upper_m - pair.lower_m <= TOL
+    tris = poly.triangles()
+    link = sweep.device.links[0]
+    qs = np.linspace(-np.pi, np.pi, 720)[:, None]
+    tfs = sweep.link_transforms(qs)[:, 0]
+    dists = []
+    for k in range(qs.shape[0]):
+        v = link.vertices @ tfs[k, :3, :3].T + tfs[k, :3, 3]
+        dists.append(
+            polyhedron_mesh_distance(
+                poly.vertices, tris, poly.normals, poly.offsets, v, link.triangles
+            )
+        )
+    assert min(dists) >= pair.lower_m - 1e-9
+    tw = sweep.link_transforms(pair.witness[None, :])[0, 0]
+    v = link.vertices @ tw[:3, :3].T + tw[:3, 3]
+    d = polyhedron_mesh_distance(poly.vertices, tris, poly.normals, poly.offsets, v, link.triangles)
+    assert d == pytest.approx(pair.upper_m, abs=1e-7)
