@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, RootModel
 
 from geometry.euler import SEQUENCES
 from geometry.polyhedron import CASES, FACE_NAMES
@@ -256,6 +256,24 @@ class VerifyRequest(BaseModel):
     max_nodes: int = Field(20_000, ge=1, description="Sub-boxes per (cable, link) pair.")
     time_limit_s: float = Field(60.0, gt=0, description="Budget of the whole verification.")
     max_triangles: int = Field(200_000, ge=1, description="Triangle cap per mesh.")
+    mode: Literal["span", "exact"] = Field(
+        "span",
+        description=(
+            "`span`: each link against each cable's span polyhedron (verdicts clear, "
+            "contact, undecided). `exact`: every pair span mode does not prove clear is "
+            "decided against the actual cable over workspace × joints (verdicts "
+            "collision with a witness pose, clear with the true clearance, undecided); "
+            "the response is then an ExactVerifyResponse."
+        ),
+    )
+    clearance: bool = Field(
+        False,
+        description="Exact mode: refine every pair (span-clear ones too) until "
+        "upper − lower <= tolerance_m, instead of stopping once the verdict is decided.",
+    )
+    exact_max_nodes: int = Field(
+        50_000, ge=1, description="Exact mode: branch-and-bound nodes per (cable, link) pair."
+    )
 
 
 class VerifyResult(BaseModel):
@@ -317,6 +335,73 @@ class VerifyResponse(BaseModel):
     summary: VerifySummary
     timing: VerifyTiming
     queries: int = Field(description="Distance queries made.")
+
+
+class ExactWitness(BaseModel):
+    """The pose and configuration attaining upper_m: re-evaluating the cable
+    b_i → R(θ)ᵀ(a_i − p) and the link there gives distance_m."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    position_m: Vector3 = Field(description="Platform position p, base frame.", **_VECTOR3)
+    angles_deg: Vector3 = Field(description="Euler angles, degrees.", **_VECTOR3)
+    angles_rad: Vector3 = Field(description="The same angles, radians.", **_VECTOR3)
+    config: dict[str, float] = Field(
+        description="Configuration: radians (revolute), metres (prismatic) or the "
+        "keyframe parameter s."
+    )
+    distance_m: float = Field(description="Exact distance between cable axis and link mesh.")
+    cable_point_platform: Vector3 = Field(description="Nearest cable point.", **_VECTOR3)
+    link_point_platform: Vector3 = Field(description="Nearest link point.", **_VECTOR3)
+    cable_point_base: Vector3 = Field(description="Nearest cable point, p + R·x.", **_VECTOR3)
+    link_point_base: Vector3 = Field(description="Nearest link point, p + R·x.", **_VECTOR3)
+
+
+class ExactVerifyResult(BaseModel):
+    """Exact verdict of one (cable, link) pair over the whole workspace and sweep."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    device: str
+    cable: str
+    link: str
+    verdict: Literal["collision", "clear", "undecided"] = Field(
+        description="collision: upper <= margin (a real contact at `witness`); clear: "
+        "lower > margin (never wrong); undecided: budget spent."
+    )
+    lower_m: float = Field(description="Certified lower bound of the true minimum distance.")
+    upper_m: float = Field(description="Attained at `witness`: an upper bound.")
+    margin_m: float = Field(description="Cable radius plus the safety margin.")
+    span_verdict: Literal["clear", "contact", "undecided"]
+    span_lower_m: float
+    witness: ExactWitness
+    nodes: int = Field(description="Branch-and-bound nodes (0: span mode decided).")
+
+
+class ExactVerifySummary(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    worst: WorstPair = Field(description="Smallest lower_m − margin_m.")
+    min_clearance_m: float = Field(description="Smallest lower_m over all results.")
+    verdicts: dict[Literal["collision", "clear", "undecided"], int]
+
+
+class ExactVerifyResponse(BaseModel):
+    """The verify JSON in exact mode, identical to ``cablespan verify --mode exact --json``."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    mode: Literal["exact"]
+    clearance: bool
+    results: list[ExactVerifyResult] = Field(description="Device-major, then cable, then link.")
+    summary: ExactVerifySummary
+    timing: VerifyTiming
+    nodes: int = Field(description="Branch-and-bound nodes, all pairs.")
+
+
+class VerifyOutput(RootModel[VerifyResponse | ExactVerifyResponse]):
+    """``POST /v1/verify``'s body: a VerifyResponse in span mode, an
+    ExactVerifyResponse (``mode: "exact"``) in exact mode."""
 
 
 RobotDocument.model_rebuild()

@@ -27,9 +27,10 @@ from geometry.errors import InputError
 from geometry.robot import robot_from_dict
 from geometry.verify import VerifyOptions
 from service.resources import default_robot_dict, parse_json, resolve_workspace
-from service.schemas import ValidationErrorBody, VerifyRequest, VerifyResponse
+from service.schemas import ValidationErrorBody, VerifyOutput, VerifyRequest
 from service.verify_command import (
     DEFAULTS,
+    EXACT_DEFAULTS,
     parse_device,
     positive_int,
     verification_report,
@@ -38,7 +39,7 @@ from service.verify_command import (
 
 MAX_BODY_BYTES = 50 * 1024 * 1024  # the whole request, JSON or multipart
 MAX_TRIANGLES = DeviceLimits().max_triangles  # per mesh; a request may only lower it
-MAX_NODES = 200_000  # per (cable, link) pair
+MAX_NODES = 200_000  # per (cable, link) pair, span and exact mode
 MAX_TIME_LIMIT_S = 120.0
 MAX_UPLOADS = 256
 VERIFY_KEYS = tuple(VerifyRequest.model_fields)
@@ -63,7 +64,11 @@ router = APIRouter()
     summary="Certified clearance between every device link and every cable span",
     response_model=None,
     responses={
-        200: {"model": VerifyResponse, "description": "One result per (device, cable, link)."},
+        200: {
+            "model": VerifyOutput,
+            "description": "One result per (device, cable, link): a VerifyResponse "
+            "(mode span) or an ExactVerifyResponse (mode exact).",
+        },
         413: {"model": ValidationErrorBody, "description": "The body exceeds the size cap."},
         422: {"model": ValidationErrorBody, "description": "Invalid input, field in `loc`."},
     },
@@ -79,7 +84,9 @@ router = APIRouter()
 )
 async def post_verify(request: Request) -> JSONResponse:
     """Robot and workspace default to the embedded CoGiRo; ``devices`` is required.
-    Verdicts: clear (lower > margin), contact (upper <= margin), undecided."""
+    Span mode verdicts: clear (lower > margin), contact (upper <= margin), undecided.
+    Exact mode (``mode: "exact"``) verdicts: collision (with a witness pose), clear
+    (with the certified true clearance), undecided."""
     started = time.perf_counter()
     body = await _read_capped(request)
     if body is None:
@@ -198,6 +205,12 @@ def _report(data: Any, uploads: dict[str, bytes] | None, started: float) -> dict
     robot_data = data.get("robot")
     robot = robot_from_dict(robot_data if robot_data is not None else default_robot_dict())
     workspace = resolve_workspace(data.get("workspace"), robot_data)
+    clearance = data.get("clearance", False)
+    if not isinstance(clearance, bool):
+        raise InputError("clearance", f"= {clearance!r}; expected true or false")
+    exact_nodes = positive_int(
+        data.get("exact_max_nodes", EXACT_DEFAULTS.max_nodes), "exact_max_nodes", MAX_NODES
+    )
     return verification_report(
         robot,
         workspace,
@@ -206,6 +219,9 @@ def _report(data: Any, uploads: dict[str, bytes] | None, started: float) -> dict
         data.get("method", "certified"),
         data.get("samples", 9),
         started,
+        mode=data.get("mode", "span"),
+        clearance=clearance,
+        exact_max_nodes=exact_nodes,
     )
 
 

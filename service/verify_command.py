@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -23,6 +24,8 @@ from typing import Any
 
 from geometry.device import Device, DeviceLimits, device_from_dict
 from geometry.errors import InputError
+from geometry.exact import VERDICTS as EXACT_VERDICTS
+from geometry.exact import ExactOptions, ExactPairResult, ExactProgress, verify_exact
 from geometry.robot import Robot
 from geometry.spans import compute_spans
 from geometry.sweep import JointSweep, Sweep, sweep_from_dict
@@ -36,6 +39,8 @@ from service.resources import (
 )
 
 DEFAULTS = VerifyOptions()
+EXACT_DEFAULTS = ExactOptions()
+MODES = ("span", "exact")
 # Verification option fields as the command line names them.
 OPTION_NAMES = {
     "tolerance_m": "--tolerance",
@@ -43,6 +48,8 @@ OPTION_NAMES = {
     "max_nodes": "--max-nodes",
     "time_limit_s": "--time-limit",
     "max_triangles": "--max-triangles",
+    "mode": "--mode",
+    "exact_max_nodes": "--exact-max-nodes",
 }
 # Smallest time budget handed to a later device once the request's budget is spent:
 # it then reports "undecided" pairs instead of failing.
@@ -68,8 +75,16 @@ def verification_report(
     method: Any = "certified",
     samples: Any = 9,
     started: float | None = None,
+    mode: str = "span",
+    clearance: bool = False,
+    exact_max_nodes: int = EXACT_DEFAULTS.max_nodes,
+    progress: Callable[[ExactProgress], None] | None = None,
 ) -> dict[str, Any]:
     """Spans of `robot` over `workspace`, then `verify_spans` for each device.
+
+    With ``mode="exact"`` each device then goes through `verify_exact` (every pair
+    span mode did not prove clear; every pair with ``clearance``), see
+    `exact_report`.
 
     The time limit of `options` covers all devices together. ``started`` is the
     `time.perf_counter` at which the caller began parsing (for ``total_s``).
@@ -78,8 +93,18 @@ def verification_report(
     parameter ``s``.
     """
     started = time.perf_counter() if started is None else started
+    if mode not in MODES:
+        raise InputError("mode", f"= {mode!r}; expected one of {list(MODES)}")
+    if not isinstance(clearance, bool):
+        raise InputError("clearance", f"= {clearance!r}; expected true or false")
+    if mode == "exact" and method != "certified":
+        raise InputError("method", f"= {method!r}; exact mode needs certified spans")
     t0 = time.perf_counter()
     spans = compute_spans(robot, workspace, method=method, samples=samples)
+    if mode == "exact":
+        return exact_report(
+            spans, devices, options, clearance, exact_max_nodes, progress, started, t0
+        )
     t1 = time.perf_counter()
     rows: list[tuple[str, PairResult, tuple[str, ...]]] = []
     queries = 0
@@ -112,6 +137,97 @@ def verification_report(
         },
         "timing": {"spans_s": t1 - t0, "verify_s": t2 - t1, "total_s": t2 - started},
         "queries": queries,
+    }
+
+
+def exact_report(
+    spans,
+    devices: Sequence[DeviceSweep],
+    options: VerifyOptions,
+    clearance: bool,
+    exact_max_nodes: int,
+    progress: Callable[[ExactProgress], None] | None,
+    started: float,
+    t0: float,
+) -> dict[str, Any]:
+    """The exact-mode JSON (`service.schemas.ExactVerifyResponse`): one result per
+    (device, cable, link) with the exact verdict, the certified interval of the
+    true cable–link distance and the witness pose; the time limit covers all
+    devices, span mode included."""
+    t1 = time.perf_counter()
+    rows: list[tuple[str, ExactPairResult, tuple[str, ...]]] = []
+    nodes = 0
+    for entry in devices:
+        remaining = options.time_limit_s - (time.perf_counter() - t1)
+        exact_options = ExactOptions(
+            tolerance_m=options.tolerance_m,
+            safety_margin_m=options.safety_margin_m,
+            max_nodes=exact_max_nodes,
+            time_limit_s=max(remaining, _MIN_TIME_S),
+            clearance=clearance,
+        )
+        span = verify_spans(
+            spans,
+            entry.sweep,
+            VerifyOptions(
+                tolerance_m=options.tolerance_m,
+                safety_margin_m=options.safety_margin_m,
+                max_nodes=options.max_nodes,
+                time_limit_s=max(remaining, _MIN_TIME_S),
+            ),
+        )
+        result = verify_exact(spans, entry.sweep, exact_options, progress=progress, span=span)
+        nodes += result.nodes
+        rows.extend((entry.device.name, p, result.config_names) for p in result.pairs)
+    t2 = time.perf_counter()
+    results = [_exact_result(name, pair, config) for name, pair, config in rows]
+    worst_name, worst, _ = min(rows, key=lambda r: (r[1].lower_m - r[1].margin_m, r[1].upper_m))
+    return {
+        "mode": "exact",
+        "clearance": clearance,
+        "results": results,
+        "summary": {
+            "worst": {
+                "device": worst_name,
+                "cable": worst.cable,
+                "link": worst.link,
+                "lower_m": worst.lower_m,
+                "upper_m": worst.upper_m,
+            },
+            "min_clearance_m": min(r["lower_m"] for r in results),
+            "verdicts": {v: sum(r["verdict"] == v for r in results) for v in EXACT_VERDICTS},
+        },
+        "timing": {"spans_s": t1 - t0, "verify_s": t2 - t1, "total_s": t2 - started},
+        "nodes": nodes,
+    }
+
+
+def _exact_result(
+    device: str, pair: ExactPairResult, config_names: tuple[str, ...]
+) -> dict[str, Any]:
+    w = pair.witness
+    return {
+        "device": device,
+        "cable": pair.cable,
+        "link": pair.link,
+        "verdict": pair.verdict,
+        "lower_m": float(pair.lower_m),
+        "upper_m": float(pair.upper_m),
+        "margin_m": float(pair.margin_m),
+        "span_verdict": pair.span_verdict,
+        "span_lower_m": float(pair.span_lower_m),
+        "witness": {
+            "position_m": [float(v) for v in w.position_m],
+            "angles_deg": [float(v) for v in w.angles_deg],
+            "angles_rad": [float(v) for v in w.angles_rad],
+            "config": {n: float(v) for n, v in zip(config_names, w.config, strict=True)},
+            "distance_m": float(w.distance_m),
+            "cable_point_platform": [float(v) for v in w.cable_platform],
+            "link_point_platform": [float(v) for v in w.link_platform],
+            "cable_point_base": [float(v) for v in w.cable_base],
+            "link_point_base": [float(v) for v in w.link_base],
+        },
+        "nodes": int(pair.nodes),
     }
 
 
@@ -273,6 +389,26 @@ def add_verify_command(subparsers: argparse._SubParsersAction) -> None:
         default=DeviceLimits().max_triangles,
         help=f"triangle cap per mesh (default {DeviceLimits().max_triangles})",
     )
+    parser.add_argument(
+        "--mode",
+        choices=MODES,
+        default="span",
+        help="span (default): link against each span polyhedron; exact: decide every "
+        "span contact against the actual cable over workspace × joints (collision with "
+        "a witness pose, clear with the true clearance, or undecided)",
+    )
+    parser.add_argument(
+        "--clearance",
+        action="store_true",
+        help="exact mode: refine every pair until upper − lower <= --tolerance",
+    )
+    parser.add_argument(
+        "--exact-max-nodes",
+        metavar="N",
+        type=int,
+        default=EXACT_DEFAULTS.max_nodes,
+        help=f"exact mode: nodes per pair before 'undecided' (default {EXACT_DEFAULTS.max_nodes})",
+    )
     parser.add_argument("--json", action="store_true", help="print the machine JSON format")
     parser.set_defaults(run=run_verify)
 
@@ -284,6 +420,7 @@ def run_verify(args: argparse.Namespace) -> int:
     try:
         options = verify_options(args.tolerance, args.margin, args.max_nodes, args.time_limit)
         limits = DeviceLimits(max_triangles=positive_int(args.max_triangles, "max_triangles"))
+        exact_nodes = positive_int(args.exact_max_nodes, "exact_max_nodes")
     except InputError as exc:
         raise InputError(OPTION_NAMES.get(exc.field, exc.field), exc.message) from None
     robot, workspace = load_robot_and_workspace(args)
@@ -293,14 +430,108 @@ def run_verify(args: argparse.Namespace) -> int:
         data = parse_json(read_text(args.device, "--device"), str(args.device))
         resolve = directory_resolver(args.device.parent)
     entry = parse_device(data, resolve, limits, "device")
-    report = verification_report(
-        robot, workspace, [entry], options, args.method, args.samples, started
-    )
+    mode = getattr(args, "mode", "span")
+    progress = None
+    if mode == "exact" and not args.json and sys.stderr.isatty():
+        progress = _progress_bar
+    try:
+        report = verification_report(
+            robot,
+            workspace,
+            [entry],
+            options,
+            args.method,
+            args.samples,
+            started,
+            mode=mode,
+            clearance=bool(getattr(args, "clearance", False)),
+            exact_max_nodes=exact_nodes,
+            progress=progress,
+        )
+    except InputError as exc:
+        raise InputError(OPTION_NAMES.get(exc.field, exc.field), exc.message) from None
+    finally:
+        if progress is not None:
+            sys.stderr.write("\r\033[K")
     if args.json:
         print(json.dumps(report))
+    elif mode == "exact":
+        print(exact_table(report, robot, entry, options))
     else:
         print(verify_table(report, robot, entry, options))
     return 0
+
+
+def _progress_bar(p: ExactProgress) -> None:
+    """One stderr line: pairs done, the current pair's nodes and bounds."""
+    width = 20
+    done = round(width * (p.pair + 1) / p.pairs)
+    bar = "#" * done + "." * (width - done)
+    sys.stderr.write(
+        f"\rexact [{bar}] pair {p.pair + 1}/{p.pairs} cable {p.cable} × {p.link}: "
+        f"{p.nodes} nodes, [{p.lower_m * 1e3:.1f}, {p.upper_m * 1e3:.1f}] mm, "
+        f"{p.elapsed_s:.1f} s\033[K"
+    )
+    sys.stderr.flush()
+
+
+def exact_table(
+    report: dict[str, Any], robot: Robot, entry: DeviceSweep, options: VerifyOptions
+) -> str:
+    """The readable table of `cablespan verify --mode exact`: the exact verdict and the
+    certified interval of the true cable–link distance per (cable, link), with the
+    witness pose (position mm, Euler angles and revolute joints in degrees)."""
+    kinds = _coordinate_kinds(entry.sweep)
+    rows = []
+    for r in report["results"]:
+        w = r["witness"]
+        pose = (
+            "p=("
+            + ", ".join(f"{v * 1e3:.0f}" for v in w["position_m"])
+            + ") mm θ=("
+            + ", ".join(f"{v:.2f}" for v in w["angles_deg"])
+            + ")° "
+            + " ".join(_witness(n, v, kinds[n]) for n, v in w["config"].items())
+        )
+        rows.append(
+            [
+                r["cable"],
+                r["link"],
+                r["span_verdict"],
+                r["verdict"],
+                f"{r['lower_m'] * 1e3:.3f}",
+                f"{r['upper_m'] * 1e3:.3f}",
+                f"{r['margin_m'] * 1e3:.3f}",
+                str(r["nodes"]),
+                pose,
+            ]
+        )
+    header = ["cable", "link", "span", "exact", "lower mm", "upper mm", "margin mm", "nodes"]
+    header.append("witness pose")
+    widths = [max(len(h), *(len(row[k]) for row in rows)) for k, h in enumerate(header)]
+    right = {4, 5, 6, 7}
+
+    def line(cells: list[str]) -> str:
+        return "  ".join(
+            c.rjust(w) if k in right else c.ljust(w)
+            for k, (c, w) in enumerate(zip(cells, widths, strict=True))
+        ).rstrip()
+
+    summary, timing = report["summary"], report["timing"]
+    counts = summary["verdicts"]
+    title = (
+        f"robot {robot.name}, {robot.n_cables} cables; device {entry.device.name}, "
+        f"{len(entry.device.links)} links; exact mode"
+        f"{' (clearance)' if report['clearance'] else ''}; tolerance "
+        f"{options.tolerance_m * 1e3:g} mm, safety margin {options.safety_margin_m * 1e3:g} mm"
+    )
+    footer = (
+        f"verdicts: {counts['collision']} collision, {counts['clear']} clear, "
+        f"{counts['undecided']} undecided; minimum clearance "
+        f"{summary['min_clearance_m'] * 1e3:.3f} mm; spans {timing['spans_s'] * 1e3:.0f} ms, "
+        f"verify {timing['verify_s'] * 1e3:.0f} ms; {report['nodes']} nodes"
+    )
+    return "\n".join([title, line(header), *(line(r) for r in rows), footer])
 
 
 def verify_table(

@@ -4,6 +4,7 @@ cross-checked against brute-force sampling of poses × configurations."""
 
 from __future__ import annotations
 
+import json
 import threading
 
 import numpy as np
@@ -339,3 +340,131 @@ def test_options_errors_name_the_field(kwargs, field):
     with pytest.raises(InputError) as err:
         ExactOptions(**kwargs)
     assert err.value.field == field
+
+
+# ------------------------------------------------------------------ CLI and HTTP
+
+
+def test_cli_exact_json_matches_the_library_and_every_witness(capsys):
+    from geometry.device import device_from_dict
+    from geometry.robot import robot_from_dict
+    from service.cli import main
+    from service.resources import (
+        default_device_dict,
+        default_device_mesh,
+        default_robot_dict,
+        resolve_workspace,
+    )
+    from service.schemas import ExactVerifyResponse
+
+    assert main(["verify", "--mode", "exact", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    ExactVerifyResponse.model_validate(report)  # no undocumented keys
+    robot = robot_from_dict(default_robot_dict())
+    spans = compute_spans(robot, resolve_workspace(None, None))
+    sweep = JointSweep(device_from_dict(default_device_dict(), resolve=default_device_mesh))
+    direct = verify_exact(spans, sweep, ExactOptions())
+    assert [r["verdict"] for r in report["results"]] == [p.verdict for p in direct.pairs]
+    assert [r["lower_m"] for r in report["results"]] == [p.lower_m for p in direct.pairs]
+    assert report["summary"]["verdicts"] == direct.counts()
+    assert report["summary"]["verdicts"]["clear"] == 24  # the shipped stabilizer is safe
+    contact = [r for r in report["results"] if r["span_verdict"] == "contact"]
+    assert len(contact) == 8 and all(r["lower_m"] > r["margin_m"] for r in contact)
+    for r in report["results"]:
+        w = r["witness"]
+        i, ell = (
+            robot.names.index(r["cable"]),
+            [lk.name for lk in sweep.device.links].index(r["link"]),
+        )
+        q = [w["config"][n] for n in sweep.names]
+        d = oracle_distance(robot, i, sweep, ell, w["position_m"], w["angles_rad"], q)
+        assert d == pytest.approx(w["distance_m"], abs=1e-9)
+        assert w["distance_m"] == r["upper_m"] >= r["lower_m"]
+
+
+def test_cli_exact_table_and_option_errors(capsys):
+    from service.cli import main
+
+    assert main(["verify", "--mode", "exact", "--exact-max-nodes", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "exact mode" in out
+    assert "verdicts: 0 collision, 16 clear, 8 undecided" in out
+    assert main(["verify", "--mode", "exact", "--exact-max-nodes", "0"]) == 2
+    assert "--exact-max-nodes" in capsys.readouterr().err
+    assert main(["verify", "--mode", "exact", "--method", "sampled"]) == 2
+    assert "exact mode needs certified spans" in capsys.readouterr().err
+
+
+def inline_fan_request(**extra) -> dict:
+    mesh = cube(0.03)
+    mesh.apply_translation([0.5, 0.0, 0.0])
+    robot = fan_robot(radius=0.002)
+    yaw, q_star = np.deg2rad(-28.0), np.deg2rad(85.0)
+    target = 0.5 * cable_end(robot, 0, [0, 0, 0], [0, 0, yaw])
+    hub = target - 0.5 * np.array([np.cos(q_star), np.sin(q_star), 0.0])
+    return {
+        "robot": robot.to_dict(),
+        "workspace": {
+            "position": {"min": [-0.01, 0, 0], "max": [0.01, 0, 0]},
+            "orientation": {"min": [0, 0, -30], "max": [0, 0, 30]},
+        },
+        "devices": [
+            {
+                "name": "arm",
+                "units": "m",
+                "links": [
+                    {
+                        "name": "arm",
+                        "mesh": {
+                            "vertices": mesh.vertices.tolist(),
+                            "triangles": mesh.faces.tolist(),
+                        },
+                    }
+                ],
+                "joints": [
+                    {
+                        "name": "q",
+                        "type": "revolute",
+                        "child": "arm",
+                        "origin": {"xyz": hub.tolist()},
+                        "axis": [0, 0, 1],
+                        "range_deg": [0, 90],
+                    }
+                ],
+            }
+        ],
+        "mode": "exact",
+        **extra,
+    }
+
+
+def test_http_exact_finds_the_corner_collision_and_refuses_bad_options():
+    from fastapi.testclient import TestClient
+
+    from service.app import app
+    from service.schemas import ExactVerifyResponse
+
+    client = TestClient(app)
+    response = client.post("/v1/verify", json=inline_fan_request())
+    assert response.status_code == 200
+    body = response.json()
+    ExactVerifyResponse.model_validate(body)
+    (r,) = body["results"]
+    assert (r["span_verdict"], r["verdict"]) == ("contact", "collision")
+    w = r["witness"]
+    assert abs(w["angles_deg"][2] + 28.0) < 1.0 and abs(np.rad2deg(w["config"]["q"]) - 85) < 5
+    robot = fan_robot(radius=0.002)
+    spans = compute_spans(robot, yaw_workspace(30.0, dx=0.01))
+    _, _, sweep = corner_scene()
+    d = oracle_distance(robot, 0, sweep, 0, w["position_m"], w["angles_rad"], [w["config"]["q"]])
+    assert d == pytest.approx(w["distance_m"], abs=1e-9) and d <= r["margin_m"] + 1e-9
+    direct = verify_exact(spans, sweep, ExactOptions()).pairs[0]
+    assert r["upper_m"] == pytest.approx(direct.upper_m, abs=1e-12)
+    for bad, field in (
+        ({"mode": "fast"}, "mode"),
+        ({"clearance": "yes"}, "clearance"),
+        ({"exact_max_nodes": 0}, "exact_max_nodes"),
+    ):
+        response = client.post("/v1/verify", json={**inline_fan_request(), **bad})
+        assert response.status_code == 422
+        assert response.json()["detail"][0]["loc"][-1] == field
