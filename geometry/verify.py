@@ -236,8 +236,12 @@ class PairOracle:
         self.queries = 0
         self.rounding = _PLANE_ROUNDING * (span.scale + link.scale + 1.0)
 
-    def evaluate(self, tf: np.ndarray):
+    def evaluate(self, tf: np.ndarray, hint: np.ndarray | None = None):
         """→ (lower, upper, p_span, p_link, n) for the link placed by tf (4, 4).
+
+        hint : a certificate direction from a neighbouring placement (the parent
+        sub-box). For a convex link it warm-starts the refinement without an FCL
+        query; FCL is asked only when that does not close the bounds.
 
         FCL supplies a candidate nearest point on the link (its nearest-point
         order is not reliable between shape and mesh, so the point outside the
@@ -251,6 +255,29 @@ class PairOracle:
         if self.span.excess(probe) <= 0:
             p_span, _ = self.span.closest(probe)
             return 0.0, 0.0, p_span, probe, None
+        if self.link.convex and hint is not None:
+            span = self.span
+            warm = refine_plane_certificate(
+                self.link.hull,
+                rot,
+                t,
+                hint,
+                np.inf,
+                probe,
+                probe,
+                span.vertices,
+                span.tris,
+                span.normals,
+                span.offsets,
+                span.tri_face,
+                _REFINE_STEPS,
+                self.slack / 4,
+                self.rounding,
+            )
+            if warm[1] == 0.0:
+                return 0.0, 0.0, warm[2], warm[3], None
+            if warm[1] - warm[0] <= self.slack / 2:
+                return warm
         if self.link.convex and self.link.coarse is not None:
             found = self._convex_bounds(self.link.coarse, rot, t, tf)
             if found is None:
@@ -484,9 +511,9 @@ def _search_pair(
 
     best = {"upper": np.inf}
 
-    def evaluate(lo: np.ndarray, hi: np.ndarray, tf_c: np.ndarray, tf_lo, tf_hi) -> float:
+    def evaluate(lo: np.ndarray, hi: np.ndarray, tf_c: np.ndarray, tf_lo, tf_hi, hint):
         half = 0.5 * (hi - lo)
-        lower_c, upper_c, p_span, p_link, n = oracle.evaluate(tf_c)
+        lower_c, upper_c, p_span, p_link, n = oracle.evaluate(tf_c, hint)
         if upper_c < best["upper"]:
             best.update(upper=upper_c, q=config(0.5 * (lo + hi)[None, :])[0], ps=p_span, pl=p_link)
         bound = lower_c - float(np.dot(coeff[dims], half))
@@ -500,14 +527,14 @@ def _search_pair(
                 amp = rho * np.sqrt(max(0.0, 1.0 - along * along))
             sag = ends - oracle.span.support(n) - amp * (1.0 - np.cos(h)) - oracle.rounding
             bound = max(bound, sag)
-        return max(bound, 0.0)
+        return max(bound, 0.0), n
 
     lo0, hi0 = lo_box[dims], hi_box[dims]
     tfs = place(np.stack([0.5 * (lo0 + hi0), lo0, hi0]))
     heap: list = []
     counter = 0
-    root = evaluate(lo0, hi0, tfs[0], tfs[1], tfs[2])
-    heap.append((root, counter, lo0, hi0, tfs[0], tfs[1], tfs[2]))
+    root, n_root = evaluate(lo0, hi0, tfs[0], tfs[1], tfs[2], None)
+    heap.append((root, counter, lo0, hi0, tfs[0], tfs[1], tfs[2], n_root))
     nodes = 1
     while heap:
         low = heap[0][0]
@@ -518,7 +545,7 @@ def _search_pair(
             break
         if nodes >= options.max_nodes or time.perf_counter() > deadline or dims.shape[0] == 0:
             break
-        _, _, lo, hi, tf_c, tf_lo, tf_hi = heapq.heappop(heap)
+        _, _, lo, hi, tf_c, tf_lo, tf_hi, n_parent = heapq.heappop(heap)
         widths = (hi - lo) * coeff[dims]
         k = int(np.argmax(widths))
         mid = 0.5 * (lo[k] + hi[k])
@@ -534,8 +561,8 @@ def _search_pair(
             (lo2, hi2, tf_new[1], tf_c, tf_hi),
         ):
             counter += 1
-            b = evaluate(lo_c, hi_c, tf_child, end_lo, end_hi)
-            heapq.heappush(heap, (b, counter, lo_c, hi_c, tf_child, end_lo, end_hi))
+            b, n_child = evaluate(lo_c, hi_c, tf_child, end_lo, end_hi, n_parent)
+            heapq.heappush(heap, (b, counter, lo_c, hi_c, tf_child, end_lo, end_hi, n_child))
         nodes += 2
     upper = best["upper"]
     lower = min(heap[0][0], upper) if heap else upper
