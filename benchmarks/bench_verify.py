@@ -8,6 +8,7 @@ triangles (3 arms, 360° each, 8 cables, 1 mm tolerance):
 * certified: `verify_spans` on CoGiRo's certified spans (every configuration);
 * (a) the paper's way: sampled spans (n = 5 per workspace axis) and sampled arm
   angles (every 10°), one FCL distance per (cable, arm, angle). Unsound;
+  FCL's default (unsigned) distance request, as a user would write it.
 * (b) the direct way without spans: sampled platform poses (n = 3 per axis, 729
   poses) × sampled arm angles (every 10°) × one FCL capsule-against-mesh distance
   per cable. Unsound, and slow.
@@ -33,6 +34,7 @@ sys.path.insert(0, str(ROOT / "examples"))
 from stabilizer import stabilizer_device  # noqa: E402
 
 from geometry import fcl_adapter  # noqa: E402
+from geometry import verify as verify_module  # noqa: E402
 from geometry.robot import robot_from_dict  # noqa: E402
 from geometry.spans import compute_spans  # noqa: E402
 from geometry.sweep import JointSweep  # noqa: E402
@@ -72,7 +74,7 @@ def paper_way(robot, workspace, sweep) -> tuple[float, int]:
         for ell, obj in enumerate(links):
             for k in range(qs.shape[0]):
                 fcl_adapter.set_transform(obj, tfs[k, ell])
-                best = min(best, fcl_adapter.distance(span, obj)[0])
+                best = min(best, fcl_adapter.distance(span, obj, signed=False)[0])
                 queries += 1
     return best, queries
 
@@ -98,7 +100,7 @@ def direct_way(robot, workspace, sweep, samples: int) -> tuple[float, int]:
             for ell, obj in enumerate(links):
                 for k in range(qs.shape[0]):
                     fcl_adapter.set_transform(obj, tfs[k, ell])
-                    best = min(best, fcl_adapter.distance(cable, obj)[0])
+                    best = min(best, fcl_adapter.distance(cable, obj, signed=False)[0])
                     queries += 1
     return best, queries
 
@@ -118,6 +120,10 @@ def main() -> None:
         device = stabilizer_device(tri)
         sweep = JointSweep(device)
         n_tri = [int(lk.triangles.shape[0]) for lk in device.links]
+        verify_module._CACHE.clear()  # cold: FCL objects and hulls built in the call
+        t0 = time.perf_counter()
+        verify_spans(spans, sweep, options)
+        t_cold = time.perf_counter() - t0
         t_cert, res = best_of(
             lambda sw=sweep: verify_spans(spans, sw, options), 2 if args.quick else 5
         )
@@ -125,6 +131,7 @@ def main() -> None:
         row = {
             "triangles_per_arm": n_tri,
             "certified_s": t_cert,
+            "certified_cold_s": t_cold,
             "certified_queries": res.queries,
             "certified_nodes": sum(p.nodes for p in res.pairs),
             "verdicts": res.counts(),
@@ -144,7 +151,8 @@ def main() -> None:
                 speedup_vs_direct=t_b / t_cert,
             )
         rows.append(row)
-        line = f"arms {n_tri} tris: certified {t_cert * 1e3:.1f} ms ({res.queries} queries, "
+        line = f"arms {n_tri} tris: certified {t_cert * 1e3:.1f} ms (cold {t_cold * 1e3:.0f} ms; "
+        line += f"{row['certified_nodes']} sub-boxes, {res.queries} FCL queries, "
         line += f"{res.counts()}), paper-way {t_a * 1e3:.1f} ms ({q_a} queries)"
         if "direct_s" in row:
             line += f", direct {row['direct_s']:.1f} s ({row['direct_queries']} queries)"
