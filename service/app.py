@@ -78,6 +78,12 @@ async def post_spans(request: Request) -> JSONResponse:
     return JSONResponse(spans.to_dict())
 
 
+# Server-side cost limits of POST /v1/spans (the library itself takes any value).
+MIN_TOLERANCE_M = 1e-9  # 1 nm: far below any CAD precision; 1e-300 would run for ~20 s
+MAX_SAMPLES = 15  # 15⁶ = 11.4 million poses, about 10 s on one core
+MAX_ENCLOSURE_NODES = 1_000_000  # a few seconds; beyond, 422 budget_exceeded
+
+
 def _spans_from_body(data: Any) -> SpanSet:
     if not isinstance(data, dict):
         raise InputError("", f"expected a JSON object, got {type(data).__name__}")
@@ -88,13 +94,22 @@ def _spans_from_body(data: Any) -> SpanSet:
     robot = robot_from_dict(robot_data if robot_data is not None else default_robot_dict())
     workspace = resolve_workspace(data.get("workspace"), robot_data)
     tolerance_m = finite_number(data.get("tolerance_m", DEFAULT.enclosure_m), "tolerance_m")
-    tolerances = dataclasses.replace(DEFAULT, enclosure_m=tolerance_m)
+    if tolerance_m < MIN_TOLERANCE_M and tolerance_m > 0:
+        raise InputError(
+            "tolerance_m", f"= {tolerance_m:g} is below this server's minimum {MIN_TOLERANCE_M:g} m"
+        )
+    samples = data.get("samples", 9)
+    if isinstance(samples, int) and not isinstance(samples, bool) and samples > MAX_SAMPLES:
+        raise InputError("samples", f"= {samples} is above this server's maximum {MAX_SAMPLES}")
+    tolerances = dataclasses.replace(
+        DEFAULT, enclosure_m=tolerance_m, enclosure_max_nodes=MAX_ENCLOSURE_NODES
+    )
     try:
         return compute_spans(
             robot,
             workspace,
             method=data.get("method", "certified"),
-            samples=data.get("samples", 9),
+            samples=samples,
             tolerances=tolerances,
         )
     except InputError as exc:

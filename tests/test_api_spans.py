@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 from live_server import live_server_fixture  # noqa: F401  (provides `live_server`)
 
-from geometry.errors import BudgetExceeded
 from service.app import app
 from service.cli import main
 from service.errors import ERROR_TABLE, field_loc
@@ -204,7 +203,7 @@ BAD_BODIES = [
     ({"method": "sampled", "samples": 0}, ["body", "samples"], "expected an integer >= 1"),
     ({"method": "sampled", "samples": 2.5}, ["body", "samples"], "expected an integer >= 1"),
     ({"method": "sampled", "samples": True}, ["body", "samples"], "expected an integer >= 1"),
-    ({"method": "sampled", "samples": 41}, ["body", "samples"], "at most 40"),
+    ({"method": "sampled", "samples": 41}, ["body", "samples"], "maximum 15"),
     ({"tolerance_m": "1e-6"}, ["body", "tolerance_m"], "expected a number, got '1e-6'"),
     ({"tolerance_m": 0}, ["body", "tolerance_m"], "expected a positive number of metres"),
     ({"tolerance_m": -1e-3}, ["body", "tolerance_m"], "expected a positive number of metres"),
@@ -275,22 +274,19 @@ def test_robot_default_workspace_is_used_when_no_workspace_is_given(client):
     assert own["robot"] == "tiny" and [s["cable"] for s in own["spans"]] == ["a", "b"]
 
 
-def test_budget_exceeded_is_422_not_500(client, monkeypatch):
-    def over_budget(*args, **kwargs):
-        raise BudgetExceeded("certified enclosure exceeded 5000000 nodes at tolerance 1e-300 m")
-
-    monkeypatch.setattr("service.app.compute_spans", over_budget)
-    response = client.post("/v1/spans", json={"tolerance_m": 1e-300})
-    assert response.status_code == 422
-    assert response.json() == {
-        "detail": [
-            {
-                "loc": ["body"],
-                "msg": "certified enclosure exceeded 5000000 nodes at tolerance 1e-300 m",
-                "type": "budget_exceeded",
-            }
-        ]
+def test_budget_exceeded_is_422_not_500(client):
+    # Three full turns: the maximisers form curves in θ and the certified search
+    # exhausts the server's node budget (a real run of about a second).
+    workspace = {
+        "position": {"min": [-2, -1.5, 1], "max": [2, 1.5, 3]},
+        "orientation": {"min": [-180, -180, -180], "max": [180, 180, 180]},
     }
+    response = client.post("/v1/spans", json={"workspace": workspace})
+    assert response.status_code == 422
+    (detail,) = response.json()["detail"]
+    assert detail["type"] == "budget_exceeded"
+    assert detail["loc"] == ["body"]
+    assert "exceeded 1000000 nodes" in detail["msg"]
 
 
 def test_wrong_method_on_the_route_is_405(client):
@@ -316,3 +312,18 @@ def test_error_table_sends_every_input_error_to_422():
 
     assert ERROR_TABLE[InputError] == (422, 2)
     assert all(issubclass(cls, CablespanError) for cls in ERROR_TABLE)
+
+
+def test_server_cost_limits_are_422_naming_the_field():
+    from fastapi.testclient import TestClient
+
+    from service.app import MAX_SAMPLES, MIN_TOLERANCE_M, app
+
+    client = TestClient(app)
+    r = client.post("/v1/spans", json={"tolerance_m": MIN_TOLERANCE_M / 10})
+    assert r.status_code == 422
+    assert r.json()["detail"][0]["loc"] == ["body", "tolerance_m"]
+    r = client.post("/v1/spans", json={"method": "sampled", "samples": MAX_SAMPLES + 1})
+    assert r.status_code == 422
+    assert r.json()["detail"][0]["loc"] == ["body", "samples"]
+    assert str(MAX_SAMPLES) in r.json()["detail"][0]["msg"]
