@@ -76,6 +76,24 @@ def add_robot_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def add_span_method_arguments(parser: argparse.ArgumentParser) -> None:
+    """--method and --samples: how the spans are computed (shared by subcommands)."""
+    parser.add_argument(
+        "--method",
+        choices=("certified", "sampled"),
+        default="certified",
+        help="certified (default): rigorous over the continuous workspace; sampled: the "
+        "paper's grid of N⁶ poses, not certified",
+    )
+    parser.add_argument(
+        "--samples",
+        metavar="N",
+        type=int,
+        default=9,
+        help="grid values per workspace axis for --method sampled (default 9)",
+    )
+
+
 def read_text(path: Path, option: str) -> str:
     """The UTF-8 text of a file named on the command line, or an InputError."""
     try:
@@ -155,20 +173,7 @@ def add_spans_command(subparsers: argparse._SubParsersAction) -> None:
         ),
     )
     add_robot_arguments(parser)
-    parser.add_argument(
-        "--method",
-        choices=("certified", "sampled"),
-        default="certified",
-        help="certified (default): rigorous over the continuous workspace; sampled: the "
-        "paper's grid of N⁶ poses, not certified",
-    )
-    parser.add_argument(
-        "--samples",
-        metavar="N",
-        type=int,
-        default=9,
-        help="grid values per workspace axis for --method sampled (default 9)",
-    )
+    add_span_method_arguments(parser)
     parser.add_argument(
         "--tolerance",
         metavar="METRES",

@@ -121,22 +121,28 @@ def verification_report(
         rows.extend((entry.device.name, p, verification.config_names) for p in verification.pairs)
     t2 = time.perf_counter()
     results = [_result(name, pair, config) for name, pair, config in rows]
-    worst_name, worst, _ = min(rows, key=lambda r: (r[1].lower_m - r[1].margin_m, r[1].upper_m))
     return {
         "results": results,
-        "summary": {
-            "worst": {
-                "device": worst_name,
-                "cable": worst.cable,
-                "link": worst.link,
-                "lower_m": worst.lower_m,
-                "upper_m": worst.upper_m,
-            },
-            "min_clearance_m": min(r["lower_m"] for r in results),
-            "verdicts": {v: sum(r["verdict"] == v for r in results) for v in VERDICTS},
-        },
+        "summary": _summary(rows, results, VERDICTS),
         "timing": {"spans_s": t1 - t0, "verify_s": t2 - t1, "total_s": t2 - started},
         "queries": queries,
+    }
+
+
+def _summary(rows: list, results: list[dict[str, Any]], verdicts: Sequence[str]) -> dict[str, Any]:
+    """Worst pair (smallest lower bound above its margin), minimum clearance and
+    verdict counts, shared by span and exact mode."""
+    worst_name, worst, _ = min(rows, key=lambda r: (r[1].lower_m - r[1].margin_m, r[1].upper_m))
+    return {
+        "worst": {
+            "device": worst_name,
+            "cable": worst.cable,
+            "link": worst.link,
+            "lower_m": worst.lower_m,
+            "upper_m": worst.upper_m,
+        },
+        "min_clearance_m": min(r["lower_m"] for r in results),
+        "verdicts": {v: sum(r["verdict"] == v for r in results) for v in verdicts},
     }
 
 
@@ -181,22 +187,11 @@ def exact_report(
         rows.extend((entry.device.name, p, result.config_names) for p in result.pairs)
     t2 = time.perf_counter()
     results = [_exact_result(name, pair, config) for name, pair, config in rows]
-    worst_name, worst, _ = min(rows, key=lambda r: (r[1].lower_m - r[1].margin_m, r[1].upper_m))
     return {
         "mode": "exact",
         "clearance": clearance,
         "results": results,
-        "summary": {
-            "worst": {
-                "device": worst_name,
-                "cable": worst.cable,
-                "link": worst.link,
-                "lower_m": worst.lower_m,
-                "upper_m": worst.upper_m,
-            },
-            "min_clearance_m": min(r["lower_m"] for r in results),
-            "verdicts": {v: sum(r["verdict"] == v for r in results) for v in EXACT_VERDICTS},
-        },
+        "summary": _summary(rows, results, EXACT_VERDICTS),
         "timing": {"spans_s": t1 - t0, "verify_s": t2 - t1, "total_s": t2 - started},
         "nodes": nodes,
     }
@@ -321,7 +316,7 @@ def directory_resolver(directory: Path) -> Callable[[dict, str], bytes]:
 
 
 def add_verify_command(subparsers: argparse._SubParsersAction) -> None:
-    from service.cli import add_robot_arguments
+    from service.cli import add_robot_arguments, add_span_method_arguments
 
     parser = subparsers.add_parser(
         "verify",
@@ -341,19 +336,7 @@ def add_verify_command(subparsers: argparse._SubParsersAction) -> None:
         help="device JSON file; mesh 'file' paths are relative to it "
         "(default: the embedded 3-arm stabilizer)",
     )
-    parser.add_argument(
-        "--method",
-        choices=("certified", "sampled"),
-        default="certified",
-        help="spans: certified (default) or sampled (the paper's grid, not certified)",
-    )
-    parser.add_argument(
-        "--samples",
-        metavar="N",
-        type=int,
-        default=9,
-        help="grid values per workspace axis for --method sampled (default 9)",
-    )
+    add_span_method_arguments(parser)
     parser.add_argument(
         "--tolerance",
         metavar="METRES",
