@@ -1,18 +1,23 @@
-"""The example stabilizer for CoGiRo: three arms turning through 360° below the platform.
+"""The example stabilizer for CoGiRo: three arms turning through 360° about platform axes.
 
 A vibration stabilizer in the spirit of the paper's reference [5]: three rigid
-arms, each turning through a full revolution about an axis fixed to the platform,
-hang on a support (not modelled) about 2.2 m below the platform's bottom anchors.
-Against CoGiRo's certified spans over its default workspace (±20° in every Euler
-angle), the whole neighbourhood of the platform lies in some span; the free room
-is a thin vertical slab about the platform's y-z plane, below z ≈ −1.3 m.
+arms, each turning through a full revolution about an axis fixed to the platform
+(their supports are not modelled). Against CoGiRo's certified spans over its
+default workspace (±20° in every Euler angle), the whole neighbourhood of the
+platform lies in some span; the free room is a thin vertical slab about the
+platform's y-z plane, below z ≈ −1.3 m. The three arms show the three verdicts:
 
 * ``arm_x`` turns about the platform's x axis at (0, 0, −2.2) m: it sweeps a disc in
   the free slab and clears every span (by more than 6 cm).
-* ``arm_y`` turns about the platform's y axis at (0, 0.8, −2.2) m and
-* ``arm_z`` about the platform's vertical axis at (0, −1.2, −2.2) m: their discs
-  cross the slab, so each enters the spans of cables 1, 4, 5 and 8 over part of
-  its turn and is clear over the rest.
+* ``arm_y`` turns about the platform's y axis at (0, 0.8, −2.2) m: its disc crosses
+  the slab and enters the spans of cables 1, 4, 5 and 8 over part of its turn, but
+  the real cables never come near it (exact mode proves every pair clear).
+* ``arm_z`` turns about the platform's x axis on a bracket above the platform's −y
+  side, hub at (0.45, −0.875, 1.305) m: pointing along −y (180°) it lies across the
+  path of cable 8, which leaves its top anchor b_8 = (−0.50, −0.35, 1.00) m
+  towards +x and −y. It enters the spans of cables 5 and 8 only; exact mode finds
+  the real collision with cable 8 (already at the nominal pose) and proves cable 5
+  clear.
 
 Arms are convex capsules (a cylinder with hemispherical ends, the hub at the
 centre of one end), stored as binary STL in millimetres. STL holds float32, so
@@ -73,8 +78,9 @@ ARMS = (
     Arm("arm_x", "spin_x", (0.0, 0.0, -2200.0), (0.0, 90.0, 0.0), 550.0, 40.0),
     # joint z along platform −y (Rx 90°): the arm sweeps a plane parallel to x-z
     Arm("arm_y", "spin_y", (0.0, 800.0, -2200.0), (90.0, 0.0, 0.0), 500.0, 40.0),
-    # joint z along platform z: the arm sweeps a horizontal disc
-    Arm("arm_z", "spin_z", (0.0, -1200.0, -2200.0), (0.0, 0.0, 0.0), 450.0, 35.0),
+    # joint z along platform −x (Rz 90° · Rx −90°): the arm sweeps the plane x = 0.45 m,
+    # pointing along platform +y at 0° and along −y, across cable 8, at 180°
+    Arm("arm_z", "spin_z", (450.0, -875.0, 1305.0), (-90.0, 0.0, 90.0), 250.0, 25.0),
 )
 
 
@@ -140,9 +146,10 @@ def device_dict() -> dict:
         "description": (
             "Example vibration stabilizer for CoGiRo (cablespan examples/stabilizer.py): "
             "three capsule arms turning through 360 degrees about axes fixed to the "
-            "platform, hubs 2.2 m below the bottom anchors. arm_x clears every span of "
-            "the default workspace; arm_y and arm_z enter spans 1, 4, 5 and 8 over part "
-            "of their turn."
+            "platform. arm_x (hub 2.2 m below the platform) clears every span of the "
+            "default workspace; arm_y (hub 2.2 m below) enters spans 1, 4, 5 and 8 over "
+            "part of its turn but never meets a real cable; arm_z (on a bracket above "
+            "the platform's -y side) enters spans 5 and 8 and is hit by cable 8."
         ),
         "units": "mm",
         "links": [
