@@ -30,8 +30,9 @@ ROW = re.compile(
     r"\s+((?:\S+=-?\d+\.\d{2}°\s*)+)\s+(\d+)$"
 )
 # By construction of the example (examples/stabilizer.py): arm_x sweeps the free slab
-# about the platform's y-z plane; arm_y and arm_z cross it and enter these spans.
-ENTERED = {"1", "4", "5", "8"}
+# about the platform's y-z plane; arm_y crosses it and enters spans 1, 4, 5 and 8; arm_z,
+# on its bracket above the platform's -y side, lies in spans 5 and 8.
+ENTERED = {"arm_x": set(), "arm_y": {"1", "4", "5", "8"}, "arm_z": {"5", "8"}}
 
 
 def run(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
@@ -114,7 +115,7 @@ def test_default_verdicts_follow_the_stabilizer_construction(default_json):
     by_pair = {(r["cable"], r["link"]): r for r in default_json["results"]}
     assert {c for c, _ in by_pair} == {str(i) for i in range(1, 9)}
     for (cable, link), r in by_pair.items():
-        expected = "contact" if link != "arm_x" and cable in ENTERED else "clear"
+        expected = "contact" if cable in ENTERED[link] else "clear"
         assert r["verdict"] == expected, (cable, link)
         assert 0 <= r["upper_m"] - r["lower_m"] <= 1e-3  # the certified interval's tolerance
         if r["verdict"] == "clear":
@@ -125,7 +126,7 @@ def test_default_verdicts_follow_the_stabilizer_construction(default_json):
         else:
             assert r["upper_m"] <= r["margin_m"]
     summary = default_json["summary"]
-    assert summary["verdicts"] == {"clear": 16, "contact": 8, "undecided": 0}
+    assert summary["verdicts"] == {"clear": 18, "contact": 6, "undecided": 0}
     assert summary["min_clearance_m"] == 0.0
     assert summary["worst"]["lower_m"] == 0.0 and summary["worst"]["link"] != "arm_x"
     # arm_x clears every span, by more than 6 cm (the example's design).
@@ -156,7 +157,7 @@ def test_table_has_24_rows_with_the_json_values(capsys, default_json):
         degrees = dict(item.rstrip("°").split("=") for item in witness.split())
         for name, value in r["witness"].items():
             assert float(degrees[name]) == pytest.approx(math.degrees(value), abs=5e-3)
-    assert footer.startswith("verdicts: 16 clear, 8 contact, 0 undecided; worst: cable ")
+    assert footer.startswith("verdicts: 18 clear, 6 contact, 0 undecided; worst: cable ")
     assert "minimum clearance 0.000 mm" in footer
     assert re.search(r"; \d+ distance queries$", footer)
 

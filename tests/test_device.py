@@ -2,7 +2,9 @@
 
 Poses are checked against hand-written rotation matrices and scipy; mesh files
 against trimesh's own exporters; the stabilizer's claims against dense sampling
-of its arm angles with the span halfspace test and exact point distances.
+of its arm angles with the span halfspace test and exact point distances, and
+arm_z's collision with the real cable 8 with the hand-written segment–triangle
+distance of tests/oracle.py.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
+from oracle import segment_mesh_distance
 from scipy.spatial.transform import Rotation
 
 from geometry.device import Device, DeviceLimits, Joint, device_from_dict, make_link
@@ -529,7 +532,7 @@ def test_shipped_stabilizer_loads_as_three_convex_arms_in_mm():
         assert np.array_equal(a.vertices, b.vertices)
         assert np.array_equal(a.triangles, b.triangles)
     assert np.array_equal(dev.joints[0].origin, memory.joints[0].origin)
-    assert dev.joints[2].origin[:3, 3].tolist() == pytest.approx([0.0, -1.2, -2.2])
+    assert dev.joints[2].origin[:3, 3].tolist() == pytest.approx([0.45, -0.875, 1.305])
 
 
 @pytest.mark.parametrize("target", [1000, 5000, 20000])
@@ -578,14 +581,19 @@ def test_stabilizer_arm_x_clears_every_span_by_more_than_6_cm(cogiro_spans):
     assert int(np.argmin(sampled)) == 0
 
 
-@pytest.mark.parametrize("link", [1, 2])
-def test_stabilizer_arms_y_and_z_enter_spans_over_part_of_their_turn(cogiro_spans, link):
+def inside_spans(spans, pts: np.ndarray) -> np.ndarray:
+    """(samples, cables) bool: some hull vertex of the arm lies in the span."""
+    inside = np.zeros((pts.shape[0], len(spans.polyhedra)), dtype=bool)
+    for i, poly in enumerate(spans.polyhedra):
+        inside[:, i] = poly.contains(pts.reshape(-1, 3)).reshape(pts.shape[:2]).any(axis=1)
+    return inside
+
+
+def test_stabilizer_arm_y_enters_spans_over_part_of_its_turn(cogiro_spans):
     dev = shipped_device()
     angles = np.linspace(0.0, 2 * np.pi, 720, endpoint=False)
-    pts = arm_points(dev, link, angles)
-    inside = np.zeros((len(angles), len(cogiro_spans.polyhedra)), dtype=bool)
-    for i, poly in enumerate(cogiro_spans.polyhedra):
-        inside[:, i] = poly.contains(pts.reshape(-1, 3)).reshape(pts.shape[:2]).any(axis=1)
+    pts = arm_points(dev, 1, angles)
+    inside = inside_spans(cogiro_spans, pts)
     entering = sorted(int(i) + 1 for i in np.flatnonzero(inside.any(axis=0)))
     assert entering == [1, 4, 5, 8]
     fraction = inside.any(axis=1).mean()
@@ -598,3 +606,49 @@ def test_stabilizer_arms_y_and_z_enter_spans_over_part_of_their_turn(cogiro_span
         gap = np.min(pts[clear] @ poly.normals.T - poly.offsets, axis=1)  # (clear, faces)
         separation[:, i] = gap.max(axis=1)
     assert np.any(np.all(separation > 0.01, axis=1))
+
+
+def test_stabilizer_arm_z_lies_in_spans_5_and_8_and_clears_the_others(cogiro_spans):
+    """arm_z's hub is inside spans 5 and 8, so the arm is in them over its whole turn;
+    the other six spans it clears, by dense sampling made rigorous as for arm_x."""
+    dev = shipped_device()
+    samples = 1440
+    angles = np.linspace(0.0, 2 * np.pi, samples, endpoint=False)
+    pts = arm_points(dev, 2, angles)
+    inside = inside_spans(cogiro_spans, pts)
+    assert inside[:, [4, 7]].all()
+    assert not inside[:, [0, 1, 2, 3, 5, 6]].any()
+    r_max = float(np.max(np.linalg.norm(dev.links[2].hull_vertices, axis=1)))
+    slack = r_max * (2 * np.pi / samples) / 2  # 1.2 mm
+    sampled = [
+        float(np.max(pts @ poly.normals.T - poly.offsets, axis=2).min())
+        for poly in cogiro_spans.polyhedra
+    ]
+    # regression: cable 1 nearest at 6.05 cm, then cable 7 at 8.69 cm, cable 6 at 12.85 cm
+    assert min(sampled[k] for k in (0, 1, 2, 3, 5, 6)) - slack > 0.059
+    assert sampled[0] == pytest.approx(0.0605, abs=2e-4)
+    assert sampled[6] == pytest.approx(0.0869, abs=2e-4)
+    assert sampled[5] == pytest.approx(0.1285, abs=2e-4)
+
+
+def test_stabilizer_arm_z_meets_the_real_cable_8_at_the_nominal_pose():
+    """Independent of span mode and exact mode: at the workspace centre (p = (0, 0, 2) m,
+    θ = 0) cable 8, the segment b_8 → a_8 − p, passes through arm_z turned to 180°
+    (along −y), and no other cable comes near it there."""
+    data = json.loads((ROOT / "geometry" / "data" / "cogiro.json").read_text())
+    robot = robot_from_dict(data)
+    dev = shipped_device()
+    ends = robot.base_anchors - np.array([0.0, 0.0, 2.0])
+    distances = {}
+    for angle in (0.0, 90.0, 180.0, 270.0):
+        q = np.zeros((1, len(dev.moving)))
+        q[0, dev.moving.index(dev.joint_of_link[2])] = np.deg2rad(angle)
+        tf = dev.link_transforms(q)[0, 2]
+        verts = dev.links[2].vertices @ tf[:3, :3].T + tf[:3, 3]
+        distances[angle] = [
+            segment_mesh_distance(robot.platform_anchors[i], ends[i], verts, dev.links[2].triangles)
+            for i in range(8)
+        ]
+    assert distances[180.0][7] == 0.0  # the cable axis crosses the arm
+    assert min(distances[a][7] for a in (0.0, 90.0, 270.0)) > 0.05  # only part of the turn
+    assert min(min(d[:7]) for d in distances.values()) > 0.3

@@ -10,7 +10,7 @@ import threading
 import numpy as np
 import pytest
 import trimesh
-from oracle import segment_mesh_distance
+from oracle import point_segment_distance, point_triangle_distance, segment_mesh_distance
 
 from geometry.device import Device, Joint, make_link
 from geometry.enclosure import subbox_enclosure
@@ -367,9 +367,23 @@ def test_cli_exact_json_matches_the_library_and_every_witness(capsys):
     assert [r["verdict"] for r in report["results"]] == [p.verdict for p in direct.pairs]
     assert [r["lower_m"] for r in report["results"]] == [p.lower_m for p in direct.pairs]
     assert report["summary"]["verdicts"] == direct.counts()
-    assert report["summary"]["verdicts"]["clear"] == 24  # the shipped stabilizer is safe
-    contact = [r for r in report["results"] if r["span_verdict"] == "contact"]
-    assert len(contact) == 8 and all(r["lower_m"] > r["margin_m"] for r in contact)
+    # The shipped stabilizer (examples/stabilizer.py): of the 6 span contacts, arm_y's 4
+    # and arm_z × cable 5 never meet the real cable; cable 8 really hits arm_z.
+    assert report["summary"]["verdicts"] == {"collision": 1, "clear": 23, "undecided": 0}
+    contact = {
+        (r["cable"], r["link"]): r for r in report["results"] if r["span_verdict"] == "contact"
+    }
+    assert sorted(contact) == [
+        ("1", "arm_y"),
+        ("4", "arm_y"),
+        ("5", "arm_y"),
+        ("5", "arm_z"),
+        ("8", "arm_y"),
+        ("8", "arm_z"),
+    ]
+    hit = contact.pop(("8", "arm_z"))
+    assert hit["verdict"] == "collision" and hit["upper_m"] <= hit["margin_m"]
+    assert all(r["verdict"] == "clear" and r["lower_m"] > r["margin_m"] for r in contact.values())
     for r in report["results"]:
         w = r["witness"]
         i, ell = (
@@ -378,7 +392,23 @@ def test_cli_exact_json_matches_the_library_and_every_witness(capsys):
         )
         q = [w["config"][n] for n in sweep.names]
         d = oracle_distance(robot, i, sweep, ell, w["position_m"], w["angles_rad"], q)
-        assert d == pytest.approx(w["distance_m"], abs=1e-9)
+        # The upper bound is attained: a point of the cable axis (FCL's proposal) and its
+        # nearest point on the link, both real at the witness pose and configuration. It
+        # is at least the segment-mesh distance and above it by at most GJK's error (a
+        # 3e-7 m excess occurs here, for cable 5 x arm_z).
+        assert d - 1e-12 <= w["distance_m"] <= d + 1e-6
+        ps, pl = np.array(w["cable_point_platform"]), np.array(w["link_point_platform"])
+        assert np.linalg.norm(ps - pl) == pytest.approx(w["distance_m"], abs=1e-9)
+        end = cable_end(robot, i, w["position_m"], w["angles_rad"])
+        start = robot.platform_anchors[i]
+        assert float(point_segment_distance(ps[None], start[None], end[None])[0]) < 1e-9
+        tfl = sweep.link_transforms(np.asarray(q)[None])[0, ell]
+        link = sweep.device.links[ell]
+        verts = link.vertices @ tfl[:3, :3].T + tfl[:3, 3]
+        a, b, c = (verts[link.triangles[:, k]] for k in range(3))
+        assert float(point_triangle_distance(pl[None], a, b, c).min()) < 1e-9
+        if r["verdict"] == "collision":
+            assert d <= r["margin_m"]
         assert w["distance_m"] == r["upper_m"] >= r["lower_m"]
 
 
@@ -388,7 +418,9 @@ def test_cli_exact_table_and_option_errors(capsys):
     assert main(["verify", "--mode", "exact", "--exact-max-nodes", "1"]) == 0
     out = capsys.readouterr().out
     assert "exact mode" in out
-    assert "verdicts: 0 collision, 16 clear, 8 undecided" in out
+    # One node per span contact: the collision of cable 8 with arm_z is found at the
+    # root (the nominal pose, arm_z at 180°); the other 5 contacts stay undecided.
+    assert "verdicts: 1 collision, 18 clear, 5 undecided" in out
     assert main(["verify", "--mode", "exact", "--exact-max-nodes", "0"]) == 2
     assert "--exact-max-nodes" in capsys.readouterr().err
     assert main(["verify", "--mode", "exact", "--method", "sampled"]) == 2
