@@ -297,6 +297,11 @@ def verify_exact(
                     )
 
             lower, nodes = search.run(deadline, report, cancel)
+        # Re-measure the witness with the full segment–mesh distance: the search
+        # keeps the distance from FCL's proposed cable point, which can exceed the
+        # true distance at that pose by GJK's error.
+        w = search.best
+        search.measure(np.concatenate([w.position_m, w.angles_rad]), w.config)
         best = search.best
         upper = best.distance_m
         lower = min(lower, upper)

@@ -392,11 +392,9 @@ def test_cli_exact_json_matches_the_library_and_every_witness(capsys):
         )
         q = [w["config"][n] for n in sweep.names]
         d = oracle_distance(robot, i, sweep, ell, w["position_m"], w["angles_rad"], q)
-        # The upper bound is attained: a point of the cable axis (FCL's proposal) and its
-        # nearest point on the link, both real at the witness pose and configuration. It
-        # is at least the segment-mesh distance and above it by at most GJK's error (a
-        # 3e-7 m excess occurs here, for cable 5 x arm_z).
-        assert d - 1e-12 <= w["distance_m"] <= d + 1e-6
+        # The witness is re-measured with the full segment–mesh distance, so it
+        # matches the independent oracle.
+        assert w["distance_m"] == pytest.approx(d, abs=1e-9)
         ps, pl = np.array(w["cable_point_platform"]), np.array(w["link_point_platform"])
         assert np.linalg.norm(ps - pl) == pytest.approx(w["distance_m"], abs=1e-9)
         end = cable_end(robot, i, w["position_m"], w["angles_rad"])
