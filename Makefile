@@ -1,5 +1,5 @@
 # Two commands from a fresh clone:
-#   make run    set up .venv, print CoGiRo's certified spans and verify the stabilizer
+#   make run    set up .venv, print CoGiRo's certified spans, verify the stabilizer (span and exact verdicts)
 #   make test   set up .venv, lint, and run the test suite
 PY ?= python3
 VENV := .venv
@@ -16,7 +16,7 @@ $(STAMP): pyproject.toml
 
 run: $(STAMP)
 	$(BIN)/cablespan spans
-	$(BIN)/cablespan verify
+	$(BIN)/cablespan verify --mode exact
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
@@ -28,6 +28,7 @@ test: lint
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_spans.py
 	$(BIN)/python benchmarks/bench_verify.py
+	$(BIN)/python benchmarks/bench_exact.py
 
 openapi: $(STAMP)
 	$(BIN)/python -m service.openapi_export openapi/openapi.json
