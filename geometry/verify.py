@@ -35,6 +35,7 @@ No use of `fcl.continuousCollide` (unsound in python-fcl 0.7).
 from __future__ import annotations
 
 import heapq
+import threading
 import time
 import weakref
 from collections.abc import Callable, Sequence
@@ -448,15 +449,16 @@ def verify(
     )
 
 
-_CACHE: dict[tuple[int, type], tuple[weakref.ref, object]] = {}
+_CACHE: dict[tuple[int, type, int], tuple[weakref.ref, object]] = {}
 _CACHE_SIZE = 256
 
 
 def _cached(obj, build):
-    """`build(obj)`, memoised per live object: design loops call verify thousands of
-    times with the same device and spans, and the FCL objects and hulls of a link
-    cost more than a verification. Entries die with their object."""
-    key = (id(obj), build)
+    """`build(obj)`, memoised per live object and thread: design loops call verify
+    thousands of times with the same device and spans, and the FCL objects and hulls
+    of a link cost more than a verification. FCL objects carry a mutable transform,
+    so each thread gets its own. Entries die with their object."""
+    key = (id(obj), build, threading.get_ident())
     hit = _CACHE.get(key)
     if hit is not None and hit[0]() is obj:
         return hit[1]

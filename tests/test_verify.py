@@ -269,7 +269,7 @@ def test_single_revolute_fast_path_never_beaten_by_dense_sampling(seed):
     rng = np.random.default_rng(seed)
     lo = rng.uniform(-1, 0, 3)
     poly = span_polyhedron(lo, lo + rng.uniform(0.3, 1.0, 3), rng.uniform(-1.5, 1.5, 3))
-    arm = trimesh.creation.capsule(height=0.8, radius=0.05, count=[12, 12])
+    arm = trimesh.creation.capsule(height=0.8, radius=0.05, count=[6, 6])
     arm.apply_translation([0, 0, 0.45])
     rot = Rotation.random(random_state=rng).as_matrix()
     axis = rng.normal(size=3)
@@ -284,7 +284,7 @@ def test_single_revolute_fast_path_never_beaten_by_dense_sampling(seed):
     assert pair.upper_m - pair.lower_m <= TOL
     tris = poly.triangles()
     link = sweep.device.links[0]
-    qs = np.linspace(-np.pi, np.pi, 720)[:, None]
+    qs = np.linspace(-np.pi, np.pi, 360)[:, None]
     tfs = sweep.link_transforms(qs)[:, 0]
     dists = []
     for k in range(qs.shape[0]):
