@@ -10,15 +10,19 @@ by best-first branch and bound over the configuration box (MATH.md §4–6):
 * lower at q_c (MATH.md §6): with n the unit vector between FCL's nearest points,
   g = min over link hull vertices of n·y − max over span vertices of n·w is a
   lower bound on the distance whatever GJK's error (the plane separates the two
-  convex hulls). A non-convex link is split into clusters of triangles, each
-  certified by its own plane, halfspace or cluster-hull bound, so the bound
+  convex hulls). For a convex link n is refined by alternating the link's
+  extreme vertex along −n and its exact closest span point, warm-started from
+  the parent sub-box's direction (FCL is asked only at the root and when the
+  warm start leaves a gap). A non-convex link is split into clusters of
+  triangles, each certified by its own plane or halfspace bound, so the bound
   stays tight. A link vertex inside P_i (halfspace test) means distance 0.
 * lower over the sub-box q_c ± h (MATH.md §5): every point of the link moves at
   most δ = Σ_j c_ℓj h_j (the sweep's proven motion bound), so m ≥ g − δ.
   When the link turns about one fixed axis (one revolute coordinate), the arc of
-  every point lies within its sagitta ρ(1 − cos h) of the chord between the
-  sub-box's end positions, so m ≥ min(n·y at both ends) − max n·w − ρ(1 − cos h):
-  a second-order bound that lets the search close with few nodes.
+  every point lies within its sagitta of the chord between the sub-box's end
+  positions; along n a point at radius ρ oscillates with amplitude ρ|n × u|, so
+  m ≥ min(n·y at both ends) − max n·w − ρ|n × u|(1 − cos h): a second-order
+  bound that lets the search close with few nodes.
 
 Sub-boxes whose lower bound is within the tolerance of the best upper bound are
 settled; the search stops when the interval is closed to the tolerance and the
@@ -358,14 +362,13 @@ class PairOracle:
                 hs = float(np.max(np.min(pts @ poly.normals.T - poly.offsets, axis=0)))
                 best = max(bounds[c], hs - self.rounding)
                 if best < d - self.slack:
-                    best = max(best, self._cluster_gjk(c, rot, t, pts))
+                    best = max(best, self._cluster_direction_bound(pts))
                 bounds[c] = best
         return float(np.min(bounds))
 
-    def _cluster_gjk(self, c: int, rot, t, pts: np.ndarray) -> float:
+    def _cluster_direction_bound(self, pts: np.ndarray) -> float:
         """Plane bound of one cluster along the direction from its vertex nearest
         to the span (by halfspace excess) to that vertex's closest span point."""
-        del c, rot, t
         poly = self.span.poly
         k = int(np.argmin(np.max(pts @ poly.normals.T - poly.offsets, axis=1)))
         q, dist = self.span.closest(pts[k])
