@@ -261,24 +261,7 @@ class PairOracle:
             p_span, _ = self.span.closest(probe)
             return 0.0, 0.0, p_span, probe, None
         if self.link.convex and hint is not None:
-            span = self.span
-            warm = refine_plane_certificate(
-                self.link.hull,
-                rot,
-                t,
-                hint,
-                np.inf,
-                probe,
-                probe,
-                span.vertices,
-                span.tris,
-                span.normals,
-                span.offsets,
-                span.tri_face,
-                _REFINE_STEPS,
-                self.slack / 4,
-                self.rounding,
-            )
+            warm = self._refine(rot, t, hint, np.inf, probe, probe)
             if warm[1] == 0.0:
                 return 0.0, 0.0, warm[2], warm[3], None
             if warm[1] - warm[0] <= self.slack / 2:
@@ -327,8 +310,16 @@ class PairOracle:
         if d <= 0 or upper == 0.0:
             return (0.0, upper, p_span, p_link, None) if obj is self.link.obj else None
         n = (p_link - p_span) / upper
+        lower, upper, p_span, p_link, best_n = self._refine(rot, t, n, upper, p_span, p_link)
+        if upper == 0.0:
+            return 0.0, 0.0, p_span, p_link, None
+        return lower, upper, p_span, p_link, best_n
+
+    def _refine(self, rot, t, n, upper, p_span, p_link):
+        """`refine_plane_certificate` of the link's hull against this span, from
+        direction n and the best attained (upper, p_span, p_link) so far."""
         span = self.span
-        lower, upper, p_span, p_link, best_n = refine_plane_certificate(
+        return refine_plane_certificate(
             self.link.hull,
             np.ascontiguousarray(rot),
             np.ascontiguousarray(t),
@@ -345,9 +336,6 @@ class PairOracle:
             self.slack / 4,
             self.rounding,
         )
-        if upper == 0.0:
-            return 0.0, 0.0, p_span, p_link, None
-        return lower, upper, p_span, p_link, best_n
 
     def _cluster_lower(self, rot, t, n, wmax, d) -> float:
         cl = self.link.clusters
