@@ -60,14 +60,19 @@ def arm_angles(sweep: JointSweep) -> np.ndarray:
     return sweep.lower + t * (sweep.upper - sweep.lower)
 
 
-def paper_way(robot, workspace, sweep) -> tuple[float, int]:
-    spans = compute_spans(robot, workspace, method="sampled", samples=5)
+def sampled_arms(sweep: JointSweep):
+    """Arm configurations every 10°, their link transforms and FCL mesh objects."""
     qs = arm_angles(sweep)
-    tfs = sweep.link_transforms(qs)
     links = [
         fcl_adapter.collision_object(fcl_adapter.mesh(lk.vertices, lk.triangles))
         for lk in sweep.device.links
     ]
+    return qs, sweep.link_transforms(qs), links
+
+
+def paper_way(robot, workspace, sweep) -> tuple[float, int]:
+    spans = compute_spans(robot, workspace, method="sampled", samples=5)
+    qs, tfs, links = sampled_arms(sweep)
     best, queries = np.inf, 0
     for poly in spans.polyhedra:
         span = fcl_adapter.collision_object(fcl_adapter.convex(poly.vertices, poly.faces))
@@ -86,12 +91,7 @@ def direct_way(robot, workspace, sweep, samples: int) -> tuple[float, int]:
     angs = [np.linspace(workspace.angle_min[k], workspace.angle_max[k], samples) for k in range(3)]
     grid = np.stack(np.meshgrid(*axes, *angs, indexing="ij"), axis=-1).reshape(-1, 6)
     rots = robot.euler.matrices(grid[:, 3:])
-    qs = arm_angles(sweep)
-    tfs = sweep.link_transforms(qs)
-    links = [
-        fcl_adapter.collision_object(fcl_adapter.mesh(lk.vertices, lk.triangles))
-        for lk in sweep.device.links
-    ]
+    qs, tfs, links = sampled_arms(sweep)
     best, queries = np.inf, 0
     for pose in range(grid.shape[0]):
         ends = (robot.base_anchors - grid[pose, :3]) @ rots[pose]  # A_i = Rᵀ(a_i − p)

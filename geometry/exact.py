@@ -270,6 +270,22 @@ def verify_exact(
             options=options,
         )
         t_pair = time.perf_counter()
+
+        def report(nodes, lower, upper, index=index, pair=pair):
+            if progress is not None:
+                progress(
+                    ExactProgress(
+                        index,
+                        len(span.pairs),
+                        pair.cable,
+                        pair.link,
+                        nodes,
+                        lower,
+                        upper,
+                        time.perf_counter() - start,
+                    )
+                )
+
         if pair.verdict == "clear" and not options.clearance:
             centre_x = np.concatenate(
                 [
@@ -280,22 +296,6 @@ def verify_exact(
             search.measure(centre_x, np.asarray(pair.witness, dtype=np.float64))
             lower, nodes = float(pair.lower_m), 0
         else:
-
-            def report(nodes, lower, upper, index=index, pair=pair):
-                if progress is not None:
-                    progress(
-                        ExactProgress(
-                            index,
-                            len(span.pairs),
-                            pair.cable,
-                            pair.link,
-                            nodes,
-                            lower,
-                            upper,
-                            time.perf_counter() - start,
-                        )
-                    )
-
             lower, nodes = search.run(deadline, report, cancel)
         # Re-measure the witness with the full segment–mesh distance: the search
         # keeps the distance from FCL's proposed cable point, which can exceed the
@@ -327,19 +327,7 @@ def verify_exact(
                 elapsed_s=time.perf_counter() - t_pair,
             )
         )
-        if progress is not None:
-            progress(
-                ExactProgress(
-                    index,
-                    len(span.pairs),
-                    pair.cable,
-                    pair.link,
-                    nodes,
-                    float(lower),
-                    float(upper),
-                    time.perf_counter() - start,
-                )
-            )
+        report(nodes, float(lower), float(upper))
     return ExactVerification(
         pairs=tuple(results),
         config_names=tuple(sweep.names),
