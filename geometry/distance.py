@@ -255,3 +255,148 @@ def max_excess(normals, offsets, point):
         if e > best:
             best = e
     return best
+
+
+
+@njit(cache=True)
+def _seg_seg(p0, p1, q0x, q0y, q0z, q1x, q1y, q1z):
+    """Closest points of segment p0p1 (arrays) and q0q1 (scalars), Ericson 5.1.9.
+
+    returns (d², sx, sy, sz, qx, qy, qz)
+    """
+    d1x, d1y, d1z = p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]
+    d2x, d2y, d2z = q1x - q0x, q1y - q0y, q1z - q0z
+    rx, ry, rz = p0[0] - q0x, p0[1] - q0y, p0[2] - q0z
+    a = d1x * d1x + d1y * d1y + d1z * d1z
+    e = d2x * d2x + d2y * d2y + d2z * d2z
+    f = d2x * rx + d2y * ry + d2z * rz
+    s = 0.0
+    t = 0.0
+    if a <= 0.0 and e <= 0.0:
+        s = 0.0
+        t = 0.0
+    elif a <= 0.0:
+        t = min(max(f / e, 0.0), 1.0)
+    else:
+        c = d1x * rx + d1y * ry + d1z * rz
+        if e <= 0.0:
+            s = min(max(-c / a, 0.0), 1.0)
+        else:
+            b = d1x * d2x + d1y * d2y + d1z * d2z
+            denom = a * e - b * b
+            s = min(max((b * f - c * e) / denom, 0.0), 1.0) if denom > 0.0 else 0.0
+            t = (b * s + f) / e
+            if t < 0.0:
+                t = 0.0
+                s = min(max(-c / a, 0.0), 1.0)
+            elif t > 1.0:
+                t = 1.0
+                s = min(max((b - c) / a, 0.0), 1.0)
+    sx, sy, sz = p0[0] + s * d1x, p0[1] + s * d1y, p0[2] + s * d1z
+    qx, qy, qz = q0x + t * d2x, q0y + t * d2y, q0z + t * d2z
+    d2 = (sx - qx) ** 2 + (sy - qy) ** 2 + (sz - qz) ** 2
+    return d2, sx, sy, sz, qx, qy, qz
+
+
+@njit(cache=True)
+def _segment_triangle(p0, p1, a, b, c, out):
+    """Squared distance between segment p0p1 and triangle abc; out[0:3] gets the
+    segment's closest point and out[3:6] the triangle's.
+
+    A crossing (Möller–Trumbore, parameter in [0, 1]) gives 0; otherwise the
+    closest pair is an endpoint against the triangle or the segment against an
+    edge (Ericson 5.1.5 and 5.1.9), and the minimum of those seven is exact.
+    """
+    dx, dy, dz = p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]
+    e1x, e1y, e1z = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+    e2x, e2y, e2z = c[0] - a[0], c[1] - a[1], c[2] - a[2]
+    hx, hy, hz = dy * e2z - dz * e2y, dz * e2x - dx * e2z, dx * e2y - dy * e2x
+    det = e1x * hx + e1y * hy + e1z * hz
+    if det != 0.0:
+        inv = 1.0 / det
+        sx, sy, sz = p0[0] - a[0], p0[1] - a[1], p0[2] - a[2]
+        u = (sx * hx + sy * hy + sz * hz) * inv
+        if u >= 0.0 and u <= 1.0:
+            qx, qy, qz = sy * e1z - sz * e1y, sz * e1x - sx * e1z, sx * e1y - sy * e1x
+            v = (dx * qx + dy * qy + dz * qz) * inv
+            if v >= 0.0 and u + v <= 1.0:
+                t = (e2x * qx + e2y * qy + e2z * qz) * inv
+                if t >= 0.0 and t <= 1.0:
+                    out[0], out[1], out[2] = p0[0] + t * dx, p0[1] + t * dy, p0[2] + t * dz
+                    out[3], out[4], out[5] = out[0], out[1], out[2]
+                    return 0.0
+    best = np.inf
+    for p in (p0, p1):
+        q0, q1, q2 = _closest_on_triangle(p, a, b, c)
+        d2 = (q0 - p[0]) ** 2 + (q1 - p[1]) ** 2 + (q2 - p[2]) ** 2
+        if d2 < best:
+            best = d2
+            out[0], out[1], out[2] = p[0], p[1], p[2]
+            out[3], out[4], out[5] = q0, q1, q2
+    for e0, e1 in ((a, b), (b, c), (c, a)):
+        d2, sx, sy, sz, qx, qy, qz = _seg_seg(p0, p1, e0[0], e0[1], e0[2], e1[0], e1[1], e1[2])
+        if d2 < best:
+            best = d2
+            out[0], out[1], out[2] = sx, sy, sz
+            out[3], out[4], out[5] = qx, qy, qz
+    return best
+
+
+@njit(cache=True)
+def segments_mesh_nearest(p0, p1, vertices, triangles, centroids, radii):
+    """Closest points between each segment p0[k]p1[k] and a triangle mesh.
+
+    p0, p1 : (K, 3); vertices : (V, 3); triangles : (T, 3) int;
+    centroids, radii : (T, 3), (T,) a sphere about each triangle (culling only)
+    returns : d (K,), segment points (K, 3), mesh points (K, 3): exact up to rounding
+
+    A triangle whose sphere lies farther than the best pair so far cannot hold the
+    closest point (the segment–centre distance minus the radius bounds its
+    distance from below) and is skipped; triangles are measured nearest sphere
+    first so that the skipping starts at once.
+    """
+    k_n = p0.shape[0]
+    t_n = triangles.shape[0]
+    dist = np.empty(k_n)
+    out_s = np.empty((k_n, 3))
+    out_m = np.empty((k_n, 3))
+    near = np.empty(t_n)
+    pair = np.empty(6)
+    keep = np.empty(6)
+    for k in range(k_n):
+        a0 = p0[k]
+        a1 = p1[k]
+        dx, dy, dz = a1[0] - a0[0], a1[1] - a0[1], a1[2] - a0[2]
+        dd = dx * dx + dy * dy + dz * dz
+        for t in range(t_n):
+            cx, cy, cz = centroids[t, 0] - a0[0], centroids[t, 1] - a0[1], centroids[t, 2] - a0[2]
+            s = 0.0
+            if dd > 0.0:
+                s = min(max((cx * dx + cy * dy + cz * dz) / dd, 0.0), 1.0)
+            ex, ey, ez = cx - s * dx, cy - s * dy, cz - s * dz
+            near[t] = np.sqrt(ex * ex + ey * ey + ez * ez) - radii[t]
+        order = np.argsort(near)
+        best = np.inf
+        for m in range(t_n):
+            t = order[m]
+            g = near[t]
+            if g > 0.0 and g * g >= best:
+                break
+            tri = triangles[t]
+            d2 = _segment_triangle(a0, a1, vertices[tri[0]], vertices[tri[1]], vertices[tri[2]], pair)
+            if d2 < best:
+                best = d2
+                keep[:] = pair
+                if best == 0.0:
+                    break
+        dist[k] = np.sqrt(best)
+        out_s[k] = keep[:3]
+        out_m[k] = keep[3:]
+    return dist, out_s, out_m
+
+def triangle_spheres(vertices: np.ndarray, triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(T, 3) centroids and (T,) radii, slightly enlarged, of spheres about each triangle."""
+    tri = vertices[triangles]
+    centroids = tri.mean(axis=1)
+    radii = np.sqrt(np.max(np.sum((tri - centroids[:, None]) ** 2, axis=2), axis=1))
+    return np.ascontiguousarray(centroids), radii * (1.0 + 1e-12) + 1e-12

@@ -253,26 +253,62 @@ def subbox_enclosure(
     position_lo, position_hi : (k, 3) float, metres; angle_lo, angle_hi : (k, 3) radians
     returns : box_min, box_max (k, 3) float, metres, platform frame, rounded outward
 
-    No branch and bound: one Taylor step per sub-box, cheap enough to call at every
-    node of exact mode's search. Proof (MATH.md §1–2): each coordinate of Rᵀ(a − p)
-    is affine in p, so its extremes over the position box are at the 8 corners c;
-    with v = a − c and g(θ) = e_kᵀ R(θ)ᵀ v, on θ_c ± h both
+    No branch and bound: `subbox_support` along ±e_x, ±e_y, ±e_z.
+    """
+    k = np.asarray(position_lo).shape[0]
+    box = []
+    for direction in np.vstack([np.eye(3), -np.eye(3)]):
+        n = np.broadcast_to(direction, (k, 3))
+        box.append(
+            subbox_support(
+                anchor, euler, position_lo, position_hi, angle_lo, angle_hi, n, tolerances
+            )[0]
+        )
+    box = np.stack(box, axis=1)  # (k, 6)
+    return -box[:, 3:], box[:, :3]
 
-        g(θ) ≤ g(θ_c) + Σ_j |∂_j g(θ_c)| h_j + ½ |v| (Σ_j h_j)²   (Lagrange remainder)
-        g(θ) ≤ g(θ_c) + |v| Σ_j h_j                              (mean value, |∂_j g| ≤ |v|)
 
-    hold, so their minimum does (the lower side is symmetric). The half-widths are
-    widened by a few ulps so that θ_c ± h covers [angle_lo, angle_hi] despite the
-    rounding of θ_c and h; the allowance of `certified_enclosure`
-    (enclosure_rounding_ulps · eps · |v| · (1 + Σh + (Σh)²)) covers the float
-    evaluation, and the result is rounded outward by one more ulp.
+def subbox_support(
+    anchor: np.ndarray,
+    euler,
+    position_lo: np.ndarray,
+    position_hi: np.ndarray,
+    angle_lo: np.ndarray,
+    angle_hi: np.ndarray,
+    directions: np.ndarray,
+    tolerances: Tolerances = DEFAULT,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Certified upper bounds on max n_k·A over k workspace sub-boxes, A = R(θ)ᵀ(a − p).
+
+    anchor : (3,) float, metres, base frame (a_i)
+    euler : the robot's `EulerConvention`
+    position_lo, position_hi : (k, 3) metres; angle_lo, angle_hi : (k, 3) radians
+    directions : (k, 3) unit vectors n_k, platform frame
+    returns : support (k,) metres, rounded up; and (k, 6) the first-order share of
+        each coordinate (p_x, p_y, p_z, θ_1, θ_2, θ_3) in support − n·A(centre),
+        which tells a branch and bound which coordinate to split
+
+    One Taylor step per sub-box, no branch and bound. Proof (MATH.md §1–2):
+    n·Rᵀ(a − p) is affine in p, so its maximum over the position box is at one of
+    the 8 corners c; with v = a − c and g(θ) = nᵀR(θ)ᵀv = (R(θ)n)·v, every partial
+    of g has |∂_j g| <= |v| and |∂²g/∂θ_i∂θ_j| <= |v| (|n| = 1), so on θ_c ± h both
+
+        g(θ) <= g(θ_c) + Σ_j |∂_j g(θ_c)| h_j + ½ |v| (Σ_j h_j)²   (Lagrange remainder)
+        g(θ) <= g(θ_c) + |v| Σ_j h_j                              (mean value)
+
+    hold, and so does their minimum. The half-widths are widened by a few ulps so
+    that θ_c ± h covers [angle_lo, angle_hi] despite the rounding of θ_c and h; the
+    allowance of `certified_enclosure` (enclosure_rounding_ulps · eps · |v| ·
+    (1 + Σh + (Σh)²)) covers the float evaluation, and the result is rounded up
+    by one more ulp. Its overestimate shrinks quadratically with h, so a search
+    that splits sub-boxes sees the bound meet the true support.
     """
     a = np.asarray(anchor, dtype=np.float64)
     plo = np.asarray(position_lo, dtype=np.float64)
     phi = np.asarray(position_hi, dtype=np.float64)
     alo = np.asarray(angle_lo, dtype=np.float64)
     ahi = np.asarray(angle_hi, dtype=np.float64)
-    k = plo.shape[0]
+    n = np.asarray(directions, dtype=np.float64)
     center = 0.5 * (alo + ahi)
     half = 0.5 * (ahi - alo) + 4.0 * EPS * (np.abs(alo) + np.abs(ahi) + 1.0)
     bits = np.arange(8)[:, None] >> np.arange(3)[None, :] & 1  # (8, 3) corner pattern
@@ -280,18 +316,28 @@ def subbox_enclosure(
     v = a[None, None, :] - corners  # (k, 8, 3)
     vnorm = np.sqrt(np.einsum("kmc,kmc->km", v, v))  # (k, 8)
     r, dr = euler.matrices_and_derivatives(center)  # (k, 3, 3), (3, k, 3, 3)
-    g = np.einsum("kmc,kcj->kmj", v, r)  # (k, 8, 3): (Rᵀ v)_j = Σ_c R_cj v_c
-    grads = np.einsum("kmc,ikcj->ikmj", v, dr)  # (3, k, 8, 3)
+    rn = np.einsum("kab,kb->ka", r, n)  # R n
+    drn = np.einsum("jkab,kb->jka", dr, n)  # (∂_j R) n
+    g = np.einsum("kmc,kc->km", v, rn)  # (k, 8)
+    grads = np.abs(np.einsum("kmc,jkc->jkm", v, drn))  # (3, k, 8)
     hsum = half.sum(axis=1)  # (k,)
-    first = np.einsum("ikmj,ki->kmj", np.abs(grads), half)
-    quad = 0.5 * vnorm * (hsum * hsum)[:, None]  # (k, 8)
-    taylor = first + quad[:, :, None]
-    mean_value = (vnorm * hsum[:, None])[:, :, None]
-    reach = np.minimum(taylor, mean_value)
+    first = np.einsum("jkm,kj->km", grads, half)
+    quad = 0.5 * vnorm * (hsum * hsum)[:, None]
+    mean_value = vnorm * hsum[:, None]
+    reach = np.minimum(first + quad, mean_value)
     allowance = (
         tolerances.enclosure_rounding_ulps * EPS * vnorm * (1.0 + hsum + hsum * hsum)[:, None]
-    )[:, :, None]
-    box_max = np.nextafter(np.max(g + reach + allowance, axis=1), np.inf)
-    box_min = np.nextafter(np.min(g - reach - allowance, axis=1), -np.inf)
-    del k
-    return box_min, box_max
+    )
+    value = g + reach + allowance
+    m = np.argmax(value, axis=1)
+    rows = np.arange(n.shape[0])
+    support = np.nextafter(value[rows, m], np.inf)
+    share = np.empty((n.shape[0], 6))
+    share[:, :3] = np.abs(rn) * 0.5 * (phi - plo)
+    taylor = (first + quad)[rows, m] <= mean_value[rows, m]
+    share[:, 3:] = np.where(
+        taylor[:, None],
+        grads[:, rows, m].T * half + (vnorm[rows, m] * hsum)[:, None] * half,
+        (vnorm[rows, m])[:, None] * half,
+    )
+    return support, share

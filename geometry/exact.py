@@ -56,20 +56,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from geometry import fcl_adapter
-from geometry.distance import closest_points_on_triangles
-from geometry.enclosure import subbox_enclosure
+from geometry.distance import closest_points_on_triangles, segments_mesh_nearest, triangle_spheres
+from geometry.enclosure import subbox_support
 from geometry.errors import Cancelled, InputError
-from geometry.polyhedron import span_polyhedron
 from geometry.spans import SpanSet
 from geometry.sweep import Sweep
 from geometry.tolerances import EPS
 from geometry.verify import (
     LinkGeometry,
-    PairOracle,
-    SpanGeometry,
     Verification,
     VerifyOptions,
+    _revolute_coordinates,
+    _revolute_placer,
     verify_spans,
 )
 
@@ -94,8 +92,6 @@ class ExactOptions:
     time_limit_s : wall-clock budget of the whole call (span mode included)
     clearance : refine every pair until upper − lower <= tolerance_m, span-clear
         pairs included, instead of stopping once the verdict is decided
-    span_oracle : when the plane bound of a node does not settle it, ask span
-        mode's PairOracle (about 1.5 ms per call) for a tighter lower bound
     progress_every : nodes between two progress reports
     """
 
@@ -104,15 +100,12 @@ class ExactOptions:
     max_nodes: int = 50_000
     time_limit_s: float = 60.0
     clearance: bool = False
-    span_oracle: bool = True
     progress_every: int = 500
 
     def __post_init__(self) -> None:
         VerifyOptions(self.tolerance_m, self.safety_margin_m, self.max_nodes, self.time_limit_s)
         if not isinstance(self.clearance, bool):
             raise InputError("clearance", f"= {self.clearance!r}; expected true or false")
-        if not isinstance(self.span_oracle, bool):
-            raise InputError("span_oracle", f"= {self.span_oracle!r}; expected true or false")
         pe = self.progress_every
         if isinstance(pe, bool) or not isinstance(pe, int) or pe < 1:
             raise InputError("progress_every", f"= {pe!r}; expected an integer >= 1")
@@ -427,9 +420,19 @@ def _project_on_segment(point, p0, d) -> tuple[np.ndarray, float]:
 
 # ---------------------------------------------------------------- the search
 
+# Nodes split per step of the search: the children of the BATCH open nodes with
+# the smallest lower bounds are evaluated together (vectorised).
+_BATCH = 16
+# Newton steps of the tilted plane's angle before giving up on it for a node.
+_TILT_STEPS = 4
+
 
 class _PairSearch:
-    """Branch and bound of one (cable, link) pair over workspace × dependent joints."""
+    """Branch and bound of one (cable, link) pair over workspace × dependent joints.
+
+    See the module docstring for the bounds. Coordinates: p (3), θ (3), then the
+    configuration coordinates that move the link (``dims``).
+    """
 
     def __init__(
         self,
@@ -447,30 +450,37 @@ class _PairSearch:
         self.euler = robot.euler
         self.anchor = robot.base_anchors[cable]
         self.apex = robot.platform_anchors[cable]
-        self.radius = float(robot.radii[cable])
         self.global_min = spans.enclosure.box_min[cable]
         self.global_max = spans.enclosure.box_max[cable]
         self.sweep = sweep
         self.ell = ell
-        self.link = link
+        self.hull = link.hull
         self.verts = link.link.vertices
         self.tris = link.link.triangles
-        self.fcl_link = link.coarse if link.coarse is not None else link.obj
+        self.centroids, self.radii = triangle_spheres(self.verts, self.tris)
         self.margin = margin
         self.floor = floor
         self.options = options
-        self.base_q = 0.5 * (np.asarray(sweep.lower, float) + np.asarray(sweep.upper, float))
         lo_q, hi_q = np.asarray(sweep.lower, float), np.asarray(sweep.upper, float)
+        self.base_q = 0.5 * (lo_q + hi_q)
         self.dims = np.flatnonzero((coeff > 0) & (hi_q > lo_q))
         self.coeff = coeff
         self.lo0 = np.concatenate([ws.position_min, ws.angle_min, lo_q[self.dims]])
         self.hi0 = np.concatenate([ws.position_max, ws.angle_max, hi_q[self.dims]])
         self.split_dims = np.flatnonzero(self.hi0 > self.lo0)
         self.best: Witness | None = None
-        scale = float(np.abs(link.hull).max()) + float(np.abs(self.global_min).max())
+        self.place = self._place_general
+        self.axis = None  # (u, o) when one revolute coordinate turns the link about a fixed axis
+        if self.dims.shape[0] == 1 and bool(_revolute_coordinates(sweep)[self.dims[0]]):
+            fast = _revolute_placer(sweep, ell, int(self.dims[0]), self._configs)
+            if fast is not None:
+                self.place, u, o = fast
+                self.axis = (np.asarray(u, dtype=np.float64), np.asarray(o, dtype=np.float64))
+        scale = float(np.abs(self.hull).max()) + float(np.abs(self.global_min).max())
         scale += float(np.abs(self.global_max).max()) + float(np.abs(self.apex).max())
-        self.scale = scale + 1.0
-        self.oracle_slack = options.tolerance_m / 4
+        scale += float(np.abs(self.anchor).max()) + float(np.abs(ws.position_max).max())
+        scale += float(np.abs(ws.position_min).max())
+        self.rounding = _PLANE_ROUNDING_ULPS * EPS * (scale + 1.0)
 
     # ---------------------------------------------------------- evaluation
 
@@ -478,6 +488,9 @@ class _PairSearch:
         q = np.repeat(self.base_q[None, :], q_dep.shape[0], axis=0)
         q[:, self.dims] = q_dep
         return q
+
+    def _place_general(self, q_dep: np.ndarray) -> np.ndarray:
+        return self.sweep.link_transforms(self._configs(q_dep))[:, self.ell]
 
     def measure(self, x: np.ndarray, q: np.ndarray) -> float:
         """Exact distance at pose x = (p, θ) and configuration q (J,); keeps the best."""
@@ -503,128 +516,202 @@ class _PairSearch:
                 link_base=p + rot @ pl,
             )
 
-    def evaluate(self, lo: np.ndarray, hi: np.ndarray) -> list[tuple[float, float, float, float]]:
-        """Sub-boxes (k, D) → [(lower, box loss, joint loss, |a − p_c|)]; updates the best."""
+    def evaluate(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Sub-boxes (k, D) → lower bounds (k,) and split scores (k, D); updates the best."""
         k = lo.shape[0]
         x_c = 0.5 * (lo + hi)
-        rots = self.euler.matrices(x_c[:, 3:6])
-        ends = np.einsum("ki,kij->kj", self.anchor - x_c[:, :3], rots)  # A = Rᵀ(a − p)
-        bmin, bmax = subbox_enclosure(
-            self.anchor, self.euler, lo[:, :3], hi[:, :3], lo[:, 3:6], hi[:, 3:6]
+        half = 0.5 * (hi - lo) + _HALF_ULPS * EPS * (np.abs(lo) + np.abs(hi))
+        p_c, th_c = x_c[:, :3], x_c[:, 3:6]
+        rots = self.euler.matrices(th_c)
+        ends = np.einsum("ki,kij->kj", self.anchor - p_c, rots)  # A = Rᵀ(a − p)
+        tfs = self.place(x_c[:, 6:])
+        lrot, lt = tfs[:, :3, :3], tfs[:, :3, 3]
+        # The centre cable against the link's mesh, in the link's frame: attained.
+        to_link = lambda pts: np.einsum("kji,kj->ki", lrot, pts - lt)  # noqa: E731
+        apex = np.broadcast_to(self.apex, (k, 3))
+        dist, s_pt, m_pt = segments_mesh_nearest(
+            np.ascontiguousarray(to_link(apex)),
+            np.ascontiguousarray(to_link(ends)),
+            self.verts,
+            self.tris,
+            self.centroids,
+            self.radii,
         )
-        bmin = np.maximum(bmin, self.global_min)
-        bmax = np.minimum(bmax, self.global_max)
-        q_c = self._configs(x_c[:, 6:])
-        tfs = self.sweep.link_transforms(q_c)[:, self.ell]
-        # Motion bound (MATH.md §4–5), half-widths widened to cover the centre rounding.
-        qlo, qhi = lo[:, 6:], hi[:, 6:]
-        half_q = 0.5 * (qhi - qlo) + _HALF_ULPS * EPS * (np.abs(qlo) + np.abs(qhi))
-        full_lo, full_hi = self._configs(qlo), self._configs(qhi)
-        mb = self.sweep.motion_bounds(full_lo, full_hi)[:, self.ell][:, self.dims]
-        deltas = np.sum(mb * half_q, axis=1)
-        out = []
-        for j in range(k):
-            out.append(
-                self._evaluate_one(
-                    x_c[j], q_c[j], rots[j], ends[j], tfs[j], bmin[j], bmax[j], float(deltas[j])
-                )
-            )
-        return out
+        s_pt = np.einsum("kij,kj->ki", lrot, s_pt) + lt
+        m_pt = np.einsum("kij,kj->ki", lrot, m_pt) + lt
+        for j in np.argsort(dist, kind="stable")[:1]:
+            if self.best is None or dist[j] < self.best.distance_m:
+                q = self._configs(x_c[j : j + 1, 6:])[0]
+                self._keep(float(dist[j]), x_c[j], q, s_pt[j], m_pt[j], rots[j])
+        score = np.zeros((k, lo.shape[1]))
+        lower = np.zeros(k)
+        ok = dist > 0.0
+        if not ok.any():
+            return lower, score
+        n = np.where(ok[:, None], m_pt - s_pt, 1.0)
+        n = n / np.linalg.norm(n, axis=1)[:, None]
+        placed = np.einsum("hj,kij->khi", self.hull, lrot) + lt[:, None, :]  # (k, H, 3)
+        tau = self.best.distance_m
+        # (1) A plane through b tilted away from the cable (MATH.md §8).
+        tilt_n, tilt_share = self._tilt(n, ends, lo, hi)
+        tilt_min, tilt_joint, _, _ = self._link_bounds(placed, tilt_n, half[:, 6:])
+        tilt = tilt_min - tilt_n @ self.apex - self.rounding
+        tilt = np.where(np.isfinite(tilt_share[:, 0]), tilt, -np.inf)
+        # (2) The plane normal to the centre's nearest points, the cable cut at t_hi
+        # (the rest is farther than τ from a ball holding the link).
+        link_min, joint_loss, ball_o, ball_r = self._link_bounds(placed, n, half[:, 6:])
+        support, share = subbox_support(
+            self.anchor, self.euler, lo[:, :3], hi[:, :3], lo[:, 3:6], hi[:, 3:6], n
+        )
+        support = np.minimum(support, self._box_support(n))
+        t_hi = self._t_high(ends, p_c, half, ball_o, ball_r, tau)
+        nb = n @ self.apex
+        reach = t_hi * np.maximum(support - nb, 0.0)
+        cut = np.minimum(link_min - nb - reach - self.rounding, tau)
+        use_tilt = tilt > cut
+        bound = np.where(use_tilt, tilt, cut)
+        lower = np.where(ok, np.maximum(np.maximum(bound, self.floor), 0.0), 0.0)
+        # Split scores: each coordinate's first-order share in the loss d_c − bound.
+        ws_loss = np.maximum(dist - bound, 0.0)
+        tilt_ws = np.maximum(ws_loss - tilt_joint.sum(axis=1), 0.0)
+        total = np.sum(np.where(np.isfinite(tilt_share), tilt_share, 0.0), axis=1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            scaled = tilt_share * (tilt_ws / total)[:, None]
+        scaled = np.where(np.isfinite(scaled), scaled, 0.0)
+        score[:, :6] = np.where(use_tilt[:, None], scaled, t_hi[:, None] * share)
+        score[:, 6:] = np.where(use_tilt[:, None], tilt_joint, joint_loss)
+        return lower, score
 
-    def _evaluate_one(self, x, q, rot, end, tf, bmin, bmax, delta):
-        """(lower, box loss, joint loss, |a − p_c|) of one node; updates the best."""
-        apex = self.apex
-        d_vec = end - apex
-        vn = float(np.linalg.norm(self.anchor - x[:3]))
-        cap = fcl_adapter.capsule_between(apex, end, self.radius)
-        fcl_adapter.set_transform(self.fcl_link, tf)
-        d_fcl, pa, pb = fcl_adapter.distance(cap, self.fcl_link)
-        sa, _ = _project_on_segment(pa, apex, d_vec)
-        sb, _ = _project_on_segment(pb, apex, d_vec)
-        # FCL's nearest-point order is not reliable: the cable's is the one nearer the axis.
-        if np.sum((pa - sa) ** 2) <= np.sum((pb - sb) ** 2):
-            s_axis, y = sa, pb
-        else:
-            s_axis, y = sb, pa
-        best = np.inf if self.best is None else self.best.distance_m
-        ps = pl = None
-        if d_fcl <= _FCL_CONTACT_M:
-            verts = self.verts @ tf[:3, :3].T + tf[:3, 3]
-            dist, ps, pl = segment_mesh_closest(apex, end, verts, self.tris)
-            self._keep(dist, x, q, ps, pl, rot)
-            if dist == 0.0:
-                return 0.0, 0.0, delta, vn
-        elif float(np.linalg.norm(y - s_axis)) < best:
-            # Attained: a point of the cable axis against the exact mesh.
-            verts = self.verts @ tf[:3, :3].T + tf[:3, 3]
-            a, b, c = (verts[self.tris[:, m]] for m in range(3))
-            near = closest_points_on_triangles(s_axis, a, b, c)
-            d2 = np.einsum("ij,ij->i", near - s_axis, near - s_axis)
-            m = int(np.argmin(d2))
-            dist, ps, pl = float(np.sqrt(d2[m])), s_axis, near[m]
-            self._keep(dist, x, q, ps, pl, rot)
-        n = pl - ps if ps is not None and float(np.linalg.norm(pl - ps)) > 0 else y - s_axis
-        norm = float(np.linalg.norm(n))
-        if norm <= 0:
-            return self.floor, 0.0, delta, vn
-        n = n / norm
-        plane, poly_max = self._plane_bound(n, tf, bmin, bmax)
-        lower = plane - delta
-        box_loss = poly_max - max(float(n @ apex), float(n @ end))
-        if self.options.span_oracle and lower <= self._threshold():
-            lower = max(lower, self._oracle_bound(tf, bmin, bmax) - delta)
-        return max(lower, self.floor, 0.0), box_loss, delta, vn
+    def _box_support(self, n: np.ndarray) -> np.ndarray:
+        """(k,) max over the whole workspace's certified box of n·A (valid everywhere)."""
+        box = np.sum(np.where(n > 0, self.global_max, self.global_min) * n, axis=1)
+        return np.nextafter(box, np.inf) + self.rounding
 
-    def _plane_bound(self, n, tf, bmin, bmax) -> tuple[float, float]:
-        """min over link hull vertices of n·y − max over P(W′) of n·w (MATH.md §6).
+    def _tilt(self, n, ends, lo, hi):
+        """Planes through b that no cable of the sub-box crosses (MATH.md §8).
 
-        P(W′) = conv(B ∪ {b}): its support along n is the larger of n·b and n·w at
-        the box corner furthest along n (exact vertex choice by the signs of n).
+        With u = (A_c − b)/|A_c − b| and e the unit part of n normal to u, the plane
+        through b with normal n(β) = cos β e − sin β u holds every cable point
+        b + t(A − b), t in [0, 1], on its far side as soon as max over the sub-box
+        of n(β)·A <= n(β)·b (`subbox_support`, certified). β starts at the centre's
+        own direction or atan(V/|A_c − b|), V the support's excess along e, and
+        grows by Newton steps until the check passes. Returns (k, 3) normals and the
+        support's (k, 6) coordinate shares; shares are inf where no β passed.
         """
-        rot, t = tf[:3, :3], tf[:3, 3]
-        link_min = float(np.min(self.link.hull @ (rot.T @ n))) + float(t @ n)
-        corner = np.where(n > 0, bmax, bmin)
-        poly_max = max(float(n @ self.apex), float(n @ corner))
-        rounding = _PLANE_ROUNDING_ULPS * EPS * self.scale
-        return link_min - poly_max - rounding, poly_max
+        v = ends - self.apex
+        length = np.linalg.norm(v, axis=1)
+        u = v / length[:, None]
+        a = np.einsum("ki,ki->k", n, u)
+        m = n - a[:, None] * u
+        mn = np.linalg.norm(m, axis=1)
+        e = m / np.where(mn > 0, mn, 1.0)[:, None]
+        beta0 = np.arctan2(-a, mn)
+        sup_e, _ = subbox_support(
+            self.anchor, self.euler, lo[:, :3], hi[:, :3], lo[:, 3:6], hi[:, 3:6], e
+        )
+        excess = np.maximum(sup_e - e @ self.apex, 0.0)
+        beta = np.maximum(beta0, np.arctan2(excess, length))
+        done = np.zeros(n.shape[0], dtype=bool)
+        out_n = n.copy()
+        out_share = np.full((n.shape[0], 6), np.inf)
+        for _ in range(_TILT_STEPS):
+            cand = np.cos(beta)[:, None] * e - np.sin(beta)[:, None] * u
+            sup, share = subbox_support(
+                self.anchor, self.euler, lo[:, :3], hi[:, :3], lo[:, 3:6], hi[:, 3:6], cand
+            )
+            sup = np.minimum(sup, self._box_support(cand))
+            gap = sup - cand @ self.apex + self.rounding
+            passed = ~done & (gap <= 0) & (mn > 0) & (beta < 0.5 * np.pi)
+            out_n[passed] = cand[passed]
+            out_share[passed] = share[passed]
+            done |= passed
+            if done.all():
+                break
+            beta = np.where(done, beta, beta + 1.25 * np.maximum(gap, 0.0) / length + 1e-12)
+        return out_n, out_share
 
-    def _oracle_bound(self, tf, bmin, bmax) -> float:
-        """span_polyhedron(B(W′), b_i) against the link at q_c by span mode's oracle."""
-        poly = span_polyhedron(bmin, bmax, self.apex)
-        oracle = PairOracle(SpanGeometry(poly), self.link, self.oracle_slack)
-        return float(oracle.evaluate(tf)[0])
+    def _link_bounds(self, placed, n, half_q):
+        """min over q ∈ Q′ and hull vertices of n·y (k,), the loss against q_c (k, J′),
+        and a ball (centre (k, 3), radius (k,)) holding the link over Q′."""
+        at_centre = np.einsum("khi,ki->kh", placed, n)
+        centre_min = at_centre.min(axis=1)
+        coeff = self.coeff[self.dims]
+        delta = half_q @ coeff if half_q.shape[1] else np.zeros(n.shape[0])
+        if self.axis is not None:
+            # One revolute coordinate about the fixed axis (u, o): with w = y − o,
+            # n·y(q_c + φ) = n·o + (n·u)(u·w) + α cos φ + β sin φ, α = n·w − (n·u)(u·w),
+            # β = (n × u)·w; its minimum over |φ| <= h is −√(α² + β²) when the
+            # phase of that minimum lies within h, else α cos h − |β| sin h.
+            u, o = self.axis
+            w = placed - o
+            uw = w @ u
+            nu = n @ u
+            alpha = at_centre - (n @ o)[:, None] - nu[:, None] * uw
+            beta = np.einsum("khi,ki->kh", w, np.cross(n, u))
+            h = np.minimum(half_q[:, 0], np.pi)[:, None]
+            rho = np.hypot(alpha, beta)
+            phase = np.arctan2(beta, alpha)  # minimum of ρ cos(φ − phase) at phase + π
+            turn = np.abs(np.angle(np.exp(1j * (phase + np.pi))))
+            ends = alpha * np.cos(h) - np.abs(beta) * np.sin(h)
+            lowest = np.where(turn <= h * (1.0 + 1e-12) + 1e-12, -rho, ends)
+            swept = (n @ o)[:, None] + nu[:, None] * uw + lowest
+            link_min = swept.min(axis=1) - self.rounding
+            loss = (centre_min - link_min)[:, None] * np.ones((1, 1))
+        else:
+            link_min = centre_min - delta
+            loss = half_q * coeff
+        lo_b, hi_b = placed.min(axis=1), placed.max(axis=1)
+        ball_o = 0.5 * (lo_b + hi_b)
+        ball_r = np.sqrt(np.max(np.sum((placed - ball_o[:, None]) ** 2, axis=2), axis=1))
+        ball_r = ball_r * (1.0 + 1e-12) + delta + self.rounding
+        return link_min, loss, ball_o, ball_r
+
+    def _t_high(self, ends, p_c, half, ball_o, ball_r, tau):
+        """(k,) t_hi in [0, 1]: for t >= t_hi every cable point b + t(A − b), A over
+        the sub-box, is at least τ from the ball (o, r) that holds the link.
+
+        |A(x) − A(x_c)| <= |p − p_c| + |a − p_c| Σ_j h_j =: r_A (each Euler factor
+        moves a vector by at most its angle times its length), so the cable point
+        is within t·r_A of the centre cable's and φ(t) = |w + t v| − r − t r_A, with
+        w = b − o and v = A_c − b, bounds its distance to the link from below. φ is
+        convex: once φ(t) >= τ with φ′(t) >= 0 it stays >= τ up to t = 1. t_hi is
+        the larger root of φ = τ, kept only if that check passes in floats (else 1).
+        """
+        r_a = np.linalg.norm(half[:, :3], axis=1)
+        r_a = r_a + np.linalg.norm(self.anchor - p_c, axis=1) * half[:, 3:6].sum(axis=1)
+        r_a = r_a * (1.0 + 1e-12) + self.rounding
+        w = self.apex - ball_o
+        v = ends - self.apex
+        c = ball_r + tau
+        qa = np.einsum("ki,ki->k", v, v) - r_a * r_a
+        qb = np.einsum("ki,ki->k", w, v) - c * r_a
+        qc = np.einsum("ki,ki->k", w, w) - c * c
+        disc = qb * qb - qa * qc
+        with np.errstate(divide="ignore", invalid="ignore"):
+            root = np.where(disc >= 0, (-qb + np.sqrt(np.maximum(disc, 0.0))) / qa, 0.0)
+        t = np.clip(np.where(qa > 0, root, 1.0), 0.0, 1.0)
+        t = np.minimum(t * (1.0 + 1e-9) + 1e-9, 1.0)
+        point = w + t[:, None] * v
+        norm = np.linalg.norm(point, axis=1)
+        phi = norm - ball_r - t * r_a
+        slope = np.einsum("ki,ki->k", point, v) / np.maximum(norm, 1e-300) - r_a
+        good = (qa > 0) & (phi - self.rounding >= tau) & (slope >= 0)
+        return np.where(good, t, 1.0)
 
     def _threshold(self) -> float:
-        """Lower bounds above this settle a node."""
+        """Nodes with a lower bound below this still need splitting."""
         if self.options.clearance:
-            best = np.inf if self.best is None else self.best.distance_m
-            return best - self.options.tolerance_m
+            return self.best.distance_m - self.options.tolerance_m
         return self.margin
 
     # ---------------------------------------------------------------- search
-
-    def _split_axis(self, lo, hi, box_loss, joint_loss, vn) -> int:
-        """The coordinate to halve. When the span of the sub-box reaches further
-        along the certificate direction than the centre cable does (box loss) by
-        more than the link can move (joint loss, δ), a workspace coordinate: the
-        widest by its effect on A_i (h for a position, |a − p|·h for an angle);
-        otherwise the joint coordinate with the largest c_j·h_j."""
-        half = 0.5 * (hi - lo)
-        w = half.copy()
-        w[3:6] *= vn
-        w[6:] *= self.coeff[self.dims]
-        ws = self.split_dims[self.split_dims < 6]
-        js = self.split_dims[self.split_dims >= 6]
-        group = ws if (box_loss >= joint_loss and ws.size) or not js.size else js
-        return int(group[np.argmax(w[group])])
 
     def run(self, deadline: float, report, cancel) -> tuple[float, int]:
         """Best-first search; returns (certified lower bound, nodes evaluated)."""
         opts = self.options
         tol = opts.tolerance_m
-        lo0, hi0 = self.lo0[None, :], self.hi0[None, :]
-        root = self.evaluate(lo0, hi0)[0]
-        heap = [(root[0], 0, self.lo0, self.hi0, root[1], root[2], root[3])]
+        lower, score = self.evaluate(self.lo0[None, :], self.hi0[None, :])
+        heap = [(float(lower[0]), 0, self.lo0, self.hi0, score[0])]
         counter, nodes = 1, 1
         margin = self.margin
         next_report = opts.progress_every
@@ -645,20 +732,36 @@ class _PairSearch:
             if nodes >= next_report:
                 report(nodes, float(min(low, upper)), float(upper))
                 next_report += opts.progress_every
-            _, _, lo, hi, box_loss, joint_loss, vn = heapq.heappop(heap)
-            axis = self._split_axis(lo, hi, box_loss, joint_loss, vn)
-            mid = 0.5 * (lo[axis] + hi[axis])
-            lo1, hi1 = lo.copy(), hi.copy()
-            hi1[axis] = mid
-            lo2, hi2 = lo.copy(), hi.copy()
-            lo2[axis] = mid
-            children = self.evaluate(np.stack([lo1, lo2]), np.stack([hi1, hi2]))
-            for (bound, b_loss, j_loss, vn_c), c_lo, c_hi in zip(
-                children, (lo1, lo2), (hi1, hi2), strict=True
-            ):
-                heapq.heappush(heap, (bound, counter, c_lo, c_hi, b_loss, j_loss, vn_c))
+            threshold = self._threshold()
+            los, his = [], []
+            while heap and len(los) < 2 * _BATCH and (not los or heap[0][0] <= threshold):
+                _, _, lo, hi, sc = heapq.heappop(heap)
+                axis = self._split_axis(lo, hi, sc)
+                mid = 0.5 * (lo[axis] + hi[axis])
+                lo1, hi1 = lo.copy(), hi.copy()
+                hi1[axis] = mid
+                lo2, hi2 = lo.copy(), hi.copy()
+                lo2[axis] = mid
+                los += [lo1, lo2]
+                his += [hi1, hi2]
+            lo_b, hi_b = np.stack(los), np.stack(his)
+            bounds, scores = self.evaluate(lo_b, hi_b)
+            for j in range(lo_b.shape[0]):
+                heapq.heappush(heap, (float(bounds[j]), counter, lo_b[j], hi_b[j], scores[j]))
                 counter += 1
-            nodes += 2
+            nodes += lo_b.shape[0]
         upper = self.best.distance_m
         lower = min(heap[0][0], upper) if heap else upper
         return float(lower), nodes
+
+    def _split_axis(self, lo, hi, score) -> int:
+        """The coordinate with the largest share in the node's loss of lower bound
+        (the widest by its effect on A_i or the link when no share is positive)."""
+        dims = self.split_dims
+        s = score[dims]
+        if np.max(s) > 0:
+            return int(dims[np.argmax(s)])
+        w = 0.5 * (hi - lo)
+        w[3:6] *= float(np.linalg.norm(self.anchor - 0.5 * (lo[:3] + hi[:3])))
+        w[6:] *= self.coeff[self.dims]
+        return int(dims[np.argmax(w[dims])])

@@ -500,7 +500,7 @@ def _search_pair(
     if sagitta:
         fast = _revolute_placer(sweep, ell, int(dims[0]), config)
         if fast is not None:
-            place, axis_u = fast
+            place, axis_u, _ = fast
 
     best = {"upper": np.inf}
 
@@ -582,7 +582,7 @@ def _revolute_placer(sweep: Sweep, ell: int, coord: int, config):
     With A the joint's frame at q = 0 (platform frame), u = A_R·axis and o = A_t,
     tf_ℓ(q) = [R(u, q) | o − R(u, q) o] · tf_ℓ(0): one Rodrigues rotation instead
     of the whole kinematic chain. Only for a JointSweep whose coordinate `coord`
-    is the only one moving link ℓ. Returns (place, u) or None.
+    is the only one moving link ℓ. Returns (place, u, o) or None.
     """
     if not isinstance(sweep, JointSweep):
         return None
@@ -608,7 +608,7 @@ def _revolute_placer(sweep: Sweep, ell: int, coord: int, config):
         out[:, 3] = (0.0, 0.0, 0.0, 1.0)
         return out
 
-    return place, u
+    return place, u, o
 
 
 def _ymin(oracle: PairOracle, tf: np.ndarray, n: np.ndarray) -> float:

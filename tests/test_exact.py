@@ -294,7 +294,7 @@ def test_budget_gives_undecided_with_valid_bounds():
 def test_progress_reports_and_determinism():
     _, spans, sweep = corner_scene()
     seen = []
-    opts = ExactOptions(progress_every=50)
+    opts = ExactOptions(progress_every=2)
     a = verify_exact(spans, sweep, opts, progress=seen.append)
     b = verify_exact(spans, sweep, opts)
     pa, pb = a.pairs[0], b.pairs[0]
@@ -322,8 +322,9 @@ def test_cancel_flag_raises_cancelled():
         calls.append(1)
         return len(calls) > 20
 
+    long_run = ExactOptions(clearance=True, tolerance_m=1e-9, max_nodes=10**6)
     with pytest.raises(Cancelled):
-        verify_exact(spans, sweep, ExactOptions(), cancel=after_some)
+        verify_exact(spans, sweep, long_run, cancel=after_some)
     assert len(calls) == 21
 
 
@@ -416,9 +417,11 @@ def test_cli_exact_table_and_option_errors(capsys):
     assert main(["verify", "--mode", "exact", "--exact-max-nodes", "1"]) == 0
     out = capsys.readouterr().out
     assert "exact mode" in out
-    # One node per span contact: the collision of cable 8 with arm_z is found at the
-    # root (the nominal pose, arm_z at 180°); the other 5 contacts stay undecided.
-    assert "verdicts: 1 collision, 18 clear, 5 undecided" in out
+    # One node per span contact: the root (the whole workspace and turn) already
+    # proves the 5 contacts that no cable reaches clear, and finds the collision of
+    # cable 8 with arm_z at its centre (the nominal pose, arm_z at 180°).
+    assert "verdicts: 1 collision, 23 clear, 0 undecided" in out
+    assert "; 6 nodes" in out
     assert main(["verify", "--mode", "exact", "--exact-max-nodes", "0"]) == 2
     assert "--exact-max-nodes" in capsys.readouterr().err
     assert main(["verify", "--mode", "exact", "--method", "sampled"]) == 2
