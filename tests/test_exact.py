@@ -322,9 +322,12 @@ def test_cancel_flag_raises_cancelled():
         calls.append(1)
         return len(calls) > 20
 
-    long_run = ExactOptions(clearance=True, tolerance_m=1e-9, max_nodes=10**6)
+    # A clear pair refined to a width below float rounding: it never stops by itself.
+    clear = JointSweep(fixed_device("box", cube(0.1), [4.0, 2.0, 8.0]))
+    fan = compute_spans(fan_robot(), yaw_workspace(30.0))
+    long_run = ExactOptions(clearance=True, tolerance_m=1e-15, max_nodes=10**6)
     with pytest.raises(Cancelled):
-        verify_exact(spans, sweep, long_run, cancel=after_some)
+        verify_exact(fan, clear, long_run, cancel=after_some)
     assert len(calls) == 21
 
 
