@@ -375,20 +375,24 @@ def segments_mesh_nearest(p0, p1, vertices, triangles, centroids, radii):
                 s = min(max((cx * dx + cy * dy + cz * dz) / dd, 0.0), 1.0)
             ex, ey, ez = cx - s * dx, cy - s * dy, cz - s * dz
             near[t] = np.sqrt(ex * ex + ey * ey + ez * ez) - radii[t]
-        order = np.argsort(near)
-        best = np.inf
-        for m in range(t_n):
-            t = order[m]
-            g = near[t]
-            if g > 0.0 and g * g >= best:
+        first = 0
+        for t in range(1, t_n):
+            if near[t] < near[first]:
+                first = t
+        tri = triangles[first]
+        best = _segment_triangle(a0, a1, vertices[tri[0]], vertices[tri[1]], vertices[tri[2]], pair)
+        keep[:] = pair
+        for t in range(t_n):
+            if best == 0.0:
                 break
+            g = near[t]
+            if t == first or g > 0.0 and g * g >= best:
+                continue
             tri = triangles[t]
             d2 = _segment_triangle(a0, a1, vertices[tri[0]], vertices[tri[1]], vertices[tri[2]], pair)
             if d2 < best:
                 best = d2
                 keep[:] = pair
-                if best == 0.0:
-                    break
         dist[k] = np.sqrt(best)
         out_s[k] = keep[:3]
         out_m[k] = keep[3:]
@@ -400,3 +404,69 @@ def triangle_spheres(vertices: np.ndarray, triangles: np.ndarray) -> tuple[np.nd
     centroids = tri.mean(axis=1)
     radii = np.sqrt(np.max(np.sum((tri - centroids[:, None]) ** 2, axis=2), axis=1))
     return np.ascontiguousarray(centroids), radii * (1.0 + 1e-12) + 1e-12
+
+
+@njit(cache=True)
+def swept_extremes(points, rots, ts, normals, axis, origin, halves, revolute):
+    """Extremes along −n of a point set placed at k poses, and swept about an axis.
+
+    points : (H, 3) in the link's frame; rots, ts : (k, 3, 3), (k, 3) its placements;
+    normals : (k, 3) unit; axis, origin : (3,) unit axis u through o (platform frame);
+    halves : (k,) turn half-angles h; revolute : whether to sweep at all
+    returns : (k,) min over points of n·y at the placement, and (k,) min of n·y(φ)
+        over |φ| <= h when each placed point y turns by φ about (u, o) (= the first
+        when not revolute)
+
+    With w = y − o, n·y(φ) = n·o + (n·u)(u·w) + α cos φ + β sin φ, where
+    α = n·w − (n·u)(u·w) and β = (n × u)·w. Its minimum over |φ| <= h is
+    −√(α² + β²) when the phase of that minimum, atan2(β, α) + π, lies within h,
+    and α cos h − |β| sin h (an end) otherwise.
+    """
+    k_n = rots.shape[0]
+    centre = np.empty(k_n)
+    swept = np.empty(k_n)
+    for k in range(k_n):
+        rot = rots[k]
+        n0, n1, n2 = normals[k, 0], normals[k, 1], normals[k, 2]
+        # n·(R y + t) = (Rᵀn)·y + n·t
+        m0 = rot[0, 0] * n0 + rot[1, 0] * n1 + rot[2, 0] * n2
+        m1 = rot[0, 1] * n0 + rot[1, 1] * n1 + rot[2, 1] * n2
+        m2 = rot[0, 2] * n0 + rot[1, 2] * n1 + rot[2, 2] * n2
+        nt = ts[k, 0] * n0 + ts[k, 1] * n1 + ts[k, 2] * n2
+        best = np.inf
+        for i in range(points.shape[0]):
+            v = points[i, 0] * m0 + points[i, 1] * m1 + points[i, 2] * m2
+            if v < best:
+                best = v
+        centre[k] = best + nt
+        if not revolute:
+            swept[k] = centre[k]
+            continue
+        h = min(halves[k], np.pi)
+        ch, sh = np.cos(h), np.sin(h)
+        nu = n0 * axis[0] + n1 * axis[1] + n2 * axis[2]
+        no = n0 * origin[0] + n1 * origin[1] + n2 * origin[2]
+        c0 = n1 * axis[2] - n2 * axis[1]
+        c1 = n2 * axis[0] - n0 * axis[2]
+        c2 = n0 * axis[1] - n1 * axis[0]
+        low = np.inf
+        for i in range(points.shape[0]):
+            p0, p1, p2 = points[i, 0], points[i, 1], points[i, 2]
+            w0 = rot[0, 0] * p0 + rot[0, 1] * p1 + rot[0, 2] * p2 + ts[k, 0] - origin[0]
+            w1 = rot[1, 0] * p0 + rot[1, 1] * p1 + rot[1, 2] * p2 + ts[k, 1] - origin[1]
+            w2 = rot[2, 0] * p0 + rot[2, 1] * p1 + rot[2, 2] * p2 + ts[k, 2] - origin[2]
+            uw = w0 * axis[0] + w1 * axis[1] + w2 * axis[2]
+            alpha = n0 * w0 + n1 * w1 + n2 * w2 - nu * uw
+            beta = c0 * w0 + c1 * w1 + c2 * w2
+            turn = np.arctan2(beta, alpha) + np.pi  # in (0, 2π]
+            if turn > np.pi:
+                turn = 2.0 * np.pi - turn
+            if turn <= h * (1.0 + 1e-12) + 1e-12:
+                lowest = -np.sqrt(alpha * alpha + beta * beta)
+            else:
+                lowest = alpha * ch - abs(beta) * sh
+            v = no + nu * uw + lowest
+            if v < low:
+                low = v
+        swept[k] = low
+    return centre, swept

@@ -56,7 +56,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from geometry.distance import closest_points_on_triangles, segments_mesh_nearest, triangle_spheres
+from geometry.distance import (
+    closest_points_on_triangles,
+    segments_mesh_nearest,
+    swept_extremes,
+    triangle_spheres,
+)
 from geometry.enclosure import subbox_support
 from geometry.errors import Cancelled, InputError
 from geometry.spans import SpanSet
@@ -424,7 +429,10 @@ def _project_on_segment(point, p0, d) -> tuple[np.ndarray, float]:
 # the smallest lower bounds are evaluated together (vectorised).
 _BATCH = 16
 # Newton steps of the tilted plane's angle before giving up on it for a node.
-_TILT_STEPS = 4
+_TILT_STEPS = 5
+# Gradient steps of the upper bound's polish, and step halvings per step.
+_POLISH_STEPS = 12
+_POLISH_HALVINGS = 5
 
 
 class _PairSearch:
@@ -458,6 +466,10 @@ class _PairSearch:
         self.verts = link.link.vertices
         self.tris = link.link.triangles
         self.centroids, self.radii = triangle_spheres(self.verts, self.tris)
+        lo_h, hi_h = self.hull.min(axis=0), self.hull.max(axis=0)
+        self.ball_centre = 0.5 * (lo_h + hi_h)
+        reach = np.sqrt(np.max(np.sum((self.hull - self.ball_centre) ** 2, axis=1)))
+        self.ball_radius = float(reach) * (1.0 + 1e-12)
         self.margin = margin
         self.floor = floor
         self.options = options
@@ -516,17 +528,16 @@ class _PairSearch:
                 link_base=p + rot @ pl,
             )
 
-    def evaluate(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Sub-boxes (k, D) → lower bounds (k,) and split scores (k, D); updates the best."""
-        k = lo.shape[0]
-        x_c = 0.5 * (lo + hi)
-        half = 0.5 * (hi - lo) + _HALF_ULPS * EPS * (np.abs(lo) + np.abs(hi))
-        p_c, th_c = x_c[:, :3], x_c[:, 3:6]
-        rots = self.euler.matrices(th_c)
-        ends = np.einsum("ki,kij->kj", self.anchor - p_c, rots)  # A = Rᵀ(a − p)
-        tfs = self.place(x_c[:, 6:])
+    def _centres(self, x: np.ndarray):
+        """The cable at poses x (k, D) against the link at their configurations:
+        exact distances (k,), nearest points on the cable axis and on the mesh
+        (k, 3) each, platform frame; also R(θ), A = R(θ)ᵀ(a − p) and the link's
+        placements. Keeps the best as the pair's witness (an attained value)."""
+        k = x.shape[0]
+        rots = self.euler.matrices(x[:, 3:6])
+        ends = np.einsum("ki,kij->kj", self.anchor - x[:, :3], rots)  # A = Rᵀ(a − p)
+        tfs = self.place(x[:, 6:])
         lrot, lt = tfs[:, :3, :3], tfs[:, :3, 3]
-        # The centre cable against the link's mesh, in the link's frame: attained.
         to_link = lambda pts: np.einsum("kji,kj->ki", lrot, pts - lt)  # noqa: E731
         apex = np.broadcast_to(self.apex, (k, 3))
         dist, s_pt, m_pt = segments_mesh_nearest(
@@ -539,10 +550,63 @@ class _PairSearch:
         )
         s_pt = np.einsum("kij,kj->ki", lrot, s_pt) + lt
         m_pt = np.einsum("kij,kj->ki", lrot, m_pt) + lt
-        for j in np.argsort(dist, kind="stable")[:1]:
-            if self.best is None or dist[j] < self.best.distance_m:
-                q = self._configs(x_c[j : j + 1, 6:])[0]
-                self._keep(float(dist[j]), x_c[j], q, s_pt[j], m_pt[j], rots[j])
+        j = int(np.argmin(dist))
+        if self.best is None or dist[j] < self.best.distance_m:
+            q = self._configs(x[j : j + 1, 6:])[0]
+            self._keep(float(dist[j]), x[j], q, s_pt[j], m_pt[j], rots[j])
+        return dist, s_pt, m_pt, rots, ends, tfs
+
+    def polish(self, x: np.ndarray) -> None:
+        """Projected gradient descent of the distance from pose x (D,) within the
+        box: finds the nearby minimum (often a corner) so that the upper bound
+        meets the lower bound sooner. Only attained values are kept.
+
+        ∇ of |y − z| with z = b + t(A − b) on the cable and y on the link:
+        −n·t ∂A/∂x for the pose (∂A/∂p = −Rᵀ, ∂A/∂θ_j = (∂_j R)ᵀ(a − p)) and
+        n·(u × (y − o)) for a revolute coordinate about (u, o).
+        """
+        lo, hi = self.lo0, self.hi0
+        width = np.where(hi > lo, hi - lo, 0.0)
+        dist, s_pt, m_pt, _, ends, _ = self._centres(x[None])
+        f = float(dist[0])
+        for _ in range(_POLISH_STEPS):
+            if f <= 0.0:
+                return
+            n = (m_pt[0] - s_pt[0]) / f
+            length = float(np.linalg.norm(ends[0] - self.apex))
+            t = float(np.linalg.norm(s_pt[0] - self.apex)) / length if length > 0 else 0.0
+            rot, drot = self.euler.matrices_and_derivatives(x[None, 3:6])
+            grad = np.zeros_like(x)
+            grad[:3] = t * (rot[0] @ n)  # −n·t·(−Rᵀ)
+            v = self.anchor - x[:3]
+            grad[3:6] = [-t * float(n @ (drot[j, 0].T @ v)) for j in range(3)]
+            if self.axis is not None:
+                u, o = self.axis
+                grad[6] = float(n @ np.cross(u, m_pt[0] - o))
+            grad = np.where(width > 0, grad, 0.0)
+            scale = np.max(np.abs(grad) * width)
+            if scale <= 0:
+                return
+            step = 0.25 / scale
+            improved = False
+            for _ in range(_POLISH_HALVINGS):
+                cand = np.clip(x - step * width * width * grad, lo, hi)
+                d2, s2, m2, _, e2, _ = self._centres(cand[None])
+                if float(d2[0]) < f:
+                    x, f, s_pt, m_pt, ends, improved = cand, float(d2[0]), s2, m2, e2, True
+                    break
+                step *= 0.25
+            if not improved:
+                return
+
+    def evaluate(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Sub-boxes (k, D) → lower bounds (k,) and split scores (k, D); updates the best."""
+        k = lo.shape[0]
+        x_c = 0.5 * (lo + hi)
+        half = 0.5 * (hi - lo) + _HALF_ULPS * EPS * (np.abs(lo) + np.abs(hi))
+        p_c = x_c[:, :3]
+        dist, s_pt, m_pt, rots, ends, tfs = self._centres(x_c)
+        lrot, lt = tfs[:, :3, :3], tfs[:, :3, 3]
         score = np.zeros((k, lo.shape[1]))
         lower = np.zeros(k)
         ok = dist > 0.0
@@ -550,16 +614,16 @@ class _PairSearch:
             return lower, score
         n = np.where(ok[:, None], m_pt - s_pt, 1.0)
         n = n / np.linalg.norm(n, axis=1)[:, None]
-        placed = np.einsum("hj,kij->khi", self.hull, lrot) + lt[:, None, :]  # (k, H, 3)
         tau = self.best.distance_m
         # (1) A plane through b tilted away from the cable (MATH.md §8).
         tilt_n, tilt_share = self._tilt(n, ends, lo, hi)
-        tilt_min, tilt_joint, _, _ = self._link_bounds(placed, tilt_n, half[:, 6:])
+        tilt_min, tilt_joint = self._link_bounds(lrot, lt, tilt_n, half[:, 6:])
         tilt = tilt_min - tilt_n @ self.apex - self.rounding
         tilt = np.where(np.isfinite(tilt_share[:, 0]), tilt, -np.inf)
         # (2) The plane normal to the centre's nearest points, the cable cut at t_hi
         # (the rest is farther than τ from a ball holding the link).
-        link_min, joint_loss, ball_o, ball_r = self._link_bounds(placed, n, half[:, 6:])
+        link_min, joint_loss = self._link_bounds(lrot, lt, n, half[:, 6:])
+        ball_o, ball_r = self._ball(lrot, lt, half[:, 6:])
         support, share = subbox_support(
             self.anchor, self.euler, lo[:, :3], hi[:, :3], lo[:, 3:6], hi[:, 3:6], n
         )
@@ -571,15 +635,17 @@ class _PairSearch:
         use_tilt = tilt > cut
         bound = np.where(use_tilt, tilt, cut)
         lower = np.where(ok, np.maximum(np.maximum(bound, self.floor), 0.0), 0.0)
-        # Split scores: each coordinate's first-order share in the loss d_c − bound.
-        ws_loss = np.maximum(dist - bound, 0.0)
-        tilt_ws = np.maximum(ws_loss - tilt_joint.sum(axis=1), 0.0)
-        total = np.sum(np.where(np.isfinite(tilt_share), tilt_share, 0.0), axis=1)
+        # Split scores: the loss d_c − bound, the joint's part first, the rest shared
+        # among the workspace coordinates by their first-order shares.
+        joint = np.where(use_tilt[:, None], tilt_joint, joint_loss)
+        shares = np.where(use_tilt[:, None], tilt_share, share)
+        shares = np.where(np.isfinite(shares), shares, 0.0)
+        ws_loss = np.maximum(dist - bound - joint.sum(axis=1), 0.0)
+        total = shares.sum(axis=1)
         with np.errstate(divide="ignore", invalid="ignore"):
-            scaled = tilt_share * (tilt_ws / total)[:, None]
-        scaled = np.where(np.isfinite(scaled), scaled, 0.0)
-        score[:, :6] = np.where(use_tilt[:, None], scaled, t_hi[:, None] * share)
-        score[:, 6:] = np.where(use_tilt[:, None], tilt_joint, joint_loss)
+            scaled = shares * np.where(total > 0, ws_loss / total, 0.0)[:, None]
+        score[:, :6] = np.where(np.isfinite(scaled), scaled, 0.0)
+        score[:, 6:] = joint
         return lower, score
 
     def _box_support(self, n: np.ndarray) -> np.ndarray:
@@ -593,9 +659,10 @@ class _PairSearch:
         With u = (A_c − b)/|A_c − b| and e the unit part of n normal to u, the plane
         through b with normal n(β) = cos β e − sin β u holds every cable point
         b + t(A − b), t in [0, 1], on its far side as soon as max over the sub-box
-        of n(β)·A <= n(β)·b (`subbox_support`, certified). β starts at the centre's
-        own direction or atan(V/|A_c − b|), V the support's excess along e, and
-        grows by Newton steps until the check passes. Returns (k, 3) normals and the
+        of n(β)·A <= n(β)·b (`subbox_support`, certified). β starts at n's own
+        angle when n leans away from the cable (β₀ > 0), else at atan(V/|A_c − b|),
+        V the support's excess along e, and grows by Newton steps until the check
+        passes. Returns (k, 3) normals and the
         support's (k, 6) coordinate shares; shares are inf where no β passed.
         """
         v = ends - self.apex
@@ -610,11 +677,12 @@ class _PairSearch:
             self.anchor, self.euler, lo[:, :3], hi[:, :3], lo[:, 3:6], hi[:, 3:6], e
         )
         excess = np.maximum(sup_e - e @ self.apex, 0.0)
-        beta = np.maximum(beta0, np.arctan2(excess, length))
+        start = np.maximum(beta0, np.arctan2(excess, length))
+        beta = np.where(beta0 > 0, beta0, start)  # first try n itself when it leans away
         done = np.zeros(n.shape[0], dtype=bool)
         out_n = n.copy()
         out_share = np.full((n.shape[0], 6), np.inf)
-        for _ in range(_TILT_STEPS):
+        for step in range(_TILT_STEPS):
             cand = np.cos(beta)[:, None] * e - np.sin(beta)[:, None] * u
             sup, share = subbox_support(
                 self.anchor, self.euler, lo[:, :3], hi[:, :3], lo[:, 3:6], hi[:, 3:6], cand
@@ -627,44 +695,36 @@ class _PairSearch:
             done |= passed
             if done.all():
                 break
-            beta = np.where(done, beta, beta + 1.25 * np.maximum(gap, 0.0) / length + 1e-12)
+            newton = beta + 1.25 * np.maximum(gap, 0.0) / length + 1e-12
+            if step == 0:
+                newton = np.where(beta0 > 0, np.maximum(start, newton), newton)
+            beta = np.where(done, beta, newton)
         return out_n, out_share
 
-    def _link_bounds(self, placed, n, half_q):
-        """min over q ∈ Q′ and hull vertices of n·y (k,), the loss against q_c (k, J′),
-        and a ball (centre (k, 3), radius (k,)) holding the link over Q′."""
-        at_centre = np.einsum("khi,ki->kh", placed, n)
-        centre_min = at_centre.min(axis=1)
+    def _link_bounds(self, lrot, lt, n, half_q):
+        """min over q ∈ Q′ and hull vertices of n·y (k,) and its loss against q_c
+        (k, J′): exact for one fixed revolute axis (`swept_extremes`), else the
+        motion bound δ = Σ_j c_j h_j (MATH.md §4–5) is subtracted."""
         coeff = self.coeff[self.dims]
+        revolute = self.axis is not None
+        u, o = self.axis if revolute else (np.zeros(3), np.zeros(3))
+        h = half_q[:, 0].copy() if revolute else np.zeros(n.shape[0])
+        centre, swept = swept_extremes(
+            self.hull, lrot, lt, np.ascontiguousarray(n), u, o, h, revolute
+        )
+        if revolute:
+            link_min = swept - self.rounding
+            return link_min, (centre - link_min)[:, None]
         delta = half_q @ coeff if half_q.shape[1] else np.zeros(n.shape[0])
-        if self.axis is not None:
-            # One revolute coordinate about the fixed axis (u, o): with w = y − o,
-            # n·y(q_c + φ) = n·o + (n·u)(u·w) + α cos φ + β sin φ, α = n·w − (n·u)(u·w),
-            # β = (n × u)·w; its minimum over |φ| <= h is −√(α² + β²) when the
-            # phase of that minimum lies within h, else α cos h − |β| sin h.
-            u, o = self.axis
-            w = placed - o
-            uw = w @ u
-            nu = n @ u
-            alpha = at_centre - (n @ o)[:, None] - nu[:, None] * uw
-            beta = np.einsum("khi,ki->kh", w, np.cross(n, u))
-            h = np.minimum(half_q[:, 0], np.pi)[:, None]
-            rho = np.hypot(alpha, beta)
-            phase = np.arctan2(beta, alpha)  # minimum of ρ cos(φ − phase) at phase + π
-            turn = np.abs(np.angle(np.exp(1j * (phase + np.pi))))
-            ends = alpha * np.cos(h) - np.abs(beta) * np.sin(h)
-            lowest = np.where(turn <= h * (1.0 + 1e-12) + 1e-12, -rho, ends)
-            swept = (n @ o)[:, None] + nu[:, None] * uw + lowest
-            link_min = swept.min(axis=1) - self.rounding
-            loss = (centre_min - link_min)[:, None] * np.ones((1, 1))
-        else:
-            link_min = centre_min - delta
-            loss = half_q * coeff
-        lo_b, hi_b = placed.min(axis=1), placed.max(axis=1)
-        ball_o = 0.5 * (lo_b + hi_b)
-        ball_r = np.sqrt(np.max(np.sum((placed - ball_o[:, None]) ** 2, axis=2), axis=1))
-        ball_r = ball_r * (1.0 + 1e-12) + delta + self.rounding
-        return link_min, loss, ball_o, ball_r
+        return centre - delta, half_q * coeff
+
+    def _ball(self, lrot, lt, half_q):
+        """(k, 3) centres and (k,) radii of balls holding the link over Q′: the hull's
+        ball placed at q_c, grown by the motion bound δ (MATH.md §4–5)."""
+        coeff = self.coeff[self.dims]
+        delta = half_q @ coeff if half_q.shape[1] else np.zeros(lt.shape[0])
+        centre = np.einsum("kij,j->ki", lrot, self.ball_centre) + lt
+        return centre, self.ball_radius + delta + self.rounding
 
     def _t_high(self, ends, p_c, half, ball_o, ball_r, tau):
         """(k,) t_hi in [0, 1]: for t >= t_hi every cable point b + t(A − b), A over
@@ -711,6 +771,7 @@ class _PairSearch:
         opts = self.options
         tol = opts.tolerance_m
         lower, score = self.evaluate(self.lo0[None, :], self.hi0[None, :])
+        self._polish_best()
         heap = [(float(lower[0]), 0, self.lo0, self.hi0, score[0])]
         counter, nodes = 1, 1
         margin = self.margin
@@ -745,7 +806,10 @@ class _PairSearch:
                 los += [lo1, lo2]
                 his += [hi1, hi2]
             lo_b, hi_b = np.stack(los), np.stack(his)
+            before = self.best.distance_m
             bounds, scores = self.evaluate(lo_b, hi_b)
+            if self.best.distance_m < before:
+                self._polish_best()
             for j in range(lo_b.shape[0]):
                 heapq.heappush(heap, (float(bounds[j]), counter, lo_b[j], hi_b[j], scores[j]))
                 counter += 1
@@ -753,6 +817,10 @@ class _PairSearch:
         upper = self.best.distance_m
         lower = min(heap[0][0], upper) if heap else upper
         return float(lower), nodes
+
+    def _polish_best(self) -> None:
+        w = self.best
+        self.polish(np.concatenate([w.position_m, w.angles_rad, w.config[self.dims]]))
 
     def _split_axis(self, lo, hi, score) -> int:
         """The coordinate with the largest share in the node's loss of lower bound
