@@ -257,7 +257,6 @@ def max_excess(normals, offsets, point):
     return best
 
 
-
 @njit(cache=True)
 def _seg_seg(p0, p1, q0x, q0y, q0z, q1x, q1y, q1z):
     """Closest points of segment p0p1 (arrays) and q0q1 (scalars), Ericson 5.1.9.
@@ -386,10 +385,12 @@ def segments_mesh_nearest(p0, p1, vertices, triangles, centroids, radii):
             if best == 0.0:
                 break
             g = near[t]
-            if t == first or g > 0.0 and g * g >= best:
+            if t == first or (g > 0.0 and g * g >= best):
                 continue
             tri = triangles[t]
-            d2 = _segment_triangle(a0, a1, vertices[tri[0]], vertices[tri[1]], vertices[tri[2]], pair)
+            d2 = _segment_triangle(
+                a0, a1, vertices[tri[0]], vertices[tri[1]], vertices[tri[2]], pair
+            )
             if d2 < best:
                 best = d2
                 keep[:] = pair
@@ -397,6 +398,7 @@ def segments_mesh_nearest(p0, p1, vertices, triangles, centroids, radii):
         out_s[k] = keep[:3]
         out_m[k] = keep[3:]
     return dist, out_s, out_m
+
 
 def triangle_spheres(vertices: np.ndarray, triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(T, 3) centroids and (T,) radii, slightly enlarged, of spheres about each triangle."""

@@ -605,7 +605,7 @@ class _PairSearch:
         x_c = 0.5 * (lo + hi)
         half = 0.5 * (hi - lo) + _HALF_ULPS * EPS * (np.abs(lo) + np.abs(hi))
         p_c = x_c[:, :3]
-        dist, s_pt, m_pt, rots, ends, tfs = self._centres(x_c)
+        dist, s_pt, m_pt, _, ends, tfs = self._centres(x_c)
         lrot, lt = tfs[:, :3, :3], tfs[:, :3, 3]
         score = np.zeros((k, lo.shape[1]))
         lower = np.zeros(k)
@@ -734,8 +734,9 @@ class _PairSearch:
         moves a vector by at most its angle times its length), so the cable point
         is within t·r_A of the centre cable's and φ(t) = |w + t v| − r − t r_A, with
         w = b − o and v = A_c − b, bounds its distance to the link from below. φ is
-        convex: once φ(t) >= τ with φ′(t) >= 0 it stays >= τ up to t = 1. t_hi is
-        the larger root of φ = τ, kept only if that check passes in floats (else 1).
+        convex, so on [t, 1] it lies above its tangent at any t0; t_hi is the larger
+        root of φ = τ (0 when φ > τ throughout), kept only if that tangent, taken
+        near φ's minimiser, stays >= τ over [t_hi, 1] in floats (else t_hi = 1).
         """
         r_a = np.linalg.norm(half[:, :3], axis=1)
         r_a = r_a + np.linalg.norm(self.anchor - p_c, axis=1) * half[:, 3:6].sum(axis=1)
@@ -749,13 +750,21 @@ class _PairSearch:
         disc = qb * qb - qa * qc
         with np.errstate(divide="ignore", invalid="ignore"):
             root = np.where(disc >= 0, (-qb + np.sqrt(np.maximum(disc, 0.0))) / qa, 0.0)
-        t = np.clip(np.where(qa > 0, root, 1.0), 0.0, 1.0)
-        t = np.minimum(t * (1.0 + 1e-9) + 1e-9, 1.0)
-        point = w + t[:, None] * v
-        norm = np.linalg.norm(point, axis=1)
-        phi = norm - ball_r - t * r_a
-        slope = np.einsum("ki,ki->k", point, v) / np.maximum(norm, 1e-300) - r_a
-        good = (qa > 0) & (phi - self.rounding >= tau) & (slope >= 0)
+            t = np.clip(np.where(qa > 0, root, 1.0), 0.0, 1.0)
+            t = np.minimum(t * (1.0 + 1e-9) + 1e-9, 1.0)
+            # φ's minimiser: the line's closest point to o, shifted by r_A's slope.
+            vv = np.einsum("ki,ki->k", v, v)
+            t_line = -np.einsum("ki,ki->k", w, v) / vv
+            gap = np.linalg.norm(w + t_line[:, None] * v, axis=1)
+            t_min = t_line + r_a * gap / np.sqrt(vv * np.maximum(vv - r_a * r_a, 1e-300))
+            t0 = np.clip(np.where(np.isfinite(t_min), t_min, t), t, 1.0)
+            point = w + t0[:, None] * v
+            norm = np.linalg.norm(point, axis=1)
+            phi = norm - ball_r - t0 * r_a
+            slope = np.einsum("ki,ki->k", point, v) / np.maximum(norm, 1e-300) - r_a
+        # Convexity: φ(s) >= φ(t0) + φ′(t0)(s − t0), least at an end of [t, 1].
+        tangent = phi + np.minimum(slope * (t - t0), slope * (1.0 - t0))
+        good = (qa > 0) & np.isfinite(tangent) & (tangent - self.rounding >= tau)
         return np.where(good, t, 1.0)
 
     def _threshold(self) -> float:
