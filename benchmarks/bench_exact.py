@@ -5,7 +5,7 @@ Run: .venv/bin/python benchmarks/bench_exact.py [--quick]
 On the same machine and run:
 
 * decide: `verify_exact` on every (cable, arm) pair (span mode first, then the
-  joint workspace × joint branch and bound on the 8 span contacts); time, nodes
+  joint workspace × joint branch and bound on the 6 span contacts); time, nodes
   and verdicts. Target: <= 2 s for the whole device.
 * clearance: `verify_exact(clearance=True)` on every pair, the certified interval
   [lower, upper] of the true minimal clearance per pair and per cable.
@@ -45,7 +45,8 @@ from geometry.workspace import workspace_from_dict  # noqa: E402
 
 def sampling_baseline(robot, workspace, sweep, budget_s: float, seed: int = 0) -> dict:
     """Random poses × configurations for `budget_s` seconds: per (cable, arm) the
-    smallest FCL capsule distance seen, converted to the cable axis (+ radius)."""
+    smallest FCL capsule distance seen, converted to the cable axis (+ radius; 0 for
+    a contact)."""
     rng = np.random.default_rng(seed)
     links = [
         fcl_adapter.collision_object(fcl_adapter.mesh(lk.vertices, lk.triangles))
@@ -67,7 +68,8 @@ def sampling_baseline(robot, workspace, sweep, budget_s: float, seed: int = 0) -
         for i in range(n_c):
             cable = fcl_adapter.capsule_between(robot.platform_anchors[i], ends[i], robot.radii[i])
             for ell, obj in enumerate(links):
-                d = fcl_adapter.distance(cable, obj)[0] + robot.radii[i]
+                d = fcl_adapter.distance(cable, obj)[0]
+                d = d + robot.radii[i] if d >= 0 else 0.0  # FCL reports contact as < 0
                 best[i, ell] = min(best[i, ell], d)
                 queries += 1
         poses += 1
@@ -77,8 +79,8 @@ def sampling_baseline(robot, workspace, sweep, budget_s: float, seed: int = 0) -
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--quick", action="store_true", help="decide only, no clearance run")
-    parser.add_argument("--clearance-tolerance", type=float, default=1e-2, metavar="METRES")
-    parser.add_argument("--clearance-nodes", type=int, default=4000)
+    parser.add_argument("--clearance-tolerance", type=float, default=1e-4, metavar="METRES")
+    parser.add_argument("--clearance-nodes", type=int, default=200_000)
     args = parser.parse_args()
     data = json.loads((ROOT / "geometry" / "data" / "cogiro.json").read_text())
     robot = robot_from_dict(data)
@@ -138,6 +140,7 @@ def main() -> None:
         clear = verify_exact(spans, sweep, opts)
         t_clear = time.perf_counter() - t0
         base = sampling_baseline(robot, workspace, sweep, t_clear)
+        longer = sampling_baseline(robot, workspace, sweep, 10 * t_clear, seed=1)
         names = list(robot.names)
         links = [lk.name for lk in sweep.device.links]
         print(
@@ -146,11 +149,11 @@ def main() -> None:
         )
         print(
             f"sampling, same {t_clear:.1f} s: {base['poses']} poses × configurations, "
-            f"{base['queries']} FCL capsule distances"
+            f"{base['queries']} FCL capsule distances; 10× longer: {longer['poses']} poses"
         )
         print(
-            f"{'cable':5s} {'lower mm':>9s} {'upper mm':>9s} {'width mm':>9s} "
-            f"{'sampled mm':>11s} {'above lower':>11s}"
+            f"{'cable':5s} {'arm':6s} {'lower mm':>10s} {'upper mm':>10s} {'width mm':>9s} "
+            f"{'sampled mm':>11s} {'above':>8s} {'10× mm':>10s} {'above':>8s}"
         )
         per_cable = []
         for i, name in enumerate(names):
@@ -158,20 +161,26 @@ def main() -> None:
             lower = min(p.lower_m for p in pairs)
             upper = min(p.upper_m for p in pairs)
             sampled = float(base["best"][i].min())
+            sampled_10 = float(longer["best"][i].min())
+            closest = min(pairs, key=lambda p: p.upper_m).link
             per_cable.append(
                 {
                     "cable": name,
                     "lower_m": lower,
                     "upper_m": upper,
-                    "closest_arm": min(pairs, key=lambda p: p.upper_m).link,
+                    "closest_arm": closest,
                     "sampled_m": sampled,
                     "sampled_above_lower_m": sampled - lower,
+                    "sampled_10x_m": sampled_10,
+                    "sampled_10x_above_lower_m": sampled_10 - lower,
                     "pairs_closed": sum(p.upper_m - p.lower_m <= opts.tolerance_m for p in pairs),
                 }
             )
             print(
-                f"{name:5s} {lower * 1e3:9.1f} {upper * 1e3:9.1f} {(upper - lower) * 1e3:9.1f} "
-                f"{sampled * 1e3:11.1f} {(sampled - lower) * 1e3:11.1f}"
+                f"{name:5s} {closest:6s} {lower * 1e3:10.3f} {upper * 1e3:10.3f} "
+                f"{(upper - lower) * 1e3:9.3f} {sampled * 1e3:11.3f} "
+                f"{(sampled - lower) * 1e3:8.2f} {sampled_10 * 1e3:10.3f} "
+                f"{(sampled_10 - lower) * 1e3:8.2f}"
             )
         out["clearance"] = {
             "tolerance_m": opts.tolerance_m,
@@ -198,6 +207,7 @@ def main() -> None:
             "seconds": t_clear,
             "poses": base["poses"],
             "queries": base["queries"],
+            "poses_10x": longer["poses"],
             "per_pair_best_m": {
                 f"{names[i]}/{links[ell]}": float(base["best"][i, ell])
                 for i in range(len(names))

@@ -400,6 +400,25 @@ def segments_mesh_nearest(p0, p1, vertices, triangles, centroids, radii):
     return dist, out_s, out_m
 
 
+def segment_mesh_closest(
+    p0: np.ndarray, p1: np.ndarray, vertices: np.ndarray, triangles: np.ndarray
+) -> tuple[float, np.ndarray, np.ndarray]:
+    """Exact distance between one segment and a triangle mesh, with the nearest points
+    (segment's, mesh's): `segments_mesh_nearest` for a single segment."""
+    v = np.ascontiguousarray(vertices, dtype=np.float64)
+    t = np.ascontiguousarray(triangles, dtype=np.int64)
+    centroids, radii = triangle_spheres(v, t)
+    d, s_pt, m_pt = segments_mesh_nearest(
+        np.asarray(p0, dtype=np.float64).reshape(1, 3),
+        np.asarray(p1, dtype=np.float64).reshape(1, 3),
+        v,
+        t,
+        centroids,
+        radii,
+    )
+    return float(d[0]), s_pt[0], m_pt[0]
+
+
 def triangle_spheres(vertices: np.ndarray, triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(T, 3) centroids and (T,) radii, slightly enlarged, of spheres about each triangle."""
     tri = vertices[triangles]

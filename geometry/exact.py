@@ -2,33 +2,55 @@
 
 Span mode (geometry.verify) compares a link with the span polyhedron P_i, a large
 convex volume around every position of cable i. A link that enters P_i may still
-never meet the cable itself. Exact mode decides each (cable i, link ℓ) pair that
-span mode did not prove ``clear`` by a best-first branch and bound jointly over
-the workspace box (p, θ: six coordinates, zero-width ones never split) and the
-link's dependent configuration coordinates (those with a motion bound > 0).
+never meet the cable itself. Exact mode decides each (cable i, link ℓ) pair by a
+best-first branch and bound jointly over the workspace box (p, θ: six coordinates,
+zero-width ones never split) and the link's dependent configuration coordinates
+(those with a motion bound > 0). Notation as in MATH.md: the cable is the segment
+b + t(A(x) − b), t ∈ [0, 1], A(x) = R(θ)ᵀ(a − p), in the platform frame.
 
 Node W′ × Q′ (a workspace sub-box times a configuration sub-box), centre (x_c, q_c):
 
-* upper (MATH.md §7): the actual cable at the centre pose, the segment from b_i to
-  A_i(x_c) = R(θ_c)ᵀ(a_i − p_c), against the link placed at q_c. FCL (a capsule of
-  the cable radius against the link) proposes the nearest points; the value kept is
-  re-measured exactly without FCL (the distance from the proposed point of the
-  cable axis to the link's triangles, or the full segment–triangle distance when
-  FCL reports contact), so every upper bound is attained at a real pose and
-  configuration.
-* lower (MATH.md §1–3, §5–7): a one-shot certified box B(W′) of A_i over W′
-  (`geometry.enclosure.subbox_enclosure`, intersected with the whole workspace's
-  certified box, both valid) gives P(W′) = conv(B(W′) ∪ {b_i}), which holds the
-  cable for every pose in W′. For any unit n, min over link hull vertices of n·y
-  minus max over P(W′) of n·w (the apex or the box corner furthest along n) is a
-  lower bound on dist(P(W′), link(q_c)) (MATH.md §6, a separating plane; the mesh
-  lies in its hull). n is the unit vector between the centre's nearest points,
-  the optimal direction as W′ shrinks to a pose. When this plane bound does not
-  settle the node, the span oracle of span mode (`span_polyhedron(B(W′), b_i)` →
-  `PairOracle.evaluate`) may be asked for a tighter one (``span_oracle``). Then
-  subtract δ(Q′) = Σ_j c_ℓj h_j, the sweep's proven motion bound (MATH.md §4–5),
-  and a rounding allowance; clamp at the span-mode lower bound (a valid lower bound
-  for every node, since P_i holds every cable position) and at 0.
+* upper (MATH.md §7): the actual cable at the centre pose against the link's mesh
+  at q_c, by an exact segment–triangle distance (`segments_mesh_nearest`, compiled;
+  no FCL, whose GJK is approximate). Every upper bound is attained at a real pose
+  and configuration. When the best improves, a projected gradient descent from it
+  (`polish`) finds the nearby minimum, often a corner of the box, with more exact
+  evaluations.
+* lower: n is the unit vector between the centre's nearest points. Two planes,
+  each a valid separating plane for every cable of the node (proofs below), and
+  the link's hull on the other side; the larger bound is kept, then clamped at
+  span mode's lower bound (valid for every node: P_i holds every cable) and at 0.
+
+  The link side, L(n) = min over q ∈ Q′ and hull vertices y of n·y: exact when one
+  revolute coordinate turns the link about a fixed axis (`swept_extremes`: along n
+  each point moves on a sinusoid, whose minimum over the turn is closed-form);
+  otherwise n·y at q_c minus the sweep's motion bound δ(Q′) (MATH.md §4–5). The
+  mesh lies in its hull, so L(n) bounds n·(every link point) from below.
+
+  The cable side, S(n) = max over x ∈ W′ of n·A(x), by `subbox_support`
+  (MATH.md §1–2: corners for p, a Taylor step with Lagrange remainder for θ; its
+  overestimate shrinks quadratically), capped by the whole workspace's certified box.
+
+  (1) Tilted plane through b. With u = (A(x_c) − b)/|A(x_c) − b| and e the unit
+  part of n normal to u, take n(β) = cos β e − sin β u. If S(n(β)) <= n(β)·b, then
+  for every x ∈ W′ and t ∈ [0, 1], n(β)·(b + t(A(x) − b)) <= n(β)·b: the plane
+  through b normal to n(β) has every cable of the node on one side, and
+  L(n(β)) − n(β)·b (minus rounding) bounds the distance from below. β is the
+  smallest angle found by a few Newton steps. Its loss against the centre's
+  distance is about s·sin β, with s the distance from b along the cable to the
+  nearest point and tan β ≈ (S(e) − e·b)/|A − b|: first order in the sub-box,
+  with the same constant as the true variation (the cable pivots about b).
+
+  (2) Normal plane, cable cut at t_hi. For t >= t_hi every cable point of the node
+  is at least τ (the pair's current upper bound) from a ball (o, r) holding the
+  link over Q′ (`_t_high`); the points with t <= t_hi satisfy
+  n·(b + t(A − b)) <= n·b + t_hi·max(0, S(n) − n·b). So
+  min(τ, L(n) − n·b − t_hi·max(0, S(n) − n·b)) bounds the distance from below
+  (where the minimum is above τ, the node cannot hold a smaller one).
+
+  The coordinate to split is the one with the largest share of the node's loss
+  (centre distance minus bound): the joint's loss first, the rest shared among
+  the workspace coordinates by their first-order terms in S.
 
 Distances are between the cable's axis (a segment) and the link's mesh; margin =
 cable radius + safety margin, as in span mode. Verdicts:
@@ -42,9 +64,12 @@ cable radius + safety margin, as in span mode. Verdicts:
   reached.
 
 The search stops as soon as the verdict is decided; ``clearance=True`` keeps
-refining until upper − lower <= tolerance. Nodes are expanded smallest lower
-bound first, ties broken by insertion order; no randomness, so the result is a
-pure function of the inputs (unless the time limit cuts the search).
+refining until upper − lower <= tolerance. Each step splits the open nodes with
+the smallest lower bounds (up to `_BATCH`, ties broken by insertion order) and
+evaluates their children together; no randomness, so the result is a pure
+function of the inputs (unless the time limit cuts the search). A non-convex
+link is bounded through its hull, so its interval may not close when the
+nearest approach is into a concavity; the verdict stays sound.
 """
 
 from __future__ import annotations
@@ -56,12 +81,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from geometry.distance import (
-    closest_points_on_triangles,
-    segments_mesh_nearest,
-    swept_extremes,
-    triangle_spheres,
-)
+from geometry.distance import segments_mesh_nearest, swept_extremes, triangle_spheres
 from geometry.enclosure import subbox_support
 from geometry.errors import Cancelled, InputError
 from geometry.spans import SpanSet
@@ -84,9 +104,6 @@ _PLANE_ROUNDING_ULPS = 64.0
 # Half-widths of a sub-box are widened by this many ulps of its end values so that
 # centre ± half covers [lo, hi] despite the rounding of both.
 _HALF_ULPS = 4.0
-# FCL distances at or below this (metres) are treated as contact: the exact
-# segment–triangle distance then decides.
-_FCL_CONTACT_M = 1e-9
 
 
 @dataclass(frozen=True)
@@ -295,11 +312,6 @@ def verify_exact(
             lower, nodes = float(pair.lower_m), 0
         else:
             lower, nodes = search.run(deadline, report, cancel)
-        # Re-measure the witness with the full segment–mesh distance: the search
-        # keeps the distance from FCL's proposed cable point, which can exceed the
-        # true distance at that pose by GJK's error.
-        w = search.best
-        search.measure(np.concatenate([w.position_m, w.angles_rad]), w.config)
         best = search.best
         upper = best.distance_m
         lower = min(lower, upper)
@@ -334,93 +346,6 @@ def verify_exact(
         span=span,
         options=options,
     )
-
-
-# ------------------------------------------------------------ exact distances
-
-
-def segment_mesh_closest(
-    p0: np.ndarray, p1: np.ndarray, vertices: np.ndarray, triangles: np.ndarray
-) -> tuple[float, np.ndarray, np.ndarray]:
-    """Exact distance between a segment and a triangle mesh, with the nearest points.
-
-    p0, p1 : (3,) float; vertices : (V, 3) float; triangles : (T, 3) int
-    returns : (distance, point on the segment, point on the mesh)
-
-    The minimum over triangles of: 0 if the segment crosses the triangle
-    (Möller–Trumbore with the parameter restricted to [0, 1]), else the smaller of
-    the endpoints' distances to the triangle (Ericson's region test) and the
-    segment's distances to the three edges (Ericson's segment–segment closest points).
-    """
-    p0 = np.asarray(p0, dtype=np.float64)
-    p1 = np.asarray(p1, dtype=np.float64)
-    a, b, c = (vertices[triangles[:, k]] for k in range(3))
-    hit, t_hit = _segment_crossings(p0, p1, a, b, c)
-    if hit.any():
-        k = int(np.flatnonzero(hit)[0])
-        point = p0 + t_hit[k] * (p1 - p0)
-        return 0.0, point, point.copy()
-    cands_s, cands_m = [], []
-    for p in (p0, p1):
-        cands_m.append(closest_points_on_triangles(p, a, b, c))
-        cands_s.append(np.broadcast_to(p, a.shape))
-    for e0, e1 in ((a, b), (b, c), (c, a)):
-        s_pt, m_pt = _segment_segment_closest(p0, p1, e0, e1)
-        cands_s.append(s_pt)
-        cands_m.append(m_pt)
-    ps = np.concatenate(cands_s)
-    pm = np.concatenate(cands_m)
-    d2 = np.einsum("ij,ij->i", ps - pm, ps - pm)
-    k = int(np.argmin(d2))
-    return float(np.sqrt(d2[k])), ps[k].copy(), pm[k].copy()
-
-
-def _segment_crossings(p0, p1, a, b, c) -> tuple[np.ndarray, np.ndarray]:
-    d = p1 - p0
-    e1, e2 = b - a, c - a
-    h = np.cross(d, e2)
-    det = np.einsum("ij,ij->i", e1, h)
-    ok = np.abs(det) > 0.0
-    inv = 1.0 / np.where(ok, det, 1.0)
-    s = p0 - a
-    u = np.einsum("ij,ij->i", s, h) * inv
-    q = np.cross(s, e1)
-    v = (q @ d) * inv
-    t = np.einsum("ij,ij->i", e2, q) * inv
-    hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t >= 0) & (t <= 1)
-    return hit, t
-
-
-def _segment_segment_closest(p0, p1, q0, q1) -> tuple[np.ndarray, np.ndarray]:
-    """Closest points between segment p0p1 (3,) and segments q0q1 (k, 3) (Ericson 5.1.9)."""
-    d1 = p1 - p0
-    d2 = q1 - q0
-    r = p0 - q0
-    a = float(d1 @ d1)
-    e = np.einsum("ij,ij->i", d2, d2)
-    f = np.einsum("ij,ij->i", d2, r)
-    c = r @ d1
-    b = d2 @ d1
-    with np.errstate(divide="ignore", invalid="ignore"):
-        if a <= 0.0:
-            s = np.zeros_like(e)
-            t = np.where(e > 0, np.clip(f / e, 0.0, 1.0), 0.0)
-        else:
-            denom = a * e - b * b
-            s = np.where(denom > 0, np.clip((b * f - c * e) / denom, 0.0, 1.0), 0.0)
-            t = np.where(e > 0, (b * s + f) / e, 0.0)
-            low = t < 0
-            high = t > 1
-            s = np.where(low, np.clip(-c / a, 0.0, 1.0), s)
-            s = np.where(high, np.clip((b - c) / a, 0.0, 1.0), s)
-            t = np.clip(t, 0.0, 1.0)
-    return p0 + s[:, None] * d1, q0 + t[:, None] * d2
-
-
-def _project_on_segment(point, p0, d) -> tuple[np.ndarray, float]:
-    dd = float(d @ d)
-    t = 0.0 if dd <= 0 else min(max(float((point - p0) @ d) / dd, 0.0), 1.0)
-    return p0 + t * d, t
 
 
 # ---------------------------------------------------------------- the search
@@ -506,13 +431,8 @@ class _PairSearch:
 
     def measure(self, x: np.ndarray, q: np.ndarray) -> float:
         """Exact distance at pose x = (p, θ) and configuration q (J,); keeps the best."""
-        rot = self.euler.matrices(x[None, 3:6])[0]
-        end = (self.anchor - x[:3]) @ rot
-        tf = self.sweep.link_transforms(q[None, :])[0, self.ell]
-        verts = self.verts @ tf[:3, :3].T + tf[:3, 3]
-        d, ps, pl = segment_mesh_closest(self.apex, end, verts, self.tris)
-        self._keep(d, x, q, ps, pl, rot)
-        return d
+        dist = self._centres(np.concatenate([x[:6], np.asarray(q, float)[self.dims]])[None])[0]
+        return float(dist[0])
 
     def _keep(self, d, x, q, ps, pl, rot) -> None:
         if self.best is None or d < self.best.distance_m:
@@ -615,7 +535,7 @@ class _PairSearch:
         n = np.where(ok[:, None], m_pt - s_pt, 1.0)
         n = n / np.linalg.norm(n, axis=1)[:, None]
         tau = self.best.distance_m
-        # (1) A plane through b tilted away from the cable (MATH.md §8).
+        # (1) A plane through b tilted away from the cable (module docstring).
         tilt_n, tilt_share = self._tilt(n, ends, lo, hi)
         tilt_min, tilt_joint = self._link_bounds(lrot, lt, tilt_n, half[:, 6:])
         tilt = tilt_min - tilt_n @ self.apex - self.rounding
@@ -654,7 +574,7 @@ class _PairSearch:
         return np.nextafter(box, np.inf) + self.rounding
 
     def _tilt(self, n, ends, lo, hi):
-        """Planes through b that no cable of the sub-box crosses (MATH.md §8).
+        """Planes through b that no cable of the sub-box crosses (bound (1) above).
 
         With u = (A_c − b)/|A_c − b| and e the unit part of n normal to u, the plane
         through b with normal n(β) = cos β e − sin β u holds every cable point

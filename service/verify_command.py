@@ -470,9 +470,9 @@ def exact_table(
         w = r["witness"]
         pose = (
             "p=("
-            + ", ".join(f"{v * 1e3:.0f}" for v in w["position_m"])
+            + ", ".join(_fixed(v * 1e3, 0) for v in w["position_m"])
             + ") mm θ=("
-            + ", ".join(f"{v:.2f}" for v in w["angles_deg"])
+            + ", ".join(_fixed(v, 2) for v in w["angles_deg"])
             + ")° "
             + " ".join(_witness(n, v, kinds[n]) for n, v in w["config"].items())
         )
@@ -573,9 +573,15 @@ def _coordinate_kinds(sweep: Sweep) -> dict[str, str]:
     return {name: "keyframe" for name in sweep.names}
 
 
+def _fixed(value: float, digits: int) -> str:
+    """Fixed-point text without a minus sign on values that round to zero."""
+    text = f"{value:.{digits}f}"
+    return text[1:] if text.startswith("-") and float(text) == 0.0 else text
+
+
 def _witness(name: str, value: float, kind: str) -> str:
     if kind == "revolute":
-        return f"{name}={math.degrees(value):.2f}°"
+        return f"{name}={_fixed(math.degrees(value), 2)}°"
     if kind == "prismatic":
-        return f"{name}={value * 1e3:.3f}mm"
-    return f"{name}={value:.4f}"
+        return f"{name}={_fixed(value * 1e3, 3)}mm"
+    return f"{name}={_fixed(value, 4)}"

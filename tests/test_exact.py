@@ -13,10 +13,11 @@ import trimesh
 from oracle import point_segment_distance, point_triangle_distance, segment_mesh_distance
 
 from geometry.device import Device, Joint, make_link
+from geometry.distance import segment_mesh_closest
 from geometry.enclosure import subbox_enclosure
 from geometry.errors import Cancelled, InputError
 from geometry.euler import EulerConvention
-from geometry.exact import ExactOptions, segment_mesh_closest, verify_exact
+from geometry.exact import ExactOptions, verify_exact
 from geometry.robot import Robot
 from geometry.spans import compute_spans
 from geometry.sweep import JointSweep
