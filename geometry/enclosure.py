@@ -237,37 +237,6 @@ def certified_enclosure(
     )
 
 
-def subbox_enclosure(
-    anchor: np.ndarray,
-    euler,
-    position_lo: np.ndarray,
-    position_hi: np.ndarray,
-    angle_lo: np.ndarray,
-    angle_hi: np.ndarray,
-    tolerances: Tolerances = DEFAULT,
-) -> tuple[np.ndarray, np.ndarray]:
-    """One-shot certified boxes of A = R(θ)ᵀ(a − p) over k workspace sub-boxes.
-
-    anchor : (3,) float, metres, base frame (a_i)
-    euler : the robot's `EulerConvention`
-    position_lo, position_hi : (k, 3) float, metres; angle_lo, angle_hi : (k, 3) radians
-    returns : box_min, box_max (k, 3) float, metres, platform frame, rounded outward
-
-    No branch and bound: `subbox_support` along ±e_x, ±e_y, ±e_z.
-    """
-    k = np.asarray(position_lo).shape[0]
-    box = []
-    for direction in np.vstack([np.eye(3), -np.eye(3)]):
-        n = np.broadcast_to(direction, (k, 3))
-        box.append(
-            subbox_support(
-                anchor, euler, position_lo, position_hi, angle_lo, angle_hi, n, tolerances
-            )[0]
-        )
-    box = np.stack(box, axis=1)  # (k, 6)
-    return -box[:, 3:], box[:, :3]
-
-
 def subbox_support(
     anchor: np.ndarray,
     euler,

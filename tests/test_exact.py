@@ -14,7 +14,6 @@ from oracle import point_segment_distance, point_triangle_distance, segment_mesh
 
 from geometry.device import Device, Joint, make_link
 from geometry.distance import segment_mesh_closest
-from geometry.enclosure import subbox_enclosure
 from geometry.errors import Cancelled, InputError
 from geometry.euler import EulerConvention
 from geometry.exact import ExactOptions, verify_exact
@@ -103,24 +102,6 @@ def check_witness(robot, sweep, pair) -> float:
 
 
 # ------------------------------------------------------------------ the bounds
-
-
-def test_subbox_enclosure_holds_sampled_poses():
-    rng = np.random.default_rng(3)
-    euler = EulerConvention("zyx")
-    anchor = np.array([6.0, -4.0, 5.0])
-    for _ in range(50):
-        c, w = rng.uniform(-1, 1, 3), rng.uniform(0, 0.5, 3)
-        ac, aw = rng.uniform(-0.5, 0.5, 3), rng.uniform(0, 0.4, 3)
-        lo, hi = subbox_enclosure(
-            anchor, euler, (c - w)[None], (c + w)[None], (ac - aw)[None], (ac + aw)[None]
-        )
-        p = rng.uniform(c - w, c + w, (500, 3))
-        th = rng.uniform(ac - aw, ac + aw, (500, 3))
-        ends = np.einsum("ki,kij->kj", anchor - p, euler.matrices(th))
-        assert np.all(ends >= lo[0]) and np.all(ends <= hi[0])
-        # and it is not absurdly loose: at most the mean-value reach |v|·Σh + corners
-        assert np.all(hi[0] - lo[0] <= 2 * (np.linalg.norm(anchor) + 2) * aw.sum() + 4 * w.sum())
 
 
 def test_segment_mesh_closest_matches_oracle():
