@@ -350,9 +350,71 @@ def verify_exact(
 
 # ---------------------------------------------------------------- the search
 
+
+@dataclass(frozen=True, eq=False)
+class _Piece:
+    """Part of a link bounded by the convex hull of ``points`` (link frame).
+
+    triangles : (T, 3) its mesh triangles with their spheres, or None for the whole
+        link of a convex mesh (its nearest points are the link's own)
+    ball_centre, ball_radius : a ball holding the points
+    children : a split of its triangles into two pieces (empty for a leaf)
+    """
+
+    points: np.ndarray
+    triangles: np.ndarray | None
+    centroids: np.ndarray | None
+    radii: np.ndarray | None
+    ball_centre: np.ndarray
+    ball_radius: float
+    children: tuple = ()
+
+
+def _ball_about(points: np.ndarray) -> tuple[np.ndarray, float]:
+    centre = 0.5 * (points.min(axis=0) + points.max(axis=0))
+    reach = float(np.sqrt(np.max(np.sum((points - centre) ** 2, axis=1))))
+    return centre, reach * (1.0 + 1e-12)
+
+
+def _piece_tree(link: LinkGeometry, centroids: np.ndarray, radii: np.ndarray) -> _Piece:
+    """The link's hull for a convex mesh. Otherwise a tree of pieces: the root holds
+    every triangle, and each piece splits its triangles in two by the median of
+    their centres along the widest axis, down to `_LEAF_TRIANGLES`. The mesh is
+    the union of its triangles and each piece's triangles lie in the hull of its
+    vertices, so the smallest bound over any set of pieces covering the triangles
+    bounds the distance to the mesh."""
+    if link.convex:
+        return _Piece(link.hull, None, None, None, *_ball_about(link.hull))
+    verts, tris = link.link.vertices, link.link.triangles
+    mids = verts[tris].mean(axis=1)
+
+    def build(group: np.ndarray) -> _Piece:
+        points = np.ascontiguousarray(verts[np.unique(tris[group].ravel())])
+        children: tuple = ()
+        if group.shape[0] > _LEAF_TRIANGLES:
+            c = mids[group]
+            axis = int(np.argmax(c.max(axis=0) - c.min(axis=0)))
+            order = group[np.argsort(c[:, axis], kind="stable")]
+            half = order.shape[0] // 2
+            children = (build(order[:half]), build(order[half:]))
+        return _Piece(
+            points,
+            np.ascontiguousarray(tris[group]),
+            np.ascontiguousarray(centroids[group]),
+            np.ascontiguousarray(radii[group]),
+            *_ball_about(points),
+            children,
+        )
+
+    return build(np.arange(tris.shape[0]))
+
+
 # Nodes split per step of the search: the children of the BATCH open nodes with
 # the smallest lower bounds are evaluated together (vectorised).
 _BATCH = 16
+# Triangles of the smallest pieces of a non-convex link (a piece is bounded by
+# the hull of its own vertices; a single triangle is its own hull).
+_LEAF_TRIANGLES = 1
 # Newton steps of the tilted plane's angle before giving up on it for a node.
 _TILT_STEPS = 5
 # Gradient steps of the upper bound's polish, and step halvings per step.
@@ -391,10 +453,7 @@ class _PairSearch:
         self.verts = link.link.vertices
         self.tris = link.link.triangles
         self.centroids, self.radii = triangle_spheres(self.verts, self.tris)
-        lo_h, hi_h = self.hull.min(axis=0), self.hull.max(axis=0)
-        self.ball_centre = 0.5 * (lo_h + hi_h)
-        reach = np.sqrt(np.max(np.sum((self.hull - self.ball_centre) ** 2, axis=1)))
-        self.ball_radius = float(reach) * (1.0 + 1e-12)
+        self.pieces = _piece_tree(link, self.centroids, self.radii)
         self.margin = margin
         self.floor = floor
         self.options = options
@@ -524,37 +583,87 @@ class _PairSearch:
         k = lo.shape[0]
         x_c = 0.5 * (lo + hi)
         half = 0.5 * (hi - lo) + _HALF_ULPS * EPS * (np.abs(lo) + np.abs(hi))
-        p_c = x_c[:, :3]
         dist, s_pt, m_pt, _, ends, tfs = self._centres(x_c)
         lrot, lt = tfs[:, :3, :3], tfs[:, :3, 3]
+        tau = self.best.distance_m
+        rows = np.arange(k)
+        args = (dist, s_pt, m_pt, ends, lo, hi, half, lrot, lt)
+        lower, score = self._tree_bound(self.pieces, rows, args, tau, self._threshold())
+        lower = np.where(dist > 0.0, np.maximum(np.maximum(lower, self.floor), 0.0), 0.0)
+        return lower, score
+
+    def _tree_bound(self, piece, rows, args, tau, threshold):
+        """Bounds (len(rows),) and scores for nodes ``rows`` against a piece; where the
+        piece's own bound is below ``threshold`` (the node is not settled) the larger
+        of it and the smallest of its children's bounds (each valid) is used."""
+        dist, s_pt, m_pt, ends, lo, hi, half, lrot, lt = (a[rows] for a in args)
+        if piece.triangles is not None and piece is not self.pieces:
+            dist, s_pt, m_pt = self._nearest(lrot, lt, ends, piece)
+        bound, score = self._piece_bound(piece, dist, s_pt, m_pt, ends, lo, hi, half, lrot, lt, tau)
+        refine = np.flatnonzero((bound < threshold) & (dist > 0.0))
+        if not piece.children or refine.shape[0] == 0:
+            return bound, score
+        sub = rows[refine]
+        low, low_score = None, None
+        for child in piece.children:
+            b, sc = self._tree_bound(child, sub, args, tau, threshold)
+            if low is None:
+                low, low_score = b, sc
+            else:
+                better = b < low
+                low = np.where(better, b, low)
+                low_score = np.where(better[:, None], sc, low_score)
+        use = low > bound[refine]
+        bound[refine] = np.where(use, low, bound[refine])
+        score[refine] = np.where(use[:, None], low_score, score[refine])
+        return bound, score
+
+    def _nearest(self, lrot, lt, ends, piece):
+        """The centre cables against one piece's triangles: (d, cable point, mesh
+        point), platform frame. The distance is attained, hence >= the pair's best."""
+        to_link = lambda pts: np.einsum("kji,kj->ki", lrot, pts - lt)  # noqa: E731
+        apex = np.broadcast_to(self.apex, ends.shape)
+        d, s_pt, m_pt = segments_mesh_nearest(
+            np.ascontiguousarray(to_link(apex)),
+            np.ascontiguousarray(to_link(ends)),
+            self.verts,
+            piece.triangles,
+            piece.centroids,
+            piece.radii,
+        )
+        s_pt = np.einsum("kij,kj->ki", lrot, s_pt) + lt
+        m_pt = np.einsum("kij,kj->ki", lrot, m_pt) + lt
+        return d, s_pt, m_pt
+
+    def _piece_bound(self, piece, dist, s_pt, m_pt, ends, lo, hi, half, lrot, lt, tau):
+        """Lower bounds (k,) on the distance from every cable of the nodes to one
+        piece of the link (a convex hull), and split scores (k, D)."""
+        k = lo.shape[0]
         score = np.zeros((k, lo.shape[1]))
-        lower = np.zeros(k)
         ok = dist > 0.0
         if not ok.any():
-            return lower, score
+            return np.zeros(k), score
         n = np.where(ok[:, None], m_pt - s_pt, 1.0)
         n = n / np.linalg.norm(n, axis=1)[:, None]
-        tau = self.best.distance_m
         # (1) A plane through b tilted away from the cable (module docstring).
         tilt_n, tilt_share = self._tilt(n, ends, lo, hi)
-        tilt_min, tilt_joint = self._link_bounds(lrot, lt, tilt_n, half[:, 6:])
+        tilt_min, tilt_joint = self._link_bounds(piece.points, lrot, lt, tilt_n, half[:, 6:])
         tilt = tilt_min - tilt_n @ self.apex - self.rounding
         tilt = np.where(np.isfinite(tilt_share[:, 0]), tilt, -np.inf)
         # (2) The plane normal to the centre's nearest points, the cable cut at t_hi
-        # (the rest is farther than τ from a ball holding the link).
-        link_min, joint_loss = self._link_bounds(lrot, lt, n, half[:, 6:])
-        ball_o, ball_r = self._ball(lrot, lt, half[:, 6:])
+        # (the rest is farther than τ from a ball holding the piece).
+        link_min, joint_loss = self._link_bounds(piece.points, lrot, lt, n, half[:, 6:])
+        ball_o, ball_r = self._ball(piece, lrot, lt, half[:, 6:])
         support, share = subbox_support(
             self.anchor, self.euler, lo[:, :3], hi[:, :3], lo[:, 3:6], hi[:, 3:6], n
         )
         support = np.minimum(support, self._box_support(n))
-        t_hi = self._t_high(ends, p_c, half, ball_o, ball_r, tau)
+        t_hi = self._t_high(ends, 0.5 * (lo[:, :3] + hi[:, :3]), half, ball_o, ball_r, tau)
         nb = n @ self.apex
         reach = t_hi * np.maximum(support - nb, 0.0)
         cut = np.minimum(link_min - nb - reach - self.rounding, tau)
         use_tilt = tilt > cut
-        bound = np.where(use_tilt, tilt, cut)
-        lower = np.where(ok, np.maximum(np.maximum(bound, self.floor), 0.0), 0.0)
+        bound = np.where(ok, np.where(use_tilt, tilt, cut), 0.0)
         # Split scores: the loss d_c − bound, the joint's part first, the rest shared
         # among the workspace coordinates by their first-order shares.
         joint = np.where(use_tilt[:, None], tilt_joint, joint_loss)
@@ -566,7 +675,7 @@ class _PairSearch:
             scaled = shares * np.where(total > 0, ws_loss / total, 0.0)[:, None]
         score[:, :6] = np.where(np.isfinite(scaled), scaled, 0.0)
         score[:, 6:] = joint
-        return lower, score
+        return bound, score
 
     def _box_support(self, n: np.ndarray) -> np.ndarray:
         """(k,) max over the whole workspace's certified box of n·A (valid everywhere)."""
@@ -621,30 +730,28 @@ class _PairSearch:
             beta = np.where(done, beta, newton)
         return out_n, out_share
 
-    def _link_bounds(self, lrot, lt, n, half_q):
-        """min over q ∈ Q′ and hull vertices of n·y (k,) and its loss against q_c
+    def _link_bounds(self, points, lrot, lt, n, half_q):
+        """min over q ∈ Q′ and points y (a hull's vertices) of n·y (k,), its loss against q_c
         (k, J′): exact for one fixed revolute axis (`swept_extremes`), else the
         motion bound δ = Σ_j c_j h_j (MATH.md §4–5) is subtracted."""
         coeff = self.coeff[self.dims]
         revolute = self.axis is not None
         u, o = self.axis if revolute else (np.zeros(3), np.zeros(3))
         h = half_q[:, 0].copy() if revolute else np.zeros(n.shape[0])
-        centre, swept = swept_extremes(
-            self.hull, lrot, lt, np.ascontiguousarray(n), u, o, h, revolute
-        )
+        centre, swept = swept_extremes(points, lrot, lt, np.ascontiguousarray(n), u, o, h, revolute)
         if revolute:
             link_min = swept - self.rounding
             return link_min, (centre - link_min)[:, None]
         delta = half_q @ coeff if half_q.shape[1] else np.zeros(n.shape[0])
         return centre - delta, half_q * coeff
 
-    def _ball(self, lrot, lt, half_q):
-        """(k, 3) centres and (k,) radii of balls holding the link over Q′: the hull's
-        ball placed at q_c, grown by the motion bound δ (MATH.md §4–5)."""
+    def _ball(self, piece, lrot, lt, half_q):
+        """(k, 3) centres and (k,) radii of balls holding a piece over Q′: its ball
+        placed at q_c, grown by the motion bound δ (MATH.md §4–5)."""
         coeff = self.coeff[self.dims]
         delta = half_q @ coeff if half_q.shape[1] else np.zeros(lt.shape[0])
-        centre = np.einsum("kij,j->ki", lrot, self.ball_centre) + lt
-        return centre, self.ball_radius + delta + self.rounding
+        centre = np.einsum("kij,j->ki", lrot, piece.ball_centre) + lt
+        return centre, piece.ball_radius + delta + self.rounding
 
     def _t_high(self, ends, p_c, half, ball_o, ball_r, tau):
         """(k,) t_hi in [0, 1]: for t >= t_hi every cable point b + t(A − b), A over

@@ -207,14 +207,15 @@ class _Clusters:
     points: list  # (m_c, 3) vertices of each cluster
 
 
-def _clusters(vertices: np.ndarray, triangles: np.ndarray) -> _Clusters:
-    """Split triangles into spatially coherent groups by recursive median cuts."""
+def triangle_clusters(vertices: np.ndarray, triangles: np.ndarray, size: int) -> list:
+    """Triangle index groups of at most `size`, spatially coherent (recursive median
+    cuts of the triangles' centroids along the widest axis)."""
     centroids = vertices[triangles].mean(axis=1)
     groups = [np.arange(triangles.shape[0])]
     done = []
     while groups:
         g = groups.pop()
-        if g.shape[0] <= _CLUSTER_TRIANGLES:
+        if g.shape[0] <= size:
             done.append(g)
             continue
         c = centroids[g]
@@ -222,7 +223,15 @@ def _clusters(vertices: np.ndarray, triangles: np.ndarray) -> _Clusters:
         order = g[np.argsort(c[:, axis], kind="stable")]
         half = order.shape[0] // 2
         groups.extend([order[:half], order[half:]])
-    vids = [np.unique(triangles[g].ravel()) for g in done]
+    return done
+
+
+def _clusters(vertices: np.ndarray, triangles: np.ndarray) -> _Clusters:
+    """Split triangles into spatially coherent groups by recursive median cuts."""
+    vids = [
+        np.unique(triangles[g].ravel())
+        for g in triangle_clusters(vertices, triangles, _CLUSTER_TRIANGLES)
+    ]
     starts = np.cumsum([0] + [v.shape[0] for v in vids[:-1]])
     return _Clusters(
         vertex_index=np.concatenate(vids),

@@ -170,6 +170,53 @@ def test_collision_only_in_a_corner_of_workspace_and_joint_range():
     assert oracle_distance(robot, 0, sweep, 0, [0, 0, 0], [0, 0, 0], [np.pi / 4]) > 0.3
 
 
+def u_bracket() -> Device:
+    """Two plates whose inner faces are 0.125 m either side of the fan cable's axis at
+    yaw 0 (around its point (4, 0, 8)), joined by a bar 0.3 m to the side: the cable
+    runs through the bracket's convex hull without touching the bracket."""
+    u = np.array([1.0, 0.0, 2.0]) / np.sqrt(5.0)  # the cable's direction at yaw 0
+    w = np.array([-2.0, 0.0, 1.0]) / np.sqrt(5.0)
+    v = np.cross(w, u)
+    parts = []
+    for size, at in (
+        ((0.3, 0.3, 0.05), (0.0, 0.0, 0.15)),
+        ((0.3, 0.3, 0.05), (0.0, 0.0, -0.15)),
+        ((0.3, 0.05, 0.35), (0.0, 0.325, 0.0)),
+    ):
+        box = trimesh.creation.box(extents=size)
+        box.apply_translation(at)
+        parts.append(box)
+    mesh = trimesh.util.concatenate(parts)
+    frame = np.eye(4)
+    frame[:3, :3] = np.column_stack([u, v, w])
+    frame[:3, 3] = [4.0, 0.0, 8.0]
+    mesh.apply_transform(frame)
+    return fixed_device("bracket", mesh, [0.0, 0.0, 0.0])
+
+
+def test_non_convex_link_whose_hull_holds_the_cable_is_proved_clear():
+    robot = fan_robot(radius=0.002)
+    ws = yaw_workspace(2.0)
+    spans = compute_spans(robot, ws)
+    sweep = JointSweep(u_bracket())
+    link = sweep.device.links[0]
+    assert not link.convex
+    # The cable at yaw 0 passes through the hull of the bracket.
+    hull = trimesh.Trimesh(link.vertices, link.triangles).convex_hull
+    assert hull.contains([[4.0, 0.0, 8.0]])[0]
+    res = verify_exact(spans, sweep, ExactOptions(clearance=True, tolerance_m=1e-4))
+    pair = res.pairs[0]
+    assert pair.span_verdict != "clear"
+    assert pair.verdict == "clear"
+    assert pair.upper_m - pair.lower_m <= 1e-4
+    check_witness(robot, sweep, pair)
+    yaws = np.linspace(ws.angle_min[2], ws.angle_max[2], 801)
+    sampled = [oracle_distance(robot, 0, sweep, 0, [0, 0, 0], [0, 0, y], []) for y in yaws]
+    assert min(sampled) >= pair.lower_m
+    assert min(sampled) <= pair.upper_m + 1e-6
+    assert 0.12 < pair.lower_m < 0.125  # the plates' inner faces, the cable tilting by ±2°
+
+
 def test_real_collision_through_the_link_gives_distance_zero_witness():
     robot = fan_robot(radius=0.0)
     ws = yaw_workspace(10.0)

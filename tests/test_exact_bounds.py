@@ -207,7 +207,7 @@ def test_cut_cable_is_farther_than_tau_from_the_link(stabilizer):
         x_c = 0.5 * (lo + hi)
         half = 0.5 * (hi - lo)
         _, _, _, _, ends, tfs = s._centres(x_c)
-        ball_o, ball_r = s._ball(tfs[:, :3, :3], tfs[:, :3, 3], half[:, 6:])
+        ball_o, ball_r = s._ball(s.pieces[0], tfs[:, :3, :3], tfs[:, :3, 3], half[:, 6:])
         tau = 0.3
         t_hi = s._t_high(ends, x_c[:, :3], half, ball_o, ball_r, tau)
         assert np.any(t_hi < 1)
