@@ -342,12 +342,9 @@ def _segment_triangle(p0, p1, a, b, c, out):
 
 
 @njit(cache=True)
-def segments_mesh_nearest(p0, p1, vertices, triangles, centroids, radii):
-    """Closest points between each segment p0[k]p1[k] and a triangle mesh.
-
-    p0, p1 : (K, 3); vertices : (V, 3); triangles : (T, 3) int;
-    centroids, radii : (T, 3), (T,) a sphere about each triangle (culling only)
-    returns : d (K,), segment points (K, 3), mesh points (K, 3): exact up to rounding
+def segments_mesh_nearest_ranges(p0, p1, vertices, triangles, centroids, radii, starts, stops):
+    """Closest points between each segment p0[k]p1[k] and the triangles
+    starts[k] <= t < stops[k] of a mesh (see `segments_mesh_nearest`).
 
     A triangle whose sphere lies farther than the best pair so far cannot hold the
     closest point (the segment–centre distance minus the radius bounds its
@@ -355,11 +352,10 @@ def segments_mesh_nearest(p0, p1, vertices, triangles, centroids, radii):
     first so that the skipping starts at once.
     """
     k_n = p0.shape[0]
-    t_n = triangles.shape[0]
     dist = np.empty(k_n)
     out_s = np.empty((k_n, 3))
     out_m = np.empty((k_n, 3))
-    near = np.empty(t_n)
+    near = np.empty(triangles.shape[0])
     pair = np.empty(6)
     keep = np.empty(6)
     for k in range(k_n):
@@ -367,21 +363,22 @@ def segments_mesh_nearest(p0, p1, vertices, triangles, centroids, radii):
         a1 = p1[k]
         dx, dy, dz = a1[0] - a0[0], a1[1] - a0[1], a1[2] - a0[2]
         dd = dx * dx + dy * dy + dz * dz
-        for t in range(t_n):
+        t0, t1 = starts[k], stops[k]
+        for t in range(t0, t1):
             cx, cy, cz = centroids[t, 0] - a0[0], centroids[t, 1] - a0[1], centroids[t, 2] - a0[2]
             s = 0.0
             if dd > 0.0:
                 s = min(max((cx * dx + cy * dy + cz * dz) / dd, 0.0), 1.0)
             ex, ey, ez = cx - s * dx, cy - s * dy, cz - s * dz
             near[t] = np.sqrt(ex * ex + ey * ey + ez * ez) - radii[t]
-        first = 0
-        for t in range(1, t_n):
+        first = t0
+        for t in range(t0 + 1, t1):
             if near[t] < near[first]:
                 first = t
         tri = triangles[first]
         best = _segment_triangle(a0, a1, vertices[tri[0]], vertices[tri[1]], vertices[tri[2]], pair)
         keep[:] = pair
-        for t in range(t_n):
+        for t in range(t0, t1):
             if best == 0.0:
                 break
             g = near[t]
@@ -398,6 +395,26 @@ def segments_mesh_nearest(p0, p1, vertices, triangles, centroids, radii):
         out_s[k] = keep[:3]
         out_m[k] = keep[3:]
     return dist, out_s, out_m
+
+
+def segments_mesh_nearest(p0, p1, vertices, triangles, centroids, radii):
+    """Closest points between each segment p0[k]p1[k] and a triangle mesh.
+
+    p0, p1 : (K, 3); vertices : (V, 3); triangles : (T, 3) int;
+    centroids, radii : (T, 3), (T,) a sphere about each triangle (culling only)
+    returns : d (K,), segment points (K, 3), mesh points (K, 3): exact up to rounding
+
+    A triangle whose sphere lies farther than the best pair so far cannot hold the
+    closest point (the segment–centre distance minus the radius bounds its
+    distance from below) and is skipped; the triangle with the nearest sphere is
+    measured first so that the skipping starts at once.
+    """
+    k = p0.shape[0]
+    starts = np.zeros(k, dtype=np.int64)
+    stops = np.full(k, triangles.shape[0], dtype=np.int64)
+    return segments_mesh_nearest_ranges(
+        p0, p1, vertices, triangles, centroids, radii, starts, stops
+    )
 
 
 def segment_mesh_closest(
@@ -428,10 +445,11 @@ def triangle_spheres(vertices: np.ndarray, triangles: np.ndarray) -> tuple[np.nd
 
 
 @njit(cache=True)
-def swept_extremes(points, rots, ts, normals, axis, origin, halves, revolute):
-    """Extremes along −n of a point set placed at k poses, and swept about an axis.
+def swept_extremes(points, starts, stops, rots, ts, normals, axis, origin, halves, revolute):
+    """Extremes along −n of point sets placed at k poses, and swept about an axis.
 
-    points : (H, 3) in the link's frame; rots, ts : (k, 3, 3), (k, 3) its placements;
+    points : (H, 3) in the link's frame, row k using points[starts[k]:stops[k]];
+    rots, ts : (k, 3, 3), (k, 3) their placements;
     normals : (k, 3) unit; axis, origin : (3,) unit axis u through o (platform frame);
     halves : (k,) turn half-angles h; revolute : whether to sweep at all
     returns : (k,) min over points of n·y at the placement, and (k,) min of n·y(φ)
@@ -455,7 +473,7 @@ def swept_extremes(points, rots, ts, normals, axis, origin, halves, revolute):
         m2 = rot[0, 2] * n0 + rot[1, 2] * n1 + rot[2, 2] * n2
         nt = ts[k, 0] * n0 + ts[k, 1] * n1 + ts[k, 2] * n2
         best = np.inf
-        for i in range(points.shape[0]):
+        for i in range(starts[k], stops[k]):
             v = points[i, 0] * m0 + points[i, 1] * m1 + points[i, 2] * m2
             if v < best:
                 best = v
@@ -471,7 +489,7 @@ def swept_extremes(points, rots, ts, normals, axis, origin, halves, revolute):
         c1 = n2 * axis[0] - n0 * axis[2]
         c2 = n0 * axis[1] - n1 * axis[0]
         low = np.inf
-        for i in range(points.shape[0]):
+        for i in range(starts[k], stops[k]):
             p0, p1, p2 = points[i, 0], points[i, 1], points[i, 2]
             w0 = rot[0, 0] * p0 + rot[0, 1] * p1 + rot[0, 2] * p2 + ts[k, 0] - origin[0]
             w1 = rot[1, 0] * p0 + rot[1, 1] * p1 + rot[1, 2] * p2 + ts[k, 1] - origin[1]

@@ -26,6 +26,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from geometry.errors import BudgetExceeded, InputError
 from geometry.robot import Robot
@@ -237,6 +238,52 @@ def certified_enclosure(
     )
 
 
+@dataclass(frozen=True, eq=False)
+class SubboxFrames:
+    """What `subbox_support` needs of k sub-boxes whatever the direction: the corner
+    vectors v = a − c (k, 8, 3) and their norms, R and ∂R at the angle centres,
+    the (widened) angle half-widths and their sums, the position half-widths and
+    the rounding allowance (k, 8)."""
+
+    v: np.ndarray
+    vnorm: np.ndarray
+    r: np.ndarray
+    dr: np.ndarray
+    half: np.ndarray
+    hsum: np.ndarray
+    position_half: np.ndarray
+    allowance: np.ndarray
+
+
+def subbox_frames(
+    anchor: np.ndarray,
+    euler,
+    position_lo: np.ndarray,
+    position_hi: np.ndarray,
+    angle_lo: np.ndarray,
+    angle_hi: np.ndarray,
+    tolerances: Tolerances = DEFAULT,
+) -> SubboxFrames:
+    """The direction-free part of `subbox_support` for k sub-boxes."""
+    a = np.asarray(anchor, dtype=np.float64)
+    plo = np.asarray(position_lo, dtype=np.float64)
+    phi = np.asarray(position_hi, dtype=np.float64)
+    alo = np.asarray(angle_lo, dtype=np.float64)
+    ahi = np.asarray(angle_hi, dtype=np.float64)
+    center = 0.5 * (alo + ahi)
+    half = 0.5 * (ahi - alo) + 4.0 * EPS * (np.abs(alo) + np.abs(ahi) + 1.0)
+    bits = np.arange(8)[:, None] >> np.arange(3)[None, :] & 1  # (8, 3) corner pattern
+    corners = np.where(bits[None].astype(bool), phi[:, None, :], plo[:, None, :])  # (k, 8, 3)
+    v = a[None, None, :] - corners  # (k, 8, 3)
+    vnorm = np.sqrt(np.einsum("kmc,kmc->km", v, v))  # (k, 8)
+    r, dr = euler.matrices_and_derivatives(center)  # (k, 3, 3), (3, k, 3, 3)
+    hsum = half.sum(axis=1)
+    allowance = (
+        tolerances.enclosure_rounding_ulps * EPS * vnorm * (1.0 + hsum + hsum * hsum)[:, None]
+    )
+    return SubboxFrames(v, vnorm, r, dr, half, hsum, 0.5 * (phi - plo), allowance)
+
+
 def subbox_support(
     anchor: np.ndarray,
     euler,
@@ -272,41 +319,74 @@ def subbox_support(
     by one more ulp. Its overestimate shrinks quadratically with h, so a search
     that splits sub-boxes sees the bound meet the true support.
     """
-    a = np.asarray(anchor, dtype=np.float64)
-    plo = np.asarray(position_lo, dtype=np.float64)
-    phi = np.asarray(position_hi, dtype=np.float64)
-    alo = np.asarray(angle_lo, dtype=np.float64)
-    ahi = np.asarray(angle_hi, dtype=np.float64)
-    n = np.asarray(directions, dtype=np.float64)
-    center = 0.5 * (alo + ahi)
-    half = 0.5 * (ahi - alo) + 4.0 * EPS * (np.abs(alo) + np.abs(ahi) + 1.0)
-    bits = np.arange(8)[:, None] >> np.arange(3)[None, :] & 1  # (8, 3) corner pattern
-    corners = np.where(bits[None].astype(bool), phi[:, None, :], plo[:, None, :])  # (k, 8, 3)
-    v = a[None, None, :] - corners  # (k, 8, 3)
-    vnorm = np.sqrt(np.einsum("kmc,kmc->km", v, v))  # (k, 8)
-    r, dr = euler.matrices_and_derivatives(center)  # (k, 3, 3), (3, k, 3, 3)
-    rn = np.einsum("kab,kb->ka", r, n)  # R n
-    drn = np.einsum("jkab,kb->jka", dr, n)  # (∂_j R) n
-    g = np.einsum("kmc,kc->km", v, rn)  # (k, 8)
-    grads = np.abs(np.einsum("kmc,jkc->jkm", v, drn))  # (3, k, 8)
-    hsum = half.sum(axis=1)  # (k,)
-    first = np.einsum("jkm,kj->km", grads, half)
-    quad = 0.5 * vnorm * (hsum * hsum)[:, None]
-    mean_value = vnorm * hsum[:, None]
-    reach = np.minimum(first + quad, mean_value)
-    allowance = (
-        tolerances.enclosure_rounding_ulps * EPS * vnorm * (1.0 + hsum + hsum * hsum)[:, None]
+    frames = subbox_frames(anchor, euler, position_lo, position_hi, angle_lo, angle_hi, tolerances)
+    return support_along(frames, directions)
+
+
+def support_along(
+    frames: SubboxFrames, directions: np.ndarray, rows: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """`subbox_support` of the sub-boxes ``rows`` (all when None) of `subbox_frames`,
+    along directions (len(rows), 3)."""
+    n = np.ascontiguousarray(directions, dtype=np.float64)
+    if rows is None:
+        rows = np.arange(n.shape[0])
+    return _support_kernel(
+        np.asarray(rows, dtype=np.int64),
+        frames.v,
+        frames.vnorm,
+        frames.r,
+        frames.dr,
+        frames.half,
+        frames.hsum,
+        frames.position_half,
+        frames.allowance,
+        n,
     )
-    value = g + reach + allowance
-    m = np.argmax(value, axis=1)
-    rows = np.arange(n.shape[0])
-    support = np.nextafter(value[rows, m], np.inf)
-    share = np.empty((n.shape[0], 6))
-    share[:, :3] = np.abs(rn) * 0.5 * (phi - plo)
-    taylor = (first + quad)[rows, m] <= mean_value[rows, m]
-    share[:, 3:] = np.where(
-        taylor[:, None],
-        grads[:, rows, m].T * half + (vnorm[rows, m] * hsum)[:, None] * half,
-        (vnorm[rows, m])[:, None] * half,
-    )
+
+
+@njit(cache=True)
+def _support_kernel(rows, v, vnorm, r, dr, half, hsum, position_half, allowance, n):
+    """Compiled body of `support_along` (the bound of `subbox_support`, corner by corner)."""
+    k_n = n.shape[0]
+    support = np.empty(k_n)
+    share = np.empty((k_n, 6))
+    rn = np.empty(3)
+    drn = np.empty((3, 3))
+    for i in range(k_n):
+        k = rows[i]
+        for a in range(3):
+            rn[a] = r[k, a, 0] * n[i, 0] + r[k, a, 1] * n[i, 1] + r[k, a, 2] * n[i, 2]
+            for j in range(3):
+                drn[j, a] = (
+                    dr[j, k, a, 0] * n[i, 0] + dr[j, k, a, 1] * n[i, 1] + dr[j, k, a, 2] * n[i, 2]
+                )
+        hs = hsum[k]
+        best = -np.inf
+        best_m = 0
+        best_taylor = True
+        for m in range(8):
+            g = v[k, m, 0] * rn[0] + v[k, m, 1] * rn[1] + v[k, m, 2] * rn[2]
+            first = 0.0
+            for j in range(3):
+                gj = v[k, m, 0] * drn[j, 0] + v[k, m, 1] * drn[j, 1] + v[k, m, 2] * drn[j, 2]
+                first += abs(gj) * half[k, j]
+            taylor = first + 0.5 * vnorm[k, m] * hs * hs
+            mean_value = vnorm[k, m] * hs
+            reach = min(taylor, mean_value)
+            value = g + reach + allowance[k, m]
+            if value > best:
+                best = value
+                best_m = m
+                best_taylor = taylor <= mean_value
+        support[i] = np.nextafter(best, np.inf)
+        for a in range(3):
+            share[i, a] = abs(rn[a]) * position_half[k, a]
+        m = best_m
+        for j in range(3):
+            if best_taylor:
+                gj = v[k, m, 0] * drn[j, 0] + v[k, m, 1] * drn[j, 1] + v[k, m, 2] * drn[j, 2]
+                share[i, 3 + j] = abs(gj) * half[k, j] + vnorm[k, m] * hs * half[k, j]
+            else:
+                share[i, 3 + j] = vnorm[k, m] * half[k, j]
     return support, share

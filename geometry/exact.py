@@ -27,7 +27,7 @@ Node W′ × Q′ (a workspace sub-box times a configuration sub-box), centre (x
   otherwise n·y at q_c minus the sweep's motion bound δ(Q′) (MATH.md §4–5). The
   mesh lies in its hull, so L(n) bounds n·(every link point) from below.
 
-  The cable side, S(n) = max over x ∈ W′ of n·A(x), by `subbox_support`
+  The cable side, S(n) = max over x ∈ W′ of n·A(x), by `support_along`
   (MATH.md §1–2: corners for p, a Taylor step with Lagrange remainder for θ; its
   overestimate shrinks quadratically), capped by the whole workspace's certified box.
 
@@ -80,9 +80,15 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import ConvexHull, QhullError
 
-from geometry.distance import segments_mesh_nearest, swept_extremes, triangle_spheres
-from geometry.enclosure import subbox_support
+from geometry.distance import (
+    segments_mesh_nearest,
+    segments_mesh_nearest_ranges,
+    swept_extremes,
+    triangle_spheres,
+)
+from geometry.enclosure import SubboxFrames, subbox_frames, support_along
 from geometry.errors import Cancelled, InputError
 from geometry.spans import SpanSet
 from geometry.sweep import Sweep
@@ -91,6 +97,7 @@ from geometry.verify import (
     LinkGeometry,
     Verification,
     VerifyOptions,
+    _cached,
     _revolute_coordinates,
     _revolute_placer,
     verify_spans,
@@ -262,7 +269,7 @@ def verify_exact(
     robot, workspace = spans.robot, spans.workspace
     names = list(robot.names)
     link_names = [link.name for link in sweep.device.links]
-    links = [LinkGeometry(link) for link in sweep.device.links]
+    links = [_cached(link, LinkGeometry) for link in sweep.device.links]
     lower_box = np.asarray(sweep.lower, dtype=np.float64)
     upper_box = np.asarray(sweep.upper, dtype=np.float64)
     coeffs = sweep.motion_bounds(lower_box[None, :], upper_box[None, :])[0]  # (L, J)
@@ -352,69 +359,140 @@ def verify_exact(
 
 
 @dataclass(frozen=True, eq=False)
-class _Piece:
-    """Part of a link bounded by the convex hull of ``points`` (link frame).
+class _Nodes:
+    """A batch of sub-boxes (k, D) with their centres' cable ends A (k, 3), the
+    link's placements (k, 3, 3), (k, 3) and the direction-free part of their
+    support bounds."""
 
-    triangles : (T, 3) its mesh triangles with their spheres, or None for the whole
-        link of a convex mesh (its nearest points are the link's own)
-    ball_centre, ball_radius : a ball holding the points
-    children : a split of its triangles into two pieces (empty for a leaf)
+    lo: np.ndarray
+    hi: np.ndarray
+    half: np.ndarray
+    ends: np.ndarray
+    lrot: np.ndarray
+    lt: np.ndarray
+    frames: SubboxFrames
+
+
+@dataclass(frozen=True, eq=False)
+class _Pieces:
+    """A link cut into pieces, each bounded by the convex hull of its points (link
+    frame), as a tree in arrays; piece 0, the root, holds the whole link.
+
+    triangles, centroids, radii : the mesh's triangles (reordered so that each
+        piece's are triangles[tri_start[p]:tri_stop[p]]) and their spheres
+    points, pt_start, pt_stop : each piece's points (its hull's vertices, or all of
+        its triangles' vertices for a small piece)
+    ball_centre, ball_radius : (P, 3), (P,) a ball holding each piece's points
+    children : (P, 2) the two pieces splitting a piece's triangles; −1 for a leaf
     """
 
+    triangles: np.ndarray
+    centroids: np.ndarray
+    radii: np.ndarray
+    tri_start: np.ndarray
+    tri_stop: np.ndarray
     points: np.ndarray
-    triangles: np.ndarray | None
-    centroids: np.ndarray | None
-    radii: np.ndarray | None
+    pt_start: np.ndarray
+    pt_stop: np.ndarray
     ball_centre: np.ndarray
-    ball_radius: float
-    children: tuple = ()
+    ball_radius: np.ndarray
+    children: np.ndarray
 
 
-def _ball_about(points: np.ndarray) -> tuple[np.ndarray, float]:
-    centre = 0.5 * (points.min(axis=0) + points.max(axis=0))
-    reach = float(np.sqrt(np.max(np.sum((points - centre) ** 2, axis=1))))
-    return centre, reach * (1.0 + 1e-12)
+def _hull_points(points: np.ndarray) -> np.ndarray:
+    """The vertices of the convex hull of many points (all of them when few or flat)."""
+    if points.shape[0] <= _HULL_ABOVE_POINTS:
+        return points
+    try:
+        return points[ConvexHull(points).vertices]
+    except QhullError:  # flat or degenerate: every point is a safe superset
+        return points
 
 
-def _piece_tree(link: LinkGeometry, centroids: np.ndarray, radii: np.ndarray) -> _Piece:
-    """The link's hull for a convex mesh. Otherwise a tree of pieces: the root holds
+def _piece_tree(link: LinkGeometry) -> _Pieces:
+    """The link's hull alone for a convex mesh. Otherwise a tree: the root holds
     every triangle, and each piece splits its triangles in two by the median of
-    their centres along the widest axis, down to `_LEAF_TRIANGLES`. The mesh is
-    the union of its triangles and each piece's triangles lie in the hull of its
-    vertices, so the smallest bound over any set of pieces covering the triangles
-    bounds the distance to the mesh."""
-    if link.convex:
-        return _Piece(link.hull, None, None, None, *_ball_about(link.hull))
+    their centres along the widest axis, down to single triangles (a triangle is
+    its own hull). The mesh is the union of its triangles and each piece's lie in
+    the hull of its points, so the smallest bound over any set of pieces that
+    covers the triangles bounds the distance to the mesh from below."""
     verts, tris = link.link.vertices, link.link.triangles
+    if link.convex:
+        centroids, radii = triangle_spheres(verts, tris)
+        hull = np.ascontiguousarray(link.hull)
+        centre = 0.5 * (hull.min(axis=0) + hull.max(axis=0))
+        reach = float(np.sqrt(np.max(np.sum((hull - centre) ** 2, axis=1))))
+        return _Pieces(
+            tris,
+            centroids,
+            radii,
+            np.array([0]),
+            np.array([tris.shape[0]]),
+            hull,
+            np.array([0]),
+            np.array([hull.shape[0]]),
+            centre[None],
+            np.array([reach * (1.0 + 1e-12)]),
+            np.full((1, 2), -1),
+        )
     mids = verts[tris].mean(axis=1)
+    order: list[np.ndarray] = []
+    rows: list[list] = []  # [tri_start, tri_stop, left, right]
 
-    def build(group: np.ndarray) -> _Piece:
-        points = np.ascontiguousarray(verts[np.unique(tris[group].ravel())])
-        children: tuple = ()
-        if group.shape[0] > _LEAF_TRIANGLES:
+    def build(group: np.ndarray) -> int:
+        index = len(rows)
+        rows.append([sum(g.shape[0] for g in order), 0, -1, -1])
+        if group.shape[0] > 1:
             c = mids[group]
             axis = int(np.argmax(c.max(axis=0) - c.min(axis=0)))
-            order = group[np.argsort(c[:, axis], kind="stable")]
-            half = order.shape[0] // 2
-            children = (build(order[:half]), build(order[half:]))
-        return _Piece(
-            points,
-            np.ascontiguousarray(tris[group]),
-            np.ascontiguousarray(centroids[group]),
-            np.ascontiguousarray(radii[group]),
-            *_ball_about(points),
-            children,
-        )
+            ordered = group[np.argsort(c[:, axis], kind="stable")]
+            half = ordered.shape[0] // 2
+            rows[index][2] = build(ordered[:half])
+            rows[index][3] = build(ordered[half:])
+        else:
+            order.append(group)
+        rows[index][1] = sum(g.shape[0] for g in order)
+        return index
 
-    return build(np.arange(tris.shape[0]))
+    build(np.arange(tris.shape[0]))
+    perm = np.concatenate(order)
+    tris_p = np.ascontiguousarray(tris[perm])
+    centroids, radii = triangle_spheres(verts, tris_p)
+    table = np.asarray(rows, dtype=np.int64)
+    pts, starts, stops, centres = [], [], [], []
+    count = 0
+    for t0, t1, _, _ in table:
+        piece = _hull_points(verts[np.unique(tris_p[t0:t1].ravel())])
+        pts.append(piece)
+        starts.append(count)
+        count += piece.shape[0]
+        stops.append(count)
+        centres.append(0.5 * (piece.min(axis=0) + piece.max(axis=0)))
+    points = np.ascontiguousarray(np.concatenate(pts))
+    centres = np.asarray(centres)
+    reach = [
+        np.sqrt(np.max(np.sum((q - c) ** 2, axis=1))) for q, c in zip(pts, centres, strict=True)
+    ]
+    return _Pieces(
+        tris_p,
+        centroids,
+        radii,
+        table[:, 0].copy(),
+        table[:, 1].copy(),
+        points,
+        np.asarray(starts, dtype=np.int64),
+        np.asarray(stops, dtype=np.int64),
+        centres,
+        np.asarray(reach) * (1.0 + 1e-12),
+        table[:, 2:].copy(),
+    )
 
 
 # Nodes split per step of the search: the children of the BATCH open nodes with
 # the smallest lower bounds are evaluated together (vectorised).
 _BATCH = 16
-# Triangles of the smallest pieces of a non-convex link (a piece is bounded by
-# the hull of its own vertices; a single triangle is its own hull).
-_LEAF_TRIANGLES = 1
+# Pieces of a non-convex link with more points than this keep only their hull's.
+_HULL_ABOVE_POINTS = 256
 # Newton steps of the tilted plane's angle before giving up on it for a node.
 _TILT_STEPS = 5
 # Gradient steps of the upper bound's polish, and step halvings per step.
@@ -453,7 +531,7 @@ class _PairSearch:
         self.verts = link.link.vertices
         self.tris = link.link.triangles
         self.centroids, self.radii = triangle_spheres(self.verts, self.tris)
-        self.pieces = _piece_tree(link, self.centroids, self.radii)
+        self.pieces = _cached(link, _piece_tree)
         self.margin = margin
         self.floor = floor
         self.options = options
@@ -580,83 +658,98 @@ class _PairSearch:
 
     def evaluate(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Sub-boxes (k, D) → lower bounds (k,) and split scores (k, D); updates the best."""
-        k = lo.shape[0]
         x_c = 0.5 * (lo + hi)
         half = 0.5 * (hi - lo) + _HALF_ULPS * EPS * (np.abs(lo) + np.abs(hi))
         dist, s_pt, m_pt, _, ends, tfs = self._centres(x_c)
-        lrot, lt = tfs[:, :3, :3], tfs[:, :3, 3]
-        tau = self.best.distance_m
-        rows = np.arange(k)
-        args = (dist, s_pt, m_pt, ends, lo, hi, half, lrot, lt)
-        lower, score = self._tree_bound(self.pieces, rows, args, tau, self._threshold())
+        frames = subbox_frames(
+            self.anchor, self.euler, lo[:, :3], hi[:, :3], lo[:, 3:6], hi[:, 3:6]
+        )
+        nodes = _Nodes(lo, hi, half, ends, tfs[:, :3, :3], tfs[:, :3, 3], frames)
+        lower, score = self._tree_bound(nodes, dist, s_pt, m_pt)
         lower = np.where(dist > 0.0, np.maximum(np.maximum(lower, self.floor), 0.0), 0.0)
         return lower, score
 
-    def _tree_bound(self, piece, rows, args, tau, threshold):
-        """Bounds (len(rows),) and scores for nodes ``rows`` against a piece; where the
-        piece's own bound is below ``threshold`` (the node is not settled) the larger
-        of it and the smallest of its children's bounds (each valid) is used."""
-        dist, s_pt, m_pt, ends, lo, hi, half, lrot, lt = (a[rows] for a in args)
-        if piece.triangles is not None and piece is not self.pieces:
-            dist, s_pt, m_pt = self._nearest(lrot, lt, ends, piece)
-        bound, score = self._piece_bound(piece, dist, s_pt, m_pt, ends, lo, hi, half, lrot, lt, tau)
-        refine = np.flatnonzero((bound < threshold) & (dist > 0.0))
-        if not piece.children or refine.shape[0] == 0:
-            return bound, score
-        sub = rows[refine]
-        low, low_score = None, None
-        for child in piece.children:
-            b, sc = self._tree_bound(child, sub, args, tau, threshold)
-            if low is None:
-                low, low_score = b, sc
-            else:
-                better = b < low
-                low = np.where(better, b, low)
-                low_score = np.where(better[:, None], sc, low_score)
-        use = low > bound[refine]
-        bound[refine] = np.where(use, low, bound[refine])
-        score[refine] = np.where(use[:, None], low_score, score[refine])
+    def _tree_bound(self, nodes, dist, s_pt, m_pt):
+        """Bounds (k,) and scores over the piece tree: the root first (its nearest
+        points are the link's), then, where a node is not settled (bound below the
+        threshold), the two halves of the piece with their own nearest points. A
+        refined piece's bound is the larger of its own and the smaller of its
+        halves' (both valid), computed leaves up."""
+        tree = self.pieces
+        tau = self.best.distance_m
+        threshold = self._threshold()
+        rows = np.arange(dist.shape[0])
+        piece = np.zeros_like(rows)
+        d, sp, mp = dist, s_pt, m_pt
+        levels = []
+        while True:
+            if levels:
+                d, sp, mp = self._nearest(nodes, rows, piece)
+            b, sc = self._piece_bound(nodes, rows, piece, d, sp, mp, tau)
+            kids = tree.children[piece]
+            refine = np.flatnonzero((b < threshold) & (d > 0.0) & (kids[:, 0] >= 0))
+            levels.append((b, sc, refine))
+            if refine.shape[0] == 0:
+                break
+            rows = np.repeat(rows[refine], 2)
+            piece = kids[refine].ravel()
+        bound, score = levels[-1][0], levels[-1][1]
+        for b, sc, refine in reversed(levels[:-1]):
+            halves = bound.reshape(-1, 2)
+            pick = np.argmin(halves, axis=1)
+            at = np.arange(pick.shape[0])
+            low = halves[at, pick]
+            low_score = score.reshape(-1, 2, score.shape[1])[at, pick]
+            use = low > b[refine]
+            b = b.copy()
+            sc = sc.copy()
+            b[refine] = np.where(use, low, b[refine])
+            sc[refine] = np.where(use[:, None], low_score, sc[refine])
+            bound, score = b, sc
         return bound, score
 
-    def _nearest(self, lrot, lt, ends, piece):
-        """The centre cables against one piece's triangles: (d, cable point, mesh
-        point), platform frame. The distance is attained, hence >= the pair's best."""
+    def _nearest(self, nodes, rows, piece):
+        """The centre cables of nodes ``rows`` against the triangles of pieces
+        ``piece``: (d, cable point, mesh point), platform frame (attained)."""
+        tree = self.pieces
+        lrot, lt, ends = nodes.lrot[rows], nodes.lt[rows], nodes.ends[rows]
         to_link = lambda pts: np.einsum("kji,kj->ki", lrot, pts - lt)  # noqa: E731
         apex = np.broadcast_to(self.apex, ends.shape)
-        d, s_pt, m_pt = segments_mesh_nearest(
+        d, s_pt, m_pt = segments_mesh_nearest_ranges(
             np.ascontiguousarray(to_link(apex)),
             np.ascontiguousarray(to_link(ends)),
             self.verts,
-            piece.triangles,
-            piece.centroids,
-            piece.radii,
+            tree.triangles,
+            tree.centroids,
+            tree.radii,
+            tree.tri_start[piece],
+            tree.tri_stop[piece],
         )
         s_pt = np.einsum("kij,kj->ki", lrot, s_pt) + lt
         m_pt = np.einsum("kij,kj->ki", lrot, m_pt) + lt
         return d, s_pt, m_pt
 
-    def _piece_bound(self, piece, dist, s_pt, m_pt, ends, lo, hi, half, lrot, lt, tau):
-        """Lower bounds (k,) on the distance from every cable of the nodes to one
-        piece of the link (a convex hull), and split scores (k, D)."""
-        k = lo.shape[0]
-        score = np.zeros((k, lo.shape[1]))
+    def _piece_bound(self, nodes, rows, piece, dist, s_pt, m_pt, tau):
+        """Lower bounds on the distance from every cable of nodes ``rows`` to pieces
+        ``piece`` (each within its hull), and split scores (len(rows), D)."""
+        lo, hi, half = nodes.lo[rows], nodes.hi[rows], nodes.half[rows]
+        ends, lrot, lt = nodes.ends[rows], nodes.lrot[rows], nodes.lt[rows]
+        score = np.zeros((rows.shape[0], lo.shape[1]))
         ok = dist > 0.0
         if not ok.any():
-            return np.zeros(k), score
+            return np.zeros(rows.shape[0]), score
         n = np.where(ok[:, None], m_pt - s_pt, 1.0)
         n = n / np.linalg.norm(n, axis=1)[:, None]
         # (1) A plane through b tilted away from the cable (module docstring).
-        tilt_n, tilt_share = self._tilt(n, ends, lo, hi)
-        tilt_min, tilt_joint = self._link_bounds(piece.points, lrot, lt, tilt_n, half[:, 6:])
+        tilt_n, tilt_share = self._tilt(n, ends, nodes.frames, rows)
+        tilt_min, tilt_joint = self._link_bounds(piece, lrot, lt, tilt_n, half[:, 6:])
         tilt = tilt_min - tilt_n @ self.apex - self.rounding
         tilt = np.where(np.isfinite(tilt_share[:, 0]), tilt, -np.inf)
         # (2) The plane normal to the centre's nearest points, the cable cut at t_hi
         # (the rest is farther than τ from a ball holding the piece).
-        link_min, joint_loss = self._link_bounds(piece.points, lrot, lt, n, half[:, 6:])
+        link_min, joint_loss = self._link_bounds(piece, lrot, lt, n, half[:, 6:])
         ball_o, ball_r = self._ball(piece, lrot, lt, half[:, 6:])
-        support, share = subbox_support(
-            self.anchor, self.euler, lo[:, :3], hi[:, :3], lo[:, 3:6], hi[:, 3:6], n
-        )
+        support, share = support_along(nodes.frames, n, rows)
         support = np.minimum(support, self._box_support(n))
         t_hi = self._t_high(ends, 0.5 * (lo[:, :3] + hi[:, :3]), half, ball_o, ball_r, tau)
         nb = n @ self.apex
@@ -682,13 +775,13 @@ class _PairSearch:
         box = np.sum(np.where(n > 0, self.global_max, self.global_min) * n, axis=1)
         return np.nextafter(box, np.inf) + self.rounding
 
-    def _tilt(self, n, ends, lo, hi):
+    def _tilt(self, n, ends, frames, rows):
         """Planes through b that no cable of the sub-box crosses (bound (1) above).
 
         With u = (A_c − b)/|A_c − b| and e the unit part of n normal to u, the plane
         through b with normal n(β) = cos β e − sin β u holds every cable point
         b + t(A − b), t in [0, 1], on its far side as soon as max over the sub-box
-        of n(β)·A <= n(β)·b (`subbox_support`, certified). β starts at n's own
+        of n(β)·A <= n(β)·b (`support_along`, certified). β starts at n's own
         angle when n leans away from the cable (β₀ > 0), else at atan(V/|A_c − b|),
         V the support's excess along e, and grows by Newton steps until the check
         passes. Returns (k, 3) normals and the
@@ -702,43 +795,53 @@ class _PairSearch:
         mn = np.linalg.norm(m, axis=1)
         e = m / np.where(mn > 0, mn, 1.0)[:, None]
         beta0 = np.arctan2(-a, mn)
-        sup_e, _ = subbox_support(
-            self.anchor, self.euler, lo[:, :3], hi[:, :3], lo[:, 3:6], hi[:, 3:6], e
-        )
+        sup_e, _ = support_along(frames, e, rows)
         excess = np.maximum(sup_e - e @ self.apex, 0.0)
         start = np.maximum(beta0, np.arctan2(excess, length))
         beta = np.where(beta0 > 0, beta0, start)  # first try n itself when it leans away
-        done = np.zeros(n.shape[0], dtype=bool)
         out_n = n.copy()
         out_share = np.full((n.shape[0], 6), np.inf)
+        active = np.flatnonzero(mn > 0)
         for step in range(_TILT_STEPS):
-            cand = np.cos(beta)[:, None] * e - np.sin(beta)[:, None] * u
-            sup, share = subbox_support(
-                self.anchor, self.euler, lo[:, :3], hi[:, :3], lo[:, 3:6], hi[:, 3:6], cand
-            )
+            if active.shape[0] == 0:
+                break
+            b = beta[active]
+            cand = np.cos(b)[:, None] * e[active] - np.sin(b)[:, None] * u[active]
+            sup, share = support_along(frames, cand, rows[active])
             sup = np.minimum(sup, self._box_support(cand))
             gap = sup - cand @ self.apex + self.rounding
-            passed = ~done & (gap <= 0) & (mn > 0) & (beta < 0.5 * np.pi)
-            out_n[passed] = cand[passed]
-            out_share[passed] = share[passed]
-            done |= passed
-            if done.all():
-                break
-            newton = beta + 1.25 * np.maximum(gap, 0.0) / length + 1e-12
+            passed = (gap <= 0) & (b < 0.5 * np.pi)
+            out_n[active[passed]] = cand[passed]
+            out_share[active[passed]] = share[passed]
+            newton = b + 1.25 * np.maximum(gap, 0.0) / length[active] + 1e-12
             if step == 0:
-                newton = np.where(beta0 > 0, np.maximum(start, newton), newton)
-            beta = np.where(done, beta, newton)
+                newton = np.where(beta0[active] > 0, np.maximum(start[active], newton), newton)
+            beta[active] = newton
+            active = active[~passed & (newton < 0.5 * np.pi)]
         return out_n, out_share
 
-    def _link_bounds(self, points, lrot, lt, n, half_q):
-        """min over q ∈ Q′ and points y (a hull's vertices) of n·y (k,), its loss against q_c
-        (k, J′): exact for one fixed revolute axis (`swept_extremes`), else the
-        motion bound δ = Σ_j c_j h_j (MATH.md §4–5) is subtracted."""
+    def _link_bounds(self, piece, lrot, lt, n, half_q):
+        """min over q ∈ Q′ and the points y of pieces ``piece`` of n·y (k,), and its
+        loss against q_c (k, J′): exact for one fixed revolute axis
+        (`swept_extremes`), else the motion bound δ = Σ_j c_j h_j (MATH.md §4–5)
+        is subtracted."""
+        tree = self.pieces
         coeff = self.coeff[self.dims]
         revolute = self.axis is not None
         u, o = self.axis if revolute else (np.zeros(3), np.zeros(3))
         h = half_q[:, 0].copy() if revolute else np.zeros(n.shape[0])
-        centre, swept = swept_extremes(points, lrot, lt, np.ascontiguousarray(n), u, o, h, revolute)
+        centre, swept = swept_extremes(
+            tree.points,
+            tree.pt_start[piece],
+            tree.pt_stop[piece],
+            lrot,
+            lt,
+            np.ascontiguousarray(n),
+            u,
+            o,
+            h,
+            revolute,
+        )
         if revolute:
             link_min = swept - self.rounding
             return link_min, (centre - link_min)[:, None]
@@ -746,12 +849,13 @@ class _PairSearch:
         return centre - delta, half_q * coeff
 
     def _ball(self, piece, lrot, lt, half_q):
-        """(k, 3) centres and (k,) radii of balls holding a piece over Q′: its ball
-        placed at q_c, grown by the motion bound δ (MATH.md §4–5)."""
+        """(k, 3) centres and (k,) radii of balls holding pieces ``piece`` over Q′:
+        their balls placed at q_c, grown by the motion bound δ (MATH.md §4–5)."""
+        tree = self.pieces
         coeff = self.coeff[self.dims]
         delta = half_q @ coeff if half_q.shape[1] else np.zeros(lt.shape[0])
-        centre = np.einsum("kij,j->ki", lrot, piece.ball_centre) + lt
-        return centre, piece.ball_radius + delta + self.rounding
+        centre = np.einsum("kij,kj->ki", lrot, tree.ball_centre[piece]) + lt
+        return centre, tree.ball_radius[piece] + delta + self.rounding
 
     def _t_high(self, ends, p_c, half, ball_o, ball_r, tau):
         """(k,) t_hi in [0, 1]: for t >= t_hi every cable point b + t(A − b), A over

@@ -25,7 +25,7 @@ from test_exact import arm_device, check_witness, cube, tf
 
 from geometry.device import Device, Joint, make_link
 from geometry.distance import segments_mesh_nearest, swept_extremes, triangle_spheres
-from geometry.enclosure import subbox_support
+from geometry.enclosure import subbox_frames, subbox_support
 from geometry.euler import EulerConvention
 from geometry.exact import ExactOptions, _PairSearch, verify_exact
 from geometry.robot import Robot, robot_from_dict
@@ -85,11 +85,14 @@ def test_swept_extremes_against_dense_turns():
         u /= np.linalg.norm(u)
         o = rng.normal(size=3)
         h = rng.uniform(0, 4.0, k)
-        centre, swept = swept_extremes(pts, rots, ts, n, u, o, h, True)
-        still, same = swept_extremes(pts, rots, ts, n, u, o, h, False)
+        # each row uses its own range of the points
+        starts = rng.integers(0, pts.shape[0], k)
+        stops = np.minimum(starts + rng.integers(1, 10, k), pts.shape[0])
+        centre, swept = swept_extremes(pts, starts, stops, rots, ts, n, u, o, h, True)
+        still, same = swept_extremes(pts, starts, stops, rots, ts, n, u, o, h, False)
         assert np.array_equal(centre, still) and np.array_equal(still, same)
         for j in range(k):
-            y = pts @ rots[j].T + ts[j]
+            y = pts[starts[j] : stops[j]] @ rots[j].T + ts[j]
             assert centre[j] == pytest.approx(float(np.min(y @ n[j])), abs=1e-12)
             phis = np.linspace(-min(h[j], np.pi), min(h[j], np.pi), 4001)
             turns = Rotation.from_rotvec(phis[:, None] * u).as_matrix()
@@ -188,7 +191,8 @@ def test_tilted_planes_hold_every_sampled_cable(stabilizer):
         lo, hi = random_subboxes(s, rng, 24)
         dist, s_pt, m_pt, _, ends, _ = s._centres(0.5 * (lo + hi))
         n = (m_pt - s_pt) / dist[:, None]
-        normals, shares = s._tilt(n, ends, lo, hi)
+        frames = subbox_frames(s.anchor, s.euler, lo[:, :3], hi[:, :3], lo[:, 3:6], hi[:, 3:6])
+        normals, shares = s._tilt(n, ends, frames, np.arange(lo.shape[0]))
         for j in np.flatnonzero(np.isfinite(shares[:, 0])):
             seen += 1
             x = sample_in(rng, lo[j], hi[j], 300)
@@ -207,7 +211,8 @@ def test_cut_cable_is_farther_than_tau_from_the_link(stabilizer):
         x_c = 0.5 * (lo + hi)
         half = 0.5 * (hi - lo)
         _, _, _, _, ends, tfs = s._centres(x_c)
-        ball_o, ball_r = s._ball(s.pieces[0], tfs[:, :3, :3], tfs[:, :3, 3], half[:, 6:])
+        root = np.zeros(lo.shape[0], dtype=np.int64)
+        ball_o, ball_r = s._ball(root, tfs[:, :3, :3], tfs[:, :3, 3], half[:, 6:])
         tau = 0.3
         t_hi = s._t_high(ends, x_c[:, :3], half, ball_o, ball_r, tau)
         assert np.any(t_hi < 1)
