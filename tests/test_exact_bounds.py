@@ -297,8 +297,19 @@ def chain_device(hub, rng) -> Device:
     return Device("chain", links, (j1, j2))
 
 
+def ring_device(hub, rng) -> Device:
+    """A non-convex link (a flat ring, 64 sections) on one revolute joint."""
+    ring = trimesh.creation.annulus(r_min=0.05, r_max=0.12, height=0.03, sections=64)
+    ring.apply_translation([rng.uniform(0.1, 0.3), 0.0, 0.0])
+    link = make_link("ring", ring.vertices, ring.faces)
+    joint = Joint("q", "revolute", None, "ring", tf(hub), np.array([0.0, 0.0, 1.0]), -1.0, 1.0)
+    return Device("ring", (link,), (joint,))
+
+
 @pytest.mark.parametrize("seed", range(6))
 def test_random_scenes_tight_intervals_against_sampling(seed):
+    """One revolute arm (convex), a two-joint chain (general motion bound) and a
+    ring (non-convex: bounded piece by piece), in random robots and workspaces."""
     rng = np.random.default_rng(100 + seed)
     seq = SEQUENCES[seed % len(SEQUENCES)]
     robot = Robot(
@@ -316,8 +327,10 @@ def test_random_scenes_tight_intervals_against_sampling(seed):
     direction = robot.base_anchors[0] - robot.platform_anchors[0]
     hub = robot.platform_anchors[0] + 0.15 * direction / np.linalg.norm(direction)
     hub = hub + rng.normal(size=3) * 0.3
-    if seed % 2:
+    if seed % 3 == 1:
         dev = chain_device(hub, rng)
+    elif seed % 3 == 2:
+        dev = ring_device(hub, rng)
     else:
         dev = arm_device(hub, rng.uniform(0.2, 0.5), rng.uniform(0.03, 0.1), -1.0, 1.0)
     sweep = JointSweep(dev)
