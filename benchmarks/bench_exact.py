@@ -33,14 +33,32 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "examples"))
 
+import trimesh  # noqa: E402
 from stabilizer import stabilizer_device  # noqa: E402
 
 from geometry import fcl_adapter  # noqa: E402
+from geometry.device import Device, make_link  # noqa: E402
 from geometry.exact import ExactOptions, verify_exact  # noqa: E402
 from geometry.robot import robot_from_dict  # noqa: E402
 from geometry.spans import compute_spans  # noqa: E402
 from geometry.sweep import JointSweep  # noqa: E402
 from geometry.workspace import workspace_from_dict  # noqa: E402
+
+
+def finned(device: Device) -> Device:
+    """The stabilizer with a box fin added to every arm: non-convex links (the fin
+    stands off the capsule's side near its tip), so exact mode bounds them piece by
+    piece instead of through their hulls."""
+    links = []
+    for link in device.links:
+        mesh = trimesh.Trimesh(link.vertices, link.triangles)
+        lo, hi = mesh.bounds
+        width = float(hi[1] - lo[1])
+        fin = trimesh.creation.box(extents=(0.5 * width, 3.0 * width, 0.5 * width))
+        fin.apply_translation([hi[0] - width, 1.5 * width, 0.0])
+        both = trimesh.util.concatenate([mesh, fin])
+        links.append(make_link(link.name, both.vertices, both.faces))
+    return Device(device.name + "-finned", tuple(links), device.joints)
 
 
 def sampling_baseline(robot, workspace, sweep, budget_s: float, seed: int = 0) -> dict:
@@ -214,6 +232,42 @@ def main() -> None:
                 for ell in range(len(links))
             },
         }
+    if not args.quick:
+        # Non-convex arms: the same device with a fin on every arm.
+        fins = JointSweep(finned(sweep.device))
+        t0 = time.perf_counter()
+        first = verify_exact(spans, fins, ExactOptions())
+        t_first = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        again = verify_exact(spans, fins, ExactOptions())
+        t_again = time.perf_counter() - t0
+        opts = ExactOptions(clearance=True, tolerance_m=1e-3, max_nodes=200_000, time_limit_s=900)
+        t0 = time.perf_counter()
+        tight = verify_exact(spans, fins, opts)
+        t_tight = time.perf_counter() - t0
+        closed = sum(p.upper_m - p.lower_m <= opts.tolerance_m for p in tight.pairs)
+        print(
+            f"\nfinned (non-convex) arms, {fins.device.links[0].triangles.shape[0]} triangles "
+            f"each: decide {t_first:.2f} s first call (builds the piece trees), "
+            f"{t_again:.3f} s again, {again.nodes} nodes, {again.counts()}; clearance to "
+            f"1 mm {t_tight:.1f} s, {tight.nodes} nodes, {closed}/24 pairs closed"
+        )
+        out["non_convex"] = {
+            "triangles_per_arm": int(fins.device.links[0].triangles.shape[0]),
+            "convex": [bool(lk.convex) for lk in fins.device.links],
+            "decide_first_s": t_first,
+            "decide_again_s": t_again,
+            "decide_nodes": again.nodes,
+            "verdicts": again.counts(),
+            "clearance_tolerance_m": opts.tolerance_m,
+            "clearance_s": t_tight,
+            "clearance_nodes": tight.nodes,
+            "pairs_closed": closed,
+            "min_per_cable_m": {
+                name: min(p.lower_m for p in tight.pairs if p.cable == name) for name in robot.names
+            },
+        }
+        del first
     path = ROOT / "benchmarks" / "results" / "exact.json"
     path.write_text(json.dumps(out, indent=2) + "\n")
     print(f"\nwrote {path}")
