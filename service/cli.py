@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import os
 import re
 import sys
@@ -21,6 +22,8 @@ import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from geometry.errors import CablespanError, InputError
 from geometry.robot import Robot, robot_from_dict
@@ -67,6 +70,13 @@ def add_robot_arguments(parser: argparse.ArgumentParser) -> None:
     )
     group.add_argument(
         "--cable-set", metavar="NAME", help="CASPR cable set id (default: the file's default)"
+    )
+    group.add_argument(
+        "--cable-radius",
+        metavar="METRES",
+        type=float,
+        help="radius of every cable (default: the robot file's; 0 for a CASPR file, which "
+        "has none)",
     )
     group.add_argument(
         "--workspace",
@@ -127,6 +137,11 @@ def load_robot_and_workspace(args: argparse.Namespace) -> tuple[Robot, Workspace
     else:
         robot_data = parse_json(read_text(args.robot, "--robot"), str(args.robot))
         robot = robot_from_dict(robot_data)
+    radius = getattr(args, "cable_radius", None)
+    if radius is not None:
+        if not math.isfinite(radius) or radius < 0:
+            raise InputError("--cable-radius", f"= {radius!r} must be finite and >= 0 (metres)")
+        robot = dataclasses.replace(robot, radii=np.full(robot.n_cables, float(radius)))
     workspace_data = None
     if args.workspace is not None:
         workspace_data = parse_json(read_text(args.workspace, "--workspace"), str(args.workspace))

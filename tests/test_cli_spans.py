@@ -175,6 +175,26 @@ def test_caspr_cogiro_gives_the_same_spans_as_the_embedded_json(capsys, cogiro):
     assert from_xml["spans"] == cogiro["spans"]
 
 
+def test_cable_radius_applies_to_every_cable(capsys, cogiro):
+    """CASPR files carry no radius (0); --cable-radius sets one for every cable, for a
+    CASPR file as for a JSON robot, and the spans do not depend on it."""
+    xml = str(CASPR / "CoGiRo_cables.xml")
+    plain = spans_json(["--robot", xml], capsys)
+    given = spans_json(["--robot", xml, "--cable-radius", "0.003"], capsys)
+    assert [s["cable"] for s in given["spans"]] == [s["cable"] for s in plain["spans"]]
+    assert given["spans"] == plain["spans"] == cogiro["spans"]
+    from service.cli import build_parser, load_robot_and_workspace
+
+    for argv, radius in (
+        (["--robot", xml], 0.0),
+        (["--robot", xml, "--cable-radius", "0.003"], 0.003),
+        (["--cable-radius", "0.001"], 0.001),
+    ):
+        args = build_parser().parse_args(["spans", *argv])
+        robot, _ = load_robot_and_workspace(args)
+        assert np.all(robot.radii == radius)
+
+
 def test_workspace_file_and_robot_default_workspace(capsys, tmp_path):
     ws = write_json(tmp_path / "ws.json", SMALL_WORKSPACE)
     robot = write_json(tmp_path / "robot.json", tiny_robot(default_workspace=SMALL_WORKSPACE))
@@ -346,6 +366,8 @@ def test_bad_input_file_exits_2_with_one_line_naming_the_field(capsys, tmp_path,
         (["spans", "--method", "exact"], "argument --method: invalid choice: 'exact'"),
         (["spans", "--format", "glb"], "--format: needs --export DIR"),
         (["spans", "--bodies", "b.xml"], "--bodies: only applies to a CASPR --robot"),
+        (["spans", "--cable-radius", "-0.001"], "--cable-radius: = -0.001 must be finite"),
+        (["spans", "--cable-radius", "inf"], "--cable-radius: = inf must be finite"),
         (["spans", "--robot", "."], "--robot: is a directory, expected a file: ."),
         (["spans", "--robot", str(CASPR / "CoGiRo_cables.xml"), "--cable-set", "x"], "x'>"),
         (["span"], "argument COMMAND: invalid choice: 'span'"),
