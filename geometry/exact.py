@@ -384,6 +384,9 @@ class _Pieces:
         its triangles' vertices for a small piece)
     ball_centre, ball_radius : (P, 3), (P,) a ball holding each piece's points
     children : (P, 2) the two pieces splitting a piece's triangles; −1 for a leaf
+    slack : (P,) how far any vertex of a piece's triangles lies outside the hull of
+        its points (Qhull's hull may leave points outside by rounding; 0 when the
+        points are all the vertices); subtracted from the piece's plane bounds
     """
 
     triangles: np.ndarray
@@ -397,16 +400,31 @@ class _Pieces:
     ball_centre: np.ndarray
     ball_radius: np.ndarray
     children: np.ndarray
+    slack: np.ndarray
 
 
-def _hull_points(points: np.ndarray) -> np.ndarray:
-    """The vertices of the convex hull of many points (all of them when few or flat)."""
+def _hull_points(points: np.ndarray) -> tuple[np.ndarray, float]:
+    """The vertices of the convex hull of points (all of them when few, at most
+    `_HULL_ABOVE_POINTS`, or flat), and how far any point lies outside their hull."""
     if points.shape[0] <= _HULL_ABOVE_POINTS:
-        return points
+        return points, 0.0
     try:
-        return points[ConvexHull(points).vertices]
+        hull = ConvexHull(points)
     except QhullError:  # flat or degenerate: every point is a safe superset
-        return points
+        return points, 0.0
+    return points[hull.vertices], _outside(points, points[hull.vertices])
+
+
+def _outside(points: np.ndarray, vertices: np.ndarray) -> float:
+    """max over points of their distance beyond the facets of conv(vertices) (>= 0),
+    grown by a rounding allowance; every point lies within it of that hull."""
+    try:
+        eq = ConvexHull(vertices).equations  # unit outward normals, n·x + d <= 0 inside
+    except QhullError:
+        return float("inf") if points.shape[0] > vertices.shape[0] else 0.0
+    excess = float(np.max(points @ eq[:, :3].T + eq[:, 3]))
+    scale = float(np.abs(points).max()) + 1.0
+    return max(excess, 0.0) + 64.0 * EPS * scale
 
 
 def _piece_tree(link: LinkGeometry) -> _Pieces:
@@ -420,6 +438,7 @@ def _piece_tree(link: LinkGeometry) -> _Pieces:
     if link.convex:
         centroids, radii = triangle_spheres(verts, tris)
         hull = np.ascontiguousarray(link.hull)
+        slack = _outside(verts, hull) if hull.shape[0] < verts.shape[0] else 0.0
         centre = 0.5 * (hull.min(axis=0) + hull.max(axis=0))
         reach = float(np.sqrt(np.max(np.sum((hull - centre) ** 2, axis=1))))
         return _Pieces(
@@ -434,6 +453,7 @@ def _piece_tree(link: LinkGeometry) -> _Pieces:
             centre[None],
             np.array([reach * (1.0 + 1e-12)]),
             np.full((1, 2), -1),
+            np.array([slack]),
         )
     mids = verts[tris].mean(axis=1)
     order: list[np.ndarray] = []
@@ -459,11 +479,12 @@ def _piece_tree(link: LinkGeometry) -> _Pieces:
     tris_p = np.ascontiguousarray(tris[perm])
     centroids, radii = triangle_spheres(verts, tris_p)
     table = np.asarray(rows, dtype=np.int64)
-    pts, starts, stops, centres = [], [], [], []
+    pts, starts, stops, centres, slack = [], [], [], [], []
     count = 0
     for t0, t1, _, _ in table:
-        piece = _hull_points(verts[np.unique(tris_p[t0:t1].ravel())])
+        piece, outside = _hull_points(verts[np.unique(tris_p[t0:t1].ravel())])
         pts.append(piece)
+        slack.append(outside)
         starts.append(count)
         count += piece.shape[0]
         stops.append(count)
@@ -485,6 +506,7 @@ def _piece_tree(link: LinkGeometry) -> _Pieces:
         centres,
         np.asarray(reach) * (1.0 + 1e-12),
         table[:, 2:].copy(),
+        np.asarray(slack),
     )
 
 
@@ -842,11 +864,12 @@ class _PairSearch:
             h,
             revolute,
         )
+        slack = tree.slack[piece]
         if revolute:
-            link_min = swept - self.rounding
+            link_min = swept - self.rounding - slack
             return link_min, (centre - link_min)[:, None]
         delta = half_q @ coeff if half_q.shape[1] else np.zeros(n.shape[0])
-        return centre - delta, half_q * coeff
+        return centre - delta - slack, half_q * coeff
 
     def _ball(self, piece, lrot, lt, half_q):
         """(k, 3) centres and (k,) radii of balls holding pieces ``piece`` over Q′:
