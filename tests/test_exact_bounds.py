@@ -359,3 +359,37 @@ def test_random_scenes_tight_intervals_against_sampling(seed):
             assert d >= pair.lower_m
         if pair.verdict != "undecided":
             assert pair.verdict != "clear" or pair.upper_m - pair.lower_m <= 1e-3
+
+
+def test_keyframed_device_against_dense_sampling():
+    """A cube carried along a keyframed path (translation and rotation) past the fan
+    robot's cable: the general motion bound of a KeyframeSweep (no fixed axis)."""
+    from test_exact import fan_robot, fixed_device, oracle_distance, yaw_workspace
+
+    from geometry.device import pose_matrix
+    from geometry.sweep import KeyframeSweep
+
+    robot = fan_robot(radius=0.002)
+    ws = yaw_workspace(20.0)
+    spans = compute_spans(robot, ws)
+    dev = fixed_device("box", cube(0.08), [0.0, 0.0, 0.0])
+    path = [
+        ((3.2, 1.9, 6.5), (0, 0, 0)),
+        ((3.8, 1.7, 7.6), (0.3, 0, 0.5)),
+        ((4.4, 1.8, 8.6), (0, 0.4, 1.0)),
+    ]
+    poses = np.array([pose_matrix(np.array(p), np.array(r)) for p, r in path])
+    sweep = KeyframeSweep(dev, poses, np.zeros(0))
+    res = verify_exact(spans, sweep, ExactOptions(clearance=True, tolerance_m=1e-3))
+    pair = res.pairs[0]
+    check_witness(robot, sweep, pair)
+    assert pair.verdict in ("clear", "collision")
+    if pair.verdict == "clear":
+        assert pair.upper_m - pair.lower_m <= 1e-3
+    yaws = np.linspace(ws.angle_min[2], ws.angle_max[2], 61)
+    ss = np.linspace(0.0, 2.0, 61)
+    sampled = min(
+        oracle_distance(robot, 0, sweep, 0, [0, 0, 0], [0, 0, y], [s]) for y in yaws for s in ss
+    )
+    assert sampled >= pair.lower_m
+    assert sampled <= pair.upper_m + 0.02  # the grid is coarse
