@@ -28,7 +28,10 @@ from scipy.spatial.transform import Rotation
 
 from geometry.errors import InputError
 from geometry.mesh_files import IMPORT_TYPES, UNIT_SCALE, load_mesh, stl_triangle_count
+from geometry.options import DeviceLimits
 from geometry.validation import finite_number, require, vector3
+
+DEFAULT_LIMITS = DeviceLimits()
 
 JOINT_KINDS = ("fixed", "revolute", "prismatic")
 
@@ -38,15 +41,6 @@ JOINT_KINDS = ("fixed", "revolute", "prismatic")
 DEGENERATE_AREA_REL = 1e-12
 # A closed mesh is convex when |hull volume - mesh volume| <= this x hull volume.
 CONVEX_VOLUME_REL = 1e-9
-
-
-@dataclass(frozen=True)
-class DeviceLimits:
-    """Caps applied while parsing a device."""
-
-    max_triangles: int = 200_000  # per mesh, before degenerate triangles are dropped
-    max_links: int = 64
-    max_vertices: int = 1_000_000  # per mesh
 
 
 @dataclass(frozen=True, eq=False)
@@ -369,7 +363,7 @@ def _check_tree(links: tuple[Link, ...], joints: tuple[Joint, ...], fp: str) -> 
 def device_from_dict(
     data: Any,
     resolve: Callable[[dict, str], bytes] | None = None,
-    limits: DeviceLimits = DeviceLimits(),
+    limits: DeviceLimits = DEFAULT_LIMITS,
     field_prefix: str = "device",
 ) -> Device:
     """Parse the device JSON contract, naming the offending field on error.

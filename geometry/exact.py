@@ -90,13 +90,13 @@ from geometry.distance import (
 )
 from geometry.enclosure import SubboxFrames, subbox_frames, support_along
 from geometry.errors import Cancelled, InputError
+from geometry.options import ExactOptions
 from geometry.spans import SpanSet
 from geometry.sweep import Sweep
 from geometry.tolerances import EPS
 from geometry.verify import (
     LinkGeometry,
     Verification,
-    VerifyOptions,
     _cached,
     _revolute_coordinates,
     _revolute_placer,
@@ -111,41 +111,6 @@ _PLANE_ROUNDING_ULPS = 64.0
 # Half-widths of a sub-box are widened by this many ulps of its end values so that
 # centre ± half covers [lo, hi] despite the rounding of both.
 _HALF_ULPS = 4.0
-
-
-@dataclass(frozen=True)
-class ExactOptions:
-    """tolerance_m : target width of [lower, upper] with ``clearance`` (> 0)
-    safety_margin_m : added to each cable's radius to form the margin (>= 0)
-    max_nodes : nodes per (cable, link) pair before giving up (undecided)
-    time_limit_s : wall-clock budget of the whole call (span mode included)
-    clearance : refine every pair until upper − lower <= tolerance_m, span-clear
-        pairs included, instead of stopping once the verdict is decided
-    progress_every : nodes between two progress reports
-    """
-
-    tolerance_m: float = 1e-3
-    safety_margin_m: float = 0.0
-    max_nodes: int = 50_000
-    time_limit_s: float = 60.0
-    clearance: bool = False
-    progress_every: int = 500
-
-    def __post_init__(self) -> None:
-        VerifyOptions(self.tolerance_m, self.safety_margin_m, self.max_nodes, self.time_limit_s)
-        if not isinstance(self.clearance, bool):
-            raise InputError("clearance", f"= {self.clearance!r}; expected true or false")
-        pe = self.progress_every
-        if isinstance(pe, bool) or not isinstance(pe, int) or pe < 1:
-            raise InputError("progress_every", f"= {pe!r}; expected an integer >= 1")
-
-    def span_options(self) -> VerifyOptions:
-        return VerifyOptions(
-            tolerance_m=self.tolerance_m,
-            safety_margin_m=self.safety_margin_m,
-            max_nodes=self.max_nodes,
-            time_limit_s=self.time_limit_s,
-        )
 
 
 @dataclass(frozen=True, eq=False)

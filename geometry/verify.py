@@ -56,7 +56,7 @@ from geometry.distance import (
     max_excess,
     refine_plane_certificate,
 )
-from geometry.errors import InputError
+from geometry.options import VerifyOptions
 from geometry.polyhedron import SpanPolyhedron
 from geometry.spans import SpanSet
 from geometry.sweep import JointSweep, Sweep
@@ -69,33 +69,6 @@ _CLUSTER_TRIANGLES = 128
 _COARSE_VERTICES = 512
 # Refinement steps of the certificate direction for convex links.
 _REFINE_STEPS = 4
-
-
-@dataclass(frozen=True)
-class VerifyOptions:
-    """tolerance_m : target width of [lower, upper] (> 0)
-    safety_margin_m : added to each cable's radius to form the margin (>= 0)
-    max_nodes : sub-boxes per (cable, link) pair before giving up (undecided)
-    time_limit_s : wall-clock budget of the whole call
-    """
-
-    tolerance_m: float = 1e-3
-    safety_margin_m: float = 0.0
-    max_nodes: int = 20_000
-    time_limit_s: float = 60.0
-
-    def __post_init__(self) -> None:
-        tol = self.tolerance_m
-        if not isinstance(tol, (int, float)) or not np.isfinite(tol) or tol <= 0:
-            raise InputError("tolerance_m", f"= {tol!r}; expected a positive number of metres")
-        sm = self.safety_margin_m
-        if not isinstance(sm, (int, float)) or not np.isfinite(sm) or sm < 0:
-            raise InputError("safety_margin_m", f"= {sm!r}; expected a number >= 0 (metres)")
-        if not isinstance(self.max_nodes, int) or self.max_nodes < 1:
-            raise InputError("max_nodes", f"= {self.max_nodes!r}; expected an integer >= 1")
-        tl = self.time_limit_s
-        if not isinstance(tl, (int, float)) or not np.isfinite(tl) or tl <= 0:
-            raise InputError("time_limit_s", f"= {tl!r}; expected a positive number of seconds")
 
 
 @dataclass(frozen=True)

@@ -20,23 +20,25 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from geometry.device import Device, DeviceLimits, device_from_dict
 from geometry.errors import InputError
-from geometry.exact import VERDICTS as EXACT_VERDICTS
-from geometry.exact import ExactOptions, ExactPairResult, ExactProgress, verify_exact
-from geometry.robot import Robot
-from geometry.spans import compute_spans
-from geometry.sweep import JointSweep, Sweep, sweep_from_dict
-from geometry.verify import VERDICTS, PairResult, VerifyOptions, verify_spans
-from geometry.workspace import Workspace
+from geometry.options import DeviceLimits, ExactOptions, VerifyOptions
 from service.resources import (
     default_device_dict,
     default_device_mesh,
     parse_json,
     relative_mesh_path,
 )
+
+if TYPE_CHECKING:  # the verification modules load FCL, trimesh and the compiled
+    # kernels; they are imported where used, so that `cablespan spans` starts fast
+    from geometry.device import Device
+    from geometry.exact import ExactPairResult, ExactProgress
+    from geometry.robot import Robot
+    from geometry.sweep import Sweep
+    from geometry.verify import PairResult
+    from geometry.workspace import Workspace
 
 DEFAULTS = VerifyOptions()
 EXACT_DEFAULTS = ExactOptions()
@@ -100,6 +102,9 @@ def verification_report(
     if mode == "exact" and method != "certified":
         raise InputError("method", f"= {method!r}; exact mode needs certified spans")
     t0 = time.perf_counter()
+    from geometry.spans import compute_spans
+    from geometry.verify import VERDICTS, verify_spans
+
     spans = compute_spans(robot, workspace, method=method, samples=samples)
     if mode == "exact":
         return exact_report(
@@ -160,6 +165,10 @@ def exact_report(
     (device, cable, link) with the exact verdict, the certified interval of the
     true cable–link distance and the witness pose; the time limit covers all
     devices, span mode included."""
+    from geometry.exact import VERDICTS as EXACT_VERDICTS
+    from geometry.exact import verify_exact
+    from geometry.verify import verify_spans
+
     t1 = time.perf_counter()
     rows: list[tuple[str, ExactPairResult, tuple[str, ...]]] = []
     nodes = 0
@@ -278,6 +287,9 @@ def parse_device(
     field_prefix: str,
 ) -> DeviceSweep:
     """A device document and its optional ``sweep`` key."""
+    from geometry.device import device_from_dict
+    from geometry.sweep import sweep_from_dict
+
     device = device_from_dict(data, resolve, limits, field_prefix)
     sweep = sweep_from_dict(device, data.get("sweep"), f"{field_prefix}.sweep")
     return DeviceSweep(device, sweep)
@@ -566,6 +578,8 @@ def verify_table(
 
 def _coordinate_kinds(sweep: Sweep) -> dict[str, str]:
     """Configuration name -> 'revolute' | 'prismatic' | 'keyframe'."""
+    from geometry.sweep import JointSweep
+
     if isinstance(sweep, JointSweep):
         return {
             sweep.device.joints[j].name: sweep.device.joints[j].kind for j in sweep.device.moving

@@ -1,0 +1,89 @@
+"""The options and limits of the core's computations, in one light module.
+
+`VerifyOptions` (span mode), `ExactOptions` (exact mode) and `DeviceLimits` (device
+parsing) are plain validated dataclasses; `geometry.verify`, `geometry.exact` and
+`geometry.device` re-export them. Keeping them here lets the command line declare
+its options and defaults without importing FCL, trimesh and the compiled kernels.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from geometry.errors import InputError
+
+
+def _finite(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+@dataclass(frozen=True)
+class VerifyOptions:
+    """tolerance_m : target width of [lower, upper] (> 0)
+    safety_margin_m : added to each cable's radius to form the margin (>= 0)
+    max_nodes : sub-boxes per (cable, link) pair before giving up (undecided)
+    time_limit_s : wall-clock budget of the whole call
+    """
+
+    tolerance_m: float = 1e-3
+    safety_margin_m: float = 0.0
+    max_nodes: int = 20_000
+    time_limit_s: float = 60.0
+
+    def __post_init__(self) -> None:
+        tol = self.tolerance_m
+        if not _finite(tol) or tol <= 0:
+            raise InputError("tolerance_m", f"= {tol!r}; expected a positive number of metres")
+        sm = self.safety_margin_m
+        if not _finite(sm) or sm < 0:
+            raise InputError("safety_margin_m", f"= {sm!r}; expected a number >= 0 (metres)")
+        if not isinstance(self.max_nodes, int) or self.max_nodes < 1:
+            raise InputError("max_nodes", f"= {self.max_nodes!r}; expected an integer >= 1")
+        tl = self.time_limit_s
+        if not _finite(tl) or tl <= 0:
+            raise InputError("time_limit_s", f"= {tl!r}; expected a positive number of seconds")
+
+
+@dataclass(frozen=True)
+class ExactOptions:
+    """tolerance_m : target width of [lower, upper] with ``clearance`` (> 0)
+    safety_margin_m : added to each cable's radius to form the margin (>= 0)
+    max_nodes : nodes per (cable, link) pair before giving up (undecided)
+    time_limit_s : wall-clock budget of the whole call (span mode included)
+    clearance : refine every pair until upper − lower <= tolerance_m, span-clear
+        pairs included, instead of stopping once the verdict is decided
+    progress_every : nodes between two progress reports
+    """
+
+    tolerance_m: float = 1e-3
+    safety_margin_m: float = 0.0
+    max_nodes: int = 50_000
+    time_limit_s: float = 60.0
+    clearance: bool = False
+    progress_every: int = 500
+
+    def __post_init__(self) -> None:
+        VerifyOptions(self.tolerance_m, self.safety_margin_m, self.max_nodes, self.time_limit_s)
+        if not isinstance(self.clearance, bool):
+            raise InputError("clearance", f"= {self.clearance!r}; expected true or false")
+        pe = self.progress_every
+        if isinstance(pe, bool) or not isinstance(pe, int) or pe < 1:
+            raise InputError("progress_every", f"= {pe!r}; expected an integer >= 1")
+
+    def span_options(self) -> VerifyOptions:
+        return VerifyOptions(
+            tolerance_m=self.tolerance_m,
+            safety_margin_m=self.safety_margin_m,
+            max_nodes=self.max_nodes,
+            time_limit_s=self.time_limit_s,
+        )
+
+
+@dataclass(frozen=True)
+class DeviceLimits:
+    """Caps applied while parsing a device."""
+
+    max_triangles: int = 200_000  # per mesh, before degenerate triangles are dropped
+    max_links: int = 64
+    max_vertices: int = 1_000_000  # per mesh
