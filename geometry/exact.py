@@ -11,7 +11,7 @@ b + t(A(x) − b), t ∈ [0, 1], A(x) = R(θ)ᵀ(a − p), in the platform frame
 Node W′ × Q′ (a workspace sub-box times a configuration sub-box), centre (x_c, q_c):
 
 * upper (MATH.md §7): the actual cable at the centre pose against the link's mesh
-  at q_c, by an exact segment–triangle distance (`segments_mesh_nearest`, compiled;
+  at q_c, by an exact segment–triangle distance (`segments_mesh_nearest_ranges`, compiled;
   no FCL, whose GJK is approximate). Every upper bound is attained at a real pose
   and configuration. When the best improves, a projected gradient descent from it
   (`polish`) finds the nearby minimum, often a corner of the box, with more exact
@@ -83,7 +83,6 @@ import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
 from geometry.distance import (
-    segments_mesh_nearest,
     segments_mesh_nearest_ranges,
     swept_extremes,
     triangle_spheres,
@@ -516,8 +515,6 @@ class _PairSearch:
         self.ell = ell
         self.hull = link.hull
         self.verts = link.link.vertices
-        self.tris = link.link.triangles
-        self.centroids, self.radii = triangle_spheres(self.verts, self.tris)
         self.pieces = _cached(link, _piece_tree)
         self.margin = margin
         self.floor = floor
@@ -581,19 +578,8 @@ class _PairSearch:
         rots = self.euler.matrices(x[:, 3:6])
         ends = np.einsum("ki,kij->kj", self.anchor - x[:, :3], rots)  # A = Rᵀ(a − p)
         tfs = self.place(x[:, 6:])
-        lrot, lt = tfs[:, :3, :3], tfs[:, :3, 3]
-        to_link = lambda pts: np.einsum("kji,kj->ki", lrot, pts - lt)  # noqa: E731
-        apex = np.broadcast_to(self.apex, (k, 3))
-        dist, s_pt, m_pt = segments_mesh_nearest(
-            np.ascontiguousarray(to_link(apex)),
-            np.ascontiguousarray(to_link(ends)),
-            self.verts,
-            self.tris,
-            self.centroids,
-            self.radii,
-        )
-        s_pt = np.einsum("kij,kj->ki", lrot, s_pt) + lt
-        m_pt = np.einsum("kij,kj->ki", lrot, m_pt) + lt
+        root = np.zeros(k, dtype=np.int64)
+        dist, s_pt, m_pt = self._nearest(tfs[:, :3, :3], tfs[:, :3, 3], ends, root)
         j = int(np.argmin(dist))
         if self.best is None or dist[j] < self.best.distance_m:
             q = self._configs(x[j : j + 1, 6:])[0]
@@ -671,7 +657,7 @@ class _PairSearch:
         levels = []
         while True:
             if levels:
-                d, sp, mp = self._nearest(nodes, rows, piece)
+                d, sp, mp = self._nearest(nodes.lrot[rows], nodes.lt[rows], nodes.ends[rows], piece)
             b, sc = self._piece_bound(nodes, rows, piece, d, sp, mp, tau)
             kids = tree.children[piece]
             refine = np.flatnonzero((b < threshold) & (d > 0.0) & (kids[:, 0] >= 0))
@@ -695,11 +681,11 @@ class _PairSearch:
             bound, score = b, sc
         return bound, score
 
-    def _nearest(self, nodes, rows, piece):
-        """The centre cables of nodes ``rows`` against the triangles of pieces
-        ``piece``: (d, cable point, mesh point), platform frame (attained)."""
+    def _nearest(self, lrot, lt, ends, piece):
+        """The cables b → ends (k, 3) against the triangles of pieces ``piece`` (k,)
+        of the link placed at (lrot, lt): (d, cable point, mesh point), platform
+        frame; exact, hence attained."""
         tree = self.pieces
-        lrot, lt, ends = nodes.lrot[rows], nodes.lt[rows], nodes.ends[rows]
         to_link = lambda pts: np.einsum("kji,kj->ki", lrot, pts - lt)  # noqa: E731
         apex = np.broadcast_to(self.apex, ends.shape)
         d, s_pt, m_pt = segments_mesh_nearest_ranges(
