@@ -376,18 +376,33 @@ def _hull_points(points: np.ndarray) -> tuple[np.ndarray, float]:
         hull = ConvexHull(points)
     except QhullError:  # flat or degenerate: every point is a safe superset
         return points, 0.0
-    return points[hull.vertices], _outside(points, points[hull.vertices])
+    dropped = np.ones(points.shape[0], dtype=bool)
+    dropped[hull.vertices] = False
+    return points[hull.vertices], _outside(points[dropped], points[hull.vertices])
+
+
+def _rows_not_in(points: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """The points (n, 3) that are not, bit for bit, one of ``rows`` (m, 3)."""
+    as_void = lambda a: np.ascontiguousarray(a, dtype=np.float64).view(  # noqa: E731
+        np.dtype((np.void, 24))
+    )[:, 0]
+    return points[~np.isin(as_void(points), as_void(rows))]
 
 
 def _outside(points: np.ndarray, vertices: np.ndarray) -> float:
     """max over points of their distance beyond the facets of conv(vertices) (>= 0),
     grown by a rounding allowance; every point lies within it of that hull."""
+    if points.shape[0] == 0:
+        return 0.0
     try:
         eq = ConvexHull(vertices).equations  # unit outward normals, n·x + d <= 0 inside
     except QhullError:
-        return float("inf") if points.shape[0] > vertices.shape[0] else 0.0
-    excess = float(np.max(points @ eq[:, :3].T + eq[:, 3]))
-    scale = float(np.abs(points).max()) + 1.0
+        return float("inf")
+    excess = max(
+        float(np.max(chunk @ eq[:, :3].T + eq[:, 3]))
+        for chunk in np.array_split(points, max(1, points.shape[0] // 1024))
+    )
+    scale = float(max(np.abs(points).max(), np.abs(vertices).max())) + 1.0
     return max(excess, 0.0) + 64.0 * EPS * scale
 
 
@@ -402,7 +417,7 @@ def _piece_tree(link: LinkGeometry) -> _Pieces:
     if link.convex:
         centroids, radii = triangle_spheres(verts, tris)
         hull = np.ascontiguousarray(link.hull)
-        slack = _outside(verts, hull) if hull.shape[0] < verts.shape[0] else 0.0
+        slack = _outside(_rows_not_in(verts, hull), hull)
         centre = 0.5 * (hull.min(axis=0) + hull.max(axis=0))
         reach = float(np.sqrt(np.max(np.sum((hull - centre) ** 2, axis=1))))
         return _Pieces(
@@ -422,10 +437,11 @@ def _piece_tree(link: LinkGeometry) -> _Pieces:
     mids = verts[tris].mean(axis=1)
     order: list[np.ndarray] = []
     rows: list[list] = []  # [tri_start, tri_stop, left, right]
+    placed = [0]  # triangles placed in `order` so far
 
     def build(group: np.ndarray) -> int:
         index = len(rows)
-        rows.append([sum(g.shape[0] for g in order), 0, -1, -1])
+        rows.append([placed[0], 0, -1, -1])
         if group.shape[0] > 1:
             c = mids[group]
             axis = int(np.argmax(c.max(axis=0) - c.min(axis=0)))
@@ -435,7 +451,8 @@ def _piece_tree(link: LinkGeometry) -> _Pieces:
             rows[index][3] = build(ordered[half:])
         else:
             order.append(group)
-        rows[index][1] = sum(g.shape[0] for g in order)
+            placed[0] += group.shape[0]
+        rows[index][1] = placed[0]
         return index
 
     build(np.arange(tris.shape[0]))
@@ -478,7 +495,7 @@ def _piece_tree(link: LinkGeometry) -> _Pieces:
 # the smallest lower bounds are evaluated together (vectorised).
 _BATCH = 16
 # Pieces of a non-convex link with more points than this keep only their hull's.
-_HULL_ABOVE_POINTS = 256
+_HULL_ABOVE_POINTS = 2048
 # Newton steps of the tilted plane's angle before giving up on it for a node.
 _TILT_STEPS = 5
 # Gradient steps of the upper bound's polish, and step halvings per step.
