@@ -15,7 +15,11 @@ v_c = a − c the problem becomes max over θ of g_c(θ) = e_kᵀ R(θ)ᵀ v_c.
 
     g(θ) ≤ g(θ_c) + Σ_j |∂_j g(θ_c)| h_j + ½ |v| (Σ_j h_j)²
 
-(Taylor with the Lagrange remainder). Branch and bound splits sub-boxes whose
+(Taylor with the Lagrange remainder), and always g(θ) ≤ |v| (R is a rotation).
+That second bound matters for wide angle ranges: when the rotation can align v
+with the axis, the maximum |v| is reached along a whole curve of θ, which the
+Taylor bound alone would have to cover sub-box by sub-box (a ±180° yaw took
+4.8 million sub-boxes, 177 thousand with it). Branch and bound splits sub-boxes whose
 upper bound exceeds the best attained value by more than the tolerance. The
 reported extreme is the largest remaining upper bound plus a rounding allowance,
 rounded outward; never an attained value.
@@ -172,6 +176,10 @@ def certified_enclosure(
         quad = 0.5 * norms * (hsum * hsum)[:, None]
         allowance = ulps * EPS * norms * (1.0 + hsum + hsum * hsum)[:, None]
         bound_c = g + np.einsum("jnm,nj->nm", np.abs(grads), half) + quad + allowance
+        # A coordinate of Rᵀv never exceeds |v|: when the maximum is |v| itself (the
+        # rotation can align v with the axis), it is reached along a whole curve of
+        # θ, which the Taylor bound alone would have to cover box by box.
+        bound_c = np.minimum(bound_c, norms + allowance)
         best_c = np.argmax(bound_c, axis=1)
         bound = bound_c[rows, best_c]
         # Attained: the centre, and the maximiser of the linear model of the best corner.
@@ -312,7 +320,8 @@ def subbox_support(
         g(θ) <= g(θ_c) + Σ_j |∂_j g(θ_c)| h_j + ½ |v| (Σ_j h_j)²   (Lagrange remainder)
         g(θ) <= g(θ_c) + |v| Σ_j h_j                              (mean value)
 
-    hold, and so does their minimum. The half-widths are widened by a few ulps so
+    hold, and so does their minimum, and so does g(θ) <= |v| (R is a rotation). The
+    half-widths are widened by a few ulps so
     that θ_c ± h covers [angle_lo, angle_hi] despite the rounding of θ_c and h; the
     allowance of `certified_enclosure` (enclosure_rounding_ulps · eps · |v| ·
     (1 + Σh + (Σh)²)) covers the float evaluation, and the result is rounded up
@@ -374,7 +383,8 @@ def _support_kernel(rows, v, vnorm, r, dr, half, hsum, position_half, allowance,
             taylor = first + 0.5 * vnorm[k, m] * hs * hs
             mean_value = vnorm[k, m] * hs
             reach = min(taylor, mean_value)
-            value = g + reach + allowance[k, m]
+            # n·Rᵀv <= |v| whatever the rotation (|n| = 1)
+            value = min(g + reach, vnorm[k, m]) + allowance[k, m]
             if value > best:
                 best = value
                 best_m = m

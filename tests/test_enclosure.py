@@ -206,6 +206,23 @@ def test_full_turn_reaches_the_sphere_bound():
     assert enc.box_min[0, 2] <= 5.0 <= enc.box_max[0, 2]
 
 
+@pytest.mark.parametrize(
+    "orientation",
+    [([-20, -20, -180], [20, 20, 180]), ([-180, -180, -180], [180, 180, 180])],
+    ids=["yaw-turn", "three-turns"],
+)
+def test_cogiro_wide_rotations_contain_sampled_poses(orientation):
+    """Wide ranges, where the |v| bound settles the curves of maximisers (a full yaw
+    turn took 4.8 million sub-boxes without it, three full turns exceeded the budget)."""
+    robot, _ = cogiro()
+    ws = dict(COGIRO["default_workspace"])
+    ws["orientation"] = {"min": orientation[0], "max": orientation[1]}
+    ws = workspace_from_dict(ws)
+    assert_sound(robot, ws, seed=7)
+    enc = certified_enclosure(robot, ws)
+    assert_gap_honest(enc, 1e-6)
+
+
 # --- tightness and the gap -----------------------------------------------------------
 
 
