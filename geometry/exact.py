@@ -498,6 +498,8 @@ _BATCH = 16
 _HULL_ABOVE_POINTS = 2048
 # Newton steps of the tilted plane's angle before giving up on it for a node.
 _TILT_STEPS = 5
+# Bisection steps of the tilted plane's angle once a Newton step has passed.
+_TILT_BISECTIONS = 2
 # Gradient steps of the upper bound's polish, and step halvings per step.
 _POLISH_STEPS = 12
 _POLISH_HALVINGS = 5
@@ -791,23 +793,38 @@ class _PairSearch:
         beta = np.where(beta0 > 0, beta0, start)  # first try n itself when it leans away
         out_n = n.copy()
         out_share = np.full((n.shape[0], 6), np.inf)
+        failed = np.full(n.shape[0], np.nan)  # the largest angle that failed, per row
+        passed_at = np.full(n.shape[0], np.nan)
+
+        def check(idx, b):
+            cand = np.cos(b)[:, None] * e[idx] - np.sin(b)[:, None] * u[idx]
+            sup, share = support_along(frames, cand, rows[idx])
+            sup = np.minimum(sup, self._box_support(cand))
+            gap = sup - cand @ self.apex + self.rounding
+            ok = (gap <= 0) & (b < 0.5 * np.pi)
+            out_n[idx[ok]] = cand[ok]
+            out_share[idx[ok]] = share[ok]
+            passed_at[idx[ok]] = b[ok]
+            failed[idx[~ok]] = b[~ok]
+            return ok, gap
+
         active = np.flatnonzero(mn > 0)
         for step in range(_TILT_STEPS):
             if active.shape[0] == 0:
                 break
             b = beta[active]
-            cand = np.cos(b)[:, None] * e[active] - np.sin(b)[:, None] * u[active]
-            sup, share = support_along(frames, cand, rows[active])
-            sup = np.minimum(sup, self._box_support(cand))
-            gap = sup - cand @ self.apex + self.rounding
-            passed = (gap <= 0) & (b < 0.5 * np.pi)
-            out_n[active[passed]] = cand[passed]
-            out_share[active[passed]] = share[passed]
+            ok, gap = check(active, b)
             newton = b + 1.25 * np.maximum(gap, 0.0) / length[active] + 1e-12
             if step == 0:
                 newton = np.where(beta0[active] > 0, np.maximum(start[active], newton), newton)
             beta[active] = newton
-            active = active[~passed & (newton < 0.5 * np.pi)]
+            active = active[~ok & (newton < 0.5 * np.pi)]
+        # Newton overshoots: bisect between the last failure and the pass.
+        for _ in range(_TILT_BISECTIONS):
+            idx = np.flatnonzero(np.isfinite(passed_at) & np.isfinite(failed))
+            if idx.shape[0] == 0:
+                break
+            check(idx, 0.5 * (failed[idx] + passed_at[idx]))
         return out_n, out_share
 
     def _link_bounds(self, piece, lrot, lt, n, half_q):
