@@ -36,7 +36,8 @@ Node W′ × Q′ (a workspace sub-box times a configuration sub-box), centre (x
   for every x ∈ W′ and t ∈ [0, 1], n(β)·(b + t(A(x) − b)) <= n(β)·b: the plane
   through b normal to n(β) has every cable of the node on one side, and
   L(n(β)) − n(β)·b (minus rounding) bounds the distance from below. β is the
-  smallest angle found by a few Newton steps. Its loss against the centre's
+  smallest passing angle found by a few Newton steps and two bisections (any
+  passing β is valid; a smaller one is tighter). Its loss against the centre's
   distance is about s·sin β, with s the distance from b along the cable to the
   nearest point and tan β ≈ (S(e) − e·b)/|A − b|: first order in the sub-box,
   with the same constant as the true variation (the cable pivots about b).
@@ -776,8 +777,9 @@ class _PairSearch:
         of n(β)·A <= n(β)·b (`support_along`, certified). β starts at n's own
         angle when n leans away from the cable (β₀ > 0), else at atan(V/|A_c − b|),
         V the support's excess along e, and grows by Newton steps until the check
-        passes. Returns (k, 3) normals and the
-        support's (k, 6) coordinate shares; shares are inf where no β passed.
+        passes; bisections between the last failing angle and the passing one then
+        look for a smaller passing β. Returns (k, 3) normals and the support's
+        (k, 6) coordinate shares; shares are inf where no β passed.
         """
         v = ends - self.apex
         length = np.linalg.norm(v, axis=1)
