@@ -374,7 +374,6 @@ class _PairSearch:
         self.global_max = spans.enclosure.box_max[cable]
         self.sweep = sweep
         self.ell = ell
-        self.hull = link.hull
         self.verts = link.link.vertices
         self.pieces = _cached(link, piece_tree)
         self.margin = margin
@@ -395,7 +394,7 @@ class _PairSearch:
             if fast is not None:
                 self.place, u, o = fast
                 self.axis = (np.asarray(u, dtype=np.float64), np.asarray(o, dtype=np.float64))
-        scale = float(np.abs(self.hull).max()) + float(np.abs(self.global_min).max())
+        scale = float(np.abs(link.hull).max()) + float(np.abs(self.global_min).max())
         scale += float(np.abs(self.global_max).max()) + float(np.abs(self.apex).max())
         scale += float(np.abs(self.anchor).max()) + float(np.abs(ws.position_max).max())
         scale += float(np.abs(ws.position_min).max())
