@@ -202,7 +202,7 @@ def refine_plane_certificate(
 
     Each step: g = min over the placed hull of n·y − max over the polyhedron's
     vertices of n·w − rounding is a lower bound on their distance for ANY unit n
-    (MATH.md §6); the hull's extreme vertex y along −n and its exact closest
+    (docs/math.md §6); the hull's extreme vertex y along −n and its exact closest
     polyhedron point q give an attained distance |y − q| and the next direction.
     Returns (lower, upper, p_span, p_link, n_best); lower = upper = 0 when a
     vertex lies in the polyhedron.

@@ -4,13 +4,13 @@ Two methods:
 
 * ``sampled``: the paper's grid, n samples per axis, n⁶ poses, min and max per axis.
   Not certified: the true extremes can lie between samples.
-* ``certified``: a rigorous enclosure over the continuous workspace (MATH.md §1–2).
+* ``certified``: a rigorous enclosure over the continuous workspace (docs/math.md §1–2).
 
-Certified bound (MATH.md §1): for fixed θ each coordinate of Rᵀ(a − p) is affine
+Certified bound (docs/math.md §1): for fixed θ each coordinate of Rᵀ(a − p) is affine
 in p, so its extremes over the position box are at the box corners c; with
 v_c = a − c the problem becomes max over θ of g_c(θ) = e_kᵀ R(θ)ᵀ v_c.
 
-(MATH.md §2): every first and second partial of R has operator norm ≤ 1, so
+(docs/math.md §2): every first and second partial of R has operator norm ≤ 1, so
 |∂g/∂θ_j| ≤ |v| and |∂²g/∂θ_i∂θ_j| ≤ |v|, and on a sub-box θ_c ± h
 
     g(θ) ≤ g(θ_c) + Σ_j |∂_j g(θ_c)| h_j + ½ |v| (Σ_j h_j)²
@@ -312,7 +312,7 @@ def subbox_support(
         each coordinate (p_x, p_y, p_z, θ_1, θ_2, θ_3) in support − n·A(centre),
         which tells a branch and bound which coordinate to split
 
-    One Taylor step per sub-box, no branch and bound. Proof (MATH.md §1–2):
+    One Taylor step per sub-box, no branch and bound. Proof (docs/math.md §1–2):
     n·Rᵀ(a − p) is affine in p, so its maximum over the position box is at one of
     the 8 corners c; with v = a − c and g(θ) = nᵀR(θ)ᵀv = (R(θ)n)·v, every partial
     of g has |∂_j g| <= |v| and |∂²g/∂θ_i∂θ_j| <= |v| (|n| = 1), so on θ_c ± h both

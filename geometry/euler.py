@@ -4,7 +4,7 @@ Any of scipy's twelve sequences, uppercase intrinsic ('XYZ' is R = Rx(a) Ry(b) R
 CASPR's SPATIAL_EULER_XYZ), lowercase extrinsic ('xyz' is R = Rz(c) Ry(b) Rx(a)).
 Angles are in radians here; angle j always belongs to letter j of the sequence.
 
-MATH.md §2: R = M1 M2 M3 with each factor a rotation about a fixed unit axis, so
+docs/math.md §2: R = M1 M2 M3 with each factor a rotation about a fixed unit axis, so
 every first and second partial derivative of R has operator norm <= 1.
 """
 

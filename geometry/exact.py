@@ -5,12 +5,12 @@ convex volume around every position of cable i. A link that enters P_i may still
 never meet the cable itself. Exact mode decides each (cable i, link ℓ) pair by a
 best-first branch and bound jointly over the workspace box (p, θ: six coordinates,
 zero-width ones never split) and the link's dependent configuration coordinates
-(those with a motion bound > 0). Notation as in MATH.md: the cable is the segment
+(those with a motion bound > 0). Notation as in docs/math.md: the cable is the segment
 b + t(A(x) − b), t ∈ [0, 1], A(x) = R(θ)ᵀ(a − p), in the platform frame.
 
 Node W′ × Q′ (a workspace sub-box times a configuration sub-box), centre (x_c, q_c):
 
-* upper (MATH.md §7): the actual cable at the centre pose against the link's mesh
+* upper (docs/math.md §7): the actual cable at the centre pose against the link's mesh
   at q_c, by an exact segment–triangle distance (`segments_mesh_nearest_ranges`, compiled;
   no FCL, whose GJK is approximate). Every upper bound is attained at a real pose
   and configuration. When the best improves, a projected gradient descent from it
@@ -24,11 +24,11 @@ Node W′ × Q′ (a workspace sub-box times a configuration sub-box), centre (x
   The link side, L(n) = min over q ∈ Q′ and hull vertices y of n·y: exact when one
   revolute coordinate turns the link about a fixed axis (`swept_extremes`: along n
   each point moves on a sinusoid, whose minimum over the turn is closed-form);
-  otherwise n·y at q_c minus the sweep's motion bound δ(Q′) (MATH.md §4–5). The
+  otherwise n·y at q_c minus the sweep's motion bound δ(Q′) (docs/math.md §4–5). The
   mesh lies in its hull, so L(n) bounds n·(every link point) from below.
 
   The cable side, S(n) = max over x ∈ W′ of n·A(x), by `support_along`
-  (MATH.md §1–2: corners for p, a Taylor step with Lagrange remainder for θ; its
+  (docs/math.md §1–2: corners for p, a Taylor step with Lagrange remainder for θ; its
   overestimate shrinks quadratically), capped by the whole workspace's certified box.
 
   (1) Tilted plane through b. With u = (A(x_c) − b)/|A(x_c) − b| and e the unit
@@ -672,7 +672,7 @@ class _PairSearch:
     def _link_bounds(self, piece, lrot, lt, n, half_q):
         """min over q ∈ Q′ and the points y of pieces ``piece`` of n·y (k,), and its
         loss against q_c (k, J′): exact for one fixed revolute axis
-        (`swept_extremes`), else the motion bound δ = Σ_j c_j h_j (MATH.md §4–5)
+        (`swept_extremes`), else the motion bound δ = Σ_j c_j h_j (docs/math.md §4–5)
         is subtracted."""
         tree = self.pieces
         coeff = self.coeff[self.dims]
@@ -700,7 +700,7 @@ class _PairSearch:
 
     def _ball(self, piece, lrot, lt, half_q):
         """(k, 3) centres and (k,) radii of balls holding pieces ``piece`` over Q′:
-        their balls placed at q_c, grown by the motion bound δ (MATH.md §4–5)."""
+        their balls placed at q_c, grown by the motion bound δ (docs/math.md §4–5)."""
         tree = self.pieces
         coeff = self.coeff[self.dims]
         delta = half_q @ coeff if half_q.shape[1] else np.zeros(lt.shape[0])

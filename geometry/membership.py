@@ -1,7 +1,7 @@
 """Which spans contain which points: the paper's dot-product test, for many points at once.
 
 Point x lies in span i when n_f·x − P_f <= tol for every face f of P_i (the
-halfspace form of `SpanPolyhedron`: ``normals @ x <= offsets``, MATH.md §3). The
+halfspace form of `SpanPolyhedron`: ``normals @ x <= offsets``, docs/math.md §3). The
 tolerance errs towards "inside" (`Tolerances.membership_m`): vertices and points
 on a face count as inside, and the rounding of a dot product cannot push a
 point of P out of it.

@@ -83,7 +83,7 @@ def compute_spans(
     samples: int = 9,
     tolerances: Tolerances = DEFAULT,
 ) -> SpanSet:
-    """Span polyhedra P_i = conv(B_i ∪ {b_i}) for every cable (MATH.md §3).
+    """Span polyhedra P_i = conv(B_i ∪ {b_i}) for every cable (docs/math.md §3).
 
     With ``method="certified"`` every cable position over the continuous workspace
     lies in its polyhedron; with ``"sampled"`` only those at grid poses do.

@@ -2,8 +2,8 @@
 
 A sweep is a box of configuration coordinates (``lower`` <= q <= ``upper``), a map
 from coordinates to link poses in the platform frame, and a proven motion bound
-(MATH.md §4): coefficients c with |X(q) − X(q′)| <= Σ_j c[l, j] |q_j − q′_j| for
-every point of link l and every q, q′ in a sub-box. Verification (MATH.md §5)
+(docs/math.md §4): coefficients c with |X(q) − X(q′)| <= Σ_j c[l, j] |q_j − q′_j| for
+every point of link l and every q, q′ in a sub-box. Verification (docs/math.md §5)
 turns the bound into a clearance lower bound over a sub-box.
 
 * `JointSweep`: every configuration in the box of the moving joints' ranges.
@@ -98,7 +98,7 @@ class JointSweep:
         return self._bounds(one, one)[0]
 
     def motion_bounds(self, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
-        """Proven motion coefficients over sub-boxes (MATH.md §4).
+        """Proven motion coefficients over sub-boxes (docs/math.md §4).
 
         lower, upper : (k, J) float, sub-boxes of the joint box
         returns : (k, L, J) float64, c with |X(q) − X(q′)| <= Σ_j c[l, j] |q_j − q′_j|
@@ -285,7 +285,7 @@ class KeyframeSweep:
         return dt[:, None] + w[:, None] * reach[None, :]
 
     def motion_bounds(self, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
-        """Proven motion coefficients over sub-intervals of s (MATH.md §4).
+        """Proven motion coefficients over sub-intervals of s (docs/math.md §4).
 
         lower, upper : (k, 1) float, sub-intervals of [0, K − 1]
         returns : (k, L, 1) float64

@@ -2,12 +2,12 @@
 
 For cable i and link ℓ the question is m = min over configurations q of the sweep
 of dist(P_i, link_ℓ(q)). It is answered as a certified interval [lower, upper]
-by best-first branch and bound over the configuration box (MATH.md §4–6):
+by best-first branch and bound over the configuration box (docs/math.md §4–6):
 
 * upper: at a sub-box's centre q_c, FCL's nearest point y on the link is a point
   of link_ℓ(q_c); its exact distance to P_i (geometry.distance, no FCL) is an
   attained value, hence an upper bound on m.
-* lower at q_c (MATH.md §6): with n the unit vector between FCL's nearest points,
+* lower at q_c (docs/math.md §6): with n the unit vector between FCL's nearest points,
   g = min over link hull vertices of n·y − max over span vertices of n·w is a
   lower bound on the distance whatever GJK's error (the plane separates the two
   convex hulls). For a convex link n is refined by alternating the link's
@@ -16,7 +16,7 @@ by best-first branch and bound over the configuration box (MATH.md §4–6):
   warm start leaves a gap). A non-convex link is split into clusters of
   triangles, each certified by its own plane or halfspace bound, so the bound
   stays tight. A link vertex inside P_i (halfspace test) means distance 0.
-* lower over the sub-box q_c ± h (MATH.md §5): every point of the link moves at
+* lower over the sub-box q_c ± h (docs/math.md §5): every point of the link moves at
   most δ = Σ_j c_ℓj h_j (the sweep's proven motion bound), so m ≥ g − δ.
   When the link turns about one fixed axis (one revolute coordinate), the arc of
   every point lies within its sagitta of the chord between the sub-box's end

@@ -44,7 +44,7 @@ def random_poses(ws: Workspace, n: int, seed: int) -> tuple[np.ndarray, np.ndarr
 def boundary_poses(ws: Workspace, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
     """n random workspace poses weighted towards where the extremes are.
 
-    Each position coordinate is at its min or max with probability 0.8 (MATH.md §1:
+    Each position coordinate is at its min or max with probability 0.8 (docs/math.md §1:
     extremes are at position corners), each angle at its min or max with probability
     0.4, uniform otherwise. Uniform poses almost never come near the extremes.
     """
@@ -236,7 +236,7 @@ def test_cogiro_gap_within_tolerance_and_attained_inside():
 
 def test_cogiro_box_is_within_tolerance_of_independent_optimum():
     # For each cable, coordinate and side: grid search over θ at every position
-    # corner (MATH.md §1), refined by L-BFGS-B, with scipy's rotations. The optimum
+    # corner (docs/math.md §1), refined by L-BFGS-B, with scipy's rotations. The optimum
     # found is a true value: the certified bound is above it, by at most the tolerance.
     robot, ws = cogiro()
     enc = certified_enclosure(robot, ws)

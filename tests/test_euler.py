@@ -82,7 +82,7 @@ def test_derivatives_match_central_differences(sequence):
 
 @pytest.mark.parametrize("sequence", ["XYZ", "zxz", "YZY"])
 def test_derivatives_have_unit_operator_norm(sequence):
-    # MATH.md §2: each dR/dθ_j = (product of rotations and one [u]x), norm exactly 1
+    # docs/math.md §2: each dR/dθ_j = (product of rotations and one [u]x), norm exactly 1
     # when the axis is not degenerate; never above 1.
     _, dr = EulerConvention(sequence).matrices_and_derivatives(_angles(3, 100))
     norms = np.linalg.norm(dr, ord=2, axis=(2, 3))

@@ -1,4 +1,4 @@
-"""Sweeps and their motion bounds (MATH.md §4) against dense sampling.
+"""Sweeps and their motion bounds (docs/math.md §4) against dense sampling.
 
 Soundness: on random kinematic trees and keyframed trajectories, no sampled pair
 of configurations in a random sub-box moves any vertex further than the bound.
