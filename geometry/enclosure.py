@@ -27,6 +27,7 @@ rounded outward; never an attained value.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -72,16 +73,26 @@ def enclose(
     method: str = "certified",
     samples: int = 9,
     tolerances: Tolerances = DEFAULT,
+    checkpoint: Callable[[], None] | None = None,
 ) -> Enclosure:
-    """Dispatch to `certified_enclosure` or `sampled_enclosure`."""
+    """Dispatch to `certified_enclosure` or `sampled_enclosure`.
+
+    checkpoint : called between steps (levels of the branch and bound, chunks of
+        the grid); it may raise to stop the computation (a deadline, a cancel flag)
+    """
     if method == "certified":
-        return certified_enclosure(robot, workspace, tolerances)
+        return certified_enclosure(robot, workspace, tolerances, checkpoint)
     if method == "sampled":
-        return sampled_enclosure(robot, workspace, samples)
+        return sampled_enclosure(robot, workspace, samples, checkpoint)
     raise InputError("method", f"unknown method {method!r}; expected one of {list(METHODS)}")
 
 
-def sampled_enclosure(robot: Robot, workspace: Workspace, samples: int = 9) -> Enclosure:
+def sampled_enclosure(
+    robot: Robot,
+    workspace: Workspace,
+    samples: int = 9,
+    checkpoint: Callable[[], None] | None = None,
+) -> Enclosure:
     """The paper's grid: `samples` values per workspace axis, samples⁶ poses.
 
     Not certified: the continuous extremes may lie outside the returned boxes.
@@ -107,6 +118,8 @@ def sampled_enclosure(robot: Robot, workspace: Workspace, samples: int = 9) -> E
     hi = np.full((robot.n_cables, 3), -np.inf)
     chunk = max(1, 2_000_000 // positions.shape[0])
     for start in range(0, angles.shape[0], chunk):
+        if checkpoint is not None:
+            checkpoint()
         rt = np.swapaxes(robot.euler.matrices(angles[start : start + chunk]), 1, 2)  # Rᵀ
         rt_p = np.einsum("kij,pj->kpi", rt, positions)  # (k, n³, 3)
         rt_a = np.einsum("kij,cj->kci", rt, a)  # (k, cables, 3)
@@ -129,7 +142,10 @@ def sampled_enclosure(robot: Robot, workspace: Workspace, samples: int = 9) -> E
 
 
 def certified_enclosure(
-    robot: Robot, workspace: Workspace, tolerances: Tolerances = DEFAULT
+    robot: Robot,
+    workspace: Workspace,
+    tolerances: Tolerances = DEFAULT,
+    checkpoint: Callable[[], None] | None = None,
 ) -> Enclosure:
     """Certified boxes over the continuous workspace, see the module docstring.
 
@@ -203,6 +219,8 @@ def certified_enclosure(
     nodes = 0
     budget = tolerances.enclosure_max_nodes
     while prob.shape[0]:
+        if checkpoint is not None:
+            checkpoint()
         nodes += prob.shape[0]
         if nodes > budget:
             raise BudgetExceeded(

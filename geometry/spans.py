@@ -5,6 +5,7 @@ This is the library entry point of the span computation and its JSON form.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -82,13 +83,15 @@ def compute_spans(
     method: str = "certified",
     samples: int = 9,
     tolerances: Tolerances = DEFAULT,
+    checkpoint: Callable[[], None] | None = None,
 ) -> SpanSet:
     """Span polyhedra P_i = conv(B_i ∪ {b_i}) for every cable (MATH.md §3).
 
     With ``method="certified"`` every cable position over the continuous workspace
     lies in its polyhedron; with ``"sampled"`` only those at grid poses do.
+    ``checkpoint`` is called between steps of the enclosure and may raise to stop it.
     """
-    enc = enclose(robot, workspace, method, samples, tolerances)
+    enc = enclose(robot, workspace, method, samples, tolerances, checkpoint)
     polys = tuple(
         span_polyhedron(enc.box_min[i], enc.box_max[i], robot.platform_anchors[i], tolerances)
         for i in range(robot.n_cables)

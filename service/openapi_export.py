@@ -1,6 +1,7 @@
 """Write the service's OpenAPI document: ``python -m service.openapi_export PATH``.
 
-Deterministic: sorted keys, two-space indent, UTF-8, trailing newline.
+Deterministic: built from the default settings (not the environment), sorted keys,
+two-space indent, UTF-8, trailing newline.
 """
 
 from __future__ import annotations
@@ -11,9 +12,11 @@ from pathlib import Path
 
 
 def openapi_text() -> str:
-    from service.app import openapi_document
+    from service.http.app import create_app
+    from service.settings import default_settings
 
-    return json.dumps(openapi_document(), indent=2, sort_keys=True, ensure_ascii=False) + "\n"
+    doc = create_app(default_settings()).openapi()
+    return json.dumps(doc, indent=2, sort_keys=True, ensure_ascii=False) + "\n"
 
 
 def main(argv: list[str] | None = None) -> int:

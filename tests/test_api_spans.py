@@ -14,8 +14,8 @@ from live_server import live_server_fixture  # noqa: F401  (provides `live_serve
 
 from service.app import app
 from service.cli import main
-from service.errors import ERROR_TABLE, field_loc
-from service.schemas import SpansResponse
+from service.http.models import SpansResponse
+from service.problems import ERROR_TABLE, field_loc
 
 with warnings.catch_warnings():
     warnings.filterwarnings("ignore", message="Using `httpx` with `starlette.testclient`")
@@ -140,7 +140,7 @@ def test_live_422_names_the_field(live_server, content, loc, msg):
         timeout=30,
     )
     assert response.status_code == 422
-    (detail,) = response.json()["detail"]
+    (detail,) = response.json()["errors"]
     assert detail["loc"] == loc and msg in detail["msg"] and detail["type"] == "value_error"
 
 
@@ -215,7 +215,7 @@ BAD_BODIES = [
 def test_bad_body_is_422_with_the_field_in_loc(client, body, loc, msg):
     response = client.post("/v1/spans", json=body)
     assert response.status_code == 422
-    (detail,) = response.json()["detail"]
+    (detail,) = response.json()["errors"]
     assert detail == {"loc": loc, "msg": detail["msg"], "type": "value_error"}
     assert msg in detail["msg"]
 
@@ -256,7 +256,7 @@ def test_malformed_or_non_finite_json_is_422(client, content, loc, msg):
         "/v1/spans", content=content, headers={"content-type": "application/json"}
     )
     assert response.status_code == 422
-    (detail,) = response.json()["detail"]
+    (detail,) = response.json()["errors"]
     assert detail["loc"] == loc and msg in detail["msg"]
 
 
@@ -283,7 +283,7 @@ def test_budget_exceeded_is_422_not_500(client):
     }
     response = client.post("/v1/spans", json={"workspace": workspace})
     assert response.status_code == 422
-    (detail,) = response.json()["detail"]
+    (detail,) = response.json()["errors"]
     assert detail["type"] == "budget_exceeded"
     assert detail["loc"] == ["body"]
     assert "exceeded 1000000 nodes" in detail["msg"]
@@ -317,13 +317,16 @@ def test_error_table_sends_every_input_error_to_422():
 def test_server_cost_limits_are_422_naming_the_field():
     from fastapi.testclient import TestClient
 
-    from service.app import MAX_SAMPLES, MIN_TOLERANCE_M, app
+    from service.http.app import create_app
+    from service.settings import default_settings
 
-    client = TestClient(app)
+    settings = default_settings()
+    MAX_SAMPLES, MIN_TOLERANCE_M = settings.max_samples, settings.min_tolerance_m
+    client = TestClient(create_app(settings))
     r = client.post("/v1/spans", json={"tolerance_m": MIN_TOLERANCE_M / 10})
     assert r.status_code == 422
-    assert r.json()["detail"][0]["loc"] == ["body", "tolerance_m"]
+    assert r.json()["errors"][0]["loc"] == ["body", "tolerance_m"]
     r = client.post("/v1/spans", json={"method": "sampled", "samples": MAX_SAMPLES + 1})
     assert r.status_code == 422
-    assert r.json()["detail"][0]["loc"] == ["body", "samples"]
-    assert str(MAX_SAMPLES) in r.json()["detail"][0]["msg"]
+    assert r.json()["errors"][0]["loc"] == ["body", "samples"]
+    assert str(MAX_SAMPLES) in r.json()["errors"][0]["msg"]

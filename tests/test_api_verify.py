@@ -20,12 +20,13 @@ from geometry.robot import robot_from_dict
 from geometry.spans import compute_spans
 from geometry.sweep import JointSweep
 from geometry.verify import VerifyOptions, verify_spans
-from service import verify_api
 from service.app import app
 from service.cli import main
-from service.resources import default_device_dict, default_device_mesh, default_robot_dict
-from service.resources import resolve_workspace as default_workspace
-from service.schemas import VerifyResponse
+from service.documents import default_device_dict, default_device_mesh, default_robot_dict
+from service.documents import resolve_workspace as default_workspace
+from service.http.app import create_app
+from service.http.models import VerifyResponse
+from service.settings import Settings
 
 with warnings.catch_warnings():
     warnings.filterwarnings("ignore", message="Using `httpx` with `starlette.testclient`")
@@ -283,7 +284,7 @@ BAD_BODIES = [
 def test_bad_body_is_422_with_the_field_in_loc(client, body, loc, msg):
     response = client.post("/v1/verify", json=body)
     assert response.status_code == 422
-    (detail,) = response.json()["detail"]
+    (detail,) = response.json()["errors"]
     assert detail["loc"] == loc and detail["type"] == "value_error"
     assert msg in detail["msg"], detail["msg"]
 
@@ -321,7 +322,7 @@ def test_bad_body_is_422_with_the_field_in_loc(client, body, loc, msg):
 def test_bad_multipart_is_422_with_the_field_in_loc(client, data, files, loc, msg):
     response = client.post("/v1/verify", data=data, files=files)
     assert response.status_code == 422
-    (detail,) = response.json()["detail"]
+    (detail,) = response.json()["errors"]
     assert detail["loc"] == loc and msg in detail["msg"], detail
 
 
@@ -339,22 +340,23 @@ def test_malformed_json_is_422(client, content, loc, msg):
         "/v1/verify", content=content, headers={"content-type": "application/json"}
     )
     assert response.status_code == 422
-    (detail,) = response.json()["detail"]
+    (detail,) = response.json()["errors"]
     assert detail["loc"] == loc and msg in detail["msg"]
 
 
-def test_oversized_body_is_413(client, monkeypatch):
-    monkeypatch.setattr(verify_api, "MAX_BODY_BYTES", 1024)
+def test_oversized_body_is_413():
+    client = TestClient(create_app(Settings(max_body_bytes=1024)))
     big = client.post("/v1/verify", json={"devices": [BASE64]})
     assert big.status_code == 413
-    assert big.json() == {
-        "detail": [
-            {
-                "loc": ["body"],
-                "msg": "request body exceeds the size cap of 1024 bytes",
-                "type": "request_too_large",
-            }
-        ]
+    assert big.headers["content-type"] == "application/problem+json"
+    body = big.json()
+    assert body == {
+        "type": "https://cablespan.dev/problems/payload-too-large",
+        "title": "Payload too large",
+        "status": 413,
+        "detail": "request body exceeds the size cap of 1024 bytes",
+        "instance": "/v1/verify",
+        "request_id": big.headers["x-request-id"],
     }
     up = multipart(client, {"devices": [UPLOAD]}, UPLOAD_FILES)
     assert up.status_code == 413

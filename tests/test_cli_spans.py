@@ -183,7 +183,8 @@ def test_cable_radius_applies_to_every_cable(capsys, cogiro):
     given = spans_json(["--robot", xml, "--cable-radius", "0.003"], capsys)
     assert [s["cable"] for s in given["spans"]] == [s["cable"] for s in plain["spans"]]
     assert given["spans"] == plain["spans"] == cogiro["spans"]
-    from service.cli import build_parser, load_robot_and_workspace
+    from service.cli import build_parser
+    from service.cli.arguments import load_robot_and_workspace
 
     for argv, radius in (
         (["--robot", xml], 0.0),

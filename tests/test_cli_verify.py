@@ -21,8 +21,8 @@ from geometry.spans import compute_spans
 from geometry.sweep import JointSweep
 from geometry.verify import VerifyOptions, verify_spans
 from service.cli import main
-from service.resources import default_device_dict, default_device_mesh, default_robot_dict
-from service.resources import resolve_workspace as default_workspace
+from service.documents import default_device_dict, default_device_mesh, default_robot_dict
+from service.documents import resolve_workspace as default_workspace
 
 CONSOLE_SCRIPT = Path(sys.executable).parent / "cablespan"
 ROW = re.compile(

@@ -382,13 +382,13 @@ def test_cli_exact_json_matches_the_library_and_every_witness(capsys):
     from geometry.device import device_from_dict
     from geometry.robot import robot_from_dict
     from service.cli import main
-    from service.resources import (
+    from service.documents import (
         default_device_dict,
         default_device_mesh,
         default_robot_dict,
         resolve_workspace,
     )
-    from service.schemas import ExactVerifyResponse
+    from service.http.models import ExactVerifyResponse
 
     assert main(["verify", "--mode", "exact", "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
@@ -507,7 +507,7 @@ def test_http_exact_finds_the_corner_collision_and_refuses_bad_options():
     from fastapi.testclient import TestClient
 
     from service.app import app
-    from service.schemas import ExactVerifyResponse
+    from service.http.models import ExactVerifyResponse
 
     client = TestClient(app)
     response = client.post("/v1/verify", json=inline_fan_request())
@@ -532,4 +532,4 @@ def test_http_exact_finds_the_corner_collision_and_refuses_bad_options():
     ):
         response = client.post("/v1/verify", json={**inline_fan_request(), **bad})
         assert response.status_code == 422
-        assert response.json()["detail"][0]["loc"][-1] == field
+        assert response.json()["errors"][0]["loc"][-1] == field

@@ -13,9 +13,9 @@ import pytest
 from geometry.robot import robot_from_dict
 from geometry.spans import compute_spans
 from geometry.workspace import workspace_from_dict
+from service.documents import default_robot_dict
+from service.http.models import RobotDocument, SpansRequest, SpansResponse
 from service.openapi_export import openapi_text
-from service.resources import default_robot_dict
-from service.schemas import RobotDocument, SpansRequest, SpansResponse
 
 REPO = Path(__file__).resolve().parents[1]
 STORED = REPO / "openapi" / "openapi.json"
@@ -49,7 +49,7 @@ def test_document_describes_both_routes_and_resolves_every_ref():
     post = doc["paths"]["/v1/spans"]["post"]
     body_schema = post["requestBody"]["content"]["application/json"]["schema"]
     assert body_schema == {"$ref": "#/components/schemas/SpansRequest"}
-    assert set(post["responses"]) == {"200", "422"}
+    assert set(post["responses"]) == {"200", "413", "422"}
     ok = post["responses"]["200"]["content"]["application/json"]["schema"]
     assert ok == {"$ref": "#/components/schemas/SpansResponse"}
     schemas = doc["components"]["schemas"]

@@ -164,14 +164,22 @@ class Health(BaseModel):
 
 class ValidationIssue(BaseModel):
     loc: list[str | int] = Field(description='Path of the field, e.g. ["body", "samples"].')
-    msg: str
+    msg: str = Field(description="What is wrong: the same text the CLI prints.")
     type: str
 
 
-class ValidationErrorBody(BaseModel):
-    """FastAPI's usual 422 shape; ``msg`` is the same text the CLI prints."""
+class ProblemDetails(BaseModel):
+    """RFC 9457 ``application/problem+json``: every error of the service."""
 
-    detail: list[ValidationIssue]
+    type: str = Field(description="https://cablespan.dev/problems/<slug>")
+    title: str
+    status: int
+    detail: str = Field(description="`<field>: <message>` for invalid input.")
+    instance: str | None = Field(None, description="The request path.")
+    request_id: str | None = Field(None, description="The X-Request-ID of the request.")
+    errors: list[ValidationIssue] | None = Field(
+        None, description="422 only: one entry per invalid field, `loc` its path."
+    )
 
 
 # ---------------------------------------------------------------- POST /v1/verify

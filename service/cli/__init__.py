@@ -1,0 +1,82 @@
+"""The ``cablespan`` command line: `main` (the console script).
+
+Each subcommand is a module of this package with one ``add_<name>_command(subparsers)``
+function that declares its arguments and sets ``run`` to a function of the parsed
+arguments returning the exit code; `SUBCOMMANDS` lists them. Arguments shared by
+subcommands are in `service.cli.arguments`.
+
+Every bad input ends the process with exit code 2 and one line on stderr,
+``cablespan: error: <field>: <what is wrong>``, never a traceback (exit codes from
+`service.problems`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from collections.abc import Callable, Sequence
+
+from geometry.errors import CablespanError, InputError
+from service import __version__
+from service.cli.spans import add_spans_command
+from service.cli.verify import add_verify_command
+from service.problems import exit_code
+
+PROG = "cablespan"
+# Fields named by the geometry core that are command-line options here.
+CORE_FIELD_NAMES = {"tolerance": "--tolerance", "samples": "--samples", "method": "--method"}
+
+
+class UsageError(Exception):
+    """A malformed command line (argparse's complaints, raised instead of exiting)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # type: ignore[override]
+        raise UsageError(message)
+
+
+SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
+    add_spans_command,
+    add_verify_command,
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog=PROG,
+        description="Certified cable-span polyhedra of cable-driven parallel robots.",
+    )
+    parser.add_argument("--version", action="version", version=f"{PROG} {__version__}")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for add_command in SUBCOMMANDS:
+        add_command(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line and return its exit code (2 for any bad input)."""
+    try:
+        args = build_parser().parse_args(argv)
+        return args.run(args)
+    except UsageError as exc:
+        return _fail(str(exc), 2)
+    except InputError as exc:
+        field = CORE_FIELD_NAMES.get(exc.field, exc.field)
+        return _fail(f"{field}: {exc.message}" if field else exc.message, exit_code(exc))
+    except CablespanError as exc:
+        return _fail(str(exc), exit_code(exc))
+    except BrokenPipeError:  # e.g. `cablespan spans --json | head -c 100`
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # no second error when Python flushes stdout
+        return 1
+
+
+def _fail(message: str, code: int) -> int:
+    print(f"{PROG}: error: {' '.join(message.split())}", file=sys.stderr)
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,144 @@
+"""Command-line arguments shared by the subcommands: the robot, the workspace, the
+span method, and reading the files they name into core values (through
+`service.documents`, the same parsing as the HTTP bodies)."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from geometry.errors import InputError
+from geometry.robot import Robot
+from geometry.workspace import Workspace
+from service.documents import (
+    caspr_robot,
+    default_robot_dict,
+    parse_json,
+    resolve_workspace,
+    robot_document,
+)
+
+
+def add_robot_arguments(parser: argparse.ArgumentParser) -> None:
+    """--robot, --bodies, --cable-set and --workspace, defaulting to CoGiRo."""
+    group = parser.add_argument_group("robot and workspace (default: the embedded CoGiRo)")
+    group.add_argument(
+        "--robot",
+        metavar="FILE",
+        type=Path,
+        help="robot JSON file, or a CASPR *_cables.xml file (chosen by the .xml extension)",
+    )
+    group.add_argument(
+        "--bodies",
+        metavar="FILE",
+        type=Path,
+        help="CASPR *_bodies.xml file (default: the sibling of --robot, if present)",
+    )
+    group.add_argument(
+        "--cable-set", metavar="NAME", help="CASPR cable set id (default: the file's default)"
+    )
+    group.add_argument(
+        "--cable-radius",
+        metavar="METRES",
+        type=float,
+        help="radius of every cable (default: the robot file's; 0 for a CASPR file, which "
+        "has none)",
+    )
+    group.add_argument(
+        "--workspace",
+        metavar="FILE",
+        type=Path,
+        help="workspace JSON file (default: the robot file's default_workspace, else CoGiRo's)",
+    )
+
+
+def add_span_method_arguments(parser: argparse.ArgumentParser) -> None:
+    """--method and --samples: how the spans are computed (shared by subcommands)."""
+    parser.add_argument(
+        "--method",
+        choices=("certified", "sampled"),
+        default="certified",
+        help="certified (default): rigorous over the continuous workspace; sampled: the "
+        "paper's grid of N⁶ poses, not certified",
+    )
+    parser.add_argument(
+        "--samples",
+        metavar="N",
+        type=int,
+        default=9,
+        help="grid values per workspace axis for --method sampled (default 9)",
+    )
+
+
+def read_text(path: Path, option: str) -> str:
+    """The UTF-8 text of a file named on the command line, or an InputError."""
+    try:
+        return path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError(option, f"no such file: {path}") from None
+    except IsADirectoryError:
+        raise InputError(option, f"is a directory, expected a file: {path}") from None
+    except UnicodeDecodeError as exc:
+        raise InputError(option, f"{path} is not UTF-8 text (byte {exc.start})") from None
+    except OSError as exc:
+        raise InputError(option, f"cannot read {path}: {exc.strerror}") from None
+
+
+def load_robot_and_workspace(args: argparse.Namespace) -> tuple[Robot, Workspace]:
+    """The robot and workspace named by `add_robot_arguments`' options."""
+    robot_data: dict[str, Any] | None = None
+    caspr_options = [
+        option
+        for option, value in (("--bodies", args.bodies), ("--cable-set", args.cable_set))
+        if value is not None
+    ]
+    is_xml = args.robot is not None and args.robot.suffix.lower() == ".xml"
+    if caspr_options and not is_xml:
+        raise InputError(caspr_options[0], "only applies to a CASPR --robot FILE_cables.xml")
+    if args.robot is None:
+        robot_data = default_robot_dict()
+        robot = robot_document(robot_data)
+    elif is_xml:
+        robot = _caspr_robot(args.robot, args.bodies, args.cable_set)
+    else:
+        robot_data = parse_json(read_text(args.robot, "--robot"), str(args.robot))
+        robot = robot_document(robot_data)
+    radius = getattr(args, "cable_radius", None)
+    if radius is not None:
+        if not math.isfinite(radius) or radius < 0:
+            raise InputError("--cable-radius", f"= {radius!r} must be finite and >= 0 (metres)")
+        robot = dataclasses.replace(robot, radii=np.full(robot.n_cables, float(radius)))
+    workspace_data = None
+    if args.workspace is not None:
+        workspace_data = parse_json(read_text(args.workspace, "--workspace"), str(args.workspace))
+    return robot, resolve_workspace(workspace_data, robot_data)
+
+
+def _caspr_robot(cables: Path, bodies: Path | None, cable_set: str | None) -> Robot:
+    if bodies is None and cables.name.endswith("_cables.xml"):
+        sibling = cables.with_name(cables.name[: -len("_cables.xml")] + "_bodies.xml")
+        bodies = sibling if sibling.is_file() else None
+    bodies_xml = read_text(bodies, "--bodies") if bodies is not None else None
+    try:
+        return caspr_robot(read_text(cables, "--robot"), bodies_xml, cable_set=cable_set)
+    except InputError as exc:
+        raise InputError(_caspr_field(exc.field, cables, bodies), exc.message) from None
+
+
+def _caspr_field(field: str, cables: Path, bodies: Path | None) -> str:
+    """Name the file behind a CASPR import field: ``cables_xml`` is the --robot file,
+    ``/bodies_system/...`` an element of the bodies file."""
+    if field == "cable_set":
+        return "--cable-set"
+    for prefix, path in (("cables_xml", cables), ("bodies_xml", bodies)):
+        if field == prefix:
+            return str(path)
+    for root, path in (("/cables", cables), ("/bodies_system", bodies)):
+        if field.startswith(root):
+            return f"{path}:{field}"
+    return field

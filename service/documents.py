@@ -1,0 +1,500 @@
+"""JSON documents -> core values: the one place both edges parse their input.
+
+A robot document (JSON, or CASPR ``*_cables.xml`` + ``*_bodies.xml`` bytes), a
+workspace, devices with their ``sweep`` and meshes (inline arrays, ``data_base64``,
+multipart ``upload`` or ``file`` paths), and the options of a request become the
+frozen inputs of `service.usecases`: `SpansInput` and `VerifyInput`. The values
+themselves are validated by the geometry parsers (`geometry.robot.robot_from_dict`,
+`geometry.workspace.workspace_from_dict`, `geometry.device.device_from_dict`,
+`geometry.sweep.sweep_from_dict`, the option dataclasses of `geometry.options`);
+this module adds what only the edge knows: which keys a request may carry, the
+server's caps from `service.settings.Settings`, the embedded defaults (CoGiRo and
+the example stabilizer) and where mesh bytes come from. Each rule is checked once.
+
+Every error is a `geometry.errors.InputError` naming the field as a dotted path
+(``devices[0].links[2].mesh``); `service.problems` turns it into a 422 or exit code 2.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from functools import lru_cache
+from importlib import resources
+from pathlib import Path, PurePosixPath, PureWindowsPath
+from typing import TYPE_CHECKING, Any
+
+from geometry.errors import InputError
+from geometry.options import DeviceLimits, ExactOptions, VerifyOptions
+from geometry.robot import Robot, robot_from_dict
+from geometry.tolerances import DEFAULT, Tolerances
+from geometry.workspace import Workspace, workspace_from_dict
+
+if TYPE_CHECKING:  # device and sweep load trimesh and the compiled kernels: imported
+    # where used, so that `cablespan spans` starts fast
+    from geometry.device import Device
+    from geometry.sweep import Sweep
+    from service.settings import Settings
+
+# The largest int that converts to a finite float64 has 1024 bits.
+_FLOAT_MAX_BITS = 1024
+METHODS = ("certified", "sampled")
+MODES = ("span", "exact")
+DEFAULT_METHOD = "certified"
+DEFAULT_SAMPLES = 9
+VERIFY_DEFAULTS = VerifyOptions()
+EXACT_DEFAULTS = ExactOptions()
+SPANS_KEYS = ("robot", "workspace", "method", "samples", "tolerance_m")
+VERIFY_KEYS = (
+    "robot",
+    "workspace",
+    "method",
+    "samples",
+    "devices",
+    "tolerance_m",
+    "safety_margin_m",
+    "max_nodes",
+    "time_limit_s",
+    "max_triangles",
+    "mode",
+    "clearance",
+    "exact_max_nodes",
+)
+# Fields named by the geometry core that have another name in a request body.
+CORE_FIELD_NAMES = {"tolerance": "tolerance_m"}
+
+MeshResolver = Callable[[dict, str], bytes]
+
+
+# ------------------------------------------------------------------ the core inputs
+
+
+@dataclass(frozen=True)
+class DeviceSweep:
+    """One device to verify and the sweep of its configurations."""
+
+    device: Device
+    sweep: Sweep
+
+
+@dataclass(frozen=True)
+class SpansInput:
+    """Everything the spans use case needs (picklable: arrays and dataclasses)."""
+
+    robot: Robot
+    workspace: Workspace
+    method: str = DEFAULT_METHOD
+    samples: int = DEFAULT_SAMPLES
+    tolerances: Tolerances = DEFAULT
+
+
+@dataclass(frozen=True)
+class VerifyInput:
+    """Everything the verification use case needs."""
+
+    spans: SpansInput
+    devices: tuple[DeviceSweep, ...]
+    options: VerifyOptions = VERIFY_DEFAULTS
+    mode: str = "span"
+    clearance: bool = False
+    exact_max_nodes: int = EXACT_DEFAULTS.max_nodes
+
+
+# ------------------------------------------------------------------ JSON text
+
+
+def _parse_int(text: str) -> int | float:
+    """JSON integers; one too large for float64 becomes ±inf so that validation
+    names its field as not finite (as it does for 1e400)."""
+    value = int(text)
+    if value.bit_length() > _FLOAT_MAX_BITS:
+        return math.inf if value > 0 else -math.inf
+    return value
+
+
+def parse_json(text: str | bytes, field: str) -> Any:
+    """Decode a JSON document, raising InputError(field, ...) with line and column.
+
+    NaN and Infinity literals are decoded (Python's json accepts them) and left to
+    the geometry validation, which rejects them naming the field.
+    """
+    if isinstance(text, bytes):
+        try:
+            text = text.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise InputError(field, f"is not UTF-8 text (byte {exc.start})") from None
+    try:
+        return json.loads(text, parse_int=_parse_int)
+    except json.JSONDecodeError as exc:
+        raise InputError(
+            field, f"invalid JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}"
+        ) from None
+    except (ValueError, RecursionError) as exc:  # e.g. a 5000-digit integer, deep nesting
+        raise InputError(field, f"invalid JSON: {exc}") from None
+
+
+def parse_body(body: bytes, field: str = "") -> Any:
+    """A JSON request body; an empty body is the empty object (every key default)."""
+    return parse_json(body, field) if body.strip() else {}
+
+
+# ------------------------------------------------------------------ embedded defaults
+
+
+@lru_cache(maxsize=1)
+def _cogiro_text() -> str:
+    return resources.files("geometry").joinpath("data", "cogiro.json").read_text("utf-8")
+
+
+def default_robot_dict() -> dict[str, Any]:
+    """The embedded CoGiRo robot document (a fresh copy: callers may change it).
+    Coordinates from the CASPR model library; its ``default_workspace`` key is the
+    default workspace."""
+    return json.loads(_cogiro_text())
+
+
+def default_workspace_dict() -> dict[str, Any]:
+    """CoGiRo's default workspace document: positions in metres, angles in degrees."""
+    return default_robot_dict()["default_workspace"]
+
+
+def _stabilizer():  # importlib.resources Traversable
+    return resources.files("geometry").joinpath("data", "stabilizer")
+
+
+def default_device_dict() -> dict[str, Any]:
+    """The embedded stabilizer device document (a fresh copy); its meshes are
+    ``file`` references read by `default_device_mesh`."""
+    return json.loads(_stabilizer().joinpath("device.json").read_text("utf-8"))
+
+
+def default_device_mesh(spec: dict, field: str) -> bytes:
+    """The bytes of a ``file`` mesh of the embedded stabilizer (a `MeshResolver`)."""
+    ref = relative_mesh_path(spec.get("file"), field)
+    entry = _stabilizer().joinpath(*ref.parts)
+    if not entry.is_file():
+        raise InputError(field, f"= {spec.get('file')!r}: no such file in the embedded stabilizer")
+    return entry.read_bytes()
+
+
+# ------------------------------------------------------------------ robot and workspace
+
+
+def robot_document(data: Any, field: str = "robot", max_cables: int | None = None) -> Robot:
+    """A robot JSON document (None: the embedded CoGiRo)."""
+    if data is None:
+        return robot_from_dict(default_robot_dict())
+    if max_cables is not None and isinstance(data, Mapping):
+        cables = data.get("cables")
+        if isinstance(cables, list) and len(cables) > max_cables:
+            raise InputError(
+                f"{field}.cables", f"has {len(cables)} cables; at most {max_cables} allowed"
+            )
+    try:
+        return robot_from_dict(data)
+    except InputError as exc:
+        if field == "robot" or not exc.field.startswith("robot"):
+            raise
+        raise InputError(field + exc.field[len("robot") :], exc.message) from None
+
+
+def caspr_robot(
+    cables_xml: str | bytes, bodies_xml: str | bytes | None = None, cable_set: str | None = None
+) -> Robot:
+    """A robot from CASPR XML (``*_cables.xml`` and optionally ``*_bodies.xml``).
+
+    Errors name ``cables_xml``, ``bodies_xml``, ``cable_set`` or an element path
+    (``/cables/...``, ``/bodies_system/...``)."""
+    from geometry.caspr import robot_from_caspr
+
+    def text(value: str | bytes, field: str) -> str:
+        if isinstance(value, str):
+            return value
+        try:
+            return value.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise InputError(field, f"is not UTF-8 text (byte {exc.start})") from None
+
+    bodies = text(bodies_xml, "bodies_xml") if bodies_xml is not None else None
+    return robot_from_caspr(text(cables_xml, "cables_xml"), bodies, cable_set=cable_set)
+
+
+def resolve_workspace(workspace_data: Any | None, robot_data: Any | None) -> Workspace:
+    """The workspace to use, in order: the given one, the robot document's own
+    ``default_workspace``, CoGiRo's default.
+
+    workspace_data : the workspace document, or None when the caller gave none
+    robot_data : the robot document (None for a CASPR robot or the default robot)
+    """
+    if workspace_data is not None:
+        return workspace_from_dict(workspace_data, "workspace")
+    if isinstance(robot_data, Mapping) and robot_data.get("default_workspace") is not None:
+        return workspace_from_dict(robot_data["default_workspace"], "robot.default_workspace")
+    return workspace_from_dict(default_workspace_dict(), "workspace")
+
+
+# ------------------------------------------------------------------ meshes
+
+
+def relative_mesh_path(ref: Any, field: str) -> PurePosixPath:
+    """A mesh ``file`` reference as a relative path that stays in its directory.
+
+    Refuses absolute paths (POSIX or Windows, including drive letters) and any
+    ``..`` component, naming ``field``.
+    """
+    if not isinstance(ref, str) or not ref:
+        raise InputError(field, f"expected a non-empty relative path, got {ref!r}")
+    if "\0" in ref:
+        raise InputError(field, f"= {ref!r} contains a NUL character")
+    if PurePosixPath(ref).is_absolute() or PureWindowsPath(ref).anchor:
+        raise InputError(
+            field, f"= {ref!r} is absolute; expected a path relative to the device file"
+        )
+    path = PurePosixPath(ref.replace("\\", "/"))
+    if ".." in path.parts:
+        raise InputError(field, f"= {ref!r} leaves the device file's directory ('..')")
+    return path
+
+
+def directory_resolver(directory: Path) -> MeshResolver:
+    """A `MeshResolver` reading ``file`` meshes relative to `directory`.
+
+    Refuses absolute paths, ``..`` and anything (a symlink) whose real path lies
+    outside `directory`; ``upload`` references belong to HTTP multipart requests.
+    """
+    root = directory.resolve()
+
+    def resolve(spec: dict, field: str) -> bytes:
+        if "file" not in spec:
+            raise InputError(
+                field,
+                "upload references only work in a multipart HTTP request; "
+                "a device file names its meshes with 'file'",
+            )
+        ref = spec["file"]
+        path = (root / Path(*relative_mesh_path(ref, field).parts)).resolve()
+        if not path.is_relative_to(root):
+            raise InputError(field, f"= {ref!r} leaves the device file's directory {root}")
+        if not path.is_file():
+            raise InputError(field, f"= {ref!r}: no such file {path}")
+        try:
+            return path.read_bytes()
+        except OSError as exc:
+            raise InputError(field, f"= {ref!r}: cannot read {path}: {exc.strerror}") from None
+
+    return resolve
+
+
+def upload_resolver(uploads: Mapping[str, bytes] | None) -> MeshResolver:
+    """A `MeshResolver` for HTTP bodies: ``upload`` names a multipart file field;
+    ``file`` references are refused (they are for device files on the command line)."""
+
+    def resolve(spec: dict, field: str) -> bytes:
+        if "file" in spec:
+            raise InputError(
+                field,
+                "file references are for device files on the command line; send the mesh "
+                "inline, as data_base64 or as a multipart upload",
+            )
+        name = spec["upload"]
+        if uploads is None:
+            raise InputError(
+                field,
+                f"= {name!r}: upload references need a multipart/form-data request with a "
+                "file field of that name; in a JSON body use inline arrays or data_base64",
+            )
+        if name not in uploads:
+            raise InputError(
+                field, f"= {name!r}: no file field of that name (got {sorted(uploads)})"
+            )
+        return uploads[name]
+
+    return resolve
+
+
+# ------------------------------------------------------------------ devices
+
+
+def parse_device(
+    data: Any,
+    resolve: MeshResolver | None,
+    limits: DeviceLimits,
+    field_prefix: str,
+    max_joints: int | None = None,
+    max_keyframes: int | None = None,
+) -> DeviceSweep:
+    """A device document and its optional ``sweep`` key."""
+    from geometry.device import device_from_dict
+    from geometry.sweep import sweep_from_dict
+
+    if isinstance(data, Mapping):
+        _cap_list(data.get("joints"), max_joints, f"{field_prefix}.joints", "joints")
+        sweep_data = data.get("sweep")
+        if isinstance(sweep_data, Mapping):
+            _cap_list(
+                sweep_data.get("poses"), max_keyframes, f"{field_prefix}.sweep.poses", "keyframes"
+            )
+    device = device_from_dict(data, resolve, limits, field_prefix)
+    sweep = sweep_from_dict(device, data.get("sweep"), f"{field_prefix}.sweep")
+    return DeviceSweep(device, sweep)
+
+
+def _cap_list(value: Any, cap: int | None, field: str, what: str) -> None:
+    if cap is not None and isinstance(value, list) and len(value) > cap:
+        raise InputError(field, f"has {len(value)} {what}; at most {cap} allowed")
+
+
+# ------------------------------------------------------------------ options
+
+
+def positive_int(value: Any, field: str, at_most: int | None = None) -> int:
+    """An integer >= 1 (and <= at_most), naming `field` otherwise; booleans refused."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise InputError(field, f"= {value!r}; expected an integer >= 1")
+    if at_most is not None and value > at_most:
+        raise InputError(field, f"= {value!r}; at most {at_most} allowed")
+    return value
+
+
+def _number(value: Any, field: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise InputError(field, f"expected a number, got {value!r}")
+    if not math.isfinite(value):
+        raise InputError(field, f"= {value!r} is not finite")
+    return float(value)
+
+
+def verify_options(
+    tolerance_m: Any, safety_margin_m: Any, max_nodes: Any, time_limit_s: Any
+) -> VerifyOptions:
+    """VerifyOptions from raw values, naming the option field on error."""
+    return VerifyOptions(
+        tolerance_m=_number(tolerance_m, "tolerance_m"),
+        safety_margin_m=_number(safety_margin_m, "safety_margin_m"),
+        max_nodes=positive_int(max_nodes, "max_nodes"),
+        time_limit_s=_number(time_limit_s, "time_limit_s"),
+    )
+
+
+def span_method(method: Any, samples: Any, max_samples: int | None) -> tuple[str, int]:
+    """``method`` and ``samples`` of a request (samples capped by the server)."""
+    if method not in METHODS:
+        raise InputError("method", f"unknown method {method!r}; expected one of {list(METHODS)}")
+    samples = positive_int(samples, "samples")
+    if max_samples is not None and samples > max_samples:
+        raise InputError("samples", f"= {samples} is above this server's maximum {max_samples}")
+    return method, samples
+
+
+def enclosure_tolerances(tolerance_m: Any, settings: Settings) -> Tolerances:
+    """Core tolerances with the request's ``tolerance_m`` and the server's node budget."""
+    tol = _number(tolerance_m, "tolerance_m")
+    if tol <= 0:
+        raise InputError("tolerance_m", f"= {tol!r}; expected a positive number of metres")
+    if tol < settings.min_tolerance_m:
+        raise InputError(
+            "tolerance_m",
+            f"= {tol:g} is below this server's minimum {settings.min_tolerance_m:g} m",
+        )
+    return dataclasses.replace(
+        DEFAULT, enclosure_m=tol, enclosure_max_nodes=settings.enclosure_max_nodes
+    )
+
+
+def check_mode(mode: Any, method: str) -> str:
+    """``mode`` ("span" or "exact"); exact mode needs certified spans."""
+    if mode not in MODES:
+        raise InputError("mode", f"= {mode!r}; expected one of {list(MODES)}")
+    if mode == "exact" and method != "certified":
+        raise InputError("method", f"= {method!r}; exact mode needs certified spans")
+    return mode
+
+
+def _object(data: Any, keys: tuple[str, ...], field: str = "") -> Mapping[str, Any]:
+    if not isinstance(data, Mapping):
+        raise InputError(field, f"expected a JSON object, got {type(data).__name__}")
+    for key in data:
+        if key not in keys:
+            name = f"{field}.{key}" if field else key
+            raise InputError(name, f"unknown field; expected one of {list(keys)}")
+    return data
+
+
+# ------------------------------------------------------------------ request bodies
+
+
+def spans_input(data: Any, settings: Settings) -> SpansInput:
+    """The body of ``POST /v1/spans`` (every key optional; unknown keys refused)."""
+    data = _object(data, SPANS_KEYS)
+    robot_data = data.get("robot")
+    robot = robot_document(robot_data, max_cables=settings.max_cables)
+    workspace = resolve_workspace(data.get("workspace"), robot_data)
+    method, samples = span_method(
+        data.get("method", DEFAULT_METHOD),
+        data.get("samples", DEFAULT_SAMPLES),
+        settings.max_samples,
+    )
+    tolerances = enclosure_tolerances(data.get("tolerance_m", DEFAULT.enclosure_m), settings)
+    return SpansInput(robot, workspace, method, samples, tolerances)
+
+
+def verify_input(data: Any, uploads: Mapping[str, bytes] | None, settings: Settings) -> VerifyInput:
+    """The body of ``POST /v1/verify`` (or its multipart ``request`` field, with the
+    multipart file fields as `uploads`)."""
+    data = _object(data, VERIFY_KEYS)
+    options = verify_options(
+        data.get("tolerance_m", VERIFY_DEFAULTS.tolerance_m),
+        data.get("safety_margin_m", VERIFY_DEFAULTS.safety_margin_m),
+        data.get("max_nodes", VERIFY_DEFAULTS.max_nodes),
+        data.get("time_limit_s", VERIFY_DEFAULTS.time_limit_s),
+    )
+    positive_int(options.max_nodes, "max_nodes", settings.max_nodes)
+    if options.time_limit_s > settings.max_time_limit_s:
+        raise InputError(
+            "time_limit_s",
+            f"= {options.time_limit_s:g}; at most {settings.max_time_limit_s:g} s allowed",
+        )
+    limits = DeviceLimits(
+        max_triangles=positive_int(
+            data.get("max_triangles", settings.max_triangles),
+            "max_triangles",
+            settings.max_triangles,
+        ),
+        max_links=settings.max_links,
+        max_vertices=settings.max_vertices,
+    )
+    mode = data.get("mode", "span")
+    clearance = data.get("clearance", False)
+    if not isinstance(clearance, bool):
+        raise InputError("clearance", f"= {clearance!r}; expected true or false")
+    exact_nodes = positive_int(
+        data.get("exact_max_nodes", EXACT_DEFAULTS.max_nodes), "exact_max_nodes", settings.max_nodes
+    )
+    method, samples = span_method(
+        data.get("method", DEFAULT_METHOD),
+        data.get("samples", DEFAULT_SAMPLES),
+        settings.max_samples,
+    )
+    check_mode(mode, method)
+    devices_data = data.get("devices")
+    if devices_data is None:
+        raise InputError("devices", "is required: a list of at least one device")
+    if not isinstance(devices_data, list) or not devices_data:
+        raise InputError("devices", "expected a non-empty list of devices")
+    _cap_list(devices_data, settings.max_devices, "devices", "devices")
+    resolve = upload_resolver(uploads)
+    devices = tuple(
+        parse_device(
+            d, resolve, limits, f"devices[{k}]", settings.max_joints, settings.max_keyframes
+        )
+        for k, d in enumerate(devices_data)
+    )
+    robot_data = data.get("robot")
+    robot = robot_document(robot_data, max_cables=settings.max_cables)
+    workspace = resolve_workspace(data.get("workspace"), robot_data)
+    tolerances = dataclasses.replace(DEFAULT, enclosure_max_nodes=settings.enclosure_max_nodes)
+    spans = SpansInput(robot, workspace, method, samples, tolerances)
+    return VerifyInput(spans, devices, options, mode, clearance, exact_nodes)

@@ -1,0 +1,132 @@
+"""ASGI middleware of the service: the body cap and the request id.
+
+`BodyLimitMiddleware` counts the bytes of every request body on the ASGI receive
+stream (uvicorn has no body cap): a ``Content-Length`` above the cap is refused at
+once, and a streamed body (chunked, or lying about its length) is cut off as soon
+as the count passes the cap. Either way the answer is a 413 problem+json before
+the body is parsed, on every endpoint.
+
+`RequestIdMiddleware` takes the client's ``X-Request-ID`` (when it is 1 to 128
+printable ASCII characters) or makes a new one, stores it in
+``request.state.request_id`` (problem bodies and logs carry it) and echoes it in
+the response's ``X-Request-ID`` header.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import uuid
+from typing import Any
+
+from starlette.exceptions import HTTPException
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+from service.problems import PROBLEM_MEDIA_TYPE, problem
+
+REQUEST_ID_HEADER = "x-request-id"
+_REQUEST_ID = re.compile(r"^[!-~]{1,128}$")
+
+
+class PayloadTooLarge(HTTPException):
+    """A request body over the cap (raised from the receive stream)."""
+
+    def __init__(self, limit: int) -> None:
+        super().__init__(413, f"request body exceeds the size cap of {limit} bytes")
+
+
+class BodyLimitMiddleware:
+    """413 for any request body over ``max_body_bytes``, counted on the stream."""
+
+    def __init__(self, app: ASGIApp, max_body_bytes: int) -> None:
+        self.app = app
+        self.max_body_bytes = max_body_bytes
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        limit = self.max_body_bytes
+        length = _header(scope, b"content-length")
+        if length is not None and length.isdigit() and int(length) > limit:
+            await _send_too_large(scope, send, limit)
+            return
+        received = 0
+        started = False
+
+        async def counted_receive() -> Message:
+            nonlocal received
+            message = await receive()
+            if message["type"] == "http.request":
+                received += len(message.get("body", b""))
+                if received > limit:
+                    raise PayloadTooLarge(limit)
+            return message
+
+        async def tracked_send(message: Message) -> None:
+            nonlocal started
+            if message["type"] == "http.response.start":
+                started = True
+            await send(message)
+
+        try:
+            await self.app(scope, counted_receive, tracked_send)
+        except PayloadTooLarge:
+            if started:
+                raise
+            await _send_too_large(scope, send, limit)
+
+
+class RequestIdMiddleware:
+    """``X-Request-ID``: echoed when valid, generated otherwise."""
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        given = _header(scope, REQUEST_ID_HEADER.encode())
+        request_id = given if given is not None and _REQUEST_ID.match(given) else uuid.uuid4().hex
+        scope.setdefault("state", {})["request_id"] = request_id
+
+        async def send_with_id(message: Message) -> None:
+            if message["type"] == "http.response.start":
+                headers = [
+                    (k, v) for k, v in message.get("headers", []) if k.lower() != b"x-request-id"
+                ]
+                headers.append((b"x-request-id", request_id.encode()))
+                message = {**message, "headers": headers}
+            await send(message)
+
+        await self.app(scope, receive, send_with_id)
+
+
+def _header(scope: Scope, name: bytes) -> str | None:
+    for key, value in scope.get("headers", []):
+        if key.lower() == name:
+            return value.decode("latin-1")
+    return None
+
+
+async def _send_too_large(scope: Scope, send: Send, limit: int) -> None:
+    body: dict[str, Any] = problem(
+        413,
+        f"request body exceeds the size cap of {limit} bytes",
+        instance=scope.get("path"),
+        request_id=scope.get("state", {}).get("request_id"),
+    )
+    data = json.dumps(body).encode()
+    await send(
+        {
+            "type": "http.response.start",
+            "status": 413,
+            "headers": [
+                (b"content-type", PROBLEM_MEDIA_TYPE.encode()),
+                (b"content-length", str(len(data)).encode()),
+                (b"connection", b"close"),
+            ],
+        }
+    )
+    await send({"type": "http.response.body", "body": data})

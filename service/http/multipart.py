@@ -1,0 +1,53 @@
+"""``multipart/form-data`` bodies: text fields and file fields, with the upload caps."""
+
+from __future__ import annotations
+
+from collections.abc import AsyncIterator
+from dataclasses import dataclass, field
+
+from starlette.datastructures import Headers, UploadFile
+from starlette.formparsers import MultiPartException, MultiPartParser
+
+from geometry.errors import InputError
+
+
+@dataclass
+class Form:
+    """The parts of a multipart body: text fields, and the bytes of file fields."""
+
+    fields: dict[str, str] = field(default_factory=dict)
+    files: dict[str, bytes] = field(default_factory=dict)
+
+
+def is_multipart(headers: Headers) -> bool:
+    return headers.get("content-type", "").startswith("multipart/form-data")
+
+
+async def parse_form(headers: Headers, body: bytes, max_parts: int, max_part_bytes: int) -> Form:
+    """Parse an already read (size-capped) multipart body; at most `max_parts` files
+    and as many text fields. A malformed body is an InputError naming the body."""
+
+    async def stream() -> AsyncIterator[bytes]:
+        yield body
+
+    parser = MultiPartParser(
+        headers,
+        stream(),
+        max_files=max_parts,
+        max_fields=max_parts,
+        max_part_size=max_part_bytes,
+    )
+    try:
+        form = await parser.parse()
+    except MultiPartException as exc:
+        raise InputError("", f"malformed multipart/form-data body: {exc.message}") from None
+    result = Form()
+    try:
+        for name, value in form.multi_items():
+            if isinstance(value, UploadFile):
+                result.files[name] = await value.read()
+            else:
+                result.fields[name] = value
+    finally:
+        await form.close()
+    return result

@@ -1,0 +1,104 @@
+"""``POST /v1/verify``: certified clearance between device links and cable spans.
+
+The body is JSON (`service.http.models.VerifyRequest`), or ``multipart/form-data``
+with a field ``request`` holding that JSON and file fields that meshes reference
+by ``{"upload": "<field name>", "format": ..., "units": ...}``. Meshes in a JSON
+body are inline arrays or ``data_base64``; ``upload`` and ``file`` references are
+refused there (422 naming the field). Bodies over the size cap get a 413 from
+`service.http.middleware.BodyLimitMiddleware`.
+
+Thin: read the body, `service.documents.verify_input`,
+`service.usecases.verification_report`.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+from fastapi import APIRouter, Request
+from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import JSONResponse
+
+from geometry.errors import InputError
+from service.documents import parse_body, parse_json, verify_input
+from service.http.models import ProblemDetails, VerifyOutput
+from service.http.multipart import is_multipart, parse_form
+from service.settings import Settings
+from service.usecases import verification_report
+
+_MULTIPART_SCHEMA = {
+    "type": "object",
+    "required": ["request"],
+    "properties": {
+        "request": {"type": "string", "description": "The VerifyRequest JSON."},
+    },
+    "additionalProperties": {
+        "type": "string",
+        "format": "binary",
+        "description": "A mesh file named by a mesh's `upload` field.",
+    },
+}
+
+router = APIRouter(tags=["verify"])
+
+
+@router.post(
+    "/v1/verify",
+    summary="Certified clearance between every device link and every cable span",
+    operation_id="verify",
+    response_model=None,
+    responses={
+        200: {
+            "model": VerifyOutput,
+            "description": "One result per (device, cable, link): a VerifyResponse "
+            "(mode span) or an ExactVerifyResponse (mode exact).",
+        },
+        413: {"model": ProblemDetails, "description": "The body exceeds the size cap."},
+        422: {"model": ProblemDetails, "description": "Invalid input, field in `errors[].loc`."},
+    },
+    openapi_extra={
+        "requestBody": {
+            "required": True,
+            "content": {
+                "application/json": {"schema": {"$ref": "#/components/schemas/VerifyRequest"}},
+                "multipart/form-data": {"schema": _MULTIPART_SCHEMA},
+            },
+        }
+    },
+)
+async def post_verify(request: Request) -> JSONResponse:
+    """Robot and workspace default to the embedded CoGiRo; ``devices`` is required.
+    Span mode verdicts: clear (lower > margin), contact (upper <= margin), undecided.
+    Exact mode (``mode: "exact"``) verdicts: collision (with a witness pose), clear
+    (with the certified true clearance), undecided."""
+    started = time.perf_counter()
+    settings: Settings = request.app.state.settings
+    body = await request.body()
+    uploads: dict[str, bytes] | None = None
+    if is_multipart(request.headers):
+        data, uploads = await _multipart(request, body, settings)
+    else:
+        data = parse_body(body)
+
+    def run() -> dict[str, Any]:
+        return verification_report(verify_input(data, uploads, settings), started=started)
+
+    return JSONResponse(await run_in_threadpool(run))
+
+
+async def _multipart(
+    request: Request, body: bytes, settings: Settings
+) -> tuple[Any, dict[str, bytes]]:
+    """The ``request`` field's JSON (a text or a file field) and every file field."""
+    form = await parse_form(request.headers, body, settings.max_uploads, settings.max_body_bytes)
+    text: str | bytes | None = form.fields.pop("request", None)
+    if text is None:
+        text = form.files.pop("request", None)
+    for name in form.fields:
+        raise InputError(
+            name, "unexpected text field; a multipart request holds 'request' and mesh files"
+        )
+    if text is None:
+        raise InputError("request", "is required: a form field holding the request JSON")
+    return parse_json(text, "request"), form.files

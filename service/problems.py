@@ -1,0 +1,214 @@
+"""Errors at the edge: the one table error class -> HTTP status / CLI exit code, and
+RFC 9457 ``application/problem+json`` bodies for every error the service returns.
+
+`geometry` raises the errors of `geometry.errors`; this module decides what each one
+means at the edge. A problem body is::
+
+    {"type": "https://cablespan.dev/problems/invalid-input", "title": "Invalid input",
+     "status": 422, "detail": "workspace.position.min[2]: = 3.5 is above ...",
+     "instance": "/v1/spans", "request_id": "...",
+     "errors": [{"loc": ["body", "workspace", "position", "min", 2], "msg": "...",
+                 "type": "value_error"}]}
+
+``errors`` (FastAPI's validation list) is present for 422 only; ``loc`` is derived
+from the dotted field of an `InputError`::
+
+    workspace.position.min[2]  ->  ["body", "workspace", "position", "min", 2]
+
+`install_handlers` registers the handlers that give every error of the app (domain
+errors, request validation, Starlette's 404/405/413, and anything unexpected) this
+shape; it imports Starlette lazily so that the CLI, which only needs `exit_code`,
+starts fast.
+"""
+
+from __future__ import annotations
+
+import logging
+import re
+from typing import TYPE_CHECKING, Any
+
+from geometry.errors import BudgetExceeded, CablespanError, Cancelled, InputError
+
+if TYPE_CHECKING:
+    from fastapi import FastAPI, Request
+    from starlette.responses import Response
+
+PROBLEM_MEDIA_TYPE = "application/problem+json"
+PROBLEM_BASE = "https://cablespan.dev/problems/"
+
+# Error class -> (HTTP status, CLI exit code). Looked up along the class's MRO, so
+# the most specific entry wins.
+ERROR_TABLE: dict[type[CablespanError], tuple[int, int]] = {
+    InputError: (422, 2),  # the caller's input is invalid
+    BudgetExceeded: (422, 1),  # the input needs more work than one request may take
+    Cancelled: (503, 1),  # the computation was stopped (client gone, job cancelled)
+    CablespanError: (500, 1),
+}
+# Problem type slug and title of a domain error class (same MRO lookup).
+ERROR_SLUGS: dict[type[CablespanError], tuple[str, str]] = {
+    InputError: ("invalid-input", "Invalid input"),
+    BudgetExceeded: ("budget-exceeded", "Budget exceeded"),
+    Cancelled: ("cancelled", "Cancelled"),
+    CablespanError: ("internal-error", "Internal error"),
+}
+# Problem type slug and title of an HTTP status raised by the framework or a route.
+STATUS_SLUGS: dict[int, tuple[str, str]] = {
+    400: ("bad-request", "Bad request"),
+    401: ("unauthorized", "Unauthorized"),
+    404: ("not-found", "Not found"),
+    405: ("method-not-allowed", "Method not allowed"),
+    413: ("payload-too-large", "Payload too large"),
+    415: ("unsupported-media-type", "Unsupported media type"),
+    422: ("invalid-input", "Invalid input"),
+    429: ("too-many-requests", "Too many requests"),
+    500: ("internal-error", "Internal error"),
+    503: ("service-unavailable", "Service unavailable"),
+}
+
+_FIELD_PART = re.compile(r"([^.\[\]]+)|\[(\d+)\]")
+log = logging.getLogger("cablespan")
+
+
+def _lookup(table: dict, exc: CablespanError):
+    for cls in type(exc).__mro__:
+        if cls in table:
+            return table[cls]
+    return table[CablespanError]
+
+
+def http_status(exc: CablespanError) -> int:
+    return _lookup(ERROR_TABLE, exc)[0]
+
+
+def exit_code(exc: CablespanError) -> int:
+    return _lookup(ERROR_TABLE, exc)[1]
+
+
+def field_loc(field: str) -> list[str | int]:
+    """``"robot.cables[3].name"`` -> ``["robot", "cables", 3, "name"]``; an empty
+    index (``cables[]``, "any cable") is dropped."""
+    return [int(index) if index else name for name, index in _FIELD_PART.findall(field)]
+
+
+def loc_field(loc: list[str | int] | tuple) -> str:
+    """``["body", "workspace", "min", 2]`` -> ``"workspace.min[2]"`` (the inverse of
+    `field_loc`, without the leading ``"body"``/``"query"``/... part)."""
+    parts = list(loc[1:]) if loc and loc[0] in ("body", "query", "path", "header") else list(loc)
+    text = ""
+    for part in parts:
+        text += f"[{part}]" if isinstance(part, int) else (f".{part}" if text else str(part))
+    return text
+
+
+def problem(
+    status: int,
+    detail: str,
+    *,
+    slug: str | None = None,
+    title: str | None = None,
+    instance: str | None = None,
+    request_id: str | None = None,
+    errors: list[dict[str, Any]] | None = None,
+) -> dict[str, Any]:
+    """An RFC 9457 problem object (``errors`` only for 422)."""
+    default_slug, default_title = STATUS_SLUGS.get(status, ("error", "Error"))
+    body: dict[str, Any] = {
+        "type": PROBLEM_BASE + (slug or default_slug),
+        "title": title or default_title,
+        "status": status,
+        "detail": detail,
+    }
+    if instance is not None:
+        body["instance"] = instance
+    if request_id is not None:
+        body["request_id"] = request_id
+    if status == 422:
+        body["errors"] = errors or [{"loc": ["body"], "msg": detail, "type": "value_error"}]
+    return body
+
+
+def error_problem(
+    exc: CablespanError, instance: str | None = None, request_id: str | None = None
+) -> dict[str, Any]:
+    """The problem object of a domain error."""
+    status = http_status(exc)
+    slug, title = _lookup(ERROR_SLUGS, exc)
+    if isinstance(exc, InputError):
+        errors = [
+            {"loc": ["body", *field_loc(exc.field)], "msg": exc.message, "type": "value_error"}
+        ]
+        detail = f"{exc.field}: {exc.message}" if exc.field else exc.message
+    else:
+        kind = re.sub(r"(?<!^)(?=[A-Z])", "_", type(exc).__name__).lower()
+        errors = [{"loc": ["body"], "msg": str(exc), "type": kind}]
+        detail = str(exc)
+    return problem(
+        status,
+        detail,
+        slug=slug,
+        title=title,
+        instance=instance,
+        request_id=request_id,
+        errors=errors,
+    )
+
+
+# ------------------------------------------------------------------ HTTP handlers
+
+
+def request_id_of(request: Request) -> str | None:
+    """The request id set by `service.http.middleware.RequestIdMiddleware`."""
+    return request.scope.get("state", {}).get("request_id")
+
+
+def problem_response(
+    request: Request, body: dict[str, Any], headers: dict[str, str] | None = None
+) -> Response:
+    from starlette.responses import JSONResponse
+
+    body.setdefault("instance", request.url.path)
+    rid = request_id_of(request)
+    if rid is not None:
+        body.setdefault("request_id", rid)
+    errors = body.pop("errors", None)
+    if errors is not None:  # last, after the one-line fields
+        body["errors"] = errors
+    return JSONResponse(
+        body, status_code=body["status"], media_type=PROBLEM_MEDIA_TYPE, headers=headers
+    )
+
+
+def install_handlers(app: FastAPI) -> None:
+    """Every error of `app` as problem+json: domain errors by `ERROR_TABLE`,
+    request validation as 422, Starlette's HTTP errors (404, 405, 413...) with
+    their status, and anything unexpected as a logged 500."""
+    from fastapi.exceptions import RequestValidationError
+    from starlette.exceptions import HTTPException
+
+    async def domain(request: Request, exc: CablespanError) -> Response:
+        return problem_response(request, error_problem(exc))
+
+    async def validation(request: Request, exc: RequestValidationError) -> Response:
+        errors = [
+            {"loc": list(e.get("loc", ["body"])), "msg": str(e.get("msg", "")), "type": e["type"]}
+            for e in exc.errors()
+        ]
+        first = errors[0] if errors else {"loc": ["body"], "msg": "invalid request"}
+        field = loc_field(first["loc"])
+        detail = f"{field}: {first['msg']}" if field else first["msg"]
+        return problem_response(request, problem(422, detail, errors=errors))
+
+    async def http_error(request: Request, exc: HTTPException) -> Response:
+        detail = exc.detail if isinstance(exc.detail, str) else str(exc.detail)
+        headers = dict(exc.headers) if exc.headers else None
+        return problem_response(request, problem(exc.status_code, detail), headers)
+
+    async def unexpected(request: Request, exc: Exception) -> Response:
+        log.exception("unexpected error on %s %s", request.method, request.url.path)
+        body = problem(500, "internal server error; the request id identifies it in the log")
+        return problem_response(request, body)
+
+    app.add_exception_handler(CablespanError, domain)
+    app.add_exception_handler(RequestValidationError, validation)
+    app.add_exception_handler(HTTPException, http_error)
+    app.add_exception_handler(Exception, unexpected)

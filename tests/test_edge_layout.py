@@ -1,0 +1,141 @@
+"""The edge's shape: one-directional imports, no cycles, the HTTP side never imports
+the CLI; every error the app returns is problem+json with the request id."""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+from service.http.app import create_app
+from service.settings import Settings, default_settings
+
+with warnings.catch_warnings():
+    warnings.filterwarnings("ignore", message="Using `httpx` with `starlette.testclient`")
+    from fastapi.testclient import TestClient
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _module_name(path: Path) -> str:
+    parts = list(path.relative_to(REPO).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def _imports() -> dict[str, set[str]]:
+    """Module -> the first-party modules it imports (anywhere in its body)."""
+    modules = {
+        _module_name(p): p for root in ("service", "geometry") for p in (REPO / root).rglob("*.py")
+    }
+    graph: dict[str, set[str]] = {}
+    for name, path in modules.items():
+        deps: set[str] = set()
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.Import):
+                targets = [alias.name for alias in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                targets = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
+            else:
+                continue
+            deps |= {t for t in targets if t in modules and t != name}
+        graph[name] = deps
+    return graph
+
+
+def test_import_graph_has_no_cycles():
+    graph = _imports()
+    assert "service.cli" in graph and "service.http.app" in graph
+    state: dict[str, int] = {}
+    cycles: list[list[str]] = []
+
+    def visit(node: str, stack: list[str]) -> None:
+        state[node] = 1
+        for dep in sorted(graph[node]):
+            # `import a.b` also runs a/__init__; a package importing its own
+            # submodules is not a cycle through that edge.
+            if node.startswith(dep + "."):
+                continue
+            if state.get(dep) == 1:
+                cycles.append([*stack[stack.index(dep) :], dep])
+            elif dep not in state:
+                visit(dep, [*stack, dep])
+        state[node] = 2
+
+    for module in sorted(graph):
+        if module not in state:
+            visit(module, [module])
+    assert cycles == []
+
+
+def test_http_side_and_core_never_import_the_cli_or_the_edge():
+    graph = _imports()
+    for module, deps in graph.items():
+        if module.startswith("service.http") or not module.startswith("service.cli"):
+            assert not any(d == "service.cli" or d.startswith("service.cli.") for d in deps), module
+        if module.startswith("geometry"):
+            assert not any(d.startswith("service") for d in deps), module
+
+
+def test_importing_the_app_loads_no_cli_module():
+    code = (
+        "import sys, service.app\n"
+        "bad = [m for m in sys.modules if m == 'service.cli' or m.startswith('service.cli.')]\n"
+        "print(bad)\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], cwd=REPO, check=True, capture_output=True, text=True
+    )
+    assert out.stdout.strip() == "[]"
+
+
+def test_framework_errors_are_problem_json_with_the_request_id():
+    client = TestClient(create_app(default_settings()))
+    missing = client.get("/v1/nothing", headers={"X-Request-ID": "abc-123"})
+    assert missing.status_code == 404
+    assert missing.headers["content-type"] == "application/problem+json"
+    assert missing.headers["x-request-id"] == "abc-123"
+    assert missing.json() == {
+        "type": "https://cablespan.dev/problems/not-found",
+        "title": "Not found",
+        "status": 404,
+        "detail": "Not Found",
+        "instance": "/v1/nothing",
+        "request_id": "abc-123",
+    }
+    wrong = client.get("/v1/spans")
+    assert wrong.status_code == 405
+    assert wrong.json()["type"].endswith("/method-not-allowed")
+    assert wrong.headers["allow"] == "POST"
+    generated = wrong.headers["x-request-id"]
+    assert len(generated) == 32 and wrong.json()["request_id"] == generated
+    # An unusable client id (too long / control characters) is replaced.
+    long_id = client.get("/healthz", headers={"X-Request-ID": "x" * 200})
+    assert long_id.headers["x-request-id"] != "x" * 200
+
+
+def test_invalid_input_is_problem_json_naming_the_field():
+    client = TestClient(create_app(default_settings()))
+    r = client.post(
+        "/v1/spans",
+        json={"workspace": {"position": 3, "orientation": {"min": [0, 0, 0], "max": [0, 0, 0]}}},
+    )
+    assert r.status_code == 422
+    assert r.headers["content-type"] == "application/problem+json"
+    body = r.json()
+    assert body["type"] == "https://cablespan.dev/problems/invalid-input"
+    assert body["detail"].startswith("workspace.position: ")
+    assert body["errors"][0]["loc"] == ["body", "workspace", "position"]
+    assert body["instance"] == "/v1/spans"
+
+
+def test_body_cap_applies_to_spans_as_well():
+    client = TestClient(create_app(Settings(max_body_bytes=100)))
+    r = client.post("/v1/spans", content=b" " * 101, headers={"content-type": "application/json"})
+    assert r.status_code == 413
+    assert r.json()["detail"] == "request body exceeds the size cap of 100 bytes"
+    ok = client.post("/v1/spans", content=b" " * 100, headers={"content-type": "application/json"})
+    assert ok.status_code == 200
