@@ -388,7 +388,7 @@ def test_budget_exceeded_exits_1_with_one_line(capsys, monkeypatch):
     def over_budget(*args, **kwargs):
         raise BudgetExceeded("certified enclosure exceeded 5000000 nodes at tolerance 1e-300 m")
 
-    monkeypatch.setattr("service.cli.compute_spans", over_budget)
+    monkeypatch.setattr("service.cli.spans.spans", over_budget)
     code, out, err = run(["spans", "--tolerance", "1e-300"], capsys)
     assert (code, out) == (1, "")
     assert (
