@@ -202,7 +202,7 @@ def refine_plane_certificate(
 
     Each step: g = min over the placed hull of n·y − max over the polyhedron's
     vertices of n·w − rounding is a lower bound on their distance for ANY unit n
-    (MATH.md §6); the hull's extreme vertex y along −n and its exact closest
+    (docs/math.md §6); the hull's extreme vertex y along −n and its exact closest
     polyhedron point q give an attained distance |y − q| and the next direction.
     Returns (lower, upper, p_span, p_link, n_best); lower = upper = 0 when a
     vertex lies in the polyhedron.
@@ -509,3 +509,230 @@ def swept_extremes(points, starts, stops, rots, ts, normals, axis, origin, halve
                 low = v
         swept[k] = low
     return centre, swept
+
+
+@njit(cache=True, nogil=True)
+def segments_tree_nearest(
+    p0,
+    p1,
+    vertices,
+    triangles,
+    centroids,
+    radii,
+    tri_start,
+    tri_stop,
+    children,
+    centre,
+    radius,
+    roots,
+):
+    """Closest points between each segment p0[k]p1[k] and the triangles of node
+    roots[k] of a median-split tree (`geometry.pieces.median_tree`): exact, as
+    `segments_mesh_nearest_ranges`, in about log T triangle tests.
+
+    children : (N, 2) int (−1 for a leaf); centre, radius : (N, 3), (N,) a ball
+    holding every triangle of each node; tri_start, tri_stop : (N,) its triangles.
+
+    Depth first, the nearer child first: a node whose ball is farther from the
+    segment than the best pair so far cannot hold a closer triangle (the distance
+    from the segment to the ball's centre minus its radius bounds the distance to
+    every point in the ball from below), nor can a triangle whose own sphere is
+    (docs/exact.md §2). Skipping only ever discards triangles that are not
+    closer, so the result is the exact minimum over the node's triangles.
+    """
+    k_n = p0.shape[0]
+    dist = np.empty(k_n)
+    out_s = np.empty((k_n, 3))
+    out_m = np.empty((k_n, 3))
+    pair = np.empty(6)
+    keep = np.empty(6)
+    stack = np.empty(256, dtype=np.int64)
+    gaps = np.empty(256)
+    for k in range(k_n):
+        a0 = p0[k]
+        a1 = p1[k]
+        dx, dy, dz = a1[0] - a0[0], a1[1] - a0[1], a1[2] - a0[2]
+        dd = dx * dx + dy * dy + dz * dz
+        best = np.inf
+        top = 0
+        stack[0] = roots[k]
+        gaps[0] = -np.inf
+        top = 1
+        while top > 0:
+            top -= 1
+            node = stack[top]
+            g = gaps[top]
+            if g > 0.0 and g * g >= best:
+                continue
+            left = children[node, 0]
+            if left < 0:
+                for t in range(tri_start[node], tri_stop[node]):
+                    cx = centroids[t, 0] - a0[0]
+                    cy = centroids[t, 1] - a0[1]
+                    cz = centroids[t, 2] - a0[2]
+                    s = 0.0
+                    if dd > 0.0:
+                        s = min(max((cx * dx + cy * dy + cz * dz) / dd, 0.0), 1.0)
+                    ex, ey, ez = cx - s * dx, cy - s * dy, cz - s * dz
+                    gt = np.sqrt(ex * ex + ey * ey + ez * ez) - radii[t]
+                    if gt > 0.0 and gt * gt >= best:
+                        continue
+                    d2 = segment_triangle_s(a0, a1, vertices, triangles[t], pair)
+                    if d2 < best:
+                        best = d2
+                        keep[:] = pair
+                if best == 0.0:
+                    break
+                continue
+            right = children[node, 1]
+            gl = _ball_gap(a0, dx, dy, dz, dd, centre, radius, left)
+            gr = _ball_gap(a0, dx, dy, dz, dd, centre, radius, right)
+            # push the farther child first so that the nearer one is measured first
+            if gl <= gr:
+                stack[top], gaps[top] = right, gr
+                stack[top + 1], gaps[top + 1] = left, gl
+            else:
+                stack[top], gaps[top] = left, gl
+                stack[top + 1], gaps[top + 1] = right, gr
+            top += 2
+        dist[k] = np.sqrt(best)
+        out_s[k] = keep[:3]
+        out_m[k] = keep[3:]
+    return dist, out_s, out_m
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _ball_gap(a0, dx, dy, dz, dd, centre, radius, node):
+    """Distance from the segment a0 + s(d), s in [0, 1], to ball `node`'s centre,
+    minus its radius: a lower bound on the distance to anything in the ball."""
+    cx = centre[node, 0] - a0[0]
+    cy = centre[node, 1] - a0[1]
+    cz = centre[node, 2] - a0[2]
+    s = 0.0
+    if dd > 0.0:
+        s = min(max((cx * dx + cy * dy + cz * dz) / dd, 0.0), 1.0)
+    ex, ey, ez = cx - s * dx, cy - s * dy, cz - s * dz
+    return np.sqrt(ex * ex + ey * ey + ez * ez) - radius[node]
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _pt_tri(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
+    """`_closest_on_triangle` on scalars (Ericson 5.1.5): the closest point."""
+    abx, aby, abz = bx - ax, by - ay, bz - az
+    acx, acy, acz = cx - ax, cy - ay, cz - az
+    apx, apy, apz = px - ax, py - ay, pz - az
+    d1 = abx * apx + aby * apy + abz * apz
+    d2 = acx * apx + acy * apy + acz * apz
+    if d1 <= 0.0 and d2 <= 0.0:
+        return ax, ay, az
+    bpx, bpy, bpz = px - bx, py - by, pz - bz
+    d3 = abx * bpx + aby * bpy + abz * bpz
+    d4 = acx * bpx + acy * bpy + acz * bpz
+    if d3 >= 0.0 and d4 <= d3:
+        return bx, by, bz
+    vc = d1 * d4 - d3 * d2
+    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
+        v = d1 / (d1 - d3)
+        return ax + v * abx, ay + v * aby, az + v * abz
+    cpx, cpy, cpz = px - cx, py - cy, pz - cz
+    d5 = abx * cpx + aby * cpy + abz * cpz
+    d6 = acx * cpx + acy * cpy + acz * cpz
+    if d6 >= 0.0 and d5 <= d6:
+        return cx, cy, cz
+    vb = d5 * d2 - d1 * d6
+    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
+        w = d2 / (d2 - d6)
+        return ax + w * acx, ay + w * acy, az + w * acz
+    va = d3 * d6 - d5 * d4
+    if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
+        w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        return bx + w * (cx - bx), by + w * (cy - by), bz + w * (cz - bz)
+    denom = 1.0 / (va + vb + vc)
+    v = vb * denom
+    w = vc * denom
+    return ax + abx * v + acx * w, ay + aby * v + acy * w, az + abz * v + acz * w
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _seg_seg_s(px, py, pz, d1x, d1y, d1z, qx, qy, qz, q1x, q1y, q1z):
+    """`_seg_seg` on scalars: segment p + s·d1 against q → q1; (d², s point, q point)."""
+    d2x, d2y, d2z = q1x - qx, q1y - qy, q1z - qz
+    rx, ry, rz = px - qx, py - qy, pz - qz
+    a = d1x * d1x + d1y * d1y + d1z * d1z
+    e = d2x * d2x + d2y * d2y + d2z * d2z
+    f = d2x * rx + d2y * ry + d2z * rz
+    s = 0.0
+    t = 0.0
+    if a <= 0.0 and e <= 0.0:
+        s = 0.0
+        t = 0.0
+    elif a <= 0.0:
+        t = min(max(f / e, 0.0), 1.0)
+    else:
+        c = d1x * rx + d1y * ry + d1z * rz
+        if e <= 0.0:
+            s = min(max(-c / a, 0.0), 1.0)
+        else:
+            b = d1x * d2x + d1y * d2y + d1z * d2z
+            denom = a * e - b * b
+            s = min(max((b * f - c * e) / denom, 0.0), 1.0) if denom > 0.0 else 0.0
+            t = (b * s + f) / e
+            if t < 0.0:
+                t = 0.0
+                s = min(max(-c / a, 0.0), 1.0)
+            elif t > 1.0:
+                t = 1.0
+                s = min(max((b - c) / a, 0.0), 1.0)
+    sx, sy, sz = px + s * d1x, py + s * d1y, pz + s * d1z
+    ox, oy, oz = qx + t * d2x, qy + t * d2y, qz + t * d2z
+    return (sx - ox) ** 2 + (sy - oy) ** 2 + (sz - oz) ** 2, sx, sy, sz, ox, oy, oz
+
+
+@njit(cache=True, nogil=True)
+def segment_triangle_s(p0, p1, vertices, tri, out):
+    """`_segment_triangle` (the same seven candidates, exact minimum) on scalars, for
+    the triangle with vertex ids tri (3,): squared distance, nearest points in out."""
+    ax, ay, az = vertices[tri[0], 0], vertices[tri[0], 1], vertices[tri[0], 2]
+    bx, by, bz = vertices[tri[1], 0], vertices[tri[1], 1], vertices[tri[1], 2]
+    cx, cy, cz = vertices[tri[2], 0], vertices[tri[2], 1], vertices[tri[2], 2]
+    px, py, pz = p0[0], p0[1], p0[2]
+    dx, dy, dz = p1[0] - px, p1[1] - py, p1[2] - pz
+    e1x, e1y, e1z = bx - ax, by - ay, bz - az
+    e2x, e2y, e2z = cx - ax, cy - ay, cz - az
+    hx, hy, hz = dy * e2z - dz * e2y, dz * e2x - dx * e2z, dx * e2y - dy * e2x
+    det = e1x * hx + e1y * hy + e1z * hz
+    if det != 0.0:
+        inv = 1.0 / det
+        sx, sy, sz = px - ax, py - ay, pz - az
+        u = (sx * hx + sy * hy + sz * hz) * inv
+        if u >= 0.0 and u <= 1.0:
+            qx, qy, qz = sy * e1z - sz * e1y, sz * e1x - sx * e1z, sx * e1y - sy * e1x
+            v = (dx * qx + dy * qy + dz * qz) * inv
+            if v >= 0.0 and u + v <= 1.0:
+                t = (e2x * qx + e2y * qy + e2z * qz) * inv
+                if t >= 0.0 and t <= 1.0:
+                    out[0], out[1], out[2] = px + t * dx, py + t * dy, pz + t * dz
+                    out[3], out[4], out[5] = out[0], out[1], out[2]
+                    return 0.0
+    q0, q1, q2 = _pt_tri(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz)
+    best = (q0 - px) ** 2 + (q1 - py) ** 2 + (q2 - pz) ** 2
+    out[0], out[1], out[2], out[3], out[4], out[5] = px, py, pz, q0, q1, q2
+    ex, ey, ez = p1[0], p1[1], p1[2]
+    q0, q1, q2 = _pt_tri(ex, ey, ez, ax, ay, az, bx, by, bz, cx, cy, cz)
+    d2 = (q0 - ex) ** 2 + (q1 - ey) ** 2 + (q2 - ez) ** 2
+    if d2 < best:
+        best = d2
+        out[0], out[1], out[2], out[3], out[4], out[5] = ex, ey, ez, q0, q1, q2
+    d2, sx, sy, sz, ox, oy, oz = _seg_seg_s(px, py, pz, dx, dy, dz, ax, ay, az, bx, by, bz)
+    if d2 < best:
+        best = d2
+        out[0], out[1], out[2], out[3], out[4], out[5] = sx, sy, sz, ox, oy, oz
+    d2, sx, sy, sz, ox, oy, oz = _seg_seg_s(px, py, pz, dx, dy, dz, bx, by, bz, cx, cy, cz)
+    if d2 < best:
+        best = d2
+        out[0], out[1], out[2], out[3], out[4], out[5] = sx, sy, sz, ox, oy, oz
+    d2, sx, sy, sz, ox, oy, oz = _seg_seg_s(px, py, pz, dx, dy, dz, cx, cy, cz, ax, ay, az)
+    if d2 < best:
+        best = d2
+        out[0], out[1], out[2], out[3], out[4], out[5] = sx, sy, sz, ox, oy, oz
+    return best

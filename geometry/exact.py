@@ -5,72 +5,25 @@ convex volume around every position of cable i. A link that enters P_i may still
 never meet the cable itself. Exact mode decides each (cable i, link ℓ) pair by a
 best-first branch and bound jointly over the workspace box (p, θ: six coordinates,
 zero-width ones never split) and the link's dependent configuration coordinates
-(those with a motion bound > 0). Notation as in MATH.md: the cable is the segment
-b + t(A(x) − b), t ∈ [0, 1], A(x) = R(θ)ᵀ(a − p), in the platform frame.
+(those with a motion bound > 0). The derivations are in docs/exact.md, cited by
+section:
 
-Node W′ × Q′ (a workspace sub-box times a configuration sub-box), centre (x_c, q_c):
+* upper bound (§1, docs/math.md §7): the actual cable at a node's centre pose
+  against the link's mesh at its centre configuration, by an exact segment–mesh
+  distance through a ball tree (§2, `segments_tree_nearest`); attained, so
+  ``upper`` is always reached at the witness; polished by projected gradient steps;
+* lower bound (§1.1, §1.2): the better of a plane through b tilted away from the
+  cable and the centre's normal plane with the cable cut at t_hi, against the
+  link's hull swept over the configuration sub-box; pieces of a non-convex link
+  (§1.3); never below the parent's bound (§3), span mode's bound, or 0;
+* branching (§4), verdicts and witnesses (§5);
+* two rounds over the pairs, decide first, then refine with the budget shared so
+  that no pair starves; per-pair and total budgets; ``workers`` processes with the
+  same results as one (§6).
 
-* upper (MATH.md §7): the actual cable at the centre pose against the link's mesh
-  at q_c, by an exact segment–triangle distance (`segments_mesh_nearest_ranges`, compiled;
-  no FCL, whose GJK is approximate). Every upper bound is attained at a real pose
-  and configuration. When the best improves, a projected gradient descent from it
-  (`polish`) finds the nearby minimum, often a corner of the box, with more exact
-  evaluations.
-* lower: n is the unit vector between the centre's nearest points. Two planes,
-  each a valid separating plane for every cable of the node (proofs below), and
-  the link's hull on the other side; the larger bound is kept, then clamped at
-  span mode's lower bound (valid for every node: P_i holds every cable) and at 0.
-
-  The link side, L(n) = min over q ∈ Q′ and hull vertices y of n·y: exact when one
-  revolute coordinate turns the link about a fixed axis (`swept_extremes`: along n
-  each point moves on a sinusoid, whose minimum over the turn is closed-form);
-  otherwise n·y at q_c minus the sweep's motion bound δ(Q′) (MATH.md §4–5). The
-  mesh lies in its hull, so L(n) bounds n·(every link point) from below.
-
-  The cable side, S(n) = max over x ∈ W′ of n·A(x), by `support_along`
-  (MATH.md §1–2: corners for p, a Taylor step with Lagrange remainder for θ; its
-  overestimate shrinks quadratically), capped by the whole workspace's certified box.
-
-  (1) Tilted plane through b. With u = (A(x_c) − b)/|A(x_c) − b| and e the unit
-  part of n normal to u, take n(β) = cos β e − sin β u. If S(n(β)) <= n(β)·b, then
-  for every x ∈ W′ and t ∈ [0, 1], n(β)·(b + t(A(x) − b)) <= n(β)·b: the plane
-  through b normal to n(β) has every cable of the node on one side, and
-  L(n(β)) − n(β)·b (minus rounding) bounds the distance from below. β is the
-  smallest passing angle found by a few Newton steps and two bisections (any
-  passing β is valid; a smaller one is tighter). Its loss against the centre's
-  distance is about s·sin β, with s the distance from b along the cable to the
-  nearest point and tan β ≈ (S(e) − e·b)/|A − b|: first order in the sub-box,
-  with the same constant as the true variation (the cable pivots about b).
-
-  (2) Normal plane, cable cut at t_hi. For t >= t_hi every cable point of the node
-  is at least τ (the pair's current upper bound) from a ball (o, r) holding the
-  link over Q′ (`_t_high`); the points with t <= t_hi satisfy
-  n·(b + t(A − b)) <= n·b + t_hi·max(0, S(n) − n·b). So
-  min(τ, L(n) − n·b − t_hi·max(0, S(n) − n·b)) bounds the distance from below
-  (where the minimum is above τ, the node cannot hold a smaller one).
-
-  The coordinate to split is the one with the largest share of the node's loss
-  (centre distance minus bound): the joint's loss first, the rest shared among
-  the workspace coordinates by their first-order terms in S.
-
-Distances are between the cable's axis (a segment) and the link's mesh; margin =
-cable radius + safety margin, as in span mode. Verdicts:
-
-* ``collision`` when upper <= margin: a witness pose and configuration at which
-  the cable axis comes within the margin of the link (re-evaluating the cable and
-  the link there reproduces the distance);
-* ``clear`` when every open node's lower bound is > margin: the true minimum
-  clearance over the whole workspace and sweep lies in [lower, upper];
-* ``undecided`` when the node or time budget runs out first, with the bounds
-  reached.
-
-The search stops as soon as the verdict is decided; ``clearance=True`` keeps
-refining until upper − lower <= tolerance. Each step splits the open nodes with
-the smallest lower bounds (up to `_BATCH`, ties broken by insertion order) and
-evaluates their children together; no randomness, so the result is a pure
-function of the inputs (unless the time limit cuts the search). A non-convex
-link is bounded through its hull, so its interval may not close when the
-nearest approach is into a concavity; the verdict stays sound.
+No randomness: the result is a pure function of the inputs unless a time budget
+cuts a search. A non-convex link is bounded piece by piece, so its interval closes
+as well; the verdict is sound either way.
 """
 
 from __future__ import annotations
@@ -83,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from geometry.distance import (
-    segments_mesh_nearest_ranges,
+    segments_tree_nearest,
     swept_extremes,
 )
 from geometry.enclosure import SubboxFrames, subbox_frames, support_along
@@ -113,6 +66,8 @@ _HALF_ULPS = 4.0
 # Nodes split per step of the search: the children of the BATCH open nodes with
 # the smallest lower bounds are evaluated together (vectorised).
 _BATCH = 16
+# At most this many nodes split in one step.
+_MAX_BATCH = 512
 # Newton steps of the tilted plane's angle before giving up on it for a node.
 _TILT_STEPS = 5
 # Bisection steps of the tilted plane's angle once a Newton step has passed.
@@ -155,6 +110,17 @@ class ExactPairResult:
         [lower, upper]; upper is attained at ``witness``
     span_verdict, span_lower_m : span mode's verdict and lower bound for the pair
     nodes : branch-and-bound nodes evaluated (0 when span mode decided)
+    elapsed_s : time spent on this pair (both rounds)
+    closed : whether upper − lower <= the tolerance; ``interval_status`` says the
+        same as "closed" or "open" (an open interval after ``clearance`` means
+        the pair's budget ran out first)
+    stop_reason : why the pair's search stopped: "decided" (the verdict is
+        settled), "closed" (clearance: the interval reached the tolerance),
+        "span" (span mode decided, no search), "nodes" (its node budget),
+        "time" (its share of the time), "exhausted" (nothing left to split)
+    witness_kind : "collision" (the witness is a pose and configuration where the
+        cable comes within the margin) or "closest_found" (the closest pose and
+        configuration found: the pose of the upper bound)
     """
 
     cable: str
@@ -168,6 +134,10 @@ class ExactPairResult:
     span_lower_m: float
     nodes: int
     elapsed_s: float
+    closed: bool = False
+    interval_status: str = "open"
+    stop_reason: str = "decided"
+    witness_kind: str = "closest_found"
 
 
 @dataclass(frozen=True, eq=False)
@@ -225,13 +195,23 @@ def verify_exact(
         workspace define the cables and the pose box)
     sweep : the device and its motion
     span : span mode's results for the same inputs (computed when None)
-    progress : called with an `ExactProgress` every ``progress_every`` nodes and at
-        the end of each pair
+    progress : called with an `ExactProgress` every ``progress_every`` nodes (one
+        worker) and at the end of each pair's round
     cancel : a callable returning True, or an object with ``is_set()`` (a
-        threading.Event); checked at every node, raises `Cancelled`
+        threading.Event); checked at every node (between pairs with workers > 1),
+        raises `Cancelled`
 
-    Pairs that span mode proved clear keep that verdict (lower bound from span
-    mode, upper bound attained at the workspace centre) unless ``clearance``.
+    Two rounds (docs/exact.md §6). First every pair is decided, each within its
+    share of the time left (and of ``max_total_nodes``), so that a collision the
+    plain decision finds is never lost to another pair's refinement. Then the
+    pairs that still need work (with ``clearance``, every interval wider than
+    the tolerance; otherwise the undecided pairs whose time share ran out) resume
+    where they stopped, the time left shared again among them. Pairs that span
+    mode proved clear keep that verdict (lower bound from span mode, upper bound
+    attained at the workspace centre) unless ``clearance``. With ``workers`` > 1
+    the pairs run in that many forked worker processes; each pair's search is
+    the same pure function of the inputs as in one process, so verdicts and
+    bounds are the same whenever no time budget cuts a search.
     """
     options = options or ExactOptions()
     start = time.perf_counter()
@@ -240,69 +220,45 @@ def verify_exact(
         span = verify_spans(spans, sweep, options.span_options())
     if not spans.enclosure.certified:
         raise InputError("method", "exact mode needs certified spans (method 'certified')")
-    robot, workspace = spans.robot, spans.workspace
-    names = list(robot.names)
-    link_names = [link.name for link in sweep.device.links]
-    links = [_cached(link, LinkGeometry) for link in sweep.device.links]
-    lower_box = np.asarray(sweep.lower, dtype=np.float64)
-    upper_box = np.asarray(sweep.upper, dtype=np.float64)
-    coeffs = sweep.motion_bounds(lower_box[None, :], upper_box[None, :])[0]  # (L, J)
-    results = []
-    total_nodes = 0
-    for index, pair in enumerate(span.pairs):
-        if _cancelled(cancel):
-            raise Cancelled("exact verification cancelled")
-        i, ell = names.index(pair.cable), link_names.index(pair.link)
-        margin = float(robot.radii[i]) + options.safety_margin_m
-        search = _PairSearch(
-            spans=spans,
-            cable=i,
-            sweep=sweep,
-            ell=ell,
-            link=links[ell],
-            coeff=coeffs[ell],
-            margin=margin,
-            floor=max(float(pair.lower_m), 0.0),
-            options=options,
-        )
-        t_pair = time.perf_counter()
+    runner = _PairRunner(spans, sweep, options, span)
+    total = len(span.pairs)
 
-        def report(nodes, lower, upper, index=index, pair=pair):
-            if progress is not None:
-                progress(
-                    ExactProgress(
-                        index,
-                        len(span.pairs),
-                        pair.cable,
-                        pair.link,
-                        nodes,
-                        lower,
-                        upper,
-                        time.perf_counter() - start,
-                    )
+    def report(index, nodes, lower, upper):
+        if progress is not None:
+            pair = span.pairs[index]
+            progress(
+                ExactProgress(
+                    index,
+                    total,
+                    pair.cable,
+                    pair.link,
+                    nodes,
+                    float(lower),
+                    float(upper),
+                    time.perf_counter() - start,
                 )
-
-        if pair.verdict == "clear" and not options.clearance:
-            centre_x = np.concatenate(
-                [
-                    0.5 * (workspace.position_min + workspace.position_max),
-                    workspace.angle_center,
-                ]
             )
-            search.measure(centre_x, np.asarray(pair.witness, dtype=np.float64))
-            lower, nodes = float(pair.lower_m), 0
-        else:
-            lower, nodes = search.run(deadline, report, cancel)
-        best = search.best
+
+    outcomes: dict[int, dict] = {}
+    first = list(range(total))
+    _schedule(runner, "decide", first, outcomes, deadline, options, report, cancel)
+    again = [k for k in first if outcomes[k]["more"]]
+    if again:
+        _schedule(runner, "refine", again, outcomes, deadline, options, report, cancel)
+    results = []
+    for k, pair in enumerate(span.pairs):
+        out = outcomes[k]
+        best = out["best"]
         upper = best.distance_m
-        lower = min(lower, upper)
+        lower = min(out["lower"], upper)
+        margin = runner.margins[k]
         if upper <= margin:
             verdict = "collision"
         elif lower > margin:
             verdict = "clear"
         else:
             verdict = "undecided"
-        total_nodes += nodes
+        closed = bool(upper - lower <= options.tolerance_m)
         results.append(
             ExactPairResult(
                 cable=pair.cable,
@@ -314,19 +270,200 @@ def verify_exact(
                 witness=best,
                 span_verdict=pair.verdict,
                 span_lower_m=float(pair.lower_m),
-                nodes=nodes,
-                elapsed_s=time.perf_counter() - t_pair,
+                nodes=int(out["nodes"]),
+                elapsed_s=float(out["elapsed"]),
+                closed=closed,
+                interval_status="closed" if closed else "open",
+                stop_reason=out["reason"],
+                witness_kind="collision" if verdict == "collision" else "closest_found",
             )
         )
-        report(nodes, float(lower), float(upper))
     return ExactVerification(
         pairs=tuple(results),
         config_names=tuple(sweep.names),
         elapsed_s=time.perf_counter() - start,
-        nodes=total_nodes,
+        nodes=int(sum(r.nodes for r in results)),
         span=span,
         options=options,
     )
+
+
+class _PairRunner:
+    """Runs one pair's round (`run`): builds (or, in a worker, rebuilds from a saved
+    state) the pair's `_PairSearch` and advances it within a budget."""
+
+    def __init__(self, spans: SpanSet, sweep: Sweep, options: ExactOptions, span) -> None:
+        self.spans, self.sweep, self.options, self.span = spans, sweep, options, span
+        robot = spans.robot
+        self.names = list(robot.names)
+        self.link_names = [link.name for link in sweep.device.links]
+        self.links = [_cached(link, LinkGeometry) for link in sweep.device.links]
+        lower_box = np.asarray(sweep.lower, dtype=np.float64)
+        upper_box = np.asarray(sweep.upper, dtype=np.float64)
+        self.coeffs = sweep.motion_bounds(lower_box[None, :], upper_box[None, :])[0]
+        self.margins = [
+            float(robot.radii[self.names.index(p.cable)]) + options.safety_margin_m
+            for p in span.pairs
+        ]
+        self.searches: dict[int, _PairSearch] = {}
+
+    def search(self, k: int) -> _PairSearch:
+        found = self.searches.get(k)
+        if found is None:
+            pair = self.span.pairs[k]
+            i, ell = self.names.index(pair.cable), self.link_names.index(pair.link)
+            found = _PairSearch(
+                spans=self.spans,
+                cable=i,
+                sweep=self.sweep,
+                ell=ell,
+                link=self.links[ell],
+                coeff=self.coeffs[ell],
+                margin=self.margins[k],
+                floor=max(float(pair.lower_m), 0.0),
+                options=self.options,
+            )
+            self.searches[k] = found
+        return found
+
+    def run(self, k, phase, state, max_nodes, time_s, report, cancel) -> dict:
+        """One round of pair k: "decide" (the verdict) or "refine" (what remains);
+        returns the outcome with the search's state for the next round."""
+        t0 = time.perf_counter()
+        opts = self.options
+        pair = self.span.pairs[k]
+        search = self.search(k)
+        if state is not None and state.get("heap_state") is not None:
+            search.restore(state["heap_state"])
+        elif state is not None and state.get("best") is not None:
+            search.best = state["best"]
+        spent = state["elapsed"] if state is not None else 0.0
+        span_clear = pair.verdict == "clear" and not opts.clearance
+        if phase == "decide" and span_clear:
+            ws = self.spans.workspace
+            centre_x = np.concatenate([0.5 * (ws.position_min + ws.position_max), ws.angle_center])
+            search.measure(centre_x, np.asarray(pair.witness, dtype=np.float64))
+            return {
+                "best": search.best,
+                "lower": float(pair.lower_m),
+                "nodes": 0,
+                "reason": "span",
+                "elapsed": time.perf_counter() - t0,
+                "more": False,
+                "heap_state": None,
+            }
+        search.clearance = opts.clearance and phase == "refine"
+        reason = search.advance(
+            max_nodes,
+            t0 + time_s,
+            lambda nodes, lower, upper: report(k, nodes, lower, upper),
+            cancel,
+        )
+        lower = search.lower()
+        upper = search.best.distance_m
+        if phase == "decide":
+            more = opts.clearance or (reason == "time" and upper > search.margin >= lower)
+        else:
+            more = False
+        return {
+            "best": search.best,
+            "lower": lower,
+            "nodes": search.nodes,
+            "reason": reason if reason != "done" else ("closed" if search.clearance else "decided"),
+            "elapsed": spent + time.perf_counter() - t0,
+            "more": more,
+            "heap_state": search.state(),
+        }
+
+
+_WORKER_RUNNER: _PairRunner | None = None  # set in the parent before the workers fork
+
+
+def _worker_run(args):
+    k, phase, state, max_nodes, time_s = args
+    out = _WORKER_RUNNER.run(k, phase, state, max_nodes, time_s, lambda *a: None, None)
+    return k, out
+
+
+def _budget(
+    options: ExactOptions, deadline: float, pending: int, workers: int, used_nodes: int, out
+):
+    """(max_nodes, time_s) for the next pair of a round: its fair share of the time
+    left (``workers`` pairs run at once) and of the total node budget, within the
+    per-pair caps."""
+    left = max(deadline - time.perf_counter(), 0.0)
+    time_s = left * min(workers, pending) / max(pending, 1)
+    spent = out["elapsed"] if out is not None else 0.0
+    if options.pair_time_limit_s is not None:
+        time_s = min(time_s, max(options.pair_time_limit_s - spent, 0.0))
+    done_nodes = out["nodes"] if out is not None else 0
+    max_nodes = options.max_nodes
+    if options.max_total_nodes is not None:
+        share = max(options.max_total_nodes - used_nodes, 0) // max(pending, 1)
+        max_nodes = min(max_nodes, done_nodes + max(share, 1))
+    return max_nodes, time_s
+
+
+def _schedule(runner, phase, keys, outcomes, deadline, options, report, cancel) -> None:
+    """Run one round over the pairs ``keys`` (in order), in this process or in
+    ``options.workers`` forked workers, each pair within its `_budget`."""
+    workers = min(options.workers, len(keys))
+
+    def used() -> int:
+        return sum(o["nodes"] for o in outcomes.values())
+
+    if workers <= 1:
+        for n, k in enumerate(keys):
+            if _cancelled(cancel):
+                raise Cancelled("exact verification cancelled")
+            prev = outcomes.get(k)
+            max_nodes, time_s = _budget(options, deadline, len(keys) - n, 1, used(), prev)
+            out = runner.run(k, phase, prev, max_nodes, time_s, report, cancel)
+            outcomes[k] = out
+            report(
+                k, out["nodes"], min(out["lower"], out["best"].distance_m), out["best"].distance_m
+            )
+        return
+    import multiprocessing
+
+    global _WORKER_RUNNER
+    _WORKER_RUNNER = runner
+    pending = list(keys)
+    try:
+        with multiprocessing.get_context("fork").Pool(workers) as pool:
+            running = {}
+            finished = 0
+
+            def submit():
+                k = pending.pop(0)
+                prev = outcomes.get(k)
+                left = len(keys) - finished
+                budget = _budget(options, deadline, left, workers, used(), prev)
+                state = None
+                if prev is not None:
+                    state = {key: prev[key] for key in ("heap_state", "best", "elapsed")}
+                running[k] = pool.apply_async(_worker_run, ((k, phase, state, *budget),))
+
+            while pending and len(running) < workers:
+                submit()
+            while running:
+                if _cancelled(cancel):
+                    pool.terminate()
+                    raise Cancelled("exact verification cancelled")
+                ready = [k for k, r in running.items() if r.ready()]
+                if not ready:
+                    next(iter(running.values())).wait(0.005)
+                    continue
+                for k in ready:
+                    _, out = running.pop(k).get()
+                    outcomes[k] = out
+                    finished += 1
+                    best = out["best"].distance_m
+                    report(k, out["nodes"], min(out["lower"], best), best)
+                    if pending:
+                        submit()
+    finally:
+        _WORKER_RUNNER = None
 
 
 # ---------------------------------------------------------------- the search
@@ -350,7 +487,7 @@ class _Nodes:
 class _PairSearch:
     """Branch and bound of one (cable, link) pair over workspace × dependent joints.
 
-    See the module docstring for the bounds. Coordinates: p (3), θ (3), then the
+    See docs/exact.md §1 for the bounds. Coordinates: p (3), θ (3), then the
     configuration coordinates that move the link (``dims``).
     """
 
@@ -387,6 +524,11 @@ class _PairSearch:
         self.hi0 = np.concatenate([ws.position_max, ws.angle_max, hi_q[self.dims]])
         self.split_dims = np.flatnonzero(self.hi0 > self.lo0)
         self.best: Witness | None = None
+        self.heap: list | None = None  # open nodes (bound, counter, lo, hi, score)
+        self.counter = 0
+        self.nodes = 0
+        self.batch = _BATCH  # nodes split per step: doubles while the upper bound holds
+        self.clearance = options.clearance
         self.place = self._place_general
         self.axis = None  # (u, o) when one revolute coordinate turns the link about a fixed axis
         if self.dims.shape[0] == 1 and bool(_revolute_coordinates(sweep)[self.dims[0]]):
@@ -548,15 +690,19 @@ class _PairSearch:
         tree = self.pieces
         to_link = lambda pts: np.einsum("kji,kj->ki", lrot, pts - lt)  # noqa: E731
         apex = np.broadcast_to(self.apex, ends.shape)
-        d, s_pt, m_pt = segments_mesh_nearest_ranges(
+        d, s_pt, m_pt = segments_tree_nearest(
             np.ascontiguousarray(to_link(apex)),
             np.ascontiguousarray(to_link(ends)),
             self.verts,
             tree.triangles,
             tree.centroids,
             tree.radii,
-            tree.tri_start[piece],
-            tree.tri_stop[piece],
+            tree.tri_start,
+            tree.tri_stop,
+            tree.node_children,
+            tree.node_centre,
+            tree.node_radius,
+            np.ascontiguousarray(piece, dtype=np.int64),
         )
         s_pt = np.einsum("kij,kj->ki", lrot, s_pt) + lt
         m_pt = np.einsum("kij,kj->ki", lrot, m_pt) + lt
@@ -573,7 +719,7 @@ class _PairSearch:
             return np.zeros(rows.shape[0]), score
         n = np.where(ok[:, None], m_pt - s_pt, 1.0)
         n = n / np.linalg.norm(n, axis=1)[:, None]
-        # (1) A plane through b tilted away from the cable (module docstring).
+        # (1) A plane through b tilted away from the cable (docs/exact.md §1.1).
         tilt_n, tilt_share = self._tilt(n, ends, nodes.frames, rows)
         tilt_min, tilt_joint = self._link_bounds(piece, lrot, lt, tilt_n, half[:, 6:])
         tilt = tilt_min - tilt_n @ self.apex - self.rounding
@@ -672,7 +818,7 @@ class _PairSearch:
     def _link_bounds(self, piece, lrot, lt, n, half_q):
         """min over q ∈ Q′ and the points y of pieces ``piece`` of n·y (k,), and its
         loss against q_c (k, J′): exact for one fixed revolute axis
-        (`swept_extremes`), else the motion bound δ = Σ_j c_j h_j (MATH.md §4–5)
+        (`swept_extremes`), else the motion bound δ = Σ_j c_j h_j (docs/math.md §4–5)
         is subtracted."""
         tree = self.pieces
         coeff = self.coeff[self.dims]
@@ -700,7 +846,7 @@ class _PairSearch:
 
     def _ball(self, piece, lrot, lt, half_q):
         """(k, 3) centres and (k,) radii of balls holding pieces ``piece`` over Q′:
-        their balls placed at q_c, grown by the motion bound δ (MATH.md §4–5)."""
+        their balls placed at q_c, grown by the motion bound δ (docs/math.md §4–5)."""
         tree = self.pieces
         coeff = self.coeff[self.dims]
         delta = half_q @ coeff if half_q.shape[1] else np.zeros(lt.shape[0])
@@ -750,76 +896,108 @@ class _PairSearch:
 
     def _threshold(self) -> float:
         """Nodes with a lower bound below this still need splitting."""
-        if self.options.clearance:
+        if self.clearance:
             return self.best.distance_m - self.options.tolerance_m
         return self.margin
 
     # ---------------------------------------------------------------- search
 
-    def run(self, deadline: float, report, cancel) -> tuple[float, int]:
-        """Best-first search; returns (certified lower bound, nodes evaluated)."""
+    def lower(self) -> float:
+        """The certified lower bound so far: the smallest open node's (or the
+        upper bound when no node is open), never below the floor."""
+        upper = self.best.distance_m
+        low = min(self.heap[0][0], upper) if self.heap else upper
+        return float(low)
+
+    def done(self) -> bool:
+        """Whether the current goal (the verdict, or with ``clearance`` the interval
+        to the tolerance as well) is reached."""
+        if not self.heap:
+            return True
+        low, upper, margin = self.heap[0][0], self.best.distance_m, self.margin
+        if self.clearance:
+            tol = self.options.tolerance_m
+            return low >= upper - tol and (low > margin or upper <= margin)
+        return upper <= margin or low > margin
+
+    def state(self) -> dict:
+        """What `restore` needs to resume this search (picklable)."""
+        return {"heap": self.heap, "counter": self.counter, "nodes": self.nodes, "best": self.best}
+
+    def restore(self, state: dict) -> None:
+        self.heap, self.counter = state["heap"], state["counter"]
+        self.nodes, self.best = state["nodes"], state["best"]
+
+    def advance(self, max_nodes: int, deadline: float, report, cancel) -> str:
+        """Best-first search from where it stopped until `done` or a budget runs out:
+        ``max_nodes`` nodes in all (this pair's), or the wall-clock ``deadline``.
+        Returns why it stopped: "done", "nodes", "time" or "exhausted" (nothing
+        left to split: zero-width boxes)."""
         opts = self.options
-        tol = opts.tolerance_m
-        lower, score = self.evaluate(self.lo0[None, :], self.hi0[None, :])
-        self._polish_best()
-        heap = [(float(lower[0]), 0, self.lo0, self.hi0, score[0])]
-        counter, nodes = 1, 1
-        margin = self.margin
-        next_report = opts.progress_every
-        while heap:
-            low = heap[0][0]
-            upper = self.best.distance_m
-            if opts.clearance:
-                if low >= upper - tol and (low > margin or upper <= margin):
-                    break
-            elif upper <= margin or low > margin:
-                break
-            if nodes >= opts.max_nodes or time.perf_counter() > deadline:
-                break
+        if self.heap is None:
+            lower, score = self.evaluate(self.lo0[None, :], self.hi0[None, :])
+            self._polish_best()
+            self.heap = [(float(lower[0]), 0, self.lo0, self.hi0, score[0])]
+            self.counter, self.nodes = 1, 1
+        heap = self.heap
+        next_report = (self.nodes // opts.progress_every + 1) * opts.progress_every
+        while True:
+            if self.done():
+                return "done"
+            if self.nodes >= max_nodes:
+                return "nodes"
+            if time.perf_counter() > deadline:
+                return "time"
             if self.split_dims.shape[0] == 0:
-                break
+                return "exhausted"
             if _cancelled(cancel):
                 raise Cancelled("exact verification cancelled")
-            if nodes >= next_report:
-                report(nodes, float(min(low, upper)), float(upper))
+            if self.nodes >= next_report:
+                report(self.nodes, self.lower(), float(self.best.distance_m))
                 next_report += opts.progress_every
             threshold = self._threshold()
-            los, his = [], []
-            while heap and len(los) < 2 * _BATCH and (not los or heap[0][0] <= threshold):
-                _, _, lo, hi, sc = heapq.heappop(heap)
-                axis = self._split_axis(lo, hi, sc)
-                mid = 0.5 * (lo[axis] + hi[axis])
-                lo1, hi1 = lo.copy(), hi.copy()
-                hi1[axis] = mid
-                lo2, hi2 = lo.copy(), hi.copy()
-                lo2[axis] = mid
-                los += [lo1, lo2]
-                his += [hi1, hi2]
-            lo_b, hi_b = np.stack(los), np.stack(his)
+            # Every open node below the threshold must be split sooner or later
+            # (unless the upper bound drops first): split up to a batch growing with
+            # the search, and at most what the node budget leaves.
+            cap = min(_BATCH, max(1, (max_nodes - self.nodes) // 2))
+            picked = [heapq.heappop(heap)]
+            while heap and len(picked) < cap and heap[0][0] <= threshold:
+                picked.append(heapq.heappop(heap))
+            lo = np.stack([p[2] for p in picked])
+            hi = np.stack([p[3] for p in picked])
+            sc = np.stack([p[4] for p in picked])
+            axis = self._split_axes(lo, hi, sc)
+            rows = np.arange(lo.shape[0])
+            mid = 0.5 * (lo[rows, axis] + hi[rows, axis])
+            hi1, lo2 = hi.copy(), lo.copy()
+            hi1[rows, axis] = mid
+            lo2[rows, axis] = mid
+            lo_b = np.stack([lo, lo2], axis=1).reshape(-1, lo.shape[1])
+            hi_b = np.stack([hi1, hi], axis=1).reshape(-1, lo.shape[1])
             before = self.best.distance_m
             bounds, scores = self.evaluate(lo_b, hi_b)
+            # a child's minimum is at least its parent's bound (docs/exact.md §3)
+            parent = np.repeat([p[0] for p in picked], 2)
+            bounds = np.maximum(bounds, parent)
             if self.best.distance_m < before:
                 self._polish_best()
             for j in range(lo_b.shape[0]):
-                heapq.heappush(heap, (float(bounds[j]), counter, lo_b[j], hi_b[j], scores[j]))
-                counter += 1
-            nodes += lo_b.shape[0]
-        upper = self.best.distance_m
-        lower = min(heap[0][0], upper) if heap else upper
-        return float(lower), nodes
+                heapq.heappush(heap, (float(bounds[j]), self.counter, lo_b[j], hi_b[j], scores[j]))
+                self.counter += 1
+            self.nodes += lo_b.shape[0]
 
     def _polish_best(self) -> None:
         w = self.best
         self.polish(np.concatenate([w.position_m, w.angles_rad, w.config[self.dims]]))
 
-    def _split_axis(self, lo, hi, score) -> int:
-        """The coordinate with the largest share in the node's loss of lower bound
-        (the widest by its effect on A_i or the link when no share is positive)."""
+    def _split_axes(self, lo, hi, score) -> np.ndarray:
+        """(k,) the coordinate with the largest share in each node's loss of lower
+        bound (the widest by its effect on A_i or the link when no share is positive)."""
         dims = self.split_dims
-        s = score[dims]
-        if np.max(s) > 0:
-            return int(dims[np.argmax(s)])
+        s = score[:, dims]
         w = 0.5 * (hi - lo)
-        w[3:6] *= float(np.linalg.norm(self.anchor - 0.5 * (lo[:3] + hi[:3])))
-        w[6:] *= self.coeff[self.dims]
-        return int(dims[np.argmax(w[dims])])
+        w[:, 3:6] *= np.linalg.norm(self.anchor - 0.5 * (lo[:, :3] + hi[:, :3]), axis=1)[:, None]
+        w[:, 6:] *= self.coeff[self.dims]
+        by_share = dims[np.argmax(s, axis=1)]
+        by_width = dims[np.argmax(w[:, dims], axis=1)]
+        return np.where(np.max(s, axis=1) > 0, by_share, by_width)

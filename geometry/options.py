@@ -54,6 +54,11 @@ class ExactOptions:
     clearance : refine every pair until upper − lower <= tolerance_m, span-clear
         pairs included, instead of stopping once the verdict is decided
     progress_every : nodes between two progress reports
+    workers : pairs searched at once, in forked worker processes (1: in this
+        process); the verdicts and bounds do not depend on it
+    pair_time_limit_s : wall-clock cap of one pair (both rounds), or None; each
+        pair also gets at most its fair share of the time left
+    max_total_nodes : nodes of all pairs together, shared fairly, or None
     """
 
     tolerance_m: float = 1e-3
@@ -62,6 +67,9 @@ class ExactOptions:
     time_limit_s: float = 60.0
     clearance: bool = False
     progress_every: int = 500
+    workers: int = 1
+    pair_time_limit_s: float | None = None
+    max_total_nodes: int | None = None
 
     def __post_init__(self) -> None:
         VerifyOptions(self.tolerance_m, self.safety_margin_m, self.max_nodes, self.time_limit_s)
@@ -70,6 +78,17 @@ class ExactOptions:
         pe = self.progress_every
         if isinstance(pe, bool) or not isinstance(pe, int) or pe < 1:
             raise InputError("progress_every", f"= {pe!r}; expected an integer >= 1")
+        w = self.workers
+        if isinstance(w, bool) or not isinstance(w, int) or not 1 <= w <= 256:
+            raise InputError("workers", f"= {w!r}; expected an integer from 1 to 256")
+        pt = self.pair_time_limit_s
+        if pt is not None and (not _finite(pt) or pt <= 0):
+            raise InputError(
+                "pair_time_limit_s", f"= {pt!r}; expected a positive number of seconds or null"
+            )
+        tn = self.max_total_nodes
+        if tn is not None and (isinstance(tn, bool) or not isinstance(tn, int) or tn < 1):
+            raise InputError("max_total_nodes", f"= {tn!r}; expected an integer >= 1 or null")
 
     def span_options(self) -> VerifyOptions:
         return VerifyOptions(
