@@ -183,7 +183,8 @@ def test_cable_radius_applies_to_every_cable(capsys, cogiro):
     given = spans_json(["--robot", xml, "--cable-radius", "0.003"], capsys)
     assert [s["cable"] for s in given["spans"]] == [s["cable"] for s in plain["spans"]]
     assert given["spans"] == plain["spans"] == cogiro["spans"]
-    from service.cli import build_parser, load_robot_and_workspace
+    from service.cli import build_parser
+    from service.cli.arguments import load_robot_and_workspace
 
     for argv, radius in (
         (["--robot", xml], 0.0),
@@ -387,7 +388,7 @@ def test_budget_exceeded_exits_1_with_one_line(capsys, monkeypatch):
     def over_budget(*args, **kwargs):
         raise BudgetExceeded("certified enclosure exceeded 5000000 nodes at tolerance 1e-300 m")
 
-    monkeypatch.setattr("service.cli.compute_spans", over_budget)
+    monkeypatch.setattr("service.cli.spans.spans", over_budget)
     code, out, err = run(["spans", "--tolerance", "1e-300"], capsys)
     assert (code, out) == (1, "")
     assert (
