@@ -1,0 +1,106 @@
+"""Tenants at the HTTP edge: ``Authorization: Bearer <key>`` -> tenant id.
+
+Each API key belongs to one tenant (`service.store`, where keys are stored as
+SHA-256 digests and compared in constant time). Authentication is off only when
+the settings say so (``CABLESPAN_AUTH=off``), and then every request belongs to
+the tenant ``local``. A tenant runs at most ``max_concurrent`` requests at once;
+one more is answered 429 with ``Retry-After``.
+
+`Authenticator` holds the logic and is kept on ``app.state.auth``; `current_tenant`
+is the FastAPI dependency every /v1 route takes.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import AsyncIterator, Iterator
+from contextlib import contextmanager
+
+from fastapi import HTTPException, Request
+
+from service.store import LOCAL_TENANT, Store
+
+BEARER = "bearer"
+
+
+class Unauthorized(HTTPException):
+    """401: no valid API key; carries ``WWW-Authenticate: Bearer`` (RFC 6750)."""
+
+    def __init__(self, detail: str) -> None:
+        super().__init__(401, detail, headers={"WWW-Authenticate": "Bearer"})
+
+
+class TooManyRequests(HTTPException):
+    """429: the tenant already runs its maximum number of concurrent requests."""
+
+    def __init__(self, detail: str, retry_after_s: int) -> None:
+        super().__init__(429, detail, headers={"Retry-After": str(int(retry_after_s))})
+
+
+class TenantLimiter:
+    """Counts each tenant's requests in flight, refusing one above ``limit``."""
+
+    def __init__(self, limit: int, retry_after_s: int = 1) -> None:
+        self.limit = int(limit)
+        self.retry_after_s = int(retry_after_s)
+        self._active: dict[str, int] = {}
+        self._lock = threading.Lock()
+
+    def active(self, tenant: str) -> int:
+        return self._active.get(tenant, 0)
+
+    @contextmanager
+    def slot(self, tenant: str) -> Iterator[None]:
+        with self._lock:
+            if self._active.get(tenant, 0) >= self.limit:
+                raise TooManyRequests(
+                    f"this tenant already runs {self.limit} requests at once; retry later",
+                    self.retry_after_s,
+                )
+            self._active[tenant] = self._active.get(tenant, 0) + 1
+        try:
+            yield
+        finally:
+            with self._lock:
+                self._active[tenant] -= 1
+                if not self._active[tenant]:
+                    del self._active[tenant]
+
+
+class Authenticator:
+    """Resolves the ``Authorization`` header of a request to a tenant id."""
+
+    def __init__(self, store: Store, enabled: bool, limiter: TenantLimiter) -> None:
+        self.store = store
+        self.enabled = enabled
+        self.limiter = limiter
+        self._known: dict[str, str] = {}  # key -> tenant id (keys are never revoked)
+        if not enabled:
+            store.ensure_tenant(LOCAL_TENANT, tenant_id=LOCAL_TENANT)
+
+    def tenant(self, authorization: str | None) -> str:
+        """The tenant of an ``Authorization`` header value; raises `Unauthorized`."""
+        if not self.enabled:
+            return LOCAL_TENANT
+        if not authorization:
+            raise Unauthorized("this endpoint needs an API key: 'Authorization: Bearer <key>'")
+        scheme, _, key = authorization.strip().partition(" ")
+        key = key.strip()
+        if scheme.lower() != BEARER or not key:
+            raise Unauthorized("expected 'Authorization: Bearer <key>'")
+        tenant = self._known.get(key)
+        if tenant is None:
+            tenant = self.store.tenant_for_key(key)
+            if tenant is None:
+                raise Unauthorized("the API key is not valid")
+            self._known[key] = tenant
+        return tenant
+
+
+async def current_tenant(request: Request) -> AsyncIterator[str]:
+    """FastAPI dependency: the request's tenant id, holding one of its concurrency
+    slots for the duration of the request (401 / 429 otherwise)."""
+    auth: Authenticator = request.app.state.auth
+    tenant = auth.tenant(request.headers.get("authorization"))
+    with auth.limiter.slot(tenant):
+        yield tenant

@@ -1,0 +1,674 @@
+"""The persistent store: one SQLite file in the data directory.
+
+Every write runs in ``BEGIN IMMEDIATE`` (the write lock is taken up front, so two
+writers never deadlock on an upgrade) and is committed before the caller answers;
+the database runs in WAL mode with ``synchronous=FULL``, so a committed
+transaction survives a crash of the process or of the machine. Foreign keys are
+on and a busy timeout makes a second writer wait instead of failing.
+
+Each thread has its own connection (FastAPI runs blocking calls in a thread
+pool); `Store.close` closes them all.
+
+The schema is versioned by ``PRAGMA user_version`` and built by the ordered steps
+of `MIGRATIONS`: a new file runs them all, an older file the ones it lacks, each
+step in its own transaction together with its version number.
+
+Tenancy: every row a client can name (robot, device, span set, verification,
+job) belongs to one tenant, and every read takes the tenant, so another tenant's
+id is simply not found. Mesh bytes (`blobs`) and computed span sets are stored
+once by content hash underneath and reached only through a tenant's own rows.
+
+API keys are ``cs_<prefix>_<secret>``: the prefix is a public id, the secret 32
+random bytes; only SHA-256 of the whole key is stored, compared in constant time.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+import io
+import json
+import secrets
+import sqlite3
+import threading
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+DATABASE_FILE = "cablespan.sqlite3"
+BUSY_TIMEOUT_MS = 10_000
+LOCAL_TENANT = "local"  # the tenant of every request when authentication is off
+KEY_PREFIX = "cs_"
+JOB_STATES = ("queued", "running", "succeeded", "failed", "cancelled")
+UNFINISHED_JOB_STATES = ("queued", "running")
+
+# Ordered schema steps: MIGRATIONS[k] takes user_version k to k + 1.
+MIGRATIONS: tuple[tuple[str, ...], ...] = (
+    # 1: tenants and keys, robots, mesh blobs and devices, span sets.
+    (
+        """CREATE TABLE tenants (
+            id TEXT PRIMARY KEY,
+            name TEXT NOT NULL UNIQUE,
+            created_at TEXT NOT NULL)""",
+        """CREATE TABLE api_keys (
+            prefix TEXT PRIMARY KEY,
+            tenant_id TEXT NOT NULL REFERENCES tenants(id),
+            sha256 BLOB NOT NULL,
+            created_at TEXT NOT NULL)""",
+        """CREATE TABLE robots (
+            id TEXT PRIMARY KEY,
+            tenant_id TEXT NOT NULL REFERENCES tenants(id),
+            name TEXT NOT NULL,
+            summary TEXT NOT NULL,
+            document TEXT NOT NULL,
+            created_at TEXT NOT NULL)""",
+        "CREATE INDEX robots_by_tenant ON robots(tenant_id, created_at)",
+        """CREATE TABLE blobs (
+            sha256 TEXT PRIMARY KEY,
+            size INTEGER NOT NULL,
+            data BLOB NOT NULL,
+            created_at TEXT NOT NULL)""",
+        """CREATE TABLE meshes (
+            blob_sha256 TEXT NOT NULL REFERENCES blobs(sha256),
+            format TEXT NOT NULL,
+            units TEXT NOT NULL,
+            vertices BLOB NOT NULL,
+            triangles BLOB NOT NULL,
+            PRIMARY KEY (blob_sha256, format, units))""",
+        """CREATE TABLE devices (
+            id TEXT PRIMARY KEY,
+            tenant_id TEXT NOT NULL REFERENCES tenants(id),
+            name TEXT NOT NULL,
+            summary TEXT NOT NULL,
+            document TEXT NOT NULL,
+            created_at TEXT NOT NULL)""",
+        "CREATE INDEX devices_by_tenant ON devices(tenant_id, created_at)",
+        """CREATE TABLE device_meshes (
+            device_id TEXT NOT NULL REFERENCES devices(id),
+            field TEXT NOT NULL,
+            blob_sha256 TEXT NOT NULL,
+            format TEXT NOT NULL,
+            units TEXT NOT NULL,
+            PRIMARY KEY (device_id, field),
+            FOREIGN KEY (blob_sha256, format, units)
+                REFERENCES meshes(blob_sha256, format, units))""",
+        """CREATE TABLE span_sets (
+            id TEXT PRIMARY KEY,
+            result TEXT NOT NULL,
+            created_at TEXT NOT NULL)""",
+        """CREATE TABLE tenant_span_sets (
+            tenant_id TEXT NOT NULL REFERENCES tenants(id),
+            span_set_id TEXT NOT NULL REFERENCES span_sets(id),
+            request TEXT NOT NULL,
+            created_at TEXT NOT NULL,
+            PRIMARY KEY (tenant_id, span_set_id))""",
+    ),
+    # 2: verifications and the jobs that compute them.
+    (
+        """CREATE TABLE verifications (
+            id TEXT PRIMARY KEY,
+            tenant_id TEXT NOT NULL REFERENCES tenants(id),
+            request TEXT NOT NULL,
+            status TEXT NOT NULL,
+            report TEXT,
+            created_at TEXT NOT NULL,
+            updated_at TEXT NOT NULL)""",
+        "CREATE INDEX verifications_by_tenant ON verifications(tenant_id, created_at)",
+        """CREATE TABLE jobs (
+            id TEXT PRIMARY KEY,
+            tenant_id TEXT NOT NULL REFERENCES tenants(id),
+            verification_id TEXT NOT NULL REFERENCES verifications(id),
+            status TEXT NOT NULL CHECK (status IN
+                ('queued', 'running', 'succeeded', 'failed', 'cancelled')),
+            progress TEXT NOT NULL,
+            error TEXT,
+            created_at TEXT NOT NULL,
+            updated_at TEXT NOT NULL)""",
+        "CREATE INDEX jobs_by_status ON jobs(status)",
+    ),
+)
+SCHEMA_VERSION = len(MIGRATIONS)
+
+
+class StoreError(Exception):
+    """The database cannot be used (e.g. written by a newer version of cablespan)."""
+
+
+@dataclass(frozen=True)
+class MeshArrays:
+    """The decoded triangles of one stored mesh, in metres.
+
+    vertices : (V, 3) float64, metres; triangles : (T, 3) int64
+    """
+
+    sha256: str
+    format: str
+    units: str
+    vertices: np.ndarray
+    triangles: np.ndarray
+
+
+def now() -> str:
+    """The current UTC time as ISO 8601 with microseconds, e.g. 2026-12-15T04:20:00.123456Z."""
+    return datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%S.%fZ")
+
+
+def new_id(kind: str) -> str:
+    """A random resource id such as ``rob_3f2a…`` (96 random bits)."""
+    return f"{kind}_{secrets.token_hex(12)}"
+
+
+def content_id(kind: str, canonical: Any) -> str:
+    """The id of a content-addressed resource: ``<kind>_`` + SHA-256 of the canonical
+    JSON of ``canonical`` (sorted keys, no spaces), first 32 hex digits."""
+    text = json.dumps(canonical, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return f"{kind}_{hashlib.sha256(text.encode()).hexdigest()[:32]}"
+
+
+def key_digest(key: str) -> bytes:
+    return hashlib.sha256(key.encode()).digest()
+
+
+def _dumps(value: Any) -> str:
+    return json.dumps(value, separators=(",", ":"), allow_nan=False)
+
+
+def _array_bytes(array: np.ndarray) -> bytes:
+    buffer = io.BytesIO()
+    np.save(buffer, np.ascontiguousarray(array), allow_pickle=False)
+    return buffer.getvalue()
+
+
+def _array(data: bytes) -> np.ndarray:
+    return np.load(io.BytesIO(data), allow_pickle=False)
+
+
+class Store:
+    """The SQLite database ``<data_dir>/cablespan.sqlite3`` (created and migrated on open)."""
+
+    def __init__(self, data_dir: str | Path, busy_timeout_ms: int = BUSY_TIMEOUT_MS) -> None:
+        self.data_dir = Path(data_dir)
+        self.data_dir.mkdir(parents=True, exist_ok=True)
+        self.path = self.data_dir / DATABASE_FILE
+        self.busy_timeout_ms = int(busy_timeout_ms)
+        self._local = threading.local()
+        self._connections: list[sqlite3.Connection] = []
+        self._lock = threading.Lock()
+        migrate(self._connection())
+
+    # ----------------------------------------------------------------- plumbing
+
+    def _connection(self) -> sqlite3.Connection:
+        conn = getattr(self._local, "conn", None)
+        if conn is None:
+            conn = connect(self.path, self.busy_timeout_ms)
+            self._local.conn = conn
+            with self._lock:
+                self._connections.append(conn)
+        return conn
+
+    @contextmanager
+    def write(self) -> Iterator[sqlite3.Connection]:
+        """One write transaction (``BEGIN IMMEDIATE`` … ``COMMIT``); rolled back on error.
+        When the block ends without error the transaction is durable."""
+        conn = self._connection()
+        conn.execute("BEGIN IMMEDIATE")
+        try:
+            yield conn
+        except BaseException:
+            conn.execute("ROLLBACK")
+            raise
+        conn.execute("COMMIT")
+
+    def _one(self, sql: str, params: Sequence[Any] = ()) -> sqlite3.Row | None:
+        return self._connection().execute(sql, params).fetchone()
+
+    def _all(self, sql: str, params: Sequence[Any] = ()) -> list[sqlite3.Row]:
+        return self._connection().execute(sql, params).fetchall()
+
+    def close(self) -> None:
+        with self._lock:
+            for conn in self._connections:
+                conn.close()
+            self._connections.clear()
+        self._local = threading.local()
+
+    def check(self) -> bool:
+        """True when the database answers a query (for readiness checks)."""
+        try:
+            return self._one("SELECT count(*) FROM tenants") is not None
+        except sqlite3.Error:
+            return False
+
+    # ------------------------------------------------------------ tenants, keys
+
+    def ensure_tenant(self, name: str, tenant_id: str | None = None) -> str:
+        """The id of the tenant called ``name``, created if new."""
+        with self.write() as conn:
+            row = conn.execute("SELECT id FROM tenants WHERE name = ?", (name,)).fetchone()
+            if row is not None:
+                return row["id"]
+            tenant_id = tenant_id or new_id("ten")
+            conn.execute(
+                "INSERT INTO tenants (id, name, created_at) VALUES (?, ?, ?)",
+                (tenant_id, name, now()),
+            )
+            return tenant_id
+
+    def create_api_key(self, tenant_name: str) -> tuple[str, str]:
+        """A new API key for the tenant ``tenant_name`` (created if new):
+        ``(tenant_id, key)``. The key itself is not stored, only its SHA-256."""
+        tenant_id = self.ensure_tenant(tenant_name)
+        prefix = secrets.token_hex(6)
+        key = f"{KEY_PREFIX}{prefix}_{secrets.token_urlsafe(32)}"
+        with self.write() as conn:
+            conn.execute(
+                "INSERT INTO api_keys (prefix, tenant_id, sha256, created_at) VALUES (?, ?, ?, ?)",
+                (prefix, tenant_id, key_digest(key), now()),
+            )
+        return tenant_id, key
+
+    def tenant_for_key(self, key: str) -> str | None:
+        """The tenant id of an API key, or None when the key is unknown or malformed."""
+        parts = key.split("_") if key.startswith(KEY_PREFIX) else []
+        if len(parts) < 3 or not parts[1]:
+            return None
+        row = self._one("SELECT tenant_id, sha256 FROM api_keys WHERE prefix = ?", (parts[1],))
+        if row is None or not hmac.compare_digest(bytes(row["sha256"]), key_digest(key)):
+            return None
+        return row["tenant_id"]
+
+    def tenant_name(self, tenant_id: str) -> str | None:
+        row = self._one("SELECT name FROM tenants WHERE id = ?", (tenant_id,))
+        return None if row is None else row["name"]
+
+    # ------------------------------------------------------------------- robots
+
+    def add_robot(self, tenant: str, name: str, summary: dict, document: Any) -> dict[str, Any]:
+        """Store a robot document; returns the public object (summary + id, created_at)."""
+        robot_id, created = new_id("rob"), now()
+        with self.write() as conn:
+            conn.execute(
+                "INSERT INTO robots (id, tenant_id, name, summary, document, created_at)"
+                " VALUES (?, ?, ?, ?, ?, ?)",
+                (robot_id, tenant, name, _dumps(summary), _dumps(document), created),
+            )
+        return {"id": robot_id, **summary, "created_at": created}
+
+    def list_robots(self, tenant: str) -> list[dict[str, Any]]:
+        rows = self._all(
+            "SELECT id, summary, created_at FROM robots WHERE tenant_id = ?"
+            " ORDER BY created_at, id",
+            (tenant,),
+        )
+        return [_public(row) for row in rows]
+
+    def get_robot(self, tenant: str, robot_id: str) -> dict[str, Any] | None:
+        """The robot object plus ``"document"``, or None (unknown or another tenant's)."""
+        row = self._one(
+            "SELECT id, summary, document, created_at FROM robots WHERE id = ? AND tenant_id = ?",
+            (robot_id, tenant),
+        )
+        if row is None:
+            return None
+        return {**_public(row), "document": json.loads(row["document"])}
+
+    # ----------------------------------------------------------- blobs, devices
+
+    def add_device(
+        self,
+        tenant: str,
+        name: str,
+        summary: dict,
+        document: Any,
+        meshes: Sequence[tuple[str, bytes, MeshArrays]],
+    ) -> dict[str, Any]:
+        """Store a device in one transaction.
+
+        document : the device document whose meshes are references
+            ``{"blob": sha256, "format", "units"}`` (see `mesh_reference`)
+        meshes : (field, raw bytes, decoded arrays) of every mesh; the bytes go to
+            `blobs` once per content hash, the arrays to `meshes` once per
+            (hash, format, units), so the device is later rebuilt without decoding.
+        """
+        device_id, created = new_id("dev"), now()
+        with self.write() as conn:
+            conn.execute(
+                "INSERT INTO devices (id, tenant_id, name, summary, document, created_at)"
+                " VALUES (?, ?, ?, ?, ?, ?)",
+                (device_id, tenant, name, _dumps(summary), _dumps(document), created),
+            )
+            for field, data, arrays in meshes:
+                if hashlib.sha256(data).hexdigest() != arrays.sha256:
+                    raise ValueError(f"{field}: the bytes do not match their hash")
+                conn.execute(
+                    "INSERT OR IGNORE INTO blobs (sha256, size, data, created_at)"
+                    " VALUES (?, ?, ?, ?)",
+                    (arrays.sha256, len(data), data, created),
+                )
+                conn.execute(
+                    "INSERT OR IGNORE INTO meshes (blob_sha256, format, units, vertices,"
+                    " triangles) VALUES (?, ?, ?, ?, ?)",
+                    (
+                        arrays.sha256,
+                        arrays.format,
+                        arrays.units,
+                        _array_bytes(np.asarray(arrays.vertices, dtype=np.float64)),
+                        _array_bytes(np.asarray(arrays.triangles, dtype=np.int64)),
+                    ),
+                )
+                conn.execute(
+                    "INSERT INTO device_meshes (device_id, field, blob_sha256, format, units)"
+                    " VALUES (?, ?, ?, ?, ?)",
+                    (device_id, field, arrays.sha256, arrays.format, arrays.units),
+                )
+        return {"id": device_id, **summary, "created_at": created}
+
+    def list_devices(self, tenant: str) -> list[dict[str, Any]]:
+        rows = self._all(
+            "SELECT id, summary, created_at FROM devices WHERE tenant_id = ?"
+            " ORDER BY created_at, id",
+            (tenant,),
+        )
+        return [_public(row) for row in rows]
+
+    def get_device(self, tenant: str, device_id: str) -> dict[str, Any] | None:
+        """The device object plus ``"document"``, or None (unknown or another tenant's)."""
+        row = self._one(
+            "SELECT id, summary, document, created_at FROM devices WHERE id = ? AND tenant_id = ?",
+            (device_id, tenant),
+        )
+        if row is None:
+            return None
+        return {**_public(row), "document": json.loads(row["document"])}
+
+    def device_meshes(self, tenant: str, device_id: str) -> dict[str, MeshArrays]:
+        """The decoded meshes of a tenant's device by field, read as arrays (the
+        stored mesh bytes are not read). Empty when the device is not the tenant's."""
+        rows = self._all(
+            "SELECT dm.field, m.blob_sha256, m.format, m.units, m.vertices, m.triangles"
+            " FROM devices d JOIN device_meshes dm ON dm.device_id = d.id"
+            " JOIN meshes m ON (m.blob_sha256, m.format, m.units)"
+            " = (dm.blob_sha256, dm.format, dm.units)"
+            " WHERE d.id = ? AND d.tenant_id = ?",
+            (device_id, tenant),
+        )
+        return {
+            row["field"]: MeshArrays(
+                row["blob_sha256"],
+                row["format"],
+                row["units"],
+                _array(row["vertices"]),
+                _array(row["triangles"]),
+            )
+            for row in rows
+        }
+
+    def blob_count(self) -> int:
+        return self._one("SELECT count(*) AS n FROM blobs")["n"]
+
+    # ---------------------------------------------------------------- span sets
+
+    def span_result(self, span_set_id: str) -> dict[str, Any] | None:
+        """The stored result of a span set, whoever computed it (None if never computed).
+        Only for the compute-once check; tenants read through `get_span_set`."""
+        row = self._one("SELECT result FROM span_sets WHERE id = ?", (span_set_id,))
+        return None if row is None else json.loads(row["result"])
+
+    def put_span_set(
+        self, tenant: str, span_set_id: str, request: Any, result: dict | None
+    ) -> dict[str, Any]:
+        """Make a span set visible to ``tenant``, storing ``result`` if it is new
+        (``result`` may be None when `span_result` already has it). Returns the result."""
+        created = now()
+        with self.write() as conn:
+            if result is not None:
+                conn.execute(
+                    "INSERT OR IGNORE INTO span_sets (id, result, created_at) VALUES (?, ?, ?)",
+                    (span_set_id, _dumps(result), created),
+                )
+            conn.execute(
+                "INSERT OR IGNORE INTO tenant_span_sets"
+                " (tenant_id, span_set_id, request, created_at) VALUES (?, ?, ?, ?)",
+                (tenant, span_set_id, _dumps(request), created),
+            )
+            row = conn.execute(
+                "SELECT result FROM span_sets WHERE id = ?", (span_set_id,)
+            ).fetchone()
+        if row is None:
+            raise ValueError(f"span set {span_set_id} has no stored result")
+        return json.loads(row["result"])
+
+    def get_span_set(self, tenant: str, span_set_id: str) -> dict[str, Any] | None:
+        """The span set result and the request that made it, or None (not the tenant's)."""
+        row = self._one(
+            "SELECT s.result, t.request, s.created_at FROM tenant_span_sets t"
+            " JOIN span_sets s ON s.id = t.span_set_id"
+            " WHERE t.tenant_id = ? AND t.span_set_id = ?",
+            (tenant, span_set_id),
+        )
+        if row is None:
+            return None
+        return {
+            "result": json.loads(row["result"]),
+            "request": json.loads(row["request"]),
+            "created_at": row["created_at"],
+        }
+
+    # ------------------------------------------------------ verifications, jobs
+
+    def add_verification(self, tenant: str, request: Any) -> tuple[str, str]:
+        """A new verification with its queued job: ``(verification_id, job_id)``."""
+        verification_id, job_id, created = new_id("ver"), new_id("job"), now()
+        with self.write() as conn:
+            conn.execute(
+                "INSERT INTO verifications (id, tenant_id, request, status, report,"
+                " created_at, updated_at) VALUES (?, ?, ?, 'queued', NULL, ?, ?)",
+                (verification_id, tenant, _dumps(request), created, created),
+            )
+            conn.execute(
+                "INSERT INTO jobs (id, tenant_id, verification_id, status, progress, error,"
+                " created_at, updated_at) VALUES (?, ?, ?, 'queued', '{}', NULL, ?, ?)",
+                (job_id, tenant, verification_id, created, created),
+            )
+        return verification_id, job_id
+
+    def get_verification(self, tenant: str, verification_id: str) -> dict[str, Any] | None:
+        row = self._one(
+            "SELECT v.id, v.request, v.status, v.report, v.created_at, v.updated_at,"
+            " j.id AS job_id FROM verifications v JOIN jobs j ON j.verification_id = v.id"
+            " WHERE v.id = ? AND v.tenant_id = ?",
+            (verification_id, tenant),
+        )
+        return None if row is None else _verification(row)
+
+    def list_verifications(self, tenant: str) -> list[dict[str, Any]]:
+        """The tenant's verifications, without request and report."""
+        rows = self._all(
+            "SELECT v.id, v.status, v.created_at, v.updated_at, j.id AS job_id"
+            " FROM verifications v JOIN jobs j ON j.verification_id = v.id"
+            " WHERE v.tenant_id = ? ORDER BY v.created_at, v.id",
+            (tenant,),
+        )
+        return [_verification(row) for row in rows]
+
+    def get_job(self, tenant: str, job_id: str) -> dict[str, Any] | None:
+        row = self._one(
+            "SELECT id, status, verification_id, progress, error, created_at, updated_at"
+            " FROM jobs WHERE id = ? AND tenant_id = ?",
+            (job_id, tenant),
+        )
+        return None if row is None else _job(row)
+
+    def set_job_running(self, job_id: str) -> None:
+        self._set_status(job_id, "running", only_from=("queued",))
+
+    def set_job_progress(self, job_id: str, progress: dict) -> None:
+        """Record a running job's progress (ignored once the job has finished)."""
+        with self.write() as conn:
+            conn.execute(
+                "UPDATE jobs SET progress = ?, updated_at = ? WHERE id = ?"
+                " AND status IN ('queued', 'running')",
+                (_dumps(progress), now(), job_id),
+            )
+
+    def finish_job(
+        self,
+        job_id: str,
+        status: str,
+        report: dict | None = None,
+        error: dict | None = None,
+        progress: dict | None = None,
+    ) -> bool:
+        """Move an unfinished job (and its verification) to ``status``, storing its
+        report or error. False when the job had already finished (e.g. cancelled
+        while its result arrived): a finished job never changes again."""
+        if status not in ("succeeded", "failed", "cancelled"):
+            raise ValueError(f"not a final job status: {status!r}")
+        updated = now()
+        with self.write() as conn:
+            row = conn.execute(
+                "SELECT verification_id, status FROM jobs WHERE id = ?", (job_id,)
+            ).fetchone()
+            if row is None or row["status"] not in UNFINISHED_JOB_STATES:
+                return False
+            conn.execute(
+                "UPDATE jobs SET status = ?, error = ?, updated_at = ?,"
+                " progress = coalesce(?, progress) WHERE id = ?",
+                (
+                    status,
+                    None if error is None else _dumps(error),
+                    updated,
+                    None if progress is None else _dumps(progress),
+                    job_id,
+                ),
+            )
+            conn.execute(
+                "UPDATE verifications SET status = ?, report = ?, updated_at = ? WHERE id = ?",
+                (
+                    status,
+                    None if report is None else _dumps(report),
+                    updated,
+                    row["verification_id"],
+                ),
+            )
+        return True
+
+    def fail_unfinished_jobs(self, error: dict) -> int:
+        """Mark every queued or running job failed with ``error`` (at start-up: no
+        worker of a previous process is still running them). Returns their number."""
+        updated = now()
+        with self.write() as conn:
+            ids = [
+                row["id"]
+                for row in conn.execute(
+                    "SELECT id FROM jobs WHERE status IN ('queued', 'running')"
+                ).fetchall()
+            ]
+            for job_id in ids:
+                conn.execute(
+                    "UPDATE jobs SET status = 'failed', error = ?, updated_at = ? WHERE id = ?",
+                    (_dumps(error), updated, job_id),
+                )
+                conn.execute(
+                    "UPDATE verifications SET status = 'failed', updated_at = ?"
+                    " WHERE id = (SELECT verification_id FROM jobs WHERE id = ?)",
+                    (updated, job_id),
+                )
+        return len(ids)
+
+    def _set_status(self, job_id: str, status: str, only_from: tuple[str, ...]) -> None:
+        updated = now()
+        marks = ",".join("?" * len(only_from))
+        with self.write() as conn:
+            cur = conn.execute(
+                f"UPDATE jobs SET status = ?, updated_at = ? WHERE id = ? AND status IN ({marks})",
+                (status, updated, job_id, *only_from),
+            )
+            if cur.rowcount:
+                conn.execute(
+                    "UPDATE verifications SET status = ?, updated_at = ?"
+                    " WHERE id = (SELECT verification_id FROM jobs WHERE id = ?)",
+                    (status, updated, job_id),
+                )
+
+
+def _public(row: sqlite3.Row) -> dict[str, Any]:
+    return {"id": row["id"], **json.loads(row["summary"]), "created_at": row["created_at"]}
+
+
+def _verification(row: sqlite3.Row) -> dict[str, Any]:
+    out: dict[str, Any] = {"id": row["id"], "status": row["status"], "job_id": row["job_id"]}
+    keys = row.keys()
+    if "request" in keys:
+        out["request"] = json.loads(row["request"])
+    if "report" in keys:
+        out["report"] = None if row["report"] is None else json.loads(row["report"])
+    out["created_at"] = row["created_at"]
+    out["updated_at"] = row["updated_at"]
+    return out
+
+
+def _job(row: sqlite3.Row) -> dict[str, Any]:
+    return {
+        "id": row["id"],
+        "status": row["status"],
+        "verification_id": row["verification_id"],
+        "progress": json.loads(row["progress"]),
+        "error": None if row["error"] is None else json.loads(row["error"]),
+        "created_at": row["created_at"],
+        "updated_at": row["updated_at"],
+    }
+
+
+def connect(path: Path, busy_timeout_ms: int = BUSY_TIMEOUT_MS) -> sqlite3.Connection:
+    """A connection with the store's pragmas; transactions are explicit (autocommit
+    mode outside ``BEGIN``)."""
+    conn = sqlite3.connect(path, isolation_level=None, check_same_thread=False)
+    conn.row_factory = sqlite3.Row
+    conn.execute(f"PRAGMA busy_timeout = {int(busy_timeout_ms)}")
+    mode = conn.execute("PRAGMA journal_mode = WAL").fetchone()[0]
+    if mode != "wal":
+        raise StoreError(f"{path}: could not switch to WAL mode (journal_mode = {mode})")
+    conn.execute("PRAGMA synchronous = FULL")
+    conn.execute("PRAGMA foreign_keys = ON")
+    return conn
+
+
+def schema_version(conn: sqlite3.Connection) -> int:
+    return int(conn.execute("PRAGMA user_version").fetchone()[0])
+
+
+def migrate(conn: sqlite3.Connection, target: int = SCHEMA_VERSION) -> int:
+    """Run the migration steps the database lacks, up to ``target``; returns the
+    version reached. Each step and its version number commit together, so a crash
+    leaves the database at a whole version."""
+    if schema_version(conn) > SCHEMA_VERSION:
+        raise StoreError(
+            f"the database has schema version {schema_version(conn)}; this cablespan "
+            f"knows versions up to {SCHEMA_VERSION} (upgrade cablespan)"
+        )
+    while True:
+        conn.execute("BEGIN IMMEDIATE")
+        try:
+            version = schema_version(conn)  # another process may have migrated meanwhile
+            if version >= target:
+                conn.execute("ROLLBACK")
+                return version
+            for statement in MIGRATIONS[version]:
+                conn.execute(statement)
+            conn.execute(f"PRAGMA user_version = {version + 1}")
+        except BaseException:
+            conn.execute("ROLLBACK")
+            raise
+        conn.execute("COMMIT")
+
+
+def mesh_reference(arrays: MeshArrays) -> dict[str, str]:
+    """The device-document form of a stored mesh: ``{"blob", "format", "units"}``."""
+    return {"blob": arrays.sha256, "format": arrays.format, "units": arrays.units}
