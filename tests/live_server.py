@@ -6,17 +6,26 @@ test session. Use it from a test module with::
 
     from live_server import live_server_fixture  # noqa: F401  (provides `live_server`)
 
-or, outside pytest, ``with LiveServer() as url: ...``.
+or, outside pytest, ``with LiveServer(env={...}) as url: ...``. The session server
+runs with authentication off (``CABLESPAN_AUTH=off``, local use) on a temporary data
+directory; tests of keys and tenants start their own with ``env``.
+
+`ForkingServer` starts many short-lived servers quickly (for crash tests): one
+supervisor process imports the app once and forks a real uvicorn server from it
+on request, on a socket bound once, so a test can SIGKILL and restart the server
+dozens of times without paying the import each time.
 """
 
 from __future__ import annotations
 
+import os
+import signal
 import socket
 import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 
 import httpx
@@ -35,8 +44,9 @@ def free_port() -> int:
 class LiveServer:
     """Context manager: start uvicorn, wait for /healthz, stop it on exit."""
 
-    def __init__(self, app: str = "service.app:app") -> None:
+    def __init__(self, app: str = "service.app:app", env: Mapping[str, str] | None = None) -> None:
         self.app = app
+        self.env = {**os.environ, **(env or {})}
         self.url = ""
         self._process: subprocess.Popen | None = None
         self._log = tempfile.TemporaryFile()  # noqa: SIM115 (closed in __exit__)
@@ -51,6 +61,7 @@ class LiveServer:
                     *("--host", "127.0.0.1", "--port", str(port), "--log-level", "warning"),
                 ],
                 cwd=REPO,
+                env=self.env,
                 stdout=self._log,
                 stderr=subprocess.STDOUT,
             )
@@ -83,13 +94,129 @@ class LiveServer:
                 self._process.wait()
         self._process = None
 
+    def log(self) -> str:
+        """Everything the server printed so far."""
+        self._log.seek(0)
+        return self._log.read().decode(errors="replace")
+
+    def kill(self) -> None:
+        """SIGKILL the server (no shutdown handlers run) and wait for it to die."""
+        if self._process is not None:
+            self._process.send_signal(signal.SIGKILL)
+            self._process.wait()
+        self._process = None
+
     def __exit__(self, *exc_info: object) -> None:
         self._stop()
         self._log.close()
 
 
+class ForkingServer:
+    """Real uvicorn servers forked on demand from one process that imported the app.
+
+    ``with ForkingServer(env) as fs: pid = fs.start(); ...; fs.kill(pid)``. Every
+    server serves ``fs.url`` (one listening socket, bound once by the supervisor)
+    and runs the app's start-up (lifespan) afresh, exactly as a new process would:
+    the supervisor only imports, it opens no database.
+    """
+
+    def __init__(self, env: Mapping[str, str], app: str = "service.app:app") -> None:
+        self.env = {**os.environ, **env}
+        self.app = app
+        self.url = ""
+        self._supervisor: subprocess.Popen | None = None
+
+    def __enter__(self) -> ForkingServer:
+        self._supervisor = subprocess.Popen(
+            [sys.executable, str(Path(__file__).resolve()), "--fork-supervisor", self.app],
+            cwd=REPO,
+            env=self.env,
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+            bufsize=1,
+        )
+        self.url = f"http://127.0.0.1:{self._reply()}"
+        return self
+
+    def _reply(self) -> str:
+        assert self._supervisor is not None and self._supervisor.stdout is not None
+        line = self._supervisor.stdout.readline()
+        if not line:
+            raise RuntimeError("the fork supervisor exited")
+        return line.strip()
+
+    def start(self) -> int:
+        """Fork a new server and wait until it answers /healthz; returns its pid."""
+        assert self._supervisor is not None and self._supervisor.stdin is not None
+        self._supervisor.stdin.write("start\n")
+        pid = int(self._reply())
+        deadline = time.monotonic() + STARTUP_TIMEOUT_S
+        while time.monotonic() < deadline:
+            try:
+                if httpx.get(f"{self.url}/healthz", timeout=1.0).status_code == 200:
+                    return pid
+            except httpx.TransportError:
+                pass
+            time.sleep(0.01)
+        raise RuntimeError(f"forked server {pid} did not answer /healthz")
+
+    def kill(self, pid: int) -> None:
+        """SIGKILL one server and wait until it is gone (the supervisor reaps it)."""
+        os.kill(pid, signal.SIGKILL)
+        assert self._supervisor is not None and self._supervisor.stdin is not None
+        self._supervisor.stdin.write(f"reap {pid}\n")
+        if self._reply() != "reaped":
+            raise RuntimeError(f"server {pid} was not reaped")
+
+    def __exit__(self, *exc_info: object) -> None:
+        if self._supervisor is not None:
+            assert self._supervisor.stdin is not None
+            self._supervisor.stdin.close()  # the supervisor kills its servers and exits
+            self._supervisor.wait(timeout=30)
+            self._supervisor = None
+
+
+def _fork_supervisor(app_path: str) -> None:
+    """The supervisor side of `ForkingServer`: commands on stdin, answers on stdout."""
+    import uvicorn
+    from uvicorn.importer import import_from_string
+
+    app = import_from_string(app_path)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    sock.bind(("127.0.0.1", 0))
+    sock.listen(128)
+    print(sock.getsockname()[1], flush=True)
+    children: set[int] = set()
+    for line in sys.stdin:
+        command, _, arg = line.strip().partition(" ")
+        if command == "start":
+            pid = os.fork()
+            if pid == 0:
+                os.dup2(2, 1)  # the server's prints must not mix with the replies
+                config = uvicorn.Config(app, log_level="warning", lifespan="on")
+                uvicorn.Server(config).run(sockets=[sock])
+                os._exit(0)
+            children.add(pid)
+            print(pid, flush=True)
+        elif command == "reap":
+            os.waitpid(int(arg), 0)
+            children.discard(int(arg))
+            print("reaped", flush=True)
+    for pid in children:
+        os.kill(pid, signal.SIGKILL)
+        os.waitpid(pid, 0)
+
+
 @pytest.fixture(scope="session", name="live_server")
-def live_server_fixture() -> Iterator[str]:
-    """Base URL of a real uvicorn server running the app, e.g. http://127.0.0.1:41234."""
-    with LiveServer() as url:
+def live_server_fixture(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+    """Base URL of a real uvicorn server running the app, e.g. http://127.0.0.1:41234,
+    for local use: authentication off, a temporary data directory."""
+    data_dir = tmp_path_factory.mktemp("live-server-data")
+    with LiveServer(env={"CABLESPAN_AUTH": "off", "CABLESPAN_DATA_DIR": str(data_dir)}) as url:
         yield url
+
+
+if __name__ == "__main__" and sys.argv[1:2] == ["--fork-supervisor"]:
+    _fork_supervisor(sys.argv[2])
