@@ -6,8 +6,10 @@ the settings say so (``CABLESPAN_AUTH=off``), and then every request belongs to
 the tenant ``local``. A tenant runs at most ``max_concurrent`` requests at once;
 one more is answered 429 with ``Retry-After``.
 
-`Authenticator` holds the logic and is kept on ``app.state.auth``; `current_tenant`
-is the FastAPI dependency every /v1 route takes.
+`Authenticator` holds the logic and is kept on ``app.state.auth``. FastAPI
+dependencies: `current_tenant` (every /v1 route) and `computing_tenant` (routes that
+compute: it also holds one of the tenant's concurrency slots for the request; a
+job keeps its slot until it finishes, see `service.jobs`).
 """
 
 from __future__ import annotations
@@ -49,22 +51,29 @@ class TenantLimiter:
     def active(self, tenant: str) -> int:
         return self._active.get(tenant, 0)
 
-    @contextmanager
-    def slot(self, tenant: str) -> Iterator[None]:
+    def acquire(self, tenant: str) -> None:
+        """Take one of the tenant's slots, or raise `TooManyRequests`."""
         with self._lock:
             if self._active.get(tenant, 0) >= self.limit:
                 raise TooManyRequests(
-                    f"this tenant already runs {self.limit} requests at once; retry later",
+                    f"this tenant already runs {self.limit} computations at once; retry later",
                     self.retry_after_s,
                 )
             self._active[tenant] = self._active.get(tenant, 0) + 1
+
+    def release(self, tenant: str) -> None:
+        with self._lock:
+            self._active[tenant] -= 1
+            if not self._active[tenant]:
+                del self._active[tenant]
+
+    @contextmanager
+    def slot(self, tenant: str) -> Iterator[None]:
+        self.acquire(tenant)
         try:
             yield
         finally:
-            with self._lock:
-                self._active[tenant] -= 1
-                if not self._active[tenant]:
-                    del self._active[tenant]
+            self.release(tenant)
 
 
 class Authenticator:
@@ -75,8 +84,6 @@ class Authenticator:
         self.enabled = enabled
         self.limiter = limiter
         self._known: dict[str, str] = {}  # key -> tenant id (keys are never revoked)
-        if not enabled:
-            store.ensure_tenant(LOCAL_TENANT, tenant_id=LOCAL_TENANT)
 
     def tenant(self, authorization: str | None) -> str:
         """The tenant of an ``Authorization`` header value; raises `Unauthorized`."""
@@ -97,9 +104,15 @@ class Authenticator:
         return tenant
 
 
-async def current_tenant(request: Request) -> AsyncIterator[str]:
+def current_tenant(request: Request) -> str:
+    """FastAPI dependency: the request's tenant id (401 without a valid key)."""
+    auth: Authenticator = request.app.state.auth
+    return auth.tenant(request.headers.get("authorization"))
+
+
+async def computing_tenant(request: Request) -> AsyncIterator[str]:
     """FastAPI dependency: the request's tenant id, holding one of its concurrency
-    slots for the duration of the request (401 / 429 otherwise)."""
+    slots while the request runs (401 without a valid key, 429 over the cap)."""
     auth: Authenticator = request.app.state.auth
     tenant = auth.tenant(request.headers.get("authorization"))
     with auth.limiter.slot(tenant):

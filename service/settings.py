@@ -73,6 +73,12 @@ class Settings(BaseSettings):
     per_tenant_concurrency: int = Field(
         4, ge=1, description="Running jobs per tenant before 429 + Retry-After."
     )
+    db_busy_timeout_s: float = Field(
+        10.0, gt=0, description="How long a database write waits for another writer's lock."
+    )
+    job_progress_interval_s: float = Field(
+        0.25, gt=0, description="Least time between two progress writes of one job."
+    )
     log_level: Literal["debug", "info", "warning", "error"] = Field(
         "info", description="Log level of the service."
     )

@@ -26,19 +26,16 @@ from __future__ import annotations
 
 import hashlib
 import hmac
-import io
 import json
+import os
 import secrets
 import sqlite3
 import threading
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
-
-import numpy as np
 
 DATABASE_FILE = "cablespan.sqlite3"
 BUSY_TIMEOUT_MS = 10_000
@@ -73,33 +70,24 @@ MIGRATIONS: tuple[tuple[str, ...], ...] = (
             size INTEGER NOT NULL,
             data BLOB NOT NULL,
             created_at TEXT NOT NULL)""",
-        """CREATE TABLE meshes (
-            blob_sha256 TEXT NOT NULL REFERENCES blobs(sha256),
-            format TEXT NOT NULL,
-            units TEXT NOT NULL,
-            vertices BLOB NOT NULL,
-            triangles BLOB NOT NULL,
-            PRIMARY KEY (blob_sha256, format, units))""",
         """CREATE TABLE devices (
             id TEXT PRIMARY KEY,
             tenant_id TEXT NOT NULL REFERENCES tenants(id),
             name TEXT NOT NULL,
             summary TEXT NOT NULL,
             document TEXT NOT NULL,
+            prepared TEXT NOT NULL,
+            prepared_arrays BLOB NOT NULL,
             created_at TEXT NOT NULL)""",
         "CREATE INDEX devices_by_tenant ON devices(tenant_id, created_at)",
-        """CREATE TABLE device_meshes (
+        """CREATE TABLE device_blobs (
             device_id TEXT NOT NULL REFERENCES devices(id),
-            field TEXT NOT NULL,
-            blob_sha256 TEXT NOT NULL,
-            format TEXT NOT NULL,
-            units TEXT NOT NULL,
-            PRIMARY KEY (device_id, field),
-            FOREIGN KEY (blob_sha256, format, units)
-                REFERENCES meshes(blob_sha256, format, units))""",
+            blob_sha256 TEXT NOT NULL REFERENCES blobs(sha256),
+            PRIMARY KEY (device_id, blob_sha256))""",
         """CREATE TABLE span_sets (
             id TEXT PRIMARY KEY,
             result TEXT NOT NULL,
+            computations INTEGER NOT NULL,
             created_at TEXT NOT NULL)""",
         """CREATE TABLE tenant_span_sets (
             tenant_id TEXT NOT NULL REFERENCES tenants(id),
@@ -107,6 +95,8 @@ MIGRATIONS: tuple[tuple[str, ...], ...] = (
             request TEXT NOT NULL,
             created_at TEXT NOT NULL,
             PRIMARY KEY (tenant_id, span_set_id))""",
+        f"INSERT INTO tenants (id, name, created_at) VALUES"
+        f" ('{LOCAL_TENANT}', '{LOCAL_TENANT}', '2026-01-01T00:00:00.000000Z')",
     ),
     # 2: verifications and the jobs that compute them.
     (
@@ -139,20 +129,6 @@ class StoreError(Exception):
     """The database cannot be used (e.g. written by a newer version of cablespan)."""
 
 
-@dataclass(frozen=True)
-class MeshArrays:
-    """The decoded triangles of one stored mesh, in metres.
-
-    vertices : (V, 3) float64, metres; triangles : (T, 3) int64
-    """
-
-    sha256: str
-    format: str
-    units: str
-    vertices: np.ndarray
-    triangles: np.ndarray
-
-
 def now() -> str:
     """The current UTC time as ISO 8601 with microseconds, e.g. 2026-12-15T04:20:00.123456Z."""
     return datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%S.%fZ")
@@ -170,22 +146,17 @@ def content_id(kind: str, canonical: Any) -> str:
     return f"{kind}_{hashlib.sha256(text.encode()).hexdigest()[:32]}"
 
 
+def blob_id(data: bytes) -> str:
+    """The content id of mesh bytes: their SHA-256 in hex."""
+    return hashlib.sha256(data).hexdigest()
+
+
 def key_digest(key: str) -> bytes:
     return hashlib.sha256(key.encode()).digest()
 
 
 def _dumps(value: Any) -> str:
     return json.dumps(value, separators=(",", ":"), allow_nan=False)
-
-
-def _array_bytes(array: np.ndarray) -> bytes:
-    buffer = io.BytesIO()
-    np.save(buffer, np.ascontiguousarray(array), allow_pickle=False)
-    return buffer.getvalue()
-
-
-def _array(data: bytes) -> np.ndarray:
-    return np.load(io.BytesIO(data), allow_pickle=False)
 
 
 class Store:
@@ -196,21 +167,38 @@ class Store:
         self.data_dir.mkdir(parents=True, exist_ok=True)
         self.path = self.data_dir / DATABASE_FILE
         self.busy_timeout_ms = int(busy_timeout_ms)
-        self._local = threading.local()
-        self._connections: list[sqlite3.Connection] = []
         self._lock = threading.Lock()
-        migrate(self._connection())
+        self._reset()
 
     # ----------------------------------------------------------------- plumbing
 
+    def _reset(self) -> None:
+        self._pid = os.getpid()
+        self._local = threading.local()
+        self._connections: list[sqlite3.Connection] = []
+        self._migrated = False
+
     def _connection(self) -> sqlite3.Connection:
+        """This thread's connection, opened (and the schema migrated) on first use.
+        A forked child never uses its parent's connections (SQLite forbids it)."""
+        if self._pid != os.getpid():
+            self._lock = threading.Lock()
+            self._reset()
         conn = getattr(self._local, "conn", None)
         if conn is None:
             conn = connect(self.path, self.busy_timeout_ms)
-            self._local.conn = conn
             with self._lock:
+                if not self._migrated:
+                    migrate(conn)
+                    self._migrated = True
                 self._connections.append(conn)
+            self._local.conn = conn
         return conn
+
+    def open(self) -> None:
+        """Open the database now (creating and migrating it): at start-up, so that an
+        unusable file is reported before the first request."""
+        self._connection()
 
     @contextmanager
     def write(self) -> Iterator[sqlite3.Connection]:
@@ -235,8 +223,7 @@ class Store:
         with self._lock:
             for conn in self._connections:
                 conn.close()
-            self._connections.clear()
-        self._local = threading.local()
+            self._reset()
 
     def check(self) -> bool:
         """True when the database answers a query (for readiness checks)."""
@@ -326,46 +313,44 @@ class Store:
         name: str,
         summary: dict,
         document: Any,
-        meshes: Sequence[tuple[str, bytes, MeshArrays]],
+        prepared: tuple[dict, bytes],
+        blobs: Sequence[bytes],
     ) -> dict[str, Any]:
         """Store a device in one transaction.
 
-        document : the device document whose meshes are references
-            ``{"blob": sha256, "format", "units"}`` (see `mesh_reference`)
-        meshes : (field, raw bytes, decoded arrays) of every mesh; the bytes go to
-            `blobs` once per content hash, the arrays to `meshes` once per
-            (hash, format, units), so the device is later rebuilt without decoding.
+        document : the device document as sent, each mesh's bytes replaced by a
+            reference ``{"blob": sha256}``
+        prepared : the parsed device (JSON record, array bytes) from which it is
+            rebuilt without decoding its meshes again (`service.designs`)
+        blobs : the mesh bytes; each content is stored once, whoever sends it
         """
         device_id, created = new_id("dev"), now()
+        record, arrays = prepared
         with self.write() as conn:
             conn.execute(
-                "INSERT INTO devices (id, tenant_id, name, summary, document, created_at)"
-                " VALUES (?, ?, ?, ?, ?, ?)",
-                (device_id, tenant, name, _dumps(summary), _dumps(document), created),
+                "INSERT INTO devices (id, tenant_id, name, summary, document, prepared,"
+                " prepared_arrays, created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+                (
+                    device_id,
+                    tenant,
+                    name,
+                    _dumps(summary),
+                    _dumps(document),
+                    json.dumps(record, separators=(",", ":")),
+                    arrays,
+                    created,
+                ),
             )
-            for field, data, arrays in meshes:
-                if hashlib.sha256(data).hexdigest() != arrays.sha256:
-                    raise ValueError(f"{field}: the bytes do not match their hash")
+            for data in blobs:
+                sha = blob_id(data)
                 conn.execute(
                     "INSERT OR IGNORE INTO blobs (sha256, size, data, created_at)"
                     " VALUES (?, ?, ?, ?)",
-                    (arrays.sha256, len(data), data, created),
+                    (sha, len(data), data, created),
                 )
                 conn.execute(
-                    "INSERT OR IGNORE INTO meshes (blob_sha256, format, units, vertices,"
-                    " triangles) VALUES (?, ?, ?, ?, ?)",
-                    (
-                        arrays.sha256,
-                        arrays.format,
-                        arrays.units,
-                        _array_bytes(np.asarray(arrays.vertices, dtype=np.float64)),
-                        _array_bytes(np.asarray(arrays.triangles, dtype=np.int64)),
-                    ),
-                )
-                conn.execute(
-                    "INSERT INTO device_meshes (device_id, field, blob_sha256, format, units)"
-                    " VALUES (?, ?, ?, ?, ?)",
-                    (device_id, field, arrays.sha256, arrays.format, arrays.units),
+                    "INSERT OR IGNORE INTO device_blobs (device_id, blob_sha256) VALUES (?, ?)",
+                    (device_id, sha),
                 )
         return {"id": device_id, **summary, "created_at": created}
 
@@ -387,27 +372,30 @@ class Store:
             return None
         return {**_public(row), "document": json.loads(row["document"])}
 
-    def device_meshes(self, tenant: str, device_id: str) -> dict[str, MeshArrays]:
-        """The decoded meshes of a tenant's device by field, read as arrays (the
-        stored mesh bytes are not read). Empty when the device is not the tenant's."""
-        rows = self._all(
-            "SELECT dm.field, m.blob_sha256, m.format, m.units, m.vertices, m.triangles"
-            " FROM devices d JOIN device_meshes dm ON dm.device_id = d.id"
-            " JOIN meshes m ON (m.blob_sha256, m.format, m.units)"
-            " = (dm.blob_sha256, dm.format, dm.units)"
-            " WHERE d.id = ? AND d.tenant_id = ?",
+    def device_prepared(self, tenant: str, device_id: str) -> tuple[dict, Any, bytes] | None:
+        """(document, prepared record, prepared array bytes) of a tenant's device, or
+        None. The mesh bytes (blobs) are not read."""
+        row = self._one(
+            "SELECT document, prepared, prepared_arrays FROM devices"
+            " WHERE id = ? AND tenant_id = ?",
             (device_id, tenant),
         )
-        return {
-            row["field"]: MeshArrays(
-                row["blob_sha256"],
-                row["format"],
-                row["units"],
-                _array(row["vertices"]),
-                _array(row["triangles"]),
-            )
-            for row in rows
-        }
+        if row is None:
+            return None
+        return (
+            json.loads(row["document"]),
+            json.loads(row["prepared"]),
+            bytes(row["prepared_arrays"]),
+        )
+
+    def device_blobs(self, tenant: str, device_id: str) -> dict[str, bytes]:
+        """The mesh bytes of a tenant's device by SHA-256 (empty for another tenant's)."""
+        rows = self._all(
+            "SELECT b.sha256, b.data FROM devices d JOIN device_blobs db ON db.device_id = d.id"
+            " JOIN blobs b ON b.sha256 = db.blob_sha256 WHERE d.id = ? AND d.tenant_id = ?",
+            (device_id, tenant),
+        )
+        return {row["sha256"]: bytes(row["data"]) for row in rows}
 
     def blob_count(self) -> int:
         return self._one("SELECT count(*) AS n FROM blobs")["n"]
@@ -424,12 +412,16 @@ class Store:
         self, tenant: str, span_set_id: str, request: Any, result: dict | None
     ) -> dict[str, Any]:
         """Make a span set visible to ``tenant``, storing ``result`` if it is new
-        (``result`` may be None when `span_result` already has it). Returns the result."""
+        (``result`` is None when `span_result` already had it: not computed again).
+        ``span_sets.computations`` counts the calls that brought a computed result.
+        Returns the stored result."""
         created = now()
         with self.write() as conn:
-            if result is not None:
+            if result is not None:  # computed by the caller: counted, stored if new
                 conn.execute(
-                    "INSERT OR IGNORE INTO span_sets (id, result, created_at) VALUES (?, ?, ?)",
+                    "INSERT INTO span_sets (id, result, computations, created_at)"
+                    " VALUES (?, ?, 1, ?)"
+                    " ON CONFLICT (id) DO UPDATE SET computations = computations + 1",
                     (span_set_id, _dumps(result), created),
                 )
             conn.execute(
@@ -667,8 +659,3 @@ def migrate(conn: sqlite3.Connection, target: int = SCHEMA_VERSION) -> int:
             conn.execute("ROLLBACK")
             raise
         conn.execute("COMMIT")
-
-
-def mesh_reference(arrays: MeshArrays) -> dict[str, str]:
-    """The device-document form of a stored mesh: ``{"blob", "format", "units"}``."""
-    return {"blob": arrays.sha256, "format": arrays.format, "units": arrays.units}

@@ -118,7 +118,7 @@ def test_framework_errors_are_problem_json_with_the_request_id():
 
 
 def test_invalid_input_is_problem_json_naming_the_field():
-    client = TestClient(create_app(default_settings()))
+    client = TestClient(create_app(Settings(auth="off")))
     r = client.post(
         "/v1/spans",
         json={"workspace": {"position": 3, "orientation": {"min": [0, 0, 0], "max": [0, 0, 0]}}},

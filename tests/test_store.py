@@ -7,14 +7,12 @@ import sqlite3
 import threading
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from service.store import (
     DATABASE_FILE,
     MIGRATIONS,
     SCHEMA_VERSION,
-    MeshArrays,
     Store,
     StoreError,
     connect,
@@ -42,15 +40,11 @@ def tables(path: Path) -> set[str]:
     return {name for (name,) in rows}
 
 
-def mesh(data: bytes, scale: float = 1.0) -> MeshArrays:
-    vertices = scale * np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
-    triangles = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
-    return MeshArrays(hashlib.sha256(data).hexdigest(), "stl", "mm", vertices, triangles)
-
-
 def test_a_new_file_gets_the_whole_schema_and_the_durability_pragmas(tmp_path: Path):
     store = Store(tmp_path / "data")
     path = tmp_path / "data" / DATABASE_FILE
+    assert not path.exists()  # opened on first use (so that a forked server opens its own)
+    store.open()
     assert path.is_file()
     conn = store._connection()
     assert schema_version(conn) == SCHEMA_VERSION == len(MIGRATIONS) >= 2
@@ -58,9 +52,15 @@ def test_a_new_file_gets_the_whole_schema_and_the_durability_pragmas(tmp_path: P
     assert conn.execute("PRAGMA synchronous").fetchone()[0] == 2  # FULL
     assert conn.execute("PRAGMA foreign_keys").fetchone()[0] == 1
     assert conn.execute("PRAGMA busy_timeout").fetchone()[0] == 10_000
-    assert {"tenants", "api_keys", "robots", "blobs", "meshes", "devices", "span_sets"} <= tables(
-        path
-    )
+    assert {
+        "tenants",
+        "api_keys",
+        "robots",
+        "blobs",
+        "devices",
+        "device_blobs",
+        "span_sets",
+    } <= tables(path)
     assert {"verifications", "jobs"} <= tables(path)
     store.close()
     reopened = Store(tmp_path / "data")  # opening again runs no step twice
@@ -98,7 +98,7 @@ def test_a_file_from_a_newer_version_is_refused(tmp_path: Path):
     conn.execute(f"PRAGMA user_version = {SCHEMA_VERSION + 1}")
     conn.close()
     with pytest.raises(StoreError, match=f"schema version {SCHEMA_VERSION + 1}"):
-        Store(tmp_path)
+        Store(tmp_path).open()
 
 
 def test_foreign_keys_are_enforced(store: Store):
@@ -145,22 +145,19 @@ def test_rows_are_visible_to_their_tenant_only(store: Store):
 def test_the_same_mesh_bytes_are_stored_once_and_reached_through_own_devices(store: Store):
     a, b = store.ensure_tenant("a"), store.ensure_tenant("b")
     data = b"solid arm\nendsolid arm\n"
-    arrays = mesh(data, scale=1e-3)
-    doc = {"links": [{"name": "arm", "mesh": {"blob": arrays.sha256}}]}
-    dev_a = store.add_device(a, "d", {"name": "d"}, doc, [("arm", data, arrays)])
-    dev_b = store.add_device(b, "d", {"name": "d"}, doc, [("arm", data, arrays)])
+    doc = {"links": [{"name": "arm", "mesh": {"blob": hashlib.sha256(data).hexdigest()}}]}
+    prepared = ({"name": "d"}, b"\x93NUMPY arrays")
+    dev_a = store.add_device(a, "d", {"name": "d"}, doc, prepared, [data])
+    dev_b = store.add_device(b, "d", {"name": "d"}, doc, prepared, [data, data])
     assert dev_a["id"] != dev_b["id"]
     assert store.blob_count() == 1
-    got = store.device_meshes(a, dev_a["id"])["arm"]
-    assert got.sha256 == arrays.sha256 and got.vertices.dtype == np.float64
-    np.testing.assert_array_equal(got.vertices, arrays.vertices)
-    np.testing.assert_array_equal(got.triangles, arrays.triangles)
-    assert store.device_meshes(b, dev_a["id"]) == {}
+    assert store.device_blobs(a, dev_a["id"]) == {hashlib.sha256(data).hexdigest(): data}
+    assert store.device_blobs(b, dev_a["id"]) == {}
+    assert store.device_prepared(a, dev_a["id"]) == (doc, {"name": "d"}, b"\x93NUMPY arrays")
+    assert store.device_prepared(b, dev_a["id"]) is None
     assert store.get_device(b, dev_a["id"]) is None
+    assert store.get_device(a, dev_a["id"])["document"] == doc
     assert [d["id"] for d in store.list_devices(b)] == [dev_b["id"]]
-    with pytest.raises(ValueError, match="do not match"):
-        store.add_device(a, "d", {"name": "d"}, doc, [("arm", b"other bytes", arrays)])
-    assert len(store.list_devices(a)) == 1
 
 
 def test_span_sets_are_stored_once_by_content_and_linked_per_tenant(store: Store):
@@ -176,8 +173,10 @@ def test_span_sets_are_stored_once_by_content_and_linked_per_tenant(store: Store
     assert store.span_result(span_id) == result
     assert store.put_span_set(b, span_id, request, None) == result
     assert store.get_span_set(b, span_id)["result"] == result
-    count = store._one("SELECT count(*) AS n FROM span_sets")["n"]
-    assert count == 1
+    rows = store._all("SELECT computations FROM span_sets")
+    assert [row["computations"] for row in rows] == [1]  # one row, computed once
+    store.put_span_set(b, span_id, request, result)  # a caller that computed it again
+    assert store._one("SELECT computations FROM span_sets")["computations"] == 2
 
 
 def test_a_job_moves_through_its_states_once(store: Store):

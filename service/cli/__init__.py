@@ -19,6 +19,7 @@ from collections.abc import Callable, Sequence
 
 from geometry.errors import CablespanError, InputError
 from service import __version__
+from service.cli.keys import add_keys_command
 from service.cli.spans import add_spans_command
 from service.cli.verify import add_verify_command
 from service.problems import exit_code
@@ -40,6 +41,7 @@ class _Parser(argparse.ArgumentParser):
 SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
     add_spans_command,
     add_verify_command,
+    add_keys_command,
 )
 
 

@@ -5,10 +5,11 @@ Thin: read the body, `service.documents.spans_input`, `service.usecases.spans_re
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Request
+from fastapi import APIRouter, Depends, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse
 
+from service.auth import computing_tenant
 from service.documents import parse_body, spans_input
 from service.http.models import ProblemDetails, SpansRequest, SpansResponse
 from service.http.openapi import json_request_body
@@ -30,7 +31,7 @@ router = APIRouter(tags=["spans"])
     },
     openapi_extra=json_request_body(SpansRequest, required=False),
 )
-async def post_spans(request: Request) -> JSONResponse:
+async def post_spans(request: Request, tenant: str = Depends(computing_tenant)) -> JSONResponse:
     """Robot and workspace default to the embedded CoGiRo. A point x lies in span k
     iff ``normal · (x − point) <= 0`` for every face of k."""
     settings: Settings = request.app.state.settings

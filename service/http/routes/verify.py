@@ -16,11 +16,12 @@ from __future__ import annotations
 import time
 from typing import Any
 
-from fastapi import APIRouter, Request
+from fastapi import APIRouter, Depends, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse
 
 from geometry.errors import InputError
+from service.auth import computing_tenant
 from service.documents import parse_body, parse_json, verify_input
 from service.http.models import ProblemDetails, VerifyOutput
 from service.http.multipart import is_multipart, parse_form
@@ -67,7 +68,7 @@ router = APIRouter(tags=["verify"])
         }
     },
 )
-async def post_verify(request: Request) -> JSONResponse:
+async def post_verify(request: Request, tenant: str = Depends(computing_tenant)) -> JSONResponse:
     """Robot and workspace default to the embedded CoGiRo; ``devices`` is required.
     Span mode verdicts: clear (lower > margin), contact (upper <= margin), undecided.
     Exact mode (``mode: "exact"``) verdicts: collision (with a witness pose), clear
