@@ -32,8 +32,8 @@ FCL or numba state is unsafe): a server process imports the task modules once an
 each worker is forked from it, so replacing a crashed worker takes milliseconds.
 
 A task kind is a function ``fn(payload, context) -> result`` named ``"module:function"``
-in the executor's ``kinds`` table (`DEFAULT_KINDS`: the use cases of
-`service.usecases`). Payloads and results cross a pipe, so they must pickle: parsed
+in the executor's ``kinds`` table (`DEFAULT_KINDS`: `service.tasks`, over the use cases
+of `service.usecases`). Payloads and results cross a pipe, so they must pickle: parsed
 documents and core values, never sockets or FCL objects. Each worker keeps a
 `PreparedCache` (LRU by content hash) through which a task reuses the parsed devices,
 link hulls, FCL objects and span sets of earlier tasks, so a design tool's loop does not
@@ -77,8 +77,8 @@ RESPAWN_DELAY_S = 1.0
 PREPARED_CACHE_SIZE = 32
 # Kinds of task and the function that runs each, resolved in the worker.
 DEFAULT_KINDS: Mapping[str, str] = {
-    "verify": "service.usecases:verify_task",
-    "spans": "service.usecases:spans_task",
+    "verify": "service.tasks:verify_task",
+    "spans": "service.tasks:spans_task",
 }
 
 
@@ -251,7 +251,9 @@ def _decode_error(encoded: tuple) -> BaseException:
         return RuntimeError(f"{qualname}: {args}")
 
 
-def _worker_main(conn: Any, cancel_word: Any, kinds: Mapping[str, str], cache_size: int) -> None:
+def _worker_main(
+    conn: Any, cancel_word: Any, kinds: Mapping[str, str], cache_size: int, warm_up: bool
+) -> None:
     """Loop of one worker process: receive a task, run it, send the result."""
     # The parent decides when workers stop (aclose); a terminal's Ctrl-C goes to the
     # whole process group and must not kill a worker in the middle of a task.
@@ -261,6 +263,11 @@ def _worker_main(conn: Any, cancel_word: Any, kinds: Mapping[str, str], cache_si
     for kind, target in kinds.items():  # import the task modules before saying ready
         with contextlib.suppress(Exception):  # reported when a task of that kind comes
             functions[kind] = resolve_kind(target)
+    if warm_up:  # load every compiled kernel now rather than on the first request
+        with contextlib.suppress(Exception):
+            from geometry.warmup import warm_up as run_warm_up
+
+            run_warm_up()
     conn.send(("ready", os.getpid()))
     while True:
         try:
@@ -343,6 +350,10 @@ class LocalProcessExecutor:
     prepared_cache_size : entries of each worker's `PreparedCache`
     start_method : ``"forkserver"`` (default) or ``"spawn"``; never ``"fork"``
     cancel_grace_s, time_limit_slack_s : see `CANCEL_GRACE_S`, `TIME_LIMIT_SLACK_S`
+    warm_up : each worker runs `geometry.warmup.warm_up` before it says it is ready
+    on_finish : called as ``on_finish(task, outcome, duration_s)`` when a task that
+        reached a worker ends; outcome ``succeeded``, ``failed``, ``cancelled``,
+        ``crashed`` or ``timeout`` (the metrics of `service.metrics`)
     """
 
     def __init__(
@@ -355,6 +366,8 @@ class LocalProcessExecutor:
         start_method: str = "forkserver",
         cancel_grace_s: float = CANCEL_GRACE_S,
         time_limit_slack_s: float = TIME_LIMIT_SLACK_S,
+        warm_up: bool = False,
+        on_finish: Callable[[Task, str, float], None] | None = None,
     ) -> None:
         if start_method not in ("forkserver", "spawn"):
             raise ValueError(f"start_method = {start_method!r}; expected forkserver or spawn")
@@ -364,12 +377,16 @@ class LocalProcessExecutor:
         self.prepared_cache_size = prepared_cache_size
         self.cancel_grace_s = cancel_grace_s
         self.time_limit_slack_s = time_limit_slack_s
+        self.warm_up = warm_up
+        self.on_finish = on_finish
         self._context = multiprocessing.get_context(start_method)
         if start_method == "forkserver":
             modules = sorted({target.partition(":")[0] for target in self.kinds.values()})
             self._context.set_forkserver_preload(["geometry.exact", *modules])
         self._loop: asyncio.AbstractEventLoop | None = None
         self._workers: list[_Worker] = []
+        self._starting = 0  # workers whose process is being started
+        self._start_futures: set[asyncio.Future] = set()
         self._queue: deque[_Job] = deque()
         self._jobs: dict[str, _Job] = {}
         self._seq = 0
@@ -391,7 +408,7 @@ class LocalProcessExecutor:
         self._ensure_started()
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
-            if self._workers and all(w.ready for w in self._workers):
+            if sum(w.ready for w in self._workers) >= self.size:
                 return True
             await asyncio.sleep(0.02)
         return False
@@ -404,8 +421,8 @@ class LocalProcessExecutor:
             raise ValueError(f"task kind {task.kind!r}; expected one of {sorted(self.kinds)}")
         if task.id in self._jobs:
             raise ValueError(f"a task with id {task.id!r} is already pending")
-        idle = any(w.job is None and not w.retired for w in self._workers)
-        if not idle and len(self._queue) >= self.queue_size:
+        free = sum(w.job is None and not w.retired for w in self._workers) + self._starting
+        if len(self._queue) >= self.queue_size + free:
             raise QueueFull(self._retry_after_s(), self.queue_size)
         assert self._loop is not None
         self._seq += 1
@@ -432,6 +449,7 @@ class LocalProcessExecutor:
         return {
             "workers": len(alive),
             "ready": sum(w.ready for w in alive),
+            "starting": self._starting,
             "idle": sum(w.ready and w.job is None for w in alive),
             "queued": len(self._queue),
             "running": sum(w.job is not None for w in self._workers),
@@ -448,6 +466,8 @@ class LocalProcessExecutor:
         self._closed = True
         for job in list(self._jobs.values()):
             self._finish(job, exception=ExecutorClosed("the executor is shutting down"))
+        if self._start_futures:  # workers being started join the pool, then stop
+            await asyncio.wait(set(self._start_futures), timeout=30)
         workers, self._workers = self._workers, []
         for worker in workers:
             self._detach(worker)
@@ -474,19 +494,45 @@ class LocalProcessExecutor:
             raise RuntimeError("a LocalProcessExecutor is bound to the event loop that started it")
 
     def _spawn(self) -> None:
+        """Start one worker without blocking the event loop: the first start of the
+        forkserver waits for its imports (a second or two), so ``process.start()``
+        runs in a thread and the worker joins the pool when it is started."""
+        assert self._loop is not None
+        self._starting += 1
+        future = self._loop.run_in_executor(None, self._new_worker)
+        future.add_done_callback(self._on_started)
+        self._start_futures.add(future)
+
+    def _new_worker(self) -> _Worker:
         parent_conn, child_conn = self._context.Pipe(duplex=True)
         cancel_word = self._context.RawValue("q", 0)
         process = self._context.Process(
             target=_worker_main,
-            args=(child_conn, cancel_word, self.kinds, self.prepared_cache_size),
+            args=(child_conn, cancel_word, self.kinds, self.prepared_cache_size, self.warm_up),
             name="cablespan-worker",
         )
         process.start()
         child_conn.close()  # the parent keeps only its end, so a dead worker reads as EOF
-        worker = _Worker(process, parent_conn, cancel_word)
+        return _Worker(process, parent_conn, cancel_word)
+
+    def _on_started(self, future: asyncio.Future) -> None:
+        self._starting -= 1
+        self._start_futures.discard(future)
+        if future.cancelled() or future.exception() is not None:
+            if not self._closed:  # could not start a process: try again a bit later
+                assert self._loop is not None
+                self._loop.call_later(RESPAWN_DELAY_S, self._respawn)
+            return
+        worker = future.result()
+        if self._closed:
+            worker.process.kill()
+            worker.process.join(1.0)
+            worker.conn.close()
+            return
         self._workers.append(worker)
         assert self._loop is not None
-        self._loop.add_reader(parent_conn.fileno(), self._on_readable, worker)
+        self._loop.add_reader(worker.conn.fileno(), self._on_readable, worker)
+        self._dispatch()
 
     def _detach(self, worker: _Worker) -> None:
         if not worker.retired:
@@ -613,6 +659,11 @@ class LocalProcessExecutor:
     def _finish(self, job: _Job, result: Any = None, exception: BaseException | None = None):
         for timer in job.timers:
             timer.cancel()
+        if self.on_finish is not None and job.started and not job.future.done():
+            try:
+                self.on_finish(job.task, _outcome(exception), time.monotonic() - job.started)
+            except Exception:  # an observer must not break the pool
+                traceback.print_exc()
         if job.worker is not None and job.worker.job is job:
             job.worker.job = None
         self._jobs.pop(job.task.id, None)
@@ -645,6 +696,18 @@ class _RemoteTraceback(Exception):
 
     def __str__(self) -> str:
         return f'\n"""\n{self.args[0]}"""'
+
+
+def _outcome(exception: BaseException | None) -> str:
+    if exception is None:
+        return "succeeded"
+    if isinstance(exception, TimeLimitExceeded):
+        return "timeout"
+    if isinstance(exception, Cancelled):
+        return "cancelled"
+    if isinstance(exception, WorkerCrashed):
+        return "crashed"
+    return "failed"
 
 
 def _consume(future: asyncio.Future) -> None:

@@ -28,6 +28,7 @@ import re
 from typing import TYPE_CHECKING, Any
 
 from geometry.errors import BudgetExceeded, CablespanError, Cancelled, InputError
+from service.executor import ExecutorClosed, QueueFull, WorkerCrashed
 
 if TYPE_CHECKING:
     from fastapi import FastAPI, Request
@@ -42,6 +43,9 @@ ERROR_TABLE: dict[type[CablespanError], tuple[int, int]] = {
     InputError: (422, 2),  # the caller's input is invalid
     BudgetExceeded: (422, 1),  # the input needs more work than one request may take
     Cancelled: (503, 1),  # the computation was stopped (client gone, job cancelled)
+    QueueFull: (503, 1),  # every worker busy and the queue full: Retry-After
+    ExecutorClosed: (503, 1),  # the server is shutting down
+    WorkerCrashed: (500, 1),  # a native crash killed the worker running the task
     CablespanError: (500, 1),
 }
 # Problem type slug and title of a domain error class (same MRO lookup).
@@ -49,6 +53,9 @@ ERROR_SLUGS: dict[type[CablespanError], tuple[str, str]] = {
     InputError: ("invalid-input", "Invalid input"),
     BudgetExceeded: ("budget-exceeded", "Budget exceeded"),
     Cancelled: ("cancelled", "Cancelled"),
+    QueueFull: ("service-unavailable", "Service unavailable"),
+    ExecutorClosed: ("service-unavailable", "Service unavailable"),
+    WorkerCrashed: ("job-failed", "Job failed"),
     CablespanError: ("internal-error", "Internal error"),
 }
 # Problem type slug and title of an HTTP status raised by the framework or a route.
@@ -186,7 +193,9 @@ def install_handlers(app: FastAPI) -> None:
     from starlette.exceptions import HTTPException
 
     async def domain(request: Request, exc: CablespanError) -> Response:
-        return problem_response(request, error_problem(exc))
+        retry_after = getattr(exc, "retry_after_s", None)
+        headers = {"Retry-After": str(retry_after)} if retry_after is not None else None
+        return problem_response(request, error_problem(exc), headers)
 
     async def validation(request: Request, exc: RequestValidationError) -> Response:
         errors = [

@@ -67,6 +67,12 @@ class Settings(BaseSettings):
         default_factory=lambda: os.cpu_count() or 1, ge=1, description="Worker processes."
     )
     queue_size: int = Field(64, ge=1, description="Queued jobs before 503 + Retry-After.")
+    prepared_cache_size: int = Field(
+        32, ge=1, description="Prepared inputs and span sets each worker keeps (LRU)."
+    )
+    warm_workers: bool = Field(
+        True, description="Each worker loads every compiled kernel before taking work."
+    )
     inline_wait_s: float = Field(
         2.0, ge=0, description="How long POST /v1/verifications waits before answering 202."
     )

@@ -110,8 +110,12 @@ def verification_report(
     progress: Progress | None = None,
     cancel: CancelFlag | None = None,
     started: float | None = None,
+    span_set: SpanSet | None = None,
 ) -> dict[str, Any]:
     """Spans of the robot over the workspace, then each device, span or exact mode.
+
+    ``span_set``: the spans of ``inp.spans`` computed earlier (a worker's prepared
+    geometry, `service.tasks`); computed here when None.
 
     The time limit of ``inp.options`` covers everything from ``started`` (the
     `time.perf_counter` at which the caller began parsing): spans, all devices.
@@ -124,7 +128,7 @@ def verification_report(
     if started is not None:
         budget.started = started
     t0 = time.perf_counter()
-    span_set = spans(inp.spans, budget)
+    span_set = spans(inp.spans, budget) if span_set is None else span_set
     t1 = time.perf_counter()
     if progress is not None:
         progress({"stage": "spans", "elapsed_s": t1 - budget.started})

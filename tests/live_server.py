@@ -47,6 +47,7 @@ class LiveServer:
     def __init__(self, app: str = "service.app:app", env: Mapping[str, str] | None = None) -> None:
         self.app = app
         self.env = {**os.environ, **(env or {})}
+        self.cwd = REPO  # where uvicorn runs (its import root)
         self.url = ""
         self._process: subprocess.Popen | None = None
         self._log = tempfile.TemporaryFile()  # noqa: SIM115 (closed in __exit__)
@@ -60,7 +61,7 @@ class LiveServer:
                     *(sys.executable, "-m", "uvicorn", self.app),
                     *("--host", "127.0.0.1", "--port", str(port), "--log-level", "warning"),
                 ],
-                cwd=REPO,
+                cwd=self.cwd,
                 env=self.env,
                 stdout=self._log,
                 stderr=subprocess.STDOUT,
@@ -95,9 +96,10 @@ class LiveServer:
         self._process = None
 
     def log(self) -> str:
-        """Everything the server printed so far."""
-        self._log.seek(0)
-        return self._log.read().decode(errors="replace")
+        """Everything the server printed so far (read through a file of its own: the
+        server writes through the shared offset of ``self._log``)."""
+        with open(f"/proc/self/fd/{self._log.fileno()}", "rb") as log:
+            return log.read().decode(errors="replace")
 
     def kill(self) -> None:
         """SIGKILL the server (no shutdown handlers run) and wait for it to die."""

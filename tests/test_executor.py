@@ -44,6 +44,7 @@ def run(body: Callable, workers: int = 1, **kwargs: object) -> None:
         finally:
             await executor.aclose()
         assert executor.stats()["workers"] == 0
+        assert executor.stats()["starting"] == 0
 
     asyncio.run(main())
 
@@ -87,6 +88,8 @@ def test_result_progress_and_prepared_geometry() -> None:
 
 
 def test_task_errors_cross_the_pipe_with_their_fields() -> None:
+    finished: list[tuple[str, str, float]] = []
+
     async def body(executor: LocalProcessExecutor) -> None:
         with pytest.raises(InputError) as caught:
             await executor.run(task("bad", "invalid", 3.5))
@@ -94,8 +97,14 @@ def test_task_errors_cross_the_pipe_with_their_fields() -> None:
         assert caught.value.message == "= 3.5 is above max[2]"
         assert (await executor.run(task("ok", "echo", [1, 2])))["payload"] == [1, 2]
         assert executor.stats()["restarts"] == 0
+        # The observer (the metrics) saw both tasks end, with their outcome.
+        assert [(kind, outcome) for kind, outcome, _ in finished] == [
+            ("invalid", "failed"),
+            ("echo", "succeeded"),
+        ]
+        assert all(seconds >= 0 for _, _, seconds in finished)
 
-    run(body)
+    run(body, on_finish=lambda t, outcome, s: finished.append((t.kind, outcome, s)))
 
 
 def test_cancel_stops_the_engine_and_the_worker_is_idle_again() -> None:
@@ -169,8 +178,9 @@ def test_sigkill_of_a_worker_fails_only_its_task() -> None:
         assert (await other)["slept_s"] == 1.0  # the other worker's task was not touched
         result = await executor.run(task("after", "exact", {}))
         assert result["verdicts"] == {"clear": 23, "collision": 1}
+        assert await until(lambda: executor.stats()["workers"] == 2, 30)  # replaced
         stats = executor.stats()
-        assert (stats["workers"], stats["crashes"], stats["restarts"]) == (2, 1, 1)
+        assert (stats["crashes"], stats["restarts"]) == (1, 1)
 
     run(body, workers=2)
 
@@ -182,7 +192,7 @@ def test_a_native_segfault_fails_only_its_task() -> None:
         assert crashed.value.exitcode == -signal.SIGSEGV
         assert "SIGSEGV" in str(crashed.value)
         assert (await executor.run(task("next", "echo", "ok")))["payload"] == "ok"
-        assert executor.stats()["workers"] == 1
+        assert await until(lambda: executor.stats()["workers"] == 1, 30)
 
     run(body)
 
@@ -216,6 +226,6 @@ def test_a_task_past_its_time_limit_is_stopped() -> None:
         with pytest.raises(TimeLimitExceeded) as late:
             await executor.run(task("slow", "hang", 60, time_limit_s=0.2))
         assert "0.2 s" in str(late.value)
-        assert executor.stats()["workers"] == 1
+        assert await until(lambda: executor.stats()["workers"] == 1, 30)
 
     run(body, time_limit_slack_s=0.1, cancel_grace_s=0.1)

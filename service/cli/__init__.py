@@ -22,6 +22,7 @@ from service import __version__
 from service.cli.keys import add_keys_command
 from service.cli.spans import add_spans_command
 from service.cli.verify import add_verify_command
+from service.cli.warmup import add_warmup_command
 from service.problems import exit_code
 
 PROG = "cablespan"
@@ -42,6 +43,7 @@ SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
     add_spans_command,
     add_verify_command,
     add_keys_command,
+    add_warmup_command,
 )
 
 

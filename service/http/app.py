@@ -1,11 +1,13 @@
 """`create_app`: the FastAPI app of the service, built from one `Settings`.
 
-The app is the edge only: middleware (request id, body cap), the problem+json
-handlers, and one router per resource. State for other parts of the service
-lives on ``app.state``: ``settings`` (always), ``store`` (the SQLite database of
-the data directory, `service.store`; opened at start-up), ``auth`` (API keys to
-tenants, `service.auth`) and ``executor`` (None until a worker pool is installed:
-routes then run the use cases in a thread).
+The app is the edge only: middleware (request id, access log, body cap), the
+problem+json handlers, and one router per resource. State for other parts of the
+service lives on ``app.state``: ``settings`` and ``metrics`` (`service.metrics`,
+always), ``store`` (the SQLite database of the data directory, `service.store`;
+opened at start-up), ``auth`` (API keys to tenants, `service.auth`) and ``executor``:
+the lifespan starts a `LocalProcessExecutor` (``settings.workers`` worker processes,
+started in the background) and stops it at shutdown; an app used without its lifespan
+(a plain ``TestClient(app)``) has none, and its routes run the use cases in a thread.
 
 At start-up the database is opened (created and migrated if needed) and jobs that
 a previous process left queued or running are marked failed ("server restarted"):
@@ -17,14 +19,19 @@ from __future__ import annotations
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
-from fastapi import FastAPI
+from fastapi import FastAPI, Request
 from fastapi.concurrency import run_in_threadpool
+from starlette.responses import Response
 
 from service import __version__
 from service.auth import Authenticator, TenantLimiter
-from service.http.middleware import BodyLimitMiddleware, RequestIdMiddleware
+from service.executor import LocalProcessExecutor
+from service.http.inline import ClientGone
+from service.http.middleware import AccessLogMiddleware, BodyLimitMiddleware, RequestIdMiddleware
 from service.http.openapi import install_openapi
-from service.http.routes import health, spans, verify
+from service.http.routes import health, metrics, spans, verify
+from service.logs import configure_logging
+from service.metrics import Metrics
 from service.problems import install_handlers, problem
 from service.settings import Settings, get_settings
 from service.store import Store
@@ -40,7 +47,9 @@ TAGS = [
     {"name": "verify", "description": "Certified clearance of devices against cables."},
 ]
 # One router per resource; add new resources here.
-ROUTERS = (health.router, spans.router, verify.router)
+ROUTERS = (health.router, metrics.router, spans.router, verify.router)
+# Status logged for a request whose client hung up before the answer (nginx's 499).
+CLIENT_CLOSED_REQUEST = 499
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -63,13 +72,17 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         enabled=settings.auth != "off",
         limiter=TenantLimiter(settings.per_tenant_concurrency),
     )
-    app.state.executor = None  # an Executor (service.executor) once a pool is installed
+    app.state.executor = None  # an Executor (service.executor) while the server runs
+    app.state.metrics = Metrics()
+    configure_logging(settings.log_level)
     install_handlers(app)
+    app.add_exception_handler(ClientGone, _client_gone)
     for router in ROUTERS:
         app.include_router(router)
     # Middleware: the last added runs first. The request id wraps everything so that
     # even a 413 carries it.
     app.add_middleware(BodyLimitMiddleware, max_body_bytes=settings.max_body_bytes)
+    app.add_middleware(AccessLogMiddleware)
     app.add_middleware(RequestIdMiddleware)
     install_openapi(app)
     return app
@@ -88,7 +101,25 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
         store.fail_unfinished_jobs(error)
 
     await run_in_threadpool(start)
+    settings: Settings = app.state.settings
+    app_metrics: Metrics = app.state.metrics
+    executor = LocalProcessExecutor(
+        settings.workers,
+        settings.queue_size,
+        prepared_cache_size=settings.prepared_cache_size,
+        warm_up=settings.warm_workers,
+        on_finish=lambda task, outcome, s: app_metrics.observe_task(task.kind, outcome, s),
+    )
+    await executor.start()  # the workers start in the background; /readyz tells when
+    app_metrics.use_executor(executor.stats)
+    app.state.executor = executor
     try:
         yield
     finally:
+        app.state.executor = None
+        await executor.aclose()
         store.close()
+
+
+async def _client_gone(request: Request, exc: Exception) -> Response:
+    return Response(status_code=CLIENT_CLOSED_REQUEST)

@@ -10,12 +10,17 @@ the body is parsed, on every endpoint.
 printable ASCII characters) or makes a new one, stores it in
 ``request.state.request_id`` (problem bodies and logs carry it) and echoes it in
 the response's ``X-Request-ID`` header.
+
+`AccessLogMiddleware` (inside the request id) writes one JSON access line per request
+(`service.logs`) and records its latency in the app's metrics (`service.metrics`).
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import re
+import time
 import uuid
 from typing import Any
 
@@ -101,6 +106,55 @@ class RequestIdMiddleware:
             await send(message)
 
         await self.app(scope, receive, send_with_id)
+
+
+access_log = logging.getLogger("cablespan.access")
+
+
+class AccessLogMiddleware:
+    """One JSON access line per HTTP request, and its latency in ``app.state.metrics``.
+
+    Sits inside `RequestIdMiddleware` (it reads ``scope["state"]["request_id"]``). The
+    route label is the matched route's template (``scope["route"]``), or ``"unmatched"``.
+    """
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        started = time.perf_counter()
+        status = 500  # unless a response starts
+
+        async def send_tracked(message: Message) -> None:
+            nonlocal status
+            if message["type"] == "http.response.start":
+                status = message["status"]
+            await send(message)
+
+        try:
+            await self.app(scope, receive, send_tracked)
+        finally:
+            duration_s = time.perf_counter() - started
+            route = getattr(scope.get("route"), "path", None) or "unmatched"
+            metrics = getattr(getattr(scope.get("app"), "state", None), "metrics", None)
+            if metrics is not None:
+                metrics.observe_request(scope["method"], route, status, duration_s)
+            client = scope.get("client")
+            fields = {
+                "request_id": scope.get("state", {}).get("request_id"),
+                "method": scope["method"],
+                "path": scope["path"],
+                "route": route,
+                "status": status,
+                "duration_ms": round(duration_s * 1000, 3),
+                "client": client[0] if client else None,
+            }
+            access_log.info(
+                "%s %s %s", scope["method"], scope["path"], status, extra={"fields": fields}
+            )
 
 
 def _header(scope: Scope, name: bytes) -> str | None:

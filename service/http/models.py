@@ -162,6 +162,14 @@ class Health(BaseModel):
     version: str
 
 
+class Readiness(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    status: Literal["ready"]
+    database: Literal["ok"] = Field(description="The database (data directory) takes writes.")
+    workers: int = Field(ge=1, description="Worker processes alive and ready.")
+
+
 class ValidationIssue(BaseModel):
     loc: list[str | int] = Field(description='Path of the field, e.g. ["body", "samples"].')
     msg: str = Field(description="What is wrong: the same text the CLI prints.")

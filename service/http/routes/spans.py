@@ -1,16 +1,18 @@
 """``POST /v1/spans``: the span polyhedra of a robot over a workspace (one-shot).
 
-Thin: read the body, `service.documents.spans_input`, `service.usecases.spans_report`.
+Thin: read the body, then `service.documents.spans_input` and
+`service.usecases.spans_report` in a worker process (`service.tasks.spans_task`,
+cancelled when the client disconnects: `service.http.inline`).
 """
 
 from __future__ import annotations
 
 from fastapi import APIRouter, Depends, Request
-from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse
 
 from service.auth import computing_tenant
 from service.documents import parse_body, spans_input
+from service.http.inline import run_inline
 from service.http.models import ProblemDetails, SpansRequest, SpansResponse
 from service.http.openapi import json_request_body
 from service.settings import Settings
@@ -40,4 +42,6 @@ async def post_spans(request: Request, tenant: str = Depends(computing_tenant)) 
     def run() -> dict:
         return spans_report(spans_input(data, settings), settings.spans_time_limit_s)
 
-    return JSONResponse(await run_in_threadpool(run))
+    payload = {"data": data, "settings": settings}
+    limit_s = settings.spans_time_limit_s
+    return JSONResponse(await run_inline(request, tenant, "spans", payload, limit_s, run))

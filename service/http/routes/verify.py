@@ -7,8 +7,10 @@ body are inline arrays or ``data_base64``; ``upload`` and ``file`` references ar
 refused there (422 naming the field). Bodies over the size cap get a 413 from
 `service.http.middleware.BodyLimitMiddleware`.
 
-Thin: read the body, `service.documents.verify_input`,
-`service.usecases.verification_report`.
+Thin: read the body, then `service.documents.verify_input` and
+`service.usecases.verification_report` in a worker process (`service.tasks.verify_task`,
+with the worker's prepared geometry; cancelled when the client disconnects:
+`service.http.inline`).
 """
 
 from __future__ import annotations
@@ -17,12 +19,12 @@ import time
 from typing import Any
 
 from fastapi import APIRouter, Depends, Request
-from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse
 
 from geometry.errors import InputError
 from service.auth import computing_tenant
 from service.documents import parse_body, parse_json, verify_input
+from service.http.inline import run_inline
 from service.http.models import ProblemDetails, VerifyOutput
 from service.http.multipart import is_multipart, parse_form
 from service.settings import Settings
@@ -85,7 +87,11 @@ async def post_verify(request: Request, tenant: str = Depends(computing_tenant))
     def run() -> dict[str, Any]:
         return verification_report(verify_input(data, uploads, settings), started=started)
 
-    return JSONResponse(await run_in_threadpool(run))
+    payload = {"data": data, "uploads": uploads, "settings": settings, "started": started}
+    limit_s = settings.max_time_limit_s
+    report = await run_inline(request, tenant, "verify", payload, limit_s, run)
+    request.app.state.metrics.observe_report(report)
+    return JSONResponse(report)
 
 
 async def _multipart(

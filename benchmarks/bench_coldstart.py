@@ -1,0 +1,195 @@
+"""Cold start: the first exact answer of a fresh install, start-up included (issue 11).
+
+Each case times one new process running ``cablespan verify --mode exact`` (CoGiRo, the
+shipped stabilizer, exact decide: the README's first exact answer) from its start to its
+exit, first on a fresh install (the first call) and then again (a later call):
+
+* ``baseline``: a fresh clone of the start commit (``e478e3b``), no warm-up: numba
+  compiles every kernel on the first call (today's figure);
+* ``clone``: a fresh clone of this commit, then ``cablespan warmup`` (what ``make`` does);
+* ``wheel``: the wheel (built after a warm-up, so it carries the kernels) installed with
+  pip into a fresh venv;
+* ``image``: the venv image check of tests/test_image.py: that venv made read-only,
+  run as an unprivileged user without a home directory, an empty ``NUMBA_CACHE_DIR``.
+
+Third-party packages come from this checkout's .venv (a ``.pth`` line or PYTHONPATH), so
+only cablespan itself is fresh. Run: ``.venv/bin/python benchmarks/bench_coldstart.py``;
+results in benchmarks/results/coldstart.json. Target: first call <= 2 s in every case.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import stat
+import subprocess
+import sys
+import sysconfig
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+BASELINE_COMMIT = "e478e3b"
+RESULTS = REPO / "benchmarks" / "results" / "coldstart.json"
+NOBODY = 65534
+# The same call in every case: the CLI's main, exact mode, defaults.
+CALL = "import sys; from service.cli import main; sys.exit(main(['verify', '--mode', 'exact']))"
+TARGET_S = 2.0
+
+
+def clean_env(**extra: str) -> dict[str, str]:
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("NUMBA_", "PYTHON"))}
+    env.update(extra)
+    return env
+
+
+def timed(command: list[str], cwd: Path, env: dict[str, str]) -> float:
+    start = time.perf_counter()
+    result = subprocess.run(command, cwd=cwd, env=env, capture_output=True, text=True)
+    elapsed = time.perf_counter() - start
+    if result.returncode != 0 or "verdicts:" not in result.stdout:
+        raise RuntimeError(f"{command} failed:\n{result.stdout}\n{result.stderr}")
+    return elapsed
+
+
+def clone(commit: str, target: Path) -> Path:
+    if commit == "HEAD":  # this checkout's commit (a worktree's HEAD is not the clone's)
+        commit = subprocess.run(
+            ["git", "-C", str(REPO), "rev-parse", "HEAD"],
+            check=True,
+            capture_output=True,
+            text=True,
+        ).stdout.strip()
+    subprocess.run(["git", "clone", "-q", "--no-checkout", str(REPO), str(target)], check=True)
+    subprocess.run(["git", "-C", str(target), "checkout", "-q", commit], check=True)
+    return target
+
+
+def case_clone(root: Path, commit: str, warm: bool) -> dict[str, float]:
+    source = clone(commit, root / f"clone-{commit}")
+    env = clean_env(PYTHONPATH=str(source))
+    if warm:
+        warm_start = time.perf_counter()
+        subprocess.run(
+            [sys.executable, "-m", "service.cli", "warmup"], cwd=source, env=env, check=True,
+            capture_output=True,
+        )  # fmt: skip
+        warm_s = time.perf_counter() - warm_start
+    first = timed([sys.executable, "-c", CALL], source, env)
+    later = timed([sys.executable, "-c", CALL], source, env)
+    return {"first_s": first, "later_s": later, **({"warmup_s": warm_s} if warm else {})}
+
+
+def build_wheel(root: Path) -> Path:
+    source = clone("HEAD", root / "wheel-src")
+    env = clean_env(PYTHONPATH=str(source), NUMBA_CACHE_DIR="")
+    subprocess.run(
+        [sys.executable, "-m", "service.cli", "warmup"], cwd=source, env=env, check=True,
+        capture_output=True,
+    )  # fmt: skip
+    wheels = root / "wheels"
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "-q",
+            "--no-deps",
+            "--no-build-isolation",
+            "--wheel-dir",
+            str(wheels),
+            str(source),
+        ],
+        check=True,
+        capture_output=True,
+    )
+    (wheel,) = wheels.glob("cablespan-*.whl")
+    return wheel
+
+
+def fresh_venv(root: Path, wheel: Path, name: str) -> Path:
+    venv = root / name
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True)
+    python = venv / "bin" / "python"
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "--python",
+            str(python),
+            "install",
+            "-q",
+            "--no-deps",
+            str(wheel),
+        ],
+        check=True,
+        capture_output=True,
+    )
+    site = subprocess.run(
+        [str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+        check=True,
+        capture_output=True,
+        text=True,
+    ).stdout.strip()
+    Path(site, "dependencies.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
+    return venv
+
+
+def case_wheel(root: Path, wheel: Path) -> dict[str, float]:
+    venv = fresh_venv(root, wheel, "venv-wheel")
+    python = str(venv / "bin" / "python")
+    env = clean_env()
+    return {
+        "first_s": timed([python, "-c", CALL], root, env),
+        "later_s": timed([python, "-c", CALL], root, env),
+    }
+
+
+def case_image(root: Path, wheel: Path) -> dict[str, float]:
+    venv = fresh_venv(root, wheel, "venv-image")
+    cache, workdir = root / "numba-cache", root / "srv"
+    cache.mkdir()
+    workdir.mkdir(mode=0o555)
+    subprocess.run(["chmod", "-R", "a-w", str(venv)], check=True)
+    env = {k: v for k, v in clean_env(NUMBA_CACHE_DIR=str(cache)).items() if k != "HOME"}
+    command = [str(venv / "bin" / "python"), "-c", CALL]
+    setpriv = shutil.which("setpriv")
+    if os.geteuid() == 0 and setpriv:
+        os.chown(cache, NOBODY, NOBODY)
+        caps = "+dac_read_search"
+        command = [
+            *(setpriv, f"--reuid={NOBODY}", f"--regid={NOBODY}", "--clear-groups"),
+            *(f"--inh-caps={caps}", f"--ambient-caps={caps}", "--"),
+            *command,
+        ]
+    return {"first_s": timed(command, workdir, env), "later_s": timed(command, workdir, env)}
+
+
+def main() -> None:
+    root = Path(tempfile.mkdtemp(prefix="cablespan-coldstart-"))
+    os.chmod(root, 0o755)
+    try:
+        results = {"baseline": case_clone(root, BASELINE_COMMIT, warm=False)}
+        results["clone"] = case_clone(root, "HEAD", warm=True)
+        wheel = build_wheel(root)
+        results["wheel"] = case_wheel(root, wheel)
+        results["image"] = case_image(root, wheel)
+    finally:
+        for path in root.rglob("*"):
+            if path.is_dir() and not path.is_symlink():
+                path.chmod(path.stat().st_mode | stat.S_IWUSR)
+        shutil.rmtree(root, ignore_errors=True)
+    print("first exact answer, start-up included (cablespan verify --mode exact)")
+    print(f"{'case':10} {'first call':>11} {'later call':>11}  target <= {TARGET_S:g} s")
+    for name, row in results.items():
+        mark = "" if name == "baseline" else ("  ok" if row["first_s"] <= TARGET_S else "  MISSED")
+        print(f"{name:10} {row['first_s']:10.2f}s {row['later_s']:10.2f}s{mark}")
+    RESULTS.write_text(json.dumps({"target_s": TARGET_S, "cases": results}, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,97 @@
+"""The task kinds worker processes run (`service.executor`): request documents in, report out.
+
+Each kind is ``fn(payload, context)``; the payload is what a route read from its
+request (the decoded JSON, the multipart uploads, the settings), so that parsing the
+documents, decoding meshes and building hulls happen in the worker, off the event loop,
+through the worker's `PreparedCache`:
+
+* the parsed input of a request, keyed by a SHA-256 of its documents and uploads (and
+  the settings that bound them): the same device, robot and workspace sent again reuse
+  the same core values, hence the same link hulls and FCL objects (`geometry.verify`
+  keeps those per live link);
+* devices sent already parsed (a stored design), keyed by a SHA-256 of their values;
+* span sets, keyed by a SHA-256 of the robot, workspace, method, samples and enclosure
+  tolerances: every verification of the same robot over the same workspace shares one
+  computation.
+
+The functions then call the use cases of `service.usecases` with the worker's progress
+callback and cancel flag (``context``), exactly as the CLI and the in-thread path do.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import pickle
+import time
+from collections.abc import Mapping
+from typing import Any
+
+from service.documents import VerifyInput, spans_input, verify_input
+from service.executor import TaskContext
+from service.settings import Settings
+from service.usecases import Budget, spans, spans_report, verification_report
+
+
+def content_key(kind: str, data: Any, uploads: Mapping[str, bytes] | None = None) -> tuple:
+    """A key naming a document's content: SHA-256 of its canonical JSON and uploads."""
+    digest = hashlib.sha256(
+        json.dumps(data, sort_keys=True, separators=(",", ":"), allow_nan=True).encode()
+    )
+    for name in sorted(uploads or {}):
+        digest.update(b"\0" + name.encode() + b"\0" + hashlib.sha256(uploads[name]).digest())
+    return (kind, digest.hexdigest())
+
+
+def _settings_key(settings: Settings) -> str:
+    return settings.model_dump_json()
+
+
+def spans_task(payload: Mapping[str, Any], context: TaskContext) -> dict[str, Any]:
+    """``POST /v1/spans``: payload ``{"data", "settings"}`` -> the spans JSON."""
+    settings: Settings = payload["settings"]
+    data = payload["data"]
+    key = (*content_key("spans-input", data), _settings_key(settings))
+    inp = context.prepared.get(key, lambda: spans_input(data, settings))
+    return spans_report(inp, settings.spans_time_limit_s, context.progress, context)
+
+
+def verify_task(payload: Any, context: TaskContext) -> dict[str, Any]:
+    """A verification -> its report (the JSON of ``POST /v1/verify``).
+
+    The payload is either what ``POST /v1/verify`` read, ``{"data", "uploads",
+    "settings", "started"}`` (parsed here, through the cache), or an already parsed
+    `VerifyInput` (a stored design, `service.jobs`), whose devices are swapped for the
+    identical ones this worker prepared before. ``started`` is the route's
+    `time.perf_counter` (one clock for every process of the machine), so the time limit
+    covers the request from its start.
+    """
+    if isinstance(payload, VerifyInput):
+        inp, started = _known_devices(payload, context), time.perf_counter()
+    else:
+        settings: Settings = payload["settings"]
+        data, uploads = payload["data"], payload.get("uploads")
+        started = payload.get("started", time.perf_counter())
+        key = (*content_key("verify-input", data, uploads), _settings_key(settings))
+        inp = context.prepared.get(key, lambda: verify_input(data, uploads, settings))
+    budget = Budget(inp.options.time_limit_s, context, started)
+    span_key = ("span-set", _digest(inp.spans))
+    span_set = context.prepared.get(span_key, lambda: spans(inp.spans, budget))
+    return verification_report(inp, context.progress, context, started=started, span_set=span_set)
+
+
+def _digest(value: Any) -> str:
+    """SHA-256 of a core value's pickle: equal values (same arrays, same numbers) give
+    the same digest."""
+    return hashlib.sha256(pickle.dumps(value, protocol=pickle.HIGHEST_PROTOCOL)).hexdigest()
+
+
+def _known_devices(inp: VerifyInput, context: TaskContext) -> VerifyInput:
+    """`inp` with each device replaced by an equal one prepared earlier in this worker
+    (whose link hulls and FCL objects are already built)."""
+    devices = tuple(
+        context.prepared.get(("device", _digest(entry)), lambda entry=entry: entry)
+        for entry in inp.devices
+    )
+    return dataclasses.replace(inp, devices=devices)
