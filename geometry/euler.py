@@ -6,6 +6,10 @@ Angles are in radians here; angle j always belongs to letter j of the sequence.
 
 MATH.md §2: R = M1 M2 M3 with each factor a rotation about a fixed unit axis, so
 every first and second partial derivative of R has operator norm <= 1.
+
+For wide orientation ranges the enclosure works with R = Q M3, Q = M1 M2 (the
+*head*, `head_matrices_and_derivatives`): for fixed head angles, v·(R n) is a
+sinusoid in the last factor's angle (docs/orientation.md §1).
 """
 
 from __future__ import annotations
@@ -82,6 +86,36 @@ class EulerConvention:
         d[self.factors[1][0]] = mats[0] @ ders[1] @ mats[2]
         d[self.factors[2][0]] = m01 @ ders[2]
         return r, d
+
+    @property
+    def last(self) -> tuple[int, int]:
+        """(angle index, axis index) of the last factor M3 of R = M1 M2 M3."""
+        return self.factors[2]
+
+    def head_matrices_and_derivatives(self, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The head Q = M1 M2 of R = Q M3 and its partials in the head's two angles.
+
+        angles : (k, 3) float, radians (the last factor's angle is ignored)
+        returns : Q (k, 3, 3) and dQ (2, k, 3, 3), dQ[f] = dQ/d(angle of factor f),
+            f = 0, 1 (angle indices ``factors[0][0]`` and ``factors[1][0]``)
+        """
+        angles = np.asarray(angles, dtype=np.float64)
+        (j0, ax0), (j1, ax1) = self.factors[0], self.factors[1]
+        c0, s0 = np.cos(angles[:, j0]), np.sin(angles[:, j0])
+        c1, s1 = np.cos(angles[:, j1]), np.sin(angles[:, j1])
+        m0, m1 = _elementary(ax0, c0, s0), _elementary(ax1, c1, s1)
+        d = np.empty((2, angles.shape[0], 3, 3))
+        d[0] = _elementary_derivative(ax0, c0, s0) @ m1
+        d[1] = m0 @ _elementary_derivative(ax1, c1, s1)
+        return m0 @ m1, d
+
+    def factor_matrices(self, angles: np.ndarray) -> list[np.ndarray]:
+        """The three factors [M1, M2, M3] of R = M1 M2 M3, each (k, 3, 3)."""
+        angles = np.asarray(angles, dtype=np.float64)
+        return [
+            _elementary(axis, np.cos(angles[:, j]), np.sin(angles[:, j]))
+            for j, axis in self.factors
+        ]
 
 
 def _elementary(axis: int, c: np.ndarray, s: np.ndarray) -> np.ndarray:
