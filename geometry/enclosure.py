@@ -4,25 +4,24 @@ Two methods:
 
 * ``sampled``: the paper's grid, n samples per axis, n⁶ poses, min and max per axis.
   Not certified: the true extremes can lie between samples.
-* ``certified``: a rigorous enclosure over the continuous workspace (MATH.md §1–2).
+* ``certified``: a rigorous enclosure over the continuous workspace (docs/math.md §1–2).
 
-Certified bound (MATH.md §1): for fixed θ each coordinate of Rᵀ(a − p) is affine
+Certified bound (docs/math.md §1): for fixed θ each coordinate of Rᵀ(a − p) is affine
 in p, so its extremes over the position box are at the box corners c; with
 v_c = a − c the problem becomes max over θ of g_c(θ) = e_kᵀ R(θ)ᵀ v_c.
 
-(MATH.md §2): every first and second partial of R has operator norm ≤ 1, so
-|∂g/∂θ_j| ≤ |v| and |∂²g/∂θ_i∂θ_j| ≤ |v|, and on a sub-box θ_c ± h
-
-    g(θ) ≤ g(θ_c) + Σ_j |∂_j g(θ_c)| h_j + ½ |v| (Σ_j h_j)²
-
-(Taylor with the Lagrange remainder), and always g(θ) ≤ |v| (R is a rotation).
-That second bound matters for wide angle ranges: when the rotation can align v
-with the axis, the maximum |v| is reached along a whole curve of θ, which the
-Taylor bound alone would have to cover sub-box by sub-box (a ±180° yaw took
-4.8 million sub-boxes, 177 thousand with it). Branch and bound splits sub-boxes whose
-upper bound exceeds the best attained value by more than the tolerance. The
-reported extreme is the largest remaining upper bound plus a rounding allowance,
-rounded outward; never an attained value.
+Any orientation range, full turns included (docs/orientation.md): write R = Q M3(γ)
+with the head Q = M1 M2. For fixed head angles g_c is a sinusoid in the last
+angle γ (§1), whose maximum over an arc is closed-form (§2). Over a sub-box of
+the two head angles, Taylor's theorem with the Lagrange remainder (docs/math.md
+§2: every second partial of g is bounded by |v|) bounds g by the largest of four
+sinusoids in γ plus ½|v|(h_0 + h_1)² (§3), exact in γ, so the last angle is never
+split; every bound is also capped by |v| (§4). A branch and bound over the head
+angles splits sub-boxes whose bound exceeds the best attained value (§5:
+coordinate ascent and Gauss–Newton from the best nodes) by more than the
+tolerance (§6). The reported extreme is the largest remaining bound plus a
+rounding allowance (§7), rounded outward; never an attained value. CoGiRo with
+±180° about all three axes takes 192 sub-boxes.
 """
 
 from __future__ import annotations
@@ -34,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from geometry.errors import BudgetExceeded, Cancelled, InputError
+from geometry.errors import BudgetExceeded, InputError
 from geometry.robot import Robot
 from geometry.tolerances import DEFAULT, EPS, Tolerances
 from geometry.workspace import Workspace
@@ -84,16 +83,26 @@ def enclose(
     method: str = "certified",
     samples: int = 9,
     tolerances: Tolerances = DEFAULT,
+    checkpoint: Callable[[], None] | None = None,
 ) -> Enclosure:
-    """Dispatch to `certified_enclosure` or `sampled_enclosure`."""
+    """Dispatch to `certified_enclosure` or `sampled_enclosure`.
+
+    checkpoint : called between steps (levels of the branch and bound, chunks of
+        the grid); it may raise to stop the computation (a deadline, a cancel flag)
+    """
     if method == "certified":
-        return certified_enclosure(robot, workspace, tolerances)
+        return certified_enclosure(robot, workspace, tolerances, checkpoint)
     if method == "sampled":
-        return sampled_enclosure(robot, workspace, samples)
+        return sampled_enclosure(robot, workspace, samples, checkpoint)
     raise InputError("method", f"unknown method {method!r}; expected one of {list(METHODS)}")
 
 
-def sampled_enclosure(robot: Robot, workspace: Workspace, samples: int = 9) -> Enclosure:
+def sampled_enclosure(
+    robot: Robot,
+    workspace: Workspace,
+    samples: int = 9,
+    checkpoint: Callable[[], None] | None = None,
+) -> Enclosure:
     """The paper's grid: `samples` values per workspace axis, samples⁶ poses.
 
     Not certified: the continuous extremes may lie outside the returned boxes.
@@ -119,6 +128,8 @@ def sampled_enclosure(robot: Robot, workspace: Workspace, samples: int = 9) -> E
     hi = np.full((robot.n_cables, 3), -np.inf)
     chunk = max(1, 2_000_000 // positions.shape[0])
     for start in range(0, angles.shape[0], chunk):
+        if checkpoint is not None:
+            checkpoint()
         rt = np.swapaxes(robot.euler.matrices(angles[start : start + chunk]), 1, 2)  # Rᵀ
         rt_p = np.einsum("kij,pj->kpi", rt, positions)  # (k, n³, 3)
         rt_a = np.einsum("kij,cj->kci", rt, a)  # (k, cables, 3)
@@ -144,7 +155,7 @@ def certified_enclosure(
     robot: Robot,
     workspace: Workspace,
     tolerances: Tolerances = DEFAULT,
-    cancel: Callable[[], bool] | None = None,
+    checkpoint: Callable[[], None] | None = None,
 ) -> Enclosure:
     """Certified boxes over the continuous workspace, see the module docstring.
 
@@ -154,8 +165,8 @@ def certified_enclosure(
     `subbox_support` along n = s e_k, the closed-form maximum over the last angle
     with a second-order bound over the head (docs/orientation.md §1–4, §6).
     Coordinate ascent (§5) finds attained values near the maximum early. The
-    search is vectorised and level-synchronous; `cancel` (optional) is polled once
-    per level, and `Cancelled` is raised when it returns True.
+    search is vectorised and level-synchronous; `checkpoint` (optional) is called
+    once per level (it may raise to stop the search: deadline, cancel).
     """
     tol = float(tolerances.enclosure_m)
     if not np.isfinite(tol) or tol <= 0:
@@ -222,8 +233,8 @@ def certified_enclosure(
     level = 0
     budget = tolerances.enclosure_max_nodes
     while prob.shape[0]:
-        if cancel is not None and cancel():
-            raise Cancelled("certified enclosure cancelled")
+        if checkpoint is not None:
+            checkpoint()
         nodes += prob.shape[0]
         if nodes > budget:
             raise BudgetExceeded(
@@ -409,7 +420,7 @@ def subbox_support(
         which tells a branch and bound which coordinate to split
 
     One step per sub-box, no branch and bound. n·Rᵀ(a − p) is affine in p, so its
-    maximum over the position box is at one of the 8 corners c (MATH.md §1); with
+    maximum over the position box is at one of the 8 corners c (docs/math.md §1); with
     v = a − c and g(θ) = v·(R(θ) n) the bound at each corner is the smallest of
 
         (A) the closed-form maximum over the last angle's range of the head's
@@ -417,7 +428,7 @@ def subbox_support(
             g(θ_c, γ) + |∂_0 g(θ_c, γ)| h_0 + |∂_1 g(θ_c, γ)| h_1, plus
             ½|v|(h_0 + h_1)²: four sinusoids in γ, each maximised exactly;
         (B) the three-angle Taylor step g(θ_c) + Σ_j |∂_j g(θ_c)| h_j + ½|v|(Σh)²
-            (MATH.md §2), or the mean value bound g(θ_c) + |v| Σh;
+            (docs/math.md §2), or the mean value bound g(θ_c) + |v| Σh;
         (C) |v| (R is a rotation, |n| = 1; docs/orientation.md §4);
 
     plus the rounding allowance enclosure_rounding_ulps · eps · |v| · (1 + Σh +
