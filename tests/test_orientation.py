@@ -184,7 +184,7 @@ def test_wide_and_mixed_ranges(case):
     # ±90° about every axis meets gimbal lock on the box's faces (docs/orientation.md §8):
     # a looser tolerance keeps the test fast; the bound is certified at any tolerance.
     tol = 1e-4 if amax[1] - amin[1] >= 180 and amax[0] - amin[0] >= 180 else 1e-6
-    enc, slack = check_enclosure(robot, ws, seed=11, tol=tol)
+    _, slack = check_enclosure(robot, ws, seed=11, tol=tol)
     # Local optimisation from the best samples mostly finds the certified maximum;
     # it may stall elsewhere, and the gap above (bound − attained) is the tight check.
     assert np.median(slack) <= tol + 1e-6
