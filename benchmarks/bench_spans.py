@@ -5,6 +5,9 @@ Run from the repository root:
 
     .venv/bin/python benchmarks/bench_spans.py            # full run, about a minute
     .venv/bin/python benchmarks/bench_spans.py --quick    # smoke run, a few seconds
+    .venv/bin/python benchmarks/bench_spans.py --baseline /tmp/orient-baseline
+        # also time the certified spans of an older checkout (e.g. made with
+        # `git worktree add /tmp/orient-baseline e478e3b`) in a subprocess, same run
 
 Prints a table and writes benchmarks/results/spans.json (or --output) with the
 machine it ran on. Everything runs on one core: the thread pools of numba and
@@ -22,6 +25,7 @@ for _var in ("NUMBA_NUM_THREADS", "OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MK
 import argparse
 import json
 import platform
+import subprocess
 import sys
 import time
 from datetime import datetime, timezone
@@ -41,6 +45,40 @@ from geometry.workspace import workspace_from_dict
 
 SAMPLES = (3, 5, 9, 15)
 TARGET_CERTIFIED_S = 0.050
+# Orientation ranges of the certified spans, degrees about every axis (None: the
+# default workspace's ±20°); target for ±180°: <= 1 s.
+RANGES_DEG = (None, 90.0, 180.0)
+TARGET_FULL_TURNS_S = 1.0
+# The timing code run in this process and, for --baseline, in a subprocess whose
+# sys.path starts with the older checkout (argv: range or "default", repeats).
+TIMING_SNIPPET = """
+import json, sys, time
+from importlib import resources
+from geometry.robot import robot_from_dict
+from geometry.spans import compute_spans
+from geometry.workspace import workspace_from_dict
+data = json.loads(resources.files("geometry").joinpath("data/cogiro.json").read_text())
+ws = dict(data["default_workspace"])
+if sys.argv[1] != "default":
+    r = float(sys.argv[1])
+    ws["orientation"] = {"min": [-r] * 3, "max": [r] * 3}
+robot, ws = robot_from_dict(data), workspace_from_dict(ws)
+out = {"first_call_s": None, "time_s": None, "nodes": None, "gap_um": None, "error": None}
+times = []
+try:
+    for i in range(int(sys.argv[2]) + 1):
+        t = time.perf_counter()
+        spans = compute_spans(robot, ws, "certified")
+        times.append(time.perf_counter() - t)
+        if times[-1] > 2.0 and len(times) >= 2:
+            break
+    out.update(first_call_s=times[0], time_s=min(times[1:]) if len(times) > 1 else times[0],
+               nodes=int(spans.enclosure.nodes), gap_um=float(spans.enclosure.gap.max() * 1e6))
+except Exception as exc:
+    out["error"] = f"{type(exc).__name__}: {exc}"
+    out["time_s"] = time.perf_counter() - t
+print(json.dumps(out))
+"""
 TARGET_POINTS_PER_S = 20e6
 # A run slower than this is repeated at most SLOW_REPEATS times in all.
 SLOW_RUN_S = 2.0
@@ -169,12 +207,39 @@ def bench_membership(polyhedra, n_points: int, n_trimesh: int, repeats: int, see
     return rows, agreement, {"min": (lo - pad).tolist(), "max": (hi + pad).tolist()}
 
 
+def time_ranges(root: Path, repeats: int, ranges) -> list[dict]:
+    """Certified spans of CoGiRo over each orientation range, timed in a fresh
+    subprocess whose sys.path starts with `root` (first call and best later call)."""
+    rows = []
+    env = {**os.environ, "PYTHONPATH": str(root)}
+    for r in ranges:
+        arg = "default" if r is None else repr(r)
+        proc = subprocess.run(
+            [sys.executable, "-c", TIMING_SNIPPET, arg, str(repeats)],
+            cwd=root,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=900,
+        )
+        try:
+            row = json.loads(proc.stdout.strip().splitlines()[-1])
+        except (IndexError, json.JSONDecodeError):
+            row = {"error": (proc.stderr or proc.stdout)[-500:], "time_s": None}
+        row["range_deg"] = 20.0 if r is None else r
+        rows.append(row)
+    return rows
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="small sizes, for a smoke run")
     parser.add_argument("--repeats", type=int, default=5, help="repeats per timing (best kept)")
     parser.add_argument("--seed", type=int, default=20190703, help="seed of the random points")
     parser.add_argument("--output", type=Path, default=ROOT / "benchmarks/results/spans.json")
+    parser.add_argument(
+        "--baseline", type=Path, default=None, help="older checkout to time in the same run"
+    )
     args = parser.parse_args(argv)
 
     samples = (3, 5) if args.quick else SAMPLES
@@ -210,6 +275,29 @@ def main(argv: list[str] | None = None) -> int:
         f" mm; target <= {TARGET_CERTIFIED_S * 1e3:.0f} ms: "
         f"{'met' if cert_row['time_s'] <= TARGET_CERTIFIED_S else 'NOT met'}"
     )
+    ranges = RANGES_DEG[:1] + RANGES_DEG[2:] if args.quick else RANGES_DEG
+    orientation = {"this": time_ranges(ROOT, repeats, ranges)}
+    if args.baseline is not None:
+        orientation["baseline"] = time_ranges(args.baseline.resolve(), repeats, ranges)
+        orientation["baseline_root"] = str(args.baseline)
+    print()
+    print("certified spans by orientation range (fresh process; first call, best later call)")
+    for name, rows in orientation.items():
+        if not isinstance(rows, list):
+            continue
+        for row in rows:
+            if row.get("error"):
+                print(f"  {name:<9} ±{row['range_deg']:>5.0f}°  {row['error']}")
+                continue
+            print(
+                f"  {name:<9} ±{row['range_deg']:>5.0f}°  {row['nodes']:>10,} nodes"
+                f"  first {row['first_call_s'] * 1e3:>9.1f} ms  best {row['time_s'] * 1e3:>9.1f} ms"
+                f"  gap {row['gap_um']:.3f} µm"
+            )
+    full = [r for r in orientation["this"] if r["range_deg"] == 180.0 and not r.get("error")]
+    if full:
+        met = full[0]["time_s"] <= TARGET_FULL_TURNS_S
+        print(f"±180° target <= {TARGET_FULL_TURNS_S:.0f} s: {'met' if met else 'NOT met'}")
     print()
     print(f"{'membership (8 spans)':<22}{'points':>16}{'time (ms)':>12}{'points / s':>26}")
     for row in member_rows:
@@ -235,7 +323,12 @@ def main(argv: list[str] | None = None) -> int:
         "machine": info,
         "robot": robot.name,
         "workspace": workspace.to_dict(),
-        "targets": {"certified_s": TARGET_CERTIFIED_S, "points_per_s": TARGET_POINTS_PER_S},
+        "targets": {
+            "certified_s": TARGET_CERTIFIED_S,
+            "points_per_s": TARGET_POINTS_PER_S,
+            "full_turns_s": TARGET_FULL_TURNS_S,
+        },
+        "orientation": orientation,
         "spans": span_rows,
         "membership": {"region": region, "results": member_rows, "agreement": agreement},
     }

@@ -275,11 +275,12 @@ def test_robot_default_workspace_is_used_when_no_workspace_is_given(client):
 
 
 def test_budget_exceeded_is_422_not_500(client):
-    # Three full turns: the maximisers form curves in θ and the certified search
-    # exhausts the server's node budget (a real run of about a second).
+    # ±90° about every axis: the maxima lie at gimbal lock, along segments of the head
+    # angles (docs/orientation.md §8), and the certified search (1.8 million nodes)
+    # exhausts the server's node budget of 1 million.
     workspace = {
         "position": {"min": [-2, -1.5, 1], "max": [2, 1.5, 3]},
-        "orientation": {"min": [-180, -180, -180], "max": [180, 180, 180]},
+        "orientation": {"min": [-90, -90, -90], "max": [90, 90, 90]},
     }
     response = client.post("/v1/spans", json={"workspace": workspace})
     assert response.status_code == 422
