@@ -180,13 +180,61 @@ def default_device_mesh(spec: dict, field: str) -> bytes:
     return entry.read_bytes()
 
 
+# ------------------------------------------------------------------ magnitudes
+
+
+def check_magnitudes(data: Any, field: str, cap: float | None) -> None:
+    """Refuse any finite number of a document with |x| > `cap`, naming its field.
+
+    Finite inputs whose products overflow to inf (a workspace of ±1e103 m has an
+    infinite span volume; an anchor at 1e300 m, a joint origin or a prismatic range
+    of 1e300, a triangle index of 2⁷⁰) are bad input: bounding every number of a
+    document keeps every derived length, area and volume finite. Non-finite values
+    are left to the geometry parsers, which name them as not finite; ``name`` keys
+    (cable names may be integers) and ``data_base64`` strings are skipped.
+    """
+    if cap is None:
+        return
+    stack: list[tuple[Any, str]] = [(data, field)]
+    while stack:
+        value, path = stack.pop()
+        if isinstance(value, bool) or value is None or isinstance(value, str):
+            continue
+        if isinstance(value, (int, float)):
+            if (isinstance(value, int) or math.isfinite(value)) and abs(value) > cap:
+                raise InputError(path, f"= {value!r} is beyond this server's magnitude cap {cap:g}")
+        elif isinstance(value, Mapping):
+            items = [
+                (v, f"{path}.{k}" if path else str(k)) for k, v in value.items() if k != "name"
+            ]
+            stack.extend(reversed(items))
+        elif isinstance(value, list):
+            stack.extend(reversed([(v, f"{path}[{i}]") for i, v in enumerate(value)]))
+
+
+def _check_array(values: Any, field: str, cap: float | None) -> None:
+    if cap is None:
+        return
+    import numpy as np
+
+    a = np.asarray(values, dtype=np.float64)
+    if a.size and np.all(np.isfinite(a)) and float(np.abs(a).max()) > cap:
+        raise InputError(field, f"has a coordinate beyond this server's magnitude cap {cap:g}")
+
+
 # ------------------------------------------------------------------ robot and workspace
 
 
-def robot_document(data: Any, field: str = "robot", max_cables: int | None = None) -> Robot:
+def robot_document(
+    data: Any,
+    field: str = "robot",
+    max_cables: int | None = None,
+    max_magnitude: float | None = None,
+) -> Robot:
     """A robot JSON document (None: the embedded CoGiRo)."""
     if data is None:
         return robot_from_dict(default_robot_dict())
+    check_magnitudes(data, field, max_magnitude)
     if max_cables is not None and isinstance(data, Mapping):
         cables = data.get("cables")
         if isinstance(cables, list) and len(cables) > max_cables:
@@ -202,7 +250,10 @@ def robot_document(data: Any, field: str = "robot", max_cables: int | None = Non
 
 
 def caspr_robot(
-    cables_xml: str | bytes, bodies_xml: str | bytes | None = None, cable_set: str | None = None
+    cables_xml: str | bytes,
+    bodies_xml: str | bytes | None = None,
+    cable_set: str | None = None,
+    max_magnitude: float | None = None,
 ) -> Robot:
     """A robot from CASPR XML (``*_cables.xml`` and optionally ``*_bodies.xml``).
 
@@ -219,10 +270,15 @@ def caspr_robot(
             raise InputError(field, f"is not UTF-8 text (byte {exc.start})") from None
 
     bodies = text(bodies_xml, "bodies_xml") if bodies_xml is not None else None
-    return robot_from_caspr(text(cables_xml, "cables_xml"), bodies, cable_set=cable_set)
+    robot = robot_from_caspr(text(cables_xml, "cables_xml"), bodies, cable_set=cable_set)
+    _check_array(robot.base_anchors, "cables_xml", max_magnitude)
+    _check_array(robot.platform_anchors, "bodies_xml", max_magnitude)
+    return robot
 
 
-def resolve_workspace(workspace_data: Any | None, robot_data: Any | None) -> Workspace:
+def resolve_workspace(
+    workspace_data: Any | None, robot_data: Any | None, max_magnitude: float | None = None
+) -> Workspace:
     """The workspace to use, in order: the given one, the robot document's own
     ``default_workspace``, CoGiRo's default.
 
@@ -230,8 +286,10 @@ def resolve_workspace(workspace_data: Any | None, robot_data: Any | None) -> Wor
     robot_data : the robot document (None for a CASPR robot or the default robot)
     """
     if workspace_data is not None:
+        check_magnitudes(workspace_data, "workspace", max_magnitude)
         return workspace_from_dict(workspace_data, "workspace")
     if isinstance(robot_data, Mapping) and robot_data.get("default_workspace") is not None:
+        check_magnitudes(robot_data["default_workspace"], "robot.default_workspace", max_magnitude)
         return workspace_from_dict(robot_data["default_workspace"], "robot.default_workspace")
     return workspace_from_dict(default_workspace_dict(), "workspace")
 
@@ -325,8 +383,10 @@ def parse_device(
     field_prefix: str,
     max_joints: int | None = None,
     max_keyframes: int | None = None,
+    max_magnitude: float | None = None,
 ) -> DeviceSweep:
-    """A device document and its optional ``sweep`` key."""
+    """A device document and its optional ``sweep`` key; decoded mesh files are held
+    to the magnitude cap too (in metres)."""
     from geometry.device import device_from_dict
     from geometry.sweep import sweep_from_dict
 
@@ -337,7 +397,10 @@ def parse_device(
             _cap_list(
                 sweep_data.get("poses"), max_keyframes, f"{field_prefix}.sweep.poses", "keyframes"
             )
+    check_magnitudes(data, field_prefix, max_magnitude)
     device = device_from_dict(data, resolve, limits, field_prefix)
+    for k, link in enumerate(device.links):
+        _check_array(link.vertices, f"{field_prefix}.links[{k}].mesh", max_magnitude)
     sweep = sweep_from_dict(device, data.get("sweep"), f"{field_prefix}.sweep")
     return DeviceSweep(device, sweep)
 
@@ -359,7 +422,8 @@ def positive_int(value: Any, field: str, at_most: int | None = None) -> int:
     return value
 
 
-def _number(value: Any, field: str) -> float:
+def finite_number(value: Any, field: str) -> float:
+    """A finite number (booleans refused), naming `field` otherwise."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise InputError(field, f"expected a number, got {value!r}")
     if not math.isfinite(value):
@@ -367,15 +431,53 @@ def _number(value: Any, field: str) -> float:
     return float(value)
 
 
+def positive_number(value: Any, field: str, unit: str = "metres") -> float:
+    value = finite_number(value, field)
+    if value <= 0:
+        raise InputError(field, f"= {value!r}; expected a positive number of {unit}")
+    return value
+
+
+def nonnegative_number(value: Any, field: str, unit: str = "metres") -> float:
+    value = finite_number(value, field)
+    if value < 0:
+        raise InputError(field, f"= {value!r}; expected a number >= 0 ({unit})")
+    return value
+
+
+def boolean(value: Any, field: str) -> bool:
+    if not isinstance(value, bool):
+        raise InputError(field, f"= {value!r}; expected true or false")
+    return value
+
+
+def time_limit(value: Any, at_most: float) -> float:
+    """``time_limit_s``: a positive number of seconds, at most `at_most`."""
+    value = finite_number(value, "time_limit_s")
+    if value <= 0:
+        raise InputError("time_limit_s", f"= {value!r}; expected a positive number of seconds")
+    if value > at_most:
+        raise InputError("time_limit_s", f"= {value:g}; at most {at_most:g} s allowed")
+    return value
+
+
+def device_list(value: Any, at_most: int) -> list[Any]:
+    """``devices``: a non-empty list of at most `at_most` device documents."""
+    if not isinstance(value, list) or not value:
+        raise InputError("devices", "expected a non-empty list of devices")
+    _cap_list(value, at_most, "devices", "devices")
+    return value
+
+
 def verify_options(
     tolerance_m: Any, safety_margin_m: Any, max_nodes: Any, time_limit_s: Any
 ) -> VerifyOptions:
     """VerifyOptions from raw values, naming the option field on error."""
     return VerifyOptions(
-        tolerance_m=_number(tolerance_m, "tolerance_m"),
-        safety_margin_m=_number(safety_margin_m, "safety_margin_m"),
+        tolerance_m=finite_number(tolerance_m, "tolerance_m"),
+        safety_margin_m=finite_number(safety_margin_m, "safety_margin_m"),
         max_nodes=positive_int(max_nodes, "max_nodes"),
-        time_limit_s=_number(time_limit_s, "time_limit_s"),
+        time_limit_s=finite_number(time_limit_s, "time_limit_s"),
     )
 
 
@@ -389,19 +491,14 @@ def span_method(method: Any, samples: Any, max_samples: int | None) -> tuple[str
     return method, samples
 
 
-def enclosure_tolerances(tolerance_m: Any, settings: Settings) -> Tolerances:
-    """Core tolerances with the request's ``tolerance_m`` and the server's node budget."""
-    tol = _number(tolerance_m, "tolerance_m")
+def enclosure_tolerance(value: Any, at_least: float) -> float:
+    """``tolerance_m`` of the spans: a positive number of metres, at least `at_least`."""
+    tol = finite_number(value, "tolerance_m")
     if tol <= 0:
         raise InputError("tolerance_m", f"= {tol!r}; expected a positive number of metres")
-    if tol < settings.min_tolerance_m:
-        raise InputError(
-            "tolerance_m",
-            f"= {tol:g} is below this server's minimum {settings.min_tolerance_m:g} m",
-        )
-    return dataclasses.replace(
-        DEFAULT, enclosure_m=tol, enclosure_max_nodes=settings.enclosure_max_nodes
-    )
+    if tol < at_least:
+        raise InputError("tolerance_m", f"= {tol:g} is below this server's minimum {at_least:g} m")
+    return tol
 
 
 def check_mode(mode: Any, method: str) -> str:
@@ -413,88 +510,83 @@ def check_mode(mode: Any, method: str) -> str:
     return mode
 
 
-def _object(data: Any, keys: tuple[str, ...], field: str = "") -> Mapping[str, Any]:
+def request_object(data: Any, keys: tuple[str, ...]) -> Mapping[str, Any]:
+    """A request body: a JSON object whose keys are all among `keys`."""
     if not isinstance(data, Mapping):
-        raise InputError(field, f"expected a JSON object, got {type(data).__name__}")
+        raise InputError("", f"expected a JSON object, got {type(data).__name__}")
     for key in data:
         if key not in keys:
-            name = f"{field}.{key}" if field else key
-            raise InputError(name, f"unknown field; expected one of {list(keys)}")
+            raise InputError(key, f"unknown field; expected one of {list(keys)}")
     return data
 
 
 # ------------------------------------------------------------------ request bodies
 
 
-def spans_input(data: Any, settings: Settings) -> SpansInput:
-    """The body of ``POST /v1/spans`` (every key optional; unknown keys refused)."""
-    data = _object(data, SPANS_KEYS)
-    robot_data = data.get("robot")
-    robot = robot_document(robot_data, max_cables=settings.max_cables)
-    workspace = resolve_workspace(data.get("workspace"), robot_data)
-    method, samples = span_method(
-        data.get("method", DEFAULT_METHOD),
-        data.get("samples", DEFAULT_SAMPLES),
-        settings.max_samples,
+def spans_input(body: Mapping[str, Any], settings: Settings) -> SpansInput:
+    """``POST /v1/spans`` from its validated body (`service.http.models`: keys, method,
+    samples and tolerance already checked): the robot and workspace documents."""
+    robot_data = body.get("robot")
+    robot = robot_document(
+        robot_data, max_cables=settings.max_cables, max_magnitude=settings.max_magnitude
     )
-    tolerances = enclosure_tolerances(data.get("tolerance_m", DEFAULT.enclosure_m), settings)
-    return SpansInput(robot, workspace, method, samples, tolerances)
+    workspace = resolve_workspace(body.get("workspace"), robot_data, settings.max_magnitude)
+    tolerances = dataclasses.replace(
+        DEFAULT,
+        enclosure_m=body.get("tolerance_m", DEFAULT.enclosure_m),
+        enclosure_max_nodes=settings.enclosure_max_nodes,
+    )
+    method = body.get("method", DEFAULT_METHOD)
+    return SpansInput(robot, workspace, method, body.get("samples", DEFAULT_SAMPLES), tolerances)
 
 
-def verify_input(data: Any, uploads: Mapping[str, bytes] | None, settings: Settings) -> VerifyInput:
-    """The body of ``POST /v1/verify`` (or its multipart ``request`` field, with the
-    multipart file fields as `uploads`)."""
-    data = _object(data, VERIFY_KEYS)
-    options = verify_options(
-        data.get("tolerance_m", VERIFY_DEFAULTS.tolerance_m),
-        data.get("safety_margin_m", VERIFY_DEFAULTS.safety_margin_m),
-        data.get("max_nodes", VERIFY_DEFAULTS.max_nodes),
-        data.get("time_limit_s", VERIFY_DEFAULTS.time_limit_s),
+def verify_input(
+    body: Mapping[str, Any], uploads: Mapping[str, bytes] | None, settings: Settings
+) -> VerifyInput:
+    """``POST /v1/verify`` from its validated body (options already checked): the
+    devices (meshes from `uploads`, the multipart file fields), robot and workspace."""
+    options = VerifyOptions(
+        tolerance_m=body.get("tolerance_m", VERIFY_DEFAULTS.tolerance_m),
+        safety_margin_m=body.get("safety_margin_m", VERIFY_DEFAULTS.safety_margin_m),
+        max_nodes=body.get("max_nodes", VERIFY_DEFAULTS.max_nodes),
+        time_limit_s=body.get("time_limit_s", VERIFY_DEFAULTS.time_limit_s),
     )
-    positive_int(options.max_nodes, "max_nodes", settings.max_nodes)
-    if options.time_limit_s > settings.max_time_limit_s:
-        raise InputError(
-            "time_limit_s",
-            f"= {options.time_limit_s:g}; at most {settings.max_time_limit_s:g} s allowed",
-        )
     limits = DeviceLimits(
-        max_triangles=positive_int(
-            data.get("max_triangles", settings.max_triangles),
-            "max_triangles",
-            settings.max_triangles,
-        ),
+        max_triangles=body.get("max_triangles", settings.max_triangles),
         max_links=settings.max_links,
         max_vertices=settings.max_vertices,
     )
-    mode = data.get("mode", "span")
-    clearance = data.get("clearance", False)
-    if not isinstance(clearance, bool):
-        raise InputError("clearance", f"= {clearance!r}; expected true or false")
-    exact_nodes = positive_int(
-        data.get("exact_max_nodes", EXACT_DEFAULTS.max_nodes), "exact_max_nodes", settings.max_nodes
-    )
-    method, samples = span_method(
-        data.get("method", DEFAULT_METHOD),
-        data.get("samples", DEFAULT_SAMPLES),
-        settings.max_samples,
-    )
-    check_mode(mode, method)
-    devices_data = data.get("devices")
-    if devices_data is None:
-        raise InputError("devices", "is required: a list of at least one device")
-    if not isinstance(devices_data, list) or not devices_data:
-        raise InputError("devices", "expected a non-empty list of devices")
-    _cap_list(devices_data, settings.max_devices, "devices", "devices")
     resolve = upload_resolver(uploads)
     devices = tuple(
         parse_device(
-            d, resolve, limits, f"devices[{k}]", settings.max_joints, settings.max_keyframes
+            d,
+            resolve,
+            limits,
+            f"devices[{k}]",
+            settings.max_joints,
+            settings.max_keyframes,
+            settings.max_magnitude,
         )
-        for k, d in enumerate(devices_data)
+        for k, d in enumerate(body["devices"])
     )
-    robot_data = data.get("robot")
-    robot = robot_document(robot_data, max_cables=settings.max_cables)
-    workspace = resolve_workspace(data.get("workspace"), robot_data)
+    robot_data = body.get("robot")
+    robot = robot_document(
+        robot_data, max_cables=settings.max_cables, max_magnitude=settings.max_magnitude
+    )
+    workspace = resolve_workspace(body.get("workspace"), robot_data, settings.max_magnitude)
     tolerances = dataclasses.replace(DEFAULT, enclosure_max_nodes=settings.enclosure_max_nodes)
-    spans = SpansInput(robot, workspace, method, samples, tolerances)
-    return VerifyInput(spans, devices, options, mode, clearance, exact_nodes)
+    spans = SpansInput(
+        robot,
+        workspace,
+        body.get("method", DEFAULT_METHOD),
+        body.get("samples", DEFAULT_SAMPLES),
+        tolerances,
+    )
+    return VerifyInput(
+        spans,
+        devices,
+        options,
+        body.get("mode", "span"),
+        body.get("clearance", False),
+        body.get("exact_max_nodes", EXACT_DEFAULTS.max_nodes),
+    )

@@ -39,6 +39,13 @@ class Settings(BaseSettings):
     max_devices: int = Field(16, ge=1, description="Devices per verification.")
     max_keyframes: int = Field(10_000, ge=2, description="Keyframes of one keyframed sweep.")
     max_cables: int = Field(64, ge=1, description="Cables per robot.")
+    max_magnitude: float = Field(
+        1e9,
+        gt=0,
+        description="Largest |number| in a robot, workspace or device document, in its own "
+        "unit (1e9 m or mm, degrees, indices): every derived length, area and volume stays "
+        "finite.",
+    )
     # ------------------------------------------------------------------ computation cost
     max_samples: int = Field(
         15, ge=1, description="Sampled spans: grid values per axis (15⁶ = 11.4 M poses)."

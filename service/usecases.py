@@ -14,12 +14,13 @@ executor running tasks in worker processes.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
-from geometry.errors import BudgetExceeded, Cancelled
+from geometry.errors import BudgetExceeded, Cancelled, InputError
 from geometry.options import ExactOptions, VerifyOptions
 from service.documents import SpansInput, VerifyInput
 
@@ -70,6 +71,29 @@ class Budget:
             )
 
 
+def finite_report(report: Any, path: str = "") -> Any:
+    """`report` itself once every number in it is finite.
+
+    The documents' magnitude cap (`service.documents.check_magnitudes`) keeps every
+    result finite; this is the last guard at the boundary, so that an overflow
+    nobody foresaw is a named bad input rather than a JSON encoder failure (500).
+    """
+    stack: list[tuple[Any, str]] = [(report, path)]
+    while stack:
+        value, where = stack.pop()
+        if isinstance(value, float) and not math.isfinite(value):
+            raise InputError(
+                "",
+                f"the inputs are too large: the result overflows ({where} = {value!r}); "
+                "use smaller coordinates or ranges",
+            )
+        if isinstance(value, dict):
+            stack.extend((v, f"{where}.{k}" if where else str(k)) for k, v in value.items())
+        elif isinstance(value, list):
+            stack.extend((v, f"{where}[{i}]") for i, v in enumerate(value))
+    return report
+
+
 # ------------------------------------------------------------------ spans
 
 
@@ -96,7 +120,7 @@ def spans_report(
 ) -> dict[str, Any]:
     """The spans JSON (``cablespan spans --json``, ``POST /v1/spans``)."""
     budget = Budget(time_limit_s, cancel)
-    result = spans(inp, budget).to_dict()
+    result = finite_report(spans(inp, budget).to_dict())
     if progress is not None:
         progress({"stage": "spans", "elapsed_s": time.perf_counter() - budget.started})
     return result
@@ -138,13 +162,15 @@ def verification_report(
         results = [_result(name, pair, config) for name, pair, config in rows]
         head, tail = {}, {"queries": count}
     t2 = time.perf_counter()
-    return {
-        **head,
-        "results": results,
-        "summary": _summary(rows, results, verdicts),
-        "timing": {"spans_s": t1 - t0, "verify_s": t2 - t1, "total_s": t2 - budget.started},
-        **tail,
-    }
+    return finite_report(
+        {
+            **head,
+            "results": results,
+            "summary": _summary(rows, results, verdicts),
+            "timing": {"spans_s": t1 - t0, "verify_s": t2 - t1, "total_s": t2 - budget.started},
+            **tail,
+        }
+    )
 
 
 def _span_options(inp: VerifyInput, budget: Budget) -> VerifyOptions:

@@ -140,7 +140,7 @@ def test_live_422_names_the_field(live_server, content, loc, msg):
         timeout=30,
     )
     assert response.status_code == 422
-    (detail,) = response.json()["errors"]
+    detail = _error_at(response.json(), loc)
     assert detail["loc"] == loc and msg in detail["msg"] and detail["type"] == "value_error"
 
 
@@ -215,7 +215,7 @@ BAD_BODIES = [
 def test_bad_body_is_422_with_the_field_in_loc(client, body, loc, msg):
     response = client.post("/v1/spans", json=body)
     assert response.status_code == 422
-    (detail,) = response.json()["errors"]
+    detail = _error_at(response.json(), loc)
     assert detail == {"loc": loc, "msg": detail["msg"], "type": "value_error"}
     assert msg in detail["msg"]
 
@@ -256,7 +256,7 @@ def test_malformed_or_non_finite_json_is_422(client, content, loc, msg):
         "/v1/spans", content=content, headers={"content-type": "application/json"}
     )
     assert response.status_code == 422
-    (detail,) = response.json()["errors"]
+    detail = _error_at(response.json(), loc)
     assert detail["loc"] == loc and msg in detail["msg"]
 
 
@@ -283,6 +283,7 @@ def test_budget_exceeded_is_422_not_500(client):
     }
     response = client.post("/v1/spans", json={"workspace": workspace})
     assert response.status_code == 422
+    assert response.json()["type"] == "https://cablespan.dev/problems/budget-exceeded"
     (detail,) = response.json()["errors"]
     assert detail["type"] == "budget_exceeded"
     assert detail["loc"] == ["body"]
@@ -330,3 +331,11 @@ def test_server_cost_limits_are_422_naming_the_field():
     assert r.status_code == 422
     assert r.json()["errors"][0]["loc"] == ["body", "samples"]
     assert str(MAX_SAMPLES) in r.json()["errors"][0]["msg"]
+
+
+def _error_at(problem: dict, loc: list) -> dict:
+    """The entry of a 422 problem's ``errors`` at `loc` (several fields may be wrong)."""
+    assert problem["status"] == 422 and problem["type"].endswith("/invalid-input")
+    matches = [e for e in problem["errors"] if e["loc"] == loc]
+    assert matches, problem["errors"]
+    return matches[0]

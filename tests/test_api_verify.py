@@ -284,7 +284,7 @@ BAD_BODIES = [
 def test_bad_body_is_422_with_the_field_in_loc(client, body, loc, msg):
     response = client.post("/v1/verify", json=body)
     assert response.status_code == 422
-    (detail,) = response.json()["errors"]
+    detail = _error_at(response.json(), loc)
     assert detail["loc"] == loc and detail["type"] == "value_error"
     assert msg in detail["msg"], detail["msg"]
 
@@ -322,7 +322,7 @@ def test_bad_body_is_422_with_the_field_in_loc(client, body, loc, msg):
 def test_bad_multipart_is_422_with_the_field_in_loc(client, data, files, loc, msg):
     response = client.post("/v1/verify", data=data, files=files)
     assert response.status_code == 422
-    (detail,) = response.json()["errors"]
+    detail = _error_at(response.json(), loc)
     assert detail["loc"] == loc and msg in detail["msg"], detail
 
 
@@ -340,7 +340,7 @@ def test_malformed_json_is_422(client, content, loc, msg):
         "/v1/verify", content=content, headers={"content-type": "application/json"}
     )
     assert response.status_code == 422
-    (detail,) = response.json()["errors"]
+    detail = _error_at(response.json(), loc)
     assert detail["loc"] == loc and msg in detail["msg"]
 
 
@@ -370,3 +370,11 @@ def test_oversized_body_is_413():
         "/v1/verify", content=chunks(), headers={"content-type": "application/json"}
     )
     assert streamed.status_code == 413
+
+
+def _error_at(problem: dict, loc: list) -> dict:
+    """The entry of a 422 problem's ``errors`` at `loc` (several fields may be wrong)."""
+    assert problem["status"] == 422 and problem["type"].endswith("/invalid-input")
+    matches = [e for e in problem["errors"] if e["loc"] == loc]
+    assert matches, problem["errors"]
+    return matches[0]

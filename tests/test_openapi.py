@@ -14,7 +14,8 @@ from geometry.robot import robot_from_dict
 from geometry.spans import compute_spans
 from geometry.workspace import workspace_from_dict
 from service.documents import default_robot_dict
-from service.http.models import RobotDocument, SpansRequest, SpansResponse
+from service.http.models import RobotDocument, SpansResponse, request_models
+from service.settings import default_settings
 from service.openapi_export import openapi_text
 
 REPO = Path(__file__).resolve().parents[1]
@@ -65,8 +66,9 @@ def test_document_describes_both_routes_and_resolves_every_ref():
 
 def test_request_schema_accepts_the_embedded_cogiro():
     cogiro = default_robot_dict()
-    request = SpansRequest.model_validate({"robot": cogiro, "method": "sampled", "samples": 3})
-    assert len(request.robot.cables) == 8
+    spans_request = request_models(default_settings()).spans
+    request = spans_request.model_validate({"robot": cogiro, "method": "sampled", "samples": 3})
+    assert request.robot == cogiro and request.samples == 3
     assert RobotDocument.model_validate(cogiro).default_workspace.orientation.max == [20.0] * 3
 
 

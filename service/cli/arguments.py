@@ -22,6 +22,7 @@ from service.documents import (
     resolve_workspace,
     robot_document,
 )
+from service.settings import get_settings
 
 
 def add_robot_arguments(parser: argparse.ArgumentParser) -> None:
@@ -91,6 +92,7 @@ def read_text(path: Path, option: str) -> str:
 
 def load_robot_and_workspace(args: argparse.Namespace) -> tuple[Robot, Workspace]:
     """The robot and workspace named by `add_robot_arguments`' options."""
+    cap = get_settings().max_magnitude
     robot_data: dict[str, Any] | None = None
     caspr_options = [
         option
@@ -102,12 +104,12 @@ def load_robot_and_workspace(args: argparse.Namespace) -> tuple[Robot, Workspace
         raise InputError(caspr_options[0], "only applies to a CASPR --robot FILE_cables.xml")
     if args.robot is None:
         robot_data = default_robot_dict()
-        robot = robot_document(robot_data)
+        robot = robot_document(robot_data, max_magnitude=cap)
     elif is_xml:
-        robot = _caspr_robot(args.robot, args.bodies, args.cable_set)
+        robot = _caspr_robot(args.robot, args.bodies, args.cable_set, cap)
     else:
         robot_data = parse_json(read_text(args.robot, "--robot"), str(args.robot))
-        robot = robot_document(robot_data)
+        robot = robot_document(robot_data, max_magnitude=cap)
     radius = getattr(args, "cable_radius", None)
     if radius is not None:
         if not math.isfinite(radius) or radius < 0:
@@ -116,16 +118,16 @@ def load_robot_and_workspace(args: argparse.Namespace) -> tuple[Robot, Workspace
     workspace_data = None
     if args.workspace is not None:
         workspace_data = parse_json(read_text(args.workspace, "--workspace"), str(args.workspace))
-    return robot, resolve_workspace(workspace_data, robot_data)
+    return robot, resolve_workspace(workspace_data, robot_data, cap)
 
 
-def _caspr_robot(cables: Path, bodies: Path | None, cable_set: str | None) -> Robot:
+def _caspr_robot(cables: Path, bodies: Path | None, cable_set: str | None, cap: float) -> Robot:
     if bodies is None and cables.name.endswith("_cables.xml"):
         sibling = cables.with_name(cables.name[: -len("_cables.xml")] + "_bodies.xml")
         bodies = sibling if sibling.is_file() else None
     bodies_xml = read_text(bodies, "--bodies") if bodies is not None else None
     try:
-        return caspr_robot(read_text(cables, "--robot"), bodies_xml, cable_set=cable_set)
+        return caspr_robot(read_text(cables, "--robot"), bodies_xml, cable_set, cap)
     except InputError as exc:
         raise InputError(_caspr_field(exc.field, cables, bodies), exc.message) from None
 

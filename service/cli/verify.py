@@ -43,6 +43,7 @@ from service.documents import (
     verify_options,
 )
 from service.documents import VERIFY_DEFAULTS as DEFAULTS
+from service.settings import get_settings
 from service.usecases import verification_report
 
 if TYPE_CHECKING:
@@ -157,7 +158,8 @@ def run_verify(args: argparse.Namespace) -> int:
     else:
         data = parse_json(read_text(args.device, "--device"), str(args.device))
         resolve = directory_resolver(args.device.parent)
-    entry = parse_device(data, resolve, limits, "device")
+    cap = get_settings().max_magnitude
+    entry = parse_device(data, resolve, limits, "device", max_magnitude=cap)
     mode = getattr(args, "mode", "span")
     try:
         check_mode(mode, args.method)

@@ -12,6 +12,7 @@ from fastapi import FastAPI
 
 from service import __version__
 from service.http.middleware import BodyLimitMiddleware, RequestIdMiddleware
+from service.http.models import request_models
 from service.http.openapi import install_openapi
 from service.http.routes import health, spans, verify
 from service.problems import install_handlers
@@ -38,6 +39,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         title="cablespan", version=__version__, description=DESCRIPTION, openapi_tags=TAGS
     )
     app.state.settings = settings
+    app.state.models = request_models(settings)  # validate the bodies and are published
     app.state.executor = None  # an Executor (service.executor) once a pool is installed
     install_handlers(app)
     for router in ROUTERS:
@@ -46,5 +48,5 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     # even a 413 carries it.
     app.add_middleware(BodyLimitMiddleware, max_body_bytes=settings.max_body_bytes)
     app.add_middleware(RequestIdMiddleware)
-    install_openapi(app)
+    install_openapi(app, app.state.models)
     return app

@@ -1,25 +1,44 @@
-"""Pydantic models of the HTTP request and response bodies, for the OpenAPI document.
+"""Pydantic models of the HTTP bodies: the request models validate AND are published.
 
-They describe the JSON contract; they do not validate requests. Values go through
-`geometry.robot.robot_from_dict` and `geometry.workspace.workspace_from_dict` so
-the CLI and HTTP report the same messages for the same mistakes. The response
-models forbid unknown keys so that a test can check `SpanSet.to_dict()` against
-them and catch drift.
+`request_models(settings)` builds the request models of one app, their caps read
+from its `Settings` (``samples <= max_samples``, ``max_nodes``, ``time_limit_s``,
+``max_triangles``, ``devices`` ...): the route validates the body with exactly the
+model that OpenAPI publishes. Their validators are the edge's own rules
+(`service.documents`), so the CLI and HTTP report the same messages.
+
+The nested documents (``robot``, ``workspace``, each device) are published as
+plain objects and validated by the geometry parsers, which also check what JSON
+Schema cannot say (min <= max, unique cable names, the joint tree, meshes); their
+formats are described by the documentation models `RobotDocument`, `Workspace` and
+`DeviceDocument` (components of the OpenAPI document, not used to validate).
+
+The response models forbid unknown keys so that a test can check
+`SpanSet.to_dict()` and the reports against them and catch drift.
 """
 
 from __future__ import annotations
 
-from typing import Literal
+from dataclasses import dataclass
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, RootModel
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    RootModel,
+    model_validator,
+)
 
 from geometry.euler import SEQUENCES
 from geometry.polyhedron import CASES, FACE_NAMES
+from service import documents
+from service.settings import Settings
 
 Vector3 = list[float]
 _VECTOR3 = {"min_length": 3, "max_length": 3}
-BoxFace = Literal[FACE_NAMES]  # type: ignore[valid-type]
-SpanCase = Literal[CASES]  # type: ignore[valid-type]
+BoxFace = Literal[FACE_NAMES]
+SpanCase = Literal[CASES]
 
 
 class Cable(BaseModel):
@@ -71,29 +90,6 @@ class Workspace(BaseModel):
     position: Range3 = Field(description="Platform position p, metres, base frame.")
     orientation: Range3 = Field(
         description="Euler angles, degrees; angle j belongs to letter j of the robot's sequence."
-    )
-
-
-class SpansRequest(BaseModel):
-    """Body of ``POST /v1/spans``. Every key is optional; unknown keys are refused."""
-
-    model_config = ConfigDict(extra="forbid")
-
-    robot: RobotDocument | None = Field(None, description="Default: the embedded CoGiRo.")
-    workspace: Workspace | None = Field(
-        None,
-        description="Default: the robot's `default_workspace`, else CoGiRo's.",
-    )
-    method: Literal["certified", "sampled"] = Field(
-        "certified",
-        description=(
-            "`certified`: rigorous enclosure over the continuous workspace. "
-            "`sampled`: the paper's grid of `samples`⁶ poses (not certified)."
-        ),
-    )
-    samples: int = Field(9, ge=1, le=40, description="Grid values per axis (sampled only).")
-    tolerance_m: float = Field(
-        1e-6, gt=0, description="Branch-and-bound stopping gap, metres (certified only)."
     )
 
 
@@ -197,7 +193,11 @@ class MeshSpec(BaseModel):
     data_base64: str | None = Field(None, description="Mesh file bytes, base64.")
     upload: str | None = Field(None, description="Name of a multipart file field.")
     format: Literal["stl", "obj", "ply", "glb", "off"] | None = None
-    units: LengthUnit | None = Field(None, description="Default: the device's units.")
+    units: LengthUnit | None = Field(
+        None,
+        description="Required for STL and OBJ (they carry none); default: the device's units "
+        "for inline arrays, PLY and OFF, metres for GLB.",
+    )
 
 
 class DeviceLinkDocument(BaseModel):
@@ -243,44 +243,6 @@ class DeviceDocument(BaseModel):
             "ranges. Or {'type': 'keyframes', 'poses': [{'xyz', 'rpy_deg'}, ...], "
             "'joint_values'?: {name: value}, 'units'?}."
         ),
-    )
-
-
-class VerifyRequest(BaseModel):
-    """Body of ``POST /v1/verify`` (or its multipart field ``request``).
-    Unknown keys are refused."""
-
-    model_config = ConfigDict(extra="forbid")
-
-    robot: RobotDocument | None = Field(None, description="Default: the embedded CoGiRo.")
-    workspace: Workspace | None = Field(
-        None, description="Default: the robot's `default_workspace`, else CoGiRo's."
-    )
-    method: Literal["certified", "sampled"] = Field("certified", description="Span method.")
-    samples: int = Field(9, ge=1, le=40, description="Grid values per axis (sampled only).")
-    devices: list[DeviceDocument] = Field(min_length=1, description="At least one device.")
-    tolerance_m: float = Field(1e-3, gt=0, description="Width of each [lower, upper], metres.")
-    safety_margin_m: float = Field(0.0, ge=0, description="Added to each cable radius, metres.")
-    max_nodes: int = Field(20_000, ge=1, description="Sub-boxes per (cable, link) pair.")
-    time_limit_s: float = Field(60.0, gt=0, description="Budget of the whole verification.")
-    max_triangles: int = Field(200_000, ge=1, description="Triangle cap per mesh.")
-    mode: Literal["span", "exact"] = Field(
-        "span",
-        description=(
-            "`span`: each link against each cable's span polyhedron (verdicts clear, "
-            "contact, undecided). `exact`: every pair span mode does not prove clear is "
-            "decided against the actual cable over workspace × joints (verdicts "
-            "collision with a witness pose, clear with the true clearance, undecided); "
-            "the response is then an ExactVerifyResponse."
-        ),
-    )
-    clearance: bool = Field(
-        False,
-        description="Exact mode: refine every pair (span-clear ones too) until "
-        "upper − lower <= tolerance_m, instead of stopping once the verdict is decided.",
-    )
-    exact_max_nodes: int = Field(
-        50_000, ge=1, description="Exact mode: branch-and-bound nodes per (cable, link) pair."
     )
 
 
@@ -413,3 +375,229 @@ class VerifyOutput(RootModel[VerifyResponse | ExactVerifyResponse]):
 
 
 RobotDocument.model_rebuild()
+
+
+# ---------------------------------------------------------------- request models
+
+_ROBOT = {
+    "type": "object",
+    "description": "A robot document (format: RobotDocument); default: the embedded CoGiRo.",
+}
+_WORKSPACE = {
+    "type": "object",
+    "description": "A workspace document (format: Workspace); default: the robot's "
+    "`default_workspace`, else CoGiRo's.",
+}
+_DEVICE = {
+    "type": "object",
+    "description": "A device document (format: DeviceDocument), with its optional `sweep`.",
+}
+
+
+def _nullable(schema: dict[str, Any]) -> dict[str, Any]:
+    return {"anyOf": [schema, {"type": "null"}], "default": None}
+
+
+def _document(schema: dict[str, Any]) -> Any:
+    """A nested document: any JSON value here, validated by the geometry parser."""
+    return Field(None, json_schema_extra=_nullable(schema))  # type: ignore[arg-type]
+
+
+def _int(field: str, at_most: int):
+    return BeforeValidator(lambda v: documents.positive_int(v, field, at_most))
+
+
+def _positive(field: str):
+    return BeforeValidator(lambda v: documents.positive_number(v, field))
+
+
+def _nonnegative(field: str):
+    return BeforeValidator(lambda v: documents.nonnegative_number(v, field))
+
+
+@dataclass(frozen=True)
+class RequestModels:
+    """The request models of one app (one `Settings`)."""
+
+    spans: type[BaseModel]
+    verify: type[BaseModel]
+
+
+def request_models(settings: Settings) -> RequestModels:
+    """Request models whose published constraints are `settings`' caps."""
+    samples_cap = settings.max_samples
+    SamplesType = Annotated[
+        int,
+        Field(ge=1, le=samples_cap, description="Grid values per axis (sampled only)."),
+        BeforeValidator(lambda v: documents.span_method("certified", v, samples_cap)[1]),
+    ]
+    MethodType = Annotated[
+        Literal["certified", "sampled"],
+        Field(
+            description="`certified`: rigorous enclosure over the continuous workspace. "
+            "`sampled`: the paper's grid of `samples`⁶ poses (not certified)."
+        ),
+        BeforeValidator(lambda v: documents.span_method(v, 1, None)[0]),
+    ]
+
+    defaults = documents.VERIFY_DEFAULTS
+    SpanToleranceField = Annotated[
+        float,
+        Field(
+            ge=settings.min_tolerance_m,
+            description="Branch-and-bound stopping gap, metres (certified only).",
+        ),
+        BeforeValidator(lambda v: documents.enclosure_tolerance(v, settings.min_tolerance_m)),
+    ]
+    DevicesField = Annotated[
+        list[Annotated[Any, Field(json_schema_extra=_DEVICE)]],
+        Field(min_length=1, max_length=settings.max_devices, description="The devices."),
+        # type: ignore[arg-type]
+        BeforeValidator(lambda v: documents.device_list(v, settings.max_devices)),
+    ]
+    ToleranceMField = Annotated[
+        float,
+        Field(gt=0, description="Width of each [lower, upper], metres."),
+        _positive("tolerance_m"),
+    ]
+    SafetyMarginMField = Annotated[
+        float,
+        Field(ge=0, description="Added to each cable radius."),
+        _nonnegative("safety_margin_m"),
+    ]
+    MaxNodesField = Annotated[
+        int,
+        Field(ge=1, le=settings.max_nodes, description="Sub-boxes per (cable, link) pair."),
+        _int("max_nodes", settings.max_nodes),
+    ]
+    TimeLimitSField = Annotated[
+        float,
+        Field(
+            gt=0,
+            le=settings.max_time_limit_s,
+            description="Budget of the whole request (spans included), seconds.",
+        ),
+        BeforeValidator(lambda v: documents.time_limit(v, settings.max_time_limit_s)),
+    ]
+    MaxTrianglesField = Annotated[
+        int,
+        Field(ge=1, le=settings.max_triangles, description="Triangle cap per mesh."),
+        _int("max_triangles", settings.max_triangles),
+    ]
+    ModeField = Annotated[
+        Literal["span", "exact"],
+        Field(
+            description="`span`: each link against each cable's span polyhedron (verdicts "
+            "clear, contact, undecided). `exact`: every pair span mode does not prove clear "
+            "is decided against the actual cable over workspace × joints (verdicts "
+            "collision with a witness pose, clear with the true clearance, undecided); "
+            "the response is then an ExactVerifyResponse."
+        ),
+        BeforeValidator(lambda v: documents.check_mode(v, "certified")),
+    ]
+    ClearanceField = Annotated[
+        bool,
+        Field(
+            description="Exact mode: refine every pair (span-clear ones too) until "
+            "upper − lower <= tolerance_m, instead of stopping once the verdict is decided."
+        ),
+        BeforeValidator(lambda v: documents.boolean(v, "clearance")),
+    ]
+    ExactMaxNodesField = Annotated[
+        int,
+        Field(
+            ge=1,
+            le=settings.max_nodes,
+            description="Exact mode: branch-and-bound nodes per (cable, link) pair.",
+        ),
+        _int("exact_max_nodes", settings.max_nodes),
+    ]
+
+    class SpansRequest(BaseModel):
+        """Body of ``POST /v1/spans``. Every key is optional; unknown keys are refused."""
+
+        model_config = ConfigDict(
+            extra="forbid",
+            json_schema_extra={"examples": [{}, {"method": "sampled", "samples": 3}]},
+        )
+
+        @model_validator(mode="before")
+        @classmethod
+        def _known_keys(cls, data: Any) -> Any:
+            return documents.request_object(data, documents.SPANS_KEYS)
+
+        robot: Any = _document(_ROBOT)
+        workspace: Any = _document(_WORKSPACE)
+        method: MethodType = "certified"
+        samples: SamplesType = documents.DEFAULT_SAMPLES
+        tolerance_m: SpanToleranceField = 1e-6
+
+    class VerifyRequest(BaseModel):
+        """Body of ``POST /v1/verify`` (or its multipart field ``request``).
+        Unknown keys are refused; exact mode needs the certified method."""
+
+        model_config = ConfigDict(
+            extra="forbid",
+            json_schema_extra={
+                "not": {
+                    "required": ["mode", "method"],
+                    "properties": {"mode": {"const": "exact"}, "method": {"const": "sampled"}},
+                },
+            },
+        )
+
+        @model_validator(mode="before")
+        @classmethod
+        def _known_keys(cls, data: Any) -> Any:
+            return documents.request_object(data, documents.VERIFY_KEYS)
+
+        robot: Any = _document(_ROBOT)
+        workspace: Any = _document(_WORKSPACE)
+        method: MethodType = "certified"
+        samples: SamplesType = documents.DEFAULT_SAMPLES
+        devices: DevicesField
+        tolerance_m: ToleranceMField = defaults.tolerance_m
+        safety_margin_m: SafetyMarginMField = defaults.safety_margin_m
+        max_nodes: MaxNodesField = defaults.max_nodes
+        time_limit_s: TimeLimitSField = defaults.time_limit_s
+        max_triangles: MaxTrianglesField = settings.max_triangles
+        mode: ModeField = "span"
+        clearance: ClearanceField = False
+        exact_max_nodes: ExactMaxNodesField = documents.EXACT_DEFAULTS.max_nodes
+
+        @model_validator(mode="after")
+        def _exact_needs_certified(self) -> Any:
+            documents.check_mode(self.mode, self.method)
+            return self
+
+    return RequestModels(SpansRequest, VerifyRequest)
+
+
+def validate_body(model: type[BaseModel], data: Any) -> dict[str, Any]:
+    """`data` validated by `model`, as a dict of its fields (nested documents raw).
+
+    Raises FastAPI's RequestValidationError (a 422 problem): an error raised by one
+    of the edge's rules keeps its dotted field and message (the CLI's text).
+    """
+    from fastapi.exceptions import RequestValidationError
+    from pydantic import ValidationError
+
+    from geometry.errors import InputError
+    from service.problems import field_loc
+
+    try:
+        instance = model.model_validate(data)
+    except ValidationError as exc:
+        errors = []
+        for e in exc.errors():
+            cause = (e.get("ctx") or {}).get("error")
+            if isinstance(cause, InputError):
+                loc = ["body", *field_loc(cause.field)]
+                errors.append({"loc": loc, "msg": cause.message, "type": "value_error"})
+            elif e["type"] == "missing":
+                msg = "is required"
+                errors.append({"loc": ["body", *e["loc"]], "msg": msg, "type": "value_error"})
+            else:
+                errors.append({"loc": ["body", *e["loc"]], "msg": e["msg"], "type": e["type"]})
+        raise RequestValidationError(errors) from None
+    return {name: getattr(instance, name) for name in type(instance).model_fields}

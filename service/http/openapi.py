@@ -8,20 +8,16 @@ from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
 from pydantic import BaseModel
 
-from service.http.models import SpansRequest, VerifyRequest
+from service.http.models import DeviceDocument, RequestModels, RobotDocument, Workspace
 
-REQUEST_MODELS: tuple[type[BaseModel], ...] = (SpansRequest, VerifyRequest)
-
-
-def json_request_body(model: type[BaseModel], required: bool = True) -> dict[str, Any]:
-    """OpenAPI ``requestBody`` for a route that reads its JSON body itself."""
-    ref = {"$ref": f"#/components/schemas/{model.__name__}"}
-    content = {"application/json": {"schema": ref}}
-    return {"requestBody": {"required": required, "content": content}}
+# Documentation of the nested document formats (not used to validate: the geometry
+# parsers do).
+FORMAT_MODELS: tuple[type[BaseModel], ...] = (RobotDocument, Workspace, DeviceDocument)
 
 
-def install_openapi(app: FastAPI) -> None:
-    """Make ``app.openapi()`` include `REQUEST_MODELS` under components/schemas."""
+def install_openapi(app: FastAPI, models: RequestModels) -> None:
+    """Make ``app.openapi()`` include the request models that validate the bodies
+    (`models`) and the `FORMAT_MODELS` under components/schemas."""
 
     def openapi_document() -> dict[str, Any]:
         if app.openapi_schema is None:
@@ -33,7 +29,7 @@ def install_openapi(app: FastAPI) -> None:
                 tags=app.openapi_tags,
             )
             schemas = doc.setdefault("components", {}).setdefault("schemas", {})
-            for model in REQUEST_MODELS:
+            for model in (models.spans, models.verify, *FORMAT_MODELS):
                 model_schema = model.model_json_schema(ref_template="#/components/schemas/{model}")
                 schemas.update(model_schema.pop("$defs", {}))
                 schemas[model.__name__] = model_schema

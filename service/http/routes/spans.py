@@ -10,8 +10,7 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse
 
 from service.documents import parse_body, spans_input
-from service.http.models import ProblemDetails, SpansRequest, SpansResponse
-from service.http.openapi import json_request_body
+from service.http.models import ProblemDetails, SpansResponse, validate_body
 from service.settings import Settings
 from service.usecases import spans_report
 
@@ -28,15 +27,22 @@ router = APIRouter(tags=["spans"])
         413: {"model": ProblemDetails, "description": "The body exceeds the size cap."},
         422: {"model": ProblemDetails, "description": "Invalid input, field in `errors[].loc`."},
     },
-    openapi_extra=json_request_body(SpansRequest, required=False),
+    openapi_extra={
+        "requestBody": {
+            "required": False,
+            "content": {
+                "application/json": {"schema": {"$ref": "#/components/schemas/SpansRequest"}}
+            },
+        }
+    },
 )
 async def post_spans(request: Request) -> JSONResponse:
     """Robot and workspace default to the embedded CoGiRo. A point x lies in span k
     iff ``normal · (x − point) <= 0`` for every face of k."""
     settings: Settings = request.app.state.settings
-    data = parse_body(await request.body())
+    body = validate_body(request.app.state.models.spans, parse_body(await request.body()))
 
     def run() -> dict:
-        return spans_report(spans_input(data, settings), settings.spans_time_limit_s)
+        return spans_report(spans_input(body, settings), settings.spans_time_limit_s)
 
     return JSONResponse(await run_in_threadpool(run))

@@ -22,7 +22,7 @@ from fastapi.responses import JSONResponse
 
 from geometry.errors import InputError
 from service.documents import parse_body, parse_json, verify_input
-from service.http.models import ProblemDetails, VerifyOutput
+from service.http.models import ProblemDetails, VerifyOutput, validate_body
 from service.http.multipart import is_multipart, parse_form
 from service.settings import Settings
 from service.usecases import verification_report
@@ -81,8 +81,10 @@ async def post_verify(request: Request) -> JSONResponse:
     else:
         data = parse_body(body)
 
+    values = validate_body(request.app.state.models.verify, data)
+
     def run() -> dict[str, Any]:
-        return verification_report(verify_input(data, uploads, settings), started=started)
+        return verification_report(verify_input(values, uploads, settings), started=started)
 
     return JSONResponse(await run_in_threadpool(run))
 
