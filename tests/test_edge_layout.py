@@ -139,3 +139,23 @@ def test_body_cap_applies_to_spans_as_well():
     assert r.json()["detail"] == "request body exceeds the size cap of 100 bytes"
     ok = client.post("/v1/spans", content=b" " * 100, headers={"content-type": "application/json"})
     assert ok.status_code == 200
+
+
+def test_docs_page_uses_only_local_assets_and_they_are_served():
+    import re
+
+    client = TestClient(create_app(default_settings()))
+    page = client.get("/docs")
+    assert page.status_code == 200 and "SwaggerUIBundle" in page.text
+    refs = re.findall(r'(?:src|href)="([^"]+)"', page.text) + re.findall(
+        r"url: '([^']+)'", page.text
+    )
+    assert len(refs) >= 4, refs
+    for ref in refs:
+        assert ref.startswith("/") and not ref.startswith("//"), ref  # this server only
+        asset = client.get(ref)
+        assert asset.status_code == 200 and len(asset.content) > 500, ref
+    js = client.get("/docs/assets/swagger-ui-bundle.js").text
+    assert "SwaggerUIBundle" in js
+    # Swagger UI 5 reads the OpenAPI 3.1 document FastAPI publishes.
+    assert client.get("/openapi.json").json()["openapi"].startswith("3.1")

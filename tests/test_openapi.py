@@ -15,8 +15,8 @@ from geometry.spans import compute_spans
 from geometry.workspace import workspace_from_dict
 from service.documents import default_robot_dict
 from service.http.models import RobotDocument, SpansResponse, request_models
-from service.settings import default_settings
 from service.openapi_export import openapi_text
+from service.settings import default_settings
 
 REPO = Path(__file__).resolve().parents[1]
 STORED = REPO / "openapi" / "openapi.json"

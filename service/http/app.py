@@ -14,7 +14,7 @@ from service import __version__
 from service.http.middleware import BodyLimitMiddleware, RequestIdMiddleware
 from service.http.models import request_models
 from service.http.openapi import install_openapi
-from service.http.routes import health, spans, verify
+from service.http.routes import docs, health, spans, verify
 from service.problems import install_handlers
 from service.settings import Settings, get_settings
 
@@ -29,14 +29,19 @@ TAGS = [
     {"name": "verify", "description": "Certified clearance of devices against cables."},
 ]
 # One router per resource; add new resources here.
-ROUTERS = (health.router, spans.router, verify.router)
+ROUTERS = (health.router, spans.router, verify.router, docs.router)
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
     """The app for `settings` (default: `get_settings()`, from the environment)."""
     settings = settings or get_settings()
     app = FastAPI(
-        title="cablespan", version=__version__, description=DESCRIPTION, openapi_tags=TAGS
+        title="cablespan",
+        version=__version__,
+        description=DESCRIPTION,
+        openapi_tags=TAGS,
+        docs_url=None,  # served offline by routes/docs.py
+        redoc_url=None,  # ReDoc only exists as a CDN script
     )
     app.state.settings = settings
     app.state.models = request_models(settings)  # validate the bodies and are published
@@ -44,6 +49,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     install_handlers(app)
     for router in ROUTERS:
         app.include_router(router)
+    app.mount(docs.ASSETS_PATH, docs.assets(), name="docs-assets")
     # Middleware: the last added runs first. The request id wraps everything so that
     # even a 413 carries it.
     app.add_middleware(BodyLimitMiddleware, max_body_bytes=settings.max_body_bytes)
