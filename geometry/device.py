@@ -27,7 +27,7 @@ from scipy.spatial import ConvexHull, QhullError
 from scipy.spatial.transform import Rotation
 
 from geometry.errors import InputError
-from geometry.mesh_files import IMPORT_TYPES, UNIT_SCALE, load_mesh, stl_triangle_count
+from geometry.mesh_files import IMPORT_TYPES, UNIT_SCALE, load_mesh, triangle_count
 from geometry.options import DeviceLimits
 from geometry.validation import finite_number, require, vector3
 
@@ -600,12 +600,9 @@ def _mesh(
         if not isinstance(data, (bytes, bytearray)):
             raise InputError(f"{mf}.{kind}", f"= {ref!r} did not resolve to bytes")
         data = bytes(data)
-    if fmt == "stl":
-        n = stl_triangle_count(data)
-        if n is not None and n > limits.max_triangles:
-            raise InputError(
-                mf, f"has {n} triangles; at most {limits.max_triangles} allowed per mesh"
-            )
+    n = triangle_count(data, fmt)  # before decoding: refuse oversized meshes cheaply
+    if n is not None and n > limits.max_triangles:
+        raise InputError(mf, f"has {n} triangles; at most {limits.max_triangles} allowed per mesh")
     vertices, triangles = load_mesh(data, fmt, units, mf)
     _check_size(vertices.shape[0], triangles.shape[0], limits, mf)
     return vertices, triangles

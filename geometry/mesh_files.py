@@ -48,6 +48,84 @@ def stl_triangle_count(data: bytes) -> int | None:
     return int(n) if len(data) == 84 + 50 * n else None
 
 
+def triangle_count(data: bytes, file_type: str) -> int | None:
+    """A cheap count (or lower bound) of the triangles of mesh bytes, read before any
+    decoding, so that an oversized mesh is refused without building it; None when the
+    bytes do not tell (the caller then checks after decoding).
+
+    Binary STL: the header's count when the byte length agrees; ASCII STL: the
+    ``endfacet`` keywords. OBJ: the ``f`` lines (a polygon gives at least one
+    triangle). OFF: the face count of its header. PLY: ``element face N`` of its
+    header. GLB: the accessor counts of its JSON chunk (indices / 3, or positions / 3)
+    over every mesh primitive drawn as triangles (mode 4), each mesh counted once.
+    """
+    ft = str(file_type).lower().lstrip(".")
+    try:
+        if ft == "stl":
+            n = stl_triangle_count(data)
+            if n is None and data[:5].lower() == b"solid":
+                n = data.count(b"endfacet")
+            return n
+        if ft == "obj":
+            return data.count(b"\nf ") + (1 if data.startswith(b"f ") else 0)
+        if ft == "off":
+            return _off_faces(data)
+        if ft == "ply":
+            return _ply_faces(data)
+        if ft == "glb":
+            return _glb_triangles(data)
+    except (ValueError, KeyError, TypeError, IndexError, struct.error, RecursionError):
+        return None
+    return None
+
+
+def _off_faces(data: bytes) -> int | None:
+    words: list[bytes] = []
+    for line in data[:4096].splitlines():
+        line = line.split(b"#", 1)[0].strip()
+        if line:
+            words.extend(line.split())
+        if len(words) >= 4:
+            break
+    if not words or not words[0].endswith(b"OFF"):
+        return None
+    counts = words[1:] if words[0] != b"OFF" or len(words) > 3 else []
+    return int(counts[1]) if len(counts) >= 2 else None
+
+
+def _ply_faces(data: bytes) -> int | None:
+    end = data.find(b"end_header")
+    if not data.startswith(b"ply") or end < 0:
+        return None
+    for line in data[:end].splitlines():
+        parts = line.split()
+        if len(parts) == 3 and parts[0] == b"element" and parts[1] == b"face":
+            return int(parts[2])
+    return None
+
+
+def _glb_triangles(data: bytes) -> int | None:
+    import json
+
+    magic, _version, _length = struct.unpack_from("<4sII", data, 0)
+    chunk_length, chunk_type = struct.unpack_from("<I4s", data, 12)
+    if magic != b"glTF" or chunk_type != b"JSON":
+        return None
+    doc = json.loads(data[20 : 20 + chunk_length])
+    accessors = doc.get("accessors", [])
+    total = 0
+    for mesh in doc.get("meshes", []):
+        for primitive in mesh.get("primitives", []):
+            if primitive.get("mode", 4) != 4:
+                continue
+            index = primitive.get("indices")
+            if index is None:
+                index = primitive.get("attributes", {}).get("POSITION")
+            if index is not None:
+                total += int(accessors[index]["count"]) // 3
+    return total
+
+
 def load_mesh(
     data: bytes, file_type: str, units: str, field: str = "mesh"
 ) -> tuple[np.ndarray, np.ndarray]:
