@@ -414,7 +414,10 @@ def _cap_list(value: Any, cap: int | None, field: str, what: str) -> None:
 
 
 def positive_int(value: Any, field: str, at_most: int | None = None) -> int:
-    """An integer >= 1 (and <= at_most), naming `field` otherwise; booleans refused."""
+    """An integer >= 1 (and <= at_most), naming `field` otherwise; booleans refused.
+    An integral float (``3.0``, which JSON Schema counts as an integer) is accepted."""
+    if isinstance(value, float) and value.is_integer():
+        value = int(value)
     if isinstance(value, bool) or not isinstance(value, int) or value < 1:
         raise InputError(field, f"= {value!r}; expected an integer >= 1")
     if at_most is not None and value > at_most:

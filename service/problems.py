@@ -65,6 +65,23 @@ STATUS_SLUGS: dict[int, tuple[str, str]] = {
     503: ("service-unavailable", "Service unavailable"),
 }
 
+
+def problem_responses(*statuses: int) -> dict[int | str, dict[str, Any]]:
+    """OpenAPI ``responses`` entries for problem+json errors (`ProblemDetails`)."""
+    descriptions = {
+        413: "The body exceeds the size cap (counted on the stream).",
+        422: "Invalid input (the field in `detail` and `errors[].loc`), or budget exceeded.",
+    }
+    schema = {"$ref": "#/components/schemas/ProblemDetails"}
+    return {
+        status: {
+            "description": descriptions.get(status, STATUS_SLUGS[status][1]),
+            "content": {PROBLEM_MEDIA_TYPE: {"schema": schema}},
+        }
+        for status in statuses
+    }
+
+
 _FIELD_PART = re.compile(r"([^.\[\]]+)|\[(\d+)\]")
 log = logging.getLogger("cablespan")
 

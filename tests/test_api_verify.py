@@ -306,12 +306,6 @@ def test_bad_body_is_422_with_the_field_in_loc(client, body, loc, msg):
             "invalid JSON at line 1, column 14",
         ),
         (
-            {"request": json.dumps({"devices": [UPLOAD]}), "note": "hi"},
-            UPLOAD_FILES,
-            ["body", "note"],
-            "unexpected text field",
-        ),
-        (
             {"request": json.dumps({"devices": [_with(UPLOAD, ["joints", 0, "axis"], [0, 0, 0])]})},
             UPLOAD_FILES,
             [*D, "joints", 0, "axis"],

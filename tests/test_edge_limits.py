@@ -177,3 +177,12 @@ def test_small_valid_request_is_still_answered(client):
     spans = r.json()["spans"]
     assert [s["cable"] for s in spans] == ["a", "b"]
     assert all(np.isfinite(s["volume"]) and s["volume"] > 0 for s in spans)
+
+
+def test_multipart_text_parts_are_uploads_too(client):
+    """The published multipart schema says every part but ``request`` is a mesh file; a
+    text part is one as well (an unreferenced one is ignored)."""
+    request = json.dumps({"devices": [device()]})
+    r = client.post("/v1/verify", data={"request": request, "note": "hi"})
+    assert r.status_code == 200, r.text
+    assert [row["link"] for row in r.json()["results"]] == ["tip", "tip"]

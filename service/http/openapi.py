@@ -8,11 +8,18 @@ from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
 from pydantic import BaseModel
 
-from service.http.models import DeviceDocument, RequestModels, RobotDocument, Workspace
+from service.http.models import (
+    DeviceDocument,
+    ProblemDetails,
+    RequestModels,
+    RobotDocument,
+    Workspace,
+)
 
 # Documentation of the nested document formats (not used to validate: the geometry
 # parsers do).
 FORMAT_MODELS: tuple[type[BaseModel], ...] = (RobotDocument, Workspace, DeviceDocument)
+SHARED_MODELS: tuple[type[BaseModel], ...] = (ProblemDetails,)
 
 
 def install_openapi(app: FastAPI, models: RequestModels) -> None:
@@ -29,7 +36,7 @@ def install_openapi(app: FastAPI, models: RequestModels) -> None:
                 tags=app.openapi_tags,
             )
             schemas = doc.setdefault("components", {}).setdefault("schemas", {})
-            for model in (models.spans, models.verify, *FORMAT_MODELS):
+            for model in (models.spans, models.verify, *FORMAT_MODELS, *SHARED_MODELS):
                 model_schema = model.model_json_schema(ref_template="#/components/schemas/{model}")
                 schemas.update(model_schema.pop("$defs", {}))
                 schemas[model.__name__] = model_schema

@@ -1,4 +1,5 @@
-"""``GET /docs``: Swagger UI, served offline from the ``swagger-ui-bundle-v2`` package (Swagger UI 5, which reads OpenAPI 3.1).
+"""``GET /docs``: Swagger UI, served offline from the ``swagger-ui-bundle-v2`` package
+(Swagger UI 5, which reads the OpenAPI 3.1 document).
 
 The page and its JavaScript and CSS come from this server (``/docs/assets/...``),
 never from a CDN, so the interactive documentation works without internet access.

@@ -10,7 +10,8 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse
 
 from service.documents import parse_body, spans_input
-from service.http.models import ProblemDetails, SpansResponse, validate_body
+from service.http.models import SpansResponse, validate_body
+from service.problems import problem_responses
 from service.settings import Settings
 from service.usecases import spans_report
 
@@ -24,8 +25,7 @@ router = APIRouter(tags=["spans"])
     response_model=None,
     responses={
         200: {"model": SpansResponse, "description": "One span polyhedron per cable."},
-        413: {"model": ProblemDetails, "description": "The body exceeds the size cap."},
-        422: {"model": ProblemDetails, "description": "Invalid input, field in `errors[].loc`."},
+        **problem_responses(413, 422),
     },
     openapi_extra={
         "requestBody": {

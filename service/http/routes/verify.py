@@ -22,8 +22,9 @@ from fastapi.responses import JSONResponse
 
 from geometry.errors import InputError
 from service.documents import parse_body, parse_json, verify_input
-from service.http.models import ProblemDetails, VerifyOutput, validate_body
+from service.http.models import VerifyOutput, validate_body
 from service.http.multipart import is_multipart, parse_form
+from service.problems import problem_responses
 from service.settings import Settings
 from service.usecases import verification_report
 
@@ -31,7 +32,12 @@ _MULTIPART_SCHEMA = {
     "type": "object",
     "required": ["request"],
     "properties": {
-        "request": {"type": "string", "description": "The VerifyRequest JSON."},
+        "request": {
+            "type": "string",
+            "description": "The VerifyRequest JSON (a text or a file field).",
+            "contentMediaType": "application/json",
+            "contentSchema": {"$ref": "#/components/schemas/VerifyRequest"},
+        },
     },
     "additionalProperties": {
         "type": "string",
@@ -54,8 +60,7 @@ router = APIRouter(tags=["verify"])
             "description": "One result per (device, cable, link): a VerifyResponse "
             "(mode span) or an ExactVerifyResponse (mode exact).",
         },
-        413: {"model": ProblemDetails, "description": "The body exceeds the size cap."},
-        422: {"model": ProblemDetails, "description": "Invalid input, field in `errors[].loc`."},
+        **problem_responses(413, 422),
     },
     openapi_extra={
         "requestBody": {
@@ -92,15 +97,15 @@ async def post_verify(request: Request) -> JSONResponse:
 async def _multipart(
     request: Request, body: bytes, settings: Settings
 ) -> tuple[Any, dict[str, bytes]]:
-    """The ``request`` field's JSON (a text or a file field) and every file field."""
+    """The ``request`` field's JSON (a text or a file field) and every other part, as
+    the mesh files that ``upload`` references name (a text part counts as a file: the
+    published schema cannot tell them apart)."""
     form = await parse_form(request.headers, body, settings.max_uploads, settings.max_body_bytes)
     text: str | bytes | None = form.fields.pop("request", None)
     if text is None:
         text = form.files.pop("request", None)
-    for name in form.fields:
-        raise InputError(
-            name, "unexpected text field; a multipart request holds 'request' and mesh files"
-        )
+    uploads = {name: value.encode("utf-8") for name, value in form.fields.items()}
+    uploads.update(form.files)
     if text is None:
         raise InputError("request", "is required: a form field holding the request JSON")
-    return parse_json(text, "request"), form.files
+    return parse_json(text, "request"), uploads
