@@ -11,6 +11,7 @@ or, outside pytest, ``with LiveServer() as url: ...``.
 
 from __future__ import annotations
 
+import os
 import socket
 import subprocess
 import sys
@@ -35,8 +36,9 @@ def free_port() -> int:
 class LiveServer:
     """Context manager: start uvicorn, wait for /healthz, stop it on exit."""
 
-    def __init__(self, app: str = "service.app:app") -> None:
+    def __init__(self, app: str = "service.app:app", env: dict[str, str] | None = None) -> None:
         self.app = app
+        self.env = env  # extra environment variables, e.g. {"CABLESPAN_MAX_BODY_BYTES": "4096"}
         self.url = ""
         self._process: subprocess.Popen | None = None
         self._log = tempfile.TemporaryFile()  # noqa: SIM115 (closed in __exit__)
@@ -51,6 +53,7 @@ class LiveServer:
                     *("--host", "127.0.0.1", "--port", str(port), "--log-level", "warning"),
                 ],
                 cwd=REPO,
+                env={**os.environ, **self.env} if self.env else None,
                 stdout=self._log,
                 stderr=subprocess.STDOUT,
             )
