@@ -42,9 +42,9 @@ class Settings(BaseSettings):
     max_magnitude: float = Field(
         1e9,
         gt=0,
-        description="Largest |number| in a robot, workspace or device document, in its own "
-        "unit (1e9 m or mm, degrees, indices): every derived length, area and volume stays "
-        "finite.",
+        description="Largest absolute value of any number in a robot, workspace or device "
+        "document, in its own unit (metres or millimetres, degrees, indices), and of decoded "
+        "mesh coordinates: every derived length, area and volume stays finite.",
     )
     # ------------------------------------------------------------------ computation cost
     max_samples: int = Field(
@@ -94,4 +94,18 @@ def get_settings() -> Settings:
 def default_settings() -> Settings:
     """The built-in defaults, ignoring the environment (for the published OpenAPI
     document, which must not depend on where it was generated)."""
-    return Settings.model_validate({})
+    return Settings.model_construct()
+
+
+def markdown_table() -> str:
+    """The README's table of environment variables (``python -m service.settings``)."""
+    defaults = default_settings()
+    rows = ["| variable | default | meaning |", "|---|---|---|"]
+    for name, field in Settings.model_fields.items():
+        value = "the number of cores" if name == "workers" else f"`{getattr(defaults, name)}`"
+        rows.append(f"| `CABLESPAN_{name.upper()}` | {value} | {field.description} |")
+    return "\n".join(rows)
+
+
+if __name__ == "__main__":
+    print(markdown_table())
