@@ -1,8 +1,10 @@
 """cablespan's edge: the `cablespan` CLI and the FastAPI app around the geometry core.
 
-Each entry point turns its input into arrays, calls one geometry function and turns
-the result back into text, JSON or files. Domain errors map to HTTP statuses and
-exit codes in `service.errors`.
+One direction: ``service.http`` (the app) and ``service.cli`` (the command line) turn
+their input into core values with `service.documents`, run `service.usecases`, and
+turn the result back into JSON, text or files; caps and defaults are in
+`service.settings`; domain errors map to HTTP statuses (RFC 9457 problem+json) and
+exit codes in `service.problems`. The HTTP side never imports the CLI.
 """
 
 from __future__ import annotations

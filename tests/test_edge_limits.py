@@ -183,6 +183,8 @@ def test_multipart_text_parts_are_uploads_too(client):
     """The published multipart schema says every part but ``request`` is a mesh file; a
     text part is one as well (an unreferenced one is ignored)."""
     request = json.dumps({"devices": [device()]})
-    r = client.post("/v1/verify", data={"request": request, "note": "hi"})
+    parts = {"request": (None, request), "note": (None, "hi")}  # text parts, no filename
+    r = client.post("/v1/verify", files=parts)
+    assert r.request.headers["content-type"].startswith("multipart/form-data")
     assert r.status_code == 200, r.text
     assert [row["link"] for row in r.json()["results"]] == ["tip", "tip"]
