@@ -319,9 +319,9 @@ def test_server_cost_limits_are_422_naming_the_field():
     from fastapi.testclient import TestClient
 
     from service.http.app import create_app
-    from service.settings import default_settings
+    from service.settings import Settings
 
-    settings = default_settings()
+    settings = Settings()
     MAX_SAMPLES, MIN_TOLERANCE_M = settings.max_samples, settings.min_tolerance_m
     client = TestClient(create_app(settings))
     r = client.post("/v1/spans", json={"tolerance_m": MIN_TOLERANCE_M / 10})

@@ -93,7 +93,7 @@ def test_importing_the_app_loads_no_cli_module():
 
 
 def test_framework_errors_are_problem_json_with_the_request_id():
-    client = TestClient(create_app(default_settings()))
+    client = TestClient(create_app(Settings()))
     missing = client.get("/v1/nothing", headers={"X-Request-ID": "abc-123"})
     assert missing.status_code == 404
     assert missing.headers["content-type"] == "application/problem+json"
@@ -118,7 +118,7 @@ def test_framework_errors_are_problem_json_with_the_request_id():
 
 
 def test_invalid_input_is_problem_json_naming_the_field():
-    client = TestClient(create_app(default_settings()))
+    client = TestClient(create_app(Settings(auth="off")))
     r = client.post(
         "/v1/spans",
         json={"workspace": {"position": 3, "orientation": {"min": [0, 0, 0], "max": [0, 0, 0]}}},
@@ -144,7 +144,7 @@ def test_body_cap_applies_to_spans_as_well():
 def test_docs_page_uses_only_local_assets_and_they_are_served():
     import re
 
-    client = TestClient(create_app(default_settings()))
+    client = TestClient(create_app(Settings()))
     page = client.get("/docs")
     assert page.status_code == 200 and "SwaggerUIBundle" in page.text
     refs = re.findall(r'(?:src|href)="([^"]+)"', page.text) + re.findall(

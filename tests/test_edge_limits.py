@@ -23,7 +23,7 @@ with warnings.catch_warnings():
 
 @pytest.fixture(scope="module")
 def client() -> TestClient:
-    return TestClient(create_app(default_settings()))
+    return TestClient(create_app(Settings()))
 
 
 def error_at(response, loc: list) -> dict:
@@ -106,7 +106,7 @@ def test_uploads_are_capped():
 def test_time_limit_covers_the_span_computation():
     """`samples: 15, time_limit_s: 0.5` used to run the spans (seconds) outside the time
     limit; now the deadline stops the enclosure itself: budget-exceeded."""
-    client = TestClient(create_app(default_settings()))
+    client = TestClient(create_app(Settings()))
     body = {"method": "sampled", "samples": 15, "time_limit_s": 0.05, "devices": [device()]}
     r = client.post("/v1/verify", json=body)
     assert r.status_code == 422
