@@ -1,19 +1,25 @@
-"""Benchmark: exact verdicts for CoGiRo with the shipped stabilizer.
+"""Benchmark: exact mode against the baseline (commit e478e3b) in the same run.
 
-Run: .venv/bin/python benchmarks/bench_exact.py [--quick]
+Run: .venv/bin/python benchmarks/bench_exact.py [--quick] [--baseline DIR]
 
-On the same machine and run:
+Every figure is measured twice in this run: with this tree's code and, in a
+subprocess, with the baseline commit checked out as a git worktree (created under
+/tmp when missing), so that the load of the shared machine cancels out. Wall-clock
+seconds (best of a few repeats where cheap) and nodes:
 
-* decide: `verify_exact` on every (cable, arm) pair (span mode first, then the
-  joint workspace × joint branch and bound on the 6 span contacts); time, nodes
-  and verdicts. Target: <= 2 s for the whole device.
-* clearance: `verify_exact(clearance=True)` on every pair, the certified interval
-  [lower, upper] of the true minimal clearance per pair and per cable.
-* sampling baseline with the same time budget as the clearance run: random
-  platform poses × random arm angles, the FCL capsule-against-mesh distance of
-  every cable against every arm (the direct way without spans). It can only give
-  an upper bound on the minimum; we report how far above the certified lower
-  bound it stays.
+* stabilizer: CoGiRo's default workspace, the shipped 3-arm stabilizer; decide all
+  24 pairs, and clearance of all 24 pairs to 0.1 mm (target <= 1 s);
+* finned: the same arms with a box fin (non-convex, 1,292 triangles each); decide
+  (target <= 0.1 s; span mode's share reported apart) and clearance to 1 mm
+  (target <= 5 s);
+* big link: a 100,000-triangle non-convex U bracket on a two-joint chain under the
+  platform; decide (target <= 1 s) and clearance to 1 mm (target <= 10 s);
+* chains: held-out revolute–prismatic–revolute scenes (benchmarks/exact_scenes.py,
+  seeds 1000–1005), clearance to 0.5 mm with 50,000 nodes per pair: pairs left
+  open and the widest interval (target: every pair closes);
+* workers (this tree only; the baseline has one core): the 24-pair stabilizer
+  clearance run with workers = 1 and 2, the throughput ratio (target >= 1.8×) and
+  whether verdicts and bounds are identical.
 
 Writes benchmarks/results/exact.json.
 """
@@ -23,32 +29,30 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import subprocess
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "examples"))
-
-import trimesh  # noqa: E402
-from stabilizer import stabilizer_device  # noqa: E402
-
-from geometry import fcl_adapter  # noqa: E402
-from geometry.device import Device, make_link  # noqa: E402
-from geometry.exact import ExactOptions, verify_exact  # noqa: E402
-from geometry.robot import robot_from_dict  # noqa: E402
-from geometry.spans import compute_spans  # noqa: E402
-from geometry.sweep import JointSweep  # noqa: E402
-from geometry.workspace import workspace_from_dict  # noqa: E402
+HERE = Path(__file__).resolve().parent
+BASELINE_COMMIT = "e478e3b"
 
 
-def finned(device: Device) -> Device:
+def _setup(root: Path) -> None:
+    sys.path.insert(0, str(HERE))
+    sys.path.insert(0, str(root / "examples"))
+    sys.path.insert(0, str(root))
+
+
+def finned(device):
     """The stabilizer with a box fin added to every arm: non-convex links (the fin
-    stands off the capsule's side near its tip), so exact mode bounds them piece by
-    piece instead of through their hulls."""
+    stands off the capsule's side near its tip)."""
+    import trimesh
+
+    from geometry.device import Device, make_link
+
     links = []
     for link in device.links:
         mesh = trimesh.Trimesh(link.vertices, link.triangles)
@@ -61,216 +65,218 @@ def finned(device: Device) -> Device:
     return Device(device.name + "-finned", tuple(links), device.joints)
 
 
-def sampling_baseline(robot, workspace, sweep, budget_s: float, seed: int = 0) -> dict:
-    """Random poses × configurations for `budget_s` seconds: per (cable, arm) the
-    smallest FCL capsule distance seen, converted to the cable axis (+ radius; 0 for
-    a contact)."""
-    rng = np.random.default_rng(seed)
-    links = [
-        fcl_adapter.collision_object(fcl_adapter.mesh(lk.vertices, lk.triangles))
-        for lk in sweep.device.links
-    ]
-    n_c, n_l = robot.n_cables, len(links)
-    best = np.full((n_c, n_l), np.inf)
-    poses = queries = 0
-    deadline = time.perf_counter() + budget_s
-    while time.perf_counter() < deadline:
-        p = rng.uniform(workspace.position_min, workspace.position_max)
-        th = rng.uniform(workspace.angle_min, workspace.angle_max)
-        q = rng.uniform(sweep.lower, sweep.upper)[None]
-        rot = robot.euler.matrices(th[None])[0]
-        ends = (robot.base_anchors - p) @ rot  # A_i = Rᵀ(a_i − p)
-        tfs = sweep.link_transforms(q)[0]
-        for ell, obj in enumerate(links):
-            fcl_adapter.set_transform(obj, tfs[ell])
-        for i in range(n_c):
-            cable = fcl_adapter.capsule_between(robot.platform_anchors[i], ends[i], robot.radii[i])
-            for ell, obj in enumerate(links):
-                d = fcl_adapter.distance(cable, obj)[0]
-                d = d + robot.radii[i] if d >= 0 else 0.0  # FCL reports contact as < 0
-                best[i, ell] = min(best[i, ell], d)
-                queries += 1
-        poses += 1
-    return {"poses": poses, "queries": queries, "best": best}
+def big_link_device(triangles: int = 100_000):
+    """A U bracket (three plates, subdivided to about ``triangles`` triangles) on a
+    two-joint chain (yaw, then pitch) hanging under CoGiRo's platform."""
+    import trimesh
+
+    from geometry.device import Device, Joint, make_link
+
+    parts = []
+    for size, at in (
+        ((0.3, 0.3, 0.03), (0.15, 0.0, 0.12)),
+        ((0.3, 0.3, 0.03), (0.15, 0.0, -0.12)),
+        ((0.03, 0.3, 0.27), (0.0, 0.0, 0.0)),
+    ):
+        box = trimesh.creation.box(extents=size)
+        box.apply_translation(at)
+        parts.append(box)
+    mesh = trimesh.util.concatenate(parts)
+    while mesh.faces.shape[0] * 4 <= triangles * 1.2:
+        mesh = mesh.subdivide()
+    base = trimesh.creation.box(extents=(0.05, 0.05, 0.05))
+    links = (
+        make_link("mount", base.vertices, base.faces),
+        make_link("gripper", mesh.vertices, mesh.faces),
+    )
+    down = np.eye(4)
+    down[:3, 3] = (0.0, 0.0, -0.45)
+    elbow = np.eye(4)
+    elbow[:3, 3] = (0.2, 0.0, 0.0)
+    joints = (
+        Joint("yaw", "revolute", None, "mount", down, np.array([0.0, 0.0, 1.0]), -3.14, 3.14),
+        Joint("pitch", "revolute", "mount", "gripper", elbow, np.array([0.0, 1.0, 0.0]), -0.8, 0.8),
+    )
+    return Device("u-bracket-100k", links, joints)
+
+
+def _timed(fn, repeats: int = 1):
+    best, out = np.inf, None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t0)
+    return best, out
+
+
+def _summary(res, tol: float) -> dict:
+    return {
+        "verdicts": res.counts(),
+        "nodes": int(res.nodes),
+        "pairs_open": int(sum(p.upper_m - p.lower_m > tol for p in res.pairs)),
+        "widest_m": float(max(p.upper_m - p.lower_m for p in res.pairs)),
+        "pairs": [[p.cable, p.link, p.verdict, p.lower_m, p.upper_m, p.nodes] for p in res.pairs],
+    }
+
+
+def measure(root: Path, quick: bool) -> dict:
+    """Every figure of this benchmark with the code under ``root`` (old API only)."""
+    _setup(root)
+    from exact_scenes import chain_scene
+    from stabilizer import stabilizer_device
+
+    from geometry.exact import ExactOptions, verify_exact
+    from geometry.robot import robot_from_dict
+    from geometry.spans import compute_spans
+    from geometry.sweep import JointSweep
+    from geometry.verify import verify_spans
+    from geometry.workspace import workspace_from_dict
+
+    data = json.loads((root / "geometry" / "data" / "cogiro.json").read_text())
+    robot = robot_from_dict(data)
+    workspace = workspace_from_dict(data["default_workspace"])
+    spans = compute_spans(robot, workspace)
+    out: dict = {}
+    sweep = JointSweep(stabilizer_device())
+    verify_exact(spans, sweep, ExactOptions(clearance=True, tolerance_m=1e-2))  # warm up
+    t, res = _timed(lambda: verify_exact(spans, sweep, ExactOptions()), 3)
+    out["stabilizer_decide"] = {"seconds": t, **_summary(res, 1e-3)}
+    opts = ExactOptions(clearance=True, tolerance_m=1e-4, max_nodes=200_000, time_limit_s=600)
+    t, res = _timed(lambda: verify_exact(spans, sweep, opts), 1 if quick else 2)
+    out["stabilizer_clearance"] = {"seconds": t, "tolerance_m": 1e-4, **_summary(res, 1e-4)}
+    if quick:
+        return out
+
+    fins = JointSweep(finned(sweep.device))
+    t_first, _ = _timed(lambda: verify_exact(spans, fins, ExactOptions()))
+    t_again, res = _timed(lambda: verify_exact(spans, fins, ExactOptions()), 3)
+    span = verify_spans(spans, fins, ExactOptions().span_options())
+    t_exact, _ = _timed(lambda: verify_exact(spans, fins, ExactOptions(), span=span), 3)
+    out["finned_decide"] = {
+        "seconds_first": t_first,
+        "seconds": t_again,
+        "seconds_exact_only": t_exact,
+        "span_seconds": span.elapsed_s,
+        **_summary(res, 1e-3),
+    }
+    opts = ExactOptions(clearance=True, tolerance_m=1e-3, max_nodes=200_000, time_limit_s=300)
+    t, res = _timed(lambda: verify_exact(spans, fins, opts))
+    out["finned_clearance"] = {"seconds": t, "tolerance_m": 1e-3, **_summary(res, 1e-3)}
+
+    big = JointSweep(big_link_device())
+    tri = int(big.device.links[1].triangles.shape[0])
+    t_first, res = _timed(lambda: verify_exact(spans, big, ExactOptions(time_limit_s=60)))
+    t_again, res = _timed(lambda: verify_exact(spans, big, ExactOptions(time_limit_s=60)))
+    out["big_decide"] = {
+        "triangles": tri,
+        "seconds_first": t_first,
+        "seconds": t_again,
+        "span_seconds": res.span.elapsed_s,
+        **_summary(res, 1e-3),
+    }
+    opts = ExactOptions(clearance=True, tolerance_m=1e-3, max_nodes=50_000, time_limit_s=60)
+    t, res = _timed(lambda: verify_exact(spans, big, opts))
+    out["big_clearance"] = {"seconds": t, "time_limit_s": 60, **_summary(res, 1e-3)}
+
+    chains = []
+    opts = ExactOptions(clearance=True, tolerance_m=5e-4, max_nodes=50_000, time_limit_s=600)
+    for seed in range(1000, 1006):
+        c_robot, c_ws, c_sweep = chain_scene(seed, "RPR")
+        c_spans = compute_spans(c_robot, c_ws)
+        t, res = _timed(
+            lambda c_spans=c_spans, c_sweep=c_sweep: verify_exact(c_spans, c_sweep, opts)
+        )
+        chains.append({"seed": seed, "seconds": t, **_summary(res, 5e-4)})
+    out["chains_rpr"] = chains
+    return out
+
+
+def measure_workers(root: Path) -> dict:
+    _setup(root)
+    from stabilizer import stabilizer_device
+
+    from geometry.exact import ExactOptions, verify_exact
+    from geometry.robot import robot_from_dict
+    from geometry.spans import compute_spans
+    from geometry.sweep import JointSweep
+    from geometry.workspace import workspace_from_dict
+
+    data = json.loads((root / "geometry" / "data" / "cogiro.json").read_text())
+    spans = compute_spans(robot_from_dict(data), workspace_from_dict(data["default_workspace"]))
+    sweep = JointSweep(stabilizer_device())
+    base = dict(clearance=True, tolerance_m=1e-4, max_nodes=200_000, time_limit_s=600)
+    verify_exact(spans, sweep, ExactOptions(**base))
+    t1, one = _timed(lambda: verify_exact(spans, sweep, ExactOptions(**base)), 2)
+    t2, two = _timed(lambda: verify_exact(spans, sweep, ExactOptions(workers=2, **base)), 2)
+    same = all(
+        (a.verdict, a.lower_m, a.upper_m, a.nodes) == (b.verdict, b.lower_m, b.upper_m, b.nodes)
+        for a, b in zip(one.pairs, two.pairs, strict=True)
+    )
+    return {"one_worker_s": t1, "two_workers_s": t2, "speedup": t1 / t2, "identical": same}
+
+
+def _baseline(path: Path) -> Path:
+    if not (path / "geometry" / "exact.py").exists():
+        subprocess.run(
+            ["git", "worktree", "add", "--detach", str(path), BASELINE_COMMIT],
+            cwd=HERE.parent,
+            check=True,
+            capture_output=True,
+        )
+    return path
 
 
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--quick", action="store_true", help="decide only, no clearance run")
-    parser.add_argument("--clearance-tolerance", type=float, default=1e-4, metavar="METRES")
-    parser.add_argument("--clearance-nodes", type=int, default=200_000)
+    parser.add_argument("--quick", action="store_true", help="the stabilizer only")
+    parser.add_argument("--baseline", type=Path, default=Path("/tmp/cablespan-baseline"))
+    parser.add_argument("--measure", type=Path, help=argparse.SUPPRESS)  # subprocess mode
     args = parser.parse_args()
-    data = json.loads((ROOT / "geometry" / "data" / "cogiro.json").read_text())
-    robot = robot_from_dict(data)
-    workspace = workspace_from_dict(data["default_workspace"])
-    spans = compute_spans(robot, workspace)
-    sweep = JointSweep(stabilizer_device())
-    verify_exact(spans, sweep, ExactOptions())  # warm up (FCL, numba in span mode)
+    if args.measure is not None:
+        print(json.dumps(measure(args.measure, args.quick)))
+        return
+    root = HERE.parent
+    base_dir = _baseline(args.baseline)
 
-    times = []
-    for _ in range(3):
-        t0 = time.perf_counter()
-        decide = verify_exact(spans, sweep, ExactOptions())
-        times.append(time.perf_counter() - t0)
-    t_decide = min(times)
-    print(f"decide: {t_decide:.3f} s for {len(decide.pairs)} pairs, {decide.nodes} nodes")
-    print(f"  span mode alone: {decide.span.elapsed_s:.3f} s; verdicts {decide.counts()}")
-    header = f"{'cable':5s} {'arm':6s} {'span':8s} {'exact':9s} {'lower mm':>10s} {'nodes':>6s}"
-    print(header)
-    for p in decide.pairs:
-        if p.span_verdict != "clear":
-            print(
-                f"{p.cable:5s} {p.link:6s} {p.span_verdict:8s} {p.verdict:9s} "
-                f"{p.lower_m * 1e3:10.3f} {p.nodes:6d}"
-            )
+    def run(path: Path) -> dict:
+        cmd = [sys.executable, str(Path(__file__).resolve()), "--measure", str(path)]
+        cmd += ["--quick"] if args.quick else []
+        done = subprocess.run(cmd, check=True, capture_output=True, text=True)
+        return json.loads(done.stdout)
+
+    baseline = run(base_dir)
+    current = run(root)
+    workers = measure_workers(root)
     out = {
         "machine": {"python": sys.version.split()[0], "platform": platform.platform()},
-        "robot": robot.name,
-        "device": sweep.device.name,
-        "triangles_per_arm": [int(lk.triangles.shape[0]) for lk in sweep.device.links],
-        "decide": {
-            "seconds_best_of_3": t_decide,
-            "span_seconds": decide.span.elapsed_s,
-            "nodes": decide.nodes,
-            "verdicts": decide.counts(),
-            "pairs": [
-                {
-                    "cable": p.cable,
-                    "link": p.link,
-                    "span_verdict": p.span_verdict,
-                    "verdict": p.verdict,
-                    "lower_m": p.lower_m,
-                    "upper_m": p.upper_m,
-                    "nodes": p.nodes,
-                }
-                for p in decide.pairs
-            ],
-        },
+        "baseline_commit": BASELINE_COMMIT,
+        "current": current,
+        "baseline": baseline,
+        "workers": workers,
     }
-    if not args.quick:
-        opts = ExactOptions(
-            clearance=True,
-            tolerance_m=args.clearance_tolerance,
-            max_nodes=args.clearance_nodes,
-            time_limit_s=600.0,
-        )
-        t0 = time.perf_counter()
-        clear = verify_exact(spans, sweep, opts)
-        t_clear = time.perf_counter() - t0
-        base = sampling_baseline(robot, workspace, sweep, t_clear)
-        longer = sampling_baseline(robot, workspace, sweep, 10 * t_clear, seed=1)
-        names = list(robot.names)
-        links = [lk.name for lk in sweep.device.links]
+    for key in current:
+        if key == "chains_rpr":
+            for c, b in zip(current[key], baseline[key], strict=True):
+                print(
+                    f"chain RPR seed {c['seed']}: {c['seconds']:.2f} s, {c['nodes']} nodes, "
+                    f"{c['pairs_open']} open, widest {c['widest_m'] * 1e3:.3f} mm | baseline "
+                    f"{b['seconds']:.2f} s, {b['nodes']} nodes, {b['pairs_open']} open, widest "
+                    f"{b['widest_m'] * 1e3:.3f} mm"
+                )
+            continue
+        c, b = current[key], baseline[key]
         print(
-            f"\nclearance (tolerance {args.clearance_tolerance * 1e3:g} mm, at most "
-            f"{args.clearance_nodes} nodes per pair): {t_clear:.1f} s, {clear.nodes} nodes"
+            f"{key}: {c['seconds']:.3f} s, {c['nodes']} nodes, {c['verdicts']}, "
+            f"{c['pairs_open']} open | baseline {b['seconds']:.3f} s, {b['nodes']} nodes, "
+            f"{b['verdicts']}, {b['pairs_open']} open"
         )
-        print(
-            f"sampling, same {t_clear:.1f} s: {base['poses']} poses × configurations, "
-            f"{base['queries']} FCL capsule distances; 10× longer: {longer['poses']} poses"
-        )
-        print(
-            f"{'cable':5s} {'arm':6s} {'lower mm':>10s} {'upper mm':>10s} {'width mm':>9s} "
-            f"{'sampled mm':>11s} {'above':>8s} {'10× mm':>10s} {'above':>8s}"
-        )
-        per_cable = []
-        for i, name in enumerate(names):
-            pairs = [p for p in clear.pairs if p.cable == name]
-            lower = min(p.lower_m for p in pairs)
-            upper = min(p.upper_m for p in pairs)
-            sampled = float(base["best"][i].min())
-            sampled_10 = float(longer["best"][i].min())
-            closest = min(pairs, key=lambda p: p.upper_m).link
-            per_cable.append(
-                {
-                    "cable": name,
-                    "lower_m": lower,
-                    "upper_m": upper,
-                    "closest_arm": closest,
-                    "sampled_m": sampled,
-                    "sampled_above_lower_m": sampled - lower,
-                    "sampled_10x_m": sampled_10,
-                    "sampled_10x_above_lower_m": sampled_10 - lower,
-                    "pairs_closed": sum(p.upper_m - p.lower_m <= opts.tolerance_m for p in pairs),
-                }
-            )
-            print(
-                f"{name:5s} {closest:6s} {lower * 1e3:10.3f} {upper * 1e3:10.3f} "
-                f"{(upper - lower) * 1e3:9.3f} {sampled * 1e3:11.3f} "
-                f"{(sampled - lower) * 1e3:8.2f} {sampled_10 * 1e3:10.3f} "
-                f"{(sampled_10 - lower) * 1e3:8.2f}"
-            )
-        out["clearance"] = {
-            "tolerance_m": opts.tolerance_m,
-            "max_nodes_per_pair": opts.max_nodes,
-            "seconds": t_clear,
-            "nodes": clear.nodes,
-            "pairs_closed": sum(p.upper_m - p.lower_m <= opts.tolerance_m for p in clear.pairs),
-            "pairs": [
-                {
-                    "cable": p.cable,
-                    "link": p.link,
-                    "lower_m": p.lower_m,
-                    "upper_m": p.upper_m,
-                    "nodes": p.nodes,
-                    "witness_position_m": p.witness.position_m.tolist(),
-                    "witness_angles_deg": p.witness.angles_deg.tolist(),
-                    "witness_config_deg": np.rad2deg(p.witness.config).tolist(),
-                }
-                for p in clear.pairs
-            ],
-            "per_cable": per_cable,
-        }
-        out["sampling"] = {
-            "seconds": t_clear,
-            "poses": base["poses"],
-            "queries": base["queries"],
-            "poses_10x": longer["poses"],
-            "per_pair_best_m": {
-                f"{names[i]}/{links[ell]}": float(base["best"][i, ell])
-                for i in range(len(names))
-                for ell in range(len(links))
-            },
-        }
-    if not args.quick:
-        # Non-convex arms: the same device with a fin on every arm.
-        fins = JointSweep(finned(sweep.device))
-        t0 = time.perf_counter()
-        first = verify_exact(spans, fins, ExactOptions())
-        t_first = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        again = verify_exact(spans, fins, ExactOptions())
-        t_again = time.perf_counter() - t0
-        opts = ExactOptions(clearance=True, tolerance_m=1e-3, max_nodes=200_000, time_limit_s=900)
-        t0 = time.perf_counter()
-        tight = verify_exact(spans, fins, opts)
-        t_tight = time.perf_counter() - t0
-        closed = sum(p.upper_m - p.lower_m <= opts.tolerance_m for p in tight.pairs)
-        print(
-            f"\nfinned (non-convex) arms, {fins.device.links[0].triangles.shape[0]} triangles "
-            f"each: decide {t_first:.2f} s first call (builds the piece trees), "
-            f"{t_again:.3f} s again, {again.nodes} nodes, {again.counts()}; clearance to "
-            f"1 mm {t_tight:.1f} s, {tight.nodes} nodes, {closed}/24 pairs closed"
-        )
-        out["non_convex"] = {
-            "triangles_per_arm": int(fins.device.links[0].triangles.shape[0]),
-            "convex": [bool(lk.convex) for lk in fins.device.links],
-            "decide_first_s": t_first,
-            "decide_again_s": t_again,
-            "decide_nodes": again.nodes,
-            "verdicts": again.counts(),
-            "clearance_tolerance_m": opts.tolerance_m,
-            "clearance_s": t_tight,
-            "clearance_nodes": tight.nodes,
-            "pairs_closed": closed,
-            "min_per_cable_m": {
-                name: min(p.lower_m for p in tight.pairs if p.cable == name) for name in robot.names
-            },
-        }
-        del first
-    path = ROOT / "benchmarks" / "results" / "exact.json"
+    print(
+        f"workers: 1 → {workers['one_worker_s']:.2f} s, 2 → {workers['two_workers_s']:.2f} s "
+        f"({workers['speedup']:.2f}×), identical results: {workers['identical']}"
+    )
+    path = HERE / "results" / "exact.json"
     path.write_text(json.dumps(out, indent=2) + "\n")
-    print(f"\nwrote {path}")
+    print(f"wrote {path}")
 
 
 if __name__ == "__main__":

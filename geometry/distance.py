@@ -458,8 +458,8 @@ def swept_extremes(points, starts, stops, rots, ts, normals, axis, origin, halve
 
     With w = y − o, n·y(φ) = n·o + (n·u)(u·w) + α cos φ + β sin φ, where
     α = n·w − (n·u)(u·w) and β = (n × u)·w. Its minimum over |φ| <= h is
-    −√(α² + β²) when the phase of that minimum, atan2(β, α) + π, lies within h,
-    and α cos h − |β| sin h (an end) otherwise.
+    −√(α² + β²) when the phase φ* of that minimum lies within h (cos φ* = −α/√(α² + β²),
+    so −α >= √(α² + β²) cos h), and α cos h − |β| sin h (an end) otherwise.
     """
     k_n = rots.shape[0]
     centre = np.empty(k_n)
@@ -497,13 +497,12 @@ def swept_extremes(points, starts, stops, rots, ts, normals, axis, origin, halve
             uw = w0 * axis[0] + w1 * axis[1] + w2 * axis[2]
             alpha = n0 * w0 + n1 * w1 + n2 * w2 - nu * uw
             beta = c0 * w0 + c1 * w1 + c2 * w2
-            turn = np.arctan2(beta, alpha) + np.pi  # in (0, 2π]
-            if turn > np.pi:
-                turn = 2.0 * np.pi - turn
-            if turn <= h * (1.0 + 1e-12) + 1e-12:
-                lowest = -np.sqrt(alpha * alpha + beta * beta)
-            else:
-                lowest = alpha * ch - abs(beta) * sh
+            # The minimiser φ* of α cos φ + β sin φ has cos φ* = −α/r: within |φ| <= h
+            # iff −α >= r cos h (h <= π); the tolerance errs towards −r, a bound
+            # below every value (docs/exact.md §1).
+            r = np.sqrt(alpha * alpha + beta * beta)
+            inside = -alpha >= r * (ch - 1e-12)
+            lowest = -r if inside else alpha * ch - abs(beta) * sh
             v = no + nu * uw + lowest
             if v < low:
                 low = v
@@ -736,3 +735,76 @@ def segment_triangle_s(p0, p1, vertices, tri, out):
         best = d2
         out[0], out[1], out[2], out[3], out[4], out[5] = sx, sy, sz, ox, oy, oz
     return best
+
+
+@njit(cache=True, nogil=True)
+def chain_extremes(points, starts, stops, rots, ts, normals, axes, origins, revolute, halves):
+    """Second-order lower bounds on n·y(q) over a box of a joint chain's coordinates.
+
+    points : (H, 3) link frame, row k using points[starts[k]:stops[k]];
+    rots, ts : (k, 3, 3), (k, 3) the link's placement at the box centre q_c;
+    normals : (k, 3) unit; axes, origins : (k, J, 3) each coordinate's joint axis u_j
+    and a point o_j of it at q_c (platform frame); revolute : (J,) bool;
+    halves : (k, J) the box's half-widths h_j
+    returns : (k,) min over points of n·y(q_c); (k,) min over points of
+        n·y(q_c) − Σ_j |∂_j(n·y)(q_c)| h_j (the caller subtracts the second-order
+        term, docs/exact.md §7); (k, J) the first-order terms |∂_j| h_j at the
+        point attaining that minimum
+
+    ∂_j y = u_j × (y − o_j) for a revolute coordinate (n·∂_j y = (n × u_j)·(y − o_j))
+    and u_j for a prismatic one (n·u_j).
+    """
+    k_n, j_n = rots.shape[0], axes.shape[1]
+    centre = np.empty(k_n)
+    first = np.empty(k_n)
+    loss = np.zeros((k_n, j_n))
+    cr = np.empty((j_n, 3))
+    co = np.empty(j_n)
+    for k in range(k_n):
+        rot = rots[k]
+        n0, n1, n2 = normals[k, 0], normals[k, 1], normals[k, 2]
+        for j in range(j_n):
+            u0, u1, u2 = axes[k, j, 0], axes[k, j, 1], axes[k, j, 2]
+            if revolute[j]:
+                cr[j, 0] = n1 * u2 - n2 * u1
+                cr[j, 1] = n2 * u0 - n0 * u2
+                cr[j, 2] = n0 * u1 - n1 * u0
+                co[j] = cr[j, 0] * origins[k, j, 0] + cr[j, 1] * origins[k, j, 1]
+                co[j] += cr[j, 2] * origins[k, j, 2]
+            else:
+                cr[j, 0] = cr[j, 1] = cr[j, 2] = 0.0
+                co[j] = -abs(n0 * u0 + n1 * u1 + n2 * u2)  # |n·u_j| as a constant
+        best_c = np.inf
+        best_f = np.inf
+        arg = starts[k]
+        for i in range(starts[k], stops[k]):
+            p0, p1, p2 = points[i, 0], points[i, 1], points[i, 2]
+            y0 = rot[0, 0] * p0 + rot[0, 1] * p1 + rot[0, 2] * p2 + ts[k, 0]
+            y1 = rot[1, 0] * p0 + rot[1, 1] * p1 + rot[1, 2] * p2 + ts[k, 1]
+            y2 = rot[2, 0] * p0 + rot[2, 1] * p1 + rot[2, 2] * p2 + ts[k, 2]
+            v = n0 * y0 + n1 * y1 + n2 * y2
+            if v < best_c:
+                best_c = v
+            f = v
+            for j in range(j_n):
+                if revolute[j]:
+                    g = cr[j, 0] * y0 + cr[j, 1] * y1 + cr[j, 2] * y2 - co[j]
+                    f -= abs(g) * halves[k, j]
+                else:
+                    f += co[j] * halves[k, j]
+            if f < best_f:
+                best_f = f
+                arg = i
+        centre[k] = best_c
+        first[k] = best_f
+        p0, p1, p2 = points[arg, 0], points[arg, 1], points[arg, 2]
+        y0 = rot[0, 0] * p0 + rot[0, 1] * p1 + rot[0, 2] * p2 + ts[k, 0]
+        y1 = rot[1, 0] * p0 + rot[1, 1] * p1 + rot[1, 2] * p2 + ts[k, 1]
+        y2 = rot[2, 0] * p0 + rot[2, 1] * p1 + rot[2, 2] * p2 + ts[k, 2]
+        for j in range(j_n):
+            if revolute[j]:
+                g = cr[j, 0] * y0 + cr[j, 1] * y1 + cr[j, 2] * y2 - co[j]
+                loss[k, j] = abs(g) * halves[k, j]
+            else:
+                loss[k, j] = -co[j] * halves[k, j]
+    return centre, first, loss

@@ -14,8 +14,9 @@ section:
   ``upper`` is always reached at the witness; polished by projected gradient steps;
 * lower bound (§1.1, §1.2): the better of a plane through b tilted away from the
   cable and the centre's normal plane with the cable cut at t_hi, against the
-  link's hull swept over the configuration sub-box; pieces of a non-convex link
-  (§1.3); never below the parent's bound (§3), span mode's bound, or 0;
+  link's hull swept over the configuration sub-box (second order on a joint
+  chain, §7); pieces of a non-convex link (§1.3); never below the parent's bound
+  (§3), span mode's bound, or 0;
 * branching (§4), verdicts and witnesses (§5);
 * two rounds over the pairs, decide first, then refine with the budget shared so
   that no pair starves; per-pair and total budgets; ``workers`` processes with the
@@ -36,6 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from geometry.distance import (
+    chain_extremes,
     segments_tree_nearest,
     swept_extremes,
 )
@@ -44,7 +46,7 @@ from geometry.errors import Cancelled, InputError
 from geometry.options import ExactOptions
 from geometry.pieces import piece_tree
 from geometry.spans import SpanSet
-from geometry.sweep import Sweep
+from geometry.sweep import JointSweep, Sweep
 from geometry.tolerances import EPS
 from geometry.verify import (
     LinkGeometry,
@@ -66,8 +68,8 @@ _HALF_ULPS = 4.0
 # Nodes split per step of the search: the children of the BATCH open nodes with
 # the smallest lower bounds are evaluated together (vectorised).
 _BATCH = 16
-# At most this many nodes split in one step.
-_MAX_BATCH = 512
+# Piece-tree levels a node descends at once where a piece does not settle it.
+_DESCEND = 3
 # Newton steps of the tilted plane's angle before giving up on it for a node.
 _TILT_STEPS = 5
 # Bisection steps of the tilted plane's angle once a Newton step has passed.
@@ -482,6 +484,8 @@ class _Nodes:
     lrot: np.ndarray
     lt: np.ndarray
     frames: SubboxFrames
+    joint_axes: np.ndarray | None = None
+    joint_origins: np.ndarray | None = None
 
 
 class _PairSearch:
@@ -527,8 +531,8 @@ class _PairSearch:
         self.heap: list | None = None  # open nodes (bound, counter, lo, hi, score)
         self.counter = 0
         self.nodes = 0
-        self.batch = _BATCH  # nodes split per step: doubles while the upper bound holds
         self.clearance = options.clearance
+        self._cover: np.ndarray | None = None
         self.place = self._place_general
         self.axis = None  # (u, o) when one revolute coordinate turns the link about a fixed axis
         if self.dims.shape[0] == 1 and bool(_revolute_coordinates(sweep)[self.dims[0]]):
@@ -536,11 +540,54 @@ class _PairSearch:
             if fast is not None:
                 self.place, u, o = fast
                 self.axis = (np.asarray(u, dtype=np.float64), np.asarray(o, dtype=np.float64))
+        self.chain = self._chain_terms(sweep, ell) if self.axis is None else None
         scale = float(np.abs(link.hull).max()) + float(np.abs(self.global_min).max())
         scale += float(np.abs(self.global_max).max()) + float(np.abs(self.apex).max())
         scale += float(np.abs(self.anchor).max()) + float(np.abs(ws.position_max).max())
         scale += float(np.abs(ws.position_min).max())
         self.rounding = _PLANE_ROUNDING_ULPS * EPS * (scale + 1.0)
+
+    def _chain_terms(self, sweep: Sweep, ell: int):
+        """For a JointSweep whose moving coordinates of link ℓ are revolute or prismatic
+        joints on its chain: (joints, revolute (J′,), M (J′, J′)) with M_ab bounding
+        |∂_a∂_b y| for every point y of the link over the box (docs/exact.md §7);
+        None otherwise (the motion bound of docs/math.md §4–5 is used alone)."""
+        if not isinstance(sweep, JointSweep) or self.dims.shape[0] == 0:
+            return None
+        device = sweep.device
+        path = device.chain(ell)
+        joints = [device.moving[int(c)] for c in self.dims]
+        kinds = [device.joints[j].kind for j in joints]
+        if any(k not in ("revolute", "prismatic") for k in kinds) or any(
+            j not in path for j in joints
+        ):
+            return None
+        depth = [path.index(j) for j in joints]
+        revolute = np.array([k == "revolute" for k in kinds])
+        coeff = self.coeff[self.dims]
+        m = len(joints)
+        bound = np.zeros((m, m))
+        for a in range(m):
+            for b in range(m):
+                up, down = (a, b) if depth[a] <= depth[b] else (b, a)
+                if revolute[down]:
+                    # ∂_up of u × (y − o): rotating (up revolute) or not moving
+                    # (up prismatic) the lever; |·| <= the distance from axis down
+                    bound[a, b] = coeff[down] if (revolute[up] or up == down) else 0.0
+                else:
+                    # ∂_up of u_down: u_up × u_down (|·| <= 1), or 0
+                    bound[a, b] = 1.0 if (revolute[up] and up != down) else 0.0
+        children = [device.link_index[device.joints[j].child] for j in joints]
+        axes = np.array([device.joints[j].axis for j in joints], dtype=np.float64)
+        return children, axes, revolute, bound * (1.0 + 1e-12)
+
+    def _joint_frames(self, q_dep: np.ndarray):
+        """(k, J′, 3) axes u_j and (k, J′, 3) points o_j of the chain's joints at the
+        configurations q_dep (platform frame): a joint's frame is its child link's."""
+        children, axes, _, _ = self.chain
+        tfs = self.sweep.link_transforms(self._configs(q_dep))[:, children]  # (k, J′, 4, 4)
+        u = np.einsum("kjab,jb->kja", tfs[:, :, :3, :3], axes)
+        return np.ascontiguousarray(u), np.ascontiguousarray(tfs[:, :, :3, 3])
 
     # ---------------------------------------------------------- evaluation
 
@@ -639,7 +686,10 @@ class _PairSearch:
         frames = subbox_frames(
             self.anchor, self.euler, lo[:, :3], hi[:, :3], lo[:, 3:6], hi[:, 3:6]
         )
-        nodes = _Nodes(lo, hi, half, ends, tfs[:, :3, :3], tfs[:, :3, 3], frames)
+        axes = origins = None
+        if self.chain is not None:
+            axes, origins = self._joint_frames(x_c[:, 6:])
+        nodes = _Nodes(lo, hi, half, ends, tfs[:, :3, :3], tfs[:, :3, 3], frames, axes, origins)
         lower, score = self._tree_bound(nodes, dist, s_pt, m_pt)
         lower = np.where(dist > 0.0, np.maximum(np.maximum(lower, self.floor), 0.0), 0.0)
         return lower, score
@@ -647,10 +697,13 @@ class _PairSearch:
     def _tree_bound(self, nodes, dist, s_pt, m_pt):
         """Bounds (k,) and scores over the piece tree: the root first (its nearest
         points are the link's), then, where a node is not settled (bound below the
-        threshold), the two halves of the piece with their own nearest points. A
-        refined piece's bound is the larger of its own and the smaller of its
-        halves' (both valid), computed leaves up."""
+        threshold), the pieces `_DESCEND` levels down that cover the piece's
+        triangles, with their own nearest points. A refined piece's bound is the
+        larger of its own and the smallest of its cover's (both valid, docs/exact.md
+        §1.3), computed leaves up."""
         tree = self.pieces
+        cover = self._covers()
+        width = cover.shape[1]
         tau = self.best.distance_m
         threshold = self._threshold()
         rows = np.arange(dist.shape[0])
@@ -661,20 +714,23 @@ class _PairSearch:
             if levels:
                 d, sp, mp = self._nearest(nodes.lrot[rows], nodes.lt[rows], nodes.ends[rows], piece)
             b, sc = self._piece_bound(nodes, rows, piece, d, sp, mp, tau)
-            kids = tree.children[piece]
-            refine = np.flatnonzero((b < threshold) & (d > 0.0) & (kids[:, 0] >= 0))
-            levels.append((b, sc, refine))
+            refine = np.flatnonzero((b < threshold) & (d > 0.0) & (tree.children[piece, 0] >= 0))
             if refine.shape[0] == 0:
+                levels.append((b, sc, refine, None))
                 break
-            rows = np.repeat(rows[refine], 2)
-            piece = kids[refine].ravel()
+            kids = cover[piece[refine]]  # (r, width), −1 padded
+            valid = kids >= 0
+            group = np.repeat(np.arange(refine.shape[0]), width).reshape(-1, width)[valid]
+            levels.append((b, sc, refine, group))
+            rows = np.repeat(rows[refine], width).reshape(-1, width)[valid]
+            piece = kids[valid]
         bound, score = levels[-1][0], levels[-1][1]
-        for b, sc, refine in reversed(levels[:-1]):
-            halves = bound.reshape(-1, 2)
-            pick = np.argmin(halves, axis=1)
-            at = np.arange(pick.shape[0])
-            low = halves[at, pick]
-            low_score = score.reshape(-1, 2, score.shape[1])[at, pick]
+        for b, sc, refine, group in reversed(levels[:-1]):
+            # the smallest bound of each refined piece's cover (groups are contiguous)
+            order = np.lexsort((bound, group))
+            first = np.flatnonzero(np.r_[True, group[order][1:] != group[order][:-1]])
+            pick = order[first]
+            low, low_score = bound[pick], score[pick]
             use = low > b[refine]
             b = b.copy()
             sc = sc.copy()
@@ -682,6 +738,22 @@ class _PairSearch:
             sc[refine] = np.where(use[:, None], low_score, sc[refine])
             bound, score = b, sc
         return bound, score
+
+    def _covers(self) -> np.ndarray:
+        """(P, 2^_DESCEND) for each piece, the pieces `_DESCEND` levels below it (a
+        leaf stands for itself below its level) that together hold its triangles;
+        −1 padded. Built once per pair."""
+        if self._cover is None:
+            children = self.pieces.children
+            frontier = np.arange(children.shape[0])[:, None]
+            for _ in range(_DESCEND):
+                kids = children[np.maximum(frontier, 0)]  # (P, w, 2)
+                leaf = (kids[..., 0] < 0) | (frontier < 0)
+                left = np.where(leaf, frontier, kids[..., 0])
+                right = np.where(leaf, -1, kids[..., 1])
+                frontier = np.stack([left, right], axis=2).reshape(frontier.shape[0], -1)
+            self._cover = frontier
+        return self._cover
 
     def _nearest(self, lrot, lt, ends, piece):
         """The cables b → ends (k, 3) against the triangles of pieces ``piece`` (k,)
@@ -721,12 +793,15 @@ class _PairSearch:
         n = n / np.linalg.norm(n, axis=1)[:, None]
         # (1) A plane through b tilted away from the cable (docs/exact.md §1.1).
         tilt_n, tilt_share = self._tilt(n, ends, nodes.frames, rows)
-        tilt_min, tilt_joint = self._link_bounds(piece, lrot, lt, tilt_n, half[:, 6:])
+        joints = None
+        if nodes.joint_axes is not None:
+            joints = (nodes.joint_axes[rows], nodes.joint_origins[rows])
+        tilt_min, tilt_joint = self._link_bounds(piece, lrot, lt, tilt_n, half[:, 6:], joints)
         tilt = tilt_min - tilt_n @ self.apex - self.rounding
         tilt = np.where(np.isfinite(tilt_share[:, 0]), tilt, -np.inf)
         # (2) The plane normal to the centre's nearest points, the cable cut at t_hi
         # (the rest is farther than τ from a ball holding the piece).
-        link_min, joint_loss = self._link_bounds(piece, lrot, lt, n, half[:, 6:])
+        link_min, joint_loss = self._link_bounds(piece, lrot, lt, n, half[:, 6:], joints)
         ball_o, ball_r = self._ball(piece, lrot, lt, half[:, 6:])
         support, share = support_along(nodes.frames, n, rows)
         support = np.minimum(support, self._box_support(n))
@@ -815,12 +890,16 @@ class _PairSearch:
             check(idx, 0.5 * (failed[idx] + passed_at[idx]))
         return out_n, out_share
 
-    def _link_bounds(self, piece, lrot, lt, n, half_q):
+    def _link_bounds(self, piece, lrot, lt, n, half_q, joints=None):
         """min over q ∈ Q′ and the points y of pieces ``piece`` of n·y (k,), and its
         loss against q_c (k, J′): exact for one fixed revolute axis
         (`swept_extremes`), else the motion bound δ = Σ_j c_j h_j (docs/math.md §4–5)
-        is subtracted."""
+        is subtracted, or, on a joint chain (``joints`` = the axes and points of its
+        joints at q_c), the better of that and the second-order bound of
+        docs/exact.md §7."""
         tree = self.pieces
+        if joints is not None and self.chain is not None:
+            return self._chain_bounds(piece, lrot, lt, n, half_q, joints)
         coeff = self.coeff[self.dims]
         revolute = self.axis is not None
         u, o = self.axis if revolute else (np.zeros(3), np.zeros(3))
@@ -843,6 +922,36 @@ class _PairSearch:
             return link_min, (centre - link_min)[:, None]
         delta = half_q @ coeff if half_q.shape[1] else np.zeros(n.shape[0])
         return centre - delta - slack, half_q * coeff
+
+    def _chain_bounds(self, piece, lrot, lt, n, half_q, joints):
+        """`_link_bounds` on a joint chain (docs/exact.md §7): per point,
+        n·y(q) >= n·y(q_c) − Σ_j |∂_j(n·y)(q_c)| h_j − ½ Σ_ab M_ab h_a h_b."""
+        tree = self.pieces
+        _, _, revolute, bound = self.chain
+        axes, origins = joints
+        h = np.ascontiguousarray(half_q)
+        centre, first, loss = chain_extremes(
+            tree.points,
+            tree.pt_start[piece],
+            tree.pt_stop[piece],
+            lrot,
+            lt,
+            np.ascontiguousarray(n),
+            axes,
+            origins,
+            revolute,
+            h,
+        )
+        coeff = self.coeff[self.dims]
+        quad_j = 0.5 * (h @ bound) * h  # (k, J′), sums to ½ hᵀMh
+        slack = tree.slack[piece]
+        allowance = self.rounding * (1.0 + h.sum(axis=1))
+        taylor = first - quad_j.sum(axis=1) - allowance - slack
+        motion = centre - h @ coeff - slack
+        use = taylor > motion
+        link_min = np.where(use, taylor, motion)
+        joint = np.where(use[:, None], loss + quad_j, h * coeff)
+        return link_min, joint
 
     def _ball(self, piece, lrot, lt, half_q):
         """(k, 3) centres and (k,) radii of balls holding pieces ``piece`` over Q′:

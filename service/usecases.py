@@ -289,6 +289,10 @@ def _exact_result(
             "link_point_base": [float(v) for v in w.link_base],
         },
         "nodes": int(pair.nodes),
+        "closed": bool(pair.closed),
+        "interval_status": pair.interval_status,
+        "stop_reason": pair.stop_reason,
+        "witness_kind": pair.witness_kind,
     }
 
 

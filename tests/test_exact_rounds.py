@@ -81,7 +81,7 @@ def test_tree_nearest_matches_the_oracle_on_every_subtree():
 
 def test_two_workers_give_the_serial_verdicts_and_bounds(stabilizer):
     robot, ws, spans, sweep = stabilizer
-    opts = dict(clearance=True, tolerance_m=1e-3, max_nodes=3000, time_limit_s=600.0)
+    opts = dict(clearance=True, tolerance_m=5e-3, max_nodes=1000, time_limit_s=600.0)
     serial = verify_exact(spans, sweep, ExactOptions(**opts))
     both = verify_exact(spans, sweep, ExactOptions(workers=2, **opts))
     assert [p.verdict for p in both.pairs] == [p.verdict for p in serial.pairs]

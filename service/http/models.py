@@ -384,6 +384,20 @@ class ExactVerifyResult(BaseModel):
     span_lower_m: float
     witness: ExactWitness
     nodes: int = Field(description="Branch-and-bound nodes (0: span mode decided).")
+    closed: bool = Field(description="Whether upper_m − lower_m <= the tolerance.")
+    interval_status: Literal["closed", "open"] = Field(
+        description="closed, or open: the pair's budget ran out before the interval "
+        "reached the tolerance."
+    )
+    stop_reason: Literal["decided", "closed", "span", "nodes", "time", "exhausted"] = Field(
+        description="Why the pair's search stopped: the verdict settled, the interval "
+        "closed (clearance), span mode decided, its node budget, its time share, "
+        "nothing left to split."
+    )
+    witness_kind: Literal["collision", "closest_found"] = Field(
+        description="collision: the cable comes within the margin at `witness`; "
+        "closest_found: the closest pose and configuration found (the upper bound's)."
+    )
 
 
 class ExactVerifySummary(BaseModel):
