@@ -93,7 +93,7 @@ def test_importing_the_app_loads_no_cli_module():
 
 
 def test_framework_errors_are_problem_json_with_the_request_id():
-    client = TestClient(create_app(default_settings()))
+    client = TestClient(create_app(Settings()))
     missing = client.get("/v1/nothing", headers={"X-Request-ID": "abc-123"})
     assert missing.status_code == 404
     assert missing.headers["content-type"] == "application/problem+json"
@@ -139,3 +139,46 @@ def test_body_cap_applies_to_spans_as_well():
     assert r.json()["detail"] == "request body exceeds the size cap of 100 bytes"
     ok = client.post("/v1/spans", content=b" " * 100, headers={"content-type": "application/json"})
     assert ok.status_code == 200
+
+
+def test_docs_page_uses_only_local_assets_and_they_are_served():
+    import re
+
+    client = TestClient(create_app(Settings()))
+    page = client.get("/docs")
+    assert page.status_code == 200 and "SwaggerUIBundle" in page.text
+    refs = re.findall(r'(?:src|href)="([^"]+)"', page.text) + re.findall(
+        r"url: '([^']+)'", page.text
+    )
+    assert len(refs) >= 4, refs
+    for ref in refs:
+        assert ref.startswith("/") and not ref.startswith("//"), ref  # this server only
+        asset = client.get(ref)
+        assert asset.status_code == 200 and len(asset.content) > 500, ref
+    js = client.get("/docs/assets/swagger-ui-bundle.js").text
+    assert "SwaggerUIBundle" in js
+    # Swagger UI 5 reads the OpenAPI 3.1 document FastAPI publishes.
+    assert client.get("/openapi.json").json()["openapi"].startswith("3.1")
+
+
+def test_readme_lists_every_setting_with_its_default():
+    from service.settings import Settings, markdown_table
+
+    readme = (REPO / "README.md").read_text(encoding="utf-8")
+    start = readme.index("<!-- settings table:")
+    block = readme[readme.index("\n", start) + 1 : readme.index("<!-- end of settings table -->")]
+    assert block.strip() == markdown_table(), "README settings table is stale"
+    for name in Settings.model_fields:
+        assert f"`CABLESPAN_{name.upper()}`" in block
+
+
+def test_settings_read_the_environment(monkeypatch):
+    monkeypatch.setenv("CABLESPAN_MAX_SAMPLES", "7")
+    monkeypatch.setenv("CABLESPAN_AUTH", "off")
+    monkeypatch.setenv("CABLESPAN_DATA_DIR", "/tmp/cablespan-test")
+    settings = Settings()
+    assert settings.max_samples == 7 and settings.auth == "off"
+    assert str(settings.data_dir) == "/tmp/cablespan-test"
+    assert default_settings().max_samples == 15  # the published defaults ignore it
+    doc = TestClient(create_app(settings)).get("/openapi.json").json()
+    assert doc["components"]["schemas"]["SpansRequest"]["properties"]["samples"]["maximum"] == 7

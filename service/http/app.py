@@ -28,8 +28,9 @@ from service.auth import Authenticator, TenantLimiter
 from service.executor import LocalProcessExecutor
 from service.http.inline import ClientGone
 from service.http.middleware import AccessLogMiddleware, BodyLimitMiddleware, RequestIdMiddleware
+from service.http.models import request_models
 from service.http.openapi import install_openapi
-from service.http.routes import health, metrics, spans, verify
+from service.http.routes import docs, health, metrics, spans, verify
 from service.logs import configure_logging
 from service.metrics import Metrics
 from service.problems import install_handlers, problem
@@ -47,7 +48,7 @@ TAGS = [
     {"name": "verify", "description": "Certified clearance of devices against cables."},
 ]
 # One router per resource; add new resources here.
-ROUTERS = (health.router, metrics.router, spans.router, verify.router)
+ROUTERS = (health.router, metrics.router, spans.router, verify.router, docs.router)
 # Status logged for a request whose client hung up before the answer (nginx's 499).
 CLIENT_CLOSED_REQUEST = 499
 
@@ -60,9 +61,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         version=__version__,
         description=DESCRIPTION,
         openapi_tags=TAGS,
+        docs_url=None,  # served offline by routes/docs.py
+        redoc_url=None,  # ReDoc only exists as a CDN script
         lifespan=_lifespan,
     )
     app.state.settings = settings
+    app.state.models = request_models(settings)  # validate the bodies and are published
     # Opened lazily (per process and thread), so importing the app touches no file.
     app.state.store = Store(
         settings.data_dir, busy_timeout_ms=round(settings.db_busy_timeout_s * 1000)
@@ -79,12 +83,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_exception_handler(ClientGone, _client_gone)
     for router in ROUTERS:
         app.include_router(router)
+    app.mount(docs.ASSETS_PATH, docs.assets(), name="docs-assets")
     # Middleware: the last added runs first. The request id wraps everything so that
     # even a 413 carries it.
     app.add_middleware(BodyLimitMiddleware, max_body_bytes=settings.max_body_bytes)
     app.add_middleware(AccessLogMiddleware)
     app.add_middleware(RequestIdMiddleware)
-    install_openapi(app)
+    install_openapi(app, app.state.models)
     return app
 
 

@@ -13,8 +13,8 @@ from fastapi.responses import JSONResponse
 from service.auth import computing_tenant
 from service.documents import parse_body, spans_input
 from service.http.inline import run_inline
-from service.http.models import ProblemDetails, SpansRequest, SpansResponse
-from service.http.openapi import json_request_body
+from service.http.models import SpansResponse, validate_body
+from service.problems import problem_responses
 from service.settings import Settings
 from service.usecases import spans_report
 
@@ -28,20 +28,26 @@ router = APIRouter(tags=["spans"])
     response_model=None,
     responses={
         200: {"model": SpansResponse, "description": "One span polyhedron per cable."},
-        413: {"model": ProblemDetails, "description": "The body exceeds the size cap."},
-        422: {"model": ProblemDetails, "description": "Invalid input, field in `errors[].loc`."},
+        **problem_responses(413, 422),
     },
-    openapi_extra=json_request_body(SpansRequest, required=False),
+    openapi_extra={
+        "requestBody": {
+            "required": False,
+            "content": {
+                "application/json": {"schema": {"$ref": "#/components/schemas/SpansRequest"}}
+            },
+        }
+    },
 )
 async def post_spans(request: Request, tenant: str = Depends(computing_tenant)) -> JSONResponse:
     """Robot and workspace default to the embedded CoGiRo. A point x lies in span k
     iff ``normal · (x − point) <= 0`` for every face of k."""
     settings: Settings = request.app.state.settings
-    data = parse_body(await request.body())
+    body = validate_body(request.app.state.models.spans, parse_body(await request.body()))
 
     def run() -> dict:
-        return spans_report(spans_input(data, settings), settings.spans_time_limit_s)
+        return spans_report(spans_input(body, settings), settings.spans_time_limit_s)
 
-    payload = {"data": data, "settings": settings}
+    payload = {"data": body, "settings": settings}
     limit_s = settings.spans_time_limit_s
     return JSONResponse(await run_inline(request, tenant, "spans", payload, limit_s, run))
