@@ -110,7 +110,12 @@ def main() -> None:
     inline_body = json.dumps({"devices": [device]}).encode()
     run = (args.requests, args.concurrency, args.max_seconds)
     results: dict[str, dict] = {}
-    env = {"CABLESPAN_WORKERS": "2", "CABLESPAN_AUTH": "off"}
+    # Per-tenant concurrency above the client's, so that no request is refused (429).
+    env = {
+        "CABLESPAN_WORKERS": "2",
+        "CABLESPAN_AUTH": "off",
+        "CABLESPAN_PER_TENANT_CONCURRENCY": "64",
+    }
     with tempfile.TemporaryDirectory() as data_dir:
         with LiveServer(env={**env, "CABLESPAN_DATA_DIR": data_dir}) as url:
             deadline = time.monotonic() + 60

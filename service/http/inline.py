@@ -4,7 +4,9 @@
 `DISCONNECT_POLL_S`): when the client hangs up, the task is cancelled on the executor
 (its worker sees the cancel flag at the next node, or is replaced) and `ClientGone` is
 raised, so no core stays busy for a client that left. Without an executor (an app built
-without its lifespan, as in unit tests) the use case runs in a thread, as before.
+without its lifespan, as in unit tests) the use case runs in a thread, as before; so it
+does in the first seconds after start-up, until a worker is ready, so that the first
+requests of a new server do not wait for the workers' start.
 """
 
 from __future__ import annotations
@@ -39,7 +41,7 @@ async def run_inline(
     """The result of task `kind` for `tenant` on the app's executor, or of `fallback()`
     in a thread when the app has none."""
     executor = getattr(request.app.state, "executor", None)
-    if executor is None:
+    if executor is None or executor.stats()["ready"] == 0:
         return await run_in_threadpool(fallback)
     task_id = f"inline-{uuid.uuid4().hex}"  # request ids come from clients: not unique
     task = Task(task_id, tenant, kind, payload, time_limit_s)
