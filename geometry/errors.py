@@ -32,3 +32,7 @@ class BudgetExceeded(CablespanError):
 
 class Cancelled(CablespanError):
     """A long computation was cancelled through its cancel flag."""
+
+
+class SweptVolumeError(CablespanError):
+    """A display-only swept volume could not be built (manifold3d reported a failure)."""

@@ -87,3 +87,22 @@ class DeviceLimits:
     max_triangles: int = 200_000  # per mesh, before degenerate triangles are dropped
     max_links: int = 64
     max_vertices: int = 1_000_000  # per mesh
+
+
+@dataclass(frozen=True)
+class SweptOptions:
+    """Sampling of the display-only swept volumes (`geometry.swept`).
+
+    step_rad : largest step of a revolute coordinate between two sampled poses
+        (15°: a point 0.5 m from the axis strays at most 4.3 mm outside the hulls)
+    step_m : largest step of a prismatic coordinate
+    step_s : largest step of a keyframe parameter s
+    max_cells : cap on hull cells per link (grids over several coordinates grow fast)
+    simplify_m : the link's hull is simplified to within this distance first
+    """
+
+    step_rad: float = math.radians(15.0)
+    step_m: float = 0.01
+    step_s: float = 0.1
+    max_cells: int = 4096
+    simplify_m: float = 1e-3
