@@ -30,8 +30,15 @@ from geometry.spans import compute_spans
 from geometry.workspace import workspace_from_dict
 from service.report.figures import clearance_figure, spans_figure
 from service.report.html import verification_page
-from service.resources import default_device_dict, default_device_mesh, default_robot_dict
-from service.verify_command import parse_device, verification_report
+from service.documents import (
+    SpansInput,
+    VerifyInput,
+    default_device_dict,
+    default_device_mesh,
+    default_robot_dict,
+    parse_device,
+)
+from service.usecases import verification_report
 
 ROOT = Path(__file__).resolve().parents[1]
 ARTIFACTS = ROOT / "out" / "test-artifacts"
@@ -50,10 +57,9 @@ def inputs():
 @pytest.fixture(scope="module")
 def exact_page(inputs, tmp_path_factory):
     robot, workspace, entry = inputs
-    report = verification_report(robot, workspace, [entry], VerifyOptions(), mode="exact")
-    text = verification_page(
-        robot, workspace, [entry], report, {"mode": "exact"}, swept_options=COARSE
-    )
+    inp = VerifyInput(SpansInput(robot, workspace), (entry,), VerifyOptions(), mode="exact")
+    report = verification_report(inp)
+    text = verification_page(inp, report, swept_options=COARSE)
     path = tmp_path_factory.mktemp("report") / "report.html"
     path.write_text(text, encoding="utf-8")
     return path, text, report
@@ -134,8 +140,9 @@ def test_report_records_the_inputs_and_is_self_contained(inputs, exact_page) -> 
 
 def test_span_mode_report_draws_contacts(inputs, tmp_path) -> None:
     robot, workspace, entry = inputs
-    report = verification_report(robot, workspace, [entry], VerifyOptions())
-    text = verification_page(robot, workspace, [entry], report, {}, swept_options=COARSE)
+    inp = VerifyInput(SpansInput(robot, workspace), (entry,), VerifyOptions())
+    report = verification_report(inp)
+    text = verification_page(inp, report, swept_options=COARSE)
     scene = embedded(text, "scene-data")
     witnesses = [i for i in scene["items"] if i["kind"] == "witness"]
     contacts = [(r["cable"], r["link"]) for r in report["results"] if r["verdict"] == "contact"]

@@ -13,8 +13,7 @@ from geometry.mesh_files import export_mesh, load_mesh
 from geometry.options import DeviceLimits, SweptOptions
 from geometry.sweep import JointSweep
 from geometry.swept import dependent_coordinates, swept_volume
-from service.resources import default_device_dict, default_device_mesh
-from service.verify_command import parse_device
+from service.documents import default_device_dict, default_device_mesh, parse_device
 
 COARSE = SweptOptions(step_rad=math.radians(30.0))
 

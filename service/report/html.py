@@ -419,33 +419,43 @@ def device_summary(device: Any) -> dict[str, Any]:
 
 
 def verification_page(
-    robot: Any,
-    workspace: Any,
-    devices: Sequence[Any],
+    inp: Any,
     report: dict[str, Any],
-    options: dict[str, Any],
-    method: str = "certified",
-    samples: int = 9,
     command: str | None = None,
     swept_options: Any = None,
 ) -> str:
-    """`render_report` from core values: recomputes the spans the verification used
-    (deterministic), builds every link's display-only swept volume, records the inputs.
-
-    devices : objects with ``.device`` and ``.sweep`` (e.g. `DeviceSweep`), report order
-    options : the verification options as sent (JSON-able)
+    """`render_report` of a verification: ``inp`` is the `service.documents.VerifyInput`
+    that produced ``report``. Recomputes the spans it used (deterministic), builds every
+    link's display-only swept volume and records the inputs and options.
     """
     from geometry.spans import compute_spans
     from geometry.swept import swept_volumes
 
-    spans = compute_spans(robot, workspace, method=method, samples=samples)
-    swept = [swept_volumes(entry.sweep, swept_options) for entry in devices]
+    sp = inp.spans
+    spans = compute_spans(
+        sp.robot, sp.workspace, sp.method, sp.samples, sp.tolerances
+    )
+    swept = [swept_volumes(entry.sweep, swept_options) for entry in inp.devices]
+    options = {
+        "mode": inp.mode,
+        "clearance": inp.clearance,
+        "tolerance_m": inp.options.tolerance_m,
+        "safety_margin_m": inp.options.safety_margin_m,
+        "max_nodes": inp.options.max_nodes,
+        "exact_max_nodes": inp.exact_max_nodes,
+        "time_limit_s": inp.options.time_limit_s,
+        "method": sp.method,
+        "samples": sp.samples,
+        "span_tolerance_m": sp.tolerances.enclosure_m,
+    }
     inputs: dict[str, Any] = {
-        "robot": robot.to_dict(),
-        "workspace": workspace.to_dict(),
-        "devices": [device_summary(entry.device) for entry in devices],
-        "options": {**options, "method": method, "samples": samples},
+        "robot": sp.robot.to_dict(),
+        "workspace": sp.workspace.to_dict(),
+        "devices": [device_summary(entry.device) for entry in inp.devices],
+        "options": options,
     }
     if command:
         inputs["command"] = command
-    return render_report(spans, [(e.device.name, e.sweep) for e in devices], report, inputs, swept)
+    return render_report(
+        spans, [(e.device.name, e.sweep) for e in inp.devices], report, inputs, swept
+    )
