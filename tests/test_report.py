@@ -28,8 +28,6 @@ from geometry.options import DeviceLimits, SweptOptions, VerifyOptions
 from geometry.robot import robot_from_dict
 from geometry.spans import compute_spans
 from geometry.workspace import workspace_from_dict
-from service.report.figures import clearance_figure, spans_figure
-from service.report.html import verification_page
 from service.documents import (
     SpansInput,
     VerifyInput,
@@ -38,6 +36,8 @@ from service.documents import (
     default_robot_dict,
     parse_device,
 )
+from service.report.figures import clearance_figure, spans_figure
+from service.report.html import verification_page
 from service.usecases import verification_report
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -221,3 +221,19 @@ def test_report_in_a_real_chromium(inputs, exact_page) -> None:
     assert sum(t["kind"] == "witness" for t in meshes) == len(report["results"])
     cables = [t for t in traces if t["part"] == "cable"]
     assert len(cables) == len(report["results"])
+
+
+def test_cli_writes_the_figures(tmp_path, capsys) -> None:
+    from service.cli import main
+
+    spans_png, chart_png = tmp_path / "spans.png", tmp_path / "clearance.png"
+    assert main(["spans", "--figure", str(spans_png)]) == 0
+    assert main(["verify", "--json", "--figure", str(chart_png)]) == 0
+    out, err = capsys.readouterr()
+    report = json.loads(out.splitlines()[-1])
+    assert f"wrote the clearance chart (PNG) to {chart_png}" in err
+    assert_not_blank(png_pixels(spans_png.read_bytes()))
+    assert chart_png.read_bytes() == clearance_figure(report)
+    # An unwritable path is bad input naming the option.
+    assert main(["spans", "--figure", str(tmp_path / "no" / "such" / "dir.png")]) == 2
+    assert "--figure" in capsys.readouterr().err

@@ -53,6 +53,12 @@ def add_spans_command(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         help="mesh format for --export (default stl), in metres",
     )
+    parser.add_argument(
+        "--figure",
+        metavar="FILE",
+        type=Path,
+        help="write a PNG of every span around the platform, seen from two angles",
+    )
     parser.set_defaults(run=run_spans)
 
 
@@ -73,6 +79,14 @@ def run_spans(args: argparse.Namespace) -> int:
         names = ", ".join(p.name for p in paths)
         fmt = (args.format or "stl").upper()
         note = f"wrote {len(paths)} {fmt} meshes (metres, platform frame) to {args.export}: {names}"
+        print(note, file=sys.stderr if args.json else sys.stdout)
+    if getattr(args, "figure", None) is not None:
+        from service.cli.verify import write_file
+        from service.report.figures import spans_figure
+
+        png = spans_figure(span_set.to_dict(), robot.platform_anchors)
+        write_file(args.figure, png, "--figure")
+        note = f"wrote the spans figure (PNG) to {args.figure}"
         print(note, file=sys.stderr if args.json else sys.stdout)
     return 0
 

@@ -140,6 +140,15 @@ def add_verify_command(subparsers: argparse._SubParsersAction) -> None:
         help=f"exact mode: nodes per pair before 'undecided' (default {EXACT_DEFAULTS.max_nodes})",
     )
     parser.add_argument("--json", action="store_true", help="print the machine JSON format")
+    parser.add_argument(
+        "--report",
+        metavar="FILE",
+        type=Path,
+        help="write the self-contained HTML report (3D view, clearance chart, verdicts, inputs)",
+    )
+    parser.add_argument(
+        "--figure", metavar="FILE", type=Path, help="write the clearance chart as a PNG"
+    )
     parser.set_defaults(run=run_verify)
 
 
@@ -187,7 +196,34 @@ def run_verify(args: argparse.Namespace) -> int:
         print(exact_table(report, robot, entry, options))
     else:
         print(verify_table(report, robot, entry, options))
+    write_outputs(args, inp, report)
     return 0
+
+
+def write_outputs(args: argparse.Namespace, inp: VerifyInput, report: dict[str, Any]) -> None:
+    """--report (HTML) and --figure (PNG) files, each announced on a line (stderr with
+    --json, so that stdout stays the JSON)."""
+    out = sys.stderr if args.json else sys.stdout
+    if getattr(args, "report", None) is not None:
+        from service.report.html import verification_page
+
+        command = "cablespan " + " ".join(sys.argv[1:]) if sys.argv[1:] else None
+        write_file(args.report, verification_page(inp, report, command=command), "--report")
+        print(f"wrote the HTML report to {args.report}", file=out)
+    if getattr(args, "figure", None) is not None:
+        from service.report.figures import clearance_figure
+
+        write_file(args.figure, clearance_figure(report), "--figure")
+        print(f"wrote the clearance chart (PNG) to {args.figure}", file=out)
+
+
+def write_file(path: Path, content: str | bytes, option: str) -> None:
+    """Write an output file, naming the option when the path cannot be written."""
+    data = content.encode("utf-8") if isinstance(content, str) else content
+    try:
+        path.write_bytes(data)
+    except OSError as exc:
+        raise InputError(option, f"= {str(path)!r}: cannot write: {exc.strerror}") from None
 
 
 def _progress_bar(p: dict[str, Any]) -> None:

@@ -432,9 +432,7 @@ def verification_page(
     from geometry.swept import swept_volumes
 
     sp = inp.spans
-    spans = compute_spans(
-        sp.robot, sp.workspace, sp.method, sp.samples, sp.tolerances
-    )
+    spans = compute_spans(sp.robot, sp.workspace, sp.method, sp.samples, sp.tolerances)
     swept = [swept_volumes(entry.sweep, swept_options) for entry in inp.devices]
     options = {
         "mode": inp.mode,

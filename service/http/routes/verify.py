@@ -14,11 +14,11 @@ Thin: read the body, `service.documents.verify_input`,
 from __future__ import annotations
 
 import time
-from typing import Any
+from typing import Any, Literal
 
-from fastapi import APIRouter, Request
+from fastapi import APIRouter, Query, Request, Response
 from fastapi.concurrency import run_in_threadpool
-from fastapi.responses import JSONResponse
+from fastapi.responses import HTMLResponse, JSONResponse
 
 from geometry.errors import InputError
 from service.documents import parse_body, parse_json, verify_input
@@ -52,7 +52,9 @@ router = APIRouter(tags=["verify"])
         200: {
             "model": VerifyOutput,
             "description": "One result per (device, cable, link): a VerifyResponse "
-            "(mode span) or an ExactVerifyResponse (mode exact).",
+            "(mode span) or an ExactVerifyResponse (mode exact). With `?format=html` (or "
+            "`Accept: text/html`), the self-contained HTML report instead.",
+            "content": {"text/html": {"schema": {"type": "string"}}},
         },
         413: {"model": ProblemDetails, "description": "The body exceeds the size cap."},
         422: {"model": ProblemDetails, "description": "Invalid input, field in `errors[].loc`."},
@@ -67,11 +69,17 @@ router = APIRouter(tags=["verify"])
         }
     },
 )
-async def post_verify(request: Request) -> JSONResponse:
+async def post_verify(
+    request: Request,
+    format: Literal["json", "html"] | None = Query(
+        None, description="'html': the HTML report instead of the JSON (also Accept: text/html)"
+    ),
+) -> Response:
     """Robot and workspace default to the embedded CoGiRo; ``devices`` is required.
     Span mode verdicts: clear (lower > margin), contact (upper <= margin), undecided.
     Exact mode (``mode: "exact"``) verdicts: collision (with a witness pose), clear
-    (with the certified true clearance), undecided."""
+    (with the certified true clearance), undecided. ``?format=html`` returns the
+    HTML report (3D view, clearance chart, verdicts and inputs) instead of JSON."""
     started = time.perf_counter()
     settings: Settings = request.app.state.settings
     body = await request.body()
@@ -81,10 +89,31 @@ async def post_verify(request: Request) -> JSONResponse:
     else:
         data = parse_body(body)
 
+    if wants_html(request, format):
+        return HTMLResponse(await run_in_threadpool(_html_report, data, uploads, settings, started))
+
     def run() -> dict[str, Any]:
         return verification_report(verify_input(data, uploads, settings), started=started)
 
     return JSONResponse(await run_in_threadpool(run))
+
+
+def wants_html(request: Request, fmt: str | None) -> bool:
+    """``?format=html``, or an Accept header that names text/html and not JSON."""
+    if fmt is not None:
+        return fmt == "html"
+    accept = request.headers.get("accept", "")
+    return "text/html" in accept and "application/json" not in accept
+
+
+def _html_report(
+    data: Any, uploads: dict[str, bytes] | None, settings: Settings, started: float
+) -> str:
+    """The verification's HTML report (`service.report.html`)."""
+    from service.report.html import verification_page
+
+    inp = verify_input(data, uploads, settings)
+    return verification_page(inp, verification_report(inp, started=started))
 
 
 async def _multipart(

@@ -1,0 +1,82 @@
+"""Robots, workspaces and devices from files or documents, and the shipped examples.
+
+Thin wrappers over `service.documents` (the same parsing as the command line and the
+HTTP service, so a file that the CLI accepts loads here the same way, with the same
+errors naming the field).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from geometry.options import DeviceLimits
+from geometry.robot import Robot
+from geometry.workspace import Workspace, workspace_from_dict
+from service.documents import (
+    DeviceSweep,
+    caspr_robot,
+    default_device_dict,
+    default_device_mesh,
+    default_robot_dict,
+    directory_resolver,
+    parse_device,
+    parse_json,
+    robot_document,
+)
+
+
+def _read(path: str | Path) -> tuple[Path, str]:
+    p = Path(path)
+    return p, p.read_text(encoding="utf-8")
+
+
+def cogiro() -> Robot:
+    """The embedded CoGiRo robot (8 cables, coordinates from the CASPR model library)."""
+    return robot_document(default_robot_dict())
+
+
+def default_workspace() -> Workspace:
+    """CoGiRo's default workspace (±2 m, ±1.5 m, 1 m to 3 m, ±20° about each axis)."""
+    return workspace_from_dict(default_robot_dict()["default_workspace"])
+
+
+def load_robot(
+    path: str | Path, bodies: str | Path | None = None, cable_set: str | None = None
+) -> Robot:
+    """A robot JSON file, or a CASPR ``*_cables.xml`` file (by its ``.xml`` suffix) with
+    the ``*_bodies.xml`` beside it when present (``bodies`` names another one)."""
+    p, text = _read(path)
+    if p.suffix.lower() != ".xml":
+        return robot_document(parse_json(text, str(p)))
+    if bodies is None:
+        guess = p.with_name(p.name.replace("_cables", "_bodies"))
+        bodies = guess if guess != p and guess.is_file() else None
+    bodies_text = Path(bodies).read_text(encoding="utf-8") if bodies is not None else None
+    return caspr_robot(text, bodies_text, cable_set)
+
+
+def load_workspace(path: str | Path) -> Workspace:
+    """A workspace JSON file: positions in metres, Euler angles in degrees."""
+    p, text = _read(path)
+    return workspace_from_dict(parse_json(text, str(p)))
+
+
+def device_from_dict(
+    data: dict[str, Any], directory: str | Path | None = None, limits: DeviceLimits | None = None
+) -> DeviceSweep:
+    """A device document (and its optional ``sweep``); ``file`` meshes are read relative
+    to ``directory``, inline and base64 meshes need none."""
+    resolve = directory_resolver(Path(directory)) if directory is not None else None
+    return parse_device(data, resolve, limits or DeviceLimits(), "device")
+
+
+def load_device(path: str | Path, limits: DeviceLimits | None = None) -> DeviceSweep:
+    """A device JSON file; its mesh ``file`` paths are relative to the file."""
+    p, text = _read(path)
+    return device_from_dict(parse_json(text, str(p)), p.parent, limits)
+
+
+def stabilizer() -> DeviceSweep:
+    """The example 3-arm stabilizer (examples/stabilizer.py) and its full-turn sweep."""
+    return parse_device(default_device_dict(), default_device_mesh, DeviceLimits(), "device")

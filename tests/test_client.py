@@ -1,0 +1,109 @@
+"""`cablespan.client.Client` against a real uvicorn on loopback, and the public package.
+
+The client's answers are compared with the library computing the same thing in this
+process (spans, verdicts), errors are checked for the field they name, and the HTML
+report travels over HTTP intact.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+
+import httpx
+import pytest
+from live_server import live_server_fixture  # noqa: F401  (provides `live_server`)
+
+import cablespan
+from cablespan.client import Client, RemoteInputError, Spans, device_document
+from geometry.options import VerifyOptions
+from service.documents import SpansInput, VerifyInput
+from service.usecases import verification_report
+
+
+def test_public_package_exports_what_it_lists() -> None:
+    assert "compute_spans" in cablespan.__all__ and "Client" in cablespan.__all__
+    for name in cablespan.__all__:
+        assert getattr(cablespan, name) is not None, name
+    with pytest.raises(AttributeError):
+        _ = cablespan.utils  # type: ignore[attr-defined]
+    spans = cablespan.compute_spans(cablespan.cogiro(), cablespan.default_workspace())
+    assert isinstance(spans, cablespan.SpanSet) and len(spans.polyhedra) == 8
+    device = cablespan.stabilizer()
+    result = cablespan.verify(spans, device.sweep)
+    assert result.counts() == {"clear": 18, "contact": 6, "undecided": 0}
+
+
+def test_py_typed_ships_with_the_package() -> None:
+    from importlib import resources
+
+    assert resources.files("cablespan").joinpath("py.typed").is_file()
+
+
+def test_health_and_spans_match_the_library(live_server) -> None:
+    with Client(live_server) as api:
+        health = api.health()
+        assert health.status == "ok" and health.version == cablespan.__version__
+        remote = api.compute_spans(method="sampled", samples=3)
+    assert isinstance(remote, Spans)
+    assert (remote.robot, remote.certified, remote.poses, len(remote.spans)) == (
+        "CoGiRo",
+        False,
+        729,
+        8,
+    )
+    local = cablespan.compute_spans(
+        cablespan.cogiro(), cablespan.default_workspace(), method="sampled", samples=3
+    ).to_dict()
+    assert remote.spans == local["spans"]
+
+
+def test_verify_through_the_client_gives_the_library_verdicts(live_server) -> None:
+    doc = device_document()  # the stabilizer, meshes inlined as base64
+    assert all("data_base64" in link["mesh"] for link in doc["links"])
+    with Client(live_server) as api:
+        report = api.verify(devices=[doc], mode="exact")
+    entry = cablespan.stabilizer()
+    robot, workspace = cablespan.cogiro(), cablespan.default_workspace()
+    local = verification_report(
+        VerifyInput(SpansInput(robot, workspace), (entry,), VerifyOptions(), mode="exact")
+    )
+    strip = [{k: r[k] for k in ("cable", "link", "verdict", "nodes")} for r in report["results"]]
+    assert strip == [
+        {k: r[k] for k in ("cable", "link", "verdict", "nodes")} for r in local["results"]
+    ]
+    assert report["summary"]["verdicts"] == {"collision": 1, "clear": 23, "undecided": 0}
+
+
+def test_inline_html_report_over_http(live_server) -> None:
+    with Client(live_server) as api:
+        page = api.verify_html(devices=[device_document()], mode="exact")
+    m = re.search(r'<script type="application/json" id="scene-data">(.*?)</script>', page, re.S)
+    assert m is not None
+    scene = json.loads(m.group(1).replace("<\\/", "</"))
+    assert sum(i["kind"] == "span" for i in scene["items"]) == 8
+    witnesses = [i for i in scene["items"] if i["kind"] == "witness"]
+    assert [(i["cable"], i["link"]) for i in witnesses if i["visible"]] == [("8", "arm_z")]
+    # The same request negotiated by Accept, and JSON stays the default.
+    body = {"devices": [device_document()], "mode": "exact"}
+    r = httpx.post(
+        f"{live_server}/v1/verify", json=body, headers={"Accept": "text/html"}, timeout=180
+    )
+    assert r.status_code == 200 and r.headers["content-type"].startswith("text/html")
+    assert 'id="scene-data"' in r.text
+    r = httpx.post(f"{live_server}/v1/verify?format=json", json=body, timeout=60)
+    assert r.headers["content-type"].startswith("application/json")
+    r = httpx.post(f"{live_server}/v1/verify?format=pdf", json=body)
+    assert r.status_code == 422 and "format" in json.dumps(r.json())
+
+
+def test_a_422_names_the_field(live_server) -> None:
+    bad = {
+        "position": {"min": [-0.5, -0.4, 3.5], "max": [0.5, 0.4, 3.0]},
+        "orientation": {"min": [0, 0, 0], "max": [0, 0, 0]},
+    }
+    with Client(live_server) as api, pytest.raises(RemoteInputError) as info:
+        api.compute_spans(workspace=bad)
+    assert info.value.field == "workspace.position.min[2]"
+    assert "above" in info.value.message and info.value.status == 422
+    assert isinstance(info.value, cablespan.InputError)
