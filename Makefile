@@ -1,5 +1,6 @@
 # Two commands from a fresh clone:
-#   make run    set up .venv, print CoGiRo's certified spans, verify the stabilizer (span and exact verdicts)
+#   make run    set up .venv, start the service on loopback, verify the stabilizer through the
+#               client (span, then exact mode), print the table, write the report and figures
 #   make test   set up .venv, lint, and run the test suite
 PY ?= python3
 VENV := .venv
@@ -17,8 +18,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/cablespan spans
-	$(BIN)/cablespan verify --mode exact
+	$(BIN)/python examples/demo.py
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

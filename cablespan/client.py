@@ -16,7 +16,8 @@ end, polling ``GET /v1/jobs/{id}``, with a progress bar on a terminal (rich), an
 cancels the job when interrupted (Ctrl-C). Answers 429 and 503 that carry
 ``Retry-After`` are retried after that many seconds (up to ``max_retries`` times).
 Errors are `ApiError` (problem+json), `RemoteInputError` for 422 (an `InputError`
-naming the field), `JobFailed`, and `geometry.errors.Cancelled` for a cancelled job.
+naming the field), `JobFailed`, `ServiceUnreachable` (transport errors and timeouts),
+and `geometry.errors.Cancelled` for a cancelled job.
 """
 
 from __future__ import annotations
@@ -68,6 +69,11 @@ class RemoteInputError(InputError):
 
 class JobFailed(ApiError):
     """A job ended ``failed``; ``problem`` is its error."""
+
+
+class ServiceUnreachable(CablespanError):
+    """The service could not be reached or did not answer in time (httpx's transport
+    errors: connection refused, DNS, timeouts)."""
 
 
 # ---------------------------------------------------------------------- results
@@ -303,7 +309,11 @@ class Client:
         """One call, retried on 429/503 with ``Retry-After``; raises on any error status."""
         attempt = 0
         while True:
-            response = self._http.request(method, path, **kwargs)
+            try:
+                response = self._http.request(method, path, **kwargs)
+            except httpx.TransportError as exc:
+                url = f"{self._http.base_url}{path}"
+                raise ServiceUnreachable(f"{method} {url}: {type(exc).__name__}: {exc}") from exc
             retry_after = response.headers.get("Retry-After")
             if (
                 response.status_code in (429, 503)

@@ -107,3 +107,26 @@ def test_a_422_names_the_field(live_server) -> None:
     assert info.value.field == "workspace.position.min[2]"
     assert "above" in info.value.message and info.value.status == 422
     assert isinstance(info.value, cablespan.InputError)
+
+
+def test_cli_remote_mode_prints_what_local_mode_prints(live_server, capsys, tmp_path) -> None:
+    from service.cli import main
+
+    assert main(["spans", "--json", "--method", "sampled", "--samples", "3"]) == 0
+    local = json.loads(capsys.readouterr().out)
+    argv = ["spans", "--json", "--method", "sampled", "--samples", "3", "--server", live_server]
+    assert main(argv) == 0
+    remote = json.loads(capsys.readouterr().out)
+    assert remote["spans"] == local["spans"]
+    page = tmp_path / "report.html"
+    argv = ["verify", "--mode", "exact", "--server", live_server, "--report", str(page)]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "verdicts: 1 collision, 23 clear, 0 undecided" in out
+    assert f"wrote the HTML report to {page}" in out
+    assert 'id="scene-data"' in page.read_text(encoding="utf-8")
+    # Bad input refused by the server: exit 2 naming the option; no server: exit 1.
+    assert main(["spans", "--samples", "99", "--method", "sampled", "--server", live_server]) == 2
+    assert "--samples" in capsys.readouterr().err
+    assert main(["spans", "--server", "http://127.0.0.1:9"]) == 1
+    assert "ConnectError" in capsys.readouterr().err

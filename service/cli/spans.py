@@ -18,6 +18,7 @@ from service.cli.arguments import (
     add_span_method_arguments,
     load_robot_and_workspace,
 )
+from service.cli.remote import add_remote_arguments, remote_spans
 from service.documents import SpansInput
 from service.usecases import spans
 
@@ -59,6 +60,7 @@ def add_spans_command(subparsers: argparse._SubParsersAction) -> None:
         type=Path,
         help="write a PNG of every span around the platform, seen from two angles",
     )
+    add_remote_arguments(parser)
     parser.set_defaults(run=run_spans)
 
 
@@ -68,12 +70,18 @@ def run_spans(args: argparse.Namespace) -> int:
     robot, workspace = load_robot_and_workspace(args)
     tolerances = dataclasses.replace(DEFAULT, enclosure_m=args.tolerance)
     started = time.perf_counter()
-    span_set = spans(SpansInput(robot, workspace, args.method, args.samples, tolerances))
+    if args.server:
+        if args.export is not None:
+            raise InputError("--export", "is local only; use GET /v1/spans/{id}/mesh remotely")
+        data = remote_spans(args, robot, workspace, args.tolerance)
+    else:
+        span_set = spans(SpansInput(robot, workspace, args.method, args.samples, tolerances))
+        data = span_set.to_dict()
     elapsed_s = time.perf_counter() - started
     if args.json:
-        print(json.dumps(span_set.to_dict()))
+        print(json.dumps(data))
     else:
-        print(span_table(span_set, elapsed_s))
+        print(span_table(data, elapsed_s))
     if args.export is not None:
         paths = export_spans(span_set, args.export, args.format or "stl")
         names = ", ".join(p.name for p in paths)
@@ -84,35 +92,36 @@ def run_spans(args: argparse.Namespace) -> int:
         from service.cli.verify import write_file
         from service.report.figures import spans_figure
 
-        png = spans_figure(span_set.to_dict(), robot.platform_anchors)
+        png = spans_figure(data, robot.platform_anchors)
         write_file(args.figure, png, "--figure")
         note = f"wrote the spans figure (PNG) to {args.figure}"
         print(note, file=sys.stderr if args.json else sys.stdout)
     return 0
 
 
-def span_table(spans: SpanSet, elapsed_s: float) -> str:
-    """The readable table of `cablespan spans`, one row per cable."""
-    enc = spans.enclosure
-    if enc.method == "certified":
-        method = f"certified, tolerance {enc.tolerance_m:g} m, {enc.nodes} nodes"
+def span_table(data: dict, elapsed_s: float) -> str:
+    """The readable table of `cablespan spans`, one row per cable, from the spans JSON
+    (`SpanSet.to_dict`, the same as ``POST /v1/spans`` returns)."""
+    certified = bool(data["certified"])
+    if data["method"] == "certified":
+        method = f"certified, tolerance {data['tolerance_m']:g} m, {data['nodes']} nodes"
     else:
-        per_axis = round(enc.poses ** (1 / 6))
-        method = f"sampled, {per_axis} samples per axis, {enc.poses} poses"
-    width = max(5, *(len(name) for name in spans.robot.names))
+        method = f"sampled, {data['samples_per_axis']} samples per axis, {data['poses']} poses"
+    spans = data["spans"]
+    width = max(5, *(len(s["cable"]) for s in spans))
     lines = [
-        f"robot {spans.robot.name}, {spans.robot.n_cables} cables; method {method}; "
-        f"certified: {'yes' if spans.certified else 'no'}; {elapsed_s * 1e3:.0f} ms",
+        f"robot {data['robot']}, {len(spans)} cables; method {method}; "
+        f"certified: {'yes' if certified else 'no'}; {elapsed_s * 1e3:.0f} ms",
         f"{'cable':<{width}} {'case':<13} {'faces':>5}  {'box min x y z (m)':^26}  "
         f"{'box max x y z (m)':^26}  {'volume (m³)':>11}  {'gap (µm)':>8}",
     ]
-    for i, poly in enumerate(spans.polyhedra):
-        lo = " ".join(f"{v:8.4f}" for v in poly.box_min)
-        hi = " ".join(f"{v:8.4f}" for v in poly.box_max)
-        gap = f"{enc.gap[i] * 1e6:8.3f}" if spans.certified else f"{'-':>8}"
+    for span in spans:
+        lo = " ".join(f"{v:8.4f}" for v in span["box"]["min"])
+        hi = " ".join(f"{v:8.4f}" for v in span["box"]["max"])
+        gap = f"{span['certified_gap'] * 1e6:8.3f}" if certified else f"{'-':>8}"
         lines.append(
-            f"{spans.robot.names[i]:<{width}} {poly.case:<13} {len(poly.faces):>5}  {lo}  {hi}  "
-            f"{poly.volume:11.3f}  {gap}"
+            f"{span['cable']:<{width}} {span['case']:<13} {len(span['faces']):>5}  {lo}  {hi}  "
+            f"{span['volume']:11.3f}  {gap}"
         )
     return "\n".join(lines)
 

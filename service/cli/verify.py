@@ -28,6 +28,7 @@ from service.cli.arguments import (
     load_robot_and_workspace,
     read_text,
 )
+from service.cli.remote import add_remote_arguments
 from service.documents import (
     EXACT_DEFAULTS,
     MODES,
@@ -149,6 +150,7 @@ def add_verify_command(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--figure", metavar="FILE", type=Path, help="write the clearance chart as a PNG"
     )
+    add_remote_arguments(parser)
     parser.set_defaults(run=run_verify)
 
 
@@ -180,6 +182,13 @@ def run_verify(args: argparse.Namespace) -> int:
         clearance=bool(getattr(args, "clearance", False)),
         exact_max_nodes=exact_nodes,
     )
+    if getattr(args, "server", None):
+        from service.cli.remote import remote_verify, verify_body
+
+        report, page = remote_verify(args, verify_body(args, robot, workspace, options))
+        print_results(args, report, robot, entry, options)
+        write_outputs(args, inp, report, page)
+        return 0
     progress = None
     if mode == "exact" and not args.json and sys.stderr.isatty():
         progress = _progress_bar
@@ -190,25 +199,39 @@ def run_verify(args: argparse.Namespace) -> int:
     finally:
         if progress is not None:
             sys.stderr.write("\r\033[K")
-    if args.json:
-        print(json.dumps(report))
-    elif mode == "exact":
-        print(exact_table(report, robot, entry, options))
-    else:
-        print(verify_table(report, robot, entry, options))
+    print_results(args, report, robot, entry, options)
     write_outputs(args, inp, report)
     return 0
 
 
-def write_outputs(args: argparse.Namespace, inp: VerifyInput, report: dict[str, Any]) -> None:
-    """--report (HTML) and --figure (PNG) files, each announced on a line (stderr with
-    --json, so that stdout stays the JSON)."""
+def print_results(
+    args: argparse.Namespace,
+    report: dict[str, Any],
+    robot: Robot,
+    entry: DeviceSweep,
+    options: VerifyOptions,
+) -> None:
+    if args.json:
+        print(json.dumps(report))
+    elif report.get("mode") == "exact":
+        print(exact_table(report, robot, entry, options))
+    else:
+        print(verify_table(report, robot, entry, options))
+
+
+def write_outputs(
+    args: argparse.Namespace, inp: VerifyInput, report: dict[str, Any], page: str | None = None
+) -> None:
+    """--report (HTML; ``page`` when a server made it) and --figure (PNG) files, each
+    announced on a line (stderr with --json, so that stdout stays the JSON)."""
     out = sys.stderr if args.json else sys.stdout
     if getattr(args, "report", None) is not None:
-        from service.report.html import verification_page
+        if page is None:
+            from service.report.html import verification_page
 
-        command = "cablespan " + " ".join(sys.argv[1:]) if sys.argv[1:] else None
-        write_file(args.report, verification_page(inp, report, command=command), "--report")
+            command = "cablespan " + " ".join(sys.argv[1:]) if sys.argv[1:] else None
+            page = verification_page(inp, report, command=command)
+        write_file(args.report, page, "--report")
         print(f"wrote the HTML report to {args.report}", file=out)
     if getattr(args, "figure", None) is not None:
         from service.report.figures import clearance_figure

@@ -457,3 +457,14 @@ def verification_page(
     return render_report(
         spans, [(e.device.name, e.sweep) for e in inp.devices], report, inputs, swept
     )
+
+
+def embedded_json(page: str, element_id: str) -> Any:
+    """The JSON of a report page's ``<script type="application/json" id=element_id>``
+    (``scene-data``, ``report-data``, ``inputs-data``, ``figure-data``)."""
+    import re
+
+    m = re.search(rf'<script type="application/json" id="{element_id}">(.*?)</script>', page, re.S)
+    if m is None:
+        raise ValueError(f"the report has no {element_id!r} element")
+    return json.loads(m.group(1).replace("<\\/", "</"))
