@@ -129,3 +129,22 @@ def test_export_in_the_users_units_round_trips(stabilizer, fmt, units, scale) ->
     # The file's own numbers are in the requested unit.
     raw, _ = load_mesh(data, fmt, "m")
     np.testing.assert_allclose(raw.max(axis=0) * scale, hi, atol=1e-6)
+
+
+def test_cli_exports_the_swept_volumes_in_the_users_units(stabilizer, tmp_path, capsys) -> None:
+    from geometry.swept import swept_volumes
+    from service.cli import main
+
+    out = tmp_path / "swept"
+    assert main(["verify", "--json", "--swept", str(out), "--units", "mm"]) == 0
+    err = capsys.readouterr().err
+    assert "for looking at, not for verdicts" in err
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["swept_arm_x.stl", "swept_arm_y.stl", "swept_arm_z.stl"]
+    for vol in swept_volumes(stabilizer.sweep):
+        raw, _ = load_mesh((out / f"swept_{vol.link}.stl").read_bytes(), "stl", "m")
+        # Millimetre numbers in the file, float32-rounded.
+        np.testing.assert_allclose(raw.max(axis=0), vol.vertices.max(axis=0) * 1e3, atol=1e-3)
+    assert main(["verify", "--swept", str(out), "--units", "in"]) == 2
+    assert "--units" in capsys.readouterr().err
+    assert main(["verify", "--swept", str(out), "--swept-format", "glb", "--units", "mm"]) == 2

@@ -150,6 +150,23 @@ def add_verify_command(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--figure", metavar="FILE", type=Path, help="write the clearance chart as a PNG"
     )
+    parser.add_argument(
+        "--swept",
+        metavar="DIR",
+        type=Path,
+        help="write each link's display-only swept volume, DIR/swept_<link>.<format>",
+    )
+    parser.add_argument(
+        "--swept-format",
+        choices=("stl", "obj", "glb"),
+        default="stl",
+        help="mesh format for --swept (default stl)",
+    )
+    parser.add_argument(
+        "--units",
+        default="m",
+        help="length unit of the --swept meshes: m (default) or mm (GLB is always m)",
+    )
     add_remote_arguments(parser)
     parser.set_defaults(run=run_verify)
 
@@ -162,6 +179,7 @@ def run_verify(args: argparse.Namespace) -> int:
         exact_nodes = positive_int(args.exact_max_nodes, "exact_max_nodes")
     except InputError as exc:
         raise InputError(OPTION_NAMES.get(exc.field, exc.field), exc.message) from None
+    check_swept_units(args)
     robot, workspace = load_robot_and_workspace(args)
     if args.device is None:
         data, resolve = default_device_dict(), default_device_mesh
@@ -233,11 +251,61 @@ def write_outputs(
             page = verification_page(inp, report, command=command)
         write_file(args.report, page, "--report")
         print(f"wrote the HTML report to {args.report}", file=out)
+    if getattr(args, "swept", None) is not None:
+        paths = export_swept(inp, args.swept, args.swept_format, args.units)
+        names = ", ".join(p.name for p in paths)
+        print(
+            f"wrote {len(paths)} swept volumes ({args.units}, platform frame; for looking at, "
+            f"not for verdicts) to {args.swept}: {names}",
+            file=out,
+        )
     if getattr(args, "figure", None) is not None:
         from service.report.figures import clearance_figure
 
         write_file(args.figure, clearance_figure(report), "--figure")
         print(f"wrote the clearance chart (PNG) to {args.figure}", file=out)
+
+
+def check_swept_units(args: argparse.Namespace) -> None:
+    """--units before any computation: a unit the mesh writer knows, metres for GLB."""
+    from geometry.mesh_files import UNIT_SCALE
+
+    units = getattr(args, "units", "m")
+    if units not in UNIT_SCALE:
+        raise InputError("--units", f"= {units!r}; expected one of {list(UNIT_SCALE)}")
+    if getattr(args, "swept_format", "stl") == "glb" and units != "m":
+        raise InputError("--units", f"= {units!r}; GLB is always metres (glTF)")
+
+
+def export_swept(inp: VerifyInput, directory: Path, file_type: str, units: str) -> list[Path]:
+    """Every link's swept volume (`geometry.swept`) as ``swept_<link>.<file_type>``
+    (``swept_<device>_<link>`` with several devices), in ``units``."""
+    import re
+
+    from geometry.mesh_files import export_mesh
+    from geometry.swept import swept_volumes
+
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(
+            "--swept", f"cannot create directory {directory}: {exc.strerror}"
+        ) from None
+    paths = []
+    for entry in inp.devices:
+        prefix = f"{entry.device.name}_" if len(inp.devices) > 1 else ""
+        for vol in swept_volumes(entry.sweep):
+            try:
+                data = export_mesh(vol.vertices, vol.triangles, file_type, units)
+            except InputError as exc:
+                raise InputError(
+                    "--units" if exc.field == "units" else "--swept-format", exc.message
+                ) from None
+            stem = re.sub(r"[^A-Za-z0-9._-]", "_", f"swept_{prefix}{vol.link}")
+            path = directory / f"{stem}.{file_type}"
+            write_file(path, data, "--swept")
+            paths.append(path)
+    return paths
 
 
 def write_file(path: Path, content: str | bytes, option: str) -> None:
