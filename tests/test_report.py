@@ -149,7 +149,8 @@ def test_span_mode_report_draws_contacts(inputs, tmp_path) -> None:
     assert len(contacts) == 6
     assert [(i["cable"], i["link"]) for i in witnesses if i["visible"]] == contacts
     for item, r in zip(witnesses, report["results"], strict=True):
-        assert item["nearest"] == [r["nearest_span"], r["nearest_link"]]
+        if r["nearest_span"] is not None:
+            assert item["nearest"] == [r["nearest_span"], r["nearest_link"]]
         assert "cable_segment" not in item
 
 

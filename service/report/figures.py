@@ -30,6 +30,7 @@ VERDICT_COLOURS = {
     "contact": "#ef6c00",
     "collision": "#c62828",
     "undecided": "#6d6d6d",
+    "uncertified": "#8d6e63",
 }
 _DPI = 110
 

@@ -43,7 +43,12 @@ VERSIONED = (
 )
 LINK_COLOUR = "#455a64"
 SWEPT_COLOUR = "#90a4ae"
-WITNESS_COLOUR = {"collision": "#c62828", "contact": "#ef6c00", "undecided": "#6d6d6d"}
+WITNESS_COLOUR = {
+    "collision": "#c62828",
+    "contact": "#ef6c00",
+    "undecided": "#6d6d6d",
+    "uncertified": "#8d6e63",
+}
 
 GUARANTEES_SPAN = {
     "clear": "lower > margin. No configuration of the link, at any pose of the continuous "
@@ -54,6 +59,8 @@ GUARANTEES_SPAN = {
     "the cable. Exact mode settles it.",
     "undecided": "The node or time budget ran out before the interval decided; [lower, "
     "upper] still brackets the minimum distance to the span.",
+    "uncertified": "Sampled spans (--method sampled) only hold the cable at the grid's "
+    "poses: a link outside them is not proven clear of the cable.",
 }
 GUARANTEES_EXACT = {
     "collision": "The actual cable comes within the margin of the link at the witness pose "
@@ -160,10 +167,11 @@ def scene_traces(scene: dict[str, Any], cable_order: Sequence[str]) -> list[dict
                     item,
                 )
                 traces.append(seg)
-            near = _line_trace(item["nearest"], "nearest points", "#000000", k, "nearest", item)
-            near["marker"] = {"size": 5, "color": ["#d50000", "#000000"]}
-            near["line"] = {"color": "#000000", "width": 3, "dash": "dot"}
-            traces.append(near)
+            if item.get("nearest") is not None:
+                near = _line_trace(item["nearest"], "nearest points", "#000000", k, "nearest", item)
+                near["marker"] = {"size": 5, "color": ["#d50000", "#000000"]}
+                near["line"] = {"color": "#000000", "width": 3, "dash": "dot"}
+                traces.append(near)
     return traces
 
 
@@ -279,8 +287,9 @@ def _guarantees(report: dict[str, Any]) -> str:
     exact = report.get("mode") == "exact"
     table = GUARANTEES_EXACT if exact else GUARANTEES_SPAN
     counts = report["summary"]["verdicts"]
+    shown = [v for v in table if v in counts or v != "uncertified"]
     items = "".join(
-        f"<li><b>{_esc(v)}</b> ({counts.get(v, 0)}): {_esc(text)}</li>" for v, text in table.items()
+        f"<li><b>{_esc(v)}</b> ({counts.get(v, 0)}): {_esc(table[v])}</li>" for v in shown
     )
     return f'<ul id="guarantees">{items}</ul>'
 

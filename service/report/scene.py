@@ -10,7 +10,8 @@ Items, each ``{"kind", "name", "group", "visible", ...}``:
   smallest certified lower bound (``config``);
 * ``swept``: one per link, the display-only swept volume of `geometry.swept`;
 * ``witness``: one per verified (cable, link) pair: the link at the witness
-  configuration, the two nearest points, and in exact mode the actual cable segment
+  configuration, the two nearest points (when the report gives them), and in exact
+  mode the actual cable segment
   b_i → A_i(x) at the witness pose. Visible by default for collisions (exact mode) and
   contacts (span mode).
 
@@ -159,7 +160,7 @@ def build_scene(
                 item["cable_segment"] = [robot.platform_anchors[i].tolist(), a_platform.tolist()]
                 item["nearest"] = [w["cable_point_platform"], w["link_point_platform"]]
                 item["pose"] = {"position_m": w["position_m"], "angles_deg": w["angles_deg"]}
-            else:
+            elif r.get("nearest_span") is not None and r.get("nearest_link") is not None:
                 item["nearest"] = [r["nearest_span"], r["nearest_link"]]
             items.append(item)
     return {"frame": "platform", "units": "m", "exact": exact, "items": items}
