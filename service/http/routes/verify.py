@@ -16,11 +16,12 @@ from __future__ import annotations
 import time
 from typing import Any, Literal
 
-from fastapi import APIRouter, Query, Request, Response
+from fastapi import APIRouter, Depends, Query, Request, Response
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import HTMLResponse, JSONResponse
 
 from geometry.errors import InputError
+from service.auth import computing_tenant
 from service.documents import parse_body, parse_json, verify_input
 from service.http.models import ProblemDetails, VerifyOutput
 from service.http.multipart import is_multipart, parse_form
@@ -71,6 +72,7 @@ router = APIRouter(tags=["verify"])
 )
 async def post_verify(
     request: Request,
+    tenant: str = Depends(computing_tenant),
     format: Literal["json", "html"] | None = Query(
         None, description="'html': the HTML report instead of the JSON (also Accept: text/html)"
     ),
