@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import re
+import time
 
 import httpx
 import pytest
@@ -130,3 +131,65 @@ def test_cli_remote_mode_prints_what_local_mode_prints(live_server, capsys, tmp_
     assert "--samples" in capsys.readouterr().err
     assert main(["spans", "--server", "http://127.0.0.1:9"]) == 1
     assert "ConnectError" in capsys.readouterr().err
+
+
+def test_retry_after_on_429_is_honoured(tmp_path) -> None:
+    """A tenant allowed one request at a time: while a long verification runs, a second
+    request is answered 429 with Retry-After; the client waits that long and retries
+    until it goes through, and gives up with an ApiError when it may not retry."""
+    import threading
+
+    from live_server import LiveServer
+
+    from cablespan.client import ApiError
+
+    env = {
+        "CABLESPAN_AUTH": "off",
+        "CABLESPAN_DATA_DIR": str(tmp_path),
+        "CABLESPAN_PER_TENANT_CONCURRENCY": "1",
+    }
+    with LiveServer(env=env) as url:
+        long_body = {
+            "devices": [device_document()],
+            "mode": "exact",
+            "clearance": True,
+            "tolerance_m": 1e-8,  # never closes: runs until its time limit
+            "time_limit_s": 12.0,
+        }
+        done: dict = {}
+
+        def long_run() -> None:
+            with Client(url) as api:
+                done["report"] = api.verify(**long_body)
+
+        worker = threading.Thread(target=long_run)
+        worker.start()
+        try:
+            deadline = time.monotonic() + 10.0
+            first = None
+            while time.monotonic() < deadline:
+                r = httpx.post(f"{url}/v1/spans", json={"method": "sampled", "samples": 2})
+                if r.status_code == 429:
+                    first = r
+                    break
+                time.sleep(0.05)
+            assert first is not None, "the long request never held the tenant's slot"
+            assert int(first.headers["Retry-After"]) >= 1
+            assert first.json()["type"].endswith("/too-many-requests")
+            with Client(url, max_retries=0) as api, pytest.raises(ApiError) as info:
+                api.compute_spans(method="sampled", samples=2)
+            assert info.value.status == 429 and info.value.slug == "too-many-requests"
+            waits: list[float] = []
+
+            def sleep(seconds: float) -> None:
+                waits.append(seconds)
+                time.sleep(seconds)
+
+            with Client(url, max_retries=60, sleep=sleep) as api:
+                spans = api.compute_spans(method="sampled", samples=2)
+                assert api.retries >= 1 and api.retries == len(waits)
+            assert spans.poses == 64 and len(spans.spans) == 8
+            assert all(w == float(first.headers["Retry-After"]) for w in waits)
+        finally:
+            worker.join(timeout=120)
+        assert done["report"]["mode"] == "exact"
