@@ -126,7 +126,9 @@ def sampled_enclosure(
     a = robot.base_anchors
     lo = np.full((robot.n_cables, 3), np.inf)
     hi = np.full((robot.n_cables, 3), -np.inf)
-    chunk = max(1, 2_000_000 // positions.shape[0])
+    # ~250 k poses per chunk: as fast as larger chunks (cache-sized), and a deadline
+    # checked between chunks stops within a fraction of a second.
+    chunk = max(1, 250_000 // positions.shape[0])
     for start in range(0, angles.shape[0], chunk):
         if checkpoint is not None:
             checkpoint()
