@@ -182,3 +182,17 @@ def test_settings_read_the_environment(monkeypatch):
     assert default_settings().max_samples == 15  # the published defaults ignore it
     doc = TestClient(create_app(settings)).get("/openapi.json").json()
     assert doc["components"]["schemas"]["SpansRequest"]["properties"]["samples"]["maximum"] == 7
+
+
+def test_published_examples_are_accepted():
+    client = TestClient(create_app(Settings()))
+    schemas = client.get("/openapi.json").json()["components"]["schemas"]
+    for name, path in (("SpansRequest", "/v1/spans"), ("VerifyRequest", "/v1/verify")):
+        examples = schemas[name]["examples"]
+        assert examples
+        for example in examples:
+            r = client.post(path, json=example)
+            assert r.status_code == 200, (name, r.text)
+    operations = client.get("/openapi.json").json()["paths"]
+    ids = {op["operationId"] for methods in operations.values() for op in methods.values()}
+    assert {"getHealth", "createSpans", "verify"} <= ids

@@ -553,6 +553,46 @@ def request_models(settings: Settings) -> RequestModels:
         model_config = ConfigDict(
             extra="forbid",
             json_schema_extra={
+                "examples": [
+                    {
+                        "devices": [
+                            {
+                                "name": "probe",
+                                "units": "mm",
+                                "links": [
+                                    {
+                                        "name": "tip",
+                                        "mesh": {
+                                            "vertices": [
+                                                [0, 0, 0],
+                                                [100, 0, 0],
+                                                [0, 100, 0],
+                                                [0, 0, 100],
+                                            ],
+                                            "triangles": [
+                                                [0, 2, 1],
+                                                [0, 1, 3],
+                                                [0, 3, 2],
+                                                [1, 2, 3],
+                                            ],
+                                        },
+                                    }
+                                ],
+                                "joints": [
+                                    {
+                                        "name": "spin",
+                                        "type": "revolute",
+                                        "child": "tip",
+                                        "origin": {"xyz": [0, 0, -500], "rpy_deg": [0, 0, 0]},
+                                        "axis": [0, 0, 1],
+                                        "range_deg": [0, 90],
+                                    }
+                                ],
+                            }
+                        ],
+                        "tolerance_m": 0.001,
+                    }
+                ],
                 "not": {
                     "required": ["mode", "method"],
                     "properties": {"mode": {"const": "exact"}, "method": {"const": "sampled"}},
