@@ -1,5 +1,6 @@
 # Two commands from a fresh clone:
-#   make run    set up .venv, print CoGiRo's certified spans, verify the stabilizer (span and exact verdicts)
+#   make run    set up .venv, start the service on loopback, verify the stabilizer through the
+#               client (span, then exact mode), print the table, write the report and figures
 #   make test   set up .venv, lint, and run the test suite
 # Setting up .venv ends with `cablespan warmup`: the numba kernels are compiled once, at
 # install time, not on the first call.
@@ -7,6 +8,8 @@ PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+
+CHROMIUM := /usr/bin/chromium
 
 .PHONY: run test lint bench openapi clean lock wheel
 
@@ -18,14 +21,18 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/cablespan spans
-	$(BIN)/cablespan verify --mode exact
+	$(BIN)/python examples/demo.py
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 
-test: lint
+# The browser test drives Debian's chromium (never a downloaded browser build).
+$(CHROMIUM):
+	apt-get update -qq
+	DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium
+
+test: lint $(CHROMIUM)
 	$(BIN)/python -m pytest
 
 bench: $(STAMP)
