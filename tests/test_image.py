@@ -293,6 +293,8 @@ def exercise(url: str, server: subprocess.Popen, log: Path) -> None:
     assert spans.status_code == 200, spans.text
     body = spans.json()
     assert (body["robot"], body["certified"], len(body["spans"])) == ("CoGiRo", True, 8)
-    ready = httpx.get(f"{url}/readyz", timeout=5)
-    assert ready.status_code == 200, ready.text
+    deadline = time.monotonic() + 60  # the workers may still be starting
+    while (ready := httpx.get(f"{url}/readyz", timeout=5)).status_code != 200:
+        assert time.monotonic() < deadline, ready.text
+        time.sleep(0.2)
     assert ready.json()["database"] == "ok"

@@ -100,7 +100,13 @@ def test_liveness_and_readiness(server: LiveServer) -> None:
     assert health.status_code == 200
     assert health.json()["status"] == "ok"
     assert health.headers["x-request-id"] == "probe-1"
-    ready = wait_ready(server.url)
+    wait_ready(server.url)
+
+    def both_ready() -> bool:  # ready with one worker; the second may still be warming up
+        return httpx.get(f"{server.url}/readyz", timeout=5).json().get("workers") == 2
+
+    assert until(both_ready, 60)
+    ready = httpx.get(f"{server.url}/readyz", timeout=5)
     assert ready.json() == {"status": "ready", "database": "ok", "workers": 2}
 
 
