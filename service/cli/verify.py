@@ -28,6 +28,7 @@ from service.cli.arguments import (
     load_robot_and_workspace,
     read_text,
 )
+from service.cli.remote import add_remote_arguments
 from service.documents import (
     EXACT_DEFAULTS,
     MODES,
@@ -141,6 +142,33 @@ def add_verify_command(subparsers: argparse._SubParsersAction) -> None:
         help=f"exact mode: nodes per pair before 'undecided' (default {EXACT_DEFAULTS.max_nodes})",
     )
     parser.add_argument("--json", action="store_true", help="print the machine JSON format")
+    parser.add_argument(
+        "--report",
+        metavar="FILE",
+        type=Path,
+        help="write the self-contained HTML report (3D view, clearance chart, verdicts, inputs)",
+    )
+    parser.add_argument(
+        "--figure", metavar="FILE", type=Path, help="write the clearance chart as a PNG"
+    )
+    parser.add_argument(
+        "--swept",
+        metavar="DIR",
+        type=Path,
+        help="write each link's display-only swept volume, DIR/swept_<link>.<format>",
+    )
+    parser.add_argument(
+        "--swept-format",
+        choices=("stl", "obj", "glb"),
+        default="stl",
+        help="mesh format for --swept (default stl)",
+    )
+    parser.add_argument(
+        "--units",
+        default="m",
+        help="length unit of the --swept meshes: m (default) or mm (GLB is always m)",
+    )
+    add_remote_arguments(parser)
     parser.set_defaults(run=run_verify)
 
 
@@ -152,6 +180,7 @@ def run_verify(args: argparse.Namespace) -> int:
         exact_nodes = positive_int(args.exact_max_nodes, "exact_max_nodes")
     except InputError as exc:
         raise InputError(OPTION_NAMES.get(exc.field, exc.field), exc.message) from None
+    check_swept_units(args)
     robot, workspace = load_robot_and_workspace(args)
     if args.device is None:
         data, resolve = default_device_dict(), default_device_mesh
@@ -173,6 +202,13 @@ def run_verify(args: argparse.Namespace) -> int:
         clearance=bool(getattr(args, "clearance", False)),
         exact_max_nodes=exact_nodes,
     )
+    if getattr(args, "server", None):
+        from service.cli.remote import remote_verify, verify_body
+
+        report, page = remote_verify(args, verify_body(args, robot, workspace, options))
+        print_results(args, report, robot, entry, options)
+        write_outputs(args, inp, report, page)
+        return 0
     progress = None
     if mode == "exact" and not args.json and sys.stderr.isatty():
         progress = _progress_bar
@@ -183,13 +219,104 @@ def run_verify(args: argparse.Namespace) -> int:
     finally:
         if progress is not None:
             sys.stderr.write("\r\033[K")
+    print_results(args, report, robot, entry, options)
+    write_outputs(args, inp, report)
+    return 0
+
+
+def print_results(
+    args: argparse.Namespace,
+    report: dict[str, Any],
+    robot: Robot,
+    entry: DeviceSweep,
+    options: VerifyOptions,
+) -> None:
     if args.json:
         print(json.dumps(report))
-    elif mode == "exact":
+    elif report.get("mode") == "exact":
         print(exact_table(report, robot, entry, options))
     else:
         print(verify_table(report, robot, entry, options))
-    return 0
+
+
+def write_outputs(
+    args: argparse.Namespace, inp: VerifyInput, report: dict[str, Any], page: str | None = None
+) -> None:
+    """--report (HTML; ``page`` when a server made it) and --figure (PNG) files, each
+    announced on a line (stderr with --json, so that stdout stays the JSON)."""
+    out = sys.stderr if args.json else sys.stdout
+    if getattr(args, "report", None) is not None:
+        if page is None:
+            from service.report.html import verification_page
+
+            command = "cablespan " + " ".join(sys.argv[1:]) if sys.argv[1:] else None
+            page = verification_page(inp, report, command=command)
+        write_file(args.report, page, "--report")
+        print(f"wrote the HTML report to {args.report}", file=out)
+    if getattr(args, "swept", None) is not None:
+        paths = export_swept(inp, args.swept, args.swept_format, args.units)
+        names = ", ".join(p.name for p in paths)
+        print(
+            f"wrote {len(paths)} swept volumes ({args.units}, platform frame; for looking at, "
+            f"not for verdicts) to {args.swept}: {names}",
+            file=out,
+        )
+    if getattr(args, "figure", None) is not None:
+        from service.report.figures import clearance_figure
+
+        write_file(args.figure, clearance_figure(report), "--figure")
+        print(f"wrote the clearance chart (PNG) to {args.figure}", file=out)
+
+
+def check_swept_units(args: argparse.Namespace) -> None:
+    """--units before any computation: a unit the mesh writer knows, metres for GLB."""
+    from geometry.mesh_files import UNIT_SCALE
+
+    units = getattr(args, "units", "m")
+    if units not in UNIT_SCALE:
+        raise InputError("--units", f"= {units!r}; expected one of {list(UNIT_SCALE)}")
+    if getattr(args, "swept_format", "stl") == "glb" and units != "m":
+        raise InputError("--units", f"= {units!r}; GLB is always metres (glTF)")
+
+
+def export_swept(inp: VerifyInput, directory: Path, file_type: str, units: str) -> list[Path]:
+    """Every link's swept volume (`geometry.swept`) as ``swept_<link>.<file_type>``
+    (``swept_<device>_<link>`` with several devices), in ``units``."""
+    import re
+
+    from geometry.mesh_files import export_mesh
+    from geometry.swept import swept_volumes
+
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(
+            "--swept", f"cannot create directory {directory}: {exc.strerror}"
+        ) from None
+    paths = []
+    for entry in inp.devices:
+        prefix = f"{entry.device.name}_" if len(inp.devices) > 1 else ""
+        for vol in swept_volumes(entry.sweep):
+            try:
+                data = export_mesh(vol.vertices, vol.triangles, file_type, units)
+            except InputError as exc:
+                raise InputError(
+                    "--units" if exc.field == "units" else "--swept-format", exc.message
+                ) from None
+            stem = re.sub(r"[^A-Za-z0-9._-]", "_", f"swept_{prefix}{vol.link}")
+            path = directory / f"{stem}.{file_type}"
+            write_file(path, data, "--swept")
+            paths.append(path)
+    return paths
+
+
+def write_file(path: Path, content: str | bytes, option: str) -> None:
+    """Write an output file, naming the option when the path cannot be written."""
+    data = content.encode("utf-8") if isinstance(content, str) else content
+    try:
+        path.write_bytes(data)
+    except OSError as exc:
+        raise InputError(option, f"= {str(path)!r}: cannot write: {exc.strerror}") from None
 
 
 def _progress_bar(p: dict[str, Any]) -> None:

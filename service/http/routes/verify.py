@@ -14,11 +14,11 @@ Thin: read the body, `service.documents.verify_input`,
 from __future__ import annotations
 
 import time
-from typing import Any
+from typing import Any, Literal
 
-from fastapi import APIRouter, Depends, Request
+from fastapi import APIRouter, Depends, Query, Request, Response
 from fastapi.concurrency import run_in_threadpool
-from fastapi.responses import JSONResponse
+from fastapi.responses import HTMLResponse, JSONResponse
 
 from geometry.errors import InputError
 from service.auth import computing_tenant
@@ -59,7 +59,9 @@ router = APIRouter(tags=["verify"])
         200: {
             "model": VerifyOutput,
             "description": "One result per (device, cable, link): a VerifyResponse "
-            "(mode span) or an ExactVerifyResponse (mode exact).",
+            "(mode span) or an ExactVerifyResponse (mode exact). With `?format=html` (or "
+            "`Accept: text/html`), the self-contained HTML report instead.",
+            "content": {"text/html": {"schema": {"type": "string"}}},
         },
         **problem_responses(413, 422),
     },
@@ -73,11 +75,18 @@ router = APIRouter(tags=["verify"])
         }
     },
 )
-async def post_verify(request: Request, tenant: str = Depends(computing_tenant)) -> JSONResponse:
+async def post_verify(
+    request: Request,
+    tenant: str = Depends(computing_tenant),
+    format: Literal["json", "html"] | None = Query(
+        None, description="'html': the HTML report instead of the JSON (also Accept: text/html)"
+    ),
+) -> Response:
     """Robot and workspace default to the embedded CoGiRo; ``devices`` is required.
     Span mode verdicts: clear (lower > margin), contact (upper <= margin), undecided.
     Exact mode (``mode: "exact"``) verdicts: collision (with a witness pose), clear
-    (with the certified true clearance), undecided."""
+    (with the certified true clearance), undecided. ``?format=html`` returns the
+    HTML report (3D view, clearance chart, verdicts and inputs) instead of JSON."""
     started = time.perf_counter()
     settings: Settings = request.app.state.settings
     body = await request.body()
@@ -88,11 +97,33 @@ async def post_verify(request: Request, tenant: str = Depends(computing_tenant))
         data = parse_body(body)
 
     values = validate_body(request.app.state.models.verify, data)
+    if wants_html(request, format):
+        return HTMLResponse(
+            await run_in_threadpool(_html_report, values, uploads, settings, started)
+        )
 
     def run() -> dict[str, Any]:
         return verification_report(verify_input(values, uploads, settings), started=started)
 
     return JSONResponse(await run_in_threadpool(run))
+
+
+def wants_html(request: Request, fmt: str | None) -> bool:
+    """``?format=html``, or an Accept header that names text/html and not JSON."""
+    if fmt is not None:
+        return fmt == "html"
+    accept = request.headers.get("accept", "")
+    return "text/html" in accept and "application/json" not in accept
+
+
+def _html_report(
+    data: Any, uploads: dict[str, bytes] | None, settings: Settings, started: float
+) -> str:
+    """The verification's HTML report (`service.report.html`)."""
+    from service.report.html import verification_page
+
+    inp = verify_input(data, uploads, settings)
+    return verification_page(inp, verification_report(inp, started=started))
 
 
 async def _multipart(
