@@ -7,9 +7,15 @@ radians inside; the JSON form takes the device's declared units and degrees.
 Frames. Joint j's frame is ``tf_parent_joint = origin`` in its parent link's frame
 (the platform frame when the parent is None). The child link's frame is the joint
 frame moved by the joint value q_j: a rotation by q_j about ``axis`` through the
-joint frame's origin (revolute), or a translation q_j·axis (prismatic). So
+joint frame's origin (revolute, continuous), or a translation q_j·axis (prismatic). So
 
     tf_platform_child = tf_platform_parent @ origin @ motion(q_j).
+
+A continuous joint is a revolute joint turning through a whole turn [−π, π]. A mimic
+joint is not a configuration coordinate: its value is ``multiplier · q_master +
+offset`` (URDF's ``<mimic>``), so the sweep moves it with its master. A *frame* is a
+link without geometry (URDF links with no collision or visual element): it takes
+part in the kinematic tree but has no mesh to verify.
 """
 
 from __future__ import annotations
@@ -29,11 +35,16 @@ from scipy.spatial.transform import Rotation
 from geometry.errors import InputError
 from geometry.mesh_files import IMPORT_TYPES, UNIT_SCALE, load_mesh, stl_triangle_count
 from geometry.options import DeviceLimits
+from geometry.primitives import box_mesh, cylinder_mesh, sphere_mesh
 from geometry.validation import finite_number, require, vector3
 
 DEFAULT_LIMITS = DeviceLimits()
 
 JOINT_KINDS = ("fixed", "revolute", "prismatic")
+# Joint types of the JSON and URDF documents; "continuous" becomes a revolute joint
+# over [−π, π] with ``continuous=True``.
+DOCUMENT_JOINT_TYPES = ("fixed", "revolute", "continuous", "prismatic")
+CONTINUOUS_RANGE = (-math.pi, math.pi)
 
 # A triangle is degenerate when twice its area, |(b - a) × (c - a)|, is at most this
 # fraction of its longest edge squared (or it repeats a vertex index). Such a
@@ -54,6 +65,10 @@ class Link:
     convex : the mesh is closed and consistently oriented, and its volume equals the
         hull's to CONVEX_VOLUME_REL relative: it is (numerically) its own hull
     dropped_degenerate : how many zero-area or repeated-index triangles were dropped
+    enlarged_m : how far the mesh may stick out of the link as described (curved
+        primitives are replaced by circumscribed polyhedra, geometry.primitives);
+        0 for meshes and boxes. Distances to the mesh are never larger than to the
+        described shape; they may be smaller by at most this.
     """
 
     name: str
@@ -62,6 +77,7 @@ class Link:
     hull_vertices: np.ndarray
     convex: bool
     dropped_degenerate: int
+    enlarged_m: float = 0.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -69,10 +85,13 @@ class Joint:
     """A joint placing its child link in its parent link's frame.
 
     kind : "fixed" | "revolute" | "prismatic"
-    parent : parent link name; None is the platform (or the device root frame)
+    parent : parent link (or frame) name; None is the platform (or the device root frame)
     origin : (4, 4) float64, tf_parent_joint
     axis : (3,) float64, unit vector, joint frame
-    lower, upper : radians (revolute) or metres (prismatic); 0 for fixed
+    lower, upper : radians (revolute) or metres (prismatic); 0 for fixed. A mimic
+        joint's own limits are not used (its value follows its master).
+    continuous : a revolute joint without limits (lower, upper = −π, π)
+    mimic : name of the master joint, or None; value = multiplier · q_master + offset
     """
 
     name: str
@@ -83,51 +102,95 @@ class Joint:
     axis: np.ndarray
     lower: float
     upper: float
+    continuous: bool = False
+    mimic: str | None = None
+    multiplier: float = 1.0
+    offset: float = 0.0
 
 
 @dataclass(frozen=True, eq=False)
 class Device:
     """Links on a tree of joints, parents listed before children.
 
-    Every link is the child of exactly one joint (a rigidly mounted link uses a
-    fixed joint). ``units`` records the unit the device was written in (for poses
-    of a keyframed sweep given in the same file); every array is in metres.
+    Every link (and frame) is the child of exactly one joint (a rigidly mounted link
+    uses a fixed joint). ``units`` records the unit the device was written in (for
+    poses of a keyframed sweep given in the same file); every array is in metres.
+    frames : names of geometry-less links of the tree (joint parents or children)
+    notes : what the import decided that the user should know (e.g. a link that had
+        no collision geometry and uses its visual geometry), carried to the report
     """
 
     name: str
     links: tuple[Link, ...]
     joints: tuple[Joint, ...]
     units: str = "m"
+    frames: tuple[str, ...] = ()
+    notes: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
-        _check_tree(self.links, self.joints, "device")
+        _check_tree(self.links, self.joints, "device", self.frames)
 
     @property
     def moving(self) -> tuple[int, ...]:
-        """Indices of the non-fixed joints: the configuration coordinates, in order."""
-        return tuple(j for j, joint in enumerate(self.joints) if joint.kind != "fixed")
+        """Indices of the joints that are configuration coordinates (neither fixed nor
+        mimic), in order."""
+        return tuple(
+            j
+            for j, joint in enumerate(self.joints)
+            if joint.kind != "fixed" and joint.mimic is None
+        )
 
     @cached_property
     def link_index(self) -> dict[str, int]:
         return {link.name: i for i, link in enumerate(self.links)}
 
     @cached_property
+    def joint_index(self) -> dict[str, int]:
+        return {joint.name: j for j, joint in enumerate(self.joints)}
+
+    @cached_property
+    def _joint_of_node(self) -> dict[str, int]:
+        return {joint.child: j for j, joint in enumerate(self.joints)}
+
+    @cached_property
     def joint_of_link(self) -> tuple[int, ...]:
         """joint_of_link[l] : index of the joint whose child is link l."""
-        out = [0] * len(self.links)
-        for j, joint in enumerate(self.joints):
-            out[self.link_index[joint.child]] = j
-        return tuple(out)
+        return tuple(self._joint_of_node[link.name] for link in self.links)
 
     @cached_property
     def parent_joint(self) -> tuple[int | None, ...]:
         """parent_joint[j] : index of the joint whose child is joint j's parent (None: root)."""
-        out: list[int | None] = []
-        for joint in self.joints:
-            if joint.parent is None:
+        return tuple(
+            None if joint.parent is None else self._joint_of_node[joint.parent]
+            for joint in self.joints
+        )
+
+    @cached_property
+    def drive(self) -> tuple[tuple[int, float, float] | None, ...]:
+        """drive[j] : (configuration column, multiplier, offset) moving joint j, or None
+        for a fixed joint. A coordinate joint is (its column, 1, 0); a mimic joint
+        takes its master's column."""
+        column = {j: c for c, j in enumerate(self.moving)}
+        out: list[tuple[int, float, float] | None] = []
+        for j, joint in enumerate(self.joints):
+            if joint.kind == "fixed":
                 out.append(None)
+            elif joint.mimic is None:
+                out.append((column[j], 1.0, 0.0))
             else:
-                out.append(self.joint_of_link[self.link_index[joint.parent]])
+                master = self.joint_index[joint.mimic]
+                out.append((column[master], float(joint.multiplier), float(joint.offset)))
+        return tuple(out)
+
+    @cached_property
+    def mimicked(self) -> tuple[bool, ...]:
+        """mimicked[c] : configuration column c also drives a mimic joint."""
+        out = [False] * len(self.moving)
+        for j, joint in enumerate(self.joints):
+            if joint.mimic is not None:
+                d = self.drive[j]
+                assert d is not None
+                out[d[0]] = True
         return tuple(out)
 
     def chain(self, link: int) -> tuple[int, ...]:
@@ -145,24 +208,30 @@ class Device:
         q : (k, J) float, values of the moving joints (radians or metres), J = len(moving)
         returns : (k, L, 4, 4) float64, tf_platform_link of every link
         """
+        tfs = self.joint_transforms(q)
+        return tfs[:, list(self.joint_of_link)]
+
+    def joint_transforms(self, q: np.ndarray) -> np.ndarray:
+        """(k, J) configurations -> (k, len(joints), 4, 4): tf_platform_child of every
+        joint (the frame of its child link or frame)."""
         q = np.asarray(q, dtype=np.float64)
         moving = self.moving
         if q.ndim != 2 or q.shape[1] != len(moving):
             raise ValueError(f"q must have shape (k, {len(moving)}), got {q.shape}")
         k = q.shape[0]
-        column = {j: c for c, j in enumerate(moving)}
         tfs_joint = np.empty((k, len(self.joints), 4, 4))
-        out = np.empty((k, len(self.links), 4, 4))
         for j, joint in enumerate(self.joints):
             parent = self.parent_joint[j]
             base = joint.origin if parent is None else tfs_joint[:, parent] @ joint.origin
-            if joint.kind == "fixed":
+            drive = self.drive[j]
+            if drive is None:
                 tf = np.broadcast_to(base, (k, 4, 4)).copy()
             else:
-                tf = base @ joint_motion(joint.kind, joint.axis, q[:, column[j]])
+                c, mult, off = drive
+                values = q[:, c] if joint.mimic is None else mult * q[:, c] + off
+                tf = base @ joint_motion(joint.kind, joint.axis, values)
             tfs_joint[:, j] = tf
-            out[:, self.link_index[joint.child]] = tf
-        return out
+        return tfs_joint
 
 
 def joint_motion(kind: str, axis: np.ndarray, values: np.ndarray) -> np.ndarray:
@@ -205,6 +274,7 @@ def make_link(
     vertices: np.ndarray,
     triangles: np.ndarray,
     field: str = "link",
+    enlarged_m: float = 0.0,
 ) -> Link:
     """A Link from raw arrays: validate, drop degenerate triangles, compute the hull.
 
@@ -242,7 +312,25 @@ def make_link(
         CONVEX_VOLUME_REL * hull_volume
     )
     v = np.ascontiguousarray(v)
-    return Link(str(name), v, t, hull_vertices, bool(convex and hull_volume > 0), dropped)
+    return Link(
+        str(name), v, t, hull_vertices, bool(convex and hull_volume > 0), dropped, float(enlarged_m)
+    )
+
+
+def assemble(
+    parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
+) -> tuple[np.ndarray, np.ndarray]:
+    """One vertex/triangle set from several meshes, each placed by its own origin.
+
+    parts : [(vertices (V, 3) metres, triangles (T, 3), tf_link_part (4, 4))]
+    """
+    vs, ts, base = [], [], 0
+    for v, t, tf in parts:
+        v = np.asarray(v, dtype=np.float64)
+        vs.append(v @ tf[:3, :3].T + tf[:3, 3])
+        ts.append(np.asarray(t, dtype=np.int64) + base)
+        base += v.shape[0]
+    return np.concatenate(vs), np.concatenate(ts)
 
 
 def _degenerate(v: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -297,10 +385,13 @@ def _mesh_volume(v: np.ndarray, t: np.ndarray) -> float:
 # ---------------------------------------------------------------------- the tree
 
 
-def _check_tree(links: tuple[Link, ...], joints: tuple[Joint, ...], fp: str) -> None:
-    """Names unique, every link the child of exactly one joint, parents listed first."""
+def _check_tree(
+    links: tuple[Link, ...], joints: tuple[Joint, ...], fp: str, frames: tuple[str, ...] = ()
+) -> None:
+    """Names unique, every link the child of exactly one joint, parents listed first,
+    mimic joints following a coordinate joint."""
     if not links:
-        raise InputError(f"{fp}.links", "must contain at least one link")
+        raise InputError(f"{fp}.links", "must contain at least one link with geometry")
     index: dict[str, int] = {}
     for i, link in enumerate(links):
         if link.name in index:
@@ -309,6 +400,10 @@ def _check_tree(links: tuple[Link, ...], joints: tuple[Joint, ...], fp: str) -> 
                 f"duplicate link name {link.name!r} (also links[{index[link.name]}])",
             )
         index[link.name] = i
+    for name in frames:
+        if name in index:
+            raise InputError(f"{fp}.links", f"duplicate link name {name!r}")
+        index[name] = -1
     seen_joint: dict[str, int] = {}
     child_of: dict[str, int] = {}
     placed: set[str] = set()
@@ -349,6 +444,24 @@ def _check_tree(links: tuple[Link, ...], joints: tuple[Joint, ...], fp: str) -> 
             raise InputError(f"{jf}.range", "limits must be finite")
         if joint.lower > joint.upper:
             raise InputError(f"{jf}.range", f"min = {joint.lower:g} is above max = {joint.upper:g}")
+        if joint.mimic is not None:
+            master = next((k for k in range(j) if joints[k].name == joint.mimic), None)
+            if master is None and joint.mimic not in {jt.name for jt in joints}:
+                raise InputError(f"{jf}.mimic.joint", f"= {joint.mimic!r} is not a joint name")
+            m = (
+                joints[master]
+                if master is not None
+                else next(jt for jt in joints if jt.name == joint.mimic)
+            )
+            if m.kind == "fixed" or m.mimic is not None or joint.kind == "fixed":
+                raise InputError(
+                    f"{jf}.mimic.joint",
+                    f"= {joint.mimic!r}: a mimic joint must be moving and follow a moving, "
+                    "non-mimic joint",
+                )
+            for value, label in ((joint.multiplier, "multiplier"), (joint.offset, "offset")):
+                if not math.isfinite(value):
+                    raise InputError(f"{jf}.mimic.{label}", f"= {value!r} is not finite")
     for i, link in enumerate(links):
         if link.name not in child_of:
             raise InputError(
@@ -370,24 +483,37 @@ def device_from_dict(
 
     ::
 
-        {"name": "stabilizer",
-         "units": "m" | "mm",            # required: unit of inline arrays, origins, ranges
-         "links": [{"name": "arm", "mesh": MESH}, ...],
-         "joints": [{"name": "spin", "type": "fixed" | "revolute" | "prismatic",
+        {"name": "stabilizer", "description"?: "...",
+         "units": "m" | "cm" | "mm" | "in",   # required: unit of arrays, origins, ranges
+         "links": [{"name": "arm", "mesh": SHAPE}            # one shape
+                   | {"name": "arm", "meshes": [SHAPE, ...]}  # several, each placed
+                   | {"name": "wrist"}, ...],                 # a frame (no geometry)
+         "joints": [{"name": "spin",
+                     "type": "fixed" | "revolute" | "continuous" | "prismatic",
                      "parent": null | "link name",   # null (or absent): the platform
                      "child": "link name",
                      "origin": {"xyz": [x, y, z], "rpy_deg": [r, p, y]},  # optional
-                     "axis": [x, y, z],              # revolute/prismatic; any length > 0
+                     "axis": [x, y, z],              # moving joints; any length > 0
                      "range_deg": [lo, hi]           # revolute, degrees
-                     "range": [lo, hi]}],            # prismatic, device units
+                     "range": [lo, hi],              # prismatic, device units
+                     "mimic": {"joint", "multiplier"?, "offset"?}}],  # optional
          "sweep": ...}                   # read by sweep.sweep_from_dict, not here
 
     ``origin`` is tf_parent_joint: ``xyz`` in device units, ``rpy_deg`` the URDF
     roll-pitch-yaw in degrees (extrinsic x-y-z, scipy ``"xyz"``). Joints must list
-    parents before children; every link is the child of exactly one joint.
+    parents before children; every link is the child of exactly one joint. A
+    continuous joint turns through [−180°, 180°] and takes no range. A mimic joint
+    follows ``multiplier · master + offset`` (offset in degrees for a revolute
+    joint, device units for a prismatic one) and takes no range.
 
-    MESH is one of
+    SHAPE is a MESH or a primitive, each with an optional ``origin`` (tf_link_shape,
+    as a joint origin) and, for a MESH, an optional ``scale`` (a number or [sx, sy,
+    sz], applied in the mesh's frame before the origin):
 
+    * primitives ``{"box": [x, y, z]}``, ``{"cylinder": {"radius", "length"}}``
+      (axis z), ``{"sphere": {"radius"}}``, centred on their origin, in ``units``
+      (default the device's). Curved ones become circumscribed polyhedra within
+      ``limits.tessellation_m`` of the true surface (geometry.primitives).
     * inline ``{"vertices": [[x, y, z], ...], "triangles": [[i, j, k], ...], "units"?}``
       (units default to the device's);
     * base64 ``{"data_base64": "...", "format": "stl"|"obj"|"ply"|"glb"|"off", "units"}``;
@@ -397,20 +523,22 @@ def device_from_dict(
       device file; HTTP: a multipart upload). geometry/ never opens files. The
       format of a file defaults to its extension.
 
-    ``units`` ("m" or "mm") is mandatory for STL and OBJ, which carry none. GLB
-    defaults to "m" (glTF is metric); PLY and OFF default to the device's units.
+    ``units`` is mandatory for STL and OBJ, which carry none. GLB defaults to "m"
+    (glTF is metric); PLY and OFF default to the device's units.
 
     Validation raises InputError naming the field (``device.links[1].mesh.units``,
-    ``device.joints[0].axis``): unknown or missing unit, unreadable mesh bytes, an
-    empty mesh, non-finite values, out-of-range or negative triangle indices, more
-    triangles than ``limits.max_triangles``, a zero-length axis, a range min above
-    max, an unknown joint type, unknown parent/child link, a link with zero or two
-    parent joints, a cycle, duplicate names. Degenerate triangles are dropped and
-    counted in ``Link.dropped_degenerate``; open meshes are accepted (convex=False).
+    ``device.joints[0].axis``): an unknown key anywhere, unknown or missing unit,
+    unreadable mesh bytes, an empty mesh, non-finite values, out-of-range or
+    negative triangle indices, more triangles than ``limits.max_triangles``, a
+    zero-length axis, a range min above max, an unknown joint type, unknown
+    parent/child link, a link with zero or two parent joints, a cycle, duplicate
+    names. Degenerate triangles are dropped and counted in
+    ``Link.dropped_degenerate``; open meshes are accepted (convex=False).
     """
     fp = field_prefix
     if not isinstance(data, Mapping):
         raise InputError(fp, f"expected an object, got {type(data).__name__}")
+    refuse_unknown(data, DEVICE_KEYS, fp)
     name = data.get("name", "device")
     if not isinstance(name, str) or not name:
         raise InputError(f"{fp}.name", f"expected a non-empty string, got {name!r}")
@@ -426,24 +554,72 @@ def device_from_dict(
             f"{fp}.links", f"has {len(links_data)} links; at most {limits.max_links} allowed"
         )
     links = []
+    frames = []
     seen: dict[str, int] = {}
     for i, ld in enumerate(links_data):
         lf = f"{fp}.links[{i}]"
         lname = _name(require(ld, "name", lf), f"{lf}.name")
+        refuse_unknown(ld, LINK_KEYS, lf)
         if lname in seen:
             raise InputError(
                 f"{lf}.name", f"duplicate link name {lname!r} (also links[{seen[lname]}])"
             )
         seen[lname] = i
-        mesh = require(ld, "mesh", lf)
-        vertices, triangles = _mesh(mesh, units, resolve, limits, f"{lf}.mesh")
-        links.append(make_link(lname, vertices, triangles, f"{lf}.mesh"))
+        if "mesh" in ld and "meshes" in ld:
+            raise InputError(lf, "takes 'mesh' (one shape) or 'meshes' (a list), not both")
+        if "mesh" in ld:
+            shapes = [(ld["mesh"], f"{lf}.mesh")]
+        elif "meshes" in ld:
+            ms = ld["meshes"]
+            if not isinstance(ms, list) or not ms:
+                raise InputError(f"{lf}.meshes", "expected a non-empty list of shapes")
+            shapes = [(m, f"{lf}.meshes[{k}]") for k, m in enumerate(ms)]
+        else:
+            frames.append(lname)
+            continue
+        parts, enlarged = [], 0.0
+        for spec, sf in shapes:
+            v, t, tf, excess = _shape(spec, units, resolve, limits, sf)
+            parts.append((v, t, tf))
+            enlarged = max(enlarged, excess)
+        vertices, triangles = assemble(parts)
+        _check_size(vertices.shape[0], triangles.shape[0], limits, shapes[0][1])
+        field = shapes[0][1] if len(shapes) == 1 else f"{lf}.meshes"
+        links.append(make_link(lname, vertices, triangles, field, enlarged))
+    if not links:
+        raise InputError(f"{fp}.links", "no link has a mesh: nothing to verify")
     joints_data = data.get("joints", [])
     if not isinstance(joints_data, list):
         raise InputError(f"{fp}.joints", f"expected a list, got {type(joints_data).__name__}")
     joints = [_joint(jd, scale, f"{fp}.joints[{j}]") for j, jd in enumerate(joints_data)]
-    _check_order(links, joints, fp)
-    return Device(name, tuple(links), tuple(joints), units)
+    _check_order(links, joints, fp, tuple(frames))
+    return Device(name, tuple(links), tuple(joints), units, tuple(frames))
+
+
+DEVICE_KEYS = ("name", "description", "units", "links", "joints", "sweep")
+LINK_KEYS = ("name", "mesh", "meshes")
+JOINT_KEYS = (
+    "name", "type", "parent", "child", "origin", "axis", "range_deg", "range", "mimic"
+)  # fmt: skip
+ORIGIN_KEYS = ("xyz", "rpy_deg")
+MESH_KEYS = {
+    "vertices": ("vertices", "triangles", "units", "origin", "scale"),
+    "data_base64": ("data_base64", "format", "units", "origin", "scale"),
+    "file": ("file", "format", "units", "origin", "scale"),
+    "upload": ("upload", "format", "units", "origin", "scale"),
+    "box": ("box", "units", "origin"),
+    "cylinder": ("cylinder", "units", "origin"),
+    "sphere": ("sphere", "units", "origin"),
+}
+
+
+def refuse_unknown(data: Mapping, allowed: tuple[str, ...], field: str) -> None:
+    """InputError naming the first key of ``data`` not in ``allowed``."""
+    for key in data:
+        if key not in allowed:
+            raise InputError(
+                f"{field}.{key}", f"is not a known key here; expected one of {list(allowed)}"
+            )
 
 
 def _name(value: Any, field: str) -> str:
@@ -452,34 +628,63 @@ def _name(value: Any, field: str) -> str:
     return value
 
 
+def origin_from_dict(od: Any, scale: float, field: str) -> np.ndarray:
+    """(4, 4) transform of ``{"xyz": [3] (units), "rpy_deg": [3]}``."""
+    if not isinstance(od, Mapping):
+        raise InputError(field, f"expected an object, got {type(od).__name__}")
+    refuse_unknown(od, ORIGIN_KEYS, field)
+    xyz = vector3(od.get("xyz", [0, 0, 0]), f"{field}.xyz") * scale
+    rpy = vector3(od.get("rpy_deg", [0, 0, 0]), f"{field}.rpy_deg")
+    return pose_matrix(xyz, np.deg2rad(rpy))
+
+
 def _joint(jd: Any, scale: float, jf: str) -> Joint:
     name = _name(require(jd, "name", jf), f"{jf}.name")
+    refuse_unknown(jd, JOINT_KEYS, jf)
     kind = require(jd, "type", jf)
-    if kind not in JOINT_KINDS:
-        raise InputError(f"{jf}.type", f"= {kind!r}; expected one of {list(JOINT_KINDS)}")
+    if kind not in DOCUMENT_JOINT_TYPES:
+        raise InputError(f"{jf}.type", f"= {kind!r}; expected one of {list(DOCUMENT_JOINT_TYPES)}")
     parent = jd.get("parent")
     if parent is not None:
         parent = _name(parent, f"{jf}.parent")
     child = _name(require(jd, "child", jf), f"{jf}.child")
     origin = np.eye(4)
     if "origin" in jd:
-        od = jd["origin"]
-        if not isinstance(od, Mapping):
-            raise InputError(f"{jf}.origin", f"expected an object, got {type(od).__name__}")
-        unknown = set(od) - {"xyz", "rpy_deg"}
-        if unknown:
-            raise InputError(
-                f"{jf}.origin", f"unknown keys {sorted(unknown)}; expected 'xyz' and 'rpy_deg'"
-            )
-        xyz = vector3(od.get("xyz", [0, 0, 0]), f"{jf}.origin.xyz") * scale
-        rpy = vector3(od.get("rpy_deg", [0, 0, 0]), f"{jf}.origin.rpy_deg")
-        origin = pose_matrix(xyz, np.deg2rad(rpy))
+        origin = origin_from_dict(jd["origin"], scale, f"{jf}.origin")
     if kind == "fixed":
         axis = np.array([0.0, 0.0, 1.0])
         if "axis" in jd:
             axis = _axis(jd["axis"], f"{jf}.axis")
+        for key in ("range", "range_deg", "mimic"):
+            if key in jd:
+                raise InputError(f"{jf}.{key}", "a fixed joint takes no " + key)
         return Joint(name, kind, parent, child, origin, axis, 0.0, 0.0)
     axis = _axis(require(jd, "axis", jf), f"{jf}.axis")
+    mimic, mult, off = None, 1.0, 0.0
+    if "mimic" in jd:
+        md = jd["mimic"]
+        mf = f"{jf}.mimic"
+        if not isinstance(md, Mapping):
+            raise InputError(mf, f"expected an object, got {type(md).__name__}")
+        refuse_unknown(md, ("joint", "multiplier", "offset"), mf)
+        mimic = _name(require(md, "joint", mf), f"{mf}.joint")
+        mult = finite_number(md.get("multiplier", 1.0), f"{mf}.multiplier")
+        off = finite_number(md.get("offset", 0.0), f"{mf}.offset")
+        off *= math.pi / 180.0 if kind in ("revolute", "continuous") else scale
+    if kind == "continuous" or mimic is not None:
+        for key in ("range", "range_deg"):
+            if key in jd:
+                why = "a continuous joint turns fully" if mimic is None else "it follows its master"
+                raise InputError(f"{jf}.{key}", f"takes no range ({why})")
+        if kind == "prismatic":
+            lo = hi = 0.0
+        else:
+            lo, hi = CONTINUOUS_RANGE
+        internal = "prismatic" if kind == "prismatic" else "revolute"
+        return Joint(
+            name, internal, parent, child, origin, axis, lo, hi,
+            continuous=kind == "continuous", mimic=mimic, multiplier=mult, offset=off,
+        )  # fmt: skip
     if kind == "revolute":
         key, factor, other = "range_deg", math.pi / 180.0, "range"
     else:
@@ -504,10 +709,12 @@ def _axis(value: Any, field: str) -> np.ndarray:
     return a / norm
 
 
-def _check_order(links: list[Link], joints: list[Joint], fp: str) -> None:
+def _check_order(
+    links: list[Link], joints: list[Joint], fp: str, frames: tuple[str, ...] = ()
+) -> None:
     """Reject cycles and unknown names with a message naming the joint; then the
     Device constructor checks the rest (which also needs parents before children)."""
-    names = {link.name for link in links}
+    names = {link.name for link in links} | set(frames)
     parent_of: dict[str, str | None] = {}
     for j, joint in enumerate(joints):
         if joint.child not in names:
@@ -531,31 +738,96 @@ def _check_order(links: list[Link], joints: list[Joint], fp: str) -> None:
                 )
             seen.add(p)
             p = parent_of.get(p)
-    _check_tree(tuple(links), tuple(joints), fp)
+    _check_tree(tuple(links), tuple(joints), fp, frames)
+
+
+def _shape(
+    spec: Any,
+    device_units: str,
+    resolve: Callable[[dict, str], bytes] | None,
+    limits: DeviceLimits,
+    mf: str,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """(vertices metres in the shape's frame, triangles, tf_link_shape, excess_m) of
+    one SHAPE (see device_from_dict)."""
+    if not isinstance(spec, Mapping):
+        raise InputError(mf, f"expected an object, got {type(spec).__name__}")
+    kinds = [k for k in MESH_KEYS if k in spec]
+    if len(kinds) != 1:
+        raise InputError(
+            mf,
+            "expected exactly one of 'vertices' (inline), 'data_base64', 'file', 'upload', "
+            "'box', 'cylinder' or 'sphere'" + (f", got {kinds}" if kinds else ""),
+        )
+    kind = kinds[0]
+    refuse_unknown(spec, MESH_KEYS[kind], mf)
+    units = spec.get("units", device_units)
+    if kind in ("box", "cylinder", "sphere", "vertices") and units not in UNIT_SCALE:
+        raise InputError(f"{mf}.units", f"= {units!r}; expected one of {list(UNIT_SCALE)}")
+    tf = np.eye(4)
+    if "origin" in spec:
+        tf = origin_from_dict(spec["origin"], UNIT_SCALE[device_units], f"{mf}.origin")
+    excess = 0.0
+    if kind in ("box", "cylinder", "sphere"):
+        v, t, excess = _primitive(kind, spec[kind], UNIT_SCALE[units], limits, f"{mf}.{kind}")
+    else:
+        v, t = _mesh(spec, kind, device_units, resolve, limits, mf)
+        if "scale" in spec:
+            v = v * mesh_scale(spec["scale"], f"{mf}.scale")
+    return v, t, tf, excess
+
+
+def mesh_scale(value: Any, field: str) -> np.ndarray:
+    """(3,) per-axis scale of a number or [sx, sy, sz], every factor finite and non-zero."""
+    if isinstance(value, (list, tuple, np.ndarray)):
+        s = vector3(value, field)
+    else:
+        s = np.full(3, finite_number(value, field))
+    if np.any(s == 0):
+        raise InputError(field, f"= {s.tolist()} has a zero factor (the mesh would be flat)")
+    return s
+
+
+def _positive(value: Any, field: str) -> float:
+    x = finite_number(value, field)
+    if not x > 0:
+        raise InputError(field, f"= {value!r}; expected a positive length")
+    return x
+
+
+def _primitive(
+    kind: str, data: Any, scale: float, limits: DeviceLimits, field: str
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """A primitive of the JSON form as (vertices metres, triangles, excess_m)."""
+    if kind == "box":
+        size = vector3(data, field)
+        for k in range(3):
+            _positive(size[k], f"{field}[{k}]")
+        v, t = box_mesh(size * scale)
+        return v, t, 0.0
+    if not isinstance(data, Mapping):
+        raise InputError(field, f"expected an object, got {type(data).__name__}")
+    if kind == "cylinder":
+        refuse_unknown(data, ("radius", "length"), field)
+        r = _positive(require(data, "radius", field), f"{field}.radius") * scale
+        length = _positive(require(data, "length", field), f"{field}.length") * scale
+        return cylinder_mesh(r, length, limits.tessellation_m, field)
+    refuse_unknown(data, ("radius",), field)
+    r = _positive(require(data, "radius", field), f"{field}.radius") * scale
+    return sphere_mesh(r, limits.tessellation_m, field)
 
 
 def _mesh(
-    spec: Any,
+    spec: Mapping,
+    kind: str,
     device_units: str,
     resolve: Callable[[dict, str], bytes] | None,
     limits: DeviceLimits,
     mf: str,
 ) -> tuple[np.ndarray, np.ndarray]:
     """(vertices metres, triangles) of one MESH spec (see device_from_dict)."""
-    if not isinstance(spec, Mapping):
-        raise InputError(mf, f"expected an object, got {type(spec).__name__}")
-    kinds = [k for k in ("vertices", "data_base64", "file", "upload") if k in spec]
-    if len(kinds) != 1:
-        raise InputError(
-            mf,
-            "expected exactly one of 'vertices' (inline), 'data_base64', 'file' or 'upload'"
-            + (f", got {kinds}" if kinds else ""),
-        )
-    kind = kinds[0]
     if kind == "vertices":
         units = spec.get("units", device_units)
-        if units not in UNIT_SCALE:
-            raise InputError(f"{mf}.units", f"= {units!r}; expected one of {list(UNIT_SCALE)}")
         return _inline(spec, UNIT_SCALE[units], limits, mf)
     fmt = spec.get("format")
     if fmt is None and kind == "file" and isinstance(spec["file"], str) and "." in spec["file"]:
@@ -567,7 +839,8 @@ def _mesh(
         units = spec["units"]
     elif fmt in ("stl", "obj"):
         raise InputError(
-            f"{mf}.units", f"is required for {fmt.upper()} (it carries no units): 'm' or 'mm'"
+            f"{mf}.units",
+            f"is required for {fmt.upper()} (it carries no units): one of {list(UNIT_SCALE)}",
         )
     else:
         units = "m" if fmt == "glb" else device_units

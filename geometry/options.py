@@ -87,3 +87,6 @@ class DeviceLimits:
     max_triangles: int = 200_000  # per mesh, before degenerate triangles are dropped
     max_links: int = 64
     max_vertices: int = 1_000_000  # per mesh
+    # Cylinders and spheres become circumscribed polyhedra (they contain the true
+    # shape) sticking out of it by at most this, metres (geometry/primitives.py).
+    tessellation_m: float = 1e-4

@@ -116,7 +116,8 @@ class JointSweep:
         Radii. In joint j's frame (origin on j's axis, the axis ``a``), write
         d_a(p) = |p − (p·a)a| for the distance from the axis and let ρ_j(l) bound
         |p| over the points p of link l in every configuration of the joints
-        between j and l in the sub-box. With Y the hull vertices of l (the distance
+        between j and l in the sub-box (a mimic joint's values are the affine image
+        of its master's sub-interval). With Y the hull vertices of l (the distance
         from a line and the norm are convex, so their maximum over the mesh is at a
         hull vertex, exactly):
 
@@ -129,6 +130,8 @@ class JointSweep:
           c[l, j] = d_a(t) + ρ_j′ and ρ_j = |t| + ρ_j′ (revolute, fixed) or
           max_{q ∈ {lo_j, hi_j}} |q a + t| + ρ_j′ (prismatic).
         * prismatic j: c[l, j] = 1.
+        * mimic joints: column c's coefficient is the sum over the joints it drives
+          (its own and its mimic joints) of |multiplier| times the joint's own.
 
         Each coefficient is then rounded outward by MOTION_ROUNDING_REL.
         """
@@ -143,7 +146,6 @@ class JointSweep:
     def _bounds(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         dev = self.device
         k = lo.shape[0]
-        column = {j: c for c, j in enumerate(dev.moving)}
         out = np.zeros((k, len(dev.links), len(dev.moving)))
         for li, link in enumerate(dev.links):
             chain = dev.chain(li)
@@ -152,15 +154,19 @@ class JointSweep:
             for pos in range(len(chain) - 1, -1, -1):
                 j = chain[pos]
                 joint = dev.joints[j]
+                drive = dev.drive[j]
                 a = joint.axis
+                if drive is not None:
+                    c, mult, off = drive
+                    # Values joint j takes over the sub-box: an affine image of the
+                    # column's interval (mimic), so its endpoints are the extremes.
+                    ends = np.stack([mult * lo[:, c] + off, mult * hi[:, c] + off], axis=1)
                 if pos == len(chain) - 1:
                     radial = float(np.max(_axis_distance(y, a)))
                     norm = float(np.max(np.linalg.norm(y, axis=1)))
                     if joint.kind == "prismatic":
-                        c = column[j]
                         along = y @ a
                         sq = np.sum(y * y, axis=1)
-                        ends = np.stack([lo[:, c], hi[:, c]], axis=1)  # (k, 2)
                         r2 = ends[:, :, None] ** 2 + 2 * ends[:, :, None] * along + sq
                         new_rho = np.sqrt(np.max(r2, axis=(1, 2)))
                     else:
@@ -169,16 +175,17 @@ class JointSweep:
                     t = dev.joints[chain[pos + 1]].origin[:3, 3]
                     radial = float(_axis_distance(t[None], a)[0]) + rho
                     if joint.kind == "prismatic":
-                        c = column[j]
-                        ends = np.stack([lo[:, c], hi[:, c]], axis=1)
                         tn = np.linalg.norm(ends[:, :, None] * a + t, axis=2)
                         new_rho = np.max(tn, axis=1) + rho
                     else:
                         new_rho = float(np.linalg.norm(t)) + rho
-                if joint.kind == "revolute":
-                    out[:, li, column[j]] = radial
-                elif joint.kind == "prismatic":
-                    out[:, li, column[j]] = 1.0
+                # A column drives its own joint and its mimic joints: moving it moves
+                # each of them in turn (each step stays within its joint's values),
+                # by |multiplier| times the column's change: the steps add up.
+                if drive is not None and joint.kind == "revolute":
+                    out[:, li, c] += abs(mult) * radial
+                elif drive is not None and joint.kind == "prismatic":
+                    out[:, li, c] += abs(mult)
                 rho = np.broadcast_to(new_rho, (k,)).astype(np.float64)
         return out * (1.0 + MOTION_ROUNDING_REL)
 
@@ -372,6 +379,8 @@ def sweep_from_dict(device: Device, data: Any, field_prefix: str = "sweep") -> S
         vf = f"{fp}.joint_values.{name}"
         raw = finite_number(values_data.get(name, 0.0), vf)
         value = math.radians(raw) if joint.kind == "revolute" else raw * scale
+        if joint.continuous:
+            value = math.remainder(value, 2.0 * math.pi)  # any angle; the same pose
         if not joint.lower <= value <= joint.upper:
             lo, hi = joint.lower, joint.upper
             if joint.kind == "revolute":

@@ -443,11 +443,16 @@ def _cached(obj, build):
 
 
 def _revolute_coordinates(sweep: Sweep) -> np.ndarray:
-    """(J,) bool: coordinate j turns its downstream links about one fixed axis."""
+    """(J,) bool: coordinate j turns its downstream links about one fixed axis (a
+    revolute joint that drives no mimic joint)."""
     j = len(sweep.names)
     if isinstance(sweep, JointSweep):
-        kinds = [sweep.device.joints[k].kind for k in sweep.device.moving]
-        return np.array([k == "revolute" for k in kinds], dtype=bool)
+        dev = sweep.device
+        kinds = [dev.joints[k].kind for k in dev.moving]
+        return np.array(
+            [k == "revolute" and not m for k, m in zip(kinds, dev.mimicked, strict=True)],
+            dtype=bool,
+        )
     return np.zeros(j, dtype=bool)
 
 
@@ -569,11 +574,11 @@ def _revolute_placer(sweep: Sweep, ell: int, coord: int, config):
     if not isinstance(sweep, JointSweep):
         return None
     device = sweep.device
-    joint = device.joints[device.moving[coord]]
-    child = device.link_index[joint.child]
+    jindex = device.moving[coord]
+    joint = device.joints[jindex]
     zero = config(np.zeros((1, 1)))
-    tfs0 = sweep.link_transforms(zero)[0]
-    frame, tf0 = tfs0[child], tfs0[ell]
+    frame = device.joint_transforms(zero)[0, jindex]
+    tf0 = sweep.link_transforms(zero)[0, ell]
     u = frame[:3, :3] @ joint.axis
     u = u / np.linalg.norm(u)
     o = frame[:3, 3]

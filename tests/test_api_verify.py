@@ -209,11 +209,15 @@ BAD_BODIES = [
     ({}, ["body", "devices"], "is required"),
     ({"devices": []}, ["body", "devices"], "expected a non-empty list"),
     ({"devices": {"name": "x"}}, ["body", "devices"], "expected a non-empty list"),
-    ({"devices": [_with(INLINE, ["units"], "cm")]}, [*D, "units"], "= 'cm'; expected one of"),
     (
-        {"devices": [_with(INLINE, ["links", 1, "mesh", "units"], "in")]},
+        {"devices": [_with(INLINE, ["units"], "furlong")]},
+        [*D, "units"],
+        "= 'furlong'; expected one of",
+    ),
+    (
+        {"devices": [_with(INLINE, ["links", 1, "mesh", "units"], "ft")]},
         [*D, "links", 1, "mesh", "units"],
-        "= 'in'",
+        "= 'ft'",
     ),
     (
         {"devices": [_b64_cube(data_base64=base64.b64encode(BOX_STL).decode(), format="stl")]},

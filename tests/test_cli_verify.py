@@ -213,8 +213,8 @@ def _link_mesh(**mesh: object) -> dict:
 
 BAD_DEVICES = {
     "unknown device unit": (
-        probe_device() | {"units": "cm"},
-        "device.units: = 'cm'; expected one of ['m', 'mm']",
+        probe_device() | {"units": "furlong"},
+        "device.units: = 'furlong'; expected one of ['m', 'cm', 'mm', 'in']",
     ),
     "unknown mesh unit": (
         probe_device(units="inch"),

@@ -342,7 +342,7 @@ def test_stl_without_units_is_refused():
     e = err(with_mesh({"data_base64": stl, "format": "stl"}))
     assert e.field == "device.links[0].mesh.units"
     assert "STL" in e.message
-    e = err(with_mesh({"data_base64": stl, "format": "stl", "units": "cm"}))
+    e = err(with_mesh({"data_base64": stl, "format": "stl", "units": "furlong"}))
     assert e.field == "device.links[0].mesh.units"
 
 
@@ -433,7 +433,7 @@ def test_link_cap():
         ({"parent": "nope"}, "device.joints[0].parent", "not a link"),
         ({"parent": "arm"}, "device.joints[0].parent", "cycle"),
         ({"origin": {"xyz": [0, 0, "a"]}}, "device.joints[0].origin.xyz[2]", "number"),
-        ({"origin": {"rpy": [0, 0, 0]}}, "device.joints[0].origin", "unknown keys"),
+        ({"origin": {"rpy": [0, 0, 0]}}, "device.joints[0].origin.rpy", "not a known key"),
     ],
 )
 def test_joint_errors_name_the_field(override, field, text):
