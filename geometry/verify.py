@@ -55,13 +55,18 @@ from geometry.distance import (
     extreme_along,
     max_excess,
     refine_plane_certificate,
+    segment_mesh_closest,
 )
 from geometry.options import VerifyOptions
 from geometry.polyhedron import SpanPolyhedron
 from geometry.spans import SpanSet
 from geometry.sweep import JointSweep, Sweep
 
-VERDICTS = ("clear", "contact", "undecided")
+VERDICTS = ("clear", "contact", "undecided", "uncertified")
+# A reported nearest point must lie within this (metres, plus rounding relative to
+# the coordinates) of the link's mesh at the witness configuration, and its partner
+# on the span; otherwise both are left out of the result.
+_RECHECK_M = 1e-9
 # Float rounding allowance of a plane certificate n·y − n·w, relative to the
 # coordinates' magnitude (metres per metre).
 _PLANE_ROUNDING = 64 * np.finfo(np.float64).eps
@@ -77,7 +82,10 @@ class PairResult:
 
     lower_m, upper_m : the minimum distance between span and link lies in [lower, upper]
     witness : (J,) configuration where `upper_m` is attained
-    nearest_span, nearest_link : (3,) platform frame, the points at the witness
+    nearest_span, nearest_link : (3,) platform frame, the points at the witness, or
+        None when they do not re-check (see `_recheck`)
+    verdict : "clear" | "contact" | "undecided", or "uncertified" for a pair that
+        would be clear against spans that are not certified (method "sampled")
     """
 
     cable: str
@@ -87,8 +95,8 @@ class PairResult:
     upper_m: float
     margin_m: float
     witness: np.ndarray
-    nearest_span: np.ndarray
-    nearest_link: np.ndarray
+    nearest_span: np.ndarray | None
+    nearest_link: np.ndarray | None
     nodes: int
     queries: int
 
@@ -161,6 +169,27 @@ class LinkGeometry:
             except Exception:  # flat subset: scipy cannot hull it; use the BVH mesh
                 self.coarse = None
         self.scale = float(np.abs(link.vertices).max()) + 1.0
+        self.equations = None
+        if self.convex:
+            try:
+                self.equations = ConvexHull(self.hull).equations
+            except Exception:  # flat hull: holds no span vertex in its interior
+                self.equations = None
+
+
+def _clip(poly: np.ndarray, normal: np.ndarray, offset: float) -> np.ndarray:
+    """The part of a convex polygon (m, 3) with normal·x <= offset (Sutherland–Hodgman)."""
+    d = poly @ normal - offset
+    out = []
+    m = poly.shape[0]
+    for k in range(m):
+        a, b = poly[k], poly[(k + 1) % m]
+        da, db = d[k], d[(k + 1) % m]
+        if da <= 0:
+            out.append(a)
+        if (da < 0 < db) or (db < 0 < da):
+            out.append(a + (b - a) * (da / (da - db)))
+    return np.array(out) if out else np.empty((0, 3))
 
 
 def _hull_convex(points: np.ndarray):
@@ -252,7 +281,7 @@ class PairOracle:
             found = self._convex_bounds(self.link.coarse, rot, t, tf)
             if found is None:
                 # The coarse hull (inside the solid link) meets the span: the
-                # distance is 0; look for a hull vertex inside for an attained 0.
+                # distance is 0; find a point of the link in the span (attained 0).
                 return self._contact_bounds(rot, t)
             if found[1] - found[0] <= self.slack / 2:
                 return found
@@ -264,22 +293,73 @@ class PairOracle:
         fcl_adapter.set_transform(self.link.obj, tf)
         d, pa, pb = fcl_adapter.distance(self.span.obj, self.link.obj, signed=False)
         self.queries += 1
+        if d <= 0:
+            # FCL's points are meaningless on contact: find one ourselves.
+            return self._contact_bounds(rot, t)
         p_link = pb if self.span.excess(pb) >= self.span.excess(pa) else pa
         p_span, upper = self.span.closest(p_link)
-        if d <= 0 or upper == 0.0:
+        if upper == 0.0:
             return 0.0, upper, p_span, p_link, None
         n = (p_link - p_span) / upper
         lower = self._cluster_lower(rot, t, n, self.span.support(n), upper)
         return max(min(lower, upper), 0.0), upper, p_span, p_link, n
 
     def _contact_bounds(self, rot, t):
-        """Bounds when FCL reports the convex link meeting the span: lower 0, and
-        as upper the exact distance of the hull vertex deepest in the span."""
-        pts = self.link.hull @ rot.T + t
+        """Bounds when FCL reports the link meeting the span (FCL's nearest points
+        are not used: on contact they are not points of the shapes).
+
+        An exact search for a common point (`_common_point`): a link vertex in the
+        span, a point where a link triangle crosses the span (edge–face crossings,
+        open and flat meshes), or a span vertex inside a convex link. Found: the
+        distance 0 is attained there (contact). Not found (FCL's contact was a
+        rounding artefact, or the only common points lie within rounding of the
+        boundary): lower 0 (sound) and as upper the exact distance of the link
+        vertex deepest in the span.
+        """
+        hit = self._common_point(rot, t)
+        if hit is not None:
+            return 0.0, 0.0, hit, hit, None
+        pts = self.link.link.vertices @ rot.T + t
         excess = np.max(pts @ self.span.normals.T - self.span.offsets, axis=1)
         k = int(np.argmin(excess))
         p_span, upper = self.span.closest(pts[k])
         return 0.0, upper, p_span, pts[k], None
+
+    def _common_point(self, rot, t) -> np.ndarray | None:
+        """A point of the placed link that lies in the span (halfspace test), or None.
+
+        1. a link vertex inside; 2. a link triangle clipped by the span's halfspaces
+        (Sutherland–Hodgman) to a non-empty polygon whose centroid is inside; 3. for
+        a convex link, a span vertex inside the link's hull (the link's solid holds
+        it; the point is reported as both nearest points). Triangles with all three
+        vertices beyond one face plane are skipped (they cannot meet the span).
+        """
+        span = self.span
+        pts = self.link.link.vertices @ rot.T + t
+        side = pts @ span.normals.T - span.offsets  # (V, F)
+        inside = np.flatnonzero(np.all(side <= 0, axis=1))
+        if inside.size:
+            return pts[int(inside[0])]
+        tri = self.link.link.triangles
+        beyond = side[tri] > 0  # (T, 3, F)
+        candidates = np.flatnonzero(~np.any(np.all(beyond, axis=1), axis=1))
+        for c in candidates:
+            poly = pts[tri[c]]
+            for f in range(span.normals.shape[0]):
+                poly = _clip(poly, span.normals[f], span.offsets[f])
+                if poly.shape[0] == 0:
+                    break
+            if poly.shape[0]:
+                centre = poly.mean(axis=0)
+                if span.excess(centre) <= 0:
+                    return centre
+        if self.link.convex and self.link.equations is not None:
+            local = (span.vertices - t) @ rot  # span vertices in the link frame
+            eq = self.link.equations
+            held = np.flatnonzero(np.all(local @ eq[:, :3].T + eq[:, 3] <= 0, axis=1))
+            if held.size:
+                return span.vertices[int(held[0])]
+        return None
 
     def _convex_bounds(self, obj, rot, t, tf):
         """Certified (lower, upper, p_span, p_link, n) for a convex link, or None
@@ -287,10 +367,12 @@ class PairOracle:
         fcl_adapter.set_transform(obj, tf)
         d, pa, pb = fcl_adapter.distance(self.span.obj, obj, signed=False)
         self.queries += 1
+        if d <= 0:
+            return self._contact_bounds(rot, t) if obj is self.link.obj else None
         p_link = pb if self.span.excess(pb) >= self.span.excess(pa) else pa
         p_span, upper = self.span.closest(p_link)
-        if d <= 0 or upper == 0.0:
-            return (0.0, upper, p_span, p_link, None) if obj is self.link.obj else None
+        if upper == 0.0:
+            return 0.0, upper, p_span, p_link, None
         n = (p_link - p_span) / upper
         lower, upper, p_span, p_link, best_n = self._refine(rot, t, n, upper, p_span, p_link)
         if upper == 0.0:
@@ -355,7 +437,15 @@ def verify_spans(
     progress: Callable[[int, int], None] | None = None,
 ) -> Verification:
     """`verify` on a SpanSet: its polyhedra, cable names and cable radii."""
-    return verify(spans.polyhedra, spans.robot.names, spans.robot.radii, sweep, options, progress)
+    return verify(
+        spans.polyhedra,
+        spans.robot.names,
+        spans.robot.radii,
+        sweep,
+        options,
+        progress,
+        certified=spans.certified,
+    )
 
 
 def verify(
@@ -365,6 +455,7 @@ def verify(
     sweep: Sweep,
     options: VerifyOptions | None = None,
     progress: Callable[[int, int], None] | None = None,
+    certified: bool = True,
 ) -> Verification:
     """Certified clearance for every (cable, link) pair, in cable-major order.
 
@@ -372,6 +463,8 @@ def verify(
     cable_names : (n,) names; cable_radii : (n,) float, metres
     sweep : the device and its motion (configuration box and motion bounds)
     progress : called as progress(pairs_done, pairs_total)
+    certified : the polyhedra hold every cable position of the workspace; when not
+        (sampled spans) a pair that would be "clear" is "uncertified"
     """
     options = options or VerifyOptions()
     start = time.perf_counter()
@@ -402,6 +495,8 @@ def verify(
                 deadline,
             )
             queries += oracle.queries
+            if res["verdict"] == "clear" and not certified:
+                res["verdict"] = "uncertified"
             results.append(
                 PairResult(
                     cable=str(cable_names[i]),
@@ -552,15 +647,44 @@ def _search_pair(
         verdict = "contact"
     else:
         verdict = "undecided"
+    p_span, p_link = _recheck(oracle, sweep, ell, best["q"], best["ps"], best["pl"], upper)
     return {
         "verdict": verdict,
         "lower_m": float(lower),
         "upper_m": float(upper),
         "witness": best["q"],
-        "nearest_span": np.asarray(best["ps"], dtype=np.float64),
-        "nearest_link": np.asarray(best["pl"], dtype=np.float64),
+        "nearest_span": p_span,
+        "nearest_link": p_link,
         "nodes": nodes,
     }
+
+
+def _recheck(oracle, sweep, ell, q, p_span, p_link, upper):
+    """The witness's nearest points if they re-check, else (None, None).
+
+    p_link must lie on the link's mesh at configuration q (exact point–mesh
+    distance <= _RECHECK_M plus rounding), or for a convex link inside its hull
+    (a span vertex held by the solid link); p_span must lie in the span (halfspace
+    excess <= the same allowance) and |p_span − p_link| must equal ``upper`` to it.
+    """
+    if p_span is None or p_link is None:
+        return None, None
+    ps = np.asarray(p_span, dtype=np.float64)
+    pl = np.asarray(p_link, dtype=np.float64)
+    link = oracle.link
+    allowance = _RECHECK_M + oracle.rounding
+    tf = sweep.link_transforms(np.asarray(q, dtype=np.float64)[None])[0, ell]
+    local = (pl - tf[:3, 3]) @ tf[:3, :3]
+    on_link, _, _ = segment_mesh_closest(local, local, link.link.vertices, link.link.triangles)
+    held = link.equations is not None and bool(
+        np.all(local @ link.equations[:, :3].T + link.equations[:, 3] <= allowance)
+    )
+    ok = (
+        (on_link <= allowance or held)
+        and oracle.span.excess(ps) <= allowance
+        and abs(float(np.linalg.norm(ps - pl)) - upper) <= allowance
+    )
+    return (ps, pl) if ok else (None, None)
 
 
 def _revolute_placer(sweep: Sweep, ell: int, coord: int, config):
