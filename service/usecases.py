@@ -138,10 +138,16 @@ def verification_report(
         results = [_result(name, pair, config) for name, pair, config in rows]
         head, tail = {}, {"queries": count}
     t2 = time.perf_counter()
+    for result in results:
+        result["interval_closed"] = bool(
+            result["upper_m"] - result["lower_m"] <= inp.options.tolerance_m
+        )
+    notes = [f"{entry.device.name}: {note}" for entry in inp.devices for note in entry.device.notes]
     return {
         **head,
         "results": results,
         "summary": _summary(rows, results, verdicts),
+        "notes": notes,
         "timing": {"spans_s": t1 - t0, "verify_s": t2 - t1, "total_s": t2 - budget.started},
         **tail,
     }
@@ -231,9 +237,29 @@ def _exact_rows(span_set: SpanSet, inp: VerifyInput, budget: Budget, progress: P
 
 def _summary(rows: list, results: list[dict[str, Any]], verdicts: Sequence[str]) -> dict[str, Any]:
     """Worst pair (smallest lower bound above its margin), minimum clearance and
-    verdict counts, shared by span and exact mode."""
+    verdict counts, shared by span and exact mode.
+
+    ``clearance`` is the true minimum distance over all pairs, independent of the
+    margin: it lies in [min of the lower bounds, min of the upper bounds] (each
+    pair's minimum is in its own interval, so the minimum over pairs is at least
+    the smallest lower and at most the smallest upper). The pair and witness are
+    those of the smallest upper bound, where a distance that small is attained.
+    ``min_clearance_m`` is its lower end.
+    """
     worst_name, worst, _ = min(rows, key=lambda r: (r[1].lower_m - r[1].margin_m, r[1].upper_m))
+    k_best = min(range(len(results)), key=lambda k: (results[k]["upper_m"], results[k]["lower_m"]))
+    best = results[k_best]
+    lower = min(r["lower_m"] for r in results)
     return {
+        "clearance": {
+            "lower_m": lower,
+            "upper_m": best["upper_m"],
+            "device": best["device"],
+            "cable": best["cable"],
+            "link": best["link"],
+            "witness": best["witness"],
+        },
+        "intervals_not_closed": sum(not r["interval_closed"] for r in results),
         "worst": {
             "device": worst_name,
             "cable": worst.cable,
@@ -256,8 +282,12 @@ def _result(device: str, pair: PairResult, config_names: tuple[str, ...]) -> dic
         "upper_m": float(pair.upper_m),
         "margin_m": float(pair.margin_m),
         "witness": {n: float(v) for n, v in zip(config_names, pair.witness, strict=True)},
-        "nearest_span": [float(v) for v in pair.nearest_span],
-        "nearest_link": [float(v) for v in pair.nearest_link],
+        "nearest_span": None
+        if pair.nearest_span is None
+        else [float(v) for v in pair.nearest_span],
+        "nearest_link": None
+        if pair.nearest_link is None
+        else [float(v) for v in pair.nearest_link],
         "nodes": int(pair.nodes),
         "queries": int(pair.queries),
     }

@@ -122,7 +122,12 @@ def test_live_server_verifies_the_probe_like_the_core(live_server):
         assert r["verdict"] == p.verdict
         assert r["lower_m"] == p.lower_m and r["upper_m"] == p.upper_m
     assert report["queries"] == direct.queries
-    assert report["summary"]["verdicts"] == {"clear": 12, "contact": 4, "undecided": 0}
+    assert report["summary"]["verdicts"] == {
+        "clear": 12,
+        "contact": 4,
+        "undecided": 0,
+        "uncertified": 0,
+    }
 
 
 # ---------------------------------------------------------------- TestClient bulk

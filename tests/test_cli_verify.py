@@ -126,7 +126,7 @@ def test_default_verdicts_follow_the_stabilizer_construction(default_json):
         else:
             assert r["upper_m"] <= r["margin_m"]
     summary = default_json["summary"]
-    assert summary["verdicts"] == {"clear": 18, "contact": 6, "undecided": 0}
+    assert summary["verdicts"] == {"clear": 18, "contact": 6, "undecided": 0, "uncertified": 0}
     assert summary["min_clearance_m"] == 0.0
     assert summary["worst"]["lower_m"] == 0.0 and summary["worst"]["link"] != "arm_x"
     # arm_x clears every span, by more than 6 cm (the example's design).

@@ -9,7 +9,7 @@ them and catch drift.
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, RootModel
 
@@ -292,8 +292,10 @@ class VerifyResult(BaseModel):
     device: str
     cable: str
     link: str
-    verdict: Literal["clear", "contact", "undecided"] = Field(
-        description="clear: lower > margin; contact: upper <= margin; undecided: budget spent."
+    verdict: Literal["clear", "contact", "undecided", "uncertified"] = Field(
+        description="clear: lower > margin; contact: upper <= margin; undecided: budget "
+        "spent; uncertified: lower > margin against sampled spans (method 'sampled'), "
+        "which do not hold every cable position: no guarantee."
     )
     lower_m: float
     upper_m: float
@@ -302,8 +304,18 @@ class VerifyResult(BaseModel):
         description="Configuration attaining upper_m: radians (revolute), metres "
         "(prismatic) or the keyframe parameter s."
     )
-    nearest_span: Vector3 = Field(description="Platform frame, metres.", **_VECTOR3)
-    nearest_link: Vector3 = Field(description="Platform frame, metres.", **_VECTOR3)
+    nearest_span: Vector3 | None = Field(
+        description="Platform frame, metres; null when it does not re-check.", **_VECTOR3
+    )
+    nearest_link: Vector3 | None = Field(
+        description="Platform frame, metres: a point of the link at `witness`; null when "
+        "it does not re-check.",
+        **_VECTOR3,
+    )
+    interval_closed: bool = Field(
+        description="upper_m − lower_m <= tolerance_m: false when the budget or the "
+        "early stop left the interval wider than the tolerance."
+    )
     nodes: int
     queries: int
 
@@ -318,12 +330,27 @@ class WorstPair(BaseModel):
     upper_m: float
 
 
+class MinimumClearance(BaseModel):
+    """The true minimum distance over all pairs, independent of the margin."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    lower_m: float = Field(description="Smallest lower_m: a certified lower bound.")
+    upper_m: float = Field(description="Smallest upper_m: attained at `witness`.")
+    device: str
+    cable: str
+    link: str
+    witness: dict[str, Any] = Field(description="The witness of the pair attaining upper_m.")
+
+
 class VerifySummary(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     worst: WorstPair = Field(description="Smallest lower_m − margin_m.")
+    clearance: MinimumClearance
+    intervals_not_closed: int = Field(description="Results whose interval_closed is false.")
     min_clearance_m: float = Field(description="Smallest lower_m over all results.")
-    verdicts: dict[Literal["clear", "contact", "undecided"], int]
+    verdicts: dict[Literal["clear", "contact", "undecided", "uncertified"], int]
 
 
 class VerifyTiming(BaseModel):
@@ -341,6 +368,10 @@ class VerifyResponse(BaseModel):
 
     results: list[VerifyResult] = Field(description="Device-major, then cable, then link.")
     summary: VerifySummary
+    notes: list[str] = Field(
+        description="What the import decided (e.g. a URDF link verified with its visual "
+        "geometry for lack of collision geometry)."
+    )
     timing: VerifyTiming
     queries: int = Field(description="Distance queries made.")
 
@@ -380,9 +411,10 @@ class ExactVerifyResult(BaseModel):
     lower_m: float = Field(description="Certified lower bound of the true minimum distance.")
     upper_m: float = Field(description="Attained at `witness`: an upper bound.")
     margin_m: float = Field(description="Cable radius plus the safety margin.")
-    span_verdict: Literal["clear", "contact", "undecided"]
+    span_verdict: Literal["clear", "contact", "undecided", "uncertified"]
     span_lower_m: float
     witness: ExactWitness
+    interval_closed: bool = Field(description="upper_m − lower_m <= tolerance_m.")
     nodes: int = Field(description="Branch-and-bound nodes (0: span mode decided).")
 
 
@@ -390,6 +422,8 @@ class ExactVerifySummary(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     worst: WorstPair = Field(description="Smallest lower_m − margin_m.")
+    clearance: MinimumClearance
+    intervals_not_closed: int = Field(description="Results whose interval_closed is false.")
     min_clearance_m: float = Field(description="Smallest lower_m over all results.")
     verdicts: dict[Literal["collision", "clear", "undecided"], int]
 
@@ -403,6 +437,7 @@ class ExactVerifyResponse(BaseModel):
     clearance: bool
     results: list[ExactVerifyResult] = Field(description="Device-major, then cable, then link.")
     summary: ExactVerifySummary
+    notes: list[str] = Field(description="What the import decided.")
     timing: VerifyTiming
     nodes: int = Field(description="Branch-and-bound nodes, all pairs.")
 
