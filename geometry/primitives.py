@@ -6,7 +6,7 @@ the centre (axis), so the polyhedron holds the whole primitive, and every distan
 it is <= the distance to the true shape. The price is an outward excess, the largest
 distance from a point of the polyhedron to the primitive; it is kept <= the requested
 ``tolerance_m`` by choosing the number of facets, and returned so the report can say
-how much the shape was enlarged (docs/devices.md §2).
+how much the shape was enlarged (docs/designer.md §2).
 
 * box: exact (8 vertices, 12 triangles), excess 0.
 * cylinder (axis z, centred): a regular n-gon prism whose side faces are tangent to

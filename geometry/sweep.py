@@ -66,9 +66,12 @@ class JointSweep:
 
     names : moving joint names (the configuration coordinates, ``device.moving`` order)
     lower, upper : (J,) float, radians or metres
+    box : (lower, upper) overriding the joints' ranges (a sub-box of them, e.g. one
+        joint restricted to a sub-range: `restricted`), or None
     """
 
     device: Device
+    box: tuple[np.ndarray, np.ndarray] | None = None
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -76,11 +79,22 @@ class JointSweep:
 
     @property
     def lower(self) -> np.ndarray:
+        if self.box is not None:
+            return np.array(self.box[0], dtype=float)
         return np.array([self.device.joints[j].lower for j in self.device.moving], dtype=float)
 
     @property
     def upper(self) -> np.ndarray:
+        if self.box is not None:
+            return np.array(self.box[1], dtype=float)
         return np.array([self.device.joints[j].upper for j in self.device.moving], dtype=float)
+
+    def restricted(self, column: int, lo: float, hi: float, device: Device | None = None):
+        """The same sweep with coordinate ``column`` limited to [lo, hi] (and, when
+        given, another device with the same joints, e.g. one link of this one)."""
+        lower, upper = self.lower.copy(), self.upper.copy()
+        lower[column], upper[column] = lo, hi
+        return JointSweep(device or self.device, (lower, upper))
 
     def link_transforms(self, q: np.ndarray) -> np.ndarray:
         """q : (k, J) -> (k, L, 4, 4) tfs_platform_link."""

@@ -62,6 +62,10 @@ VERIFY_KEYS = (
     "mode",
     "clearance",
     "exact_max_nodes",
+    "admissible",
+    "resolution_deg",
+    "admissible_links",
+    "mount",
 )
 # Fields named by the geometry core that have another name in a request body.
 CORE_FIELD_NAMES = {"tolerance": "tolerance_m"}
@@ -101,6 +105,9 @@ class VerifyInput:
     mode: str = "span"
     clearance: bool = False
     exact_max_nodes: int = EXACT_DEFAULTS.max_nodes
+    admissible: bool = False
+    resolution_deg: float = 1.0
+    admissible_links: tuple[str, ...] | None = None
 
 
 # ------------------------------------------------------------------ JSON text
@@ -342,6 +349,54 @@ def parse_device(
     return DeviceSweep(device, sweep)
 
 
+def parse_urdf_device(
+    text: str | bytes,
+    resolve: MeshResolver | None,
+    limits: DeviceLimits,
+    field: str = "urdf",
+    mount: Any = None,
+    max_joints: int | None = None,
+) -> DeviceSweep:
+    """A URDF device (geometry.urdf) over the box of its joint ranges.
+
+    mount : ``{"xyz": [3] metres, "rpy_deg": [3]}`` placing the root link on the
+        platform (default identity).
+    """
+    from geometry.device import origin_from_dict
+    from geometry.sweep import JointSweep
+    from geometry.urdf import device_from_urdf
+
+    tf = None if mount is None else origin_from_dict(mount, 1.0, "mount")
+    device = device_from_urdf(text, resolve, tf, limits, field)
+    if max_joints is not None and len(device.joints) > max_joints + 1:
+        raise InputError(field, f"has {len(device.joints) - 1} joints; at most {max_joints}")
+    return DeviceSweep(device, JointSweep(device))
+
+
+def urdf_upload_resolver(
+    uploads: Mapping[str, bytes], filenames: Mapping[str, str]
+) -> MeshResolver:
+    """Meshes of an uploaded URDF, found by file name among the multipart files (the
+    part's file name, else its field name; the reference's directories are ignored)."""
+    by_name: dict[str, bytes] = {}
+    for fieldname, data in uploads.items():
+        by_name.setdefault(fieldname, data)
+        name = filenames.get(fieldname)
+        if name:
+            by_name[PurePosixPath(name.replace("\\", "/")).name] = data
+
+    def resolve(spec: dict, field: str) -> bytes:
+        name = PurePosixPath(str(spec.get("file", ""))).name
+        if name not in by_name:
+            raise InputError(
+                field,
+                f"= {spec.get('file')!r}: no uploaded file named {name!r} (got {sorted(by_name)})",
+            )
+        return by_name[name]
+
+    return resolve
+
+
 def _cap_list(value: Any, cap: int | None, field: str, what: str) -> None:
     if cap is not None and isinstance(value, list) and len(value) > cap:
         raise InputError(field, f"has {len(value)} {what}; at most {cap} allowed")
@@ -441,9 +496,16 @@ def spans_input(data: Any, settings: Settings) -> SpansInput:
     return SpansInput(robot, workspace, method, samples, tolerances)
 
 
-def verify_input(data: Any, uploads: Mapping[str, bytes] | None, settings: Settings) -> VerifyInput:
+def verify_input(
+    data: Any,
+    uploads: Mapping[str, bytes] | None,
+    settings: Settings,
+    urdf: tuple[str | bytes, Mapping[str, str]] | None = None,
+) -> VerifyInput:
     """The body of ``POST /v1/verify`` (or its multipart ``request`` field, with the
-    multipart file fields as `uploads`)."""
+    multipart file fields as `uploads`); ``urdf`` is a multipart ``urdf`` field's
+    text and the uploads' file names: one more device, its meshes found by file name
+    among the uploads, placed by the request's ``mount``."""
     data = _object(data, VERIFY_KEYS)
     options = verify_options(
         data.get("tolerance_m", VERIFY_DEFAULTS.tolerance_m),
@@ -480,9 +542,9 @@ def verify_input(data: Any, uploads: Mapping[str, bytes] | None, settings: Setti
     )
     check_mode(mode, method)
     devices_data = data.get("devices")
-    if devices_data is None:
+    if devices_data is None and urdf is None:
         raise InputError("devices", "is required: a list of at least one device")
-    if not isinstance(devices_data, list) or not devices_data:
+    if devices_data is not None and (not isinstance(devices_data, list) or not devices_data):
         raise InputError("devices", "expected a non-empty list of devices")
     _cap_list(devices_data, settings.max_devices, "devices", "devices")
     resolve = upload_resolver(uploads)
@@ -490,11 +552,47 @@ def verify_input(data: Any, uploads: Mapping[str, bytes] | None, settings: Setti
         parse_device(
             d, resolve, limits, f"devices[{k}]", settings.max_joints, settings.max_keyframes
         )
-        for k, d in enumerate(devices_data)
+        for k, d in enumerate(devices_data or [])
     )
+    if urdf is not None:
+        text, filenames = urdf
+        devices += (
+            parse_urdf_device(
+                text,
+                urdf_upload_resolver(uploads or {}, filenames),
+                limits,
+                "urdf",
+                data.get("mount"),
+                settings.max_joints,
+            ),
+        )
+    elif "mount" in data:
+        raise InputError("mount", "places a URDF device: send the URDF in a 'urdf' field")
     robot_data = data.get("robot")
     robot = robot_document(robot_data, max_cables=settings.max_cables)
     workspace = resolve_workspace(data.get("workspace"), robot_data)
     tolerances = dataclasses.replace(DEFAULT, enclosure_max_nodes=settings.enclosure_max_nodes)
     spans = SpansInput(robot, workspace, method, samples, tolerances)
-    return VerifyInput(spans, devices, options, mode, clearance, exact_nodes)
+    admissible, resolution_deg, links = admissible_options(
+        data.get("admissible", False), data.get("resolution_deg", 1.0), data.get("admissible_links")
+    )
+    return VerifyInput(
+        spans, devices, options, mode, clearance, exact_nodes, admissible, resolution_deg, links
+    )
+
+
+def admissible_options(
+    admissible: Any, resolution_deg: Any, links: Any
+) -> tuple[bool, float, tuple[str, ...] | None]:
+    """The admissible-range options of a request (``admissible``, ``resolution_deg``,
+    ``admissible_links``)."""
+    if not isinstance(admissible, bool):
+        raise InputError("admissible", f"= {admissible!r}; expected true or false")
+    res = _number(resolution_deg, "resolution_deg")
+    if not res > 0:
+        raise InputError("resolution_deg", f"= {resolution_deg!r}; expected a positive number")
+    if links is not None:
+        if not isinstance(links, list) or not all(isinstance(x, str) for x in links):
+            raise InputError("admissible_links", "expected a list of link names")
+        links = tuple(links)
+    return admissible, res, links

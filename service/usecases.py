@@ -19,6 +19,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 from geometry.errors import BudgetExceeded, Cancelled
 from geometry.options import ExactOptions, VerifyOptions
 from service.documents import SpansInput, VerifyInput
@@ -33,6 +35,9 @@ Progress = Callable[[dict[str, Any]], None]
 # Smallest time budget handed to a later device once the request's budget is spent:
 # it then reports "undecided" pairs instead of failing.
 _MIN_TIME_S = 1e-3
+# Exact-mode nodes per (cable, link) decision of one admissible-range cell: a cell
+# left undecided is split, so a small budget per cell is enough.
+ADMISSIBLE_CELL_NODES = 300
 
 
 def _is_set(cancel: CancelFlag | None) -> bool:
@@ -129,8 +134,10 @@ def verification_report(
     if progress is not None:
         progress({"stage": "spans", "elapsed_s": t1 - budget.started})
     if inp.mode == "exact":
-        rows, verdicts, count = _exact_rows(span_set, inp, budget, progress)
+        rows, verdicts, count, pens = _exact_rows(span_set, inp, budget, progress)
         results = [_exact_result(name, pair, config) for name, pair, config in rows]
+        for result, pen in zip(results, pens, strict=True):
+            result["penetration"] = pen
         head: dict[str, Any] = {"mode": "exact", "clearance": inp.clearance}
         tail = {"nodes": count}
     else:
@@ -143,11 +150,16 @@ def verification_report(
             result["upper_m"] - result["lower_m"] <= inp.options.tolerance_m
         )
     notes = [f"{entry.device.name}: {note}" for entry in inp.devices for note in entry.device.notes]
+    extra: dict[str, Any] = {}
+    if inp.admissible:
+        extra["admissible"] = admissible_report(inp, inp.resolution_deg, links=inp.admissible_links)
+    t2 = time.perf_counter()
     return {
         **head,
         "results": results,
         "summary": _summary(rows, results, verdicts),
         "notes": notes,
+        **extra,
         "timing": {"spans_s": t1 - t0, "verify_s": t2 - t1, "total_s": t2 - budget.started},
         **tail,
     }
@@ -197,6 +209,7 @@ def _exact_rows(span_set: SpanSet, inp: VerifyInput, budget: Budget, progress: P
     from geometry.verify import verify_spans
 
     rows: list[tuple[str, ExactPairResult, tuple[str, ...]]] = []
+    pens: list[dict | None] = []
     nodes = 0
     for k, entry in enumerate(inp.devices):
 
@@ -232,7 +245,31 @@ def _exact_rows(span_set: SpanSet, inp: VerifyInput, budget: Budget, progress: P
         )
         nodes += result.nodes
         rows.extend((entry.device.name, p, result.config_names) for p in result.pairs)
-    return rows, VERDICTS, nodes
+        pens.extend(_penetration(span_set, entry, p) for p in result.pairs)
+    return rows, VERDICTS, nodes, pens
+
+
+def _penetration(span_set: SpanSet, entry: Any, pair: ExactPairResult) -> dict | None:
+    """For a collision: how far the cable must move to clear the link's hull at the
+    witness (geometry.penetration, docs/designer.md §3); None otherwise."""
+    if pair.verdict != "collision":
+        return None
+    from geometry.penetration import penetration
+
+    robot = span_set.robot
+    i = robot.names.index(pair.cable)
+    ell = [lk.name for lk in entry.device.links].index(pair.link)
+    w = pair.witness
+    rot = robot.euler.matrices(np.asarray(w.angles_rad, dtype=float)[None])[0]
+    a = rot.T @ (robot.base_anchors[i] - w.position_m)
+    tf = entry.sweep.link_transforms(np.asarray(w.config, dtype=float)[None])[0, ell]
+    hull = entry.device.links[ell].hull_vertices @ tf[:3, :3].T + tf[:3, 3]
+    depth, direction = penetration(robot.platform_anchors[i], a, hull)
+    return {
+        "depth_m": depth,
+        "direction": [float(v) for v in direction],
+        "clear_by_m": depth + float(pair.margin_m),
+    }
 
 
 def _summary(rows: list, results: list[dict[str, Any]], verdicts: Sequence[str]) -> dict[str, Any]:
@@ -320,6 +357,135 @@ def _exact_result(
         },
         "nodes": int(pair.nodes),
     }
+
+
+def admissible_report(
+    inp: VerifyInput,
+    resolution_deg: float,
+    resolution_m: float = 1e-3,
+    links: tuple[str, ...] | None = None,
+) -> list:
+    """Admissible joint ranges of every device (geometry.admissible), as JSON.
+
+    Each item: ``{"device", "link", "joint", "kind", "cells", "ranges": [{"lower_m",
+    "upper_m", "lower_deg", "upper_deg", "status", "cables", "witnesses"}]}``; values
+    are radians/metres in ``lower_m``/``upper_m`` (named for the schema: metres for a
+    prismatic joint, radians for a revolute one) and degrees in ``*_deg``.
+    """
+    import math
+
+    from geometry.admissible import admissible_ranges
+    from geometry.sweep import JointSweep
+
+    span_set = spans(inp.spans)
+    out = []
+    options = ExactOptions(
+        tolerance_m=inp.options.tolerance_m,
+        safety_margin_m=inp.options.safety_margin_m,
+        max_nodes=min(inp.exact_max_nodes, ADMISSIBLE_CELL_NODES),
+        time_limit_s=inp.options.time_limit_s,
+    )
+    for entry in inp.devices:
+        if not isinstance(entry.sweep, JointSweep):
+            continue
+        for adm in admissible_ranges(
+            span_set,
+            entry.sweep,
+            math.radians(resolution_deg),
+            resolution_m,
+            options,
+            time_limit_s=inp.options.time_limit_s,
+            links=links,
+        ):
+            out.append(
+                {
+                    "device": entry.device.name,
+                    "link": adm.link,
+                    "joint": adm.joint,
+                    "kind": adm.kind,
+                    "cells": adm.cells,
+                    "ranges": [
+                        {
+                            "lower_m": r.lower,
+                            "upper_m": r.upper,
+                            "lower_deg": math.degrees(r.lower),
+                            "upper_deg": math.degrees(r.upper),
+                            "status": r.status,
+                            "cables": list(r.cables),
+                            "witnesses": [
+                                {
+                                    "position_m": [float(v) for v in w.position_m],
+                                    "angles_deg": [float(v) for v in w.angles_deg],
+                                    "config": [float(v) for v in w.config],
+                                    "distance_m": float(w.distance_m),
+                                }
+                                for w in r.witnesses
+                            ],
+                        }
+                        for r in adm.ranges
+                    ],
+                }
+            )
+    return out
+
+
+def scene_glb(inp: VerifyInput, report: dict[str, Any], units: str) -> bytes:
+    """One GLB of the scene at the witness of ``report["summary"]["clearance"]``
+    (the pair attaining the minimum clearance), platform frame, in ``units``.
+
+    Named nodes: ``span_<cable>`` (each span polyhedron), ``link_<name>`` (each link
+    of that device at the witness configuration) and ``cable_<cable>`` (each cable
+    at the witness pose, a triangular prism of the cable's radius, at least 1 mm).
+    Exact mode's witness carries its pose; span mode's carries a configuration
+    only, and the cables are drawn at the workspace's centre pose.
+    """
+    from geometry.mesh_files import export_scale, export_scene
+
+    export_scale(units, "units")
+    span_set = spans(inp.spans)
+    best = report["summary"]["clearance"]
+    entry = next(e for e in inp.devices if e.device.name == best["device"])
+    witness = best["witness"]
+    names = list(entry.sweep.names)
+    if "config" in witness:  # exact mode
+        q = np.array([witness["config"][n] for n in names], dtype=float)
+        position = np.asarray(witness["position_m"], dtype=float)
+        angles = np.asarray(witness["angles_rad"], dtype=float)
+    else:
+        q = np.array([witness[n] for n in names], dtype=float)
+        ws = inp.spans.workspace
+        position = 0.5 * (ws.position_min + ws.position_max)
+        angles = ws.angle_center
+    nodes = []
+    robot = span_set.robot
+    for i, poly in enumerate(span_set.polyhedra):
+        nodes.append((f"span_{robot.names[i]}", poly.vertices, poly.triangles()))
+    tfs = entry.sweep.link_transforms(q[None])[0]
+    for link, tf in zip(entry.device.links, tfs, strict=True):
+        nodes.append(
+            (f"link_{link.name}", link.vertices @ tf[:3, :3].T + tf[:3, 3], link.triangles)
+        )
+    rot = robot.euler.matrices(angles[None])[0]
+    for i, name in enumerate(robot.names):
+        b = robot.platform_anchors[i]
+        a = rot.T @ (robot.base_anchors[i] - position)
+        nodes.append((f"cable_{name}", *_prism(b, a, max(float(robot.radii[i]), 1e-3))))
+    return export_scene(nodes, units)
+
+
+def _prism(b: np.ndarray, a: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """A closed triangular prism of circumradius ``radius`` around segment b → a."""
+    u = a - b
+    u = u / np.linalg.norm(u)
+    e1 = np.cross(u, [1.0, 0.0, 0.0] if abs(u[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(u, e1)
+    ring = [radius * (np.cos(t) * e1 + np.sin(t) * e2) for t in (0.0, 2.1, 4.2)]
+    v = np.array([b + r for r in ring] + [a + r for r in ring])
+    t = np.array(
+        [[0, 2, 1], [3, 4, 5], [0, 1, 4], [0, 4, 3], [1, 2, 5], [1, 5, 4], [2, 0, 3], [2, 3, 5]]
+    )
+    return v, t
 
 
 # Task kind -> use case, for an executor (service.executor) running tasks by name.

@@ -90,6 +90,7 @@ def scratch(tmp_path_factory: pytest.TempPathFactory) -> Path:
         (root / name).write_text(text, encoding="utf-8")
     (root / "tests").mkdir()
     (root / "tests" / "data").symlink_to(REPO / "tests" / "data")
+    (root / "examples").symlink_to(REPO / "examples")
     return root
 
 

@@ -51,14 +51,24 @@ def add_spans_command(subparsers: argparse._SubParsersAction) -> None:
         "--format",
         choices=MESH_FORMATS,
         default=None,
-        help="mesh format for --export (default stl), in metres",
+        help="mesh format for --export (default stl)",
+    )
+    parser.add_argument(
+        "--units",
+        default="m",
+        help="length unit of --export: m (default), cm, mm or in",
     )
     parser.set_defaults(run=run_spans)
+
+
+UNIT_NAMES = {"m": "metres", "cm": "centimetres", "mm": "millimetres", "in": "inches"}
 
 
 def run_spans(args: argparse.Namespace) -> int:
     if args.format is not None and args.export is None:
         raise InputError("--format", "needs --export DIR")
+    if args.units not in UNIT_NAMES:
+        raise InputError("--units", f"= {args.units!r}; expected one of {list(UNIT_NAMES)}")
     robot, workspace = load_robot_and_workspace(args)
     tolerances = dataclasses.replace(DEFAULT, enclosure_m=args.tolerance)
     started = time.perf_counter()
@@ -69,10 +79,11 @@ def run_spans(args: argparse.Namespace) -> int:
     else:
         print(span_table(span_set, elapsed_s))
     if args.export is not None:
-        paths = export_spans(span_set, args.export, args.format or "stl")
+        paths = export_spans(span_set, args.export, args.format or "stl", args.units)
         names = ", ".join(p.name for p in paths)
         fmt = (args.format or "stl").upper()
-        note = f"wrote {len(paths)} {fmt} meshes (metres, platform frame) to {args.export}: {names}"
+        unit = UNIT_NAMES[args.units]
+        note = f"wrote {len(paths)} {fmt} meshes ({unit}, platform frame) to {args.export}: {names}"
         print(note, file=sys.stderr if args.json else sys.stdout)
     return 0
 
@@ -103,7 +114,7 @@ def span_table(spans: SpanSet, elapsed_s: float) -> str:
     return "\n".join(lines)
 
 
-def export_spans(spans: SpanSet, directory: Path, file_type: str) -> list[Path]:
+def export_spans(spans: SpanSet, directory: Path, file_type: str, units: str = "m") -> list[Path]:
     """Write ``span_<cable>.<file_type>`` per cable (unsafe name characters become
     ``_``; a clash adds the cable index) and return the paths."""
     from geometry.mesh_files import export_mesh
@@ -120,7 +131,7 @@ def export_spans(spans: SpanSet, directory: Path, file_type: str) -> list[Path]:
         path = directory / f"{stem}.{file_type}"
         if path in paths:
             path = directory / f"{stem}_{i}.{file_type}"
-        data = export_mesh(poly.vertices, poly.triangles(), file_type)
+        data = export_mesh(poly.vertices, poly.triangles(), file_type, units)
         try:
             path.write_bytes(data)
         except OSError as exc:

@@ -39,11 +39,12 @@ from service.documents import (
     directory_resolver,
     parse_device,
     parse_json,
+    parse_urdf_device,
     positive_int,
     verify_options,
 )
 from service.documents import VERIFY_DEFAULTS as DEFAULTS
-from service.usecases import verification_report
+from service.usecases import scene_glb, verification_report
 
 if TYPE_CHECKING:
     from geometry.robot import Robot
@@ -80,8 +81,61 @@ def add_verify_command(subparsers: argparse._SubParsersAction) -> None:
         "--device",
         metavar="FILE",
         type=Path,
-        help="device JSON file; mesh 'file' paths are relative to it "
-        "(default: the embedded 3-arm stabilizer)",
+        help="device JSON file (mesh 'file' paths relative to it) or URDF file (chosen by "
+        "the .urdf extension; meshes inside --mesh-dir) (default: the embedded stabilizer)",
+    )
+    parser.add_argument(
+        "--mesh-dir",
+        metavar="DIR",
+        type=Path,
+        help="URDF: the directory (package root) its meshes are read from, never outside "
+        "it; package://pkg/x.stl is DIR/x.stl (default: the URDF file's directory)",
+    )
+    parser.add_argument(
+        "--mount",
+        metavar="V",
+        type=float,
+        nargs=6,
+        help="URDF: the root link's pose on the platform, x y z (metres) roll pitch yaw "
+        "(degrees, URDF convention) (default: 0 0 0 0 0 0)",
+    )
+    parser.add_argument(
+        "--fail-on",
+        metavar="VERDICT",
+        action="append",
+        choices=("collision", "contact", "undecided", "uncertified"),
+        default=[],
+        help="exit with code 1 when a result has this verdict (repeatable; for CI)",
+    )
+    parser.add_argument(
+        "--scene",
+        metavar="FILE",
+        type=Path,
+        help="write one GLB of the scene at the minimum clearance's witness: the spans, "
+        "the device at the witness configuration and the cables (named nodes)",
+    )
+    parser.add_argument(
+        "--units",
+        default="m",
+        help="length unit of --scene: m (default), cm, mm or in",
+    )
+    parser.add_argument(
+        "--admissible",
+        action="store_true",
+        help="also compute each link's admissible joint ranges (exact mode, certified)",
+    )
+    parser.add_argument(
+        "--admissible-link",
+        metavar="LINK",
+        action="append",
+        help="admissible ranges: only this link (repeatable; default every link)",
+    )
+    parser.add_argument(
+        "--resolution-deg",
+        metavar="DEG",
+        type=float,
+        default=1.0,
+        help="admissible ranges: width of the smallest cell of a revolute joint (default 1)",
     )
     add_span_method_arguments(parser)
     parser.add_argument(
@@ -151,13 +205,31 @@ def run_verify(args: argparse.Namespace) -> int:
         exact_nodes = positive_int(args.exact_max_nodes, "exact_max_nodes")
     except InputError as exc:
         raise InputError(OPTION_NAMES.get(exc.field, exc.field), exc.message) from None
+    from geometry.mesh_files import export_scale
+
+    export_scale(args.units, "--units")
     robot, workspace = load_robot_and_workspace(args)
-    if args.device is None:
-        data, resolve = default_device_dict(), default_device_mesh
+    if args.device is not None and args.device.suffix.lower() == ".urdf":
+        mesh_dir = args.mesh_dir if args.mesh_dir is not None else args.device.parent
+        if not mesh_dir.is_dir():
+            raise InputError("--mesh-dir", f"= {str(mesh_dir)!r} is not a directory")
+        mount = None
+        if args.mount is not None:
+            mount = {"xyz": list(args.mount[:3]), "rpy_deg": list(args.mount[3:])}
+        entry = parse_urdf_device(
+            read_text(args.device, "--device"),
+            directory_resolver(mesh_dir),
+            limits,
+            str(args.device),
+            mount,
+        )
     else:
-        data = parse_json(read_text(args.device, "--device"), str(args.device))
-        resolve = directory_resolver(args.device.parent)
-    entry = parse_device(data, resolve, limits, "device")
+        if args.device is None:
+            data, resolve = default_device_dict(), default_device_mesh
+        else:
+            data = parse_json(read_text(args.device, "--device"), str(args.device))
+            resolve = directory_resolver(args.device.parent)
+        entry = parse_device(data, resolve, limits, "device")
     mode = getattr(args, "mode", "span")
     try:
         check_mode(mode, args.method)
@@ -170,6 +242,9 @@ def run_verify(args: argparse.Namespace) -> int:
         mode=mode,
         clearance=bool(getattr(args, "clearance", False)),
         exact_max_nodes=exact_nodes,
+        admissible=bool(args.admissible),
+        resolution_deg=_degrees(args.resolution_deg),
+        admissible_links=tuple(args.admissible_link) if args.admissible_link else None,
     )
     progress = None
     if mode == "exact" and not args.json and sys.stderr.isatty():
@@ -183,11 +258,70 @@ def run_verify(args: argparse.Namespace) -> int:
             sys.stderr.write("\r\033[K")
     if args.json:
         print(json.dumps(report))
-    elif mode == "exact":
-        print(exact_table(report, robot, entry, options))
     else:
-        print(verify_table(report, robot, entry, options))
-    return 0
+        if mode == "exact":
+            print(exact_table(report, robot, entry, options))
+        else:
+            print(verify_table(report, robot, entry, options))
+        print(clearance_line(report["summary"]))
+        for note in report.get("notes", []):
+            print(f"note: {note}")
+        if "admissible" in report:
+            print(admissible_table(report["admissible"]))
+    if args.scene is not None:
+        try:
+            data = scene_glb(inp, report, args.units)
+        except InputError as exc:
+            raise InputError(
+                "--" + exc.field if exc.field == "units" else exc.field, exc.message
+            ) from None
+        try:
+            args.scene.write_bytes(data)
+        except OSError as exc:
+            raise InputError("--scene", f"cannot write {args.scene}: {exc.strerror}") from None
+        print(f"wrote the scene ({args.units}, platform frame) to {args.scene}", file=sys.stderr)
+    failing = [r for r in report["results"] if r["verdict"] in set(args.fail_on)]
+    return 1 if failing else 0
+
+
+def clearance_line(summary: dict[str, Any]) -> str:
+    """The true minimum clearance over all pairs, its pair, and open intervals."""
+    c = summary["clearance"]
+    line = (
+        f"true minimum clearance in [{c['lower_m'] * 1e3:.3f}, {c['upper_m'] * 1e3:.3f}] mm: "
+        f"cable {c['cable']} × {c['link']}"
+    )
+    n = summary["intervals_not_closed"]
+    return line + (f"; {n} intervals not closed to the tolerance" if n else "")
+
+
+def _degrees(value: float) -> float:
+    if not (math.isfinite(value) and value > 0):
+        raise InputError("--resolution-deg", f"= {value!r}; expected a positive number")
+    return value
+
+
+def admissible_table(items: list[dict[str, Any]]) -> str:
+    """One line per joint range: link, joint, [lo, hi] (degrees or mm), status, cables."""
+    lines = ["admissible joint ranges (clear: certified for every pose and other joints):"]
+    for item in items:
+        deg = item["kind"] == "revolute"
+        for r in item["ranges"]:
+            lo, hi = (
+                (r["lower_deg"], r["upper_deg"])
+                if deg
+                else (r["lower_m"] * 1e3, r["upper_m"] * 1e3)
+            )
+            unit = "°" if deg else " mm"
+            what = (
+                f"hits cable {', '.join(r['cables'])}"
+                if r["status"] == "collision"
+                else r["status"]
+            )
+            lines.append(
+                f"{item['link']} {what} for {item['joint']} in [{lo:.2f}{unit}, {hi:.2f}{unit}]"
+            )
+    return "\n".join(lines)
 
 
 def _progress_bar(p: dict[str, Any]) -> None:

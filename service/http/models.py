@@ -282,6 +282,48 @@ class VerifyRequest(BaseModel):
     exact_max_nodes: int = Field(
         50_000, ge=1, description="Exact mode: branch-and-bound nodes per (cable, link) pair."
     )
+    admissible: bool = Field(
+        False,
+        description="Also compute each link's admissible joint ranges (certified by "
+        "exact mode, docs/designer.md §4): the response gets `admissible`.",
+    )
+    resolution_deg: float = Field(
+        1.0, gt=0, description="Admissible ranges: smallest cell of a revolute joint, degrees."
+    )
+    admissible_links: list[str] | None = Field(
+        None, description="Admissible ranges: only these links (default every link)."
+    )
+    mount: dict[str, Vector3] | None = Field(
+        None,
+        description="With a multipart `urdf` field: the URDF root link's pose on the "
+        'platform, {"xyz": [3] metres, "rpy_deg": [3]} (URDF roll-pitch-yaw).',
+    )
+
+
+class AdmissibleRange(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    lower_m: float = Field(description="Range start: radians (revolute) or metres (prismatic).")
+    upper_m: float = Field(description="Range end: radians (revolute) or metres (prismatic).")
+    lower_deg: float
+    upper_deg: float
+    status: Literal["clear", "collision", "undecided"] = Field(
+        description="clear: certified clear of every cable at every pose, other joints "
+        "over their full ranges; collision: a witnessed collision in the range."
+    )
+    cables: list[str] = Field(description="Cables with a witnessed collision in the range.")
+    witnesses: list[dict[str, Any]] = Field(description="One witness pose per cable.")
+
+
+class AdmissibleJoint(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    device: str
+    link: str
+    joint: str
+    kind: Literal["revolute", "prismatic"]
+    cells: int = Field(description="Exact decisions made.")
+    ranges: list[AdmissibleRange] = Field(description="Covering the joint's whole range.")
 
 
 class VerifyResult(BaseModel):
@@ -372,6 +414,9 @@ class VerifyResponse(BaseModel):
         description="What the import decided (e.g. a URDF link verified with its visual "
         "geometry for lack of collision geometry)."
     )
+    admissible: list[AdmissibleJoint] | None = Field(
+        None, description="With `admissible`: the admissible joint ranges."
+    )
     timing: VerifyTiming
     queries: int = Field(description="Distance queries made.")
 
@@ -396,6 +441,14 @@ class ExactWitness(BaseModel):
     link_point_base: Vector3 = Field(description="Nearest link point, p + R·x.", **_VECTOR3)
 
 
+class Penetration(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    depth_m: float = Field(description="Shortest translation of the cable segment off the hull.")
+    direction: Vector3 = Field(description="Unit direction of that translation.", **_VECTOR3)
+    clear_by_m: float = Field(description="depth_m + margin_m: the move that clears the margin.")
+
+
 class ExactVerifyResult(BaseModel):
     """Exact verdict of one (cable, link) pair over the whole workspace and sweep."""
 
@@ -415,6 +468,10 @@ class ExactVerifyResult(BaseModel):
     span_lower_m: float
     witness: ExactWitness
     interval_closed: bool = Field(description="upper_m − lower_m <= tolerance_m.")
+    penetration: Penetration | None = Field(
+        description="For a collision: the shortest move of the cable that clears the "
+        "link's hull at the witness (docs/designer.md §3); null otherwise."
+    )
     nodes: int = Field(description="Branch-and-bound nodes (0: span mode decided).")
 
 
@@ -438,6 +495,9 @@ class ExactVerifyResponse(BaseModel):
     results: list[ExactVerifyResult] = Field(description="Device-major, then cable, then link.")
     summary: ExactVerifySummary
     notes: list[str] = Field(description="What the import decided.")
+    admissible: list[AdmissibleJoint] | None = Field(
+        None, description="With `admissible`: the admissible joint ranges."
+    )
     timing: VerifyTiming
     nodes: int = Field(description="Branch-and-bound nodes, all pairs.")
 

@@ -17,6 +17,7 @@ class Form:
 
     fields: dict[str, str] = field(default_factory=dict)
     files: dict[str, bytes] = field(default_factory=dict)
+    filenames: dict[str, str] = field(default_factory=dict)  # field -> the part's file name
 
 
 def is_multipart(headers: Headers) -> bool:
@@ -46,6 +47,8 @@ async def parse_form(headers: Headers, body: bytes, max_parts: int, max_part_byt
         for name, value in form.multi_items():
             if isinstance(value, UploadFile):
                 result.files[name] = await value.read()
+                if value.filename:
+                    result.filenames[name] = value.filename
             else:
                 result.fields[name] = value
     finally:

@@ -30,9 +30,17 @@ from service.usecases import verification_report
 
 _MULTIPART_SCHEMA = {
     "type": "object",
-    "required": ["request"],
     "properties": {
-        "request": {"type": "string", "description": "The VerifyRequest JSON."},
+        "request": {
+            "type": "string",
+            "description": "The VerifyRequest JSON (required unless `urdf` is given).",
+        },
+        "urdf": {
+            "type": "string",
+            "format": "binary",
+            "description": "A URDF device (text or file); its meshes are the other file "
+            "fields, found by file name; `mount` in the request places its root link.",
+        },
     },
     "additionalProperties": {
         "type": "string",
@@ -77,29 +85,34 @@ async def post_verify(request: Request, tenant: str = Depends(computing_tenant))
     settings: Settings = request.app.state.settings
     body = await request.body()
     uploads: dict[str, bytes] | None = None
+    urdf = None
     if is_multipart(request.headers):
-        data, uploads = await _multipart(request, body, settings)
+        data, uploads, urdf = await _multipart(request, body, settings)
     else:
         data = parse_body(body)
 
     def run() -> dict[str, Any]:
-        return verification_report(verify_input(data, uploads, settings), started=started)
+        return verification_report(verify_input(data, uploads, settings, urdf), started=started)
 
     return JSONResponse(await run_in_threadpool(run))
 
 
-async def _multipart(
-    request: Request, body: bytes, settings: Settings
-) -> tuple[Any, dict[str, bytes]]:
-    """The ``request`` field's JSON (a text or a file field) and every file field."""
+async def _multipart(request: Request, body: bytes, settings: Settings):
+    """The ``request`` field's JSON (a text or a file field), every file field, and
+    the ``urdf`` field with the uploads' file names (or None)."""
     form = await parse_form(request.headers, body, settings.max_uploads, settings.max_body_bytes)
     text: str | bytes | None = form.fields.pop("request", None)
     if text is None:
         text = form.files.pop("request", None)
+    urdf: str | bytes | None = form.fields.pop("urdf", None)
+    if urdf is None:
+        urdf = form.files.pop("urdf", None)
     for name in form.fields:
         raise InputError(
-            name, "unexpected text field; a multipart request holds 'request' and mesh files"
+            name,
+            "unexpected text field; a multipart request holds 'request', 'urdf' and mesh files",
         )
-    if text is None:
+    if text is None and urdf is None:
         raise InputError("request", "is required: a form field holding the request JSON")
-    return parse_json(text, "request"), form.files
+    data = parse_json(text, "request") if text is not None else {}
+    return data, form.files, None if urdf is None else (urdf, form.filenames)
