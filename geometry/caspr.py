@@ -139,6 +139,8 @@ def robot_from_caspr(
             extra["com"] = platform["com"].tolist()
         if platform["q_initial"] is not None:
             extra["initial_pose"] = platform["q_initial"].tolist()
+        if platform["q_range"] is not None:
+            extra["workspace"] = caspr_workspace_dict(*platform["q_range"], platform)
     return Robot(
         name=str(robot_name),
         euler=EulerConvention(euler),
@@ -284,12 +286,44 @@ def _platform_link(root: Element) -> dict:
     q_initial = None
     if joint.get("q_initial") is not None:
         q_initial = _numbers(joint.get("q_initial"), f"{path}/joint/@q_initial", 6)
+    q_range = None
+    if joint.get("q_min") is not None or joint.get("q_max") is not None:
+        if joint.get("q_min") is None or joint.get("q_max") is None:
+            missing = "q_min" if joint.get("q_min") is None else "q_max"
+            raise InputError(f"{path}/joint/@{missing}", "is required with the other bound")
+        q_min = _numbers(joint.get("q_min"), f"{path}/joint/@q_min", 6)
+        q_max = _numbers(joint.get("q_max"), f"{path}/joint/@q_max", 6)
+        for k in range(6):
+            if q_min[k] > q_max[k]:
+                raise InputError(
+                    f"{path}/joint/@q_min",
+                    f"[{k}] = {q_min[k]:g} is above q_max[{k}] = {q_max[k]:g}",
+                )
+        q_range = (q_min, q_max)
     return {
         "name": link.get("name"),
         "euler": JOINT_EULER[jtype],
         "parent_location": parent_location,
         "com": com,
         "q_initial": q_initial,
+        "q_range": q_range,
+    }
+
+
+def caspr_workspace_dict(q_min: np.ndarray, q_max: np.ndarray, platform: dict) -> dict:
+    """The workspace document of the bodies' ``q_min``/``q_max`` (CASPR's joint
+    coordinates: x, y, z in metres relative to the parent location, then the Euler
+    angles of the joint type in radians). cablespan's pose p is CASPR's q[0:3] (the
+    parent location is taken out of the base anchors, see the module docstring) and
+    CASPR's SPATIAL_EULER_XYZ angles are the robot's ``'XYZ'`` angles one for one, so
+    the conversion is radians to degrees."""
+    return {
+        "position": {"min": q_min[:3].tolist(), "max": q_max[:3].tolist()},
+        "orientation": {
+            "min": np.rad2deg(q_min[3:]).tolist(),
+            "max": np.rad2deg(q_max[3:]).tolist(),
+        },
+        "source": f"CASPR bodies q_min/q_max, joint {platform['euler']!r}",
     }
 
 

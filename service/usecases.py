@@ -344,6 +344,8 @@ def _exact_result(
         "margin_m": float(pair.margin_m),
         "span_verdict": pair.span_verdict,
         "span_lower_m": float(pair.span_lower_m),
+        "stop_reason": pair.stop_reason,
+        "witness_kind": pair.witness_kind,
         "witness": {
             "position_m": [float(v) for v in w.position_m],
             "angles_deg": [float(v) for v in w.angles_deg],

@@ -269,3 +269,25 @@ def test_names_without_a_common_cable_prefix_are_kept():
     robot = robot_from_caspr(cables)
     assert robot.names[0] == "front-left"
     assert robot.names[1] == "cable 2"
+
+
+def test_bodies_q_range_becomes_the_robot_workspace_document():
+    from importlib import resources
+
+    from geometry.workspace import workspace_from_dict
+
+    root = resources.files("geometry").joinpath("data", "caspr")  # shipped with the package
+    cables = root.joinpath("CoGiRo_cables.xml").read_text("utf-8")
+    bodies = root.joinpath("CoGiRo_bodies.xml").read_text("utf-8")
+    robot = robot_from_caspr(cables, bodies)
+    doc = robot.extra["workspace"]
+    assert "q_min/q_max" in doc.pop("source")
+    ws = workspace_from_dict(doc)
+    # CoGiRo_bodies.xml: q_min="-7.0 -5.0 0.0 -3.1416 -3.1416 -3.1416", q_max the opposite.
+    assert ws.position_min.tolist() == [-7.0, -5.0, 0.0]
+    assert ws.position_max.tolist() == [7.0, 5.0, 5.0]
+    assert ws.angle_max.tolist() == pytest.approx([3.1416] * 3)
+    bad = bodies.replace('q_max="7.0 5.0 5.0', 'q_max="-8.0 5.0 5.0')
+    with pytest.raises(InputError) as exc:
+        robot_from_caspr(cables, bad)
+    assert exc.value.field.endswith("joint/@q_min")

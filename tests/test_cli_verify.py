@@ -138,7 +138,7 @@ def test_default_verdicts_follow_the_stabilizer_construction(default_json):
 def test_table_has_24_rows_with_the_json_values(capsys, default_json):
     code, out, err = run(["verify"], capsys)
     assert code == 0 and err == ""
-    title, header, *rows, footer = out.splitlines()
+    title, header, *rows, footer, clearance = out.splitlines()
     assert title.startswith("robot CoGiRo, 8 cables; device cogiro-stabilizer, 3 links;")
     assert "tolerance 1 mm, safety margin 0 mm" in title
     assert header.split()[:6] == ["cable", "link", "verdict", "lower", "mm", "upper"]
@@ -160,6 +160,11 @@ def test_table_has_24_rows_with_the_json_values(capsys, default_json):
     assert footer.startswith("verdicts: 18 clear, 6 contact, 0 undecided; worst: cable ")
     assert "minimum clearance 0.000 mm" in footer
     assert re.search(r"; \d+ distance queries$", footer)
+    c = default_json["summary"]["clearance"]
+    assert clearance == (
+        f"true minimum clearance in [{c['lower_m'] * 1e3:.3f}, {c['upper_m'] * 1e3:.3f}] mm: "
+        f"cable {c['cable']} × {c['link']}"
+    )
 
 
 # -------------------------------------------------------------------- device files

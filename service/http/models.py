@@ -468,6 +468,15 @@ class ExactVerifyResult(BaseModel):
     span_lower_m: float
     witness: ExactWitness
     interval_closed: bool = Field(description="upper_m − lower_m <= tolerance_m.")
+    stop_reason: str = Field(
+        description="Why the pair's search stopped: decided (verdict settled), closed "
+        "(interval reached the tolerance), span (span mode decided), nodes / time (its "
+        "budget ran out), exhausted (nothing left to split)."
+    )
+    witness_kind: str = Field(
+        description="collision: the cable comes within the margin at the witness; "
+        "closest_found: the closest pose and configuration found (the upper bound's)."
+    )
     penetration: Penetration | None = Field(
         description="For a collision: the shortest move of the cable that clears the "
         "link's hull at the witness (docs/designer.md §3); null otherwise."
