@@ -23,8 +23,9 @@ from fastapi.concurrency import run_in_threadpool
 from service import __version__
 from service.auth import Authenticator, TenantLimiter
 from service.http.middleware import BodyLimitMiddleware, RequestIdMiddleware
+from service.http.models import request_models
 from service.http.openapi import install_openapi
-from service.http.routes import health, spans, verify
+from service.http.routes import docs, health, spans, verify
 from service.problems import install_handlers, problem
 from service.settings import Settings, get_settings
 from service.store import Store
@@ -40,7 +41,7 @@ TAGS = [
     {"name": "verify", "description": "Certified clearance of devices against cables."},
 ]
 # One router per resource; add new resources here.
-ROUTERS = (health.router, spans.router, verify.router)
+ROUTERS = (health.router, spans.router, verify.router, docs.router)
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -51,9 +52,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         version=__version__,
         description=DESCRIPTION,
         openapi_tags=TAGS,
+        docs_url=None,  # served offline by routes/docs.py
+        redoc_url=None,  # ReDoc only exists as a CDN script
         lifespan=_lifespan,
     )
     app.state.settings = settings
+    app.state.models = request_models(settings)  # validate the bodies and are published
     # Opened lazily (per process and thread), so importing the app touches no file.
     app.state.store = Store(
         settings.data_dir, busy_timeout_ms=round(settings.db_busy_timeout_s * 1000)
@@ -67,11 +71,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     install_handlers(app)
     for router in ROUTERS:
         app.include_router(router)
+    app.mount(docs.ASSETS_PATH, docs.assets(), name="docs-assets")
     # Middleware: the last added runs first. The request id wraps everything so that
     # even a 413 carries it.
     app.add_middleware(BodyLimitMiddleware, max_body_bytes=settings.max_body_bytes)
     app.add_middleware(RequestIdMiddleware)
-    install_openapi(app)
+    install_openapi(app, app.state.models)
     return app
 
 

@@ -23,8 +23,9 @@ from fastapi.responses import JSONResponse
 from geometry.errors import InputError
 from service.auth import computing_tenant
 from service.documents import parse_body, parse_json, verify_input
-from service.http.models import ProblemDetails, VerifyOutput
+from service.http.models import VerifyOutput, validate_body
 from service.http.multipart import is_multipart, parse_form
+from service.problems import problem_responses
 from service.settings import Settings
 from service.usecases import verification_report
 
@@ -33,7 +34,9 @@ _MULTIPART_SCHEMA = {
     "properties": {
         "request": {
             "type": "string",
-            "description": "The VerifyRequest JSON (required unless `urdf` is given).",
+            "description": "The VerifyRequest JSON (a text or a file field).",
+            "contentMediaType": "application/json",
+            "contentSchema": {"$ref": "#/components/schemas/VerifyRequest"},
         },
         "urdf": {
             "type": "string",
@@ -63,8 +66,7 @@ router = APIRouter(tags=["verify"])
             "description": "One result per (device, cable, link): a VerifyResponse "
             "(mode span) or an ExactVerifyResponse (mode exact).",
         },
-        413: {"model": ProblemDetails, "description": "The body exceeds the size cap."},
-        422: {"model": ProblemDetails, "description": "Invalid input, field in `errors[].loc`."},
+        **problem_responses(413, 422),
     },
     openapi_extra={
         "requestBody": {
@@ -91,15 +93,19 @@ async def post_verify(request: Request, tenant: str = Depends(computing_tenant))
     else:
         data = parse_body(body)
 
+    values = validate_body(request.app.state.models.verify, data)
+
     def run() -> dict[str, Any]:
-        return verification_report(verify_input(data, uploads, settings, urdf), started=started)
+        return verification_report(verify_input(values, uploads, settings, urdf), started=started)
 
     return JSONResponse(await run_in_threadpool(run))
 
 
 async def _multipart(request: Request, body: bytes, settings: Settings):
-    """The ``request`` field's JSON (a text or a file field), every file field, and
-    the ``urdf`` field with the uploads' file names (or None)."""
+    """The ``request`` field's JSON (a text or a file field), every other part as the
+    mesh files that ``upload`` references name (a text part counts as a file: the
+    published schema cannot tell them apart), and the ``urdf`` part with the parts'
+    file names (or None)."""
     form = await parse_form(request.headers, body, settings.max_uploads, settings.max_body_bytes)
     text: str | bytes | None = form.fields.pop("request", None)
     if text is None:
@@ -107,12 +113,9 @@ async def _multipart(request: Request, body: bytes, settings: Settings):
     urdf: str | bytes | None = form.fields.pop("urdf", None)
     if urdf is None:
         urdf = form.files.pop("urdf", None)
-    for name in form.fields:
-        raise InputError(
-            name,
-            "unexpected text field; a multipart request holds 'request', 'urdf' and mesh files",
-        )
+    uploads = {name: value.encode("utf-8") for name, value in form.fields.items()}
+    uploads.update(form.files)
     if text is None and urdf is None:
         raise InputError("request", "is required: a form field holding the request JSON")
     data = parse_json(text, "request") if text is not None else {}
-    return data, form.files, None if urdf is None else (urdf, form.filenames)
+    return data, uploads, None if urdf is None else (urdf, form.filenames)
