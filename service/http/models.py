@@ -648,7 +648,7 @@ def request_models(settings: Settings) -> RequestModels:
         workspace: Any = _document(_WORKSPACE)
         method: MethodType = "certified"
         samples: SamplesType = documents.DEFAULT_SAMPLES
-        devices: DevicesField | None = None
+        devices: DevicesField
         tolerance_m: ToleranceMField = defaults.tolerance_m
         safety_margin_m: SafetyMarginMField = defaults.safety_margin_m
         max_nodes: MaxNodesField = defaults.max_nodes

@@ -93,7 +93,12 @@ async def post_verify(request: Request, tenant: str = Depends(computing_tenant))
     else:
         data = parse_body(body)
 
-    values = validate_body(request.app.state.models.verify, data)
+    if urdf is not None and isinstance(data, dict) and "devices" not in data:
+        # The URDF part is the device: validate the rest of the body around it.
+        values = validate_body(request.app.state.models.verify, {**data, "devices": [{}]})
+        values["devices"] = None
+    else:
+        values = validate_body(request.app.state.models.verify, data)
 
     def run() -> dict[str, Any]:
         return verification_report(verify_input(values, uploads, settings, urdf), started=started)
