@@ -64,7 +64,6 @@ VERIFY_KEYS = (
     "exact_max_nodes",
     "admissible",
     "resolution_deg",
-    "admissible_links",
     "mount",
 )
 # Fields named by the geometry core that have another name in a request body.
@@ -645,12 +644,10 @@ def verify_input(
                 urdf_upload_resolver(uploads or {}, filenames),
                 limits,
                 "urdf",
-                body.get("mount"),
+                _plain(body.get("mount")),
                 settings.max_joints,
             ),
         )
-    elif body.get("mount") is not None:
-        raise InputError("mount", "places a URDF device: send the URDF in a 'urdf' field")
     robot_data = body.get("robot")
     robot = robot_document(
         robot_data, max_cables=settings.max_cables, max_magnitude=settings.max_magnitude
@@ -678,6 +675,12 @@ def verify_input(
         resolution_deg,
         links,
     )
+
+
+def _plain(value: Any) -> Any:
+    """A validated sub-model as its dict (validate_body may hand either)."""
+    dump = getattr(value, "model_dump", None)
+    return dump() if dump is not None else value
 
 
 def admissible_options(

@@ -246,6 +246,17 @@ class DeviceDocument(BaseModel):
     )
 
 
+class Mount(BaseModel):
+    """A URDF root link's pose on the platform."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    xyz: Vector3 = Field([0.0, 0.0, 0.0], description="Metres.", **_VECTOR3)
+    rpy_deg: Vector3 = Field(
+        [0.0, 0.0, 0.0], description="URDF roll-pitch-yaw, degrees.", **_VECTOR3
+    )
+
+
 class AdmissibleRange(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
@@ -705,13 +716,10 @@ def request_models(settings: Settings) -> RequestModels:
         resolution_deg: float = Field(
             1.0, gt=0, description="Admissible ranges: smallest cell of a revolute joint, degrees."
         )
-        admissible_links: list[str] | None = Field(
-            None, description="Admissible ranges: only these links (default every link)."
-        )
-        mount: dict[str, list[float]] | None = Field(
+        mount: Mount | None = Field(
             None,
-            description="With a multipart `urdf` field: the URDF root link's pose on the "
-            'platform, {"xyz": [3] metres, "rpy_deg": [3]} (URDF roll-pitch-yaw).',
+            description="With a multipart `urdf` part: the URDF root link's pose on the "
+            "platform (ignored without one).",
         )
 
         @model_validator(mode="after")

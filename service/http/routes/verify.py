@@ -38,12 +38,6 @@ _MULTIPART_SCHEMA = {
             "contentMediaType": "application/json",
             "contentSchema": {"$ref": "#/components/schemas/VerifyRequest"},
         },
-        "urdf": {
-            "type": "string",
-            "format": "binary",
-            "description": "A URDF device (text or file); its meshes are the other file "
-            "fields, found by file name; `mount` in the request places its root link.",
-        },
     },
     "additionalProperties": {
         "type": "string",
@@ -79,7 +73,9 @@ router = APIRouter(tags=["verify"])
     },
 )
 async def post_verify(request: Request, tenant: str = Depends(computing_tenant)) -> JSONResponse:
-    """Robot and workspace default to the embedded CoGiRo; ``devices`` is required.
+    """Robot and workspace default to the embedded CoGiRo; ``devices`` is required,
+    unless a multipart part ``urdf`` holds a URDF device (its meshes are the other file
+    parts, found by file name; the request's ``mount`` places its root link).
     Span mode verdicts: clear (lower > margin), contact (upper <= margin), undecided.
     Exact mode (``mode: "exact"``) verdicts: collision (with a witness pose), clear
     (with the certified true clearance), undecided."""
