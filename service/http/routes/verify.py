@@ -34,7 +34,6 @@ from service.usecases import verification_report
 
 _MULTIPART_SCHEMA = {
     "type": "object",
-    "required": ["request"],
     "properties": {
         "request": {
             "type": "string",
@@ -85,7 +84,9 @@ async def post_verify(
         None, description="'html': the HTML report instead of the JSON (also Accept: text/html)"
     ),
 ) -> Response:
-    """Robot and workspace default to the embedded CoGiRo; ``devices`` is required.
+    """Robot and workspace default to the embedded CoGiRo; ``devices`` is required,
+    unless a multipart part ``urdf`` holds a URDF device (its meshes are the other file
+    parts, found by file name; the request's ``mount`` places its root link).
     Span mode verdicts: clear (lower > margin), contact (upper <= margin), undecided.
     Exact mode (``mode: "exact"``) verdicts: collision (with a witness pose), clear
     (with the certified true clearance), undecided. ``?format=html`` returns the
@@ -94,19 +95,25 @@ async def post_verify(
     settings: Settings = request.app.state.settings
     body = await request.body()
     uploads: dict[str, bytes] | None = None
+    urdf = None
     if is_multipart(request.headers):
-        data, uploads = await _multipart(request, body, settings)
+        data, uploads, urdf = await _multipart(request, body, settings)
     else:
         data = parse_body(body)
 
-    values = validate_body(request.app.state.models.verify, data)
+    if urdf is not None and isinstance(data, dict) and "devices" not in data:
+        # The URDF part is the device: validate the rest of the body around it.
+        values = validate_body(request.app.state.models.verify, {**data, "devices": [{}]})
+        values["devices"] = None
+    else:
+        values = validate_body(request.app.state.models.verify, data)
     if wants_html(request, format):
         return HTMLResponse(
-            await run_in_threadpool(_html_report, values, uploads, settings, started)
+            await run_in_threadpool(_html_report, values, uploads, settings, started, urdf)
         )
 
     def run() -> dict[str, Any]:
-        return verification_report(verify_input(values, uploads, settings), started=started)
+        return verification_report(verify_input(values, uploads, settings, urdf), started=started)
 
     payload = {"data": values, "uploads": uploads, "settings": settings, "started": started}
     limit_s = settings.max_time_limit_s
@@ -124,27 +131,30 @@ def wants_html(request: Request, fmt: str | None) -> bool:
 
 
 def _html_report(
-    data: Any, uploads: dict[str, bytes] | None, settings: Settings, started: float
+    data: Any, uploads: dict[str, bytes] | None, settings: Settings, started: float, urdf=None
 ) -> str:
     """The verification's HTML report (`service.report.html`)."""
     from service.report.html import verification_page
 
-    inp = verify_input(data, uploads, settings)
+    inp = verify_input(data, uploads, settings, urdf)
     return verification_page(inp, verification_report(inp, started=started))
 
 
-async def _multipart(
-    request: Request, body: bytes, settings: Settings
-) -> tuple[Any, dict[str, bytes]]:
-    """The ``request`` field's JSON (a text or a file field) and every other part, as
-    the mesh files that ``upload`` references name (a text part counts as a file: the
-    published schema cannot tell them apart)."""
+async def _multipart(request: Request, body: bytes, settings: Settings):
+    """The ``request`` field's JSON (a text or a file field), every other part as the
+    mesh files that ``upload`` references name (a text part counts as a file: the
+    published schema cannot tell them apart), and the ``urdf`` part with the parts'
+    file names (or None)."""
     form = await parse_form(request.headers, body, settings.max_uploads, settings.max_body_bytes)
     text: str | bytes | None = form.fields.pop("request", None)
     if text is None:
         text = form.files.pop("request", None)
+    urdf: str | bytes | None = form.fields.pop("urdf", None)
+    if urdf is None:
+        urdf = form.files.pop("urdf", None)
     uploads = {name: value.encode("utf-8") for name, value in form.fields.items()}
     uploads.update(form.files)
-    if text is None:
+    if text is None and urdf is None:
         raise InputError("request", "is required: a form field holding the request JSON")
-    return parse_json(text, "request"), uploads
+    data = parse_json(text, "request") if text is not None else {}
+    return data, uploads, None if urdf is None else (urdf, form.filenames)
