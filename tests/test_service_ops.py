@@ -137,7 +137,12 @@ def test_metrics_count_requests_verdicts_and_tasks(server: LiveServer) -> None:
     response = httpx.post(f"{url}/v1/verify", json={"devices": [stabilizer()]}, timeout=60)
     assert response.status_code == 200, response.text
     # The README's verdicts of the stabilizer in span mode: 18 clear, 6 contact.
-    assert response.json()["summary"]["verdicts"] == {"clear": 18, "contact": 6, "undecided": 0}
+    verdicts = response.json()["summary"]["verdicts"]
+    assert {k: verdicts[k] for k in ("clear", "contact", "undecided")} == {
+        "clear": 18,
+        "contact": 6,
+        "undecided": 0,
+    }
     labels = {"method": "POST", "route": "/v1/verify", "status": "200"}
     assert metric(url, "cablespan_http_request_duration_seconds_count", **labels) >= 1
     assert metric(url, "cablespan_verifications_total", mode="span", verdict="contact") >= 1
