@@ -32,7 +32,7 @@ def test_public_package_exports_what_it_lists() -> None:
     assert isinstance(spans, cablespan.SpanSet) and len(spans.polyhedra) == 8
     device = cablespan.stabilizer()
     result = cablespan.verify(spans, device.sweep)
-    assert result.counts() == {"clear": 18, "contact": 6, "undecided": 0}
+    assert result.counts() == {"clear": 18, "contact": 6, "undecided": 0, "uncertified": 0}
 
 
 def test_py_typed_ships_with_the_package() -> None:
