@@ -23,16 +23,44 @@ def export_mesh(
 ) -> bytes:
     """Encode a triangle mesh as STL (binary), OBJ or GLB bytes.
 
-    vertices : (V, 3) float, metres; written in ``units`` ('m' or 'mm'; GLB is
-    always metres by the glTF spec). Binary STL stores float32 coordinates.
+    vertices : (V, 3) float, metres; written in ``units`` (one of UNIT_SCALE: the
+    coordinates are divided by the unit's length). glTF viewers read GLB
+    coordinates as metres, so a GLB in "mm" shows 1000× larger there; CAD tools
+    that ask for the unit read it as written. Binary STL stores float32 coordinates.
     """
     if file_type not in EXPORT_TYPES:
         raise InputError("format", f"= {file_type!r}; expected one of {list(EXPORT_TYPES)}")
-    if units not in UNIT_SCALE or (file_type == "glb" and units != "m"):
-        raise InputError("units", f"= {units!r}; expected 'm' or 'mm' ('m' for GLB)")
-    v = np.asarray(vertices, dtype=np.float64) / UNIT_SCALE[units]
+    scale = export_scale(units)
+    v = np.asarray(vertices, dtype=np.float64) / scale
     tm = trimesh.Trimesh(vertices=v, faces=triangles, process=False)
     data = tm.export(file_type=file_type)
+    return data if isinstance(data, bytes) else data.encode()
+
+
+def export_scale(units: str, field: str = "units") -> float:
+    """Metres per unit of an export unit, or InputError naming ``field``."""
+    if not isinstance(units, str) or units not in UNIT_SCALE:
+        raise InputError(field, f"= {units!r}; expected one of {list(UNIT_SCALE)}")
+    return UNIT_SCALE[units]
+
+
+def export_scene(nodes: list[tuple[str, np.ndarray, np.ndarray]], units: str = "m") -> bytes:
+    """One GLB holding one named node per (name, vertices (V, 3) metres, triangles).
+
+    Coordinates are written in ``units`` (see `export_mesh`); node and mesh names are
+    the given names, in order (names must be unique).
+    """
+    scale = export_scale(units)
+    scene = trimesh.Scene()
+    seen: set[str] = set()
+    for name, vertices, triangles in nodes:
+        if name in seen:
+            raise ValueError(f"duplicate scene node name {name!r}")
+        seen.add(name)
+        v = np.asarray(vertices, dtype=np.float64) / scale
+        tm = trimesh.Trimesh(vertices=v, faces=np.asarray(triangles), process=False)
+        scene.add_geometry(tm, node_name=name, geom_name=name)
+    data = scene.export(file_type="glb")
     return data if isinstance(data, bytes) else data.encode()
 
 

@@ -441,9 +441,24 @@ def spans_input(data: Any, settings: Settings) -> SpansInput:
     return SpansInput(robot, workspace, method, samples, tolerances)
 
 
-def verify_input(data: Any, uploads: Mapping[str, bytes] | None, settings: Settings) -> VerifyInput:
+def device_limits(settings: Settings, max_triangles: int | None = None) -> DeviceLimits:
+    """The server's caps on one device (``max_triangles``: a request's lower cap)."""
+    return DeviceLimits(
+        max_triangles=settings.max_triangles if max_triangles is None else max_triangles,
+        max_links=settings.max_links,
+        max_vertices=settings.max_vertices,
+    )
+
+
+def verify_input(
+    data: Any,
+    uploads: Mapping[str, bytes] | None,
+    settings: Settings,
+    devices: tuple[DeviceSweep, ...] | None = None,
+) -> VerifyInput:
     """The body of ``POST /v1/verify`` (or its multipart ``request`` field, with the
-    multipart file fields as `uploads`)."""
+    multipart file fields as `uploads`). ``devices``: already parsed devices (stored
+    ones) instead of the body's ``devices`` key."""
     data = _object(data, VERIFY_KEYS)
     options = verify_options(
         data.get("tolerance_m", VERIFY_DEFAULTS.tolerance_m),
@@ -457,14 +472,13 @@ def verify_input(data: Any, uploads: Mapping[str, bytes] | None, settings: Setti
             "time_limit_s",
             f"= {options.time_limit_s:g}; at most {settings.max_time_limit_s:g} s allowed",
         )
-    limits = DeviceLimits(
-        max_triangles=positive_int(
+    limits = device_limits(
+        settings,
+        positive_int(
             data.get("max_triangles", settings.max_triangles),
             "max_triangles",
             settings.max_triangles,
         ),
-        max_links=settings.max_links,
-        max_vertices=settings.max_vertices,
     )
     mode = data.get("mode", "span")
     clearance = data.get("clearance", False)
@@ -480,18 +494,22 @@ def verify_input(data: Any, uploads: Mapping[str, bytes] | None, settings: Setti
     )
     check_mode(mode, method)
     devices_data = data.get("devices")
-    if devices_data is None:
+    if devices is not None:
+        if devices_data is not None:
+            raise InputError("devices", "give either devices or device_ids, not both")
+    elif devices_data is None:
         raise InputError("devices", "is required: a list of at least one device")
-    if not isinstance(devices_data, list) or not devices_data:
-        raise InputError("devices", "expected a non-empty list of devices")
-    _cap_list(devices_data, settings.max_devices, "devices", "devices")
-    resolve = upload_resolver(uploads)
-    devices = tuple(
-        parse_device(
-            d, resolve, limits, f"devices[{k}]", settings.max_joints, settings.max_keyframes
+    if devices is None:
+        if not isinstance(devices_data, list) or not devices_data:
+            raise InputError("devices", "expected a non-empty list of devices")
+        _cap_list(devices_data, settings.max_devices, "devices", "devices")
+        resolve = upload_resolver(uploads)
+        devices = tuple(
+            parse_device(
+                d, resolve, limits, f"devices[{k}]", settings.max_joints, settings.max_keyframes
+            )
+            for k, d in enumerate(devices_data)
         )
-        for k, d in enumerate(devices_data)
-    )
     robot_data = data.get("robot")
     robot = robot_document(robot_data, max_cables=settings.max_cables)
     workspace = resolve_workspace(data.get("workspace"), robot_data)

@@ -36,12 +36,19 @@ if TYPE_CHECKING:
 PROBLEM_MEDIA_TYPE = "application/problem+json"
 PROBLEM_BASE = "https://cablespan.dev/problems/"
 
+
+class NotFound(CablespanError):
+    """An id the caller's tenant does not own (unknown, or another tenant's: the
+    same answer, so that ids leak nothing)."""
+
+
 # Error class -> (HTTP status, CLI exit code). Looked up along the class's MRO, so
 # the most specific entry wins.
 ERROR_TABLE: dict[type[CablespanError], tuple[int, int]] = {
     InputError: (422, 2),  # the caller's input is invalid
     BudgetExceeded: (422, 1),  # the input needs more work than one request may take
     Cancelled: (503, 1),  # the computation was stopped (client gone, job cancelled)
+    NotFound: (404, 1),  # never 403: another tenant's id is not found either
     CablespanError: (500, 1),
 }
 # Problem type slug and title of a domain error class (same MRO lookup).
@@ -49,6 +56,7 @@ ERROR_SLUGS: dict[type[CablespanError], tuple[str, str]] = {
     InputError: ("invalid-input", "Invalid input"),
     BudgetExceeded: ("budget-exceeded", "Budget exceeded"),
     Cancelled: ("cancelled", "Cancelled"),
+    NotFound: ("not-found", "Not found"),
     CablespanError: ("internal-error", "Internal error"),
 }
 # Problem type slug and title of an HTTP status raised by the framework or a route.

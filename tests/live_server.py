@@ -12,7 +12,7 @@ directory; tests of keys and tenants start their own with ``env``.
 
 `ForkingServer` starts many short-lived servers quickly (for crash tests): one
 supervisor process imports the app once and forks a real uvicorn server from it
-on request, on a socket bound once, so a test can SIGKILL and restart the server
+on request, on the same port each time, so a test can SIGKILL and restart the server
 dozens of times without paying the import each time.
 """
 
@@ -178,16 +178,17 @@ class ForkingServer:
 
 
 def _fork_supervisor(app_path: str) -> None:
-    """The supervisor side of `ForkingServer`: commands on stdin, answers on stdout."""
+    """The supervisor side of `ForkingServer`: commands on stdin, answers on stdout.
+
+    Each server binds the port itself (SO_REUSEADDR), so that when it is killed the
+    kernel closes its listening socket and resets the connections waiting in its
+    backlog: a client never waits for a dead server."""
     import uvicorn
     from uvicorn.importer import import_from_string
 
     app = import_from_string(app_path)
-    sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-    sock.bind(("127.0.0.1", 0))
-    sock.listen(128)
-    print(sock.getsockname()[1], flush=True)
+    port = free_port()
+    print(port, flush=True)
     children: set[int] = set()
     for line in sys.stdin:
         command, _, arg = line.strip().partition(" ")
@@ -195,6 +196,9 @@ def _fork_supervisor(app_path: str) -> None:
             pid = os.fork()
             if pid == 0:
                 os.dup2(2, 1)  # the server's prints must not mix with the replies
+                sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+                sock.bind(("127.0.0.1", port))
                 config = uvicorn.Config(app, log_level="warning", lifespan="on")
                 uvicorn.Server(config).run(sockets=[sock])
                 os._exit(0)

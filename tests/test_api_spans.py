@@ -75,6 +75,7 @@ def test_empty_request_gives_the_cogiro_spans_of_the_cli(live_server, cli_cogiro
     assert response.status_code == 200
     assert response.headers["content-type"] == "application/json"
     body = response.json()
+    assert body.pop("id").startswith("spn_")  # its content address (service.designs)
     assert body == cli_cogiro
     assert body["robot"] == "CoGiRo" and body["certified"] is True
     assert [len(s["faces"]) for s in body["spans"]] == [9] * 8
@@ -261,9 +262,10 @@ def test_malformed_or_non_finite_json_is_422(client, content, loc, msg):
 
 
 def test_empty_body_and_nulls_mean_the_defaults(client, cli_cogiro):
-    assert client.post("/v1/spans").json() == cli_cogiro
-    nulls = client.post("/v1/spans", json={"robot": None, "workspace": None})
-    assert nulls.json() == cli_cogiro
+    empty = client.post("/v1/spans").json()
+    nulls = client.post("/v1/spans", json={"robot": None, "workspace": None}).json()
+    assert empty.pop("id") == nulls.pop("id")  # the same content: the same span set
+    assert empty == nulls == cli_cogiro
 
 
 def test_robot_default_workspace_is_used_when_no_workspace_is_given(client):

@@ -49,15 +49,17 @@ def test_document_describes_both_routes_and_resolves_every_ref():
     post = doc["paths"]["/v1/spans"]["post"]
     body_schema = post["requestBody"]["content"]["application/json"]["schema"]
     assert body_schema == {"$ref": "#/components/schemas/SpansRequest"}
-    assert set(post["responses"]) == {"200", "413", "422"}
+    assert set(post["responses"]) == {"200", "401", "404", "413", "422"}
     ok = post["responses"]["200"]["content"]["application/json"]["schema"]
-    assert ok == {"$ref": "#/components/schemas/SpansResponse"}
+    assert ok == {"$ref": "#/components/schemas/StoredSpans"}
     schemas = doc["components"]["schemas"]
     for ref in _refs(doc):
         assert ref.startswith("#/components/schemas/") and ref.split("/")[-1] in schemas
     request = schemas["SpansRequest"]
     assert request["additionalProperties"] is False
-    assert set(request["properties"]) == {"robot", "workspace", "method", "samples", "tolerance_m"}
+    assert set(request["properties"]) == {
+        *("robot", "robot_id", "workspace", "method", "samples", "tolerance_m")
+    }
     assert request["properties"]["method"]["enum"] == ["certified", "sampled"]
     euler = schemas["RobotDocument"]["properties"]["euler"]
     assert "XYZ" in euler["enum"] and "zyz" in euler["enum"] and len(euler["enum"]) == 24

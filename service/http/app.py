@@ -24,7 +24,8 @@ from service import __version__
 from service.auth import Authenticator, TenantLimiter
 from service.http.middleware import BodyLimitMiddleware, RequestIdMiddleware
 from service.http.openapi import install_openapi
-from service.http.routes import health, spans, verify
+from service.http.routes import devices, health, jobs, robots, spans, verifications, verify
+from service.jobs import JobRunner
 from service.problems import install_handlers, problem
 from service.settings import Settings, get_settings
 from service.store import Store
@@ -38,9 +39,21 @@ TAGS = [
     {"name": "health", "description": "Liveness and readiness."},
     {"name": "spans", "description": "Cable-span polyhedra."},
     {"name": "verify", "description": "Certified clearance of devices against cables."},
+    {"name": "robots", "description": "Stored robots of the tenant."},
+    {"name": "devices", "description": "Stored devices (kinematics and meshes) of the tenant."},
+    {"name": "verifications", "description": "Stored verifications, computed as jobs."},
+    {"name": "jobs", "description": "Job status, progress and cancel."},
 ]
 # One router per resource; add new resources here.
-ROUTERS = (health.router, spans.router, verify.router)
+ROUTERS = (
+    health.router,
+    spans.router,
+    verify.router,
+    robots.router,
+    devices.router,
+    verifications.router,
+    jobs.router,
+)
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -62,6 +75,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.state.store,
         enabled=settings.auth != "off",
         limiter=TenantLimiter(settings.per_tenant_concurrency),
+    )
+    app.state.jobs = JobRunner(
+        app.state.store,
+        app.state.auth.limiter,
+        lambda: app.state.executor,
+        settings.job_progress_interval_s,
     )
     app.state.executor = None  # an Executor (service.executor) once a pool is installed
     install_handlers(app)
@@ -91,4 +110,5 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
     try:
         yield
     finally:
+        await app.state.jobs.aclose()
         store.close()

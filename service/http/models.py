@@ -80,6 +80,7 @@ class SpansRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     robot: RobotDocument | None = Field(None, description="Default: the embedded CoGiRo.")
+    robot_id: str | None = Field(None, description="A stored robot instead of `robot`.")
     workspace: Workspace | None = Field(
         None,
         description="Default: the robot's `default_workspace`, else CoGiRo's.",
@@ -413,3 +414,109 @@ class VerifyOutput(RootModel[VerifyResponse | ExactVerifyResponse]):
 
 
 RobotDocument.model_rebuild()
+
+
+# ---------------------------------------------------------------- stored resources
+
+Timestamp = str  # ISO 8601 UTC with microseconds, e.g. 2026-12-15T04:20:00.123456Z
+
+
+class StoredRobot(BaseModel):
+    """A stored robot (``POST /v1/robots``, ``GET /v1/robots``)."""
+
+    id: str = Field(description="rob_<hex>", examples=["rob_5f0c2a9e1b7d4c3a8e6f1b2c"])
+    name: str
+    cables: int = Field(description="Number of cables.")
+    euler: str = Field(description="Euler sequence (scipy spelling).")
+    workspace: Workspace | None = Field(description="The document's `default_workspace`.")
+    created_at: Timestamp
+
+
+class StoredRobotWithDocument(StoredRobot):
+    document: dict = Field(description="The robot document (JSON; CASPR robots converted).")
+
+
+class RobotList(BaseModel):
+    items: list[StoredRobot]
+
+
+class StoredDevice(BaseModel):
+    """A stored device (``POST /v1/devices``, ``GET /v1/devices``)."""
+
+    id: str = Field(description="dev_<hex>", examples=["dev_0b1c2d3e4f5a6b7c8d9e0f1a"])
+    name: str
+    links: list[str] = Field(description="Link names, in document order.")
+    joints: list[str] = Field(description="Joint names, in document order.")
+    triangles: int = Field(description="Triangles of all links (degenerate ones dropped).")
+    created_at: Timestamp
+
+
+class StoredDeviceWithDocument(StoredDevice):
+    document: dict = Field(
+        description="The device document; each mesh's bytes are a `blob` (SHA-256) reference."
+    )
+
+
+class DeviceList(BaseModel):
+    items: list[StoredDevice]
+
+
+class StoredSpans(SpansResponse):
+    """A span set with its content address: the same robot, workspace, method,
+    samples and tolerance give the same id (computed once)."""
+
+    id: str = Field(description="spn_<content hash>")
+
+
+class VerificationRequest(VerifyRequest):
+    """Body of ``POST /v1/verifications``: the options of ``POST /v1/verify``, with
+    the robot and devices inline or by id."""
+
+    robot_id: str | None = Field(None, description="A stored robot instead of `robot`.")
+    devices: list[DeviceDocument] | None = Field(  # type: ignore[assignment]
+        None, min_length=1, description="Devices inline (or `device_ids`)."
+    )
+    device_ids: list[str] | None = Field(
+        None, min_length=1, description="Stored devices instead of `devices`."
+    )
+
+
+class StoredVerification(BaseModel):
+    """A verification; ``report`` (the ``POST /v1/verify`` JSON) once it succeeded."""
+
+    id: str = Field(description="ver_<hex>")
+    status: Literal["queued", "running", "succeeded", "failed", "cancelled"]
+    job_id: str = Field(description="job_<hex>: follow it at /v1/jobs/{job_id}.")
+    report: dict | None = Field(None, description="The report (null until it succeeded).")
+    created_at: Timestamp | None = None
+    updated_at: Timestamp | None = None
+
+
+class VerificationList(BaseModel):
+    items: list[StoredVerification]
+
+
+class JobProgress(BaseModel):
+    """The last progress a job reported (keys appear as the job reaches them)."""
+
+    model_config = ConfigDict(extra="allow")
+
+    stage: str | None = Field(None, description="spans, verify or exact.")
+    pairs_done: int | None = None
+    pairs_total: int | None = None
+    nodes: int | None = None
+    lower_m: float | None = None
+    upper_m: float | None = None
+    elapsed_s: float | None = None
+
+
+class Job(BaseModel):
+    """A job: status, progress and, when it failed or was cancelled, the error."""
+
+    id: str = Field(description="job_<hex>")
+    status: Literal["queued", "running", "succeeded", "failed", "cancelled"]
+    verification_id: str
+    progress: JobProgress
+    error: ProblemDetails | None
+    created_at: Timestamp
+    updated_at: Timestamp

@@ -8,9 +8,9 @@ from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
 from pydantic import BaseModel
 
-from service.http.models import SpansRequest, VerifyRequest
+from service.http.models import SpansRequest, VerificationRequest, VerifyRequest
 
-REQUEST_MODELS: tuple[type[BaseModel], ...] = (SpansRequest, VerifyRequest)
+REQUEST_MODELS: tuple[type[BaseModel], ...] = (SpansRequest, VerifyRequest, VerificationRequest)
 
 
 def json_request_body(model: type[BaseModel], required: bool = True) -> dict[str, Any]:

@@ -1,22 +1,37 @@
-"""``POST /v1/spans``: the span polyhedra of a robot over a workspace (one-shot).
+"""``/v1/spans``: the span polyhedra of a robot over a workspace.
+
+``POST`` computes them (one-shot) and stores the result content-addressed: the
+same robot (inline or ``robot_id``), workspace, method, samples and tolerance give
+the same ``id`` and are computed once (`service.designs.remember_spans`).
+``GET /v1/spans/{id}`` returns the same JSON; ``GET /v1/spans/{id}/mesh`` exports
+the polyhedra as STL, OBJ or GLB in the requested units (one cable, or all: one
+GLB node per cable, or one STL/OBJ).
 
 Thin: read the body, `service.documents.spans_input`, `service.usecases.spans_report`.
 """
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Depends, Request
-from fastapi.concurrency import run_in_threadpool
-from fastapi.responses import JSONResponse
+from typing import Any
 
-from service.auth import computing_tenant
+from fastapi import APIRouter, Depends, Query, Request
+from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import JSONResponse, Response
+
+from geometry.errors import InputError
+from service.auth import computing_tenant, current_tenant
+from service.designs import remember_spans, span_meshes, with_stored_robot
 from service.documents import parse_body, spans_input
-from service.http.models import ProblemDetails, SpansRequest, SpansResponse
+from service.http.models import ProblemDetails, SpansRequest, StoredSpans
 from service.http.openapi import json_request_body
+from service.problems import NotFound
 from service.settings import Settings
+from service.store import Store
 from service.usecases import spans_report
 
 router = APIRouter(tags=["spans"])
+MESH_MEDIA_TYPES = {"stl": "model/stl", "obj": "model/obj", "glb": "model/gltf-binary"}
+_NOT_FOUND = {"model": ProblemDetails, "description": "No such span set for this tenant."}
 
 
 @router.post(
@@ -25,7 +40,9 @@ router = APIRouter(tags=["spans"])
     operation_id="createSpans",
     response_model=None,
     responses={
-        200: {"model": SpansResponse, "description": "One span polyhedron per cable."},
+        200: {"model": StoredSpans, "description": "One span polyhedron per cable."},
+        401: {"model": ProblemDetails, "description": "No valid API key."},
+        404: {"model": ProblemDetails, "description": "robot_id is not the tenant's robot."},
         413: {"model": ProblemDetails, "description": "The body exceeds the size cap."},
         422: {"model": ProblemDetails, "description": "Invalid input, field in `errors[].loc`."},
     },
@@ -35,9 +52,75 @@ async def post_spans(request: Request, tenant: str = Depends(computing_tenant)) 
     """Robot and workspace default to the embedded CoGiRo. A point x lies in span k
     iff ``normal · (x − point) <= 0`` for every face of k."""
     settings: Settings = request.app.state.settings
+    store: Store = request.app.state.store
     data = parse_body(await request.body())
 
     def run() -> dict:
-        return spans_report(spans_input(data, settings), settings.spans_time_limit_s)
+        inp = spans_input(with_stored_robot(store, tenant, data), settings)
+        return remember_spans(
+            store, tenant, inp, data, lambda: spans_report(inp, settings.spans_time_limit_s)
+        )
 
     return JSONResponse(await run_in_threadpool(run))
+
+
+@router.get(
+    "/v1/spans/{span_id}",
+    summary="A stored span set",
+    operation_id="getSpans",
+    response_model=StoredSpans,
+    responses={401: {"model": ProblemDetails, "description": "No valid API key."}, 404: _NOT_FOUND},
+)
+async def get_spans(
+    span_id: str, request: Request, tenant: str = Depends(current_tenant)
+) -> JSONResponse:
+    store: Store = request.app.state.store
+    stored = await run_in_threadpool(store.get_span_set, tenant, span_id)
+    if stored is None:
+        raise NotFound(f"no span set {span_id!r}")
+    return JSONResponse({"id": span_id, **stored["result"]})
+
+
+@router.get(
+    "/v1/spans/{span_id}/mesh",
+    summary="A stored span set as a mesh file (STL, OBJ or GLB)",
+    operation_id="getSpansMesh",
+    response_class=Response,
+    responses={
+        200: {
+            "description": "The mesh file, in the platform frame.",
+            "content": {media: {} for media in MESH_MEDIA_TYPES.values()},
+        },
+        401: {"model": ProblemDetails, "description": "No valid API key."},
+        404: _NOT_FOUND,
+        422: {"model": ProblemDetails, "description": "Invalid query, field in `errors[].loc`."},
+    },
+)
+async def get_spans_mesh(
+    span_id: str,
+    request: Request,
+    format: str = Query("glb", description="stl, obj or glb"),
+    units: str = Query("m", description="m, cm, mm or in"),
+    cable: str | None = Query(None, description="One cable by name (default: all)."),
+    tenant: str = Depends(current_tenant),
+) -> Response:
+    """All cables: one GLB with one named node per cable, or one STL/OBJ holding all."""
+    store: Store = request.app.state.store
+    stored = await run_in_threadpool(store.get_span_set, tenant, span_id)
+    if stored is None:
+        raise NotFound(f"no span set {span_id!r}")
+    try:
+        content = await run_in_threadpool(span_meshes, stored["result"], format, units, cable)
+    except InputError as exc:  # query parameters: loc ["query", <name>]
+        raise _query_error(exc) from None
+    suffix = f"_{cable}" if cable is not None else ""
+    headers = {"Content-Disposition": f'attachment; filename="{span_id}{suffix}.{format}"'}
+    return Response(content, media_type=MESH_MEDIA_TYPES[format], headers=headers)
+
+
+def _query_error(exc: InputError) -> Any:
+    from fastapi.exceptions import RequestValidationError
+
+    return RequestValidationError(
+        [{"loc": ("query", exc.field), "msg": exc.message, "type": "value_error"}]
+    )

@@ -1,0 +1,375 @@
+"""Stored designs: a tenant's robots, devices and span sets, kept in `service.store`.
+
+* A robot is stored as its JSON document (a CASPR robot as the JSON document it
+  converts to), so that ``robot_id`` in a request stands for ``robot``.
+* A device is stored three ways: the document as sent, each mesh's bytes replaced
+  by a reference ``{"blob": "<sha256>", ...}``; the mesh bytes themselves, once per
+  content whoever sends them (`Store.add_device`); and the parsed device (links
+  with their vertices, triangles and hulls, joints, frames) as a record of plain
+  values plus arrays, from which `prepared_device` rebuilds it without decoding a
+  mesh file again.
+* A span set is content-addressed (`span_set_id`): the same robot, workspace,
+  method, samples and tolerances give the same id, computed once
+  (`remember_spans`) and made visible to each tenant that asks for it.
+
+Every parser is `service.documents`'; errors are `geometry.errors.InputError`
+naming the field, or `service.problems.NotFound` for an id the tenant does not own.
+"""
+
+from __future__ import annotations
+
+import base64
+import dataclasses
+import io
+import threading
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
+from typing import Any
+
+import numpy as np
+
+from geometry.errors import InputError
+from geometry.robot import Robot
+from service.documents import (
+    DeviceSweep,
+    SpansInput,
+    caspr_robot,
+    device_limits,
+    parse_device,
+    robot_document,
+    upload_resolver,
+)
+from service.problems import NotFound
+from service.settings import Settings
+from service.store import Store, blob_id, content_id
+
+# ------------------------------------------------------------------ robots
+
+
+def robot_summary(robot: Robot, workspace: Any | None) -> dict[str, Any]:
+    """The public fields of a stored robot (``workspace``: its default_workspace)."""
+    return {
+        "name": robot.name,
+        "cables": robot.n_cables,
+        "euler": robot.euler.sequence,
+        "workspace": workspace,
+    }
+
+
+def create_robot(store: Store, tenant: str, document: Any, settings: Settings) -> dict[str, Any]:
+    """Validate and store a robot JSON document (the body of ``POST /v1/robots``);
+    its ``default_workspace`` is validated too. Errors name the body's own fields."""
+    from geometry.workspace import workspace_from_dict
+
+    with _rebased("robot", ""):
+        robot = robot_document(document, max_cables=settings.max_cables)
+        workspace = document.get("default_workspace")
+        if workspace is not None:
+            workspace_from_dict(workspace, "default_workspace")
+    return store.add_robot(tenant, robot.name, robot_summary(robot, workspace), document)
+
+
+def create_caspr_robot(
+    store: Store,
+    tenant: str,
+    cables_xml: bytes | str,
+    bodies_xml: bytes | str | None,
+    settings: Settings,
+) -> dict[str, Any]:
+    """Store a robot read from CASPR XML, as the JSON document it converts to."""
+    robot = caspr_robot(cables_xml, bodies_xml)
+    if robot.n_cables > settings.max_cables:
+        raise InputError(
+            "cables", f"has {robot.n_cables} cables; at most {settings.max_cables} allowed"
+        )
+    document = robot.to_dict()
+    return store.add_robot(tenant, robot.name, robot_summary(robot, None), document)
+
+
+def with_stored_robot(store: Store, tenant: str, data: Any) -> Any:
+    """A request body whose ``robot_id`` is replaced by the stored ``robot`` document
+    (unchanged when it has no ``robot_id``). 404 for an id the tenant does not own."""
+    if not isinstance(data, Mapping) or "robot_id" not in data:
+        return data
+    data = dict(data)
+    robot_id = data.pop("robot_id")
+    if "robot" in data:
+        raise InputError("robot_id", "give either robot or robot_id, not both")
+    if not isinstance(robot_id, str):
+        raise InputError("robot_id", f"expected a robot id string, got {robot_id!r}")
+    stored = store.get_robot(tenant, robot_id)
+    if stored is None:
+        raise NotFound(f"robot_id: no robot {robot_id!r}")
+    data["robot"] = stored["document"]
+    return data
+
+
+# ------------------------------------------------------------------ devices
+
+
+def create_device(
+    store: Store,
+    tenant: str,
+    data: Any,
+    uploads: Mapping[str, bytes] | None,
+    settings: Settings,
+    field_prefix: str = "device",
+) -> dict[str, Any]:
+    """Validate and store a device document whose meshes are inline, data_base64 or
+    multipart uploads (``uploads``: file field -> bytes). Returns the public object
+    ``{"id", "name", "links", "joints", "triangles", "created_at"}``.
+
+    field_prefix : how errors name the document ("" when the body is the device)."""
+    used: dict[str, bytes] = {}
+    resolve_upload = upload_resolver(uploads or {})
+
+    def resolve(spec: dict, field: str) -> bytes:
+        content = resolve_upload(spec, field)
+        used[spec["upload"]] = content
+        return content
+
+    with _rebased("device", field_prefix):
+        entry = parse_device(
+            data,
+            resolve,
+            device_limits(settings),
+            "device",
+            settings.max_joints,
+            settings.max_keyframes,
+        )
+    device = entry.device
+    summary = {
+        "name": device.name,
+        "links": [link.name for link in device.links],
+        "joints": [joint.name for joint in device.joints],
+        "triangles": int(sum(link.triangles.shape[0] for link in device.links)),
+    }
+    blobs: dict[str, bytes] = {}
+    document = _meshes_as_blobs(data, used, blobs)
+    return store.add_device(
+        tenant, device.name, summary, document, encode_device(device), list(blobs.values())
+    )
+
+
+def stored_device(store: Store, tenant: str, device_id: Any, field: str) -> DeviceSweep:
+    """A tenant's stored device and its sweep, rebuilt from the prepared record (no
+    mesh is decoded). `NotFound` (naming ``field``) for an id the tenant does not own."""
+    from geometry.sweep import sweep_from_dict
+
+    if not isinstance(device_id, str):
+        raise InputError(field, f"expected a device id string, got {device_id!r}")
+    got = store.device_prepared(tenant, device_id)
+    if got is None:
+        raise NotFound(f"{field}: no device {device_id!r}")
+    document, record, arrays = got
+    device = decode_device(record, arrays)
+    sweep = sweep_from_dict(device, document.get("sweep"), f"{field}.sweep")
+    return DeviceSweep(device, sweep)
+
+
+def encode_device(device: Any) -> tuple[Any, bytes]:
+    """A parsed `geometry.device.Device` as (JSON record, ``.npz`` bytes of its arrays).
+
+    The record mirrors the dataclass tree field by field (``{"$type": class name,
+    "fields": {...}}``, tuples as ``{"$tuple": [...]}``, each array as
+    ``{"$array": key}`` into the npz), so every field of the parsed device, current
+    or future, is kept exactly: float64 arrays bit for bit, floats by their repr."""
+    arrays: dict[str, np.ndarray] = {}
+
+    def encode(value: Any) -> Any:
+        if isinstance(value, np.ndarray):
+            key = f"a{len(arrays)}"
+            arrays[key] = value
+            return {"$array": key}
+        if dataclasses.is_dataclass(value) and not isinstance(value, type):
+            fields = {f.name: encode(getattr(value, f.name)) for f in dataclasses.fields(value)}
+            return {"$type": type(value).__name__, "fields": fields}
+        if isinstance(value, tuple):
+            return {"$tuple": [encode(v) for v in value]}
+        if isinstance(value, list):
+            return [encode(v) for v in value]
+        if isinstance(value, dict):
+            return {"$dict": {str(k): encode(v) for k, v in value.items()}}
+        if isinstance(value, np.generic):
+            return value.item()
+        if value is None or isinstance(value, (str, bool, int, float)):
+            return value
+        raise TypeError(f"cannot store a {type(value).__name__} of a parsed device")
+
+    record = encode(device)
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    return record, buffer.getvalue()
+
+
+def decode_device(record: Any, data: bytes) -> Any:
+    """The `geometry.device.Device` of `encode_device`'s output. Only dataclasses of
+    `geometry.device` are built; arrays are read without pickle."""
+    import geometry.device as device_module
+
+    with np.load(io.BytesIO(data), allow_pickle=False) as npz:
+        arrays = {key: npz[key] for key in npz.files}
+
+    def decode(value: Any) -> Any:
+        if isinstance(value, list):
+            return [decode(v) for v in value]
+        if not isinstance(value, dict):
+            return value
+        if "$array" in value:
+            return arrays[value["$array"]]
+        if "$tuple" in value:
+            return tuple(decode(v) for v in value["$tuple"])
+        if "$dict" in value:
+            return {k: decode(v) for k, v in value["$dict"].items()}
+        cls = getattr(device_module, value["$type"], None)
+        if not (isinstance(cls, type) and dataclasses.is_dataclass(cls)):
+            raise ValueError(f"a stored device names an unknown type {value['$type']!r}")
+        return cls(**{k: decode(v) for k, v in value["fields"].items()})
+
+    return decode(record)
+
+
+def _meshes_as_blobs(document: Any, uploads: Mapping[str, bytes], blobs: dict[str, bytes]) -> Any:
+    """The document to store: the bytes of each upload or data_base64 mesh (already
+    validated by the parser) go to ``blobs`` by SHA-256, the mesh keeps a reference
+    ``{"blob": sha256}`` instead."""
+    if isinstance(document, Mapping):
+        content = None
+        if isinstance(document.get("upload"), str) and document["upload"] in uploads:
+            content, key = uploads[document["upload"]], "upload"
+        elif isinstance(document.get("data_base64"), str):
+            content, key = base64.b64decode(document["data_base64"]), "data_base64"
+        if content is not None:
+            sha = blob_id(content)
+            blobs[sha] = content
+            return {**{k: v for k, v in document.items() if k != key}, "blob": sha}
+        return {k: _meshes_as_blobs(v, uploads, blobs) for k, v in document.items()}
+    if isinstance(document, list):
+        return [_meshes_as_blobs(v, uploads, blobs) for v in document]
+    return document
+
+
+# ------------------------------------------------------------------ span sets
+
+
+def span_set_id(inp: SpansInput) -> str:
+    """``spn_<hash>`` of everything the span set depends on: the robot (name, Euler
+    sequence, cable names, anchors, radii), the workspace box, the method, samples
+    (sampled) or tolerances (certified). The node budget is left out: it decides
+    whether a result is reached, not which one."""
+    robot, ws = inp.robot, inp.workspace
+    tolerances = dataclasses.asdict(inp.tolerances)
+    tolerances.pop("enclosure_max_nodes", None)
+    key = {
+        "robot": {
+            "name": robot.name,
+            "euler": robot.euler.sequence,
+            "cables": list(robot.names),
+            "base_anchors": np.asarray(robot.base_anchors).tolist(),
+            "platform_anchors": np.asarray(robot.platform_anchors).tolist(),
+            "radii": np.asarray(robot.radii).tolist(),
+        },
+        "workspace": [
+            np.asarray(a).tolist()
+            for a in (ws.position_min, ws.position_max, ws.angle_min, ws.angle_max)
+        ],
+        "method": inp.method,
+        "samples": inp.samples if inp.method == "sampled" else None,
+        "tolerances": tolerances if inp.method == "certified" else None,
+    }
+    return content_id("spn", key)
+
+
+_span_locks: dict[str, list] = {}  # id -> [lock, users]
+_span_locks_guard = threading.Lock()
+
+
+@contextmanager
+def _one_computation(span_id: str) -> Iterator[None]:
+    """Serialise computations of one span set in this process (two identical
+    requests at once compute it once)."""
+    with _span_locks_guard:
+        entry = _span_locks.setdefault(span_id, [threading.Lock(), 0])
+        entry[1] += 1
+    try:
+        with entry[0]:
+            yield
+    finally:
+        with _span_locks_guard:
+            entry[1] -= 1
+            if not entry[1]:
+                del _span_locks[span_id]
+
+
+def remember_spans(
+    store: Store,
+    tenant: str,
+    inp: SpansInput,
+    request: Any,
+    compute: Callable[[], dict[str, Any]],
+) -> dict[str, Any]:
+    """The span set of ``inp`` as JSON with its ``"id"``: read from the store when
+    any tenant computed it before, else ``compute()``d and stored; either way made
+    visible to ``tenant`` (``request``: the body that asked, kept with the link)."""
+    span_id = span_set_id(inp)
+    with _one_computation(span_id):
+        known = store.span_result(span_id)
+        result = store.put_span_set(tenant, span_id, request, None if known else compute())
+    return {"id": span_id, **result}
+
+
+def span_meshes(result: Mapping[str, Any], file_type: str, units: str, cable: str | None) -> bytes:
+    """The polyhedra of a stored span set as one mesh file (platform frame).
+
+    file_type : "stl", "obj" or "glb"; units : a length unit of
+    `geometry.mesh_files.UNIT_SCALE`; cable : one cable's name, or None for all
+    (GLB: one named node per cable; STL/OBJ: one mesh holding every polyhedron).
+    Faces are the stored counter-clockwise polygons, triangulated as fans."""
+    from geometry.mesh_files import EXPORT_TYPES, export_mesh, export_scale, export_scene
+
+    if file_type not in EXPORT_TYPES:
+        raise InputError("format", f"= {file_type!r}; expected one of {list(EXPORT_TYPES)}")
+    export_scale(units, "units")
+    spans = result["spans"]
+    if cable is not None:
+        spans = [s for s in spans if s["cable"] == cable]
+        if not spans:
+            names = [s["cable"] for s in result["spans"]]
+            raise InputError(
+                "cable", f"= {cable!r} is not a cable of this span set; expected one of {names}"
+            )
+    nodes = []
+    for span in spans:
+        vertices = np.asarray(span["vertices"], dtype=np.float64)
+        triangles = np.array(
+            [
+                (face["vertices"][0], face["vertices"][j], face["vertices"][j + 1])
+                for face in span["faces"]
+                for j in range(1, len(face["vertices"]) - 1)
+            ],
+            dtype=np.int64,
+        )
+        nodes.append((str(span["cable"]), vertices, triangles))
+    if file_type == "glb":
+        return export_scene(nodes, units)
+    offsets = np.cumsum([0] + [v.shape[0] for _, v, _ in nodes[:-1]])
+    vertices = np.concatenate([v for _, v, _ in nodes])
+    triangles = np.concatenate([t + o for (_, _, t), o in zip(nodes, offsets, strict=True)])
+    return export_mesh(vertices, triangles, file_type, units)
+
+
+# ------------------------------------------------------------------ field names
+
+
+@contextmanager
+def _rebased(prefix: str, new: str) -> Iterator[None]:
+    """Rename the ``prefix`` of InputError fields raised inside to ``new`` (a body
+    that *is* a robot names ``cables[0]``, not ``robot.cables[0]``)."""
+    try:
+        yield
+    except InputError as exc:
+        field = exc.field
+        if new != prefix and (field == prefix or field.startswith((prefix + ".", prefix + "["))):
+            rest = field[len(prefix) :]
+            raise InputError(new + (rest if new else rest.lstrip(".")), exc.message) from None
+        raise

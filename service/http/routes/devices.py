@@ -1,0 +1,120 @@
+"""``/v1/devices``: a tenant's stored devices.
+
+``POST`` takes ``multipart/form-data`` with a field ``device`` (the device JSON,
+whose meshes are ``{"upload": "<file field>", "format", "units"}``) and the mesh
+files, or a JSON device document with inline or ``data_base64`` meshes. The mesh
+bytes are stored once per content (shared by every device and tenant that sends
+them, visible only through a tenant's own devices), and the parsed device is
+kept so that verifying it later decodes nothing. Thin: `service.designs`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import APIRouter, Depends, Request
+from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import JSONResponse
+
+from geometry.errors import InputError
+from service.auth import current_tenant
+from service.designs import create_device
+from service.documents import parse_body, parse_json
+from service.http.models import DeviceList, ProblemDetails, StoredDevice, StoredDeviceWithDocument
+from service.http.multipart import is_multipart, parse_form
+from service.problems import NotFound
+from service.settings import Settings
+from service.store import Store
+
+router = APIRouter(tags=["devices"])
+_ERRORS: dict[int | str, dict[str, Any]] = {
+    401: {"model": ProblemDetails, "description": "No valid API key."},
+    404: {"model": ProblemDetails, "description": "No such device for this tenant."},
+}
+_MULTIPART_SCHEMA = {
+    "type": "object",
+    "required": ["device"],
+    "properties": {
+        "device": {"type": "string", "description": "The device JSON (DeviceDocument)."},
+    },
+    "additionalProperties": {
+        "type": "string",
+        "format": "binary",
+        "description": "A mesh file named by a mesh's `upload` field.",
+    },
+}
+
+
+@router.post(
+    "/v1/devices",
+    summary="Store a device: kinematics and meshes",
+    operation_id="createDevice",
+    status_code=201,
+    response_model=StoredDevice,
+    responses={
+        **_ERRORS,
+        413: {"model": ProblemDetails, "description": "The body exceeds the size cap."},
+        422: {"model": ProblemDetails, "description": "Invalid input, field in `errors[].loc`."},
+    },
+    openapi_extra={
+        "requestBody": {
+            "required": True,
+            "content": {
+                "application/json": {"schema": {"$ref": "#/components/schemas/DeviceDocument"}},
+                "multipart/form-data": {"schema": _MULTIPART_SCHEMA},
+            },
+        }
+    },
+)
+async def post_device(request: Request, tenant: str = Depends(current_tenant)) -> JSONResponse:
+    """201 with the stored device and ``Location: /v1/devices/{id}``."""
+    settings: Settings = request.app.state.settings
+    store: Store = request.app.state.store
+    body = await request.body()
+    uploads: dict[str, bytes] | None = None
+    if is_multipart(request.headers):
+        form = await parse_form(
+            request.headers, body, settings.max_uploads, settings.max_body_bytes
+        )
+        text: str | bytes | None = form.fields.pop("device", None)
+        if text is None:
+            text = form.files.pop("device", None)
+        for name in form.fields:
+            raise InputError(name, "unexpected text field; expected 'device' and mesh files")
+        if text is None:
+            raise InputError("device", "is required: a form field holding the device JSON")
+        data, uploads, prefix = parse_json(text, "device"), form.files, "device"
+    else:
+        data, prefix = parse_body(body), ""
+    device = await run_in_threadpool(create_device, store, tenant, data, uploads, settings, prefix)
+    headers = {"Location": f"/v1/devices/{device['id']}"}
+    return JSONResponse(device, status_code=201, headers=headers)
+
+
+@router.get(
+    "/v1/devices",
+    summary="The tenant's devices",
+    operation_id="listDevices",
+    response_model=DeviceList,
+    responses={401: _ERRORS[401]},
+)
+async def list_devices(request: Request, tenant: str = Depends(current_tenant)) -> dict[str, Any]:
+    store: Store = request.app.state.store
+    return {"items": await run_in_threadpool(store.list_devices, tenant)}
+
+
+@router.get(
+    "/v1/devices/{device_id}",
+    summary="One device with its document (meshes as blob references)",
+    operation_id="getDevice",
+    response_model=StoredDeviceWithDocument,
+    responses=_ERRORS,
+)
+async def get_device(
+    device_id: str, request: Request, tenant: str = Depends(current_tenant)
+) -> dict[str, Any]:
+    store: Store = request.app.state.store
+    device = await run_in_threadpool(store.get_device, tenant, device_id)
+    if device is None:
+        raise NotFound(f"no device {device_id!r}")
+    return device

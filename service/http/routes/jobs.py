@@ -1,0 +1,77 @@
+"""``/v1/jobs``: the jobs that compute verifications; status, progress, cancel.
+
+Progress is ``{"stage", "pairs_done", "pairs_total", "nodes", "lower_m",
+"upper_m", "elapsed_s", ...}`` as last written by the job (a few times a second).
+A job that was running when the server died is ``failed`` with the error
+"server restarted". Thin: `service.store`, `service.jobs`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import APIRouter, Depends, Request
+from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import JSONResponse
+
+from service.auth import current_tenant
+from service.http.models import Job, ProblemDetails
+from service.jobs import JobRunner
+from service.problems import NotFound
+from service.store import Store
+
+router = APIRouter(tags=["jobs"])
+_ERRORS: dict[int | str, dict[str, Any]] = {
+    401: {"model": ProblemDetails, "description": "No valid API key."},
+    404: {"model": ProblemDetails, "description": "No such job for this tenant."},
+}
+
+
+@router.get(
+    "/v1/jobs/{job_id}",
+    summary="A job's status and progress",
+    operation_id="getJob",
+    response_model=Job,
+    responses=_ERRORS,
+)
+async def get_job(
+    job_id: str, request: Request, tenant: str = Depends(current_tenant)
+) -> dict[str, Any]:
+    store: Store = request.app.state.store
+    job = await run_in_threadpool(store.get_job, tenant, job_id)
+    if job is None:
+        raise NotFound(f"no job {job_id!r}")
+    return job
+
+
+async def _cancel(job_id: str, request: Request, tenant: str) -> JSONResponse:
+    runner: JobRunner = request.app.state.jobs
+    job = await runner.cancel(tenant, job_id)
+    if job is None:
+        raise NotFound(f"no job {job_id!r}")
+    return JSONResponse(job, status_code=202)
+
+
+_CANCEL = {
+    "status_code": 202,
+    "response_model": Job,
+    "responses": _ERRORS,
+}
+
+
+@router.delete("/v1/jobs/{job_id}", summary="Cancel a job", operation_id="deleteJob", **_CANCEL)
+async def delete_job(
+    job_id: str, request: Request, tenant: str = Depends(current_tenant)
+) -> JSONResponse:
+    """202 with the job: ``cancelled``, or its final state if it had already finished."""
+    return await _cancel(job_id, request, tenant)
+
+
+@router.post(
+    "/v1/jobs/{job_id}/cancel", summary="Cancel a job", operation_id="cancelJob", **_CANCEL
+)
+async def cancel_job(
+    job_id: str, request: Request, tenant: str = Depends(current_tenant)
+) -> JSONResponse:
+    """202 with the job: ``cancelled``, or its final state if it had already finished."""
+    return await _cancel(job_id, request, tenant)

@@ -1,0 +1,113 @@
+"""``/v1/robots``: a tenant's stored robots.
+
+``POST`` takes a JSON robot document (the CLI's robot file, optionally with a
+``default_workspace``) or ``multipart/form-data`` with a CASPR ``cables`` XML file
+and an optional ``bodies`` XML file; ``GET`` lists them or returns one with its
+document. Thin: `service.designs`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import APIRouter, Depends, Request
+from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import JSONResponse
+
+from geometry.errors import InputError
+from service.auth import current_tenant
+from service.designs import create_caspr_robot, create_robot
+from service.documents import parse_body
+from service.http.models import ProblemDetails, RobotList, StoredRobot, StoredRobotWithDocument
+from service.http.multipart import is_multipart, parse_form
+from service.problems import NotFound
+from service.settings import Settings
+from service.store import Store
+
+router = APIRouter(tags=["robots"])
+_ERRORS: dict[int | str, dict[str, Any]] = {
+    401: {"model": ProblemDetails, "description": "No valid API key."},
+    404: {"model": ProblemDetails, "description": "No such robot for this tenant."},
+}
+_CASPR_SCHEMA = {
+    "type": "object",
+    "required": ["cables"],
+    "properties": {
+        "cables": {"type": "string", "format": "binary", "description": "CASPR *_cables.xml"},
+        "bodies": {"type": "string", "format": "binary", "description": "CASPR *_bodies.xml"},
+    },
+}
+
+
+@router.post(
+    "/v1/robots",
+    summary="Store a robot (JSON document or CASPR XML)",
+    operation_id="createRobot",
+    status_code=201,
+    response_model=StoredRobot,
+    responses={
+        **_ERRORS,
+        413: {"model": ProblemDetails, "description": "The body exceeds the size cap."},
+        422: {"model": ProblemDetails, "description": "Invalid input, field in `errors[].loc`."},
+    },
+    openapi_extra={
+        "requestBody": {
+            "required": True,
+            "content": {
+                "application/json": {"schema": {"$ref": "#/components/schemas/RobotDocument"}},
+                "multipart/form-data": {"schema": _CASPR_SCHEMA},
+            },
+        }
+    },
+)
+async def post_robot(request: Request, tenant: str = Depends(current_tenant)) -> JSONResponse:
+    """201 with the stored robot and ``Location: /v1/robots/{id}``."""
+    settings: Settings = request.app.state.settings
+    store: Store = request.app.state.store
+    body = await request.body()
+    if is_multipart(request.headers):
+        form = await parse_form(
+            request.headers, body, settings.max_uploads, settings.max_body_bytes
+        )
+        parts = {**form.fields, **form.files}
+        for name in parts:
+            if name not in ("cables", "bodies"):
+                raise InputError(name, "unexpected field; expected 'cables' and 'bodies'")
+        if "cables" not in parts:
+            raise InputError("cables", "is required: the CASPR cables XML file")
+        robot = await run_in_threadpool(
+            create_caspr_robot, store, tenant, parts["cables"], parts.get("bodies"), settings
+        )
+    else:
+        document = parse_body(body)
+        robot = await run_in_threadpool(create_robot, store, tenant, document, settings)
+    return JSONResponse(robot, status_code=201, headers={"Location": f"/v1/robots/{robot['id']}"})
+
+
+@router.get(
+    "/v1/robots",
+    summary="The tenant's robots",
+    operation_id="listRobots",
+    response_model=RobotList,
+    responses={401: _ERRORS[401]},
+)
+async def list_robots(request: Request, tenant: str = Depends(current_tenant)) -> dict[str, Any]:
+    store: Store = request.app.state.store
+    return {"items": await run_in_threadpool(store.list_robots, tenant)}
+
+
+@router.get(
+    "/v1/robots/{robot_id}",
+    summary="One robot with its document",
+    operation_id="getRobot",
+    response_model=StoredRobotWithDocument,
+    responses=_ERRORS,
+)
+async def get_robot(
+    robot_id: str, request: Request, tenant: str = Depends(current_tenant)
+) -> dict[str, Any]:
+    store: Store = request.app.state.store
+    robot = await run_in_threadpool(store.get_robot, tenant, robot_id)
+    if robot is None:
+        raise NotFound(f"no robot {robot_id!r}")
+    return robot

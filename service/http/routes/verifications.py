@@ -1,0 +1,142 @@
+"""``/v1/verifications``: stored verifications, computed as jobs.
+
+``POST`` takes the options of ``POST /v1/verify`` with the robot and devices given
+inline (``robot``, ``devices``) or by id (``robot_id``, ``device_ids``: stored
+devices are verified from their prepared geometry, decoding no mesh). The
+verification runs as a job (`service.jobs`); the answer is 201 with the report
+when it finishes within ``settings.inline_wait_s``, else 202 with the job to follow
+at ``Location: /v1/jobs/{job_id}``. ``GET`` lists them or returns one, with its
+report once done. Thin: `service.designs`, `service.documents`, `service.jobs`.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from typing import Any
+
+from fastapi import APIRouter, Depends, Request
+from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import JSONResponse
+
+from geometry.errors import InputError
+from service.auth import current_tenant
+from service.designs import stored_device, with_stored_robot
+from service.documents import parse_body, verify_input
+from service.http.models import (
+    ProblemDetails,
+    StoredVerification,
+    VerificationList,
+)
+from service.jobs import JobRunner
+from service.problems import NotFound
+from service.settings import Settings
+from service.store import Store
+
+router = APIRouter(tags=["verifications"])
+_ERRORS: dict[int | str, dict[str, Any]] = {
+    401: {"model": ProblemDetails, "description": "No valid API key."},
+    404: {"model": ProblemDetails, "description": "No such verification for this tenant."},
+}
+
+
+@router.post(
+    "/v1/verifications",
+    summary="Verify devices against the cable spans, as a job",
+    operation_id="createVerification",
+    status_code=201,
+    response_model=StoredVerification,
+    responses={
+        202: {"model": StoredVerification, "description": "Still running: follow Location."},
+        401: _ERRORS[401],
+        404: {"model": ProblemDetails, "description": "A robot_id or device_ids entry unknown."},
+        413: {"model": ProblemDetails, "description": "The body exceeds the size cap."},
+        422: {"model": ProblemDetails, "description": "Invalid input, field in `errors[].loc`."},
+        429: {"model": ProblemDetails, "description": "The tenant runs too many jobs."},
+        503: {"model": ProblemDetails, "description": "The queue is full."},
+    },
+    openapi_extra={
+        "requestBody": {
+            "required": True,
+            "content": {
+                "application/json": {"schema": {"$ref": "#/components/schemas/VerificationRequest"}}
+            },
+        }
+    },
+)
+async def post_verification(
+    request: Request, tenant: str = Depends(current_tenant)
+) -> JSONResponse:
+    settings: Settings = request.app.state.settings
+    store: Store = request.app.state.store
+    runner: JobRunner = request.app.state.jobs
+    data = parse_body(await request.body())
+    payload = await run_in_threadpool(_verify_input, store, tenant, data, settings)
+    verification_id, job_id, task = await runner.submit(tenant, data, payload)
+    await asyncio.wait({task}, timeout=settings.inline_wait_s)
+    if task.done():
+        verification = await run_in_threadpool(store.get_verification, tenant, verification_id)
+        if verification is not None and verification["status"] == "succeeded":
+            headers = {"Location": f"/v1/verifications/{verification_id}"}
+            return JSONResponse(_public(verification), status_code=201, headers=headers)
+    job = await run_in_threadpool(store.get_job, tenant, job_id)
+    status = job["status"] if job is not None else "queued"
+    body = {"id": verification_id, "status": status, "job_id": job_id}
+    return JSONResponse(body, status_code=202, headers={"Location": f"/v1/jobs/{job_id}"})
+
+
+def _verify_input(store: Store, tenant: str, data: Any, settings: Settings):
+    """The VerifyInput of a body: ``robot_id`` and ``device_ids`` resolved in the store."""
+    data = with_stored_robot(store, tenant, data)
+    if not isinstance(data, dict) or "device_ids" not in data:
+        return verify_input(data, None, settings)
+    data = dict(data)
+    ids = data.pop("device_ids")
+    if "devices" in data:
+        raise InputError("device_ids", "give either devices or device_ids, not both")
+    if not isinstance(ids, list) or not ids:
+        raise InputError("device_ids", "expected a non-empty list of device ids")
+    if len(ids) > settings.max_devices:
+        raise InputError(
+            "device_ids", f"has {len(ids)} devices; at most {settings.max_devices} allowed"
+        )
+    devices = tuple(
+        stored_device(store, tenant, device_id, f"device_ids[{k}]")
+        for k, device_id in enumerate(ids)
+    )
+    return verify_input(data, None, settings, devices=devices)
+
+
+def _public(verification: dict[str, Any]) -> dict[str, Any]:
+    """A verification as the API shows it (the stored request is left out)."""
+    return {k: v for k, v in verification.items() if k != "request"}
+
+
+@router.get(
+    "/v1/verifications",
+    summary="The tenant's verifications (without their reports)",
+    operation_id="listVerifications",
+    response_model=VerificationList,
+    responses={401: _ERRORS[401]},
+)
+async def list_verifications(
+    request: Request, tenant: str = Depends(current_tenant)
+) -> dict[str, Any]:
+    store: Store = request.app.state.store
+    return {"items": await run_in_threadpool(store.list_verifications, tenant)}
+
+
+@router.get(
+    "/v1/verifications/{verification_id}",
+    summary="One verification, with its report once it has succeeded",
+    operation_id="getVerification",
+    response_model=StoredVerification,
+    responses=_ERRORS,
+)
+async def get_verification(
+    verification_id: str, request: Request, tenant: str = Depends(current_tenant)
+) -> dict[str, Any]:
+    store: Store = request.app.state.store
+    verification = await run_in_threadpool(store.get_verification, tenant, verification_id)
+    if verification is None:
+        raise NotFound(f"no verification {verification_id!r}")
+    return _public(verification)

@@ -1,0 +1,126 @@
+"""Nothing acknowledged is lost: restarts, SIGKILL during a stream of writes, jobs
+running when the server died. Real uvicorn servers on a real SQLite file."""
+
+from __future__ import annotations
+
+import random
+import sqlite3
+import threading
+import time
+from pathlib import Path
+
+import httpx
+from live_server import ForkingServer, LiveServer
+from test_api_store import DEMO_ROBOT, LONG_EXACT, Client, stabilizer_base64, stabilizer_upload
+
+from service.store import DATABASE_FILE
+
+KILL_CYCLES = 50
+WRITERS = 4  # concurrent clients posting robots while the server is killed
+
+
+def local(data_dir: Path, **extra: str) -> dict[str, str]:
+    return {"CABLESPAN_AUTH": "off", "CABLESPAN_DATA_DIR": str(data_dir), **extra}
+
+
+def test_everything_stored_survives_a_restart(tmp_path: Path):
+    with LiveServer(env=local(tmp_path)) as url:
+        c = Client(url, None)
+        robot = c.post("/v1/robots", json=DEMO_ROBOT).json()
+        device = c.upload_device(*stabilizer_upload()).json()
+        spans = c.post("/v1/spans", json={"robot_id": robot["id"], "tolerance_m": 1e-5}).json()
+        verification = c.verification(
+            {"robot": DEMO_ROBOT, "device_ids": [device["id"]], "method": "sampled", "samples": 2}
+        )
+        assert verification["status"] == "succeeded"
+    with LiveServer(env=local(tmp_path)) as url:  # a new process on the same data dir
+        c = Client(url, None)
+        assert c.get(f"/v1/robots/{robot['id']}").json()["document"] == DEMO_ROBOT
+        assert c.get(f"/v1/devices/{device['id']}").json()["links"] == device["links"]
+        assert c.get(f"/v1/spans/{spans['id']}").json() == spans
+        assert c.get(f"/v1/verifications/{verification['id']}").json() == verification
+        job = c.get(f"/v1/jobs/{verification['job_id']}").json()
+        assert job["status"] == "succeeded" and job["error"] is None
+        # the stored device still verifies after the restart (no re-upload)
+        again = c.verification(
+            {"robot": DEMO_ROBOT, "device_ids": [device["id"]], "method": "sampled", "samples": 2}
+        )
+        assert again["report"]["results"] == verification["report"]["results"]
+
+
+def test_a_job_running_when_the_server_is_killed_comes_back_failed(tmp_path: Path):
+    server = LiveServer(env=local(tmp_path, CABLESPAN_INLINE_WAIT_S="0"))
+    with server as url:
+        c = Client(url, None)
+        r = c.post("/v1/verifications", json={**LONG_EXACT, "devices": [stabilizer_base64()]})
+        assert r.status_code == 202
+        job_id = r.json()["job_id"]
+        assert c.wait_job(job_id, until=("running",))["status"] == "running"
+        server.kill()  # SIGKILL: no shutdown handler runs
+    with LiveServer(env=local(tmp_path)) as url:
+        c = Client(url, None)
+        job = c.get(f"/v1/jobs/{job_id}").json()
+        assert job["status"] == "failed"
+        assert job["error"]["detail"] == "server restarted"
+        assert job["error"]["type"] == "https://cablespan.dev/problems/job-failed"
+        verification = c.get(f"/v1/verifications/{job['verification_id']}").json()
+        assert (verification["status"], verification["report"]) == ("failed", None)
+
+
+def test_every_acknowledged_write_survives_sigkill_during_a_stream_of_writes(tmp_path: Path):
+    """50 times: start a server, stream POST /v1/robots from several clients, SIGKILL
+    the server at a random moment. Every robot whose 201 arrived must be there."""
+    acknowledged: list[str] = []
+    cut: list[int] = []  # requests in flight when the server died, by cycle
+    unexpected: list[str] = []
+    lock = threading.Lock()
+    rng = random.Random(20261215)
+    with ForkingServer(local(tmp_path)) as fs:
+        # One client per writer for the whole test (creating one takes ~0.2 s); a
+        # request cut by the kill raises, and the next cycle reconnects.
+        clients = [httpx.Client(base_url=fs.url, timeout=2) for _ in range(WRITERS)]
+        started = time.monotonic()
+        for cycle in range(KILL_CYCLES):
+            pid = fs.start()
+            stop = threading.Event()
+
+            def write(n: int, cycle: int = cycle, stop: threading.Event = stop) -> None:
+                i = 0
+                while not stop.is_set():
+                    body = {**DEMO_ROBOT, "name": f"c{cycle}-w{n}-{i}"}
+                    i += 1
+                    try:
+                        r = clients[n].post("/v1/robots", json=body)
+                    except httpx.TransportError:
+                        with lock:
+                            cut.append(cycle)  # the server died mid-request: not acknowledged
+                        return
+                    with lock:
+                        if r.status_code == 201:
+                            acknowledged.append(r.json()["id"])
+                        else:
+                            unexpected.append(f"{r.status_code} {r.text}")
+
+            writers = [threading.Thread(target=write, args=(n,)) for n in range(WRITERS)]
+            for t in writers:
+                t.start()
+            time.sleep(rng.uniform(0.1, 0.3))
+            fs.kill(pid)
+            stop.set()
+            for t in writers:
+                t.join()
+        elapsed = time.monotonic() - started
+        pid = fs.start()
+        listed = {item["id"] for item in clients[0].get("/v1/robots").json()["items"]}
+        fs.kill(pid)
+        for client in clients:
+            client.close()
+    print(f"{KILL_CYCLES} kills in {elapsed:.1f} s: {len(acknowledged)} acked, {len(cut)} cut")
+    assert unexpected == []
+    assert len(acknowledged) > 2 * KILL_CYCLES  # the stream really ran
+    assert len(set(cut)) > KILL_CYCLES // 2  # and was cut by most of the kills
+    missing = set(acknowledged) - listed
+    assert not missing, f"{len(missing)} acknowledged robots lost"
+    with sqlite3.connect(tmp_path / DATABASE_FILE) as conn:
+        assert conn.execute("PRAGMA integrity_check").fetchall() == [("ok",)]
+        assert conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
