@@ -36,6 +36,7 @@ from service.documents import (
     caspr_robot,
     device_limits,
     parse_device,
+    resolve_workspace,
     robot_document,
     upload_resolver,
 )
@@ -59,13 +60,13 @@ def robot_summary(robot: Robot, workspace: Any | None) -> dict[str, Any]:
 def create_robot(store: Store, tenant: str, document: Any, settings: Settings) -> dict[str, Any]:
     """Validate and store a robot JSON document (the body of ``POST /v1/robots``);
     its ``default_workspace`` is validated too. Errors name the body's own fields."""
-    from geometry.workspace import workspace_from_dict
-
     with _rebased("robot", ""):
-        robot = robot_document(document, max_cables=settings.max_cables)
+        robot = robot_document(
+            document, max_cables=settings.max_cables, max_magnitude=settings.max_magnitude
+        )
         workspace = document.get("default_workspace")
         if workspace is not None:
-            workspace_from_dict(workspace, "default_workspace")
+            resolve_workspace(None, {"default_workspace": workspace}, settings.max_magnitude)
     return store.add_robot(tenant, robot.name, robot_summary(robot, workspace), document)
 
 
@@ -77,7 +78,7 @@ def create_caspr_robot(
     settings: Settings,
 ) -> dict[str, Any]:
     """Store a robot read from CASPR XML, as the JSON document it converts to."""
-    robot = caspr_robot(cables_xml, bodies_xml)
+    robot = caspr_robot(cables_xml, bodies_xml, max_magnitude=settings.max_magnitude)
     if robot.n_cables > settings.max_cables:
         raise InputError(
             "cables", f"has {robot.n_cables} cables; at most {settings.max_cables} allowed"
@@ -89,11 +90,11 @@ def create_caspr_robot(
 def with_stored_robot(store: Store, tenant: str, data: Any) -> Any:
     """A request body whose ``robot_id`` is replaced by the stored ``robot`` document
     (unchanged when it has no ``robot_id``). 404 for an id the tenant does not own."""
-    if not isinstance(data, Mapping) or "robot_id" not in data:
+    if not isinstance(data, Mapping) or data.get("robot_id") is None:
         return data
     data = dict(data)
     robot_id = data.pop("robot_id")
-    if "robot" in data:
+    if data.get("robot") is not None:
         raise InputError("robot_id", "give either robot or robot_id, not both")
     if not isinstance(robot_id, str):
         raise InputError("robot_id", f"expected a robot id string, got {robot_id!r}")
@@ -136,6 +137,7 @@ def create_device(
             "device",
             settings.max_joints,
             settings.max_keyframes,
+            settings.max_magnitude,
         )
     device = entry.device
     summary = {

@@ -39,6 +39,13 @@ class Settings(BaseSettings):
     max_devices: int = Field(16, ge=1, description="Devices per verification.")
     max_keyframes: int = Field(10_000, ge=2, description="Keyframes of one keyframed sweep.")
     max_cables: int = Field(64, ge=1, description="Cables per robot.")
+    max_magnitude: float = Field(
+        1e9,
+        gt=0,
+        description="Largest absolute value of any number in a robot, workspace or device "
+        "document, in its own unit (metres or millimetres, degrees, indices), and of decoded "
+        "mesh coordinates: every derived length, area and volume stays finite.",
+    )
     # ------------------------------------------------------------------ computation cost
     max_samples: int = Field(
         15, ge=1, description="Sampled spans: grid values per axis (15⁶ = 11.4 M poses)."
@@ -93,4 +100,18 @@ def get_settings() -> Settings:
 def default_settings() -> Settings:
     """The built-in defaults, ignoring the environment (for the published OpenAPI
     document, which must not depend on where it was generated)."""
-    return Settings.model_validate({})
+    return Settings.model_construct()
+
+
+def markdown_table() -> str:
+    """The README's table of environment variables (``python -m service.settings``)."""
+    defaults = default_settings()
+    rows = ["| variable | default | meaning |", "|---|---|---|"]
+    for name, field in Settings.model_fields.items():
+        value = "the number of cores" if name == "workers" else f"`{getattr(defaults, name)}`"
+        rows.append(f"| `CABLESPAN_{name.upper()}` | {value} | {field.description} |")
+    return "\n".join(rows)
+
+
+if __name__ == "__main__":
+    print(markdown_table())

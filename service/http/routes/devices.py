@@ -20,17 +20,14 @@ from geometry.errors import InputError
 from service.auth import current_tenant
 from service.designs import create_device
 from service.documents import parse_body, parse_json
-from service.http.models import DeviceList, ProblemDetails, StoredDevice, StoredDeviceWithDocument
+from service.http.models import DeviceList, StoredDevice, StoredDeviceWithDocument
 from service.http.multipart import is_multipart, parse_form
-from service.problems import NotFound
+from service.problems import NotFound, problem_responses
 from service.settings import Settings
 from service.store import Store
 
 router = APIRouter(tags=["devices"])
-_ERRORS: dict[int | str, dict[str, Any]] = {
-    401: {"model": ProblemDetails, "description": "No valid API key."},
-    404: {"model": ProblemDetails, "description": "No such device for this tenant."},
-}
+_ERRORS = problem_responses(401, 404)
 _MULTIPART_SCHEMA = {
     "type": "object",
     "required": ["device"],
@@ -52,9 +49,7 @@ _MULTIPART_SCHEMA = {
     status_code=201,
     response_model=StoredDevice,
     responses={
-        **_ERRORS,
-        413: {"model": ProblemDetails, "description": "The body exceeds the size cap."},
-        422: {"model": ProblemDetails, "description": "Invalid input, field in `errors[].loc`."},
+        **problem_responses(401, 404, 413, 422),
     },
     openapi_extra={
         "requestBody": {
@@ -96,7 +91,7 @@ async def post_device(request: Request, tenant: str = Depends(current_tenant)) -
     summary="The tenant's devices",
     operation_id="listDevices",
     response_model=DeviceList,
-    responses={401: _ERRORS[401]},
+    responses=problem_responses(401),
 )
 async def list_devices(request: Request, tenant: str = Depends(current_tenant)) -> dict[str, Any]:
     store: Store = request.app.state.store

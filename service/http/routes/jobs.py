@@ -15,16 +15,13 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse
 
 from service.auth import current_tenant
-from service.http.models import Job, ProblemDetails
+from service.http.models import Job
 from service.jobs import JobRunner
-from service.problems import NotFound
+from service.problems import NotFound, problem_responses
 from service.store import Store
 
 router = APIRouter(tags=["jobs"])
-_ERRORS: dict[int | str, dict[str, Any]] = {
-    401: {"model": ProblemDetails, "description": "No valid API key."},
-    404: {"model": ProblemDetails, "description": "No such job for this tenant."},
-}
+_ERRORS = problem_responses(401, 404)
 
 
 @router.get(

@@ -18,17 +18,14 @@ from geometry.errors import InputError
 from service.auth import current_tenant
 from service.designs import create_caspr_robot, create_robot
 from service.documents import parse_body
-from service.http.models import ProblemDetails, RobotList, StoredRobot, StoredRobotWithDocument
+from service.http.models import RobotList, StoredRobot, StoredRobotWithDocument
 from service.http.multipart import is_multipart, parse_form
-from service.problems import NotFound
+from service.problems import NotFound, problem_responses
 from service.settings import Settings
 from service.store import Store
 
 router = APIRouter(tags=["robots"])
-_ERRORS: dict[int | str, dict[str, Any]] = {
-    401: {"model": ProblemDetails, "description": "No valid API key."},
-    404: {"model": ProblemDetails, "description": "No such robot for this tenant."},
-}
+_ERRORS = problem_responses(401, 404)
 _CASPR_SCHEMA = {
     "type": "object",
     "required": ["cables"],
@@ -46,9 +43,7 @@ _CASPR_SCHEMA = {
     status_code=201,
     response_model=StoredRobot,
     responses={
-        **_ERRORS,
-        413: {"model": ProblemDetails, "description": "The body exceeds the size cap."},
-        422: {"model": ProblemDetails, "description": "Invalid input, field in `errors[].loc`."},
+        **problem_responses(401, 404, 413, 422),
     },
     openapi_extra={
         "requestBody": {
@@ -89,7 +84,7 @@ async def post_robot(request: Request, tenant: str = Depends(current_tenant)) ->
     summary="The tenant's robots",
     operation_id="listRobots",
     response_model=RobotList,
-    responses={401: _ERRORS[401]},
+    responses=problem_responses(401),
 )
 async def list_robots(request: Request, tenant: str = Depends(current_tenant)) -> dict[str, Any]:
     store: Store = request.app.state.store

@@ -22,16 +22,14 @@ from geometry.errors import InputError
 from service.auth import computing_tenant, current_tenant
 from service.designs import remember_spans, span_meshes, with_stored_robot
 from service.documents import parse_body, spans_input
-from service.http.models import ProblemDetails, SpansRequest, StoredSpans
-from service.http.openapi import json_request_body
-from service.problems import NotFound
+from service.http.models import StoredSpans, validate_body
+from service.problems import NotFound, problem_responses
 from service.settings import Settings
 from service.store import Store
 from service.usecases import spans_report
 
 router = APIRouter(tags=["spans"])
 MESH_MEDIA_TYPES = {"stl": "model/stl", "obj": "model/obj", "glb": "model/gltf-binary"}
-_NOT_FOUND = {"model": ProblemDetails, "description": "No such span set for this tenant."}
 
 
 @router.post(
@@ -41,12 +39,16 @@ _NOT_FOUND = {"model": ProblemDetails, "description": "No such span set for this
     response_model=None,
     responses={
         200: {"model": StoredSpans, "description": "One span polyhedron per cable."},
-        401: {"model": ProblemDetails, "description": "No valid API key."},
-        404: {"model": ProblemDetails, "description": "robot_id is not the tenant's robot."},
-        413: {"model": ProblemDetails, "description": "The body exceeds the size cap."},
-        422: {"model": ProblemDetails, "description": "Invalid input, field in `errors[].loc`."},
+        **problem_responses(401, 404, 413, 422, 429),
     },
-    openapi_extra=json_request_body(SpansRequest, required=False),
+    openapi_extra={
+        "requestBody": {
+            "required": False,
+            "content": {
+                "application/json": {"schema": {"$ref": "#/components/schemas/SpansRequest"}}
+            },
+        }
+    },
 )
 async def post_spans(request: Request, tenant: str = Depends(computing_tenant)) -> JSONResponse:
     """Robot and workspace default to the embedded CoGiRo. A point x lies in span k
@@ -54,9 +56,10 @@ async def post_spans(request: Request, tenant: str = Depends(computing_tenant)) 
     settings: Settings = request.app.state.settings
     store: Store = request.app.state.store
     data = parse_body(await request.body())
+    body = validate_body(request.app.state.models.spans, data)
 
     def run() -> dict:
-        inp = spans_input(with_stored_robot(store, tenant, data), settings)
+        inp = spans_input(with_stored_robot(store, tenant, body), settings)
         return remember_spans(
             store, tenant, inp, data, lambda: spans_report(inp, settings.spans_time_limit_s)
         )
@@ -69,7 +72,7 @@ async def post_spans(request: Request, tenant: str = Depends(computing_tenant)) 
     summary="A stored span set",
     operation_id="getSpans",
     response_model=StoredSpans,
-    responses={401: {"model": ProblemDetails, "description": "No valid API key."}, 404: _NOT_FOUND},
+    responses=problem_responses(401, 404),
 )
 async def get_spans(
     span_id: str, request: Request, tenant: str = Depends(current_tenant)
@@ -91,9 +94,7 @@ async def get_spans(
             "description": "The mesh file, in the platform frame.",
             "content": {media: {} for media in MESH_MEDIA_TYPES.values()},
         },
-        401: {"model": ProblemDetails, "description": "No valid API key."},
-        404: _NOT_FOUND,
-        422: {"model": ProblemDetails, "description": "Invalid query, field in `errors[].loc`."},
+        **problem_responses(401, 404, 422),
     },
 )
 async def get_spans_mesh(

@@ -18,25 +18,17 @@ from fastapi import APIRouter, Depends, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse
 
-from geometry.errors import InputError
 from service.auth import current_tenant
 from service.designs import stored_device, with_stored_robot
 from service.documents import parse_body, verify_input
-from service.http.models import (
-    ProblemDetails,
-    StoredVerification,
-    VerificationList,
-)
+from service.http.models import StoredVerification, VerificationList, validate_body
 from service.jobs import JobRunner
-from service.problems import NotFound
+from service.problems import NotFound, problem_responses
 from service.settings import Settings
 from service.store import Store
 
 router = APIRouter(tags=["verifications"])
-_ERRORS: dict[int | str, dict[str, Any]] = {
-    401: {"model": ProblemDetails, "description": "No valid API key."},
-    404: {"model": ProblemDetails, "description": "No such verification for this tenant."},
-}
+_ERRORS = problem_responses(401, 404)
 
 
 @router.post(
@@ -47,12 +39,7 @@ _ERRORS: dict[int | str, dict[str, Any]] = {
     response_model=StoredVerification,
     responses={
         202: {"model": StoredVerification, "description": "Still running: follow Location."},
-        401: _ERRORS[401],
-        404: {"model": ProblemDetails, "description": "A robot_id or device_ids entry unknown."},
-        413: {"model": ProblemDetails, "description": "The body exceeds the size cap."},
-        422: {"model": ProblemDetails, "description": "Invalid input, field in `errors[].loc`."},
-        429: {"model": ProblemDetails, "description": "The tenant runs too many jobs."},
-        503: {"model": ProblemDetails, "description": "The queue is full."},
+        **problem_responses(401, 404, 413, 422, 429, 503),
     },
     openapi_extra={
         "requestBody": {
@@ -70,7 +57,8 @@ async def post_verification(
     store: Store = request.app.state.store
     runner: JobRunner = request.app.state.jobs
     data = parse_body(await request.body())
-    payload = await run_in_threadpool(_verify_input, store, tenant, data, settings)
+    body = validate_body(request.app.state.models.verification, data)
+    payload = await run_in_threadpool(_verify_input, store, tenant, body, settings)
     verification_id, job_id, task = await runner.submit(tenant, data, payload)
     await asyncio.wait({task}, timeout=settings.inline_wait_s)
     if task.done():
@@ -84,26 +72,18 @@ async def post_verification(
     return JSONResponse(body, status_code=202, headers={"Location": f"/v1/jobs/{job_id}"})
 
 
-def _verify_input(store: Store, tenant: str, data: Any, settings: Settings):
-    """The VerifyInput of a body: ``robot_id`` and ``device_ids`` resolved in the store."""
-    data = with_stored_robot(store, tenant, data)
-    if not isinstance(data, dict) or "device_ids" not in data:
-        return verify_input(data, None, settings)
-    data = dict(data)
-    ids = data.pop("device_ids")
-    if "devices" in data:
-        raise InputError("device_ids", "give either devices or device_ids, not both")
-    if not isinstance(ids, list) or not ids:
-        raise InputError("device_ids", "expected a non-empty list of device ids")
-    if len(ids) > settings.max_devices:
-        raise InputError(
-            "device_ids", f"has {len(ids)} devices; at most {settings.max_devices} allowed"
-        )
+def _verify_input(store: Store, tenant: str, body: dict[str, Any], settings: Settings):
+    """The VerifyInput of a validated body: ``robot_id`` and ``device_ids`` resolved
+    in the tenant's store (404 for an id it does not own)."""
+    body = with_stored_robot(store, tenant, body)
+    ids = body.get("device_ids")
+    if ids is None:
+        return verify_input(body, None, settings)
     devices = tuple(
         stored_device(store, tenant, device_id, f"device_ids[{k}]")
         for k, device_id in enumerate(ids)
     )
-    return verify_input(data, None, settings, devices=devices)
+    return verify_input(body, None, settings, devices=devices)
 
 
 def _public(verification: dict[str, Any]) -> dict[str, Any]:
@@ -116,7 +96,7 @@ def _public(verification: dict[str, Any]) -> dict[str, Any]:
     summary="The tenant's verifications (without their reports)",
     operation_id="listVerifications",
     response_model=VerificationList,
-    responses={401: _ERRORS[401]},
+    responses=problem_responses(401),
 )
 async def list_verifications(
     request: Request, tenant: str = Depends(current_tenant)
