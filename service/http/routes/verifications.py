@@ -16,7 +16,7 @@ from typing import Any
 
 from fastapi import APIRouter, Depends, Request
 from fastapi.concurrency import run_in_threadpool
-from fastapi.responses import JSONResponse
+from fastapi.responses import HTMLResponse, JSONResponse
 
 from service.auth import current_tenant
 from service.designs import stored_device, with_stored_robot
@@ -120,3 +120,31 @@ async def get_verification(
     if verification is None:
         raise NotFound(f"no verification {verification_id!r}")
     return _public(verification)
+
+
+@router.get(
+    "/v1/verifications/{verification_id}/report.html",
+    summary="The HTML report of a succeeded verification",
+    operation_id="getVerificationReport",
+    response_class=HTMLResponse,
+    responses=_ERRORS,
+)
+async def get_verification_report(
+    verification_id: str, request: Request, tenant: str = Depends(current_tenant)
+) -> HTMLResponse:
+    """The self-contained report of `service.report.html`, built from the stored request
+    and report (404 until the verification has succeeded)."""
+    settings: Settings = request.app.state.settings
+    store: Store = request.app.state.store
+    verification = await run_in_threadpool(store.get_verification, tenant, verification_id)
+    if verification is None or verification["report"] is None:
+        raise NotFound(f"no report of verification {verification_id!r}")
+    body = validate_body(request.app.state.models.verification, verification["request"])
+
+    def render() -> str:
+        from service.report.html import verification_page
+
+        inp = _verify_input(store, tenant, body, settings)
+        return verification_page(inp, verification["report"])
+
+    return HTMLResponse(await run_in_threadpool(render))
