@@ -2,6 +2,8 @@
 #   make run    set up .venv, start the service on loopback, verify the stabilizer through the
 #               client (span, then exact mode), print the table, write the report and figures
 #   make test   set up .venv, lint, and run the test suite
+# Setting up .venv ends with `cablespan warmup`: the numba kernels are compiled once, at
+# install time, not on the first call.
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -9,12 +11,13 @@ STAMP := $(VENV)/.installed
 
 CHROMIUM := /usr/bin/chromium
 
-.PHONY: run test lint bench openapi clean
+.PHONY: run test lint bench openapi clean lock wheel
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 	$(BIN)/pip install -q -e '.[test]'
+	NUMBA_CACHE_DIR= $(BIN)/cablespan warmup --prune
 	touch $(STAMP)
 
 run: $(STAMP)
@@ -39,6 +42,17 @@ bench: $(STAMP)
 
 openapi: $(STAMP)
 	$(BIN)/python -m service.openapi_export openapi/openapi.json
+
+# requirements.lock: every dependency pinned with its hashes, for the image (Dockerfile).
+lock: $(STAMP)
+	$(BIN)/pip install -q 'uv>=0.4,<1'
+	$(BIN)/uv pip compile pyproject.toml --extra build --generate-hashes --python-version 3.11 \
+		--python-platform x86_64-manylinux_2_28 --no-header -o requirements.lock
+
+# dist/cablespan-*.whl, carrying the compiled kernels of this machine's CPU.
+wheel: $(STAMP)
+	NUMBA_CACHE_DIR= $(BIN)/cablespan warmup --prune
+	$(BIN)/pip wheel -q --no-deps --no-build-isolation --wheel-dir dist .
 
 clean:
 	rm -rf $(VENV) .pytest_cache .hypothesis

@@ -15,7 +15,9 @@ from geometry.errors import InputError
 
 EXPORT_TYPES = ("stl", "obj", "glb")
 IMPORT_TYPES = ("stl", "obj", "ply", "glb", "off")
-UNIT_SCALE = {"m": 1.0, "mm": 1e-3}
+# Length units: metres per unit. Every array inside cablespan is in metres; files and
+# documents name their unit (STL and OBJ carry none).
+UNIT_SCALE = {"m": 1.0, "cm": 1e-2, "mm": 1e-3, "in": 0.0254}
 
 
 def export_mesh(
@@ -159,7 +161,7 @@ def load_mesh(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Decode mesh bytes into float64 vertices (metres) and int64 triangles.
 
-    file_type : one of IMPORT_TYPES; units : 'm' or 'mm'. A scene (GLB, OBJ with
+    file_type : one of IMPORT_TYPES; units : one of UNIT_SCALE. A scene (GLB, OBJ with
     groups) is flattened with its node transforms.
     """
     ft = str(file_type).lower().lstrip(".")

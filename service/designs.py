@@ -9,8 +9,8 @@
   values plus arrays, from which `prepared_device` rebuilds it without decoding a
   mesh file again.
 * A span set is content-addressed (`span_set_id`): the same robot, workspace,
-  method, samples and tolerances give the same id, computed once
-  (`remember_spans`) and made visible to each tenant that asks for it.
+  method, samples and tolerances give the same id, computed once (the
+  ``POST /v1/spans`` route) and made visible to each tenant that asks for it.
 
 Every parser is `service.documents`'; errors are `geometry.errors.InputError`
 naming the field, or `service.problems.NotFound` for an id the tenant does not own.
@@ -21,8 +21,7 @@ from __future__ import annotations
 import base64
 import dataclasses
 import io
-import threading
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from typing import Any
 
@@ -280,44 +279,6 @@ def span_set_id(inp: SpansInput) -> str:
         "tolerances": tolerances if inp.method == "certified" else None,
     }
     return content_id("spn", key)
-
-
-_span_locks: dict[str, list] = {}  # id -> [lock, users]
-_span_locks_guard = threading.Lock()
-
-
-@contextmanager
-def _one_computation(span_id: str) -> Iterator[None]:
-    """Serialise computations of one span set in this process (two identical
-    requests at once compute it once)."""
-    with _span_locks_guard:
-        entry = _span_locks.setdefault(span_id, [threading.Lock(), 0])
-        entry[1] += 1
-    try:
-        with entry[0]:
-            yield
-    finally:
-        with _span_locks_guard:
-            entry[1] -= 1
-            if not entry[1]:
-                del _span_locks[span_id]
-
-
-def remember_spans(
-    store: Store,
-    tenant: str,
-    inp: SpansInput,
-    request: Any,
-    compute: Callable[[], dict[str, Any]],
-) -> dict[str, Any]:
-    """The span set of ``inp`` as JSON with its ``"id"``: read from the store when
-    any tenant computed it before, else ``compute()``d and stored; either way made
-    visible to ``tenant`` (``request``: the body that asked, kept with the link)."""
-    span_id = span_set_id(inp)
-    with _one_computation(span_id):
-        known = store.span_result(span_id)
-        result = store.put_span_set(tenant, span_id, request, None if known else compute())
-    return {"id": span_id, **result}
 
 
 def span_meshes(result: Mapping[str, Any], file_type: str, units: str, cable: str | None) -> bytes:

@@ -62,6 +62,9 @@ VERIFY_KEYS = (
     "mode",
     "clearance",
     "exact_max_nodes",
+    "admissible",
+    "resolution_deg",
+    "mount",
 )
 # Fields named by the geometry core that have another name in a request body.
 CORE_FIELD_NAMES = {"tolerance": "tolerance_m"}
@@ -101,6 +104,9 @@ class VerifyInput:
     mode: str = "span"
     clearance: bool = False
     exact_max_nodes: int = EXACT_DEFAULTS.max_nodes
+    admissible: bool = False
+    resolution_deg: float = 1.0
+    admissible_links: tuple[str, ...] | None = None
 
 
 # ------------------------------------------------------------------ JSON text
@@ -405,6 +411,54 @@ def parse_device(
     return DeviceSweep(device, sweep)
 
 
+def parse_urdf_device(
+    text: str | bytes,
+    resolve: MeshResolver | None,
+    limits: DeviceLimits,
+    field: str = "urdf",
+    mount: Any = None,
+    max_joints: int | None = None,
+) -> DeviceSweep:
+    """A URDF device (geometry.urdf) over the box of its joint ranges.
+
+    mount : ``{"xyz": [3] metres, "rpy_deg": [3]}`` placing the root link on the
+        platform (default identity).
+    """
+    from geometry.device import origin_from_dict
+    from geometry.sweep import JointSweep
+    from geometry.urdf import device_from_urdf
+
+    tf = None if mount is None else origin_from_dict(mount, 1.0, "mount")
+    device = device_from_urdf(text, resolve, tf, limits, field)
+    if max_joints is not None and len(device.joints) > max_joints + 1:
+        raise InputError(field, f"has {len(device.joints) - 1} joints; at most {max_joints}")
+    return DeviceSweep(device, JointSweep(device))
+
+
+def urdf_upload_resolver(
+    uploads: Mapping[str, bytes], filenames: Mapping[str, str]
+) -> MeshResolver:
+    """Meshes of an uploaded URDF, found by file name among the multipart files (the
+    part's file name, else its field name; the reference's directories are ignored)."""
+    by_name: dict[str, bytes] = {}
+    for fieldname, data in uploads.items():
+        by_name.setdefault(fieldname, data)
+        name = filenames.get(fieldname)
+        if name:
+            by_name[PurePosixPath(name.replace("\\", "/")).name] = data
+
+    def resolve(spec: dict, field: str) -> bytes:
+        name = PurePosixPath(str(spec.get("file", ""))).name
+        if name not in by_name:
+            raise InputError(
+                field,
+                f"= {spec.get('file')!r}: no uploaded file named {name!r} (got {sorted(by_name)})",
+            )
+        return by_name[name]
+
+    return resolve
+
+
 def _cap_list(value: Any, cap: int | None, field: str, what: str) -> None:
     if cap is not None and isinstance(value, list) and len(value) > cap:
         raise InputError(field, f"has {len(value)} {what}; at most {cap} allowed")
@@ -556,32 +610,25 @@ def verify_input(
     body: Mapping[str, Any],
     uploads: Mapping[str, bytes] | None,
     settings: Settings,
+    urdf: tuple[str | bytes, Mapping[str, str]] | None = None,
     devices: tuple[DeviceSweep, ...] | None = None,
 ) -> VerifyInput:
     """``POST /v1/verify`` from its validated body (options already checked): the
     devices (meshes from `uploads`, the multipart file fields), robot and workspace.
-    ``devices``: already parsed devices (stored ones) instead of the body's."""
+
+    ``urdf`` is a multipart ``urdf`` field's text and the uploads' file names: one
+    more device, its meshes found by file name among the uploads, placed by the
+    body's ``mount``; ``devices`` may then be absent. ``devices``: already parsed
+    devices (stored ones) used instead of the body's."""
     options = VerifyOptions(
         tolerance_m=body.get("tolerance_m", VERIFY_DEFAULTS.tolerance_m),
         safety_margin_m=body.get("safety_margin_m", VERIFY_DEFAULTS.safety_margin_m),
         max_nodes=body.get("max_nodes", VERIFY_DEFAULTS.max_nodes),
         time_limit_s=body.get("time_limit_s", VERIFY_DEFAULTS.time_limit_s),
     )
+    limits = device_limits(settings, body.get("max_triangles", settings.max_triangles))
     if devices is None:
-        limits = device_limits(settings, body.get("max_triangles", settings.max_triangles))
-        resolve = upload_resolver(uploads)
-        devices = tuple(
-            parse_device(
-                d,
-                resolve,
-                limits,
-                f"devices[{k}]",
-                settings.max_joints,
-                settings.max_keyframes,
-                settings.max_magnitude,
-            )
-            for k, d in enumerate(body["devices"])
-        )
+        devices = _body_devices(body, uploads, settings, limits, urdf)
     robot_data = body.get("robot")
     robot = robot_document(
         robot_data, max_cables=settings.max_cables, max_magnitude=settings.max_magnitude
@@ -595,6 +642,9 @@ def verify_input(
         body.get("samples", DEFAULT_SAMPLES),
         tolerances,
     )
+    admissible, resolution_deg, links = admissible_options(
+        body.get("admissible", False), body.get("resolution_deg", 1.0), body.get("admissible_links")
+    )
     return VerifyInput(
         spans,
         devices,
@@ -602,4 +652,71 @@ def verify_input(
         body.get("mode", "span"),
         body.get("clearance", False),
         body.get("exact_max_nodes", EXACT_DEFAULTS.max_nodes),
+        admissible,
+        resolution_deg,
+        links,
     )
+
+
+def _body_devices(
+    body: Mapping[str, Any],
+    uploads: Mapping[str, bytes] | None,
+    settings: Settings,
+    limits: DeviceLimits,
+    urdf: tuple[str | bytes, Mapping[str, str]] | None,
+) -> tuple[DeviceSweep, ...]:
+    """The devices of a verify body: its ``devices`` documents and its ``urdf`` part."""
+    devices_data = body.get("devices")
+    if devices_data is None and urdf is None:
+        raise InputError("devices", "is required: a list of at least one device")
+    resolve = upload_resolver(uploads)
+    devices = tuple(
+        parse_device(
+            d,
+            resolve,
+            limits,
+            f"devices[{k}]",
+            settings.max_joints,
+            settings.max_keyframes,
+            settings.max_magnitude,
+        )
+        for k, d in enumerate(devices_data or [])
+    )
+    if urdf is not None:
+        text, filenames = urdf
+        devices += (
+            parse_urdf_device(
+                text,
+                urdf_upload_resolver(uploads or {}, filenames),
+                limits,
+                "urdf",
+                _plain(body.get("mount")),
+                settings.max_joints,
+            ),
+        )
+    return devices
+
+
+def _plain(value: Any) -> Any:
+    """A validated sub-model as its dict (validate_body may hand either)."""
+    dump = getattr(value, "model_dump", None)
+    return dump() if dump is not None else value
+
+
+def admissible_options(
+    admissible: Any, resolution_deg: Any, links: Any
+) -> tuple[bool, float, tuple[str, ...] | None]:
+    """The admissible-range options of a request (``admissible``, ``resolution_deg``,
+    ``admissible_links``)."""
+    if not isinstance(admissible, bool):
+        raise InputError("admissible", f"= {admissible!r}; expected true or false")
+    from geometry.validation import finite_number
+
+    res = finite_number(resolution_deg, "resolution_deg")
+    if not res > 0:
+        raise InputError("resolution_deg", f"= {resolution_deg!r}; expected a positive number")
+    if links is not None:
+        if not isinstance(links, list) or not all(isinstance(x, str) for x in links):
+            raise InputError("admissible_links", "expected a list of link names")
+        links = tuple(links)
+    return admissible, res, links

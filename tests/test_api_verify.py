@@ -122,7 +122,12 @@ def test_live_server_verifies_the_probe_like_the_core(live_server):
         assert r["verdict"] == p.verdict
         assert r["lower_m"] == p.lower_m and r["upper_m"] == p.upper_m
     assert report["queries"] == direct.queries
-    assert report["summary"]["verdicts"] == {"clear": 12, "contact": 4, "undecided": 0}
+    assert report["summary"]["verdicts"] == {
+        "clear": 12,
+        "contact": 4,
+        "undecided": 0,
+        "uncertified": 0,
+    }
 
 
 # ---------------------------------------------------------------- TestClient bulk
@@ -210,11 +215,15 @@ BAD_BODIES = [
     ({}, ["body", "devices"], "is required"),
     ({"devices": []}, ["body", "devices"], "expected a non-empty list"),
     ({"devices": {"name": "x"}}, ["body", "devices"], "expected a non-empty list"),
-    ({"devices": [_with(INLINE, ["units"], "cm")]}, [*D, "units"], "= 'cm'; expected one of"),
     (
-        {"devices": [_with(INLINE, ["links", 1, "mesh", "units"], "in")]},
+        {"devices": [_with(INLINE, ["units"], "furlong")]},
+        [*D, "units"],
+        "= 'furlong'; expected one of",
+    ),
+    (
+        {"devices": [_with(INLINE, ["links", 1, "mesh", "units"], "ft")]},
         [*D, "links", 1, "mesh", "units"],
-        "= 'in'",
+        "= 'ft'",
     ),
     (
         {"devices": [_b64_cube(data_base64=base64.b64encode(BOX_STL).decode(), format="stl")]},

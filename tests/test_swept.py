@@ -145,6 +145,6 @@ def test_cli_exports_the_swept_volumes_in_the_users_units(stabilizer, tmp_path, 
         raw, _ = load_mesh((out / f"swept_{vol.link}.stl").read_bytes(), "stl", "m")
         # Millimetre numbers in the file, float32-rounded.
         np.testing.assert_allclose(raw.max(axis=0), vol.vertices.max(axis=0) * 1e3, atol=1e-3)
-    assert main(["verify", "--swept", str(out), "--units", "in"]) == 2
+    assert main(["verify", "--swept", str(out), "--units", "ft"]) == 2
     assert "--units" in capsys.readouterr().err
     assert main(["verify", "--swept", str(out), "--swept-format", "glb", "--units", "mm"]) == 2

@@ -159,6 +159,14 @@ class Health(BaseModel):
     version: str
 
 
+class Readiness(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    status: Literal["ready"]
+    database: Literal["ok"] = Field(description="The database (data directory) takes writes.")
+    workers: int = Field(ge=1, description="Worker processes alive and ready.")
+
+
 class ValidationIssue(BaseModel):
     loc: list[str | int] = Field(description='Path of the field, e.g. ["body", "samples"].')
     msg: str = Field(description="What is wrong: the same text the CLI prints.")
@@ -247,6 +255,43 @@ class DeviceDocument(BaseModel):
     )
 
 
+class Mount(BaseModel):
+    """A URDF root link's pose on the platform."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    xyz: Vector3 = Field([0.0, 0.0, 0.0], description="Metres.", **_VECTOR3)
+    rpy_deg: Vector3 = Field(
+        [0.0, 0.0, 0.0], description="URDF roll-pitch-yaw, degrees.", **_VECTOR3
+    )
+
+
+class AdmissibleRange(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    lower_m: float = Field(description="Range start: radians (revolute) or metres (prismatic).")
+    upper_m: float = Field(description="Range end: radians (revolute) or metres (prismatic).")
+    lower_deg: float
+    upper_deg: float
+    status: Literal["clear", "collision", "undecided"] = Field(
+        description="clear: certified clear of every cable at every pose, other joints "
+        "over their full ranges; collision: a witnessed collision in the range."
+    )
+    cables: list[str] = Field(description="Cables with a witnessed collision in the range.")
+    witnesses: list[dict[str, Any]] = Field(description="One witness pose per cable.")
+
+
+class AdmissibleJoint(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    device: str
+    link: str
+    joint: str
+    kind: Literal["revolute", "prismatic"]
+    cells: int = Field(description="Exact decisions made.")
+    ranges: list[AdmissibleRange] = Field(description="Covering the joint's whole range.")
+
+
 class VerifyResult(BaseModel):
     """Certified minimum distance between one cable span and one link over the sweep."""
 
@@ -255,8 +300,10 @@ class VerifyResult(BaseModel):
     device: str
     cable: str
     link: str
-    verdict: Literal["clear", "contact", "undecided"] = Field(
-        description="clear: lower > margin; contact: upper <= margin; undecided: budget spent."
+    verdict: Literal["clear", "contact", "undecided", "uncertified"] = Field(
+        description="clear: lower > margin; contact: upper <= margin; undecided: budget "
+        "spent; uncertified: lower > margin against sampled spans (method 'sampled'), "
+        "which do not hold every cable position: no guarantee."
     )
     lower_m: float
     upper_m: float
@@ -265,8 +312,18 @@ class VerifyResult(BaseModel):
         description="Configuration attaining upper_m: radians (revolute), metres "
         "(prismatic) or the keyframe parameter s."
     )
-    nearest_span: Vector3 = Field(description="Platform frame, metres.", **_VECTOR3)
-    nearest_link: Vector3 = Field(description="Platform frame, metres.", **_VECTOR3)
+    nearest_span: Vector3 | None = Field(
+        description="Platform frame, metres; null when it does not re-check.", **_VECTOR3
+    )
+    nearest_link: Vector3 | None = Field(
+        description="Platform frame, metres: a point of the link at `witness`; null when "
+        "it does not re-check.",
+        **_VECTOR3,
+    )
+    interval_closed: bool = Field(
+        description="upper_m − lower_m <= tolerance_m: false when the budget or the "
+        "early stop left the interval wider than the tolerance."
+    )
     nodes: int
     queries: int
 
@@ -281,12 +338,27 @@ class WorstPair(BaseModel):
     upper_m: float
 
 
+class MinimumClearance(BaseModel):
+    """The true minimum distance over all pairs, independent of the margin."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    lower_m: float = Field(description="Smallest lower_m: a certified lower bound.")
+    upper_m: float = Field(description="Smallest upper_m: attained at `witness`.")
+    device: str
+    cable: str
+    link: str
+    witness: dict[str, Any] = Field(description="The witness of the pair attaining upper_m.")
+
+
 class VerifySummary(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     worst: WorstPair = Field(description="Smallest lower_m − margin_m.")
+    clearance: MinimumClearance
+    intervals_not_closed: int = Field(description="Results whose interval_closed is false.")
     min_clearance_m: float = Field(description="Smallest lower_m over all results.")
-    verdicts: dict[Literal["clear", "contact", "undecided"], int]
+    verdicts: dict[Literal["clear", "contact", "undecided", "uncertified"], int]
 
 
 class VerifyTiming(BaseModel):
@@ -304,6 +376,13 @@ class VerifyResponse(BaseModel):
 
     results: list[VerifyResult] = Field(description="Device-major, then cable, then link.")
     summary: VerifySummary
+    notes: list[str] = Field(
+        description="What the import decided (e.g. a URDF link verified with its visual "
+        "geometry for lack of collision geometry)."
+    )
+    admissible: list[AdmissibleJoint] | None = Field(
+        None, description="With `admissible`: the admissible joint ranges."
+    )
     timing: VerifyTiming
     queries: int = Field(description="Distance queries made.")
 
@@ -328,6 +407,14 @@ class ExactWitness(BaseModel):
     link_point_base: Vector3 = Field(description="Nearest link point, p + R·x.", **_VECTOR3)
 
 
+class Penetration(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    depth_m: float = Field(description="Shortest translation of the cable segment off the hull.")
+    direction: Vector3 = Field(description="Unit direction of that translation.", **_VECTOR3)
+    clear_by_m: float = Field(description="depth_m + margin_m: the move that clears the margin.")
+
+
 class ExactVerifyResult(BaseModel):
     """Exact verdict of one (cable, link) pair over the whole workspace and sweep."""
 
@@ -343,9 +430,14 @@ class ExactVerifyResult(BaseModel):
     lower_m: float = Field(description="Certified lower bound of the true minimum distance.")
     upper_m: float = Field(description="Attained at `witness`: an upper bound.")
     margin_m: float = Field(description="Cable radius plus the safety margin.")
-    span_verdict: Literal["clear", "contact", "undecided"]
+    span_verdict: Literal["clear", "contact", "undecided", "uncertified"]
     span_lower_m: float
     witness: ExactWitness
+    interval_closed: bool = Field(description="upper_m − lower_m <= tolerance_m.")
+    penetration: Penetration | None = Field(
+        description="For a collision: the shortest move of the cable that clears the "
+        "link's hull at the witness (docs/designer.md §3); null otherwise."
+    )
     nodes: int = Field(description="Branch-and-bound nodes (0: span mode decided).")
     closed: bool = Field(description="Whether upper_m − lower_m <= the tolerance.")
     interval_status: Literal["closed", "open"] = Field(
@@ -367,6 +459,8 @@ class ExactVerifySummary(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     worst: WorstPair = Field(description="Smallest lower_m − margin_m.")
+    clearance: MinimumClearance
+    intervals_not_closed: int = Field(description="Results whose interval_closed is false.")
     min_clearance_m: float = Field(description="Smallest lower_m over all results.")
     verdicts: dict[Literal["collision", "clear", "undecided"], int]
 
@@ -380,6 +474,10 @@ class ExactVerifyResponse(BaseModel):
     clearance: bool
     results: list[ExactVerifyResult] = Field(description="Device-major, then cable, then link.")
     summary: ExactVerifySummary
+    notes: list[str] = Field(description="What the import decided.")
+    admissible: list[AdmissibleJoint] | None = Field(
+        None, description="With `admissible`: the admissible joint ranges."
+    )
     timing: VerifyTiming
     nodes: int = Field(description="Branch-and-bound nodes, all pairs.")
 
@@ -627,6 +725,19 @@ def request_models(settings: Settings) -> RequestModels:
         mode: ModeField = "span"
         clearance: ClearanceField = False
         exact_max_nodes: ExactMaxNodesField = documents.EXACT_DEFAULTS.max_nodes
+        admissible: bool = Field(
+            False,
+            description="Also compute each link's admissible joint ranges (certified by "
+            "exact mode, docs/designer.md §4): the response gets `admissible`.",
+        )
+        resolution_deg: float = Field(
+            1.0, gt=0, description="Admissible ranges: smallest cell of a revolute joint, degrees."
+        )
+        mount: Mount | None = Field(
+            None,
+            description="With a multipart `urdf` part: the URDF root link's pose on the "
+            "platform (ignored without one).",
+        )
 
         @model_validator(mode="after")
         def _exact_needs_certified(self) -> Any:

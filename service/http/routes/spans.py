@@ -2,16 +2,20 @@
 
 ``POST`` computes them (one-shot) and stores the result content-addressed: the
 same robot (inline or ``robot_id``), workspace, method, samples and tolerance give
-the same ``id`` and are computed once (`service.designs.remember_spans`).
+the same ``id`` (`service.designs.span_set_id`) and are computed once.
 ``GET /v1/spans/{id}`` returns the same JSON; ``GET /v1/spans/{id}/mesh`` exports
 the polyhedra as STL, OBJ or GLB in the requested units (one cable, or all: one
 GLB node per cable, or one STL/OBJ).
 
-Thin: read the body, `service.documents.spans_input`, `service.usecases.spans_report`.
+Thin: read the body, then `service.documents.spans_input` and
+`service.usecases.spans_report` in a worker process (`service.tasks.spans_task`,
+cancelled when the client disconnects: `service.http.inline`).
 """
 
 from __future__ import annotations
 
+import asyncio
+import weakref
 from typing import Any
 
 from fastapi import APIRouter, Depends, Query, Request
@@ -20,8 +24,9 @@ from fastapi.responses import JSONResponse, Response
 
 from geometry.errors import InputError
 from service.auth import computing_tenant, current_tenant
-from service.designs import remember_spans, span_meshes, with_stored_robot
+from service.designs import span_meshes, span_set_id, with_stored_robot
 from service.documents import parse_body, spans_input
+from service.http.inline import run_inline
 from service.http.models import StoredSpans, validate_body
 from service.problems import NotFound, problem_responses
 from service.settings import Settings
@@ -29,6 +34,8 @@ from service.store import Store
 from service.usecases import spans_report
 
 router = APIRouter(tags=["spans"])
+# One lock per span set being computed in this process (dropped when unused).
+_SPAN_LOCKS: weakref.WeakValueDictionary[str, asyncio.Lock] = weakref.WeakValueDictionary()
 MESH_MEDIA_TYPES = {"stl": "model/stl", "obj": "model/obj", "glb": "model/gltf-binary"}
 
 
@@ -58,13 +65,27 @@ async def post_spans(request: Request, tenant: str = Depends(computing_tenant)) 
     data = parse_body(await request.body())
     body = validate_body(request.app.state.models.spans, data)
 
-    def run() -> dict:
-        inp = spans_input(with_stored_robot(store, tenant, body), settings)
-        return remember_spans(
-            store, tenant, inp, data, lambda: spans_report(inp, settings.spans_time_limit_s)
-        )
+    limit_s = settings.spans_time_limit_s
 
-    return JSONResponse(await run_in_threadpool(run))
+    def resolve() -> tuple[Any, Any, str]:
+        resolved = with_stored_robot(store, tenant, body)
+        inp = spans_input(resolved, settings)
+        return resolved, inp, span_set_id(inp)
+
+    # Content-addressed: a span set any tenant computed before is not computed again,
+    # and two identical requests at once compute it once (one lock per id).
+    resolved, inp, span_id = await run_in_threadpool(resolve)
+    lock = _SPAN_LOCKS.setdefault(span_id, asyncio.Lock())
+    async with lock:
+        known = await run_in_threadpool(store.span_result, span_id)
+        computed = None
+        if known is None:
+            payload = {"data": resolved, "settings": settings}
+            computed = await run_inline(
+                request, tenant, "spans", payload, limit_s, lambda: spans_report(inp, limit_s)
+            )
+        result = await run_in_threadpool(store.put_span_set, tenant, span_id, data, computed)
+    return JSONResponse({"id": span_id, **result})
 
 
 @router.get(
