@@ -597,29 +597,75 @@ def spans_input(body: Mapping[str, Any], settings: Settings) -> SpansInput:
     return SpansInput(robot, workspace, method, body.get("samples", DEFAULT_SAMPLES), tolerances)
 
 
+def device_limits(settings: Settings, max_triangles: int | None = None) -> DeviceLimits:
+    """The server's caps on one device (``max_triangles``: a request's lower cap)."""
+    return DeviceLimits(
+        max_triangles=settings.max_triangles if max_triangles is None else max_triangles,
+        max_links=settings.max_links,
+        max_vertices=settings.max_vertices,
+    )
+
+
 def verify_input(
     body: Mapping[str, Any],
     uploads: Mapping[str, bytes] | None,
     settings: Settings,
     urdf: tuple[str | bytes, Mapping[str, str]] | None = None,
+    devices: tuple[DeviceSweep, ...] | None = None,
 ) -> VerifyInput:
     """``POST /v1/verify`` from its validated body (options already checked): the
     devices (meshes from `uploads`, the multipart file fields), robot and workspace.
 
     ``urdf`` is a multipart ``urdf`` field's text and the uploads' file names: one
     more device, its meshes found by file name among the uploads, placed by the
-    body's ``mount``; ``devices`` may then be absent."""
+    body's ``mount``; ``devices`` may then be absent. ``devices``: already parsed
+    devices (stored ones) used instead of the body's."""
     options = VerifyOptions(
         tolerance_m=body.get("tolerance_m", VERIFY_DEFAULTS.tolerance_m),
         safety_margin_m=body.get("safety_margin_m", VERIFY_DEFAULTS.safety_margin_m),
         max_nodes=body.get("max_nodes", VERIFY_DEFAULTS.max_nodes),
         time_limit_s=body.get("time_limit_s", VERIFY_DEFAULTS.time_limit_s),
     )
-    limits = DeviceLimits(
-        max_triangles=body.get("max_triangles", settings.max_triangles),
-        max_links=settings.max_links,
-        max_vertices=settings.max_vertices,
+    limits = device_limits(settings, body.get("max_triangles", settings.max_triangles))
+    if devices is None:
+        devices = _body_devices(body, uploads, settings, limits, urdf)
+    robot_data = body.get("robot")
+    robot = robot_document(
+        robot_data, max_cables=settings.max_cables, max_magnitude=settings.max_magnitude
     )
+    workspace = resolve_workspace(body.get("workspace"), robot_data, settings.max_magnitude)
+    tolerances = dataclasses.replace(DEFAULT, enclosure_max_nodes=settings.enclosure_max_nodes)
+    spans = SpansInput(
+        robot,
+        workspace,
+        body.get("method", DEFAULT_METHOD),
+        body.get("samples", DEFAULT_SAMPLES),
+        tolerances,
+    )
+    admissible, resolution_deg, links = admissible_options(
+        body.get("admissible", False), body.get("resolution_deg", 1.0), body.get("admissible_links")
+    )
+    return VerifyInput(
+        spans,
+        devices,
+        options,
+        body.get("mode", "span"),
+        body.get("clearance", False),
+        body.get("exact_max_nodes", EXACT_DEFAULTS.max_nodes),
+        admissible,
+        resolution_deg,
+        links,
+    )
+
+
+def _body_devices(
+    body: Mapping[str, Any],
+    uploads: Mapping[str, bytes] | None,
+    settings: Settings,
+    limits: DeviceLimits,
+    urdf: tuple[str | bytes, Mapping[str, str]] | None,
+) -> tuple[DeviceSweep, ...]:
+    """The devices of a verify body: its ``devices`` documents and its ``urdf`` part."""
     devices_data = body.get("devices")
     if devices_data is None and urdf is None:
         raise InputError("devices", "is required: a list of at least one device")
@@ -648,33 +694,7 @@ def verify_input(
                 settings.max_joints,
             ),
         )
-    robot_data = body.get("robot")
-    robot = robot_document(
-        robot_data, max_cables=settings.max_cables, max_magnitude=settings.max_magnitude
-    )
-    workspace = resolve_workspace(body.get("workspace"), robot_data, settings.max_magnitude)
-    tolerances = dataclasses.replace(DEFAULT, enclosure_max_nodes=settings.enclosure_max_nodes)
-    spans = SpansInput(
-        robot,
-        workspace,
-        body.get("method", DEFAULT_METHOD),
-        body.get("samples", DEFAULT_SAMPLES),
-        tolerances,
-    )
-    admissible, resolution_deg, links = admissible_options(
-        body.get("admissible", False), body.get("resolution_deg", 1.0), body.get("admissible_links")
-    )
-    return VerifyInput(
-        spans,
-        devices,
-        options,
-        body.get("mode", "span"),
-        body.get("clearance", False),
-        body.get("exact_max_nodes", EXACT_DEFAULTS.max_nodes),
-        admissible,
-        resolution_deg,
-        links,
-    )
+    return devices
 
 
 def _plain(value: Any) -> Any:

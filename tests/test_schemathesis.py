@@ -69,6 +69,8 @@ def known_good(body: object, media_type: str) -> object:
     if media_type.startswith("multipart/"):
         body["request"] = json.dumps({"devices": [device()]})
         return body
+    # A stored robot id that this test never created is a 404 (test_api_store.py).
+    body.pop("robot_id", None)
     if body.get("robot") is not None:
         body["robot"] = SMALL_ROBOT
     if body.get("workspace") is not None:

@@ -30,7 +30,18 @@ from service.http.inline import ClientGone
 from service.http.middleware import AccessLogMiddleware, BodyLimitMiddleware, RequestIdMiddleware
 from service.http.models import request_models
 from service.http.openapi import install_openapi
-from service.http.routes import docs, health, metrics, spans, verify
+from service.http.routes import (
+    devices,
+    docs,
+    health,
+    jobs,
+    metrics,
+    robots,
+    spans,
+    verifications,
+    verify,
+)
+from service.jobs import JobRunner
 from service.logs import configure_logging
 from service.metrics import Metrics
 from service.problems import install_handlers, problem
@@ -46,9 +57,23 @@ TAGS = [
     {"name": "health", "description": "Liveness and readiness."},
     {"name": "spans", "description": "Cable-span polyhedra."},
     {"name": "verify", "description": "Certified clearance of devices against cables."},
+    {"name": "robots", "description": "Stored robots of the tenant."},
+    {"name": "devices", "description": "Stored devices (kinematics and meshes) of the tenant."},
+    {"name": "verifications", "description": "Stored verifications, computed as jobs."},
+    {"name": "jobs", "description": "Job status, progress and cancel."},
 ]
 # One router per resource; add new resources here.
-ROUTERS = (health.router, metrics.router, spans.router, verify.router, docs.router)
+ROUTERS = (
+    health.router,
+    metrics.router,
+    spans.router,
+    verify.router,
+    robots.router,
+    devices.router,
+    verifications.router,
+    jobs.router,
+    docs.router,
+)
 # Status logged for a request whose client hung up before the answer (nginx's 499).
 CLIENT_CLOSED_REQUEST = 499
 
@@ -77,6 +102,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         limiter=TenantLimiter(settings.per_tenant_concurrency),
     )
     app.state.executor = None  # an Executor (service.executor) while the server runs
+    app.state.jobs = JobRunner(
+        app.state.store,
+        app.state.auth.limiter,
+        lambda: app.state.executor,
+        settings.job_progress_interval_s,
+    )
     app.state.metrics = Metrics()
     configure_logging(settings.log_level)
     install_handlers(app)
@@ -121,6 +152,7 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
     try:
         yield
     finally:
+        await app.state.jobs.aclose()
         app.state.executor = None
         await executor.aclose()
         store.close()

@@ -30,6 +30,7 @@ from pydantic import (
     model_validator,
 )
 
+from geometry.errors import InputError
 from geometry.euler import SEQUENCES
 from geometry.polyhedron import CASES, FACE_NAMES
 from service import documents
@@ -527,12 +528,16 @@ def _nonnegative(field: str):
     return BeforeValidator(lambda v: documents.nonnegative_number(v, field))
 
 
+RobotId = Annotated[str | None, Field(description="A stored robot (rob_…) instead of `robot`.")]
+
+
 @dataclass(frozen=True)
 class RequestModels:
     """The request models of one app (one `Settings`)."""
 
     spans: type[BaseModel]
     verify: type[BaseModel]
+    verification: type[BaseModel]
 
 
 def request_models(settings: Settings) -> RequestModels:
@@ -630,15 +635,19 @@ def request_models(settings: Settings) -> RequestModels:
 
         model_config = ConfigDict(
             extra="forbid",
-            json_schema_extra={"examples": [{}, {"method": "sampled", "samples": 3}]},
+            json_schema_extra={
+                "examples": [{}, {"method": "sampled", "samples": 3}],
+                "not": {"required": ["robot", "robot_id"]},
+            },
         )
 
         @model_validator(mode="before")
         @classmethod
         def _known_keys(cls, data: Any) -> Any:
-            return documents.request_object(data, documents.SPANS_KEYS)
+            return documents.request_object(data, (*documents.SPANS_KEYS, "robot_id"))
 
         robot: Any = _document(_ROBOT)
+        robot_id: RobotId = None
         workspace: Any = _document(_WORKSPACE)
         method: MethodType = "certified"
         samples: SamplesType = documents.DEFAULT_SAMPLES
@@ -735,7 +744,36 @@ def request_models(settings: Settings) -> RequestModels:
             documents.check_mode(self.mode, self.method)
             return self
 
-    return RequestModels(SpansRequest, VerifyRequest)
+    class VerificationRequest(VerifyRequest):
+        """Body of ``POST /v1/verifications``: the options of ``POST /v1/verify``, the
+        robot inline (``robot``) or stored (``robot_id``), the devices inline
+        (``devices``) or stored (``device_ids``, verified from their prepared geometry)."""
+
+        model_config = ConfigDict(extra="forbid")
+
+        @model_validator(mode="before")
+        @classmethod
+        def _known_keys(cls, data: Any) -> Any:
+            keys = (*documents.VERIFY_KEYS, "robot_id", "device_ids")
+            data = documents.request_object(data, keys)
+            if "robot" in data and "robot_id" in data:
+                raise InputError("robot_id", "give either robot or robot_id, not both")
+            if ("devices" in data) == ("device_ids" in data):
+                raise InputError("devices", "give either devices or device_ids (exactly one)")
+            return data
+
+        robot_id: RobotId = None
+        devices: DevicesField | None = None  # type: ignore[assignment]
+        device_ids: Annotated[
+            list[str] | None,
+            Field(
+                min_length=1,
+                max_length=settings.max_devices,
+                description="Stored devices (dev_…) instead of `devices`.",
+            ),
+        ] = None
+
+    return RequestModels(SpansRequest, VerifyRequest, VerificationRequest)
 
 
 def validate_body(model: type[BaseModel], data: Any) -> dict[str, Any]:
@@ -766,3 +804,96 @@ def validate_body(model: type[BaseModel], data: Any) -> dict[str, Any]:
                 errors.append({"loc": ["body", *e["loc"]], "msg": e["msg"], "type": e["type"]})
         raise RequestValidationError(errors) from None
     return {name: getattr(instance, name) for name in type(instance).model_fields}
+
+
+# ---------------------------------------------------------------- stored resources
+
+Timestamp = str  # ISO 8601 UTC with microseconds, e.g. 2026-12-15T04:20:00.123456Z
+
+
+class StoredRobot(BaseModel):
+    """A stored robot (``POST /v1/robots``, ``GET /v1/robots``)."""
+
+    id: str = Field(description="rob_<hex>", examples=["rob_5f0c2a9e1b7d4c3a8e6f1b2c"])
+    name: str
+    cables: int = Field(description="Number of cables.")
+    euler: str = Field(description="Euler sequence (scipy spelling).")
+    workspace: Workspace | None = Field(description="The document's `default_workspace`.")
+    created_at: Timestamp
+
+
+class StoredRobotWithDocument(StoredRobot):
+    document: dict = Field(description="The robot document (JSON; CASPR robots converted).")
+
+
+class RobotList(BaseModel):
+    items: list[StoredRobot]
+
+
+class StoredDevice(BaseModel):
+    """A stored device (``POST /v1/devices``, ``GET /v1/devices``)."""
+
+    id: str = Field(description="dev_<hex>", examples=["dev_0b1c2d3e4f5a6b7c8d9e0f1a"])
+    name: str
+    links: list[str] = Field(description="Link names, in document order.")
+    joints: list[str] = Field(description="Joint names, in document order.")
+    triangles: int = Field(description="Triangles of all links (degenerate ones dropped).")
+    created_at: Timestamp
+
+
+class StoredDeviceWithDocument(StoredDevice):
+    document: dict = Field(
+        description="The device document; each mesh's bytes are a `blob` (SHA-256) reference."
+    )
+
+
+class DeviceList(BaseModel):
+    items: list[StoredDevice]
+
+
+class StoredSpans(SpansResponse):
+    """A span set with its content address: the same robot, workspace, method,
+    samples and tolerance give the same id (computed once)."""
+
+    id: str = Field(description="spn_<content hash>")
+
+
+class StoredVerification(BaseModel):
+    """A verification; ``report`` (the ``POST /v1/verify`` JSON) once it succeeded."""
+
+    id: str = Field(description="ver_<hex>")
+    status: Literal["queued", "running", "succeeded", "failed", "cancelled"]
+    job_id: str = Field(description="job_<hex>: follow it at /v1/jobs/{job_id}.")
+    report: dict | None = Field(None, description="The report (null until it succeeded).")
+    created_at: Timestamp | None = None
+    updated_at: Timestamp | None = None
+
+
+class VerificationList(BaseModel):
+    items: list[StoredVerification]
+
+
+class JobProgress(BaseModel):
+    """The last progress a job reported (keys appear as the job reaches them)."""
+
+    model_config = ConfigDict(extra="allow")
+
+    stage: str | None = Field(None, description="spans, verify or exact.")
+    pairs_done: int | None = None
+    pairs_total: int | None = None
+    nodes: int | None = None
+    lower_m: float | None = None
+    upper_m: float | None = None
+    elapsed_s: float | None = None
+
+
+class Job(BaseModel):
+    """A job: status, progress and, when it failed or was cancelled, the error."""
+
+    id: str = Field(description="job_<hex>")
+    status: Literal["queued", "running", "succeeded", "failed", "cancelled"]
+    verification_id: str
+    progress: JobProgress
+    error: ProblemDetails | None
+    created_at: Timestamp
+    updated_at: Timestamp

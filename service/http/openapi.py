@@ -36,7 +36,13 @@ def install_openapi(app: FastAPI, models: RequestModels) -> None:
                 tags=app.openapi_tags,
             )
             schemas = doc.setdefault("components", {}).setdefault("schemas", {})
-            for model in (models.spans, models.verify, *FORMAT_MODELS, *SHARED_MODELS):
+            for model in (
+                models.spans,
+                models.verify,
+                models.verification,
+                *FORMAT_MODELS,
+                *SHARED_MODELS,
+            ):
                 model_schema = model.model_json_schema(ref_template="#/components/schemas/{model}")
                 schemas.update(model_schema.pop("$defs", {}))
                 schemas[model.__name__] = model_schema

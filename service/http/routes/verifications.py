@@ -1,0 +1,150 @@
+"""``/v1/verifications``: stored verifications, computed as jobs.
+
+``POST`` takes the options of ``POST /v1/verify`` with the robot and devices given
+inline (``robot``, ``devices``) or by id (``robot_id``, ``device_ids``: stored
+devices are verified from their prepared geometry, decoding no mesh). The
+verification runs as a job (`service.jobs`); the answer is 201 with the report
+when it finishes within ``settings.inline_wait_s``, else 202 with the job to follow
+at ``Location: /v1/jobs/{job_id}``. ``GET`` lists them or returns one, with its
+report once done. Thin: `service.designs`, `service.documents`, `service.jobs`.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from typing import Any
+
+from fastapi import APIRouter, Depends, Request
+from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import HTMLResponse, JSONResponse
+
+from service.auth import current_tenant
+from service.designs import stored_device, with_stored_robot
+from service.documents import parse_body, verify_input
+from service.http.models import StoredVerification, VerificationList, validate_body
+from service.jobs import JobRunner
+from service.problems import NotFound, problem_responses
+from service.settings import Settings
+from service.store import Store
+
+router = APIRouter(tags=["verifications"])
+_ERRORS = problem_responses(401, 404)
+
+
+@router.post(
+    "/v1/verifications",
+    summary="Verify devices against the cable spans, as a job",
+    operation_id="createVerification",
+    status_code=201,
+    response_model=StoredVerification,
+    responses={
+        202: {"model": StoredVerification, "description": "Still running: follow Location."},
+        **problem_responses(401, 404, 413, 422, 429, 503),
+    },
+    openapi_extra={
+        "requestBody": {
+            "required": True,
+            "content": {
+                "application/json": {"schema": {"$ref": "#/components/schemas/VerificationRequest"}}
+            },
+        }
+    },
+)
+async def post_verification(
+    request: Request, tenant: str = Depends(current_tenant)
+) -> JSONResponse:
+    settings: Settings = request.app.state.settings
+    store: Store = request.app.state.store
+    runner: JobRunner = request.app.state.jobs
+    data = parse_body(await request.body())
+    body = validate_body(request.app.state.models.verification, data)
+    payload = await run_in_threadpool(_verify_input, store, tenant, body, settings)
+    verification_id, job_id, task = await runner.submit(tenant, data, payload)
+    await asyncio.wait({task}, timeout=settings.inline_wait_s)
+    if task.done():
+        verification = await run_in_threadpool(store.get_verification, tenant, verification_id)
+        if verification is not None and verification["status"] == "succeeded":
+            headers = {"Location": f"/v1/verifications/{verification_id}"}
+            return JSONResponse(_public(verification), status_code=201, headers=headers)
+    job = await run_in_threadpool(store.get_job, tenant, job_id)
+    status = job["status"] if job is not None else "queued"
+    body = {"id": verification_id, "status": status, "job_id": job_id}
+    return JSONResponse(body, status_code=202, headers={"Location": f"/v1/jobs/{job_id}"})
+
+
+def _verify_input(store: Store, tenant: str, body: dict[str, Any], settings: Settings):
+    """The VerifyInput of a validated body: ``robot_id`` and ``device_ids`` resolved
+    in the tenant's store (404 for an id it does not own)."""
+    body = with_stored_robot(store, tenant, body)
+    ids = body.get("device_ids")
+    if ids is None:
+        return verify_input(body, None, settings)
+    devices = tuple(
+        stored_device(store, tenant, device_id, f"device_ids[{k}]")
+        for k, device_id in enumerate(ids)
+    )
+    return verify_input(body, None, settings, devices=devices)
+
+
+def _public(verification: dict[str, Any]) -> dict[str, Any]:
+    """A verification as the API shows it (the stored request is left out)."""
+    return {k: v for k, v in verification.items() if k != "request"}
+
+
+@router.get(
+    "/v1/verifications",
+    summary="The tenant's verifications (without their reports)",
+    operation_id="listVerifications",
+    response_model=VerificationList,
+    responses=problem_responses(401),
+)
+async def list_verifications(
+    request: Request, tenant: str = Depends(current_tenant)
+) -> dict[str, Any]:
+    store: Store = request.app.state.store
+    return {"items": await run_in_threadpool(store.list_verifications, tenant)}
+
+
+@router.get(
+    "/v1/verifications/{verification_id}",
+    summary="One verification, with its report once it has succeeded",
+    operation_id="getVerification",
+    response_model=StoredVerification,
+    responses=_ERRORS,
+)
+async def get_verification(
+    verification_id: str, request: Request, tenant: str = Depends(current_tenant)
+) -> dict[str, Any]:
+    store: Store = request.app.state.store
+    verification = await run_in_threadpool(store.get_verification, tenant, verification_id)
+    if verification is None:
+        raise NotFound(f"no verification {verification_id!r}")
+    return _public(verification)
+
+
+@router.get(
+    "/v1/verifications/{verification_id}/report.html",
+    summary="The HTML report of a succeeded verification",
+    operation_id="getVerificationReport",
+    response_class=HTMLResponse,
+    responses=_ERRORS,
+)
+async def get_verification_report(
+    verification_id: str, request: Request, tenant: str = Depends(current_tenant)
+) -> HTMLResponse:
+    """The self-contained report of `service.report.html`, built from the stored request
+    and report (404 until the verification has succeeded)."""
+    settings: Settings = request.app.state.settings
+    store: Store = request.app.state.store
+    verification = await run_in_threadpool(store.get_verification, tenant, verification_id)
+    if verification is None or verification["report"] is None:
+        raise NotFound(f"no report of verification {verification_id!r}")
+    body = validate_body(request.app.state.models.verification, verification["request"])
+
+    def render() -> str:
+        from service.report.html import verification_page
+
+        inp = _verify_input(store, tenant, body, settings)
+        return verification_page(inp, verification["report"])
+
+    return HTMLResponse(await run_in_threadpool(render))
