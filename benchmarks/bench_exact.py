@@ -12,8 +12,9 @@ seconds (best of a few repeats where cheap) and nodes:
 * finned: the same arms with a box fin (non-convex, 1,292 triangles each); decide
   (target <= 0.1 s; span mode's share reported apart) and clearance to 1 mm
   (target <= 5 s);
-* big link: a 100,000-triangle non-convex U bracket on a two-joint chain under the
-  platform; decide (target <= 1 s) and clearance to 1 mm (target <= 10 s);
+* big link: a non-convex U bracket subdivided to 36,864 triangles (the target is
+  about 100,000) on a two-joint chain under the platform; decide (target <= 1 s)
+  and clearance to 1 mm (target <= 10 s), 60 s limit each;
 * chains: held-out revolute–prismatic–revolute scenes (benchmarks/exact_scenes.py,
   seeds 1000–1005), clearance to 0.5 mm with 50,000 nodes per pair: pairs left
   open and the widest interval (target: every pair closes);
@@ -66,7 +67,8 @@ def finned(device):
 
 
 def big_link_device(triangles: int = 100_000):
-    """A U bracket (three plates, subdivided to about ``triangles`` triangles) on a
+    """A U bracket (three plates, subdivided while 4× its triangles stay within 1.2 ×
+    ``triangles``: 36,864 for the default) on a
     two-joint chain (yaw, then pitch) hanging under CoGiRo's platform."""
     import trimesh
 

@@ -245,8 +245,18 @@ def verify_exact(
     first = list(range(total))
     _schedule(runner, "decide", first, outcomes, deadline, options, report, cancel)
     again = [k for k in first if outcomes[k]["more"]]
-    if again:
+    while again:
         _schedule(runner, "refine", again, outcomes, deadline, options, report, cancel)
+        # Time that pairs finishing early left over goes to the pairs whose share ran
+        # out, pass after pass, until none is left (docs/exact.md §6).
+        cap = options.pair_time_limit_s
+        again = [
+            k
+            for k in again
+            if outcomes[k]["reason"] == "time" and (cap is None or outcomes[k]["elapsed"] < cap)
+        ]
+        if time.perf_counter() >= deadline:
+            break
     results = []
     for k, pair in enumerate(span.pairs):
         out = outcomes[k]
