@@ -1,10 +1,13 @@
 # Two commands from a fresh clone:
-#   make run    set up .venv, print CoGiRo's certified spans, verify the stabilizer (span and exact verdicts)
+#   make run    set up .venv, start the service on loopback, verify the stabilizer through the
+#               client (span, then exact mode), print the table, write the report and figures
 #   make test   set up .venv, lint, and run the test suite
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+
+CHROMIUM := /usr/bin/chromium
 
 .PHONY: run test lint bench openapi clean
 
@@ -15,14 +18,18 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/cablespan spans
-	$(BIN)/cablespan verify --mode exact
+	$(BIN)/python examples/demo.py
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 
-test: lint
+# The browser test drives Debian's chromium (never a downloaded browser build).
+$(CHROMIUM):
+	apt-get update -qq
+	DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium
+
+test: lint $(CHROMIUM)
 	$(BIN)/python -m pytest
 
 bench: $(STAMP)
