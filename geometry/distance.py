@@ -264,37 +264,7 @@ def _seg_seg(p0, p1, q0x, q0y, q0z, q1x, q1y, q1z):
     returns (d², sx, sy, sz, qx, qy, qz)
     """
     d1x, d1y, d1z = p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]
-    d2x, d2y, d2z = q1x - q0x, q1y - q0y, q1z - q0z
-    rx, ry, rz = p0[0] - q0x, p0[1] - q0y, p0[2] - q0z
-    a = d1x * d1x + d1y * d1y + d1z * d1z
-    e = d2x * d2x + d2y * d2y + d2z * d2z
-    f = d2x * rx + d2y * ry + d2z * rz
-    s = 0.0
-    t = 0.0
-    if a <= 0.0 and e <= 0.0:
-        s = 0.0
-        t = 0.0
-    elif a <= 0.0:
-        t = min(max(f / e, 0.0), 1.0)
-    else:
-        c = d1x * rx + d1y * ry + d1z * rz
-        if e <= 0.0:
-            s = min(max(-c / a, 0.0), 1.0)
-        else:
-            b = d1x * d2x + d1y * d2y + d1z * d2z
-            denom = a * e - b * b
-            s = min(max((b * f - c * e) / denom, 0.0), 1.0) if denom > 0.0 else 0.0
-            t = (b * s + f) / e
-            if t < 0.0:
-                t = 0.0
-                s = min(max(-c / a, 0.0), 1.0)
-            elif t > 1.0:
-                t = 1.0
-                s = min(max((b - c) / a, 0.0), 1.0)
-    sx, sy, sz = p0[0] + s * d1x, p0[1] + s * d1y, p0[2] + s * d1z
-    qx, qy, qz = q0x + t * d2x, q0y + t * d2y, q0z + t * d2z
-    d2 = (sx - qx) ** 2 + (sy - qy) ** 2 + (sz - qz) ** 2
-    return d2, sx, sy, sz, qx, qy, qz
+    return _seg_seg_s(p0[0], p0[1], p0[2], d1x, d1y, d1z, q0x, q0y, q0z, q1x, q1y, q1z)
 
 
 @njit(cache=True)
