@@ -591,7 +591,10 @@ def device_from_dict(
     joints_data = data.get("joints", [])
     if not isinstance(joints_data, list):
         raise InputError(f"{fp}.joints", f"expected a list, got {type(joints_data).__name__}")
-    joints = [_joint(jd, scale, f"{fp}.joints[{j}]") for j, jd in enumerate(joints_data)]
+    joints = [
+        _joint(jd, scale, f"{fp}.joints[{j}]", limits.max_magnitude)
+        for j, jd in enumerate(joints_data)
+    ]
     _check_order(links, joints, fp, tuple(frames))
     return Device(name, tuple(links), tuple(joints), units, tuple(frames))
 
@@ -628,17 +631,46 @@ def _name(value: Any, field: str) -> str:
     return value
 
 
-def origin_from_dict(od: Any, scale: float, field: str) -> np.ndarray:
-    """(4, 4) transform of ``{"xyz": [3] (units), "rpy_deg": [3]}``."""
+def origin_from_dict(
+    od: Any, scale: float, field: str, max_magnitude: float = DEFAULT_LIMITS.max_magnitude
+) -> np.ndarray:
+    """(4, 4) transform of ``{"xyz": [3] (units), "rpy_deg": [3]}``; ``xyz`` (in
+    metres) and ``rpy_deg`` at most ``max_magnitude`` in absolute value."""
     if not isinstance(od, Mapping):
         raise InputError(field, f"expected an object, got {type(od).__name__}")
     refuse_unknown(od, ORIGIN_KEYS, field)
     xyz = vector3(od.get("xyz", [0, 0, 0]), f"{field}.xyz") * scale
+    bounded(xyz, max_magnitude, f"{field}.xyz", "m")
     rpy = vector3(od.get("rpy_deg", [0, 0, 0]), f"{field}.rpy_deg")
+    bounded(rpy, max_magnitude, f"{field}.rpy_deg", "°")
     return pose_matrix(xyz, np.deg2rad(rpy))
 
 
-def _joint(jd: Any, scale: float, jf: str) -> Joint:
+def bounded(values: Any, limit: float, field: str, unit: str = "") -> None:
+    """InputError naming the first of ``values`` (finite numbers, any shape) whose
+    absolute value exceeds ``limit``, as ``field[i]`` (``field`` for a scalar).
+
+    Every number of a device is capped (`DeviceLimits.max_magnitude`) so that no
+    length, area, volume or motion bound derived from it overflows to inf."""
+    a = np.asarray(values, dtype=np.float64)
+    over = np.flatnonzero(~(np.abs(a.reshape(-1)) <= limit))
+    if over.size == 0:
+        return
+    k = int(over[0])
+    where = (
+        field if a.ndim == 0 else field + "".join(f"[{i}]" for i in np.unravel_index(k, a.shape))
+    )
+    suffix = f" {unit}" if unit else ""
+    raise InputError(
+        where,
+        f"= {a.reshape(-1)[k]:g}{suffix} is beyond the largest magnitude {limit:g}{suffix} "
+        "(derived lengths, areas and volumes would overflow)",
+    )
+
+
+def _joint(
+    jd: Any, scale: float, jf: str, max_magnitude: float = DEFAULT_LIMITS.max_magnitude
+) -> Joint:
     name = _name(require(jd, "name", jf), f"{jf}.name")
     refuse_unknown(jd, JOINT_KEYS, jf)
     kind = require(jd, "type", jf)
@@ -650,7 +682,7 @@ def _joint(jd: Any, scale: float, jf: str) -> Joint:
     child = _name(require(jd, "child", jf), f"{jf}.child")
     origin = np.eye(4)
     if "origin" in jd:
-        origin = origin_from_dict(jd["origin"], scale, f"{jf}.origin")
+        origin = origin_from_dict(jd["origin"], scale, f"{jf}.origin", max_magnitude)
     if kind == "fixed":
         axis = np.array([0.0, 0.0, 1.0])
         if "axis" in jd:
@@ -669,7 +701,12 @@ def _joint(jd: Any, scale: float, jf: str) -> Joint:
         refuse_unknown(md, ("joint", "multiplier", "offset"), mf)
         mimic = _name(require(md, "joint", mf), f"{mf}.joint")
         mult = finite_number(md.get("multiplier", 1.0), f"{mf}.multiplier")
+        bounded(mult, max_magnitude, f"{mf}.multiplier")
         off = finite_number(md.get("offset", 0.0), f"{mf}.offset")
+        if kind == "prismatic":
+            bounded(off * scale, max_magnitude, f"{mf}.offset", "m")
+        else:
+            bounded(off, max_magnitude, f"{mf}.offset", "°")
         off *= math.pi / 180.0 if kind in ("revolute", "continuous") else scale
     if kind == "continuous" or mimic is not None:
         for key in ("range", "range_deg"):
@@ -696,6 +733,11 @@ def _joint(jd: Any, scale: float, jf: str) -> Joint:
         raise InputError(f"{jf}.{key}", f"expected [min, max], got {rng!r}")
     lo = finite_number(rng[0], f"{jf}.{key}[0]")
     hi = finite_number(rng[1], f"{jf}.{key}[1]")
+    for k, value in enumerate((lo, hi)):
+        if kind == "prismatic":
+            bounded(value * scale, max_magnitude, f"{jf}.{key}[{k}]", "m")
+        else:
+            bounded(value, max_magnitude, f"{jf}.{key}[{k}]", "°")
     if lo > hi:
         raise InputError(f"{jf}.{key}", f"min = {lo:g} is above max = {hi:g}")
     return Joint(name, kind, parent, child, origin, axis, lo * factor, hi * factor)
@@ -703,10 +745,13 @@ def _joint(jd: Any, scale: float, jf: str) -> Joint:
 
 def _axis(value: Any, field: str) -> np.ndarray:
     a = vector3(value, field)
-    norm = float(np.linalg.norm(a))
-    if not norm > 0.0 or not math.isfinite(norm):
+    # Divided by its largest component first, so that no finite axis overflows in
+    # the norm ([1e308, 1e308, 0] is a direction, not a zero vector).
+    largest = float(np.max(np.abs(a)))
+    if not largest > 0.0:
         raise InputError(field, f"= {a.tolist()} has zero length; expected a direction")
-    return a / norm
+    a = a / largest
+    return a / float(np.linalg.norm(a))
 
 
 def _check_order(
@@ -766,14 +811,29 @@ def _shape(
         raise InputError(f"{mf}.units", f"= {units!r}; expected one of {list(UNIT_SCALE)}")
     tf = np.eye(4)
     if "origin" in spec:
-        tf = origin_from_dict(spec["origin"], UNIT_SCALE[device_units], f"{mf}.origin")
+        tf = origin_from_dict(
+            spec["origin"], UNIT_SCALE[device_units], f"{mf}.origin", limits.max_magnitude
+        )
     excess = 0.0
     if kind in ("box", "cylinder", "sphere"):
         v, t, excess = _primitive(kind, spec[kind], UNIT_SCALE[units], limits, f"{mf}.{kind}")
     else:
         v, t = _mesh(spec, kind, device_units, resolve, limits, mf)
+        cap = limits.max_magnitude
+        bounded(v, cap, f"{mf}.vertices", "m")
         if "scale" in spec:
-            v = v * mesh_scale(spec["scale"], f"{mf}.scale")
+            factors = mesh_scale(spec["scale"], f"{mf}.scale")
+            bounded(factors, cap, f"{mf}.scale")
+            # |v| <= cap and |factor| <= cap: the product is finite; it must be a length.
+            reach = np.max(np.abs(v), axis=0) * np.abs(factors)
+            for k in range(3):
+                if not reach[k] <= cap:
+                    raise InputError(
+                        f"{mf}.scale",
+                        f"= {factors.tolist()} takes axis {k} of the mesh to {reach[k]:g} m, "
+                        f"beyond the largest magnitude {cap:g} m",
+                    )
+            v = v * factors
     return v, t, tf, excess
 
 
@@ -799,10 +859,12 @@ def _primitive(
     kind: str, data: Any, scale: float, limits: DeviceLimits, field: str
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """A primitive of the JSON form as (vertices metres, triangles, excess_m)."""
+    cap = limits.max_magnitude
     if kind == "box":
         size = vector3(data, field)
         for k in range(3):
             _positive(size[k], f"{field}[{k}]")
+        bounded(size * scale, cap, field, "m")
         v, t = box_mesh(size * scale)
         return v, t, 0.0
     if not isinstance(data, Mapping):
@@ -811,9 +873,12 @@ def _primitive(
         refuse_unknown(data, ("radius", "length"), field)
         r = _positive(require(data, "radius", field), f"{field}.radius") * scale
         length = _positive(require(data, "length", field), f"{field}.length") * scale
+        bounded(r, cap, f"{field}.radius", "m")
+        bounded(length, cap, f"{field}.length", "m")
         return cylinder_mesh(r, length, limits.tessellation_m, field)
     refuse_unknown(data, ("radius",), field)
     r = _positive(require(data, "radius", field), f"{field}.radius") * scale
+    bounded(r, cap, f"{field}.radius", "m")
     return sphere_mesh(r, limits.tessellation_m, field)
 
 
@@ -908,6 +973,11 @@ def _inline(
             or not all(isinstance(x, int) and not isinstance(x, bool) for x in row)
         ):
             raise InputError(f"{mf}.triangles[{r}]", f"expected 3 integer indices, got {row!r}")
+        # Checked on the Python ints, as make_link words it: 2**70 would overflow int64.
+        if not all(0 <= index < len(vs) for index in row):
+            raise InputError(
+                f"{mf}.triangles[{r}]", f"= {row} has an index outside [0, {len(vs) - 1}]"
+            )
     t = np.array(ts, dtype=np.int64)
     return v * scale, t
 

@@ -109,6 +109,13 @@ class DeviceLimits:
     # Cylinders and spheres become circumscribed polyhedra (they contain the true
     # shape) sticking out of it by at most this, metres (geometry/primitives.py).
     tessellation_m: float = 1e-4
+    # Largest absolute value of any number of a device: a length in metres (vertices,
+    # after units and scale; origins; prismatic limits; primitive sizes), an angle in
+    # degrees (rpy, revolute limits, mimic offsets), a scale factor or a mimic
+    # multiplier. Far beyond any device (a million km), it keeps every derived length,
+    # area, volume and motion bound finite (the cube of 2e9 m is 8e27): a larger
+    # finite number is refused, naming its field, instead of overflowing to inf.
+    max_magnitude: float = 1e9
 
 
 @dataclass(frozen=True)

@@ -143,8 +143,9 @@ def parse_json(text: str | bytes, field: str) -> Any:
 
 
 def parse_body(body: bytes, field: str = "") -> Any:
-    """A JSON request body; an empty body is the empty object (every key default)."""
-    return parse_json(body, field) if body.strip() else {}
+    """A JSON request body; an empty body is the empty object (every key default).
+    Whitespace alone is no JSON text: invalid JSON, as any other."""
+    return parse_json(body, field) if body else {}
 
 
 # ------------------------------------------------------------------ embedded defaults

@@ -652,3 +652,107 @@ def test_stabilizer_arm_z_meets_the_real_cable_8_at_the_nominal_pose():
     assert distances[180.0][7] == 0.0  # the cable axis crosses the arm
     assert min(distances[a][7] for a in (0.0, 90.0, 270.0)) > 0.05  # only part of the turn
     assert min(min(d[:7]) for d in distances.values()) > 0.3
+
+
+# ------------------------------------------------------------------ overflow to inf
+# Every number of a device is capped (DeviceLimits.max_magnitude, 1e9): a finite number
+# whose use would overflow (an index beyond int64, a length whose square or cube is
+# inf, a product of two large factors) is an InputError naming its field, never an
+# OverflowError or a misleading message (a vertex at 1e200 used to make every triangle
+# "degenerate", an axis [1e308, 1e308, 0] "of zero length").
+
+CAP = "largest magnitude 1e+09"
+
+
+def test_a_triangle_index_of_2_to_the_70_names_its_triangle():
+    v, t = box_mesh()
+    for index in (2**70, -(2**70), 2**63):
+        ts = t.tolist()
+        ts[2] = [0, 1, index]
+        e = err(with_mesh({"vertices": v.tolist(), "triangles": ts}))
+        assert e.field == "device.links[0].mesh.triangles[2]"
+        assert str(index) in e.message and "[0, 7]" in e.message
+
+
+@pytest.mark.parametrize(
+    ("overrides", "field", "value"),
+    [
+        ({"origin": {"xyz": [1e300, 0, 0]}}, "origin.xyz[0]", "1e+300 m"),
+        ({"origin": {"xyz": [0, 0, -1], "rpy_deg": [0, 1e308, 0]}}, "origin.rpy_deg[1]", "1e+308"),
+        ({"range_deg": [-1e308, 1e308]}, "range_deg[0]", "-1e+308"),
+        ({"type": "prismatic", "range_deg": None, "range": [0, 1e300]}, "range[1]", "1e+300 m"),
+    ],
+)
+def test_joint_numbers_beyond_the_cap_name_their_field(overrides, field, value):
+    data = base_device(**overrides)
+    data["joints"][0] = {k: v for k, v in data["joints"][0].items() if v is not None}
+    e = err(data)
+    assert e.field == f"device.joints[0].{field}"
+    assert value in e.message and CAP in e.message
+
+
+def test_a_length_cap_is_in_metres_after_the_device_units():
+    # 1e12 mm = 1e9 m: at the cap, accepted; 1.1e12 mm is over it.
+    data = base_device(type="prismatic", range=[0, 1e12])
+    del data["joints"][0]["range_deg"]
+    data["units"] = "mm"
+    data["links"][0]["mesh"]["units"] = "m"
+    assert device_from_dict(data).joints[0].upper == 1e9
+    data["joints"][0]["range"] = [0, 1.1e12]
+    assert err(data).field == "device.joints[0].range[1]"
+
+
+def test_mimic_multiplier_and_offset_beyond_the_cap():
+    data = base_device()
+    v, t = box_mesh()
+    data["links"].append({"name": "twin", "mesh": inline(v, t)})
+    twin = {"name": "twin_spin", "type": "revolute", "parent": "arm", "child": "twin",
+            "axis": [0, 0, 1], "mimic": {"joint": "spin", "multiplier": 1e300}}  # fmt: skip
+    data["joints"].append(twin)
+    assert err(data).field == "device.joints[1].mimic.multiplier"
+    twin["mimic"] = {"joint": "spin", "offset": -1e308}
+    assert err(data).field == "device.joints[1].mimic.offset"
+
+
+def test_vertices_scale_and_shapes_beyond_the_cap():
+    v, t = box_mesh()
+    big = (v * 1e200).tolist()
+    e = err(with_mesh({"vertices": big, "triangles": t.tolist()}))
+    assert e.field.startswith("device.links[0].mesh.vertices[") and CAP in e.message
+    # A scale of 1e308 used to turn the vertices into inf/nan.
+    e = err(with_mesh({**inline(v, t), "scale": 1e308}))
+    assert e.field == "device.links[0].mesh.scale[0]"
+    e = err(with_mesh({**inline(v, t), "scale": [1, 1, 1e300]}))
+    assert e.field == "device.links[0].mesh.scale[2]"
+    # Each factor under the cap, the product over it: named as the scale.
+    e = err(with_mesh({**inline(v * 1e8, t), "scale": 1e8}))
+    assert e.field == "device.links[0].mesh.scale" and "5e+15 m" in e.message
+    e = err(with_mesh({**inline(v, t), "origin": {"xyz": [0, 1e308, 0]}}))
+    assert e.field == "device.links[0].mesh.origin.xyz[1]"
+    e = err(with_mesh({"box": [1e308, 1, 1], "units": "in"}))
+    assert e.field == "device.links[0].mesh.box[0]" and "2.54e+306 m" in e.message
+    assert err(with_mesh({"sphere": {"radius": 1e300}})).field.endswith("mesh.sphere.radius")
+    e = err(with_mesh({"cylinder": {"radius": 0.1, "length": 1e300}}))
+    assert e.field == "device.links[0].mesh.cylinder.length"
+
+
+def test_an_axis_of_huge_finite_components_is_a_direction():
+    data = base_device(axis=[1e308, 1e308, 0])
+    axis = device_from_dict(data).joints[0].axis
+    np.testing.assert_allclose(axis, [2**-0.5, 2**-0.5, 0.0], rtol=1e-15)
+    tiny = device_from_dict(base_device(axis=[0, 0, 5e-324])).joints[0].axis
+    assert tiny.tolist() == [0.0, 0.0, 1.0]
+    assert err(base_device(axis=[0, 0, 0])).field == "device.joints[0].axis"
+
+
+def test_numbers_at_the_cap_are_accepted_and_stay_finite():
+    v, t = box_mesh()
+    data = with_mesh({**inline(v * 1e9, t)})
+    data["joints"][0]["origin"] = {"xyz": [1e9, -1e9, 1e9], "rpy_deg": [1e9, 0, 0]}
+    dev = device_from_dict(data)
+    assert np.all(np.isfinite(dev.links[0].vertices)) and dev.links[0].convex
+    assert np.max(np.abs(dev.links[0].vertices)) == 0.5e9
+    assert np.all(np.isfinite(dev.joints[0].origin))
+    # A caller may choose another cap (the library's own, not the service's).
+    e = err(data, limits=DeviceLimits(max_magnitude=1e6))
+    assert e.field.startswith("device.links[0].mesh.vertices[") and "1e+06" in e.message

@@ -44,13 +44,20 @@ def _refs(node: object) -> list[str]:
     return []
 
 
+PROBLEM = {"$ref": "#/components/schemas/ProblemDetails"}
+
+
 def test_document_describes_both_routes_and_resolves_every_ref():
     doc = json.loads(STORED.read_text(encoding="utf-8"))
     assert {"/healthz", "/v1/spans"} <= set(doc["paths"])
     post = doc["paths"]["/v1/spans"]["post"]
     body_schema = post["requestBody"]["content"]["application/json"]["schema"]
     assert body_schema == {"$ref": "#/components/schemas/SpansRequest"}
-    assert set(post["responses"]) == {"200", "401", "404", "413", "422", "429"}
+    # 500 (a worker crashed), 503 (queue full) and 429: it runs on the worker processes.
+    assert set(post["responses"]) == {"200", "401", "404", "413", "422", "429", "500", "503"}
+    for status in ("401", "413", "422", "429", "500", "503"):
+        content = post["responses"][status]["content"]
+        assert content == {"application/problem+json": {"schema": PROBLEM}}, status
     ok = post["responses"]["200"]["content"]["application/json"]["schema"]
     assert ok == {"$ref": "#/components/schemas/StoredSpans"}
     schemas = doc["components"]["schemas"]

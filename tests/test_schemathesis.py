@@ -1,45 +1,64 @@
-"""Schemathesis against the app: the published schema and the server agree.
+"""Schemathesis against the app: the published schema and the server agree, on every
+operation the schema publishes.
 
-Bounded and derandomized (hypothesis profile of conftest.py, `MAX_EXAMPLES` per
-operation and generation mode). Every response must be no 5xx and conform to the
-schema (status code, content type, body). Negative data (violating the schema)
-must be rejected with a 4xx. Positive data must be accepted: 200, or a 422
-``budget-exceeded`` (the input is valid but needs more work than one request may
-take, documented in the schema). The nested robot, workspace and device documents
-are published as plain objects and validated by the geometry parsers (their rules,
-such as min <= max or the joint tree, are beyond JSON Schema): positive cases get
-known-good documents there, so that positive acceptance tests the options, where
-the schema and the server used to disagree (samples <= 40 published, 15 enforced).
+Bounded and derandomized (`EXAMPLES` per operation and generation mode). Every
+response must be no 5xx and conform to the schema (status code, content type,
+body). Negative data (violating the schema) must be rejected with a 4xx
+(``negative_data_rejection``). Positive data must be accepted
+(``positive_data_acceptance``: 2xx, or 404 for an id that does not exist), or be a
+422 ``budget-exceeded`` (the input is valid but needs more work than one request
+may take, documented in the schema).
 
-The app runs with small caps (`SETTINGS`): the schema it publishes bounds every
-request to a fast one.
+What JSON Schema cannot say is given, not generated, in positive cases:
+
+- The nested robot, workspace and device documents (and the robot and device
+  bodies of ``POST /v1/robots`` and ``POST /v1/devices``) are validated by the
+  geometry parsers, whose rules (min <= max, unique cable names, the joint tree, a
+  closed mesh) are beyond JSON Schema: positive cases get known-good documents
+  there, so that positive acceptance tests the options, where the schema and the
+  server used to disagree (samples <= 40 published, 15 enforced).
+- Ids: half of the positive cases of an operation with an id in its path use the
+  id of a resource that exists (`stored`), so that the 200 answers of the stored
+  resources are checked against their schemas too, the other half a generated id
+  (404). A mesh export of a stored span set names one of its cables, or none.
+
+The app runs with small caps (`SETTINGS`) and one worker process: the schema it
+publishes bounds every request to a fast one. A second app with authentication on
+checks that every ``/v1`` operation answers a documented 401 without a key.
 """
 
 from __future__ import annotations
 
 import json
+import time
 import warnings
+from pathlib import Path
+from typing import Any
 
 import pytest
 import schemathesis
 from edge_cases import SMALL_ROBOT, SMALL_WORKSPACE, device
 from hypothesis import HealthCheck, given
 from hypothesis import settings as hypothesis_settings
+from hypothesis import strategies as st
 from schemathesis.checks import not_a_server_error
 from schemathesis.generation.modes import GenerationMode
+from schemathesis.python.asgi import get_client
 from schemathesis.specs.openapi.checks import (
     content_type_conformance,
     negative_data_rejection,
+    positive_data_acceptance,
     response_schema_conformance,
     status_code_conformance,
 )
 
-from service.http.app import create_app
+from service.http.app import ROUTERS, create_app
 from service.settings import Settings
 
 warnings.filterwarnings("ignore", message="Using `httpx` with `starlette.testclient`")
 
-MAX_EXAMPLES = 30
+CASPR = Path(__file__).resolve().parent / "data" / "caspr"
+EXAMPLES = 12  # per operation and generation mode
 SETTINGS = Settings(
     max_samples=4,
     max_nodes=500,
@@ -48,79 +67,210 @@ SETTINGS = Settings(
     max_devices=2,
     enclosure_max_nodes=100_000,
     max_triangles=1000,
+    workers=1,
+    inline_wait_s=10.0,  # a verification of the small documents answers 201, not 202
+    log_level="warning",
 )
 APP = create_app(SETTINGS)
 SCHEMA = schemathesis.openapi.from_asgi("/openapi.json", APP)
+OPERATIONS = {op.label: op for op in (result.ok() for result in SCHEMA.get_all_operations())}
 CONFORMANCE = [
     not_a_server_error,
     status_code_conformance,
     content_type_conformance,
     response_schema_conformance,
 ]
-OPERATIONS = [("/healthz", "GET"), ("/v1/spans", "POST"), ("/v1/verify", "POST")]
+BASE = "http://testserver"  # the host schemathesis's ASGI client sends
 
 
-def known_good(body: object, media_type: str) -> object:
-    """A positive body with its nested documents replaced by valid ones (for a
-    multipart body: its ``request`` field, a VerifyRequest JSON text)."""
-    if not isinstance(body, dict):
-        return body
-    body = dict(body)
-    if media_type.startswith("multipart/"):
-        body["request"] = json.dumps({"devices": [device()]})
-        return body
-    # A stored robot id that this test never created is a 404 (test_api_store.py).
-    body.pop("robot_id", None)
-    if body.get("robot") is not None:
-        body["robot"] = SMALL_ROBOT
-    if body.get("workspace") is not None:
-        body["workspace"] = SMALL_WORKSPACE
-    if "devices" in body:
-        body["devices"] = [device() for _ in body["devices"]]
-        # The one option that depends on the documents: the tetrahedron has 4 triangles.
-        body["max_triangles"] = max(body.get("max_triangles", 4), 4)
-    return body
+@pytest.fixture(scope="module")
+def stored() -> dict[str, Any]:
+    """Ids of one stored resource of each kind (path parameter name -> id), created
+    through the app once its worker is ready."""
+    with get_client(APP) as client:  # starts the app's lifespan (its worker), kept after
+        return _create_resources(client)
 
 
-def _run(path: str, method: str, mode: GenerationMode) -> dict[int, int]:
-    operation = SCHEMA[path][method]
+def _wait_ready(client: Any) -> None:
+    """Until /readyz is 200: 503 while the worker starts (or restarts, after a task
+    that overran its time limit was stopped)."""
+    deadline = time.monotonic() + 120
+    while client.get(f"{BASE}/readyz").status_code != 200:
+        assert time.monotonic() < deadline, "the worker never became ready"
+        time.sleep(0.1)
+
+
+def _create_resources(client: Any) -> dict[str, Any]:
+    _wait_ready(client)
+    robot = client.post(f"{BASE}/v1/robots", json=SMALL_ROBOT)
+    dev = client.post(f"{BASE}/v1/devices", json=device())
+    assert (robot.status_code, dev.status_code) == (201, 201), (robot.text, dev.text)
+    spans = client.post(
+        f"{BASE}/v1/spans", json={"robot_id": robot.json()["id"], "workspace": SMALL_WORKSPACE}
+    )
+    assert spans.status_code == 200, spans.text
+    body = {"robot_id": robot.json()["id"], "device_ids": [dev.json()["id"]]}
+    verification = client.post(
+        f"{BASE}/v1/verifications", json={**body, "workspace": SMALL_WORKSPACE}
+    )
+    assert verification.status_code == 201, verification.text
+    return {
+        "robot_id": robot.json()["id"],
+        "device_id": dev.json()["id"],
+        "span_id": spans.json()["id"],
+        "verification_id": verification.json()["id"],
+        "job_id": verification.json()["job_id"],
+        "cables": [c["name"] for c in SMALL_ROBOT["cables"]],
+    }
+
+
+def known_good(case: Any, stored: dict[str, Any]) -> None:
+    """Give a positive case the values JSON Schema cannot describe (module docstring)."""
+    label = case.operation.label
+    body, media = case.body, case.media_type or ""
+    if isinstance(body, dict):
+        body = dict(body)
+        if label == "POST /v1/robots":
+            if media.startswith("multipart/"):
+                body = {"cables": (CASPR / "CoGiRo_cables.xml").read_bytes()}
+                if "bodies" in case.body:
+                    body["bodies"] = (CASPR / "CoGiRo_bodies.xml").read_bytes()
+            else:
+                body = dict(SMALL_ROBOT)
+        elif label == "POST /v1/devices":
+            body = {"device": json.dumps(device())} if media.startswith("multipart/") else device()
+        elif media.startswith("multipart/"):
+            body["request"] = json.dumps({"devices": [device()]})
+        else:
+            # A generated robot id does not exist (404): the stored robot's does.
+            if "robot_id" in body:
+                body["robot_id"] = stored["robot_id"]
+            if body.get("robot") is not None:
+                body["robot"] = SMALL_ROBOT
+            if body.get("workspace") is not None:
+                body["workspace"] = SMALL_WORKSPACE
+            if "devices" in body:
+                body["devices"] = [device() for _ in body["devices"]]
+                # The one option that depends on the documents: the tetrahedron has 4.
+                body["max_triangles"] = max(body.get("max_triangles", 4), 4)
+            if "device_ids" in body:
+                body["device_ids"] = [stored["device_id"] for _ in body["device_ids"]]
+        case.body = body
+
+
+def use_stored_ids(case: Any, stored: dict[str, Any]) -> None:
+    for name in list(case.path_parameters or {}):
+        case.path_parameters[name] = stored[name]
+    mesh = case.operation.label == "GET /v1/spans/{span_id}/mesh"
+    if mesh and case.query and case.query.get("cable") is not None:
+        case.query["cable"] = stored["cables"][len(str(case.query["cable"])) % 2]
+
+
+def _budget_exceeded(response: Any) -> bool:
+    if response.status_code != 422:
+        return False
+    return response.json().get("type", "").endswith("/budget-exceeded")
+
+
+def _run(label: str, mode: GenerationMode, stored: dict[str, Any]) -> dict[int, int]:
+    operation = OPERATIONS[label]
     statuses: dict[int, int] = {}
+    has_ids = bool(operation.path_parameters)
+    if label == "GET /readyz":
+        with get_client(APP) as client:
+            _wait_ready(client)
 
     @hypothesis_settings(
-        max_examples=MAX_EXAMPLES,
+        max_examples=EXAMPLES,
         derandomize=True,
         deadline=None,
         database=None,
         suppress_health_check=list(HealthCheck),
     )
-    @given(case=operation.as_strategy(generation_mode=mode))
-    def check(case) -> None:
-        if mode is GenerationMode.POSITIVE and case.body is not None:
-            case.body = known_good(case.body, case.media_type or "")
+    @given(case=operation.as_strategy(generation_mode=mode), stored_id=st.booleans())
+    def check(case, stored_id) -> None:
+        if mode is GenerationMode.POSITIVE:
+            known_good(case, stored)
+            if has_ids and stored_id:
+                use_stored_ids(case, stored)
         response = case.call()
         statuses[response.status_code] = statuses.get(response.status_code, 0) + 1
-        extra = [negative_data_rejection] if mode is GenerationMode.NEGATIVE else []
+        if mode is GenerationMode.NEGATIVE:
+            extra = [negative_data_rejection]
+        else:
+            extra = [] if _budget_exceeded(response) else [positive_data_acceptance]
         case.validate_response(response, checks=CONFORMANCE + extra)
-        if mode is GenerationMode.POSITIVE:
-            problem = response.json() if response.status_code != 200 else {}
-            assert response.status_code == 200 or problem.get("type", "").endswith(
-                "/budget-exceeded"
-            ), (case.body, response.status_code, response.text[:500])
 
     check()
     return statuses
 
 
-@pytest.mark.parametrize(("path", "method"), OPERATIONS)
-def test_positive_data_is_accepted_and_conforms(path, method):
-    statuses = _run(path, method, GenerationMode.POSITIVE)
-    assert statuses.get(200, 0) >= 1, statuses
+# Operations with something to violate: a body or a query parameter (a generated path
+# parameter is any string, which the schema allows).
+NEGATIVE = [
+    label
+    for label, op in OPERATIONS.items()
+    if op.body or any(p.location == "query" for p in op.iter_parameters())
+]
 
 
-@pytest.mark.parametrize(("path", "method"), OPERATIONS[1:])
-def test_negative_data_is_rejected_and_conforms(path, method):
-    statuses = _run(path, method, GenerationMode.NEGATIVE)
+def test_every_route_is_tested():
+    """Each route of the app is an operation of the schema, hence run below."""
+    routes = {
+        f"{method} {route.path}"
+        for router in ROUTERS
+        for route in router.routes
+        if getattr(route, "include_in_schema", False)
+        for method in route.methods - {"HEAD"}
+    }
+    assert routes == set(OPERATIONS), routes ^ set(OPERATIONS)
+    assert {
+        "GET /v1/robots/{robot_id}",
+        "GET /v1/devices/{device_id}",
+        "GET /v1/spans/{span_id}",
+        "GET /v1/spans/{span_id}/mesh",
+        "POST /v1/verifications",
+        "GET /v1/verifications/{verification_id}/report.html",
+        "GET /v1/jobs/{job_id}",
+        "DELETE /v1/jobs/{job_id}",
+        "POST /v1/jobs/{job_id}/cancel",
+    } <= set(OPERATIONS)
+    assert "POST /v1/verify" in NEGATIVE and "GET /v1/spans/{span_id}/mesh" in NEGATIVE
+
+
+@pytest.mark.parametrize("label", sorted(OPERATIONS))
+def test_positive_data_is_accepted_and_conforms(label, stored):
+    statuses = _run(label, GenerationMode.POSITIVE, stored)
+    assert any(200 <= status < 300 for status in statuses), statuses
+
+
+@pytest.mark.parametrize("label", sorted(NEGATIVE))
+def test_negative_data_is_rejected_and_conforms(label, stored):
+    statuses = _run(label, GenerationMode.NEGATIVE, stored)
     # negative_data_rejection decides which cases really violate the schema (a case
     # without a body, where none is required, is no violation); most are refused.
     assert statuses.get(422, 0) > sum(statuses.values()) // 2, statuses
     assert all(status < 500 for status in statuses), statuses
+
+
+def test_without_a_key_every_v1_operation_answers_its_documented_401():
+    app = create_app(Settings(auth="on", workers=1, warm_workers=False, log_level="warning"))
+    schema = schemathesis.openapi.from_asgi("/openapi.json", app)
+    seen = set()
+    for result in schema.get_all_operations():
+        operation = result.ok()
+        if not operation.path.startswith("/v1/"):
+            continue
+
+        @hypothesis_settings(max_examples=2, derandomize=True, deadline=None, database=None)
+        @given(case=operation.as_strategy(generation_mode=GenerationMode.POSITIVE))
+        def check(case) -> None:
+            response = case.call()
+            assert response.status_code == 401, (case.operation.label, response.text[:300])
+            challenge = response.headers.get("www-authenticate", [""])  # values: lists
+            assert challenge[0].lower() == "bearer", (case.operation.label, response.headers)
+            case.validate_response(response, checks=CONFORMANCE)
+
+        check()
+        seen.add(operation.label)
+    assert seen == {label for label in OPERATIONS if " /v1/" in label}

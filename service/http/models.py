@@ -644,7 +644,9 @@ def request_models(settings: Settings) -> RequestModels:
         @model_validator(mode="before")
         @classmethod
         def _known_keys(cls, data: Any) -> Any:
-            return documents.request_object(data, (*documents.SPANS_KEYS, "robot_id"))
+            data = documents.request_object(data, (*documents.SPANS_KEYS, "robot_id"))
+            _robot_or_robot_id(data)
+            return data
 
         robot: Any = _document(_ROBOT)
         robot_id: RobotId = None
@@ -749,23 +751,34 @@ def request_models(settings: Settings) -> RequestModels:
         robot inline (``robot``) or stored (``robot_id``), the devices inline
         (``devices``) or stored (``device_ids``, verified from their prepared geometry)."""
 
-        model_config = ConfigDict(extra="forbid")
+        model_config = ConfigDict(
+            extra="forbid",
+            json_schema_extra={
+                # The keys the validator below requires, as JSON Schema says them (by
+                # presence, as the validator checks them).
+                "examples": VerifyRequest.model_config["json_schema_extra"]["examples"],  # type: ignore[index]
+                "allOf": [
+                    {"not": VerifyRequest.model_config["json_schema_extra"]["not"]},  # type: ignore[index]
+                    {"not": {"required": ["robot", "robot_id"]}},
+                    {"oneOf": [{"required": ["devices"]}, {"required": ["device_ids"]}]},
+                ],
+            },
+        )
 
         @model_validator(mode="before")
         @classmethod
         def _known_keys(cls, data: Any) -> Any:
             keys = (*documents.VERIFY_KEYS, "robot_id", "device_ids")
             data = documents.request_object(data, keys)
-            if "robot" in data and "robot_id" in data:
-                raise InputError("robot_id", "give either robot or robot_id, not both")
+            _robot_or_robot_id(data)
             if ("devices" in data) == ("device_ids" in data):
                 raise InputError("devices", "give either devices or device_ids (exactly one)")
             return data
 
         robot_id: RobotId = None
-        devices: DevicesField | None = None  # type: ignore[assignment]
+        devices: DevicesField = None  # type: ignore[assignment]  (or device_ids)
         device_ids: Annotated[
-            list[str] | None,
+            list[str],
             Field(
                 min_length=1,
                 max_length=settings.max_devices,
@@ -774,6 +787,13 @@ def request_models(settings: Settings) -> RequestModels:
         ] = None
 
     return RequestModels(SpansRequest, VerifyRequest, VerificationRequest)
+
+
+def _robot_or_robot_id(data: dict[str, Any]) -> None:
+    """``robot`` and ``robot_id`` exclude each other (by presence, as the published
+    ``not: {required: [robot, robot_id]}`` says)."""
+    if "robot" in data and "robot_id" in data:
+        raise InputError("robot_id", "give either robot or robot_id, not both")
 
 
 def validate_body(model: type[BaseModel], data: Any) -> dict[str, Any]:
@@ -803,7 +823,13 @@ def validate_body(model: type[BaseModel], data: Any) -> dict[str, Any]:
             else:
                 errors.append({"loc": ["body", *e["loc"]], "msg": e["msg"], "type": e["type"]})
         raise RequestValidationError(errors) from None
-    return {name: getattr(instance, name) for name in type(instance).model_fields}
+    # Plain JSON values only: the payload is hashed (canonical JSON) and sent to the
+    # worker processes, so a validated sub-model (``mount``) goes back to its dict.
+    return {name: _plain(getattr(instance, name)) for name in type(instance).model_fields}
+
+
+def _plain(value: Any) -> Any:
+    return value.model_dump() if isinstance(value, BaseModel) else value
 
 
 # ---------------------------------------------------------------- stored resources

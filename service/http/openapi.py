@@ -15,6 +15,7 @@ from service.http.models import (
     RobotDocument,
     Workspace,
 )
+from service.problems import PROBLEM_MEDIA_TYPE, problem_responses
 
 # Documentation of the nested document formats (not used to validate: the geometry
 # parsers do).
@@ -46,7 +47,49 @@ def install_openapi(app: FastAPI, models: RequestModels) -> None:
                 model_schema = model.model_json_schema(ref_template="#/components/schemas/{model}")
                 schemas.update(model_schema.pop("$defs", {}))
                 schemas[model.__name__] = model_schema
+            document_edge_statuses(doc)
             app.openapi_schema = doc
         return app.openapi_schema
 
     app.openapi = openapi_document  # type: ignore[method-assign]
+
+
+# Operations that run on the worker processes while their client waits: the
+# tenant's concurrency cap (429), a full queue or a shutting-down server (503) and a
+# worker killed by a native crash (500 job-failed) answer for them.
+RUNS_ON_WORKERS = ("createSpans", "verify")
+PROBLEM_SCHEMA = {"$ref": "#/components/schemas/ProblemDetails"}
+
+
+def document_edge_statuses(doc: dict[str, Any]) -> None:
+    """Document, on every operation of `doc`, the statuses that the edge answers
+    outside the route functions: 401 on every ``/v1`` route (the auth dependency),
+    413 wherever a body is read (the body cap, counted on the stream), 429, 503 and
+    500 on `RUNS_ON_WORKERS`, and every 422 as the problem+json it is (FastAPI
+    documents its own validation format, which the handlers never send)."""
+    for path, operations in doc.get("paths", {}).items():
+        for operation in operations.values():
+            responses = operation.setdefault("responses", {})
+            wanted: list[int] = []
+            if path.startswith("/v1/"):
+                wanted.append(401)
+            if "requestBody" in operation:
+                wanted += [413, 422]
+            if operation.get("operationId") in RUNS_ON_WORKERS:
+                wanted += [429, 503, 500]
+            for status, entry in problem_responses(*wanted).items():
+                responses.setdefault(str(status), entry)
+            if "422" in responses:
+                responses["422"]["content"] = {PROBLEM_MEDIA_TYPE: {"schema": PROBLEM_SCHEMA}}
+            for status, entry in responses.items():
+                content = entry.get("content", {})
+                # An error documented through a `model` is published as JSON: it is
+                # problem+json on the wire.
+                if (
+                    status >= "400"
+                    and content.get("application/json", {}).get("schema") == PROBLEM_SCHEMA
+                ):
+                    entry["content"] = {PROBLEM_MEDIA_TYPE: content.pop("application/json")}
+    schemas = doc.get("components", {}).get("schemas", {})
+    for unused in ("HTTPValidationError", "ValidationError"):
+        schemas.pop(unused, None)

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import asyncio
 import weakref
-from typing import Any
+from typing import Any, Literal
 
 from fastapi import APIRouter, Depends, Query, Request
 from fastapi.concurrency import run_in_threadpool
@@ -121,8 +121,8 @@ async def get_spans(
 async def get_spans_mesh(
     span_id: str,
     request: Request,
-    format: str = Query("glb", description="stl, obj or glb"),
-    units: str = Query("m", description="m, cm, mm or in"),
+    format: Literal["stl", "obj", "glb"] = Query("glb", description="The file format."),
+    units: Literal["m", "cm", "mm", "in"] = Query("m", description="Length unit of the file."),
     cable: str | None = Query(None, description="One cable by name (default: all)."),
     tenant: str = Depends(current_tenant),
 ) -> Response:
