@@ -819,22 +819,27 @@ def _shape(
         v, t, excess = _primitive(kind, spec[kind], UNIT_SCALE[units], limits, f"{mf}.{kind}")
     else:
         v, t = _mesh(spec, kind, device_units, resolve, limits, mf)
-        cap = limits.max_magnitude
-        bounded(v, cap, f"{mf}.vertices", "m")
+        bounded(v, limits.max_magnitude, f"{mf}.vertices", "m")
         if "scale" in spec:
             factors = mesh_scale(spec["scale"], f"{mf}.scale")
-            bounded(factors, cap, f"{mf}.scale")
-            # |v| <= cap and |factor| <= cap: the product is finite; it must be a length.
-            reach = np.max(np.abs(v), axis=0) * np.abs(factors)
-            for k in range(3):
-                if not reach[k] <= cap:
-                    raise InputError(
-                        f"{mf}.scale",
-                        f"= {factors.tolist()} takes axis {k} of the mesh to {reach[k]:g} m, "
-                        f"beyond the largest magnitude {cap:g} m",
-                    )
-            v = v * factors
+            v = scaled_vertices(v, factors, limits.max_magnitude, f"{mf}.scale")
     return v, t, tf, excess
+
+
+def scaled_vertices(v: np.ndarray, factors: np.ndarray, limit: float, field: str) -> np.ndarray:
+    """``v * factors``: vertices (V, 3) metres, each |coordinate| <= ``limit``, times
+    per-axis factors (3,); InputError naming ``field`` (the scale) when a factor or a
+    scaled coordinate exceeds ``limit`` (both bounded, the product is finite)."""
+    bounded(factors, limit, field)
+    reach = np.max(np.abs(v), axis=0) * np.abs(factors)
+    for k in range(3):
+        if not reach[k] <= limit:
+            raise InputError(
+                field,
+                f"= {np.asarray(factors).tolist()} takes axis {k} of the mesh to "
+                f"{reach[k]:g} m, beyond the largest magnitude {limit:g} m",
+            )
+    return v * factors
 
 
 def mesh_scale(value: Any, field: str) -> np.ndarray:

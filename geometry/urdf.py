@@ -46,7 +46,9 @@ from geometry.device import (
     Device,
     Joint,
     assemble,
+    bounded,
     make_link,
+    scaled_vertices,
 )
 from geometry.errors import InputError
 from geometry.mesh_files import IMPORT_TYPES, load_mesh
@@ -186,7 +188,8 @@ def device_from_urdf(
     ]
     by_name = {j.name: j for j in robot.joints}
     for joint in order:
-        joints.append(_joint(joint, by_name, f"{field}/robot/joint[@name='{joint.name}']"))
+        jf = f"{field}/robot/joint[@name='{joint.name}']"
+        joints.append(_joint(joint, by_name, jf, limits.max_magnitude))
     device_links, frames, notes = [], [], []
     for name, link in links_by_name.items():
         lf = f"{field}/robot/link[@name='{name}']"
@@ -202,7 +205,9 @@ def device_from_urdf(
             ef = f"{lf}/{tag}[{k + 1}]"
             v, t, excess = _geometry(element.geometry, resolve, limits, f"{ef}/geometry")
             origin = element.origin if element.origin is not None else np.eye(4)
-            parts.append((v, t, np.asarray(origin, dtype=np.float64)))
+            origin = np.asarray(origin, dtype=np.float64)
+            bounded(origin[:3, 3], limits.max_magnitude, f"{ef}/origin/@xyz", "m")
+            parts.append((v, t, origin))
             enlarged = max(enlarged, excess)
         vertices, triangles = assemble(parts)
         if triangles.shape[0] > limits.max_triangles:
@@ -262,18 +267,24 @@ def _number(value, field: str) -> float:
     return x
 
 
-def _joint(joint, by_name: dict, jf: str) -> Joint:
+def _joint(
+    joint, by_name: dict, jf: str, max_magnitude: float = DEFAULT_LIMITS.max_magnitude
+) -> Joint:
+    """A Joint of a yourdfpy joint; every number at most ``max_magnitude`` (metres,
+    radians, factors) in absolute value, so that nothing derived overflows."""
     origin = joint.origin if joint.origin is not None else np.eye(4)
     origin = np.asarray(origin, dtype=np.float64)
     if not np.all(np.isfinite(origin)):
         raise InputError(f"{jf}/origin", "is not finite")
+    bounded(origin[:3, 3], max_magnitude, f"{jf}/origin/@xyz", "m")
     if joint.type == "fixed":
         return Joint(
             joint.name, "fixed", joint.parent, joint.child, origin, np.array([0.0, 0, 1]), 0, 0
         )
     axis = np.asarray(joint.axis if joint.axis is not None else [1.0, 0.0, 0.0], dtype=np.float64)
-    if axis.shape != (3,) or not np.all(np.isfinite(axis)) or not np.linalg.norm(axis) > 0:
+    if axis.shape != (3,) or not np.all(np.isfinite(axis)) or not np.max(np.abs(axis)) > 0:
         raise InputError(f"{jf}/axis/@xyz", f"= {axis.tolist()}; expected a non-zero direction")
+    axis = axis / np.max(np.abs(axis))  # first, so that no finite axis overflows the norm
     axis = axis / np.linalg.norm(axis)
     kind = "prismatic" if joint.type == "prismatic" else "revolute"
     mimic, mult, off = None, 1.0, 0.0
@@ -292,6 +303,8 @@ def _joint(joint, by_name: dict, jf: str) -> Joint:
         off = _number(
             joint.mimic.offset if joint.mimic.offset is not None else 0.0, f"{jf}/mimic/@offset"
         )
+        bounded(mult, max_magnitude, f"{jf}/mimic/@multiplier")
+        bounded(off, max_magnitude, f"{jf}/mimic/@offset")
         lo, hi = (0.0, 0.0) if kind == "prismatic" else CONTINUOUS_RANGE
     elif joint.type == "continuous":
         lo, hi = CONTINUOUS_RANGE
@@ -302,6 +315,8 @@ def _joint(joint, by_name: dict, jf: str) -> Joint:
             )
         lo = _number(joint.limit.lower, f"{jf}/limit/@lower")
         hi = _number(joint.limit.upper, f"{jf}/limit/@upper")
+        bounded(lo, max_magnitude, f"{jf}/limit/@lower")
+        bounded(hi, max_magnitude, f"{jf}/limit/@upper")
         if lo > hi:
             raise InputError(f"{jf}/limit", f"lower = {lo:g} is above upper = {hi:g}")
     return Joint(
@@ -318,6 +333,7 @@ def _geometry(geometry, resolve, limits: DeviceLimits, gf: str):
         size = np.asarray(geometry.box.size, dtype=np.float64)
         if size.shape != (3,) or not np.all(np.isfinite(size)) or np.any(size <= 0):
             raise InputError(f"{gf}/box/@size", f"= {size.tolist()}; expected 3 positive lengths")
+        bounded(size, limits.max_magnitude, f"{gf}/box/@size", "m")
         v, t = box_mesh(size)
         return v, t, 0.0
     if geometry.cylinder is not None:
@@ -325,11 +341,14 @@ def _geometry(geometry, resolve, limits: DeviceLimits, gf: str):
         length = _number(geometry.cylinder.length, f"{gf}/cylinder/@length")
         if r <= 0 or length <= 0:
             raise InputError(f"{gf}/cylinder", "radius and length must be positive")
+        bounded(r, limits.max_magnitude, f"{gf}/cylinder/@radius", "m")
+        bounded(length, limits.max_magnitude, f"{gf}/cylinder/@length", "m")
         return cylinder_mesh(r, length, limits.tessellation_m, f"{gf}/cylinder")
     if geometry.sphere is not None:
         r = _number(geometry.sphere.radius, f"{gf}/sphere/@radius")
         if r <= 0:
             raise InputError(f"{gf}/sphere/@radius", f"= {r:g}; expected a positive radius")
+        bounded(r, limits.max_magnitude, f"{gf}/sphere/@radius", "m")
         return sphere_mesh(r, limits.tessellation_m, f"{gf}/sphere")
     if geometry.mesh is None:
         raise InputError(gf, "expected one of <box>, <cylinder>, <sphere>, <mesh>")
@@ -349,6 +368,7 @@ def _geometry(geometry, resolve, limits: DeviceLimits, gf: str):
     except (OSError, KeyError, ValueError) as exc:
         raise InputError(mf, f"= {rel!r} could not be read: {exc}") from None
     vertices, triangles = load_mesh(bytes(data), ext, "m", mf)
+    bounded(vertices, limits.max_magnitude, f"{mf} (its vertices)", "m")
     if triangles.shape[0] > limits.max_triangles:
         raise InputError(mf, f"has {triangles.shape[0]} triangles; at most {limits.max_triangles}")
     scale = geometry.mesh.scale
@@ -358,5 +378,5 @@ def _geometry(geometry, resolve, limits: DeviceLimits, gf: str):
             raise InputError(
                 f"{gf}/mesh/@scale", f"= {s.tolist()}; expected finite non-zero factors"
             )
-        vertices = vertices * s
+        vertices = scaled_vertices(vertices, s, limits.max_magnitude, f"{gf}/mesh/@scale")
     return vertices, triangles, 0.0

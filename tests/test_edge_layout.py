@@ -134,10 +134,13 @@ def test_invalid_input_is_problem_json_naming_the_field():
 
 def test_body_cap_applies_to_spans_as_well():
     client = TestClient(create_app(Settings(max_body_bytes=100)))
-    r = client.post("/v1/spans", content=b" " * 101, headers={"content-type": "application/json"})
+    json_headers = {"content-type": "application/json"}
+    r = client.post("/v1/spans", content=b"{}" + b" " * 99, headers=json_headers)
     assert r.status_code == 413
     assert r.json()["detail"] == "request body exceeds the size cap of 100 bytes"
-    ok = client.post("/v1/spans", content=b" " * 100, headers={"content-type": "application/json"})
+    # Exactly at the cap: the empty object padded with whitespace (whitespace alone is
+    # no JSON text, a 422).
+    ok = client.post("/v1/spans", content=b"{}" + b" " * 98, headers=json_headers)
     assert ok.status_code == 200
 
 

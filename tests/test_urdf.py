@@ -322,3 +322,48 @@ def test_other_bad_documents():
     assert bad(mimic).field == "urdf/robot/joint[@name='finger_r']/mimic/@joint"
     dae = ARM_URDF.replace("upper.stl", "upper.dae")
     assert "mesh format 'dae'" in bad(dae).message
+
+
+# Every number of a URDF is capped like a JSON device's (DeviceLimits.max_magnitude):
+# beyond it the field is named, instead of an overflow to inf later (a prismatic limit of
+# ±1e300 m used to reach a numba TypingError; a box of 1e300 m made every triangle
+# "degenerate").
+TWO_LINKS = """<robot name="r">
+  <link name="base"><collision><origin xyz="{origin} 0 0"/>
+    <geometry><box size="{size} 0.1 0.1"/></geometry></collision></link>
+  <link name="arm"><collision><geometry>
+    <mesh filename="arm.stl" scale="{scale} 1 1"/></geometry></collision></link>
+  <joint name="slide" type="prismatic"><parent link="base"/><child link="arm"/>
+    <origin xyz="{joint} 0 0"/><axis xyz="{axis} {axis} 0"/>
+    <limit lower="{lower}" upper="1"/></joint>
+</robot>"""
+GOOD = {"origin": 0, "size": 0.1, "scale": 1, "joint": 0, "axis": 1, "lower": -1}
+
+
+def _two_links(**numbers):
+    text = TWO_LINKS.format(**{**GOOD, **numbers})
+    return device_from_urdf(text, resolver({"arm.stl": UPPER_STL}))
+
+
+@pytest.mark.parametrize(
+    ("numbers", "field"),
+    [
+        ({"lower": -1e300}, "joint[@name='slide']/limit/@lower"),
+        ({"joint": 1e200}, "joint[@name='slide']/origin/@xyz[0]"),
+        ({"origin": 1e300}, "link[@name='base']/collision[1]/origin/@xyz[0]"),
+        ({"size": 1e300}, "link[@name='base']/collision[1]/geometry/box/@size[0]"),
+        ({"scale": 1e300}, "link[@name='arm']/collision[1]/geometry/mesh/@scale[0]"),
+        ({"scale": 1e9}, "link[@name='arm']/collision[1]/geometry/mesh/@scale"),
+    ],
+)
+def test_urdf_numbers_beyond_the_cap_name_their_field(numbers, field):
+    with pytest.raises(InputError) as exc:
+        _two_links(**numbers)
+    assert exc.value.field == f"urdf/robot/{field}"
+    assert "1e+09" in exc.value.message
+
+
+def test_urdf_axis_of_huge_finite_components_is_a_direction():
+    device = _two_links(axis=1e308, scale=0.001)
+    np.testing.assert_allclose(device.joints[1].axis, [2**-0.5, 2**-0.5, 0.0], rtol=1e-15)
+    assert np.all(np.isfinite(device.links[1].vertices))
