@@ -303,6 +303,7 @@ def _platform_link(root: Element) -> dict:
     return {
         "name": link.get("name"),
         "euler": JOINT_EULER[jtype],
+        "joint_type": jtype,
         "parent_location": parent_location,
         "com": com,
         "q_initial": q_initial,
@@ -311,19 +312,28 @@ def _platform_link(root: Element) -> dict:
 
 
 def caspr_workspace_dict(q_min: np.ndarray, q_max: np.ndarray, platform: dict) -> dict:
-    """The workspace document of the bodies' ``q_min``/``q_max`` (CASPR's joint
-    coordinates: x, y, z in metres relative to the parent location, then the Euler
-    angles of the joint type in radians). cablespan's pose p is CASPR's q[0:3] (the
-    parent location is taken out of the base anchors, see the module docstring) and
-    CASPR's SPATIAL_EULER_XYZ angles are the robot's ``'XYZ'`` angles one for one, so
-    the conversion is radians to degrees."""
+    """The workspace document of the bodies' ``q_min``/``q_max``, in the robot's frames.
+
+    CASPR's joint coordinates are x, y, z in metres relative to the parent location,
+    then the three angles of the joint type in radians. cablespan's pose p is
+    CASPR's q[0:3] (the parent location is taken out of the base anchors, see the
+    module docstring). The robot's Euler sequence is the joint type's
+    (`JOINT_EULER`: ``SPATIAL_EULER_XYZ`` is R = Rx(q3) Ry(q4) Rz(q5), scipy's
+    intrinsic ``'XYZ'``), so angle j of the workspace box is CASPR's q[3 + j], and the
+    box of q is the same set of rotations; the conversion is radians to degrees
+    (tests/test_caspr.py checks it against scipy's Rotation). The ``source`` key says
+    where the box comes from (`service.documents` makes it a note)."""
+    sequence = platform["euler"]
     return {
         "position": {"min": q_min[:3].tolist(), "max": q_max[:3].tolist()},
         "orientation": {
             "min": np.rad2deg(q_min[3:]).tolist(),
             "max": np.rad2deg(q_max[3:]).tolist(),
         },
-        "source": f"CASPR bodies q_min/q_max, joint {platform['euler']!r}",
+        "source": (
+            f"CASPR bodies q_min/q_max (joint {platform['joint_type']}: the robot's "
+            f"{sequence!r} Euler angles)"
+        ),
     }
 
 

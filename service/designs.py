@@ -32,7 +32,7 @@ from geometry.robot import Robot
 from service.documents import (
     DeviceSweep,
     SpansInput,
-    caspr_robot,
+    caspr_upload,
     device_limits,
     parse_device,
     resolve_workspace,
@@ -70,20 +70,15 @@ def create_robot(store: Store, tenant: str, document: Any, settings: Settings) -
 
 
 def create_caspr_robot(
-    store: Store,
-    tenant: str,
-    cables_xml: bytes | str,
-    bodies_xml: bytes | str | None,
-    settings: Settings,
+    store: Store, tenant: str, parts: Mapping[str, str | bytes], settings: Settings
 ) -> dict[str, Any]:
-    """Store a robot read from CASPR XML, as the JSON document it converts to."""
-    robot = caspr_robot(cables_xml, bodies_xml, max_magnitude=settings.max_magnitude)
-    if robot.n_cables > settings.max_cables:
-        raise InputError(
-            "cables", f"has {robot.n_cables} cables; at most {settings.max_cables} allowed"
-        )
-    document = robot.to_dict()
-    return store.add_robot(tenant, robot.name, robot_summary(robot, None), document)
+    """Store a robot read from CASPR multipart fields (``cables``, ``bodies``), as the
+    JSON document it converts to (`service.documents.caspr_document`: the bodies'
+    q_min/q_max, when given, become its ``default_workspace``)."""
+    document = caspr_upload(parts, settings)
+    robot = robot_document(document, max_magnitude=settings.max_magnitude)
+    summary = robot_summary(robot, document.get("default_workspace"))
+    return store.add_robot(tenant, robot.name, summary, document)
 
 
 def with_stored_robot(store: Store, tenant: str, data: Any) -> Any:
@@ -257,7 +252,8 @@ def span_set_id(inp: SpansInput) -> str:
     """``spn_<hash>`` of everything the span set depends on: the robot (name, Euler
     sequence, cable names, anchors, radii), the workspace box, the method, samples
     (sampled) or tolerances (certified). The node budget is left out: it decides
-    whether a result is reached, not which one."""
+    whether a result is reached, not which one. The input's notes (a workspace read
+    from CASPR's q_min/q_max) are part of the stored answer, hence of its key."""
     robot, ws = inp.robot, inp.workspace
     tolerances = dataclasses.asdict(inp.tolerances)
     tolerances.pop("enclosure_max_nodes", None)
@@ -278,6 +274,8 @@ def span_set_id(inp: SpansInput) -> str:
         "samples": inp.samples if inp.method == "sampled" else None,
         "tolerances": tolerances if inp.method == "certified" else None,
     }
+    if inp.notes:  # what the answer says about its inputs (absent before notes existed)
+        key["notes"] = list(inp.notes)
     return content_id("spn", key)
 
 

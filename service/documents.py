@@ -92,6 +92,7 @@ class SpansInput:
     method: str = DEFAULT_METHOD
     samples: int = DEFAULT_SAMPLES
     tolerances: Tolerances = DEFAULT
+    notes: tuple[str, ...] = ()  # what the choice of robot and workspace should say
 
 
 @dataclass(frozen=True)
@@ -282,22 +283,108 @@ def caspr_robot(
     return robot
 
 
-def resolve_workspace(
+# Multipart fields of a CASPR robot upload (``POST /v1/robots``, ``/v1/spans``, ``/v1/verify``).
+CASPR_FIELDS = ("cables", "bodies")
+
+
+def caspr_document(robot: Robot) -> dict[str, Any]:
+    """The robot document of a CASPR robot: `Robot.to_dict` plus, when the bodies file
+    gave ``q_min``/``q_max``, those as its ``default_workspace`` (whose ``source`` key
+    says so, and becomes a note wherever that workspace is used)."""
+    document = robot.to_dict()
+    workspace = robot.extra.get("workspace")
+    if workspace is not None:
+        document["default_workspace"] = dict(workspace)
+    return document
+
+
+def caspr_upload(parts: Mapping[str, str | bytes], settings: Settings) -> dict[str, Any]:
+    """The robot document of multipart CASPR fields ``cables`` (required) and ``bodies``.
+
+    The one reading of a CASPR upload, for every route that takes one; errors name the
+    form field (``cables`` or ``bodies``), an element path going into the message."""
+    if "cables" not in parts:
+        raise InputError("cables", "is required: the CASPR cables XML file")
+    try:
+        robot = caspr_robot(parts["cables"], parts.get("bodies"), None, settings.max_magnitude)
+    except InputError as exc:
+        raise _caspr_field_error(exc) from None
+    if robot.n_cables > settings.max_cables:
+        raise InputError(
+            "cables", f"has {robot.n_cables} cables; at most {settings.max_cables} allowed"
+        )
+    return caspr_document(robot)
+
+
+def with_caspr_upload(data: Any, parts: Mapping[str, str | bytes], settings: Settings) -> Any:
+    """A request body whose ``robot`` is the CASPR upload of `parts` (`caspr_upload`);
+    `data` unchanged without CASPR parts. A body that also gives ``robot`` or
+    ``robot_id`` is refused, naming ``cables``."""
+    if not parts or not isinstance(data, Mapping):
+        return data
+    for key in ("robot", "robot_id"):
+        if data.get(key) is not None:
+            raise InputError(
+                "cables", f"a CASPR upload is the robot; the request gives {key} as well"
+            )
+    return {**data, "robot": caspr_upload(parts, settings)}
+
+
+def _caspr_field_error(exc: InputError) -> InputError:
+    """An error of `caspr_robot` named by its form field: ``cables_xml`` and
+    ``/cables/...`` are the ``cables`` file, ``bodies_xml`` and ``/bodies_system/...``
+    the ``bodies`` file (the element path leads the message)."""
+    files = (("cables", "cables_xml", "/cables"), ("bodies", "bodies_xml", "/bodies_system"))
+    for field, prefix, root in files:
+        if exc.field == prefix:
+            return InputError(field, exc.message)
+        if exc.field.startswith(root):
+            return InputError(field, f"{exc.field}: {exc.message}")
+    return exc
+
+
+def workspace_and_notes(
     workspace_data: Any | None, robot_data: Any | None, max_magnitude: float | None = None
-) -> Workspace:
-    """The workspace to use, in order: the given one, the robot document's own
-    ``default_workspace``, CoGiRo's default.
+) -> tuple[Workspace, tuple[str, ...]]:
+    """The workspace to use and what its choice should tell the user.
+
+    In order: the given workspace; the robot document's own ``default_workspace``
+    (with a note when its ``source`` key says where it comes from, e.g. a CASPR
+    bodies file's ``q_min``/``q_max``); CoGiRo's default, only for the embedded robot
+    (``robot_data`` None). A robot document without a ``default_workspace``, given
+    without a workspace, is an `InputError` naming ``workspace``: another robot's
+    workspace is never assumed.
 
     workspace_data : the workspace document, or None when the caller gave none
-    robot_data : the robot document (None for a CASPR robot or the default robot)
+    robot_data : the robot document (a CASPR robot's is `caspr_document`), or None
+        for the embedded CoGiRo
     """
     if workspace_data is not None:
         check_magnitudes(workspace_data, "workspace", max_magnitude)
-        return workspace_from_dict(workspace_data, "workspace")
-    if isinstance(robot_data, Mapping) and robot_data.get("default_workspace") is not None:
-        check_magnitudes(robot_data["default_workspace"], "robot.default_workspace", max_magnitude)
-        return workspace_from_dict(robot_data["default_workspace"], "robot.default_workspace")
-    return workspace_from_dict(default_workspace_dict(), "workspace")
+        return workspace_from_dict(workspace_data, "workspace"), ()
+    if robot_data is None:
+        return workspace_from_dict(default_workspace_dict(), "workspace"), ()
+    default = robot_data.get("default_workspace") if isinstance(robot_data, Mapping) else None
+    if default is None:
+        name = robot_data.get("name") if isinstance(robot_data, Mapping) else None
+        robot = f"robot {name!r}" if isinstance(name, str) else "the robot"
+        raise InputError(
+            "workspace",
+            f"is required: {robot} has no default_workspace of its own (nor CASPR bodies "
+            "q_min/q_max), and no other robot's workspace is assumed",
+        )
+    check_magnitudes(default, "robot.default_workspace", max_magnitude)
+    workspace = workspace_from_dict(default, "robot.default_workspace")
+    source = default.get("source") if isinstance(default, Mapping) else None
+    notes = (f"workspace from {source}",) if isinstance(source, str) and source else ()
+    return workspace, notes
+
+
+def resolve_workspace(
+    workspace_data: Any | None, robot_data: Any | None, max_magnitude: float | None = None
+) -> Workspace:
+    """The workspace of `workspace_and_notes`, without its notes."""
+    return workspace_and_notes(workspace_data, robot_data, max_magnitude)[0]
 
 
 # ------------------------------------------------------------------ meshes
@@ -587,14 +674,17 @@ def spans_input(body: Mapping[str, Any], settings: Settings) -> SpansInput:
     robot = robot_document(
         robot_data, max_cables=settings.max_cables, max_magnitude=settings.max_magnitude
     )
-    workspace = resolve_workspace(body.get("workspace"), robot_data, settings.max_magnitude)
+    workspace, notes = workspace_and_notes(
+        body.get("workspace"), robot_data, settings.max_magnitude
+    )
     tolerances = dataclasses.replace(
         DEFAULT,
         enclosure_m=body.get("tolerance_m", DEFAULT.enclosure_m),
         enclosure_max_nodes=settings.enclosure_max_nodes,
     )
     method = body.get("method", DEFAULT_METHOD)
-    return SpansInput(robot, workspace, method, body.get("samples", DEFAULT_SAMPLES), tolerances)
+    samples = body.get("samples", DEFAULT_SAMPLES)
+    return SpansInput(robot, workspace, method, samples, tolerances, notes)
 
 
 def device_limits(settings: Settings, max_triangles: int | None = None) -> DeviceLimits:
@@ -633,7 +723,9 @@ def verify_input(
     robot = robot_document(
         robot_data, max_cables=settings.max_cables, max_magnitude=settings.max_magnitude
     )
-    workspace = resolve_workspace(body.get("workspace"), robot_data, settings.max_magnitude)
+    workspace, notes = workspace_and_notes(
+        body.get("workspace"), robot_data, settings.max_magnitude
+    )
     tolerances = dataclasses.replace(DEFAULT, enclosure_max_nodes=settings.enclosure_max_nodes)
     spans = SpansInput(
         robot,
@@ -641,6 +733,7 @@ def verify_input(
         body.get("method", DEFAULT_METHOD),
         body.get("samples", DEFAULT_SAMPLES),
         tolerances,
+        notes,
     )
     admissible, resolution_deg, links = admissible_options(
         body.get("admissible", False), body.get("resolution_deg", 1.0), body.get("admissible_links")

@@ -117,6 +117,11 @@ def spans(inp: SpansInput, budget: Budget | None = None) -> SpanSet:
     )
 
 
+def spans_json(inp: SpansInput, span_set: SpanSet) -> dict[str, Any]:
+    """The spans JSON of `span_set`: `SpanSet.to_dict` and the input's ``notes``."""
+    return {**span_set.to_dict(), "notes": list(inp.notes)}
+
+
 def spans_report(
     inp: SpansInput,
     time_limit_s: float,
@@ -125,7 +130,7 @@ def spans_report(
 ) -> dict[str, Any]:
     """The spans JSON (``cablespan spans --json``, ``POST /v1/spans``)."""
     budget = Budget(time_limit_s, cancel)
-    result = finite_report(spans(inp, budget).to_dict())
+    result = finite_report(spans_json(inp, spans(inp, budget)))
     if progress is not None:
         progress({"stage": "spans", "elapsed_s": time.perf_counter() - budget.started})
     return result
@@ -177,7 +182,8 @@ def verification_report(
         result["interval_closed"] = bool(
             result["upper_m"] - result["lower_m"] <= inp.options.tolerance_m
         )
-    notes = [f"{entry.device.name}: {note}" for entry in inp.devices for note in entry.device.notes]
+    notes = [*inp.spans.notes]
+    notes += [f"{e.device.name}: {note}" for e in inp.devices for note in e.device.notes]
     extra: dict[str, Any] = {}
     if inp.admissible:
         extra["admissible"] = admissible_report(inp, inp.resolution_deg, links=inp.admissible_links)

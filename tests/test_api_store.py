@@ -169,7 +169,8 @@ def test_a_caspr_robot_is_stored_from_multipart_xml(alice):
     }
     r = alice.post("/v1/robots", files=files)
     assert r.status_code == 201, r.text
-    assert (r.json()["cables"], r.json()["workspace"]) == (8, None)
+    assert r.json()["cables"] == 8
+    assert r.json()["workspace"]["position"]["max"] == [7.0, 5.0, 5.0]  # bodies q_max
     document = alice.get(f"/v1/robots/{r.json()['id']}").json()["document"]
     assert len(document["cables"]) == 8
 

@@ -381,3 +381,19 @@ def _error_at(problem: dict, loc: list) -> dict:
     matches = [e for e in problem["errors"] if e["loc"] == loc]
     assert matches, problem["errors"]
     return matches[0]
+
+
+def test_a_json_body_with_a_mount_is_verified_not_a_500(live_server):
+    """``mount`` is a sub-model of the request: it reaches the worker process as JSON
+    (it was a 500, 'Mount is not JSON serializable', found by schemathesis)."""
+    import time
+
+    deadline = time.monotonic() + 60  # the worker processes, where the input is hashed
+    while httpx.get(f"{live_server}/readyz", timeout=10).status_code != 200:
+        assert time.monotonic() < deadline, "the server's workers never became ready"
+        time.sleep(0.2)
+    body = {"devices": [INLINE], "mount": {"xyz": [0, 0, 0], "rpy_deg": [0, 0, 0]}}
+    response = httpx.post(f"{live_server}/v1/verify", json=body, timeout=60)
+    assert response.status_code == 200, response.text
+    plain = httpx.post(f"{live_server}/v1/verify", json={"devices": [INLINE]}, timeout=60)
+    assert response.json()["results"] == plain.json()["results"]

@@ -291,3 +291,37 @@ def test_bodies_q_range_becomes_the_robot_workspace_document():
     with pytest.raises(InputError) as exc:
         robot_from_caspr(cables, bad)
     assert exc.value.field.endswith("joint/@q_min")
+
+
+def test_q_range_workspace_is_the_same_rotations_as_caspr_per_scipy():
+    """The workspace of the bodies' q_min/q_max, in the robot's Euler sequence, holds the
+    same platform rotations as CASPR's q: scipy's intrinsic 'XYZ' (CASPR's
+    SPATIAL_EULER_XYZ, R = Rx Ry Rz) at random q of the range equals the robot's Euler
+    matrices at the corresponding point of the workspace box, and positions are q[0:3]."""
+    import re
+
+    from geometry.workspace import workspace_from_dict
+
+    robot = robot_from_caspr(CABLES, BODIES)
+    ws = workspace_from_dict(robot.extra["workspace"])
+    bounds = {
+        key: np.array([float(v) for v in re.search(f'{key}="([^"]+)"', BODIES)[1].split()])
+        for key in ("q_min", "q_max")
+    }
+    q_min, q_max = bounds["q_min"], bounds["q_max"]
+    np.testing.assert_array_equal(ws.position_min, q_min[:3])
+    np.testing.assert_array_equal(ws.position_max, q_max[:3])
+    np.testing.assert_allclose(ws.angle_min, q_min[3:], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(ws.angle_max, q_max[3:], rtol=0, atol=1e-15)
+    t = np.random.default_rng(9).uniform(size=(500, 6))
+    q = q_min + t * (q_max - q_min)
+    caspr = Rotation.from_euler("XYZ", q[:, 3:]).as_matrix()
+    angles = ws.angle_min + t[:, 3:] * (ws.angle_max - ws.angle_min)
+    np.testing.assert_allclose(robot.euler.matrices(angles), caspr, rtol=0, atol=1e-12)
+    positions = ws.position_min + t[:, :3] * (ws.position_max - ws.position_min)
+    np.testing.assert_allclose(positions, q[:, :3], rtol=0, atol=1e-12)
+    source = robot.extra["workspace"]["source"]
+    assert (
+        source
+        == "CASPR bodies q_min/q_max (joint SPATIAL_EULER_XYZ: the robot's 'XYZ' Euler angles)"
+    )

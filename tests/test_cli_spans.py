@@ -170,17 +170,88 @@ def test_tolerance_sets_the_certified_gap(capsys):
     assert max(gaps) <= 1e-4 and max(gaps) > 1e-6  # coarser than the default run
 
 
-def test_caspr_cogiro_gives_the_same_spans_as_the_embedded_json(capsys, cogiro):
-    from_xml = spans_json(["--robot", str(CASPR / "CoGiRo_cables.xml")], capsys)
+@pytest.fixture
+def cogiro_workspace(tmp_path) -> str:
+    """CoGiRo's default workspace as a file (a CASPR robot has its own, or none)."""
+    from service.documents import default_workspace_dict
+
+    return str(write_json(tmp_path / "cogiro_workspace.json", default_workspace_dict()))
+
+
+def test_caspr_cogiro_gives_the_same_spans_as_the_embedded_json(capsys, cogiro, cogiro_workspace):
+    argv = ["--robot", str(CASPR / "CoGiRo_cables.xml"), "--workspace", cogiro_workspace]
+    from_xml = spans_json(argv, capsys)
     assert from_xml["spans"] == cogiro["spans"]
+    assert from_xml["notes"] == cogiro["notes"] == []  # the workspace was given
 
 
-def test_cable_radius_applies_to_every_cable(capsys, cogiro):
+CASPR_NOTE = (
+    "workspace from CASPR bodies q_min/q_max (joint SPATIAL_EULER_XYZ: the robot's 'XYZ' "
+    "Euler angles)"
+)
+
+
+def test_caspr_bodies_q_range_is_the_workspace_and_says_so(capsys):
+    """Without --workspace a CASPR robot's workspace is its bodies' q_min/q_max:
+    CoGiRo_bodies.xml gives x in [-7, 7], y in [-5, 5], z in [0, 5] m and every angle in
+    [-3.1416, 3.1416] rad, a full turn about each axis. Every direction of a − p is then
+    reached, so each certified box is the cube of half-width max |a − p| over the
+    position box, reached at one of its corners (a convex function): computed here by
+    hand, independently of the enclosure."""
+    xml = str(CASPR / "CoGiRo_cables.xml")
+    data = spans_json(["--robot", xml], capsys)
+    assert data["notes"] == [CASPR_NOTE]
+    corners = np.array([[x, y, z] for x in (-7, 7) for y in (-5, 5) for z in (0, 5)], float)
+    anchors = np.array(json.loads((REPO / "geometry/data/cogiro.json").read_text())["cables"])
+    for span, cable in zip(data["spans"], anchors, strict=True):
+        reach = np.linalg.norm(np.asarray(cable["base_anchor"]) - corners, axis=1).max()
+        assert span["case"] == "apex_in_box"
+        for bound, sign in ((span["box"]["max"], 1), (span["box"]["min"], -1)):
+            half = sign * np.asarray(bound)
+            assert np.all(half >= reach) and np.all(half <= reach + 1e-5), (half, reach)
+    code, out, _ = run(["spans", "--robot", xml], capsys)
+    assert code == 0 and out.splitlines()[-1] == f"note: {CASPR_NOTE}"
+
+
+def test_a_robot_without_a_workspace_is_an_error_naming_workspace(capsys, tmp_path):
+    """No silent fallback to CoGiRo's workspace: a robot file without one (a JSON robot
+    without default_workspace, a CASPR cables file without bodies q_min/q_max), given
+    without --workspace, exits 2 naming --workspace, for spans and verify alike."""
+    robot = write_json(tmp_path / "robot.json", tiny_robot())
+    lone = tmp_path / "lone_cables.xml"  # no bodies file beside it
+    lone.write_bytes((CASPR / "CoGiRo_cables.xml").read_bytes())
+    bodies = (CASPR / "CoGiRo_bodies.xml").read_text(encoding="utf-8")
+    no_range = tmp_path / "no_range_bodies.xml"
+    no_range.write_text(
+        bodies.replace(' q_min="-7.0 -5.0 0.0 -3.1416 -3.1416 -3.1416"', "").replace(
+            ' q_max="7.0 5.0 5.0 3.1416 3.1416 3.1416"', ""
+        ),
+        encoding="utf-8",
+    )
+    assert "q_min" not in no_range.read_text(encoding="utf-8")
+    for command in ("spans", "verify"):
+        for argv, name in (
+            (["--robot", str(robot)], "robot 'tiny'"),
+            (["--robot", str(lone)], "robot 'robot'"),
+            (["--robot", str(lone), "--bodies", str(no_range)], "robot 'CoGiRo'"),
+        ):
+            code, out, err = run([command, *argv], capsys)
+            assert (code, out) == (2, ""), err
+            assert err.startswith("cablespan: error: --workspace: is required: "), err
+            assert f"{name} has no default_workspace" in err
+            assert len(err.splitlines()) == 1
+    # The embedded robot keeps CoGiRo's default workspace.
+    assert spans_json([], capsys)["notes"] == []
+
+
+def test_cable_radius_applies_to_every_cable(capsys, cogiro, cogiro_workspace):
     """CASPR files carry no radius (0); --cable-radius sets one for every cable, for a
     CASPR file as for a JSON robot, and the spans do not depend on it."""
     xml = str(CASPR / "CoGiRo_cables.xml")
-    plain = spans_json(["--robot", xml], capsys)
-    given = spans_json(["--robot", xml, "--cable-radius", "0.003"], capsys)
+    plain = spans_json(["--robot", xml, "--workspace", cogiro_workspace], capsys)
+    given = spans_json(
+        ["--robot", xml, "--cable-radius", "0.003", "--workspace", cogiro_workspace], capsys
+    )
     assert [s["cable"] for s in given["spans"]] == [s["cable"] for s in plain["spans"]]
     assert given["spans"] == plain["spans"] == cogiro["spans"]
     from service.cli import build_parser
@@ -192,7 +263,7 @@ def test_cable_radius_applies_to_every_cable(capsys, cogiro):
         (["--cable-radius", "0.001"], 0.001),
     ):
         args = build_parser().parse_args(["spans", *argv])
-        robot, _ = load_robot_and_workspace(args)
+        robot, _, _ = load_robot_and_workspace(args)
         assert np.all(robot.radii == radius)
 
 
@@ -240,7 +311,7 @@ def test_export_with_json_keeps_stdout_pure_json(capsys, tmp_path):
 
 
 def test_export_file_names_are_safe(capsys, tmp_path):
-    robot = tiny_robot()
+    robot = tiny_robot(default_workspace=SMALL_WORKSPACE)
     robot["cables"][0]["name"] = "../up"
     robot["cables"][1]["name"] = "a b"
     path = write_json(tmp_path / "robot.json", robot)

@@ -241,6 +241,17 @@ def check_image(root: Path) -> None:
     where = "import geometry; print(geometry.__file__)"
     location = run([str(python), "-c", where], env=env, cwd=workdir)
     assert location.stdout.strip() == str(site / "geometry" / "__init__.py")
+    # The CASPR example ships with the package: found through importlib.resources in
+    # the installed site-packages, and `cablespan spans` reads it (its bodies' q_min/q_max
+    # as the workspace) from there.
+    find = "from importlib import resources as r; print(r.files('geometry') / 'data' / 'caspr')"
+    caspr = Path(run([str(python), "-c", find], env=env, cwd=workdir).stdout.strip())
+    assert caspr == site / "geometry" / "data" / "caspr"
+    assert {"CoGiRo_cables.xml", "CoGiRo_bodies.xml"} <= {p.name for p in caspr.iterdir()}
+    argv = ["spans", "--robot", str(caspr / "CoGiRo_cables.xml"), "--method", "sampled"]
+    own_cache = {**env, "NUMBA_CACHE_DIR": str(root / "caspr-numba")}  # not the image's
+    spans = run([str(venv / "bin" / "cablespan"), *argv, "--samples", "2"], env=own_cache)
+    assert "note: workspace from CASPR bodies q_min/q_max" in spans.stdout, spans.stdout
     for directory in (cache / "numba", data):
         directory.mkdir(parents=True)
     if os.geteuid() == 0:

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import warnings
+from pathlib import Path
 
 import pytest
 import schemathesis
@@ -57,6 +58,9 @@ CONFORMANCE = [
     content_type_conformance,
     response_schema_conformance,
 ]
+CASPR = Path(__file__).parent / "data" / "caspr"
+CASPR_CABLES = (CASPR / "CoGiRo_cables.xml").read_bytes()
+CASPR_BODIES = (CASPR / "CoGiRo_bodies.xml").read_bytes()
 OPERATIONS = [("/healthz", "GET"), ("/v1/spans", "POST"), ("/v1/verify", "POST")]
 
 
@@ -66,13 +70,16 @@ def known_good(body: object, media_type: str) -> object:
     if not isinstance(body, dict):
         return body
     body = dict(body)
+    if media_type.startswith("multipart/") and "cables" in body:  # CASPR spans upload
+        request = json.dumps({"method": "sampled", "samples": 2})
+        return {"request": request, "cables": CASPR_CABLES, "bodies": CASPR_BODIES}
     if media_type.startswith("multipart/"):
         body["request"] = json.dumps({"devices": [device()]})
         return body
     # A stored robot id that this test never created is a 404 (test_api_store.py).
     body.pop("robot_id", None)
-    if body.get("robot") is not None:
-        body["robot"] = SMALL_ROBOT
+    if body.get("robot") is not None:  # a robot without a workspace of its own needs one
+        body["robot"] = {**SMALL_ROBOT, "default_workspace": SMALL_WORKSPACE}
     if body.get("workspace") is not None:
         body["workspace"] = SMALL_WORKSPACE
     if "devices" in body:

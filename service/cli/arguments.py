@@ -16,11 +16,12 @@ from geometry.errors import InputError
 from geometry.robot import Robot
 from geometry.workspace import Workspace
 from service.documents import (
+    caspr_document,
     caspr_robot,
     default_robot_dict,
     parse_json,
-    resolve_workspace,
     robot_document,
+    workspace_and_notes,
 )
 from service.settings import get_settings
 
@@ -54,7 +55,9 @@ def add_robot_arguments(parser: argparse.ArgumentParser) -> None:
         "--workspace",
         metavar="FILE",
         type=Path,
-        help="workspace JSON file (default: the robot file's default_workspace, else CoGiRo's)",
+        help="workspace JSON file (default: the robot file's default_workspace, or a CASPR "
+        "bodies file's q_min/q_max; required for a robot file without one; CoGiRo's "
+        "default without --robot)",
     )
 
 
@@ -90,8 +93,13 @@ def read_text(path: Path, option: str) -> str:
         raise InputError(option, f"cannot read {path}: {exc.strerror}") from None
 
 
-def load_robot_and_workspace(args: argparse.Namespace) -> tuple[Robot, Workspace]:
-    """The robot and workspace named by `add_robot_arguments`' options."""
+def load_robot_and_workspace(
+    args: argparse.Namespace,
+) -> tuple[Robot, Workspace, tuple[str, ...]]:
+    """The robot and workspace named by `add_robot_arguments`' options, and the notes
+    their choice makes (a workspace read from CASPR's q_min/q_max). A robot file that
+    has no workspace of its own, without --workspace, is an error naming
+    ``--workspace``."""
     cap = get_settings().max_magnitude
     robot_data: dict[str, Any] | None = None
     caspr_options = [
@@ -107,6 +115,7 @@ def load_robot_and_workspace(args: argparse.Namespace) -> tuple[Robot, Workspace
         robot = robot_document(robot_data, max_magnitude=cap)
     elif is_xml:
         robot = _caspr_robot(args.robot, args.bodies, args.cable_set, cap)
+        robot_data = caspr_document(robot)
     else:
         robot_data = parse_json(read_text(args.robot, "--robot"), str(args.robot))
         robot = robot_document(robot_data, max_magnitude=cap)
@@ -118,7 +127,13 @@ def load_robot_and_workspace(args: argparse.Namespace) -> tuple[Robot, Workspace
     workspace_data = None
     if args.workspace is not None:
         workspace_data = parse_json(read_text(args.workspace, "--workspace"), str(args.workspace))
-    return robot, resolve_workspace(workspace_data, robot_data, cap)
+    try:
+        workspace, notes = workspace_and_notes(workspace_data, robot_data, cap)
+    except InputError as exc:
+        if workspace_data is not None or exc.field != "workspace":
+            raise
+        raise InputError("--workspace", exc.message) from None
+    return robot, workspace, notes
 
 
 def _caspr_robot(cables: Path, bodies: Path | None, cable_set: str | None, cap: float) -> Robot:

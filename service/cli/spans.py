@@ -20,7 +20,7 @@ from service.cli.arguments import (
 )
 from service.cli.remote import add_remote_arguments, remote_spans
 from service.documents import SpansInput
-from service.usecases import spans
+from service.usecases import spans, spans_json
 
 MESH_FORMATS = ("stl", "obj", "glb")
 _UNSAFE_FILENAME = re.compile(r"[^A-Za-z0-9._-]")
@@ -77,16 +77,18 @@ def run_spans(args: argparse.Namespace) -> int:
         raise InputError("--format", "needs --export DIR")
     if args.units not in UNIT_NAMES:
         raise InputError("--units", f"= {args.units!r}; expected one of {list(UNIT_NAMES)}")
-    robot, workspace = load_robot_and_workspace(args)
+    robot, workspace, notes = load_robot_and_workspace(args)
     tolerances = dataclasses.replace(DEFAULT, enclosure_m=args.tolerance)
     started = time.perf_counter()
     if args.server:
         if args.export is not None:
             raise InputError("--export", "is local only; use GET /v1/spans/{id}/mesh remotely")
         data = remote_spans(args, robot, workspace, args.tolerance)
+        data = {**data, "notes": [*notes, *data.get("notes", [])]}
     else:
-        span_set = spans(SpansInput(robot, workspace, args.method, args.samples, tolerances))
-        data = span_set.to_dict()
+        inp = SpansInput(robot, workspace, args.method, args.samples, tolerances, notes)
+        span_set = spans(inp)
+        data = spans_json(inp, span_set)
     elapsed_s = time.perf_counter() - started
     if args.json:
         print(json.dumps(data))
@@ -134,6 +136,7 @@ def span_table(data: dict, elapsed_s: float) -> str:
             f"{span['cable']:<{width}} {span['case']:<13} {len(span['faces']):>5}  {lo}  {hi}  "
             f"{span['volume']:11.3f}  {gap}"
         )
+    lines.extend(f"note: {note}" for note in data.get("notes", []))
     return "\n".join(lines)
 
 

@@ -230,7 +230,7 @@ def run_verify(args: argparse.Namespace) -> int:
     except InputError as exc:
         raise InputError(OPTION_NAMES.get(exc.field, exc.field), exc.message) from None
     check_swept_units(args)
-    robot, workspace = load_robot_and_workspace(args)
+    robot, workspace, notes = load_robot_and_workspace(args)
     if args.device is not None and args.device.suffix.lower() == ".urdf":
         mesh_dir = args.mesh_dir if args.mesh_dir is not None else args.device.parent
         if not mesh_dir.is_dir():
@@ -259,7 +259,7 @@ def run_verify(args: argparse.Namespace) -> int:
     except InputError as exc:
         raise InputError(OPTION_NAMES.get(exc.field, exc.field), exc.message) from None
     inp = VerifyInput(
-        spans=SpansInput(robot, workspace, args.method, args.samples),
+        spans=SpansInput(robot, workspace, args.method, args.samples, notes=notes),
         devices=(entry,),
         options=options,
         mode=mode,
@@ -273,6 +273,7 @@ def run_verify(args: argparse.Namespace) -> int:
         from service.cli.remote import remote_verify, verify_body
 
         report, page = remote_verify(args, verify_body(args, robot, workspace, options))
+        report = {**report, "notes": [*notes, *report.get("notes", [])]}
         print_results(args, report, robot, entry, options)
         write_outputs(args, inp, report, page)
         return 0

@@ -92,6 +92,12 @@ class Workspace(BaseModel):
     orientation: Range3 = Field(
         description="Euler angles, degrees; angle j belongs to letter j of the robot's sequence."
     )
+    source: str | None = Field(
+        None,
+        exclude_if=lambda value: value is None,
+        description="Where a robot's default_workspace comes from (e.g. CASPR bodies "
+        "q_min/q_max); echoed in the notes of the spans and verifications that use it.",
+    )
 
 
 class Box(BaseModel):
@@ -150,6 +156,11 @@ class SpansResponse(BaseModel):
     nodes: int = Field(description="Branch-and-bound nodes evaluated (0 if sampled).")
     poses: int = Field(description="Grid poses evaluated (0 if certified).")
     spans: list[Span] = Field(description="One span per cable, in the robot's cable order.")
+    notes: list[str] = Field(
+        default_factory=list,
+        description="What the choice of robot and workspace decided (e.g. a workspace read "
+        "from CASPR bodies q_min/q_max).",
+    )
 
 
 class Health(BaseModel):
@@ -803,7 +814,10 @@ def validate_body(model: type[BaseModel], data: Any) -> dict[str, Any]:
             else:
                 errors.append({"loc": ["body", *e["loc"]], "msg": e["msg"], "type": e["type"]})
         raise RequestValidationError(errors) from None
-    return {name: getattr(instance, name) for name in type(instance).model_fields}
+    values = {name: getattr(instance, name) for name in type(instance).model_fields}
+    # Sub-models (``mount``) as plain dicts: the values are JSON (hashed, stored, sent
+    # to worker processes), like the nested documents.
+    return {k: v.model_dump() if isinstance(v, BaseModel) else v for k, v in values.items()}
 
 
 # ---------------------------------------------------------------- stored resources

@@ -9,6 +9,7 @@ from starlette.datastructures import Headers, UploadFile
 from starlette.formparsers import MultiPartException, MultiPartParser
 
 from geometry.errors import InputError
+from service.documents import CASPR_FIELDS
 
 
 @dataclass
@@ -18,6 +19,17 @@ class Form:
     fields: dict[str, str] = field(default_factory=dict)
     files: dict[str, bytes] = field(default_factory=dict)
     filenames: dict[str, str] = field(default_factory=dict)  # field -> the part's file name
+
+    def pop(self, name: str) -> str | bytes | None:
+        """Take the part `name` out of the form (a text or a file field), or None."""
+        text = self.fields.pop(name, None)
+        data = self.files.pop(name, None)
+        return text if text is not None else data
+
+    def pop_caspr(self) -> dict[str, str | bytes]:
+        """Take the CASPR robot parts (``cables``, ``bodies``) out of the form."""
+        parts = {name: self.pop(name) for name in CASPR_FIELDS}
+        return {name: value for name, value in parts.items() if value is not None}
 
 
 def is_multipart(headers: Headers) -> bool:

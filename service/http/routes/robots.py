@@ -17,7 +17,7 @@ from fastapi.responses import JSONResponse
 from geometry.errors import InputError
 from service.auth import current_tenant
 from service.designs import create_caspr_robot, create_robot
-from service.documents import parse_body
+from service.documents import CASPR_FIELDS, parse_body
 from service.http.models import RobotList, StoredRobot, StoredRobotWithDocument
 from service.http.multipart import is_multipart, parse_form
 from service.problems import NotFound, problem_responses
@@ -66,13 +66,9 @@ async def post_robot(request: Request, tenant: str = Depends(current_tenant)) ->
         )
         parts = {**form.fields, **form.files}
         for name in parts:
-            if name not in ("cables", "bodies"):
+            if name not in CASPR_FIELDS:
                 raise InputError(name, "unexpected field; expected 'cables' and 'bodies'")
-        if "cables" not in parts:
-            raise InputError("cables", "is required: the CASPR cables XML file")
-        robot = await run_in_threadpool(
-            create_caspr_robot, store, tenant, parts["cables"], parts.get("bodies"), settings
-        )
+        robot = await run_in_threadpool(create_caspr_robot, store, tenant, parts, settings)
     else:
         document = parse_body(body)
         robot = await run_in_threadpool(create_robot, store, tenant, document, settings)

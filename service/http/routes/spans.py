@@ -3,6 +3,9 @@
 ``POST`` computes them (one-shot) and stores the result content-addressed: the
 same robot (inline or ``robot_id``), workspace, method, samples and tolerance give
 the same ``id`` (`service.designs.span_set_id`) and are computed once.
+The body is JSON, or ``multipart/form-data`` with CASPR XML files ``cables`` and
+``bodies`` (the robot, read as ``POST /v1/robots`` reads it: its bodies' q_min/q_max
+are the default workspace) and an optional ``request`` field holding the JSON options.
 ``GET /v1/spans/{id}`` returns the same JSON; ``GET /v1/spans/{id}/mesh`` exports
 the polyhedra as STL, OBJ or GLB in the requested units (one cable, or all: one
 GLB node per cable, or one STL/OBJ).
@@ -25,9 +28,10 @@ from fastapi.responses import JSONResponse, Response
 from geometry.errors import InputError
 from service.auth import computing_tenant, current_tenant
 from service.designs import span_meshes, span_set_id, with_stored_robot
-from service.documents import parse_body, spans_input
+from service.documents import parse_body, parse_json, spans_input, with_caspr_upload
 from service.http.inline import run_inline
 from service.http.models import StoredSpans, validate_body
+from service.http.multipart import is_multipart, parse_form
 from service.problems import NotFound, problem_responses
 from service.settings import Settings
 from service.store import Store
@@ -37,6 +41,19 @@ router = APIRouter(tags=["spans"])
 # One lock per span set being computed in this process (dropped when unused).
 _SPAN_LOCKS: weakref.WeakValueDictionary[str, asyncio.Lock] = weakref.WeakValueDictionary()
 MESH_MEDIA_TYPES = {"stl": "model/stl", "obj": "model/obj", "glb": "model/gltf-binary"}
+CASPR_MULTIPART_SCHEMA = {
+    "type": "object",
+    "required": ["cables"],
+    "properties": {
+        "request": {
+            "type": "string",
+            "description": "The request JSON without robot or robot_id (optional).",
+        },
+        "cables": {"type": "string", "format": "binary", "description": "CASPR *_cables.xml"},
+        "bodies": {"type": "string", "format": "binary", "description": "CASPR *_bodies.xml"},
+    },
+    "additionalProperties": False,
+}
 
 
 @router.post(
@@ -52,17 +69,33 @@ MESH_MEDIA_TYPES = {"stl": "model/stl", "obj": "model/obj", "glb": "model/gltf-b
         "requestBody": {
             "required": False,
             "content": {
-                "application/json": {"schema": {"$ref": "#/components/schemas/SpansRequest"}}
+                "application/json": {"schema": {"$ref": "#/components/schemas/SpansRequest"}},
+                "multipart/form-data": {"schema": CASPR_MULTIPART_SCHEMA},
             },
         }
     },
 )
 async def post_spans(request: Request, tenant: str = Depends(computing_tenant)) -> JSONResponse:
-    """Robot and workspace default to the embedded CoGiRo. A point x lies in span k
-    iff ``normal · (x − point) <= 0`` for every face of k."""
+    """Robot and workspace default to the embedded CoGiRo; a robot without a workspace
+    of its own needs ``workspace``. A CASPR robot comes as multipart files ``cables``
+    and ``bodies`` (with the JSON options in a ``request`` field). A point x lies in
+    span k iff ``normal · (x − point) <= 0`` for every face of k."""
     settings: Settings = request.app.state.settings
     store: Store = request.app.state.store
-    data = parse_body(await request.body())
+    body_bytes = await request.body()
+    if is_multipart(request.headers):
+        form = await parse_form(
+            request.headers, body_bytes, settings.max_uploads, settings.max_body_bytes
+        )
+        text, caspr = form.pop("request"), form.pop_caspr()
+        for name in [*form.fields, *form.files]:
+            raise InputError(name, "unexpected field; expected 'request', 'cables' and 'bodies'")
+        if not caspr:
+            raise InputError("cables", "is required: the CASPR cables XML file")
+        data = parse_json(text, "request") if text is not None else {}
+        data = await run_in_threadpool(with_caspr_upload, data, caspr, settings)
+    else:
+        data = parse_body(body_bytes)
     body = validate_body(request.app.state.models.spans, data)
 
     limit_s = settings.spans_time_limit_s

@@ -24,7 +24,7 @@ from fastapi.responses import HTMLResponse, JSONResponse
 
 from geometry.errors import InputError
 from service.auth import computing_tenant
-from service.documents import parse_body, parse_json, verify_input
+from service.documents import parse_body, parse_json, verify_input, with_caspr_upload
 from service.http.inline import run_inline
 from service.http.models import VerifyOutput, validate_body
 from service.http.multipart import is_multipart, parse_form
@@ -45,7 +45,10 @@ _MULTIPART_SCHEMA = {
     "additionalProperties": {
         "type": "string",
         "format": "binary",
-        "description": "A mesh file named by a mesh's `upload` field.",
+        "description": "A mesh file named by a mesh's `upload` field. Three names are "
+        "reserved: `urdf` (a URDF device, its meshes found among the files by file name), "
+        "`cables` and `bodies` (CASPR *_cables.xml and *_bodies.xml: the robot, whose "
+        "bodies' q_min/q_max are the default workspace; the request then has no robot).",
     },
 }
 
@@ -84,7 +87,9 @@ async def post_verify(
         None, description="'html': the HTML report instead of the JSON (also Accept: text/html)"
     ),
 ) -> Response:
-    """Robot and workspace default to the embedded CoGiRo; ``devices`` is required,
+    """Robot and workspace default to the embedded CoGiRo (a robot without a workspace
+    of its own needs ``workspace``; multipart CASPR files ``cables`` and ``bodies`` are
+    the robot, their q_min/q_max its workspace); ``devices`` is required,
     unless a multipart part ``urdf`` holds a URDF device (its meshes are the other file
     parts, found by file name; the request's ``mount`` places its root link).
     Span mode verdicts: clear (lower > margin), contact (upper <= margin), undecided.
@@ -97,7 +102,8 @@ async def post_verify(
     uploads: dict[str, bytes] | None = None
     urdf = None
     if is_multipart(request.headers):
-        data, uploads, urdf = await _multipart(request, body, settings)
+        data, uploads, urdf, caspr = await _multipart(request, body, settings)
+        data = await run_in_threadpool(with_caspr_upload, data, caspr, settings)
     else:
         data = parse_body(body)
 
@@ -143,18 +149,15 @@ def _html_report(
 async def _multipart(request: Request, body: bytes, settings: Settings):
     """The ``request`` field's JSON (a text or a file field), every other part as the
     mesh files that ``upload`` references name (a text part counts as a file: the
-    published schema cannot tell them apart), and the ``urdf`` part with the parts'
-    file names (or None)."""
+    published schema cannot tell them apart), the ``urdf`` part with the parts' file
+    names (or None), and the CASPR robot parts ``cables`` and ``bodies``."""
     form = await parse_form(request.headers, body, settings.max_uploads, settings.max_body_bytes)
-    text: str | bytes | None = form.fields.pop("request", None)
-    if text is None:
-        text = form.files.pop("request", None)
-    urdf: str | bytes | None = form.fields.pop("urdf", None)
-    if urdf is None:
-        urdf = form.files.pop("urdf", None)
+    text = form.pop("request")
+    urdf = form.pop("urdf")
+    caspr = form.pop_caspr()
     uploads = {name: value.encode("utf-8") for name, value in form.fields.items()}
     uploads.update(form.files)
     if text is None and urdf is None:
         raise InputError("request", "is required: a form field holding the request JSON")
     data = parse_json(text, "request") if text is not None else {}
-    return data, uploads, None if urdf is None else (urdf, form.filenames)
+    return data, uploads, None if urdf is None else (urdf, form.filenames), caspr
