@@ -32,6 +32,7 @@ import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 from scipy.spatial.transform import Rotation
 
+from geometry.containment import is_closed_oriented
 from geometry.errors import InputError
 from geometry.mesh_files import IMPORT_TYPES, UNIT_SCALE, load_mesh, triangle_count
 from geometry.options import DeviceLimits
@@ -308,7 +309,7 @@ def make_link(
     if t.shape[0] == 0:
         raise InputError(field, f"all {dropped} triangles are degenerate (zero area)")
     hull_vertices, hull_volume = _hull(v)
-    convex = _closed_oriented(t) and abs(hull_volume - abs(_mesh_volume(v, t))) <= (
+    convex = is_closed_oriented(t) and abs(hull_volume - abs(_mesh_volume(v, t))) <= (
         CONVEX_VOLUME_REL * hull_volume
     )
     v = np.ascontiguousarray(v)
@@ -359,20 +360,6 @@ def _hull(v: np.ndarray) -> tuple[np.ndarray, float]:
     except (QhullError, ValueError):
         return np.unique(v, axis=0), 0.0
     return np.ascontiguousarray(v[hull.vertices]), float(hull.volume)
-
-
-def _closed_oriented(t: np.ndarray) -> bool:
-    """Every directed edge appears once and its reverse once: closed and consistently
-    oriented (a 2-manifold without boundary, up to pinched vertices)."""
-    directed = np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]])
-    uniq, counts = np.unique(directed, axis=0, return_counts=True)
-    if np.any(counts != 1):
-        return False
-    reverse = uniq[:, ::-1]
-    width = int(t.max()) + 1
-    keys = uniq[:, 0] * width + uniq[:, 1]
-    rkeys = reverse[:, 0] * width + reverse[:, 1]
-    return bool(np.all(np.isin(rkeys, keys)))
 
 
 def _mesh_volume(v: np.ndarray, t: np.ndarray) -> float:

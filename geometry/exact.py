@@ -36,6 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from geometry.containment import INSIDE, OUTSIDE, UNDETERMINED, containment
 from geometry.distance import (
     chain_extremes,
     segments_tree_nearest,
@@ -527,6 +528,9 @@ class _PairSearch:
         self.ell = ell
         self.verts = link.link.vertices
         self.pieces = _cached(link, piece_tree)
+        self.closed = link.closed  # the solid of a closed non-convex link, or None
+        self.equations = link.equations  # a convex link's hull, or None
+        self.held = np.zeros(0, dtype=np.int64)  # containment of b_i at the last centres
         self.margin = margin
         self.floor = floor
         self.options = options
@@ -639,11 +643,32 @@ class _PairSearch:
         tfs = self.place(x[:, 6:])
         root = np.zeros(k, dtype=np.int64)
         dist, s_pt, m_pt = self._nearest(tfs[:, :3, :3], tfs[:, :3, 3], ends, root)
+        self.held = self._apex_held(tfs)
+        inside = self.held == INSIDE
+        if np.any(inside):  # the cable starts inside the link's solid: distance 0 there
+            dist[inside] = 0.0
+            s_pt[inside] = self.apex
+            m_pt[inside] = self.apex
         j = int(np.argmin(dist))
         if self.best is None or dist[j] < self.best.distance_m:
             q = self._configs(x[j : j + 1, 6:])[0]
             self._keep(float(dist[j]), x[j], q, s_pt[j], m_pt[j], rots[j])
         return dist, s_pt, m_pt, rots, ends, tfs
+
+    def _apex_held(self, tfs: np.ndarray) -> np.ndarray:
+        """(k,) containment of the cable's platform anchor b_i in the link's solid at
+        placements tfs (k, 4, 4): a closed non-convex link's enclosed volume
+        (`geometry.containment`), a convex link's hull (inside by more than the
+        rounding), else `OUTSIDE`. The segment–mesh distance sees only the surface; a
+        cable that misses it lies wholly inside or outside, as b_i does
+        (docs/designer.md §7)."""
+        local = np.einsum("ki,kij->kj", self.apex - tfs[:, :3, 3], tfs[:, :3, :3])
+        if self.closed is not None:
+            return containment(self.closed, local)
+        if self.equations is not None:
+            excess = np.max(local @ self.equations[:, :3].T + self.equations[:, 3], axis=1)
+            return np.where(excess < -self.rounding, INSIDE, OUTSIDE)
+        return np.full(local.shape[0], OUTSIDE, dtype=np.int64)
 
     def polish(self, x: np.ndarray) -> None:
         """Projected gradient descent of the distance from pose x (D,) within the
@@ -702,6 +727,8 @@ class _PairSearch:
         nodes = _Nodes(lo, hi, half, ends, tfs[:, :3, :3], tfs[:, :3, 3], frames, axes, origins)
         lower, score = self._tree_bound(nodes, dist, s_pt, m_pt)
         lower = np.where(dist > 0.0, np.maximum(np.maximum(lower, self.floor), 0.0), 0.0)
+        # b_i within rounding of a closed link's surface, or in a cavity: not certified.
+        lower = np.where(self.held == UNDETERMINED, 0.0, lower)
         return lower, score
 
     def _tree_bound(self, nodes, dist, s_pt, m_pt):

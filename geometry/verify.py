@@ -49,6 +49,7 @@ import numpy as np
 from scipy.spatial import ConvexHull
 
 from geometry import fcl_adapter
+from geometry.containment import INSIDE, OUTSIDE, UNDETERMINED, closed_mesh, containment
 from geometry.device import Link
 from geometry.distance import (
     closest_point_on_polyhedron,
@@ -169,6 +170,9 @@ class LinkGeometry:
             except Exception:  # flat subset: scipy cannot hull it; use the BVH mesh
                 self.coarse = None
         self.scale = float(np.abs(link.vertices).max()) + 1.0
+        # A closed non-convex link encloses a solid that its triangles do not show
+        # (a convex link's solid is its hull: `equations`).
+        self.closed = None if self.convex else closed_mesh(link.vertices, link.triangles)
         self.equations = None
         if self.convex:
             try:
@@ -300,9 +304,25 @@ class PairOracle:
         p_span, upper = self.span.closest(p_link)
         if upper == 0.0:
             return 0.0, upper, p_span, p_link, None
+        held = self._apex_held(rot, t)
+        if held == INSIDE:  # the span, apart from the surface, lies in the closed link
+            apex = self.span.poly.apex
+            return 0.0, 0.0, apex, apex, None
         n = (p_link - p_span) / upper
         lower = self._cluster_lower(rot, t, n, self.span.support(n), upper)
+        if held == UNDETERMINED:
+            lower = 0.0
         return max(min(lower, upper), 0.0), upper, p_span, p_link, n
+
+    def _apex_held(self, rot, t) -> int:
+        """Containment of the span's apex in the placed link's solid (a closed
+        non-convex link; `geometry.containment`): `INSIDE`, `OUTSIDE`, `UNDETERMINED`.
+        Where the span does not meet the link's surface it lies wholly inside the
+        solid or wholly outside, as its apex does (docs/designer.md §7)."""
+        if self.link.closed is None:
+            return OUTSIDE
+        local = (self.span.poly.apex - t) @ rot  # the apex in the link frame
+        return int(containment(self.link.closed, local[None])[0])
 
     def _contact_bounds(self, rot, t):
         """Bounds when FCL reports the link meeting the span (FCL's nearest points
@@ -331,7 +351,8 @@ class PairOracle:
         1. a link vertex inside; 2. a link triangle clipped by the span's halfspaces
         (Sutherland–Hodgman) to a non-empty polygon whose centroid is inside; 3. for
         a convex link, a span vertex inside the link's hull (the link's solid holds
-        it; the point is reported as both nearest points). Triangles with all three
+        it; the point is reported as both nearest points); 4. for a closed
+        non-convex link, the span's apex inside its solid (`_apex_held`). Triangles with all three
         vertices beyond one face plane are skipped (they cannot meet the span).
         """
         span = self.span
@@ -359,6 +380,8 @@ class PairOracle:
             held = np.flatnonzero(np.all(local @ eq[:, :3].T + eq[:, 3] <= 0, axis=1))
             if held.size:
                 return span.vertices[int(held[0])]
+        if self._apex_held(rot, t) == INSIDE:  # 4. the apex in a closed link's solid
+            return span.poly.apex
         return None
 
     def _convex_bounds(self, obj, rot, t, tf):
@@ -663,9 +686,10 @@ def _recheck(oracle, sweep, ell, q, p_span, p_link, upper):
     """The witness's nearest points if they re-check, else (None, None).
 
     p_link must lie on the link's mesh at configuration q (exact point–mesh
-    distance <= _RECHECK_M plus rounding), or for a convex link inside its hull
-    (a span vertex held by the solid link); p_span must lie in the span (halfspace
-    excess <= the same allowance) and |p_span − p_link| must equal ``upper`` to it.
+    distance <= _RECHECK_M plus rounding), or inside the link's solid: a convex
+    link's hull, a closed link's enclosed volume (`geometry.containment`); p_span
+    must lie in the span (halfspace excess <= the same allowance) and
+    |p_span − p_link| must equal ``upper`` to it.
     """
     if p_span is None or p_link is None:
         return None, None
@@ -679,6 +703,8 @@ def _recheck(oracle, sweep, ell, q, p_span, p_link, upper):
     held = link.equations is not None and bool(
         np.all(local @ link.equations[:, :3].T + link.equations[:, 3] <= allowance)
     )
+    if not held and link.closed is not None:  # a point of a closed link's solid
+        held = bool(containment(link.closed, local[None])[0] == INSIDE)
     ok = (
         (on_link <= allowance or held)
         and oracle.span.excess(ps) <= allowance
