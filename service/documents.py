@@ -63,9 +63,20 @@ VERIFY_KEYS = (
     "clearance",
     "exact_max_nodes",
     "admissible",
+    "admissible_links",
     "resolution_deg",
+    "resolution_m",
+    "paving",
+    "paving_pairs",
+    "paving_resolution_m",
+    "paving_resolution_deg",
     "mount",
 )
+# Defaults of the designer's results (a request or the command line may change them).
+DEFAULT_RESOLUTION_DEG = 1.0  # admissible ranges, revolute joints
+DEFAULT_RESOLUTION_M = 1e-3  # admissible ranges, prismatic joints
+DEFAULT_PAVING_RESOLUTION_M = 0.25  # the paving's positions
+DEFAULT_PAVING_RESOLUTION_DEG = 10.0  # the paving's Euler angles
 # Fields named by the geometry core that have another name in a request body.
 CORE_FIELD_NAMES = {"tolerance": "tolerance_m"}
 
@@ -106,8 +117,26 @@ class VerifyInput:
     clearance: bool = False
     exact_max_nodes: int = EXACT_DEFAULTS.max_nodes
     admissible: bool = False
-    resolution_deg: float = 1.0
+    resolution_deg: float = DEFAULT_RESOLUTION_DEG
     admissible_links: tuple[str, ...] | None = None
+    resolution_m: float = DEFAULT_RESOLUTION_M
+    paving: PavingOptions | None = None
+
+
+@dataclass(frozen=True)
+class PavingOptions:
+    """The workspace paving of colliding pairs (`geometry.paving`).
+
+    pairs : (cable, link) names to pave, or None: every pair that collides (exact
+        mode) or may (span mode's contact)
+    resolution_m, resolution_deg : the widest undecided or collision sub-box
+    max_boxes : exact decisions per pair (the server's cap)
+    """
+
+    pairs: tuple[tuple[str, str], ...] | None = None
+    resolution_m: float = DEFAULT_PAVING_RESOLUTION_M
+    resolution_deg: float = DEFAULT_PAVING_RESOLUTION_DEG
+    max_boxes: int = 512
 
 
 # ------------------------------------------------------------------ JSON text
@@ -736,7 +765,20 @@ def verify_input(
         notes,
     )
     admissible, resolution_deg, links = admissible_options(
-        body.get("admissible", False), body.get("resolution_deg", 1.0), body.get("admissible_links")
+        body.get("admissible", False),
+        body.get("resolution_deg", DEFAULT_RESOLUTION_DEG),
+        body.get("admissible_links"),
+        settings.min_resolution_deg,
+    )
+    resolution_m = resolution(
+        body.get("resolution_m", DEFAULT_RESOLUTION_M), "resolution_m", settings.min_resolution_m
+    )
+    paving = paving_options(
+        body.get("paving", False),
+        body.get("paving_pairs"),
+        body.get("paving_resolution_m", DEFAULT_PAVING_RESOLUTION_M),
+        body.get("paving_resolution_deg", DEFAULT_PAVING_RESOLUTION_DEG),
+        settings,
     )
     return VerifyInput(
         spans,
@@ -748,6 +790,8 @@ def verify_input(
         admissible,
         resolution_deg,
         links,
+        resolution_m,
+        paving,
     )
 
 
@@ -796,20 +840,49 @@ def _plain(value: Any) -> Any:
     return dump() if dump is not None else value
 
 
+def resolution(value: Any, field: str, at_least: float | None = None) -> float:
+    """A positive resolution (degrees or metres), at least the server's minimum."""
+    res = finite_number(value, field)
+    if not res > 0:
+        raise InputError(field, f"= {value!r}; expected a positive number")
+    if at_least is not None and res < at_least:
+        raise InputError(field, f"= {res:g} is below this server's minimum {at_least:g}")
+    return res
+
+
 def admissible_options(
-    admissible: Any, resolution_deg: Any, links: Any
+    admissible: Any, resolution_deg: Any, links: Any, min_resolution_deg: float | None = None
 ) -> tuple[bool, float, tuple[str, ...] | None]:
     """The admissible-range options of a request (``admissible``, ``resolution_deg``,
     ``admissible_links``)."""
     if not isinstance(admissible, bool):
         raise InputError("admissible", f"= {admissible!r}; expected true or false")
-    from geometry.validation import finite_number
-
-    res = finite_number(resolution_deg, "resolution_deg")
-    if not res > 0:
-        raise InputError("resolution_deg", f"= {resolution_deg!r}; expected a positive number")
+    res = resolution(resolution_deg, "resolution_deg", min_resolution_deg)
     if links is not None:
         if not isinstance(links, list) or not all(isinstance(x, str) for x in links):
             raise InputError("admissible_links", "expected a list of link names")
         links = tuple(links)
     return admissible, res, links
+
+
+def paving_options(
+    paving: Any, pairs: Any, resolution_m: Any, resolution_deg: Any, settings: Settings
+) -> PavingOptions | None:
+    """The paving options of a request (``paving``, ``paving_pairs`` as ``[[cable,
+    link], ...]``, ``paving_resolution_m``, ``paving_resolution_deg``); None without
+    ``paving`` or ``paving_pairs``. Resolutions are held to the server's minimums."""
+    if not isinstance(paving, bool):
+        raise InputError("paving", f"= {paving!r}; expected true or false")
+    res_m = resolution(resolution_m, "paving_resolution_m", settings.min_resolution_m)
+    res_deg = resolution(resolution_deg, "paving_resolution_deg", settings.min_resolution_deg)
+    if pairs is not None:
+        ok = isinstance(pairs, list) and all(
+            isinstance(p, list) and len(p) == 2 and all(isinstance(x, str) for x in p)
+            for p in pairs
+        )
+        if not ok:
+            raise InputError("paving_pairs", "expected a list of [cable, link] name pairs")
+        pairs = tuple((str(c), str(k)) for c, k in pairs)
+    if not paving and pairs is None:  # naming pairs asks for their paving
+        return None
+    return PavingOptions(pairs, res_m, res_deg, settings.max_paving_boxes)

@@ -56,6 +56,21 @@ class Settings(BaseSettings):
     enclosure_max_nodes: int = Field(
         1_000_000, ge=1, description="Certified enclosure budget, all cables together."
     )
+    min_resolution_deg: float = Field(
+        0.1,
+        gt=0,
+        description="Smallest resolution_deg and paving_resolution_deg (admissible ranges "
+        "of revolute joints, the paving's angles).",
+    )
+    min_resolution_m: float = Field(
+        1e-4,
+        gt=0,
+        description="Smallest resolution_m and paving_resolution_m (admissible ranges of "
+        "prismatic joints, the paving's positions).",
+    )
+    max_paving_boxes: int = Field(
+        512, ge=1, description="Sub-boxes (exact decisions) of one pair's workspace paving."
+    )
     max_nodes: int = Field(
         200_000, ge=1, description="max_nodes and exact_max_nodes: nodes per (cable, link) pair."
     )

@@ -39,6 +39,11 @@ _MIN_TIME_S = 1e-3
 # Exact-mode nodes per (cable, link) decision of one admissible-range cell: a cell
 # left undecided is split, so a small budget per cell is enough.
 ADMISSIBLE_CELL_NODES = 300
+# Exact-mode nodes per decision of one paving sub-box (a box left undecided is split).
+PAVING_BOX_NODES = 2000
+# The verdicts whose pairs are paved when the request names no pairs: a collision, or
+# span mode's possible one.
+PAVED_VERDICTS = ("collision", "contact")
 
 
 def _is_set(cancel: CancelFlag | None) -> bool:
@@ -186,7 +191,11 @@ def verification_report(
     notes += [f"{e.device.name}: {note}" for e in inp.devices for note in e.device.notes]
     extra: dict[str, Any] = {}
     if inp.admissible:
-        extra["admissible"] = admissible_report(inp, inp.resolution_deg, links=inp.admissible_links)
+        extra["admissible"] = admissible_report(
+            inp, inp.resolution_deg, inp.resolution_m, links=inp.admissible_links
+        )
+    if inp.paving is not None:
+        extra["paving"] = paving_report(inp, results, budget)
     t2 = time.perf_counter()
     return finite_report(
         {
@@ -452,18 +461,96 @@ def admissible_report(
                             "upper_deg": math.degrees(r.upper),
                             "status": r.status,
                             "cables": list(r.cables),
-                            "witnesses": [
-                                {
-                                    "position_m": [float(v) for v in w.position_m],
-                                    "angles_deg": [float(v) for v in w.angles_deg],
-                                    "config": [float(v) for v in w.config],
-                                    "distance_m": float(w.distance_m),
-                                }
-                                for w in r.witnesses
-                            ],
+                            "witnesses": [_witness_json(w) for w in r.witnesses],
                         }
                         for r in adm.ranges
                     ],
+                }
+            )
+    return out
+
+
+def _witness_json(w: Any) -> dict[str, Any]:
+    """A `geometry.exact.Witness` as the JSON of admissible ranges and pavings."""
+    return {
+        "position_m": [float(v) for v in w.position_m],
+        "angles_deg": [float(v) for v in w.angles_deg],
+        "config": [float(v) for v in w.config],
+        "distance_m": float(w.distance_m),
+    }
+
+
+def paving_report(inp: VerifyInput, results: list[dict[str, Any]], budget: Budget) -> list:
+    """The workspace paving (`geometry.paving.pave`) of every pair that collides (exact
+    mode's ``collision``, span mode's ``contact``), or of the pairs that
+    ``inp.paving.pairs`` names, within what is left of the request's time.
+
+    Each item: ``{"device", "cable", "link", "complete", "fractions": {"clear",
+    "collision", "undecided"}, "boxes": [{"position_min_m", "position_max_m",
+    "angles_min_deg", "angles_max_deg", "status", "witness"}]}``; a collision box's
+    witness is a pose inside it, else null.
+    """
+    from geometry.paving import pave
+    from geometry.sweep import JointSweep
+
+    opts = inp.paving
+    options = ExactOptions(
+        tolerance_m=inp.options.tolerance_m,
+        safety_margin_m=inp.options.safety_margin_m,
+        max_nodes=min(inp.exact_max_nodes, PAVING_BOX_NODES),
+        time_limit_s=inp.options.time_limit_s,
+    )
+    if opts.pairs is not None:
+        wanted = list(opts.pairs)
+        known = {(r["cable"], r["link"]) for r in results}
+        for k, pair in enumerate(wanted):
+            if pair not in known:
+                raise InputError(
+                    f"paving_pairs[{k}]",
+                    f"= {list(pair)} is not a (cable, link) pair of this verification",
+                )
+    out = []
+    for entry in inp.devices:
+        if not isinstance(entry.sweep, JointSweep):
+            continue
+        rows = [r for r in results if r["device"] == entry.device.name]
+        if opts.pairs is None:
+            pairs = [(r["cable"], r["link"]) for r in rows if r["verdict"] in PAVED_VERDICTS]
+        else:
+            names = {(r["cable"], r["link"]) for r in rows}
+            pairs = [p for p in opts.pairs if p in names]
+        for cable, link in pairs:
+            paving = pave(
+                inp.spans.robot,
+                inp.spans.workspace,
+                entry.sweep,
+                cable,
+                link,
+                opts.resolution_m,
+                math.radians(opts.resolution_deg),
+                options,
+                max_boxes=opts.max_boxes,
+                time_limit_s=max(budget.remaining_s(), _MIN_TIME_S),
+            )
+            boxes = [
+                {
+                    "position_min_m": box.lo[:3].tolist(),
+                    "position_max_m": box.hi[:3].tolist(),
+                    "angles_min_deg": np.rad2deg(box.lo[3:]).tolist(),
+                    "angles_max_deg": np.rad2deg(box.hi[3:]).tolist(),
+                    "status": box.status,
+                    "witness": None if box.witness is None else _witness_json(box.witness),
+                }
+                for box in paving.boxes
+            ]
+            out.append(
+                {
+                    "device": entry.device.name,
+                    "cable": cable,
+                    "link": link,
+                    "complete": paving.complete,
+                    "fractions": paving.fractions,
+                    "boxes": boxes,
                 }
             )
     return out

@@ -30,6 +30,10 @@ from service.cli.arguments import (
 )
 from service.cli.remote import add_remote_arguments
 from service.documents import (
+    DEFAULT_PAVING_RESOLUTION_DEG,
+    DEFAULT_PAVING_RESOLUTION_M,
+    DEFAULT_RESOLUTION_DEG,
+    DEFAULT_RESOLUTION_M,
     EXACT_DEFAULTS,
     MODES,
     SpansInput,
@@ -41,7 +45,9 @@ from service.documents import (
     parse_device,
     parse_json,
     parse_urdf_device,
+    paving_options,
     positive_int,
+    resolution,
     verify_options,
 )
 from service.documents import VERIFY_DEFAULTS as DEFAULTS
@@ -131,8 +137,46 @@ def add_verify_command(subparsers: argparse._SubParsersAction) -> None:
         "--resolution-deg",
         metavar="DEG",
         type=float,
-        default=1.0,
-        help="admissible ranges: width of the smallest cell of a revolute joint (default 1)",
+        default=DEFAULT_RESOLUTION_DEG,
+        help="admissible ranges: width of the smallest cell of a revolute joint (default "
+        f"{DEFAULT_RESOLUTION_DEG:g})",
+    )
+    parser.add_argument(
+        "--resolution-m",
+        metavar="METRES",
+        type=float,
+        default=DEFAULT_RESOLUTION_M,
+        help="admissible ranges: width of the smallest cell of a prismatic joint (default "
+        f"{DEFAULT_RESOLUTION_M:g})",
+    )
+    parser.add_argument(
+        "--paving",
+        action="store_true",
+        help="also pave the workspace of every colliding pair into certified clear, "
+        "collision and undecided sub-boxes (exact mode decides each box)",
+    )
+    parser.add_argument(
+        "--paving-pair",
+        metavar=("CABLE", "LINK"),
+        nargs=2,
+        action="append",
+        help="pave this (cable, link) pair instead (repeatable; implies --paving)",
+    )
+    parser.add_argument(
+        "--paving-resolution-m",
+        metavar="METRES",
+        type=float,
+        default=DEFAULT_PAVING_RESOLUTION_M,
+        help="paving: widest undecided or collision box along a position axis (default "
+        f"{DEFAULT_PAVING_RESOLUTION_M:g})",
+    )
+    parser.add_argument(
+        "--paving-resolution-deg",
+        metavar="DEG",
+        type=float,
+        default=DEFAULT_PAVING_RESOLUTION_DEG,
+        help="paving: widest undecided or collision box along an Euler angle (default "
+        f"{DEFAULT_PAVING_RESOLUTION_DEG:g})",
     )
     add_span_method_arguments(parser)
     parser.add_argument(
@@ -258,6 +302,7 @@ def run_verify(args: argparse.Namespace) -> int:
         check_mode(mode, args.method)
     except InputError as exc:
         raise InputError(OPTION_NAMES.get(exc.field, exc.field), exc.message) from None
+    settings = get_settings()  # the resolutions' minimums and the paving's box cap
     inp = VerifyInput(
         spans=SpansInput(robot, workspace, args.method, args.samples, notes=notes),
         devices=(entry,),
@@ -266,8 +311,21 @@ def run_verify(args: argparse.Namespace) -> int:
         clearance=bool(getattr(args, "clearance", False)),
         exact_max_nodes=exact_nodes,
         admissible=bool(args.admissible),
-        resolution_deg=_degrees(args.resolution_deg),
+        resolution_deg=_cli_option(
+            resolution, args.resolution_deg, "resolution_deg", settings.min_resolution_deg
+        ),
         admissible_links=tuple(args.admissible_link) if args.admissible_link else None,
+        resolution_m=_cli_option(
+            resolution, args.resolution_m, "resolution_m", settings.min_resolution_m
+        ),
+        paving=_cli_option(
+            paving_options,
+            bool(args.paving),
+            [list(p) for p in args.paving_pair] if args.paving_pair else None,
+            args.paving_resolution_m,
+            args.paving_resolution_deg,
+            settings,
+        ),
     )
     if getattr(args, "server", None):
         from service.cli.remote import remote_verify, verify_body
@@ -283,7 +341,8 @@ def run_verify(args: argparse.Namespace) -> int:
     try:
         report = verification_report(inp, progress=progress, started=started)
     except InputError as exc:
-        raise InputError(OPTION_NAMES.get(exc.field, exc.field), exc.message) from None
+        field = "--paving-pair" if exc.field.startswith("paving_pairs") else exc.field
+        raise InputError(OPTION_NAMES.get(field, field), exc.message) from None
     finally:
         if progress is not None:
             sys.stderr.write("\r\033[K")
@@ -315,6 +374,8 @@ def print_results(
             print(f"note: {note}")
         if "admissible" in report:
             print(admissible_table(report["admissible"]))
+        if "paving" in report:
+            print(paving_table(report["paving"]))
 
 
 def write_outputs(
@@ -408,10 +469,16 @@ def clearance_line(summary: dict[str, Any]) -> str:
     return line + (f"; {n} intervals not closed to the tolerance" if n else "")
 
 
-def _degrees(value: float) -> float:
-    if not (math.isfinite(value) and value > 0):
-        raise InputError("--resolution-deg", f"= {value!r}; expected a positive number")
-    return value
+def _cli_option(parse, *values):
+    """`parse(*values)`, an InputError naming the command-line option (a request
+    field ``paving_resolution_m`` is ``--paving-resolution-m``; ``paving_pairs[k]``
+    is ``--paving-pair``)."""
+    try:
+        return parse(*values)
+    except InputError as exc:
+        option = "--" + exc.field.split("[")[0].replace("_", "-")
+        option = {"--paving-pairs": "--paving-pair"}.get(option, option)
+        raise InputError(option, exc.message) from None
 
 
 def admissible_table(items: list[dict[str, Any]]) -> str:
@@ -434,6 +501,27 @@ def admissible_table(items: list[dict[str, Any]]) -> str:
             lines.append(
                 f"{item['link']} {what} for {item['joint']} in [{lo:.2f}{unit}, {hi:.2f}{unit}]"
             )
+    return "\n".join(lines)
+
+
+def paving_table(items: list[dict[str, Any]]) -> str:
+    """One line per paved pair: the volume fractions, boxes, and the collision boxes'
+    span (the smallest box holding them: where in the workspace it hits)."""
+    lines = ["workspace paving (clear: certified for every pose of the box and configuration):"]
+    for item in items:
+        f, boxes = item["fractions"], item["boxes"]
+        line = (
+            f"cable {item['cable']} × {item['link']}: {100 * f['clear']:.1f}% clear, "
+            f"{100 * f['collision']:.1f}% collision, {100 * f['undecided']:.1f}% undecided "
+            f"of the workspace; {len(boxes)} boxes"
+        )
+        hits = [b for b in boxes if b["status"] == "collision"]
+        if hits:
+            lo = [min(b["position_min_m"][k] for b in hits) * 1e3 for k in range(3)]
+            hi = [max(b["position_max_m"][k] for b in hits) * 1e3 for k in range(3)]
+            where = " ".join(f"[{a:.0f}, {b:.0f}]" for a, b in zip(lo, hi, strict=True))
+            line += f"; collisions for p in {where} mm"
+        lines.append(line + ("" if item["complete"] else " (budget cut it short)"))
     return "\n".join(lines)
 
 

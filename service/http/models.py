@@ -292,6 +292,37 @@ class AdmissibleRange(BaseModel):
     witnesses: list[dict[str, Any]] = Field(description="One witness pose per cable.")
 
 
+class PavingBoxOut(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    position_min_m: Vector3 = Field(**_VECTOR3)
+    position_max_m: Vector3 = Field(**_VECTOR3)
+    angles_min_deg: Vector3 = Field(**_VECTOR3)
+    angles_max_deg: Vector3 = Field(**_VECTOR3)
+    status: Literal["clear", "collision", "undecided"] = Field(
+        description="clear: certified for every pose of the box and every configuration; "
+        "collision: `witness` is a pose inside the box where the cable meets the link."
+    )
+    witness: dict[str, Any] | None = Field(description="A collision box's witness, else null.")
+
+
+class PavingOut(BaseModel):
+    """The certified paving of the workspace for one (cable, link) pair."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    device: str
+    cable: str
+    link: str
+    complete: bool = Field(
+        description="Every box is clear or within the resolution (no budget cut it short)."
+    )
+    fractions: dict[Literal["clear", "collision", "undecided"], float] = Field(
+        description="Share of the workspace's measure (metres × radians) in each status."
+    )
+    boxes: list[PavingBoxOut]
+
+
 class AdmissibleJoint(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
@@ -394,6 +425,9 @@ class VerifyResponse(BaseModel):
     admissible: list[AdmissibleJoint] | None = Field(
         None, description="With `admissible`: the admissible joint ranges."
     )
+    paving: list[PavingOut] | None = Field(
+        None, description="With `paving`: the workspace paving of each colliding pair."
+    )
     timing: VerifyTiming
     queries: int = Field(description="Distance queries made.")
 
@@ -488,6 +522,9 @@ class ExactVerifyResponse(BaseModel):
     notes: list[str] = Field(description="What the import decided.")
     admissible: list[AdmissibleJoint] | None = Field(
         None, description="With `admissible`: the admissible joint ranges."
+    )
+    paving: list[PavingOut] | None = Field(
+        None, description="With `paving`: the workspace paving of each colliding pair."
     )
     timing: VerifyTiming
     nodes: int = Field(description="Branch-and-bound nodes, all pairs.")
@@ -742,7 +779,39 @@ def request_models(settings: Settings) -> RequestModels:
             "exact mode, docs/designer.md §4): the response gets `admissible`.",
         )
         resolution_deg: float = Field(
-            1.0, gt=0, description="Admissible ranges: smallest cell of a revolute joint, degrees."
+            documents.DEFAULT_RESOLUTION_DEG,
+            ge=settings.min_resolution_deg,
+            description="Admissible ranges: smallest cell of a revolute joint, degrees.",
+        )
+        resolution_m: float = Field(
+            documents.DEFAULT_RESOLUTION_M,
+            ge=settings.min_resolution_m,
+            description="Admissible ranges: smallest cell of a prismatic joint, metres.",
+        )
+        admissible_links: list[str] | None = Field(
+            None, description="Admissible ranges of these links only (default: every link)."
+        )
+        paving: bool = Field(
+            False,
+            description="Also pave the workspace of every colliding pair (exact mode's "
+            "collision, span mode's contact) into certified clear, collision and undecided "
+            "sub-boxes (docs/designer.md §5): the response gets `paving`.",
+        )
+        paving_pairs: list[Annotated[list[str], Field(min_length=2, max_length=2)]] | None = Field(
+            None,
+            description="Pave these [cable, link] pairs instead (implies `paving`).",
+        )
+        paving_resolution_m: float = Field(
+            documents.DEFAULT_PAVING_RESOLUTION_M,
+            ge=settings.min_resolution_m,
+            description="Paving: widest undecided or collision sub-box along a position axis, "
+            "metres.",
+        )
+        paving_resolution_deg: float = Field(
+            documents.DEFAULT_PAVING_RESOLUTION_DEG,
+            ge=settings.min_resolution_deg,
+            description="Paving: widest undecided or collision sub-box along an Euler angle, "
+            "degrees.",
         )
         mount: Mount | None = Field(
             None,
