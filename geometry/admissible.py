@@ -21,6 +21,7 @@ joints are unchanged), so each cell costs one exact decision per cable.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 
@@ -58,7 +59,8 @@ class Admissibility:
     joint: str
     kind: str  # "revolute" | "prismatic"
     ranges: tuple[JointRange, ...]
-    cells: int  # exact decisions made (cells evaluated)
+    cells: int  # exact decisions made (cells decided; a cell whose every cable is
+    # settled by its parent's bounds costs none)
 
 
 def single_link_device(device: Device, ell: int) -> Device:
@@ -117,42 +119,111 @@ def admissible_ranges(
                 continue
             joint = device.joints[device.moving[c]]
             res = resolution_rad if joint.kind == "revolute" else resolution_m
-            cells = _cells(
+            cells, decisions = _cells(
                 spans, sweep, sub, c, float(lower[c]), float(upper[c]), res, options, deadline
             )
-            out.append(Admissibility(link.name, name, joint.kind, tuple(_merge(cells)), len(cells)))
+            out.append(Admissibility(link.name, name, joint.kind, tuple(_merge(cells)), decisions))
     return tuple(out)
 
 
-def _decide(spans, sweep, sub, c, lo, hi, options, deadline):
-    """(status, cables, witnesses) of one cell by exact mode."""
+def cable_subset(spans: SpanSet, cables: list[int]) -> SpanSet:
+    """The span set of some cables only: the same certified boxes and polyhedra, taken
+    out of `spans` (nothing is recomputed)."""
+    idx = np.asarray(cables, dtype=np.int64)
+    robot, enc = spans.robot, spans.enclosure
+    sub_robot = dataclasses.replace(
+        robot,
+        names=tuple(robot.names[i] for i in cables),
+        base_anchors=robot.base_anchors[idx],
+        platform_anchors=robot.platform_anchors[idx],
+        radii=robot.radii[idx],
+    )
+    sub_enc = dataclasses.replace(
+        enc,
+        box_min=enc.box_min[idx],
+        box_max=enc.box_max[idx],
+        attained_min=enc.attained_min[idx],
+        attained_max=enc.attained_max[idx],
+        gap=enc.gap[idx],
+    )
+    polyhedra = tuple(spans.polyhedra[i] for i in cables)
+    return SpanSet(sub_robot, spans.workspace, sub_enc, polyhedra)
+
+
+def _decide(spans, sweep, sub, c, lo, hi, options, deadline, cables) -> dict:
+    """{cable index: (status, witness)} of the given cables over one cell, by exact
+    mode (a witness for a collision, else None)."""
     left = deadline - time.perf_counter()
-    if left <= 0:
-        return "undecided", (), ()
+    if left <= 0 or not cables:
+        return {i: ("undecided", None) for i in cables}
     cell_options = ExactOptions(
         tolerance_m=options.tolerance_m,
         safety_margin_m=options.safety_margin_m,
         max_nodes=options.max_nodes,
         time_limit_s=min(options.time_limit_s, left),
     )
-    result = verify_exact(spans, sweep.restricted(c, lo, hi, sub), cell_options)
-    hits = [p for p in result.pairs if p.verdict == "collision"]
+    subset = spans if len(cables) == len(spans.robot.names) else cable_subset(spans, cables)
+    result = verify_exact(subset, sweep.restricted(c, lo, hi, sub), cell_options)
+    out = {}
+    for i, pair in zip(cables, result.pairs, strict=True):
+        if pair.verdict == "collision":
+            out[i] = ("collision", pair.witness)
+        else:
+            out[i] = ("clear" if pair.verdict == "clear" else "undecided", None)
+    return out
+
+
+def _cell(lo: float, hi: float, states: dict, names: tuple[str, ...]) -> JointRange:
+    """A cell from its cables' states: collision if one is witnessed in it, clear if
+    every cable is clear, else undecided."""
+    hits = [i for i in sorted(states) if states[i][0] == "collision"]
     if hits:
-        return "collision", tuple(p.cable for p in hits), tuple(p.witness for p in hits)
-    if all(p.verdict == "clear" for p in result.pairs):
-        return "clear", (), ()
-    return "undecided", (), ()
+        return JointRange(
+            lo, hi, "collision", tuple(names[i] for i in hits), tuple(states[i][1] for i in hits)
+        )
+    if all(st == "clear" for st, _ in states.values()):
+        return JointRange(lo, hi, "clear")
+    return JointRange(lo, hi, "undecided")
 
 
-def _cells(spans, sweep, sub, c, lo, hi, res, options, deadline) -> list[JointRange]:
-    """Leaves of the bisection of [lo, hi], in order."""
-    status, cables, witnesses = _decide(spans, sweep, sub, c, lo, hi, options, deadline)
-    if status == "clear" or hi - lo <= res or time.perf_counter() > deadline:
-        return [JointRange(lo, hi, status, cables, witnesses)]
-    mid = 0.5 * (lo + hi)
-    return _cells(spans, sweep, sub, c, lo, mid, res, options, deadline) + _cells(
-        spans, sweep, sub, c, mid, hi, res, options, deadline
-    )
+def _cells(spans, sweep, sub, c, lo, hi, res, options, deadline) -> tuple[list[JointRange], int]:
+    """Leaves of the bisection of [lo, hi], in order, and the exact decisions made.
+
+    Bounds are reused from a cell to its halves (docs/designer.md §4): a cable clear
+    over a cell is clear over both halves (a sub-range of a certified range), and a
+    cable with a collision witness whose coordinate c lies in a half collides there
+    (the same witness, a real collision in the half). Only the other cables (those
+    undecided, or whose witness lies in the other half) are decided again, so the
+    work follows the undecided and collision cables only."""
+    names = spans.robot.names
+    everything = list(range(len(names)))
+    root = _decide(spans, sweep, sub, c, lo, hi, options, deadline, everything)
+    leaves: list[JointRange] = []
+    decisions = 1
+    stack = [(lo, hi, root)]
+    while stack:
+        a, b, states = stack.pop()
+        cell = _cell(a, b, states, names)
+        if cell.status == "clear" or b - a <= res or time.perf_counter() > deadline:
+            leaves.append(cell)
+            continue
+        mid = 0.5 * (a + b)
+        halves = []
+        for h_lo, h_hi in ((a, mid), (mid, b)):
+            inherited, todo = {}, []
+            for i, (st, w) in states.items():
+                if st == "clear":
+                    inherited[i] = (st, None)
+                elif st == "collision" and h_lo <= float(w.config[c]) <= h_hi:
+                    inherited[i] = (st, w)
+                else:
+                    todo.append(i)
+            if todo:
+                decisions += 1
+            inherited.update(_decide(spans, sweep, sub, c, h_lo, h_hi, options, deadline, todo))
+            halves.append((h_lo, h_hi, inherited))
+        stack.extend(reversed(halves))  # depth first, left half first: leaves in order
+    return leaves, decisions
 
 
 def _merge(cells: list[JointRange]) -> list[JointRange]:

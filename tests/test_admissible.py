@@ -94,3 +94,59 @@ def test_every_collision_range_holds_a_rechecked_collision(result):
             w.distance_m, abs=1e-9
         )
         assert w.distance_m <= 0.0
+
+
+# ---------------------------------------------------------------- several cables
+
+ROBOT3 = Robot(
+    name="fan3",
+    euler=EulerConvention("XYZ"),
+    names=("c", "far", "c2"),
+    # c meets the cube's circle near 90°, c2 near 135°; far never comes near.
+    base_anchors=np.array([[5.0, 0.0, 10.0], [-5.0, 0.0, 10.0], [3.586, -0.586, 10.0]]),
+    platform_anchors=np.zeros((3, 3)),
+    radii=np.zeros(3),
+)
+
+
+def distance3(dev: Device, cable: int, theta: float, yaw: float) -> float:
+    tf = dev.link_transforms(np.array([[theta]]))[0, 0]
+    v = dev.links[0].vertices @ tf[:3, :3].T + tf[:3, 3]
+    rot = ROBOT3.euler.matrices(np.array([[0.0, 0.0, yaw]]))[0]
+    a = rot.T @ ROBOT3.base_anchors[cable]
+    return segment_mesh_distance(np.zeros(3), a, v, dev.links[0].triangles)
+
+
+def test_bounds_reused_across_halves_agree_with_sampling_and_fresh_decisions():
+    """With three cables the halves inherit the clear cables and the witnessed
+    collisions of their cell. Checked independently: dense sampling of every cable in
+    each clear range, each listed cable's witness re-checked with the oracle, and a
+    fresh exact decision of every cable over each range agreeing with its status."""
+    from geometry.admissible import single_link_device
+    from geometry.exact import verify_exact
+
+    dev = arm()
+    spans = compute_spans(ROBOT3, WS)
+    sweep = JointSweep(dev)
+    (adm,) = admissible_ranges(spans, sweep, np.deg2rad(4.0), 1e-3, ExactOptions(max_nodes=500))
+    assert {r.status for r in adm.ranges} >= {"clear", "collision"}
+    hit_cables = {c for r in adm.ranges for c in r.cables}
+    assert hit_cables == {"c", "c2"}  # never "far"
+    rng = np.random.default_rng(11)
+    for r in adm.ranges:
+        fresh = verify_exact(
+            spans, sweep.restricted(0, r.lower, r.upper, single_link_device(dev, 0))
+        )
+        verdicts = {p.cable: p.verdict for p in fresh.pairs}
+        if r.status == "clear":
+            assert set(verdicts.values()) == {"clear"}, (r, verdicts)
+            for theta in np.linspace(r.lower, r.upper, 15):
+                for yaw in [*rng.uniform(-YAW, YAW, 3).tolist(), -YAW, YAW]:
+                    assert min(distance3(dev, k, theta, yaw) for k in range(3)) > 0.0
+        elif r.status == "collision":
+            for cable, w in zip(r.cables, r.witnesses, strict=True):
+                k = ROBOT3.names.index(cable)
+                assert r.lower <= w.config[0] <= r.upper
+                d = distance3(dev, k, float(w.config[0]), float(w.angles_rad[2]))
+                assert d == pytest.approx(w.distance_m, abs=1e-9) and d <= 0.0
+                assert verdicts[cable] != "clear"
