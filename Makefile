@@ -17,6 +17,10 @@ $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 	$(BIN)/pip install -q -e '.[test]'
+	# A robot description from the registry for tests/test_urdf_package.py: its URDF and
+	# STL meshes (4.3 MB). Not a test extra: its Requires-Dist (pin, xacro) would come
+	# along, and reading the files needs neither.
+	$(BIN)/pip install -q --no-deps 'robot_properties_fingers==2.0.2'
 	NUMBA_CACHE_DIR= $(BIN)/cablespan warmup --prune
 	touch $(STAMP)
 
