@@ -102,7 +102,7 @@ def _wait_ready(client: Any) -> None:
 
 def _create_resources(client: Any) -> dict[str, Any]:
     _wait_ready(client)
-    robot = client.post(f"{BASE}/v1/robots", json=SMALL_ROBOT)
+    robot = client.post(f"{BASE}/v1/robots", json=ROBOT)
     dev = client.post(f"{BASE}/v1/devices", json=device())
     assert (robot.status_code, dev.status_code) == (201, 201), (robot.text, dev.text)
     spans = client.post(
@@ -124,6 +124,12 @@ def _create_resources(client: Any) -> dict[str, Any]:
     }
 
 
+# The small robot with a workspace of its own (a robot without one needs `workspace`).
+ROBOT = {**SMALL_ROBOT, "default_workspace": SMALL_WORKSPACE}
+CASPR_CABLES = (CASPR / "CoGiRo_cables.xml").read_bytes()
+CASPR_BODIES = (CASPR / "CoGiRo_bodies.xml").read_bytes()
+
+
 def known_good(case: Any, stored: dict[str, Any]) -> None:
     """Give a positive case the values JSON Schema cannot describe (module docstring)."""
     label = case.operation.label
@@ -136,17 +142,20 @@ def known_good(case: Any, stored: dict[str, Any]) -> None:
                 if "bodies" in case.body:
                     body["bodies"] = (CASPR / "CoGiRo_bodies.xml").read_bytes()
             else:
-                body = dict(SMALL_ROBOT)
+                body = dict(ROBOT)
         elif label == "POST /v1/devices":
             body = {"device": json.dumps(device())} if media.startswith("multipart/") else device()
+        elif media.startswith("multipart/") and "cables" in body:  # a CASPR robot upload
+            request = json.dumps({"method": "sampled", "samples": 2})
+            body = {"request": request, "cables": CASPR_CABLES, "bodies": CASPR_BODIES}
         elif media.startswith("multipart/"):
             body["request"] = json.dumps({"devices": [device()]})
         else:
             # A generated robot id does not exist (404): the stored robot's does.
             if "robot_id" in body:
                 body["robot_id"] = stored["robot_id"]
-            if body.get("robot") is not None:
-                body["robot"] = SMALL_ROBOT
+            if body.get("robot") is not None:  # a robot without a workspace needs one
+                body["robot"] = ROBOT
             if body.get("workspace") is not None:
                 body["workspace"] = SMALL_WORKSPACE
             if "devices" in body:
