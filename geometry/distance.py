@@ -163,23 +163,6 @@ def closest_point_on_polyhedron(
 
 
 @njit(cache=True)
-def extreme_along(points, rot, t, n):
-    """min over points y of n·(rot y + t): the placed set's extent along −n.
-
-    points : (H, 3); rot : (3, 3); t, n : (3,)
-    """
-    m0 = rot[0, 0] * n[0] + rot[1, 0] * n[1] + rot[2, 0] * n[2]
-    m1 = rot[0, 1] * n[0] + rot[1, 1] * n[1] + rot[2, 1] * n[2]
-    m2 = rot[0, 2] * n[0] + rot[1, 2] * n[1] + rot[2, 2] * n[2]
-    best = np.inf
-    for i in range(points.shape[0]):
-        v = points[i, 0] * m0 + points[i, 1] * m1 + points[i, 2] * m2
-        if v < best:
-            best = v
-    return best + t[0] * n[0] + t[1] * n[1] + t[2] * n[2]
-
-
-@njit(cache=True)
 def refine_plane_certificate(
     hull,
     rot,

@@ -18,11 +18,11 @@ by best-first branch and bound over the configuration box (docs/math.md §4–6)
   stays tight. A link vertex inside P_i (halfspace test) means distance 0.
 * lower over the sub-box q_c ± h (docs/math.md §5): every point of the link moves at
   most δ = Σ_j c_ℓj h_j (the sweep's proven motion bound), so m ≥ g − δ.
-  When the link turns about one fixed axis (one revolute coordinate), the arc of
-  every point lies within its sagitta of the chord between the sub-box's end
-  positions; along n a point at radius ρ oscillates with amplitude ρ|n × u|, so
-  m ≥ min(n·y at both ends) − max n·w − ρ|n × u|(1 − cos h): a second-order
-  bound that lets the search close with few nodes.
+  When the link turns about one fixed axis (one revolute coordinate), the arc's
+  extreme itself bounds the sub-box q_c ± h: along n each hull vertex moves on a
+  sinusoid, so L(n) = min over hull vertices and |φ| <= h of n·y(φ) is exact
+  (`swept_extremes`, docs/exact.md §1) and m ≥ L(n) − max n·w: a bound that is
+  tight at the root for most pairs, so the search closes with few nodes.
 
 Sub-boxes whose lower bound is within the tolerance of the best upper bound are
 settled; the search stops when the interval is closed to the tolerance and the
@@ -52,10 +52,11 @@ from geometry import fcl_adapter
 from geometry.device import Link
 from geometry.distance import (
     closest_point_on_polyhedron,
-    extreme_along,
     max_excess,
     refine_plane_certificate,
-    segment_mesh_closest,
+    segments_mesh_nearest,
+    swept_extremes,
+    triangle_spheres,
 )
 from geometry.options import VerifyOptions
 from geometry.polyhedron import SpanPolyhedron
@@ -169,6 +170,10 @@ class LinkGeometry:
             except Exception:  # flat subset: scipy cannot hull it; use the BVH mesh
                 self.coarse = None
         self.scale = float(np.abs(link.vertices).max()) + 1.0
+        # Contiguous mesh and its triangle spheres, for the witness re-check.
+        self.vertices = np.ascontiguousarray(link.vertices, dtype=np.float64)
+        self.triangles = np.ascontiguousarray(link.triangles, dtype=np.int64)
+        self.spheres = triangle_spheres(self.vertices, self.triangles)
         self.equations = None
         if self.convex:
             try:
@@ -471,10 +476,8 @@ def verify(
     deadline = start + options.time_limit_s
     links = [_cached(link, LinkGeometry) for link in sweep.device.links]
     span_geoms = [_cached(p, SpanGeometry) for p in polyhedra]
-    lower_box = np.asarray(sweep.lower, dtype=np.float64)
-    upper_box = np.asarray(sweep.upper, dtype=np.float64)
-    coeffs = sweep.motion_bounds(lower_box[None, :], upper_box[None, :])[0]  # (L, J)
-    revolute = _revolute_coordinates(sweep)
+    motion = _cached(sweep, SweepGeometry)
+    lower_box, upper_box, coeffs = motion.lower, motion.upper, motion.coeffs
     results = []
     total = len(span_geoms) * len(links)
     queries = 0
@@ -487,7 +490,7 @@ def verify(
                 sweep,
                 ell,
                 coeffs[ell],
-                revolute,
+                motion,
                 lower_box,
                 upper_box,
                 margin,
@@ -537,6 +540,28 @@ def _cached(obj, build):
     return value
 
 
+class SweepGeometry:
+    """What a verification derives from a sweep alone, kept with it (`_cached`): the
+    joint box, the motion coefficients over the whole box, which coordinates are plain
+    revolutes, and the fast placement of each link turned by one of them."""
+
+    def __init__(self, sweep: Sweep) -> None:
+        self.sweep = sweep
+        self.lower = np.asarray(sweep.lower, dtype=np.float64)
+        self.upper = np.asarray(sweep.upper, dtype=np.float64)
+        self.coeffs = sweep.motion_bounds(self.lower[None, :], self.upper[None, :])[0]  # (L, J)
+        self.revolute = _revolute_coordinates(sweep)
+        self._placers: dict[tuple[int, int], tuple | None] = {}
+
+    def placer(self, ell: int, coord: int, config):
+        """`_revolute_placer` of link ell turned by coordinate coord (the other
+        coordinates at the box's centre, as `config` places them), built once."""
+        key = (ell, coord)
+        if key not in self._placers:
+            self._placers[key] = _revolute_placer(self.sweep, ell, coord, config)
+        return self._placers[key]
+
+
 def _revolute_coordinates(sweep: Sweep) -> np.ndarray:
     """(J,) bool: coordinate j turns its downstream links about one fixed axis (a
     revolute joint that drives no mimic joint)."""
@@ -556,7 +581,7 @@ def _search_pair(
     sweep: Sweep,
     ell: int,
     coeff: np.ndarray,
-    revolute: np.ndarray,
+    motion: SweepGeometry,
     lo_box: np.ndarray,
     hi_box: np.ndarray,
     margin: float,
@@ -566,50 +591,51 @@ def _search_pair(
     tol = options.tolerance_m
     dims = np.flatnonzero((coeff > 0) & (hi_box > lo_box))
     base = 0.5 * (lo_box + hi_box)
-    # One revolute coordinate alone moving this link: the sagitta bound applies.
-    sagitta = dims.shape[0] == 1 and bool(revolute[dims[0]])
-    rho = float(coeff[dims[0]]) if sagitta else 0.0
-
-    def config(values: np.ndarray) -> np.ndarray:
-        q = np.repeat(base[None, :], values.shape[0], axis=0)
-        q[:, dims] = values
-        return q
+    # One revolute coordinate alone turning this link about a fixed axis: the arc's
+    # exact extreme along n bounds the whole sub-box (docs/exact.md §1).
+    arc = None
+    if dims.shape[0] == 1 and bool(motion.revolute[dims[0]]):
+        arc = motion.placer(ell, int(dims[0]), lambda v: _config(base, dims, v))
 
     def place(values: np.ndarray) -> np.ndarray:
-        return sweep.link_transforms(config(values))[:, ell]
+        if arc is not None:
+            return arc[0](values)
+        return sweep.link_transforms(_config(base, dims, values))[:, ell]
 
-    axis_u = None
-    if sagitta:
-        fast = _revolute_placer(sweep, ell, int(dims[0]), config)
-        if fast is not None:
-            place, axis_u, _ = fast
-
+    hull = oracle.link.hull
+    whole = (np.zeros(1, dtype=np.int64), np.full(1, hull.shape[0], dtype=np.int64))
+    motion_c = coeff[dims]
     best = {"upper": np.inf}
 
-    def evaluate(lo: np.ndarray, hi: np.ndarray, tf_c: np.ndarray, tf_lo, tf_hi, hint):
+    def evaluate(lo: np.ndarray, hi: np.ndarray, tf_c: np.ndarray, hint):
         half = 0.5 * (hi - lo)
         lower_c, upper_c, p_span, p_link, n = oracle.evaluate(tf_c, hint)
         if upper_c < best["upper"]:
-            best.update(upper=upper_c, q=config(0.5 * (lo + hi)[None, :])[0], ps=p_span, pl=p_link)
-        bound = lower_c - float(np.dot(coeff[dims], half))
-        if sagitta and n is not None:
-            h = min(float(half[0]), np.pi)
-            ends = min(_ymin(oracle, tf_lo, n), _ymin(oracle, tf_hi, n))
-            # n·X(θ) of a point at radius ρ_y oscillates with amplitude ρ_y·|n × u|.
-            amp = rho
-            if axis_u is not None:
-                along = float(n @ axis_u)
-                amp = rho * np.sqrt(max(0.0, 1.0 - along * along))
-            sag = ends - oracle.span.support(n) - amp * (1.0 - np.cos(h)) - oracle.rounding
-            bound = max(bound, sag)
+            best.update(upper=upper_c, values=0.5 * (lo + hi), ps=p_span, pl=p_link)
+        bound = lower_c - float(motion_c @ half)
+        if arc is not None and n is not None:
+            # Every hull vertex turned by |φ| <= h about the joint's axis (u, o): the
+            # exact minimum of its sinusoid n·y(φ) (`swept_extremes`); the span lies
+            # in n·x <= max n·w, so the plane separates it from the whole arc.
+            _, swept = swept_extremes(
+                hull,
+                *whole,
+                np.ascontiguousarray(tf_c[None, :3, :3]),
+                np.ascontiguousarray(tf_c[None, :3, 3]),
+                np.ascontiguousarray(n[None]),
+                arc[1],
+                arc[2],
+                half[:1].copy(),
+                True,
+            )
+            bound = max(bound, float(swept[0]) - oracle.span.support(n) - oracle.rounding)
         return max(bound, 0.0), n
 
     lo0, hi0 = lo_box[dims], hi_box[dims]
-    tfs = place(np.stack([0.5 * (lo0 + hi0), lo0, hi0]))
     heap: list = []
     counter = 0
-    root, n_root = evaluate(lo0, hi0, tfs[0], tfs[1], tfs[2], None)
-    heap.append((root, counter, lo0, hi0, tfs[0], tfs[1], tfs[2], n_root))
+    root, n_root = evaluate(lo0, hi0, place(0.5 * (lo0 + hi0)[None])[0], None)
+    heap.append((root, counter, lo0, hi0, n_root))
     nodes = 1
     while heap:
         low = heap[0][0]
@@ -620,25 +646,20 @@ def _search_pair(
             break
         if nodes >= options.max_nodes or time.perf_counter() > deadline or dims.shape[0] == 0:
             break
-        _, _, lo, hi, tf_c, tf_lo, tf_hi, n_parent = heapq.heappop(heap)
-        widths = (hi - lo) * coeff[dims]
-        k = int(np.argmax(widths))
+        _, _, lo, hi, n_parent = heapq.heappop(heap)
+        k = int(np.argmax((hi - lo) * motion_c))
         mid = 0.5 * (lo[k] + hi[k])
         lo1, hi1 = lo.copy(), hi.copy()
         hi1[k] = mid
         lo2, hi2 = lo.copy(), hi.copy()
         lo2[k] = mid
-        centers = np.stack([0.5 * (lo1 + hi1), 0.5 * (lo2 + hi2)])
-        tf_new = place(centers)
-        # With one coordinate the parent's centre is the children's shared end.
-        for lo_c, hi_c, tf_child, end_lo, end_hi in (
-            (lo1, hi1, tf_new[0], tf_lo, tf_c),
-            (lo2, hi2, tf_new[1], tf_c, tf_hi),
-        ):
+        tf_new = place(np.stack([0.5 * (lo1 + hi1), 0.5 * (lo2 + hi2)]))
+        for lo_c, hi_c, tf_child in ((lo1, hi1, tf_new[0]), (lo2, hi2, tf_new[1])):
             counter += 1
-            b, n_child = evaluate(lo_c, hi_c, tf_child, end_lo, end_hi, n_parent)
-            heapq.heappush(heap, (b, counter, lo_c, hi_c, tf_child, end_lo, end_hi, n_child))
+            b, n_child = evaluate(lo_c, hi_c, tf_child, n_parent)
+            heapq.heappush(heap, (b, counter, lo_c, hi_c, n_child))
         nodes += 2
+    best["q"] = _config(base, dims, best["values"][None])[0]
     upper = best["upper"]
     lower = min(heap[0][0], upper) if heap else upper
     if lower > margin:
@@ -659,6 +680,14 @@ def _search_pair(
     }
 
 
+def _config(base: np.ndarray, dims: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """(k, J) configurations: the box's centre `base` with coordinates `dims` set to
+    `values` (k, len(dims))."""
+    q = np.repeat(base[None, :], values.shape[0], axis=0)
+    q[:, dims] = values
+    return q
+
+
 def _recheck(oracle, sweep, ell, q, p_span, p_link, upper):
     """The witness's nearest points if they re-check, else (None, None).
 
@@ -675,7 +704,10 @@ def _recheck(oracle, sweep, ell, q, p_span, p_link, upper):
     allowance = _RECHECK_M + oracle.rounding
     tf = sweep.link_transforms(np.asarray(q, dtype=np.float64)[None])[0, ell]
     local = (pl - tf[:3, 3]) @ tf[:3, :3]
-    on_link, _, _ = segment_mesh_closest(local, local, link.link.vertices, link.link.triangles)
+    near = segments_mesh_nearest(
+        local[None], local[None], link.vertices, link.triangles, *link.spheres
+    )
+    on_link = float(near[0][0])
     held = link.equations is not None and bool(
         np.all(local @ link.equations[:, :3].T + link.equations[:, 3] <= allowance)
     )
@@ -720,7 +752,3 @@ def _revolute_placer(sweep: Sweep, ell: int, coord: int, config):
         return out
 
     return place, u, o
-
-
-def _ymin(oracle: PairOracle, tf: np.ndarray, n: np.ndarray) -> float:
-    return float(extreme_along(oracle.link.hull, tf[:3, :3], tf[:3, 3], n))

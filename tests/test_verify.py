@@ -252,19 +252,20 @@ def test_options_are_validated():
 
 
 def test_budget_exhaustion_reports_undecided_with_bounds():
-    # True minimum 0.29984 m (see above); a margin just below it needs a fine
-    # search, which a budget of 5 sub-boxes does not allow.
+    # True minimum 0.299844 m (see above), reached at a far end of the turn; the
+    # root's centre pose is 0.3 m away. A margin between the two needs a second
+    # node, which a budget of one does not allow.
     (pair,) = run(
-        [unit_span()], JointSweep(bar_device([-2.3, 0.5, 0.5])), margin=0.2998, max_nodes=5
+        [unit_span()], JointSweep(bar_device([-2.3, 0.5, 0.5])), margin=0.2999, max_nodes=1
     ).pairs
     assert pair.verdict == "undecided"
-    assert pair.nodes <= 5
-    assert pair.lower_m <= 0.2998 < pair.upper_m
+    assert pair.nodes <= 1
+    assert pair.lower_m <= 0.2999 < pair.upper_m
 
 
 @pytest.mark.parametrize("seed", [10, 11, 12, 13])
 def test_single_revolute_fast_path_never_beaten_by_dense_sampling(seed):
-    # One revolute joint with a random axis: the sagitta bound and the closed-form
+    # One revolute joint with a random axis: the arc bound and the closed-form
     # placement are used; 720 sampled angles must never beat the lower bound.
     rng = np.random.default_rng(seed)
     lo = rng.uniform(-1, 0, 3)
