@@ -478,7 +478,7 @@ def verify(
     span_geoms = [_cached(p, SpanGeometry) for p in polyhedra]
     motion = _cached(sweep, SweepGeometry)
     lower_box, upper_box, coeffs = motion.lower, motion.upper, motion.coeffs
-    results = []
+    rows = []
     total = len(span_geoms) * len(links)
     queries = 0
     for i, span in enumerate(span_geoms):
@@ -500,17 +500,26 @@ def verify(
             queries += oracle.queries
             if res["verdict"] == "clear" and not certified:
                 res["verdict"] = "uncertified"
-            results.append(
-                PairResult(
-                    cable=str(cable_names[i]),
-                    link=link.link.name,
-                    margin_m=margin,
-                    queries=oracle.queries,
-                    **res,
-                )
-            )
+            rows.append((oracle, ell, margin, str(cable_names[i]), res))
             if progress is not None:
-                progress(len(results), total)
+                progress(len(rows), total)
+    # Each witness's nearest points re-checked at its configuration, placed through the
+    # whole kinematic chain (one call per link for all its cables).
+    for ell in range(len(links)):
+        mine = [row for row in rows if row[1] == ell]
+        if mine:
+            qs = np.stack([np.asarray(row[4]["witness"], dtype=np.float64) for row in mine])
+            tfs = sweep.link_transforms(qs)[:, ell]
+            for (oracle, _, _, _, res), tf in zip(mine, tfs, strict=True):
+                res["nearest_span"], res["nearest_link"] = _recheck(
+                    oracle, tf, res["nearest_span"], res["nearest_link"], res["upper_m"]
+                )
+    results = [
+        PairResult(
+            cable=name, link=oracle.link.link.name, margin_m=margin, queries=oracle.queries, **res
+        )
+        for oracle, _, margin, name, res in rows
+    ]
     return Verification(
         pairs=tuple(results),
         config_names=tuple(sweep.names),
@@ -668,14 +677,13 @@ def _search_pair(
         verdict = "contact"
     else:
         verdict = "undecided"
-    p_span, p_link = _recheck(oracle, sweep, ell, best["q"], best["ps"], best["pl"], upper)
     return {
         "verdict": verdict,
         "lower_m": float(lower),
         "upper_m": float(upper),
         "witness": best["q"],
-        "nearest_span": p_span,
-        "nearest_link": p_link,
+        "nearest_span": best["ps"],
+        "nearest_link": best["pl"],
         "nodes": nodes,
     }
 
@@ -688,10 +696,11 @@ def _config(base: np.ndarray, dims: np.ndarray, values: np.ndarray) -> np.ndarra
     return q
 
 
-def _recheck(oracle, sweep, ell, q, p_span, p_link, upper):
+def _recheck(oracle, tf, p_span, p_link, upper):
     """The witness's nearest points if they re-check, else (None, None).
 
-    p_link must lie on the link's mesh at configuration q (exact point–mesh
+    p_link must lie on the link's mesh placed by tf (4, 4), the witness
+    configuration's placement (exact point–mesh
     distance <= _RECHECK_M plus rounding), or for a convex link inside its hull
     (a span vertex held by the solid link); p_span must lie in the span (halfspace
     excess <= the same allowance) and |p_span − p_link| must equal ``upper`` to it.
@@ -702,7 +711,6 @@ def _recheck(oracle, sweep, ell, q, p_span, p_link, upper):
     pl = np.asarray(p_link, dtype=np.float64)
     link = oracle.link
     allowance = _RECHECK_M + oracle.rounding
-    tf = sweep.link_transforms(np.asarray(q, dtype=np.float64)[None])[0, ell]
     local = (pl - tf[:3, 3]) @ tf[:3, :3]
     near = segments_mesh_nearest(
         local[None], local[None], link.vertices, link.triangles, *link.spheres
