@@ -105,7 +105,13 @@ def main() -> None:
     parser.add_argument("--requests", type=int, default=600)
     parser.add_argument("--concurrency", type=int, default=8)
     parser.add_argument("--max-seconds", type=float, default=30.0)
+    parser.add_argument(
+        "--phases",
+        default="stored,inline,baseline",
+        help="comma-separated phases to run (stored, inline, baseline)",
+    )
     args = parser.parse_args()
+    phases = set(args.phases.split(","))
     device = stabilizer_document()
     inline_body = json.dumps({"devices": [device]}).encode()
     run = (args.requests, args.concurrency, args.max_seconds)
@@ -123,20 +129,27 @@ def main() -> None:
                 if time.monotonic() > deadline:
                     raise RuntimeError("the server did not become ready")
                 time.sleep(0.1)
-            device_id = store_device(url, device)
-            if device_id is None:
+            device_id = store_device(url, device) if "stored" in phases else None
+            if "stored" in phases and device_id is None:
                 results["stored"] = {"available": False}
-            else:
+            elif "stored" in phases:
                 body = json.dumps({"device_ids": [device_id], "mode": "span"}).encode()
                 results["stored"] = asyncio.run(load(url, "/v1/verifications", body, *run))
-            results["inline"] = asyncio.run(load(url, "/v1/verify", inline_body, *run))
+            if "inline" in phases:
+                results["inline"] = asyncio.run(load(url, "/v1/verify", inline_body, *run))
         with tempfile.TemporaryDirectory() as root:
+            if "baseline" not in phases:
+                return _report(args, results)
             clone = baseline_clone(Path(root))
             server = LiveServer()
             server.cwd = clone  # the clone's service.app, this venv's packages
             server.env = {**env, "PYTHONPATH": str(clone)}
             with server as url:
                 results["baseline"] = asyncio.run(load(url, "/v1/verify", inline_body, *run))
+    _report(args, results)
+
+
+def _report(args: argparse.Namespace, results: dict[str, dict]) -> None:
     print(f"span-mode verifications, CoGiRo × stabilizer, concurrency {args.concurrency}")
     print(f"{'phase':9} {'req/s':>8} {'p50 ms':>8} {'p99 ms':>8} {'n':>6}  failures")
     for name, row in results.items():
@@ -147,6 +160,8 @@ def main() -> None:
             f"{name:9} {row['per_second']:8.1f} {row['p50_ms']:8.1f} {row['p99_ms']:8.1f}"
             f" {row['requests']:6d}  {row['failures'] or '-'}"
         )
+    if set(results) != {"stored", "inline", "baseline"}:
+        return  # a partial run is not recorded
     meta = {"cores": os.cpu_count(), "workers": 2, "baseline_commit": BASELINE_COMMIT}
     RESULTS.write_text(json.dumps({**meta, "phases": results}, indent=2) + "\n")
 

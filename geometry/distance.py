@@ -418,49 +418,71 @@ def swept_extremes(points, starts, stops, rots, ts, normals, axis, origin, halve
     centre = np.empty(k_n)
     swept = np.empty(k_n)
     for k in range(k_n):
-        rot = rots[k]
-        n0, n1, n2 = normals[k, 0], normals[k, 1], normals[k, 2]
-        # n·(R y + t) = (Rᵀn)·y + n·t
-        m0 = rot[0, 0] * n0 + rot[1, 0] * n1 + rot[2, 0] * n2
-        m1 = rot[0, 1] * n0 + rot[1, 1] * n1 + rot[2, 1] * n2
-        m2 = rot[0, 2] * n0 + rot[1, 2] * n1 + rot[2, 2] * n2
-        nt = ts[k, 0] * n0 + ts[k, 1] * n1 + ts[k, 2] * n2
-        best = np.inf
-        for i in range(starts[k], stops[k]):
-            v = points[i, 0] * m0 + points[i, 1] * m1 + points[i, 2] * m2
-            if v < best:
-                best = v
-        centre[k] = best + nt
-        if not revolute:
-            swept[k] = centre[k]
-            continue
-        h = min(halves[k], np.pi)
-        ch, sh = np.cos(h), np.sin(h)
-        nu = n0 * axis[0] + n1 * axis[1] + n2 * axis[2]
-        no = n0 * origin[0] + n1 * origin[1] + n2 * origin[2]
-        c0 = n1 * axis[2] - n2 * axis[1]
-        c1 = n2 * axis[0] - n0 * axis[2]
-        c2 = n0 * axis[1] - n1 * axis[0]
-        low = np.inf
-        for i in range(starts[k], stops[k]):
-            p0, p1, p2 = points[i, 0], points[i, 1], points[i, 2]
-            w0 = rot[0, 0] * p0 + rot[0, 1] * p1 + rot[0, 2] * p2 + ts[k, 0] - origin[0]
-            w1 = rot[1, 0] * p0 + rot[1, 1] * p1 + rot[1, 2] * p2 + ts[k, 1] - origin[1]
-            w2 = rot[2, 0] * p0 + rot[2, 1] * p1 + rot[2, 2] * p2 + ts[k, 2] - origin[2]
-            uw = w0 * axis[0] + w1 * axis[1] + w2 * axis[2]
-            alpha = n0 * w0 + n1 * w1 + n2 * w2 - nu * uw
-            beta = c0 * w0 + c1 * w1 + c2 * w2
-            # The minimiser φ* of α cos φ + β sin φ has cos φ* = −α/r: within |φ| <= h
-            # iff −α >= r cos h (h <= π); the tolerance errs towards −r, a bound
-            # below every value (docs/exact.md §1).
-            r = np.sqrt(alpha * alpha + beta * beta)
-            inside = -alpha >= r * (ch - 1e-12)
-            lowest = -r if inside else alpha * ch - abs(beta) * sh
-            v = no + nu * uw + lowest
-            if v < low:
-                low = v
-        swept[k] = low
+        centre[k], swept[k] = _arc_min(
+            points,
+            starts[k],
+            stops[k],
+            rots[k],
+            ts[k],
+            normals[k],
+            axis,
+            origin,
+            halves[k],
+            revolute,
+        )
     return centre, swept
+
+
+@njit(cache=True)
+def arc_extreme(points, rot, t, n, axis, origin, half):
+    """`swept_extremes` of one pose, all points: (min over points y of n·y at the
+    placement (rot, t), min of n·y(φ) over |φ| <= half turned about (axis, origin))."""
+    return _arc_min(points, 0, points.shape[0], rot, t, n, axis, origin, half, True)
+
+
+@njit(cache=True)
+def _arc_min(points, start, stop, rot, t, n, axis, origin, half, revolute):
+    """One pose of `swept_extremes`: points[start:stop] placed by (rot, t)."""
+    n0, n1, n2 = n[0], n[1], n[2]
+    # n·(R y + t) = (Rᵀn)·y + n·t
+    m0 = rot[0, 0] * n0 + rot[1, 0] * n1 + rot[2, 0] * n2
+    m1 = rot[0, 1] * n0 + rot[1, 1] * n1 + rot[2, 1] * n2
+    m2 = rot[0, 2] * n0 + rot[1, 2] * n1 + rot[2, 2] * n2
+    nt = t[0] * n0 + t[1] * n1 + t[2] * n2
+    best = np.inf
+    for i in range(start, stop):
+        v = points[i, 0] * m0 + points[i, 1] * m1 + points[i, 2] * m2
+        if v < best:
+            best = v
+    centre = best + nt
+    if not revolute:
+        return centre, centre
+    h = min(half, np.pi)
+    ch, sh = np.cos(h), np.sin(h)
+    nu = n0 * axis[0] + n1 * axis[1] + n2 * axis[2]
+    no = n0 * origin[0] + n1 * origin[1] + n2 * origin[2]
+    c0 = n1 * axis[2] - n2 * axis[1]
+    c1 = n2 * axis[0] - n0 * axis[2]
+    c2 = n0 * axis[1] - n1 * axis[0]
+    low = np.inf
+    for i in range(start, stop):
+        p0, p1, p2 = points[i, 0], points[i, 1], points[i, 2]
+        w0 = rot[0, 0] * p0 + rot[0, 1] * p1 + rot[0, 2] * p2 + t[0] - origin[0]
+        w1 = rot[1, 0] * p0 + rot[1, 1] * p1 + rot[1, 2] * p2 + t[1] - origin[1]
+        w2 = rot[2, 0] * p0 + rot[2, 1] * p1 + rot[2, 2] * p2 + t[2] - origin[2]
+        uw = w0 * axis[0] + w1 * axis[1] + w2 * axis[2]
+        alpha = n0 * w0 + n1 * w1 + n2 * w2 - nu * uw
+        beta = c0 * w0 + c1 * w1 + c2 * w2
+        # The minimiser φ* of α cos φ + β sin φ has cos φ* = −α/r: within |φ| <= h
+        # iff −α >= r cos h (h <= π); the tolerance errs towards −r, a bound
+        # below every value (docs/exact.md §1).
+        r = np.sqrt(alpha * alpha + beta * beta)
+        inside = -alpha >= r * (ch - 1e-12)
+        lowest = -r if inside else alpha * ch - abs(beta) * sh
+        v = no + nu * uw + lowest
+        if v < low:
+            low = v
+    return centre, low
 
 
 @njit(cache=True, nogil=True)

@@ -51,11 +51,11 @@ from scipy.spatial import ConvexHull
 from geometry import fcl_adapter
 from geometry.device import Link
 from geometry.distance import (
+    arc_extreme,
     closest_point_on_polyhedron,
     max_excess,
     refine_plane_certificate,
     segments_mesh_nearest,
-    swept_extremes,
     triangle_spheres,
 )
 from geometry.options import VerifyOptions
@@ -612,7 +612,6 @@ def _search_pair(
         return sweep.link_transforms(_config(base, dims, values))[:, ell]
 
     hull = oracle.link.hull
-    whole = (np.zeros(1, dtype=np.int64), np.full(1, hull.shape[0], dtype=np.int64))
     motion_c = coeff[dims]
     best = {"upper": np.inf}
 
@@ -624,20 +623,11 @@ def _search_pair(
         bound = lower_c - float(motion_c @ half)
         if arc is not None and n is not None:
             # Every hull vertex turned by |φ| <= h about the joint's axis (u, o): the
-            # exact minimum of its sinusoid n·y(φ) (`swept_extremes`); the span lies
+            # exact minimum of its sinusoid n·y(φ) (`arc_extreme`); the span lies
             # in n·x <= max n·w, so the plane separates it from the whole arc.
-            _, swept = swept_extremes(
-                hull,
-                *whole,
-                np.ascontiguousarray(tf_c[None, :3, :3]),
-                np.ascontiguousarray(tf_c[None, :3, 3]),
-                np.ascontiguousarray(n[None]),
-                arc[1],
-                arc[2],
-                half[:1].copy(),
-                True,
-            )
-            bound = max(bound, float(swept[0]) - oracle.span.support(n) - oracle.rounding)
+            rot, t = tf_c[:3, :3], tf_c[:3, 3]
+            _, swept = arc_extreme(hull, rot, t, n, arc[1], arc[2], float(half[0]))
+            bound = max(bound, swept - oracle.span.support(n) - oracle.rounding)
         return max(bound, 0.0), n
 
     lo0, hi0 = lo_box[dims], hi_box[dims]
@@ -712,15 +702,16 @@ def _recheck(oracle, tf, p_span, p_link, upper):
     link = oracle.link
     allowance = _RECHECK_M + oracle.rounding
     local = (pl - tf[:3, 3]) @ tf[:3, :3]
-    near = segments_mesh_nearest(
-        local[None], local[None], link.vertices, link.triangles, *link.spheres
-    )
-    on_link = float(near[0][0])
     held = link.equations is not None and bool(
         np.all(local @ link.equations[:, :3].T + link.equations[:, 3] <= allowance)
     )
+    if not held:
+        near = segments_mesh_nearest(
+            local[None], local[None], link.vertices, link.triangles, *link.spheres
+        )
+        held = float(near[0][0]) <= allowance
     ok = (
-        (on_link <= allowance or held)
+        held
         and oracle.span.excess(ps) <= allowance
         and abs(float(np.linalg.norm(ps - pl)) - upper) <= allowance
     )

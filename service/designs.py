@@ -39,6 +39,7 @@ from service.documents import (
     robot_document,
     upload_resolver,
 )
+from service.executor import PreparedCache
 from service.problems import NotFound
 from service.settings import Settings
 from service.store import Store, blob_id, content_id
@@ -152,13 +153,29 @@ def create_device(
     )
 
 
-def stored_device(store: Store, tenant: str, device_id: Any, field: str) -> DeviceSweep:
+def stored_device(
+    store: Store, tenant: str, device_id: Any, field: str, cache: PreparedCache | None = None
+) -> DeviceSweep:
     """A tenant's stored device and its sweep, rebuilt from the prepared record (no
-    mesh is decoded). `NotFound` (naming ``field``) for an id the tenant does not own."""
-    from geometry.sweep import sweep_from_dict
+    mesh is decoded). `NotFound` (naming ``field``) for an id the tenant does not own.
 
+    cache : the edge's LRU of rebuilt devices, keyed by tenant and id (a stored device
+        never changes, and ids are never reused): the same object comes back for every
+        verification of it, so that its hulls and FCL objects are built once per worker.
+    """
     if not isinstance(device_id, str):
         raise InputError(field, f"expected a device id string, got {device_id!r}")
+    if cache is None:
+        return _load_device(store, tenant, device_id, field)
+    return cache.get(
+        ("stored-device", tenant, device_id),
+        lambda: _load_device(store, tenant, device_id, field),
+    )
+
+
+def _load_device(store: Store, tenant: str, device_id: str, field: str) -> DeviceSweep:
+    from geometry.sweep import sweep_from_dict
+
     got = store.device_prepared(tenant, device_id)
     if got is None:
         raise NotFound(f"{field}: no device {device_id!r}")

@@ -52,6 +52,7 @@ import multiprocessing
 import os
 import pickle
 import signal
+import threading
 import time
 import traceback
 import weakref
@@ -154,7 +155,9 @@ class PreparedCache:
 
     ``get(key, build)`` returns the value stored under ``key``, building it with
     ``build()`` on a miss. Keys must identify the content (a hash of the document
-    bytes, plus the options that change the result), never an id that may be reused.
+    bytes, plus the options that change the result, or the id of an immutable stored
+    record), never an id that may be reused. Safe across threads (the edge's threads
+    share one); two threads missing the same key at once may both build it.
     """
 
     def __init__(self, size: int = PREPARED_CACHE_SIZE) -> None:
@@ -162,17 +165,20 @@ class PreparedCache:
         self.hits = 0
         self.misses = 0
         self._entries: OrderedDict[Hashable, Any] = OrderedDict()
+        self._lock = threading.Lock()
 
     def get(self, key: Hashable, build: Callable[[], Any]) -> Any:
-        if key in self._entries:
-            self._entries.move_to_end(key)
-            self.hits += 1
-            return self._entries[key]
-        self.misses += 1
+        with self._lock:
+            if key in self._entries:
+                self._entries.move_to_end(key)
+                self.hits += 1
+                return self._entries[key]
+            self.misses += 1
         value = build()
-        self._entries[key] = value
-        while len(self._entries) > self.size:
-            self._entries.popitem(last=False)
+        with self._lock:
+            self._entries[key] = value
+            while len(self._entries) > self.size:
+                self._entries.popitem(last=False)
         return value
 
     def __len__(self) -> int:

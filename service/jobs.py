@@ -5,8 +5,10 @@ tenant's concurrency slots (429 beyond, `service.auth.TenantLimiter`) and starts
 an asyncio task that runs the verification through the executor of the app
 (`service.executor`, worker processes) or, when the app has none, in a thread. The
 task writes the job's progress to its row (at most one write per
-``settings.job_progress_interval_s``), then the report (``succeeded``) or the error
-as a problem object (``failed``, ``cancelled``), and gives the slot back.
+``settings.job_progress_interval_s``, the first one interval after the start, and
+it turns the job ``running``), then the report (``succeeded``) or the error as a
+problem object (``failed``, ``cancelled``), and gives the slot back: a job that
+ends within one interval costs two write transactions, its creation and its end.
 
 `JobRunner.cancel` stops the work (``executor.cancel`` or the thread's cancel flag)
 and marks the job ``cancelled`` at once; a result arriving afterwards is dropped
@@ -46,7 +48,9 @@ class ProgressWriter:
         self.interval_s = interval_s
         self.latest: dict[str, Any] | None = None
         self.writes = 0
-        self._last_write = 0.0
+        # The first write waits one interval too: a job that ends sooner stores its
+        # last progress with its result (`Store.finish_job`), in one transaction.
+        self._last_write = time.monotonic()
         self._lock = threading.Lock()
 
     def _due(self, progress: dict[str, Any]) -> bool:
@@ -138,7 +142,7 @@ class JobRunner:
     async def _run(self, tenant: str, job_id: str, payload: VerifyInput) -> None:
         writer = ProgressWriter(self.store, job_id, self.progress_interval_s)
         try:
-            await run_in_threadpool(self.store.set_job_running, job_id)
+            # The job turns ``running`` with its first progress write (`ProgressWriter`).
             report = await self._compute(tenant, job_id, payload, writer)
             outcome: tuple[str, Any, Any] = ("succeeded", report, None)
         except Cancelled as exc:

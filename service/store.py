@@ -173,6 +173,10 @@ class Store:
     # ----------------------------------------------------------------- plumbing
 
     def _reset(self) -> None:
+        # Writers of this process queue here, in order, rather than in SQLite's busy
+        # handler, whose sleeps back off to tens of milliseconds while another
+        # connection holds the write lock. Other processes still meet busy_timeout.
+        self._write_lock = threading.Lock()
         self._pid = os.getpid()
         self._local = threading.local()
         self._connections: list[sqlite3.Connection] = []
@@ -205,13 +209,14 @@ class Store:
         """One write transaction (``BEGIN IMMEDIATE`` … ``COMMIT``); rolled back on error.
         When the block ends without error the transaction is durable."""
         conn = self._connection()
-        conn.execute("BEGIN IMMEDIATE")
-        try:
-            yield conn
-        except BaseException:
-            conn.execute("ROLLBACK")
-            raise
-        conn.execute("COMMIT")
+        with self._write_lock:
+            conn.execute("BEGIN IMMEDIATE")
+            try:
+                yield conn
+            except BaseException:
+                conn.execute("ROLLBACK")
+                raise
+            conn.execute("COMMIT")
 
     def _one(self, sql: str, params: Sequence[Any] = ()) -> sqlite3.Row | None:
         return self._connection().execute(sql, params).fetchone()
@@ -501,10 +506,11 @@ class Store:
         self._set_status(job_id, "running", only_from=("queued",))
 
     def set_job_progress(self, job_id: str, progress: dict) -> None:
-        """Record a running job's progress (ignored once the job has finished)."""
+        """Record a running job's progress (ignored once the job has finished); a
+        queued job whose worker reports progress is running."""
         with self.write() as conn:
             conn.execute(
-                "UPDATE jobs SET progress = ?, updated_at = ? WHERE id = ?"
+                "UPDATE jobs SET status = 'running', progress = ?, updated_at = ? WHERE id = ?"
                 " AND status IN ('queued', 'running')",
                 (_dumps(progress), now(), job_id),
             )

@@ -25,7 +25,7 @@ from starlette.responses import Response
 
 from service import __version__
 from service.auth import Authenticator, TenantLimiter
-from service.executor import LocalProcessExecutor
+from service.executor import LocalProcessExecutor, PreparedCache
 from service.http.inline import ClientGone
 from service.http.middleware import AccessLogMiddleware, BodyLimitMiddleware, RequestIdMiddleware
 from service.http.models import request_models
@@ -109,6 +109,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         settings.job_progress_interval_s,
     )
     app.state.metrics = Metrics()
+    # Stored devices rebuilt once (service.designs.stored_device), not per verification.
+    app.state.devices = PreparedCache(settings.prepared_cache_size)
     configure_logging(settings.log_level)
     install_handlers(app)
     app.add_exception_handler(ClientGone, _client_gone)

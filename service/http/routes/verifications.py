@@ -21,6 +21,7 @@ from fastapi.responses import HTMLResponse, JSONResponse
 from service.auth import current_tenant
 from service.designs import stored_device, with_stored_robot
 from service.documents import parse_body, verify_input
+from service.executor import PreparedCache
 from service.http.models import StoredVerification, VerificationList, validate_body
 from service.jobs import JobRunner
 from service.problems import NotFound, problem_responses
@@ -58,7 +59,8 @@ async def post_verification(
     runner: JobRunner = request.app.state.jobs
     data = parse_body(await request.body())
     body = validate_body(request.app.state.models.verification, data)
-    payload = await run_in_threadpool(_verify_input, store, tenant, body, settings)
+    devices = request.app.state.devices
+    payload = await run_in_threadpool(_verify_input, store, tenant, body, settings, devices)
     verification_id, job_id, task = await runner.submit(tenant, data, payload)
     await asyncio.wait({task}, timeout=settings.inline_wait_s)
     if task.done():
@@ -72,15 +74,18 @@ async def post_verification(
     return JSONResponse(body, status_code=202, headers={"Location": f"/v1/jobs/{job_id}"})
 
 
-def _verify_input(store: Store, tenant: str, body: dict[str, Any], settings: Settings):
+def _verify_input(
+    store: Store, tenant: str, body: dict[str, Any], settings: Settings, devices: PreparedCache
+):
     """The VerifyInput of a validated body: ``robot_id`` and ``device_ids`` resolved
-    in the tenant's store (404 for an id it does not own)."""
+    in the tenant's store (404 for an id it does not own), stored devices through the
+    edge's cache of rebuilt devices."""
     body = with_stored_robot(store, tenant, body)
     ids = body.get("device_ids")
     if ids is None:
         return verify_input(body, None, settings)
     devices = tuple(
-        stored_device(store, tenant, device_id, f"device_ids[{k}]")
+        stored_device(store, tenant, device_id, f"device_ids[{k}]", devices)
         for k, device_id in enumerate(ids)
     )
     return verify_input(body, None, settings, devices=devices)
