@@ -538,6 +538,11 @@ class LocalProcessExecutor:
         self._workers.append(worker)
         assert self._loop is not None
         self._loop.add_reader(worker.conn.fileno(), self._on_readable, worker)
+        # uvloop (which uvicorn picks when installed) makes a watched descriptor
+        # non-blocking; `Connection.send` of a message larger than the socket buffer
+        # would then stop half-way and leave the worker a corrupt pickle. Readiness
+        # polling works on a blocking descriptor alike.
+        os.set_blocking(worker.conn.fileno(), True)
         self._dispatch()
 
     def _detach(self, worker: _Worker) -> None:

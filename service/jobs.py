@@ -96,21 +96,34 @@ class JobRunner:
         self._cancel_flags: dict[str, threading.Event] = {}
 
     async def submit(
-        self, tenant: str, request: Any, payload: VerifyInput
-    ) -> tuple[str, str, asyncio.Task]:
-        """Store a verification and start its job: ``(verification_id, job_id, task)``;
-        the task ends when the job's final state is stored."""
+        self, tenant: str, request: Any, prepare: Callable[[], VerifyInput]
+    ) -> tuple[dict[str, Any], asyncio.Task]:
+        """Build the input (``prepare()``, whose errors propagate), store a verification
+        and start its job, in one thread hop: ``(verification, task)`` where
+        ``verification`` is the stored verification as `Store.get_verification` shows
+        it (without request and report) and the task returns the same once the job's
+        final state is stored, with ``report`` set."""
         self.limiter.acquire(tenant)
+
+        def create() -> tuple[VerifyInput, tuple[str, str, str]]:
+            payload = prepare()
+            return payload, self.store.add_verification(tenant, request)
+
         try:
-            verification_id, job_id = await run_in_threadpool(
-                self.store.add_verification, tenant, request
-            )
+            payload, (verification_id, job_id, created) = await run_in_threadpool(create)
         except BaseException:
             self.limiter.release(tenant)
             raise
-        task = asyncio.create_task(self._run(tenant, job_id, payload))
+        verification = {
+            "id": verification_id,
+            "status": "queued",
+            "job_id": job_id,
+            "created_at": created,
+            "updated_at": created,
+        }
+        task = asyncio.create_task(self._run(tenant, verification, payload))
         self._tasks[job_id] = task
-        return verification_id, job_id, task
+        return verification, task
 
     async def cancel(self, tenant: str, job_id: str) -> dict[str, Any] | None:
         """Cancel a tenant's job (no change when it has finished); the job object,
@@ -139,7 +152,10 @@ class JobRunner:
             flag.set()
         await asyncio.gather(*self._tasks.values(), return_exceptions=True)
 
-    async def _run(self, tenant: str, job_id: str, payload: VerifyInput) -> None:
+    async def _run(
+        self, tenant: str, verification: dict[str, Any], payload: VerifyInput
+    ) -> dict[str, Any]:
+        job_id = verification["job_id"]
         writer = ProgressWriter(self.store, job_id, self.progress_interval_s)
         try:
             # The job turns ``running`` with its first progress write (`ProgressWriter`).
@@ -159,7 +175,11 @@ class JobRunner:
             self._tasks.pop(job_id, None)
             self._cancel_flags.pop(job_id, None)
         status, report, error = outcome
-        await run_in_threadpool(self.store.finish_job, job_id, status, report, error, writer.latest)
+        args = (job_id, status, report, error, writer.latest)
+        updated = await run_in_threadpool(self.store.finish_job, *args)
+        if updated is None:  # cancelled meanwhile: what is stored stands
+            return {**verification, "status": "cancelled", "report": None}
+        return {**verification, "status": status, "report": report, "updated_at": updated}
 
     async def _compute(
         self, tenant: str, job_id: str, payload: VerifyInput, writer: ProgressWriter

@@ -459,8 +459,9 @@ class Store:
 
     # ------------------------------------------------------ verifications, jobs
 
-    def add_verification(self, tenant: str, request: Any) -> tuple[str, str]:
-        """A new verification with its queued job: ``(verification_id, job_id)``."""
+    def add_verification(self, tenant: str, request: Any) -> tuple[str, str, str]:
+        """A new verification with its queued job: ``(verification_id, job_id,
+        created_at)``."""
         verification_id, job_id, created = new_id("ver"), new_id("job"), now()
         with self.write() as conn:
             conn.execute(
@@ -473,7 +474,7 @@ class Store:
                 " created_at, updated_at) VALUES (?, ?, ?, 'queued', '{}', NULL, ?, ?)",
                 (job_id, tenant, verification_id, created, created),
             )
-        return verification_id, job_id
+        return verification_id, job_id, created
 
     def get_verification(self, tenant: str, verification_id: str) -> dict[str, Any] | None:
         row = self._one(
@@ -522,10 +523,11 @@ class Store:
         report: dict | None = None,
         error: dict | None = None,
         progress: dict | None = None,
-    ) -> bool:
+    ) -> str | None:
         """Move an unfinished job (and its verification) to ``status``, storing its
-        report or error. False when the job had already finished (e.g. cancelled
-        while its result arrived): a finished job never changes again."""
+        report or error; returns the time stored as their ``updated_at``. None when
+        the job had already finished (e.g. cancelled while its result arrived): a
+        finished job never changes again."""
         if status not in ("succeeded", "failed", "cancelled"):
             raise ValueError(f"not a final job status: {status!r}")
         updated = now()
@@ -534,7 +536,7 @@ class Store:
                 "SELECT verification_id, status FROM jobs WHERE id = ?", (job_id,)
             ).fetchone()
             if row is None or row["status"] not in UNFINISHED_JOB_STATES:
-                return False
+                return None
             conn.execute(
                 "UPDATE jobs SET status = ?, error = ?, updated_at = ?,"
                 " progress = coalesce(?, progress) WHERE id = ?",
@@ -555,7 +557,7 @@ class Store:
                     row["verification_id"],
                 ),
             )
-        return True
+        return updated
 
     def fail_unfinished_jobs(self, error: dict) -> int:
         """Mark every queued or running job failed with ``error`` (at start-up: no

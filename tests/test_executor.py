@@ -229,3 +229,28 @@ def test_a_task_past_its_time_limit_is_stopped() -> None:
         assert await until(lambda: executor.stats()["workers"] == 1, 30)
 
     run(body, time_limit_slack_s=0.1, cancel_grace_s=0.1)
+
+
+@pytest.mark.parametrize("loop", ["asyncio", "uvloop"])
+def test_large_payloads_arrive_whole_on_either_event_loop(loop):
+    # uvloop makes the worker pipe non-blocking; a payload far above the socket buffer
+    # must still reach the worker intact (a half-sent pickle killed workers in a loop).
+    payload = {"blob": os.urandom(6_000_000), "n": 7}
+
+    async def main() -> None:
+        executor = LocalProcessExecutor(1, kinds=KINDS)
+        try:
+            assert await executor.wait_ready()
+            for k in range(3):
+                echoed = await asyncio.wait_for(executor.run(task(f"big-{k}", "echo", payload)), 30)
+                assert echoed["payload"] == payload
+            assert executor.stats()["restarts"] == 0
+        finally:
+            await executor.aclose()
+
+    if loop == "uvloop":
+        uvloop = pytest.importorskip("uvloop")
+        with asyncio.Runner(loop_factory=uvloop.new_event_loop) as runner:
+            runner.run(main())
+    else:
+        asyncio.run(main())

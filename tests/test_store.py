@@ -88,7 +88,7 @@ def test_a_version_1_file_is_migrated_keeping_its_rows(tmp_path: Path):
         "created_at": "2026-01-01T00:00:00.000000Z",
         "document": {"cables": []},
     }
-    verification, job = store.add_verification("ten_a", {"mode": "span"})  # version 2 tables
+    verification, job, _ = store.add_verification("ten_a", {"mode": "span"})  # version 2 tables
     assert store.get_job("ten_a", job)["verification_id"] == verification
     store.close()
 
@@ -135,7 +135,7 @@ def test_rows_are_visible_to_their_tenant_only(store: Store):
     assert [r["id"] for r in store.list_robots(a)] == [robot["id"]]
     assert store.list_robots(b) == []
 
-    verification, job = store.add_verification(a, {"mode": "span"})
+    verification, job, _ = store.add_verification(a, {"mode": "span"})
     assert store.get_verification(b, verification) is None
     assert store.get_job(b, job) is None
     assert store.list_verifications(b) == []
@@ -181,7 +181,7 @@ def test_span_sets_are_stored_once_by_content_and_linked_per_tenant(store: Store
 
 def test_a_job_moves_through_its_states_once(store: Store):
     a = store.ensure_tenant("a")
-    verification, job = store.add_verification(a, {"mode": "exact"})
+    verification, job, _ = store.add_verification(a, {"mode": "exact"})
     store.set_job_running(job)
     assert store.get_job(a, job)["status"] == "running"
     store.set_job_progress(job, {"pairs_done": 3, "pairs_total": 24})
@@ -197,9 +197,9 @@ def test_a_job_moves_through_its_states_once(store: Store):
 def test_unfinished_jobs_are_failed_at_start_up(tmp_path: Path):
     store = Store(tmp_path)
     a = store.ensure_tenant("a")
-    _, queued = store.add_verification(a, {})
-    _, running = store.add_verification(a, {})
-    _, done = store.add_verification(a, {})
+    _, queued, _ = store.add_verification(a, {})
+    _, running, _ = store.add_verification(a, {})
+    _, done, _ = store.add_verification(a, {})
     store.set_job_running(running)
     store.finish_job(done, "succeeded", report={})
     store.close()

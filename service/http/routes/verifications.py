@@ -60,14 +60,16 @@ async def post_verification(
     data = parse_body(await request.body())
     body = validate_body(request.app.state.models.verification, data)
     devices = request.app.state.devices
-    payload = await run_in_threadpool(_verify_input, store, tenant, body, settings, devices)
-    verification_id, job_id, task = await runner.submit(tenant, data, payload)
+    verification, task = await runner.submit(
+        tenant, data, lambda: _verify_input(store, tenant, body, settings, devices)
+    )
+    verification_id, job_id = verification["id"], verification["job_id"]
     await asyncio.wait({task}, timeout=settings.inline_wait_s)
-    if task.done():
-        verification = await run_in_threadpool(store.get_verification, tenant, verification_id)
-        if verification is not None and verification["status"] == "succeeded":
+    if task.done() and not task.cancelled() and task.exception() is None:
+        done = task.result()
+        if done["status"] == "succeeded":
             headers = {"Location": f"/v1/verifications/{verification_id}"}
-            return JSONResponse(_public(verification), status_code=201, headers=headers)
+            return JSONResponse(done, status_code=201, headers=headers)
     job = await run_in_threadpool(store.get_job, tenant, job_id)
     status = job["status"] if job is not None else "queued"
     body = {"id": verification_id, "status": status, "job_id": job_id}
