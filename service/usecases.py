@@ -14,6 +14,7 @@ executor running tasks in worker processes.
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -82,7 +83,13 @@ def finite_report(report: Any, path: str = "") -> Any:
     The documents' magnitude cap (`service.documents.check_magnitudes`) keeps every
     result finite; this is the last guard at the boundary, so that an overflow
     nobody foresaw is a named bad input rather than a JSON encoder failure (500).
+    The C encoder checks first; only a report it refuses is walked, to name the field.
     """
+    try:
+        json.dumps(report, allow_nan=False)
+        return report
+    except (TypeError, ValueError):
+        pass
     stack: list[tuple[Any, str]] = [(report, path)]
     while stack:
         value, where = stack.pop()

@@ -151,7 +151,7 @@ async def get_verification_report(
     def render() -> str:
         from service.report.html import verification_page
 
-        inp = _verify_input(store, tenant, body, settings)
+        inp = _verify_input(store, tenant, body, settings, request.app.state.devices)
         return verification_page(inp, verification["report"])
 
     return HTMLResponse(await run_in_threadpool(render))
