@@ -20,6 +20,7 @@ from functools import cached_property
 from typing import Any, Protocol
 
 import numpy as np
+from numba import njit
 from scipy.spatial.transform import Rotation
 
 from geometry.device import Device, pose_matrix
@@ -50,6 +51,38 @@ class Sweep(Protocol):
     def link_transforms(self, q: np.ndarray) -> np.ndarray: ...
 
     def motion_bounds(self, lower: np.ndarray, upper: np.ndarray) -> np.ndarray: ...
+
+
+@njit(cache=True)
+def axis_turns(q, u, o, tf0):
+    """(k, 4, 4) placements [R(u, q_k) | o − R(u, q_k) o] · tf0: tf0 (4, 4) turned by
+    each angle q (k,) about the unit axis u through o (Rodrigues' formula,
+    R = cos q I + sin q [u]× + (1 − cos q) u uᵀ)."""
+    out = np.zeros((q.shape[0], 4, 4))
+    for k in range(q.shape[0]):
+        c, s = np.cos(q[k]), np.sin(q[k])
+        rot = np.empty((3, 3))
+        for i in range(3):
+            for j in range(3):
+                rot[i, j] = (1.0 - c) * u[i] * u[j]
+            rot[i, i] += c
+        rot[0, 1] -= s * u[2]
+        rot[0, 2] += s * u[1]
+        rot[1, 0] += s * u[2]
+        rot[1, 2] -= s * u[0]
+        rot[2, 0] -= s * u[1]
+        rot[2, 1] += s * u[0]
+        for i in range(3):
+            for j in range(3):
+                out[k, i, j] = rot[i, 0] * tf0[0, j] + rot[i, 1] * tf0[1, j] + rot[i, 2] * tf0[2, j]
+            out[k, i, 3] = (
+                rot[i, 0] * (tf0[0, 3] - o[0])
+                + rot[i, 1] * (tf0[1, 3] - o[1])
+                + rot[i, 2] * (tf0[2, 3] - o[2])
+                + o[i]
+            )
+        out[k, 3, 3] = 1.0
+    return out
 
 
 def _sub_boxes(lower: np.ndarray, upper: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:

@@ -61,7 +61,7 @@ from geometry.distance import (
 from geometry.options import VerifyOptions
 from geometry.polyhedron import SpanPolyhedron
 from geometry.spans import SpanSet
-from geometry.sweep import JointSweep, Sweep
+from geometry.sweep import JointSweep, Sweep, axis_turns
 
 VERDICTS = ("clear", "contact", "undecided", "uncertified")
 # A reported nearest point must lie within this (metres, plus rounding relative to
@@ -134,7 +134,7 @@ class SpanGeometry:
         self.scale = float(np.abs(poly.vertices).max())
 
     def support(self, n: np.ndarray) -> float:
-        return float(np.max(self.vertices @ n))
+        return float((self.vertices @ n).max())
 
     def closest(self, point: np.ndarray) -> tuple[np.ndarray, float]:
         return closest_point_on_polyhedron(
@@ -737,17 +737,9 @@ def _revolute_placer(sweep: Sweep, ell: int, coord: int, config):
     u = frame[:3, :3] @ joint.axis
     u = u / np.linalg.norm(u)
     o = frame[:3, 3]
-    cross = np.array([[0.0, -u[2], u[1]], [u[2], 0.0, -u[0]], [-u[1], u[0], 0.0]])
-    outer = np.outer(u, u)
+    u, o, tf0 = (np.ascontiguousarray(a, dtype=np.float64) for a in (u, o, tf0))
 
     def place(values: np.ndarray) -> np.ndarray:
-        q = values[:, 0]
-        c, s = np.cos(q)[:, None, None], np.sin(q)[:, None, None]
-        rot = c * np.eye(3) + s * cross + (1.0 - c) * outer
-        out = np.empty((q.shape[0], 4, 4))
-        out[:, :3, :3] = rot @ tf0[:3, :3]
-        out[:, :3, 3] = rot @ (tf0[:3, 3] - o) + o
-        out[:, 3] = (0.0, 0.0, 0.0, 1.0)
-        return out
+        return axis_turns(np.ascontiguousarray(values[:, 0], dtype=np.float64), u, o, tf0)
 
     return place, u, o

@@ -182,7 +182,7 @@ def _load_device(store: Store, tenant: str, device_id: str, field: str) -> Devic
     document, record, arrays = got
     device = decode_device(record, arrays)
     sweep = sweep_from_dict(device, document.get("sweep"), f"{field}.sweep")
-    return DeviceSweep(device, sweep)
+    return DeviceSweep(device, sweep, key=("stored-device", tenant, device_id))
 
 
 def encode_device(device: Any) -> tuple[Any, bytes]:

@@ -81,6 +81,9 @@ class DeviceSweep:
 
     device: Device
     sweep: Sweep
+    # Names the content when it is immutable (a stored device: its tenant and id), so
+    # that worker processes keep it between tasks (`service.executor.Task.shared`).
+    key: tuple | None = None
 
 
 @dataclass(frozen=True)

@@ -57,7 +57,7 @@ import time
 import traceback
 import weakref
 from collections import OrderedDict, deque
-from collections.abc import Callable, Hashable, Mapping
+from collections.abc import Callable, Hashable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -92,6 +92,10 @@ class Task:
     kind: str  # a key of the executor's kinds table, e.g. "verify" or "spans"
     payload: Any  # picklable: parsed documents / core values
     time_limit_s: float  # covers the whole task, spans included
+    # Large immutable values the payload refers to by key (e.g. a stored device): each
+    # is sent to a worker once and kept there (`TaskContext.shared`), so that a design
+    # verified again does not cross the pipe again. Keys name immutable content.
+    shared: Mapping[Hashable, Any] = field(default_factory=dict)
 
 
 class ExecutorError(CablespanError):
@@ -185,6 +189,33 @@ class PreparedCache:
         return len(self._entries)
 
 
+class SharedValues:
+    """`Task.shared` values kept in one worker, least recently used first out, and
+    the parent's mirror of it (`keys_only`): both apply the same operations in the
+    same order (`use`), so the parent knows which values a worker holds without
+    asking, and sends each value only when the worker does not hold it."""
+
+    def __init__(self, size: int, keys_only: bool = False) -> None:
+        self.size = max(int(size), 1)
+        self.keys_only = keys_only
+        self._values: OrderedDict[Hashable, Any] = OrderedDict()
+
+    def missing(self, keys: Iterable[Hashable]) -> list[Hashable]:
+        return [key for key in keys if key not in self._values]
+
+    def use(self, new: Mapping[Hashable, Any], keys: Sequence[Hashable]) -> dict[Hashable, Any]:
+        """Store the `new` values, then touch `keys` in order (every key of the task,
+        new or held); returns the task's values (empty for the parent's mirror)."""
+        for key, value in new.items():
+            self._values[key] = None if self.keys_only else value
+        for key in keys:
+            self._values.move_to_end(key)
+        out = {} if self.keys_only else {key: self._values[key] for key in keys}
+        while len(self._values) > self.size:
+            self._values.popitem(last=False)
+        return out
+
+
 @dataclass
 class TaskContext:
     """What a task function gets besides its payload."""
@@ -193,6 +224,7 @@ class TaskContext:
     tenant: str
     deadline: float  # time.monotonic() value by which the task should have returned
     prepared: PreparedCache
+    shared: Mapping[Hashable, Any]  # the task's `Task.shared` values, by key
     _seq: int
     _cancel_word: Any  # multiprocessing RawValue("q")
     _send: Callable[[tuple], None]
@@ -265,6 +297,7 @@ def _worker_main(
     # whole process group and must not kill a worker in the middle of a task.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     prepared = PreparedCache(cache_size)
+    shared = SharedValues(cache_size)
     functions: dict[str, Callable[[Any, TaskContext], Any]] = {}
     for kind, target in kinds.items():  # import the task modules before saying ready
         with contextlib.suppress(Exception):  # reported when a task of that kind comes
@@ -282,12 +315,13 @@ def _worker_main(
             return
         if message is None:
             return
-        seq, task_id, tenant, kind, payload, deadline = message
+        seq, task_id, tenant, kind, payload, deadline, (new_values, used_keys) = message
         context = TaskContext(
             task_id=task_id,
             tenant=tenant,
             deadline=deadline,
             prepared=prepared,
+            shared=shared.use(new_values, used_keys),
             _seq=seq,
             _cancel_word=cancel_word,
             _send=conn.send,
@@ -333,6 +367,7 @@ class _Worker:
     pid: int | None = None
     job: _Job | None = None
     retired: bool = False
+    shared: SharedValues | None = None  # mirror of the worker's `SharedValues`
 
 
 _LIVE: weakref.WeakSet[LocalProcessExecutor] = weakref.WeakSet()
@@ -519,7 +554,8 @@ class LocalProcessExecutor:
         )
         process.start()
         child_conn.close()  # the parent keeps only its end, so a dead worker reads as EOF
-        return _Worker(process, parent_conn, cancel_word)
+        mirror = SharedValues(self.prepared_cache_size, keys_only=True)
+        return _Worker(process, parent_conn, cancel_word, shared=mirror)
 
     def _on_started(self, future: asyncio.Future) -> None:
         self._starting -= 1
@@ -563,8 +599,14 @@ class LocalProcessExecutor:
             worker.job = job
             deadline = job.started + job.task.time_limit_s
             message = (job.seq, job.task.id, job.task.tenant, job.task.kind, job.task.payload)
+            shared = job.task.shared
+            keys = list(shared)
+            mirror = worker.shared
+            assert mirror is not None
+            new = {key: shared[key] for key in mirror.missing(keys)}
             try:
-                worker.conn.send((*message, deadline))
+                worker.conn.send((*message, deadline, (new, keys)))
+                mirror.use(new, keys)  # sent whole: the worker applies the same
             except (OSError, pickle.PicklingError, TypeError, AttributeError) as exc:
                 worker.job = None
                 if isinstance(exc, OSError):  # the worker is gone; its EOF handler replaces it

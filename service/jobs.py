@@ -187,8 +187,10 @@ class JobRunner:
         executor = self.executor()
         if executor is not None:
             from service.executor import Task
+            from service.tasks import shared_devices
 
-            task = Task(job_id, tenant, "verify", payload, payload.options.time_limit_s)
+            body, shared = shared_devices(payload)
+            task = Task(job_id, tenant, "verify", body, payload.options.time_limit_s, shared)
             return await executor.run(task, writer.update_in_loop)
         from service.usecases import verification_report
 

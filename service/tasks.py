@@ -26,6 +26,7 @@ import json
 import pickle
 import time
 from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Any
 
 from service.documents import VerifyInput, spans_input, verify_input
@@ -62,12 +63,19 @@ def verify_task(payload: Any, context: TaskContext) -> dict[str, Any]:
 
     The payload is either what ``POST /v1/verify`` read, ``{"data", "uploads",
     "settings", "started"}`` (parsed here, through the cache), or an already parsed
-    `VerifyInput` (a stored design, `service.jobs`), whose devices are swapped for the
-    identical ones this worker prepared before. ``started`` is the route's
+    `VerifyInput` (`service.jobs`), whose devices are swapped for the identical ones
+    this worker prepared before, or `SharedDevices` (stored devices, kept by the
+    worker between tasks). ``started`` is the route's
     `time.perf_counter` (one clock for every process of the machine), so the time limit
     covers the request from its start.
     """
-    if isinstance(payload, VerifyInput):
+    if isinstance(payload, SharedDevices):
+        # The worker keeps shared values between tasks: the same device objects come
+        # back, so their link hulls and FCL objects are built once (`geometry.verify`).
+        devices = tuple(context.shared[key] for key in payload.keys)
+        inp = dataclasses.replace(payload.input, devices=devices)
+        started = time.perf_counter()
+    elif isinstance(payload, VerifyInput):
         inp, started = _known_devices(payload, context), time.perf_counter()
     else:
         settings: Settings = payload["settings"]
@@ -79,6 +87,26 @@ def verify_task(payload: Any, context: TaskContext) -> dict[str, Any]:
     span_key = ("span-set", _digest(inp.spans))
     span_set = context.prepared.get(span_key, lambda: spans(inp.spans, budget))
     return verification_report(inp, context.progress, context, started=started, span_set=span_set)
+
+
+@dataclass(frozen=True)
+class SharedDevices:
+    """A verification whose devices travel as `Task.shared` values: ``input`` without
+    its devices, and the keys of the devices in order (`shared_devices`)."""
+
+    input: VerifyInput
+    keys: tuple
+
+
+def shared_devices(inp: VerifyInput) -> tuple[Any, dict]:
+    """(payload, shared) of a verification task: when every device has a key (stored
+    devices), the devices go as shared values, sent to each worker once; otherwise
+    `inp` itself with nothing shared."""
+    keys = tuple(entry.key for entry in inp.devices)
+    if not keys or any(key is None for key in keys):
+        return inp, {}
+    shared = dict(zip(keys, inp.devices, strict=True))
+    return SharedDevices(dataclasses.replace(inp, devices=()), keys), shared
 
 
 def _digest(value: Any) -> str:

@@ -86,3 +86,13 @@ def invalid(payload: Any, context: Any) -> None:
     from geometry.errors import InputError
 
     raise InputError("workspace.position.min[2]", f"= {payload} is above max[2]")
+
+
+def shared(payload: Any, context: Any) -> dict:
+    """The task's shared values, and whether each is the object this worker kept."""
+    kept = context.prepared.get(("seen", payload), dict)
+    out = {}
+    for key, value in context.shared.items():
+        out[key] = {"value": value, "same_object": kept.get(key) is value}
+        kept[key] = value
+    return out

@@ -12,12 +12,14 @@ import signal
 import time
 from collections.abc import Callable
 
+import numpy as np
 import pytest
 
 from geometry.errors import Cancelled, InputError
 from service.executor import (
     LocalProcessExecutor,
     QueueFull,
+    SharedValues,
     Task,
     TimeLimitExceeded,
     WorkerCrashed,
@@ -25,7 +27,7 @@ from service.executor import (
 
 KINDS = {
     name: f"executor_tasks:{name}"
-    for name in ("exact", "echo", "nap", "segfault", "hang", "invalid")
+    for name in ("exact", "echo", "nap", "segfault", "hang", "invalid", "shared")
 }
 # Clearance of every pair to 1 µm: tens of seconds, far longer than any test waits.
 LONG_EXACT = {"clearance": True, "tolerance_m": 1e-6, "progress_every": 20}
@@ -254,3 +256,37 @@ def test_large_payloads_arrive_whole_on_either_event_loop(loop):
             runner.run(main())
     else:
         asyncio.run(main())
+
+
+def test_shared_values_cross_the_pipe_once_and_survive_eviction_in_step():
+    # Two workers' worth of keys through a worker that keeps two values: the parent's
+    # mirror evicts exactly what the worker evicts, so every task sees its values.
+    rng = np.random.default_rng(5)
+
+    async def body(executor: LocalProcessExecutor) -> None:
+        sent = []
+        for k in range(30):
+            keys = [f"dev-{i}" for i in rng.choice(4, size=int(rng.integers(1, 3)), replace=False)]
+            values = {key: {"mesh": key * 1000} for key in keys}
+            (worker,) = executor._workers
+            sent.append(len(worker.shared.missing(keys)))
+            got = await executor.run(Task(f"s-{k}", "t", "shared", "run", 30.0, values))
+            assert {key: got[key]["value"] for key in keys} == values
+        assert sum(sent) < 30 * 1.5  # held values were not sent again
+        # A value used twice in a row is the very object the worker kept.
+        await executor.run(Task("again-1", "t", "shared", "run", 30.0, {"x": [1]}))
+        again = await executor.run(Task("again-2", "t", "shared", "run", 30.0, {"x": [1]}))
+        assert again["x"]["same_object"]
+
+    run(body, prepared_cache_size=2)
+
+
+def test_shared_values_mirror_matches_the_worker_store():
+    rng = np.random.default_rng(9)
+    worker, mirror = SharedValues(3), SharedValues(3, keys_only=True)
+    for _ in range(200):
+        keys = [int(k) for k in rng.choice(6, size=int(rng.integers(1, 4)), replace=False)]
+        new = {key: key * 10 for key in mirror.missing(keys)}
+        mirror.use(new, keys)
+        assert worker.use(new, keys) == {key: key * 10 for key in keys}
+        assert list(worker._values) == list(mirror._values)
