@@ -5,8 +5,10 @@ tenant's concurrency slots (429 beyond, `service.auth.TenantLimiter`) and starts
 an asyncio task that runs the verification through the executor of the app
 (`service.executor`, worker processes) or, when the app has none, in a thread. The
 task writes the job's progress to its row (at most one write per
-``settings.job_progress_interval_s``), then the report (``succeeded``) or the error
-as a problem object (``failed``, ``cancelled``), and gives the slot back.
+``settings.job_progress_interval_s``, the first one interval after the start, and
+it turns the job ``running``), then the report (``succeeded``) or the error as a
+problem object (``failed``, ``cancelled``), and gives the slot back: a job that
+ends within one interval costs two write transactions, its creation and its end.
 
 `JobRunner.cancel` stops the work (``executor.cancel`` or the thread's cancel flag)
 and marks the job ``cancelled`` at once; a result arriving afterwards is dropped
@@ -46,7 +48,9 @@ class ProgressWriter:
         self.interval_s = interval_s
         self.latest: dict[str, Any] | None = None
         self.writes = 0
-        self._last_write = 0.0
+        # The first write waits one interval too: a job that ends sooner stores its
+        # last progress with its result (`Store.finish_job`), in one transaction.
+        self._last_write = time.monotonic()
         self._lock = threading.Lock()
 
     def _due(self, progress: dict[str, Any]) -> bool:
@@ -92,21 +96,34 @@ class JobRunner:
         self._cancel_flags: dict[str, threading.Event] = {}
 
     async def submit(
-        self, tenant: str, request: Any, payload: VerifyInput
-    ) -> tuple[str, str, asyncio.Task]:
-        """Store a verification and start its job: ``(verification_id, job_id, task)``;
-        the task ends when the job's final state is stored."""
+        self, tenant: str, request: Any, prepare: Callable[[], VerifyInput]
+    ) -> tuple[dict[str, Any], asyncio.Task]:
+        """Build the input (``prepare()``, whose errors propagate), store a verification
+        and start its job, in one thread hop: ``(verification, task)`` where
+        ``verification`` is the stored verification as `Store.get_verification` shows
+        it (without request and report) and the task returns the same once the job's
+        final state is stored, with ``report`` set."""
         self.limiter.acquire(tenant)
+
+        def create() -> tuple[VerifyInput, tuple[str, str, str]]:
+            payload = prepare()
+            return payload, self.store.add_verification(tenant, request)
+
         try:
-            verification_id, job_id = await run_in_threadpool(
-                self.store.add_verification, tenant, request
-            )
+            payload, (verification_id, job_id, created) = await run_in_threadpool(create)
         except BaseException:
             self.limiter.release(tenant)
             raise
-        task = asyncio.create_task(self._run(tenant, job_id, payload))
+        verification = {
+            "id": verification_id,
+            "status": "queued",
+            "job_id": job_id,
+            "created_at": created,
+            "updated_at": created,
+        }
+        task = asyncio.create_task(self._run(tenant, verification, payload))
         self._tasks[job_id] = task
-        return verification_id, job_id, task
+        return verification, task
 
     async def cancel(self, tenant: str, job_id: str) -> dict[str, Any] | None:
         """Cancel a tenant's job (no change when it has finished); the job object,
@@ -135,10 +152,13 @@ class JobRunner:
             flag.set()
         await asyncio.gather(*self._tasks.values(), return_exceptions=True)
 
-    async def _run(self, tenant: str, job_id: str, payload: VerifyInput) -> None:
+    async def _run(
+        self, tenant: str, verification: dict[str, Any], payload: VerifyInput
+    ) -> dict[str, Any]:
+        job_id = verification["job_id"]
         writer = ProgressWriter(self.store, job_id, self.progress_interval_s)
         try:
-            await run_in_threadpool(self.store.set_job_running, job_id)
+            # The job turns ``running`` with its first progress write (`ProgressWriter`).
             report = await self._compute(tenant, job_id, payload, writer)
             outcome: tuple[str, Any, Any] = ("succeeded", report, None)
         except Cancelled as exc:
@@ -155,7 +175,11 @@ class JobRunner:
             self._tasks.pop(job_id, None)
             self._cancel_flags.pop(job_id, None)
         status, report, error = outcome
-        await run_in_threadpool(self.store.finish_job, job_id, status, report, error, writer.latest)
+        args = (job_id, status, report, error, writer.latest)
+        updated = await run_in_threadpool(self.store.finish_job, *args)
+        if updated is None:  # cancelled meanwhile: what is stored stands
+            return {**verification, "status": "cancelled", "report": None}
+        return {**verification, "status": status, "report": report, "updated_at": updated}
 
     async def _compute(
         self, tenant: str, job_id: str, payload: VerifyInput, writer: ProgressWriter
@@ -163,8 +187,10 @@ class JobRunner:
         executor = self.executor()
         if executor is not None:
             from service.executor import Task
+            from service.tasks import shared_devices
 
-            task = Task(job_id, tenant, "verify", payload, payload.options.time_limit_s)
+            body, shared = shared_devices(payload)
+            task = Task(job_id, tenant, "verify", body, payload.options.time_limit_s, shared)
             return await executor.run(task, writer.update_in_loop)
         from service.usecases import verification_report
 

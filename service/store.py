@@ -173,6 +173,10 @@ class Store:
     # ----------------------------------------------------------------- plumbing
 
     def _reset(self) -> None:
+        # Writers of this process queue here, in order, rather than in SQLite's busy
+        # handler, whose sleeps back off to tens of milliseconds while another
+        # connection holds the write lock. Other processes still meet busy_timeout.
+        self._write_lock = threading.Lock()
         self._pid = os.getpid()
         self._local = threading.local()
         self._connections: list[sqlite3.Connection] = []
@@ -205,13 +209,14 @@ class Store:
         """One write transaction (``BEGIN IMMEDIATE`` … ``COMMIT``); rolled back on error.
         When the block ends without error the transaction is durable."""
         conn = self._connection()
-        conn.execute("BEGIN IMMEDIATE")
-        try:
-            yield conn
-        except BaseException:
-            conn.execute("ROLLBACK")
-            raise
-        conn.execute("COMMIT")
+        with self._write_lock:
+            conn.execute("BEGIN IMMEDIATE")
+            try:
+                yield conn
+            except BaseException:
+                conn.execute("ROLLBACK")
+                raise
+            conn.execute("COMMIT")
 
     def _one(self, sql: str, params: Sequence[Any] = ()) -> sqlite3.Row | None:
         return self._connection().execute(sql, params).fetchone()
@@ -454,8 +459,9 @@ class Store:
 
     # ------------------------------------------------------ verifications, jobs
 
-    def add_verification(self, tenant: str, request: Any) -> tuple[str, str]:
-        """A new verification with its queued job: ``(verification_id, job_id)``."""
+    def add_verification(self, tenant: str, request: Any) -> tuple[str, str, str]:
+        """A new verification with its queued job: ``(verification_id, job_id,
+        created_at)``."""
         verification_id, job_id, created = new_id("ver"), new_id("job"), now()
         with self.write() as conn:
             conn.execute(
@@ -468,7 +474,7 @@ class Store:
                 " created_at, updated_at) VALUES (?, ?, ?, 'queued', '{}', NULL, ?, ?)",
                 (job_id, tenant, verification_id, created, created),
             )
-        return verification_id, job_id
+        return verification_id, job_id, created
 
     def get_verification(self, tenant: str, verification_id: str) -> dict[str, Any] | None:
         row = self._one(
@@ -501,10 +507,11 @@ class Store:
         self._set_status(job_id, "running", only_from=("queued",))
 
     def set_job_progress(self, job_id: str, progress: dict) -> None:
-        """Record a running job's progress (ignored once the job has finished)."""
+        """Record a running job's progress (ignored once the job has finished); a
+        queued job whose worker reports progress is running."""
         with self.write() as conn:
             conn.execute(
-                "UPDATE jobs SET progress = ?, updated_at = ? WHERE id = ?"
+                "UPDATE jobs SET status = 'running', progress = ?, updated_at = ? WHERE id = ?"
                 " AND status IN ('queued', 'running')",
                 (_dumps(progress), now(), job_id),
             )
@@ -516,10 +523,11 @@ class Store:
         report: dict | None = None,
         error: dict | None = None,
         progress: dict | None = None,
-    ) -> bool:
+    ) -> str | None:
         """Move an unfinished job (and its verification) to ``status``, storing its
-        report or error. False when the job had already finished (e.g. cancelled
-        while its result arrived): a finished job never changes again."""
+        report or error; returns the time stored as their ``updated_at``. None when
+        the job had already finished (e.g. cancelled while its result arrived): a
+        finished job never changes again."""
         if status not in ("succeeded", "failed", "cancelled"):
             raise ValueError(f"not a final job status: {status!r}")
         updated = now()
@@ -528,7 +536,7 @@ class Store:
                 "SELECT verification_id, status FROM jobs WHERE id = ?", (job_id,)
             ).fetchone()
             if row is None or row["status"] not in UNFINISHED_JOB_STATES:
-                return False
+                return None
             conn.execute(
                 "UPDATE jobs SET status = ?, error = ?, updated_at = ?,"
                 " progress = coalesce(?, progress) WHERE id = ?",
@@ -549,7 +557,7 @@ class Store:
                     row["verification_id"],
                 ),
             )
-        return True
+        return updated
 
     def fail_unfinished_jobs(self, error: dict) -> int:
         """Mark every queued or running job failed with ``error`` (at start-up: no
