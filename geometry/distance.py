@@ -783,3 +783,143 @@ def chain_extremes(points, starts, stops, rots, ts, normals, axes, origins, revo
             else:
                 loss[k, j] = -co[j] * halves[k, j]
     return centre, first, loss
+
+
+@njit(cache=True, nogil=True)
+def edges_polyhedron_nearest(
+    points, edges, vertices, triangles, normals, offsets, tri_face, best, slack
+):
+    """The nearest of the segments points[edges[k, 0]] points[edges[k, 1]] to a closed
+    convex polyhedron, if nearer than `best` (docs/math.md §8).
+
+    points : (V, 3); edges : (E, 2) int; vertices, triangles, normals, offsets,
+    tri_face : the polyhedron as in `closest_point_on_polyhedron` (unit normals);
+    best : a distance already attained (the search only looks for smaller ones);
+    slack : rounding allowance of the halfspace tests (>= 0)
+    returns : (d, segment point (3,), polyhedron point (3,), found): d = best and
+        found False when no segment is nearer than best
+
+    With e_f(x) = n_f·x − o_f, every point of a segment both of whose ends have
+    e_f >= c lies at least c from the polyhedron: max_f min(e_f(a), e_f(b)) bounds
+    the segment's distance from below, and a segment whose bound (less the slack)
+    is not below best is skipped. An end with every e_f <= 0 lies in the
+    polyhedron (distance 0). Otherwise the exact segment–triangle distance to the
+    triangles of every face whose plane some point of the segment lies beyond, or
+    within the slack of (max(e_f(a), e_f(b)) > −slack): the closest point of a
+    convex polyhedron to a point outside it lies on such a face, and a segment
+    entering the polyhedron crosses such a face.
+    """
+    nf = normals.shape[0]
+    nv = points.shape[0]
+    excess = np.empty((nv, nf))
+    top = np.empty(nv)
+    for i in range(nv):
+        worst = -np.inf
+        for f in range(nf):
+            e = normals[f, 0] * points[i, 0] + normals[f, 1] * points[i, 1]
+            e += normals[f, 2] * points[i, 2] - offsets[f]
+            excess[i, f] = e
+            if e > worst:
+                worst = e
+        top[i] = worst
+    pair = np.empty(6)
+    keep = np.empty(6)
+    found = False
+    for k in range(edges.shape[0]):
+        if best <= 0.0:
+            break
+        ia, ib = edges[k, 0], edges[k, 1]
+        low = -np.inf
+        for f in range(nf):
+            m = min(excess[ia, f], excess[ib, f])
+            if m > low:
+                low = m
+        if low - slack >= best:
+            continue
+        for i in (ia, ib):
+            if top[i] <= 0.0:
+                best = 0.0
+                found = True
+                for c in range(3):
+                    keep[c] = points[i, c]
+                    keep[3 + c] = points[i, c]
+        if best <= 0.0:
+            break
+        a, b = points[ia], points[ib]
+        for t in range(triangles.shape[0]):
+            f = tri_face[t]
+            if max(excess[ia, f], excess[ib, f]) <= -slack:
+                continue
+            d2 = segment_triangle_s(a, b, vertices, triangles[t], pair)
+            if d2 < best * best:
+                best = np.sqrt(d2)
+                found = True
+                keep[:] = pair
+    return best, keep[:3].copy(), keep[3:].copy(), found
+
+
+def unique_edges(faces) -> np.ndarray:
+    """(E, 2) int64 undirected edges (smaller id first) of triangles (T, 3) or of a
+    sequence of polygons (vertex-id sequences, each closed)."""
+    pairs = [(f[i], f[(i + 1) % len(f)]) for f in faces for i in range(len(f))]
+    e = np.sort(np.asarray(pairs, dtype=np.int64).reshape(-1, 2), axis=1)
+    return np.ascontiguousarray(np.unique(e, axis=0))
+
+
+def triangle_edges(triangles: np.ndarray) -> np.ndarray:
+    """(E, 2) int64 undirected edges of triangles (T, 3), vectorised."""
+    t = np.asarray(triangles, dtype=np.int64)
+    e = np.sort(np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]]), axis=1)
+    return np.ascontiguousarray(np.unique(e, axis=0))
+
+
+def polyhedron_mesh_nearest(
+    poly_vertices: np.ndarray,
+    poly_edges: np.ndarray,
+    poly_triangles: np.ndarray,
+    normals: np.ndarray,
+    offsets: np.ndarray,
+    tri_face: np.ndarray,
+    mesh_vertices: np.ndarray,
+    mesh_triangles: np.ndarray,
+    mesh_edges: np.ndarray,
+    spheres: tuple[np.ndarray, np.ndarray],
+    slack: float = 0.0,
+) -> tuple[float, np.ndarray, np.ndarray]:
+    """Exact distance between a closed convex polyhedron P and the surface of a triangle
+    mesh (the union of its triangles), with a nearest pair (P's point, the mesh's):
+    min(P's edges against the mesh, the mesh's edges against P) (docs/math.md §8).
+    0 when they meet (a point common to both, up to rounding, is returned twice).
+
+    poly_* : P's vertices (V, 3), edges (E, 2), boundary triangles (T, 3) with the
+    face of each (tri_face), unit normals and offsets; mesh_* : the mesh's vertices,
+    triangles, edges and `triangle_spheres`; slack : rounding allowance of the
+    halfspace tests. All arrays float64 / int64, C-contiguous, in one frame. The
+    caller rounds the result outward for a lower bound.
+    """
+    pv = np.ascontiguousarray(poly_vertices, dtype=np.float64)
+    d, s_pt, m_pt = segments_mesh_nearest(
+        np.ascontiguousarray(pv[poly_edges[:, 0]]),
+        np.ascontiguousarray(pv[poly_edges[:, 1]]),
+        mesh_vertices,
+        mesh_triangles,
+        spheres[0],
+        spheres[1],
+    )
+    k = int(np.argmin(d))
+    dist, p_poly, p_mesh = float(d[k]), s_pt[k], m_pt[k]
+    if dist > 0.0:
+        d2, m2, p2, found = edges_polyhedron_nearest(
+            mesh_vertices,
+            mesh_edges,
+            pv,
+            poly_triangles,
+            np.ascontiguousarray(normals, dtype=np.float64),
+            np.ascontiguousarray(offsets, dtype=np.float64),
+            tri_face,
+            dist,
+            slack,
+        )
+        if found and d2 < dist:
+            dist, p_poly, p_mesh = float(d2), p2, m2
+    return dist, p_poly, p_mesh

@@ -16,6 +16,10 @@ by best-first branch and bound over the configuration box (docs/math.md §4–6)
   warm start leaves a gap). A non-convex link is split into clusters of
   triangles, each certified by its own plane or halfspace bound, so the bound
   stays tight. A link vertex inside P_i (halfspace test) means distance 0.
+  Where the clusters stay weak (the span passes through a hole of the link
+  without touching it: a cluster's hull then holds part of the span), the exact
+  distance between P_i and the link's surface at q_c (docs/math.md §8) is both
+  bounds, rounded outward; it costs nothing where the clusters are tight.
 * lower over the sub-box q_c ± h (docs/math.md §5): every point of the link moves at
   most δ = Σ_j c_ℓj h_j (the sweep's proven motion bound), so m ≥ g − δ.
   When the link turns about one fixed axis (one revolute coordinate), the arc's
@@ -38,6 +42,7 @@ No use of `fcl.continuousCollide` (unsound in python-fcl 0.7).
 
 from __future__ import annotations
 
+import functools
 import heapq
 import threading
 import time
@@ -55,9 +60,12 @@ from geometry.distance import (
     arc_extreme,
     closest_point_on_polyhedron,
     max_excess,
+    polyhedron_mesh_nearest,
     refine_plane_certificate,
     segments_mesh_nearest,
+    triangle_edges,
     triangle_spheres,
+    unique_edges,
 )
 from geometry.options import VerifyOptions
 from geometry.polyhedron import SpanPolyhedron
@@ -132,6 +140,7 @@ class SpanGeometry:
         self.tri_face = np.repeat(
             np.arange(len(poly.faces)), [len(face) - 2 for face in poly.faces]
         )
+        self.edges = unique_edges(poly.faces)
         self.scale = float(np.abs(poly.vertices).max())
 
     def support(self, n: np.ndarray) -> float:
@@ -184,6 +193,11 @@ class LinkGeometry:
                 self.equations = ConvexHull(self.hull).equations
             except Exception:  # flat hull: holds no span vertex in its interior
                 self.equations = None
+
+    @functools.cached_property
+    def edges(self) -> np.ndarray:
+        """(E, 2) the mesh's undirected edges, for the exact span–surface distance."""
+        return triangle_edges(self.triangles)
 
 
 def _clip(poly: np.ndarray, normal: np.ndarray, offset: float) -> np.ndarray:
@@ -317,7 +331,41 @@ class PairOracle:
         lower = self._cluster_lower(rot, t, n, self.span.support(n), upper)
         if held == UNDETERMINED:
             lower = 0.0
+        elif lower < upper - self.slack:
+            # The clusters stay weak (the span passes through a hole, a ring, the gap
+            # of a U): the exact distance to the surface (docs/math.md §8); the span
+            # meets no triangle there and its apex is outside the solid, so it is
+            # the distance to the link.
+            exact, q_span, q_link = self._surface_distance(rot, t)
+            if exact == 0.0:
+                return 0.0, 0.0, q_span, q_link, None
+            if exact < upper:
+                upper, p_span, p_link = exact, q_span, q_link
+            lower = max(lower, exact - self.rounding)
         return max(min(lower, upper), 0.0), upper, p_span, p_link, n
+
+    def _surface_distance(self, rot, t) -> tuple[float, np.ndarray, np.ndarray]:
+        """Exact distance between the span and the surface of the link placed by
+        (rot, t), with a nearest pair (span point, link point), platform frame:
+        `polyhedron_mesh_nearest` with the span carried into the link's frame
+        (docs/math.md §8). 0 when they meet (the point is common to both)."""
+        span, link = self.span, self.link
+        normals = span.normals @ rot  # rotᵀ n: the halfspaces in the link frame
+        d, p_span, p_link = polyhedron_mesh_nearest(
+            (span.vertices - t) @ rot,
+            span.edges,
+            span.tris,
+            normals,
+            span.offsets - span.normals @ t,
+            span.tri_face,
+            link.vertices,
+            link.triangles,
+            link.edges,
+            link.spheres,
+            self.rounding,
+        )
+        self.queries += 1
+        return d, rot @ p_span + t, rot @ p_link + t
 
     def _apex_held(self, rot, t) -> int:
         """Containment of the span's apex in the placed link's solid (a closed
@@ -344,6 +392,13 @@ class PairOracle:
         hit = self._common_point(rot, t)
         if hit is not None:
             return 0.0, 0.0, hit, hit, None
+        if self._apex_held(rot, t) == OUTSIDE:
+            # No span vertex in a convex link's hull, apex outside a closed link's
+            # solid: the distance to the surface is the distance (docs/math.md §8).
+            exact, p_span, p_link = self._surface_distance(rot, t)
+            if exact == 0.0:
+                return 0.0, 0.0, p_span, p_link, None
+            return max(exact - self.rounding, 0.0), exact, p_span, p_link, None
         pts = self.link.link.vertices @ rot.T + t
         excess = np.max(pts @ self.span.normals.T - self.span.offsets, axis=1)
         k = int(np.argmin(excess))

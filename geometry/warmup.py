@@ -6,8 +6,8 @@ install loads compiled kernels from the cache instead of compiling them for 6–
 (see `geometry.kernel_cache` for where they are kept).
 
 The problem runs the public paths end to end, as a user's first call would: certified
-and sampled spans, point membership, the exact segment–mesh distance, span-mode
-verification and exact mode (decide and clearance) on a convex link on a revolute
+and sampled spans, point membership, the exact segment–mesh and span–surface distances,
+span-mode verification and exact mode (decide and clearance) on a convex link on a revolute
 joint, a non-convex link on a prismatic joint (the piece tree) and a keyframed sweep.
 Then `uncompiled_kernels` lists every kernel of every `geometry` module that is still not
 compiled: a kernel someone adds on a path this problem does not reach shows up there
@@ -159,14 +159,19 @@ def cache_dirs() -> set[str]:
 def warm_up() -> WarmUp:
     """Run every public compiled path once on a tiny problem (about 1 s once cached)."""
     from geometry.device import device_from_dict
-    from geometry.distance import segment_mesh_closest
+    from geometry.distance import (
+        polyhedron_mesh_nearest,
+        segment_mesh_closest,
+        triangle_edges,
+        triangle_spheres,
+    )
     from geometry.exact import verify_exact
     from geometry.membership import points_in_spans
     from geometry.options import ExactOptions, VerifyOptions
     from geometry.robot import robot_from_dict
     from geometry.spans import compute_spans
     from geometry.sweep import sweep_from_dict
-    from geometry.verify import verify_spans
+    from geometry.verify import SpanGeometry, verify_spans
     from geometry.workspace import workspace_from_dict
 
     start = time.perf_counter()
@@ -175,8 +180,23 @@ def warm_up() -> WarmUp:
     compute_spans(robot, workspace, method="sampled", samples=2)
     spans = compute_spans(robot, workspace)
     points_in_spans(np.zeros((4, 3)), spans.polyhedra)
+    box, box_triangles = np.array(_BOX_VERTICES), np.array(_BOX_TRIANGLES)
     segment_mesh_closest(  # the exact distance of the library (tests cross-check with it)
-        np.zeros(3), np.ones(3), np.array(_BOX_VERTICES), np.array(_BOX_TRIANGLES)
+        np.zeros(3), np.ones(3), box, box_triangles
+    )
+    # The exact span–surface distance of span mode (only where a link's clusters stay weak).
+    span_geometry = SpanGeometry(spans.polyhedra[0])
+    polyhedron_mesh_nearest(
+        span_geometry.vertices,
+        span_geometry.edges,
+        span_geometry.tris,
+        span_geometry.normals,
+        span_geometry.offsets,
+        span_geometry.tri_face,
+        box,
+        box_triangles,
+        triangle_edges(box_triangles),
+        triangle_spheres(box, box_triangles),
     )
     for data in _devices():
         device = device_from_dict(data)

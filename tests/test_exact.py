@@ -206,7 +206,9 @@ def test_non_convex_link_whose_hull_holds_the_cable_is_proved_clear():
     assert hull.contains([[4.0, 0.0, 8.0]])[0]
     res = verify_exact(spans, sweep, ExactOptions(clearance=True, tolerance_m=1e-4))
     pair = res.pairs[0]
-    assert pair.span_verdict != "clear"
+    # Span mode decides it too: its clusters hold the span, but the exact span–surface
+    # distance (docs/math.md §8) sees the span pass between the plates.
+    assert pair.span_verdict == "clear" and 0.0 < pair.span_lower_m <= pair.lower_m
     assert pair.verdict == "clear"
     assert pair.upper_m - pair.lower_m <= 1e-4
     check_witness(robot, sweep, pair)

@@ -1,0 +1,196 @@
+"""Span mode when a span passes through a hole of a non-convex link without touching
+it (a square frame, a ring, the gap of a U): a cluster's hull holds part of the span,
+so the clusters bound nothing; the exact span–surface distance (docs/math.md §8)
+decides the pair. Checked against tests/oracle.py and dense sampling."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+from oracle import point_triangle_distance, polyhedron_mesh_distance
+from scipy.spatial import cKDTree
+
+from geometry.device import Device, Joint, make_link
+from geometry.distance import polyhedron_mesh_nearest, triangle_edges, triangle_spheres
+from geometry.euler import EulerConvention
+from geometry.polyhedron import span_polyhedron
+from geometry.robot import Robot
+from geometry.spans import compute_spans
+from geometry.sweep import JointSweep
+from geometry.verify import SpanGeometry, VerifyOptions, verify_spans
+from geometry.workspace import Workspace
+
+BASE = np.array([5.0, 0.0, 10.0])
+MID = 0.5 * BASE  # the cable's middle, where the links are put
+U = BASE / np.linalg.norm(BASE)  # the cable's direction
+ALIGN = trimesh.geometry.align_vectors([0.0, 0.0, 1.0], U)[:3, :3]  # z → the cable
+
+
+@pytest.fixture(scope="module")
+def spans():
+    """One cable from (5, 0, 10) to the platform's origin, the platform turning ±2° about
+    z: a thin wedge (about 0.17 m wide at the cable's middle)."""
+    robot = Robot(
+        name="thin",
+        euler=EulerConvention("XYZ"),
+        names=("c",),
+        base_anchors=BASE[None],
+        platform_anchors=np.zeros((1, 3)),
+        radii=np.array([0.0]),
+    )
+    a = np.deg2rad(2.0)
+    return compute_spans(
+        robot, Workspace(np.zeros(3), np.zeros(3), np.array([0, 0, -a]), np.array([0, 0, a]))
+    )
+
+
+def square_frame() -> trimesh.Trimesh:
+    """A 1 m square frame, 0.1 m thick, with a 0.6 m square hole (watertight)."""
+    outer = trimesh.creation.box(extents=(1.0, 1.0, 0.1))
+    return outer.difference(trimesh.creation.box(extents=(0.6, 0.6, 0.3)))
+
+
+def ring(sections: int = 32) -> trimesh.Trimesh:
+    return trimesh.creation.annulus(r_min=0.3, r_max=0.5, height=0.1, sections=sections)
+
+
+def u_bracket() -> trimesh.Trimesh:
+    """A U: a 1 m × 1 m × 0.1 m plate with a 0.6 m wide slot cut from one side, the
+    span crossing the slot."""
+    slot = trimesh.creation.box(extents=(0.6, 1.0, 0.3))
+    slot.apply_translation([0.0, 0.3, 0.0])
+    return trimesh.creation.box(extents=(1.0, 1.0, 0.1)).difference(slot)
+
+
+def device(mesh: trimesh.Trimesh, axis=None, half_range: float = 0.0) -> Device:
+    """The mesh (its z axis along the cable) at the cable's middle: fixed, or turned by
+    a revolute joint about `axis` (joint frame) over ±half_range."""
+    tf = np.eye(4)
+    tf[:3, :3] = ALIGN
+    tf[:3, 3] = MID
+    link = make_link("holed", mesh.vertices, mesh.faces)
+    if axis is None:
+        joint = Joint("j", "fixed", None, "holed", tf, np.array([0.0, 0.0, 1.0]), 0.0, 0.0)
+    else:
+        a = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
+        joint = Joint("j", "revolute", None, "holed", tf, a, -half_range, half_range)
+    return Device("d", (link,), (joint,))
+
+
+def true_distance(spans, dev: Device, q: np.ndarray) -> float:
+    """tests/oracle.py's brute-force polyhedron–mesh distance at configuration q."""
+    poly = spans.polyhedra[0]
+    tf = dev.link_transforms(np.asarray(q, dtype=float).reshape(1, -1))[0, 0]
+    link = dev.links[0]
+    v = link.vertices @ tf[:3, :3].T + tf[:3, 3]
+    return polyhedron_mesh_distance(
+        poly.vertices, poly.triangles(), poly.normals, poly.offsets, v, link.triangles
+    )
+
+
+def surface_samples(vertices: np.ndarray, triangles: np.ndarray, count: int, seed: int):
+    """Points spread over a triangle mesh (area-weighted), plus its vertices."""
+    mesh = trimesh.Trimesh(vertices, triangles, process=False)
+    pts, _ = trimesh.sample.sample_surface_even(mesh, count, seed=seed)
+    return np.concatenate([pts, vertices])
+
+
+def sampled_distance(spans, dev: Device, q: np.ndarray) -> float:
+    """Dense sampling of points on the span's boundary and the link's surface: the
+    smallest pairwise distance (at or above the true distance, and near it)."""
+    poly = spans.polyhedra[0]
+    tf = dev.link_transforms(np.asarray(q, dtype=float).reshape(1, -1))[0, 0]
+    link = dev.links[0]
+    v = link.vertices @ tf[:3, :3].T + tf[:3, 3]
+    a = surface_samples(poly.vertices, poly.triangles(), 20_000, 1)
+    b = surface_samples(v, link.triangles, 20_000, 2)
+    return float(cKDTree(a).query(b)[0].min())
+
+
+@pytest.mark.parametrize("shape", ["frame", "ring", "u"])
+def test_a_span_through_a_hole_of_a_fixed_link_is_clear(spans, shape):
+    mesh = {"frame": square_frame, "ring": ring, "u": u_bracket}[shape]()
+    assert mesh.is_watertight
+    dev = device(mesh)
+    pair = verify_spans(spans, JointSweep(dev)).pairs[0]
+    true = true_distance(spans, dev, np.zeros(0))
+    assert true > 0.1
+    assert pair.verdict == "clear", pair
+    assert pair.lower_m <= true <= pair.upper_m + 1e-12  # upper: attained, to rounding
+    assert pair.upper_m - pair.lower_m <= 1e-3  # closed to the tolerance at one node
+    assert pair.nodes == 1
+    assert pair.nearest_link is not None  # the witness points re-check
+    assert np.linalg.norm(pair.nearest_span - pair.nearest_link) == pytest.approx(pair.upper_m)
+    sampled = sampled_distance(spans, dev, np.zeros(0))
+    assert pair.lower_m <= sampled <= true + 0.02
+
+
+def test_the_margin_decides_a_span_through_a_frame(spans):
+    dev = device(square_frame())
+    true = true_distance(spans, dev, np.zeros(0))
+    above = VerifyOptions(safety_margin_m=true + 0.01)
+    pair = verify_spans(spans, JointSweep(dev), above).pairs[0]
+    assert pair.verdict == "contact" and pair.upper_m == pytest.approx(true, abs=1e-9)
+    below = VerifyOptions(safety_margin_m=true - 0.01)
+    assert verify_spans(spans, JointSweep(dev), below).pairs[0].verdict == "clear"
+
+
+def test_a_ring_tilting_about_a_span_never_beats_the_lower_bound(spans):
+    """A ring turned by a revolute joint about an axis across its hole: the hole
+    narrows across the span's width as it tilts; dense sampling of the angle never
+    finds a distance below the certified lower bound."""
+    tilt = ALIGN.T @ np.cross(U, [0.0, 1.0, 0.0])  # across the span's wide direction
+    dev = device(ring(), axis=tilt, half_range=0.6)
+    sweep = JointSweep(dev)
+    pair = verify_spans(spans, sweep).pairs[0]
+    assert pair.verdict == "clear", pair
+    angles = np.linspace(-0.6, 0.6, 25)
+    truths = np.array([true_distance(spans, dev, np.array([a])) for a in angles])
+    assert truths.min() >= pair.lower_m
+    assert truths.min() <= 0.9 * truths.max()  # the tilt does change the clearance
+    at_witness = true_distance(spans, dev, pair.witness)
+    assert pair.lower_m <= at_witness <= pair.upper_m + 1e-9
+    assert pair.upper_m - pair.lower_m <= 1e-3
+    assert pair.upper_m <= truths.min() + 1e-3  # the search came within tolerance of it
+
+
+def random_mesh(rng, centre, count, size):
+    corners = centre + rng.uniform(-size, size, (count, 3, 3))
+    return corners.reshape(-1, 3), np.arange(3 * count).reshape(count, 3)
+
+
+def test_the_exact_span_surface_distance_matches_the_oracle():
+    """`polyhedron_mesh_nearest` against tests/oracle.py on random span polyhedra and
+    triangle soups near, across and inside them: equal distances, and nearest points on
+    the polyhedron and on the mesh at that distance."""
+    rng = np.random.default_rng(9)
+    zero = 0
+    for trial in range(60):
+        lo = rng.uniform(-1.0, 0.0, 3)
+        poly = span_polyhedron(lo, lo + rng.uniform(0.2, 1.0, 3), rng.uniform(-2.0, 2.0, 3))
+        geo = SpanGeometry(poly)
+        centre = poly.vertices.mean(axis=0) + rng.normal(0.0, 0.8, 3)
+        verts, tris = random_mesh(rng, centre, 6, 0.3 + 0.5 * (trial % 3))
+        d, p_poly, p_mesh = polyhedron_mesh_nearest(
+            geo.vertices,
+            geo.edges,
+            geo.tris,
+            geo.normals,
+            geo.offsets,
+            geo.tri_face,
+            verts,
+            tris,
+            triangle_edges(tris),
+            triangle_spheres(verts, tris),
+        )
+        ref = polyhedron_mesh_distance(
+            poly.vertices, poly.triangles(), poly.normals, poly.offsets, verts, tris
+        )
+        assert d == pytest.approx(ref, abs=1e-12), trial
+        zero += ref == 0.0
+        assert np.all(poly.normals @ p_poly - poly.offsets <= 1e-12)
+        a, b, c = (verts[tris[:, k]] for k in range(3))
+        assert point_triangle_distance(p_mesh[None], a, b, c).min() <= 1e-12
+        assert np.linalg.norm(p_poly - p_mesh) == pytest.approx(d, abs=1e-12)
+    assert 5 <= zero <= 55  # both meeting and separate cases were drawn
