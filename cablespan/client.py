@@ -408,6 +408,25 @@ class Client:
         )
         return response.text
 
+    def verify_urdf(
+        self, urdf: str | bytes, meshes: Mapping[str, bytes], html: bool = False, **body: Any
+    ) -> Any:
+        """``POST /v1/verify`` (multipart) of a URDF device and the mesh files it names
+        (by file name; ``mount`` in ``body`` places its root link): the report dict, or
+        with ``html`` the HTML report."""
+        files = {"urdf": ("robot.urdf", _bytes(urdf), "application/xml")}
+        for name, data in meshes.items():
+            files[name] = (name, data, "application/octet-stream")
+        response = self.request(
+            "POST",
+            "/v1/verify",
+            params={"format": "html"} if html else None,
+            data={"request": json.dumps(_present(body))},
+            files=files,
+            headers={"Accept": "text/html"} if html else None,
+        )
+        return response.text if html else response.json()
+
     # -- stored verifications and jobs
     def create_verification(self, wait: bool = True, **body: Any) -> VerificationResult:
         """``POST /v1/verifications``; a 202 is followed to its end when ``wait``."""

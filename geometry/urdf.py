@@ -227,6 +227,16 @@ def device_from_urdf(
     )
 
 
+def mesh_files(text: str | bytes, field: str) -> tuple[str, ...]:
+    """The ``filename`` of every ``<mesh>`` of a URDF document (collision and visual),
+    in document order, without duplicates: what a client uploads beside it."""
+    _parse(text, field)  # the same checks (defusedxml, no DTD, a <robot>) as a read
+    data = text.encode("utf-8") if isinstance(text, str) else bytes(text)
+    root = safe_xml.fromstring(data, forbid_dtd=True)
+    names = (mesh.get("filename") for mesh in root.iter("mesh"))
+    return tuple(dict.fromkeys(name for name in names if name))
+
+
 def _parse(text: str | bytes, field: str):
     """The yourdfpy model of a URDF document, after a defusedxml check."""
     if isinstance(text, str):

@@ -61,7 +61,7 @@ def spans_task(payload: Mapping[str, Any], context: TaskContext) -> dict[str, An
 def verify_task(payload: Any, context: TaskContext) -> dict[str, Any]:
     """A verification -> its report (the JSON of ``POST /v1/verify``).
 
-    The payload is either what ``POST /v1/verify`` read, ``{"data", "uploads",
+    The payload is either what ``POST /v1/verify`` read, ``{"data", "uploads", "urdf",
     "settings", "started"}`` (parsed here, through the cache), or an already parsed
     `VerifyInput` (`service.jobs`), whose devices are swapped for the identical ones
     this worker prepared before, or `SharedDevices` (stored devices, kept by the
@@ -79,10 +79,12 @@ def verify_task(payload: Any, context: TaskContext) -> dict[str, Any]:
         inp, started = _known_devices(payload, context), time.perf_counter()
     else:
         settings: Settings = payload["settings"]
-        data, uploads = payload["data"], payload.get("uploads")
+        data, uploads, urdf = payload["data"], payload.get("uploads"), payload.get("urdf")
         started = payload.get("started", time.perf_counter())
-        key = (*content_key("verify-input", data, uploads), _settings_key(settings))
-        inp = context.prepared.get(key, lambda: verify_input(data, uploads, settings))
+        # A URDF part (its text and the parts' file names) is part of the content.
+        documents = data if urdf is None else {"body": data, "urdf": _urdf_key(urdf)}
+        key = (*content_key("verify-input", documents, uploads), _settings_key(settings))
+        inp = context.prepared.get(key, lambda: verify_input(data, uploads, settings, urdf))
     budget = Budget(inp.options.time_limit_s, context, started)
     span_key = ("span-set", _digest(inp.spans))
     span_set = context.prepared.get(span_key, lambda: spans(inp.spans, budget))
@@ -107,6 +109,12 @@ def shared_devices(inp: VerifyInput) -> tuple[Any, dict]:
         return inp, {}
     shared = dict(zip(keys, inp.devices, strict=True))
     return SharedDevices(dataclasses.replace(inp, devices=()), keys), shared
+
+
+def _urdf_key(urdf: tuple) -> list:
+    text, filenames = urdf
+    raw = text.encode() if isinstance(text, str) else bytes(text)
+    return [hashlib.sha256(raw).hexdigest(), sorted(dict(filenames).items())]
 
 
 def _digest(value: Any) -> str:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import re
 import time
+from pathlib import Path
 
 import httpx
 import pytest
@@ -131,6 +132,29 @@ def test_cli_remote_mode_prints_what_local_mode_prints(live_server, capsys, tmp_
     assert "--samples" in capsys.readouterr().err
     assert main(["spans", "--server", "http://127.0.0.1:9"]) == 1
     assert "ConnectError" in capsys.readouterr().err
+
+
+def test_cli_remote_mode_takes_urdf_devices_and_the_designers_options(live_server, capsys):
+    """A URDF device (uploaded with the meshes it names, placed by --mount) and
+    --admissible give on the server what they give locally."""
+    from service.cli import main
+
+    arm = str(Path(__file__).resolve().parents[1] / "examples" / "arm" / "arm.urdf")
+    urdf = ["verify", "--json", "--device", arm, "--mount", "0", "0", "0.05", "0", "0", "90"]
+    assert main(urdf) == 0
+    local = json.loads(capsys.readouterr().out)
+    assert main([*urdf, "--server", live_server]) == 0
+    remote = json.loads(capsys.readouterr().out)
+    assert remote["summary"]["verdicts"] == local["summary"]["verdicts"]
+    pairs = lambda report: [(r["cable"], r["link"], r["verdict"]) for r in report["results"]]  # noqa: E731
+    assert pairs(remote) == pairs(local) and len(pairs(local)) == 8 * 5
+    designer = ["verify", "--json", "--admissible", "--admissible-link", "arm_z"]
+    designer += ["--resolution-deg", "90"]
+    assert main(designer) == 0
+    local = json.loads(capsys.readouterr().out)["admissible"]
+    assert main([*designer, "--server", live_server]) == 0
+    remote = json.loads(capsys.readouterr().out)["admissible"]
+    assert remote == local and {row["link"] for row in local} == {"arm_z"}
 
 
 def test_retry_after_on_429_is_honoured(tmp_path) -> None:

@@ -55,12 +55,30 @@ def remote_spans(args: argparse.Namespace, robot: Any, workspace: Any, tolerance
 
 
 def verify_body(args: argparse.Namespace, robot: Any, workspace: Any, options: Any) -> dict:
+    """The request body of the verification the command line describes; a URDF
+    device (``--device x.urdf``) is not in it (`remote_verify` uploads it)."""
     from cablespan.client import device_document
 
+    body: dict[str, Any] = {}
+    if not _is_urdf(args):
+        body["devices"] = [device_document(args.device)]
+    elif args.mount is not None:
+        body["mount"] = {"xyz": list(args.mount[:3]), "rpy_deg": list(args.mount[3:])}
+    # Designers' outputs: admissible ranges and the workspace paving, as locally.
+    if args.admissible:
+        body["admissible"] = True
+        body["admissible_links"] = list(args.admissible_link) if args.admissible_link else None
+        body["resolution_deg"] = args.resolution_deg
+        body["resolution_m"] = args.resolution_m
+    if args.paving or args.paving_pair:
+        body["paving"] = True
+        body["paving_pairs"] = [list(p) for p in args.paving_pair] if args.paving_pair else None
+        body["paving_resolution_m"] = args.paving_resolution_m
+        body["paving_resolution_deg"] = args.paving_resolution_deg
     return {
+        **{k: v for k, v in body.items() if v is not None},
         "robot": robot.to_dict(),
         "workspace": workspace.to_dict(),
-        "devices": [device_document(args.device)],
         "method": args.method,
         "samples": args.samples,
         "mode": args.mode,
@@ -79,6 +97,13 @@ def remote_verify(args: argparse.Namespace, body: dict) -> tuple[dict, str | Non
     from service.report.html import embedded_json
 
     want_html = getattr(args, "report", None) is not None
+    if _is_urdf(args):  # one-shot multipart: the URDF and the meshes it names
+        urdf, meshes = _urdf_files(args)
+        with _client(args) as api:
+            if want_html:  # one computation: the page embeds its JSON
+                page = api.verify_urdf(urdf, meshes, html=True, **body)
+                return embedded_json(page, "report-data"), page
+            return api.verify_urdf(urdf, meshes, **body), None
     with _client(args) as api:
         try:
             result = api.create_verification(**body)
@@ -92,3 +117,24 @@ def remote_verify(args: argparse.Namespace, body: dict) -> tuple[dict, str | Non
             page = api.verify_html(**body)
             return embedded_json(page, "report-data"), page
         return api.verify(**body), None
+
+
+def _is_urdf(args: argparse.Namespace) -> bool:
+    return args.device is not None and args.device.suffix.lower() == ".urdf"
+
+
+def _urdf_files(args: argparse.Namespace) -> tuple[bytes, dict[str, bytes]]:
+    """The URDF's bytes and every mesh file it names, read from its mesh directory
+    (the same resolver as local mode: package:// and relative paths, never outside),
+    keyed by file name as the service finds them."""
+    from geometry.urdf import mesh_files, mesh_reference
+    from service.documents import directory_resolver
+
+    text = args.device.read_bytes()
+    mesh_dir = args.mesh_dir if args.mesh_dir is not None else args.device.parent
+    resolve = directory_resolver(mesh_dir)
+    meshes: dict[str, bytes] = {}
+    for ref in mesh_files(text, "--device"):
+        name = ref.replace("\\", "/").rsplit("/", 1)[-1]
+        meshes.setdefault(name, resolve({"file": mesh_reference(ref, "--device")}, "--device"))
+    return text, meshes

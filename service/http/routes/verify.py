@@ -121,7 +121,13 @@ async def post_verify(
     def run() -> dict[str, Any]:
         return verification_report(verify_input(values, uploads, settings, urdf), started=started)
 
-    payload = {"data": values, "uploads": uploads, "settings": settings, "started": started}
+    payload = {
+        "data": values,
+        "uploads": uploads,
+        "urdf": urdf,
+        "settings": settings,
+        "started": started,
+    }
     limit_s = settings.max_time_limit_s
     report = await run_inline(request, tenant, "verify", payload, limit_s, run)
     request.app.state.metrics.observe_report(report)
