@@ -199,7 +199,12 @@ def verification_report(
     extra: dict[str, Any] = {}
     if inp.admissible:
         extra["admissible"] = admissible_report(
-            inp, inp.resolution_deg, inp.resolution_m, links=inp.admissible_links
+            inp,
+            inp.resolution_deg,
+            inp.resolution_m,
+            links=inp.admissible_links,
+            budget=budget,
+            span_set=span_set,
         )
     if inp.paving is not None:
         extra["paving"] = paving_report(inp, results, budget)
@@ -420,8 +425,12 @@ def admissible_report(
     resolution_deg: float,
     resolution_m: float = 1e-3,
     links: tuple[str, ...] | None = None,
+    budget: Budget | None = None,
+    span_set: SpanSet | None = None,
 ) -> list:
-    """Admissible joint ranges of every device (geometry.admissible), as JSON.
+    """Admissible joint ranges of every device (geometry.admissible), as JSON, within
+    what is left of the request's time (``budget``; the whole time limit without one),
+    on the verification's spans when given.
 
     Each item: ``{"device", "link", "joint", "kind", "cells", "ranges": [{"lower_m",
     "upper_m", "lower_deg", "upper_deg", "status", "cables", "witnesses"}]}``; values
@@ -433,13 +442,15 @@ def admissible_report(
     from geometry.admissible import admissible_ranges
     from geometry.sweep import JointSweep
 
-    span_set = spans(inp.spans)
+    budget = budget if budget is not None else Budget(inp.options.time_limit_s)
+    span_set = spans(inp.spans, budget) if span_set is None else span_set
+    remaining = max(budget.remaining_s(), _MIN_TIME_S)
     out = []
     options = ExactOptions(
         tolerance_m=inp.options.tolerance_m,
         safety_margin_m=inp.options.safety_margin_m,
         max_nodes=min(inp.exact_max_nodes, ADMISSIBLE_CELL_NODES),
-        time_limit_s=inp.options.time_limit_s,
+        time_limit_s=remaining,
     )
     for entry in inp.devices:
         if not isinstance(entry.sweep, JointSweep):
@@ -450,7 +461,7 @@ def admissible_report(
             math.radians(resolution_deg),
             resolution_m,
             options,
-            time_limit_s=inp.options.time_limit_s,
+            time_limit_s=max(budget.remaining_s(), _MIN_TIME_S),
             links=links,
         ):
             out.append(
