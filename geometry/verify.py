@@ -333,23 +333,26 @@ class PairOracle:
             lower = 0.0
         elif lower < upper - self.slack:
             # The clusters stay weak (the span passes through a hole, a ring, the gap
-            # of a U): the exact distance to the surface (docs/math.md §8); the span
-            # meets no triangle there and its apex is outside the solid, so it is
-            # the distance to the link.
-            exact, q_span, q_link = self._surface_distance(rot, t)
+            # of a U): the exact distance to the surface (docs/math.md §8), 0 where
+            # they meet; apart from the surface, the span is outside the solid as its
+            # apex is (`held`), so it is the distance to the link.
+            exact, q_span, q_link, allowance = self._surface_distance(rot, t)
             if exact == 0.0:
                 return 0.0, 0.0, q_span, q_link, None
             if exact < upper:
                 upper, p_span, p_link = exact, q_span, q_link
-            lower = max(lower, exact - self.rounding)
+            lower = max(lower, exact - allowance)
         return max(min(lower, upper), 0.0), upper, p_span, p_link, n
 
-    def _surface_distance(self, rot, t) -> tuple[float, np.ndarray, np.ndarray]:
+    def _surface_distance(self, rot, t) -> tuple[float, np.ndarray, np.ndarray, float]:
         """Exact distance between the span and the surface of the link placed by
-        (rot, t), with a nearest pair (span point, link point), platform frame:
-        `polyhedron_mesh_nearest` with the span carried into the link's frame
-        (docs/math.md §8). 0 when they meet (the point is common to both)."""
+        (rot, t), with a nearest pair (span point, link point), platform frame, and
+        its rounding allowance: `polyhedron_mesh_nearest` with the span carried into
+        the link's frame (docs/math.md §8). 0 when they meet (the point is common to
+        both). The allowance is the oracle's, with the placement's translation added
+        to the coordinates' magnitude (the carried span's coordinates reach it)."""
         span, link = self.span, self.link
+        allowance = self.rounding + _PLANE_ROUNDING * float(np.abs(t).max())
         normals = span.normals @ rot  # rotᵀ n: the halfspaces in the link frame
         d, p_span, p_link = polyhedron_mesh_nearest(
             (span.vertices - t) @ rot,
@@ -362,10 +365,10 @@ class PairOracle:
             link.triangles,
             link.edges,
             link.spheres,
-            self.rounding,
+            allowance,
         )
         self.queries += 1
-        return d, rot @ p_span + t, rot @ p_link + t
+        return d, rot @ p_span + t, rot @ p_link + t, allowance
 
     def _apex_held(self, rot, t) -> int:
         """Containment of the span's apex in the placed link's solid (a closed
@@ -395,10 +398,10 @@ class PairOracle:
         if self._apex_held(rot, t) == OUTSIDE:
             # No span vertex in a convex link's hull, apex outside a closed link's
             # solid: the distance to the surface is the distance (docs/math.md §8).
-            exact, p_span, p_link = self._surface_distance(rot, t)
+            exact, p_span, p_link, allowance = self._surface_distance(rot, t)
             if exact == 0.0:
                 return 0.0, 0.0, p_span, p_link, None
-            return max(exact - self.rounding, 0.0), exact, p_span, p_link, None
+            return max(exact - allowance, 0.0), exact, p_span, p_link, None
         pts = self.link.link.vertices @ rot.T + t
         excess = np.max(pts @ self.span.normals.T - self.span.offsets, axis=1)
         k = int(np.argmin(excess))
