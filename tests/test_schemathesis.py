@@ -202,7 +202,9 @@ def _run(label: str, mode: GenerationMode, stored: dict[str, Any]) -> dict[int, 
             known_good(case, stored)
             if has_ids and stored_id:
                 use_stored_ids(case, stored)
-        response = case.call()
+        # Well beyond the inline wait: a verification that runs longer answers 202 then,
+        # and the client must not give up first (it did when both were 10 s).
+        response = case.call(timeout=SETTINGS.inline_wait_s + 50)
         statuses[response.status_code] = statuses.get(response.status_code, 0) + 1
         if mode is GenerationMode.NEGATIVE:
             extra = [negative_data_rejection]
