@@ -47,8 +47,9 @@ def math_sections() -> set[int]:
     return {int(m) for m in re.findall(r"^## (\d+)\. ", text, flags=re.MULTILINE)}
 
 
-def test_math_sections_are_one_to_seven() -> None:
-    assert math_sections() == set(range(1, 8))
+def test_math_sections_are_numbered_from_one_without_gaps() -> None:
+    sections = math_sections()
+    assert sections == set(range(1, max(sections) + 1)) and len(sections) >= 8
 
 
 def test_every_math_citation_names_an_existing_section() -> None:
