@@ -503,17 +503,26 @@ class Store:
         )
         return None if row is None else _job(row)
 
-    def set_job_running(self, job_id: str) -> None:
-        self._set_status(job_id, "running", only_from=("queued",))
-
     def set_job_progress(self, job_id: str, progress: dict) -> None:
         """Record a running job's progress (ignored once the job has finished); a
-        queued job whose worker reports progress is running."""
+        queued job whose worker reports progress is running, and so is its
+        verification."""
+        updated = now()
         with self.write() as conn:
+            started = conn.execute(
+                "UPDATE jobs SET status = 'running', updated_at = ? WHERE id = ?"
+                " AND status = 'queued'",
+                (updated, job_id),
+            ).rowcount
+            if started:
+                conn.execute(
+                    "UPDATE verifications SET status = 'running', updated_at = ?"
+                    " WHERE id = (SELECT verification_id FROM jobs WHERE id = ?)",
+                    (updated, job_id),
+                )
             conn.execute(
-                "UPDATE jobs SET status = 'running', progress = ?, updated_at = ? WHERE id = ?"
-                " AND status IN ('queued', 'running')",
-                (_dumps(progress), now(), job_id),
+                "UPDATE jobs SET progress = ?, updated_at = ? WHERE id = ? AND status = 'running'",
+                (_dumps(progress), updated, job_id),
             )
 
     def finish_job(
@@ -581,21 +590,6 @@ class Store:
                     (updated, job_id),
                 )
         return len(ids)
-
-    def _set_status(self, job_id: str, status: str, only_from: tuple[str, ...]) -> None:
-        updated = now()
-        marks = ",".join("?" * len(only_from))
-        with self.write() as conn:
-            cur = conn.execute(
-                f"UPDATE jobs SET status = ?, updated_at = ? WHERE id = ? AND status IN ({marks})",
-                (status, updated, job_id, *only_from),
-            )
-            if cur.rowcount:
-                conn.execute(
-                    "UPDATE verifications SET status = ?, updated_at = ?"
-                    " WHERE id = (SELECT verification_id FROM jobs WHERE id = ?)",
-                    (status, updated, job_id),
-                )
 
 
 def _public(row: sqlite3.Row) -> dict[str, Any]:

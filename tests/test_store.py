@@ -182,8 +182,9 @@ def test_span_sets_are_stored_once_by_content_and_linked_per_tenant(store: Store
 def test_a_job_moves_through_its_states_once(store: Store):
     a = store.ensure_tenant("a")
     verification, job, _ = store.add_verification(a, {"mode": "exact"})
-    store.set_job_running(job)
+    store.set_job_progress(job, {})  # a worker's first progress: the job runs
     assert store.get_job(a, job)["status"] == "running"
+    assert store.get_verification(a, verification)["status"] == "running"
     store.set_job_progress(job, {"pairs_done": 3, "pairs_total": 24})
     assert store.get_job(a, job)["progress"] == {"pairs_done": 3, "pairs_total": 24}
     assert store.finish_job(job, "succeeded", report={"results": []})
@@ -200,7 +201,7 @@ def test_unfinished_jobs_are_failed_at_start_up(tmp_path: Path):
     _, queued, _ = store.add_verification(a, {})
     _, running, _ = store.add_verification(a, {})
     _, done, _ = store.add_verification(a, {})
-    store.set_job_running(running)
+    store.set_job_progress(running, {})
     store.finish_job(done, "succeeded", report={})
     store.close()
 
