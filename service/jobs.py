@@ -105,22 +105,16 @@ class JobRunner:
         final state is stored, with ``report`` set."""
         self.limiter.acquire(tenant)
 
-        def create() -> tuple[VerifyInput, tuple[str, str, str]]:
+        def create() -> tuple[VerifyInput, dict[str, Any]]:
             payload = prepare()
             return payload, self.store.add_verification(tenant, request)
 
         try:
-            payload, (verification_id, job_id, created) = await run_in_threadpool(create)
+            payload, verification = await run_in_threadpool(create)
         except BaseException:
             self.limiter.release(tenant)
             raise
-        verification = {
-            "id": verification_id,
-            "status": "queued",
-            "job_id": job_id,
-            "created_at": created,
-            "updated_at": created,
-        }
+        job_id = verification["job_id"]
         task = asyncio.create_task(self._run(tenant, verification, payload))
         self._tasks[job_id] = task
         return verification, task

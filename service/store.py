@@ -459,9 +459,9 @@ class Store:
 
     # ------------------------------------------------------ verifications, jobs
 
-    def add_verification(self, tenant: str, request: Any) -> tuple[str, str, str]:
-        """A new verification with its queued job: ``(verification_id, job_id,
-        created_at)``."""
+    def add_verification(self, tenant: str, request: Any) -> dict[str, Any]:
+        """A new verification with its queued job, as `get_verification` shows it
+        without request and report (``id``, ``status``, ``job_id``, times)."""
         verification_id, job_id, created = new_id("ver"), new_id("job"), now()
         with self.write() as conn:
             conn.execute(
@@ -474,7 +474,13 @@ class Store:
                 " created_at, updated_at) VALUES (?, ?, ?, 'queued', '{}', NULL, ?, ?)",
                 (job_id, tenant, verification_id, created, created),
             )
-        return verification_id, job_id, created
+        return {
+            "id": verification_id,
+            "status": "queued",
+            "job_id": job_id,
+            "created_at": created,
+            "updated_at": created,
+        }
 
     def get_verification(self, tenant: str, verification_id: str) -> dict[str, Any] | None:
         row = self._one(

@@ -88,7 +88,8 @@ def test_a_version_1_file_is_migrated_keeping_its_rows(tmp_path: Path):
         "created_at": "2026-01-01T00:00:00.000000Z",
         "document": {"cables": []},
     }
-    verification, job, _ = store.add_verification("ten_a", {"mode": "span"})  # version 2 tables
+    added = store.add_verification("ten_a", {"mode": "span"})  # version 2 tables
+    verification, job = added["id"], added["job_id"]
     assert store.get_job("ten_a", job)["verification_id"] == verification
     store.close()
 
@@ -135,7 +136,8 @@ def test_rows_are_visible_to_their_tenant_only(store: Store):
     assert [r["id"] for r in store.list_robots(a)] == [robot["id"]]
     assert store.list_robots(b) == []
 
-    verification, job, _ = store.add_verification(a, {"mode": "span"})
+    added = store.add_verification(a, {"mode": "span"})
+    verification, job = added["id"], added["job_id"]
     assert store.get_verification(b, verification) is None
     assert store.get_job(b, job) is None
     assert store.list_verifications(b) == []
@@ -181,7 +183,8 @@ def test_span_sets_are_stored_once_by_content_and_linked_per_tenant(store: Store
 
 def test_a_job_moves_through_its_states_once(store: Store):
     a = store.ensure_tenant("a")
-    verification, job, _ = store.add_verification(a, {"mode": "exact"})
+    added = store.add_verification(a, {"mode": "exact"})
+    verification, job = added["id"], added["job_id"]
     store.set_job_progress(job, {})  # a worker's first progress: the job runs
     assert store.get_job(a, job)["status"] == "running"
     assert store.get_verification(a, verification)["status"] == "running"
@@ -198,9 +201,9 @@ def test_a_job_moves_through_its_states_once(store: Store):
 def test_unfinished_jobs_are_failed_at_start_up(tmp_path: Path):
     store = Store(tmp_path)
     a = store.ensure_tenant("a")
-    _, queued, _ = store.add_verification(a, {})
-    _, running, _ = store.add_verification(a, {})
-    _, done, _ = store.add_verification(a, {})
+    queued = store.add_verification(a, {})["job_id"]
+    running = store.add_verification(a, {})["job_id"]
+    done = store.add_verification(a, {})["job_id"]
     store.set_job_progress(running, {})
     store.finish_job(done, "succeeded", report={})
     store.close()
