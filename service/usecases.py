@@ -189,7 +189,6 @@ def verification_report(
         rows, verdicts, count = _span_rows(span_set, inp, budget, progress)
         results = [_result(name, pair, config) for name, pair, config in rows]
         head, tail = {}, {"queries": count}
-    t2 = time.perf_counter()
     for result in results:
         result["interval_closed"] = bool(
             result["upper_m"] - result["lower_m"] <= inp.options.tolerance_m
