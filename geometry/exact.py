@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import heapq
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -243,21 +244,30 @@ def verify_exact(
             )
 
     outcomes: dict[int, dict] = {}
-    first = list(range(total))
-    _schedule(runner, "decide", first, outcomes, deadline, options, report, cancel)
-    again = [k for k in first if outcomes[k]["more"]]
-    while again:
-        _schedule(runner, "refine", again, outcomes, deadline, options, report, cancel)
-        # Time that pairs finishing early left over goes to the pairs whose share ran
-        # out, pass after pass, until none is left (docs/exact.md §6).
+    workers = min(options.workers, total)
+    pool = _Inline(runner, report, cancel) if workers <= 1 else _Workers(runner, workers, cancel)
+    stop = True
+    try:
         cap = options.pair_time_limit_s
-        again = [
-            k
-            for k in again
-            if outcomes[k]["reason"] == "time" and (cap is None or outcomes[k]["elapsed"] < cap)
-        ]
-        if time.perf_counter() >= deadline:
-            break
+
+        def short(keys: list[int]) -> list[int]:
+            """The pairs whose time share ran out, within their own cap."""
+            return [
+                k
+                for k in keys
+                if outcomes[k]["reason"] == "time" and (cap is None or outcomes[k]["elapsed"] < cap)
+            ]
+
+        jobs = [(k, "decide") for k in range(total)]
+        again = short(_schedule(pool, jobs, outcomes, deadline, options, report))
+        while again and time.perf_counter() < deadline:
+            # Time that pairs finishing early left over goes to the pairs whose share
+            # ran out, pass after pass, until none is left (docs/exact.md §6).
+            jobs = [(k, "refine") for k in again]
+            again = short(_schedule(pool, jobs, outcomes, deadline, options, report))
+        stop = False
+    finally:
+        pool.close(stop=stop)
     results = []
     for k, pair in enumerate(span.pairs):
         out = outcomes[k]
@@ -389,15 +399,6 @@ class _PairRunner:
         }
 
 
-_WORKER_RUNNER: _PairRunner | None = None  # set in the parent before the workers fork
-
-
-def _worker_run(args):
-    k, phase, state, max_nodes, time_s = args
-    out = _WORKER_RUNNER.run(k, phase, state, max_nodes, time_s, lambda *a: None, None)
-    return k, out
-
-
 def _budget(
     options: ExactOptions, deadline: float, pending: int, workers: int, used_nodes: int, out
 ):
@@ -417,66 +418,201 @@ def _budget(
     return max_nodes, time_s
 
 
-def _schedule(runner, phase, keys, outcomes, deadline, options, report, cancel) -> None:
-    """Run one round over the pairs ``keys`` (in order), in this process or in
-    ``options.workers`` forked workers, each pair within its `_budget`."""
-    workers = min(options.workers, len(keys))
+def _schedule(pool, jobs, outcomes, deadline, options, report) -> list[int]:
+    """One pass over ``jobs`` ((pair, round) in order) on ``pool``, each pair within
+    its `_budget`; a decision whose outcome asks for more queues that pair's refine
+    round, which starts once no decision waits (docs/exact.md §6). Returns the pairs
+    whose refine round ran, in order."""
+    waiting = deque(jobs)
+    follow: deque = deque()
+    refined: list[int] = []
+    running = 0
 
     def used() -> int:
         return sum(o["nodes"] for o in outcomes.values())
 
-    if workers <= 1:
-        for n, k in enumerate(keys):
-            if _cancelled(cancel):
-                raise Cancelled("exact verification cancelled")
+    while waiting or follow or running:
+        for w in pool.idle():
+            queue = waiting or follow
+            if not queue:
+                break
+            k, phase = pool.pick(queue, w)
             prev = outcomes.get(k)
-            max_nodes, time_s = _budget(options, deadline, len(keys) - n, 1, used(), prev)
-            out = runner.run(k, phase, prev, max_nodes, time_s, report, cancel)
+            budget = _budget(options, deadline, len(queue) + 1 + running, pool.size, used(), prev)
+            pool.submit(w, k, phase, prev, budget)
+            running += 1
+            if phase == "refine":
+                refined.append(k)
+        for k, out in pool.collect():
+            running -= 1
             outcomes[k] = out
-            report(
-                k, out["nodes"], min(out["lower"], out["best"].distance_m), out["best"].distance_m
-            )
-        return
-    import multiprocessing
+            best = out["best"].distance_m
+            report(k, out["nodes"], min(out["lower"], best), best)
+            if out["more"]:
+                follow.append((k, "refine"))
+    return refined
 
-    global _WORKER_RUNNER
-    _WORKER_RUNNER = runner
-    pending = list(keys)
-    try:
-        with multiprocessing.get_context("fork").Pool(workers) as pool:
-            running = {}
-            finished = 0
 
-            def submit():
-                k = pending.pop(0)
-                prev = outcomes.get(k)
-                left = len(keys) - finished
-                budget = _budget(options, deadline, left, workers, used(), prev)
-                state = None
-                if prev is not None:
-                    state = {key: prev[key] for key in ("heap_state", "best", "elapsed")}
-                running[k] = pool.apply_async(_worker_run, ((k, phase, state, *budget),))
+class _Inline:
+    """Runs each pair's round at once in this process (``workers`` = 1): progress is
+    reported and the cancel flag checked at every node."""
 
-            while pending and len(running) < workers:
-                submit()
-            while running:
-                if _cancelled(cancel):
-                    pool.terminate()
-                    raise Cancelled("exact verification cancelled")
-                ready = [k for k, r in running.items() if r.ready()]
-                if not ready:
-                    next(iter(running.values())).wait(0.005)
-                    continue
-                for k in ready:
-                    _, out = running.pop(k).get()
-                    outcomes[k] = out
-                    finished += 1
-                    best = out["best"].distance_m
-                    report(k, out["nodes"], min(out["lower"], best), best)
-                    if pending:
-                        submit()
-    finally:
-        _WORKER_RUNNER = None
+    size = 1
+
+    def __init__(self, runner: _PairRunner, report, cancel) -> None:
+        self.runner, self.report, self.cancel = runner, report, cancel
+        self.done: list[tuple[int, dict]] = []
+
+    def idle(self) -> list[int]:
+        return [] if self.done else [0]
+
+    def pick(self, queue: deque, w: int) -> tuple[int, str]:
+        return queue.popleft()
+
+    def submit(self, w, k, phase, prev, budget) -> None:
+        if _cancelled(self.cancel):
+            raise Cancelled("exact verification cancelled")
+        out = self.runner.run(k, phase, prev, *budget, self.report, self.cancel)
+        self.done.append((k, out))
+
+    def collect(self) -> list[tuple[int, dict]]:
+        done, self.done = self.done, []
+        return done
+
+    def close(self, stop: bool = False) -> None:
+        pass
+
+
+_WORKER_RUNNER: _PairRunner | None = None  # set in the parent while the workers fork
+# Seconds between two looks at the cancel flag while the workers run.
+_CANCEL_POLL_S = 0.02
+
+
+def _worker_loop(conn) -> None:
+    """A worker process: runs the rounds it is sent with its copy of the parent's
+    `_PairRunner`, whose searches stay here, and sends back each outcome; a search's
+    open nodes go along only when the pair may resume (its round asks for more, or
+    its time share ran out), since it may then resume in another worker."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops us
+    runner = _WORKER_RUNNER
+    while True:
+        try:
+            task = conn.recv()
+        except EOFError:
+            return
+        if task is None:
+            return
+        k, phase, state, max_nodes, time_s = task
+        try:
+            out = runner.run(k, phase, state, max_nodes, time_s, lambda *a: None, None)
+        except Exception as exc:  # sent to the parent, which raises it
+            conn.send((k, None, exc))
+            continue
+        if not (out["more"] or out["reason"] == "time"):
+            out["heap_state"] = None
+        conn.send((k, out, None))
+
+
+class _Workers:
+    """``n`` forked worker processes (`_worker_loop`), one pipe each. A pair's search
+    stays in the worker that last ran it (``owner``): its next round goes there when
+    that worker is free and needs no open nodes sent; elsewhere it gets the open
+    nodes the worker sent back. The cancel flag is checked every `_CANCEL_POLL_S`;
+    it stops the workers and raises `Cancelled`."""
+
+    def __init__(self, runner: _PairRunner, n: int, cancel) -> None:
+        import gc
+        import multiprocessing
+
+        global _WORKER_RUNNER
+        context = multiprocessing.get_context("fork")
+        self.size, self.cancel = n, cancel
+        self.conns: list = []
+        self.procs: list = []
+        self.busy: dict[int, int] = {}  # worker → the pair it runs
+        self.owner: dict[int, int] = {}  # pair → the worker holding its search
+        _WORKER_RUNNER = runner
+        # Objects in the permanent generation are never scanned by the workers' garbage
+        # collector, so it does not copy the pages they share with this process.
+        gc.freeze()
+        try:
+            for _ in range(n):
+                mine, theirs = context.Pipe()
+                proc = context.Process(target=_worker_loop, args=(theirs,), daemon=True)
+                proc.start()
+                theirs.close()
+                self.conns.append(mine)
+                self.procs.append(proc)
+        except BaseException:
+            self.close(stop=True)
+            raise
+        finally:
+            gc.unfreeze()
+            _WORKER_RUNNER = None
+
+    def idle(self) -> list[int]:
+        return [w for w in range(self.size) if w not in self.busy]
+
+    def pick(self, queue: deque, w: int) -> tuple[int, str]:
+        """The first job of ``queue`` whose search worker ``w`` holds, else the first
+        (whose open nodes travel with it: every pair that may resume sent them)."""
+        mine = (j for j, (k, _) in enumerate(queue) if self.owner.get(k) == w)
+        j = next(mine, 0)
+        job = queue[j]
+        del queue[j]
+        return job
+
+    def submit(self, w, k, phase, prev, budget) -> None:
+        state = None
+        if prev is not None:
+            own = self.owner.get(k) == w
+            if not own and prev["heap_state"] is None:
+                raise RuntimeError(f"pair {k}: its open nodes stayed in worker {self.owner[k]}")
+            heap = None if own else prev["heap_state"]
+            state = {"heap_state": heap, "best": prev["best"], "elapsed": prev["elapsed"]}
+        self.conns[w].send((k, phase, state, *budget))
+        self.busy[w] = k
+
+    def collect(self) -> list[tuple[int, dict]]:
+        from multiprocessing.connection import wait
+
+        by_conn = {self.conns[w]: w for w in self.busy}
+        while True:
+            if _cancelled(self.cancel):
+                raise Cancelled("exact verification cancelled")
+            ready = wait(list(by_conn), _CANCEL_POLL_S)
+            if ready:
+                break
+        done = []
+        for conn in ready:
+            w = by_conn[conn]
+            try:
+                k, out, error = conn.recv()
+            except EOFError:
+                raise RuntimeError(f"exact-mode worker {w} died") from None
+            del self.busy[w]
+            if error is not None:
+                raise error
+            self.owner[k] = w
+            done.append((k, out))
+        return done
+
+    def close(self, stop: bool = False) -> None:
+        """Let the workers finish (or, with ``stop``, terminate them) and reap them."""
+        for conn in self.conns:
+            try:
+                if not stop:
+                    conn.send(None)
+            except OSError:
+                pass
+        for proc in self.procs:
+            if stop:
+                proc.terminate()
+            proc.join()
+        for conn in self.conns:
+            conn.close()
 
 
 # ---------------------------------------------------------------- the search
