@@ -29,9 +29,9 @@ as well; the verdict is sound either way.
 
 from __future__ import annotations
 
+import bisect
 import heapq
 import time
-from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -421,22 +421,28 @@ def _budget(
 def _schedule(pool, jobs, outcomes, deadline, options, report) -> list[int]:
     """One pass over ``jobs`` ((pair, round) in order) on ``pool``, each pair within
     its `_budget`; a decision whose outcome asks for more queues that pair's refine
-    round, which starts once no decision waits (docs/exact.md §6). Returns the pairs
-    whose refine round ran, in order."""
-    waiting = deque(jobs)
-    follow: deque = deque()
+    round, which starts once no decision waits, the pairs with the most nodes first
+    (the costliest decisions tend to have the costliest refinements; on two workers
+    a long pair started last leaves the other idle). Returns the pairs whose refine
+    round ran, in order (docs/exact.md §6)."""
+    waiting = list(jobs)
+    follow: list[tuple[int, str]] = []
     refined: list[int] = []
     running = 0
 
     def used() -> int:
         return sum(o["nodes"] for o in outcomes.values())
 
+    def cost(job: tuple[int, str]) -> int:
+        out = outcomes.get(job[0])
+        return -out["nodes"] if out is not None else 0
+
     while waiting or follow or running:
         for w in pool.idle():
             queue = waiting or follow
             if not queue:
                 break
-            k, phase = pool.pick(queue, w)
+            k, phase = pool.pick(queue, w, cost)
             prev = outcomes.get(k)
             budget = _budget(options, deadline, len(queue) + 1 + running, pool.size, used(), prev)
             pool.submit(w, k, phase, prev, budget)
@@ -449,7 +455,7 @@ def _schedule(pool, jobs, outcomes, deadline, options, report) -> list[int]:
             best = out["best"].distance_m
             report(k, out["nodes"], min(out["lower"], best), best)
             if out["more"]:
-                follow.append((k, "refine"))
+                bisect.insort(follow, (k, "refine"), key=cost)
     return refined
 
 
@@ -466,8 +472,8 @@ class _Inline:
     def idle(self) -> list[int]:
         return [] if self.done else [0]
 
-    def pick(self, queue: deque, w: int) -> tuple[int, str]:
-        return queue.popleft()
+    def pick(self, queue: list, w: int, cost) -> tuple[int, str]:
+        return queue.pop(0)
 
     def submit(self, w, k, phase, prev, budget) -> None:
         if _cancelled(self.cancel):
@@ -523,31 +529,31 @@ class _Workers:
     it stops the workers and raises `Cancelled`."""
 
     def __init__(self, runner: _PairRunner, n: int, cancel) -> None:
+        self.runner, self.size, self.cancel = runner, n, cancel
+        self.conns: list = []
+        self.procs: list = []
+        self.busy: dict[int, int] = {}  # worker → the pair it runs
+        self.owner: dict[int, int] = {}  # pair → the worker holding its search
+
+    def _start(self) -> None:
+        """Fork one more worker (at its first task, so that the first works while the
+        next forks)."""
         import gc
         import multiprocessing
 
         global _WORKER_RUNNER
         context = multiprocessing.get_context("fork")
-        self.size, self.cancel = n, cancel
-        self.conns: list = []
-        self.procs: list = []
-        self.busy: dict[int, int] = {}  # worker → the pair it runs
-        self.owner: dict[int, int] = {}  # pair → the worker holding its search
-        _WORKER_RUNNER = runner
-        # Objects in the permanent generation are never scanned by the workers' garbage
-        # collector, so it does not copy the pages they share with this process.
+        _WORKER_RUNNER = self.runner
+        # Objects in the permanent generation are never scanned by the worker's garbage
+        # collector, so it does not copy the pages it shares with this process.
         gc.freeze()
         try:
-            for _ in range(n):
-                mine, theirs = context.Pipe()
-                proc = context.Process(target=_worker_loop, args=(theirs,), daemon=True)
-                proc.start()
-                theirs.close()
-                self.conns.append(mine)
-                self.procs.append(proc)
-        except BaseException:
-            self.close(stop=True)
-            raise
+            mine, theirs = context.Pipe()
+            proc = context.Process(target=_worker_loop, args=(theirs,), daemon=True)
+            proc.start()
+            theirs.close()
+            self.conns.append(mine)
+            self.procs.append(proc)
         finally:
             gc.unfreeze()
             _WORKER_RUNNER = None
@@ -555,14 +561,19 @@ class _Workers:
     def idle(self) -> list[int]:
         return [w for w in range(self.size) if w not in self.busy]
 
-    def pick(self, queue: deque, w: int) -> tuple[int, str]:
-        """The first job of ``queue`` whose search worker ``w`` holds, else the first
-        (whose open nodes travel with it: every pair that may resume sent them)."""
-        mine = (j for j, (k, _) in enumerate(queue) if self.owner.get(k) == w)
-        j = next(mine, 0)
-        job = queue[j]
-        del queue[j]
-        return job
+    def pick(self, queue: list, w: int, cost) -> tuple[int, str]:
+        """The first job of ``queue`` whose search worker ``w`` holds among those of the
+        head's ``cost``, else the head (whose open nodes travel with it: every pair
+        that may resume sent them back)."""
+        head = cost(queue[0])
+        j = 0
+        for i, job in enumerate(queue):
+            if cost(job) != head:
+                break
+            if self.owner.get(job[0]) == w:
+                j = i
+                break
+        return queue.pop(j)
 
     def submit(self, w, k, phase, prev, budget) -> None:
         state = None
@@ -572,6 +583,8 @@ class _Workers:
                 raise RuntimeError(f"pair {k}: its open nodes stayed in worker {self.owner[k]}")
             heap = None if own else prev["heap_state"]
             state = {"heap_state": heap, "best": prev["best"], "elapsed": prev["elapsed"]}
+        while len(self.procs) <= w:
+            self._start()
         self.conns[w].send((k, phase, state, *budget))
         self.busy[w] = k
 
@@ -600,19 +613,20 @@ class _Workers:
         return done
 
     def close(self, stop: bool = False) -> None:
-        """Let the workers finish (or, with ``stop``, terminate them) and reap them."""
+        """Let the workers exit (they are reaped by multiprocessing later: waiting for
+        them adds nothing), or with ``stop`` terminate them and wait."""
         for conn in self.conns:
             try:
                 if not stop:
                     conn.send(None)
             except OSError:
                 pass
-        for proc in self.procs:
-            if stop:
-                proc.terminate()
-            proc.join()
-        for conn in self.conns:
             conn.close()
+        if stop:
+            for proc in self.procs:
+                proc.terminate()
+            for proc in self.procs:
+                proc.join()
 
 
 # ---------------------------------------------------------------- the search

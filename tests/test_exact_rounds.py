@@ -4,6 +4,9 @@ sampled poses × configurations) or against the serial run."""
 
 from __future__ import annotations
 
+import multiprocessing
+import threading
+
 import numpy as np
 import pytest
 import trimesh
@@ -13,12 +16,12 @@ from test_exact_bounds import cogiro, scipy_ends
 
 from geometry.device import make_link
 from geometry.distance import segments_tree_nearest
-from geometry.errors import InputError
-from geometry.exact import ExactOptions, verify_exact
+from geometry.errors import Cancelled, InputError
+from geometry.exact import ExactOptions, _PairRunner, _Workers, verify_exact
 from geometry.pieces import piece_tree
 from geometry.spans import compute_spans
 from geometry.sweep import JointSweep
-from geometry.verify import LinkGeometry
+from geometry.verify import LinkGeometry, verify_spans
 
 
 @pytest.fixture(scope="module")
@@ -79,33 +82,143 @@ def test_tree_nearest_matches_the_oracle_on_every_subtree():
             assert gap.max() <= tree.node_radius[node]
 
 
-def test_two_workers_give_the_serial_verdicts_and_bounds(stabilizer):
-    robot, ws, spans, sweep = stabilizer
-    opts = dict(clearance=True, tolerance_m=5e-3, max_nodes=1000, time_limit_s=600.0)
-    serial = verify_exact(spans, sweep, ExactOptions(**opts))
-    both = verify_exact(spans, sweep, ExactOptions(workers=2, **opts))
-    assert [p.verdict for p in both.pairs] == [p.verdict for p in serial.pairs]
-    for a, b in zip(serial.pairs, both.pairs, strict=True):
-        assert (a.cable, a.link) == (b.cable, b.link)
-        assert a.lower_m == b.lower_m and a.upper_m == b.upper_m and a.nodes == b.nodes
-        assert a.closed == b.closed and a.stop_reason == b.stop_reason
-        check_witness(robot, sweep, b)
-    # no sampled pose × configuration comes closer than a reported lower bound
-    rng = np.random.default_rng(12)
-    m = 400
+def same_result(a, b) -> None:
+    """Two runs of a pair agree bit for bit: verdict, bounds, nodes, labels, witness."""
+    assert (a.cable, a.link, a.verdict) == (b.cable, b.link, b.verdict)
+    assert a.lower_m == b.lower_m and a.upper_m == b.upper_m and a.nodes == b.nodes
+    assert (a.closed, a.stop_reason, a.witness_kind) == (b.closed, b.stop_reason, b.witness_kind)
+    for name in ("position_m", "angles_rad", "config", "cable_platform", "link_platform"):
+        assert np.array_equal(getattr(a.witness, name), getattr(b.witness, name)), name
+
+
+def sampled_soundness(robot, ws, sweep, pairs, m: int, seed: int) -> None:
+    """No sampled pose × configuration comes closer than a reported lower bound."""
+    rng = np.random.default_rng(seed)
     pos = rng.uniform(ws.position_min, ws.position_max, (m, 3))
     ang = rng.uniform(ws.angle_min, ws.angle_max, (m, 3))
     q = rng.uniform(sweep.lower, sweep.upper, (m, len(sweep.names)))
     tfs = sweep.link_transforms(q)
     names = [lk.name for lk in sweep.device.links]
-    for pair in both.pairs[::3]:
+    for pair in pairs:
         i, ell = robot.names.index(pair.cable), names.index(pair.link)
         ends = scipy_ends("XYZ", robot.base_anchors[i], pos, ang)
         link = sweep.device.links[ell]
-        for j in range(0, m, 4):
+        for j in range(m):
             verts = link.vertices @ tfs[j, ell, :3, :3].T + tfs[j, ell, :3, 3]
             d = segment_mesh_distance(robot.platform_anchors[i], ends[j], verts, link.triangles)
             assert d >= pair.lower_m
+
+
+@pytest.mark.parametrize("clearance", [True, False])
+def test_two_workers_give_the_serial_verdicts_and_bounds(stabilizer, clearance):
+    """Clearance (decide, then refine) and plain decisions (span-clear pairs keep span
+    mode's verdict): the same per-pair results, witnesses and labels in one process
+    and in two workers; two workers report every pair's progress."""
+    robot, ws, spans, sweep = stabilizer
+    opts = dict(clearance=clearance, tolerance_m=5e-3, max_nodes=1000, time_limit_s=600.0)
+    serial = verify_exact(spans, sweep, ExactOptions(**opts))
+    seen = []
+    both = verify_exact(spans, sweep, ExactOptions(workers=2, **opts), progress=seen.append)
+    for a, b in zip(serial.pairs, both.pairs, strict=True):
+        same_result(a, b)
+        check_witness(robot, sweep, b)
+    assert both.nodes == serial.nodes
+    last = {}
+    for report in seen:
+        assert report.pairs == len(both.pairs) and report.lower_m <= report.upper_m
+        last[report.pair] = report
+    assert sorted(last) == list(range(len(both.pairs)))
+    for k, pair in enumerate(both.pairs):
+        assert (last[k].nodes, last[k].upper_m) == (pair.nodes, pair.upper_m)
+    if clearance:
+        sampled_soundness(robot, ws, sweep, both.pairs[::3], 100, 12)
+
+
+def test_a_search_resumes_in_either_worker_as_if_never_stopped(stabilizer):
+    """The workers keep each pair's search; a pair resumed in its own worker (no open
+    nodes sent) or in the other one (its open nodes travel; the search it left
+    there is stale), after a decision or after its time share ran out (0 s: before
+    its first node; 5 ms: somewhere in its 400 nodes), ends exactly as the
+    uninterrupted search in one process."""
+    _, _, spans, sweep = stabilizer
+    opts = ExactOptions(clearance=True, tolerance_m=5e-3, max_nodes=400, workers=2)
+    span = verify_spans(spans, sweep, opts.span_options())
+    serial_runner = _PairRunner(spans, sweep, opts, span)
+    keys = [9, 20, 14, 5]  # pairs with 1,300–2,600 nodes to 0.1 mm
+
+    def quiet(*_):
+        return None
+
+    serial = {}
+    for k in keys:
+        decided = serial_runner.run(k, "decide", None, 400, 600.0, quiet, None)
+        serial[k] = serial_runner.run(k, "refine", decided, 400, 600.0, quiet, None)
+    pool = _Workers(_PairRunner(spans, sweep, opts, span), 2, None)
+    try:
+        for j, k in enumerate(keys):
+            pool.submit(0, k, "decide", None, (400, 600.0))
+            ((_, out),) = pool.collect()
+            assert out["more"] and out["heap_state"] is not None and pool.owner[k] == 0
+            if j >= 2:  # its time share runs out: it stops with its open nodes
+                pool.submit(j % 2, k, "refine", out, (400, 0.0 if j == 2 else 0.005))
+                ((_, out),) = pool.collect()
+                assert out["reason"] == "time" and out["heap_state"] is not None
+            w = 1 - j % 2 if j >= 2 else j % 2  # pairs 0, 2 stay, 1, 3 move
+            pool.submit(w, k, "refine", out, (400, 600.0))
+            ((_, out),) = pool.collect()
+            assert pool.owner[k] == w and out["heap_state"] is None  # it will not resume
+            ref = serial[k]
+            assert (out["lower"], out["nodes"], out["reason"]) == (
+                ref["lower"],
+                ref["nodes"],
+                ref["reason"],
+            )
+            assert out["best"].distance_m == ref["best"].distance_m
+            assert np.array_equal(out["best"].config, ref["best"].config)
+            assert np.array_equal(out["best"].position_m, ref["best"].position_m)
+    finally:
+        pool.close()
+
+
+def test_two_workers_share_a_short_time_limit_soundly(stabilizer):
+    """A time limit far too short to close the intervals to 1 µm: every pair's share
+    runs out and is resumed, pass after pass, by either worker; whatever the cut,
+    every bound stays valid and the collision is never reported clear."""
+    robot, ws, spans, sweep = stabilizer
+    opts = ExactOptions(
+        clearance=True, tolerance_m=1e-6, max_nodes=10**6, time_limit_s=1.5, workers=2
+    )
+    res = verify_exact(spans, sweep, opts)
+    assert any(p.stop_reason == "time" for p in res.pairs)
+    for p in res.pairs:
+        assert p.lower_m <= p.upper_m
+        assert p.closed == (p.upper_m - p.lower_m <= 1e-6)
+        if p.verdict == "clear":
+            assert p.lower_m > p.margin_m
+    assert next(p for p in res.pairs if (p.cable, p.link) == ("8", "arm_z")).verdict != "clear"
+    sampled_soundness(robot, ws, sweep, res.pairs[1::4], 40, 13)
+
+
+def test_cancel_stops_the_workers(stabilizer):
+    """Cancelling a run on two workers raises `Cancelled` and leaves no worker behind."""
+    _, _, spans, sweep = stabilizer
+    before = set(multiprocessing.active_children())
+    calls = []
+
+    def after_some():
+        calls.append(1)
+        return len(calls) > 5
+
+    long_run = ExactOptions(clearance=True, tolerance_m=1e-9, max_nodes=10**6, workers=2)
+    with pytest.raises(Cancelled):
+        verify_exact(spans, sweep, long_run, cancel=after_some)
+    assert len(calls) == 6
+    assert set(multiprocessing.active_children()) <= before
+    flag = threading.Event()
+    flag.set()
+    with pytest.raises(Cancelled):
+        verify_exact(spans, sweep, long_run, cancel=flag)
+    assert set(multiprocessing.active_children()) <= before
 
 
 def test_clearance_decides_every_pair_first_and_labels_open_intervals(stabilizer):
