@@ -19,8 +19,8 @@ section:
   (§3), span mode's bound, or 0;
 * branching (§4), verdicts and witnesses (§5);
 * two rounds over the pairs, decide first, then refine with the budget shared so
-  that no pair starves; per-pair and total budgets; ``workers`` processes with the
-  same results as one (§6).
+  that no pair starves; per-pair and total budgets; ``workers`` processes, each
+  keeping its pairs' searches, with the same results as one (§6).
 
 No randomness: the result is a pure function of the inputs unless a time budget
 cuts a search. A non-convex link is bounded piece by piece, so its interval closes
@@ -202,8 +202,8 @@ def verify_exact(
     progress : called with an `ExactProgress` every ``progress_every`` nodes (one
         worker) and at the end of each pair's round
     cancel : a callable returning True, or an object with ``is_set()`` (a
-        threading.Event); checked at every node (between pairs with workers > 1),
-        raises `Cancelled`
+        threading.Event); checked at every node (every 20 ms with workers > 1,
+        which are then stopped), raises `Cancelled`
 
     Two rounds (docs/exact.md §6). First every pair is decided, each within its
     share of the time left (and of ``max_total_nodes``), so that a collision the
@@ -213,9 +213,12 @@ def verify_exact(
     where they stopped, the time left shared again among them. Pairs that span
     mode proved clear keep that verdict (lower bound from span mode, upper bound
     attained at the workspace centre) unless ``clearance``. With ``workers`` > 1
-    the pairs run in that many forked worker processes; each pair's search is
-    the same pure function of the inputs as in one process, so verdicts and
-    bounds are the same whenever no time budget cuts a search.
+    the pairs run in that many worker processes, forked once per call, each
+    keeping the searches it ran; a pair's refine round starts as soon as no
+    decision waits. Each pair's search is the same pure function of the inputs
+    as in one process (a search stopped by its time share resumes exactly), so
+    verdicts and bounds are the same whenever the time limit does not stop a
+    search for good.
     """
     options = options or ExactOptions()
     start = time.perf_counter()
