@@ -492,20 +492,19 @@ class _Inline:
         pass
 
 
-_WORKER_RUNNER: _PairRunner | None = None  # set in the parent while the workers fork
 # Seconds between two looks at the cancel flag while the workers run.
 _CANCEL_POLL_S = 0.02
 
 
-def _worker_loop(conn) -> None:
+def _worker_loop(conn, runner: _PairRunner) -> None:
     """A worker process: runs the rounds it is sent with its copy of the parent's
-    `_PairRunner`, whose searches stay here, and sends back each outcome; a search's
-    open nodes go along only when the pair may resume (its round asks for more, or
-    its time share ran out), since it may then resume in another worker."""
+    `runner` (inherited by the fork, never pickled), whose searches stay here, and
+    sends back each outcome; a search's open nodes go along only when the pair may
+    resume (its round asks for more, or its time share ran out), since it may then
+    resume in the other worker."""
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops us
-    runner = _WORKER_RUNNER
     while True:
         try:
             task = conn.recv()
@@ -544,22 +543,20 @@ class _Workers:
         import gc
         import multiprocessing
 
-        global _WORKER_RUNNER
         context = multiprocessing.get_context("fork")
-        _WORKER_RUNNER = self.runner
         # Objects in the permanent generation are never scanned by the worker's garbage
         # collector, so it does not copy the pages it shares with this process.
         gc.freeze()
         try:
             mine, theirs = context.Pipe()
-            proc = context.Process(target=_worker_loop, args=(theirs,), daemon=True)
+            args = (theirs, self.runner)
+            proc = context.Process(target=_worker_loop, args=args, daemon=True)
             proc.start()
             theirs.close()
             self.conns.append(mine)
             self.procs.append(proc)
         finally:
             gc.unfreeze()
-            _WORKER_RUNNER = None
 
     def idle(self) -> list[int]:
         return [w for w in range(self.size) if w not in self.busy]
