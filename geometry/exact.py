@@ -42,10 +42,11 @@ from geometry.distance import (
     segments_tree_nearest,
     swept_extremes,
 )
-from geometry.enclosure import SubboxFrames, subbox_frames, support_along
+from geometry.enclosure import SubboxFrames, subbox_frames
 from geometry.errors import Cancelled, InputError
 from geometry.options import ExactOptions
 from geometry.pieces import piece_tree
+from geometry.planes import cable_cut, frame_arrays, plane_bounds, tilt_planes
 from geometry.spans import SpanSet
 from geometry.sweep import JointSweep, Sweep
 from geometry.tolerances import EPS
@@ -68,7 +69,7 @@ _PLANE_ROUNDING_ULPS = 64.0
 _HALF_ULPS = 4.0
 # Nodes split per step of the search: the children of the BATCH open nodes with
 # the smallest lower bounds are evaluated together (vectorised).
-_BATCH = 16
+_BATCH = 4
 # Piece-tree levels a node descends at once where a piece does not settle it.
 _DESCEND = 3
 # Newton steps of the tilted plane's angle before giving up on it for a node.
@@ -701,17 +702,16 @@ class _PairSearch:
             scale = np.max(np.abs(grad) * width)
             if scale <= 0:
                 return
-            step = 0.25 / scale
-            improved = False
-            for _ in range(_POLISH_HALVINGS):
-                cand = np.clip(x - step * width * width * grad, lo, hi)
-                d2, s2, m2, _, e2, _ = self._centres(cand[None])
-                if float(d2[0]) < f:
-                    x, f, s_pt, m_pt, ends, improved = cand, float(d2[0]), s2, m2, e2, True
-                    break
-                step *= 0.25
-            if not improved:
+            # The step and its halvings (each a quarter of the last) in one batch;
+            # the best that improves on f is taken.
+            steps = 0.25 / scale * 0.25 ** np.arange(_POLISH_HALVINGS)
+            cand = np.clip(x[None] - steps[:, None] * (width * width * grad)[None], lo, hi)
+            d2, s2, m2, _, e2, _ = self._centres(cand)
+            j = int(np.argmin(d2))
+            if not float(d2[j]) < f:
                 return
+            x, f = cand[j], float(d2[j])
+            s_pt, m_pt, ends = s2[j : j + 1], m2[j : j + 1], e2[j : j + 1]
 
     def evaluate(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Sub-boxes (k, D) → lower bounds (k,) and split scores (k, D); updates the best."""
@@ -822,110 +822,63 @@ class _PairSearch:
         ``piece`` (each within its hull), and split scores (len(rows), D)."""
         lo, hi, half = nodes.lo[rows], nodes.hi[rows], nodes.half[rows]
         ends, lrot, lt = nodes.ends[rows], nodes.lrot[rows], nodes.lt[rows]
-        score = np.zeros((rows.shape[0], lo.shape[1]))
         ok = dist > 0.0
         if not ok.any():
-            return np.zeros(rows.shape[0]), score
+            return np.zeros(rows.shape[0]), np.zeros((rows.shape[0], lo.shape[1]))
         n = np.where(ok[:, None], m_pt - s_pt, 1.0)
-        n = n / np.linalg.norm(n, axis=1)[:, None]
-        # (1) A plane through b tilted away from the cable (docs/exact.md §1.1).
-        tilt_n, tilt_share = self._tilt(n, ends, nodes.frames, rows)
+        n = np.ascontiguousarray(n / np.linalg.norm(n, axis=1)[:, None])
+        rows_c = np.ascontiguousarray(rows, dtype=np.int64)
+        frames = frame_arrays(nodes.frames)
         joints = None
         if nodes.joint_axes is not None:
             joints = (nodes.joint_axes[rows], nodes.joint_origins[rows])
+        # (1) a plane through b tilted away from the cable (docs/exact.md §1.1)
+        tilt_n, tilt_share = self._tilt(n, ends, nodes.frames, rows_c)
         tilt_min, tilt_joint = self._link_bounds(piece, lrot, lt, tilt_n, half[:, 6:], joints)
-        tilt = tilt_min - tilt_n @ self.apex - self.rounding
-        tilt = np.where(np.isfinite(tilt_share[:, 0]), tilt, -np.inf)
-        # (2) The plane normal to the centre's nearest points, the cable cut at t_hi
-        # (the rest is farther than τ from a ball holding the piece).
+        # (2) the plane normal to the centre's nearest points, the cable cut at t_hi
+        # (the rest is farther than τ from a ball holding the piece, §1.2)
         link_min, joint_loss = self._link_bounds(piece, lrot, lt, n, half[:, 6:], joints)
         ball_o, ball_r = self._ball(piece, lrot, lt, half[:, 6:])
-        support, share = support_along(nodes.frames, n, rows)
-        support = np.minimum(support, self._box_support(n))
-        t_hi = self._t_high(ends, 0.5 * (lo[:, :3] + hi[:, :3]), half, ball_o, ball_r, tau)
-        nb = n @ self.apex
-        reach = t_hi * np.maximum(support - nb, 0.0)
-        cut = np.minimum(link_min - nb - reach - self.rounding, tau)
-        use_tilt = tilt > cut
-        bound = np.where(ok, np.where(use_tilt, tilt, cut), 0.0)
-        # Split scores: the loss d_c − bound, the joint's part first, the rest shared
-        # among the workspace coordinates by their first-order shares.
-        joint = np.where(use_tilt[:, None], tilt_joint, joint_loss)
-        shares = np.where(use_tilt[:, None], tilt_share, share)
-        shares = np.where(np.isfinite(shares), shares, 0.0)
-        ws_loss = np.maximum(dist - bound - joint.sum(axis=1), 0.0)
-        total = shares.sum(axis=1)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            scaled = shares * np.where(total > 0, ws_loss / total, 0.0)[:, None]
-        score[:, :6] = np.where(np.isfinite(scaled), scaled, 0.0)
-        score[:, 6:] = joint
-        return bound, score
-
-    def _box_support(self, n: np.ndarray) -> np.ndarray:
-        """(k,) max over the whole workspace's certified box of n·A (valid everywhere)."""
-        box = np.sum(np.where(n > 0, self.global_max, self.global_min) * n, axis=1)
-        return np.nextafter(box, np.inf) + self.rounding
+        return plane_bounds(
+            np.ascontiguousarray(dist, dtype=np.float64),
+            n,
+            np.ascontiguousarray(ends),
+            np.ascontiguousarray(0.5 * (lo[:, :3] + hi[:, :3])),
+            np.ascontiguousarray(half),
+            rows_c,
+            frames,
+            self.apex,
+            self.anchor,
+            self.global_min,
+            self.global_max,
+            tilt_n,
+            tilt_share,
+            np.ascontiguousarray(tilt_min, dtype=np.float64),
+            np.ascontiguousarray(tilt_joint, dtype=np.float64),
+            np.ascontiguousarray(link_min, dtype=np.float64),
+            np.ascontiguousarray(joint_loss, dtype=np.float64),
+            np.ascontiguousarray(ball_o),
+            np.ascontiguousarray(ball_r, dtype=np.float64),
+            float(tau),
+            self.rounding,
+        )
 
     def _tilt(self, n, ends, frames, rows):
-        """Planes through b that no cable of the sub-box crosses (bound (1) above).
-
-        With u = (A_c − b)/|A_c − b| and e the unit part of n normal to u, the plane
-        through b with normal n(β) = cos β e − sin β u holds every cable point
-        b + t(A − b), t in [0, 1], on its far side as soon as max over the sub-box
-        of n(β)·A <= n(β)·b (`support_along`, certified). β starts at n's own
-        angle when n leans away from the cable (β₀ > 0), else at atan(V/|A_c − b|),
-        V the support's excess along e, and grows by Newton steps until the check
-        passes; bisections between the last failing angle and the passing one then
-        look for a smaller passing β. Returns (k, 3) normals and the support's
-        (k, 6) coordinate shares; shares are inf where no β passed.
-        """
-        v = ends - self.apex
-        length = np.linalg.norm(v, axis=1)
-        u = v / length[:, None]
-        a = np.einsum("ki,ki->k", n, u)
-        m = n - a[:, None] * u
-        mn = np.linalg.norm(m, axis=1)
-        e = m / np.where(mn > 0, mn, 1.0)[:, None]
-        beta0 = np.arctan2(-a, mn)
-        sup_e, _ = support_along(frames, e, rows)
-        excess = np.maximum(sup_e - e @ self.apex, 0.0)
-        start = np.maximum(beta0, np.arctan2(excess, length))
-        beta = np.where(beta0 > 0, beta0, start)  # first try n itself when it leans away
-        out_n = n.copy()
-        out_share = np.full((n.shape[0], 6), np.inf)
-        failed = np.full(n.shape[0], np.nan)  # the largest angle that failed, per row
-        passed_at = np.full(n.shape[0], np.nan)
-
-        def check(idx, b):
-            cand = np.cos(b)[:, None] * e[idx] - np.sin(b)[:, None] * u[idx]
-            sup, share = support_along(frames, cand, rows[idx])
-            sup = np.minimum(sup, self._box_support(cand))
-            gap = sup - cand @ self.apex + self.rounding
-            ok = (gap <= 0) & (b < 0.5 * np.pi)
-            out_n[idx[ok]] = cand[ok]
-            out_share[idx[ok]] = share[ok]
-            passed_at[idx[ok]] = b[ok]
-            failed[idx[~ok]] = b[~ok]
-            return ok, gap
-
-        active = np.flatnonzero(mn > 0)
-        for step in range(_TILT_STEPS):
-            if active.shape[0] == 0:
-                break
-            b = beta[active]
-            ok, gap = check(active, b)
-            newton = b + 1.25 * np.maximum(gap, 0.0) / length[active] + 1e-12
-            if step == 0:
-                newton = np.where(beta0[active] > 0, np.maximum(start[active], newton), newton)
-            beta[active] = newton
-            active = active[~ok & (newton < 0.5 * np.pi)]
-        # Newton overshoots: bisect between the last failure and the pass.
-        for _ in range(_TILT_BISECTIONS):
-            idx = np.flatnonzero(np.isfinite(passed_at) & np.isfinite(failed))
-            if idx.shape[0] == 0:
-                break
-            check(idx, 0.5 * (failed[idx] + passed_at[idx]))
-        return out_n, out_share
+        """Planes through b that no cable of the sub-box crosses (bound (1) above):
+        (k, 3) normals and the support's (k, 6) coordinate shares, inf where no angle
+        passed (`geometry.planes.tilt_planes`, docs/exact.md §1.1)."""
+        return tilt_planes(
+            np.ascontiguousarray(n),
+            np.ascontiguousarray(ends),
+            self.apex,
+            np.ascontiguousarray(rows, dtype=np.int64),
+            frame_arrays(frames),
+            self.global_min,
+            self.global_max,
+            self.rounding,
+            _TILT_STEPS,
+            _TILT_BISECTIONS,
+        )
 
     def _link_bounds(self, piece, lrot, lt, n, half_q, joints=None):
         """min over q ∈ Q′ and the points y of pieces ``piece`` of n·y (k,), and its
@@ -1001,44 +954,19 @@ class _PairSearch:
 
     def _t_high(self, ends, p_c, half, ball_o, ball_r, tau):
         """(k,) t_hi in [0, 1]: for t >= t_hi every cable point b + t(A − b), A over
-        the sub-box, is at least τ from the ball (o, r) that holds the link.
-
-        |A(x) − A(x_c)| <= |p − p_c| + |a − p_c| Σ_j h_j =: r_A (each Euler factor
-        moves a vector by at most its angle times its length), so the cable point
-        is within t·r_A of the centre cable's and φ(t) = |w + t v| − r − t r_A, with
-        w = b − o and v = A_c − b, bounds its distance to the link from below. φ is
-        convex, so on [t, 1] it lies above its tangent at any t0; t_hi is the larger
-        root of φ = τ (0 when φ > τ throughout), kept only if that tangent, taken
-        near φ's minimiser, stays >= τ over [t_hi, 1] in floats (else t_hi = 1).
-        """
-        r_a = np.linalg.norm(half[:, :3], axis=1)
-        r_a = r_a + np.linalg.norm(self.anchor - p_c, axis=1) * half[:, 3:6].sum(axis=1)
-        r_a = r_a * (1.0 + 1e-12) + self.rounding
-        w = self.apex - ball_o
-        v = ends - self.apex
-        c = ball_r + tau
-        qa = np.einsum("ki,ki->k", v, v) - r_a * r_a
-        qb = np.einsum("ki,ki->k", w, v) - c * r_a
-        qc = np.einsum("ki,ki->k", w, w) - c * c
-        disc = qb * qb - qa * qc
-        with np.errstate(divide="ignore", invalid="ignore"):
-            root = np.where(disc >= 0, (-qb + np.sqrt(np.maximum(disc, 0.0))) / qa, 0.0)
-            t = np.clip(np.where(qa > 0, root, 1.0), 0.0, 1.0)
-            t = np.minimum(t * (1.0 + 1e-9) + 1e-9, 1.0)
-            # φ's minimiser: the line's closest point to o, shifted by r_A's slope.
-            vv = np.einsum("ki,ki->k", v, v)
-            t_line = -np.einsum("ki,ki->k", w, v) / vv
-            gap = np.linalg.norm(w + t_line[:, None] * v, axis=1)
-            t_min = t_line + r_a * gap / np.sqrt(vv * np.maximum(vv - r_a * r_a, 1e-300))
-            t0 = np.clip(np.where(np.isfinite(t_min), t_min, t), t, 1.0)
-            point = w + t0[:, None] * v
-            norm = np.linalg.norm(point, axis=1)
-            phi = norm - ball_r - t0 * r_a
-            slope = np.einsum("ki,ki->k", point, v) / np.maximum(norm, 1e-300) - r_a
-        # Convexity: φ(s) >= φ(t0) + φ′(t0)(s − t0), least at an end of [t, 1].
-        tangent = phi + np.minimum(slope * (t - t0), slope * (1.0 - t0))
-        good = (qa > 0) & np.isfinite(tangent) & (tangent - self.rounding >= tau)
-        return np.where(good, t, 1.0)
+        the sub-box, is at least τ from the ball (o, r) that holds the link
+        (`geometry.planes.cable_cut`, docs/exact.md §1.2)."""
+        return cable_cut(
+            np.ascontiguousarray(ends),
+            self.apex,
+            self.anchor,
+            np.ascontiguousarray(p_c),
+            np.ascontiguousarray(half),
+            np.ascontiguousarray(ball_o),
+            np.ascontiguousarray(ball_r, dtype=np.float64),
+            float(tau),
+            self.rounding,
+        )
 
     def _threshold(self) -> float:
         """Nodes with a lower bound below this still need splitting."""
