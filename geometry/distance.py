@@ -499,10 +499,17 @@ def segments_tree_nearest(
     centre,
     radius,
     roots,
+    hints,
 ):
     """Closest points between each segment p0[k]p1[k] and the triangles of node
     roots[k] of a median-split tree (`geometry.pieces.median_tree`): exact, as
     `segments_mesh_nearest_ranges`, in about log T triangle tests.
+
+    hints : (k,) a triangle to measure first (−1, or one outside the node: none),
+    e.g. the nearest one of a nearby segment; it only seeds the best distance, so
+    the result is the same exact minimum, found with fewer tests.
+    returns : distances (k,), nearest points on the segments and on the triangles
+    (k, 3) each, and the nearest triangles (k,)
 
     children : (N, 2) int (−1 for a leaf); centre, radius : (N, 3), (N,) a ball
     holding every triangle of each node; tri_start, tri_stop : (N,) its triangles.
@@ -518,6 +525,7 @@ def segments_tree_nearest(
     dist = np.empty(k_n)
     out_s = np.empty((k_n, 3))
     out_m = np.empty((k_n, 3))
+    out_t = np.full(k_n, -1, dtype=np.int64)
     pair = np.empty(6)
     keep = np.empty(6)
     stack = np.empty(256, dtype=np.int64)
@@ -528,6 +536,11 @@ def segments_tree_nearest(
         dx, dy, dz = a1[0] - a0[0], a1[1] - a0[1], a1[2] - a0[2]
         dd = dx * dx + dy * dy + dz * dz
         best = np.inf
+        h = hints[k]
+        if h >= tri_start[roots[k]] and h < tri_stop[roots[k]]:
+            best = segment_triangle_s(a0, a1, vertices, triangles[h], pair)
+            keep[:] = pair
+            out_t[k] = h
         top = 0
         stack[0] = roots[k]
         gaps[0] = -np.inf
@@ -555,6 +568,7 @@ def segments_tree_nearest(
                     if d2 < best:
                         best = d2
                         keep[:] = pair
+                        out_t[k] = t
                 if best == 0.0:
                     break
                 continue
@@ -572,7 +586,7 @@ def segments_tree_nearest(
         dist[k] = np.sqrt(best)
         out_s[k] = keep[:3]
         out_m[k] = keep[3:]
-    return dist, out_s, out_m
+    return dist, out_s, out_m, out_t
 
 
 @njit(cache=True, nogil=True, inline="always")

@@ -77,7 +77,7 @@ _TILT_STEPS = 5
 # Bisection steps of the tilted plane's angle once a Newton step has passed.
 _TILT_BISECTIONS = 2
 # Gradient steps of the upper bound's polish, and step halvings per step.
-_POLISH_STEPS = 12
+_POLISH_STEPS = 4
 _POLISH_HALVINGS = 5
 
 
@@ -543,7 +543,8 @@ class _PairSearch:
         self.hi0 = np.concatenate([ws.position_max, ws.angle_max, hi_q[self.dims]])
         self.split_dims = np.flatnonzero(self.hi0 > self.lo0)
         self.best: Witness | None = None
-        self.heap: list | None = None  # open nodes (bound, counter, lo, hi, score)
+        # open nodes (bound, counter, lo, hi, score, nearest triangle at the centre)
+        self.heap: list | None = None
         self.counter = 0
         self.nodes = 0
         self.clearance = options.clearance
@@ -633,17 +634,18 @@ class _PairSearch:
                 link_base=p + rot @ pl,
             )
 
-    def _centres(self, x: np.ndarray):
+    def _centres(self, x: np.ndarray, hints: np.ndarray | None = None):
         """The cable at poses x (k, D) against the link at their configurations:
         exact distances (k,), nearest points on the cable axis and on the mesh
         (k, 3) each, platform frame; also R(θ), A = R(θ)ᵀ(a − p) and the link's
-        placements. Keeps the best as the pair's witness (an attained value)."""
+        placements, and the nearest triangles (k,) (``hints``: see `_nearest`). Keeps
+        the best as the pair's witness (an attained value)."""
         k = x.shape[0]
         rots = self.euler.matrices(x[:, 3:6])
         ends = np.einsum("ki,kij->kj", self.anchor - x[:, :3], rots)  # A = Rᵀ(a − p)
         tfs = self.place(x[:, 6:])
         root = np.zeros(k, dtype=np.int64)
-        dist, s_pt, m_pt = self._nearest(tfs[:, :3, :3], tfs[:, :3, 3], ends, root)
+        dist, s_pt, m_pt, tri = self._nearest(tfs[:, :3, :3], tfs[:, :3, 3], ends, root, hints)
         self.held = self._apex_held(tfs)
         inside = self.held == INSIDE
         if np.any(inside):  # the cable starts inside the link's solid: distance 0 there
@@ -654,7 +656,7 @@ class _PairSearch:
         if self.best is None or dist[j] < self.best.distance_m:
             q = self._configs(x[j : j + 1, 6:])[0]
             self._keep(float(dist[j]), x[j], q, s_pt[j], m_pt[j], rots[j])
-        return dist, s_pt, m_pt, rots, ends, tfs
+        return dist, s_pt, m_pt, rots, ends, tfs, tri
 
     def _apex_held(self, tfs: np.ndarray) -> np.ndarray:
         """(k,) containment of the cable's platform anchor b_i in the link's solid at
@@ -682,7 +684,7 @@ class _PairSearch:
         """
         lo, hi = self.lo0, self.hi0
         width = np.where(hi > lo, hi - lo, 0.0)
-        dist, s_pt, m_pt, _, ends, _ = self._centres(x[None])
+        dist, s_pt, m_pt, _, ends, _, tri = self._centres(x[None])
         f = float(dist[0])
         for _ in range(_POLISH_STEPS):
             if f <= 0.0:
@@ -706,18 +708,19 @@ class _PairSearch:
             # the best that improves on f is taken.
             steps = 0.25 / scale * 0.25 ** np.arange(_POLISH_HALVINGS)
             cand = np.clip(x[None] - steps[:, None] * (width * width * grad)[None], lo, hi)
-            d2, s2, m2, _, e2, _ = self._centres(cand)
+            d2, s2, m2, _, e2, _, t2 = self._centres(cand, np.repeat(tri, _POLISH_HALVINGS))
             j = int(np.argmin(d2))
             if not float(d2[j]) < f:
                 return
             x, f = cand[j], float(d2[j])
-            s_pt, m_pt, ends = s2[j : j + 1], m2[j : j + 1], e2[j : j + 1]
+            s_pt, m_pt, ends, tri = s2[j : j + 1], m2[j : j + 1], e2[j : j + 1], t2[j : j + 1]
 
-    def evaluate(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Sub-boxes (k, D) → lower bounds (k,) and split scores (k, D); updates the best."""
+    def evaluate(self, lo: np.ndarray, hi: np.ndarray, hints: np.ndarray | None = None):
+        """Sub-boxes (k, D) → lower bounds (k,), split scores (k, D) and the nearest
+        triangles at their centres (k,), the next hints (`_nearest`); updates the best."""
         x_c = 0.5 * (lo + hi)
         half = 0.5 * (hi - lo) + _HALF_ULPS * EPS * (np.abs(lo) + np.abs(hi))
-        dist, s_pt, m_pt, _, ends, tfs = self._centres(x_c)
+        dist, s_pt, m_pt, _, ends, tfs, tri = self._centres(x_c, hints)
         frames = subbox_frames(
             self.anchor, self.euler, lo[:, :3], hi[:, :3], lo[:, 3:6], hi[:, 3:6]
         )
@@ -729,7 +732,7 @@ class _PairSearch:
         lower = np.where(dist > 0.0, np.maximum(np.maximum(lower, self.floor), 0.0), 0.0)
         # b_i within rounding of a closed link's surface, or in a cavity: not certified.
         lower = np.where(self.held == UNDETERMINED, 0.0, lower)
-        return lower, score
+        return lower, score, tri
 
     def _tree_bound(self, nodes, dist, s_pt, m_pt):
         """Bounds (k,) and scores over the piece tree: the root first (its nearest
@@ -749,7 +752,9 @@ class _PairSearch:
         levels = []
         while True:
             if levels:
-                d, sp, mp = self._nearest(nodes.lrot[rows], nodes.lt[rows], nodes.ends[rows], piece)
+                d, sp, mp, _ = self._nearest(
+                    nodes.lrot[rows], nodes.lt[rows], nodes.ends[rows], piece
+                )
             b, sc = self._piece_bound(nodes, rows, piece, d, sp, mp, tau)
             refine = np.flatnonzero((b < threshold) & (d > 0.0) & (tree.children[piece, 0] >= 0))
             if refine.shape[0] == 0:
@@ -792,14 +797,18 @@ class _PairSearch:
             self._cover = frontier
         return self._cover
 
-    def _nearest(self, lrot, lt, ends, piece):
+    def _nearest(self, lrot, lt, ends, piece, hints=None):
         """The cables b → ends (k, 3) against the triangles of pieces ``piece`` (k,)
         of the link placed at (lrot, lt): (d, cable point, mesh point), platform
-        frame; exact, hence attained."""
+        frame; exact, hence attained. hints : (k,) a triangle per cable to measure
+        first (the nearest of the parent node's centre cable), or None; also returns
+        the nearest triangles (k,)."""
         tree = self.pieces
         to_link = lambda pts: np.einsum("kji,kj->ki", lrot, pts - lt)  # noqa: E731
         apex = np.broadcast_to(self.apex, ends.shape)
-        d, s_pt, m_pt = segments_tree_nearest(
+        if hints is None:
+            hints = np.full(ends.shape[0], -1, dtype=np.int64)
+        d, s_pt, m_pt, tri = segments_tree_nearest(
             np.ascontiguousarray(to_link(apex)),
             np.ascontiguousarray(to_link(ends)),
             self.verts,
@@ -812,10 +821,11 @@ class _PairSearch:
             tree.node_centre,
             tree.node_radius,
             np.ascontiguousarray(piece, dtype=np.int64),
+            np.ascontiguousarray(hints, dtype=np.int64),
         )
         s_pt = np.einsum("kij,kj->ki", lrot, s_pt) + lt
         m_pt = np.einsum("kij,kj->ki", lrot, m_pt) + lt
-        return d, s_pt, m_pt
+        return d, s_pt, m_pt, tri
 
     def _piece_bound(self, nodes, rows, piece, dist, s_pt, m_pt, tau):
         """Lower bounds on the distance from every cable of nodes ``rows`` to pieces
@@ -1009,9 +1019,9 @@ class _PairSearch:
         left to split: zero-width boxes)."""
         opts = self.options
         if self.heap is None:
-            lower, score = self.evaluate(self.lo0[None, :], self.hi0[None, :])
+            lower, score, tri = self.evaluate(self.lo0[None, :], self.hi0[None, :])
             self._polish_best()
-            self.heap = [(float(lower[0]), 0, self.lo0, self.hi0, score[0])]
+            self.heap = [(float(lower[0]), 0, self.lo0, self.hi0, score[0], int(tri[0]))]
             self.counter, self.nodes = 1, 1
         heap = self.heap
         next_report = (self.nodes // opts.progress_every + 1) * opts.progress_every
@@ -1049,14 +1059,16 @@ class _PairSearch:
             lo_b = np.stack([lo, lo2], axis=1).reshape(-1, lo.shape[1])
             hi_b = np.stack([hi1, hi], axis=1).reshape(-1, lo.shape[1])
             before = self.best.distance_m
-            bounds, scores = self.evaluate(lo_b, hi_b)
+            hints = np.repeat([p[5] for p in picked], 2)
+            bounds, scores, tris = self.evaluate(lo_b, hi_b, hints)
             # a child's minimum is at least its parent's bound (docs/exact.md §3)
             parent = np.repeat([p[0] for p in picked], 2)
             bounds = np.maximum(bounds, parent)
             if self.best.distance_m < before:
                 self._polish_best()
             for j in range(lo_b.shape[0]):
-                heapq.heappush(heap, (float(bounds[j]), self.counter, lo_b[j], hi_b[j], scores[j]))
+                entry = (float(bounds[j]), self.counter, lo_b[j], hi_b[j], scores[j], int(tris[j]))
+                heapq.heappush(heap, entry)
                 self.counter += 1
             self.nodes += lo_b.shape[0]
 

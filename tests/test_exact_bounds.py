@@ -189,7 +189,7 @@ def test_tilted_planes_hold_every_sampled_cable(stabilizer):
     for cable, ell in ((0, 2), (5, 2), (6, 1), (3, 0)):
         s = pair_search(spans, sweep, cable, ell)
         lo, hi = random_subboxes(s, rng, 24)
-        dist, s_pt, m_pt, _, ends, _ = s._centres(0.5 * (lo + hi))
+        dist, s_pt, m_pt, _, ends, _, _ = s._centres(0.5 * (lo + hi))
         n = (m_pt - s_pt) / dist[:, None]
         frames = subbox_frames(s.anchor, s.euler, lo[:, :3], hi[:, :3], lo[:, 3:6], hi[:, 3:6])
         normals, shares = s._tilt(n, ends, frames, np.arange(lo.shape[0]))
@@ -210,7 +210,7 @@ def test_cut_cable_is_farther_than_tau_from_the_link(stabilizer):
         lo, hi = random_subboxes(s, rng, 24)
         x_c = 0.5 * (lo + hi)
         half = 0.5 * (hi - lo)
-        _, _, _, _, ends, tfs = s._centres(x_c)
+        _, _, _, _, ends, tfs, _ = s._centres(x_c)
         root = np.zeros(lo.shape[0], dtype=np.int64)
         ball_o, ball_r = s._ball(root, tfs[:, :3, :3], tfs[:, :3, 3], half[:, 6:])
         tau = 0.3

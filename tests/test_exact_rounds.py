@@ -53,7 +53,7 @@ def test_tree_nearest_matches_the_oracle_on_every_subtree():
         p1[: k // 5] = -p0[: k // 5]  # through the middle
         roots = rng.integers(0, n_nodes, k)
         roots[: k // 3] = 0
-        d, s_pt, m_pt = segments_tree_nearest(
+        args = (
             p0,
             p1,
             link.vertices,
@@ -67,11 +67,23 @@ def test_tree_nearest_matches_the_oracle_on_every_subtree():
             tree.node_radius,
             roots,
         )
+        none = np.full(k, -1, dtype=np.int64)
+        d, s_pt, m_pt, tri = segments_tree_nearest(*args, none)
         for j in range(k):
             tris = tree.triangles[tree.tri_start[roots[j]] : tree.tri_stop[roots[j]]]
             ref = segment_mesh_distance(p0[j], p1[j], link.vertices, tris)
             assert d[j] == pytest.approx(ref, abs=1e-12)
             assert np.linalg.norm(s_pt[j] - m_pt[j]) == pytest.approx(d[j], abs=1e-12)
+            assert tree.tri_start[roots[j]] <= tri[j] < tree.tri_stop[roots[j]]
+            one = segment_mesh_distance(p0[j], p1[j], link.vertices, tree.triangles[tri[j]][None])
+            assert one == pytest.approx(d[j], abs=1e-12)  # the nearest triangle it names
+        # a hint (any triangle, inside the node or not) seeds the search only: the
+        # same exact minimum
+        hints = rng.integers(-1, tree.triangles.shape[0], k)
+        d2, _, _, _ = segments_tree_nearest(*args, hints)
+        assert np.allclose(d2, d, rtol=0.0, atol=1e-15)
+        d3, _, _, _ = segments_tree_nearest(*args, tri)  # the nearest itself as the hint
+        assert np.allclose(d3, d, rtol=0.0, atol=1e-15)
         # the tree's balls hold their triangles
         for node in rng.integers(0, n_nodes, 50):
             pts = link.vertices[tree.triangles[tree.tri_start[node] : tree.tri_stop[node]]]
