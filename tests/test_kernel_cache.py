@@ -5,6 +5,7 @@ interpreter, so that kernels compiled by other tests in this process cannot hide
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import shutil
 import subprocess
@@ -56,6 +57,11 @@ def test_warmup_compiles_every_kernel_of_the_package() -> None:
     assert "NOT COMPILED" not in result.stdout
     assert result.stdout.startswith("warm-up: ")
     assert int(result.stdout.split()[1]) >= 11  # kernels found in geometry/
+    # the bytecode of both packages is written too (a clone has none until imported)
+    assert "bytecode: written" in result.stdout
+    for module in ("geometry/exact.py", "service/cli/verify.py", "service/http/app.py"):
+        source = REPO / module
+        assert Path(importlib.util.cache_from_source(str(source))).exists(), module
 
 
 def test_a_fresh_cache_directory_is_seeded_from_the_shipped_kernels(tmp_path: Path) -> None:

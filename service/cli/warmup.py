@@ -2,8 +2,12 @@
 
 ``make`` runs it when it sets up a clone, the image build runs it, and the wheel is built
 after it, so the first real call of a fresh install does not compile (see
-`geometry.warmup` and `geometry.kernel_cache`). Prints one line; exit code 1 when a
-kernel is still not compiled afterwards (a kernel the warm-up problem does not reach).
+`geometry.warmup` and `geometry.kernel_cache`). It also writes the bytecode of the
+`geometry` and `service` packages where their directories are writable: a clone has none
+until a module is first imported, and compiling this project's modules cost a clone's
+first call about 0.5 s (pip writes it for a wheel at install time). Prints one line;
+exit code 1 when a kernel is still not compiled afterwards (a kernel the warm-up problem
+does not reach).
 """
 
 from __future__ import annotations
@@ -33,10 +37,27 @@ def run_warmup(args: argparse.Namespace) -> int:
     removed = kernel_cache.prune_stale() if args.prune else 0
     result = warm_up()
     where = sorted(cache_dirs())
+    compiled = _write_bytecode()
     print(
         f"warm-up: {result.kernels} kernels in {result.elapsed_s:.2f} s"
         + (f", {removed} stale cache files removed" if removed else "")
         + f"; cache: {', '.join(where) or 'none (not cached)'}"
+        + f"; bytecode: {'written' if compiled else 'not written (read-only)'}"
         + (f"; NOT COMPILED: {', '.join(result.uncompiled)}" if result.uncompiled else "")
     )
     return 1 if result.uncompiled else 0
+
+
+def _write_bytecode() -> bool:
+    """Compile the modules of `geometry` and `service` to bytecode next to them (what
+    Python would write on first import); False where a directory is not writable."""
+    import compileall
+
+    import geometry
+    import service
+
+    ok = True
+    for package in (geometry, service):
+        for path in package.__path__:
+            ok = bool(compileall.compile_dir(path, quiet=2)) and ok
+    return ok
