@@ -18,6 +18,8 @@ seconds (best of a few repeats where cheap) and nodes:
 * chains: held-out revolute–prismatic–revolute scenes (benchmarks/exact_scenes.py,
   seeds 1000–1005), clearance to 0.5 mm with 50,000 nodes per pair: pairs left
   open and the widest interval (target: every pair closes);
+* full turns: CoGiRo with ±180° about every axis, certified spans (target <= 1 s)
+  and the stabilizer's exact decide (target <= 2 s);
 * workers (this tree only; the baseline has one core): the 24-pair stabilizer
   clearance run with workers = 1 and 2, the throughput ratio (target >= 1.8×) and
   whether verdicts and bounds are identical.
@@ -146,6 +148,7 @@ def measure(root: Path, quick: bool) -> dict:
     opts = ExactOptions(clearance=True, tolerance_m=1e-4, max_nodes=200_000, time_limit_s=600)
     t, res = _timed(lambda: verify_exact(spans, sweep, opts), 1 if quick else 2)
     out["stabilizer_clearance"] = {"seconds": t, "tolerance_m": 1e-4, **_summary(res, 1e-4)}
+    out["full_turns"] = full_turns(data, robot, sweep)
     if quick:
         return out
 
@@ -191,6 +194,31 @@ def measure(root: Path, quick: bool) -> dict:
         chains.append({"seed": seed, "seconds": t, **_summary(res, 5e-4)})
     out["chains_rpr"] = chains
     return out
+
+
+def full_turns(data: dict, robot, sweep) -> dict:
+    """CoGiRo with ±180° about every Euler axis (CASPR's model library): certified spans
+    at 1 µm (target <= 1 s) and the stabilizer's exact decide (target <= 2 s), 60 s
+    limit; each the best of 3 after a first call."""
+    from geometry.exact import ExactOptions, verify_exact
+    from geometry.spans import compute_spans
+    from geometry.workspace import workspace_from_dict
+
+    box = {**data["default_workspace"], "orientation": {"min": [-180.0] * 3, "max": [180.0] * 3}}
+    workspace = workspace_from_dict(box)
+    t_spans, spans = _timed(lambda: compute_spans(robot, workspace))
+    if t_spans < 10.0:
+        t_spans, spans = _timed(lambda: compute_spans(robot, workspace), 3)
+    opts = ExactOptions(time_limit_s=60)
+    t_first, res = _timed(lambda: verify_exact(spans, sweep, opts))
+    t, res = _timed(lambda: verify_exact(spans, sweep, opts), 3 if t_first < 10.0 else 1)
+    return {
+        "spans_seconds": t_spans,
+        "seconds_first": t_first,
+        "seconds": t,
+        "span_seconds": res.span.elapsed_s,
+        **_summary(res, 1e-3),
+    }
 
 
 def measure_workers(root: Path) -> dict:
@@ -267,6 +295,9 @@ def main() -> None:
                 )
             continue
         c, b = current[key], baseline[key]
+        if key == "full_turns":
+            spans_c, spans_b = c["spans_seconds"], b["spans_seconds"]
+            print(f"full turns, spans: {spans_c:.3f} s | baseline {spans_b:.3f} s")
         print(
             f"{key}: {c['seconds']:.3f} s, {c['nodes']} nodes, {c['verdicts']}, "
             f"{c['pairs_open']} open | baseline {b['seconds']:.3f} s, {b['nodes']} nodes, "
