@@ -531,6 +531,7 @@ class _PairSearch:
         self.pieces = _cached(link, piece_tree)
         self.closed = link.closed  # the solid of a closed non-convex link, or None
         self.equations = link.equations  # a convex link's hull, or None
+        self.hull_min, self.hull_max = link.hull.min(axis=0), link.hull.max(axis=0)
         self.held = np.zeros(0, dtype=np.int64)  # containment of b_i at the last centres
         self.margin = margin
         self.floor = floor
@@ -668,10 +669,15 @@ class _PairSearch:
         local = np.einsum("ki,kij->kj", self.apex - tfs[:, :3, 3], tfs[:, :3, :3])
         if self.closed is not None:
             return containment(self.closed, local)
+        held = np.full(local.shape[0], OUTSIDE, dtype=np.int64)
         if self.equations is not None:
-            excess = np.max(local @ self.equations[:, :3].T + self.equations[:, 3], axis=1)
-            return np.where(excess < -self.rounding, INSIDE, OUTSIDE)
-        return np.full(local.shape[0], OUTSIDE, dtype=np.int64)
+            # only a point within the hull's bounding box can be inside the hull
+            box = np.flatnonzero(np.all((local > self.hull_min) & (local < self.hull_max), axis=1))
+            if box.size:
+                eq = self.equations
+                excess = np.max(local[box] @ eq[:, :3].T + eq[:, 3], axis=1)
+                held[box] = np.where(excess < -self.rounding, INSIDE, OUTSIDE)
+        return held
 
     def polish(self, x: np.ndarray) -> None:
         """Projected gradient descent of the distance from pose x (D,) within the
