@@ -211,6 +211,33 @@ def test_two_workers_share_a_short_time_limit_soundly(stabilizer):
     sampled_soundness(robot, ws, sweep, res.pairs[1::4], 40, 13)
 
 
+def test_two_threads_running_workers_each_get_their_own_results(stabilizer):
+    """Each call forks its workers from its own runner: two threads, each running a
+    different exact verification on two workers at once, get the serial results."""
+    _, _, spans, sweep = stabilizer
+    runs = [
+        dict(clearance=True, tolerance_m=5e-3, max_nodes=200, time_limit_s=600.0),
+        dict(clearance=False, time_limit_s=600.0),
+    ]
+    serial = [verify_exact(spans, sweep, ExactOptions(**opts)) for opts in runs]
+    got: dict[int, list] = {0: [], 1: []}
+
+    def work(j: int) -> None:
+        for _ in range(2):
+            got[j].append(verify_exact(spans, sweep, ExactOptions(workers=2, **runs[j])))
+
+    threads = [threading.Thread(target=work, args=(j,)) for j in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    for j in range(2):
+        assert len(got[j]) == 2  # no thread failed
+        for res in got[j]:
+            for a, b in zip(serial[j].pairs, res.pairs, strict=True):
+                same_result(a, b)
+
+
 def test_cancel_stops_the_workers(stabilizer):
     """Cancelling a run on two workers raises `Cancelled` and leaves no worker behind."""
     _, _, spans, sweep = stabilizer
