@@ -76,8 +76,10 @@ _DESCEND = 3
 _TILT_STEPS = 5
 # Bisection steps of the tilted plane's angle once a Newton step has passed.
 _TILT_BISECTIONS = 2
-# Gradient steps of the upper bound's polish, and step halvings per step.
-_POLISH_STEPS = 4
+# Gradient steps of the upper bound's polish, and step halvings per step. Fewer steps
+# cost the stabilizer nothing, but with 4 the finned arm's cable 7 pair never found its
+# corner minimum (200,000 nodes, 2 mm open, against 1,085 nodes closed with 12).
+_POLISH_STEPS = 12
 _POLISH_HALVINGS = 5
 
 
