@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import bisect
 import heapq
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -216,12 +217,12 @@ def verify_exact(
     where they stopped, the time left shared again among them. Pairs that span
     mode proved clear keep that verdict (lower bound from span mode, upper bound
     attained at the workspace centre) unless ``clearance``. With ``workers`` > 1
-    the pairs run in that many worker processes, forked once per call, each
-    keeping the searches it ran; a pair's refine round starts as soon as no
-    decision waits. Each pair's search is the same pure function of the inputs
-    as in one process (a search stopped by its time share resumes exactly), so
-    verdicts and bounds are the same whenever the time limit does not stop a
-    search for good.
+    the pairs run in that many worker processes, forked once per call, each keeping
+    the searches it ran; a pair's refine round starts as soon as no decision waits,
+    the longest pairs of the last call first. Each pair's search is the same pure
+    function of the inputs as in one process (a search stopped by its time share
+    resumes exactly), so verdicts and bounds are the same whenever the time limit
+    does not stop a search for good.
     """
     options = options or ExactOptions()
     start = time.perf_counter()
@@ -250,8 +251,20 @@ def verify_exact(
             )
 
     outcomes: dict[int, dict] = {}
+    decided: dict[int, int] = {}  # the nodes of each pair's decision
+    keys = [(p.cable, p.link, bool(options.clearance)) for p in span.pairs]
     workers = min(options.workers, total)
-    pool = _Inline(runner, report, cancel) if workers <= 1 else _Workers(runner, workers, cancel)
+    if workers <= 1:
+        pool = _Inline(runner, report, cancel)
+
+        def rank(k: int, phase: str) -> int:  # one process: the pairs in order
+            return 0
+    else:
+        pool = _Workers(runner, workers, cancel)
+
+        def rank(k: int, phase: str) -> tuple:
+            return _worker_rank(keys[k], phase, outcomes.get(k))
+
     stop = True
     try:
         cap = options.pair_time_limit_s
@@ -265,12 +278,12 @@ def verify_exact(
             ]
 
         jobs = [(k, "decide") for k in range(total)]
-        again = short(_schedule(pool, jobs, outcomes, deadline, options, report))
+        again = short(_schedule(pool, jobs, outcomes, deadline, options, report, rank, decided))
         while again and time.perf_counter() < deadline:
             # Time that pairs finishing early left over goes to the pairs whose share
             # ran out, pass after pass, until none is left (docs/exact.md §6).
             jobs = [(k, "refine") for k in again]
-            again = short(_schedule(pool, jobs, outcomes, deadline, options, report))
+            again = short(_schedule(pool, jobs, outcomes, deadline, options, report, rank, decided))
         stop = False
     finally:
         pool.close(stop=stop)
@@ -307,6 +320,9 @@ def verify_exact(
                 witness_kind="collision" if verdict == "collision" else "closest_found",
             )
         )
+    for k, res in enumerate(results):
+        first = decided.get(k, res.nodes)
+        _remember(keys[k], first, res.nodes - first)
     return ExactVerification(
         pairs=tuple(results),
         config_names=tuple(sweep.names),
@@ -424,24 +440,22 @@ def _budget(
     return max_nodes, time_s
 
 
-def _schedule(pool, jobs, outcomes, deadline, options, report) -> list[int]:
-    """One pass over ``jobs`` ((pair, round) in order) on ``pool``, each pair within
-    its `_budget`; a decision whose outcome asks for more queues that pair's refine
-    round, which starts once no decision waits, the pairs with the most nodes first
-    (the costliest decisions tend to have the costliest refinements; on two workers
-    a long pair started last leaves the other idle). Returns the pairs whose refine
-    round ran, in order (docs/exact.md §6)."""
-    waiting = list(jobs)
+def _schedule(pool, jobs, outcomes, deadline, options, report, rank, decided) -> list[int]:
+    """One pass over ``jobs`` ((pair, round)) on ``pool``, each pair within its
+    `_budget`, in the order of ``rank(pair, round)`` (stable); a decision whose
+    outcome asks for more queues that pair's refine round, which starts once no
+    decision waits. Records each decision's nodes in ``decided``. Returns the pairs
+    whose refine round ran, in order (docs/exact.md §6)."""
+    waiting = sorted(jobs, key=lambda job: rank(*job))
     follow: list[tuple[int, str]] = []
     refined: list[int] = []
-    running = 0
+    running: dict[int, str] = {}  # pair → its round
 
     def used() -> int:
         return sum(o["nodes"] for o in outcomes.values())
 
-    def cost(job: tuple[int, str]) -> int:
-        out = outcomes.get(job[0])
-        return -out["nodes"] if out is not None else 0
+    def cost(job: tuple[int, str]):
+        return rank(*job)
 
     while waiting or follow or running:
         for w in pool.idle():
@@ -450,19 +464,49 @@ def _schedule(pool, jobs, outcomes, deadline, options, report) -> list[int]:
                 break
             k, phase = pool.pick(queue, w, cost)
             prev = outcomes.get(k)
-            budget = _budget(options, deadline, len(queue) + 1 + running, pool.size, used(), prev)
+            pending = len(queue) + 1 + len(running)
+            budget = _budget(options, deadline, pending, pool.size, used(), prev)
             pool.submit(w, k, phase, prev, budget)
-            running += 1
+            running[k] = phase
             if phase == "refine":
                 refined.append(k)
         for k, out in pool.collect():
-            running -= 1
+            if running.pop(k) == "decide":
+                decided[k] = out["nodes"]
             outcomes[k] = out
             best = out["best"].distance_m
             report(k, out["nodes"], min(out["lower"], best), best)
             if out["more"]:
                 bisect.insort(follow, (k, "refine"), key=cost)
     return refined
+
+
+# The nodes of each (cable, link, clearance) pair's rounds in the last calls, which
+# order the rounds on the workers, longest expected first (a long pair started last
+# leaves the other workers idle at the end; design loops call exact mode again and
+# again with alike inputs). They order the rounds only, never change a result.
+_LAST_NODES: dict[tuple[str, str, bool], dict[str, int]] = {}
+_LAST_NODES_SIZE = 4096
+_LAST_NODES_LOCK = threading.Lock()
+
+
+def _worker_rank(key: tuple[str, str, bool], phase: str, out: dict | None) -> tuple:
+    """Sort key of a pair's round on the workers: a pair not seen in an earlier call
+    first (its refine round by its decision's nodes, most first), then the others by
+    the nodes that round took last time, most first."""
+    with _LAST_NODES_LOCK:
+        last = _LAST_NODES.get(key)
+    if last is None:
+        return (0, -out["nodes"] if out is not None else 0)
+    return (1, -last[phase])
+
+
+def _remember(key: tuple[str, str, bool], decide: int, refine: int) -> None:
+    with _LAST_NODES_LOCK:
+        _LAST_NODES.pop(key, None)
+        if len(_LAST_NODES) >= _LAST_NODES_SIZE:
+            _LAST_NODES.pop(next(iter(_LAST_NODES)))
+        _LAST_NODES[key] = {"decide": decide, "refine": refine}
 
 
 class _Inline:

@@ -17,7 +17,14 @@ from test_exact_bounds import cogiro, scipy_ends
 from geometry.device import make_link
 from geometry.distance import segments_tree_nearest
 from geometry.errors import Cancelled, InputError
-from geometry.exact import ExactOptions, _PairRunner, _Workers, verify_exact
+from geometry.exact import (
+    _LAST_NODES,
+    ExactOptions,
+    _PairRunner,
+    _worker_rank,
+    _Workers,
+    verify_exact,
+)
 from geometry.pieces import piece_tree
 from geometry.spans import compute_spans
 from geometry.sweep import JointSweep
@@ -190,6 +197,27 @@ def test_a_search_resumes_in_either_worker_as_if_never_stopped(stabilizer):
             assert np.array_equal(out["best"].position_m, ref["best"].position_m)
     finally:
         pool.close()
+
+
+def test_workers_take_the_pairs_longest_last_time_first(stabilizer):
+    """Each call remembers the nodes of every pair's rounds; the workers of the next
+    call take the rounds in that order, most nodes first (pairs not seen before
+    first), and the results stay those of one process."""
+    _, _, spans, sweep = stabilizer
+    opts = dict(clearance=True, tolerance_m=5e-3, max_nodes=300, time_limit_s=600.0)
+    serial = verify_exact(spans, sweep, ExactOptions(**opts))
+    keys = [(p.cable, p.link, True) for p in serial.pairs]
+    for key, pair in zip(keys, serial.pairs, strict=True):
+        last = _LAST_NODES[key]
+        assert last["decide"] >= 0 and last["decide"] + last["refine"] == pair.nodes
+    order = sorted(range(len(keys)), key=lambda k: _worker_rank(keys[k], "refine", None))
+    refine = [_LAST_NODES[keys[k]]["refine"] for k in order]
+    assert refine == sorted(refine, reverse=True) and refine[0] > refine[-1]
+    unseen = ("no such cable", "arm_x", True)
+    assert _worker_rank(unseen, "refine", None) < _worker_rank(keys[order[0]], "refine", None)
+    both = verify_exact(spans, sweep, ExactOptions(workers=2, **opts))
+    for a, b in zip(serial.pairs, both.pairs, strict=True):
+        same_result(a, b)
 
 
 def test_two_workers_share_a_short_time_limit_soundly(stabilizer):
