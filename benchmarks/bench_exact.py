@@ -12,9 +12,9 @@ seconds (best of a few repeats where cheap) and nodes:
 * finned: the same arms with a box fin (non-convex, 1,292 triangles each); decide
   (target <= 0.1 s; span mode's share reported apart) and clearance to 1 mm
   (target <= 5 s);
-* big link: a non-convex U bracket subdivided to 36,864 triangles (the target is
-  about 100,000) on a two-joint chain under the platform; decide (target <= 1 s)
-  and clearance to 1 mm (target <= 10 s), 60 s limit each;
+* big link: a non-convex U bracket subdivided to 99,072 triangles (the target's
+  100,000, `big_link_device`) on a two-joint chain under the platform; decide
+  (target <= 1 s) and clearance to 1 mm (target <= 10 s), 60 s limit each;
 * chains: held-out revolute–prismatic–revolute scenes (benchmarks/exact_scenes.py,
   seeds 1000–1005), clearance to 0.5 mm with 50,000 nodes per pair: pairs left
   open and the widest interval (target: every pair closes);
@@ -28,6 +28,7 @@ Writes benchmarks/results/exact.json.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import platform
 import subprocess
@@ -66,26 +67,45 @@ def finned(device):
     return Device(device.name + "-finned", tuple(links), device.joints)
 
 
+def _subdivision_levels(base: tuple[int, ...], triangles: int) -> tuple[int, ...]:
+    """Per part, how often to subdivide it (each time ×4 its triangles) so that the
+    total comes nearest ``triangles``: the most even split among the nearest totals,
+    the first parts subdivided most."""
+    best = None
+    for levels in itertools.product(range(12), repeat=len(base)):
+        if list(levels) != sorted(levels, reverse=True):
+            continue
+        total = sum(b * 4**k for b, k in zip(base, levels, strict=True))
+        key = (abs(total - triangles), max(levels) - min(levels))
+        if best is None or key < best[0]:
+            best = (key, levels)
+    return best[1]
+
+
 def big_link_device(triangles: int = 100_000):
-    """A U bracket (three plates, subdivided while 4× its triangles stay within 1.2 ×
-    ``triangles``: 36,864 for the default) on a
-    two-joint chain (yaw, then pitch) hanging under CoGiRo's platform."""
+    """A U bracket of three plates on a two-joint chain (yaw, then pitch) hanging under
+    CoGiRo's platform. Each plate is a box subdivided (×4 its triangles each time) so
+    that the bracket's total is the nearest to ``triangles`` that such subdivisions
+    reach: 99,072 for the default (two plates of 49,152, the web of 768), 36,864 for
+    40,000; the Device's name says the count."""
     import trimesh
 
     from geometry.device import Device, Joint, make_link
 
-    parts = []
-    for size, at in (
+    plates = (
         ((0.3, 0.3, 0.03), (0.15, 0.0, 0.12)),
         ((0.3, 0.3, 0.03), (0.15, 0.0, -0.12)),
         ((0.03, 0.3, 0.27), (0.0, 0.0, 0.0)),
-    ):
-        box = trimesh.creation.box(extents=size)
+    )
+    boxes = [trimesh.creation.box(extents=size) for size, _ in plates]
+    levels = _subdivision_levels(tuple(b.faces.shape[0] for b in boxes), triangles)
+    parts = []
+    for box, (_, at), level in zip(boxes, plates, levels, strict=True):
+        for _ in range(level):
+            box = box.subdivide()
         box.apply_translation(at)
         parts.append(box)
     mesh = trimesh.util.concatenate(parts)
-    while mesh.faces.shape[0] * 4 <= triangles * 1.2:
-        mesh = mesh.subdivide()
     base = trimesh.creation.box(extents=(0.05, 0.05, 0.05))
     links = (
         make_link("mount", base.vertices, base.faces),
@@ -99,7 +119,7 @@ def big_link_device(triangles: int = 100_000):
         Joint("yaw", "revolute", None, "mount", down, np.array([0.0, 0.0, 1.0]), -3.14, 3.14),
         Joint("pitch", "revolute", "mount", "gripper", elbow, np.array([0.0, 1.0, 0.0]), -0.8, 0.8),
     )
-    return Device("u-bracket-100k", links, joints)
+    return Device(f"u-bracket-{mesh.faces.shape[0]}", links, joints)
 
 
 def _timed(fn, repeats: int = 1):
