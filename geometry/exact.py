@@ -220,7 +220,7 @@ def verify_exact(
     start = time.perf_counter()
     deadline = start + options.time_limit_s
     if span is None:
-        span = verify_spans(spans, sweep, options.span_options())
+        span = verify_spans(spans, sweep, options.span_options(), prepass=True)
     if not spans.enclosure.certified:
         raise InputError("method", "exact mode needs certified spans (method 'certified')")
     runner = _PairRunner(spans, sweep, options, span)

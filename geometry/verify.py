@@ -16,6 +16,10 @@ by best-first branch and bound over the configuration box (docs/math.md §4–6)
   warm start leaves a gap). A non-convex link is split into clusters of
   triangles, each certified by its own plane or halfspace bound, so the bound
   stays tight. A link vertex inside P_i (halfspace test) means distance 0.
+  A non-convex link is first bounded by its hull (docs/math.md §9): the same
+  certificate on its hull vertices, with upper bounds attained at points of the
+  mesh; its triangles are asked only where the hull does not settle the placement,
+  so a big CAD link costs what a convex one does wherever its hull is clear.
   Where the clusters stay weak (the span passes through a hole of the link
   without touching it: a cluster's hull then holds part of the span), the exact
   distance between P_i and the link's surface at q_c (docs/math.md §8) is both
@@ -54,7 +58,14 @@ import numpy as np
 from scipy.spatial import ConvexHull
 
 from geometry import fcl_adapter
-from geometry.containment import INSIDE, OUTSIDE, UNDETERMINED, closed_mesh, containment
+from geometry.containment import (
+    INSIDE,
+    OUTSIDE,
+    UNDETERMINED,
+    ClosedMesh,
+    closed_mesh,
+    containment,
+)
 from geometry.device import Link
 from geometry.distance import (
     arc_extreme,
@@ -84,6 +95,15 @@ _CLUSTER_TRIANGLES = 128
 _COARSE_VERTICES = 512
 # Refinement steps of the certificate direction for convex links.
 _REFINE_STEPS = 4
+# Exact mode's pre-pass: triangles per pair that a non-convex link's full-mesh bounds
+# may visit (each placement costs the link's triangle count) where its hull does not
+# decide the pair; beyond them the pair is left to the exact search. About 50
+# placements of a 1,300-triangle link, none of a 100,000-triangle one.
+_PREPASS_MESH_TRIANGLES = 65_536
+# Exact mode's pre-pass: nodes per pair after which a decided pair stops even though
+# its interval is wider than the tolerance (the convex stabilizer's pairs close
+# within 20; a link on a chain of two joints may need 10^4).
+_PREPASS_CLOSING_NODES = 256
 
 
 @dataclass(frozen=True)
@@ -159,40 +179,56 @@ class SpanGeometry:
 class LinkGeometry:
     """FCL geometry of a link, its hull vertices and (non-convex) triangle clusters.
 
-    A convex link also gets a coarse FCL Convex on at most `_COARSE_VERTICES` of
-    its hull vertices: its hull lies inside the solid link, so any point of it is
-    a point of the link (an attained distance), and it only seeds the direction
-    that the certificate then refines on every hull vertex.
+    Every link gets a coarse FCL Convex on at most `_COARSE_VERTICES` of its hull
+    vertices. For a convex link that hull lies inside the solid link, so any point
+    of it is a point of the link (an attained distance), and it seeds the direction
+    that the certificate then refines on every hull vertex. For a non-convex link it
+    only seeds the direction of the hull's certificate (docs/math.md §9): its points
+    are not the link's. What grows with the triangle count (the FCL BVH, the
+    clusters, the closed solid, the triangle spheres, the edges) is built on first
+    use: a big link whose hull settles span mode never builds most of it.
     """
 
     def __init__(self, link: Link) -> None:
         self.link = link
         self.hull = np.ascontiguousarray(link.hull_vertices, dtype=np.float64)
         self.convex = bool(link.convex)
-        self.obj = fcl_adapter.collision_object(fcl_adapter.mesh(link.vertices, link.triangles))
-        self.clusters = None if self.convex else _clusters(link.vertices, link.triangles)
-        self.coarse = None
-        if self.convex:
-            k = self.hull.shape[0]
-            pick = np.unique(np.linspace(0, k - 1, min(k, _COARSE_VERTICES)).astype(np.int64))
-            try:
-                self.coarse = fcl_adapter.collision_object(_hull_convex(self.hull[pick]))
-            except Exception:  # flat subset: scipy cannot hull it; use the BVH mesh
-                self.coarse = None
+        k = self.hull.shape[0]
+        pick = np.unique(np.linspace(0, k - 1, min(k, _COARSE_VERTICES)).astype(np.int64))
+        try:
+            self.coarse = fcl_adapter.collision_object(_hull_convex(self.hull[pick]))
+        except Exception:  # flat subset: scipy cannot hull it; use the BVH mesh
+            self.coarse = None
         self.scale = float(np.abs(link.vertices).max()) + 1.0
-        # A closed non-convex link encloses a solid that its triangles do not show
-        # (a convex link's solid is its hull: `equations`).
-        self.closed = None if self.convex else closed_mesh(link.vertices, link.triangles)
-        # Contiguous mesh and its triangle spheres, for the witness re-check.
         self.vertices = np.ascontiguousarray(link.vertices, dtype=np.float64)
         self.triangles = np.ascontiguousarray(link.triangles, dtype=np.int64)
-        self.spheres = triangle_spheres(self.vertices, self.triangles)
         self.equations = None
         if self.convex:
             try:
                 self.equations = ConvexHull(self.hull).equations
             except Exception:  # flat hull: holds no span vertex in its interior
                 self.equations = None
+
+    @functools.cached_property
+    def obj(self):
+        """FCL collision object of the link's triangle mesh (a BVH)."""
+        return fcl_adapter.collision_object(fcl_adapter.mesh(self.vertices, self.triangles))
+
+    @functools.cached_property
+    def clusters(self) -> _Clusters | None:
+        """A non-convex link's triangles in spatially coherent clusters (None if convex)."""
+        return None if self.convex else _clusters(self.vertices, self.triangles)
+
+    @functools.cached_property
+    def closed(self) -> ClosedMesh | None:
+        """The solid that a closed non-convex link encloses, which its triangles do not
+        show (a convex link's solid is its hull: `equations`); None otherwise."""
+        return None if self.convex else closed_mesh(self.vertices, self.triangles)
+
+    @functools.cached_property
+    def spheres(self) -> tuple[np.ndarray, np.ndarray]:
+        """Triangle spheres (centroids, radii) of the mesh, for exact point–mesh queries."""
+        return triangle_spheres(self.vertices, self.triangles)
 
     @functools.cached_property
     def edges(self) -> np.ndarray:
@@ -266,20 +302,37 @@ def _clusters(vertices: np.ndarray, triangles: np.ndarray) -> _Clusters:
 
 
 class PairOracle:
-    """Certified distance bounds between one span and one link at one placement."""
+    """Certified distance bounds between one span and one link at one placement.
 
-    def __init__(self, span: SpanGeometry, link: LinkGeometry, slack: float) -> None:
+    mesh_budget : None (span mode), or exact mode's pre-pass: the triangles that the
+        full-mesh bounds of a non-convex link may still visit for this pair (each use
+        costs the link's triangle count). Where the hull does not settle a placement
+        and its bound does not exceed ``margin`` either, a spent budget leaves the
+        placement to the exact search and sets ``stuck`` (docs/math.md §9).
+    """
+
+    def __init__(
+        self,
+        span: SpanGeometry,
+        link: LinkGeometry,
+        slack: float,
+        mesh_budget: int | None = None,
+        margin: float = 0.0,
+    ) -> None:
         self.span = span
         self.link = link
         self.slack = slack
         self.queries = 0
         self.rounding = _PLANE_ROUNDING * (span.scale + link.scale + 1.0)
+        self.mesh_budget = mesh_budget
+        self.margin = margin
+        self.stuck = False
 
     def evaluate(self, tf: np.ndarray, hint: np.ndarray | None = None):
         """→ (lower, upper, p_span, p_link, n) for the link placed by tf (4, 4).
 
         hint : a certificate direction from a neighbouring placement (the parent
-        sub-box). For a convex link it warm-starts the refinement without an FCL
+        sub-box). It warm-starts the refinement on the link's hull without an FCL
         query; FCL is asked only when that does not close the bounds.
 
         FCL supplies a candidate nearest point on the link (its nearest-point
@@ -287,20 +340,24 @@ class PairOracle:
         span is taken as the link's). Its exact closest point on the span gives
         an upper bound and a certificate direction n. For a convex link the
         direction is refined: the link's extreme vertex along −n, and its exact
-        closest span point, give a new attained distance and a new n.
+        closest span point, give a new attained distance and a new n. A non-convex
+        link is bounded by its hull first (docs/math.md §9), by its mesh only where
+        the hull does not settle the placement (`_mesh_bounds`).
         """
         rot, t = tf[:3, :3], tf[:3, 3]
         probe = rot @ self.link.hull[0] + t
         if self.span.excess(probe) <= 0:
             p_span, _ = self.span.closest(probe)
             return 0.0, 0.0, p_span, probe, None
-        if self.link.convex and hint is not None:
+        if not self.link.convex:
+            return self._non_convex_bounds(rot, t, tf, hint, probe)
+        if hint is not None:
             warm = self._refine(rot, t, hint, np.inf, probe, probe)
             if warm[1] == 0.0:
                 return 0.0, 0.0, warm[2], warm[3], None
             if warm[1] - warm[0] <= self.slack / 2:
                 return warm
-        if self.link.convex and self.link.coarse is not None:
+        if self.link.coarse is not None:
             found = self._convex_bounds(self.link.coarse, rot, t, tf)
             if found is None:
                 # The coarse hull (inside the solid link) meets the span: the
@@ -313,6 +370,105 @@ class PairOracle:
                 return precise or found or (0.0, 0.0, probe, probe, None)
             best = precise if precise[1] <= found[1] else found
             return max(found[0], precise[0]), best[1], best[2], best[3], best[4]
+        return self._mesh_bounds(rot, t, tf, outside=False)
+
+    def _non_convex_bounds(self, rot, t, tf, hint, probe):
+        """Bounds of a non-convex link: its hull's (`_hull_bounds`) where they close
+        to half the slack; otherwise the mesh's as well (`_mesh_bounds`), the larger
+        lower bound and the smaller attained upper bound of the two. With a spent
+        `mesh_budget` (exact mode's pre-pass) the hull's bounds alone, and ``stuck``
+        where they do not exceed the margin."""
+        hull = self._hull_bounds(rot, t, tf, hint, probe)
+        if hull is not None and hull[1] - hull[0] <= self.slack / 2:
+            return hull
+        meets = hull is None or hull[0] <= 0.0
+        if meets:
+            # The hull meets the span (or nearly): a link vertex inside it is a contact.
+            touch = self._vertex_bounds(rot, t)
+            if touch[1] == 0.0:
+                return touch
+            hull = hull or touch
+        if self.mesh_budget is not None:
+            if hull[0] > self.margin:
+                return hull  # the hull decides: exact mode's pre-pass need not close
+            cost = int(self.link.triangles.shape[0])
+            if self.mesh_budget < cost:
+                self.stuck = True
+                return hull
+            self.mesh_budget -= cost
+        mesh = self._mesh_bounds(rot, t, tf, outside=not meets)
+        best = mesh if mesh[1] <= hull[1] else hull
+        if best[1] == 0.0:
+            return 0.0, 0.0, best[2], best[3], None
+        lower = max(hull[0], mesh[0])
+        n = hull[4] if (mesh[4] is None or hull[0] >= mesh[0]) else mesh[4]
+        return min(lower, best[1]), best[1], best[2], best[3], n
+
+    def _hull_bounds(self, rot, t, tf, hint, probe):
+        """(lower, upper, p_span, p_link, n) of a non-convex link from its hull
+        (docs/math.md §9), or None when FCL finds the coarse hull meeting the span
+        and no hint gave a bound. lower: the plane certificate on every hull vertex
+        (the link lies in its hull); upper: attained at link points only, hull
+        vertices (they are link vertices) and the mesh point nearest FCL's point on
+        the coarse hull (an exact point–mesh query, asked only when the vertices
+        leave a gap)."""
+        span, link = self.span, self.link
+        best = None
+        if hint is not None:
+            best = self._refine(rot, t, hint, np.inf, probe, probe)
+            if best[1] == 0.0 or best[1] - best[0] <= self.slack / 2:
+                return best
+        if link.coarse is None:
+            return best
+        fcl_adapter.set_transform(link.coarse, tf)
+        d, pa, pb = fcl_adapter.distance(span.obj, link.coarse, signed=False)
+        self.queries += 1
+        if d <= 0:
+            return best
+        p_hull = pb if span.excess(pb) >= span.excess(pa) else pa
+        q, dq = span.closest(p_hull)
+        if dq == 0.0:
+            return best
+        up, ps, pl = (np.inf, probe, probe) if best is None else best[1:4]
+        found = self._refine(rot, t, (p_hull - q) / dq, up, ps, pl)
+        lower, upper, ps, pl, n = found
+        if upper == 0.0:
+            return found
+        if best is not None and best[0] > lower:
+            lower, n = best[0], best[4]
+        if upper - lower > self.slack / 2:
+            # An attained distance at the mesh point nearest FCL's hull point: where
+            # the link's surface covers the hull there, it closes the gap.
+            local = (p_hull - t) @ rot
+            _, _, m = segments_mesh_nearest(
+                local[None], local[None], link.vertices, link.triangles, *link.spheres
+            )
+            pm = rot @ m[0] + t
+            qm, dm = span.closest(pm)
+            if dm < upper:
+                upper, ps, pl = dm, qm, pm
+            if upper == 0.0:
+                return 0.0, 0.0, ps, pl, None
+        return min(lower, upper), upper, ps, pl, n
+
+    def _vertex_bounds(self, rot, t):
+        """(0, upper, p_span, p_link, None): a link vertex inside the span (halfspace
+        test) gives the attained contact (0, 0); otherwise the vertex with the
+        smallest halfspace excess gives the attained upper bound."""
+        pts = self.link.vertices @ rot.T + t
+        excess = np.max(pts @ self.span.normals.T - self.span.offsets, axis=1)
+        k = int(np.argmin(excess))
+        if excess[k] <= 0:
+            p_span, _ = self.span.closest(pts[k])
+            return 0.0, 0.0, p_span, pts[k], None
+        p_span, upper = self.span.closest(pts[k])
+        return 0.0, upper, p_span, pts[k], None
+
+    def _mesh_bounds(self, rot, t, tf, outside: bool):
+        """Bounds from the link's mesh (FCL's BVH, then the clusters' planes and, where
+        they stay weak, the exact span–surface distance). outside : the span is known
+        to lie outside the link's solid (its hull's certificate is positive), so
+        containment is not asked."""
         fcl_adapter.set_transform(self.link.obj, tf)
         d, pa, pb = fcl_adapter.distance(self.span.obj, self.link.obj, signed=False)
         self.queries += 1
@@ -323,7 +479,7 @@ class PairOracle:
         p_span, upper = self.span.closest(p_link)
         if upper == 0.0:
             return 0.0, upper, p_span, p_link, None
-        held = self._apex_held(rot, t)
+        held = OUTSIDE if outside else self._apex_held(rot, t)
         if held == INSIDE:  # the span, apart from the surface, lies in the closed link
             apex = self.span.poly.apex
             return 0.0, 0.0, apex, apex, None
@@ -521,6 +677,7 @@ def verify_spans(
     sweep: Sweep,
     options: VerifyOptions | None = None,
     progress: Callable[[int, int], None] | None = None,
+    prepass: bool = False,
 ) -> Verification:
     """`verify` on a SpanSet: its polyhedra, cable names and cable radii."""
     return verify(
@@ -531,6 +688,7 @@ def verify_spans(
         options,
         progress,
         certified=spans.certified,
+        prepass=prepass,
     )
 
 
@@ -542,6 +700,7 @@ def verify(
     options: VerifyOptions | None = None,
     progress: Callable[[int, int], None] | None = None,
     certified: bool = True,
+    prepass: bool = False,
 ) -> Verification:
     """Certified clearance for every (cable, link) pair, in cable-major order.
 
@@ -551,6 +710,13 @@ def verify(
     progress : called as progress(pairs_done, pairs_total)
     certified : the polyhedra hold every cable position of the workspace; when not
         (sampled spans) a pair that would be "clear" is "uncertified"
+    prepass : exact mode's pre-pass (docs/math.md §9): a pair stops once its verdict
+        is decided and either its interval is closed or it has used
+        `_PREPASS_CLOSING_NODES` nodes (the interval may stay wider), and a
+        non-convex link's mesh is searched beyond its hull for at most
+        `_PREPASS_MESH_TRIANGLES` triangles per pair; a pair whose hull does not
+        settle it then stops "undecided", left to the exact search. Verdicts and
+        bounds stay certified.
     """
     options = options or VerifyOptions()
     start = time.perf_counter()
@@ -565,7 +731,8 @@ def verify(
     for i, span in enumerate(span_geoms):
         margin = float(cable_radii[i]) + options.safety_margin_m
         for ell, link in enumerate(links):
-            oracle = PairOracle(span, link, options.tolerance_m / 4)
+            budget = _PREPASS_MESH_TRIANGLES if prepass else None
+            oracle = PairOracle(span, link, options.tolerance_m / 4, budget, margin)
             res = _search_pair(
                 oracle,
                 sweep,
@@ -577,6 +744,7 @@ def verify(
                 margin,
                 options,
                 deadline,
+                prepass,
             )
             queries += oracle.queries
             if res["verdict"] == "clear" and not certified:
@@ -677,6 +845,7 @@ def _search_pair(
     margin: float,
     options: VerifyOptions,
     deadline: float,
+    prepass: bool = False,
 ) -> dict:
     tol = options.tolerance_m
     dims = np.flatnonzero((coeff > 0) & (hi_box > lo_box))
@@ -720,9 +889,10 @@ def _search_pair(
     while heap:
         low = heap[0][0]
         upper = best["upper"]
-        closed = low >= upper - tol
+        # Exact mode's pre-pass closes the interval only while it is cheap.
+        closed = low >= upper - tol or (prepass and nodes >= _PREPASS_CLOSING_NODES)
         decided = low > margin or upper <= margin
-        if closed and decided:
+        if (closed and decided) or oracle.stuck:
             break
         if nodes >= options.max_nodes or time.perf_counter() > deadline or dims.shape[0] == 0:
             break
@@ -786,13 +956,13 @@ def _recheck(oracle, tf, p_span, p_link, upper):
     held = link.equations is not None and bool(
         np.all(local @ link.equations[:, :3].T + link.equations[:, 3] <= allowance)
     )
-    if not held and link.closed is not None:  # a point of a closed link's solid
-        held = bool(containment(link.closed, local[None])[0] == INSIDE)
     if not held:
         near = segments_mesh_nearest(
             local[None], local[None], link.vertices, link.triangles, *link.spheres
         )
         held = float(near[0][0]) <= allowance
+    if not held and link.closed is not None:  # a point of a closed link's solid
+        held = bool(containment(link.closed, local[None])[0] == INSIDE)
     ok = (
         held
         and oracle.span.excess(ps) <= allowance
