@@ -54,18 +54,21 @@ class ClosedMesh:
 
 def is_closed_oriented(triangles: np.ndarray) -> bool:
     """Every directed edge appears once and its reverse once: closed and consistently
-    oriented (a 2-manifold without boundary, up to pinched vertices)."""
+    oriented (a 2-manifold without boundary, up to pinched vertices).
+
+    Each directed edge (a, b) is the integer key a·W + b (W = largest index + 1, exact
+    in int64 for any mesh within the device limits), so the test is a sort of 3T
+    integers: keys unique, and the sorted keys equal the sorted reversed keys."""
     t = np.asarray(triangles, dtype=np.int64)
     if t.shape[0] == 0:
         return False
-    directed = np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]])
-    uniq, counts = np.unique(directed, axis=0, return_counts=True)
-    if np.any(counts != 1):
-        return False
     width = int(t.max()) + 1
-    keys = uniq[:, 0] * width + uniq[:, 1]
-    rkeys = uniq[:, 1] * width + uniq[:, 0]
-    return bool(np.all(np.isin(rkeys, keys)))
+    tail = np.concatenate([t[:, 0], t[:, 1], t[:, 2]])
+    head = np.concatenate([t[:, 1], t[:, 2], t[:, 0]])
+    keys = np.sort(tail * width + head)
+    if np.any(keys[1:] == keys[:-1]):
+        return False
+    return bool(np.array_equal(keys, np.sort(head * width + tail)))
 
 
 def closed_mesh(vertices: np.ndarray, triangles: np.ndarray) -> ClosedMesh | None:

@@ -14,7 +14,14 @@ import numpy as np
 import pytest
 import trimesh
 
-from geometry.containment import INSIDE, OUTSIDE, UNDETERMINED, closed_mesh, containment
+from geometry.containment import (
+    INSIDE,
+    OUTSIDE,
+    UNDETERMINED,
+    closed_mesh,
+    containment,
+    is_closed_oriented,
+)
 from geometry.device import Device, Joint, make_link
 from geometry.euler import EulerConvention
 from geometry.exact import verify_exact
@@ -87,6 +94,33 @@ def test_containment_agrees_with_ray_parity_on_random_points():
     assert sure.mean() > 0.99  # only points within rounding of the surface are unsure
     np.testing.assert_array_equal(ours[sure] == INSIDE, theirs[sure])
     assert 50 < int(np.count_nonzero(theirs)) < 350  # both kinds occur
+
+
+def test_closed_and_oriented_agrees_with_trimesh_on_broken_meshes():
+    """`is_closed_oriented` (sorted integer edge keys) against trimesh's edge checks
+    (watertight: every edge in exactly two faces; winding consistent), an independent
+    implementation, on closed meshes and on the same meshes broken: a face missing, a
+    face flipped, a face repeated, two shells, one shell reversed."""
+    rng = np.random.default_rng(8)
+    cases = []
+    for mesh in (trimesh.creation.box(), trimesh.creation.icosphere(2), frame()):
+        f = np.asarray(mesh.faces, dtype=np.int64)
+        k = int(rng.integers(f.shape[0]))
+        flipped = f.copy()
+        flipped[k] = flipped[k, ::-1]
+        moved = np.asarray(mesh.vertices) + 5.0
+        cases += [(mesh.vertices, f), (mesh.vertices, np.delete(f, k, axis=0))]
+        cases += [(mesh.vertices, flipped), (mesh.vertices, np.concatenate([f, f[k : k + 1]]))]
+        two = np.concatenate([mesh.vertices, moved])
+        cases += [(two, np.concatenate([f, f + len(mesh.vertices)]))]
+        cases += [(two, np.concatenate([f, f[:, ::-1] + len(mesh.vertices)]))]
+    answers = []
+    for vertices, faces in cases:
+        ref = trimesh.Trimesh(vertices, faces, process=False)
+        theirs = bool(ref.is_watertight and ref.is_winding_consistent)
+        assert is_closed_oriented(faces) == theirs
+        answers.append(theirs)
+    assert 6 <= sum(answers) <= len(answers) - 6  # both answers occur
 
 
 def test_open_meshes_have_no_inside_and_cavities_are_undetermined():
