@@ -48,7 +48,7 @@ from geometry.options import ExactOptions
 from geometry.pieces import piece_tree
 from geometry.planes import cable_cut, frame_arrays, plane_bounds, tilt_planes
 from geometry.spans import SpanSet
-from geometry.sweep import JointSweep, Sweep
+from geometry.sweep import Sweep
 from geometry.tolerances import EPS
 from geometry.verify import (
     LinkGeometry,
@@ -56,6 +56,7 @@ from geometry.verify import (
     _cached,
     _revolute_coordinates,
     _revolute_placer,
+    chain_terms,
     verify_spans,
 )
 
@@ -565,38 +566,8 @@ class _PairSearch:
         self.rounding = _PLANE_ROUNDING_ULPS * EPS * (scale + 1.0)
 
     def _chain_terms(self, sweep: Sweep, ell: int):
-        """For a JointSweep whose moving coordinates of link ℓ are revolute or prismatic
-        joints on its chain: (joints, revolute (J′,), M (J′, J′)) with M_ab bounding
-        |∂_a∂_b y| for every point y of the link over the box (docs/exact.md §7);
-        None otherwise (the motion bound of docs/math.md §4–5 is used alone)."""
-        if not isinstance(sweep, JointSweep) or self.dims.shape[0] == 0:
-            return None
-        device = sweep.device
-        path = device.chain(ell)
-        joints = [device.moving[int(c)] for c in self.dims]
-        kinds = [device.joints[j].kind for j in joints]
-        if any(k not in ("revolute", "prismatic") for k in kinds) or any(
-            j not in path for j in joints
-        ):
-            return None
-        depth = [path.index(j) for j in joints]
-        revolute = np.array([k == "revolute" for k in kinds])
-        coeff = self.coeff[self.dims]
-        m = len(joints)
-        bound = np.zeros((m, m))
-        for a in range(m):
-            for b in range(m):
-                up, down = (a, b) if depth[a] <= depth[b] else (b, a)
-                if revolute[down]:
-                    # ∂_up of u × (y − o): rotating (up revolute) or not moving
-                    # (up prismatic) the lever; |·| <= the distance from axis down
-                    bound[a, b] = coeff[down] if (revolute[up] or up == down) else 0.0
-                else:
-                    # ∂_up of u_down: u_up × u_down (|·| <= 1), or 0
-                    bound[a, b] = 1.0 if (revolute[up] and up != down) else 0.0
-        children = [device.link_index[device.joints[j].child] for j in joints]
-        axes = np.array([device.joints[j].axis for j in joints], dtype=np.float64)
-        return children, axes, revolute, bound * (1.0 + 1e-12)
+        """`chain_terms` of link ℓ over this search's dependent coordinates."""
+        return chain_terms(sweep, ell, self.dims, self.coeff)
 
     def _joint_frames(self, q_dep: np.ndarray):
         """(k, J′, 3) axes u_j and (k, J′, 3) points o_j of the chain's joints at the

@@ -30,7 +30,10 @@ by best-first branch and bound over the configuration box (docs/math.md §4–6)
   extreme itself bounds the sub-box q_c ± h: along n each hull vertex moves on a
   sinusoid, so L(n) = min over hull vertices and |φ| <= h of n·y(φ) is exact
   (`swept_extremes`, docs/exact.md §1) and m ≥ L(n) − max n·w: a bound that is
-  tight at the root for most pairs, so the search closes with few nodes.
+  tight at the root for most pairs, so the search closes with few nodes. When
+  the coordinates are joints of the link's chain, the second-order bound of
+  docs/exact.md §7 on the hull vertices (docs/math.md §5) does the same for
+  chains of several joints.
 
 Sub-boxes whose lower bound is within the tolerance of the best upper bound are
 settled; the search stops when the interval is closed to the tolerance and the
@@ -69,6 +72,7 @@ from geometry.containment import (
 from geometry.device import Link
 from geometry.distance import (
     arc_extreme,
+    chain_extremes,
     closest_point_on_polyhedron,
     max_excess,
     polyhedron_mesh_nearest,
@@ -810,6 +814,13 @@ class SweepGeometry:
         self.coeffs = sweep.motion_bounds(self.lower[None, :], self.upper[None, :])[0]  # (L, J)
         self.revolute = _revolute_coordinates(sweep)
         self._placers: dict[tuple[int, int], tuple | None] = {}
+        self._chains: dict[int, tuple | None] = {}
+
+    def chain(self, ell: int, dims: np.ndarray):
+        """`chain_terms` of link ell over its moving coordinates ``dims``, built once."""
+        if ell not in self._chains:
+            self._chains[ell] = chain_terms(self.sweep, ell, dims, self.coeffs[ell])
+        return self._chains[ell]
 
     def placer(self, ell: int, coord: int, config):
         """`_revolute_placer` of link ell turned by coordinate coord (the other
@@ -834,6 +845,42 @@ def _revolute_coordinates(sweep: Sweep) -> np.ndarray:
     return np.zeros(j, dtype=bool)
 
 
+def chain_terms(sweep: Sweep, ell: int, dims: np.ndarray, coeff: np.ndarray):
+    """For a JointSweep whose coordinates ``dims`` (those moving link ℓ) are revolute or
+    prismatic joints on its chain: (children, axes (J′, 3), revolute (J′,), M (J′, J′))
+    with M_ab bounding |∂_a∂_b y| for every point y of the link over the box
+    (docs/exact.md §7; coeff : (J,) the link's motion coefficients over the box),
+    children the link index of each joint's child (its frame is the joint's) and axes
+    the joint axes in those frames; None otherwise (the motion bound of docs/math.md
+    §4–5 is used alone)."""
+    if not isinstance(sweep, JointSweep) or dims.shape[0] == 0:
+        return None
+    device = sweep.device
+    path = device.chain(ell)
+    joints = [device.moving[int(c)] for c in dims]
+    kinds = [device.joints[j].kind for j in joints]
+    if any(k not in ("revolute", "prismatic") for k in kinds) or any(j not in path for j in joints):
+        return None
+    depth = [path.index(j) for j in joints]
+    revolute = np.array([k == "revolute" for k in kinds])
+    coeff = coeff[dims]
+    m = len(joints)
+    bound = np.zeros((m, m))
+    for a in range(m):
+        for b in range(m):
+            up, down = (a, b) if depth[a] <= depth[b] else (b, a)
+            if revolute[down]:
+                # ∂_up of u × (y − o): rotating (up revolute) or not moving
+                # (up prismatic) the lever; |·| <= the distance from axis down
+                bound[a, b] = coeff[down] if (revolute[up] or up == down) else 0.0
+            else:
+                # ∂_up of u_down: u_up × u_down (|·| <= 1), or 0
+                bound[a, b] = 1.0 if (revolute[up] and up != down) else 0.0
+    children = [device.link_index[device.joints[j].child] for j in joints]
+    axes = np.array([device.joints[j].axis for j in joints], dtype=np.float64)
+    return children, axes, revolute, bound * (1.0 + 1e-12)
+
+
 def _search_pair(
     oracle: PairOracle,
     sweep: Sweep,
@@ -856,34 +903,66 @@ def _search_pair(
     if dims.shape[0] == 1 and bool(motion.revolute[dims[0]]):
         arc = motion.placer(ell, int(dims[0]), lambda v: _config(base, dims, v))
 
-    def place(values: np.ndarray) -> np.ndarray:
+    # Otherwise, joints of the link's chain: the second-order bound (docs/exact.md §7).
+    chain = motion.chain(ell, dims) if arc is None else None
+
+    def place(values: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """(k, 4, 4) the link's placements, and (k, J′, 4, 4) its chain's joint frames
+        on a joint chain (else None)."""
         if arc is not None:
-            return arc[0](values)
-        return sweep.link_transforms(_config(base, dims, values))[:, ell]
+            return arc[0](values), None
+        tfs = sweep.link_transforms(_config(base, dims, values))
+        return tfs[:, ell], (tfs[:, chain[0]] if chain is not None else None)
 
     hull = oracle.link.hull
+    hull_range = (np.zeros(1, dtype=np.int64), np.array([hull.shape[0]], dtype=np.int64))
     motion_c = coeff[dims]
     best = {"upper": np.inf}
 
-    def evaluate(lo: np.ndarray, hi: np.ndarray, tf_c: np.ndarray, hint):
+    def evaluate(lo: np.ndarray, hi: np.ndarray, tf_c: np.ndarray, frames, hint):
         half = 0.5 * (hi - lo)
         lower_c, upper_c, p_span, p_link, n = oracle.evaluate(tf_c, hint)
         if upper_c < best["upper"]:
             best.update(upper=upper_c, values=0.5 * (lo + hi), ps=p_span, pl=p_link)
         bound = lower_c - float(motion_c @ half)
+        rot, t = tf_c[:3, :3], tf_c[:3, 3]
         if arc is not None and n is not None:
             # Every hull vertex turned by |φ| <= h about the joint's axis (u, o): the
             # exact minimum of its sinusoid n·y(φ) (`arc_extreme`); the span lies
             # in n·x <= max n·w, so the plane separates it from the whole arc.
-            rot, t = tf_c[:3, :3], tf_c[:3, 3]
             _, swept = arc_extreme(hull, rot, t, n, arc[1], arc[2], float(half[0]))
             bound = max(bound, swept - oracle.span.support(n) - oracle.rounding)
+        if chain is not None and n is not None:
+            # Taylor with the Lagrange remainder on every hull vertex's n·y(q):
+            # n·y(q) >= n·y(q_c) − Σ_j |∂_j(n·y)(q_c)| h_j − ½ hᵀMh over the sub-box
+            # (docs/exact.md §7), the span again in n·x <= max n·w.
+            _, axes, revolute, second = chain
+            u = np.ascontiguousarray(np.einsum("jab,jb->ja", frames[:, :3, :3], axes))
+            o = np.ascontiguousarray(frames[:, :3, 3])
+            _, first, _ = chain_extremes(
+                hull,
+                *hull_range,
+                np.ascontiguousarray(rot)[None],
+                np.ascontiguousarray(t)[None],
+                np.ascontiguousarray(n)[None],
+                u[None],
+                o[None],
+                revolute,
+                np.ascontiguousarray(half)[None],
+            )
+            rounding = oracle.rounding + _PLANE_ROUNDING * (float(np.abs(t).max()) + 1.0)
+            allowance = rounding * (1.0 + float(half.sum()))
+            taylor = float(first[0]) - 0.5 * float(half @ second @ half) - allowance
+            bound = max(bound, taylor - oracle.span.support(n) - oracle.rounding)
         return max(bound, 0.0), n
 
     lo0, hi0 = lo_box[dims], hi_box[dims]
     heap: list = []
     counter = 0
-    root, n_root = evaluate(lo0, hi0, place(0.5 * (lo0 + hi0)[None])[0], None)
+    tf_root, frames_root = place(0.5 * (lo0 + hi0)[None])
+    root, n_root = evaluate(
+        lo0, hi0, tf_root[0], None if frames_root is None else frames_root[0], None
+    )
     heap.append((root, counter, lo0, hi0, n_root))
     nodes = 1
     while heap:
@@ -903,10 +982,11 @@ def _search_pair(
         hi1[k] = mid
         lo2, hi2 = lo.copy(), hi.copy()
         lo2[k] = mid
-        tf_new = place(np.stack([0.5 * (lo1 + hi1), 0.5 * (lo2 + hi2)]))
-        for lo_c, hi_c, tf_child in ((lo1, hi1, tf_new[0]), (lo2, hi2, tf_new[1])):
+        tf_new, frames_new = place(np.stack([0.5 * (lo1 + hi1), 0.5 * (lo2 + hi2)]))
+        for c, (lo_c, hi_c) in enumerate(((lo1, hi1), (lo2, hi2))):
             counter += 1
-            b, n_child = evaluate(lo_c, hi_c, tf_child, n_parent)
+            frames_c = None if frames_new is None else frames_new[c]
+            b, n_child = evaluate(lo_c, hi_c, tf_new[c], frames_c, n_parent)
             heapq.heappush(heap, (b, counter, lo_c, hi_c, n_child))
         nodes += 2
     best["q"] = _config(base, dims, best["values"][None])[0]

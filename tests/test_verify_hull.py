@@ -7,15 +7,20 @@ exact mode on a span through the gap of a U."""
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import trimesh
 from oracle import point_triangle_distance, polyhedron_mesh_distance
+from scipy.optimize import minimize
 from scipy.spatial import ConvexHull
 from scipy.spatial.transform import Rotation
 from test_verify_holes import device, spans, true_distance, u_bracket  # noqa: F401 (fixture)
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+from exact_scenes import chain_scene
 
 import geometry.verify as verify_module
 from geometry.device import Device, Joint, make_link
@@ -24,7 +29,14 @@ from geometry.polyhedron import span_polyhedron
 from geometry.robot import robot_from_dict
 from geometry.spans import compute_spans
 from geometry.sweep import JointSweep
-from geometry.verify import LinkGeometry, PairOracle, SpanGeometry, VerifyOptions, verify_spans
+from geometry.verify import (
+    LinkGeometry,
+    PairOracle,
+    SpanGeometry,
+    SweepGeometry,
+    VerifyOptions,
+    verify_spans,
+)
 from geometry.workspace import workspace_from_dict
 
 
@@ -132,3 +144,51 @@ def test_prepass_keeps_span_modes_verdicts_with_sound_wider_intervals():
         assert b.lower_m <= a.upper_m and a.lower_m <= b.upper_m
         if b.upper_m - b.lower_m > 1e-3:
             assert b.nodes >= verify_module._PREPASS_CLOSING_NODES
+
+
+@pytest.mark.parametrize(("seed", "kinds"), [(1, "RPR"), (2, "RRR")])
+def test_span_mode_on_a_joint_chain_never_beats_sampling_with_local_optimisation(seed, kinds):
+    """Span mode bounds a sub-box of a joint chain by the second-order bound of
+    docs/exact.md §7 as well: on held-out chain scenes (benchmarks/exact_scenes.py), no
+    configuration found by dense sampling and L-BFGS-B polishing comes nearer the span
+    than a pair's lower bound (tests/oracle.py's brute-force polyhedron–mesh distance),
+    and the upper bound is the distance at the witness."""
+    robot, ws, sweep = chain_scene(seed, kinds)
+    chain_spans = compute_spans(robot, ws)
+    motion = SweepGeometry(sweep)
+    res = verify_spans(chain_spans, sweep, VerifyOptions(tolerance_m=1e-3))
+    rng = np.random.default_rng(seed)
+    lo, hi = np.asarray(sweep.lower, float), np.asarray(sweep.upper, float)
+    chains = 0
+    for pair in res.pairs:
+        assert pair.verdict != "undecided" and pair.upper_m - pair.lower_m <= 1e-3
+    # The two nearest pairs that are not in contact, against the oracle (18 ms a call).
+    near = sorted((p for p in res.pairs if p.lower_m > 0), key=lambda p: p.lower_m)[:2]
+    for pair in near:
+        i, ell = robot.names.index(pair.cable), sweep.device.link_index[pair.link]
+        poly, link = chain_spans.polyhedra[i], sweep.device.links[ell]
+        dims = np.flatnonzero((motion.coeffs[ell] > 0) & (hi > lo))
+        chains += motion.chain(ell, dims) is not None and dims.shape[0] >= 2
+
+        def distance(q, poly=poly, link=link, ell=ell):
+            tf = sweep.link_transforms(np.clip(q, lo, hi)[None])[0, ell]
+            v = link.vertices @ tf[:3, :3].T + tf[:3, 3]
+            return polyhedron_mesh_distance(
+                poly.vertices, poly.triangles(), poly.normals, poly.offsets, v, link.triangles
+            )
+
+        qs = rng.uniform(lo, hi, (60, lo.shape[0]))
+        qs[:20] = np.where(rng.integers(0, 2, (20, lo.shape[0])).astype(bool), hi, lo)
+        values = np.array([distance(q) for q in qs])
+        assert values.min() >= pair.lower_m, pair
+        bounds = list(zip(lo, hi, strict=True))
+        polished = minimize(
+            distance,
+            qs[np.argmin(values)],
+            method="L-BFGS-B",
+            bounds=bounds,
+            options={"maxiter": 20},
+        )
+        assert polished.fun >= pair.lower_m, pair
+        assert distance(pair.witness) == pytest.approx(pair.upper_m, abs=1e-9)
+    assert chains >= 1 and len(near) == 2  # the chain bound was in use
