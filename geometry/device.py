@@ -309,13 +309,21 @@ def make_link(
     if t.shape[0] == 0:
         raise InputError(field, f"all {dropped} triangles are degenerate (zero area)")
     hull_vertices, hull_volume = _hull(v)
-    convex = is_closed_oriented(t) and abs(hull_volume - abs(_mesh_volume(v, t))) <= (
-        CONVEX_VOLUME_REL * hull_volume
-    )
+    convex = is_convex_solid(v, t, hull_volume)
     v = np.ascontiguousarray(v)
-    return Link(
-        str(name), v, t, hull_vertices, bool(convex and hull_volume > 0), dropped, float(enlarged_m)
-    )
+    return Link(str(name), v, t, hull_vertices, convex, dropped, float(enlarged_m))
+
+
+def is_convex_solid(v: np.ndarray, t: np.ndarray, hull_volume: float | None = None) -> bool:
+    """Whether triangles t (T, 3) into vertices v (V, 3) are closed and consistently
+    oriented and enclose the volume of the hull of v (``hull_volume``, computed when
+    None) to CONVEX_VOLUME_REL relative, a positive one: (numerically) their own hull."""
+    if not is_closed_oriented(t):
+        return False
+    if hull_volume is None:
+        hull_volume = _hull(v)[1]
+    gap = abs(hull_volume - abs(_mesh_volume(v, t)))
+    return bool(hull_volume > 0 and gap <= CONVEX_VOLUME_REL * hull_volume)
 
 
 def assemble(

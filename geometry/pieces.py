@@ -2,15 +2,18 @@
 
 Exact mode bounds the distance from the cable to a link through separating planes
 against a convex hull. A convex mesh is its own hull: one piece. A non-convex mesh
-(most CAD parts) becomes a tree of pieces, from the whole mesh down to single
-triangles (each its own hull), so that a search can refine the link where the hull
-of a larger piece is too coarse (the cable may pass through a concavity).
+(most CAD parts) becomes a tree of pieces, from the whole mesh down to its bodies
+(a convex body is a leaf: its hull is its solid) and inside the other bodies down to
+single triangles (each its own hull), so that a search can refine the link where
+the hull of a larger piece is too coarse (the cable may pass through a concavity).
+Any partition is sound: a piece's children partition its triangles
+(docs/exact.md §1.3).
 
-Every link, convex or not, also gets the same median-split tree of its triangles
-with a ball about each node (a bounding-volume hierarchy): the exact segment–mesh
-distance descends it nearest ball first and skips every node whose ball lies
-farther than the best triangle so far (docs/exact.md §2), instead of measuring
-the distance to every triangle's sphere.
+Every link, convex or not, also gets the same tree of its triangles (bodies first,
+then median splits) with a ball about each node (a bounding-volume hierarchy): the
+exact segment–mesh distance descends it nearest ball first and skips every node
+whose ball lies farther than the best triangle so far (docs/exact.md §2), instead
+of measuring the distance to every triangle's sphere.
 """
 
 from __future__ import annotations
@@ -18,8 +21,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 from scipy.spatial import ConvexHull, QhullError
 
+from geometry.device import is_convex_solid
 from geometry.distance import triangle_spheres
 from geometry.tolerances import EPS
 from geometry.verify import LinkGeometry
@@ -30,10 +36,10 @@ _HULL_ABOVE_POINTS = 2048
 
 @dataclass(frozen=True, eq=False)
 class Pieces:
-    """A link's median-split tree of triangles (N nodes, node 0 the root holding the
-    whole mesh), and its pieces: the nodes a search may bound through their hulls
-    (all N for a non-convex link, the root alone for a convex one; piece p is
-    node p).
+    """A link's tree of triangles (N nodes, node 0 the root holding the whole mesh;
+    its bodies, then median splits), and its pieces: the nodes a search may bound
+    through their hulls (for a non-convex link all N, but none below a convex body;
+    the root alone for a convex link; piece p is node p).
 
     triangles, centroids, radii : the mesh's triangles (reordered so that node n's
         are triangles[tri_start[n]:tri_stop[n]]) and their spheres
@@ -104,17 +110,31 @@ def _outside(points: np.ndarray, vertices: np.ndarray) -> float:
     return max(excess, 0.0) + 64.0 * EPS * scale
 
 
-def median_tree(vertices: np.ndarray, triangles: np.ndarray):
-    """Median splits of the triangles by their centres along the widest axis, level by
-    level down to single triangles (a stable sort within each node, as a recursive
-    build would do).
+def median_tree(vertices: np.ndarray, triangles: np.ndarray, groups: np.ndarray | None = None):
+    """A binary tree of the triangles, level by level down to single triangles. A
+    node whose triangles all belong to one group (all of them when ``groups`` is
+    None) splits at the median of their centres along the widest axis (a stable
+    sort within each node, as a recursive build would do); a node holding several
+    groups splits between groups, never inside one: the groups are ordered by
+    their centres along the widest axis of those and cut at the group boundary
+    nearest the node's middle triangle. Each group is thus one node of the tree.
 
+    groups : (T,) int, optional, a label per triangle (docs/exact.md §1.3)
     returns : order (T,) the triangles' permutation; start, stop (N,) each node's
         range in that order; children (N, 2) (−1 for a leaf); levels, a list of
         node-id arrays (root first), each level's ranges disjoint and increasing
     """
     mids = vertices[triangles].mean(axis=1)
     t_n = triangles.shape[0]
+    if groups is None:
+        groups = np.zeros(t_n, dtype=np.int64)
+    groups = np.asarray(groups, dtype=np.int64)
+    g_n = int(groups.max()) + 1 if t_n else 1
+    per_group = np.maximum(np.bincount(groups, minlength=g_n), 1)
+    group_mid = (
+        np.stack([np.bincount(groups, mids[:, j], minlength=g_n) for j in range(3)], axis=1)
+        / per_group[:, None]
+    )
     order = np.arange(t_n)
     start, stop, children = [np.array([0])], [np.array([t_n])], []
     levels = [np.array([0])]
@@ -132,12 +152,22 @@ def median_tree(vertices: np.ndarray, triangles: np.ndarray):
         pos = _ranges(lo, hi)
         seg = np.repeat(np.arange(m), size)
         offsets = np.concatenate([[0], np.cumsum(size)[:-1]])
-        c = mids[order[pos]]
+        g = groups[order[pos]]
+        multi = np.minimum.reduceat(g, offsets) != np.maximum.reduceat(g, offsets)
+        c = np.where(multi[seg][:, None], group_mid[g], mids[order[pos]])
         extent = np.maximum.reduceat(c, offsets, axis=0) - np.minimum.reduceat(c, offsets, axis=0)
         axis = np.argmax(extent, axis=1)
         key = c[np.arange(pos.shape[0]), axis[seg]]
-        order[pos] = order[pos][np.lexsort((key, seg))]
+        order[pos] = order[pos][np.lexsort((g, key, seg))]
         mid = lo + size // 2
+        if multi.any():
+            # the group boundary nearest the middle (a multi-group node has one)
+            g = groups[order[pos]]
+            change = np.flatnonzero((g[1:] != g[:-1]) & (seg[1:] == seg[:-1])) + 1
+            at, owner = pos[change], seg[change]
+            near = np.lexsort((np.abs(at - mid[owner]), owner))
+            first = near[np.r_[True, owner[near][1:] != owner[near][:-1]]]
+            mid[owner[first]] = at[first]
         ids = count + 2 * np.arange(m)
         kids[split] = np.stack([ids, ids + 1], axis=1)
         children.append(kids)
@@ -154,6 +184,37 @@ def median_tree(vertices: np.ndarray, triangles: np.ndarray):
         np.concatenate(children).astype(np.int64),
         levels,
     )
+
+
+def components(vertices: np.ndarray, triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The bodies of a mesh: triangles joined across every edge that exactly two
+    triangles share, either by its vertex indices or by its end positions (bit for
+    bit; a CAD export may repeat vertices, down to a triangle soup). Bodies that
+    touch at a vertex, or along an edge or a face whose positions coincide (each such
+    edge then used by four triangles or more), stay apart when their vertices are
+    their own.
+
+    returns : label (T,) int, each triangle's body (0 .. C − 1); and the triangles
+        (T, 3) re-indexed onto one vertex per distinct position
+    """
+    _, first, merged = np.unique(vertices, axis=0, return_index=True, return_inverse=True)
+    tris = first[merged.reshape(-1)[triangles]]
+    t_n = tris.shape[0]
+    owner = np.repeat(np.arange(t_n), 3)
+    rows, cols, n = [], [], t_n
+    for t in (np.asarray(triangles, dtype=np.int64), tris):
+        pairs = np.sort(np.stack([t, np.roll(t, -1, axis=1)], axis=2), axis=2).reshape(-1, 2)
+        _, edge, uses = np.unique(pairs, axis=0, return_inverse=True, return_counts=True)
+        edge = edge.reshape(-1)
+        join = uses[edge] == 2
+        rows.append(owner[join])
+        cols.append(n + edge[join])
+        n += uses.shape[0]
+    rows, cols = np.concatenate(rows), np.concatenate(cols)
+    graph = coo_matrix((np.ones(rows.shape[0]), (rows, cols)), (n, n))
+    _, label = connected_components(graph, directed=False)
+    _, tri_label = np.unique(label[:t_n], return_inverse=True)
+    return tri_label.reshape(-1).astype(np.int64), tris
 
 
 def _ranges(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -231,16 +292,41 @@ def _piece_points(vertices, tris_p, start, stop, levels):
     return np.ascontiguousarray(np.concatenate(chunks)), pt_start, pt_stop, slack
 
 
+def _convex_components(verts, merged_p, groups_p, start, stop, node_children) -> np.ndarray:
+    """The nodes that hold one whole component of the mesh (their parent holds
+    several, or they are the root) and whose triangles ``merged_p`` (tree order,
+    one vertex per position) form a convex solid (`is_convex_solid`)."""
+    single = groups_p[start] == groups_p[stop - 1]  # each group is contiguous
+    parent = np.full(start.shape[0], -1)
+    inner = np.flatnonzero(node_children[:, 0] >= 0)
+    parent[node_children[inner, 0]] = inner
+    parent[node_children[inner, 1]] = inner
+    top = np.flatnonzero(single & ((parent < 0) | ~single[np.maximum(parent, 0)]))
+    convex = []
+    for node in top:
+        t = merged_p[start[node] : stop[node]]
+        used, local = np.unique(t, return_inverse=True)
+        if t.shape[0] >= 4 and is_convex_solid(verts[used], local.reshape(t.shape)):
+            convex.append(node)
+    return np.asarray(convex, dtype=np.int64)
+
+
 def piece_tree(link: LinkGeometry) -> Pieces:
-    """The median-split tree of the link's triangles with a ball per node; as pieces,
-    the link's hull alone for a convex mesh, otherwise every node of the tree: the
-    root holds every triangle, each node splits its triangles in two by the median
-    of their centres along the widest axis, down to single triangles (a triangle
-    is its own hull). The mesh is the union of its triangles and each piece's lie
-    in the hull of its points, so the smallest bound over any set of pieces that
-    covers the triangles bounds the distance to the mesh from below."""
+    """The tree of the link's triangles with a ball per node, connected components
+    first (`components`, `median_tree` with the components as groups), then median
+    splits inside each component; as pieces, the link's hull alone for a convex
+    mesh, otherwise every node of the tree down to single triangles (a triangle is
+    its own hull), except below a convex component (closed, oriented, its volume its
+    hull's): that component is a leaf piece, its hull being its solid.
+
+    Every piece's triangles lie in the hull of its points and a piece's children
+    partition its triangles, so any set of pieces that covers the triangles (the
+    root; a piece replaced by its children) has the mesh in the union of its hulls:
+    the smallest bound over such a set bounds the distance to the mesh from below
+    (docs/exact.md §1.3)."""
     verts, tris = link.link.vertices, link.link.triangles
-    order, start, stop, node_children, levels = median_tree(verts, tris)
+    groups, merged = components(verts, tris)
+    order, start, stop, node_children, levels = median_tree(verts, tris, groups)
     tris_p = np.ascontiguousarray(tris[order])
     centroids, radii = triangle_spheres(verts, tris_p)
     node_centre, node_radius = _node_balls(centroids, radii, start, stop, levels)
@@ -251,7 +337,10 @@ def piece_tree(link: LinkGeometry) -> Pieces:
         children = np.full((1, 2), -1)
     else:
         points, pt_start, pt_stop, slack = _piece_points(verts, tris_p, start, stop, levels)
-        children = node_children
+        children = node_children.copy()
+        children[
+            _convex_components(verts, merged[order], groups[order], start, stop, node_children)
+        ] = -1
     # each piece's points are contiguous, pieces in any order: reduce per range
     p_n = pt_start.shape[0]
     seg = np.repeat(np.arange(p_n), pt_stop - pt_start)

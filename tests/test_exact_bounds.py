@@ -306,13 +306,10 @@ def ring_device(hub, rng) -> Device:
     return Device("ring", (link,), (joint,))
 
 
-@pytest.mark.parametrize("seed", range(6))
-def test_random_scenes_tight_intervals_against_sampling(seed):
-    """One revolute arm (convex), a two-joint chain (general motion bound) and a
-    ring (non-convex: bounded piece by piece), in random robots and workspaces."""
-    rng = np.random.default_rng(100 + seed)
-    seq = SEQUENCES[seed % len(SEQUENCES)]
-    robot = Robot(
+def random_robot(rng, seq: str) -> Robot:
+    """Two cables of radius 3 mm: base anchors about 6 m up, platform anchors within
+    0.4 m of the origin."""
+    return Robot(
         name="r",
         euler=EulerConvention(seq),
         names=("c0", "c1"),
@@ -320,6 +317,15 @@ def test_random_scenes_tight_intervals_against_sampling(seed):
         platform_anchors=rng.uniform(-0.4, 0.4, (2, 3)),
         radii=np.array([0.003, 0.003]),
     )
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_random_scenes_tight_intervals_against_sampling(seed):
+    """One revolute arm (convex), a two-joint chain (general motion bound) and a
+    ring (non-convex: bounded piece by piece), in random robots and workspaces."""
+    rng = np.random.default_rng(100 + seed)
+    seq = SEQUENCES[seed % len(SEQUENCES)]
+    robot = random_robot(rng, seq)
     half_p = rng.uniform(0, 0.3, 3)
     half_a = np.deg2rad(rng.uniform(0, 15, 3))
     ws = Workspace(-half_p, half_p, -half_a, half_a)
