@@ -71,6 +71,9 @@ _HALF_ULPS = 4.0
 _BATCH = 16
 # Piece-tree levels a node descends at once where a piece does not settle it.
 _DESCEND = 3
+# A node descends a cover's pieces further only where that cover raised the bound of
+# the piece it replaces by at least this share of the gap to the threshold.
+_DESCEND_GAIN = 0.25
 # Newton steps of the tilted plane's angle before giving up on it for a node.
 _TILT_STEPS = 5
 # Bisection steps of the tilted plane's angle once a Newton step has passed.
@@ -747,11 +750,16 @@ class _PairSearch:
         piece = np.zeros_like(rows)
         d, sp, mp = dist, s_pt, m_pt
         levels = []
+        gains = np.ones(1, dtype=bool)
         while True:
             if levels:
                 d, sp, mp = self._nearest(nodes.lrot[rows], nodes.lt[rows], nodes.ends[rows], piece)
             b, sc = self._piece_bound(nodes, rows, piece, d, sp, mp, tau)
-            refine = np.flatnonzero((b < threshold) & (d > 0.0) & (tree.children[piece, 0] >= 0))
+            if levels:  # the pieces of a cover that did not pay stop here
+                up_b, _, up_refine, up_group = levels[-1]
+                gains = _cover_gains(b, up_group, up_b[up_refine], threshold)[up_group]
+            more = (b < threshold) & (d > 0.0) & (tree.children[piece, 0] >= 0) & gains
+            refine = np.flatnonzero(more)
             if refine.shape[0] == 0:
                 levels.append((b, sc, refine, None))
                 break
@@ -772,7 +780,9 @@ class _PairSearch:
             b = b.copy()
             sc = sc.copy()
             b[refine] = np.where(use, low, b[refine])
-            sc[refine] = np.where(use[:, None], low_score, sc[refine])
+            # Where the piece's own bound stays, its loss may be its hull's excess,
+            # which no split removes: the cover's loss says what to split as well.
+            sc[refine] = np.where(use[:, None], low_score, np.maximum(sc[refine], low_score))
             bound, score = b, sc
         return bound, score
 
@@ -1147,3 +1157,15 @@ class _PairSearch:
         by_share = dims[np.argmax(s, axis=1)]
         by_width = dims[np.argmax(w[:, dims], axis=1)]
         return np.where(np.max(s, axis=1) > 0, by_share, by_width)
+
+
+def _cover_gains(bound, group, parent, threshold) -> np.ndarray:
+    """(r,) whether each of r refined pieces (bounds ``parent``) gained by its cover
+    (pieces with bounds ``bound`` (m,), ``group`` (m,) the refined piece each
+    belongs to, contiguous): min over its cover >= parent + `_DESCEND_GAIN` × the
+    gap to the threshold. Where refining did not pay, its pieces stop there (any
+    cover is valid, docs/exact.md §1.3; this only chooses how deep to go)."""
+    first = np.flatnonzero(np.r_[True, group[1:] != group[:-1]])
+    low = np.minimum.reduceat(bound, first)
+    gap = np.maximum(threshold - parent, 0.0)
+    return low >= parent + _DESCEND_GAIN * gap

@@ -3,13 +3,13 @@
 Exact mode bounds the distance from the cable to a link through separating planes
 against a convex hull. A convex mesh is its own hull: one piece. A non-convex mesh
 (most CAD parts) becomes a tree of pieces, from the whole mesh down to its bodies
-(a convex body is a leaf: its hull is its solid) and inside the other bodies down to
-single triangles (each its own hull), so that a search can refine the link where
-the hull of a larger piece is too coarse (the cable may pass through a concavity).
-Any partition is sound: a piece's children partition its triangles
-(docs/exact.md §1.3).
+and their convex patches (a convex body is a leaf: its hull is its solid) and inside
+the other patches down to single triangles (each its own hull), so that a search
+can refine the link where the hull of a larger piece is too coarse (the cable may
+pass through a concavity). Any partition is sound: a piece's children partition
+its triangles (docs/exact.md §1.3).
 
-Every link, convex or not, also gets the same tree of its triangles (bodies first,
+Every link, convex or not, also gets the same tree of its triangles (patches first,
 then median splits) with a ball about each node (a bounding-volume hierarchy): the
 exact segment–mesh distance descends it nearest ball first and skips every node
 whose ball lies farther than the best triangle so far (docs/exact.md §2), instead
@@ -186,6 +186,11 @@ def median_tree(vertices: np.ndarray, triangles: np.ndarray, groups: np.ndarray 
     )
 
 
+# A shared edge is concave when the far corner of one triangle lies beyond the
+# other's plane by more than this fraction of its distance (radians, about).
+_CONCAVE_SINE = 1e-6
+
+
 def components(vertices: np.ndarray, triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The bodies of a mesh: triangles joined across every edge that exactly two
     triangles share, either by its vertex indices or by its end positions (bit for
@@ -197,24 +202,85 @@ def components(vertices: np.ndarray, triangles: np.ndarray) -> tuple[np.ndarray,
     returns : label (T,) int, each triangle's body (0 .. C − 1); and the triangles
         (T, 3) re-indexed onto one vertex per distinct position
     """
-    _, first, merged = np.unique(vertices, axis=0, return_index=True, return_inverse=True)
-    tris = first[merged.reshape(-1)[triangles]]
+    body, _, _, merged = patches(vertices, triangles)
+    return body, merged
+
+
+def patches(vertices: np.ndarray, triangles: np.ndarray):
+    """The bodies of a mesh (`components`) and their convex patches: each closed,
+    consistently oriented body cut along its concave edges (the far corner of one
+    triangle beyond the other's plane, seen from outside; `_CONCAVE_SINE`). A convex
+    body is one patch; a patch of a non-convex body is convex about each of its
+    edges, so its triangles lie near its hull (not exactly: the patch is open).
+
+    returns : body (T,) and patch (T,) int labels (each patch inside one body),
+        closed (B,) bool whether each body is closed and consistently oriented, and
+        the triangles (T, 3) re-indexed onto one vertex per distinct position
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    given = np.asarray(triangles, dtype=np.int64)
+    tris = _merged(v)[given]
     t_n = tris.shape[0]
-    owner = np.repeat(np.arange(t_n), 3)
-    rows, cols, n = [], [], t_n
-    for t in (np.asarray(triangles, dtype=np.int64), tris):
-        pairs = np.sort(np.stack([t, np.roll(t, -1, axis=1)], axis=2), axis=2).reshape(-1, 2)
-        _, edge, uses = np.unique(pairs, axis=0, return_inverse=True, return_counts=True)
-        edge = edge.reshape(-1)
-        join = uses[edge] == 2
-        rows.append(owner[join])
-        cols.append(n + edge[join])
-        n += uses.shape[0]
-    rows, cols = np.concatenate(rows), np.concatenate(cols)
-    graph = coo_matrix((np.ones(rows.shape[0]), (rows, cols)), (n, n))
+    merged_edge, merged_pairs = _shared_edges(tris)
+    pairs = np.concatenate([_shared_edges(given)[1], merged_pairs])  # (slot i, slot j)
+    body = _labels(t_n, pairs // 3)
+    b_n = int(body.max()) + 1
+    # closed and oriented, per body: each edge run once each way within the body
+    forward = (tris < np.roll(tris, -1, axis=1)).reshape(-1)
+    key = np.repeat(body, 3) * (int(merged_edge.max()) + 1) + merged_edge
+    _, back, per_edge = np.unique(key, return_inverse=True, return_counts=True)
+    runs, per_run = np.unique(2 * key + forward, return_counts=True)
+    bad = np.zeros(b_n, dtype=bool)
+    bad[np.repeat(body, 3)[per_edge[back.reshape(-1)] != 2]] = True  # an edge not used twice
+    bad[(runs[per_run != 1] // 2) // (int(merged_edge.max()) + 1)] = True  # twice one way
+    closed = ~bad
+    # outward orientation of each closed body: the sign of its volume
+    normal = np.cross(v[tris[:, 1]] - v[tris[:, 0]], v[tris[:, 2]] - v[tris[:, 0]])
+    origin = v[tris[np.unique(body, return_index=True)[1], 0]]  # a vertex of each body
+    volume = np.einsum("ij,ij->i", v[tris[:, 0]] - origin[body], normal)
+    sign = np.where(closed, np.sign(np.bincount(body, volume, minlength=b_n)), 0.0)
+    ti, tj = pairs[:, 0] // 3, pairs[:, 1] // 3
+    a = v[tris[ti, pairs[:, 0] % 3]]
+    far = v[tris[tj, (pairs[:, 1] + 2) % 3]]
+    # the two triangles run the edge in opposite directions: locally oriented alike
+    alike = tris[ti, pairs[:, 0] % 3] == tris[tj, (pairs[:, 1] + 1) % 3]
+    rise = np.einsum("ij,ij->i", normal[ti], far - a) * sign[body[ti]]
+    reach = np.linalg.norm(normal[ti], axis=1) * np.linalg.norm(far - a, axis=1)
+    concave = alike & (sign[body[ti]] != 0) & (rise > _CONCAVE_SINE * reach)
+    patch = _labels(t_n, np.stack([ti, tj], axis=1)[~concave])
+    return body, patch, closed, tris
+
+
+def _merged(v: np.ndarray) -> np.ndarray:
+    """(V,) for each vertex, the first vertex at the same position (equal coordinates)."""
+    order = np.lexsort(v.T[::-1])
+    s = v[order]
+    new = np.r_[True, np.any(s[1:] != s[:-1], axis=1)]
+    group = np.cumsum(new) - 1
+    first = order[np.flatnonzero(new)]
+    out = np.empty(v.shape[0], dtype=np.int64)
+    out[order] = first[group]
+    return out
+
+
+def _shared_edges(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The edges of triangles t (T, 3): (3T,) an id per edge slot (3·triangle +
+    corner: the edge from that corner to the next), and (E, 2) the pairs of slots of
+    every edge that exactly two triangles use."""
+    lo = np.minimum(t, np.roll(t, -1, axis=1)).reshape(-1)
+    hi = np.maximum(t, np.roll(t, -1, axis=1)).reshape(-1)
+    _, edge, uses = np.unique(lo * (int(t.max()) + 1) + hi, return_inverse=True, return_counts=True)
+    edge = edge.reshape(-1)
+    slots = np.flatnonzero(uses[edge] == 2)
+    slots = slots[np.argsort(edge[slots], kind="stable")]
+    return edge, slots.reshape(-1, 2)
+
+
+def _labels(t_n: int, joined: np.ndarray) -> np.ndarray:
+    """(T,) connected-component labels (0 .. C − 1) of T triangles joined in pairs."""
+    graph = coo_matrix((np.ones(joined.shape[0]), (joined[:, 0], joined[:, 1])), (t_n, t_n))
     _, label = connected_components(graph, directed=False)
-    _, tri_label = np.unique(label[:t_n], return_inverse=True)
-    return tri_label.reshape(-1).astype(np.int64), tris
+    return label.astype(np.int64)
 
 
 def _ranges(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -249,9 +315,10 @@ def _node_balls(centroids, radii, start, stop, levels):
     return centre, radius * (1.0 + 1e-12) + 1e-12
 
 
-def _piece_points(vertices, tris_p, start, stop, levels):
+def _piece_points(vertices, tris_p, start, stop, levels, skip):
     """Each node's points: the distinct vertices of its triangles, or only their
-    hull's vertices above `_HULL_ABOVE_POINTS` (with the slack of `_outside`).
+    hull's vertices above `_HULL_ABOVE_POINTS` (with the slack of `_outside`);
+    nodes where ``skip`` (N,) bool get none (empty ranges, filled by the caller).
     returns points, pt_start, pt_stop, slack (node order)."""
     n = start.shape[0]
     v_n = vertices.shape[0]
@@ -259,6 +326,9 @@ def _piece_points(vertices, tris_p, start, stop, levels):
     pt_start, pt_stop, slack = np.zeros(n, np.int64), np.zeros(n, np.int64), np.zeros(n)
     count = 0
     for level in levels:
+        level = level[~skip[level]]
+        if level.shape[0] == 0:
+            continue
         lo, hi = start[level], stop[level]
         size = hi - lo
         pos = _ranges(lo, hi)
@@ -293,9 +363,10 @@ def _piece_points(vertices, tris_p, start, stop, levels):
 
 
 def _convex_components(verts, merged_p, groups_p, start, stop, node_children) -> np.ndarray:
-    """The nodes that hold one whole component of the mesh (their parent holds
+    """The nodes that hold one whole group (patch) of the mesh (their parent holds
     several, or they are the root) and whose triangles ``merged_p`` (tree order,
-    one vertex per position) form a convex solid (`is_convex_solid`)."""
+    one vertex per position) form a convex solid (`is_convex_solid`): the convex
+    bodies, each a patch of its own."""
     single = groups_p[start] == groups_p[stop - 1]  # each group is contiguous
     parent = np.full(start.shape[0], -1)
     inner = np.flatnonzero(node_children[:, 0] >= 0)
@@ -311,13 +382,28 @@ def _convex_components(verts, merged_p, groups_p, start, stop, node_children) ->
     return np.asarray(convex, dtype=np.int64)
 
 
+def _held_by(leaves, node_children, levels) -> np.ndarray:
+    """(N,) for each node strictly below one of ``leaves``, that leaf; else −1."""
+    held = np.full(node_children.shape[0], -1, dtype=np.int64)
+    is_leaf = np.zeros(node_children.shape[0], dtype=bool)
+    is_leaf[leaves] = True
+    for level in levels:
+        level = level[node_children[level, 0] >= 0]
+        top = np.where(is_leaf[level], level, held[level])
+        down = top >= 0
+        held[node_children[level[down], 0]] = top[down]
+        held[node_children[level[down], 1]] = top[down]
+    return held
+
+
 def piece_tree(link: LinkGeometry) -> Pieces:
-    """The tree of the link's triangles with a ball per node, connected components
-    first (`components`, `median_tree` with the components as groups), then median
-    splits inside each component; as pieces, the link's hull alone for a convex
-    mesh, otherwise every node of the tree down to single triangles (a triangle is
-    its own hull), except below a convex component (closed, oriented, its volume its
-    hull's): that component is a leaf piece, its hull being its solid.
+    """The tree of the link's triangles with a ball per node: its convex patches
+    first (`patches`: the bodies, each closed one cut along loops of concave edges;
+    `median_tree` with the patches as groups), then median splits inside each; as
+    pieces, the link's hull alone for a convex mesh, otherwise every node of the
+    tree down to single triangles (a triangle is its own hull), except below a
+    convex body (closed, oriented, its volume its hull's): that body is a leaf
+    piece, its hull being its solid, and the nodes below it share its points.
 
     Every piece's triangles lie in the hull of its points and a piece's children
     partition its triangles, so any set of pieces that covers the triangles (the
@@ -325,7 +411,7 @@ def piece_tree(link: LinkGeometry) -> Pieces:
     the smallest bound over such a set bounds the distance to the mesh from below
     (docs/exact.md §1.3)."""
     verts, tris = link.link.vertices, link.link.triangles
-    groups, merged = components(verts, tris)
+    _, groups, _, merged = patches(verts, tris)
     order, start, stop, node_children, levels = median_tree(verts, tris, groups)
     tris_p = np.ascontiguousarray(tris[order])
     centroids, radii = triangle_spheres(verts, tris_p)
@@ -336,21 +422,31 @@ def piece_tree(link: LinkGeometry) -> Pieces:
         points, pt_start, pt_stop = hull, np.array([0]), np.array([hull.shape[0]])
         children = np.full((1, 2), -1)
     else:
-        points, pt_start, pt_stop, slack = _piece_points(verts, tris_p, start, stop, levels)
+        leaves = _convex_components(verts, merged[order], groups[order], start, stop, node_children)
         children = node_children.copy()
-        children[
-            _convex_components(verts, merged[order], groups[order], start, stop, node_children)
-        ] = -1
+        children[leaves] = -1
+        # Nodes below a convex leaf are never pieces: they share its points (a
+        # superset of theirs, so still sound) instead of getting their own.
+        held = _held_by(leaves, node_children, levels)
+        below = held >= 0
+        points, pt_start, pt_stop, slack = _piece_points(verts, tris_p, start, stop, levels, below)
+        pt_start[below], pt_stop[below] = pt_start[held[below]], pt_stop[held[below]]
+        slack[below] = slack[held[below]]
     # each piece's points are contiguous, pieces in any order: reduce per range
     p_n = pt_start.shape[0]
-    seg = np.repeat(np.arange(p_n), pt_stop - pt_start)
-    pos = _ranges(pt_start, pt_stop)
-    offsets = np.cumsum(pt_stop - pt_start) - (pt_stop - pt_start)
+    ball_centre, ball_radius = np.zeros((p_n, 3)), np.zeros(p_n)
+    own = np.flatnonzero(pt_stop > pt_start) if link.convex else np.flatnonzero(~below)
+    size = pt_stop[own] - pt_start[own]
+    seg = np.repeat(np.arange(own.shape[0]), size)
+    pos = _ranges(pt_start[own], pt_stop[own])
+    offsets = np.cumsum(size) - size
     lo = np.minimum.reduceat(points[pos], offsets, axis=0)
     hi = np.maximum.reduceat(points[pos], offsets, axis=0)
-    ball_centre = 0.5 * (lo + hi)
-    reach = np.linalg.norm(points[pos] - ball_centre[seg], axis=1)
-    ball_radius = np.maximum.reduceat(reach, offsets) * (1.0 + 1e-12)
+    ball_centre[own] = 0.5 * (lo + hi)
+    reach = np.linalg.norm(points[pos] - ball_centre[own][seg], axis=1)
+    ball_radius[own] = np.maximum.reduceat(reach, offsets) * (1.0 + 1e-12)
+    if not link.convex:
+        ball_centre[below], ball_radius[below] = ball_centre[held[below]], ball_radius[held[below]]
     return Pieces(
         tris_p,
         centroids,

@@ -19,9 +19,10 @@ from scipy.spatial.transform import Rotation
 from test_exact import check_witness, tf
 from test_exact_bounds import SEQUENCES, random_robot, scipy_ends
 
+from geometry.containment import is_closed_oriented
 from geometry.device import Device, Joint, make_link
 from geometry.exact import ExactOptions, verify_exact
-from geometry.pieces import components, piece_tree
+from geometry.pieces import components, patches, piece_tree
 from geometry.spans import compute_spans
 from geometry.sweep import JointSweep
 from geometry.verify import LinkGeometry
@@ -36,11 +37,72 @@ def _place(mesh: trimesh.Trimesh, rng, spread: float) -> trimesh.Trimesh:
     return mesh
 
 
+def boss_body(w=0.05, h=0.02, depth=0.03, height=0.04) -> trimesh.Trimesh:
+    """A box (half-width w, ``depth`` below z = 0) with a square boss (half-width h,
+    ``height``) on its top face: one closed body, whose boss meets the box along a
+    loop of concave edges. Faces 0–7 are the top ring, then each side of the box
+    and of the boss (two triangles each, alternately), the bottom, the boss's cap."""
+    outer = [(-w, -w), (w, -w), (w, w), (-w, w)]
+    inner = [(-h, -h), (h, -h), (h, h), (-h, h)]
+    v = [(x, y, 0.0) for x, y in outer] + [(x, y, 0.0) for x, y in inner]
+    v += [(x, y, -depth) for x, y in outer] + [(x, y, height) for x, y in inner]
+    f = []
+    for k in range(4):  # the top ring, from outer edge k to inner edge k
+        a, b = k, (k + 1) % 4
+        f += [(a, b, 4 + b), (a, 4 + b, 4 + a)]
+    for k in range(4):  # a side of the box, then a side of the boss
+        a, b = k, (k + 1) % 4
+        f += [(a, 8 + a, 8 + b), (a, 8 + b, b)]
+        f += [(4 + a, 4 + b, 12 + b), (4 + a, 12 + b, 12 + a)]
+    f += [(8, 10, 9), (8, 11, 10), (12, 13, 14), (12, 14, 15)]
+    mesh = trimesh.Trimesh(np.array(v), np.array(f), process=False)
+    trimesh.repair.fix_normals(mesh)  # outward, consistently
+    return mesh
+
+
+def test_patches_cut_a_body_along_its_loop_of_concave_edges():
+    """The box-with-boss is one closed body and two patches, the box's and the
+    boss's; each patch is convex: all its vertices lie on the inner side of every
+    one of its triangles' planes (checked directly). A body with an open side is
+    not closed, so it is not cut; the closed flags agree with
+    `containment.is_closed_oriented`, body by body."""
+    mesh = boss_body()
+    v, f = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+    assert mesh.is_watertight and mesh.volume == pytest.approx(0.1 * 0.1 * 0.03 + 0.04**3)
+    body, patch, closed, _ = patches(v, f)
+    assert np.all(body == 0) and closed.tolist() == [True]
+    boss = np.zeros(f.shape[0], dtype=bool)
+    boss[[10, 11, 14, 15, 18, 19, 22, 23, 26, 27]] = True
+    assert np.unique(patch).shape[0] == 2
+    assert np.unique(patch[boss]).shape[0] == 1 and np.unique(patch[~boss]).shape[0] == 1
+    assert patch[boss][0] != patch[~boss][0]
+    for part in (boss, ~boss):
+        tris = f[part]
+        normal = np.cross(v[tris[:, 1]] - v[tris[:, 0]], v[tris[:, 2]] - v[tris[:, 0]])
+        used = v[np.unique(tris)]
+        rise = (
+            np.einsum("tj,vj->tv", normal, used)
+            - np.einsum("tj,tj->t", normal, v[tris[:, 0]])[:, None]
+        )
+        assert rise.max() <= 1e-15
+    # open bodies are not cut; closed flags body by body
+    rng = np.random.default_rng(11)
+    meshes, _ = bodies(rng)  # one of them a box with a boss
+    link = as_link(meshes, soup=False)
+    body, patch, closed, merged = patches(link.vertices, link.triangles)
+    for b in range(closed.shape[0]):
+        assert closed[b] == is_closed_oriented(merged[body == b])
+        if not closed[b]:
+            assert np.unique(patch[body == b]).shape[0] == 1
+    assert np.unique(patch).shape[0] == np.unique(body).shape[0] + 1  # the boss's cut
+
+
 def bodies(rng, spread: float = 0.15, big: bool = False):
-    """A random link of several bodies, as (meshes, convex flags): boxes and
-    icospheres (convex solids), an annulus (closed, not convex) and a box with two
-    triangles removed (open); ``big`` adds an icosphere of 2,562 vertices, whose
-    piece keeps only its hull's vertices (Qhull, with its slack)."""
+    """A random link of several bodies, as (meshes, convex flags): a box and an
+    icosphere (convex solids), an annulus and a box with a boss (closed, not convex:
+    the boss is a patch of its own) and a box with two triangles removed (open);
+    ``big`` adds an icosphere of 2,562 vertices, whose piece keeps only its hull's
+    vertices (Qhull, with its slack)."""
     parts = [
         (trimesh.creation.box(extents=rng.uniform(0.02, 0.1, 3)), True),
         (trimesh.creation.icosphere(subdivisions=1, radius=rng.uniform(0.02, 0.06)), True),
@@ -53,6 +115,9 @@ def bodies(rng, spread: float = 0.15, big: bool = False):
     ]
     open_box = trimesh.creation.box(extents=rng.uniform(0.02, 0.1, 3))
     parts.append((trimesh.Trimesh(open_box.vertices, open_box.faces[2:], process=False), False))
+    parts.append(
+        (boss_body(*rng.uniform([0.03, 0.01, 0.01, 0.01], [0.05, 0.025, 0.04, 0.05])), False)
+    )
     if big:
         parts.append((trimesh.creation.icosphere(subdivisions=4, radius=0.05), True))
     order = rng.permutation(len(parts))
