@@ -42,10 +42,11 @@ from geometry.distance import (
     segments_tree_nearest,
     swept_extremes,
 )
-from geometry.enclosure import SubboxFrames, subbox_frames, support_along
+from geometry.enclosure import SubboxFrames, subbox_frames
 from geometry.errors import Cancelled, InputError
 from geometry.options import ExactOptions
 from geometry.pieces import piece_tree
+from geometry.planes import cable_cut, frame_arrays, plane_bounds, tilt_planes
 from geometry.spans import SpanSet
 from geometry.sweep import JointSweep, Sweep
 from geometry.tolerances import EPS
@@ -68,7 +69,7 @@ _PLANE_ROUNDING_ULPS = 64.0
 _HALF_ULPS = 4.0
 # Nodes split per step of the search: the children of the BATCH open nodes with
 # the smallest lower bounds are evaluated together (vectorised).
-_BATCH = 16
+_BATCH = 4
 # Piece-tree levels a node descends at once where a piece does not settle it.
 _DESCEND = 3
 # A node descends a cover's pieces further only where that cover raised the bound of
@@ -79,7 +80,7 @@ _TILT_STEPS = 5
 # Bisection steps of the tilted plane's angle once a Newton step has passed.
 _TILT_BISECTIONS = 2
 # Gradient steps of the upper bound's polish, and step halvings per step.
-_POLISH_STEPS = 12
+_POLISH_STEPS = 4
 _POLISH_HALVINGS = 5
 
 
@@ -533,6 +534,7 @@ class _PairSearch:
         self.pieces = _cached(link, piece_tree)
         self.closed = link.closed  # the solid of a closed non-convex link, or None
         self.equations = link.equations  # a convex link's hull, or None
+        self.hull_min, self.hull_max = link.hull.min(axis=0), link.hull.max(axis=0)
         self.held = np.zeros(0, dtype=np.int64)  # containment of b_i at the last centres
         self.margin = margin
         self.floor = floor
@@ -545,7 +547,8 @@ class _PairSearch:
         self.hi0 = np.concatenate([ws.position_max, ws.angle_max, hi_q[self.dims]])
         self.split_dims = np.flatnonzero(self.hi0 > self.lo0)
         self.best: Witness | None = None
-        self.heap: list | None = None  # open nodes (bound, counter, lo, hi, score)
+        # open nodes (bound, counter, lo, hi, score, nearest triangle at the centre)
+        self.heap: list | None = None
         self.counter = 0
         self.nodes = 0
         self.clearance = options.clearance
@@ -635,17 +638,18 @@ class _PairSearch:
                 link_base=p + rot @ pl,
             )
 
-    def _centres(self, x: np.ndarray):
+    def _centres(self, x: np.ndarray, hints: np.ndarray | None = None):
         """The cable at poses x (k, D) against the link at their configurations:
         exact distances (k,), nearest points on the cable axis and on the mesh
         (k, 3) each, platform frame; also R(θ), A = R(θ)ᵀ(a − p) and the link's
-        placements. Keeps the best as the pair's witness (an attained value)."""
+        placements, and the nearest triangles (k,) (``hints``: see `_nearest`). Keeps
+        the best as the pair's witness (an attained value)."""
         k = x.shape[0]
         rots = self.euler.matrices(x[:, 3:6])
         ends = np.einsum("ki,kij->kj", self.anchor - x[:, :3], rots)  # A = Rᵀ(a − p)
         tfs = self.place(x[:, 6:])
         root = np.zeros(k, dtype=np.int64)
-        dist, s_pt, m_pt = self._nearest(tfs[:, :3, :3], tfs[:, :3, 3], ends, root)
+        dist, s_pt, m_pt, tri = self._nearest(tfs[:, :3, :3], tfs[:, :3, 3], ends, root, hints)
         self.held = self._apex_held(tfs)
         inside = self.held == INSIDE
         if np.any(inside):  # the cable starts inside the link's solid: distance 0 there
@@ -656,7 +660,7 @@ class _PairSearch:
         if self.best is None or dist[j] < self.best.distance_m:
             q = self._configs(x[j : j + 1, 6:])[0]
             self._keep(float(dist[j]), x[j], q, s_pt[j], m_pt[j], rots[j])
-        return dist, s_pt, m_pt, rots, ends, tfs
+        return dist, s_pt, m_pt, rots, ends, tfs, tri
 
     def _apex_held(self, tfs: np.ndarray) -> np.ndarray:
         """(k,) containment of the cable's platform anchor b_i in the link's solid at
@@ -668,10 +672,15 @@ class _PairSearch:
         local = np.einsum("ki,kij->kj", self.apex - tfs[:, :3, 3], tfs[:, :3, :3])
         if self.closed is not None:
             return containment(self.closed, local)
+        held = np.full(local.shape[0], OUTSIDE, dtype=np.int64)
         if self.equations is not None:
-            excess = np.max(local @ self.equations[:, :3].T + self.equations[:, 3], axis=1)
-            return np.where(excess < -self.rounding, INSIDE, OUTSIDE)
-        return np.full(local.shape[0], OUTSIDE, dtype=np.int64)
+            # only a point within the hull's bounding box can be inside the hull
+            box = np.flatnonzero(np.all((local > self.hull_min) & (local < self.hull_max), axis=1))
+            if box.size:
+                eq = self.equations
+                excess = np.max(local[box] @ eq[:, :3].T + eq[:, 3], axis=1)
+                held[box] = np.where(excess < -self.rounding, INSIDE, OUTSIDE)
+        return held
 
     def polish(self, x: np.ndarray) -> None:
         """Projected gradient descent of the distance from pose x (D,) within the
@@ -684,7 +693,7 @@ class _PairSearch:
         """
         lo, hi = self.lo0, self.hi0
         width = np.where(hi > lo, hi - lo, 0.0)
-        dist, s_pt, m_pt, _, ends, _ = self._centres(x[None])
+        dist, s_pt, m_pt, _, ends, _, tri = self._centres(x[None])
         f = float(dist[0])
         for _ in range(_POLISH_STEPS):
             if f <= 0.0:
@@ -704,23 +713,23 @@ class _PairSearch:
             scale = np.max(np.abs(grad) * width)
             if scale <= 0:
                 return
-            step = 0.25 / scale
-            improved = False
-            for _ in range(_POLISH_HALVINGS):
-                cand = np.clip(x - step * width * width * grad, lo, hi)
-                d2, s2, m2, _, e2, _ = self._centres(cand[None])
-                if float(d2[0]) < f:
-                    x, f, s_pt, m_pt, ends, improved = cand, float(d2[0]), s2, m2, e2, True
-                    break
-                step *= 0.25
-            if not improved:
+            # The step and its halvings (each a quarter of the last) in one batch;
+            # the best that improves on f is taken.
+            steps = 0.25 / scale * 0.25 ** np.arange(_POLISH_HALVINGS)
+            cand = np.clip(x[None] - steps[:, None] * (width * width * grad)[None], lo, hi)
+            d2, s2, m2, _, e2, _, t2 = self._centres(cand, np.repeat(tri, _POLISH_HALVINGS))
+            j = int(np.argmin(d2))
+            if not float(d2[j]) < f:
                 return
+            x, f = cand[j], float(d2[j])
+            s_pt, m_pt, ends, tri = s2[j : j + 1], m2[j : j + 1], e2[j : j + 1], t2[j : j + 1]
 
-    def evaluate(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Sub-boxes (k, D) → lower bounds (k,) and split scores (k, D); updates the best."""
+    def evaluate(self, lo: np.ndarray, hi: np.ndarray, hints: np.ndarray | None = None):
+        """Sub-boxes (k, D) → lower bounds (k,), split scores (k, D) and the nearest
+        triangles at their centres (k,), the next hints (`_nearest`); updates the best."""
         x_c = 0.5 * (lo + hi)
         half = 0.5 * (hi - lo) + _HALF_ULPS * EPS * (np.abs(lo) + np.abs(hi))
-        dist, s_pt, m_pt, _, ends, tfs = self._centres(x_c)
+        dist, s_pt, m_pt, _, ends, tfs, tri = self._centres(x_c, hints)
         frames = subbox_frames(
             self.anchor, self.euler, lo[:, :3], hi[:, :3], lo[:, 3:6], hi[:, 3:6]
         )
@@ -732,7 +741,7 @@ class _PairSearch:
         lower = np.where(dist > 0.0, np.maximum(np.maximum(lower, self.floor), 0.0), 0.0)
         # b_i within rounding of a closed link's surface, or in a cavity: not certified.
         lower = np.where(self.held == UNDETERMINED, 0.0, lower)
-        return lower, score
+        return lower, score, tri
 
     def _tree_bound(self, nodes, dist, s_pt, m_pt):
         """Bounds (k,) and scores over the piece tree: the root first (its nearest
@@ -753,7 +762,9 @@ class _PairSearch:
         gains = np.ones(1, dtype=bool)
         while True:
             if levels:
-                d, sp, mp = self._nearest(nodes.lrot[rows], nodes.lt[rows], nodes.ends[rows], piece)
+                d, sp, mp, _ = self._nearest(
+                    nodes.lrot[rows], nodes.lt[rows], nodes.ends[rows], piece
+                )
             b, sc = self._piece_bound(nodes, rows, piece, d, sp, mp, tau)
             if levels:  # the pieces of a cover that did not pay stop here
                 up_b, _, up_refine, up_group = levels[-1]
@@ -802,14 +813,18 @@ class _PairSearch:
             self._cover = frontier
         return self._cover
 
-    def _nearest(self, lrot, lt, ends, piece):
+    def _nearest(self, lrot, lt, ends, piece, hints=None):
         """The cables b → ends (k, 3) against the triangles of pieces ``piece`` (k,)
         of the link placed at (lrot, lt): (d, cable point, mesh point), platform
-        frame; exact, hence attained."""
+        frame; exact, hence attained. hints : (k,) a triangle per cable to measure
+        first (the nearest of the parent node's centre cable), or None; also returns
+        the nearest triangles (k,)."""
         tree = self.pieces
         to_link = lambda pts: np.einsum("kji,kj->ki", lrot, pts - lt)  # noqa: E731
         apex = np.broadcast_to(self.apex, ends.shape)
-        d, s_pt, m_pt = segments_tree_nearest(
+        if hints is None:
+            hints = np.full(ends.shape[0], -1, dtype=np.int64)
+        d, s_pt, m_pt, tri = segments_tree_nearest(
             np.ascontiguousarray(to_link(apex)),
             np.ascontiguousarray(to_link(ends)),
             self.verts,
@@ -822,120 +837,74 @@ class _PairSearch:
             tree.node_centre,
             tree.node_radius,
             np.ascontiguousarray(piece, dtype=np.int64),
+            np.ascontiguousarray(hints, dtype=np.int64),
         )
         s_pt = np.einsum("kij,kj->ki", lrot, s_pt) + lt
         m_pt = np.einsum("kij,kj->ki", lrot, m_pt) + lt
-        return d, s_pt, m_pt
+        return d, s_pt, m_pt, tri
 
     def _piece_bound(self, nodes, rows, piece, dist, s_pt, m_pt, tau):
         """Lower bounds on the distance from every cable of nodes ``rows`` to pieces
         ``piece`` (each within its hull), and split scores (len(rows), D)."""
         lo, hi, half = nodes.lo[rows], nodes.hi[rows], nodes.half[rows]
         ends, lrot, lt = nodes.ends[rows], nodes.lrot[rows], nodes.lt[rows]
-        score = np.zeros((rows.shape[0], lo.shape[1]))
         ok = dist > 0.0
         if not ok.any():
-            return np.zeros(rows.shape[0]), score
+            return np.zeros(rows.shape[0]), np.zeros((rows.shape[0], lo.shape[1]))
         n = np.where(ok[:, None], m_pt - s_pt, 1.0)
-        n = n / np.linalg.norm(n, axis=1)[:, None]
-        # (1) A plane through b tilted away from the cable (docs/exact.md §1.1).
-        tilt_n, tilt_share = self._tilt(n, ends, nodes.frames, rows)
+        n = np.ascontiguousarray(n / np.linalg.norm(n, axis=1)[:, None])
+        rows_c = np.ascontiguousarray(rows, dtype=np.int64)
+        frames = frame_arrays(nodes.frames)
         joints = None
         if nodes.joint_axes is not None:
             joints = (nodes.joint_axes[rows], nodes.joint_origins[rows])
+        # (1) a plane through b tilted away from the cable (docs/exact.md §1.1)
+        tilt_n, tilt_share = self._tilt(n, ends, nodes.frames, rows_c)
         tilt_min, tilt_joint = self._link_bounds(piece, lrot, lt, tilt_n, half[:, 6:], joints)
-        tilt = tilt_min - tilt_n @ self.apex - self.rounding
-        tilt = np.where(np.isfinite(tilt_share[:, 0]), tilt, -np.inf)
-        # (2) The plane normal to the centre's nearest points, the cable cut at t_hi
-        # (the rest is farther than τ from a ball holding the piece).
+        # (2) the plane normal to the centre's nearest points, the cable cut at t_hi
+        # (the rest is farther than τ from a ball holding the piece, §1.2)
         link_min, joint_loss = self._link_bounds(piece, lrot, lt, n, half[:, 6:], joints)
         ball_o, ball_r = self._ball(piece, lrot, lt, half[:, 6:])
-        support, share = support_along(nodes.frames, n, rows)
-        support = np.minimum(support, self._box_support(n))
-        t_hi = self._t_high(ends, 0.5 * (lo[:, :3] + hi[:, :3]), half, ball_o, ball_r, tau)
-        nb = n @ self.apex
-        reach = t_hi * np.maximum(support - nb, 0.0)
-        cut = np.minimum(link_min - nb - reach - self.rounding, tau)
-        use_tilt = tilt > cut
-        bound = np.where(ok, np.where(use_tilt, tilt, cut), 0.0)
-        # Split scores: the loss d_c − bound, the joint's part first, the rest shared
-        # among the workspace coordinates by their first-order shares.
-        joint = np.where(use_tilt[:, None], tilt_joint, joint_loss)
-        shares = np.where(use_tilt[:, None], tilt_share, share)
-        shares = np.where(np.isfinite(shares), shares, 0.0)
-        ws_loss = np.maximum(dist - bound - joint.sum(axis=1), 0.0)
-        total = shares.sum(axis=1)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            scaled = shares * np.where(total > 0, ws_loss / total, 0.0)[:, None]
-        score[:, :6] = np.where(np.isfinite(scaled), scaled, 0.0)
-        score[:, 6:] = joint
-        return bound, score
-
-    def _box_support(self, n: np.ndarray) -> np.ndarray:
-        """(k,) max over the whole workspace's certified box of n·A (valid everywhere)."""
-        box = np.sum(np.where(n > 0, self.global_max, self.global_min) * n, axis=1)
-        return np.nextafter(box, np.inf) + self.rounding
+        return plane_bounds(
+            np.ascontiguousarray(dist, dtype=np.float64),
+            n,
+            np.ascontiguousarray(ends),
+            np.ascontiguousarray(0.5 * (lo[:, :3] + hi[:, :3])),
+            np.ascontiguousarray(half),
+            rows_c,
+            frames,
+            self.apex,
+            self.anchor,
+            self.global_min,
+            self.global_max,
+            tilt_n,
+            tilt_share,
+            np.ascontiguousarray(tilt_min, dtype=np.float64),
+            np.ascontiguousarray(tilt_joint, dtype=np.float64),
+            np.ascontiguousarray(link_min, dtype=np.float64),
+            np.ascontiguousarray(joint_loss, dtype=np.float64),
+            np.ascontiguousarray(ball_o),
+            np.ascontiguousarray(ball_r, dtype=np.float64),
+            float(tau),
+            self.rounding,
+        )
 
     def _tilt(self, n, ends, frames, rows):
-        """Planes through b that no cable of the sub-box crosses (bound (1) above).
-
-        With u = (A_c − b)/|A_c − b| and e the unit part of n normal to u, the plane
-        through b with normal n(β) = cos β e − sin β u holds every cable point
-        b + t(A − b), t in [0, 1], on its far side as soon as max over the sub-box
-        of n(β)·A <= n(β)·b (`support_along`, certified). β starts at n's own
-        angle when n leans away from the cable (β₀ > 0), else at atan(V/|A_c − b|),
-        V the support's excess along e, and grows by Newton steps until the check
-        passes; bisections between the last failing angle and the passing one then
-        look for a smaller passing β. Returns (k, 3) normals and the support's
-        (k, 6) coordinate shares; shares are inf where no β passed.
-        """
-        v = ends - self.apex
-        length = np.linalg.norm(v, axis=1)
-        u = v / length[:, None]
-        a = np.einsum("ki,ki->k", n, u)
-        m = n - a[:, None] * u
-        mn = np.linalg.norm(m, axis=1)
-        e = m / np.where(mn > 0, mn, 1.0)[:, None]
-        beta0 = np.arctan2(-a, mn)
-        sup_e, _ = support_along(frames, e, rows)
-        excess = np.maximum(sup_e - e @ self.apex, 0.0)
-        start = np.maximum(beta0, np.arctan2(excess, length))
-        beta = np.where(beta0 > 0, beta0, start)  # first try n itself when it leans away
-        out_n = n.copy()
-        out_share = np.full((n.shape[0], 6), np.inf)
-        failed = np.full(n.shape[0], np.nan)  # the largest angle that failed, per row
-        passed_at = np.full(n.shape[0], np.nan)
-
-        def check(idx, b):
-            cand = np.cos(b)[:, None] * e[idx] - np.sin(b)[:, None] * u[idx]
-            sup, share = support_along(frames, cand, rows[idx])
-            sup = np.minimum(sup, self._box_support(cand))
-            gap = sup - cand @ self.apex + self.rounding
-            ok = (gap <= 0) & (b < 0.5 * np.pi)
-            out_n[idx[ok]] = cand[ok]
-            out_share[idx[ok]] = share[ok]
-            passed_at[idx[ok]] = b[ok]
-            failed[idx[~ok]] = b[~ok]
-            return ok, gap
-
-        active = np.flatnonzero(mn > 0)
-        for step in range(_TILT_STEPS):
-            if active.shape[0] == 0:
-                break
-            b = beta[active]
-            ok, gap = check(active, b)
-            newton = b + 1.25 * np.maximum(gap, 0.0) / length[active] + 1e-12
-            if step == 0:
-                newton = np.where(beta0[active] > 0, np.maximum(start[active], newton), newton)
-            beta[active] = newton
-            active = active[~ok & (newton < 0.5 * np.pi)]
-        # Newton overshoots: bisect between the last failure and the pass.
-        for _ in range(_TILT_BISECTIONS):
-            idx = np.flatnonzero(np.isfinite(passed_at) & np.isfinite(failed))
-            if idx.shape[0] == 0:
-                break
-            check(idx, 0.5 * (failed[idx] + passed_at[idx]))
-        return out_n, out_share
+        """Planes through b that no cable of the sub-box crosses (bound (1) above):
+        (k, 3) normals and the support's (k, 6) coordinate shares, inf where no angle
+        passed (`geometry.planes.tilt_planes`, docs/exact.md §1.1)."""
+        return tilt_planes(
+            np.ascontiguousarray(n),
+            np.ascontiguousarray(ends),
+            self.apex,
+            np.ascontiguousarray(rows, dtype=np.int64),
+            frame_arrays(frames),
+            self.global_min,
+            self.global_max,
+            self.rounding,
+            _TILT_STEPS,
+            _TILT_BISECTIONS,
+        )
 
     def _link_bounds(self, piece, lrot, lt, n, half_q, joints=None):
         """min over q ∈ Q′ and the points y of pieces ``piece`` of n·y (k,), and its
@@ -1011,44 +980,19 @@ class _PairSearch:
 
     def _t_high(self, ends, p_c, half, ball_o, ball_r, tau):
         """(k,) t_hi in [0, 1]: for t >= t_hi every cable point b + t(A − b), A over
-        the sub-box, is at least τ from the ball (o, r) that holds the link.
-
-        |A(x) − A(x_c)| <= |p − p_c| + |a − p_c| Σ_j h_j =: r_A (each Euler factor
-        moves a vector by at most its angle times its length), so the cable point
-        is within t·r_A of the centre cable's and φ(t) = |w + t v| − r − t r_A, with
-        w = b − o and v = A_c − b, bounds its distance to the link from below. φ is
-        convex, so on [t, 1] it lies above its tangent at any t0; t_hi is the larger
-        root of φ = τ (0 when φ > τ throughout), kept only if that tangent, taken
-        near φ's minimiser, stays >= τ over [t_hi, 1] in floats (else t_hi = 1).
-        """
-        r_a = np.linalg.norm(half[:, :3], axis=1)
-        r_a = r_a + np.linalg.norm(self.anchor - p_c, axis=1) * half[:, 3:6].sum(axis=1)
-        r_a = r_a * (1.0 + 1e-12) + self.rounding
-        w = self.apex - ball_o
-        v = ends - self.apex
-        c = ball_r + tau
-        qa = np.einsum("ki,ki->k", v, v) - r_a * r_a
-        qb = np.einsum("ki,ki->k", w, v) - c * r_a
-        qc = np.einsum("ki,ki->k", w, w) - c * c
-        disc = qb * qb - qa * qc
-        with np.errstate(divide="ignore", invalid="ignore"):
-            root = np.where(disc >= 0, (-qb + np.sqrt(np.maximum(disc, 0.0))) / qa, 0.0)
-            t = np.clip(np.where(qa > 0, root, 1.0), 0.0, 1.0)
-            t = np.minimum(t * (1.0 + 1e-9) + 1e-9, 1.0)
-            # φ's minimiser: the line's closest point to o, shifted by r_A's slope.
-            vv = np.einsum("ki,ki->k", v, v)
-            t_line = -np.einsum("ki,ki->k", w, v) / vv
-            gap = np.linalg.norm(w + t_line[:, None] * v, axis=1)
-            t_min = t_line + r_a * gap / np.sqrt(vv * np.maximum(vv - r_a * r_a, 1e-300))
-            t0 = np.clip(np.where(np.isfinite(t_min), t_min, t), t, 1.0)
-            point = w + t0[:, None] * v
-            norm = np.linalg.norm(point, axis=1)
-            phi = norm - ball_r - t0 * r_a
-            slope = np.einsum("ki,ki->k", point, v) / np.maximum(norm, 1e-300) - r_a
-        # Convexity: φ(s) >= φ(t0) + φ′(t0)(s − t0), least at an end of [t, 1].
-        tangent = phi + np.minimum(slope * (t - t0), slope * (1.0 - t0))
-        good = (qa > 0) & np.isfinite(tangent) & (tangent - self.rounding >= tau)
-        return np.where(good, t, 1.0)
+        the sub-box, is at least τ from the ball (o, r) that holds the link
+        (`geometry.planes.cable_cut`, docs/exact.md §1.2)."""
+        return cable_cut(
+            np.ascontiguousarray(ends),
+            self.apex,
+            self.anchor,
+            np.ascontiguousarray(p_c),
+            np.ascontiguousarray(half),
+            np.ascontiguousarray(ball_o),
+            np.ascontiguousarray(ball_r, dtype=np.float64),
+            float(tau),
+            self.rounding,
+        )
 
     def _threshold(self) -> float:
         """Nodes with a lower bound below this still need splitting."""
@@ -1091,9 +1035,9 @@ class _PairSearch:
         left to split: zero-width boxes)."""
         opts = self.options
         if self.heap is None:
-            lower, score = self.evaluate(self.lo0[None, :], self.hi0[None, :])
+            lower, score, tri = self.evaluate(self.lo0[None, :], self.hi0[None, :])
             self._polish_best()
-            self.heap = [(float(lower[0]), 0, self.lo0, self.hi0, score[0])]
+            self.heap = [(float(lower[0]), 0, self.lo0, self.hi0, score[0], int(tri[0]))]
             self.counter, self.nodes = 1, 1
         heap = self.heap
         next_report = (self.nodes // opts.progress_every + 1) * opts.progress_every
@@ -1131,14 +1075,16 @@ class _PairSearch:
             lo_b = np.stack([lo, lo2], axis=1).reshape(-1, lo.shape[1])
             hi_b = np.stack([hi1, hi], axis=1).reshape(-1, lo.shape[1])
             before = self.best.distance_m
-            bounds, scores = self.evaluate(lo_b, hi_b)
+            hints = np.repeat([p[5] for p in picked], 2)
+            bounds, scores, tris = self.evaluate(lo_b, hi_b, hints)
             # a child's minimum is at least its parent's bound (docs/exact.md §3)
             parent = np.repeat([p[0] for p in picked], 2)
             bounds = np.maximum(bounds, parent)
             if self.best.distance_m < before:
                 self._polish_best()
             for j in range(lo_b.shape[0]):
-                heapq.heappush(heap, (float(bounds[j]), self.counter, lo_b[j], hi_b[j], scores[j]))
+                entry = (float(bounds[j]), self.counter, lo_b[j], hi_b[j], scores[j], int(tris[j]))
+                heapq.heappush(heap, entry)
                 self.counter += 1
             self.nodes += lo_b.shape[0]
 
