@@ -747,9 +747,10 @@ class _PairSearch:
         """Bounds (k,) and scores over the piece tree: the root first (its nearest
         points are the link's), then, where a node is not settled (bound below the
         threshold), the pieces `_DESCEND` levels down that cover the piece's
-        triangles, with their own nearest points. A refined piece's bound is the
-        larger of its own and the smallest of its cover's (both valid, docs/exact.md
-        §1.3), computed leaves up."""
+        triangles, with their own nearest points, and further down only below the
+        covers that paid (`_cover_gains`). A refined piece's bound is the larger of
+        its own and the smallest of its cover's (both valid, docs/exact.md §1.3),
+        computed leaves up."""
         tree = self.pieces
         cover = self._covers()
         width = cover.shape[1]
