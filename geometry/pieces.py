@@ -193,8 +193,8 @@ _CONCAVE_SINE = 1e-6
 
 def components(vertices: np.ndarray, triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The bodies of a mesh: triangles joined across every edge that exactly two
-    triangles share, either by its vertex indices or by its end positions (bit for
-    bit; a CAD export may repeat vertices, down to a triangle soup). Bodies that
+    triangles share, either by its vertex indices or by its end positions (equal
+    coordinates; a CAD export may repeat vertices, down to a triangle soup). Bodies that
     touch at a vertex, or along an edge or a face whose positions coincide (each such
     edge then used by four triangles or more), stay apart when their vertices are
     their own.
