@@ -777,14 +777,20 @@ class _PairSearch:
         −1 padded. Built once per pair."""
         if self._cover is None:
             children = self.pieces.children
-            frontier = np.arange(children.shape[0])[:, None]
+            # only pieces with children are ever refined (most of a big link's nodes
+            # lie below convex leaves); the other rows stay −1
+            inner = np.flatnonzero(children[:, 0] >= 0)
+            frontier = inner[:, None]
             for _ in range(_DESCEND):
-                kids = children[np.maximum(frontier, 0)]  # (P, w, 2)
+                kids = children[np.maximum(frontier, 0)]  # (P′, w, 2)
                 leaf = (kids[..., 0] < 0) | (frontier < 0)
                 left = np.where(leaf, frontier, kids[..., 0])
                 right = np.where(leaf, -1, kids[..., 1])
-                frontier = np.stack([left, right], axis=2).reshape(frontier.shape[0], -1)
-            self._cover = frontier
+                frontier = np.stack([left, right], axis=2).reshape(
+                    inner.shape[0], 2 * left.shape[1]
+                )
+            self._cover = np.full((children.shape[0], frontier.shape[1]), -1, dtype=np.int64)
+            self._cover[inner] = frontier
         return self._cover
 
     def _nearest(self, lrot, lt, ends, piece, hints=None):
