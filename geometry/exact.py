@@ -73,6 +73,9 @@ _HALF_ULPS = 4.0
 _BATCH = 4
 # Piece-tree levels a node descends at once where a piece does not settle it.
 _DESCEND = 3
+# A node descends a cover's pieces further only where that cover raised the bound of
+# the piece it replaces by at least this share of the gap to the threshold.
+_DESCEND_GAIN = 0.25
 # Newton steps of the tilted plane's angle before giving up on it for a node.
 _TILT_STEPS = 5
 # Bisection steps of the tilted plane's angle once a Newton step has passed.
@@ -717,9 +720,10 @@ class _PairSearch:
         """Bounds (k,) and scores over the piece tree: the root first (its nearest
         points are the link's), then, where a node is not settled (bound below the
         threshold), the pieces `_DESCEND` levels down that cover the piece's
-        triangles, with their own nearest points. A refined piece's bound is the
-        larger of its own and the smallest of its cover's (both valid, docs/exact.md
-        §1.3), computed leaves up."""
+        triangles, with their own nearest points, and further down only below the
+        covers that paid (`_cover_gains`). A refined piece's bound is the larger of
+        its own and the smallest of its cover's (both valid, docs/exact.md §1.3),
+        computed leaves up."""
         tree = self.pieces
         cover = self._covers()
         width = cover.shape[1]
@@ -729,13 +733,18 @@ class _PairSearch:
         piece = np.zeros_like(rows)
         d, sp, mp = dist, s_pt, m_pt
         levels = []
+        gains = np.ones(1, dtype=bool)
         while True:
             if levels:
                 d, sp, mp, _ = self._nearest(
                     nodes.lrot[rows], nodes.lt[rows], nodes.ends[rows], piece
                 )
             b, sc = self._piece_bound(nodes, rows, piece, d, sp, mp, tau)
-            refine = np.flatnonzero((b < threshold) & (d > 0.0) & (tree.children[piece, 0] >= 0))
+            if levels:  # the pieces of a cover that did not pay stop here
+                up_b, _, up_refine, up_group = levels[-1]
+                gains = _cover_gains(b, up_group, up_b[up_refine], threshold)[up_group]
+            more = (b < threshold) & (d > 0.0) & (tree.children[piece, 0] >= 0) & gains
+            refine = np.flatnonzero(more)
             if refine.shape[0] == 0:
                 levels.append((b, sc, refine, None))
                 break
@@ -756,7 +765,9 @@ class _PairSearch:
             b = b.copy()
             sc = sc.copy()
             b[refine] = np.where(use, low, b[refine])
-            sc[refine] = np.where(use[:, None], low_score, sc[refine])
+            # Where the piece's own bound stays, its loss may be its hull's excess,
+            # which no split removes: the cover's loss says what to split as well.
+            sc[refine] = np.where(use[:, None], low_score, np.maximum(sc[refine], low_score))
             bound, score = b, sc
         return bound, score
 
@@ -766,14 +777,20 @@ class _PairSearch:
         −1 padded. Built once per pair."""
         if self._cover is None:
             children = self.pieces.children
-            frontier = np.arange(children.shape[0])[:, None]
+            # only pieces with children are ever refined (most of a big link's nodes
+            # lie below convex leaves); the other rows stay −1
+            inner = np.flatnonzero(children[:, 0] >= 0)
+            frontier = inner[:, None]
             for _ in range(_DESCEND):
-                kids = children[np.maximum(frontier, 0)]  # (P, w, 2)
+                kids = children[np.maximum(frontier, 0)]  # (P′, w, 2)
                 leaf = (kids[..., 0] < 0) | (frontier < 0)
                 left = np.where(leaf, frontier, kids[..., 0])
                 right = np.where(leaf, -1, kids[..., 1])
-                frontier = np.stack([left, right], axis=2).reshape(frontier.shape[0], -1)
-            self._cover = frontier
+                frontier = np.stack([left, right], axis=2).reshape(
+                    inner.shape[0], 2 * left.shape[1]
+                )
+            self._cover = np.full((children.shape[0], frontier.shape[1]), -1, dtype=np.int64)
+            self._cover[inner] = frontier
         return self._cover
 
     def _nearest(self, lrot, lt, ends, piece, hints=None):
@@ -1066,3 +1083,15 @@ class _PairSearch:
         by_share = dims[np.argmax(s, axis=1)]
         by_width = dims[np.argmax(w[:, dims], axis=1)]
         return np.where(np.max(s, axis=1) > 0, by_share, by_width)
+
+
+def _cover_gains(bound, group, parent, threshold) -> np.ndarray:
+    """(r,) whether each of r refined pieces (bounds ``parent``) gained by its cover
+    (pieces with bounds ``bound`` (m,), ``group`` (m,) the refined piece each
+    belongs to, contiguous): min over its cover >= parent + `_DESCEND_GAIN` × the
+    gap to the threshold. Where refining did not pay, its pieces stop there (any
+    cover is valid, docs/exact.md §1.3; this only chooses how deep to go)."""
+    first = np.flatnonzero(np.r_[True, group[1:] != group[:-1]])
+    low = np.minimum.reduceat(bound, first)
+    gap = np.maximum(threshold - parent, 0.0)
+    return low >= parent + _DESCEND_GAIN * gap
