@@ -50,7 +50,7 @@ from geometry.options import ExactOptions
 from geometry.pieces import piece_tree
 from geometry.planes import cable_cut, frame_arrays, plane_bounds, tilt_planes
 from geometry.spans import SpanSet
-from geometry.sweep import JointSweep, Sweep
+from geometry.sweep import Sweep
 from geometry.tolerances import EPS
 from geometry.verify import (
     LinkGeometry,
@@ -58,6 +58,7 @@ from geometry.verify import (
     _cached,
     _revolute_coordinates,
     _revolute_placer,
+    chain_terms,
     verify_spans,
 )
 
@@ -74,6 +75,9 @@ _HALF_ULPS = 4.0
 _BATCH = 4
 # Piece-tree levels a node descends at once where a piece does not settle it.
 _DESCEND = 3
+# A node descends a cover's pieces further only where that cover raised the bound of
+# the piece it replaces by at least this share of the gap to the threshold.
+_DESCEND_GAIN = 0.25
 # Newton steps of the tilted plane's angle before giving up on it for a node.
 _TILT_STEPS = 5
 # Bisection steps of the tilted plane's angle once a Newton step has passed.
@@ -228,7 +232,7 @@ def verify_exact(
     start = time.perf_counter()
     deadline = start + options.time_limit_s
     if span is None:
-        span = verify_spans(spans, sweep, options.span_options())
+        span = verify_spans(spans, sweep, options.span_options(), prepass=True)
     if not spans.enclosure.certified:
         raise InputError("method", "exact mode needs certified spans (method 'certified')")
     runner = _PairRunner(spans, sweep, options, span)
@@ -761,38 +765,8 @@ class _PairSearch:
         self.rounding = _PLANE_ROUNDING_ULPS * EPS * (scale + 1.0)
 
     def _chain_terms(self, sweep: Sweep, ell: int):
-        """For a JointSweep whose moving coordinates of link ℓ are revolute or prismatic
-        joints on its chain: (joints, revolute (J′,), M (J′, J′)) with M_ab bounding
-        |∂_a∂_b y| for every point y of the link over the box (docs/exact.md §7);
-        None otherwise (the motion bound of docs/math.md §4–5 is used alone)."""
-        if not isinstance(sweep, JointSweep) or self.dims.shape[0] == 0:
-            return None
-        device = sweep.device
-        path = device.chain(ell)
-        joints = [device.moving[int(c)] for c in self.dims]
-        kinds = [device.joints[j].kind for j in joints]
-        if any(k not in ("revolute", "prismatic") for k in kinds) or any(
-            j not in path for j in joints
-        ):
-            return None
-        depth = [path.index(j) for j in joints]
-        revolute = np.array([k == "revolute" for k in kinds])
-        coeff = self.coeff[self.dims]
-        m = len(joints)
-        bound = np.zeros((m, m))
-        for a in range(m):
-            for b in range(m):
-                up, down = (a, b) if depth[a] <= depth[b] else (b, a)
-                if revolute[down]:
-                    # ∂_up of u × (y − o): rotating (up revolute) or not moving
-                    # (up prismatic) the lever; |·| <= the distance from axis down
-                    bound[a, b] = coeff[down] if (revolute[up] or up == down) else 0.0
-                else:
-                    # ∂_up of u_down: u_up × u_down (|·| <= 1), or 0
-                    bound[a, b] = 1.0 if (revolute[up] and up != down) else 0.0
-        children = [device.link_index[device.joints[j].child] for j in joints]
-        axes = np.array([device.joints[j].axis for j in joints], dtype=np.float64)
-        return children, axes, revolute, bound * (1.0 + 1e-12)
+        """`chain_terms` of link ℓ over this search's dependent coordinates."""
+        return chain_terms(sweep, ell, self.dims, self.coeff)
 
     def _joint_frames(self, q_dep: np.ndarray):
         """(k, J′, 3) axes u_j and (k, J′, 3) points o_j of the chain's joints at the
@@ -940,9 +914,10 @@ class _PairSearch:
         """Bounds (k,) and scores over the piece tree: the root first (its nearest
         points are the link's), then, where a node is not settled (bound below the
         threshold), the pieces `_DESCEND` levels down that cover the piece's
-        triangles, with their own nearest points. A refined piece's bound is the
-        larger of its own and the smallest of its cover's (both valid, docs/exact.md
-        §1.3), computed leaves up."""
+        triangles, with their own nearest points, and further down only below the
+        covers that paid (`_cover_gains`). A refined piece's bound is the larger of
+        its own and the smallest of its cover's (both valid, docs/exact.md §1.3),
+        computed leaves up."""
         tree = self.pieces
         cover = self._covers()
         width = cover.shape[1]
@@ -952,13 +927,18 @@ class _PairSearch:
         piece = np.zeros_like(rows)
         d, sp, mp = dist, s_pt, m_pt
         levels = []
+        gains = np.ones(1, dtype=bool)
         while True:
             if levels:
                 d, sp, mp, _ = self._nearest(
                     nodes.lrot[rows], nodes.lt[rows], nodes.ends[rows], piece
                 )
             b, sc = self._piece_bound(nodes, rows, piece, d, sp, mp, tau)
-            refine = np.flatnonzero((b < threshold) & (d > 0.0) & (tree.children[piece, 0] >= 0))
+            if levels:  # the pieces of a cover that did not pay stop here
+                up_b, _, up_refine, up_group = levels[-1]
+                gains = _cover_gains(b, up_group, up_b[up_refine], threshold)[up_group]
+            more = (b < threshold) & (d > 0.0) & (tree.children[piece, 0] >= 0) & gains
+            refine = np.flatnonzero(more)
             if refine.shape[0] == 0:
                 levels.append((b, sc, refine, None))
                 break
@@ -979,7 +959,9 @@ class _PairSearch:
             b = b.copy()
             sc = sc.copy()
             b[refine] = np.where(use, low, b[refine])
-            sc[refine] = np.where(use[:, None], low_score, sc[refine])
+            # Where the piece's own bound stays, its loss may be its hull's excess,
+            # which no split removes: the cover's loss says what to split as well.
+            sc[refine] = np.where(use[:, None], low_score, np.maximum(sc[refine], low_score))
             bound, score = b, sc
         return bound, score
 
@@ -989,14 +971,20 @@ class _PairSearch:
         −1 padded. Built once per pair."""
         if self._cover is None:
             children = self.pieces.children
-            frontier = np.arange(children.shape[0])[:, None]
+            # only pieces with children are ever refined (most of a big link's nodes
+            # lie below convex leaves); the other rows stay −1
+            inner = np.flatnonzero(children[:, 0] >= 0)
+            frontier = inner[:, None]
             for _ in range(_DESCEND):
-                kids = children[np.maximum(frontier, 0)]  # (P, w, 2)
+                kids = children[np.maximum(frontier, 0)]  # (P′, w, 2)
                 leaf = (kids[..., 0] < 0) | (frontier < 0)
                 left = np.where(leaf, frontier, kids[..., 0])
                 right = np.where(leaf, -1, kids[..., 1])
-                frontier = np.stack([left, right], axis=2).reshape(frontier.shape[0], -1)
-            self._cover = frontier
+                frontier = np.stack([left, right], axis=2).reshape(
+                    inner.shape[0], 2 * left.shape[1]
+                )
+            self._cover = np.full((children.shape[0], frontier.shape[1]), -1, dtype=np.int64)
+            self._cover[inner] = frontier
         return self._cover
 
     def _nearest(self, lrot, lt, ends, piece, hints=None):
@@ -1289,3 +1277,15 @@ class _PairSearch:
         by_share = dims[np.argmax(s, axis=1)]
         by_width = dims[np.argmax(w[:, dims], axis=1)]
         return np.where(np.max(s, axis=1) > 0, by_share, by_width)
+
+
+def _cover_gains(bound, group, parent, threshold) -> np.ndarray:
+    """(r,) whether each of r refined pieces (bounds ``parent``) gained by its cover
+    (pieces with bounds ``bound`` (m,), ``group`` (m,) the refined piece each
+    belongs to, contiguous): min over its cover >= parent + `_DESCEND_GAIN` × the
+    gap to the threshold. Where refining did not pay, its pieces stop there (any
+    cover is valid, docs/exact.md §1.3; this only chooses how deep to go)."""
+    first = np.flatnonzero(np.r_[True, group[1:] != group[:-1]])
+    low = np.minimum.reduceat(bound, first)
+    gap = np.maximum(threshold - parent, 0.0)
+    return low >= parent + _DESCEND_GAIN * gap
