@@ -45,6 +45,10 @@ class VerifyOptions:
             raise InputError("time_limit_s", f"= {tl!r}; expected a positive number of seconds")
 
 
+# The most worker processes exact mode forks (ExactOptions.workers).
+MAX_WORKERS = 256
+
+
 @dataclass(frozen=True)
 class ExactOptions:
     """tolerance_m : target width of [lower, upper] with ``clearance`` (> 0)
@@ -79,8 +83,8 @@ class ExactOptions:
         if isinstance(pe, bool) or not isinstance(pe, int) or pe < 1:
             raise InputError("progress_every", f"= {pe!r}; expected an integer >= 1")
         w = self.workers
-        if isinstance(w, bool) or not isinstance(w, int) or not 1 <= w <= 256:
-            raise InputError("workers", f"= {w!r}; expected an integer from 1 to 256")
+        if isinstance(w, bool) or not isinstance(w, int) or not 1 <= w <= MAX_WORKERS:
+            raise InputError("workers", f"= {w!r}; expected an integer from 1 to {MAX_WORKERS}")
         pt = self.pair_time_limit_s
         if pt is not None and (not _finite(pt) or pt <= 0):
             raise InputError(

@@ -119,6 +119,7 @@ class VerifyInput:
     mode: str = "span"
     clearance: bool = False
     exact_max_nodes: int = EXACT_DEFAULTS.max_nodes
+    exact_workers: int = EXACT_DEFAULTS.workers  # local runs (the CLI); the service uses 1
     admissible: bool = False
     resolution_deg: float = DEFAULT_RESOLUTION_DEG
     admissible_links: tuple[str, ...] | None = None

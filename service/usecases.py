@@ -288,13 +288,15 @@ def _exact_rows(span_set: SpanSet, inp: VerifyInput, budget: Budget, progress: P
 
         if budget.cancelled():
             raise Cancelled("verification cancelled")
-        span = verify_spans(span_set, entry.sweep, _span_options(inp, budget))
+        # exact mode's pre-pass: span mode stops a pair once decided (docs/math.md §9)
+        span = verify_spans(span_set, entry.sweep, _span_options(inp, budget), prepass=True)
         exact_options = ExactOptions(
             tolerance_m=inp.options.tolerance_m,
             safety_margin_m=inp.options.safety_margin_m,
             max_nodes=inp.exact_max_nodes,
             time_limit_s=max(budget.remaining_s(), _MIN_TIME_S),
             clearance=inp.clearance,
+            workers=inp.exact_workers,
         )
         result = verify_exact(
             span_set, entry.sweep, exact_options, progress=report, cancel=budget.cancel, span=span

@@ -460,6 +460,26 @@ def test_cli_exact_table_and_option_errors(capsys):
     assert "--exact-max-nodes" in capsys.readouterr().err
     assert main(["verify", "--mode", "exact", "--method", "sampled"]) == 2
     assert "exact mode needs certified spans" in capsys.readouterr().err
+    for bad in ("0", "257"):
+        assert main(["verify", "--mode", "exact", "--exact-workers", bad]) == 2
+        assert "--exact-workers" in capsys.readouterr().err
+    remote = ["--server", "http://127.0.0.1:9", "--exact-workers", "2"]
+    assert main(["verify", "--mode", "exact", *remote]) == 2
+    assert "--exact-workers: runs locally only" in capsys.readouterr().err
+
+
+def test_cli_exact_workers_give_the_one_worker_results(capsys):
+    """--exact-workers 2: the pairs in two forked processes, the same JSON results."""
+    from service.cli import main
+
+    base = ["verify", "--mode", "exact", "--clearance", "--tolerance", "0.001", "--json"]
+    assert main(base) == 0
+    one = json.loads(capsys.readouterr().out)["results"]
+    assert main([*base, "--exact-workers", "2"]) == 0
+    two = json.loads(capsys.readouterr().out)["results"]
+    keys = ("cable", "link", "verdict", "lower_m", "upper_m", "nodes", "witness")
+    assert [{k: r[k] for k in keys} for r in two] == [{k: r[k] for k in keys} for r in one]
+    assert all(r["interval_closed"] for r in two)
 
 
 def inline_fan_request(**extra) -> dict:

@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from geometry.errors import InputError
-from geometry.options import DeviceLimits, VerifyOptions
+from geometry.options import MAX_WORKERS, DeviceLimits, VerifyOptions
 from service.cli.arguments import (
     add_robot_arguments,
     add_span_method_arguments,
@@ -68,6 +68,7 @@ OPTION_NAMES = {
     "max_triangles": "--max-triangles",
     "mode": "--mode",
     "exact_max_nodes": "--exact-max-nodes",
+    "exact_workers": "--exact-workers",
 }
 # Smallest time budget handed to a later device once the request's budget is spent:
 # it then reports "undecided" pairs instead of failing.
@@ -234,6 +235,15 @@ def add_verify_command(subparsers: argparse._SubParsersAction) -> None:
         default=EXACT_DEFAULTS.max_nodes,
         help=f"exact mode: nodes per pair before 'undecided' (default {EXACT_DEFAULTS.max_nodes})",
     )
+    parser.add_argument(
+        "--exact-workers",
+        metavar="N",
+        type=int,
+        default=EXACT_DEFAULTS.workers,
+        help="exact mode: pairs searched at once in N forked processes, with the same "
+        f"results as one (default {EXACT_DEFAULTS.workers}; 2 uses both cores of a "
+        "2-core machine); local runs only",
+    )
     parser.add_argument("--json", action="store_true", help="print the machine JSON format")
     parser.add_argument(
         "--report",
@@ -271,6 +281,7 @@ def run_verify(args: argparse.Namespace) -> int:
         options = verify_options(args.tolerance, args.margin, args.max_nodes, args.time_limit)
         limits = DeviceLimits(max_triangles=positive_int(args.max_triangles, "max_triangles"))
         exact_nodes = positive_int(args.exact_max_nodes, "exact_max_nodes")
+        exact_workers = positive_int(args.exact_workers, "exact_workers", MAX_WORKERS)
     except InputError as exc:
         raise InputError(OPTION_NAMES.get(exc.field, exc.field), exc.message) from None
     check_swept_units(args)
@@ -310,6 +321,7 @@ def run_verify(args: argparse.Namespace) -> int:
         mode=mode,
         clearance=bool(getattr(args, "clearance", False)),
         exact_max_nodes=exact_nodes,
+        exact_workers=exact_workers,
         admissible=bool(args.admissible),
         resolution_deg=_cli_option(
             resolution, args.resolution_deg, "resolution_deg", settings.min_resolution_deg
@@ -329,6 +341,11 @@ def run_verify(args: argparse.Namespace) -> int:
     )
     if getattr(args, "server", None):
         from service.cli.remote import remote_verify, verify_body
+
+        if exact_workers != EXACT_DEFAULTS.workers:
+            raise InputError(
+                "--exact-workers", "runs locally only; a server schedules its own workers"
+            )
 
         report, page = remote_verify(args, verify_body(args, robot, workspace, options))
         report = {**report, "notes": [*notes, *report.get("notes", [])]}
