@@ -937,7 +937,11 @@ class _PairSearch:
             if levels:  # the pieces of a cover that did not pay stop here
                 up_b, _, up_refine, up_group = levels[-1]
                 gains = _cover_gains(b, up_group, up_b[up_refine], threshold)[up_group]
-            more = (b < threshold) & (d > 0.0) & (tree.children[piece, 0] >= 0) & gains
+            # A piece whose hull the cable may cross (bound <= 0) is always refined: no
+            # split of the workspace can raise its bound, so stopping there would leave
+            # the search unable to close (a cable through the slot of a U).
+            more = (b < threshold) & (d > 0.0) & (tree.children[piece, 0] >= 0)
+            more &= gains | (b <= 0.0)
             refine = np.flatnonzero(more)
             if refine.shape[0] == 0:
                 levels.append((b, sc, refine, None))

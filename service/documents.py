@@ -119,12 +119,12 @@ class VerifyInput:
     mode: str = "span"
     clearance: bool = False
     exact_max_nodes: int = EXACT_DEFAULTS.max_nodes
-    exact_workers: int = EXACT_DEFAULTS.workers  # local runs (the CLI); the service uses 1
     admissible: bool = False
     resolution_deg: float = DEFAULT_RESOLUTION_DEG
     admissible_links: tuple[str, ...] | None = None
     resolution_m: float = DEFAULT_RESOLUTION_M
     paving: PavingOptions | None = None
+    exact_workers: int = EXACT_DEFAULTS.workers  # local runs (the CLI); the service uses 1
 
 
 @dataclass(frozen=True)
@@ -786,17 +786,17 @@ def verify_input(
         settings,
     )
     return VerifyInput(
-        spans,
-        devices,
-        options,
-        body.get("mode", "span"),
-        body.get("clearance", False),
-        body.get("exact_max_nodes", EXACT_DEFAULTS.max_nodes),
-        admissible,
-        resolution_deg,
-        links,
-        resolution_m,
-        paving,
+        spans=spans,
+        devices=devices,
+        options=options,
+        mode=body.get("mode", "span"),
+        clearance=body.get("clearance", False),
+        exact_max_nodes=body.get("exact_max_nodes", EXACT_DEFAULTS.max_nodes),
+        admissible=admissible,
+        resolution_deg=resolution_deg,
+        admissible_links=links,
+        resolution_m=resolution_m,
+        paving=paving,
     )
 
 
