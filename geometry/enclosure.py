@@ -343,6 +343,22 @@ class SubboxFrames:
     factor_angles: np.ndarray
     factor_axes: np.ndarray
 
+    def arrays(self) -> tuple:
+        """The arrays in the order the support kernel takes them (after ``rows``)."""
+        return (
+            self.factor_angles,
+            self.factor_axes,
+            self.v,
+            self.vnorm,
+            self.center,
+            self.half,
+            self.hsum,
+            self.arc,
+            self.last_range,
+            self.position_half,
+            self.allowance,
+        )
+
 
 def subbox_frames(
     anchor: np.ndarray,
@@ -455,21 +471,8 @@ def support_along(
 
 
 def _support(frames: SubboxFrames, n: np.ndarray, rows: np.ndarray):
-    return _support_kernel(
-        np.asarray(rows, dtype=np.int64),
-        frames.factor_angles,
-        frames.factor_axes,
-        frames.v,
-        frames.vnorm,
-        frames.center,
-        frames.half,
-        frames.hsum,
-        frames.arc,
-        frames.last_range,
-        frames.position_half,
-        frames.allowance,
-        np.ascontiguousarray(n, dtype=np.float64),
-    )
+    rows = np.asarray(rows, dtype=np.int64)
+    return _support_kernel(rows, *frames.arrays(), np.ascontiguousarray(n, dtype=np.float64))
 
 
 @njit(cache=True)

@@ -48,7 +48,7 @@ from geometry.enclosure import SubboxFrames, subbox_frames
 from geometry.errors import Cancelled, InputError
 from geometry.options import ExactOptions
 from geometry.pieces import piece_tree
-from geometry.planes import cable_cut, frame_arrays, plane_bounds, tilt_planes
+from geometry.planes import cable_cut, plane_bounds, tilt_planes
 from geometry.spans import SpanSet
 from geometry.sweep import Sweep
 from geometry.tolerances import EPS
@@ -1032,7 +1032,7 @@ class _PairSearch:
         n = np.where(ok[:, None], m_pt - s_pt, 1.0)
         n = np.ascontiguousarray(n / np.linalg.norm(n, axis=1)[:, None])
         rows_c = np.ascontiguousarray(rows, dtype=np.int64)
-        frames = frame_arrays(nodes.frames)
+        frames = nodes.frames.arrays()
         joints = None
         if nodes.joint_axes is not None:
             joints = (nodes.joint_axes[rows], nodes.joint_origins[rows])
@@ -1076,7 +1076,7 @@ class _PairSearch:
             np.ascontiguousarray(ends),
             self.apex,
             np.ascontiguousarray(rows, dtype=np.int64),
-            frame_arrays(frames),
+            frames.arrays(),
             self.global_min,
             self.global_max,
             self.rounding,

@@ -14,7 +14,7 @@ import math
 import numpy as np
 from numba import njit
 
-from geometry.enclosure import SubboxFrames, _support_kernel
+from geometry.enclosure import _support_kernel
 
 _HALF_PI = 0.5 * math.pi
 
@@ -69,7 +69,7 @@ def tilt_planes(n, ends, apex, rows, frames, box_min, box_max, rounding, steps, 
 
     n : (k, 3) unit normals of the centres' nearest points; ends : (k, 3) the centre
     cables' ends A_c; apex : (3,) b; rows : (k,) the sub-boxes of ``frames`` (the
-    tuple of `frame_arrays`); box_min, box_max : (3,) the cable's certified box over
+    tuple of `SubboxFrames.arrays`); box_min, box_max : (3,) the cable's certified box over
     the whole workspace; rounding : the plane rounding allowance.
 
     With u = (A_c − b)/|A_c − b| and e the unit part of n normal to u, the plane
@@ -146,23 +146,6 @@ def tilt_planes(n, ends, apex, rows, frames, box_min, box_max, rounding, steps, 
         mid = 0.5 * (failed[idx] + passed_at[idx])
         _tilt_check(idx, mid, e, u, apex, rows, frames, box_min, box_max, rounding, out)
     return out_n, out_share
-
-
-def frame_arrays(frames: SubboxFrames) -> tuple:
-    """The arrays of `SubboxFrames` as the tuple the kernels take."""
-    return (
-        frames.factor_angles,
-        frames.factor_axes,
-        frames.v,
-        frames.vnorm,
-        frames.center,
-        frames.half,
-        frames.hsum,
-        frames.arc,
-        frames.last_range,
-        frames.position_half,
-        frames.allowance,
-    )
 
 
 @njit(cache=True)
