@@ -18,7 +18,7 @@ RUN python -m venv /opt/build \
 COPY . .
 # Compile every numba kernel into the source tree, so that the wheel carries them
 # (geometry/__pycache__/*.nbi|*.nbc, see geometry/kernel_cache.py), then build the wheel.
-RUN NUMBA_CACHE_DIR='' /opt/build/bin/python -m service.cli warmup \
+RUN NUMBA_CACHE_DIR='' /opt/build/bin/python -m cablespan.service.cli warmup \
     && /opt/build/bin/pip wheel --no-deps --no-build-isolation --wheel-dir /wheels .
 
 # ---------------------------------------------------------------- runtime
@@ -49,4 +49,4 @@ HEALTHCHECK --interval=30s --timeout=5s --start-period=20s --retries=3 \
     CMD ["python", "-c", "import sys, urllib.request; sys.exit(urllib.request.urlopen('http://127.0.0.1:8000/healthz', timeout=4).status != 200)"]
 # uvicorn stops on SIGTERM: it stops accepting, lets running requests finish for up to
 # 20 s, then stops the worker processes (the app's lifespan).
-CMD ["uvicorn", "service.app:app", "--host", "0.0.0.0", "--port", "8000", "--no-access-log", "--timeout-graceful-shutdown", "20"]
+CMD ["uvicorn", "cablespan.service.app:app", "--host", "0.0.0.0", "--port", "8000", "--no-access-log", "--timeout-graceful-shutdown", "20"]

@@ -6,7 +6,7 @@ Run: .venv/bin/python benchmarks/bench_admissible.py [--resolution-deg 1] [--rep
 CoGiRo's default workspace, the shipped stabilizer, link arm_z and its joint spin_z
 (0° to 360°), 300 exact-mode nodes per cell decision, a 60 s budget (the service's
 default). Measured twice in this run, alternately: with this tree's
-`geometry.admissible` and with the baseline's (commit 5ee69b2, the search that
+`cablespan.geometry.design.admissible` and with the baseline's (commit 5ee69b2, the search that
 decided every cable of every cell afresh), loaded from git into its own module, so
 that the load of the shared machine cancels out. Both must give the same ranges.
 Writes benchmarks/results/admissible.json.
@@ -32,9 +32,9 @@ BASELINE = "5ee69b2"
 
 
 def baseline_module():
-    """The baseline commit's geometry/admissible.py as a module of its own."""
+    """The baseline commit's geometry/design/admissible.py as a module of its own."""
     source = subprocess.run(
-        ["git", "show", f"{BASELINE}:geometry/admissible.py"],
+        ["git", "show", f"{BASELINE}:geometry/design/admissible.py"],
         cwd=ROOT,
         capture_output=True,
         text=True,
@@ -63,10 +63,11 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=2)
     args = parser.parse_args()
 
-    import geometry.admissible as current
+    import cablespan.geometry.design.admissible as current
+    from cablespan.geometry.exact.search import ExactOptions
+    from cablespan.geometry.spans.span_set import compute_spans
+
     from cablespan.loaders import cogiro, default_workspace, stabilizer
-    from geometry.exact import ExactOptions
-    from geometry.spans import compute_spans
 
     spans = compute_spans(cogiro(), default_workspace())
     sweep = stabilizer().sweep

@@ -92,7 +92,8 @@ def case_clone(root: Path, commit: str, warm: bool) -> dict[str, float]:
     if warm:
         warm_start = time.perf_counter()
         subprocess.run(
-            [sys.executable, "-m", "service.cli", "warmup"], cwd=source, env=env, check=True,
+            [sys.executable, "-m", "cablespan.service.cli", "warmup"], cwd=source, env=env,
+            check=True,
             capture_output=True,
         )  # fmt: skip
         warm_s = time.perf_counter() - warm_start
@@ -104,7 +105,7 @@ def build_wheel(root: Path) -> Path:
     source = clone("HEAD", root / "wheel-src")
     env = clean_env(PYTHONPATH=str(source), NUMBA_CACHE_DIR="")
     subprocess.run(
-        [sys.executable, "-m", "service.cli", "warmup"], cwd=source, env=env, check=True,
+        [sys.executable, "-m", "cablespan.service.cli", "warmup"], cwd=source, env=env, check=True,
         capture_output=True,
     )  # fmt: skip
     wheels = root / "wheels"

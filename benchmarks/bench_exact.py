@@ -54,8 +54,7 @@ def finned(device):
     """The stabilizer with a box fin added to every arm: non-convex links (the fin
     stands off the capsule's side near its tip)."""
     import trimesh
-
-    from geometry.device import Device, make_link
+    from cablespan.geometry.model.device import Device, make_link
 
     links = []
     for link in device.links:
@@ -91,8 +90,7 @@ def big_link_device(triangles: int = 100_000):
     reach: 99,072 for the default (two plates of 49,152, the web of 768), 36,864 for
     40,000; the Device's name says the count."""
     import trimesh
-
-    from geometry.device import Device, Joint, make_link
+    from cablespan.geometry.model.device import Device, Joint, make_link
 
     plates = (
         ((0.3, 0.3, 0.03), (0.15, 0.0, 0.12)),
@@ -146,15 +144,14 @@ def _summary(res, tol: float) -> dict:
 def measure(root: Path, quick: bool) -> dict:
     """Every figure of this benchmark with the code under ``root`` (old API only)."""
     _setup(root)
+    from cablespan.geometry.exact.search import ExactOptions, verify_exact
+    from cablespan.geometry.model.robot import robot_from_dict
+    from cablespan.geometry.model.sweep import JointSweep
+    from cablespan.geometry.model.workspace import workspace_from_dict
+    from cablespan.geometry.span_mode.search import verify_spans
+    from cablespan.geometry.spans.span_set import compute_spans
     from exact_scenes import chain_scene
     from stabilizer import stabilizer_device
-
-    from geometry.exact import ExactOptions, verify_exact
-    from geometry.robot import robot_from_dict
-    from geometry.spans import compute_spans
-    from geometry.sweep import JointSweep
-    from geometry.verify import verify_spans
-    from geometry.workspace import workspace_from_dict
 
     data = json.loads((root / "geometry" / "data" / "cogiro.json").read_text())
     robot = robot_from_dict(data)
@@ -220,9 +217,9 @@ def full_turns(data: dict, robot, sweep) -> dict:
     """CoGiRo with ±180° about every Euler axis (CASPR's model library): certified spans
     at 1 µm (target <= 1 s) and the stabilizer's exact decide (target <= 2 s), 60 s
     limit; each the best of 3 after a first call."""
-    from geometry.exact import ExactOptions, verify_exact
-    from geometry.spans import compute_spans
-    from geometry.workspace import workspace_from_dict
+    from cablespan.geometry.exact.search import ExactOptions, verify_exact
+    from cablespan.geometry.model.workspace import workspace_from_dict
+    from cablespan.geometry.spans.span_set import compute_spans
 
     box = {**data["default_workspace"], "orientation": {"min": [-180.0] * 3, "max": [180.0] * 3}}
     workspace = workspace_from_dict(box)
@@ -243,13 +240,12 @@ def full_turns(data: dict, robot, sweep) -> dict:
 
 def measure_workers(root: Path) -> dict:
     _setup(root)
+    from cablespan.geometry.exact.search import ExactOptions, verify_exact
+    from cablespan.geometry.model.robot import robot_from_dict
+    from cablespan.geometry.model.sweep import JointSweep
+    from cablespan.geometry.model.workspace import workspace_from_dict
+    from cablespan.geometry.spans.span_set import compute_spans
     from stabilizer import stabilizer_device
-
-    from geometry.exact import ExactOptions, verify_exact
-    from geometry.robot import robot_from_dict
-    from geometry.spans import compute_spans
-    from geometry.sweep import JointSweep
-    from geometry.workspace import workspace_from_dict
 
     data = json.loads((root / "geometry" / "data" / "cogiro.json").read_text())
     spans = compute_spans(robot_from_dict(data), workspace_from_dict(data["default_workspace"]))

@@ -31,17 +31,16 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "examples"))
 
+from cablespan.geometry.errors import BudgetExceeded  # noqa: E402
+from cablespan.geometry.exact.search import ExactOptions, verify_exact  # noqa: E402
+from cablespan.geometry.model.device import Device, Joint, device_from_dict, make_link  # noqa: E402
+from cablespan.geometry.model.robot import robot_from_dict  # noqa: E402
+from cablespan.geometry.model.sweep import JointSweep, KeyframeSweep  # noqa: E402
+from cablespan.geometry.model.workspace import workspace_from_dict  # noqa: E402
+from cablespan.geometry.options import DeviceLimits, VerifyOptions  # noqa: E402
+from cablespan.geometry.span_mode.search import verify_spans  # noqa: E402
+from cablespan.geometry.spans.span_set import compute_spans  # noqa: E402
 from stabilizer import device_dict, stabilizer_device, stl_files  # noqa: E402
-
-from geometry.device import Device, Joint, device_from_dict, make_link  # noqa: E402
-from geometry.errors import BudgetExceeded  # noqa: E402
-from geometry.exact import ExactOptions, verify_exact  # noqa: E402
-from geometry.options import DeviceLimits, VerifyOptions  # noqa: E402
-from geometry.robot import robot_from_dict  # noqa: E402
-from geometry.spans import compute_spans  # noqa: E402
-from geometry.sweep import JointSweep, KeyframeSweep  # noqa: E402
-from geometry.verify import verify_spans  # noqa: E402
-from geometry.workspace import workspace_from_dict  # noqa: E402
 
 COGIRO = json.loads((ROOT / "geometry" / "data" / "cogiro.json").read_text())
 CURVES = {

@@ -38,10 +38,10 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from geometry.membership import points_in_spans, points_in_spans_numpy
-from geometry.robot import robot_from_dict
-from geometry.spans import compute_spans
-from geometry.workspace import workspace_from_dict
+from cablespan.geometry.model.robot import robot_from_dict
+from cablespan.geometry.model.workspace import workspace_from_dict
+from cablespan.geometry.spans.membership import points_in_spans, points_in_spans_numpy
+from cablespan.geometry.spans.span_set import compute_spans
 
 SAMPLES = (3, 5, 9, 15)
 TARGET_CERTIFIED_S = 0.050
@@ -54,10 +54,10 @@ TARGET_FULL_TURNS_S = 1.0
 TIMING_SNIPPET = """
 import json, sys, time
 from importlib import resources
-from geometry.robot import robot_from_dict
-from geometry.spans import compute_spans
-from geometry.workspace import workspace_from_dict
-data = json.loads(resources.files("geometry").joinpath("data/cogiro.json").read_text())
+from cablespan.geometry.model.robot import robot_from_dict
+from cablespan.geometry.spans.span_set import compute_spans
+from cablespan.geometry.model.workspace import workspace_from_dict
+data = json.loads(resources.files("cablespan.geometry").joinpath("data/cogiro.json").read_text())
 ws = dict(data["default_workspace"])
 if sys.argv[1] != "default":
     r = float(sys.argv[1])
@@ -247,7 +247,9 @@ def main(argv: list[str] | None = None) -> int:
     n_trimesh = 2_000 if args.quick else 20_000
     repeats = 2 if args.quick else max(1, args.repeats)
 
-    data = json.loads(resources.files("geometry").joinpath("data/cogiro.json").read_text())
+    data = json.loads(
+        resources.files("cablespan.geometry").joinpath("data/cogiro.json").read_text()
+    )
     robot = robot_from_dict(data)
     workspace = workspace_from_dict(data["default_workspace"])
     info = machine_info()

@@ -31,15 +31,14 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "examples"))
 
+from cablespan.geometry.model.robot import robot_from_dict  # noqa: E402
+from cablespan.geometry.model.sweep import JointSweep  # noqa: E402
+from cablespan.geometry.model.workspace import workspace_from_dict  # noqa: E402
+from cablespan.geometry.span_mode import fcl_adapter  # noqa: E402
+from cablespan.geometry.span_mode import search as verify_module  # noqa: E402
+from cablespan.geometry.span_mode.search import VerifyOptions, verify_spans  # noqa: E402
+from cablespan.geometry.spans.span_set import compute_spans  # noqa: E402
 from stabilizer import stabilizer_device  # noqa: E402
-
-from geometry import fcl_adapter  # noqa: E402
-from geometry import verify as verify_module  # noqa: E402
-from geometry.robot import robot_from_dict  # noqa: E402
-from geometry.spans import compute_spans  # noqa: E402
-from geometry.sweep import JointSweep  # noqa: E402
-from geometry.verify import VerifyOptions, verify_spans  # noqa: E402
-from geometry.workspace import workspace_from_dict  # noqa: E402
 
 ANGLE_STEP_DEG = 10.0
 

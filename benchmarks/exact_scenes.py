@@ -10,12 +10,11 @@ from __future__ import annotations
 
 import numpy as np
 import trimesh
-
-from geometry.device import Device, Joint, make_link, pose_matrix
-from geometry.euler import EulerConvention
-from geometry.robot import Robot
-from geometry.sweep import JointSweep, KeyframeSweep
-from geometry.workspace import Workspace
+from cablespan.geometry.model.device import Device, Joint, make_link, pose_matrix
+from cablespan.geometry.model.euler import EulerConvention
+from cablespan.geometry.model.robot import Robot
+from cablespan.geometry.model.sweep import JointSweep, KeyframeSweep
+from cablespan.geometry.model.workspace import Workspace
 
 
 def _tf(xyz) -> np.ndarray:

@@ -21,67 +21,71 @@ is quick.
 from __future__ import annotations
 
 import importlib
+from importlib.metadata import PackageNotFoundError, version
 from typing import TYPE_CHECKING, Any
 
-from service import __version__
+try:
+    __version__ = version("cablespan")
+except PackageNotFoundError:  # running from a source tree that was never installed
+    __version__ = "0+unknown"
 
 # name -> (module, attribute)
 _EXPORTS: dict[str, tuple[str, str]] = {
     # spans
-    "compute_spans": ("geometry.spans", "compute_spans"),
-    "SpanSet": ("geometry.spans", "SpanSet"),
-    "SpanPolyhedron": ("geometry.polyhedron", "SpanPolyhedron"),
-    "Tolerances": ("geometry.tolerances", "Tolerances"),
+    "compute_spans": ("cablespan.geometry.spans.span_set", "compute_spans"),
+    "SpanSet": ("cablespan.geometry.spans.span_set", "SpanSet"),
+    "SpanPolyhedron": ("cablespan.geometry.spans.polyhedron", "SpanPolyhedron"),
+    "Tolerances": ("cablespan.geometry.tolerances", "Tolerances"),
     # robots and workspaces
-    "Robot": ("geometry.robot", "Robot"),
-    "robot_from_dict": ("geometry.robot", "robot_from_dict"),
-    "Workspace": ("geometry.workspace", "Workspace"),
-    "workspace_from_dict": ("geometry.workspace", "workspace_from_dict"),
+    "Robot": ("cablespan.geometry.model.robot", "Robot"),
+    "robot_from_dict": ("cablespan.geometry.model.robot", "robot_from_dict"),
+    "Workspace": ("cablespan.geometry.model.workspace", "Workspace"),
+    "workspace_from_dict": ("cablespan.geometry.model.workspace", "workspace_from_dict"),
     "load_robot": ("cablespan.loaders", "load_robot"),
     "load_workspace": ("cablespan.loaders", "load_workspace"),
     "cogiro": ("cablespan.loaders", "cogiro"),
     "default_workspace": ("cablespan.loaders", "default_workspace"),
     # devices and their motion
-    "Device": ("geometry.device", "Device"),
-    "Link": ("geometry.device", "Link"),
-    "Joint": ("geometry.device", "Joint"),
-    "DeviceSweep": ("service.documents", "DeviceSweep"),
-    "JointSweep": ("geometry.sweep", "JointSweep"),
-    "KeyframeSweep": ("geometry.sweep", "KeyframeSweep"),
+    "Device": ("cablespan.geometry.model.device", "Device"),
+    "Link": ("cablespan.geometry.model.device", "Link"),
+    "Joint": ("cablespan.geometry.model.device", "Joint"),
+    "DeviceSweep": ("cablespan.service.documents", "DeviceSweep"),
+    "JointSweep": ("cablespan.geometry.model.sweep", "JointSweep"),
+    "KeyframeSweep": ("cablespan.geometry.model.sweep", "KeyframeSweep"),
     "load_device": ("cablespan.loaders", "load_device"),
     "device_from_dict": ("cablespan.loaders", "device_from_dict"),
     "stabilizer": ("cablespan.loaders", "stabilizer"),
     # verification
-    "verify": ("geometry.verify", "verify_spans"),
-    "VerifyOptions": ("geometry.options", "VerifyOptions"),
-    "Verification": ("geometry.verify", "Verification"),
-    "PairResult": ("geometry.verify", "PairResult"),
-    "verify_exact": ("geometry.exact", "verify_exact"),
-    "ExactOptions": ("geometry.options", "ExactOptions"),
-    "ExactVerification": ("geometry.exact", "ExactVerification"),
-    "ExactPairResult": ("geometry.exact", "ExactPairResult"),
-    "ExactProgress": ("geometry.exact", "ExactProgress"),
-    "Witness": ("geometry.exact", "Witness"),
-    "DeviceLimits": ("geometry.options", "DeviceLimits"),
+    "verify": ("cablespan.geometry.span_mode.search", "verify_spans"),
+    "VerifyOptions": ("cablespan.geometry.options", "VerifyOptions"),
+    "Verification": ("cablespan.geometry.span_mode.search", "Verification"),
+    "PairResult": ("cablespan.geometry.span_mode.search", "PairResult"),
+    "verify_exact": ("cablespan.geometry.exact.search", "verify_exact"),
+    "ExactOptions": ("cablespan.geometry.options", "ExactOptions"),
+    "ExactVerification": ("cablespan.geometry.exact.search", "ExactVerification"),
+    "ExactPairResult": ("cablespan.geometry.exact.search", "ExactPairResult"),
+    "ExactProgress": ("cablespan.geometry.exact.search", "ExactProgress"),
+    "Witness": ("cablespan.geometry.exact.search", "Witness"),
+    "DeviceLimits": ("cablespan.geometry.options", "DeviceLimits"),
     # the JSON reports of the CLI and the service
-    "VerifyInput": ("service.documents", "VerifyInput"),
-    "SpansInput": ("service.documents", "SpansInput"),
-    "verification_report": ("service.usecases", "verification_report"),
+    "VerifyInput": ("cablespan.service.documents", "VerifyInput"),
+    "SpansInput": ("cablespan.service.documents", "SpansInput"),
+    "verification_report": ("cablespan.service.usecases", "verification_report"),
     # display
-    "swept_volume": ("geometry.swept", "swept_volume"),
-    "swept_volumes": ("geometry.swept", "swept_volumes"),
-    "SweptVolume": ("geometry.swept", "SweptVolume"),
-    "SweptOptions": ("geometry.options", "SweptOptions"),
-    "export_mesh": ("geometry.mesh_files", "export_mesh"),
-    "spans_figure": ("service.report.figures", "spans_figure"),
-    "clearance_figure": ("service.report.figures", "clearance_figure"),
-    "report_html": ("service.report.html", "verification_page"),
+    "swept_volume": ("cablespan.geometry.design.swept", "swept_volume"),
+    "swept_volumes": ("cablespan.geometry.design.swept", "swept_volumes"),
+    "SweptVolume": ("cablespan.geometry.design.swept", "SweptVolume"),
+    "SweptOptions": ("cablespan.geometry.options", "SweptOptions"),
+    "export_mesh": ("cablespan.geometry.io.mesh_files", "export_mesh"),
+    "spans_figure": ("cablespan.service.report.figures", "spans_figure"),
+    "clearance_figure": ("cablespan.service.report.figures", "clearance_figure"),
+    "report_html": ("cablespan.service.report.html", "verification_page"),
     # errors
-    "CablespanError": ("geometry.errors", "CablespanError"),
-    "InputError": ("geometry.errors", "InputError"),
-    "BudgetExceeded": ("geometry.errors", "BudgetExceeded"),
-    "Cancelled": ("geometry.errors", "Cancelled"),
-    "SweptVolumeError": ("geometry.errors", "SweptVolumeError"),
+    "CablespanError": ("cablespan.geometry.errors", "CablespanError"),
+    "InputError": ("cablespan.geometry.errors", "InputError"),
+    "BudgetExceeded": ("cablespan.geometry.errors", "BudgetExceeded"),
+    "Cancelled": ("cablespan.geometry.errors", "Cancelled"),
+    "SweptVolumeError": ("cablespan.geometry.errors", "SweptVolumeError"),
     # the HTTP client
     "Client": ("cablespan.client", "Client"),
 }
@@ -156,6 +160,37 @@ def __dir__() -> list[str]:
 
 if TYPE_CHECKING:  # the names as type checkers and IDEs see them
     from cablespan.client import Client
+    from cablespan.geometry.design.swept import SweptVolume, swept_volume, swept_volumes
+    from cablespan.geometry.errors import (
+        BudgetExceeded,
+        CablespanError,
+        Cancelled,
+        InputError,
+        SweptVolumeError,
+    )
+    from cablespan.geometry.exact.search import (
+        ExactPairResult,
+        ExactProgress,
+        ExactVerification,
+        Witness,
+        verify_exact,
+    )
+    from cablespan.geometry.io.mesh_files import export_mesh
+    from cablespan.geometry.model.device import Device, Joint, Link
+    from cablespan.geometry.model.robot import Robot, robot_from_dict
+    from cablespan.geometry.model.sweep import JointSweep, KeyframeSweep
+    from cablespan.geometry.model.workspace import Workspace, workspace_from_dict
+    from cablespan.geometry.options import (
+        DeviceLimits,
+        ExactOptions,
+        SweptOptions,
+        VerifyOptions,
+    )
+    from cablespan.geometry.span_mode.search import PairResult, Verification
+    from cablespan.geometry.span_mode.search import verify_spans as verify
+    from cablespan.geometry.spans.polyhedron import SpanPolyhedron
+    from cablespan.geometry.spans.span_set import SpanSet, compute_spans
+    from cablespan.geometry.tolerances import Tolerances
     from cablespan.loaders import (
         cogiro,
         default_workspace,
@@ -165,38 +200,7 @@ if TYPE_CHECKING:  # the names as type checkers and IDEs see them
         load_workspace,
         stabilizer,
     )
-    from geometry.device import Device, Joint, Link
-    from geometry.errors import (
-        BudgetExceeded,
-        CablespanError,
-        Cancelled,
-        InputError,
-        SweptVolumeError,
-    )
-    from geometry.exact import (
-        ExactPairResult,
-        ExactProgress,
-        ExactVerification,
-        Witness,
-        verify_exact,
-    )
-    from geometry.mesh_files import export_mesh
-    from geometry.options import (
-        DeviceLimits,
-        ExactOptions,
-        SweptOptions,
-        VerifyOptions,
-    )
-    from geometry.polyhedron import SpanPolyhedron
-    from geometry.robot import Robot, robot_from_dict
-    from geometry.spans import SpanSet, compute_spans
-    from geometry.sweep import JointSweep, KeyframeSweep
-    from geometry.swept import SweptVolume, swept_volume, swept_volumes
-    from geometry.tolerances import Tolerances
-    from geometry.verify import PairResult, Verification
-    from geometry.verify import verify_spans as verify
-    from geometry.workspace import Workspace, workspace_from_dict
-    from service.documents import DeviceSweep, SpansInput, VerifyInput
-    from service.report.figures import clearance_figure, spans_figure
-    from service.report.html import verification_page as report_html
-    from service.usecases import verification_report
+    from cablespan.service.documents import DeviceSweep, SpansInput, VerifyInput
+    from cablespan.service.report.figures import clearance_figure, spans_figure
+    from cablespan.service.report.html import verification_page as report_html
+    from cablespan.service.usecases import verification_report

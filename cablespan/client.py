@@ -17,7 +17,7 @@ cancels the job when interrupted (Ctrl-C). Answers 429 and 503 that carry
 ``Retry-After`` are retried after that many seconds (up to ``max_retries`` times).
 Errors are `ApiError` (problem+json), `RemoteInputError` for 422 (an `InputError`
 naming the field), `JobFailed`, `ServiceUnreachable` (transport errors and timeouts),
-and `geometry.errors.Cancelled` for a cancelled job.
+and `cablespan.geometry.errors.Cancelled` for a cancelled job.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ from typing import Any
 
 import httpx
 
-from geometry.errors import CablespanError, Cancelled, InputError
+from cablespan.geometry.errors import CablespanError, Cancelled, InputError
 
 # Connect quickly, allow long computations to answer (the server's own limits apply).
 DEFAULT_TIMEOUT = httpx.Timeout(connect=5.0, read=180.0, write=60.0, pool=10.0)
@@ -246,7 +246,7 @@ def _inline_meshes(data: dict[str, Any], read: Callable[[dict[str, Any]], bytes]
 def device_document(path: str | Path | None = None) -> dict[str, Any]:
     """A device JSON file (None: the embedded stabilizer) as a self-contained document:
     its ``file`` meshes, relative to the file, inlined as base64."""
-    from service.documents import (
+    from cablespan.service.documents import (
         default_device_dict,
         default_device_mesh,
         directory_resolver,
@@ -549,7 +549,7 @@ def _error(response: httpx.Response) -> CablespanError:
         detail = str(problem.get("detail", ""))
         field_name, _, message = detail.partition(": ")
         if errors and isinstance(errors[0], dict) and "loc" in errors[0]:
-            from service.problems import loc_field
+            from cablespan.service.problems import loc_field
 
             field_name = loc_field(errors[0]["loc"]) or field_name
             message = str(errors[0].get("msg", message))

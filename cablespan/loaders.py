@@ -1,6 +1,6 @@
 """Robots, workspaces and devices from files or documents, and the shipped examples.
 
-Thin wrappers over `service.documents` (the same parsing as the command line and the
+Thin wrappers over `cablespan.service.documents` (the same parsing as the command line and the
 HTTP service, so a file that the CLI accepts loads here the same way, with the same
 errors naming the field).
 """
@@ -10,10 +10,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from geometry.options import DeviceLimits
-from geometry.robot import Robot
-from geometry.workspace import Workspace, workspace_from_dict
-from service.documents import (
+from cablespan.geometry.model.robot import Robot
+from cablespan.geometry.model.workspace import Workspace, workspace_from_dict
+from cablespan.geometry.options import DeviceLimits
+from cablespan.service.documents import (
     DeviceSweep,
     caspr_robot,
     default_device_dict,

@@ -15,8 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import trimesh
-
-from geometry.mesh_files import export_mesh
+from cablespan.geometry.io.mesh_files import export_mesh
 
 OUT = Path(__file__).resolve().parent / "arm"
 

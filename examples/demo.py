@@ -1,6 +1,6 @@
 """The README's main command (``make run``): CoGiRo and the stabilizer, end to end.
 
-1. starts the real service (``uvicorn service.app:app``) on loopback, with
+1. starts the real service (``uvicorn cablespan.service.app:app``) on loopback, with
    ``CABLESPAN_AUTH=off`` and a temporary data directory;
 2. through `cablespan.client.Client`: the certified spans, then the stabilizer in span
    mode, then in exact mode for the pairs span mode leaves as contacts (a stored
@@ -27,11 +27,11 @@ from pathlib import Path
 from typing import Any
 
 import httpx
+from cablespan.service.documents import default_robot_dict
+from cablespan.service.report.figures import clearance_figure, spans_figure
+from cablespan.service.report.html import embedded_json
 
 from cablespan.client import ApiError, Client, device_document
-from service.documents import default_robot_dict
-from service.report.figures import clearance_figure, spans_figure
-from service.report.html import embedded_json
 
 REPO = Path(__file__).resolve().parents[1]
 STARTUP_TIMEOUT_S = 60.0
@@ -51,10 +51,10 @@ class Service:
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         env = {**os.environ, "CABLESPAN_AUTH": "off", "CABLESPAN_DATA_DIR": str(data_dir)}
-        self.log = (data_dir / "service.log").open("wb")
+        self.log = (data_dir / "cablespan.service.log").open("wb")
         self.process = subprocess.Popen(
             [
-                *(sys.executable, "-m", "uvicorn", "service.app:app"),
+                *(sys.executable, "-m", "uvicorn", "cablespan.service.app:app"),
                 *("--host", "127.0.0.1", "--port", str(self.port), "--log-level", "warning"),
             ],
             cwd=REPO,

@@ -50,8 +50,8 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from geometry.device import Device, device_from_dict  # noqa: E402
-from geometry.mesh_files import export_mesh  # noqa: E402
+from cablespan.geometry.io.mesh_files import export_mesh  # noqa: E402
+from cablespan.geometry.model.device import Device, device_from_dict  # noqa: E402
 
 SHIPPED_DIRECTORY = ROOT / "geometry" / "data" / "stabilizer"
 SHIPPED_TRIANGLES = 1280  # per arm, in the STL files of SHIPPED_DIRECTORY
@@ -214,11 +214,11 @@ def sampled_clearances(device: Device, samples: int = 3600) -> dict[str, dict[st
     and the fraction of angles at which some vertex lies in the span. Sampling is
     not a proof: verification certifies these numbers.
     """
-    from geometry.distance import closest_point_on_polyhedron
-    from geometry.robot import robot_from_dict
-    from geometry.spans import compute_spans
-    from geometry.sweep import JointSweep
-    from geometry.workspace import workspace_from_dict
+    from cablespan.geometry.kernels.distance import closest_point_on_polyhedron
+    from cablespan.geometry.model.robot import robot_from_dict
+    from cablespan.geometry.model.sweep import JointSweep
+    from cablespan.geometry.model.workspace import workspace_from_dict
+    from cablespan.geometry.spans.span_set import compute_spans
 
     data = json.loads((ROOT / "geometry" / "data" / "cogiro.json").read_text())
     spans = compute_spans(robot_from_dict(data), workspace_from_dict(data["default_workspace"]))

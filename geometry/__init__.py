@@ -3,7 +3,7 @@
 Nothing in this package imports HTTP, pydantic or database code.
 """
 
-from geometry import kernel_cache
+from cablespan.geometry import kernel_cache
 
 # Before any kernel module is imported: numba's cache=True needs a cache location when a
 # kernel is defined (geometry/kernel_cache.py).

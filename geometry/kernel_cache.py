@@ -7,10 +7,11 @@ directory, as in a container. `KernelCacheLocator` goes first in numba's list of
 locators, for the kernels of this package only, and:
 
 1. writes to the first writable directory of: ``$NUMBA_CACHE_DIR``, the package's own
-   ``__pycache__`` (a clone, or a writable site-packages), ``$XDG_CACHE_HOME`` or
+   ``__pycache__`` next to the kernel's module (a clone, or a writable site-packages),
+   ``$XDG_CACHE_HOME`` or
    ``~/.cache`` (when there is a home), and a directory of this user's own in the
    temporary directory (refused when another user owns it or can write to it);
-2. seeds that directory from the kernels shipped in the package's ``__pycache__``
+2. seeds that directory from the kernels shipped in that ``__pycache__``
    (compiled by ``cablespan warmup`` when the clone is set up, when the wheel is built
    and when the image is built) whenever it holds no fresh index of its own, so a fresh
    install or container loads compiled kernels instead of compiling them (6–15 s);
@@ -39,7 +40,17 @@ from pathlib import Path
 from typing import Any
 
 PACKAGE_DIR = Path(__file__).resolve().parent
-SHIPPED_DIR = PACKAGE_DIR / "__pycache__"
+
+
+def shipped_dir(py_file: str) -> Path:
+    """The ``__pycache__`` next to a kernel's source: where the package ships its kernels
+    (each sub-package of `geometry` has its own)."""
+    return Path(py_file).resolve().parent / "__pycache__"
+
+
+def shipped_dirs() -> list[Path]:
+    """Every directory of the package that may ship compiled kernels."""
+    return sorted({shipped_dir(str(source)) for source in PACKAGE_DIR.rglob("*.py")})
 
 
 @functools.cache
@@ -98,25 +109,29 @@ def _filename_base(py_func: Any, py_file: str) -> str:
 def _seed(target: Path, base: str, source: str) -> None:
     """Copy the shipped cache files of one kernel into `target` unless it has a fresh
     index of its own (each file is written under a temporary name, then renamed)."""
-    shipped = SHIPPED_DIR / f"{base}.nbi"
-    if target.resolve() == SHIPPED_DIR or _fresh(target / f"{base}.nbi", source):
+    shipped_here = shipped_dir(source)
+    shipped = shipped_here / f"{base}.nbi"
+    if target.resolve() == shipped_here or _fresh(target / f"{base}.nbi", source):
         return
     if not _fresh(shipped, source):
         return
     with contextlib.suppress(OSError):
-        for path in [*SHIPPED_DIR.glob(f"{base}.*.nbc"), shipped]:  # the index last
+        for path in [*shipped_here.glob(f"{base}.*.nbc"), shipped]:  # the index last
             partial = target / f".{path.name}.{os.getpid()}.tmp"
             shutil.copyfile(path, partial)
             os.replace(partial, target / path.name)
 
 
-def prune_stale(directory: Path = SHIPPED_DIR) -> int:
-    """Delete the cache files in `directory` that no longer match their source (an old
-    numba, an edited source, a data file no index refers to); returns how many."""
+def prune_stale(directory: Path | None = None) -> int:
+    """Delete the cache files in `directory` (default: every ``__pycache__`` of the
+    package) that no longer match their source (an old numba, an edited or moved source,
+    a data file no index refers to); returns how many."""
+    if directory is None:
+        return sum(prune_stale(d) for d in shipped_dirs() if d.is_dir())
     removed = 0
     fresh_data: set[str] = set()
     for index in directory.glob("*.nbi"):
-        source = PACKAGE_DIR / f"{index.name.split('.', 1)[0]}.py"
+        source = directory.parent / f"{index.name.split('.', 1)[0]}.py"
         if source.is_file() and _fresh(index, str(source)):
             fresh_data.update(_data_files(index))
             continue
@@ -194,7 +209,7 @@ def _make_locator_class() -> type:
                 if _writable(str(directory)):
                     _seed(directory, base, py_file)
                     return cls(py_func, py_file, directory, writable=True)
-            return cls(py_func, py_file, SHIPPED_DIR, writable=False)
+            return cls(py_func, py_file, shipped_dir(py_file), writable=False)
 
     return KernelCacheLocator
 

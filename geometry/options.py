@@ -1,8 +1,9 @@
 """The options and limits of the core's computations, in one light module.
 
 `VerifyOptions` (span mode), `ExactOptions` (exact mode) and `DeviceLimits` (device
-parsing) are plain validated dataclasses; `geometry.verify`, `geometry.exact` and
-`geometry.device` re-export them. Keeping them here lets the command line declare
+parsing) are plain validated dataclasses; `cablespan.geometry.span_mode.search`,
+`cablespan.geometry.exact.search` and
+`cablespan.geometry.model.device` re-export them. Keeping them here lets the command line declare
 its options and defaults without importing FCL, trimesh and the compiled kernels.
 """
 
@@ -11,7 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from geometry.errors import InputError
+from cablespan.geometry.errors import InputError
 
 
 def _finite(value) -> bool:
@@ -111,7 +112,7 @@ class DeviceLimits:
     max_links: int = 64
     max_vertices: int = 1_000_000  # per mesh
     # Cylinders and spheres become circumscribed polyhedra (they contain the true
-    # shape) sticking out of it by at most this, metres (geometry/primitives.py).
+    # shape) sticking out of it by at most this, metres (geometry/model/primitives.py).
     tessellation_m: float = 1e-4
     # Largest absolute value of any number of a device: a length in metres (vertices,
     # after units and scale; origins; prismatic limits; primitive sizes), an angle in
@@ -124,7 +125,7 @@ class DeviceLimits:
 
 @dataclass(frozen=True)
 class SweptOptions:
-    """Sampling of the display-only swept volumes (`geometry.swept`).
+    """Sampling of the display-only swept volumes (`cablespan.geometry.design.swept`).
 
     step_rad : largest step of a revolute coordinate between two sampled poses
         (15°: a point 0.5 m from the axis strays at most 4.3 mm outside the hulls)

@@ -10,8 +10,7 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
-
-from geometry.errors import InputError
+from cablespan.geometry.errors import InputError
 
 
 def require(mapping: Any, key: str, field: str) -> Any:

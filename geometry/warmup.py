@@ -3,7 +3,7 @@
 Run at install and build time (``cablespan warmup``: ``make`` runs it for a clone, the
 wheel build and the image build run it too) so that the first real call of a fresh
 install loads compiled kernels from the cache instead of compiling them for 6–15 s
-(see `geometry.kernel_cache` for where they are kept).
+(see `cablespan.geometry.kernel_cache` for where they are kept).
 
 The problem runs the public paths end to end, as a user's first call would: certified
 and sampled spans, point membership, the exact segment–mesh and span–surface distances,
@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-import geometry
+from cablespan import geometry
 
 _ROBOT = {
     "name": "warm-up",
@@ -109,8 +109,8 @@ class WarmUp:
 def kernel_modules() -> list[str]:
     """Every module of the `geometry` package (imported, so their kernels exist)."""
     names = []
-    for info in pkgutil.iter_modules(geometry.__path__, "geometry."):
-        if info.name != __name__:
+    for info in pkgutil.walk_packages(geometry.__path__, "cablespan.geometry."):
+        if info.name != __name__ and not info.ispkg:
             importlib.import_module(info.name)
             names.append(info.name)
     return names
@@ -158,21 +158,21 @@ def cache_dirs() -> set[str]:
 
 def warm_up() -> WarmUp:
     """Run every public compiled path once on a tiny problem (about 1 s once cached)."""
-    from geometry.device import device_from_dict
-    from geometry.distance import (
+    from cablespan.geometry.exact.search import verify_exact
+    from cablespan.geometry.kernels.distance import (
         polyhedron_mesh_nearest,
         segment_mesh_closest,
         triangle_edges,
         triangle_spheres,
     )
-    from geometry.exact import verify_exact
-    from geometry.membership import points_in_spans
-    from geometry.options import ExactOptions, VerifyOptions
-    from geometry.robot import robot_from_dict
-    from geometry.spans import compute_spans
-    from geometry.sweep import sweep_from_dict
-    from geometry.verify import SpanGeometry, verify_spans
-    from geometry.workspace import workspace_from_dict
+    from cablespan.geometry.model.device import device_from_dict
+    from cablespan.geometry.model.robot import robot_from_dict
+    from cablespan.geometry.model.sweep import sweep_from_dict
+    from cablespan.geometry.model.workspace import workspace_from_dict
+    from cablespan.geometry.options import ExactOptions, VerifyOptions
+    from cablespan.geometry.span_mode.search import SpanGeometry, verify_spans
+    from cablespan.geometry.spans.membership import points_in_spans
+    from cablespan.geometry.spans.span_set import compute_spans
 
     start = time.perf_counter()
     robot = robot_from_dict(_ROBOT)

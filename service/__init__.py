@@ -1,17 +1,16 @@
 """cablespan's edge: the `cablespan` CLI and the FastAPI app around the geometry core.
 
-One direction: ``service.http`` (the app) and ``service.cli`` (the command line) turn
-their input into core values with `service.documents`, run `service.usecases`, and
+One direction: ``cablespan.service.http`` (the app) and ``cablespan.service.cli`` (the command
+line) turn
+their input into core values with `cablespan.service.documents`, run `cablespan.service.usecases`,
+and
 turn the result back into JSON, text or files; caps and defaults are in
-`service.settings`; domain errors map to HTTP statuses (RFC 9457 problem+json) and
-exit codes in `service.problems`. The HTTP side never imports the CLI.
+`cablespan.service.settings`; domain errors map to HTTP statuses (RFC 9457 problem+json) and
+exit codes in `cablespan.service.problems`. The HTTP side never imports the CLI.
 """
 
 from __future__ import annotations
 
-from importlib.metadata import PackageNotFoundError, version
+from cablespan import __version__
 
-try:
-    __version__ = version("cablespan")
-except PackageNotFoundError:  # running from a source tree that was never installed
-    __version__ = "0+unknown"
+__all__ = ["__version__"]

@@ -1,6 +1,6 @@
 """Tenants at the HTTP edge: ``Authorization: Bearer <key>`` -> tenant id.
 
-Each API key belongs to one tenant (`service.store`, where keys are stored as
+Each API key belongs to one tenant (`cablespan.service.store`, where keys are stored as
 SHA-256 digests and compared in constant time). Authentication is off only when
 the settings say so (``CABLESPAN_AUTH=off``), and then every request belongs to
 the tenant ``local``. A tenant runs at most ``max_concurrent`` requests at once;
@@ -9,7 +9,7 @@ one more is answered 429 with ``Retry-After``.
 `Authenticator` holds the logic and is kept on ``app.state.auth``. FastAPI
 dependencies: `current_tenant` (every /v1 route) and `computing_tenant` (routes that
 compute: it also holds one of the tenant's concurrency slots for the request; a
-job keeps its slot until it finishes, see `service.jobs`).
+job keeps its slot until it finishes, see `cablespan.service.jobs`).
 """
 
 from __future__ import annotations
@@ -18,9 +18,8 @@ import threading
 from collections.abc import AsyncIterator, Iterator
 from contextlib import contextmanager
 
+from cablespan.service.store import LOCAL_TENANT, Store
 from fastapi import HTTPException, Request
-
-from service.store import LOCAL_TENANT, Store
 
 BEARER = "bearer"
 

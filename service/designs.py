@@ -1,4 +1,4 @@
-"""Stored designs: a tenant's robots, devices and span sets, kept in `service.store`.
+"""Stored designs: a tenant's robots, devices and span sets, kept in `cablespan.service.store`.
 
 * A robot is stored as its JSON document (a CASPR robot as the JSON document it
   converts to), so that ``robot_id`` in a request stands for ``robot``.
@@ -12,8 +12,8 @@
   method, samples and tolerances give the same id, computed once (the
   ``POST /v1/spans`` route) and made visible to each tenant that asks for it.
 
-Every parser is `service.documents`'; errors are `geometry.errors.InputError`
-naming the field, or `service.problems.NotFound` for an id the tenant does not own.
+Every parser is `cablespan.service.documents`'; errors are `cablespan.geometry.errors.InputError`
+naming the field, or `cablespan.service.problems.NotFound` for an id the tenant does not own.
 """
 
 from __future__ import annotations
@@ -26,10 +26,9 @@ from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
-
-from geometry.errors import InputError
-from geometry.robot import Robot
-from service.documents import (
+from cablespan.geometry.errors import InputError
+from cablespan.geometry.model.robot import Robot
+from cablespan.service.documents import (
     DeviceSweep,
     SpansInput,
     caspr_upload,
@@ -39,10 +38,10 @@ from service.documents import (
     robot_document,
     upload_resolver,
 )
-from service.executor import PreparedCache
-from service.problems import NotFound
-from service.settings import Settings
-from service.store import Store, blob_id, content_id
+from cablespan.service.executor import PreparedCache
+from cablespan.service.problems import NotFound
+from cablespan.service.settings import Settings
+from cablespan.service.store import Store, blob_id, content_id
 
 # ------------------------------------------------------------------ robots
 
@@ -74,7 +73,7 @@ def create_caspr_robot(
     store: Store, tenant: str, parts: Mapping[str, str | bytes], settings: Settings
 ) -> dict[str, Any]:
     """Store a robot read from CASPR multipart fields (``cables``, ``bodies``), as the
-    JSON document it converts to (`service.documents.caspr_document`: the bodies'
+    JSON document it converts to (`cablespan.service.documents.caspr_document`: the bodies'
     q_min/q_max, when given, become its ``default_workspace``)."""
     document = caspr_upload(parts, settings)
     robot = robot_document(document, max_magnitude=settings.max_magnitude)
@@ -169,7 +168,7 @@ def stored_device(
 
 
 def _load_device(store: Store, tenant: str, device_id: str, field: str) -> DeviceSweep:
-    from geometry.sweep import sweep_from_dict
+    from cablespan.geometry.model.sweep import sweep_from_dict
 
     got = store.device_prepared(tenant, device_id)
     if got is None:
@@ -181,7 +180,8 @@ def _load_device(store: Store, tenant: str, device_id: str, field: str) -> Devic
 
 
 def encode_device(device: Any) -> tuple[Any, bytes]:
-    """A parsed `geometry.device.Device` as (JSON record, ``.npz`` bytes of its arrays).
+    """A parsed `cablespan.geometry.model.device.Device` as (JSON record, ``.npz`` bytes of its
+    arrays).
 
     The record mirrors the dataclass tree field by field (``{"$type": class name,
     "fields": {...}}``, tuples as ``{"$tuple": [...]}``, each array as
@@ -216,9 +216,9 @@ def encode_device(device: Any) -> tuple[Any, bytes]:
 
 
 def decode_device(record: Any, data: bytes) -> Any:
-    """The `geometry.device.Device` of `encode_device`'s output. Only dataclasses of
-    `geometry.device` are built; arrays are read without pickle."""
-    import geometry.device as device_module
+    """The `cablespan.geometry.model.device.Device` of `encode_device`'s output. Only dataclasses of
+    `cablespan.geometry.model.device` are built; arrays are read without pickle."""
+    import cablespan.geometry.model.device as device_module
 
     with np.load(io.BytesIO(data), allow_pickle=False) as npz:
         arrays = {key: npz[key] for key in npz.files}
@@ -300,10 +300,15 @@ def span_meshes(result: Mapping[str, Any], file_type: str, units: str, cable: st
     """The polyhedra of a stored span set as one mesh file (platform frame).
 
     file_type : "stl", "obj" or "glb"; units : a length unit of
-    `geometry.mesh_files.UNIT_SCALE`; cable : one cable's name, or None for all
+    `cablespan.geometry.io.mesh_files.UNIT_SCALE`; cable : one cable's name, or None for all
     (GLB: one named node per cable; STL/OBJ: one mesh holding every polyhedron).
     Faces are the stored counter-clockwise polygons, triangulated as fans."""
-    from geometry.mesh_files import EXPORT_TYPES, export_mesh, export_scale, export_scene
+    from cablespan.geometry.io.mesh_files import (
+        EXPORT_TYPES,
+        export_mesh,
+        export_scale,
+        export_scene,
+    )
 
     if file_type not in EXPORT_TYPES:
         raise InputError("format", f"= {file_type!r}; expected one of {list(EXPORT_TYPES)}")

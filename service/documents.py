@@ -3,16 +3,18 @@
 A robot document (JSON, or CASPR ``*_cables.xml`` + ``*_bodies.xml`` bytes), a
 workspace, devices with their ``sweep`` and meshes (inline arrays, ``data_base64``,
 multipart ``upload`` or ``file`` paths), and the options of a request become the
-frozen inputs of `service.usecases`: `SpansInput` and `VerifyInput`. The values
-themselves are validated by the geometry parsers (`geometry.robot.robot_from_dict`,
-`geometry.workspace.workspace_from_dict`, `geometry.device.device_from_dict`,
-`geometry.sweep.sweep_from_dict`, the option dataclasses of `geometry.options`);
+frozen inputs of `cablespan.service.usecases`: `SpansInput` and `VerifyInput`. The values
+themselves are validated by the geometry parsers (`cablespan.geometry.model.robot.robot_from_dict`,
+`cablespan.geometry.model.workspace.workspace_from_dict`,
+`cablespan.geometry.model.device.device_from_dict`,
+`cablespan.geometry.model.sweep.sweep_from_dict`, the option dataclasses of
+`cablespan.geometry.options`);
 this module adds what only the edge knows: which keys a request may carry, the
-server's caps from `service.settings.Settings`, the embedded defaults (CoGiRo and
+server's caps from `cablespan.service.settings.Settings`, the embedded defaults (CoGiRo and
 the example stabilizer) and where mesh bytes come from. Each rule is checked once.
 
-Every error is a `geometry.errors.InputError` naming the field as a dotted path
-(``devices[0].links[2].mesh``); `service.problems` turns it into a 422 or exit code 2.
+Every error is a `cablespan.geometry.errors.InputError` naming the field as a dotted path
+(``devices[0].links[2].mesh``); `cablespan.service.problems` turns it into a 422 or exit code 2.
 """
 
 from __future__ import annotations
@@ -27,17 +29,17 @@ from importlib import resources
 from pathlib import Path, PurePosixPath, PureWindowsPath
 from typing import TYPE_CHECKING, Any
 
-from geometry.errors import InputError
-from geometry.options import DeviceLimits, ExactOptions, VerifyOptions
-from geometry.robot import Robot, robot_from_dict
-from geometry.tolerances import DEFAULT, Tolerances
-from geometry.workspace import Workspace, workspace_from_dict
+from cablespan.geometry.errors import InputError
+from cablespan.geometry.model.robot import Robot, robot_from_dict
+from cablespan.geometry.model.workspace import Workspace, workspace_from_dict
+from cablespan.geometry.options import DeviceLimits, ExactOptions, VerifyOptions
+from cablespan.geometry.tolerances import DEFAULT, Tolerances
 
 if TYPE_CHECKING:  # device and sweep load trimesh and the compiled kernels: imported
     # where used, so that `cablespan spans` starts fast
-    from geometry.device import Device
-    from geometry.sweep import Sweep
-    from service.settings import Settings
+    from cablespan.geometry.model.device import Device
+    from cablespan.geometry.model.sweep import Sweep
+    from cablespan.service.settings import Settings
 
 # The largest int that converts to a finite float64 has 1024 bits.
 _FLOAT_MAX_BITS = 1024
@@ -93,7 +95,7 @@ class DeviceSweep:
     device: Device
     sweep: Sweep
     # Names the content when it is immutable (a stored device: its tenant and id), so
-    # that worker processes keep it between tasks (`service.executor.Task.shared`).
+    # that worker processes keep it between tasks (`cablespan.service.executor.Task.shared`).
     key: tuple | None = None
 
 
@@ -129,7 +131,7 @@ class VerifyInput:
 
 @dataclass(frozen=True)
 class PavingOptions:
-    """The workspace paving of colliding pairs (`geometry.paving`).
+    """The workspace paving of colliding pairs (`cablespan.geometry.design.paving`).
 
     pairs : (cable, link) names to pave, or None: every pair that collides (exact
         mode) or may (span mode's contact)
@@ -187,7 +189,7 @@ def parse_body(body: bytes, field: str = "") -> Any:
 
 @lru_cache(maxsize=1)
 def _cogiro_text() -> str:
-    return resources.files("geometry").joinpath("data", "cogiro.json").read_text("utf-8")
+    return resources.files("cablespan.geometry").joinpath("data", "cogiro.json").read_text("utf-8")
 
 
 def default_robot_dict() -> dict[str, Any]:
@@ -203,7 +205,7 @@ def default_workspace_dict() -> dict[str, Any]:
 
 
 def _stabilizer():  # importlib.resources Traversable
-    return resources.files("geometry").joinpath("data", "stabilizer")
+    return resources.files("cablespan.geometry").joinpath("data", "stabilizer")
 
 
 def default_device_dict() -> dict[str, Any]:
@@ -300,7 +302,7 @@ def caspr_robot(
 
     Errors name ``cables_xml``, ``bodies_xml``, ``cable_set`` or an element path
     (``/cables/...``, ``/bodies_system/...``)."""
-    from geometry.caspr import robot_from_caspr
+    from cablespan.geometry.io.caspr import robot_from_caspr
 
     def text(value: str | bytes, field: str) -> str:
         if isinstance(value, str):
@@ -514,8 +516,8 @@ def parse_device(
 ) -> DeviceSweep:
     """A device document and its optional ``sweep`` key; decoded mesh files are held
     to the magnitude cap too (in metres)."""
-    from geometry.device import device_from_dict
-    from geometry.sweep import sweep_from_dict
+    from cablespan.geometry.model.device import device_from_dict
+    from cablespan.geometry.model.sweep import sweep_from_dict
 
     if isinstance(data, Mapping):
         _cap_list(data.get("joints"), max_joints, f"{field_prefix}.joints", "joints")
@@ -540,14 +542,14 @@ def parse_urdf_device(
     mount: Any = None,
     max_joints: int | None = None,
 ) -> DeviceSweep:
-    """A URDF device (geometry.urdf) over the box of its joint ranges.
+    """A URDF device (cablespan.geometry.io.urdf) over the box of its joint ranges.
 
     mount : ``{"xyz": [3] metres, "rpy_deg": [3]}`` placing the root link on the
         platform (default identity).
     """
-    from geometry.device import origin_from_dict
-    from geometry.sweep import JointSweep
-    from geometry.urdf import device_from_urdf
+    from cablespan.geometry.io.urdf import device_from_urdf
+    from cablespan.geometry.model.device import origin_from_dict
+    from cablespan.geometry.model.sweep import JointSweep
 
     tf = None if mount is None else origin_from_dict(mount, 1.0, "mount")
     device = device_from_urdf(text, resolve, tf, limits, field)
@@ -702,7 +704,7 @@ def request_object(data: Any, keys: tuple[str, ...]) -> Mapping[str, Any]:
 
 
 def spans_input(body: Mapping[str, Any], settings: Settings) -> SpansInput:
-    """``POST /v1/spans`` from its validated body (`service.http.models`: keys, method,
+    """``POST /v1/spans`` from its validated body (`cablespan.service.http.models`: keys, method,
     samples and tolerance already checked): the robot and workspace documents."""
     robot_data = body.get("robot")
     robot = robot_document(

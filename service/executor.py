@@ -32,8 +32,8 @@ FCL or numba state is unsafe): a server process imports the task modules once an
 each worker is forked from it, so replacing a crashed worker takes milliseconds.
 
 A task kind is a function ``fn(payload, context) -> result`` named ``"module:function"``
-in the executor's ``kinds`` table (`DEFAULT_KINDS`: `service.tasks`, over the use cases
-of `service.usecases`). Payloads and results cross a pipe, so they must pickle: parsed
+in the executor's ``kinds`` table (`DEFAULT_KINDS`: `cablespan.service.tasks`, over the use cases
+of `cablespan.service.usecases`). Payloads and results cross a pipe, so they must pickle: parsed
 documents and core values, never sockets or FCL objects. Each worker keeps a
 `PreparedCache` (LRU by content hash) through which a task reuses the parsed devices,
 link hulls, FCL objects and span sets of earlier tasks, so a design tool's loop does not
@@ -61,7 +61,7 @@ from collections.abc import Callable, Hashable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
-from geometry.errors import BudgetExceeded, CablespanError, Cancelled
+from cablespan.geometry.errors import BudgetExceeded, CablespanError, Cancelled
 
 # A running task whose worker has not stopped this long after its cancel flag was set
 # is killed (SIGKILL) and the worker replaced.
@@ -78,8 +78,8 @@ RESPAWN_DELAY_S = 1.0
 PREPARED_CACHE_SIZE = 32
 # Kinds of task and the function that runs each, resolved in the worker.
 DEFAULT_KINDS: Mapping[str, str] = {
-    "verify": "service.tasks:verify_task",
-    "spans": "service.tasks:spans_task",
+    "verify": "cablespan.service.tasks:verify_task",
+    "spans": "cablespan.service.tasks:spans_task",
 }
 
 
@@ -304,7 +304,7 @@ def _worker_main(
             functions[kind] = resolve_kind(target)
     if warm_up:  # load every compiled kernel now rather than on the first request
         with contextlib.suppress(Exception):
-            from geometry.warmup import warm_up as run_warm_up
+            from cablespan.geometry.warmup import warm_up as run_warm_up
 
             run_warm_up()
     conn.send(("ready", os.getpid()))
@@ -391,10 +391,10 @@ class LocalProcessExecutor:
     prepared_cache_size : entries of each worker's `PreparedCache`
     start_method : ``"forkserver"`` (default) or ``"spawn"``; never ``"fork"``
     cancel_grace_s, time_limit_slack_s : see `CANCEL_GRACE_S`, `TIME_LIMIT_SLACK_S`
-    warm_up : each worker runs `geometry.warmup.warm_up` before it says it is ready
+    warm_up : each worker runs `cablespan.geometry.warmup.warm_up` before it says it is ready
     on_finish : called as ``on_finish(task, outcome, duration_s)`` when a task that
         reached a worker ends; outcome ``succeeded``, ``failed``, ``cancelled``,
-        ``crashed`` or ``timeout`` (the metrics of `service.metrics`)
+        ``crashed`` or ``timeout`` (the metrics of `cablespan.service.metrics`)
     """
 
     def __init__(
@@ -423,7 +423,7 @@ class LocalProcessExecutor:
         self._context = multiprocessing.get_context(start_method)
         if start_method == "forkserver":
             modules = sorted({target.partition(":")[0] for target in self.kinds.values()})
-            self._context.set_forkserver_preload(["geometry.exact", *modules])
+            self._context.set_forkserver_preload(["cablespan.geometry.exact.search", *modules])
         self._loop: asyncio.AbstractEventLoop | None = None
         self._workers: list[_Worker] = []
         self._starting = 0  # workers whose process is being started

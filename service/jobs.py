@@ -1,9 +1,9 @@
 """Verification jobs: a stored verification computed in the background.
 
 `JobRunner.submit` stores the verification and its queued job, takes one of the
-tenant's concurrency slots (429 beyond, `service.auth.TenantLimiter`) and starts
+tenant's concurrency slots (429 beyond, `cablespan.service.auth.TenantLimiter`) and starts
 an asyncio task that runs the verification through the executor of the app
-(`service.executor`, worker processes) or, when the app has none, in a thread. The
+(`cablespan.service.executor`, worker processes) or, when the app has none, in a thread. The
 task writes the job's progress to its row (at most one write per
 ``settings.job_progress_interval_s``, the first one interval after the start, and
 it turns the job ``running``), then the report (``succeeded``) or the error as a
@@ -13,7 +13,7 @@ ends within one interval costs two write transactions, its creation and its end.
 `JobRunner.cancel` stops the work (``executor.cancel`` or the thread's cancel flag)
 and marks the job ``cancelled`` at once; a result arriving afterwards is dropped
 (a finished job never changes, `Store.finish_job`). Jobs that a previous process
-left queued or running are failed at start-up (`service.http.app`).
+left queued or running are failed at start-up (`cablespan.service.http.app`).
 """
 
 from __future__ import annotations
@@ -25,13 +25,12 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+from cablespan.geometry.errors import CablespanError, Cancelled
+from cablespan.service.auth import TenantLimiter
+from cablespan.service.documents import VerifyInput
+from cablespan.service.problems import error_problem, problem
+from cablespan.service.store import Store
 from fastapi.concurrency import run_in_threadpool
-
-from geometry.errors import CablespanError, Cancelled
-from service.auth import TenantLimiter
-from service.documents import VerifyInput
-from service.problems import error_problem, problem
-from service.store import Store
 
 log = logging.getLogger("cablespan.jobs")
 
@@ -180,13 +179,13 @@ class JobRunner:
     ) -> dict[str, Any]:
         executor = self.executor()
         if executor is not None:
-            from service.executor import Task
-            from service.tasks import shared_devices
+            from cablespan.service.executor import Task
+            from cablespan.service.tasks import shared_devices
 
             body, shared = shared_devices(payload)
             task = Task(job_id, tenant, "verify", body, payload.options.time_limit_s, shared)
             return await executor.run(task, writer.update_in_loop)
-        from service.usecases import verification_report
+        from cablespan.service.usecases import verification_report
 
         flag = threading.Event()
         self._cancel_flags[job_id] = flag

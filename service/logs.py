@@ -9,7 +9,7 @@
      "client": "127.0.0.1"}
 
 Fields passed in ``extra={"fields": {...}}`` are merged into the object. Run uvicorn with
-``--no-access-log`` (the image's CMD does): `service.http.middleware.AccessLogMiddleware`
+``--no-access-log`` (the image's CMD does): `cablespan.service.http.middleware.AccessLogMiddleware`
 writes the access line, with the request id of `RequestIdMiddleware`.
 """
 

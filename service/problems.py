@@ -1,7 +1,7 @@
 """Errors at the edge: the one table error class -> HTTP status / CLI exit code, and
 RFC 9457 ``application/problem+json`` bodies for every error the service returns.
 
-`geometry` raises the errors of `geometry.errors`; this module decides what each one
+`geometry` raises the errors of `cablespan.geometry.errors`; this module decides what each one
 means at the edge. A problem body is::
 
     {"type": "https://cablespan.dev/problems/invalid-input", "title": "Invalid input",
@@ -27,8 +27,8 @@ import logging
 import re
 from typing import TYPE_CHECKING, Any
 
-from geometry.errors import BudgetExceeded, CablespanError, Cancelled, InputError
-from service.executor import ExecutorClosed, QueueFull, WorkerCrashed
+from cablespan.geometry.errors import BudgetExceeded, CablespanError, Cancelled, InputError
+from cablespan.service.executor import ExecutorClosed, QueueFull, WorkerCrashed
 
 if TYPE_CHECKING:
     from fastapi import FastAPI, Request
@@ -189,7 +189,7 @@ def error_problem(
 
 
 def request_id_of(request: Request) -> str | None:
-    """The request id set by `service.http.middleware.RequestIdMiddleware`."""
+    """The request id set by `cablespan.service.http.middleware.RequestIdMiddleware`."""
     return request.scope.get("state", {}).get("request_id")
 
 

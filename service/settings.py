@@ -4,8 +4,8 @@ Each field is the environment variable ``CABLESPAN_<FIELD>`` (case-insensitive),
 ``CABLESPAN_DATA_DIR=/var/lib/cablespan`` or ``CABLESPAN_AUTH=off``. The HTTP parsers,
 the routes, the OpenAPI schemas and the middleware all read the same object
 (``app.state.settings``); tests build ``Settings(max_samples=3)`` directly. Core
-defaults (tolerances, node budgets of the library) stay in `geometry.options` and
-`geometry.tolerances`: this module only holds what one *request* to the server may cost.
+defaults (tolerances, node budgets of the library) stay in `cablespan.geometry.options` and
+`cablespan.geometry.tolerances`: this module only holds what one *request* to the server may cost.
 """
 
 from __future__ import annotations
@@ -125,7 +125,7 @@ def default_settings() -> Settings:
 
 
 def markdown_table() -> str:
-    """The README's table of environment variables (``python -m service.settings``)."""
+    """The README's table of environment variables (``python -m cablespan.service.settings``)."""
     defaults = default_settings()
     rows = ["| variable | default | meaning |", "|---|---|---|"]
     for name, field in Settings.model_fields.items():

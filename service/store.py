@@ -326,7 +326,7 @@ class Store:
         document : the device document as sent, each mesh's bytes replaced by a
             reference ``{"blob": sha256}``
         prepared : the parsed device (JSON record, array bytes) from which it is
-            rebuilt without decoding its meshes again (`service.designs`)
+            rebuilt without decoding its meshes again (`cablespan.service.designs`)
         blobs : the mesh bytes; each content is stored once, whoever sends it
         """
         device_id, created = new_id("dev"), now()

@@ -1,4 +1,5 @@
-"""The task kinds worker processes run (`service.executor`): request documents in, report out.
+"""The task kinds worker processes run (`cablespan.service.executor`): request documents in, report
+out.
 
 Each kind is ``fn(payload, context)``; the payload is what a route read from its
 request (the decoded JSON, the multipart uploads, the settings), so that parsing the
@@ -7,14 +8,15 @@ through the worker's `PreparedCache`:
 
 * the parsed input of a request, keyed by a SHA-256 of its documents and uploads (and
   the settings that bound them): the same device, robot and workspace sent again reuse
-  the same core values, hence the same link hulls and FCL objects (`geometry.verify`
+  the same core values, hence the same link hulls and FCL objects
+  (`cablespan.geometry.span_mode.search`
   keeps those per live link);
 * devices sent already parsed (a stored design), keyed by a SHA-256 of their values;
 * span sets, keyed by a SHA-256 of the robot, workspace, method, samples and enclosure
   tolerances: every verification of the same robot over the same workspace shares one
   computation.
 
-The functions then call the use cases of `service.usecases` with the worker's progress
+The functions then call the use cases of `cablespan.service.usecases` with the worker's progress
 callback and cancel flag (``context``), exactly as the CLI and the in-thread path do.
 """
 
@@ -29,10 +31,10 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from service.documents import VerifyInput, spans_input, verify_input
-from service.executor import TaskContext
-from service.settings import Settings
-from service.usecases import Budget, spans, spans_report, verification_report
+from cablespan.service.documents import VerifyInput, spans_input, verify_input
+from cablespan.service.executor import TaskContext
+from cablespan.service.settings import Settings
+from cablespan.service.usecases import Budget, spans, spans_report, verification_report
 
 
 def content_key(kind: str, data: Any, uploads: Mapping[str, bytes] | None = None) -> tuple:
@@ -63,7 +65,7 @@ def verify_task(payload: Any, context: TaskContext) -> dict[str, Any]:
 
     The payload is either what ``POST /v1/verify`` read, ``{"data", "uploads", "urdf",
     "settings", "started"}`` (parsed here, through the cache), or an already parsed
-    `VerifyInput` (`service.jobs`), whose devices are swapped for the identical ones
+    `VerifyInput` (`cablespan.service.jobs`), whose devices are swapped for the identical ones
     this worker prepared before, or `SharedDevices` (stored devices, kept by the
     worker between tasks). ``started`` is the route's
     `time.perf_counter` (one clock for every process of the machine), so the time limit
@@ -71,7 +73,8 @@ def verify_task(payload: Any, context: TaskContext) -> dict[str, Any]:
     """
     if isinstance(payload, SharedDevices):
         # The worker keeps shared values between tasks: the same device objects come
-        # back, so their link hulls and FCL objects are built once (`geometry.verify`).
+        # back, so their link hulls and FCL objects are built once
+        # (`cablespan.geometry.span_mode.search`).
         devices = tuple(context.shared[key] for key in payload.keys)
         inp = dataclasses.replace(payload.input, devices=devices)
         started = time.perf_counter()

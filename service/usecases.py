@@ -1,7 +1,7 @@
 """The two use cases of cablespan, shared by the HTTP routes, the CLI and workers.
 
 `spans` / `spans_report` and `verification_report` take the frozen inputs of
-`service.documents` and return the core's result or its JSON report. Both run under
+`cablespan.service.documents` and return the core's result or its JSON report. Both run under
 one `Budget`: a deadline covering the whole request (the span computation
 included) and an optional ``cancel`` flag, checked at every level of the span
 enclosure and at every node of the verification. ``progress`` receives dicts
@@ -22,15 +22,14 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-
-from geometry.errors import BudgetExceeded, Cancelled, InputError
-from geometry.options import ExactOptions, VerifyOptions
-from service.documents import SpansInput, VerifyInput
+from cablespan.geometry.errors import BudgetExceeded, Cancelled, InputError
+from cablespan.geometry.options import ExactOptions, VerifyOptions
+from cablespan.service.documents import SpansInput, VerifyInput
 
 if TYPE_CHECKING:
-    from geometry.exact import ExactPairResult, ExactProgress
-    from geometry.spans import SpanSet
-    from geometry.verify import PairResult
+    from cablespan.geometry.exact.search import ExactPairResult, ExactProgress
+    from cablespan.geometry.span_mode.search import PairResult
+    from cablespan.geometry.spans.span_set import SpanSet
 
 CancelFlag = Callable[[], bool] | Any  # a callable, or anything with is_set() (an Event)
 Progress = Callable[[dict[str, Any]], None]
@@ -85,7 +84,7 @@ class Budget:
 def finite_report(report: Any, path: str = "") -> Any:
     """`report` itself once every number in it is finite.
 
-    The documents' magnitude cap (`service.documents.check_magnitudes`) keeps every
+    The documents' magnitude cap (`cablespan.service.documents.check_magnitudes`) keeps every
     result finite; this is the last guard at the boundary, so that an overflow
     nobody foresaw is a named bad input rather than a JSON encoder failure (500).
     The C encoder checks first; only a report it refuses is walked, to name the field.
@@ -116,7 +115,7 @@ def finite_report(report: Any, path: str = "") -> Any:
 
 def spans(inp: SpansInput, budget: Budget | None = None) -> SpanSet:
     """The span polyhedra of `inp`, stopped by `budget` (Cancelled, BudgetExceeded)."""
-    from geometry.spans import compute_spans
+    from cablespan.geometry.spans.span_set import compute_spans
 
     checkpoint = budget.check if budget is not None else None
     return compute_spans(
@@ -161,7 +160,7 @@ def verification_report(
     """Spans of the robot over the workspace, then each device, span or exact mode.
 
     ``span_set``: the spans of ``inp.spans`` computed earlier (a worker's prepared
-    geometry, `service.tasks`); computed here when None.
+    geometry, `cablespan.service.tasks`); computed here when None.
 
     The time limit of ``inp.options`` covers everything from ``started`` (the
     `time.perf_counter` at which the caller began parsing): spans, all devices.
@@ -232,7 +231,7 @@ def _span_options(inp: VerifyInput, budget: Budget) -> VerifyOptions:
 
 
 def _span_rows(span_set: SpanSet, inp: VerifyInput, budget: Budget, progress: Progress | None):
-    from geometry.verify import VERDICTS, verify_spans
+    from cablespan.geometry.span_mode.search import VERDICTS, verify_spans
 
     rows: list[tuple[str, PairResult, tuple[str, ...]]] = []
     queries = 0
@@ -261,8 +260,8 @@ def _span_rows(span_set: SpanSet, inp: VerifyInput, budget: Budget, progress: Pr
 
 
 def _exact_rows(span_set: SpanSet, inp: VerifyInput, budget: Budget, progress: Progress | None):
-    from geometry.exact import VERDICTS, verify_exact
-    from geometry.verify import verify_spans
+    from cablespan.geometry.exact.search import VERDICTS, verify_exact
+    from cablespan.geometry.span_mode.search import verify_spans
 
     rows: list[tuple[str, ExactPairResult, tuple[str, ...]]] = []
     pens: list[dict | None] = []
@@ -309,10 +308,10 @@ def _exact_rows(span_set: SpanSet, inp: VerifyInput, budget: Budget, progress: P
 
 def _penetration(span_set: SpanSet, entry: Any, pair: ExactPairResult) -> dict | None:
     """For a collision: how far the cable must move to clear the link's hull at the
-    witness (geometry.penetration, docs/designer.md §3); None otherwise."""
+    witness (cablespan.geometry.design.penetration, docs/designer.md §3); None otherwise."""
     if pair.verdict != "collision":
         return None
-    from geometry.penetration import penetration
+    from cablespan.geometry.design.penetration import penetration
 
     robot = span_set.robot
     i = robot.names.index(pair.cable)
@@ -429,7 +428,8 @@ def admissible_report(
     budget: Budget | None = None,
     span_set: SpanSet | None = None,
 ) -> list:
-    """Admissible joint ranges of every device (geometry.admissible), as JSON, within
+    """Admissible joint ranges of every device (cablespan.geometry.design.admissible), as JSON,
+    within
     what is left of the request's time (``budget``; the whole time limit without one),
     on the verification's spans when given.
 
@@ -440,8 +440,8 @@ def admissible_report(
     """
     import math
 
-    from geometry.admissible import admissible_ranges
-    from geometry.sweep import JointSweep
+    from cablespan.geometry.design.admissible import admissible_ranges
+    from cablespan.geometry.model.sweep import JointSweep
 
     budget = budget if budget is not None else Budget(inp.options.time_limit_s)
     span_set = spans(inp.spans, budget) if span_set is None else span_set
@@ -490,7 +490,7 @@ def admissible_report(
 
 
 def _witness_json(w: Any) -> dict[str, Any]:
-    """A `geometry.exact.Witness` as the JSON of admissible ranges and pavings."""
+    """A `cablespan.geometry.exact.search.Witness` as the JSON of admissible ranges and pavings."""
     return {
         "position_m": [float(v) for v in w.position_m],
         "angles_deg": [float(v) for v in w.angles_deg],
@@ -500,7 +500,8 @@ def _witness_json(w: Any) -> dict[str, Any]:
 
 
 def paving_report(inp: VerifyInput, results: list[dict[str, Any]], budget: Budget) -> list:
-    """The workspace paving (`geometry.paving.pave`) of every pair that collides (exact
+    """The workspace paving (`cablespan.geometry.design.paving.pave`) of every pair that collides
+    (exact
     mode's ``collision``, span mode's ``contact``), or of the pairs that
     ``inp.paving.pairs`` names, within what is left of the request's time.
 
@@ -509,8 +510,8 @@ def paving_report(inp: VerifyInput, results: list[dict[str, Any]], budget: Budge
     "angles_min_deg", "angles_max_deg", "status", "witness"}]}``; a collision box's
     witness is a pose inside it, else null.
     """
-    from geometry.paving import pave
-    from geometry.sweep import JointSweep
+    from cablespan.geometry.design.paving import pave
+    from cablespan.geometry.model.sweep import JointSweep
 
     opts = inp.paving
     options = ExactOptions(
@@ -585,7 +586,7 @@ def scene_glb(inp: VerifyInput, report: dict[str, Any], units: str) -> bytes:
     Exact mode's witness carries its pose; span mode's carries a configuration
     only, and the cables are drawn at the workspace's centre pose.
     """
-    from geometry.mesh_files import export_scale, export_scene
+    from cablespan.geometry.io.mesh_files import export_scale, export_scene
 
     export_scale(units, "units")
     span_set = spans(inp.spans)

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import base64
 
-from service.documents import default_device_mesh
+from cablespan.service.documents import default_device_mesh
 
 TETRA = {
     "vertices": [[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0], [0, 0, 0.1]],

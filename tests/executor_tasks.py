@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-import geometry
+from cablespan import geometry
 
 DATA = Path(geometry.__file__).parent / "data"
 
@@ -23,11 +23,11 @@ def _scene(context: Any) -> tuple[Any, Any]:
     """CoGiRo's certified spans and the stabilizer's sweep, prepared once per worker."""
 
     def build() -> tuple[Any, Any]:
-        from geometry.device import device_from_dict
-        from geometry.robot import robot_from_dict
-        from geometry.spans import compute_spans
-        from geometry.sweep import sweep_from_dict
-        from geometry.workspace import workspace_from_dict
+        from cablespan.geometry.model.device import device_from_dict
+        from cablespan.geometry.model.robot import robot_from_dict
+        from cablespan.geometry.model.sweep import sweep_from_dict
+        from cablespan.geometry.model.workspace import workspace_from_dict
+        from cablespan.geometry.spans.span_set import compute_spans
 
         robot_data = json.loads((DATA / "cogiro.json").read_text())
         robot = robot_from_dict(robot_data)
@@ -44,8 +44,8 @@ def _scene(context: Any) -> tuple[Any, Any]:
 
 def exact(payload: dict, context: Any) -> dict:
     """Exact verdicts of the stabilizer; payload: ExactOptions fields."""
-    from geometry.exact import verify_exact
-    from geometry.options import ExactOptions
+    from cablespan.geometry.exact.search import verify_exact
+    from cablespan.geometry.options import ExactOptions
 
     spans, sweep = _scene(context)
     result = verify_exact(
@@ -83,7 +83,7 @@ def hang(payload: Any, context: Any) -> None:
 
 
 def invalid(payload: Any, context: Any) -> None:
-    from geometry.errors import InputError
+    from cablespan.geometry.errors import InputError
 
     raise InputError("workspace.position.min[2]", f"= {payload} is above max[2]")
 

@@ -1,6 +1,6 @@
 """A real uvicorn server for HTTP tests: ``live_server`` yields its base URL.
 
-The server runs ``uvicorn service.app:app`` in a subprocess on 127.0.0.1 and a free
+The server runs ``uvicorn cablespan.service.app:app`` in a subprocess on 127.0.0.1 and a free
 port, is ready once ``GET /healthz`` answers 200, and is stopped at the end of the
 test session. Use it from a test module with::
 
@@ -44,7 +44,9 @@ def free_port() -> int:
 class LiveServer:
     """Context manager: start uvicorn, wait for /healthz, stop it on exit."""
 
-    def __init__(self, app: str = "service.app:app", env: Mapping[str, str] | None = None) -> None:
+    def __init__(
+        self, app: str = "cablespan.service.app:app", env: Mapping[str, str] | None = None
+    ) -> None:
         self.app = app
         self.env = {**os.environ, **(env or {})}
         self.cwd = REPO  # where uvicorn runs (its import root)
@@ -122,7 +124,7 @@ class ForkingServer:
     the supervisor only imports, it opens no database.
     """
 
-    def __init__(self, env: Mapping[str, str], app: str = "service.app:app") -> None:
+    def __init__(self, env: Mapping[str, str], app: str = "cablespan.service.app:app") -> None:
         self.env = {**os.environ, **env}
         self.app = app
         self.url = ""

@@ -1,6 +1,6 @@
 """Independent, hand-written distance computations used to cross-check the core.
 
-Nothing here imports geometry.distance or FCL: point–segment, segment–segment
+Nothing here imports cablespan.geometry.kernels.distance or FCL: point–segment, segment–segment
 (clamped closed form), point–triangle (projection + edges), segment–triangle
 (Möller–Trumbore crossing test + features) and triangle–triangle distances in
 plain numpy, vectorised over the leading axis.

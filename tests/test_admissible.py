@@ -5,16 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
+from cablespan.geometry.design.admissible import admissible_ranges
+from cablespan.geometry.exact.search import ExactOptions
+from cablespan.geometry.model.device import Device, Joint, make_link
+from cablespan.geometry.model.euler import EulerConvention
+from cablespan.geometry.model.robot import Robot
+from cablespan.geometry.model.sweep import JointSweep
+from cablespan.geometry.model.workspace import Workspace
+from cablespan.geometry.spans.span_set import compute_spans
 from oracle import segment_mesh_distance
-
-from geometry.admissible import admissible_ranges
-from geometry.device import Device, Joint, make_link
-from geometry.euler import EulerConvention
-from geometry.exact import ExactOptions
-from geometry.robot import Robot
-from geometry.spans import compute_spans
-from geometry.sweep import JointSweep
-from geometry.workspace import Workspace
 
 ROBOT = Robot(
     name="fan",
@@ -122,8 +121,8 @@ def test_bounds_reused_across_halves_agree_with_sampling_and_fresh_decisions():
     collisions of their cell. Checked independently: dense sampling of every cable in
     each clear range, each listed cable's witness re-checked with the oracle, and a
     fresh exact decision of every cable over each range agreeing with its status."""
-    from geometry.admissible import single_link_device
-    from geometry.exact import verify_exact
+    from cablespan.geometry.design.admissible import single_link_device
+    from cablespan.geometry.exact.search import verify_exact
 
     dev = arm()
     spans = compute_spans(ROBOT3, WS)

@@ -16,10 +16,9 @@ from pathlib import Path
 import httpx
 import numpy as np
 import pytest
+from cablespan.service.http.models import SpansResponse, VerifyResponse
 from edge_cases import SMALL_ROBOT, SMALL_WORKSPACE, device
 from live_server import live_server_fixture  # noqa: F401  (provides `live_server`)
-
-from service.http.models import SpansResponse, VerifyResponse
 
 REPO = Path(__file__).resolve().parents[1]
 CASPR = REPO / "tests" / "data" / "caspr"

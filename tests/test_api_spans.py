@@ -10,12 +10,11 @@ from importlib.metadata import version
 import httpx
 import numpy as np
 import pytest
+from cablespan.service.app import app
+from cablespan.service.cli import main
+from cablespan.service.http.models import SpansResponse
+from cablespan.service.problems import ERROR_TABLE, field_loc
 from live_server import live_server_fixture  # noqa: F401  (provides `live_server`)
-
-from service.app import app
-from service.cli import main
-from service.http.models import SpansResponse
-from service.problems import ERROR_TABLE, field_loc
 
 with warnings.catch_warnings():
     warnings.filterwarnings("ignore", message="Using `httpx` with `starlette.testclient`")
@@ -312,17 +311,16 @@ def test_field_loc_splits_dotted_fields(field, loc):
 
 
 def test_error_table_sends_every_input_error_to_422():
-    from geometry.errors import CablespanError, InputError
+    from cablespan.geometry.errors import CablespanError, InputError
 
     assert ERROR_TABLE[InputError] == (422, 2)
     assert all(issubclass(cls, CablespanError) for cls in ERROR_TABLE)
 
 
 def test_server_cost_limits_are_422_naming_the_field():
+    from cablespan.service.http.app import create_app
+    from cablespan.service.settings import Settings
     from fastapi.testclient import TestClient
-
-    from service.http.app import create_app
-    from service.settings import Settings
 
     settings = Settings()
     MAX_SAMPLES, MIN_TOLERANCE_M = settings.max_samples, settings.min_tolerance_m

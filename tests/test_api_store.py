@@ -21,9 +21,8 @@ import httpx
 import numpy as np
 import pytest
 import trimesh
+from cablespan.service.store import DATABASE_FILE, Store
 from live_server import LiveServer
-
-from service.store import DATABASE_FILE, Store
 
 REPO = Path(__file__).resolve().parents[1]
 STABILIZER = REPO / "geometry" / "data" / "stabilizer"

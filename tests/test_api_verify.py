@@ -12,21 +12,20 @@ import httpx
 import numpy as np
 import pytest
 import trimesh
+from cablespan.geometry.io.mesh_files import export_mesh, load_mesh
+from cablespan.geometry.model.device import device_from_dict
+from cablespan.geometry.model.robot import robot_from_dict
+from cablespan.geometry.model.sweep import JointSweep
+from cablespan.geometry.span_mode.search import VerifyOptions, verify_spans
+from cablespan.geometry.spans.span_set import compute_spans
+from cablespan.service.app import app
+from cablespan.service.cli import main
+from cablespan.service.documents import default_device_dict, default_device_mesh, default_robot_dict
+from cablespan.service.documents import resolve_workspace as default_workspace
+from cablespan.service.http.app import create_app
+from cablespan.service.http.models import VerifyResponse
+from cablespan.service.settings import Settings
 from live_server import live_server_fixture  # noqa: F401  (provides `live_server`)
-
-from geometry.device import device_from_dict
-from geometry.mesh_files import export_mesh, load_mesh
-from geometry.robot import robot_from_dict
-from geometry.spans import compute_spans
-from geometry.sweep import JointSweep
-from geometry.verify import VerifyOptions, verify_spans
-from service.app import app
-from service.cli import main
-from service.documents import default_device_dict, default_device_mesh, default_robot_dict
-from service.documents import resolve_workspace as default_workspace
-from service.http.app import create_app
-from service.http.models import VerifyResponse
-from service.settings import Settings
 
 with warnings.catch_warnings():
     warnings.filterwarnings("ignore", message="Using `httpx` with `starlette.testclient`")

@@ -1,13 +1,12 @@
-"""service.auth: Bearer keys to tenants, auth off only by setting, per-tenant cap."""
+"""cablespan.service.auth: Bearer keys to tenants, auth off only by setting, per-tenant cap."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 import pytest
-
-from service.auth import Authenticator, TenantLimiter, TooManyRequests, Unauthorized
-from service.store import LOCAL_TENANT, Store
+from cablespan.service.auth import Authenticator, TenantLimiter, TooManyRequests, Unauthorized
+from cablespan.service.store import LOCAL_TENANT, Store
 
 
 @pytest.fixture

@@ -8,16 +8,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cablespan.geometry.errors import InputError
+from cablespan.geometry.io.caspr import robot_from_caspr
+from cablespan.geometry.model.robot import robot_from_dict
 from scipy.spatial.transform import Rotation
-
-from geometry.caspr import robot_from_caspr
-from geometry.errors import InputError
-from geometry.robot import robot_from_dict
 
 DATA = Path(__file__).parent / "data" / "caspr"
 CABLES = (DATA / "CoGiRo_cables.xml").read_text(encoding="utf-8")
 BODIES = (DATA / "CoGiRo_bodies.xml").read_text(encoding="utf-8")
-SHIPPED = json.loads(resources.files("geometry").joinpath("data/cogiro.json").read_text())
+SHIPPED = json.loads(resources.files("cablespan.geometry").joinpath("data/cogiro.json").read_text())
 
 
 def test_real_files_are_the_caspr_originals():
@@ -274,9 +273,11 @@ def test_names_without_a_common_cable_prefix_are_kept():
 def test_bodies_q_range_becomes_the_robot_workspace_document():
     from importlib import resources
 
-    from geometry.workspace import workspace_from_dict
+    from cablespan.geometry.model.workspace import workspace_from_dict
 
-    root = resources.files("geometry").joinpath("data", "caspr")  # shipped with the package
+    root = resources.files("cablespan.geometry").joinpath(
+        "data", "caspr"
+    )  # shipped with the package
     cables = root.joinpath("CoGiRo_cables.xml").read_text("utf-8")
     bodies = root.joinpath("CoGiRo_bodies.xml").read_text("utf-8")
     robot = robot_from_caspr(cables, bodies)
@@ -300,7 +301,7 @@ def test_q_range_workspace_is_the_same_rotations_as_caspr_per_scipy():
     matrices at the corresponding point of the workspace box, and positions are q[0:3]."""
     import re
 
-    from geometry.workspace import workspace_from_dict
+    from cablespan.geometry.model.workspace import workspace_from_dict
 
     robot = robot_from_caspr(CABLES, BODIES)
     ws = workspace_from_dict(robot.extra["workspace"])

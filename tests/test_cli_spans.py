@@ -1,6 +1,6 @@
 """`cablespan spans`: the table, the JSON, mesh export and every bad input.
 
-Most cases call `service.cli.main` in-process (fast); a few run the installed
+Most cases call `cablespan.service.cli.main` in-process (fast); a few run the installed
 console script to check real exit codes and that no traceback reaches stderr.
 """
 
@@ -15,10 +15,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
+from cablespan.geometry.errors import BudgetExceeded
+from cablespan.service.cli import main
 from scipy.spatial import ConvexHull
-
-from geometry.errors import BudgetExceeded
-from service.cli import main
 
 REPO = Path(__file__).resolve().parents[1]
 CASPR = REPO / "tests" / "data" / "caspr"
@@ -173,7 +172,7 @@ def test_tolerance_sets_the_certified_gap(capsys):
 @pytest.fixture
 def cogiro_workspace(tmp_path) -> str:
     """CoGiRo's default workspace as a file (a CASPR robot has its own, or none)."""
-    from service.documents import default_workspace_dict
+    from cablespan.service.documents import default_workspace_dict
 
     return str(write_json(tmp_path / "cogiro_workspace.json", default_workspace_dict()))
 
@@ -254,8 +253,8 @@ def test_cable_radius_applies_to_every_cable(capsys, cogiro, cogiro_workspace):
     )
     assert [s["cable"] for s in given["spans"]] == [s["cable"] for s in plain["spans"]]
     assert given["spans"] == plain["spans"] == cogiro["spans"]
-    from service.cli import build_parser
-    from service.cli.arguments import load_robot_and_workspace
+    from cablespan.service.cli import build_parser
+    from cablespan.service.cli.arguments import load_robot_and_workspace
 
     for argv, radius in (
         (["--robot", xml], 0.0),
@@ -459,7 +458,7 @@ def test_budget_exceeded_exits_1_with_one_line(capsys, monkeypatch):
     def over_budget(*args, **kwargs):
         raise BudgetExceeded("certified enclosure exceeded 5000000 nodes at tolerance 1e-300 m")
 
-    monkeypatch.setattr("service.cli.spans.spans", over_budget)
+    monkeypatch.setattr("cablespan.service.cli.spans.spans", over_budget)
     code, out, err = run(["spans", "--tolerance", "1e-300"], capsys)
     assert (code, out) == (1, "")
     assert (

@@ -13,16 +13,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
-
-from geometry.device import device_from_dict
-from geometry.mesh_files import export_mesh
-from geometry.robot import robot_from_dict
-from geometry.spans import compute_spans
-from geometry.sweep import JointSweep
-from geometry.verify import VerifyOptions, verify_spans
-from service.cli import main
-from service.documents import default_device_dict, default_device_mesh, default_robot_dict
-from service.documents import resolve_workspace as default_workspace
+from cablespan.geometry.io.mesh_files import export_mesh
+from cablespan.geometry.model.device import device_from_dict
+from cablespan.geometry.model.robot import robot_from_dict
+from cablespan.geometry.model.sweep import JointSweep
+from cablespan.geometry.span_mode.search import VerifyOptions, verify_spans
+from cablespan.geometry.spans.span_set import compute_spans
+from cablespan.service.cli import main
+from cablespan.service.documents import default_device_dict, default_device_mesh, default_robot_dict
+from cablespan.service.documents import resolve_workspace as default_workspace
 
 CONSOLE_SCRIPT = Path(sys.executable).parent / "cablespan"
 ROW = re.compile(

@@ -14,13 +14,13 @@ from pathlib import Path
 
 import httpx
 import pytest
+from cablespan.geometry.options import VerifyOptions
+from cablespan.service.documents import SpansInput, VerifyInput
+from cablespan.service.usecases import verification_report
 from live_server import live_server_fixture  # noqa: F401  (provides `live_server`)
 
 import cablespan
 from cablespan.client import Client, RemoteInputError, Spans, device_document
-from geometry.options import VerifyOptions
-from service.documents import SpansInput, VerifyInput
-from service.usecases import verification_report
 
 
 def test_public_package_exports_what_it_lists() -> None:
@@ -112,7 +112,7 @@ def test_a_422_names_the_field(live_server) -> None:
 
 
 def test_cli_remote_mode_prints_what_local_mode_prints(live_server, capsys, tmp_path) -> None:
-    from service.cli import main
+    from cablespan.service.cli import main
 
     assert main(["spans", "--json", "--method", "sampled", "--samples", "3"]) == 0
     local = json.loads(capsys.readouterr().out)
@@ -137,7 +137,7 @@ def test_cli_remote_mode_prints_what_local_mode_prints(live_server, capsys, tmp_
 def test_cli_remote_mode_takes_urdf_devices_and_the_designers_options(live_server, capsys):
     """A URDF device (uploaded with the meshes it names, placed by --mount) and
     --admissible give on the server what they give locally."""
-    from service.cli import main
+    from cablespan.service.cli import main
 
     arm = str(Path(__file__).resolve().parents[1] / "examples" / "arm" / "arm.urdf")
     urdf = ["verify", "--json", "--device", arm, "--mount", "0", "0", "0.05", "0", "0", "90"]

@@ -7,11 +7,11 @@ from __future__ import annotations
 import time
 
 import pytest
+from cablespan.geometry.errors import Cancelled
+from cablespan.service.report.html import embedded_json
 from live_server import LiveServer
 
 from cablespan.client import Client, device_document
-from geometry.errors import Cancelled
-from service.report.html import embedded_json
 
 
 @pytest.fixture(scope="module")

@@ -4,7 +4,7 @@ FCL's BVH meshes are surfaces: a span inside a link's material meets no triangle
 has no link vertex inside. The link here is a real non-convex closed mesh, a square
 box frame (a torus-like solid, genus 1) made with trimesh and manifold3d, whose
 side bar holds a small span. Span mode must answer `contact`, exact mode
-`collision`; the containment test (`geometry.containment`, winding numbers per
+`collision`; the containment test (`cablespan.geometry.kernels.containment`, winding numbers per
 shell) is checked against trimesh's ray-parity `contains`, an independent method.
 """
 
@@ -13,8 +13,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
-
-from geometry.containment import (
+from cablespan.geometry.exact.search import verify_exact
+from cablespan.geometry.kernels.containment import (
     INSIDE,
     OUTSIDE,
     UNDETERMINED,
@@ -22,15 +22,14 @@ from geometry.containment import (
     containment,
     is_closed_oriented,
 )
-from geometry.device import Device, Joint, make_link
-from geometry.euler import EulerConvention
-from geometry.exact import verify_exact
-from geometry.options import ExactOptions
-from geometry.robot import Robot
-from geometry.spans import compute_spans
-from geometry.sweep import JointSweep
-from geometry.verify import VerifyOptions, verify_spans
-from geometry.workspace import Workspace
+from cablespan.geometry.model.device import Device, Joint, make_link
+from cablespan.geometry.model.euler import EulerConvention
+from cablespan.geometry.model.robot import Robot
+from cablespan.geometry.model.sweep import JointSweep
+from cablespan.geometry.model.workspace import Workspace
+from cablespan.geometry.options import ExactOptions
+from cablespan.geometry.span_mode.search import VerifyOptions, verify_spans
+from cablespan.geometry.spans.span_set import compute_spans
 
 Z = np.array([0.0, 0.0, 1.0])
 

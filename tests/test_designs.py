@@ -1,4 +1,4 @@
-"""service.designs: the stored form of a parsed device, span set content ids."""
+"""cablespan.service.designs: the stored form of a parsed device, span set content ids."""
 
 from __future__ import annotations
 
@@ -6,15 +6,14 @@ import dataclasses
 
 import numpy as np
 import pytest
-
-from service.designs import decode_device, encode_device, span_set_id
-from service.documents import (
+from cablespan.service.designs import decode_device, encode_device, span_set_id
+from cablespan.service.documents import (
     default_device_dict,
     default_device_mesh,
     parse_device,
     spans_input,
 )
-from service.settings import Settings
+from cablespan.service.settings import Settings
 
 
 def same(a, b) -> bool:
@@ -36,7 +35,7 @@ def same(a, b) -> bool:
 
 
 def test_a_parsed_device_comes_back_field_for_field_from_its_stored_form():
-    from geometry.device import DEFAULT_LIMITS
+    from cablespan.geometry.model.device import DEFAULT_LIMITS
 
     device = parse_device(default_device_dict(), default_device_mesh, DEFAULT_LIMITS, "d").device
     record, arrays = encode_device(device)
@@ -49,7 +48,7 @@ def test_a_parsed_device_comes_back_field_for_field_from_its_stored_form():
 
 
 def test_a_stored_record_builds_only_device_dataclasses():
-    from geometry.device import DEFAULT_LIMITS
+    from cablespan.geometry.model.device import DEFAULT_LIMITS
 
     device = parse_device(default_device_dict(), default_device_mesh, DEFAULT_LIMITS, "d").device
     record, arrays = encode_device(device)

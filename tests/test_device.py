@@ -19,15 +19,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
+from cablespan.geometry.errors import InputError
+from cablespan.geometry.io.mesh_files import export_mesh, load_mesh, stl_triangle_count
+from cablespan.geometry.model.device import Device, DeviceLimits, Joint, device_from_dict, make_link
+from cablespan.geometry.model.robot import robot_from_dict
+from cablespan.geometry.model.workspace import workspace_from_dict
+from cablespan.geometry.spans.span_set import compute_spans
 from oracle import segment_mesh_distance
 from scipy.spatial.transform import Rotation
-
-from geometry.device import Device, DeviceLimits, Joint, device_from_dict, make_link
-from geometry.errors import InputError
-from geometry.mesh_files import export_mesh, load_mesh, stl_triangle_count
-from geometry.robot import robot_from_dict
-from geometry.spans import compute_spans
-from geometry.workspace import workspace_from_dict
 
 ROOT = Path(__file__).resolve().parents[1]
 STABILIZER_DIR = ROOT / "geometry" / "data" / "stabilizer"

@@ -7,11 +7,10 @@ import base64
 import numpy as np
 import pytest
 import trimesh
-
-from geometry.device import device_from_dict
-from geometry.errors import InputError
-from geometry.mesh_files import export_mesh
-from geometry.sweep import JointSweep
+from cablespan.geometry.errors import InputError
+from cablespan.geometry.io.mesh_files import export_mesh
+from cablespan.geometry.model.device import device_from_dict
+from cablespan.geometry.model.sweep import JointSweep
 
 BOX = trimesh.creation.box(extents=(1.0, 2.0, 3.0))
 STL_IN = base64.b64encode(export_mesh(np.asarray(BOX.vertices) * 0.0254, BOX.faces, "stl", "in"))

@@ -10,10 +10,9 @@ import time
 from pathlib import Path
 
 import httpx
+from cablespan.service.store import DATABASE_FILE
 from live_server import ForkingServer, LiveServer
 from test_api_store import DEMO_ROBOT, LONG_EXACT, Client, stabilizer_base64, stabilizer_upload
-
-from service.store import DATABASE_FILE
 
 KILL_CYCLES = 50
 WRITERS = 4  # concurrent clients posting robots while the server is killed

@@ -9,8 +9,8 @@ import sys
 import warnings
 from pathlib import Path
 
-from service.http.app import create_app
-from service.settings import Settings, default_settings
+from cablespan.service.http.app import create_app
+from cablespan.service.settings import Settings, default_settings
 
 with warnings.catch_warnings():
     warnings.filterwarnings("ignore", message="Using `httpx` with `starlette.testclient`")
@@ -20,16 +20,22 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def _module_name(path: Path) -> str:
+    """The installed name of a source file: geometry/ and service/ install as
+    cablespan.geometry and cablespan.service (pyproject.toml's package-dir)."""
     parts = list(path.relative_to(REPO).with_suffix("").parts)
     if parts[-1] == "__init__":
         parts.pop()
+    if parts[0] != "cablespan":
+        parts.insert(0, "cablespan")
     return ".".join(parts)
 
 
 def _imports() -> dict[str, set[str]]:
     """Module -> the first-party modules it imports (anywhere in its body)."""
     modules = {
-        _module_name(p): p for root in ("service", "geometry") for p in (REPO / root).rglob("*.py")
+        _module_name(p): p
+        for root in ("service", "geometry", "cablespan")
+        for p in (REPO / root).rglob("*.py")
     }
     graph: dict[str, set[str]] = {}
     for name, path in modules.items():
@@ -48,7 +54,7 @@ def _imports() -> dict[str, set[str]]:
 
 def test_import_graph_has_no_cycles():
     graph = _imports()
-    assert "service.cli" in graph and "service.http.app" in graph
+    assert "cablespan.service.cli" in graph and "cablespan.service.http.app" in graph
     state: dict[str, int] = {}
     cycles: list[list[str]] = []
 
@@ -74,16 +80,21 @@ def test_import_graph_has_no_cycles():
 def test_http_side_and_core_never_import_the_cli_or_the_edge():
     graph = _imports()
     for module, deps in graph.items():
-        if module.startswith("service.http") or not module.startswith("service.cli"):
-            assert not any(d == "service.cli" or d.startswith("service.cli.") for d in deps), module
-        if module.startswith("geometry"):
-            assert not any(d.startswith("service") for d in deps), module
+        if module.startswith("cablespan.service.http") or not module.startswith(
+            "cablespan.service.cli"
+        ):
+            assert not any(
+                d == "cablespan.service.cli" or d.startswith("cablespan.service.cli.") for d in deps
+            ), module
+        if module.startswith("cablespan.geometry"):
+            assert not any(d.startswith("cablespan.service") for d in deps), module
 
 
 def test_importing_the_app_loads_no_cli_module():
     code = (
-        "import sys, service.app\n"
-        "bad = [m for m in sys.modules if m == 'service.cli' or m.startswith('service.cli.')]\n"
+        "import sys, cablespan.service.app\n"
+        "cli = 'cablespan.service.cli'\n"
+        "bad = [m for m in sys.modules if m == cli or m.startswith(cli + '.')]\n"
         "print(bad)\n"
     )
     out = subprocess.run(
@@ -165,7 +176,7 @@ def test_docs_page_uses_only_local_assets_and_they_are_served():
 
 
 def test_readme_lists_every_setting_with_its_default():
-    from service.settings import Settings, markdown_table
+    from cablespan.service.settings import Settings, markdown_table
 
     readme = (REPO / "README.md").read_text(encoding="utf-8")
     start = readme.index("<!-- settings table:")

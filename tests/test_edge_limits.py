@@ -11,10 +11,9 @@ import warnings
 import numpy as np
 import pytest
 import trimesh
+from cablespan.service.http.app import create_app
+from cablespan.service.settings import Settings, default_settings
 from edge_cases import FORMER_500S, SMALL_ROBOT, SMALL_WORKSPACE, TETRA, device
-
-from service.http.app import create_app
-from service.settings import Settings, default_settings
 
 with warnings.catch_warnings():
     warnings.filterwarnings("ignore", message="Using `httpx` with `starlette.testclient`")

@@ -1,7 +1,7 @@
 """Enclosures of A_i = R(θ)ᵀ(a_i − p): certified soundness, tightness, and sampled misses.
 
 Poses are drawn uniformly in the continuous workspace and rotated with scipy's
-Rotation.from_euler (independent of geometry.euler). Extremes are searched
+Rotation.from_euler (independent of cablespan.geometry.model.euler). Extremes are searched
 independently with scipy.optimize.
 """
 
@@ -12,17 +12,16 @@ from importlib import resources
 
 import numpy as np
 import pytest
+from cablespan.geometry.errors import BudgetExceeded, InputError
+from cablespan.geometry.model.robot import Robot, robot_from_dict
+from cablespan.geometry.model.workspace import Workspace, workspace_from_dict
+from cablespan.geometry.spans.enclosure import certified_enclosure, enclose, sampled_enclosure
+from cablespan.geometry.spans.span_set import compute_spans
+from cablespan.geometry.tolerances import EPS, Tolerances
 from scipy.optimize import minimize
 from scipy.spatial.transform import Rotation
 
-from geometry.enclosure import certified_enclosure, enclose, sampled_enclosure
-from geometry.errors import BudgetExceeded, InputError
-from geometry.robot import Robot, robot_from_dict
-from geometry.spans import compute_spans
-from geometry.tolerances import EPS, Tolerances
-from geometry.workspace import Workspace, workspace_from_dict
-
-COGIRO = json.loads(resources.files("geometry").joinpath("data/cogiro.json").read_text())
+COGIRO = json.loads(resources.files("cablespan.geometry").joinpath("data/cogiro.json").read_text())
 N_POSES = 100_000
 
 

@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from cablespan.geometry.errors import InputError
+from cablespan.geometry.model.euler import SEQUENCES, EulerConvention
 from scipy.spatial.transform import Rotation
-
-from geometry.errors import InputError
-from geometry.euler import SEQUENCES, EulerConvention
 
 _BASES = ("xyz", "xzy", "yxz", "yzx", "zxy", "zyx", "xyx", "xzx", "yxy", "yzy", "zxz", "zyz")
 ALL_24 = [s for b in _BASES for s in (b.upper(), b)]

@@ -10,17 +10,16 @@ import threading
 import numpy as np
 import pytest
 import trimesh
+from cablespan.geometry.errors import Cancelled, InputError
+from cablespan.geometry.exact.search import ExactOptions, verify_exact
+from cablespan.geometry.kernels.distance import segment_mesh_closest
+from cablespan.geometry.model.device import Device, Joint, make_link
+from cablespan.geometry.model.euler import EulerConvention
+from cablespan.geometry.model.robot import Robot
+from cablespan.geometry.model.sweep import JointSweep
+from cablespan.geometry.model.workspace import Workspace
+from cablespan.geometry.spans.span_set import compute_spans
 from oracle import point_segment_distance, point_triangle_distance, segment_mesh_distance
-
-from geometry.device import Device, Joint, make_link
-from geometry.distance import segment_mesh_closest
-from geometry.errors import Cancelled, InputError
-from geometry.euler import EulerConvention
-from geometry.exact import ExactOptions, verify_exact
-from geometry.robot import Robot
-from geometry.spans import compute_spans
-from geometry.sweep import JointSweep
-from geometry.workspace import Workspace
 
 Z = np.array([0.0, 0.0, 1.0])
 
@@ -381,16 +380,16 @@ def test_options_errors_name_the_field(kwargs, field):
 
 
 def test_cli_exact_json_matches_the_library_and_every_witness(capsys):
-    from geometry.device import device_from_dict
-    from geometry.robot import robot_from_dict
-    from service.cli import main
-    from service.documents import (
+    from cablespan.geometry.model.device import device_from_dict
+    from cablespan.geometry.model.robot import robot_from_dict
+    from cablespan.service.cli import main
+    from cablespan.service.documents import (
         default_device_dict,
         default_device_mesh,
         default_robot_dict,
         resolve_workspace,
     )
-    from service.http.models import ExactVerifyResponse
+    from cablespan.service.http.models import ExactVerifyResponse
 
     assert main(["verify", "--mode", "exact", "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
@@ -446,7 +445,7 @@ def test_cli_exact_json_matches_the_library_and_every_witness(capsys):
 
 
 def test_cli_exact_table_and_option_errors(capsys):
-    from service.cli import main
+    from cablespan.service.cli import main
 
     assert main(["verify", "--mode", "exact", "--exact-max-nodes", "1"]) == 0
     out = capsys.readouterr().out
@@ -470,7 +469,7 @@ def test_cli_exact_table_and_option_errors(capsys):
 
 def test_cli_exact_workers_give_the_one_worker_results(capsys):
     """--exact-workers 2: the pairs in two forked processes, the same JSON results."""
-    from service.cli import main
+    from cablespan.service.cli import main
 
     base = ["verify", "--mode", "exact", "--clearance", "--tolerance", "0.001", "--json"]
     assert main(base) == 0
@@ -526,10 +525,9 @@ def inline_fan_request(**extra) -> dict:
 
 
 def test_http_exact_finds_the_corner_collision_and_refuses_bad_options():
+    from cablespan.service.app import app
+    from cablespan.service.http.models import ExactVerifyResponse
     from fastapi.testclient import TestClient
-
-    from service.app import app
-    from service.http.models import ExactVerifyResponse
 
     client = TestClient(app)
     response = client.post("/v1/verify", json=inline_fan_request())

@@ -19,20 +19,23 @@ from importlib import resources
 import numpy as np
 import pytest
 import trimesh
+from cablespan.geometry.exact.search import ExactOptions, _PairSearch, verify_exact
+from cablespan.geometry.kernels.distance import (
+    segments_mesh_nearest,
+    swept_extremes,
+    triangle_spheres,
+)
+from cablespan.geometry.model.device import Device, Joint, make_link
+from cablespan.geometry.model.euler import EulerConvention
+from cablespan.geometry.model.robot import Robot, robot_from_dict
+from cablespan.geometry.model.sweep import JointSweep
+from cablespan.geometry.model.workspace import Workspace, workspace_from_dict
+from cablespan.geometry.span_mode.search import LinkGeometry
+from cablespan.geometry.spans.enclosure import subbox_frames, subbox_support
+from cablespan.geometry.spans.span_set import compute_spans
 from oracle import point_triangle_distance, segment_mesh_distance
 from scipy.spatial.transform import Rotation
 from test_exact import arm_device, check_witness, cube, tf
-
-from geometry.device import Device, Joint, make_link
-from geometry.distance import segments_mesh_nearest, swept_extremes, triangle_spheres
-from geometry.enclosure import subbox_frames, subbox_support
-from geometry.euler import EulerConvention
-from geometry.exact import ExactOptions, _PairSearch, verify_exact
-from geometry.robot import Robot, robot_from_dict
-from geometry.spans import compute_spans
-from geometry.sweep import JointSweep
-from geometry.verify import LinkGeometry
-from geometry.workspace import Workspace, workspace_from_dict
 
 SEQUENCES = ("XYZ", "ZYX", "zyx", "ZXZ", "xyx", "YZY")
 
@@ -135,7 +138,9 @@ def test_segments_mesh_nearest_matches_oracle():
 
 
 def cogiro():
-    data = json.loads(resources.files("geometry").joinpath("data/cogiro.json").read_text())
+    data = json.loads(
+        resources.files("cablespan.geometry").joinpath("data/cogiro.json").read_text()
+    )
     return robot_from_dict(data), workspace_from_dict(data["default_workspace"])
 
 
@@ -370,10 +375,9 @@ def test_random_scenes_tight_intervals_against_sampling(seed):
 def test_keyframed_device_against_dense_sampling():
     """A cube carried along a keyframed path (translation and rotation) past the fan
     robot's cable: the general motion bound of a KeyframeSweep (no fixed axis)."""
+    from cablespan.geometry.model.device import pose_matrix
+    from cablespan.geometry.model.sweep import KeyframeSweep
     from test_exact import fan_robot, fixed_device, oracle_distance, yaw_workspace
-
-    from geometry.device import pose_matrix
-    from geometry.sweep import KeyframeSweep
 
     robot = fan_robot(radius=0.002)
     ws = yaw_workspace(20.0)

@@ -10,16 +10,15 @@ from importlib import resources
 
 import numpy as np
 import pytest
+from cablespan.geometry.exact.search import ExactOptions, verify_exact
+from cablespan.geometry.model.robot import robot_from_dict
+from cablespan.geometry.model.sweep import JointSweep
+from cablespan.geometry.model.workspace import workspace_from_dict
+from cablespan.geometry.spans.span_set import compute_spans
 from oracle import segment_mesh_distance
 from scipy.optimize import minimize
 from test_exact import check_witness
 from test_exact_bounds import scipy_ends
-
-from geometry.exact import ExactOptions, verify_exact
-from geometry.robot import robot_from_dict
-from geometry.spans import compute_spans
-from geometry.sweep import JointSweep
-from geometry.workspace import workspace_from_dict
 
 
 @pytest.fixture(scope="module")
@@ -30,7 +29,9 @@ def full_yaw():
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "examples"))
     from stabilizer import stabilizer_device
 
-    data = json.loads(resources.files("geometry").joinpath("data/cogiro.json").read_text())
+    data = json.loads(
+        resources.files("cablespan.geometry").joinpath("data/cogiro.json").read_text()
+    )
     robot = robot_from_dict(data)
     box = {
         "position": {"min": [-0.5, -0.5, 1.5], "max": [0.5, 0.5, 2.5]},

@@ -10,14 +10,9 @@ import threading
 import numpy as np
 import pytest
 import trimesh
-from oracle import segment_mesh_distance
-from test_exact import check_witness
-from test_exact_bounds import cogiro, scipy_ends
-
-from geometry.device import make_link
-from geometry.distance import segments_tree_nearest
-from geometry.errors import Cancelled, InputError
-from geometry.exact import (
+from cablespan.geometry.errors import Cancelled, InputError
+from cablespan.geometry.exact.pieces import piece_tree
+from cablespan.geometry.exact.search import (
     _LAST_NODES,
     ExactOptions,
     _PairRunner,
@@ -25,10 +20,14 @@ from geometry.exact import (
     _Workers,
     verify_exact,
 )
-from geometry.pieces import piece_tree
-from geometry.spans import compute_spans
-from geometry.sweep import JointSweep
-from geometry.verify import LinkGeometry, verify_spans
+from cablespan.geometry.kernels.distance import segments_tree_nearest
+from cablespan.geometry.model.device import make_link
+from cablespan.geometry.model.sweep import JointSweep
+from cablespan.geometry.span_mode.search import LinkGeometry, verify_spans
+from cablespan.geometry.spans.span_set import compute_spans
+from oracle import segment_mesh_distance
+from test_exact import check_witness
+from test_exact_bounds import cogiro, scipy_ends
 
 
 @pytest.fixture(scope="module")

@@ -14,9 +14,8 @@ from collections.abc import Callable
 
 import numpy as np
 import pytest
-
-from geometry.errors import Cancelled, InputError
-from service.executor import (
+from cablespan.geometry.errors import Cancelled, InputError
+from cablespan.service.executor import (
     LocalProcessExecutor,
     QueueFull,
     SharedValues,

@@ -31,6 +31,7 @@ import sys
 import sysconfig
 import tempfile
 import time
+import zipfile
 from pathlib import Path
 
 import httpx
@@ -66,7 +67,7 @@ def test_hadolint_does_fail_on_a_bad_dockerfile(tmp_path: Path) -> None:
     """The lint above is not vacuous: the old image's mistakes are reported."""
     bad = tmp_path / "Dockerfile"
     bad.write_text(
-        "FROM python:3.11-slim\nRUN pip install cablespan\nCMD uvicorn service.app:app\n"
+        "FROM python:3.11-slim\nRUN pip install cablespan\nCMD uvicorn cablespan.service.app:app\n"
     )
     result = subprocess.run([hadolint(), "--no-color", str(bad)], capture_output=True, text=True)
     assert result.returncode == 1
@@ -139,7 +140,7 @@ def test_the_image_runs_as_a_numeric_non_root_user_with_exec_form_cmd() -> None:
     config = image_config()
     uid, _, gid = config["user"].partition(":")
     assert uid.isdigit() and int(uid) != 0 and gid.isdigit()
-    assert config["cmd"][:2] == ["uvicorn", "service.app:app"]
+    assert config["cmd"][:2] == ["uvicorn", "cablespan.service.app:app"]
     assert "--timeout-graceful-shutdown" in config["cmd"]
     assert config["volume"] == [IMAGE_DATA]
     assert config["env"]["CABLESPAN_DATA_DIR"] == IMAGE_DATA
@@ -211,6 +212,18 @@ def check_image(root: Path) -> None:
         ]
     )
     (wheel,) = wheels.glob("cablespan-*.whl")
+    # One import name in site-packages: everything the wheel installs is under cablespan/
+    # (geometry/ and service/ map to cablespan.geometry and cablespan.service).
+    with zipfile.ZipFile(wheel) as archive:
+        names = archive.namelist()
+    tops = {name.split("/", 1)[0] for name in names if ".dist-info/" not in name}
+    assert tops == {"cablespan"}, tops
+    (top_level,) = [n for n in names if n.endswith(".dist-info/top_level.txt")] or [None]
+    if top_level is not None:
+        with zipfile.ZipFile(wheel) as archive:
+            assert archive.read(top_level).decode().split() == ["cablespan"]
+    shipped = [n for n in names if n.endswith(".nbi")]
+    assert any(n.startswith("cablespan/geometry/spans/__pycache__/") for n in shipped), shipped
     run([sys.executable, "-m", "venv", "--without-pip", str(venv)])
     python = venv / "bin" / "python"
     pip = [sys.executable, "-m", "pip", "--python", str(python), "install", "-q", "--no-deps"]
@@ -237,16 +250,19 @@ def check_image(root: Path) -> None:
     warm_env = {**env, "NUMBA_CACHE_DIR": ""}
     warm = run([str(venv / "bin" / "cablespan"), "warmup"], env=warm_env, cwd=workdir)
     assert "NOT COMPILED" not in warm.stdout, warm.stdout
-    assert str(site / "geometry" / "__pycache__") in warm.stdout
-    where = "import geometry; print(geometry.__file__)"
+    assert str(site / "cablespan" / "geometry" / "spans" / "__pycache__") in warm.stdout
+    where = "import cablespan.geometry as g; print(g.__file__)"
     location = run([str(python), "-c", where], env=env, cwd=workdir)
-    assert location.stdout.strip() == str(site / "geometry" / "__init__.py")
+    assert location.stdout.strip() == str(site / "cablespan" / "geometry" / "__init__.py")
+    for generic in ("geometry", "service"):  # no generic top-level name is installed
+        probe = f"import importlib.util as u; print(u.find_spec({generic!r}))"
+        assert run([str(python), "-c", probe], env=env, cwd=workdir).stdout.strip() == "None"
     # The CASPR example ships with the package: found through importlib.resources in
     # the installed site-packages, and `cablespan spans` reads it (its bodies' q_min/q_max
     # as the workspace) from there.
-    find = "from importlib import resources as r; print(r.files('geometry') / 'data' / 'caspr')"
-    caspr = Path(run([str(python), "-c", find], env=env, cwd=workdir).stdout.strip())
-    assert caspr == site / "geometry" / "data" / "caspr"
+    find = "from importlib import resources as r; print(r.files('cablespan.geometry') / 'data')"
+    caspr = Path(run([str(python), "-c", find], env=env, cwd=workdir).stdout.strip()) / "caspr"
+    assert caspr == site / "cablespan" / "geometry" / "data" / "caspr"
     assert {"CoGiRo_cables.xml", "CoGiRo_bodies.xml"} <= {p.name for p in caspr.iterdir()}
     argv = ["spans", "--robot", str(caspr / "CoGiRo_cables.xml"), "--method", "sampled"]
     own_cache = {**env, "NUMBA_CACHE_DIR": str(root / "caspr-numba")}  # not the image's

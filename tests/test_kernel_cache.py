@@ -20,7 +20,7 @@ NOBODY = 65534
 
 # Prints, for every kernel the warm-up reached: its cache hits and misses in this process.
 REPORT = """
-from geometry.warmup import kernels, warm_up
+from cablespan.geometry.warmup import kernels, warm_up
 result = warm_up()
 print("uncompiled", list(result.uncompiled))
 for name, d in sorted(kernels().items()):
@@ -46,7 +46,7 @@ def base_env() -> dict[str, str]:
 
 def test_warmup_compiles_every_kernel_of_the_package() -> None:
     result = subprocess.run(
-        [sys.executable, "-m", "service.cli", "warmup"],
+        [sys.executable, "-m", "cablespan.service.cli", "warmup"],
         capture_output=True,
         text=True,
         cwd=REPO,
@@ -56,17 +56,20 @@ def test_warmup_compiles_every_kernel_of_the_package() -> None:
     assert result.returncode == 0, result.stdout + result.stderr
     assert "NOT COMPILED" not in result.stdout
     assert result.stdout.startswith("warm-up: ")
-    assert int(result.stdout.split()[1]) >= 11  # kernels found in geometry/
+    assert int(result.stdout.split()[1]) >= 11  # kernels found in geometry/ and its sub-packages
     # the bytecode of both packages is written too (a clone has none until imported)
     assert "bytecode: written" in result.stdout
-    for module in ("geometry/exact.py", "service/cli/verify.py", "service/http/app.py"):
+    for module in ("geometry/exact/search.py", "service/cli/verify.py", "service/http/app.py"):
         source = REPO / module
         assert Path(importlib.util.cache_from_source(str(source))).exists(), module
 
 
 def test_a_fresh_cache_directory_is_seeded_from_the_shipped_kernels(tmp_path: Path) -> None:
     """NUMBA_CACHE_DIR empty (a new container): every kernel loads, none compiles."""
-    python("from geometry.warmup import warm_up; warm_up()", {**base_env(), "NUMBA_CACHE_DIR": ""})
+    python(
+        "from cablespan.geometry.warmup import warm_up; warm_up()",
+        {**base_env(), "NUMBA_CACHE_DIR": ""},
+    )
     fresh = tmp_path / "numba"
     out = python(REPORT, {**base_env(), "NUMBA_CACHE_DIR": str(fresh)}).stdout.splitlines()
     assert out[0] == "uncompiled []"
@@ -81,15 +84,15 @@ def test_a_fresh_cache_directory_is_seeded_from_the_shipped_kernels(tmp_path: Pa
 
 SPANS = """
 import sys
-from geometry import kernel_cache
+from cablespan.geometry import kernel_cache
 if sys.argv[1] == "nothing-writable":
-    kernel_cache.candidate_dirs = lambda py_file: [kernel_cache.SHIPPED_DIR]
-from geometry.robot import robot_from_dict
-from geometry.spans import compute_spans
-from geometry.warmup import _ROBOT, _WORKSPACE, kernels
-from geometry.workspace import workspace_from_dict
+    kernel_cache.candidate_dirs = lambda py_file: [kernel_cache.shipped_dir(py_file)]
+from cablespan.geometry.model.robot import robot_from_dict
+from cablespan.geometry.spans.span_set import compute_spans
+from cablespan.geometry.warmup import _ROBOT, _WORKSPACE, kernels
+from cablespan.geometry.model.workspace import workspace_from_dict
 spans = compute_spans(robot_from_dict(_ROBOT), workspace_from_dict(_WORKSPACE))
-kernel = kernels()["geometry.enclosure._support_kernel"]
+kernel = kernels()["cablespan.geometry.spans.enclosure._support_kernel"]
 print(spans.certified, kernel._cache._impl.locator.writable, kernel._cache.cache_path)
 """
 
@@ -103,8 +106,11 @@ def test_the_import_does_not_fail_without_a_writable_package_or_home(tmp_path: P
     if os.geteuid() != 0 or setpriv is None:
         pytest.skip("needs root and setpriv to run as an unprivileged user")
     package = tmp_path / "pkg"
+    # The installed layout: geometry/ and service/ inside cablespan/.
+    skip = shutil.ignore_patterns("__pycache__")
+    shutil.copytree(REPO / "cablespan", package / "cablespan", ignore=skip)
     for name in ("geometry", "service"):
-        shutil.copytree(REPO / name, package / name, ignore=shutil.ignore_patterns("__pycache__"))
+        shutil.copytree(REPO / name, package / "cablespan" / name, ignore=skip)
     for path in [tmp_path, *tmp_path.rglob("*")]:
         path.chmod(0o555 if path.is_dir() else 0o444)
     caps = "+dac_read_search"  # read the interpreter under /root (mode 700); write nothing
@@ -134,5 +140,5 @@ def test_the_import_does_not_fail_without_a_writable_package_or_home(tmp_path: P
     shutil.rmtree(path, ignore_errors=True)
     certified, writable, path = outputs[1]
     assert (certified, writable) == ("True", "False")
-    assert Path(path) == package / "geometry" / "__pycache__"
+    assert Path(path) == package / "cablespan" / "geometry" / "spans" / "__pycache__"
     assert not list(package.rglob("*.nbi"))

@@ -9,10 +9,9 @@ from collections.abc import Iterator
 
 import httpx
 import pytest
+from cablespan.service.problems import loc_field
 from edge_cases import FORMER_500S, device
 from live_server import LiveServer, live_server_fixture  # noqa: F401  (provides `live_server`)
-
-from service.problems import loc_field
 
 CAP = 4096
 

@@ -7,24 +7,25 @@ from importlib import resources
 
 import numpy as np
 import pytest
+from cablespan.geometry.errors import InputError
+from cablespan.geometry.model.robot import robot_from_dict
+from cablespan.geometry.model.workspace import workspace_from_dict
+from cablespan.geometry.spans.membership import _pack, points_in_spans, points_in_spans_numpy
+from cablespan.geometry.spans.polyhedron import span_polyhedron
+from cablespan.geometry.spans.span_set import compute_spans
+from cablespan.geometry.tolerances import DEFAULT
 from hypothesis import given
 from hypothesis import strategies as st
 from scipy.spatial import Delaunay, HalfspaceIntersection
-
-from geometry.errors import InputError
-from geometry.membership import _pack, points_in_spans, points_in_spans_numpy
-from geometry.polyhedron import span_polyhedron
-from geometry.robot import robot_from_dict
-from geometry.spans import compute_spans
-from geometry.tolerances import DEFAULT
-from geometry.workspace import workspace_from_dict
 
 TOL = DEFAULT.membership_m
 
 
 @pytest.fixture(scope="module")
 def cogiro():
-    data = json.loads(resources.files("geometry").joinpath("data/cogiro.json").read_text())
+    data = json.loads(
+        resources.files("cablespan.geometry").joinpath("data/cogiro.json").read_text()
+    )
     robot = robot_from_dict(data)
     workspace = workspace_from_dict(data["default_workspace"])
     return robot, workspace, compute_spans(robot, workspace)

@@ -13,14 +13,13 @@ import math
 
 import numpy as np
 import pytest
+from cablespan.geometry.model.euler import SEQUENCES, EulerConvention
+from cablespan.geometry.model.robot import robot_from_dict
+from cablespan.geometry.model.workspace import workspace_from_dict
+from cablespan.geometry.spans.enclosure import arc_bound, certified_enclosure, subbox_support
+from cablespan.geometry.tolerances import EPS, Tolerances
 from scipy.optimize import minimize
 from scipy.spatial.transform import Rotation
-
-from geometry.enclosure import arc_bound, certified_enclosure, subbox_support
-from geometry.euler import SEQUENCES, EulerConvention
-from geometry.robot import robot_from_dict
-from geometry.tolerances import EPS, Tolerances
-from geometry.workspace import workspace_from_dict
 
 
 def test_arc_bound_against_dense_sampling():

@@ -5,15 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
+from cablespan.geometry.design.paving import pave
+from cablespan.geometry.exact.search import ExactOptions
+from cablespan.geometry.model.device import Device, Joint, make_link
+from cablespan.geometry.model.euler import EulerConvention
+from cablespan.geometry.model.robot import Robot
+from cablespan.geometry.model.sweep import JointSweep
+from cablespan.geometry.model.workspace import Workspace
 from oracle import segment_mesh_distance
-
-from geometry.device import Device, Joint, make_link
-from geometry.euler import EulerConvention
-from geometry.exact import ExactOptions
-from geometry.paving import pave
-from geometry.robot import Robot
-from geometry.sweep import JointSweep
-from geometry.workspace import Workspace
 
 ROBOT = Robot(
     name="fan",

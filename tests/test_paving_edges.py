@@ -17,12 +17,11 @@ from pathlib import Path
 import httpx
 import numpy as np
 import pytest
+from cablespan.geometry.model.primitives import box_mesh
+from cablespan.service.cli import main
+from cablespan.service.settings import Settings
 from live_server import live_server_fixture  # noqa: F401  (provides `live_server`)
 from oracle import segment_mesh_distance
-
-from geometry.primitives import box_mesh
-from service.cli import main
-from service.settings import Settings
 
 ROBOT = {
     "name": "fan",

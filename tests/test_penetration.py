@@ -7,8 +7,7 @@ import itertools
 
 import numpy as np
 import pytest
-
-from geometry.penetration import penetration
+from cablespan.geometry.design.penetration import penetration
 
 BOX = np.array(list(itertools.product((-1.0, 1.0), repeat=3)))
 

@@ -12,21 +12,20 @@ import itertools
 import numpy as np
 import pytest
 import trimesh
+from cablespan.geometry.exact.pieces import components, patches, piece_tree
+from cablespan.geometry.exact.search import ExactOptions, verify_exact
+from cablespan.geometry.kernels.containment import is_closed_oriented
+from cablespan.geometry.model.device import Device, Joint, make_link
+from cablespan.geometry.model.sweep import JointSweep
+from cablespan.geometry.model.workspace import Workspace
+from cablespan.geometry.span_mode.search import LinkGeometry
+from cablespan.geometry.spans.span_set import compute_spans
 from oracle import segment_triangle_distance
 from scipy.optimize import minimize
 from scipy.spatial import ConvexHull, QhullError
 from scipy.spatial.transform import Rotation
 from test_exact import check_witness, tf
 from test_exact_bounds import SEQUENCES, random_robot, scipy_ends
-
-from geometry.containment import is_closed_oriented
-from geometry.device import Device, Joint, make_link
-from geometry.exact import ExactOptions, verify_exact
-from geometry.pieces import components, patches, piece_tree
-from geometry.spans import compute_spans
-from geometry.sweep import JointSweep
-from geometry.verify import LinkGeometry
-from geometry.workspace import Workspace
 
 
 def _place(mesh: trimesh.Trimesh, rng, spread: float) -> trimesh.Trimesh:

@@ -13,13 +13,12 @@ from collections import Counter
 
 import numpy as np
 import pytest
+from cablespan.geometry.errors import InputError
+from cablespan.geometry.spans.polyhedron import CASES, FACE_NAMES, span_polyhedron
+from cablespan.geometry.tolerances import DEFAULT, Tolerances
 from hypothesis import given
 from hypothesis import strategies as st
 from scipy.spatial import ConvexHull
-
-from geometry.errors import InputError
-from geometry.polyhedron import CASES, FACE_NAMES, span_polyhedron
-from geometry.tolerances import DEFAULT, Tolerances
 
 LO = np.array([-1.0, -0.5, 0.25])
 HI = np.array([1.5, 0.75, 1.25])

@@ -21,14 +21,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 from browser import open_page
-from matplotlib.image import imread
-from scipy.spatial.transform import Rotation
-
-from geometry.options import DeviceLimits, SweptOptions, VerifyOptions
-from geometry.robot import robot_from_dict
-from geometry.spans import compute_spans
-from geometry.workspace import workspace_from_dict
-from service.documents import (
+from cablespan.geometry.model.robot import robot_from_dict
+from cablespan.geometry.model.workspace import workspace_from_dict
+from cablespan.geometry.options import DeviceLimits, SweptOptions, VerifyOptions
+from cablespan.geometry.spans.span_set import compute_spans
+from cablespan.service.documents import (
     SpansInput,
     VerifyInput,
     default_device_dict,
@@ -36,9 +33,11 @@ from service.documents import (
     default_robot_dict,
     parse_device,
 )
-from service.report.figures import clearance_figure, spans_figure
-from service.report.html import verification_page
-from service.usecases import verification_report
+from cablespan.service.report.figures import clearance_figure, spans_figure
+from cablespan.service.report.html import verification_page
+from cablespan.service.usecases import verification_report
+from matplotlib.image import imread
+from scipy.spatial.transform import Rotation
 
 ROOT = Path(__file__).resolve().parents[1]
 ARTIFACTS = ROOT / "out" / "test-artifacts"
@@ -225,7 +224,7 @@ def test_report_in_a_real_chromium(inputs, exact_page) -> None:
 
 
 def test_cli_writes_the_figures(tmp_path, capsys) -> None:
-    from service.cli import main
+    from cablespan.service.cli import main
 
     spans_png, chart_png = tmp_path / "spans.png", tmp_path / "clearance.png"
     assert main(["spans", "--figure", str(spans_png)]) == 0

@@ -8,13 +8,12 @@ from importlib import resources
 
 import numpy as np
 import pytest
+from cablespan.geometry.errors import InputError
+from cablespan.geometry.model.euler import EulerConvention
+from cablespan.geometry.model.robot import Robot, robot_from_dict
+from cablespan.geometry.model.workspace import Workspace, workspace_from_dict
 
-from geometry.errors import InputError
-from geometry.euler import EulerConvention
-from geometry.robot import Robot, robot_from_dict
-from geometry.workspace import Workspace, workspace_from_dict
-
-COGIRO = json.loads(resources.files("geometry").joinpath("data/cogiro.json").read_text())
+COGIRO = json.loads(resources.files("cablespan.geometry").joinpath("data/cogiro.json").read_text())
 
 
 def small_robot() -> dict:

@@ -37,6 +37,8 @@ from typing import Any
 
 import pytest
 import schemathesis
+from cablespan.service.http.app import ROUTERS, create_app
+from cablespan.service.settings import Settings
 from edge_cases import SMALL_ROBOT, SMALL_WORKSPACE, device
 from hypothesis import HealthCheck, given
 from hypothesis import settings as hypothesis_settings
@@ -51,9 +53,6 @@ from schemathesis.specs.openapi.checks import (
     response_schema_conformance,
     status_code_conformance,
 )
-
-from service.http.app import ROUTERS, create_app
-from service.settings import Settings
 
 warnings.filterwarnings("ignore", message="Using `httpx` with `starlette.testclient`")
 

@@ -17,7 +17,7 @@ import httpx
 import pytest
 from live_server import LiveServer
 
-import geometry
+from cablespan import geometry
 
 STABILIZER = Path(geometry.__file__).parent / "data" / "stabilizer"
 

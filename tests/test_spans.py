@@ -9,18 +9,17 @@ from importlib import resources
 
 import numpy as np
 import pytest
+from cablespan.geometry.model.euler import SEQUENCES
+from cablespan.geometry.model.robot import robot_from_dict
+from cablespan.geometry.model.workspace import workspace_from_dict
+from cablespan.geometry.spans.polyhedron import span_polyhedron
+from cablespan.geometry.spans.span_set import compute_spans
 from hypothesis import assume, given
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 from test_polyhedron import assert_same_planes, assert_well_formed, box_corners, hull_planes
 
-from geometry.euler import SEQUENCES
-from geometry.polyhedron import span_polyhedron
-from geometry.robot import robot_from_dict
-from geometry.spans import compute_spans
-from geometry.workspace import workspace_from_dict
-
-COGIRO = json.loads(resources.files("geometry").joinpath("data/cogiro.json").read_text())
+COGIRO = json.loads(resources.files("cablespan.geometry").joinpath("data/cogiro.json").read_text())
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,4 @@
-"""service.store against real SQLite files: pragmas, migrations, tenancy, blobs, jobs."""
+"""cablespan.service.store against real SQLite files: pragmas, migrations, tenancy, blobs, jobs."""
 
 from __future__ import annotations
 
@@ -8,8 +8,7 @@ import threading
 from pathlib import Path
 
 import pytest
-
-from service.store import (
+from cablespan.service.store import (
     DATABASE_FILE,
     MIGRATIONS,
     SCHEMA_VERSION,

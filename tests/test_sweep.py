@@ -13,12 +13,11 @@ import math
 
 import numpy as np
 import pytest
+from cablespan.geometry.errors import InputError
+from cablespan.geometry.model.device import Device, Joint, device_from_dict, make_link, pose_matrix
+from cablespan.geometry.model.sweep import JointSweep, KeyframeSweep, sweep_from_dict
 from scipy.spatial import ConvexHull
 from scipy.spatial.transform import Rotation, Slerp
-
-from geometry.device import Device, Joint, device_from_dict, make_link, pose_matrix
-from geometry.errors import InputError
-from geometry.sweep import JointSweep, KeyframeSweep, sweep_from_dict
 
 
 def random_link(rng: np.random.Generator, name: str) -> object:

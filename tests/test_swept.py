@@ -1,19 +1,18 @@
-"""Display-only swept volumes (geometry/swept.py) against independent computations."""
+"""Display-only swept volumes (geometry/design/swept.py) against independent computations."""
 
 import math
 
 import numpy as np
 import pytest
 import trimesh
+from cablespan.geometry.design.swept import dependent_coordinates, swept_volume
+from cablespan.geometry.errors import SweptVolumeError
+from cablespan.geometry.io.mesh_files import export_mesh, load_mesh
+from cablespan.geometry.model.device import Device, Joint, make_link
+from cablespan.geometry.model.sweep import JointSweep
+from cablespan.geometry.options import DeviceLimits, SweptOptions
+from cablespan.service.documents import default_device_dict, default_device_mesh, parse_device
 from scipy.spatial import ConvexHull
-
-from geometry.device import Device, Joint, make_link
-from geometry.errors import SweptVolumeError
-from geometry.mesh_files import export_mesh, load_mesh
-from geometry.options import DeviceLimits, SweptOptions
-from geometry.sweep import JointSweep
-from geometry.swept import dependent_coordinates, swept_volume
-from service.documents import default_device_dict, default_device_mesh, parse_device
 
 COARSE = SweptOptions(step_rad=math.radians(30.0))
 
@@ -132,8 +131,8 @@ def test_export_in_the_users_units_round_trips(stabilizer, fmt, units, scale) ->
 
 
 def test_cli_exports_the_swept_volumes_in_the_users_units(stabilizer, tmp_path, capsys) -> None:
-    from geometry.swept import swept_volumes
-    from service.cli import main
+    from cablespan.geometry.design.swept import swept_volumes
+    from cablespan.service.cli import main
 
     out = tmp_path / "swept"
     assert main(["verify", "--json", "--swept", str(out), "--units", "mm"]) == 0

@@ -7,20 +7,19 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
+from cablespan.geometry.errors import InputError
+from cablespan.geometry.exact.search import ExactOptions, verify_exact
+from cablespan.geometry.io.mesh_files import export_mesh
+from cablespan.geometry.io.urdf import device_from_urdf, mesh_reference
+from cablespan.geometry.model.device import Device
+from cablespan.geometry.model.euler import EulerConvention
+from cablespan.geometry.model.primitives import cylinder_mesh, sphere_mesh
+from cablespan.geometry.model.robot import Robot
+from cablespan.geometry.model.sweep import JointSweep
+from cablespan.geometry.model.workspace import Workspace
+from cablespan.geometry.spans.span_set import compute_spans
 from oracle import segment_mesh_distance
 from scipy.spatial import ConvexHull
-
-from geometry.device import Device
-from geometry.errors import InputError
-from geometry.euler import EulerConvention
-from geometry.exact import ExactOptions, verify_exact
-from geometry.mesh_files import export_mesh
-from geometry.primitives import cylinder_mesh, sphere_mesh
-from geometry.robot import Robot
-from geometry.spans import compute_spans
-from geometry.sweep import JointSweep
-from geometry.urdf import device_from_urdf, mesh_reference
-from geometry.workspace import Workspace
 
 # The upper-arm mesh is written in millimetres; the URDF scales it by 0.001.
 UPPER_MM = trimesh.creation.box(extents=(40.0, 40.0, 300.0))

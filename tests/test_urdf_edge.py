@@ -8,12 +8,11 @@ import shutil
 from pathlib import Path
 
 import pytest
+from cablespan.service.cli import main
+from cablespan.service.http.app import create_app
+from cablespan.service.http.models import ExactVerifyResponse, VerifyResponse
+from cablespan.service.settings import Settings
 from fastapi.testclient import TestClient
-
-from service.cli import main
-from service.http.app import create_app
-from service.http.models import ExactVerifyResponse, VerifyResponse
-from service.settings import Settings
 
 ARM = Path(__file__).resolve().parents[1] / "examples" / "arm"
 ROBOT = {

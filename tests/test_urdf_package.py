@@ -19,11 +19,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
+from cablespan.service.cli import main
 from oracle import segment_mesh_distance
 from scipy.spatial.transform import Rotation
 from test_urdf import hom, rot_x, rot_y, rpy
-
-from service.cli import main
 
 SPEC = importlib.util.find_spec("robot_properties_fingers")  # not imported: it needs pin
 assert SPEC is not None, "robot_properties_fingers is not installed: run `make .venv/.installed`"
@@ -106,8 +105,8 @@ def report(tmp_path_factory) -> dict:
 
 
 def test_the_package_urdf_parses_to_its_links_and_joints():
-    from geometry.options import DeviceLimits
-    from service.documents import directory_resolver, parse_urdf_device
+    from cablespan.geometry.options import DeviceLimits
+    from cablespan.service.documents import directory_resolver, parse_urdf_device
 
     mount = {"xyz": list(MOUNT[:3]), "rpy_deg": list(MOUNT[3:])}
     entry = parse_urdf_device(

@@ -8,15 +8,14 @@ import dataclasses
 import numpy as np
 import pytest
 import trimesh
+from cablespan.geometry.errors import InputError
+from cablespan.geometry.model.device import Device, Joint, make_link
+from cablespan.geometry.model.sweep import JointSweep, KeyframeSweep
+from cablespan.geometry.span_mode.search import VerifyOptions, verify
+from cablespan.geometry.spans.polyhedron import span_polyhedron
 from oracle import polyhedron_mesh_distance
 from scipy.spatial import ConvexHull
 from scipy.spatial.transform import Rotation
-
-from geometry.device import Device, Joint, make_link
-from geometry.errors import InputError
-from geometry.polyhedron import span_polyhedron
-from geometry.sweep import JointSweep, KeyframeSweep
-from geometry.verify import VerifyOptions, verify
 
 TOL = 1e-3
 Z = np.array([0.0, 0.0, 1.0])

@@ -7,15 +7,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
+from cablespan.geometry.model.device import Device, Joint, make_link
+from cablespan.geometry.model.euler import EulerConvention
+from cablespan.geometry.model.robot import Robot
+from cablespan.geometry.model.sweep import JointSweep
+from cablespan.geometry.model.workspace import Workspace
+from cablespan.geometry.span_mode.search import VerifyOptions, verify_spans
+from cablespan.geometry.spans.span_set import compute_spans
 from oracle import point_triangle_distance
-
-from geometry.device import Device, Joint, make_link
-from geometry.euler import EulerConvention
-from geometry.robot import Robot
-from geometry.spans import compute_spans
-from geometry.sweep import JointSweep
-from geometry.verify import VerifyOptions, verify_spans
-from geometry.workspace import Workspace
 
 Z = np.array([0.0, 0.0, 1.0])
 

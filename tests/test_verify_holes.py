@@ -8,18 +8,21 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
+from cablespan.geometry.kernels.distance import (
+    polyhedron_mesh_nearest,
+    triangle_edges,
+    triangle_spheres,
+)
+from cablespan.geometry.model.device import Device, Joint, make_link
+from cablespan.geometry.model.euler import EulerConvention
+from cablespan.geometry.model.robot import Robot
+from cablespan.geometry.model.sweep import JointSweep
+from cablespan.geometry.model.workspace import Workspace
+from cablespan.geometry.span_mode.search import SpanGeometry, VerifyOptions, verify_spans
+from cablespan.geometry.spans.polyhedron import span_polyhedron
+from cablespan.geometry.spans.span_set import compute_spans
 from oracle import point_triangle_distance, polyhedron_mesh_distance
 from scipy.spatial import cKDTree
-
-from geometry.device import Device, Joint, make_link
-from geometry.distance import polyhedron_mesh_nearest, triangle_edges, triangle_spheres
-from geometry.euler import EulerConvention
-from geometry.polyhedron import span_polyhedron
-from geometry.robot import Robot
-from geometry.spans import compute_spans
-from geometry.sweep import JointSweep
-from geometry.verify import SpanGeometry, VerifyOptions, verify_spans
-from geometry.workspace import Workspace
 
 BASE = np.array([5.0, 0.0, 10.0])
 MID = 0.5 * BASE  # the cable's middle, where the links are put

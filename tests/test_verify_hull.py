@@ -20,16 +20,13 @@ from scipy.spatial.transform import Rotation
 from test_verify_holes import device, spans, true_distance, u_bracket  # noqa: F401 (fixture)
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-from exact_scenes import chain_scene
-
-import geometry.verify as verify_module
-from geometry.device import Device, Joint, make_link
-from geometry.exact import ExactOptions, verify_exact
-from geometry.polyhedron import span_polyhedron
-from geometry.robot import robot_from_dict
-from geometry.spans import compute_spans
-from geometry.sweep import JointSweep
-from geometry.verify import (
+import cablespan.geometry.span_mode.search as verify_module
+from cablespan.geometry.exact.search import ExactOptions, verify_exact
+from cablespan.geometry.model.device import Device, Joint, make_link
+from cablespan.geometry.model.robot import robot_from_dict
+from cablespan.geometry.model.sweep import JointSweep
+from cablespan.geometry.model.workspace import workspace_from_dict
+from cablespan.geometry.span_mode.search import (
     LinkGeometry,
     PairOracle,
     SpanGeometry,
@@ -37,7 +34,9 @@ from geometry.verify import (
     VerifyOptions,
     verify_spans,
 )
-from geometry.workspace import workspace_from_dict
+from cablespan.geometry.spans.polyhedron import span_polyhedron
+from cablespan.geometry.spans.span_set import compute_spans
+from exact_scenes import chain_scene
 
 
 def l_bracket():

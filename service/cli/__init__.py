@@ -3,11 +3,11 @@
 Each subcommand is a module of this package with one ``add_<name>_command(subparsers)``
 function that declares its arguments and sets ``run`` to a function of the parsed
 arguments returning the exit code; `SUBCOMMANDS` lists them. Arguments shared by
-subcommands are in `service.cli.arguments`.
+subcommands are in `cablespan.service.cli.arguments`.
 
 Every bad input ends the process with exit code 2 and one line on stderr,
 ``cablespan: error: <field>: <what is wrong>``, never a traceback (exit codes from
-`service.problems`).
+`cablespan.service.problems`).
 """
 
 from __future__ import annotations
@@ -17,13 +17,13 @@ import os
 import sys
 from collections.abc import Callable, Sequence
 
-from geometry.errors import CablespanError, InputError
-from service import __version__
-from service.cli.keys import add_keys_command
-from service.cli.spans import add_spans_command
-from service.cli.verify import add_verify_command
-from service.cli.warmup import add_warmup_command
-from service.problems import exit_code
+from cablespan.geometry.errors import CablespanError, InputError
+from cablespan.service import __version__
+from cablespan.service.cli.keys import add_keys_command
+from cablespan.service.cli.spans import add_spans_command
+from cablespan.service.cli.verify import add_verify_command
+from cablespan.service.cli.warmup import add_warmup_command
+from cablespan.service.problems import exit_code
 
 PROG = "cablespan"
 # Fields named by the geometry core that are command-line options here.

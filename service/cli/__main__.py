@@ -1,7 +1,7 @@
-"""``python -m service.cli``."""
+"""``python -m cablespan.service.cli``."""
 
 import sys
 
-from service.cli import main
+from cablespan.service.cli import main
 
 sys.exit(main())

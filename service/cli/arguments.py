@@ -1,6 +1,6 @@
 """Command-line arguments shared by the subcommands: the robot, the workspace, the
 span method, and reading the files they name into core values (through
-`service.documents`, the same parsing as the HTTP bodies)."""
+`cablespan.service.documents`, the same parsing as the HTTP bodies)."""
 
 from __future__ import annotations
 
@@ -11,11 +11,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from geometry.errors import InputError
-from geometry.robot import Robot
-from geometry.workspace import Workspace
-from service.documents import (
+from cablespan.geometry.errors import InputError
+from cablespan.geometry.model.robot import Robot
+from cablespan.geometry.model.workspace import Workspace
+from cablespan.service.documents import (
     caspr_document,
     caspr_robot,
     default_robot_dict,
@@ -23,7 +22,7 @@ from service.documents import (
     robot_document,
     workspace_and_notes,
 )
-from service.settings import get_settings
+from cablespan.service.settings import get_settings
 
 
 def add_robot_arguments(parser: argparse.ArgumentParser) -> None:

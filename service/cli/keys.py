@@ -43,9 +43,9 @@ def add_keys_command(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run_create(args: argparse.Namespace) -> int:
-    from geometry.errors import InputError
-    from service.settings import get_settings
-    from service.store import Store
+    from cablespan.geometry.errors import InputError
+    from cablespan.service.settings import get_settings
+    from cablespan.service.store import Store
 
     name = args.tenant.strip()
     if not name:

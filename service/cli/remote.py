@@ -93,8 +93,9 @@ def verify_body(args: argparse.Namespace, robot: Any, workspace: Any, options: A
 
 def remote_verify(args: argparse.Namespace, body: dict) -> tuple[dict, str | None]:
     """(the verification JSON, its HTML report when --report asks for it)."""
+    from cablespan.service.report.html import embedded_json
+
     from cablespan.client import ApiError
-    from service.report.html import embedded_json
 
     want_html = getattr(args, "report", None) is not None
     if _is_urdf(args):  # one-shot multipart: the URDF and the meshes it names
@@ -127,8 +128,8 @@ def _urdf_files(args: argparse.Namespace) -> tuple[bytes, dict[str, bytes]]:
     """The URDF's bytes and every mesh file it names, read from its mesh directory
     (the same resolver as local mode: package:// and relative paths, never outside),
     keyed by file name as the service finds them."""
-    from geometry.urdf import mesh_files, mesh_reference
-    from service.documents import directory_resolver
+    from cablespan.geometry.io.urdf import mesh_files, mesh_reference
+    from cablespan.service.documents import directory_resolver
 
     text = args.device.read_bytes()
     mesh_dir = args.mesh_dir if args.mesh_dir is not None else args.device.parent

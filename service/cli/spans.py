@@ -10,17 +10,17 @@ import sys
 import time
 from pathlib import Path
 
-from geometry.errors import InputError
-from geometry.spans import SpanSet
-from geometry.tolerances import DEFAULT
-from service.cli.arguments import (
+from cablespan.geometry.errors import InputError
+from cablespan.geometry.spans.span_set import SpanSet
+from cablespan.geometry.tolerances import DEFAULT
+from cablespan.service.cli.arguments import (
     add_robot_arguments,
     add_span_method_arguments,
     load_robot_and_workspace,
 )
-from service.cli.remote import add_remote_arguments, remote_spans
-from service.documents import SpansInput
-from service.usecases import spans, spans_json
+from cablespan.service.cli.remote import add_remote_arguments, remote_spans
+from cablespan.service.documents import SpansInput
+from cablespan.service.usecases import spans, spans_json
 
 MESH_FORMATS = ("stl", "obj", "glb")
 _UNSAFE_FILENAME = re.compile(r"[^A-Za-z0-9._-]")
@@ -102,8 +102,8 @@ def run_spans(args: argparse.Namespace) -> int:
         note = f"wrote {len(paths)} {fmt} meshes ({unit}, platform frame) to {args.export}: {names}"
         print(note, file=sys.stderr if args.json else sys.stdout)
     if getattr(args, "figure", None) is not None:
-        from service.cli.verify import write_file
-        from service.report.figures import spans_figure
+        from cablespan.service.cli.verify import write_file
+        from cablespan.service.report.figures import spans_figure
 
         png = spans_figure(data, robot.platform_anchors)
         write_file(args.figure, png, "--figure")
@@ -143,7 +143,7 @@ def span_table(data: dict, elapsed_s: float) -> str:
 def export_spans(spans: SpanSet, directory: Path, file_type: str, units: str = "m") -> list[Path]:
     """Write ``span_<cable>.<file_type>`` per cable (unsafe name characters become
     ``_``; a clash adds the cable index) and return the paths."""
-    from geometry.mesh_files import export_mesh
+    from cablespan.geometry.io.mesh_files import export_mesh
 
     try:
         directory.mkdir(parents=True, exist_ok=True)

@@ -4,7 +4,7 @@ The command computes the span polyhedra of a robot over a workspace (default: th
 embedded CoGiRo), then certifies the clearance between every cable span and every
 link of a device over its whole sweep (default: the embedded stabilizer), and
 prints a table or, with ``--json``, the same JSON as ``POST /v1/verify`` (both come
-from `service.usecases.verification_report`).
+from `cablespan.service.usecases.verification_report`).
 
 A device file references its meshes by ``file`` paths relative to the device
 file's directory; absolute paths and paths leaving that directory are refused.
@@ -20,16 +20,16 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from geometry.errors import InputError
-from geometry.options import MAX_WORKERS, DeviceLimits, VerifyOptions
-from service.cli.arguments import (
+from cablespan.geometry.errors import InputError
+from cablespan.geometry.options import MAX_WORKERS, DeviceLimits, VerifyOptions
+from cablespan.service.cli.arguments import (
     add_robot_arguments,
     add_span_method_arguments,
     load_robot_and_workspace,
     read_text,
 )
-from service.cli.remote import add_remote_arguments
-from service.documents import (
+from cablespan.service.cli.remote import add_remote_arguments
+from cablespan.service.documents import (
     DEFAULT_PAVING_RESOLUTION_DEG,
     DEFAULT_PAVING_RESOLUTION_M,
     DEFAULT_RESOLUTION_DEG,
@@ -50,14 +50,14 @@ from service.documents import (
     resolution,
     verify_options,
 )
-from service.documents import VERIFY_DEFAULTS as DEFAULTS
-from service.settings import get_settings
-from service.usecases import scene_glb, verification_report
+from cablespan.service.documents import VERIFY_DEFAULTS as DEFAULTS
+from cablespan.service.settings import get_settings
+from cablespan.service.usecases import scene_glb, verification_report
 
 if TYPE_CHECKING:
-    from geometry.robot import Robot
-    from geometry.sweep import Sweep
-    from service.documents import DeviceSweep
+    from cablespan.geometry.model.robot import Robot
+    from cablespan.geometry.model.sweep import Sweep
+    from cablespan.service.documents import DeviceSweep
 
 # Verification option fields as the command line names them.
 OPTION_NAMES = {
@@ -340,7 +340,7 @@ def run_verify(args: argparse.Namespace) -> int:
         ),
     )
     if getattr(args, "server", None):
-        from service.cli.remote import remote_verify, verify_body
+        from cablespan.service.cli.remote import remote_verify, verify_body
 
         if exact_workers != EXACT_DEFAULTS.workers:
             raise InputError(
@@ -403,7 +403,7 @@ def write_outputs(
     out = sys.stderr if args.json else sys.stdout
     if getattr(args, "report", None) is not None:
         if page is None:
-            from service.report.html import verification_page
+            from cablespan.service.report.html import verification_page
 
             command = "cablespan " + " ".join(sys.argv[1:]) if sys.argv[1:] else None
             page = verification_page(inp, report, command=command)
@@ -418,7 +418,7 @@ def write_outputs(
             file=out,
         )
     if getattr(args, "figure", None) is not None:
-        from service.report.figures import clearance_figure
+        from cablespan.service.report.figures import clearance_figure
 
         write_file(args.figure, clearance_figure(report), "--figure")
         print(f"wrote the clearance chart (PNG) to {args.figure}", file=out)
@@ -426,7 +426,7 @@ def write_outputs(
 
 def check_swept_units(args: argparse.Namespace) -> None:
     """--units before any computation: a unit the mesh writer knows, metres for GLB."""
-    from geometry.mesh_files import UNIT_SCALE
+    from cablespan.geometry.io.mesh_files import UNIT_SCALE
 
     units = getattr(args, "units", "m")
     if units not in UNIT_SCALE:
@@ -436,12 +436,12 @@ def check_swept_units(args: argparse.Namespace) -> None:
 
 
 def export_swept(inp: VerifyInput, directory: Path, file_type: str, units: str) -> list[Path]:
-    """Every link's swept volume (`geometry.swept`) as ``swept_<link>.<file_type>``
+    """Every link's swept volume (`cablespan.geometry.design.swept`) as ``swept_<link>.<file_type>``
     (``swept_<device>_<link>`` with several devices), in ``units``."""
     import re
 
-    from geometry.mesh_files import export_mesh
-    from geometry.swept import swept_volumes
+    from cablespan.geometry.design.swept import swept_volumes
+    from cablespan.geometry.io.mesh_files import export_mesh
 
     try:
         directory.mkdir(parents=True, exist_ok=True)
@@ -666,7 +666,7 @@ def verify_table(
 
 def _coordinate_kinds(sweep: Sweep) -> dict[str, str]:
     """Configuration name -> 'revolute' | 'prismatic' | 'keyframe'."""
-    from geometry.sweep import JointSweep
+    from cablespan.geometry.model.sweep import JointSweep
 
     if isinstance(sweep, JointSweep):
         return {

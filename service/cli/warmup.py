@@ -2,7 +2,8 @@
 
 ``make`` runs it when it sets up a clone, the image build runs it, and the wheel is built
 after it, so the first real call of a fresh install does not compile (see
-`geometry.warmup` and `geometry.kernel_cache`). It also writes the bytecode of the
+`cablespan.geometry.warmup` and `cablespan.geometry.kernel_cache`). It also writes the bytecode of
+the
 `geometry` and `service` packages where their directories are writable: a clone has none
 until a module is first imported, and compiling this project's modules cost a clone's
 first call about 0.5 s (pip writes it for a wheel at install time). Prints one line;
@@ -31,8 +32,8 @@ def add_warmup_command(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run_warmup(args: argparse.Namespace) -> int:
-    from geometry import kernel_cache
-    from geometry.warmup import cache_dirs, warm_up
+    from cablespan.geometry import kernel_cache
+    from cablespan.geometry.warmup import cache_dirs, warm_up
 
     removed = kernel_cache.prune_stale() if args.prune else 0
     result = warm_up()
@@ -53,8 +54,7 @@ def _write_bytecode() -> bool:
     Python would write on first import); False where a directory is not writable."""
     import compileall
 
-    import geometry
-    import service
+    from cablespan import geometry, service
 
     ok = True
     for package in (geometry, service):

@@ -1,4 +1,4 @@
-"""The HTTP edge: `service.http.app.create_app` builds the FastAPI app.
+"""The HTTP edge: `cablespan.service.http.app.create_app` builds the FastAPI app.
 
-Never imports `service.cli`.
+Never imports `cablespan.service.cli`.
 """

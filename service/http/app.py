@@ -2,9 +2,9 @@
 
 The app is the edge only: middleware (request id, access log, body cap), the
 problem+json handlers, and one router per resource. State for other parts of the
-service lives on ``app.state``: ``settings`` and ``metrics`` (`service.metrics`,
-always), ``store`` (the SQLite database of the data directory, `service.store`;
-opened at start-up), ``auth`` (API keys to tenants, `service.auth`) and ``executor``:
+service lives on ``app.state``: ``settings`` and ``metrics`` (`cablespan.service.metrics`,
+always), ``store`` (the SQLite database of the data directory, `cablespan.service.store`;
+opened at start-up), ``auth`` (API keys to tenants, `cablespan.service.auth`) and ``executor``:
 the lifespan starts a `LocalProcessExecutor` (``settings.workers`` worker processes,
 started in the background) and stops it at shutdown; an app used without its lifespan
 (a plain ``TestClient(app)``) has none, and its routes run the use cases in a thread.
@@ -19,18 +19,18 @@ from __future__ import annotations
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
-from fastapi import FastAPI, Request
-from fastapi.concurrency import run_in_threadpool
-from starlette.responses import Response
-
-from service import __version__
-from service.auth import Authenticator, TenantLimiter
-from service.executor import LocalProcessExecutor, PreparedCache
-from service.http.inline import ClientGone
-from service.http.middleware import AccessLogMiddleware, BodyLimitMiddleware, RequestIdMiddleware
-from service.http.models import request_models
-from service.http.openapi import install_openapi
-from service.http.routes import (
+from cablespan.service import __version__
+from cablespan.service.auth import Authenticator, TenantLimiter
+from cablespan.service.executor import LocalProcessExecutor, PreparedCache
+from cablespan.service.http.inline import ClientGone
+from cablespan.service.http.middleware import (
+    AccessLogMiddleware,
+    BodyLimitMiddleware,
+    RequestIdMiddleware,
+)
+from cablespan.service.http.models import request_models
+from cablespan.service.http.openapi import install_openapi
+from cablespan.service.http.routes import (
     devices,
     docs,
     health,
@@ -41,12 +41,15 @@ from service.http.routes import (
     verifications,
     verify,
 )
-from service.jobs import JobRunner
-from service.logs import configure_logging
-from service.metrics import Metrics
-from service.problems import install_handlers, problem
-from service.settings import Settings, get_settings
-from service.store import Store
+from cablespan.service.jobs import JobRunner
+from cablespan.service.logs import configure_logging
+from cablespan.service.metrics import Metrics
+from cablespan.service.problems import install_handlers, problem
+from cablespan.service.settings import Settings, get_settings
+from cablespan.service.store import Store
+from fastapi import FastAPI, Request
+from fastapi.concurrency import run_in_threadpool
+from starlette.responses import Response
 
 DESCRIPTION = (
     "Certified cable-span polyhedra of cable-driven parallel robots "

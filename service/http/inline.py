@@ -17,10 +17,9 @@ import uuid
 from collections.abc import Callable
 from typing import Any
 
+from cablespan.service.executor import Task
 from fastapi import Request
 from fastapi.concurrency import run_in_threadpool
-
-from service.executor import Task
 
 # How often a waiting route checks whether its client is still connected.
 DISCONNECT_POLL_S = 0.1

@@ -12,7 +12,8 @@ printable ASCII characters) or makes a new one, stores it in
 the response's ``X-Request-ID`` header.
 
 `AccessLogMiddleware` (inside the request id) writes one JSON access line per request
-(`service.logs`) and records its latency in the app's metrics (`service.metrics`).
+(`cablespan.service.logs`) and records its latency in the app's metrics
+(`cablespan.service.metrics`).
 """
 
 from __future__ import annotations
@@ -24,10 +25,9 @@ import time
 import uuid
 from typing import Any
 
+from cablespan.service.problems import PROBLEM_MEDIA_TYPE, problem
 from starlette.exceptions import HTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
-
-from service.problems import PROBLEM_MEDIA_TYPE, problem
 
 REQUEST_ID_HEADER = "x-request-id"
 _REQUEST_ID = re.compile(r"^[!-~]{1,128}$")

@@ -4,7 +4,7 @@
 from its `Settings` (``samples <= max_samples``, ``max_nodes``, ``time_limit_s``,
 ``max_triangles``, ``devices`` ...): the route validates the body with exactly the
 model that OpenAPI publishes. Their validators are the edge's own rules
-(`service.documents`), so the CLI and HTTP report the same messages.
+(`cablespan.service.documents`), so the CLI and HTTP report the same messages.
 
 The nested documents (``robot``, ``workspace``, each device) are published as
 plain objects and validated by the geometry parsers, which also check what JSON
@@ -21,6 +21,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Annotated, Any, Literal
 
+from cablespan.geometry.errors import InputError
+from cablespan.geometry.model.euler import SEQUENCES
+from cablespan.geometry.spans.polyhedron import CASES, FACE_NAMES
+from cablespan.service import documents
+from cablespan.service.settings import Settings
 from pydantic import (
     BaseModel,
     BeforeValidator,
@@ -29,12 +34,6 @@ from pydantic import (
     RootModel,
     model_validator,
 )
-
-from geometry.errors import InputError
-from geometry.euler import SEQUENCES
-from geometry.polyhedron import CASES, FACE_NAMES
-from service import documents
-from service.settings import Settings
 
 Vector3 = list[float]
 _VECTOR3 = {"min_length": 3, "max_length": 3}
@@ -882,11 +881,10 @@ def validate_body(model: type[BaseModel], data: Any) -> dict[str, Any]:
     Raises FastAPI's RequestValidationError (a 422 problem): an error raised by one
     of the edge's rules keeps its dotted field and message (the CLI's text).
     """
+    from cablespan.geometry.errors import InputError
+    from cablespan.service.problems import field_loc
     from fastapi.exceptions import RequestValidationError
     from pydantic import ValidationError
-
-    from geometry.errors import InputError
-    from service.problems import field_loc
 
     try:
         instance = model.model_validate(data)

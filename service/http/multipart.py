@@ -5,11 +5,10 @@ from __future__ import annotations
 from collections.abc import AsyncIterator
 from dataclasses import dataclass, field
 
+from cablespan.geometry.errors import InputError
+from cablespan.service.documents import CASPR_FIELDS
 from starlette.datastructures import Headers, UploadFile
 from starlette.formparsers import MultiPartException, MultiPartParser
-
-from geometry.errors import InputError
-from service.documents import CASPR_FIELDS
 
 
 @dataclass

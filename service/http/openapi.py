@@ -4,18 +4,17 @@ from __future__ import annotations
 
 from typing import Any
 
-from fastapi import FastAPI
-from fastapi.openapi.utils import get_openapi
-from pydantic import BaseModel
-
-from service.http.models import (
+from cablespan.service.http.models import (
     DeviceDocument,
     ProblemDetails,
     RequestModels,
     RobotDocument,
     Workspace,
 )
-from service.problems import PROBLEM_MEDIA_TYPE, problem_responses
+from cablespan.service.problems import PROBLEM_MEDIA_TYPE, problem_responses
+from fastapi import FastAPI
+from fastapi.openapi.utils import get_openapi
+from pydantic import BaseModel
 
 # Documentation of the nested document formats (not used to validate: the geometry
 # parsers do).

@@ -3,10 +3,10 @@
 plotly.js is embedded whole (plotly's offline bundle, ``plotly.offline.get_plotlyjs``):
 the Python package pins it, it needs no build step or vendored npm tree, and its 3D
 scene gives orbit, zoom and a legend whose entries toggle each cable's span, each link
-and each witness. The clearance chart is the PNG of `service.report.figures`, inlined.
+and each witness. The clearance chart is the PNG of `cablespan.service.report.figures`, inlined.
 
 The page holds, in order: the verdict summary; the interactive 3D scene
-(`service.report.scene`, also embedded as JSON in ``<script id="scene-data">``); the
+(`cablespan.service.report.scene`, also embedded as JSON in ``<script id="scene-data">``); the
 clearance chart; the verdict table and what each verdict guarantees; the inputs
 (robot, workspace, devices, options, library versions) needed to reproduce it.
 """
@@ -22,11 +22,10 @@ from importlib import metadata
 from typing import Any
 
 import numpy as np
-
-from geometry.spans import SpanSet
-from geometry.sweep import Sweep
-from service.report.figures import cable_colour, clearance_figure
-from service.report.scene import build_scene
+from cablespan.geometry.model.sweep import Sweep
+from cablespan.geometry.spans.span_set import SpanSet
+from cablespan.service.report.figures import cable_colour, clearance_figure
+from cablespan.service.report.scene import build_scene
 
 PLOT_ID = "scene3d"
 # Libraries whose versions the report records (the ones that shape its numbers).
@@ -331,7 +330,7 @@ def render_report(
     spans : the spans the verification used; devices : (device name, sweep) in report
     order; report : the verification JSON; inputs : the documents and options to record
     (``robot``, ``workspace``, ``devices``, ``options``, optionally ``command``);
-    swept : per device, its `geometry.swept.SweptVolume` tuple (None: not drawn).
+    swept : per device, its `cablespan.geometry.design.swept.SweptVolume` tuple (None: not drawn).
     """
     from plotly.offline import get_plotlyjs
 
@@ -342,9 +341,9 @@ def render_report(
     title = {"robot": spans.robot.name, "devices": ", ".join(name for name, _ in devices)}
     swept_note = (
         "Swept volumes (grey, translucent) are for looking at, not for verdicts: the union "
-        "of the hulls of each link at successive sampled configurations (geometry/swept.py), "
-        "which can miss a sliver between samples. Every verdict comes from the certified "
-        "computations, never from these meshes."
+        "of the hulls of each link at successive sampled configurations "
+        "(geometry/design/swept.py), which can miss a sliver between samples. Every verdict "
+        "comes from the certified computations, never from these meshes."
     )
     return f"""<!DOCTYPE html>
 <html lang="en">
@@ -433,12 +432,12 @@ def verification_page(
     command: str | None = None,
     swept_options: Any = None,
 ) -> str:
-    """`render_report` of a verification: ``inp`` is the `service.documents.VerifyInput`
+    """`render_report` of a verification: ``inp`` is the `cablespan.service.documents.VerifyInput`
     that produced ``report``. Recomputes the spans it used (deterministic), builds every
     link's display-only swept volume and records the inputs and options.
     """
-    from geometry.spans import compute_spans
-    from geometry.swept import swept_volumes
+    from cablespan.geometry.design.swept import swept_volumes
+    from cablespan.geometry.spans.span_set import compute_spans
 
     sp = inp.spans
     spans = compute_spans(sp.robot, sp.workspace, sp.method, sp.samples, sp.tolerances)

@@ -8,14 +8,14 @@ Items, each ``{"kind", "name", "group", "visible", ...}``:
   its faces, exactly as ``cablespan spans --json`` gives them;
 * ``link``: one per device link, its mesh at the configuration of the pair with its
   smallest certified lower bound (``config``);
-* ``swept``: one per link, the display-only swept volume of `geometry.swept`;
+* ``swept``: one per link, the display-only swept volume of `cablespan.geometry.design.swept`;
 * ``witness``: one per verified (cable, link) pair: the link at the witness
   configuration, the two nearest points (when the report gives them), and in exact
   mode the actual cable segment
   b_i → A_i(x) at the witness pose. Visible by default for collisions (exact mode) and
   contacts (span mode).
 
-`service.report.html` draws the items with plotly; the browser test compares the
+`cablespan.service.report.html` draws the items with plotly; the browser test compares the
 drawn geometry with this data and with the spans JSON.
 """
 
@@ -25,10 +25,9 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-
-from geometry.spans import SpanSet
-from geometry.sweep import Sweep
-from service.report.figures import platform_outline
+from cablespan.geometry.model.sweep import Sweep
+from cablespan.geometry.spans.span_set import SpanSet
+from cablespan.service.report.figures import platform_outline
 
 # Pairs drawn visibly from the start: the ones a designer must look at.
 SHOWN_VERDICTS = ("collision", "contact")
@@ -76,7 +75,7 @@ def build_scene(
 
     devices : (device name, sweep) in the report's order
     report : the verification JSON (span or exact mode) of these spans and devices
-    swept : per device, a tuple of `geometry.swept.SweptVolume` (or None to skip)
+    swept : per device, a tuple of `cablespan.geometry.design.swept.SweptVolume` (or None to skip)
     """
     exact = report.get("mode") == "exact"
     items: list[dict[str, Any]] = [_platform_item(spans)]

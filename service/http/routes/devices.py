@@ -5,26 +5,25 @@ whose meshes are ``{"upload": "<file field>", "format", "units"}``) and the mesh
 files, or a JSON device document with inline or ``data_base64`` meshes. The mesh
 bytes are stored once per content (shared by every device and tenant that sends
 them, visible only through a tenant's own devices), and the parsed device is
-kept so that verifying it later decodes nothing. Thin: `service.designs`.
+kept so that verifying it later decodes nothing. Thin: `cablespan.service.designs`.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
+from cablespan.geometry.errors import InputError
+from cablespan.service.auth import current_tenant
+from cablespan.service.designs import create_device
+from cablespan.service.documents import parse_body, parse_json
+from cablespan.service.http.models import DeviceList, StoredDevice, StoredDeviceWithDocument
+from cablespan.service.http.multipart import is_multipart, parse_form
+from cablespan.service.problems import NotFound, problem_responses
+from cablespan.service.settings import Settings
+from cablespan.service.store import Store
 from fastapi import APIRouter, Depends, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse
-
-from geometry.errors import InputError
-from service.auth import current_tenant
-from service.designs import create_device
-from service.documents import parse_body, parse_json
-from service.http.models import DeviceList, StoredDevice, StoredDeviceWithDocument
-from service.http.multipart import is_multipart, parse_form
-from service.problems import NotFound, problem_responses
-from service.settings import Settings
-from service.store import Store
 
 router = APIRouter(tags=["devices"])
 _ERRORS = problem_responses(401, 404)

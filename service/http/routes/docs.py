@@ -22,7 +22,7 @@ router = APIRouter(include_in_schema=False)
 
 
 def assets() -> StaticFiles:
-    """The Swagger UI files, mounted at `ASSETS_PATH` by `service.http.app.create_app`."""
+    """The Swagger UI files, mounted at `ASSETS_PATH` by `cablespan.service.http.app.create_app`."""
     return StaticFiles(directory=ASSETS_DIR)
 
 

@@ -2,7 +2,7 @@
 
 Liveness only says the process answers. Readiness says it can do work: the database
 takes a write (a committed ``PRAGMA user_version`` rewrite of the same value, through
-`service.store`) and at least one worker process is alive and ready. ``/readyz`` is a
+`cablespan.service.store`) and at least one worker process is alive and ready. ``/readyz`` is a
 503 problem+json naming what is not ready otherwise, so a load balancer stops sending
 requests there.
 """
@@ -13,14 +13,13 @@ import os
 import tempfile
 from pathlib import Path
 
+from cablespan.service import __version__
+from cablespan.service.http.models import Health, ProblemDetails, Readiness
+from cablespan.service.problems import problem, problem_response
 from fastapi import APIRouter, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse
 from starlette.responses import Response
-
-from service import __version__
-from service.http.models import Health, ProblemDetails, Readiness
-from service.problems import problem, problem_response
 
 router = APIRouter(tags=["health"])
 

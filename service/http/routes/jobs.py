@@ -3,22 +3,21 @@
 Progress is ``{"stage", "pairs_done", "pairs_total", "nodes", "lower_m",
 "upper_m", "elapsed_s", ...}`` as last written by the job (a few times a second).
 A job that was running when the server died is ``failed`` with the error
-"server restarted". Thin: `service.store`, `service.jobs`.
+"server restarted". Thin: `cablespan.service.store`, `cablespan.service.jobs`.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
+from cablespan.service.auth import current_tenant
+from cablespan.service.http.models import Job
+from cablespan.service.jobs import JobRunner
+from cablespan.service.problems import NotFound, problem_responses
+from cablespan.service.store import Store
 from fastapi import APIRouter, Depends, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse
-
-from service.auth import current_tenant
-from service.http.models import Job
-from service.jobs import JobRunner
-from service.problems import NotFound, problem_responses
-from service.store import Store
 
 router = APIRouter(tags=["jobs"])
 _ERRORS = problem_responses(401, 404)

@@ -1,4 +1,4 @@
-"""``GET /metrics``: the Prometheus text exposition of `service.metrics` (public)."""
+"""``GET /metrics``: the Prometheus text exposition of `cablespan.service.metrics` (public)."""
 
 from __future__ import annotations
 

@@ -3,26 +3,25 @@
 ``POST`` takes a JSON robot document (the CLI's robot file, optionally with a
 ``default_workspace``) or ``multipart/form-data`` with a CASPR ``cables`` XML file
 and an optional ``bodies`` XML file; ``GET`` lists them or returns one with its
-document. Thin: `service.designs`.
+document. Thin: `cablespan.service.designs`.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
+from cablespan.geometry.errors import InputError
+from cablespan.service.auth import current_tenant
+from cablespan.service.designs import create_caspr_robot, create_robot
+from cablespan.service.documents import CASPR_FIELDS, parse_body
+from cablespan.service.http.models import RobotList, StoredRobot, StoredRobotWithDocument
+from cablespan.service.http.multipart import is_multipart, parse_form
+from cablespan.service.problems import NotFound, problem_responses
+from cablespan.service.settings import Settings
+from cablespan.service.store import Store
 from fastapi import APIRouter, Depends, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse
-
-from geometry.errors import InputError
-from service.auth import current_tenant
-from service.designs import create_caspr_robot, create_robot
-from service.documents import CASPR_FIELDS, parse_body
-from service.http.models import RobotList, StoredRobot, StoredRobotWithDocument
-from service.http.multipart import is_multipart, parse_form
-from service.problems import NotFound, problem_responses
-from service.settings import Settings
-from service.store import Store
 
 router = APIRouter(tags=["robots"])
 _ERRORS = problem_responses(401, 404)

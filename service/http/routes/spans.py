@@ -2,7 +2,7 @@
 
 ``POST`` computes them (one-shot) and stores the result content-addressed: the
 same robot (inline or ``robot_id``), workspace, method, samples and tolerance give
-the same ``id`` (`service.designs.span_set_id`) and are computed once.
+the same ``id`` (`cablespan.service.designs.span_set_id`) and are computed once.
 The body is JSON, or ``multipart/form-data`` with CASPR XML files ``cables`` and
 ``bodies`` (the robot, read as ``POST /v1/robots`` reads it: its bodies' q_min/q_max
 are the default workspace) and an optional ``request`` field holding the JSON options.
@@ -10,9 +10,9 @@ are the default workspace) and an optional ``request`` field holding the JSON op
 the polyhedra as STL, OBJ or GLB in the requested units (one cable, or all: one
 GLB node per cable, or one STL/OBJ).
 
-Thin: read the body, then `service.documents.spans_input` and
-`service.usecases.spans_report` in a worker process (`service.tasks.spans_task`,
-cancelled when the client disconnects: `service.http.inline`).
+Thin: read the body, then `cablespan.service.documents.spans_input` and
+`cablespan.service.usecases.spans_report` in a worker process (`cablespan.service.tasks.spans_task`,
+cancelled when the client disconnects: `cablespan.service.http.inline`).
 """
 
 from __future__ import annotations
@@ -21,21 +21,20 @@ import asyncio
 import weakref
 from typing import Any, Literal
 
+from cablespan.geometry.errors import InputError
+from cablespan.service.auth import computing_tenant, current_tenant
+from cablespan.service.designs import span_meshes, span_set_id, with_stored_robot
+from cablespan.service.documents import parse_body, parse_json, spans_input, with_caspr_upload
+from cablespan.service.http.inline import run_inline
+from cablespan.service.http.models import StoredSpans, validate_body
+from cablespan.service.http.multipart import is_multipart, parse_form
+from cablespan.service.problems import NotFound, problem_responses
+from cablespan.service.settings import Settings
+from cablespan.service.store import Store
+from cablespan.service.usecases import spans_report
 from fastapi import APIRouter, Depends, Query, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse, Response
-
-from geometry.errors import InputError
-from service.auth import computing_tenant, current_tenant
-from service.designs import span_meshes, span_set_id, with_stored_robot
-from service.documents import parse_body, parse_json, spans_input, with_caspr_upload
-from service.http.inline import run_inline
-from service.http.models import StoredSpans, validate_body
-from service.http.multipart import is_multipart, parse_form
-from service.problems import NotFound, problem_responses
-from service.settings import Settings
-from service.store import Store
-from service.usecases import spans_report
 
 router = APIRouter(tags=["spans"])
 # One lock per span set being computed in this process (dropped when unused).

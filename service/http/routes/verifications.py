@@ -3,10 +3,11 @@
 ``POST`` takes the options of ``POST /v1/verify`` with the robot and devices given
 inline (``robot``, ``devices``) or by id (``robot_id``, ``device_ids``: stored
 devices are verified from their prepared geometry, decoding no mesh). The
-verification runs as a job (`service.jobs`); the answer is 201 with the report
+verification runs as a job (`cablespan.service.jobs`); the answer is 201 with the report
 when it finishes within ``settings.inline_wait_s``, else 202 with the job to follow
 at ``Location: /v1/jobs/{job_id}``. ``GET`` lists them or returns one, with its
-report once done. Thin: `service.designs`, `service.documents`, `service.jobs`.
+report once done. Thin: `cablespan.service.designs`, `cablespan.service.documents`,
+`cablespan.service.jobs`.
 """
 
 from __future__ import annotations
@@ -14,19 +15,18 @@ from __future__ import annotations
 import asyncio
 from typing import Any
 
+from cablespan.service.auth import current_tenant
+from cablespan.service.designs import stored_device, with_stored_robot
+from cablespan.service.documents import parse_body, verify_input
+from cablespan.service.executor import PreparedCache
+from cablespan.service.http.models import StoredVerification, VerificationList, validate_body
+from cablespan.service.jobs import JobRunner
+from cablespan.service.problems import NotFound, problem_responses
+from cablespan.service.settings import Settings
+from cablespan.service.store import Store
 from fastapi import APIRouter, Depends, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import HTMLResponse, JSONResponse
-
-from service.auth import current_tenant
-from service.designs import stored_device, with_stored_robot
-from service.documents import parse_body, verify_input
-from service.executor import PreparedCache
-from service.http.models import StoredVerification, VerificationList, validate_body
-from service.jobs import JobRunner
-from service.problems import NotFound, problem_responses
-from service.settings import Settings
-from service.store import Store
 
 router = APIRouter(tags=["verifications"])
 _ERRORS = problem_responses(401, 404)
@@ -139,7 +139,7 @@ async def get_verification(
 async def get_verification_report(
     verification_id: str, request: Request, tenant: str = Depends(current_tenant)
 ) -> HTMLResponse:
-    """The self-contained report of `service.report.html`, built from the stored request
+    """The self-contained report of `cablespan.service.report.html`, built from the stored request
     and report (404 until the verification has succeeded)."""
     settings: Settings = request.app.state.settings
     store: Store = request.app.state.store
@@ -149,7 +149,7 @@ async def get_verification_report(
     body = validate_body(request.app.state.models.verification, verification["request"])
 
     def render() -> str:
-        from service.report.html import verification_page
+        from cablespan.service.report.html import verification_page
 
         inp = _verify_input(store, tenant, body, settings, request.app.state.devices)
         return verification_page(inp, verification["report"])

@@ -1,16 +1,17 @@
 """``POST /v1/verify``: certified clearance between device links and cable spans.
 
-The body is JSON (`service.http.models.VerifyRequest`), or ``multipart/form-data``
+The body is JSON (`cablespan.service.http.models.VerifyRequest`), or ``multipart/form-data``
 with a field ``request`` holding that JSON and file fields that meshes reference
 by ``{"upload": "<field name>", "format": ..., "units": ...}``. Meshes in a JSON
 body are inline arrays or ``data_base64``; ``upload`` and ``file`` references are
 refused there (422 naming the field). Bodies over the size cap get a 413 from
-`service.http.middleware.BodyLimitMiddleware`.
+`cablespan.service.http.middleware.BodyLimitMiddleware`.
 
-Thin: read the body, then `service.documents.verify_input` and
-`service.usecases.verification_report` in a worker process (`service.tasks.verify_task`,
+Thin: read the body, then `cablespan.service.documents.verify_input` and
+`cablespan.service.usecases.verification_report` in a worker process
+(`cablespan.service.tasks.verify_task`,
 with the worker's prepared geometry; cancelled when the client disconnects:
-`service.http.inline`).
+`cablespan.service.http.inline`).
 """
 
 from __future__ import annotations
@@ -18,19 +19,18 @@ from __future__ import annotations
 import time
 from typing import Any, Literal
 
+from cablespan.geometry.errors import InputError
+from cablespan.service.auth import computing_tenant
+from cablespan.service.documents import parse_body, parse_json, verify_input, with_caspr_upload
+from cablespan.service.http.inline import run_inline
+from cablespan.service.http.models import VerifyOutput, validate_body
+from cablespan.service.http.multipart import is_multipart, parse_form
+from cablespan.service.problems import problem_responses
+from cablespan.service.settings import Settings
+from cablespan.service.usecases import verification_report
 from fastapi import APIRouter, Depends, Query, Request, Response
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import HTMLResponse, JSONResponse
-
-from geometry.errors import InputError
-from service.auth import computing_tenant
-from service.documents import parse_body, parse_json, verify_input, with_caspr_upload
-from service.http.inline import run_inline
-from service.http.models import VerifyOutput, validate_body
-from service.http.multipart import is_multipart, parse_form
-from service.problems import problem_responses
-from service.settings import Settings
-from service.usecases import verification_report
 
 _MULTIPART_SCHEMA = {
     "type": "object",
@@ -145,8 +145,8 @@ def wants_html(request: Request, fmt: str | None) -> bool:
 def _html_report(
     data: Any, uploads: dict[str, bytes] | None, settings: Settings, started: float, urdf=None
 ) -> str:
-    """The verification's HTML report (`service.report.html`)."""
-    from service.report.html import verification_page
+    """The verification's HTML report (`cablespan.service.report.html`)."""
+    from cablespan.service.report.html import verification_page
 
     inp = verify_input(data, uploads, settings, urdf)
     return verification_page(inp, verification_report(inp, started=started))

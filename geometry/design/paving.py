@@ -3,10 +3,10 @@
 For one (cable, link) pair the workspace box (position × Euler angles) is cut into
 sub-boxes, each
 
-* ``clear``: exact mode (geometry.exact.verify_exact, a black box) proves that at
+* ``clear``: exact mode (cablespan.geometry.exact.search.verify_exact, a black box) proves that at
   no pose of the sub-box, and no configuration of the sweep, the cable comes within
   its margin of the link; the spans it starts from are computed for the sub-box
-  itself (geometry.spans.compute_spans), so the proof is the one of exact mode;
+  itself (cablespan.geometry.spans.span_set.compute_spans), so the proof is the one of exact mode;
 * ``collision``: exact mode found a witness pose inside the sub-box (and a
   configuration) where the cable comes within the margin;
 * ``undecided``: neither, within the budget or the resolution.
@@ -28,14 +28,13 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
-
-from geometry.admissible import single_link_device
-from geometry.errors import InputError
-from geometry.exact import ExactOptions, verify_exact
-from geometry.robot import Robot
-from geometry.spans import compute_spans
-from geometry.sweep import JointSweep, Sweep
-from geometry.workspace import Workspace
+from cablespan.geometry.design.admissible import single_link_device
+from cablespan.geometry.errors import InputError
+from cablespan.geometry.exact.search import ExactOptions, verify_exact
+from cablespan.geometry.model.robot import Robot
+from cablespan.geometry.model.sweep import JointSweep, Sweep
+from cablespan.geometry.model.workspace import Workspace
+from cablespan.geometry.spans.span_set import compute_spans
 
 STATUSES = ("clear", "collision", "undecided")
 
@@ -47,7 +46,7 @@ class PavingBox:
     lo: np.ndarray
     hi: np.ndarray
     status: str
-    witness: object = None  # geometry.exact.Witness for a collision box
+    witness: object = None  # cablespan.geometry.exact.search.Witness for a collision box
 
 
 @dataclass(frozen=True)

@@ -21,14 +21,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from cablespan.geometry.kernels.distance import triangle_spheres
+from cablespan.geometry.model.device import is_convex_solid
+from cablespan.geometry.span_mode.search import LinkGeometry
+from cablespan.geometry.tolerances import EPS
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import ConvexHull, QhullError
-
-from geometry.device import is_convex_solid
-from geometry.distance import triangle_spheres
-from geometry.tolerances import EPS
-from geometry.verify import LinkGeometry
 
 # Pieces with more points than this keep only their hull's vertices.
 _HULL_ABOVE_POINTS = 2048

@@ -10,12 +10,11 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-
-from geometry.enclosure import Enclosure, enclose
-from geometry.polyhedron import SpanPolyhedron, span_polyhedron
-from geometry.robot import Robot
-from geometry.tolerances import DEFAULT, Tolerances
-from geometry.workspace import Workspace
+from cablespan.geometry.model.robot import Robot
+from cablespan.geometry.model.workspace import Workspace
+from cablespan.geometry.spans.enclosure import Enclosure, enclose
+from cablespan.geometry.spans.polyhedron import SpanPolyhedron, span_polyhedron
+from cablespan.geometry.tolerances import DEFAULT, Tolerances
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,7 @@
 """Exact verdicts: does the actual cable ever touch the link, over workspace × joints?
 
-Span mode (geometry.verify) compares a link with the span polyhedron P_i, a large
+Span mode (cablespan.geometry.span_mode.search) compares a link with the span polyhedron P_i, a
+large
 convex volume around every position of cable i. A link that enters P_i may still
 never meet the cable itself. Exact mode decides each (cable i, link ℓ) pair by a
 best-first branch and bound jointly over the workspace box (p, θ: six coordinates,
@@ -37,22 +38,18 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-
-from geometry.containment import INSIDE, OUTSIDE, UNDETERMINED, containment
-from geometry.distance import (
+from cablespan.geometry.errors import Cancelled, InputError
+from cablespan.geometry.exact.pieces import piece_tree
+from cablespan.geometry.exact.planes import cable_cut, plane_bounds, tilt_planes
+from cablespan.geometry.kernels.containment import INSIDE, OUTSIDE, UNDETERMINED, containment
+from cablespan.geometry.kernels.distance import (
     chain_extremes,
     segments_tree_nearest,
     swept_extremes,
 )
-from geometry.enclosure import SubboxFrames, subbox_frames
-from geometry.errors import Cancelled, InputError
-from geometry.options import ExactOptions
-from geometry.pieces import piece_tree
-from geometry.planes import cable_cut, plane_bounds, tilt_planes
-from geometry.spans import SpanSet
-from geometry.sweep import Sweep
-from geometry.tolerances import EPS
-from geometry.verify import (
+from cablespan.geometry.model.sweep import Sweep
+from cablespan.geometry.options import ExactOptions
+from cablespan.geometry.span_mode.search import (
     LinkGeometry,
     Verification,
     _cached,
@@ -61,6 +58,9 @@ from geometry.verify import (
     chain_terms,
     verify_spans,
 )
+from cablespan.geometry.spans.enclosure import SubboxFrames, subbox_frames
+from cablespan.geometry.spans.span_set import SpanSet
+from cablespan.geometry.tolerances import EPS
 
 VERDICTS = ("collision", "clear", "undecided")
 # Rounding allowance of a plane bound n·y − n·w, relative to the largest coordinate
@@ -832,7 +832,7 @@ class _PairSearch:
     def _apex_held(self, tfs: np.ndarray) -> np.ndarray:
         """(k,) containment of the cable's platform anchor b_i in the link's solid at
         placements tfs (k, 4, 4): a closed non-convex link's enclosed volume
-        (`geometry.containment`), a convex link's hull (inside by more than the
+        (`cablespan.geometry.kernels.containment`), a convex link's hull (inside by more than the
         rounding), else `OUTSIDE`. The segment–mesh distance sees only the surface; a
         cable that misses it lies wholly inside or outside, as b_i does
         (docs/designer.md §7)."""
@@ -1070,7 +1070,7 @@ class _PairSearch:
     def _tilt(self, n, ends, frames, rows):
         """Planes through b that no cable of the sub-box crosses (bound (1) above):
         (k, 3) normals and the support's (k, 6) coordinate shares, inf where no angle
-        passed (`geometry.planes.tilt_planes`, docs/exact.md §1.1)."""
+        passed (`cablespan.geometry.exact.planes.tilt_planes`, docs/exact.md §1.1)."""
         return tilt_planes(
             np.ascontiguousarray(n),
             np.ascontiguousarray(ends),
@@ -1159,7 +1159,7 @@ class _PairSearch:
     def _t_high(self, ends, p_c, half, ball_o, ball_r, tau):
         """(k,) t_hi in [0, 1]: for t >= t_hi every cable point b + t(A − b), A over
         the sub-box, is at least τ from the ball (o, r) that holds the link
-        (`geometry.planes.cable_cut`, docs/exact.md §1.2)."""
+        (`cablespan.geometry.exact.planes.cable_cut`, docs/exact.md §1.2)."""
         return cable_cut(
             np.ascontiguousarray(ends),
             self.apex,

@@ -31,12 +31,11 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from cablespan.geometry.errors import BudgetExceeded, InputError
+from cablespan.geometry.model.robot import Robot
+from cablespan.geometry.model.workspace import Workspace
+from cablespan.geometry.tolerances import DEFAULT, EPS, Tolerances
 from numba import njit
-
-from geometry.errors import BudgetExceeded, InputError
-from geometry.robot import Robot
-from geometry.tolerances import DEFAULT, EPS, Tolerances
-from geometry.workspace import Workspace
 
 METHODS = ("certified", "sampled")
 TWO_PI = 2.0 * math.pi

@@ -10,9 +10,8 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-
-from geometry.errors import InputError
-from geometry.validation import ordered_range, require, vector3
+from cablespan.geometry.errors import InputError
+from cablespan.geometry.validation import ordered_range, require, vector3
 
 
 @dataclass(frozen=True)

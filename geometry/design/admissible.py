@@ -3,7 +3,8 @@
 For link ℓ and one of the joint coordinates c that move it, the joint's range is cut
 into cells; a cell is
 
-* ``clear`` when exact mode (geometry.exact.verify_exact, used as a black box on the
+* ``clear`` when exact mode (cablespan.geometry.exact.search.verify_exact, used as a black box on
+the
   sweep restricted to the cell: coordinate c in the cell, every other joint over its
   full range, every pose of the workspace) proves every cable clear of the link;
 * ``collision`` when exact mode finds a witness in the cell: a pose and configuration
@@ -26,12 +27,11 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-
-from geometry.device import Device
-from geometry.errors import InputError
-from geometry.exact import ExactOptions, verify_exact
-from geometry.spans import SpanSet
-from geometry.sweep import JointSweep
+from cablespan.geometry.errors import InputError
+from cablespan.geometry.exact.search import ExactOptions, verify_exact
+from cablespan.geometry.model.device import Device
+from cablespan.geometry.model.sweep import JointSweep
+from cablespan.geometry.spans.span_set import SpanSet
 
 STATUSES = ("clear", "collision", "undecided")
 
@@ -41,7 +41,7 @@ class JointRange:
     """A sub-range [lower, upper] of a joint (radians or metres) and its status.
 
     cables : for a collision, the cables with a witness in the range
-    witnesses : for a collision, one witness per cable (geometry.exact.Witness)
+    witnesses : for a collision, one witness per cable (cablespan.geometry.exact.search.Witness)
     """
 
     lower: float

@@ -5,7 +5,7 @@ of dist(P_i, link_ℓ(q)). It is answered as a certified interval [lower, upper]
 by best-first branch and bound over the configuration box (docs/math.md §4–6):
 
 * upper: at a sub-box's centre q_c, FCL's nearest point y on the link is a point
-  of link_ℓ(q_c); its exact distance to P_i (geometry.distance, no FCL) is an
+  of link_ℓ(q_c); its exact distance to P_i (cablespan.geometry.kernels.distance, no FCL) is an
   attained value, hence an upper bound on m.
 * lower at q_c (docs/math.md §6): with n the unit vector between FCL's nearest points,
   g = min over link hull vertices of n·y − max over span vertices of n·w is a
@@ -58,10 +58,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.spatial import ConvexHull
-
-from geometry import fcl_adapter
-from geometry.containment import (
+from cablespan.geometry.kernels.containment import (
     INSIDE,
     OUTSIDE,
     UNDETERMINED,
@@ -69,8 +66,7 @@ from geometry.containment import (
     closed_mesh,
     containment,
 )
-from geometry.device import Link
-from geometry.distance import (
+from cablespan.geometry.kernels.distance import (
     arc_extreme,
     chain_extremes,
     closest_point_on_polyhedron,
@@ -82,10 +78,13 @@ from geometry.distance import (
     triangle_spheres,
     unique_edges,
 )
-from geometry.options import VerifyOptions
-from geometry.polyhedron import SpanPolyhedron
-from geometry.spans import SpanSet
-from geometry.sweep import JointSweep, Sweep, axis_turns
+from cablespan.geometry.model.device import Link
+from cablespan.geometry.model.sweep import JointSweep, Sweep, axis_turns
+from cablespan.geometry.options import VerifyOptions
+from cablespan.geometry.span_mode import fcl_adapter
+from cablespan.geometry.spans.polyhedron import SpanPolyhedron
+from cablespan.geometry.spans.span_set import SpanSet
+from scipy.spatial import ConvexHull
 
 VERDICTS = ("clear", "contact", "undecided", "uncertified")
 # A reported nearest point must lie within this (metres, plus rounding relative to
@@ -532,7 +531,8 @@ class PairOracle:
 
     def _apex_held(self, rot, t) -> int:
         """Containment of the span's apex in the placed link's solid (a closed
-        non-convex link; `geometry.containment`): `INSIDE`, `OUTSIDE`, `UNDETERMINED`.
+        non-convex link; `cablespan.geometry.kernels.containment`): `INSIDE`, `OUTSIDE`,
+        `UNDETERMINED`.
         Where the span does not meet the link's surface it lies wholly inside the
         solid or wholly outside, as its apex does (docs/designer.md §7)."""
         if self.link.closed is None:
@@ -1023,7 +1023,8 @@ def _recheck(oracle, tf, p_span, p_link, upper):
     p_link must lie on the link's mesh placed by tf (4, 4), the witness
     configuration's placement (exact point–mesh distance <= _RECHECK_M plus
     rounding), or inside the link's solid: a convex link's hull, a closed link's
-    enclosed volume (`geometry.containment`); p_span must lie in the span (halfspace
+    enclosed volume (`cablespan.geometry.kernels.containment`); p_span must lie in the span
+    (halfspace
     excess <= the same allowance) and |p_span − p_link| must equal ``upper`` to it.
     """
     if p_span is None or p_link is None:

@@ -10,8 +10,7 @@ import struct
 
 import numpy as np
 import trimesh
-
-from geometry.errors import InputError
+from cablespan.geometry.errors import InputError
 
 EXPORT_TYPES = ("stl", "obj", "glb")
 IMPORT_TYPES = ("stl", "obj", "ply", "glb", "off")

@@ -32,9 +32,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-from geometry.errors import InputError
-from geometry.tolerances import DEFAULT, EPS, Tolerances
+from cablespan.geometry.errors import InputError
+from cablespan.geometry.tolerances import DEFAULT, EPS, Tolerances
 
 FACE_NAMES = ("-x", "+x", "-y", "+y", "-z", "+z")
 CASES = (

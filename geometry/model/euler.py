@@ -17,8 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-from geometry.errors import InputError
+from cablespan.geometry.errors import InputError
 
 _AXES = {"x": 0, "y": 1, "z": 2}
 SEQUENCES = tuple(

@@ -20,13 +20,12 @@ from functools import cached_property
 from typing import Any, Protocol
 
 import numpy as np
+from cablespan.geometry.errors import InputError
+from cablespan.geometry.io.mesh_files import UNIT_SCALE
+from cablespan.geometry.model.device import Device, pose_matrix
+from cablespan.geometry.validation import finite_number, require, vector3
 from numba import njit
 from scipy.spatial.transform import Rotation
-
-from geometry.device import Device, pose_matrix
-from geometry.errors import InputError
-from geometry.mesh_files import UNIT_SCALE
-from geometry.validation import finite_number, require, vector3
 
 # Every motion coefficient is multiplied by (1 + this): the float64 evaluation of a
 # handful of norms, products and sums of metre-sized values is off by a few ulps

@@ -29,15 +29,14 @@ from functools import cached_property
 from typing import Any
 
 import numpy as np
+from cablespan.geometry.errors import InputError
+from cablespan.geometry.io.mesh_files import IMPORT_TYPES, UNIT_SCALE, load_mesh, triangle_count
+from cablespan.geometry.kernels.containment import is_closed_oriented
+from cablespan.geometry.model.primitives import box_mesh, cylinder_mesh, sphere_mesh
+from cablespan.geometry.options import DeviceLimits
+from cablespan.geometry.validation import finite_number, require, vector3
 from scipy.spatial import ConvexHull, QhullError
 from scipy.spatial.transform import Rotation
-
-from geometry.containment import is_closed_oriented
-from geometry.errors import InputError
-from geometry.mesh_files import IMPORT_TYPES, UNIT_SCALE, load_mesh, triangle_count
-from geometry.options import DeviceLimits
-from geometry.primitives import box_mesh, cylinder_mesh, sphere_mesh
-from geometry.validation import finite_number, require, vector3
 
 DEFAULT_LIMITS = DeviceLimits()
 
@@ -67,7 +66,7 @@ class Link:
         hull's to CONVEX_VOLUME_REL relative: it is (numerically) its own hull
     dropped_degenerate : how many zero-area or repeated-index triangles were dropped
     enlarged_m : how far the mesh may stick out of the link as described (curved
-        primitives are replaced by circumscribed polyhedra, geometry.primitives);
+        primitives are replaced by circumscribed polyhedra, cablespan.geometry.model.primitives);
         0 for meshes and boxes. Distances to the mesh are never larger than to the
         described shape; they may be smaller by at most this.
     """
@@ -508,7 +507,7 @@ def device_from_dict(
     * primitives ``{"box": [x, y, z]}``, ``{"cylinder": {"radius", "length"}}``
       (axis z), ``{"sphere": {"radius"}}``, centred on their origin, in ``units``
       (default the device's). Curved ones become circumscribed polyhedra within
-      ``limits.tessellation_m`` of the true surface (geometry.primitives).
+      ``limits.tessellation_m`` of the true surface (cablespan.geometry.model.primitives).
     * inline ``{"vertices": [[x, y, z], ...], "triangles": [[i, j, k], ...], "units"?}``
       (units default to the device's);
     * base64 ``{"data_base64": "...", "format": "stl"|"obj"|"ply"|"glb"|"off", "units"}``;

@@ -10,10 +10,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-
-from geometry.errors import InputError
-from geometry.euler import EulerConvention
-from geometry.validation import finite_number, require, vector3
+from cablespan.geometry.errors import InputError
+from cablespan.geometry.model.euler import EulerConvention
+from cablespan.geometry.validation import finite_number, require, vector3
 
 DEFAULT_CABLE_RADIUS_M = 0.0
 

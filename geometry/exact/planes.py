@@ -12,9 +12,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from cablespan.geometry.spans.enclosure import _support_kernel
 from numba import njit
-
-from geometry.enclosure import _support_kernel
 
 _HALF_PI = 0.5 * math.pi
 

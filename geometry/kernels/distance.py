@@ -502,7 +502,7 @@ def segments_tree_nearest(
     hints,
 ):
     """Closest points between each segment p0[k]p1[k] and the triangles of node
-    roots[k] of a median-split tree (`geometry.pieces.median_tree`): exact, as
+    roots[k] of a median-split tree (`cablespan.geometry.exact.pieces.median_tree`): exact, as
     `segments_mesh_nearest_ranges`, in about log T triangle tests.
 
     hints : (k,) a triangle to measure first (−1, or one outside the node: none),

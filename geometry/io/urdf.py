@@ -1,7 +1,7 @@
 """Devices from URDF: links with their collision geometry on a tree of joints.
 
 `device_from_urdf` turns the text of a URDF document and a mesh resolver into a
-`geometry.device.Device`:
+`cablespan.geometry.model.device.Device`:
 
 * The document is first read by defusedxml with DTDs forbidden (no entity
   expansion, no external entities), then parsed into a model by yourdfpy (the one
@@ -15,7 +15,7 @@
   multiplies each axis), ``<box size>`` (exact), ``<cylinder radius length>`` (axis z)
   and ``<sphere radius>``; curved primitives become circumscribed polyhedra that hold
   the true shape and stick out of it by at most ``limits.tessellation_m``
-  (geometry.primitives), so every distance errs toward unsafe.
+  (cablespan.geometry.model.primitives), so every distance errs toward unsafe.
 * Joints ``revolute`` and ``prismatic`` (``<limit lower upper>`` in radians and
   metres, required), ``continuous`` (a whole turn), ``fixed``; ``<mimic joint
   multiplier offset>`` makes a joint follow another (not a configuration coordinate).
@@ -38,9 +38,9 @@ from collections.abc import Callable
 import defusedxml.ElementTree as safe_xml
 import numpy as np
 import yourdfpy
-from defusedxml import DefusedXmlException
-
-from geometry.device import (
+from cablespan.geometry.errors import InputError
+from cablespan.geometry.io.mesh_files import IMPORT_TYPES, load_mesh
+from cablespan.geometry.model.device import (
     CONTINUOUS_RANGE,
     DEFAULT_LIMITS,
     Device,
@@ -50,10 +50,9 @@ from geometry.device import (
     make_link,
     scaled_vertices,
 )
-from geometry.errors import InputError
-from geometry.mesh_files import IMPORT_TYPES, load_mesh
-from geometry.options import DeviceLimits
-from geometry.primitives import box_mesh, cylinder_mesh, sphere_mesh
+from cablespan.geometry.model.primitives import box_mesh, cylinder_mesh, sphere_mesh
+from cablespan.geometry.options import DeviceLimits
+from defusedxml import DefusedXmlException
 
 URDF_JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed")
 MOUNT_JOINT = "mount"

@@ -47,10 +47,9 @@ import xml.parsers.expat as expat
 from xml.etree.ElementTree import Element, TreeBuilder
 
 import numpy as np
-
-from geometry.errors import InputError
-from geometry.euler import EulerConvention
-from geometry.robot import DEFAULT_CABLE_RADIUS_M, Robot
+from cablespan.geometry.errors import InputError
+from cablespan.geometry.model.euler import EulerConvention
+from cablespan.geometry.model.robot import DEFAULT_CABLE_RADIUS_M, Robot
 
 # CASPR joint type of link 1 → scipy Euler sequence (CASPR's SphericalEulerXYZ:
 # R_pe = R_x(alpha) R_y(beta) R_z(gamma)).
@@ -322,7 +321,7 @@ def caspr_workspace_dict(q_min: np.ndarray, q_max: np.ndarray, platform: dict) -
     intrinsic ``'XYZ'``), so angle j of the workspace box is CASPR's q[3 + j], and the
     box of q is the same set of rotations; the conversion is radians to degrees
     (tests/test_caspr.py checks it against scipy's Rotation). The ``source`` key says
-    where the box comes from (`service.documents` makes it a note)."""
+    where the box comes from (`cablespan.service.documents` makes it a note)."""
     sequence = platform["euler"]
     return {
         "position": {"min": q_min[:3].tolist(), "max": q_max[:3].tolist()},

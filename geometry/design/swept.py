@@ -11,7 +11,7 @@ manifold3d to within ``simplify_m`` (1 mm), which keeps the union fast.
 This is a picture, not a bound: between two sampled configurations a turning
 link moves on an arc that the hull of its two end poses does not always hold (the
 sagitta, up to r(1 − cos(step/2)) for a point at radius r). Verdicts never use it;
-they come from `geometry.verify` and `geometry.exact`.
+they come from `cablespan.geometry.span_mode.search` and `cablespan.geometry.exact.search`.
 
 manifold3d returns an empty object with a status instead of raising: `status()` is
 checked after every construction and a failure raises `SweptVolumeError`. Its
@@ -26,10 +26,9 @@ from dataclasses import dataclass
 
 import manifold3d
 import numpy as np
-
-from geometry.errors import SweptVolumeError
-from geometry.options import SweptOptions
-from geometry.sweep import KeyframeSweep, Sweep
+from cablespan.geometry.errors import SweptVolumeError
+from cablespan.geometry.model.sweep import KeyframeSweep, Sweep
+from cablespan.geometry.options import SweptOptions
 
 
 @dataclass(frozen=True, eq=False)

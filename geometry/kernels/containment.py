@@ -8,7 +8,7 @@ cable) does not meet the surface, it is connected, so it lies either wholly insi
 or wholly outside, as b_i does (docs/designer.md §7).
 
 The solid is defined only for a *closed* mesh: every directed edge appears once and
-its reverse once (closed and consistently oriented, as `geometry.device` requires of
+its reverse once (closed and consistently oriented, as `cablespan.geometry.model.device` requires of
 a convex link). The mesh is split into shells (connected components of its
 triangles); the generalized winding number of a point with respect to a closed
 shell (Jacobson, Kavan & Sorkine-Hornung 2013; solid angles by Van Oosterom &

@@ -23,8 +23,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-
-from geometry.errors import InputError
+from cablespan.geometry.errors import InputError
 
 # Relative outward rounding of every circumscribed radius (float64 trigonometry and
 # the plane-distance computation are off by a few ulps).

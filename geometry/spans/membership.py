@@ -41,11 +41,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from cablespan.geometry.errors import InputError
+from cablespan.geometry.spans.polyhedron import SpanPolyhedron
+from cablespan.geometry.tolerances import DEFAULT, EPS
 from numba import njit
-
-from geometry.errors import InputError
-from geometry.polyhedron import SpanPolyhedron
-from geometry.tolerances import DEFAULT, EPS
 
 # Rows of points per block in the numpy reference: bounds its (rows, faces) scratch.
 _NUMPY_BLOCK_ROWS = 65_536

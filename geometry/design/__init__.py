@@ -1,0 +1,2 @@
+"""The designer's tools: admissible joint ranges, workspace paving, penetration depths and swept
+volumes."""

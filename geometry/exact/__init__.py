@@ -1,0 +1,1 @@
+"""Exact mode: the cables themselves against the links, over workspace × joints."""

@@ -1,0 +1,1 @@
+"""Readers and writers: CASPR models, URDF packages and mesh files."""

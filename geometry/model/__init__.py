@@ -1,0 +1,2 @@
+"""The model: robots, workspaces, Euler conventions, devices (links, joints, shapes) and their
+sweeps."""
