@@ -17,7 +17,7 @@ RUN python -m venv /opt/build \
     && /opt/build/bin/pip install --no-deps --require-hashes -r requirements.lock
 COPY . .
 # Compile every numba kernel into the source tree, so that the wheel carries them
-# (geometry/__pycache__/*.nbi|*.nbc, see geometry/kernel_cache.py), then build the wheel.
+# (geometry/*/__pycache__/*.nbi|*.nbc, see geometry/kernel_cache.py), then build the wheel.
 RUN NUMBA_CACHE_DIR='' /opt/build/bin/python -m cablespan.service.cli warmup \
     && /opt/build/bin/pip wheel --no-deps --no-build-isolation --wheel-dir /wheels .
 
