@@ -1,98 +1,100 @@
-"""The examples of docs/*.md run as written.
+"""The examples of README.md and docs/*.md run as written.
 
-As for the README (tests/test_readme.py): every ``$ `` line of a ```` ```console ````
-block runs with bash in a scratch directory holding the README's ``file=`` blocks
-(robot.json, workspace.json, bad_workspace.json), and the lines shown after it must
-appear in its output, in order (``...`` stands for lines left out). Every
-```` ```python ```` block runs in a fresh interpreter in the same directory and must
-exit 0 (the blocks assert what they claim). ``http://127.0.0.1:8000`` is the URL of a
-live uvicorn server.
+Every ``$ `` line of a ```` ```console ```` block and every ```` ```python ```` block of
+every page runs (how the blocks are read: tests/doc_examples.py), in the page's order,
+in a scratch directory of its own that holds every ```` ```json file=NAME ```` block of
+the documentation and links to the repository's ``tests/data`` and ``examples``: from a
+clone's root, with those files saved there, the examples run as written.
+``cablespan`` is the virtualenv's console script; ``http://127.0.0.1:8000`` is replaced
+by the URL of a live uvicorn server (local mode, without keys). A command must exit 0
+and print the lines shown after it; a Python block must exit 0.
 """
 
 from __future__ import annotations
 
 import os
 import re
+import shutil
 import subprocess
 import sys
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
+from doc_examples import DOCUMENTED_URL, PAGES, REPO, Example, examples, files, unmatched
 from live_server import live_server_fixture  # noqa: F401  (provides `live_server`)
-from test_readme import DOCUMENTED_URL, FENCE, normalise, readme_files
 
-REPO = Path(__file__).resolve().parents[1]
-DOCS = sorted((REPO / "docs").glob("*.md"))
+EXAMPLES = [example for page in PAGES for example in examples(page)]
 
-
-@dataclass
-class Snippet:
-    doc: str
-    line: int
-    kind: str  # "console" | "python"
-    code: str
-    expected: list[str] = field(default_factory=list)
+# What a page of each kind must show at least, run here (a page that loses its
+# examples fails, rather than passing with nothing to run).
+LEAST = {
+    "README.md": {"console": 2, "python": 1},
+    "docs/quickstart.md": {"console": 3, "python": 2},
+    "docs/cli.md": {"console": 20},
+    "docs/api.md": {"console": 20, "python": 7},
+}
 
 
-def snippets() -> list[Snippet]:
-    out: list[Snippet] = []
-    for doc in DOCS:
-        info, body, start = None, [], 0
-        for number, text in enumerate(doc.read_text(encoding="utf-8").splitlines(), 1):
-            fence = FENCE.match(text)
-            if fence and info is None:
-                info, body, start = fence.group(1).strip(), [], number + 1
-                continue
-            if fence:
-                kind = info.split()[:1]
-                if kind == ["python"]:
-                    out.append(Snippet(doc.name, start, "python", "\n".join(body) + "\n"))
-                elif kind == ["console"]:
-                    for offset, line in enumerate(body):
-                        if line.startswith("$ "):
-                            out.append(Snippet(doc.name, start + offset, "console", line[2:]))
-                        elif (
-                            out
-                            and out[-1].kind == "console"
-                            and out[-1].line >= start
-                            and line.strip()
-                        ):
-                            out[-1].expected.append(line)
-                info = None
-                continue
-            if info is not None:
-                body.append(text)
-        assert info is None, f"{doc.name} has an unclosed code fence"
-    return out
+def test_the_documentation_has_runnable_examples() -> None:
+    counts: dict[str, dict[str, int]] = {}
+    for example in EXAMPLES:
+        kinds = counts.setdefault(example.page, {})
+        kinds[example.kind] = kinds.get(example.kind, 0) + 1
+    for page, least in LEAST.items():
+        for kind, n in least.items():
+            assert counts.get(page, {}).get(kind, 0) >= n, (page, kind, counts.get(page))
+    # Both interfaces, and the remote command line, are exercised.
+    commands = [e.code for e in EXAMPLES if e.kind == "console"]
+    assert sum(c.startswith("cablespan ") for c in commands) >= 20
+    assert sum(DOCUMENTED_URL in c for c in commands) >= 20
+    assert any(f"--server {DOCUMENTED_URL}" in c for c in commands)
+    python = [e.code for e in EXAMPLES if e.kind == "python"]
+    assert sum(DOCUMENTED_URL in code for code in python) >= 5
+    assert len(EXAMPLES) >= 55, len(EXAMPLES)  # 52 before the README moved to docs/
 
 
-SNIPPETS = snippets()
+def test_every_file_the_examples_read_is_defined() -> None:
+    """A bare ``NAME.json`` in an example is a ```json file=NAME``` block of the
+    documentation, or written by an earlier command of the same page."""
+    defined = files()
+    assert {"robot.json", "workspace.json", "bad_workspace.json", "device.json"} <= set(defined)
+    for k, example in enumerate(EXAMPLES):
+        for name in re.findall(r"(?<![\w/.-])[\w-]+\.json\b", example.code):
+            written = any(
+                e.page == example.page and e.kind == "console" and f"> {name}" in e.code
+                for e in EXAMPLES[:k]
+            )
+            assert name in defined or written, (
+                f"{example.where} reads {name}, which no ```json file= block defines"
+            )
 
 
-@pytest.fixture(scope="module")
-def scratch(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    root = tmp_path_factory.mktemp("docs")
-    for name, text in readme_files().items():
-        (root / name).write_text(text, encoding="utf-8")
-    return root
+_SCRATCH: dict[str, Path] = {}
 
 
-def test_the_docs_have_runnable_examples() -> None:
-    docs = {s.doc for s in SNIPPETS}
-    assert {"api.md", "quickstart.md"} <= docs
-    api = [s for s in SNIPPETS if s.doc == "api.md"]
-    assert sum(s.kind == "python" for s in api) >= 3
-    assert sum(s.kind == "console" and "curl" in s.code for s in api) >= 3
+@pytest.fixture
+def scratch(example: Example, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """One directory per page, shared by its examples in order (a command may read what
+    an earlier one of the same page wrote)."""
+    if example.page not in _SCRATCH:
+        root = tmp_path_factory.mktemp(re.sub(r"\W", "_", example.page))
+        for name, (text, _) in files().items():
+            (root / name).write_text(text, encoding="utf-8")
+        (root / "tests").mkdir()
+        (root / "tests" / "data").symlink_to(REPO / "tests" / "data")
+        (root / "examples").symlink_to(REPO / "examples")
+        _SCRATCH[example.page] = root
+    return _SCRATCH[example.page]
 
 
-@pytest.mark.parametrize("snippet", SNIPPETS, ids=[f"{s.doc}:{s.line}" for s in SNIPPETS])
-def test_docs_example(snippet: Snippet, scratch: Path, live_server: str) -> None:
+@pytest.mark.parametrize("example", EXAMPLES, ids=[e.where for e in EXAMPLES])
+def test_docs_example(example: Example, scratch: Path, live_server: str) -> None:
+    if re.search(r"\bjq\b", example.code) and shutil.which("jq") is None:
+        pytest.skip("jq is not installed")
     env = dict(os.environ)
     env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env.get('PATH', '')}"
-    env["PYTHONPATH"] = str(REPO)
-    code = snippet.code.replace(DOCUMENTED_URL, live_server)
-    if snippet.kind == "python":
+    code = example.code.replace(DOCUMENTED_URL, live_server)
+    if example.kind == "python":
         argv = [sys.executable, "-c", code]
     else:
         argv = ["bash", "-o", "pipefail", "-c", code]
@@ -105,23 +107,8 @@ def test_docs_example(snippet: Snippet, scratch: Path, live_server: str) -> None
         text=True,
         timeout=300,
     )
-    where = f"{snippet.doc} line {snippet.line}"
-    assert done.returncode == 0, f"{where}:\n{snippet.code}\n{done.stdout}"
-    actual = [normalise(line) for line in done.stdout.splitlines()]
-    position = 0
-    for expected in snippet.expected:
-        if expected.strip() == "...":
-            continue
-        want = normalise(expected)
-        matches = [
-            k
-            for k in range(position, len(actual))
-            if actual[k] == want or re.fullmatch(_pattern(want), actual[k])
-        ]
-        assert matches, f"{where}: {snippet.code}\nexpected (in order): {expected}\n{done.stdout}"
-        position = matches[0] + 1
-
-
-def _pattern(want: str) -> str:
-    """An expected line whose ``...`` stands for any text (e.g. ``verdicts: 18 clear ...``)."""
-    return ".*".join(re.escape(part) for part in want.split("..."))
+    assert done.returncode == 0, f"{example.where}:\n{example.code}\n{done.stdout}"
+    missing = unmatched(example.expected, done.stdout)
+    assert missing is None, (
+        f"{example.where}: {example.code}\nexpected (in order): {missing}\noutput:\n{done.stdout}"
+    )

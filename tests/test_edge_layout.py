@@ -175,17 +175,6 @@ def test_docs_page_uses_only_local_assets_and_they_are_served():
     assert client.get("/openapi.json").json()["openapi"].startswith("3.1")
 
 
-def test_readme_lists_every_setting_with_its_default():
-    from cablespan.service.settings import Settings, markdown_table
-
-    readme = (REPO / "README.md").read_text(encoding="utf-8")
-    start = readme.index("<!-- settings table:")
-    block = readme[readme.index("\n", start) + 1 : readme.index("<!-- end of settings table -->")]
-    assert block.strip() == markdown_table(), "README settings table is stale"
-    for name in Settings.model_fields:
-        assert f"`CABLESPAN_{name.upper()}`" in block
-
-
 def test_settings_read_the_environment(monkeypatch):
     monkeypatch.setenv("CABLESPAN_MAX_SAMPLES", "7")
     monkeypatch.setenv("CABLESPAN_AUTH", "off")

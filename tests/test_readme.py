@@ -1,185 +1,103 @@
-"""README examples run as written.
+"""The README is the front page: what cablespan is, how to install it, the two commands
+of a fresh clone, one example of the command line, of Python and of HTTP, and links to
+docs/ for the rest, in at most 300 lines.
 
-Every line starting with ``$ `` in a ```` ```console ```` block is run with bash, in
-order, in one scratch directory that holds the README's ```` ```json file=NAME ````
-blocks and a link to the repository's ``tests/data`` (for the CASPR example).
-``cablespan`` is the virtualenv's console script; ``http://127.0.0.1:8000`` is replaced
-by the URL of a live uvicorn server. Each command must exit 0, and the output lines the
-README shows after it must appear in its output (stdout and stderr), in order, with
-whitespace collapsed and durations (``47 ms``) ignored; ``...`` stands for lines left
-out. Every ```` ```python ```` block runs in a fresh interpreter in the same directory,
-against the same server, and must exit 0 (the blocks assert what they claim). The
-```` ```dockerfile ```` block is the Dockerfile's own ``CMD`` line.
+Its examples run with those of docs/*.md (tests/test_docs_examples.py); here, what the
+README must hold and that its claims about the Makefile and CI are true.
 """
 
 from __future__ import annotations
 
-import os
 import re
-import shutil
-import subprocess
-import sys
-from dataclasses import dataclass, field
-from pathlib import Path
 
-import pytest
-from live_server import live_server_fixture  # noqa: F401  (provides `live_server`)
+from doc_examples import DOCUMENTED_URL, README, REPO, blocks, examples
 
-REPO = Path(__file__).resolve().parents[1]
-README = REPO / "README.md"
-DOCUMENTED_URL = "http://127.0.0.1:8000"
-FENCE = re.compile(r"^```(.*)$")
-DURATION = re.compile(r"\b\d+(\.\d+)? ms\b")
-
-
-@dataclass
-class Example:
-    command: str
-    expected: list[str] = field(default_factory=list)
-    line: int = 0
+MAX_LINES = 300
+SECTIONS = [
+    "## Install",
+    "## Two commands",
+    "## The command line",
+    "## From Python",
+    "## Over HTTP",
+    "## Configuration and limits",
+    "## Documentation",
+]
 
 
-def readme_blocks() -> list[tuple[str, list[str], int]]:
-    """(info string, lines, line number of the first line) of every fenced block."""
-    blocks, info, body, start = [], None, [], 0
-    for number, text in enumerate(README.read_text(encoding="utf-8").splitlines(), 1):
-        fence = FENCE.match(text)
-        if fence and info is None:
-            info, body, start = fence.group(1).strip(), [], number + 1
-        elif fence:
-            blocks.append((info, body, start))
-            info = None
-        elif info is not None:
-            body.append(text)
-    assert info is None, "README.md has an unclosed code fence"
-    return blocks
+def readme_lines() -> list[str]:
+    return README.read_text(encoding="utf-8").splitlines()
 
 
-def readme_files() -> dict[str, str]:
-    files = {}
-    for info, body, _ in readme_blocks():
-        words = info.split()
-        for word in words[1:]:
-            if word.startswith("file="):
-                files[word.removeprefix("file=")] = "\n".join(body) + "\n"
-    return files
+def section(heading: str) -> str:
+    """The text of one ``## `` section, without its heading."""
+    lines = readme_lines()
+    start = lines.index(heading) + 1
+    end = next((k for k in range(start, len(lines)) if lines[k].startswith("## ")), len(lines))
+    return "\n".join(lines[start:end])
 
 
-def readme_examples() -> list[Example]:
-    examples: list[Example] = []
-    for info, body, start in readme_blocks():
-        if info.split()[:1] != ["console"]:
-            continue
-        for offset, text in enumerate(body):
-            if text.startswith("$ "):
-                examples.append(Example(text[2:], line=start + offset))
-            elif examples and examples[-1].line >= start and text.strip():
-                examples[-1].expected.append(text)
-    return examples
+def test_readme_is_at_most_300_lines() -> None:
+    assert len(readme_lines()) <= MAX_LINES, len(readme_lines())
 
 
-EXAMPLES = readme_examples()
-PYTHON_BLOCKS = [(body, start) for info, body, start in readme_blocks() if info == "python"]
+def test_readme_has_its_sections_in_order() -> None:
+    headings = [line for line in readme_lines() if line.startswith("## ")]
+    assert headings == SECTIONS
 
 
-def normalise(text: str) -> str:
-    return " ".join(DURATION.sub("<duration>", text).split())
+def test_readme_says_how_to_install_with_pip_and_from_a_clone() -> None:
+    install = section("## Install")
+    shown = [b.text for b in blocks(README) if b.kind == "sh"]
+    assert any(re.search(r"^pip install \.", text, re.M) for text in shown), shown
+    assert any(re.search(r"^make \.venv/\.installed", text, re.M) for text in shown), shown
+    makefile = (REPO / "Makefile").read_text(encoding="utf-8")
+    assert re.search(r"^\$\(STAMP\): pyproject\.toml$", makefile, re.M)  # STAMP = .venv/.installed
+    assert "STAMP := $(VENV)/.installed" in makefile and "VENV := .venv" in makefile
+    assert "make wheel" in install and re.search(r"^wheel: ", makefile, re.M)
 
 
-@pytest.fixture(scope="module")
-def scratch(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    root = tmp_path_factory.mktemp("readme")
-    for name, text in readme_files().items():
-        (root / name).write_text(text, encoding="utf-8")
-    (root / "tests").mkdir()
-    (root / "tests" / "data").symlink_to(REPO / "tests" / "data")
-    (root / "examples").symlink_to(REPO / "examples")
-    return root
+def test_readme_has_one_example_of_each_interface() -> None:
+    """One command line, one Python and one HTTP example, each executed by
+    tests/test_docs_examples.py."""
+    run = examples(README)
+    cli = [e for e in run if e.kind == "console" and e.code.startswith("cablespan ")]
+    http = [e for e in run if e.kind == "console" and DOCUMENTED_URL in e.code]
+    python = [e for e in run if e.kind == "python"]
+    assert cli and http and python
+    assert all(e.expected for e in cli + http), "a README command shows its output"
+    assert any(re.search(r"^import cablespan$", e.code, re.M) for e in python)
+    assert all("assert " in e.code for e in python), "the Python example checks its claims"
 
 
-def test_readme_has_runnable_examples_of_both_interfaces():
-    commands = [e.command for e in EXAMPLES]
-    assert sum(c.startswith("cablespan ") for c in commands) >= 5
-    assert sum(DOCUMENTED_URL in c for c in commands) >= 4
-    assert sum(DOCUMENTED_URL in "\n".join(body) for body, _ in PYTHON_BLOCKS) >= 2
-    assert any("--server http://127.0.0.1:8000" in c for c in commands)
-    assert {"robot.json", "workspace.json", "bad_workspace.json"} <= set(readme_files())
-    for heading in ("## Benchmarks", "## How it works", "## Two commands"):
-        assert heading in README.read_text(encoding="utf-8").splitlines()
+def test_readme_defines_its_files_before_using_them() -> None:
+    """The first mention of each document file says what it is: its paragraph links to
+    the section of docs/formats.md that defines it."""
+    text = README.read_text(encoding="utf-8")
+    paragraphs = re.split(r"\n\s*\n", text)
+    for name, anchor in (
+        ("robot.json", "robot"),
+        ("workspace.json", "workspace"),
+        ("device.json", "device"),
+    ):
+        first = next(p for p in paragraphs if name in p)
+        assert f"(docs/formats.md#{anchor})" in first, (name, first)
 
 
-@pytest.mark.parametrize("example", EXAMPLES, ids=[f"line{e.line}" for e in EXAMPLES])
-def test_readme_command(example: Example, scratch: Path, live_server: str):
-    if re.search(r"\bjq\b", example.command) and shutil.which("jq") is None:
-        pytest.skip("jq is not installed")
-    env = dict(os.environ)
-    env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env.get('PATH', '')}"
-    done = subprocess.run(
-        ["bash", "-o", "pipefail", "-c", example.command.replace(DOCUMENTED_URL, live_server)],
-        cwd=scratch,
-        env=env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        timeout=60,
-    )
-    assert done.returncode == 0, f"README line {example.line}: {example.command}\n{done.stdout}"
-    actual = [normalise(line) for line in done.stdout.splitlines()]
-    position = 0
-    for expected in example.expected:
-        if expected.strip() == "...":
-            continue
-        want = normalise(expected)
-        assert want in actual[position:], (
-            f"README line {example.line}: {example.command}\n"
-            f"expected line not in output (in order):\n{expected}\noutput:\n{done.stdout}"
-        )
-        position = actual.index(want, position) + 1
+def test_readme_links_to_every_main_document() -> None:
+    docs = section("## Documentation")
+    for page in ("README", "quickstart", "concepts", "cli", "formats", "api", "deploy"):
+        assert f"(docs/{page}.md)" in docs, page
+    for page in ("configuration", "performance", "how-it-works", "limits", "math"):
+        assert f"(docs/{page}.md)" in docs, page
 
 
-def _env() -> dict[str, str]:
-    env = dict(os.environ)
-    env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env.get('PATH', '')}"
-    env["PYTHONPATH"] = str(REPO)
-    return env
-
-
-@pytest.mark.parametrize(
-    ("code", "line"), PYTHON_BLOCKS, ids=[f"python{line}" for _, line in PYTHON_BLOCKS]
-)
-def test_readme_python_example(code: list[str], line: int, scratch: Path, live_server: str):
-    source = "\n".join(code).replace(DOCUMENTED_URL, live_server) + "\n"
-    done = subprocess.run(
-        [sys.executable, "-c", source],
-        cwd=scratch,
-        env=_env(),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        timeout=300,
-    )
-    assert done.returncode == 0, f"README line {line}:\n{source}\n{done.stdout}"
-
-
-def test_readme_quotes_the_images_command_exactly():
-    """The README's container section shows the Dockerfile's CMD, word for word."""
-    quoted = [body for info, body, _ in readme_blocks() if info == "dockerfile"]
-    cmd = [
-        line
-        for line in (REPO / "Dockerfile").read_text(encoding="utf-8").splitlines()
-        if line.startswith("CMD ")
-    ]
-    assert len(cmd) == 1 and quoted == [cmd]
-    for claim in ("USER 10001:10001", 'VOLUME ["/data"]', "CABLESPAN_DATA_DIR=/data"):
-        assert claim in (REPO / "Dockerfile").read_text(encoding="utf-8"), claim
-
-
-def test_the_two_commands_are_what_ci_and_the_demo_test_run():
+def test_the_two_commands_are_what_ci_and_the_demo_test_run() -> None:
     """The README's two fresh-clone commands, as written, are the Makefile targets that
     CI runs (`.ci/run` is `make test`, on a fresh clone) and that tests/test_demo.py
     runs (`make run` is examples/demo.py after setting up .venv)."""
-    two = next(body for info, body, start in readme_blocks() if info == "console")
-    assert [line.split("#")[0].strip() for line in two] == ["make run", "make test"]
+    two = next(b for b in blocks(README) if b.kind == "console")
+    assert [line.split("#")[0].strip() for line in two.lines] == ["make run", "make test"]
+    assert two.text in section("## Two commands") + "\n"
     makefile = (REPO / "Makefile").read_text(encoding="utf-8")
     assert re.search(r"^run: \$\(STAMP\)\n\t\$\(BIN\)/python examples/demo\.py$", makefile, re.M)
     assert re.search(r"^test: lint \$\(CHROMIUM\)\n\t\$\(BIN\)/python -m pytest$", makefile, re.M)
