@@ -55,14 +55,14 @@ def test_the_documentation_has_runnable_examples() -> None:
 
 def test_every_file_the_examples_read_is_defined() -> None:
     """A bare ``NAME.json`` in an example is a ```json file=NAME``` block of the
-    documentation, or written by an earlier command of the same page."""
+    documentation, or written by that command or an earlier one of the same page."""
     defined = files()
     assert {"robot.json", "workspace.json", "bad_workspace.json", "device.json"} <= set(defined)
     for k, example in enumerate(EXAMPLES):
         for name in re.findall(r"(?<![\w/.-])[\w-]+\.json\b", example.code):
             written = any(
                 e.page == example.page and e.kind == "console" and f"> {name}" in e.code
-                for e in EXAMPLES[:k]
+                for e in EXAMPLES[: k + 1]
             )
             assert name in defined or written, (
                 f"{example.where} reads {name}, which no ```json file= block defines"
