@@ -11,7 +11,7 @@ STAMP := $(VENV)/.installed
 
 CHROMIUM := /usr/bin/chromium
 
-.PHONY: run test lint bench openapi clean lock wheel
+.PHONY: run test lint bench openapi docs clean lock wheel
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -46,6 +46,11 @@ bench: $(STAMP)
 
 openapi: $(STAMP)
 	$(BIN)/python -m cablespan.service.openapi_export openapi/openapi.json
+
+# docs/limits.md's generated table: every limit and default, from
+# cablespan.geometry.limits (tests/test_limits.py checks it is current).
+docs: $(STAMP)
+	$(BIN)/python -m cablespan.geometry.limits docs/limits.md
 
 # requirements.lock: every dependency pinned with its hashes, for the image (Dockerfile).
 lock: $(STAMP)

@@ -13,10 +13,10 @@ import math
 from dataclasses import dataclass
 
 from cablespan.geometry.errors import InputError
+from cablespan.geometry.limits import default, limit
 
-
-def _finite(value) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+# The most worker processes exact mode forks (ExactOptions.workers).
+MAX_WORKERS = int(limit("exact_workers").maximum)
 
 
 @dataclass(frozen=True)
@@ -25,29 +25,21 @@ class VerifyOptions:
     safety_margin_m : added to each cable's radius to form the margin (>= 0)
     max_nodes : sub-boxes per (cable, link) pair before giving up (undecided)
     time_limit_s : wall-clock budget of the whole call
+
+    Defaults and valid ranges: `cablespan.geometry.limits` (``tolerance_m``,
+    ``safety_margin_m``, ``span_max_nodes``, ``time_limit_s``).
     """
 
-    tolerance_m: float = 1e-3
-    safety_margin_m: float = 0.0
-    max_nodes: int = 20_000
-    time_limit_s: float = 60.0
+    tolerance_m: float = default("tolerance_m")
+    safety_margin_m: float = default("safety_margin_m")
+    max_nodes: int = default("span_max_nodes")
+    time_limit_s: float = default("time_limit_s")
 
     def __post_init__(self) -> None:
-        tol = self.tolerance_m
-        if not _finite(tol) or tol <= 0:
-            raise InputError("tolerance_m", f"= {tol!r}; expected a positive number of metres")
-        sm = self.safety_margin_m
-        if not _finite(sm) or sm < 0:
-            raise InputError("safety_margin_m", f"= {sm!r}; expected a number >= 0 (metres)")
-        if not isinstance(self.max_nodes, int) or self.max_nodes < 1:
-            raise InputError("max_nodes", f"= {self.max_nodes!r}; expected an integer >= 1")
-        tl = self.time_limit_s
-        if not _finite(tl) or tl <= 0:
-            raise InputError("time_limit_s", f"= {tl!r}; expected a positive number of seconds")
-
-
-# The most worker processes exact mode forks (ExactOptions.workers).
-MAX_WORKERS = 256
+        limit("tolerance_m").check(self.tolerance_m)
+        limit("safety_margin_m").check(self.safety_margin_m)
+        limit("span_max_nodes").check(self.max_nodes)
+        limit("time_limit_s").check(self.time_limit_s)
 
 
 @dataclass(frozen=True)
@@ -64,36 +56,32 @@ class ExactOptions:
     pair_time_limit_s : wall-clock cap of one pair (both rounds), or None; each
         pair also gets at most its fair share of the time left
     max_total_nodes : nodes of all pairs together, shared fairly, or None
+
+    Defaults and valid ranges: `cablespan.geometry.limits` (``exact_max_nodes``,
+    ``exact_workers``, ``progress_every`` ...).
     """
 
-    tolerance_m: float = 1e-3
-    safety_margin_m: float = 0.0
-    max_nodes: int = 50_000
-    time_limit_s: float = 60.0
+    tolerance_m: float = default("tolerance_m")
+    safety_margin_m: float = default("safety_margin_m")
+    max_nodes: int = default("exact_max_nodes")
+    time_limit_s: float = default("time_limit_s")
     clearance: bool = False
-    progress_every: int = 500
-    workers: int = 1
-    pair_time_limit_s: float | None = None
-    max_total_nodes: int | None = None
+    progress_every: int = default("progress_every")
+    workers: int = default("exact_workers")
+    pair_time_limit_s: float | None = default("pair_time_limit_s")
+    max_total_nodes: int | None = default("max_total_nodes")
 
     def __post_init__(self) -> None:
-        VerifyOptions(self.tolerance_m, self.safety_margin_m, self.max_nodes, self.time_limit_s)
+        limit("tolerance_m").check(self.tolerance_m)
+        limit("safety_margin_m").check(self.safety_margin_m)
+        limit("exact_max_nodes").check(self.max_nodes, "max_nodes")
+        limit("time_limit_s").check(self.time_limit_s)
         if not isinstance(self.clearance, bool):
             raise InputError("clearance", f"= {self.clearance!r}; expected true or false")
-        pe = self.progress_every
-        if isinstance(pe, bool) or not isinstance(pe, int) or pe < 1:
-            raise InputError("progress_every", f"= {pe!r}; expected an integer >= 1")
-        w = self.workers
-        if isinstance(w, bool) or not isinstance(w, int) or not 1 <= w <= MAX_WORKERS:
-            raise InputError("workers", f"= {w!r}; expected an integer from 1 to {MAX_WORKERS}")
-        pt = self.pair_time_limit_s
-        if pt is not None and (not _finite(pt) or pt <= 0):
-            raise InputError(
-                "pair_time_limit_s", f"= {pt!r}; expected a positive number of seconds or null"
-            )
-        tn = self.max_total_nodes
-        if tn is not None and (isinstance(tn, bool) or not isinstance(tn, int) or tn < 1):
-            raise InputError("max_total_nodes", f"= {tn!r}; expected an integer >= 1 or null")
+        limit("progress_every").check(self.progress_every)
+        limit("exact_workers").check(self.workers, "workers")
+        limit("pair_time_limit_s").check(self.pair_time_limit_s, nullable=True)
+        limit("max_total_nodes").check(self.max_total_nodes, nullable=True)
 
     def span_options(self) -> VerifyOptions:
         return VerifyOptions(
@@ -106,21 +94,30 @@ class ExactOptions:
 
 @dataclass(frozen=True)
 class DeviceLimits:
-    """Caps applied while parsing a device."""
+    """Caps applied while parsing a device (JSON or URDF); the defaults are the
+    server's (`cablespan.geometry.limits`: ``max_triangles``, ``max_links``,
+    ``max_vertices``, ``max_magnitude``, ``tessellation_m``), and
+    `cablespan.service.documents.device_limits` fills them from its `Settings`.
 
-    max_triangles: int = 200_000  # per mesh, before degenerate triangles are dropped
-    max_links: int = 64
-    max_vertices: int = 1_000_000  # per mesh
-    # Cylinders and spheres become circumscribed polyhedra (they contain the true
-    # shape) sticking out of it by at most this, metres (geometry/model/primitives.py).
-    tessellation_m: float = 1e-4
-    # Largest absolute value of any number of a device: a length in metres (vertices,
-    # after units and scale; origins; prismatic limits; primitive sizes), an angle in
-    # degrees (rpy, revolute limits, mimic offsets), a scale factor or a mimic
-    # multiplier. Far beyond any device (a million km), it keeps every derived length,
-    # area, volume and motion bound finite (the cube of 2e9 m is 8e27): a larger
-    # finite number is refused, naming its field, instead of overflowing to inf.
-    max_magnitude: float = 1e9
+    max_triangles, max_vertices : per mesh (triangles before degenerate ones are dropped)
+    max_links : per device
+    tessellation_m : cylinders and spheres become circumscribed polyhedra (they
+        contain the true shape) sticking out of it by at most this, metres
+        (geometry/model/primitives.py)
+    max_magnitude : largest absolute value of any number of a device: a length in
+        metres (vertices, after units and scale; origins; prismatic limits; primitive
+        sizes), an angle in degrees (rpy, revolute limits, mimic offsets), a scale
+        factor or a mimic multiplier. Far beyond any device (a million km), it keeps
+        every derived length, area, volume and motion bound finite (the cube of 2e9 m
+        is 8e27): a larger finite number is refused, naming its field, instead of
+        overflowing to inf.
+    """
+
+    max_triangles: int = default("max_triangles")
+    max_links: int = default("max_links")
+    max_vertices: int = default("max_vertices")
+    tessellation_m: float = default("tessellation_m")
+    max_magnitude: float = default("max_magnitude")
 
 
 @dataclass(frozen=True)
@@ -135,8 +132,8 @@ class SweptOptions:
     simplify_m : the link's hull is simplified to within this distance first
     """
 
-    step_rad: float = math.radians(15.0)
-    step_m: float = 0.01
-    step_s: float = 0.1
-    max_cells: int = 4096
-    simplify_m: float = 1e-3
+    step_rad: float = math.radians(default("swept_step_deg"))
+    step_m: float = default("swept_step_m")
+    step_s: float = default("swept_step_s")
+    max_cells: int = default("swept_max_cells")
+    simplify_m: float = default("swept_simplify_m")

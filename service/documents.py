@@ -30,6 +30,7 @@ from pathlib import Path, PurePosixPath, PureWindowsPath
 from typing import TYPE_CHECKING, Any
 
 from cablespan.geometry.errors import InputError
+from cablespan.geometry.limits import default
 from cablespan.geometry.model.robot import Robot, robot_from_dict
 from cablespan.geometry.model.workspace import Workspace, workspace_from_dict
 from cablespan.geometry.options import DeviceLimits, ExactOptions, VerifyOptions
@@ -46,7 +47,7 @@ _FLOAT_MAX_BITS = 1024
 METHODS = ("certified", "sampled")
 MODES = ("span", "exact")
 DEFAULT_METHOD = "certified"
-DEFAULT_SAMPLES = 9
+DEFAULT_SAMPLES = default("samples")
 VERIFY_DEFAULTS = VerifyOptions()
 EXACT_DEFAULTS = ExactOptions()
 SPANS_KEYS = ("robot", "workspace", "method", "samples", "tolerance_m")
@@ -75,10 +76,10 @@ VERIFY_KEYS = (
     "mount",
 )
 # Defaults of the designer's results (a request or the command line may change them).
-DEFAULT_RESOLUTION_DEG = 1.0  # admissible ranges, revolute joints
-DEFAULT_RESOLUTION_M = 1e-3  # admissible ranges, prismatic joints
-DEFAULT_PAVING_RESOLUTION_M = 0.25  # the paving's positions
-DEFAULT_PAVING_RESOLUTION_DEG = 10.0  # the paving's Euler angles
+DEFAULT_RESOLUTION_DEG = default("resolution_deg")  # admissible ranges, revolute joints
+DEFAULT_RESOLUTION_M = default("resolution_m")  # admissible ranges, prismatic joints
+DEFAULT_PAVING_RESOLUTION_M = default("paving_resolution_m")  # the paving's positions
+DEFAULT_PAVING_RESOLUTION_DEG = default("paving_resolution_deg")  # the paving's Euler angles
 # Fields named by the geometry core that have another name in a request body.
 CORE_FIELD_NAMES = {"tolerance": "tolerance_m"}
 
@@ -142,7 +143,7 @@ class PavingOptions:
     pairs: tuple[tuple[str, str], ...] | None = None
     resolution_m: float = DEFAULT_PAVING_RESOLUTION_M
     resolution_deg: float = DEFAULT_PAVING_RESOLUTION_DEG
-    max_boxes: int = 512
+    max_boxes: int = default("max_paving_boxes")
 
 
 # ------------------------------------------------------------------ JSON text
@@ -672,7 +673,8 @@ def span_method(method: Any, samples: Any, max_samples: int | None) -> tuple[str
 
 
 def enclosure_tolerance(value: Any, at_least: float) -> float:
-    """``tolerance_m`` of the spans: a positive number of metres, at least `at_least`."""
+    """``tolerance_m`` of the spans or of a verification: a positive number of metres,
+    at least `at_least` (the server's ``min_tolerance_m``, on every edge)."""
     tol = finite_number(value, "tolerance_m")
     if tol <= 0:
         raise InputError("tolerance_m", f"= {tol!r}; expected a positive number of metres")
@@ -724,11 +726,13 @@ def spans_input(body: Mapping[str, Any], settings: Settings) -> SpansInput:
 
 
 def device_limits(settings: Settings, max_triangles: int | None = None) -> DeviceLimits:
-    """The server's caps on one device (``max_triangles``: a request's lower cap)."""
+    """The server's caps on one device, JSON or URDF (``max_triangles``: a request's
+    lower cap)."""
     return DeviceLimits(
         max_triangles=settings.max_triangles if max_triangles is None else max_triangles,
         max_links=settings.max_links,
         max_vertices=settings.max_vertices,
+        max_magnitude=settings.max_magnitude,
     )
 
 

@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from cablespan.geometry.errors import BudgetExceeded, Cancelled, InputError
+from cablespan.geometry.limits import default
 from cablespan.geometry.options import ExactOptions, VerifyOptions
 from cablespan.service.documents import SpansInput, VerifyInput
 
@@ -38,9 +39,9 @@ Progress = Callable[[dict[str, Any]], None]
 _MIN_TIME_S = 1e-3
 # Exact-mode nodes per (cable, link) decision of one admissible-range cell: a cell
 # left undecided is split, so a small budget per cell is enough.
-ADMISSIBLE_CELL_NODES = 300
+ADMISSIBLE_CELL_NODES = default("admissible_cell_nodes")
 # Exact-mode nodes per decision of one paving sub-box (a box left undecided is split).
-PAVING_BOX_NODES = 2000
+PAVING_BOX_NODES = default("paving_box_nodes")
 # The verdicts whose pairs are paved when the request names no pairs: a collision, or
 # span mode's possible one.
 PAVED_VERDICTS = ("collision", "contact")

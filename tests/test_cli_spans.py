@@ -431,7 +431,10 @@ def test_bad_input_file_exits_2_with_one_line_naming_the_field(capsys, tmp_path,
         (["spans", "--workspace", "missing.json"], "--workspace: no such file: missing.json"),
         (["spans", "--samples", "x"], "argument --samples: invalid int value: 'x'"),
         (["spans", "--method", "sampled", "--samples", "0"], "--samples: = 0; expected an integer"),
-        (["spans", "--method", "sampled", "--samples", "41"], "--samples: = 41; at most 40"),
+        (
+            ["spans", "--method", "sampled", "--samples", "41"],
+            "--samples: = 41 is above this server's maximum 15",
+        ),
         (["spans", "--tolerance", "0"], "--tolerance: = 0.0; expected a positive number"),
         (["spans", "--tolerance", "nan"], "--tolerance: = nan; expected a positive number"),
         (["spans", "--method", "exact"], "argument --method: invalid choice: 'exact'"),
@@ -459,7 +462,7 @@ def test_budget_exceeded_exits_1_with_one_line(capsys, monkeypatch):
         raise BudgetExceeded("certified enclosure exceeded 5000000 nodes at tolerance 1e-300 m")
 
     monkeypatch.setattr("cablespan.service.cli.spans.spans", over_budget)
-    code, out, err = run(["spans", "--tolerance", "1e-300"], capsys)
+    code, out, err = run(["spans", "--tolerance", "1e-9"], capsys)
     assert (code, out) == (1, "")
     assert (
         err

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from cablespan.geometry.errors import BudgetExceeded, InputError
+from cablespan.geometry.limits import default, limit
 from cablespan.geometry.model.robot import Robot
 from cablespan.geometry.model.workspace import Workspace
 from cablespan.geometry.tolerances import DEFAULT, EPS, Tolerances
@@ -80,7 +81,7 @@ def enclose(
     robot: Robot,
     workspace: Workspace,
     method: str = "certified",
-    samples: int = 9,
+    samples: int = default("samples"),
     tolerances: Tolerances = DEFAULT,
     checkpoint: Callable[[], None] | None = None,
 ) -> Enclosure:
@@ -99,7 +100,7 @@ def enclose(
 def sampled_enclosure(
     robot: Robot,
     workspace: Workspace,
-    samples: int = 9,
+    samples: int = default("samples"),
     checkpoint: Callable[[], None] | None = None,
 ) -> Enclosure:
     """The paper's grid: `samples` values per workspace axis, samples⁶ poses.
@@ -109,8 +110,9 @@ def sampled_enclosure(
     if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 1:
         raise InputError("samples", f"= {samples!r}; expected an integer >= 1")
     n = int(samples)
-    if n > 40:
-        raise InputError("samples", f"= {n}; at most 40 per axis (40⁶ = 4.1e9 poses)")
+    cap = limit("samples").maximum  # 40 per axis: 40⁶ = 4.1e9 poses
+    if n > cap:
+        raise InputError("samples", f"= {n}; at most {cap:g} per axis ({cap**6:.2g} poses)")
 
     def grid(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         if n == 1:

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from cablespan.geometry.limits import default
 from cablespan.geometry.model.robot import Robot
 from cablespan.geometry.model.workspace import Workspace
 from cablespan.geometry.spans.enclosure import Enclosure, enclose
@@ -80,7 +81,7 @@ def compute_spans(
     robot: Robot,
     workspace: Workspace,
     method: str = "certified",
-    samples: int = 9,
+    samples: int = default("samples"),
     tolerances: Tolerances = DEFAULT,
     checkpoint: Callable[[], None] | None = None,
 ) -> SpanSet:

@@ -1,6 +1,11 @@
 """Command-line arguments shared by the subcommands: the robot, the workspace, the
 span method, and reading the files they name into core values (through
-`cablespan.service.documents`, the same parsing as the HTTP bodies)."""
+`cablespan.service.documents`, the same parsing as the HTTP bodies).
+
+Every numeric option's default and the bounds its ``--help`` states come from the
+table of limits (`cablespan.geometry.limits`, `option_help`); the caps themselves
+are the server's `Settings` (`get_settings`, ``CABLESPAN_<NAME>``), applied by the
+same validators as HTTP, so the command line refuses what a server refuses."""
 
 from __future__ import annotations
 
@@ -12,6 +17,7 @@ from typing import Any
 
 import numpy as np
 from cablespan.geometry.errors import InputError
+from cablespan.geometry.limits import Limit, limit
 from cablespan.geometry.model.robot import Robot
 from cablespan.geometry.model.workspace import Workspace
 from cablespan.service.documents import (
@@ -20,6 +26,7 @@ from cablespan.service.documents import (
     default_robot_dict,
     parse_json,
     robot_document,
+    span_method,
     workspace_and_notes,
 )
 from cablespan.service.settings import get_settings
@@ -60,6 +67,36 @@ def add_robot_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+# How --help says a unit after a value.
+_HELP_UNITS = {"m": " m", "s": " s", "°": "°"}
+
+
+def _value(value: float, entry: Limit) -> str:
+    return f"{value:g}{_HELP_UNITS.get(entry.unit, '')}"
+
+
+def option_help(name: str, text: str) -> str:
+    """`text` followed by the default and the valid range of the table's entry
+    `name`, the server's bounds read from `get_settings` (``(default 9; at most
+    15)``)."""
+    entry, settings = limit(name), get_settings()
+    if entry.default is None:
+        parts = [f"default: {entry.default_text or 'none'}"]
+    else:
+        parts = [f"default {_value(entry.default, entry)}"]
+    if entry.at_least is not None:
+        parts.append(f"at least {_value(getattr(settings, entry.at_least), entry)}")
+    elif entry.exclusive_minimum is not None:
+        parts.append(f"above {_value(entry.exclusive_minimum, entry)}")
+    elif entry.minimum is not None and entry.minimum != 1:
+        parts.append(f"at least {_value(entry.minimum, entry)}")
+    if entry.at_most is not None:
+        parts.append(f"at most {_value(getattr(settings, entry.at_most), entry)}")
+    elif entry.maximum is not None:
+        parts.append(f"at most {_value(entry.maximum, entry)}")
+    return f"{text} ({'; '.join(parts)})"
+
+
 def add_span_method_arguments(parser: argparse.ArgumentParser) -> None:
     """--method and --samples: how the spans are computed (shared by subcommands)."""
     parser.add_argument(
@@ -73,9 +110,17 @@ def add_span_method_arguments(parser: argparse.ArgumentParser) -> None:
         "--samples",
         metavar="N",
         type=int,
-        default=9,
-        help="grid values per workspace axis for --method sampled (default 9)",
+        default=limit("samples").default,
+        help=option_help("samples", "grid values per workspace axis for --method sampled"),
     )
+
+
+def span_method_arguments(args: argparse.Namespace) -> tuple[str, int]:
+    """--method and --samples, held to the server's ``max_samples`` (as HTTP)."""
+    try:
+        return span_method(args.method, args.samples, get_settings().max_samples)
+    except InputError as exc:
+        raise InputError(f"--{exc.field}", exc.message) from None
 
 
 def read_text(path: Path, option: str) -> str:
@@ -99,7 +144,8 @@ def load_robot_and_workspace(
     their choice makes (a workspace read from CASPR's q_min/q_max). A robot file that
     has no workspace of its own, without --workspace, is an error naming
     ``--workspace``."""
-    cap = get_settings().max_magnitude
+    settings = get_settings()
+    cap, max_cables = settings.max_magnitude, settings.max_cables
     robot_data: dict[str, Any] | None = None
     caspr_options = [
         option
@@ -111,13 +157,17 @@ def load_robot_and_workspace(
         raise InputError(caspr_options[0], "only applies to a CASPR --robot FILE_cables.xml")
     if args.robot is None:
         robot_data = default_robot_dict()
-        robot = robot_document(robot_data, max_magnitude=cap)
+        robot = robot_document(robot_data, max_cables=max_cables, max_magnitude=cap)
     elif is_xml:
         robot = _caspr_robot(args.robot, args.bodies, args.cable_set, cap)
+        if robot.n_cables > max_cables:
+            raise InputError(
+                "--robot", f"has {robot.n_cables} cables; at most {max_cables} allowed"
+            )
         robot_data = caspr_document(robot)
     else:
         robot_data = parse_json(read_text(args.robot, "--robot"), str(args.robot))
-        robot = robot_document(robot_data, max_magnitude=cap)
+        robot = robot_document(robot_data, max_cables=max_cables, max_magnitude=cap)
     radius = getattr(args, "cable_radius", None)
     if radius is not None:
         if not math.isfinite(radius) or radius < 0:

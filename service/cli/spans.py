@@ -11,15 +11,19 @@ import time
 from pathlib import Path
 
 from cablespan.geometry.errors import InputError
+from cablespan.geometry.limits import limit
 from cablespan.geometry.spans.span_set import SpanSet
 from cablespan.geometry.tolerances import DEFAULT
 from cablespan.service.cli.arguments import (
     add_robot_arguments,
     add_span_method_arguments,
     load_robot_and_workspace,
+    option_help,
+    span_method_arguments,
 )
 from cablespan.service.cli.remote import add_remote_arguments, remote_spans
 from cablespan.service.documents import SpansInput
+from cablespan.service.settings import get_settings
 from cablespan.service.usecases import spans, spans_json
 
 MESH_FORMATS = ("stl", "obj", "glb")
@@ -42,7 +46,7 @@ def add_spans_command(subparsers: argparse._SubParsersAction) -> None:
         metavar="METRES",
         type=float,
         default=DEFAULT.enclosure_m,
-        help=f"certified stopping gap in metres (default {DEFAULT.enclosure_m:g})",
+        help=option_help("span_tolerance_m", "certified stopping gap in metres"),
     )
     parser.add_argument("--json", action="store_true", help="print the machine JSON format")
     parser.add_argument(
@@ -77,8 +81,15 @@ def run_spans(args: argparse.Namespace) -> int:
         raise InputError("--format", "needs --export DIR")
     if args.units not in UNIT_NAMES:
         raise InputError("--units", f"= {args.units!r}; expected one of {list(UNIT_NAMES)}")
+    settings = get_settings()  # the same caps as a server's
+    method, samples = span_method_arguments(args)
+    tolerance = limit("span_tolerance_m").check(
+        args.tolerance, "--tolerance", at_least=settings.min_tolerance_m
+    )
     robot, workspace, notes = load_robot_and_workspace(args)
-    tolerances = dataclasses.replace(DEFAULT, enclosure_m=args.tolerance)
+    tolerances = dataclasses.replace(
+        DEFAULT, enclosure_m=tolerance, enclosure_max_nodes=settings.enclosure_max_nodes
+    )
     started = time.perf_counter()
     if args.server:
         if args.export is not None:
@@ -86,7 +97,7 @@ def run_spans(args: argparse.Namespace) -> int:
         data = remote_spans(args, robot, workspace, args.tolerance)
         data = {**data, "notes": [*notes, *data.get("notes", [])]}
     else:
-        inp = SpansInput(robot, workspace, args.method, args.samples, tolerances, notes)
+        inp = SpansInput(robot, workspace, method, samples, tolerances, notes)
         span_set = spans(inp)
         data = spans_json(inp, span_set)
     elapsed_s = time.perf_counter() - started

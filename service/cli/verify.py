@@ -13,6 +13,7 @@ file's directory; absolute paths and paths leaving that directory are refused.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import sys
@@ -21,12 +22,15 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from cablespan.geometry.errors import InputError
-from cablespan.geometry.options import MAX_WORKERS, DeviceLimits, VerifyOptions
+from cablespan.geometry.options import MAX_WORKERS, VerifyOptions
+from cablespan.geometry.tolerances import DEFAULT
 from cablespan.service.cli.arguments import (
     add_robot_arguments,
     add_span_method_arguments,
     load_robot_and_workspace,
+    option_help,
     read_text,
+    span_method_arguments,
 )
 from cablespan.service.cli.remote import add_remote_arguments
 from cablespan.service.documents import (
@@ -41,14 +45,17 @@ from cablespan.service.documents import (
     check_mode,
     default_device_dict,
     default_device_mesh,
+    device_limits,
     directory_resolver,
+    enclosure_tolerance,
+    nonnegative_number,
     parse_device,
     parse_json,
     parse_urdf_device,
     paving_options,
     positive_int,
     resolution,
-    verify_options,
+    time_limit,
 )
 from cablespan.service.documents import VERIFY_DEFAULTS as DEFAULTS
 from cablespan.service.settings import get_settings
@@ -139,16 +146,18 @@ def add_verify_command(subparsers: argparse._SubParsersAction) -> None:
         metavar="DEG",
         type=float,
         default=DEFAULT_RESOLUTION_DEG,
-        help="admissible ranges: width of the smallest cell of a revolute joint (default "
-        f"{DEFAULT_RESOLUTION_DEG:g})",
+        help=option_help(
+            "resolution_deg", "admissible ranges: width of the smallest cell of a revolute joint"
+        ),
     )
     parser.add_argument(
         "--resolution-m",
         metavar="METRES",
         type=float,
         default=DEFAULT_RESOLUTION_M,
-        help="admissible ranges: width of the smallest cell of a prismatic joint (default "
-        f"{DEFAULT_RESOLUTION_M:g})",
+        help=option_help(
+            "resolution_m", "admissible ranges: width of the smallest cell of a prismatic joint"
+        ),
     )
     parser.add_argument(
         "--paving",
@@ -168,16 +177,19 @@ def add_verify_command(subparsers: argparse._SubParsersAction) -> None:
         metavar="METRES",
         type=float,
         default=DEFAULT_PAVING_RESOLUTION_M,
-        help="paving: widest undecided or collision box along a position axis (default "
-        f"{DEFAULT_PAVING_RESOLUTION_M:g})",
+        help=option_help(
+            "paving_resolution_m", "paving: widest undecided or collision box along a position axis"
+        ),
     )
     parser.add_argument(
         "--paving-resolution-deg",
         metavar="DEG",
         type=float,
         default=DEFAULT_PAVING_RESOLUTION_DEG,
-        help="paving: widest undecided or collision box along an Euler angle (default "
-        f"{DEFAULT_PAVING_RESOLUTION_DEG:g})",
+        help=option_help(
+            "paving_resolution_deg",
+            "paving: widest undecided or collision box along an Euler angle",
+        ),
     )
     add_span_method_arguments(parser)
     parser.add_argument(
@@ -185,35 +197,35 @@ def add_verify_command(subparsers: argparse._SubParsersAction) -> None:
         metavar="METRES",
         type=float,
         default=DEFAULTS.tolerance_m,
-        help=f"width of each certified interval (default {DEFAULTS.tolerance_m:g})",
+        help=option_help("tolerance_m", "width of each certified interval in metres"),
     )
     parser.add_argument(
         "--margin",
         metavar="METRES",
         type=float,
         default=DEFAULTS.safety_margin_m,
-        help="safety margin added to each cable radius (default 0)",
+        help=option_help("safety_margin_m", "safety margin added to each cable radius, metres"),
     )
     parser.add_argument(
         "--max-nodes",
         metavar="N",
         type=int,
         default=DEFAULTS.max_nodes,
-        help=f"sub-boxes per (cable, link) pair before 'undecided' (default {DEFAULTS.max_nodes})",
+        help=option_help("span_max_nodes", "sub-boxes per (cable, link) pair before 'undecided'"),
     )
     parser.add_argument(
         "--time-limit",
         metavar="S",
         type=float,
         default=DEFAULTS.time_limit_s,
-        help=f"wall-clock budget of the verification, seconds (default {DEFAULTS.time_limit_s:g})",
+        help=option_help("time_limit_s", "wall-clock budget of the verification, seconds"),
     )
     parser.add_argument(
         "--max-triangles",
         metavar="N",
         type=int,
-        default=DeviceLimits().max_triangles,
-        help=f"triangle cap per mesh (default {DeviceLimits().max_triangles})",
+        default=None,
+        help=option_help("request_max_triangles", "triangle cap per mesh"),
     )
     parser.add_argument(
         "--mode",
@@ -233,16 +245,18 @@ def add_verify_command(subparsers: argparse._SubParsersAction) -> None:
         metavar="N",
         type=int,
         default=EXACT_DEFAULTS.max_nodes,
-        help=f"exact mode: nodes per pair before 'undecided' (default {EXACT_DEFAULTS.max_nodes})",
+        help=option_help("exact_max_nodes", "exact mode: nodes per pair before 'undecided'"),
     )
     parser.add_argument(
         "--exact-workers",
         metavar="N",
         type=int,
         default=EXACT_DEFAULTS.workers,
-        help="exact mode: pairs searched at once in N forked processes, with the same "
-        f"results as one (default {EXACT_DEFAULTS.workers}; 2 uses both cores of a "
-        "2-core machine); local runs only",
+        help=option_help(
+            "exact_workers",
+            "exact mode: pairs searched at once in N forked processes, with the same results "
+            "as one (2 uses both cores of a 2-core machine); local runs only",
+        ),
     )
     parser.add_argument("--json", action="store_true", help="print the machine JSON format")
     parser.add_argument(
@@ -277,14 +291,24 @@ def add_verify_command(subparsers: argparse._SubParsersAction) -> None:
 
 def run_verify(args: argparse.Namespace) -> int:
     started = time.perf_counter()
+    settings = get_settings()  # the same caps as a server's (CABLESPAN_<NAME>)
     try:
-        options = verify_options(args.tolerance, args.margin, args.max_nodes, args.time_limit)
-        limits = DeviceLimits(max_triangles=positive_int(args.max_triangles, "max_triangles"))
-        exact_nodes = positive_int(args.exact_max_nodes, "exact_max_nodes")
+        options = VerifyOptions(
+            tolerance_m=enclosure_tolerance(args.tolerance, settings.min_tolerance_m),
+            safety_margin_m=nonnegative_number(args.margin, "safety_margin_m"),
+            max_nodes=positive_int(args.max_nodes, "max_nodes", settings.max_nodes),
+            time_limit_s=time_limit(args.time_limit, settings.max_time_limit_s),
+        )
+        max_triangles = args.max_triangles
+        if max_triangles is not None:
+            max_triangles = positive_int(max_triangles, "max_triangles", settings.max_triangles)
+        limits = device_limits(settings, max_triangles)
+        exact_nodes = positive_int(args.exact_max_nodes, "exact_max_nodes", settings.max_nodes)
         exact_workers = positive_int(args.exact_workers, "exact_workers", MAX_WORKERS)
     except InputError as exc:
         raise InputError(OPTION_NAMES.get(exc.field, exc.field), exc.message) from None
     check_swept_units(args)
+    method, samples = span_method_arguments(args)
     robot, workspace, notes = load_robot_and_workspace(args)
     if args.device is not None and args.device.suffix.lower() == ".urdf":
         mesh_dir = args.mesh_dir if args.mesh_dir is not None else args.device.parent
@@ -299,6 +323,7 @@ def run_verify(args: argparse.Namespace) -> int:
             limits,
             str(args.device),
             mount,
+            settings.max_joints,
         )
     else:
         if args.device is None:
@@ -306,16 +331,23 @@ def run_verify(args: argparse.Namespace) -> int:
         else:
             data = parse_json(read_text(args.device, "--device"), str(args.device))
             resolve = directory_resolver(args.device.parent)
-        cap = get_settings().max_magnitude
-        entry = parse_device(data, resolve, limits, "device", max_magnitude=cap)
+        entry = parse_device(
+            data,
+            resolve,
+            limits,
+            "device",
+            settings.max_joints,
+            settings.max_keyframes,
+            settings.max_magnitude,
+        )
     mode = getattr(args, "mode", "span")
     try:
-        check_mode(mode, args.method)
+        check_mode(mode, method)
     except InputError as exc:
         raise InputError(OPTION_NAMES.get(exc.field, exc.field), exc.message) from None
-    settings = get_settings()  # the resolutions' minimums and the paving's box cap
+    tolerances = dataclasses.replace(DEFAULT, enclosure_max_nodes=settings.enclosure_max_nodes)
     inp = VerifyInput(
-        spans=SpansInput(robot, workspace, args.method, args.samples, notes=notes),
+        spans=SpansInput(robot, workspace, method, samples, tolerances, notes),
         devices=(entry,),
         options=options,
         mode=mode,

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from typing import Annotated, Any, Literal
 
 from cablespan.geometry.errors import InputError
+from cablespan.geometry.limits import default
 from cablespan.geometry.model.euler import SEQUENCES
 from cablespan.geometry.spans.polyhedron import CASES, FACE_NAMES
 from cablespan.service import documents
@@ -567,10 +568,6 @@ def _int(field: str, at_most: int):
     return BeforeValidator(lambda v: documents.positive_int(v, field, at_most))
 
 
-def _positive(field: str):
-    return BeforeValidator(lambda v: documents.positive_number(v, field))
-
-
 def _nonnegative(field: str):
     return BeforeValidator(lambda v: documents.nonnegative_number(v, field))
 
@@ -621,8 +618,8 @@ def request_models(settings: Settings) -> RequestModels:
     ]
     ToleranceMField = Annotated[
         float,
-        Field(gt=0, description="Width of each [lower, upper], metres."),
-        _positive("tolerance_m"),
+        Field(ge=settings.min_tolerance_m, description="Width of each [lower, upper], metres."),
+        BeforeValidator(lambda v: documents.enclosure_tolerance(v, settings.min_tolerance_m)),
     ]
     SafetyMarginMField = Annotated[
         float,
@@ -700,7 +697,7 @@ def request_models(settings: Settings) -> RequestModels:
         workspace: Any = _document(_WORKSPACE)
         method: MethodType = "certified"
         samples: SamplesType = documents.DEFAULT_SAMPLES
-        tolerance_m: SpanToleranceField = 1e-6
+        tolerance_m: SpanToleranceField = default("span_tolerance_m")
 
     class VerifyRequest(BaseModel):
         """Body of ``POST /v1/verify`` (or its multipart field ``request``).
