@@ -62,6 +62,7 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 from cablespan.geometry.errors import BudgetExceeded, CablespanError, Cancelled
+from cablespan.geometry.limits import default
 
 # A running task whose worker has not stopped this long after its cancel flag was set
 # is killed (SIGKILL) and the worker replaced.
@@ -75,7 +76,7 @@ PROGRESS_INTERVAL_S = 0.05
 # A worker that dies before it is ready is replaced after this delay, not at once.
 RESPAWN_DELAY_S = 1.0
 # Prepared geometry entries each worker keeps (parsed devices, link hulls, span sets).
-PREPARED_CACHE_SIZE = 32
+PREPARED_CACHE_SIZE = default("prepared_cache_size")
 # Kinds of task and the function that runs each, resolved in the worker.
 DEFAULT_KINDS: Mapping[str, str] = {
     "verify": "cablespan.service.tasks:verify_task",
@@ -400,7 +401,7 @@ class LocalProcessExecutor:
     def __init__(
         self,
         workers: int | None = None,
-        queue_size: int = 64,
+        queue_size: int = default("queue_size"),
         *,
         kinds: Mapping[str, str] | None = None,
         prepared_cache_size: int = PREPARED_CACHE_SIZE,

@@ -37,8 +37,10 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
+from cablespan.geometry.limits import default
+
 DATABASE_FILE = "cablespan.sqlite3"
-BUSY_TIMEOUT_MS = 10_000
+BUSY_TIMEOUT_MS = round(1000 * default("db_busy_timeout_s"))
 LOCAL_TENANT = "local"  # the tenant of every request when authentication is off
 KEY_PREFIX = "cs_"
 JOB_STATES = ("queued", "running", "succeeded", "failed", "cancelled")

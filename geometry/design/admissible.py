@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 from cablespan.geometry.errors import InputError
 from cablespan.geometry.exact.search import ExactOptions, verify_exact
+from cablespan.geometry.limits import default
 from cablespan.geometry.model.device import Device
 from cablespan.geometry.model.sweep import JointSweep
 from cablespan.geometry.spans.span_set import SpanSet
@@ -82,7 +83,7 @@ def admissible_ranges(
     resolution_rad: float,
     resolution_m: float,
     options: ExactOptions | None = None,
-    time_limit_s: float = 60.0,
+    time_limit_s: float = default("time_limit_s"),
     links: tuple[str, ...] | None = None,
 ) -> tuple[Admissibility, ...]:
     """Admissible ranges of every (link, joint coordinate moving it).

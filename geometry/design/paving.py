@@ -31,6 +31,7 @@ import numpy as np
 from cablespan.geometry.design.admissible import single_link_device
 from cablespan.geometry.errors import InputError
 from cablespan.geometry.exact.search import ExactOptions, verify_exact
+from cablespan.geometry.limits import default
 from cablespan.geometry.model.robot import Robot
 from cablespan.geometry.model.sweep import JointSweep, Sweep
 from cablespan.geometry.model.workspace import Workspace
@@ -87,8 +88,8 @@ def pave(
     resolution_m: float,
     resolution_rad: float,
     options: ExactOptions | None = None,
-    max_boxes: int = 512,
-    time_limit_s: float = 60.0,
+    max_boxes: int = default("max_paving_boxes"),
+    time_limit_s: float = default("time_limit_s"),
 ) -> Paving:
     """The paving of ``workspace`` for the pair (``cable``, ``link``)."""
     if cable not in robot.names:
@@ -102,7 +103,7 @@ def pave(
     ):
         if not (np.isfinite(value) and value > 0):
             raise InputError(field, f"= {value!r}; expected a positive number")
-    options = options or ExactOptions(max_nodes=2000)
+    options = options or ExactOptions(max_nodes=default("paving_box_nodes"))
     deadline = time.perf_counter() + time_limit_s
     sub_robot = one_cable(robot, robot.names.index(cable))
     device = single_link_device(sweep.device, names.index(link))
