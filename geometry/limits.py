@@ -219,7 +219,7 @@ def _default_text(entry: Limit) -> str:
     text = _number(value)
     if value is None or not unit or text.endswith("MiB"):
         return text
-    return f"{text} {unit}"
+    return f"{text}°" if unit == "°" else f"{text} {unit}"
 
 
 def _setting(name, default, unit, doc, group, **kw) -> Limit:
@@ -607,12 +607,13 @@ LIMITS: tuple[Limit, ...] = (
         "request_max_triangles",
         None,
         "",
-        "Triangle cap per mesh of one verification (none: the server's max_triangles).",
+        "Triangle cap per mesh of one verification.",
         integer=True,
         minimum=1,
         at_most="max_triangles",
         field="max_triangles",
         option="--max-triangles",
+        default_text="the setting `max_triangles`",
     ),
     _option(
         "admissible_cell_nodes",
@@ -721,7 +722,7 @@ def markdown_table(table: tuple[Limit, ...] = LIMITS) -> str:
                 "|---|---|---|---|---|---|",
             ]
             for e in entries:
-                option = f"`{e.option}`" if e.option else "library only"
+                option = f"`{e.option}`" if e.option else "none"
                 lines.append(
                     f"| `{e.name}` | `{e.key}` | {option} | {_default_text(e)} | "
                     f"{e.range_text()} | {e.doc} |"

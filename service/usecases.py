@@ -424,7 +424,7 @@ def _exact_result(
 def admissible_report(
     inp: VerifyInput,
     resolution_deg: float,
-    resolution_m: float = 1e-3,
+    resolution_m: float = default("resolution_m"),
     links: tuple[str, ...] | None = None,
     budget: Budget | None = None,
     span_set: SpanSet | None = None,

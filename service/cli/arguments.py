@@ -81,7 +81,7 @@ def option_help(name: str, text: str) -> str:
     15)``)."""
     entry, settings = limit(name), get_settings()
     if entry.default is None:
-        parts = [f"default: {entry.default_text or 'none'}"]
+        parts = [f"default: {(entry.default_text or 'none').replace('`', '')}"]
     else:
         parts = [f"default {_value(entry.default, entry)}"]
     if entry.at_least is not None:
