@@ -177,6 +177,8 @@ class Limit:
             return "one of " + ", ".join(f"`{c}`" for c in self.choices)
         if self.kind == "flag":
             return "`true` or `false`"
+        if self.kind == "path":
+            return "a directory"
         parts = []
         if self.minimum is not None:
             parts.append(f">= {_number(self.minimum)}")

@@ -115,10 +115,16 @@ def add_span_method_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def local_cap(args: argparse.Namespace, name: str) -> Any:
+    """The setting `name` (``max_nodes`` ...) of this machine's `Settings` for a local
+    run, None for a ``--server`` run: the server applies its own caps."""
+    return None if getattr(args, "server", None) else getattr(get_settings(), name)
+
+
 def span_method_arguments(args: argparse.Namespace) -> tuple[str, int]:
-    """--method and --samples, held to the server's ``max_samples`` (as HTTP)."""
+    """--method and --samples, held to ``max_samples`` (as HTTP; `local_cap`)."""
     try:
-        return span_method(args.method, args.samples, get_settings().max_samples)
+        return span_method(args.method, args.samples, local_cap(args, "max_samples"))
     except InputError as exc:
         raise InputError(f"--{exc.field}", exc.message) from None
 
@@ -144,8 +150,7 @@ def load_robot_and_workspace(
     their choice makes (a workspace read from CASPR's q_min/q_max). A robot file that
     has no workspace of its own, without --workspace, is an error naming
     ``--workspace``."""
-    settings = get_settings()
-    cap, max_cables = settings.max_magnitude, settings.max_cables
+    cap, max_cables = get_settings().max_magnitude, local_cap(args, "max_cables")
     robot_data: dict[str, Any] | None = None
     caspr_options = [
         option
@@ -160,7 +165,7 @@ def load_robot_and_workspace(
         robot = robot_document(robot_data, max_cables=max_cables, max_magnitude=cap)
     elif is_xml:
         robot = _caspr_robot(args.robot, args.bodies, args.cable_set, cap)
-        if robot.n_cables > max_cables:
+        if max_cables is not None and robot.n_cables > max_cables:
             raise InputError(
                 "--robot", f"has {robot.n_cables} cables; at most {max_cables} allowed"
             )

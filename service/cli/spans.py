@@ -18,6 +18,7 @@ from cablespan.service.cli.arguments import (
     add_robot_arguments,
     add_span_method_arguments,
     load_robot_and_workspace,
+    local_cap,
     option_help,
     span_method_arguments,
 )
@@ -84,7 +85,7 @@ def run_spans(args: argparse.Namespace) -> int:
     settings = get_settings()  # the same caps as a server's
     method, samples = span_method_arguments(args)
     tolerance = limit("span_tolerance_m").check(
-        args.tolerance, "--tolerance", at_least=settings.min_tolerance_m
+        args.tolerance, "--tolerance", at_least=local_cap(args, "min_tolerance_m")
     )
     robot, workspace, notes = load_robot_and_workspace(args)
     tolerances = dataclasses.replace(

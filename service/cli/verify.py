@@ -28,6 +28,7 @@ from cablespan.service.cli.arguments import (
     add_robot_arguments,
     add_span_method_arguments,
     load_robot_and_workspace,
+    local_cap,
     option_help,
     read_text,
     span_method_arguments,
@@ -292,18 +293,25 @@ def add_verify_command(subparsers: argparse._SubParsersAction) -> None:
 def run_verify(args: argparse.Namespace) -> int:
     started = time.perf_counter()
     settings = get_settings()  # the same caps as a server's (CABLESPAN_<NAME>)
+    max_nodes = local_cap(args, "max_nodes")
     try:
         options = VerifyOptions(
-            tolerance_m=enclosure_tolerance(args.tolerance, settings.min_tolerance_m),
+            tolerance_m=enclosure_tolerance(
+                args.tolerance, local_cap(args, "min_tolerance_m") or 0.0
+            ),
             safety_margin_m=nonnegative_number(args.margin, "safety_margin_m"),
-            max_nodes=positive_int(args.max_nodes, "max_nodes", settings.max_nodes),
-            time_limit_s=time_limit(args.time_limit, settings.max_time_limit_s),
+            max_nodes=positive_int(args.max_nodes, "max_nodes", max_nodes),
+            time_limit_s=time_limit(
+                args.time_limit, local_cap(args, "max_time_limit_s") or math.inf
+            ),
         )
         max_triangles = args.max_triangles
         if max_triangles is not None:
-            max_triangles = positive_int(max_triangles, "max_triangles", settings.max_triangles)
+            max_triangles = positive_int(
+                max_triangles, "max_triangles", local_cap(args, "max_triangles")
+            )
         limits = device_limits(settings, max_triangles)
-        exact_nodes = positive_int(args.exact_max_nodes, "exact_max_nodes", settings.max_nodes)
+        exact_nodes = positive_int(args.exact_max_nodes, "exact_max_nodes", max_nodes)
         exact_workers = positive_int(args.exact_workers, "exact_workers", MAX_WORKERS)
     except InputError as exc:
         raise InputError(OPTION_NAMES.get(exc.field, exc.field), exc.message) from None
@@ -323,7 +331,7 @@ def run_verify(args: argparse.Namespace) -> int:
             limits,
             str(args.device),
             mount,
-            settings.max_joints,
+            local_cap(args, "max_joints"),
         )
     else:
         if args.device is None:
@@ -336,8 +344,8 @@ def run_verify(args: argparse.Namespace) -> int:
             resolve,
             limits,
             "device",
-            settings.max_joints,
-            settings.max_keyframes,
+            local_cap(args, "max_joints"),
+            local_cap(args, "max_keyframes"),
             settings.max_magnitude,
         )
     mode = getattr(args, "mode", "span")
