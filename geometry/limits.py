@@ -1,6 +1,6 @@
 """Every limit and default of cablespan, in one table (`LIMITS`).
 
-Each entry is one number a user can meet: a cap of the server (``setting``: read
+Each entry is one value a user can meet: a cap of the server (``setting``: read
 from the environment variable ``CABLESPAN_<NAME>`` by `cablespan.service.settings`),
 or an option of a computation with its default and its valid range (a request's
 field, a command-line option and a field of the option dataclasses of
@@ -96,15 +96,25 @@ class Limit:
     def python_type(self) -> type:
         return int if self.integer else float
 
-    def bounds(self) -> dict[str, float]:
-        """The entry's own range as JSON Schema / pydantic keywords (ge, gt, le)."""
+    def bounds(
+        self, at_least: float | None = None, at_most: float | None = None
+    ) -> dict[str, float]:
+        """The valid range as pydantic / JSON Schema keywords (ge, gt, le): the entry's
+        own, narrowed by the server's `at_least` and `at_most` (the values of the
+        settings named by ``self.at_least`` and ``self.at_most``) when given."""
         out: dict[str, float] = {}
-        if self.minimum is not None:
-            out["ge"] = self.minimum
-        if self.exclusive_minimum is not None:
+        low = self.minimum
+        if at_least is not None:
+            low = at_least if low is None else max(low, at_least)
+        if low is not None:
+            out["ge"] = low
+        if self.exclusive_minimum is not None and (low is None or low <= self.exclusive_minimum):
             out["gt"] = self.exclusive_minimum
-        if self.maximum is not None:
-            out["le"] = self.maximum
+        high = self.maximum
+        if at_most is not None:
+            high = at_most if high is None else min(high, at_most)
+        if high is not None:
+            out["le"] = high
         return out
 
     def check(

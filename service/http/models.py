@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from typing import Annotated, Any, Literal
 
 from cablespan.geometry.errors import InputError
-from cablespan.geometry.limits import default
+from cablespan.geometry.limits import default, limit
 from cablespan.geometry.model.euler import SEQUENCES
 from cablespan.geometry.spans.polyhedron import CASES, FACE_NAMES
 from cablespan.service import documents
@@ -589,7 +589,10 @@ def request_models(settings: Settings) -> RequestModels:
     samples_cap = settings.max_samples
     SamplesType = Annotated[
         int,
-        Field(ge=1, le=samples_cap, description="Grid values per axis (sampled only)."),
+        Field(
+            **limit("samples").bounds(at_most=samples_cap),
+            description="Grid values per axis (sampled only).",
+        ),
         BeforeValidator(lambda v: documents.span_method("certified", v, samples_cap)[1]),
     ]
     MethodType = Annotated[
@@ -605,7 +608,7 @@ def request_models(settings: Settings) -> RequestModels:
     SpanToleranceField = Annotated[
         float,
         Field(
-            ge=settings.min_tolerance_m,
+            **limit("span_tolerance_m").bounds(at_least=settings.min_tolerance_m),
             description="Branch-and-bound stopping gap, metres (certified only).",
         ),
         BeforeValidator(lambda v: documents.enclosure_tolerance(v, settings.min_tolerance_m)),
@@ -618,31 +621,39 @@ def request_models(settings: Settings) -> RequestModels:
     ]
     ToleranceMField = Annotated[
         float,
-        Field(ge=settings.min_tolerance_m, description="Width of each [lower, upper], metres."),
+        Field(
+            **limit("tolerance_m").bounds(at_least=settings.min_tolerance_m),
+            description="Width of each [lower, upper], metres.",
+        ),
         BeforeValidator(lambda v: documents.enclosure_tolerance(v, settings.min_tolerance_m)),
     ]
     SafetyMarginMField = Annotated[
         float,
-        Field(ge=0, description="Added to each cable radius."),
+        Field(**limit("safety_margin_m").bounds(), description="Added to each cable radius."),
         _nonnegative("safety_margin_m"),
     ]
     MaxNodesField = Annotated[
         int,
-        Field(ge=1, le=settings.max_nodes, description="Sub-boxes per (cable, link) pair."),
+        Field(
+            **limit("span_max_nodes").bounds(at_most=settings.max_nodes),
+            description="Sub-boxes per (cable, link) pair.",
+        ),
         _int("max_nodes", settings.max_nodes),
     ]
     TimeLimitSField = Annotated[
         float,
         Field(
-            gt=0,
-            le=settings.max_time_limit_s,
+            **limit("time_limit_s").bounds(at_most=settings.max_time_limit_s),
             description="Budget of the whole request (spans included), seconds.",
         ),
         BeforeValidator(lambda v: documents.time_limit(v, settings.max_time_limit_s)),
     ]
     MaxTrianglesField = Annotated[
         int,
-        Field(ge=1, le=settings.max_triangles, description="Triangle cap per mesh."),
+        Field(
+            **limit("request_max_triangles").bounds(at_most=settings.max_triangles),
+            description="Triangle cap per mesh.",
+        ),
         _int("max_triangles", settings.max_triangles),
     ]
     ModeField = Annotated[
@@ -667,8 +678,7 @@ def request_models(settings: Settings) -> RequestModels:
     ExactMaxNodesField = Annotated[
         int,
         Field(
-            ge=1,
-            le=settings.max_nodes,
+            **limit("exact_max_nodes").bounds(at_most=settings.max_nodes),
             description="Exact mode: branch-and-bound nodes per (cable, link) pair.",
         ),
         _int("exact_max_nodes", settings.max_nodes),
@@ -778,12 +788,12 @@ def request_models(settings: Settings) -> RequestModels:
         )
         resolution_deg: float = Field(
             documents.DEFAULT_RESOLUTION_DEG,
-            ge=settings.min_resolution_deg,
+            **limit("resolution_deg").bounds(at_least=settings.min_resolution_deg),
             description="Admissible ranges: smallest cell of a revolute joint, degrees.",
         )
         resolution_m: float = Field(
             documents.DEFAULT_RESOLUTION_M,
-            ge=settings.min_resolution_m,
+            **limit("resolution_m").bounds(at_least=settings.min_resolution_m),
             description="Admissible ranges: smallest cell of a prismatic joint, metres.",
         )
         admissible_links: list[str] | None = Field(
@@ -801,13 +811,13 @@ def request_models(settings: Settings) -> RequestModels:
         )
         paving_resolution_m: float = Field(
             documents.DEFAULT_PAVING_RESOLUTION_M,
-            ge=settings.min_resolution_m,
+            **limit("paving_resolution_m").bounds(at_least=settings.min_resolution_m),
             description="Paving: widest undecided or collision sub-box along a position axis, "
             "metres.",
         )
         paving_resolution_deg: float = Field(
             documents.DEFAULT_PAVING_RESOLUTION_DEG,
-            ge=settings.min_resolution_deg,
+            **limit("paving_resolution_deg").bounds(at_least=settings.min_resolution_deg),
             description="Paving: widest undecided or collision sub-box along an Euler angle, "
             "degrees.",
         )
