@@ -319,3 +319,44 @@ def test_cli_applies_the_servers_caps(capsys):
         out, err = capsys.readouterr()
         assert (code, out) == (2, ""), argv
         assert err.startswith(f"cablespan: error: {option}: "), err
+
+
+def test_bounds_narrow_the_entrys_range_by_the_servers():
+    assert limit("samples").bounds() == {"ge": 1, "le": 40}
+    assert limit("samples").bounds(at_most=15) == {"ge": 1, "le": 15}
+    assert limit("tolerance_m").bounds() == {"gt": 0}
+    assert limit("tolerance_m").bounds(at_least=1e-9) == {"ge": 1e-9}
+    assert limit("time_limit_s").bounds(at_most=120.0) == {"gt": 0, "le": 120.0}
+
+
+SCHEMA_WORDS = {"ge": "minimum", "gt": "exclusiveMinimum", "le": "maximum"}
+
+
+def test_every_request_field_of_the_table_has_its_default_and_range_in_openapi():
+    settings = Settings(max_nodes=1234, min_tolerance_m=1e-7, max_samples=11)
+    schemas = create_app(settings).openapi()["components"]["schemas"]
+    requests = {
+        "SpansRequest": {"samples", "span_tolerance_m"},
+        "VerifyRequest": {e.name for e in limits.OPTIONS} - {"span_tolerance_m"},
+        "VerificationRequest": {e.name for e in limits.OPTIONS} - {"span_tolerance_m"},
+    }
+    checked = set()
+    for model, names in requests.items():
+        properties = schemas[model]["properties"]
+        for entry in (limit(name) for name in names):
+            if entry.key not in properties:
+                continue  # library only, or a command-line option only
+            schema = properties[entry.key]
+            at_least = getattr(settings, entry.at_least) if entry.at_least else None
+            at_most = getattr(settings, entry.at_most) if entry.at_most else None
+            expected = {SCHEMA_WORDS[k]: v for k, v in entry.bounds(at_least, at_most).items()}
+            assert {k: schema[k] for k in SCHEMA_WORDS.values() if k in schema} == expected, (
+                model,
+                entry.name,
+            )
+            if entry.default is not None:
+                assert schema["default"] == entry.default, (model, entry.name)
+            checked.add(entry.name)
+    assert {"samples", "span_tolerance_m", "tolerance_m", "span_max_nodes"} <= checked
+    assert {"exact_max_nodes", "time_limit_s", "request_max_triangles"} <= checked
+    assert len(checked) == 12, sorted(checked)
