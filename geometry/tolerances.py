@@ -34,8 +34,6 @@ class Tolerances:
     # Point membership counts a point as inside a span when n.(x - P) <= this for
     # every face: the halfspace rounding errs towards "inside" (metres).
     membership_m: float = 1e-9
-    # Error allowed for FCL's GJK distances (metres); subtracted from lower bounds.
-    gjk_m: float = 1e-5
 
 
 DEFAULT = Tolerances()
