@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from cablespan.geometry.limits import SETTINGS as LIMIT_SETTINGS
-from cablespan.geometry.limits import Limit
+from cablespan.geometry.limits import Limit, limit
 from pydantic import Field, create_model
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
@@ -86,7 +86,8 @@ def markdown_table() -> str:
     defaults = default_settings()
     rows = ["| variable | default | meaning |", "|---|---|---|"]
     for name, field in Settings.model_fields.items():
-        value = "the number of cores" if name == "workers" else f"`{getattr(defaults, name)}`"
+        entry = limit(name)
+        value = entry.default_text if entry.default is None else f"`{getattr(defaults, name)}`"
         rows.append(f"| `CABLESPAN_{name.upper()}` | {value} | {field.description} |")
     return "\n".join(rows)
 
