@@ -4,7 +4,7 @@ A URDF as a CAD export would give it: a base (a cylinder and a sphere), a boom t
 turns continuously about the vertical (a mesh in millimetres, scaled by 0.001 in the
 URDF), a gripper that tilts ±0.5 rad, and two fingers, the second
 mimicking the first. Mounted at the platform's centre, the boom sweeps past the
-anchors of the README's demo robot, so some turn angles hit cables.
+anchors of the demo robot of docs/formats.md, so some turn angles hit cables.
 
     .venv/bin/python examples/arm.py
 """
