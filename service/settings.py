@@ -82,7 +82,8 @@ def default_settings() -> Settings:
 
 def markdown_table() -> str:
     """The table of environment variables of docs/configuration.md
-    (``python -m cablespan.service.settings``); docs/limits.md has the limits' ranges (`cablespan.geometry.limits.markdown_table`)."""
+    (``python -m cablespan.service.settings``); docs/limits.md has the limits' ranges
+    (`cablespan.geometry.limits.markdown_table`)."""
     defaults = default_settings()
     rows = ["| variable | default | meaning |", "|---|---|---|"]
     for name, field in Settings.model_fields.items():
