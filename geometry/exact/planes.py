@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from cablespan.geometry.spans.enclosure import _support_kernel
+from cablespan.geometry.spans.enclosure import support_kernel
 from numba import njit
 
 _HALF_PI = 0.5 * math.pi
@@ -41,7 +41,7 @@ def _tilt_check(idx, b, e, u, apex, rows, frames, box_min, box_max, rounding, ou
         c, s = math.cos(b[r]), math.sin(b[r])
         for a in range(3):
             cand[r, a] = c * e[idx[r], a] - s * u[idx[r], a]
-    sup, share, _, _, _ = _support_kernel(
+    sup, share, _, _, _ = support_kernel(
         rows[idx], js, axes, v, vnorm, center, half, hsum, arc, last_range, position_half,
         allowance, cand,
     )  # fmt: skip
@@ -107,7 +107,7 @@ def tilt_planes(n, ends, apex, rows, frames, box_min, box_max, rounding, steps, 
             e[r, a] /= scale
         beta0[r] = math.atan2(-dot, mn[r])
     js, axes, v, vnorm, center, half, hsum, arc, last_range, position_half, allowance = frames
-    sup_e, _, _, _, _ = _support_kernel(
+    sup_e, _, _, _, _ = support_kernel(
         rows, js, axes, v, vnorm, center, half, hsum, arc, last_range, position_half,
         allowance, e,
     )  # fmt: skip
@@ -239,7 +239,7 @@ def plane_bounds(
     bound = np.zeros(k)
     score = np.zeros((k, 6 + jd))
     js, axes, v, vnorm, center, hw, hsum, arc, last_range, position_half, allowance = frames
-    support, share, _, _, _ = _support_kernel(
+    support, share, _, _, _ = support_kernel(
         rows, js, axes, v, vnorm, center, hw, hsum, arc, last_range, position_half, allowance,
         n,
     )  # fmt: skip

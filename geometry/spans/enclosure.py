@@ -471,7 +471,7 @@ def support_along(
 
 def _support(frames: SubboxFrames, n: np.ndarray, rows: np.ndarray):
     rows = np.asarray(rows, dtype=np.int64)
-    return _support_kernel(rows, *frames.arrays(), np.ascontiguousarray(n, dtype=np.float64))
+    return support_kernel(rows, *frames.arrays(), np.ascontiguousarray(n, dtype=np.float64))
 
 
 @njit(cache=True)
@@ -516,7 +516,7 @@ def arc_argmax(a, b, lo, hi):
 
 
 @njit(cache=True)
-def _support_kernel(
+def support_kernel(
     rows, js, axes, v, vnorm, center, half, hsum, arc, last_range, position_half, allowance, n
 ):
     """Compiled body of `support_along` (the bound of `subbox_support`, corner by
