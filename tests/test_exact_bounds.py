@@ -19,7 +19,8 @@ from importlib import resources
 import numpy as np
 import pytest
 import trimesh
-from cablespan.geometry.exact.search import ExactOptions, _PairSearch, verify_exact
+from cablespan.geometry.exact.pair_search import PairSearch
+from cablespan.geometry.exact.search import verify_exact
 from cablespan.geometry.kernels.distance import (
     segments_mesh_nearest,
     swept_extremes,
@@ -30,6 +31,7 @@ from cablespan.geometry.model.euler import EulerConvention
 from cablespan.geometry.model.robot import Robot, robot_from_dict
 from cablespan.geometry.model.sweep import JointSweep
 from cablespan.geometry.model.workspace import Workspace, workspace_from_dict
+from cablespan.geometry.options import ExactOptions
 from cablespan.geometry.span_mode.search import LinkGeometry
 from cablespan.geometry.spans.enclosure import subbox_frames, subbox_support
 from cablespan.geometry.spans.span_set import compute_spans
@@ -157,9 +159,9 @@ def stabilizer():
     return robot, ws, spans, JointSweep(stabilizer_device())
 
 
-def pair_search(spans, sweep, cable: int, ell: int, clearance: bool = True) -> _PairSearch:
+def pair_search(spans, sweep, cable: int, ell: int, clearance: bool = True) -> PairSearch:
     coeffs = sweep.motion_bounds(np.asarray(sweep.lower)[None], np.asarray(sweep.upper)[None])
-    return _PairSearch(
+    return PairSearch(
         spans,
         cable,
         sweep,
@@ -172,8 +174,8 @@ def pair_search(spans, sweep, cable: int, ell: int, clearance: bool = True) -> _
     )
 
 
-def random_subboxes(search: _PairSearch, rng, k: int) -> tuple[np.ndarray, np.ndarray]:
-    lo0, hi0 = search.lo0, search.hi0
+def random_subboxes(search: PairSearch, rng, k: int) -> tuple[np.ndarray, np.ndarray]:
+    lo0, hi0 = search.geometry.lo0, search.geometry.hi0
     frac = rng.choice([0.5, 0.1, 0.01], (k, 1)) * rng.uniform(0, 1, (k, lo0.shape[0]))
     centre = rng.uniform(lo0, hi0, (k, lo0.shape[0]))
     half = frac * (hi0 - lo0) / 2
@@ -194,10 +196,11 @@ def test_tilted_planes_hold_every_sampled_cable(stabilizer):
     for cable, ell in ((0, 2), (5, 2), (6, 1), (3, 0)):
         s = pair_search(spans, sweep, cable, ell)
         lo, hi = random_subboxes(s, rng, 24)
-        dist, s_pt, m_pt, _, ends, _, _ = s._centres(0.5 * (lo + hi))
+        dist, s_pt, m_pt, _, ends, _, _, _ = s.upper.centres(0.5 * (lo + hi))
         n = (m_pt - s_pt) / dist[:, None]
-        frames = subbox_frames(s.anchor, s.euler, lo[:, :3], hi[:, :3], lo[:, 3:6], hi[:, 3:6])
-        normals, shares = s._tilt(n, ends, frames, np.arange(lo.shape[0]))
+        g = s.geometry
+        frames = subbox_frames(g.anchor, g.euler, lo[:, :3], hi[:, :3], lo[:, 3:6], hi[:, 3:6])
+        normals, shares = s.bounds.tilt(n, ends, frames, np.arange(lo.shape[0]))
         for j in np.flatnonzero(np.isfinite(shares[:, 0])):
             seen += 1
             x = sample_in(rng, lo[j], hi[j], 300)
@@ -215,11 +218,12 @@ def test_cut_cable_is_farther_than_tau_from_the_link(stabilizer):
         lo, hi = random_subboxes(s, rng, 24)
         x_c = 0.5 * (lo + hi)
         half = 0.5 * (hi - lo)
-        _, _, _, _, ends, tfs, _ = s._centres(x_c)
+        centres = s.upper.centres(x_c)
+        ends, tfs = centres.ends, centres.tfs
         root = np.zeros(lo.shape[0], dtype=np.int64)
-        ball_o, ball_r = s._ball(root, tfs[:, :3, :3], tfs[:, :3, 3], half[:, 6:])
+        ball_o, ball_r = s.bounds.ball(root, tfs[:, :3, :3], tfs[:, :3, 3], half[:, 6:])
         tau = 0.3
-        t_hi = s._t_high(ends, x_c[:, :3], half, ball_o, ball_r, tau)
+        t_hi = s.bounds.t_high(ends, x_c[:, :3], half, ball_o, ball_r, tau)
         assert np.any(t_hi < 1)
         b = robot.platform_anchors[cable]
         link = sweep.device.links[ell]
@@ -228,7 +232,7 @@ def test_cut_cable_is_farther_than_tau_from_the_link(stabilizer):
             a_x = scipy_ends("XYZ", robot.base_anchors[cable], x[:, :3], x[:, 3:6])
             t = rng.uniform(t_hi[j], 1.0, (60, 1))
             pts = b + t * (a_x - b)
-            tfl = s._configs(x[:, 6:])
+            tfl = s.geometry.configs(x[:, 6:])
             placed = sweep.link_transforms(tfl)[:, ell]
             verts = np.einsum("hj,kij->khi", link.vertices, placed[:, :3, :3])
             verts = verts + placed[:, None, :3, 3]

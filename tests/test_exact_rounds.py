@@ -12,17 +12,14 @@ import pytest
 import trimesh
 from cablespan.geometry.errors import Cancelled, InputError
 from cablespan.geometry.exact.pieces import piece_tree
-from cablespan.geometry.exact.search import (
-    _LAST_NODES,
-    ExactOptions,
-    _PairRunner,
-    _worker_rank,
-    _Workers,
-    verify_exact,
-)
+from cablespan.geometry.exact.pool import ForkPool, open_pool
+from cablespan.geometry.exact.runner import PairRunner
+from cablespan.geometry.exact.scheduler import Scheduler
+from cablespan.geometry.exact.search import verify_exact
 from cablespan.geometry.kernels.distance import segments_tree_nearest
 from cablespan.geometry.model.device import make_link
 from cablespan.geometry.model.sweep import JointSweep
+from cablespan.geometry.options import ExactOptions
 from cablespan.geometry.span_mode.search import LinkGeometry, verify_spans
 from cablespan.geometry.spans.span_set import compute_spans
 from oracle import segment_mesh_distance
@@ -161,7 +158,7 @@ def test_a_search_resumes_in_either_worker_as_if_never_stopped(stabilizer):
     _, _, spans, sweep = stabilizer
     opts = ExactOptions(clearance=True, tolerance_m=5e-3, max_nodes=400, workers=2)
     span = verify_spans(spans, sweep, opts.span_options())
-    serial_runner = _PairRunner(spans, sweep, opts, span)
+    serial_runner = PairRunner(spans, sweep, opts, span)
     keys = [9, 20, 14, 5]  # pairs with 1,300–2,600 nodes to 0.1 mm
 
     def quiet(*_):
@@ -171,7 +168,7 @@ def test_a_search_resumes_in_either_worker_as_if_never_stopped(stabilizer):
     for k in keys:
         decided = serial_runner.run(k, "decide", None, 400, 600.0, quiet, None)
         serial[k] = serial_runner.run(k, "refine", decided, 400, 600.0, quiet, None)
-    pool = _Workers(_PairRunner(spans, sweep, opts, span), 2, None)
+    pool = ForkPool(PairRunner(spans, sweep, opts, span), 2, None)
     try:
         for j, k in enumerate(keys):
             pool.submit(0, k, "decide", None, (400, 600.0))
@@ -199,22 +196,45 @@ def test_a_search_resumes_in_either_worker_as_if_never_stopped(stabilizer):
 
 
 def test_workers_take_the_pairs_longest_last_time_first(stabilizer):
-    """Each call remembers the nodes of every pair's rounds; the workers of the next
-    call take the rounds in that order, most nodes first (pairs not seen before
-    first), and the results stay those of one process."""
+    """Each call remembers, in the scheduler its caller owns, the nodes of every pair's
+    rounds; the workers of the next call with that scheduler take the rounds in that
+    order, most nodes first (pairs not seen before first), and the results stay those
+    of one process."""
     _, _, spans, sweep = stabilizer
     opts = dict(clearance=True, tolerance_m=5e-3, max_nodes=300, time_limit_s=600.0)
-    serial = verify_exact(spans, sweep, ExactOptions(**opts))
+    submitted: list[tuple[int, str]] = []
+
+    def recording(runner, workers, report, cancel):
+        pool = open_pool(runner, workers, report, cancel)
+        submit = pool.submit
+
+        def record(w, k, phase, prev, budget):
+            submitted.append((k, phase))
+            submit(w, k, phase, prev, budget)
+
+        pool.submit = record
+        return pool
+
+    scheduler = Scheduler(pools=recording)
+    serial = verify_exact(spans, sweep, ExactOptions(**opts), engine=scheduler)
     keys = [(p.cable, p.link, True) for p in serial.pairs]
+    assert [k for k, phase in submitted if phase == "decide"] == list(range(len(keys)))
     for key, pair in zip(keys, serial.pairs, strict=True):
-        last = _LAST_NODES[key]
+        last = scheduler.last_nodes(key)
         assert last["decide"] >= 0 and last["decide"] + last["refine"] == pair.nodes
-    order = sorted(range(len(keys)), key=lambda k: _worker_rank(keys[k], "refine", None))
-    refine = [_LAST_NODES[keys[k]]["refine"] for k in order]
+    assert Scheduler().last_nodes(keys[0]) is None  # nothing shared between schedulers
+    order = sorted(range(len(keys)), key=lambda k: scheduler.rank(keys[k], "refine", None))
+    refine = [scheduler.last_nodes(keys[k])["refine"] for k in order]
     assert refine == sorted(refine, reverse=True) and refine[0] > refine[-1]
     unseen = ("no such cable", "arm_x", True)
-    assert _worker_rank(unseen, "refine", None) < _worker_rank(keys[order[0]], "refine", None)
-    both = verify_exact(spans, sweep, ExactOptions(workers=2, **opts))
+    assert scheduler.rank(unseen, "refine", None) < scheduler.rank(keys[order[0]], "refine", None)
+    decide_order = sorted(range(len(keys)), key=lambda k: scheduler.rank(keys[k], "decide", None))
+    decide = [scheduler.last_nodes(keys[k])["decide"] for k in decide_order]
+    assert decide == sorted(decide, reverse=True) and decide_order != list(range(len(keys)))
+    submitted.clear()
+    both = verify_exact(spans, sweep, ExactOptions(workers=2, **opts), engine=scheduler)
+    # the two workers take the decisions by the first call's nodes, most first
+    assert [k for k, phase in submitted if phase == "decide"] == decide_order
     for a, b in zip(serial.pairs, both.pairs, strict=True):
         same_result(a, b)
 

@@ -1,0 +1,333 @@
+"""The lower bounds of a branch-and-bound node of exact mode (docs/exact.md §1).
+
+For a node W′ × Q′ (a workspace sub-box times a configuration sub-box), the better of
+two planes against the link's hull swept over Q′, never below the parent's bound:
+
+* a plane through b tilted away from the cable so that no cable of the sub-box
+  crosses it (§1.1, `cablespan.geometry.exact.planes.tilt_planes`);
+* the centre's normal plane with the cable cut at t_hi, the rest of the cable being
+  farther than τ from a ball holding the link (§1.2, `planes.cable_cut`).
+
+The link's side of each plane is the exact arc extreme for one fixed revolute axis,
+the second-order bound of a joint chain (§7), else the motion bound of docs/math.md
+§4–5. A non-convex link is bounded piece by piece down its piece tree (§1.3).
+Everything rounds outward (`PairGeometry.rounding`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from cablespan.geometry.exact.pair import PairGeometry
+from cablespan.geometry.exact.planes import cable_cut, plane_bounds, tilt_planes
+from cablespan.geometry.exact.upper import Centres
+from cablespan.geometry.kernels.containment import UNDETERMINED
+from cablespan.geometry.kernels.distance import chain_extremes, swept_extremes
+from cablespan.geometry.spans.enclosure import SubboxFrames, subbox_frames
+from cablespan.geometry.tolerances import EPS
+
+# Half-widths of a sub-box are widened by this many ulps of its end values so that
+# centre ± half covers [lo, hi] despite the rounding of both.
+_HALF_ULPS = 4.0
+# Piece-tree levels a node descends at once where a piece does not settle it.
+_DESCEND = 3
+# A node descends a cover's pieces further only where that cover raised the bound of
+# the piece it replaces by at least this share of the gap to the threshold.
+_DESCEND_GAIN = 0.25
+# Newton steps of the tilted plane's angle before giving up on it for a node.
+_TILT_STEPS = 5
+# Bisection steps of the tilted plane's angle once a Newton step has passed.
+_TILT_BISECTIONS = 2
+
+
+@dataclass(frozen=True, eq=False)
+class Nodes:
+    """A batch of sub-boxes (k, D) with their centres' cable ends A (k, 3), the
+    link's placements (k, 3, 3), (k, 3) and the direction-free part of their
+    support bounds; on a joint chain, its joints' axes and points (k, J′, 3)."""
+
+    lo: np.ndarray
+    hi: np.ndarray
+    half: np.ndarray
+    ends: np.ndarray
+    lrot: np.ndarray
+    lt: np.ndarray
+    frames: SubboxFrames
+    joint_axes: np.ndarray | None = None
+    joint_origins: np.ndarray | None = None
+
+
+class NodeBounds:
+    """Lower bounds of one pair's nodes (`node_bounds`) and the pieces of them."""
+
+    def __init__(self, geometry: PairGeometry) -> None:
+        self.geometry = geometry
+        self.cover_table: np.ndarray | None = None  # `covers`, built at first use
+
+    def node_bounds(self, lo, hi, centres: Centres, tau: float, threshold: float):
+        """Sub-boxes (k, D) with the measurements at their centres → certified lower
+        bounds (k,) and split scores (k, D). tau : the best upper bound (the cable's
+        cut, §1.2); threshold : nodes bounded below it descend the piece tree."""
+        g = self.geometry
+        x_c = 0.5 * (lo + hi)
+        half = 0.5 * (hi - lo) + _HALF_ULPS * EPS * (np.abs(lo) + np.abs(hi))
+        dist, s_pt, m_pt, _, ends, tfs, _, held = centres
+        frames = subbox_frames(g.anchor, g.euler, lo[:, :3], hi[:, :3], lo[:, 3:6], hi[:, 3:6])
+        axes = origins = None
+        if g.chain is not None:
+            axes, origins = g.joint_frames(x_c[:, 6:])
+        nodes = Nodes(lo, hi, half, ends, tfs[:, :3, :3], tfs[:, :3, 3], frames, axes, origins)
+        lower, score = self.tree_bound(nodes, dist, s_pt, m_pt, tau, threshold)
+        lower = np.where(dist > 0.0, np.maximum(np.maximum(lower, g.floor), 0.0), 0.0)
+        # b_i within rounding of a closed link's surface, or in a cavity: not certified.
+        lower = np.where(held == UNDETERMINED, 0.0, lower)
+        return lower, score
+
+    def piece_bound(self, nodes, rows, piece, dist, s_pt, m_pt, tau):
+        """Lower bounds on the distance from every cable of nodes ``rows`` to pieces
+        ``piece`` (each within its hull), and split scores (len(rows), D)."""
+        g = self.geometry
+        lo, hi, half = nodes.lo[rows], nodes.hi[rows], nodes.half[rows]
+        ends, lrot, lt = nodes.ends[rows], nodes.lrot[rows], nodes.lt[rows]
+        ok = dist > 0.0
+        if not ok.any():
+            return np.zeros(rows.shape[0]), np.zeros((rows.shape[0], lo.shape[1]))
+        n = np.where(ok[:, None], m_pt - s_pt, 1.0)
+        n = np.ascontiguousarray(n / np.linalg.norm(n, axis=1)[:, None])
+        rows_c = np.ascontiguousarray(rows, dtype=np.int64)
+        frames = nodes.frames.arrays()
+        joints = None
+        if nodes.joint_axes is not None:
+            joints = (nodes.joint_axes[rows], nodes.joint_origins[rows])
+        # (1) a plane through b tilted away from the cable (docs/exact.md §1.1)
+        tilt_n, tilt_share = self.tilt(n, ends, nodes.frames, rows_c)
+        tilt_min, tilt_joint = self.link_bounds(piece, lrot, lt, tilt_n, half[:, 6:], joints)
+        # (2) the plane normal to the centre's nearest points, the cable cut at t_hi
+        # (the rest is farther than τ from a ball holding the piece, §1.2)
+        link_min, joint_loss = self.link_bounds(piece, lrot, lt, n, half[:, 6:], joints)
+        ball_o, ball_r = self.ball(piece, lrot, lt, half[:, 6:])
+        return plane_bounds(
+            np.ascontiguousarray(dist, dtype=np.float64),
+            n,
+            np.ascontiguousarray(ends),
+            np.ascontiguousarray(0.5 * (lo[:, :3] + hi[:, :3])),
+            np.ascontiguousarray(half),
+            rows_c,
+            frames,
+            g.apex,
+            g.anchor,
+            g.global_min,
+            g.global_max,
+            tilt_n,
+            tilt_share,
+            np.ascontiguousarray(tilt_min, dtype=np.float64),
+            np.ascontiguousarray(tilt_joint, dtype=np.float64),
+            np.ascontiguousarray(link_min, dtype=np.float64),
+            np.ascontiguousarray(joint_loss, dtype=np.float64),
+            np.ascontiguousarray(ball_o),
+            np.ascontiguousarray(ball_r, dtype=np.float64),
+            float(tau),
+            g.rounding,
+        )
+
+    def tilt(self, n, ends, frames, rows):
+        """Planes through b that no cable of the sub-box crosses (bound (1) above):
+        (k, 3) normals and the support's (k, 6) coordinate shares, inf where no angle
+        passed (`cablespan.geometry.exact.planes.tilt_planes`, docs/exact.md §1.1)."""
+        g = self.geometry
+        return tilt_planes(
+            np.ascontiguousarray(n),
+            np.ascontiguousarray(ends),
+            g.apex,
+            np.ascontiguousarray(rows, dtype=np.int64),
+            frames.arrays(),
+            g.global_min,
+            g.global_max,
+            g.rounding,
+            _TILT_STEPS,
+            _TILT_BISECTIONS,
+        )
+
+    def link_bounds(self, piece, lrot, lt, n, half_q, joints=None):
+        """min over q ∈ Q′ and the points y of pieces ``piece`` of n·y (k,), and its
+        loss against q_c (k, J′): exact for one fixed revolute axis
+        (`swept_extremes`), else the motion bound δ = Σ_j c_j h_j (docs/math.md §4–5)
+        is subtracted, or, on a joint chain (``joints`` = the axes and points of its
+        joints at q_c), the better of that and the second-order bound of
+        docs/exact.md §7."""
+        g = self.geometry
+        tree = g.pieces
+        if joints is not None and g.chain is not None:
+            return self.chain_bounds(piece, lrot, lt, n, half_q, joints)
+        coeff = g.dep_coeff
+        revolute = g.axis is not None
+        u, o = g.axis if revolute else (np.zeros(3), np.zeros(3))
+        h = half_q[:, 0].copy() if revolute else np.zeros(n.shape[0])
+        centre, swept = swept_extremes(
+            tree.points,
+            tree.pt_start[piece],
+            tree.pt_stop[piece],
+            lrot,
+            lt,
+            np.ascontiguousarray(n),
+            u,
+            o,
+            h,
+            revolute,
+        )
+        slack = tree.slack[piece]
+        if revolute:
+            link_min = swept - g.rounding - slack
+            return link_min, (centre - link_min)[:, None]
+        delta = half_q @ coeff if half_q.shape[1] else np.zeros(n.shape[0])
+        return centre - delta - slack, half_q * coeff
+
+    def chain_bounds(self, piece, lrot, lt, n, half_q, joints):
+        """`link_bounds` on a joint chain (docs/exact.md §7): per point,
+        n·y(q) >= n·y(q_c) − Σ_j |∂_j(n·y)(q_c)| h_j − ½ Σ_ab M_ab h_a h_b."""
+        g = self.geometry
+        tree = g.pieces
+        _, _, revolute, bound = g.chain
+        axes, origins = joints
+        h = np.ascontiguousarray(half_q)
+        centre, first, loss = chain_extremes(
+            tree.points,
+            tree.pt_start[piece],
+            tree.pt_stop[piece],
+            lrot,
+            lt,
+            np.ascontiguousarray(n),
+            axes,
+            origins,
+            revolute,
+            h,
+        )
+        coeff = g.dep_coeff
+        quad_j = 0.5 * (h @ bound) * h  # (k, J′), sums to ½ hᵀMh
+        slack = tree.slack[piece]
+        allowance = g.rounding * (1.0 + h.sum(axis=1))
+        taylor = first - quad_j.sum(axis=1) - allowance - slack
+        motion = centre - h @ coeff - slack
+        use = taylor > motion
+        link_min = np.where(use, taylor, motion)
+        joint = np.where(use[:, None], loss + quad_j, h * coeff)
+        return link_min, joint
+
+    def ball(self, piece, lrot, lt, half_q):
+        """(k, 3) centres and (k,) radii of balls holding pieces ``piece`` over Q′:
+        their balls placed at q_c, grown by the motion bound δ (docs/math.md §4–5)."""
+        g = self.geometry
+        tree = g.pieces
+        coeff = g.dep_coeff
+        delta = half_q @ coeff if half_q.shape[1] else np.zeros(lt.shape[0])
+        centre = np.einsum("kij,kj->ki", lrot, tree.ball_centre[piece]) + lt
+        return centre, tree.ball_radius[piece] + delta + g.rounding
+
+    def t_high(self, ends, p_c, half, ball_o, ball_r, tau):
+        """(k,) t_hi in [0, 1]: for t >= t_hi every cable point b + t(A − b), A over
+        the sub-box, is at least τ from the ball (o, r) that holds the link
+        (`cablespan.geometry.exact.planes.cable_cut`, docs/exact.md §1.2)."""
+        g = self.geometry
+        return cable_cut(
+            np.ascontiguousarray(ends),
+            g.apex,
+            g.anchor,
+            np.ascontiguousarray(p_c),
+            np.ascontiguousarray(half),
+            np.ascontiguousarray(ball_o),
+            np.ascontiguousarray(ball_r, dtype=np.float64),
+            float(tau),
+            g.rounding,
+        )
+
+    def tree_bound(self, nodes, dist, s_pt, m_pt, tau, threshold):
+        """Bounds (k,) and scores over the piece tree: the root first (its nearest
+        points are the link's), then, where a node is not settled (bound below the
+        threshold), the pieces `_DESCEND` levels down that cover the piece's
+        triangles, with their own nearest points, and further down only below the
+        covers that paid (`_cover_gains`). A refined piece's bound is the larger of
+        its own and the smallest of its cover's (both valid, docs/exact.md §1.3),
+        computed leaves up."""
+        g = self.geometry
+        tree = g.pieces
+        cover = self.covers()
+        width = cover.shape[1]
+        rows = np.arange(dist.shape[0])
+        piece = np.zeros_like(rows)
+        d, sp, mp = dist, s_pt, m_pt
+        levels = []
+        gains = np.ones(1, dtype=bool)
+        while True:
+            if levels:
+                d, sp, mp, _ = g.nearest(nodes.lrot[rows], nodes.lt[rows], nodes.ends[rows], piece)
+            b, sc = self.piece_bound(nodes, rows, piece, d, sp, mp, tau)
+            if levels:  # the pieces of a cover that did not pay stop here
+                up_b, _, up_refine, up_group = levels[-1]
+                gains = cover_gains(b, up_group, up_b[up_refine], threshold)[up_group]
+            # A piece whose hull the cable may cross (bound <= 0) is always refined: no
+            # split of the workspace can raise its bound, so stopping there would leave
+            # the search unable to close (a cable through the slot of a U).
+            more = (b < threshold) & (d > 0.0) & (tree.children[piece, 0] >= 0)
+            more &= gains | (b <= 0.0)
+            refine = np.flatnonzero(more)
+            if refine.shape[0] == 0:
+                levels.append((b, sc, refine, None))
+                break
+            kids = cover[piece[refine]]  # (r, width), −1 padded
+            valid = kids >= 0
+            group = np.repeat(np.arange(refine.shape[0]), width).reshape(-1, width)[valid]
+            levels.append((b, sc, refine, group))
+            rows = np.repeat(rows[refine], width).reshape(-1, width)[valid]
+            piece = kids[valid]
+        bound, score = levels[-1][0], levels[-1][1]
+        for b, sc, refine, group in reversed(levels[:-1]):
+            # the smallest bound of each refined piece's cover (groups are contiguous)
+            order = np.lexsort((bound, group))
+            first = np.flatnonzero(np.r_[True, group[order][1:] != group[order][:-1]])
+            pick = order[first]
+            low, low_score = bound[pick], score[pick]
+            use = low > b[refine]
+            b = b.copy()
+            sc = sc.copy()
+            b[refine] = np.where(use, low, b[refine])
+            # Where the piece's own bound stays, its loss may be its hull's excess,
+            # which no split removes: the cover's loss says what to split as well.
+            sc[refine] = np.where(use[:, None], low_score, np.maximum(sc[refine], low_score))
+            bound, score = b, sc
+        return bound, score
+
+    def covers(self) -> np.ndarray:
+        """(P, 2^_DESCEND) for each piece, the pieces `_DESCEND` levels below it (a
+        leaf stands for itself below its level) that together hold its triangles;
+        −1 padded. Built once per pair."""
+        g = self.geometry
+        if self.cover_table is None:
+            children = g.pieces.children
+            # only pieces with children are ever refined (most of a big link's nodes
+            # lie below convex leaves); the other rows stay −1
+            inner = np.flatnonzero(children[:, 0] >= 0)
+            frontier = inner[:, None]
+            for _ in range(_DESCEND):
+                kids = children[np.maximum(frontier, 0)]  # (P′, w, 2)
+                leaf = (kids[..., 0] < 0) | (frontier < 0)
+                left = np.where(leaf, frontier, kids[..., 0])
+                right = np.where(leaf, -1, kids[..., 1])
+                frontier = np.stack([left, right], axis=2).reshape(
+                    inner.shape[0], 2 * left.shape[1]
+                )
+            self.cover_table = np.full((children.shape[0], frontier.shape[1]), -1, dtype=np.int64)
+            self.cover_table[inner] = frontier
+        return self.cover_table
+
+
+def cover_gains(bound, group, parent, threshold) -> np.ndarray:
+    """(r,) whether each of r refined pieces (bounds ``parent``) gained by its cover
+    (pieces with bounds ``bound`` (m,), ``group`` (m,) the refined piece each
+    belongs to, contiguous): min over its cover >= parent + `_DESCEND_GAIN` × the
+    gap to the threshold. Where refining did not pay, its pieces stop there (any
+    cover is valid, docs/exact.md §1.3; this only chooses how deep to go)."""
+    first = np.flatnonzero(np.r_[True, group[1:] != group[:-1]])
+    low = np.minimum.reduceat(bound, first)
+    gap = np.maximum(threshold - parent, 0.0)
+    return low >= parent + _DESCEND_GAIN * gap

@@ -1,0 +1,234 @@
+"""Where exact mode's pair rounds run (docs/exact.md §6, §6.1).
+
+A pool runs `PairRunner.run` for the scheduler (`cablespan.geometry.exact.scheduler`)
+through the five calls of `PairPool`. Two pools ship: `InlinePool` (one worker, each
+round at once in the caller's process) and `ForkPool` (forked worker processes, each
+keeping the searches it ran). Another engine (the workers of a cluster, say)
+implements `PairPool` and a `PoolFactory`, with one rule: where a worker does not
+hold the pair's search, the search resumes from the open nodes of the pair's last
+outcome (``prev["heap_state"]``), so an outcome that may be resumed must carry them
+back. The results are then those of one process.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Protocol
+
+from cablespan.geometry.errors import Cancelled
+from cablespan.geometry.exact.cancel import CancelFlag, is_cancelled
+from cablespan.geometry.exact.runner import PairRunner
+
+# Seconds between two looks at the cancel flag while the workers run.
+CANCEL_POLL_S = 0.02
+
+Job = tuple[int, str]  # (pair index, round: "decide" or "refine")
+Report = Callable[[int, int, float, float], None]  # (pair, nodes, lower, upper)
+
+
+class PairPool(Protocol):
+    """The workers of one call: ``size`` of them, numbered 0 … size − 1."""
+
+    size: int
+
+    def idle(self) -> list[int]:
+        """The workers free to take a round now."""
+        ...
+
+    def pick(self, queue: list[Job], w: int, cost: Callable[[Job], object]) -> Job:
+        """Remove and return the job that free worker ``w`` takes from ``queue`` (sorted
+        by ``cost``): the head, or among the jobs of the head's cost one whose search
+        ``w`` holds."""
+        ...
+
+    def submit(self, w: int, k: int, phase: str, prev: dict | None, budget: tuple) -> None:
+        """Hand pair k's round ``phase`` to worker ``w`` without waiting for it; prev :
+        the pair's last outcome or None; budget : (max_nodes, time_s)."""
+        ...
+
+    def collect(self) -> list[tuple[int, dict]]:
+        """Block until at least one round ends; its (pair, outcome) pairs. Raises
+        `Cancelled` when the call's cancel flag is set."""
+        ...
+
+    def close(self, stop: bool = False) -> None:
+        """Release the workers; with ``stop`` (an error or a cancel) at once."""
+        ...
+
+
+# (runner, workers, report, cancel) → the pool of one call
+PoolFactory = Callable[[PairRunner, int, Report, CancelFlag | None], PairPool]
+
+
+class InlinePool:
+    """Runs each pair's round at once in this process (one worker): progress is
+    reported and the cancel flag checked at every node."""
+
+    size = 1
+
+    def __init__(self, runner: PairRunner, report: Report, cancel: CancelFlag | None) -> None:
+        self.runner, self.report, self.cancel = runner, report, cancel
+        self.done: list[tuple[int, dict]] = []
+
+    def idle(self) -> list[int]:
+        return [] if self.done else [0]
+
+    def pick(self, queue: list[Job], w: int, cost) -> Job:
+        return queue.pop(0)
+
+    def submit(self, w, k, phase, prev, budget) -> None:
+        if is_cancelled(self.cancel):
+            raise Cancelled("exact verification cancelled")
+        out = self.runner.run(k, phase, prev, *budget, self.report, self.cancel)
+        self.done.append((k, out))
+
+    def collect(self) -> list[tuple[int, dict]]:
+        done, self.done = self.done, []
+        return done
+
+    def close(self, stop: bool = False) -> None:
+        pass
+
+
+def worker_loop(conn, runner: PairRunner) -> None:
+    """A worker process of `ForkPool`: runs the rounds it is sent with its copy of the
+    parent's `runner` (inherited by the fork, never pickled), whose searches stay
+    here, and sends back each outcome; a search's open nodes go along only when the
+    pair may resume (its round asks for more, or its time share ran out), since it
+    may then resume in the other worker."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops us
+    while True:
+        try:
+            task = conn.recv()
+        except EOFError:
+            return
+        if task is None:
+            return
+        k, phase, state, max_nodes, time_s = task
+        try:
+            out = runner.run(k, phase, state, max_nodes, time_s, lambda *a: None, None)
+        except Exception as exc:  # sent to the parent, which raises it
+            conn.send((k, None, exc))
+            continue
+        if not (out["more"] or out["reason"] == "time"):
+            out["heap_state"] = None
+        conn.send((k, out, None))
+
+
+class ForkPool:
+    """``n`` forked worker processes (`worker_loop`), one pipe each. A pair's search
+    stays in the worker that last ran it (``owner``): its next round goes there when
+    that worker is free and needs no open nodes sent; elsewhere it gets the open
+    nodes the worker sent back. The cancel flag is checked every `CANCEL_POLL_S`;
+    it stops the workers and raises `Cancelled`. Progress is reported at the end of
+    each round (by the scheduler)."""
+
+    def __init__(self, runner: PairRunner, n: int, cancel: CancelFlag | None) -> None:
+        self.runner, self.size, self.cancel = runner, n, cancel
+        self.conns: list = []
+        self.procs: list = []
+        self.busy: dict[int, int] = {}  # worker → the pair it runs
+        self.owner: dict[int, int] = {}  # pair → the worker holding its search
+
+    def _start(self) -> None:
+        """Fork one more worker (at its first task, so that the first works while the
+        next forks)."""
+        import gc
+        import multiprocessing
+
+        context = multiprocessing.get_context("fork")
+        # Objects in the permanent generation are never scanned by the worker's garbage
+        # collector, so it does not copy the pages it shares with this process.
+        gc.freeze()
+        try:
+            mine, theirs = context.Pipe()
+            args = (theirs, self.runner)
+            proc = context.Process(target=worker_loop, args=args, daemon=True)
+            proc.start()
+            theirs.close()
+            self.conns.append(mine)
+            self.procs.append(proc)
+        finally:
+            gc.unfreeze()
+
+    def idle(self) -> list[int]:
+        return [w for w in range(self.size) if w not in self.busy]
+
+    def pick(self, queue: list[Job], w: int, cost) -> Job:
+        """The first job of ``queue`` whose search worker ``w`` holds among those of the
+        head's ``cost``, else the head (whose open nodes travel with it: every pair
+        that may resume sent them back)."""
+        head = cost(queue[0])
+        j = 0
+        for i, job in enumerate(queue):
+            if cost(job) != head:
+                break
+            if self.owner.get(job[0]) == w:
+                j = i
+                break
+        return queue.pop(j)
+
+    def submit(self, w, k, phase, prev, budget) -> None:
+        state = None
+        if prev is not None:
+            own = self.owner.get(k) == w
+            if not own and prev["heap_state"] is None:
+                raise RuntimeError(f"pair {k}: its open nodes stayed in worker {self.owner[k]}")
+            heap = None if own else prev["heap_state"]
+            state = {"heap_state": heap, "best": prev["best"], "elapsed": prev["elapsed"]}
+        while len(self.procs) <= w:
+            self._start()
+        self.conns[w].send((k, phase, state, *budget))
+        self.busy[w] = k
+
+    def collect(self) -> list[tuple[int, dict]]:
+        from multiprocessing.connection import wait
+
+        by_conn = {self.conns[w]: w for w in self.busy}
+        while True:
+            if is_cancelled(self.cancel):
+                raise Cancelled("exact verification cancelled")
+            ready = wait(list(by_conn), CANCEL_POLL_S)
+            if ready:
+                break
+        done = []
+        for conn in ready:
+            w = by_conn[conn]
+            try:
+                k, out, error = conn.recv()
+            except EOFError:
+                raise RuntimeError(f"exact-mode worker {w} died") from None
+            del self.busy[w]
+            if error is not None:
+                raise error
+            self.owner[k] = w
+            done.append((k, out))
+        return done
+
+    def close(self, stop: bool = False) -> None:
+        """Let the workers exit (they are reaped by multiprocessing later: waiting for
+        them adds nothing), or with ``stop`` terminate them and wait."""
+        for conn in self.conns:
+            try:
+                if not stop:
+                    conn.send(None)
+            except OSError:
+                pass
+            conn.close()
+        if stop:
+            for proc in self.procs:
+                proc.terminate()
+            for proc in self.procs:
+                proc.join()
+
+
+def open_pool(
+    runner: PairRunner, workers: int, report: Report, cancel: CancelFlag | None
+) -> PairPool:
+    """The default `PoolFactory`: an `InlinePool` for one worker, else a `ForkPool` of
+    ``workers`` processes."""
+    if workers <= 1:
+        return InlinePool(runner, report, cancel)
+    return ForkPool(runner, workers, cancel)

@@ -1,0 +1,122 @@
+"""One round of one pair's search: the unit of work that the pools run (docs/exact.md §6).
+
+A `PairRunner` holds what a call shares between its pairs (the spans, the sweep, the
+options, span mode's results, each link's geometry and motion coefficients, each
+pair's margin), all picklable, and the searches it ran, so that a pair's next round
+in the same process goes on from where the last stopped. Its `run` is a pure
+function of the inputs and the state it is given, wherever it runs.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from cablespan.geometry.derived_cache import cached
+from cablespan.geometry.exact.pair_search import PairSearch
+from cablespan.geometry.model.sweep import Sweep
+from cablespan.geometry.options import ExactOptions
+from cablespan.geometry.span_mode.search import LinkGeometry, Verification
+from cablespan.geometry.spans.span_set import SpanSet
+
+
+class PairRunner:
+    """Runs one pair's round (`run`): builds (or, in a worker, rebuilds from a saved
+    state) the pair's `PairSearch` and advances it within a budget."""
+
+    def __init__(
+        self, spans: SpanSet, sweep: Sweep, options: ExactOptions, span: Verification
+    ) -> None:
+        self.spans, self.sweep, self.options, self.span = spans, sweep, options, span
+        robot = spans.robot
+        self.names = list(robot.names)
+        self.link_names = [link.name for link in sweep.device.links]
+        self.links = [cached(link, LinkGeometry) for link in sweep.device.links]
+        lower_box = np.asarray(sweep.lower, dtype=np.float64)
+        upper_box = np.asarray(sweep.upper, dtype=np.float64)
+        self.coeffs = sweep.motion_bounds(lower_box[None, :], upper_box[None, :])[0]
+        self.margins = [
+            float(robot.radii[self.names.index(p.cable)]) + options.safety_margin_m
+            for p in span.pairs
+        ]
+        self.searches: dict[int, PairSearch] = {}
+
+    def search(self, k: int) -> PairSearch:
+        """Pair k's search (span mode's k-th pair), built at its first round."""
+        found = self.searches.get(k)
+        if found is None:
+            pair = self.span.pairs[k]
+            i, ell = self.names.index(pair.cable), self.link_names.index(pair.link)
+            found = PairSearch(
+                spans=self.spans,
+                cable=i,
+                sweep=self.sweep,
+                ell=ell,
+                link=self.links[ell],
+                coeff=self.coeffs[ell],
+                margin=self.margins[k],
+                floor=max(float(pair.lower_m), 0.0),
+                options=self.options,
+            )
+            self.searches[k] = found
+        return found
+
+    def run(self, k, phase, state, max_nodes, time_s, report, cancel) -> dict:
+        """One round of pair k: "decide" (the verdict) or "refine" (what remains).
+
+        state : the pair's last outcome (None before its decision): its search
+            resumes from ``state["heap_state"]`` when given, else from this runner's
+            own search of the pair (kept with the witness ``state["best"]``)
+        max_nodes, time_s : the round's budget (the pair's nodes in all, seconds)
+        report : called (k, nodes, lower, upper) every ``progress_every`` nodes
+        cancel : the call's cancel flag (`cablespan.geometry.exact.cancel`)
+
+        Returns the outcome: "best" (the witness), "lower", "nodes" (the pair's in
+        all), "reason" (``ExactPairResult.stop_reason``), "elapsed" (both rounds),
+        "more" (whether a refine round should follow) and "heap_state" (the search's
+        `PairSearch.state`, None when span mode decided)."""
+        t0 = time.perf_counter()
+        opts = self.options
+        pair = self.span.pairs[k]
+        search = self.search(k)
+        if state is not None and state.get("heap_state") is not None:
+            search.restore(state["heap_state"])
+        elif state is not None and state.get("best") is not None:
+            search.best = state["best"]
+        spent = state["elapsed"] if state is not None else 0.0
+        span_clear = pair.verdict == "clear" and not opts.clearance
+        if phase == "decide" and span_clear:
+            ws = self.spans.workspace
+            centre_x = np.concatenate([0.5 * (ws.position_min + ws.position_max), ws.angle_center])
+            search.measure(centre_x, np.asarray(pair.witness, dtype=np.float64))
+            return {
+                "best": search.best,
+                "lower": float(pair.lower_m),
+                "nodes": 0,
+                "reason": "span",
+                "elapsed": time.perf_counter() - t0,
+                "more": False,
+                "heap_state": None,
+            }
+        search.clearance = opts.clearance and phase == "refine"
+        reason = search.advance(
+            max_nodes,
+            t0 + time_s,
+            lambda nodes, lower, upper: report(k, nodes, lower, upper),
+            cancel,
+        )
+        lower = search.lower()
+        upper = search.best.distance_m
+        if phase == "decide":
+            more = opts.clearance or (reason == "time" and upper > search.margin >= lower)
+        else:
+            more = False
+        return {
+            "best": search.best,
+            "lower": lower,
+            "nodes": search.nodes,
+            "reason": reason if reason != "done" else ("closed" if search.clearance else "decided"),
+            "elapsed": spent + time.perf_counter() - t0,
+            "more": more,
+            "heap_state": search.state(),
+        }

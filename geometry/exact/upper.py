@@ -1,0 +1,144 @@
+"""A pair's upper bound and its witness (docs/exact.md §1, docs/math.md §7).
+
+The actual cable at a node's centre pose against the link's mesh at its centre
+configuration, by the exact segment–mesh distance (`PairGeometry.nearest`, §2): an
+attained value, so the pair's ``upper`` is always reached at its `Witness`. The best
+so far is polished by projected gradient steps towards the nearby minimum (often a
+corner of the box), so that the upper bound meets the lower bound sooner.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from cablespan.geometry.exact.pair import PairGeometry
+from cablespan.geometry.exact.results import Witness
+from cablespan.geometry.kernels.containment import INSIDE
+
+# Gradient steps of the upper bound's polish, and step halvings per step. Fewer steps
+# cost the stabilizer nothing, but with 4 the finned arm's cable 7 pair never found its
+# corner minimum (200,000 nodes, 2 mm open, against 1,085 nodes closed with 12).
+_POLISH_STEPS = 12
+_POLISH_HALVINGS = 5
+
+
+class Centres(NamedTuple):
+    """The cable at k poses against the link at their configurations (platform frame).
+
+    dist : (k,) exact distances (0 where b_i lies inside the link's solid)
+    s_pt, m_pt : (k, 3) the nearest points on the cable axis and on the mesh
+    rots : (k, 3, 3) R(θ); ends : (k, 3) A = R(θ)ᵀ(a − p)
+    tfs : (k, 4, 4) the link's placements; tri : (k,) the nearest triangles
+    held : (k,) containment of b_i in the link's solid (`PairGeometry.apex_held`)
+    """
+
+    dist: np.ndarray
+    s_pt: np.ndarray
+    m_pt: np.ndarray
+    rots: np.ndarray
+    ends: np.ndarray
+    tfs: np.ndarray
+    tri: np.ndarray
+    held: np.ndarray
+
+
+class UpperBound:
+    """The best attained distance of one pair (``best``, its witness) and the
+    measurements that find it."""
+
+    def __init__(self, geometry: PairGeometry) -> None:
+        self.geometry = geometry
+        self.best: Witness | None = None
+
+    def centres(self, x: np.ndarray, hints: np.ndarray | None = None) -> Centres:
+        """The cable at poses x (k, D) against the link at their configurations
+        (``hints``: see `PairGeometry.nearest`). Keeps the best as the pair's witness
+        (an attained value)."""
+        g = self.geometry
+        k = x.shape[0]
+        rots = g.euler.matrices(x[:, 3:6])
+        ends = np.einsum("ki,kij->kj", g.anchor - x[:, :3], rots)  # A = Rᵀ(a − p)
+        tfs = g.place(x[:, 6:])
+        root = np.zeros(k, dtype=np.int64)
+        dist, s_pt, m_pt, tri = g.nearest(tfs[:, :3, :3], tfs[:, :3, 3], ends, root, hints)
+        held = g.apex_held(tfs)
+        inside = held == INSIDE
+        if np.any(inside):  # the cable starts inside the link's solid: distance 0 there
+            dist[inside] = 0.0
+            s_pt[inside] = g.apex
+            m_pt[inside] = g.apex
+        j = int(np.argmin(dist))
+        if self.best is None or dist[j] < self.best.distance_m:
+            q = g.configs(x[j : j + 1, 6:])[0]
+            self.keep(float(dist[j]), x[j], q, s_pt[j], m_pt[j], rots[j])
+        return Centres(dist, s_pt, m_pt, rots, ends, tfs, tri, held)
+
+    def keep(self, d, x, q, ps, pl, rot) -> None:
+        """Keep distance d, attained at pose x and configuration q (J,) between the
+        points ps, pl (platform frame; rot = R(θ)), if it beats the best."""
+        if self.best is None or d < self.best.distance_m:
+            p = x[:3]
+            self.best = Witness(
+                position_m=p.copy(),
+                angles_rad=x[3:6].copy(),
+                config=np.asarray(q, dtype=np.float64).copy(),
+                distance_m=float(d),
+                cable_platform=np.asarray(ps, dtype=np.float64),
+                link_platform=np.asarray(pl, dtype=np.float64),
+                cable_base=p + rot @ ps,
+                link_base=p + rot @ pl,
+            )
+
+    def measure(self, x: np.ndarray, q: np.ndarray) -> float:
+        """Exact distance at pose x = (p, θ) and configuration q (J,); keeps the best."""
+        dims = self.geometry.dims
+        return float(self.centres(np.concatenate([x[:6], np.asarray(q, float)[dims]])[None])[0][0])
+
+    def polish_best(self) -> None:
+        """`polish` from the best witness."""
+        w = self.best
+        self.polish(np.concatenate([w.position_m, w.angles_rad, w.config[self.geometry.dims]]))
+
+    def polish(self, x: np.ndarray) -> None:
+        """Projected gradient descent of the distance from pose x (D,) within the
+        box: finds the nearby minimum (often a corner) so that the upper bound
+        meets the lower bound sooner. Only attained values are kept.
+
+        ∇ of |y − z| with z = b + t(A − b) on the cable and y on the link:
+        −n·t ∂A/∂x for the pose (∂A/∂p = −Rᵀ, ∂A/∂θ_j = (∂_j R)ᵀ(a − p)) and
+        n·(u × (y − o)) for a revolute coordinate about (u, o).
+        """
+        g = self.geometry
+        lo, hi = g.lo0, g.hi0
+        width = np.where(hi > lo, hi - lo, 0.0)
+        dist, s_pt, m_pt, _, ends, _, tri, _ = self.centres(x[None])
+        f = float(dist[0])
+        for _ in range(_POLISH_STEPS):
+            if f <= 0.0:
+                return
+            n = (m_pt[0] - s_pt[0]) / f
+            length = float(np.linalg.norm(ends[0] - g.apex))
+            t = float(np.linalg.norm(s_pt[0] - g.apex)) / length if length > 0 else 0.0
+            rot, drot = g.euler.matrices_and_derivatives(x[None, 3:6])
+            grad = np.zeros_like(x)
+            grad[:3] = t * (rot[0] @ n)  # −n·t·(−Rᵀ)
+            v = g.anchor - x[:3]
+            grad[3:6] = [-t * float(n @ (drot[j, 0].T @ v)) for j in range(3)]
+            if g.axis is not None:
+                u, o = g.axis
+                grad[6] = float(n @ np.cross(u, m_pt[0] - o))
+            grad = np.where(width > 0, grad, 0.0)
+            scale = np.max(np.abs(grad) * width)
+            if scale <= 0:
+                return
+            # The step and its halvings (each a quarter of the last) in one batch;
+            # the best that improves on f is taken.
+            steps = 0.25 / scale * 0.25 ** np.arange(_POLISH_HALVINGS)
+            cand = np.clip(x[None] - steps[:, None] * (width * width * grad)[None], lo, hi)
+            d2, s2, m2, _, e2, _, t2, _ = self.centres(cand, np.repeat(tri, _POLISH_HALVINGS))
+            j = int(np.argmin(d2))
+            if not float(d2[j]) < f:
+                return
+            x, f = cand[j], float(d2[j])
+            s_pt, m_pt, ends, tri = s2[j : j + 1], m2[j : j + 1], e2[j : j + 1], t2[j : j + 1]
