@@ -5,6 +5,7 @@ sampled poses × configurations) or against the serial run."""
 from __future__ import annotations
 
 import multiprocessing
+import pickle
 import threading
 
 import numpy as np
@@ -14,7 +15,7 @@ from cablespan.geometry.errors import Cancelled, InputError
 from cablespan.geometry.exact.pieces import piece_tree
 from cablespan.geometry.exact.pool import ForkPool, open_pool
 from cablespan.geometry.exact.runner import PairRunner
-from cablespan.geometry.exact.scheduler import Scheduler
+from cablespan.geometry.exact.scheduler import DEFAULT_ENGINE, Scheduler
 from cablespan.geometry.exact.search import verify_exact
 from cablespan.geometry.kernels.distance import segments_tree_nearest
 from cablespan.geometry.model.device import make_link
@@ -237,6 +238,74 @@ def test_workers_take_the_pairs_longest_last_time_first(stabilizer):
     assert [k for k, phase in submitted if phase == "decide"] == decide_order
     for a, b in zip(serial.pairs, both.pairs, strict=True):
         same_result(a, b)
+
+
+class StatelessPool:
+    """A `PairPool` whose workers keep nothing, as a remote engine's might: every round
+    runs in a new `PairRunner` from the pickled outcome of the pair's last round."""
+
+    size = 2
+
+    def __init__(self, runner, workers, report, cancel) -> None:
+        self.args = (runner.spans, runner.sweep, runner.options, runner.span)
+        self.done: list = []
+        self.resumed = 0
+
+    def idle(self) -> list[int]:
+        return [] if self.done else [0, 1]
+
+    def pick(self, queue, w, cost):
+        return queue.pop(0)
+
+    def submit(self, w, k, phase, prev, budget) -> None:
+        state = None
+        if prev is not None:
+            keep = {"heap_state": prev["heap_state"], "best": prev["best"], "elapsed": 0.0}
+            state = pickle.loads(pickle.dumps(keep))
+            self.resumed += 1
+        out = PairRunner(*self.args).run(k, phase, state, *budget, lambda *a: None, None)
+        self.done.append((k, out))
+
+    def collect(self) -> list:
+        done, self.done = self.done, []
+        return done
+
+    def close(self, stop: bool = False) -> None:
+        pass
+
+
+def test_an_engine_whose_workers_keep_nothing_gives_the_serial_results(stabilizer):
+    """The pool interface's one rule (docs/exact.md §6.1): a round that runs where the
+    pair's search is not held resumes from the open nodes of its last outcome, and the
+    results are those of one process, bit for bit."""
+    _, _, spans, sweep = stabilizer
+    opts = dict(clearance=True, tolerance_m=5e-3, max_nodes=300, time_limit_s=600.0)
+    serial = verify_exact(spans, sweep, ExactOptions(**opts), engine=Scheduler())
+    pools: list[StatelessPool] = []
+
+    def stateless(*args):
+        pools.append(StatelessPool(*args))
+        return pools[-1]
+
+    remote = verify_exact(spans, sweep, ExactOptions(**opts), engine=Scheduler(pools=stateless))
+    assert len(pools) == 1 and pools[0].resumed == len(serial.pairs)  # every refine resumed
+    for a, b in zip(serial.pairs, remote.pairs, strict=True):
+        same_result(a, b)
+
+
+def test_calls_without_an_engine_share_the_default_one(stabilizer):
+    """A call that passes no engine runs on `DEFAULT_ENGINE`, which remembers each pair's
+    nodes for the next such call, as a caller's own scheduler does."""
+    _, _, spans, sweep = stabilizer
+    opts = ExactOptions(clearance=True, tolerance_m=1e-2, max_nodes=100, time_limit_s=600.0)
+    shared = verify_exact(spans, sweep, opts)
+    own = Scheduler()
+    mine = verify_exact(spans, sweep, opts, engine=own)
+    for a, b in zip(shared.pairs, mine.pairs, strict=True):
+        same_result(a, b)
+        key = (a.cable, a.link, True)
+        last = DEFAULT_ENGINE.last_nodes(key)
+        assert last == own.last_nodes(key) and last["decide"] + last["refine"] == a.nodes
 
 
 def test_two_workers_share_a_short_time_limit_soundly(stabilizer):
