@@ -28,10 +28,11 @@ def test_chain_bound_holds_under_sampling_and_local_optimisation(seed, kinds):
     rng = np.random.default_rng(seed)
     last = len(sweep.device.links) - 1
     s = pair_search(spans, sweep, 0, last)
-    assert s.chain is not None and s.dims.shape[0] == len(kinds)
+    g = s.geometry
+    assert g.chain is not None and g.dims.shape[0] == len(kinds)
     link = sweep.device.links[last]
     hull = link.hull_vertices
-    lo0, hi0 = s.lo0[6:], s.hi0[6:]
+    lo0, hi0 = g.lo0[6:], g.hi0[6:]
     k = 8
     frac = rng.choice([1.0, 0.3, 0.05], (k, 1))
     centre = rng.uniform(lo0, hi0, (k, lo0.shape[0]))
@@ -40,14 +41,14 @@ def test_chain_bound_holds_under_sampling_and_local_optimisation(seed, kinds):
     q_c, h = 0.5 * (lo + hi), 0.5 * (hi - lo)
     n = rng.normal(size=(k, 3))
     n /= np.linalg.norm(n, axis=1)[:, None]
-    tfs = s.place(q_c)
-    axes, origins = s._joint_frames(q_c)
+    tfs = g.place(q_c)
+    axes, origins = g.joint_frames(q_c)
     piece = np.zeros(k, dtype=np.int64)
-    bound, loss = s._chain_bounds(piece, tfs[:, :3, :3], tfs[:, :3, 3], n, h, (axes, origins))
+    bound, loss = s.bounds.chain_bounds(piece, tfs[:, :3, :3], tfs[:, :3, 3], n, h, (axes, origins))
     assert np.all(loss >= 0)
 
     def value(q, j):
-        tf = s.place(q[None])[0]
+        tf = g.place(q[None])[0]
         return float(np.min((hull @ tf[:3, :3].T + tf[:3, 3]) @ n[j]))
 
     for j in range(k):
@@ -66,7 +67,7 @@ def test_chain_bound_holds_under_sampling_and_local_optimisation(seed, kinds):
             assert res.fun >= bound[j]
         if frac[j, 0] <= 0.05:
             # second order: the bound is close to the true minimum on a small box
-            assert vals.min() - bound[j] <= 0.05 * float(np.sum(h[j] * s.coeff[s.dims])) + 1e-9
+            assert vals.min() - bound[j] <= 0.05 * float(np.sum(h[j] * g.coeff[g.dims])) + 1e-9
 
 
 def oracle_pose_distance(robot, sweep, i, ell, x) -> float:

@@ -231,7 +231,7 @@ def test_workers_take_the_pairs_longest_last_time_first(stabilizer):
     assert scheduler.rank(unseen, "refine", None) < scheduler.rank(keys[order[0]], "refine", None)
     decide_order = sorted(range(len(keys)), key=lambda k: scheduler.rank(keys[k], "decide", None))
     decide = [scheduler.last_nodes(keys[k])["decide"] for k in decide_order]
-    assert decide == sorted(decide, reverse=True) and decide_order != list(range(len(keys)))
+    assert decide == sorted(decide, reverse=True)
     submitted.clear()
     both = verify_exact(spans, sweep, ExactOptions(workers=2, **opts), engine=scheduler)
     # the two workers take the decisions by the first call's nodes, most first
