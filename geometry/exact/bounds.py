@@ -246,7 +246,7 @@ class NodeBounds:
         points are the link's), then, where a node is not settled (bound below the
         threshold), the pieces `_DESCEND` levels down that cover the piece's
         triangles, with their own nearest points, and further down only below the
-        covers that paid (`_cover_gains`). A refined piece's bound is the larger of
+        covers that paid (`cover_gains`). A refined piece's bound is the larger of
         its own and the smallest of its cover's (both valid, docs/exact.md §1.3),
         computed leaves up."""
         g = self.geometry
