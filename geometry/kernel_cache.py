@@ -1,7 +1,7 @@
 """Where numba keeps the compiled kernels of `geometry`; installed by ``geometry/__init__``.
 
 numba's ``cache=True`` picks a cache directory when a kernel is *defined*, at import,
-and raises ``cannot cache function '_support_kernel': no locator available`` when it
+and raises ``cannot cache function 'support_kernel': no locator available`` when it
 finds no writable one: the case of a read-only site-packages and a user without a home
 directory, as in a container. `KernelCacheLocator` goes first in numba's list of
 locators, for the kernels of this package only, and:
