@@ -45,7 +45,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_exact.py
 
 openapi: $(STAMP)
-	$(BIN)/python -m cablespan.service.openapi_export openapi/openapi.json
+	$(BIN)/python -m cablespan.service.http.openapi_export openapi/openapi.json
 
 # requirements.lock: every dependency pinned with its hashes, for the image (Dockerfile).
 lock: $(STAMP)

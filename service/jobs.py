@@ -1,7 +1,7 @@
 """Verification jobs: a stored verification computed in the background.
 
 `JobRunner.submit` stores the verification and its queued job, takes one of the
-tenant's concurrency slots (429 beyond, `cablespan.service.auth.TenantLimiter`) and starts
+tenant's concurrency slots (429 beyond, `cablespan.service.limiter.TenantLimiter`) and starts
 an asyncio task that runs the verification through the executor of the app
 (`cablespan.service.executor`, worker processes) or, when the app has none, in a thread. The
 task writes the job's progress to its row (at most one write per
@@ -26,11 +26,10 @@ from collections.abc import Callable
 from typing import Any
 
 from cablespan.geometry.errors import CablespanError, Cancelled
-from cablespan.service.auth import TenantLimiter
 from cablespan.service.documents import VerifyInput
+from cablespan.service.limiter import TenantLimiter
 from cablespan.service.problems import error_problem, problem
 from cablespan.service.store import Store
-from fastapi.concurrency import run_in_threadpool
 
 log = logging.getLogger("cablespan.jobs")
 
@@ -109,7 +108,7 @@ class JobRunner:
             return payload, self.store.add_verification(tenant, request)
 
         try:
-            payload, verification = await run_in_threadpool(create)
+            payload, verification = await asyncio.to_thread(create)
         except BaseException:
             self.limiter.release(tenant)
             raise
@@ -121,7 +120,7 @@ class JobRunner:
     async def cancel(self, tenant: str, job_id: str) -> dict[str, Any] | None:
         """Cancel a tenant's job (no change when it has finished); the job object,
         or None when the tenant has no such job."""
-        job = await run_in_threadpool(self.store.get_job, tenant, job_id)
+        job = await asyncio.to_thread(self.store.get_job, tenant, job_id)
         if job is None:
             return None
         if job["status"] in ("queued", "running"):
@@ -132,8 +131,8 @@ class JobRunner:
             if executor is not None:
                 executor.cancel(job_id)
             error = problem(409, "the job was cancelled", slug="cancelled", title="Cancelled")
-            await run_in_threadpool(self.store.finish_job, job_id, "cancelled", None, error)
-            job = await run_in_threadpool(self.store.get_job, tenant, job_id)
+            await asyncio.to_thread(self.store.finish_job, job_id, "cancelled", None, error)
+            job = await asyncio.to_thread(self.store.get_job, tenant, job_id)
         return job
 
     async def aclose(self) -> None:
@@ -169,7 +168,7 @@ class JobRunner:
             self._cancel_flags.pop(job_id, None)
         status, report, error = outcome
         args = (job_id, status, report, error, writer.latest)
-        updated = await run_in_threadpool(self.store.finish_job, *args)
+        updated = await asyncio.to_thread(self.store.finish_job, *args)
         if updated is None:  # cancelled meanwhile: what is stored stands
             return {**verification, "status": "cancelled", "report": None}
         return {**verification, "status": status, "report": report, "updated_at": updated}
@@ -189,4 +188,4 @@ class JobRunner:
 
         flag = threading.Event()
         self._cancel_flags[job_id] = flag
-        return await run_in_threadpool(verification_report, payload, writer.update_in_thread, flag)
+        return await asyncio.to_thread(verification_report, payload, writer.update_in_thread, flag)

@@ -15,24 +15,18 @@ from the dotted field of an `InputError`::
 
     workspace.position.min[2]  ->  ["body", "workspace", "position", "min", 2]
 
-`install_handlers` registers the handlers that give every error of the app (domain
-errors, request validation, Starlette's 404/405/413, and anything unexpected) this
-shape; it imports Starlette lazily so that the CLI, which only needs `exit_code`,
-starts fast.
+Framework-free (the CLI, the jobs and the worker processes use it):
+`cablespan.service.http.problems` turns these bodies into the app's responses.
 """
 
 from __future__ import annotations
 
-import logging
 import re
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from cablespan.geometry.errors import BudgetExceeded, CablespanError, Cancelled, InputError
 from cablespan.service.executor import ExecutorClosed, QueueFull, WorkerCrashed
-
-if TYPE_CHECKING:
-    from fastapi import FastAPI, Request
-    from starlette.responses import Response
+from cablespan.service.limiter import TooManyRequests
 
 PROBLEM_MEDIA_TYPE = "application/problem+json"
 PROBLEM_BASE = "https://cablespan.dev/problems/"
@@ -50,6 +44,7 @@ ERROR_TABLE: dict[type[CablespanError], tuple[int, int]] = {
     BudgetExceeded: (422, 1),  # the input needs more work than one request may take
     Cancelled: (503, 1),  # the computation was stopped (client gone, job cancelled)
     NotFound: (404, 1),  # never 403: another tenant's id is not found either
+    TooManyRequests: (429, 1),  # the tenant's concurrency cap: Retry-After
     QueueFull: (503, 1),  # every worker busy and the queue full: Retry-After
     ExecutorClosed: (503, 1),  # the server is shutting down
     WorkerCrashed: (500, 1),  # a native crash killed the worker running the task
@@ -61,6 +56,7 @@ ERROR_SLUGS: dict[type[CablespanError], tuple[str, str]] = {
     BudgetExceeded: ("budget-exceeded", "Budget exceeded"),
     Cancelled: ("cancelled", "Cancelled"),
     NotFound: ("not-found", "Not found"),
+    TooManyRequests: ("too-many-requests", "Too many requests"),
     QueueFull: ("service-unavailable", "Service unavailable"),
     ExecutorClosed: ("service-unavailable", "Service unavailable"),
     WorkerCrashed: ("job-failed", "Job failed"),
@@ -98,7 +94,6 @@ def problem_responses(*statuses: int) -> dict[int | str, dict[str, Any]]:
 
 
 _FIELD_PART = re.compile(r"([^.\[\]]+)|\[(\d+)\]")
-log = logging.getLogger("cablespan")
 
 
 def _lookup(table: dict, exc: CablespanError):
@@ -183,66 +178,3 @@ def error_problem(
         request_id=request_id,
         errors=errors,
     )
-
-
-# ------------------------------------------------------------------ HTTP handlers
-
-
-def request_id_of(request: Request) -> str | None:
-    """The request id set by `cablespan.service.http.middleware.RequestIdMiddleware`."""
-    return request.scope.get("state", {}).get("request_id")
-
-
-def problem_response(
-    request: Request, body: dict[str, Any], headers: dict[str, str] | None = None
-) -> Response:
-    from starlette.responses import JSONResponse
-
-    body.setdefault("instance", request.url.path)
-    rid = request_id_of(request)
-    if rid is not None:
-        body.setdefault("request_id", rid)
-    errors = body.pop("errors", None)
-    if errors is not None:  # last, after the one-line fields
-        body["errors"] = errors
-    return JSONResponse(
-        body, status_code=body["status"], media_type=PROBLEM_MEDIA_TYPE, headers=headers
-    )
-
-
-def install_handlers(app: FastAPI) -> None:
-    """Every error of `app` as problem+json: domain errors by `ERROR_TABLE`,
-    request validation as 422, Starlette's HTTP errors (404, 405, 413...) with
-    their status, and anything unexpected as a logged 500."""
-    from fastapi.exceptions import RequestValidationError
-    from starlette.exceptions import HTTPException
-
-    async def domain(request: Request, exc: CablespanError) -> Response:
-        retry_after = getattr(exc, "retry_after_s", None)
-        headers = {"Retry-After": str(retry_after)} if retry_after is not None else None
-        return problem_response(request, error_problem(exc), headers)
-
-    async def validation(request: Request, exc: RequestValidationError) -> Response:
-        errors = [
-            {"loc": list(e.get("loc", ["body"])), "msg": str(e.get("msg", "")), "type": e["type"]}
-            for e in exc.errors()
-        ]
-        first = errors[0] if errors else {"loc": ["body"], "msg": "invalid request"}
-        field = loc_field(first["loc"])
-        detail = f"{field}: {first['msg']}" if field else first["msg"]
-        return problem_response(request, problem(422, detail, errors=errors))
-
-    async def http_error(request: Request, exc: HTTPException) -> Response:
-        detail = exc.detail if isinstance(exc.detail, str) else str(exc.detail)
-        headers = dict(exc.headers) if exc.headers else None
-        return problem_response(request, problem(exc.status_code, detail), headers)
-
-    async def unexpected(request: Request, exc: Exception) -> Response:
-        log.exception("unexpected error on %s %s", request.method, request.url.path)
-        body = problem(500, "internal server error; the request id identifies it in the log")
-        return problem_response(request, body)
-
-    app.add_exception_handler(CablespanError, domain)
-    app.add_exception_handler(RequestValidationError, validation)
-    app.add_exception_handler(HTTPException, http_error)
-    app.add_exception_handler(Exception, unexpected)

@@ -1,11 +1,14 @@
-"""cablespan.service.auth: Bearer keys to tenants, auth off only by setting, per-tenant cap."""
+"""cablespan.service.http.auth: Bearer keys to tenants, auth off only by setting;
+cablespan.service.limiter: the per-tenant cap."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 import pytest
-from cablespan.service.auth import Authenticator, TenantLimiter, TooManyRequests, Unauthorized
+from cablespan.service.http.auth import Authenticator, Unauthorized
+from cablespan.service.limiter import TenantLimiter, TooManyRequests
+from cablespan.service.problems import http_status
 from cablespan.service.store import LOCAL_TENANT, Store
 
 
@@ -59,8 +62,8 @@ def test_a_tenant_over_its_cap_gets_429_with_retry_after():
         assert limiter.active("a") == 2
         with pytest.raises(TooManyRequests) as err, limiter.slot("a"):
             pass
-        assert err.value.status_code == 429
-        assert err.value.headers == {"Retry-After": "3"}
+        assert http_status(err.value) == 429
+        assert err.value.retry_after_s == 3  # the edge's Retry-After header
     assert limiter.active("a") == 0
     with limiter.slot("a"):  # the slots were given back
         assert limiter.active("a") == 1

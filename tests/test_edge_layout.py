@@ -90,6 +90,67 @@ def test_http_side_and_core_never_import_the_cli_or_the_edge():
             assert not any(d.startswith("cablespan.service") for d in deps), module
 
 
+FRAMEWORKS = ("fastapi", "starlette")
+
+
+def _framework_imports() -> dict[str, set[str]]:
+    """Module -> the web frameworks it imports itself, anywhere in its body (a lazy
+    import inside a function or under TYPE_CHECKING counts)."""
+    out: dict[str, set[str]] = {}
+    for root in ("service", "geometry", "cablespan"):
+        for path in (REPO / root).rglob("*.py"):
+            found: set[str] = set()
+            for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+                if isinstance(node, ast.Import):
+                    names = [alias.name for alias in node.names]
+                elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                    names = [node.module]
+                else:
+                    continue
+                found |= {n.split(".")[0] for n in names if n.split(".")[0] in FRAMEWORKS}
+            out[_module_name(path)] = found
+    return out
+
+
+def _is_http_side(module: str) -> bool:
+    return module in ("cablespan.service.http", "cablespan.service.app") or module.startswith(
+        "cablespan.service.http."
+    )
+
+
+def test_only_the_http_side_imports_the_web_framework():
+    """The runtime layer (jobs, executor, tasks, use cases, store, documents, designs,
+    report, CLI...), the core and the client import neither FastAPI nor Starlette, not
+    even through a first-party module (importing ``a.b.c`` also runs ``a.b``)."""
+    graph = _imports()
+    direct = _framework_imports()
+    assert direct["cablespan.service.http.app"] == {"fastapi", "starlette"}  # the test sees them
+    assert "cablespan.service.jobs" in graph and "cablespan.service.limiter" in graph
+
+    def reached(module: str) -> dict[str, list[str]]:
+        """Every first-party module `module` loads -> one import path to it."""
+        paths = {module: [module]}
+        todo = [module]
+        while todo:
+            node = todo.pop()
+            deps = set(graph.get(node, ()))
+            parts = node.split(".")
+            deps |= {".".join(parts[:k]) for k in range(1, len(parts))} & graph.keys()
+            for dep in sorted(deps - paths.keys()):
+                paths[dep] = [*paths[node], dep]
+                todo.append(dep)
+        return paths
+
+    offenders = []
+    for module in sorted(graph):
+        if _is_http_side(module):
+            continue
+        for dep, path in reached(module).items():
+            if direct.get(dep):
+                offenders.append(f"{' -> '.join(path)} imports {sorted(direct[dep])}")
+    assert offenders == []
+
+
 def test_importing_the_app_loads_no_cli_module():
     code = (
         "import sys, cablespan.service.app\n"

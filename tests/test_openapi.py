@@ -14,7 +14,7 @@ from cablespan.geometry.model.workspace import workspace_from_dict
 from cablespan.geometry.spans.span_set import compute_spans
 from cablespan.service.documents import default_robot_dict
 from cablespan.service.http.models import RobotDocument, SpansResponse, request_models
-from cablespan.service.openapi_export import openapi_text
+from cablespan.service.http.openapi_export import openapi_text
 from cablespan.service.settings import default_settings
 
 REPO = Path(__file__).resolve().parents[1]
@@ -30,7 +30,7 @@ def test_stored_openapi_is_up_to_date():
 def test_export_module_writes_the_same_bytes(tmp_path):
     out = tmp_path / "nested" / "openapi.json"
     subprocess.run(
-        [sys.executable, "-m", "cablespan.service.openapi_export", str(out)], cwd=REPO, check=True
+        [sys.executable, "-m", "cablespan.service.http.openapi_export", str(out)], cwd=REPO, check=True
     )
     assert out.read_bytes() == STORED.read_bytes()
     assert out.read_bytes().endswith(b"}\n")

@@ -4,7 +4,7 @@ The app is the edge only: middleware (request id, access log, body cap), the
 problem+json handlers, and one router per resource. State for other parts of the
 service lives on ``app.state``: ``settings`` and ``metrics`` (`cablespan.service.metrics`,
 always), ``store`` (the SQLite database of the data directory, `cablespan.service.store`;
-opened at start-up), ``auth`` (API keys to tenants, `cablespan.service.auth`) and ``executor``:
+opened at start-up), ``auth`` (API keys to tenants, `cablespan.service.http.auth`) and ``executor``:
 the lifespan starts a `LocalProcessExecutor` (``settings.workers`` worker processes,
 started in the background) and stops it at shutdown; an app used without its lifespan
 (a plain ``TestClient(app)``) has none, and its routes run the use cases in a thread.
@@ -20,7 +20,7 @@ from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
 from cablespan.service import __version__
-from cablespan.service.auth import Authenticator, TenantLimiter
+from cablespan.service.http.auth import Authenticator
 from cablespan.service.executor import LocalProcessExecutor, PreparedCache
 from cablespan.service.http.inline import ClientGone
 from cablespan.service.http.middleware import (
@@ -42,9 +42,11 @@ from cablespan.service.http.routes import (
     verify,
 )
 from cablespan.service.jobs import JobRunner
+from cablespan.service.limiter import TenantLimiter
 from cablespan.service.logs import configure_logging
 from cablespan.service.metrics import Metrics
-from cablespan.service.problems import install_handlers, problem
+from cablespan.service.http.problems import install_handlers
+from cablespan.service.problems import problem
 from cablespan.service.settings import Settings, get_settings
 from cablespan.service.store import Store
 from fastapi import FastAPI, Request

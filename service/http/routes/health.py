@@ -15,7 +15,8 @@ from pathlib import Path
 
 from cablespan.service import __version__
 from cablespan.service.http.models import Health, ProblemDetails, Readiness
-from cablespan.service.problems import problem, problem_response
+from cablespan.service.http.problems import problem_response
+from cablespan.service.problems import problem
 from fastapi import APIRouter, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse

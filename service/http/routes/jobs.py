@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from cablespan.service.auth import current_tenant
+from cablespan.service.http.auth import current_tenant
 from cablespan.service.http.models import Job
 from cablespan.service.jobs import JobRunner
 from cablespan.service.problems import NotFound, problem_responses

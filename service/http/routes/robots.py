@@ -11,7 +11,7 @@ from __future__ import annotations
 from typing import Any
 
 from cablespan.geometry.errors import InputError
-from cablespan.service.auth import current_tenant
+from cablespan.service.http.auth import current_tenant
 from cablespan.service.designs import create_caspr_robot, create_robot
 from cablespan.service.documents import CASPR_FIELDS, parse_body
 from cablespan.service.http.models import RobotList, StoredRobot, StoredRobotWithDocument

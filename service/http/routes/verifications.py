@@ -15,7 +15,7 @@ from __future__ import annotations
 import asyncio
 from typing import Any
 
-from cablespan.service.auth import current_tenant
+from cablespan.service.http.auth import current_tenant
 from cablespan.service.designs import stored_device, with_stored_robot
 from cablespan.service.documents import parse_body, verify_input
 from cablespan.service.executor import PreparedCache

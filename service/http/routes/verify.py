@@ -20,7 +20,7 @@ import time
 from typing import Any, Literal
 
 from cablespan.geometry.errors import InputError
-from cablespan.service.auth import computing_tenant
+from cablespan.service.http.auth import computing_tenant
 from cablespan.service.documents import parse_body, parse_json, verify_input, with_caspr_upload
 from cablespan.service.http.inline import run_inline
 from cablespan.service.http.models import VerifyOutput, validate_body

@@ -3,8 +3,8 @@
 Each API key belongs to one tenant (`cablespan.service.store`, where keys are stored as
 SHA-256 digests and compared in constant time). Authentication is off only when
 the settings say so (``CABLESPAN_AUTH=off``), and then every request belongs to
-the tenant ``local``. A tenant runs at most ``max_concurrent`` requests at once;
-one more is answered 429 with ``Retry-After``.
+the tenant ``local``. A tenant runs at most ``max_concurrent`` computations at once;
+one more is answered 429 with ``Retry-After`` (`cablespan.service.limiter`).
 
 `Authenticator` holds the logic and is kept on ``app.state.auth``. FastAPI
 dependencies: `current_tenant` (every /v1 route) and `computing_tenant` (routes that
@@ -14,10 +14,9 @@ job keeps its slot until it finishes, see `cablespan.service.jobs`).
 
 from __future__ import annotations
 
-import threading
-from collections.abc import AsyncIterator, Iterator
-from contextlib import contextmanager
+from collections.abc import AsyncIterator
 
+from cablespan.service.limiter import TenantLimiter
 from cablespan.service.store import LOCAL_TENANT, Store
 from fastapi import HTTPException, Request
 
@@ -29,50 +28,6 @@ class Unauthorized(HTTPException):
 
     def __init__(self, detail: str) -> None:
         super().__init__(401, detail, headers={"WWW-Authenticate": "Bearer"})
-
-
-class TooManyRequests(HTTPException):
-    """429: the tenant already runs its maximum number of concurrent requests."""
-
-    def __init__(self, detail: str, retry_after_s: int) -> None:
-        super().__init__(429, detail, headers={"Retry-After": str(int(retry_after_s))})
-
-
-class TenantLimiter:
-    """Counts each tenant's requests in flight, refusing one above ``limit``."""
-
-    def __init__(self, limit: int, retry_after_s: int = 1) -> None:
-        self.limit = int(limit)
-        self.retry_after_s = int(retry_after_s)
-        self._active: dict[str, int] = {}
-        self._lock = threading.Lock()
-
-    def active(self, tenant: str) -> int:
-        return self._active.get(tenant, 0)
-
-    def acquire(self, tenant: str) -> None:
-        """Take one of the tenant's slots, or raise `TooManyRequests`."""
-        with self._lock:
-            if self._active.get(tenant, 0) >= self.limit:
-                raise TooManyRequests(
-                    f"this tenant already runs {self.limit} computations at once; retry later",
-                    self.retry_after_s,
-                )
-            self._active[tenant] = self._active.get(tenant, 0) + 1
-
-    def release(self, tenant: str) -> None:
-        with self._lock:
-            self._active[tenant] -= 1
-            if not self._active[tenant]:
-                del self._active[tenant]
-
-    @contextmanager
-    def slot(self, tenant: str) -> Iterator[None]:
-        self.acquire(tenant)
-        try:
-            yield
-        finally:
-            self.release(tenant)
 
 
 class Authenticator:

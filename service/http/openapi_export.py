@@ -1,4 +1,4 @@
-"""Write the service's OpenAPI document: ``python -m cablespan.service.openapi_export PATH``.
+"""Write the service's OpenAPI document: ``python -m cablespan.service.http.openapi_export PATH``.
 
 Deterministic: built from the default settings (not the environment), sorted keys,
 two-space indent, UTF-8, trailing newline.
@@ -22,7 +22,7 @@ def openapi_text() -> str:
 def main(argv: list[str] | None = None) -> int:
     args = sys.argv[1:] if argv is None else argv
     if len(args) != 1:
-        print("usage: python -m cablespan.service.openapi_export PATH", file=sys.stderr)
+        print("usage: python -m cablespan.service.http.openapi_export PATH", file=sys.stderr)
         return 2
     path = Path(args[0])
     path.parent.mkdir(parents=True, exist_ok=True)
