@@ -33,6 +33,13 @@ from typing import Any
 
 import httpx
 
+from cablespan.documents_io import (
+    default_device_dict,
+    default_device_mesh,
+    directory_resolver,
+    loc_field,
+    parse_json,
+)
 from cablespan.geometry.errors import CablespanError, Cancelled, InputError
 
 # Connect quickly, allow long computations to answer (the server's own limits apply).
@@ -246,13 +253,6 @@ def _inline_meshes(data: dict[str, Any], read: Callable[[dict[str, Any]], bytes]
 def device_document(path: str | Path | None = None) -> dict[str, Any]:
     """A device JSON file (None: the embedded stabilizer) as a self-contained document:
     its ``file`` meshes, relative to the file, inlined as base64."""
-    from cablespan.service.documents import (
-        default_device_dict,
-        default_device_mesh,
-        directory_resolver,
-        parse_json,
-    )
-
     if path is None:
         return _inline_meshes(default_device_dict(), lambda spec: default_device_mesh(spec, "mesh"))
     p = Path(path)
@@ -549,8 +549,6 @@ def _error(response: httpx.Response) -> CablespanError:
         detail = str(problem.get("detail", ""))
         field_name, _, message = detail.partition(": ")
         if errors and isinstance(errors[0], dict) and "loc" in errors[0]:
-            from cablespan.service.problems import loc_field
-
             field_name = loc_field(errors[0]["loc"]) or field_name
             message = str(errors[0].get("msg", message))
         return RemoteInputError(field_name, message or detail, problem)

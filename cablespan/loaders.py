@@ -1,8 +1,8 @@
 """Robots, workspaces and devices from files or documents, and the shipped examples.
 
-Thin wrappers over `cablespan.service.documents` (the same parsing as the command line and the
+Thin wrappers over `cablespan.documents_io` (the readers of the command line and the
 HTTP service, so a file that the CLI accepts loads here the same way, with the same
-errors naming the field).
+errors naming the field); no server-side module is loaded.
 """
 
 from __future__ import annotations
@@ -10,10 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from cablespan.geometry.model.robot import Robot
-from cablespan.geometry.model.workspace import Workspace, workspace_from_dict
-from cablespan.geometry.options import DeviceLimits
-from cablespan.service.documents import (
+from cablespan.documents_io import (
     DeviceSweep,
     caspr_robot,
     default_device_dict,
@@ -24,6 +21,9 @@ from cablespan.service.documents import (
     parse_json,
     robot_document,
 )
+from cablespan.geometry.model.robot import Robot
+from cablespan.geometry.model.workspace import Workspace, workspace_from_dict
+from cablespan.geometry.options import DeviceLimits
 
 
 def _read(path: str | Path) -> tuple[Path, str]:

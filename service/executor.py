@@ -79,6 +79,7 @@ PREPARED_CACHE_SIZE = 32
 # Kinds of task and the function that runs each, resolved in the worker.
 DEFAULT_KINDS: Mapping[str, str] = {
     "verify": "cablespan.service.tasks:verify_task",
+    "verify-html": "cablespan.service.tasks:verify_html_task",  # the report and its page
     "spans": "cablespan.service.tasks:spans_task",
 }
 

@@ -25,9 +25,7 @@ class TooManyRequests(CablespanError):
     def __init__(self, limit: int, retry_after_s: int) -> None:
         self.limit = int(limit)
         self.retry_after_s = int(retry_after_s)
-        super().__init__(
-            f"this tenant already runs {self.limit} computations at once; retry later"
-        )
+        super().__init__(f"this tenant already runs {self.limit} computations at once; retry later")
 
 
 class TenantLimiter:

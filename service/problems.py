@@ -11,7 +11,7 @@ means at the edge. A problem body is::
                  "type": "value_error"}]}
 
 ``errors`` (FastAPI's validation list) is present for 422 only; ``loc`` is derived
-from the dotted field of an `InputError`::
+from the dotted field of an `InputError` (`cablespan.documents_io.field_loc`)::
 
     workspace.position.min[2]  ->  ["body", "workspace", "position", "min", 2]
 
@@ -27,6 +27,9 @@ from typing import Any
 from cablespan.geometry.errors import BudgetExceeded, CablespanError, Cancelled, InputError
 from cablespan.service.executor import ExecutorClosed, QueueFull, WorkerCrashed
 from cablespan.service.limiter import TooManyRequests
+
+from cablespan.documents_io import field_loc
+from cablespan.documents_io import loc_field as loc_field  # re-exported: the edges use it
 
 PROBLEM_MEDIA_TYPE = "application/problem+json"
 PROBLEM_BASE = "https://cablespan.dev/problems/"
@@ -93,9 +96,6 @@ def problem_responses(*statuses: int) -> dict[int | str, dict[str, Any]]:
     }
 
 
-_FIELD_PART = re.compile(r"([^.\[\]]+)|\[(\d+)\]")
-
-
 def _lookup(table: dict, exc: CablespanError):
     for cls in type(exc).__mro__:
         if cls in table:
@@ -109,22 +109,6 @@ def http_status(exc: CablespanError) -> int:
 
 def exit_code(exc: CablespanError) -> int:
     return _lookup(ERROR_TABLE, exc)[1]
-
-
-def field_loc(field: str) -> list[str | int]:
-    """``"robot.cables[3].name"`` -> ``["robot", "cables", 3, "name"]``; an empty
-    index (``cables[]``, "any cable") is dropped."""
-    return [int(index) if index else name for name, index in _FIELD_PART.findall(field)]
-
-
-def loc_field(loc: list[str | int] | tuple) -> str:
-    """``["body", "workspace", "min", 2]`` -> ``"workspace.min[2]"`` (the inverse of
-    `field_loc`, without the leading ``"body"``/``"query"``/... part)."""
-    parts = list(loc[1:]) if loc and loc[0] in ("body", "query", "path", "header") else list(loc)
-    text = ""
-    for part in parts:
-        text += f"[{part}]" if isinstance(part, int) else (f".{part}" if text else str(part))
-    return text
 
 
 def problem(

@@ -71,23 +71,44 @@ def verify_task(payload: Any, context: TaskContext) -> dict[str, Any]:
     `time.perf_counter` (one clock for every process of the machine), so the time limit
     covers the request from its start.
     """
+    inp, started = _verify_input(payload, context)
+    return _verify_report(inp, started, context)
+
+
+def verify_html_task(payload: Any, context: TaskContext) -> dict[str, Any]:
+    """``POST /v1/verify?format=html``: the payload of `verify_task` -> ``{"report",
+    "html"}``, the report and its self-contained HTML page
+    (`cablespan.service.report.html.verification_page`), both computed in the worker, so
+    that the page's swept volumes and spans run under the same queue cap, crash
+    isolation and cancellation as the verification."""
+    from cablespan.service.report.html import verification_page
+
+    inp, started = _verify_input(payload, context)
+    report = _verify_report(inp, started, context)
+    return {"report": report, "html": verification_page(inp, report)}
+
+
+def _verify_input(payload: Any, context: TaskContext) -> tuple[VerifyInput, float]:
+    """The parsed input of a verification task's payload (`verify_task`) and the clock
+    reading its time limit starts from."""
     if isinstance(payload, SharedDevices):
         # The worker keeps shared values between tasks: the same device objects come
         # back, so their link hulls and FCL objects are built once
         # (`cablespan.geometry.span_mode.search`).
         devices = tuple(context.shared[key] for key in payload.keys)
-        inp = dataclasses.replace(payload.input, devices=devices)
-        started = time.perf_counter()
-    elif isinstance(payload, VerifyInput):
-        inp, started = _known_devices(payload, context), time.perf_counter()
-    else:
-        settings: Settings = payload["settings"]
-        data, uploads, urdf = payload["data"], payload.get("uploads"), payload.get("urdf")
-        started = payload.get("started", time.perf_counter())
-        # A URDF part (its text and the parts' file names) is part of the content.
-        documents = data if urdf is None else {"body": data, "urdf": _urdf_key(urdf)}
-        key = (*content_key("verify-input", documents, uploads), _settings_key(settings))
-        inp = context.prepared.get(key, lambda: verify_input(data, uploads, settings, urdf))
+        return dataclasses.replace(payload.input, devices=devices), time.perf_counter()
+    if isinstance(payload, VerifyInput):
+        return _known_devices(payload, context), time.perf_counter()
+    settings: Settings = payload["settings"]
+    data, uploads, urdf = payload["data"], payload.get("uploads"), payload.get("urdf")
+    started = payload.get("started", time.perf_counter())
+    # A URDF part (its text and the parts' file names) is part of the content.
+    documents = data if urdf is None else {"body": data, "urdf": _urdf_key(urdf)}
+    key = (*content_key("verify-input", documents, uploads), _settings_key(settings))
+    return context.prepared.get(key, lambda: verify_input(data, uploads, settings, urdf)), started
+
+
+def _verify_report(inp: VerifyInput, started: float, context: TaskContext) -> dict[str, Any]:
     budget = Budget(inp.options.time_limit_s, context, started)
     span_key = ("span-set", _digest(inp.spans))
     span_set = context.prepared.get(span_key, lambda: spans(inp.spans, budget))

@@ -91,25 +91,58 @@ def test_http_side_and_core_never_import_the_cli_or_the_edge():
 
 
 FRAMEWORKS = ("fastapi", "starlette")
+# What only a server runs: the typed client must work without any of it.
+SERVER_SIDE = (
+    "cablespan.service.documents",
+    "cablespan.service.usecases",
+    "cablespan.service.executor",
+    "cablespan.service.store",
+)
+CLIENT_SIDE = ("cablespan.client", "cablespan.loaders", "cablespan.documents_io")
+
+
+def _sources() -> dict[str, ast.Module]:
+    return {
+        _module_name(path): ast.parse(path.read_text(encoding="utf-8"))
+        for root in ("service", "geometry", "cablespan")
+        for path in (REPO / root).rglob("*.py")
+    }
 
 
 def _framework_imports() -> dict[str, set[str]]:
     """Module -> the web frameworks it imports itself, anywhere in its body (a lazy
     import inside a function or under TYPE_CHECKING counts)."""
     out: dict[str, set[str]] = {}
-    for root in ("service", "geometry", "cablespan"):
-        for path in (REPO / root).rglob("*.py"):
-            found: set[str] = set()
-            for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
-                if isinstance(node, ast.Import):
-                    names = [alias.name for alias in node.names]
-                elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-                    names = [node.module]
-                else:
-                    continue
-                found |= {n.split(".")[0] for n in names if n.split(".")[0] in FRAMEWORKS}
-            out[_module_name(path)] = found
+    for module, tree in _sources().items():
+        found: set[str] = set()
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                names = [alias.name for alias in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                names = [node.module]
+            else:
+                continue
+            found |= {n.split(".")[0] for n in names if n.split(".")[0] in FRAMEWORKS}
+        out[module] = found
     return out
+
+
+def _reached(
+    graph: dict[str, set[str]], module: str, skip: frozenset[str] = frozenset()
+) -> dict[str, list[str]]:
+    """Every first-party module that loading `module` may load -> one import path to
+    it (importing ``a.b.c`` also runs ``a.b``); modules in `skip` are not followed."""
+    paths = {module: [module]}
+    todo = [module]
+    while todo:
+        node = todo.pop()
+        deps = set(graph.get(node, ()))
+        parts = node.split(".")
+        deps |= {".".join(parts[:k]) for k in range(1, len(parts))} & graph.keys()
+        for dep in sorted(deps - paths.keys() - skip):
+            paths[dep] = [*paths[node], dep]
+            todo.append(dep)
+    return paths
 
 
 def _is_http_side(module: str) -> bool:
@@ -120,34 +153,78 @@ def _is_http_side(module: str) -> bool:
 
 def test_only_the_http_side_imports_the_web_framework():
     """The runtime layer (jobs, executor, tasks, use cases, store, documents, designs,
-    report, CLI...), the core and the client import neither FastAPI nor Starlette, not
-    even through a first-party module (importing ``a.b.c`` also runs ``a.b``)."""
+    limiter, problems, report, CLI...), the core and the client import neither FastAPI
+    nor Starlette, not even lazily or through a first-party module."""
     graph = _imports()
     direct = _framework_imports()
     assert direct["cablespan.service.http.app"] == {"fastapi", "starlette"}  # the test sees them
-    assert "cablespan.service.jobs" in graph and "cablespan.service.limiter" in graph
-
-    def reached(module: str) -> dict[str, list[str]]:
-        """Every first-party module `module` loads -> one import path to it."""
-        paths = {module: [module]}
-        todo = [module]
-        while todo:
-            node = todo.pop()
-            deps = set(graph.get(node, ()))
-            parts = node.split(".")
-            deps |= {".".join(parts[:k]) for k in range(1, len(parts))} & graph.keys()
-            for dep in sorted(deps - paths.keys()):
-                paths[dep] = [*paths[node], dep]
-                todo.append(dep)
-        return paths
-
+    for module in ("jobs", "limiter", "problems", "executor", "tasks", "usecases"):
+        assert f"cablespan.service.{module}" in graph, module
+    assert direct["cablespan.service.http.auth"] == {"fastapi"}  # auth is HTTP now
     offenders = []
     for module in sorted(graph):
         if _is_http_side(module):
             continue
-        for dep, path in reached(module).items():
+        for dep, path in _reached(graph, module).items():
             if direct.get(dep):
                 offenders.append(f"{' -> '.join(path)} imports {sorted(direct[dep])}")
+    assert offenders == []
+
+
+def test_the_typed_client_loads_no_server_side_module():
+    """`cablespan.client` and `cablespan.loaders` (and the readers they share with the
+    service, `cablespan.documents_io`) reach neither the web framework nor any module of
+    `cablespan.service`; the core reaches neither the service nor the client. The root
+    package ``cablespan`` names its exports lazily (under TYPE_CHECKING and in
+    ``__getattr__``), so it is not followed here: the subprocess below checks what
+    importing and using the client really loads."""
+    graph = _imports()
+    direct = _framework_imports()
+    root = frozenset({"cablespan"})
+    for module in CLIENT_SIDE:
+        assert module in graph, module
+        for dep, path in _reached(graph, module, root).items():
+            assert not dep.startswith("cablespan.service"), " -> ".join(path)
+            assert not direct.get(dep), " -> ".join(path)
+    for module in (m for m in graph if m.startswith("cablespan.geometry")):
+        for dep, path in _reached(graph, module, root).items():
+            assert dep.startswith("cablespan.geometry"), " -> ".join(path)
+    code = (
+        "import sys\n"
+        "import cablespan.client as c, cablespan.loaders as l\n"
+        "doc = c.device_document()\n"
+        "assert doc['links'][0]['mesh']['data_base64']\n"
+        "assert l.stabilizer().device.name == doc['name']\n"
+        "print(sorted(m for m in sys.modules if m.startswith(('cablespan.service', "
+        "'fastapi', 'starlette'))))\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], cwd=REPO, check=True, capture_output=True, text=True
+    )
+    assert out.stdout.strip() == "[]"
+    for name in SERVER_SIDE:  # the names the test guards exist
+        assert name in graph, name
+
+
+def test_no_private_name_crosses_a_module():
+    """No module of service/ or cablespan/ imports another module's private name
+    (``from m import _x``, or a private module ``m._x``): they use public seams."""
+    offenders = []
+    for module, tree in _sources().items():
+        if module.startswith("cablespan.geometry"):
+            continue
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and node.module:
+                names = [f"{node.module}.{alias.name}" for alias in node.names]
+            elif isinstance(node, ast.Import):
+                names = [alias.name for alias in node.names]
+            else:
+                continue
+            for name in names:
+                if not name.startswith("cablespan."):
+                    continue
+                if any(p.startswith("_") and not p.startswith("__") for p in name.split(".")):
+                    offenders.append(f"{module} imports {name}")
     assert offenders == []
 
 

@@ -30,7 +30,9 @@ def test_stored_openapi_is_up_to_date():
 def test_export_module_writes_the_same_bytes(tmp_path):
     out = tmp_path / "nested" / "openapi.json"
     subprocess.run(
-        [sys.executable, "-m", "cablespan.service.http.openapi_export", str(out)], cwd=REPO, check=True
+        [sys.executable, "-m", "cablespan.service.http.openapi_export", str(out)],
+        cwd=REPO,
+        check=True,
     )
     assert out.read_bytes() == STORED.read_bytes()
     assert out.read_bytes().endswith(b"}\n")

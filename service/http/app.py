@@ -20,8 +20,8 @@ from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
 from cablespan.service import __version__
-from cablespan.service.http.auth import Authenticator
 from cablespan.service.executor import LocalProcessExecutor, PreparedCache
+from cablespan.service.http.auth import Authenticator
 from cablespan.service.http.inline import ClientGone
 from cablespan.service.http.middleware import (
     AccessLogMiddleware,
@@ -30,6 +30,7 @@ from cablespan.service.http.middleware import (
 )
 from cablespan.service.http.models import request_models
 from cablespan.service.http.openapi import install_openapi
+from cablespan.service.http.problems import install_handlers
 from cablespan.service.http.routes import (
     devices,
     docs,
@@ -45,7 +46,6 @@ from cablespan.service.jobs import JobRunner
 from cablespan.service.limiter import TenantLimiter
 from cablespan.service.logs import configure_logging
 from cablespan.service.metrics import Metrics
-from cablespan.service.http.problems import install_handlers
 from cablespan.service.problems import problem
 from cablespan.service.settings import Settings, get_settings
 from cablespan.service.store import Store

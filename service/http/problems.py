@@ -51,6 +51,7 @@ def install_handlers(app: FastAPI) -> None:
     """Every error of `app` as problem+json: domain errors by `ERROR_TABLE`,
     request validation as 422, Starlette's HTTP errors (404, 405, 413...) with
     their status, and anything unexpected as a logged 500."""
+
     async def domain(request: Request, exc: CablespanError) -> Response:
         retry_after = getattr(exc, "retry_after_s", None)
         headers = {"Retry-After": str(retry_after)} if retry_after is not None else None

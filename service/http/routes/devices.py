@@ -13,9 +13,9 @@ from __future__ import annotations
 from typing import Any
 
 from cablespan.geometry.errors import InputError
-from cablespan.service.http.auth import current_tenant
 from cablespan.service.designs import create_device
 from cablespan.service.documents import parse_body, parse_json
+from cablespan.service.http.auth import current_tenant
 from cablespan.service.http.models import DeviceList, StoredDevice, StoredDeviceWithDocument
 from cablespan.service.http.multipart import is_multipart, parse_form
 from cablespan.service.problems import NotFound, problem_responses

@@ -11,9 +11,9 @@ from __future__ import annotations
 from typing import Any
 
 from cablespan.geometry.errors import InputError
-from cablespan.service.http.auth import current_tenant
 from cablespan.service.designs import create_caspr_robot, create_robot
 from cablespan.service.documents import CASPR_FIELDS, parse_body
+from cablespan.service.http.auth import current_tenant
 from cablespan.service.http.models import RobotList, StoredRobot, StoredRobotWithDocument
 from cablespan.service.http.multipart import is_multipart, parse_form
 from cablespan.service.problems import NotFound, problem_responses

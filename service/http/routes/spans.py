@@ -22,9 +22,9 @@ import weakref
 from typing import Any, Literal
 
 from cablespan.geometry.errors import InputError
-from cablespan.service.http.auth import computing_tenant, current_tenant
 from cablespan.service.designs import span_meshes, span_set_id, with_stored_robot
 from cablespan.service.documents import parse_body, parse_json, spans_input, with_caspr_upload
+from cablespan.service.http.auth import computing_tenant, current_tenant
 from cablespan.service.http.inline import run_inline
 from cablespan.service.http.models import StoredSpans, validate_body
 from cablespan.service.http.multipart import is_multipart, parse_form

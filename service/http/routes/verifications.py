@@ -15,10 +15,10 @@ from __future__ import annotations
 import asyncio
 from typing import Any
 
-from cablespan.service.http.auth import current_tenant
 from cablespan.service.designs import stored_device, with_stored_robot
 from cablespan.service.documents import parse_body, verify_input
 from cablespan.service.executor import PreparedCache
+from cablespan.service.http.auth import current_tenant
 from cablespan.service.http.models import StoredVerification, VerificationList, validate_body
 from cablespan.service.jobs import JobRunner
 from cablespan.service.problems import NotFound, problem_responses

@@ -9,9 +9,10 @@ refused there (422 naming the field). Bodies over the size cap get a 413 from
 
 Thin: read the body, then `cablespan.service.documents.verify_input` and
 `cablespan.service.usecases.verification_report` in a worker process
-(`cablespan.service.tasks.verify_task`,
-with the worker's prepared geometry; cancelled when the client disconnects:
-`cablespan.service.http.inline`).
+(`cablespan.service.tasks.verify_task`, or `verify_html_task` for the HTML report,
+rendered there from the report), with the worker's prepared geometry; both answer 503
+with ``Retry-After`` when the queue is full, 500 when a worker crashes, and are
+cancelled when the client disconnects (`cablespan.service.http.inline`).
 """
 
 from __future__ import annotations
@@ -20,8 +21,8 @@ import time
 from typing import Any, Literal
 
 from cablespan.geometry.errors import InputError
-from cablespan.service.http.auth import computing_tenant
 from cablespan.service.documents import parse_body, parse_json, verify_input, with_caspr_upload
+from cablespan.service.http.auth import computing_tenant
 from cablespan.service.http.inline import run_inline
 from cablespan.service.http.models import VerifyOutput, validate_body
 from cablespan.service.http.multipart import is_multipart, parse_form
@@ -113,14 +114,6 @@ async def post_verify(
         values["devices"] = None
     else:
         values = validate_body(request.app.state.models.verify, data)
-    if wants_html(request, format):
-        return HTMLResponse(
-            await run_in_threadpool(_html_report, values, uploads, settings, started, urdf)
-        )
-
-    def run() -> dict[str, Any]:
-        return verification_report(verify_input(values, uploads, settings, urdf), started=started)
-
     payload = {
         "data": values,
         "uploads": uploads,
@@ -129,6 +122,23 @@ async def post_verify(
         "started": started,
     }
     limit_s = settings.max_time_limit_s
+    if wants_html(request, format):
+        # The same executor path as the JSON (queue cap, crash isolation, cancel on
+        # disconnect); the worker renders the page from the report it computed.
+        def page() -> dict[str, Any]:  # no executor: `cablespan.service.tasks.verify_html_task`
+            from cablespan.service.report.html import verification_page
+
+            inp = verify_input(values, uploads, settings, urdf)
+            report = verification_report(inp, started=started)
+            return {"report": report, "html": verification_page(inp, report)}
+
+        result = await run_inline(request, tenant, "verify-html", payload, limit_s, page)
+        request.app.state.metrics.observe_report(result["report"])
+        return HTMLResponse(result["html"])
+
+    def run() -> dict[str, Any]:
+        return verification_report(verify_input(values, uploads, settings, urdf), started=started)
+
     report = await run_inline(request, tenant, "verify", payload, limit_s, run)
     request.app.state.metrics.observe_report(report)
     return JSONResponse(report)
@@ -140,16 +150,6 @@ def wants_html(request: Request, fmt: str | None) -> bool:
         return fmt == "html"
     accept = request.headers.get("accept", "")
     return "text/html" in accept and "application/json" not in accept
-
-
-def _html_report(
-    data: Any, uploads: dict[str, bytes] | None, settings: Settings, started: float, urdf=None
-) -> str:
-    """The verification's HTML report (`cablespan.service.report.html`)."""
-    from cablespan.service.report.html import verification_page
-
-    inp = verify_input(data, uploads, settings, urdf)
-    return verification_page(inp, verification_report(inp, started=started))
 
 
 async def _multipart(request: Request, body: bytes, settings: Settings):
