@@ -49,6 +49,7 @@ import dataclasses
 import importlib
 import math
 import multiprocessing
+import multiprocessing.util  # its exit handler joins children: registered before ours
 import os
 import pickle
 import signal
