@@ -146,6 +146,8 @@ def _reached(
 
 
 def _is_http_side(module: str) -> bool:
+    """service/http/, and service/app.py: the ASGI entry point of uvicorn (``app =
+    create_app()``), nothing else."""
     return module in ("cablespan.service.http", "cablespan.service.app") or module.startswith(
         "cablespan.service.http."
     )
