@@ -45,7 +45,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_exact.py
 
 openapi: $(STAMP)
-	$(BIN)/python -m cablespan.service.openapi_export openapi/openapi.json
+	$(BIN)/python -m cablespan.service.http.openapi_export openapi/openapi.json
 
 # docs/limits.md's generated table: every limit and default, from
 # cablespan.geometry.limits (tests/test_limits.py checks it is current).

@@ -49,6 +49,7 @@ import dataclasses
 import importlib
 import math
 import multiprocessing
+import multiprocessing.util  # its exit handler joins children: registered before ours
 import os
 import pickle
 import signal
@@ -80,6 +81,7 @@ PREPARED_CACHE_SIZE = default("prepared_cache_size")
 # Kinds of task and the function that runs each, resolved in the worker.
 DEFAULT_KINDS: Mapping[str, str] = {
     "verify": "cablespan.service.tasks:verify_task",
+    "verify-html": "cablespan.service.tasks:verify_html_task",  # the report and its page
     "spans": "cablespan.service.tasks:spans_task",
 }
 
