@@ -120,7 +120,7 @@ limits.SETTINGS = tuple(e for e in limits.LIMITS if e.setting)
 
 from cablespan.service.cli import build_parser, main
 from cablespan.service.http.app import create_app
-from cablespan.service.openapi_export import openapi_text
+from cablespan.service.http.openapi_export import openapi_text
 from cablespan.service.settings import Settings
 from fastapi.testclient import TestClient
 
@@ -161,7 +161,7 @@ def _with_max_samples(value: int, tmp_path: Path) -> dict:
 
 def test_one_changed_limit_reaches_the_cli_http_openapi_and_docs(tmp_path):
     from cablespan.service.cli import build_parser
-    from cablespan.service.openapi_export import openapi_text
+    from cablespan.service.http.openapi_export import openapi_text
 
     changed = _with_max_samples(7, tmp_path)
     # the command line: its --help, and its refusal (exit 2, one line naming the option)
