@@ -547,7 +547,9 @@ def _error(response: httpx.Response) -> CablespanError:
     if response.status_code == 422:
         errors = problem.get("errors") or []
         detail = str(problem.get("detail", ""))
-        field_name, _, message = detail.partition(": ")
+        field_name, sep, message = detail.partition(": ")
+        if not sep:  # a detail that names no field (a budget ran out)
+            field_name, message = "", detail
         if errors and isinstance(errors[0], dict) and "loc" in errors[0]:
             field_name = loc_field(errors[0]["loc"]) or field_name
             message = str(errors[0].get("msg", message))

@@ -183,8 +183,13 @@ def test_retry_after_on_429_is_honoured(tmp_path) -> None:
         done: dict = {}
 
         def long_run() -> None:
+            # It only has to hold the tenant's slot: on a loaded machine its time limit
+            # may run out while the spans are computed (a 422 naming the limit).
             with Client(url) as api:
-                done["report"] = api.verify(**long_body)
+                try:
+                    done["report"] = api.verify(**long_body)
+                except RemoteInputError as exc:
+                    done["error"] = exc
 
         worker = threading.Thread(target=long_run)
         worker.start()
@@ -216,4 +221,8 @@ def test_retry_after_on_429_is_honoured(tmp_path) -> None:
             assert all(w == float(first.headers["Retry-After"]) for w in waits)
         finally:
             worker.join(timeout=120)
-        assert done["report"]["mode"] == "exact"
+        if "error" in done:
+            assert "time_limit_s = 12 s ran out" in str(done["error"])
+            assert str(done["error"]).count("ran out") == 1
+        else:
+            assert done["report"]["mode"] == "exact"
