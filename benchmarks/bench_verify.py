@@ -31,11 +31,11 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "examples"))
 
+from cablespan.geometry.derived_cache import clear_cache  # noqa: E402
 from cablespan.geometry.model.robot import robot_from_dict  # noqa: E402
 from cablespan.geometry.model.sweep import JointSweep  # noqa: E402
 from cablespan.geometry.model.workspace import workspace_from_dict  # noqa: E402
 from cablespan.geometry.span_mode import fcl_adapter  # noqa: E402
-from cablespan.geometry.span_mode import search as verify_module  # noqa: E402
 from cablespan.geometry.span_mode.search import VerifyOptions, verify_spans  # noqa: E402
 from cablespan.geometry.spans.span_set import compute_spans  # noqa: E402
 from stabilizer import stabilizer_device  # noqa: E402
@@ -119,7 +119,7 @@ def main() -> None:
         device = stabilizer_device(tri)
         sweep = JointSweep(device)
         n_tri = [int(lk.triangles.shape[0]) for lk in device.links]
-        verify_module._CACHE.clear()  # cold: FCL objects and hulls built in the call
+        clear_cache()  # cold: FCL objects and hulls built in the call
         t0 = time.perf_counter()
         verify_spans(spans, sweep, options)
         t_cold = time.perf_counter() - t0

@@ -23,6 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 import cablespan.geometry.span_mode.search as verify_module
 from cablespan.geometry.exact.search import ExactOptions, verify_exact
 from cablespan.geometry.model.device import Device, Joint, make_link
+from cablespan.geometry.model.motion import SweepMotion as SweepGeometry
 from cablespan.geometry.model.robot import robot_from_dict
 from cablespan.geometry.model.sweep import JointSweep
 from cablespan.geometry.model.workspace import workspace_from_dict
@@ -30,7 +31,6 @@ from cablespan.geometry.span_mode.search import (
     LinkGeometry,
     PairOracle,
     SpanGeometry,
-    SweepGeometry,
     VerifyOptions,
     verify_spans,
 )
@@ -110,7 +110,7 @@ def test_a_span_through_the_gap_of_a_u_needs_the_mesh(spans, prepass, monkeypatc
     full = verify_spans(spans, sweep, VerifyOptions(), prepass=prepass).pairs[0]
     assert full.verdict == "clear" and full.lower_m <= true <= full.upper_m + 1e-12
     assert full.upper_m - full.lower_m <= 1e-3
-    monkeypatch.setattr(verify_module, "_PREPASS_MESH_TRIANGLES", 0)
+    monkeypatch.setattr(verify_module, "PREPASS_MESH_TRIANGLES", 0)
     cut = verify_spans(spans, sweep, VerifyOptions(), prepass=prepass).pairs[0]
     if not prepass:  # span mode itself has no budget
         assert (cut.verdict, cut.lower_m, cut.upper_m) == (full.verdict, full.lower_m, full.upper_m)
@@ -142,7 +142,7 @@ def test_prepass_keeps_span_modes_verdicts_with_sound_wider_intervals():
         assert a.verdict == b.verdict
         assert b.lower_m <= a.upper_m and a.lower_m <= b.upper_m
         if b.upper_m - b.lower_m > 1e-3:
-            assert b.nodes >= verify_module._PREPASS_CLOSING_NODES
+            assert b.nodes >= verify_module.PREPASS_CLOSING_NODES
 
 
 @pytest.mark.parametrize(("seed", "kinds"), [(1, "RPR"), (2, "RRR")])

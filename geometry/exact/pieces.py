@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from cablespan.geometry.kernels.distance import triangle_spheres
 from cablespan.geometry.model.device import is_convex_solid
-from cablespan.geometry.span_mode.search import LinkGeometry
+from cablespan.geometry.span_mode.link_geometry import LinkGeometry
 from cablespan.geometry.tolerances import EPS
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components

@@ -38,6 +38,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from cablespan.geometry.derived_cache import cached as _cached
 from cablespan.geometry.errors import Cancelled, InputError
 from cablespan.geometry.exact.pieces import piece_tree
 from cablespan.geometry.exact.planes import cable_cut, plane_bounds, tilt_planes
@@ -47,15 +48,14 @@ from cablespan.geometry.kernels.distance import (
     segments_tree_nearest,
     swept_extremes,
 )
+from cablespan.geometry.model.motion import chain_terms
+from cablespan.geometry.model.motion import revolute_coordinates as _revolute_coordinates
+from cablespan.geometry.model.motion import revolute_placer as _revolute_placer
 from cablespan.geometry.model.sweep import Sweep
 from cablespan.geometry.options import ExactOptions
 from cablespan.geometry.span_mode.search import (
     LinkGeometry,
     Verification,
-    _cached,
-    _revolute_coordinates,
-    _revolute_placer,
-    chain_terms,
     verify_spans,
 )
 from cablespan.geometry.spans.enclosure import SubboxFrames, subbox_frames

@@ -1,0 +1,156 @@
+"""How the links of a sweep move: what span mode and exact mode derive from a sweep alone.
+
+* `revolute_coordinates`: which configuration coordinates turn their links about one
+  fixed axis (a revolute joint that drives no mimic joint);
+* `revolute_placer`: the placement of a link turned by one such coordinate, one
+  Rodrigues rotation instead of the whole kinematic chain, with the axis (u, o) whose
+  arcs bound the sub-box (docs/exact.md §1);
+* `chain_bounds`: the joints of a link's chain and the bound M on the second partials
+  of every point of the link over a box of their coordinates (docs/exact.md §7);
+  `chain_terms` the same with each joint named by its child link;
+* `SweepMotion`: the joint box, the motion coefficients over the whole box
+  (docs/math.md §4–5), the revolute coordinates, and the placers and chain terms of
+  each link, built once per sweep.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+from cablespan.geometry.model.sweep import JointSweep, Sweep, axis_turns
+
+
+class SweepMotion:
+    """What a verification derives from a sweep alone, kept with it
+    (`cablespan.geometry.derived_cache.cached`): the joint box, the motion coefficients
+    over the whole box, which coordinates are plain revolutes, and the fast placement
+    of each link turned by one of them."""
+
+    def __init__(self, sweep: Sweep) -> None:
+        self.sweep = sweep
+        self.lower = np.asarray(sweep.lower, dtype=np.float64)
+        self.upper = np.asarray(sweep.upper, dtype=np.float64)
+        self.coeffs = sweep.motion_bounds(self.lower[None, :], self.upper[None, :])[0]  # (L, J)
+        self.revolute = revolute_coordinates(sweep)
+        self._placers: dict[tuple[int, int], tuple | None] = {}
+        self._chains: dict[int, tuple | None] = {}
+
+    def chain(self, ell: int, dims: np.ndarray):
+        """`chain_bounds` of link ell over its moving coordinates ``dims``, built once."""
+        if ell not in self._chains:
+            self._chains[ell] = chain_bounds(self.sweep, ell, dims, self.coeffs[ell])
+        return self._chains[ell]
+
+    def placer(self, ell: int, coord: int, config):
+        """`revolute_placer` of link ell turned by coordinate coord (the other
+        coordinates at the box's centre, as `config` places them), built once."""
+        key = (ell, coord)
+        if key not in self._placers:
+            self._placers[key] = revolute_placer(self.sweep, ell, coord, config)
+        return self._placers[key]
+
+
+def revolute_coordinates(sweep: Sweep) -> np.ndarray:
+    """(J,) bool: coordinate j turns its downstream links about one fixed axis (a
+    revolute joint that drives no mimic joint)."""
+    j = len(sweep.names)
+    if isinstance(sweep, JointSweep):
+        dev = sweep.device
+        kinds = [dev.joints[k].kind for k in dev.moving]
+        return np.array(
+            [k == "revolute" and not m for k, m in zip(kinds, dev.mimicked, strict=True)],
+            dtype=bool,
+        )
+    return np.zeros(j, dtype=bool)
+
+
+def revolute_placer(
+    sweep: Sweep, ell: int, coord: int, config: Callable[[np.ndarray], np.ndarray]
+) -> tuple[Callable[[np.ndarray], np.ndarray], np.ndarray, np.ndarray] | None:
+    """Fast placement of a link turned by one revolute joint about a fixed axis.
+
+    With A the joint's frame at q = 0 (platform frame), u = A_R·axis and o = A_t,
+    tf_ℓ(q) = [R(u, q) | o − R(u, q) o] · tf_ℓ(0): one Rodrigues rotation instead
+    of the whole kinematic chain. Only for a JointSweep whose coordinate `coord`
+    is the only one moving link ℓ; ``config`` maps (k, 1) values of that coordinate
+    to (k, J) configurations. Returns (place, u, o) or None: place maps (k, 1) values
+    to (k, 4, 4) placements of the link.
+    """
+    if not isinstance(sweep, JointSweep):
+        return None
+    device = sweep.device
+    jindex = device.moving[coord]
+    joint = device.joints[jindex]
+    zero = config(np.zeros((1, 1)))
+    frame = device.joint_transforms(zero)[0, jindex]
+    tf0 = sweep.link_transforms(zero)[0, ell]
+    u = frame[:3, :3] @ joint.axis
+    u = u / np.linalg.norm(u)
+    o = frame[:3, 3]
+    u, o, tf0 = (np.ascontiguousarray(a, dtype=np.float64) for a in (u, o, tf0))
+
+    def place(values: np.ndarray) -> np.ndarray:
+        return axis_turns(np.ascontiguousarray(values[:, 0], dtype=np.float64), u, o, tf0)
+
+    return place, u, o
+
+
+def chain_bounds(sweep: Sweep, ell: int, dims: np.ndarray, coeff: np.ndarray):
+    """The second-order terms of link ℓ's chain (docs/exact.md §7), by joint.
+
+    For a JointSweep whose coordinates ``dims`` (those moving link ℓ) are revolute or
+    prismatic joints on its chain: (joints, axes (J′, 3), revolute (J′,), M (J′, J′))
+    with M_ab bounding |∂_a∂_b y| for every point y of the link over the box (coeff :
+    (J,) the link's motion coefficients over the box), joints the index of each
+    joint in ``device.joints`` (its frame is ``device.joint_transforms``'s column,
+    whether its child is a link or a frame) and axes the joint axes in those frames;
+    None otherwise (the motion bound of docs/math.md §4–5 is used alone). M is
+    rounded up by a relative 1e-12."""
+    if not isinstance(sweep, JointSweep) or dims.shape[0] == 0:
+        return None
+    device = sweep.device
+    path = device.chain(ell)
+    joints = [device.moving[int(c)] for c in dims]
+    kinds = [device.joints[j].kind for j in joints]
+    if any(k not in ("revolute", "prismatic") for k in kinds) or any(j not in path for j in joints):
+        return None
+    depth = [path.index(j) for j in joints]
+    revolute = np.array([k == "revolute" for k in kinds])
+    coeff = coeff[dims]
+    m = len(joints)
+    bound = np.zeros((m, m))
+    for a in range(m):
+        for b in range(m):
+            up, down = (a, b) if depth[a] <= depth[b] else (b, a)
+            if revolute[down]:
+                # ∂_up of u × (y − o): rotating (up revolute) or not moving
+                # (up prismatic) the lever; |·| <= the distance from axis down
+                bound[a, b] = coeff[down] if (revolute[up] or up == down) else 0.0
+            else:
+                # ∂_up of u_down: u_up × u_down (|·| <= 1), or 0
+                bound[a, b] = 1.0 if (revolute[up] and up != down) else 0.0
+    axes = np.array([device.joints[j].axis for j in joints], dtype=np.float64)
+    return joints, axes, revolute, bound * (1.0 + 1e-12)
+
+
+def chain_terms(sweep: Sweep, ell: int, dims: np.ndarray, coeff: np.ndarray):
+    """`chain_bounds` with each joint named by its child link: (children, axes (J′, 3),
+    revolute (J′,), M (J′, J′)), children the link index of each joint's child, so that
+    ``sweep.link_transforms(q)[:, children]`` are the joints' frames.
+
+    None where `chain_bounds` is None, and where the child of one of the joints is a
+    frame rather than a link (a geometry-less URDF link, or a link of the device that
+    a single-link device keeps as a frame, `cablespan.geometry.design.admissible`):
+    ``link_transforms`` does not place frames, and the motion bound of docs/math.md
+    §4–5 alone stays sound."""
+    terms = chain_bounds(sweep, ell, dims, coeff)
+    if terms is None:
+        return None
+    joints, axes, revolute, bound = terms
+    device = sweep.device
+    index = device.link_index
+    childs = [device.joints[j].child for j in joints]
+    if any(child not in index for child in childs):
+        return None
+    return [index[child] for child in childs], axes, revolute, bound
