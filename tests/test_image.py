@@ -300,7 +300,7 @@ def check_image(root: Path) -> None:
     assert "Traceback" not in text, text
     # The shipped kernels were used: numba's cache in the image's cache directory was
     # seeded from them (not compiled: a compile would have taken seconds per kernel).
-    assert list((cache / "numba").rglob("enclosure._support_kernel-*.nbi")), text
+    assert list((cache / "numba").rglob("support.support_kernel-*.nbi")), text
 
 
 def exercise(url: str, server: subprocess.Popen, log: Path) -> None:

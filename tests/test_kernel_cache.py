@@ -92,7 +92,7 @@ from cablespan.geometry.spans.span_set import compute_spans
 from cablespan.geometry.warmup import _ROBOT, _WORKSPACE, kernels
 from cablespan.geometry.model.workspace import workspace_from_dict
 spans = compute_spans(robot_from_dict(_ROBOT), workspace_from_dict(_WORKSPACE))
-kernel = kernels()["cablespan.geometry.spans.enclosure._support_kernel"]
+kernel = kernels()["cablespan.geometry.kernels.support.support_kernel"]
 print(spans.certified, kernel._cache._impl.locator.writable, kernel._cache.cache_path)
 """
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from cablespan.geometry.spans.enclosure import _support_kernel
+from cablespan.geometry.spans.enclosure import support_kernel as _support_kernel
 from numba import njit
 
 _HALF_PI = 0.5 * math.pi
