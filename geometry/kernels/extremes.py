@@ -1,0 +1,176 @@
+"""Extremes of a link's points along a direction while the link moves (compiled).
+
+* `swept_extremes`, `arc_extreme`: the exact minimum of n·y over points y turned by
+  |φ| <= h about a fixed axis, each a sinusoid in φ (docs/exact.md §1);
+* `chain_extremes`: the first-order part of the second-order lower bound of n·y(q)
+  over a box of a joint chain's coordinates (docs/exact.md §7).
+
+Span mode and exact mode subtract the span's support along n from them to bound the
+distance over a sub-box (docs/math.md §5).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def swept_extremes(points, starts, stops, rots, ts, normals, axis, origin, halves, revolute):
+    """Extremes along −n of point sets placed at k poses, and swept about an axis.
+
+    points : (H, 3) in the link's frame, row k using points[starts[k]:stops[k]];
+    rots, ts : (k, 3, 3), (k, 3) their placements;
+    normals : (k, 3) unit; axis, origin : (3,) unit axis u through o (platform frame);
+    halves : (k,) turn half-angles h; revolute : whether to sweep at all
+    returns : (k,) min over points of n·y at the placement, and (k,) min of n·y(φ)
+        over |φ| <= h when each placed point y turns by φ about (u, o) (= the first
+        when not revolute)
+
+    With w = y − o, n·y(φ) = n·o + (n·u)(u·w) + α cos φ + β sin φ, where
+    α = n·w − (n·u)(u·w) and β = (n × u)·w. Its minimum over |φ| <= h is
+    −√(α² + β²) when the phase φ* of that minimum lies within h (cos φ* = −α/√(α² + β²),
+    so −α >= √(α² + β²) cos h), and α cos h − |β| sin h (an end) otherwise.
+    """
+    k_n = rots.shape[0]
+    centre = np.empty(k_n)
+    swept = np.empty(k_n)
+    for k in range(k_n):
+        centre[k], swept[k] = _arc_min(
+            points,
+            starts[k],
+            stops[k],
+            rots[k],
+            ts[k],
+            normals[k],
+            axis,
+            origin,
+            halves[k],
+            revolute,
+        )
+    return centre, swept
+
+
+@njit(cache=True)
+def arc_extreme(points, rot, t, n, axis, origin, half):
+    """`swept_extremes` of one pose, all points: (min over points y of n·y at the
+    placement (rot, t), min of n·y(φ) over |φ| <= half turned about (axis, origin))."""
+    return _arc_min(points, 0, points.shape[0], rot, t, n, axis, origin, half, True)
+
+
+@njit(cache=True)
+def _arc_min(points, start, stop, rot, t, n, axis, origin, half, revolute):
+    """One pose of `swept_extremes`: points[start:stop] placed by (rot, t)."""
+    n0, n1, n2 = n[0], n[1], n[2]
+    # n·(R y + t) = (Rᵀn)·y + n·t
+    m0 = rot[0, 0] * n0 + rot[1, 0] * n1 + rot[2, 0] * n2
+    m1 = rot[0, 1] * n0 + rot[1, 1] * n1 + rot[2, 1] * n2
+    m2 = rot[0, 2] * n0 + rot[1, 2] * n1 + rot[2, 2] * n2
+    nt = t[0] * n0 + t[1] * n1 + t[2] * n2
+    best = np.inf
+    for i in range(start, stop):
+        v = points[i, 0] * m0 + points[i, 1] * m1 + points[i, 2] * m2
+        if v < best:
+            best = v
+    centre = best + nt
+    if not revolute:
+        return centre, centre
+    h = min(half, np.pi)
+    ch, sh = np.cos(h), np.sin(h)
+    nu = n0 * axis[0] + n1 * axis[1] + n2 * axis[2]
+    no = n0 * origin[0] + n1 * origin[1] + n2 * origin[2]
+    c0 = n1 * axis[2] - n2 * axis[1]
+    c1 = n2 * axis[0] - n0 * axis[2]
+    c2 = n0 * axis[1] - n1 * axis[0]
+    low = np.inf
+    for i in range(start, stop):
+        p0, p1, p2 = points[i, 0], points[i, 1], points[i, 2]
+        w0 = rot[0, 0] * p0 + rot[0, 1] * p1 + rot[0, 2] * p2 + t[0] - origin[0]
+        w1 = rot[1, 0] * p0 + rot[1, 1] * p1 + rot[1, 2] * p2 + t[1] - origin[1]
+        w2 = rot[2, 0] * p0 + rot[2, 1] * p1 + rot[2, 2] * p2 + t[2] - origin[2]
+        uw = w0 * axis[0] + w1 * axis[1] + w2 * axis[2]
+        alpha = n0 * w0 + n1 * w1 + n2 * w2 - nu * uw
+        beta = c0 * w0 + c1 * w1 + c2 * w2
+        # The minimiser φ* of α cos φ + β sin φ has cos φ* = −α/r: within |φ| <= h
+        # iff −α >= r cos h (h <= π); the tolerance errs towards −r, a bound
+        # below every value (docs/exact.md §1).
+        r = np.sqrt(alpha * alpha + beta * beta)
+        inside = -alpha >= r * (ch - 1e-12)
+        lowest = -r if inside else alpha * ch - abs(beta) * sh
+        v = no + nu * uw + lowest
+        if v < low:
+            low = v
+    return centre, low
+
+
+@njit(cache=True, nogil=True)
+def chain_extremes(points, starts, stops, rots, ts, normals, axes, origins, revolute, halves):
+    """Second-order lower bounds on n·y(q) over a box of a joint chain's coordinates.
+
+    points : (H, 3) link frame, row k using points[starts[k]:stops[k]];
+    rots, ts : (k, 3, 3), (k, 3) the link's placement at the box centre q_c;
+    normals : (k, 3) unit; axes, origins : (k, J, 3) each coordinate's joint axis u_j
+    and a point o_j of it at q_c (platform frame); revolute : (J,) bool;
+    halves : (k, J) the box's half-widths h_j
+    returns : (k,) min over points of n·y(q_c); (k,) min over points of
+        n·y(q_c) − Σ_j |∂_j(n·y)(q_c)| h_j (the caller subtracts the second-order
+        term, docs/exact.md §7); (k, J) the first-order terms |∂_j| h_j at the
+        point attaining that minimum
+
+    ∂_j y = u_j × (y − o_j) for a revolute coordinate (n·∂_j y = (n × u_j)·(y − o_j))
+    and u_j for a prismatic one (n·u_j).
+    """
+    k_n, j_n = rots.shape[0], axes.shape[1]
+    centre = np.empty(k_n)
+    first = np.empty(k_n)
+    loss = np.zeros((k_n, j_n))
+    cr = np.empty((j_n, 3))
+    co = np.empty(j_n)
+    for k in range(k_n):
+        rot = rots[k]
+        n0, n1, n2 = normals[k, 0], normals[k, 1], normals[k, 2]
+        for j in range(j_n):
+            u0, u1, u2 = axes[k, j, 0], axes[k, j, 1], axes[k, j, 2]
+            if revolute[j]:
+                cr[j, 0] = n1 * u2 - n2 * u1
+                cr[j, 1] = n2 * u0 - n0 * u2
+                cr[j, 2] = n0 * u1 - n1 * u0
+                co[j] = cr[j, 0] * origins[k, j, 0] + cr[j, 1] * origins[k, j, 1]
+                co[j] += cr[j, 2] * origins[k, j, 2]
+            else:
+                cr[j, 0] = cr[j, 1] = cr[j, 2] = 0.0
+                co[j] = -abs(n0 * u0 + n1 * u1 + n2 * u2)  # |n·u_j| as a constant
+        best_c = np.inf
+        best_f = np.inf
+        arg = starts[k]
+        for i in range(starts[k], stops[k]):
+            p0, p1, p2 = points[i, 0], points[i, 1], points[i, 2]
+            y0 = rot[0, 0] * p0 + rot[0, 1] * p1 + rot[0, 2] * p2 + ts[k, 0]
+            y1 = rot[1, 0] * p0 + rot[1, 1] * p1 + rot[1, 2] * p2 + ts[k, 1]
+            y2 = rot[2, 0] * p0 + rot[2, 1] * p1 + rot[2, 2] * p2 + ts[k, 2]
+            v = n0 * y0 + n1 * y1 + n2 * y2
+            if v < best_c:
+                best_c = v
+            f = v
+            for j in range(j_n):
+                if revolute[j]:
+                    g = cr[j, 0] * y0 + cr[j, 1] * y1 + cr[j, 2] * y2 - co[j]
+                    f -= abs(g) * halves[k, j]
+                else:
+                    f += co[j] * halves[k, j]
+            if f < best_f:
+                best_f = f
+                arg = i
+        centre[k] = best_c
+        first[k] = best_f
+        p0, p1, p2 = points[arg, 0], points[arg, 1], points[arg, 2]
+        y0 = rot[0, 0] * p0 + rot[0, 1] * p1 + rot[0, 2] * p2 + ts[k, 0]
+        y1 = rot[1, 0] * p0 + rot[1, 1] * p1 + rot[1, 2] * p2 + ts[k, 1]
+        y2 = rot[2, 0] * p0 + rot[2, 1] * p1 + rot[2, 2] * p2 + ts[k, 2]
+        for j in range(j_n):
+            if revolute[j]:
+                g = cr[j, 0] * y0 + cr[j, 1] * y1 + cr[j, 2] * y2 - co[j]
+                loss[k, j] = abs(g) * halves[k, j]
+            else:
+                loss[k, j] = -co[j] * halves[k, j]
+    return centre, first, loss
