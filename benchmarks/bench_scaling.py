@@ -33,7 +33,8 @@ sys.path.insert(0, str(ROOT / "examples"))
 
 from cablespan.geometry.errors import BudgetExceeded  # noqa: E402
 from cablespan.geometry.exact.search import ExactOptions, verify_exact  # noqa: E402
-from cablespan.geometry.model.device import Device, Joint, device_from_dict, make_link  # noqa: E402
+from cablespan.geometry.io.device_document import device_from_dict  # noqa: E402
+from cablespan.geometry.model.device import Device, Joint, make_link  # noqa: E402
 from cablespan.geometry.model.robot import robot_from_dict  # noqa: E402
 from cablespan.geometry.model.sweep import JointSweep, KeyframeSweep  # noqa: E402
 from cablespan.geometry.model.workspace import workspace_from_dict  # noqa: E402

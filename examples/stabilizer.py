@@ -50,8 +50,9 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from cablespan.geometry.io.device_document import device_from_dict  # noqa: E402
 from cablespan.geometry.io.mesh_files import export_mesh  # noqa: E402
-from cablespan.geometry.model.device import Device, device_from_dict  # noqa: E402
+from cablespan.geometry.model.device import Device  # noqa: E402
 
 SHIPPED_DIRECTORY = ROOT / "geometry" / "data" / "stabilizer"
 SHIPPED_TRIANGLES = 1280  # per arm, in the STL files of SHIPPED_DIRECTORY

@@ -159,13 +159,13 @@ def cache_dirs() -> set[str]:
 def warm_up() -> WarmUp:
     """Run every public compiled path once on a tiny problem (about 1 s once cached)."""
     from cablespan.geometry.exact.search import verify_exact
+    from cablespan.geometry.io.device_document import device_from_dict
     from cablespan.geometry.kernels.distance import (
         polyhedron_mesh_nearest,
         segment_mesh_closest,
         triangle_edges,
         triangle_spheres,
     )
-    from cablespan.geometry.model.device import device_from_dict
     from cablespan.geometry.model.robot import robot_from_dict
     from cablespan.geometry.model.sweep import sweep_from_dict
     from cablespan.geometry.model.workspace import workspace_from_dict

@@ -6,7 +6,7 @@ multipart ``upload`` or ``file`` paths), and the options of a request become the
 frozen inputs of `cablespan.service.usecases`: `SpansInput` and `VerifyInput`. The values
 themselves are validated by the geometry parsers (`cablespan.geometry.model.robot.robot_from_dict`,
 `cablespan.geometry.model.workspace.workspace_from_dict`,
-`cablespan.geometry.model.device.device_from_dict`,
+`cablespan.geometry.io.device_document.device_from_dict`,
 `cablespan.geometry.model.sweep.sweep_from_dict`, the option dataclasses of
 `cablespan.geometry.options`);
 this module adds what only the edge knows: which keys a request may carry, the
@@ -516,7 +516,7 @@ def parse_device(
 ) -> DeviceSweep:
     """A device document and its optional ``sweep`` key; decoded mesh files are held
     to the magnitude cap too (in metres)."""
-    from cablespan.geometry.model.device import device_from_dict
+    from cablespan.geometry.io.device_document import device_from_dict
     from cablespan.geometry.model.sweep import sweep_from_dict
 
     if isinstance(data, Mapping):
@@ -547,8 +547,8 @@ def parse_urdf_device(
     mount : ``{"xyz": [3] metres, "rpy_deg": [3]}`` placing the root link on the
         platform (default identity).
     """
+    from cablespan.geometry.io.device_document import origin_from_dict
     from cablespan.geometry.io.urdf import device_from_urdf
-    from cablespan.geometry.model.device import origin_from_dict
     from cablespan.geometry.model.sweep import JointSweep
 
     tf = None if mount is None else origin_from_dict(mount, 1.0, "mount")

@@ -23,7 +23,7 @@ def _scene(context: Any) -> tuple[Any, Any]:
     """CoGiRo's certified spans and the stabilizer's sweep, prepared once per worker."""
 
     def build() -> tuple[Any, Any]:
-        from cablespan.geometry.model.device import device_from_dict
+        from cablespan.geometry.io.device_document import device_from_dict
         from cablespan.geometry.model.robot import robot_from_dict
         from cablespan.geometry.model.sweep import sweep_from_dict
         from cablespan.geometry.model.workspace import workspace_from_dict

@@ -12,8 +12,8 @@ import httpx
 import numpy as np
 import pytest
 import trimesh
+from cablespan.geometry.io.device_document import device_from_dict
 from cablespan.geometry.io.mesh_files import export_mesh, load_mesh
-from cablespan.geometry.model.device import device_from_dict
 from cablespan.geometry.model.robot import robot_from_dict
 from cablespan.geometry.model.sweep import JointSweep
 from cablespan.geometry.span_mode.search import VerifyOptions, verify_spans

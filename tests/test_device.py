@@ -20,8 +20,9 @@ import numpy as np
 import pytest
 import trimesh
 from cablespan.geometry.errors import InputError
+from cablespan.geometry.io.device_document import device_from_dict
 from cablespan.geometry.io.mesh_files import export_mesh, load_mesh, stl_triangle_count
-from cablespan.geometry.model.device import Device, DeviceLimits, Joint, device_from_dict, make_link
+from cablespan.geometry.model.device import Device, DeviceLimits, Joint, make_link
 from cablespan.geometry.model.robot import robot_from_dict
 from cablespan.geometry.model.workspace import workspace_from_dict
 from cablespan.geometry.spans.span_set import compute_spans

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import trimesh
 from cablespan.geometry.errors import InputError
+from cablespan.geometry.io.device_document import device_from_dict
 from cablespan.geometry.io.mesh_files import export_mesh
-from cablespan.geometry.model.device import device_from_dict
 from cablespan.geometry.model.sweep import JointSweep
 
 BOX = trimesh.creation.box(extents=(1.0, 2.0, 3.0))

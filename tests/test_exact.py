@@ -380,7 +380,7 @@ def test_options_errors_name_the_field(kwargs, field):
 
 
 def test_cli_exact_json_matches_the_library_and_every_witness(capsys):
-    from cablespan.geometry.model.device import device_from_dict
+    from cablespan.geometry.io.device_document import device_from_dict
     from cablespan.geometry.model.robot import robot_from_dict
     from cablespan.service.cli import main
     from cablespan.service.documents import (

@@ -14,7 +14,8 @@ import math
 import numpy as np
 import pytest
 from cablespan.geometry.errors import InputError
-from cablespan.geometry.model.device import Device, Joint, device_from_dict, make_link, pose_matrix
+from cablespan.geometry.io.device_document import device_from_dict
+from cablespan.geometry.model.device import Device, Joint, make_link, pose_matrix
 from cablespan.geometry.model.sweep import JointSweep, KeyframeSweep, sweep_from_dict
 from scipy.spatial import ConvexHull
 from scipy.spatial.transform import Rotation, Slerp

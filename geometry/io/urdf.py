@@ -39,6 +39,7 @@ import defusedxml.ElementTree as safe_xml
 import numpy as np
 import yourdfpy
 from cablespan.geometry.errors import InputError
+from cablespan.geometry.io.device_document import bounded, scaled_vertices
 from cablespan.geometry.io.mesh_files import IMPORT_TYPES, load_mesh
 from cablespan.geometry.model.device import (
     CONTINUOUS_RANGE,
@@ -46,9 +47,7 @@ from cablespan.geometry.model.device import (
     Device,
     Joint,
     assemble,
-    bounded,
     make_link,
-    scaled_vertices,
 )
 from cablespan.geometry.model.primitives import box_mesh, cylinder_mesh, sphere_mesh
 from cablespan.geometry.options import DeviceLimits
