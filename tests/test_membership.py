@@ -10,7 +10,7 @@ import pytest
 from cablespan.geometry.errors import InputError
 from cablespan.geometry.model.robot import robot_from_dict
 from cablespan.geometry.model.workspace import workspace_from_dict
-from cablespan.geometry.spans.membership import _pack, points_in_spans, points_in_spans_numpy
+from cablespan.geometry.spans.membership import pack_spans, points_in_spans, points_in_spans_numpy
 from cablespan.geometry.spans.polyhedron import span_polyhedron
 from cablespan.geometry.spans.span_set import compute_spans
 from cablespan.geometry.tolerances import DEFAULT
@@ -186,7 +186,7 @@ def test_prefilter_never_rejects_an_accepted_point_near_a_sharp_apex(tol):
         np.hstack([poly.normals, -(poly.offsets + tol)[:, None]]), 0.5 * (lo + hi)
     )
     exact = grown.intersections[:, 0].max() - apex[0]
-    bound = _pack([poly], tol).box[0, 1] - apex[0]
+    bound = pack_spans([poly], tol).box[0, 1] - apex[0]
     # The +x side of the kernel's box holds every accepted point, and is tight.
     assert furthest <= exact <= bound
     assert bound - exact < 1e-8 + 1e-6 * exact

@@ -70,7 +70,7 @@ def points_in_spans(
     """
     pts = _check_points(points)
     tol = _check_tol(tol)
-    table = _pack(polyhedra, tol)
+    table = pack_spans(polyhedra, tol)
     out = np.zeros((pts.shape[0], table.n_spans), dtype=np.bool_)
     if out.size:
         _membership_kernel(
@@ -113,7 +113,7 @@ def points_in_spans_numpy(
 
 
 @dataclass(frozen=True)
-class _Table:
+class SpanTable:
     """Spans packed for the kernel.
 
     box : (n, 6) float; side 2m + (s > 0) rejects x when s·x_m − box > tol
@@ -187,7 +187,11 @@ def _stack(faces: list[tuple[np.ndarray, ...]]):
     return normals, offsets, starts
 
 
-def _pack(polyhedra: Sequence[SpanPolyhedron], tol: float) -> _Table:
+def pack_spans(polyhedra: Sequence[SpanPolyhedron], tol: float) -> SpanTable:
+    """The spans as the membership kernel reads them (`SpanTable`): each span's
+    axis-aligned box holding its polyhedron grown by ``tol`` (a face on an axis is the
+    box's side; any other side is bounded from above by `_dual_bound`), and the faces
+    that the box does not already test."""
     faces = _check_polyhedra(polyhedra)
     box = np.full((len(faces), 6), np.inf)
     rest = []
@@ -207,7 +211,7 @@ def _pack(polyhedra: Sequence[SpanPolyhedron], tol: float) -> _Table:
                 box[i, side] = _dual_bound(nrm, off, axis, tol, scale)
         rest.append((nrm[keep], off[keep]))
     normals, offsets, starts = _stack(rest)
-    return _Table(box=box, normals=normals, offsets=offsets, starts=starts)
+    return SpanTable(box=box, normals=normals, offsets=offsets, starts=starts)
 
 
 def _dual_bound(
