@@ -127,7 +127,7 @@ def test_prepass_keeps_span_modes_verdicts_with_sound_wider_intervals():
     pair span mode decides, with the same verdict; each of its bounds is valid against
     span mode's (a lower bound never above the other's attained upper bound), and a
     decided interval stays wider than the tolerance only after
-    `_PREPASS_CLOSING_NODES` nodes."""
+    `PREPASS_CLOSING_NODES` nodes."""
     root = Path(__file__).resolve().parents[1]
     data = json.loads((root / "geometry" / "data" / "cogiro.json").read_text())
     cogiro = compute_spans(robot_from_dict(data), workspace_from_dict(data["default_workspace"]))
