@@ -2,7 +2,8 @@
 
 The tree is rooted at the platform (or, for a keyframed sweep, at the device's
 own root frame, which the keyframes place in the platform frame). Metres and
-radians inside; the JSON form takes the device's declared units and degrees.
+radians inside; the JSON form (`cablespan.geometry.io.device_document`) takes the
+device's declared units and degrees.
 
 Frames. Joint j's frame is ``tf_parent_joint = origin`` in its parent link's frame
 (the platform frame when the parent is None). The child link's frame is the joint
