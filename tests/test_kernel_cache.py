@@ -140,5 +140,5 @@ def test_the_import_does_not_fail_without_a_writable_package_or_home(tmp_path: P
     shutil.rmtree(path, ignore_errors=True)
     certified, writable, path = outputs[1]
     assert (certified, writable) == ("True", "False")
-    assert Path(path) == package / "cablespan" / "geometry" / "spans" / "__pycache__"
+    assert Path(path) == package / "cablespan" / "geometry" / "kernels" / "__pycache__"
     assert not list(package.rglob("*.nbi"))
