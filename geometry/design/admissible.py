@@ -64,7 +64,11 @@ class Admissibility:
 
 
 def single_link_device(device: Device, ell: int) -> Device:
-    """The same kinematic tree with only link ``ell`` (the others become frames)."""
+    """The same kinematic tree with only link ``ell`` (the others become frames).
+
+    A joint of the link's chain may then have a frame as its child: its placement is
+    a column of ``joint_transforms``, not of ``link_transforms``
+    (`cablespan.geometry.model.motion.chain_bounds`)."""
     others = tuple(lk.name for k, lk in enumerate(device.links) if k != ell)
     return Device(
         device.name,
