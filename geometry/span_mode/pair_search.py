@@ -9,7 +9,7 @@ import heapq
 import time
 
 import numpy as np
-from cablespan.geometry.kernels.distance import arc_extreme, chain_extremes
+from cablespan.geometry.kernels.extremes import arc_extreme, chain_extremes
 from cablespan.geometry.model.motion import SweepMotion
 from cablespan.geometry.model.sweep import Sweep
 from cablespan.geometry.options import VerifyOptions
