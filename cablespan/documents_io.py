@@ -312,7 +312,7 @@ def parse_device(
 ) -> DeviceSweep:
     """A device document and its optional ``sweep`` key; decoded mesh files are held
     to the magnitude cap too (in metres)."""
-    from cablespan.geometry.model.device import device_from_dict
+    from cablespan.geometry.io.device_document import device_from_dict
     from cablespan.geometry.model.sweep import sweep_from_dict
 
     if isinstance(data, Mapping):

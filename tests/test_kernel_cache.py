@@ -92,7 +92,7 @@ from cablespan.geometry.spans.span_set import compute_spans
 from cablespan.geometry.warmup import _ROBOT, _WORKSPACE, kernels
 from cablespan.geometry.model.workspace import workspace_from_dict
 spans = compute_spans(robot_from_dict(_ROBOT), workspace_from_dict(_WORKSPACE))
-kernel = kernels()["cablespan.geometry.spans.enclosure.support_kernel"]
+kernel = kernels()["cablespan.geometry.kernels.support.support_kernel"]
 print(spans.certified, kernel._cache._impl.locator.writable, kernel._cache.cache_path)
 """
 
@@ -140,5 +140,5 @@ def test_the_import_does_not_fail_without_a_writable_package_or_home(tmp_path: P
     shutil.rmtree(path, ignore_errors=True)
     certified, writable, path = outputs[1]
     assert (certified, writable) == ("True", "False")
-    assert Path(path) == package / "cablespan" / "geometry" / "spans" / "__pycache__"
+    assert Path(path) == package / "cablespan" / "geometry" / "kernels" / "__pycache__"
     assert not list(package.rglob("*.nbi"))

@@ -16,7 +16,7 @@ from cablespan.geometry.derived_cache import cached
 from cablespan.geometry.exact.pieces import piece_tree
 from cablespan.geometry.kernels.containment import INSIDE, OUTSIDE, containment
 from cablespan.geometry.kernels.distance import segments_tree_nearest
-from cablespan.geometry.model.motion import chain_terms, revolute_coordinates, revolute_placer
+from cablespan.geometry.model.motion import chain_bounds, revolute_coordinates, revolute_placer
 from cablespan.geometry.model.sweep import Sweep
 from cablespan.geometry.options import ExactOptions
 from cablespan.geometry.span_mode.search import LinkGeometry
@@ -46,7 +46,7 @@ class PairGeometry:
     lo0, hi0 : (D,) the search box; split_dims : its coordinates of positive width
     place : q_dep (k, J′) → the link's placements (k, 4, 4)
     axis : (u, o) when one revolute coordinate turns the link about a fixed axis
-    chain : `chain_terms` of a joint chain (when ``axis`` is None), or None
+    chain : `chain_bounds` of a joint chain (when ``axis`` is None), or None
     rounding : the allowance of a plane bound (metres)
     """
 
@@ -93,7 +93,7 @@ class PairGeometry:
             if fast is not None:
                 self.place, u, o = fast
                 self.axis = (np.asarray(u, dtype=np.float64), np.asarray(o, dtype=np.float64))
-        self.chain = chain_terms(sweep, ell, self.dims, coeff) if self.axis is None else None
+        self.chain = chain_bounds(sweep, ell, self.dims, coeff) if self.axis is None else None
         scale = float(np.abs(link.hull).max()) + float(np.abs(self.global_min).max())
         scale += float(np.abs(self.global_max).max()) + float(np.abs(self.apex).max())
         scale += float(np.abs(self.anchor).max()) + float(np.abs(ws.position_max).max())
@@ -111,9 +111,11 @@ class PairGeometry:
 
     def joint_frames(self, q_dep: np.ndarray):
         """(k, J′, 3) axes u_j and (k, J′, 3) points o_j of the chain's joints at the
-        configurations q_dep (platform frame): a joint's frame is its child link's."""
-        children, axes, _, _ = self.chain
-        tfs = self.sweep.link_transforms(self.configs(q_dep))[:, children]  # (k, J′, 4, 4)
+        configurations q_dep (platform frame): a joint's frame is its child's, a link or
+        a frame (a link that a single-link device keeps as a frame)."""
+        joints, axes, _, _ = self.chain
+        # a JointSweep (chain_bounds is None otherwise): (k, J′, 4, 4)
+        tfs = self.sweep.device.joint_transforms(self.configs(q_dep))[:, joints]
         u = np.einsum("kjab,jb->kja", tfs[:, :, :3, :3], axes)
         return np.ascontiguousarray(u), np.ascontiguousarray(tfs[:, :, :3, 3])
 
