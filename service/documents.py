@@ -663,12 +663,22 @@ def verify_options(
 
 def span_method(method: Any, samples: Any, max_samples: int | None) -> tuple[str, int]:
     """``method`` and ``samples`` of a request (samples capped by the server)."""
+    return check_method(method), check_samples(samples, max_samples)
+
+
+def check_method(method: Any) -> str:
+    """``method``: "certified" or "sampled"."""
     if method not in METHODS:
         raise InputError("method", f"unknown method {method!r}; expected one of {list(METHODS)}")
+    return method
+
+
+def check_samples(samples: Any, max_samples: int | None) -> int:
+    """``samples``: grid values per axis, an integer >= 1, at most the server's cap."""
     samples = positive_int(samples, "samples")
     if max_samples is not None and samples > max_samples:
         raise InputError("samples", f"= {samples} is above this server's maximum {max_samples}")
-    return method, samples
+    return samples
 
 
 def enclosure_tolerance(value: Any, at_least: float) -> float:
@@ -683,10 +693,16 @@ def enclosure_tolerance(value: Any, at_least: float) -> float:
 
 def check_mode(mode: Any, method: str) -> str:
     """``mode`` ("span" or "exact"); exact mode needs certified spans."""
-    if mode not in MODES:
-        raise InputError("mode", f"= {mode!r}; expected one of {list(MODES)}")
+    mode = known_mode(mode)
     if mode == "exact" and method != "certified":
         raise InputError("method", f"= {method!r}; exact mode needs certified spans")
+    return mode
+
+
+def known_mode(mode: Any) -> str:
+    """``mode``: "span" or "exact"."""
+    if mode not in MODES:
+        raise InputError("mode", f"= {mode!r}; expected one of {list(MODES)}")
     return mode
 
 
@@ -730,166 +746,3 @@ def device_limits(settings: Settings, max_triangles: int | None = None) -> Devic
         max_links=settings.max_links,
         max_vertices=settings.max_vertices,
     )
-
-
-def verify_input(
-    body: Mapping[str, Any],
-    uploads: Mapping[str, bytes] | None,
-    settings: Settings,
-    urdf: tuple[str | bytes, Mapping[str, str]] | None = None,
-    devices: tuple[DeviceSweep, ...] | None = None,
-) -> VerifyInput:
-    """``POST /v1/verify`` from its validated body (options already checked): the
-    devices (meshes from `uploads`, the multipart file fields), robot and workspace.
-
-    ``urdf`` is a multipart ``urdf`` field's text and the uploads' file names: one
-    more device, its meshes found by file name among the uploads, placed by the
-    body's ``mount``; ``devices`` may then be absent. ``devices``: already parsed
-    devices (stored ones) used instead of the body's."""
-    options = VerifyOptions(
-        tolerance_m=body.get("tolerance_m", VERIFY_DEFAULTS.tolerance_m),
-        safety_margin_m=body.get("safety_margin_m", VERIFY_DEFAULTS.safety_margin_m),
-        max_nodes=body.get("max_nodes", VERIFY_DEFAULTS.max_nodes),
-        time_limit_s=body.get("time_limit_s", VERIFY_DEFAULTS.time_limit_s),
-    )
-    limits = device_limits(settings, body.get("max_triangles", settings.max_triangles))
-    if devices is None:
-        devices = _body_devices(body, uploads, settings, limits, urdf)
-    robot_data = body.get("robot")
-    robot = robot_document(
-        robot_data, max_cables=settings.max_cables, max_magnitude=settings.max_magnitude
-    )
-    workspace, notes = workspace_and_notes(
-        body.get("workspace"), robot_data, settings.max_magnitude
-    )
-    tolerances = dataclasses.replace(DEFAULT, enclosure_max_nodes=settings.enclosure_max_nodes)
-    spans = SpansInput(
-        robot,
-        workspace,
-        body.get("method", DEFAULT_METHOD),
-        body.get("samples", DEFAULT_SAMPLES),
-        tolerances,
-        notes,
-    )
-    admissible, resolution_deg, links = admissible_options(
-        body.get("admissible", False),
-        body.get("resolution_deg", DEFAULT_RESOLUTION_DEG),
-        body.get("admissible_links"),
-        settings.min_resolution_deg,
-    )
-    resolution_m = resolution(
-        body.get("resolution_m", DEFAULT_RESOLUTION_M), "resolution_m", settings.min_resolution_m
-    )
-    paving = paving_options(
-        body.get("paving", False),
-        body.get("paving_pairs"),
-        body.get("paving_resolution_m", DEFAULT_PAVING_RESOLUTION_M),
-        body.get("paving_resolution_deg", DEFAULT_PAVING_RESOLUTION_DEG),
-        settings,
-    )
-    return VerifyInput(
-        spans=spans,
-        devices=devices,
-        options=options,
-        mode=body.get("mode", "span"),
-        clearance=body.get("clearance", False),
-        exact_max_nodes=body.get("exact_max_nodes", EXACT_DEFAULTS.max_nodes),
-        admissible=admissible,
-        resolution_deg=resolution_deg,
-        admissible_links=links,
-        resolution_m=resolution_m,
-        paving=paving,
-    )
-
-
-def _body_devices(
-    body: Mapping[str, Any],
-    uploads: Mapping[str, bytes] | None,
-    settings: Settings,
-    limits: DeviceLimits,
-    urdf: tuple[str | bytes, Mapping[str, str]] | None,
-) -> tuple[DeviceSweep, ...]:
-    """The devices of a verify body: its ``devices`` documents and its ``urdf`` part."""
-    devices_data = body.get("devices")
-    if devices_data is None and urdf is None:
-        raise InputError("devices", "is required: a list of at least one device")
-    resolve = upload_resolver(uploads)
-    devices = tuple(
-        parse_device(
-            d,
-            resolve,
-            limits,
-            f"devices[{k}]",
-            settings.max_joints,
-            settings.max_keyframes,
-            settings.max_magnitude,
-        )
-        for k, d in enumerate(devices_data or [])
-    )
-    if urdf is not None:
-        text, filenames = urdf
-        devices += (
-            parse_urdf_device(
-                text,
-                urdf_upload_resolver(uploads or {}, filenames),
-                limits,
-                "urdf",
-                _plain(body.get("mount")),
-                settings.max_joints,
-            ),
-        )
-    return devices
-
-
-def _plain(value: Any) -> Any:
-    """A validated sub-model as its dict (validate_body may hand either)."""
-    dump = getattr(value, "model_dump", None)
-    return dump() if dump is not None else value
-
-
-def resolution(value: Any, field: str, at_least: float | None = None) -> float:
-    """A positive resolution (degrees or metres), at least the server's minimum."""
-    res = finite_number(value, field)
-    if not res > 0:
-        raise InputError(field, f"= {value!r}; expected a positive number")
-    if at_least is not None and res < at_least:
-        raise InputError(field, f"= {res:g} is below this server's minimum {at_least:g}")
-    return res
-
-
-def admissible_options(
-    admissible: Any, resolution_deg: Any, links: Any, min_resolution_deg: float | None = None
-) -> tuple[bool, float, tuple[str, ...] | None]:
-    """The admissible-range options of a request (``admissible``, ``resolution_deg``,
-    ``admissible_links``)."""
-    if not isinstance(admissible, bool):
-        raise InputError("admissible", f"= {admissible!r}; expected true or false")
-    res = resolution(resolution_deg, "resolution_deg", min_resolution_deg)
-    if links is not None:
-        if not isinstance(links, list) or not all(isinstance(x, str) for x in links):
-            raise InputError("admissible_links", "expected a list of link names")
-        links = tuple(links)
-    return admissible, res, links
-
-
-def paving_options(
-    paving: Any, pairs: Any, resolution_m: Any, resolution_deg: Any, settings: Settings
-) -> PavingOptions | None:
-    """The paving options of a request (``paving``, ``paving_pairs`` as ``[[cable,
-    link], ...]``, ``paving_resolution_m``, ``paving_resolution_deg``); None without
-    ``paving`` or ``paving_pairs``. Resolutions are held to the server's minimums."""
-    if not isinstance(paving, bool):
-        raise InputError("paving", f"= {paving!r}; expected true or false")
-    res_m = resolution(resolution_m, "paving_resolution_m", settings.min_resolution_m)
-    res_deg = resolution(resolution_deg, "paving_resolution_deg", settings.min_resolution_deg)
-    if pairs is not None:
-        ok = isinstance(pairs, list) and all(
-            isinstance(p, list) and len(p) == 2 and all(isinstance(x, str) for x in p)
-            for p in pairs
-        )
-        if not ok:
-            raise InputError("paving_pairs", "expected a list of [cable, link] name pairs")
-        pairs = tuple((str(c), str(k)) for c, k in pairs)
-    if not paving and pairs is None:  # naming pairs asks for their paving
-        return None
-    return PavingOptions(pairs, res_m, res_deg, settings.max_paving_boxes)

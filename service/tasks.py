@@ -31,10 +31,11 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from cablespan.service.documents import VerifyInput, spans_input, verify_input
+from cablespan.service.documents import VerifyInput, spans_input
 from cablespan.service.executor import TaskContext
 from cablespan.service.settings import Settings
 from cablespan.service.usecases import Budget, spans, spans_report, verification_report
+from cablespan.service.verify_input import verify_input
 
 
 def content_key(kind: str, data: Any, uploads: Mapping[str, bytes] | None = None) -> tuple:

@@ -16,7 +16,8 @@ from pathlib import Path
 import httpx
 import numpy as np
 import pytest
-from cablespan.service.http.models import SpansResponse, VerifyResponse
+from cablespan.service.http.models import SpansResponse
+from cablespan.service.http.results import VerifyResponse
 from edge_cases import SMALL_ROBOT, SMALL_WORKSPACE, device
 from live_server import live_server_fixture  # noqa: F401  (provides `live_server`)
 

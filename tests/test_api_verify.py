@@ -23,7 +23,7 @@ from cablespan.service.cli import main
 from cablespan.service.documents import default_device_dict, default_device_mesh, default_robot_dict
 from cablespan.service.documents import resolve_workspace as default_workspace
 from cablespan.service.http.app import create_app
-from cablespan.service.http.models import VerifyResponse
+from cablespan.service.http.results import VerifyResponse
 from cablespan.service.settings import Settings
 from live_server import live_server_fixture  # noqa: F401  (provides `live_server`)
 

@@ -389,7 +389,7 @@ def test_cli_exact_json_matches_the_library_and_every_witness(capsys):
         default_robot_dict,
         resolve_workspace,
     )
-    from cablespan.service.http.models import ExactVerifyResponse
+    from cablespan.service.http.results import ExactVerifyResponse
 
     assert main(["verify", "--mode", "exact", "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
@@ -526,7 +526,7 @@ def inline_fan_request(**extra) -> dict:
 
 def test_http_exact_finds_the_corner_collision_and_refuses_bad_options():
     from cablespan.service.app import app
-    from cablespan.service.http.models import ExactVerifyResponse
+    from cablespan.service.http.results import ExactVerifyResponse
     from fastapi.testclient import TestClient
 
     client = TestClient(app)

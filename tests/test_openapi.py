@@ -13,7 +13,8 @@ from cablespan.geometry.model.robot import robot_from_dict
 from cablespan.geometry.model.workspace import workspace_from_dict
 from cablespan.geometry.spans.span_set import compute_spans
 from cablespan.service.documents import default_robot_dict
-from cablespan.service.http.models import RobotDocument, SpansResponse, request_models
+from cablespan.service.formats import RobotDocument
+from cablespan.service.http.models import SpansResponse, check_body, request_models
 from cablespan.service.openapi_export import openapi_text
 from cablespan.service.settings import default_settings
 
@@ -77,8 +78,9 @@ def test_document_describes_both_routes_and_resolves_every_ref():
 def test_request_schema_accepts_the_embedded_cogiro():
     cogiro = default_robot_dict()
     spans_request = request_models(default_settings()).spans
-    request = spans_request.model_validate({"robot": cogiro, "method": "sampled", "samples": 3})
-    assert request.robot == cogiro and request.samples == 3
+    values = check_body(spans_request, {"robot": cogiro, "method": "sampled", "samples": 3})
+    # The document as sent (the parser reads it next), the options validated.
+    assert values["robot"] == cogiro and values["robot"] is cogiro and values["samples"] == 3
     assert RobotDocument.model_validate(cogiro).default_workspace.orientation.max == [20.0] * 3
 
 

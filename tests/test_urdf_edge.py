@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 from cablespan.service.cli import main
 from cablespan.service.http.app import create_app
-from cablespan.service.http.models import ExactVerifyResponse, VerifyResponse
+from cablespan.service.http.results import ExactVerifyResponse, VerifyResponse
 from cablespan.service.settings import Settings
 from fastapi.testclient import TestClient
 

@@ -11,12 +11,12 @@ import struct
 import numpy as np
 import trimesh
 from cablespan.geometry.errors import InputError
+from cablespan.geometry.model.document_keys import MESH_FORMATS, UNIT_SCALE
 
 EXPORT_TYPES = ("stl", "obj", "glb")
-IMPORT_TYPES = ("stl", "obj", "ply", "glb", "off")
-# Length units: metres per unit. Every array inside cablespan is in metres; files and
-# documents name their unit (STL and OBJ carry none).
-UNIT_SCALE = {"m": 1.0, "cm": 1e-2, "mm": 1e-3, "in": 0.0254}
+# The length units (metres per unit) and the readable formats are the documents'
+# vocabulary (STL and OBJ carry no units).
+IMPORT_TYPES = MESH_FORMATS
 
 
 def export_mesh(

@@ -32,6 +32,18 @@ import numpy as np
 from cablespan.geometry.errors import InputError
 from cablespan.geometry.io.mesh_files import IMPORT_TYPES, UNIT_SCALE, load_mesh, triangle_count
 from cablespan.geometry.kernels.containment import is_closed_oriented
+from cablespan.geometry.model.document_keys import (
+    CYLINDER_KEYS,
+    DEVICE_KEYS,
+    DOCUMENT_JOINT_TYPES,
+    JOINT_KEYS,
+    LINK_KEYS,
+    MESH_KEYS,
+    MESH_REQUIRED,
+    MIMIC_KEYS,
+    ORIGIN_KEYS,
+    SPHERE_KEYS,
+)
 from cablespan.geometry.model.primitives import box_mesh, cylinder_mesh, sphere_mesh
 from cablespan.geometry.options import DeviceLimits
 from cablespan.geometry.validation import finite_number, require, vector3
@@ -41,9 +53,6 @@ from scipy.spatial.transform import Rotation
 DEFAULT_LIMITS = DeviceLimits()
 
 JOINT_KINDS = ("fixed", "revolute", "prismatic")
-# Joint types of the JSON and URDF documents; "continuous" becomes a revolute joint
-# over [−π, π] with ``continuous=True``.
-DOCUMENT_JOINT_TYPES = ("fixed", "revolute", "continuous", "prismatic")
 CONTINUOUS_RANGE = (-math.pi, math.pi)
 
 # A triangle is degenerate when twice its area, |(b - a) × (c - a)|, is at most this
@@ -593,23 +602,6 @@ def device_from_dict(
     return Device(name, tuple(links), tuple(joints), units, tuple(frames))
 
 
-DEVICE_KEYS = ("name", "description", "units", "links", "joints", "sweep")
-LINK_KEYS = ("name", "mesh", "meshes")
-JOINT_KEYS = (
-    "name", "type", "parent", "child", "origin", "axis", "range_deg", "range", "mimic"
-)  # fmt: skip
-ORIGIN_KEYS = ("xyz", "rpy_deg")
-MESH_KEYS = {
-    "vertices": ("vertices", "triangles", "units", "origin", "scale"),
-    "data_base64": ("data_base64", "format", "units", "origin", "scale"),
-    "file": ("file", "format", "units", "origin", "scale"),
-    "upload": ("upload", "format", "units", "origin", "scale"),
-    "box": ("box", "units", "origin"),
-    "cylinder": ("cylinder", "units", "origin"),
-    "sphere": ("sphere", "units", "origin"),
-}
-
-
 def refuse_unknown(data: Mapping, allowed: tuple[str, ...], field: str) -> None:
     """InputError naming the first key of ``data`` not in ``allowed``."""
     for key in data:
@@ -692,7 +684,7 @@ def _joint(
         mf = f"{jf}.mimic"
         if not isinstance(md, Mapping):
             raise InputError(mf, f"expected an object, got {type(md).__name__}")
-        refuse_unknown(md, ("joint", "multiplier", "offset"), mf)
+        refuse_unknown(md, MIMIC_KEYS, mf)
         mimic = _name(require(md, "joint", mf), f"{mf}.joint")
         mult = finite_number(md.get("multiplier", 1.0), f"{mf}.multiplier")
         bounded(mult, max_magnitude, f"{mf}.multiplier")
@@ -800,6 +792,8 @@ def _shape(
         )
     kind = kinds[0]
     refuse_unknown(spec, MESH_KEYS[kind], mf)
+    for key in MESH_REQUIRED[kind]:
+        require(spec, key, mf)
     units = spec.get("units", device_units)
     if kind in ("box", "cylinder", "sphere", "vertices") and units not in UNIT_SCALE:
         raise InputError(f"{mf}.units", f"= {units!r}; expected one of {list(UNIT_SCALE)}")
@@ -869,13 +863,13 @@ def _primitive(
     if not isinstance(data, Mapping):
         raise InputError(field, f"expected an object, got {type(data).__name__}")
     if kind == "cylinder":
-        refuse_unknown(data, ("radius", "length"), field)
+        refuse_unknown(data, CYLINDER_KEYS, field)
         r = _positive(require(data, "radius", field), f"{field}.radius") * scale
         length = _positive(require(data, "length", field), f"{field}.length") * scale
         bounded(r, cap, f"{field}.radius", "m")
         bounded(length, cap, f"{field}.length", "m")
         return cylinder_mesh(r, length, limits.tessellation_m, field)
-    refuse_unknown(data, ("radius",), field)
+    refuse_unknown(data, SPHERE_KEYS, field)
     r = _positive(require(data, "radius", field), f"{field}.radius") * scale
     bounded(r, cap, f"{field}.radius", "m")
     return sphere_mesh(r, limits.tessellation_m, field)

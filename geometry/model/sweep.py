@@ -21,8 +21,14 @@ from typing import Any, Protocol
 
 import numpy as np
 from cablespan.geometry.errors import InputError
-from cablespan.geometry.io.mesh_files import UNIT_SCALE
-from cablespan.geometry.model.device import Device, pose_matrix
+from cablespan.geometry.model.device import Device, pose_matrix, refuse_unknown
+from cablespan.geometry.model.document_keys import (
+    JOINT_SWEEP_KEYS,
+    KEYFRAME_SWEEP_KEYS,
+    POSE_KEYS,
+    SWEEP_TYPES,
+    UNIT_SCALE,
+)
 from cablespan.geometry.validation import finite_number, require, vector3
 from numba import njit
 from scipy.spatial.transform import Rotation
@@ -386,12 +392,13 @@ def sweep_from_dict(device: Device, data: Any, field_prefix: str = "sweep") -> S
         raise InputError(fp, f"expected an object, got {type(data).__name__}")
     kind = data.get("type", "joints")
     if kind == "joints":
-        unknown = set(data) - {"type"}
+        unknown = set(data) - set(JOINT_SWEEP_KEYS)
         if unknown:
             raise InputError(fp, f"unknown keys {sorted(unknown)} for a joints sweep")
         return JointSweep(device)
     if kind != "keyframes":
-        raise InputError(f"{fp}.type", f"= {kind!r}; expected 'joints' or 'keyframes'")
+        raise InputError(f"{fp}.type", f"= {kind!r}; expected one of {list(SWEEP_TYPES)}")
+    refuse_unknown(data, KEYFRAME_SWEEP_KEYS, fp)
     units = data.get("units", device.units)
     if units not in UNIT_SCALE:
         raise InputError(f"{fp}.units", f"= {units!r}; expected one of {list(UNIT_SCALE)}")
@@ -404,7 +411,7 @@ def sweep_from_dict(device: Device, data: Any, field_prefix: str = "sweep") -> S
         pf = f"{fp}.poses[{i}]"
         if not isinstance(pd, Mapping):
             raise InputError(pf, f"expected an object, got {type(pd).__name__}")
-        unknown = set(pd) - {"xyz", "rpy_deg"}
+        unknown = set(pd) - set(POSE_KEYS)
         if unknown:
             raise InputError(pf, f"unknown keys {sorted(unknown)}; expected 'xyz' and 'rpy_deg'")
         xyz = vector3(pd.get("xyz", [0, 0, 0]), f"{pf}.xyz") * scale

@@ -92,6 +92,45 @@ def read_text(path: Path, option: str) -> str:
         raise InputError(option, f"cannot read {path}: {exc.strerror}") from None
 
 
+def _is_caspr(args: argparse.Namespace) -> bool:
+    """Whether --robot is a CASPR file (.xml); --bodies and --cable-set need one."""
+    caspr_options = [
+        option
+        for option, value in (("--bodies", args.bodies), ("--cable-set", args.cable_set))
+        if value is not None
+    ]
+    is_xml = args.robot is not None and args.robot.suffix.lower() == ".xml"
+    if caspr_options and not is_xml:
+        raise InputError(caspr_options[0], "only applies to a CASPR --robot FILE_cables.xml")
+    return is_xml
+
+
+def robot_documents(args: argparse.Namespace) -> tuple[Any, Any]:
+    """The robot and workspace documents `add_robot_arguments`' options name, as a
+    request body carries them: None for the defaults (the embedded CoGiRo; the
+    robot's ``default_workspace``); a CASPR robot as `caspr_document`; --cable-radius
+    as every cable's ``radius``."""
+    cap = get_settings().max_magnitude
+    robot_data: Any = None
+    if _is_caspr(args):
+        robot_data = caspr_document(_caspr_robot(args.robot, args.bodies, args.cable_set, cap))
+    elif args.robot is not None:
+        robot_data = parse_json(read_text(args.robot, "--robot"), str(args.robot))
+    radius = getattr(args, "cable_radius", None)
+    if radius is not None:
+        if not math.isfinite(radius) or radius < 0:
+            raise InputError("--cable-radius", f"= {radius!r} must be finite and >= 0 (metres)")
+        robot_data = default_robot_dict() if robot_data is None else robot_data
+        cables = robot_data.get("cables") if isinstance(robot_data, dict) else None
+        if isinstance(cables, list):
+            cables = [c | {"radius": float(radius)} if isinstance(c, dict) else c for c in cables]
+            robot_data = robot_data | {"cables": cables}
+    workspace_data = None
+    if args.workspace is not None:
+        workspace_data = parse_json(read_text(args.workspace, "--workspace"), str(args.workspace))
+    return robot_data, workspace_data
+
+
 def load_robot_and_workspace(
     args: argparse.Namespace,
 ) -> tuple[Robot, Workspace, tuple[str, ...]]:
@@ -101,14 +140,7 @@ def load_robot_and_workspace(
     ``--workspace``."""
     cap = get_settings().max_magnitude
     robot_data: dict[str, Any] | None = None
-    caspr_options = [
-        option
-        for option, value in (("--bodies", args.bodies), ("--cable-set", args.cable_set))
-        if value is not None
-    ]
-    is_xml = args.robot is not None and args.robot.suffix.lower() == ".xml"
-    if caspr_options and not is_xml:
-        raise InputError(caspr_options[0], "only applies to a CASPR --robot FILE_cables.xml")
+    is_xml = _is_caspr(args)
     if args.robot is None:
         robot_data = default_robot_dict()
         robot = robot_document(robot_data, max_magnitude=cap)

@@ -54,48 +54,16 @@ def remote_spans(args: argparse.Namespace, robot: Any, workspace: Any, tolerance
         return api.compute_spans(**body).raw
 
 
-def verify_body(args: argparse.Namespace, robot: Any, workspace: Any, options: Any) -> dict:
-    """The request body of the verification the command line describes; a URDF
-    device (``--device x.urdf``) is not in it (`remote_verify` uploads it)."""
-    from cablespan.client import device_document
-
-    body: dict[str, Any] = {}
-    if not _is_urdf(args):
-        body["devices"] = [device_document(args.device)]
-    elif args.mount is not None:
-        body["mount"] = {"xyz": list(args.mount[:3]), "rpy_deg": list(args.mount[3:])}
-    # Designers' outputs: admissible ranges and the workspace paving, as locally.
-    if args.admissible:
-        body["admissible"] = True
-        body["admissible_links"] = list(args.admissible_link) if args.admissible_link else None
-        body["resolution_deg"] = args.resolution_deg
-        body["resolution_m"] = args.resolution_m
-    if args.paving or args.paving_pair:
-        body["paving"] = True
-        body["paving_pairs"] = [list(p) for p in args.paving_pair] if args.paving_pair else None
-        body["paving_resolution_m"] = args.paving_resolution_m
-        body["paving_resolution_deg"] = args.paving_resolution_deg
-    return {
-        **{k: v for k, v in body.items() if v is not None},
-        "robot": robot.to_dict(),
-        "workspace": workspace.to_dict(),
-        "method": args.method,
-        "samples": args.samples,
-        "mode": args.mode,
-        "clearance": bool(args.clearance),
-        "tolerance_m": options.tolerance_m,
-        "safety_margin_m": options.safety_margin_m,
-        "max_nodes": options.max_nodes,
-        "exact_max_nodes": args.exact_max_nodes,
-        "time_limit_s": options.time_limit_s,
-    }
-
-
 def remote_verify(args: argparse.Namespace, body: dict) -> tuple[dict, str | None]:
-    """(the verification JSON, its HTML report when --report asks for it)."""
+    """(the verification JSON, its HTML report when --report asks for it) of `body`,
+    the request the command line describes (`cablespan.service.cli.verify.verify_request`):
+    a device file's meshes go inline (base64), a URDF device and its meshes as files."""
     from cablespan.service.report.html import embedded_json
 
-    from cablespan.client import ApiError
+    from cablespan.client import ApiError, device_document
+
+    if not _is_urdf(args):
+        body = {**body, "devices": [device_document(args.device)]}
 
     want_html = getattr(args, "report", None) is not None
     if _is_urdf(args):  # one-shot multipart: the URDF and the meshes it names

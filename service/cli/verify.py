@@ -13,6 +13,7 @@ file's directory; absolute paths and paths leaving that directory are refused.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import sys
@@ -25,8 +26,8 @@ from cablespan.geometry.options import MAX_WORKERS, DeviceLimits, VerifyOptions
 from cablespan.service.cli.arguments import (
     add_robot_arguments,
     add_span_method_arguments,
-    load_robot_and_workspace,
     read_text,
+    robot_documents,
 )
 from cablespan.service.cli.remote import add_remote_arguments
 from cablespan.service.documents import (
@@ -36,23 +37,17 @@ from cablespan.service.documents import (
     DEFAULT_RESOLUTION_M,
     EXACT_DEFAULTS,
     MODES,
-    SpansInput,
     VerifyInput,
-    check_mode,
     default_device_dict,
     default_device_mesh,
     directory_resolver,
-    parse_device,
     parse_json,
-    parse_urdf_device,
-    paving_options,
     positive_int,
-    resolution,
-    verify_options,
 )
 from cablespan.service.documents import VERIFY_DEFAULTS as DEFAULTS
 from cablespan.service.settings import get_settings
 from cablespan.service.usecases import scene_glb, verification_report
+from cablespan.service.verify_input import MeshSources, request_input
 
 if TYPE_CHECKING:
     from cablespan.geometry.model.robot import Robot
@@ -69,6 +64,18 @@ OPTION_NAMES = {
     "mode": "--mode",
     "exact_max_nodes": "--exact-max-nodes",
     "exact_workers": "--exact-workers",
+    "mount": "--mount",
+    "method": "--method",
+    "samples": "--samples",
+    "clearance": "--clearance",
+    "admissible": "--admissible",
+    "admissible_links": "--admissible-link",
+    "resolution_deg": "--resolution-deg",
+    "resolution_m": "--resolution-m",
+    "paving": "--paving",
+    "paving_pairs": "--paving-pair",
+    "paving_resolution_m": "--paving-resolution-m",
+    "paving_resolution_deg": "--paving-resolution-deg",
 }
 # Smallest time budget handed to a later device once the request's budget is spent:
 # it then reports "undecided" pairs instead of failing.
@@ -275,80 +282,101 @@ def add_verify_command(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(run=run_verify)
 
 
-def run_verify(args: argparse.Namespace) -> int:
-    started = time.perf_counter()
-    try:
-        options = verify_options(args.tolerance, args.margin, args.max_nodes, args.time_limit)
-        limits = DeviceLimits(max_triangles=positive_int(args.max_triangles, "max_triangles"))
-        exact_nodes = positive_int(args.exact_max_nodes, "exact_max_nodes")
-        exact_workers = positive_int(args.exact_workers, "exact_workers", MAX_WORKERS)
-    except InputError as exc:
-        raise InputError(OPTION_NAMES.get(exc.field, exc.field), exc.message) from None
-    check_swept_units(args)
-    robot, workspace, notes = load_robot_and_workspace(args)
+def verify_request(args: argparse.Namespace) -> tuple[dict[str, Any], MeshSources]:
+    """The request body of the verification the command line describes (the body
+    ``POST /v1/verify`` takes: the robot, workspace and device documents as read,
+    the options) and where its meshes come from (the device file's directory, the
+    embedded stabilizer, the URDF's mesh directory). A URDF device is not in the body:
+    `MeshSources` carries it, and the remote command line uploads it."""
+    robot_data, workspace_data = robot_documents(args)
+    body: dict[str, Any] = {}
+    if robot_data is not None:
+        body["robot"] = robot_data
+    if workspace_data is not None:
+        body["workspace"] = workspace_data
     if args.device is not None and args.device.suffix.lower() == ".urdf":
         mesh_dir = args.mesh_dir if args.mesh_dir is not None else args.device.parent
         if not mesh_dir.is_dir():
             raise InputError("--mesh-dir", f"= {str(mesh_dir)!r} is not a directory")
-        mount = None
         if args.mount is not None:
-            mount = {"xyz": list(args.mount[:3]), "rpy_deg": list(args.mount[3:])}
-        entry = parse_urdf_device(
-            read_text(args.device, "--device"),
-            directory_resolver(mesh_dir),
-            limits,
-            str(args.device),
-            mount,
-        )
+            body["mount"] = {"xyz": list(args.mount[:3]), "rpy_deg": list(args.mount[3:])}
+        resolve = directory_resolver(mesh_dir)
+        text = read_text(args.device, "--device")
+        sources = MeshSources(resolve, text, resolve, str(args.device))
+    elif args.device is None:
+        body["devices"] = [default_device_dict()]
+        sources = MeshSources(default_device_mesh)
     else:
-        if args.device is None:
-            data, resolve = default_device_dict(), default_device_mesh
-        else:
-            data = parse_json(read_text(args.device, "--device"), str(args.device))
-            resolve = directory_resolver(args.device.parent)
-        cap = get_settings().max_magnitude
-        entry = parse_device(data, resolve, limits, "device", max_magnitude=cap)
-    mode = getattr(args, "mode", "span")
+        body["devices"] = [parse_json(read_text(args.device, "--device"), str(args.device))]
+        sources = MeshSources(directory_resolver(args.device.parent))
+    body |= {
+        "method": args.method,
+        "samples": args.samples,
+        "mode": getattr(args, "mode", "span"),
+        "clearance": bool(getattr(args, "clearance", False)),
+        "tolerance_m": args.tolerance,
+        "safety_margin_m": args.margin,
+        "max_nodes": args.max_nodes,
+        "time_limit_s": args.time_limit,
+        "max_triangles": args.max_triangles,
+        "exact_max_nodes": args.exact_max_nodes,
+        # Designers' outputs: admissible ranges and the workspace paving.
+        "admissible": bool(args.admissible),
+        "admissible_links": list(args.admissible_link) if args.admissible_link else None,
+        "resolution_deg": args.resolution_deg,
+        "resolution_m": args.resolution_m,
+        "paving": bool(args.paving),
+        "paving_pairs": [list(p) for p in args.paving_pair] if args.paving_pair else None,
+        "paving_resolution_m": args.paving_resolution_m,
+        "paving_resolution_deg": args.paving_resolution_deg,
+    }
+    return body, sources
+
+
+def cli_field(field: str, workspace_given: bool = True) -> str:
+    """A request body's field as the command line names it: ``devices[0]...`` is the
+    ``device...`` of --device, an option is its flag (``tolerance_m``: --tolerance,
+    ``paving_pairs[k]``: --paving-pair), a missing workspace is --workspace."""
+    if field == "devices" or field.startswith("devices[0]"):
+        return "device" + field[len("devices[0]") :]
+    if field == "workspace" and not workspace_given:
+        return "--workspace"
+    head = field.split("[")[0].split(".")[0]
+    return OPTION_NAMES.get(head, field)
+
+
+def local_input(args: argparse.Namespace) -> tuple[dict[str, Any], VerifyInput]:
+    """The request body of `verify_request` and its `VerifyInput`, built as the
+    service builds it (`cablespan.service.verify_input.request_input`: the request
+    model, then the parsers), under this machine's settings; errors name options."""
+    body, sources = verify_request(args)
     try:
-        check_mode(mode, args.method)
+        inp = request_input(body, get_settings(), sources)
+    except InputError as exc:
+        field = cli_field(exc.field, args.workspace is not None)
+        raise InputError(field, exc.message) from None
+    return body, inp
+
+
+def run_verify(args: argparse.Namespace) -> int:
+    started = time.perf_counter()
+    try:
+        exact_workers = positive_int(args.exact_workers, "exact_workers", MAX_WORKERS)
     except InputError as exc:
         raise InputError(OPTION_NAMES.get(exc.field, exc.field), exc.message) from None
-    settings = get_settings()  # the resolutions' minimums and the paving's box cap
-    inp = VerifyInput(
-        spans=SpansInput(robot, workspace, args.method, args.samples, notes=notes),
-        devices=(entry,),
-        options=options,
-        mode=mode,
-        clearance=bool(getattr(args, "clearance", False)),
-        exact_max_nodes=exact_nodes,
-        exact_workers=exact_workers,
-        admissible=bool(args.admissible),
-        resolution_deg=_cli_option(
-            resolution, args.resolution_deg, "resolution_deg", settings.min_resolution_deg
-        ),
-        admissible_links=tuple(args.admissible_link) if args.admissible_link else None,
-        resolution_m=_cli_option(
-            resolution, args.resolution_m, "resolution_m", settings.min_resolution_m
-        ),
-        paving=_cli_option(
-            paving_options,
-            bool(args.paving),
-            [list(p) for p in args.paving_pair] if args.paving_pair else None,
-            args.paving_resolution_m,
-            args.paving_resolution_deg,
-            settings,
-        ),
-    )
+    check_swept_units(args)
+    body, inp = local_input(args)
+    inp = dataclasses.replace(inp, exact_workers=exact_workers)
+    robot, entry, options, mode = inp.spans.robot, inp.devices[0], inp.options, inp.mode
     if getattr(args, "server", None):
-        from cablespan.service.cli.remote import remote_verify, verify_body
+        from cablespan.service.cli.remote import remote_verify
 
         if exact_workers != EXACT_DEFAULTS.workers:
             raise InputError(
                 "--exact-workers", "runs locally only; a server schedules its own workers"
             )
 
-        report, page = remote_verify(args, verify_body(args, robot, workspace, options))
-        report = {**report, "notes": [*notes, *report.get("notes", [])]}
+        report, page = remote_verify(args, body)
         print_results(args, report, robot, entry, options)
         write_outputs(args, inp, report, page)
         return 0
@@ -484,18 +512,6 @@ def clearance_line(summary: dict[str, Any]) -> str:
     )
     n = summary["intervals_not_closed"]
     return line + (f"; {n} intervals not closed to the tolerance" if n else "")
-
-
-def _cli_option(parse, *values):
-    """`parse(*values)`, an InputError naming the command-line option (a request
-    field ``paving_resolution_m`` is ``--paving-resolution-m``; ``paving_pairs[k]``
-    is ``--paving-pair``)."""
-    try:
-        return parse(*values)
-    except InputError as exc:
-        option = "--" + exc.field.split("[")[0].replace("_", "-")
-        option = {"--paving-pairs": "--paving-pair"}.get(option, option)
-        raise InputError(option, exc.message) from None
 
 
 def admissible_table(items: list[dict[str, Any]]) -> str:

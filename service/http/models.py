@@ -1,16 +1,18 @@
 """Pydantic models of the HTTP bodies: the request models validate AND are published.
 
-`request_models(settings)` builds the request models of one app, their caps read
-from its `Settings` (``samples <= max_samples``, ``max_nodes``, ``time_limit_s``,
-``max_triangles``, ``devices`` ...): the route validates the body with exactly the
-model that OpenAPI publishes. Their validators are the edge's own rules
-(`cablespan.service.documents`), so the CLI and HTTP report the same messages.
+The request models (`SpansRequest`, `VerifyRequest`, `VerificationRequest`) are
+module-level classes; `request_models(settings)` gives one app's, adding the fields
+whose bounds are its `Settings`' caps (``samples <= max_samples``, ``max_nodes``,
+``time_limit_s``, ``max_triangles``, ``devices`` ...): the route validates the body
+with exactly the model that OpenAPI publishes. Their validators are the edge's own
+rules (`cablespan.service.documents`), so the CLI and HTTP report the same messages;
+the command line validates the body it builds with the same models (`check_body`).
 
-The nested documents (``robot``, ``workspace``, each device) are published as
-plain objects and validated by the geometry parsers, which also check what JSON
-Schema cannot say (min <= max, unique cable names, the joint tree, meshes); their
-formats are described by the documentation models `RobotDocument`, `Workspace` and
-`DeviceDocument` (components of the OpenAPI document, not used to validate).
+The nested documents (``robot``, ``workspace``, each device, ``mount``) are the
+models of `cablespan.service.formats`, referenced from the request schemas: a body
+goes through them (structure, types, enumerations, required and unknown keys), then
+through the geometry parsers, which check what JSON Schema cannot say (min <= max,
+unique cable names, the joint tree, meshes) on the documents as sent.
 
 The response models forbid unknown keys so that a test can check
 `SpanSet.to_dict()` and the reports against them and catch drift.
@@ -18,20 +20,31 @@ The response models forbid unknown keys so that a test can check
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Annotated, Any, Literal
 
 from cablespan.geometry.errors import InputError
-from cablespan.geometry.model.euler import SEQUENCES
 from cablespan.geometry.spans.polyhedron import CASES, FACE_NAMES
 from cablespan.service import documents
+from cablespan.service.formats import (
+    DOCUMENT_KEYS,
+    BodyError,
+    DeviceDocument,
+    Mount,
+    RobotDocument,
+    Workspace,
+    body_errors,
+)
 from cablespan.service.settings import Settings
 from pydantic import (
     BaseModel,
     BeforeValidator,
     ConfigDict,
     Field,
-    RootModel,
+    ValidationError,
+    ValidationInfo,
+    create_model,
     model_validator,
 )
 
@@ -39,64 +52,6 @@ Vector3 = list[float]
 _VECTOR3 = {"min_length": 3, "max_length": 3}
 BoxFace = Literal[FACE_NAMES]
 SpanCase = Literal[CASES]
-
-
-class Cable(BaseModel):
-    """One cable, from its base anchor a_i to its platform anchor b_i."""
-
-    name: str | int = Field(description="Unique cable name (an integer is read as text).")
-    base_anchor: Vector3 = Field(description="a_i, metres, base frame.", **_VECTOR3)
-    platform_anchor: Vector3 = Field(description="b_i, metres, platform frame.", **_VECTOR3)
-    radius: float | None = Field(
-        None, ge=0, description="Cable radius, metres (default `cable_radius_assumed`, else 0)."
-    )
-
-
-class RobotDocument(BaseModel):
-    """A CDPR in metres. Other keys (``description``, ``platform``...) are ignored."""
-
-    model_config = ConfigDict(extra="allow")
-
-    name: str = Field("robot", description="Robot name, echoed in the output.")
-    units: Literal["m"] = Field("m", description="Coordinates are in metres.")
-    euler: str = Field(
-        "XYZ",
-        description=(
-            "Euler sequence in scipy's spelling: uppercase intrinsic ('XYZ' is "
-            "R = Rx·Ry·Rz, CASPR's SPATIAL_EULER_XYZ), lowercase extrinsic "
-            "('xyz' is R = Rz·Ry·Rx)."
-        ),
-        json_schema_extra={"enum": list(SEQUENCES)},
-    )
-    cables: list[Cable] = Field(min_length=1, description="At least one cable, unique names.")
-    cable_radius_assumed: float | None = Field(
-        None, ge=0, description="Radius of cables that give none, metres."
-    )
-    default_workspace: Workspace | None = Field(
-        None, description="Workspace used when the request gives none."
-    )
-
-
-class Range3(BaseModel):
-    """A box: min[k] <= max[k] on each axis; zero width is allowed."""
-
-    min: Vector3 = Field(**_VECTOR3)
-    max: Vector3 = Field(**_VECTOR3)
-
-
-class Workspace(BaseModel):
-    """The paper's box workspace: a position box times an Euler-angle box."""
-
-    position: Range3 = Field(description="Platform position p, metres, base frame.")
-    orientation: Range3 = Field(
-        description="Euler angles, degrees; angle j belongs to letter j of the robot's sequence."
-    )
-    source: str | None = Field(
-        None,
-        exclude_if=lambda value: value is None,
-        description="Where a robot's default_workspace comes from (e.g. CASPR bodies "
-        "q_min/q_max); echoed in the notes of the spans and verifications that use it.",
-    )
 
 
 class Box(BaseModel):
@@ -197,385 +152,216 @@ class ProblemDetails(BaseModel):
     )
 
 
-# ---------------------------------------------------------------- POST /v1/verify
+# ---------------------------------------------------------------- request models
 
-LengthUnit = Literal["m", "mm"]
+# The nested documents of a request body, validated by their formats
+# (`cablespan.service.formats`) and handed on as sent: the parsers read them next.
+DOCUMENT_FIELDS = DOCUMENT_KEYS
+
+RobotId = Annotated[str | None, Field(description="A stored robot (rob_…) instead of `robot`.")]
+MethodType = Annotated[
+    Literal["certified", "sampled"],
+    Field(
+        description="`certified`: rigorous enclosure over the continuous workspace. "
+        "`sampled`: the paper's grid of `samples`⁶ poses (not certified)."
+    ),
+    BeforeValidator(documents.check_method),
+]
+ModeField = Annotated[
+    Literal["span", "exact"],
+    Field(
+        description="`span`: each link against each cable's span polyhedron (verdicts "
+        "clear, contact, undecided). `exact`: every pair span mode does not prove clear "
+        "is decided against the actual cable over workspace × joints (verdicts "
+        "collision with a witness pose, clear with the true clearance, undecided); "
+        "the response is then an ExactVerifyResponse."
+    ),
+    BeforeValidator(documents.known_mode),
+]
+ClearanceField = Annotated[
+    bool,
+    Field(
+        description="Exact mode: refine every pair (span-clear ones too) until "
+        "upper − lower <= tolerance_m, instead of stopping once the verdict is decided."
+    ),
+    BeforeValidator(lambda v: documents.boolean(v, "clearance")),
+]
+ToleranceMField = Annotated[
+    float,
+    Field(gt=0, description="Width of each [lower, upper], metres."),
+    BeforeValidator(lambda v: documents.positive_number(v, "tolerance_m")),
+]
+SafetyMarginMField = Annotated[
+    float,
+    Field(ge=0, description="Added to each cable radius."),
+    BeforeValidator(lambda v: documents.nonnegative_number(v, "safety_margin_m")),
+]
+_ROBOT = "A robot document; default: the embedded CoGiRo."
+_WORKSPACE = (
+    "A workspace document; default: the robot's `default_workspace`, else CoGiRo's "
+    "(for the embedded robot only)."
+)
+
+# The example of POST /v1/verify: a tetrahedron in millimetres on a revolute joint.
+VERIFY_EXAMPLE = {
+    "devices": [
+        {
+            "name": "probe",
+            "units": "mm",
+            "links": [
+                {
+                    "name": "tip",
+                    "mesh": {
+                        "vertices": [[0, 0, 0], [100, 0, 0], [0, 100, 0], [0, 0, 100]],
+                        "triangles": [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]],
+                    },
+                }
+            ],
+            "joints": [
+                {
+                    "name": "spin",
+                    "type": "revolute",
+                    "child": "tip",
+                    "origin": {"xyz": [0, 0, -500], "rpy_deg": [0, 0, 0]},
+                    "axis": [0, 0, 1],
+                    "range_deg": [0, 90],
+                }
+            ],
+        }
+    ],
+    "tolerance_m": 0.001,
+}
+# Exact mode needs certified spans (as JSON Schema says it: by presence).
+_EXACT_NEEDS_CERTIFIED = {
+    "required": ["mode", "method"],
+    "properties": {"mode": {"const": "exact"}, "method": {"const": "sampled"}},
+}
 
 
-class MeshSpec(BaseModel):
-    """Exactly one of: inline ``vertices`` + ``triangles``; ``data_base64`` + ``format``;
-    ``upload`` (multipart requests only: the name of a file field) + ``format``.
-    ``units`` is required for STL and OBJ, which carry none."""
+def _robot_or_robot_id(data: Mapping[str, Any]) -> None:
+    """``robot`` and ``robot_id`` exclude each other (by presence, as the published
+    ``not: {required: [robot, robot_id]}`` says)."""
+    if "robot" in data and "robot_id" in data:
+        raise InputError("robot_id", "give either robot or robot_id, not both")
 
-    vertices: list[Vector3] | None = Field(None, description="Inline vertices, link frame.")
-    triangles: list[list[int]] | None = Field(None, description="Inline triangles (indices).")
-    data_base64: str | None = Field(None, description="Mesh file bytes, base64.")
-    upload: str | None = Field(None, description="Name of a multipart file field.")
-    format: Literal["stl", "obj", "ply", "glb", "off"] | None = None
-    units: LengthUnit | None = Field(
-        None,
-        description="Required for STL and OBJ (they carry none); default: the device's units "
-        "for inline arrays, PLY and OFF, metres for GLB.",
+
+def _devices_required(schema: dict[str, Any]) -> None:
+    """``devices`` is required in a JSON body (a multipart ``urdf`` part may stand in
+    for it, `validate_body`'s ``urdf_device``): published as required, no default."""
+    schema.setdefault("required", []).append("devices")
+    schema["properties"]["devices"].pop("default", None)
+
+
+class SpansRequest(BaseModel):
+    """Body of ``POST /v1/spans``. Every key is optional; unknown keys are refused."""
+
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={
+            "examples": [{}, {"method": "sampled", "samples": 3}],
+            "not": {"required": ["robot", "robot_id"]},
+        },
     )
 
+    @model_validator(mode="before")
+    @classmethod
+    def _known_keys(cls, data: Any) -> Any:
+        data = documents.request_object(data, tuple(cls.model_fields))
+        _robot_or_robot_id(data)
+        return data
 
-class DeviceLinkDocument(BaseModel):
-    name: str
-    mesh: MeshSpec
-
-
-class JointOrigin(BaseModel):
-    xyz: Vector3 = Field([0, 0, 0], description="Device units.", **_VECTOR3)
-    rpy_deg: Vector3 = Field([0, 0, 0], description="URDF roll-pitch-yaw, degrees.", **_VECTOR3)
-
-
-class JointDocument(BaseModel):
-    """tf_parent_joint = origin; the child turns about (or slides along) ``axis``."""
-
-    name: str
-    type: Literal["fixed", "revolute", "prismatic"]
-    parent: str | None = Field(None, description="Parent link; null is the platform.")
-    child: str
-    origin: JointOrigin | None = None
-    axis: Vector3 | None = Field(None, description="Any non-zero length.", **_VECTOR3)
-    range_deg: list[float] | None = Field(
-        None, description="Revolute: [min, max], degrees.", min_length=2, max_length=2
-    )
-    range: list[float] | None = Field(
-        None, description="Prismatic: [min, max], device units.", min_length=2, max_length=2
-    )
+    robot: RobotDocument | None = Field(None, description=_ROBOT)
+    robot_id: RobotId = None
+    workspace: Workspace | None = Field(None, description=_WORKSPACE)
+    method: MethodType = "certified"
 
 
-class DeviceDocument(BaseModel):
-    """A device: links with meshes on a tree of joints (parents listed first)."""
+class VerifyRequest(BaseModel):
+    """Body of ``POST /v1/verify`` (or its multipart field ``request``).
+    Unknown keys are refused; exact mode needs the certified method."""
 
-    model_config = ConfigDict(extra="allow")
-
-    name: str = "device"
-    units: LengthUnit = Field(description="Unit of inline arrays, origins and ranges.")
-    links: list[DeviceLinkDocument] = Field(min_length=1)
-    joints: list[JointDocument] = []
-    sweep: dict | None = Field(
-        None,
-        description=(
-            "Default (null or {'type': 'joints'}): every configuration in the box of joint "
-            "ranges. Or {'type': 'keyframes', 'poses': [{'xyz', 'rpy_deg'}, ...], "
-            "'joint_values'?: {name: value}, 'units'?}."
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra=lambda schema: (
+            _devices_required(schema),
+            schema.update({"examples": [VERIFY_EXAMPLE], "not": _EXACT_NEEDS_CERTIFIED}),
         ),
     )
 
+    @model_validator(mode="before")
+    @classmethod
+    def _known_keys(cls, data: Any, info: ValidationInfo) -> Any:
+        data = documents.request_object(data, tuple(cls.model_fields))
+        if "devices" not in data and not (info.context or {}).get("urdf_device"):
+            raise InputError("devices", "is required: a list of at least one device")
+        return data
 
-class Mount(BaseModel):
-    """A URDF root link's pose on the platform."""
-
-    model_config = ConfigDict(extra="forbid")
-
-    xyz: Vector3 = Field([0.0, 0.0, 0.0], description="Metres.", **_VECTOR3)
-    rpy_deg: Vector3 = Field(
-        [0.0, 0.0, 0.0], description="URDF roll-pitch-yaw, degrees.", **_VECTOR3
+    robot: RobotDocument | None = Field(None, description=_ROBOT)
+    workspace: Workspace | None = Field(None, description=_WORKSPACE)
+    method: MethodType = "certified"
+    tolerance_m: ToleranceMField = documents.VERIFY_DEFAULTS.tolerance_m
+    safety_margin_m: SafetyMarginMField = documents.VERIFY_DEFAULTS.safety_margin_m
+    mode: ModeField = "span"
+    clearance: ClearanceField = False
+    admissible: bool = Field(
+        False,
+        description="Also compute each link's admissible joint ranges (certified by "
+        "exact mode, docs/designer.md §4): the response gets `admissible`.",
+    )
+    admissible_links: list[str] | None = Field(
+        None, description="Admissible ranges of these links only (default: every link)."
+    )
+    paving: bool = Field(
+        False,
+        description="Also pave the workspace of every colliding pair (exact mode's "
+        "collision, span mode's contact) into certified clear, collision and undecided "
+        "sub-boxes (docs/designer.md §5): the response gets `paving`.",
+    )
+    paving_pairs: list[Annotated[list[str], Field(min_length=2, max_length=2)]] | None = Field(
+        None,
+        description="Pave these [cable, link] pairs instead (implies `paving`).",
+    )
+    mount: Mount | None = Field(
+        None,
+        description="With a multipart `urdf` part: the URDF root link's pose on the "
+        "platform (ignored without one).",
     )
 
-
-class AdmissibleRange(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-    lower_m: float = Field(description="Range start: radians (revolute) or metres (prismatic).")
-    upper_m: float = Field(description="Range end: radians (revolute) or metres (prismatic).")
-    lower_deg: float
-    upper_deg: float
-    status: Literal["clear", "collision", "undecided"] = Field(
-        description="clear: certified clear of every cable at every pose, other joints "
-        "over their full ranges; collision: a witnessed collision in the range."
-    )
-    cables: list[str] = Field(description="Cables with a witnessed collision in the range.")
-    witnesses: list[dict[str, Any]] = Field(description="One witness pose per cable.")
+    @model_validator(mode="after")
+    def _exact_needs_certified(self) -> Any:
+        documents.check_mode(self.mode, self.method)
+        return self
 
 
-class PavingBoxOut(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+class VerificationRequest(VerifyRequest):
+    """Body of ``POST /v1/verifications``: the options of ``POST /v1/verify``, the
+    robot inline (``robot``) or stored (``robot_id``), the devices inline
+    (``devices``) or stored (``device_ids``, verified from their prepared geometry)."""
 
-    position_min_m: Vector3 = Field(**_VECTOR3)
-    position_max_m: Vector3 = Field(**_VECTOR3)
-    angles_min_deg: Vector3 = Field(**_VECTOR3)
-    angles_max_deg: Vector3 = Field(**_VECTOR3)
-    status: Literal["clear", "collision", "undecided"] = Field(
-        description="clear: certified for every pose of the box and every configuration; "
-        "collision: `witness` is a pose inside the box where the cable meets the link."
-    )
-    witness: dict[str, Any] | None = Field(description="A collision box's witness, else null.")
-
-
-class PavingOut(BaseModel):
-    """The certified paving of the workspace for one (cable, link) pair."""
-
-    model_config = ConfigDict(extra="forbid")
-
-    device: str
-    cable: str
-    link: str
-    complete: bool = Field(
-        description="Every box is clear or within the resolution (no budget cut it short)."
-    )
-    fractions: dict[Literal["clear", "collision", "undecided"], float] = Field(
-        description="Share of the workspace's measure (metres × radians) in each status."
-    )
-    boxes: list[PavingBoxOut]
-
-
-class AdmissibleJoint(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-    device: str
-    link: str
-    joint: str
-    kind: Literal["revolute", "prismatic"]
-    cells: int = Field(description="Exact decisions made.")
-    ranges: list[AdmissibleRange] = Field(description="Covering the joint's whole range.")
-
-
-class VerifyResult(BaseModel):
-    """Certified minimum distance between one cable span and one link over the sweep."""
-
-    model_config = ConfigDict(extra="forbid")
-
-    device: str
-    cable: str
-    link: str
-    verdict: Literal["clear", "contact", "undecided", "uncertified"] = Field(
-        description="clear: lower > margin; contact: upper <= margin; undecided: budget "
-        "spent; uncertified: lower > margin against sampled spans (method 'sampled'), "
-        "which do not hold every cable position: no guarantee."
-    )
-    lower_m: float
-    upper_m: float
-    margin_m: float = Field(description="Cable radius plus the safety margin.")
-    witness: dict[str, float] = Field(
-        description="Configuration attaining upper_m: radians (revolute), metres "
-        "(prismatic) or the keyframe parameter s."
-    )
-    nearest_span: Vector3 | None = Field(
-        description="Platform frame, metres; null when it does not re-check.", **_VECTOR3
-    )
-    nearest_link: Vector3 | None = Field(
-        description="Platform frame, metres: a point of the link at `witness`; null when "
-        "it does not re-check.",
-        **_VECTOR3,
-    )
-    interval_closed: bool = Field(
-        description="upper_m − lower_m <= tolerance_m: false when the budget or the "
-        "early stop left the interval wider than the tolerance."
-    )
-    nodes: int
-    queries: int
-
-
-class WorstPair(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-    device: str
-    cable: str
-    link: str
-    lower_m: float
-    upper_m: float
-
-
-class MinimumClearance(BaseModel):
-    """The true minimum distance over all pairs, independent of the margin."""
-
-    model_config = ConfigDict(extra="forbid")
-
-    lower_m: float = Field(description="Smallest lower_m: a certified lower bound.")
-    upper_m: float = Field(description="Smallest upper_m: attained at `witness`.")
-    device: str
-    cable: str
-    link: str
-    witness: dict[str, Any] = Field(description="The witness of the pair attaining upper_m.")
-
-
-class VerifySummary(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-    worst: WorstPair = Field(description="Smallest lower_m − margin_m.")
-    clearance: MinimumClearance
-    intervals_not_closed: int = Field(description="Results whose interval_closed is false.")
-    min_clearance_m: float = Field(description="Smallest lower_m over all results.")
-    verdicts: dict[Literal["clear", "contact", "undecided", "uncertified"], int]
-
-
-class VerifyTiming(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-    spans_s: float
-    verify_s: float
-    total_s: float
-
-
-class VerifyResponse(BaseModel):
-    """The verify JSON, identical in shape to ``cablespan verify --json``."""
-
-    model_config = ConfigDict(extra="forbid")
-
-    results: list[VerifyResult] = Field(description="Device-major, then cable, then link.")
-    summary: VerifySummary
-    notes: list[str] = Field(
-        description="What the import decided (e.g. a URDF link verified with its visual "
-        "geometry for lack of collision geometry)."
-    )
-    admissible: list[AdmissibleJoint] | None = Field(
-        None, description="With `admissible`: the admissible joint ranges."
-    )
-    paving: list[PavingOut] | None = Field(
-        None, description="With `paving`: the workspace paving of each colliding pair."
-    )
-    timing: VerifyTiming
-    queries: int = Field(description="Distance queries made.")
-
-
-class ExactWitness(BaseModel):
-    """The pose and configuration attaining upper_m: re-evaluating the cable
-    b_i → R(θ)ᵀ(a_i − p) and the link there gives distance_m."""
-
-    model_config = ConfigDict(extra="forbid")
-
-    position_m: Vector3 = Field(description="Platform position p, base frame.", **_VECTOR3)
-    angles_deg: Vector3 = Field(description="Euler angles, degrees.", **_VECTOR3)
-    angles_rad: Vector3 = Field(description="The same angles, radians.", **_VECTOR3)
-    config: dict[str, float] = Field(
-        description="Configuration: radians (revolute), metres (prismatic) or the "
-        "keyframe parameter s."
-    )
-    distance_m: float = Field(description="Exact distance between cable axis and link mesh.")
-    cable_point_platform: Vector3 = Field(description="Nearest cable point.", **_VECTOR3)
-    link_point_platform: Vector3 = Field(description="Nearest link point.", **_VECTOR3)
-    cable_point_base: Vector3 = Field(description="Nearest cable point, p + R·x.", **_VECTOR3)
-    link_point_base: Vector3 = Field(description="Nearest link point, p + R·x.", **_VECTOR3)
-
-
-class Penetration(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-    depth_m: float = Field(description="Shortest translation of the cable segment off the hull.")
-    direction: Vector3 = Field(description="Unit direction of that translation.", **_VECTOR3)
-    clear_by_m: float = Field(description="depth_m + margin_m: the move that clears the margin.")
-
-
-class ExactVerifyResult(BaseModel):
-    """Exact verdict of one (cable, link) pair over the whole workspace and sweep."""
-
-    model_config = ConfigDict(extra="forbid")
-
-    device: str
-    cable: str
-    link: str
-    verdict: Literal["collision", "clear", "undecided"] = Field(
-        description="collision: upper <= margin (a real contact at `witness`); clear: "
-        "lower > margin (never wrong); undecided: budget spent."
-    )
-    lower_m: float = Field(description="Certified lower bound of the true minimum distance.")
-    upper_m: float = Field(description="Attained at `witness`: an upper bound.")
-    margin_m: float = Field(description="Cable radius plus the safety margin.")
-    span_verdict: Literal["clear", "contact", "undecided", "uncertified"]
-    span_lower_m: float
-    witness: ExactWitness
-    interval_closed: bool = Field(description="upper_m − lower_m <= tolerance_m.")
-    penetration: Penetration | None = Field(
-        description="For a collision: the shortest move of the cable that clears the "
-        "link's hull at the witness (docs/designer.md §3); null otherwise."
-    )
-    nodes: int = Field(description="Branch-and-bound nodes (0: span mode decided).")
-    closed: bool = Field(description="Whether upper_m − lower_m <= the tolerance.")
-    interval_status: Literal["closed", "open"] = Field(
-        description="closed, or open: the pair's budget ran out before the interval "
-        "reached the tolerance."
-    )
-    stop_reason: Literal["decided", "closed", "span", "nodes", "time", "exhausted"] = Field(
-        description="Why the pair's search stopped: the verdict settled, the interval "
-        "closed (clearance), span mode decided, its node budget, its time share, "
-        "nothing left to split."
-    )
-    witness_kind: Literal["collision", "closest_found"] = Field(
-        description="collision: the cable comes within the margin at `witness`; "
-        "closest_found: the closest pose and configuration found (the upper bound's)."
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={
+            # The keys the validator below requires, as JSON Schema says them (by
+            # presence, as the validator checks them).
+            "examples": [VERIFY_EXAMPLE],
+            "allOf": [
+                {"not": _EXACT_NEEDS_CERTIFIED},
+                {"not": {"required": ["robot", "robot_id"]}},
+                {"oneOf": [{"required": ["devices"]}, {"required": ["device_ids"]}]},
+            ],
+        },
     )
 
+    @model_validator(mode="before")
+    @classmethod
+    def _known_keys(cls, data: Any, info: ValidationInfo) -> Any:
+        data = documents.request_object(data, tuple(cls.model_fields))
+        _robot_or_robot_id(data)
+        if ("devices" in data) == ("device_ids" in data):
+            raise InputError("devices", "give either devices or device_ids (exactly one)")
+        return data
 
-class ExactVerifySummary(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-    worst: WorstPair = Field(description="Smallest lower_m − margin_m.")
-    clearance: MinimumClearance
-    intervals_not_closed: int = Field(description="Results whose interval_closed is false.")
-    min_clearance_m: float = Field(description="Smallest lower_m over all results.")
-    verdicts: dict[Literal["collision", "clear", "undecided"], int]
-
-
-class ExactVerifyResponse(BaseModel):
-    """The verify JSON in exact mode, identical to ``cablespan verify --mode exact --json``."""
-
-    model_config = ConfigDict(extra="forbid")
-
-    mode: Literal["exact"]
-    clearance: bool
-    results: list[ExactVerifyResult] = Field(description="Device-major, then cable, then link.")
-    summary: ExactVerifySummary
-    notes: list[str] = Field(description="What the import decided.")
-    admissible: list[AdmissibleJoint] | None = Field(
-        None, description="With `admissible`: the admissible joint ranges."
-    )
-    paving: list[PavingOut] | None = Field(
-        None, description="With `paving`: the workspace paving of each colliding pair."
-    )
-    timing: VerifyTiming
-    nodes: int = Field(description="Branch-and-bound nodes, all pairs.")
-
-
-class VerifyOutput(RootModel[VerifyResponse | ExactVerifyResponse]):
-    """``POST /v1/verify``'s body: a VerifyResponse in span mode, an
-    ExactVerifyResponse (``mode: "exact"``) in exact mode."""
-
-
-RobotDocument.model_rebuild()
-
-
-# ---------------------------------------------------------------- request models
-
-_ROBOT = {
-    "type": "object",
-    "description": "A robot document (format: RobotDocument); default: the embedded CoGiRo.",
-}
-_WORKSPACE = {
-    "type": "object",
-    "description": "A workspace document (format: Workspace); default: the robot's "
-    "`default_workspace`, else CoGiRo's.",
-}
-_DEVICE = {
-    "type": "object",
-    "description": "A device document (format: DeviceDocument), with its optional `sweep`.",
-}
-
-
-def _nullable(schema: dict[str, Any]) -> dict[str, Any]:
-    return {"anyOf": [schema, {"type": "null"}], "default": None}
-
-
-def _document(schema: dict[str, Any]) -> Any:
-    """A nested document: any JSON value here, validated by the geometry parser."""
-    return Field(None, json_schema_extra=_nullable(schema))  # type: ignore[arg-type]
-
-
-def _int(field: str, at_most: int):
-    return BeforeValidator(lambda v: documents.positive_int(v, field, at_most))
-
-
-def _positive(field: str):
-    return BeforeValidator(lambda v: documents.positive_number(v, field))
-
-
-def _nonnegative(field: str):
-    return BeforeValidator(lambda v: documents.nonnegative_number(v, field))
-
-
-RobotId = Annotated[str | None, Field(description="A stored robot (rob_…) instead of `robot`.")]
+    robot_id: RobotId = None
 
 
 @dataclass(frozen=True)
@@ -587,24 +373,15 @@ class RequestModels:
     verification: type[BaseModel]
 
 
-def request_models(settings: Settings) -> RequestModels:
-    """Request models whose published constraints are `settings`' caps."""
+def capped_fields(settings: Settings) -> dict[str, Any]:
+    """The request fields whose bounds are `settings`' caps, as `create_model` field
+    definitions (annotation, default)."""
     samples_cap = settings.max_samples
     SamplesType = Annotated[
         int,
         Field(ge=1, le=samples_cap, description="Grid values per axis (sampled only)."),
-        BeforeValidator(lambda v: documents.span_method("certified", v, samples_cap)[1]),
+        BeforeValidator(lambda v: documents.check_samples(v, samples_cap)),
     ]
-    MethodType = Annotated[
-        Literal["certified", "sampled"],
-        Field(
-            description="`certified`: rigorous enclosure over the continuous workspace. "
-            "`sampled`: the paper's grid of `samples`⁶ poses (not certified)."
-        ),
-        BeforeValidator(lambda v: documents.span_method(v, 1, None)[0]),
-    ]
-
-    defaults = documents.VERIFY_DEFAULTS
     SpanToleranceField = Annotated[
         float,
         Field(
@@ -614,20 +391,9 @@ def request_models(settings: Settings) -> RequestModels:
         BeforeValidator(lambda v: documents.enclosure_tolerance(v, settings.min_tolerance_m)),
     ]
     DevicesField = Annotated[
-        list[Annotated[Any, Field(json_schema_extra=_DEVICE)]],
+        list[DeviceDocument],
         Field(min_length=1, max_length=settings.max_devices, description="The devices."),
-        # type: ignore[arg-type]
         BeforeValidator(lambda v: documents.device_list(v, settings.max_devices)),
-    ]
-    ToleranceMField = Annotated[
-        float,
-        Field(gt=0, description="Width of each [lower, upper], metres."),
-        _positive("tolerance_m"),
-    ]
-    SafetyMarginMField = Annotated[
-        float,
-        Field(ge=0, description="Added to each cable radius."),
-        _nonnegative("safety_margin_m"),
     ]
     MaxNodesField = Annotated[
         int,
@@ -648,25 +414,6 @@ def request_models(settings: Settings) -> RequestModels:
         Field(ge=1, le=settings.max_triangles, description="Triangle cap per mesh."),
         _int("max_triangles", settings.max_triangles),
     ]
-    ModeField = Annotated[
-        Literal["span", "exact"],
-        Field(
-            description="`span`: each link against each cable's span polyhedron (verdicts "
-            "clear, contact, undecided). `exact`: every pair span mode does not prove clear "
-            "is decided against the actual cable over workspace × joints (verdicts "
-            "collision with a witness pose, clear with the true clearance, undecided); "
-            "the response is then an ExactVerifyResponse."
-        ),
-        BeforeValidator(lambda v: documents.check_mode(v, "certified")),
-    ]
-    ClearanceField = Annotated[
-        bool,
-        Field(
-            description="Exact mode: refine every pair (span-clear ones too) until "
-            "upper − lower <= tolerance_m, instead of stopping once the verdict is decided."
-        ),
-        BeforeValidator(lambda v: documents.boolean(v, "clearance")),
-    ]
     ExactMaxNodesField = Annotated[
         int,
         Field(
@@ -676,238 +423,135 @@ def request_models(settings: Settings) -> RequestModels:
         ),
         _int("exact_max_nodes", settings.max_nodes),
     ]
-
-    class SpansRequest(BaseModel):
-        """Body of ``POST /v1/spans``. Every key is optional; unknown keys are refused."""
-
-        model_config = ConfigDict(
-            extra="forbid",
-            json_schema_extra={
-                "examples": [{}, {"method": "sampled", "samples": 3}],
-                "not": {"required": ["robot", "robot_id"]},
-            },
-        )
-
-        @model_validator(mode="before")
-        @classmethod
-        def _known_keys(cls, data: Any) -> Any:
-            data = documents.request_object(data, (*documents.SPANS_KEYS, "robot_id"))
-            _robot_or_robot_id(data)
-            return data
-
-        robot: Any = _document(_ROBOT)
-        robot_id: RobotId = None
-        workspace: Any = _document(_WORKSPACE)
-        method: MethodType = "certified"
-        samples: SamplesType = documents.DEFAULT_SAMPLES
-        tolerance_m: SpanToleranceField = 1e-6
-
-    class VerifyRequest(BaseModel):
-        """Body of ``POST /v1/verify`` (or its multipart field ``request``).
-        Unknown keys are refused; exact mode needs the certified method."""
-
-        model_config = ConfigDict(
-            extra="forbid",
-            json_schema_extra={
-                "examples": [
-                    {
-                        "devices": [
-                            {
-                                "name": "probe",
-                                "units": "mm",
-                                "links": [
-                                    {
-                                        "name": "tip",
-                                        "mesh": {
-                                            "vertices": [
-                                                [0, 0, 0],
-                                                [100, 0, 0],
-                                                [0, 100, 0],
-                                                [0, 0, 100],
-                                            ],
-                                            "triangles": [
-                                                [0, 2, 1],
-                                                [0, 1, 3],
-                                                [0, 3, 2],
-                                                [1, 2, 3],
-                                            ],
-                                        },
-                                    }
-                                ],
-                                "joints": [
-                                    {
-                                        "name": "spin",
-                                        "type": "revolute",
-                                        "child": "tip",
-                                        "origin": {"xyz": [0, 0, -500], "rpy_deg": [0, 0, 0]},
-                                        "axis": [0, 0, 1],
-                                        "range_deg": [0, 90],
-                                    }
-                                ],
-                            }
-                        ],
-                        "tolerance_m": 0.001,
-                    }
-                ],
-                "not": {
-                    "required": ["mode", "method"],
-                    "properties": {"mode": {"const": "exact"}, "method": {"const": "sampled"}},
-                },
-            },
-        )
-
-        @model_validator(mode="before")
-        @classmethod
-        def _known_keys(cls, data: Any) -> Any:
-            return documents.request_object(data, documents.VERIFY_KEYS)
-
-        robot: Any = _document(_ROBOT)
-        workspace: Any = _document(_WORKSPACE)
-        method: MethodType = "certified"
-        samples: SamplesType = documents.DEFAULT_SAMPLES
-        devices: DevicesField
-        tolerance_m: ToleranceMField = defaults.tolerance_m
-        safety_margin_m: SafetyMarginMField = defaults.safety_margin_m
-        max_nodes: MaxNodesField = defaults.max_nodes
-        time_limit_s: TimeLimitSField = defaults.time_limit_s
-        max_triangles: MaxTrianglesField = settings.max_triangles
-        mode: ModeField = "span"
-        clearance: ClearanceField = False
-        exact_max_nodes: ExactMaxNodesField = documents.EXACT_DEFAULTS.max_nodes
-        admissible: bool = Field(
-            False,
-            description="Also compute each link's admissible joint ranges (certified by "
-            "exact mode, docs/designer.md §4): the response gets `admissible`.",
-        )
-        resolution_deg: float = Field(
-            documents.DEFAULT_RESOLUTION_DEG,
-            ge=settings.min_resolution_deg,
-            description="Admissible ranges: smallest cell of a revolute joint, degrees.",
-        )
-        resolution_m: float = Field(
-            documents.DEFAULT_RESOLUTION_M,
-            ge=settings.min_resolution_m,
-            description="Admissible ranges: smallest cell of a prismatic joint, metres.",
-        )
-        admissible_links: list[str] | None = Field(
-            None, description="Admissible ranges of these links only (default: every link)."
-        )
-        paving: bool = Field(
-            False,
-            description="Also pave the workspace of every colliding pair (exact mode's "
-            "collision, span mode's contact) into certified clear, collision and undecided "
-            "sub-boxes (docs/designer.md §5): the response gets `paving`.",
-        )
-        paving_pairs: list[Annotated[list[str], Field(min_length=2, max_length=2)]] | None = Field(
-            None,
-            description="Pave these [cable, link] pairs instead (implies `paving`).",
-        )
-        paving_resolution_m: float = Field(
-            documents.DEFAULT_PAVING_RESOLUTION_M,
-            ge=settings.min_resolution_m,
-            description="Paving: widest undecided or collision sub-box along a position axis, "
-            "metres.",
-        )
-        paving_resolution_deg: float = Field(
-            documents.DEFAULT_PAVING_RESOLUTION_DEG,
-            ge=settings.min_resolution_deg,
-            description="Paving: widest undecided or collision sub-box along an Euler angle, "
-            "degrees.",
-        )
-        mount: Mount | None = Field(
-            None,
-            description="With a multipart `urdf` part: the URDF root link's pose on the "
-            "platform (ignored without one).",
-        )
-
-        @model_validator(mode="after")
-        def _exact_needs_certified(self) -> Any:
-            documents.check_mode(self.mode, self.method)
-            return self
-
-    class VerificationRequest(VerifyRequest):
-        """Body of ``POST /v1/verifications``: the options of ``POST /v1/verify``, the
-        robot inline (``robot``) or stored (``robot_id``), the devices inline
-        (``devices``) or stored (``device_ids``, verified from their prepared geometry)."""
-
-        model_config = ConfigDict(
-            extra="forbid",
-            json_schema_extra={
-                # The keys the validator below requires, as JSON Schema says them (by
-                # presence, as the validator checks them).
-                "examples": VerifyRequest.model_config["json_schema_extra"]["examples"],  # type: ignore[index]
-                "allOf": [
-                    {"not": VerifyRequest.model_config["json_schema_extra"]["not"]},  # type: ignore[index]
-                    {"not": {"required": ["robot", "robot_id"]}},
-                    {"oneOf": [{"required": ["devices"]}, {"required": ["device_ids"]}]},
-                ],
-            },
-        )
-
-        @model_validator(mode="before")
-        @classmethod
-        def _known_keys(cls, data: Any) -> Any:
-            keys = (*documents.VERIFY_KEYS, "robot_id", "device_ids")
-            data = documents.request_object(data, keys)
-            _robot_or_robot_id(data)
-            if ("devices" in data) == ("device_ids" in data):
-                raise InputError("devices", "give either devices or device_ids (exactly one)")
-            return data
-
-        robot_id: RobotId = None
-        devices: DevicesField = None  # type: ignore[assignment]  (or device_ids)
-        device_ids: Annotated[
-            list[str],
+    return {
+        "samples": (SamplesType, documents.DEFAULT_SAMPLES),
+        "span_tolerance_m": (SpanToleranceField, 1e-6),
+        "devices": (DevicesField, None),
+        "max_nodes": (MaxNodesField, documents.VERIFY_DEFAULTS.max_nodes),
+        "time_limit_s": (TimeLimitSField, documents.VERIFY_DEFAULTS.time_limit_s),
+        "max_triangles": (MaxTrianglesField, settings.max_triangles),
+        "exact_max_nodes": (ExactMaxNodesField, documents.EXACT_DEFAULTS.max_nodes),
+        "resolution_deg": (
+            float,
             Field(
-                min_length=1,
-                max_length=settings.max_devices,
-                description="Stored devices (dev_…) instead of `devices`.",
+                documents.DEFAULT_RESOLUTION_DEG,
+                ge=settings.min_resolution_deg,
+                description="Admissible ranges: smallest cell of a revolute joint, degrees.",
             ),
-        ] = None
+        ),
+        "resolution_m": (
+            float,
+            Field(
+                documents.DEFAULT_RESOLUTION_M,
+                ge=settings.min_resolution_m,
+                description="Admissible ranges: smallest cell of a prismatic joint, metres.",
+            ),
+        ),
+        "paving_resolution_m": (
+            float,
+            Field(
+                documents.DEFAULT_PAVING_RESOLUTION_M,
+                ge=settings.min_resolution_m,
+                description="Paving: widest undecided or collision sub-box along a position "
+                "axis, metres.",
+            ),
+        ),
+        "paving_resolution_deg": (
+            float,
+            Field(
+                documents.DEFAULT_PAVING_RESOLUTION_DEG,
+                ge=settings.min_resolution_deg,
+                description="Paving: widest undecided or collision sub-box along an Euler "
+                "angle, degrees.",
+            ),
+        ),
+        "device_ids": (
+            Annotated[
+                list[str],
+                Field(
+                    min_length=1,
+                    max_length=settings.max_devices,
+                    description="Stored devices (dev_…) instead of `devices`.",
+                ),
+            ],
+            None,
+        ),
+    }
 
-    return RequestModels(SpansRequest, VerifyRequest, VerificationRequest)
+
+SPANS_CAPPED = {"samples": "samples", "tolerance_m": "span_tolerance_m"}
+VERIFY_CAPPED = {
+    name: name
+    for name in (
+        "samples",
+        "devices",
+        "max_nodes",
+        "time_limit_s",
+        "max_triangles",
+        "exact_max_nodes",
+        "resolution_deg",
+        "resolution_m",
+        "paving_resolution_m",
+        "paving_resolution_deg",
+    )
+}
 
 
-def _robot_or_robot_id(data: dict[str, Any]) -> None:
-    """``robot`` and ``robot_id`` exclude each other (by presence, as the published
-    ``not: {required: [robot, robot_id]}`` says)."""
-    if "robot" in data and "robot_id" in data:
-        raise InputError("robot_id", "give either robot or robot_id, not both")
+def request_models(settings: Settings) -> RequestModels:
+    """The request models of an app: `SpansRequest`, `VerifyRequest` and
+    `VerificationRequest` with the fields whose bounds are `settings`' caps."""
+    fields = capped_fields(settings)
+
+    def capped(base: type[BaseModel], names: dict[str, str], **extra: Any) -> type[BaseModel]:
+        definitions = {name: fields[key] for name, key in names.items()}
+        return create_model(
+            base.__name__,
+            __base__=base,
+            __doc__=base.__doc__,
+            __module__=__name__,
+            **definitions,
+            **extra,
+        )
+
+    return RequestModels(
+        capped(SpansRequest, SPANS_CAPPED),
+        capped(VerifyRequest, VERIFY_CAPPED),
+        capped(VerificationRequest, VERIFY_CAPPED, device_ids=fields["device_ids"]),
+    )
 
 
-def validate_body(model: type[BaseModel], data: Any) -> dict[str, Any]:
-    """`data` validated by `model`, as a dict of its fields (nested documents raw).
+def _int(field: str, at_most: int):
+    return BeforeValidator(lambda v: documents.positive_int(v, field, at_most))
 
-    Raises FastAPI's RequestValidationError (a 422 problem): an error raised by one
-    of the edge's rules keeps its dotted field and message (the CLI's text).
+
+def check_body(model: type[BaseModel], data: Any, urdf_device: bool = False) -> dict[str, Any]:
+    """`data` validated by `model`, as a dict of its fields: the options validated,
+    the nested documents (`DOCUMENT_FIELDS`) as sent. ``urdf_device``: a URDF part
+    stands in for ``devices``.
+
+    Raises `BodyError`, every error named by its field in the parsers' words.
     """
-    from cablespan.geometry.errors import InputError
-    from cablespan.service.problems import field_loc
+    try:
+        instance = model.model_validate(data, context={"urdf_device": urdf_device})
+    except ValidationError as exc:
+        raise BodyError(body_errors(exc)) from None
+    return {
+        name: data[name] if name in DOCUMENT_FIELDS and name in data else getattr(instance, name)
+        for name in type(instance).model_fields
+    }
+
+
+def validate_body(model: type[BaseModel], data: Any, urdf_device: bool = False) -> dict[str, Any]:
+    """`check_body` for a route: raises FastAPI's RequestValidationError (a 422
+    problem) listing every error, each with its field's ``loc``."""
     from fastapi.exceptions import RequestValidationError
-    from pydantic import ValidationError
 
     try:
-        instance = model.model_validate(data)
-    except ValidationError as exc:
-        errors = []
-        for e in exc.errors():
-            cause = (e.get("ctx") or {}).get("error")
-            if isinstance(cause, InputError):
-                loc = ["body", *field_loc(cause.field)]
-                errors.append({"loc": loc, "msg": cause.message, "type": "value_error"})
-            elif e["type"] == "missing":
-                msg = "is required"
-                errors.append({"loc": ["body", *e["loc"]], "msg": msg, "type": "value_error"})
-            else:
-                errors.append({"loc": ["body", *e["loc"]], "msg": e["msg"], "type": e["type"]})
-        raise RequestValidationError(errors) from None
-    # Plain JSON values only: the payload is hashed (canonical JSON) and sent to the
-    # worker processes, so a validated sub-model (``mount``) goes back to its dict.
-    return {name: _plain(getattr(instance, name)) for name in type(instance).model_fields}
-
-
-def _plain(value: Any) -> Any:
-    return value.model_dump() if isinstance(value, BaseModel) else value
+        return check_body(model, data, urdf_device)
+    except BodyError as exc:
+        raise RequestValidationError(
+            [{**error, "loc": ["body", *error["loc"]]} for error in exc.errors]
+        ) from None
 
 
 # ---------------------------------------------------------------- stored resources

@@ -4,21 +4,16 @@ from __future__ import annotations
 
 from typing import Any
 
-from cablespan.service.http.models import (
-    DeviceDocument,
-    ProblemDetails,
-    RequestModels,
-    RobotDocument,
-    Workspace,
-)
+from cablespan.service.formats import DeviceDocument, Mount, RobotDocument, Workspace
+from cablespan.service.http.models import ProblemDetails, RequestModels
 from cablespan.service.problems import PROBLEM_MEDIA_TYPE, problem_responses
 from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
 from pydantic import BaseModel
 
-# Documentation of the nested document formats (not used to validate: the geometry
-# parsers do).
-FORMAT_MODELS: tuple[type[BaseModel], ...] = (RobotDocument, Workspace, DeviceDocument)
+# The document formats (`cablespan.service.formats`): the request models reference
+# them, and the stored-design routes' bodies are these documents.
+FORMAT_MODELS: tuple[type[BaseModel], ...] = (RobotDocument, Workspace, DeviceDocument, Mount)
 SHARED_MODELS: tuple[type[BaseModel], ...] = (ProblemDetails,)
 
 

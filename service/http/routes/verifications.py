@@ -17,13 +17,14 @@ from typing import Any
 
 from cablespan.service.auth import current_tenant
 from cablespan.service.designs import stored_device, with_stored_robot
-from cablespan.service.documents import parse_body, verify_input
+from cablespan.service.documents import parse_body
 from cablespan.service.executor import PreparedCache
 from cablespan.service.http.models import StoredVerification, VerificationList, validate_body
 from cablespan.service.jobs import JobRunner
 from cablespan.service.problems import NotFound, problem_responses
 from cablespan.service.settings import Settings
 from cablespan.service.store import Store
+from cablespan.service.verify_input import verify_input
 from fastapi import APIRouter, Depends, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import HTMLResponse, JSONResponse

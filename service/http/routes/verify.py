@@ -7,7 +7,7 @@ body are inline arrays or ``data_base64``; ``upload`` and ``file`` references ar
 refused there (422 naming the field). Bodies over the size cap get a 413 from
 `cablespan.service.http.middleware.BodyLimitMiddleware`.
 
-Thin: read the body, then `cablespan.service.documents.verify_input` and
+Thin: read the body, then `cablespan.service.verify_input.verify_input` and
 `cablespan.service.usecases.verification_report` in a worker process
 (`cablespan.service.tasks.verify_task`,
 with the worker's prepared geometry; cancelled when the client disconnects:
@@ -21,13 +21,15 @@ from typing import Any, Literal
 
 from cablespan.geometry.errors import InputError
 from cablespan.service.auth import computing_tenant
-from cablespan.service.documents import parse_body, parse_json, verify_input, with_caspr_upload
+from cablespan.service.documents import parse_body, parse_json, with_caspr_upload
 from cablespan.service.http.inline import run_inline
-from cablespan.service.http.models import VerifyOutput, validate_body
+from cablespan.service.http.models import validate_body
 from cablespan.service.http.multipart import is_multipart, parse_form
+from cablespan.service.http.results import VerifyOutput
 from cablespan.service.problems import problem_responses
 from cablespan.service.settings import Settings
 from cablespan.service.usecases import verification_report
+from cablespan.service.verify_input import verify_input
 from fastapi import APIRouter, Depends, Query, Request, Response
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import HTMLResponse, JSONResponse
@@ -107,12 +109,8 @@ async def post_verify(
     else:
         data = parse_body(body)
 
-    if urdf is not None and isinstance(data, dict) and "devices" not in data:
-        # The URDF part is the device: validate the rest of the body around it.
-        values = validate_body(request.app.state.models.verify, {**data, "devices": [{}]})
-        values["devices"] = None
-    else:
-        values = validate_body(request.app.state.models.verify, data)
+    # A URDF part is a device: the body may then leave out ``devices``.
+    values = validate_body(request.app.state.models.verify, data, urdf_device=urdf is not None)
     if wants_html(request, format):
         return HTMLResponse(
             await run_in_threadpool(_html_report, values, uploads, settings, started, urdf)

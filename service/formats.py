@@ -1,0 +1,494 @@
+"""The document formats: robot, workspace, device (with its sweep) and a URDF's mount,
+as the pydantic models that both validate the documents and publish their schemas.
+
+A request body carries these documents (``robot``, ``workspace``, ``devices[k]``,
+``mount``), and so do the stored-design routes (``POST /v1/robots``, ``POST
+/v1/devices``). Each model declares every key its geometry parser reads, with its type,
+enumerated values and shape (`cablespan.geometry.model.document_keys` lists them; a test
+compares the two recursively), so the schema OpenAPI publishes is the one applied to
+the document. What JSON Schema cannot say stays with the parsers, which run next on
+the same document: min <= max, unique names, the joint tree and which keys each joint
+type takes, mesh bytes and indices, the server's caps.
+
+Errors name the field with the parser's words (``expected a number, got True``): a
+check of this module raises `Refusal`, whose ``key`` continues the field's path, and
+`body_errors` words pydantic's own errors the same way.
+Validation only: the parsers receive the document as sent, never a dump of the model.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Annotated, Any, Literal
+
+from cablespan.geometry.errors import InputError
+from cablespan.geometry.model.document_keys import (
+    DOCUMENT_JOINT_TYPES,
+    MESH_FORMATS,
+    MESH_KEYS,
+    MESH_REQUIRED,
+    ROBOT_UNITS,
+    SWEEP_TYPES,
+    UNIT_SCALE,
+)
+from cablespan.geometry.model.euler import SEQUENCES
+from cablespan.service.problems import field_loc, loc_field
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    Strict,
+    ValidationError,
+    model_validator,
+)
+
+
+class BodyError(InputError):
+    """A request body refused by its model: ``errors`` lists every error as
+    ``{"loc": [...], "msg": ..., "type": ...}`` (loc below the body); the field and
+    message are the first error's (the command line reports one)."""
+
+    def __init__(self, errors: list[dict[str, Any]]) -> None:
+        super().__init__(loc_field(errors[0]["loc"]), errors[0]["msg"])
+        self.errors = errors
+
+
+# The keys of a request body that hold documents of these formats.
+DOCUMENT_KEYS = ("robot", "workspace", "devices", "mount")
+# pydantic's error types as the parsers word them ("expected a number, got True").
+_EXPECTED = {
+    "float_type": "a number",
+    "float_parsing": "a number",
+    "int_type": "an integer",
+    "int_parsing": "an integer",
+    "int_from_float": "an integer",
+    "string_type": "a string",
+    "bool_type": "true or false",
+    "bool_parsing": "true or false",
+    "list_type": "a list",
+    "dict_type": "an object",
+    "model_type": "an object",
+    "model_attributes_type": "an object",
+}
+
+
+def body_errors(exc: ValidationError) -> list[dict[str, Any]]:
+    """The errors of a validated body, each named by its field (``loc``) in the
+    parsers' words: an `InputError` of an edge rule keeps its dotted field, a
+    `Refusal` continues its value's path with its ``key``."""
+    errors = []
+    for e in exc.errors():
+        loc, kind, value = list(e["loc"]), e["type"], e.get("input")
+        cause = (e.get("ctx") or {}).get("error")
+        if isinstance(cause, InputError):
+            loc, msg = field_loc(cause.field), cause.message
+        elif isinstance(cause, Refusal):
+            loc, msg = loc + (field_loc(cause.key) if cause.key else []), cause.message
+        elif kind == "missing":
+            msg = "is required"
+        elif kind == "extra_forbidden":
+            msg = "is not a known key here"
+        elif kind == "finite_number":
+            msg = f"= {value!r} is not finite"
+        elif kind in _EXPECTED:
+            containers = ("an object", "a list")
+            got = type(value).__name__ if _EXPECTED[kind] in containers else repr(value)
+            msg = f"expected {_EXPECTED[kind]}, got {got}"
+        elif kind == "literal_error":
+            msg = f"= {value!r}; expected {e['ctx']['expected']}"
+        elif loc and loc[0] in DOCUMENT_KEYS and kind == "greater_than_equal":
+            msg = f"= {value!r} must be >= {e['ctx']['ge']}"
+        elif loc and loc[0] in DOCUMENT_KEYS and kind == "greater_than":
+            msg = f"= {value!r}; expected a positive length"
+        elif loc and loc[0] in DOCUMENT_KEYS:
+            msg = e["msg"]
+        else:
+            errors.append({"loc": loc, "msg": e["msg"], "type": kind})
+            continue
+        errors.append({"loc": loc, "msg": msg, "type": "value_error"})
+    return errors
+
+
+class Refusal(ValueError):
+    """A document check failed: ``message`` in the parser's words, ``key`` the path
+    below the validated value (``""``: the value itself; ``"triangles"``, ``"[2]"``)."""
+
+    def __init__(self, message: str, key: str = "") -> None:
+        super().__init__(message)
+        self.message = message
+        self.key = key
+
+
+def _no_default(schema: dict[str, Any]) -> None:
+    """An optional key whose absence means something (the parser's default): no
+    ``default: null`` in the schema, null not being a valid value."""
+    schema.pop("default", None)
+
+
+def optional(description: str | None = None) -> Any:
+    """A key the document may leave out (not nullable)."""
+    return Field(None, description=description, json_schema_extra=_no_default)
+
+
+# ------------------------------------------------------------------ values
+
+# A JSON number: finite, never a boolean (an int is a number).
+Number = Annotated[float, Strict(), Field(allow_inf_nan=False)]
+NonNegative = Annotated[float, Strict(), Field(ge=0, allow_inf_nan=False)]
+Length = Annotated[float, Strict(), Field(gt=0, allow_inf_nan=False)]
+Name = Annotated[str, Strict(), Field(min_length=1)]
+
+
+def _three(value: Any) -> Any:
+    if not isinstance(value, list) or len(value) != 3:
+        raise Refusal(f"expected a list of 3 numbers, got {value!r}")
+    return value
+
+
+def _pair(value: Any) -> Any:
+    if not isinstance(value, list) or len(value) != 2:
+        raise Refusal(f"expected [min, max], got {value!r}")
+    return value
+
+
+# Anchors, origins, boxes: the parser's wording for a wrong length.
+Vector3 = Annotated[list[Number], BeforeValidator(_three), Field(min_length=3, max_length=3)]
+Size3 = Annotated[list[Length], BeforeValidator(_three), Field(min_length=3, max_length=3)]
+Interval = Annotated[list[Number], BeforeValidator(_pair), Field(min_length=2, max_length=2)]
+# Inline mesh rows, up to a million of them: no Python check per row.
+Vertex = Annotated[list[Number], Field(min_length=3, max_length=3)]
+Triangle = Annotated[list[Annotated[int, Strict(), Field(ge=0)]], Field(min_length=3, max_length=3)]
+
+
+def choice(values: tuple[str, ...], why: Callable[[Any], str] | None = None) -> Any:
+    """One of `values` (published as their enum), refused in the parser's words."""
+
+    def check(value: Any) -> Any:
+        if not isinstance(value, str) or value not in values:
+            raise Refusal(why(value) if why else f"= {value!r}; expected one of {list(values)}")
+        return value
+
+    return Annotated[Literal[values], BeforeValidator(check)]
+
+
+def non_empty(item: Any, what: str) -> Any:
+    """A non-empty list of `item` ("expected a non-empty list of <what>")."""
+
+    def check(value: Any) -> Any:
+        if not isinstance(value, list) or not value:
+            raise Refusal(f"expected a non-empty list of {what}")
+        return value
+
+    return Annotated[list[item], BeforeValidator(check), Field(min_length=1)]
+
+
+Units = choice(tuple(UNIT_SCALE))
+
+
+def _euler_message(value: Any) -> str:
+    if not isinstance(value, str):
+        return f"expected a string such as 'XYZ', got {value!r}"
+    return (
+        f"unknown Euler sequence {value!r}; expected one of scipy's twelve, uppercase "
+        "intrinsic (e.g. 'XYZ') or lowercase extrinsic (e.g. 'xyz')"
+    )
+
+
+def _format(value: Any) -> Any:
+    """A mesh format, read as the parser reads it: case-insensitive, leading dots ignored."""
+    if not isinstance(value, str) or value.lower().lstrip(".") not in MESH_FORMATS:
+        raise Refusal(f"= {value!r}; expected one of {list(MESH_FORMATS)}")
+    return value
+
+
+# The same rule as a JSON Schema pattern: each format's letters in either case.
+_FORMAT_PATTERN = (
+    r"^\.*(" + "|".join("".join(f"[{c}{c.upper()}]" for c in name) for name in MESH_FORMATS) + ")$"
+)
+MeshFormat = Annotated[str, BeforeValidator(_format), Field(pattern=_FORMAT_PATTERN)]
+
+
+def _scale(value: Any) -> Any:
+    if isinstance(value, list):
+        return _three(value)
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise Refusal(f"expected a number or [sx, sy, sz], got {value!r}")
+    return value
+
+
+Scale = Annotated[Number | Vector3, BeforeValidator(_scale)]
+
+
+class Closed(BaseModel):
+    """A document object whose unknown keys are refused (the parser names them)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+
+class Open(BaseModel):
+    """A document object whose other keys are ignored (notes, descriptions)."""
+
+    model_config = ConfigDict(extra="allow")
+
+
+# ------------------------------------------------------------------ robot and workspace
+
+
+class Range3(Open):
+    """A box: min[k] <= max[k] on each axis (checked by the parser); zero width is allowed."""
+
+    min: Vector3
+    max: Vector3
+
+
+class Workspace(Open):
+    """The paper's box workspace: a position box times an Euler-angle box."""
+
+    position: Range3 = Field(description="Platform position p, metres, base frame.")
+    orientation: Range3 = Field(
+        description="Euler angles, degrees; angle j belongs to letter j of the robot's sequence."
+    )
+    source: str | None = Field(
+        None,
+        exclude_if=lambda value: value is None,
+        description="Where a robot's default_workspace comes from (e.g. CASPR bodies "
+        "q_min/q_max); echoed in the notes of the spans and verifications that use it.",
+    )
+
+
+def _cable_name(value: Any) -> Any:
+    if isinstance(value, bool) or not isinstance(value, (str, int)) or str(value) == "":
+        raise Refusal(f"expected a non-empty string, got {value!r}")
+    return value
+
+
+class Cable(Open):
+    """One cable, from its base anchor a_i to its platform anchor b_i."""
+
+    name: Annotated[Annotated[str, Field(min_length=1)] | int, BeforeValidator(_cable_name)] = (
+        Field(description="Unique cable name (an integer is read as text).")
+    )
+    base_anchor: Vector3 = Field(description="a_i, metres, base frame.")
+    platform_anchor: Vector3 = Field(description="b_i, metres, platform frame.")
+    radius: NonNegative = optional("Cable radius, metres (default `cable_radius_assumed`, else 0).")
+
+
+def _cables(value: Any) -> Any:
+    if not isinstance(value, list):
+        raise Refusal(f"expected a list, got {type(value).__name__}")
+    if not value:
+        raise Refusal("must contain at least one cable")
+    return value
+
+
+class RobotDocument(Open):
+    """A CDPR in metres. Other keys (``euler_note``, ``platform``...) are ignored."""
+
+    name: str = Field("robot", description="Robot name, echoed in the output.")
+    description: str = optional("Free text.")
+    units: choice(ROBOT_UNITS, lambda v: f"= {v!r}; robot coordinates must be in metres ('m')") = (
+        Field("m", description="Coordinates are in metres.")
+    )
+    euler: choice(SEQUENCES, _euler_message) = Field(
+        "XYZ",
+        description=(
+            "Euler sequence in scipy's spelling: uppercase intrinsic ('XYZ' is "
+            "R = Rx·Ry·Rz, CASPR's SPATIAL_EULER_XYZ), lowercase extrinsic "
+            "('xyz' is R = Rz·Ry·Rx)."
+        ),
+    )
+    cables: Annotated[list[Cable], BeforeValidator(_cables), Field(min_length=1)] = Field(
+        description="At least one cable, unique names."
+    )
+    cable_radius_assumed: NonNegative = optional("Radius of cables that give none, metres.")
+    default_workspace: Workspace | None = Field(
+        None, description="Workspace used when the request gives none."
+    )
+
+
+# ------------------------------------------------------------------ device
+
+
+class Origin(Closed):
+    """A pose in the parent frame: ``xyz`` in the device's units, then the URDF
+    roll-pitch-yaw (extrinsic x-y-z) in degrees."""
+
+    xyz: Vector3 = Field([0.0, 0.0, 0.0], description="Device units.")
+    rpy_deg: Vector3 = Field([0.0, 0.0, 0.0], description="URDF roll-pitch-yaw, degrees.")
+
+
+class Mount(Closed):
+    """A URDF root link's pose on the platform."""
+
+    xyz: Vector3 = Field([0.0, 0.0, 0.0], description="Metres.")
+    rpy_deg: Vector3 = Field([0.0, 0.0, 0.0], description="URDF roll-pitch-yaw, degrees.")
+
+
+class Cylinder(Closed):
+    """Axis z, centred on the shape's origin."""
+
+    radius: Length
+    length: Length
+
+
+class Sphere(Closed):
+    radius: Length
+
+
+# A shape takes exactly one kind key, and only the keys of its kind.
+_SHAPE_KINDS = {
+    "oneOf": [
+        {"required": list(MESH_REQUIRED[kind]), "propertyNames": {"enum": list(keys)}}
+        for kind, keys in MESH_KEYS.items()
+    ]
+}
+
+
+class Shape(Closed):
+    """One shape of a link: exactly one of inline ``vertices`` + ``triangles``;
+    ``data_base64`` + ``format``; ``file`` (a device file's directory: the command
+    line); ``upload`` + ``format`` (multipart requests: the name of a file field); a
+    primitive ``box``, ``cylinder`` or ``sphere``. ``units`` is required for STL and
+    OBJ, which carry none; ``scale`` is for meshes, not primitives."""
+
+    model_config = ConfigDict(json_schema_extra=_SHAPE_KINDS)
+
+    vertices: non_empty(Vertex, "[x, y, z]") = optional("Inline vertices, link frame.")
+    triangles: non_empty(Triangle, "[i, j, k]") = optional("Inline triangles (indices).")
+    data_base64: str = optional("Mesh file bytes, base64.")
+    file: Name = optional("A mesh file, relative to the device file (command line only).")
+    upload: Name = optional("Name of a multipart file field.")
+    format: MeshFormat = optional(
+        f"One of {list(MESH_FORMATS)}, any case; a file's defaults to its extension."
+    )
+    units: Units = optional(
+        "Required for STL and OBJ (they carry none); default: the device's units for "
+        "inline arrays, primitives, PLY and OFF, metres for GLB."
+    )
+    origin: Origin = optional("tf_link_shape (default identity).")
+    scale: Scale = optional("Meshes: a factor or [sx, sy, sz], before the origin.")
+    box: Size3 = optional("Edge lengths [x, y, z], centred on the origin.")
+    cylinder: Cylinder = optional()
+    sphere: Sphere = optional()
+
+    @model_validator(mode="before")
+    @classmethod
+    def _one_kind(cls, data: Any) -> Any:
+        if not isinstance(data, dict):
+            return data  # pydantic words it
+        kinds = [k for k in MESH_KEYS if k in data]
+        if len(kinds) != 1:
+            raise Refusal(
+                "expected exactly one of 'vertices' (inline), 'data_base64', 'file', "
+                "'upload', 'box', 'cylinder' or 'sphere'" + (f", got {kinds}" if kinds else "")
+            )
+        (kind,) = kinds
+        for key in data:
+            if key not in MESH_KEYS[kind]:
+                raise Refusal(
+                    f"is not a known key here; expected one of {list(MESH_KEYS[kind])}", key
+                )
+        for key in MESH_REQUIRED[kind]:
+            if key not in data:
+                raise Refusal("is required", key)
+        return data
+
+
+class Link(Closed):
+    """A rigid body: one shape (``mesh``), several each placed by its origin
+    (``meshes``), or neither (a frame of the tree, without geometry)."""
+
+    model_config = ConfigDict(json_schema_extra={"not": {"required": ["mesh", "meshes"]}})
+
+    name: Name
+    mesh: Shape = optional()
+    meshes: non_empty(Shape, "shapes") = optional()
+
+    @model_validator(mode="before")
+    @classmethod
+    def _mesh_or_meshes(cls, data: Any) -> Any:
+        if isinstance(data, dict) and "mesh" in data and "meshes" in data:
+            raise Refusal("takes 'mesh' (one shape) or 'meshes' (a list), not both")
+        return data
+
+
+class Mimic(Closed):
+    """URDF's ``<mimic>``: value = multiplier · master + offset."""
+
+    joint: Name = Field(description="The master joint.")
+    multiplier: Number = 1.0
+    offset: Number = Field(0.0, description="Degrees (revolute), device units (prismatic).")
+
+
+class Joint(Closed):
+    """tf_parent_joint = origin; the child turns about (or slides along) ``axis``.
+    Which keys a type takes is the parser's rule: moving joints need ``axis``; a
+    revolute joint ``range_deg``, a prismatic one ``range``; continuous and mimic
+    joints no range; a fixed joint neither range nor mimic."""
+
+    name: Name
+    type: choice(DOCUMENT_JOINT_TYPES) = Field(
+        description="continuous: a revolute joint over a whole turn."
+    )
+    parent: Name | None = Field(None, description="Parent link; null is the platform.")
+    child: Name
+    origin: Origin = optional()
+    axis: Vector3 = optional("Any non-zero length.")
+    range_deg: Interval = optional("Revolute: [min, max], degrees.")
+    range: Interval = optional("Prismatic: [min, max], device units.")
+    mimic: Mimic = optional()
+
+
+class Pose(Closed):
+    """tf_platform_device of one keyframe."""
+
+    xyz: Vector3 = Field([0.0, 0.0, 0.0], description="The sweep's units.")
+    rpy_deg: Vector3 = Field([0.0, 0.0, 0.0], description="URDF roll-pitch-yaw, degrees.")
+
+
+_SWEEP_TYPES = {
+    "oneOf": [
+        {"properties": {"type": {"const": "joints"}}, "propertyNames": {"enum": ["type"]}},
+        {"required": ["type", "poses"], "properties": {"type": {"const": "keyframes"}}},
+    ]
+}
+
+
+class Sweep(Closed):
+    """The configurations to verify: ``joints`` (default), every configuration in the
+    box of joint ranges; or ``keyframes``, the device's root frame placed at each
+    pose in turn (and between them), its joints held at ``joint_values``."""
+
+    model_config = ConfigDict(json_schema_extra=_SWEEP_TYPES)
+
+    type: choice(SWEEP_TYPES) = "joints"
+    units: Units = optional("Of the poses' xyz and prismatic values (default the device's).")
+    poses: non_empty(Pose, "poses") = optional()
+    joint_values: dict[str, Number] = optional(
+        "Joint name -> value, degrees (revolute) or units (prismatic); unlisted: 0."
+    )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _keys_of_type(cls, data: Any) -> Any:
+        if not isinstance(data, dict) or data.get("type", "joints") not in SWEEP_TYPES:
+            return data
+        if data.get("type", "joints") == "joints":
+            unknown = sorted(set(data) - {"type"})
+            if unknown:
+                raise Refusal(f"unknown keys {unknown} for a joints sweep")
+        elif "poses" not in data:
+            raise Refusal("is required", "poses")
+        return data
+
+
+class DeviceDocument(Closed):
+    """A device: links with shapes on a tree of joints (parents listed first)."""
+
+    name: Name = "device"
+    description: str = optional("Free text.")
+    units: Units = Field(description="Unit of inline arrays, primitives, origins and ranges.")
+    links: non_empty(Link, "links")
+    joints: list[Joint] = []
+    sweep: Sweep | None = Field(None, description="Default (null): the joints sweep.")
