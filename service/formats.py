@@ -153,9 +153,9 @@ def _pair(value: Any) -> Any:
 
 
 # Anchors, origins, boxes: the parser's wording for a wrong length.
-Vector3 = Annotated[list[Number], BeforeValidator(_three), Field(min_length=3, max_length=3)]
-Size3 = Annotated[list[Length], BeforeValidator(_three), Field(min_length=3, max_length=3)]
-Interval = Annotated[list[Number], BeforeValidator(_pair), Field(min_length=2, max_length=2)]
+Vector3 = Annotated[list[Number], Field(min_length=3, max_length=3), BeforeValidator(_three)]
+Size3 = Annotated[list[Length], Field(min_length=3, max_length=3), BeforeValidator(_three)]
+Interval = Annotated[list[Number], Field(min_length=2, max_length=2), BeforeValidator(_pair)]
 # Inline mesh rows, up to a million of them: no Python check per row.
 Vertex = Annotated[list[Number], Field(min_length=3, max_length=3)]
 Triangle = Annotated[list[Annotated[int, Strict(), Field(ge=0)]], Field(min_length=3, max_length=3)]
@@ -180,7 +180,7 @@ def non_empty(item: Any, what: str) -> Any:
             raise Refusal(f"expected a non-empty list of {what}")
         return value
 
-    return Annotated[list[item], BeforeValidator(check), Field(min_length=1)]
+    return Annotated[list[item], Field(min_length=1), BeforeValidator(check)]
 
 
 Units = choice(tuple(UNIT_SCALE))
@@ -206,7 +206,7 @@ def _format(value: Any) -> Any:
 _FORMAT_PATTERN = (
     r"^\.*(" + "|".join("".join(f"[{c}{c.upper()}]" for c in name) for name in MESH_FORMATS) + ")$"
 )
-MeshFormat = Annotated[str, BeforeValidator(_format), Field(pattern=_FORMAT_PATTERN)]
+MeshFormat = Annotated[str, Field(pattern=_FORMAT_PATTERN), BeforeValidator(_format)]
 
 
 def _scale(value: Any) -> Any:
@@ -298,7 +298,7 @@ class RobotDocument(Open):
             "('xyz' is R = Rz·Ry·Rx)."
         ),
     )
-    cables: Annotated[list[Cable], BeforeValidator(_cables), Field(min_length=1)] = Field(
+    cables: Annotated[list[Cable], Field(min_length=1), BeforeValidator(_cables)] = Field(
         description="At least one cable, unique names."
     )
     cable_radius_assumed: NonNegative = optional("Radius of cables that give none, metres.")
