@@ -56,18 +56,17 @@ def remote_spans(args: argparse.Namespace, robot: Any, workspace: Any, tolerance
 
 def remote_verify(args: argparse.Namespace, body: dict) -> tuple[dict, str | None]:
     """(the verification JSON, its HTML report when --report asks for it) of `body`,
-    the request the command line describes (`cablespan.service.cli.verify.verify_request`):
-    a device file's meshes go inline (base64), a URDF device and its meshes as files."""
+    the request the command line describes (`cablespan.service.cli.verify.verify_request`),
+    sent as `remote_body`."""
     from cablespan.service.report.html import embedded_json
 
-    from cablespan.client import ApiError, device_document
+    from cablespan.client import ApiError
 
-    if not _is_urdf(args):
-        body = {**body, "devices": [device_document(args.device)]}
+    body = remote_body(args, body)
 
     want_html = getattr(args, "report", None) is not None
     if _is_urdf(args):  # one-shot multipart: the URDF and the meshes it names
-        urdf, meshes = _urdf_files(args)
+        urdf, meshes = urdf_files(args)
         with _client(args) as api:
             if want_html:  # one computation: the page embeds its JSON
                 page = api.verify_urdf(urdf, meshes, html=True, **body)
@@ -88,11 +87,23 @@ def remote_verify(args: argparse.Namespace, body: dict) -> tuple[dict, str | Non
         return api.verify(**body), None
 
 
+def remote_body(args: argparse.Namespace, body: dict[str, Any]) -> dict[str, Any]:
+    """The request body the server gets for the command line's `body`: the same, but
+    a device file's ``file`` meshes inline (base64; the server cannot read them). A
+    URDF device is not in it: its text and meshes go as multipart files
+    (`urdf_files`)."""
+    from cablespan.client import device_document
+
+    if _is_urdf(args):
+        return body
+    return {**body, "devices": [device_document(args.device)]}
+
+
 def _is_urdf(args: argparse.Namespace) -> bool:
     return args.device is not None and args.device.suffix.lower() == ".urdf"
 
 
-def _urdf_files(args: argparse.Namespace) -> tuple[bytes, dict[str, bytes]]:
+def urdf_files(args: argparse.Namespace) -> tuple[bytes, dict[str, bytes]]:
     """The URDF's bytes and every mesh file it names, read from its mesh directory
     (the same resolver as local mode: package:// and relative paths, never outside),
     keyed by file name as the service finds them."""
