@@ -39,6 +39,7 @@ from cablespan.service.documents import (
     upload_resolver,
 )
 from cablespan.service.executor import PreparedCache
+from cablespan.service.formats import DeviceDocument, RobotDocument, check_document
 from cablespan.service.problems import NotFound
 from cablespan.service.settings import Settings
 from cablespan.service.store import Store, blob_id, content_id
@@ -60,6 +61,7 @@ def create_robot(store: Store, tenant: str, document: Any, settings: Settings) -
     """Validate and store a robot JSON document (the body of ``POST /v1/robots``);
     its ``default_workspace`` is validated too. Errors name the body's own fields."""
     with _rebased("robot", ""):
+        check_document(RobotDocument, document, "robot")
         robot = robot_document(
             document, max_cables=settings.max_cables, max_magnitude=settings.max_magnitude
         )
@@ -124,6 +126,7 @@ def create_device(
         return content
 
     with _rebased("device", field_prefix):
+        check_document(DeviceDocument, data, "device")
         entry = parse_device(
             data,
             resolve,

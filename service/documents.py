@@ -3,15 +3,18 @@
 A robot document (JSON, or CASPR ``*_cables.xml`` + ``*_bodies.xml`` bytes), a
 workspace, devices with their ``sweep`` and meshes (inline arrays, ``data_base64``,
 multipart ``upload`` or ``file`` paths), and the options of a request become the
-frozen inputs of `cablespan.service.usecases`: `SpansInput` and `VerifyInput`. The values
-themselves are validated by the geometry parsers (`cablespan.geometry.model.robot.robot_from_dict`,
+frozen inputs of `cablespan.service.usecases`: `SpansInput` and `VerifyInput` (a
+verification's is built by `cablespan.service.verify_input`). A document's structure
+is validated first by its format (`cablespan.service.formats`, the published
+schema); its values by the geometry parsers
+(`cablespan.geometry.model.robot.robot_from_dict`,
 `cablespan.geometry.model.workspace.workspace_from_dict`,
 `cablespan.geometry.model.device.device_from_dict`,
 `cablespan.geometry.model.sweep.sweep_from_dict`, the option dataclasses of
-`cablespan.geometry.options`);
-this module adds what only the edge knows: which keys a request may carry, the
-server's caps from `cablespan.service.settings.Settings`, the embedded defaults (CoGiRo and
-the example stabilizer) and where mesh bytes come from. Each rule is checked once.
+`cablespan.geometry.options`); this module adds what only the edge knows: the
+server's caps from `cablespan.service.settings.Settings`, the embedded defaults
+(CoGiRo and the example stabilizer) and where mesh bytes come from. Each rule is
+checked once.
 
 Every error is a `cablespan.geometry.errors.InputError` naming the field as a dotted path
 (``devices[0].links[2].mesh``); `cablespan.service.problems` turns it into a 422 or exit code 2.
@@ -49,31 +52,6 @@ DEFAULT_METHOD = "certified"
 DEFAULT_SAMPLES = 9
 VERIFY_DEFAULTS = VerifyOptions()
 EXACT_DEFAULTS = ExactOptions()
-SPANS_KEYS = ("robot", "workspace", "method", "samples", "tolerance_m")
-VERIFY_KEYS = (
-    "robot",
-    "workspace",
-    "method",
-    "samples",
-    "devices",
-    "tolerance_m",
-    "safety_margin_m",
-    "max_nodes",
-    "time_limit_s",
-    "max_triangles",
-    "mode",
-    "clearance",
-    "exact_max_nodes",
-    "admissible",
-    "admissible_links",
-    "resolution_deg",
-    "resolution_m",
-    "paving",
-    "paving_pairs",
-    "paving_resolution_m",
-    "paving_resolution_deg",
-    "mount",
-)
 # Defaults of the designer's results (a request or the command line may change them).
 DEFAULT_RESOLUTION_DEG = 1.0  # admissible ranges, revolute joints
 DEFAULT_RESOLUTION_M = 1e-3  # admissible ranges, prismatic joints

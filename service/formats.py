@@ -73,13 +73,15 @@ _EXPECTED = {
 }
 
 
-def body_errors(exc: ValidationError) -> list[dict[str, Any]]:
-    """The errors of a validated body, each named by its field (``loc``) in the
-    parsers' words: an `InputError` of an edge rule keeps its dotted field, a
-    `Refusal` continues its value's path with its ``key``."""
+def body_errors(exc: ValidationError, prefix: str = "") -> list[dict[str, Any]]:
+    """The errors of a validated body (or of one document, named `prefix`), each
+    named by its field (``loc``) in the parsers' words: an `InputError` of an edge
+    rule keeps its dotted field, a `Refusal` continues its value's path with its
+    ``key``."""
     errors = []
     for e in exc.errors():
-        loc, kind, value = list(e["loc"]), e["type"], e.get("input")
+        loc, kind, value = [*field_loc(prefix), *e["loc"]], e["type"], e.get("input")
+        in_document = bool(loc) and (bool(prefix) or loc[0] in DOCUMENT_KEYS)
         cause = (e.get("ctx") or {}).get("error")
         if isinstance(cause, InputError):
             loc, msg = field_loc(cause.field), cause.message
@@ -97,11 +99,11 @@ def body_errors(exc: ValidationError) -> list[dict[str, Any]]:
             msg = f"expected {_EXPECTED[kind]}, got {got}"
         elif kind == "literal_error":
             msg = f"= {value!r}; expected {e['ctx']['expected']}"
-        elif loc and loc[0] in DOCUMENT_KEYS and kind == "greater_than_equal":
+        elif in_document and kind == "greater_than_equal":
             msg = f"= {value!r} must be >= {e['ctx']['ge']}"
-        elif loc and loc[0] in DOCUMENT_KEYS and kind == "greater_than":
+        elif in_document and kind == "greater_than":
             msg = f"= {value!r}; expected a positive length"
-        elif loc and loc[0] in DOCUMENT_KEYS:
+        elif in_document:
             msg = e["msg"]
         else:
             errors.append({"loc": loc, "msg": e["msg"], "type": kind})
@@ -492,3 +494,13 @@ class DeviceDocument(Closed):
     links: non_empty(Link, "links")
     joints: list[Joint] = []
     sweep: Sweep | None = Field(None, description="Default (null): the joints sweep.")
+
+
+def check_document(model: type[BaseModel], data: Any, field: str) -> None:
+    """`data` through its format `model` (`RobotDocument`, `DeviceDocument`: the body
+    of ``POST /v1/robots``, ``POST /v1/devices``), before its parser. Raises
+    `BodyError` naming the field under `field`."""
+    try:
+        model.model_validate(data)
+    except ValidationError as exc:
+        raise BodyError(body_errors(exc, field)) from None

@@ -69,7 +69,6 @@ OPTION_NAMES = {
     "samples": "--samples",
     "clearance": "--clearance",
     "admissible": "--admissible",
-    "admissible_links": "--admissible-link",
     "resolution_deg": "--resolution-deg",
     "resolution_m": "--resolution-m",
     "paving": "--paving",
