@@ -317,8 +317,11 @@ def caspr_upload(parts: Mapping[str, str | bytes], settings: Settings) -> dict[s
 
     The one reading of a CASPR upload, for every route that takes one; errors name the
     form field (``cables`` or ``bodies``), an element path going into the message."""
+    from cablespan.service.formats import CasprUpload, check_document
+
     if "cables" not in parts:
         raise InputError("cables", "is required: the CASPR cables XML file")
+    check_document(CasprUpload, dict(parts), "")
     try:
         robot = caspr_robot(parts["cables"], parts.get("bodies"), None, settings.max_magnitude)
     except InputError as exc:

@@ -504,3 +504,59 @@ def check_document(model: type[BaseModel], data: Any, field: str) -> None:
         model.model_validate(data)
     except ValidationError as exc:
         raise BodyError(body_errors(exc, field)) from None
+
+
+# ------------------------------------------------------------------ multipart uploads
+
+
+def _mesh_files(schema: dict[str, Any]) -> None:
+    """Every other part is a mesh file, named by a mesh's ``upload`` (or a URDF's)."""
+    schema["additionalProperties"] = {
+        "type": "string",
+        "format": "binary",
+        "description": "A mesh file named by a mesh's `upload` field (or, beside a `urdf` "
+        "part, by the URDF: found by file name).",
+    }
+
+
+class CasprUpload(Closed):
+    """A CASPR robot as multipart files (``POST /v1/robots``): its cables, and its
+    bodies, whose ``q_min``/``q_max`` become the robot's ``default_workspace``."""
+
+    cables: bytes = Field(description="CASPR *_cables.xml")
+    bodies: bytes = optional("CASPR *_bodies.xml")
+
+
+class SpansUpload(CasprUpload):
+    """``POST /v1/spans`` as multipart: a CASPR robot and the request's options."""
+
+    request: str = optional("The request JSON without robot or robot_id (optional).")
+
+
+class VerifyUpload(Open):
+    """``POST /v1/verify`` as multipart: the request JSON, and files: the meshes its
+    ``upload`` fields name, a URDF device (``urdf``; then ``devices`` may be left out),
+    a CASPR robot (``cables``, ``bodies``; the request then has no robot)."""
+
+    model_config = ConfigDict(json_schema_extra=_mesh_files)
+
+    request: str = Field(
+        description="The VerifyRequest JSON (a text or a file field).",
+        json_schema_extra={"contentMediaType": "application/json"},
+    )
+    urdf: bytes = optional("A URDF device; its meshes are the other files, by file name.")
+    cables: bytes = optional("CASPR *_cables.xml: the robot.")
+    bodies: bytes = optional("CASPR *_bodies.xml (its q_min/q_max: the default workspace).")
+
+
+class DeviceUpload(Open):
+    """``POST /v1/devices`` as multipart: the device JSON and the mesh files its
+    ``upload`` fields name."""
+
+    model_config = ConfigDict(json_schema_extra=_mesh_files)
+
+    device: str = Field(description="The device JSON (DeviceDocument).")
+
+
+# The multipart bodies, published under components/schemas and referenced by the routes.
+UPLOAD_MODELS = (CasprUpload, SpansUpload, VerifyUpload, DeviceUpload)

@@ -4,7 +4,13 @@ from __future__ import annotations
 
 from typing import Any
 
-from cablespan.service.formats import DeviceDocument, Mount, RobotDocument, Workspace
+from cablespan.service.formats import (
+    UPLOAD_MODELS,
+    DeviceDocument,
+    Mount,
+    RobotDocument,
+    Workspace,
+)
 from cablespan.service.http.models import ProblemDetails, RequestModels
 from cablespan.service.problems import PROBLEM_MEDIA_TYPE, problem_responses
 from fastapi import FastAPI
@@ -36,11 +42,16 @@ def install_openapi(app: FastAPI, models: RequestModels) -> None:
                 models.verify,
                 models.verification,
                 *FORMAT_MODELS,
+                *UPLOAD_MODELS,
                 *SHARED_MODELS,
             ):
                 model_schema = model.model_json_schema(ref_template="#/components/schemas/{model}")
                 schemas.update(model_schema.pop("$defs", {}))
                 schemas[model.__name__] = model_schema
+            # The multipart ``request`` part is a VerifyRequest (a $ref pydantic cannot
+            # write from a model that does not hold one).
+            request = schemas["VerifyUpload"]["properties"]["request"]
+            request["contentSchema"] = {"$ref": "#/components/schemas/VerifyRequest"}
             document_edge_statuses(doc)
             app.openapi_schema = doc
         return app.openapi_schema

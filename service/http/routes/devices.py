@@ -27,18 +27,7 @@ from fastapi.responses import JSONResponse
 
 router = APIRouter(tags=["devices"])
 _ERRORS = problem_responses(401, 404)
-_MULTIPART_SCHEMA = {
-    "type": "object",
-    "required": ["device"],
-    "properties": {
-        "device": {"type": "string", "description": "The device JSON (DeviceDocument)."},
-    },
-    "additionalProperties": {
-        "type": "string",
-        "format": "binary",
-        "description": "A mesh file named by a mesh's `upload` field.",
-    },
-}
+_MULTIPART_SCHEMA = {"$ref": "#/components/schemas/DeviceUpload"}  # cablespan.service.formats
 
 
 @router.post(

@@ -25,14 +25,7 @@ from fastapi.responses import JSONResponse
 
 router = APIRouter(tags=["robots"])
 _ERRORS = problem_responses(401, 404)
-_CASPR_SCHEMA = {
-    "type": "object",
-    "required": ["cables"],
-    "properties": {
-        "cables": {"type": "string", "format": "binary", "description": "CASPR *_cables.xml"},
-        "bodies": {"type": "string", "format": "binary", "description": "CASPR *_bodies.xml"},
-    },
-}
+_CASPR_SCHEMA = {"$ref": "#/components/schemas/CasprUpload"}  # cablespan.service.formats
 
 
 @router.post(

@@ -40,19 +40,7 @@ router = APIRouter(tags=["spans"])
 # One lock per span set being computed in this process (dropped when unused).
 _SPAN_LOCKS: weakref.WeakValueDictionary[str, asyncio.Lock] = weakref.WeakValueDictionary()
 MESH_MEDIA_TYPES = {"stl": "model/stl", "obj": "model/obj", "glb": "model/gltf-binary"}
-CASPR_MULTIPART_SCHEMA = {
-    "type": "object",
-    "required": ["cables"],
-    "properties": {
-        "request": {
-            "type": "string",
-            "description": "The request JSON without robot or robot_id (optional).",
-        },
-        "cables": {"type": "string", "format": "binary", "description": "CASPR *_cables.xml"},
-        "bodies": {"type": "string", "format": "binary", "description": "CASPR *_bodies.xml"},
-    },
-    "additionalProperties": False,
-}
+CASPR_MULTIPART_SCHEMA = {"$ref": "#/components/schemas/SpansUpload"}  # cablespan.service.formats
 
 
 @router.post(

@@ -34,25 +34,7 @@ from fastapi import APIRouter, Depends, Query, Request, Response
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import HTMLResponse, JSONResponse
 
-_MULTIPART_SCHEMA = {
-    "type": "object",
-    "properties": {
-        "request": {
-            "type": "string",
-            "description": "The VerifyRequest JSON (a text or a file field).",
-            "contentMediaType": "application/json",
-            "contentSchema": {"$ref": "#/components/schemas/VerifyRequest"},
-        },
-    },
-    "additionalProperties": {
-        "type": "string",
-        "format": "binary",
-        "description": "A mesh file named by a mesh's `upload` field. Three names are "
-        "reserved: `urdf` (a URDF device, its meshes found among the files by file name), "
-        "`cables` and `bodies` (CASPR *_cables.xml and *_bodies.xml: the robot, whose "
-        "bodies' q_min/q_max are the default workspace; the request then has no robot).",
-    },
-}
+_MULTIPART_SCHEMA = {"$ref": "#/components/schemas/VerifyUpload"}  # cablespan.service.formats
 
 router = APIRouter(tags=["verify"])
 
