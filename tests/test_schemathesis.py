@@ -37,6 +37,7 @@ from typing import Any
 
 import pytest
 import schemathesis
+from cablespan.service.documents import default_robot_dict
 from cablespan.service.http.app import ROUTERS, create_app
 from cablespan.service.settings import Settings
 from edge_cases import SMALL_ROBOT, SMALL_WORKSPACE, device
@@ -163,6 +164,14 @@ def known_good(case: Any, stored: dict[str, Any]) -> None:
                 body["max_triangles"] = max(body.get("max_triangles", 4), 4)
             if "device_ids" in body:
                 body["device_ids"] = [stored["device_id"] for _ in body["device_ids"]]
+            # Names of this verification's cables and links (the tetrahedron's "tip").
+            given = body.get("robot") is not None or "robot_id" in body
+            robot = ROBOT if given else default_robot_dict()
+            if body.get("paving_pairs"):
+                cable = robot["cables"][0]["name"]
+                body["paving_pairs"] = [[str(cable), "tip"] for _ in body["paving_pairs"]]
+            if body.get("admissible_links"):
+                body["admissible_links"] = ["tip" for _ in body["admissible_links"]]
         case.body = body
 
 
