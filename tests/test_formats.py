@@ -31,6 +31,8 @@ from cablespan.service.documents import (
     default_robot_dict,
     default_workspace_dict,
 )
+from cablespan.service.http.models import check_body, request_models
+from cablespan.service.settings import Settings
 from pydantic import BaseModel, ValidationError
 
 REPO = Path(__file__).resolve().parents[1]
@@ -505,3 +507,18 @@ def test_request_schemas_reference_the_formats():
         props = SCHEMAS[request]["properties"]
         assert props["devices"]["items"] == {"$ref": "#/components/schemas/DeviceDocument"}
         assert {"$ref": "#/components/schemas/Mount"} in props["mount"]["anyOf"]
+
+
+def test_every_accepted_document_passes_inside_the_request_bodies():
+    """The documents inside ``POST /v1/verify`` and ``POST /v1/spans`` bodies: the
+    published request components and the app's request models take each as sent."""
+    models = request_models(Settings())
+    verify, spans = _validator("VerifyRequest"), _validator("SpansRequest")
+    for name, document in DEVICES:
+        body = {"devices": [document], "mount": {"xyz": [0, 0, 0.1]}}
+        assert [e.message for e in verify.iter_errors(body)] == [], name
+        assert check_body(models.verify, body)["devices"] == [document]
+    for name, robot in SHIPPED["robot"]:
+        body = {"robot": robot, "workspace": SHIPPED["workspace"][0][1]}
+        assert [e.message for e in spans.iter_errors(body)] == [], name
+        assert check_body(models.spans, body)["robot"] is robot
