@@ -1,14 +1,15 @@
-"""The document formats: robot, workspace, device (with its sweep) and a URDF's mount,
-as the pydantic models that both validate the documents and publish their schemas.
+"""The document formats: robot, workspace, device (with its sweep), a URDF's mount and
+the multipart uploads, as the pydantic models that both validate the documents and
+publish their schemas (docs/formats.md, "Validation").
 
 A request body carries these documents (``robot``, ``workspace``, ``devices[k]``,
 ``mount``), and so do the stored-design routes (``POST /v1/robots``, ``POST
 /v1/devices``). Each model declares every key its geometry parser reads, with its type,
-enumerated values and shape (`cablespan.geometry.model.document_keys` lists them; a test
-compares the two recursively), so the schema OpenAPI publishes is the one applied to
-the document. What JSON Schema cannot say stays with the parsers, which run next on
-the same document: min <= max, unique names, the joint tree and which keys each joint
-type takes, mesh bytes and indices, the server's caps.
+enumerated values and shape (`cablespan.geometry.model.document_keys` lists them;
+tests/test_formats.py compares the two per object kind), so the schema OpenAPI
+publishes is the one applied to the document. What JSON Schema cannot say stays with
+the parsers, which run next on the same document: min <= max, unique names, the joint
+tree and which keys each joint type takes, mesh bytes and indices, the server's caps.
 
 Errors name the field with the parser's words (``expected a number, got True``): a
 check of this module raises `Refusal`, whose ``key`` continues the field's path, and
