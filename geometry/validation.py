@@ -13,6 +13,15 @@ import numpy as np
 from cablespan.geometry.errors import InputError
 
 
+def refuse_unknown(data: Mapping, allowed: tuple[str, ...], field: str) -> None:
+    """InputError naming the first key of ``data`` not in ``allowed``."""
+    for key in data:
+        if key not in allowed:
+            raise InputError(
+                f"{field}.{key}", f"is not a known key here; expected one of {list(allowed)}"
+            )
+
+
 def require(mapping: Any, key: str, field: str) -> Any:
     """The value of `key` in `mapping`, or an InputError naming `field.key`."""
     if not isinstance(mapping, Mapping):

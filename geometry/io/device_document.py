@@ -17,12 +17,6 @@ from cablespan.geometry.io.mesh_files import IMPORT_TYPES, UNIT_SCALE, load_mesh
 from cablespan.geometry.model.device import (
     CONTINUOUS_RANGE,
     DEFAULT_LIMITS,
-    DEVICE_KEYS,
-    DOCUMENT_JOINT_TYPES,
-    JOINT_KEYS,
-    LINK_KEYS,
-    MESH_KEYS,
-    ORIGIN_KEYS,
     Device,
     Joint,
     Link,
@@ -31,9 +25,21 @@ from cablespan.geometry.model.device import (
     make_link,
     pose_matrix,
 )
+from cablespan.geometry.model.document_keys import (
+    CYLINDER_KEYS,
+    DEVICE_KEYS,
+    DOCUMENT_JOINT_TYPES,
+    JOINT_KEYS,
+    LINK_KEYS,
+    MESH_KEYS,
+    MESH_REQUIRED,
+    MIMIC_KEYS,
+    ORIGIN_KEYS,
+    SPHERE_KEYS,
+)
 from cablespan.geometry.model.primitives import box_mesh, cylinder_mesh, sphere_mesh
 from cablespan.geometry.options import DeviceLimits
-from cablespan.geometry.validation import finite_number, require, vector3
+from cablespan.geometry.validation import finite_number, refuse_unknown, require, vector3
 
 
 def device_from_dict(
@@ -162,15 +168,6 @@ def device_from_dict(
     return Device(name, tuple(links), tuple(joints), units, tuple(frames))
 
 
-def refuse_unknown(data: Mapping, allowed: tuple[str, ...], field: str) -> None:
-    """InputError naming the first key of ``data`` not in ``allowed``."""
-    for key in data:
-        if key not in allowed:
-            raise InputError(
-                f"{field}.{key}", f"is not a known key here; expected one of {list(allowed)}"
-            )
-
-
 def _name(value: Any, field: str) -> str:
     if not isinstance(value, str) or not value:
         raise InputError(field, f"expected a non-empty string, got {value!r}")
@@ -244,7 +241,7 @@ def _joint(
         mf = f"{jf}.mimic"
         if not isinstance(md, Mapping):
             raise InputError(mf, f"expected an object, got {type(md).__name__}")
-        refuse_unknown(md, ("joint", "multiplier", "offset"), mf)
+        refuse_unknown(md, MIMIC_KEYS, mf)
         mimic = _name(require(md, "joint", mf), f"{mf}.joint")
         mult = finite_number(md.get("multiplier", 1.0), f"{mf}.multiplier")
         bounded(mult, max_magnitude, f"{mf}.multiplier")
@@ -352,6 +349,8 @@ def _shape(
         )
     kind = kinds[0]
     refuse_unknown(spec, MESH_KEYS[kind], mf)
+    for key in MESH_REQUIRED[kind]:
+        require(spec, key, mf)
     units = spec.get("units", device_units)
     if kind in ("box", "cylinder", "sphere", "vertices") and units not in UNIT_SCALE:
         raise InputError(f"{mf}.units", f"= {units!r}; expected one of {list(UNIT_SCALE)}")
@@ -421,13 +420,13 @@ def _primitive(
     if not isinstance(data, Mapping):
         raise InputError(field, f"expected an object, got {type(data).__name__}")
     if kind == "cylinder":
-        refuse_unknown(data, ("radius", "length"), field)
+        refuse_unknown(data, CYLINDER_KEYS, field)
         r = _positive(require(data, "radius", field), f"{field}.radius") * scale
         length = _positive(require(data, "length", field), f"{field}.length") * scale
         bounded(r, cap, f"{field}.radius", "m")
         bounded(length, cap, f"{field}.length", "m")
         return cylinder_mesh(r, length, limits.tessellation_m, field)
-    refuse_unknown(data, ("radius",), field)
+    refuse_unknown(data, SPHERE_KEYS, field)
     r = _positive(require(data, "radius", field), f"{field}.radius") * scale
     bounded(r, cap, f"{field}.radius", "m")
     return sphere_mesh(r, limits.tessellation_m, field)

@@ -35,9 +35,6 @@ from scipy.spatial.transform import Rotation
 DEFAULT_LIMITS = DeviceLimits()
 
 JOINT_KINDS = ("fixed", "revolute", "prismatic")
-# Joint types of the JSON and URDF documents; "continuous" becomes a revolute joint
-# over [−π, π] with ``continuous=True``.
-DOCUMENT_JOINT_TYPES = ("fixed", "revolute", "continuous", "prismatic")
 CONTINUOUS_RANGE = (-math.pi, math.pi)
 
 # A triangle is degenerate when twice its area, |(b - a) × (c - a)|, is at most this
@@ -456,20 +453,3 @@ def check_tree(
                 f"{fp}.links[{i}]",
                 f"link {link.name!r} is the child of no joint; mount it with a fixed joint",
             )
-
-
-DEVICE_KEYS = ("name", "description", "units", "links", "joints", "sweep")
-LINK_KEYS = ("name", "mesh", "meshes")
-JOINT_KEYS = (
-    "name", "type", "parent", "child", "origin", "axis", "range_deg", "range", "mimic"
-)  # fmt: skip
-ORIGIN_KEYS = ("xyz", "rpy_deg")
-MESH_KEYS = {
-    "vertices": ("vertices", "triangles", "units", "origin", "scale"),
-    "data_base64": ("data_base64", "format", "units", "origin", "scale"),
-    "file": ("file", "format", "units", "origin", "scale"),
-    "upload": ("upload", "format", "units", "origin", "scale"),
-    "box": ("box", "units", "origin"),
-    "cylinder": ("cylinder", "units", "origin"),
-    "sphere": ("sphere", "units", "origin"),
-}

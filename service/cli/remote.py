@@ -54,52 +54,19 @@ def remote_spans(args: argparse.Namespace, robot: Any, workspace: Any, tolerance
         return api.compute_spans(**body).raw
 
 
-def verify_body(args: argparse.Namespace, robot: Any, workspace: Any, options: Any) -> dict:
-    """The request body of the verification the command line describes; a URDF
-    device (``--device x.urdf``) is not in it (`remote_verify` uploads it)."""
-    from cablespan.client import device_document
-
-    body: dict[str, Any] = {}
-    if not _is_urdf(args):
-        body["devices"] = [device_document(args.device)]
-    elif args.mount is not None:
-        body["mount"] = {"xyz": list(args.mount[:3]), "rpy_deg": list(args.mount[3:])}
-    # Designers' outputs: admissible ranges and the workspace paving, as locally.
-    if args.admissible:
-        body["admissible"] = True
-        body["admissible_links"] = list(args.admissible_link) if args.admissible_link else None
-        body["resolution_deg"] = args.resolution_deg
-        body["resolution_m"] = args.resolution_m
-    if args.paving or args.paving_pair:
-        body["paving"] = True
-        body["paving_pairs"] = [list(p) for p in args.paving_pair] if args.paving_pair else None
-        body["paving_resolution_m"] = args.paving_resolution_m
-        body["paving_resolution_deg"] = args.paving_resolution_deg
-    return {
-        **{k: v for k, v in body.items() if v is not None},
-        "robot": robot.to_dict(),
-        "workspace": workspace.to_dict(),
-        "method": args.method,
-        "samples": args.samples,
-        "mode": args.mode,
-        "clearance": bool(args.clearance),
-        "tolerance_m": options.tolerance_m,
-        "safety_margin_m": options.safety_margin_m,
-        "max_nodes": options.max_nodes,
-        "exact_max_nodes": args.exact_max_nodes,
-        "time_limit_s": options.time_limit_s,
-    }
-
-
 def remote_verify(args: argparse.Namespace, body: dict) -> tuple[dict, str | None]:
-    """(the verification JSON, its HTML report when --report asks for it)."""
+    """(the verification JSON, its HTML report when --report asks for it) of `body`,
+    the request the command line describes (`cablespan.service.cli.verify.verify_request`),
+    sent as `remote_body`."""
     from cablespan.service.report.html import embedded_json
 
     from cablespan.client import ApiError
 
+    body = remote_body(args, body)
+
     want_html = getattr(args, "report", None) is not None
     if _is_urdf(args):  # one-shot multipart: the URDF and the meshes it names
-        urdf, meshes = _urdf_files(args)
+        urdf, meshes = urdf_files(args)
         with _client(args) as api:
             if want_html:  # one computation: the page embeds its JSON
                 page = api.verify_urdf(urdf, meshes, html=True, **body)
@@ -120,11 +87,23 @@ def remote_verify(args: argparse.Namespace, body: dict) -> tuple[dict, str | Non
         return api.verify(**body), None
 
 
+def remote_body(args: argparse.Namespace, body: dict[str, Any]) -> dict[str, Any]:
+    """The request body the server gets for the command line's `body`: the same, but
+    a device file's ``file`` meshes inline (base64; the server cannot read them). A
+    URDF device is not in it: its text and meshes go as multipart files
+    (`urdf_files`)."""
+    from cablespan.client import device_document
+
+    if _is_urdf(args):
+        return body
+    return {**body, "devices": [device_document(args.device)]}
+
+
 def _is_urdf(args: argparse.Namespace) -> bool:
     return args.device is not None and args.device.suffix.lower() == ".urdf"
 
 
-def _urdf_files(args: argparse.Namespace) -> tuple[bytes, dict[str, bytes]]:
+def urdf_files(args: argparse.Namespace) -> tuple[bytes, dict[str, bytes]]:
     """The URDF's bytes and every mesh file it names, read from its mesh directory
     (the same resolver as local mode: package:// and relative paths, never outside),
     keyed by file name as the service finds them."""
