@@ -458,7 +458,7 @@ def request_object(data: Any, keys: tuple[str, ...]) -> Mapping[str, Any]:
 
 
 def spans_input(body: Mapping[str, Any], settings: Settings) -> SpansInput:
-    """``POST /v1/spans`` from its validated body (`cablespan.service.http.models`: keys, method,
+    """``POST /v1/spans`` from its validated body (`cablespan.service.requests`: keys, method,
     samples and tolerance already checked): the robot and workspace documents."""
     robot_data = body.get("robot")
     robot = robot_document(

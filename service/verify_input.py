@@ -81,10 +81,10 @@ def request_input(
     body: Any, settings: Settings, sources: MeshSources, model: Any = None
 ) -> VerifyInput:
     """A request body through the request model (`model`, default the verify model
-    of `settings`: `cablespan.service.http.models.request_models`), then
+    of `settings`: `cablespan.service.requests.request_models`), then
     `verify_input`: what the command line does with the body it builds. Raises
     `cablespan.service.formats.BodyError` (an `InputError`) naming the first field."""
-    from cablespan.service.http.models import check_body, request_models
+    from cablespan.service.requests import check_body, request_models
 
     model = request_models(settings).verify if model is None else model
     values = check_body(model, body, urdf_device=sources.urdf is not None)

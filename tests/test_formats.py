@@ -31,7 +31,7 @@ from cablespan.service.documents import (
     default_robot_dict,
     default_workspace_dict,
 )
-from cablespan.service.http.models import check_body, request_models
+from cablespan.service.requests import check_body, request_models
 from cablespan.service.settings import Settings
 from pydantic import BaseModel, ValidationError
 

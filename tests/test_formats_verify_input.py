@@ -16,7 +16,8 @@ from cablespan.service.cli import build_parser
 from cablespan.service.cli.remote import remote_body, urdf_files
 from cablespan.service.cli.verify import local_input
 from cablespan.service.documents import VerifyInput, default_robot_dict
-from cablespan.service.http.models import DOCUMENT_FIELDS, request_models, validate_body
+from cablespan.service.http.models import validate_body
+from cablespan.service.requests import DOCUMENT_FIELDS, request_models
 from cablespan.service.settings import Settings
 from cablespan.service.verify_input import verify_input
 from fastapi.exceptions import RequestValidationError

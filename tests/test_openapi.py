@@ -14,8 +14,9 @@ from cablespan.geometry.model.workspace import workspace_from_dict
 from cablespan.geometry.spans.span_set import compute_spans
 from cablespan.service.documents import default_robot_dict
 from cablespan.service.formats import RobotDocument
-from cablespan.service.http.models import SpansResponse, check_body, request_models
+from cablespan.service.http.models import SpansResponse
 from cablespan.service.http.openapi_export import openapi_text
+from cablespan.service.requests import check_body, request_models
 from cablespan.service.settings import default_settings
 
 REPO = Path(__file__).resolve().parents[1]

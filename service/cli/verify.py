@@ -316,7 +316,7 @@ def verify_request(args: argparse.Namespace) -> tuple[dict[str, Any], MeshSource
     else:
         body["devices"] = [parse_json(read_text(args.device, "--device"), str(args.device))]
         sources = MeshSources(directory_resolver(args.device.parent))
-    body |= {
+    options = {
         "method": args.method,
         "samples": args.samples,
         "mode": getattr(args, "mode", "span"),
@@ -337,6 +337,9 @@ def verify_request(args: argparse.Namespace) -> tuple[dict[str, Any], MeshSource
         "paving_resolution_m": args.paving_resolution_m,
         "paving_resolution_deg": args.paving_resolution_deg,
     }
+    # An option left out (None: --max-triangles without a value of its own is the
+    # server's cap) takes the request model's default, as over HTTP.
+    body |= {key: value for key, value in options.items() if value is not None}
     return body, sources
 
 

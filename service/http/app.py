@@ -28,7 +28,6 @@ from cablespan.service.http.middleware import (
     BodyLimitMiddleware,
     RequestIdMiddleware,
 )
-from cablespan.service.http.models import request_models
 from cablespan.service.http.openapi import install_openapi
 from cablespan.service.http.problems import install_handlers
 from cablespan.service.http.routes import (
@@ -47,6 +46,7 @@ from cablespan.service.limiter import TenantLimiter
 from cablespan.service.logs import configure_logging
 from cablespan.service.metrics import Metrics
 from cablespan.service.problems import problem
+from cablespan.service.requests import request_models
 from cablespan.service.settings import Settings, get_settings
 from cablespan.service.store import Store
 from fastapi import FastAPI, Request

@@ -11,8 +11,9 @@ from cablespan.service.formats import (
     RobotDocument,
     Workspace,
 )
-from cablespan.service.http.models import ProblemDetails, RequestModels
+from cablespan.service.http.models import ProblemDetails
 from cablespan.service.problems import PROBLEM_MEDIA_TYPE, problem_responses
+from cablespan.service.requests import RequestModels
 from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
 from pydantic import BaseModel

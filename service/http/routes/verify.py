@@ -1,6 +1,6 @@
 """``POST /v1/verify``: certified clearance between device links and cable spans.
 
-The body is JSON (`cablespan.service.http.models.VerifyRequest`), or ``multipart/form-data``
+The body is JSON (`cablespan.service.requests.VerifyRequest`), or ``multipart/form-data``
 with a field ``request`` holding that JSON and file fields that meshes reference
 by ``{"upload": "<field name>", "format": ..., "units": ...}``. Meshes in a JSON
 body are inline arrays or ``data_base64``; ``upload`` and ``file`` references are
