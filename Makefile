@@ -2,6 +2,8 @@
 #   make run    set up .venv, start the service on loopback, verify the stabilizer through the
 #               client (span, then exact mode), print the table, write the report and figures
 #   make test   set up .venv, lint, and run the test suite
+# `make test-fast` is the inner loop: the tests not marked slow, service or browser
+# (tests/README.md).
 # Setting up .venv ends with `cablespan warmup`: the numba kernels are compiled once, at
 # install time, not on the first call.
 PY ?= python3
@@ -11,7 +13,7 @@ STAMP := $(VENV)/.installed
 
 CHROMIUM := /usr/bin/chromium
 
-.PHONY: run test lint bench openapi clean lock wheel
+.PHONY: run test test-fast lint bench openapi clean lock wheel
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -38,6 +40,9 @@ $(CHROMIUM):
 
 test: lint $(CHROMIUM)
 	$(BIN)/python -m pytest
+
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -m "not slow and not service and not browser"
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_spans.py

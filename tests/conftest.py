@@ -1,12 +1,32 @@
-"""Test configuration: one deterministic hypothesis profile for the whole suite, and
-the service in local mode (``CABLESPAN_AUTH=off``, a temporary data directory) for
-every app built from the environment; tests of keys and tenants set their own."""
+"""Test configuration and the fixtures shared by several test modules.
+
+* One deterministic hypothesis profile for the whole suite.
+* The service in local mode (``CABLESPAN_AUTH=off``, a temporary data directory) for
+  every app built from the environment; tests of keys and tenants set their own.
+* Shared helpers (pure functions, constants, the live-server and browser drivers) live
+  in the package ``tests/support/`` and import as ``support.<module>``: pytest puts
+  ``tests/`` on ``sys.path`` (the default ``prepend`` import mode, ``tests/`` having no
+  ``__init__.py``). No test module imports another (tests/test_suite_layout.py).
+* Shared fixtures below, computed once per session: CoGiRo with its default workspace
+  and its spans, the shipped stabilizer (as a device and as the exact-mode scene),
+  the thin wedge of tests/support/thin_wedge.py, an in-process client of the app and
+  a real uvicorn server. Their values are read, never modified, by the tests.
+* Markers (``slow``, ``service``, ``browser``) are registered in pyproject.toml; see
+  tests/README.md for the fast inner loop.
+"""
+
+from __future__ import annotations
 
 import atexit
+import importlib.util
 import os
 import shutil
+import sys
 import tempfile
+from collections.abc import Iterator
+from pathlib import Path
 
+import pytest
 from hypothesis import settings
 
 _DATA_DIR = tempfile.mkdtemp(prefix="cablespan-test-data-")
@@ -16,3 +36,76 @@ os.environ.setdefault("CABLESPAN_DATA_DIR", _DATA_DIR)
 
 settings.register_profile("cablespan", derandomize=True, deadline=None, max_examples=60)
 settings.load_profile("cablespan")
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def load_example(name: str):
+    """The module examples/<name>.py (registered in sys.modules under its name)."""
+    if name in sys.modules:
+        return sys.modules[name]
+    spec = importlib.util.spec_from_file_location(name, REPO / "examples" / f"{name}.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="session")
+def cogiro_scene():
+    """(robot, workspace): CoGiRo and its default workspace (geometry/data/cogiro.json)."""
+    from support.scenes import cogiro
+
+    return cogiro()
+
+
+@pytest.fixture(scope="session")
+def cogiro_spans(cogiro_scene):
+    """CoGiRo's certified spans over its default workspace (the 8 cables)."""
+    from cablespan.geometry.spans.span_set import compute_spans
+
+    return compute_spans(*cogiro_scene)
+
+
+@pytest.fixture(scope="session")
+def stabilizer_device():
+    """The shipped stabilizer (examples/stabilizer.py) as a Device, shipped tessellation."""
+    return load_example("stabilizer").stabilizer_device()
+
+
+@pytest.fixture(scope="session")
+def stabilizer(cogiro_scene, cogiro_spans, stabilizer_device):
+    """(robot, workspace, spans, sweep): the stabilizer on CoGiRo, exact mode's scene."""
+    from cablespan.geometry.model.sweep import JointSweep
+
+    robot, ws = cogiro_scene
+    return robot, ws, cogiro_spans, JointSweep(stabilizer_device)
+
+
+@pytest.fixture(scope="session")
+def thin_wedge():
+    """The spans of tests/support/thin_wedge.py's one cable over ±2° of yaw."""
+    from support.thin_wedge import thin_wedge_spans
+
+    return thin_wedge_spans()
+
+
+@pytest.fixture(scope="session")
+def client():
+    """An in-process client of the app built from the environment (local mode)."""
+    from cablespan.service.app import app
+    from fastapi.testclient import TestClient
+
+    return TestClient(app)
+
+
+@pytest.fixture(scope="session")
+def live_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+    """Base URL of a real uvicorn server running the app, e.g. http://127.0.0.1:41234,
+    for local use: authentication off, a temporary data directory."""
+    from support.live_server import LiveServer
+
+    data_dir = tmp_path_factory.mktemp("live-server-data")
+    with LiveServer(env={"CABLESPAN_AUTH": "off", "CABLESPAN_DATA_DIR": str(data_dir)}) as url:
+        yield url

@@ -13,7 +13,7 @@ from cablespan.geometry.model.robot import Robot
 from cablespan.geometry.model.sweep import JointSweep
 from cablespan.geometry.model.workspace import Workspace
 from cablespan.geometry.spans.span_set import compute_spans
-from oracle import segment_mesh_distance
+from support.oracle import segment_mesh_distance
 
 ROBOT = Robot(
     name="fan",

@@ -17,8 +17,7 @@ import httpx
 import numpy as np
 import pytest
 from cablespan.service.http.models import SpansResponse, VerifyResponse
-from edge_cases import SMALL_ROBOT, SMALL_WORKSPACE, device
-from live_server import live_server_fixture  # noqa: F401  (provides `live_server`)
+from support.edge_cases import SMALL_ROBOT, SMALL_WORKSPACE, device
 
 REPO = Path(__file__).resolve().parents[1]
 CASPR = REPO / "tests" / "data" / "caspr"

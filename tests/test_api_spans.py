@@ -10,15 +10,12 @@ from importlib.metadata import version
 import httpx
 import numpy as np
 import pytest
-from cablespan.service.app import app
 from cablespan.service.cli import main
 from cablespan.service.http.models import SpansResponse
 from cablespan.service.problems import ERROR_TABLE, field_loc
-from live_server import live_server_fixture  # noqa: F401  (provides `live_server`)
 
 with warnings.catch_warnings():
     warnings.filterwarnings("ignore", message="Using `httpx` with `starlette.testclient`")
-    from fastapi.testclient import TestClient
 
 TINY_ROBOT = {
     "name": "tiny",
@@ -35,11 +32,6 @@ SMALL_WORKSPACE = {
     "position": {"min": [-0.5, -0.5, 1.5], "max": [0.5, 0.5, 2.0]},
     "orientation": {"min": [-5, -5, -5], "max": [5, 5, 5]},
 }
-
-
-@pytest.fixture(scope="module")
-def client() -> TestClient:
-    return TestClient(app)
 
 
 @pytest.fixture(scope="module")

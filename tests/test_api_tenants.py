@@ -12,7 +12,7 @@ from pathlib import Path
 
 import httpx
 import pytest
-from live_server import LiveServer
+from support.live_server import LiveServer
 
 REPO = Path(__file__).resolve().parents[1]
 CABLESPAN = Path(sys.executable).parent / "cablespan"

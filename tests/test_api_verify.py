@@ -18,14 +18,12 @@ from cablespan.geometry.model.robot import robot_from_dict
 from cablespan.geometry.model.sweep import JointSweep
 from cablespan.geometry.span_mode.search import VerifyOptions, verify_spans
 from cablespan.geometry.spans.span_set import compute_spans
-from cablespan.service.app import app
 from cablespan.service.cli import main
 from cablespan.service.documents import default_device_dict, default_device_mesh, default_robot_dict
 from cablespan.service.documents import resolve_workspace as default_workspace
 from cablespan.service.http.app import create_app
 from cablespan.service.http.models import VerifyResponse
 from cablespan.service.settings import Settings
-from live_server import live_server_fixture  # noqa: F401  (provides `live_server`)
 
 with warnings.catch_warnings():
     warnings.filterwarnings("ignore", message="Using `httpx` with `starlette.testclient`")
@@ -80,11 +78,6 @@ UPLOAD_FILES = {
     "cube_mesh": ("cube.stl", BOX_STL, "model/stl"),
 }
 ENTERED = {"1", "4", "5", "8"}
-
-
-@pytest.fixture(scope="module")
-def client() -> TestClient:
-    return TestClient(app)
 
 
 @pytest.fixture(scope="module")

@@ -17,7 +17,6 @@ import pytest
 from cablespan.geometry.options import VerifyOptions
 from cablespan.service.documents import SpansInput, VerifyInput
 from cablespan.service.usecases import verification_report
-from live_server import live_server_fixture  # noqa: F401  (provides `live_server`)
 
 import cablespan
 from cablespan.client import Client, RemoteInputError, Spans, device_document

@@ -9,7 +9,7 @@ import time
 import pytest
 from cablespan.geometry.errors import Cancelled
 from cablespan.service.report.html import embedded_json
-from live_server import LiveServer
+from support.live_server import LiveServer
 
 from cablespan.client import Client, device_document
 

@@ -10,7 +10,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from test_report import assert_not_blank, png_pixels
+from support.pixels import assert_not_blank, png_pixels
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -23,10 +23,8 @@ from cablespan.geometry.errors import InputError
 from cablespan.geometry.io.mesh_files import export_mesh, load_mesh, stl_triangle_count
 from cablespan.geometry.model.device import Device, DeviceLimits, Joint, device_from_dict, make_link
 from cablespan.geometry.model.robot import robot_from_dict
-from cablespan.geometry.model.workspace import workspace_from_dict
-from cablespan.geometry.spans.span_set import compute_spans
-from oracle import segment_mesh_distance
 from scipy.spatial.transform import Rotation
+from support.oracle import segment_mesh_distance
 
 ROOT = Path(__file__).resolve().parents[1]
 STABILIZER_DIR = ROOT / "geometry" / "data" / "stabilizer"
@@ -541,12 +539,6 @@ def test_stabilizer_tessellations_for_benchmarks(target):
         n = link.triangles.shape[0]
         assert abs(n - target) <= 0.02 * target
         assert link.convex
-
-
-@pytest.fixture(scope="module")
-def cogiro_spans():
-    data = json.loads((ROOT / "geometry" / "data" / "cogiro.json").read_text())
-    return compute_spans(robot_from_dict(data), workspace_from_dict(data["default_workspace"]))
 
 
 def arm_points(dev: Device, link: int, angles: np.ndarray) -> np.ndarray:

@@ -19,8 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
-from live_server import live_server_fixture  # noqa: F401  (provides `live_server`)
-from test_readme import DOCUMENTED_URL, FENCE, normalise, readme_files
+from support.readme import DOCUMENTED_URL, FENCE, normalise, readme_files
 
 REPO = Path(__file__).resolve().parents[1]
 DOCS = sorted((REPO / "docs").glob("*.md"))

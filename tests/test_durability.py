@@ -11,8 +11,8 @@ from pathlib import Path
 
 import httpx
 from cablespan.service.store import DATABASE_FILE
-from live_server import ForkingServer, LiveServer
-from test_api_store import DEMO_ROBOT, LONG_EXACT, Client, stabilizer_base64, stabilizer_upload
+from support.documents import DEMO_ROBOT, LONG_EXACT, Client, stabilizer_base64, stabilizer_upload
+from support.live_server import ForkingServer, LiveServer
 
 KILL_CYCLES = 50
 WRITERS = 4  # concurrent clients posting robots while the server is killed

@@ -13,7 +13,7 @@ import pytest
 import trimesh
 from cablespan.service.http.app import create_app
 from cablespan.service.settings import Settings, default_settings
-from edge_cases import FORMER_500S, SMALL_ROBOT, SMALL_WORKSPACE, TETRA, device
+from support.edge_cases import FORMER_500S, SMALL_ROBOT, SMALL_WORKSPACE, TETRA, device
 
 with warnings.catch_warnings():
     warnings.filterwarnings("ignore", message="Using `httpx` with `starlette.testclient`")

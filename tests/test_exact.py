@@ -13,92 +13,21 @@ import trimesh
 from cablespan.geometry.errors import Cancelled, InputError
 from cablespan.geometry.exact.search import ExactOptions, verify_exact
 from cablespan.geometry.kernels.distance import segment_mesh_closest
-from cablespan.geometry.model.device import Device, Joint, make_link
+from cablespan.geometry.model.device import Device
 from cablespan.geometry.model.euler import EulerConvention
 from cablespan.geometry.model.robot import Robot
 from cablespan.geometry.model.sweep import JointSweep
 from cablespan.geometry.model.workspace import Workspace
 from cablespan.geometry.spans.span_set import compute_spans
-from oracle import point_segment_distance, point_triangle_distance, segment_mesh_distance
-
-Z = np.array([0.0, 0.0, 1.0])
-
-
-def tf(xyz) -> np.ndarray:
-    out = np.eye(4)
-    out[:3, 3] = xyz
-    return out
-
-
-def fan_robot(radius: float = 0.005) -> Robot:
-    """One cable from the platform origin to a base anchor 5 m out and 10 m up."""
-    return Robot(
-        name="fan",
-        euler=EulerConvention("XYZ"),
-        names=("c",),
-        base_anchors=np.array([[5.0, 0.0, 10.0]]),
-        platform_anchors=np.zeros((1, 3)),
-        radii=np.array([radius]),
-    )
-
-
-def yaw_workspace(yaw_deg: float = 30.0, dx: float = 0.0) -> Workspace:
-    """Yaw only (A_i sweeps an arc of the plane z = 10); positions fixed or ±dx in x."""
-    a = np.deg2rad(yaw_deg)
-    return Workspace(
-        np.array([-dx, 0.0, 0.0]),
-        np.array([dx, 0.0, 0.0]),
-        np.array([0.0, 0.0, -a]),
-        np.array([0.0, 0.0, a]),
-    )
-
-
-def cube(size: float) -> trimesh.Trimesh:
-    return trimesh.creation.box(extents=(size, size, size))
-
-
-def fixed_device(name: str, mesh: trimesh.Trimesh, at) -> Device:
-    link = make_link(name, mesh.vertices, mesh.faces)
-    return Device("d", (link,), (Joint(f"j_{name}", "fixed", None, name, tf(at), Z, 0.0, 0.0),))
-
-
-def arm_device(hub, radius: float, size: float, lo: float, hi: float) -> Device:
-    """A cube of edge `size` at distance `radius` from a vertical axis through `hub`."""
-    mesh = cube(size)
-    mesh.apply_translation([radius, 0.0, 0.0])
-    link = make_link("arm", mesh.vertices, mesh.faces)
-    return Device("d", (link,), (Joint("q", "revolute", None, "arm", tf(hub), Z, lo, hi),))
-
-
-def cable_end(robot: Robot, i: int, position, angles) -> np.ndarray:
-    rot = robot.euler.matrices(np.asarray(angles, dtype=float)[None])[0]
-    return rot.T @ (robot.base_anchors[i] - np.asarray(position, dtype=float))
-
-
-def oracle_distance(robot: Robot, i: int, sweep, ell: int, position, angles, q) -> float:
-    """Independent: segment b_i → R(θ)ᵀ(a_i − p) against the link mesh at q (tests/oracle.py)."""
-    end = cable_end(robot, i, position, angles)
-    tfl = sweep.link_transforms(np.asarray(q, dtype=float)[None])[0, ell]
-    link = sweep.device.links[ell]
-    verts = link.vertices @ tfl[:3, :3].T + tfl[:3, 3]
-    return segment_mesh_distance(robot.platform_anchors[i], end, verts, link.triangles)
-
-
-def check_witness(robot, sweep, pair) -> float:
-    i = robot.names.index(pair.cable)
-    ell = [lk.name for lk in sweep.device.links].index(pair.link)
-    w = pair.witness
-    d = oracle_distance(robot, i, sweep, ell, w.position_m, w.angles_rad, w.config)
-    assert d == pytest.approx(w.distance_m, abs=1e-9)
-    assert w.distance_m == pytest.approx(pair.upper_m, abs=0.0)
-    # The nearest points are the distance apart, in both frames.
-    assert np.linalg.norm(w.cable_platform - w.link_platform) == pytest.approx(d, abs=1e-9)
-    rot = robot.euler.matrices(w.angles_rad[None])[0]
-    assert np.allclose(w.cable_base, w.position_m + rot @ w.cable_platform, atol=1e-12)
-    assert np.allclose(w.link_base, w.position_m + rot @ w.link_platform, atol=1e-12)
-    assert np.allclose(w.angles_deg, np.rad2deg(w.angles_rad))
-    return d
-
+from support.oracle import (
+    cable_end,
+    check_witness,
+    oracle_distance,
+    point_segment_distance,
+    point_triangle_distance,
+    segment_mesh_distance,
+)
+from support.scenes import arm_device, cube, fan_robot, fixed_device, yaw_workspace
 
 # ------------------------------------------------------------------ the bounds
 

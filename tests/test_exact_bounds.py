@@ -13,9 +13,6 @@
 
 from __future__ import annotations
 
-import json
-from importlib import resources
-
 import numpy as np
 import pytest
 import trimesh
@@ -27,23 +24,14 @@ from cablespan.geometry.kernels.distance import (
 )
 from cablespan.geometry.model.device import Device, Joint, make_link
 from cablespan.geometry.model.euler import EulerConvention
-from cablespan.geometry.model.robot import Robot, robot_from_dict
 from cablespan.geometry.model.sweep import JointSweep
-from cablespan.geometry.model.workspace import Workspace, workspace_from_dict
-from cablespan.geometry.span_mode.search import LinkGeometry
+from cablespan.geometry.model.workspace import Workspace
 from cablespan.geometry.spans.enclosure import subbox_frames, subbox_support
 from cablespan.geometry.spans.span_set import compute_spans
-from oracle import point_triangle_distance, segment_mesh_distance
 from scipy.spatial.transform import Rotation
-from test_exact import arm_device, check_witness, cube, tf
-
-SEQUENCES = ("XYZ", "ZYX", "zyx", "ZXZ", "xyx", "YZY")
-
-
-def scipy_ends(seq: str, anchor, p, th) -> np.ndarray:
-    """A = R(θ)ᵀ(a − p) with R from scipy (upper case intrinsic, lower extrinsic)."""
-    rot = Rotation.from_euler(seq, th).as_matrix()
-    return np.einsum("kji,kj->ki", rot, anchor - p)
+from support.oracle import check_witness, point_triangle_distance, scipy_ends, segment_mesh_distance
+from support.pair_search import pair_search
+from support.scenes import SEQUENCES, arm_device, cube, random_robot, tf
 
 
 @pytest.mark.parametrize("seq", SEQUENCES)
@@ -135,41 +123,6 @@ def test_segments_mesh_nearest_matches_oracle():
 
 
 # ------------------------------------------------------------- the stabilizer
-
-
-def cogiro():
-    data = json.loads(
-        resources.files("cablespan.geometry").joinpath("data/cogiro.json").read_text()
-    )
-    return robot_from_dict(data), workspace_from_dict(data["default_workspace"])
-
-
-@pytest.fixture(scope="module")
-def stabilizer():
-    import sys
-    from pathlib import Path
-
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "examples"))
-    from stabilizer import stabilizer_device
-
-    robot, ws = cogiro()
-    spans = compute_spans(robot, ws)
-    return robot, ws, spans, JointSweep(stabilizer_device())
-
-
-def pair_search(spans, sweep, cable: int, ell: int, clearance: bool = True) -> _PairSearch:
-    coeffs = sweep.motion_bounds(np.asarray(sweep.lower)[None], np.asarray(sweep.upper)[None])
-    return _PairSearch(
-        spans,
-        cable,
-        sweep,
-        ell,
-        LinkGeometry(sweep.device.links[ell]),
-        coeffs[0, ell],
-        float(spans.robot.radii[cable]),
-        0.0,
-        ExactOptions(clearance=clearance),
-    )
 
 
 def random_subboxes(search: _PairSearch, rng, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -311,19 +264,6 @@ def ring_device(hub, rng) -> Device:
     return Device("ring", (link,), (joint,))
 
 
-def random_robot(rng, seq: str) -> Robot:
-    """Two cables of radius 3 mm: base anchors about 6 m up, platform anchors within
-    0.4 m of the origin."""
-    return Robot(
-        name="r",
-        euler=EulerConvention(seq),
-        names=("c0", "c1"),
-        base_anchors=rng.uniform(-6, 6, (2, 3)) + np.array([0, 0, 6.0]),
-        platform_anchors=rng.uniform(-0.4, 0.4, (2, 3)),
-        radii=np.array([0.003, 0.003]),
-    )
-
-
 @pytest.mark.parametrize("seed", range(6))
 def test_random_scenes_tight_intervals_against_sampling(seed):
     """One revolute arm (convex), a two-joint chain (general motion bound) and a
@@ -377,7 +317,8 @@ def test_keyframed_device_against_dense_sampling():
     robot's cable: the general motion bound of a KeyframeSweep (no fixed axis)."""
     from cablespan.geometry.model.device import pose_matrix
     from cablespan.geometry.model.sweep import KeyframeSweep
-    from test_exact import fan_robot, fixed_device, oracle_distance, yaw_workspace
+    from support.oracle import oracle_distance
+    from support.scenes import fan_robot, fixed_device, yaw_workspace
 
     robot = fan_robot(radius=0.002)
     ws = yaw_workspace(20.0)

@@ -12,10 +12,9 @@ import numpy as np
 import pytest
 from cablespan.geometry.exact.search import ExactOptions, verify_exact
 from cablespan.geometry.spans.span_set import compute_spans
-from oracle import segment_mesh_distance
 from scipy.optimize import minimize
-from test_exact import check_witness
-from test_exact_bounds import pair_search, scipy_ends
+from support.oracle import check_witness, scipy_ends, segment_mesh_distance
+from support.pair_search import pair_search
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 from exact_scenes import chain_scene, keyframe_scene

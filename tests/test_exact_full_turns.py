@@ -15,10 +15,8 @@ from cablespan.geometry.model.robot import robot_from_dict
 from cablespan.geometry.model.sweep import JointSweep
 from cablespan.geometry.model.workspace import workspace_from_dict
 from cablespan.geometry.spans.span_set import compute_spans
-from oracle import segment_mesh_distance
 from scipy.optimize import minimize
-from test_exact import check_witness
-from test_exact_bounds import scipy_ends
+from support.oracle import check_witness, scipy_ends, segment_mesh_distance
 
 
 @pytest.fixture(scope="module")

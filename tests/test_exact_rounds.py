@@ -22,24 +22,8 @@ from cablespan.geometry.exact.search import (
 )
 from cablespan.geometry.kernels.distance import segments_tree_nearest
 from cablespan.geometry.model.device import make_link
-from cablespan.geometry.model.sweep import JointSweep
 from cablespan.geometry.span_mode.search import LinkGeometry, verify_spans
-from cablespan.geometry.spans.span_set import compute_spans
-from oracle import segment_mesh_distance
-from test_exact import check_witness
-from test_exact_bounds import cogiro, scipy_ends
-
-
-@pytest.fixture(scope="module")
-def stabilizer():
-    import sys
-    from pathlib import Path
-
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "examples"))
-    from stabilizer import stabilizer_device
-
-    robot, ws = cogiro()
-    return robot, ws, compute_spans(robot, ws), JointSweep(stabilizer_device())
+from support.oracle import check_witness, scipy_ends, segment_mesh_distance
 
 
 def test_tree_nearest_matches_the_oracle_on_every_subtree():

@@ -1,6 +1,6 @@
 """The local worker pool, with real worker processes (service.executor).
 
-Tasks are in tests/executor_tasks.py: the real exact engine on CoGiRo × the
+Tasks are in tests/support/executor_tasks.py: the real exact engine on CoGiRo × the
 stabilizer, and tasks that crash or hang their worker the way a native library can.
 """
 
@@ -25,7 +25,7 @@ from cablespan.service.executor import (
 )
 
 KINDS = {
-    name: f"executor_tasks:{name}"
+    name: f"support.executor_tasks:{name}"
     for name in ("exact", "echo", "nap", "segfault", "hang", "invalid", "shared")
 }
 # Clearance of every pair to 1 µm: tens of seconds, far longer than any test waits.

@@ -36,9 +36,9 @@ from pathlib import Path
 
 import httpx
 import tomllib
-from live_server import free_port
 from packaging.requirements import Requirement
 from packaging.utils import canonicalize_name
+from support.live_server import free_port
 
 REPO = Path(__file__).resolve().parents[1]
 DOCKERFILE = REPO / "Dockerfile"

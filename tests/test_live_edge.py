@@ -10,8 +10,8 @@ from collections.abc import Iterator
 import httpx
 import pytest
 from cablespan.service.problems import loc_field
-from edge_cases import FORMER_500S, device
-from live_server import LiveServer, live_server_fixture  # noqa: F401  (provides `live_server`)
+from support.edge_cases import FORMER_500S, device
+from support.live_server import LiveServer
 
 CAP = 4096
 

@@ -2,17 +2,11 @@
 
 from __future__ import annotations
 
-import json
-from importlib import resources
-
 import numpy as np
 import pytest
 from cablespan.geometry.errors import InputError
-from cablespan.geometry.model.robot import robot_from_dict
-from cablespan.geometry.model.workspace import workspace_from_dict
 from cablespan.geometry.spans.membership import _pack, points_in_spans, points_in_spans_numpy
 from cablespan.geometry.spans.polyhedron import span_polyhedron
-from cablespan.geometry.spans.span_set import compute_spans
 from cablespan.geometry.tolerances import DEFAULT
 from hypothesis import given
 from hypothesis import strategies as st
@@ -22,13 +16,8 @@ TOL = DEFAULT.membership_m
 
 
 @pytest.fixture(scope="module")
-def cogiro():
-    data = json.loads(
-        resources.files("cablespan.geometry").joinpath("data/cogiro.json").read_text()
-    )
-    robot = robot_from_dict(data)
-    workspace = workspace_from_dict(data["default_workspace"])
-    return robot, workspace, compute_spans(robot, workspace)
+def cogiro(cogiro_scene, cogiro_spans):
+    return (*cogiro_scene, cogiro_spans)
 
 
 def _all_three(points, polyhedra, tol=TOL):

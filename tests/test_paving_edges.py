@@ -20,8 +20,7 @@ import pytest
 from cablespan.geometry.model.primitives import box_mesh
 from cablespan.service.cli import main
 from cablespan.service.settings import Settings
-from live_server import live_server_fixture  # noqa: F401  (provides `live_server`)
-from oracle import segment_mesh_distance
+from support.oracle import segment_mesh_distance
 
 ROBOT = {
     "name": "fan",

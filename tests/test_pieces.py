@@ -20,12 +20,11 @@ from cablespan.geometry.model.sweep import JointSweep
 from cablespan.geometry.model.workspace import Workspace
 from cablespan.geometry.span_mode.search import LinkGeometry
 from cablespan.geometry.spans.span_set import compute_spans
-from oracle import segment_triangle_distance
 from scipy.optimize import minimize
 from scipy.spatial import ConvexHull, QhullError
 from scipy.spatial.transform import Rotation
-from test_exact import check_witness, tf
-from test_exact_bounds import SEQUENCES, random_robot, scipy_ends
+from support.oracle import check_witness, scipy_ends, segment_triangle_distance
+from support.scenes import SEQUENCES, random_robot, tf
 
 
 def _place(mesh: trimesh.Trimesh, rng, spread: float) -> trimesh.Trimesh:

@@ -12,7 +12,6 @@ matches the JSON (vertex counts and bounding boxes).
 
 from __future__ import annotations
 
-import io
 import json
 import math
 import re
@@ -20,7 +19,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from browser import open_page
 from cablespan.geometry.model.robot import robot_from_dict
 from cablespan.geometry.model.workspace import workspace_from_dict
 from cablespan.geometry.options import DeviceLimits, SweptOptions, VerifyOptions
@@ -36,8 +34,9 @@ from cablespan.service.documents import (
 from cablespan.service.report.figures import clearance_figure, spans_figure
 from cablespan.service.report.html import verification_page
 from cablespan.service.usecases import verification_report
-from matplotlib.image import imread
 from scipy.spatial.transform import Rotation
+from support.browser import open_page
+from support.pixels import assert_not_blank, png_pixels
 
 ROOT = Path(__file__).resolve().parents[1]
 ARTIFACTS = ROOT / "out" / "test-artifacts"
@@ -68,16 +67,6 @@ def embedded(text: str, element_id: str):
     m = re.search(rf'<script type="application/json" id="{element_id}">(.*?)</script>', text, re.S)
     assert m is not None, element_id
     return json.loads(m.group(1).replace("<\\/", "</"))
-
-
-def png_pixels(data: bytes) -> np.ndarray:
-    return imread(io.BytesIO(data), format="png")
-
-
-def assert_not_blank(pixels: np.ndarray) -> None:
-    rgb = pixels[..., :3].reshape(-1, 3)
-    assert float(rgb.std(axis=0).max()) > 0.05
-    assert np.unique(np.round(rgb * 255).astype(int), axis=0).shape[0] > 50
 
 
 def test_report_holds_the_eight_spans_every_link_and_every_witness(inputs, exact_page) -> None:

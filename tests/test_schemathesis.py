@@ -39,7 +39,6 @@ import pytest
 import schemathesis
 from cablespan.service.http.app import ROUTERS, create_app
 from cablespan.service.settings import Settings
-from edge_cases import SMALL_ROBOT, SMALL_WORKSPACE, device
 from hypothesis import HealthCheck, given
 from hypothesis import settings as hypothesis_settings
 from hypothesis import strategies as st
@@ -53,6 +52,7 @@ from schemathesis.specs.openapi.checks import (
     response_schema_conformance,
     status_code_conformance,
 )
+from support.edge_cases import SMALL_ROBOT, SMALL_WORKSPACE, device
 
 warnings.filterwarnings("ignore", message="Using `httpx` with `starlette.testclient`")
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import httpx
 import pytest
-from live_server import LiveServer
+from support.live_server import LiveServer
 
 from cablespan import geometry
 

@@ -17,14 +17,9 @@ from cablespan.geometry.spans.span_set import compute_spans
 from hypothesis import assume, given
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
-from test_polyhedron import assert_same_planes, assert_well_formed, box_corners, hull_planes
+from support.polyhedra import assert_same_planes, assert_well_formed, box_corners, hull_planes
 
 COGIRO = json.loads(resources.files("cablespan.geometry").joinpath("data/cogiro.json").read_text())
-
-
-@pytest.fixture(scope="module")
-def cogiro_spans():
-    return compute_spans(robot_from_dict(COGIRO), workspace_from_dict(COGIRO["default_workspace"]))
 
 
 def test_cogiro_regression_values(cogiro_spans):

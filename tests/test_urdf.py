@@ -18,8 +18,9 @@ from cablespan.geometry.model.robot import Robot
 from cablespan.geometry.model.sweep import JointSweep
 from cablespan.geometry.model.workspace import Workspace
 from cablespan.geometry.spans.span_set import compute_spans
-from oracle import segment_mesh_distance
 from scipy.spatial import ConvexHull
+from support.frames import hom, rot_x, rot_y, rot_z, rpy
+from support.oracle import segment_mesh_distance
 
 # The upper-arm mesh is written in millimetres; the URDF scales it by 0.001.
 UPPER_MM = trimesh.creation.box(extents=(40.0, 40.0, 300.0))
@@ -109,33 +110,6 @@ def arm() -> Device:
 
 
 # ----------------------------------------------------------- hand-written FK
-
-
-def rot_x(a):
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
-
-
-def rot_y(a):
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
-
-
-def rot_z(a):
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
-
-
-def hom(rot=None, xyz=(0, 0, 0)):
-    out = np.eye(4)
-    out[:3, :3] = np.eye(3) if rot is None else rot
-    out[:3, 3] = xyz
-    return out
-
-
-def rpy(r, p, y):
-    # URDF: fixed-axis roll about x, then pitch about y, then yaw about z.
-    return rot_z(y) @ rot_y(p) @ rot_x(r)
 
 
 def hand_fk(shoulder, elbow, finger):

@@ -20,9 +20,9 @@ import numpy as np
 import pytest
 import trimesh
 from cablespan.service.cli import main
-from oracle import segment_mesh_distance
 from scipy.spatial.transform import Rotation
-from test_urdf import hom, rot_x, rot_y, rpy
+from support.frames import hom, rot_x, rot_y, rpy
+from support.oracle import segment_mesh_distance
 
 SPEC = importlib.util.find_spec("robot_properties_fingers")  # not imported: it needs pin
 assert SPEC is not None, "robot_properties_fingers is not installed: run `make .venv/.installed`"

@@ -13,9 +13,9 @@ from cablespan.geometry.model.device import Device, Joint, make_link
 from cablespan.geometry.model.sweep import JointSweep, KeyframeSweep
 from cablespan.geometry.span_mode.search import VerifyOptions, verify
 from cablespan.geometry.spans.polyhedron import span_polyhedron
-from oracle import polyhedron_mesh_distance
 from scipy.spatial import ConvexHull
 from scipy.spatial.transform import Rotation
+from support.oracle import polyhedron_mesh_distance
 
 TOL = 1e-3
 Z = np.array([0.0, 0.0, 1.0])

@@ -14,7 +14,7 @@ from cablespan.geometry.model.sweep import JointSweep
 from cablespan.geometry.model.workspace import Workspace
 from cablespan.geometry.span_mode.search import VerifyOptions, verify_spans
 from cablespan.geometry.spans.span_set import compute_spans
-from oracle import point_triangle_distance
+from support.oracle import point_triangle_distance
 
 Z = np.array([0.0, 0.0, 1.0])
 

@@ -13,11 +13,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
-from oracle import point_triangle_distance, polyhedron_mesh_distance
 from scipy.optimize import minimize
 from scipy.spatial import ConvexHull
 from scipy.spatial.transform import Rotation
-from test_verify_holes import device, spans, true_distance, u_bracket  # noqa: F401 (fixture)
+from support.oracle import point_triangle_distance, polyhedron_mesh_distance
+from support.thin_wedge import device, true_distance, u_bracket
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 import cablespan.geometry.span_mode.search as verify_module
@@ -37,6 +37,11 @@ from cablespan.geometry.span_mode.search import (
 from cablespan.geometry.spans.polyhedron import span_polyhedron
 from cablespan.geometry.spans.span_set import compute_spans
 from exact_scenes import chain_scene
+
+
+@pytest.fixture(scope="module")
+def spans(thin_wedge):
+    return thin_wedge
 
 
 def l_bracket():
@@ -97,7 +102,7 @@ def test_hull_bounds_bracket_the_distance_at_random_placements():
 
 
 @pytest.mark.parametrize("prepass", [False, True])
-def test_a_span_through_the_gap_of_a_u_needs_the_mesh(spans, prepass, monkeypatch):  # noqa: F811
+def test_a_span_through_the_gap_of_a_u_needs_the_mesh(spans, prepass, monkeypatch):
     """The span crosses the slot of a U: the hull holds part of it, so only the mesh
     (docs/math.md §8) proves the pair clear. Span mode and the pre-pass within its
     mesh budget do; with the budget spent (a link too big for it) the pre-pass

@@ -9,6 +9,9 @@ plain numpy, vectorised over the leading axis.
 from __future__ import annotations
 
 import numpy as np
+import pytest
+from cablespan.geometry.model.robot import Robot
+from scipy.spatial.transform import Rotation
 
 
 def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -134,3 +137,39 @@ def segment_mesh_distance(
     """Distance between one segment (a cable) and a triangle mesh."""
     a, b, c = (vertices[triangles[:, k]] for k in range(3))
     return float(segment_triangle_distance(p0[None], p1[None], a, b, c).min())
+
+
+def cable_end(robot: Robot, i: int, position, angles) -> np.ndarray:
+    rot = robot.euler.matrices(np.asarray(angles, dtype=float)[None])[0]
+    return rot.T @ (robot.base_anchors[i] - np.asarray(position, dtype=float))
+
+
+def oracle_distance(robot: Robot, i: int, sweep, ell: int, position, angles, q) -> float:
+    """Independent: segment b_i → R(θ)ᵀ(a_i − p) against the link mesh at q (tests/oracle.py)."""
+    end = cable_end(robot, i, position, angles)
+    tfl = sweep.link_transforms(np.asarray(q, dtype=float)[None])[0, ell]
+    link = sweep.device.links[ell]
+    verts = link.vertices @ tfl[:3, :3].T + tfl[:3, 3]
+    return segment_mesh_distance(robot.platform_anchors[i], end, verts, link.triangles)
+
+
+def check_witness(robot, sweep, pair) -> float:
+    i = robot.names.index(pair.cable)
+    ell = [lk.name for lk in sweep.device.links].index(pair.link)
+    w = pair.witness
+    d = oracle_distance(robot, i, sweep, ell, w.position_m, w.angles_rad, w.config)
+    assert d == pytest.approx(w.distance_m, abs=1e-9)
+    assert w.distance_m == pytest.approx(pair.upper_m, abs=0.0)
+    # The nearest points are the distance apart, in both frames.
+    assert np.linalg.norm(w.cable_platform - w.link_platform) == pytest.approx(d, abs=1e-9)
+    rot = robot.euler.matrices(w.angles_rad[None])[0]
+    assert np.allclose(w.cable_base, w.position_m + rot @ w.cable_platform, atol=1e-12)
+    assert np.allclose(w.link_base, w.position_m + rot @ w.link_platform, atol=1e-12)
+    assert np.allclose(w.angles_deg, np.rad2deg(w.angles_rad))
+    return d
+
+
+def scipy_ends(seq: str, anchor, p, th) -> np.ndarray:
+    """A = R(θ)ᵀ(a − p) with R from scipy (upper case intrinsic, lower extrinsic)."""
+    rot = Rotation.from_euler(seq, th).as_matrix()
+    return np.einsum("kji,kj->ki", rot, anchor - p)
