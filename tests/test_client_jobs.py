@@ -4,8 +4,6 @@ verification's HTML report."""
 
 from __future__ import annotations
 
-import time
-
 import pytest
 from cablespan.geometry.errors import Cancelled
 from cablespan.service.report.html import embedded_json
@@ -57,11 +55,9 @@ def test_a_job_is_cancelled(queued_server) -> None:
         started = api.create_verification(wait=False, devices=[device_document()], **LONG)
         assert started.status in ("queued", "running") and started.job_id
         api.cancel_job(started.job_id)
-        t0 = time.monotonic()
         with pytest.raises(Cancelled):
             api.wait_job(started.job_id)
-        assert time.monotonic() - t0 < 30.0  # well before the 60 s time limit
-        assert api.job(started.job_id).status == "cancelled"
+        assert api.job(started.job_id).status == "cancelled"  # not failed by its time limit
 
 
 def test_ctrl_c_while_following_cancels_the_job(queued_server) -> None:

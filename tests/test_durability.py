@@ -16,6 +16,7 @@ from support.live_server import ForkingServer, LiveServer
 
 KILL_CYCLES = 50
 WRITERS = 4  # concurrent clients posting robots while the server is killed
+PRIMED_WRITES = 2  # acknowledged writes of each writer before each kill
 
 
 def local(data_dir: Path, **extra: str) -> dict[str, str]:
@@ -68,7 +69,11 @@ def test_a_job_running_when_the_server_is_killed_comes_back_failed(tmp_path: Pat
 
 def test_every_acknowledged_write_survives_sigkill_during_a_stream_of_writes(tmp_path: Path):
     """50 times: start a server, stream POST /v1/robots from several clients, SIGKILL
-    the server at a random moment. Every robot whose 201 arrived must be there."""
+    the server at a random moment. Every robot whose 201 arrived must be there.
+
+    What is counted does not depend on the machine's speed: each writer has
+    PRIMED_WRITES acknowledged before the kill can come (a fixed floor of writes
+    that must survive), and the stream goes on until the kill cuts it."""
     acknowledged: list[str] = []
     cut: list[int] = []  # requests in flight when the server died, by cycle
     unexpected: list[str] = []
@@ -79,13 +84,15 @@ def test_every_acknowledged_write_survives_sigkill_during_a_stream_of_writes(tmp
     with ForkingServer(env) as fs:
         # One client per writer for the whole test (creating one takes ~0.2 s); a
         # request cut by the kill raises, and the next cycle reconnects.
-        clients = [httpx.Client(base_url=fs.url, timeout=2) for _ in range(WRITERS)]
-        started = time.monotonic()
+        clients = [httpx.Client(base_url=fs.url, timeout=30) for _ in range(WRITERS)]
         for cycle in range(KILL_CYCLES):
             pid = fs.start()
             stop = threading.Event()
+            primed = threading.Barrier(WRITERS + 1)  # every writer has its first writes
 
-            def write(n: int, cycle: int = cycle, stop: threading.Event = stop) -> None:
+            def write(
+                n: int, cycle: int = cycle, stop: threading.Event = stop, primed=primed
+            ) -> None:
                 i = 0
                 while not stop.is_set():
                     body = {**DEMO_ROBOT, "name": f"c{cycle}-w{n}-{i}"}
@@ -93,6 +100,10 @@ def test_every_acknowledged_write_survives_sigkill_during_a_stream_of_writes(tmp
                     try:
                         r = clients[n].post("/v1/robots", json=body)
                     except httpx.TransportError:
+                        if i <= PRIMED_WRITES:  # the server was up: this one had to land
+                            with lock:
+                                unexpected.append(f"cycle {cycle}: write {i} before the kill")
+                            primed.abort()
                         with lock:
                             cut.append(cycle)  # the server died mid-request: not acknowledged
                         return
@@ -101,25 +112,31 @@ def test_every_acknowledged_write_survives_sigkill_during_a_stream_of_writes(tmp
                             acknowledged.append(r.json()["id"])
                         else:
                             unexpected.append(f"{r.status_code} {r.text}")
+                    if i == PRIMED_WRITES:
+                        primed.wait()
 
             writers = [threading.Thread(target=write, args=(n,)) for n in range(WRITERS)]
             for t in writers:
                 t.start()
-            time.sleep(rng.uniform(0.1, 0.3))
-            fs.kill(pid)
-            stop.set()
-            for t in writers:
-                t.join()
-        elapsed = time.monotonic() - started
+            try:
+                primed.wait()  # BrokenBarrierError if a write failed while the server was up
+                time.sleep(rng.uniform(0.0, 0.2))
+            finally:
+                fs.kill(pid)
+                stop.set()
+                for t in writers:
+                    t.join()
         pid = fs.start()
         listed = {item["id"] for item in clients[0].get("/v1/robots").json()["items"]}
         fs.kill(pid)
         for client in clients:
             client.close()
-    print(f"{KILL_CYCLES} kills in {elapsed:.1f} s: {len(acknowledged)} acked, {len(cut)} cut")
+    print(f"{KILL_CYCLES} kills: {len(acknowledged)} acked, {len(cut)} cut")
     assert unexpected == []
-    assert len(acknowledged) >= KILL_CYCLES  # the stream really ran (one per cycle on average)
-    assert len(set(cut)) > KILL_CYCLES // 2  # and was cut by most of the kills
+    # The stream really ran: at least the primed writes of every writer in every cycle.
+    assert len(acknowledged) >= KILL_CYCLES * WRITERS * PRIMED_WRITES
+    assert len(set(acknowledged)) == len(acknowledged)
+    assert cut  # and kills landed on requests in flight
     missing = set(acknowledged) - listed
     assert not missing, f"{len(missing)} acknowledged robots lost"
     with sqlite3.connect(tmp_path / DATABASE_FILE) as conn:

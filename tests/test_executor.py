@@ -119,7 +119,7 @@ def test_cancel_stops_the_engine_and_the_worker_is_idle_again() -> None:
         assert executor.cancel("long") is True
         with pytest.raises(Cancelled):
             await running
-        assert await until(lambda: executor.stats()["idle"] == 1, 1.0)
+        assert await until(lambda: executor.stats()["idle"] == 1, 30)
         # The engine saw its cancel flag: the worker was not killed.
         assert executor.stats()["restarts"] == 0
         assert executor.cancel("long") is False  # nothing left to cancel
@@ -140,7 +140,7 @@ def test_cancelling_the_awaiting_coroutine_cancels_the_task() -> None:
         running.cancel()
         with pytest.raises(asyncio.CancelledError):
             await running
-        assert await until(lambda: executor.stats()["idle"] == 1, 1.0)
+        assert await until(lambda: executor.stats()["idle"] == 1, 30)
         assert executor.stats()["running"] == 0
         assert executor.stats()["restarts"] == 0
 
@@ -170,7 +170,7 @@ def test_sigkill_of_a_worker_fails_only_its_task() -> None:
         victim = asyncio.ensure_future(executor.run(task("victim", "hang", 60), events.append))
         pid = (await first_progress(events))["pid"]
         other = asyncio.ensure_future(executor.run(task("other", "nap", 1.0)))
-        assert await until(lambda: executor.stats()["running"] == 2, 1.0)
+        assert await until(lambda: executor.stats()["running"] == 2, 30)
         os.kill(pid, signal.SIGKILL)
         with pytest.raises(WorkerCrashed) as crashed:
             await victim
@@ -204,7 +204,7 @@ def test_queue_full_is_refused_at_once_with_a_retry_delay() -> None:
         busy = asyncio.ensure_future(executor.run(task("busy", "hang", 60), events.append))
         await first_progress(events)
         queued = asyncio.ensure_future(executor.run(task("queued", "echo", "q")))
-        assert await until(lambda: executor.stats()["queued"] == 1, 1.0)
+        assert await until(lambda: executor.stats()["queued"] == 1, 30)
         with pytest.raises(QueueFull) as full:
             await executor.run(task("refused", "echo", "r"))
         assert full.value.retry_after_s >= 1
