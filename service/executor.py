@@ -49,6 +49,7 @@ import dataclasses
 import importlib
 import math
 import multiprocessing
+import multiprocessing.util  # its exit handler joins children: registered before ours
 import os
 import pickle
 import signal
@@ -379,6 +380,7 @@ def _kill_leftover_workers() -> None:
     executors that were never closed (so a crashed test or a forgotten aclose cannot
     hang the exit)."""
     for executor in list(_LIVE):
+        executor._closed = True  # the workers killed here get no replacement
         executor._kill_all()
 
 

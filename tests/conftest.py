@@ -109,3 +109,10 @@ def live_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     data_dir = tmp_path_factory.mktemp("live-server-data")
     with LiveServer(env={"CABLESPAN_AUTH": "off", "CABLESPAN_DATA_DIR": str(data_dir)}) as url:
         yield url
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """A test that uses the real uvicorn server (`live_server`) is a service test."""
+    for item in items:
+        if "live_server" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.service)
