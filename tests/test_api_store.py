@@ -30,6 +30,8 @@ from support.documents import (
 )
 from support.live_server import LiveServer
 
+pytestmark = pytest.mark.service
+
 REPO = Path(__file__).resolve().parents[1]
 CASPR = REPO / "tests" / "data" / "caspr"
 

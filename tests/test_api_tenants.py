@@ -14,6 +14,8 @@ import httpx
 import pytest
 from support.live_server import LiveServer
 
+pytestmark = pytest.mark.service
+
 REPO = Path(__file__).resolve().parents[1]
 CABLESPAN = Path(sys.executable).parent / "cablespan"
 SAMPLED = {"method": "sampled", "samples": 2}

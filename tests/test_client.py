@@ -21,6 +21,8 @@ from cablespan.service.usecases import verification_report
 import cablespan
 from cablespan.client import Client, RemoteInputError, Spans, device_document
 
+pytestmark = pytest.mark.service
+
 
 def test_public_package_exports_what_it_lists() -> None:
     assert "compute_spans" in cablespan.__all__ and "Client" in cablespan.__all__

@@ -11,6 +11,8 @@ from support.live_server import LiveServer
 
 from cablespan.client import Client, device_document
 
+pytestmark = pytest.mark.service
+
 
 @pytest.fixture(scope="module")
 def queued_server(tmp_path_factory):

@@ -10,9 +10,12 @@ import time
 from pathlib import Path
 
 import httpx
+import pytest
 from cablespan.service.store import DATABASE_FILE
 from support.documents import DEMO_ROBOT, LONG_EXACT, Client, stabilizer_base64, stabilizer_upload
 from support.live_server import ForkingServer, LiveServer
+
+pytestmark = [pytest.mark.service, pytest.mark.slow]
 
 KILL_CYCLES = 50
 WRITERS = 4  # concurrent clients posting robots while the server is killed

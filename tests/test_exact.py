@@ -396,6 +396,7 @@ def test_cli_exact_table_and_option_errors(capsys):
     assert "--exact-workers: runs locally only" in capsys.readouterr().err
 
 
+@pytest.mark.service
 def test_cli_exact_workers_give_the_one_worker_results(capsys):
     """--exact-workers 2: the pairs in two forked processes, the same JSON results."""
     from cablespan.service.cli import main

@@ -111,6 +111,7 @@ def sampled_soundness(robot, ws, sweep, pairs, m: int, seed: int) -> None:
             assert d >= pair.lower_m
 
 
+@pytest.mark.service
 @pytest.mark.parametrize("clearance", [True, False])
 def test_two_workers_give_the_serial_verdicts_and_bounds(stabilizer, clearance):
     """Clearance (decide, then refine) and plain decisions (span-clear pairs keep span
@@ -136,6 +137,7 @@ def test_two_workers_give_the_serial_verdicts_and_bounds(stabilizer, clearance):
         sampled_soundness(robot, ws, sweep, both.pairs[::3], 100, 12)
 
 
+@pytest.mark.service
 def test_a_search_resumes_in_either_worker_as_if_never_stopped(stabilizer):
     """The workers keep each pair's search; a pair resumed in its own worker (no open
     nodes sent) or in the other one (its open nodes travel; the search it left
@@ -182,6 +184,7 @@ def test_a_search_resumes_in_either_worker_as_if_never_stopped(stabilizer):
         pool.close()
 
 
+@pytest.mark.service
 def test_workers_take_the_pairs_longest_last_time_first(stabilizer):
     """Each call remembers the nodes of every pair's rounds; the workers of the next
     call take the rounds in that order, most nodes first (pairs not seen before
@@ -203,6 +206,7 @@ def test_workers_take_the_pairs_longest_last_time_first(stabilizer):
         same_result(a, b)
 
 
+@pytest.mark.service
 def test_two_workers_share_a_short_time_limit_soundly(stabilizer):
     """A time limit far too short to close the intervals to 1 µm: every pair's share
     runs out and is resumed, pass after pass, by either worker; whatever the cut,
@@ -222,6 +226,7 @@ def test_two_workers_share_a_short_time_limit_soundly(stabilizer):
     sampled_soundness(robot, ws, sweep, res.pairs[1::4], 40, 13)
 
 
+@pytest.mark.service
 def test_two_threads_running_workers_each_get_their_own_results(stabilizer):
     """Each call forks its workers from its own runner: two threads, each running a
     different exact verification on two workers at once, get the serial results."""
@@ -249,6 +254,7 @@ def test_two_threads_running_workers_each_get_their_own_results(stabilizer):
                 same_result(a, b)
 
 
+@pytest.mark.service
 def test_cancel_stops_the_workers(stabilizer):
     """Cancelling a run on two workers raises `Cancelled` and leaves no worker behind."""
     _, _, spans, sweep = stabilizer

@@ -24,6 +24,8 @@ from cablespan.service.executor import (
     WorkerCrashed,
 )
 
+pytestmark = pytest.mark.service
+
 KINDS = {
     name: f"support.executor_tasks:{name}"
     for name in ("exact", "echo", "nap", "segfault", "hang", "invalid", "shared")

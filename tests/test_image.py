@@ -35,10 +35,13 @@ import zipfile
 from pathlib import Path
 
 import httpx
+import pytest
 import tomllib
 from packaging.requirements import Requirement
 from packaging.utils import canonicalize_name
 from support.live_server import free_port
+
+pytestmark = [pytest.mark.service, pytest.mark.slow]
 
 REPO = Path(__file__).resolve().parents[1]
 DOCKERFILE = REPO / "Dockerfile"

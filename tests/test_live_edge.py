@@ -13,6 +13,8 @@ from cablespan.service.problems import loc_field
 from support.edge_cases import FORMER_500S, device
 from support.live_server import LiveServer
 
+pytestmark = pytest.mark.service
+
 CAP = 4096
 
 

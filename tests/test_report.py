@@ -166,6 +166,7 @@ def test_clearance_png_has_a_bar_per_pair(exact_page) -> None:
     assert png_pixels(clearance_figure(half)).shape[0] < pixels.shape[0]
 
 
+@pytest.mark.browser
 def test_report_in_a_real_chromium(inputs, exact_page) -> None:
     robot, workspace, entry = inputs
     path, text, report = exact_page

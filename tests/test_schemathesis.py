@@ -54,6 +54,8 @@ from schemathesis.specs.openapi.checks import (
 )
 from support.edge_cases import SMALL_ROBOT, SMALL_WORKSPACE, device
 
+pytestmark = pytest.mark.service
+
 warnings.filterwarnings("ignore", message="Using `httpx` with `starlette.testclient`")
 
 CASPR = Path(__file__).resolve().parent / "data" / "caspr"

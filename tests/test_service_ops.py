@@ -19,6 +19,8 @@ from support.live_server import LiveServer
 
 from cablespan import geometry
 
+pytestmark = pytest.mark.service
+
 STABILIZER = Path(geometry.__file__).parent / "data" / "stabilizer"
 
 

@@ -53,7 +53,7 @@ def test_the_check_sees_every_kind_of_import_of_a_test_module(tmp_path: Path):
         encoding="utf-8",
     )
     names = [name for _, name in imported_modules(sample) if is_test_module(name)]
-    assert names == ["test_a", "test_b", "tests.test_c", "test_d", "conftest"]
+    assert sorted(names) == ["conftest", "test_a", "test_b", "test_d", "tests.test_c"]
 
 
 def test_helpers_live_in_support_not_beside_the_tests():
