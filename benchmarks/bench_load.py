@@ -33,8 +33,8 @@ import httpx
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tests"))
-from live_server import LiveServer  # noqa: E402
-from test_service_ops import stabilizer as stabilizer_document  # noqa: E402
+from support.documents import stabilizer as stabilizer_document  # noqa: E402
+from support.live_server import LiveServer  # noqa: E402
 
 BASELINE_COMMIT = "e478e3b"
 RESULTS = REPO / "benchmarks" / "results" / "load.json"

@@ -164,7 +164,7 @@ def test_retry_after_on_429_is_honoured(tmp_path) -> None:
     until it goes through, and gives up with an ApiError when it may not retry."""
     import threading
 
-    from live_server import LiveServer
+    from support.live_server import LiveServer
 
     from cablespan.client import ApiError
 

@@ -5,7 +5,6 @@ cancelled when the client hangs up, and 503 + Retry-After when the queue is full
 
 from __future__ import annotations
 
-import base64
 import json
 import re
 import socket
@@ -15,6 +14,7 @@ from pathlib import Path
 
 import httpx
 import pytest
+from support.documents import stabilizer
 from support.live_server import LiveServer
 
 from cablespan import geometry
@@ -22,19 +22,6 @@ from cablespan import geometry
 pytestmark = pytest.mark.service
 
 STABILIZER = Path(geometry.__file__).parent / "data" / "stabilizer"
-
-
-def stabilizer() -> dict:
-    """The shipped stabilizer as a JSON device document with base64 meshes."""
-    device = json.loads((STABILIZER / "device.json").read_text())
-    for link in device["links"]:
-        data = (STABILIZER / link["mesh"]["file"]).read_bytes()
-        link["mesh"] = {
-            "data_base64": base64.b64encode(data).decode(),
-            "format": "stl",
-            "units": "mm",
-        }
-    return device
 
 
 # Exact clearance of every pair to 1 µm: far longer than any test waits for it.

@@ -101,3 +101,12 @@ def test_the_speed_markers_are_registered_and_every_used_marker_is(pytestconfig)
     used = set().union(*(used_markers(p) for p in TEST_MODULES))
     assert {"slow", "service", "browser"} <= used
     assert used - BUILT_IN_MARKS <= registered
+
+
+@pytest.mark.parametrize("path", TEST_MODULES + SUPPORT_MODULES, ids=lambda p: p.name)
+def test_helpers_are_imported_from_the_support_package(path: Path):
+    """`from oracle import ...` would find nothing once the helper moved (or, worse, an
+    unrelated installed module of that name): helpers import as `support.<module>`."""
+    helpers = {p.stem for p in SUPPORT_MODULES} - {"__init__"}
+    wrong = [(line, name) for line, name in imported_modules(path) if name in helpers]
+    assert wrong == [], f"{path.name} imports helpers by a bare name: {wrong}"

@@ -4,6 +4,7 @@ request, and an httpx client for one tenant."""
 
 from __future__ import annotations
 
+import base64
 import json
 import time
 from pathlib import Path
@@ -107,3 +108,16 @@ LONG_EXACT = {  # exact-mode clearance to 1 µm on every pair: tens of seconds o
     "exact_max_nodes": 200_000,
     "time_limit_s": 120,
 }
+
+
+def stabilizer() -> dict:
+    """The shipped stabilizer as a JSON device document with base64 meshes."""
+    device = json.loads((STABILIZER / "device.json").read_text())
+    for link in device["links"]:
+        data = (STABILIZER / link["mesh"]["file"]).read_bytes()
+        link["mesh"] = {
+            "data_base64": base64.b64encode(data).decode(),
+            "format": "stl",
+            "units": "mm",
+        }
+    return device

@@ -2,11 +2,8 @@
 
 The server runs ``uvicorn cablespan.service.app:app`` in a subprocess on 127.0.0.1 and a free
 port, is ready once ``GET /healthz`` answers 200, and is stopped at the end of the
-test session. Use it from a test module with::
-
-    from live_server import live_server_fixture  # noqa: F401  (provides `live_server`)
-
-or, outside pytest, ``with LiveServer(env={...}) as url: ...``. The session server
+test session. Tests take the `live_server` fixture of tests/conftest.py; outside
+pytest, ``with LiveServer(env={...}) as url: ...``. The session server
 runs with authentication off (``CABLESPAN_AUTH=off``, local use) on a temporary data
 directory; tests of keys and tenants start their own with ``env``.
 
@@ -25,11 +22,10 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Mapping
 from pathlib import Path
 
 import httpx
-import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 STARTUP_TIMEOUT_S = 30.0
@@ -215,15 +211,6 @@ def _fork_supervisor(app_path: str) -> None:
     for pid in children:
         os.kill(pid, signal.SIGKILL)
         os.waitpid(pid, 0)
-
-
-@pytest.fixture(scope="session", name="live_server")
-def live_server_fixture(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
-    """Base URL of a real uvicorn server running the app, e.g. http://127.0.0.1:41234,
-    for local use: authentication off, a temporary data directory."""
-    data_dir = tmp_path_factory.mktemp("live-server-data")
-    with LiveServer(env={"CABLESPAN_AUTH": "off", "CABLESPAN_DATA_DIR": str(data_dir)}) as url:
-        yield url
 
 
 if __name__ == "__main__" and sys.argv[1:2] == ["--fork-supervisor"]:
