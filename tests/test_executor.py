@@ -291,3 +291,34 @@ def test_shared_values_mirror_matches_the_worker_store():
         mirror.use(new, keys)
         assert worker.use(new, keys) == {key: key * 10 for key in keys}
         assert list(worker._values) == list(mirror._values)
+
+
+NEVER_CLOSED = """
+import asyncio, threading
+from cablespan.service.executor import LocalProcessExecutor
+
+ready = threading.Event()
+
+async def main():
+    executor = LocalProcessExecutor(1)
+    await executor.start()
+    assert await executor.wait_ready(300)
+    ready.set()
+    await asyncio.Event().wait()  # never closed: a lifespan nobody ends
+
+threading.Thread(target=lambda: asyncio.run(main()), daemon=True).start()
+assert ready.wait(300)
+print("exiting", flush=True)
+"""
+
+
+def test_an_executor_never_closed_does_not_hang_the_interpreters_exit() -> None:
+    """Its workers are killed at exit before multiprocessing joins its children (as
+    when pytest --collect-only imports a module whose app starts its lifespan)."""
+    import subprocess
+    import sys
+
+    done = subprocess.run(
+        [sys.executable, "-c", NEVER_CLOSED], capture_output=True, text=True, timeout=600
+    )
+    assert (done.returncode, done.stdout) == (0, "exiting\n"), done.stderr
