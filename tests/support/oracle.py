@@ -3,7 +3,10 @@
 Nothing here imports cablespan.geometry.kernels.distance or FCL: point–segment, segment–segment
 (clamped closed form), point–triangle (projection + edges), segment–triangle
 (Möller–Trumbore crossing test + features) and triangle–triangle distances in
-plain numpy, vectorised over the leading axis.
+plain numpy, vectorised over the leading axis. On top of them: the distance of one
+cable to one link at a pose and configuration (`oracle_distance`), an exact-mode
+witness re-checked with it (`check_witness`), and cable ends rotated by scipy's
+`Rotation.from_euler` (`scipy_ends`).
 """
 
 from __future__ import annotations
@@ -145,7 +148,7 @@ def cable_end(robot: Robot, i: int, position, angles) -> np.ndarray:
 
 
 def oracle_distance(robot: Robot, i: int, sweep, ell: int, position, angles, q) -> float:
-    """Independent: segment b_i → R(θ)ᵀ(a_i − p) against the link mesh at q (tests/oracle.py)."""
+    """Independent: segment b_i → R(θ)ᵀ(a_i − p) against the link mesh at q."""
     end = cable_end(robot, i, position, angles)
     tfl = sweep.link_transforms(np.asarray(q, dtype=float)[None])[0, ell]
     link = sweep.device.links[ell]

@@ -12,6 +12,7 @@ from cablespan.geometry.model.euler import EulerConvention
 from cablespan.geometry.model.robot import Robot
 from cablespan.geometry.model.workspace import Workspace
 from cablespan.geometry.spans.span_set import compute_spans
+
 from support.oracle import polyhedron_mesh_distance
 
 BASE = np.array([5.0, 0.0, 10.0])
@@ -50,7 +51,7 @@ def device(mesh: trimesh.Trimesh, axis=None, half_range: float = 0.0) -> Device:
 
 
 def true_distance(spans, dev: Device, q: np.ndarray) -> float:
-    """tests/oracle.py's brute-force polyhedron–mesh distance at configuration q."""
+    """tests/support/oracle.py's brute-force polyhedron–mesh distance at configuration q."""
     poly = spans.polyhedra[0]
     tf = dev.link_transforms(np.asarray(q, dtype=float).reshape(1, -1))[0, 0]
     link = dev.links[0]
