@@ -116,6 +116,7 @@ def distance3(dev: Device, cable: int, theta: float, yaw: float) -> float:
     return segment_mesh_distance(np.zeros(3), a, v, dev.links[0].triangles)
 
 
+@pytest.mark.slow
 def test_bounds_reused_across_halves_agree_with_sampling_and_fresh_decisions():
     """With three cables the halves inherit the clear cables and the witnessed
     collisions of their cell. Checked independently: dense sampling of every cable in

@@ -200,6 +200,7 @@ def random_scene(seed: int):
     return robot, ws, dev, rng
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", range(8))
 def test_random_scenes_against_brute_force_sampling(seed):
     robot, ws, dev, rng = random_scene(seed)

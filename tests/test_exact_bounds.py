@@ -264,6 +264,7 @@ def ring_device(hub, rng) -> Device:
     return Device("ring", (link,), (joint,))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", range(6))
 def test_random_scenes_tight_intervals_against_sampling(seed):
     """One revolute arm (convex), a two-joint chain (general motion bound) and a

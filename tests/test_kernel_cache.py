@@ -97,6 +97,7 @@ print(spans.certified, kernel._cache._impl.locator.writable, kernel._cache.cache
 """
 
 
+@pytest.mark.slow
 def test_the_import_does_not_fail_without_a_writable_package_or_home(tmp_path: Path) -> None:
     """A read-only package (no kernels shipped), no home, no NUMBA_CACHE_DIR, an unwritable
     cwd, as an unprivileged user: the kernels are cached in the user's own temporary

@@ -248,6 +248,7 @@ def multi_body_device(at, rng) -> Device:
     return Device("parts", (link,), (joint,))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", range(3))
 def test_multi_body_lower_bounds_against_sampling_and_local_minima(seed):
     """Clearance to 1 mm on random multi-body links (convex bodies as leaves, the

@@ -262,6 +262,7 @@ def test_budget_exhaustion_reports_undecided_with_bounds():
     assert pair.lower_m <= 0.2999 < pair.upper_m
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [10, 11, 12, 13])
 def test_single_revolute_fast_path_never_beaten_by_dense_sampling(seed):
     # One revolute joint with a random axis: the arc bound and the closed-form
