@@ -267,6 +267,7 @@ def test_robot_default_workspace_is_used_when_no_workspace_is_given(client):
     assert own["robot"] == "tiny" and [s["cable"] for s in own["spans"]] == ["a", "b"]
 
 
+@pytest.mark.slow
 def test_budget_exceeded_is_422_not_500(client):
     # ±90° about every axis: the maxima lie at gimbal lock, along segments of the head
     # angles (docs/orientation.md §8), and the certified search (1.8 million nodes)

@@ -191,6 +191,7 @@ def test_cut_cable_is_farther_than_tau_from_the_link(stabilizer):
             assert np.all(np.linalg.norm(pts - ball_o[j], axis=1) - ball_r[j] >= tau)
 
 
+@pytest.mark.slow
 def test_stabilizer_clearances_against_sampled_poses_and_configurations(stabilizer):
     robot, ws, spans, sweep = stabilizer
     res = verify_exact(spans, sweep, ExactOptions(clearance=True, tolerance_m=1e-4))
@@ -313,6 +314,7 @@ def test_random_scenes_tight_intervals_against_sampling(seed):
             assert pair.verdict != "clear" or pair.upper_m - pair.lower_m <= 1e-3
 
 
+@pytest.mark.slow
 def test_keyframed_device_against_dense_sampling():
     """A cube carried along a keyframed path (translation and rotation) past the fan
     robot's cable: the general motion bound of a KeyframeSweep (no fixed axis)."""

@@ -49,6 +49,7 @@ def _distance(robot, ws, sweep, i: int, ell: int, x: np.ndarray) -> float:
     return float(segment_mesh_distance(robot.platform_anchors[i], end, verts, link.triangles))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("workers", [1, pytest.param(2, marks=pytest.mark.service)])
 def test_full_turn_lower_bounds_hold_against_sampling_and_local_minima(full_yaw, workers):
     robot, ws, spans, sweep = full_yaw

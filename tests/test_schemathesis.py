@@ -73,7 +73,10 @@ SETTINGS = Settings(
     log_level="warning",
 )
 APP = create_app(SETTINGS)
-SCHEMA = schemathesis.openapi.from_asgi("/openapi.json", APP)
+# The document /openapi.json serves, loaded without a request: a request would start the
+# app's lifespan (its worker processes) at import, that is while pytest only collects.
+SCHEMA = schemathesis.openapi.from_dict(json.loads(json.dumps(APP.openapi())))
+SCHEMA.app, SCHEMA.location = APP, "/openapi.json"  # the cases call the app in-process
 OPERATIONS = {op.label: op for op in (result.ok() for result in SCHEMA.get_all_operations())}
 CONFORMANCE = [
     not_a_server_error,

@@ -189,6 +189,7 @@ def test_clearance_invariant_under_a_rigid_motion_of_the_whole_scene():
             assert abs(a.upper_m - b.upper_m) <= TOL
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_dense_sampling_never_beats_the_certified_lower_bound(seed):
     rng = np.random.default_rng(seed)
