@@ -44,6 +44,7 @@ def base_env() -> dict[str, str]:
     return env
 
 
+@pytest.mark.slow
 def test_warmup_compiles_every_kernel_of_the_package() -> None:
     result = subprocess.run(
         [sys.executable, "-m", "cablespan.service.cli", "warmup"],
@@ -64,6 +65,7 @@ def test_warmup_compiles_every_kernel_of_the_package() -> None:
         assert Path(importlib.util.cache_from_source(str(source))).exists(), module
 
 
+@pytest.mark.slow
 def test_a_fresh_cache_directory_is_seeded_from_the_shipped_kernels(tmp_path: Path) -> None:
     """NUMBA_CACHE_DIR empty (a new container): every kernel loads, none compiles."""
     python(

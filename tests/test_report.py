@@ -213,6 +213,7 @@ def test_report_in_a_real_chromium(inputs, exact_page) -> None:
     assert len(cables) == len(report["results"])
 
 
+@pytest.mark.slow
 def test_cli_writes_the_figures(tmp_path, capsys) -> None:
     from cablespan.service.cli import main
 

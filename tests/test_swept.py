@@ -130,6 +130,7 @@ def test_export_in_the_users_units_round_trips(stabilizer, fmt, units, scale) ->
     np.testing.assert_allclose(raw.max(axis=0) * scale, hi, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_cli_exports_the_swept_volumes_in_the_users_units(stabilizer, tmp_path, capsys) -> None:
     from cablespan.geometry.design.swept import swept_volumes
     from cablespan.service.cli import main
