@@ -382,6 +382,7 @@ def _kill_leftover_workers() -> None:
     executors that were never closed (so a crashed test or a forgotten aclose cannot
     hang the exit)."""
     for executor in list(_LIVE):
+        executor._closed = True  # the workers killed here get no replacement
         executor._kill_all()
 
 

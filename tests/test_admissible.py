@@ -13,7 +13,7 @@ from cablespan.geometry.model.robot import Robot
 from cablespan.geometry.model.sweep import JointSweep
 from cablespan.geometry.model.workspace import Workspace
 from cablespan.geometry.spans.span_set import compute_spans
-from oracle import segment_mesh_distance
+from support.oracle import segment_mesh_distance
 
 ROBOT = Robot(
     name="fan",
@@ -116,6 +116,7 @@ def distance3(dev: Device, cable: int, theta: float, yaw: float) -> float:
     return segment_mesh_distance(np.zeros(3), a, v, dev.links[0].triangles)
 
 
+@pytest.mark.slow
 def test_bounds_reused_across_halves_agree_with_sampling_and_fresh_decisions():
     """With three cables the halves inherit the clear cables and the witnessed
     collisions of their cell. Checked independently: dense sampling of every cable in

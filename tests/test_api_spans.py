@@ -10,15 +10,12 @@ from importlib.metadata import version
 import httpx
 import numpy as np
 import pytest
-from cablespan.service.app import app
 from cablespan.service.cli import main
 from cablespan.service.http.models import SpansResponse
 from cablespan.service.problems import ERROR_TABLE, field_loc
-from live_server import live_server_fixture  # noqa: F401  (provides `live_server`)
 
 with warnings.catch_warnings():
     warnings.filterwarnings("ignore", message="Using `httpx` with `starlette.testclient`")
-    from fastapi.testclient import TestClient
 
 TINY_ROBOT = {
     "name": "tiny",
@@ -35,11 +32,6 @@ SMALL_WORKSPACE = {
     "position": {"min": [-0.5, -0.5, 1.5], "max": [0.5, 0.5, 2.0]},
     "orientation": {"min": [-5, -5, -5], "max": [5, 5, 5]},
 }
-
-
-@pytest.fixture(scope="module")
-def client() -> TestClient:
-    return TestClient(app)
 
 
 @pytest.fixture(scope="module")
@@ -275,6 +267,7 @@ def test_robot_default_workspace_is_used_when_no_workspace_is_given(client):
     assert own["robot"] == "tiny" and [s["cable"] for s in own["spans"]] == ["a", "b"]
 
 
+@pytest.mark.slow
 def test_budget_exceeded_is_422_not_500(client):
     # ±90° about every axis: the maxima lie at gimbal lock, along segments of the head
     # angles (docs/orientation.md §8), and the certified search (1.8 million nodes)

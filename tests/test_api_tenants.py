@@ -12,7 +12,9 @@ from pathlib import Path
 
 import httpx
 import pytest
-from live_server import LiveServer
+from support.live_server import LiveServer
+
+pytestmark = pytest.mark.service
 
 REPO = Path(__file__).resolve().parents[1]
 CABLESPAN = Path(sys.executable).parent / "cablespan"

@@ -17,10 +17,11 @@ import pytest
 from cablespan.geometry.options import VerifyOptions
 from cablespan.service.documents import SpansInput, VerifyInput
 from cablespan.service.usecases import verification_report
-from live_server import live_server_fixture  # noqa: F401  (provides `live_server`)
 
 import cablespan
 from cablespan.client import Client, RemoteInputError, Spans, device_document
+
+pytestmark = pytest.mark.service
 
 
 def test_public_package_exports_what_it_lists() -> None:
@@ -163,7 +164,7 @@ def test_retry_after_on_429_is_honoured(tmp_path) -> None:
     until it goes through, and gives up with an ApiError when it may not retry."""
     import threading
 
-    from live_server import LiveServer
+    from support.live_server import LiveServer
 
     from cablespan.client import ApiError
 

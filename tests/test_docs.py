@@ -14,7 +14,7 @@ import re
 import subprocess
 from pathlib import Path
 
-from doc_examples import PAGES, blocks, files
+from support.doc_examples import PAGES, blocks, files
 
 ROOT = Path(__file__).resolve().parents[1]
 LINKED = [*PAGES, ROOT / "benchmarks" / "README.md"]

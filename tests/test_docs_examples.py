@@ -20,8 +20,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from doc_examples import DOCUMENTED_URL, PAGES, REPO, Example, examples, files, unmatched
-from live_server import live_server_fixture  # noqa: F401  (provides `live_server`)
+from support.doc_examples import DOCUMENTED_URL, PAGES, REPO, Example, examples, files, unmatched
 
 EXAMPLES = [example for page in PAGES for example in examples(page)]
 

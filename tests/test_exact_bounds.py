@@ -4,7 +4,7 @@
   against poses sampled in the sub-box, rotated with scipy's Rotation.from_euler;
 * `swept_extremes` (a point set turning about an axis) against dense turns;
 * `segments_mesh_nearest` (the compiled segment–mesh distance) against the
-  hand-written segment–triangle distance of tests/oracle.py;
+  hand-written segment–triangle distance of tests/support/oracle.py;
 * the tilted planes and the cut of the cable at t_hi against sampled cables;
 * the whole search: the shipped stabilizer's clearance intervals and random
   scenes (one joint and a two-joint chain) against sampled poses × configurations,
@@ -12,9 +12,6 @@
 """
 
 from __future__ import annotations
-
-import json
-from importlib import resources
 
 import numpy as np
 import pytest
@@ -28,24 +25,15 @@ from cablespan.geometry.kernels.distance import (
 )
 from cablespan.geometry.model.device import Device, Joint, make_link
 from cablespan.geometry.model.euler import EulerConvention
-from cablespan.geometry.model.robot import Robot, robot_from_dict
 from cablespan.geometry.model.sweep import JointSweep
-from cablespan.geometry.model.workspace import Workspace, workspace_from_dict
+from cablespan.geometry.model.workspace import Workspace
 from cablespan.geometry.options import ExactOptions
-from cablespan.geometry.span_mode.search import LinkGeometry
 from cablespan.geometry.spans.enclosure import subbox_frames, subbox_support
 from cablespan.geometry.spans.span_set import compute_spans
-from oracle import point_triangle_distance, segment_mesh_distance
 from scipy.spatial.transform import Rotation
-from test_exact import arm_device, check_witness, cube, tf
-
-SEQUENCES = ("XYZ", "ZYX", "zyx", "ZXZ", "xyx", "YZY")
-
-
-def scipy_ends(seq: str, anchor, p, th) -> np.ndarray:
-    """A = R(θ)ᵀ(a − p) with R from scipy (upper case intrinsic, lower extrinsic)."""
-    rot = Rotation.from_euler(seq, th).as_matrix()
-    return np.einsum("kji,kj->ki", rot, anchor - p)
+from support.oracle import check_witness, point_triangle_distance, scipy_ends, segment_mesh_distance
+from support.pair_search import pair_search
+from support.scenes import SEQUENCES, arm_device, cube, random_robot, tf
 
 
 @pytest.mark.parametrize("seq", SEQUENCES)
@@ -139,41 +127,6 @@ def test_segments_mesh_nearest_matches_oracle():
 # ------------------------------------------------------------- the stabilizer
 
 
-def cogiro():
-    data = json.loads(
-        resources.files("cablespan.geometry").joinpath("data/cogiro.json").read_text()
-    )
-    return robot_from_dict(data), workspace_from_dict(data["default_workspace"])
-
-
-@pytest.fixture(scope="module")
-def stabilizer():
-    import sys
-    from pathlib import Path
-
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "examples"))
-    from stabilizer import stabilizer_device
-
-    robot, ws = cogiro()
-    spans = compute_spans(robot, ws)
-    return robot, ws, spans, JointSweep(stabilizer_device())
-
-
-def pair_search(spans, sweep, cable: int, ell: int, clearance: bool = True) -> PairSearch:
-    coeffs = sweep.motion_bounds(np.asarray(sweep.lower)[None], np.asarray(sweep.upper)[None])
-    return PairSearch(
-        spans,
-        cable,
-        sweep,
-        ell,
-        LinkGeometry(sweep.device.links[ell]),
-        coeffs[0, ell],
-        float(spans.robot.radii[cable]),
-        0.0,
-        ExactOptions(clearance=clearance),
-    )
-
-
 def random_subboxes(search: PairSearch, rng, k: int) -> tuple[np.ndarray, np.ndarray]:
     lo0, hi0 = search.geometry.lo0, search.geometry.hi0
     frac = rng.choice([0.5, 0.1, 0.01], (k, 1)) * rng.uniform(0, 1, (k, lo0.shape[0]))
@@ -242,6 +195,7 @@ def test_cut_cable_is_farther_than_tau_from_the_link(stabilizer):
             assert np.all(np.linalg.norm(pts - ball_o[j], axis=1) - ball_r[j] >= tau)
 
 
+@pytest.mark.slow
 def test_stabilizer_clearances_against_sampled_poses_and_configurations(stabilizer):
     robot, ws, spans, sweep = stabilizer
     res = verify_exact(spans, sweep, ExactOptions(clearance=True, tolerance_m=1e-4))
@@ -315,19 +269,7 @@ def ring_device(hub, rng) -> Device:
     return Device("ring", (link,), (joint,))
 
 
-def random_robot(rng, seq: str) -> Robot:
-    """Two cables of radius 3 mm: base anchors about 6 m up, platform anchors within
-    0.4 m of the origin."""
-    return Robot(
-        name="r",
-        euler=EulerConvention(seq),
-        names=("c0", "c1"),
-        base_anchors=rng.uniform(-6, 6, (2, 3)) + np.array([0, 0, 6.0]),
-        platform_anchors=rng.uniform(-0.4, 0.4, (2, 3)),
-        radii=np.array([0.003, 0.003]),
-    )
-
-
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", range(6))
 def test_random_scenes_tight_intervals_against_sampling(seed):
     """One revolute arm (convex), a two-joint chain (general motion bound) and a
@@ -376,12 +318,14 @@ def test_random_scenes_tight_intervals_against_sampling(seed):
             assert pair.verdict != "clear" or pair.upper_m - pair.lower_m <= 1e-3
 
 
+@pytest.mark.slow
 def test_keyframed_device_against_dense_sampling():
     """A cube carried along a keyframed path (translation and rotation) past the fan
     robot's cable: the general motion bound of a KeyframeSweep (no fixed axis)."""
     from cablespan.geometry.model.device import pose_matrix
     from cablespan.geometry.model.sweep import KeyframeSweep
-    from test_exact import fan_robot, fixed_device, oracle_distance, yaw_workspace
+    from support.oracle import oracle_distance
+    from support.scenes import fan_robot, fixed_device, yaw_workspace
 
     robot = fan_robot(radius=0.002)
     ws = yaw_workspace(20.0)

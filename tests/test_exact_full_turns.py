@@ -1,7 +1,7 @@
 """Exact mode on full-turn workspaces (a whole turn about one Euler axis, tilts about the
 others) on one core and on two: no pose × configuration, sampled densely and then
 refined by local optimisation of the true distance, comes closer than a reported lower
-bound, and every witness is attained (tests/oracle.py)."""
+bound, and every witness is attained (tests/support/oracle.py)."""
 
 from __future__ import annotations
 
@@ -15,10 +15,8 @@ from cablespan.geometry.model.robot import robot_from_dict
 from cablespan.geometry.model.sweep import JointSweep
 from cablespan.geometry.model.workspace import workspace_from_dict
 from cablespan.geometry.spans.span_set import compute_spans
-from oracle import segment_mesh_distance
 from scipy.optimize import minimize
-from test_exact import check_witness
-from test_exact_bounds import scipy_ends
+from support.oracle import check_witness, scipy_ends, segment_mesh_distance
 
 
 @pytest.fixture(scope="module")
@@ -51,7 +49,8 @@ def _distance(robot, ws, sweep, i: int, ell: int, x: np.ndarray) -> float:
     return float(segment_mesh_distance(robot.platform_anchors[i], end, verts, link.triangles))
 
 
-@pytest.mark.parametrize("workers", [1, 2])
+@pytest.mark.slow
+@pytest.mark.parametrize("workers", [1, pytest.param(2, marks=pytest.mark.service)])
 def test_full_turn_lower_bounds_hold_against_sampling_and_local_minima(full_yaw, workers):
     robot, ws, spans, sweep = full_yaw
     opts = ExactOptions(clearance=True, tolerance_m=5e-3, max_nodes=2000, workers=workers)

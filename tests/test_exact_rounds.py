@@ -1,5 +1,5 @@
 """Exact mode's rounds, budgets, labels and workers, and the ball tree of the
-segment–mesh distance: each against an independent computation (tests/oracle.py,
+segment–mesh distance: each against an independent computation (tests/support/oracle.py,
 sampled poses × configurations) or against the serial run."""
 
 from __future__ import annotations
@@ -19,25 +19,9 @@ from cablespan.geometry.exact.scheduler import DEFAULT_ENGINE, Scheduler
 from cablespan.geometry.exact.search import verify_exact
 from cablespan.geometry.kernels.distance import segments_tree_nearest
 from cablespan.geometry.model.device import make_link
-from cablespan.geometry.model.sweep import JointSweep
 from cablespan.geometry.options import ExactOptions
 from cablespan.geometry.span_mode.search import LinkGeometry, verify_spans
-from cablespan.geometry.spans.span_set import compute_spans
-from oracle import segment_mesh_distance
-from test_exact import check_witness
-from test_exact_bounds import cogiro, scipy_ends
-
-
-@pytest.fixture(scope="module")
-def stabilizer():
-    import sys
-    from pathlib import Path
-
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "examples"))
-    from stabilizer import stabilizer_device
-
-    robot, ws = cogiro()
-    return robot, ws, compute_spans(robot, ws), JointSweep(stabilizer_device())
+from support.oracle import check_witness, scipy_ends, segment_mesh_distance
 
 
 def test_tree_nearest_matches_the_oracle_on_every_subtree():
@@ -125,6 +109,7 @@ def sampled_soundness(robot, ws, sweep, pairs, m: int, seed: int) -> None:
             assert d >= pair.lower_m
 
 
+@pytest.mark.service
 @pytest.mark.parametrize("clearance", [True, False])
 def test_two_workers_give_the_serial_verdicts_and_bounds(stabilizer, clearance):
     """Clearance (decide, then refine) and plain decisions (span-clear pairs keep span
@@ -150,6 +135,7 @@ def test_two_workers_give_the_serial_verdicts_and_bounds(stabilizer, clearance):
         sampled_soundness(robot, ws, sweep, both.pairs[::3], 100, 12)
 
 
+@pytest.mark.service
 def test_a_search_resumes_in_either_worker_as_if_never_stopped(stabilizer):
     """The workers keep each pair's search; a pair resumed in its own worker (no open
     nodes sent) or in the other one (its open nodes travel; the search it left
@@ -196,6 +182,7 @@ def test_a_search_resumes_in_either_worker_as_if_never_stopped(stabilizer):
         pool.close()
 
 
+@pytest.mark.service
 def test_workers_take_the_pairs_longest_last_time_first(stabilizer):
     """Each call remembers, in the scheduler its caller owns, the nodes of every pair's
     rounds; the workers of the next call with that scheduler take the rounds in that
@@ -308,6 +295,7 @@ def test_calls_without_an_engine_share_the_default_one(stabilizer):
         assert last == own.last_nodes(key) and last["decide"] + last["refine"] == a.nodes
 
 
+@pytest.mark.service
 def test_two_workers_share_a_short_time_limit_soundly(stabilizer):
     """A time limit far too short to close the intervals to 1 µm: every pair's share
     runs out and is resumed, pass after pass, by either worker; whatever the cut,
@@ -327,6 +315,7 @@ def test_two_workers_share_a_short_time_limit_soundly(stabilizer):
     sampled_soundness(robot, ws, sweep, res.pairs[1::4], 40, 13)
 
 
+@pytest.mark.service
 def test_two_threads_running_workers_each_get_their_own_results(stabilizer):
     """Each call forks its workers from its own runner: two threads, each running a
     different exact verification on two workers at once, get the serial results."""
@@ -354,6 +343,7 @@ def test_two_threads_running_workers_each_get_their_own_results(stabilizer):
                 same_result(a, b)
 
 
+@pytest.mark.service
 def test_cancel_stops_the_workers(stabilizer):
     """Cancelling a run on two workers raises `Cancelled` and leaves no worker behind."""
     _, _, spans, sweep = stabilizer

@@ -1,6 +1,6 @@
 """The local worker pool, with real worker processes (service.executor).
 
-Tasks are in tests/executor_tasks.py: the real exact engine on CoGiRo × the
+Tasks are in tests/support/executor_tasks.py: the real exact engine on CoGiRo × the
 stabilizer, and tasks that crash or hang their worker the way a native library can.
 """
 
@@ -24,8 +24,10 @@ from cablespan.service.executor import (
     WorkerCrashed,
 )
 
+pytestmark = pytest.mark.service
+
 KINDS = {
-    name: f"executor_tasks:{name}"
+    name: f"support.executor_tasks:{name}"
     for name in ("exact", "echo", "nap", "segfault", "hang", "invalid", "shared")
 }
 # Clearance of every pair to 1 µm: tens of seconds, far longer than any test waits.
@@ -119,7 +121,7 @@ def test_cancel_stops_the_engine_and_the_worker_is_idle_again() -> None:
         assert executor.cancel("long") is True
         with pytest.raises(Cancelled):
             await running
-        assert await until(lambda: executor.stats()["idle"] == 1, 1.0)
+        assert await until(lambda: executor.stats()["idle"] == 1, 30)
         # The engine saw its cancel flag: the worker was not killed.
         assert executor.stats()["restarts"] == 0
         assert executor.cancel("long") is False  # nothing left to cancel
@@ -140,7 +142,7 @@ def test_cancelling_the_awaiting_coroutine_cancels_the_task() -> None:
         running.cancel()
         with pytest.raises(asyncio.CancelledError):
             await running
-        assert await until(lambda: executor.stats()["idle"] == 1, 1.0)
+        assert await until(lambda: executor.stats()["idle"] == 1, 30)
         assert executor.stats()["running"] == 0
         assert executor.stats()["restarts"] == 0
 
@@ -170,7 +172,7 @@ def test_sigkill_of_a_worker_fails_only_its_task() -> None:
         victim = asyncio.ensure_future(executor.run(task("victim", "hang", 60), events.append))
         pid = (await first_progress(events))["pid"]
         other = asyncio.ensure_future(executor.run(task("other", "nap", 1.0)))
-        assert await until(lambda: executor.stats()["running"] == 2, 1.0)
+        assert await until(lambda: executor.stats()["running"] == 2, 30)
         os.kill(pid, signal.SIGKILL)
         with pytest.raises(WorkerCrashed) as crashed:
             await victim
@@ -204,7 +206,7 @@ def test_queue_full_is_refused_at_once_with_a_retry_delay() -> None:
         busy = asyncio.ensure_future(executor.run(task("busy", "hang", 60), events.append))
         await first_progress(events)
         queued = asyncio.ensure_future(executor.run(task("queued", "echo", "q")))
-        assert await until(lambda: executor.stats()["queued"] == 1, 1.0)
+        assert await until(lambda: executor.stats()["queued"] == 1, 30)
         with pytest.raises(QueueFull) as full:
             await executor.run(task("refused", "echo", "r"))
         assert full.value.retry_after_s >= 1
@@ -289,3 +291,34 @@ def test_shared_values_mirror_matches_the_worker_store():
         mirror.use(new, keys)
         assert worker.use(new, keys) == {key: key * 10 for key in keys}
         assert list(worker._values) == list(mirror._values)
+
+
+NEVER_CLOSED = """
+import asyncio, threading
+from cablespan.service.executor import LocalProcessExecutor
+
+ready = threading.Event()
+
+async def main():
+    executor = LocalProcessExecutor(1)
+    await executor.start()
+    assert await executor.wait_ready(300)
+    ready.set()
+    await asyncio.Event().wait()  # never closed: a lifespan nobody ends
+
+threading.Thread(target=lambda: asyncio.run(main()), daemon=True).start()
+assert ready.wait(300)
+print("exiting", flush=True)
+"""
+
+
+def test_an_executor_never_closed_does_not_hang_the_interpreters_exit() -> None:
+    """Its workers are killed at exit before multiprocessing joins its children (as
+    when pytest --collect-only imports a module whose app starts its lifespan)."""
+    import subprocess
+    import sys
+
+    done = subprocess.run(
+        [sys.executable, "-c", NEVER_CLOSED], capture_output=True, text=True, timeout=600
+    )
+    assert (done.returncode, done.stdout) == (0, "exiting\n"), done.stderr

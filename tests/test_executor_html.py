@@ -22,7 +22,7 @@ from pathlib import Path
 import httpx
 import pytest
 from cablespan.service.report.html import embedded_json
-from live_server import LiveServer
+from support.live_server import LiveServer
 
 from cablespan.client import device_document
 

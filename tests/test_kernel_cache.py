@@ -44,6 +44,7 @@ def base_env() -> dict[str, str]:
     return env
 
 
+@pytest.mark.slow
 def test_warmup_compiles_every_kernel_of_the_package() -> None:
     result = subprocess.run(
         [sys.executable, "-m", "cablespan.service.cli", "warmup"],
@@ -64,6 +65,7 @@ def test_warmup_compiles_every_kernel_of_the_package() -> None:
         assert Path(importlib.util.cache_from_source(str(source))).exists(), module
 
 
+@pytest.mark.slow
 def test_a_fresh_cache_directory_is_seeded_from_the_shipped_kernels(tmp_path: Path) -> None:
     """NUMBA_CACHE_DIR empty (a new container): every kernel loads, none compiles."""
     python(
@@ -97,6 +99,7 @@ print(spans.certified, kernel._cache._impl.locator.writable, kernel._cache.cache
 """
 
 
+@pytest.mark.slow
 def test_the_import_does_not_fail_without_a_writable_package_or_home(tmp_path: Path) -> None:
     """A read-only package (no kernels shipped), no home, no NUMBA_CACHE_DIR, an unwritable
     cwd, as an unprivileged user: the kernels are cached in the user's own temporary

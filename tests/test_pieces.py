@@ -3,7 +3,7 @@ bodies found, the partition invariant that makes any cover of pieces a sound bou
 the hull of every piece holding its triangles (scipy's ConvexHull), convex bodies as
 leaves, and the search's lower bounds on random multi-body links against dense
 sampling refined by local optimisation of the true segment–mesh distance
-(tests/oracle.py)."""
+(tests/support/oracle.py)."""
 
 from __future__ import annotations
 
@@ -20,12 +20,11 @@ from cablespan.geometry.model.sweep import JointSweep
 from cablespan.geometry.model.workspace import Workspace
 from cablespan.geometry.span_mode.search import LinkGeometry
 from cablespan.geometry.spans.span_set import compute_spans
-from oracle import segment_triangle_distance
 from scipy.optimize import minimize
 from scipy.spatial import ConvexHull, QhullError
 from scipy.spatial.transform import Rotation
-from test_exact import check_witness, tf
-from test_exact_bounds import SEQUENCES, random_robot, scipy_ends
+from support.oracle import check_witness, scipy_ends, segment_triangle_distance
+from support.scenes import SEQUENCES, random_robot, tf
 
 
 def _place(mesh: trimesh.Trimesh, rng, spread: float) -> trimesh.Trimesh:
@@ -249,6 +248,7 @@ def multi_body_device(at, rng) -> Device:
     return Device("parts", (link,), (joint,))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", range(3))
 def test_multi_body_lower_bounds_against_sampling_and_local_minima(seed):
     """Clearance to 1 mm on random multi-body links (convex bodies as leaves, the

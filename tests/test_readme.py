@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import re
 
-from doc_examples import DOCUMENTED_URL, README, REPO, blocks, examples
+from support.doc_examples import DOCUMENTED_URL, README, REPO, blocks, examples
 
 MAX_LINES = 300
 SECTIONS = [

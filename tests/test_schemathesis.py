@@ -40,7 +40,6 @@ import schemathesis
 from cablespan.service.documents import default_robot_dict
 from cablespan.service.http.app import ROUTERS, create_app
 from cablespan.service.settings import Settings
-from edge_cases import SMALL_ROBOT, SMALL_WORKSPACE, device
 from hypothesis import HealthCheck, given
 from hypothesis import settings as hypothesis_settings
 from hypothesis import strategies as st
@@ -54,6 +53,9 @@ from schemathesis.specs.openapi.checks import (
     response_schema_conformance,
     status_code_conformance,
 )
+from support.edge_cases import SMALL_ROBOT, SMALL_WORKSPACE, device
+
+pytestmark = pytest.mark.service
 
 warnings.filterwarnings("ignore", message="Using `httpx` with `starlette.testclient`")
 
@@ -72,7 +74,10 @@ SETTINGS = Settings(
     log_level="warning",
 )
 APP = create_app(SETTINGS)
-SCHEMA = schemathesis.openapi.from_asgi("/openapi.json", APP)
+# The document /openapi.json serves, loaded without a request: a request would start the
+# app's lifespan (its worker processes) at import, that is while pytest only collects.
+SCHEMA = schemathesis.openapi.from_dict(json.loads(json.dumps(APP.openapi())))
+SCHEMA.app, SCHEMA.location = APP, "/openapi.json"  # the cases call the app in-process
 OPERATIONS = {op.label: op for op in (result.ok() for result in SCHEMA.get_all_operations())}
 CONFORMANCE = [
     not_a_server_error,

@@ -1,5 +1,5 @@
 """Span-mode verification: scenes with answers known by construction, invariance,
-and cross-checks against dense sampling with an independent distance (tests/oracle.py)."""
+and cross-checks against dense sampling with an independent distance (tests/support/oracle.py)."""
 
 from __future__ import annotations
 
@@ -13,9 +13,9 @@ from cablespan.geometry.model.device import Device, Joint, make_link
 from cablespan.geometry.model.sweep import JointSweep, KeyframeSweep
 from cablespan.geometry.span_mode.search import VerifyOptions, verify
 from cablespan.geometry.spans.polyhedron import span_polyhedron
-from oracle import polyhedron_mesh_distance
 from scipy.spatial import ConvexHull
 from scipy.spatial.transform import Rotation
+from support.oracle import polyhedron_mesh_distance
 
 TOL = 1e-3
 Z = np.array([0.0, 0.0, 1.0])
@@ -189,6 +189,7 @@ def test_clearance_invariant_under_a_rigid_motion_of_the_whole_scene():
             assert abs(a.upper_m - b.upper_m) <= TOL
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_dense_sampling_never_beats_the_certified_lower_bound(seed):
     rng = np.random.default_rng(seed)
@@ -262,6 +263,7 @@ def test_budget_exhaustion_reports_undecided_with_bounds():
     assert pair.lower_m <= 0.2999 < pair.upper_m
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [10, 11, 12, 13])
 def test_single_revolute_fast_path_never_beaten_by_dense_sampling(seed):
     # One revolute joint with a random axis: the arc bound and the closed-form

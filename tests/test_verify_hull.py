@@ -1,6 +1,6 @@
 """Span mode bounds a non-convex link by its hull first (docs/math.md §9), and exact
 mode's pre-pass (`verify_spans(prepass=True)`) leaves what the hull does not settle to
-the exact search. The hull's bounds are checked against tests/oracle.py's brute-force
+the exact search. The hull's bounds are checked against tests/support/oracle.py's brute-force
 polyhedron–mesh distance and scipy's ConvexHull; the pre-pass against span mode and
 exact mode on a span through the gap of a U."""
 
@@ -13,11 +13,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
-from oracle import point_triangle_distance, polyhedron_mesh_distance
 from scipy.optimize import minimize
 from scipy.spatial import ConvexHull
 from scipy.spatial.transform import Rotation
-from test_verify_holes import device, spans, true_distance, u_bracket  # noqa: F401 (fixture)
+from support.oracle import point_triangle_distance, polyhedron_mesh_distance
+from support.thin_wedge import device, true_distance, u_bracket
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 import cablespan.geometry.span_mode.search as verify_module
@@ -39,6 +39,11 @@ from cablespan.geometry.spans.span_set import compute_spans
 from exact_scenes import chain_scene
 
 
+@pytest.fixture(scope="module")
+def spans(thin_wedge):
+    return thin_wedge
+
+
 def l_bracket():
     """A non-convex closed L (two boxes united): its hull has a face (the L's
     diagonal) that no triangle covers."""
@@ -55,7 +60,7 @@ def l_bracket():
 def test_hull_bounds_bracket_the_distance_at_random_placements():
     """With no mesh budget (`mesh_budget=0`, the pre-pass's bounds once spent) the
     oracle answers from the link's hull alone: its lower bound is never above the
-    distance to the hull (scipy's ConvexHull) nor to the mesh (tests/oracle.py), its
+    distance to the hull (scipy's ConvexHull) nor to the mesh (tests/support/oracle.py), its
     upper bound is attained by a point of the span and a point of the mesh, and
     where the L's own faces are nearest the interval closes."""
     link = l_bracket()
@@ -97,7 +102,7 @@ def test_hull_bounds_bracket_the_distance_at_random_placements():
 
 
 @pytest.mark.parametrize("prepass", [False, True])
-def test_a_span_through_the_gap_of_a_u_needs_the_mesh(spans, prepass, monkeypatch):  # noqa: F811
+def test_a_span_through_the_gap_of_a_u_needs_the_mesh(spans, prepass, monkeypatch):
     """The span crosses the slot of a U: the hull holds part of it, so only the mesh
     (docs/math.md §8) proves the pair clear. Span mode and the pre-pass within its
     mesh budget do; with the budget spent (a link too big for it) the pre-pass
@@ -150,7 +155,7 @@ def test_span_mode_on_a_joint_chain_never_beats_sampling_with_local_optimisation
     """Span mode bounds a sub-box of a joint chain by the second-order bound of
     docs/exact.md §7 as well: on held-out chain scenes (benchmarks/exact_scenes.py), no
     configuration found by dense sampling and L-BFGS-B polishing comes nearer the span
-    than a pair's lower bound (tests/oracle.py's brute-force polyhedron–mesh distance),
+    than a pair's lower bound (tests/support/oracle.py's brute-force polyhedron–mesh distance),
     and the upper bound is the distance at the witness."""
     robot, ws, sweep = chain_scene(seed, kinds)
     chain_spans = compute_spans(robot, ws)
