@@ -1,7 +1,7 @@
 """The examples of README.md and docs/*.md run as written.
 
 Every ``$ `` line of a ```` ```console ```` block and every ```` ```python ```` block of
-every page runs (how the blocks are read: tests/doc_examples.py), in the page's order,
+every page runs (how the blocks are read: tests/support/doc_examples.py), in the page's order,
 in a scratch directory of its own that holds every ```` ```json file=NAME ```` block of
 the documentation and links to the repository's ``tests/data`` and ``examples``: from a
 clone's root, with those files saved there, the examples run as written.
