@@ -1,8 +1,8 @@
 """cablespan: certified cable-span polyhedra and collision verification for CDPRs.
 
 The public Python API. Everything here is re-exported from the implementation
-modules (``geometry`` for the numerical core, ``service`` for documents and
-reports), so a script never imports those generic names::
+modules (`cablespan.geometry` for the numerical core, `cablespan.service` for
+documents and reports), so a script needs only this one::
 
     import cablespan
 
@@ -49,7 +49,7 @@ _EXPORTS: dict[str, tuple[str, str]] = {
     "Device": ("cablespan.geometry.model.device", "Device"),
     "Link": ("cablespan.geometry.model.device", "Link"),
     "Joint": ("cablespan.geometry.model.device", "Joint"),
-    "DeviceSweep": ("cablespan.service.documents", "DeviceSweep"),
+    "DeviceSweep": ("cablespan.documents_io", "DeviceSweep"),
     "JointSweep": ("cablespan.geometry.model.sweep", "JointSweep"),
     "KeyframeSweep": ("cablespan.geometry.model.sweep", "KeyframeSweep"),
     "load_device": ("cablespan.loaders", "load_device"),
@@ -160,6 +160,7 @@ def __dir__() -> list[str]:
 
 if TYPE_CHECKING:  # the names as type checkers and IDEs see them
     from cablespan.client import Client
+    from cablespan.documents_io import DeviceSweep
     from cablespan.geometry.design.swept import SweptVolume, swept_volume, swept_volumes
     from cablespan.geometry.errors import (
         BudgetExceeded,
@@ -200,7 +201,7 @@ if TYPE_CHECKING:  # the names as type checkers and IDEs see them
         load_workspace,
         stabilizer,
     )
-    from cablespan.service.documents import DeviceSweep, SpansInput, VerifyInput
+    from cablespan.service.documents import SpansInput, VerifyInput
     from cablespan.service.report.figures import clearance_figure, spans_figure
     from cablespan.service.report.html import verification_page as report_html
     from cablespan.service.usecases import verification_report
