@@ -30,7 +30,7 @@ from cablespan.geometry.options import DeviceLimits
 from cablespan.geometry.spans.span_set import compute_spans
 from cablespan.service.cli import main
 from cablespan.service.documents import directory_resolver, parse_urdf_device
-from oracle import segment_mesh_distance
+from support.oracle import segment_mesh_distance
 
 ARM = Path(__file__).resolve().parent.parent / "examples" / "arm" / "arm.urdf"
 SPEC = importlib.util.find_spec("robot_properties_fingers")  # not imported: it needs pin
