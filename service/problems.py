@@ -31,6 +31,13 @@ from cablespan.service.limiter import TooManyRequests
 from cablespan.documents_io import field_loc
 from cablespan.documents_io import loc_field as loc_field  # re-exported: the edges use it
 
+# The command line's exit codes: a CI gate tells them apart.
+EXIT_PASSED = 0  # done, and no result has a --fail-on verdict
+EXIT_GATE = 1  # done, and a result has a --fail-on verdict
+EXIT_INPUT = 2  # bad input (a field named on stderr)
+EXIT_FAILED = 3  # the verification could not be done: a budget, the service failed or
+#                  could not be reached
+
 PROBLEM_MEDIA_TYPE = "application/problem+json"
 PROBLEM_BASE = "https://cablespan.dev/problems/"
 
@@ -43,15 +50,17 @@ class NotFound(CablespanError):
 # Error class -> (HTTP status, CLI exit code). Looked up along the class's MRO, so
 # the most specific entry wins.
 ERROR_TABLE: dict[type[CablespanError], tuple[int, int]] = {
-    InputError: (422, 2),  # the caller's input is invalid
-    BudgetExceeded: (422, 1),  # the input needs more work than one request may take
-    Cancelled: (503, 1),  # the computation was stopped (client gone, job cancelled)
-    NotFound: (404, 1),  # never 403: another tenant's id is not found either
-    TooManyRequests: (429, 1),  # the tenant's concurrency cap: Retry-After
-    QueueFull: (503, 1),  # every worker busy and the queue full: Retry-After
-    ExecutorClosed: (503, 1),  # the server is shutting down
-    WorkerCrashed: (500, 1),  # a native crash killed the worker running the task
-    CablespanError: (500, 1),
+    InputError: (422, EXIT_INPUT),  # the caller's input is invalid
+    BudgetExceeded: (422, EXIT_FAILED),  # the input needs more work than one request may take
+    Cancelled: (503, EXIT_FAILED),  # the computation was stopped (client gone, job cancelled)
+    NotFound: (404, EXIT_FAILED),  # never 403: another tenant's id is not found either
+    TooManyRequests: (429, EXIT_FAILED),  # the tenant's concurrency cap: Retry-After
+    QueueFull: (503, EXIT_FAILED),  # every worker busy and the queue full: Retry-After
+    ExecutorClosed: (503, EXIT_FAILED),  # the server is shutting down
+    WorkerCrashed: (500, EXIT_FAILED),  # a native crash killed the worker running the task
+    # anything else, on the command line also the service's errors and an unreachable
+    # service (cablespan.client.ApiError, ServiceUnreachable)
+    CablespanError: (500, EXIT_FAILED),
 }
 # Problem type slug and title of a domain error class (same MRO lookup).
 ERROR_SLUGS: dict[type[CablespanError], tuple[str, str]] = {
@@ -109,6 +118,11 @@ def http_status(exc: CablespanError) -> int:
 
 def exit_code(exc: CablespanError) -> int:
     return _lookup(ERROR_TABLE, exc)[1]
+
+
+def error_slug(exc: CablespanError) -> str:
+    """The problem type slug of a domain error (``invalid-input``, ``budget-exceeded``...)."""
+    return _lookup(ERROR_SLUGS, exc)[0]
 
 
 def problem(

@@ -455,15 +455,16 @@ def test_bad_command_line_exits_with_one_line(capsys, argv, expected):
     assert err.startswith("cablespan: error: ") and expected in err
 
 
-def test_budget_exceeded_exits_1_with_one_line(capsys, monkeypatch):
-    """Not a bad input but a computation the node budget cannot finish: exit 1."""
+def test_budget_exceeded_exits_3_with_one_line(capsys, monkeypatch):
+    """Not a bad input but a computation the node budget cannot finish: exit 3 (never
+    1, the code of a failed --fail-on gate)."""
 
     def over_budget(*args, **kwargs):
         raise BudgetExceeded("certified enclosure exceeded 5000000 nodes at tolerance 1e-300 m")
 
     monkeypatch.setattr("cablespan.service.cli.spans.spans", over_budget)
     code, out, err = run(["spans", "--tolerance", "1e-9"], capsys)
-    assert (code, out) == (1, "")
+    assert (code, out) == (3, "")
     assert (
         err
         == "cablespan: error: certified enclosure exceeded 5000000 nodes at tolerance 1e-300 m\n"

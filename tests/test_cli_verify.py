@@ -328,3 +328,26 @@ def test_console_script_exits_2_without_a_traceback(tmp_path):
         "cablespan: error: device.joints[0].axis: = [0.0, 0.0, 0.0] has zero length; "
         "expected a direction\n"
     )
+
+
+def test_json_errors_are_one_json_object_on_stderr(capsys):
+    """With --json a bad input is still exit 2 naming the field, as one JSON object on
+    stderr (stdout, the results' stream, stays empty); without it, one line."""
+    code, out, err = run(["verify", "--json", "--tolerance", "-1"], capsys)
+    error = json.loads(err)
+    assert (code, out) == (2, "")
+    assert error["error"] == "invalid-input" and error["field"] == "--tolerance"
+    assert error["exit_code"] == 2 and error["message"].startswith("--tolerance: ")
+    code, out, err = run(["verify", "--tolerance", "-1"], capsys)
+    assert code == 2 and err.startswith("cablespan: error: --tolerance: ")
+
+
+@pytest.mark.parametrize(
+    ("mode", "verdict"), [("span", "collision"), ("exact", "contact"), ("exact", "uncertified")]
+)
+def test_fail_on_names_only_verdicts_the_mode_gives(capsys, mode, verdict):
+    """A gate on a verdict the mode never gives could never fail: refused before any
+    computation, naming --fail-on and the mode's verdicts."""
+    code, out, err = run(["verify", "--mode", mode, "--fail-on", verdict], capsys)
+    assert (code, out) == (2, "")
+    assert err.startswith(f"cablespan: error: --fail-on: = {verdict!r} is not a verdict of {mode}")

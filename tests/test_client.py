@@ -128,11 +128,54 @@ def test_cli_remote_mode_prints_what_local_mode_prints(live_server, capsys, tmp_
     assert "verdicts: 1 collision, 23 clear, 0 undecided" in out
     assert f"wrote the HTML report to {page}" in out
     assert 'id="scene-data"' in page.read_text(encoding="utf-8")
-    # Bad input refused by the server: exit 2 naming the option; no server: exit 1.
+    # Bad input refused by the server: exit 2 naming the option; no server: exit 3.
     assert main(["spans", "--samples", "99", "--method", "sampled", "--server", live_server]) == 2
     assert "--samples" in capsys.readouterr().err
-    assert main(["spans", "--server", "http://127.0.0.1:9"]) == 1
+    assert main(["spans", "--server", "http://127.0.0.1:9"]) == 3
     assert "ConnectError" in capsys.readouterr().err
+
+
+def test_the_remote_gate_gives_the_local_exit_code_and_files(live_server, capsys, tmp_path):
+    """The CI gate holds through the service: on the stabilizer, exact mode's collision
+    fails ``--fail-on collision`` (exit 1) remotely as locally, with the same results and
+    the same files (--scene, --report, --figure); an unreachable service is exit 3, a
+    failed gate never; a verdict the mode cannot give is refused (exit 2)."""
+    from cablespan.service.cli import main
+
+    outcomes = {}
+    for where, extra in (("local", []), ("remote", ["--server", live_server])):
+        folder = tmp_path / where
+        folder.mkdir()
+        argv = [
+            "verify", "--mode", "exact", "--json", "--fail-on", "collision", *extra,
+            "--scene", str(folder / "scene.glb"), "--report", str(folder / "report.html"),
+            "--figure", str(folder / "clearance.png"),
+        ]  # fmt: skip
+        code = main(argv)
+        out, err = capsys.readouterr()
+        outcomes[where] = (code, json.loads(out), sorted(p.name for p in folder.iterdir()))
+        assert "wrote the scene" in err and "wrote the HTML report" in err
+    (code, local, files), (rcode, remote, rfiles) = outcomes["local"], outcomes["remote"]
+    assert code == rcode == 1
+    assert files == rfiles == ["clearance.png", "report.html", "scene.glb"]
+    verdicts = [(r["cable"], r["link"], r["verdict"]) for r in local["results"]]
+    assert verdicts == [(r["cable"], r["link"], r["verdict"]) for r in remote["results"]]
+    assert sum(v == "collision" for *_, v in verdicts) >= 1
+    # The gate passes when the verdict does not occur (undecided: none on the stabilizer).
+    assert (
+        main(["verify", "--mode", "exact", "--fail-on", "undecided", "--server", live_server]) == 0
+    )
+    capsys.readouterr()
+    # Unreachable: 3, and with --json one JSON error on stderr (stdout empty).
+    argv = ["verify", "--mode", "exact", "--fail-on", "collision", "--json"]
+    assert main([*argv, "--server", "http://127.0.0.1:9"]) == 3
+    out, err = capsys.readouterr()
+    error = json.loads(err)
+    assert out == "" and error["exit_code"] == 3 and error["error"] == "service-unreachable"
+    # Span mode gives no collision verdict: the gate could never fail, so it is refused.
+    assert main(["verify", "--fail-on", "collision", "--server", live_server]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("cablespan: error: --fail-on: = 'collision' is not a verdict of span")
 
 
 def test_cli_remote_mode_takes_urdf_devices_and_the_designers_options(live_server, capsys):

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from cablespan.geometry.options import ExactOptions
-from cablespan.geometry.span_mode.search import Verification
+from cablespan.geometry.span_mode.results import Verification
 
 VERDICTS = ("collision", "clear", "undecided")
 

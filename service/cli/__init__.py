@@ -6,13 +6,14 @@ arguments returning the exit code; `SUBCOMMANDS` lists them. Arguments shared by
 subcommands are in `cablespan.service.cli.arguments`.
 
 Every bad input ends the process with exit code 2 and one line on stderr,
-``cablespan: error: <field>: <what is wrong>``, never a traceback (exit codes from
-`cablespan.service.problems`).
+``cablespan: error: <field>: <what is wrong>`` (with ``--json``, one JSON object), never
+a traceback; the exit codes are `cablespan.service.problems`' ``EXIT_*``.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 from collections.abc import Callable, Sequence
@@ -23,7 +24,7 @@ from cablespan.service.cli.keys import add_keys_command
 from cablespan.service.cli.spans import add_spans_command
 from cablespan.service.cli.verify import add_verify_command
 from cablespan.service.cli.warmup import add_warmup_command
-from cablespan.service.problems import exit_code
+from cablespan.service.problems import EXIT_FAILED, EXIT_INPUT, error_slug, exit_code
 
 PROG = "cablespan"
 # Fields named by the geometry core that are command-line options here.
@@ -60,25 +61,52 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line and return its exit code (2 for any bad input)."""
+    """Run the command line and return its exit code: 0 done, 1 a ``--fail-on``
+    verdict occurred, 2 bad input, 3 the verification could not be done (a budget, the
+    service failed or could not be reached; `cablespan.service.problems.EXIT_FAILED`).
+    With ``--json`` an error is one JSON object on stderr, else one line."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    as_json = "--json" in argv
     try:
         args = build_parser().parse_args(argv)
         return args.run(args)
     except UsageError as exc:
-        return _fail(str(exc), 2)
+        return _fail(str(exc), EXIT_INPUT, as_json)
     except InputError as exc:
         field = CORE_FIELD_NAMES.get(exc.field, exc.field)
-        return _fail(f"{field}: {exc.message}" if field else exc.message, exit_code(exc))
+        message = f"{field}: {exc.message}" if field else exc.message
+        return _fail(message, exit_code(exc), as_json, field or None, "invalid-input")
     except CablespanError as exc:
-        return _fail(str(exc), exit_code(exc))
+        return _fail(str(exc), exit_code(exc), as_json, None, _slug(exc))
     except BrokenPipeError:  # e.g. `cablespan spans --json | head -c 100`
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())  # no second error when Python flushes stdout
-        return 1
+        return EXIT_FAILED
 
 
-def _fail(message: str, code: int) -> int:
-    print(f"{PROG}: error: {' '.join(message.split())}", file=sys.stderr)
+def _slug(exc: CablespanError) -> str:
+    """What went wrong, as the service's problem types name it; a remote error keeps
+    the service's own."""
+    from cablespan.client import ServiceUnreachable
+
+    if isinstance(exc, ServiceUnreachable):
+        return "service-unreachable"
+    return str(getattr(exc, "slug", "") or error_slug(exc))
+
+
+def _fail(
+    message: str,
+    code: int,
+    as_json: bool = False,
+    field: str | None = None,
+    kind: str = "usage",
+) -> int:
+    text = " ".join(message.split())
+    if as_json:  # stdout stays the results' JSON (none here); the error is on stderr
+        error = {"error": kind, "field": field, "message": text, "exit_code": code}
+        print(json.dumps(error), file=sys.stderr)
+    else:
+        print(f"{PROG}: error: {text}", file=sys.stderr)
     return code
 
 

@@ -22,7 +22,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from cablespan.geometry.errors import InputError
+from cablespan.geometry.exact.results import VERDICTS as EXACT_VERDICTS
 from cablespan.geometry.options import MAX_WORKERS, VerifyOptions
+from cablespan.geometry.span_mode.results import VERDICTS as SPAN_VERDICTS
 from cablespan.service.cli.arguments import (
     add_robot_arguments,
     add_span_method_arguments,
@@ -46,6 +48,7 @@ from cablespan.service.documents import (
     positive_int,
 )
 from cablespan.service.documents import VERIFY_DEFAULTS as DEFAULTS
+from cablespan.service.problems import EXIT_GATE, EXIT_PASSED
 from cablespan.service.settings import get_settings
 from cablespan.service.usecases import scene_glb, verification_report
 from cablespan.service.verify_input import MeshSources, request_input
@@ -121,7 +124,9 @@ def add_verify_command(subparsers: argparse._SubParsersAction) -> None:
         action="append",
         choices=("collision", "contact", "undecided", "uncertified"),
         default=[],
-        help="exit with code 1 when a result has this verdict (repeatable; for CI)",
+        help="exit with code 1 when a result has this verdict (repeatable; for CI): span "
+        "mode gives clear, contact, undecided, uncertified; exact mode collision, clear, "
+        "undecided",
     )
     parser.add_argument(
         "--scene",
@@ -378,6 +383,7 @@ def run_verify(args: argparse.Namespace) -> int:
     body, inp = local_input(args)
     inp = dataclasses.replace(inp, exact_workers=exact_workers)
     robot, entry, options, mode = inp.spans.robot, inp.devices[0], inp.options, inp.mode
+    check_fail_on(args.fail_on, mode)
     if getattr(args, "server", None):
         from cablespan.service.cli.remote import remote_verify
 
@@ -385,29 +391,54 @@ def run_verify(args: argparse.Namespace) -> int:
             raise InputError(
                 "--exact-workers", "runs locally only; a server schedules its own workers"
             )
-
         report, page = remote_verify(args, body)
-        print_results(args, report, robot, entry, options)
-        write_outputs(args, inp, report, page)
-        return 0
+    else:
+        report, page = _local_report(args, inp, started), None
+    # The same outputs and exit code, local or remote.
+    print_results(args, report, robot, entry, options)
+    write_outputs(args, inp, report, page)
+    if args.scene is not None:
+        write_file(args.scene, scene_glb(inp, report, args.units), "--scene")
+        print(f"wrote the scene ({args.units}, platform frame) to {args.scene}", file=sys.stderr)
+    failing = [r for r in report["results"] if r["verdict"] in set(args.fail_on)]
+    return EXIT_GATE if failing else EXIT_PASSED
+
+
+# The verdicts each mode gives (a --fail-on verdict the mode cannot give is refused:
+# a gate that can never fail would pass silently).
+MODE_VERDICTS = {"span": SPAN_VERDICTS, "exact": EXACT_VERDICTS}
+
+
+def check_fail_on(verdicts: list[str], mode: str) -> None:
+    """InputError naming --fail-on when it names a verdict ``mode`` never gives."""
+    given = MODE_VERDICTS[mode]
+    for verdict in verdicts:
+        if verdict not in given:
+            hint = (
+                "a span-mode contact means the spans touch the link: use --mode exact to "
+                "decide collisions, or --fail-on contact"
+                if verdict == "collision"
+                else "use --mode span for it"
+            )
+            raise InputError(
+                "--fail-on",
+                f"= {verdict!r} is not a verdict of {mode} mode (its verdicts: "
+                f"{', '.join(given)}); {hint}",
+            )
+
+
+def _local_report(args: argparse.Namespace, inp: VerifyInput, started: float) -> dict[str, Any]:
     progress = None
-    if mode == "exact" and not args.json and sys.stderr.isatty():
+    if inp.mode == "exact" and not args.json and sys.stderr.isatty():
         progress = _progress_bar
     try:
-        report = verification_report(inp, progress=progress, started=started)
+        return verification_report(inp, progress=progress, started=started)
     except InputError as exc:
         field = "--paving-pair" if exc.field.startswith("paving_pairs") else exc.field
         raise InputError(OPTION_NAMES.get(field, field), exc.message) from None
     finally:
         if progress is not None:
             sys.stderr.write("\r\033[K")
-    print_results(args, report, robot, entry, options)
-    write_outputs(args, inp, report)
-    if args.scene is not None:
-        write_file(args.scene, scene_glb(inp, report, args.units), "--scene")
-        print(f"wrote the scene ({args.units}, platform frame) to {args.scene}", file=sys.stderr)
-    failing = [r for r in report["results"] if r["verdict"] in set(args.fail_on)]
-    return 1 if failing else 0
 
 
 def print_results(
