@@ -303,14 +303,16 @@ def span_meshes(result: Mapping[str, Any], file_type: str, units: str, cable: st
     """The polyhedra of a stored span set as one mesh file (platform frame).
 
     file_type : "stl", "obj" or "glb"; units : a length unit of
-    `cablespan.geometry.io.mesh_files.UNIT_SCALE`; cable : one cable's name, or None for all
-    (GLB: one named node per cable; STL/OBJ: one mesh holding every polyhedron).
+    `cablespan.geometry.io.mesh_files.UNIT_SCALE` (GLB: metres only); cable : one cable's
+    name, or None for all (GLB: one named node per cable; STL/OBJ: one mesh holding
+    every polyhedron).
     Faces are the stored counter-clockwise polygons, triangulated as fans."""
     from cablespan.geometry.io.mesh_files import (
         EXPORT_TYPES,
         export_mesh,
         export_scale,
         export_scene,
+        glb_units,
     )
 
     if file_type not in EXPORT_TYPES:
@@ -337,7 +339,8 @@ def span_meshes(result: Mapping[str, Any], file_type: str, units: str, cable: st
         )
         nodes.append((str(span["cable"]), vertices, triangles))
     if file_type == "glb":
-        return export_scene(nodes, units)
+        glb_units(units)
+        return export_scene(nodes)
     offsets = np.cumsum([0] + [v.shape[0] for _, v, _ in nodes[:-1]])
     vertices = np.concatenate([v for _, v, _ in nodes])
     triangles = np.concatenate([t + o for (_, _, t), o in zip(nodes, offsets, strict=True)])

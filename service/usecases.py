@@ -577,9 +577,10 @@ def paving_report(inp: VerifyInput, results: list[dict[str, Any]], budget: Budge
     return out
 
 
-def scene_glb(inp: VerifyInput, report: dict[str, Any], units: str) -> bytes:
+def scene_glb(inp: VerifyInput, report: dict[str, Any]) -> bytes:
     """One GLB of the scene at the witness of ``report["summary"]["clearance"]``
-    (the pair attaining the minimum clearance), platform frame, in ``units``.
+    (the pair attaining the minimum clearance), platform frame, in metres (glTF's
+    unit).
 
     Named nodes: ``span_<cable>`` (each span polyhedron), ``link_<name>`` (each link
     of that device at the witness configuration) and ``cable_<cable>`` (each cable
@@ -587,9 +588,8 @@ def scene_glb(inp: VerifyInput, report: dict[str, Any], units: str) -> bytes:
     Exact mode's witness carries its pose; span mode's carries a configuration
     only, and the cables are drawn at the workspace's centre pose.
     """
-    from cablespan.geometry.io.mesh_files import export_scale, export_scene
+    from cablespan.geometry.io.mesh_files import export_scene
 
-    export_scale(units, "units")
     span_set = spans(inp.spans)
     best = report["summary"]["clearance"]
     entry = next(e for e in inp.devices if e.device.name == best["device"])
@@ -618,7 +618,7 @@ def scene_glb(inp: VerifyInput, report: dict[str, Any], units: str) -> bytes:
         b = robot.platform_anchors[i]
         a = rot.T @ (robot.base_anchors[i] - position)
         nodes.append((f"cable_{name}", *_prism(b, a, max(float(robot.radii[i]), 1e-3))))
-    return export_scene(nodes, units)
+    return export_scene(nodes)
 
 
 def _prism(b: np.ndarray, a: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:

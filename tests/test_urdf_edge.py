@@ -7,6 +7,7 @@ import json
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 from cablespan.service.cli import main
 from cablespan.service.http.app import create_app
@@ -135,7 +136,9 @@ def test_http_verifies_an_uploaded_urdf_with_its_mesh_by_file_name():
     assert "mesh/@filename" in response.json()["detail"]
 
 
-def test_scene_glb_has_named_nodes_in_the_requested_units(files, capsys, tmp_path):
+def test_scene_glb_is_in_metres_whatever_units(files, capsys, tmp_path):
+    """GLB's one unit is the metre (glTF): the scene is in metres with --units mm too
+    (--units is the STL/OBJ exports'), as trimesh reads it back."""
     import trimesh
 
     out = {}
@@ -143,13 +146,31 @@ def test_scene_glb_has_named_nodes_in_the_requested_units(files, capsys, tmp_pat
         path = tmp_path / f"scene_{units}.glb"
         args = [*base(files), "--device", str(ARM / "arm.urdf"), "--scene", str(path)]
         code, _, err = cli([*args, "--units", units], capsys)
-        assert code == 0 and f"wrote the scene ({units}" in err
+        assert code == 0 and "wrote the scene (m, platform frame)" in err
         out[units] = trimesh.load(path)
     nodes = set(out["m"].graph.nodes_geometry)
     assert {"span_front-left", "link_boom", "cable_back-left"} <= nodes
-    assert out["mm"].bounds == pytest.approx(out["m"].bounds * 1000.0, rel=1e-6)
+    assert out["mm"].bounds == pytest.approx(out["m"].bounds, rel=1e-12)
+    assert np.abs(out["m"].bounds).max() < 50.0  # metres: the demo robot is a few m wide
     code, _, err = cli([*base(files), "--scene", str(tmp_path / "x.glb"), "--units", "ft"], capsys)
     assert code == 2 and "--units: = 'ft'" in err
+
+
+def test_glb_exports_refuse_other_units(capsys, tmp_path):
+    """Every GLB export is in metres: a GLB in another unit is refused, naming the
+    field, on the command line and in the library; STL and OBJ take any unit."""
+    from cablespan.geometry.errors import InputError
+    from cablespan.geometry.io.mesh_files import export_mesh
+
+    code, _, err = cli(
+        ["spans", "--export", str(tmp_path / "g"), "--format", "glb", "--units", "mm"], capsys
+    )
+    assert code == 2 and "--units: = 'mm'; GLB is always in metres" in err
+    v = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
+    t = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    with pytest.raises(InputError, match="GLB is always in metres"):
+        export_mesh(v, t, "glb", "cm")
+    assert export_mesh(v, t, "stl", "cm") != export_mesh(v, t, "stl", "m")
 
 
 def test_span_export_in_millimetres(capsys, tmp_path):

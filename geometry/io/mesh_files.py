@@ -24,14 +24,16 @@ def export_mesh(
 ) -> bytes:
     """Encode a triangle mesh as STL (binary), OBJ or GLB bytes.
 
-    vertices : (V, 3) float, metres; written in ``units`` (one of UNIT_SCALE: the
-    coordinates are divided by the unit's length). glTF viewers read GLB
-    coordinates as metres, so a GLB in "mm" shows 1000× larger there; CAD tools
-    that ask for the unit read it as written. Binary STL stores float32 coordinates.
+    vertices : (V, 3) float, metres; STL and OBJ are written in ``units`` (one of
+    UNIT_SCALE: the coordinates are divided by the unit's length; the files carry no
+    unit, so a CAD tool asks for it). GLB is always metres, glTF's unit: another
+    ``units`` is refused, naming it. Binary STL stores float32 coordinates.
     """
     if file_type not in EXPORT_TYPES:
         raise InputError("format", f"= {file_type!r}; expected one of {list(EXPORT_TYPES)}")
     scale = export_scale(units)
+    if file_type == "glb":
+        glb_units(units)
     v = np.asarray(vertices, dtype=np.float64) / scale
     tm = trimesh.Trimesh(vertices=v, faces=triangles, process=False)
     data = tm.export(file_type=file_type)
@@ -45,20 +47,25 @@ def export_scale(units: str, field: str = "units") -> float:
     return UNIT_SCALE[units]
 
 
-def export_scene(nodes: list[tuple[str, np.ndarray, np.ndarray]], units: str = "m") -> bytes:
-    """One GLB holding one named node per (name, vertices (V, 3) metres, triangles).
+def glb_units(units: str, field: str = "units") -> None:
+    """InputError naming ``field`` unless ``units`` is metres: glTF's one unit (a GLB
+    written in millimetres opens 1000× too large in every glTF viewer)."""
+    if export_scale(units, field) != 1.0:
+        raise InputError(field, f"= {units!r}; GLB is always in metres (glTF's unit)")
 
-    Coordinates are written in ``units`` (see `export_mesh`); node and mesh names are
-    the given names, in order (names must be unique).
+
+def export_scene(nodes: list[tuple[str, np.ndarray, np.ndarray]]) -> bytes:
+    """One GLB holding one named node per (name, vertices (V, 3) metres, triangles),
+    in metres (glTF's unit); node and mesh names are the given names, in order (names
+    must be unique).
     """
-    scale = export_scale(units)
     scene = trimesh.Scene()
     seen: set[str] = set()
     for name, vertices, triangles in nodes:
         if name in seen:
             raise ValueError(f"duplicate scene node name {name!r}")
         seen.add(name)
-        v = np.asarray(vertices, dtype=np.float64) / scale
+        v = np.asarray(vertices, dtype=np.float64)
         tm = trimesh.Trimesh(vertices=v, faces=np.asarray(triangles), process=False)
         scene.add_geometry(tm, node_name=name, geom_name=name)
     data = scene.export(file_type="glb")

@@ -62,7 +62,8 @@ def add_spans_command(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--units",
         default="m",
-        help="length unit of --export: m (default), cm, mm or in",
+        help="length unit of --export's STL and OBJ files: m (default), cm, mm or in "
+        "(GLB is always metres)",
     )
     parser.add_argument(
         "--figure",
@@ -82,6 +83,10 @@ def run_spans(args: argparse.Namespace) -> int:
         raise InputError("--format", "needs --export DIR")
     if args.units not in UNIT_NAMES:
         raise InputError("--units", f"= {args.units!r}; expected one of {list(UNIT_NAMES)}")
+    if args.format == "glb":
+        from cablespan.geometry.io.mesh_files import glb_units
+
+        glb_units(args.units, "--units")
     settings = get_settings()  # the same caps as a server's
     method, samples = span_method_arguments(args)
     tolerance = limit("span_tolerance_m").check(

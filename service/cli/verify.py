@@ -288,7 +288,8 @@ def add_verify_command(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--units",
         default="m",
-        help="length unit of the --swept meshes: m (default) or mm (GLB is always m)",
+        help="length unit of the --swept STL and OBJ meshes: m (default), cm, mm or in "
+        "(GLB, --scene's and --swept-format glb's, is always metres)",
     )
     add_remote_arguments(parser)
     parser.set_defaults(run=run_verify)
@@ -398,8 +399,8 @@ def run_verify(args: argparse.Namespace) -> int:
     print_results(args, report, robot, entry, options)
     write_outputs(args, inp, report, page)
     if args.scene is not None:
-        write_file(args.scene, scene_glb(inp, report, args.units), "--scene")
-        print(f"wrote the scene ({args.units}, platform frame) to {args.scene}", file=sys.stderr)
+        write_file(args.scene, scene_glb(inp, report), "--scene")
+        print(f"wrote the scene (m, platform frame) to {args.scene}", file=sys.stderr)
     failing = [r for r in report["results"] if r["verdict"] in set(args.fail_on)]
     return EXIT_GATE if failing else EXIT_PASSED
 
@@ -495,13 +496,13 @@ def write_outputs(
 
 def check_swept_units(args: argparse.Namespace) -> None:
     """--units before any computation: a unit the mesh writer knows, metres for GLB."""
-    from cablespan.geometry.io.mesh_files import UNIT_SCALE
+    from cablespan.geometry.io.mesh_files import UNIT_SCALE, glb_units
 
     units = getattr(args, "units", "m")
     if units not in UNIT_SCALE:
         raise InputError("--units", f"= {units!r}; expected one of {list(UNIT_SCALE)}")
-    if getattr(args, "swept_format", "stl") == "glb" and units != "m":
-        raise InputError("--units", f"= {units!r}; GLB is always metres (glTF)")
+    if getattr(args, "swept_format", "stl") == "glb":
+        glb_units(units, "--units")
 
 
 def export_swept(inp: VerifyInput, directory: Path, file_type: str, units: str) -> list[Path]:

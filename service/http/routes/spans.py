@@ -142,7 +142,9 @@ async def get_spans_mesh(
     span_id: str,
     request: Request,
     format: Literal["stl", "obj", "glb"] = Query("glb", description="The file format."),
-    units: Literal["m", "cm", "mm", "in"] = Query("m", description="Length unit of the file."),
+    units: Literal["m", "cm", "mm", "in"] = Query(
+        "m", description="Length unit of an STL or OBJ file; GLB is always metres (glTF)."
+    ),
     cable: str | None = Query(None, description="One cable by name (default: all)."),
     tenant: str = Depends(current_tenant),
 ) -> Response:
