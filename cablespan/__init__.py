@@ -9,7 +9,8 @@ documents and reports), so a script needs only this one::
     robot = cablespan.cogiro()                     # or cablespan.load_robot("robot.json")
     workspace = cablespan.default_workspace()      # or cablespan.load_workspace(path)
     spans = cablespan.compute_spans(robot, workspace)
-    device = cablespan.stabilizer()                # or cablespan.load_device("device.json")
+    device = cablespan.stabilizer()                # or cablespan.load_device("device.json"),
+                                                   # cablespan.load_urdf("arm.urdf")
     result = cablespan.verify(spans, device.sweep)
     exact = cablespan.verify_exact(spans, device.sweep)
 
@@ -53,6 +54,7 @@ _EXPORTS: dict[str, tuple[str, str]] = {
     "JointSweep": ("cablespan.geometry.model.sweep", "JointSweep"),
     "KeyframeSweep": ("cablespan.geometry.model.sweep", "KeyframeSweep"),
     "load_device": ("cablespan.loaders", "load_device"),
+    "load_urdf": ("cablespan.loaders", "load_urdf"),
     "device_from_dict": ("cablespan.loaders", "device_from_dict"),
     "stabilizer": ("cablespan.loaders", "stabilizer"),
     # verification
@@ -130,6 +132,7 @@ __all__ = [
     "export_mesh",
     "load_device",
     "load_robot",
+    "load_urdf",
     "load_workspace",
     "report_html",
     "robot_from_dict",
@@ -198,6 +201,7 @@ if TYPE_CHECKING:  # the names as type checkers and IDEs see them
         device_from_dict,
         load_device,
         load_robot,
+        load_urdf,
         load_workspace,
         stabilizer,
     )

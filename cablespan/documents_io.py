@@ -328,3 +328,27 @@ def parse_device(
         _check_array(link.vertices, f"{field_prefix}.links[{k}].mesh", max_magnitude)
     sweep = sweep_from_dict(device, data.get("sweep"), f"{field_prefix}.sweep")
     return DeviceSweep(device, sweep)
+
+
+def parse_urdf_device(
+    text: str | bytes,
+    resolve: MeshResolver | None,
+    limits: DeviceLimits,
+    field: str = "urdf",
+    mount: Any = None,
+    max_joints: int | None = None,
+) -> DeviceSweep:
+    """A URDF device (cablespan.geometry.io.urdf) over the box of its joint ranges.
+
+    mount : ``{"xyz": [3] metres, "rpy_deg": [3]}`` placing the root link on the
+        platform (default identity).
+    """
+    from cablespan.geometry.io.device_document import origin_from_dict
+    from cablespan.geometry.io.urdf import device_from_urdf
+    from cablespan.geometry.model.sweep import JointSweep
+
+    tf = None if mount is None else origin_from_dict(mount, 1.0, "mount")
+    device = device_from_urdf(text, resolve, tf, limits, field)
+    if max_joints is not None and len(device.joints) > max_joints + 1:
+        raise InputError(field, f"has {len(device.joints) - 1} joints; at most {max_joints}")
+    return DeviceSweep(device, JointSweep(device))

@@ -19,8 +19,10 @@ from cablespan.documents_io import (
     directory_resolver,
     parse_device,
     parse_json,
+    parse_urdf_device,
     robot_document,
 )
+from cablespan.geometry.errors import InputError
 from cablespan.geometry.model.robot import Robot
 from cablespan.geometry.model.workspace import Workspace, workspace_from_dict
 from cablespan.geometry.options import DeviceLimits
@@ -75,6 +77,31 @@ def load_device(path: str | Path, limits: DeviceLimits | None = None) -> DeviceS
     """A device JSON file; its mesh ``file`` paths are relative to the file."""
     p, text = _read(path)
     return device_from_dict(parse_json(text, str(p)), p.parent, limits)
+
+
+def load_urdf(
+    path: str | Path,
+    mesh_dir: str | Path | None = None,
+    mount: tuple[float, float, float, float, float, float] | None = None,
+    limits: DeviceLimits | None = None,
+) -> DeviceSweep:
+    """A URDF device over the box of its joint ranges, read as ``cablespan verify
+    --device x.urdf`` reads it: meshes (``package://`` or relative) found under
+    ``mesh_dir`` (default: the file's directory, never outside it), the root link
+    placed on the platform by ``mount`` = (x, y, z) metres, (roll, pitch, yaw) degrees,
+    URDF's extrinsic x-y-z (default identity). URDF lengths are metres."""
+    p, text = _read(path)
+    directory = p.parent if mesh_dir is None else Path(mesh_dir)
+    placement = None
+    if mount is not None:
+        values = [float(v) for v in mount]
+        if len(values) != 6:
+            raise InputError(
+                "mount", f"expected 6 numbers (x y z roll pitch yaw), got {len(values)}"
+            )
+        placement = {"xyz": values[:3], "rpy_deg": values[3:]}
+    resolve = directory_resolver(directory)
+    return parse_urdf_device(text, resolve, limits or DeviceLimits(), str(p), placement)
 
 
 def stabilizer() -> DeviceSweep:

@@ -56,6 +56,7 @@ from cablespan.documents_io import default_device_mesh as default_device_mesh
 from cablespan.documents_io import default_robot_dict as default_robot_dict
 from cablespan.documents_io import directory_resolver as directory_resolver
 from cablespan.documents_io import parse_device as parse_device
+from cablespan.documents_io import parse_urdf_device as parse_urdf_device
 
 if TYPE_CHECKING:
     from cablespan.service.settings import Settings
@@ -274,30 +275,6 @@ def upload_resolver(uploads: Mapping[str, bytes] | None) -> MeshResolver:
 
 
 # ------------------------------------------------------------------ devices
-
-
-def parse_urdf_device(
-    text: str | bytes,
-    resolve: MeshResolver | None,
-    limits: DeviceLimits,
-    field: str = "urdf",
-    mount: Any = None,
-    max_joints: int | None = None,
-) -> DeviceSweep:
-    """A URDF device (cablespan.geometry.io.urdf) over the box of its joint ranges.
-
-    mount : ``{"xyz": [3] metres, "rpy_deg": [3]}`` placing the root link on the
-        platform (default identity).
-    """
-    from cablespan.geometry.io.device_document import origin_from_dict
-    from cablespan.geometry.io.urdf import device_from_urdf
-    from cablespan.geometry.model.sweep import JointSweep
-
-    tf = None if mount is None else origin_from_dict(mount, 1.0, "mount")
-    device = device_from_urdf(text, resolve, tf, limits, field)
-    if max_joints is not None and len(device.joints) > max_joints + 1:
-        raise InputError(field, f"has {len(device.joints) - 1} joints; at most {max_joints}")
-    return DeviceSweep(device, JointSweep(device))
 
 
 def urdf_upload_resolver(

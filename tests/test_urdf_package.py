@@ -157,3 +157,31 @@ def test_every_exact_witness_rechecks_with_independent_kinematics_and_distance(r
     for cable in cables:
         assert verdicts[(cable, "finger_base_link")] == "clear"
         assert verdicts[(cable, "finger_upper_link")] == "clear"
+
+
+def test_load_urdf_is_the_command_lines_device(report):
+    """`cablespan.load_urdf` (the public loader) reads the package as `cablespan verify
+    --device x.urdf --mesh-dir --mount` does: the same links and meshes, the hand-written
+    kinematics, and the library's exact verification gives the CLI's verdicts."""
+    import cablespan
+
+    entry = cablespan.load_urdf(URDF, mesh_dir=PACKAGE, mount=MOUNT)
+    device = entry.device
+    assert [lk.name for lk in device.links] == list(COLLISIONS)
+    assert entry.sweep.names == JOINTS
+    q = np.random.default_rng(5).uniform(entry.sweep.lower, entry.sweep.upper, size=(10, 3))
+    tfs = device.link_transforms(q)
+    for k in range(q.shape[0]):
+        for j, (name, tf) in enumerate(hand_fk(*q[k]).items()):
+            np.testing.assert_allclose(tfs[k, j], tf, atol=1e-12, err_msg=name)
+    robot = cablespan.robot_from_dict(ROBOT)
+    workspace = cablespan.workspace_from_dict(WORKSPACE)
+    spans = cablespan.compute_spans(robot, workspace)
+    result = cablespan.verify_exact(spans, entry.sweep, cablespan.ExactOptions(time_limit_s=4.0))
+    cli = {(r["cable"], r["link"]): r["verdict"] for r in report["results"]}
+    lib = {(p.cable, p.link): p.verdict for p in result.pairs}
+    decided = {k: v for k, v in cli.items() if v != "undecided" and lib[k] != "undecided"}
+    assert decided and all(lib[k] == v for k, v in decided.items())
+    # Mesh paths never leave mesh_dir, and the mount is six numbers.
+    with pytest.raises(cablespan.InputError, match="mount"):
+        cablespan.load_urdf(URDF, mesh_dir=PACKAGE, mount=(0.0, 0.0, 0.0))
