@@ -158,6 +158,69 @@ class Job:
 
 
 @dataclass(frozen=True)
+class PairVerdict:
+    """One (device, cable, link) result of a verification: its verdict and the
+    certified interval [lower_m, upper_m] of the true minimum distance, the margin it
+    is judged against and the witness (pose and joint values) where the upper bound is
+    attained; ``raw`` holds every field of the JSON result (mode-specific ones too)."""
+
+    device: str
+    cable: str
+    link: str
+    verdict: str
+    lower_m: float
+    upper_m: float
+    margin_m: float
+    witness: dict[str, Any]
+    raw: dict[str, Any] = field(default_factory=dict, repr=False)
+
+
+@dataclass(frozen=True)
+class Report:
+    """A verification report (``cablespan verify --json``, ``POST /v1/verify``):
+    ``mode`` "span" or "exact", the verdict counts, the certified minimum clearance
+    over every pair, the results (device-major, then cable, then link) and the notes;
+    ``raw`` is the whole JSON."""
+
+    mode: str
+    verdicts: dict[str, int]
+    min_clearance_m: float
+    results: tuple[PairVerdict, ...]
+    notes: tuple[str, ...]
+    raw: dict[str, Any] = field(default_factory=dict, repr=False)
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> Report:
+        summary = data["summary"]
+        return cls(
+            mode=str(data.get("mode", "span")),
+            verdicts=dict(summary["verdicts"]),
+            min_clearance_m=float(summary["min_clearance_m"]),
+            results=tuple(_pair_verdict(r) for r in data["results"]),
+            notes=tuple(data.get("notes", ())),
+            raw=dict(data),
+        )
+
+    def having(self, verdict: str) -> tuple[PairVerdict, ...]:
+        """The results with this verdict (``report.having("collision")``)."""
+        return tuple(r for r in self.results if r.verdict == verdict)
+
+
+def _pair_verdict(data: Mapping[str, Any]) -> PairVerdict:
+    return PairVerdict(
+        device=str(data.get("device", "")),
+        cable=str(data["cable"]),
+        link=str(data["link"]),
+        verdict=str(data["verdict"]),
+        lower_m=float(data["lower_m"]),
+        upper_m=float(data["upper_m"]),
+        margin_m=float(data["margin_m"]),
+        witness=dict(data.get("witness") or {}),
+        raw=dict(data),
+    )
+
+
+@dataclass(frozen=True)
 class VerificationResult:
     """A stored verification; ``report`` is the verification JSON once it succeeded."""
 
@@ -393,9 +456,9 @@ class Client:
         return self.request("GET", f"/v1/spans/{spans_id}/mesh", params=params).content
 
     # -- one-shot verification
-    def verify(self, **body: Any) -> dict[str, Any]:
-        """``POST /v1/verify`` (JSON): the verification report dict."""
-        return self._json("POST", "/v1/verify", json=_present(body))
+    def verify(self, **body: Any) -> Report:
+        """``POST /v1/verify`` (JSON): the verification `Report` (its JSON in ``raw``)."""
+        return Report.from_json(self._json("POST", "/v1/verify", json=_present(body)))
 
     def verify_html(self, **body: Any) -> str:
         """``POST /v1/verify?format=html``: the HTML report of a one-shot verification."""
@@ -412,7 +475,7 @@ class Client:
         self, urdf: str | bytes, meshes: Mapping[str, bytes], html: bool = False, **body: Any
     ) -> Any:
         """``POST /v1/verify`` (multipart) of a URDF device and the mesh files it names
-        (by file name; ``mount`` in ``body`` places its root link): the report dict, or
+        (by file name; ``mount`` in ``body`` places its root link): the `Report`, or
         with ``html`` the HTML report."""
         files = {"urdf": ("robot.urdf", _bytes(urdf), "application/xml")}
         for name, data in meshes.items():
@@ -425,7 +488,7 @@ class Client:
             files=files,
             headers={"Accept": "text/html"} if html else None,
         )
-        return response.text if html else response.json()
+        return response.text if html else Report.from_json(response.json())
 
     # -- stored verifications and jobs
     def create_verification(self, wait: bool = True, **body: Any) -> VerificationResult:

@@ -31,7 +31,7 @@ from cablespan.service.documents import default_robot_dict
 from cablespan.service.report.figures import clearance_figure, spans_figure
 from cablespan.service.report.html import embedded_json
 
-from cablespan.client import ApiError, Client, device_document
+from cablespan.client import ApiError, Client, Report, device_document
 
 REPO = Path(__file__).resolve().parents[1]
 STARTUP_TIMEOUT_S = 60.0
@@ -97,7 +97,7 @@ def _has_stored_verifications(api: Client) -> bool:
     return True
 
 
-def cable_table(span_report: dict[str, Any], exact_report: dict[str, Any]) -> str:
+def cable_table(span_report: Report, exact_report: dict[str, Any]) -> str:
     """One row per cable: span contacts, and the exact verdict and clearance of its
     closest link (the smallest certified lower bound), with the witness pose."""
     cables: list[str] = []
@@ -107,11 +107,7 @@ def cable_table(span_report: dict[str, Any], exact_report: dict[str, Any]) -> st
     head = ["cable", "span contacts", "exact", "closest", "lower mm", "upper mm", "witness pose"]
     rows = []
     for cable in cables:
-        contacts = [
-            r["link"]
-            for r in span_report["results"]
-            if r["cable"] == cable and r["verdict"] == "contact"
-        ]
+        contacts = [r.link for r in span_report.having("contact") if r.cable == cable]
         mine = [r for r in exact_report["results"] if r["cable"] == cable]
         worst = min(mine, key=lambda r: (SEVERITY[r["verdict"]], r["lower_m"]))
         w = worst["witness"]
@@ -170,7 +166,7 @@ def _session(api: Client, out: Path) -> dict[str, Path]:
         f"(certified: {'yes' if spans.certified else 'no'}), {spans.nodes} nodes"
     )
     span_report = api.verify(devices=[device])
-    counts = span_report["summary"]["verdicts"]
+    counts = span_report.verdicts
     print(
         f"span mode: {counts['clear']} clear, {counts['contact']} contact, "
         f"{counts['undecided']} undecided"

@@ -71,11 +71,14 @@ def test_verify_through_the_client_gives_the_library_verdicts(live_server) -> No
     local = verification_report(
         VerifyInput(SpansInput(robot, workspace), (entry,), VerifyOptions(), mode="exact")
     )
-    strip = [{k: r[k] for k in ("cable", "link", "verdict", "nodes")} for r in report["results"]]
-    assert strip == [
-        {k: r[k] for k in ("cable", "link", "verdict", "nodes")} for r in local["results"]
-    ]
-    assert report["summary"]["verdicts"] == {"collision": 1, "clear": 23, "undecided": 0}
+    keys = ("cable", "link", "verdict", "nodes")
+    strip = [{k: r.raw[k] for k in keys} for r in report.results]
+    assert strip == [{k: r[k] for k in keys} for r in local["results"]]
+    assert report.mode == "exact" and report.raw["results"] == [r.raw for r in report.results]
+    assert report.verdicts == {"collision": 1, "clear": 23, "undecided": 0}
+    (hit,) = report.having("collision")
+    assert (hit.cable, hit.link, hit.lower_m, hit.upper_m) == ("8", "arm_z", 0.0, 0.0)
+    assert report.min_clearance_m == local["summary"]["min_clearance_m"] == 0.0
 
 
 def test_inline_html_report_over_http(live_server) -> None:
@@ -269,4 +272,4 @@ def test_retry_after_on_429_is_honoured(tmp_path) -> None:
             assert "time_limit_s = 12 s ran out" in str(done["error"])
             assert str(done["error"]).count("ran out") == 1
         else:
-            assert done["report"]["mode"] == "exact"
+            assert done["report"].mode == "exact"

@@ -71,7 +71,7 @@ def remote_verify(args: argparse.Namespace, body: dict) -> tuple[dict, str | Non
             if want_html:  # one computation: the page embeds its JSON
                 page = api.verify_urdf(urdf, meshes, html=True, **body)
                 return embedded_json(page, "report-data"), page
-            return api.verify_urdf(urdf, meshes, **body), None
+            return api.verify_urdf(urdf, meshes, **body).raw, None
     with _client(args) as api:
         try:
             result = api.create_verification(**body)
@@ -84,7 +84,7 @@ def remote_verify(args: argparse.Namespace, body: dict) -> tuple[dict, str | Non
         if want_html:  # one computation: the page embeds its JSON
             page = api.verify_html(**body)
             return embedded_json(page, "report-data"), page
-        return api.verify(**body), None
+        return api.verify(**body).raw, None
 
 
 def remote_body(args: argparse.Namespace, body: dict[str, Any]) -> dict[str, Any]:
