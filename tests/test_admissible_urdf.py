@@ -194,6 +194,7 @@ def covered(sweep, res) -> None:
         assert adm.cells >= 1
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scene", ["arm", "fingers"])
 def test_clear_ranges_hold_no_sampled_contact_and_collisions_are_witnessed(scene, request):
     entry, spans, res, fk = request.getfixturevalue(scene)
@@ -229,6 +230,7 @@ def test_clear_ranges_hold_no_sampled_contact_and_collisions_are_witnessed(scene
     assert checked > 0
 
 
+@pytest.mark.slow
 def test_cli_admissible_ranges_of_the_arm_in_exact_mode(tmp_path):
     """The command of the report (exact mode, admissible ranges of the gripper, whose
     parent link, the boom, has geometry) exits 0 with the ranges of both joints."""

@@ -318,6 +318,7 @@ def test_triangle_cap_applies_to_a_device_file(capsys, tmp_path):
     assert "device.links[0].mesh: has 12 triangles; at most 11 allowed per mesh" in err
 
 
+@pytest.mark.slow
 def test_console_script_exits_2_without_a_traceback(tmp_path):
     path = write_device(tmp_path / "probe", _joint(axis=[0, 0, 0]))
     done = subprocess.run(

@@ -600,6 +600,7 @@ def test_stabilizer_arm_y_enters_spans_over_part_of_its_turn(cogiro_spans):
     assert np.any(np.all(separation > 0.01, axis=1))
 
 
+@pytest.mark.slow
 def test_stabilizer_arm_z_lies_in_spans_5_and_8_and_clears_the_others(cogiro_spans):
     """arm_z's hub is inside spans 5 and 8, so the arm is in them over its whole turn;
     the other six spans it clears, by dense sampling made rigorous as for arm_x."""

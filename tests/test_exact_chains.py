@@ -77,6 +77,7 @@ def oracle_pose_distance(robot, sweep, i, ell, x) -> float:
     return segment_mesh_distance(robot.platform_anchors[i], end, verts, link.triangles)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("seed", "kinds"), [(11, "RPR"), (12, "RRR"), (13, "RR"), (14, "K")])
 def test_chain_search_against_sampling_and_local_optimisation(seed, kinds):
     if kinds == "K":

@@ -261,6 +261,7 @@ class StatelessPool:
         pass
 
 
+@pytest.mark.slow
 def test_an_engine_whose_workers_keep_nothing_gives_the_serial_results(stabilizer):
     """The pool interface's one rule (docs/exact.md §6.1): a round that runs where the
     pair's search is not held resumes from the open nodes of its last outcome, and the

@@ -26,6 +26,8 @@ from support.live_server import LiveServer
 
 from cablespan.client import device_document
 
+pytestmark = pytest.mark.service  # a real uvicorn with worker processes
+
 # Exact clearance of every pair to 1 µm: far longer than any test waits for it.
 LONG_EXACT = {
     "devices": [device_document()],

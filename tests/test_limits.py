@@ -159,6 +159,7 @@ def _with_max_samples(value: int, tmp_path: Path) -> dict:
     return json.loads(done.stdout)
 
 
+@pytest.mark.slow
 def test_one_changed_limit_reaches_the_cli_http_openapi_and_docs(tmp_path):
     from cablespan.service.cli import build_parser
     from cablespan.service.http.openapi_export import openapi_text

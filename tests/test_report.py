@@ -142,6 +142,7 @@ def test_span_mode_report_draws_contacts(inputs, tmp_path) -> None:
         assert "cable_segment" not in item
 
 
+@pytest.mark.slow
 def test_spans_png_is_not_blank_and_shows_every_cable(inputs) -> None:
     robot, workspace, _ = inputs
     spans = compute_spans(robot, workspace).to_dict()
@@ -156,6 +157,7 @@ def test_spans_png_is_not_blank_and_shows_every_cable(inputs) -> None:
     assert spans_figure(spans, robot.platform_anchors.tolist()) == data
 
 
+@pytest.mark.slow
 def test_clearance_png_has_a_bar_per_pair(exact_page) -> None:
     _, _, report = exact_page
     data = clearance_figure(report)

@@ -84,6 +84,7 @@ def test_the_margin_decides_a_span_through_a_frame(spans):
     assert verify_spans(spans, JointSweep(dev), below).pairs[0].verdict == "clear"
 
 
+@pytest.mark.slow
 def test_a_ring_tilting_about_a_span_never_beats_the_lower_bound(spans):
     """A ring turned by a revolute joint about an axis across its hole: the hole
     narrows across the span's width as it tilts; dense sampling of the angle never

@@ -57,6 +57,7 @@ def l_bracket():
     return link
 
 
+@pytest.mark.slow
 def test_hull_bounds_bracket_the_distance_at_random_placements():
     """With no mesh budget (`mesh_budget=0`, the pre-pass's bounds once spent) the
     oracle answers from the link's hull alone: its lower bound is never above the
@@ -150,6 +151,7 @@ def test_prepass_keeps_span_modes_verdicts_with_sound_wider_intervals():
             assert b.nodes >= verify_module.PREPASS_CLOSING_NODES
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("seed", "kinds"), [(1, "RPR"), (2, "RRR")])
 def test_span_mode_on_a_joint_chain_never_beats_sampling_with_local_optimisation(seed, kinds):
     """Span mode bounds a sub-box of a joint chain by the second-order bound of
