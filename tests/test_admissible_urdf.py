@@ -15,7 +15,6 @@ witness lies in its range and comes within the margin.
 from __future__ import annotations
 
 import contextlib
-import importlib.util
 import io
 import json
 from pathlib import Path
@@ -30,54 +29,26 @@ from cablespan.geometry.options import DeviceLimits
 from cablespan.geometry.spans.span_set import compute_spans
 from cablespan.service.cli import main
 from cablespan.service.documents import directory_resolver, parse_urdf_device
+from support.fingers import MOUNT as FINGER_MOUNT
+from support.fingers import PACKAGE as FINGERS
+from support.fingers import ROBOT, WORKSPACE, hand_fk
+from support.fingers import URDF as FINGER_URDF
+from support.frames import hom, rot_y, rot_z
 from support.oracle import segment_mesh_distance
 
 ARM = Path(__file__).resolve().parent.parent / "examples" / "arm" / "arm.urdf"
-SPEC = importlib.util.find_spec("robot_properties_fingers")  # not imported: it needs pin
-assert SPEC is not None, "robot_properties_fingers is not installed: run `make .venv/.installed`"
-FINGERS = Path(SPEC.submodule_search_locations[0])
-FINGER_URDF = FINGERS / "urdf" / "edu" / "fingeredu.urdf"
-FINGER_MOUNT = (0.0, 0.0, -0.5, 180.0, 0.0, 0.0)  # hanging 0.5 m below, upside down
-# Two cables whose spans pass beside the arm's boom as it turns (both statuses occur).
-ROBOT = {
-    "name": "pair",
-    "euler": "XYZ",
-    "cables": [
-        {"name": "left", "base_anchor": [-2.0, -1.5, 3.0], "platform_anchor": [-0.2, -0.15, 0.1]},
-        {"name": "right", "base_anchor": [2.0, 1.5, 3.0], "platform_anchor": [0.2, 0.15, 0.1]},
-    ],
-}
-WORKSPACE = {
-    "position": {"min": [-0.5, -0.4, 1.0], "max": [0.5, 0.4, 1.6]},
-    "orientation": {"min": [-10, -10, -15], "max": [10, 10, 15]},
-}
 # Coarse cells: a revolute cell of 90°, a prismatic one of the whole finger stroke.
 RESOLUTION_DEG = 90.0
 RESOLUTION_M = 0.02
 SAMPLES = 40  # (pose, configuration) samples per clear range
 
 
-def rot(axis: int, a: float) -> np.ndarray:
-    c, s = np.cos(a), np.sin(a)
-    i, j = [(1, 2), (2, 0), (0, 1)][axis]
-    out = np.eye(3)
-    out[i, i], out[i, j], out[j, i], out[j, j] = c, -s, s, c
-    return out
-
-
-def hom(r=None, xyz=(0.0, 0.0, 0.0)) -> np.ndarray:
-    out = np.eye(4)
-    out[:3, :3] = np.eye(3) if r is None else r
-    out[:3, 3] = xyz
-    return out
-
-
 def arm_fk(q: np.ndarray) -> dict[str, np.ndarray]:
     """tf_platform_link of arm.urdf's links, from its numbers (q = turn, tilt, finger_a;
     finger_b mimics finger_a with multiplier −1)."""
     turn, tilt, finger = q
-    boom = hom(xyz=(0, 0, 0.12)) @ hom(rot(2, turn))
-    gripper = boom @ hom(xyz=(0.4, 0, 0)) @ hom(rot(1, tilt))
+    boom = hom(xyz=(0, 0, 0.12)) @ hom(rot_z(turn))
+    gripper = boom @ hom(xyz=(0.4, 0, 0)) @ hom(rot_y(tilt))
     return {
         "base_link": np.eye(4),
         "boom": boom,
@@ -89,19 +60,7 @@ def arm_fk(q: np.ndarray) -> dict[str, np.ndarray]:
 
 def finger_fk(q: np.ndarray) -> dict[str, np.ndarray]:
     """tf_platform_link of fingeredu.urdf's links with geometry, mounted by FINGER_MOUNT."""
-    q1, q2, q3 = q
-    r, p, y = np.radians(FINGER_MOUNT[3:])
-    mount = hom(rot(2, y) @ rot(1, p) @ rot(0, r), FINGER_MOUNT[:3])
-    base = mount @ hom(xyz=(0, 0, 0.283))
-    upper = base @ hom(rot(0, -q1))  # axis −x
-    middle = upper @ hom(xyz=(0, -0.014, 0)) @ hom(rot(1, q2))
-    lower = middle @ hom(xyz=(0, -0.03745, -0.16)) @ hom(rot(1, q3))
-    return {
-        "finger_base_link": base,
-        "finger_upper_link": upper,
-        "finger_middle_link": middle,
-        "finger_lower_link": lower,
-    }
+    return hand_fk(*q)
 
 
 def cable_segment(robot, i: int, position: np.ndarray, angles: np.ndarray):

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import os
-import re
 import signal
 import socket
 import threading
@@ -23,6 +22,7 @@ import httpx
 import pytest
 from cablespan.service.report.html import embedded_json
 from support.live_server import LiveServer
+from support.metrics import metric, until
 
 from cablespan.client import device_document
 
@@ -38,28 +38,6 @@ LONG_EXACT = {
     "time_limit_s": 100,
 }
 HTML = {"Accept": "text/html"}
-
-
-def metric(url: str, name: str, **labels: str) -> float:
-    """The value of one sample of GET /metrics (0 when absent)."""
-    text = httpx.get(f"{url}/metrics", timeout=10).text
-    want = ",".join(f'{k}="{v}"' for k, v in sorted(labels.items()))
-    for line in text.splitlines():
-        match = re.match(r"^([a-z_]+)(?:\{(.*)\})? (\S+)$", line)
-        if match and match[1] == name:
-            got = ",".join(sorted((match[2] or "").split(","))) if match[2] else ""
-            if got == want:
-                return float(match[3])
-    return 0.0
-
-
-def until(predicate, timeout_s: float) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.02)
-    return predicate()
 
 
 def send_and_leave_open(url: str, path: str, body: dict, accept: str) -> socket.socket:

@@ -6,7 +6,6 @@ cancelled when the client hangs up, and 503 + Retry-After when the queue is full
 from __future__ import annotations
 
 import json
-import re
 import socket
 import time
 from collections.abc import Iterator
@@ -16,6 +15,7 @@ import httpx
 import pytest
 from support.documents import stabilizer
 from support.live_server import LiveServer
+from support.metrics import metric, until
 
 from cablespan import geometry
 
@@ -33,28 +33,6 @@ LONG_EXACT = {
     "exact_max_nodes": 200_000,
     "time_limit_s": 100,
 }
-
-
-def metric(url: str, name: str, **labels: str) -> float:
-    """The value of one sample of GET /metrics (0 when absent)."""
-    text = httpx.get(f"{url}/metrics", timeout=10).text
-    want = ",".join(f'{k}="{v}"' for k, v in sorted(labels.items()))
-    for line in text.splitlines():
-        match = re.match(r"^([a-z_]+)(?:\{(.*)\})? (\S+)$", line)
-        if match and match[1] == name:
-            got = ",".join(sorted((match[2] or "").split(","))) if match[2] else ""
-            if got == want:
-                return float(match[3])
-    return 0.0
-
-
-def until(predicate, timeout_s: float) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.02)
-    return predicate()
 
 
 def send_and_leave_open(url: str, path: str, body: dict) -> socket.socket:
