@@ -48,14 +48,7 @@ def test_tree_nearest_matches_the_oracle_on_every_subtree():
             p0,
             p1,
             link.vertices,
-            tree.triangles,
-            tree.centroids,
-            tree.radii,
-            tree.tri_start,
-            tree.tri_stop,
-            tree.node_children,
-            tree.node_centre,
-            tree.node_radius,
+            *tree.tree_arrays(),
             roots,
         )
         none = np.full(k, -1, dtype=np.int64)

@@ -69,6 +69,20 @@ class Pieces:
     children: np.ndarray
     slack: np.ndarray
 
+    def tree_arrays(self) -> tuple[np.ndarray, ...]:
+        """The triangle tree in the order `segments_tree_nearest` takes it (after the
+        link's vertices): one place for the kernel's argument order."""
+        return (
+            self.triangles,
+            self.centroids,
+            self.radii,
+            self.tri_start,
+            self.tri_stop,
+            self.node_children,
+            self.node_centre,
+            self.node_radius,
+        )
+
 
 def _hull_points(points: np.ndarray) -> tuple[np.ndarray, float]:
     """The vertices of the convex hull of points (all of them when few, at most
