@@ -23,6 +23,9 @@ $(STAMP): pyproject.toml
 	# STL meshes (4.3 MB). Not a test extra: its Requires-Dist (pin, xacro) would come
 	# along, and reading the files needs neither.
 	$(BIN)/pip install -q --no-deps 'robot_properties_fingers==2.0.2'
+	# Real arms for the tests and benchmarks (UR5, Panda, Kinova with COLLADA meshes, ...):
+	# example-robot-data's URDFs and meshes (BSD-3-Clause), read from its data folder only.
+	$(BIN)/pip install -q --no-deps 'example-robot-data==6.0.0'
 	NUMBA_CACHE_DIR= $(BIN)/cablespan warmup --prune
 	touch $(STAMP)
 
