@@ -2,11 +2,15 @@
 
 Thin wrappers over `cablespan.documents_io` (the readers of the command line and the
 HTTP service, so a file that the CLI accepts loads here the same way, with the same
-errors naming the field); no server-side module is loaded.
+errors naming the field); no server-side module is loaded. `load_urdf` finds
+packages and expands xacro as the command line does (`cablespan.geometry.io.packages`,
+`cablespan.geometry.io.xacro_files`).
 """
 
 from __future__ import annotations
 
+import os
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +27,8 @@ from cablespan.documents_io import (
     robot_document,
 )
 from cablespan.geometry.errors import InputError
+from cablespan.geometry.io.packages import PackageRoots
+from cablespan.geometry.io.xacro_files import urdf_text
 from cablespan.geometry.model.robot import Robot
 from cablespan.geometry.model.workspace import Workspace, workspace_from_dict
 from cablespan.geometry.options import DeviceLimits
@@ -81,17 +87,29 @@ def load_device(path: str | Path, limits: DeviceLimits | None = None) -> DeviceS
 
 def load_urdf(
     path: str | Path,
-    mesh_dir: str | Path | None = None,
+    packages: Mapping[str, str | Path] | None = None,
     mount: tuple[float, float, float, float, float, float] | None = None,
+    mesh_dir: str | Path | None = None,
+    xacro_args: Mapping[str, str] | None = None,
     limits: DeviceLimits | None = None,
+    ros_package_path: str | None = None,
 ) -> DeviceSweep:
-    """A URDF device over the box of its joint ranges, read as ``cablespan verify
-    --device x.urdf`` reads it: meshes (``package://`` or relative) found under
-    ``mesh_dir`` (default: the file's directory, never outside it), the root link
-    placed on the platform by ``mount`` = (x, y, z) metres, (roll, pitch, yaw) degrees,
-    URDF's extrinsic x-y-z (default identity). URDF lengths are metres."""
-    p, text = _read(path)
-    directory = p.parent if mesh_dir is None else Path(mesh_dir)
+    """A URDF (or xacro: ``.xacro``, ``.urdf.xacro``) device over the box of its joint
+    ranges, read as ``cablespan verify --device FILE`` reads it.
+
+    packages : package name -> its root directory (``--package NAME=DIR``):
+        ``package://NAME/rest`` is ``rest`` under it, never outside it; then the
+        package the file lies in, then ``ros_package_path`` (default: the
+        ``ROS_PACKAGE_PATH`` environment variable), then ``mesh_dir`` (default: the
+        file's directory) (`cablespan.geometry.io.packages`)
+    mount : the root link's pose on the platform, (x, y, z) metres, (roll, pitch,
+        yaw) degrees, URDF's extrinsic x-y-z (default identity)
+    xacro_args : a xacro file's ``<xacro:arg>`` values (``--xacro-arg NAME=VALUE``)
+
+    Meshes: STL, OBJ, PLY, GLB, glTF (embedded buffers), OFF and COLLADA (its
+    ``<unit>`` applied); URDF lengths are metres. An unknown package is an
+    `InputError`: ``package 'x' not found: give --package x=DIR``."""
+    p = Path(path)
     placement = None
     if mount is not None:
         values = [float(v) for v in mount]
@@ -100,8 +118,17 @@ def load_urdf(
                 "mount", f"expected 6 numbers (x y z roll pitch yaw), got {len(values)}"
             )
         placement = {"xyz": values[:3], "rpy_deg": values[3:]}
-    resolve = directory_resolver(directory)
-    return parse_urdf_device(text, resolve, limits or DeviceLimits(), str(p), placement)
+    if ros_package_path is None:
+        ros_package_path = os.environ.get("ROS_PACKAGE_PATH")
+    directory = None if mesh_dir is None else Path(mesh_dir)
+    if directory is not None and not directory.is_dir():
+        raise InputError("mesh_dir", f"= {str(directory)!r} is not a directory")
+    roots = PackageRoots.of(
+        {k: Path(v) for k, v in (packages or {}).items()}, directory, p, ros_package_path,
+        "packages",
+    )  # fmt: skip
+    text = urdf_text(p, roots, xacro_args, str(p))
+    return parse_urdf_device(text, roots.resolver(), limits or DeviceLimits(), str(p), placement)
 
 
 def stabilizer() -> DeviceSweep:

@@ -280,23 +280,45 @@ def upload_resolver(uploads: Mapping[str, bytes] | None) -> MeshResolver:
 def urdf_upload_resolver(
     uploads: Mapping[str, bytes], filenames: Mapping[str, str]
 ) -> MeshResolver:
-    """Meshes of an uploaded URDF, found by file name among the multipart files (the
-    part's file name, else its field name; the reference's directories are ignored)."""
-    by_name: dict[str, bytes] = {}
+    """Meshes of an uploaded URDF among the multipart files, each file known by its
+    field name and its part's file name: a mesh reference matches, most precise first,
+    the reference as written (``package://pkg/meshes/a.stl``), its package-relative
+    path with or without the package (``pkg/meshes/a.stl``, ``meshes/a.stl``), then its
+    file name (``a.stl``), which must then name one file only
+    (`cablespan.geometry.io.packages.upload_key_candidates`)."""
+    from cablespan.geometry.io.packages import upload_key_candidates
+
+    by_key: dict[str, bytes] = {}
+    by_name: dict[str, list[str]] = {}
     for fieldname, data in uploads.items():
-        by_name.setdefault(fieldname, data)
-        name = filenames.get(fieldname)
-        if name:
-            by_name[PurePosixPath(name.replace("\\", "/")).name] = data
+        for key in dict.fromkeys((fieldname, filenames.get(fieldname) or fieldname)):
+            key = key.replace("\\", "/")
+            by_key.setdefault(key, data)
+            owners = by_name.setdefault(PurePosixPath(key).name, [])
+            if fieldname not in owners:
+                owners.append(fieldname)
 
     def resolve(spec: dict, field: str) -> bytes:
-        name = PurePosixPath(str(spec.get("file", ""))).name
-        if name not in by_name:
+        candidates = upload_key_candidates(spec)
+        for key in candidates[:-1]:
+            if key in by_key:
+                return by_key[key]
+        name = PurePosixPath(candidates[-1]).name if candidates else ""
+        owners = by_name.get(name, [])
+        ref = spec.get("url") or spec.get("file")
+        if len(owners) > 1:
             raise InputError(
                 field,
-                f"= {spec.get('file')!r}: no uploaded file named {name!r} (got {sorted(by_name)})",
+                f"= {ref!r}: {len(owners)} uploaded files are named {name!r} "
+                f"({sorted(owners)}); key each by its package:// URL",
             )
-        return by_name[name]
+        if not owners:
+            raise InputError(
+                field,
+                f"= {ref!r}: no uploaded file named {name!r} or keyed by its package:// "
+                f"URL (got {sorted(by_key)})",
+            )
+        return uploads[owners[0]]
 
     return resolve
 

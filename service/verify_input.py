@@ -13,9 +13,12 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from cablespan.geometry.errors import InputError
+from cablespan.geometry.io.packages import PackageRoots
+from cablespan.geometry.io.xacro_files import XACRO_SUFFIXES, urdf_text
 from cablespan.geometry.options import DeviceLimits, VerifyOptions
 from cablespan.geometry.tolerances import DEFAULT
 from cablespan.service.documents import (
@@ -75,6 +78,33 @@ def upload_sources(
     return MeshSources(
         upload_resolver(uploads), text, urdf_upload_resolver(uploads or {}, filenames)
     )
+
+
+def is_urdf_file(path: Path | None) -> bool:
+    """Whether a ``--device`` file is a URDF device: ``.urdf``, ``.xacro`` or
+    ``.urdf.xacro`` (a xacro file expands to URDF), any case."""
+    return path is not None and path.suffix.lower() in (".urdf", *XACRO_SUFFIXES)
+
+
+def urdf_file_sources(
+    path: Path,
+    packages: Mapping[str, Path] | None = None,
+    mesh_dir: Path | None = None,
+    xacro_args: Mapping[str, str] | None = None,
+    ros_package_path: str | None = None,
+    field: str = "--device",
+) -> tuple[MeshSources, PackageRoots]:
+    """The `MeshSources` of a URDF (or xacro) file on disk and its package roots
+    (`cablespan.geometry.io.packages.PackageRoots`: ``packages`` given as ``--package
+    NAME=DIR``, the file's own package, ``ros_package_path``, then ``mesh_dir``,
+    default the file's directory). A xacro file is expanded first
+    (`cablespan.geometry.io.xacro_files`, ``xacro_args`` its ``<xacro:arg>`` values)."""
+    if mesh_dir is not None and not Path(mesh_dir).is_dir():
+        raise InputError("--mesh-dir", f"= {str(mesh_dir)!r} is not a directory")
+    roots = PackageRoots.of(packages, mesh_dir, path, ros_package_path)
+    text = urdf_text(path, roots, xacro_args, field)
+    resolve = roots.resolver()
+    return MeshSources(resolve, text, resolve, str(path)), roots
 
 
 def request_input(

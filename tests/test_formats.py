@@ -284,7 +284,7 @@ REFUSED_DEVICES = {
     "empty meshes": _changed(SHAPES, ["links", 0, "meshes"], []),
     "unknown unit": _changed(BASE, ["units"], "ft"),
     "unknown mesh unit": _changed(BASE, ["links", 3, "mesh", "units"], "yd"),
-    "unknown format": _changed(SHAPES, ["links", 0, "meshes", 3, "format"], "dae"),
+    "unknown format": _changed(SHAPES, ["links", 0, "meshes", 3, "format"], "step"),
     "unknown joint type": _changed(BASE, ["joints", 1, "type"], "ball"),
     "no units": _changed(BASE, ["units"], delete=True),
     "no links": _changed(BASE, ["links"], delete=True),
@@ -495,7 +495,7 @@ def test_the_enumerations_are_the_parsers():
     fmt = re.compile(SCHEMAS["Shape"]["properties"]["format"]["pattern"])
     for name in keys.MESH_FORMATS:
         assert fmt.match(name) and fmt.match("." + name.upper())
-    assert not fmt.match("dae") and not fmt.match("stlx")
+    assert not fmt.match("step") and not fmt.match("stlx")
 
 
 def test_request_schemas_reference_the_formats():

@@ -293,8 +293,8 @@ def test_other_bad_documents():
     assert bad(no_limit).field == "urdf/robot/joint[@name='shoulder']/limit"
     mimic = ARM_URDF.replace('mimic joint="finger_l"', 'mimic joint="thumb"')
     assert bad(mimic).field == "urdf/robot/joint[@name='finger_r']/mimic/@joint"
-    dae = ARM_URDF.replace("upper.stl", "upper.dae")
-    assert "mesh format 'dae'" in bad(dae).message
+    dae = ARM_URDF.replace("upper.stl", "upper.step")
+    assert "mesh format 'step'" in bad(dae).message
 
 
 # Every number of a URDF is capped like a JSON device's (DeviceLimits.max_magnitude):

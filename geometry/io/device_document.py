@@ -35,6 +35,7 @@ from cablespan.geometry.model.document_keys import (
     MESH_REQUIRED,
     MIMIC_KEYS,
     ORIGIN_KEYS,
+    SELF_SCALED_FORMATS,
     SPHERE_KEYS,
 )
 from cablespan.geometry.model.primitives import box_mesh, cylinder_mesh, sphere_mesh
@@ -458,7 +459,7 @@ def _mesh(
             f"is required for {fmt.upper()} (it carries no units): one of {list(UNIT_SCALE)}",
         )
     else:
-        units = "m" if fmt == "glb" else device_units
+        units = "m" if fmt in SELF_SCALED_FORMATS else device_units
     if units not in UNIT_SCALE:
         raise InputError(f"{mf}.units", f"= {units!r}; expected one of {list(UNIT_SCALE)}")
     if kind == "data_base64":

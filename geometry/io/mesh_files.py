@@ -1,17 +1,30 @@
 """Mesh export and import through trimesh, from and to bytes (never client paths).
 
 File types are allow-listed; units are explicit because STL and OBJ carry none.
+COLLADA (``.dae``) is read by trimesh through pycollada, which keeps the document's
+``<asset><unit meter>`` as metadata and ignores its ``<up_axis>``: `collada_asset`
+reads both (defusedxml, no DTD) and `load_mesh` applies them, so that a part drawn in
+millimetres or Y-up reads as the same part in metres, Z-up (docs/formats.md §COLLADA).
+pycollada parses every number as float32; `float64_collada` has it parse float64
+(float64 end to end: a float32 vertex is up to 3e-8 m off at 0.5 m).
 """
 
 from __future__ import annotations
 
 import io
+import math
 import struct
+import sys
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
 
+import defusedxml.ElementTree as safe_xml
 import numpy as np
 import trimesh
 from cablespan.geometry.errors import InputError
 from cablespan.geometry.model.document_keys import MESH_FORMATS, UNIT_SCALE
+from defusedxml import DefusedXmlException
 
 EXPORT_TYPES = ("stl", "obj", "glb")
 # The length units (metres per unit) and the readable formats are the documents'
@@ -162,13 +175,104 @@ def _glb_triangles(data: bytes) -> int | None:
     return total
 
 
+# COLLADA <up_axis> -> the rotation taking the document's axes to Z-up (right-handed,
+# "right" +X, "up" +Z, "in" -Y, the Z_UP convention of the COLLADA 1.4 spec, §asset):
+# Y_UP (right +X, up +Y, in +Z): (x, y, z) -> (x, -z, y);
+# X_UP (right -Y, up +X, in +Z): (x, y, z) -> (-y, -z, x).
+UP_AXIS_ROTATIONS = {
+    "Z_UP": np.eye(3),
+    "Y_UP": np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]),
+    "X_UP": np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]]),
+}
+_COLLADA_NS = "{http://www.collada.org/2005/11/COLLADASchema}"
+
+
+def collada_asset(data: bytes, field: str = "mesh") -> tuple[float, str]:
+    """(metres per unit, up axis) of COLLADA bytes: the root ``<asset>``'s ``<unit
+    meter>`` (default 1) and ``<up_axis>``. An absent ``<up_axis>`` reads as ``Z_UP``
+    (no rotation), as trimesh and ROS viewers read it, though the spec's default is
+    ``Y_UP``: only a declared axis turns the part.
+
+    Read with defusedxml, DTDs and entities refused (pycollada parses with lxml,
+    which would expand them): an InputError naming ``field`` otherwise.
+    """
+    try:
+        root = safe_xml.fromstring(data, forbid_dtd=True)
+    except DefusedXmlException as exc:
+        raise InputError(
+            field, f"COLLADA refused: {type(exc).__name__} (no DTDs or entities)"
+        ) from None
+    except safe_xml.ParseError as exc:
+        raise InputError(field, f"could not be read as DAE: unparseable XML: {exc}") from None
+    ns = _COLLADA_NS if root.tag.startswith(_COLLADA_NS) else ""
+    if root.tag != f"{ns}COLLADA":
+        raise InputError(field, f"could not be read as DAE: root element is <{root.tag}>")
+    asset = root.find(f"{ns}asset")
+    meter, up = 1.0, "Z_UP"
+    if asset is not None:
+        unit = asset.find(f"{ns}unit")
+        if unit is not None and unit.get("meter") is not None:
+            try:
+                meter = float(unit.get("meter"))
+            except ValueError:
+                meter = math.nan
+            if not math.isfinite(meter) or meter <= 0:
+                raise InputError(
+                    field, f"COLLADA <unit meter={unit.get('meter')!r}>: expected a positive number"
+                )
+        axis = asset.findtext(f"{ns}up_axis")
+        if axis is not None:
+            up = axis.strip().upper()
+            if up not in UP_AXIS_ROTATIONS:
+                raise InputError(
+                    field,
+                    f"COLLADA <up_axis> = {axis!r}; expected one of {list(UP_AXIS_ROTATIONS)}",
+                )
+    return meter, up
+
+
+class _Float64Numpy:
+    """numpy as pycollada's modules see it in `float64_collada`: ``float32`` is float64."""
+
+    def __getattr__(self, name: str):
+        return np.float64 if name == "float32" else getattr(np, name)
+
+
+_COLLADA_LOCK = threading.Lock()
+
+
+@contextmanager
+def float64_collada() -> Iterator[None]:
+    """pycollada reading its float arrays and node transforms in float64: while held
+    (one reader at a time), its modules' ``numpy.float32`` is ``numpy.float64``."""
+    import collada  # noqa: F401 - loads its modules
+
+    with _COLLADA_LOCK:
+        modules = [
+            m
+            for name, m in list(sys.modules.items())
+            if (name == "collada" or name.startswith("collada."))
+            and getattr(m, "numpy", None) is np
+        ]
+        for m in modules:
+            m.numpy = _Float64Numpy()
+        try:
+            yield
+        finally:
+            for m in modules:
+                m.numpy = np
+
+
 def load_mesh(
     data: bytes, file_type: str, units: str, field: str = "mesh"
 ) -> tuple[np.ndarray, np.ndarray]:
     """Decode mesh bytes into float64 vertices (metres) and int64 triangles.
 
     file_type : one of IMPORT_TYPES; units : one of UNIT_SCALE. A scene (GLB, OBJ with
-    groups) is flattened with its node transforms.
+    groups, COLLADA) is flattened with its node transforms. COLLADA coordinates are
+    multiplied by the document's ``<unit meter>`` and rotated to Z-up from its
+    ``<up_axis>`` (`collada_asset`), then by ``units`` (metres: "m"); a glTF file must
+    embed its buffers (there is no directory to read others from).
     """
     ft = str(file_type).lower().lstrip(".")
     if ft not in IMPORT_TYPES:
@@ -180,8 +284,13 @@ def load_mesh(
             f"{field}.units",
             f"= {units!r}; expected one of {list(UNIT_SCALE)} (STL/OBJ carry no units)",
         )
+    meter, up = collada_asset(data, field) if ft == "dae" else (1.0, "Z_UP")
     try:
-        loaded = trimesh.load(io.BytesIO(data), file_type=ft, force="mesh", process=False)
+        if ft == "dae":
+            with float64_collada():
+                loaded = trimesh.load(io.BytesIO(data), file_type=ft, force="mesh", process=False)
+        else:
+            loaded = trimesh.load(io.BytesIO(data), file_type=ft, force="mesh", process=False)
     except Exception as exc:  # trimesh raises many types on corrupt input
         raise InputError(field, f"could not be read as {ft.upper()}: {exc}") from None
     vertices = np.asarray(getattr(loaded, "vertices", np.empty((0, 3))), dtype=np.float64)
@@ -193,7 +302,9 @@ def load_mesh(
     if faces.min() < 0 or faces.max() >= vertices.shape[0]:
         raise InputError(field, f"{ft.upper()} data has a face index out of range")
     vertices, faces = merge_identical_vertices(vertices, faces)
-    return vertices * UNIT_SCALE[units], faces
+    if up != "Z_UP":
+        vertices = vertices @ UP_AXIS_ROTATIONS[up].T  # a permutation with signs: exact
+    return vertices * (meter * UNIT_SCALE[units]), faces
 
 
 def merge_identical_vertices(

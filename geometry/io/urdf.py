@@ -11,7 +11,7 @@
   ``<origin>``; a link with none uses its ``<visual>`` elements and the device carries
   a note saying so (`Device.notes`, shown in the report). A link with neither is a
   frame (it places its children but has nothing to verify). Geometry: ``<mesh
-  filename scale>`` (STL, OBJ, PLY, GLB, OFF; URDF lengths are metres, ``scale``
+  filename scale>`` (STL, OBJ, PLY, GLB, OFF, DAE; URDF lengths are metres, ``scale``
   multiplies each axis), ``<box size>`` (exact), ``<cylinder radius length>`` (axis z)
   and ``<sphere radius>``; curved primitives become circumscribed polyhedra that hold
   the true shape and stick out of it by at most ``limits.tessellation_m``
@@ -22,11 +22,14 @@
   ``floating`` and ``planar`` joints are refused. ``<axis xyz>`` defaults to x.
 * The root link (the one link that is no joint's child) is mounted on the platform
   by a fixed joint ``mount`` with the given ``mount`` transform (tf_platform_root).
-* Mesh files. ``package://pkg/rest`` is ``rest`` relative to the mesh directory (the
-  package's root); other references are relative to it; absolute paths, ``file://``
-  URLs and paths that leave the directory (``..`` past its top) are refused.
-  ``resolve({"file": relative_path, "format": ext}, field)`` supplies the bytes
-  (the edge: a directory on disk, or HTTP uploads by file name).
+* Mesh files. ``package://pkg/rest`` is ``rest`` relative to the root of package
+  ``pkg``; other references are relative to the mesh directory; absolute paths,
+  ``file://`` URLs and paths that leave the root (``..`` past its top) are refused.
+  ``resolve({"file": rest, "format": ext, "package": pkg or None, "url": filename},
+  field)`` supplies the bytes (the edge: package roots on disk,
+  `cablespan.geometry.io.packages`, or HTTP uploads keyed by the reference).
+  Formats: STL, OBJ, PLY, GLB, OFF and COLLADA (``.dae``, its ``<unit>`` and
+  ``<up_axis>`` applied: `cablespan.geometry.io.mesh_files.load_mesh`).
 """
 
 from __future__ import annotations
@@ -96,6 +99,14 @@ def mesh_reference(filename: str | None, field: str) -> str:
     if not parts:
         raise InputError(field, f"= {ref!r} names no file")
     return "/".join(parts)
+
+
+def mesh_package(filename: str | None) -> str | None:
+    """The package of a ``package://NAME/...`` mesh filename, None for another one."""
+    if not isinstance(filename, str) or not filename.strip().startswith("package://"):
+        return None
+    name = filename.strip()[len("package://") :].split("/", 1)[0]
+    return name or None
 
 
 def device_from_urdf(
@@ -370,7 +381,9 @@ def _geometry(geometry, resolve, limits: DeviceLimits, gf: str):
     if resolve is None:
         raise InputError(mf, f"= {rel!r}: no mesh directory or uploads to read it from")
     try:
-        data = resolve({"file": rel, "format": ext}, mf)
+        spec = {"file": rel, "format": ext, "url": geometry.mesh.filename.strip()}
+        spec["package"] = mesh_package(geometry.mesh.filename)
+        data = resolve(spec, mf)
     except InputError:
         raise
     except (OSError, KeyError, ValueError) as exc:

@@ -16,7 +16,10 @@ from __future__ import annotations
 # documents name their unit (STL and OBJ carry none).
 UNIT_SCALE = {"m": 1.0, "cm": 1e-2, "mm": 1e-3, "in": 0.0254}
 # Mesh file formats a device may reference (read case-insensitively, a leading dot ignored).
-MESH_FORMATS = ("stl", "obj", "ply", "glb", "off")
+# COLLADA (dae) and GLB carry their unit; glTF only with its buffers embedded (data URIs).
+MESH_FORMATS = ("stl", "obj", "ply", "glb", "gltf", "off", "dae")
+# Formats whose files carry their length unit: a document's ``units`` defaults to metres.
+SELF_SCALED_FORMATS = ("glb", "gltf", "dae")
 
 # ------------------------------------------------------------------ robot and workspace
 # Other keys of a robot, cable or workspace document are ignored (the shipped CoGiRo

@@ -245,3 +245,40 @@ def _caspr_field(field: str, cables: Path, bodies: Path | None) -> str:
         if field.startswith(root):
             return f"{path}:{field}"
     return field
+
+
+def add_package_arguments(parser: argparse.ArgumentParser) -> None:
+    """--package NAME=DIR and --xacro-arg NAME=VALUE (repeatable): the package roots
+    of a URDF device's ``package://`` meshes and xacro ``$(find)``, and the values of
+    a xacro file's arguments (`cablespan.geometry.io.packages`)."""
+    parser.add_argument(
+        "--package",
+        metavar="NAME=DIR",
+        action="append",
+        default=[],
+        help="URDF/xacro: package://NAME/... and $(find NAME) are read under DIR, the "
+        "package's root (the directory of its package.xml), never outside it (repeatable; "
+        "then the URDF's own package, then ROS_PACKAGE_PATH's packages, then --mesh-dir)",
+    )
+    parser.add_argument(
+        "--xacro-arg",
+        metavar="NAME=VALUE",
+        action="append",
+        default=[],
+        help="a .xacro device's <xacro:arg name=NAME> value (repeatable)",
+    )
+
+
+def package_arguments(args: argparse.Namespace) -> tuple[dict[str, Path], dict[str, str]]:
+    """The --package roots (name -> directory) and --xacro-arg values of `args`."""
+    from cablespan.geometry.io.packages import parse_package_option
+    from cablespan.geometry.io.xacro_files import parse_xacro_arg
+
+    packages: dict[str, Path] = {}
+    for text in getattr(args, "package", None) or []:
+        name, directory = parse_package_option(text)
+        if name in packages:
+            raise InputError("--package", f"= {text!r}: package {name!r} is given twice")
+        packages[name] = directory
+    xacro_args = dict(parse_xacro_arg(t) for t in getattr(args, "xacro_arg", None) or [])
+    return packages, xacro_args

@@ -100,21 +100,30 @@ def remote_body(args: argparse.Namespace, body: dict[str, Any]) -> dict[str, Any
 
 
 def _is_urdf(args: argparse.Namespace) -> bool:
-    return args.device is not None and args.device.suffix.lower() == ".urdf"
+    from cablespan.service.verify_input import is_urdf_file
+
+    return is_urdf_file(args.device)
 
 
 def urdf_files(args: argparse.Namespace) -> tuple[bytes, dict[str, bytes]]:
-    """The URDF's bytes and every mesh file it names, read from its mesh directory
-    (the same resolver as local mode: package:// and relative paths, never outside),
-    keyed by file name as the service finds them."""
-    from cablespan.geometry.io.urdf import mesh_files, mesh_reference
-    from cablespan.service.documents import directory_resolver
+    """The URDF's bytes (a xacro file expanded here: the server expands none) and
+    every mesh file it names, read through the same package roots as local mode
+    (--package, its own package, ROS_PACKAGE_PATH, --mesh-dir; never outside a root),
+    keyed by the reference as written (``package://pkg/meshes/a.stl``), which the
+    service matches before any shorter name."""
+    import os
 
-    text = args.device.read_bytes()
-    mesh_dir = args.mesh_dir if args.mesh_dir is not None else args.device.parent
-    resolve = directory_resolver(mesh_dir)
+    from cablespan.geometry.io.urdf import mesh_files, mesh_package, mesh_reference
+    from cablespan.service.cli.arguments import package_arguments
+    from cablespan.service.verify_input import urdf_file_sources
+
+    packages, xacro_args = package_arguments(args)
+    sources, roots = urdf_file_sources(
+        args.device, packages, args.mesh_dir, xacro_args, os.environ.get("ROS_PACKAGE_PATH")
+    )
+    text = sources.urdf if isinstance(sources.urdf, bytes) else str(sources.urdf).encode()
     meshes: dict[str, bytes] = {}
     for ref in mesh_files(text, "--device"):
-        name = ref.replace("\\", "/").rsplit("/", 1)[-1]
-        meshes.setdefault(name, resolve({"file": mesh_reference(ref, "--device")}, "--device"))
+        spec = {"file": mesh_reference(ref, "--device"), "package": mesh_package(ref)}
+        meshes.setdefault(ref.strip(), roots.read(spec, "--device"))
     return text, meshes

@@ -16,6 +16,7 @@ import argparse
 import dataclasses
 import json
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -26,9 +27,11 @@ from cablespan.geometry.exact.results import VERDICTS as EXACT_VERDICTS
 from cablespan.geometry.options import MAX_WORKERS, VerifyOptions
 from cablespan.geometry.span_mode.results import VERDICTS as SPAN_VERDICTS
 from cablespan.service.cli.arguments import (
+    add_package_arguments,
     add_robot_arguments,
     add_span_method_arguments,
     option_help,
+    package_arguments,
     read_text,
     robot_documents,
 )
@@ -51,7 +54,12 @@ from cablespan.service.documents import VERIFY_DEFAULTS as DEFAULTS
 from cablespan.service.problems import EXIT_GATE, EXIT_PASSED
 from cablespan.service.settings import get_settings
 from cablespan.service.usecases import scene_glb, verification_report
-from cablespan.service.verify_input import MeshSources, request_input
+from cablespan.service.verify_input import (
+    MeshSources,
+    is_urdf_file,
+    request_input,
+    urdf_file_sources,
+)
 
 if TYPE_CHECKING:
     from cablespan.geometry.model.robot import Robot
@@ -100,8 +108,10 @@ def add_verify_command(subparsers: argparse._SubParsersAction) -> None:
         "--device",
         metavar="FILE",
         type=Path,
-        help="device JSON file (mesh 'file' paths relative to it) or URDF file (chosen by "
-        "the .urdf extension; meshes inside --mesh-dir) (default: the embedded stabilizer)",
+        help="device JSON file (mesh 'file' paths relative to it), or URDF file (.urdf, or "
+        ".xacro / .urdf.xacro expanded by xacro; meshes STL, OBJ, PLY, GLB, OFF or COLLADA "
+        "found through --package, its own package, ROS_PACKAGE_PATH or --mesh-dir) "
+        "(default: the embedded stabilizer)",
     )
     parser.add_argument(
         "--mesh-dir",
@@ -110,6 +120,7 @@ def add_verify_command(subparsers: argparse._SubParsersAction) -> None:
         help="URDF: the directory (package root) its meshes are read from, never outside "
         "it; package://pkg/x.stl is DIR/x.stl (default: the URDF file's directory)",
     )
+    add_package_arguments(parser)
     parser.add_argument(
         "--mount",
         metavar="V",
@@ -307,15 +318,13 @@ def verify_request(args: argparse.Namespace) -> tuple[dict[str, Any], MeshSource
         body["robot"] = robot_data
     if workspace_data is not None:
         body["workspace"] = workspace_data
-    if args.device is not None and args.device.suffix.lower() == ".urdf":
-        mesh_dir = args.mesh_dir if args.mesh_dir is not None else args.device.parent
-        if not mesh_dir.is_dir():
-            raise InputError("--mesh-dir", f"= {str(mesh_dir)!r} is not a directory")
+    if is_urdf_file(args.device):
         if args.mount is not None:
             body["mount"] = {"xyz": list(args.mount[:3]), "rpy_deg": list(args.mount[3:])}
-        resolve = directory_resolver(mesh_dir)
-        text = read_text(args.device, "--device")
-        sources = MeshSources(resolve, text, resolve, str(args.device))
+        packages, xacro_args = package_arguments(args)
+        sources, _ = urdf_file_sources(
+            args.device, packages, args.mesh_dir, xacro_args, os.environ.get("ROS_PACKAGE_PATH")
+        )
     elif args.device is None:
         body["devices"] = [default_device_dict()]
         sources = MeshSources(default_device_mesh)
