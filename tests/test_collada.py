@@ -120,6 +120,23 @@ def test_bad_collada_is_an_error_naming_the_field():
         load_mesh(bad_axis.encode(), "dae", "m")
 
 
+def test_gltf_reads_with_embedded_buffers_only():
+    """The other formats trimesh reads: glTF JSON with its buffers as data: URIs reads
+    as the box it holds; with a .bin beside it, the error says to embed it."""
+    import trimesh
+
+    box = trimesh.creation.box(extents=[1.0, 2.0, 3.0])
+    embedded = trimesh.Scene(box).export(file_type="gltf", embed_buffers=True)["model.gltf"]
+    v, t = load_mesh(embedded, "gltf", "m")
+    np.testing.assert_array_equal(v.min(axis=0), [-0.5, -1.0, -1.5])
+    np.testing.assert_array_equal(v.max(axis=0), [0.5, 1.0, 1.5])
+    assert t.shape == (12, 3)
+    external = trimesh.Scene(box).export(file_type="gltf")["model.gltf"]
+    with pytest.raises(InputError, match=r"external file .*embed the buffers") as info:
+        load_mesh(external, "gltf", "m", "links[1].mesh")
+    assert info.value.field == "links[1].mesh"
+
+
 # A small 4-cable robot whose platform anchor "front-left" lies where the arm is mounted.
 ANCHORS = {
     "front-left": ([-2.0, -1.5, 3.0], [-0.2, -0.15, 0.1]),

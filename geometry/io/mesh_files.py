@@ -231,6 +231,26 @@ def collada_asset(data: bytes, field: str = "mesh") -> tuple[float, str]:
     return meter, up
 
 
+def gltf_embedded(data: bytes, field: str = "mesh") -> None:
+    """InputError naming ``field`` unless every buffer of glTF JSON bytes is embedded
+    (a ``data:`` URI): mesh bytes come with no directory to read a ``.bin`` from."""
+    import json
+
+    try:
+        doc = json.loads(data)
+    except (ValueError, RecursionError) as exc:
+        raise InputError(field, f"could not be read as GLTF: invalid JSON: {exc}") from None
+    buffers = doc.get("buffers", []) if isinstance(doc, dict) else []
+    for k, buffer in enumerate(buffers if isinstance(buffers, list) else []):
+        uri = buffer.get("uri") if isinstance(buffer, dict) else None
+        if isinstance(uri, str) and not uri.startswith("data:"):
+            raise InputError(
+                field,
+                f"glTF buffers[{k}] is the external file {uri!r}: embed the buffers (data: "
+                "URIs) or send the mesh as GLB",
+            )
+
+
 class _Float64Numpy:
     """numpy as pycollada's modules see it in `float64_collada`: ``float32`` is float64."""
 
@@ -285,6 +305,8 @@ def load_mesh(
             f"= {units!r}; expected one of {list(UNIT_SCALE)} (STL/OBJ carry no units)",
         )
     meter, up = collada_asset(data, field) if ft == "dae" else (1.0, "Z_UP")
+    if ft == "gltf":
+        gltf_embedded(data, field)
     try:
         if ft == "dae":
             with float64_collada():

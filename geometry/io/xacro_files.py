@@ -18,6 +18,8 @@ that expands the file by hand (``xacro FILE > robot.urdf``).
 
 from __future__ import annotations
 
+import contextlib
+import io
 import threading
 from collections.abc import Mapping
 from pathlib import Path
@@ -78,8 +80,10 @@ def expand_xacro(
         saved = substitution_args._eval_find, substitution_args._eval_dict.get("find")
         substitution_args._eval_find = find
         substitution_args._eval_dict["find"] = find
+        said = io.StringIO()  # xacro's warnings go to stderr: kept, not printed
         try:
-            doc = xacro.process_file(str(path), mappings=dict(args or {}))
+            with contextlib.redirect_stderr(said):
+                doc = xacro.process_file(str(path), mappings=dict(args or {}))
             text = doc.toprettyxml(indent="  ")
         except InputError:
             raise
