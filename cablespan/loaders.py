@@ -109,6 +109,12 @@ def load_urdf(
     Meshes: STL, OBJ, PLY, GLB, glTF (embedded buffers), OFF and COLLADA (its
     ``<unit>`` applied); URDF lengths are metres. An unknown package is an
     `InputError`: ``package 'x' not found: give --package x=DIR``."""
+    if packages is not None and not isinstance(packages, Mapping):
+        raise InputError(
+            "packages",
+            f"expected a mapping of package name -> root directory, got {packages!r} "
+            "(a mesh directory is mesh_dir=...)",
+        )
     p = Path(path)
     placement = None
     if mount is not None:

@@ -80,7 +80,7 @@ def test_span_mode_equals_the_stl_conversion(devices, spans):
     b = cablespan.verify(spans, stl.sweep, options)
     assert len(a.pairs) == 8 * len(dae.device.links)
     same_results(a, b)
-    assert {p.verdict for p in a.pairs} <= {"clear", "contact", "undecided"}
+    assert {p.verdict for p in a.pairs} == {"clear", "contact"}  # 14 and 74 when written
 
 
 def reduced(entry):
@@ -109,4 +109,6 @@ def test_exact_mode_equals_the_stl_conversion(devices, spans):
     ]
     for p, q in zip(a.pairs, b.pairs, strict=True):
         assert p.lower_m <= q.upper_m + 1e-7 and q.lower_m <= p.upper_m + 1e-7, (p, q)
+    # The span-mode contacts are cleared over the reduced ranges (88 clear when written).
     assert {p.verdict for p in a.pairs} <= {"clear", "collision", "undecided"}
+    assert sum(p.verdict == "clear" for p in a.pairs) > 14  # span mode's clears, full ranges

@@ -147,6 +147,29 @@ def test_nothing_is_read_outside_a_root(tree):
     )
 
 
+def test_http_names_the_missing_mesh_by_its_package_url(tree):
+    from cablespan.service.http.app import create_app
+    from cablespan.service.settings import Settings
+    from fastapi.testclient import TestClient
+
+    client = TestClient(create_app(Settings(auth="off")))
+    urdf = (tree / "ws" / "src" / "demo_pkg" / "urdf" / "one.urdf").read_bytes()
+    files = {
+        "urdf": ("one.urdf", urdf),
+        "m0": (BOX, box_stl(0.1)),  # keyed by the package:// URL
+    }
+    request = {"robot": ROBOT, "workspace": ROBOT["default_workspace"]}
+    response = client.post("/v1/verify", data={"request": json.dumps(request)}, files=files)
+    assert response.status_code == 422
+    assert "package://other_pkg/part.stl" in response.json()["detail"]
+    files["m1"] = ("other_pkg/part.stl", box_stl(0.2))  # keyed by the package-relative path
+    response = client.post("/v1/verify", data={"request": json.dumps(request)}, files=files)
+    assert response.status_code == 200, response.text
+    assert {r["link"] for r in response.json()["results"]} == {"base", "arm"}
+    with pytest.raises(InputError, match="mesh_dir="):
+        cablespan.load_urdf(tree / "ws" / "src" / "demo_pkg" / "urdf" / "one.urdf", tree)
+
+
 def test_mesh_dir_still_stands_for_every_package(tree):
     """Without package roots, ``--mesh-dir`` (default the URDF's directory) is the root
     of every ``package://`` reference, as before."""

@@ -4,7 +4,7 @@ File types are allow-listed; units are explicit because STL and OBJ carry none.
 COLLADA (``.dae``) is read by trimesh through pycollada, which keeps the document's
 ``<asset><unit meter>`` as metadata and ignores its ``<up_axis>``: `collada_asset`
 reads both (defusedxml, no DTD) and `load_mesh` applies them, so that a part drawn in
-millimetres or Y-up reads as the same part in metres, Z-up (docs/formats.md §COLLADA).
+millimetres or Y-up reads as the same part in metres, Z-up (docs/own-robot.md, COLLADA).
 pycollada parses every number as float32; `float64_collada` has it parse float64
 (float64 end to end: a float32 vertex is up to 3e-8 m off at 0.5 m).
 """
