@@ -70,6 +70,14 @@ def test_the_real_file_reads_as_its_positions_in_metres():
     assert 0.4 < np.ptp(v, axis=0).max() < 0.5  # the Jaco arm link: 0.45 m, not 450 m
 
 
+def test_the_triangle_count_is_read_before_decoding():
+    from cablespan.geometry.io.mesh_files import triangle_count
+
+    _, t = load_mesh(ARM.read_bytes(), "dae", "m")
+    assert triangle_count(ARM.read_bytes(), "dae") == t.shape[0]
+    assert triangle_count(b"<COLLADA", "dae") is None
+
+
 def test_millimetres_read_as_the_same_part():
     mm = rewritten(ARM.read_text(), lambda p: p * 1000.0, meter="0.001")
     assert collada_asset(mm.encode()) == (0.001, "Z_UP")
@@ -227,3 +235,26 @@ def test_a_verification_in_millimetres_equals_the_one_in_metres(tmp_path):
     response = client.post("/v1/verify", data={"request": json.dumps(request)}, files=files)
     assert response.status_code == 422 and "format" in response.text
     assert re.search(r"dae", response.text)  # the allow-list, naming COLLADA
+
+
+def test_a_urdf_refuses_an_oversized_collada_mesh_before_decoding(tmp_path):
+    from cablespan.geometry.io.urdf import device_from_urdf
+    from cablespan.geometry.options import DeviceLimits
+
+    urdf = '<robot name="r"><link name="a"><collision><geometry><mesh filename="package://p/arm.dae"/></geometry></collision></link></robot>'
+    calls = []
+
+    def resolve(spec: dict, field: str) -> bytes:
+        calls.append(spec)
+        return ARM.read_bytes()
+
+    device = device_from_urdf(urdf, resolve)
+    assert calls[0] == {
+        "file": "arm.dae",
+        "format": "dae",
+        "url": "package://p/arm.dae",
+        "package": "p",
+    }
+    n = device.links[0].triangles.shape[0]
+    with pytest.raises(InputError, match=f"has {n} triangles; at most 100"):
+        device_from_urdf(urdf, resolve, limits=DeviceLimits(max_triangles=100))

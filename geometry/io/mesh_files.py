@@ -107,6 +107,7 @@ def triangle_count(data: bytes, file_type: str) -> int | None:
     triangle). OFF: the face count of its header. PLY: ``element face N`` of its
     header. GLB: the accessor counts of its JSON chunk (indices / 3, or positions / 3)
     over every mesh primitive drawn as triangles (mode 4), each mesh counted once.
+    COLLADA: the ``count`` of its triangle, polylist and polygon primitives.
     """
     ft = str(file_type).lower().lstrip(".")
     try:
@@ -123,6 +124,8 @@ def triangle_count(data: bytes, file_type: str) -> int | None:
             return _ply_faces(data)
         if ft == "glb":
             return _glb_triangles(data)
+        if ft == "dae":
+            return _dae_triangles(data)
     except (ValueError, KeyError, TypeError, IndexError, struct.error, RecursionError):
         return None
     return None
@@ -151,6 +154,18 @@ def _ply_faces(data: bytes) -> int | None:
         if len(parts) == 3 and parts[0] == b"element" and parts[1] == b"face":
             return int(parts[2])
     return None
+
+
+def _dae_triangles(data: bytes) -> int | None:
+    """The ``count`` of every ``<triangles>``, ``<polylist>`` and ``<polygons>`` (a
+    polygon gives at least one triangle), read with defusedxml; None if unreadable."""
+    try:
+        root = safe_xml.fromstring(data, forbid_dtd=True)
+    except (DefusedXmlException, safe_xml.ParseError):
+        return None  # load_mesh names the problem
+    kinds = {f"{_COLLADA_NS}{k}" for k in ("triangles", "polylist", "polygons")}
+    kinds |= {k.removeprefix(_COLLADA_NS) for k in kinds}
+    return sum(int(e.get("count", 0)) for e in root.iter() if e.tag in kinds)
 
 
 def _glb_triangles(data: bytes) -> int | None:

@@ -43,7 +43,7 @@ import numpy as np
 import yourdfpy
 from cablespan.geometry.errors import InputError
 from cablespan.geometry.io.device_document import bounded, scaled_vertices
-from cablespan.geometry.io.mesh_files import IMPORT_TYPES, load_mesh
+from cablespan.geometry.io.mesh_files import IMPORT_TYPES, load_mesh, triangle_count
 from cablespan.geometry.model.device import (
     CONTINUOUS_RANGE,
     DEFAULT_LIMITS,
@@ -388,6 +388,9 @@ def _geometry(geometry, resolve, limits: DeviceLimits, gf: str):
         raise
     except (OSError, KeyError, ValueError) as exc:
         raise InputError(mf, f"= {rel!r} could not be read: {exc}") from None
+    n = triangle_count(bytes(data), ext)  # before decoding: refuse oversized meshes cheaply
+    if n is not None and n > limits.max_triangles:
+        raise InputError(mf, f"has {n} triangles; at most {limits.max_triangles}")
     vertices, triangles = load_mesh(bytes(data), ext, "m", mf)
     bounded(vertices, limits.max_magnitude, f"{mf} (its vertices)", "m")
     if triangles.shape[0] > limits.max_triangles:
