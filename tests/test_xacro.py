@@ -136,3 +136,24 @@ def test_a_failed_expansion_says_what_and_how_to_expand_by_hand(files):
     assert info.value.field == "--xacro-arg"
     code, _, err = run([*argv, "--xacro-arg", "length"])
     assert code == 2 and "expected NAME=VALUE" in err
+
+
+def test_the_remote_command_line_expands_before_it_uploads(files, live_server):
+    parts = files / "src" / "parts"
+    argv = [
+        "verify",
+        "--robot",
+        str(files / "robot.json"),
+        "--device",
+        str(files / "arm.urdf.xacro"),
+    ]
+    argv += ["--package", f"parts_pkg={parts}", "--xacro-arg", "length=0.8", "--json"]
+    code, out, err = run(argv)
+    assert code == 0, err
+    local = json.loads(out)["results"]
+    code, out, err = run([*argv, "--server", live_server])
+    assert code == 0, err
+    remote = json.loads(out)["results"]
+    assert [(r["cable"], r["link"], r["verdict"], r["lower_m"]) for r in remote] == [
+        (r["cable"], r["link"], r["verdict"], r["lower_m"]) for r in local
+    ]

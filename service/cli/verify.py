@@ -117,8 +117,9 @@ def add_verify_command(subparsers: argparse._SubParsersAction) -> None:
         "--mesh-dir",
         metavar="DIR",
         type=Path,
-        help="URDF: the directory (package root) its meshes are read from, never outside "
-        "it; package://pkg/x.stl is DIR/x.stl (default: the URDF file's directory)",
+        help="URDF: the directory of its relative mesh paths and the root of any package "
+        "not found by --package, its own package or ROS_PACKAGE_PATH, never read outside "
+        "it; package://pkg/x.stl is then DIR/x.stl (default: the URDF file's directory)",
     )
     add_package_arguments(parser)
     parser.add_argument(
