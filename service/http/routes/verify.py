@@ -76,7 +76,9 @@ async def post_verify(
     of its own needs ``workspace``; multipart CASPR files ``cables`` and ``bodies`` are
     the robot, their q_min/q_max its workspace); ``devices`` is required,
     unless a multipart part ``urdf`` holds a URDF device (its meshes are the other file
-    parts, found by file name; the request's ``mount`` places its root link).
+    parts, each keyed, as its file name or field name, by the mesh's ``package://`` URL,
+    its path inside the package or its bare file name; the request's ``mount`` places
+    its root link).
     Span mode verdicts: clear (lower > margin), contact (upper <= margin), undecided.
     Exact mode (``mode: "exact"``) verdicts: collision (with a witness pose), clear
     (with the certified true clearance), undecided. ``?format=html`` returns the
