@@ -121,6 +121,8 @@ def test_an_unknown_package_is_named_with_the_option_to_give(tree, capsys):
     assert code == 2 and "expected NAME=DIR" in capsys.readouterr().err
     code = main(["verify", "--device", str(urdf), "--package", f"other_pkg={tree / 'none'}"])
     assert code == 2 and "is not a directory" in capsys.readouterr().err
+    code = main(["verify", "--package", f"other_pkg={tree}"])  # the stabilizer: no URDF
+    assert code == 2 and "--package: only applies to a URDF" in capsys.readouterr().err
 
 
 def test_nothing_is_read_outside_a_root(tree):

@@ -326,6 +326,9 @@ def verify_request(args: argparse.Namespace) -> tuple[dict[str, Any], MeshSource
         sources, _ = urdf_file_sources(
             args.device, packages, args.mesh_dir, xacro_args, os.environ.get("ROS_PACKAGE_PATH")
         )
+    elif getattr(args, "package", None) or getattr(args, "xacro_arg", None):
+        option = "--package" if getattr(args, "package", None) else "--xacro-arg"
+        raise InputError(option, "only applies to a URDF or xacro --device")
     elif args.device is None:
         body["devices"] = [default_device_dict()]
         sources = MeshSources(default_device_mesh)
