@@ -91,8 +91,15 @@ def test_crawl_names_packages_by_their_manifest(tree):
         assert info.value.field == "--package"
 
 
-def test_packages_resolve_in_order_explicit_own_ros_path(tree):
+def test_packages_resolve_in_order_explicit_own_ros_path(tree, monkeypatch):
     urdf = tree / "ws" / "src" / "demo_pkg" / "urdf" / "one.urdf"
+    # The command line reads ROS_PACKAGE_PATH from the environment:
+    monkeypatch.setenv("ROS_PACKAGE_PATH", str(tree / "ws"))
+    (tree / "robot.json").write_text(json.dumps(ROBOT))
+    report = run_json(["verify", "--robot", str(tree / "robot.json"), "--device", str(urdf),
+                       "--mount", "0", "0", "-1", "0", "0", "0", "--json"])  # fmt: skip
+    assert {r["link"] for r in report["results"]} == {"base", "arm"}
+    monkeypatch.delenv("ROS_PACKAGE_PATH")
     # The URDF's own package (package.xml two levels up) and ROS_PACKAGE_PATH:
     d = cablespan.load_urdf(urdf, ros_package_path=str(tree / "ws")).device
     assert extents(d) == pytest.approx({"base": 0.1, "arm": 0.2})
@@ -214,7 +221,7 @@ def test_ur5_and_panda_load_through_package():
         np.testing.assert_array_equal(a.vertices, b.vertices)
 
 
-def test_ros_package_path_finds_a_package_by_its_folder(monkeypatch, capsys, tmp_path):
+def test_ros_package_path_finds_a_package_by_its_folder(monkeypatch, tmp_path):
     """example-robot-data's package.xml names it example_robot_descriptions, its URDFs
     example-robot-data: a ROS_PACKAGE_PATH package is found by both."""
     found = crawl(str(SHARE.parent))
@@ -226,10 +233,6 @@ def test_ros_package_path_finds_a_package_by_its_folder(monkeypatch, capsys, tmp
     monkeypatch.setenv("ROS_PACKAGE_PATH", str(SHARE.parent))
     d = cablespan.load_urdf(copy, mount=MOUNT)
     assert len(d.device.links) >= 6
-    (tmp_path / "robot.json").write_text(json.dumps(ROBOT))
-    report = run_json(["verify", "--robot", str(tmp_path / "robot.json"), "--device", str(copy),
-                       "--mount", *map(str, MOUNT), "--json"])  # fmt: skip
-    assert {r["link"] for r in report["results"]} == {link.name for link in d.device.links}
 
 
 def test_http_upload_keyed_by_package_url_and_remote_cli_equal_local(tree, live_server):
