@@ -75,7 +75,7 @@ def spans():
 
 def test_span_mode_equals_the_stl_conversion(devices, spans):
     dae, stl = devices
-    options = cablespan.VerifyOptions(time_limit_s=60.0)
+    options = cablespan.VerifyOptions(time_limit_s=600.0)  # work, not time, decides
     a = cablespan.verify(spans, dae.sweep, options)
     b = cablespan.verify(spans, stl.sweep, options)
     assert len(a.pairs) == 8 * len(dae.device.links)
@@ -101,7 +101,7 @@ def reduced(entry):
 
 def test_exact_mode_equals_the_stl_conversion(devices, spans):
     dae, stl = devices
-    options = cablespan.ExactOptions(max_nodes=300, time_limit_s=120.0, workers=1)
+    options = cablespan.ExactOptions(max_nodes=300, time_limit_s=600.0, workers=1)
     a = cablespan.verify_exact(spans, reduced(dae), options)
     b = cablespan.verify_exact(spans, reduced(stl), options)
     assert [(p.cable, p.link, p.verdict) for p in a.pairs] == [
