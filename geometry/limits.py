@@ -687,7 +687,7 @@ LIMITS: tuple[Limit, ...] = (
     ),
     _option(
         "swept_max_cells",
-        4096,
+        48,
         "",
         "Swept volumes: hull cells per link.",
         integer=True,
@@ -699,6 +699,74 @@ LIMITS: tuple[Limit, ...] = (
         "m",
         "Swept volumes: a link's hull is simplified to within this first.",
         exclusive_minimum=0,
+    ),
+    _option(
+        "swept_hull_vertices",
+        32,
+        "vertices",
+        "Swept volumes: the link's hull is simplified (doubling swept_simplify_m) until it "
+        "has at most this many vertices.",
+        integer=True,
+        minimum=4,
+    ),
+    _option(
+        "swept_max_poses",
+        512,
+        "poses",
+        "Swept volumes: hull input poses per link (cells × 2^coordinates corners); a "
+        "finer grid is coarsened to fit it and max_cells.",
+        integer=True,
+        minimum=1,
+    ),
+    _option(
+        "swept_coarsest_step_deg",
+        90.0,
+        "°",
+        "Swept volumes: coarsest revolute step a grid is coarsened to; a link needing a "
+        "coarser one to fit the budgets is not drawn (the report says so).",
+        exclusive_minimum=0,
+    ),
+    _option(
+        "report_link_triangles",
+        2000,
+        "triangles",
+        "Report (display only): a link mesh drawn in the 3D view is decimated to at most "
+        "this many triangles; verification always uses the full mesh.",
+        integer=True,
+        minimum=12,
+    ),
+    _option(
+        "report_witness_meshes",
+        8,
+        "",
+        "Report: witness links drawn as meshes, the most severe pairs first (every pair "
+        "stays in the table and the scene data).",
+        integer=True,
+        minimum=0,
+    ),
+    _option(
+        "report_frame_margin",
+        0.25,
+        "",
+        "Report: the 3D view is framed on the device's bounding box grown by this share "
+        "of its largest side (plus report_frame_pad_m); spans are clipped to that box.",
+        minimum=0,
+    ),
+    _option(
+        "report_frame_pad_m",
+        0.05,
+        "m",
+        "Report: metres added on every side of the 3D view's box.",
+        minimum=0,
+    ),
+    _option(
+        "swept_max_triangles",
+        20000,
+        "triangles",
+        "Swept volumes: triangles of one displayed swept volume; a larger union is "
+        "simplified (coarser tolerance) until it fits.",
+        integer=True,
+        minimum=12,
     ),
 )
 

@@ -130,6 +130,11 @@ class SweptOptions:
     step_s : largest step of a keyframe parameter s
     max_cells : cap on hull cells per link (grids over several coordinates grow fast)
     simplify_m : the link's hull is simplified to within this distance first
+    hull_vertices : the link's hull is simplified until it has at most this many vertices
+    max_poses : cap on hull input poses per link (cells × 2^coordinates corners)
+    coarsest_step_rad : the coarsest revolute step a too-fine grid is coarsened to;
+        beyond it the link's swept volume is not built (`SweptVolumeError`)
+    max_triangles : cap on the triangles of one swept volume (simplified to fit)
     """
 
     step_rad: float = math.radians(default("swept_step_deg"))
@@ -137,3 +142,7 @@ class SweptOptions:
     step_s: float = default("swept_step_s")
     max_cells: int = default("swept_max_cells")
     simplify_m: float = default("swept_simplify_m")
+    hull_vertices: int = default("swept_hull_vertices")
+    max_poses: int = default("swept_max_poses")
+    coarsest_step_rad: float = math.radians(default("swept_coarsest_step_deg"))
+    max_triangles: int = default("swept_max_triangles")

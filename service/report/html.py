@@ -1,19 +1,24 @@
 """The verification report: one self-contained HTML file that opens with no network.
 
-plotly.js is embedded whole (plotly's offline bundle, ``plotly.offline.get_plotlyjs``):
-the Python package pins it, it needs no build step or vendored npm tree, and its 3D
-scene gives orbit, zoom and a legend whose entries toggle each cable's span, each link
-and each witness. The clearance chart is the PNG of `cablespan.service.report.figures`, inlined.
+plotly.js is embedded whole (plotly's offline bundle, ``plotly.offline.get_plotlyjs``),
+gzip-compressed and base64-encoded: the page inflates it with the browser's own
+``DecompressionStream`` (4.8 MB become 1.9 MB), with no CDN and no build step. The
+clearance chart is the PNG of `cablespan.service.report.figures`, inlined.
 
-The page holds, in order: the verdict summary; the interactive 3D scene
-(`cablespan.service.report.scene`, also embedded as JSON in ``<script id="scene-data">``); the
-clearance chart; the verdict table and what each verdict guarantees; the inputs
-(robot, workspace, devices, options, library versions) needed to reproduce it.
+The page holds, in order: the headline naming the worst pair
+(`cablespan.service.report.headline`), the summary and notes (swept volumes not drawn
+or simplified); the interactive 3D view (`cablespan.service.report.scene` drawn by
+`cablespan.service.report.plot`; its metadata embedded as JSON in
+``<script id="scene-data">``, the plotly figure in ``figure-data``); the clearance
+chart; the pairs sorted by severity with what each verdict guarantees; the inputs
+(robot, workspace, devices, options, library versions) needed to reproduce it,
+collapsed. docs/designer.md §6.
 """
 
 from __future__ import annotations
 
 import base64
+import gzip
 import html
 import json
 import platform
@@ -22,10 +27,25 @@ from importlib import metadata
 from typing import Any
 
 import numpy as np
+from cablespan.geometry.design.swept import SweptSet
 from cablespan.geometry.model.sweep import Sweep
 from cablespan.geometry.spans.span_set import SpanSet
-from cablespan.service.report.figures import cable_colour, clearance_figure
-from cablespan.service.report.scene import build_scene
+from cablespan.service.report.figures import clearance_figure, spans_figure
+from cablespan.service.report.headline import (
+    by_severity,
+    config_text,
+    headline,
+    number,
+    pose_text,
+    witness_config,
+)
+from cablespan.service.report.plot import figure
+from cablespan.service.report.scene import (
+    DisplayBudget,
+    build_scene,
+    coordinate_names_kinds,
+    scene_json,
+)
 
 PLOT_ID = "scene3d"
 # Libraries whose versions the report records (the ones that shape its numbers).
@@ -40,15 +60,6 @@ VERSIONED = (
     "plotly",
     "matplotlib",
 )
-LINK_COLOUR = "#455a64"
-SWEPT_COLOUR = "#90a4ae"
-WITNESS_COLOUR = {
-    "collision": "#c62828",
-    "contact": "#ef6c00",
-    "undecided": "#6d6d6d",
-    "uncertified": "#8d6e63",
-}
-
 GUARANTEES_SPAN = {
     "clear": "lower > margin. No configuration of the link, at any pose of the continuous "
     "workspace, comes within the margin of the cable's span polyhedron, hence of the cable "
@@ -90,180 +101,58 @@ def _json_script(element_id: str, data: Any) -> str:
     return f'<script type="application/json" id="{element_id}">{text}</script>'
 
 
-def _mesh_trace(item: dict[str, Any], colour: str, opacity: float, index: int) -> dict:
-    v = np.asarray(item["vertices"], dtype=np.float64).reshape(-1, 3)
-    t = np.asarray(item["triangles"], dtype=np.int64).reshape(-1, 3)
-    return {
-        "type": "mesh3d",
-        "name": item["name"],
-        "x": v[:, 0].tolist(),
-        "y": v[:, 1].tolist(),
-        "z": v[:, 2].tolist(),
-        "i": t[:, 0].tolist(),
-        "j": t[:, 1].tolist(),
-        "k": t[:, 2].tolist(),
-        "color": colour,
-        "opacity": opacity,
-        "flatshading": True,
-        "showlegend": True,
-        "legendgroup": f"item{index}",
-        "legendgrouptitle": {"text": ""},
-        "visible": True if item["visible"] else "legendonly",
-        "meta": {"item": index, "kind": item["kind"], "part": "mesh"},
-        "hoverinfo": "name",
-    }
-
-
-def _line_trace(
-    points: Sequence[Sequence[float]], name: str, colour: str, index: int, part: str, item: dict
-) -> dict:
-    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    return {
-        "type": "scatter3d",
-        "mode": "lines+markers",
-        "name": name,
-        "x": p[:, 0].tolist(),
-        "y": p[:, 1].tolist(),
-        "z": p[:, 2].tolist(),
-        "line": {"color": colour, "width": 6},
-        "marker": {"size": 3, "color": colour},
-        "showlegend": False,
-        "legendgroup": f"item{index}",
-        "visible": True if item["visible"] else "legendonly",
-        "meta": {"item": index, "kind": item["kind"], "part": part},
-        "hoverinfo": "name",
-    }
-
-
-def scene_traces(scene: dict[str, Any], cable_order: Sequence[str]) -> list[dict]:
-    """Plotly traces of the scene's items; every trace's ``meta.item`` is its item's index."""
-    colour_of = {name: cable_colour(i) for i, name in enumerate(cable_order)}
-    traces: list[dict] = []
-    for k, item in enumerate(scene["items"]):
-        kind = item["kind"]
-        if kind == "platform":
-            traces.append(_mesh_trace(item, "#263238", 0.95, k))
-            pts = item["points"]
-            anchors = _line_trace(pts, "platform anchors", "#000000", k, "points", item)
-            anchors["mode"] = "markers"
-            traces.append(anchors)
-        elif kind == "span":
-            traces.append(_mesh_trace(item, colour_of[item["cable"]], 0.16, k))
-        elif kind == "link":
-            traces.append(_mesh_trace(item, LINK_COLOUR, 1.0, k))
-        elif kind == "swept":
-            traces.append(_mesh_trace(item, SWEPT_COLOUR, 0.28, k))
-        elif kind == "witness":
-            colour = WITNESS_COLOUR.get(item["verdict"], "#2e7d32")
-            traces.append(_mesh_trace(item, colour, 0.85, k))
-            if "cable_segment" in item:
-                seg = _line_trace(
-                    item["cable_segment"],
-                    f"cable {item['cable']} at the witness pose",
-                    colour_of[item["cable"]],
-                    k,
-                    "cable",
-                    item,
-                )
-                traces.append(seg)
-            if item.get("nearest") is not None:
-                near = _line_trace(item["nearest"], "nearest points", "#000000", k, "nearest", item)
-                near["marker"] = {"size": 5, "color": ["#d50000", "#000000"]}
-                near["line"] = {"color": "#000000", "width": 3, "dash": "dot"}
-                traces.append(near)
-    return traces
-
-
-def _bounds(items: list[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray] | None:
-    pts = [np.asarray(i["vertices"], dtype=np.float64).reshape(-1, 3) for i in items]
-    pts = [p for p in pts if p.size]
-    if not pts:
-        return None
-    allp = np.concatenate(pts)
-    return allp.min(axis=0), allp.max(axis=0)
-
-
-def _view_buttons(scene: dict[str, Any]) -> list[dict]:
-    """'whole scene' (every item) and 'device' (platform, links, swept volumes, cable
-    segments) camera ranges, as plotly relayout buttons."""
-    whole = {
-        "scene.xaxis.autorange": True,
-        "scene.yaxis.autorange": True,
-        "scene.zaxis.autorange": True,
-        "scene.aspectmode": "data",
-    }
-    near = [i for i in scene["items"] if i["kind"] in ("platform", "link", "swept")]
-    box = _bounds(near)
-    buttons = [{"label": "whole scene", "method": "relayout", "args": [whole]}]
-    if box is not None:
-        lo, hi = box
-        centre, half = 0.5 * (lo + hi), 0.5 * float(np.max(hi - lo)) * 1.25 + 0.05
-        device = {
-            f"scene.{a}axis.range": [centre[k] - half, centre[k] + half]
-            for k, a in enumerate("xyz")
-        }
-        device["scene.aspectmode"] = "cube"
-        buttons.append({"label": "device close-up", "method": "relayout", "args": [device]})
-    return buttons
-
-
-def _figure(scene: dict[str, Any], cable_order: Sequence[str]) -> dict[str, Any]:
-    axis = {"showbackground": True, "backgroundcolor": "#f4f6f8", "gridcolor": "#d0d4d8"}
-    return {
-        "data": scene_traces(scene, cable_order),
-        "layout": {
-            "height": 720,
-            "margin": {"l": 0, "r": 0, "t": 30, "b": 0},
-            "legend": {"groupclick": "toggleitem", "itemsizing": "constant", "font": {"size": 11}},
-            "scene": {
-                "aspectmode": "data",
-                "xaxis": {**axis, "title": {"text": "x (m)"}},
-                "yaxis": {**axis, "title": {"text": "y (m)"}},
-                "zaxis": {**axis, "title": {"text": "z (m)"}},
-                "camera": {"eye": {"x": 1.5, "y": -1.6, "z": 0.9}},
-            },
-            "updatemenus": [
-                {
-                    "type": "buttons",
-                    "direction": "right",
-                    "x": 0.0,
-                    "y": 1.04,
-                    "xanchor": "left",
-                    "buttons": _view_buttons(scene),
-                }
-            ],
-            "uirevision": "keep",
-        },
-    }
-
-
 def _esc(value: Any) -> str:
     return html.escape(str(value))
 
 
 def _mm(value: float) -> str:
-    return f"{value * 1e3:.3f}"
+    return number(float(value) * 1e3, 3)
 
 
-def _witness_text(result: dict[str, Any], exact: bool) -> str:
-    w = result["witness"]
-    if exact:
-        pos = ", ".join(f"{v * 1e3:.0f}" for v in w["position_m"])
-        ang = ", ".join(f"{v:.2f}" for v in w["angles_deg"])
-        config = " ".join(f"{k}={v:.4g}" for k, v in w["config"].items())
-        return f"p=({pos}) mm θ=({ang})° {config}"
-    return " ".join(f"{k}={v:.4g}" for k, v in w.items())
+def _plotly_gzip_base64() -> str:
+    """plotly.js, gzip-compressed (mtime 0: the same bytes every time) and base64: the
+    page decompresses it with the browser's ``DecompressionStream`` (no network), a
+    quarter of the 4.8 MB bundle's size."""
+    global _PLOTLY
+    if _PLOTLY is None:
+        from plotly.offline import get_plotlyjs
+
+        raw = get_plotlyjs().encode("utf-8")
+        _PLOTLY = base64.b64encode(gzip.compress(raw, compresslevel=9, mtime=0)).decode("ascii")
+    return _PLOTLY
 
 
-def _verdict_table(report: dict[str, Any]) -> str:
+_PLOTLY: str | None = None
+
+
+def _pair_cells(r: dict[str, Any], exact: bool, kinds: dict[str, dict[str, str]], euler: str):
+    config = config_text(witness_config(r, exact), kinds.get(r["device"], {}))
+    witness = f"{pose_text(r['witness'], euler)}; {config}" if exact else config
+    pen = r.get("penetration")
+    if pen:
+        by = f"penetration {_mm(pen['depth_m'])}; clear by {_mm(pen['clear_by_m'])}"
+    elif r["verdict"] == "clear":
+        by = f"clear by ≥ {_mm(r['lower_m'] - r['margin_m'])}"
+    else:
+        by = ""
+    return by, witness
+
+
+def _verdict_table(report: dict[str, Any], kinds: dict[str, dict[str, str]], euler: str) -> str:
+    """Every pair, the most severe first (`cablespan.service.report.headline`)."""
     exact = report.get("mode") == "exact"
-    head = ["device", "cable", "link"]
+    results = report["results"]
+    multi = len({r["device"] for r in results}) > 1
+    head = ["#", *(["device"] if multi else []), "cable", "link"]
     if exact:
         head.append("span verdict")
-    head += ["verdict", "lower (mm)", "upper (mm)", "margin (mm)", "nodes", "witness"]
+    head += ["verdict", "lower (mm)", "upper (mm)", "margin (mm)", "by how much (mm)", "nodes"]
+    head.append("witness (platform pose; joints)" if exact else "witness (joints)")
     rows = []
-    for r in report["results"]:
-        cells = [r["device"], r["cable"], r["link"]]
+    for n, k in enumerate(by_severity(results), start=1):
+        r = results[k]
+        by, witness = _pair_cells(r, exact, kinds, euler)
+        cells = [n, *([r["device"]] if multi else []), r["cable"], r["link"]]
         if exact:
             cells.append(r["span_verdict"])
         cells += [
@@ -271,8 +160,9 @@ def _verdict_table(report: dict[str, Any]) -> str:
             _mm(r["lower_m"]),
             _mm(r["upper_m"]),
             _mm(r["margin_m"]),
+            by,
             r["nodes"],
-            _witness_text(r, exact),
+            witness,
         ]
         tds = "".join(f"<td>{_esc(c)}</td>" for c in cells)
         rows.append(f'<tr class="verdict-{_esc(r["verdict"])}">{tds}</tr>')
@@ -301,20 +191,42 @@ def _summary_text(report: dict[str, Any], title: dict[str, Any]) -> str:
     return (
         f"robot {_esc(title.get('robot', ''))}; device(s) {_esc(title.get('devices', ''))}; "
         f"{mode} mode; verdicts: {_esc(counts)}; minimum clearance "
-        f"{_mm(s['min_clearance_m'])} mm; total {timing.get('total_s', 0.0):.2f} s"
+        f"{_mm(s['min_clearance_m'])} mm; verification {timing.get('total_s', 0.0):.2f} s"
     )
 
 
 _STYLE = """
 body { font-family: system-ui, sans-serif; margin: 1.2rem 2rem; color: #202020; }
 h1 { font-size: 1.4rem; } h2 { font-size: 1.1rem; margin-top: 2rem; }
+#headline { border-left: 6px solid #2e7d32; background: #e8f5e9; padding: 0.5rem 1rem; }
+#headline.verdict-collision { border-color: #c62828; background: #ffebee; }
+#headline.verdict-contact { border-color: #ef6c00; background: #fff3e0; }
+#headline.verdict-undecided, #headline.verdict-uncertified {
+  border-color: #6d6d6d; background: #eeeeee; }
+#headline p.title { font-size: 1.15rem; font-weight: 600; margin: 0.2rem 0; }
 table { border-collapse: collapse; font-size: 0.82rem; }
 td, th { border: 1px solid #ccc; padding: 2px 6px; text-align: left; }
 tr.verdict-collision td { background: #ffebee; } tr.verdict-contact td { background: #fff3e0; }
 tr.verdict-undecided td { background: #eeeeee; }
-pre { background: #f4f6f8; padding: 0.6rem; overflow-x: auto; font-size: 0.78rem; }
+pre { background: #f4f6f8; padding: 0.6rem; font-size: 0.78rem;
+  white-space: pre-wrap; word-break: break-all; max-height: 24rem; overflow-y: auto; }
 .note { background: #fffde7; border-left: 4px solid #fbc02d; padding: 0.4rem 0.8rem; }
 img { max-width: 100%; }
+"""
+
+_LOADER = """
+(async function () {
+  var packed = document.getElementById("plotly-gzip").textContent;
+  var bytes = Uint8Array.from(atob(packed), function (c) { return c.charCodeAt(0); });
+  var stream = new Blob([bytes]).stream().pipeThrough(new DecompressionStream("gzip"));
+  var code = await new Response(stream).text();
+  var tag = document.createElement("script");
+  tag.textContent = code;
+  document.head.appendChild(tag);
+  var fig = JSON.parse(document.getElementById("figure-data").textContent);
+  await Plotly.newPlot("%s", fig.data, fig.layout, {responsive: true, displaylogo: false});
+  document.body.dataset.plotted = "yes";
+})();
 """
 
 
@@ -323,27 +235,40 @@ def render_report(
     devices: Sequence[tuple[str, Sweep]],
     report: dict[str, Any],
     inputs: dict[str, Any],
-    swept: Sequence[Any] | None = None,
+    swept: Sequence[SweptSet | None] | None = None,
+    budget: DisplayBudget | None = None,
 ) -> str:
     """The report page of one verification.
 
     spans : the spans the verification used; devices : (device name, sweep) in report
     order; report : the verification JSON; inputs : the documents and options to record
     (``robot``, ``workspace``, ``devices``, ``options``, optionally ``command``);
-    swept : per device, its `cablespan.geometry.design.swept.SweptVolume` tuple (None: not drawn).
+    swept : per device, its `cablespan.geometry.design.swept.SweptSet` (None: not drawn).
     """
-    from plotly.offline import get_plotlyjs
-
-    scene = build_scene(spans, devices, report, swept)
-    figure = _figure(scene, spans.robot.names)
+    scene = build_scene(spans, devices, report, swept, budget)
+    fig = figure(scene, spans.robot.names)
     chart = base64.b64encode(clearance_figure(report)).decode("ascii")
+    placed = [(i["link"], *i["mesh"]) for i in scene["items"] if i["kind"] == "link"]
+    worst = scene["worst"]
+    pair = None
+    if worst is not None:
+        pair = (report["results"][worst]["cable"], report["results"][worst]["link"])
+    around = spans_figure(spans.to_dict(), spans.robot.platform_anchors, placed, pair)
+    around_png = base64.b64encode(around).decode("ascii")
     recorded = {**inputs, "versions": versions()}
     title = {"robot": spans.robot.name, "devices": ", ".join(name for name, _ in devices)}
+    kinds = {name: coordinate_names_kinds(sweep) for name, sweep in devices}
+    euler = spans.robot.euler.sequence
+    head = headline(report, kinds, euler)
+    notes = [*scene["notes"], *report.get("notes", [])]
+    notes_html = "".join(f"<li>{_esc(n)}</li>" for n in notes)
     swept_note = (
-        "Swept volumes (grey, translucent) are for looking at, not for verdicts: the union "
-        "of the hulls of each link at successive sampled configurations "
+        "The 3D view is a picture: link meshes are decimated for display, spans are clipped "
+        "to the box around the device (a piece of each span, not the span) and swept "
+        "volumes (hidden at first, legend 'swept volumes') are for looking at, not for "
+        "verdicts: the union of the hulls of each link at sampled configurations "
         "(geometry/design/swept.py), which can miss a sliver between samples. Every verdict "
-        "comes from the certified computations, never from these meshes."
+        "comes from the certified computations on the full meshes, never from these."
     )
     return f"""<!DOCTYPE html>
 <html lang="en">
@@ -351,38 +276,40 @@ def render_report(
 <meta charset="utf-8">
 <title>cablespan report: {_esc(title["robot"])} × {_esc(title["devices"])}</title>
 <style>{_STYLE}</style>
-<script>{get_plotlyjs()}</script>
 </head>
 <body>
 <h1>cablespan verification report</h1>
+<div id="headline" class="verdict-{_esc(head["verdict"])}">
+<p class="title">{_esc(head["title"])}</p>
+<p class="detail">{_esc(head["detail"])}</p>
+</div>
 <p id="summary">{_summary_text(report, title)}</p>
+{f'<ul id="notes" class="note">{notes_html}</ul>' if notes else ""}
 <h2>3D view (platform frame, metres)</h2>
-<p>Drag to orbit, scroll to zoom. Click a legend entry to show or hide one cable's span,
-one link, its swept volume or one witness; the buttons switch between the whole scene and
-a close-up of the device. Witnesses of collisions and contacts are shown from the start,
-the others are listed in the legend. A witness draws the link at the witness configuration,
-the nearest points (red: cable or span side, black: link side) and, in exact mode, the
-actual cable at the witness pose.</p>
+<p>Drag to orbit, scroll to zoom. The worst pair is drawn in magenta and labelled: its
+link and, in exact mode, its cable at the witness pose. Click a legend group (cable
+spans, device, witnesses, swept volumes) to show or hide it. A witness draws the link
+at the witness configuration and the nearest points (red: cable or span side, black:
+link side).</p>
 <p class="note">{_esc(swept_note)}</p>
 <div id="{PLOT_ID}"></div>
+<h2>The spans around the device (projections)</h2>
+<img id="spans-chart" alt="spans around the device" src="data:image/png;base64,{around_png}">
 <h2>Clearance per cable and link</h2>
 <img id="clearance-chart" alt="clearance chart" src="data:image/png;base64,{chart}">
-<h2>Verdicts</h2>
+<h2>Pairs, the most severe first</h2>
 {_guarantees(report)}
-{_verdict_table(report)}
-<h2>Inputs (to reproduce this report)</h2>
-<pre id="inputs-text">{_esc(json.dumps(recorded, indent=2, allow_nan=False))}</pre>
+{_verdict_table(report, kinds, euler)}
+<details id="inputs">
+<summary>Inputs (to reproduce this report)</summary>
+<pre id="inputs-text">{_esc(json.dumps(recorded, separators=(", ", ": "), allow_nan=False))}</pre>
+</details>
 {_json_script("inputs-data", recorded)}
-{_json_script("scene-data", scene)}
+{_json_script("scene-data", scene_json(scene))}
 {_json_script("report-data", report)}
-{_json_script("figure-data", figure)}
-<script>
-(function () {{
-  var fig = JSON.parse(document.getElementById("figure-data").textContent);
-  Plotly.newPlot("{PLOT_ID}", fig.data, fig.layout,
-                 {{responsive: true, displaylogo: false}});
-}})();
-</script>
+{_json_script("figure-data", fig)}
+<script type="application/octet-stream" id="plotly-gzip">{_plotly_gzip_base64()}</script>
+<script>{_LOADER % PLOT_ID}</script>
 </body>
 </html>
 """
@@ -436,12 +363,12 @@ def verification_page(
     that produced ``report``. Recomputes the spans it used (deterministic), builds every
     link's display-only swept volume and records the inputs and options.
     """
-    from cablespan.geometry.design.swept import swept_volumes
+    from cablespan.geometry.design.swept import displayed_swept
     from cablespan.geometry.spans.span_set import compute_spans
 
     sp = inp.spans
     spans = compute_spans(sp.robot, sp.workspace, sp.method, sp.samples, sp.tolerances)
-    swept = [swept_volumes(entry.sweep, swept_options) for entry in inp.devices]
+    swept = [displayed_swept(entry.sweep, swept_options) for entry in inp.devices]
     options = {
         "mode": inp.mode,
         "clearance": inp.clearance,
