@@ -86,7 +86,12 @@ def verify_html_task(payload: Any, context: TaskContext) -> dict[str, Any]:
 
     inp, started = _verify_input(payload, context)
     report = _verify_report(inp, started, context)
-    return {"report": report, "html": verification_page(inp, report)}
+    # The spans the verification used, prepared in this worker (not recomputed).
+    budget = Budget(inp.options.time_limit_s, context, started)
+    span_set = context.prepared.get(
+        ("span-set", _digest(inp.spans)), lambda: spans(inp.spans, budget)
+    )
+    return {"report": report, "html": verification_page(inp, report, span_set=span_set)}
 
 
 def _verify_input(payload: Any, context: TaskContext) -> tuple[VerifyInput, float]:

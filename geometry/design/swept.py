@@ -9,7 +9,7 @@ cell's corner configurations. The link's own hull is first simplified by
 manifold3d to within ``simplify_m`` (1 mm), doubled until it has at most
 ``hull_vertices`` vertices, which keeps the union fast.
 
-Budgets (docs/designer.md §6): a grid over several coordinates grows fast (a wrist
+Budgets (docs/designer.md §8): a grid over several coordinates grows fast (a wrist
 moved by six joints at 15° steps would need 24⁶ cells), so a grid beyond
 ``max_cells`` cells or ``max_poses`` hull input poses (cells × 2^coordinates
 corners) is coarsened, every step multiplied by the same factor, until it fits. A

@@ -3,7 +3,7 @@ around the device, the framing box of the 3D view.
 
 Nothing here feeds a verdict: verification always uses the device's full meshes
 and the whole span polyhedra. The report says so next to the 3D view
-(docs/designer.md §6).
+(docs/designer.md §8).
 
 * `decimated`: vertex clustering (vertices snapped to a grid of cells of side h, each
   cluster replaced by its mean, collapsed and repeated triangles dropped), h grown by

@@ -20,9 +20,10 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.backends.backend_agg import FigureCanvasAgg, RendererAgg
 from matplotlib.collections import PolyCollection
 from matplotlib.figure import Figure
+from matplotlib.font_manager import FontProperties
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 from matplotlib.ticker import MaxNLocator
@@ -132,8 +133,11 @@ def spans_plot(
     else:
         pts = np.concatenate([np.asarray(s["vertices"], dtype=np.float64) for s in entries])
         lo, hi = pts.min(axis=0), pts.max(axis=0)
-    fig = Figure(figsize=(13.0, 5.2), layout="constrained")
+    # A fixed layout (no layout engine: one draw instead of two); the figure test
+    # checks that no text leaves the figure or overlaps another.
+    fig = Figure(figsize=(13.0, 5.4))
     axes = fig.subplots(1, 3)
+    fig.subplots_adjust(left=0.055, right=0.99, bottom=0.2, top=0.86, wspace=0.3)
     hl_cable, hl_link = highlight if highlight is not None else (None, None)
     for ax, (u, w, title) in zip(axes, PROJECTIONS, strict=True):
         iu, iw = _AXIS[u], _AXIS[w]
@@ -144,7 +148,7 @@ def spans_plot(
                 continue
             hot = span["cable"] == hl_cable
             colour = HIGHLIGHT if hot else cable_colour(i)
-            ax.fill(*poly.T, color=colour, alpha=0.28 if hot else 0.12, linewidth=0)
+            ax.fill(*poly.T, color=colour, alpha=0.16 if hot else 0.1, linewidth=0)
             ax.plot(*np.vstack([poly, poly[:1]]).T, color=colour, linewidth=1.4 if hot else 0.8)
         platform = _hull_2d(anchors[:, [iu, iw]])
         if platform is not None:
@@ -183,7 +187,14 @@ def spans_plot(
         handles.append(Patch(facecolor="#455a64", label="device"))
         if hl_link is not None:
             handles.append(Patch(facecolor=HIGHLIGHT, label=f"worst pair: link {hl_link}"))
-    fig.legend(handles=handles, loc="outside lower center", ncol=min(len(handles), 6), fontsize=8)
+    fig.legend(
+        handles=handles,
+        loc="lower center",
+        bbox_to_anchor=(0.5, 0.0),
+        ncol=min(len(handles), 6),
+        fontsize=8,
+        frameon=False,
+    )
     method = spans.get("method", "")
     what = "and the device " if links else ""
     fig.suptitle(
@@ -234,7 +245,19 @@ def clearance_plot(report: dict[str, Any]) -> Figure:
     [lower, upper] as a thin black whisker and the margin as a dashed line."""
     rows = clearance_rows(report)
     n = len(rows)
-    fig = Figure(figsize=(9.0, max(3.2, 0.24 * n + 1.8)), layout="constrained")
+    # Margins from the measured label widths (one measurement per label, no layout
+    # engine: a report of a 7-joint arm has about a hundred rows).
+    width_in, height_in = 9.0, max(3.4, 0.24 * n + 1.9)
+    fig = Figure(figsize=(width_in, height_in))
+    measure = RendererAgg(10, 10, _DPI)
+    font = FontProperties(size=7)
+    label_px = max(
+        (measure.get_text_width_height_descent(r["label"], font, ismath=False)[0] for r in rows),
+        default=0.0,
+    )
+    left = (label_px / _DPI + 0.2) / width_in
+    bottom, top = 1.05 / height_in, 1.0 - 0.42 / height_in
+    fig.subplots_adjust(left=left, right=1.0 - 0.3 / width_in, bottom=bottom, top=top)
     ax = fig.add_subplot(1, 1, 1)
     y = np.arange(n)[::-1]
     lower = np.array([r["lower_m"] for r in rows]) * 1e3
@@ -271,7 +294,7 @@ def clearance_plot(report: dict[str, Any]) -> Figure:
     ax.set_yticks(y)
     ax.set_yticklabels([r["label"] for r in rows], fontsize=7)
     ax.set_ylim(-0.7, n - 0.3)
-    ax.set_xlabel(f"certified clearance (mm; linear below {linthresh:g}, log above)")
+    ax.set_xlabel(f"certified clearance (mm; linear below {linthresh:.3g}, log above)")
     mode = report.get("mode", "span")
     ax.set_title(f"clearance per cable and link ({mode} mode), most severe first", fontsize=10)
     ax.grid(axis="x", color="#dddddd", linewidth=0.6)
@@ -280,5 +303,12 @@ def clearance_plot(report: dict[str, Any]) -> Figure:
     handles = [Patch(facecolor=VERDICT_COLOURS[v], label=v) for v in used]
     handles.append(Line2D([], [], color="#000000", linestyle="--", label="margin"))
     handles.append(Line2D([], [], color="#202020", linewidth=0.9, label="[lower, upper]"))
-    fig.legend(handles=handles, fontsize=8, loc="outside lower center", ncol=len(handles))
+    fig.legend(
+        handles=handles,
+        fontsize=8,
+        loc="lower center",
+        bbox_to_anchor=(0.5, 0.04 / height_in),
+        ncol=len(handles),
+        frameon=False,
+    )
     return fig

@@ -1,7 +1,7 @@
 """What a designer reads first: the pairs of a verification sorted by severity, and
 the headline sentence naming the worst one.
 
-Severity (docs/designer.md §6): collisions first, deepest penetration first; then
+Severity (docs/designer.md §8): collisions first, deepest penetration first; then
 span-mode contacts (smallest upper bound first); then undecided and uncertified
 pairs (smallest lower bound first); then clear pairs by ascending certified lower
 bound. Ties keep the report's order (a stable sort), so the order is deterministic.

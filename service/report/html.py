@@ -12,7 +12,7 @@ or simplified); the interactive 3D view (`cablespan.service.report.scene` drawn 
 ``<script id="scene-data">``, the plotly figure in ``figure-data``); the clearance
 chart; the pairs sorted by severity with what each verdict guarantees; the inputs
 (robot, workspace, devices, options, library versions) needed to reproduce it,
-collapsed. docs/designer.md §6.
+collapsed. docs/designer.md §8.
 """
 
 from __future__ import annotations
@@ -358,16 +358,20 @@ def verification_page(
     report: dict[str, Any],
     command: str | None = None,
     swept_options: Any = None,
+    span_set: SpanSet | None = None,
 ) -> str:
     """`render_report` of a verification: ``inp`` is the `cablespan.service.documents.VerifyInput`
-    that produced ``report``. Recomputes the spans it used (deterministic), builds every
-    link's display-only swept volume and records the inputs and options.
+    that produced ``report``. Recomputes the spans it used (deterministic) unless
+    ``span_set`` gives them, builds every link's display-only swept volume within the
+    budgets of ``swept_options`` and records the inputs and options.
     """
     from cablespan.geometry.design.swept import displayed_swept
     from cablespan.geometry.spans.span_set import compute_spans
 
     sp = inp.spans
-    spans = compute_spans(sp.robot, sp.workspace, sp.method, sp.samples, sp.tolerances)
+    spans = span_set
+    if spans is None:
+        spans = compute_spans(sp.robot, sp.workspace, sp.method, sp.samples, sp.tolerances)
     swept = [displayed_swept(entry.sweep, swept_options) for entry in inp.devices]
     options = {
         "mode": inp.mode,

@@ -120,17 +120,19 @@ def scene_traces(scene: dict[str, Any], cable_order: Sequence[str]) -> list[dict
             traces.append(legend(anchors, "platform", "platform"))
         elif kind == "span" and mesh is not None:
             if item.get("highlight"):
-                trace = _mesh(item, HIGHLIGHT_COLOUR, 0.35, k)
+                trace = _mesh(item, HIGHLIGHT_COLOUR, 0.22, k)
                 traces.append(legend(trace, "worst", f"{pair} (span)"))
             else:
-                trace = _mesh(item, colour_of[item["cable"]], 0.14, k)
+                trace = _mesh(item, colour_of[item["cable"]], 0.1, k)
                 traces.append(legend(trace, "cables", item["name"]))
         elif kind == "link":
             if item.get("highlight"):
                 traces.append(legend(_mesh(item, HIGHLIGHT_COLOUR, 1.0, k), "worst", pair))
                 v = np.asarray(mesh[0])
-                top = [*(0.5 * (v.min(axis=0) + v.max(axis=0)))[:2], v.max(axis=0)[2]]
-                traces.append(legend(_label(top, f"link {item['link']}", k, kind), "worst", pair))
+                low = [*(0.5 * (v.min(axis=0) + v.max(axis=0)))[:2], v.min(axis=0)[2]]
+                label = _label(low, f"link {item['link']}", k, kind)
+                label["textposition"] = "bottom center"
+                traces.append(legend(label, "worst", pair))
             else:
                 traces.append(legend(_mesh(item, LINK_COLOUR, 1.0, k), "links", "links"))
         elif kind == "swept":
@@ -153,8 +155,12 @@ def _witness_traces(item: dict, k: int, colour_of: dict, legend: _Legend, pair: 
         if item.get("highlight"):
             line = _line(shown, HIGHLIGHT_COLOUR, 10, k, "witness", "cable")
             out.append(legend(line, group, entry))
-            mid = 0.5 * (np.asarray(shown[0]) + np.asarray(shown[1]))
-            out.append(legend(_label(mid, f"cable {item['cable']}", k, "witness"), group, entry))
+            # Labelled at the end of its visible part away from the link (the labels
+            # stay apart).
+            ends = np.asarray(shown, dtype=np.float64)
+            near = np.asarray(item.get("nearest") or [ends[0]], dtype=np.float64)[0]
+            far = ends[int(np.argmax(np.linalg.norm(ends - near, axis=1)))]
+            out.append(legend(_label(far, f"cable {item['cable']}", k, "witness"), group, entry))
         else:
             line = _line(shown, colour_of[item["cable"]], 5, k, "witness", "cable")
             line["visible"] = visible

@@ -23,7 +23,7 @@ their sizes):
   collisions (exact mode) and contacts (span mode) are visible from the start.
 
 `cablespan.service.report.html` draws the items with plotly. Nothing here feeds a
-verdict: the decimated links and clipped spans are pictures (docs/designer.md §6).
+verdict: the decimated links and clipped spans are pictures (docs/designer.md §8).
 """
 
 from __future__ import annotations
