@@ -29,9 +29,12 @@ from typing import Any
 import httpx
 from cablespan.service.documents import default_robot_dict
 from cablespan.service.report.figures import clearance_figure, spans_figure
+from cablespan.service.report.headline import by_severity
 from cablespan.service.report.html import embedded_json
+from cablespan.service.report.scene import placed_links
 
 from cablespan.client import ApiError, Client, Report, device_document
+from cablespan.loaders import stabilizer
 
 REPO = Path(__file__).resolve().parents[1]
 STARTUP_TIMEOUT_S = 60.0
@@ -197,7 +200,11 @@ def _session(api: Client, out: Path) -> dict[str, Path]:
     }
     files["report"].write_text(html, encoding="utf-8")
     anchors = [c["platform_anchor"] for c in robot["cables"]]
-    files["spans"].write_bytes(spans_figure(spans.raw, anchors))
+    # The spans around the stabilizer at the worst pair's witness (the report's headline).
+    worst = exact_report["results"][by_severity(exact_report["results"])[0]]
+    links = placed_links(stabilizer().sweep, worst["witness"]["config"])
+    pair = (worst["cable"], worst["link"])
+    files["spans"].write_bytes(spans_figure(spans.raw, anchors, links, pair))
     files["clearance"].write_bytes(clearance_figure(exact_report))
     print(f"HTML report (open it in a browser, works offline): {files['report']}")
     print(f"spans figure (PNG):    {files['spans']}")

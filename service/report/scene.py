@@ -88,6 +88,20 @@ def _platform_item(spans: SpanSet) -> dict[str, Any]:
     }
 
 
+def placed_links(
+    sweep: Sweep, config: dict[str, float]
+) -> list[tuple[str, np.ndarray, np.ndarray]]:
+    """(link name, vertices (V, 3) in the platform frame, triangles (T, 3)) of every
+    link of ``sweep``'s device at the configuration ``config`` (coordinate name ->
+    value, as a witness gives it): the device as `spans_figure` draws it."""
+    q = np.array([float(config[n]) for n in sweep.names], dtype=np.float64)
+    tfs = sweep.link_transforms(q[None])[0]
+    return [
+        (link.name, link.vertices @ tfs[k][:3, :3].T + tfs[k][:3, 3], link.triangles)
+        for k, link in enumerate(sweep.device.links)
+    ]
+
+
 def coordinate_names_kinds(sweep: Sweep) -> dict[str, str]:
     """Coordinate name -> joint kind (``revolute``, ``prismatic``, ``keyframe``)."""
     return dict(zip(sweep.names, coordinate_kinds(sweep), strict=True))
