@@ -687,7 +687,7 @@ LIMITS: tuple[Limit, ...] = (
     ),
     _option(
         "swept_max_cells",
-        48,
+        32,
         "",
         "Swept volumes: hull cells per link.",
         integer=True,

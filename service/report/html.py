@@ -118,7 +118,7 @@ def _plotly_gzip_base64() -> str:
         from plotly.offline import get_plotlyjs
 
         raw = get_plotlyjs().encode("utf-8")
-        _PLOTLY = base64.b64encode(gzip.compress(raw, compresslevel=9, mtime=0)).decode("ascii")
+        _PLOTLY = base64.b64encode(gzip.compress(raw, compresslevel=6, mtime=0)).decode("ascii")
     return _PLOTLY
 
 
