@@ -15,7 +15,7 @@ the same arm, which failed the report (``hull cells ... exceed max_cells``).
 
 The machine is shared: the reference loop ``x = (x * 1.0000001 + i) % 1000.0`` over
 2 million steps is timed before and after and printed beside the figures, so that
-figures from a loaded machine can be scaled. Writes benchmarks/results/report.json.
+figures from a loaded machine can be scaled. Writes benchmarks/results/report_<mode>.json.
 """
 
 from __future__ import annotations
@@ -167,7 +167,8 @@ def main() -> None:
         "cpus": os.cpu_count(),
     }
     (HERE / "results").mkdir(exist_ok=True)
-    (HERE / "results" / "report.json").write_text(json.dumps(out, indent=2) + "\n")
+    name = f"report_{args.mode}.json"
+    (HERE / "results" / name).write_text(json.dumps(out, indent=2) + "\n")
 
 
 if __name__ == "__main__":
