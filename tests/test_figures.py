@@ -32,6 +32,9 @@ from matplotlib.colors import to_rgb
 from matplotlib.text import Text
 from support.pixels import png_pixels
 
+# Each figure is drawn from an exact-mode verification of the stabilizer.
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture(scope="module")
 def case():

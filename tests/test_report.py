@@ -77,6 +77,7 @@ def inside_span(span: dict, points: np.ndarray, tol: float) -> np.ndarray:
     return ok
 
 
+@pytest.mark.slow
 def test_scene_clips_the_eight_spans_to_the_view_box(inputs, exact_page) -> None:
     from scipy.spatial import Delaunay
 

@@ -117,6 +117,7 @@ def test_a_flat_link_is_a_domain_error() -> None:
         swept_volume(JointSweep(device), 0, COARSE)
 
 
+@pytest.mark.slow
 def test_a_grid_beyond_the_budget_is_coarsened_and_says_so(stabilizer) -> None:
     fine = SweptOptions(step_rad=math.radians(1), max_cells=100)
     vol = swept_volume(stabilizer.sweep, 0, fine)
