@@ -1,0 +1,67 @@
+"""Real arms from a robot description package on the registry, as a new user would
+verify them: example-robot-data's UR5 (6 joints) and Panda (7 joints), each hanging
+under CoGiRo's platform (mount 0 0 -0.05 180 0 0), read from their URDFs as
+``cablespan verify --device x.urdf`` reads them, against CoGiRo's default workspace.
+
+Ranges: ``"full"`` (the URDF's joint limits) or ``"home30"`` (every joint limited to
+±30° about a home configuration, clipped to the URDF's limits). The package's data
+folder is found through `sysconfig` (the cmeel prefix of this environment), never a
+fixed path.
+
+Used by benchmarks/bench_arms.py and tests/test_arms*.py.
+"""
+
+from __future__ import annotations
+
+import sysconfig
+from pathlib import Path
+
+import numpy as np
+from cablespan.geometry.model.sweep import JointSweep
+
+from cablespan.loaders import cogiro, default_workspace, load_urdf
+
+MOUNT = (0.0, 0.0, -0.05, 180.0, 0.0, 0.0)  # hanging under the platform, upside down
+# URDF (relative to the package's robots/ folder) and a home configuration (radians,
+# the URDF's moving joints in order): the UR5 elbow up, the Panda's ready pose.
+ARMS = {
+    "ur5": ("ur_description/urdf/ur5_robot.urdf", (0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0)),
+    "panda": (
+        "panda_description/urdf/panda.urdf",
+        (0.0, -0.7854, 0.0, -2.3562, 0.0, 1.5708, 0.7854),
+    ),
+}
+HOME_HALF_RAD = np.deg2rad(30.0)
+
+
+def data_folder() -> Path:
+    """example-robot-data's share folder (holding ``robots/``) in this environment."""
+    for key in ("purelib", "platlib"):
+        path = Path(sysconfig.get_paths()[key]) / "cmeel.prefix" / "share" / "example-robot-data"
+        if (path / "robots").is_dir():
+            return path
+    raise FileNotFoundError("example-robot-data is not installed: run `make .venv/.installed`")
+
+
+def arm_sweep(name: str, ranges: str = "full"):
+    """The arm's JointSweep hanging under the platform over ``ranges``."""
+    rel, home = ARMS[name]
+    root = data_folder()
+    loaded = load_urdf(root / "robots" / rel, mesh_dir=root, mount=MOUNT)
+    sweep = loaded.sweep
+    if ranges == "full":
+        return sweep
+    if ranges != "home30":
+        raise ValueError(f"ranges = {ranges!r}; expected 'full' or 'home30'")
+    lower, upper = sweep.lower, sweep.upper
+    home = np.asarray(home, dtype=np.float64)
+    if home.shape != lower.shape:
+        raise ValueError(f"{name}: {lower.shape[0]} moving joints, home has {home.shape[0]}")
+    lo = np.maximum(lower, home - HOME_HALF_RAD)
+    hi = np.minimum(upper, home + HOME_HALF_RAD)
+    return JointSweep(sweep.device, (lo, hi))
+
+
+def arm_scene(name: str, ranges: str = "full"):
+    """(robot, workspace, sweep): CoGiRo, its default workspace, the arm."""
+    return cogiro(), default_workspace(), arm_sweep(name, ranges)
