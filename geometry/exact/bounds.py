@@ -106,7 +106,7 @@ class NodeBounds:
         # (2) the plane normal to the centre's nearest points, the cable cut at t_hi
         # (the rest is farther than τ from a ball holding the piece, §1.2)
         link_min, joint_loss = self.link_bounds(piece, lrot, lt, n, half[:, 6:], joints)
-        ball_o, ball_r = self.ball(piece, lrot, lt, half[:, 6:])
+        ball_o, ball_r = self.ball(piece, lrot, lt, half[:, 6:], joints)
         return plane_bounds(
             np.ascontiguousarray(dist, dtype=np.float64),
             n,
@@ -212,17 +212,66 @@ class NodeBounds:
         use = taylor > motion
         link_min = np.where(use, taylor, motion)
         joint = np.where(use[:, None], loss + quad_j, h * coeff)
+        if g.reach is not None:
+            reach, reach_joint = self.reach_bounds(piece, n, h, origins, centre, allowance)
+            use = reach > link_min
+            link_min = np.where(use, reach, link_min)
+            joint = np.where(use[:, None], reach_joint, joint)
         return link_min, joint
 
-    def ball(self, piece, lrot, lt, half_q):
+    def reach_bounds(self, piece, n, h, origins, centre, allowance):
+        """The distal reach bound of an all-revolute chain (docs/exact.md §8): for each
+        joint a of the chain, every point of piece P over the box lies within
+        U_a + tail_a + ρ(P) of o_a(q_c), so n·y >= n·o_a(q_c) − U_a − tail_a − ρ(P),
+        U_a = Σ_b min(h_b, 2) lever_ba (the motion of o_a by its upstream joints),
+        ρ(P) = |c_P − o_last| + r_P (the piece's ball about the last joint's point).
+        The best joint's value minus the rounding allowance and the piece's slack
+        (k,), and its loss by joint (k, J′): the upstream joints' terms, the rest of
+        the loss against n·y(q_c) (``centre``) shared by the other joints in
+        proportion to their motion terms min(h_j, 2) c_j."""
+        g = self.geometry
+        tree = g.pieces
+        lever, tail, last, _ = g.reach
+        rho = np.linalg.norm(tree.ball_centre[piece] - last, axis=1) + tree.ball_radius[piece]
+        hc = np.minimum(h, 2.0)
+        upstream = hc @ lever  # (k, J′): U_a
+        value = np.einsum("kaj,kj->ka", origins, n) - upstream - tail
+        best = np.argmax(value, axis=1)
+        rows = np.arange(n.shape[0])
+        bound = value[rows, best] - rho - allowance - tree.slack[piece]
+        up = hc * lever[:, best].T  # (k, J′): joint b's term in U_a*, 0 unless upstream
+        own = np.where(up > 0.0, 0.0, hc * g.dep_coeff)
+        rest = np.maximum(centre - bound - up.sum(axis=1), 0.0)
+        total = own.sum(axis=1)
+        share = np.where(
+            total[:, None] > 0.0, own * (rest / np.where(total > 0, total, 1.0))[:, None], 0.0
+        )
+        return bound, up + share
+
+    def ball(self, piece, lrot, lt, half_q, joints=None):
         """(k, 3) centres and (k,) radii of balls holding pieces ``piece`` over Q′:
-        their balls placed at q_c, grown by the motion bound δ (docs/math.md §4–5)."""
+        their balls placed at q_c, grown by the motion bound δ (docs/math.md §4–5);
+        on an all-revolute chain (``joints`` its axes and points at q_c) the smaller
+        of that and the best joint's reach ball, centre o_a(q_c), radius
+        U_a + tail_a + ρ(P) (docs/exact.md §8)."""
         g = self.geometry
         tree = g.pieces
         coeff = g.dep_coeff
         delta = half_q @ coeff if half_q.shape[1] else np.zeros(lt.shape[0])
         centre = np.einsum("kij,kj->ki", lrot, tree.ball_centre[piece]) + lt
-        return centre, tree.ball_radius[piece] + delta + g.rounding
+        radius = tree.ball_radius[piece] + delta + g.rounding
+        if joints is None or g.reach is None:
+            return centre, radius
+        lever, tail, last, _ = g.reach
+        origins = joints[1]
+        rho = np.linalg.norm(tree.ball_centre[piece] - last, axis=1) + tree.ball_radius[piece]
+        reach = np.minimum(half_q, 2.0) @ lever + tail  # (k, J′)
+        best = np.argmin(reach, axis=1)
+        rows = np.arange(lt.shape[0])
+        r_reach = reach[rows, best] + rho + g.rounding * (1.0 + half_q.sum(axis=1))
+        use = r_reach < radius
+        centre = np.where(use[:, None], origins[rows, best], centre)
+        return centre, np.where(use, r_reach, radius)
 
     def t_high(self, ends, p_c, half, ball_o, ball_r, tau):
         """(k,) t_hi in [0, 1]: for t >= t_hi every cable point b + t(A − b), A over

@@ -16,7 +16,13 @@ from cablespan.geometry.derived_cache import cached
 from cablespan.geometry.exact.pieces import piece_tree
 from cablespan.geometry.kernels.containment import INSIDE, OUTSIDE, containment
 from cablespan.geometry.kernels.distance import segments_tree_nearest
-from cablespan.geometry.model.motion import chain_bounds, revolute_coordinates, revolute_placer
+from cablespan.geometry.model.motion import (
+    Kinematics,
+    chain_bounds,
+    chain_reach,
+    revolute_coordinates,
+    revolute_placer,
+)
 from cablespan.geometry.model.sweep import Sweep
 from cablespan.geometry.options import ExactOptions
 from cablespan.geometry.span_mode.search import LinkGeometry
@@ -47,6 +53,7 @@ class PairGeometry:
     place : q_dep (k, J′) → the link's placements (k, 4, 4)
     axis : (u, o) when one revolute coordinate turns the link about a fixed axis
     chain : `chain_bounds` of a joint chain (when ``axis`` is None), or None
+    reach : `chain_reach` of an all-revolute joint chain, or None
     rounding : the allowance of a plane bound (metres)
     """
 
@@ -94,6 +101,10 @@ class PairGeometry:
                 self.place, u, o = fast
                 self.axis = (np.asarray(u, dtype=np.float64), np.asarray(o, dtype=np.float64))
         self.chain = chain_bounds(sweep, ell, self.dims, coeff) if self.axis is None else None
+        # the distal reach of an all-revolute chain (docs/exact.md §8), or None
+        self.reach = None
+        if self.chain is not None:
+            self.reach = chain_reach(sweep, ell, self.dims, self.base_q)
         scale = float(np.abs(link.hull).max()) + float(np.abs(self.global_min).max())
         scale += float(np.abs(self.global_max).max()) + float(np.abs(self.apex).max())
         scale += float(np.abs(self.anchor).max()) + float(np.abs(ws.position_max).max())
@@ -107,6 +118,9 @@ class PairGeometry:
         return q
 
     def _place_general(self, q_dep: np.ndarray) -> np.ndarray:
+        if self.chain is not None:  # a JointSweep: its frames by the compiled kernel
+            tfs = cached(self.sweep.device, Kinematics).joint_transforms(self.configs(q_dep))
+            return tfs[:, self.sweep.device.joint_of_link[self.ell]]
         return self.sweep.link_transforms(self.configs(q_dep))[:, self.ell]
 
     def joint_frames(self, q_dep: np.ndarray):
@@ -115,7 +129,8 @@ class PairGeometry:
         a frame (a link that a single-link device keeps as a frame)."""
         joints, axes, _, _ = self.chain
         # a JointSweep (chain_bounds is None otherwise): (k, J′, 4, 4)
-        tfs = self.sweep.device.joint_transforms(self.configs(q_dep))[:, joints]
+        tfs = cached(self.sweep.device, Kinematics).joint_transforms(self.configs(q_dep))
+        tfs = tfs[:, joints]
         u = np.einsum("kjab,jb->kja", tfs[:, :, :3, :3], axes)
         return np.ascontiguousarray(u), np.ascontiguousarray(tfs[:, :, :3, 3])
 

@@ -195,6 +195,7 @@ class PairSearch:
         opts, queue, geometry = self.options, self.queue, self.geometry
         if queue.heap is None:
             lo0, hi0 = geometry.lo0, geometry.hi0
+            self.upper.scatter()
             lower, score, tri = self.evaluate(lo0[None, :], hi0[None, :])
             self.upper.polish_best()
             queue.heap = [(float(lower[0]), 0, lo0, hi0, score[0], int(tri[0]))]

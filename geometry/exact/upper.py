@@ -15,12 +15,18 @@ import numpy as np
 from cablespan.geometry.exact.pair import PairGeometry
 from cablespan.geometry.exact.results import Witness
 from cablespan.geometry.kernels.containment import INSIDE
+from scipy.stats import qmc
 
 # Gradient steps of the upper bound's polish, and step halvings per step. Fewer steps
 # cost the stabilizer nothing, but with 4 the finned arm's cable 7 pair never found its
 # corner minimum (200,000 nodes, 2 mm open, against 1,085 nodes closed with 12).
 _POLISH_STEPS = 12
 _POLISH_HALVINGS = 5
+# The root's scattered starts on a joint chain (two moving coordinates or more): the
+# first 2**_SCATTER_LOG2 unscrambled Sobol points of the box (deterministic) but the
+# first (a corner), and how many of the nearest are polished (docs/exact.md §8).
+_SCATTER_LOG2 = 8
+_SCATTER_POLISHED = 4
 
 
 class Centres(NamedTuple):
@@ -95,6 +101,26 @@ class UpperBound:
         dims = self.geometry.dims
         return float(self.centres(np.concatenate([x[:6], np.asarray(q, float)[dims]])[None])[0][0])
 
+    def scatter(self) -> None:
+        """On a joint chain (two moving coordinates or more), measure the cable
+        against the link at 2**`_SCATTER_LOG2` − 1 Sobol points of the whole box
+        and polish the `_SCATTER_POLISHED` nearest: a pair whose arm reaches the
+        cable somewhere in its range gets an attained witness before the search
+        splits a node (docs/exact.md §8). Deterministic (no
+        scrambling); only attained values are kept. One fixed axis: nothing (its
+        search finds its minima fast, and its results stay as they were)."""
+        g = self.geometry
+        if g.dims.shape[0] < 2:
+            return
+        free = g.split_dims
+        points = qmc.Sobol(free.shape[0], scramble=False).random_base2(_SCATTER_LOG2)[1:]
+        x = np.repeat(0.5 * (g.lo0 + g.hi0)[None], points.shape[0], axis=0)
+        x[:, free] = g.lo0[free] + points * (g.hi0[free] - g.lo0[free])
+        dist = self.centres(x).dist
+        for j in np.argsort(dist, kind="stable")[:_SCATTER_POLISHED]:
+            self.polish(x[j])
+        self.polish_best()
+
     def polish_best(self) -> None:
         """`polish` from the best witness."""
         w = self.best
@@ -107,7 +133,9 @@ class UpperBound:
 
         ∇ of |y − z| with z = b + t(A − b) on the cable and y on the link:
         −n·t ∂A/∂x for the pose (∂A/∂p = −Rᵀ, ∂A/∂θ_j = (∂_j R)ᵀ(a − p)) and
-        n·(u × (y − o)) for a revolute coordinate about (u, o).
+        n·(u × (y − o)) for a revolute coordinate about (u, o), and on a joint chain
+        n·(u_j × (y − o_j)) for a revolute joint j, n·u_j for a prismatic one
+        (`chain_gradient`, docs/exact.md §8).
         """
         g = self.geometry
         lo, hi = g.lo0, g.hi0
@@ -128,6 +156,8 @@ class UpperBound:
             if g.axis is not None:
                 u, o = g.axis
                 grad[6] = float(n @ np.cross(u, m_pt[0] - o))
+            elif g.chain is not None:
+                grad[6:] = chain_gradient(g, x[6:], n, m_pt[0])
             grad = np.where(width > 0, grad, 0.0)
             scale = np.max(np.abs(grad) * width)
             if scale <= 0:
@@ -142,3 +172,16 @@ class UpperBound:
                 return
             x, f = cand[j], float(d2[j])
             s_pt, m_pt, ends, tri = s2[j : j + 1], m2[j : j + 1], e2[j : j + 1], t2[j : j + 1]
+
+
+def chain_gradient(g: PairGeometry, q_dep: np.ndarray, n: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """(J′,) ∂d/∂q_j of the distance d = |y − z| between a cable point z and the mesh
+    point y (platform frame, carried by the link) along n = (y − z)/d, at the chain's
+    configuration q_dep (J′,): n·∂_j y with ∂_j y = u_j × (y − o_j) for a revolute
+    joint, u_j for a prismatic one (docs/exact.md §7–8). Only steers the polish: the
+    values it keeps are measured."""
+    axes, origins = g.joint_frames(np.asarray(q_dep, dtype=np.float64)[None])
+    revolute = g.chain[2]
+    turn = np.cross(axes[0], y - origins[0]) @ n
+    slide = axes[0] @ n
+    return np.where(revolute, turn, slide)

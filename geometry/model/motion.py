@@ -18,7 +18,48 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
+from cablespan.geometry.kernels import kinematics
+from cablespan.geometry.model.device import Device
 from cablespan.geometry.model.sweep import JointSweep, Sweep, axis_turns
+
+
+class Kinematics:
+    """A device's joint frames by the compiled kernel
+    (`cablespan.geometry.kernels.kinematics.joint_frames`): the same frames as
+    `Device.joint_transforms` (to rounding) in one call, without Python per joint.
+    Built once per device (`cablespan.geometry.derived_cache.cached`)."""
+
+    def __init__(self, device: Device) -> None:
+        joints = device.joints
+        codes = {"revolute": kinematics.REVOLUTE, "prismatic": kinematics.PRISMATIC}
+        self.parents = np.array([-1 if p is None else p for p in device.parent_joint], np.int64)
+        self.origins = np.ascontiguousarray([j.origin for j in joints], dtype=np.float64)
+        self.kinds = np.array([codes.get(j.kind, kinematics.FIXED) for j in joints], np.int64)
+        self.axes = np.ascontiguousarray([j.axis for j in joints], dtype=np.float64)
+        drive = [d if d is not None else (-1, 1.0, 0.0) for d in device.drive]
+        self.columns = np.array([d[0] for d in drive], dtype=np.int64)
+        self.mults = np.array([d[1] for d in drive], dtype=np.float64)
+        self.offsets = np.array([d[2] for d in drive], dtype=np.float64)
+        self.mimic = np.array([j.mimic is not None for j in joints], dtype=np.bool_)
+        self.joint_of_link = np.array(device.joint_of_link, dtype=np.int64)
+
+    def joint_transforms(self, q: np.ndarray) -> np.ndarray:
+        """(k, J) configurations → (k, len(joints), 4, 4) tf_platform_child."""
+        return kinematics.joint_frames(
+            np.ascontiguousarray(q, dtype=np.float64),
+            self.parents,
+            self.origins,
+            self.kinds,
+            self.axes,
+            self.columns,
+            self.mults,
+            self.offsets,
+            self.mimic,
+        )
+
+    def link_transforms(self, q: np.ndarray) -> np.ndarray:
+        """(k, J) configurations → (k, L, 4, 4) tf_platform_link."""
+        return self.joint_transforms(q)[:, self.joint_of_link]
 
 
 class SweepMotion:
@@ -154,3 +195,52 @@ def chain_terms(sweep: Sweep, ell: int, dims: np.ndarray, coeff: np.ndarray):
     if any(child not in index for child in childs):
         return None
     return [index[child] for child in childs], axes, revolute, bound
+
+
+def chain_reach(sweep: Sweep, ell: int, dims: np.ndarray, q0: np.ndarray):
+    """The distal reach of link ℓ's chain (docs/exact.md §8): for a JointSweep whose
+    every joint that moves link ℓ is a revolute coordinate of ``dims`` (no prismatic
+    or mimic joint on the path), with its joints a = 1..m in ``dims`` order:
+
+    * lever (J′, J′): lever[b, a] >= |o_a − o_b| for b upstream of a (0 otherwise),
+      the sum of the fixed distances between consecutive joint points from b to a;
+    * tail (J′,): tail[a] >= |o_last − o_a|, the same sum from a to the chain's last
+      joint (the one nearest the link);
+    * last (3,): that joint's point o_last in link ℓ's frame, where it is fixed;
+    * (J′,) the index of the last joint among ``dims``.
+
+    Each consecutive distance |o_{c+1} − o_c| is the same at every configuration (o_c
+    lies on joint c's axis, which its own turn leaves in place, and o_{c+1} is carried
+    rigidly by joint c's child), so it is measured once at q0 (J,) and rounded up by a
+    relative 1e-12. None when the conditions fail."""
+    if not isinstance(sweep, JointSweep) or dims.shape[0] == 0:
+        return None
+    device = sweep.device
+    path = device.chain(ell)
+    joints = [device.moving[int(c)] for c in dims]
+    for j in path:
+        if device.drive[j] is not None and j not in joints:
+            return None  # a mimic joint moves the link: not one of the coordinates
+    if any(j not in path or device.joints[j].kind != "revolute" for j in joints):
+        return None
+    if any(device.joints[j].mimic is not None for j in joints):
+        return None
+    depth = np.array([path.index(j) for j in joints])
+    order = np.argsort(depth)  # from the root down
+    tfs = device.joint_transforms(np.asarray(q0, dtype=np.float64)[None])[0]
+    points = tfs[joints, :3, 3]  # (J′, 3), dims order
+    step = np.linalg.norm(np.diff(points[order], axis=0), axis=1) * (1.0 + 1e-12)
+    cum = np.concatenate([[0.0], np.cumsum(step)])  # distance along the chain, root first
+    m = len(joints)
+    rank = np.empty(m, dtype=np.int64)
+    rank[order] = np.arange(m)
+    lever = np.zeros((m, m))
+    for b in range(m):
+        for a in range(m):
+            if rank[b] < rank[a]:
+                lever[b, a] = (cum[rank[a]] - cum[rank[b]]) * (1.0 + 1e-12)
+    tail = (cum[-1] - cum[rank]) * (1.0 + 1e-12)
+    last = int(order[-1])
+    tf_link = sweep.link_transforms(np.asarray(q0, dtype=np.float64)[None])[0, ell]
+    p_link = (points[last] - tf_link[:3, 3]) @ tf_link[:3, :3]
+    return lever, tail, np.ascontiguousarray(p_link), last

@@ -9,8 +9,9 @@ import heapq
 import time
 
 import numpy as np
+from cablespan.geometry.derived_cache import cached
 from cablespan.geometry.kernels.extremes import arc_extreme, chain_extremes
-from cablespan.geometry.model.motion import SweepMotion
+from cablespan.geometry.model.motion import Kinematics, SweepMotion
 from cablespan.geometry.model.sweep import Sweep
 from cablespan.geometry.options import VerifyOptions
 from cablespan.geometry.span_mode.contact import PLANE_ROUNDING
@@ -64,7 +65,8 @@ def search_pair(
         q = configs(base, dims, values)
         if chain is None:
             return sweep.link_transforms(q)[:, ell], None
-        tfs = sweep.device.joint_transforms(q)  # a JointSweep: chain_bounds is None else
+        # a JointSweep (chain_bounds is None else): its frames by the compiled kernel
+        tfs = cached(sweep.device, Kinematics).joint_transforms(q)
         return tfs[:, sweep.device.joint_of_link[ell]], tfs[:, chain[0]]
 
     hull = oracle.link.hull
