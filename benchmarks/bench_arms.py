@@ -139,10 +139,9 @@ def warm() -> None:
 
 def measure(root: Path, scenes: list[tuple[str, str]], time_limit: float, workers: int) -> dict:
     use_tree(root)
-    import cablespan.geometry
-
+    tree = Path(sys.modules["cablespan.geometry"].__file__).parent.parent
     warm()
-    out = {"tree": str(Path(cablespan.geometry.__file__).parent.parent), "scenes": []}
+    out = {"tree": str(tree), "scenes": []}
     for arm, ranges in scenes:
         m = machine()
         row = measure_scene(arm, ranges, time_limit, workers)
@@ -210,7 +209,9 @@ def main() -> None:
         cmd += ["--arms", args.arms, "--ranges", args.ranges]
         cmd += ["--time-limit", str(args.time_limit), "--workers", str(args.workers)]
         cmd += ["--quick"] if args.quick else []
-        done = subprocess.run(cmd, check=True, capture_output=True, text=True)
+        done = subprocess.run(cmd, capture_output=True, text=True)
+        if done.returncode != 0:
+            sys.exit(f"{root}: exit {done.returncode}\n{done.stderr}")
         return json.loads(done.stdout.strip().splitlines()[-1])
 
     sides = {"current": run(HERE.parent)}
