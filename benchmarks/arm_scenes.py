@@ -23,12 +23,13 @@ from cablespan.loaders import cogiro, default_workspace, load_urdf
 
 MOUNT = (0.0, 0.0, -0.05, 180.0, 0.0, 0.0)  # hanging under the platform, upside down
 # URDF (relative to the package's robots/ folder) and a home configuration (radians,
-# the URDF's moving joints in order): the UR5 elbow up, the Panda's ready pose.
+# the URDF's moving joints in order; None: the joint keeps its full range, as the
+# Panda's finger, a prismatic joint of 4 cm): the UR5 elbow up, the Panda's ready pose.
 ARMS = {
     "ur5": ("ur_description/urdf/ur5_robot.urdf", (0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0)),
     "panda": (
         "panda_description/urdf/panda.urdf",
-        (0.0, -0.7854, 0.0, -2.3562, 0.0, 1.5708, 0.7854),
+        (0.0, -0.7854, 0.0, -2.3562, 0.0, 1.5708, 0.7854, None),
     ),
 }
 HOME_HALF_RAD = np.deg2rad(30.0)
@@ -54,11 +55,12 @@ def arm_sweep(name: str, ranges: str = "full"):
     if ranges != "home30":
         raise ValueError(f"ranges = {ranges!r}; expected 'full' or 'home30'")
     lower, upper = sweep.lower, sweep.upper
-    home = np.asarray(home, dtype=np.float64)
-    if home.shape != lower.shape:
-        raise ValueError(f"{name}: {lower.shape[0]} moving joints, home has {home.shape[0]}")
-    lo = np.maximum(lower, home - HOME_HALF_RAD)
-    hi = np.minimum(upper, home + HOME_HALF_RAD)
+    if len(home) != lower.shape[0]:
+        raise ValueError(f"{name}: {lower.shape[0]} moving joints, home has {len(home)}")
+    free = np.array([h is None for h in home])
+    home = np.array([0.0 if h is None else h for h in home], dtype=np.float64)
+    lo = np.where(free, lower, np.maximum(lower, home - HOME_HALF_RAD))
+    hi = np.where(free, upper, np.minimum(upper, home + HOME_HALF_RAD))
     return JointSweep(sweep.device, (lo, hi))
 
 

@@ -76,12 +76,21 @@ class SweepMotion:
         self.revolute = revolute_coordinates(sweep)
         self._placers: dict[tuple[int, int], tuple | None] = {}
         self._chains: dict[int, tuple | None] = {}
+        self._reaches: dict[tuple, tuple | None] = {}
 
     def chain(self, ell: int, dims: np.ndarray):
         """`chain_bounds` of link ell over its moving coordinates ``dims``, built once."""
         if ell not in self._chains:
             self._chains[ell] = chain_bounds(self.sweep, ell, dims, self.coeffs[ell])
         return self._chains[ell]
+
+    def reach(self, ell: int, dims: np.ndarray):
+        """`chain_reach` of link ell over its moving coordinates ``dims``, built once."""
+        key = (ell, tuple(int(d) for d in dims))
+        if key not in self._reaches:
+            q0 = 0.5 * (self.lower + self.upper)
+            self._reaches[key] = chain_reach(self.sweep, ell, np.asarray(dims), q0)
+        return self._reaches[key]
 
     def placer(self, ell: int, coord: int, config):
         """`revolute_placer` of link ell turned by coordinate coord (the other

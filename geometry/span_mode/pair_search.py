@@ -55,6 +55,8 @@ def search_pair(
 
     # Otherwise, joints of the link's chain: the second-order bound (docs/exact.md §7).
     chain = motion.chain(ell, dims) if arc is None else None
+    # and on an all-revolute chain the distal reach (docs/exact.md §8)
+    reach = motion.reach(ell, dims) if chain is not None else None
 
     def place(values: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         """(k, 4, 4) the link's placements, and (k, J′, 4, 4) its chain's joint frames
@@ -70,6 +72,9 @@ def search_pair(
         return tfs[:, sweep.device.joint_of_link[ell]], tfs[:, chain[0]]
 
     hull = oracle.link.hull
+    if reach is not None:
+        # the hull's reach about the chain's last joint point, fixed in the link frame
+        rho = float(np.linalg.norm(hull - reach[2], axis=1).max()) * (1.0 + 1e-12)
     hull_range = (np.zeros(1, dtype=np.int64), np.array([hull.shape[0]], dtype=np.int64))
     motion_c = coeff[dims]
     best = {"upper": np.inf}
@@ -109,6 +114,13 @@ def search_pair(
             allowance = rounding * (1.0 + float(half.sum()))
             taylor = float(first[0]) - 0.5 * float(half @ second @ half) - allowance
             bound = max(bound, taylor - oracle.span.support(n) - oracle.rounding)
+            if reach is not None:
+                # every hull point within U_a + tail_a + ρ of o_a(q_c), for every
+                # joint a of the chain (docs/exact.md §8)
+                lever, tail = reach[0], reach[1]
+                spread = float(np.max(o @ n - np.minimum(half, 2.0) @ lever - tail))
+                far = spread - rho - allowance
+                bound = max(bound, far - oracle.span.support(n) - oracle.rounding)
         return max(bound, 0.0), n
 
     lo0, hi0 = lo_box[dims], hi_box[dims]
