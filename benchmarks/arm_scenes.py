@@ -67,3 +67,31 @@ def arm_sweep(name: str, ranges: str = "full"):
 def arm_scene(name: str, ranges: str = "full"):
     """(robot, workspace, sweep): CoGiRo, its default workspace, the arm."""
     return cogiro(), default_workspace(), arm_sweep(name, ranges)
+
+
+def locked_beyond(sweep: JointSweep, joints: int) -> JointSweep:
+    """The same sweep with every coordinate after the first ``joints`` locked at the
+    centre of its range (a zero-width range, never split): a chain of ``joints``
+    moving joints, for the scaling curves."""
+    lo, hi = sweep.lower.copy(), sweep.upper.copy()
+    mid = 0.5 * (lo + hi)
+    lo[joints:], hi[joints:] = mid[joints:], mid[joints:]
+    return JointSweep(sweep.device, (lo, hi))
+
+
+def subdivided(sweep: JointSweep, times: int) -> JointSweep:
+    """The same sweep with every link's mesh subdivided ``times`` times (each time ×4
+    triangles, the same surface), for the scaling curves."""
+    import dataclasses
+
+    import trimesh
+    from cablespan.geometry.model.device import make_link
+
+    links = []
+    for link in sweep.device.links:
+        mesh = trimesh.Trimesh(link.vertices, link.triangles, process=False)
+        for _ in range(times):
+            mesh = mesh.subdivide()
+        links.append(make_link(link.name, mesh.vertices, mesh.faces))
+    device = dataclasses.replace(sweep.device, links=tuple(links))
+    return JointSweep(device, sweep.box)

@@ -2,7 +2,7 @@
 span mode and exact mode, this tree against the baseline commit in the same run.
 
 Run: .venv/bin/python benchmarks/bench_arms.py [--quick] [--time-limit S] [--workers N]
-     [--arms ur5,panda] [--ranges full,home30] [--no-baseline]
+     [--arms ur5,panda] [--ranges full,home30 | none] [--scaling] [--no-baseline]
 
 Each arm hangs under the platform (mount 0 0 -0.05 180 0 0, benchmarks/arm_scenes.py)
 over CoGiRo's default workspace, with its full URDF joint ranges ("full") and with
@@ -13,6 +13,10 @@ for each colliding pair the seconds its search took to find the witness. Printed
 beside every figure: the reference loop (2 million steps of
 ``x = (x * 1.0000001 + i) % 1000.0`` in pure Python; the issue's targets assume
 0.13 s) and the load average, measured before each side runs.
+
+``--scaling`` adds the curves: the Panda at ±30° with joints 1 → 7 moving (the others
+locked at the centre of their range) and the UR5 at ±30° with every mesh subdivided
+0, 1 and 2 times (×1, ×4, ×16 triangles), span and exact mode each.
 
 The baseline (commit a72023d, the code before the arms work) runs in a subprocess
 from a ``git archive`` of that commit under /tmp (``--baseline DIR`` to choose),
@@ -126,6 +130,39 @@ def measure_scene(arm: str, ranges: str, time_limit: float, workers: int) -> dic
     }
 
 
+def measure_scaling(time_limit: float, workers: int) -> dict:
+    """Span and exact mode (decide) as the chain grows (the Panda at ±30° about home,
+    joints 1 → 7 moving, the others locked) and as the meshes grow (the UR5 at ±30°,
+    every link subdivided 0, 1, 2 times: ×1, ×4, ×16 triangles)."""
+    from arm_scenes import arm_scene, locked_beyond, subdivided
+    from cablespan.geometry.exact.search import ExactOptions, verify_exact
+    from cablespan.geometry.span_mode.search import verify_spans
+    from cablespan.geometry.spans.span_set import compute_spans
+
+    def one(robot, ws, sweep) -> dict:
+        spans = compute_spans(robot, ws)
+        t0 = time.perf_counter()
+        span = verify_spans(spans, sweep)
+        span_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        res = verify_exact(spans, sweep, ExactOptions(time_limit_s=time_limit, workers=workers))
+        return {
+            "span_seconds": span_s,
+            "span_verdicts": span.counts(),
+            "exact_seconds": time.perf_counter() - t0,
+            "exact_verdicts": res.counts(),
+            "exact_nodes": int(res.nodes),
+            "triangles": int(sum(lk.triangles.shape[0] for lk in sweep.device.links)),
+            "machine": machine(),
+        }
+
+    robot, ws, panda = arm_scene("panda", "home30")
+    joints = [{"joints": k, **one(robot, ws, locked_beyond(panda, k))} for k in range(1, 8)]
+    robot, ws, ur5 = arm_scene("ur5", "home30")
+    meshes = [{"subdivisions": t, **one(robot, ws, subdivided(ur5, t))} for t in range(3)]
+    return {"joints": joints, "triangles": meshes}
+
+
 def warm() -> None:
     """Compile the kernels (first calls) outside the timings."""
     from cablespan.geometry.exact.search import ExactOptions, verify_exact
@@ -137,7 +174,9 @@ def warm() -> None:
     verify_exact(spans, stabilizer().sweep, ExactOptions(time_limit_s=10.0))
 
 
-def measure(root: Path, scenes: list[tuple[str, str]], time_limit: float, workers: int) -> dict:
+def measure(
+    root: Path, scenes: list[tuple[str, str]], time_limit: float, workers: int, scaling: bool
+) -> dict:
     use_tree(root)
     tree = Path(sys.modules["cablespan.geometry"].__file__).parent.parent
     warm()
@@ -146,6 +185,8 @@ def measure(root: Path, scenes: list[tuple[str, str]], time_limit: float, worker
         m = machine()
         row = measure_scene(arm, ranges, time_limit, workers)
         out["scenes"].append({**row, "machine": m})
+    if scaling:
+        out["scaling"] = measure_scaling(time_limit, workers)
     return out
 
 
@@ -183,6 +224,15 @@ def show_pairs(s: dict) -> None:
         )
 
 
+def _scaling_row(row: dict) -> str:
+    m = row["machine"]
+    return (
+        f"span {row['span_seconds']:.2f} s {row['span_verdicts']}; exact "
+        f"{row['exact_seconds']:.2f} s {row['exact_verdicts']}, {row['exact_nodes']} nodes | "
+        f"load {m['load_average'][0]:.1f}, reference loop {m['reference_loop_s']:.3f} s"
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="the UR5 only, ±30° about home")
@@ -193,15 +243,18 @@ def main() -> None:
     parser.add_argument("--baseline", type=Path, default=Path(f"/tmp/cablespan-{BASELINE_COMMIT}"))
     parser.add_argument("--no-baseline", action="store_true")
     parser.add_argument("--pairs", action="store_true", help="print every pair")
+    parser.add_argument("--scaling", action="store_true", help="joints 1 → 7, triangles ×1 → ×16")
     parser.add_argument("--output", type=Path, default=HERE / "results" / "arms.json")
     parser.add_argument("--measure", type=Path, help=argparse.SUPPRESS)  # subprocess mode
     args = parser.parse_args()
     if args.quick:
         scenes = [("ur5", "home30")]
     else:
-        scenes = [(a, r) for a in args.arms.split(",") for r in args.ranges.split(",")]
+        ranges = [] if args.ranges == "none" else args.ranges.split(",")
+        scenes = [(a, r) for a in args.arms.split(",") for r in ranges]
     if args.measure is not None:
-        print(json.dumps(measure(args.measure, scenes, args.time_limit, args.workers)))
+        out = measure(args.measure, scenes, args.time_limit, args.workers, args.scaling)
+        print(json.dumps(out))
         return
 
     def run(root: Path) -> dict:
@@ -209,6 +262,7 @@ def main() -> None:
         cmd += ["--arms", args.arms, "--ranges", args.ranges]
         cmd += ["--time-limit", str(args.time_limit), "--workers", str(args.workers)]
         cmd += ["--quick"] if args.quick else []
+        cmd += ["--scaling"] if args.scaling else []
         done = subprocess.run(cmd, capture_output=True, text=True)
         if done.returncode != 0:
             sys.exit(f"{root}: exit {done.returncode}\n{done.stderr}")
@@ -222,6 +276,11 @@ def main() -> None:
             show(side, data["scenes"][k])
             if args.pairs:
                 show_pairs(data["scenes"][k])
+    for side, data in sides.items():
+        for row in data.get("scaling", {}).get("joints", []):
+            print(f"[{side}] Panda ±30°, {row['joints']} joints: {_scaling_row(row)}")
+        for row in data.get("scaling", {}).get("triangles", []):
+            print(f"[{side}] UR5 ±30°, {row['triangles']} triangles: {_scaling_row(row)}")
     out = {
         "machine": {"python": sys.version.split()[0], "platform": platform.platform()},
         "baseline_commit": BASELINE_COMMIT,
