@@ -266,7 +266,12 @@ def main() -> None:
         done = subprocess.run(cmd, capture_output=True, text=True)
         if done.returncode != 0:
             sys.exit(f"{root}: exit {done.returncode}\n{done.stderr}")
-        return json.loads(done.stdout.strip().splitlines()[-1])
+        data = json.loads(done.stdout.strip().splitlines()[-1])
+        # each side's figures as soon as they exist (a long run keeps the first side)
+        side = args.output.with_suffix(f".{'current' if root == HERE.parent else 'baseline'}.json")
+        side.parent.mkdir(parents=True, exist_ok=True)
+        side.write_text(json.dumps(data, indent=2) + "\n")
+        return data
 
     sides = {"current": run(HERE.parent)}
     if not args.no_baseline:
