@@ -204,9 +204,10 @@ def verification_report(
             links=inp.admissible_links,
             budget=budget,
             span_set=span_set,
+            progress=progress,
         )
     if inp.paving is not None:
-        extra["paving"] = paving_report(inp, results, budget)
+        extra["paving"] = paving_report(inp, results, budget, progress)
     t2 = time.perf_counter()
     return finite_report(
         {
@@ -428,6 +429,7 @@ def admissible_report(
     links: tuple[str, ...] | None = None,
     budget: Budget | None = None,
     span_set: SpanSet | None = None,
+    progress: Progress | None = None,
 ) -> list:
     """Admissible joint ranges of every device (cablespan.geometry.design.admissible), as JSON,
     within
@@ -438,6 +440,8 @@ def admissible_report(
     "upper_m", "lower_deg", "upper_deg", "status", "cables", "witnesses"}]}``; values
     are radians/metres in ``lower_m``/``upper_m`` (named for the schema: metres for a
     prismatic joint, radians for a revolute one) and degrees in ``*_deg``.
+    ``progress`` receives ``{"stage": "admissible", "pairs_done", "pairs_total",
+    "device", "elapsed_s"}``: the (link, joint) items analysed of a device's.
     """
     import math
 
@@ -454,9 +458,22 @@ def admissible_report(
         max_nodes=min(inp.exact_max_nodes, ADMISSIBLE_CELL_NODES),
         time_limit_s=remaining,
     )
-    for entry in inp.devices:
+    for k, entry in enumerate(inp.devices):
         if not isinstance(entry.sweep, JointSweep):
             continue
+
+        def report(done: int, total: int, k: int = k) -> None:
+            if progress is not None:
+                progress(
+                    {
+                        "stage": "admissible",
+                        "device": k,
+                        "pairs_done": done,
+                        "pairs_total": total,
+                        "elapsed_s": time.perf_counter() - budget.started,
+                    }
+                )
+
         for adm in admissible_ranges(
             span_set,
             entry.sweep,
@@ -465,6 +482,7 @@ def admissible_report(
             options,
             time_limit_s=max(budget.remaining_s(), _MIN_TIME_S),
             links=links,
+            progress=report,
         ):
             out.append(
                 {
@@ -500,7 +518,12 @@ def _witness_json(w: Any) -> dict[str, Any]:
     }
 
 
-def paving_report(inp: VerifyInput, results: list[dict[str, Any]], budget: Budget) -> list:
+def paving_report(
+    inp: VerifyInput,
+    results: list[dict[str, Any]],
+    budget: Budget,
+    progress: Progress | None = None,
+) -> list:
     """The workspace paving (`cablespan.geometry.design.paving.pave`) of every pair that collides
     (exact
     mode's ``collision``, span mode's ``contact``), or of the pairs that
@@ -509,7 +532,9 @@ def paving_report(inp: VerifyInput, results: list[dict[str, Any]], budget: Budge
     Each item: ``{"device", "cable", "link", "complete", "fractions": {"clear",
     "collision", "undecided"}, "boxes": [{"position_min_m", "position_max_m",
     "angles_min_deg", "angles_max_deg", "status", "witness"}]}``; a collision box's
-    witness is a pose inside it, else null.
+    witness is a pose inside it, else null. ``progress`` receives ``{"stage":
+    "paving", "pairs_done", "pairs_total", "item", "elapsed_s"}``: the boxes decided
+    of those decided or queued of pair ``item`` ("cable × link").
     """
     from cablespan.geometry.design.paving import pave
     from cablespan.geometry.model.sweep import JointSweep
@@ -541,6 +566,19 @@ def paving_report(inp: VerifyInput, results: list[dict[str, Any]], budget: Budge
             names = {(r["cable"], r["link"]) for r in rows}
             pairs = [p for p in opts.pairs if p in names]
         for cable, link in pairs:
+
+            def report(done: int, known: int, item: str = f"cable {cable} × {link}") -> None:
+                if progress is not None:
+                    progress(
+                        {
+                            "stage": "paving",
+                            "pairs_done": done,
+                            "pairs_total": known,
+                            "item": item,
+                            "elapsed_s": time.perf_counter() - budget.started,
+                        }
+                    )
+
             paving = pave(
                 inp.spans.robot,
                 inp.spans.workspace,
@@ -552,6 +590,7 @@ def paving_report(inp: VerifyInput, results: list[dict[str, Any]], budget: Budge
                 options,
                 max_boxes=opts.max_boxes,
                 time_limit_s=max(budget.remaining_s(), _MIN_TIME_S),
+                progress=report,
             )
             boxes = [
                 {

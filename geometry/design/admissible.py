@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -89,6 +90,7 @@ def admissible_ranges(
     options: ExactOptions | None = None,
     time_limit_s: float = default("time_limit_s"),
     links: tuple[str, ...] | None = None,
+    progress: Callable[[int, int], None] | None = None,
 ) -> tuple[Admissibility, ...]:
     """Admissible ranges of every (link, joint coordinate moving it).
 
@@ -97,6 +99,8 @@ def admissible_ranges(
     options : exact-mode options of each cell's decision (its time limit is capped
         by what is left of ``time_limit_s``); ``clearance`` is ignored (decisions only)
     links : names of the links to analyse (default: every link)
+    progress : called as progress(done, total) after each (link, joint) of the
+        ``total`` analysed (it counts work and changes no result)
     """
     if not isinstance(sweep, JointSweep):
         raise InputError("sweep", "admissible ranges need a joint sweep (not keyframes)")
@@ -115,6 +119,13 @@ def admissible_ranges(
                 "admissible_links", f"= {name!r} is not a link; expected one of {names}"
             )
     out = []
+    items = [
+        (ell, c)
+        for ell, link in enumerate(device.links)
+        if not links or link.name in links
+        for c in range(len(sweep.names))
+        if coeffs[ell, c] > 0 and upper[c] > lower[c]
+    ]
     for ell, link in enumerate(device.links):
         if links and link.name not in links:
             continue
@@ -122,12 +133,16 @@ def admissible_ranges(
         for c, name in enumerate(sweep.names):
             if coeffs[ell, c] <= 0 or upper[c] <= lower[c]:
                 continue
+            if progress is not None:
+                progress(len(out), len(items))
             joint = device.joints[device.moving[c]]
             res = resolution_rad if joint.kind == "revolute" else resolution_m
             cells, decisions = _cells(
                 spans, sweep, sub, c, float(lower[c]), float(upper[c]), res, options, deadline
             )
             out.append(Admissibility(link.name, name, joint.kind, tuple(_merge(cells)), decisions))
+    if progress is not None:
+        progress(len(out), len(items))
     return tuple(out)
 
 

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -90,8 +91,14 @@ def pave(
     options: ExactOptions | None = None,
     max_boxes: int = default("max_paving_boxes"),
     time_limit_s: float = default("time_limit_s"),
+    progress: Callable[[int, int], None] | None = None,
 ) -> Paving:
-    """The paving of ``workspace`` for the pair (``cable``, ``link``)."""
+    """The paving of ``workspace`` for the pair (``cable``, ``link``).
+
+    progress : called as progress(decided, known) after each box decision, with the
+        boxes decided so far and those decided or queued (it counts work and changes
+        no result)
+    """
     if cable not in robot.names:
         raise InputError("cable", f"= {cable!r}; expected one of {list(robot.names)}")
     names = [lk.name for lk in sweep.device.links]
@@ -143,6 +150,8 @@ def pave(
         lo, hi = queue.popleft()
         status, witness = decide(lo, hi)
         decisions += 1
+        if progress is not None:
+            progress(decisions, decisions + len(queue))
         ratio = np.where(active, (hi - lo) / res, 0.0)
         k = int(np.argmax(ratio))
         small = ratio[k] <= 1.0

@@ -245,3 +245,14 @@ def _caspr_field(field: str, cables: Path, bodies: Path | None) -> str:
         if field.startswith(root):
             return f"{path}:{field}"
     return field
+
+
+def add_quiet_argument(parser: argparse.ArgumentParser) -> None:
+    """--quiet: no progress bar and no stderr note; errors and the results stay."""
+    parser.add_argument(
+        "--quiet",
+        "-q",
+        action="store_true",
+        help="no progress bars and no notes on stderr (errors and the results are still "
+        "printed); progress bars are drawn only when stderr is a terminal",
+    )

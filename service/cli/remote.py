@@ -38,7 +38,9 @@ def add_remote_arguments(parser: argparse.ArgumentParser) -> None:
 def _client(args: argparse.Namespace):
     from cablespan.client import Client
 
-    return Client(args.server, api_key=args.api_key)
+    # A job's progress bar on a terminal's stderr (the client's, rich), none with --quiet.
+    quiet = bool(getattr(args, "quiet", False))
+    return Client(args.server, api_key=args.api_key, progress=False if quiet else None)
 
 
 def remote_spans(args: argparse.Namespace, robot: Any, workspace: Any, tolerance_m: float) -> dict:

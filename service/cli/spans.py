@@ -6,7 +6,6 @@ import argparse
 import dataclasses
 import json
 import re
-import sys
 import time
 from pathlib import Path
 
@@ -15,6 +14,7 @@ from cablespan.geometry.limits import limit
 from cablespan.geometry.spans.span_set import SpanSet
 from cablespan.geometry.tolerances import DEFAULT
 from cablespan.service.cli.arguments import (
+    add_quiet_argument,
     add_robot_arguments,
     add_span_method_arguments,
     load_robot_and_workspace,
@@ -22,6 +22,7 @@ from cablespan.service.cli.arguments import (
     option_help,
     span_method_arguments,
 )
+from cablespan.service.cli.console import Steps, note, print_blocks, shows_progress, table
 from cablespan.service.cli.remote import add_remote_arguments, remote_spans
 from cablespan.service.documents import SpansInput
 from cablespan.service.settings import get_settings
@@ -50,6 +51,7 @@ def add_spans_command(subparsers: argparse._SubParsersAction) -> None:
         help=option_help("span_tolerance_m", "certified stopping gap in metres"),
     )
     parser.add_argument("--json", action="store_true", help="print the machine JSON format")
+    add_quiet_argument(parser)
     parser.add_argument(
         "--export", metavar="DIR", type=Path, help="write one mesh per cable, span_<cable>.<fmt>"
     )
@@ -97,64 +99,74 @@ def run_spans(args: argparse.Namespace) -> int:
         DEFAULT, enclosure_m=tolerance, enclosure_max_nodes=settings.enclosure_max_nodes
     )
     started = time.perf_counter()
+    progress = shows_progress(args)
     if args.server:
         if args.export is not None:
             raise InputError("--export", "is local only; use GET /v1/spans/{id}/mesh remotely")
-        data = remote_spans(args, robot, workspace, args.tolerance)
+        with Steps(progress) as steps, steps.step("spans (server)"):
+            data = remote_spans(args, robot, workspace, args.tolerance)
         data = {**data, "notes": [*notes, *data.get("notes", [])]}
     else:
         inp = SpansInput(robot, workspace, method, samples, tolerances, notes)
-        span_set = spans(inp)
+        with Steps(progress) as steps, steps.step("spans"):
+            span_set = spans(inp)
         data = spans_json(inp, span_set)
     elapsed_s = time.perf_counter() - started
     if args.json:
         print(json.dumps(data))
     else:
-        print(span_table(data, elapsed_s))
+        print_blocks(span_table(data, elapsed_s))
+
+    def announce(text: str) -> None:
+        if args.json:
+            note(args, text)
+        else:
+            print(text)
+
     if args.export is not None:
         paths = export_spans(span_set, args.export, args.format or "stl", args.units)
         names = ", ".join(p.name for p in paths)
         fmt = (args.format or "stl").upper()
         unit = UNIT_NAMES[args.units]
-        note = f"wrote {len(paths)} {fmt} meshes ({unit}, platform frame) to {args.export}: {names}"
-        print(note, file=sys.stderr if args.json else sys.stdout)
+        where = f"({unit}, platform frame) to {args.export}"
+        announce(f"wrote {len(paths)} {fmt} meshes {where}: {names}")
     if getattr(args, "figure", None) is not None:
         from cablespan.service.cli.verify import write_file
         from cablespan.service.report.figures import spans_figure
 
-        png = spans_figure(data, robot.platform_anchors)
+        with Steps(progress) as steps, steps.step("spans figure"):
+            png = spans_figure(data, robot.platform_anchors)
         write_file(args.figure, png, "--figure")
-        note = f"wrote the spans figure (PNG) to {args.figure}"
-        print(note, file=sys.stderr if args.json else sys.stdout)
+        announce(f"wrote the spans figure (PNG) to {args.figure}")
     return 0
 
 
-def span_table(data: dict, elapsed_s: float) -> str:
+def span_table(data: dict, elapsed_s: float) -> list:
     """The readable table of `cablespan spans`, one row per cable, from the spans JSON
-    (`SpanSet.to_dict`, the same as ``POST /v1/spans`` returns)."""
+    (`SpanSet.to_dict`, the same as ``POST /v1/spans`` returns): the title line, the
+    rich table (`cablespan.service.cli.console.table`), the notes."""
     certified = bool(data["certified"])
     if data["method"] == "certified":
         method = f"certified, tolerance {data['tolerance_m']:g} m, {data['nodes']} nodes"
     else:
         method = f"sampled, {data['samples_per_axis']} samples per axis, {data['poses']} poses"
-    spans = data["spans"]
-    width = max(5, *(len(s["cable"]) for s in spans))
-    lines = [
-        f"robot {data['robot']}, {len(spans)} cables; method {method}; "
-        f"certified: {'yes' if certified else 'no'}; {elapsed_s * 1e3:.0f} ms",
-        f"{'cable':<{width}} {'case':<13} {'faces':>5}  {'box min x y z (m)':^26}  "
-        f"{'box max x y z (m)':^26}  {'volume (m³)':>11}  {'gap (µm)':>8}",
-    ]
-    for span in spans:
-        lo = " ".join(f"{v:8.4f}" for v in span["box"]["min"])
-        hi = " ".join(f"{v:8.4f}" for v in span["box"]["max"])
-        gap = f"{span['certified_gap'] * 1e6:8.3f}" if certified else f"{'-':>8}"
-        lines.append(
-            f"{span['cable']:<{width}} {span['case']:<13} {len(span['faces']):>5}  {lo}  {hi}  "
-            f"{span['volume']:11.3f}  {gap}"
+    columns = ["cable", "case", "faces", "box min x y z (m)", "box max x y z (m)"]
+    tab = table([*columns, "volume (m³)", "gap (µm)"], right=(2, 3, 4, 5, 6))
+    for span in data["spans"]:
+        tab.add_row(
+            span["cable"],
+            span["case"],
+            str(len(span["faces"])),
+            " ".join(f"{v:8.4f}" for v in span["box"]["min"]),
+            " ".join(f"{v:8.4f}" for v in span["box"]["max"]),
+            f"{span['volume']:.3f}",
+            f"{span['certified_gap'] * 1e6:.3f}" if certified else "-",
         )
-    lines.extend(f"note: {note}" for note in data.get("notes", []))
-    return "\n".join(lines)
+    title = (
+        f"robot {data['robot']}, {len(data['spans'])} cables; method {method}; "
+        f"certified: {'yes' if certified else 'no'}; {elapsed_s * 1e3:.0f} ms"
+    )
+    return [title, tab, *(f"note: {note}" for note in data.get("notes", []))]
 
 
 def export_spans(spans: SpanSet, directory: Path, file_type: str, units: str = "m") -> list[Path]:

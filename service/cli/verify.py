@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import math
 import sys
 import time
 from pathlib import Path
@@ -26,13 +25,22 @@ from cablespan.geometry.exact.results import VERDICTS as EXACT_VERDICTS
 from cablespan.geometry.options import MAX_WORKERS, VerifyOptions
 from cablespan.geometry.span_mode.results import VERDICTS as SPAN_VERDICTS
 from cablespan.service.cli.arguments import (
+    add_quiet_argument,
     add_robot_arguments,
     add_span_method_arguments,
     option_help,
     read_text,
     robot_documents,
 )
+from cablespan.service.cli.console import Steps, note, print_blocks, shows_progress
 from cablespan.service.cli.remote import add_remote_arguments
+from cablespan.service.cli.tables import (
+    admissible_table,
+    clearance_line,
+    exact_table,
+    paving_table,
+    verify_table,
+)
 from cablespan.service.documents import (
     DEFAULT_PAVING_RESOLUTION_DEG,
     DEFAULT_PAVING_RESOLUTION_M,
@@ -55,7 +63,6 @@ from cablespan.service.verify_input import MeshSources, request_input
 
 if TYPE_CHECKING:
     from cablespan.geometry.model.robot import Robot
-    from cablespan.geometry.model.sweep import Sweep
     from cablespan.service.documents import DeviceSweep
 
 # Verification option fields as the command line names them.
@@ -264,6 +271,7 @@ def add_verify_command(subparsers: argparse._SubParsersAction) -> None:
         ),
     )
     parser.add_argument("--json", action="store_true", help="print the machine JSON format")
+    add_quiet_argument(parser)
     parser.add_argument(
         "--report",
         metavar="FILE",
@@ -392,15 +400,15 @@ def run_verify(args: argparse.Namespace) -> int:
             raise InputError(
                 "--exact-workers", "runs locally only; a server schedules its own workers"
             )
-        report, page = remote_verify(args, body)
+        # The report page is built here from the server's report, as locally: the
+        # same files whatever computed the verification.
+        report, _ = remote_verify(argparse.Namespace(**{**vars(args), "report": None}), body)
+        page = None
     else:
         report, page = _local_report(args, inp, started), None
     # The same outputs and exit code, local or remote.
     print_results(args, report, robot, entry, options)
     write_outputs(args, inp, report, page)
-    if args.scene is not None:
-        write_file(args.scene, scene_glb(inp, report), "--scene")
-        print(f"wrote the scene (m, platform frame) to {args.scene}", file=sys.stderr)
     failing = [r for r in report["results"] if r["verdict"] in set(args.fail_on)]
     return EXIT_GATE if failing else EXIT_PASSED
 
@@ -429,17 +437,14 @@ def check_fail_on(verdicts: list[str], mode: str) -> None:
 
 
 def _local_report(args: argparse.Namespace, inp: VerifyInput, started: float) -> dict[str, Any]:
-    progress = None
-    if inp.mode == "exact" and not args.json and sys.stderr.isatty():
-        progress = _progress_bar
-    try:
-        return verification_report(inp, progress=progress, started=started)
-    except InputError as exc:
-        field = "--paving-pair" if exc.field.startswith("paving_pairs") else exc.field
-        raise InputError(OPTION_NAMES.get(field, field), exc.message) from None
-    finally:
-        if progress is not None:
-            sys.stderr.write("\r\033[K")
+    """The verification, with a progress bar per stage on a terminal (`Steps`)."""
+    with Steps(shows_progress(args)) as steps:
+        steps.update("spans")  # the first stage: its spinner runs until the spans are done
+        try:
+            return verification_report(inp, progress=steps.core, started=started)
+        except InputError as exc:
+            field = "--paving-pair" if exc.field.startswith("paving_pairs") else exc.field
+            raise InputError(OPTION_NAMES.get(field, field), exc.message) from None
 
 
 def print_results(
@@ -449,49 +454,83 @@ def print_results(
     entry: DeviceSweep,
     options: VerifyOptions,
 ) -> None:
+    """The report on stdout: its JSON with --json (unchanged), else the tables
+    (`cablespan.service.cli.tables`)."""
     if args.json:
         print(json.dumps(report))
+        return
+    if report.get("mode") == "exact":
+        blocks = exact_table(report, robot, entry, options)
     else:
-        if report.get("mode") == "exact":
-            print(exact_table(report, robot, entry, options))
-        else:
-            print(verify_table(report, robot, entry, options))
-        print(clearance_line(report["summary"]))
-        for note in report.get("notes", []):
-            print(f"note: {note}")
-        if "admissible" in report:
-            print(admissible_table(report["admissible"]))
-        if "paving" in report:
-            print(paving_table(report["paving"]))
+        blocks = verify_table(report, robot, entry, options)
+    blocks.append(clearance_line(report["summary"]))
+    blocks.extend(f"note: {note}" for note in report.get("notes", []))
+    if "admissible" in report:
+        blocks.extend(admissible_table(report["admissible"]))
+    if "paving" in report:
+        blocks.extend(paving_table(report["paving"]))
+    print_blocks(blocks)
 
 
 def write_outputs(
     args: argparse.Namespace, inp: VerifyInput, report: dict[str, Any], page: str | None = None
 ) -> None:
-    """--report (HTML; ``page`` when a server made it) and --figure (PNG) files, each
-    announced on a line (stderr with --json, so that stdout stays the JSON)."""
-    out = sys.stderr if args.json else sys.stdout
+    """--report (HTML; ``page`` when a server made it), --swept, --figure (PNG) and
+    --scene (GLB) files, each built under a progress bar on a terminal and announced
+    on a line (stderr with --json, so that stdout stays the JSON; the scene's on
+    stderr; ``--quiet`` silences the stderr ones)."""
+
+    def announce(text: str) -> None:
+        if args.json:
+            note(args, text)
+        else:
+            print(text)
+
+    progress = shows_progress(args)
     if getattr(args, "report", None) is not None:
         if page is None:
             from cablespan.service.report.html import verification_page
 
-            command = "cablespan " + " ".join(sys.argv[1:]) if sys.argv[1:] else None
-            page = verification_page(inp, report, command=command)
+            command = report_command(sys.argv[1:])
+            with Steps(progress) as steps, steps.step("HTML report"):
+                page = verification_page(inp, report, command=command)
         write_file(args.report, page, "--report")
-        print(f"wrote the HTML report to {args.report}", file=out)
+        announce(f"wrote the HTML report to {args.report}")
     if getattr(args, "swept", None) is not None:
-        paths = export_swept(inp, args.swept, args.swept_format, args.units)
+        with Steps(progress) as steps:
+            paths = export_swept(inp, args.swept, args.swept_format, args.units, steps)
         names = ", ".join(p.name for p in paths)
-        print(
+        announce(
             f"wrote {len(paths)} swept volumes ({args.units}, platform frame; for looking at, "
-            f"not for verdicts) to {args.swept}: {names}",
-            file=out,
+            f"not for verdicts) to {args.swept}: {names}"
         )
     if getattr(args, "figure", None) is not None:
         from cablespan.service.report.figures import clearance_figure
 
-        write_file(args.figure, clearance_figure(report), "--figure")
-        print(f"wrote the clearance chart (PNG) to {args.figure}", file=out)
+        with Steps(progress) as steps, steps.step("clearance chart"):
+            png = clearance_figure(report)
+        write_file(args.figure, png, "--figure")
+        announce(f"wrote the clearance chart (PNG) to {args.figure}")
+    if getattr(args, "scene", None) is not None:
+        with Steps(progress) as steps, steps.step("scene"):
+            glb = scene_glb(inp, report)
+        write_file(args.scene, glb, "--scene")
+        note(args, f"wrote the scene (m, platform frame) to {args.scene}")
+
+
+def report_command(argv: list[str]) -> str | None:
+    """The command line a report records: without ``--server URL`` and ``--api-key
+    KEY`` (where it ran is not an input, and a key is a secret), so that a remote run's
+    report is the local one's."""
+    kept, skip = [], False
+    for arg in argv:
+        if skip:
+            skip = False
+        elif arg in ("--server", "--api-key"):
+            skip = True
+        elif not arg.startswith(("--server=", "--api-key=")):
+            kept.append(arg)
+    return "cablespan " + " ".join(kept) if kept else None
 
 
 def check_swept_units(args: argparse.Namespace) -> None:
@@ -505,12 +544,15 @@ def check_swept_units(args: argparse.Namespace) -> None:
         glb_units(units, "--units")
 
 
-def export_swept(inp: VerifyInput, directory: Path, file_type: str, units: str) -> list[Path]:
+def export_swept(
+    inp: VerifyInput, directory: Path, file_type: str, units: str, steps: Steps | None = None
+) -> list[Path]:
     """Every link's swept volume (`cablespan.geometry.design.swept`) as ``swept_<link>.<file_type>``
-    (``swept_<device>_<link>`` with several devices), in ``units``."""
+    (``swept_<device>_<link>`` with several devices), in ``units``, counted on the
+    ``swept volumes`` bar of ``steps``."""
     import re
 
-    from cablespan.geometry.design.swept import swept_volumes
+    from cablespan.geometry.design.swept import swept_volume
     from cablespan.geometry.io.mesh_files import export_mesh
 
     try:
@@ -520,19 +562,21 @@ def export_swept(inp: VerifyInput, directory: Path, file_type: str, units: str) 
             "--swept", f"cannot create directory {directory}: {exc.strerror}"
         ) from None
     paths = []
-    for entry in inp.devices:
+    steps = steps if steps is not None else Steps(False)
+    links = [(e, k) for e in inp.devices for k in range(len(e.device.links))]
+    for entry, k in steps.count("swept volumes", links):
         prefix = f"{entry.device.name}_" if len(inp.devices) > 1 else ""
-        for vol in swept_volumes(entry.sweep):
-            try:
-                data = export_mesh(vol.vertices, vol.triangles, file_type, units)
-            except InputError as exc:
-                raise InputError(
-                    "--units" if exc.field == "units" else "--swept-format", exc.message
-                ) from None
-            stem = re.sub(r"[^A-Za-z0-9._-]", "_", f"swept_{prefix}{vol.link}")
-            path = directory / f"{stem}.{file_type}"
-            write_file(path, data, "--swept")
-            paths.append(path)
+        vol = swept_volume(entry.sweep, k)
+        try:
+            data = export_mesh(vol.vertices, vol.triangles, file_type, units)
+        except InputError as exc:
+            raise InputError(
+                "--units" if exc.field == "units" else "--swept-format", exc.message
+            ) from None
+        stem = re.sub(r"[^A-Za-z0-9._-]", "_", f"swept_{prefix}{vol.link}")
+        path = directory / f"{stem}.{file_type}"
+        write_file(path, data, "--swept")
+        paths.append(path)
     return paths
 
 
@@ -543,205 +587,3 @@ def write_file(path: Path, content: str | bytes, option: str) -> None:
         path.write_bytes(data)
     except OSError as exc:
         raise InputError(option, f"= {str(path)!r}: cannot write: {exc.strerror}") from None
-
-
-def clearance_line(summary: dict[str, Any]) -> str:
-    """The true minimum clearance over all pairs, its pair, and open intervals."""
-    c = summary["clearance"]
-    line = (
-        f"true minimum clearance in [{c['lower_m'] * 1e3:.3f}, {c['upper_m'] * 1e3:.3f}] mm: "
-        f"cable {c['cable']} × {c['link']}"
-    )
-    n = summary["intervals_not_closed"]
-    return line + (f"; {n} intervals not closed to the tolerance" if n else "")
-
-
-def admissible_table(items: list[dict[str, Any]]) -> str:
-    """One line per joint range: link, joint, [lo, hi] (degrees or mm), status, cables."""
-    lines = ["admissible joint ranges (clear: certified for every pose and other joints):"]
-    for item in items:
-        deg = item["kind"] == "revolute"
-        for r in item["ranges"]:
-            lo, hi = (
-                (r["lower_deg"], r["upper_deg"])
-                if deg
-                else (r["lower_m"] * 1e3, r["upper_m"] * 1e3)
-            )
-            unit = "°" if deg else " mm"
-            what = (
-                f"hits cable {', '.join(r['cables'])}"
-                if r["status"] == "collision"
-                else r["status"]
-            )
-            lines.append(
-                f"{item['link']} {what} for {item['joint']} in [{lo:.2f}{unit}, {hi:.2f}{unit}]"
-            )
-    return "\n".join(lines)
-
-
-def paving_table(items: list[dict[str, Any]]) -> str:
-    """One line per paved pair: the volume fractions, boxes, and the collision boxes'
-    span (the smallest box holding them: where in the workspace it hits)."""
-    lines = ["workspace paving (clear: certified for every pose of the box and configuration):"]
-    for item in items:
-        f, boxes = item["fractions"], item["boxes"]
-        line = (
-            f"cable {item['cable']} × {item['link']}: {100 * f['clear']:.1f}% clear, "
-            f"{100 * f['collision']:.1f}% collision, {100 * f['undecided']:.1f}% undecided "
-            f"of the workspace; {len(boxes)} boxes"
-        )
-        hits = [b for b in boxes if b["status"] == "collision"]
-        if hits:
-            lo = [min(b["position_min_m"][k] for b in hits) * 1e3 for k in range(3)]
-            hi = [max(b["position_max_m"][k] for b in hits) * 1e3 for k in range(3)]
-            where = " ".join(f"[{a:.0f}, {b:.0f}]" for a, b in zip(lo, hi, strict=True))
-            line += f"; collisions for p in {where} mm"
-        lines.append(line + ("" if item["complete"] else " (budget cut it short)"))
-    return "\n".join(lines)
-
-
-def _progress_bar(p: dict[str, Any]) -> None:
-    """One stderr line: pairs done, the current pair's nodes and bounds."""
-    if p.get("stage") != "exact":
-        return
-    width = 20
-    pair, pairs = p["pairs_done"], p["pairs_total"]
-    done = round(width * (pair + 1) / pairs)
-    bar = "#" * done + "." * (width - done)
-    sys.stderr.write(
-        f"\rexact [{bar}] pair {pair + 1}/{pairs} cable {p['cable']} × {p['link']}: "
-        f"{p['nodes']} nodes, [{p['lower_m'] * 1e3:.1f}, {p['upper_m'] * 1e3:.1f}] mm, "
-        f"{p['elapsed_s']:.1f} s\033[K"
-    )
-    sys.stderr.flush()
-
-
-def exact_table(
-    report: dict[str, Any], robot: Robot, entry: DeviceSweep, options: VerifyOptions
-) -> str:
-    """The readable table of `cablespan verify --mode exact`: the exact verdict and the
-    certified interval of the true cable–link distance per (cable, link), with the
-    witness pose (position mm, Euler angles and revolute joints in degrees)."""
-    kinds = _coordinate_kinds(entry.sweep)
-    rows = []
-    for r in report["results"]:
-        w = r["witness"]
-        pose = (
-            "p=("
-            + ", ".join(_fixed(v * 1e3, 0) for v in w["position_m"])
-            + ") mm θ=("
-            + ", ".join(_fixed(v, 2) for v in w["angles_deg"])
-            + ")° "
-            + " ".join(_witness(n, v, kinds[n]) for n, v in w["config"].items())
-        )
-        rows.append(
-            [
-                r["cable"],
-                r["link"],
-                r["span_verdict"],
-                r["verdict"],
-                f"{r['lower_m'] * 1e3:.3f}",
-                f"{r['upper_m'] * 1e3:.3f}",
-                f"{r['margin_m'] * 1e3:.3f}",
-                str(r["nodes"]),
-                pose,
-            ]
-        )
-    header = ["cable", "link", "span", "exact", "lower mm", "upper mm", "margin mm", "nodes"]
-    header.append("witness pose")
-    widths = [max(len(h), *(len(row[k]) for row in rows)) for k, h in enumerate(header)]
-    right = {4, 5, 6, 7}
-
-    def line(cells: list[str]) -> str:
-        return "  ".join(
-            c.rjust(w) if k in right else c.ljust(w)
-            for k, (c, w) in enumerate(zip(cells, widths, strict=True))
-        ).rstrip()
-
-    summary, timing = report["summary"], report["timing"]
-    counts = summary["verdicts"]
-    title = (
-        f"robot {robot.name}, {robot.n_cables} cables; device {entry.device.name}, "
-        f"{len(entry.device.links)} links; exact mode"
-        f"{' (clearance)' if report['clearance'] else ''}; tolerance "
-        f"{options.tolerance_m * 1e3:g} mm, safety margin {options.safety_margin_m * 1e3:g} mm"
-    )
-    footer = (
-        f"verdicts: {counts['collision']} collision, {counts['clear']} clear, "
-        f"{counts['undecided']} undecided; minimum clearance "
-        f"{summary['min_clearance_m'] * 1e3:.3f} mm; spans {timing['spans_s'] * 1e3:.0f} ms, "
-        f"verify {timing['verify_s'] * 1e3:.0f} ms; {report['nodes']} nodes"
-    )
-    return "\n".join([title, line(header), *(line(r) for r in rows), footer])
-
-
-def verify_table(
-    report: dict[str, Any], robot: Robot, entry: DeviceSweep, options: VerifyOptions
-) -> str:
-    """The readable table of `cablespan verify`: one row per (cable, link), then a
-    summary line. Lengths in millimetres; witness angles in degrees."""
-    kinds = _coordinate_kinds(entry.sweep)
-    rows = [
-        [
-            r["cable"],
-            r["link"],
-            r["verdict"],
-            f"{r['lower_m'] * 1e3:.3f}",
-            f"{r['upper_m'] * 1e3:.3f}",
-            f"{r['margin_m'] * 1e3:.3f}",
-            " ".join(_witness(name, value, kinds[name]) for name, value in r["witness"].items()),
-            str(r["nodes"]),
-        ]
-        for r in report["results"]
-    ]
-    header = ["cable", "link", "verdict", "lower mm", "upper mm", "margin mm", "witness", "nodes"]
-    widths = [max(len(h), *(len(row[k]) for row in rows)) for k, h in enumerate(header)]
-    right = {3, 4, 5, 7}
-
-    def line(cells: list[str]) -> str:
-        return "  ".join(
-            c.rjust(w) if k in right else c.ljust(w)
-            for k, (c, w) in enumerate(zip(cells, widths, strict=True))
-        ).rstrip()
-
-    summary, timing = report["summary"], report["timing"]
-    worst, counts = summary["worst"], summary["verdicts"]
-    title = (
-        f"robot {robot.name}, {robot.n_cables} cables; device {entry.device.name}, "
-        f"{len(entry.device.links)} links; tolerance {options.tolerance_m * 1e3:g} mm, "
-        f"safety margin {options.safety_margin_m * 1e3:g} mm"
-    )
-    footer = (
-        f"verdicts: {counts['clear']} clear, {counts['contact']} contact, "
-        f"{counts['undecided']} undecided; worst: cable {worst['cable']} × {worst['link']} "
-        f"[{worst['lower_m'] * 1e3:.3f}, {worst['upper_m'] * 1e3:.3f}] mm; "
-        f"minimum clearance {summary['min_clearance_m'] * 1e3:.3f} mm; "
-        f"spans {timing['spans_s'] * 1e3:.0f} ms, verify {timing['verify_s'] * 1e3:.0f} ms; "
-        f"{report['queries']} distance queries"
-    )
-    return "\n".join([title, line(header), *(line(r) for r in rows), footer])
-
-
-def _coordinate_kinds(sweep: Sweep) -> dict[str, str]:
-    """Configuration name -> 'revolute' | 'prismatic' | 'keyframe'."""
-    from cablespan.geometry.model.sweep import JointSweep
-
-    if isinstance(sweep, JointSweep):
-        return {
-            sweep.device.joints[j].name: sweep.device.joints[j].kind for j in sweep.device.moving
-        }
-    return {name: "keyframe" for name in sweep.names}
-
-
-def _fixed(value: float, digits: int) -> str:
-    """Fixed-point text without a minus sign on values that round to zero."""
-    text = f"{value:.{digits}f}"
-    return text[1:] if text.startswith("-") and float(text) == 0.0 else text
-
-
-def _witness(name: str, value: float, kind: str) -> str:
-    if kind == "revolute":
-        return f"{name}={_fixed(math.degrees(value), 2)}°"
-    if kind == "prismatic":
-        return f"{name}={_fixed(value * 1e3, 3)}mm"
-    return f"{name}={_fixed(value, 4)}"
