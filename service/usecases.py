@@ -289,8 +289,23 @@ def _exact_rows(span_set: SpanSet, inp: VerifyInput, budget: Budget, progress: P
 
         if budget.cancelled():
             raise Cancelled("verification cancelled")
+
+        def prepass_report(done: int, total: int, k: int = k) -> None:
+            if progress is not None:
+                progress(
+                    {
+                        "stage": "verify",
+                        "device": k,
+                        "pairs_done": done,
+                        "pairs_total": total,
+                        "elapsed_s": time.perf_counter() - budget.started,
+                    }
+                )
+
         # exact mode's pre-pass: span mode stops a pair once decided (docs/math.md §9)
-        span = verify_spans(span_set, entry.sweep, _span_options(inp, budget), prepass=True)
+        span = verify_spans(
+            span_set, entry.sweep, _span_options(inp, budget), prepass_report, prepass=True
+        )
         exact_options = ExactOptions(
             tolerance_m=inp.options.tolerance_m,
             safety_margin_m=inp.options.safety_margin_m,

@@ -90,6 +90,9 @@ class Steps:
                 TextColumn("{task.fields[detail]}"),
                 TimeElapsedColumn(),
                 console=Console(file=sys.stderr),
+                # stdout stays the results' own, never routed through the display.
+                redirect_stdout=False,
+                redirect_stderr=False,
             )
 
     def __enter__(self) -> Steps:
