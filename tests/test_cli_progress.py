@@ -104,3 +104,15 @@ def test_steps_count_the_core_s_reports_and_do_nothing_when_disabled(monkeypatch
     # Leaving the block without an error ends every step.
     assert all(t.finished for t in on._progress.tasks)
     assert "exact mode pairs" in buffer.getvalue()
+
+
+@pytest.mark.slow
+def test_a_remote_verification_has_its_bar_on_a_terminal_and_none_with_quiet(live_server):
+    """``--server``: a step while the service verifies (and the client follows its job)."""
+    args = ["verify", "--mode", "exact", "--server", live_server]
+    code, out, err = run_cli(args, stderr_tty=True)
+    assert code == 0 and "verdicts: 1 collision, 23 clear, 0 undecided" in out
+    assert "verification on the server" in err and "✓" in err
+    code, quiet, err = run_cli([*args, "--quiet"], stderr_tty=True)
+    assert (code, err) == (0, "")
+    assert "verdicts: 1 collision, 23 clear, 0 undecided" in quiet

@@ -5,7 +5,7 @@ files as locally (robot, workspace, device with its meshes), send them as docume
 through `cablespan.client.Client` and print the same table, JSON, report and figures.
 ``--api-key`` (or ``CABLESPAN_API_KEY``) authenticates; ``CABLESPAN_SERVER`` sets the
 default server. A verification goes through ``POST /v1/verifications`` (a 202 job is
-followed to its end with a progress bar on a terminal, and Ctrl-C cancels it) when the
+followed to its end under a progress bar on a terminal, and Ctrl-C cancels it) when the
 server has stored verifications, else through the one-shot ``POST /v1/verify``.
 """
 
@@ -38,9 +38,9 @@ def add_remote_arguments(parser: argparse.ArgumentParser) -> None:
 def _client(args: argparse.Namespace):
     from cablespan.client import Client
 
-    # A job's progress bar on a terminal's stderr (the client's, rich), none with --quiet.
-    quiet = bool(getattr(args, "quiet", False))
-    return Client(args.server, api_key=args.api_key, progress=False if quiet else None)
+    # The command line draws its own progress (`cablespan.service.cli.console.Steps`):
+    # not the client's job bar, which would be a second live display.
+    return Client(args.server, api_key=args.api_key, progress=False)
 
 
 def remote_spans(args: argparse.Namespace, robot: Any, workspace: Any, tolerance_m: float) -> dict:

@@ -402,7 +402,9 @@ def run_verify(args: argparse.Namespace) -> int:
             )
         # The report page is built here from the server's report, as locally: the
         # same files whatever computed the verification.
-        report, _ = remote_verify(argparse.Namespace(**{**vars(args), "report": None}), body)
+        plain = argparse.Namespace(**{**vars(args), "report": None})
+        with Steps(shows_progress(args)) as steps, steps.step("verification on the server"):
+            report, _ = remote_verify(plain, body)
         page = None
     else:
         report, page = _local_report(args, inp, started), None
