@@ -6,7 +6,10 @@ one `Budget`: a deadline covering the whole request (the span computation
 included) and an optional ``cancel`` flag, checked at every level of the span
 enclosure and at every node of the verification. ``progress`` receives dicts
 ``{"stage", "pairs_done", "pairs_total", "nodes", "lower_m", "upper_m",
-"elapsed_s", ...}`` (the job progress of the REST contract).
+"elapsed_s", ...}`` (the job progress of the REST contract); the stages are
+``spans``, ``verify`` (span mode's pairs, or exact mode's span pre-pass), ``exact``,
+``admissible`` (the (link, joint) items done) and ``paving`` (the boxes decided of
+pair ``item``). Progress callbacks count work; they never change a result.
 
 `USECASES` maps a task kind (``"spans"``, ``"verify"``) to its function, for an
 executor running tasks in worker processes.

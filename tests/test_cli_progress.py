@@ -116,3 +116,70 @@ def test_a_remote_verification_has_its_bar_on_a_terminal_and_none_with_quiet(liv
     code, quiet, err = run_cli([*args, "--quiet"], stderr_tty=True)
     assert (code, err) == (0, "")
     assert "verdicts: 1 collision, 23 clear, 0 undecided" in quiet
+
+
+def test_the_core_s_progress_hooks_count_work_and_change_no_result():
+    """`pave` and `admissible_ranges` report their work to a plain callback; with it
+    or without, the same boxes and ranges."""
+    import numpy as np
+    import trimesh
+    from cablespan.geometry.design.admissible import admissible_ranges
+    from cablespan.geometry.design.paving import pave
+    from cablespan.geometry.exact.search import ExactOptions
+    from cablespan.geometry.model.device import Device, Joint, make_link
+    from cablespan.geometry.model.euler import EulerConvention
+    from cablespan.geometry.model.robot import Robot
+    from cablespan.geometry.model.sweep import JointSweep
+    from cablespan.geometry.model.workspace import Workspace
+    from cablespan.geometry.spans.span_set import compute_spans
+
+    # One cable from the platform's origin to (5, 0, 10); a 0.2 m cube on an arm that
+    # turns about z around (2.5, 0, 5), the middle of the cable.
+    robot = Robot(
+        name="one",
+        euler=EulerConvention("XYZ"),
+        names=("c",),
+        base_anchors=np.array([[5.0, 0.0, 10.0]]),
+        platform_anchors=np.zeros((1, 3)),
+        radii=np.array([0.0]),
+    )
+    yaw = np.deg2rad(10.0)
+    lo, hi = np.array([-0.5, 0.0, 0.0]), np.array([0.5, 0.0, 0.0])
+    ws = Workspace(lo, hi, np.array([0.0, 0.0, -yaw]), np.array([0.0, 0.0, yaw]))
+    cube = trimesh.creation.box(extents=(0.2, 0.2, 0.2))
+    cube.apply_translation([0.4, 0.0, 0.0])
+    tf = np.eye(4)
+    tf[:3, 3] = [2.5, 0.0, 5.0]
+    joint = Joint("turn", "revolute", None, "cube", tf, np.eye(3)[2], -np.pi, np.pi)
+    device = Device("d", (make_link("cube", cube.vertices, cube.faces),), (joint,))
+    sweep = JointSweep(device)
+    options = ExactOptions(max_nodes=200)
+    calls: list[tuple[int, int]] = []
+    quiet = pave(robot, ws, sweep, "c", "cube", 0.5, np.deg2rad(10.0), options)
+    counted = pave(
+        robot,
+        ws,
+        sweep,
+        "c",
+        "cube",
+        0.5,
+        np.deg2rad(10.0),
+        options,
+        progress=lambda *c: calls.append(c),
+    )
+    assert [(b.status, b.lo.tolist(), b.hi.tolist()) for b in counted.boxes] == [
+        (b.status, b.lo.tolist(), b.hi.tolist()) for b in quiet.boxes
+    ]
+    decided = [done for done, _ in calls]
+    assert decided == list(range(1, len(calls) + 1))  # one call per decision
+    assert calls[-1][0] == calls[-1][1] >= len(counted.boxes)  # nothing left queued
+    spans = compute_spans(robot, ws)
+    items: list[tuple[int, int]] = []
+    args = (spans, sweep, np.deg2rad(30.0), 0.001, options)
+    plain = admissible_ranges(*args)
+    hooked = admissible_ranges(*args, progress=lambda *c: items.append(c))
+    ranges = lambda result: [  # noqa: E731
+        (a.link, a.joint, r.lower, r.upper, r.status, r.cables) for a in result for r in a.ranges
+    ]
+    assert ranges(hooked) == ranges(plain) and len(ranges(plain)) >= 1
+    assert items == [(0, 1), (1, 1)]  # one (link, joint): started, then done
