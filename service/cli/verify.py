@@ -405,12 +405,11 @@ def run_verify(args: argparse.Namespace) -> int:
         plain = argparse.Namespace(**{**vars(args), "report": None})
         with Steps(shows_progress(args)) as steps, steps.step("verification on the server"):
             report, _ = remote_verify(plain, body)
-        page = None
     else:
-        report, page = _local_report(args, inp, started), None
+        report = _local_report(args, inp, started)
     # The same outputs and exit code, local or remote.
     print_results(args, report, robot, entry, options)
-    write_outputs(args, inp, report, page)
+    write_outputs(args, inp, report)
     failing = [r for r in report["results"] if r["verdict"] in set(args.fail_on)]
     return EXIT_GATE if failing else EXIT_PASSED
 
@@ -477,7 +476,7 @@ def print_results(
 def write_outputs(
     args: argparse.Namespace, inp: VerifyInput, report: dict[str, Any], page: str | None = None
 ) -> None:
-    """--report (HTML; ``page`` when a server made it), --swept, --figure (PNG) and
+    """--report (HTML; ``page`` when given, else built here), --swept, --figure (PNG) and
     --scene (GLB) files, each built under a progress bar on a terminal and announced
     on a line (stderr with --json, so that stdout stays the JSON; the scene's on
     stderr; ``--quiet`` silences the stderr ones)."""
