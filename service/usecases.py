@@ -6,7 +6,10 @@ one `Budget`: a deadline covering the whole request (the span computation
 included) and an optional ``cancel`` flag, checked at every level of the span
 enclosure and at every node of the verification. ``progress`` receives dicts
 ``{"stage", "pairs_done", "pairs_total", "nodes", "lower_m", "upper_m",
-"elapsed_s", ...}`` (the job progress of the REST contract).
+"elapsed_s", ...}`` (the job progress of the REST contract); the stages are
+``spans``, ``verify`` (span mode's pairs, or exact mode's span pre-pass), ``exact``,
+``admissible`` (the (link, joint) items done) and ``paving`` (the boxes decided of
+pair ``item``). Progress callbacks count work; they never change a result.
 
 `USECASES` maps a task kind (``"spans"``, ``"verify"``) to its function, for an
 executor running tasks in worker processes.
@@ -204,9 +207,10 @@ def verification_report(
             links=inp.admissible_links,
             budget=budget,
             span_set=span_set,
+            progress=progress,
         )
     if inp.paving is not None:
-        extra["paving"] = paving_report(inp, results, budget)
+        extra["paving"] = paving_report(inp, results, budget, progress)
     t2 = time.perf_counter()
     return finite_report(
         {
@@ -288,8 +292,23 @@ def _exact_rows(span_set: SpanSet, inp: VerifyInput, budget: Budget, progress: P
 
         if budget.cancelled():
             raise Cancelled("verification cancelled")
+
+        def prepass_report(done: int, total: int, k: int = k) -> None:
+            if progress is not None:
+                progress(
+                    {
+                        "stage": "verify",
+                        "device": k,
+                        "pairs_done": done,
+                        "pairs_total": total,
+                        "elapsed_s": time.perf_counter() - budget.started,
+                    }
+                )
+
         # exact mode's pre-pass: span mode stops a pair once decided (docs/math.md §9)
-        span = verify_spans(span_set, entry.sweep, _span_options(inp, budget), prepass=True)
+        span = verify_spans(
+            span_set, entry.sweep, _span_options(inp, budget), prepass_report, prepass=True
+        )
         exact_options = ExactOptions(
             tolerance_m=inp.options.tolerance_m,
             safety_margin_m=inp.options.safety_margin_m,
@@ -428,6 +447,7 @@ def admissible_report(
     links: tuple[str, ...] | None = None,
     budget: Budget | None = None,
     span_set: SpanSet | None = None,
+    progress: Progress | None = None,
 ) -> list:
     """Admissible joint ranges of every device (cablespan.geometry.design.admissible), as JSON,
     within
@@ -438,6 +458,8 @@ def admissible_report(
     "upper_m", "lower_deg", "upper_deg", "status", "cables", "witnesses"}]}``; values
     are radians/metres in ``lower_m``/``upper_m`` (named for the schema: metres for a
     prismatic joint, radians for a revolute one) and degrees in ``*_deg``.
+    ``progress`` receives ``{"stage": "admissible", "pairs_done", "pairs_total",
+    "device", "elapsed_s"}``: the (link, joint) items analysed of a device's.
     """
     import math
 
@@ -454,9 +476,22 @@ def admissible_report(
         max_nodes=min(inp.exact_max_nodes, ADMISSIBLE_CELL_NODES),
         time_limit_s=remaining,
     )
-    for entry in inp.devices:
+    for k, entry in enumerate(inp.devices):
         if not isinstance(entry.sweep, JointSweep):
             continue
+
+        def report(done: int, total: int, k: int = k) -> None:
+            if progress is not None:
+                progress(
+                    {
+                        "stage": "admissible",
+                        "device": k,
+                        "pairs_done": done,
+                        "pairs_total": total,
+                        "elapsed_s": time.perf_counter() - budget.started,
+                    }
+                )
+
         for adm in admissible_ranges(
             span_set,
             entry.sweep,
@@ -465,6 +500,7 @@ def admissible_report(
             options,
             time_limit_s=max(budget.remaining_s(), _MIN_TIME_S),
             links=links,
+            progress=report,
         ):
             out.append(
                 {
@@ -500,7 +536,12 @@ def _witness_json(w: Any) -> dict[str, Any]:
     }
 
 
-def paving_report(inp: VerifyInput, results: list[dict[str, Any]], budget: Budget) -> list:
+def paving_report(
+    inp: VerifyInput,
+    results: list[dict[str, Any]],
+    budget: Budget,
+    progress: Progress | None = None,
+) -> list:
     """The workspace paving (`cablespan.geometry.design.paving.pave`) of every pair that collides
     (exact
     mode's ``collision``, span mode's ``contact``), or of the pairs that
@@ -509,7 +550,9 @@ def paving_report(inp: VerifyInput, results: list[dict[str, Any]], budget: Budge
     Each item: ``{"device", "cable", "link", "complete", "fractions": {"clear",
     "collision", "undecided"}, "boxes": [{"position_min_m", "position_max_m",
     "angles_min_deg", "angles_max_deg", "status", "witness"}]}``; a collision box's
-    witness is a pose inside it, else null.
+    witness is a pose inside it, else null. ``progress`` receives ``{"stage":
+    "paving", "pairs_done", "pairs_total", "item", "elapsed_s"}``: the boxes decided
+    of those decided or queued of pair ``item`` ("cable × link").
     """
     from cablespan.geometry.design.paving import pave
     from cablespan.geometry.model.sweep import JointSweep
@@ -541,6 +584,19 @@ def paving_report(inp: VerifyInput, results: list[dict[str, Any]], budget: Budge
             names = {(r["cable"], r["link"]) for r in rows}
             pairs = [p for p in opts.pairs if p in names]
         for cable, link in pairs:
+
+            def report(done: int, known: int, item: str = f"cable {cable} × {link}") -> None:
+                if progress is not None:
+                    progress(
+                        {
+                            "stage": "paving",
+                            "pairs_done": done,
+                            "pairs_total": known,
+                            "item": item,
+                            "elapsed_s": time.perf_counter() - budget.started,
+                        }
+                    )
+
             paving = pave(
                 inp.spans.robot,
                 inp.spans.workspace,
@@ -552,6 +608,7 @@ def paving_report(inp: VerifyInput, results: list[dict[str, Any]], budget: Budge
                 options,
                 max_boxes=opts.max_boxes,
                 time_limit_s=max(budget.remaining_s(), _MIN_TIME_S),
+                progress=report,
             )
             boxes = [
                 {

@@ -282,3 +282,14 @@ def package_arguments(args: argparse.Namespace) -> tuple[dict[str, Path], dict[s
         packages[name] = directory
     xacro_args = dict(parse_xacro_arg(t) for t in getattr(args, "xacro_arg", None) or [])
     return packages, xacro_args
+
+
+def add_quiet_argument(parser: argparse.ArgumentParser) -> None:
+    """--quiet: no progress bar and no stderr note; errors and the results stay."""
+    parser.add_argument(
+        "--quiet",
+        "-q",
+        action="store_true",
+        help="no progress bars and no notes on stderr (errors and the results are still "
+        "printed); progress bars are drawn only when stderr is a terminal",
+    )
