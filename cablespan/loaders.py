@@ -84,8 +84,11 @@ def load_urdf(
     mesh_dir: str | Path | None = None,
     mount: tuple[float, float, float, float, float, float] | None = None,
     limits: DeviceLimits | None = None,
+    joints: dict[str, Any] | None = None,
+    locks: dict[str, Any] | None = None,
 ) -> DeviceSweep:
-    """A URDF device over the box of its joint ranges, read as ``cablespan verify
+    """A URDF device over the box of its joint ranges (or a task's: ``joints``
+    {name: (lo, hi)}, ``locks`` {name: value}, `task_ranges`), read as ``cablespan verify
     --device x.urdf`` reads it: meshes (``package://`` or relative) found under
     ``mesh_dir`` (default: the file's directory, never outside it), the root link
     placed on the platform by ``mount`` = (x, y, z) metres, (roll, pitch, yaw) degrees,
@@ -101,7 +104,22 @@ def load_urdf(
             )
         placement = {"xyz": values[:3], "rpy_deg": values[3:]}
     resolve = directory_resolver(directory)
-    return parse_urdf_device(text, resolve, limits or DeviceLimits(), str(p), placement)
+    entry = parse_urdf_device(text, resolve, limits or DeviceLimits(), str(p), placement)
+    return task_ranges(entry, joints, locks)
+
+
+def task_ranges(
+    entry: DeviceSweep, joints: dict[str, Any] | None = None, locks: dict[str, Any] | None = None
+) -> DeviceSweep:
+    """``entry`` over a task's joint ranges and locked joints, checked against the
+    joints' limits (`cablespan.geometry.model.sweep.task_sweep`): values in radians or
+    metres, or text with a unit ("-30deg", "120mm")."""
+    from cablespan.geometry.model.sweep import task_sweep
+
+    sweep = task_sweep(entry.sweep, joints, locks)
+    if sweep is entry.sweep:
+        return entry
+    return DeviceSweep(sweep.device, sweep)
 
 
 def stabilizer() -> DeviceSweep:

@@ -530,7 +530,8 @@ LIMITS: tuple[Limit, ...] = (
         "exact_max_nodes",
         50_000,
         "nodes",
-        "Exact mode: nodes per (cable, link) pair before 'undecided'.",
+        "Exact mode: nodes per (cable, link) pair before 'undecided' (the budget that "
+        "stops a pair: a count of work, the same on any machine).",
         integer=True,
         minimum=1,
         at_most="max_nodes",
@@ -540,7 +541,8 @@ LIMITS: tuple[Limit, ...] = (
         "time_limit_s",
         60.0,
         "s",
-        "Wall-clock budget of a verification, spans included.",
+        "Wall-clock safety cap of a verification, spans included: the budgets that decide "
+        "a result count nodes; a pair it cuts says stop_reason 'time'.",
         exclusive_minimum=0,
         at_most="max_time_limit_s",
         option="--time-limit",
@@ -568,14 +570,16 @@ LIMITS: tuple[Limit, ...] = (
         "pair_time_limit_s",
         None,
         "s",
-        "Exact mode: wall-clock cap of one pair (none: its fair share of the time left).",
+        "Exact mode: wall-clock safety cap of one pair (none: only time_limit_s); a pair it "
+        "cuts stops with stop_reason 'time'.",
         exclusive_minimum=0,
     ),
     _option(
         "max_total_nodes",
         None,
         "nodes",
-        "Exact mode: nodes of all pairs together, shared fairly (none: no cap).",
+        "Exact mode: nodes of all pairs together (none: no cap), shared in passes of equal "
+        "shares, decisions first: the same on any machine and worker count.",
         integer=True,
         minimum=1,
     ),
@@ -633,6 +637,15 @@ LIMITS: tuple[Limit, ...] = (
         "nodes",
         "Admissible ranges: exact-mode nodes per decision of one cell (a cell left "
         "undecided is split).",
+        integer=True,
+        minimum=1,
+    ),
+    _option(
+        "admissible_max_cells",
+        4096,
+        "",
+        "Admissible ranges: exact decisions per (link, joint) (a count of work, so the "
+        "ranges are the same on any machine); once spent, no cell is split.",
         integer=True,
         minimum=1,
     ),

@@ -23,8 +23,10 @@ MAX_WORKERS = int(limit("exact_workers").maximum)
 class VerifyOptions:
     """tolerance_m : target width of [lower, upper] (> 0)
     safety_margin_m : added to each cable's radius to form the margin (>= 0)
-    max_nodes : sub-boxes per (cable, link) pair before giving up (undecided)
-    time_limit_s : wall-clock budget of the whole call
+    max_nodes : sub-boxes per (cable, link) pair before giving up (undecided): a
+        count of work, so the same on any machine
+    time_limit_s : wall-clock safety cap of the whole call (a pair it cuts stops
+        with ``stop_reason`` "time")
 
     Defaults and valid ranges: `cablespan.geometry.limits` (``tolerance_m``,
     ``safety_margin_m``, ``span_max_nodes``, ``time_limit_s``).
@@ -46,16 +48,19 @@ class VerifyOptions:
 class ExactOptions:
     """tolerance_m : target width of [lower, upper] with ``clearance`` (> 0)
     safety_margin_m : added to each cable's radius to form the margin (>= 0)
-    max_nodes : nodes per (cable, link) pair before giving up (undecided)
-    time_limit_s : wall-clock budget of the whole call (span mode included)
+    max_nodes : nodes per (cable, link) pair before giving up (undecided): the budget
+        that stops a pair, a count of work, so the same on any machine
+    time_limit_s : wall-clock safety cap of the whole call (span mode included); a
+        pair it cuts stops with ``stop_reason`` "time" (docs/exact.md §6.2)
     clearance : refine every pair until upper − lower <= tolerance_m, span-clear
         pairs included, instead of stopping once the verdict is decided
     progress_every : nodes between two progress reports
     workers : pairs searched at once, in forked worker processes (1: in this
         process); the verdicts and bounds do not depend on it
-    pair_time_limit_s : wall-clock cap of one pair (both rounds), or None; each
-        pair also gets at most its fair share of the time left
-    max_total_nodes : nodes of all pairs together, shared fairly, or None
+    pair_time_limit_s : wall-clock safety cap of one pair (both rounds), or None
+    max_total_nodes : nodes of all pairs together, or None; shared in passes, each
+        giving the pairs that can use them equal shares of what is left, decisions
+        first (docs/exact.md §6.2): the same shares on any machine and worker count
 
     Defaults and valid ranges: `cablespan.geometry.limits` (``exact_max_nodes``,
     ``exact_workers``, ``progress_every`` ...).

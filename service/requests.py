@@ -217,6 +217,20 @@ class VerifyRequest(BaseModel):
         description="With a multipart `urdf` part: the URDF root link's pose on the "
         "platform (ignored without one).",
     )
+    joint_ranges: (
+        dict[str, Annotated[list[float | str], Field(min_length=2, max_length=2)]] | None
+    ) = Field(
+        None,
+        description="Task ranges: {joint name: [lo, hi]}, a sub-range of the joint's "
+        "limits verified instead of them; numbers in radians (revolute) or metres "
+        "(prismatic), or text with a unit: '-30deg', '0.5rad', '120mm', '0.12m' "
+        "(docs/configuration.md, Task ranges).",
+    )
+    joint_locks: dict[str, float | str] | None = Field(
+        None,
+        description="Locked joints: {joint name: value} within the joint's limits, in the "
+        "units of `joint_ranges`; each becomes a fixed joint.",
+    )
 
     @model_validator(mode="after")
     def _exact_needs_certified(self) -> Any:

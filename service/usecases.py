@@ -207,12 +207,19 @@ def verification_report(
         )
     if inp.paving is not None:
         extra["paving"] = paving_report(inp, results, budget)
+    summary = _summary(rows, results, verdicts)
+    summary["time_limited"] = bool(
+        any(r["stop_reason"] == "time" for r in results)
+        or any(
+            item["time_limited"] for key in ("admissible", "paving") for item in extra.get(key, ())
+        )
+    )
     t2 = time.perf_counter()
     return finite_report(
         {
             **head,
             "results": results,
-            "summary": _summary(rows, results, verdicts),
+            "summary": summary,
             "notes": notes,
             **extra,
             "timing": {"spans_s": t1 - t0, "verify_s": t2 - t1, "total_s": t2 - budget.started},
@@ -339,7 +346,9 @@ def _summary(rows: list, results: list[dict[str, Any]], verdicts: Sequence[str])
     pair's minimum is in its own interval, so the minimum over pairs is at least
     the smallest lower and at most the smallest upper). The pair and witness are
     those of the smallest upper bound, where a distance that small is attained.
-    ``min_clearance_m`` is its lower end.
+    ``min_clearance_m`` is its lower end. ``widest_undecided_m`` is the widest
+    interval (upper − lower) of an undecided pair, 0 when none is: an undecided
+    pair's clearance is known to within that around its margin (docs/exact.md §5).
     """
     worst_name, worst, _ = min(rows, key=lambda r: (r[1].lower_m - r[1].margin_m, r[1].upper_m))
     k_best = min(range(len(results)), key=lambda k: (results[k]["upper_m"], results[k]["lower_m"]))
@@ -363,6 +372,10 @@ def _summary(rows: list, results: list[dict[str, Any]], verdicts: Sequence[str])
             "upper_m": worst.upper_m,
         },
         "min_clearance_m": min(r["lower_m"] for r in results),
+        "widest_undecided_m": max(
+            (r["upper_m"] - r["lower_m"] for r in results if r["verdict"] == "undecided"),
+            default=0.0,
+        ),
         "verdicts": {v: sum(r["verdict"] == v for r in results) for v in verdicts},
     }
 
@@ -385,6 +398,7 @@ def _result(device: str, pair: PairResult, config_names: tuple[str, ...]) -> dic
         else [float(v) for v in pair.nearest_link],
         "nodes": int(pair.nodes),
         "queries": int(pair.queries),
+        "stop_reason": pair.stop_reason,
     }
 
 
@@ -473,6 +487,7 @@ def admissible_report(
                     "joint": adm.joint,
                     "kind": adm.kind,
                     "cells": adm.cells,
+                    "time_limited": adm.time_limited,
                     "ranges": [
                         {
                             "lower_m": r.lower,
@@ -570,6 +585,7 @@ def paving_report(inp: VerifyInput, results: list[dict[str, Any]], budget: Budge
                     "cable": cable,
                     "link": link,
                     "complete": paving.complete,
+                    "time_limited": paving.time_limited,
                     "fractions": paving.fractions,
                     "boxes": boxes,
                 }

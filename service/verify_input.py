@@ -121,6 +121,7 @@ def verify_input(
     limits = device_limits(settings, body.get("max_triangles", settings.max_triangles))
     if devices is None:
         devices = _body_devices(body, sources, settings, limits)
+    devices = task_devices(devices, body.get("joint_ranges"), body.get("joint_locks"))
     robot_data = body.get("robot")
     robot = robot_document(
         robot_data, max_cables=settings.max_cables, max_magnitude=settings.max_magnitude
@@ -166,6 +167,44 @@ def verify_input(
         resolution_m=resolution_m,
         paving=paving,
     )
+
+
+def task_devices(
+    devices: tuple[DeviceSweep, ...],
+    joints: Mapping[str, Any] | None,
+    locks: Mapping[str, Any] | None,
+) -> tuple[DeviceSweep, ...]:
+    """The devices over the request's task ranges (``joint_ranges``, ``joint_locks``:
+    `cablespan.geometry.model.sweep.task_sweep`), each name applied to the devices
+    that have that joint; a name no device has is refused, naming it."""
+    from cablespan.geometry.model.sweep import task_sweep
+
+    joints, locks = dict(joints or {}), dict(locks or {})
+    if not joints and not locks:
+        return devices
+    for field, names in (("joint_ranges", joints), ("joint_locks", locks)):
+        for name in names:
+            if not any(name in d.device.joint_index for d in devices):
+                known = sorted({n for d in devices for n in d.device.joint_index})
+                raise InputError(
+                    f"{field}.{name}", f"{name!r} is not a joint of the devices; joints: {known}"
+                )
+    out = []
+    for d in devices:
+        mine = d.device.joint_index
+        sweep = task_sweep(
+            d.sweep,
+            {n: v for n, v in joints.items() if n in mine},
+            {n: v for n, v in locks.items() if n in mine},
+            "joint_ranges",
+            "joint_locks",
+        )
+        # New content: a stored device's key no longer names it.
+        same = sweep is d.sweep
+        out.append(
+            d if same else dataclasses.replace(d, device=sweep.device, sweep=sweep, key=None)
+        )
+    return tuple(out)
 
 
 def _body_devices(

@@ -292,7 +292,7 @@ def test_calls_without_an_engine_share_the_default_one(stabilizer):
 @pytest.mark.service
 def test_two_workers_share_a_short_time_limit_soundly(stabilizer):
     """A time limit far too short to close the intervals to 1 µm: every pair's share
-    runs out and is resumed, pass after pass, by either worker; whatever the cut,
+    is cut by the time cap (stop_reason "time"); whatever the cut,
     every bound stays valid and the collision is never reported clear."""
     robot, ws, spans, sweep = stabilizer
     opts = ExactOptions(

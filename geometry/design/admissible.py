@@ -12,7 +12,11 @@ the
 * ``undecided`` otherwise (a budget ran out).
 
 Cells are bisected from the whole range down: a clear cell is final; any other cell
-is split until it is no wider than the resolution. Adjacent cells of the same status
+is split until it is no wider than the resolution, or the cell budget ``max_cells``
+(exact decisions per link and joint) is spent. Every budget counts work (exact-mode
+nodes per decision, decisions per joint), so the ranges are the same on any machine
+and load (docs/designer.md §4); the wall-clock ``time_limit_s`` is only a safety
+cap, and an `Admissibility` it cut says so (``time_limited``). Adjacent cells of the same status
 (and, for collisions, the same cables) merge into ranges. Soundness follows from
 exact mode's: a ``clear`` range is certified for every configuration with c in it.
 
@@ -29,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 from cablespan.geometry.errors import InputError
 from cablespan.geometry.exact.search import ExactOptions, verify_exact
-from cablespan.geometry.limits import default
+from cablespan.geometry.limits import default, limit
 from cablespan.geometry.model.device import Device
 from cablespan.geometry.model.sweep import JointSweep
 from cablespan.geometry.spans.span_set import SpanSet
@@ -62,6 +66,7 @@ class Admissibility:
     ranges: tuple[JointRange, ...]
     cells: int  # exact decisions made (cells decided; a cell whose every cable is
     # settled by its parent's bounds costs none)
+    time_limited: bool = False  # the wall-clock safety cap cut a decision or a split
 
 
 def single_link_device(device: Device, ell: int) -> Device:
@@ -89,15 +94,20 @@ def admissible_ranges(
     options: ExactOptions | None = None,
     time_limit_s: float = default("time_limit_s"),
     links: tuple[str, ...] | None = None,
+    max_cells: int = default("admissible_max_cells"),
 ) -> tuple[Admissibility, ...]:
     """Admissible ranges of every (link, joint coordinate moving it).
 
     resolution_rad, resolution_m : the widest undecided or collision cell, for
         revolute and prismatic joints
-    options : exact-mode options of each cell's decision (its time limit is capped
-        by what is left of ``time_limit_s``); ``clearance`` is ignored (decisions only)
+    options : exact-mode options of each cell's decision (``max_nodes``: its node
+        budget; its time limit is capped by what is left of ``time_limit_s``);
+        ``clearance`` is ignored (decisions only)
+    time_limit_s : wall-clock safety cap of the whole analysis
     links : names of the links to analyse (default: every link)
+    max_cells : exact decisions per (link, joint); once spent, no cell is split
     """
+    limit("admissible_max_cells").check(max_cells, "max_cells")
     if not isinstance(sweep, JointSweep):
         raise InputError("sweep", "admissible ranges need a joint sweep (not keyframes)")
     for value, name in ((resolution_rad, "resolution_deg"), (resolution_m, "resolution_m")):
@@ -124,10 +134,20 @@ def admissible_ranges(
                 continue
             joint = device.joints[device.moving[c]]
             res = resolution_rad if joint.kind == "revolute" else resolution_m
-            cells, decisions = _cells(
-                spans, sweep, sub, c, float(lower[c]), float(upper[c]), res, options, deadline
+            budget = CellBudget(deadline, max_cells)
+            cells = _cells(
+                spans, sweep, sub, c, float(lower[c]), float(upper[c]), res, options, budget
             )
-            out.append(Admissibility(link.name, name, joint.kind, tuple(_merge(cells)), decisions))
+            out.append(
+                Admissibility(
+                    link.name,
+                    name,
+                    joint.kind,
+                    tuple(_merge(cells)),
+                    budget.decisions,
+                    budget.time_limited,
+                )
+            )
     return tuple(out)
 
 
@@ -155,11 +175,33 @@ def cable_subset(spans: SpanSet, cables: list[int]) -> SpanSet:
     return SpanSet(sub_robot, spans.workspace, sub_enc, polyhedra)
 
 
-def _decide(spans, sweep, sub, c, lo, hi, options, deadline, cables) -> dict:
+@dataclass
+class CellBudget:
+    """The budgets of one (link, joint) analysis: ``max_cells`` exact decisions (a
+    count of work: the budget that shapes the ranges), and the wall-clock safety cap
+    ``deadline`` (a `time.perf_counter` value), which sets ``time_limited`` when it
+    cuts a decision or a split."""
+
+    deadline: float
+    max_cells: int
+    decisions: int = 0
+    time_limited: bool = False
+
+    def out_of_time(self) -> bool:
+        if time.perf_counter() > self.deadline:
+            self.time_limited = True
+        return self.time_limited
+
+
+def _decide(spans, sweep, sub, c, lo, hi, options, budget: CellBudget, cables) -> dict:
     """{cable index: (status, witness)} of the given cables over one cell, by exact
-    mode (a witness for a collision, else None)."""
-    left = deadline - time.perf_counter()
-    if left <= 0 or not cables:
+    mode (a witness for a collision, else None); counts one decision."""
+    if not cables:
+        return {}
+    budget.decisions += 1
+    left = budget.deadline - time.perf_counter()
+    if left <= 0:
+        budget.time_limited = True
         return {i: ("undecided", None) for i in cables}
     cell_options = ExactOptions(
         tolerance_m=options.tolerance_m,
@@ -169,6 +211,8 @@ def _decide(spans, sweep, sub, c, lo, hi, options, deadline, cables) -> dict:
     )
     subset = spans if len(cables) == len(spans.robot.names) else cable_subset(spans, cables)
     result = verify_exact(subset, sweep.restricted(c, lo, hi, sub), cell_options)
+    if result.time_limited:
+        budget.time_limited = True
     out = {}
     for i, pair in zip(cables, result.pairs, strict=True):
         if pair.verdict == "collision":
@@ -191,8 +235,9 @@ def _cell(lo: float, hi: float, states: dict, names: tuple[str, ...]) -> JointRa
     return JointRange(lo, hi, "undecided")
 
 
-def _cells(spans, sweep, sub, c, lo, hi, res, options, deadline) -> tuple[list[JointRange], int]:
-    """Leaves of the bisection of [lo, hi], in order, and the exact decisions made.
+def _cells(spans, sweep, sub, c, lo, hi, res, options, budget: CellBudget) -> list[JointRange]:
+    """Leaves of the bisection of [lo, hi], in order (``budget`` counts the exact
+    decisions made; a cell is split only while two more fit in ``max_cells``).
 
     Bounds are reused from a cell to its halves (docs/designer.md §4): a cable clear
     over a cell is clear over both halves (a sub-range of a certified range), and a
@@ -202,14 +247,14 @@ def _cells(spans, sweep, sub, c, lo, hi, res, options, deadline) -> tuple[list[J
     work follows the undecided and collision cables only."""
     names = spans.robot.names
     everything = list(range(len(names)))
-    root = _decide(spans, sweep, sub, c, lo, hi, options, deadline, everything)
+    root = _decide(spans, sweep, sub, c, lo, hi, options, budget, everything)
     leaves: list[JointRange] = []
-    decisions = 1
     stack = [(lo, hi, root)]
     while stack:
         a, b, states = stack.pop()
         cell = _cell(a, b, states, names)
-        if cell.status == "clear" or b - a <= res or time.perf_counter() > deadline:
+        full = budget.decisions + 2 > budget.max_cells
+        if cell.status == "clear" or b - a <= res or full or budget.out_of_time():
             leaves.append(cell)
             continue
         mid = 0.5 * (a + b)
@@ -223,12 +268,10 @@ def _cells(spans, sweep, sub, c, lo, hi, res, options, deadline) -> tuple[list[J
                     inherited[i] = (st, w)
                 else:
                     todo.append(i)
-            if todo:
-                decisions += 1
-            inherited.update(_decide(spans, sweep, sub, c, h_lo, h_hi, options, deadline, todo))
+            inherited.update(_decide(spans, sweep, sub, c, h_lo, h_hi, options, budget, todo))
             halves.append((h_lo, h_hi, inherited))
         stack.extend(reversed(halves))  # depth first, left half first: leaves in order
-    return leaves, decisions
+    return leaves
 
 
 def _merge(cells: list[JointRange]) -> list[JointRange]:

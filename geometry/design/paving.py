@@ -14,7 +14,10 @@ sub-boxes, each
 Boxes are split breadth-first along their widest coordinate relative to the
 resolution (metres for positions, radians for angles; zero-width coordinates are
 never split) until every coordinate is within the resolution, or the box budget
-or time runs out. A clear box is final; a collision box is split further (to
+``max_boxes`` runs out. Every budget counts work (exact-mode nodes per box, boxes per
+pair), so the paving is the same on any machine and load; the wall-clock
+``time_limit_s`` is only a safety cap, and a `Paving` it cut says so
+(``time_limited``). A clear box is final; a collision box is split further (to
 separate its clear parts) while it is wider than the resolution.
 
 Volume fractions are measured in the product of the non-zero widths (metres for
@@ -57,6 +60,7 @@ class Paving:
     boxes: tuple[PavingBox, ...]
     fractions: dict[str, float]
     complete: bool  # every box is clear or within the resolution (budget not cut)
+    time_limited: bool = False  # the wall-clock safety cap cut a decision or a split
 
     @property
     def decisions(self) -> int:
@@ -91,7 +95,12 @@ def pave(
     max_boxes: int = default("max_paving_boxes"),
     time_limit_s: float = default("time_limit_s"),
 ) -> Paving:
-    """The paving of ``workspace`` for the pair (``cable``, ``link``)."""
+    """The paving of ``workspace`` for the pair (``cable``, ``link``).
+
+    options : exact-mode options of each box's decision (``max_nodes``: its node
+        budget, default ``paving_box_nodes``); max_boxes : exact decisions in all;
+    time_limit_s : wall-clock safety cap (``Paving.time_limited`` when it cuts)
+    """
     if cable not in robot.names:
         raise InputError("cable", f"= {cable!r}; expected one of {list(robot.names)}")
     names = [lk.name for lk in sweep.device.links]
@@ -117,10 +126,12 @@ def pave(
     res = np.array([resolution_m] * 3 + [resolution_rad] * 3)
     active = hi0 > lo0
     total = _measure(lo0, hi0, active)
+    cut = [False]  # whether the safety cap cut a decision or a split
 
     def decide(lo: np.ndarray, hi: np.ndarray):
         left = deadline - time.perf_counter()
         if left <= 0:
+            cut[0] = True
             return "undecided", None
         ws = Workspace(lo[:3].copy(), hi[:3].copy(), lo[3:].copy(), hi[3:].copy())
         spans = compute_spans(sub_robot, ws)
@@ -130,7 +141,9 @@ def pave(
             max_nodes=options.max_nodes,
             time_limit_s=min(options.time_limit_s, left),
         )
-        (pair,) = verify_exact(spans, sub_sweep, opts).pairs
+        result = verify_exact(spans, sub_sweep, opts)
+        cut[0] = cut[0] or result.time_limited
+        (pair,) = result.pairs
         if pair.verdict == "collision":
             return "collision", pair.witness
         return ("clear" if pair.verdict == "clear" else "undecided"), None
@@ -146,7 +159,9 @@ def pave(
         ratio = np.where(active, (hi - lo) / res, 0.0)
         k = int(np.argmax(ratio))
         small = ratio[k] <= 1.0
-        budget_left = decisions + len(queue) + 2 <= max_boxes and time.perf_counter() < deadline
+        in_time = time.perf_counter() < deadline
+        cut[0] = cut[0] or not in_time
+        budget_left = decisions + len(queue) + 2 <= max_boxes and in_time
         if status == "clear" or small or not budget_left:
             if status != "clear" and not small:
                 complete = False
@@ -160,4 +175,4 @@ def pave(
     fractions = {s: 0.0 for s in STATUSES}
     for box in leaves:
         fractions[box.status] += _measure(box.lo, box.hi, active) / total
-    return Paving(cable, link, tuple(leaves), fractions, complete)
+    return Paving(cable, link, tuple(leaves), fractions, complete, cut[0])

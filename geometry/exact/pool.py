@@ -94,8 +94,8 @@ def worker_loop(conn, runner: PairRunner) -> None:
     """A worker process of `ForkPool`: runs the rounds it is sent with its copy of the
     parent's `runner` (inherited by the fork, never pickled), whose searches stay
     here, and sends back each outcome; a search's open nodes go along only when the
-    pair may resume (its round asks for more, or its time share ran out), since it
-    may then resume in the other worker."""
+    pair may resume (its round stopped at its node share and asks for more, or the
+    time cap cut it), since it may then resume in the other worker."""
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops us

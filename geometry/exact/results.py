@@ -51,8 +51,10 @@ class ExactPairResult:
         the pair's budget ran out first)
     stop_reason : why the pair's search stopped: "decided" (the verdict is
         settled), "closed" (clearance: the interval reached the tolerance),
-        "span" (span mode decided, no search), "nodes" (its node budget),
-        "time" (its share of the time), "exhausted" (nothing left to split)
+        "span" (span mode decided, no search), "nodes" (its node budget: a count
+        of work, the same on any machine), "time" (the wall-clock safety cap cut
+        it: ``time_limit_s`` or ``pair_time_limit_s``), "exhausted" (nothing left
+        to split)
     witness_kind : "collision" (the witness is a pose and configuration where the
         cable comes within the margin) or "closest_found" (the closest pose and
         configuration found: the pose of the upper bound)
@@ -92,6 +94,20 @@ class ExactVerification:
 
     def counts(self) -> dict[str, int]:
         return {v: sum(p.verdict == v for p in self.pairs) for v in VERDICTS}
+
+    @property
+    def time_limited(self) -> bool:
+        """Whether the wall-clock safety cap cut a pair (``stop_reason`` "time"): only
+        then may the result differ from one machine, load or worker count to another."""
+        return any(p.stop_reason == "time" for p in self.pairs)
+
+    def widest_undecided_m(self) -> float:
+        """The widest clearance interval (upper − lower, metres) of an undecided pair,
+        0 when none is undecided: an undecided pair's true clearance lies in its
+        interval, which straddles its margin (docs/exact.md §5)."""
+        return max(
+            (p.upper_m - p.lower_m for p in self.pairs if p.verdict == "undecided"), default=0.0
+        )
 
     def worst(self) -> ExactPairResult:
         """The pair with the smallest clearance above its margin (lower − margin)."""

@@ -67,7 +67,9 @@ class PairRunner:
         state : the pair's last outcome (None before its decision): its search
             resumes from ``state["heap_state"]`` when given, else from this runner's
             own search of the pair (kept with the witness ``state["best"]``)
-        max_nodes, time_s : the round's budget (the pair's nodes in all, seconds)
+        max_nodes : the round's node cap (the pair's nodes in all), which decides
+            where it stops; time_s : the safety cap of its wall-clock time (a round
+            it cuts stops with reason "time")
         report : called (k, nodes, lower, upper) every ``progress_every`` nodes
         cancel : the call's cancel flag (`cablespan.geometry.exact.cancel`)
 
@@ -107,10 +109,13 @@ class PairRunner:
         )
         lower = search.lower()
         upper = search.best.distance_m
+        # Another round may go on where this one stopped at its node cap (a share of
+        # the total budget, docs/exact.md §6.2); one cut by the time cap does not.
+        room = reason == "nodes" and search.nodes < opts.max_nodes
         if phase == "decide":
-            more = opts.clearance or (reason == "time" and upper > search.margin >= lower)
+            more = opts.clearance or (room and upper > search.margin >= lower)
         else:
-            more = False
+            more = room and upper - lower > opts.tolerance_m
         return {
             "best": search.best,
             "lower": lower,

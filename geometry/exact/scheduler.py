@@ -2,13 +2,21 @@
 runs them (docs/exact.md §6, §6.1).
 
 `verify_exact` hands a call's `PairRunner` to a `PairEngine`, which returns every
-pair's last outcome. The engine shipped, `Scheduler`, runs two rounds (decide every
-pair, then refine those that need it) on a pool from its `PoolFactory`
-(`cablespan.geometry.exact.pool.open_pool` by default), each round within its fair
-share of the time and node budgets (`pair_budget`), and remembers in its
-`RoundMemory` the nodes every pair's rounds took, so that the workers of the next
-call take the longest rounds first. The order never changes a result; with one
-worker the pairs run in order.
+pair's last outcome. The engine shipped, `Scheduler`, runs the pairs' rounds (decide
+every pair, then refine those that need it) on a pool from its `PoolFactory`
+(`cablespan.geometry.exact.pool.open_pool` by default). Every budget that changes a
+result counts nodes, never seconds (docs/exact.md §6.2): a pair's round stops at
+``max_nodes`` nodes of that pair, and a total budget ``max_total_nodes`` is shared in
+passes, each pass giving every pair that can still use nodes the same share of what
+the earlier passes left, computed before the pass starts (`pass_shares`). So the
+nodes each pair gets, hence every verdict, bound, witness and node count, depend
+neither on the order in which the workers take the rounds nor on how long they take.
+The wall-clock ``time_limit_s`` (and ``pair_time_limit_s``) is a safety cap only: a
+round it cuts stops with ``stop_reason`` "time", which the result reports.
+
+The `RoundMemory` remembers the nodes every pair's rounds took, so that the workers of
+the next call take the longest rounds first: it orders the rounds, never their
+budgets. With one worker the pairs run in order.
 """
 
 from __future__ import annotations
@@ -25,13 +33,18 @@ from cablespan.geometry.options import ExactOptions
 
 PairKey = tuple[str, str, bool]  # (cable, link, clearance)
 
+# Stop reasons after which another round of the same pair finds nothing more: settled,
+# closed, nothing left to split, or cut by the time cap (the call is out of time).
+FINAL_REASONS = ("decided", "closed", "span", "exhausted", "time")
+
 
 class RoundMemory:
     """The nodes of each (cable, link, clearance) pair's rounds in the last calls
     (at most ``size`` pairs, the oldest forgotten first), which order the rounds on
     the workers, longest expected first: a long pair started last leaves the other
     workers idle at the end, and design loops call exact mode again and again with
-    alike inputs. Thread-safe."""
+    alike inputs. The order never changes a budget, hence never a result.
+    Thread-safe."""
 
     def __init__(self, size: int = 4096) -> None:
         self.size = size
@@ -62,41 +75,58 @@ class RoundMemory:
         return (1, -last[phase])
 
 
-def pair_budget(
-    options: ExactOptions, deadline: float, pending: int, workers: int, used_nodes: int, out
-) -> tuple[int, float]:
-    """(max_nodes, time_s) for the next pair of a round: its fair share of the time
-    left (``workers`` pairs run at once) and of the total node budget, within the
-    per-pair caps. out : the pair's last outcome, or None."""
-    left = max(deadline - time.perf_counter(), 0.0)
-    time_s = left * min(workers, pending) / max(pending, 1)
-    spent = out["elapsed"] if out is not None else 0.0
+def pass_shares(
+    options: ExactOptions, pairs: list[int], outcomes: dict[int, dict], first: bool
+) -> dict[int, int]:
+    """The node cap (the pair's nodes in all) of each of ``pairs`` in one pass: with no
+    ``max_total_nodes``, ``max_nodes``; else each pair's nodes so far plus an equal
+    share of the nodes the earlier passes left (at least one node in the first pass,
+    so that no pair starves), within ``max_nodes``. A function of the outcomes of the
+    earlier passes only, so of the inputs (docs/exact.md §6.2). Empty when no node
+    is left to share."""
+    done = {k: int(outcomes[k]["nodes"]) if k in outcomes else 0 for k in pairs}
+    if options.max_total_nodes is None:
+        return {k: options.max_nodes for k in pairs}
+    used = sum(int(o["nodes"]) for o in outcomes.values())
+    share = max(options.max_total_nodes - used, 0) // max(len(pairs), 1)
+    if share < 1:
+        if not first:
+            return {}
+        share = 1
+    return {k: min(options.max_nodes, done[k] + share) for k in pairs}
+
+
+def round_time(options: ExactOptions, deadline: float, out: dict | None) -> float:
+    """Seconds the next round of a pair may run: the call's time cap left, within the
+    pair's own cap ``pair_time_limit_s`` (both safety caps, docs/exact.md §6.2)."""
+    time_s = max(deadline - time.perf_counter(), 0.0)
     if options.pair_time_limit_s is not None:
+        spent = out["elapsed"] if out is not None else 0.0
         time_s = min(time_s, max(options.pair_time_limit_s - spent, 0.0))
-    done_nodes = out["nodes"] if out is not None else 0
-    max_nodes = options.max_nodes
-    if options.max_total_nodes is not None:
-        share = max(options.max_total_nodes - used_nodes, 0) // max(pending, 1)
-        max_nodes = min(max_nodes, done_nodes + max(share, 1))
-    return max_nodes, time_s
+    return time_s
 
 
 def schedule(
-    pool: PairPool, jobs, outcomes, deadline, options, report: Report, rank, decided
-) -> list[int]:
-    """One pass over ``jobs`` ((pair, round)) on ``pool``, each pair within its
-    `pair_budget`, in the order of ``rank(pair, round)`` (stable); a decision whose
-    outcome asks for more queues that pair's refine round, which starts once no
-    decision waits. Records each pair's outcome in ``outcomes`` and each decision's
-    nodes in ``decided``. Returns the pairs whose refine round ran, in order
-    (docs/exact.md §6)."""
+    pool: PairPool,
+    jobs,
+    outcomes,
+    deadline,
+    options,
+    report: Report,
+    rank,
+    decided,
+    caps: dict[int, int],
+    follow_up: bool,
+) -> None:
+    """One pass over ``jobs`` ((pair, round)) on ``pool``, pair k within ``caps[k]``
+    nodes, in the order of ``rank(pair, round)`` (stable). With ``follow_up`` (the
+    caps do not depend on other pairs: no total budget), a decision whose outcome
+    asks for more queues that pair's refine round within ``options.max_nodes``,
+    which starts once no decision waits. Records each pair's outcome in
+    ``outcomes`` and each decision's nodes in ``decided`` (docs/exact.md §6)."""
     waiting = sorted(jobs, key=lambda job: rank(*job))
     follow: list[tuple[int, str]] = []
-    refined: list[int] = []
     running: dict[int, str] = {}  # pair → its round
-
-    def used() -> int:
-        return sum(o["nodes"] for o in outcomes.values())
 
     def cost(job: tuple[int, str]):
         return rank(*job)
@@ -108,21 +138,18 @@ def schedule(
                 break
             k, phase = pool.pick(queue, w, cost)
             prev = outcomes.get(k)
-            pending = len(queue) + 1 + len(running)
-            budget = pair_budget(options, deadline, pending, pool.size, used(), prev)
-            pool.submit(w, k, phase, prev, budget)
+            cap = caps.get(k, options.max_nodes)
+            pool.submit(w, k, phase, prev, (cap, round_time(options, deadline, prev)))
             running[k] = phase
-            if phase == "refine":
-                refined.append(k)
         for k, out in pool.collect():
             if running.pop(k) == "decide":
                 decided[k] = out["nodes"]
             outcomes[k] = out
             best = out["best"].distance_m
             report(k, out["nodes"], min(out["lower"], best), best)
-            if out["more"]:
+            if follow_up and out["more"]:
+                caps[k] = options.max_nodes
                 bisect.insort(follow, (k, "refine"), key=cost)
-    return refined
 
 
 class PairEngine(Protocol):
@@ -140,7 +167,7 @@ class PairEngine(Protocol):
 
 
 class Scheduler:
-    """The engine shipped (docs/exact.md §6): two rounds over the pairs on a pool of
+    """The engine shipped (docs/exact.md §6): the rounds over the pairs on a pool of
     ``min(options.workers, pairs)`` workers from ``pools``, the rounds on more than
     one worker ordered by ``memory`` (`RoundMemory`), which it updates after each
     call. One scheduler serves calls from several threads at once."""
@@ -166,33 +193,49 @@ class Scheduler:
         outcomes: dict[int, dict] = {}
         decided: dict[int, int] = {}  # the nodes of each pair's decision
         pool = self.pools(runner, min(options.workers, total), report, cancel)
+        shared = options.max_total_nodes is not None
 
         def rank(k: int, phase: str):
             if pool.size <= 1:  # one process: the pairs in order
                 return 0
             return self.memory.rank(keys[k], phase, outcomes.get(k))
 
-        cap = options.pair_time_limit_s
+        def room(k: int) -> bool:
+            """Whether another round of pair k may change its result: its last round
+            stopped at its share of the total budget, below ``max_nodes``."""
+            out = outcomes[k]
+            return out["reason"] not in FINAL_REASONS and int(out["nodes"]) < options.max_nodes
 
-        def short(pairs: list[int]) -> list[int]:
-            """The pairs whose time share ran out, within their own cap."""
-            return [
-                k
-                for k in pairs
-                if outcomes[k]["reason"] == "time" and (cap is None or outcomes[k]["elapsed"] < cap)
-            ]
+        def undecided(k: int) -> bool:
+            out = outcomes[k]
+            upper = out["best"].distance_m
+            return upper > runner.margins[k] >= min(out["lower"], upper)
+
+        def run_pass(phase: str, pairs: list[int], first: bool) -> bool:
+            caps = pass_shares(options, pairs, outcomes, first)
+            if not caps:
+                return False
+            jobs = [(k, phase) for k in pairs]
+            schedule(
+                pool, jobs, outcomes, deadline, options, report, rank, decided, caps, not shared
+            )
+            return True
 
         stop = True
         try:
-            jobs = [(k, "decide") for k in range(total)]
-            again = short(schedule(pool, jobs, outcomes, deadline, options, report, rank, decided))
-            while again and time.perf_counter() < deadline:
-                # Time that pairs finishing early left over goes to the pairs whose share
-                # ran out, pass after pass, until none is left (docs/exact.md §6).
-                jobs = [(k, "refine") for k in again]
-                again = short(
-                    schedule(pool, jobs, outcomes, deadline, options, report, rank, decided)
-                )
+            # Decisions first, pass after pass while the total budget lasts, so that a
+            # collision the plain decision finds is never lost to another pair's
+            # refinement; then (clearance) the refinements (docs/exact.md §6).
+            going = run_pass("decide", list(range(total)), True)
+            while shared and going:
+                again = [k for k in range(total) if room(k) and undecided(k)]
+                going = bool(again) and run_pass("decide", again, False)
+            if shared and options.clearance:
+                again = [k for k in range(total) if outcomes[k]["more"]]
+                going = bool(again) and run_pass("refine", again, False)
+                while going:
+                    again = [k for k in range(total) if room(k)]
+                    going = bool(again) and run_pass("refine", again, False)
             stop = False
         finally:
             pool.close(stop=stop)

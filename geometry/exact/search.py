@@ -19,8 +19,9 @@ section:
   (§3), span mode's bound, or 0;
 * branching (§4), verdicts and witnesses (§5);
 * two rounds over the pairs, decide first, then refine with the budget shared so
-  that no pair starves; per-pair and total budgets; ``workers`` processes, each
-  keeping its pairs' searches, with the same results as one (§6).
+  that no pair starves; per-pair and total node budgets, the time only a safety
+  cap; ``workers`` processes, each keeping its pairs' searches, with the same
+  results as one (§6).
 
 The parts, by module of this package: `pair` (a pair's fixed data and exact distance),
 `upper` (the upper bound and its witness), `bounds` (a node's lower bounds), `planes`
@@ -29,9 +30,10 @@ and `pieces` (their kernels and piece tree), `pair_search` (one pair's search),
 engine), `pool` (where the rounds run) and `results` (what a call returns). This
 module is the entry point, `verify_exact`, and re-exports what callers import.
 
-No randomness: the result is a pure function of the inputs unless a time budget
-cuts a search. A non-convex link is bounded piece by piece, so its interval closes
-as well; the verdict is sound either way.
+No randomness: the result is a pure function of the inputs (budgets count nodes)
+unless the wall-clock safety cap cuts a search, which the result then says. A
+non-convex link is bounded piece by piece, so its interval closes as well; the
+verdict is sound either way.
 """
 
 from __future__ import annotations
@@ -96,20 +98,22 @@ def verify_exact(
         `scheduler.DEFAULT_ENGINE`, the `Scheduler` on this process's pools that
         the calls passing none share
 
-    Two rounds (docs/exact.md §6). First every pair is decided, each within its
-    share of the time left (and of ``max_total_nodes``), so that a collision the
-    plain decision finds is never lost to another pair's refinement. Then the
-    pairs that still need work (with ``clearance``, every interval wider than
-    the tolerance; otherwise the undecided pairs whose time share ran out) resume
-    where they stopped, the time left shared again among them. Pairs that span
-    mode proved clear keep that verdict (lower bound from span mode, upper bound
-    attained at the workspace centre) unless ``clearance``. With ``workers`` > 1
-    the pairs run in that many worker processes, forked once per call, each keeping
-    the searches it ran; a pair's refine round starts as soon as no decision waits,
-    the longest pairs of the last call first. Each pair's search is the same pure
-    function of the inputs as in one process (a search stopped by its time share
-    resumes exactly), so verdicts and bounds are the same whenever the time limit
-    does not stop a search for good.
+    Two rounds (docs/exact.md §6). First every pair is decided, then the pairs that
+    still need work (with ``clearance``, every interval wider than the tolerance)
+    resume where they stopped. Every budget that changes a result counts nodes
+    (docs/exact.md §6.2): ``max_nodes`` per pair, and ``max_total_nodes`` shared in
+    passes, decisions first (so that a collision the plain decision finds is never
+    lost to another pair's refinement), each pass giving the pairs that can use
+    them equal shares of what the earlier passes left. Pairs that span mode proved
+    clear keep that verdict (lower bound from span mode, upper bound attained at
+    the workspace centre) unless ``clearance``. With ``workers`` > 1 the pairs run
+    in that many worker processes, forked once per call, each keeping the searches
+    it ran, the longest pairs of the last call first. Each pair's search is the same
+    pure function of the inputs and of its node caps as in one process (a search
+    resumes exactly), so verdicts, bounds, witnesses and node counts are the same
+    on a quiet or a loaded machine and with any number of workers. The wall-clock
+    ``time_limit_s`` (and ``pair_time_limit_s``) is a safety cap only: the pairs it
+    cuts have ``stop_reason`` "time" and the result's ``time_limited`` is True.
     """
     options = options or ExactOptions()
     start = time.perf_counter()

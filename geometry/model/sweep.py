@@ -29,6 +29,7 @@ from cablespan.geometry.model.document_keys import (
     SWEEP_TYPES,
     UNIT_SCALE,
 )
+from cablespan.geometry.model.task_ranges import with_task_ranges
 from cablespan.geometry.validation import finite_number, refuse_unknown, require, vector3
 from numba import njit
 from scipy.spatial.transform import Rotation
@@ -372,6 +373,26 @@ class KeyframeSweep:
         mask = (m[None, :] >= first[:, None]) & (m[None, :] <= last[:, None])  # (k, M)
         c = np.max(np.where(mask[:, :, None], seg[None], 0.0), axis=1)  # (k, L)
         return (c * (1.0 + MOTION_ROUNDING_REL))[:, :, None]
+
+
+def task_sweep(
+    sweep: Sweep,
+    joints: Mapping[str, Any] | None = None,
+    locks: Mapping[str, Any] | None = None,
+    joints_field: str = "joints",
+    locks_field: str = "locks",
+) -> Sweep:
+    """``sweep`` over a task's joint ranges and locked joints
+    (`cablespan.geometry.model.task_ranges.with_task_ranges`, checked against the
+    joints' limits; errors name ``joints_field.NAME``): a joint sweep of the
+    overridden device. A keyframed sweep has no joint ranges to narrow."""
+    if not joints and not locks:
+        return sweep
+    if not isinstance(sweep, JointSweep):
+        field = joints_field if joints else locks_field
+        raise InputError(field, "task ranges apply to a joint sweep, not to keyframes")
+    device = with_task_ranges(sweep.device, joints, locks, joints_field, locks_field)
+    return JointSweep(device)
 
 
 def sweep_from_dict(device: Device, data: Any, field_prefix: str = "sweep") -> Sweep:

@@ -41,7 +41,9 @@ def search_pair(
 
     coeff : (J,) the link's motion coefficients over the box; motion : the sweep's
     `SweepMotion`; deadline : `time.perf_counter()` value after which the search
-    stops; prepass : exact mode's pre-pass (`PREPASS_CLOSING_NODES`).
+    stops (a safety cap: its ``stop_reason`` is then "time"; the node budget
+    ``options.max_nodes`` is what stops it otherwise); prepass : exact mode's
+    pre-pass (`PREPASS_CLOSING_NODES`).
     """
     tol = options.tolerance_m
     dims = np.flatnonzero((coeff > 0) & (hi_box > lo_box))
@@ -118,6 +120,7 @@ def search_pair(
     )
     heap.append((root, counter, lo0, hi0, n_root))
     nodes = 1
+    reason = "decided"
     while heap:
         low = heap[0][0]
         upper = best["upper"]
@@ -125,8 +128,13 @@ def search_pair(
         closed = low >= upper - tol or (prepass and nodes >= PREPASS_CLOSING_NODES)
         decided = low > margin or upper <= margin
         if (closed and decided) or oracle.stuck:
+            reason = "decided" if decided else "exhausted"
             break
-        if nodes >= options.max_nodes or time.perf_counter() > deadline or dims.shape[0] == 0:
+        if nodes >= options.max_nodes or dims.shape[0] == 0:
+            reason = "nodes" if dims.shape[0] else "exhausted"
+            break
+        if time.perf_counter() > deadline:  # the safety cap: the result says so
+            reason = "time"
             break
         _, _, lo, hi, n_parent = heapq.heappop(heap)
         k = int(np.argmax((hi - lo) * motion_c))
@@ -159,6 +167,7 @@ def search_pair(
         "nearest_span": best["ps"],
         "nearest_link": best["pl"],
         "nodes": nodes,
+        "stop_reason": reason if verdict == "undecided" or reason == "time" else "decided",
     }
 
 

@@ -22,6 +22,11 @@ class PairResult:
         None when they do not re-check (see `cablespan.geometry.span_mode.contact.recheck`)
     verdict : "clear" | "contact" | "undecided", or "uncertified" for a pair that
         would be clear against spans that are not certified (method "sampled")
+    stop_reason : why the search stopped: "decided" (the verdict is settled),
+        "nodes" (the node budget ``max_nodes``, a count of work: the same on any
+        machine), "exhausted" (nothing left to split), or "time" (the wall-clock
+        safety cap ``time_limit_s`` cut it: the result may then differ from one
+        machine or load to another)
     """
 
     cable: str
@@ -35,6 +40,7 @@ class PairResult:
     nearest_link: np.ndarray | None
     nodes: int
     queries: int
+    stop_reason: str = "decided"
 
 
 @dataclass(frozen=True)
@@ -47,6 +53,11 @@ class Verification:
 
     def counts(self) -> dict[str, int]:
         return {v: sum(p.verdict == v for p in self.pairs) for v in VERDICTS}
+
+    @property
+    def time_limited(self) -> bool:
+        """Whether the wall-clock safety cap cut a pair's search (``stop_reason`` "time")."""
+        return any(p.stop_reason == "time" for p in self.pairs)
 
     def worst(self) -> PairResult:
         """The pair with the smallest clearance above its margin (lower − margin)."""

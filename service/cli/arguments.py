@@ -245,3 +245,61 @@ def _caspr_field(field: str, cables: Path, bodies: Path | None) -> str:
         if field.startswith(root):
             return f"{path}:{field}"
     return field
+
+
+def add_task_range_arguments(parser: argparse.ArgumentParser) -> None:
+    """--joint NAME=LO:HI and --lock NAME=VALUE: the task ranges of the request's
+    ``joint_ranges`` and ``joint_locks`` (docs/cli.md, "Task ranges")."""
+    group = parser.add_argument_group(
+        "task ranges (values in radians or metres, or with a unit: deg, rad, mm, m)"
+    )
+    group.add_argument(
+        "--joint",
+        metavar="NAME=LO:HI",
+        action="append",
+        default=[],
+        help="verify joint NAME over [LO, HI] instead of its limits (a sub-range of them; "
+        "repeatable), e.g. --joint shoulder_pan_joint=-30deg:30deg",
+    )
+    group.add_argument(
+        "--lock",
+        metavar="NAME=VALUE",
+        action="append",
+        default=[],
+        help="lock joint NAME at VALUE (within its limits; it becomes fixed; repeatable), "
+        "e.g. --lock wrist_3_joint=0",
+    )
+
+
+def _name_value(text: str, option: str, form: str) -> tuple[str, str]:
+    name, sep, value = text.partition("=")
+    name = name.strip()
+    if not sep or not name or not value.strip():
+        raise InputError(option, f"= {text!r}; expected {form}")
+    return name, value.strip()
+
+
+def task_ranges(args: argparse.Namespace) -> dict[str, Any]:
+    """The request fields ``joint_ranges`` and ``joint_locks`` of --joint and --lock
+    (only those given); the values stay text, parsed with their units by the core."""
+    joints: dict[str, list[str]] = {}
+    locks: dict[str, str] = {}
+    for text in getattr(args, "joint", None) or []:
+        name, value = _name_value(text, "--joint", "NAME=LO:HI")
+        lo, sep, hi = value.partition(":")
+        if not sep or not lo.strip() or not hi.strip():
+            raise InputError(f"--joint {name}", f"= {value!r}; expected LO:HI")
+        if name in joints:
+            raise InputError(f"--joint {name}", "is given twice")
+        joints[name] = [lo.strip(), hi.strip()]
+    for text in getattr(args, "lock", None) or []:
+        name, value = _name_value(text, "--lock", "NAME=VALUE")
+        if name in locks:
+            raise InputError(f"--lock {name}", "is given twice")
+        locks[name] = value
+    out: dict[str, Any] = {}
+    if joints:
+        out["joint_ranges"] = joints
+    if locks:
+        out["joint_locks"] = locks
+    return out

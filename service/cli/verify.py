@@ -28,9 +28,11 @@ from cablespan.geometry.span_mode.results import VERDICTS as SPAN_VERDICTS
 from cablespan.service.cli.arguments import (
     add_robot_arguments,
     add_span_method_arguments,
+    add_task_range_arguments,
     option_help,
     read_text,
     robot_documents,
+    task_ranges,
 )
 from cablespan.service.cli.remote import add_remote_arguments
 from cablespan.service.documents import (
@@ -79,6 +81,8 @@ OPTION_NAMES = {
     "paving_pairs": "--paving-pair",
     "paving_resolution_m": "--paving-resolution-m",
     "paving_resolution_deg": "--paving-resolution-deg",
+    "joint_ranges": "--joint",
+    "joint_locks": "--lock",
 }
 # Smallest time budget handed to a later device once the request's budget is spent:
 # it then reports "undecided" pairs instead of failing.
@@ -128,6 +132,7 @@ def add_verify_command(subparsers: argparse._SubParsersAction) -> None:
         "mode gives clear, contact, undecided, uncertified; exact mode collision, clear, "
         "undecided",
     )
+    add_task_range_arguments(parser)
     parser.add_argument(
         "--scene",
         metavar="FILE",
@@ -346,6 +351,7 @@ def verify_request(args: argparse.Namespace) -> tuple[dict[str, Any], MeshSource
     # An option left out (None: --max-triangles without a value of its own is the
     # server's cap) takes the request model's default, as over HTTP.
     body |= {key: value for key, value in options.items() if value is not None}
+    body |= task_ranges(args)
     return body, sources
 
 
@@ -358,6 +364,8 @@ def cli_field(field: str, workspace_given: bool = True) -> str:
     if field == "workspace" and not workspace_given:
         return "--workspace"
     head = field.split("[")[0].split(".")[0]
+    if head in ("joint_ranges", "joint_locks") and field.startswith(head + "."):
+        return f"{OPTION_NAMES[head]} {field[len(head) + 1 :]}"  # --joint NAME[0]
     return OPTION_NAMES.get(head, field)
 
 
@@ -401,6 +409,13 @@ def run_verify(args: argparse.Namespace) -> int:
     if args.scene is not None:
         write_file(args.scene, scene_glb(inp, report), "--scene")
         print(f"wrote the scene (m, platform frame) to {args.scene}", file=sys.stderr)
+    if report["summary"].get("time_limited"):
+        print(
+            "warning: the time limit (--time-limit, a safety cap) cut the verification "
+            "(stop_reason 'time'): the results are partial and may differ on another "
+            "machine or load; raise --time-limit, or lower the node budgets",
+            file=sys.stderr,
+        )
     failing = [r for r in report["results"] if r["verdict"] in set(args.fail_on)]
     return EXIT_GATE if failing else EXIT_PASSED
 
@@ -553,7 +568,12 @@ def clearance_line(summary: dict[str, Any]) -> str:
         f"cable {c['cable']} × {c['link']}"
     )
     n = summary["intervals_not_closed"]
-    return line + (f"; {n} intervals not closed to the tolerance" if n else "")
+    line += f"; {n} intervals not closed to the tolerance" if n else ""
+    undecided = summary["verdicts"].get("undecided", 0)
+    if undecided:
+        width = summary["widest_undecided_m"] * 1e3
+        line += f"; {undecided} undecided, the widest interval {width:.3f} mm wide"
+    return line
 
 
 def admissible_table(items: list[dict[str, Any]]) -> str:

@@ -58,6 +58,10 @@ class PavingOut(BaseModel):
     complete: bool = Field(
         description="Every box is clear or within the resolution (no budget cut it short)."
     )
+    time_limited: bool = Field(
+        description="The wall-clock safety cap (time_limit_s) cut a decision or a split: "
+        "only then may the result differ from one machine or load to another."
+    )
     fractions: dict[Literal["clear", "collision", "undecided"], float] = Field(
         description="Share of the workspace's measure (metres × radians) in each status."
     )
@@ -72,6 +76,10 @@ class AdmissibleJoint(BaseModel):
     joint: str
     kind: Literal["revolute", "prismatic"]
     cells: int = Field(description="Exact decisions made.")
+    time_limited: bool = Field(
+        description="The wall-clock safety cap (time_limit_s) cut a decision or a split: "
+        "only then may the result differ from one machine or load to another."
+    )
     ranges: list[AdmissibleRange] = Field(description="Covering the joint's whole range.")
 
 
@@ -109,6 +117,12 @@ class VerifyResult(BaseModel):
     )
     nodes: int
     queries: int
+    stop_reason: Literal["decided", "nodes", "exhausted", "time"] = Field(
+        description="Why the pair's search stopped: the verdict settled, its node budget "
+        "(max_nodes: a count of work, the same on any machine), nothing left to split, "
+        "or the wall-clock safety cap time_limit_s (the result may then depend on the "
+        "machine's load)."
+    )
 
 
 class WorstPair(BaseModel):
@@ -141,6 +155,15 @@ class VerifySummary(BaseModel):
     clearance: MinimumClearance
     intervals_not_closed: int = Field(description="Results whose interval_closed is false.")
     min_clearance_m: float = Field(description="Smallest lower_m over all results.")
+    widest_undecided_m: float = Field(
+        description="Widest upper_m − lower_m of an undecided pair (0: none undecided): "
+        "each undecided pair's true clearance lies in its interval, around its margin."
+    )
+    time_limited: bool = Field(
+        description="The wall-clock safety cap (time_limit_s) cut a pair, an admissible "
+        "range or a paving (stop_reason 'time'): only then may the result differ from "
+        "one machine, load or worker count to another."
+    )
     verdicts: dict[Literal["clear", "contact", "undecided", "uncertified"], int]
 
 
@@ -211,7 +234,8 @@ class ExactVerifyResult(BaseModel):
     link: str
     verdict: Literal["collision", "clear", "undecided"] = Field(
         description="collision: upper <= margin (a real contact at `witness`); clear: "
-        "lower > margin (never wrong); undecided: budget spent."
+        "lower > margin (never wrong); undecided: the budget was spent with the "
+        "certified interval [lower_m, upper_m] still straddling margin_m."
     )
     lower_m: float = Field(description="Certified lower bound of the true minimum distance.")
     upper_m: float = Field(description="Attained at `witness`: an upper bound.")
@@ -232,8 +256,9 @@ class ExactVerifyResult(BaseModel):
     )
     stop_reason: Literal["decided", "closed", "span", "nodes", "time", "exhausted"] = Field(
         description="Why the pair's search stopped: the verdict settled, the interval "
-        "closed (clearance), span mode decided, its node budget, its time share, "
-        "nothing left to split."
+        "closed (clearance), span mode decided, its node budget (a count of work, the "
+        "same on any machine), the wall-clock safety cap (time_limit_s: the result may "
+        "then depend on the machine's load), nothing left to split."
     )
     witness_kind: Literal["collision", "closest_found"] = Field(
         description="collision: the cable comes within the margin at `witness`; "
@@ -248,6 +273,15 @@ class ExactVerifySummary(BaseModel):
     clearance: MinimumClearance
     intervals_not_closed: int = Field(description="Results whose interval_closed is false.")
     min_clearance_m: float = Field(description="Smallest lower_m over all results.")
+    widest_undecided_m: float = Field(
+        description="Widest upper_m − lower_m of an undecided pair (0: none undecided): "
+        "each undecided pair's true clearance lies in its interval, around its margin."
+    )
+    time_limited: bool = Field(
+        description="The wall-clock safety cap (time_limit_s) cut a pair, an admissible "
+        "range or a paving (stop_reason 'time'): only then may the result differ from "
+        "one machine, load or worker count to another."
+    )
     verdicts: dict[Literal["collision", "clear", "undecided"], int]
 
 

@@ -298,11 +298,20 @@ def _summary_text(report: dict[str, Any], title: dict[str, Any]) -> str:
     counts = ", ".join(f"{n} {v}" for v, n in s["verdicts"].items())
     timing = report.get("timing", {})
     mode = "exact" if report.get("mode") == "exact" else "span"
-    return (
+    text = (
         f"robot {_esc(title.get('robot', ''))}; device(s) {_esc(title.get('devices', ''))}; "
         f"{mode} mode; verdicts: {_esc(counts)}; minimum clearance "
         f"{_mm(s['min_clearance_m'])} mm; total {timing.get('total_s', 0.0):.2f} s"
     )
+    if s.get("verdicts", {}).get("undecided"):
+        text += f"; widest undecided interval {_mm(s.get('widest_undecided_m', 0.0))} mm"
+    if s.get("time_limited"):
+        text += (
+            '; <b id="time-limited">time limited</b>: the time limit (a safety cap) cut '
+            "the verification, so the results are partial and may differ on another "
+            "machine or load"
+        )
+    return text
 
 
 _STYLE = """
