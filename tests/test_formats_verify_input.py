@@ -94,6 +94,7 @@ OPTIONS = [
         "0.01",
     ),
     *("--paving-pair", "1", "tip", "--paving-resolution-m", "0.5", "--paving-resolution-deg", "15"),
+    *("--joint", "spin=10deg:1.2"),
 ]
 
 
@@ -152,8 +153,14 @@ def test_the_cli_body_carries_every_field_of_the_request_model(files):
     reverse: a key the model refuses) fails here, not in a user's verification."""
     argv = ["--robot", str(files["robot"]), "--workspace", str(files["workspace"])]
     body, _ = local_input(_args([*argv, "--device", str(files["device"]), *OPTIONS]))
+    # a joint is either ranged (OPTIONS) or locked
+    locked, inp = local_input(
+        _args([*argv, "--device", str(files["device"]), "--lock", "spin=0.5"])
+    )
+    assert inp.devices[0].sweep.names == () and "joint_ranges" not in locked
     fields = set(request_models(Settings()).verify.model_fields)
-    assert set(body) | {"mount"} == fields
+    assert set(body) | {"mount", "joint_locks"} == fields
+    assert "joint_locks" in locked
     assert set(DOCUMENT_FIELDS) <= fields
 
 
