@@ -132,7 +132,7 @@ def test_two_workers_give_the_serial_verdicts_and_bounds(stabilizer, clearance):
 def test_a_search_resumes_in_either_worker_as_if_never_stopped(stabilizer):
     """The workers keep each pair's search; a pair resumed in its own worker (no open
     nodes sent) or in the other one (its open nodes travel; the search it left
-    there is stale), after a decision or after its time share ran out (0 s: before
+    there is stale), after a decision or after the time cap cut it (0 s: before
     its first node; 5 ms: somewhere in its 400 nodes), ends exactly as the
     uninterrupted search in one process."""
     _, _, spans, sweep = stabilizer
@@ -154,7 +154,7 @@ def test_a_search_resumes_in_either_worker_as_if_never_stopped(stabilizer):
             pool.submit(0, k, "decide", None, (400, 600.0))
             ((_, out),) = pool.collect()
             assert out["more"] and out["heap_state"] is not None and pool.owner[k] == 0
-            if j >= 2:  # its time share runs out: it stops with its open nodes
+            if j >= 2:  # the time cap cuts it: it stops with its open nodes
                 pool.submit(j % 2, k, "refine", out, (400, 0.0 if j == 2 else 0.005))
                 ((_, out),) = pool.collect()
                 assert out["reason"] == "time" and out["heap_state"] is not None
