@@ -179,14 +179,14 @@ def verification_report(
     if progress is not None:
         progress({"stage": "spans", "elapsed_s": t1 - budget.started})
     if inp.mode == "exact":
-        rows, verdicts, count, pens = _exact_rows(span_set, inp, budget, progress)
+        rows, verdicts, count, pens, cut = _exact_rows(span_set, inp, budget, progress)
         results = [_exact_result(name, pair, config) for name, pair, config in rows]
         for result, pen in zip(results, pens, strict=True):
             result["penetration"] = pen
         head: dict[str, Any] = {"mode": "exact", "clearance": inp.clearance}
         tail = {"nodes": count}
     else:
-        rows, verdicts, count = _span_rows(span_set, inp, budget, progress)
+        rows, verdicts, count, cut = _span_rows(span_set, inp, budget, progress)
         results = [_result(name, pair, config) for name, pair, config in rows]
         head, tail = {}, {"queries": count}
     for result in results:
@@ -209,7 +209,7 @@ def verification_report(
         extra["paving"] = paving_report(inp, results, budget)
     summary = _summary(rows, results, verdicts)
     summary["time_limited"] = bool(
-        any(r["stop_reason"] == "time" for r in results)
+        cut
         or any(
             item["time_limited"] for key in ("admissible", "paving") for item in extra.get(key, ())
         )
@@ -243,6 +243,7 @@ def _span_rows(span_set: SpanSet, inp: VerifyInput, budget: Budget, progress: Pr
 
     rows: list[tuple[str, PairResult, tuple[str, ...]]] = []
     queries = 0
+    cut = False  # whether the time cap cut a pair
     for k, entry in enumerate(inp.devices):
 
         def report(done: int, total: int, k: int = k) -> None:
@@ -263,8 +264,9 @@ def _span_rows(span_set: SpanSet, inp: VerifyInput, budget: Budget, progress: Pr
             raise Cancelled("verification cancelled")
         verification = verify_spans(span_set, entry.sweep, _span_options(inp, budget), report)
         queries += verification.queries
+        cut = cut or verification.time_limited
         rows.extend((entry.device.name, p, verification.config_names) for p in verification.pairs)
-    return rows, VERDICTS, queries
+    return rows, VERDICTS, queries, cut
 
 
 def _exact_rows(span_set: SpanSet, inp: VerifyInput, budget: Budget, progress: Progress | None):
@@ -274,6 +276,7 @@ def _exact_rows(span_set: SpanSet, inp: VerifyInput, budget: Budget, progress: P
     rows: list[tuple[str, ExactPairResult, tuple[str, ...]]] = []
     pens: list[dict | None] = []
     nodes = 0
+    cut = False  # whether the time cap cut a pair or span mode's pre-pass
     for k, entry in enumerate(inp.devices):
 
         def report(p: ExactProgress, k: int = k) -> None:
@@ -309,9 +312,10 @@ def _exact_rows(span_set: SpanSet, inp: VerifyInput, budget: Budget, progress: P
             span_set, entry.sweep, exact_options, progress=report, cancel=budget.cancel, span=span
         )
         nodes += result.nodes
+        cut = cut or result.time_limited
         rows.extend((entry.device.name, p, result.config_names) for p in result.pairs)
         pens.extend(_penetration(span_set, entry, p) for p in result.pairs)
-    return rows, VERDICTS, nodes, pens
+    return rows, VERDICTS, nodes, pens, cut
 
 
 def _penetration(span_set: SpanSet, entry: Any, pair: ExactPairResult) -> dict | None:

@@ -18,6 +18,7 @@ import sys
 from collections.abc import Iterator
 
 import pytest
+from cablespan.service.settings import Settings
 from cablespan.service.usecases import verification_report
 from support.doc_examples import files
 from support.verify_inputs import ARM, arm_input, stabilizer_input
@@ -51,17 +52,24 @@ def report_of(inp, workers: int = 1) -> dict:
     return results(report)
 
 
+# The time limit is a safety cap far beyond these runs (the README's paving takes about
+# 50 s on a quiet 2-core machine, several times that under load): the results must come
+# from the node budgets alone, so no run may be cut (`report_of` checks it).
+UNCAPPED = Settings(max_time_limit_s=3600.0)
+CAP = {"settings": UNCAPPED, "time_limit_s": 3600.0}
+
 CASES = {
-    "stabilizer span mode": lambda: stabilizer_input(),
-    "stabilizer exact mode": lambda: stabilizer_input(mode="exact"),
+    "stabilizer span mode": lambda: stabilizer_input(**CAP),
+    "stabilizer exact mode": lambda: stabilizer_input(mode="exact", **CAP),
     "stabilizer clearance to 0.1 mm": lambda: stabilizer_input(
-        mode="exact", clearance=True, tolerance_m=1e-4
+        mode="exact", clearance=True, tolerance_m=1e-4, **CAP
     ),
     # docs/cli.md's admissible-range and paving examples of the shipped arm
     "arm admissible ranges": lambda: arm_input(
-        admissible=True, admissible_links=["boom"], resolution_deg=15.0
+        admissible=True, admissible_links=["boom"], resolution_deg=15.0, **CAP
     ),
     "arm paving": lambda: arm_input(
+        **CAP,
         mode="exact",
         paving_pairs=[["front-left", "finger_b"]],
         paving_resolution_m=0.5,
@@ -114,6 +122,8 @@ def test_fail_on_undecided_gives_the_same_exit_code_under_load(tmp_path):
         "200",
         "--fail-on",
         "undecided",
+        "--time-limit",
+        "120",
         "--json",
     )
     quiet = cli(*args)

@@ -97,9 +97,10 @@ class ExactVerification:
 
     @property
     def time_limited(self) -> bool:
-        """Whether the wall-clock safety cap cut a pair (``stop_reason`` "time"): only
-        then may the result differ from one machine, load or worker count to another."""
-        return any(p.stop_reason == "time" for p in self.pairs)
+        """Whether the wall-clock safety cap cut a pair (``stop_reason`` "time") or span
+        mode's pre-pass (whose bounds the search starts from): only then may the result
+        differ from one machine, load or worker count to another."""
+        return any(p.stop_reason == "time" for p in self.pairs) or self.span.time_limited
 
     def widest_undecided_m(self) -> float:
         """The widest clearance interval (upper − lower, metres) of an undecided pair,

@@ -12,7 +12,7 @@ from cablespan.service.documents import (
     default_device_mesh,
     directory_resolver,
 )
-from cablespan.service.settings import get_settings
+from cablespan.service.settings import Settings, get_settings
 from cablespan.service.verify_input import MeshSources, request_input
 
 from support.doc_examples import files
@@ -20,15 +20,17 @@ from support.doc_examples import files
 ARM = Path(__file__).resolve().parents[2] / "examples" / "arm" / "arm.urdf"
 
 
-def stabilizer_input(**options):
-    """The `VerifyInput` of the stabilizer on CoGiRo with these body options."""
+def stabilizer_input(settings: Settings | None = None, **options):
+    """The `VerifyInput` of the stabilizer on CoGiRo with these body options, under
+    ``settings`` (default: this machine's)."""
     body = {"devices": [default_device_dict()], **options}
-    return request_input(body, get_settings(), MeshSources(default_device_mesh))
+    settings = settings if settings is not None else get_settings()
+    return request_input(body, settings, MeshSources(default_device_mesh))
 
 
-def arm_input(**options):
+def arm_input(settings: Settings | None = None, **options):
     """The `VerifyInput` of the shipped arm on docs/cli.md's robot.json and
-    workspace.json with these body options."""
+    workspace.json with these body options, under ``settings``."""
     documents = files()
     body = {
         "robot": json.loads(documents["robot.json"][0]),
@@ -37,4 +39,5 @@ def arm_input(**options):
     }
     resolve = directory_resolver(ARM.parent)
     sources = MeshSources(resolve, ARM.read_text(encoding="utf-8"), resolve, str(ARM))
-    return request_input(body, get_settings(), sources)
+    settings = settings if settings is not None else get_settings()
+    return request_input(body, settings, sources)
