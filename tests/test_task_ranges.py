@@ -15,6 +15,7 @@ import io
 import json
 import math
 import re
+import sysconfig
 from pathlib import Path
 
 import numpy as np
@@ -209,3 +210,42 @@ def test_http_takes_the_task_ranges_and_names_a_bad_one(client):
     assert problem["errors"][0]["loc"][:3] == ["body", "joint_ranges", "spin_y"]
     response = client.post("/v1/verify", json=dict(body, joint_locks={"nope": 0}))
     assert response.status_code == 422 and "'nope' is not a joint" in response.json()["detail"]
+
+
+def ur5_urdf() -> tuple[Path, Path]:
+    """example-robot-data's UR5 (installed by the Makefile): its URDF and the package
+    root its ``package://example-robot-data/...`` meshes are found under."""
+    root = Path(sysconfig.get_paths()["purelib"]) / "cmeel.prefix" / "share" / "example-robot-data"
+    return root / "robots" / "ur_description" / "urdf" / "ur5_robot.urdf", root
+
+
+def test_a_real_arm_over_a_task_range_about_home():
+    """The UR5 (6 joints) with five joints at ±30° about home and the wrist's last joint
+    locked: five coordinates over ±π/6, every link placed as the full device places it
+    at the same joint values (wrist_3 at 0.4 rad), and the URDF's own limits enforced
+    (the elbow's are ±π)."""
+    urdf, root = ur5_urdf()
+    mount = (0, 0, -0.05, 180, 0, 0)
+    full = load_urdf(urdf, mesh_dir=root, mount=mount)
+    five = full.sweep.names[:5]
+    task = load_urdf(
+        urdf,
+        mesh_dir=root,
+        mount=mount,
+        joints={name: ("-30deg", "30deg") for name in five},
+        locks={"wrist_3_joint": 0.4},
+    )
+    assert task.sweep.names == five
+    np.testing.assert_allclose(task.sweep.lower, -math.pi / 6, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(task.sweep.upper, math.pi / 6, rtol=0, atol=1e-15)
+    rng = np.random.default_rng(3)
+    q = rng.uniform(-math.pi / 6, math.pi / 6, (4, 5))
+    q_full = np.concatenate([q, np.full((4, 1), 0.4)], axis=1)
+    np.testing.assert_allclose(
+        task.sweep.link_transforms(q), full.sweep.link_transforms(q_full), atol=1e-12
+    )
+    with pytest.raises(InputError, match="outside the limits of joint 'elbow_joint'") as err:
+        load_urdf(urdf, mesh_dir=root, mount=mount, joints={"elbow_joint": ("0deg", "200deg")})
+    assert err.value.field == "joints.elbow_joint"
+    with pytest.raises(InputError, match="joint 'ee_fixed_joint' is fixed"):
+        load_urdf(urdf, mesh_dir=root, mount=mount, locks={"ee_fixed_joint": 0})
