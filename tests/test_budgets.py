@@ -9,9 +9,9 @@ a time-cut run against the uncut one (a clear verdict is never wrong)."""
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -19,6 +19,7 @@ from cablespan.geometry.exact.scheduler import Scheduler, pass_shares
 from cablespan.geometry.exact.search import verify_exact
 from cablespan.geometry.options import ExactOptions, VerifyOptions
 from cablespan.geometry.span_mode.search import verify_spans
+from cablespan.service.cli import main
 from cablespan.service.usecases import verification_report
 from support.oracle import check_witness
 from support.verify_inputs import arm_input, stabilizer_input
@@ -138,42 +139,34 @@ def test_the_summary_gives_the_widest_undecided_interval(mode):
 
 
 @pytest.mark.slow
-def test_the_command_line_warns_when_the_time_cap_cuts():
-    """A whole CLI call whose clearance to 0.1 µm cannot finish in 4 s: it still answers
-    (exit 0, the spans were computed), its JSON says time_limited, its cut pairs say
-    "time", stderr carries the warning, and the HTML report shows it."""
-    import tempfile
-    from pathlib import Path
-
-    with tempfile.TemporaryDirectory() as tmp:
-        page = Path(tmp) / "report.html"
-        proc = subprocess.run(
+def test_the_command_line_warns_when_the_time_cap_cuts(tmp_path):
+    """A CLI call whose clearance to 1 nm cannot finish in 20 s (24 pairs of up to 200,000
+    nodes each) while its spans take well under a second: it still answers (exit 0), its
+    JSON says time_limited, its cut pairs say "time", stderr carries the warning, and
+    the HTML report shows it."""
+    page = tmp_path / "report.html"
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main(
             [
-                sys.executable,
-                "-m",
-                "cablespan.service.cli",
                 "verify",
                 "--mode",
                 "exact",
                 "--clearance",
                 "--tolerance",
-                "1e-7",
+                "1e-9",
                 "--exact-max-nodes",
                 "200000",
                 "--time-limit",
-                "4",
+                "20",
                 "--json",
                 "--report",
                 str(page),
-            ],
-            capture_output=True,
-            text=True,
-            timeout=300,
+            ]
         )
-        assert proc.returncode == 0, proc.stderr
-        report = json.loads(proc.stdout)
-        assert report["summary"]["time_limited"] is True
-        assert any(r["stop_reason"] == "time" for r in report["results"])
-        assert "warning: the time limit" in proc.stderr
-        html = page.read_text(encoding="utf-8")
-        assert 'id="time-limited"' in html
+    assert code == 0, err.getvalue()
+    report = json.loads(out.getvalue())
+    assert report["summary"]["time_limited"] is True
+    assert any(r["stop_reason"] == "time" for r in report["results"])
+    assert "warning: the time limit" in err.getvalue()
+    assert 'id="time-limited"' in page.read_text(encoding="utf-8")
