@@ -177,6 +177,9 @@ def known_good(case: Any, stored: dict[str, Any]) -> None:
                 body["paving_pairs"] = [[str(cable), "tip"] for _ in body["paving_pairs"]]
             if body.get("admissible_links"):
                 body["admissible_links"] = ["tip" for _ in body["admissible_links"]]
+            # Task ranges name moving joints, of which the tetrahedron has none.
+            body.pop("joint_ranges", None)
+            body.pop("joint_locks", None)
         case.body = body
 
 
