@@ -93,6 +93,8 @@ def load_urdf(
     xacro_args: Mapping[str, str] | None = None,
     limits: DeviceLimits | None = None,
     ros_package_path: str | None = None,
+    joints: dict[str, Any] | None = None,
+    locks: dict[str, Any] | None = None,
 ) -> DeviceSweep:
     """A URDF (or xacro: ``.xacro``, ``.urdf.xacro``) device over the box of its joint
     ranges, read as ``cablespan verify --device FILE`` reads it.
@@ -105,6 +107,8 @@ def load_urdf(
     mount : the root link's pose on the platform, (x, y, z) metres, (roll, pitch,
         yaw) degrees, URDF's extrinsic x-y-z (default identity)
     xacro_args : a xacro file's ``<xacro:arg>`` values (``--xacro-arg NAME=VALUE``)
+    joints, locks : a task's joint ranges {name: (lo, hi)} and locked joints {name:
+        value} (`task_ranges`), checked against the joints' limits
 
     Meshes: STL, OBJ, PLY, GLB, glTF (embedded buffers), OFF and COLLADA (its
     ``<unit>`` applied); URDF lengths are metres. An unknown package is an
@@ -134,7 +138,22 @@ def load_urdf(
         "packages",
     )  # fmt: skip
     text = urdf_text(p, roots, xacro_args, str(p))
-    return parse_urdf_device(text, roots.resolver(), limits or DeviceLimits(), str(p), placement)
+    entry = parse_urdf_device(text, roots.resolver(), limits or DeviceLimits(), str(p), placement)
+    return task_ranges(entry, joints, locks)
+
+
+def task_ranges(
+    entry: DeviceSweep, joints: dict[str, Any] | None = None, locks: dict[str, Any] | None = None
+) -> DeviceSweep:
+    """``entry`` over a task's joint ranges and locked joints, checked against the
+    joints' limits (`cablespan.geometry.model.sweep.task_sweep`): values in radians or
+    metres, or text with a unit ("-30deg", "120mm")."""
+    from cablespan.geometry.model.sweep import task_sweep
+
+    sweep = task_sweep(entry.sweep, joints, locks)
+    if sweep is entry.sweep:
+        return entry
+    return DeviceSweep(sweep.device, sweep)
 
 
 def stabilizer() -> DeviceSweep:

@@ -182,14 +182,14 @@ def verification_report(
     if progress is not None:
         progress({"stage": "spans", "elapsed_s": t1 - budget.started})
     if inp.mode == "exact":
-        rows, verdicts, count, pens = _exact_rows(span_set, inp, budget, progress)
+        rows, verdicts, count, pens, cut = _exact_rows(span_set, inp, budget, progress)
         results = [_exact_result(name, pair, config) for name, pair, config in rows]
         for result, pen in zip(results, pens, strict=True):
             result["penetration"] = pen
         head: dict[str, Any] = {"mode": "exact", "clearance": inp.clearance}
         tail = {"nodes": count}
     else:
-        rows, verdicts, count = _span_rows(span_set, inp, budget, progress)
+        rows, verdicts, count, cut = _span_rows(span_set, inp, budget, progress)
         results = [_result(name, pair, config) for name, pair, config in rows]
         head, tail = {}, {"queries": count}
     for result in results:
@@ -211,12 +211,19 @@ def verification_report(
         )
     if inp.paving is not None:
         extra["paving"] = paving_report(inp, results, budget, progress)
+    summary = _summary(rows, results, verdicts)
+    summary["time_limited"] = bool(
+        cut
+        or any(
+            item["time_limited"] for key in ("admissible", "paving") for item in extra.get(key, ())
+        )
+    )
     t2 = time.perf_counter()
     return finite_report(
         {
             **head,
             "results": results,
-            "summary": _summary(rows, results, verdicts),
+            "summary": summary,
             "notes": notes,
             **extra,
             "timing": {"spans_s": t1 - t0, "verify_s": t2 - t1, "total_s": t2 - budget.started},
@@ -240,6 +247,7 @@ def _span_rows(span_set: SpanSet, inp: VerifyInput, budget: Budget, progress: Pr
 
     rows: list[tuple[str, PairResult, tuple[str, ...]]] = []
     queries = 0
+    cut = False  # whether the time cap cut a pair
     for k, entry in enumerate(inp.devices):
 
         def report(done: int, total: int, k: int = k) -> None:
@@ -260,8 +268,9 @@ def _span_rows(span_set: SpanSet, inp: VerifyInput, budget: Budget, progress: Pr
             raise Cancelled("verification cancelled")
         verification = verify_spans(span_set, entry.sweep, _span_options(inp, budget), report)
         queries += verification.queries
+        cut = cut or verification.time_limited
         rows.extend((entry.device.name, p, verification.config_names) for p in verification.pairs)
-    return rows, VERDICTS, queries
+    return rows, VERDICTS, queries, cut
 
 
 def _exact_rows(span_set: SpanSet, inp: VerifyInput, budget: Budget, progress: Progress | None):
@@ -271,6 +280,7 @@ def _exact_rows(span_set: SpanSet, inp: VerifyInput, budget: Budget, progress: P
     rows: list[tuple[str, ExactPairResult, tuple[str, ...]]] = []
     pens: list[dict | None] = []
     nodes = 0
+    cut = False  # whether the time cap cut a pair or span mode's pre-pass
     for k, entry in enumerate(inp.devices):
 
         def report(p: ExactProgress, k: int = k) -> None:
@@ -321,9 +331,10 @@ def _exact_rows(span_set: SpanSet, inp: VerifyInput, budget: Budget, progress: P
             span_set, entry.sweep, exact_options, progress=report, cancel=budget.cancel, span=span
         )
         nodes += result.nodes
+        cut = cut or result.time_limited
         rows.extend((entry.device.name, p, result.config_names) for p in result.pairs)
         pens.extend(_penetration(span_set, entry, p) for p in result.pairs)
-    return rows, VERDICTS, nodes, pens
+    return rows, VERDICTS, nodes, pens, cut
 
 
 def _penetration(span_set: SpanSet, entry: Any, pair: ExactPairResult) -> dict | None:
@@ -358,7 +369,9 @@ def _summary(rows: list, results: list[dict[str, Any]], verdicts: Sequence[str])
     pair's minimum is in its own interval, so the minimum over pairs is at least
     the smallest lower and at most the smallest upper). The pair and witness are
     those of the smallest upper bound, where a distance that small is attained.
-    ``min_clearance_m`` is its lower end.
+    ``min_clearance_m`` is its lower end. ``widest_undecided_m`` is the widest
+    interval (upper − lower) of an undecided pair, 0 when none is: an undecided
+    pair's clearance is known to within that around its margin (docs/exact.md §5).
     """
     worst_name, worst, _ = min(rows, key=lambda r: (r[1].lower_m - r[1].margin_m, r[1].upper_m))
     k_best = min(range(len(results)), key=lambda k: (results[k]["upper_m"], results[k]["lower_m"]))
@@ -382,6 +395,10 @@ def _summary(rows: list, results: list[dict[str, Any]], verdicts: Sequence[str])
             "upper_m": worst.upper_m,
         },
         "min_clearance_m": min(r["lower_m"] for r in results),
+        "widest_undecided_m": max(
+            (r["upper_m"] - r["lower_m"] for r in results if r["verdict"] == "undecided"),
+            default=0.0,
+        ),
         "verdicts": {v: sum(r["verdict"] == v for r in results) for v in verdicts},
     }
 
@@ -404,6 +421,7 @@ def _result(device: str, pair: PairResult, config_names: tuple[str, ...]) -> dic
         else [float(v) for v in pair.nearest_link],
         "nodes": int(pair.nodes),
         "queries": int(pair.queries),
+        "stop_reason": pair.stop_reason,
     }
 
 
@@ -509,6 +527,7 @@ def admissible_report(
                     "joint": adm.joint,
                     "kind": adm.kind,
                     "cells": adm.cells,
+                    "time_limited": adm.time_limited,
                     "ranges": [
                         {
                             "lower_m": r.lower,
@@ -627,6 +646,7 @@ def paving_report(
                     "cable": cable,
                     "link": link,
                     "complete": paving.complete,
+                    "time_limited": paving.time_limited,
                     "fractions": paving.fractions,
                     "boxes": boxes,
                 }

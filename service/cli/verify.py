@@ -30,10 +30,12 @@ from cablespan.service.cli.arguments import (
     add_quiet_argument,
     add_robot_arguments,
     add_span_method_arguments,
+    add_task_range_arguments,
     option_help,
     package_arguments,
     read_text,
     robot_documents,
+    task_ranges,
 )
 from cablespan.service.cli.console import Steps, note, print_blocks, shows_progress
 from cablespan.service.cli.remote import add_remote_arguments
@@ -94,6 +96,8 @@ OPTION_NAMES = {
     "paving_pairs": "--paving-pair",
     "paving_resolution_m": "--paving-resolution-m",
     "paving_resolution_deg": "--paving-resolution-deg",
+    "joint_ranges": "--joint",
+    "joint_locks": "--lock",
 }
 # Smallest time budget handed to a later device once the request's budget is spent:
 # it then reports "undecided" pairs instead of failing.
@@ -147,6 +151,7 @@ def add_verify_command(subparsers: argparse._SubParsersAction) -> None:
         "mode gives clear, contact, undecided, uncertified; exact mode collision, clear, "
         "undecided",
     )
+    add_task_range_arguments(parser)
     parser.add_argument(
         "--scene",
         metavar="FILE",
@@ -367,6 +372,7 @@ def verify_request(args: argparse.Namespace) -> tuple[dict[str, Any], MeshSource
     # An option left out (None: --max-triangles without a value of its own is the
     # server's cap) takes the request model's default, as over HTTP.
     body |= {key: value for key, value in options.items() if value is not None}
+    body |= task_ranges(args)
     return body, sources
 
 
@@ -379,6 +385,8 @@ def cli_field(field: str, workspace_given: bool = True) -> str:
     if field == "workspace" and not workspace_given:
         return "--workspace"
     head = field.split("[")[0].split(".")[0]
+    if head in ("joint_ranges", "joint_locks") and field.startswith(head + "."):
+        return f"{OPTION_NAMES[head]} {field[len(head) + 1 :]}"  # --joint NAME[0]
     return OPTION_NAMES.get(head, field)
 
 
@@ -423,6 +431,13 @@ def run_verify(args: argparse.Namespace) -> int:
     # The same outputs and exit code, local or remote.
     print_results(args, report, robot, entry, options)
     write_outputs(args, inp, report)
+    if report["summary"].get("time_limited"):
+        print(
+            "warning: the time limit (--time-limit, a safety cap) cut the verification "
+            "(stop_reason 'time'): the results are partial and may differ on another "
+            "machine or load; raise --time-limit, or lower the node budgets",
+            file=sys.stderr,
+        )
     failing = [r for r in report["results"] if r["verdict"] in set(args.fail_on)]
     return EXIT_GATE if failing else EXIT_PASSED
 
