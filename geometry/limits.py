@@ -59,8 +59,8 @@ class Limit:
     field : the option's name in a request body and the option dataclasses
         (default: `name`)
     option : the command-line option (``--max-nodes``), if any
-    kind : "number" (the default), "flag" (true or false), "path" or "choice"
-        (one of `choices`): the service's settings that are not numbers
+    kind : "number" (the default), "flag" (true or false), "path", "text" (a string)
+        or "choice" (one of `choices`): the service's settings that are not numbers
     default_text : how the docs say a default of None (``the number of cores``)
     """
 
@@ -189,6 +189,8 @@ class Limit:
             return "`true` or `false`"
         if self.kind == "path":
             return "a directory"
+        if self.kind == "text":
+            return "a string"
         parts = []
         if self.minimum is not None:
             parts.append(f">= {_number(self.minimum)}")
@@ -224,7 +226,7 @@ def _number(value: float | int | None) -> str:
 def _default_text(entry: Limit) -> str:
     """A default as the docs print it, with its unit (none for a count or bytes in MiB)."""
     value, unit = entry.default, entry.unit
-    if value is None and entry.default_text is not None:
+    if value in (None, "") and entry.default_text is not None:
         return entry.default_text
     if entry.kind != "number":
         return f"`{str(value).lower() if isinstance(value, bool) else value}`"
@@ -475,6 +477,35 @@ LIMITS: tuple[Limit, ...] = (
         "service",
         kind="choice",
         choices=("debug", "info", "warning", "error"),
+    ),
+    # ------------------------------------------------------------------ design studies
+    _setting(
+        "dask_scheduler",
+        "",
+        "",
+        "Design studies: the address of an existing Dask scheduler (tcp://host:8786); "
+        "empty: a local cluster of `workers` worker processes, started with the study.",
+        "service",
+        kind="text",
+        default_text="empty (a local cluster)",
+    ),
+    _setting(
+        "max_study_points",
+        100_000,
+        "",
+        "Points (verifications) of one design study, sampled or optimised.",
+        "cost",
+        integer=True,
+        minimum=1,
+    ),
+    _setting(
+        "max_concurrent_studies",
+        2,
+        "",
+        "Unfinished design studies per tenant before 429 + Retry-After.",
+        "service",
+        integer=True,
+        minimum=1,
     ),
     # ------------------------------------------------------------------ options
     _option(

@@ -36,6 +36,8 @@ def _field(entry: Limit) -> tuple[Any, Any]:
         kind: Any = Path
     elif entry.kind == "flag":
         kind = bool
+    elif entry.kind == "text":
+        kind = str
     elif entry.kind == "choice":
         kind = Literal[entry.choices]  # type: ignore[valid-type]
     else:
@@ -88,7 +90,7 @@ def markdown_table() -> str:
     rows = ["| variable | default | meaning |", "|---|---|---|"]
     for name, field in Settings.model_fields.items():
         entry = limit(name)
-        value = entry.default_text if entry.default is None else f"`{getattr(defaults, name)}`"
+        value = entry.default_text if entry.default in (None, "") else f"`{getattr(defaults, name)}`"
         rows.append(f"| `CABLESPAN_{name.upper()}` | {value} | {field.description} |")
     return "\n".join(rows)
 

@@ -1,0 +1,234 @@
+"""The study document (docs/studies.md §1) and the `Study` it describes.
+
+A study document is JSON::
+
+    {"name": "mount height",
+     "base": {<a POST /v1/verify body: robot, workspace, devices, mode, options>},
+     "parameters": [{"path": "devices[0].joints[0].origin.xyz[2]", "range": [-2400, -2000]},
+                    {"path": "safety_margin_m", "values": [0.0, 0.01]}],
+     "sampler": {"kind": "sobol", "points": 64, "seed": 1}}
+
+or, instead of ``sampler``, ``"optimise": {"objective": "min_clearance",
+"max_verifications": 200, "seed": 0}``. Unknown keys are refused at every level.
+The base is completed where it leaves things out (the embedded CoGiRo, its default
+workspace, the embedded stabilizer, every mesh inlined as base64), so that each
+parameter's path names a number that exists and every point is self-contained: a
+Dask worker needs no file. The completed base must itself be a valid verification
+(`cablespan.service.verify_input.request_input`): an error there names
+``base.<field>``. A point that is not a valid design is recorded failed when it runs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, Any, Literal
+
+import numpy as np
+from cablespan.geometry.design.study_space import SAMPLERS, Parameter, grid_size, parameter, sample
+from cablespan.geometry.errors import InputError
+from cablespan.service.documents import VERIFY_DEFAULTS, default_robot_dict, parse_json
+from cablespan.service.formats import BodyError, body_errors
+from pydantic import BaseModel, ConfigDict, Field, Strict, ValidationError
+
+from cablespan.client import device_document
+
+if TYPE_CHECKING:
+    from cablespan.service.settings import Settings
+
+OBJECTIVES = ("min_clearance",)
+_Seed = Annotated[int, Strict(), Field(ge=0, le=2**32 - 1)]
+
+
+class _Closed(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class ParameterSpec(_Closed):
+    """One parameter: a path into the base design and a range or a list of values."""
+
+    path: str = Field(description="Path of a number of the base, e.g. devices[0].mount.xyz[2].")
+    range: Annotated[list[float], Field(min_length=2, max_length=2)] | None = Field(
+        None, description="[lower, upper], lower < upper, in the number's own unit."
+    )
+    values: list[float] | None = Field(None, description="The values, in the number's unit.")
+
+
+class SamplerSpec(_Closed):
+    """How the points are drawn (scipy.stats.qmc; docs/studies.md §2)."""
+
+    kind: Literal[SAMPLERS] = Field("sobol", description="grid, sobol, lhs or random.")  # type: ignore[valid-type]
+    points: Annotated[int, Strict(), Field(ge=1)] | None = Field(
+        None, description="Points of sobol, lhs and random (not grid)."
+    )
+    seed: _Seed = Field(0, description="The generator's seed.")
+    levels: Annotated[int, Strict(), Field(ge=1, le=1000)] = Field(
+        5, description="grid: values per range parameter (ends included)."
+    )
+
+
+class OptimiseSpec(_Closed):
+    """The optimiser (docs/studies.md §5): scipy's differential evolution, seeded."""
+
+    objective: Literal[OBJECTIVES] = Field(  # type: ignore[valid-type]
+        "min_clearance",
+        description="Maximise the certified minimum clearance (its lower bound) "
+        "subject to every pair clear.",
+    )
+    max_verifications: Annotated[int, Strict(), Field(ge=4)] = Field(
+        200, description="Verifications the search may spend, its initial population included."
+    )
+    seed: _Seed = 0
+    popsize: Annotated[int, Strict(), Field(ge=1, le=100)] = Field(
+        6, description="Population per parameter (scipy's popsize)."
+    )
+
+
+class ObjectiveSpec(_Closed):
+    """One objective of the report's Pareto front: a numeric column and its goal."""
+
+    column: str = Field(description="A parameter's path or a numeric result column.")
+    goal: Literal["max", "min"] = "max"
+
+
+class StudyDocument(_Closed):
+    """A design study: a base design, its parameters, and a sampler or an optimiser."""
+
+    name: str = Field("study", description="Echoed in the results and the report.")
+    description: str | None = None
+    base: dict[str, Any] = Field(
+        default_factory=dict,
+        description="A POST /v1/verify body; robot, workspace and devices default to the "
+        "embedded CoGiRo, its default workspace and the embedded stabilizer.",
+    )
+    parameters: Annotated[list[ParameterSpec], Field(min_length=1)]
+    sampler: SamplerSpec | None = None
+    optimise: OptimiseSpec | None = None
+    objectives: Annotated[list[ObjectiveSpec], Field(min_length=2, max_length=2)] | None = Field(
+        None, description="Two objectives: the report draws their Pareto front."
+    )
+
+
+# Result columns an objective may name (besides the parameters' paths).
+OBJECTIVE_COLUMNS = ("min_clearance_lower_m", "min_clearance_upper_m", "worst_lower_m", "work")
+
+
+@dataclass(frozen=True)
+class Study:
+    """A validated study.
+
+    base : the completed base body (self-contained JSON)
+    parameters : one per column of ``points``
+    points : (n, d) float64, the sampled points (empty for an optimisation)
+    sampler : the sampler's kind, or "optimise"
+    optimise : the optimiser's options, or None
+    """
+
+    name: str
+    base: dict[str, Any]
+    parameters: tuple[Parameter, ...]
+    points: np.ndarray
+    sampler: str
+    optimise: OptimiseSpec | None = None
+    objectives: tuple[tuple[str, str], ...] = ()
+
+    @property
+    def size(self) -> int:
+        """Verifications the study runs (at most, for an optimisation)."""
+        if self.optimise is not None:
+            return self.optimise.max_verifications
+        return int(self.points.shape[0])
+
+
+def completed_base(base: dict[str, Any]) -> dict[str, Any]:
+    """``base`` with the embedded defaults where it leaves them out (robot, workspace,
+    devices, ``safety_margin_m``), meshes inlined."""
+    out = dict(base)
+    if "robot" not in out:
+        out["robot"] = default_robot_dict()
+    robot = out["robot"]
+    if "workspace" not in out and isinstance(robot, dict) and "default_workspace" in robot:
+        out["workspace"] = out["robot"]["default_workspace"]
+    if "devices" not in out:
+        out["devices"] = [device_document(None)]
+    out.setdefault("safety_margin_m", VERIFY_DEFAULTS.safety_margin_m)
+    return out
+
+
+def load_study(data: Any, settings: Settings) -> Study:
+    """The `Study` of a parsed study document; `InputError` (a `BodyError` for the
+    document's structure) naming the field."""
+    from cablespan.service.studies.points import inline_only
+    from cablespan.service.verify_input import MeshSources, request_input
+
+    try:
+        doc = StudyDocument.model_validate(data)
+    except ValidationError as exc:
+        raise BodyError(body_errors(exc)) from None
+    if doc.sampler is not None and doc.optimise is not None:
+        raise InputError("optimise", "give either sampler or optimise, not both")
+    base = completed_base(doc.base)
+    try:
+        request_input(base, settings, MeshSources(inline_only))
+    except InputError as exc:
+        raise InputError(f"base.{exc.field}" if exc.field else "base", exc.message) from None
+    parameters = tuple(
+        parameter(p.path, p.model_dump(exclude_none=True), base, f"parameters[{k}]")
+        for k, p in enumerate(doc.parameters)
+    )
+    seen: dict[tuple, int] = {}
+    for k, p in enumerate(parameters):
+        if p.steps in seen:
+            raise InputError(
+                f"parameters[{k}].path", f"= {p.path!r} is already parameters[{seen[p.steps]}]"
+            )
+        seen[p.steps] = k
+    objectives = tuple((o.column, o.goal) for o in doc.objectives or ())
+    known = (*(p.path for p in parameters), *OBJECTIVE_COLUMNS)
+    for k, (column, _) in enumerate(objectives):
+        if column not in known:
+            raise InputError(
+                f"objectives[{k}].column", f"= {column!r}; expected one of {list(known)}"
+            )
+    if doc.optimise is not None:
+        _check_size(doc.optimise.max_verifications, "optimise.max_verifications", settings)
+        if any(not p.is_range for p in parameters):
+            raise InputError("parameters", "the optimiser takes ranges only, not lists of values")
+        empty = np.zeros((0, len(parameters)))
+        return Study(doc.name, base, parameters, empty, "optimise", doc.optimise, objectives)
+    spec = doc.sampler if doc.sampler is not None else SamplerSpec(points=16)
+    if spec.kind == "grid":
+        _check_size(grid_size(parameters, spec.levels), "sampler.levels", settings, "grid points")
+    elif spec.points is None:
+        raise InputError("sampler.points", f"is required for the {spec.kind} sampler")
+    else:
+        _check_size(spec.points, "sampler.points", settings)
+    points = sample(parameters, spec.kind, spec.points, spec.seed, spec.levels)
+    return Study(doc.name, base, parameters, points, spec.kind, None, objectives)
+
+
+def _check_size(count: int, field: str, settings: Settings, what: str = "points") -> None:
+    if count > settings.max_study_points:
+        raise InputError(
+            field,
+            f"gives {count:,} {what}; this server allows {settings.max_study_points:,} "
+            "per study (max_study_points)",
+        )
+
+
+def read_study_file(path: Path, settings: Settings) -> Study:
+    """A study file; its devices given by ``"device_file"`` paths (relative to it) are
+    read with their meshes inlined (the command line's convenience)."""
+    data = parse_json(path.read_text(encoding="utf-8"), str(path))
+    base = data.get("base") if isinstance(data, dict) else None
+    if isinstance(base, dict) and isinstance(base.get("devices"), list):
+        devices = []
+        for k, dev in enumerate(base["devices"]):
+            if isinstance(dev, dict) and set(dev) == {"device_file"}:
+                ref = path.parent / str(dev["device_file"])
+                if not ref.is_file():
+                    raise InputError(f"base.devices[{k}].device_file", f"= {ref}: no such file")
+                dev = device_document(ref)
+            devices.append(dev)
+        data = {**data, "base": {**base, "devices": devices}}
+    return load_study(data, settings)

@@ -1,0 +1,143 @@
+"""One point of a study: the base design with the point's values, certified.
+
+`run_point` is the task a Dask worker runs (a plain function of picklable values):
+it writes the point into the base (`cablespan.geometry.design.study_space.apply_point`),
+builds the verification's input through the request model
+(`cablespan.service.verify_input.request_input`, the path of ``POST /v1/verify``) and
+runs `cablespan.service.usecases.verification_report`. The span set is computed once
+per worker process for each robot and workspace (`span_cache`, keyed by
+`cablespan.service.designs.span_set_id`) and reused by every point that shares them.
+
+The row it returns holds only what the verification decides (no timing), so the
+same point gives the same row, bit for bit, in any process: `ROW_COLUMNS` lists its
+keys. A point that is not a valid design is a row with ``status = "failed"`` and
+the error's field and message; the study goes on.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
+from cablespan.geometry.design.study_space import Parameter, apply_point
+from cablespan.geometry.errors import BudgetExceeded, InputError
+from cablespan.geometry.exact.results import VERDICTS as EXACT_VERDICTS
+from cablespan.geometry.span_mode.results import VERDICTS as SPAN_VERDICTS
+from cablespan.service.designs import span_set_id
+from cablespan.service.documents import device_limits, parse_device
+from cablespan.service.executor import PreparedCache
+from cablespan.service.requests import check_body, request_models
+from cablespan.service.store import content_id
+from cablespan.service.usecases import spans, verification_report
+from cablespan.service.verify_input import MeshSources, verify_input
+
+if TYPE_CHECKING:
+    from cablespan.service.settings import Settings
+
+# Every verdict of either mode, each a count column of the table.
+VERDICTS: tuple[str, ...] = tuple(dict.fromkeys((*SPAN_VERDICTS, *EXACT_VERDICTS)))
+# The columns of a row after the parameters' values, in order (docs/studies.md §3).
+ROW_COLUMNS: tuple[str, ...] = (
+    "index",
+    "status",
+    *(f"n_{v}" for v in VERDICTS),
+    "feasible",
+    "min_clearance_lower_m",
+    "min_clearance_upper_m",
+    "worst_device",
+    "worst_cable",
+    "worst_link",
+    "worst_lower_m",
+    "worst_upper_m",
+    "work",
+    "spans_id",
+    "error_field",
+    "error_message",
+)
+# What this worker process keeps between points, by content: the span sets (robot,
+# workspace, method), the parsed devices (their documents) and the request models
+# (the settings).
+span_cache = PreparedCache(8)
+device_cache = PreparedCache(32)
+model_cache = PreparedCache(4)
+
+
+def inline_only(spec: dict, field: str) -> bytes:
+    """The mesh resolver of a study: its meshes are inline, never files or uploads."""
+    raise InputError(field, "a study's meshes must be inline (data_base64 or vertices)")
+
+
+def run_point(
+    base: dict[str, Any],
+    parameters: Sequence[Parameter],
+    values: Sequence[float],
+    index: int,
+    settings: Settings,
+) -> dict[str, Any]:
+    """The row of point ``index`` (values in the order of ``parameters``)."""
+    row: dict[str, Any] = {c: None for c in ROW_COLUMNS}
+    row["index"] = int(index)
+    for p, v in zip(parameters, values, strict=True):
+        row[p.path] = float(v)
+    try:
+        body = apply_point(base, parameters, values)
+        inp = point_input(body, settings)
+        key = span_set_id(inp.spans)
+        span_set = span_cache.get(key, lambda: spans(inp.spans))
+        report = verification_report(inp, span_set=span_set)
+    except (InputError, BudgetExceeded) as exc:
+        row["status"] = "failed"
+        row["error_field"] = getattr(exc, "field", "") or ""
+        row["error_message"] = getattr(exc, "message", str(exc))
+        return row
+    summary = report["summary"]
+    counts = summary["verdicts"]
+    row["status"] = "ok"
+    for v in VERDICTS:
+        row[f"n_{v}"] = int(counts.get(v, 0))
+    row["feasible"] = all(r["verdict"] == "clear" for r in report["results"])
+    row["min_clearance_lower_m"] = float(summary["clearance"]["lower_m"])
+    row["min_clearance_upper_m"] = float(summary["clearance"]["upper_m"])
+    worst = summary["worst"]
+    row["worst_device"] = worst["device"]
+    row["worst_cable"] = str(worst["cable"])
+    row["worst_link"] = worst["link"]
+    row["worst_lower_m"] = float(worst["lower_m"])
+    row["worst_upper_m"] = float(worst["upper_m"])
+    row["work"] = int(report.get("nodes", report.get("queries", 0)))
+    row["spans_id"] = key
+    return row
+
+
+def point_input(body: dict[str, Any], settings: Settings) -> Any:
+    """The `VerifyInput` of one point's body, as `cablespan.service.verify_input.request_input`
+    builds it, each device parsed once per worker for its document's content."""
+    model = model_cache.get(settings, lambda: request_models(settings).verify)
+    values = check_body(model, body)
+    limits = device_limits(settings, values.get("max_triangles", settings.max_triangles))
+    devices = []
+    for k, data in enumerate(values["devices"]):
+        field = f"devices[{k}]"
+        key = content_id("dev", {"field": field, "limits": repr(limits), "document": data})
+        devices.append(
+            device_cache.get(
+                key,
+                lambda data=data, field=field: parse_device(
+                    data,
+                    inline_only,
+                    limits,
+                    field,
+                    settings.max_joints,
+                    settings.max_keyframes,
+                    settings.max_magnitude,
+                ),
+            )
+        )
+    return verify_input(
+        values, None, settings, devices=tuple(devices), sources=MeshSources(inline_only)
+    )
+
+
+def point_columns(parameters: Sequence[Parameter]) -> tuple[str, ...]:
+    """Every column of the table: index and status, the parameters, the results."""
+    return (ROW_COLUMNS[0], ROW_COLUMNS[1], *(p.path for p in parameters), *ROW_COLUMNS[2:])
