@@ -90,7 +90,9 @@ def markdown_table() -> str:
     rows = ["| variable | default | meaning |", "|---|---|---|"]
     for name, field in Settings.model_fields.items():
         entry = limit(name)
-        value = entry.default_text if entry.default in (None, "") else f"`{getattr(defaults, name)}`"
+        value = (
+            entry.default_text if entry.default in (None, "") else f"`{getattr(defaults, name)}`"
+        )
         rows.append(f"| `CABLESPAN_{name.upper()}` | {value} | {field.description} |")
     return "\n".join(rows)
 

@@ -85,6 +85,8 @@ def parse_path(path: Any, field: str) -> tuple[str | int, ...]:
     ``field`` when it is not one."""
     if not isinstance(path, str) or not path:
         raise InputError(field, f"expected a path such as 'devices[0].mount.xyz[2]', got {path!r}")
+    if path.endswith("."):
+        raise InputError(field, f"= {path!r} is not a path: it ends with '.'")
     steps: list[str | int] = []
     pos = 0
     while pos < len(path):
@@ -97,8 +99,6 @@ def parse_path(path: Any, field: str) -> tuple[str | int, ...]:
             )
         steps.append(match.group(1) if match.group(1) else int(match.group(2)))
         pos = match.end()
-    if path.endswith("."):
-        raise InputError(field, f"= {path!r} is not a path: it ends with '.'")
     return tuple(steps)
 
 
