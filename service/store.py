@@ -123,6 +123,30 @@ MIGRATIONS: tuple[tuple[str, ...], ...] = (
             updated_at TEXT NOT NULL)""",
         "CREATE INDEX jobs_by_status ON jobs(status)",
     ),
+    # 3: design studies and their points (docs/studies.md §4), each point stored as it
+    # completes; ``computations`` counts the runs that brought a point's row.
+    (
+        """CREATE TABLE studies (
+            id TEXT PRIMARY KEY,
+            tenant_id TEXT NOT NULL REFERENCES tenants(id),
+            name TEXT NOT NULL,
+            document TEXT NOT NULL,
+            status TEXT NOT NULL CHECK (status IN
+                ('queued', 'running', 'succeeded', 'failed', 'cancelled')),
+            points_total INTEGER NOT NULL,
+            error TEXT,
+            created_at TEXT NOT NULL,
+            updated_at TEXT NOT NULL)""",
+        "CREATE INDEX studies_by_tenant ON studies(tenant_id, created_at)",
+        "CREATE INDEX studies_by_status ON studies(status)",
+        """CREATE TABLE study_points (
+            study_id TEXT NOT NULL REFERENCES studies(id),
+            idx INTEGER NOT NULL,
+            row TEXT NOT NULL,
+            computations INTEGER NOT NULL,
+            created_at TEXT NOT NULL,
+            PRIMARY KEY (study_id, idx))""",
+    ),
 )
 SCHEMA_VERSION = len(MIGRATIONS)
 
@@ -598,6 +622,124 @@ class Store:
                     (updated, job_id),
                 )
         return len(ids)
+
+    # ------------------------------------------------------------ design studies
+    # (docs/studies.md §4: a study's document, status and points; plain SQL only)
+
+    def add_study(self, tenant: str, name: str, document: Any, points_total: int) -> dict[str, Any]:
+        """A new queued study; returns it as `get_study` does."""
+        study_id, created = new_id("sty"), now()
+        with self.write() as conn:
+            conn.execute(
+                "INSERT INTO studies (id, tenant_id, name, document, status, points_total,"
+                " error, created_at, updated_at) VALUES (?, ?, ?, ?, 'queued', ?, NULL, ?, ?)",
+                (study_id, tenant, name, _dumps(document), int(points_total), created, created),
+            )
+        found = self.get_study(tenant, study_id)
+        assert found is not None
+        return found
+
+    def get_study(self, tenant: str, study_id: str) -> dict[str, Any] | None:
+        """The study (without its document): status, points done and total, times."""
+        row = self._one(
+            "SELECT s.id, s.name, s.status, s.points_total, s.error, s.created_at,"
+            " s.updated_at, (SELECT count(*) FROM study_points p WHERE p.study_id = s.id)"
+            " AS points_done FROM studies s WHERE s.id = ? AND s.tenant_id = ?",
+            (study_id, tenant),
+        )
+        return None if row is None else _study(row)
+
+    def list_studies(self, tenant: str) -> list[dict[str, Any]]:
+        rows = self._all(
+            "SELECT s.id, s.name, s.status, s.points_total, s.error, s.created_at,"
+            " s.updated_at, (SELECT count(*) FROM study_points p WHERE p.study_id = s.id)"
+            " AS points_done FROM studies s WHERE s.tenant_id = ? ORDER BY s.created_at, s.id",
+            (tenant,),
+        )
+        return [_study(row) for row in rows]
+
+    def study_document(self, study_id: str) -> Any:
+        """The document a study was created with (for its runner)."""
+        row = self._one("SELECT document FROM studies WHERE id = ?", (study_id,))
+        return None if row is None else json.loads(row["document"])
+
+    def unfinished_studies(self, tenant: str | None = None) -> list[tuple[str, str]]:
+        """(tenant, id) of every queued or running study (of ``tenant`` when given)."""
+        sql = "SELECT tenant_id, id FROM studies WHERE status IN ('queued', 'running')"
+        params: tuple = ()
+        if tenant is not None:
+            sql, params = sql + " AND tenant_id = ?", (tenant,)
+        return [(r["tenant_id"], r["id"]) for r in self._all(sql + " ORDER BY created_at", params)]
+
+    def study_status(self, study_id: str) -> str | None:
+        row = self._one("SELECT status FROM studies WHERE id = ?", (study_id,))
+        return None if row is None else row["status"]
+
+    def set_study_status(self, study_id: str, status: str, error: dict | None = None) -> bool:
+        """Move an unfinished study to ``status``; False when it had already finished
+        (a finished study never changes again)."""
+        if status not in JOB_STATES:
+            raise ValueError(f"not a study status: {status!r}")
+        with self.write() as conn:
+            return bool(
+                conn.execute(
+                    "UPDATE studies SET status = ?, error = ?, updated_at = ? WHERE id = ?"
+                    " AND status IN ('queued', 'running')",
+                    (status, None if error is None else _dumps(error), now(), study_id),
+                ).rowcount
+            )
+
+    def put_study_point(self, study_id: str, index: int, row: dict) -> None:
+        """Store one point's row, committed before returning; a point stored before
+        keeps its first row, and ``computations`` counts the runs that brought one."""
+        with self.write() as conn:
+            conn.execute(
+                "INSERT INTO study_points (study_id, idx, row, computations, created_at)"
+                " VALUES (?, ?, ?, 1, ?) ON CONFLICT (study_id, idx)"
+                " DO UPDATE SET computations = computations + 1",
+                (study_id, int(index), _dumps(row), now()),
+            )
+            conn.execute("UPDATE studies SET updated_at = ? WHERE id = ?", (now(), study_id))
+
+    def study_points(
+        self, tenant: str, study_id: str, offset: int = 0, limit: int | None = None
+    ) -> list[dict[str, Any]]:
+        """The rows of a study's points, by index (a page of them: ``offset``, ``limit``)."""
+        rows = self._all(
+            "SELECT p.row FROM study_points p JOIN studies s ON s.id = p.study_id"
+            " WHERE p.study_id = ? AND s.tenant_id = ? ORDER BY p.idx LIMIT ? OFFSET ?",
+            (study_id, tenant, -1 if limit is None else int(limit), int(offset)),
+        )
+        return [json.loads(r["row"]) for r in rows]
+
+    def study_point(self, tenant: str, study_id: str, index: int) -> dict[str, Any] | None:
+        """The row of point ``index``, or None (not stored yet, or not the tenant's)."""
+        row = self._one(
+            "SELECT p.row FROM study_points p JOIN studies s ON s.id = p.study_id"
+            " WHERE p.study_id = ? AND s.tenant_id = ? AND p.idx = ?",
+            (study_id, tenant, int(index)),
+        )
+        return None if row is None else json.loads(row["row"])
+
+    def study_point_computations(self, study_id: str) -> dict[int, int]:
+        """Index -> how many runs computed that point (1 unless recomputed)."""
+        rows = self._all(
+            "SELECT idx, computations FROM study_points WHERE study_id = ?", (study_id,)
+        )
+        return {int(r["idx"]): int(r["computations"]) for r in rows}
+
+
+def _study(row: sqlite3.Row) -> dict[str, Any]:
+    return {
+        "id": row["id"],
+        "name": row["name"],
+        "status": row["status"],
+        "points_done": int(row["points_done"]),
+        "points_total": int(row["points_total"]),
+        "error": None if row["error"] is None else json.loads(row["error"]),
+        "created_at": row["created_at"],
+        "updated_at": row["updated_at"],
+    }
 
 
 def _public(row: sqlite3.Row) -> dict[str, Any]:

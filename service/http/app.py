@@ -11,7 +11,9 @@ started in the background) and stops it at shutdown; an app used without its lif
 
 At start-up the database is opened (created and migrated if needed) and jobs that
 a previous process left queued or running are marked failed ("server restarted"):
-no worker runs them any more. One server process owns one data directory.
+no worker runs them any more. Design studies it left unfinished are resumed instead
+(``studies``, `cablespan.service.studies.runs.StudyRuns`): their stored points are
+kept. One server process owns one data directory.
 """
 
 from __future__ import annotations
@@ -38,6 +40,7 @@ from cablespan.service.http.routes import (
     metrics,
     robots,
     spans,
+    studies,
     verifications,
     verify,
 )
@@ -49,6 +52,7 @@ from cablespan.service.problems import problem
 from cablespan.service.requests import request_models
 from cablespan.service.settings import Settings, get_settings
 from cablespan.service.store import Store
+from cablespan.service.studies.runs import StudyRuns
 from fastapi import FastAPI, Request
 from fastapi.concurrency import run_in_threadpool
 from starlette.responses import Response
@@ -66,6 +70,7 @@ TAGS = [
     {"name": "devices", "description": "Stored devices (kinematics and meshes) of the tenant."},
     {"name": "verifications", "description": "Stored verifications, computed as jobs."},
     {"name": "jobs", "description": "Job status, progress and cancel."},
+    {"name": "studies", "description": "Design studies: many certified verifications, on Dask."},
 ]
 # One router per resource; add new resources here.
 ROUTERS = (
@@ -77,6 +82,7 @@ ROUTERS = (
     devices.router,
     verifications.router,
     jobs.router,
+    studies.router,
     docs.router,
 )
 # Status logged for a request whose client hung up before the answer (nginx's 499).
@@ -113,6 +119,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         lambda: app.state.executor,
         settings.job_progress_interval_s,
     )
+    app.state.studies = StudyRuns(app.state.store, settings)  # service.studies.runs
     app.state.metrics = Metrics()
     # Stored devices rebuilt once (service.designs.stored_device), not per verification.
     app.state.devices = PreparedCache(settings.prepared_cache_size)
@@ -156,9 +163,11 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
     await executor.start()  # the workers start in the background; /readyz tells when
     app_metrics.use_executor(executor.stats)
     app.state.executor = executor
+    await run_in_threadpool(app.state.studies.resume)  # studies a killed process left
     try:
         yield
     finally:
+        await run_in_threadpool(app.state.studies.close)
         await app.state.jobs.aclose()
         app.state.executor = None
         await executor.aclose()

@@ -64,10 +64,11 @@ def dask_client(scheduler: str = "", workers: int = 1) -> Iterator[Any]:
         dashboard_address=None,
         silence_logs=logging.ERROR,
     )
+    client = Client(cluster)  # not `with`: the service enters and exits in two threads
     try:
-        with Client(cluster) as client:
-            yield client
+        yield client
     finally:
+        client.close()
         cluster.close()
 
 
@@ -139,6 +140,7 @@ def run_study(
     workers: int | None = None,
     cancel: CancelFlag | None = None,
     rows: Sequence[Row] = (),
+    client: Any = None,
 ) -> None:
     """Verify every point of ``study`` whose index is not in ``done``.
 
@@ -147,6 +149,7 @@ def run_study(
     workers : local worker processes (None: the setting ``workers``; 0: serial, here)
     rows : for an optimisation resumed after a restart, the rows already stored (its
         evaluations are replayed from them instead of run again)
+    client : a `distributed.Client` to run on (the service's), instead of the above
     """
     scheduler = scheduler or settings.dask_scheduler
     workers = settings.workers if workers is None else workers
@@ -157,12 +160,16 @@ def run_study(
             optimise(study, runner, on_row, cancel, {int(r["index"]): r for r in rows})
 
     else:
-        todo = [(i, study.points[i]) for i in range(study.size) if i not in set(done)]
+        skip = set(done)
+        todo = [(i, study.points[i]) for i in range(study.size) if i not in skip]
 
         def evaluate(runner: PointRunner) -> None:
             if todo:
                 runner.run(todo, on_row, cancel)
 
+    if client is not None:
+        evaluate(PointRunner(study, settings, client))
+        return
     if workers == 0 and not scheduler:
         evaluate(PointRunner(study, settings))
         return
