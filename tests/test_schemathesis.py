@@ -72,6 +72,7 @@ SETTINGS = Settings(
     workers=1,
     inline_wait_s=10.0,  # a verification of the small documents answers 201, not 202
     log_level="warning",
+    max_concurrent_studies=1000,  # every positive POST /v1/studies starts one
 )
 APP = create_app(SETTINGS)
 # The document /openapi.json serves, loaded without a request: a request would start the
@@ -119,7 +120,15 @@ def _create_resources(client: Any) -> dict[str, Any]:
         f"{BASE}/v1/verifications", json={**body, "workspace": SMALL_WORKSPACE}
     )
     assert verification.status_code == 201, verification.text
+    study = client.post(f"{BASE}/v1/studies", json=STUDY)
+    assert study.status_code == 202, study.text
+    deadline = time.monotonic() + 120
+    while client.get(f"{BASE}/v1/studies/{study.json()['id']}").json()["points_done"] < 2:
+        assert time.monotonic() < deadline, "the study never finished"
+        time.sleep(0.1)
     return {
+        "study_id": study.json()["id"],
+        "index": 0,
         "robot_id": robot.json()["id"],
         "device_id": dev.json()["id"],
         "span_id": spans.json()["id"],
@@ -131,6 +140,12 @@ def _create_resources(client: Any) -> dict[str, Any]:
 
 # The small robot with a workspace of its own (a robot without one needs `workspace`).
 ROBOT = {**SMALL_ROBOT, "default_workspace": SMALL_WORKSPACE}
+# A study of two points on the small documents (docs/studies.md §1).
+STUDY = {
+    "base": {"robot": ROBOT, "devices": [device()], "max_triangles": 4},
+    "parameters": [{"path": "safety_margin_m", "values": [0.0, 0.01]}],
+    "sampler": {"kind": "grid"},
+}
 CASPR_CABLES = (CASPR / "CoGiRo_cables.xml").read_bytes()
 CASPR_BODIES = (CASPR / "CoGiRo_bodies.xml").read_bytes()
 
@@ -148,6 +163,8 @@ def known_good(case: Any, stored: dict[str, Any]) -> None:
                     body["bodies"] = (CASPR / "CoGiRo_bodies.xml").read_bytes()
             else:
                 body = dict(ROBOT)
+        elif label == "POST /v1/studies":
+            body = dict(STUDY)
         elif label == "POST /v1/devices":
             body = {"device": json.dumps(device())} if media.startswith("multipart/") else device()
         elif media.startswith("multipart/") and "cables" in body:  # a CASPR robot upload

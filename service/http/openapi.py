@@ -14,6 +14,7 @@ from cablespan.service.formats import (
 from cablespan.service.http.models import ProblemDetails
 from cablespan.service.problems import PROBLEM_MEDIA_TYPE, problem_responses
 from cablespan.service.requests import RequestModels
+from cablespan.service.studies.document import StudyDocument
 from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
 from pydantic import BaseModel
@@ -21,7 +22,7 @@ from pydantic import BaseModel
 # The document formats (`cablespan.service.formats`): the request models reference
 # them, and the stored-design routes' bodies are these documents.
 FORMAT_MODELS: tuple[type[BaseModel], ...] = (RobotDocument, Workspace, DeviceDocument, Mount)
-SHARED_MODELS: tuple[type[BaseModel], ...] = (ProblemDetails,)
+SHARED_MODELS: tuple[type[BaseModel], ...] = (ProblemDetails, StudyDocument)
 
 
 def install_openapi(app: FastAPI, models: RequestModels) -> None:

@@ -82,7 +82,9 @@ async def _study(request: Request, tenant: str, study_id: str) -> dict[str, Any]
         "requestBody": {
             "required": True,
             "description": "A study document (docs/studies.md §1).",
-            "content": {"application/json": {"schema": {"type": "object"}}},
+            "content": {
+                "application/json": {"schema": {"$ref": "#/components/schemas/StudyDocument"}}
+            },
         }
     },
 )
