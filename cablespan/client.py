@@ -270,6 +270,28 @@ def _device(data: dict[str, Any]) -> DeviceInfo:
     )
 
 
+@dataclass(frozen=True)
+class StudyInfo:
+    """A design study on the service (docs/studies.md): status and progress."""
+
+    id: str
+    name: str
+    status: str
+    points_done: int
+    points_total: int
+    error: dict[str, Any] | None
+    created_at: str
+    updated_at: str
+
+    @property
+    def done(self) -> bool:
+        return self.status in TERMINAL
+
+
+def _study(data: dict[str, Any]) -> StudyInfo:
+    return StudyInfo(**{k: data.get(k) for k in StudyInfo.__dataclass_fields__})
+
+
 def _job(data: dict[str, Any]) -> Job:
     p = data.get("progress") or {}
     known = {k: p[k] for k in JobProgress.__dataclass_fields__ if k in p and p[k] is not None}
@@ -551,6 +573,43 @@ class Client:
         if job.status == "cancelled":
             raise Cancelled(f"job {job_id} was cancelled")
         return job
+
+    # -- design studies (docs/studies.md)
+    def create_study(self, document: Mapping[str, Any]) -> StudyInfo:
+        """``POST /v1/studies``: the study, queued (follow it with `wait_study`)."""
+        return _study(self._json("POST", "/v1/studies", json=dict(document)))
+
+    def studies(self) -> list[StudyInfo]:
+        return [_study(s) for s in self._json("GET", "/v1/studies")["items"]]
+
+    def study(self, study_id: str) -> StudyInfo:
+        return _study(self._json("GET", f"/v1/studies/{study_id}"))
+
+    def cancel_study(self, study_id: str) -> StudyInfo:
+        return _study(self._json("DELETE", f"/v1/studies/{study_id}"))
+
+    def wait_study(self, study_id: str) -> StudyInfo:
+        """Poll a study until it has finished (succeeded, failed or cancelled)."""
+        delay = POLL_START_S
+        while not (info := self.study(study_id)).done:
+            self._sleep(delay)
+            delay = min(2 * delay, POLL_MAX_S)
+        return info
+
+    def study_rows(self, study_id: str, page: int = 1000) -> list[dict[str, Any]]:
+        """Every stored row of a study, by index (read page by page)."""
+        rows: list[dict[str, Any]] = []
+        while True:
+            params = {"offset": len(rows), "limit": page}
+            items = self._json("GET", f"/v1/studies/{study_id}/results", params=params)["items"]
+            rows += items
+            if len(items) < page:
+                return rows
+
+    def study_table(self, study_id: str, format: str = "parquet") -> bytes:
+        """The study's table as ``csv`` or ``parquet`` bytes."""
+        path = f"/v1/studies/{study_id}/results"
+        return self.request("GET", path, params={"format": format}).content
 
 
 class _ProgressBar:

@@ -23,6 +23,8 @@ from support.documents import Client
 from support.live_server import LiveServer
 from support.studies import MOUNT_Z, study
 
+from cablespan.client import Client as ApiClient
+
 pytestmark = [pytest.mark.slow, pytest.mark.service]
 
 
@@ -135,7 +137,7 @@ def _descendants() -> set[int]:
 
 def test_a_study_survives_a_sigkill_of_the_service_without_recomputing_a_point(tmp_path):
     doc = study(160, seed=11)
-    _st, serial = _serial(doc)
+    st, serial = _serial(doc)
     env = {
         "CABLESPAN_AUTH": "off",
         "CABLESPAN_DATA_DIR": str(tmp_path),
@@ -161,13 +163,13 @@ def test_a_study_survives_a_sigkill_of_the_service_without_recomputing_a_point(t
         store.close()
     finally:
         server.__exit__(None, None, None)
-    with LiveServer(env=env) as url:
-        client = Client(url, None)
-        done = _wait(
-            lambda: client.get(f"/v1/studies/{sid}").json(), lambda s: s["status"] == "succeeded"
-        )
-        assert done["points_done"] == 160
-        rows = client.get(f"/v1/studies/{sid}/results", params={"limit": 1000}).json()["items"]
+    with LiveServer(env=env) as url, ApiClient(url, timeout=60) as api:  # the typed client
+        done = api.wait_study(sid)
+        assert (done.status, done.points_done, done.points_total) == ("succeeded", 160, 160)
+        rows = api.study_rows(sid, page=64)  # three pages: 64, 64, 32
+        table = pq.read_table(io.BytesIO(api.study_table(sid, "parquet")))
+        assert [s.id for s in api.studies()] == [sid]
+    assert table.equals(tables.table(serial, st.parameters))
     store = Store(tmp_path)
     computations = store.study_point_computations(sid)
     store.close()
