@@ -276,3 +276,42 @@ def test_a_point_row_depends_on_its_values_only(sobol8):
     st, rows = sobol8
     again = run_point(st.base, st.parameters, st.points[5], 5, SETTINGS)
     assert again == rows[5]
+
+
+def test_a_point_that_moves_joints_only_reuses_the_links_and_verifies_as_the_request_would():
+    """The worker's shortcut (links built once, joints parsed from the point's own
+    document) gives the verification of the point's body as POST /v1/verify reads it."""
+    from cablespan.geometry.design.study_space import apply_point
+    from cablespan.service.studies.points import inline_only
+    from cablespan.service.usecases import verification_report
+    from cablespan.service.verify_input import MeshSources, request_input
+
+    doc = {
+        "parameters": [
+            {"path": "devices[0].joints[2].origin.xyz[1]", "values": [-875.0, -600.0]},
+            {"path": "devices[0].joints[1].range_deg[1]", "values": [120.0]},
+        ],
+        "sampler": {"kind": "grid"},
+    }
+    st = load_study(doc, SETTINGS)
+    for k, values in enumerate(st.points):
+        body = apply_point(st.base, st.parameters, values)
+        fast, direct = (
+            point_input(body, SETTINGS),
+            request_input(body, SETTINGS, MeshSources(inline_only)),
+        )
+        a, b = fast.devices[0], direct.devices[0]
+        assert [lk.name for lk in a.device.links] == [lk.name for lk in b.device.links]
+        for la, lb in zip(a.device.links, b.device.links, strict=True):
+            assert np.array_equal(la.vertices, lb.vertices)
+        for ja, jb in zip(a.device.joints, b.device.joints, strict=True):
+            assert np.array_equal(ja.origin, jb.origin) and (ja.lower, ja.upper) == (
+                jb.lower,
+                jb.upper,
+            )
+        q = np.array([[0.3, 1.1, 2.0]])
+        assert np.array_equal(a.sweep.link_transforms(q), b.sweep.link_transforms(q))
+        row = run_point(st.base, st.parameters, values, k, SETTINGS)
+        report = verification_report(direct)
+        assert row["n_clear"] == report["summary"]["verdicts"]["clear"]
+        assert row["min_clearance_lower_m"] == report["summary"]["clearance"]["lower_m"]

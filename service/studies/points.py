@@ -16,20 +16,24 @@ the error's field and message; the study goes on.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 from cablespan.geometry.design.study_space import Parameter, apply_point
 from cablespan.geometry.errors import BudgetExceeded, InputError
 from cablespan.geometry.exact.results import VERDICTS as EXACT_VERDICTS
+from cablespan.geometry.model.sweep import sweep_from_dict
 from cablespan.geometry.span_mode.results import VERDICTS as SPAN_VERDICTS
 from cablespan.service.designs import span_set_id
-from cablespan.service.documents import device_limits, parse_device
+from cablespan.service.documents import DeviceSweep, device_limits, parse_device
 from cablespan.service.executor import PreparedCache
 from cablespan.service.requests import check_body, request_models
 from cablespan.service.store import content_id
 from cablespan.service.usecases import spans, verification_report
 from cablespan.service.verify_input import MeshSources, verify_input
+
+from cablespan.documents_io import check_magnitudes
 
 if TYPE_CHECKING:
     from cablespan.service.settings import Settings
@@ -59,6 +63,7 @@ ROW_COLUMNS: tuple[str, ...] = (
 # (the settings).
 span_cache = PreparedCache(8)
 device_cache = PreparedCache(32)
+links_cache = PreparedCache(8)
 model_cache = PreparedCache(4)
 
 
@@ -115,27 +120,51 @@ def point_input(body: dict[str, Any], settings: Settings) -> Any:
     model = model_cache.get(settings, lambda: request_models(settings).verify)
     values = check_body(model, body)
     limits = device_limits(settings, values.get("max_triangles", settings.max_triangles))
-    devices = []
-    for k, data in enumerate(values["devices"]):
-        field = f"devices[{k}]"
-        key = content_id("dev", {"field": field, "limits": repr(limits), "document": data})
-        devices.append(
-            device_cache.get(
-                key,
-                lambda data=data, field=field: parse_device(
-                    data,
-                    inline_only,
-                    limits,
-                    field,
-                    settings.max_joints,
-                    settings.max_keyframes,
-                    settings.max_magnitude,
-                ),
-            )
+    devices = tuple(
+        device_cache.get(
+            content_id("dev", {"field": f"devices[{k}]", "limits": repr(limits), "doc": data}),
+            lambda data=data, k=k: _device(data, f"devices[{k}]", limits, settings),
         )
-    return verify_input(
-        values, None, settings, devices=tuple(devices), sources=MeshSources(inline_only)
+        for k, data in enumerate(values["devices"])
     )
+    return verify_input(values, None, settings, devices=devices, sources=MeshSources(inline_only))
+
+
+def _device(data: Any, field: str, limits: Any, settings: Settings) -> DeviceSweep:
+    """One device of a point. Its links (meshes, hulls) are built once per worker for
+    the content of its ``units`` and ``links``: a point that changes only joints (a
+    mount, a range) or the sweep reuses them. The joints and the sweep are parsed
+    from the point's own document, on a copy whose meshes are unit boxes (the same
+    link names and tree, so the same checks), then joined to the cached links."""
+
+    def parse(doc: Any) -> DeviceSweep:
+        return parse_device(
+            doc,
+            inline_only,
+            limits,
+            field,
+            settings.max_joints,
+            settings.max_keyframes,
+            settings.max_magnitude,
+        )
+
+    if not isinstance(data, dict) or not isinstance(data.get("links"), list):
+        return parse(data)
+    links = {"field": field, "limits": repr(limits), "units": data.get("units")}
+    key = content_id("lnk", {**links, "links": data["links"]})
+    first = links_cache.get(key, lambda: parse(data))
+    skeleton = {
+        **data,
+        "links": [
+            {"name": ld.get("name"), "mesh": {"box": [1.0, 1.0, 1.0]}}
+            if isinstance(ld, dict) and ("mesh" in ld or "meshes" in ld)
+            else ld
+            for ld in data["links"]
+        ],
+    }
+    check_magnitudes(data, field, settings.max_magnitude)
+    device = dataclasses.replace(parse(skeleton).device, links=first.device.links)
+    return DeviceSweep(device, sweep_from_dict(device, data.get("sweep"), f"{field}.sweep"))
 
 
 def point_columns(parameters: Sequence[Parameter]) -> tuple[str, ...]:
