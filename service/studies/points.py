@@ -16,13 +16,13 @@ the error's field and message; the study goes on.
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 from cablespan.geometry.design.study_space import Parameter, apply_point
 from cablespan.geometry.errors import BudgetExceeded, InputError
 from cablespan.geometry.exact.results import VERDICTS as EXACT_VERDICTS
+from cablespan.geometry.model.device import Device
 from cablespan.geometry.model.sweep import sweep_from_dict
 from cablespan.geometry.span_mode.results import VERDICTS as SPAN_VERDICTS
 from cablespan.service.designs import span_set_id
@@ -134,8 +134,9 @@ def _device(data: Any, field: str, limits: Any, settings: Settings) -> DeviceSwe
     """One device of a point. Its links (meshes, hulls) are built once per worker for
     the content of its ``units`` and ``links``: a point that changes only joints (a
     mount, a range) or the sweep reuses them. The joints and the sweep are parsed
-    from the point's own document, on a copy whose meshes are unit boxes (the same
-    link names and tree, so the same checks), then joined to the cached links."""
+    from the point's own document, on a copy without its meshes (the first link a unit
+    box, the others frames: the same names and tree, so the same checks), then joined
+    to the cached links (`Device` checks the tree again)."""
 
     def parse(doc: Any) -> DeviceSweep:
         return parse_device(
@@ -151,19 +152,25 @@ def _device(data: Any, field: str, limits: Any, settings: Settings) -> DeviceSwe
     if not isinstance(data, dict) or not isinstance(data.get("links"), list):
         return parse(data)
     links = {"field": field, "limits": repr(limits), "units": data.get("units")}
+    links["name"] = data.get("name")
     key = content_id("lnk", {**links, "links": data["links"]})
     first = links_cache.get(key, lambda: parse(data))
+    # the first link keeps a unit box (a device needs one), the others become frames
+    meshed = [isinstance(ld, dict) and ("mesh" in ld or "meshes" in ld) for ld in data["links"]]
+    first_meshed = meshed.index(True) if True in meshed else -1
     skeleton = {
         **data,
         "links": [
             {"name": ld.get("name"), "mesh": {"box": [1.0, 1.0, 1.0]}}
-            if isinstance(ld, dict) and ("mesh" in ld or "meshes" in ld)
-            else ld
-            for ld in data["links"]
+            if k == first_meshed
+            else ({"name": ld.get("name")} if meshed[k] else ld)
+            for k, ld in enumerate(data["links"])
         ],
     }
     check_magnitudes(data, field, settings.max_magnitude)
-    device = dataclasses.replace(parse(skeleton).device, links=first.device.links)
+    joints = parse(skeleton).device.joints
+    base = first.device
+    device = Device(base.name, base.links, joints, base.units, base.frames, base.notes)
     return DeviceSweep(device, sweep_from_dict(device, data.get("sweep"), f"{field}.sweep"))
 
 
