@@ -19,6 +19,7 @@ SECTIONS = [
     "## The command line",
     "## From Python",
     "## Over HTTP",
+    "## Design studies",
     "## Configuration and limits",
     "## Documentation",
 ]
