@@ -106,6 +106,7 @@ def optimise(
         updating="deferred",
         workers=evaluate_batch,
         tol=0.0,
+        atol=-1.0,  # never "converged": the budget, not the spread, ends the search
     )
     return {"x": result.x.tolist(), "fun": float(result.fun), "evaluations": count[0]}
 
