@@ -268,7 +268,7 @@ def test_cablespan_study_refuses_a_bad_document_with_exit_code_2(tmp_path, capsy
 def test_two_local_workers_give_the_serial_rows_bit_for_bit(sobol8):
     st, rows = sobol8
     got: list[dict] = []
-    run_study(st, SETTINGS, got.append, workers=2)
+    run_study(st, SETTINGS, got.append, workers=2, chunk=3)  # tasks of 3, 3 and 2 points
     assert sorted(got, key=lambda r: r["index"]) == rows
 
 

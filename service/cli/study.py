@@ -43,6 +43,13 @@ def add_study_command(subparsers: argparse._SubParsersAction) -> None:
         help="local worker processes (default: CABLESPAN_WORKERS, the number of cores; "
         "0: run here, serially)",
     )
+    parser.add_argument(
+        "--chunk",
+        metavar="N",
+        type=int,
+        default=1,
+        help="points per Dask task (default 1; more on a large cluster)",
+    )
     parser.add_argument("--csv", metavar="FILE", type=Path, help="write the table as CSV")
     parser.add_argument("--parquet", metavar="FILE", type=Path, help="write it as Parquet")
     parser.add_argument("--report", metavar="FILE", type=Path, help="write the HTML report")
@@ -63,6 +70,8 @@ def run_study_command(args: argparse.Namespace) -> int:
     settings = get_settings()
     if args.workers is not None and args.workers < 0:
         raise InputError("--workers", f"= {args.workers}; expected an integer >= 0")
+    if args.chunk < 1:
+        raise InputError("--chunk", f"= {args.chunk}; expected an integer >= 1")
     if not args.file.is_file():
         raise InputError("FILE", f"= {args.file}: no such file")
     study = read_study_file(args.file, settings)
@@ -73,7 +82,14 @@ def run_study_command(args: argparse.Namespace) -> int:
             rows.append(row)
             advance()
 
-        run_study(study, settings, on_row, scheduler=args.scheduler, workers=args.workers)
+        run_study(
+            study,
+            settings,
+            on_row,
+            scheduler=args.scheduler,
+            workers=args.workers,
+            chunk=args.chunk,
+        )
     tbl = tables.table(rows, study.parameters)
     if args.csv:
         args.csv.write_bytes(tables.to_csv(tbl))

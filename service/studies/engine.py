@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from cablespan.geometry.errors import Cancelled
-from cablespan.service.studies.points import run_point
+from cablespan.service.studies.points import run_point, run_points
 
 if TYPE_CHECKING:
     from cablespan.service.settings import Settings
@@ -75,10 +75,13 @@ def dask_client(scheduler: str = "", workers: int = 1) -> Iterator[Any]:
 class PointRunner:
     """Evaluates batches of points, here (``client`` None) or on a Dask client."""
 
-    def __init__(self, study: Study, settings: Settings, client: Any = None) -> None:
+    def __init__(
+        self, study: Study, settings: Settings, client: Any = None, chunk: int = 1
+    ) -> None:
         self.study = study
         self.settings = settings
         self.client = client
+        self.chunk = max(1, int(chunk))  # points per task (docs/performance.md)
         self._shared: list[Any] | None = None
         self._token = secrets.token_hex(6)
 
@@ -107,25 +110,27 @@ class PointRunner:
         from distributed import as_completed
 
         base, parameters, settings = self._scattered()
+        items = [(int(index), [float(v) for v in values]) for index, values in batch]
+        chunks = [items[k : k + self.chunk] for k in range(0, len(items), self.chunk)]
         futures = [
             self.client.submit(
-                run_point,
+                run_points,
                 base,
                 parameters,
-                [float(v) for v in values],
-                int(index),
+                chunk,
                 settings,
-                key=f"cablespan-point-{self._token}-{index}",
+                key=f"cablespan-points-{self._token}-{chunk[0][0]}",
                 pure=False,
             )
-            for index, values in batch
+            for chunk in chunks
         ]
         pending = as_completed(futures)
         try:
             for future in pending:
                 if cancel is not None and cancel():
                     raise Cancelled("study cancelled")
-                on_row(future.result())
+                for row in future.result():
+                    on_row(row)
                 future.release()
         finally:
             self.client.cancel([f for f in futures if not f.done()])
@@ -141,6 +146,7 @@ def run_study(
     cancel: CancelFlag | None = None,
     rows: Sequence[Row] = (),
     client: Any = None,
+    chunk: int = 1,
 ) -> None:
     """Verify every point of ``study`` whose index is not in ``done``.
 
@@ -150,6 +156,8 @@ def run_study(
     rows : for an optimisation resumed after a restart, the rows already stored (its
         evaluations are replayed from them instead of run again)
     client : a `distributed.Client` to run on (the service's), instead of the above
+    chunk : points per Dask task (1: one task per point; more for a large cluster,
+        whose scheduler would otherwise saturate, docs/performance.md)
     """
     scheduler = scheduler or settings.dask_scheduler
     workers = settings.workers if workers is None else workers
@@ -168,10 +176,10 @@ def run_study(
                 runner.run(todo, on_row, cancel)
 
     if client is not None:
-        evaluate(PointRunner(study, settings, client))
+        evaluate(PointRunner(study, settings, client, chunk))
         return
     if workers == 0 and not scheduler:
         evaluate(PointRunner(study, settings))
         return
     with dask_client(scheduler, workers) as client:
-        evaluate(PointRunner(study, settings, client))
+        evaluate(PointRunner(study, settings, client, chunk))

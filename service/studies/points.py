@@ -114,6 +114,17 @@ def run_point(
     return row
 
 
+def run_points(
+    base: dict[str, Any],
+    parameters: Sequence[Parameter],
+    items: Sequence[tuple[int, Sequence[float]]],
+    settings: Settings,
+) -> list[dict[str, Any]]:
+    """The rows of several points, ``(index, values)`` each: one task carrying
+    several points, so that a large cluster's scheduler hands out fewer tasks."""
+    return [run_point(base, parameters, values, index, settings) for index, values in items]
+
+
 def point_input(body: dict[str, Any], settings: Settings) -> Any:
     """The `VerifyInput` of one point's body, as `cablespan.service.verify_input.request_input`
     builds it, each device parsed once per worker for its document's content."""
