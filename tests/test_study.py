@@ -315,3 +315,22 @@ def test_a_point_that_moves_joints_only_reuses_the_links_and_verifies_as_the_req
         report = verification_report(direct)
         assert row["n_clear"] == report["summary"]["verdicts"]["clear"]
         assert row["min_clearance_lower_m"] == report["summary"]["clearance"]["lower_m"]
+
+
+def test_a_study_file_may_name_its_device_file(tmp_path, sobol8):
+    """``{"device_file": ...}`` is read relative to the study file, as the inline device."""
+    from cablespan.service.studies.document import read_study_file
+    from support.studies import PROBE
+
+    st, _rows = sobol8
+    doc = study(8)
+    doc["base"]["devices"] = [{"device_file": "probe.json"}]
+    (tmp_path / "probe.json").write_text(json.dumps(PROBE))
+    (tmp_path / "study.json").write_text(json.dumps(doc))
+    from_file = read_study_file(tmp_path / "study.json", SETTINGS)
+    assert from_file.base == st.base
+    doc["base"]["devices"] = [{"device_file": "missing.json"}]
+    (tmp_path / "study.json").write_text(json.dumps(doc))
+    with pytest.raises(InputError) as exc:
+        read_study_file(tmp_path / "study.json", SETTINGS)
+    assert exc.value.field == "base.devices[0].device_file"
