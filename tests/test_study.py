@@ -334,3 +334,15 @@ def test_a_study_file_may_name_its_device_file(tmp_path, sobol8):
     with pytest.raises(InputError) as exc:
         read_study_file(tmp_path / "study.json", SETTINGS)
     assert exc.value.field == "base.devices[0].device_file"
+
+
+def test_a_resumed_optimisation_replays_its_stored_evaluations():
+    doc = study(4, optimise={"max_verifications": 32, "seed": 2, "popsize": 4})
+    doc.pop("sampler")
+    st, rows = _serial(doc)
+    assert len(rows) == 32
+    # a restart after 20 stored evaluations: only the other 12 run again
+    again: list[dict] = []
+    run_study(st, SETTINGS, again.append, workers=0, rows=rows[:20])
+    assert [r["index"] for r in again] == list(range(20, 32))
+    assert again == rows[20:]
