@@ -694,6 +694,25 @@ LIMITS: tuple[Limit, ...] = (
         minimum=1,
     ),
     _option(
+        "exit_length_m",
+        0.05,
+        "m",
+        "Interference: length of cable next to an anchor that is not checked (cables "
+        "sharing an anchor; every cable at its base anchor against the environment).",
+        minimum=0,
+        option="--exit-length",
+    ),
+    _option(
+        "interference_max_nodes",
+        200_000,
+        "nodes",
+        "Interference checks: pose boxes per pair before 'undecided'.",
+        integer=True,
+        minimum=1,
+        at_most="max_nodes",
+        option="--interference-max-nodes",
+    ),
+    _option(
         "swept_simplify_m",
         1e-3,
         "m",

@@ -1,0 +1,197 @@
+"""Cable against cable (docs/interference.md §2–5): the segment distance against a
+bounded optimiser, scenes whose answer is obvious, and CoGiRo and random robots
+against dense sampling with local search; every witness re-checks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from cablespan.geometry.errors import InputError
+from cablespan.geometry.interference.cable_cable import cable_pairs, check_cable_cable
+from cablespan.geometry.interference.segments import segment_segment
+from cablespan.geometry.model.euler import EulerConvention
+from cablespan.geometry.model.robot import Robot
+from cablespan.geometry.model.workspace import Workspace
+from scipy import optimize
+from support.scenes import SEQUENCES, cogiro, random_robot
+
+
+def test_segment_distance_matches_a_bounded_optimiser():
+    rng = np.random.default_rng(3)
+    p0, p1, q0, q1 = (rng.uniform(-1, 1, (200, 3)) for _ in range(4))
+    # Parallel, collinear and point-like segments as well.
+    q0[:20], q1[:20] = p0[:20] + 0.3, p1[:20] + 0.3
+    q1[20:30] = q0[20:30]
+    p1[30:40] = p0[30:40]
+    dist, x, y = segment_segment(p0, p1, q0, q1)
+    for k in range(200):
+
+        def f(tv, k=k):
+            a = p0[k] + tv[0] * (p1[k] - p0[k])
+            b = q0[k] + tv[1] * (q1[k] - q0[k])
+            return float(np.sum((a - b) ** 2))
+
+        best = min(
+            optimize.minimize(f, start, bounds=[(0, 1), (0, 1)], method="L-BFGS-B").fun
+            for start in ([0.5, 0.5], [0, 0], [1, 1], [0, 1], [1, 0])
+        )
+        assert dist[k] <= np.sqrt(best) + 1e-9
+        assert dist[k] >= np.sqrt(best) - 1e-7
+    # The returned points lie on the segments and are the returned distance apart.
+    np.testing.assert_allclose(np.linalg.norm(x - y, axis=1), dist, atol=1e-12)
+
+
+def test_parallel_cables_one_metre_apart():
+    robot = Robot(
+        name="two",
+        euler=EulerConvention("XYZ"),
+        names=("a", "b"),
+        base_anchors=np.array([[0.0, 0.0, 5.0], [1.0, 0.0, 5.0]]),
+        platform_anchors=np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]),
+        radii=np.array([0.01, 0.02]),
+    )
+    # A vertical translation keeps the cables parallel, 1 m apart: clearance 0.97 m.
+    ws = Workspace(np.array([0, 0, 1.0]), np.array([0, 0, 3.0]), np.zeros(3), np.zeros(3))
+    result = check_cable_cable(robot, ws, margin_m=0.5)
+    (pair,) = result.pairs
+    assert pair.verdict == "clear" and pair.shared == ""
+    assert 0.5 < pair.lower_m <= 0.97 + 1e-12
+    assert pair.upper_m == pytest.approx(0.97, abs=1e-12)
+    # With a margin above the clearance it is a collision, witnessed.
+    hit = check_cable_cable(robot, ws, margin_m=1.0).pairs[0]
+    assert hit.verdict == "collision" and hit.witness_kind == "collision"
+    assert hit.upper_m == pytest.approx(0.97, abs=1e-12)
+
+
+def test_shared_base_anchor_is_measured_beyond_the_exit_length():
+    robot = Robot(
+        name="v",
+        euler=EulerConvention("XYZ"),
+        names=("a", "b"),
+        base_anchors=np.array([[0.0, 0.0, 4.0], [0.0, 0.0, 4.0]]),
+        platform_anchors=np.array([[-0.5, 0.0, 0.0], [0.5, 0.0, 0.0]]),
+        radii=np.array([0.002, 0.002]),
+    )
+    ws = Workspace(
+        np.array([-0.2, -0.2, 0.5]), np.array([0.2, 0.2, 1.0]), np.zeros(3), np.radians([0, 0, 5])
+    )
+    _, shared = cable_pairs(robot)
+    assert shared.tolist() == [1]
+    pair = check_cable_cable(robot, ws, exit_length_m=0.2, tolerance_m=1e-3).pairs[0]
+    assert pair.shared == "base anchor" and pair.exit_length_m == 0.2
+    assert pair.verdict == "clear"
+    # Brute force: the two cables beyond 0.2 m from the common anchor.
+    rng = np.random.default_rng(0)
+    poses = rng.uniform(
+        np.r_[ws.position_min, ws.angle_min], np.r_[ws.position_max, ws.angle_max], (4000, 6)
+    )
+    rot = robot.euler.matrices(poses[:, 3:])
+    ends = poses[:, None, :3] + np.einsum("kij,cj->kci", rot, robot.platform_anchors)
+    a = robot.base_anchors[0]
+    u = (ends - a) / np.linalg.norm(ends - a, axis=2, keepdims=True)
+    d, _, _ = segment_segment(a + 0.2 * u[:, 0], ends[:, 0], a + 0.2 * u[:, 1], ends[:, 1])
+    assert (d - 0.004).min() >= pair.lower_m - 1e-12
+    assert pair.upper_m <= (d - 0.004).min() + 1e-3
+    # Measured from the anchor itself it always touches.
+    assert check_cable_cable(robot, ws, exit_length_m=0.0).pairs[0].verdict == "collision"
+
+
+def brute_force(robot: Robot, ws: Workspace, rng, count: int = 3000):
+    """Per pair i < j: the smallest clearance over random poses, then compass search
+    from the best few (an independent sampler and optimiser of the same question)."""
+    pairs, _ = cable_pairs(robot)
+    lo = np.r_[ws.position_min, ws.angle_min]
+    hi = np.r_[ws.position_max, ws.angle_max]
+    poses = rng.uniform(lo, hi, (count, 6))
+    poses = np.concatenate(
+        [poses, np.array(np.meshgrid(*zip(lo, hi, strict=True))).reshape(6, -1).T]
+    )
+
+    def clearance(x):
+        rot = robot.euler.matrices(x[:, 3:])
+        ends = x[:, None, :3] + np.einsum("kij,cj->kci", rot, robot.platform_anchors)
+        out = []
+        for i, j in pairs:
+            a = np.broadcast_to(robot.base_anchors[i], ends[:, i].shape)
+            b = np.broadcast_to(robot.base_anchors[j], ends[:, j].shape)
+            d, _, _ = segment_segment(a, ends[:, i], b, ends[:, j])
+            out.append(d - robot.radii[i] - robot.radii[j])
+        return np.stack(out, axis=1)  # (k, pairs)
+
+    values = clearance(poses)
+    best = values.min(axis=0)
+    for p in range(pairs.shape[0]):
+        x = poses[np.argsort(values[:, p])[:3]].copy()
+        v = values[np.argsort(values[:, p])[:3], p].copy()
+        step = np.tile(0.1 * (hi - lo), (3, 1))
+        for _ in range(30):
+            for move in np.concatenate([np.eye(6), -np.eye(6)]):
+                trial = np.clip(x + move * step, lo, hi)
+                tv = clearance(trial)[:, p]
+                better = tv < v
+                x[better], v[better] = trial[better], tv[better]
+            step *= 0.7
+        best[p] = min(best[p], v.min())
+    return best
+
+
+def recheck(robot: Robot, pair) -> None:
+    """The witness pose gives the reported nearest points and distance to 1e-9 m."""
+    w = pair.witness
+    i, j = robot.names.index(pair.first), robot.names.index(pair.second)
+    rot = robot.euler.matrices(w.angles_rad[None])[0]
+    ends = w.position_m + robot.platform_anchors @ rot.T
+    d, x, y = segment_segment(
+        robot.base_anchors[[i]], ends[[i]], robot.base_anchors[[j]], ends[[j]]
+    )
+    assert abs(d[0] - w.distance_m) <= 1e-9
+    np.testing.assert_allclose(x[0], w.first_base, atol=1e-9)
+    np.testing.assert_allclose(y[0], w.second_base, atol=1e-9)
+    assert abs(w.distance_m - robot.radii[i] - robot.radii[j] - pair.upper_m) <= 1e-9
+
+
+def test_cogiro_pairs_against_brute_force():
+    robot, _ = cogiro()
+    ws = Workspace(
+        np.array([-1.0, -1.0, 1.5]),
+        np.array([1.0, 1.0, 2.5]),
+        np.radians([-10, -10, -10]),
+        np.radians([10, 10, 10]),
+    )
+    result = check_cable_cable(robot, ws)
+    assert len(result.pairs) == 28
+    assert result.counts()["undecided"] == 0
+    best = brute_force(robot, ws, np.random.default_rng(1))
+    for k, pair in enumerate(result.pairs):
+        assert best[k] >= pair.lower_m - 1e-12, (pair.first, pair.second)
+        recheck(robot, pair)
+        if pair.verdict == "collision":
+            assert pair.upper_m <= pair.margin_m
+        else:
+            assert pair.lower_m > pair.margin_m
+
+
+@pytest.mark.parametrize("seq", SEQUENCES[:4])
+def test_random_robots_against_brute_force(seq):
+    rng = np.random.default_rng(len(seq) + ord(seq[0]) + 7 * seq.isupper())
+    robot = random_robot(rng, seq)
+    ws = Workspace(
+        np.array([-0.5, -0.5, 1.0]),
+        np.array([0.5, 0.5, 2.0]),
+        np.radians([-30, -15, -60]),
+        np.radians([30, 15, 60]),
+    )
+    result = check_cable_cable(robot, ws, tolerance_m=1e-3)
+    (pair,) = result.pairs
+    best = brute_force(robot, ws, rng)
+    assert best[0] >= pair.lower_m - 1e-12
+    recheck(robot, pair)
+    assert pair.verdict in ("clear", "collision")
+
+
+def test_bad_options_name_the_field():
+    robot, ws = cogiro()
+    with pytest.raises(InputError, match="margin_m"):
+        check_cable_cable(robot, ws, margin_m=-1.0)
+    with pytest.raises(InputError, match="exit_length_m"):
+        check_cable_cable(robot, ws, exit_length_m=float("nan"))
