@@ -241,12 +241,15 @@ def check_cable_cable(
     spans: SpanSet | None = None,
     tolerances: Tolerances = DEFAULT,
     checkpoint: Callable[[], None] | None = None,
+    close_intervals: bool = False,
 ) -> InterferenceVerification:
     """Every pair of cables over the workspace: the clearance (distance between the
     two cable axes minus both radii) against ``margin_m``, certified.
 
     spans : the robot's spans over this workspace (optional): pairs whose spans are
         disjoint by more than the margin plus both radii are dismissed ("span")
+    close_intervals : search on after the verdict until each [lower, upper] is
+        within ``tolerance_m`` (the minimum clearance), or the budget runs out
     returns : the pairs i < j in robot order
     """
     margin_m = limit("safety_margin_m").check(margin_m, "margin_m")
@@ -333,6 +336,7 @@ def check_cable_cable(
         max_nodes,
         checkpoint,
         polish,
+        close_intervals,
     )
     # Dismissed pairs: one evaluation at the workspace's centre gives the upper bound.
     results: list[InterferencePair | None] = [None] * pairs.shape[0]

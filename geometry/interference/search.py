@@ -76,10 +76,13 @@ def search_pairs(
     max_nodes: int,
     checkpoint: Callable[[], None] | None = None,
     polish: Polish | None = None,
+    close_intervals: bool = False,
 ) -> SearchOutcome:
     """Search the pairs ``pairs`` (indices into the check's own pair list) over the
     workspace; ``levers`` (m,) metres turns an angle half-width into a length,
-    ``margins`` (m,) the margin of each pair, ``max_nodes`` per pair."""
+    ``margins`` (m,) the margin of each pair, ``max_nodes`` per pair;
+    ``close_intervals`` searches on after a verdict, until each interval is within the
+    tolerance (the minimum clearance itself, not only its verdict)."""
     m = int(pairs.shape[0])
     lower = np.full(m, np.inf)
     upper = np.full(m, np.inf)
@@ -116,8 +119,10 @@ def search_pairs(
         angles[take] = frames.angles[rows]
         first[take] = values.first[rows]
         second[take] = values.second[rows]
-        if polish is not None and level in POLISH_LEVELS:
-            live = np.unique(node_pair)
+        open_ = values.lower <= (np.inf if close_intervals else margins[node_pair])
+        if polish is not None and level in POLISH_LEVELS and open_.any():
+            # Only pairs that some node leaves open (a lower bound within the margin).
+            live = np.unique(node_pair[open_])
             pv, ppos, pang = polish(pairs[live], position[live], angles[live])
             better = pv.upper < upper[live]
             take = live[better]
@@ -136,11 +141,9 @@ def search_pairs(
             axis=1,
         )
         splittable = width.max(axis=1) > 0.0
-        want = (
-            (values.lower <= margins[node_pair])
-            & (values.lower < upper[node_pair] - tolerance_m)
-            & (upper[node_pair] > margins[node_pair])
-        )
+        want = values.lower < upper[node_pair] - tolerance_m
+        if not close_intervals:
+            want &= (values.lower <= margins[node_pair]) & (upper[node_pair] > margins[node_pair])
         # The budget: a pair whose next level would pass it stops splitting.
         children = np.bincount(node_pair[want], minlength=m) * 2
         over = nodes + children > max_nodes
