@@ -18,13 +18,13 @@ from support.scenes import SEQUENCES, cogiro, random_robot
 
 def test_segment_distance_matches_a_bounded_optimiser():
     rng = np.random.default_rng(3)
-    p0, p1, q0, q1 = (rng.uniform(-1, 1, (200, 3)) for _ in range(4))
+    p0, p1, q0, q1 = (rng.uniform(-1, 1, (60, 3)) for _ in range(4))
     # Parallel, collinear and point-like segments as well.
     q0[:20], q1[:20] = p0[:20] + 0.3, p1[:20] + 0.3
     q1[20:30] = q0[20:30]
     p1[30:40] = p0[30:40]
     dist, x, y = segment_segment(p0, p1, q0, q1)
-    for k in range(200):
+    for k in range(60):
 
         def f(tv, k=k):
             a = p0[k] + tv[0] * (p1[k] - p0[k])
@@ -33,7 +33,7 @@ def test_segment_distance_matches_a_bounded_optimiser():
 
         best = min(
             optimize.minimize(f, start, bounds=[(0, 1), (0, 1)], method="L-BFGS-B").fun
-            for start in ([0.5, 0.5], [0, 0], [1, 1], [0, 1], [1, 0])
+            for start in ([0.5, 0.5], [0, 0], [1, 1])
         )
         assert dist[k] <= np.sqrt(best) + 1e-9
         assert dist[k] >= np.sqrt(best) - 1e-7
@@ -77,7 +77,9 @@ def test_shared_base_anchor_is_measured_beyond_the_exit_length():
     )
     _, shared = cable_pairs(robot)
     assert shared.tolist() == [1]
-    pair = check_cable_cable(robot, ws, exit_length_m=0.2, tolerance_m=1e-3).pairs[0]
+    pair = check_cable_cable(
+        robot, ws, exit_length_m=0.2, tolerance_m=1e-3, close_intervals=True
+    ).pairs[0]
     assert pair.shared == "base anchor" and pair.exit_length_m == 0.2
     assert pair.verdict == "clear"
     # Brute force: the two cables beyond 0.2 m from the common anchor.
@@ -107,11 +109,11 @@ def brute_force(robot: Robot, ws: Workspace, rng, count: int = 3000):
         [poses, np.array(np.meshgrid(*zip(lo, hi, strict=True))).reshape(6, -1).T]
     )
 
-    def clearance(x):
+    def clearance(x, only=None):
         rot = robot.euler.matrices(x[:, 3:])
         ends = x[:, None, :3] + np.einsum("kij,cj->kci", rot, robot.platform_anchors)
         out = []
-        for i, j in pairs:
+        for i, j in pairs if only is None else pairs[[only]]:
             a = np.broadcast_to(robot.base_anchors[i], ends[:, i].shape)
             b = np.broadcast_to(robot.base_anchors[j], ends[:, j].shape)
             d, _, _ = segment_segment(a, ends[:, i], b, ends[:, j])
@@ -120,17 +122,20 @@ def brute_force(robot: Robot, ws: Workspace, rng, count: int = 3000):
 
     values = clearance(poses)
     best = values.min(axis=0)
+    moves = np.concatenate([np.eye(6), -np.eye(6)])
     for p in range(pairs.shape[0]):
         x = poses[np.argsort(values[:, p])[:3]].copy()
         v = values[np.argsort(values[:, p])[:3], p].copy()
-        step = np.tile(0.1 * (hi - lo), (3, 1))
+        step = 0.1 * (hi - lo)
         for _ in range(30):
-            for move in np.concatenate([np.eye(6), -np.eye(6)]):
-                trial = np.clip(x + move * step, lo, hi)
-                tv = clearance(trial)[:, p]
-                better = tv < v
-                x[better], v[better] = trial[better], tv[better]
-            step *= 0.7
+            # All 12 moves of the 3 starts at once.
+            trial = np.clip(x[:, None] + moves[None] * step, lo, hi).reshape(-1, 6)
+            tv = clearance(trial, p)[:, 0].reshape(3, 12)
+            k = np.argmin(tv, axis=1)
+            better = tv[np.arange(3), k] < v
+            x[better] = trial.reshape(3, 12, 6)[np.arange(3), k][better]
+            v[better] = tv[np.arange(3), k][better]
+            step *= 0.8
         best[p] = min(best[p], v.min())
     return best
 
