@@ -23,6 +23,7 @@ from collections.abc import Callable
 from typing import Annotated, Any, Literal
 
 from cablespan.geometry.errors import InputError
+from cablespan.geometry.limits import default
 from cablespan.geometry.model.document_keys import (
     DOCUMENT_JOINT_TYPES,
     MESH_FORMATS,
@@ -561,3 +562,77 @@ class DeviceUpload(Open):
 
 # The multipart bodies, published under components/schemas and referenced by the routes.
 UPLOAD_MODELS = (CasprUpload, SpansUpload, VerifyUpload, DeviceUpload)
+
+
+# ------------------------------------------------------------------ interference
+# The documents and the request of the interference checks (docs/interference.md):
+# static obstacles in the base frame and the body of ``POST /v1/interference``. The
+# geometry parser (`cablespan.geometry.interference.environment.environment_from_dict`)
+# runs next on the document as sent: box min < max, exactly one shape, unique names.
+
+INTERFERENCE_CHECKS = ("cable-cable", "environment")
+
+
+class ObstacleBox(Closed):
+    """An axis-aligned box of the base frame: min[k] < max[k] (checked by the parser)."""
+
+    min: Vector3 = Field(description="Lowest corner, metres, base frame.")
+    max: Vector3 = Field(description="Highest corner, metres, base frame.")
+
+
+class ObstacleCapsule(Closed):
+    """The points within ``radius`` of the segment from ``start`` to ``end``: a post or
+    a beam (a cylinder is inside the capsule of its axis and radius)."""
+
+    start: Vector3 = Field(description="One end of the axis, metres, base frame.")
+    end: Vector3 = Field(description="The other end, metres, base frame.")
+    radius: NonNegative = Field(description="Metres.")
+
+
+class Obstacle(Closed):
+    """One static obstacle: exactly one of ``box`` and ``capsule``."""
+
+    name: Annotated[str, Field(min_length=1)] = Field(description="Unique obstacle name.")
+    box: ObstacleBox = optional("An axis-aligned box.")
+    capsule: ObstacleCapsule = optional("A capsule (post, beam).")
+    note: str = optional("Free text.")
+
+
+class EnvironmentDocument(Closed):
+    """Static obstacles of the base frame: the frame's posts and beams, the floor,
+    walls, fixtures."""
+
+    units: Literal["m"] = Field("m", description="Coordinates are in metres.")
+    note: str = optional("Free text.")
+    obstacles: Annotated[list[Obstacle], Field(min_length=1)] = Field(
+        description="At least one obstacle."
+    )
+
+
+class InterferenceRequest(Closed):
+    """``POST /v1/interference``: cable–cable and cable–environment checks over the
+    workspace, certified (docs/interference.md)."""
+
+    robot: RobotDocument = optional("The robot (default: the embedded CoGiRo).")
+    robot_id: str = optional("A stored robot instead of ``robot``.")
+    workspace: Workspace = optional("The workspace (default: the robot's own).")
+    checks: Annotated[list[Literal[INTERFERENCE_CHECKS]], Field(min_length=1)] = Field(  # type: ignore[valid-type]
+        ["cable-cable"], description="The checks to run, in this order."
+    )
+    environment: EnvironmentDocument = optional("The obstacles (required by 'environment').")
+    margin_m: NonNegative = Field(
+        default("safety_margin_m"), description="Clearance required beyond the radii, metres."
+    )
+    tolerance_m: Annotated[float, Strict(), Field(gt=0, allow_inf_nan=False)] = Field(
+        default("tolerance_m"), description="Target width of an interval, metres."
+    )
+    exit_length_m: NonNegative = Field(
+        default("exit_length_m"),
+        description="Cable length next to an anchor that is not checked, metres.",
+    )
+    max_nodes: Annotated[int, Strict(), Field(ge=1)] = Field(
+        default("interference_max_nodes"), description="Pose boxes per pair before 'undecided'."
+    )
+    close_intervals: bool = Field(
+        False, description="Search on after each verdict: the minimum clearance itself."
+    )

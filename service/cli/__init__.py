@@ -20,6 +20,7 @@ from collections.abc import Callable, Sequence
 
 from cablespan.geometry.errors import CablespanError, InputError
 from cablespan.service import __version__
+from cablespan.service.cli.interference import add_interference_command
 from cablespan.service.cli.keys import add_keys_command
 from cablespan.service.cli.spans import add_spans_command
 from cablespan.service.cli.verify import add_verify_command
@@ -43,6 +44,7 @@ class _Parser(argparse.ArgumentParser):
 SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
     add_spans_command,
     add_verify_command,
+    add_interference_command,
     add_keys_command,
     add_warmup_command,
 )

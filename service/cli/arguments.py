@@ -245,3 +245,61 @@ def _caspr_field(field: str, cables: Path, bodies: Path | None) -> str:
         if field.startswith(root):
             return f"{path}:{field}"
     return field
+
+
+def add_interference_arguments(parser: argparse.ArgumentParser) -> None:
+    """--check, --environment and the options of the interference checks
+    (docs/interference.md), defaults and bounds from the table of limits."""
+    parser.add_argument(
+        "--check",
+        action="append",
+        choices=("cable-cable", "environment"),
+        default=[],
+        help="the check to run (repeatable; default cable-cable): cable-cable, every pair "
+        "of cables; environment, every cable against the obstacles of --environment",
+    )
+    parser.add_argument(
+        "--environment",
+        metavar="FILE",
+        type=Path,
+        help="obstacles JSON file (boxes and capsules, base frame; docs/interference.md); "
+        "implies --check environment",
+    )
+    parser.add_argument(
+        "--margin",
+        metavar="METRES",
+        type=float,
+        default=limit("safety_margin_m").default,
+        help=option_help("safety_margin_m", "clearance required beyond the cable radii"),
+    )
+    parser.add_argument(
+        "--tolerance",
+        metavar="METRES",
+        type=float,
+        default=limit("tolerance_m").default,
+        help=option_help("tolerance_m", "target width of each [lower, upper]"),
+    )
+    parser.add_argument(
+        "--exit-length",
+        metavar="METRES",
+        type=float,
+        default=limit("exit_length_m").default,
+        help=option_help(
+            "exit_length_m",
+            "cable next to a shared anchor (and every base anchor against "
+            "the environment) that is not checked",
+        ),
+    )
+    parser.add_argument(
+        "--interference-max-nodes",
+        metavar="N",
+        type=int,
+        default=limit("interference_max_nodes").default,
+        help=option_help("interference_max_nodes", "pose boxes per pair before 'undecided'"),
+    )
+    parser.add_argument(
+        "--close-intervals",
+        action="store_true",
+        help="search on after each verdict: every interval within --tolerance (the "
+        "minimum clearance itself)",
+    )

@@ -7,6 +7,8 @@ from typing import Any
 from cablespan.service.formats import (
     UPLOAD_MODELS,
     DeviceDocument,
+    EnvironmentDocument,
+    InterferenceRequest,
     Mount,
     RobotDocument,
     Workspace,
@@ -20,7 +22,14 @@ from pydantic import BaseModel
 
 # The document formats (`cablespan.service.formats`): the request models reference
 # them, and the stored-design routes' bodies are these documents.
-FORMAT_MODELS: tuple[type[BaseModel], ...] = (RobotDocument, Workspace, DeviceDocument, Mount)
+FORMAT_MODELS: tuple[type[BaseModel], ...] = (
+    RobotDocument,
+    Workspace,
+    DeviceDocument,
+    Mount,
+    EnvironmentDocument,
+    InterferenceRequest,
+)
 SHARED_MODELS: tuple[type[BaseModel], ...] = (ProblemDetails,)
 
 

@@ -1,0 +1,65 @@
+"""``POST /v1/interference``: cable against cable and cables against the environment,
+certified over the workspace (docs/interference.md).
+
+Thin: validate the JSON body (`cablespan.service.formats.InterferenceRequest`), put a
+stored robot (``robot_id``) in place, then `cablespan.service.interference` in a
+thread; the node budget (``max_nodes``, held to the server's cap) bounds the work.
+"""
+
+from __future__ import annotations
+
+from cablespan.service.designs import with_stored_robot
+from cablespan.service.documents import parse_body
+from cablespan.service.formats import InterferenceRequest
+from cablespan.service.http.auth import computing_tenant
+from cablespan.service.http.models import validate_body
+from cablespan.service.interference import (
+    interference_input,
+    interference_report,
+    with_documents,
+)
+from cablespan.service.problems import problem_responses
+from fastapi import APIRouter, Depends, Request
+from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import JSONResponse
+
+router = APIRouter(tags=["interference"])
+
+
+@router.post(
+    "/v1/interference",
+    summary="Cable–cable and cable–environment interference, certified over the workspace",
+    operation_id="interference",
+    response_model=None,
+    responses={
+        200: {
+            "description": "Per check, every pair: verdict against the margin, certified "
+            "[lower_m, upper_m], witness pose and nearest points, stop reason.",
+            "content": {"application/json": {"schema": {"type": "object"}}},
+        },
+        **problem_responses(404, 413, 422),
+    },
+    openapi_extra={
+        "requestBody": {
+            "required": False,
+            "content": {
+                "application/json": {"schema": {"$ref": "#/components/schemas/InterferenceRequest"}}
+            },
+        }
+    },
+)
+async def post_interference(
+    request: Request, tenant: str = Depends(computing_tenant)
+) -> JSONResponse:
+    """Robot and workspace default to the embedded CoGiRo; ``checks`` to
+    ``["cable-cable"]``; ``environment`` is required by the check ``"environment"``."""
+    settings = request.app.state.settings
+    store = request.app.state.store
+    data = parse_body(await request.body())
+    body = with_documents(validate_body(InterferenceRequest, data), data)
+
+    def compute():
+        resolved = with_stored_robot(store, tenant, body)
+        return interference_report(interference_input(resolved, settings))
+
+    return JSONResponse(await run_in_threadpool(compute))

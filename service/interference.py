@@ -1,0 +1,123 @@
+"""The edge of the interference checks (docs/interference.md): a request body
+(`cablespan.service.formats.InterferenceRequest`, validated) to core values, one call
+of the geometry per check, the results as JSON. Shared by ``POST /v1/interference``,
+``cablespan interference`` and the client."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+from cablespan.geometry.errors import InputError
+from cablespan.geometry.interference.cable_cable import check_cable_cable
+from cablespan.geometry.interference.environment import (
+    Environment,
+    check_environment,
+    environment_from_dict,
+)
+from cablespan.geometry.interference.results import InterferenceVerification
+from cablespan.geometry.model.robot import Robot
+from cablespan.geometry.model.workspace import Workspace
+from cablespan.service.documents import robot_document, workspace_and_notes
+from cablespan.service.formats import EnvironmentDocument, check_document
+from cablespan.service.settings import Settings
+
+
+@dataclass(frozen=True)
+class InterferenceInput:
+    """What a validated request asks for, as core values."""
+
+    robot: Robot
+    workspace: Workspace
+    notes: tuple[str, ...]
+    checks: tuple[str, ...]
+    environment: Environment | None
+    margin_m: float
+    tolerance_m: float
+    exit_length_m: float
+    max_nodes: int
+    close_intervals: bool
+
+
+# The documents of a body: the parsers read them as sent, not as the model dumps them.
+DOCUMENTS = ("robot", "robot_id", "workspace", "environment")
+
+
+def with_documents(checked: dict[str, Any], data: Any) -> dict[str, Any]:
+    """A body validated by `InterferenceRequest` (`check_body`, `validate_body`) with
+    its documents as sent."""
+    out = {k: v for k, v in checked.items() if k not in DOCUMENTS}
+    if isinstance(data, dict):
+        out.update({k: data[k] for k in DOCUMENTS if data.get(k) is not None})
+    return out
+
+
+def interference_input(body: dict[str, Any], settings: Settings) -> InterferenceInput:
+    """The core values of a validated body (`check_body` of `InterferenceRequest`):
+    the documents go through their parsers, naming the field on error; the node budget
+    is held to the server's ``max_nodes``."""
+    robot = robot_document(
+        body.get("robot"), max_cables=settings.max_cables, max_magnitude=settings.max_magnitude
+    )
+    workspace, notes = workspace_and_notes(
+        body.get("workspace"), body.get("robot"), settings.max_magnitude
+    )
+    checks = tuple(dict.fromkeys(body.get("checks") or ("cable-cable",)))
+    environment = None
+    data = body.get("environment")
+    if "environment" in checks and data is None:
+        raise InputError("environment", "is required by the check 'environment'")
+    if data is not None:
+        check_document(EnvironmentDocument, data, "environment")
+        environment = environment_from_dict(data)
+    max_nodes = int(body.get("max_nodes"))
+    if max_nodes > settings.max_nodes:
+        raise InputError("max_nodes", f"= {max_nodes}; at most {settings.max_nodes} allowed")
+    return InterferenceInput(
+        robot=robot,
+        workspace=workspace,
+        notes=notes,
+        checks=checks,
+        environment=environment,
+        margin_m=float(body["margin_m"]),
+        tolerance_m=float(body["tolerance_m"]),
+        exit_length_m=float(body["exit_length_m"]),
+        max_nodes=max_nodes,
+        close_intervals=bool(body.get("close_intervals", False)),
+    )
+
+
+def run_checks(inp: InterferenceInput) -> dict[str, InterferenceVerification]:
+    """Each requested check, in order."""
+    common = {
+        "margin_m": inp.margin_m,
+        "tolerance_m": inp.tolerance_m,
+        "exit_length_m": inp.exit_length_m,
+        "max_nodes": inp.max_nodes,
+        "close_intervals": inp.close_intervals,
+    }
+    out: dict[str, InterferenceVerification] = {}
+    for check in inp.checks:
+        if check == "cable-cable":
+            out[check] = check_cable_cable(inp.robot, inp.workspace, **common)
+        else:
+            out[check] = check_environment(inp.robot, inp.workspace, inp.environment, **common)
+    return out
+
+
+def interference_report(inp: InterferenceInput) -> dict[str, Any]:
+    """The JSON of ``POST /v1/interference``: the overall verdict, every check's pairs
+    (`InterferenceVerification.to_dict`) and the time spent."""
+    started = time.perf_counter()
+    results = run_checks(inp)
+    verdicts = [v.verdict for v in results.values()]
+    verdict = next((v for v in ("collision", "undecided") if v in verdicts), "clear")
+    return {
+        "robot": inp.robot.name,
+        "workspace": inp.workspace.to_dict(),
+        "notes": list(inp.notes),
+        "verdict": verdict,
+        "checks": [v.to_dict() for v in results.values()],
+        "elapsed_s": time.perf_counter() - started,
+    }
