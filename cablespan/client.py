@@ -221,6 +221,60 @@ def _pair_verdict(data: Mapping[str, Any]) -> PairVerdict:
 
 
 @dataclass(frozen=True)
+class InterferencePairVerdict:
+    """One pair of an interference check (``POST /v1/interference``): ``check``
+    "cable-cable" or "environment", the two names (two cables, or a cable and an
+    obstacle), the verdict, the certified [lower_m, upper_m] of the minimum clearance,
+    the margin, what the two share (an anchor, then measured beyond ``exit_length_m``)
+    and the witness (pose and nearest points, base frame)."""
+
+    check: str
+    first: str
+    second: str
+    verdict: str
+    lower_m: float
+    upper_m: float
+    margin_m: float
+    shared: str
+    witness: dict[str, Any]
+    raw: dict[str, Any] = field(default_factory=dict, repr=False)
+
+
+@dataclass(frozen=True)
+class InterferenceReport:
+    """The interference report: the overall verdict and every check's pairs."""
+
+    verdict: str
+    pairs: tuple[InterferencePairVerdict, ...]
+    notes: tuple[str, ...]
+    raw: dict[str, Any] = field(default_factory=dict, repr=False)
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> InterferenceReport:
+        pairs = tuple(
+            InterferencePairVerdict(
+                check=str(p["check"]),
+                first=str(p["first"]),
+                second=str(p["second"]),
+                verdict=str(p["verdict"]),
+                lower_m=float(p["lower_m"]),
+                upper_m=float(p["upper_m"]),
+                margin_m=float(p["margin_m"]),
+                shared=str(p.get("shared", "")),
+                witness=dict(p.get("witness") or {}),
+                raw=dict(p),
+            )
+            for check in data["checks"]
+            for p in check["pairs"]
+        )
+        return cls(str(data["verdict"]), pairs, tuple(data.get("notes", ())), dict(data))
+
+    def having(self, verdict: str) -> tuple[InterferencePairVerdict, ...]:
+        """The pairs with this verdict (``report.having("collision")``)."""
+        return tuple(p for p in self.pairs if p.verdict == verdict)
+
+
+@dataclass(frozen=True)
 class VerificationResult:
     """A stored verification; ``report`` is the verification JSON once it succeeded."""
 
@@ -459,6 +513,13 @@ class Client:
     def verify(self, **body: Any) -> Report:
         """``POST /v1/verify`` (JSON): the verification `Report` (its JSON in ``raw``)."""
         return Report.from_json(self._json("POST", "/v1/verify", json=_present(body)))
+
+    def interference(self, **body: Any) -> InterferenceReport:
+        """``POST /v1/interference``: cable–cable (``cable_cable``) and cable–environment
+        (``environment``, a document of boxes and capsules) over the workspace."""
+        return InterferenceReport.from_json(
+            self._json("POST", "/v1/interference", json=_present(body))
+        )
 
     def verify_html(self, **body: Any) -> str:
         """``POST /v1/verify?format=html``: the HTML report of a one-shot verification."""

@@ -23,7 +23,7 @@ from collections.abc import Callable
 from typing import Annotated, Any, Literal
 
 from cablespan.geometry.errors import InputError
-from cablespan.geometry.limits import default
+from cablespan.geometry.limits import default, limit
 from cablespan.geometry.model.document_keys import (
     DOCUMENT_JOINT_TYPES,
     MESH_FORMATS,
@@ -566,73 +566,103 @@ UPLOAD_MODELS = (CasprUpload, SpansUpload, VerifyUpload, DeviceUpload)
 
 # ------------------------------------------------------------------ interference
 # The documents and the request of the interference checks (docs/interference.md):
-# static obstacles in the base frame and the body of ``POST /v1/interference``. The
-# geometry parser (`cablespan.geometry.interference.environment.environment_from_dict`)
-# runs next on the document as sent: box min < max, exactly one shape, unique names.
+# static obstacles in the base frame and the body of ``POST /v1/interference``. Every
+# value the schema admits is a valid obstacle (a box by its centre and non-negative
+# half-sizes, a capsule by its axis and radius), so what validates is what is
+# published; the geometry parser
+# (`cablespan.geometry.interference.environment.environment_from_dict`) reads the
+# document as sent.
 
-INTERFERENCE_CHECKS = ("cable-cable", "environment")
+_MAGNITUDE = limit("max_magnitude").default
+Coordinate = Annotated[float, Strict(), Field(ge=-_MAGNITUDE, le=_MAGNITUDE, allow_inf_nan=False)]
+Extent = Annotated[float, Strict(), Field(ge=0, le=_MAGNITUDE, allow_inf_nan=False)]
+Point3 = Annotated[list[Coordinate], Field(min_length=3, max_length=3)]
+Extent3 = Annotated[list[Extent], Field(min_length=3, max_length=3)]
 
 
 class ObstacleBox(Closed):
-    """An axis-aligned box of the base frame: min[k] < max[k] (checked by the parser)."""
+    """An axis-aligned box of the base frame (a floor, a wall, a fixture's block)."""
 
-    min: Vector3 = Field(description="Lowest corner, metres, base frame.")
-    max: Vector3 = Field(description="Highest corner, metres, base frame.")
+    name: str = Field("", description="Reported name (default box[k]).")
+    center: Point3 = Field(description="Centre, metres, base frame.")
+    half_size: Extent3 = Field(description="Half-widths along x, y, z, metres (>= 0).")
 
 
 class ObstacleCapsule(Closed):
     """The points within ``radius`` of the segment from ``start`` to ``end``: a post or
-    a beam (a cylinder is inside the capsule of its axis and radius)."""
+    a beam (a cylinder lies inside the capsule of its axis and radius)."""
 
-    start: Vector3 = Field(description="One end of the axis, metres, base frame.")
-    end: Vector3 = Field(description="The other end, metres, base frame.")
-    radius: NonNegative = Field(description="Metres.")
-
-
-class Obstacle(Closed):
-    """One static obstacle: exactly one of ``box`` and ``capsule``."""
-
-    name: Annotated[str, Field(min_length=1)] = Field(description="Unique obstacle name.")
-    box: ObstacleBox = optional("An axis-aligned box.")
-    capsule: ObstacleCapsule = optional("A capsule (post, beam).")
-    note: str = optional("Free text.")
+    name: str = Field("", description="Reported name (default capsule[k]).")
+    start: Point3 = Field(description="One end of the axis, metres, base frame.")
+    end: Point3 = Field(description="The other end, metres, base frame.")
+    radius: Extent = Field(description="Metres (>= 0).")
 
 
 class EnvironmentDocument(Closed):
     """Static obstacles of the base frame: the frame's posts and beams, the floor,
-    walls, fixtures."""
+    walls, fixtures. Empty lists check nothing."""
 
     units: Literal["m"] = Field("m", description="Coordinates are in metres.")
     note: str = optional("Free text.")
-    obstacles: Annotated[list[Obstacle], Field(min_length=1)] = Field(
-        description="At least one obstacle."
-    )
+    boxes: list[ObstacleBox] = Field([], description="Axis-aligned boxes.")
+    capsules: list[ObstacleCapsule] = Field([], description="Capsules (posts, beams).")
 
 
 class InterferenceRequest(Closed):
     """``POST /v1/interference``: cable–cable and cable–environment checks over the
-    workspace, certified (docs/interference.md)."""
+    workspace, certified (docs/interference.md). `interference_request` gives an app's
+    model, ``max_nodes`` and ``tolerance_m`` bounded by its settings."""
 
     robot: RobotDocument = optional("The robot (default: the embedded CoGiRo).")
     robot_id: str = optional("A stored robot instead of ``robot``.")
     workspace: Workspace = optional("The workspace (default: the robot's own).")
-    checks: Annotated[list[Literal[INTERFERENCE_CHECKS]], Field(min_length=1)] = Field(  # type: ignore[valid-type]
-        ["cable-cable"], description="The checks to run, in this order."
+    cable_cable: bool = Field(True, description="Check every pair of cables.")
+    environment: EnvironmentDocument = optional(
+        "Obstacles: every cable is checked against each, beyond its base anchor's exit length."
     )
-    environment: EnvironmentDocument = optional("The obstacles (required by 'environment').")
-    margin_m: NonNegative = Field(
+    margin_m: Extent = Field(
         default("safety_margin_m"), description="Clearance required beyond the radii, metres."
     )
-    tolerance_m: Annotated[float, Strict(), Field(gt=0, allow_inf_nan=False)] = Field(
-        default("tolerance_m"), description="Target width of an interval, metres."
-    )
-    exit_length_m: NonNegative = Field(
+    exit_length_m: Extent = Field(
         default("exit_length_m"),
         description="Cable length next to an anchor that is not checked, metres.",
     )
-    max_nodes: Annotated[int, Strict(), Field(ge=1)] = Field(
-        default("interference_max_nodes"), description="Pose boxes per pair before 'undecided'."
-    )
     close_intervals: bool = Field(
         False, description="Search on after each verdict: the minimum clearance itself."
+    )
+
+
+def interference_request(max_nodes: int, min_tolerance_m: float) -> type[BaseModel]:
+    """`InterferenceRequest` with ``max_nodes <= max_nodes`` (default the smaller of the
+    table's and the cap) and ``tolerance_m >= min_tolerance_m``: a server's caps."""
+    from pydantic import create_model
+
+    nodes = min(default("interference_max_nodes"), max_nodes)
+    return create_model(
+        "InterferenceRequest",
+        __base__=InterferenceRequest,
+        __doc__=InterferenceRequest.__doc__,
+        __module__=__name__,
+        max_nodes=(
+            Annotated[
+                int,
+                Field(**limit("interference_max_nodes").bounds(at_most=max_nodes)),
+                BeforeValidator(
+                    lambda v: limit("interference_max_nodes").check(
+                        v, "max_nodes", at_most=max_nodes
+                    )
+                ),
+            ],
+            Field(nodes, description="Pose boxes per pair before 'undecided'."),
+        ),
+        tolerance_m=(
+            Annotated[
+                float,
+                Field(**limit("tolerance_m").bounds(at_least=min_tolerance_m)),
+                BeforeValidator(
+                    lambda v: limit("tolerance_m").check(v, "tolerance_m", at_least=min_tolerance_m)
+                ),
+            ],
+            Field(default("tolerance_m"), description="Target width of an interval, metres."),
+        ),
     )

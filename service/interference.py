@@ -19,7 +19,7 @@ from cablespan.geometry.interference.environment import (
 from cablespan.geometry.interference.results import InterferenceVerification
 from cablespan.geometry.model.robot import Robot
 from cablespan.geometry.model.workspace import Workspace
-from cablespan.service.documents import robot_document, workspace_and_notes
+from cablespan.service.documents import check_magnitudes, robot_document, workspace_and_notes
 from cablespan.service.formats import EnvironmentDocument, check_document
 from cablespan.service.settings import Settings
 
@@ -63,15 +63,15 @@ def interference_input(body: dict[str, Any], settings: Settings) -> Interference
     workspace, notes = workspace_and_notes(
         body.get("workspace"), body.get("robot"), settings.max_magnitude
     )
-    checks = tuple(dict.fromkeys(body.get("checks") or ("cable-cable",)))
+    checks = ("cable-cable",) if body.get("cable_cable", True) else ()
     environment = None
     data = body.get("environment")
-    if "environment" in checks and data is None:
-        raise InputError("environment", "is required by the check 'environment'")
     if data is not None:
+        check_magnitudes(data, "environment", settings.max_magnitude)
         check_document(EnvironmentDocument, data, "environment")
         environment = environment_from_dict(data)
-    max_nodes = int(body.get("max_nodes"))
+        checks = (*checks, "environment")
+    max_nodes = int(body["max_nodes"])
     if max_nodes > settings.max_nodes:
         raise InputError("max_nodes", f"= {max_nodes}; at most {settings.max_nodes} allowed")
     return InterferenceInput(

@@ -17,20 +17,17 @@ from cablespan.geometry.model.workspace import Workspace
 from support.scenes import cogiro
 
 FRAME = {
-    "obstacles": [
-        {"name": "floor", "box": {"min": [-9, -7, -0.2], "max": [9, 7, 0.0]}},
-        {
-            "name": "post",
-            "capsule": {"start": [-7.8, -5.9, 0], "end": [-7.8, -5.9, 5.8], "radius": 0.1},
-        },
-        {
-            "name": "middle-post",
-            "capsule": {"start": [0, -6.2, 0], "end": [0, -6.2, 5.8], "radius": 0.1},
-        },
-        {"name": "beam", "box": {"min": [-7.9, -6.3, 5.8], "max": [8.0, -5.8, 6.1]}},
-        {"name": "pillar", "box": {"min": [-4.0, -1.0, 0.0], "max": [-3.6, -0.6, 2.5]}},
-    ]
+    "boxes": [
+        {"name": "floor", "center": [0, 0, -0.1], "half_size": [9, 7, 0.1]},
+        {"name": "beam", "center": [0.05, -6.05, 5.95], "half_size": [7.95, 0.25, 0.15]},
+        {"name": "pillar", "center": [-3.8, -0.8, 1.25], "half_size": [0.2, 0.2, 1.25]},
+    ],
+    "capsules": [
+        {"name": "post", "start": [-7.8, -5.9, 0], "end": [-7.8, -5.9, 5.8], "radius": 0.1},
+        {"name": "middle-post", "start": [0, -6.2, 0], "end": [0, -6.2, 5.8], "radius": 0.1},
+    ],
 }
+FLOOR = {"boxes": [FRAME["boxes"][0]]}
 
 
 def one_cable(base=(0.0, 0.0, 5.0), tip=(0.0, 0.0, 0.0), radius=0.01) -> Robot:
@@ -45,7 +42,7 @@ def one_cable(base=(0.0, 0.0, 5.0), tip=(0.0, 0.0, 0.0), radius=0.01) -> Robot:
 
 
 def test_a_vertical_cable_above_the_floor():
-    env = environment_from_dict({"obstacles": [FRAME["obstacles"][0]]})
+    env = environment_from_dict(FLOOR)
     ws = Workspace(np.array([-1, -1, 1.0]), np.array([1, 1, 2.0]), np.zeros(3), np.zeros(3))
     (pair,) = check_environment(one_cable(), ws, env, margin_m=0.985).pairs
     # The lowest platform point is 1 m above the floor: clearance 0.99 m.
@@ -59,15 +56,15 @@ def test_a_vertical_cable_above_the_floor():
 
 
 def test_a_cable_through_a_post_collides_and_the_base_anchor_is_exempt():
-    post = {"name": "p", "capsule": {"start": [0, 0.5, 0], "end": [0, 0.5, 6], "radius": 0.05}}
-    env = environment_from_dict({"obstacles": [post]})
+    post = {"name": "p", "start": [0, 0.5, 0], "end": [0, 0.5, 6], "radius": 0.05}
+    env = environment_from_dict({"capsules": [post]})
     ws = Workspace(np.array([0, -1, 1.0]), np.array([0, 1, 1.0]), np.zeros(3), np.zeros(3))
     (pair,) = check_environment(one_cable(), ws, env).pairs
     assert pair.verdict == "collision" and pair.witness_kind == "collision"
     # The anchor sits on a post of its own: clear beyond an exit length of 0.2 m.
-    mount = {"name": "m", "capsule": {"start": [0.1, 0, 4], "end": [0.1, 0, 6], "radius": 0.08}}
+    mount = {"name": "m", "start": [0.1, 0, 4], "end": [0.1, 0, 6], "radius": 0.08}
     ws = Workspace(np.array([-0.5, -0.5, 1.0]), np.array([0.5, 0.5, 2.0]), np.zeros(3), np.zeros(3))
-    env = environment_from_dict({"obstacles": [mount]})
+    env = environment_from_dict({"capsules": [mount]})
     assert check_environment(one_cable(), ws, env, exit_length_m=0.0).pairs[0].verdict == (
         "collision"
     )
@@ -143,40 +140,34 @@ def test_cogiro_and_its_frame_against_dense_sampling():
 @pytest.mark.parametrize(
     ("doc", "field"),
     [
-        ({"obstacles": []}, "environment.obstacles"),
         (
-            {"obstacles": [{"name": "b", "box": {"min": [0, 0, 1], "max": [1, 1, 0]}}]},
-            "environment.obstacles[0].box.min[2]",
+            {"boxes": [{"center": [0, 0, 1], "half_size": [1, -1, 1]}]},
+            "environment.boxes[0].half_size[1]",
         ),
         (
-            {
-                "obstacles": [
-                    {"name": "c", "capsule": {"start": [0, 0, 0], "end": [0, 0, 1], "radius": -1}}
-                ]
-            },
-            "environment.obstacles[0].capsule.radius",
+            {"capsules": [{"start": [0, 0, 0], "end": [0, 0, 1], "radius": -1}]},
+            "environment.capsules[0].radius",
         ),
         (
-            {
-                "obstacles": [
-                    {"name": "x", "box": {"min": [0, 0, 0], "max": [1, 1, 1]}, "capsule": {}}
-                ]
-            },
-            "environment.obstacles[0]",
+            {"capsules": [{"start": [0, 0, 0], "end": [0, 0], "radius": 1}]},
+            "environment.capsules[0].end",
         ),
+        ({"boxes": [{"center": [0, 0, 0]}]}, "environment.boxes[0].half_size"),
         (
-            {
-                "obstacles": [
-                    {"name": "a", "box": {"min": [0, 0, 0], "max": [1, 1, 1]}},
-                    {"name": "a", "box": {"min": [0, 0, 0], "max": [1, 1, 1]}},
-                ]
-            },
-            "environment.obstacles[1].name",
+            {"boxes": [{"center": [0, 0, 0], "half_size": [1, 1, 1], "rpy": [0, 0, 0]}]},
+            "environment.boxes[0].rpy",
         ),
-        ({"obstacles": [{"name": "a", "sphere": {}}]}, "environment.obstacles[0].sphere"),
+        ({"spheres": []}, "environment.spheres"),
+        ({"units": "mm", "boxes": []}, "environment.units"),
     ],
 )
 def test_bad_environment_documents_name_the_field(doc, field):
     with pytest.raises(InputError) as info:
         environment_from_dict(doc)
     assert info.value.field == field
+
+
+def test_an_empty_environment_checks_nothing():
+    robot, ws = cogiro()
+    result = check_environment(robot, ws, environment_from_dict({}))
+    assert result.pairs == () and result.verdict == "clear"

@@ -396,6 +396,7 @@ def check_cable_cable(
         pairs=tuple(results),
         nodes=int(out.nodes.sum()),
         tolerance_m=tolerance_m,
+        margin_m=margin_m,
     )
 
 

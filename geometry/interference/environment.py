@@ -44,6 +44,7 @@ from cablespan.geometry.tolerances import DEFAULT, EPS, Tolerances
 from cablespan.geometry.validation import finite_number, refuse_unknown, require, vector3
 
 KINDS = ("box", "capsule")
+KEYS_CAPSULE = ("name", "start", "end", "radius")
 # Golden-section steps of the box distance along a cable: the bracket shrinks by
 # 0.618 per step, to 1e-20 of the cable after 100 (only the upper bound's tightness
 # depends on it; every value is attained).
@@ -71,84 +72,72 @@ class Environment:
         return len(self.names)
 
     def to_dict(self) -> dict[str, Any]:
-        out = []
+        boxes, capsules = [], []
         for k, name in enumerate(self.names):
             if self.kinds[k] == "box":
-                out.append(
-                    {"name": name, "box": {"min": self.lo[k].tolist(), "max": self.hi[k].tolist()}}
-                )
+                centre, half = 0.5 * (self.lo[k] + self.hi[k]), 0.5 * (self.hi[k] - self.lo[k])
+                boxes.append({"name": name, "center": centre.tolist(), "half_size": half.tolist()})
             else:
-                out.append(
+                capsules.append(
                     {
                         "name": name,
-                        "capsule": {
-                            "start": self.lo[k].tolist(),
-                            "end": self.hi[k].tolist(),
-                            "radius": float(self.radius[k]),
-                        },
+                        "start": self.lo[k].tolist(),
+                        "end": self.hi[k].tolist(),
+                        "radius": float(self.radius[k]),
                     }
                 )
-        return {"obstacles": out}
+        return {"boxes": boxes, "capsules": capsules}
 
 
 def environment_from_dict(data: Any, field_prefix: str = "environment") -> Environment:
-    """Parse ``{"obstacles": [{"name", "box": {"min", "max"}} | {"name", "capsule":
-    {"start", "end", "radius"}}]}`` (metres, base frame), naming the offending field."""
+    """Parse ``{"boxes": [{"name"?, "center", "half_size"}], "capsules": [{"name"?,
+    "start", "end", "radius"}]}`` (metres, base frame), naming the offending field.
+    Half-sizes and radii are >= 0; a missing name is ``box[k]`` or ``capsule[k]``."""
     fp = field_prefix
     if not isinstance(data, dict):
         raise InputError(fp, f"expected an object, got {type(data).__name__}")
-    refuse_unknown(data, ("obstacles", "units", "note"), fp)
+    refuse_unknown(data, ("boxes", "capsules", "units", "note"), fp)
     units = data.get("units", "m")
     if units != "m":
         raise InputError(f"{fp}.units", f"= {units!r}; obstacle coordinates must be in metres")
-    items = require(data, "obstacles", fp)
-    if not isinstance(items, list) or not items:
-        raise InputError(f"{fp}.obstacles", "expected a non-empty list of obstacles")
     names, kinds, lo, hi, radius = [], [], [], [], []
-    seen: dict[str, int] = {}
-    for k, item in enumerate(items):
-        f = f"{fp}.obstacles[{k}]"
-        if not isinstance(item, dict):
-            raise InputError(f, f"expected an object, got {type(item).__name__}")
-        refuse_unknown(item, ("name", "box", "capsule", "note"), f)
-        name = require(item, "name", f)
-        if not isinstance(name, str) or not name:
-            raise InputError(f"{f}.name", f"expected a non-empty string, got {name!r}")
-        if name in seen:
-            raise InputError(f"{f}.name", f"duplicate obstacle name {name!r} (also [{seen[name]}])")
-        seen[name] = k
-        shapes = [s for s in KINDS if s in item]
-        if len(shapes) != 1:
-            raise InputError(f, f"expected exactly one of {list(KINDS)}, got {shapes}")
-        kind = shapes[0]
-        body = item[kind]
-        if not isinstance(body, dict):
-            raise InputError(f"{f}.{kind}", f"expected an object, got {type(body).__name__}")
-        if kind == "box":
-            refuse_unknown(body, ("min", "max"), f"{f}.box")
-            bmin = vector3(require(body, "min", f"{f}.box"), f"{f}.box.min")
-            bmax = vector3(require(body, "max", f"{f}.box"), f"{f}.box.max")
-            for axis in range(3):
-                if not bmin[axis] < bmax[axis]:
-                    raise InputError(
-                        f"{f}.box.min[{axis}]",
-                        f"= {bmin[axis]:g} must be below box.max[{axis}] = {bmax[axis]:g}",
-                    )
-            lo.append(bmin)
-            hi.append(bmax)
-            radius.append(0.0)
-        else:
-            refuse_unknown(body, ("start", "end", "radius"), f"{f}.capsule")
-            lo.append(vector3(require(body, "start", f"{f}.capsule"), f"{f}.capsule.start"))
-            hi.append(vector3(require(body, "end", f"{f}.capsule"), f"{f}.capsule.end"))
-            r = finite_number(require(body, "radius", f"{f}.capsule"), f"{f}.capsule.radius")
-            if r < 0:
-                raise InputError(f"{f}.capsule.radius", f"= {r:g} must be >= 0")
-            radius.append(r)
-        names.append(name)
-        kinds.append(kind)
+    for kind, keys in (("box", ("name", "center", "half_size")), ("capsule", KEYS_CAPSULE)):
+        items = data.get(f"{kind}es" if kind == "box" else f"{kind}s", [])
+        lf = f"{fp}.{kind}es" if kind == "box" else f"{fp}.{kind}s"
+        if not isinstance(items, list):
+            raise InputError(lf, f"expected a list, got {type(items).__name__}")
+        for k, item in enumerate(items):
+            f = f"{lf}[{k}]"
+            if not isinstance(item, dict):
+                raise InputError(f, f"expected an object, got {type(item).__name__}")
+            refuse_unknown(item, keys, f)
+            name = item.get("name", "") or f"{kind}[{k}]"
+            if not isinstance(name, str):
+                raise InputError(f"{f}.name", f"expected a string, got {name!r}")
+            if kind == "box":
+                centre = vector3(require(item, "center", f), f"{f}.center")
+                half = vector3(require(item, "half_size", f), f"{f}.half_size")
+                for axis in range(3):
+                    if half[axis] < 0:
+                        raise InputError(f"{f}.half_size[{axis}]", f"= {half[axis]:g} must be >= 0")
+                lo.append(centre - half)
+                hi.append(centre + half)
+                radius.append(0.0)
+            else:
+                lo.append(vector3(require(item, "start", f), f"{f}.start"))
+                hi.append(vector3(require(item, "end", f), f"{f}.end"))
+                r = finite_number(require(item, "radius", f), f"{f}.radius")
+                if r < 0:
+                    raise InputError(f"{f}.radius", f"= {r:g} must be >= 0")
+                radius.append(r)
+            names.append(name)
+            kinds.append(kind)
     return Environment(
-        tuple(names), tuple(kinds), np.array(lo), np.array(hi), np.array(radius, dtype=np.float64)
+        tuple(names),
+        tuple(kinds),
+        np.array(lo, dtype=np.float64).reshape(-1, 3),
+        np.array(hi, dtype=np.float64).reshape(-1, 3),
+        np.array(radius, dtype=np.float64),
     )
 
 
@@ -334,7 +323,11 @@ def check_environment(
             )
         )
     return InterferenceVerification(
-        check="environment", pairs=tuple(pairs), nodes=int(out.nodes.sum()), tolerance_m=tolerance_m
+        check="environment",
+        pairs=tuple(pairs),
+        nodes=int(out.nodes.sum()),
+        tolerance_m=tolerance_m,
+        margin_m=margin_m,
     )
 
 

@@ -107,6 +107,7 @@ class InterferenceVerification:
     pairs: tuple[InterferencePair, ...]
     nodes: int
     tolerance_m: float
+    margin_m: float = 0.0
 
     def counts(self) -> dict[str, int]:
         return {v: sum(p.verdict == v for p in self.pairs) for v in VERDICTS}
@@ -130,5 +131,6 @@ class InterferenceVerification:
             "counts": self.counts(),
             "nodes": int(self.nodes),
             "tolerance_m": float(self.tolerance_m),
+            "margin_m": float(self.margin_m),
             "pairs": [p.to_dict() for p in self.pairs],
         }

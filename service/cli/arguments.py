@@ -255,15 +255,15 @@ def add_interference_arguments(parser: argparse.ArgumentParser) -> None:
         action="append",
         choices=("cable-cable", "environment"),
         default=[],
-        help="the check to run (repeatable; default cable-cable): cable-cable, every pair "
-        "of cables; environment, every cable against the obstacles of --environment",
+        help="the check to run (repeatable; default cable-cable, and environment when "
+        "--environment is given): cable-cable, every pair of cables; environment, every "
+        "cable against the obstacles of --environment",
     )
     parser.add_argument(
         "--environment",
         metavar="FILE",
         type=Path,
-        help="obstacles JSON file (boxes and capsules, base frame; docs/interference.md); "
-        "implies --check environment",
+        help="obstacles JSON file (boxes and capsules, base frame; docs/interference.md)",
     )
     parser.add_argument(
         "--margin",

@@ -17,7 +17,7 @@ from cablespan.service.cli.arguments import (
     read_text,
     robot_documents,
 )
-from cablespan.service.formats import InterferenceRequest
+from cablespan.service.formats import interference_request
 from cablespan.service.interference import (
     interference_input,
     interference_report,
@@ -33,7 +33,7 @@ OPTION_NAMES = {
     "tolerance_m": "--tolerance",
     "exit_length_m": "--exit-length",
     "max_nodes": "--interference-max-nodes",
-    "checks": "--check",
+    "cable_cable": "--check",
     "robot": "--robot",
     "workspace": "--workspace",
     "environment": "--environment",
@@ -65,11 +65,12 @@ def add_interference_command(subparsers: argparse._SubParsersAction) -> None:
 def interference_body(args: argparse.Namespace) -> dict[str, Any]:
     """The request body the options describe (the same as ``POST /v1/interference``'s)."""
     robot_data, workspace_data = robot_documents(args)
-    checks = list(dict.fromkeys(args.check or []))
-    if args.environment is not None and "environment" not in checks:
-        checks.append("environment")
+    checks = set(args.check or [])
+    if args.environment is not None:
+        checks.add("environment")
     body: dict[str, Any] = {
-        "checks": checks or ["cable-cable"],
+        # No --check: cable-cable, and the environment when --environment names one.
+        "cable_cable": not args.check or "cable-cable" in checks,
         "margin_m": args.margin,
         "tolerance_m": args.tolerance,
         "exit_length_m": args.exit_length,
@@ -100,8 +101,10 @@ def _option_field(field: str) -> str:
 def run_interference(args: argparse.Namespace) -> int:
     body = interference_body(args)
     try:
-        checked = with_documents(check_body(InterferenceRequest, body), body)
-        report = interference_report(interference_input(checked, get_settings()))
+        settings = get_settings()
+        model = interference_request(settings.max_nodes, settings.min_tolerance_m)
+        checked = with_documents(check_body(model, body), body)
+        report = interference_report(interference_input(checked, settings))
     except InputError as exc:
         raise InputError(_option_field(exc.field), exc.message) from None
     if args.json:
@@ -119,7 +122,7 @@ def interference_table(report: dict[str, Any]) -> str:
     lines = [f"robot {report['robot']}: {report['verdict']}"]
     for check in report["checks"]:
         lines.append("")
-        lines.append(f"{check['check']} (margin {check['pairs'][0]['margin_m']:g} m)")
+        lines.append(f"{check['check']} (margin {check['margin_m']:g} m)")
         lines.append(
             f"{'first':>10} {'second':>14} {'verdict':>10} {'lower_m':>10} {'upper_m':>10} "
             f"{'nodes':>8}  stop"

@@ -8,10 +8,10 @@ from cablespan.service.formats import (
     UPLOAD_MODELS,
     DeviceDocument,
     EnvironmentDocument,
-    InterferenceRequest,
     Mount,
     RobotDocument,
     Workspace,
+    interference_request,
 )
 from cablespan.service.http.models import ProblemDetails
 from cablespan.service.problems import PROBLEM_MEDIA_TYPE, problem_responses
@@ -28,7 +28,6 @@ FORMAT_MODELS: tuple[type[BaseModel], ...] = (
     DeviceDocument,
     Mount,
     EnvironmentDocument,
-    InterferenceRequest,
 )
 SHARED_MODELS: tuple[type[BaseModel], ...] = (ProblemDetails,)
 
@@ -52,6 +51,9 @@ def install_openapi(app: FastAPI, models: RequestModels) -> None:
                 models.verify,
                 models.verification,
                 *FORMAT_MODELS,
+                interference_request(
+                    app.state.settings.max_nodes, app.state.settings.min_tolerance_m
+                ),
                 *UPLOAD_MODELS,
                 *SHARED_MODELS,
             ):

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from cablespan.service.designs import with_stored_robot
 from cablespan.service.documents import parse_body
-from cablespan.service.formats import InterferenceRequest
+from cablespan.service.formats import interference_request
 from cablespan.service.http.auth import computing_tenant
 from cablespan.service.http.models import validate_body
 from cablespan.service.interference import (
@@ -56,7 +56,8 @@ async def post_interference(
     settings = request.app.state.settings
     store = request.app.state.store
     data = parse_body(await request.body())
-    body = with_documents(validate_body(InterferenceRequest, data), data)
+    model = interference_request(settings.max_nodes, settings.min_tolerance_m)
+    body = with_documents(validate_body(model, data), data)
 
     def compute():
         resolved = with_stored_robot(store, tenant, body)

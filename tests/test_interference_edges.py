@@ -1,0 +1,174 @@
+"""The interference checks on every edge: ``cablespan interference``, ``POST
+/v1/interference`` (stored robots included) and the client, each against the library's
+own numbers on the same input; bad documents named (exit 2, 422)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from cablespan.geometry.interference.cable_cable import check_cable_cable
+from cablespan.geometry.interference.environment import check_environment, environment_from_dict
+from cablespan.geometry.model.workspace import workspace_from_dict
+from cablespan.service.cli import main
+from cablespan.service.http.app import create_app
+from cablespan.service.settings import Settings
+from fastapi.testclient import TestClient
+from support.scenes import cogiro
+
+from cablespan.client import Client, RemoteInputError
+
+ROOT = Path(__file__).resolve().parents[1]
+FRAME = json.loads((ROOT / "examples" / "cogiro_frame.json").read_text())
+SMALL = {
+    "position": {"min": [-0.5, -0.5, 1.5], "max": [0.5, 0.5, 2.0]},
+    "orientation": {"min": [-5, -5, -5], "max": [5, 5, 5]},
+}
+
+
+def library(check: str):
+    robot, _ = cogiro()
+    ws = workspace_from_dict(SMALL)
+    if check == "cable-cable":
+        return check_cable_cable(robot, ws)
+    return check_environment(robot, ws, environment_from_dict(FRAME))
+
+
+def same_pairs(pairs: list[dict], expected) -> None:
+    assert [(p["first"], p["second"], p["verdict"]) for p in pairs] == [
+        (p.first, p.second, p.verdict) for p in expected.pairs
+    ]
+    np.testing.assert_allclose([p["lower_m"] for p in pairs], [p.lower_m for p in expected.pairs])
+    np.testing.assert_allclose([p["upper_m"] for p in pairs], [p.upper_m for p in expected.pairs])
+
+
+def test_cli_json_matches_the_library(tmp_path, capsys):
+    ws = tmp_path / "ws.json"
+    ws.write_text(json.dumps(SMALL))
+    env = ROOT / "examples" / "cogiro_frame.json"
+    code = main(["interference", "--workspace", str(ws), "--environment", str(env), "--json"])
+    report = json.loads(capsys.readouterr().out)
+    checks = {c["check"]: c for c in report["checks"]}
+    assert set(checks) == {"cable-cable", "environment"}
+    same_pairs(checks["cable-cable"]["pairs"], library("cable-cable"))
+    same_pairs(checks["environment"]["pairs"], library("environment"))
+    expected_fail = report["verdict"] == "collision"
+    gate = main(
+        ["interference", "--workspace", str(ws), "--fail-on", "collision", "--fail-on", "undecided"]
+    )
+    capsys.readouterr()
+    assert code == 0 and gate == (
+        1 if expected_fail or checks["cable-cable"]["counts"]["undecided"] else 0
+    )
+
+
+def test_cli_gate_on_a_collision_and_the_table(tmp_path, capsys):
+    # The default CoGiRo workspace: cables 2 and 4 cross (a witness re-checked by the
+    # library tests); --fail-on collision fails the gate.
+    code = main(["interference", "--fail-on", "collision", "--interference-max-nodes", "2000"])
+    out = capsys.readouterr().out
+    assert code == 1
+    assert "cable-cable (margin 0 m)" in out and "collision" in out
+    row = next(line for line in out.splitlines() if line.split()[:2] == ["2", "4"])
+    assert row.split()[2] == "collision"
+
+
+@pytest.mark.parametrize(
+    ("document", "args", "field"),
+    [
+        (
+            {"boxes": [{"center": [0, 0, 0], "half_size": [1, -1, 1]}]},
+            [],
+            "environment.boxes[0].half_size[1]",
+        ),
+        (
+            {"capsules": [{"start": [0, 0, 0], "end": [0, 0, 1]}]},
+            [],
+            "environment.capsules[0].radius",
+        ),
+        (None, ["--check", "environment"], "--environment"),
+        (None, ["--exit-length", "-1"], "--exit-length"),
+    ],
+)
+def test_cli_bad_input_exits_2_naming_the_field(tmp_path, capsys, document, args, field):
+    argv = ["interference", *args]
+    if document is not None:
+        path = tmp_path / "env.json"
+        path.write_text(json.dumps(document))
+        argv += ["--environment", str(path)]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert field in err and "Traceback" not in err
+
+
+@pytest.fixture(scope="module")
+def http(tmp_path_factory):
+    settings = Settings(
+        data_dir=str(tmp_path_factory.mktemp("interference-data")), auth="off", workers=1
+    )
+    with TestClient(create_app(settings)) as client:
+        yield client
+
+
+def test_http_matches_the_library_and_takes_stored_robots(http):
+    robot = json.loads((ROOT / "geometry" / "data" / "cogiro.json").read_text())
+    body = {"workspace": SMALL, "environment": FRAME}
+    answer = http.post("/v1/interference", json=body)
+    assert answer.status_code == 200, answer.text
+    checks = {c["check"]: c for c in answer.json()["checks"]}
+    same_pairs(checks["cable-cable"]["pairs"], library("cable-cable"))
+    same_pairs(checks["environment"]["pairs"], library("environment"))
+    stored = http.post("/v1/robots", json=robot)
+    assert stored.status_code == 201, stored.text
+    body = {"robot_id": stored.json()["id"], "workspace": SMALL, "cable_cable": True}
+    again = http.post("/v1/interference", json=body)
+    assert again.status_code == 200
+    same_pairs(again.json()["checks"][0]["pairs"], library("cable-cable"))
+    missing = http.post("/v1/interference", json={"robot_id": "rob_0000", "workspace": SMALL})
+    assert missing.status_code == 404
+
+
+@pytest.mark.parametrize(
+    ("body", "field"),
+    [
+        ({"environment": {"boxes": [{"center": [0, 0, 0], "half_size": [1, -1, 1]}]}}, "half_size"),
+        (
+            {
+                "environment": {
+                    "capsules": [{"start": [0, 0, 0], "end": [0, 0, 1], "radius": 1, "x": 1}]
+                }
+            },
+            "x",
+        ),
+        ({"max_nodes": 0}, "max_nodes"),
+        (
+            {
+                "workspace": {
+                    "position": {"min": [0, 0, 3], "max": [0, 0, 1]},
+                    "orientation": {"min": [0, 0, 0], "max": [0, 0, 0]},
+                }
+            },
+            "workspace.position.min[2]",
+        ),
+    ],
+)
+def test_http_bad_documents_are_422_naming_the_field(http, body, field):
+    answer = http.post("/v1/interference", json=body)
+    assert answer.status_code == 422, answer.text
+    assert field in answer.text
+
+
+def test_client_against_a_live_server(live_server):
+    with Client(live_server) as api:
+        report = api.interference(workspace=SMALL, environment=FRAME)
+        expected = library("environment")
+        env_pairs = [p for p in report.pairs if p.check == "environment"]
+        assert [(p.first, p.second, p.verdict) for p in env_pairs] == [
+            (p.first, p.second, p.verdict) for p in expected.pairs
+        ]
+        assert report.verdict == report.raw["verdict"]
+        with pytest.raises(RemoteInputError) as info:
+            api.interference(environment={"boxes": [{"center": [0, 0], "half_size": [1, 1, 1]}]})
+        assert "center" in info.value.field
