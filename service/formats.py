@@ -613,6 +613,18 @@ class InterferenceRequest(Closed):
     workspace, certified (docs/interference.md). `interference_request` gives an app's
     model, ``max_nodes`` and ``tolerance_m`` bounded by its settings."""
 
+    model_config = ConfigDict(
+        extra="forbid", json_schema_extra={"not": {"required": ["robot", "robot_id"]}}
+    )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _robot_or_robot_id(cls, data: Any) -> Any:
+        """``robot`` and ``robot_id`` exclude each other (by presence, as published)."""
+        if isinstance(data, dict) and "robot" in data and "robot_id" in data:
+            raise InputError("robot_id", "give either robot or robot_id, not both")
+        return data
+
     robot: RobotDocument = optional("The robot (default: the embedded CoGiRo).")
     robot_id: str = optional("A stored robot instead of ``robot``.")
     workspace: Workspace = optional("The workspace (default: the robot's own).")
