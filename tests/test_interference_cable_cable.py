@@ -200,3 +200,42 @@ def test_bad_options_name_the_field():
         check_cable_cable(robot, ws, margin_m=-1.0)
     with pytest.raises(InputError, match="exit_length_m"):
         check_cable_cable(robot, ws, exit_length_m=float("nan"))
+
+
+def test_disjoint_spans_dismiss_pairs_soundly():
+    from cablespan.geometry.spans.span_set import compute_spans
+
+    robot, _ = cogiro()
+    ws = Workspace(
+        np.array([-0.5, -0.5, 1.5]),
+        np.array([0.5, 0.5, 2.0]),
+        np.radians([-5, -5, -5]),
+        np.radians([5, 5, 5]),
+    )
+    spans = compute_spans(robot, ws)
+    with_spans = check_cable_cable(robot, ws, spans=spans)
+    dismissed = [p for p in with_spans.pairs if p.stop_reason == "span"]
+    assert dismissed, "some of CoGiRo's spans are disjoint over a small workspace"
+    assert all(p.verdict == "clear" and p.nodes == 0 for p in dismissed)
+    best = brute_force(robot, ws, np.random.default_rng(4), count=1500)
+    plain = check_cable_cable(robot, ws)
+    for k, (a, b) in enumerate(zip(with_spans.pairs, plain.pairs, strict=True)):
+        assert a.verdict == b.verdict
+        assert best[k] >= a.lower_m - 1e-12
+        if a.stop_reason == "span":
+            recheck(robot, a)
+
+
+def test_a_full_yaw_turn_against_brute_force():
+    rng = np.random.default_rng(11)
+    robot = random_robot(rng, "XYZ")
+    ws = Workspace(
+        np.array([-0.3, -0.3, 1.0]),
+        np.array([0.3, 0.3, 1.5]),
+        np.radians([-10, -10, -180]),
+        np.radians([10, 10, 180]),
+    )
+    (pair,) = check_cable_cable(robot, ws).pairs
+    assert pair.verdict in ("clear", "collision")
+    assert brute_force(robot, ws, rng)[0] >= pair.lower_m - 1e-12
+    recheck(robot, pair)
