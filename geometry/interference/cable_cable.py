@@ -100,7 +100,7 @@ def segment_support(
     dc = np.linalg.norm(centre - anchor, axis=1)
     delta = point_displacement(frames, b, tolerances)
     den_lo, den_hi = dc - delta, dc + delta
-    ok = den_lo >= exit_length_m
+    ok = (den_lo >= exit_length_m) & (den_lo > 0.0)
     den_lo = np.where(ok, den_lo, 1.0)
     # Base cut: x = a + e u, u = (P − a)/|P − a|; the segment is [x, P].
     u_lo, u_hi = unit_ratio_bounds(p_lo - na, p_hi - na, den_lo, den_hi)

@@ -15,7 +15,7 @@ their union is the workspace, so the bound holds over all of it.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from cablespan.geometry.interference.pose_boxes import PoseBoxes, PoseBoxFrames, box_frames
@@ -108,6 +108,8 @@ def search_pairs(
         np.add.at(nodes, node_pair, 1)
         frames = box_frames(boxes, euler)
         values = evaluate(pairs[node_pair], frames)
+        # A bound that rounding made NaN proves nothing: -inf (never a clear).
+        values = replace(values, lower=np.where(np.isnan(values.lower), -np.inf, values.lower))
         # Best attained value of each pair (ties: the first node of the level).
         order = np.lexsort((values.upper, node_pair))
         head = order[np.r_[True, node_pair[order][1:] != node_pair[order][:-1]]]
