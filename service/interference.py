@@ -9,7 +9,7 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-from cablespan.geometry.errors import InputError
+from cablespan.geometry.errors import BudgetExceeded, InputError
 from cablespan.geometry.interference.cable_cable import check_cable_cable
 from cablespan.geometry.interference.environment import (
     Environment,
@@ -88,9 +88,23 @@ def interference_input(body: dict[str, Any], settings: Settings) -> Interference
     )
 
 
-def run_checks(inp: InterferenceInput) -> dict[str, InterferenceVerification]:
-    """Each requested check, in order."""
+def run_checks(
+    inp: InterferenceInput, time_limit_s: float | None = None
+) -> dict[str, InterferenceVerification]:
+    """Each requested check, in order; past ``time_limit_s`` (all checks together)
+    `BudgetExceeded` (a 422 ``budget-exceeded``, exit code 3), checked between levels
+    of the search."""
+    started = time.perf_counter()
+
+    def checkpoint() -> None:
+        if time_limit_s is not None and time.perf_counter() - started > time_limit_s:
+            raise BudgetExceeded(
+                f"the interference checks need more than {time_limit_s:g} s; lower max_nodes "
+                "or the workspace"
+            )
+
     common = {
+        "checkpoint": checkpoint,
         "margin_m": inp.margin_m,
         "tolerance_m": inp.tolerance_m,
         "exit_length_m": inp.exit_length_m,
@@ -106,11 +120,13 @@ def run_checks(inp: InterferenceInput) -> dict[str, InterferenceVerification]:
     return out
 
 
-def interference_report(inp: InterferenceInput) -> dict[str, Any]:
+def interference_report(
+    inp: InterferenceInput, time_limit_s: float | None = None
+) -> dict[str, Any]:
     """The JSON of ``POST /v1/interference``: the overall verdict, every check's pairs
-    (`InterferenceVerification.to_dict`) and the time spent."""
+    (`InterferenceVerification.to_dict`) and the time spent (`run_checks`)."""
     started = time.perf_counter()
-    results = run_checks(inp)
+    results = run_checks(inp, time_limit_s)
     verdicts = [v.verdict for v in results.values()]
     verdict = next((v for v in ("collision", "undecided") if v in verdicts), "clear")
     return {

@@ -172,3 +172,12 @@ def test_client_against_a_live_server(live_server):
         with pytest.raises(RemoteInputError) as info:
             api.interference(environment={"boxes": [{"center": [0, 0], "half_size": [1, 1, 1]}]})
         assert "center" in info.value.field
+
+
+def test_http_answers_budget_exceeded_past_the_time_limit(tmp_path):
+    settings = Settings(data_dir=str(tmp_path), auth="off", workers=1, max_time_limit_s=0.01)
+    with TestClient(create_app(settings)) as client:
+        # CoGiRo's default workspace needs far more than 10 ms.
+        answer = client.post("/v1/interference", json={})
+    assert answer.status_code == 422, answer.text
+    assert answer.json()["type"].endswith("/budget-exceeded")

@@ -3,7 +3,8 @@ certified over the workspace (docs/interference.md).
 
 Thin: validate the JSON body (`cablespan.service.formats.InterferenceRequest`), put a
 stored robot (``robot_id``) in place, then `cablespan.service.interference` in a
-thread; the node budget (``max_nodes``, held to the server's cap) bounds the work.
+thread; the node budget (``max_nodes``, held to the server's cap) bounds the work, and
+past the server's ``max_time_limit_s`` the answer is a 422 ``budget-exceeded``.
 """
 
 from __future__ import annotations
@@ -61,6 +62,8 @@ async def post_interference(
 
     def compute():
         resolved = with_stored_robot(store, tenant, body)
-        return interference_report(interference_input(resolved, settings))
+        return interference_report(
+            interference_input(resolved, settings), settings.max_time_limit_s
+        )
 
     return JSONResponse(await run_in_threadpool(compute))
