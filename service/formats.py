@@ -23,6 +23,7 @@ from collections.abc import Callable
 from typing import Annotated, Any, Literal
 
 from cablespan.geometry.errors import InputError
+from cablespan.geometry.limits import default, limit
 from cablespan.geometry.model.document_keys import (
     DOCUMENT_JOINT_TYPES,
     MESH_FORMATS,
@@ -561,3 +562,119 @@ class DeviceUpload(Open):
 
 # The multipart bodies, published under components/schemas and referenced by the routes.
 UPLOAD_MODELS = (CasprUpload, SpansUpload, VerifyUpload, DeviceUpload)
+
+
+# ------------------------------------------------------------------ interference
+# The documents and the request of the interference checks (docs/interference.md):
+# static obstacles in the base frame and the body of ``POST /v1/interference``. Every
+# value the schema admits is a valid obstacle (a box by its centre and non-negative
+# half-sizes, a capsule by its axis and radius), so what validates is what is
+# published; the geometry parser
+# (`cablespan.geometry.interference.environment.environment_from_dict`) reads the
+# document as sent.
+
+_MAGNITUDE = limit("max_magnitude").default
+Coordinate = Annotated[float, Strict(), Field(ge=-_MAGNITUDE, le=_MAGNITUDE, allow_inf_nan=False)]
+Extent = Annotated[float, Strict(), Field(ge=0, le=_MAGNITUDE, allow_inf_nan=False)]
+Point3 = Annotated[list[Coordinate], Field(min_length=3, max_length=3)]
+Extent3 = Annotated[list[Extent], Field(min_length=3, max_length=3)]
+
+
+class ObstacleBox(Closed):
+    """An axis-aligned box of the base frame (a floor, a wall, a fixture's block)."""
+
+    name: str = Field("", description="Reported name (default box[k]).")
+    center: Point3 = Field(description="Centre, metres, base frame.")
+    half_size: Extent3 = Field(description="Half-widths along x, y, z, metres (>= 0).")
+
+
+class ObstacleCapsule(Closed):
+    """The points within ``radius`` of the segment from ``start`` to ``end``: a post or
+    a beam (a cylinder lies inside the capsule of its axis and radius)."""
+
+    name: str = Field("", description="Reported name (default capsule[k]).")
+    start: Point3 = Field(description="One end of the axis, metres, base frame.")
+    end: Point3 = Field(description="The other end, metres, base frame.")
+    radius: Extent = Field(description="Metres (>= 0).")
+
+
+class EnvironmentDocument(Closed):
+    """Static obstacles of the base frame: the frame's posts and beams, the floor,
+    walls, fixtures. Empty lists check nothing."""
+
+    units: Literal["m"] = Field("m", description="Coordinates are in metres.")
+    note: str = optional("Free text.")
+    boxes: list[ObstacleBox] = Field([], description="Axis-aligned boxes.")
+    capsules: list[ObstacleCapsule] = Field([], description="Capsules (posts, beams).")
+
+
+class InterferenceRequest(Closed):
+    """``POST /v1/interference``: cable–cable and cable–environment checks over the
+    workspace, certified (docs/interference.md). `interference_request` gives an app's
+    model, ``max_nodes`` and ``tolerance_m`` bounded by its settings."""
+
+    model_config = ConfigDict(
+        extra="forbid", json_schema_extra={"not": {"required": ["robot", "robot_id"]}}
+    )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _robot_or_robot_id(cls, data: Any) -> Any:
+        """``robot`` and ``robot_id`` exclude each other (by presence, as published)."""
+        if isinstance(data, dict) and "robot" in data and "robot_id" in data:
+            raise InputError("robot_id", "give either robot or robot_id, not both")
+        return data
+
+    robot: RobotDocument = optional("The robot (default: the embedded CoGiRo).")
+    robot_id: str = optional("A stored robot instead of ``robot``.")
+    workspace: Workspace = optional("The workspace (default: the robot's own).")
+    cable_cable: bool = Field(True, description="Check every pair of cables.")
+    environment: EnvironmentDocument = optional(
+        "Obstacles: every cable is checked against each, beyond its base anchor's exit length."
+    )
+    margin_m: Extent = Field(
+        default("safety_margin_m"), description="Clearance required beyond the radii, metres."
+    )
+    exit_length_m: Extent = Field(
+        default("exit_length_m"),
+        description="Cable length next to an anchor that is not checked, metres.",
+    )
+    close_intervals: bool = Field(
+        False, description="Search on after each verdict: the minimum clearance itself."
+    )
+
+
+def interference_request(max_nodes: int, min_tolerance_m: float) -> type[BaseModel]:
+    """`InterferenceRequest` with ``max_nodes <= max_nodes`` (default the smaller of the
+    table's and the cap) and ``tolerance_m >= min_tolerance_m``: a server's caps."""
+    from pydantic import create_model
+
+    nodes = min(default("interference_max_nodes"), max_nodes)
+    return create_model(
+        "InterferenceRequest",
+        __base__=InterferenceRequest,
+        __doc__=InterferenceRequest.__doc__,
+        __module__=__name__,
+        max_nodes=(
+            Annotated[
+                int,
+                Field(**limit("interference_max_nodes").bounds(at_most=max_nodes)),
+                BeforeValidator(
+                    lambda v: limit("interference_max_nodes").check(
+                        v, "max_nodes", at_most=max_nodes
+                    )
+                ),
+            ],
+            Field(nodes, description="Pose boxes per pair before 'undecided'."),
+        ),
+        tolerance_m=(
+            Annotated[
+                float,
+                Field(**limit("tolerance_m").bounds(at_least=min_tolerance_m)),
+                BeforeValidator(
+                    lambda v: limit("tolerance_m").check(v, "tolerance_m", at_least=min_tolerance_m)
+                ),
+            ],
+            Field(default("tolerance_m"), description="Target width of an interval, metres."),
+        ),
+    )

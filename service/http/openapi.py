@@ -7,9 +7,11 @@ from typing import Any
 from cablespan.service.formats import (
     UPLOAD_MODELS,
     DeviceDocument,
+    EnvironmentDocument,
     Mount,
     RobotDocument,
     Workspace,
+    interference_request,
 )
 from cablespan.service.http.models import ProblemDetails
 from cablespan.service.problems import PROBLEM_MEDIA_TYPE, problem_responses
@@ -21,7 +23,13 @@ from pydantic import BaseModel
 
 # The document formats (`cablespan.service.formats`): the request models reference
 # them, and the stored-design routes' bodies are these documents.
-FORMAT_MODELS: tuple[type[BaseModel], ...] = (RobotDocument, Workspace, DeviceDocument, Mount)
+FORMAT_MODELS: tuple[type[BaseModel], ...] = (
+    RobotDocument,
+    Workspace,
+    DeviceDocument,
+    Mount,
+    EnvironmentDocument,
+)
 SHARED_MODELS: tuple[type[BaseModel], ...] = (ProblemDetails, StudyDocument)
 
 
@@ -44,6 +52,9 @@ def install_openapi(app: FastAPI, models: RequestModels) -> None:
                 models.verify,
                 models.verification,
                 *FORMAT_MODELS,
+                interference_request(
+                    app.state.settings.max_nodes, app.state.settings.min_tolerance_m
+                ),
                 *UPLOAD_MODELS,
                 *SHARED_MODELS,
             ):
