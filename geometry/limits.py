@@ -368,7 +368,7 @@ LIMITS: tuple[Limit, ...] = (
     ),
     _setting(
         "max_time_limit_s",
-        120.0,
+        900.0,
         "s",
         "Largest time_limit_s: the whole request, spans included.",
         "cost",
@@ -570,7 +570,7 @@ LIMITS: tuple[Limit, ...] = (
     ),
     _option(
         "time_limit_s",
-        60.0,
+        300.0,
         "s",
         "Wall-clock safety cap of a verification, spans included: the budgets that decide "
         "a result count nodes; a pair it cuts says stop_reason 'time'.",

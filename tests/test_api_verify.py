@@ -253,7 +253,7 @@ BAD_BODIES = [
     ({"devices": [INLINE], "safety_margin_m": -1}, ["body", "safety_margin_m"], ">= 0"),
     ({"devices": [INLINE], "max_nodes": True}, ["body", "max_nodes"], "expected an integer"),
     ({"devices": [INLINE], "max_nodes": 10**9}, ["body", "max_nodes"], "at most 200000"),
-    ({"devices": [INLINE], "time_limit_s": 1e6}, ["body", "time_limit_s"], "at most 120 s"),
+    ({"devices": [INLINE], "time_limit_s": 1e6}, ["body", "time_limit_s"], "at most 900 s"),
     (
         {"devices": [INLINE], "max_triangles": 11},
         [*D, "links", 0, "mesh"],
