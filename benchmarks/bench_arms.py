@@ -4,7 +4,7 @@ span mode and exact mode, this tree against the baseline commit in the same run.
 Run: .venv/bin/python benchmarks/bench_arms.py [--quick] [--time-limit S] [--workers N]
      [--arms ur5,panda] [--ranges full,home30 | none] [--scaling] [--no-baseline]
 
-Each arm hangs under the platform (mount 0 0 -0.05 180 0 0, benchmarks/arm_scenes.py)
+Each arm hangs under the platform (mount 0 0 -0.05 180 0 0, tests/support/robot_packages.py)
 over CoGiRo's default workspace, with its full URDF joint ranges ("full") and with
 every joint limited to ±30° about a home configuration ("home30"). For each: span
 mode (`verify_spans`), then exact mode (`verify_exact`, decide, the given time limit
@@ -74,7 +74,7 @@ def use_tree(root: Path) -> None:
         module = importlib.util.module_from_spec(spec)
         sys.modules[name] = module
         spec.loader.exec_module(module)
-    sys.path.insert(0, str(HERE))
+    sys.path.insert(0, str(HERE.parent / "tests"))  # support.robot_packages
 
 
 def _pair_rows(res) -> list[dict]:
@@ -95,10 +95,10 @@ def _pair_rows(res) -> list[dict]:
 
 def measure_scene(arm: str, ranges: str, time_limit: float, workers: int) -> dict:
     """Span mode and exact mode of one arm over one range."""
-    from arm_scenes import arm_scene
     from cablespan.geometry.exact.search import ExactOptions, verify_exact
     from cablespan.geometry.span_mode.search import verify_spans
     from cablespan.geometry.spans.span_set import compute_spans
+    from support.robot_packages import arm_scene
 
     robot, ws, sweep = arm_scene(arm, ranges)
     spans = compute_spans(robot, ws)
@@ -134,10 +134,10 @@ def measure_scaling(time_limit: float, workers: int) -> dict:
     """Span and exact mode (decide) as the chain grows (the Panda at ±30° about home,
     joints 1 → 7 moving, the others locked) and as the meshes grow (the UR5 at ±30°,
     every link subdivided 0, 1, 2 times: ×1, ×4, ×16 triangles)."""
-    from arm_scenes import arm_scene, locked_beyond, subdivided
     from cablespan.geometry.exact.search import ExactOptions, verify_exact
     from cablespan.geometry.span_mode.search import verify_spans
     from cablespan.geometry.spans.span_set import compute_spans
+    from support.robot_packages import arm_scene, locked_beyond, subdivided
 
     def one(robot, ws, sweep) -> dict:
         spans = compute_spans(robot, ws)

@@ -97,7 +97,7 @@ def main() -> None:
     from cablespan.service.documents import SpansInput, VerifyInput
     from cablespan.service.report.html import verification_page
     from cablespan.service.usecases import verification_report
-    from support.report_arms import MOUNT, arm
+    from support.robot_packages import MOUNT, arm
 
     from cablespan.loaders import cogiro, default_workspace
 

@@ -1,23 +1,18 @@
 """The compiled forward kinematics (`cablespan.geometry.kernels.kinematics`, through
 `cablespan.geometry.model.motion.Kinematics`) against `Device.joint_transforms` on real
-arms (example-robot-data's UR5 and Panda, benchmarks/arm_scenes.py), the registry's
+arms (example-robot-data's UR5 and Panda, tests/support/robot_packages.py), the registry's
 FingerEdu chain and a chain with a prismatic joint and a mimic joint."""
 
 from __future__ import annotations
-
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 from cablespan.geometry.model.device import Device, Joint, make_link
 from cablespan.geometry.model.motion import Kinematics
 from support.fingers import MOUNT, PACKAGE, URDF
+from support.robot_packages import arm_sweep
 
 from cablespan.loaders import load_urdf
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-from arm_scenes import arm_sweep
 
 
 def _box_link(name: str) -> object:

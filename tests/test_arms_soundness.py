@@ -1,5 +1,5 @@
 """Soundness of exact mode on a real 6-joint arm: example-robot-data's UR5 hanging under
-CoGiRo's platform (benchmarks/arm_scenes.py), every joint within ±30° of a home
+CoGiRo's platform (tests/support/robot_packages.py), every joint within ±30° of a home
 configuration, the two cables that pass nearest the arm (5 and 7) over CoGiRo's
 default workspace. For every (cable, link) pair: the witness re-checks to 1e-9 m with
 the hand-written segment–mesh distance (tests/support/oracle.py, the link placed by the
@@ -10,9 +10,6 @@ cut), so the result is the same on any machine."""
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 from cablespan.geometry.exact.search import ExactOptions, verify_exact
@@ -20,9 +17,7 @@ from cablespan.geometry.model.robot import Robot
 from cablespan.geometry.spans.span_set import compute_spans
 from scipy.optimize import minimize
 from support.oracle import check_witness, oracle_distance
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-from arm_scenes import arm_scene
+from support.robot_packages import arm_scene
 
 CABLES = (4, 6)  # CoGiRo's cables 5 and 7: spans in contact with the arm's reach
 

@@ -1,5 +1,5 @@
 """Span mode on a real arm's chain: example-robot-data's UR5 under CoGiRo's platform
-(benchmarks/arm_scenes.py) with its full URDF ranges, where the distal reach bound
+(tests/support/robot_packages.py) with its full URDF ranges, where the distal reach bound
 (docs/exact.md §8) is the one that counts over most sub-boxes. Every pair's lower bound
 against the brute-force polyhedron–mesh distance (tests/support/oracle.py) at sampled
 configurations and the box's corners, the links placed by the numpy kinematics, and the
@@ -7,17 +7,12 @@ upper bound re-measured at its witness."""
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 from cablespan.geometry.span_mode.search import VerifyOptions, verify
 from cablespan.geometry.spans.span_set import compute_spans
 from support.oracle import polyhedron_mesh_distance
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-from arm_scenes import arm_scene
+from support.robot_packages import arm_scene
 
 LINKS = ("wrist_2_link", "wrist_3_link", "ee_link")
 

@@ -33,7 +33,7 @@ from cablespan.service.usecases import verification_report
 from matplotlib.colors import to_rgb
 from support.browser import open_page
 from support.pixels import assert_not_blank, png_pixels
-from support.report_arms import arm
+from support.robot_packages import arm
 
 ROOT = Path(__file__).resolve().parents[1]
 ARTIFACTS = ROOT / "out" / "test-artifacts"

@@ -1,5 +1,5 @@
 """The distal reach bound of an all-revolute chain (docs/exact.md §8) on a real arm
-(example-robot-data's UR5 under CoGiRo's platform, benchmarks/arm_scenes.py): for
+(example-robot-data's UR5 under CoGiRo's platform, tests/support/robot_packages.py): for
 sub-boxes of the joint box from the whole URDF range down to a few degrees, the
 bound on n·y over the link (`NodeBounds.reach_bounds`) and the reach ball
 (`NodeBounds.ball`) against dense sampling of the sub-box followed by L-BFGS-B from
@@ -8,17 +8,12 @@ compiled kernel the search uses."""
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 from cablespan.geometry.spans.span_set import compute_spans
 from scipy.optimize import minimize
 from support.pair_search import pair_search
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-from arm_scenes import arm_scene
+from support.robot_packages import arm_scene
 
 
 @pytest.fixture(scope="module")
