@@ -18,13 +18,14 @@ from cablespan.service.cli import main
 from cablespan.service.cli.verify import report_command
 from cablespan.service.report.html import embedded_json
 
-# A timing as the report's page shows it ("total 1.23 s") and as its JSON holds it.
-TIMING_TEXT = re.compile(r"total \d+\.\d+ s")
+# A timing as the report's page shows it ("total 1.23 s", "verification 0.35 s") and as
+# its JSON holds it.
+TIMING_TEXT = re.compile(r"(total|verification) \d+\.\d+ s")
 TIMING_JSON = re.compile(r'"timing": ?\{[^}]*\}')
 
 
 def without_timings(page: str) -> str:
-    return TIMING_JSON.sub('"timing": {}', TIMING_TEXT.sub("total ? s", page))
+    return TIMING_JSON.sub('"timing": {}', TIMING_TEXT.sub(r"\1 ? s", page))
 
 
 def run_both(live_server, capsys, tmp_path, argv: list[str]):
