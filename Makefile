@@ -13,7 +13,7 @@ STAMP := $(VENV)/.installed
 
 CHROMIUM := /usr/bin/chromium
 
-.PHONY: run test test-fast lint bench openapi docs clean lock wheel
+.PHONY: run test test-fast lint bench openapi docs clean lock wheel postgres
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -41,7 +41,16 @@ $(CHROMIUM):
 	apt-get update -qq
 	DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium
 
-test: lint $(CHROMIUM)
+# The PostgreSQL tests start a real server (tests/support/postgres.py: initdb and pg_ctl
+# in a temporary directory). Debian's postgresql is installed when neither PATH nor
+# /usr/lib/postgresql/*/bin has them; its own cluster is not started.
+postgres:
+	@if { command -v initdb && command -v pg_ctl; } >/dev/null 2>&1 \
+		|| ls /usr/lib/postgresql/*/bin/pg_ctl >/dev/null 2>&1; then :; else \
+		apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq postgresql; \
+	fi
+
+test: lint $(CHROMIUM) postgres
 	$(BIN)/python -m pytest
 
 test-fast: $(STAMP)

@@ -59,8 +59,9 @@ class Limit:
     field : the option's name in a request body and the option dataclasses
         (default: `name`)
     option : the command-line option (``--max-nodes``), if any
-    kind : "number" (the default), "flag" (true or false), "path" or "choice"
-        (one of `choices`): the service's settings that are not numbers
+    kind : "number" (the default), "flag" (true or false), "path", "url" (a
+        database URL, empty for none) or "choice" (one of `choices`): the service's
+        settings that are not numbers
     default_text : how the docs say a default of None (``the number of cores``)
     """
 
@@ -189,6 +190,8 @@ class Limit:
             return "`true` or `false`"
         if self.kind == "path":
             return "a directory"
+        if self.kind == "url":
+            return "empty or `postgresql://user:password@host:port/dbname`"
         parts = []
         if self.minimum is not None:
             parts.append(f">= {_number(self.minimum)}")
@@ -226,6 +229,8 @@ def _default_text(entry: Limit) -> str:
     value, unit = entry.default, entry.unit
     if value is None and entry.default_text is not None:
         return entry.default_text
+    if entry.kind == "url" and not value:
+        return "empty"
     if entry.kind != "number":
         return f"`{str(value).lower() if isinstance(value, bool) else value}`"
     text = _number(value)
@@ -390,6 +395,15 @@ LIMITS: tuple[Limit, ...] = (
         kind="path",
     ),
     _setting(
+        "database_url",
+        "",
+        "",
+        "The store: empty for the SQLite file of data_dir (one server), or a PostgreSQL "
+        "database shared by several replicas.",
+        "service",
+        kind="url",
+    ),
+    _setting(
         "auth",
         "on",
         "",
@@ -464,6 +478,42 @@ LIMITS: tuple[Limit, ...] = (
         0.25,
         "s",
         "Least time between two progress writes of one job.",
+        "service",
+        exclusive_minimum=0,
+    ),
+    _setting(
+        "job_lease_s",
+        30.0,
+        "s",
+        "A job's lease: a replica renews the leases of its jobs every third of it; a job "
+        "whose lease ran out (its replica died) is claimed and rerun by another.",
+        "service",
+        minimum=0.3,
+    ),
+    _setting(
+        "job_max_attempts",
+        3,
+        "",
+        "Claims of one job before it is failed (each replica running it died).",
+        "service",
+        integer=True,
+        minimum=1,
+    ),
+    _setting(
+        "drain_timeout_s",
+        20.0,
+        "s",
+        "On SIGTERM: how long running jobs may finish before they are handed back to "
+        "the other replicas.",
+        "service",
+        minimum=0,
+    ),
+    _setting(
+        "idempotency_pending_s",
+        300.0,
+        "s",
+        "How long an Idempotency-Key stays reserved by a request that never answered "
+        "(its replica died) before a retry may run it again.",
         "service",
         exclusive_minimum=0,
     ),

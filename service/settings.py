@@ -36,6 +36,8 @@ def _field(entry: Limit) -> tuple[Any, Any]:
         kind: Any = Path
     elif entry.kind == "flag":
         kind = bool
+    elif entry.kind == "url":
+        kind = str
     elif entry.kind == "choice":
         kind = Literal[entry.choices]  # type: ignore[valid-type]
     else:

@@ -24,6 +24,7 @@ random bytes; only SHA-256 of the whole key is stored, compared in constant time
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import hmac
 import json
@@ -33,13 +34,23 @@ import sqlite3
 import threading
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
-from datetime import datetime, timezone
+from datetime import datetime, timedelta, timezone
 from pathlib import Path
 from typing import Any
 
 from cablespan.geometry.limits import default
+from cablespan.service.database import (
+    DATABASE_FILE,
+    Backend,
+    SQLiteBackend,
+    StoreError,
+    backend,
+    connect_sqlite,
+    run_migrations,
+)
 
-DATABASE_FILE = "cablespan.sqlite3"
+__all__ = ["DATABASE_FILE", "MIGRATIONS", "SCHEMA_VERSION", "Store", "StoreError", "migrate"]
+
 BUSY_TIMEOUT_MS = round(1000 * default("db_busy_timeout_s"))
 LOCAL_TENANT = "local"  # the tenant of every request when authentication is off
 KEY_PREFIX = "cs_"
@@ -123,17 +134,32 @@ MIGRATIONS: tuple[tuple[str, ...], ...] = (
             updated_at TEXT NOT NULL)""",
         "CREATE INDEX jobs_by_status ON jobs(status)",
     ),
+    # 3: job leases (replicas claim jobs, `cablespan.service.jobs`) and idempotency
+    # keys (`cablespan.service.http.idempotency`).
+    (
+        "ALTER TABLE jobs ADD COLUMN lease_owner TEXT",
+        "ALTER TABLE jobs ADD COLUMN lease_expires_at TEXT",
+        "ALTER TABLE jobs ADD COLUMN attempts INTEGER NOT NULL DEFAULT 0",
+        "CREATE INDEX jobs_by_lease ON jobs(status, lease_expires_at)",
+        """CREATE TABLE idempotency_keys (
+            tenant_id TEXT NOT NULL REFERENCES tenants(id),
+            key TEXT NOT NULL,
+            request_sha256 TEXT NOT NULL,
+            status INTEGER,
+            headers TEXT,
+            body BLOB,
+            created_at TEXT NOT NULL,
+            PRIMARY KEY (tenant_id, key))""",
+    ),
 )
 SCHEMA_VERSION = len(MIGRATIONS)
 
 
-class StoreError(Exception):
-    """The database cannot be used (e.g. written by a newer version of cablespan)."""
-
-
-def now() -> str:
-    """The current UTC time as ISO 8601 with microseconds, e.g. 2026-12-15T04:20:00.123456Z."""
-    return datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%S.%fZ")
+def now(after_s: float = 0.0) -> str:
+    """The current UTC time (plus ``after_s`` seconds) as ISO 8601 with microseconds,
+    e.g. 2026-12-15T04:20:00.123456Z: fixed width, so text order is time order."""
+    at = datetime.now(timezone.utc) + timedelta(seconds=after_s)
+    return at.strftime("%Y-%m-%dT%H:%M:%S.%fZ")
 
 
 def new_id(kind: str) -> str:
@@ -157,45 +183,61 @@ def key_digest(key: str) -> bytes:
     return hashlib.sha256(key.encode()).digest()
 
 
-def _dumps(value: Any) -> str:
+_NO_LOCK = contextlib.nullcontext()
+
+
+def dumps(value: Any) -> str:
+    """Compact JSON as stored (no NaN or infinity)."""
     return json.dumps(value, separators=(",", ":"), allow_nan=False)
 
 
 class Store:
-    """The SQLite database ``<data_dir>/cablespan.sqlite3`` (created and migrated on open)."""
+    """The database of the service, created and migrated on open: the SQLite file
+    ``<data_dir>/cablespan.sqlite3`` by default, or the PostgreSQL database of
+    ``database_url`` (``postgresql://…``, `cablespan.service.database`)."""
 
-    def __init__(self, data_dir: str | Path, busy_timeout_ms: int = BUSY_TIMEOUT_MS) -> None:
+    def __init__(
+        self,
+        data_dir: str | Path,
+        busy_timeout_ms: int = BUSY_TIMEOUT_MS,
+        database_url: str = "",
+    ) -> None:
         self.data_dir = Path(data_dir)
-        self.data_dir.mkdir(parents=True, exist_ok=True)
-        self.path = self.data_dir / DATABASE_FILE
         self.busy_timeout_ms = int(busy_timeout_ms)
+        self.backend: Backend = backend(self.data_dir, database_url, self.busy_timeout_ms)
+        if isinstance(self.backend, SQLiteBackend):
+            self.data_dir.mkdir(parents=True, exist_ok=True)
+        self.path = self.data_dir / DATABASE_FILE
         self._lock = threading.Lock()
         self._reset()
 
     # ----------------------------------------------------------------- plumbing
 
     def _reset(self) -> None:
-        # Writers of this process queue here, in order, rather than in SQLite's busy
-        # handler, whose sleeps back off to tens of milliseconds while another
-        # connection holds the write lock. Other processes still meet busy_timeout.
+        # SQLite writers of this process queue here, in order, rather than in
+        # SQLite's busy handler, whose sleeps back off to tens of milliseconds while
+        # another connection holds the write lock. Other processes still meet
+        # busy_timeout. PostgreSQL writers run concurrently (row locks).
         self._write_lock = threading.Lock()
+        self._serial = isinstance(self.backend, SQLiteBackend)
         self._pid = os.getpid()
         self._local = threading.local()
-        self._connections: list[sqlite3.Connection] = []
+        self._connections: list[Any] = []
         self._migrated = False
 
-    def _connection(self) -> sqlite3.Connection:
+    def _connection(self) -> Any:
         """This thread's connection, opened (and the schema migrated) on first use.
-        A forked child never uses its parent's connections (SQLite forbids it)."""
+        A forked child never uses its parent's connections (neither SQLite nor
+        libpq allows it)."""
         if self._pid != os.getpid():
             self._lock = threading.Lock()
             self._reset()
         conn = getattr(self._local, "conn", None)
         if conn is None:
-            conn = connect(self.path, self.busy_timeout_ms)
+            conn = self.backend.connect()
             with self._lock:
                 if not self._migrated:
-                    migrate(conn)
+                    migrate(conn, backend=self.backend)
                     self._migrated = True
                 self._connections.append(conn)
             self._local.conn = conn
@@ -203,16 +245,20 @@ class Store:
 
     def open(self) -> None:
         """Open the database now (creating and migrating it): at start-up, so that an
-        unusable file is reported before the first request."""
+        unusable file or server is reported before the first request."""
         self._connection()
 
+    def schema_version(self) -> int:
+        return self.backend.schema_version(self._connection())
+
     @contextmanager
-    def write(self) -> Iterator[sqlite3.Connection]:
-        """One write transaction (``BEGIN IMMEDIATE`` … ``COMMIT``); rolled back on error.
-        When the block ends without error the transaction is durable."""
+    def write(self) -> Iterator[Any]:
+        """One write transaction (``BEGIN IMMEDIATE`` on SQLite, ``BEGIN`` on
+        PostgreSQL … ``COMMIT``); rolled back on error. When the block ends without
+        error the transaction is durable."""
         conn = self._connection()
-        with self._write_lock:
-            conn.execute("BEGIN IMMEDIATE")
+        with self._write_lock if self._serial else _NO_LOCK:
+            conn.execute(self.backend.begin)
             try:
                 yield conn
             except BaseException:
@@ -220,10 +266,10 @@ class Store:
                 raise
             conn.execute("COMMIT")
 
-    def _one(self, sql: str, params: Sequence[Any] = ()) -> sqlite3.Row | None:
+    def _one(self, sql: str, params: Sequence[Any] = ()) -> Any:
         return self._connection().execute(sql, params).fetchone()
 
-    def _all(self, sql: str, params: Sequence[Any] = ()) -> list[sqlite3.Row]:
+    def _all(self, sql: str, params: Sequence[Any] = ()) -> list[Any]:
         return self._connection().execute(sql, params).fetchall()
 
     def close(self) -> None:
@@ -235,24 +281,21 @@ class Store:
     def check(self) -> bool:
         """True when the database answers a query (for readiness checks)."""
         try:
-            return self._one("SELECT count(*) FROM tenants") is not None
-        except sqlite3.Error:
+            return self._one("SELECT count(*) AS n FROM tenants") is not None
+        except (self.backend.Error, StoreError):
             return False
 
     # ------------------------------------------------------------ tenants, keys
 
     def ensure_tenant(self, name: str, tenant_id: str | None = None) -> str:
         """The id of the tenant called ``name``, created if new."""
-        with self.write() as conn:
-            row = conn.execute("SELECT id FROM tenants WHERE name = ?", (name,)).fetchone()
-            if row is not None:
-                return row["id"]
-            tenant_id = tenant_id or new_id("ten")
+        with self.write() as conn:  # one statement: two replicas may race for the name
             conn.execute(
-                "INSERT INTO tenants (id, name, created_at) VALUES (?, ?, ?)",
-                (tenant_id, name, now()),
+                "INSERT INTO tenants (id, name, created_at) VALUES (?, ?, ?)"
+                " ON CONFLICT (name) DO NOTHING",
+                (tenant_id or new_id("ten"), name, now()),
             )
-            return tenant_id
+            return conn.execute("SELECT id FROM tenants WHERE name = ?", (name,)).fetchone()["id"]
 
     def create_api_key(self, tenant_name: str) -> tuple[str, str]:
         """A new API key for the tenant ``tenant_name`` (created if new):
@@ -290,7 +333,7 @@ class Store:
             conn.execute(
                 "INSERT INTO robots (id, tenant_id, name, summary, document, created_at)"
                 " VALUES (?, ?, ?, ?, ?, ?)",
-                (robot_id, tenant, name, _dumps(summary), _dumps(document), created),
+                (robot_id, tenant, name, dumps(summary), dumps(document), created),
             )
         return {"id": robot_id, **summary, "created_at": created}
 
@@ -341,8 +384,8 @@ class Store:
                     device_id,
                     tenant,
                     name,
-                    _dumps(summary),
-                    _dumps(document),
+                    dumps(summary),
+                    dumps(document),
                     json.dumps(record, separators=(",", ":")),
                     arrays,
                     created,
@@ -351,12 +394,13 @@ class Store:
             for data in blobs:
                 sha = blob_id(data)
                 conn.execute(
-                    "INSERT OR IGNORE INTO blobs (sha256, size, data, created_at)"
-                    " VALUES (?, ?, ?, ?)",
+                    "INSERT INTO blobs (sha256, size, data, created_at)"
+                    " VALUES (?, ?, ?, ?) ON CONFLICT DO NOTHING",
                     (sha, len(data), data, created),
                 )
                 conn.execute(
-                    "INSERT OR IGNORE INTO device_blobs (device_id, blob_sha256) VALUES (?, ?)",
+                    "INSERT INTO device_blobs (device_id, blob_sha256) VALUES (?, ?)"
+                    " ON CONFLICT DO NOTHING",
                     (device_id, sha),
                 )
         return {"id": device_id, **summary, "created_at": created}
@@ -428,13 +472,14 @@ class Store:
                 conn.execute(
                     "INSERT INTO span_sets (id, result, computations, created_at)"
                     " VALUES (?, ?, 1, ?)"
-                    " ON CONFLICT (id) DO UPDATE SET computations = computations + 1",
-                    (span_set_id, _dumps(result), created),
+                    " ON CONFLICT (id) DO UPDATE SET computations = span_sets.computations + 1",
+                    (span_set_id, dumps(result), created),
                 )
             conn.execute(
-                "INSERT OR IGNORE INTO tenant_span_sets"
-                " (tenant_id, span_set_id, request, created_at) VALUES (?, ?, ?, ?)",
-                (tenant, span_set_id, _dumps(request), created),
+                "INSERT INTO tenant_span_sets"
+                " (tenant_id, span_set_id, request, created_at) VALUES (?, ?, ?, ?)"
+                " ON CONFLICT DO NOTHING",
+                (tenant, span_set_id, dumps(request), created),
             )
             row = conn.execute(
                 "SELECT result FROM span_sets WHERE id = ?", (span_set_id,)
@@ -461,20 +506,34 @@ class Store:
 
     # ------------------------------------------------------ verifications, jobs
 
-    def add_verification(self, tenant: str, request: Any) -> dict[str, Any]:
+    def add_verification(
+        self, tenant: str, request: Any, owner: str | None = None, lease_s: float = 0.0
+    ) -> dict[str, Any]:
         """A new verification with its queued job, as `get_verification` shows it
-        without request and report (``id``, ``status``, ``job_id``, times)."""
+        without request and report (``id``, ``status``, ``job_id``, times). With an
+        ``owner`` (a replica) the job is created claimed by it for ``lease_s``."""
         verification_id, job_id, created = new_id("ver"), new_id("job"), now()
+        expires = now(lease_s) if owner is not None else None
         with self.write() as conn:
             conn.execute(
                 "INSERT INTO verifications (id, tenant_id, request, status, report,"
                 " created_at, updated_at) VALUES (?, ?, ?, 'queued', NULL, ?, ?)",
-                (verification_id, tenant, _dumps(request), created, created),
+                (verification_id, tenant, dumps(request), created, created),
             )
             conn.execute(
                 "INSERT INTO jobs (id, tenant_id, verification_id, status, progress, error,"
-                " created_at, updated_at) VALUES (?, ?, ?, 'queued', '{}', NULL, ?, ?)",
-                (job_id, tenant, verification_id, created, created),
+                " created_at, updated_at, lease_owner, lease_expires_at, attempts)"
+                " VALUES (?, ?, ?, 'queued', '{}', NULL, ?, ?, ?, ?, ?)",
+                (
+                    job_id,
+                    tenant,
+                    verification_id,
+                    created,
+                    created,
+                    owner,
+                    expires,
+                    0 if owner is None else 1,
+                ),
             )
         return {
             "id": verification_id,
@@ -511,26 +570,27 @@ class Store:
         )
         return None if row is None else _job(row)
 
-    def set_job_progress(self, job_id: str, progress: dict) -> None:
-        """Record a running job's progress (ignored once the job has finished); a
-        queued job whose worker reports progress is running, and so is its
-        verification."""
+    def set_job_progress(self, job_id: str, progress: dict, owner: str | None = None) -> None:
+        """Record a running job's progress (ignored once the job has finished, or when
+        ``owner`` no longer holds its lease); a queued job whose worker reports
+        progress is running, and so is its verification."""
         updated = now()
+        held, args = _held(owner)
         with self.write() as conn:
             started = conn.execute(
-                "UPDATE jobs SET status = 'running', updated_at = ? WHERE id = ?"
-                " AND status = 'queued'",
-                (updated, job_id),
-            ).rowcount
-            if started:
+                f"UPDATE jobs SET status = 'running', updated_at = ? WHERE id = ?"
+                f" AND status = 'queued'{held} RETURNING verification_id",
+                (updated, job_id, *args),
+            ).fetchone()
+            if started is not None:
                 conn.execute(
-                    "UPDATE verifications SET status = 'running', updated_at = ?"
-                    " WHERE id = (SELECT verification_id FROM jobs WHERE id = ?)",
-                    (updated, job_id),
+                    "UPDATE verifications SET status = 'running', updated_at = ? WHERE id = ?",
+                    (updated, started["verification_id"]),
                 )
             conn.execute(
-                "UPDATE jobs SET progress = ?, updated_at = ? WHERE id = ? AND status = 'running'",
-                (_dumps(progress), updated, job_id),
+                f"UPDATE jobs SET progress = ?, updated_at = ? WHERE id = ?"
+                f" AND status = 'running'{held}",
+                (dumps(progress), updated, job_id, *args),
             )
 
     def finish_job(
@@ -540,36 +600,40 @@ class Store:
         report: dict | None = None,
         error: dict | None = None,
         progress: dict | None = None,
+        owner: str | None = None,
     ) -> str | None:
         """Move an unfinished job (and its verification) to ``status``, storing its
         report or error; returns the time stored as their ``updated_at``. None when
-        the job had already finished (e.g. cancelled while its result arrived): a
-        finished job never changes again."""
+        the job had already finished (e.g. cancelled while its result arrived), or
+        when ``owner`` no longer holds its lease (another replica took it over): a
+        finished job never changes again, and one conditional UPDATE makes the
+        change, so a job finishes exactly once whoever races for it."""
         if status not in ("succeeded", "failed", "cancelled"):
             raise ValueError(f"not a final job status: {status!r}")
         updated = now()
+        held, args = _held(owner)
         with self.write() as conn:
             row = conn.execute(
-                "SELECT verification_id, status FROM jobs WHERE id = ?", (job_id,)
-            ).fetchone()
-            if row is None or row["status"] not in UNFINISHED_JOB_STATES:
-                return None
-            conn.execute(
                 "UPDATE jobs SET status = ?, error = ?, updated_at = ?,"
-                " progress = coalesce(?, progress) WHERE id = ?",
+                " progress = coalesce(?, progress), lease_expires_at = NULL"
+                f" WHERE id = ? AND status IN ('queued', 'running'){held}"
+                " RETURNING verification_id",
                 (
                     status,
-                    None if error is None else _dumps(error),
+                    None if error is None else dumps(error),
                     updated,
-                    None if progress is None else _dumps(progress),
+                    None if progress is None else dumps(progress),
                     job_id,
+                    *args,
                 ),
-            )
+            ).fetchone()
+            if row is None:
+                return None
             conn.execute(
                 "UPDATE verifications SET status = ?, report = ?, updated_at = ? WHERE id = ?",
                 (
                     status,
-                    None if report is None else _dumps(report),
+                    None if report is None else dumps(report),
                     updated,
                     row["verification_id"],
                 ),
@@ -577,34 +641,99 @@ class Store:
         return updated
 
     def fail_unfinished_jobs(self, error: dict) -> int:
-        """Mark every queued or running job failed with ``error`` (at start-up: no
-        worker of a previous process is still running them). Returns their number."""
+        """Mark every queued or running job failed with ``error`` (an operator's
+        reset: no replica will run them). Returns their number."""
         updated = now()
         with self.write() as conn:
-            ids = [
-                row["id"]
-                for row in conn.execute(
-                    "SELECT id FROM jobs WHERE status IN ('queued', 'running')"
-                ).fetchall()
-            ]
-            for job_id in ids:
+            rows = conn.execute(
+                "UPDATE jobs SET status = 'failed', error = ?, updated_at = ?,"
+                " lease_expires_at = NULL WHERE status IN ('queued', 'running')"
+                " RETURNING verification_id",
+                (dumps(error), updated),
+            ).fetchall()
+            for row in rows:
                 conn.execute(
-                    "UPDATE jobs SET status = 'failed', error = ?, updated_at = ? WHERE id = ?",
-                    (_dumps(error), updated, job_id),
+                    "UPDATE verifications SET status = 'failed', updated_at = ? WHERE id = ?",
+                    (updated, row["verification_id"]),
                 )
+        return len(rows)
+
+    # ------------------------------------------------------------- job leases
+
+    def claim_job(self, owner: str, lease_s: float) -> dict[str, Any] | None:
+        """Claim the oldest unfinished job whose lease is free or expired, for
+        ``owner`` until ``lease_s`` from now: ``{"job_id", "tenant_id",
+        "verification_id", "request", "attempts"}``, or None when there is none.
+        One UPDATE whose sub-select skips rows another replica is claiming
+        (PostgreSQL ``FOR UPDATE SKIP LOCKED``; SQLite's write transaction holds
+        the database lock), so two replicas never claim the same job."""
+        at = now()
+        with self.write() as conn:
+            row = conn.execute(
+                "UPDATE jobs SET lease_owner = ?, lease_expires_at = ?, attempts = attempts + 1"
+                " WHERE id = (SELECT id FROM jobs WHERE status IN ('queued', 'running')"
+                " AND (lease_expires_at IS NULL OR lease_expires_at < ?)"
+                f" ORDER BY created_at, id LIMIT 1{self.backend.claim_clause()})"
+                " AND (lease_expires_at IS NULL OR lease_expires_at < ?)"
+                " RETURNING id, tenant_id, verification_id, attempts",
+                (owner, now(lease_s), at, at),
+            ).fetchone()
+            if row is None:
+                return None
+            request = conn.execute(
+                "SELECT request FROM verifications WHERE id = ?", (row["verification_id"],)
+            ).fetchone()["request"]
+        return {
+            "job_id": row["id"],
+            "tenant_id": row["tenant_id"],
+            "verification_id": row["verification_id"],
+            "request": json.loads(request),
+            "attempts": int(row["attempts"]),
+        }
+
+    def renew_leases(self, owner: str, lease_s: float) -> set[str]:
+        """The heartbeat: extend every unfinished job lease held by ``owner`` to
+        ``lease_s`` from now; returns the ids of the jobs it still holds (a job
+        cancelled or taken over meanwhile is not among them)."""
+        with self.write() as conn:
+            rows = conn.execute(
+                "UPDATE jobs SET lease_expires_at = ? WHERE lease_owner = ?"
+                " AND status IN ('queued', 'running') AND lease_expires_at IS NOT NULL"
+                " RETURNING id",
+                (now(lease_s), owner),
+            ).fetchall()
+        return {row["id"] for row in rows}
+
+    def release_job(self, job_id: str, owner: str) -> bool:
+        """Hand a job back (a draining replica): queued again, lease free, so that
+        another replica claims it at once. False when ``owner`` did not hold it."""
+        updated = now()
+        with self.write() as conn:
+            row = conn.execute(
+                "UPDATE jobs SET status = 'queued', lease_owner = NULL,"
+                " lease_expires_at = NULL, updated_at = ? WHERE id = ? AND lease_owner = ?"
+                " AND status IN ('queued', 'running') RETURNING verification_id",
+                (updated, job_id, owner),
+            ).fetchone()
+            if row is not None:
                 conn.execute(
-                    "UPDATE verifications SET status = 'failed', updated_at = ?"
-                    " WHERE id = (SELECT verification_id FROM jobs WHERE id = ?)",
-                    (updated, job_id),
+                    "UPDATE verifications SET status = 'queued', updated_at = ? WHERE id = ?",
+                    (updated, row["verification_id"]),
                 )
-        return len(ids)
+        return row is not None
 
 
-def _public(row: sqlite3.Row) -> dict[str, Any]:
+def _held(owner: str | None) -> tuple[str, tuple[Any, ...]]:
+    """The extra condition of a job update made by the replica ``owner`` (none for
+    a cancel, which any replica may do)."""
+    return ("", ()) if owner is None else (" AND lease_owner = ?", (owner,))
+
+
+def _public(row: Any) -> dict[str, Any]:
     return {"id": row["id"], **json.loads(row["summary"]), "created_at": row["created_at"]}
 
 
-def _verification(row: sqlite3.Row) -> dict[str, Any]:
+def _verification(row: Any) -> dict[str, Any]:
     out: dict[str, Any] = {"id": row["id"], "status": row["status"], "job_id": row["job_id"]}
     keys = row.keys()
     if "request" in keys:
@@ -616,7 +745,7 @@ def _verification(row: sqlite3.Row) -> dict[str, Any]:
     return out
 
 
-def _job(row: sqlite3.Row) -> dict[str, Any]:
+def _job(row: Any) -> dict[str, Any]:
     return {
         "id": row["id"],
         "status": row["status"],
@@ -629,43 +758,16 @@ def _job(row: sqlite3.Row) -> dict[str, Any]:
 
 
 def connect(path: Path, busy_timeout_ms: int = BUSY_TIMEOUT_MS) -> sqlite3.Connection:
-    """A connection with the store's pragmas; transactions are explicit (autocommit
-    mode outside ``BEGIN``)."""
-    conn = sqlite3.connect(path, isolation_level=None, check_same_thread=False)
-    conn.row_factory = sqlite3.Row
-    conn.execute(f"PRAGMA busy_timeout = {int(busy_timeout_ms)}")
-    mode = conn.execute("PRAGMA journal_mode = WAL").fetchone()[0]
-    if mode != "wal":
-        raise StoreError(f"{path}: could not switch to WAL mode (journal_mode = {mode})")
-    conn.execute("PRAGMA synchronous = FULL")
-    conn.execute("PRAGMA foreign_keys = ON")
-    return conn
+    """A SQLite connection with the store's pragmas (`connect_sqlite`)."""
+    return connect_sqlite(path, busy_timeout_ms)
 
 
 def schema_version(conn: sqlite3.Connection) -> int:
-    return int(conn.execute("PRAGMA user_version").fetchone()[0])
+    """The schema version of a SQLite connection (``PRAGMA user_version``)."""
+    return SQLiteBackend(Path(), BUSY_TIMEOUT_MS).schema_version(conn)
 
 
-def migrate(conn: sqlite3.Connection, target: int = SCHEMA_VERSION) -> int:
-    """Run the migration steps the database lacks, up to ``target``; returns the
-    version reached. Each step and its version number commit together, so a crash
-    leaves the database at a whole version."""
-    if schema_version(conn) > SCHEMA_VERSION:
-        raise StoreError(
-            f"the database has schema version {schema_version(conn)}; this cablespan "
-            f"knows versions up to {SCHEMA_VERSION} (upgrade cablespan)"
-        )
-    while True:
-        conn.execute("BEGIN IMMEDIATE")
-        try:
-            version = schema_version(conn)  # another process may have migrated meanwhile
-            if version >= target:
-                conn.execute("ROLLBACK")
-                return version
-            for statement in MIGRATIONS[version]:
-                conn.execute(statement)
-            conn.execute(f"PRAGMA user_version = {version + 1}")
-        except BaseException:
-            conn.execute("ROLLBACK")
-            raise
-        conn.execute("COMMIT")
+def migrate(conn: Any, target: int = SCHEMA_VERSION, backend: Backend | None = None) -> int:
+    """Run the steps of `MIGRATIONS` the database lacks, up to ``target``
+    (`cablespan.service.database.run_migrations`); ``backend`` defaults to SQLite."""
+    return run_migrations(conn, MIGRATIONS, target, backend or SQLiteBackend(Path(), 0))

@@ -111,8 +111,19 @@ def live_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
         yield url
 
 
+@pytest.fixture(scope="session")
+def postgres() -> Iterator[object]:
+    """A real PostgreSQL server for the session (tests/support/postgres.py): initdb and
+    pg_ctl in a temporary directory, on a free loopback port; ``postgres.new_database()``
+    is the URL of a new empty database."""
+    from support.postgres import PostgresServer
+
+    with PostgresServer() as server:
+        yield server
+
+
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     """A test that uses the real uvicorn server (`live_server`) is a service test."""
     for item in items:
-        if "live_server" in getattr(item, "fixturenames", ()):
+        if {"live_server", "postgres"} & set(getattr(item, "fixturenames", ())):
             item.add_marker(pytest.mark.service)

@@ -1,13 +1,22 @@
-"""cablespan.service.store against real SQLite files: pragmas, migrations, tenancy, blobs, jobs."""
+"""cablespan.service.store against real databases: pragmas, migrations, tenancy, blobs,
+jobs, leases and idempotency keys.
+
+The `store` fixture runs each test on both backends: a SQLite file and a database of
+a real PostgreSQL server (the session's `postgres`, tests/support/postgres.py). The
+SQLite file's own properties (pragmas, ``user_version``) are tested on SQLite only;
+tests/test_postgres_store.py has PostgreSQL's."""
 
 from __future__ import annotations
 
 import hashlib
 import sqlite3
 import threading
+import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
+from cablespan.service.idempotency import IdempotencyKeys
 from cablespan.service.store import (
     DATABASE_FILE,
     MIGRATIONS,
@@ -26,11 +35,42 @@ SERVER_RESTARTED = {
 }
 
 
+@pytest.fixture(params=["sqlite", pytest.param("postgres", marks=pytest.mark.service)])
+def open_store(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Callable[[], Store]]:
+    """``open_store()``: a new `Store` on this test's database (a SQLite file in
+    tmp_path, or a new database of the session's PostgreSQL server); each one opened
+    is closed at the end."""
+    server = request.getfixturevalue("postgres") if request.param == "postgres" else None
+    url = server.new_database() if server is not None else ""
+    opened: list[Store] = []
+
+    def open_() -> Store:
+        opened.append(Store(tmp_path, database_url=url))
+        return opened[-1]
+
+    yield open_
+    for s in opened:
+        s.close()
+    if server is not None:
+        server.drop_database(url)
+
+
 @pytest.fixture
-def store(tmp_path: Path):
-    s = Store(tmp_path)
-    yield s
-    s.close()
+def store(open_store: Callable[[], Store]) -> Store:
+    return open_store()
+
+
+def stored_bytes(store: Store) -> bytes:
+    """Everything the database holds about tenants and keys, as bytes: the SQLite
+    files, or every column of PostgreSQL's ``tenants`` and ``api_keys`` rows."""
+    if store.backend.name == "sqlite":
+        return b"".join(p.read_bytes() for p in store.data_dir.iterdir() if p.is_file())
+    out = b""
+    for table in ("tenants", "api_keys"):
+        for row in store._all(f"SELECT * FROM {table}"):
+            for value in row.values():
+                out += value if isinstance(value, bytes) else str(value).encode()
+    return out
 
 
 def tables(path: Path) -> set[str]:
@@ -102,7 +142,7 @@ def test_a_file_from_a_newer_version_is_refused(tmp_path: Path):
 
 
 def test_foreign_keys_are_enforced(store: Store):
-    with pytest.raises(sqlite3.IntegrityError, match="FOREIGN KEY"):
+    with pytest.raises(store.backend.IntegrityError, match=r"(?i)foreign key"):
         store.add_robot("ten_nobody", "demo", {"name": "demo"}, {})
     assert store.list_robots("ten_nobody") == []  # the failed write was rolled back
 
@@ -121,7 +161,7 @@ def test_api_keys_are_stored_as_digests_and_resolve_to_their_tenant(store: Store
     assert store.tenant_for_key("cs__x") is None
     assert store.tenant_for_key("Bearer " + key) is None
     secret = key.split("_", 2)[2].encode()
-    raw = b"".join(p.read_bytes() for p in store.data_dir.iterdir() if p.is_file())
+    raw = stored_bytes(store)
     assert secret not in raw and key.encode() not in raw
     assert hashlib.sha256(key.encode()).digest() in raw  # what is stored instead
 
@@ -197,8 +237,8 @@ def test_a_job_moves_through_its_states_once(store: Store):
     assert (got["status"], got["report"], got["job_id"]) == ("succeeded", {"results": []}, job)
 
 
-def test_unfinished_jobs_are_failed_at_start_up(tmp_path: Path):
-    store = Store(tmp_path)
+def test_unfinished_jobs_are_failed_by_a_reset(open_store: Callable[[], Store]):
+    store = open_store()
     a = store.ensure_tenant("a")
     queued = store.add_verification(a, {})["job_id"]
     running = store.add_verification(a, {})["job_id"]
@@ -207,7 +247,7 @@ def test_unfinished_jobs_are_failed_at_start_up(tmp_path: Path):
     store.finish_job(done, "succeeded", report={})
     store.close()
 
-    again = Store(tmp_path)
+    again = open_store()
     assert again.fail_unfinished_jobs(SERVER_RESTARTED) == 2
     for job in (queued, running):
         got = again.get_job(a, job)
@@ -232,3 +272,96 @@ def test_writers_in_many_threads_all_commit(store: Store):
         t.join()
     assert len(ids) == 80
     assert {r["id"] for r in store.list_robots(a)} == set(ids)
+
+
+# ------------------------------------------------------------------ job leases
+
+
+def test_a_job_is_taken_over_only_after_its_lease_runs_out(open_store: Callable[[], Store]):
+    a_store, b_store = open_store(), open_store()  # two replicas on one database
+    tenant = a_store.ensure_tenant("a")
+    job = a_store.add_verification(tenant, {"mode": "span"}, owner="A", lease_s=0.5)["job_id"]
+    a_store.set_job_progress(job, {"pairs_done": 1}, owner="A")
+    assert b_store.claim_job("B", lease_s=30) is None  # A's lease still runs
+    assert a_store.renew_leases("A", lease_s=0.5) == {job}
+    time.sleep(0.7)  # A died: no heartbeat
+    claimed = b_store.claim_job("B", lease_s=30)
+    assert claimed is not None
+    assert (claimed["job_id"], claimed["tenant_id"], claimed["attempts"]) == (job, tenant, 2)
+    assert claimed["request"] == {"mode": "span"}
+    assert b_store.claim_job("C", lease_s=30) is None  # held by B now
+    assert a_store.renew_leases("A", lease_s=30) == set()  # A lost it
+    a_store.set_job_progress(job, {"pairs_done": 99}, owner="A")
+    assert b_store.get_job(tenant, job)["progress"] == {"pairs_done": 1}
+    assert a_store.finish_job(job, "succeeded", report={"by": "A"}, owner="A") is None
+    assert b_store.finish_job(job, "succeeded", report={"by": "B"}, owner="B") is not None
+    assert b_store.finish_job(job, "succeeded", report={"by": "B2"}, owner="B") is None
+    got = a_store.get_verification(tenant, claimed["verification_id"])
+    assert (got["status"], got["report"]) == ("succeeded", {"by": "B"})
+    assert b_store.claim_job("B", lease_s=30) is None  # finished jobs are never claimed
+
+
+def test_concurrent_replicas_claim_each_job_exactly_once(open_store: Callable[[], Store]):
+    first = open_store()
+    tenant = first.ensure_tenant("a")
+    jobs = {first.add_verification(tenant, {"n": n})["job_id"] for n in range(40)}
+    replicas = [open_store() for _ in range(4)]
+    claims: list[tuple[str, str]] = []
+    lock = threading.Lock()
+
+    def claim(k: int) -> None:
+        while (got := replicas[k].claim_job(f"R{k}", lease_s=60)) is not None:
+            with lock:
+                claims.append((got["job_id"], f"R{k}"))
+
+    threads = [threading.Thread(target=claim, args=(k,)) for k in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert sorted(job for job, _ in claims) == sorted(jobs)  # all, none twice
+    for k, replica in enumerate(replicas):
+        mine = {job for job, owner in claims if owner == f"R{k}"}
+        assert replica.renew_leases(f"R{k}", lease_s=60) == mine
+
+
+def test_a_cancelled_or_handed_back_job_leaves_its_replica(store: Store):
+    tenant = store.ensure_tenant("a")
+    one = store.add_verification(tenant, {}, owner="A", lease_s=60)
+    two = store.add_verification(tenant, {}, owner="A", lease_s=60)
+    assert store.renew_leases("A", lease_s=60) == {one["job_id"], two["job_id"]}
+    assert store.finish_job(one["job_id"], "cancelled")  # any replica may cancel
+    assert store.renew_leases("A", lease_s=60) == {two["job_id"]}
+    store.set_job_progress(two["job_id"], {"pairs_done": 2}, owner="A")
+    assert not store.release_job(two["job_id"], "B")  # only its holder hands it back
+    assert store.release_job(two["job_id"], "A")
+    assert store.get_job(tenant, two["job_id"])["status"] == "queued"
+    assert store.get_verification(tenant, two["id"])["status"] == "queued"
+    assert store.renew_leases("A", lease_s=60) == set()
+    claimed = store.claim_job("B", lease_s=60)  # at once, no lease to wait for
+    assert (claimed["job_id"], claimed["attempts"]) == (two["job_id"], 2)
+
+
+# ------------------------------------------------------------ idempotency keys
+
+
+def test_an_idempotency_key_keeps_the_first_answer_per_tenant(store: Store):
+    a, b = store.ensure_tenant("a"), store.ensure_tenant("b")
+    keys = IdempotencyKeys(store)
+    old = "9999-01-01T00:00:00.000000Z"  # every reservation is stale before this
+    new = "2000-01-01T00:00:00.000000Z"  # none is
+    assert keys.begin(a, "k1", "sha-x", new) is None  # reserved
+    pending = keys.begin(a, "k1", "sha-x", new)
+    assert pending == {"request_sha256": "sha-x", "status": None, "headers": None, "body": None}
+    assert keys.begin(b, "k1", "sha-y", new) is None  # b's own key
+    keys.end(a, "k1", (201, [["location", "/v1/robots/rob_1"]], b'{"id":1}'))
+    assert keys.begin(a, "k1", "sha-x", old) == {
+        "request_sha256": "sha-x",
+        "status": 201,
+        "headers": [["location", "/v1/robots/rob_1"]],
+        "body": b'{"id":1}',
+    }  # an answered key is never stale
+    keys.end(b, "k1", None)  # b's request failed: the key is free again
+    assert keys.begin(b, "k1", "sha-z", new) is None
+    assert keys.begin(b, "k1", "sha-w", old) is None  # stale: taken over
+    assert keys.begin(b, "k1", "sha-w", new)["request_sha256"] == "sha-w"

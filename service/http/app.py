@@ -1,17 +1,23 @@
 """`create_app`: the FastAPI app of the service, built from one `Settings`.
 
-The app is the edge only: middleware (request id, access log, body cap), the
-problem+json handlers, and one router per resource. State for other parts of the
-service lives on ``app.state``: ``settings`` and ``metrics`` (`cablespan.service.metrics`,
-always), ``store`` (the SQLite database of the data directory, `cablespan.service.store`;
-opened at start-up), ``auth`` (API keys to tenants, `cablespan.service.http.auth`) and ``executor``:
+The app is the edge only: middleware (request id, access log, body cap,
+idempotency keys), the problem+json handlers, and one router per resource. State
+for other parts of the service lives on ``app.state``: ``settings`` and ``metrics``
+(`cablespan.service.metrics`, always), ``store`` (the SQLite database of the data
+directory, or the PostgreSQL database of ``settings.database_url``,
+`cablespan.service.store`; opened at start-up), ``auth`` (API keys to tenants,
+`cablespan.service.http.auth`), ``jobs`` (`cablespan.service.jobs`) and ``executor``:
 the lifespan starts a `LocalProcessExecutor` (``settings.workers`` worker processes,
 started in the background) and stops it at shutdown; an app used without its lifespan
 (a plain ``TestClient(app)``) has none, and its routes run the use cases in a thread.
 
-At start-up the database is opened (created and migrated if needed) and jobs that
-a previous process left queued or running are marked failed ("server restarted"):
-no worker runs them any more. One server process owns one data directory.
+At start-up the database is opened (created and migrated if needed) and the job
+runner's heartbeat starts (`cablespan.service.jobs`): jobs whose replica died (a
+previous process of this server, or another replica on the same PostgreSQL
+database) are claimed once their lease runs out and run again. At shutdown
+(SIGTERM: uvicorn first stops accepting and lets the requests in flight end) the
+runner drains: it claims nothing more, lets running jobs finish for up to
+``settings.drain_timeout_s`` and hands the others back to the other replicas.
 """
 
 from __future__ import annotations
@@ -22,6 +28,7 @@ from contextlib import asynccontextmanager
 from cablespan.service import __version__
 from cablespan.service.executor import LocalProcessExecutor, PreparedCache
 from cablespan.service.http.auth import Authenticator
+from cablespan.service.http.idempotency import IdempotencyMiddleware
 from cablespan.service.http.inline import ClientGone
 from cablespan.service.http.middleware import (
     AccessLogMiddleware,
@@ -45,7 +52,6 @@ from cablespan.service.jobs import JobRunner
 from cablespan.service.limiter import TenantLimiter
 from cablespan.service.logs import configure_logging
 from cablespan.service.metrics import Metrics
-from cablespan.service.problems import problem
 from cablespan.service.requests import request_models
 from cablespan.service.settings import Settings, get_settings
 from cablespan.service.store import Store
@@ -99,7 +105,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.models = request_models(settings)  # validate the bodies and are published
     # Opened lazily (per process and thread), so importing the app touches no file.
     app.state.store = Store(
-        settings.data_dir, busy_timeout_ms=round(settings.db_busy_timeout_s * 1000)
+        settings.data_dir,
+        busy_timeout_ms=round(settings.db_busy_timeout_s * 1000),
+        database_url=settings.database_url,
     )
     app.state.auth = Authenticator(
         app.state.store,
@@ -112,7 +120,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.state.auth.limiter,
         lambda: app.state.executor,
         settings.job_progress_interval_s,
+        lease_s=settings.job_lease_s,
+        max_attempts=settings.job_max_attempts,
+        capacity=settings.workers,
     )
+    app.state.jobs.rebuild = lambda tenant, data: verifications.stored_input(app, tenant, data)
     app.state.metrics = Metrics()
     # Stored devices rebuilt once (service.designs.stored_device), not per verification.
     app.state.devices = PreparedCache(settings.prepared_cache_size)
@@ -124,6 +136,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.mount(docs.ASSETS_PATH, docs.assets(), name="docs-assets")
     # Middleware: the last added runs first. The request id wraps everything so that
     # even a 413 carries it.
+    app.add_middleware(IdempotencyMiddleware, pending_s=settings.idempotency_pending_s)
     app.add_middleware(BodyLimitMiddleware, max_body_bytes=settings.max_body_bytes)
     app.add_middleware(AccessLogMiddleware)
     app.add_middleware(RequestIdMiddleware)
@@ -131,19 +144,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     return app
 
 
-SERVER_RESTARTED = "server restarted"
-
-
 @asynccontextmanager
 async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
     store: Store = app.state.store
-
-    def start() -> None:
-        store.open()
-        error = problem(500, SERVER_RESTARTED, slug="job-failed", title="Job failed")
-        store.fail_unfinished_jobs(error)
-
-    await run_in_threadpool(start)
+    await run_in_threadpool(store.open)
     settings: Settings = app.state.settings
     app_metrics: Metrics = app.state.metrics
     executor = LocalProcessExecutor(
@@ -156,10 +160,12 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
     await executor.start()  # the workers start in the background; /readyz tells when
     app_metrics.use_executor(executor.stats)
     app.state.executor = executor
+    runner: JobRunner = app.state.jobs
+    runner.start()
     try:
         yield
     finally:
-        await app.state.jobs.aclose()
+        await runner.drain(settings.drain_timeout_s)
         app.state.executor = None
         await executor.aclose()
         store.close()

@@ -94,6 +94,13 @@ def _verify_input(
     return verify_input(body, None, settings, devices=devices)
 
 
+def stored_input(app: Any, tenant: str, data: Any):
+    """The VerifyInput of a stored verification request (a job claimed from the
+    database by this replica, `cablespan.service.jobs`), validated as a new one is."""
+    body = validate_body(app.state.models.verification, data)
+    return _verify_input(app.state.store, tenant, body, app.state.settings, app.state.devices)
+
+
 def _public(verification: dict[str, Any]) -> dict[str, Any]:
     """A verification as the API shows it (the stored request is left out)."""
     return {k: v for k, v in verification.items() if k != "request"}
