@@ -15,6 +15,20 @@ bounded in count (``--requests`` per phase) and time (``--max-seconds`` per phas
 
 Run: ``.venv/bin/python benchmarks/bench_load.py``; results in
 benchmarks/results/load.json. Target: >= 100 verifications/s with p99 < 200 ms (2 cores).
+
+``--phases replicas`` (issue 21; results in benchmarks/results/replicas.json) starts a
+real PostgreSQL server (tests/support/postgres.py) and measures, in the same run:
+
+* ``sqlite``: the ``stored`` load against one server on SQLite (2 workers);
+* ``postgres``: the same load spread over two replicas (1 worker each, so the same
+  2 workers) on one PostgreSQL database, each request to the next replica in turn;
+* ``takeover``: ``--jobs`` stored verifications queued as jobs across the two
+  replicas, one replica SIGKILLed once a tenth of them have finished; every job
+  must end ``succeeded``, each finished exactly once (the replicas' "finished" log
+  lines), none lost;
+* ``durability``: ``--kills`` SIGKILLs of a server on PostgreSQL during a stream of
+  writes (`support.replicas.writes_through_kills`); every acknowledged write must be
+  there afterwards.
 """
 
 from __future__ import annotations
@@ -35,23 +49,33 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tests"))
 from support.documents import stabilizer as stabilizer_document  # noqa: E402
 from support.live_server import LiveServer  # noqa: E402
+from support.postgres import PostgresServer  # noqa: E402
+from support.replicas import replica_env, wait_ready, writes_through_kills  # noqa: E402
 
 BASELINE_COMMIT = "e478e3b"
 RESULTS = REPO / "benchmarks" / "results" / "load.json"
+REPLICA_RESULTS = REPO / "benchmarks" / "results" / "replicas.json"
 
 
 async def load(
-    url: str, path: str, body: bytes, requests: int, concurrency: int, max_s: float
+    url: str | list[str],
+    path: str,
+    body: bytes,
+    requests: int,
+    concurrency: int,
+    max_s: float,
 ) -> dict:
-    """Send `requests` POSTs (or as many as fit in `max_s`), `concurrency` at once."""
+    """Send `requests` POSTs (or as many as fit in `max_s`), `concurrency` at once;
+    to several servers (a list of URLs) in turn."""
+    urls = [url] if isinstance(url, str) else url
     latencies: list[float] = []
     failures: dict[int, int] = {}
     sent = 0
     limits = httpx.Limits(max_connections=concurrency, max_keepalive_connections=concurrency)
     headers = {"content-type": "application/json"}
-    async with httpx.AsyncClient(base_url=url, limits=limits, timeout=60) as client:
-        for _ in range(min(concurrency, 4)):  # warm every connection and worker once
-            await client.post(path, content=body, headers=headers)
+    async with httpx.AsyncClient(limits=limits, timeout=60) as client:
+        for k in range(min(concurrency, 4) * len(urls)):  # warm connections and workers
+            await client.post(urls[k % len(urls)] + path, content=body, headers=headers)
         start = time.perf_counter()
         deadline = start + max_s
 
@@ -59,8 +83,9 @@ async def load(
             nonlocal sent
             while sent < requests and time.perf_counter() < deadline:
                 sent += 1
+                target = urls[sent % len(urls)] + path
                 t0 = time.perf_counter()
-                response = await client.post(path, content=body, headers=headers)
+                response = await client.post(target, content=body, headers=headers)
                 if response.status_code in (200, 201):
                     latencies.append(time.perf_counter() - t0)
                 else:
@@ -108,10 +133,14 @@ def main() -> None:
     parser.add_argument(
         "--phases",
         default="stored,inline,baseline",
-        help="comma-separated phases to run (stored, inline, baseline)",
+        help="comma-separated phases to run (stored, inline, baseline, replicas)",
     )
+    parser.add_argument("--jobs", type=int, default=100, help="replicas: jobs at the kill")
+    parser.add_argument("--kills", type=int, default=50, help="replicas: SIGKILLs")
     args = parser.parse_args()
     phases = set(args.phases.split(","))
+    if phases == {"replicas"}:
+        return replicas(args)
     device = stabilizer_document()
     inline_body = json.dumps({"devices": [device]}).encode()
     run = (args.requests, args.concurrency, args.max_seconds)
@@ -164,6 +193,121 @@ def _report(args: argparse.Namespace, results: dict[str, dict]) -> None:
         return  # a partial run is not recorded
     meta = {"cores": os.cpu_count(), "workers": 2, "baseline_commit": BASELINE_COMMIT}
     RESULTS.write_text(json.dumps({**meta, "phases": results}, indent=2) + "\n")
+
+
+ENV = {"CABLESPAN_AUTH": "off", "CABLESPAN_PER_TENANT_CONCURRENCY": "1000"}
+
+
+def replicas(args: argparse.Namespace) -> None:
+    """The ``replicas`` phases (module docstring); results in replicas.json."""
+    device = stabilizer_document()
+    run = (args.requests, args.concurrency, args.max_seconds)
+    out: dict[str, dict] = {}
+    with tempfile.TemporaryDirectory() as root:
+        env = {**ENV, "CABLESPAN_WORKERS": "2", "CABLESPAN_DATA_DIR": f"{root}/sqlite"}
+        with LiveServer(env=env) as url:
+            wait_ready(url)
+            body = _stored_body(url, device)
+            out["sqlite"] = asyncio.run(load(url, "/v1/verifications", body, *run))
+        with PostgresServer() as pg:
+            database = pg.new_database()
+            envs = [replica_env(database, Path(root) / n, **ENV) for n in ("a", "b")]
+            with LiveServer(env=envs[0]) as a, LiveServer(env=envs[1]) as b:
+                wait_ready(a), wait_ready(b)
+                body = _stored_body(a, device)
+                out["postgres"] = asyncio.run(load([a, b], "/v1/verifications", body, *run))
+            database = pg.new_database()
+            out["takeover"] = takeover(database, Path(root), device, args.jobs)
+            env = replica_env(pg.new_database(), Path(root) / "kills", CABLESPAN_WARM_WORKERS="0")
+            kills = writes_through_kills(env, args.kills)
+            out["durability"] = {
+                "kills": args.kills,
+                "acknowledged": len(kills.acknowledged),
+                "cut": len(kills.cut),
+                "lost": len(set(kills.acknowledged) - kills.listed),
+                "unexpected": len(kills.unexpected),
+            }
+    print_replicas(out)
+    ratio = out["postgres"]["per_second"] / out["sqlite"]["per_second"]
+    meta = {"cores": os.cpu_count(), "workers": 2, "postgres_over_sqlite": ratio}
+    REPLICA_RESULTS.write_text(json.dumps({**meta, "phases": out}, indent=2) + "\n")
+
+
+def _stored_body(url: str, device: dict) -> bytes:
+    device_id = store_device(url, device)
+    return json.dumps({"device_ids": [device_id], "mode": "span"}).encode()
+
+
+def takeover(database: str, root: Path, device: dict, jobs: int) -> dict:
+    """``jobs`` jobs queued across two replicas; SIGKILL of replica A once a tenth
+    have finished; then wait for every job and count."""
+    extra = {**ENV, "CABLESPAN_INLINE_WAIT_S": "0", "CABLESPAN_JOB_LEASE_S": "2"}
+    extra["CABLESPAN_QUEUE_SIZE"] = str(2 * jobs)
+    envs = [replica_env(database, root / f"t{n}", **extra) for n in ("a", "b")]
+    replica_a, replica_b = LiveServer(env=envs[0]), LiveServer(env=envs[1])
+    with replica_b as b:
+        a = replica_a.__enter__()
+        wait_ready(a), wait_ready(b)
+        body = json.loads(_stored_body(a, device))
+        with httpx.Client(timeout=60) as client:
+            ids = [
+                client.post(f"{(a, b)[k % 2]}/v1/verifications", json=body).json()["job_id"]
+                for k in range(jobs)
+            ]
+            started = time.perf_counter()
+            while sum(_done(client, b, i) for i in ids) < max(1, jobs // 10):
+                time.sleep(0.05)
+            unfinished_at_kill = jobs - sum(_done(client, b, i) for i in ids)
+            a_finished = _finished(replica_a.log())
+            replica_a.kill()
+            replica_a.__exit__(None, None, None)
+            deadline = time.monotonic() + 600
+            while not all(_done(client, b, i) for i in ids) and time.monotonic() < deadline:
+                time.sleep(0.1)
+            statuses = [client.get(f"{b}/v1/jobs/{i}").json()["status"] for i in ids]
+            seconds = time.perf_counter() - started
+        finished = a_finished + _finished(replica_b.log())
+    counts = {i: finished.count(i) for i in ids}
+    return {
+        "jobs": jobs,
+        "unfinished_at_kill": unfinished_at_kill,
+        "succeeded": statuses.count("succeeded"),
+        "lost": sum(s != "succeeded" for s in statuses),
+        "finished_once": sum(n == 1 for n in counts.values()),
+        "finished_twice_or_more": sum(n > 1 for n in counts.values()),
+        "finished_by_killed_replica": len(a_finished),
+        "seconds": seconds,
+    }
+
+
+def _done(client: httpx.Client, url: str, job_id: str) -> bool:
+    status = client.get(f"{url}/v1/jobs/{job_id}").json()["status"]
+    return status in ("succeeded", "failed", "cancelled")
+
+
+def _finished(log: str) -> list[str]:
+    """Job ids of a replica's "job … finished: …" log lines."""
+    ids = []
+    for line in log.splitlines():
+        try:
+            message = json.loads(line).get("message", "")
+        except ValueError:
+            continue
+        if message.startswith("job ") and " finished: " in message:
+            ids.append(message.split()[1])
+    return ids
+
+
+def print_replicas(out: dict[str, dict]) -> None:
+    print("span-mode stored verifications: one SQLite server vs two PostgreSQL replicas")
+    for name in ("sqlite", "postgres"):
+        row = out[name]
+        print(
+            f"{name:9} {row['per_second']:8.1f} req/s  p50 {row['p50_ms']:6.1f} ms"
+            f"  p99 {row['p99_ms']:6.1f} ms  n {row['requests']}  {row['failures'] or '-'}"
+        )
+    print("takeover:", json.dumps(out["takeover"]))
+    print("durability:", json.dumps(out["durability"]))
 
 
 if __name__ == "__main__":

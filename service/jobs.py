@@ -14,8 +14,9 @@ ends within one interval costs two write transactions, its creation and its end.
 and marks the job ``cancelled`` at once; a result arriving afterwards is dropped
 (a finished job never changes, `Store.finish_job`).
 
-Replicas (several servers on one database, docs/deploy.md §2): every job is held
-by one replica under a lease (``jobs.lease_owner``, ``lease_expires_at``). The
+Replicas (several servers on one database, docs/deploy.md "PostgreSQL and
+replicas"): every job is held by one replica under a lease (``jobs.lease_owner``,
+``lease_expires_at``). The
 replica that stores a job claims it in the same transaction and starts it at once;
 `JobRunner.start` runs a loop that, every third of ``settings.job_lease_s``, renews
 the leases of the jobs this replica runs (the heartbeat; a job cancelled or taken
@@ -229,9 +230,18 @@ class JobRunner:
                 log.info("job %s is no longer held by this replica: stopping it", job_id)
                 self._stop_local(job_id)
                 task.cancel()
-        while not self._draining and len(self._tasks) < self.capacity:
+        while self._has_room():
             if not await self._claim_one():
                 return
+
+    def _has_room(self) -> bool:
+        """Whether to claim another replica's job: not draining, fewer than
+        ``capacity`` jobs here, and a worker ready (a replica still warming up its
+        workers leaves the job to a ready one; its time limit would run meanwhile)."""
+        if self._draining or len(self._tasks) >= self.capacity:
+            return False
+        executor = self.executor()
+        return executor is None or executor.stats()["ready"] >= 1
 
     async def _claim_one(self) -> bool:
         claimed = await asyncio.to_thread(self.store.claim_job, self.replica, self.lease_s)
@@ -260,12 +270,23 @@ class JobRunner:
             return False
         log.info("claimed job %s (attempt %d)", job_id, claimed["attempts"])
         self.claimed += 1
+        task = asyncio.create_task(self._run_claimed(tenant, verification, claimed["request"]))
+        self._tasks[job_id] = task
+        return True
+
+    async def _run_claimed(
+        self, tenant: str, verification: dict[str, Any], request: Any
+    ) -> dict[str, Any]:
+        """A claimed job: rebuilt from its stored request (in its own task, so that
+        the heartbeat goes on meanwhile), then run as a new one is."""
+        job_id = verification["job_id"]
         try:
             if self.rebuild is None:
                 raise RuntimeError("this app cannot rebuild stored jobs")
-            payload = await asyncio.to_thread(self.rebuild, tenant, claimed["request"])
+            payload = await asyncio.to_thread(self.rebuild, tenant, request)
         except Exception as exc:
             self.limiter.release(tenant)
+            self._tasks.pop(job_id, None)
             if isinstance(exc, CablespanError):
                 body = error_problem(exc)
             else:
@@ -275,12 +296,12 @@ class JobRunner:
             await asyncio.to_thread(
                 self.store.finish_job, job_id, "failed", None, body, None, self.replica
             )
-            return True
-        except BaseException:  # cancelled: the lease runs out and another replica claims it
+            return {**verification, "status": "failed", "report": None}
+        except BaseException:  # cancelled (drain): handed back by `drain`
             self.limiter.release(tenant)
+            self._tasks.pop(job_id, None)
             raise
-        self._start(tenant, verification, payload)
-        return True
+        return await self._run(tenant, verification, payload)
 
     async def drain(self, timeout_s: float) -> int:
         """Stop claiming; wait up to ``timeout_s`` for the running jobs to finish; stop
@@ -338,6 +359,7 @@ class JobRunner:
             job = await asyncio.to_thread(self.store.get_job, tenant, job_id)
             final = job["status"] if job is not None else "cancelled"
             return {**verification, "status": final, "report": None}
+        log.info("job %s finished: %s", job_id, status)
         return {**verification, "status": status, "report": report, "updated_at": updated}
 
     async def _compute(

@@ -91,6 +91,8 @@ def markdown_table() -> str:
     for name, field in Settings.model_fields.items():
         entry = limit(name)
         value = entry.default_text if entry.default is None else f"`{getattr(defaults, name)}`"
+        if entry.default == "":
+            value = "empty"
         rows.append(f"| `CABLESPAN_{name.upper()}` | {value} | {field.description} |")
     return "\n".join(rows)
 

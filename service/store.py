@@ -278,6 +278,13 @@ class Store:
                 conn.close()
             self._reset()
 
+    def probe_write(self) -> None:
+        """Commit a write that changes nothing (the schema version rewritten with its
+        own value): raises when the database takes no write (readiness)."""
+        with self.write() as conn:
+            backend = self.backend
+            backend.set_schema_version(conn, backend.schema_version(conn))
+
     def check(self) -> bool:
         """True when the database answers a query (for readiness checks)."""
         try:
@@ -661,8 +668,9 @@ class Store:
     # ------------------------------------------------------------- job leases
 
     def claim_job(self, owner: str, lease_s: float) -> dict[str, Any] | None:
-        """Claim the oldest unfinished job whose lease is free or expired, for
-        ``owner`` until ``lease_s`` from now: ``{"job_id", "tenant_id",
+        """Claim the oldest unfinished job whose lease is free or expired (and not
+        already ``owner``'s: a late heartbeat of a job it runs), for ``owner`` until
+        ``lease_s`` from now: ``{"job_id", "tenant_id",
         "verification_id", "request", "attempts"}``, or None when there is none.
         One UPDATE whose sub-select skips rows another replica is claiming
         (PostgreSQL ``FOR UPDATE SKIP LOCKED``; SQLite's write transaction holds
@@ -673,10 +681,11 @@ class Store:
                 "UPDATE jobs SET lease_owner = ?, lease_expires_at = ?, attempts = attempts + 1"
                 " WHERE id = (SELECT id FROM jobs WHERE status IN ('queued', 'running')"
                 " AND (lease_expires_at IS NULL OR lease_expires_at < ?)"
+                " AND (lease_owner IS NULL OR lease_owner <> ?)"
                 f" ORDER BY created_at, id LIMIT 1{self.backend.claim_clause()})"
                 " AND (lease_expires_at IS NULL OR lease_expires_at < ?)"
                 " RETURNING id, tenant_id, verification_id, attempts",
-                (owner, now(lease_s), at, at),
+                (owner, now(lease_s), at, owner, at),
             ).fetchone()
             if row is None:
                 return None

@@ -1,5 +1,6 @@
 """Nothing acknowledged is lost: restarts, SIGKILL during a stream of writes, jobs
-running when the server died. Real uvicorn servers on a real SQLite file."""
+running when the server died (rerun once their lease runs out). Real uvicorn servers
+on a real SQLite file; tests/test_postgres_durability.py does the same on PostgreSQL."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ import pytest
 from cablespan.service.store import DATABASE_FILE
 from support.documents import DEMO_ROBOT, LONG_EXACT, Client, stabilizer_base64, stabilizer_upload
 from support.live_server import ForkingServer, LiveServer
+from support.replicas import wait_ready
 
 pytestmark = [pytest.mark.service, pytest.mark.slow]
 
@@ -51,23 +53,30 @@ def test_everything_stored_survives_a_restart(tmp_path: Path):
         assert again["report"]["results"] == verification["report"]["results"]
 
 
-def test_a_job_running_when_the_server_is_killed_comes_back_failed(tmp_path: Path):
-    server = LiveServer(env=local(tmp_path, CABLESPAN_INLINE_WAIT_S="0"))
+def test_a_job_running_when_the_server_is_killed_is_rerun_after_the_restart(tmp_path: Path):
+    """The job's lease runs out (2 s here) with its dead server; the next server
+    claims it from the database and runs it again from its stored request."""
+    env = local(tmp_path, CABLESPAN_INLINE_WAIT_S="0", CABLESPAN_JOB_LEASE_S="2")
+    server = LiveServer(env=env)
     with server as url:
         c = Client(url, None)
-        r = c.post("/v1/verifications", json={**LONG_EXACT, "devices": [stabilizer_base64()]})
+        wait_ready(url)  # the time limit runs from the POST: a warm worker first
+        body = {**LONG_EXACT, "time_limit_s": 6, "devices": [stabilizer_base64()]}
+        r = c.post("/v1/verifications", json=body)
         assert r.status_code == 202
         job_id = r.json()["job_id"]
         assert c.wait_job(job_id, until=("running",))["status"] == "running"
         server.kill()  # SIGKILL: no shutdown handler runs
-    with LiveServer(env=local(tmp_path)) as url:
+    with LiveServer(env=env) as url:
         c = Client(url, None)
-        job = c.get(f"/v1/jobs/{job_id}").json()
-        assert job["status"] == "failed"
-        assert job["error"]["detail"] == "server restarted"
-        assert job["error"]["type"] == "https://cablespan.dev/problems/job-failed"
+        job = c.wait_job(job_id)
+        assert (job["status"], job["error"]) == ("succeeded", None)
         verification = c.get(f"/v1/verifications/{job['verification_id']}").json()
-        assert (verification["status"], verification["report"]) == ("failed", None)
+        assert verification["status"] == "succeeded"
+        assert len(verification["report"]["results"]) == 24  # 8 cables × 3 links
+    with sqlite3.connect(tmp_path / DATABASE_FILE) as conn:
+        row = conn.execute("SELECT attempts FROM jobs WHERE id = ?", (job_id,)).fetchone()
+    assert row == (2,)  # claimed by the killed server, then once by the new one
 
 
 def test_every_acknowledged_write_survives_sigkill_during_a_stream_of_writes(tmp_path: Path):

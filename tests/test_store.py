@@ -285,6 +285,7 @@ def test_a_job_is_taken_over_only_after_its_lease_runs_out(open_store: Callable[
     assert b_store.claim_job("B", lease_s=30) is None  # A's lease still runs
     assert a_store.renew_leases("A", lease_s=0.5) == {job}
     time.sleep(0.7)  # A died: no heartbeat
+    assert a_store.claim_job("A", lease_s=30) is None  # never its own job twice
     claimed = b_store.claim_job("B", lease_s=30)
     assert claimed is not None
     assert (claimed["job_id"], claimed["tenant_id"], claimed["attempts"]) == (job, tenant, 2)

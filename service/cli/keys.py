@@ -52,12 +52,16 @@ def run_create(args: argparse.Namespace) -> int:
         raise InputError("--tenant", "expected a non-empty tenant name")
     settings = get_settings()
     data_dir = args.data_dir if args.data_dir is not None else settings.data_dir
-    store = Store(data_dir, busy_timeout_ms=int(settings.db_busy_timeout_s * 1000))
+    store = Store(
+        data_dir,
+        busy_timeout_ms=int(settings.db_busy_timeout_s * 1000),
+        database_url=settings.database_url,
+    )
     try:
         tenant_id, key = store.create_api_key(name)
     finally:
         store.close()
-    print(f"tenant {name} ({tenant_id}); database {store.path}")
+    print(f"tenant {name} ({tenant_id}); database {store.backend.describe()}")
     print("API key (shown once; send it as 'Authorization: Bearer <key>'):")
     print(key)
     return 0

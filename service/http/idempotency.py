@@ -16,9 +16,9 @@ not get back (408, 409, 425, 429, 499 and 5xx: a busy or failed server) free the
 instead of being stored; so does a request whose client hung up. A reservation
 whose replica died is taken over after ``settings.idempotency_pending_s``.
 
-The fingerprint is SHA-256 of the method, the path and the body's bytes: a
-multipart upload is the same request when its bytes are (a retry of the same
-request object, as HTTP clients do).
+The fingerprint is SHA-256 of the method, the path and the body's bytes, the
+boundary of a multipart upload left out (a client draws a new one each time it
+builds the request).
 """
 
 from __future__ import annotations
@@ -40,6 +40,7 @@ REPLAYED_HEADER = "idempotent-replayed"
 # The POST endpoints that create a resource (every other request passes through).
 CREATING = ("/v1/robots", "/v1/devices", "/v1/spans", "/v1/verifications")
 _KEY = re.compile(r"^[!-~]{1,255}$")  # 1 to 255 printable ASCII characters
+_BOUNDARY = re.compile(r"boundary=(\"[^\"]+\"|[^;\s]+)", re.IGNORECASE)
 # Answers not stored: the retry should run again (499: the client hung up).
 _TRANSIENT = {408, 409, 425, 429, 499}
 # Headers of the first answer that a replay carries again.
@@ -77,9 +78,7 @@ class IdempotencyMiddleware:
         if more is not None:  # the client hung up mid-body
             await self.app(scope, _replay_receive(body, receive, more), send)
             return
-        digest = hashlib.sha256(
-            b"\0".join((scope["method"].encode(), scope["path"].encode(), body))
-        ).hexdigest()
+        digest = fingerprint(scope, body)
         keys = IdempotencyKeys(state.store)
         stored = await run_in_threadpool(keys.begin, tenant, key, digest, now(-self.pending_s))
         if stored is not None:
@@ -129,6 +128,18 @@ class IdempotencyMiddleware:
         ]
         await send({"type": "http.response.start", "status": stored["status"], "headers": headers})
         await send({"type": "http.response.body", "body": stored["body"]})
+
+
+def fingerprint(scope: Scope, body: bytes) -> str:
+    """SHA-256 of the method, the path and the body, a multipart body's boundary
+    (which a client draws afresh for each request it builds) replaced by a fixed
+    token."""
+    content_type = _header(scope, b"content-type") or ""
+    match = _BOUNDARY.search(content_type)
+    if content_type.lower().startswith("multipart/") and match:
+        body = body.replace(match.group(1).strip('"').encode("latin-1"), b"<boundary>")
+    parts = (scope["method"].encode(), scope["path"].encode(), body)
+    return hashlib.sha256(b"\0".join(parts)).hexdigest()
 
 
 async def _read_body(receive: Receive) -> tuple[bytes, Message | None]:

@@ -99,6 +99,19 @@ class LiveServer:
         with open(f"/proc/self/fd/{self._log.fileno()}", "rb") as log:
             return log.read().decode(errors="replace")
 
+    @property
+    def pid(self) -> int | None:
+        return None if self._process is None else self._process.pid
+
+    def terminate(self, timeout_s: float = 120.0) -> int:
+        """SIGTERM the server (its graceful shutdown runs) and wait for it to exit;
+        its exit code."""
+        assert self._process is not None
+        self._process.send_signal(signal.SIGTERM)
+        code = self._process.wait(timeout=timeout_s)
+        self._process = None
+        return code
+
     def kill(self) -> None:
         """SIGKILL the server (no shutdown handlers run) and wait for it to die."""
         if self._process is not None:

@@ -1,10 +1,10 @@
 """``GET /healthz`` (liveness) and ``GET /readyz`` (readiness).
 
 Liveness only says the process answers. Readiness says it can do work: the database
-takes a write (a committed ``PRAGMA user_version`` rewrite of the same value, through
-`cablespan.service.store`) and at least one worker process is alive and ready. ``/readyz`` is a
-503 problem+json naming what is not ready otherwise, so a load balancer stops sending
-requests there.
+takes a write (a committed rewrite of the schema version with its own value,
+`cablespan.service.store.Store.probe_write`) and at least one worker process is alive
+and ready. ``/readyz`` is a 503 problem+json naming what is not ready otherwise, so a
+load balancer stops sending requests there.
 """
 
 from __future__ import annotations
@@ -61,9 +61,7 @@ def database_status(request: Request) -> str:
     if store is None:
         return "ok"
     try:
-        with store.write() as conn:
-            (version,) = conn.execute("PRAGMA user_version").fetchone()
-            conn.execute(f"PRAGMA user_version = {int(version)}")
+        store.probe_write()
     except Exception as exc:  # any failure of the database means not ready
         return f"not writable ({type(exc).__name__}: {exc})"
     return "ok"

@@ -2,8 +2,9 @@
 
 Progress is ``{"stage", "pairs_done", "pairs_total", "nodes", "lower_m",
 "upper_m", "elapsed_s", ...}`` as last written by the job (a few times a second).
-A job that was running when the server died is ``failed`` with the error
-"server restarted". Thin: `cablespan.service.store`, `cablespan.service.jobs`.
+A job whose server died is claimed by another replica (or by the restarted
+server) once its lease runs out, and run again (`cablespan.service.jobs`).
+Thin: `cablespan.service.store`, `cablespan.service.jobs`.
 """
 
 from __future__ import annotations
