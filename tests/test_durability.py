@@ -4,18 +4,14 @@ on a real SQLite file; tests/test_postgres_durability.py does the same on Postgr
 
 from __future__ import annotations
 
-import random
 import sqlite3
-import threading
-import time
 from pathlib import Path
 
-import httpx
 import pytest
 from cablespan.service.store import DATABASE_FILE
 from support.documents import DEMO_ROBOT, LONG_EXACT, Client, stabilizer_base64, stabilizer_upload
-from support.live_server import ForkingServer, LiveServer
-from support.replicas import wait_ready
+from support.live_server import LiveServer
+from support.replicas import wait_ready, writes_through_kills
 
 pytestmark = [pytest.mark.service, pytest.mark.slow]
 
@@ -85,71 +81,18 @@ def test_every_acknowledged_write_survives_sigkill_during_a_stream_of_writes(tmp
 
     What is counted does not depend on the machine's speed: each writer has
     PRIMED_WRITES acknowledged before the kill can come (a fixed floor of writes
-    that must survive), and the stream goes on until the kill cuts it."""
-    acknowledged: list[str] = []
-    cut: list[int] = []  # requests in flight when the server died, by cycle
-    unexpected: list[str] = []
-    lock = threading.Lock()
-    rng = random.Random(20261215)
+    that must survive), and the stream goes on until the kill cuts it
+    (`support.replicas.writes_through_kills`)."""
     # Robot writes need no worker: one lazy worker keeps each restart short.
     env = local(tmp_path, CABLESPAN_WORKERS="1", CABLESPAN_WARM_WORKERS="false")
-    with ForkingServer(env) as fs:
-        # One client per writer for the whole test (creating one takes ~0.2 s); a
-        # request cut by the kill raises, and the next cycle reconnects.
-        clients = [httpx.Client(base_url=fs.url, timeout=30) for _ in range(WRITERS)]
-        for cycle in range(KILL_CYCLES):
-            pid = fs.start()
-            stop = threading.Event()
-            primed = threading.Barrier(WRITERS + 1)  # every writer has its first writes
-
-            def write(
-                n: int, cycle: int = cycle, stop: threading.Event = stop, primed=primed
-            ) -> None:
-                i = 0
-                while not stop.is_set():
-                    body = {**DEMO_ROBOT, "name": f"c{cycle}-w{n}-{i}"}
-                    i += 1
-                    try:
-                        r = clients[n].post("/v1/robots", json=body)
-                    except httpx.TransportError:
-                        if i <= PRIMED_WRITES:  # the server was up: this one had to land
-                            with lock:
-                                unexpected.append(f"cycle {cycle}: write {i} before the kill")
-                            primed.abort()
-                        with lock:
-                            cut.append(cycle)  # the server died mid-request: not acknowledged
-                        return
-                    with lock:
-                        if r.status_code == 201:
-                            acknowledged.append(r.json()["id"])
-                        else:
-                            unexpected.append(f"{r.status_code} {r.text}")
-                    if i == PRIMED_WRITES:
-                        primed.wait()
-
-            writers = [threading.Thread(target=write, args=(n,)) for n in range(WRITERS)]
-            for t in writers:
-                t.start()
-            try:
-                primed.wait()  # BrokenBarrierError if a write failed while the server was up
-                time.sleep(rng.uniform(0.0, 0.2))
-            finally:
-                fs.kill(pid)
-                stop.set()
-                for t in writers:
-                    t.join()
-        pid = fs.start()
-        listed = {item["id"] for item in clients[0].get("/v1/robots").json()["items"]}
-        fs.kill(pid)
-        for client in clients:
-            client.close()
-    print(f"{KILL_CYCLES} kills: {len(acknowledged)} acked, {len(cut)} cut")
-    assert unexpected == []
+    run = writes_through_kills(env, KILL_CYCLES, WRITERS, PRIMED_WRITES)
+    print(f"{KILL_CYCLES} kills: {len(run.acknowledged)} acked, {len(run.cut)} cut")
+    assert run.unexpected == []
     # The stream really ran: at least the primed writes of every writer in every cycle.
-    assert len(acknowledged) >= KILL_CYCLES * WRITERS * PRIMED_WRITES
-    assert len(set(acknowledged)) == len(acknowledged)
-    assert cut  # and kills landed on requests in flight
-    missing = set(acknowledged) - listed
+    assert len(run.acknowledged) >= KILL_CYCLES * WRITERS * PRIMED_WRITES
+    assert len(set(run.acknowledged)) == len(run.acknowledged)
+    assert run.cut  # and kills landed on requests in flight
+    missing = set(run.acknowledged) - run.listed
     assert not missing, f"{len(missing)} acknowledged robots lost"
     with sqlite3.connect(tmp_path / DATABASE_FILE) as conn:
         assert conn.execute("PRAGMA integrity_check").fetchall() == [("ok",)]

@@ -58,9 +58,12 @@ def test_document_describes_both_routes_and_resolves_every_ref():
     post = doc["paths"]["/v1/spans"]["post"]
     body_schema = post["requestBody"]["content"]["application/json"]["schema"]
     assert body_schema == {"$ref": "#/components/schemas/SpansRequest"}
-    # 500 (a worker crashed), 503 (queue full) and 429: it runs on the worker processes.
-    assert set(post["responses"]) == {"200", "401", "404", "413", "422", "429", "500", "503"}
-    for status in ("401", "413", "422", "429", "500", "503"):
+    # 500 (a worker crashed), 503 (queue full) and 429: it runs on the worker processes;
+    # 409: a request with the same Idempotency-Key still runs.
+    statuses = {"200", "401", "404", "409", "413", "422", "429", "500", "503"}
+    assert set(post["responses"]) == statuses
+    assert {"name": "Idempotency-Key", "in": "header"}.items() <= post["parameters"][0].items()
+    for status in ("401", "409", "413", "422", "429", "500", "503"):
         content = post["responses"][status]["content"]
         assert content == {"application/problem+json": {"schema": PROBLEM}}, status
     ok = post["responses"]["200"]["content"]["application/json"]["schema"]

@@ -7,6 +7,7 @@ tenant."""
 from __future__ import annotations
 
 import json
+import signal
 import threading
 import time
 from collections.abc import Iterator
@@ -21,6 +22,8 @@ from support.replicas import job_row, owner_pid, replica_env, wait_ready
 
 pytestmark = [pytest.mark.service, pytest.mark.slow]
 
+# uvicorn re-raises the SIGTERM it handled once its graceful shutdown is complete.
+CLEAN_EXIT = (0, -signal.SIGTERM)
 LEASE_S = "2"  # a dead replica's jobs are claimed by the other within about 3 s
 # An exact verification cut by its time limit: a few seconds of work whatever the machine.
 JOB = {**LONG_EXACT, "time_limit_s": 4}
@@ -112,7 +115,7 @@ def test_sigterm_hands_running_jobs_back_and_the_other_replica_finishes_them(
             wait_ready(b_url)
             job_id = start_job(a)
             assert b.wait_job(job_id, until=("running",))["status"] == "running"
-            assert replica_a.terminate() == 0  # drained and exited cleanly
+            assert replica_a.terminate() in CLEAN_EXIT  # drained, then exited
             log = replica_a.log()
         finally:
             replica_a.__exit__(None, None, None)
@@ -132,7 +135,7 @@ def test_sigterm_lets_a_running_job_finish_within_the_drain_timeout(database: st
         c = Client(url, None)
         job_id = start_job(c)
         assert c.wait_job(job_id, until=("running",))["status"] == "running"
-        assert replica.terminate() == 0
+        assert replica.terminate() in CLEAN_EXIT
         log = replica.log()
     finally:
         replica.__exit__(None, None, None)

@@ -119,7 +119,9 @@ class IdempotencyMiddleware:
             return
         if stored["status"] is None:
             detail = "a request with this Idempotency-Key is still running; retry later"
-            await _send_problem(scope, send, 409, detail, retry_after=1)
+            await _send_problem(
+                scope, send, 409, detail, retry_after=1, slug="idempotency-key-in-use"
+            )
             return
         headers = [(k.encode("latin-1"), v.encode("latin-1")) for k, v in stored["headers"]]
         headers += [
@@ -186,11 +188,14 @@ async def _send_problem(
     detail: str,
     loc: list[str] | None = None,
     retry_after: int | None = None,
+    slug: str | None = None,
 ) -> None:
     errors = [{"loc": loc, "msg": detail, "type": "value_error"}] if loc else None
     body = problem(
         status,
         detail,
+        slug=slug,
+        title="Conflict" if status == 409 else None,
         instance=scope.get("path"),
         request_id=scope.get("state", {}).get("request_id"),
         errors=errors,

@@ -11,6 +11,7 @@ from cablespan.service.formats import (
     RobotDocument,
     Workspace,
 )
+from cablespan.service.http.idempotency import CREATING
 from cablespan.service.http.models import ProblemDetails
 from cablespan.service.problems import PROBLEM_MEDIA_TYPE, problem_responses
 from cablespan.service.requests import RequestModels
@@ -54,6 +55,7 @@ def install_openapi(app: FastAPI, models: RequestModels) -> None:
             request = schemas["VerifyUpload"]["properties"]["request"]
             request["contentSchema"] = {"$ref": "#/components/schemas/VerifyRequest"}
             document_edge_statuses(doc)
+            document_idempotency(doc)
             app.openapi_schema = doc
         return app.openapi_schema
 
@@ -99,3 +101,34 @@ def document_edge_statuses(doc: dict[str, Any]) -> None:
     schemas = doc.get("components", {}).get("schemas", {})
     for unused in ("HTTPValidationError", "ValidationError"):
         schemas.pop(unused, None)
+
+
+IDEMPOTENCY_KEY = {
+    "name": "Idempotency-Key",
+    "in": "header",
+    "required": False,
+    "description": (
+        "Makes a retry safe: the same key with the same request gets the first answer "
+        "again (Idempotent-Replayed: true), on any replica; with another request, 422. "
+        "Scoped to the tenant. See docs/deploy.md."
+    ),
+    "schema": {"type": "string", "minLength": 1, "maxLength": 255, "pattern": "^[!-~]+$"},
+}
+
+
+def document_idempotency(doc: dict[str, Any]) -> None:
+    """The ``Idempotency-Key`` header and its 409 (the first request with the key
+    still runs) on every POST that creates something
+    (`cablespan.service.http.idempotency.CREATING`)."""
+    for path in CREATING:
+        operation = doc.get("paths", {}).get(path, {}).get("post")
+        if operation is None:
+            continue
+        operation.setdefault("parameters", []).append(IDEMPOTENCY_KEY)
+        operation["responses"].setdefault(
+            "409",
+            {
+                "description": "A request with this Idempotency-Key still runs: retry later.",
+                "content": {PROBLEM_MEDIA_TYPE: {"schema": PROBLEM_SCHEMA}},
+            },
+        )
