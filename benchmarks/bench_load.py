@@ -218,7 +218,8 @@ def replicas(args: argparse.Namespace) -> None:
                 out["postgres"] = asyncio.run(load([a, b], "/v1/verifications", body, *run))
             database = pg.new_database()
             out["takeover"] = takeover(database, Path(root), device, args.jobs)
-            env = replica_env(pg.new_database(), Path(root) / "kills", CABLESPAN_WARM_WORKERS="0")
+            quiet = {"CABLESPAN_WARM_WORKERS": "0", "CABLESPAN_LOG_LEVEL": "warning"}
+            env = replica_env(pg.new_database(), Path(root) / "kills", **quiet)
             kills = writes_through_kills(env, args.kills)
             out["durability"] = {
                 "kills": args.kills,

@@ -19,7 +19,9 @@ PRIMED_WRITES = 2
 
 def test_every_acknowledged_write_survives_sigkill_on_postgresql(postgres, tmp_path: Path):
     database = postgres.new_database()
-    env = replica_env(database, tmp_path, CABLESPAN_WARM_WORKERS="false")
+    env = replica_env(
+        database, tmp_path, CABLESPAN_WARM_WORKERS="false", CABLESPAN_LOG_LEVEL="warning"
+    )
     run = writes_through_kills(env, KILL_CYCLES, WRITERS, PRIMED_WRITES)
     print(f"{KILL_CYCLES} kills on PostgreSQL: {len(run.acknowledged)} acked, {len(run.cut)} cut")
     assert run.unexpected == []
