@@ -326,10 +326,6 @@ class JobRunner:
                 log.info("job %s handed back", job_id)
         return len(left)
 
-    async def aclose(self) -> None:
-        """Drain without waiting: running jobs are handed back at once."""
-        await self.drain(0.0)
-
     async def _run(
         self, tenant: str, verification: dict[str, Any], payload: VerifyInput
     ) -> dict[str, Any]:
