@@ -194,6 +194,12 @@ class JobRunner:
             job = await asyncio.to_thread(self.store.get_job, tenant, job_id)
         return job
 
+    def _forget(self, job_id: str) -> None:
+        """Drop a job's task from the running ones, if it is the calling task (an
+        older, cancelled task of the same job never drops its successor)."""
+        if self._tasks.get(job_id) is asyncio.current_task():
+            del self._tasks[job_id]
+
     def _stop_local(self, job_id: str) -> None:
         flag = self._cancel_flags.get(job_id)
         if flag is not None:
@@ -224,9 +230,10 @@ class JobRunner:
         """One heartbeat: renew this replica's leases, stop the local work of jobs
         no longer held (cancelled or taken over elsewhere), then claim expired jobs
         while there is room."""
-        held = await asyncio.to_thread(self.store.renew_leases, self.replica, self.lease_s)
+        running = set(self._tasks)
+        held = await asyncio.to_thread(self.store.renew_leases, self.replica, running, self.lease_s)
         for job_id, task in list(self._tasks.items()):
-            if job_id not in held and not task.done():
+            if job_id in running and job_id not in held and not task.done():
                 log.info("job %s is no longer held by this replica: stopping it", job_id)
                 self._stop_local(job_id)
                 task.cancel()
@@ -244,7 +251,9 @@ class JobRunner:
         return executor is None or executor.stats()["ready"] >= 1
 
     async def _claim_one(self) -> bool:
-        claimed = await asyncio.to_thread(self.store.claim_job, self.replica, self.lease_s)
+        claimed = await asyncio.to_thread(
+            self.store.claim_job, self.replica, self.lease_s, set(self._tasks)
+        )
         if claimed is None:
             return False
         job_id, tenant = claimed["job_id"], claimed["tenant_id"]
@@ -286,7 +295,7 @@ class JobRunner:
             payload = await asyncio.to_thread(self.rebuild, tenant, request)
         except Exception as exc:
             self.limiter.release(tenant)
-            self._tasks.pop(job_id, None)
+            self._forget(job_id)
             if isinstance(exc, CablespanError):
                 body = error_problem(exc)
             else:
@@ -299,7 +308,7 @@ class JobRunner:
             return {**verification, "status": "failed", "report": None}
         except BaseException:  # cancelled (drain): handed back by `drain`
             self.limiter.release(tenant)
-            self._tasks.pop(job_id, None)
+            self._forget(job_id)
             raise
         return await self._run(tenant, verification, payload)
 
@@ -346,7 +355,7 @@ class JobRunner:
             outcome = ("failed", None, problem(500, f"the job failed: {type(exc).__name__}"))
         finally:
             self.limiter.release(tenant)
-            self._tasks.pop(job_id, None)
+            self._forget(job_id)
             self._cancel_flags.pop(job_id, None)
         status, report, error = outcome
         args = (job_id, status, report, error, writer.latest, self.replica)

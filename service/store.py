@@ -32,7 +32,7 @@ import os
 import secrets
 import sqlite3
 import threading
-from collections.abc import Iterator, Sequence
+from collections.abc import Collection, Iterator, Sequence
 from contextlib import contextmanager
 from datetime import datetime, timedelta, timezone
 from pathlib import Path
@@ -667,25 +667,28 @@ class Store:
 
     # ------------------------------------------------------------- job leases
 
-    def claim_job(self, owner: str, lease_s: float) -> dict[str, Any] | None:
-        """Claim the oldest unfinished job whose lease is free or expired (and not
-        already ``owner``'s: a late heartbeat of a job it runs), for ``owner`` until
-        ``lease_s`` from now: ``{"job_id", "tenant_id",
+    def claim_job(
+        self, owner: str, lease_s: float, running: Collection[str] = ()
+    ) -> dict[str, Any] | None:
+        """Claim the oldest unfinished job whose lease is free or expired (not one of
+        ``running``, the jobs ``owner`` runs: their heartbeat is only late), for
+        ``owner`` until ``lease_s`` from now: ``{"job_id", "tenant_id",
         "verification_id", "request", "attempts"}``, or None when there is none.
         One UPDATE whose sub-select skips rows another replica is claiming
         (PostgreSQL ``FOR UPDATE SKIP LOCKED``; SQLite's write transaction holds
         the database lock), so two replicas never claim the same job."""
         at = now()
+        ids = tuple(running)
+        skip = f" AND id NOT IN ({', '.join('?' * len(ids))})" if ids else ""
         with self.write() as conn:
             row = conn.execute(
                 "UPDATE jobs SET lease_owner = ?, lease_expires_at = ?, attempts = attempts + 1"
                 " WHERE id = (SELECT id FROM jobs WHERE status IN ('queued', 'running')"
-                " AND (lease_expires_at IS NULL OR lease_expires_at < ?)"
-                " AND (lease_owner IS NULL OR lease_owner <> ?)"
+                f" AND (lease_expires_at IS NULL OR lease_expires_at < ?){skip}"
                 f" ORDER BY created_at, id LIMIT 1{self.backend.claim_clause()})"
                 " AND (lease_expires_at IS NULL OR lease_expires_at < ?)"
                 " RETURNING id, tenant_id, verification_id, attempts",
-                (owner, now(lease_s), at, owner, at),
+                (owner, now(lease_s), at, *ids, at),
             ).fetchone()
             if row is None:
                 return None
@@ -700,16 +703,20 @@ class Store:
             "attempts": int(row["attempts"]),
         }
 
-    def renew_leases(self, owner: str, lease_s: float) -> set[str]:
-        """The heartbeat: extend every unfinished job lease held by ``owner`` to
-        ``lease_s`` from now; returns the ids of the jobs it still holds (a job
+    def renew_leases(self, owner: str, job_ids: Collection[str], lease_s: float) -> set[str]:
+        """The heartbeat: extend to ``lease_s`` from now the leases that ``owner``
+        holds on ``job_ids`` (the jobs it runs; a job it holds but no longer runs is
+        left to expire and be claimed again); returns the ids it still holds (a job
         cancelled or taken over meanwhile is not among them)."""
+        ids = tuple(job_ids)
+        if not ids:
+            return set()
         with self.write() as conn:
             rows = conn.execute(
                 "UPDATE jobs SET lease_expires_at = ? WHERE lease_owner = ?"
                 " AND status IN ('queued', 'running') AND lease_expires_at IS NOT NULL"
-                " RETURNING id",
-                (now(lease_s), owner),
+                f" AND id IN ({', '.join('?' * len(ids))}) RETURNING id",
+                (now(lease_s), owner, *ids),
             ).fetchall()
         return {row["id"] for row in rows}
 

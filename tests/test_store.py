@@ -283,15 +283,15 @@ def test_a_job_is_taken_over_only_after_its_lease_runs_out(open_store: Callable[
     job = a_store.add_verification(tenant, {"mode": "span"}, owner="A", lease_s=0.5)["job_id"]
     a_store.set_job_progress(job, {"pairs_done": 1}, owner="A")
     assert b_store.claim_job("B", lease_s=30) is None  # A's lease still runs
-    assert a_store.renew_leases("A", lease_s=0.5) == {job}
+    assert a_store.renew_leases("A", {job}, lease_s=0.5) == {job}
     time.sleep(0.7)  # A died: no heartbeat
-    assert a_store.claim_job("A", lease_s=30) is None  # never its own job twice
+    assert a_store.claim_job("A", lease_s=30, running={job}) is None  # never one it runs
     claimed = b_store.claim_job("B", lease_s=30)
     assert claimed is not None
     assert (claimed["job_id"], claimed["tenant_id"], claimed["attempts"]) == (job, tenant, 2)
     assert claimed["request"] == {"mode": "span"}
     assert b_store.claim_job("C", lease_s=30) is None  # held by B now
-    assert a_store.renew_leases("A", lease_s=30) == set()  # A lost it
+    assert a_store.renew_leases("A", {job}, lease_s=30) == set()  # A lost it
     a_store.set_job_progress(job, {"pairs_done": 99}, owner="A")
     assert b_store.get_job(tenant, job)["progress"] == {"pairs_done": 1}
     assert a_store.finish_job(job, "succeeded", report={"by": "A"}, owner="A") is None
@@ -323,24 +323,37 @@ def test_concurrent_replicas_claim_each_job_exactly_once(open_store: Callable[[]
     assert sorted(job for job, _ in claims) == sorted(jobs)  # all, none twice
     for k, replica in enumerate(replicas):
         mine = {job for job, owner in claims if owner == f"R{k}"}
-        assert replica.renew_leases(f"R{k}", lease_s=60) == mine
+        assert replica.renew_leases(f"R{k}", jobs, lease_s=60) == mine
 
 
 def test_a_cancelled_or_handed_back_job_leaves_its_replica(store: Store):
     tenant = store.ensure_tenant("a")
     one = store.add_verification(tenant, {}, owner="A", lease_s=60)
     two = store.add_verification(tenant, {}, owner="A", lease_s=60)
-    assert store.renew_leases("A", lease_s=60) == {one["job_id"], two["job_id"]}
+    both = {one["job_id"], two["job_id"]}
+    assert store.renew_leases("A", both, lease_s=60) == both
     assert store.finish_job(one["job_id"], "cancelled")  # any replica may cancel
-    assert store.renew_leases("A", lease_s=60) == {two["job_id"]}
+    assert store.renew_leases("A", both, lease_s=60) == {two["job_id"]}
     store.set_job_progress(two["job_id"], {"pairs_done": 2}, owner="A")
     assert not store.release_job(two["job_id"], "B")  # only its holder hands it back
     assert store.release_job(two["job_id"], "A")
     assert store.get_job(tenant, two["job_id"])["status"] == "queued"
     assert store.get_verification(tenant, two["id"])["status"] == "queued"
-    assert store.renew_leases("A", lease_s=60) == set()
+    assert store.renew_leases("A", both, lease_s=60) == set()
     claimed = store.claim_job("B", lease_s=60)  # at once, no lease to wait for
     assert (claimed["job_id"], claimed["attempts"]) == (two["job_id"], 2)
+
+
+def test_a_job_held_but_no_longer_run_expires_and_is_claimed_again(store: Store):
+    """A replica renews only the jobs it runs: one it holds without running (its
+    task died without a final write) runs out and is claimed again, by any
+    replica, itself included."""
+    tenant = store.ensure_tenant("a")
+    job = store.add_verification(tenant, {}, owner="A", lease_s=0.3)["job_id"]
+    assert store.renew_leases("A", set(), lease_s=0.3) == set()  # A runs nothing
+    time.sleep(0.5)
+    claimed = store.claim_job("A", lease_s=60)
+    assert (claimed["job_id"], claimed["attempts"]) == (job, 2)
 
 
 # ------------------------------------------------------------ idempotency keys
