@@ -137,6 +137,11 @@ def main() -> None:
     )
     parser.add_argument("--jobs", type=int, default=100, help="replicas: jobs at the kill")
     parser.add_argument("--kills", type=int, default=50, help="replicas: SIGKILLs")
+    parser.add_argument(
+        "--replica-phases",
+        default="throughput,takeover,durability",
+        help="replicas: the phases to run (a partial run is printed, not recorded)",
+    )
     args = parser.parse_args()
     phases = set(args.phases.split(","))
     if phases == {"replicas"}:
@@ -203,32 +208,39 @@ def replicas(args: argparse.Namespace) -> None:
     device = stabilizer_document()
     run = (args.requests, args.concurrency, args.max_seconds)
     out: dict[str, dict] = {}
+    wanted = set(args.replica_phases.split(","))
     with tempfile.TemporaryDirectory() as root:
-        env = {**ENV, "CABLESPAN_WORKERS": "2", "CABLESPAN_DATA_DIR": f"{root}/sqlite"}
-        with LiveServer(env=env) as url:
-            wait_ready(url)
-            body = _stored_body(url, device)
-            out["sqlite"] = asyncio.run(load(url, "/v1/verifications", body, *run))
+        if "throughput" in wanted:
+            env = {**ENV, "CABLESPAN_WORKERS": "2", "CABLESPAN_DATA_DIR": f"{root}/sqlite"}
+            with LiveServer(env=env) as url:
+                wait_ready(url)
+                body = _stored_body(url, device)
+                out["sqlite"] = asyncio.run(load(url, "/v1/verifications", body, *run))
         with PostgresServer() as pg:
-            database = pg.new_database()
-            envs = [replica_env(database, Path(root) / n, **ENV) for n in ("a", "b")]
-            with LiveServer(env=envs[0]) as a, LiveServer(env=envs[1]) as b:
-                wait_ready(a), wait_ready(b)
-                body = _stored_body(a, device)
-                out["postgres"] = asyncio.run(load([a, b], "/v1/verifications", body, *run))
-            database = pg.new_database()
-            out["takeover"] = takeover(database, Path(root), device, args.jobs)
-            quiet = {"CABLESPAN_WARM_WORKERS": "0", "CABLESPAN_LOG_LEVEL": "warning"}
-            env = replica_env(pg.new_database(), Path(root) / "kills", **quiet)
-            kills = writes_through_kills(env, args.kills)
-            out["durability"] = {
-                "kills": args.kills,
-                "acknowledged": len(kills.acknowledged),
-                "cut": len(kills.cut),
-                "lost": len(set(kills.acknowledged) - kills.listed),
-                "unexpected": len(kills.unexpected),
-            }
+            if "throughput" in wanted:
+                database = pg.new_database()
+                envs = [replica_env(database, Path(root) / n, **ENV) for n in ("a", "b")]
+                with LiveServer(env=envs[0]) as a, LiveServer(env=envs[1]) as b:
+                    wait_ready(a), wait_ready(b)
+                    body = _stored_body(a, device)
+                    load_ab = load([a, b], "/v1/verifications", body, *run)
+                    out["postgres"] = asyncio.run(load_ab)
+            if "takeover" in wanted:
+                out["takeover"] = takeover(pg.new_database(), Path(root), device, args.jobs)
+            if "durability" in wanted:
+                quiet = {"CABLESPAN_WARM_WORKERS": "0", "CABLESPAN_LOG_LEVEL": "warning"}
+                env = replica_env(pg.new_database(), Path(root) / "kills", **quiet)
+                kills = writes_through_kills(env, args.kills)
+                out["durability"] = {
+                    "kills": args.kills,
+                    "acknowledged": len(kills.acknowledged),
+                    "cut": len(kills.cut),
+                    "lost": len(set(kills.acknowledged) - kills.listed),
+                    "unexpected": len(kills.unexpected),
+                }
     print_replicas(out)
+    if set(out) != {"sqlite", "postgres", "takeover", "durability"}:
+        return  # a partial run is not recorded
     ratio = out["postgres"]["per_second"] / out["sqlite"]["per_second"]
     meta = {"cores": os.cpu_count(), "workers": 2, "postgres_over_sqlite": ratio}
     REPLICA_RESULTS.write_text(json.dumps({**meta, "phases": out}, indent=2) + "\n")
@@ -256,16 +268,17 @@ def takeover(database: str, root: Path, device: dict, jobs: int) -> dict:
                 for k in range(jobs)
             ]
             started = time.perf_counter()
-            while sum(_done(client, b, i) for i in ids) < max(1, jobs // 10):
-                time.sleep(0.05)
-            unfinished_at_kill = jobs - sum(_done(client, b, i) for i in ids)
+            while _finished_count(client, b) < max(1, jobs // 10):
+                time.sleep(0.02)
+            unfinished_at_kill = jobs - _finished_count(client, b)
             a_finished = _finished(replica_a.log())
             replica_a.kill()
             replica_a.__exit__(None, None, None)
             deadline = time.monotonic() + 600
-            while not all(_done(client, b, i) for i in ids) and time.monotonic() < deadline:
+            while _finished_count(client, b) < jobs and time.monotonic() < deadline:
                 time.sleep(0.1)
-            statuses = [client.get(f"{b}/v1/jobs/{i}").json()["status"] for i in ids]
+            jobs_now = {i: client.get(f"{b}/v1/jobs/{i}").json() for i in ids}
+            statuses = [job["status"] for job in jobs_now.values()]
             seconds = time.perf_counter() - started
         finished = a_finished + _finished(replica_b.log())
     counts = {i: finished.count(i) for i in ids}
@@ -277,13 +290,19 @@ def takeover(database: str, root: Path, device: dict, jobs: int) -> dict:
         "finished_once": sum(n == 1 for n in counts.values()),
         "finished_twice_or_more": sum(n > 1 for n in counts.values()),
         "finished_by_killed_replica": len(a_finished),
+        "not_succeeded": {
+            i: {"status": job["status"], "error": job["error"]}
+            for i, job in jobs_now.items()
+            if job["status"] != "succeeded"
+        },
         "seconds": seconds,
     }
 
 
-def _done(client: httpx.Client, url: str, job_id: str) -> bool:
-    status = client.get(f"{url}/v1/jobs/{job_id}").json()["status"]
-    return status in ("succeeded", "failed", "cancelled")
+def _finished_count(client: httpx.Client, url: str) -> int:
+    """Verifications (one per job) in a final state, in one GET."""
+    items = client.get(f"{url}/v1/verifications").json()["items"]
+    return sum(v["status"] in ("succeeded", "failed", "cancelled") for v in items)
 
 
 def _finished(log: str) -> list[str]:
@@ -302,13 +321,16 @@ def _finished(log: str) -> list[str]:
 def print_replicas(out: dict[str, dict]) -> None:
     print("span-mode stored verifications: one SQLite server vs two PostgreSQL replicas")
     for name in ("sqlite", "postgres"):
+        if name not in out:
+            continue
         row = out[name]
         print(
             f"{name:9} {row['per_second']:8.1f} req/s  p50 {row['p50_ms']:6.1f} ms"
             f"  p99 {row['p99_ms']:6.1f} ms  n {row['requests']}  {row['failures'] or '-'}"
         )
-    print("takeover:", json.dumps(out["takeover"]))
-    print("durability:", json.dumps(out["durability"]))
+    for name in ("takeover", "durability"):
+        if name in out:
+            print(f"{name}:", json.dumps(out[name]))
 
 
 if __name__ == "__main__":
