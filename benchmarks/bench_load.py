@@ -23,7 +23,7 @@ real PostgreSQL server (tests/support/postgres.py) and measures, in the same run
 * ``postgres``: the same load spread over two replicas (1 worker each, so the same
   2 workers) on one PostgreSQL database, each request to the next replica in turn;
 * ``takeover``: ``--jobs`` stored verifications queued as jobs across the two
-  replicas, one replica SIGKILLed once a tenth of them have finished; every job
+  replicas all at once, one replica SIGKILLed as soon as they are queued; every job
   must end ``succeeded``, each finished exactly once (the replicas' "finished" log
   lines), none lost;
 * ``durability``: ``--kills`` SIGKILLs of a server on PostgreSQL during a stream of
@@ -252,8 +252,8 @@ def _stored_body(url: str, device: dict) -> bytes:
 
 
 def takeover(database: str, root: Path, device: dict, jobs: int) -> dict:
-    """``jobs`` jobs queued across two replicas; SIGKILL of replica A once a tenth
-    have finished; then wait for every job and count."""
+    """``jobs`` jobs queued across two replicas; SIGKILL of replica A as soon as
+    they are all queued; then wait for every job and count."""
     extra = {**ENV, "CABLESPAN_INLINE_WAIT_S": "0", "CABLESPAN_JOB_LEASE_S": "2"}
     extra["CABLESPAN_QUEUE_SIZE"] = str(2 * jobs)
     envs = [replica_env(database, root / f"t{n}", **extra) for n in ("a", "b")]
@@ -262,17 +262,12 @@ def takeover(database: str, root: Path, device: dict, jobs: int) -> dict:
         a = replica_a.__enter__()
         wait_ready(a), wait_ready(b)
         body = json.loads(_stored_body(a, device))
+        ids = asyncio.run(_submit(a, b, body, jobs))  # all at once, half on each
         with httpx.Client(timeout=60) as client:
-            ids = [
-                client.post(f"{(a, b)[k % 2]}/v1/verifications", json=body).json()["job_id"]
-                for k in range(jobs)
-            ]
             started = time.perf_counter()
-            while _finished_count(client, b) < max(1, jobs // 10):
-                time.sleep(0.02)
             unfinished_at_kill = jobs - _finished_count(client, b)
-            a_finished = _finished(replica_a.log())
             replica_a.kill()
+            a_finished = _finished(replica_a.log())  # all it finished before it died
             replica_a.__exit__(None, None, None)
             deadline = time.monotonic() + 600
             while _finished_count(client, b) < jobs and time.monotonic() < deadline:
@@ -297,6 +292,15 @@ def takeover(database: str, root: Path, device: dict, jobs: int) -> dict:
         },
         "seconds": seconds,
     }
+
+
+async def _submit(a: str, b: str, body: dict, jobs: int) -> list[str]:
+    """Queue ``jobs`` jobs, alternately on each replica, all in flight at once."""
+    async with httpx.AsyncClient(timeout=120) as client:
+        answers = await asyncio.gather(
+            *(client.post(f"{(a, b)[k % 2]}/v1/verifications", json=body) for k in range(jobs))
+        )
+    return [r.json()["job_id"] for r in answers]
 
 
 def _finished_count(client: httpx.Client, url: str) -> int:
