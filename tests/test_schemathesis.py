@@ -29,6 +29,7 @@ checks that every ``/v1`` operation answers a documented 401 without a key.
 
 from __future__ import annotations
 
+import itertools
 import json
 import time
 import warnings
@@ -201,6 +202,7 @@ def _run(label: str, mode: GenerationMode, stored: dict[str, Any]) -> dict[int, 
     if label == "GET /readyz":
         with get_client(APP) as client:
             _wait_ready(client)
+    keys = itertools.count()
 
     @hypothesis_settings(
         max_examples=EXAMPLES,
@@ -211,6 +213,10 @@ def _run(label: str, mode: GenerationMode, stored: dict[str, Any]) -> dict[int, 
     )
     @given(case=operation.as_strategy(generation_mode=mode), stored_id=st.booleans())
     def check(case, stored_id) -> None:
+        if case.headers and "Idempotency-Key" in case.headers:
+            # One key is one request: sent again with another body it is a 422 by
+            # design (tests/test_replicas.py), so each generated case has its own.
+            case.headers["Idempotency-Key"] = f"{mode.name}-{label}-{next(keys)}".replace(" ", "_")
         if mode is GenerationMode.POSITIVE:
             known_good(case, stored)
             if has_ids and stored_id:
