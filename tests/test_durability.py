@@ -1,19 +1,17 @@
 """Nothing acknowledged is lost: restarts, SIGKILL during a stream of writes, jobs
-running when the server died. Real uvicorn servers on a real SQLite file."""
+running when the server died (rerun once their lease runs out). Real uvicorn servers
+on a real SQLite file; tests/test_postgres_durability.py does the same on PostgreSQL."""
 
 from __future__ import annotations
 
-import random
 import sqlite3
-import threading
-import time
 from pathlib import Path
 
-import httpx
 import pytest
 from cablespan.service.store import DATABASE_FILE
 from support.documents import DEMO_ROBOT, LONG_EXACT, Client, stabilizer_base64, stabilizer_upload
-from support.live_server import ForkingServer, LiveServer
+from support.live_server import LiveServer
+from support.replicas import wait_ready, writes_through_kills
 
 pytestmark = [pytest.mark.service, pytest.mark.slow]
 
@@ -51,23 +49,30 @@ def test_everything_stored_survives_a_restart(tmp_path: Path):
         assert again["report"]["results"] == verification["report"]["results"]
 
 
-def test_a_job_running_when_the_server_is_killed_comes_back_failed(tmp_path: Path):
-    server = LiveServer(env=local(tmp_path, CABLESPAN_INLINE_WAIT_S="0"))
+def test_a_job_running_when_the_server_is_killed_is_rerun_after_the_restart(tmp_path: Path):
+    """The job's lease runs out (2 s here) with its dead server; the next server
+    claims it from the database and runs it again from its stored request."""
+    env = local(tmp_path, CABLESPAN_INLINE_WAIT_S="0", CABLESPAN_JOB_LEASE_S="2")
+    server = LiveServer(env=env)
     with server as url:
         c = Client(url, None)
-        r = c.post("/v1/verifications", json={**LONG_EXACT, "devices": [stabilizer_base64()]})
+        wait_ready(url)  # the time limit runs from the POST: a warm worker first
+        body = {**LONG_EXACT, "time_limit_s": 6, "devices": [stabilizer_base64()]}
+        r = c.post("/v1/verifications", json=body)
         assert r.status_code == 202
         job_id = r.json()["job_id"]
         assert c.wait_job(job_id, until=("running",))["status"] == "running"
         server.kill()  # SIGKILL: no shutdown handler runs
-    with LiveServer(env=local(tmp_path)) as url:
+    with LiveServer(env=env) as url:
         c = Client(url, None)
-        job = c.get(f"/v1/jobs/{job_id}").json()
-        assert job["status"] == "failed"
-        assert job["error"]["detail"] == "server restarted"
-        assert job["error"]["type"] == "https://cablespan.dev/problems/job-failed"
+        job = c.wait_job(job_id)
+        assert (job["status"], job["error"]) == ("succeeded", None)
         verification = c.get(f"/v1/verifications/{job['verification_id']}").json()
-        assert (verification["status"], verification["report"]) == ("failed", None)
+        assert verification["status"] == "succeeded"
+        assert len(verification["report"]["results"]) == 24  # 8 cables × 3 links
+    with sqlite3.connect(tmp_path / DATABASE_FILE) as conn:
+        row = conn.execute("SELECT attempts FROM jobs WHERE id = ?", (job_id,)).fetchone()
+    assert row == (2,)  # claimed by the killed server, then once by the new one
 
 
 def test_every_acknowledged_write_survives_sigkill_during_a_stream_of_writes(tmp_path: Path):
@@ -76,71 +81,18 @@ def test_every_acknowledged_write_survives_sigkill_during_a_stream_of_writes(tmp
 
     What is counted does not depend on the machine's speed: each writer has
     PRIMED_WRITES acknowledged before the kill can come (a fixed floor of writes
-    that must survive), and the stream goes on until the kill cuts it."""
-    acknowledged: list[str] = []
-    cut: list[int] = []  # requests in flight when the server died, by cycle
-    unexpected: list[str] = []
-    lock = threading.Lock()
-    rng = random.Random(20261215)
+    that must survive), and the stream goes on until the kill cuts it
+    (`support.replicas.writes_through_kills`)."""
     # Robot writes need no worker: one lazy worker keeps each restart short.
     env = local(tmp_path, CABLESPAN_WORKERS="1", CABLESPAN_WARM_WORKERS="false")
-    with ForkingServer(env) as fs:
-        # One client per writer for the whole test (creating one takes ~0.2 s); a
-        # request cut by the kill raises, and the next cycle reconnects.
-        clients = [httpx.Client(base_url=fs.url, timeout=30) for _ in range(WRITERS)]
-        for cycle in range(KILL_CYCLES):
-            pid = fs.start()
-            stop = threading.Event()
-            primed = threading.Barrier(WRITERS + 1)  # every writer has its first writes
-
-            def write(
-                n: int, cycle: int = cycle, stop: threading.Event = stop, primed=primed
-            ) -> None:
-                i = 0
-                while not stop.is_set():
-                    body = {**DEMO_ROBOT, "name": f"c{cycle}-w{n}-{i}"}
-                    i += 1
-                    try:
-                        r = clients[n].post("/v1/robots", json=body)
-                    except httpx.TransportError:
-                        if i <= PRIMED_WRITES:  # the server was up: this one had to land
-                            with lock:
-                                unexpected.append(f"cycle {cycle}: write {i} before the kill")
-                            primed.abort()
-                        with lock:
-                            cut.append(cycle)  # the server died mid-request: not acknowledged
-                        return
-                    with lock:
-                        if r.status_code == 201:
-                            acknowledged.append(r.json()["id"])
-                        else:
-                            unexpected.append(f"{r.status_code} {r.text}")
-                    if i == PRIMED_WRITES:
-                        primed.wait()
-
-            writers = [threading.Thread(target=write, args=(n,)) for n in range(WRITERS)]
-            for t in writers:
-                t.start()
-            try:
-                primed.wait()  # BrokenBarrierError if a write failed while the server was up
-                time.sleep(rng.uniform(0.0, 0.2))
-            finally:
-                fs.kill(pid)
-                stop.set()
-                for t in writers:
-                    t.join()
-        pid = fs.start()
-        listed = {item["id"] for item in clients[0].get("/v1/robots").json()["items"]}
-        fs.kill(pid)
-        for client in clients:
-            client.close()
-    print(f"{KILL_CYCLES} kills: {len(acknowledged)} acked, {len(cut)} cut")
-    assert unexpected == []
+    run = writes_through_kills(env, KILL_CYCLES, WRITERS, PRIMED_WRITES)
+    print(f"{KILL_CYCLES} kills: {len(run.acknowledged)} acked, {len(run.cut)} cut")
+    assert run.unexpected == []
     # The stream really ran: at least the primed writes of every writer in every cycle.
-    assert len(acknowledged) >= KILL_CYCLES * WRITERS * PRIMED_WRITES
-    assert len(set(acknowledged)) == len(acknowledged)
-    assert cut  # and kills landed on requests in flight
-    missing = set(acknowledged) - listed
+    assert len(run.acknowledged) >= KILL_CYCLES * WRITERS * PRIMED_WRITES
+    assert len(set(run.acknowledged)) == len(run.acknowledged)
+    assert run.cut  # and kills landed on requests in flight
+    missing = set(run.acknowledged) - run.listed
     assert not missing, f"{len(missing)} acknowledged robots lost"
     with sqlite3.connect(tmp_path / DATABASE_FILE) as conn:
         assert conn.execute("PRAGMA integrity_check").fetchall() == [("ok",)]
