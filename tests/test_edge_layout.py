@@ -339,3 +339,26 @@ def test_published_examples_are_accepted():
     operations = client.get("/openapi.json").json()["paths"]
     ids = {op["operationId"] for methods in operations.values() for op in methods.values()}
     assert {"getHealth", "createSpans", "verify"} <= ids
+
+
+def test_the_wheel_lists_every_package_of_the_tree():
+    """pyproject's explicit package list names every folder with an ``__init__.py``
+    under cablespan/, geometry/ and service/ (installed as cablespan.geometry and
+    cablespan.service): a package left out installs nothing and breaks the wheel's
+    imports, which only the slow image test would notice."""
+    import tomllib
+
+    listed = set(
+        tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"]
+    )
+    names = {
+        "cablespan": "cablespan",
+        "geometry": "cablespan.geometry",
+        "service": "cablespan.service",
+    }
+    found = set()
+    for top, dotted in names.items():
+        for init in (REPO / top).rglob("__init__.py"):
+            rel = init.parent.relative_to(REPO / top).parts
+            found.add(".".join((dotted, *rel)))
+    assert found - listed == set(), "add these to pyproject.toml's packages"
