@@ -468,6 +468,45 @@ LIMITS: tuple[Limit, ...] = (
         minimum=1,
     ),
     _setting(
+        "auth_failure_limit",
+        20,
+        "",
+        "Failed authentications from one client address within auth_failure_window_s "
+        "before its requests are refused with 429 + Retry-After (counted per process).",
+        "service",
+        integer=True,
+        minimum=1,
+    ),
+    _setting(
+        "auth_failure_prefix_limit",
+        100,
+        "",
+        "Wrong secrets sent for one key prefix (from any address) within "
+        "auth_failure_window_s before that key is refused with 429 + Retry-After.",
+        "service",
+        integer=True,
+        minimum=1,
+    ),
+    _setting(
+        "auth_failure_window_s",
+        60.0,
+        "s",
+        "The window of the failed-authentication counts: a failure older than this no "
+        "longer counts.",
+        "service",
+        minimum=1,
+        maximum=86_400,
+    ),
+    _setting(
+        "key_last_use_interval_s",
+        60.0,
+        "s",
+        "How often a key's last use is written to the store (at most once per key, per "
+        "process, per this many seconds): the precision of `keys list`'s last use.",
+        "service",
+        minimum=0,
+    ),
+    _setting(
         "db_busy_timeout_s",
         10.0,
         "s",

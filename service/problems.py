@@ -27,6 +27,8 @@ from typing import Any
 from cablespan.geometry.errors import BudgetExceeded, CablespanError, Cancelled, InputError
 from cablespan.service.executor import ExecutorClosed, QueueFull, WorkerCrashed
 from cablespan.service.limiter import TooManyRequests
+from cablespan.service.scopes import MissingScope
+from cablespan.service.throttle import TooManyFailures
 
 from cablespan.documents_io import field_loc
 from cablespan.documents_io import loc_field as loc_field  # re-exported: the edges use it
@@ -55,6 +57,8 @@ ERROR_TABLE: dict[type[CablespanError], tuple[int, int]] = {
     Cancelled: (503, EXIT_FAILED),  # the computation was stopped (client gone, job cancelled)
     NotFound: (404, EXIT_FAILED),  # never 403: another tenant's id is not found either
     TooManyRequests: (429, EXIT_FAILED),  # the tenant's concurrency cap: Retry-After
+    MissingScope: (403, EXIT_FAILED),  # a valid key without the operation's scope
+    TooManyFailures: (429, EXIT_FAILED),  # failed authentications throttled: Retry-After
     QueueFull: (503, EXIT_FAILED),  # every worker busy and the queue full: Retry-After
     ExecutorClosed: (503, EXIT_FAILED),  # the server is shutting down
     WorkerCrashed: (500, EXIT_FAILED),  # a native crash killed the worker running the task
@@ -69,6 +73,8 @@ ERROR_SLUGS: dict[type[CablespanError], tuple[str, str]] = {
     Cancelled: ("cancelled", "Cancelled"),
     NotFound: ("not-found", "Not found"),
     TooManyRequests: ("too-many-requests", "Too many requests"),
+    MissingScope: ("forbidden", "Forbidden"),
+    TooManyFailures: ("too-many-requests", "Too many requests"),
     QueueFull: ("service-unavailable", "Service unavailable"),
     ExecutorClosed: ("service-unavailable", "Service unavailable"),
     WorkerCrashed: ("job-failed", "Job failed"),
@@ -78,6 +84,7 @@ ERROR_SLUGS: dict[type[CablespanError], tuple[str, str]] = {
 STATUS_SLUGS: dict[int, tuple[str, str]] = {
     400: ("bad-request", "Bad request"),
     401: ("unauthorized", "Unauthorized"),
+    403: ("forbidden", "Forbidden"),
     404: ("not-found", "Not found"),
     405: ("method-not-allowed", "Method not allowed"),
     413: ("payload-too-large", "Payload too large"),
@@ -93,7 +100,11 @@ def problem_responses(*statuses: int) -> dict[int | str, dict[str, Any]]:
     """OpenAPI ``responses`` entries for problem+json errors (`ProblemDetails`)."""
     descriptions = {
         413: "The body exceeds the size cap (counted on the stream).",
+        401: "No valid API key (missing, malformed, unknown, revoked or expired).",
+        403: "The key lacks the scope the operation needs (named in `required_scope`).",
         422: "Invalid input (the field in `detail` and `errors[].loc`), or budget exceeded.",
+        429: "Too many failed authentications from this address or for this key, or the "
+        "tenant's concurrency cap; retry after `Retry-After` seconds.",
     }
     schema = {"$ref": "#/components/schemas/ProblemDetails"}
     return {
@@ -167,7 +178,7 @@ def error_problem(
         kind = re.sub(r"(?<!^)(?=[A-Z])", "_", type(exc).__name__).lower()
         errors = [{"loc": ["body"], "msg": str(exc), "type": kind}]
         detail = str(exc)
-    return problem(
+    body = problem(
         status,
         detail,
         slug=slug,
@@ -176,3 +187,6 @@ def error_problem(
         request_id=request_id,
         errors=errors,
     )
+    if isinstance(exc, MissingScope):
+        body["required_scope"] = exc.scope
+    return body

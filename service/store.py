@@ -34,11 +34,13 @@ import sqlite3
 import threading
 from collections.abc import Collection, Iterator, Sequence
 from contextlib import contextmanager
+from dataclasses import dataclass
 from datetime import datetime, timedelta, timezone
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 from cablespan.geometry.limits import default
+from cablespan.service import scopes
 from cablespan.service.database import (
     DATABASE_FILE,
     Backend,
@@ -56,6 +58,10 @@ LOCAL_TENANT = "local"  # the tenant of every request when authentication is off
 KEY_PREFIX = "cs_"
 JOB_STATES = ("queued", "running", "succeeded", "failed", "cancelled")
 UNFINISHED_JOB_STATES = ("queued", "running")
+# The scopes migration 5 gives the keys made before scopes existed: what every key
+# could do then (read and verify within its tenant; `scopes.VERIFY` grants both). A
+# literal, not `scopes.DEFAULT_SCOPES`: a migration step never changes once released.
+LEGACY_SCOPES = "verify"
 
 # Ordered schema steps: MIGRATIONS[k] takes user_version k to k + 1.
 MIGRATIONS: tuple[tuple[str, ...], ...] = (
@@ -175,6 +181,18 @@ MIGRATIONS: tuple[tuple[str, ...], ...] = (
             created_at TEXT NOT NULL,
             PRIMARY KEY (study_id, idx))""",
     ),
+    # 5: the key lifecycle (`cablespan keys list | revoke | rotate`, docs/deploy.md):
+    # scopes (`cablespan.service.scopes`; a key made before this step keeps what every
+    # key could do, read and verify), expiry, revocation, last use and the key that
+    # replaced a rotated one.
+    (
+        f"ALTER TABLE api_keys ADD COLUMN scopes TEXT NOT NULL DEFAULT '{LEGACY_SCOPES}'",
+        "ALTER TABLE api_keys ADD COLUMN expires_at TEXT",
+        "ALTER TABLE api_keys ADD COLUMN revoked_at TEXT",
+        "ALTER TABLE api_keys ADD COLUMN last_used_at TEXT",
+        "ALTER TABLE api_keys ADD COLUMN replaced_by TEXT",
+        "CREATE INDEX api_keys_by_tenant ON api_keys(tenant_id, created_at)",
+    ),
 )
 SCHEMA_VERSION = len(MIGRATIONS)
 
@@ -205,6 +223,105 @@ def blob_id(data: bytes) -> str:
 
 def key_digest(key: str) -> bytes:
     return hashlib.sha256(key.encode()).digest()
+
+
+def key_prefix(key: str) -> str | None:
+    """The public prefix of a key ``cs_<prefix>_<secret>``, or None when malformed."""
+    parts = key.split("_") if key.startswith(KEY_PREFIX) else []
+    if len(parts) < 3 or not parts[1]:
+        return None
+    return parts[1]
+
+
+def bare_prefix(prefix: str) -> str:
+    """A key's prefix as the store keeps it, given as ``<prefix>`` or ``cs_<prefix>``."""
+    prefix = prefix.strip()
+    return prefix[len(KEY_PREFIX) :] if prefix.startswith(KEY_PREFIX) else prefix
+
+
+@dataclass(frozen=True)
+class ApiKey:
+    """What is stored of an API key (never its secret): times are ISO 8601 UTC text
+    as `now` writes them, None when not set."""
+
+    prefix: str
+    tenant_id: str
+    tenant: str
+    scopes: tuple[str, ...]
+    created_at: str
+    expires_at: str | None
+    revoked_at: str | None
+    last_used_at: str | None
+    replaced_by: str | None
+
+    def state(self, at: str | None = None) -> str:
+        """``"revoked"``, ``"expired"`` (its expiry is not after ``at``, default now)
+        or ``"active"``."""
+        if self.revoked_at is not None:
+            return "revoked"
+        if self.expires_at is not None and self.expires_at <= (at or now()):
+            return "expired"
+        return "active"
+
+    def public(self) -> dict[str, Any]:
+        """The record as JSON (``keys list --json``): the key's id is ``cs_<prefix>``."""
+        return {
+            "id": f"{KEY_PREFIX}{self.prefix}",
+            "tenant": self.tenant,
+            "tenant_id": self.tenant_id,
+            "scopes": list(self.scopes),
+            "created_at": self.created_at,
+            "expires_at": self.expires_at,
+            "last_used_at": self.last_used_at,
+            "revoked_at": self.revoked_at,
+            "replaced_by": None if self.replaced_by is None else KEY_PREFIX + self.replaced_by,
+            "state": self.state(),
+        }
+
+
+class KeyCheck(NamedTuple):
+    """`Store.check_api_key`: the key's prefix (None: malformed), whether a stored key
+    has it, and the stored key when the whole key matched (None otherwise)."""
+
+    prefix: str | None
+    known_prefix: bool
+    key: ApiKey | None
+
+
+_KEY_SELECT = (
+    "SELECT k.prefix, k.tenant_id, t.name AS tenant, k.sha256, k.scopes, k.created_at,"
+    " k.expires_at, k.revoked_at, k.last_used_at, k.replaced_by"
+    " FROM api_keys k JOIN tenants t ON t.id = k.tenant_id"
+)
+
+
+def _api_key(row: Any) -> ApiKey:
+    return ApiKey(
+        prefix=row["prefix"],
+        tenant_id=row["tenant_id"],
+        tenant=row["tenant"],
+        scopes=scopes.loads(row["scopes"]),
+        created_at=row["created_at"],
+        expires_at=row["expires_at"],
+        revoked_at=row["revoked_at"],
+        last_used_at=row["last_used_at"],
+        replaced_by=row["replaced_by"],
+    )
+
+
+def _insert_key(
+    conn: Any, tenant_id: str, key_scopes: Sequence[str], expires_at: str | None
+) -> str:
+    """Insert a new key of ``tenant_id`` (inside the caller's write transaction) and
+    return it; only its SHA-256 is stored."""
+    prefix = secrets.token_hex(6)
+    key = f"{KEY_PREFIX}{prefix}_{secrets.token_urlsafe(32)}"
+    conn.execute(
+        "INSERT INTO api_keys (prefix, tenant_id, sha256, created_at, scopes, expires_at)"
+        " VALUES (?, ?, ?, ?, ?, ?)",
+        (prefix, tenant_id, key_digest(key), now(), scopes.dumps(key_scopes), expires_at),
+    )
+    return key
 
 
 _NO_LOCK = contextlib.nullcontext()
@@ -328,28 +445,111 @@ class Store:
             )
             return conn.execute("SELECT id FROM tenants WHERE name = ?", (name,)).fetchone()["id"]
 
-    def create_api_key(self, tenant_name: str) -> tuple[str, str]:
+    def create_api_key(
+        self,
+        tenant_name: str,
+        key_scopes: Sequence[str] = scopes.DEFAULT_SCOPES,
+        expires_at: str | None = None,
+    ) -> tuple[str, str]:
         """A new API key for the tenant ``tenant_name`` (created if new):
-        ``(tenant_id, key)``. The key itself is not stored, only its SHA-256."""
+        ``(tenant_id, key)``. The key itself is not stored, only its SHA-256.
+        ``expires_at``: an ISO time as `now` writes it, or None (never)."""
         tenant_id = self.ensure_tenant(tenant_name)
-        prefix = secrets.token_hex(6)
-        key = f"{KEY_PREFIX}{prefix}_{secrets.token_urlsafe(32)}"
         with self.write() as conn:
-            conn.execute(
-                "INSERT INTO api_keys (prefix, tenant_id, sha256, created_at) VALUES (?, ?, ?, ?)",
-                (prefix, tenant_id, key_digest(key), now()),
-            )
+            key = _insert_key(conn, tenant_id, key_scopes, expires_at)
         return tenant_id, key
 
+    def check_api_key(self, key: str) -> KeyCheck:
+        """What the store knows of ``key``: whether its prefix names a stored key, and
+        that key's record when the whole key matches its SHA-256 (compared in
+        constant time). A revoked or expired key is returned too: `ApiKey.state` says."""
+        prefix = key_prefix(key)
+        if prefix is None:
+            return KeyCheck(None, False, None)
+        row = self._one(f"{_KEY_SELECT} WHERE k.prefix = ?", (prefix,))
+        if row is None:
+            return KeyCheck(prefix, False, None)
+        if not hmac.compare_digest(bytes(row["sha256"]), key_digest(key)):
+            return KeyCheck(prefix, True, None)
+        return KeyCheck(prefix, True, _api_key(row))
+
     def tenant_for_key(self, key: str) -> str | None:
-        """The tenant id of an API key, or None when the key is unknown or malformed."""
-        parts = key.split("_") if key.startswith(KEY_PREFIX) else []
-        if len(parts) < 3 or not parts[1]:
+        """The tenant id of an active API key, or None when the key is unknown,
+        malformed, revoked or expired."""
+        record = self.check_api_key(key).key
+        if record is None or record.state() != "active":
             return None
-        row = self._one("SELECT tenant_id, sha256 FROM api_keys WHERE prefix = ?", (parts[1],))
-        if row is None or not hmac.compare_digest(bytes(row["sha256"]), key_digest(key)):
-            return None
-        return row["tenant_id"]
+        return record.tenant_id
+
+    def api_key(self, prefix: str) -> ApiKey | None:
+        """The record of the key whose prefix is ``prefix`` (``cs_`` optional)."""
+        row = self._one(f"{_KEY_SELECT} WHERE k.prefix = ?", (bare_prefix(prefix),))
+        return None if row is None else _api_key(row)
+
+    def list_api_keys(self, tenant_name: str | None = None) -> list[ApiKey]:
+        """Every key (of the tenant called ``tenant_name`` when given), oldest first;
+        revoked and expired keys included."""
+        if tenant_name is None:
+            rows = self._all(f"{_KEY_SELECT} ORDER BY k.created_at, k.prefix")
+        else:
+            rows = self._all(
+                f"{_KEY_SELECT} WHERE t.name = ? ORDER BY k.created_at, k.prefix", (tenant_name,)
+            )
+        return [_api_key(row) for row in rows]
+
+    def revoke_api_key(self, prefix: str) -> ApiKey | None:
+        """Revoke the key of ``prefix`` now (a key already revoked keeps its first
+        revocation time); None when no key has that prefix. Every replica sees it
+        on its next request: keys are checked in the database on every request."""
+        prefix = bare_prefix(prefix)
+        with self.write() as conn:
+            conn.execute(
+                "UPDATE api_keys SET revoked_at = ? WHERE prefix = ? AND revoked_at IS NULL",
+                (now(), prefix),
+            )
+            row = conn.execute(f"{_KEY_SELECT} WHERE k.prefix = ?", (prefix,)).fetchone()
+        return None if row is None else _api_key(row)
+
+    def rotate_api_key(
+        self, prefix: str, overlap_s: float, expires_at: str | None = None
+    ) -> tuple[ApiKey, ApiKey, str]:
+        """Replace the key of ``prefix`` by a new one of the same tenant and scopes,
+        in one transaction: ``(old, new, key)``. The old key expires ``overlap_s``
+        seconds from now (or at its own expiry, if sooner) and names its
+        replacement; ``expires_at`` is the new key's expiry (None: never). Raises
+        `KeyError` for an unknown prefix, `ValueError` for a key that is revoked,
+        expired or already rotated."""
+        prefix = bare_prefix(prefix)
+        with self.write() as conn:
+            row = conn.execute(f"{_KEY_SELECT} WHERE k.prefix = ?", (prefix,)).fetchone()
+            if row is None:
+                raise KeyError(prefix)
+            old = _api_key(row)
+            if old.state() != "active" or old.replaced_by is not None:
+                state = "rotated" if old.replaced_by is not None else old.state()
+                raise ValueError(f"the key cs_{prefix} is {state}: only an active key rotates")
+            key = _insert_key(conn, old.tenant_id, old.scopes, expires_at)
+            overlap_end = now(overlap_s)
+            if old.expires_at is not None and old.expires_at < overlap_end:
+                overlap_end = old.expires_at
+            conn.execute(
+                "UPDATE api_keys SET expires_at = ?, replaced_by = ? WHERE prefix = ?",
+                (overlap_end, key_prefix(key), prefix),
+            )
+            rows = {
+                r["prefix"]: _api_key(r)
+                for r in conn.execute(
+                    f"{_KEY_SELECT} WHERE k.prefix IN (?, ?)", (prefix, key_prefix(key))
+                ).fetchall()
+            }
+        return rows[prefix], rows[key_prefix(key)], key
+
+    def touch_api_key(self, prefix: str, at: str | None = None) -> None:
+        """Record a use of the key of ``prefix`` (its ``last_used_at``)."""
+        with self.write() as conn:
+            conn.execute(
+                "UPDATE api_keys SET last_used_at = ? WHERE prefix = ?", (at or now(), prefix)
+            )
 
     def tenant_name(self, tenant_id: str) -> str | None:
         row = self._one("SELECT name FROM tenants WHERE id = ?", (tenant_id,))

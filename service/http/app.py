@@ -60,6 +60,7 @@ from cablespan.service.requests import request_models
 from cablespan.service.settings import Settings, get_settings
 from cablespan.service.store import Store
 from cablespan.service.studies.runs import StudyRuns
+from cablespan.service.throttle import FailureThrottle
 from fastapi import FastAPI, Request
 from fastapi.concurrency import run_in_threadpool
 from starlette.responses import Response
@@ -121,6 +122,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.state.store,
         enabled=settings.auth != "off",
         limiter=TenantLimiter(settings.per_tenant_concurrency),
+        throttle=FailureThrottle(
+            settings.auth_failure_limit,
+            settings.auth_failure_window_s,
+            prefix_limit=settings.auth_failure_prefix_limit,
+        ),
+        last_use_interval_s=settings.key_last_use_interval_s,
     )
     app.state.executor = None  # an Executor (service.executor) while the server runs
     app.state.jobs = JobRunner(

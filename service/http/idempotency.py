@@ -28,11 +28,11 @@ import json
 import re
 from typing import Any
 
+from cablespan.service import scopes
 from cablespan.service.idempotency import IdempotencyKeys
 from cablespan.service.problems import PROBLEM_MEDIA_TYPE, problem
 from cablespan.service.store import now
 from starlette.concurrency import run_in_threadpool
-from starlette.exceptions import HTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 HEADER = "idempotency-key"
@@ -69,9 +69,9 @@ class IdempotencyMiddleware:
             await _send_problem(scope, send, 422, detail, loc=["header", "Idempotency-Key"])
             return
         state = scope["app"].state
-        try:
-            tenant = await run_in_threadpool(state.auth.tenant, _header(scope, b"authorization"))
-        except HTTPException:  # no valid key: the route answers 401 as usual
+        authorization = _header(scope, b"authorization")
+        tenant = await run_in_threadpool(state.auth.peek, authorization, scopes.VERIFY)
+        if tenant is None:  # no valid key with the scope: the route answers 401/403/429
             await self.app(scope, receive, send)
             return
         body, more = await _read_body(receive)

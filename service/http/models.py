@@ -121,6 +121,9 @@ class ProblemDetails(BaseModel):
     detail: str = Field(description="`<field>: <message>` for invalid input.")
     instance: str | None = Field(None, description="The request path.")
     request_id: str | None = Field(None, description="The X-Request-ID of the request.")
+    required_scope: str | None = Field(
+        None, description="403 only: the key scope the operation needs (read, verify, ...)."
+    )
     errors: list[ValidationIssue] | None = Field(
         None, description="422 only: one entry per invalid field, `loc` its path."
     )

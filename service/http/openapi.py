@@ -83,21 +83,23 @@ PROBLEM_SCHEMA = {"$ref": "#/components/schemas/ProblemDetails"}
 
 def document_edge_statuses(doc: dict[str, Any]) -> None:
     """Document, on every operation of `doc`, the statuses that the edge answers
-    outside the route functions: 401 on every ``/v1`` route (the auth dependency),
-    413 wherever a body is read (the body cap, counted on the stream), 429, 503 and
-    500 on `RUNS_ON_WORKERS`, and every 422 as the problem+json it is (FastAPI
-    documents its own validation format, which the handlers never send)."""
-    for path, operations in doc.get("paths", {}).items():
+    outside the route functions: 401, 403 and 429 on every operation with a
+    ``security`` requirement (the auth dependency: no valid key, a missing scope,
+    too many failed authentications), 413 wherever a body is read (the body cap,
+    counted on the stream), 429, 503 and 500 on `RUNS_ON_WORKERS`, and every 422 as
+    the problem+json it is (FastAPI documents its own validation format, which the
+    handlers never send)."""
+    for operations in doc.get("paths", {}).values():
         for operation in operations.values():
             responses = operation.setdefault("responses", {})
             wanted: list[int] = []
-            if path.startswith("/v1/"):
-                wanted.append(401)
+            if operation.get("security"):
+                wanted += [401, 403, 429]
             if "requestBody" in operation:
                 wanted += [413, 422]
             if operation.get("operationId") in RUNS_ON_WORKERS:
                 wanted += [429, 503, 500]
-            for status, entry in problem_responses(*wanted).items():
+            for status, entry in problem_responses(*dict.fromkeys(wanted)).items():
                 responses.setdefault(str(status), entry)
             if "422" in responses:
                 responses["422"]["content"] = {PROBLEM_MEDIA_TYPE: {"schema": PROBLEM_SCHEMA}}

@@ -15,7 +15,7 @@ from typing import Any
 from cablespan.geometry.errors import InputError
 from cablespan.service.designs import create_device
 from cablespan.service.documents import parse_body, parse_json
-from cablespan.service.http.auth import current_tenant
+from cablespan.service.http.auth import current_tenant, verifying_tenant
 from cablespan.service.http.models import DeviceList, StoredDevice, StoredDeviceWithDocument
 from cablespan.service.http.multipart import is_multipart, parse_form
 from cablespan.service.problems import NotFound, problem_responses
@@ -49,7 +49,7 @@ _MULTIPART_SCHEMA = {"$ref": "#/components/schemas/DeviceUpload"}  # cablespan.s
         }
     },
 )
-async def post_device(request: Request, tenant: str = Depends(current_tenant)) -> JSONResponse:
+async def post_device(request: Request, tenant: str = Depends(verifying_tenant)) -> JSONResponse:
     """201 with the stored device and ``Location: /v1/devices/{id}``."""
     settings: Settings = request.app.state.settings
     store: Store = request.app.state.store

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from cablespan.service.http.auth import current_tenant
+from cablespan.service.http.auth import current_tenant, verifying_tenant
 from cablespan.service.http.models import Job
 from cablespan.service.jobs import JobRunner
 from cablespan.service.problems import NotFound, problem_responses
@@ -58,7 +58,7 @@ _CANCEL = {
 
 @router.delete("/v1/jobs/{job_id}", summary="Cancel a job", operation_id="deleteJob", **_CANCEL)
 async def delete_job(
-    job_id: str, request: Request, tenant: str = Depends(current_tenant)
+    job_id: str, request: Request, tenant: str = Depends(verifying_tenant)
 ) -> JSONResponse:
     """202 with the job: ``cancelled``, or its final state if it had already finished."""
     return await _cancel(job_id, request, tenant)
@@ -68,7 +68,7 @@ async def delete_job(
     "/v1/jobs/{job_id}/cancel", summary="Cancel a job", operation_id="cancelJob", **_CANCEL
 )
 async def cancel_job(
-    job_id: str, request: Request, tenant: str = Depends(current_tenant)
+    job_id: str, request: Request, tenant: str = Depends(verifying_tenant)
 ) -> JSONResponse:
     """202 with the job: ``cancelled``, or its final state if it had already finished."""
     return await _cancel(job_id, request, tenant)

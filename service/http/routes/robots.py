@@ -13,7 +13,7 @@ from typing import Any
 from cablespan.geometry.errors import InputError
 from cablespan.service.designs import create_caspr_robot, create_robot
 from cablespan.service.documents import CASPR_FIELDS, parse_body
-from cablespan.service.http.auth import current_tenant
+from cablespan.service.http.auth import current_tenant, verifying_tenant
 from cablespan.service.http.models import RobotList, StoredRobot, StoredRobotWithDocument
 from cablespan.service.http.multipart import is_multipart, parse_form
 from cablespan.service.problems import NotFound, problem_responses
@@ -47,7 +47,7 @@ _CASPR_SCHEMA = {"$ref": "#/components/schemas/CasprUpload"}  # cablespan.servic
         }
     },
 )
-async def post_robot(request: Request, tenant: str = Depends(current_tenant)) -> JSONResponse:
+async def post_robot(request: Request, tenant: str = Depends(verifying_tenant)) -> JSONResponse:
     """201 with the stored robot and ``Location: /v1/robots/{id}``."""
     settings: Settings = request.app.state.settings
     store: Store = request.app.state.store

@@ -16,7 +16,7 @@ from typing import Any, Literal
 
 from cablespan.geometry.design.study_space import apply_point
 from cablespan.service.documents import parse_body
-from cablespan.service.http.auth import current_tenant
+from cablespan.service.http.auth import current_tenant, verifying_tenant
 from cablespan.service.problems import NotFound, problem_responses
 from cablespan.service.store import Store
 from cablespan.service.studies import tables
@@ -88,7 +88,7 @@ async def _study(request: Request, tenant: str, study_id: str) -> dict[str, Any]
         }
     },
 )
-async def post_study(request: Request, tenant: str = Depends(current_tenant)) -> JSONResponse:
+async def post_study(request: Request, tenant: str = Depends(verifying_tenant)) -> JSONResponse:
     data = parse_body(await request.body())
     study = await run_in_threadpool(_runs(request).submit, tenant, data)
     return JSONResponse(study, status_code=202, headers={"Location": f"/v1/studies/{study['id']}"})
@@ -214,7 +214,7 @@ async def get_study_point(
     responses=_ERRORS,
 )
 async def cancel_study(
-    study_id: str, request: Request, tenant: str = Depends(current_tenant)
+    study_id: str, request: Request, tenant: str = Depends(verifying_tenant)
 ) -> JSONResponse:
     await _study(request, tenant, study_id)
     await run_in_threadpool(_runs(request).cancel, study_id)

@@ -18,7 +18,7 @@ from typing import Any
 from cablespan.service.designs import stored_device, with_stored_robot
 from cablespan.service.documents import parse_body
 from cablespan.service.executor import PreparedCache
-from cablespan.service.http.auth import current_tenant
+from cablespan.service.http.auth import current_tenant, verifying_tenant
 from cablespan.service.http.models import StoredVerification, VerificationList, validate_body
 from cablespan.service.jobs import JobRunner
 from cablespan.service.problems import NotFound, problem_responses
@@ -53,7 +53,7 @@ _ERRORS = problem_responses(401, 404)
     },
 )
 async def post_verification(
-    request: Request, tenant: str = Depends(current_tenant)
+    request: Request, tenant: str = Depends(verifying_tenant)
 ) -> JSONResponse:
     settings: Settings = request.app.state.settings
     store: Store = request.app.state.store
