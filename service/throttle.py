@@ -8,8 +8,10 @@ its oldest counted failure leaves the window, rounded up), before the key is eve
 looked at. A refused attempt is not counted, so a guesser gets at most ``limit``
 tries per window and a client that waits ``Retry-After`` is heard again.
 
-Two sources are counted for each failure: the client's address (any failure: no
-header, a malformed or unknown key, a wrong secret, a revoked or expired key), and,
+Two sources are counted for each failure: the client's address (any credential
+refused: a header of another scheme, a malformed or unknown key, a wrong secret, a
+revoked or expired key; a request without ``Authorization`` is no attempt and is not
+counted, though a throttled address is refused all the same), and,
 when the key names a prefix that exists, that prefix (a wrong secret only: a guesser
 spreading its tries over many addresses still meets the prefix's limit). The
 prefix's own limit is separate (``prefix_limit``): a key whose prefix is under

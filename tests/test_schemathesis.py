@@ -304,7 +304,13 @@ def test_negative_data_is_rejected_and_conforms(label, stored):
 
 
 def test_without_a_key_every_v1_operation_answers_its_documented_401():
-    app = create_app(Settings(auth="on", workers=1, warm_workers=False, log_level="warning"))
+    # schemathesis sends a made-up bearer token (the scheme is documented): each case is
+    # a failed authentication, throttled (429) after auth_failure_limit of them.
+    app = create_app(
+        Settings(
+            auth="on", workers=1, warm_workers=False, log_level="warning", auth_failure_limit=10**6
+        )
+    )
     schema = schemathesis.openapi.from_asgi("/openapi.json", app)
     seen = set()
     for result in schema.get_all_operations():

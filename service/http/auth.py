@@ -105,8 +105,8 @@ class Authenticator:
         if not self.enabled:
             return LOCAL_TENANT
         self.throttle.check(address)
-        if not authorization:
-            self._fail("this endpoint needs an API key: 'Authorization: Bearer <key>'", address)
+        if not authorization:  # no credential at all: not a failed attempt, not counted
+            raise Unauthorized("this endpoint needs an API key: 'Authorization: Bearer <key>'")
         scheme, _, key = authorization.strip().partition(" ")
         key = key.strip()
         if scheme.lower() != BEARER or not key:
