@@ -288,6 +288,42 @@ def test_retry_after_is_honoured_in_real_time(tmp_path):
     assert client.get("/v1/robots", headers=bearer(good)).status_code == 200
 
 
+@pytest.mark.service
+def test_a_real_server_throttles_one_source_address_and_not_another(tmp_path):
+    """uvicorn on 127.0.0.1; the clients connect from 127.0.0.1 and 127.0.0.2 (the
+    whole loopback /8 is local on Linux), so the addresses are the sockets' own."""
+    import httpx
+    from support.live_server import LiveServer
+
+    _, good = Store(tmp_path).create_api_key("acme")
+    env = {
+        "CABLESPAN_AUTH": "on",
+        "CABLESPAN_DATA_DIR": str(tmp_path),
+        "CABLESPAN_AUTH_FAILURE_LIMIT": "5",
+        "CABLESPAN_AUTH_FAILURE_WINDOW_S": "2",
+    }
+    with LiveServer(env=env) as url:
+
+        def client(source: str) -> httpx.Client:
+            transport = httpx.HTTPTransport(local_address=source)
+            return httpx.Client(base_url=url, transport=transport, timeout=30)
+
+        with client("127.0.0.1") as attacker, client("127.0.0.2") as other:
+            statuses = [
+                attacker.get("/v1/robots", headers=bearer(f"cs_{k:012x}_x")).status_code
+                for k in range(30)
+            ]
+            assert statuses[:5] == [401] * 5
+            r = attacker.get("/v1/robots", headers=bearer(good))
+            assert r.status_code == 429 and 1 <= int(r.headers["retry-after"]) <= 2
+            assert other.get("/v1/robots", headers=bearer(good)).status_code == 200
+            assert statuses[5:].count(429) >= 20  # a slow machine may let a failure age out
+            # Retry-After is the time until the oldest counted failure leaves the window
+            # (rounded up): once it has passed, the address has one try again.
+            time.sleep(int(r.headers["retry-after"]))
+            assert attacker.get("/v1/robots", headers=bearer(good)).status_code == 200
+
+
 def test_a_missing_scope_is_403_problem_json_naming_it(tmp_path):
     client = app_client(tmp_path)
     store: Store = client.app.state.store
