@@ -20,6 +20,10 @@ once by content hash underneath and reached only through a tenant's own rows.
 
 API keys are ``cs_<prefix>_<secret>``: the prefix is a public id, the secret 32
 random bytes; only SHA-256 of the whole key is stored, compared in constant time.
+Each key has scopes (`cablespan.service.scopes`), an optional expiry, a revocation
+time, its last use and the key that replaced it when rotated (migration 5; the
+``cablespan keys`` command line writes them, `cablespan.service.http.auth` reads
+them on every request).
 """
 
 from __future__ import annotations

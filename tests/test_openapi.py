@@ -59,11 +59,13 @@ def test_document_describes_both_routes_and_resolves_every_ref():
     body_schema = post["requestBody"]["content"]["application/json"]["schema"]
     assert body_schema == {"$ref": "#/components/schemas/SpansRequest"}
     # 500 (a worker crashed), 503 (queue full) and 429: it runs on the worker processes;
-    # 409: a request with the same Idempotency-Key still runs.
-    statuses = {"200", "401", "404", "409", "413", "422", "429", "500", "503"}
+    # 409: a request with the same Idempotency-Key still runs; 401, 403 (a key without
+    # the scope verify) and 429 (too many refused keys) on every protected operation.
+    statuses = {"200", "401", "403", "404", "409", "413", "422", "429", "500", "503"}
     assert set(post["responses"]) == statuses
+    assert post["security"] == [{"bearer": ["verify"]}]
     assert {"name": "Idempotency-Key", "in": "header"}.items() <= post["parameters"][0].items()
-    for status in ("401", "409", "413", "422", "429", "500", "503"):
+    for status in ("401", "403", "409", "413", "422", "429", "500", "503"):
         content = post["responses"][status]["content"]
         assert content == {"application/problem+json": {"schema": PROBLEM}}, status
     ok = post["responses"]["200"]["content"]["application/json"]["schema"]
