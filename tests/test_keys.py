@@ -498,3 +498,12 @@ def test_requests_without_a_key_are_401_and_not_counted_as_failures(tmp_path):
     for _ in range(3):
         assert client.get("/v1/robots", headers={"Authorization": "Basic eDp5"}).status_code == 401
     assert client.get("/v1/robots").status_code == 429  # throttled: refused all the same
+
+
+def test_keys_list_says_when_a_key_was_revoked(tmp_path, capsys):
+    d = ("--data-dir", str(tmp_path))
+    key = run(capsys, "keys", "create", "--tenant", "acme", *d)[1].splitlines()[-1]
+    out = run(capsys, "keys", "revoke", f"cs_{key.split('_')[1]}", *d)[1]
+    revoked_at = out.split(" revoked at ")[1].strip()
+    table = run(capsys, "keys", "list", *d)[1]
+    assert f"revoked {revoked_at[:19]}Z" in table.splitlines()[1]

@@ -262,6 +262,8 @@ def run_list(args: argparse.Namespace) -> int:
     tab = table(["id", "tenant", "scopes", "created", "expires", "last used", "state"])
     for row in rows:
         state = row["state"]
+        if row["revoked_at"]:
+            state += f" {_short(row['revoked_at'])}"
         if row["replaced_by"]:
             state += f" (rotated to {row['replaced_by']})"
         tab.add_row(
