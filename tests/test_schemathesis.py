@@ -80,6 +80,10 @@ APP = create_app(SETTINGS)
 # app's lifespan (its worker processes) at import, that is while pytest only collects.
 SCHEMA = schemathesis.openapi.from_dict(json.loads(json.dumps(APP.openapi())))
 SCHEMA.app, SCHEMA.location = APP, "/openapi.json"  # the cases call the app in-process
+# The app runs with authentication off (the tenant local): no Authorization header is
+# generated for the bearer scheme, whose made-up tokens mean nothing here and whose
+# absence schemathesis would count as negative data (tests/test_keys.py has the keys).
+SCHEMA.config.generation.update(with_security_parameters=False)
 OPERATIONS = {op.label: op for op in (result.ok() for result in SCHEMA.get_all_operations())}
 CONFORMANCE = [
     not_a_server_error,
