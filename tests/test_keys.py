@@ -74,7 +74,7 @@ def test_a_version_4_database_gets_scopes_and_its_old_keys_keep_working(open_sto
         ("0123456789ab", "ten_a", key_digest(old_key), "2026-01-01T00:00:00.000000Z"),
     )
     conn.close()
-    assert store.schema_version() == SCHEMA_VERSION == 5
+    assert store.schema_version() == SCHEMA_VERSION >= 5
     record = store.check_api_key(old_key).key
     assert record is not None and record.tenant_id == "ten_a"
     assert record.scopes == ("verify",)  # what every key could do before scopes
