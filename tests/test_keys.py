@@ -343,6 +343,9 @@ def test_a_missing_scope_is_403_problem_json_naming_it(tmp_path):
     assert client.get(f"/v1/robots/{robot}", headers=bearer(reader)).json()["id"] == robot
     r = client.delete("/v1/jobs/job_000000000000000000000000", headers=bearer(reader))
     assert r.status_code == 403 and r.json()["required_scope"] == "verify"
+    for path in ("/v1/spans", "/v1/verify", "/v1/interference"):  # the computing routes
+        r = client.post(path, json={}, headers=bearer(reader))
+        assert r.status_code == 403 and r.json()["required_scope"] == "verify", path
 
 
 def test_metrics_needs_a_key_with_the_metrics_scope_and_probes_need_none(tmp_path):
