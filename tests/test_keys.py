@@ -510,3 +510,51 @@ def test_keys_list_says_when_a_key_was_revoked(tmp_path, capsys):
     revoked_at = out.split(" revoked at ")[1].strip()
     table = run(capsys, "keys", "list", *d)[1]
     assert f"revoked {revoked_at[:19]}Z" in table.splitlines()[1]
+
+
+@pytest.mark.slow  # two uvicorn replicas and five command-line processes
+@pytest.mark.service
+def test_two_replicas_on_postgresql_refuse_a_key_revoked_by_the_cli(postgres, tmp_path):
+    """Two uvicorn replicas on one PostgreSQL database; ``cablespan keys`` run as a
+    process against the same database: create, both replicas accept, rotate with no
+    overlap, revoke; each change holds on both at their next request."""
+    import os
+    import subprocess
+    import sys
+
+    import httpx
+    from support.live_server import LiveServer
+    from support.replicas import replica_env
+
+    database = postgres.new_database()
+    cli = [str(Path(sys.executable).parent / "cablespan"), "keys"]
+    cli_env = {**os.environ, "CABLESPAN_DATABASE_URL": database}
+
+    def keys(*argv: str) -> str:
+        done = subprocess.run([*cli, *argv], env=cli_env, capture_output=True, text=True)
+        assert done.returncode == 0, done.stderr
+        return done.stdout
+
+    key = keys("create", "--tenant", "acme").splitlines()[-1]
+    auth = {"CABLESPAN_AUTH": "on", "CABLESPAN_WARM_WORKERS": "false"}  # no verification
+    try:
+        with (
+            LiveServer(env=replica_env(database, tmp_path / "a", **auth)) as a_url,
+            LiveServer(env=replica_env(database, tmp_path / "b", **auth)) as b_url,
+        ):
+
+            def statuses(k: str) -> list[int]:
+                return [
+                    httpx.get(f"{url}/v1/robots", headers=bearer(k), timeout=30).status_code
+                    for url in (a_url, b_url)
+                ]
+
+            assert statuses(key) == [200, 200]
+            new = keys("rotate", f"cs_{key.split('_')[1]}", "--overlap", "0").splitlines()[-1]
+            assert statuses(key) == [401, 401] and statuses(new) == [200, 200]
+            keys("revoke", f"cs_{new.split('_')[1]}")
+            assert statuses(new) == [401, 401]
+            listed = json.loads(keys("list", "--json"))
+            assert [row["state"] for row in listed] == ["expired", "revoked"]
+    finally:
+        postgres.drop_database(database)
