@@ -80,6 +80,10 @@ APP = create_app(SETTINGS)
 # app's lifespan (its worker processes) at import, that is while pytest only collects.
 SCHEMA = schemathesis.openapi.from_dict(json.loads(json.dumps(APP.openapi())))
 SCHEMA.app, SCHEMA.location = APP, "/openapi.json"  # the cases call the app in-process
+# The app runs with authentication off (the tenant local): no Authorization header is
+# generated for the bearer scheme, whose made-up tokens mean nothing here and whose
+# absence schemathesis would count as negative data (tests/test_keys.py has the keys).
+SCHEMA.config.generation.update(with_security_parameters=False)
 OPERATIONS = {op.label: op for op in (result.ok() for result in SCHEMA.get_all_operations())}
 CONFORMANCE = [
     not_a_server_error,
@@ -304,7 +308,13 @@ def test_negative_data_is_rejected_and_conforms(label, stored):
 
 
 def test_without_a_key_every_v1_operation_answers_its_documented_401():
-    app = create_app(Settings(auth="on", workers=1, warm_workers=False, log_level="warning"))
+    # schemathesis sends a made-up bearer token (the scheme is documented): each case is
+    # a failed authentication, throttled (429) after auth_failure_limit of them.
+    app = create_app(
+        Settings(
+            auth="on", workers=1, warm_workers=False, log_level="warning", auth_failure_limit=10**6
+        )
+    )
     schema = schemathesis.openapi.from_asgi("/openapi.json", app)
     seen = set()
     for result in schema.get_all_operations():
