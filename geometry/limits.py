@@ -807,6 +807,16 @@ LIMITS: tuple[Limit, ...] = (
         option="--interference-max-nodes",
     ),
     _option(
+        "trajectory_max_nodes",
+        100_000,
+        "nodes",
+        "Trajectory checks: time intervals per pair before 'undecided'.",
+        integer=True,
+        minimum=1,
+        at_most="max_nodes",
+        option="--trajectory-max-nodes",
+    ),
+    _option(
         "swept_simplify_m",
         1e-3,
         "m",

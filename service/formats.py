@@ -678,3 +678,159 @@ def interference_request(max_nodes: int, min_tolerance_m: float) -> type[BaseMod
             Field(default("tolerance_m"), description="Target width of an interval, metres."),
         ),
     )
+
+
+# ------------------------------------------------------------------ trajectories
+# The trajectory document and the body of ``POST /v1/trajectory`` (docs/trajectories.md):
+# timed platform poses with their interpolation named, and the device's joint
+# keyframes on the same time axis. The schema admits what the geometry parser
+# (`cablespan.geometry.io.trajectory_document.trajectory_from_dict`) reads; what
+# depends on the robot, the device or the order (times strictly increasing, joints
+# within their limits, waypoints inside the workspace) the parser checks, naming the
+# field.
+
+Time = Annotated[float, Strict(), Field(ge=-_MAGNITUDE, le=_MAGNITUDE, allow_inf_nan=False)]
+Angle3 = Annotated[
+    list[Annotated[float, Strict(), Field(ge=-1e6, le=1e6, allow_inf_nan=False)]],
+    Field(min_length=3, max_length=3),
+]
+JointValue = Annotated[
+    float | str,
+    Field(
+        description="Radians (revolute) or metres (prismatic), or text with a unit suffix "
+        "('30deg', '0.5rad', '120mm', '0.12m')."
+    ),
+]
+
+
+class Interpolation(Closed):
+    """How the path runs between waypoints and keyframes."""
+
+    position: Literal["linear"] = Field(description="Position: linear between waypoints.")
+    orientation: Literal["slerp"] = Field(
+        description="Orientation: slerp (the relative turn about a fixed axis, at a constant rate)."
+    )
+    joints: Literal["linear"] = Field(
+        "linear", description="Joint values: linear between keyframes, held outside them."
+    )
+
+
+class Waypoint(Closed):
+    """A timed platform pose."""
+
+    time_s: Time = Field(description="Seconds; strictly increasing along the list.")
+    position: Point3 = Field(description="Platform position p, metres, base frame.")
+    angles_deg: Angle3 = Field(
+        [0.0, 0.0, 0.0], description="Euler angles of the robot's sequence, degrees."
+    )
+
+
+class JointKeyframe(Closed):
+    """The device's moving joints at one time."""
+
+    time_s: Time = Field(description="Seconds; strictly increasing along the list.")
+    joints: dict[str, JointValue] = Field(
+        description="Every moving joint of the device, by name, within its limits."
+    )
+
+
+class TrajectoryDocument(Closed):
+    """A platform trajectory: timed poses with the interpolation named, and the device's
+    joint keyframes on the same time axis."""
+
+    units: Literal["m"] = Field("m", description="Coordinates are in metres.")
+    note: str = optional("Free text.")
+    interpolation: Interpolation = Field(description="The interpolation, named.")
+    waypoints: list[Waypoint] = Field(
+        min_length=2, description="At least two timed poses, times strictly increasing."
+    )
+    joint_keyframes: list[JointKeyframe] = Field(
+        [], description="The device's joints over time (required when it has moving joints)."
+    )
+
+
+class TrajectoryRequest(Closed):
+    """``POST /v1/trajectory``: cable against device link (and cable against cable) along
+    a trajectory, certified between waypoints as at them (docs/trajectories.md).
+    `trajectory_request` gives an app's model, ``max_nodes`` and ``tolerance_m`` bounded
+    by its settings."""
+
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={
+            "allOf": [
+                {"not": {"required": ["robot", "robot_id"]}},
+                {"not": {"required": ["device", "device_id"]}},
+            ]
+        },
+    )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _one_of_each(cls, data: Any) -> Any:
+        """``robot`` / ``robot_id`` and ``device`` / ``device_id`` exclude each other."""
+        if isinstance(data, dict):
+            if "robot" in data and "robot_id" in data:
+                raise InputError("robot_id", "give either robot or robot_id, not both")
+            if "device" in data and "device_id" in data:
+                raise InputError("device_id", "give either device or device_id, not both")
+        return data
+
+    robot: RobotDocument = optional("The robot (default: the embedded CoGiRo).")
+    robot_id: str = optional("A stored robot instead of ``robot``.")
+    workspace: Workspace = optional(
+        "A workspace the waypoints must lie in (default: none is imposed)."
+    )
+    device: DeviceDocument = optional(
+        "The device (inline meshes or primitives; default: the embedded stabilizer)."
+    )
+    device_id: str = optional("A stored device instead of ``device``.")
+    trajectory: TrajectoryDocument = Field(description="The platform path and joint keyframes.")
+    cable_link: bool = Field(True, description="Check every cable against every device link.")
+    cable_cable: bool = Field(True, description="Check every pair of cables.")
+    margin_m: Extent = Field(
+        default("safety_margin_m"),
+        description="Clearance required beyond the radii (cable–link: added to the cable's "
+        "radius), metres.",
+    )
+    exit_length_m: Extent = Field(
+        default("exit_length_m"),
+        description="Cable length next to a shared anchor that is not checked, metres.",
+    )
+    close_intervals: bool = Field(
+        False, description="Search on after each verdict: the minimum itself."
+    )
+
+
+def trajectory_request(max_nodes: int, min_tolerance_m: float) -> type[BaseModel]:
+    """`TrajectoryRequest` with ``max_nodes <= max_nodes`` (default the smaller of the
+    table's and the cap) and ``tolerance_m >= min_tolerance_m``: a server's caps."""
+    from pydantic import create_model
+
+    nodes = min(default("trajectory_max_nodes"), max_nodes)
+    return create_model(
+        "TrajectoryRequest",
+        __base__=TrajectoryRequest,
+        __doc__=TrajectoryRequest.__doc__,
+        __module__=__name__,
+        max_nodes=(
+            Annotated[
+                int,
+                Field(**limit("trajectory_max_nodes").bounds(at_most=max_nodes)),
+                BeforeValidator(
+                    lambda v: limit("trajectory_max_nodes").check(v, "max_nodes", at_most=max_nodes)
+                ),
+            ],
+            Field(nodes, description="Time intervals per pair before 'undecided'."),
+        ),
+        tolerance_m=(
+            Annotated[
+                float,
+                Field(**limit("tolerance_m").bounds(at_least=min_tolerance_m)),
+                BeforeValidator(
+                    lambda v: limit("tolerance_m").check(v, "tolerance_m", at_least=min_tolerance_m)
+                ),
+            ],
+            Field(default("tolerance_m"), description="Target width of an interval, metres."),
+        ),
+    )

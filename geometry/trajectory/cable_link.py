@@ -1,0 +1,220 @@
+"""Cable against device link along a trajectory (docs/trajectories.md §2–4): every
+(cable, link) pair, the distance from the cable's axis to the link's mesh, certified
+over the trajectory's whole time range with the joints following their keyframes.
+
+In the platform frame the cable i runs from b_i (fixed) to A_i(t) = R(t)ᵀ(a_i − p(t));
+the link sits where the joints q(t) place it. Over a node [t_c − h, t_c + h]:
+
+* the screen: the link lies in a ball (its hull's, centre c, radius r) that moves by at
+  most δ_L = Σ_j c_j |Δq_j| (the sweep's motion bound over the node's joint box), the
+  cable's far end by at most δ_A (`TimeNodes.cable_end_motion`), so the distance is at
+  least dist(cable(t_c), c) − r − δ_A − δ_L;
+* the measure: the exact segment–mesh distance d_c at t_c (attained), and the
+  Lipschitz bound d_c − δ_A − δ_L over the node (the distance of a segment to a set
+  moves by at most the largest displacement of the segment's ends and of the set).
+
+A cable that starts inside a closed link's solid is at distance 0 (containment of b_i,
+as exact mode's). Everything rounds outward.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from cablespan.geometry.derived_cache import cached
+from cablespan.geometry.exact.pieces import piece_tree
+from cablespan.geometry.interference.segments import point_segment
+from cablespan.geometry.kernels.containment import INSIDE, OUTSIDE, UNDETERMINED, containment
+from cablespan.geometry.kernels.distance import segments_tree_nearest
+from cablespan.geometry.model.device import Device
+from cablespan.geometry.model.robot import Robot
+from cablespan.geometry.model.sweep import JointSweep
+from cablespan.geometry.span_mode.link_geometry import LinkGeometry
+from cablespan.geometry.tolerances import EPS
+from cablespan.geometry.trajectory.path import TimeNodes, Trajectory
+from cablespan.geometry.trajectory.results import TrajectoryPair, TrajectoryVerification
+from cablespan.geometry.trajectory.search import NodeValues, search_times, verdicts, witness_at
+
+# Rounding allowance of a node's bound, in ulps of the scene's scale: the pose and the
+# link's placement at t_c, the transform into the link frame and the distance are a
+# few dozen float operations on numbers of that size; 64 covers them widely.
+_ROUNDING_ULPS = 64.0
+
+
+@dataclass(frozen=True, eq=False)
+class _Link:
+    """One link's fixed data: its geometry, piece tree, bounding ball (link frame)."""
+
+    geometry: LinkGeometry
+    ball_centre: np.ndarray
+    ball_radius: float
+
+
+def _link_data(device: Device) -> tuple[_Link, ...]:
+    out = []
+    for link in device.links:
+        lg = LinkGeometry(link)
+        hull = lg.hull
+        centre = 0.5 * (hull.min(axis=0) + hull.max(axis=0))
+        radius = float(np.linalg.norm(hull - centre, axis=1).max())
+        radius = radius * (1.0 + 1e-12) + _ROUNDING_ULPS * EPS * (lg.scale + 1.0)
+        out.append(_Link(lg, centre, radius))
+    return tuple(out)
+
+
+class CableLinkCheck:
+    """The (cable, link) pairs of a robot and a device along a trajectory, cable-major
+    (pair k is cable k // L, link k % L)."""
+
+    def __init__(
+        self, robot: Robot, device: Device, trajectory: Trajectory, safety_margin_m: float
+    ) -> None:
+        self.robot = robot
+        self.device = device
+        self.sweep = JointSweep(device)
+        self.trajectory = trajectory
+        self.links = _link_data(device)
+        n_links = len(self.links)
+        self.cable = np.repeat(np.arange(robot.n_cables), n_links)
+        self.link = np.tile(np.arange(n_links), robot.n_cables)
+        self.margins = robot.radii[self.cable] + float(safety_margin_m)
+        scale = float(np.abs(robot.base_anchors).max()) + float(
+            np.abs(robot.platform_anchors).max()
+        )
+        scale += float(np.abs(trajectory.positions).max()) + max(
+            (lk.geometry.scale for lk in self.links), default=1.0
+        )
+        self.rounding = _ROUNDING_ULPS * EPS * (scale + 1.0)
+
+    # ------------------------------------------------------------------ node parts
+    def _frames(self, pairs: np.ndarray, nodes: TimeNodes):
+        """Per node: the cable's ends in the platform frame (b (k, 3), A (k, 3)), the
+        link's placement (k, 4, 4) at t_c, and the motion bound δ_A + δ_L (k,)."""
+        p, rot = nodes.pose
+        cable, link = self.cable[pairs], self.link[pairs]
+        a = self.robot.base_anchors[cable]
+        ends = np.einsum("kji,kj->ki", rot, a - p)
+        apex = self.robot.platform_anchors[cable]
+        q_lo, q_hi, dq = nodes.joint_motion_box()
+        tfs = self.sweep.link_transforms(nodes.q)[np.arange(pairs.shape[0]), link]
+        delta_a = nodes.cable_end_motion(self.robot.base_anchors)[np.arange(pairs.shape[0]), cable]
+        if dq.shape[1]:
+            coeff = self.sweep.motion_bounds(q_lo, q_hi)[np.arange(pairs.shape[0]), link]
+            delta_l = np.einsum("kj,kj->k", coeff, dq)
+        else:
+            delta_l = np.zeros(pairs.shape[0])
+        return apex, ends, tfs, delta_a + delta_l
+
+    def screen(self, pairs: np.ndarray, nodes: TimeNodes) -> np.ndarray:
+        """(k,) a certified lower bound per node through the link's ball."""
+        apex, ends, tfs, motion = self._frames(pairs, nodes)
+        link = self.link[pairs]
+        centres = np.stack([lk.ball_centre for lk in self.links])[link]
+        radii = np.array([lk.ball_radius for lk in self.links])[link]
+        c = np.einsum("kij,kj->ki", tfs[:, :3, :3], centres) + tfs[:, :3, 3]
+        d, _ = point_segment(c, apex, ends)
+        return np.maximum(d - radii - motion - self.rounding, 0.0)
+
+    def measure(self, pairs: np.ndarray, nodes: TimeNodes) -> NodeValues:
+        """The exact distance at each node's centre time and its Lipschitz bound."""
+        apex, ends, tfs, motion = self._frames(pairs, nodes)
+        k = pairs.shape[0]
+        dist = np.zeros(k)
+        s_pt = np.zeros((k, 3))
+        m_pt = np.zeros((k, 3))
+        held = np.full(k, OUTSIDE, dtype=np.int64)
+        link = self.link[pairs]
+        for ell in np.unique(link):
+            rows = np.flatnonzero(link == ell)
+            d, sp, mp, hd = self._nearest(int(ell), apex[rows], ends[rows], tfs[rows])
+            dist[rows], s_pt[rows], m_pt[rows], held[rows] = d, sp, mp, hd
+        inside = held == INSIDE
+        dist[inside] = 0.0
+        s_pt[inside] = apex[inside]
+        m_pt[inside] = apex[inside]
+        lower = np.where(held == OUTSIDE, dist - motion - self.rounding, 0.0)
+        lower = np.maximum(lower, 0.0)
+        p, rot = nodes.pose
+        to_base = lambda x: np.einsum("kij,kj->ki", rot, x) + p  # noqa: E731
+        return NodeValues(lower, dist, dist, to_base(s_pt), to_base(m_pt))
+
+    def _nearest(self, ell: int, apex, ends, tfs):
+        """Segments b → A (k, 3) against link ``ell`` placed at tfs (k, 4, 4):
+        distance, nearest points (platform frame) and the containment of b."""
+        lk = self.links[ell]
+        tree = cached(lk.geometry, piece_tree)
+        lrot, lt = tfs[:, :3, :3], tfs[:, :3, 3]
+        to_link = lambda pts: np.einsum("kji,kj->ki", lrot, pts - lt)  # noqa: E731
+        k = apex.shape[0]
+        local_apex = np.ascontiguousarray(to_link(apex))
+        d, s_pt, m_pt, _ = segments_tree_nearest(
+            local_apex,
+            np.ascontiguousarray(to_link(ends)),
+            lk.geometry.vertices,
+            *tree.tree_arrays(),
+            np.zeros(k, dtype=np.int64),
+            np.full(k, -1, dtype=np.int64),
+        )
+        s_pt = np.einsum("kij,kj->ki", lrot, s_pt) + lt
+        m_pt = np.einsum("kij,kj->ki", lrot, m_pt) + lt
+        return d, s_pt, m_pt, self._held(lk, local_apex)
+
+    def _held(self, lk: _Link, local: np.ndarray) -> np.ndarray:
+        """Containment of b_i (link frame) in the link's solid: a closed non-convex
+        link's enclosed volume, a convex link's hull (inside by more than the
+        rounding), else `OUTSIDE` (docs/designer.md §7)."""
+        g = lk.geometry
+        if g.closed is not None:
+            return containment(g.closed, local)
+        held = np.full(local.shape[0], OUTSIDE, dtype=np.int64)
+        if g.equations is not None:
+            excess = np.max(local @ g.equations[:, :3].T + g.equations[:, 3], axis=1)
+            held = np.where(
+                excess < -self.rounding,
+                INSIDE,
+                np.where(excess <= self.rounding, UNDETERMINED, OUTSIDE),
+            )
+        return held
+
+
+def check_cable_link(
+    robot: Robot,
+    device: Device,
+    trajectory: Trajectory,
+    safety_margin_m: float = 0.0,
+    tolerance_m: float = 1e-3,
+    max_nodes: int = 100_000,
+    checkpoint: Callable[[], None] | None = None,
+    close_intervals: bool = False,
+) -> TrajectoryVerification:
+    """Every (cable, link) pair along the trajectory: a verdict against the margin
+    (cable radius + ``safety_margin_m``), the certified [lower, upper] of the axis–mesh
+    distance over the whole time range, the witness time (docs/trajectories.md)."""
+    check = CableLinkCheck(robot, device, trajectory, safety_margin_m)
+    outcome = search_times(check, trajectory, tolerance_m, max_nodes, checkpoint, close_intervals)
+    kinds, closed, reasons = verdicts(outcome, check.margins, tolerance_m)
+    names = tuple(device.joints[j].name for j in device.moving)
+    pairs = []
+    for k in range(check.margins.shape[0]):
+        witness = witness_at(trajectory, names, outcome, k)
+        pairs.append(
+            TrajectoryPair(
+                check="cable-link",
+                first=robot.names[check.cable[k]],
+                second=device.links[check.link[k]].name,
+                verdict=kinds[k],
+                lower_m=float(outcome.lower[k]),
+                upper_m=float(outcome.upper[k]),
+                margin_m=float(check.margins[k]),
+                witness=witness,
+                nodes=int(outcome.nodes[k]),
+                closed=closed[k],
+                stop_reason=reasons[k],
+                witness_kind="collision" if kinds[k] == "collision" else "closest_found",
+            )
+        )
+    return TrajectoryVerification(
+        "cable-link", tuple(pairs), int(outcome.nodes.sum()), float(tolerance_m)
+    )

@@ -1,0 +1,284 @@
+"""A platform trajectory: timed poses with their interpolation, and the device's joint
+keyframes on the same time axis (docs/trajectories.md §1).
+
+Between waypoints k and k + 1 (times T_k < T_k+1, s = (t − T_k)/(T_k+1 − T_k) in
+[0, 1]) the position is linear, p(s) = p_k + s Δp_k, and the orientation is slerp,
+R(s) = R_k Rot(u_k, s Ω_k), where Rot(u_k, Ω_k) = R_kᵀ R_k+1 is the relative turn,
+Ω_k in [0, π] about the unit axis u_k (platform frame at waypoint k). Joint values are
+linear between their keyframes and held before the first and after the last.
+
+A node of the search is a time interval inside one interval of the merged time grid
+(the waypoints' and the keyframes' times together), so that one pose segment and one
+joint segment hold over it; `TimeNodes` are such intervals, with the displacement
+bounds of docs/trajectories.md §2 (`cable_end_motion`, `anchor_motion`,
+`joint_motion_box`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+from cablespan.geometry.model.euler import EulerConvention
+from cablespan.geometry.tolerances import EPS
+from scipy.spatial.transform import Rotation
+
+INTERPOLATIONS = {"position": ("linear",), "orientation": ("slerp",), "joints": ("linear",)}
+
+# Every displacement bound is multiplied by (1 + this): a handful of float64 products
+# and sums of metre-sized values, each off by a few ulps (docs/trajectories.md §2.4).
+MOTION_ROUNDING_REL = 1e-12
+# Half-widths of a node are widened by this many ulps of its end times, so that
+# centre ± half covers [lo, hi] despite rounding.
+_HALF_ULPS = 4.0
+# A relative turn below this angle (radians) is no turn: the axis is arbitrary.
+_NO_TURN = 1e-15
+
+
+def axis_rotations(u: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """(k, 3, 3) rotations by ``angle`` (k,) radians about unit axes ``u`` (k, 3)
+    (Rodrigues: cos φ I + sin φ [u]× + (1 − cos φ) u uᵀ)."""
+    c, s = np.cos(angle), np.sin(angle)
+    out = (1.0 - c)[:, None, None] * np.einsum("ki,kj->kij", u, u)
+    out[:, 0, 0] += c
+    out[:, 1, 1] += c
+    out[:, 2, 2] += c
+    out[:, 0, 1] -= s * u[:, 2]
+    out[:, 0, 2] += s * u[:, 1]
+    out[:, 1, 0] += s * u[:, 2]
+    out[:, 1, 2] -= s * u[:, 0]
+    out[:, 2, 0] -= s * u[:, 1]
+    out[:, 2, 1] += s * u[:, 0]
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class Trajectory:
+    """Timed platform poses and joint keyframes (validated by the document parser).
+
+    times : (K,) seconds, strictly increasing, K >= 2
+    positions : (K, 3) metres, base frame; rotations : (K, 3, 3) R_base_platform
+    euler : the robot's Euler convention (the witnesses' angles are reported in it)
+    joint_names : (J,) the device's moving joints, ``Device.moving`` order
+    joint_times : (N,) seconds, strictly increasing, N >= 1
+    joint_values : (N, J) radians or metres
+    """
+
+    times: np.ndarray
+    positions: np.ndarray
+    rotations: np.ndarray
+    euler: EulerConvention
+    joint_names: tuple[str, ...]
+    joint_times: np.ndarray
+    joint_values: np.ndarray
+
+    @property
+    def n_waypoints(self) -> int:
+        return int(self.times.shape[0])
+
+    @cached_property
+    def turns(self) -> tuple[np.ndarray, np.ndarray]:
+        """Each pose segment's relative turn: unit axes (K − 1, 3), platform frame at
+        its first waypoint, and angles Ω (K − 1,) in [0, π]."""
+        rel = np.einsum("kji,kjl->kil", self.rotations[:-1], self.rotations[1:])
+        rotvec = Rotation.from_matrix(rel).as_rotvec()
+        angle = np.linalg.norm(rotvec, axis=1)
+        axis = np.where(
+            (angle > _NO_TURN)[:, None],
+            rotvec / np.where(angle > _NO_TURN, angle, 1.0)[:, None],
+            np.array([1.0, 0.0, 0.0]),
+        )
+        return np.ascontiguousarray(axis), np.where(angle > _NO_TURN, angle, 0.0)
+
+    @cached_property
+    def breaks(self) -> np.ndarray:
+        """(M + 1,) the merged time grid: the waypoints' times and the keyframes'
+        inside them. Interval m is [breaks[m], breaks[m + 1]]."""
+        inner = self.joint_times[
+            (self.joint_times > self.times[0]) & (self.joint_times < self.times[-1])
+        ]
+        return np.unique(np.concatenate([self.times, inner]))
+
+    @cached_property
+    def interval_segments(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per interval of `breaks`: its pose segment (M,) and its joint segment (M,),
+        −1 where the joints are held (before the first keyframe or after the last)."""
+        mid = 0.5 * (self.breaks[:-1] + self.breaks[1:])
+        seg = np.clip(np.searchsorted(self.times, mid, side="right") - 1, 0, self.n_waypoints - 2)
+        jseg = np.searchsorted(self.joint_times, mid, side="right") - 1
+        jseg = np.where(jseg >= self.joint_times.shape[0] - 1, -1, jseg)
+        return seg, jseg
+
+    # ----------------------------------------------------------- evaluation at times
+    def pose_segments(self, t: np.ndarray, seg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Positions (k, 3) and rotations (k, 3, 3) at times t (k,) of pose segments seg."""
+        t0, t1 = self.times[seg], self.times[seg + 1]
+        s = (t - t0) / (t1 - t0)
+        p = self.positions[seg] + s[:, None] * (self.positions[seg + 1] - self.positions[seg])
+        axis, angle = self.turns
+        rot = self.rotations[seg] @ axis_rotations(axis[seg], s * angle[seg])
+        return p, rot
+
+    def joint_segments(self, t: np.ndarray, jseg: np.ndarray) -> np.ndarray:
+        """Joint values (k, J) at times t (k,) of joint segments jseg (−1: held)."""
+        n = self.joint_times.shape[0]
+        held = jseg < 0
+        first = np.where(held, 0, jseg)
+        last = np.where(held, 0, jseg + 1) if n > 1 else first
+        tau0, tau1 = self.joint_times[first], self.joint_times[last]
+        span = np.where(held, 1.0, tau1 - tau0)
+        sigma = np.where(held, 0.0, (t - tau0) / span)
+        q = self.joint_values[first] + sigma[:, None] * (
+            self.joint_values[last] - self.joint_values[first]
+        )
+        before = t <= self.joint_times[0]
+        q = np.where((held & before)[:, None], self.joint_values[0], q)
+        return np.where((held & ~before)[:, None], self.joint_values[-1], q)
+
+    def segment_of(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The pose segment and the joint segment of each time t (k,)."""
+        t = np.asarray(t, dtype=np.float64)
+        seg = np.clip(np.searchsorted(self.times, t, side="right") - 1, 0, self.n_waypoints - 2)
+        n = self.joint_times.shape[0]
+        jseg = np.searchsorted(self.joint_times, t, side="right") - 1
+        jseg = np.where((jseg < 0) | (jseg >= n - 1), -1, jseg)
+        return seg, jseg
+
+    def poses(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Positions (k, 3) and rotations (k, 3, 3) at times t (k,) in [T_0, T_K−1]."""
+        t = np.asarray(t, dtype=np.float64)
+        return self.pose_segments(t, self.segment_of(t)[0])
+
+    def joints(self, t: np.ndarray) -> np.ndarray:
+        """Joint values (k, J) at times t (k,)."""
+        t = np.asarray(t, dtype=np.float64)
+        return self.joint_segments(t, self.segment_of(t)[1])
+
+    def angles(self, rotations: np.ndarray) -> np.ndarray:
+        """(k, 3) radians: the rotations as angles of the robot's Euler sequence."""
+        return Rotation.from_matrix(rotations).as_euler(self.euler.sequence)
+
+
+@dataclass(frozen=True, eq=False)
+class TimeNodes:
+    """k time intervals [lo, hi], each inside interval ``interval`` of the merged grid,
+    and what holds over it: centre t_c, half-width h (widened outward), the pose at t_c
+    and the joints at t_c."""
+
+    trajectory: Trajectory
+    interval: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+
+    @cached_property
+    def centre(self) -> np.ndarray:
+        return 0.5 * (self.lo + self.hi)
+
+    @cached_property
+    def half(self) -> np.ndarray:
+        return 0.5 * (self.hi - self.lo) + _HALF_ULPS * EPS * (np.abs(self.lo) + np.abs(self.hi))
+
+    @cached_property
+    def segments(self) -> tuple[np.ndarray, np.ndarray]:
+        seg, jseg = self.trajectory.interval_segments
+        return seg[self.interval], jseg[self.interval]
+
+    @cached_property
+    def pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """p (k, 3) and R (k, 3, 3) at the centres."""
+        return self.trajectory.pose_segments(self.centre, self.segments[0])
+
+    @cached_property
+    def q(self) -> np.ndarray:
+        """(k, J) joint values at the centres."""
+        return self.trajectory.joint_segments(self.centre, self.segments[1])
+
+    @cached_property
+    def _pose_rates(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Per node: h_s = h/(T_k+1 − T_k) (k,), |Δp_k| (k,), h_s Ω_k capped (k,) and
+        the axis u_k (k, 3), platform frame at waypoint k."""
+        tr = self.trajectory
+        seg = self.segments[0]
+        h_s = self.half / (tr.times[seg + 1] - tr.times[seg])
+        step = np.linalg.norm(tr.positions[seg + 1] - tr.positions[seg], axis=1)
+        axis, angle = tr.turns
+        return h_s, step, h_s * angle[seg], axis[seg]
+
+    def cable_end_motion(self, anchors: np.ndarray) -> np.ndarray:
+        """(k, C) bounds of |A_i(t) − A_i(t_c)| over each node, A_i = Rᵀ(a_i − p) the
+        base anchors ``anchors`` (C, 3) seen from the platform (docs/trajectories.md
+        §2.2): h_s |Δp| + min(h_s Ω, 2) |(R_kᵀ(a_i − p(t_c)))_⊥u|, rounded up."""
+        h_s, step, turn, axis = self._pose_rates
+        p, _ = self.pose
+        seg = self.segments[0]
+        rk = self.trajectory.rotations[seg]
+        v = np.einsum("kji,kcj->kci", rk, anchors[None, :, :] - p[:, None, :])
+        perp = _perpendicular(v, axis)
+        out = (h_s * step)[:, None] + np.minimum(turn, 2.0)[:, None] * perp
+        return out * (1.0 + MOTION_ROUNDING_REL) + _rounding(anchors, p)
+
+    def anchor_motion(self, platform_anchors: np.ndarray) -> np.ndarray:
+        """(k, C) bounds of |P_i(t) − P_i(t_c)| over each node, P_i = p + R b_i the
+        platform anchors ``platform_anchors`` (C, 3) in the base frame
+        (docs/trajectories.md §2.1): h_s |Δp| + min(h_s Ω, 2) |(b_i)_⊥u|, rounded up."""
+        h_s, step, turn, axis = self._pose_rates
+        perp = _perpendicular(
+            np.broadcast_to(platform_anchors, (axis.shape[0], *platform_anchors.shape)), axis
+        )
+        out = (h_s * step)[:, None] + np.minimum(turn, 2.0)[:, None] * perp
+        return out * (1.0 + MOTION_ROUNDING_REL) + _rounding(platform_anchors, self.pose[0])
+
+    def joint_motion_box(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The joint values over each node: the box (lo (k, J), hi (k, J)) and the
+        largest |q_j(t) − q_j(t_c)| (k, J) (docs/trajectories.md §2.3; linear between
+        keyframes, so the box's ends are the node's ends' values), rounded up."""
+        tr = self.trajectory
+        jseg = self.segments[1]
+        n = tr.joint_times.shape[0]
+        q_c = self.q
+        if n < 2:
+            zero = np.zeros_like(q_c)
+            return q_c, q_c, zero
+        held = jseg < 0
+        first = np.where(held, 0, jseg)
+        rate = (tr.joint_values[first + 1] - tr.joint_values[first]) / (
+            tr.joint_times[first + 1] - tr.joint_times[first]
+        )[:, None]
+        rate = np.where(held[:, None], 0.0, rate)
+        dq = np.abs(rate) * self.half[:, None] * (1.0 + MOTION_ROUNDING_REL)
+        dq = dq + 4.0 * EPS * (np.abs(q_c) + 1.0) * (dq > 0)
+        return q_c - dq, q_c + dq, dq
+
+    def split(self) -> TimeNodes:
+        """The two halves of every node: the first halves, then the second halves."""
+        mid = self.centre
+        return TimeNodes(
+            self.trajectory,
+            np.concatenate([self.interval, self.interval]),
+            np.concatenate([self.lo, mid]),
+            np.concatenate([mid, self.hi]),
+        )
+
+    def take(self, rows: np.ndarray) -> TimeNodes:
+        return TimeNodes(self.trajectory, self.interval[rows], self.lo[rows], self.hi[rows])
+
+
+def _perpendicular(v: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """|v − (u·v) u| (k, C) for vectors v (k, C, 3) and unit axes u (k, 3)."""
+    along = np.einsum("kci,ki->kc", v, axis)
+    return np.linalg.norm(v - along[:, :, None] * axis[:, None, :], axis=2)
+
+
+def _rounding(points: np.ndarray, positions: np.ndarray) -> np.ndarray:
+    """(k, 1) an allowance of 64 ulps of the scale |points|∞ + |p|∞ + 1: the pose at
+    t_c and the vectors a − p are a few float operations on numbers of that size."""
+    scale = float(np.abs(points).max(initial=0.0)) + np.abs(positions).max(axis=1) + 1.0
+    return (64.0 * EPS * scale)[:, None]
+
+
+def interval_nodes(trajectory: Trajectory) -> TimeNodes:
+    """One node per interval of the merged time grid."""
+    b = trajectory.breaks
+    m = b.shape[0] - 1
+    return TimeNodes(trajectory, np.arange(m), b[:-1].copy(), b[1:].copy())

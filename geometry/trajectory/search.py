@@ -1,0 +1,219 @@
+"""The branch and bound over time shared by every trajectory check
+(docs/trajectories.md §3).
+
+The search variable is the time t alone. A node is (pair, time interval inside one
+interval of the merged grid); the roots are the grid's intervals, one per waypoint
+segment (more where joint keyframes fall between waypoints). Level-synchronous and
+vectorised over the nodes of all pairs at once, in two tiers: the check's ``screen``
+gives every node a cheap certified lower bound (or None: no screen), and only the
+nodes it leaves within the margin (all of them with ``close_intervals``) are
+``measure``d: the exact distance at the node's centre time (attained, an upper bound)
+and the certified lower bound it gives over the node. A node is split in half while
+its lower bound is at most the margin and below the pair's best attained value minus
+the tolerance, and the pair is not yet decided "collision" nor out of nodes. The
+pair's lower bound is the smallest lower bound of the nodes it left unsplit: they
+cover the time range, so the bound holds over all of it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from cablespan.geometry.trajectory.path import TimeNodes, Trajectory, interval_nodes
+from cablespan.geometry.trajectory.results import TrajectoryWitness
+
+
+@dataclass(frozen=True, eq=False)
+class NodeValues:
+    """What a check's ``measure`` returns for k nodes.
+
+    lower : (k,) certified lower bound of the pair's measure over each node
+    upper : (k,) the measure attained at each node's centre time
+    distance : (k,) distance between the nearest points there (radii not subtracted)
+    first, second : (k, 3) the nearest points, base frame
+    """
+
+    lower: np.ndarray
+    upper: np.ndarray
+    distance: np.ndarray
+    first: np.ndarray
+    second: np.ndarray
+
+
+class TimeCheck(Protocol):
+    """A check over the trajectory: m pairs with their margins."""
+
+    margins: np.ndarray
+
+    def screen(self, pairs: np.ndarray, nodes: TimeNodes) -> np.ndarray | None: ...
+
+    def measure(self, pairs: np.ndarray, nodes: TimeNodes) -> NodeValues: ...
+
+
+@dataclass(frozen=True, eq=False)
+class SearchOutcome:
+    """Per pair (m pairs): bounds, witness time and points, nodes, stop flags."""
+
+    lower: np.ndarray
+    upper: np.ndarray
+    distance: np.ndarray
+    time: np.ndarray
+    first: np.ndarray
+    second: np.ndarray
+    nodes: np.ndarray
+    budget_hit: np.ndarray
+    exhausted: np.ndarray
+
+
+def search_times(
+    check: TimeCheck,
+    trajectory: Trajectory,
+    tolerance_m: float,
+    max_nodes: int,
+    checkpoint: Callable[[], None] | None = None,
+    close_intervals: bool = False,
+) -> SearchOutcome:
+    """Search every pair of ``check`` over the trajectory's time range; ``max_nodes``
+    per pair; ``close_intervals`` searches on after a verdict, until each interval is
+    within the tolerance."""
+    margins = np.asarray(check.margins, dtype=np.float64)
+    m = int(margins.shape[0])
+    lower = np.full(m, np.inf)
+    upper = np.full(m, np.inf)
+    distance = np.full(m, np.inf)
+    time = np.full(m, np.nan)
+    first = np.zeros((m, 3))
+    second = np.zeros((m, 3))
+    counts = np.zeros(m, dtype=np.int64)
+    budget_hit = np.zeros(m, dtype=bool)
+    exhausted = np.zeros(m, dtype=bool)
+    # The unsplit node of smallest lower bound of each pair, measured at the end if
+    # no node of the pair was (its screen settled every node).
+    leaf_lower = np.full(m, np.inf)
+    leaf_lo = np.zeros(m)
+    leaf_hi = np.zeros(m)
+    leaf_interval = np.zeros(m, dtype=np.int64)
+
+    roots = interval_nodes(trajectory)
+    n_roots = roots.interval.shape[0]
+    node_pair = np.repeat(np.arange(m), n_roots)
+    nodes = TimeNodes(
+        trajectory,
+        np.tile(roots.interval, m),
+        np.tile(roots.lo, m),
+        np.tile(roots.hi, m),
+    )
+
+    def keep(pairs: np.ndarray, values: NodeValues, times: np.ndarray) -> None:
+        """The best attained value of each pair (ties: the first node)."""
+        order = np.lexsort((values.upper, pairs))
+        head = order[np.r_[True, pairs[order][1:] != pairs[order][:-1]]]
+        better = values.upper[head] < upper[pairs[head]]
+        take, rows = pairs[head][better], head[better]
+        upper[take] = values.upper[rows]
+        distance[take] = values.distance[rows]
+        time[take] = times[rows]
+        first[take] = values.first[rows]
+        second[take] = values.second[rows]
+
+    while node_pair.shape[0]:
+        if checkpoint is not None:
+            checkpoint()
+        np.add.at(counts, node_pair, 1)
+        screened = check.screen(node_pair, nodes)
+        bound = np.full(node_pair.shape[0], -np.inf) if screened is None else screened
+        need = (
+            np.ones(node_pair.shape[0], dtype=bool)
+            if close_intervals or screened is None
+            else bound <= margins[node_pair]
+        )
+        if need.any():
+            rows = np.flatnonzero(need)
+            sub = nodes.take(rows)
+            values = check.measure(node_pair[rows], sub)
+            bound[rows] = np.maximum(bound[rows], values.lower)
+            keep(node_pair[rows], values, sub.centre)
+        # A bound that rounding made NaN proves nothing: -inf (never a clear).
+        bound = np.where(np.isnan(bound), -np.inf, bound)
+        want = bound < upper[node_pair] - tolerance_m
+        if not close_intervals:
+            want &= (bound <= margins[node_pair]) & (upper[node_pair] > margins[node_pair])
+        centre = nodes.centre
+        splittable = (centre > nodes.lo) & (centre < nodes.hi)
+        children = np.bincount(node_pair[want], minlength=m) * 2
+        over = counts + children > max_nodes
+        budget_hit |= over & (children > 0)
+        exhausted |= np.bincount(node_pair[want & ~splittable], minlength=m) > 0
+        split = want & splittable & ~over[node_pair]
+        leaf = np.flatnonzero(~split)
+        np.minimum.at(lower, node_pair[leaf], bound[leaf])
+        # each pair's unsplit node of smallest bound (ties: the first)
+        order = leaf[np.lexsort((bound[leaf], node_pair[leaf]))]
+        head = (
+            order[np.r_[True, node_pair[order][1:] != node_pair[order][:-1]]]
+            if order.size
+            else order
+        )
+        better = bound[head] < leaf_lower[node_pair[head]]
+        take, rows = node_pair[head][better], head[better]
+        leaf_lower[take] = bound[rows]
+        leaf_lo[take] = nodes.lo[rows]
+        leaf_hi[take] = nodes.hi[rows]
+        leaf_interval[take] = nodes.interval[rows]
+        if not split.any():
+            break
+        nodes = nodes.take(np.flatnonzero(split)).split()
+        node_pair = np.concatenate([node_pair[split], node_pair[split]])
+
+    unmeasured = np.flatnonzero(~np.isfinite(upper))
+    if unmeasured.size:
+        sub = TimeNodes(
+            trajectory, leaf_interval[unmeasured], leaf_lo[unmeasured], leaf_hi[unmeasured]
+        )
+        values = check.measure(unmeasured, sub)
+        keep(unmeasured, values, sub.centre)
+    return SearchOutcome(lower, upper, distance, time, first, second, counts, budget_hit, exhausted)
+
+
+def verdicts(
+    outcome: SearchOutcome, margins: np.ndarray, tolerance_m: float
+) -> tuple[list[str], list[bool], list[str]]:
+    """Per pair: the verdict, whether its interval is closed, and the stop reason."""
+    out_v, out_c, out_s = [], [], []
+    for k in range(margins.shape[0]):
+        lo, up, mg = outcome.lower[k], outcome.upper[k], margins[k]
+        verdict = "collision" if up <= mg else "clear" if lo > mg else "undecided"
+        closed = bool(up - lo <= tolerance_m)
+        if verdict == "undecided" and outcome.budget_hit[k]:
+            reason = "nodes"
+        elif verdict == "undecided" or (outcome.exhausted[k] and not closed):
+            reason = "exhausted"
+        else:
+            reason = "closed" if closed else "decided"
+        out_v.append(verdict)
+        out_c.append(closed)
+        out_s.append(reason)
+    return out_v, out_c, out_s
+
+
+def witness_at(
+    trajectory: Trajectory, names: tuple[str, ...], outcome: SearchOutcome, k: int
+) -> TrajectoryWitness:
+    """Pair k's witness: the time of its upper bound, the pose and the joints there
+    (``names``: the joints to report, none for a check without the device)."""
+    t = np.array([outcome.time[k]])
+    p, rot = trajectory.poses(t)
+    joints = trajectory.joints(t)[0] if names else np.zeros(0)
+    return TrajectoryWitness(
+        time_s=float(t[0]),
+        position_m=p[0],
+        angles_rad=trajectory.angles(rot)[0],
+        joint_names=names,
+        joints=joints,
+        distance_m=float(outcome.distance[k]),
+        first_base=outcome.first[k],
+        second_base=outcome.second[k],
+    )
