@@ -241,6 +241,54 @@ class InterferencePairVerdict:
 
 
 @dataclass(frozen=True)
+class TrajectoryPairVerdict:
+    """One pair of a trajectory check (``POST /v1/trajectory``): ``check``
+    "cable-link" or "cable-cable", the two names, the verdict, the certified
+    [lower_m, upper_m] of the minimum over time, the margin, the witness time
+    (``time_s``) and the witness (pose, joints, nearest points, base frame)."""
+
+    check: str
+    first: str
+    second: str
+    verdict: str
+    lower_m: float
+    upper_m: float
+    margin_m: float
+    time_s: float
+    witness: dict[str, Any]
+    raw: dict[str, Any] = field(default_factory=dict, repr=False)
+
+
+@dataclass(frozen=True)
+class TrajectoryReport:
+    """The trajectory report: the overall verdict and every check's pairs."""
+
+    verdict: str
+    pairs: tuple[TrajectoryPairVerdict, ...]
+    raw: dict[str, Any] = field(default_factory=dict, repr=False)
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> TrajectoryReport:
+        pairs = tuple(
+            TrajectoryPairVerdict(
+                check=str(p["check"]),
+                first=str(p["first"]),
+                second=str(p["second"]),
+                verdict=str(p["verdict"]),
+                lower_m=float(p["lower_m"]),
+                upper_m=float(p["upper_m"]),
+                margin_m=float(p["margin_m"]),
+                time_s=float((p.get("witness") or {}).get("time_s", float("nan"))),
+                witness=dict(p.get("witness") or {}),
+                raw=dict(p),
+            )
+            for check in data["checks"]
+            for p in check["pairs"]
+        )
+        return cls(str(data["verdict"]), pairs, dict(data))
+
+
+@dataclass(frozen=True)
 class InterferenceReport:
     """The interference report: the overall verdict and every check's pairs."""
 
@@ -542,6 +590,12 @@ class Client:
         return InterferenceReport.from_json(
             self._json("POST", "/v1/interference", json=_present(body))
         )
+
+    def trajectory(self, **body: Any) -> TrajectoryReport:
+        """``POST /v1/trajectory``: every cable against every device link (``cable_link``)
+        and every pair of cables (``cable_cable``) along ``trajectory`` (a document of
+        timed poses and joint keyframes), certified between waypoints."""
+        return TrajectoryReport.from_json(self._json("POST", "/v1/trajectory", json=_present(body)))
 
     def verify_html(self, **body: Any) -> str:
         """``POST /v1/verify?format=html``: the HTML report of a one-shot verification."""

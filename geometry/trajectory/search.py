@@ -25,6 +25,10 @@ import numpy as np
 from cablespan.geometry.trajectory.path import TimeNodes, Trajectory, interval_nodes
 from cablespan.geometry.trajectory.results import TrajectoryWitness
 
+# Golden-section steps of the final polish, and the ratio (√5 − 1)/2.
+POLISH_STEPS = 24
+_GOLDEN = 0.5 * (5.0**0.5 - 1.0)
+
 
 @dataclass(frozen=True, eq=False)
 class NodeValues:
@@ -168,13 +172,32 @@ def search_times(
         nodes = nodes.take(np.flatnonzero(split)).split()
         node_pair = np.concatenate([node_pair[split], node_pair[split]])
 
-    unmeasured = np.flatnonzero(~np.isfinite(upper))
-    if unmeasured.size:
-        sub = TimeNodes(
-            trajectory, leaf_interval[unmeasured], leaf_lo[unmeasured], leaf_hi[unmeasured]
-        )
-        values = check.measure(unmeasured, sub)
-        keep(unmeasured, values, sub.centre)
+    # Polish: golden-section search over each pair's unsplit node of smallest lower
+    # bound, measuring at real times only (it lowers upper bounds and moves witnesses
+    # towards the closest time, never touches a lower bound; a fixed number of steps).
+    every = np.arange(m)
+    lo_t, hi_t = leaf_lo.copy(), leaf_hi.copy()
+
+    def at(times: np.ndarray) -> np.ndarray:
+        times = np.clip(times, leaf_lo, leaf_hi)
+        sub = TimeNodes(trajectory, leaf_interval, times, times)
+        values = check.measure(every, sub)
+        keep(every, values, sub.centre)
+        return values.upper
+
+    at(0.5 * (lo_t + hi_t))
+    x1 = hi_t - _GOLDEN * (hi_t - lo_t)
+    x2 = lo_t + _GOLDEN * (hi_t - lo_t)
+    f1, f2 = at(x1), at(x2)
+    for _ in range(POLISH_STEPS):
+        left = f1 <= f2  # the minimum is in [lo, x2]: x2 <- x1, probe a new x1
+        hi_t = np.where(left, x2, hi_t)
+        lo_t = np.where(left, lo_t, x1)
+        new1 = np.where(left, hi_t - _GOLDEN * (hi_t - lo_t), x2)
+        new2 = np.where(left, x1, lo_t + _GOLDEN * (hi_t - lo_t))
+        fp = at(np.where(left, new1, new2))
+        f1, f2 = np.where(left, fp, f2), np.where(left, f1, fp)
+        x1, x2 = new1, new2
     return SearchOutcome(lower, upper, distance, time, first, second, counts, budget_hit, exhausted)
 
 

@@ -24,6 +24,7 @@ from cablespan.service.cli.interference import add_interference_command
 from cablespan.service.cli.keys import add_keys_command
 from cablespan.service.cli.spans import add_spans_command
 from cablespan.service.cli.study import add_study_command
+from cablespan.service.cli.trajectory import add_trajectory_command
 from cablespan.service.cli.verify import add_verify_command
 from cablespan.service.cli.warmup import add_warmup_command
 from cablespan.service.problems import EXIT_FAILED, EXIT_INPUT, error_slug, exit_code
@@ -46,6 +47,7 @@ SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
     add_spans_command,
     add_verify_command,
     add_interference_command,
+    add_trajectory_command,
     add_keys_command,
     add_warmup_command,
     add_study_command,

@@ -49,6 +49,7 @@ from cablespan.service.http.routes import (
     robots,
     spans,
     studies,
+    trajectory,
     verifications,
     verify,
 )
@@ -86,6 +87,7 @@ ROUTERS = (
     spans.router,
     verify.router,
     interference.router,
+    trajectory.router,
     robots.router,
     devices.router,
     verifications.router,

@@ -10,8 +10,10 @@ from cablespan.service.formats import (
     EnvironmentDocument,
     Mount,
     RobotDocument,
+    TrajectoryDocument,
     Workspace,
     interference_request,
+    trajectory_request,
 )
 from cablespan.service.http.idempotency import CREATING
 from cablespan.service.http.models import ProblemDetails
@@ -30,6 +32,7 @@ FORMAT_MODELS: tuple[type[BaseModel], ...] = (
     DeviceDocument,
     Mount,
     EnvironmentDocument,
+    TrajectoryDocument,
 )
 SHARED_MODELS: tuple[type[BaseModel], ...] = (ProblemDetails, StudyDocument)
 
@@ -54,6 +57,9 @@ def install_openapi(app: FastAPI, models: RequestModels) -> None:
                 models.verification,
                 *FORMAT_MODELS,
                 interference_request(
+                    app.state.settings.max_nodes, app.state.settings.min_tolerance_m
+                ),
+                trajectory_request(
                     app.state.settings.max_nodes, app.state.settings.min_tolerance_m
                 ),
                 *UPLOAD_MODELS,

@@ -1,0 +1,232 @@
+"""``cablespan trajectory``: cable against device link (and cable against cable) along a
+platform trajectory with the device's joint keyframes, certified between waypoints as
+at them (docs/trajectories.md). Prints a table or, with ``--json``, the same JSON as
+``POST /v1/trajectory``; ``--fail-on`` gates CI."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+from cablespan.geometry.errors import InputError
+from cablespan.geometry.limits import limit
+from cablespan.geometry.trajectory.results import VERDICTS
+from cablespan.service.cli.arguments import (
+    add_package_arguments,
+    add_robot_arguments,
+    option_help,
+    package_arguments,
+    parse_json,
+    read_text,
+    robot_documents,
+)
+from cablespan.service.documents import device_limits
+from cablespan.service.formats import trajectory_request
+from cablespan.service.problems import EXIT_GATE, EXIT_PASSED
+from cablespan.service.requests import check_body
+from cablespan.service.settings import get_settings
+from cablespan.service.trajectory import trajectory_input, trajectory_report, with_documents
+from cablespan.service.verify_input import is_urdf_file, urdf_file_sources
+
+from cablespan.documents_io import directory_resolver, parse_urdf_device
+
+# Body fields and the options that set them (errors name the option).
+OPTION_NAMES = {
+    "margin_m": "--margin",
+    "tolerance_m": "--tolerance",
+    "exit_length_m": "--exit-length",
+    "max_nodes": "--trajectory-max-nodes",
+    "cable_link": "--check",
+    "cable_cable": "--check",
+    "robot": "--robot",
+    "workspace": "--workspace",
+    "device": "--device",
+    "trajectory": "--trajectory",
+}
+CHECKS = ("cable-link", "cable-cable")
+
+
+def add_trajectory_command(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "trajectory",
+        help="cable × device link and cable–cable along a platform trajectory, certified "
+        "between waypoints",
+        description="Every cable against every link of the device, and every pair of "
+        "cables, along a trajectory of timed poses (linear position, slerp orientation) "
+        "with the device's joint keyframes on the same time axis: verdict against the "
+        "margin, certified [lower, upper] over the whole time range, witness time.",
+    )
+    add_robot_arguments(parser)
+    parser.add_argument(
+        "--trajectory",
+        metavar="FILE",
+        type=Path,
+        required=True,
+        help="trajectory JSON file (waypoints, interpolation, joint keyframes; "
+        "docs/trajectories.md)",
+    )
+    parser.add_argument(
+        "--device",
+        metavar="FILE",
+        type=Path,
+        help="device JSON file (mesh 'file' paths relative to it) or URDF file "
+        "(default: the embedded stabilizer)",
+    )
+    add_package_arguments(parser)
+    parser.add_argument(
+        "--check",
+        action="append",
+        choices=CHECKS,
+        default=[],
+        help="the check to run (repeatable; default both): cable-link, every cable against "
+        "every device link; cable-cable, every pair of cables",
+    )
+    parser.add_argument(
+        "--margin",
+        metavar="METRES",
+        type=float,
+        default=limit("safety_margin_m").default,
+        help=option_help("safety_margin_m", "clearance required beyond the cable radii"),
+    )
+    parser.add_argument(
+        "--tolerance",
+        metavar="METRES",
+        type=float,
+        default=limit("tolerance_m").default,
+        help=option_help("tolerance_m", "target width of each [lower, upper]"),
+    )
+    parser.add_argument(
+        "--exit-length",
+        metavar="METRES",
+        type=float,
+        default=limit("exit_length_m").default,
+        help=option_help("exit_length_m", "cable next to a shared anchor that is not checked"),
+    )
+    parser.add_argument(
+        "--trajectory-max-nodes",
+        metavar="N",
+        type=int,
+        default=limit("trajectory_max_nodes").default,
+        help=option_help("trajectory_max_nodes", "time intervals per pair before 'undecided'"),
+    )
+    parser.add_argument(
+        "--close-intervals",
+        action="store_true",
+        help="search on after each verdict: every interval within --tolerance",
+    )
+    parser.add_argument(
+        "--fail-on",
+        metavar="VERDICT",
+        action="append",
+        choices=("collision", "undecided"),
+        default=[],
+        help="exit with code 1 when a pair has this verdict (repeatable; for CI)",
+    )
+    parser.add_argument("--json", action="store_true", help="print the machine JSON format")
+    parser.set_defaults(run=run_trajectory)
+
+
+def trajectory_body(args: argparse.Namespace) -> dict[str, Any]:
+    """The request body the options describe (``POST /v1/trajectory``'s), without a
+    URDF device (read by `run_trajectory`)."""
+    robot_data, workspace_data = robot_documents(args)
+    checks = set(args.check or CHECKS)
+    body: dict[str, Any] = {
+        "cable_link": "cable-link" in checks,
+        "cable_cable": "cable-cable" in checks,
+        "margin_m": args.margin,
+        "tolerance_m": args.tolerance,
+        "exit_length_m": args.exit_length,
+        "max_nodes": args.trajectory_max_nodes,
+        "close_intervals": bool(args.close_intervals),
+        "trajectory": parse_json(read_text(args.trajectory, "--trajectory"), str(args.trajectory)),
+    }
+    if robot_data is not None:
+        body["robot"] = robot_data
+    if workspace_data is not None:
+        body["workspace"] = workspace_data
+    if args.device is not None and not is_urdf_file(args.device):
+        body["device"] = parse_json(read_text(args.device, "--device"), str(args.device))
+    return body
+
+
+def _option_field(field: str) -> str:
+    head, _, rest = field.partition(".")
+    head = head.split("[")[0]
+    option = OPTION_NAMES.get(head)
+    if option is None:
+        return field
+    return f"{option}: {field}" if rest or field != head else option
+
+
+def run_trajectory(args: argparse.Namespace) -> int:
+    body = trajectory_body(args)
+    try:
+        settings = get_settings()
+        device = None
+        if is_urdf_file(args.device) and body["cable_link"]:
+            packages, xacro_args = package_arguments(args)
+            sources, _ = urdf_file_sources(
+                args.device, packages, None, xacro_args, os.environ.get("ROS_PACKAGE_PATH")
+            )
+            device = parse_urdf_device(
+                sources.urdf,
+                sources.urdf_resolve,
+                device_limits(settings),
+                sources.urdf_field,
+                None,
+                settings.max_joints,
+            ).device
+        model = trajectory_request(settings.max_nodes, settings.min_tolerance_m)
+        checked = with_documents(check_body(model, body), body)
+        resolve = directory_resolver(args.device.parent) if args.device is not None else None
+        report = trajectory_report(trajectory_input(checked, settings, resolve, device))
+    except InputError as exc:
+        raise InputError(_option_field(exc.field), exc.message) from None
+    if args.json:
+        print(json.dumps(report, indent=2))
+    else:
+        print(trajectory_table(report))
+    failing = [
+        p for check in report["checks"] for p in check["pairs"] if p["verdict"] in args.fail_on
+    ]
+    return EXIT_GATE if failing else EXIT_PASSED
+
+
+def trajectory_table(report: dict[str, Any]) -> str:
+    """The readable table: one row per pair of each check (with its witness time),
+    then the counts and the worst pair."""
+    tr = report["trajectory"]
+    lines = [
+        f"robot {report['robot']}, device {report['device']}: {report['verdict']} "
+        f"({tr['waypoints']} waypoints, {tr['joint_keyframes']} joint keyframes, "
+        f"t = {tr['start_s']:g} .. {tr['end_s']:g} s)"
+    ]
+    for check in report["checks"]:
+        lines.append("")
+        lines.append(f"{check['check']}")
+        lines.append(
+            f"{'first':>10} {'second':>14} {'verdict':>10} {'lower_m':>10} {'upper_m':>10} "
+            f"{'margin_m':>9} {'time_s':>10} {'nodes':>8}  stop"
+        )
+        for p in check["pairs"]:
+            shared = (
+                f" (shared {p['shared']}, beyond {p['exit_length_m']:g} m)" if p["shared"] else ""
+            )
+            lines.append(
+                f"{p['first']:>10} {p['second']:>14} {p['verdict']:>10} {p['lower_m']:>10.4f} "
+                f"{p['upper_m']:>10.4f} {p['margin_m']:>9.4f} {p['witness']['time_s']:>10.4f} "
+                f"{p['nodes']:>8}  {p['stop_reason']}{shared}"
+            )
+        counts = ", ".join(f"{check['counts'][v]} {v}" for v in VERDICTS)
+        lines.append(f"{len(check['pairs'])} pairs: {counts}")
+        worst = check.get("worst")
+        if worst is not None:
+            lines.append(
+                f"closest: {worst['first']} and {worst['second']} at t = {worst['time_s']:.4f} s "
+                f"({worst['upper_m']:.4f} m, margin {worst['margin_m']:.4f} m)"
+            )
+    return "\n".join(lines)

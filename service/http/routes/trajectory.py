@@ -1,0 +1,70 @@
+"""``POST /v1/trajectory``: cable against device link (and cable against cable) along a
+platform trajectory, certified between waypoints as at them (docs/trajectories.md).
+
+Thin: validate the JSON body (`cablespan.service.formats.TrajectoryRequest`), put a
+stored robot (``robot_id``) and a stored device (``device_id``) in place, then
+`cablespan.service.trajectory` in a thread; the node budget (``max_nodes``, held to
+the server's cap) bounds the work, and past the server's ``max_time_limit_s`` the
+answer is a 422 ``budget-exceeded``.
+"""
+
+from __future__ import annotations
+
+from cablespan.service.designs import stored_device, with_stored_robot
+from cablespan.service.documents import parse_body
+from cablespan.service.formats import trajectory_request
+from cablespan.service.http.auth import computing_tenant
+from cablespan.service.http.models import validate_body
+from cablespan.service.problems import problem_responses
+from cablespan.service.trajectory import trajectory_input, trajectory_report, with_documents
+from fastapi import APIRouter, Depends, Request
+from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import JSONResponse
+
+router = APIRouter(tags=["trajectory"])
+
+
+@router.post(
+    "/v1/trajectory",
+    summary="Cable × device link and cable–cable along a trajectory, certified between waypoints",
+    operation_id="trajectory",
+    response_model=None,
+    responses={
+        200: {
+            "description": "Per check, every pair: verdict against the margin, certified "
+            "[lower_m, upper_m] over the whole time range, witness time, pose, joints and "
+            "nearest points, stop reason; the closest pair and its time.",
+            "content": {"application/json": {"schema": {"type": "object"}}},
+        },
+        **problem_responses(404, 413, 422),
+    },
+    openapi_extra={
+        "requestBody": {
+            "required": True,
+            "content": {
+                "application/json": {"schema": {"$ref": "#/components/schemas/TrajectoryRequest"}}
+            },
+        }
+    },
+)
+async def post_trajectory(
+    request: Request, tenant: str = Depends(computing_tenant)
+) -> JSONResponse:
+    """Robot defaults to the embedded CoGiRo, the device to the embedded stabilizer;
+    ``trajectory`` is required."""
+    settings = request.app.state.settings
+    store = request.app.state.store
+    data = parse_body(await request.body())
+    model = trajectory_request(settings.max_nodes, settings.min_tolerance_m)
+    body = with_documents(validate_body(model, data), data)
+
+    def compute():
+        resolved = with_stored_robot(store, tenant, body)
+        device = None
+        if resolved.get("device_id") is not None and resolved.get("cable_link", True):
+            device = stored_device(store, tenant, resolved["device_id"], "device_id").device
+        return trajectory_report(
+            trajectory_input(resolved, settings, device=device), settings.max_time_limit_s
+        )
+
+    return JSONResponse(await run_in_threadpool(compute))

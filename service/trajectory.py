@@ -1,0 +1,192 @@
+"""The edge of the trajectory checks (docs/trajectories.md): a request body
+(`cablespan.service.formats.TrajectoryRequest`, validated) to core values, one call of
+the geometry per check, the results as JSON. Shared by ``POST /v1/trajectory``,
+``cablespan trajectory`` and the client."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+from cablespan.geometry.errors import BudgetExceeded, InputError
+from cablespan.geometry.io.trajectory_document import trajectory_from_dict
+from cablespan.geometry.model.device import Device
+from cablespan.geometry.model.robot import Robot
+from cablespan.geometry.model.workspace import workspace_from_dict
+from cablespan.geometry.trajectory.cable_cable import check_cable_cable
+from cablespan.geometry.trajectory.cable_link import check_cable_link
+from cablespan.geometry.trajectory.path import Trajectory
+from cablespan.geometry.trajectory.results import TrajectoryVerification
+from cablespan.service.documents import (
+    MeshResolver,
+    check_magnitudes,
+    device_limits,
+    robot_document,
+    upload_resolver,
+)
+from cablespan.service.settings import Settings
+
+from cablespan.documents_io import default_device_dict, default_device_mesh, parse_device
+
+
+@dataclass(frozen=True)
+class TrajectoryInput:
+    """What a validated request asks for, as core values."""
+
+    robot: Robot
+    device: Device | None
+    trajectory: Trajectory
+    checks: tuple[str, ...]
+    margin_m: float
+    tolerance_m: float
+    exit_length_m: float
+    max_nodes: int
+    close_intervals: bool
+
+
+# The documents of a body: the parsers read them as sent, not as the model dumps them.
+DOCUMENTS = ("robot", "robot_id", "workspace", "device", "device_id", "trajectory")
+
+
+def with_documents(checked: dict[str, Any], data: Any) -> dict[str, Any]:
+    """A body validated by `TrajectoryRequest` (`check_body`, `validate_body`) with its
+    documents as sent."""
+    out = {k: v for k, v in checked.items() if k not in DOCUMENTS}
+    if isinstance(data, dict):
+        out.update({k: data[k] for k in DOCUMENTS if data.get(k) is not None})
+    return out
+
+
+def trajectory_input(
+    body: dict[str, Any],
+    settings: Settings,
+    resolve: MeshResolver | None = None,
+    device: Device | None = None,
+) -> TrajectoryInput:
+    """The core values of a validated body: the documents through their parsers,
+    naming the field on error; the node budget held to the server's ``max_nodes``.
+
+    resolve : where the device document's ``file`` meshes come from (the command line's
+        directory; over HTTP none: inline meshes and primitives only)
+    device : an already parsed device (a stored one, or the command line's URDF) used
+        instead of the body's ``device``
+    """
+    robot = robot_document(
+        body.get("robot"), max_cables=settings.max_cables, max_magnitude=settings.max_magnitude
+    )
+    workspace = None
+    if body.get("workspace") is not None:
+        check_magnitudes(body["workspace"], "workspace", settings.max_magnitude)
+        workspace = workspace_from_dict(body["workspace"])
+    checks = tuple(
+        name
+        for name, key in (("cable-link", "cable_link"), ("cable-cable", "cable_cable"))
+        if body.get(key, True)
+    )
+    if "cable-link" in checks and device is None:
+        data = body.get("device")
+        if data is None:
+            parsed = parse_device(
+                default_device_dict(), default_device_mesh, device_limits(settings), "device"
+            )
+        else:
+            parsed = parse_device(
+                data,
+                resolve if resolve is not None else upload_resolver(None),
+                device_limits(settings),
+                "device",
+                settings.max_joints,
+                settings.max_keyframes,
+                settings.max_magnitude,
+            )
+        device = parsed.device
+    data = body.get("trajectory")
+    if data is None:
+        raise InputError("trajectory", "is required")
+    check_magnitudes(data, "trajectory", settings.max_magnitude)
+    trajectory = trajectory_from_dict(
+        data,
+        robot,
+        device if "cable-link" in checks else None,
+        workspace,
+        "trajectory",
+        settings.max_keyframes,
+    )
+    max_nodes = int(body["max_nodes"])
+    if max_nodes > settings.max_nodes:
+        raise InputError("max_nodes", f"= {max_nodes}; at most {settings.max_nodes} allowed")
+    return TrajectoryInput(
+        robot=robot,
+        device=device if "cable-link" in checks else None,
+        trajectory=trajectory,
+        checks=checks,
+        margin_m=float(body["margin_m"]),
+        tolerance_m=float(body["tolerance_m"]),
+        exit_length_m=float(body["exit_length_m"]),
+        max_nodes=max_nodes,
+        close_intervals=bool(body.get("close_intervals", False)),
+    )
+
+
+def run_checks(
+    inp: TrajectoryInput, time_limit_s: float | None = None
+) -> dict[str, TrajectoryVerification]:
+    """Each requested check, in order; past ``time_limit_s`` (all checks together)
+    `BudgetExceeded` (a 422 ``budget-exceeded``, exit code 3), checked between levels
+    of the search."""
+    started = time.perf_counter()
+
+    def checkpoint() -> None:
+        if time_limit_s is not None and time.perf_counter() - started > time_limit_s:
+            raise BudgetExceeded(
+                f"the trajectory checks need more than {time_limit_s:g} s; lower max_nodes "
+                "or the number of waypoints"
+            )
+
+    common = {
+        "checkpoint": checkpoint,
+        "tolerance_m": inp.tolerance_m,
+        "max_nodes": inp.max_nodes,
+        "close_intervals": inp.close_intervals,
+    }
+    out: dict[str, TrajectoryVerification] = {}
+    for check in inp.checks:
+        if check == "cable-link":
+            out[check] = check_cable_link(
+                inp.robot, inp.device, inp.trajectory, safety_margin_m=inp.margin_m, **common
+            )
+        else:
+            out[check] = check_cable_cable(
+                inp.robot,
+                inp.trajectory,
+                margin_m=inp.margin_m,
+                exit_length_m=inp.exit_length_m,
+                **common,
+            )
+    return out
+
+
+def trajectory_report(inp: TrajectoryInput, time_limit_s: float | None = None) -> dict[str, Any]:
+    """The JSON of ``POST /v1/trajectory``: the overall verdict, the time span, every
+    check's pairs (`TrajectoryVerification.to_dict`, with its worst pair and the time of
+    it) and the time spent."""
+    started = time.perf_counter()
+    results = run_checks(inp, time_limit_s)
+    verdicts = [v.verdict for v in results.values()]
+    verdict = next((v for v in ("collision", "undecided") if v in verdicts), "clear")
+    tr = inp.trajectory
+    return {
+        "robot": inp.robot.name,
+        "device": None if inp.device is None else inp.device.name,
+        "trajectory": {
+            "waypoints": tr.n_waypoints,
+            "joint_keyframes": int(tr.joint_times.shape[0]) if tr.joint_names else 0,
+            "start_s": float(tr.times[0]),
+            "end_s": float(tr.times[-1]),
+            "joints": list(tr.joint_names),
+        },
+        "verdict": verdict,
+        "checks": [v.to_dict() for v in results.values()],
+        "elapsed_s": time.perf_counter() - started,
+    }
