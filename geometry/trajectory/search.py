@@ -210,7 +210,7 @@ def verdicts(
         lo, up, mg = outcome.lower[k], outcome.upper[k], margins[k]
         verdict = "collision" if up <= mg else "clear" if lo > mg else "undecided"
         closed = bool(up - lo <= tolerance_m)
-        if verdict == "undecided" and outcome.budget_hit[k]:
+        if outcome.budget_hit[k] and not closed:
             reason = "nodes"
         elif verdict == "undecided" or (outcome.exhausted[k] and not closed):
             reason = "exhausted"
