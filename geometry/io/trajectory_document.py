@@ -101,8 +101,8 @@ def trajectory_from_dict(
     max_waypoints: int | None = None,
 ) -> Trajectory:
     """Parse and validate a trajectory document for ``robot`` (its Euler convention) and
-    ``device`` (its moving joints; None: no keyframes allowed); the waypoints are held
-    to ``workspace`` when one is given."""
+    ``device`` (its moving joints; None: a check without the device, whose keyframes
+    are then not read); the waypoints are held to ``workspace`` when one is given."""
     if not isinstance(data, Mapping):
         raise InputError(field, f"expected an object, got {type(data).__name__}")
     refuse_unknown(data, TRAJECTORY_KEYS, field)
@@ -183,10 +183,8 @@ def trajectory_from_dict(
                         f"= {q:g} is outside the joint's limits [{joint.lower:g}, {joint.upper:g}]",
                     )
                 joint_values[k, c] = q
-    elif keyframes:
-        if not isinstance(keyframes, list):
-            raise InputError(kf, f"expected a list, got {type(keyframes).__name__}")
-        raise InputError(kf, "the device has no moving joint (or no device is given)")
+    elif keyframes and device is not None:
+        raise InputError(kf, f"the device {device.name!r} has no moving joint to keyframe")
     return Trajectory(
         times=times,
         positions=positions,

@@ -1,0 +1,226 @@
+"""The trajectory checks on every edge: ``cablespan trajectory``, ``POST /v1/trajectory``
+(stored robots and devices included) and the client, each against the library's own
+numbers on the same input; bad documents named (exit 2, 422)."""
+
+from __future__ import annotations
+
+import copy
+import json
+
+import numpy as np
+import pytest
+from cablespan.geometry.io.trajectory_document import trajectory_from_dict
+from cablespan.geometry.options import DeviceLimits
+from cablespan.geometry.trajectory.cable_cable import check_cable_cable
+from cablespan.geometry.trajectory.cable_link import check_cable_link
+from cablespan.service.cli import main
+from cablespan.service.http.app import create_app
+from cablespan.service.settings import Settings
+from fastapi.testclient import TestClient
+from support.scenes import cogiro
+
+from cablespan.client import Client, RemoteInputError
+from cablespan.documents_io import default_device_dict, default_device_mesh, parse_device
+
+NAMES = ("spin_x", "spin_y", "spin_z")
+TRAJECTORY = {
+    "interpolation": {"position": "linear", "orientation": "slerp"},
+    "waypoints": [
+        {"time_s": 0.0, "position": [-1.0, 0.0, 2.0], "angles_deg": [0, 0, -10]},
+        {"time_s": 5.0, "position": [0.0, 0.5, 2.2], "angles_deg": [5, 0, 0]},
+        {"time_s": 10.0, "position": [1.0, 0.0, 2.0], "angles_deg": [0, 5, 10]},
+    ],
+    "joint_keyframes": [
+        {"time_s": 0.0, "joints": dict.fromkeys(NAMES, "0deg")},
+        {"time_s": 10.0, "joints": {"spin_x": "360deg", "spin_y": "180deg", "spin_z": "90deg"}},
+    ],
+}
+
+
+def stabilizer():
+    return parse_device(default_device_dict(), default_device_mesh, DeviceLimits(), "device").device
+
+
+def library():
+    robot, _ = cogiro()
+    device = stabilizer()
+    tr = trajectory_from_dict(TRAJECTORY, robot, device)
+    return {
+        "cable-link": check_cable_link(robot, device, tr),
+        "cable-cable": check_cable_cable(robot, tr),
+    }
+
+
+@pytest.fixture(scope="module")
+def expected():
+    return library()
+
+
+def same_pairs(pairs: list[dict], expected) -> None:
+    assert [(p["first"], p["second"], p["verdict"]) for p in pairs] == [
+        (p.first, p.second, p.verdict) for p in expected.pairs
+    ]
+    np.testing.assert_allclose([p["lower_m"] for p in pairs], [p.lower_m for p in expected.pairs])
+    np.testing.assert_allclose([p["upper_m"] for p in pairs], [p.upper_m for p in expected.pairs])
+    np.testing.assert_allclose(
+        [p["witness"]["time_s"] for p in pairs], [p.witness.time_s for p in expected.pairs]
+    )
+
+
+def write(tmp_path, doc, name="trajectory.json"):
+    path = tmp_path / name
+    path.write_text(json.dumps(doc))
+    return path
+
+
+def test_cli_json_matches_the_library_and_the_gate(tmp_path, capsys, expected):
+    path = write(tmp_path, TRAJECTORY)
+    code = main(["trajectory", "--trajectory", str(path), "--json"])
+    report = json.loads(capsys.readouterr().out)
+    assert code == 0
+    checks = {c["check"]: c for c in report["checks"]}
+    same_pairs(checks["cable-link"]["pairs"], expected["cable-link"])
+    same_pairs(checks["cable-cable"]["pairs"], expected["cable-cable"])
+    # cable 8 meets arm_z along this path (the stabilizer's description says so)
+    assert report["verdict"] == "collision"
+    worst = checks["cable-link"]["worst"]
+    assert (worst["first"], worst["second"]) == ("8", "arm_z")
+    assert 0.0 <= worst["time_s"] <= 10.0
+    gate = main(["trajectory", "--trajectory", str(path), "--fail-on", "collision"])
+    out = capsys.readouterr().out
+    assert gate == 1
+    assert "closest: 8 and arm_z at t =" in out
+    row = next(line for line in out.splitlines() if line.split()[:2] == ["8", "arm_z"])
+    assert row.split()[2] == "collision"
+    only_cables = main(
+        [
+            "trajectory",
+            "--trajectory",
+            str(path),
+            "--check",
+            "cable-cable",
+            "--fail-on",
+            "collision",
+        ]
+    )
+    assert only_cables == 0 and "cable-link" not in capsys.readouterr().out
+
+
+def _edit(path, value):
+    doc = copy.deepcopy(TRAJECTORY)
+    target = doc
+    for key in path[:-1]:
+        target = target[key]
+    target[path[-1]] = value
+    return doc
+
+
+@pytest.mark.parametrize(
+    ("doc", "args", "field"),
+    [
+        (
+            _edit(("waypoints", 2, "time_s"), 4.0),
+            [],
+            "--trajectory: trajectory.waypoints[2].time_s",
+        ),
+        (
+            _edit(("interpolation", "orientation"), "spline"),
+            [],
+            "trajectory.interpolation.orientation",
+        ),
+        (
+            _edit(("joint_keyframes", 1, "joints", "spin_x"), "400deg"),
+            [],
+            "trajectory.joint_keyframes[1].joints.spin_x",
+        ),
+        (TRAJECTORY, ["--margin", "-1"], "--margin"),
+        (TRAJECTORY, ["--trajectory-max-nodes", "0"], "--trajectory-max-nodes"),
+    ],
+)
+def test_cli_bad_input_exits_2_naming_the_field(tmp_path, capsys, doc, args, field):
+    path = write(tmp_path, doc)
+    assert main(["trajectory", "--trajectory", str(path), *args]) == 2
+    err = capsys.readouterr().err
+    assert field in err and "Traceback" not in err
+
+
+def test_cli_waypoints_outside_the_workspace_exit_2(tmp_path, capsys):
+    ws = {
+        "position": {"min": [-0.5, -0.5, 1.0], "max": [0.5, 0.5, 3.0]},
+        "orientation": {"min": [-20, -20, -20], "max": [20, 20, 20]},
+    }
+    argv = ["trajectory", "--trajectory", str(write(tmp_path, TRAJECTORY))]
+    argv += ["--workspace", str(write(tmp_path, ws, "ws.json"))]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "trajectory.waypoints[0].position[0]" in err and "workspace.position.min[0]" in err
+
+
+@pytest.fixture(scope="module")
+def http(tmp_path_factory):
+    settings = Settings(
+        data_dir=str(tmp_path_factory.mktemp("trajectory-data")), auth="off", workers=1
+    )
+    with TestClient(create_app(settings)) as client:
+        yield client
+
+
+def test_http_matches_the_library_and_takes_stored_designs(http, expected):
+    answer = http.post("/v1/trajectory", json={"trajectory": TRAJECTORY})
+    assert answer.status_code == 200, answer.text
+    checks = {c["check"]: c for c in answer.json()["checks"]}
+    same_pairs(checks["cable-link"]["pairs"], expected["cable-link"])
+    same_pairs(checks["cable-cable"]["pairs"], expected["cable-cable"])
+    robot = http.post("/v1/robots", json=json.loads(json.dumps(_cogiro_document())))
+    assert robot.status_code == 201, robot.text
+    body = {"robot_id": robot.json()["id"], "trajectory": TRAJECTORY, "cable_link": False}
+    again = http.post("/v1/trajectory", json=body)
+    assert again.status_code == 200, again.text
+    assert [c["check"] for c in again.json()["checks"]] == ["cable-cable"]
+    same_pairs(again.json()["checks"][0]["pairs"], expected["cable-cable"])
+    missing = http.post("/v1/trajectory", json={"device_id": "dev_0000", "trajectory": TRAJECTORY})
+    assert missing.status_code == 404
+
+
+def _cogiro_document():
+    from importlib import resources
+
+    return json.loads(
+        resources.files("cablespan.geometry").joinpath("data/cogiro.json").read_text()
+    )
+
+
+@pytest.mark.parametrize(
+    ("body", "field"),
+    [
+        ({"trajectory": _edit(("waypoints", 1, "time_s"), 0.0)}, "waypoints[1].time_s"),
+        ({"trajectory": _edit(("waypoints", 1, "position"), [0, 0])}, "position"),
+        ({"trajectory": _edit(("interpolation", "position"), "cubic")}, "interpolation.position"),
+        ({"trajectory": TRAJECTORY, "max_nodes": 0}, "max_nodes"),
+        ({}, "trajectory"),
+        (
+            {"trajectory": _edit(("joint_keyframes", 0, "joints"), {"spin_x": 0.0})},
+            "joint_keyframes[0].joints.spin_y",
+        ),
+    ],
+)
+def test_http_bad_documents_are_422_naming_the_field(http, body, field):
+    answer = http.post("/v1/trajectory", json=body)
+    assert answer.status_code == 422, answer.text
+    assert field in answer.text
+
+
+def test_client_against_a_live_server(live_server, expected):
+    with Client(live_server) as api:
+        report = api.trajectory(trajectory=TRAJECTORY)
+        got = [p for p in report.pairs if p.check == "cable-link"]
+        assert [(p.first, p.second, p.verdict) for p in got] == [
+            (p.first, p.second, p.verdict) for p in expected["cable-link"].pairs
+        ]
+        np.testing.assert_allclose(
+            [p.time_s for p in got], [p.witness.time_s for p in expected["cable-link"].pairs]
+        )
+        assert report.verdict == report.raw["verdict"] == "collision"
+        with pytest.raises(RemoteInputError) as info:
+            api.trajectory(trajectory=_edit(("waypoints", 2, "time_s"), 1.0))
+        assert "time_s" in info.value.field
