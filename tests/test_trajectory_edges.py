@@ -14,6 +14,7 @@ from cablespan.geometry.options import DeviceLimits
 from cablespan.geometry.trajectory.cable_cable import check_cable_cable
 from cablespan.geometry.trajectory.cable_link import check_cable_link
 from cablespan.service.cli import main
+from cablespan.service.documents import upload_resolver
 from cablespan.service.http.app import create_app
 from cablespan.service.settings import Settings
 from fastapi.testclient import TestClient
@@ -224,3 +225,47 @@ def test_client_against_a_live_server(live_server, expected):
         with pytest.raises(RemoteInputError) as info:
             api.trajectory(trajectory=_edit(("waypoints", 2, "time_s"), 1.0))
         assert "time_s" in info.value.field
+
+
+PROBE = {
+    "name": "probe",
+    "units": "m",
+    "links": [
+        {
+            "name": "tip",
+            "mesh": {
+                "vertices": [[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0], [0, 0, 0.1]],
+                "triangles": [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]],
+            },
+        }
+    ],
+    "joints": [
+        {
+            "name": "mount",
+            "type": "fixed",
+            "parent": None,
+            "child": "tip",
+            "origin": {"xyz": [0, 0, -0.5]},
+        }
+    ],
+}
+
+
+def test_http_takes_an_inline_and_a_stored_device(http):
+    robot, _ = cogiro()
+    path = {k: v for k, v in TRAJECTORY.items() if k != "joint_keyframes"}
+    device = parse_device(PROBE, upload_resolver(None), DeviceLimits(), "device").device
+    expected = check_cable_link(robot, device, trajectory_from_dict(path, robot, device))
+    inline = http.post("/v1/trajectory", json={"trajectory": path, "device": PROBE})
+    assert inline.status_code == 200, inline.text
+    assert inline.json()["device"] == "probe"
+    same_pairs(inline.json()["checks"][0]["pairs"], expected)
+    stored = http.post("/v1/devices", json=PROBE)
+    assert stored.status_code == 201, stored.text
+    body = {"trajectory": path, "device_id": stored.json()["id"], "cable_cable": False}
+    again = http.post("/v1/trajectory", json=body)
+    assert again.status_code == 200, again.text
+    same_pairs(again.json()["checks"][0]["pairs"], expected)
+    # keyframes for a device without moving joints are refused, naming the field
+    bad = http.post("/v1/trajectory", json={"trajectory": TRAJECTORY, "device": PROBE})
+    assert bad.status_code == 422 and "trajectory.joint_keyframes" in bad.text
