@@ -788,6 +788,10 @@ class TrajectoryRequest(Closed):
     trajectory: TrajectoryDocument = Field(description="The platform path and joint keyframes.")
     cable_link: bool = Field(True, description="Check every cable against every device link.")
     cable_cable: bool = Field(True, description="Check every pair of cables.")
+    environment: EnvironmentDocument = optional(
+        "Obstacles: every cable is checked against each along the trajectory, beyond its "
+        "base anchor's exit length."
+    )
     margin_m: Extent = Field(
         default("safety_margin_m"),
         description="Clearance required beyond the radii (cable–link: added to the cable's "
@@ -795,7 +799,8 @@ class TrajectoryRequest(Closed):
     )
     exit_length_m: Extent = Field(
         default("exit_length_m"),
-        description="Cable length next to a shared anchor that is not checked, metres.",
+        description="Cable length next to a shared anchor (and every base anchor against "
+        "the environment) that is not checked, metres.",
     )
     close_intervals: bool = Field(
         False, description="Search on after each verdict: the minimum itself."

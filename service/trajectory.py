@@ -10,12 +10,14 @@ from dataclasses import dataclass
 from typing import Any
 
 from cablespan.geometry.errors import BudgetExceeded, InputError
+from cablespan.geometry.interference.environment import Environment, environment_from_dict
 from cablespan.geometry.io.trajectory_document import trajectory_from_dict
 from cablespan.geometry.model.device import Device
 from cablespan.geometry.model.robot import Robot
 from cablespan.geometry.model.workspace import workspace_from_dict
 from cablespan.geometry.trajectory.cable_cable import check_cable_cable
 from cablespan.geometry.trajectory.cable_link import check_cable_link
+from cablespan.geometry.trajectory.environment import check_environment
 from cablespan.geometry.trajectory.path import Trajectory
 from cablespan.geometry.trajectory.results import TrajectoryVerification
 from cablespan.service.documents import (
@@ -25,6 +27,7 @@ from cablespan.service.documents import (
     robot_document,
     upload_resolver,
 )
+from cablespan.service.formats import EnvironmentDocument, check_document
 from cablespan.service.settings import Settings
 
 from cablespan.documents_io import default_device_dict, default_device_mesh, parse_device
@@ -38,6 +41,7 @@ class TrajectoryInput:
     device: Device | None
     trajectory: Trajectory
     checks: tuple[str, ...]
+    environment: Environment | None
     margin_m: float
     tolerance_m: float
     exit_length_m: float
@@ -46,7 +50,15 @@ class TrajectoryInput:
 
 
 # The documents of a body: the parsers read them as sent, not as the model dumps them.
-DOCUMENTS = ("robot", "robot_id", "workspace", "device", "device_id", "trajectory")
+DOCUMENTS = (
+    "robot",
+    "robot_id",
+    "workspace",
+    "device",
+    "device_id",
+    "trajectory",
+    "environment",
+)
 
 
 def with_documents(checked: dict[str, Any], data: Any) -> dict[str, Any]:
@@ -84,6 +96,12 @@ def trajectory_input(
         for name, key in (("cable-link", "cable_link"), ("cable-cable", "cable_cable"))
         if body.get(key, True)
     )
+    environment = None
+    if body.get("environment") is not None:
+        check_magnitudes(body["environment"], "environment", settings.max_magnitude)
+        check_document(EnvironmentDocument, body["environment"], "environment")
+        environment = environment_from_dict(body["environment"])
+        checks = (*checks, "environment")
     if "cable-link" in checks and device is None:
         data = body.get("device")
         if data is None:
@@ -121,6 +139,7 @@ def trajectory_input(
         device=device if "cable-link" in checks else None,
         trajectory=trajectory,
         checks=checks,
+        environment=environment,
         margin_m=float(body["margin_m"]),
         tolerance_m=float(body["tolerance_m"]),
         exit_length_m=float(body["exit_length_m"]),
@@ -155,6 +174,15 @@ def run_checks(
         if check == "cable-link":
             out[check] = check_cable_link(
                 inp.robot, inp.device, inp.trajectory, safety_margin_m=inp.margin_m, **common
+            )
+        elif check == "environment":
+            out[check] = check_environment(
+                inp.robot,
+                inp.environment,
+                inp.trajectory,
+                margin_m=inp.margin_m,
+                exit_length_m=inp.exit_length_m,
+                **common,
             )
         else:
             out[check] = check_cable_cable(

@@ -9,12 +9,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from cablespan.geometry.errors import InputError
+from cablespan.geometry.interference.environment import environment_from_dict
 from cablespan.geometry.io.trajectory_document import trajectory_from_dict
 from cablespan.geometry.model.device import Device, Joint, make_link
 from cablespan.geometry.model.sweep import JointSweep
 from cablespan.geometry.model.workspace import workspace_from_dict
 from cablespan.geometry.trajectory.cable_cable import check_cable_cable
 from cablespan.geometry.trajectory.cable_link import check_cable_link
+from cablespan.geometry.trajectory.environment import check_environment
 from cablespan.geometry.trajectory.path import TimeNodes, interval_nodes
 from scipy.optimize import minimize_scalar
 from scipy.spatial.transform import Rotation, Slerp
@@ -448,3 +450,61 @@ def test_bad_documents_name_the_field(edit, field, words):
         trajectory_from_dict(doc, robot, device, WS)
     assert field in info.value.field
     assert words in info.value.message
+
+
+# ------------------------------------------------------------------ environment
+
+
+def _segment_box_oracle(s0, s1, lo, hi):
+    """Independent: the convex t ↦ |x(t) − clip(x(t))| minimised by scipy."""
+
+    def f(t):
+        x = s0 + t * (s1 - s0)
+        return float(np.linalg.norm(x - np.clip(x, lo, hi)))
+
+    res = minimize_scalar(f, bounds=(0.0, 1.0), method="bounded", options={"xatol": 1e-12})
+    return min(float(res.fun), f(0.0), f(1.0))
+
+
+def test_environment_lower_bounds_hold_and_a_collision_between_waypoints_is_found():
+    robot = fan_robot(radius=0.005)
+    # the cable's midpoint passes (2.5, 0, 5) when the platform is at the origin, half-way
+    # between the two waypoints; at the waypoints it misses the block by about 0.4 m
+    env = environment_from_dict(
+        {
+            "boxes": [{"name": "block", "center": [2.5, 0, 5], "half_size": [0.05, 0.05, 0.05]}],
+            "capsules": [{"name": "post", "start": [0, 2, 0], "end": [5, 2, 10], "radius": 0.1}],
+        }
+    )
+    doc = document([0.0, 1.0, 2.0], [[-1, 0, 0], [1, 0, 0], [1, 1, 0]], [[0, 0, 0]] * 3)
+    tr = trajectory_from_dict(doc, robot)
+    result = check_environment(robot, env, tr, tolerance_m=1e-3, close_intervals=True)
+    block, post = result.pairs
+    assert block.verdict == "collision" and 0.0 < block.witness.time_s < 1.0
+    path = ScipyPath(doc, "XYZ")
+    e = 0.05
+    a = robot.base_anchors[0]
+
+    def measured(t):
+        p, _ = path.pose(t)
+        tip = p[0]  # b = 0: the platform origin
+        u = (tip - a) / np.linalg.norm(tip - a)
+        return a + e * u, tip
+
+    def block_clearance(t):
+        s0, s1 = measured(t)
+        return _segment_box_oracle(s0, s1, env.lo[0], env.hi[0]) - robot.radii[0]
+
+    def post_clearance(t):
+        s0, s1 = measured(t)
+        d = segment_segment_distance(s0[None], s1[None], env.lo[1][None], env.hi[1][None])[0]
+        return max(d - env.radius[1], 0.0) - robot.radii[0]
+
+    assert min(block_clearance(t) for t in path.times) > 0.3  # clear at the waypoints
+    assert block_clearance(block.witness.time_s) == pytest.approx(block.upper_m, abs=1e-9)
+    assert block.upper_m <= block.margin_m
+    sampled = sampled_minimum(post_clearance, 0.0, 2.0, 801)
+    assert post.verdict == "clear" and sampled >= post.lower_m - 1e-9
+    assert post.closed and post_clearance(post.witness.time_s) == pytest.approx(
+        post.upper_m, abs=1e-9
+    )

@@ -6,13 +6,16 @@ from __future__ import annotations
 
 import copy
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
+from cablespan.geometry.interference.environment import environment_from_dict
 from cablespan.geometry.io.trajectory_document import trajectory_from_dict
 from cablespan.geometry.options import DeviceLimits
 from cablespan.geometry.trajectory.cable_cable import check_cable_cable
 from cablespan.geometry.trajectory.cable_link import check_cable_link
+from cablespan.geometry.trajectory.environment import check_environment
 from cablespan.service.cli import main
 from cablespan.service.documents import upload_resolver
 from cablespan.service.http.app import create_app
@@ -269,3 +272,34 @@ def test_http_takes_an_inline_and_a_stored_device(http):
     # keyframes for a device without moving joints are refused, naming the field
     bad = http.post("/v1/trajectory", json={"trajectory": TRAJECTORY, "device": PROBE})
     assert bad.status_code == 422 and "trajectory.joint_keyframes" in bad.text
+
+
+ROOT = Path(__file__).resolve().parents[1]
+FRAME = json.loads((ROOT / "examples" / "cogiro_frame.json").read_text())
+
+
+def test_cli_and_http_check_the_environment(tmp_path, capsys, http):
+    robot, _ = cogiro()
+    tr = trajectory_from_dict(TRAJECTORY, robot)
+    expected = check_environment(robot, environment_from_dict(FRAME), tr)
+    assert len(expected.pairs) == robot.n_cables * 13
+    argv = ["trajectory", "--trajectory", str(write(tmp_path, TRAJECTORY))]
+    argv += ["--environment", str(ROOT / "examples" / "cogiro_frame.json"), "--json"]
+    assert main([*argv, "--check", "environment"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert [c["check"] for c in report["checks"]] == ["environment"]
+    same_pairs(report["checks"][0]["pairs"], expected)
+    # without --check, --environment adds the check to the two others
+    assert main(argv) == 0
+    checks = [c["check"] for c in json.loads(capsys.readouterr().out)["checks"]]
+    assert checks == ["cable-link", "cable-cable", "environment"]
+    body = {"trajectory": TRAJECTORY, "environment": FRAME, "cable_link": False}
+    body["cable_cable"] = False
+    answer = http.post("/v1/trajectory", json=body)
+    assert answer.status_code == 200, answer.text
+    same_pairs(answer.json()["checks"][0]["pairs"], expected)
+    bad = {"trajectory": TRAJECTORY, "environment": {"boxes": [{"center": [0, 0, 0]}]}}
+    answer = http.post("/v1/trajectory", json=bad)
+    assert answer.status_code == 422 and "environment.boxes[0].half_size" in answer.text
+    assert main(["trajectory", "--trajectory", argv[2], "--check", "environment"]) == 2
+    assert "--environment" in capsys.readouterr().err

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 VERDICTS = ("collision", "clear", "undecided")
-CHECKS = ("cable-link", "cable-cable")
+CHECKS = ("cable-link", "cable-cable", "environment")
 
 
 @dataclass(frozen=True, eq=False)
@@ -50,13 +50,14 @@ class TrajectoryWitness:
 class TrajectoryPair:
     """The verdict of one pair over the trajectory's time range.
 
-    check : "cable-link" or "cable-cable"; first, second : their names
+    check : "cable-link", "cable-cable" or "environment"; first, second : their names
     lower_m, upper_m : the true minimum over time of the pair's measure lies in
         [lower, upper]; upper is attained at ``witness``. The measure is the distance
         from the cable's axis to the link's mesh (cable-link, as exact mode's pairs:
         the margin is the cable's radius plus the safety margin), or the clearance of
-        two cables, axis distance minus both radii (cable-cable, as the interference
-        checks': the margin is the safety margin)
+        two cables, axis distance minus both radii (cable-cable), or of a cable beyond
+        its base anchor's exit length and an obstacle, minus its radius (environment;
+        both as the interference checks': the margin is the safety margin)
     verdict : "collision" when upper <= margin, "clear" when lower > margin,
         "undecided" otherwise
     nodes : time intervals evaluated; closed : upper − lower <= the tolerance

@@ -45,8 +45,9 @@ OPTION_NAMES = {
     "workspace": "--workspace",
     "device": "--device",
     "trajectory": "--trajectory",
+    "environment": "--environment",
 }
-CHECKS = ("cable-link", "cable-cable")
+CHECKS = ("cable-link", "cable-cable", "environment")
 
 
 def add_trajectory_command(subparsers: argparse._SubParsersAction) -> None:
@@ -81,8 +82,16 @@ def add_trajectory_command(subparsers: argparse._SubParsersAction) -> None:
         action="append",
         choices=CHECKS,
         default=[],
-        help="the check to run (repeatable; default both): cable-link, every cable against "
-        "every device link; cable-cable, every pair of cables",
+        help="the check to run (repeatable; default cable-link and cable-cable, and "
+        "environment when --environment is given): cable-link, every cable against every "
+        "device link; cable-cable, every pair of cables; environment, every cable against "
+        "the obstacles of --environment",
+    )
+    parser.add_argument(
+        "--environment",
+        metavar="FILE",
+        type=Path,
+        help="obstacles JSON file (boxes and capsules, base frame; docs/interference.md)",
     )
     parser.add_argument(
         "--margin",
@@ -133,7 +142,9 @@ def trajectory_body(args: argparse.Namespace) -> dict[str, Any]:
     """The request body the options describe (``POST /v1/trajectory``'s), without a
     URDF device (read by `run_trajectory`)."""
     robot_data, workspace_data = robot_documents(args)
-    checks = set(args.check or CHECKS)
+    checks = set(args.check or CHECKS[:2])
+    if args.environment is not None and not args.check:
+        checks.add("environment")
     body: dict[str, Any] = {
         "cable_link": "cable-link" in checks,
         "cable_cable": "cable-cable" in checks,
@@ -144,6 +155,11 @@ def trajectory_body(args: argparse.Namespace) -> dict[str, Any]:
         "close_intervals": bool(args.close_intervals),
         "trajectory": parse_json(read_text(args.trajectory, "--trajectory"), str(args.trajectory)),
     }
+    if "environment" in checks:
+        if args.environment is None:
+            raise InputError("--environment", "is required by --check environment")
+        text = read_text(args.environment, "--environment")
+        body["environment"] = parse_json(text, str(args.environment))
     if robot_data is not None:
         body["robot"] = robot_data
     if workspace_data is not None:

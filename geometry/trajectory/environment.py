@@ -1,0 +1,142 @@
+"""Cables against the environment along a trajectory (docs/trajectories.md §4.3): every
+(cable, obstacle) pair, the clearance from the cable's axis beyond its base anchor's exit
+length to the obstacle (a box or a capsule of the base frame,
+`cablespan.geometry.interference.environment.Environment`) minus the cable's radius,
+certified over the trajectory's whole time range.
+
+The measured part of cable i runs from X = a_i + e (P_i − a_i)/|P_i − a_i| to
+P_i(t) = p(t) + R(t) b_i. Over a node P_i moves by at most δ (`TimeNodes.anchor_motion`)
+and X by at most 2eδ/D⁻, D⁻ = |P_i(t_c) − a_i| − δ > e (docs/interference.md §6.2), and
+the obstacle does not move, so the exact distance d_c at t_c (docs/interference.md §6.3)
+gives d_c − max(δ, 2eδ/D⁻) over the node.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+from cablespan.geometry.interference.cable_cable import truncated_ends
+from cablespan.geometry.interference.environment import Environment, segment_box
+from cablespan.geometry.interference.segments import segment_segment
+from cablespan.geometry.model.robot import Robot
+from cablespan.geometry.tolerances import EPS
+from cablespan.geometry.trajectory.path import TimeNodes, Trajectory
+from cablespan.geometry.trajectory.results import TrajectoryPair, TrajectoryVerification
+from cablespan.geometry.trajectory.search import NodeValues, search_times, verdicts, witness_at
+
+_ROUNDING_ULPS = 64.0
+
+
+class CableEnvironmentCheck:
+    """The (cable, obstacle) pairs along a trajectory, cable-major."""
+
+    def __init__(
+        self,
+        robot: Robot,
+        environment: Environment,
+        trajectory: Trajectory,
+        margin_m: float,
+        exit_length_m: float,
+    ) -> None:
+        self.robot = robot
+        self.environment = environment
+        n_o = environment.count
+        self.cable = np.repeat(np.arange(robot.n_cables), n_o)
+        self.obstacle = np.tile(np.arange(n_o), robot.n_cables)
+        self.is_box = np.array([k == "box" for k in environment.kinds], dtype=bool)
+        self.margins = np.full(self.cable.shape[0], float(margin_m))
+        self.exit_length_m = float(exit_length_m)
+        scale = float(np.abs(robot.base_anchors).max()) + float(
+            np.abs(robot.platform_anchors).max()
+        )
+        scale += float(np.abs(trajectory.positions).max())
+        if n_o:
+            scale += float(np.abs(environment.lo).max()) + float(np.abs(environment.hi).max())
+            scale += float(environment.radius.max())
+        self.rounding = _ROUNDING_ULPS * EPS * (scale + 1.0)
+
+    def screen(self, pairs: np.ndarray, nodes: TimeNodes) -> None:
+        return None  # boxes and capsules: the measure is cheap
+
+    def nearest(self, obstacles: np.ndarray, start: np.ndarray, end: np.ndarray):
+        """Distance from the segments [start, end] (k, 3) to obstacles (k,), attained
+        by the returned points (cable, obstacle surface)."""
+        env = self.environment
+        k = obstacles.shape[0]
+        x, y = np.empty((k, 3)), np.empty((k, 3))
+        box = self.is_box[obstacles]
+        if box.any():
+            o = obstacles[box]
+            _, x[box], y[box] = segment_box(start[box], end[box], env.lo[o], env.hi[o])
+        cap = ~box
+        if cap.any():
+            o = obstacles[cap]
+            d, xc, yc = segment_segment(start[cap], end[cap], env.lo[o], env.hi[o])
+            rad = env.radius[o]
+            out = (d > rad)[:, None]
+            unit = (xc - yc) / np.maximum(d, 1e-300)[:, None]
+            # the capsule's surface point on the way to the cable (inside: the cable point)
+            y[cap] = np.where(out, yc + rad[:, None] * unit, xc)
+            x[cap] = xc
+        return np.linalg.norm(x - y, axis=1), x, y
+
+    def measure(self, pairs: np.ndarray, nodes: TimeNodes) -> NodeValues:
+        p, rot = nodes.pose
+        i, o = self.cable[pairs], self.obstacle[pairs]
+        a = self.robot.base_anchors[i]
+        tips = p + np.einsum("kij,kj->ki", rot, self.robot.platform_anchors[i])
+        e = self.exit_length_m
+        start, end = truncated_ends(a, tips, e, np.ones(pairs.shape[0], dtype=bool))
+        dist, x, y = self.nearest(o, start, end)
+        delta = nodes.anchor_motion(self.robot.platform_anchors)[np.arange(pairs.shape[0]), i]
+        length_lo = np.linalg.norm(tips - a, axis=1) - delta
+        cut_move = np.where(length_lo > e, 2.0 * e * delta / np.maximum(length_lo, 1e-300), np.inf)
+        cut_move = np.where(e > 0.0, cut_move, 0.0)
+        radii = self.robot.radii[i]
+        lower = np.maximum(dist - np.maximum(delta, cut_move) - self.rounding, 0.0) - radii
+        return NodeValues(lower, dist - radii, dist, x, y)
+
+
+def check_environment(
+    robot: Robot,
+    environment: Environment,
+    trajectory: Trajectory,
+    margin_m: float = 0.0,
+    tolerance_m: float = 1e-3,
+    exit_length_m: float = 0.05,
+    max_nodes: int = 100_000,
+    checkpoint: Callable[[], None] | None = None,
+    close_intervals: bool = False,
+) -> TrajectoryVerification:
+    """Every (cable, obstacle) pair along the trajectory: the clearance beyond the base
+    anchor's exit length, its certified [lower, upper] over the time range against
+    ``margin_m``, the witness time."""
+    check = CableEnvironmentCheck(robot, environment, trajectory, margin_m, exit_length_m)
+    pairs = []
+    nodes = 0
+    if check.margins.shape[0]:
+        outcome = search_times(
+            check, trajectory, tolerance_m, max_nodes, checkpoint, close_intervals
+        )
+        kinds, closed, reasons = verdicts(outcome, check.margins, tolerance_m)
+        nodes = int(outcome.nodes.sum())
+        for k in range(check.margins.shape[0]):
+            pairs.append(
+                TrajectoryPair(
+                    check="environment",
+                    first=robot.names[check.cable[k]],
+                    second=environment.names[check.obstacle[k]],
+                    verdict=kinds[k],
+                    lower_m=float(outcome.lower[k]),
+                    upper_m=float(outcome.upper[k]),
+                    margin_m=float(check.margins[k]),
+                    witness=witness_at(trajectory, (), outcome, k),
+                    nodes=int(outcome.nodes[k]),
+                    closed=closed[k],
+                    stop_reason=reasons[k],
+                    exit_length_m=float(exit_length_m),
+                    witness_kind="collision" if kinds[k] == "collision" else "closest_found",
+                )
+            )
+    return TrajectoryVerification("environment", tuple(pairs), nodes, float(tolerance_m))
