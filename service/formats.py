@@ -749,6 +749,17 @@ class TrajectoryDocument(Closed):
     )
 
 
+class CasprTrajectory(Closed):
+    """A CASPR ``*_trajectories.xml`` file's spline trajectory (linear, cubic or quintic,
+    of a SPATIAL_EULER_XYZ platform) with the device's joint keyframes."""
+
+    xml: str = Field(description="The trajectories file's XML text.")
+    id: str = optional("The trajectory's id (default: the file's first spline trajectory).")
+    joint_keyframes: list[JointKeyframe] = Field(
+        [], description="The device's joints over time (required when it has moving joints)."
+    )
+
+
 class TrajectoryRequest(Closed):
     """``POST /v1/trajectory``: cable against device link (and cable against cable) along
     a trajectory, certified between waypoints as at them (docs/trajectories.md).
@@ -761,6 +772,7 @@ class TrajectoryRequest(Closed):
             "allOf": [
                 {"not": {"required": ["robot", "robot_id"]}},
                 {"not": {"required": ["device", "device_id"]}},
+                {"oneOf": [{"required": ["trajectory"]}, {"required": ["caspr_trajectory"]}]},
             ]
         },
     )
@@ -774,6 +786,10 @@ class TrajectoryRequest(Closed):
                 raise InputError("robot_id", "give either robot or robot_id, not both")
             if "device" in data and "device_id" in data:
                 raise InputError("device_id", "give either device or device_id, not both")
+            if ("trajectory" in data) == ("caspr_trajectory" in data):
+                raise InputError(
+                    "trajectory", "give either trajectory or caspr_trajectory (exactly one)"
+                )
         return data
 
     robot: RobotDocument = optional("The robot (default: the embedded CoGiRo).")
@@ -785,7 +801,10 @@ class TrajectoryRequest(Closed):
         "The device (inline meshes or primitives; default: the embedded stabilizer)."
     )
     device_id: str = optional("A stored device instead of ``device``.")
-    trajectory: TrajectoryDocument = Field(description="The platform path and joint keyframes.")
+    trajectory: TrajectoryDocument = optional("The platform path and joint keyframes.")
+    caspr_trajectory: CasprTrajectory = optional(
+        "A CASPR trajectories file's spline trajectory instead of ``trajectory``."
+    )
     cable_link: bool = Field(True, description="Check every cable against every device link.")
     cable_cable: bool = Field(True, description="Check every pair of cables.")
     environment: EnvironmentDocument = optional(

@@ -5,13 +5,16 @@ the geometry per check, the results as JSON. Shared by ``POST /v1/trajectory``,
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 from cablespan.geometry.errors import BudgetExceeded, InputError
 from cablespan.geometry.interference.environment import Environment, environment_from_dict
-from cablespan.geometry.io.trajectory_document import trajectory_from_dict
+from cablespan.geometry.io.caspr_trajectory import trajectory_from_caspr
+from cablespan.geometry.io.trajectory_document import joint_keyframes, trajectory_from_dict
 from cablespan.geometry.model.device import Device
 from cablespan.geometry.model.robot import Robot
 from cablespan.geometry.model.workspace import workspace_from_dict
@@ -57,6 +60,7 @@ DOCUMENTS = (
     "device",
     "device_id",
     "trajectory",
+    "caspr_trajectory",
     "environment",
 )
 
@@ -119,18 +123,18 @@ def trajectory_input(
                 settings.max_magnitude,
             )
         device = parsed.device
+    used = device if "cable-link" in checks else None
     data = body.get("trajectory")
-    if data is None:
-        raise InputError("trajectory", "is required")
-    check_magnitudes(data, "trajectory", settings.max_magnitude)
-    trajectory = trajectory_from_dict(
-        data,
-        robot,
-        device if "cable-link" in checks else None,
-        workspace,
-        "trajectory",
-        settings.max_keyframes,
-    )
+    caspr = body.get("caspr_trajectory")
+    if data is None and caspr is None:
+        raise InputError("trajectory", "is required (or caspr_trajectory)")
+    if data is not None:
+        check_magnitudes(data, "trajectory", settings.max_magnitude)
+        trajectory = trajectory_from_dict(
+            data, robot, used, workspace, "trajectory", settings.max_keyframes
+        )
+    else:
+        trajectory = caspr_trajectory(caspr, robot, used, workspace, settings)
     max_nodes = int(body["max_nodes"])
     if max_nodes > settings.max_nodes:
         raise InputError("max_nodes", f"= {max_nodes}; at most {settings.max_nodes} allowed")
@@ -145,6 +149,39 @@ def trajectory_input(
         exit_length_m=float(body["exit_length_m"]),
         max_nodes=max_nodes,
         close_intervals=bool(body.get("close_intervals", False)),
+    )
+
+
+def caspr_trajectory(
+    data: dict[str, Any],
+    robot: Robot,
+    device: Device | None,
+    workspace: Any,
+    settings: Settings,
+) -> Trajectory:
+    """A ``caspr_trajectory`` body value (`cablespan.service.formats.CasprTrajectory`):
+    the file's spline trajectory with the device's joint keyframes; its points held to
+    the workspace when one is given."""
+    field = "caspr_trajectory"
+    check_magnitudes(
+        data.get("joint_keyframes", []), f"{field}.joint_keyframes", settings.max_magnitude
+    )
+    trajectory = trajectory_from_caspr(
+        data["xml"], robot, data.get("id"), f"{field}.xml", settings.max_keyframes
+    )
+    names, times, values = joint_keyframes(data, device, field, settings.max_keyframes)
+    if workspace is not None:
+        for k, p in enumerate(trajectory.positions):
+            inside = np.all(p >= workspace.position_min - 1e-9) and np.all(
+                p <= workspace.position_max + 1e-9
+            )
+            if not inside:
+                raise InputError(
+                    f"{field}.xml/points/point[{k}]/q",
+                    f"position {p.tolist()} is outside the workspace's position box",
+                )
+    return dataclasses.replace(
+        trajectory, joint_names=names, joint_times=times, joint_values=values
     )
 
 

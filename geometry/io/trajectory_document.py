@@ -148,43 +148,7 @@ def trajectory_from_dict(
                 1.0,
             )
     rotations = robot.euler.matrices(np.deg2rad(angles_deg))
-    names: tuple[str, ...] = ()
-    joint_times = np.zeros(1)
-    joint_values = np.zeros((1, 0))
-    keyframes = data.get("joint_keyframes", [])
-    kf = f"{field}.joint_keyframes"
-    moving = () if device is None else tuple(device.joints[j] for j in device.moving)
-    if moving:
-        keyframes = _list(data, "joint_keyframes", field, 1, max_waypoints)
-        for k, e in enumerate(keyframes):
-            if not isinstance(e, Mapping):
-                raise InputError(f"{kf}[{k}]", f"expected an object, got {type(e).__name__}")
-            refuse_unknown(e, KEYFRAME_KEYS, f"{kf}[{k}]")
-        joint_times = _times(keyframes, kf)
-        names = tuple(j.name for j in moving)
-        joint_values = np.zeros((len(keyframes), len(moving)))
-        for k, e in enumerate(keyframes):
-            values = require(e, "joints", f"{kf}[{k}]")
-            jf = f"{kf}[{k}].joints"
-            if not isinstance(values, Mapping):
-                raise InputError(jf, f"expected an object, got {type(values).__name__}")
-            refuse_unknown(values, names, jf)
-            for c, joint in enumerate(moving):
-                if joint.name not in values:
-                    raise InputError(
-                        f"{jf}.{joint.name}", "is required: every keyframe gives every moving joint"
-                    )
-                q = task_value(values[joint.name], joint, f"{jf}.{joint.name}")
-                if not joint.continuous and not (
-                    joint.lower - LIMIT_SLACK <= q <= joint.upper + LIMIT_SLACK
-                ):
-                    raise InputError(
-                        f"{jf}.{joint.name}",
-                        f"= {q:g} is outside the joint's limits [{joint.lower:g}, {joint.upper:g}]",
-                    )
-                joint_values[k, c] = q
-    elif keyframes and device is not None:
-        raise InputError(kf, f"the device {device.name!r} has no moving joint to keyframe")
+    names, joint_times, joint_values = joint_keyframes(data, device, field, max_waypoints)
     return Trajectory(
         times=times,
         positions=positions,
@@ -194,3 +158,47 @@ def trajectory_from_dict(
         joint_times=joint_times,
         joint_values=joint_values,
     )
+
+
+def joint_keyframes(
+    data: Mapping, device: Device | None, field: str, max_keyframes: int | None = None
+) -> tuple[tuple[str, ...], np.ndarray, np.ndarray]:
+    """The ``joint_keyframes`` of document ``data`` for ``device``: the moving joints'
+    names (J,), the times (N,) and the values (N, J), radians or metres; for a device
+    without moving joints (or none) no keyframe, (), [0] and a (1, 0) array."""
+    keyframes = data.get("joint_keyframes", [])
+    kf = f"{field}.joint_keyframes"
+    moving = () if device is None else tuple(device.joints[j] for j in device.moving)
+    if not moving:
+        if keyframes and device is not None:
+            raise InputError(kf, f"the device {device.name!r} has no moving joint to keyframe")
+        return (), np.zeros(1), np.zeros((1, 0))
+    keyframes = _list(data, "joint_keyframes", field, 1, max_keyframes)
+    for k, e in enumerate(keyframes):
+        if not isinstance(e, Mapping):
+            raise InputError(f"{kf}[{k}]", f"expected an object, got {type(e).__name__}")
+        refuse_unknown(e, KEYFRAME_KEYS, f"{kf}[{k}]")
+    times = _times(keyframes, kf)
+    names = tuple(j.name for j in moving)
+    values = np.zeros((len(keyframes), len(moving)))
+    for k, e in enumerate(keyframes):
+        given = require(e, "joints", f"{kf}[{k}]")
+        jf = f"{kf}[{k}].joints"
+        if not isinstance(given, Mapping):
+            raise InputError(jf, f"expected an object, got {type(given).__name__}")
+        refuse_unknown(given, names, jf)
+        for c, joint in enumerate(moving):
+            if joint.name not in given:
+                raise InputError(
+                    f"{jf}.{joint.name}", "is required: every keyframe gives every moving joint"
+                )
+            q = task_value(given[joint.name], joint, f"{jf}.{joint.name}")
+            if not joint.continuous and not (
+                joint.lower - LIMIT_SLACK <= q <= joint.upper + LIMIT_SLACK
+            ):
+                raise InputError(
+                    f"{jf}.{joint.name}",
+                    f"= {q:g} is outside the joint's limits [{joint.lower:g}, {joint.upper:g}]",
+                )
+            values[k, c] = q
+    return names, times, values

@@ -16,7 +16,8 @@ bounds of docs/trajectories.md §2 (`cable_end_motion`, `anchor_motion`,
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
@@ -25,6 +26,43 @@ from cablespan.geometry.tolerances import EPS
 from scipy.spatial.transform import Rotation
 
 INTERPOLATIONS = {"position": ("linear",), "orientation": ("slerp",), "joints": ("linear",)}
+# The turn's time scalings σ(s) of a pose segment (docs/trajectories.md §1): slerp at a
+# constant rate, and CASPR's rest-to-rest cubic and quintic profiles of the turn angle;
+# each maps [0, 1] onto [0, 1] and is nondecreasing there.
+PROFILES = ("linear", "cubic", "quintic")
+
+
+def profile(name: str, s: np.ndarray) -> np.ndarray:
+    """σ(s) of a turn profile: s, 3s² − 2s³ or 10s³ − 15s⁴ + 6s⁵."""
+    if name == "linear":
+        return s
+    if name == "cubic":
+        return s * s * (3.0 - 2.0 * s)
+    return s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
+
+
+def polynomial(coeffs: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Σ_n c_n sⁿ for coefficients (k, 3, N) ascending and s (k,): (k, 3) (Horner)."""
+    out = coeffs[:, :, -1].copy()
+    for n in range(coeffs.shape[2] - 2, -1, -1):
+        out = out * s[:, None] + coeffs[:, :, n]
+    return out
+
+
+def taylor_motion(coeffs: np.ndarray, s: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """(k,) a bound of |x(s′) − x(s)| over |s′ − s| <= h for the polynomial vectors
+    x = Σ_n c_n sⁿ (coeffs (k, 3, N)): per coordinate the finite Taylor expansion at s,
+    Σ_{m>=1} |x⁽ᵐ⁾(s)|/m! hᵐ (exact for a polynomial), then the norm of the three."""
+    n = coeffs.shape[2]
+    total = np.zeros(coeffs.shape[:2])
+    for m in range(1, n):
+        # x⁽ᵐ⁾(s)/m! = Σ_{j>=m} C(j, m) c_j s^(j−m)
+        deriv = np.zeros(coeffs.shape[:2])
+        for j in range(n - 1, m - 1, -1):
+            deriv = deriv * s[:, None] + math.comb(j, m) * coeffs[:, :, j]
+        total += np.abs(deriv) * (h**m)[:, None]
+    return np.linalg.norm(total, axis=1)
+
 
 # Every displacement bound is multiplied by (1 + this): a handful of float64 products
 # and sums of metre-sized values, each off by a few ulps (docs/trajectories.md §2.4).
@@ -63,6 +101,10 @@ class Trajectory:
     joint_names : (J,) the device's moving joints, ``Device.moving`` order
     joint_times : (N,) seconds, strictly increasing, N >= 1
     joint_values : (N, J) radians or metres
+    position_coeffs : (K − 1, 3, D + 1) each pose segment's position as a polynomial in
+        s, ascending powers (CASPR's cubic and quintic splines), or None: linear
+    orientation_profile : the turn's time scaling σ (`PROFILES`): R(s) = R_k Rot(u_k,
+        σ(s) Ω_k); "linear" is slerp
     """
 
     times: np.ndarray
@@ -72,6 +114,8 @@ class Trajectory:
     joint_names: tuple[str, ...]
     joint_times: np.ndarray
     joint_values: np.ndarray
+    position_coeffs: np.ndarray | None = field(default=None)
+    orientation_profile: str = "linear"
 
     @property
     def n_waypoints(self) -> int:
@@ -115,9 +159,13 @@ class Trajectory:
         """Positions (k, 3) and rotations (k, 3, 3) at times t (k,) of pose segments seg."""
         t0, t1 = self.times[seg], self.times[seg + 1]
         s = (t - t0) / (t1 - t0)
-        p = self.positions[seg] + s[:, None] * (self.positions[seg + 1] - self.positions[seg])
+        if self.position_coeffs is None:
+            p = self.positions[seg] + s[:, None] * (self.positions[seg + 1] - self.positions[seg])
+        else:
+            p = polynomial(self.position_coeffs[seg], s)
         axis, angle = self.turns
-        rot = self.rotations[seg] @ axis_rotations(axis[seg], s * angle[seg])
+        sigma = profile(self.orientation_profile, s)
+        rot = self.rotations[seg] @ axis_rotations(axis[seg], sigma * angle[seg])
         return p, rot
 
     def joint_segments(self, t: np.ndarray, jseg: np.ndarray) -> np.ndarray:
@@ -195,38 +243,52 @@ class TimeNodes:
         return self.trajectory.joint_segments(self.centre, self.segments[1])
 
     @cached_property
-    def _pose_rates(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Per node: h_s = h/(T_k+1 − T_k) (k,), |Δp_k| (k,), h_s Ω_k capped (k,) and
-        the axis u_k (k, 3), platform frame at waypoint k."""
+    def _pose_rates(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per node: a bound of |p(t) − p(t_c)| (k,), of the turn angle's change
+        |φ(t) − φ(t_c)| (k,) and the axis u_k (k, 3), platform frame at waypoint k
+        (docs/trajectories.md §2.1)."""
         tr = self.trajectory
         seg = self.segments[0]
-        h_s = self.half / (tr.times[seg + 1] - tr.times[seg])
-        step = np.linalg.norm(tr.positions[seg + 1] - tr.positions[seg], axis=1)
+        t0, t1 = tr.times[seg], tr.times[seg + 1]
+        h_s = self.half / (t1 - t0)
+        s_c = (self.centre - t0) / (t1 - t0)
+        if tr.position_coeffs is None:
+            move = h_s * np.linalg.norm(tr.positions[seg + 1] - tr.positions[seg], axis=1)
+        else:
+            move = taylor_motion(tr.position_coeffs[seg], s_c, h_s)
         axis, angle = tr.turns
-        return h_s, step, h_s * angle[seg], axis[seg]
+        if tr.orientation_profile == "linear":
+            turn = h_s * angle[seg]
+        else:  # σ is nondecreasing on [0, 1]: its change is largest at the node's ends
+            lo = profile(tr.orientation_profile, np.clip(s_c - h_s, 0.0, 1.0))
+            mid = profile(tr.orientation_profile, np.clip(s_c, 0.0, 1.0))
+            hi = profile(tr.orientation_profile, np.clip(s_c + h_s, 0.0, 1.0))
+            turn = angle[seg] * (np.maximum(hi - mid, mid - lo) + 8.0 * EPS)
+        return move, turn, axis[seg]
 
     def cable_end_motion(self, anchors: np.ndarray) -> np.ndarray:
         """(k, C) bounds of |A_i(t) − A_i(t_c)| over each node, A_i = Rᵀ(a_i − p) the
         base anchors ``anchors`` (C, 3) seen from the platform (docs/trajectories.md
-        §2.2): h_s |Δp| + min(h_s Ω, 2) |(R_kᵀ(a_i − p(t_c)))_⊥u|, rounded up."""
-        h_s, step, turn, axis = self._pose_rates
+        §2.2): |Δp| + min(|Δφ|, 2) |(R_kᵀ(a_i − p(t_c)))_⊥u|, rounded up (slerp:
+        |Δp| = h_s |Δp_k|, |Δφ| = h_s Ω_k)."""
+        move, turn, axis = self._pose_rates
         p, _ = self.pose
         seg = self.segments[0]
         rk = self.trajectory.rotations[seg]
         v = np.einsum("kji,kcj->kci", rk, anchors[None, :, :] - p[:, None, :])
         perp = _perpendicular(v, axis)
-        out = (h_s * step)[:, None] + np.minimum(turn, 2.0)[:, None] * perp
+        out = move[:, None] + np.minimum(turn, 2.0)[:, None] * perp
         return out * (1.0 + MOTION_ROUNDING_REL) + _rounding(anchors, p)
 
     def anchor_motion(self, platform_anchors: np.ndarray) -> np.ndarray:
         """(k, C) bounds of |P_i(t) − P_i(t_c)| over each node, P_i = p + R b_i the
         platform anchors ``platform_anchors`` (C, 3) in the base frame
-        (docs/trajectories.md §2.1): h_s |Δp| + min(h_s Ω, 2) |(b_i)_⊥u|, rounded up."""
-        h_s, step, turn, axis = self._pose_rates
+        (docs/trajectories.md §2.1): |Δp| + min(|Δφ|, 2) |(b_i)_⊥u|, rounded up."""
+        move, turn, axis = self._pose_rates
         perp = _perpendicular(
             np.broadcast_to(platform_anchors, (axis.shape[0], *platform_anchors.shape)), axis
         )
-        out = (h_s * step)[:, None] + np.minimum(turn, 2.0)[:, None] * perp
+        out = move[:, None] + np.minimum(turn, 2.0)[:, None] * perp
         return out * (1.0 + MOTION_ROUNDING_REL) + _rounding(platform_anchors, self.pose[0])
 
     def joint_motion_box(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -45,6 +45,7 @@ OPTION_NAMES = {
     "workspace": "--workspace",
     "device": "--device",
     "trajectory": "--trajectory",
+    "caspr_trajectory": "--trajectory",
     "environment": "--environment",
 }
 CHECKS = ("cable-link", "cable-cable", "environment")
@@ -67,7 +68,20 @@ def add_trajectory_command(subparsers: argparse._SubParsersAction) -> None:
         type=Path,
         required=True,
         help="trajectory JSON file (waypoints, interpolation, joint keyframes; "
-        "docs/trajectories.md)",
+        "docs/trajectories.md), or a CASPR *_trajectories.xml file (chosen by the .xml "
+        "extension: its linear, cubic or quintic spline trajectory)",
+    )
+    parser.add_argument(
+        "--trajectory-id",
+        metavar="ID",
+        help="CASPR file: the trajectory's id (default: the file's first spline trajectory)",
+    )
+    parser.add_argument(
+        "--keyframes",
+        metavar="FILE",
+        type=Path,
+        help='CASPR file: a JSON file {"joint_keyframes": [...]} of the device\'s joints '
+        "over time (as in a trajectory JSON file)",
     )
     parser.add_argument(
         "--device",
@@ -153,8 +167,26 @@ def trajectory_body(args: argparse.Namespace) -> dict[str, Any]:
         "exit_length_m": args.exit_length,
         "max_nodes": args.trajectory_max_nodes,
         "close_intervals": bool(args.close_intervals),
-        "trajectory": parse_json(read_text(args.trajectory, "--trajectory"), str(args.trajectory)),
     }
+    text = read_text(args.trajectory, "--trajectory")
+    if args.trajectory.suffix.lower() == ".xml":
+        caspr: dict[str, Any] = {"xml": text}
+        if args.trajectory_id is not None:
+            caspr["id"] = args.trajectory_id
+        if args.keyframes is not None:
+            keys = parse_json(read_text(args.keyframes, "--keyframes"), str(args.keyframes))
+            if not isinstance(keys, dict) or "joint_keyframes" not in keys:
+                raise InputError("--keyframes", 'expected an object {"joint_keyframes": [...]}')
+            caspr["joint_keyframes"] = keys["joint_keyframes"]
+        body["caspr_trajectory"] = caspr
+    else:
+        for option, value in (
+            ("--trajectory-id", args.trajectory_id),
+            ("--keyframes", args.keyframes),
+        ):
+            if value is not None:
+                raise InputError(option, "only applies to a CASPR --trajectory (.xml)")
+        body["trajectory"] = parse_json(text, str(args.trajectory))
     if "environment" in checks:
         if args.environment is None:
             raise InputError("--environment", "is required by --check environment")
@@ -170,6 +202,8 @@ def trajectory_body(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _option_field(field: str) -> str:
+    if field.startswith("caspr_trajectory.joint_keyframes"):
+        return f"--keyframes: {field[len('caspr_trajectory.') :]}"
     head, _, rest = field.partition(".")
     head = head.split("[")[0]
     option = OPTION_NAMES.get(head)
