@@ -6,11 +6,13 @@ from __future__ import annotations
 
 import copy
 import json
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
 import pytest
 from cablespan.geometry.interference.environment import environment_from_dict
+from cablespan.geometry.io.caspr_trajectory import trajectory_from_caspr
 from cablespan.geometry.io.trajectory_document import trajectory_from_dict
 from cablespan.geometry.options import DeviceLimits
 from cablespan.geometry.trajectory.cable_cable import check_cable_cable
@@ -187,8 +189,6 @@ def test_http_matches_the_library_and_takes_stored_designs(http, expected):
 
 
 def _cogiro_document():
-    from importlib import resources
-
     return json.loads(
         resources.files("cablespan.geometry").joinpath("data/cogiro.json").read_text()
     )
@@ -303,3 +303,22 @@ def test_cli_and_http_check_the_environment(tmp_path, capsys, http):
     assert answer.status_code == 422 and "environment.boxes[0].half_size" in answer.text
     assert main(["trajectory", "--trajectory", argv[2], "--check", "environment"]) == 2
     assert "--environment" in capsys.readouterr().err
+
+
+def test_http_takes_a_caspr_trajectory(http):
+    xml = resources.files("cablespan.geometry").joinpath("data/caspr/CoGiRo_trajectories.xml")
+    text = xml.read_text()
+    robot, _ = cogiro()
+    expected = check_cable_cable(robot, trajectory_from_caspr(text, robot, "general_3"))
+    body = {"caspr_trajectory": {"xml": text, "id": "general_3"}, "cable_link": False}
+    answer = http.post("/v1/trajectory", json=body)
+    assert answer.status_code == 200, answer.text
+    same_pairs(answer.json()["checks"][0]["pairs"], expected)
+    both = http.post("/v1/trajectory", json={**body, "trajectory": TRAJECTORY})
+    assert both.status_code == 422 and "caspr_trajectory" in both.text
+    keys = {"caspr_trajectory": {"xml": text, "joint_keyframes": []}}
+    answer = http.post("/v1/trajectory", json=keys)  # the stabilizer's joints need keyframes
+    assert answer.status_code == 422 and "caspr_trajectory.joint_keyframes" in answer.text
+    bad = {"caspr_trajectory": {"xml": text.replace('time="2.0"', 'time="0"', 1)}}
+    answer = http.post("/v1/trajectory", json={**bad, "cable_link": False})
+    assert answer.status_code == 422 and "point[1].time" in answer.text
