@@ -55,7 +55,7 @@ class _Link:
 def _link_data(device: Device) -> tuple[_Link, ...]:
     out = []
     for link in device.links:
-        lg = LinkGeometry(link)
+        lg = cached(link, LinkGeometry)
         hull = lg.hull
         centre = 0.5 * (hull.min(axis=0) + hull.max(axis=0))
         radius = float(np.linalg.norm(hull - centre, axis=1).max())
@@ -97,12 +97,22 @@ class CableLinkCheck:
         a = self.robot.base_anchors[cable]
         ends = np.einsum("kji,kj->ki", rot, a - p)
         apex = self.robot.platform_anchors[cable]
-        q_lo, q_hi, dq = nodes.joint_motion_box()
-        tfs = self.sweep.link_transforms(nodes.q)[np.arange(pairs.shape[0]), link]
-        delta_a = nodes.cable_end_motion(self.robot.base_anchors)[np.arange(pairs.shape[0]), cable]
+        # The pairs of a level share their nodes' times: place the links and bound the
+        # motions once per distinct node (same centre and width: the same interval).
+        _, first, inv = np.unique(
+            np.stack([nodes.centre, nodes.half], axis=1),
+            axis=0,
+            return_index=True,
+            return_inverse=True,
+        )
+        inv = inv.reshape(-1)
+        sub = nodes.take(first)
+        q_lo, q_hi, dq = sub.joint_motion_box()
+        tfs = self.sweep.link_transforms(sub.q)[inv, link]
+        delta_a = sub.cable_end_motion(self.robot.base_anchors)[inv, cable]
         if dq.shape[1]:
-            coeff = self.sweep.motion_bounds(q_lo, q_hi)[np.arange(pairs.shape[0]), link]
-            delta_l = np.einsum("kj,kj->k", coeff, dq)
+            coeff = self.sweep.motion_bounds(q_lo, q_hi)[inv, link]
+            delta_l = np.einsum("kj,kj->k", coeff, dq[inv])
         else:
             delta_l = np.zeros(pairs.shape[0])
         return apex, ends, tfs, delta_a + delta_l
