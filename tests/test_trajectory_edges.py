@@ -9,8 +9,10 @@ import json
 from importlib import resources
 from pathlib import Path
 
+import jsonschema
 import numpy as np
 import pytest
+from cablespan.geometry.errors import InputError
 from cablespan.geometry.interference.environment import environment_from_dict
 from cablespan.geometry.io.caspr_trajectory import trajectory_from_caspr
 from cablespan.geometry.io.trajectory_document import trajectory_from_dict
@@ -322,3 +324,42 @@ def test_http_takes_a_caspr_trajectory(http):
     bad = {"caspr_trajectory": {"xml": text.replace('time="2.0"', 'time="0"', 1)}}
     answer = http.post("/v1/trajectory", json={**bad, "cable_link": False})
     assert answer.status_code == 422 and "point[1].time" in answer.text
+
+
+OPENAPI = json.loads((ROOT / "openapi" / "openapi.json").read_text())
+
+
+def _published(component: str):
+    schemas = OPENAPI["components"]["schemas"]
+    root = {"$defs": schemas, "$ref": f"#/$defs/{component}"}
+    text = json.dumps(root).replace("#/components/schemas/", "#/$defs/")
+    return jsonschema.Draft202012Validator(json.loads(text))
+
+
+def test_accepted_trajectories_pass_the_published_schema_and_refused_ones_are_named():
+    validator = _published("TrajectoryDocument")
+    robot, _ = cogiro()
+    device = stabilizer()
+    good = [
+        TRAJECTORY,
+        _edit(("interpolation", "joints"), "linear"),
+        _edit(("waypoints", 0, "angles_deg"), [1, 2, 3]),
+        {k: v for k, v in TRAJECTORY.items() if k != "joint_keyframes"},
+    ]
+    for doc in good:
+        trajectory_from_dict(doc, robot, device if "joint_keyframes" in doc else None)
+        assert [e.message for e in validator.iter_errors(doc)] == []
+    # what the schema refuses, the parser refuses, both naming the field
+    for doc, field in (
+        (_edit(("interpolation", "orientation"), "spline"), "interpolation.orientation"),
+        (_edit(("waypoints", 1, "position"), [0, 0]), "waypoints[1].position"),
+        (_edit(("waypoints", 1, "extra"), 1), "waypoints[1].extra"),
+        ({**TRAJECTORY, "waypoints": TRAJECTORY["waypoints"][:1]}, "trajectory.waypoints"),
+    ):
+        assert list(validator.iter_errors(doc)), field
+        with pytest.raises(InputError) as info:
+            trajectory_from_dict(doc, robot, device)
+        assert field in info.value.field
+    request = _published("TrajectoryRequest")
+    assert list(request.iter_errors({"trajectory": TRAJECTORY, "caspr_trajectory": {"xml": ""}}))
+    assert not list(request.iter_errors({"trajectory": TRAJECTORY}))
