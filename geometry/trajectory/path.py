@@ -250,7 +250,10 @@ class TimeNodes:
         tr = self.trajectory
         seg = self.segments[0]
         t0, t1 = tr.times[seg], tr.times[seg + 1]
-        h_s = self.half / (t1 - t0)
+        # s = (t − t0)/(t1 − t0) is evaluated in floats: the node's s range is widened by
+        # its rounding, so that the bound covers the poses as evaluated too.
+        slack = 4.0 * EPS * (np.abs(self.centre) + np.abs(t0) + np.abs(t1))
+        h_s = (self.half + slack) / (t1 - t0)
         s_c = (self.centre - t0) / (t1 - t0)
         if tr.position_coeffs is None:
             move = h_s * np.linalg.norm(tr.positions[seg + 1] - tr.positions[seg], axis=1)
@@ -308,7 +311,8 @@ class TimeNodes:
             tr.joint_times[first + 1] - tr.joint_times[first]
         )[:, None]
         rate = np.where(held[:, None], 0.0, rate)
-        dq = np.abs(rate) * self.half[:, None] * (1.0 + MOTION_ROUNDING_REL)
+        slack = 4.0 * EPS * (np.abs(self.centre) + np.abs(tr.joint_times[first]))
+        dq = np.abs(rate) * (self.half + slack)[:, None] * (1.0 + MOTION_ROUNDING_REL)
         dq = dq + 4.0 * EPS * (np.abs(q_c) + 1.0) * (dq > 0)
         return q_c - dq, q_c + dq, dq
 
