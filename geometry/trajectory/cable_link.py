@@ -28,7 +28,9 @@ from cablespan.geometry.exact.pieces import piece_tree
 from cablespan.geometry.interference.segments import point_segment
 from cablespan.geometry.kernels.containment import INSIDE, OUTSIDE, UNDETERMINED, containment
 from cablespan.geometry.kernels.distance import segments_tree_nearest
+from cablespan.geometry.kernels.extremes import swept_extremes
 from cablespan.geometry.model.device import Device
+from cablespan.geometry.model.motion import revolute_placer
 from cablespan.geometry.model.robot import Robot
 from cablespan.geometry.model.sweep import JointSweep
 from cablespan.geometry.span_mode.link_geometry import LinkGeometry
@@ -45,22 +47,50 @@ _ROUNDING_ULPS = 64.0
 
 @dataclass(frozen=True, eq=False)
 class _Link:
-    """One link's fixed data: its geometry, piece tree, bounding ball (link frame)."""
+    """One link's fixed data: its geometry, bounding ball (link frame), the points that
+    bound it (its piece tree's root piece: the hull's vertices, with the root's slack)
+    and, when one revolute coordinate turns it about a fixed axis, that coordinate and
+    the axis (u, o) in the platform frame."""
 
     geometry: LinkGeometry
     ball_centre: np.ndarray
     ball_radius: float
+    points: np.ndarray
+    slack: float
+    turn: tuple[int, np.ndarray, np.ndarray] | None = None
 
 
-def _link_data(device: Device) -> tuple[_Link, ...]:
+def _link_data(sweep: JointSweep) -> tuple[_Link, ...]:
+    device = sweep.device
+    n_moving = len(device.moving)
+    # which coordinates move each link (the motion bound's coefficients, revolute-only
+    # devices: constant over any box)
+    lo = np.array([[device.joints[j].lower for j in device.moving]]).reshape(1, n_moving)
+    hi = np.array([[device.joints[j].upper for j in device.moving]]).reshape(1, n_moving)
+    coeff = sweep.motion_bounds(lo, hi)[0] if n_moving else np.zeros((len(device.links), 0))
     out = []
-    for link in device.links:
+    for ell, link in enumerate(device.links):
         lg = cached(link, LinkGeometry)
         hull = lg.hull
         centre = 0.5 * (hull.min(axis=0) + hull.max(axis=0))
         radius = float(np.linalg.norm(hull - centre, axis=1).max())
         radius = radius * (1.0 + 1e-12) + _ROUNDING_ULPS * EPS * (lg.scale + 1.0)
-        out.append(_Link(lg, centre, radius))
+        tree = cached(lg, piece_tree)
+        points = np.ascontiguousarray(tree.points[tree.pt_start[0] : tree.pt_stop[0]])
+        turn = None
+        moving = np.flatnonzero(coeff[ell] > 0) if n_moving else np.zeros(0, dtype=np.int64)
+        if moving.shape[0] == 1 and device.joints[device.moving[moving[0]]].kind == "revolute":
+            c = int(moving[0])
+
+            def config(values, c=c):
+                q = np.zeros((values.shape[0], n_moving))
+                q[:, c] = values[:, 0]
+                return q
+
+            fast = revolute_placer(sweep, ell, c, config)
+            if fast is not None:
+                turn = (c, fast[1], fast[2])
+        out.append(_Link(lg, centre, radius, points, float(tree.slack[0]), turn))
     return tuple(out)
 
 
@@ -75,7 +105,7 @@ class CableLinkCheck:
         self.device = device
         self.sweep = JointSweep(device)
         self.trajectory = trajectory
-        self.links = _link_data(device)
+        self.links = _link_data(self.sweep)
         n_links = len(self.links)
         self.cable = np.repeat(np.arange(robot.n_cables), n_links)
         self.link = np.tile(np.arange(n_links), robot.n_cables)
@@ -91,7 +121,8 @@ class CableLinkCheck:
     # ------------------------------------------------------------------ node parts
     def _frames(self, pairs: np.ndarray, nodes: TimeNodes):
         """Per node: the cable's ends in the platform frame (b (k, 3), A (k, 3)), the
-        link's placement (k, 4, 4) at t_c, and the motion bound δ_A + δ_L (k,)."""
+        link's placement (k, 4, 4) at t_c, the motion bounds δ_A and δ_L (k,) and the
+        joints' largest changes (k, J) (docs/trajectories.md §2.2–2.3)."""
         p, rot = nodes.pose
         cable, link = self.cable[pairs], self.link[pairs]
         a = self.robot.base_anchors[cable]
@@ -115,11 +146,12 @@ class CableLinkCheck:
             delta_l = np.einsum("kj,kj->k", coeff, dq[inv])
         else:
             delta_l = np.zeros(pairs.shape[0])
-        return apex, ends, tfs, delta_a + delta_l
+        return apex, ends, tfs, delta_a, delta_l, dq[inv]
 
     def screen(self, pairs: np.ndarray, nodes: TimeNodes) -> np.ndarray:
         """(k,) a certified lower bound per node through the link's ball."""
-        apex, ends, tfs, motion = self._frames(pairs, nodes)
+        apex, ends, tfs, delta_a, delta_l, _ = self._frames(pairs, nodes)
+        motion = delta_a + delta_l
         link = self.link[pairs]
         centres = np.stack([lk.ball_centre for lk in self.links])[link]
         radii = np.array([lk.ball_radius for lk in self.links])[link]
@@ -128,8 +160,10 @@ class CableLinkCheck:
         return np.maximum(d - radii - motion - self.rounding, 0.0)
 
     def measure(self, pairs: np.ndarray, nodes: TimeNodes) -> NodeValues:
-        """The exact distance at each node's centre time and its Lipschitz bound."""
-        apex, ends, tfs, motion = self._frames(pairs, nodes)
+        """The exact distance at each node's centre time, and the better of its
+        Lipschitz bound and the separating plane's (docs/trajectories.md §4.1)."""
+        apex, ends, tfs, delta_a, delta_l, dq = self._frames(pairs, nodes)
+        motion = delta_a + delta_l
         k = pairs.shape[0]
         dist = np.zeros(k)
         s_pt = np.zeros((k, 3))
@@ -145,10 +179,55 @@ class CableLinkCheck:
         s_pt[inside] = apex[inside]
         m_pt[inside] = apex[inside]
         lower = np.where(held == OUTSIDE, dist - motion - self.rounding, 0.0)
-        lower = np.maximum(lower, 0.0)
+        plane = self._plane(link, apex, ends, tfs, s_pt, m_pt, dist, delta_a, delta_l, dq)
+        lower = np.maximum(np.maximum(lower, plane), 0.0)
         p, rot = nodes.pose
         to_base = lambda x: np.einsum("kij,kj->ki", rot, x) + p  # noqa: E731
         return NodeValues(lower, dist, dist, to_base(s_pt), to_base(m_pt))
+
+    def _plane(self, link, apex, ends, tfs, s_pt, m_pt, dist, delta_a, delta_l, dq):
+        """(k,) the separating plane's bound: with n the unit vector between the
+        centre's nearest points, every cable point of the node has n·x <=
+        max(n·b, n·A(t_c) + δ_A) (the cable is the segment from b, fixed, to A), every
+        link point n·y >= the smallest n·y over the link's points (its root piece)
+        turned through the node's joint range about its axis (exact,
+        `swept_extremes`) for a link turned by one revolute coordinate, else at t_c
+        less δ_L; their difference bounds the distance from below (−inf where the
+        nearest points coincide)."""
+        out = np.full(link.shape[0], -np.inf)
+        ok = dist > 0.0
+        n = np.where(ok[:, None], m_pt - s_pt, 1.0)
+        n = n / np.linalg.norm(n, axis=1)[:, None]
+        cable_side = np.maximum(
+            np.einsum("ki,ki->k", n, apex), np.einsum("ki,ki->k", n, ends) + delta_a
+        )
+        for ell in np.unique(link):
+            rows = np.flatnonzero((link == ell) & ok)
+            if rows.size == 0:
+                continue
+            lk = self.links[int(ell)]
+            m = rows.shape[0]
+            if lk.turn is not None:
+                c, u, o = lk.turn
+                halves, revolute = np.ascontiguousarray(dq[rows, c]), True
+            else:
+                u, o = np.array([0.0, 0.0, 1.0]), np.zeros(3)
+                halves, revolute = np.zeros(m), False
+            centre, swept = swept_extremes(
+                lk.points,
+                np.zeros(m, dtype=np.int64),
+                np.full(m, lk.points.shape[0], dtype=np.int64),
+                np.ascontiguousarray(tfs[rows, :3, :3]),
+                np.ascontiguousarray(tfs[rows, :3, 3]),
+                np.ascontiguousarray(n[rows]),
+                np.ascontiguousarray(u, dtype=np.float64),
+                np.ascontiguousarray(o, dtype=np.float64),
+                halves,
+                revolute,
+            )
+            link_side = swept if revolute else centre - delta_l[rows]
+            out[rows] = link_side - lk.slack - cable_side[rows] - self.rounding
+        return out
 
     def _nearest(self, ell: int, apex, ends, tfs):
         """Segments b → A (k, 3) against link ``ell`` placed at tfs (k, 4, 4):
