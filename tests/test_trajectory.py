@@ -6,6 +6,8 @@ collisions that happen only between two waypoints found."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from cablespan.geometry.errors import InputError
@@ -22,6 +24,8 @@ from scipy.optimize import minimize_scalar
 from scipy.spatial.transform import Rotation, Slerp
 from support.oracle import segment_mesh_distance, segment_segment_distance
 from support.scenes import arm_device, cogiro, cube, fan_robot, tf
+
+import cablespan
 
 Z = np.array([0.0, 0.0, 1.0])
 LINEAR_SLERP = {"position": "linear", "orientation": "slerp"}
@@ -71,6 +75,8 @@ class ScipyPath:
 def _value(v):
     if isinstance(v, str) and v.endswith("deg"):
         return np.deg2rad(float(v[:-3]))
+    if isinstance(v, str) and v.endswith("mm"):
+        return float(v[:-2]) / 1000.0
     return float(v)
 
 
@@ -508,3 +514,34 @@ def test_environment_lower_bounds_hold_and_a_collision_between_waypoints_is_foun
     assert post.closed and post_clearance(post.witness.time_s) == pytest.approx(
         post.upper_m, abs=1e-9
     )
+
+
+def test_lower_bounds_hold_on_a_urdf_chain_with_prismatic_and_mimic_joints():
+    # examples/arm/arm.urdf: a continuous turn, a tilt, a prismatic finger and its mimic
+    root = Path(__file__).resolve().parents[1]
+    device = cablespan.load_urdf(root / "examples" / "arm" / "arm.urdf").device
+    robot, _ = cogiro()
+    keys = [
+        (0.0, {"turn": "-90deg", "tilt": -0.3, "finger_a": "0mm"}),
+        (4.0, {"turn": "270deg", "tilt": 0.4, "finger_a": "20mm"}),
+    ]
+    doc = document(
+        [0.0, 2.0, 4.0],
+        [[-1, 0, 2], [0, 0.5, 2.2], [1, 0, 2]],
+        [[0, 0, -10], [5, 0, 0], [0, 5, 10]],
+        keys,
+    )
+    tr = trajectory_from_dict(doc, robot, device)
+    result = check_cable_link(robot, device, tr, tolerance_m=1e-3, close_intervals=True)
+    names = tuple(device.joints[j].name for j in device.moving)
+    path = ScipyPath(doc, robot.euler.sequence, names)
+    sweep = JointSweep(device)
+    links = [lk.name for lk in device.links]
+    for pair in sorted(result.pairs, key=lambda p: p.upper_m)[:3]:
+        i, ell = robot.names.index(pair.first), links.index(pair.second)
+
+        def f(t, i=i, ell=ell):
+            return oracle_link_distance(robot, sweep, path, i, ell, t)
+
+        assert sampled_minimum(f, 0.0, 4.0, 161) >= pair.lower_m - 1e-9
+        assert f(pair.witness.time_s) == pytest.approx(pair.witness.distance_m, abs=1e-9)
