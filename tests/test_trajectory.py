@@ -545,3 +545,37 @@ def test_lower_bounds_hold_on_a_urdf_chain_with_prismatic_and_mimic_joints():
 
         assert sampled_minimum(f, 0.0, 4.0, 161) >= pair.lower_m - 1e-9
         assert f(pair.witness.time_s) == pytest.approx(pair.witness.distance_m, abs=1e-9)
+
+
+@pytest.mark.parametrize("shift", [[3.0, -2.0, 0.5], [-40.0, 25.0, 10.0]])
+def test_verdicts_are_invariant_under_a_translation_of_the_whole_scene(shift, stabilizer_device):
+    # Moving the base frame moves the anchors and the path alike: the cables, seen from
+    # the platform, and the device on it do not change.
+    robot, _ = cogiro()
+    moved = type(robot)(
+        robot.name,
+        robot.euler,
+        robot.names,
+        robot.base_anchors + np.array(shift),
+        robot.platform_anchors,
+        robot.radii,
+    )
+    names = [stabilizer_device.joints[j].name for j in stabilizer_device.moving]
+    keys = [(0.0, {n: 0.5 for n in names}), (3.0, {n: 5.5 for n in names})]
+    positions = np.array([[0, 0, 2], [1, 0.5, 2], [1, 1, 2.5]])
+    angles = [[0, 0, 0], [10, 0, 5], [0, -5, 15]]
+    doc = document([0.0, 1.0, 3.0], positions, angles, keys)
+    doc_moved = document([0.0, 1.0, 3.0], positions + np.array(shift), angles, keys)
+    for check in ("cable-link", "cable-cable"):
+        results = []
+        for r, d in ((robot, doc), (moved, doc_moved)):
+            tr = trajectory_from_dict(d, r, stabilizer_device)
+            if check == "cable-link":
+                results.append(check_cable_link(r, stabilizer_device, tr, close_intervals=True))
+            else:
+                results.append(check_cable_cable(r, tr, close_intervals=True))
+        first, again = results
+        assert [p.verdict for p in first.pairs] == [p.verdict for p in again.pairs]
+        for p, q in zip(first.pairs, again.pairs, strict=True):
+            # both intervals hold the same true minimum
+            assert max(p.lower_m, q.lower_m) <= min(p.upper_m, q.upper_m) + 1e-9
