@@ -148,6 +148,21 @@ STUDY = {
     "sampler": {"kind": "grid"},
 }
 CASPR_CABLES = (CASPR / "CoGiRo_cables.xml").read_bytes()
+# A path inside SMALL_WORKSPACE, as a trajectory document and as a CASPR file.
+TRAJECTORY = {
+    "interpolation": {"position": "linear", "orientation": "slerp"},
+    "waypoints": [
+        {"time_s": 0.0, "position": [0.0, 0.0, 1.1]},
+        {"time_s": 1.0, "position": [0.1, 0.0, 1.1], "angles_deg": [2.0, 0.0, 0.0]},
+    ],
+}
+CASPR_TRAJECTORY = (
+    '<trajectories><joint_trajectories><linear_spline_trajectory id="t" '
+    'time_definition="relative" time_step="0.01"><points>'
+    "<point><q>0 0 1.1 0 0 0</q></point>"
+    '<point time="1.0"><q>0.1 0 1.1 0.03 0 0</q></point>'
+    "</points></linear_spline_trajectory></joint_trajectories></trajectories>"
+)
 CASPR_BODIES = (CASPR / "CoGiRo_bodies.xml").read_bytes()
 
 
@@ -198,6 +213,17 @@ def known_good(case: Any, stored: dict[str, Any]) -> None:
             # Task ranges name moving joints, of which the tetrahedron has none.
             body.pop("joint_ranges", None)
             body.pop("joint_locks", None)
+            if label == "POST /v1/trajectory":
+                # Times that increase and keyframes of the device's joints are the
+                # parsers' rules: a known-good path, and the tetrahedron (no joints).
+                if "trajectory" in body:
+                    body["trajectory"] = TRAJECTORY
+                if "caspr_trajectory" in body:
+                    body["caspr_trajectory"] = {"xml": CASPR_TRAJECTORY}
+                if "device_id" in body:
+                    body["device_id"] = stored["device_id"]
+                elif "device" in body or body.get("cable_link", True):
+                    body["device"] = device()
         case.body = body
 
 
