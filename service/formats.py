@@ -706,9 +706,13 @@ JointValue = Annotated[
 class Interpolation(Closed):
     """How the path runs between waypoints and keyframes."""
 
-    position: Literal["linear"] = Field(description="Position: linear between waypoints.")
-    orientation: Literal["slerp"] = Field(
-        description="Orientation: slerp (the relative turn about a fixed axis, at a constant rate)."
+    position: Literal["linear", "cubic", "quintic"] = Field(
+        description="Position between waypoints: linear, or CASPR's cubic or quintic spline "
+        "at rest at every waypoint."
+    )
+    orientation: Literal["slerp", "slerp-cubic", "slerp-quintic"] = Field(
+        description="Orientation: the relative turn about a fixed axis, at a constant rate "
+        "(slerp) or with CASPR's rest-to-rest cubic or quintic angle profile."
     )
     joints: Literal["linear"] = Field(
         "linear", description="Joint values: linear between keyframes, held outside them."

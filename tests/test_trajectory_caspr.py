@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from cablespan.geometry.errors import InputError
 from cablespan.geometry.io.caspr_trajectory import trajectory_from_caspr, trajectory_ids
+from cablespan.geometry.io.trajectory_document import trajectory_from_dict
 from cablespan.geometry.trajectory.cable_cable import check_cable_cable
 from cablespan.geometry.trajectory.path import TimeNodes, interval_nodes
 from cablespan.service.cli import main
@@ -263,3 +264,46 @@ def test_cli_reads_a_caspr_file_with_keyframes(tmp_path, capsys):
     assert "--keyframes" in capsys.readouterr().err
     assert main(["trajectory", "--trajectory", path, "--trajectory-id", "x"]) == 2
     assert "--trajectory" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("kind", ["cubic", "quintic"])
+def test_a_json_spline_is_caspr_s_rest_to_rest_spline(kind):
+    robot, _ = cogiro()
+    q = np.array(
+        [
+            [0.0, 0.0, 2.0, 0.0, 0.0, 0.0],
+            [1.0, -0.5, 2.4, 0.2, -0.1, 0.3],
+            [0.5, 1.0, 1.8, -0.1, 0.2, -0.2],
+        ]
+    )
+    times = np.array([0.0, 1.5, 4.0])
+    doc = {
+        "interpolation": {"position": kind, "orientation": f"slerp-{kind}"},
+        "waypoints": [
+            {
+                "time_s": float(t),
+                "position": p[:3].tolist(),
+                "angles_deg": np.rad2deg(p[3:]).tolist(),
+            }
+            for t, p in zip(times, q, strict=True)
+        ],
+    }
+    tr = trajectory_from_dict(doc, robot)
+    zero = np.zeros_like(q)
+    ts = np.linspace(0.0, 4.0, 201)
+    p, rot = tr.poses(ts)
+    for j, t in enumerate(ts):
+        p_ref, r_ref = caspr_pose(kind, q, zero, zero, times, t)
+        assert np.max(np.abs(p[j] - p_ref)) < 1e-9
+        assert np.max(np.abs(rot[j] - r_ref)) < 1e-9
+    # at rest at every waypoint: the node bounds still hold against sampling
+    nodes = interval_nodes(tr).split().split()
+    ends = nodes.cable_end_motion(robot.base_anchors)
+    for s in np.linspace(0.0, 1.0, 17):
+        for r, t in enumerate(nodes.lo + s * (nodes.hi - nodes.lo)):
+            pt, rt = caspr_pose(kind, q, zero, zero, times, t)
+            pc, rc = caspr_pose(kind, q, zero, zero, times, nodes.centre[r])
+            moved = np.linalg.norm(
+                (robot.base_anchors - pt) @ rt - (robot.base_anchors - pc) @ rc, axis=1
+            )
+            assert np.all(moved <= ends[r] + 1e-9)

@@ -201,7 +201,7 @@ def _cogiro_document():
     [
         ({"trajectory": _edit(("waypoints", 1, "time_s"), 0.0)}, "waypoints[1].time_s"),
         ({"trajectory": _edit(("waypoints", 1, "position"), [0, 0])}, "position"),
-        ({"trajectory": _edit(("interpolation", "position"), "cubic")}, "interpolation.position"),
+        ({"trajectory": _edit(("interpolation", "position"), "bezier")}, "interpolation.position"),
         ({"trajectory": TRAJECTORY, "max_nodes": 0}, "max_nodes"),
         ({}, "trajectory"),
         (

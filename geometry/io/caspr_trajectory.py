@@ -27,7 +27,7 @@ import numpy as np
 from cablespan.geometry.errors import InputError
 from cablespan.geometry.io.caspr import _numbers, _parse
 from cablespan.geometry.model.robot import Robot
-from cablespan.geometry.trajectory.path import Trajectory
+from cablespan.geometry.trajectory.path import Trajectory, hermite_coefficients
 
 KINDS = {
     "linear_spline_trajectory": "linear",
@@ -55,27 +55,6 @@ def _find(root: Element, wanted: str | None, field: str) -> Element:
             return el
     ids = [el.get("id") for el in found]
     raise InputError(f"{field}#{wanted}", f"no spline trajectory with this id; the file has {ids}")
-
-
-def _coefficients(kind: str, q0, v0, a0, q1, v1, a1, duration: float) -> np.ndarray:
-    """(3, 6) the position's polynomial in s = (t − t_k)/T, ascending powers."""
-    dq = q1 - q0
-    c = np.zeros((3, 6))
-    c[:, 0] = q0
-    if kind == "linear":
-        c[:, 1] = dq
-    elif kind == "cubic":
-        c[:, 1] = v0 * duration
-        c[:, 2] = 3.0 * dq - (2.0 * v0 + v1) * duration
-        c[:, 3] = -2.0 * dq + (v0 + v1) * duration
-    else:
-        t2 = duration * duration
-        c[:, 1] = v0 * duration
-        c[:, 2] = 0.5 * a0 * t2
-        c[:, 3] = 10.0 * dq - (6.0 * v0 + 4.0 * v1) * duration - 0.5 * (3.0 * a0 - a1) * t2
-        c[:, 4] = -15.0 * dq + (8.0 * v0 + 7.0 * v1) * duration + 0.5 * (3.0 * a0 - 2.0 * a1) * t2
-        c[:, 5] = 6.0 * dq - 3.0 * (v0 + v1) * duration - 0.5 * (a0 - a1) * t2
-    return c
 
 
 def trajectory_from_caspr(
@@ -153,7 +132,7 @@ def trajectory_from_caspr(
                 )
     coeffs = np.stack(
         [
-            _coefficients(
+            hermite_coefficients(
                 kind,
                 q[k, :3],
                 qd[k, :3],

@@ -25,7 +25,7 @@ from cablespan.geometry.model.device import Device
 from cablespan.geometry.model.robot import Robot
 from cablespan.geometry.model.task_ranges import LIMIT_SLACK, task_value
 from cablespan.geometry.model.workspace import Workspace
-from cablespan.geometry.trajectory.path import INTERPOLATIONS, Trajectory
+from cablespan.geometry.trajectory.path import INTERPOLATIONS, Trajectory, hermite_coefficients
 from cablespan.geometry.validation import finite_number, refuse_unknown, require, vector3
 
 TRAJECTORY_KEYS = ("units", "note", "interpolation", "waypoints", "joint_keyframes")
@@ -64,7 +64,11 @@ def _times(entries: list, field: str) -> np.ndarray:
     return times
 
 
-def _interpolation(data: Mapping, field: str) -> None:
+# The orientation's interpolation -> the turn's time scaling (`Trajectory`).
+ORIENTATION_PROFILES = {"slerp": "linear", "slerp-cubic": "cubic", "slerp-quintic": "quintic"}
+
+
+def _interpolation(data: Mapping, field: str) -> dict[str, str]:
     spec = require(data, "interpolation", field)
     fp = f"{field}.interpolation"
     if not isinstance(spec, Mapping):
@@ -78,6 +82,7 @@ def _interpolation(data: Mapping, field: str) -> None:
             raise InputError(
                 f"{fp}.{key}", f"= {value!r} is not supported; expected one of {list(allowed)}"
             )
+    return {"position": spec["position"], "orientation": spec["orientation"]}
 
 
 def _inside(value: np.ndarray, lo: np.ndarray, hi: np.ndarray, field: str, box: str, unit: float):
@@ -109,7 +114,7 @@ def trajectory_from_dict(
     units = data.get("units", "m")
     if units != "m":
         raise InputError(f"{field}.units", f"= {units!r}; expected 'm'")
-    _interpolation(data, field)
+    spec = _interpolation(data, field)
     waypoints = _list(data, "waypoints", field, 2, max_waypoints)
     wf = f"{field}.waypoints"
     for k, w in enumerate(waypoints):
@@ -149,6 +154,24 @@ def trajectory_from_dict(
             )
     rotations = robot.euler.matrices(np.deg2rad(angles_deg))
     names, joint_times, joint_values = joint_keyframes(data, device, field, max_waypoints)
+    coeffs = None
+    if spec["position"] != "linear":  # rest to rest at each waypoint
+        zero = np.zeros(3)
+        coeffs = np.stack(
+            [
+                hermite_coefficients(
+                    spec["position"],
+                    positions[k],
+                    zero,
+                    zero,
+                    positions[k + 1],
+                    zero,
+                    zero,
+                    times[k + 1] - times[k],
+                )
+                for k in range(times.shape[0] - 1)
+            ]
+        )
     return Trajectory(
         times=times,
         positions=positions,
@@ -157,6 +180,8 @@ def trajectory_from_dict(
         joint_names=names,
         joint_times=joint_times,
         joint_values=joint_values,
+        position_coeffs=coeffs,
+        orientation_profile=ORIENTATION_PROFILES[spec["orientation"]],
     )
 
 

@@ -25,7 +25,11 @@ from cablespan.geometry.model.euler import EulerConvention
 from cablespan.geometry.tolerances import EPS
 from scipy.spatial.transform import Rotation
 
-INTERPOLATIONS = {"position": ("linear",), "orientation": ("slerp",), "joints": ("linear",)}
+INTERPOLATIONS = {
+    "position": ("linear", "cubic", "quintic"),
+    "orientation": ("slerp", "slerp-cubic", "slerp-quintic"),
+    "joints": ("linear",),
+}
 # The turn's time scalings σ(s) of a pose segment (docs/trajectories.md §1): slerp at a
 # constant rate, and CASPR's rest-to-rest cubic and quintic profiles of the turn angle;
 # each maps [0, 1] onto [0, 1] and is nondecreasing there.
@@ -89,6 +93,30 @@ def axis_rotations(u: np.ndarray, angle: np.ndarray) -> np.ndarray:
     out[:, 2, 0] -= s * u[:, 1]
     out[:, 2, 1] += s * u[:, 0]
     return out
+
+
+def hermite_coefficients(kind: str, q0, v0, a0, q1, v1, a1, duration: float) -> np.ndarray:
+    """(3, 6) the position's polynomial in s = (t − t_k)/T, ascending powers, between
+    two points of values q, velocities v and accelerations a (3,) over ``duration``
+    seconds: linear (the values), cubic (and the velocities) or quintic (and the
+    accelerations), as CASPR's splines."""
+    dq = q1 - q0
+    c = np.zeros((3, 6))
+    c[:, 0] = q0
+    if kind == "linear":
+        c[:, 1] = dq
+    elif kind == "cubic":
+        c[:, 1] = v0 * duration
+        c[:, 2] = 3.0 * dq - (2.0 * v0 + v1) * duration
+        c[:, 3] = -2.0 * dq + (v0 + v1) * duration
+    else:
+        t2 = duration * duration
+        c[:, 1] = v0 * duration
+        c[:, 2] = 0.5 * a0 * t2
+        c[:, 3] = 10.0 * dq - (6.0 * v0 + 4.0 * v1) * duration - 0.5 * (3.0 * a0 - a1) * t2
+        c[:, 4] = -15.0 * dq + (8.0 * v0 + 7.0 * v1) * duration + 0.5 * (3.0 * a0 - 2.0 * a1) * t2
+        c[:, 5] = 6.0 * dq - 3.0 * (v0 + v1) * duration - 0.5 * (a0 - a1) * t2
+    return c
 
 
 @dataclass(frozen=True, eq=False)
