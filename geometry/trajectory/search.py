@@ -94,8 +94,8 @@ def search_times(
     counts = np.zeros(m, dtype=np.int64)
     budget_hit = np.zeros(m, dtype=bool)
     exhausted = np.zeros(m, dtype=bool)
-    # The unsplit node of smallest lower bound of each pair, measured at the end if
-    # no node of the pair was (its screen settled every node).
+    # The unsplit node of smallest lower bound of each pair, where the final polish
+    # measures (also the pairs whose screen settled every node, never measured).
     leaf_lower = np.full(m, np.inf)
     leaf_lo = np.zeros(m)
     leaf_hi = np.zeros(m)
