@@ -82,11 +82,16 @@ def search_pair(
     best = {"upper": np.inf}
 
     def evaluate(lo: np.ndarray, hi: np.ndarray, tf_c: np.ndarray, frames, hint):
+        """(bound, n, loss): the sub-box's lower bound, the centre's certificate
+        direction, and (J′,) each coordinate's share of the kept bound's loss, which
+        chooses the coordinate to split (docs/exact.md §4)."""
         half = 0.5 * (hi - lo)
         lower_c, upper_c, p_span, p_link, n = oracle.evaluate(tf_c, hint)
         if upper_c < best["upper"]:
             best.update(upper=upper_c, values=0.5 * (lo + hi), ps=p_span, pl=p_link)
-        bound = lower_c - float(motion_c @ half)
+        motion_loss = motion_c * half
+        bound = lower_c - float(motion_loss.sum())
+        loss = motion_loss
         rot, t = tf_c[:3, :3], tf_c[:3, 3]
         if arc is not None and n is not None:
             # Every hull vertex turned by |φ| <= h about the joint's axis (u, o): the
@@ -101,7 +106,7 @@ def search_pair(
             _, axes, revolute, second = chain
             u = np.ascontiguousarray(np.einsum("jab,jb->ja", frames[:, :3, :3], axes))
             o = np.ascontiguousarray(frames[:, :3, 3])
-            _, first, _ = chain_extremes(
+            _, first, first_loss = chain_extremes(
                 hull,
                 *hull_range,
                 np.ascontiguousarray(rot)[None],
@@ -112,27 +117,41 @@ def search_pair(
                 revolute,
                 np.ascontiguousarray(half)[None],
             )
+            support = oracle.span.support(n) + oracle.rounding
             rounding = oracle.rounding + PLANE_ROUNDING * (float(np.abs(t).max()) + 1.0)
             allowance = rounding * (1.0 + float(half.sum()))
-            taylor = float(first[0]) - 0.5 * float(half @ second @ half) - allowance
-            bound = max(bound, taylor - oracle.span.support(n) - oracle.rounding)
+            curvature = 0.5 * (second @ half) * half
+            taylor = float(first[0]) - float(curvature.sum()) - allowance - support
+            taylor_loss = first_loss[0] + curvature
+            if taylor > bound:
+                bound, loss = taylor, taylor_loss
             if reach is not None:
                 # every hull point within U_a + tail_a + ρ of o_a(q_c), for every
                 # joint a of the chain (docs/exact.md §8)
                 lever, tail = reach[0], reach[1]
-                spread = float(np.max(o @ n - np.minimum(half, 2.0) @ lever - tail))
-                far = spread - rho - allowance
-                bound = max(bound, far - oracle.span.support(n) - oracle.rounding)
-        return max(bound, 0.0), n
+                hc = np.minimum(half, 2.0)
+                value = o @ n - hc @ lever - tail
+                a = int(np.argmax(value))
+                far = float(value[a]) - rho - allowance - support
+                if far > bound:
+                    # the upstream joints' terms of U_a; the rest of the loss against
+                    # the centre's bound (the ball's radius) only a tighter Taylor
+                    # bound removes: shared by the joints as its loss is
+                    up = hc * lever[:, a]
+                    rest = max(lower_c - far - float(up.sum()), 0.0)
+                    total = float(taylor_loss.sum())
+                    share = taylor_loss * (rest / total) if total > 0 else 0.0
+                    bound, loss = far, up + share
+        return max(bound, 0.0), n, loss
 
     lo0, hi0 = lo_box[dims], hi_box[dims]
     heap: list = []
     counter = 0
     tf_root, frames_root = place(0.5 * (lo0 + hi0)[None])
-    root, n_root = evaluate(
+    root, n_root, loss_root = evaluate(
         lo0, hi0, tf_root[0], None if frames_root is None else frames_root[0], None
     )
-    heap.append((root, counter, lo0, hi0, n_root))
+    heap.append((root, counter, lo0, hi0, n_root, loss_root))
     nodes = 1
     reason = "decided"
     while heap:
@@ -150,8 +169,10 @@ def search_pair(
         if time.perf_counter() > deadline:  # the safety cap: the result says so
             reason = "time"
             break
-        _, _, lo, hi, n_parent = heapq.heappop(heap)
-        k = int(np.argmax((hi - lo) * motion_c))
+        parent, _, lo, hi, n_parent, loss = heapq.heappop(heap)
+        # the coordinate with the largest share of the kept bound's loss, else the
+        # widest by its motion (docs/exact.md §4)
+        k = int(np.argmax(loss)) if loss.max() > 0.0 else int(np.argmax((hi - lo) * motion_c))
         mid = 0.5 * (lo[k] + hi[k])
         lo1, hi1 = lo.copy(), hi.copy()
         hi1[k] = mid
@@ -161,8 +182,9 @@ def search_pair(
         for c, (lo_c, hi_c) in enumerate(((lo1, hi1), (lo2, hi2))):
             counter += 1
             frames_c = None if frames_new is None else frames_new[c]
-            b, n_child = evaluate(lo_c, hi_c, tf_new[c], frames_c, n_parent)
-            heapq.heappush(heap, (b, counter, lo_c, hi_c, n_child))
+            b, n_child, loss_c = evaluate(lo_c, hi_c, tf_new[c], frames_c, n_parent)
+            # a child's box lies in its parent's: it keeps the parent's bound (§3)
+            heapq.heappush(heap, (max(b, parent), counter, lo_c, hi_c, n_child, loss_c))
         nodes += 2
     best["q"] = configs(base, dims, best["values"][None])[0]
     upper = best["upper"]
