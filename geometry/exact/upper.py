@@ -15,7 +15,6 @@ import numpy as np
 from cablespan.geometry.exact.pair import PairGeometry
 from cablespan.geometry.exact.results import Witness
 from cablespan.geometry.kernels.containment import INSIDE
-from scipy.stats import qmc
 
 # Gradient steps of the upper bound's polish, and step halvings per step. Fewer steps
 # cost the stabilizer nothing, but with 4 the finned arm's cable 7 pair never found its
@@ -113,6 +112,8 @@ class UpperBound:
         if g.dims.shape[0] < 2:
             return
         free = g.split_dims
+        from scipy.stats import qmc  # only chains scatter: a one-joint device never pays
+
         points = qmc.Sobol(free.shape[0], scramble=False).random_base2(_SCATTER_LOG2)[1:]
         x = np.repeat(0.5 * (g.lo0 + g.hi0)[None], points.shape[0], axis=0)
         x[:, free] = g.lo0[free] + points * (g.hi0[free] - g.lo0[free])

@@ -21,7 +21,6 @@ from contextlib import contextmanager
 
 import defusedxml.ElementTree as safe_xml
 import numpy as np
-import trimesh
 from cablespan.geometry.errors import InputError
 from cablespan.geometry.model.document_keys import MESH_FORMATS, UNIT_SCALE
 from defusedxml import DefusedXmlException
@@ -47,6 +46,8 @@ def export_mesh(
     scale = export_scale(units)
     if file_type == "glb":
         glb_units(units)
+    import trimesh  # imported where used: reading binary STL does not need it
+
     v = np.asarray(vertices, dtype=np.float64) / scale
     tm = trimesh.Trimesh(vertices=v, faces=triangles, process=False)
     data = tm.export(file_type=file_type)
@@ -72,6 +73,8 @@ def export_scene(nodes: list[tuple[str, np.ndarray, np.ndarray]]) -> bytes:
     in metres (glTF's unit); node and mesh names are the given names, in order (names
     must be unique).
     """
+    import trimesh
+
     scene = trimesh.Scene()
     seen: set[str] = set()
     for name, vertices, triangles in nodes:
@@ -95,6 +98,31 @@ def stl_triangle_count(data: bytes) -> int | None:
         return None
     (n,) = struct.unpack_from("<I", data, 80)
     return int(n) if len(data) == 84 + 50 * n else None
+
+
+class _Triangles:
+    """Vertices and faces as `load_mesh` reads them from a trimesh object."""
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray) -> None:
+        self.vertices, self.faces = vertices, faces
+
+
+_STL_RECORD = np.dtype([("normal", "<f4", (3,)), ("vertices", "<f4", (3, 3)), ("attr", "<u2")])
+
+
+def binary_stl(data: bytes) -> _Triangles | None:
+    """Binary STL bytes as trimesh's binary reader returns them with ``process=False``
+    (each triangle's three float32 corners as float64 vertices, faces 0 1 2, 3 4 5,
+    ...), or None when the bytes are not binary STL of consistent length (trimesh then
+    reads them, e.g. ASCII STL). A plain record layout read by numpy: the command line's
+    stabilizer and most URDF packages ship binary STL, and a verification that reads
+    only those does not import trimesh (about 0.5 s of CPU at start-up)."""
+    n = stl_triangle_count(data)
+    if n is None:
+        return None
+    records = np.frombuffer(data, dtype=_STL_RECORD, count=n, offset=84)
+    vertices = records["vertices"].reshape(-1, 3).astype(np.float64)
+    return _Triangles(vertices, np.arange(3 * n, dtype=np.int64).reshape(-1, 3))
 
 
 def triangle_count(data: bytes, file_type: str) -> int | None:
@@ -322,8 +350,13 @@ def load_mesh(
     meter, up = collada_asset(data, field) if ft == "dae" else (1.0, "Z_UP")
     if ft == "gltf":
         gltf_embedded(data, field)
+    binary = binary_stl(data) if ft == "stl" else None
+    if binary is None:
+        import trimesh
     try:
-        if ft == "dae":
+        if binary is not None:
+            loaded = binary
+        elif ft == "dae":
             with float64_collada():
                 loaded = trimesh.load(io.BytesIO(data), file_type=ft, force="mesh", process=False)
         else:

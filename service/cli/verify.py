@@ -565,13 +565,17 @@ def report_command(argv: list[str]) -> str | None:
 
 
 def check_swept_units(args: argparse.Namespace) -> None:
-    """--units before any computation: a unit the mesh writer knows, metres for GLB."""
-    from cablespan.geometry.io.mesh_files import UNIT_SCALE, glb_units
+    """--units before any computation: a unit the mesh writer knows, metres for GLB
+    (the mesh writer, and trimesh with it, is imported only for GLB: a verification
+    that writes no mesh does not pay for it)."""
+    from cablespan.geometry.model.document_keys import UNIT_SCALE
 
     units = getattr(args, "units", "m")
     if units not in UNIT_SCALE:
         raise InputError("--units", f"= {units!r}; expected one of {list(UNIT_SCALE)}")
     if getattr(args, "swept_format", "stl") == "glb":
+        from cablespan.geometry.io.mesh_files import glb_units
+
         glb_units(units, "--units")
 
 
