@@ -190,12 +190,12 @@ def measure(
     return out
 
 
-def baseline_tree(path: Path) -> Path:
+def baseline_tree(path: Path, commit: str = BASELINE_COMMIT) -> Path:
     """A copy of the baseline commit's files (``git archive``), made once."""
     if not (path / "geometry" / "__init__.py").exists():
         path.mkdir(parents=True, exist_ok=True)
         archive = subprocess.run(
-            ["git", "archive", BASELINE_COMMIT],
+            ["git", "archive", commit],
             cwd=HERE.parent,
             check=True,
             capture_output=True,

@@ -97,6 +97,28 @@ def _devices() -> list[dict]:
     ]
 
 
+_SPAN_KERNELS_LOADED = []
+
+
+def load_span_kernels() -> float:
+    """Load the compiled kernels of certified spans (from numba's cache, or compiled
+    where none is cached), once per process, by computing the spans of the warm-up's
+    tiny robot; returns the seconds it took (0 once done). The first kernel a process
+    runs pays for numba's start-up (its typing registries, linking the cached code):
+    about 0.15–0.5 s, against tens of milliseconds for CoGiRo's spans themselves, so
+    ``cablespan spans`` reports the two apart."""
+    if _SPAN_KERNELS_LOADED:
+        return 0.0
+    from cablespan.geometry.model.robot import robot_from_dict
+    from cablespan.geometry.model.workspace import workspace_from_dict
+    from cablespan.geometry.spans.span_set import compute_spans
+
+    start = time.perf_counter()
+    compute_spans(robot_from_dict(_ROBOT), workspace_from_dict(_WORKSPACE))
+    _SPAN_KERNELS_LOADED.append(True)
+    return time.perf_counter() - start
+
+
 @dataclass(frozen=True)
 class WarmUp:
     """What `warm_up` did: seconds spent and the kernels still uncompiled after it."""

@@ -98,6 +98,11 @@ def run_spans(args: argparse.Namespace) -> int:
     tolerances = dataclasses.replace(
         DEFAULT, enclosure_m=tolerance, enclosure_max_nodes=settings.enclosure_max_nodes
     )
+    loaded_s = 0.0
+    if not args.server and method == "certified":
+        from cablespan.geometry.warmup import load_span_kernels
+
+        loaded_s = load_span_kernels()  # numba's one-time start-up, reported apart
     started = time.perf_counter()
     progress = shows_progress(args)
     if args.server:
@@ -115,7 +120,7 @@ def run_spans(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(data))
     else:
-        print_blocks(span_table(data, elapsed_s))
+        print_blocks(span_table(data, elapsed_s, loaded_s))
 
     def announce(text: str) -> None:
         if args.json:
@@ -141,10 +146,12 @@ def run_spans(args: argparse.Namespace) -> int:
     return 0
 
 
-def span_table(data: dict, elapsed_s: float) -> list:
+def span_table(data: dict, elapsed_s: float, loaded_s: float = 0.0) -> list:
     """The readable table of `cablespan spans`, one row per cable, from the spans JSON
     (`SpanSet.to_dict`, the same as ``POST /v1/spans`` returns): the title line, the
-    rich table (`cablespan.service.cli.console.table`), the notes."""
+    rich table (`cablespan.service.cli.console.table`), the notes. The title ends with
+    the computation's time; ``loaded_s``, the process's one-time loading of the
+    compiled kernels before it, is named apart when there was any."""
     certified = bool(data["certified"])
     if data["method"] == "certified":
         method = f"certified, tolerance {data['tolerance_m']:g} m, {data['nodes']} nodes"
@@ -164,7 +171,9 @@ def span_table(data: dict, elapsed_s: float) -> list:
         )
     title = (
         f"robot {data['robot']}, {len(data['spans'])} cables; method {method}; "
-        f"certified: {'yes' if certified else 'no'}; {elapsed_s * 1e3:.0f} ms"
+        f"certified: {'yes' if certified else 'no'}; "
+        + (f"kernels loaded in {loaded_s * 1e3:.0f} ms (once per process); " if loaded_s else "")
+        + f"{elapsed_s * 1e3:.0f} ms"
     )
     return [title, tab, *(f"note: {note}" for note in data.get("notes", []))]
 
