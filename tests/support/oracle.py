@@ -134,6 +134,40 @@ def polyhedron_mesh_distance(
     return best
 
 
+def polyhedron_mesh_distance_pruned(
+    poly_vertices: np.ndarray,
+    poly_triangles: np.ndarray,
+    normals: np.ndarray,
+    offsets: np.ndarray,
+    mesh_vertices: np.ndarray,
+    mesh_triangles: np.ndarray,
+) -> float:
+    """`polyhedron_mesh_distance`, measuring only the mesh triangles that may be the
+    nearest: for a point x of a triangle and one of its vertices v outside the
+    polyhedron P, dist(x, P) >= dist(v, P) − |x − v| >= dist(v, P) − (its longest
+    edge), so triangles whose bound is at least the best distance so far are skipped
+    (nearest first, by that bound). The vertices' distances (to P's boundary
+    triangles) are attained, so the best starts at their minimum."""
+    if np.any(np.all(mesh_vertices @ normals.T - offsets <= 0, axis=1)):
+        return 0.0
+    tp = poly_vertices[poly_triangles]  # (A, 3, 3)
+    dv = point_triangle_distance(
+        mesh_vertices[:, None], tp[None, :, 0], tp[None, :, 1], tp[None, :, 2]
+    ).min(axis=1)
+    tm = mesh_vertices[mesh_triangles]  # (B, 3, 3)
+    edge = np.linalg.norm(tm - np.roll(tm, 1, axis=1), axis=2).max(axis=1)
+    low = dv[mesh_triangles].min(axis=1) - edge
+    order = np.argsort(low, kind="stable")
+    best = float(dv.min())
+    for start in range(0, order.shape[0], 64):
+        idx = order[start : start + 64]
+        if low[idx[0]] >= best:
+            break
+        d = triangle_triangle_distance(tp[:, None], tm[idx][None, :])
+        best = min(best, float(d.min()))
+    return best
+
+
 def segment_mesh_distance(
     p0: np.ndarray, p1: np.ndarray, vertices: np.ndarray, triangles: np.ndarray
 ) -> float:
