@@ -35,6 +35,9 @@ _DESCEND = 3
 # A node descends a cover's pieces further only where that cover raised the bound of
 # the piece it replaces by at least this share of the gap to the threshold.
 _DESCEND_GAIN = 0.25
+# A node refines the pieces whose bound is at most 0 whatever their cover paid only
+# while at most this many of its pieces at one level are so (docs/exact.md §1.3).
+_FORCED_PIECES = 16
 # Newton steps of the tilted plane's angle before giving up on it for a node.
 _TILT_STEPS = 5
 # Bisection steps of the tilted plane's angle once a Newton step has passed.
@@ -314,11 +317,17 @@ class NodeBounds:
             if levels:  # the pieces of a cover that did not pay stop here
                 up_b, _, up_refine, up_group = levels[-1]
                 gains = cover_gains(b, up_group, up_b[up_refine], threshold)[up_group]
-            # A piece whose hull the cable may cross (bound <= 0) is always refined: no
-            # split of the workspace can raise its bound, so stopping there would leave
-            # the search unable to close (a cable through the slot of a U).
+            # A piece whose hull the cable may cross (bound <= 0) is refined whatever
+            # its cover paid: no split of the workspace can raise its bound, so
+            # stopping there would leave the search unable to close (a cable through
+            # the slot of a U). Only where few of the node's pieces are so: where
+            # the node's box, not a hull, holds every piece's bound at 0 (an arm's
+            # full joint ranges), descending to single triangles costs hundreds of
+            # pieces per node and raises nothing (docs/exact.md §1.3).
             more = (b < threshold) & (d > 0.0) & (tree.children[piece, 0] >= 0)
-            more &= gains | (b <= 0.0)
+            forced = more & (b <= 0.0)
+            crowd = np.bincount(rows[forced], minlength=dist.shape[0])[rows]
+            more &= gains | (forced & (crowd <= _FORCED_PIECES))
             refine = np.flatnonzero(more)
             if refine.shape[0] == 0:
                 levels.append((b, sc, refine, None))
