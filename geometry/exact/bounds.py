@@ -100,16 +100,18 @@ class NodeBounds:
         n = np.ascontiguousarray(n / np.linalg.norm(n, axis=1)[:, None])
         rows_c = np.ascontiguousarray(rows, dtype=np.int64)
         frames = nodes.frames.arrays()
-        joints = None
+        joints = swept = None
         if nodes.joint_axes is not None:
             joints = (nodes.joint_axes[rows], nodes.joint_origins[rows])
+            if g.chain_order is not None:
+                swept = self.swept_ball(piece, lrot, lt, half[:, 6:], joints)
         # (1) a plane through b tilted away from the cable (docs/exact.md §1.1)
         tilt_n, tilt_share = self.tilt(n, ends, nodes.frames, rows_c)
-        tilt_min, tilt_joint = self.link_bounds(piece, lrot, lt, tilt_n, half[:, 6:], joints)
+        tilt_min, tilt_joint = self.link_bounds(piece, lrot, lt, tilt_n, half[:, 6:], joints, swept)
         # (2) the plane normal to the centre's nearest points, the cable cut at t_hi
         # (the rest is farther than τ from a ball holding the piece, §1.2)
-        link_min, joint_loss = self.link_bounds(piece, lrot, lt, n, half[:, 6:], joints)
-        ball_o, ball_r = self.ball(piece, lrot, lt, half[:, 6:], joints)
+        link_min, joint_loss = self.link_bounds(piece, lrot, lt, n, half[:, 6:], joints, swept)
+        ball_o, ball_r = self.ball(piece, lrot, lt, half[:, 6:], joints, swept)
         return plane_bounds(
             np.ascontiguousarray(dist, dtype=np.float64),
             n,
@@ -152,17 +154,17 @@ class NodeBounds:
             _TILT_BISECTIONS,
         )
 
-    def link_bounds(self, piece, lrot, lt, n, half_q, joints=None):
+    def link_bounds(self, piece, lrot, lt, n, half_q, joints=None, swept=None):
         """min over q ∈ Q′ and the points y of pieces ``piece`` of n·y (k,), and its
         loss against q_c (k, J′): exact for one fixed revolute axis
         (`swept_extremes`), else the motion bound δ = Σ_j c_j h_j (docs/math.md §4–5)
         is subtracted, or, on a joint chain (``joints`` = the axes and points of its
         joints at q_c), the better of that and the second-order bound of
-        docs/exact.md §7."""
+        docs/exact.md §7, and of the swept ball of §8.4 (``swept``, `swept_ball`)."""
         g = self.geometry
         tree = g.pieces
         if joints is not None and g.chain is not None:
-            return self.chain_bounds(piece, lrot, lt, n, half_q, joints)
+            return self.chain_bounds(piece, lrot, lt, n, half_q, joints, swept)
         coeff = g.dep_coeff
         revolute = g.axis is not None
         u, o = g.axis if revolute else (np.zeros(3), np.zeros(3))
@@ -186,7 +188,7 @@ class NodeBounds:
         delta = half_q @ coeff if half_q.shape[1] else np.zeros(n.shape[0])
         return centre - delta - slack, half_q * coeff
 
-    def chain_bounds(self, piece, lrot, lt, n, half_q, joints):
+    def chain_bounds(self, piece, lrot, lt, n, half_q, joints, swept=None):
         """`link_bounds` on a joint chain (docs/exact.md §7): per point,
         n·y(q) >= n·y(q_c) − Σ_j |∂_j(n·y)(q_c)| h_j − ½ Σ_ab M_ab h_a h_b."""
         g = self.geometry
@@ -220,7 +222,51 @@ class NodeBounds:
             use = reach > link_min
             link_min = np.where(use, reach, link_min)
             joint = np.where(use[:, None], reach_joint, joint)
+        if swept is not None:
+            ball_bound, ball_joint = self.swept_ball_bound(piece, n, centre, swept)
+            use = ball_bound > link_min
+            link_min = np.where(use, ball_bound, link_min)
+            joint = np.where(use[:, None], ball_joint, joint)
         return link_min, joint
+
+    def swept_ball(self, piece, lrot, lt, half_q, joints):
+        """Balls holding pieces ``piece`` over the node's whole configuration box, by
+        the nested sweep of docs/exact.md §8.4: the piece's ball placed at q_c, then,
+        from the last joint of the chain to the first, the ball swept about each
+        joint's axis (at q_c) over ±h, held in a ball again: centre
+        o + (w·u)u + cos(ĥ) w⊥, radius r + |w⊥| sin ĥ, w = c − o, w⊥ its part normal
+        to u, ĥ = min(h, π/2). Returns centres (k, 3), radii (k,) (rounded up) and each
+        joint's growth of the radius (k, J′), its share of the bound's loss."""
+        g = self.geometry
+        tree = g.pieces
+        axes, origins = joints
+        c = np.einsum("kij,kj->ki", lrot, tree.ball_centre[piece]) + lt
+        r = tree.ball_radius[piece] + g.rounding
+        growth = np.zeros_like(half_q)
+        for a in g.chain_order[::-1]:
+            u, o = axes[:, a], origins[:, a]
+            w = c - o
+            par = np.einsum("ki,ki->k", w, u)
+            perp = w - par[:, None] * u
+            rho = np.linalg.norm(perp, axis=1)
+            turn = np.minimum(half_q[:, a], 0.5 * np.pi)
+            grow = rho * np.sin(turn)
+            c = o + par[:, None] * u + np.cos(turn)[:, None] * perp
+            r = (r + grow) * (1.0 + 1e-12) + g.rounding
+            growth[:, a] = grow
+        return c, r, growth
+
+    def swept_ball_bound(self, piece, n, centre, swept):
+        """n·y >= n·c − r over the node for every point y of the piece, (c, r) its
+        swept ball (`swept_ball`, docs/exact.md §8.4), minus the piece's slack (k,),
+        and its loss by joint (k, J′): each joint's growth of the radius, the rest of
+        the loss against n·y(q_c) (``centre``) shared in proportion to them."""
+        c, r, growth = swept
+        bound = np.einsum("ki,ki->k", c, n) - r - self.geometry.pieces.slack[piece]
+        total = growth.sum(axis=1)
+        rest = np.maximum(centre - bound - total, 0.0)
+        scale = np.where(total > 0.0, 1.0 + rest / np.where(total > 0.0, total, 1.0), 0.0)
+        return bound, growth * scale[:, None]
 
     def reach_bounds(self, piece, n, h, origins, centre, allowance):
         """The distal reach bound of an all-revolute chain (docs/exact.md §8): for each
@@ -251,7 +297,7 @@ class NodeBounds:
         )
         return bound, up + share
 
-    def ball(self, piece, lrot, lt, half_q, joints=None):
+    def ball(self, piece, lrot, lt, half_q, joints=None, swept=None):
         """(k, 3) centres and (k,) radii of balls holding pieces ``piece`` over Q′:
         their balls placed at q_c, grown by the motion bound δ (docs/math.md §4–5);
         on an all-revolute chain (``joints`` its axes and points at q_c) the smaller
@@ -274,7 +320,12 @@ class NodeBounds:
         r_reach = reach[rows, best] + rho + g.rounding * (1.0 + half_q.sum(axis=1))
         use = r_reach < radius
         centre = np.where(use[:, None], origins[rows, best], centre)
-        return centre, np.where(use, r_reach, radius)
+        radius = np.where(use, r_reach, radius)
+        if swept is not None:  # the nested swept ball (§8.4) where it is smaller
+            use = swept[1] < radius
+            centre = np.where(use[:, None], swept[0], centre)
+            radius = np.where(use, swept[1], radius)
+        return centre, radius
 
     def t_high(self, ends, p_c, half, ball_o, ball_r, tau):
         """(k,) t_hi in [0, 1]: for t >= t_hi every cable point b + t(A − b), A over

@@ -23,7 +23,7 @@ from cablespan.geometry.model.motion import (
     revolute_coordinates,
     revolute_placer,
 )
-from cablespan.geometry.model.sweep import Sweep
+from cablespan.geometry.model.sweep import JointSweep, Sweep
 from cablespan.geometry.options import ExactOptions
 from cablespan.geometry.span_mode.search import LinkGeometry
 from cablespan.geometry.spans.span_set import SpanSet
@@ -33,6 +33,28 @@ from cablespan.geometry.tolerances import EPS
 # involved: a 3-term dot product is off by at most 1.5·eps·|x|₁ <= 2.6·eps·|x|∞ per
 # side, and the transform of a hull vertex adds a few more ulps; 64 covers it widely.
 _PLANE_ROUNDING_ULPS = 64.0
+# 2π rounded up: float(2π) is below it, so a range of this width holds a whole turn.
+_TURN = float(np.nextafter(2.0 * np.pi, np.inf))
+
+
+def one_turn(sweep: Sweep, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """(J,) upper ends with every revolute coordinate's range cut to one whole turn
+    from its lower end (docs/exact.md §8.5): a revolute joint places its child the
+    same at q and q + 2π, so the links take the same placements over [lo, lo + 2π]
+    as over a wider range, which holds it (witnesses stay within the range). A
+    coordinate that also drives a mimic joint (whose multiplier need not be a whole
+    number) keeps its range, as does anything but a JointSweep."""
+    if not isinstance(sweep, JointSweep):
+        return upper
+    device = sweep.device
+    out = upper.copy()
+    for c, j in enumerate(device.moving):
+        if device.joints[j].kind != "revolute" or device.mimicked[c]:
+            continue
+        turn = float(np.nextafter(lower[c] + _TURN, np.inf))
+        if upper[c] > turn:
+            out[c] = turn
+    return out
 
 
 class PairGeometry:
@@ -54,6 +76,7 @@ class PairGeometry:
     axis : (u, o) when one revolute coordinate turns the link about a fixed axis
     chain : `chain_bounds` of a joint chain (when ``axis`` is None), or None
     reach : `chain_reach` of an all-revolute joint chain, or None
+    chain_order : (J′,) that chain's coordinates root first, or None
     rounding : the allowance of a plane bound (metres)
     """
 
@@ -86,6 +109,7 @@ class PairGeometry:
         self.floor = floor
         self.options = options
         lo_q, hi_q = np.asarray(sweep.lower, float), np.asarray(sweep.upper, float)
+        hi_q = one_turn(sweep, lo_q, hi_q)
         self.base_q = 0.5 * (lo_q + hi_q)
         self.dims = np.flatnonzero((coeff > 0) & (hi_q > lo_q))
         self.coeff = coeff
@@ -105,6 +129,12 @@ class PairGeometry:
         self.reach = None
         if self.chain is not None:
             self.reach = chain_reach(sweep, ell, self.dims, self.base_q)
+        # the chain's joints among ``dims``, root first (docs/exact.md §8.4), or None
+        self.chain_order = None
+        if self.reach is not None:
+            path = sweep.device.chain(ell)
+            depth = [path.index(j) for j in self.chain[0]]
+            self.chain_order = np.argsort(depth, kind="stable")
         scale = float(np.abs(link.hull).max()) + float(np.abs(self.global_min).max())
         scale += float(np.abs(self.global_max).max()) + float(np.abs(self.apex).max())
         scale += float(np.abs(self.anchor).max()) + float(np.abs(ws.position_max).max())

@@ -1,0 +1,107 @@
+"""The nested swept ball of an all-revolute chain (docs/exact.md §8.4) and the one-turn
+ranges (§8.5) on a real arm (example-robot-data's UR5 under CoGiRo's platform,
+tests/support/robot_packages.py), against an independent computation: the link placed
+by `Device.link_transforms` (numpy, not the compiled kernel the search uses) at dense
+samples of the sub-box and the corners, then L-BFGS-B from the best samples."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from cablespan.geometry.spans.span_set import compute_spans
+from scipy.optimize import minimize
+from support.pair_search import pair_search
+from support.robot_packages import arm_scene
+
+
+@pytest.fixture(scope="module")
+def ur5_full():
+    robot, ws, sweep = arm_scene("ur5", "full")
+    return compute_spans(robot, ws), sweep
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("link", ["upper_arm_link", "wrist_1_link", "ee_link"])
+def test_swept_ball_holds_under_sampling_and_local_optimisation(ur5_full, link):
+    spans, sweep = ur5_full
+    names = [lk.name for lk in sweep.device.links]
+    ell = names.index(link)
+    s = pair_search(spans, sweep, 1, ell)
+    g = s.geometry
+    assert g.chain_order is not None and g.dims.shape[0] >= 2
+    verts = sweep.device.links[ell].vertices
+    lo0, hi0 = g.lo0[6:], g.hi0[6:]
+    rng = np.random.default_rng(29 + ell)
+    k = 9
+    frac = np.repeat([[1.0], [0.2], [0.03]], 3, axis=0)  # whole turns down to a few degrees
+    centre = rng.uniform(lo0, hi0, (k, lo0.shape[0]))
+    half = 0.5 * frac * (hi0 - lo0)
+    lo, hi = np.maximum(centre - half, lo0), np.minimum(centre + half, hi0)
+    lo[0], hi[0] = lo0, hi0
+    q_c, h = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    n = rng.normal(size=(k, 3))
+    n /= np.linalg.norm(n, axis=1)[:, None]
+    joints = g.joint_frames(q_c)
+    tfs = g.place(q_c)
+    piece = np.zeros(k, dtype=np.int64)
+    swept = s.bounds.swept_ball(piece, tfs[:, :3, :3], tfs[:, :3, 3], h, joints)
+    centre_min = np.min(np.einsum("vi,kji,kj->kv", verts, tfs[:, :3, :3], n), axis=1)
+    centre_min += np.einsum("ki,ki->k", tfs[:, :3, 3], n)
+    bound, loss = s.bounds.swept_ball_bound(piece, n, centre_min, swept)
+    assert np.all(loss >= 0.0) and np.all(loss.sum(axis=1) >= centre_min - bound - 1e-12)
+    ball_o, ball_r = swept[0], swept[1]
+
+    def placed(q):
+        tf = sweep.link_transforms(g.configs(q[None]))[0, ell]
+        return verts @ tf[:3, :3].T + tf[:3, 3]
+
+    for j in range(k):
+        qs = rng.uniform(lo[j], hi[j], (100, lo.shape[1]))
+        bits = rng.integers(0, 2, (40, lo.shape[1])).astype(bool)
+        qs[:40] = np.where(bits, hi[j], lo[j])
+        vals = np.array([float(np.min(placed(q) @ n[j])) for q in qs])
+        far = np.array([float(np.max(np.linalg.norm(placed(q) - ball_o[j], axis=1))) for q in qs])
+        assert vals.min() >= bound[j] and far.max() <= ball_r[j]
+        for start in qs[np.argsort(vals)[:1]]:
+            res = minimize(
+                lambda q, j=j: float(np.min(placed(q) @ n[j])),
+                start,
+                method="L-BFGS-B",
+                bounds=list(zip(lo[j], hi[j], strict=True)),
+            )
+            assert res.fun >= bound[j]
+        start = qs[int(np.argmax(far))]
+        res = minimize(
+            lambda q, j=j: -float(np.max(np.linalg.norm(placed(q) - ball_o[j], axis=1))),
+            start,
+            method="L-BFGS-B",
+            bounds=list(zip(lo[j], hi[j], strict=True)),
+        )
+        assert -res.fun <= ball_r[j]
+
+
+def test_one_turn_ranges_hold_every_placement(ur5_full):
+    """The UR5's ±2π joints are searched over one turn from their lower ends: every
+    configuration of the URDF range places each link as one of the cut range does (its
+    angles reduced modulo 2π), and the cut range lies within the URDF's."""
+    spans, sweep = ur5_full
+    ell = [lk.name for lk in sweep.device.links].index("ee_link")
+    g = pair_search(spans, sweep, 0, ell).geometry
+    lo, hi = np.asarray(sweep.lower), np.asarray(sweep.upper)
+    cut_lo, cut_hi = g.lo0[6:], g.hi0[6:]
+    assert np.all(cut_lo == lo[g.dims]) and np.all(cut_hi <= hi[g.dims])
+    assert np.all(cut_hi - cut_lo >= 2.0 * np.pi)
+    assert np.any(cut_hi < hi[g.dims])  # the ±2π joints were cut
+    rng = np.random.default_rng(5)
+    q = rng.uniform(lo, hi, (200, lo.shape[0]))
+    q[:20] = hi  # the far ends
+    reduced = q.copy()
+    cut = np.zeros(lo.shape[0], dtype=bool)
+    cut[g.dims] = cut_hi < hi[g.dims]
+    reduced[:, cut] = lo[cut] + np.mod(q[:, cut] - lo[cut], 2.0 * np.pi)
+    full_hi = hi.copy()
+    full_hi[g.dims] = cut_hi
+    assert np.all(reduced >= lo) and np.all(reduced <= full_hi)
+    a = sweep.link_transforms(q)
+    b = sweep.link_transforms(reduced)
+    assert np.max(np.abs(a - b)) < 1e-9
