@@ -27,6 +27,15 @@ _POLISH_HALVINGS = 5
 # first (a corner), and how many of the nearest are polished (docs/exact.md §8).
 _SCATTER_LOG2 = 8
 _SCATTER_POLISHED = 4
+# The separate scatter of the two sides (docs/exact.md §8.6): 2**_POSES_LOG2 Sobol poses
+# of the workspace box times 2**_CONFIGS_LOG2 Sobol configurations of the joint box,
+# ranked by the distance from each cable to the balls of the link's pieces
+# `_PROXY_LEVELS` down its piece tree; the `_PROXY_MEASURED` best pairs are measured
+# exactly and polished.
+_POSES_LOG2 = 7
+_CONFIGS_LOG2 = 9
+_PROXY_LEVELS = 3
+_PROXY_MEASURED = 6
 
 
 class Centres(NamedTuple):
@@ -119,7 +128,51 @@ class UpperBound:
         dist = self.centres(x).dist
         for j in np.argsort(dist, kind="stable")[:_SCATTER_POLISHED]:
             self.polish(x[j])
+        for start in self.paired_starts():
+            self.polish(start)
         self.polish_best()
+
+    def paired_starts(self) -> np.ndarray:
+        """(`_PROXY_MEASURED`, D) poses × configurations to polish from: the cable's
+        position depends on the pose alone and the link's on the configuration alone,
+        so Sobol poses (2**`_POSES_LOG2`) and Sobol configurations
+        (2**`_CONFIGS_LOG2`), unscrambled, are paired all against all, each pair
+        ranked by the smallest distance from the cable segment to the link's piece
+        balls `_PROXY_LEVELS` down the tree, less their radii (docs/exact.md §8.6).
+        Only chooses where to measure."""
+        g = self.geometry
+        ws_dims = g.split_dims[g.split_dims < 6]
+        q_dims = g.split_dims[g.split_dims >= 6]
+        mid = 0.5 * (g.lo0 + g.hi0)
+        poses = np.repeat(mid[None, :6], 1, axis=0)
+        if ws_dims.shape[0]:
+            pts = qmc.Sobol(ws_dims.shape[0], scramble=False).random_base2(_POSES_LOG2)
+            poses = np.repeat(mid[None, :6], pts.shape[0], axis=0)
+            poses[:, ws_dims] = g.lo0[ws_dims] + pts * (g.hi0[ws_dims] - g.lo0[ws_dims])
+        pts = qmc.Sobol(q_dims.shape[0], scramble=False).random_base2(_CONFIGS_LOG2)
+        configs = np.repeat(mid[None, 6:], pts.shape[0], axis=0)
+        configs[:, q_dims - 6] = g.lo0[q_dims] + pts * (g.hi0[q_dims] - g.lo0[q_dims])
+        rots = g.euler.matrices(poses[:, 3:6])
+        ends = np.einsum("ki,kij->kj", g.anchor - poses[:, :3], rots)  # (X, 3)
+        tree = g.pieces
+        piece = np.zeros(1, dtype=np.int64)
+        for _ in range(_PROXY_LEVELS):
+            kids = tree.children[piece]
+            leaf = kids[:, 0] < 0
+            piece = np.concatenate([piece[leaf], kids[~leaf].ravel()])
+        tfs = g.place(configs)
+        balls = np.einsum("qij,pj->qpi", tfs[:, :3, :3], tree.ball_centre[piece])
+        balls += tfs[:, None, :3, 3]  # (Q, P, 3)
+        v = ends - g.apex  # (X, 3)
+        vv = np.maximum(np.einsum("xi,xi->x", v, v), 1e-300)
+        w = balls - g.apex  # (Q, P, 3)
+        t = np.clip(np.einsum("qpi,xi->xqp", w, v) / vv[:, None, None], 0.0, 1.0)
+        gap = w[None] - t[..., None] * v[:, None, None, :]
+        proxy = np.linalg.norm(gap, axis=3) - tree.ball_radius[piece]  # (X, Q, P)
+        proxy = proxy.min(axis=2).ravel()
+        best = np.argsort(proxy, kind="stable")[:_PROXY_MEASURED]
+        xi, qi = np.divmod(best, configs.shape[0])
+        return np.concatenate([poses[xi], configs[qi]], axis=1)
 
     def polish_best(self) -> None:
         """`polish` from the best witness."""
