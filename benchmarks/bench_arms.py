@@ -3,6 +3,7 @@ span mode and exact mode, this tree against the baseline commit in the same run.
 
 Run: .venv/bin/python benchmarks/bench_arms.py [--quick] [--time-limit S] [--workers N]
      [--arms ur5,panda] [--ranges full,home30 | none] [--scaling] [--no-baseline]
+     [--baseline-commit C] [--max-nodes N]
 
 Each arm hangs under the platform (mount 0 0 -0.05 180 0 0, tests/support/robot_packages.py)
 over CoGiRo's default workspace, with its full URDF joint ranges ("full") and with
@@ -18,8 +19,9 @@ beside every figure: the reference loop (2 million steps of
 locked at the centre of their range) and the UR5 at ±30° with every mesh subdivided
 0, 1 and 2 times (×1, ×4, ×16 triangles), span and exact mode each.
 
-The baseline (commit a72023d, the code before the arms work) runs in a subprocess
-from a ``git archive`` of that commit under /tmp (``--baseline DIR`` to choose),
+The baseline (``--baseline-commit``, by default a72023d, the code before the arms work)
+runs in a subprocess from a ``git archive`` of that commit under /tmp (``--baseline DIR``
+to choose),
 imported in place of this tree, so that both sides see the same machine load.
 Writes benchmarks/results/arms.json.
 """
@@ -93,9 +95,19 @@ def _pair_rows(res) -> list[dict]:
     ]
 
 
+MAX_NODES: int | None = None  # --max-nodes: exact mode's node budget per pair, else its default
+
+
+def _exact_options(time_limit: float, workers: int):
+    from cablespan.geometry.exact.search import ExactOptions
+
+    extra = {} if MAX_NODES is None else {"max_nodes": MAX_NODES}
+    return ExactOptions(time_limit_s=time_limit, workers=workers, **extra)
+
+
 def measure_scene(arm: str, ranges: str, time_limit: float, workers: int) -> dict:
     """Span mode and exact mode of one arm over one range."""
-    from cablespan.geometry.exact.search import ExactOptions, verify_exact
+    from cablespan.geometry.exact.search import verify_exact
     from cablespan.geometry.span_mode.search import verify_spans
     from cablespan.geometry.spans.span_set import compute_spans
     from support.robot_packages import arm_scene
@@ -106,9 +118,8 @@ def measure_scene(arm: str, ranges: str, time_limit: float, workers: int) -> dic
     t0 = time.perf_counter()
     span = verify_spans(spans, sweep)
     span_s = time.perf_counter() - t0
-    opts = ExactOptions(time_limit_s=time_limit, workers=workers)
     t0 = time.perf_counter()
-    res = verify_exact(spans, sweep, opts)
+    res = verify_exact(spans, sweep, _exact_options(time_limit, workers))
     exact_s = time.perf_counter() - t0
     rows = _pair_rows(res)
     undecided = [r for r in rows if r["verdict"] == "undecided"]
@@ -134,7 +145,7 @@ def measure_scaling(time_limit: float, workers: int) -> dict:
     """Span and exact mode (decide) as the chain grows (the Panda at ±30° about home,
     joints 1 → 7 moving, the others locked) and as the meshes grow (the UR5 at ±30°,
     every link subdivided 0, 1, 2 times: ×1, ×4, ×16 triangles)."""
-    from cablespan.geometry.exact.search import ExactOptions, verify_exact
+    from cablespan.geometry.exact.search import verify_exact
     from cablespan.geometry.span_mode.search import verify_spans
     from cablespan.geometry.spans.span_set import compute_spans
     from support.robot_packages import arm_scene, locked_beyond, subdivided
@@ -145,7 +156,7 @@ def measure_scaling(time_limit: float, workers: int) -> dict:
         span = verify_spans(spans, sweep)
         span_s = time.perf_counter() - t0
         t0 = time.perf_counter()
-        res = verify_exact(spans, sweep, ExactOptions(time_limit_s=time_limit, workers=workers))
+        res = verify_exact(spans, sweep, _exact_options(time_limit, workers))
         return {
             "span_seconds": span_s,
             "span_verdicts": span.counts(),
@@ -190,12 +201,12 @@ def measure(
     return out
 
 
-def baseline_tree(path: Path) -> Path:
+def baseline_tree(path: Path, commit: str = BASELINE_COMMIT) -> Path:
     """A copy of the baseline commit's files (``git archive``), made once."""
     if not (path / "geometry" / "__init__.py").exists():
         path.mkdir(parents=True, exist_ok=True)
         archive = subprocess.run(
-            ["git", "archive", BASELINE_COMMIT],
+            ["git", "archive", commit],
             cwd=HERE.parent,
             check=True,
             capture_output=True,
@@ -240,13 +251,19 @@ def main() -> None:
     parser.add_argument("--ranges", default="home30,full")
     parser.add_argument("--time-limit", type=float, default=30.0)
     parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--baseline", type=Path, default=Path(f"/tmp/cablespan-{BASELINE_COMMIT}"))
+    parser.add_argument("--baseline-commit", default=BASELINE_COMMIT, help="the code to compare")
+    parser.add_argument("--baseline", type=Path, help="its copy (default /tmp/cablespan-COMMIT)")
     parser.add_argument("--no-baseline", action="store_true")
     parser.add_argument("--pairs", action="store_true", help="print every pair")
     parser.add_argument("--scaling", action="store_true", help="joints 1 → 7, triangles ×1 → ×16")
     parser.add_argument("--output", type=Path, default=HERE / "results" / "arms.json")
+    parser.add_argument("--max-nodes", type=int, help="exact mode's nodes per pair")
     parser.add_argument("--measure", type=Path, help=argparse.SUPPRESS)  # subprocess mode
     args = parser.parse_args()
+    global MAX_NODES
+    MAX_NODES = args.max_nodes
+    if args.baseline is None:
+        args.baseline = Path(f"/tmp/cablespan-{args.baseline_commit}")
     if args.quick:
         scenes = [("ur5", "home30")]
     else:
@@ -263,6 +280,7 @@ def main() -> None:
         cmd += ["--time-limit", str(args.time_limit), "--workers", str(args.workers)]
         cmd += ["--quick"] if args.quick else []
         cmd += ["--scaling"] if args.scaling else []
+        cmd += [] if args.max_nodes is None else ["--max-nodes", str(args.max_nodes)]
         done = subprocess.run(cmd, capture_output=True, text=True)
         if done.returncode != 0:
             sys.exit(f"{root}: exit {done.returncode}\n{done.stderr}")
@@ -275,7 +293,7 @@ def main() -> None:
 
     sides = {"current": run(HERE.parent)}
     if not args.no_baseline:
-        sides["baseline"] = run(baseline_tree(args.baseline))
+        sides["baseline"] = run(baseline_tree(args.baseline, args.baseline_commit))
     for k in range(len(scenes)):
         for side, data in sides.items():
             show(side, data["scenes"][k])
@@ -288,9 +306,10 @@ def main() -> None:
             print(f"[{side}] UR5 ±30°, {row['triangles']} triangles: {_scaling_row(row)}")
     out = {
         "machine": {"python": sys.version.split()[0], "platform": platform.platform()},
-        "baseline_commit": BASELINE_COMMIT,
+        "baseline_commit": args.baseline_commit,
         "time_limit_s": args.time_limit,
         "workers": args.workers,
+        "max_nodes": args.max_nodes,
         **sides,
     }
     args.output.parent.mkdir(parents=True, exist_ok=True)

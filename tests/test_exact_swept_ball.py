@@ -1,8 +1,9 @@
-"""The nested swept ball of an all-revolute chain (docs/exact.md §8.4) and the one-turn
-ranges (§8.5) on a real arm (example-robot-data's UR5 under CoGiRo's platform,
-tests/support/robot_packages.py), against an independent computation: the link placed
-by `Device.link_transforms` (numpy, not the compiled kernel the search uses) at dense
-samples of the sub-box and the corners, then L-BFGS-B from the best samples."""
+"""The nested swept ball of a joint chain (docs/exact.md §8.4) and the one-turn ranges
+(§8.5) on real arms (example-robot-data's UR5 and the Panda's fingers, a prismatic joint
+and its mimic, under CoGiRo's platform, tests/support/robot_packages.py), against an
+independent computation: the link placed by `Device.link_transforms` (numpy, not the
+compiled kernel the search uses) at dense samples of the sub-box and its corners, then
+L-BFGS-B from the best samples."""
 
 from __future__ import annotations
 
@@ -20,15 +21,30 @@ def ur5_full():
     return compute_spans(robot, ws), sweep
 
 
+@pytest.fixture(scope="module")
+def panda_full():
+    robot, ws, sweep = arm_scene("panda", "full")
+    return compute_spans(robot, ws), sweep
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("link", ["upper_arm_link", "wrist_1_link", "ee_link"])
-def test_swept_ball_holds_under_sampling_and_local_optimisation(ur5_full, link):
-    spans, sweep = ur5_full
+@pytest.mark.parametrize(
+    "arm, link",
+    [
+        ("ur5", "upper_arm_link"),
+        ("ur5", "wrist_1_link"),
+        ("ur5", "ee_link"),
+        ("panda", "panda_leftfinger"),  # a prismatic joint last
+        ("panda", "panda_rightfinger"),  # a mimic of that joint
+    ],
+)
+def test_swept_ball_holds_under_sampling_and_local_optimisation(request, arm, link):
+    spans, sweep = request.getfixturevalue(f"{arm}_full")
     names = [lk.name for lk in sweep.device.links]
     ell = names.index(link)
     s = pair_search(spans, sweep, 1, ell)
     g = s.geometry
-    assert g.chain_order is not None and g.dims.shape[0] >= 2
+    assert g.path is not None and g.dims.shape[0] >= 2
     verts = sweep.device.links[ell].vertices
     lo0, hi0 = g.lo0[6:], g.hi0[6:]
     rng = np.random.default_rng(29 + ell)
@@ -41,10 +57,9 @@ def test_swept_ball_holds_under_sampling_and_local_optimisation(ur5_full, link):
     q_c, h = 0.5 * (lo + hi), 0.5 * (hi - lo)
     n = rng.normal(size=(k, 3))
     n /= np.linalg.norm(n, axis=1)[:, None]
-    joints = g.joint_frames(q_c)
     tfs = g.place(q_c)
     piece = np.zeros(k, dtype=np.int64)
-    swept = s.bounds.swept_ball(piece, tfs[:, :3, :3], tfs[:, :3, 3], h, joints)
+    swept = s.bounds.swept_ball(piece, tfs[:, :3, :3], tfs[:, :3, 3], h, g.path_frames(q_c))
     centre_min = np.min(np.einsum("vi,kji,kj->kv", verts, tfs[:, :3, :3], n), axis=1)
     centre_min += np.einsum("ki,ki->k", tfs[:, :3, 3], n)
     bound, loss = s.bounds.swept_ball_bound(piece, n, centre_min, swept)

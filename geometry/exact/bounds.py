@@ -37,7 +37,7 @@ _DESCEND = 3
 _DESCEND_GAIN = 0.25
 # A node refines the pieces whose bound is at most 0 whatever their cover paid only
 # while at most this many of its pieces at one level are so (docs/exact.md §1.3).
-_FORCED_PIECES = 16
+_FORCED_PIECES = 4
 # Newton steps of the tilted plane's angle before giving up on it for a node.
 _TILT_STEPS = 5
 # Bisection steps of the tilted plane's angle once a Newton step has passed.
@@ -59,6 +59,8 @@ class Nodes:
     frames: SubboxFrames
     joint_axes: np.ndarray | None = None
     joint_origins: np.ndarray | None = None
+    path_axes: np.ndarray | None = None
+    path_origins: np.ndarray | None = None
 
 
 class NodeBounds:
@@ -80,7 +82,10 @@ class NodeBounds:
         axes = origins = None
         if g.chain is not None:
             axes, origins = g.joint_frames(x_c[:, 6:])
-        nodes = Nodes(lo, hi, half, ends, tfs[:, :3, :3], tfs[:, :3, 3], frames, axes, origins)
+        path = (None, None) if g.path is None else g.path_frames(x_c[:, 6:])
+        nodes = Nodes(
+            lo, hi, half, ends, tfs[:, :3, :3], tfs[:, :3, 3], frames, axes, origins, *path
+        )
         lower, score = self.tree_bound(nodes, dist, s_pt, m_pt, tau, threshold)
         lower = np.where(dist > 0.0, np.maximum(np.maximum(lower, g.floor), 0.0), 0.0)
         # b_i within rounding of a closed link's surface, or in a cavity: not certified.
@@ -103,8 +108,9 @@ class NodeBounds:
         joints = swept = None
         if nodes.joint_axes is not None:
             joints = (nodes.joint_axes[rows], nodes.joint_origins[rows])
-            if g.chain_order is not None:
-                swept = self.swept_ball(piece, lrot, lt, half[:, 6:], joints)
+        if nodes.path_axes is not None:
+            path = (nodes.path_axes[rows], nodes.path_origins[rows])
+            swept = self.swept_ball(piece, lrot, lt, half[:, 6:], path)
         # (1) a plane through b tilted away from the cable (docs/exact.md §1.1)
         tilt_n, tilt_share = self.tilt(n, ends, nodes.frames, rows_c)
         tilt_min, tilt_joint = self.link_bounds(piece, lrot, lt, tilt_n, half[:, 6:], joints, swept)
@@ -169,7 +175,7 @@ class NodeBounds:
         revolute = g.axis is not None
         u, o = g.axis if revolute else (np.zeros(3), np.zeros(3))
         h = half_q[:, 0].copy() if revolute else np.zeros(n.shape[0])
-        centre, swept = swept_extremes(
+        centre, arc_min = swept_extremes(
             tree.points,
             tree.pt_start[piece],
             tree.pt_stop[piece],
@@ -183,10 +189,16 @@ class NodeBounds:
         )
         slack = tree.slack[piece]
         if revolute:
-            link_min = swept - g.rounding - slack
+            link_min = arc_min - g.rounding - slack
             return link_min, (centre - link_min)[:, None]
         delta = half_q @ coeff if half_q.shape[1] else np.zeros(n.shape[0])
-        return centre - delta - slack, half_q * coeff
+        link_min, joint = centre - delta - slack, half_q * coeff
+        if swept is not None:
+            ball_bound, ball_joint = self.swept_ball_bound(piece, n, centre, swept)
+            use = ball_bound > link_min
+            link_min = np.where(use, ball_bound, link_min)
+            joint = np.where(use[:, None], ball_joint, joint)
+        return link_min, joint
 
     def chain_bounds(self, piece, lrot, lt, n, half_q, joints, swept=None):
         """`link_bounds` on a joint chain (docs/exact.md §7): per point,
@@ -229,31 +241,39 @@ class NodeBounds:
             joint = np.where(use[:, None], ball_joint, joint)
         return link_min, joint
 
-    def swept_ball(self, piece, lrot, lt, half_q, joints):
+    def swept_ball(self, piece, lrot, lt, half_q, frames):
         """Balls holding pieces ``piece`` over the node's whole configuration box, by
         the nested sweep of docs/exact.md §8.4: the piece's ball placed at q_c, then,
-        from the last joint of the chain to the first, the ball swept about each
-        joint's axis (at q_c) over ±h, held in a ball again: centre
+        from the last moving joint of the link's path to the first (``frames``: their
+        axes and points at q_c, (k, P, 3) each), the ball swept over the joint's
+        range held in a ball again. A revolute joint turning by ±h: centre
         o + (w·u)u + cos(ĥ) w⊥, radius r + |w⊥| sin ĥ, w = c − o, w⊥ its part normal
-        to u, ĥ = min(h, π/2). Returns centres (k, 3), radii (k,) (rounded up) and each
-        joint's growth of the radius (k, J′), its share of the bound's loss."""
+        to u, ĥ = min(h, π/2); a prismatic one sliding by ±h: the same centre, radius
+        r + h (h scaled by a mimic joint's |multiplier|). Returns centres (k, 3),
+        radii (k,) (rounded up) and each coordinate's growth of the radius (k, J′),
+        its share of the bound's loss."""
         g = self.geometry
         tree = g.pieces
-        axes, origins = joints
+        axes, origins = frames
+        _, column, scale, revolute = g.path
         c = np.einsum("kij,kj->ki", lrot, tree.ball_centre[piece]) + lt
         r = tree.ball_radius[piece] + g.rounding
         growth = np.zeros_like(half_q)
-        for a in g.chain_order[::-1]:
-            u, o = axes[:, a], origins[:, a]
-            w = c - o
-            par = np.einsum("ki,ki->k", w, u)
-            perp = w - par[:, None] * u
-            rho = np.linalg.norm(perp, axis=1)
-            turn = np.minimum(half_q[:, a], 0.5 * np.pi)
-            grow = rho * np.sin(turn)
-            c = o + par[:, None] * u + np.cos(turn)[:, None] * perp
+        for a in range(column.shape[0] - 1, -1, -1):
+            h = half_q[:, column[a]] * scale[a]
+            if revolute[a]:
+                u, o = axes[:, a], origins[:, a]
+                w = c - o
+                par = np.einsum("ki,ki->k", w, u)
+                perp = w - par[:, None] * u
+                rho = np.linalg.norm(perp, axis=1)
+                turn = np.minimum(h, 0.5 * np.pi)
+                grow = rho * np.sin(turn)
+                c = o + par[:, None] * u + np.cos(turn)[:, None] * perp
+            else:
+                grow = h * np.linalg.norm(axes[:, a], axis=1)
             r = (r + grow) * (1.0 + 1e-12) + g.rounding
-            growth[:, a] = grow
+            growth[:, column[a]] += grow
         return c, r, growth
 
     def swept_ball_bound(self, piece, n, centre, swept):
@@ -309,6 +329,10 @@ class NodeBounds:
         delta = half_q @ coeff if half_q.shape[1] else np.zeros(lt.shape[0])
         centre = np.einsum("kij,kj->ki", lrot, tree.ball_centre[piece]) + lt
         radius = tree.ball_radius[piece] + delta + g.rounding
+        if swept is not None:  # the nested swept ball (§8.4) where it is smaller
+            use = swept[1] < radius
+            centre = np.where(use[:, None], swept[0], centre)
+            radius = np.where(use, swept[1], radius)
         if joints is None or g.reach is None:
             return centre, radius
         lever, tail, last, _ = g.reach
@@ -320,12 +344,7 @@ class NodeBounds:
         r_reach = reach[rows, best] + rho + g.rounding * (1.0 + half_q.sum(axis=1))
         use = r_reach < radius
         centre = np.where(use[:, None], origins[rows, best], centre)
-        radius = np.where(use, r_reach, radius)
-        if swept is not None:  # the nested swept ball (§8.4) where it is smaller
-            use = swept[1] < radius
-            centre = np.where(use[:, None], swept[0], centre)
-            radius = np.where(use, swept[1], radius)
-        return centre, radius
+        return centre, np.where(use, r_reach, radius)
 
     def t_high(self, ends, p_c, half, ball_o, ball_r, tau):
         """(k,) t_hi in [0, 1]: for t >= t_hi every cable point b + t(A − b), A over

@@ -57,6 +57,40 @@ def one_turn(sweep: Sweep, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
     return out
 
 
+def swept_path(sweep: Sweep, ell: int, dims: np.ndarray):
+    """The joints that move link ℓ over the search box, root first, for the nested
+    swept ball of docs/exact.md §8.4: (joints (P,) indices in ``device.joints``,
+    column (P,) the position in ``dims`` of the coordinate driving each, scale (P,)
+    the |multiplier| of that drive (1 for a coordinate joint, a mimic joint's own),
+    revolute (P,)). Joints on the path driven by a coordinate outside ``dims`` do not
+    move. None for anything but a JointSweep, or when a moving joint on the path is
+    neither revolute nor prismatic, or nothing moves."""
+    if not isinstance(sweep, JointSweep) or dims.shape[0] == 0:
+        return None
+    device = sweep.device
+    where = {int(c): k for k, c in enumerate(dims)}
+    joints, column, scale, revolute = [], [], [], []
+    for j in device.chain(ell):
+        drive = device.drive[j]
+        if drive is None or drive[0] not in where:
+            continue
+        kind = device.joints[j].kind
+        if kind not in ("revolute", "prismatic"):
+            return None
+        joints.append(j)
+        column.append(where[drive[0]])
+        scale.append(abs(drive[1]))
+        revolute.append(kind == "revolute")
+    if not joints:
+        return None
+    return (
+        np.array(joints, dtype=np.int64),
+        np.array(column, dtype=np.int64),
+        np.array(scale, dtype=np.float64) * (1.0 + 1e-12),
+        np.array(revolute, dtype=bool),
+    )
+
+
 class PairGeometry:
     """The fixed data of pair (cable ``cable``, link ``ell``) over workspace × sweep.
 
@@ -76,7 +110,7 @@ class PairGeometry:
     axis : (u, o) when one revolute coordinate turns the link about a fixed axis
     chain : `chain_bounds` of a joint chain (when ``axis`` is None), or None
     reach : `chain_reach` of an all-revolute joint chain, or None
-    chain_order : (J′,) that chain's coordinates root first, or None
+    path : `swept_path` of a JointSweep (when ``axis`` is None), or None
     rounding : the allowance of a plane bound (metres)
     """
 
@@ -129,12 +163,10 @@ class PairGeometry:
         self.reach = None
         if self.chain is not None:
             self.reach = chain_reach(sweep, ell, self.dims, self.base_q)
-        # the chain's joints among ``dims``, root first (docs/exact.md §8.4), or None
-        self.chain_order = None
-        if self.reach is not None:
-            path = sweep.device.chain(ell)
-            depth = [path.index(j) for j in self.chain[0]]
-            self.chain_order = np.argsort(depth, kind="stable")
+        # the moving joints of the link's path, root first (docs/exact.md §8.4), or None
+        self.path = None
+        if self.axis is None:
+            self.path = swept_path(sweep, ell, self.dims)
         scale = float(np.abs(link.hull).max()) + float(np.abs(self.global_min).max())
         scale += float(np.abs(self.global_max).max()) + float(np.abs(self.apex).max())
         scale += float(np.abs(self.anchor).max()) + float(np.abs(ws.position_max).max())
@@ -161,6 +193,16 @@ class PairGeometry:
         # a JointSweep (chain_bounds is None otherwise): (k, J′, 4, 4)
         tfs = cached(self.sweep.device, Kinematics).joint_transforms(self.configs(q_dep))
         tfs = tfs[:, joints]
+        u = np.einsum("kjab,jb->kja", tfs[:, :, :3, :3], axes)
+        return np.ascontiguousarray(u), np.ascontiguousarray(tfs[:, :, :3, 3])
+
+    def path_frames(self, q_dep: np.ndarray):
+        """(k, P, 3) axes and (k, P, 3) points of the moving joints of ``path`` at the
+        configurations q_dep (k, J′), platform frame (each joint's child frame)."""
+        joints, _, _, _ = self.path
+        device = self.sweep.device
+        tfs = cached(device, Kinematics).joint_transforms(self.configs(q_dep))[:, joints]
+        axes = np.array([device.joints[j].axis for j in joints], dtype=np.float64)
         u = np.einsum("kjab,jb->kja", tfs[:, :, :3, :3], axes)
         return np.ascontiguousarray(u), np.ascontiguousarray(tfs[:, :, :3, 3])
 

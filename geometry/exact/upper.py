@@ -25,17 +25,21 @@ _POLISH_HALVINGS = 5
 # The root's scattered starts on a joint chain (two moving coordinates or more): the
 # first 2**_SCATTER_LOG2 unscrambled Sobol points of the box (deterministic) but the
 # first (a corner), and how many of the nearest are polished (docs/exact.md §8).
-_SCATTER_LOG2 = 8
+_SCATTER_LOG2 = 12
 _SCATTER_POLISHED = 4
 # The separate scatter of the two sides (docs/exact.md §8.6): 2**_POSES_LOG2 Sobol poses
 # of the workspace box times 2**_CONFIGS_LOG2 Sobol configurations of the joint box,
 # ranked by the distance from each cable to the balls of the link's pieces
 # `_PROXY_LEVELS` down its piece tree; the `_PROXY_MEASURED` best pairs are measured
-# exactly and polished.
+# exactly and the `_PROXY_POLISHED` nearest of them polished.
 _POSES_LOG2 = 7
 _CONFIGS_LOG2 = 9
 _PROXY_LEVELS = 3
-_PROXY_MEASURED = 6
+_PROXY_MEASURED = 128
+_PROXY_POLISHED = 6
+# Gradient steps of the root's polishes on a joint chain (its many coordinates need
+# more than `_POLISH_STEPS` to reach the nearby minimum).
+_CHAIN_POLISH_STEPS = 48
 
 
 class Centres(NamedTuple):
@@ -127,19 +131,21 @@ class UpperBound:
         x[:, free] = g.lo0[free] + points * (g.hi0[free] - g.lo0[free])
         dist = self.centres(x).dist
         for j in np.argsort(dist, kind="stable")[:_SCATTER_POLISHED]:
-            self.polish(x[j])
-        for start in self.paired_starts():
-            self.polish(start)
+            self.polish(x[j], _CHAIN_POLISH_STEPS)
+        starts = self.paired_starts()
+        near = self.centres(starts).dist
+        for j in np.argsort(near, kind="stable")[:_PROXY_POLISHED]:
+            self.polish(starts[j], _CHAIN_POLISH_STEPS)
         self.polish_best()
 
     def paired_starts(self) -> np.ndarray:
-        """(`_PROXY_MEASURED`, D) poses × configurations to polish from: the cable's
+        """(`_PROXY_MEASURED`, D) poses × configurations to measure: the cable's
         position depends on the pose alone and the link's on the configuration alone,
         so Sobol poses (2**`_POSES_LOG2`) and Sobol configurations
         (2**`_CONFIGS_LOG2`), unscrambled, are paired all against all, each pair
         ranked by the smallest distance from the cable segment to the link's piece
-        balls `_PROXY_LEVELS` down the tree, less their radii (docs/exact.md §8.6).
-        Only chooses where to measure."""
+        balls `_PROXY_LEVELS` down the tree, less their radii (docs/exact.md §8.6);
+        the best `_PROXY_MEASURED`. Only chooses where to measure."""
         g = self.geometry
         ws_dims = g.split_dims[g.split_dims < 6]
         q_dims = g.split_dims[g.split_dims >= 6]
@@ -179,7 +185,7 @@ class UpperBound:
         w = self.best
         self.polish(np.concatenate([w.position_m, w.angles_rad, w.config[self.geometry.dims]]))
 
-    def polish(self, x: np.ndarray) -> None:
+    def polish(self, x: np.ndarray, steps: int = _POLISH_STEPS) -> None:
         """Projected gradient descent of the distance from pose x (D,) within the
         box: finds the nearby minimum (often a corner) so that the upper bound
         meets the lower bound sooner. Only attained values are kept.
@@ -195,7 +201,7 @@ class UpperBound:
         width = np.where(hi > lo, hi - lo, 0.0)
         dist, s_pt, m_pt, _, ends, _, tri, _ = self.centres(x[None])
         f = float(dist[0])
-        for _ in range(_POLISH_STEPS):
+        for _ in range(steps):
             if f <= 0.0:
                 return
             n = (m_pt[0] - s_pt[0]) / f
