@@ -22,7 +22,7 @@ from cablespan.geometry.span_mode.search import verify_spans
 from cablespan.service.cli import main
 from cablespan.service.usecases import verification_report
 from support.oracle import check_witness
-from support.verify_inputs import arm_input, stabilizer_input
+from support.verify_inputs import stabilizer_input
 
 
 def same_result(a, b) -> None:
@@ -118,13 +118,15 @@ def test_span_mode_says_what_stopped_each_pair(stabilizer):
 @pytest.mark.parametrize("mode", ["span", "exact"])
 def test_the_summary_gives_the_widest_undecided_interval(mode):
     """Budgets too small to decide every pair (span mode's 2 sub-boxes on the
-    stabilizer, exact mode's 200 nodes on the shipped arm, docs/cli.md): each undecided
-    pair's interval straddles its margin, and summary.widest_undecided_m is the widest
-    of them; no time cap was hit. With every pair decided it is 0."""
+    stabilizer, exact mode's one node per pair with a 100 mm safety margin, docs/cli.md):
+    each undecided pair's interval straddles its margin, and summary.widest_undecided_m
+    is the widest of them; no time cap was hit. With every pair decided it is 0."""
     if mode == "span":
         report = verification_report(stabilizer_input(max_nodes=2))
     else:
-        report = verification_report(arm_input(mode="exact", exact_max_nodes=200))
+        report = verification_report(
+            stabilizer_input(mode="exact", exact_max_nodes=1, safety_margin_m=0.1)
+        )
     undecided = [r for r in report["results"] if r["verdict"] == "undecided"]
     assert undecided
     for r in undecided:

@@ -20,8 +20,7 @@ from collections.abc import Iterator
 import pytest
 from cablespan.service.settings import Settings
 from cablespan.service.usecases import verification_report
-from support.doc_examples import files
-from support.verify_inputs import ARM, arm_input, stabilizer_input
+from support.verify_inputs import arm_input, stabilizer_input
 
 pytestmark = pytest.mark.slow
 
@@ -103,23 +102,17 @@ def cli(*args: str) -> subprocess.CompletedProcess:
 
 
 @pytest.mark.service
-def test_fail_on_undecided_gives_the_same_exit_code_under_load(tmp_path):
-    """docs/cli.md's 200-node exact run of the shipped arm leaves pairs undecided: the
-    gate fails (exit 1) on a quiet machine and on a loaded one, with the same JSON."""
-    documents = files()
-    for name in ("robot.json", "workspace.json"):
-        (tmp_path / name).write_text(documents[name][0], encoding="utf-8")
+def test_fail_on_undecided_gives_the_same_exit_code_under_load():
+    """docs/cli.md's one-node exact run of the stabilizer with a 100 mm safety margin
+    leaves pairs undecided: the gate fails (exit 1) on a quiet machine and on a loaded
+    one, with the same JSON."""
     args = (
-        "--robot",
-        str(tmp_path / "robot.json"),
-        "--workspace",
-        str(tmp_path / "workspace.json"),
-        "--device",
-        str(ARM),
         "--mode",
         "exact",
+        "--margin",
+        "0.1",
         "--exact-max-nodes",
-        "200",
+        "1",
         "--fail-on",
         "undecided",
         "--time-limit",
