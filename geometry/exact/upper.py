@@ -25,21 +25,21 @@ _POLISH_HALVINGS = 5
 # The root's scattered starts on a joint chain (two moving coordinates or more): the
 # first 2**_SCATTER_LOG2 unscrambled Sobol points of the box (deterministic) but the
 # first (a corner), and how many of the nearest are polished (docs/exact.md §8).
-_SCATTER_LOG2 = 12
-_SCATTER_POLISHED = 4
+_SCATTER_LOG2 = 11
+_SCATTER_POLISHED = 2
 # The separate scatter of the two sides (docs/exact.md §8.6): 2**_POSES_LOG2 Sobol poses
 # of the workspace box times 2**_CONFIGS_LOG2 Sobol configurations of the joint box,
 # ranked by the distance from each cable to the balls of the link's pieces
 # `_PROXY_LEVELS` down its piece tree; the `_PROXY_MEASURED` best pairs are measured
 # exactly and the `_PROXY_POLISHED` nearest of them polished.
 _POSES_LOG2 = 7
-_CONFIGS_LOG2 = 9
-_PROXY_LEVELS = 3
+_CONFIGS_LOG2 = 8
+_PROXY_LEVELS = 2
 _PROXY_MEASURED = 128
-_PROXY_POLISHED = 6
+_PROXY_POLISHED = 3
 # Gradient steps of the root's polishes on a joint chain (its many coordinates need
 # more than `_POLISH_STEPS` to reach the nearby minimum).
-_CHAIN_POLISH_STEPS = 48
+_CHAIN_POLISH_STEPS = 16
 
 
 class Centres(NamedTuple):
