@@ -51,6 +51,8 @@ def one_turn(sweep: Sweep, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
     for c, j in enumerate(device.moving):
         if device.joints[j].kind != "revolute" or device.mimicked[c]:
             continue
+        if not (np.isfinite(lower[c]) and np.isfinite(upper[c])):
+            continue
         turn = float(np.nextafter(lower[c] + _TURN, np.inf))
         if upper[c] > turn:
             out[c] = turn
