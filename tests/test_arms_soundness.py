@@ -74,3 +74,25 @@ def test_witnesses_recheck_and_no_sample_beats_a_lower_bound(ur5_home30):
                 options={"maxiter": 6},
             )
             assert opt.fun >= pair.lower_m
+
+
+@pytest.mark.slow
+def test_the_root_finds_the_pandas_finger_collision():
+    """The Panda over its full ranges, cable 7 × the right finger (a mimic joint after
+    seven revolute ones, whose contact 255 Sobol points alone missed): exact mode's root
+    (its Sobol points and the paired starts of docs/exact.md §8.6) finds the collision
+    at one node, with a witness that re-checks to 1e-9 m."""
+    full, ws, sweep = arm_scene("panda", "full")
+    robot = Robot(
+        "cogiro-7",
+        full.euler,
+        (full.names[6],),
+        full.base_anchors[[6]],
+        full.platform_anchors[[6]],
+        full.radii[[6]],
+    )
+    spans = compute_spans(robot, ws)
+    res = verify_exact(spans, sweep, ExactOptions(max_nodes=1, time_limit_s=600.0))
+    (pair,) = [p for p in res.pairs if p.link == "panda_rightfinger"]
+    assert pair.verdict == "collision" and pair.nodes == 1
+    assert check_witness(robot, sweep, pair) <= pair.margin_m
