@@ -35,6 +35,9 @@ _DESCEND = 3
 # A node descends a cover's pieces further only where that cover raised the bound of
 # the piece it replaces by at least this share of the gap to the threshold.
 _DESCEND_GAIN = 0.25
+# A node refines the pieces whose bound is at most 0 whatever their cover paid only
+# while at most this many of its pieces at one level are so (docs/exact.md §1.3).
+_FORCED_PIECES = 4
 # Newton steps of the tilted plane's angle before giving up on it for a node.
 _TILT_STEPS = 5
 # Bisection steps of the tilted plane's angle once a Newton step has passed.
@@ -56,6 +59,8 @@ class Nodes:
     frames: SubboxFrames
     joint_axes: np.ndarray | None = None
     joint_origins: np.ndarray | None = None
+    path_axes: np.ndarray | None = None
+    path_origins: np.ndarray | None = None
 
 
 class NodeBounds:
@@ -77,7 +82,10 @@ class NodeBounds:
         axes = origins = None
         if g.chain is not None:
             axes, origins = g.joint_frames(x_c[:, 6:])
-        nodes = Nodes(lo, hi, half, ends, tfs[:, :3, :3], tfs[:, :3, 3], frames, axes, origins)
+        path = (None, None) if g.path is None else g.path_frames(x_c[:, 6:])
+        nodes = Nodes(
+            lo, hi, half, ends, tfs[:, :3, :3], tfs[:, :3, 3], frames, axes, origins, *path
+        )
         lower, score = self.tree_bound(nodes, dist, s_pt, m_pt, tau, threshold)
         lower = np.where(dist > 0.0, np.maximum(np.maximum(lower, g.floor), 0.0), 0.0)
         # b_i within rounding of a closed link's surface, or in a cavity: not certified.
@@ -97,16 +105,19 @@ class NodeBounds:
         n = np.ascontiguousarray(n / np.linalg.norm(n, axis=1)[:, None])
         rows_c = np.ascontiguousarray(rows, dtype=np.int64)
         frames = nodes.frames.arrays()
-        joints = None
+        joints = swept = None
         if nodes.joint_axes is not None:
             joints = (nodes.joint_axes[rows], nodes.joint_origins[rows])
+        if nodes.path_axes is not None:
+            path = (nodes.path_axes[rows], nodes.path_origins[rows])
+            swept = self.swept_ball(piece, lrot, lt, half[:, 6:], path)
         # (1) a plane through b tilted away from the cable (docs/exact.md §1.1)
         tilt_n, tilt_share = self.tilt(n, ends, nodes.frames, rows_c)
-        tilt_min, tilt_joint = self.link_bounds(piece, lrot, lt, tilt_n, half[:, 6:], joints)
+        tilt_min, tilt_joint = self.link_bounds(piece, lrot, lt, tilt_n, half[:, 6:], joints, swept)
         # (2) the plane normal to the centre's nearest points, the cable cut at t_hi
         # (the rest is farther than τ from a ball holding the piece, §1.2)
-        link_min, joint_loss = self.link_bounds(piece, lrot, lt, n, half[:, 6:], joints)
-        ball_o, ball_r = self.ball(piece, lrot, lt, half[:, 6:], joints)
+        link_min, joint_loss = self.link_bounds(piece, lrot, lt, n, half[:, 6:], joints, swept)
+        ball_o, ball_r = self.ball(piece, lrot, lt, half[:, 6:], joints, swept)
         return plane_bounds(
             np.ascontiguousarray(dist, dtype=np.float64),
             n,
@@ -149,22 +160,22 @@ class NodeBounds:
             _TILT_BISECTIONS,
         )
 
-    def link_bounds(self, piece, lrot, lt, n, half_q, joints=None):
+    def link_bounds(self, piece, lrot, lt, n, half_q, joints=None, swept=None):
         """min over q ∈ Q′ and the points y of pieces ``piece`` of n·y (k,), and its
         loss against q_c (k, J′): exact for one fixed revolute axis
         (`swept_extremes`), else the motion bound δ = Σ_j c_j h_j (docs/math.md §4–5)
         is subtracted, or, on a joint chain (``joints`` = the axes and points of its
         joints at q_c), the better of that and the second-order bound of
-        docs/exact.md §7."""
+        docs/exact.md §7, and of the swept ball of §8.4 (``swept``, `swept_ball`)."""
         g = self.geometry
         tree = g.pieces
         if joints is not None and g.chain is not None:
-            return self.chain_bounds(piece, lrot, lt, n, half_q, joints)
+            return self.chain_bounds(piece, lrot, lt, n, half_q, joints, swept)
         coeff = g.dep_coeff
         revolute = g.axis is not None
         u, o = g.axis if revolute else (np.zeros(3), np.zeros(3))
         h = half_q[:, 0].copy() if revolute else np.zeros(n.shape[0])
-        centre, swept = swept_extremes(
+        centre, arc_min = swept_extremes(
             tree.points,
             tree.pt_start[piece],
             tree.pt_stop[piece],
@@ -178,12 +189,18 @@ class NodeBounds:
         )
         slack = tree.slack[piece]
         if revolute:
-            link_min = swept - g.rounding - slack
+            link_min = arc_min - g.rounding - slack
             return link_min, (centre - link_min)[:, None]
         delta = half_q @ coeff if half_q.shape[1] else np.zeros(n.shape[0])
-        return centre - delta - slack, half_q * coeff
+        link_min, joint = centre - delta - slack, half_q * coeff
+        if swept is not None:
+            ball_bound, ball_joint = self.swept_ball_bound(piece, n, centre, swept)
+            use = ball_bound > link_min
+            link_min = np.where(use, ball_bound, link_min)
+            joint = np.where(use[:, None], ball_joint, joint)
+        return link_min, joint
 
-    def chain_bounds(self, piece, lrot, lt, n, half_q, joints):
+    def chain_bounds(self, piece, lrot, lt, n, half_q, joints, swept=None):
         """`link_bounds` on a joint chain (docs/exact.md §7): per point,
         n·y(q) >= n·y(q_c) − Σ_j |∂_j(n·y)(q_c)| h_j − ½ Σ_ab M_ab h_a h_b."""
         g = self.geometry
@@ -217,7 +234,59 @@ class NodeBounds:
             use = reach > link_min
             link_min = np.where(use, reach, link_min)
             joint = np.where(use[:, None], reach_joint, joint)
+        if swept is not None:
+            ball_bound, ball_joint = self.swept_ball_bound(piece, n, centre, swept)
+            use = ball_bound > link_min
+            link_min = np.where(use, ball_bound, link_min)
+            joint = np.where(use[:, None], ball_joint, joint)
         return link_min, joint
+
+    def swept_ball(self, piece, lrot, lt, half_q, frames):
+        """Balls holding pieces ``piece`` over the node's whole configuration box, by
+        the nested sweep of docs/exact.md §8.4: the piece's ball placed at q_c, then,
+        from the last moving joint of the link's path to the first (``frames``: their
+        axes and points at q_c, (k, P, 3) each), the ball swept over the joint's
+        range held in a ball again. A revolute joint turning by ±h: centre
+        o + (w·u)u + cos(ĥ) w⊥, radius r + |w⊥| sin ĥ, w = c − o, w⊥ its part normal
+        to u, ĥ = min(h, π/2); a prismatic one sliding by ±h: the same centre, radius
+        r + h (h scaled by a mimic joint's |multiplier|). Returns centres (k, 3),
+        radii (k,) (rounded up) and each coordinate's growth of the radius (k, J′),
+        its share of the bound's loss."""
+        g = self.geometry
+        tree = g.pieces
+        axes, origins = frames
+        _, column, scale, revolute = g.path
+        c = np.einsum("kij,kj->ki", lrot, tree.ball_centre[piece]) + lt
+        r = tree.ball_radius[piece] + g.rounding
+        growth = np.zeros_like(half_q)
+        for a in range(column.shape[0] - 1, -1, -1):
+            h = half_q[:, column[a]] * scale[a]
+            if revolute[a]:
+                u, o = axes[:, a], origins[:, a]
+                w = c - o
+                par = np.einsum("ki,ki->k", w, u)
+                perp = w - par[:, None] * u
+                rho = np.linalg.norm(perp, axis=1)
+                turn = np.minimum(h, 0.5 * np.pi)
+                grow = rho * np.sin(turn)
+                c = o + par[:, None] * u + np.cos(turn)[:, None] * perp
+            else:
+                grow = h * np.linalg.norm(axes[:, a], axis=1)
+            r = (r + grow) * (1.0 + 1e-12) + g.rounding
+            growth[:, column[a]] += grow
+        return c, r, growth
+
+    def swept_ball_bound(self, piece, n, centre, swept):
+        """n·y >= n·c − r over the node for every point y of the piece, (c, r) its
+        swept ball (`swept_ball`, docs/exact.md §8.4), minus the piece's slack (k,),
+        and its loss by joint (k, J′): each joint's growth of the radius, the rest of
+        the loss against n·y(q_c) (``centre``) shared in proportion to them."""
+        c, r, growth = swept
+        bound = np.einsum("ki,ki->k", c, n) - r - self.geometry.pieces.slack[piece]
+        total = growth.sum(axis=1)
+        rest = np.maximum(centre - bound - total, 0.0)
+        scale = np.where(total > 0.0, 1.0 + rest / np.where(total > 0.0, total, 1.0), 0.0)
+        return bound, growth * scale[:, None]
 
     def reach_bounds(self, piece, n, h, origins, centre, allowance):
         """The distal reach bound of an all-revolute chain (docs/exact.md §8): for each
@@ -248,7 +317,7 @@ class NodeBounds:
         )
         return bound, up + share
 
-    def ball(self, piece, lrot, lt, half_q, joints=None):
+    def ball(self, piece, lrot, lt, half_q, joints=None, swept=None):
         """(k, 3) centres and (k,) radii of balls holding pieces ``piece`` over Q′:
         their balls placed at q_c, grown by the motion bound δ (docs/math.md §4–5);
         on an all-revolute chain (``joints`` its axes and points at q_c) the smaller
@@ -260,6 +329,10 @@ class NodeBounds:
         delta = half_q @ coeff if half_q.shape[1] else np.zeros(lt.shape[0])
         centre = np.einsum("kij,kj->ki", lrot, tree.ball_centre[piece]) + lt
         radius = tree.ball_radius[piece] + delta + g.rounding
+        if swept is not None:  # the nested swept ball (§8.4) where it is smaller
+            use = swept[1] < radius
+            centre = np.where(use[:, None], swept[0], centre)
+            radius = np.where(use, swept[1], radius)
         if joints is None or g.reach is None:
             return centre, radius
         lever, tail, last, _ = g.reach
@@ -314,11 +387,17 @@ class NodeBounds:
             if levels:  # the pieces of a cover that did not pay stop here
                 up_b, _, up_refine, up_group = levels[-1]
                 gains = cover_gains(b, up_group, up_b[up_refine], threshold)[up_group]
-            # A piece whose hull the cable may cross (bound <= 0) is always refined: no
-            # split of the workspace can raise its bound, so stopping there would leave
-            # the search unable to close (a cable through the slot of a U).
+            # A piece whose hull the cable may cross (bound <= 0) is refined whatever
+            # its cover paid: no split of the workspace can raise its bound, so
+            # stopping there would leave the search unable to close (a cable through
+            # the slot of a U). Only where few of the node's pieces are so: where
+            # the node's box, not a hull, holds every piece's bound at 0 (an arm's
+            # full joint ranges), descending to single triangles costs hundreds of
+            # pieces per node and raises nothing (docs/exact.md §1.3).
             more = (b < threshold) & (d > 0.0) & (tree.children[piece, 0] >= 0)
-            more &= gains | (b <= 0.0)
+            forced = more & (b <= 0.0)
+            crowd = np.bincount(rows[forced], minlength=dist.shape[0])[rows]
+            more &= gains | (forced & (crowd <= _FORCED_PIECES))
             refine = np.flatnonzero(more)
             if refine.shape[0] == 0:
                 levels.append((b, sc, refine, None))

@@ -23,7 +23,7 @@ from cablespan.geometry.model.motion import (
     revolute_coordinates,
     revolute_placer,
 )
-from cablespan.geometry.model.sweep import Sweep
+from cablespan.geometry.model.sweep import JointSweep, Sweep
 from cablespan.geometry.options import ExactOptions
 from cablespan.geometry.span_mode.search import LinkGeometry
 from cablespan.geometry.spans.span_set import SpanSet
@@ -33,6 +33,64 @@ from cablespan.geometry.tolerances import EPS
 # involved: a 3-term dot product is off by at most 1.5·eps·|x|₁ <= 2.6·eps·|x|∞ per
 # side, and the transform of a hull vertex adds a few more ulps; 64 covers it widely.
 _PLANE_ROUNDING_ULPS = 64.0
+# 2π rounded up: float(2π) is below it, so a range of this width holds a whole turn.
+_TURN = float(np.nextafter(2.0 * np.pi, np.inf))
+
+
+def one_turn(sweep: Sweep, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """(J,) upper ends with every revolute coordinate's range cut to one whole turn
+    from its lower end (docs/exact.md §8.5): a revolute joint places its child the
+    same at q and q + 2π, so the links take the same placements over [lo, lo + 2π]
+    as over a wider range, which holds it (witnesses stay within the range). A
+    coordinate that also drives a mimic joint (whose multiplier need not be a whole
+    number) keeps its range, as does anything but a JointSweep."""
+    if not isinstance(sweep, JointSweep):
+        return upper
+    device = sweep.device
+    out = upper.copy()
+    for c, j in enumerate(device.moving):
+        if device.joints[j].kind != "revolute" or device.mimicked[c]:
+            continue
+        if not (np.isfinite(lower[c]) and np.isfinite(upper[c])):
+            continue
+        turn = float(np.nextafter(lower[c] + _TURN, np.inf))
+        if upper[c] > turn:
+            out[c] = turn
+    return out
+
+
+def swept_path(sweep: Sweep, ell: int, dims: np.ndarray):
+    """The joints that move link ℓ over the search box, root first, for the nested
+    swept ball of docs/exact.md §8.4: (joints (P,) indices in ``device.joints``,
+    column (P,) the position in ``dims`` of the coordinate driving each, scale (P,)
+    the |multiplier| of that drive (1 for a coordinate joint, a mimic joint's own),
+    revolute (P,)). Joints on the path driven by a coordinate outside ``dims`` do not
+    move. None for anything but a JointSweep, or when a moving joint on the path is
+    neither revolute nor prismatic, or nothing moves."""
+    if not isinstance(sweep, JointSweep) or dims.shape[0] == 0:
+        return None
+    device = sweep.device
+    where = {int(c): k for k, c in enumerate(dims)}
+    joints, column, scale, revolute = [], [], [], []
+    for j in device.chain(ell):
+        drive = device.drive[j]
+        if drive is None or drive[0] not in where:
+            continue
+        kind = device.joints[j].kind
+        if kind not in ("revolute", "prismatic"):
+            return None
+        joints.append(j)
+        column.append(where[drive[0]])
+        scale.append(abs(drive[1]))
+        revolute.append(kind == "revolute")
+    if not joints:
+        return None
+    return (
+        np.array(joints, dtype=np.int64),
+        np.array(column, dtype=np.int64),
+        np.array(scale, dtype=np.float64) * (1.0 + 1e-12),
+        np.array(revolute, dtype=bool),
+    )
 
 
 class PairGeometry:
@@ -54,6 +112,7 @@ class PairGeometry:
     axis : (u, o) when one revolute coordinate turns the link about a fixed axis
     chain : `chain_bounds` of a joint chain (when ``axis`` is None), or None
     reach : `chain_reach` of an all-revolute joint chain, or None
+    path : `swept_path` of a JointSweep (when ``axis`` is None), or None
     rounding : the allowance of a plane bound (metres)
     """
 
@@ -86,6 +145,7 @@ class PairGeometry:
         self.floor = floor
         self.options = options
         lo_q, hi_q = np.asarray(sweep.lower, float), np.asarray(sweep.upper, float)
+        hi_q = one_turn(sweep, lo_q, hi_q)
         self.base_q = 0.5 * (lo_q + hi_q)
         self.dims = np.flatnonzero((coeff > 0) & (hi_q > lo_q))
         self.coeff = coeff
@@ -105,6 +165,10 @@ class PairGeometry:
         self.reach = None
         if self.chain is not None:
             self.reach = chain_reach(sweep, ell, self.dims, self.base_q)
+        # the moving joints of the link's path, root first (docs/exact.md §8.4), or None
+        self.path = None
+        if self.axis is None:
+            self.path = swept_path(sweep, ell, self.dims)
         scale = float(np.abs(link.hull).max()) + float(np.abs(self.global_min).max())
         scale += float(np.abs(self.global_max).max()) + float(np.abs(self.apex).max())
         scale += float(np.abs(self.anchor).max()) + float(np.abs(ws.position_max).max())
@@ -131,6 +195,16 @@ class PairGeometry:
         # a JointSweep (chain_bounds is None otherwise): (k, J′, 4, 4)
         tfs = cached(self.sweep.device, Kinematics).joint_transforms(self.configs(q_dep))
         tfs = tfs[:, joints]
+        u = np.einsum("kjab,jb->kja", tfs[:, :, :3, :3], axes)
+        return np.ascontiguousarray(u), np.ascontiguousarray(tfs[:, :, :3, 3])
+
+    def path_frames(self, q_dep: np.ndarray):
+        """(k, P, 3) axes and (k, P, 3) points of the moving joints of ``path`` at the
+        configurations q_dep (k, J′), platform frame (each joint's child frame)."""
+        joints, _, _, _ = self.path
+        device = self.sweep.device
+        tfs = cached(device, Kinematics).joint_transforms(self.configs(q_dep))[:, joints]
+        axes = np.array([device.joints[j].axis for j in joints], dtype=np.float64)
         u = np.einsum("kjab,jb->kja", tfs[:, :, :3, :3], axes)
         return np.ascontiguousarray(u), np.ascontiguousarray(tfs[:, :, :3, 3])
 
