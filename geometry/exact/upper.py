@@ -147,6 +147,8 @@ class UpperBound:
         ranked by the smallest distance from the cable segment to the link's piece
         balls `_PROXY_LEVELS` down the tree, less their radii (docs/exact.md §8.6);
         the best `_PROXY_MEASURED`. Only chooses where to measure."""
+        from scipy.stats import qmc  # only chains pair starts (see `scatter`)
+
         g = self.geometry
         ws_dims = g.split_dims[g.split_dims < 6]
         q_dims = g.split_dims[g.split_dims >= 6]
