@@ -25,6 +25,8 @@ from cablespan.geometry.interference.cable_cable import (
     segment_support,
     truncated_ends,
 )
+from cablespan.geometry.interference.cable_mesh import outcome_pairs, search_cable_meshes
+from cablespan.geometry.interference.meshes import MeshObstacle, mesh_from_dict
 from cablespan.geometry.interference.pose_boxes import (
     PoseBoxFrames,
     platform_points,
@@ -33,7 +35,6 @@ from cablespan.geometry.interference.pose_boxes import (
 from cablespan.geometry.interference.results import (
     InterferencePair,
     InterferenceVerification,
-    InterferenceWitness,
 )
 from cablespan.geometry.interference.search import NodeValues, search_pairs
 from cablespan.geometry.interference.segments import segment_segment
@@ -66,10 +67,17 @@ class Environment:
     lo: np.ndarray
     hi: np.ndarray
     radius: np.ndarray
+    meshes: tuple[MeshObstacle, ...] = ()
 
     @property
     def count(self) -> int:
+        """Boxes and capsules (the meshes apart)."""
         return len(self.names)
+
+    @property
+    def all_names(self) -> tuple[str, ...]:
+        """Boxes and capsules, then the meshes."""
+        return self.names + tuple(m.name for m in self.meshes)
 
     def to_dict(self) -> dict[str, Any]:
         boxes, capsules = [], []
@@ -86,7 +94,10 @@ class Environment:
                         "radius": float(self.radius[k]),
                     }
                 )
-        return {"boxes": boxes, "capsules": capsules}
+        out: dict[str, Any] = {"boxes": boxes, "capsules": capsules}
+        if self.meshes:
+            out["meshes"] = [m.to_dict() for m in self.meshes]
+        return out
 
 
 def environment_from_dict(data: Any, field_prefix: str = "environment") -> Environment:
@@ -96,7 +107,7 @@ def environment_from_dict(data: Any, field_prefix: str = "environment") -> Envir
     fp = field_prefix
     if not isinstance(data, dict):
         raise InputError(fp, f"expected an object, got {type(data).__name__}")
-    refuse_unknown(data, ("boxes", "capsules", "units", "note"), fp)
+    refuse_unknown(data, ("boxes", "capsules", "meshes", "units", "note"), fp)
     units = data.get("units", "m")
     if units != "m":
         raise InputError(f"{fp}.units", f"= {units!r}; obstacle coordinates must be in metres")
@@ -132,12 +143,24 @@ def environment_from_dict(data: Any, field_prefix: str = "environment") -> Envir
                 radius.append(r)
             names.append(name)
             kinds.append(kind)
+    items = data.get("meshes", [])
+    if not isinstance(items, list):
+        raise InputError(f"{fp}.meshes", f"expected a list, got {type(items).__name__}")
+    meshes = tuple(
+        mesh_from_dict(item, f"{fp}.meshes[{k}]", f"mesh[{k}]") for k, item in enumerate(items)
+    )
+    seen: set[str] = set()
+    for name in (*names, *(m.name for m in meshes)):
+        if name in seen:
+            raise InputError(f"{fp}", f"obstacle name {name!r} is used twice; names must be unique")
+        seen.add(name)
     return Environment(
         tuple(names),
         tuple(kinds),
         np.array(lo, dtype=np.float64).reshape(-1, 3),
         np.array(hi, dtype=np.float64).reshape(-1, 3),
         np.array(radius, dtype=np.float64),
+        meshes,
     )
 
 
@@ -283,49 +306,50 @@ def check_environment(
         pose_polisher(measure, workspace),
         close_intervals,
     )
-    pairs = []
-    for k in range(m):
-        upper, lower = float(out.upper[k]), float(min(out.lower[k], out.upper[k]))
-        if upper <= margin_m:
-            verdict = "collision"
-        elif lower > margin_m:
-            verdict = "clear"
-        else:
-            verdict = "undecided"
-        closed = upper - lower <= tolerance_m
-        if verdict != "undecided":
-            stop = "decided"
-        elif closed:
-            stop = "closed"
-        else:
-            stop = "nodes" if out.budget_hit[k] else "exhausted"
-        pairs.append(
-            InterferencePair(
-                check="environment",
-                first=robot.names[cab[k]],
-                second=environment.names[obs[k]],
-                verdict=verdict,
-                lower_m=lower,
-                upper_m=upper,
-                margin_m=float(margin_m),
-                witness=InterferenceWitness(
-                    out.position[k],
-                    out.angles[k],
-                    float(out.distance[k]),
-                    out.first[k],
-                    out.second[k],
-                ),
-                nodes=int(out.nodes[k]),
-                closed=bool(closed),
-                stop_reason=stop,
-                exit_length_m=float(exit_length_m),
-                witness_kind="collision" if verdict == "collision" else "closest_found",
-            )
+    rows = outcome_pairs(
+        "environment",
+        [robot.names[c] for c in cab],
+        [environment.names[o] for o in obs],
+        out,
+        margin_m,
+        tolerance_m,
+        exit_length_m,
+    )
+    nodes = int(out.nodes.sum())
+    by_cable: list[list[InterferencePair]] = [[] for _ in range(n_c)]
+    for k, pair in enumerate(rows):
+        by_cable[cab[k]].append(pair)
+    if environment.meshes:
+        mcab, mmsh, mout = search_cable_meshes(
+            robot,
+            workspace,
+            environment.meshes,
+            "base",
+            margin_m,
+            tolerance_m,
+            exit_length_m,
+            max_nodes,
+            tolerances,
+            checkpoint,
+            close_intervals,
         )
+        mesh_rows = outcome_pairs(
+            "environment",
+            [robot.names[c] for c in mcab],
+            [environment.meshes[o].name for o in mmsh],
+            mout,
+            margin_m,
+            tolerance_m,
+            exit_length_m,
+        )
+        nodes += int(mout.nodes.sum())
+        for k, pair in enumerate(mesh_rows):
+            by_cable[mcab[k]].append(pair)
+    pairs = [p for cable in by_cable for p in cable]
     return InterferenceVerification(
         check="environment",
         pairs=tuple(pairs),
-        nodes=int(out.nodes.sum()),
+        nodes=nodes,
         tolerance_m=tolerance_m,
         margin_m=margin_m,
     )
