@@ -28,7 +28,6 @@ from cablespan.geometry.interference.pose_boxes import (
     PoseBoxFrames,
     platform_points,
     point_displacement,
-    point_support,
 )
 from cablespan.geometry.interference.results import (
     InterferencePair,
@@ -184,28 +183,50 @@ def search_cable_meshes(
             separating = np.maximum(separating, low_c - hi_c[row])
             move = delta_b
         else:
-            # n·(P(v) − y), y on [a, Y]: min over λ ∈ [0, λ⁺] of (1 − λ)A_v + λB_v with
-            # A_v = n·(P(v) − a), B_v = n·R(v − b), λ⁺ = 1 − e/D⁺ (docs/interference.md §8.1).
-            lam = np.where(length_lo[row] >= e, 1.0 - e / length_hi[row], 1.0)
-            lam = np.clip(lam, 0.0, 1.0)
-            na = np.einsum("ki,ki->k", n, a[ii])
-            bounds = []
-            for v in range(3):
-                verts = mset.tris[tri, v]
-                lo_p, _ = point_support(ef, verts, n, tolerances)
-                lo_rel, _ = point_support(ef, verts - b[ii], n, tolerances, translate=False)
-                lo_a = lo_p - na
-                bounds.append(np.minimum(lo_a, (1.0 - lam) * lo_a + lam * lo_rel))
-            separating = np.minimum(np.minimum(bounds[0], bounds[1]), bounds[2])
-            # The cable's far end in the platform frame, A = R^T (a − p), moves by at most
-            # |q| + min(|a − p_c| Σh, 2|a − p_c|) (docs/interference.md §8.2).
+            # The platform frame (docs/interference.md §8.1): the cable's far end
+            # A = R^T (a − p) moves by at most δ_A = |q| + min(|a − p_c| Σh, 2|a − p_c|)
+            # over the box, so its direction u from b stays within α = arcsin(δ_A/|A_c − b|)
+            # of the centre's u_c, and the measured cable lies in {b + s u : s ∈ [e, D⁺],
+            # ∠(u, u_c) <= α}; along a unit n its support is n·b + s·cos(max(0, ∠(n, u_c) − α))
+            # at s = D⁺ (or e when the cosine is negative).
             rel = np.linalg.norm(a[i] - frames.position, axis=1)
             qn = np.linalg.norm(frames.position_half, axis=1)
             move = qn + np.minimum(rel * frames.angle_sum, 2.0 * rel)
             move = move * (1.0 + 16.0 * EPS) + tolerances.enclosure_rounding_ulps * EPS * (
                 rel + qn + 1.0
             )
-            length_lo = dc - np.maximum(move, delta_b)
+            w_c = np.einsum("kji,kj->ki", frames.rotation, a[i] - frames.position) - b[i]
+            wn = np.linalg.norm(w_c, axis=1)
+            u_c = w_c / np.maximum(wn, 1e-300)[:, None]
+            ratio = move / np.maximum(wn, 1e-300)
+            alpha = np.where(ratio < 1.0, np.arcsin(np.minimum(ratio, 1.0)), np.pi)
+            d_hi = wn + move
+            length_lo = wn - move
+
+            def cone_bound(n_base, rows_of, verts, d_t):
+                # The part of the cable beyond S from b is at least S − R from a triangle
+                # within R of b; the part up to S lies in the cone cut at S (§8.1).
+                reach = np.linalg.norm(verts - b[i][rows_of][:, None, :], axis=2).max(axis=1)
+                cap = np.minimum(d_hi[rows_of], np.maximum(e, reach + np.maximum(d_t, 1e-3)))
+                far = np.where(cap < d_hi[rows_of], cap - reach, np.inf)
+                n_p = np.einsum("kji,kj->ki", frames.rotation[rows_of], n_base)
+                uc = u_c[rows_of]
+                theta = np.arctan2(
+                    np.linalg.norm(np.cross(n_p, uc), axis=1), np.einsum("ki,ki->k", n_p, uc)
+                )
+                c = np.cos(np.maximum(theta - alpha[rows_of], 0.0))
+                s_far = np.where(c >= 0.0, cap, e)
+                cable_hi = np.einsum("ki,ki->k", n_p, b[i][rows_of]) + s_far * c
+                cable_hi = cable_hi + 1e-12 * (d_hi[rows_of] + 1.0)
+                near = np.einsum("kvi,ki->kv", verts, n_p).min(axis=1) - cable_hi
+                return np.minimum(near, far * (1.0 - 4.0 * EPS))
+
+            separating = cone_bound(n, row, mset.tris[tri], d)
+            gap_c = py - px
+            gn = np.linalg.norm(gap_c, axis=1)
+            n_c = np.where((gn > 0)[:, None], gap_c / np.maximum(gn, 1e-300)[:, None], [0, 0, 1.0])
+            n_c = n_c / np.linalg.norm(n_c, axis=1, keepdims=True)
+            separating = np.maximum(separating, cone_bound(n_c[row], row, mset.tris[tri], d))
         cut_move = np.where(length_lo > e, 2.0 * e * move / np.maximum(length_lo, 1e-300), np.inf)
         lipschitz = d - np.maximum(move, cut_move)[row]
         per_tri = np.maximum(separating, lipschitz)
