@@ -50,6 +50,8 @@ def take_frames(frames: PoseBoxFrames, rows: np.ndarray) -> PoseBoxFrames:
         frames.angle_half[rows],
         frames.rotation[rows],
         frames.derivatives[:, rows],
+        None if frames.joints is None else frames.joints[rows],
+        None if frames.joint_half is None else frames.joint_half[rows],
     )
 
 
@@ -165,7 +167,7 @@ def search_cable_meshes(
         ef = take_frames(frames, row)
         delta_b = point_displacement(frames, b[i], tolerances)  # (k,)
         dc = np.linalg.norm(tips - a[i], axis=1)
-        length_lo, length_hi = dc - delta_b, dc + delta_b
+        length_lo = dc - delta_b
         if not on_platform:
             cut = np.ones(row.shape[0], dtype=np.int64)
             _, hi_cable = segment_support(ef, a[ii], b[ii], n, e, cut, tolerances)

@@ -31,12 +31,22 @@ class PoseBoxes:
 
     position_lo, position_hi : (k, 3) metres, base frame
     angle_lo, angle_hi : (k, 3) radians (angle j of the robot's Euler sequence)
+    joint_lo, joint_hi : (k, J) a device's joint coordinates (radians or metres);
+        J = 0 when the check has no device
     """
 
     position_lo: np.ndarray
     position_hi: np.ndarray
     angle_lo: np.ndarray
     angle_hi: np.ndarray
+    joint_lo: np.ndarray | None = None
+    joint_hi: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.joint_lo is None:
+            empty = np.zeros((self.position_lo.shape[0], 0))
+            object.__setattr__(self, "joint_lo", empty)
+            object.__setattr__(self, "joint_hi", empty)
 
     @property
     def count(self) -> int:
@@ -44,14 +54,19 @@ class PoseBoxes:
 
     def take(self, rows: np.ndarray) -> PoseBoxes:
         return PoseBoxes(
-            self.position_lo[rows], self.position_hi[rows], self.angle_lo[rows], self.angle_hi[rows]
+            self.position_lo[rows],
+            self.position_hi[rows],
+            self.angle_lo[rows],
+            self.angle_hi[rows],
+            self.joint_lo[rows],
+            self.joint_hi[rows],
         )
 
     def split(self, axis: np.ndarray) -> PoseBoxes:
-        """Each box halved along its ``axis`` (k,) in 0..5 (0–2 position, 3–5 angles):
-        the k lower halves, then the k upper halves."""
-        lo = np.concatenate([self.position_lo, self.angle_lo], axis=1)
-        hi = np.concatenate([self.position_hi, self.angle_hi], axis=1)
+        """Each box halved along its ``axis`` (k,) in 0..5 + J (0–2 position, 3–5
+        angles, then the joints): the k lower halves, then the k upper halves."""
+        lo = np.concatenate([self.position_lo, self.angle_lo, self.joint_lo], axis=1)
+        hi = np.concatenate([self.position_hi, self.angle_hi, self.joint_hi], axis=1)
         rows = np.arange(lo.shape[0])
         mid = 0.5 * (lo[rows, axis] + hi[rows, axis])
         left_hi, right_lo = hi.copy(), lo.copy()
@@ -59,7 +74,7 @@ class PoseBoxes:
         right_lo[rows, axis] = mid
         lo2 = np.concatenate([lo, right_lo])
         hi2 = np.concatenate([left_hi, hi])
-        return PoseBoxes(lo2[:, :3], hi2[:, :3], lo2[:, 3:], hi2[:, 3:])
+        return PoseBoxes(lo2[:, :3], hi2[:, :3], lo2[:, 3:6], hi2[:, 3:6], lo2[:, 6:], hi2[:, 6:])
 
 
 @dataclass(frozen=True, eq=False)
@@ -69,6 +84,7 @@ class PoseBoxFrames:
     position : (k, 3) centre p_c; angles : (k, 3) centre θ_c
     position_half : (k, 3) q, rounded up; angle_half : (k, 3) h, rounded up
     rotation : (k, 3, 3) R(θ_c); derivatives : (3, k, 3, 3) ∂_j R(θ_c)
+    joints : (k, J) centre q_c of the joint box; joint_half : (k, J), rounded up
     """
 
     position: np.ndarray
@@ -77,6 +93,8 @@ class PoseBoxFrames:
     angle_half: np.ndarray
     rotation: np.ndarray
     derivatives: np.ndarray
+    joints: np.ndarray | None = None
+    joint_half: np.ndarray | None = None
 
     @property
     def angle_sum(self) -> np.ndarray:
@@ -93,7 +111,10 @@ def box_frames(boxes: PoseBoxes, euler: EulerConvention) -> PoseBoxFrames:
     q = 0.5 * (boxes.position_hi - boxes.position_lo) + widen_p
     h = 0.5 * (boxes.angle_hi - boxes.angle_lo) + widen_a
     r, d = euler.matrices_and_derivatives(ac)
-    return PoseBoxFrames(pc, ac, q, h, r, d)
+    jc = 0.5 * (boxes.joint_lo + boxes.joint_hi)
+    widen_j = 8.0 * EPS * (np.abs(boxes.joint_lo) + np.abs(boxes.joint_hi) + 1.0)
+    jh = 0.5 * (boxes.joint_hi - boxes.joint_lo) + widen_j
+    return PoseBoxFrames(pc, ac, q, h, r, d, jc, jh)
 
 
 def platform_points(frames: PoseBoxFrames, b: np.ndarray) -> np.ndarray:

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 VERDICTS = ("collision", "clear", "undecided")
-CHECKS = ("cable-cable", "environment")
+CHECKS = ("cable-cable", "environment", "cable-platform", "device-environment")
 
 
 @dataclass(frozen=True, eq=False)
@@ -21,6 +21,8 @@ class InterferenceWitness:
     distance_m : distance between the two nearest points (axis to axis, or cable axis
         to obstacle surface; the radii are not subtracted)
     first_base, second_base : (3,) the nearest points, base frame
+    joints : (J,) the device's joint coordinates there (radians or metres), named by
+        ``joint_names``; None for checks without a device
     """
 
     position_m: np.ndarray
@@ -28,27 +30,33 @@ class InterferenceWitness:
     distance_m: float
     first_base: np.ndarray
     second_base: np.ndarray
+    joints: np.ndarray | None = None
+    joint_names: tuple[str, ...] = ()
 
     @property
     def angles_deg(self) -> np.ndarray:
         return np.rad2deg(self.angles_rad)
 
     def to_dict(self) -> dict:
-        return {
+        out = {
             "position_m": self.position_m.tolist(),
             "angles_deg": self.angles_deg.tolist(),
             "distance_m": float(self.distance_m),
             "first_base": self.first_base.tolist(),
             "second_base": self.second_base.tolist(),
         }
+        if self.joints is not None:
+            pairs = zip(self.joint_names, self.joints, strict=True)
+            out["joints"] = {n: float(v) for n, v in pairs}
+        return out
 
 
 @dataclass(frozen=True, eq=False)
 class InterferencePair:
     """The verdict of one pair over the workspace.
 
-    check : "cable-cable" or "environment"; first, second : the names (two cables,
-        or a cable and an obstacle)
+    check : one of CHECKS; first, second : the names (two cables, a cable and an
+        obstacle, a cable and the platform's body, a link or the body and an obstacle)
     lower_m, upper_m : the true minimum of the clearance (distance minus both radii)
         lies in [lower, upper]; upper is attained at ``witness``
     verdict : "collision" when upper <= margin, "clear" when lower > margin,

@@ -54,6 +54,7 @@ class SearchOutcome:
     nodes: np.ndarray
     budget_hit: np.ndarray
     exhausted: np.ndarray
+    joints: np.ndarray | None = None
 
 
 Evaluate = Callable[[np.ndarray, PoseBoxFrames], NodeValues]
@@ -77,12 +78,16 @@ def search_pairs(
     checkpoint: Callable[[], None] | None = None,
     polish: Polish | None = None,
     close_intervals: bool = False,
+    joint_box: tuple[np.ndarray, np.ndarray] | None = None,
+    joint_levers: np.ndarray | None = None,
 ) -> SearchOutcome:
     """Search the pairs ``pairs`` (indices into the check's own pair list) over the
     workspace; ``levers`` (m,) metres turns an angle half-width into a length,
     ``margins`` (m,) the margin of each pair, ``max_nodes`` per pair;
     ``close_intervals`` searches on after a verdict, until each interval is within the
-    tolerance (the minimum clearance itself, not only its verdict)."""
+    tolerance (the minimum clearance itself, not only its verdict); ``joint_box``
+    (lower (J,), upper (J,)) adds a device's joint coordinates to the boxes, each
+    counted as a length by ``joint_levers`` (m, J) metres per unit."""
     m = int(pairs.shape[0])
     lower = np.full(m, np.inf)
     upper = np.full(m, np.inf)
@@ -95,12 +100,17 @@ def search_pairs(
     budget_hit = np.zeros(m, dtype=bool)
     exhausted = np.zeros(m, dtype=bool)
     node_pair = np.arange(m)
+    n_j = 0 if joint_box is None else int(np.asarray(joint_box[0]).shape[0])
     boxes = PoseBoxes(
         np.tile(workspace.position_min, (m, 1)),
         np.tile(workspace.position_max, (m, 1)),
         np.tile(workspace.angle_min, (m, 1)),
         np.tile(workspace.angle_max, (m, 1)),
+        np.tile(joint_box[0], (m, 1)) if n_j else None,
+        np.tile(joint_box[1], (m, 1)) if n_j else None,
     )
+    joints = np.zeros((m, n_j))
+    jlev = np.zeros((m, n_j)) if joint_levers is None else np.asarray(joint_levers, dtype=float)
     level = 0
     while node_pair.shape[0]:
         if checkpoint is not None:
@@ -119,6 +129,7 @@ def search_pairs(
         distance[take] = values.distance[rows]
         position[take] = frames.position[rows]
         angles[take] = frames.angles[rows]
+        joints[take] = frames.joints[rows]
         first[take] = values.first[rows]
         second[take] = values.second[rows]
         open_ = values.lower <= (np.inf if close_intervals else margins[node_pair])
@@ -139,6 +150,7 @@ def search_pairs(
             [
                 boxes.position_hi - boxes.position_lo,
                 (boxes.angle_hi - boxes.angle_lo) * levers[node_pair, None],
+                (boxes.joint_hi - boxes.joint_lo) * jlev[node_pair],
             ],
             axis=1,
         )
@@ -160,5 +172,15 @@ def search_pairs(
         boxes = boxes.take(split).split(axis)
         node_pair = np.concatenate([node_pair[split], node_pair[split]])
     return SearchOutcome(
-        lower, upper, distance, position, angles, first, second, nodes, budget_hit, exhausted
+        lower,
+        upper,
+        distance,
+        position,
+        angles,
+        first,
+        second,
+        nodes,
+        budget_hit,
+        exhausted,
+        joints,
     )
