@@ -598,6 +598,28 @@ class ObstacleCapsule(Closed):
     radius: Extent = Field(description="Metres (>= 0).")
 
 
+MeshIndex = Annotated[int, Strict(), Field(ge=0)]
+
+
+class ObstacleMesh(Closed):
+    """A triangle mesh: inline ``vertices`` and ``faces``, or file bytes
+    (``data_base64`` with its ``format`` and ``units``: STL and OBJ carry none). A
+    ``solid`` mesh (the default) must be closed and consistently oriented (every edge
+    shared by two faces running it in opposite directions), checked: a cable inside it
+    collides. ``"solid": false`` checks the surface only (a sheet, a panel)."""
+
+    name: str = Field("", description="Reported name (default mesh[k]).")
+    note: str = optional("Free text.")
+    vertices: list[Point3] = optional("Vertices, in ``units`` (default metres).")
+    faces: list[Annotated[list[MeshIndex], Field(min_length=3, max_length=3)]] = optional(
+        "Triangles as three vertex indices each."
+    )
+    data_base64: str = optional("A mesh file, base64.")
+    format: str = optional("The file's format: stl, obj, glb, gltf, ply, off, dae.")
+    units: str = optional("m, cm, mm or in (required with data_base64; default m inline).")
+    solid: bool = Field(True, description="The mesh bounds a solid (must be closed).")
+
+
 class EnvironmentDocument(Closed):
     """Static obstacles of the base frame: the frame's posts and beams, the floor,
     walls, fixtures. Empty lists check nothing."""
@@ -606,6 +628,7 @@ class EnvironmentDocument(Closed):
     note: str = optional("Free text.")
     boxes: list[ObstacleBox] = Field([], description="Axis-aligned boxes.")
     capsules: list[ObstacleCapsule] = Field([], description="Capsules (posts, beams).")
+    meshes: list[ObstacleMesh] = Field([], description="Triangle meshes (base frame).")
 
 
 class InterferenceRequest(Closed):
@@ -630,7 +653,21 @@ class InterferenceRequest(Closed):
     workspace: Workspace = optional("The workspace (default: the robot's own).")
     cable_cable: bool = Field(True, description="Check every pair of cables.")
     environment: EnvironmentDocument = optional(
-        "Obstacles: every cable is checked against each, beyond its base anchor's exit length."
+        "Obstacles: every cable is checked against each, beyond its base anchor's exit "
+        "length; so are the device's links and the platform's body when given."
+    )
+    platform_body: ObstacleMesh = optional(
+        "The platform's own body, a mesh in the platform frame: every cable is checked "
+        "against it beyond its platform anchor's exit length (default: the robot "
+        "document's ``platform_body``)."
+    )
+    device: DeviceDocument = optional(
+        "A device on the platform whose links are checked against ``environment`` over "
+        "the workspace × its joint ranges."
+    )
+    device_id: str = optional("A stored device instead of ``device``.")
+    cones: bool = Field(
+        False, description="Report each anchor's certified cone of cable directions."
     )
     margin_m: Extent = Field(
         default("safety_margin_m"), description="Clearance required beyond the radii, metres."

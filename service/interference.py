@@ -16,6 +16,9 @@ from cablespan.geometry.interference.environment import (
     check_environment,
     environment_from_dict,
 )
+from cablespan.geometry.interference.device_environment import check_device_environment
+from cablespan.geometry.interference.meshes import MeshObstacle, mesh_from_dict
+from cablespan.geometry.interference.platform_body import anchor_cones, check_platform_body
 from cablespan.geometry.interference.results import InterferenceVerification
 from cablespan.geometry.model.robot import Robot
 from cablespan.geometry.model.workspace import Workspace
@@ -38,10 +41,14 @@ class InterferenceInput:
     exit_length_m: float
     max_nodes: int
     close_intervals: bool
+    platform_body: MeshObstacle | None = None
+    sweep: Any = None
+    device_name: str = ""
+    cones: bool = False
 
 
 # The documents of a body: the parsers read them as sent, not as the model dumps them.
-DOCUMENTS = ("robot", "robot_id", "workspace", "environment")
+DOCUMENTS = ("robot", "robot_id", "workspace", "environment", "platform_body", "device")
 
 
 def with_documents(checked: dict[str, Any], data: Any) -> dict[str, Any]:
@@ -53,10 +60,13 @@ def with_documents(checked: dict[str, Any], data: Any) -> dict[str, Any]:
     return out
 
 
-def interference_input(body: dict[str, Any], settings: Settings) -> InterferenceInput:
+def interference_input(
+    body: dict[str, Any], settings: Settings, device: Any = None
+) -> InterferenceInput:
     """The core values of a validated body (`check_body` of `InterferenceRequest`):
     the documents go through their parsers, naming the field on error; the node budget
-    is held to the server's ``max_nodes``."""
+    is held to the server's ``max_nodes``. ``device``: a stored device's `DeviceSweep`
+    (``device_id`` resolved by the route) instead of the body's ``device``."""
     robot = robot_document(
         body.get("robot"), max_cables=settings.max_cables, max_magnitude=settings.max_magnitude
     )
@@ -71,6 +81,33 @@ def interference_input(body: dict[str, Any], settings: Settings) -> Interference
         check_document(EnvironmentDocument, data, "environment")
         environment = environment_from_dict(data)
         checks = (*checks, "environment")
+    body_data = body.get("platform_body")
+    field = "platform_body"
+    robot_data = body.get("robot")
+    if body_data is None and isinstance(robot_data, dict) and "platform_body" in robot_data:
+        body_data, field = robot_data["platform_body"], "robot.platform_body"
+    platform_body = None
+    if body_data is not None:
+        check_magnitudes(body_data, field, settings.max_magnitude)
+        platform_body = mesh_from_dict(body_data, field, "platform body")
+        checks = (*checks, "cable-platform")
+    if device is None and body.get("device") is not None:
+        from cablespan.service.documents import device_limits, parse_device, upload_resolver
+
+        device = parse_device(
+            body["device"],
+            upload_resolver(None),
+            device_limits(settings),
+            "device",
+            settings.max_joints,
+            settings.max_keyframes,
+            settings.max_magnitude,
+        )
+    sweep = None if device is None else device.sweep
+    if sweep is not None and environment is None:
+        raise InputError("environment", "is required to check the device against it")
+    if environment is not None and (sweep is not None or platform_body is not None):
+        checks = (*checks, "device-environment")
     max_nodes = int(body["max_nodes"])
     if max_nodes > settings.max_nodes:
         raise InputError("max_nodes", f"= {max_nodes}; at most {settings.max_nodes} allowed")
@@ -85,6 +122,10 @@ def interference_input(body: dict[str, Any], settings: Settings) -> Interference
         exit_length_m=float(body["exit_length_m"]),
         max_nodes=max_nodes,
         close_intervals=bool(body.get("close_intervals", False)),
+        platform_body=platform_body,
+        sweep=sweep,
+        device_name="" if device is None else device.device.name,
+        cones=bool(body.get("cones", False)),
     )
 
 
@@ -115,8 +156,20 @@ def run_checks(
     for check in inp.checks:
         if check == "cable-cable":
             out[check] = check_cable_cable(inp.robot, inp.workspace, **common)
-        else:
+        elif check == "environment":
             out[check] = check_environment(inp.robot, inp.workspace, inp.environment, **common)
+        elif check == "cable-platform":
+            out[check] = check_platform_body(inp.robot, inp.workspace, inp.platform_body, **common)
+        else:
+            device_common = {k: v for k, v in common.items() if k != "exit_length_m"}
+            out[check] = check_device_environment(
+                inp.robot,
+                inp.workspace,
+                inp.environment,
+                inp.sweep,
+                inp.platform_body,
+                **device_common,
+            )
     return out
 
 
@@ -129,11 +182,17 @@ def interference_report(
     results = run_checks(inp, time_limit_s)
     verdicts = [v.verdict for v in results.values()]
     verdict = next((v for v in ("collision", "undecided") if v in verdicts), "clear")
-    return {
+    out = {
         "robot": inp.robot.name,
         "workspace": inp.workspace.to_dict(),
         "notes": list(inp.notes),
         "verdict": verdict,
         "checks": [v.to_dict() for v in results.values()],
-        "elapsed_s": time.perf_counter() - started,
     }
+    if inp.device_name:
+        out["device"] = inp.device_name
+    if inp.cones:
+        cones = anchor_cones(inp.robot, inp.workspace, max_nodes=inp.max_nodes)
+        out["cones"] = [c.to_dict() for c in cones]
+    out["elapsed_s"] = time.perf_counter() - started
+    return out

@@ -28,7 +28,7 @@ from cablespan.geometry.io.mesh_files import IMPORT_TYPES, load_mesh
 from cablespan.geometry.model.document_keys import UNIT_SCALE
 from cablespan.geometry.validation import finite_number, refuse_unknown
 
-KEYS_MESH = ("name", "vertices", "faces", "data_base64", "format", "units", "solid")
+KEYS_MESH = ("name", "note", "vertices", "faces", "data_base64", "format", "units", "solid")
 # A triangle whose doubled area |(v1 − v0) × (v2 − v0)| is at most this fraction of
 # its longest edge squared has no interior test (its edges still count).
 _FLAT_REL = 1e-12

@@ -359,17 +359,46 @@ def add_interference_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--check",
         action="append",
-        choices=("cable-cable", "environment"),
+        choices=("cable-cable", "environment", "cable-platform", "device-environment"),
         default=[],
-        help="the check to run (repeatable; default cable-cable, and environment when "
-        "--environment is given): cable-cable, every pair of cables; environment, every "
-        "cable against the obstacles of --environment",
+        help="the check to run (repeatable; default cable-cable, plus environment when "
+        "--environment is given, cable-platform when --platform-body is, "
+        "device-environment when --device or --platform-body is given with --environment): "
+        "cable-cable, every pair of cables; environment, every cable against the obstacles "
+        "of --environment; cable-platform, every cable against the platform's body; "
+        "device-environment, the device's links and the platform's body against the obstacles",
+    )
+    parser.add_argument(
+        "--platform-body",
+        metavar="FILE",
+        type=Path,
+        help="the platform's body: a mesh JSON document (vertices and faces) or a mesh file "
+        "(STL, OBJ, GLB...; with --platform-body-units), platform frame",
+    )
+    parser.add_argument(
+        "--platform-body-units",
+        metavar="UNITS",
+        default=None,
+        help="units of a --platform-body mesh file (m, cm, mm, in; required for a file)",
+    )
+    parser.add_argument(
+        "--device",
+        metavar="FILE",
+        type=Path,
+        help="a device JSON document whose links are checked against --environment over "
+        "the workspace × its joint ranges",
+    )
+    parser.add_argument(
+        "--cones",
+        action="store_true",
+        help="also report each anchor's certified cone of cable directions",
     )
     parser.add_argument(
         "--environment",
         metavar="FILE",
         type=Path,
-        help="obstacles JSON file (boxes and capsules, base frame; docs/interference.md)",
+        help="obstacles JSON file (boxes, capsules and meshes, base frame; a mesh may name a "
+        'mesh "file" next to the document, with its "units"; docs/interference.md)',
     )
     parser.add_argument(
         "--margin",

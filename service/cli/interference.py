@@ -5,9 +5,12 @@ certified over the workspace (docs/interference.md). Prints a table or, with
 from __future__ import annotations
 
 import argparse
+import base64
 import json
+from pathlib import Path
 from typing import Any
 
+from cablespan.client import device_document
 from cablespan.geometry.errors import InputError
 from cablespan.geometry.interference.results import VERDICTS
 from cablespan.service.cli.arguments import (
@@ -37,6 +40,8 @@ OPTION_NAMES = {
     "robot": "--robot",
     "workspace": "--workspace",
     "environment": "--environment",
+    "platform_body": "--platform-body",
+    "device": "--device",
 }
 
 
@@ -66,7 +71,7 @@ def interference_body(args: argparse.Namespace) -> dict[str, Any]:
     """The request body the options describe (the same as ``POST /v1/interference``'s)."""
     robot_data, workspace_data = robot_documents(args)
     checks = set(args.check or [])
-    if args.environment is not None:
+    if args.environment is not None and (not args.check or "environment" in checks):
         checks.add("environment")
     body: dict[str, Any] = {
         # No --check: cable-cable, and the environment when --environment names one.
@@ -83,10 +88,60 @@ def interference_body(args: argparse.Namespace) -> dict[str, Any]:
         body["workspace"] = workspace_data
     if args.environment is not None:
         text = read_text(args.environment, "--environment")
-        body["environment"] = parse_json(text, str(args.environment))
-    elif "environment" in checks:
+        body["environment"] = inline_mesh_files(
+            parse_json(text, str(args.environment)), args.environment.parent, "--environment"
+        )
+    elif checks & {"environment", "device-environment"}:
         raise InputError("--environment", "is required by --check environment")
+    if args.platform_body is not None:
+        body["platform_body"] = platform_body_document(args.platform_body, args.platform_body_units)
+    elif "cable-platform" in checks:
+        raise InputError("--platform-body", "is required by --check cable-platform")
+    if args.device is not None:
+        try:
+            body["device"] = device_document(args.device)
+        except FileNotFoundError:
+            raise InputError("--device", f"no such file: {args.device}") from None
+    if args.cones:
+        body["cones"] = True
     return body
+
+
+def _mesh_file(path: Path, option: str) -> dict[str, Any]:
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise InputError(option, f"cannot read {path}: {exc.strerror}") from None
+    return {
+        "data_base64": base64.b64encode(raw).decode("ascii"),
+        "format": path.suffix.lower().lstrip("."),
+    }
+
+
+def inline_mesh_files(data: Any, folder: Path, option: str) -> Any:
+    """The environment document with each mesh's ``file`` (relative to the document's
+    folder) read and sent as ``data_base64`` with its ``format``."""
+    if not isinstance(data, dict) or not isinstance(data.get("meshes"), list):
+        return data
+    meshes = []
+    for k, mesh in enumerate(data["meshes"]):
+        if isinstance(mesh, dict) and isinstance(mesh.get("file"), str):
+            mesh = dict(mesh)
+            name = mesh.pop("file")
+            mesh.update(_mesh_file(folder / name, f"{option}: meshes[{k}].file"))
+        meshes.append(mesh)
+    return {**data, "meshes": meshes}
+
+
+def platform_body_document(path: Path, units: str | None) -> dict[str, Any]:
+    """A mesh JSON document, or a mesh file sent as ``data_base64`` with its units."""
+    if path.suffix.lower() == ".json":
+        return parse_json(read_text(path, "--platform-body"), str(path))
+    if units is None:
+        raise InputError(
+            "--platform-body-units", "is required for a mesh file (STL/OBJ carry none)"
+        )
+    return {"name": "platform body", **_mesh_file(path, "--platform-body"), "units": units}
 
 
 def _option_field(field: str) -> str:
@@ -137,4 +192,13 @@ def interference_table(report: dict[str, Any]) -> str:
             )
         counts = ", ".join(f"{check['counts'][v]} {v}" for v in VERDICTS)
         lines.append(f"{len(check['pairs'])} pairs: {counts}")
+    if report.get("cones"):
+        lines.append("")
+        lines.append("cones of cable directions (certified half-angle, largest met)")
+        lines.append(f"{'cable':>10} {'anchor':>9} {'half_deg':>9} {'met_deg':>9} {'nodes':>8}")
+        for c in report["cones"]:
+            lines.append(
+                f"{c['cable']:>10} {c['end']:>9} {c['half_angle_deg']:>9.3f} "
+                f"{c['attained_deg']:>9.3f} {c['nodes']:>8}"
+            )
     return "\n".join(lines)

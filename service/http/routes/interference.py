@@ -2,14 +2,15 @@
 certified over the workspace (docs/interference.md).
 
 Thin: validate the JSON body (`cablespan.service.formats.InterferenceRequest`), put a
-stored robot (``robot_id``) in place, then `cablespan.service.interference` in a
+stored robot (``robot_id``) and device (``device_id``) in place, then `cablespan.service.interference` in a
 thread; the node budget (``max_nodes``, held to the server's cap) bounds the work, and
 past the server's ``max_time_limit_s`` the answer is a 422 ``budget-exceeded``.
 """
 
 from __future__ import annotations
 
-from cablespan.service.designs import with_stored_robot
+from cablespan.service.designs import stored_device, with_stored_robot
+from cablespan.geometry.errors import InputError
 from cablespan.service.documents import parse_body
 from cablespan.service.formats import interference_request
 from cablespan.service.http.auth import computing_tenant
@@ -62,8 +63,15 @@ async def post_interference(
 
     def compute():
         resolved = with_stored_robot(store, tenant, body)
+        device = None
+        if resolved.get("device_id") is not None:
+            if resolved.get("device") is not None:
+                raise InputError("device_id", "give either device or device_id, not both")
+            device = stored_device(
+                store, tenant, resolved["device_id"], "device_id", request.app.state.devices
+            )
         return interference_report(
-            interference_input(resolved, settings), settings.max_time_limit_s
+            interference_input(resolved, settings, device), settings.max_time_limit_s
         )
 
     return JSONResponse(await run_in_threadpool(compute))
