@@ -11,12 +11,12 @@ from typing import Any
 
 from cablespan.geometry.errors import BudgetExceeded, InputError
 from cablespan.geometry.interference.cable_cable import check_cable_cable
+from cablespan.geometry.interference.device_environment import check_device_environment
 from cablespan.geometry.interference.environment import (
     Environment,
     check_environment,
     environment_from_dict,
 )
-from cablespan.geometry.interference.device_environment import check_device_environment
 from cablespan.geometry.interference.meshes import MeshObstacle, mesh_from_dict
 from cablespan.geometry.interference.platform_body import anchor_cones, check_platform_body
 from cablespan.geometry.interference.results import InterferenceVerification

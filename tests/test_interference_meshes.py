@@ -25,8 +25,11 @@ from cablespan.geometry.model.euler import EulerConvention
 from cablespan.geometry.model.robot import Robot
 from cablespan.geometry.model.workspace import Workspace
 from scipy.optimize import minimize
-from support.oracle import segment_mesh_distance, segment_triangle_distance
-from support.oracle import triangle_triangle_distance
+from support.oracle import (
+    segment_mesh_distance,
+    segment_triangle_distance,
+    triangle_triangle_distance,
+)
 from support.scenes import cogiro
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -211,7 +214,7 @@ def test_platform_body_against_dense_sampling():
     body = mesh_from_dict(BODY, "platform_body", "body")
     result = check_platform_body(robot, SMALL, body)
     assert result.counts() == {"collision": 0, "clear": 8, "undecided": 0}
-    poses, lo, hi = sampled_poses(SMALL, 100, 4)
+    poses, _, _ = sampled_poses(SMALL, 100, 4)
     sampled = cable_clearance(robot, poses, 0.05, body.vertices, body.faces, at_base=False)
     for i, pair in enumerate(result.pairs):
         assert 0.0 < pair.lower_m <= sampled[:, i].min() + 1e-12
@@ -241,10 +244,8 @@ def test_anchor_cones_hold_every_sampled_direction():
         i = robot.names.index(cone.cable)
         a, b = robot.base_anchors[i], robot.platform_anchors[i]
         tips = poses[:, :3] + rot @ b
-        if cone.end == "base":
-            w = tips - a
-        else:
-            w = np.einsum("kji,kj->ki", rot, a - poses[:, :3]) - b
+        plat = np.einsum("kji,kj->ki", rot, a - poses[:, :3]) - b
+        w = tips - a if cone.end == "base" else plat
         u = w / np.linalg.norm(w, axis=1, keepdims=True)
         angles = np.rad2deg(np.arccos(np.clip(u @ cone.axis, -1, 1)))
         assert angles.max() <= cone.half_angle_deg + 1e-9

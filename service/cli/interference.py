@@ -10,7 +10,6 @@ import json
 from pathlib import Path
 from typing import Any
 
-from cablespan.client import device_document
 from cablespan.geometry.errors import InputError
 from cablespan.geometry.interference.results import VERDICTS
 from cablespan.service.cli.arguments import (
@@ -29,6 +28,8 @@ from cablespan.service.interference import (
 from cablespan.service.problems import EXIT_GATE, EXIT_PASSED
 from cablespan.service.requests import check_body
 from cablespan.service.settings import get_settings
+
+from cablespan.client import device_document
 
 # Body fields and the options that set them (errors name the option).
 OPTION_NAMES = {

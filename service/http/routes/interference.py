@@ -2,15 +2,16 @@
 certified over the workspace (docs/interference.md).
 
 Thin: validate the JSON body (`cablespan.service.formats.InterferenceRequest`), put a
-stored robot (``robot_id``) and device (``device_id``) in place, then `cablespan.service.interference` in a
-thread; the node budget (``max_nodes``, held to the server's cap) bounds the work, and
-past the server's ``max_time_limit_s`` the answer is a 422 ``budget-exceeded``.
+stored robot (``robot_id``) and device (``device_id``) in place, then
+`cablespan.service.interference` in a thread; the node budget (``max_nodes``, held to
+the server's cap) bounds the work, and past the server's ``max_time_limit_s`` the
+answer is a 422 ``budget-exceeded``.
 """
 
 from __future__ import annotations
 
-from cablespan.service.designs import stored_device, with_stored_robot
 from cablespan.geometry.errors import InputError
+from cablespan.service.designs import stored_device, with_stored_robot
 from cablespan.service.documents import parse_body
 from cablespan.service.formats import interference_request
 from cablespan.service.http.auth import computing_tenant
