@@ -181,3 +181,137 @@ def test_http_answers_budget_exceeded_past_the_time_limit(tmp_path):
         answer = client.post("/v1/interference", json={})
     assert answer.status_code == 422, answer.text
     assert answer.json()["type"].endswith("/budget-exceeded")
+
+
+BODY = json.loads((ROOT / "examples" / "cogiro_platform_body.json").read_text())
+DEVICE = ROOT / "geometry" / "data" / "stabilizer" / "device.json"
+HIGH = {
+    "position": {"min": [-0.5, -0.5, 2.6], "max": [0.5, 0.5, 3.0]},
+    "orientation": {"min": [-3, -3, -3], "max": [3, 3, 3]},
+}
+
+
+@pytest.mark.slow
+def test_http_runs_every_kind_of_check_and_the_cones(http):
+    from cablespan.geometry.interference.device_environment import check_device_environment
+    from cablespan.geometry.interference.meshes import mesh_from_dict
+    from cablespan.geometry.interference.platform_body import check_platform_body
+    from cablespan.geometry.model.sweep import JointSweep
+
+    from cablespan.client import device_document
+
+    body = {
+        "workspace": HIGH,
+        "environment": FRAME,
+        "platform_body": BODY,
+        "device": device_document(DEVICE),
+        "cones": True,
+        "cable_cable": False,
+        "max_nodes": 2000,
+    }
+    answer = http.post("/v1/interference", json=body)
+    assert answer.status_code == 200, answer.text
+    report = answer.json()
+    checks = {c["check"]: c for c in report["checks"]}
+    assert sorted(checks) == ["cable-platform", "device-environment", "environment"]
+    robot, _ = cogiro()
+    ws = workspace_from_dict(HIGH)
+    plat = mesh_from_dict(BODY, "platform_body", "body")
+    same_pairs(
+        checks["cable-platform"]["pairs"], check_platform_body(robot, ws, plat, max_nodes=2000)
+    )
+    from conftest import load_example
+
+    sweep = JointSweep(load_example("stabilizer").stabilizer_device())
+    expected = check_device_environment(
+        robot, ws, environment_from_dict(FRAME), sweep, plat, max_nodes=2000
+    )
+    assert [(p["first"], p["second"]) for p in checks["device-environment"]["pairs"]] == [
+        (p.first, p.second) for p in expected.pairs
+    ]
+    pair = checks["device-environment"]["pairs"][0]
+    assert sorted(pair["witness"]["joints"]) == sorted(sweep.names)
+    assert len(report["cones"]) == 16 and report["device"] == "cogiro-stabilizer"
+    assert all(c["half_angle_deg"] >= c["attained_deg"] for c in report["cones"])
+
+
+@pytest.mark.parametrize(
+    ("body", "field"),
+    [
+        (
+            {
+                "environment": {
+                    "meshes": [
+                        {"vertices": [[0, 0, 0], [1, 0, 0], [0, 1, 0]], "faces": [[0, 1, 2]]}
+                    ]
+                }
+            },
+            "environment.meshes[0].faces",
+        ),
+        (
+            {"platform_body": {"vertices": [[0, 0, 0]], "faces": [[0, 0, 5]], "solid": False}},
+            "platform_body.faces[0][2]",
+        ),
+        ({"device": {"name": "d", "links": []}}, "links"),
+        ({"device": "stabilizer"}, "environment"),
+        ({"platform_body": {"vertices": [[0, 0, 0]], "faces": [[0, 0, 0]], "x": 1}}, "x"),
+    ],
+)
+def test_http_bad_meshes_are_422_naming_the_field(http, body, field):
+    from cablespan.client import device_document
+
+    if body.get("device") == "stabilizer":  # a good device without an environment
+        body = {"device": device_document(DEVICE)}
+    answer = http.post("/v1/interference", json=body)
+    assert answer.status_code == 422, answer.text
+    assert field in answer.text
+
+
+def test_cli_platform_body_device_and_gate(tmp_path, capsys):
+    ws = tmp_path / "ws.json"
+    ws.write_text(json.dumps(HIGH))
+    body = tmp_path / "body.json"
+    body.write_text(json.dumps(BODY))
+    argv = ["interference", "--workspace", str(ws), "--check", "cable-platform"]
+    argv += ["--platform-body", str(body), "--json", "--interference-max-nodes", "2000"]
+    assert main(argv) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert [c["check"] for c in report["checks"]] == ["cable-platform"]
+    assert all(p["verdict"] == "clear" for p in report["checks"][0]["pairs"])
+    # The stabilizer's arms hang 2.2 m below the platform: arm_y meets the floor.
+    low = tmp_path / "low.json"
+    low.write_text(json.dumps(SMALL))
+    argv = ["interference", "--workspace", str(low), "--check", "device-environment"]
+    argv += ["--environment", str(ROOT / "examples" / "cogiro_frame.json")]
+    argv += ["--device", str(DEVICE), "--fail-on", "collision", "--interference-max-nodes", "500"]
+    assert main(argv) == 1
+    out = capsys.readouterr().out
+    assert "device-environment" in out and "arm_y" in out and "collision" in out
+
+
+def test_cli_mesh_files_next_to_the_environment_and_bad_meshes(tmp_path, capsys):
+    import trimesh
+
+    box = trimesh.creation.box(extents=(400.0, 400.0, 2000.0))
+    box.apply_translation((3000.0, 0.0, 1000.0))
+    (tmp_path / "pillar.stl").write_bytes(box.export(file_type="stl"))
+    env = tmp_path / "env.json"
+    env.write_text(
+        json.dumps({"meshes": [{"name": "pillar", "file": "pillar.stl", "units": "mm"}]})
+    )
+    ws = tmp_path / "ws.json"
+    ws.write_text(json.dumps(SMALL))
+    argv = ["interference", "--workspace", str(ws), "--environment", str(env), "--json"]
+    argv += ["--check", "environment"]
+    assert main(argv) == 0
+    pairs = json.loads(capsys.readouterr().out)["checks"][0]["pairs"]
+    assert {p["second"] for p in pairs} == {"pillar"} and len(pairs) == 8
+    # The pillar's near face is at x = 2.8 m.
+    assert all(p["witness"]["second_base"][0] >= 2.8 - 1e-9 for p in pairs)
+    opened = box.copy()
+    opened.faces = opened.faces[1:]
+    (tmp_path / "open.stl").write_bytes(opened.export(file_type="stl"))
+    env.write_text(json.dumps({"meshes": [{"file": "open.stl", "units": "mm"}]}))
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "meshes[0].faces" in err and "closed" in err and "Traceback" not in err
