@@ -315,3 +315,41 @@ def test_cli_mesh_files_next_to_the_environment_and_bad_meshes(tmp_path, capsys)
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert "meshes[0].faces" in err and "closed" in err and "Traceback" not in err
+
+
+def test_cli_html_report_lists_every_kind_and_highlights_the_pairs(tmp_path, capsys):
+    from cablespan.service.report.html import embedded_json
+
+    low = tmp_path / "low.json"
+    low.write_text(json.dumps(SMALL))
+    body = tmp_path / "body.json"
+    body.write_text(json.dumps(BODY))
+    page = tmp_path / "report.html"
+    argv = ["interference", "--workspace", str(low), "--check", "environment"]
+    argv += ["--environment", str(ROOT / "examples" / "cogiro_frame.json")]
+    argv += ["--platform-body", str(body), "--device", str(DEVICE)]
+    argv += ["--interference-max-nodes", "500", "--html", str(page)]
+    assert main(argv) == 0
+    capsys.readouterr()
+    html = page.read_text()
+    report = embedded_json(html, "report-data")
+    kinds = {c["check"] for c in report["checks"]}
+    assert kinds == {"environment", "cable-platform", "device-environment"}
+    for kind in kinds:
+        assert f"<td>{kind}</td>" in html
+    fig = embedded_json(html, "figure-data")
+    names = [t["name"] for t in fig["data"]]
+    # The floor collision of arm_y is drawn with its nearest points.
+    collided = [n for n in names if "arm_y × floor (collision)" in n]
+    assert len(collided) == 1
+    trace = next(t for t in fig["data"] if t["name"] == collided[0])
+    pair = next(
+        p
+        for c in report["checks"]
+        for p in c["pairs"]
+        if (p["first"], p["second"]) == ("arm_y", "floor")
+    )
+    np.testing.assert_allclose(
+        [trace["x"][0], trace["y"][0], trace["z"][0]], pair["witness"]["first_base"], atol=1e-6
+    )
+    assert "platform body" in names and "floor" in names

@@ -65,6 +65,12 @@ def add_interference_command(subparsers: argparse._SubParsersAction) -> None:
         help="exit with code 1 when a pair has this verdict (repeatable; for CI)",
     )
     parser.add_argument("--json", action="store_true", help="print the machine JSON format")
+    parser.add_argument(
+        "--html",
+        metavar="FILE",
+        type=Path,
+        help="also write the HTML report: every pair, and the non-clear ones in 3D",
+    )
     parser.set_defaults(run=run_interference)
 
 
@@ -160,9 +166,18 @@ def run_interference(args: argparse.Namespace) -> int:
         settings = get_settings()
         model = interference_request(settings.max_nodes, settings.min_tolerance_m)
         checked = with_documents(check_body(model, body), body)
-        report = interference_report(interference_input(checked, settings))
+        inp = interference_input(checked, settings)
+        report = interference_report(inp)
     except InputError as exc:
         raise InputError(_option_field(exc.field), exc.message) from None
+    if args.html is not None:
+        from cablespan.service.report.interference import interference_page
+
+        page = interference_page(report, inp.robot, inp.environment, inp.platform_body)
+        try:
+            args.html.write_text(page, encoding="utf-8")
+        except OSError as exc:
+            raise InputError("--html", f"cannot write {args.html}: {exc.strerror}") from None
     if args.json:
         print(json.dumps(report, indent=2))
     else:
