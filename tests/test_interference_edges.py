@@ -317,6 +317,7 @@ def test_cli_mesh_files_next_to_the_environment_and_bad_meshes(tmp_path, capsys)
     assert "meshes[0].faces" in err and "closed" in err and "Traceback" not in err
 
 
+@pytest.mark.slow
 def test_cli_html_report_lists_every_kind_and_highlights_the_pairs(tmp_path, capsys):
     from cablespan.service.report.html import embedded_json
 
