@@ -537,8 +537,11 @@ class Client:
         return Report.from_json(self._json("POST", "/v1/verify", json=_present(body)))
 
     def interference(self, **body: Any) -> InterferenceReport:
-        """``POST /v1/interference``: cable–cable (``cable_cable``) and cable–environment
-        (``environment``, a document of boxes and capsules) over the workspace."""
+        """``POST /v1/interference``: cable–cable (``cable_cable``), cable–environment
+        (``environment``, a document of boxes, capsules and meshes), cable–platform
+        (``platform_body``, a mesh document), the device's links and the body against the
+        environment (``device``: `device_document`, or ``device_id``) and the anchor
+        cones (``cones=True``) over the workspace."""
         return InterferenceReport.from_json(
             self._json("POST", "/v1/interference", json=_present(body))
         )

@@ -354,3 +354,17 @@ def test_cli_html_report_lists_every_kind_and_highlights_the_pairs(tmp_path, cap
         [trace["x"][0], trace["y"][0], trace["z"][0]], pair["witness"]["first_base"], atol=1e-6
     )
     assert "platform body" in names and "floor" in names
+
+
+def test_http_reads_the_platform_body_from_the_robot_document(http):
+    robot = json.loads((ROOT / "geometry" / "data" / "cogiro.json").read_text())
+    robot["platform_body"] = BODY
+    body = {"robot": robot, "workspace": HIGH, "cable_cable": False, "max_nodes": 500}
+    answer = http.post("/v1/interference", json=body)
+    assert answer.status_code == 200, answer.text
+    (check,) = answer.json()["checks"]
+    assert check["check"] == "cable-platform" and len(check["pairs"]) == 8
+    assert {p["second"] for p in check["pairs"]} == {"platform body"}
+    robot["platform_body"] = {"vertices": [[0, 0, 0], [1, 0, 0], [0, 1, 0]], "faces": [[0, 1, 2]]}
+    answer = http.post("/v1/interference", json={**body, "robot": robot})
+    assert answer.status_code == 422 and "robot.platform_body.faces" in answer.text
