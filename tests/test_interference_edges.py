@@ -368,3 +368,23 @@ def test_http_reads_the_platform_body_from_the_robot_document(http):
     robot["platform_body"] = {"vertices": [[0, 0, 0], [1, 0, 0], [0, 1, 0]], "faces": [[0, 1, 2]]}
     answer = http.post("/v1/interference", json={**body, "robot": robot})
     assert answer.status_code == 422 and "robot.platform_body.faces" in answer.text
+
+
+def test_http_checks_a_stored_device_against_the_environment(http):
+    from support.documents import stabilizer_upload
+
+    document, files = stabilizer_upload()
+    parts = [("device", (None, json.dumps(document)))]
+    parts += [(name, (name, data, "model/stl")) for name, data in files.items()]
+    stored = http.post("/v1/devices", files=parts)
+    assert stored.status_code == 201, stored.text
+    body = {"workspace": SMALL, "environment": FRAME, "cable_cable": False, "max_nodes": 300}
+    answer = http.post("/v1/interference", json={**body, "device_id": stored.json()["id"]})
+    assert answer.status_code == 200, answer.text
+    checks = {c["check"]: c for c in answer.json()["checks"]}
+    pairs = checks["device-environment"]["pairs"]
+    assert len(pairs) == 3 * 13
+    verdicts = {(p["first"], p["second"]): p["verdict"] for p in pairs}
+    assert verdicts[("arm_y", "floor")] == "collision"
+    missing = http.post("/v1/interference", json={**body, "device_id": "dev_0000"})
+    assert missing.status_code == 404
