@@ -369,3 +369,19 @@ def test_an_open_sheet_is_accepted_when_not_solid():
     mesh = mesh_from_dict(doc, "m", "m")
     assert not mesh.solid
     np.testing.assert_allclose(mesh.vertices[1], [0.001, 0, 0])
+
+
+@pytest.mark.slow
+def test_the_mesh_checks_are_deterministic():
+    robot, _ = cogiro()
+    env = environment_from_dict({"meshes": [gantry()]})
+    body = mesh_from_dict(BODY, "platform_body", "body")
+    runs = [
+        (
+            check_environment(robot, SMALL, env, max_nodes=300).to_dict(),
+            check_platform_body(robot, SMALL, body, max_nodes=300).to_dict(),
+            [c.to_dict() for c in anchor_cones(robot, SMALL, max_nodes=300)],
+        )
+        for _ in range(2)
+    ]
+    assert json.dumps(runs[0]) == json.dumps(runs[1])
