@@ -192,7 +192,7 @@ HIGH = {
 
 
 @pytest.mark.slow
-def test_http_runs_every_kind_of_check_and_the_cones(http):
+def test_http_runs_every_kind_of_check_and_the_cones(http, stabilizer_device):
     from cablespan.geometry.interference.device_environment import check_device_environment
     from cablespan.geometry.interference.meshes import mesh_from_dict
     from cablespan.geometry.interference.platform_body import check_platform_body
@@ -220,9 +220,7 @@ def test_http_runs_every_kind_of_check_and_the_cones(http):
     same_pairs(
         checks["cable-platform"]["pairs"], check_platform_body(robot, ws, plat, max_nodes=2000)
     )
-    from conftest import load_example
-
-    sweep = JointSweep(load_example("stabilizer").stabilizer_device())
+    sweep = JointSweep(stabilizer_device)
     expected = check_device_environment(
         robot, ws, environment_from_dict(FRAME), sweep, plat, max_nodes=2000
     )

@@ -416,3 +416,12 @@ def embedded_json(page: str, element_id: str) -> Any:
     if m is None:
         raise ValueError(f"the report has no {element_id!r} element")
     return json.loads(m.group(1).replace("<\\/", "</"))
+
+
+# The pieces another page of the report package builds on
+# (`cablespan.service.report.interference`).
+STYLE = _STYLE
+LOADER = _LOADER
+escape = _esc
+json_script = _json_script
+plotly_gzip_base64 = _plotly_gzip_base64

@@ -18,12 +18,12 @@ from cablespan.geometry.interference.meshes import MeshObstacle, box_mesh
 from cablespan.geometry.model.robot import Robot
 from cablespan.service.report.figures import HIGHLIGHT, cable_colour
 from cablespan.service.report.html import (
-    _LOADER,
-    _STYLE,
+    LOADER,
     PLOT_ID,
-    _esc,
-    _json_script,
-    _plotly_gzip_base64,
+    STYLE,
+    escape,
+    json_script,
+    plotly_gzip_base64,
 )
 
 OBSTACLE_COLOUR = "#8d6e63"
@@ -161,9 +161,9 @@ def interference_page(
     pairs = [p for check in report["checks"] for p in check["pairs"]]
     for p in sorted(pairs, key=lambda p: (_ORDER[p["verdict"]], p["lower_m"])):
         rows.append(
-            f'<tr class="verdict-{_esc(p["verdict"])}"><td>{_esc(p["check"])}</td>'
-            f"<td>{_esc(p['first'])}</td><td>{_esc(p['second'])}</td>"
-            f"<td>{_esc(p['verdict'])}</td><td>{p['lower_m'] * 1000:.2f}</td>"
+            f'<tr class="verdict-{escape(p["verdict"])}"><td>{escape(p["check"])}</td>'
+            f"<td>{escape(p['first'])}</td><td>{escape(p['second'])}</td>"
+            f"<td>{escape(p['verdict'])}</td><td>{p['lower_m'] * 1000:.2f}</td>"
             f"<td>{p['upper_m'] * 1000:.2f}</td><td>{p['nodes']}</td></tr>"
         )
     counts = "; ".join(
@@ -174,14 +174,14 @@ def interference_page(
 <html lang="en">
 <head>
 <meta charset="utf-8">
-<title>cablespan interference: {_esc(report["robot"])}</title>
-<style>{_STYLE}</style>
+<title>cablespan interference: {escape(report["robot"])}</title>
+<style>{STYLE}</style>
 </head>
 <body>
 <h1>cablespan interference report</h1>
-<div id="headline" class="verdict-{_esc(report["verdict"])}">
-<p class="title">{_esc(report["robot"])}: {_esc(report["verdict"])}</p>
-<p class="detail">{_esc(counts)}</p>
+<div id="headline" class="verdict-{escape(report["verdict"])}">
+<p class="title">{escape(report["robot"])}: {escape(report["verdict"])}</p>
+<p class="detail">{escape(counts)}</p>
 </div>
 <h2>3D view (base frame, metres)</h2>
 <p>The cables at the workspace's centre pose, the obstacles and the platform's body; each
@@ -193,10 +193,10 @@ pose, the segment between its nearest points in red. Click a legend entry to hid
 <th>lower</th><th>upper</th><th>nodes</th></tr>
 {"".join(rows)}
 </table>
-{_json_script("report-data", report)}
-{_json_script("figure-data", fig)}
-<script type="application/octet-stream" id="plotly-gzip">{_plotly_gzip_base64()}</script>
-<script>{_LOADER % PLOT_ID}</script>
+{json_script("report-data", report)}
+{json_script("figure-data", fig)}
+<script type="application/octet-stream" id="plotly-gzip">{plotly_gzip_base64()}</script>
+<script>{LOADER % PLOT_ID}</script>
 </body>
 </html>
 """
