@@ -99,7 +99,8 @@ def interference_body(args: argparse.Namespace) -> dict[str, Any]:
             parse_json(text, str(args.environment)), args.environment.parent, "--environment"
         )
     elif checks & {"environment", "device-environment"}:
-        raise InputError("--environment", "is required by --check environment")
+        named = " and ".join(sorted(checks & {"environment", "device-environment"}))
+        raise InputError("--environment", f"is required by --check {named}")
     if args.platform_body is not None:
         body["platform_body"] = platform_body_document(args.platform_body, args.platform_body_units)
     elif "cable-platform" in checks:
