@@ -169,6 +169,12 @@ def test_client_against_a_live_server(live_server):
             (p.first, p.second, p.verdict) for p in expected.pairs
         ]
         assert report.verdict == report.raw["verdict"]
+        body = json.loads((ROOT / "examples" / "cogiro_platform_body.json").read_text())
+        plat = api.interference(
+            workspace=SMALL, platform_body=body, cable_cable=False, cones=True, max_nodes=500
+        )
+        assert {p.check for p in plat.pairs} == {"cable-platform"} and len(plat.pairs) == 8
+        assert len(plat.raw["cones"]) == 16
         with pytest.raises(RemoteInputError) as info:
             api.interference(environment={"boxes": [{"center": [0, 0], "half_size": [1, 1, 1]}]})
         assert "center" in info.value.field
