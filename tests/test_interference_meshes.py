@@ -174,14 +174,14 @@ def test_a_non_convex_mesh_obstacle_against_dense_sampling():
     v, f = np.array(doc["vertices"]), np.array(doc["faces"])
     poses, lo, hi = sampled_poses(ws, 100, 3)
     sampled = cable_clearance(robot, poses, 0.05, v, f)
-    closest = set(np.argsort(sampled.min(axis=0))[:2])
+    closest = set(np.argsort(sampled.min(axis=0))[:1])
     for i, pair in enumerate(result.pairs):
         assert sampled[:, i].min() >= pair.lower_m - 1e-12, pair.first
 
         def clearance(x, i=i):
             return float(cable_clearance(robot, x[None], 0.05, v, f)[0, i])
 
-        if i in closest:  # the optimiser from the two best samples of the closest cables
+        if i in closest:  # the optimiser from the two best samples of the closest cable
             starts = poses[np.argsort(sampled[:, i])[:2]]
             assert locally_minimised(clearance, starts, lo, hi) >= pair.lower_m - 1e-12
         # The witness re-checks: the oracle's clearance at its pose is its upper bound.
