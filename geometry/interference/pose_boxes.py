@@ -110,7 +110,14 @@ def box_frames(boxes: PoseBoxes, euler: EulerConvention) -> PoseBoxFrames:
     widen_a = 8.0 * EPS * (np.abs(boxes.angle_lo) + np.abs(boxes.angle_hi) + 1.0)
     q = 0.5 * (boxes.position_hi - boxes.position_lo) + widen_p
     h = 0.5 * (boxes.angle_hi - boxes.angle_lo) + widen_a
-    r, d = euler.matrices_and_derivatives(ac)
+    # Many nodes share an angle box (every pair starts from the same workspace and
+    # splits it the same way for many levels): R and ∂R once per distinct box, the same
+    # values row by row.
+    angle_rows = np.ascontiguousarray(np.concatenate([boxes.angle_lo, boxes.angle_hi], axis=1))
+    keys = angle_rows.view(np.dtype((np.void, angle_rows.dtype.itemsize * 6))).ravel()
+    _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+    r_u, d_u = euler.matrices_and_derivatives(ac[first])
+    r, d = r_u[inverse], d_u[:, inverse]
     jc = 0.5 * (boxes.joint_lo + boxes.joint_hi)
     widen_j = 8.0 * EPS * (np.abs(boxes.joint_lo) + np.abs(boxes.joint_hi) + 1.0)
     jh = 0.5 * (boxes.joint_hi - boxes.joint_lo) + widen_j
