@@ -13,7 +13,7 @@ STAMP := $(VENV)/.installed
 
 CHROMIUM := /usr/bin/chromium
 
-.PHONY: run test test-fast lint bench openapi docs clean lock wheel postgres
+.PHONY: run test test-fast lint bench openapi docs clean lock wheel postgres podman image
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -50,7 +50,19 @@ postgres:
 		apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq postgresql; \
 	fi
 
-test: lint $(CHROMIUM) postgres
+# The image test (tests/test_image.py) builds and runs the real image with podman
+# (tests/support/podman.py): Debian's podman and runc, and debootstrap for its base.
+podman:
+	@if command -v podman && command -v runc && command -v debootstrap; then :; else \
+		apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq \
+			podman runc debootstrap; \
+	fi >/dev/null
+
+# The image, built with podman on a bootstrapped Debian base (cached in ~/.cache/cablespan).
+image: $(STAMP) podman
+	$(BIN)/python tests/support/podman.py
+
+test: lint $(CHROMIUM) postgres podman
 	$(BIN)/python -m pytest
 
 test-fast: $(STAMP)

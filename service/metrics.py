@@ -10,23 +10,30 @@ apps in one process (tests) do not share counters:
   and ``cablespan_verification_pairs_total{mode, verdict}`` by pair;
 * ``cablespan_task_duration_seconds{kind, outcome}``: executor task durations, inline
   work and jobs alike (outcome ``succeeded``, ``failed``, ``cancelled``, ``crashed``);
-* ``cablespan_queue_depth``, ``cablespan_workers``, ``cablespan_workers_busy``,
-  ``cablespan_worker_restarts_total``: read from the executor at scrape time.
+* ``cablespan_queue_depth``, ``cablespan_workers``, ``cablespan_workers_busy`` (gauges)
+  and ``cablespan_worker_restarts_total``, ``cablespan_worker_crashes_total`` (counters:
+  they only grow over the server's life): read from the executor at scrape time;
+* ``process_cpu_seconds_total``, ``process_resident_memory_bytes``,
+  ``process_open_fds``, ``process_start_time_seconds`` (and the virtual memory and fd
+  limit): the server process, from /proc (prometheus-client's process collector; absent
+  where /proc is not).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from typing import Any
 
 from prometheus_client import (
     CONTENT_TYPE_LATEST,
     CollectorRegistry,
     Counter,
-    Gauge,
     Histogram,
+    ProcessCollector,
     generate_latest,
 )
+from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily, Metric
+from prometheus_client.registry import Collector
 
 # Request latency buckets, seconds: span-mode verifications take milliseconds, exact
 # runs up to the time limit (120 s).
@@ -67,14 +74,8 @@ class Metrics:
             registry=self.registry,
         )
         self._stats = executor_stats or (lambda: {})
-        for name, key, text in (
-            ("cablespan_queue_depth", "queued", "Tasks waiting for a worker."),
-            ("cablespan_workers", "workers", "Worker processes alive."),
-            ("cablespan_workers_busy", "running", "Worker processes running a task."),
-            ("cablespan_worker_restarts", "restarts", "Workers replaced (crash, kill)."),
-        ):
-            gauge = Gauge(name, text, registry=self.registry)
-            gauge.set_function(lambda key=key: float(self._stats().get(key, 0)))
+        self.registry.register(ExecutorCollector(lambda: self._stats()))
+        ProcessCollector(registry=self.registry)
 
     def use_executor(self, executor_stats: Callable[[], Mapping[str, int]]) -> None:
         """Read the executor gauges from `executor_stats` (its ``stats`` method)."""
@@ -99,3 +100,30 @@ class Metrics:
     def exposition(self) -> tuple[bytes, str]:
         """The text exposition format and its content type."""
         return generate_latest(self.registry), CONTENT_TYPE_LATEST
+
+
+# The executor's figures: (metric name, stats key, help). Gauges go up and down; counters
+# only grow (a counter's exposed name ends in _total, prometheus-client adds it).
+EXECUTOR_GAUGES = (
+    ("cablespan_queue_depth", "queued", "Tasks waiting for a worker."),
+    ("cablespan_workers", "workers", "Worker processes alive."),
+    ("cablespan_workers_busy", "running", "Worker processes running a task."),
+)
+EXECUTOR_COUNTERS = (
+    ("cablespan_worker_restarts", "restarts", "Workers replaced (crash, kill) since start."),
+    ("cablespan_worker_crashes", "crashes", "Workers that died running a task since start."),
+)
+
+
+class ExecutorCollector(Collector):
+    """The executor's gauges and counters, read from its ``stats()`` at scrape time."""
+
+    def __init__(self, stats: Callable[[], Mapping[str, int]]) -> None:
+        self._stats = stats
+
+    def collect(self) -> Iterator[Metric]:
+        stats = self._stats()
+        for name, key, text in EXECUTOR_GAUGES:
+            yield GaugeMetricFamily(name, text, value=float(stats.get(key, 0)))
+        for name, key, text in EXECUTOR_COUNTERS:
+            yield CounterMetricFamily(name, text, value=float(stats.get(key, 0)))

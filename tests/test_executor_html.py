@@ -136,7 +136,7 @@ def test_an_html_client_hanging_up_cancels_its_work(server) -> None:
     cancel flag (no restart), and the task is counted as a cancelled HTML task."""
     url = server[0].url
     assert until(lambda: not busy(url), 10)
-    restarts = metric(url, "cablespan_worker_restarts")
+    restarts = metric(url, "cablespan_worker_restarts_total")
     cancelled = {"kind": "verify-html", "outcome": "cancelled"}
     before = metric(url, "cablespan_task_duration_seconds_count", **cancelled)
     sock = send_and_leave_open(url, "/v1/verify?format=html", LONG_EXACT, "text/html")
@@ -149,7 +149,7 @@ def test_an_html_client_hanging_up_cancels_its_work(server) -> None:
     closed = time.monotonic()
     assert until(lambda: not busy(url), 1.0)
     assert time.monotonic() - closed < 1.5
-    assert metric(url, "cablespan_worker_restarts") == restarts
+    assert metric(url, "cablespan_worker_restarts_total") == restarts
     assert until(
         lambda: metric(url, "cablespan_task_duration_seconds_count", **cancelled) == before + 1, 5
     )

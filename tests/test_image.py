@@ -1,37 +1,29 @@
-"""The container image, without a Docker engine: hadolint, the lock file, and the image's
-start-up reproduced from a fresh venv.
+"""The container image: hadolint, the lock file, the Dockerfile's runtime stage, and the
+real image built and run with podman (tests/support/podman.py).
 
-`test_the_image_starts_as_a_user_without_home_from_a_read_only_venv` does what the
-Dockerfile does, with the Dockerfile's own ENV, USER, WORKDIR, VOLUME and CMD (parsed
-from it, so the two cannot drift): it builds the wheel from a copy of the sources
-(carrying the kernels ``make`` compiled, as the image's builder stage does), installs it
-into a fresh venv, runs ``cablespan warmup`` as the image build does, makes the venv
-read-only (``chmod -R a-w``), and starts the CMD as an unprivileged user with no home
-directory, in an unwritable working directory, with only the image's ENV (paths of the
-image mapped to temporary directories). When the tests run as root and ``setpriv`` is
-available, the server runs as uid/gid 65534 with only CAP_DAC_READ_SEARCH (read any
-file, write none: the interpreter lives under /root, mode 700, on these machines), so the
-read-only site-packages is enforced by the kernel; otherwise the test runs as the current
-user with HOME unset and an unwritable working directory, and says so in its output.
-Third-party packages come from this venv through a ``.pth`` line (not re-downloaded);
-the package itself and ``uvicorn`` (the CMD's program) are installed into the fresh venv.
+The podman tests (marked slow and service) build the Dockerfile on a base bootstrapped
+from Debian packages (cached in ~/.cache/cablespan and in podman's store; podman's layer
+cache makes a rebuild with unchanged sources take seconds), then run it: ready within a
+bound, uid 10001, a read-only site-packages, JSON logs, a remote exact verification
+through the command-line client, the HEALTHCHECK command, SIGTERM, the data volume across
+a restart, and two containers on one PostgreSQL. They skip only when podman cannot run
+on the machine at all (not installed, or ``podman info`` fails); ``make test`` installs
+it (``make podman``). The containers share the host's network (``--network host``:
+PostgreSQL of tests/support/postgres.py listens on 127.0.0.1), each on its own port
+through ``UVICORN_PORT``.
 """
 
 from __future__ import annotations
 
 import json
-import os
 import re
+import secrets
 import shlex
 import shutil
-import signal
-import stat
 import subprocess
 import sys
-import sysconfig
-import tempfile
 import time
-import zipfile
+from collections.abc import Iterator
 from pathlib import Path
 
 import httpx
@@ -39,18 +31,22 @@ import pytest
 import tomllib
 from packaging.requirements import Requirement
 from packaging.utils import canonicalize_name
+from support import podman
+from support.documents import stabilizer
 from support.live_server import free_port
-
-pytestmark = [pytest.mark.service, pytest.mark.slow]
+from support.metrics import until
 
 REPO = Path(__file__).resolve().parents[1]
 DOCKERFILE = REPO / "Dockerfile"
 LOCK = REPO / "requirements.lock"
-# Paths of the image, mapped to temporary directories by the venv check.
 IMAGE_VENV = "/opt/cablespan"
-IMAGE_CACHE = "/var/cache/cablespan"
 IMAGE_DATA = "/data"
-NOBODY = 65534
+IMAGE_UID = 10001
+# Generous bounds (a loaded machine): a state reached, not a speed measured.
+READY_WITHIN_S = 180
+STOP_WITHIN_S = 10
+CLI = Path(sys.executable).parent / "cablespan"
+slow_service = [pytest.mark.slow, pytest.mark.service]
 
 
 def hadolint() -> str:
@@ -108,26 +104,26 @@ def test_the_lock_pins_every_dependency_with_hashes() -> None:
 # ---------------------------------------------------------------- the Dockerfile
 
 
-def final_stage() -> list[tuple[str, str]]:
-    """(instruction, arguments) of the Dockerfile's last stage, continuations joined."""
+def stages() -> list[list[tuple[str, str]]]:
+    """(instruction, arguments) of each stage (FROM included), continuations joined."""
     text = re.sub(r"\\\n", " ", DOCKERFILE.read_text())
     lines = [
         ln.strip() for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")
     ]
-    stages: list[list[tuple[str, str]]] = []
+    found: list[list[tuple[str, str]]] = []
     for line in lines:
         word, _, rest = line.partition(" ")
         if word.upper() == "FROM":
-            stages.append([])
-        elif stages:
-            stages[-1].append((word.upper(), rest.strip()))
-    return stages[-1]
+            found.append([])
+        if found:
+            found[-1].append((word.upper(), rest.strip()))
+    return found
 
 
 def image_config() -> dict:
     env: dict[str, str] = {}
     config: dict = {"env": env}
-    for word, rest in final_stage():
+    for word, rest in stages()[-1]:
         if word == "ENV":
             for pair in shlex.split(rest):
                 key, _, value = pair.partition("=")
@@ -136,195 +132,230 @@ def image_config() -> dict:
             config[word.lower()] = json.loads(rest)
         elif word in ("USER", "WORKDIR"):
             config[word.lower()] = rest
+        elif word == "HEALTHCHECK":
+            config["healthcheck"] = rest
     return config
 
 
 def test_the_image_runs_as_a_numeric_non_root_user_with_exec_form_cmd() -> None:
     config = image_config()
     uid, _, gid = config["user"].partition(":")
-    assert uid.isdigit() and int(uid) != 0 and gid.isdigit()
+    assert uid.isdigit() and int(uid) == IMAGE_UID and gid.isdigit()
     assert config["cmd"][:2] == ["uvicorn", "cablespan.service.app:app"]
     assert "--timeout-graceful-shutdown" in config["cmd"]
     assert config["volume"] == [IMAGE_DATA]
     assert config["env"]["CABLESPAN_DATA_DIR"] == IMAGE_DATA
-    assert config["env"]["NUMBA_CACHE_DIR"].startswith(IMAGE_CACHE)
     assert config["env"]["PATH"].startswith(f"{IMAGE_VENV}/bin:")
+    # JSON logs from uvicorn's own loggers too: its --log-config, written at build time.
+    cmd = config["cmd"]
+    assert cmd[cmd.index("--log-config") + 1] == f"{IMAGE_VENV}/logging.json"
+    assert "/readyz" in config["healthcheck"] and "/healthz" not in config["healthcheck"]
 
 
-# ---------------------------------------------------------------- the venv image check
+def test_the_base_is_pinned_by_digest_and_the_runtime_copies_only_the_venv() -> None:
+    text = DOCKERFILE.read_text()
+    (default,) = re.findall(r"^ARG PYTHON_IMAGE=(\S+)$", text[: text.index("\nFROM ")], re.M)
+    assert re.fullmatch(r"python:3\.11-slim-bookworm@sha256:[0-9a-f]{64}", default), default
+    froms = [stage[0][1] for stage in stages()]
+    assert froms == ["${PYTHON_IMAGE} AS builder", "${PYTHON_IMAGE}"]
+    # The runtime stage gets the finished venv and nothing else: no lock file, no wheel,
+    # no sources (each COPY is a layer that a later `rm` does not shrink).
+    copies = [rest for word, rest in stages()[-1] if word in ("COPY", "ADD")]
+    assert copies == [f"--from=builder {IMAGE_VENV} {IMAGE_VENV}"]
 
 
-def copy_sources(target: Path) -> None:
-    """What the image's builder stage gets: the sources and the compiled kernels
-    (``make`` ran ``cablespan warmup`` in this clone), without tests or caches."""
-    skip = {".git", ".venv", "tests", "benchmarks", "build", "dist", "node_modules"}
-
-    def ignore(directory: str, names: list[str]) -> set[str]:
-        dropped = {n for n in names if n in skip or n.endswith((".egg-info", ".pyc"))}
-        return dropped | {n for n in names if n.startswith((".pytest", ".hypothesis", ".ruff"))}
-
-    shutil.copytree(REPO, target, ignore=ignore)
+# ---------------------------------------------------------------- the real image
 
 
-def run(args: list[str], **kwargs) -> subprocess.CompletedProcess:
-    result = subprocess.run(args, capture_output=True, text=True, timeout=300, **kwargs)
-    assert result.returncode == 0, f"{args}:\n{result.stdout}\n{result.stderr}"
-    return result
+class Container:
+    """One container of the image on the host's network, on its own port."""
+
+    def __init__(self, image: str, env: dict[str, str], volume: str | None = None) -> None:
+        self.name = f"cablespan-test-{secrets.token_hex(4)}"
+        self.port = free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        args = ["run", "--detach", "--name", self.name, "--network", "host"]
+        for key, value in {"UVICORN_PORT": str(self.port), **env}.items():
+            args += ["--env", f"{key}={value}"]
+        if volume is not None:
+            args += ["--volume", f"{volume}:{IMAGE_DATA}"]
+        self.started = time.monotonic()
+        podman.podman(*args, image)
+
+    def start(self) -> None:
+        self.started = time.monotonic()
+        podman.podman("start", self.name)
+
+    def running(self) -> bool:
+        state = podman.podman("inspect", "--format", "{{.State.Running}}", self.name)
+        return state.stdout.strip() == "true"
+
+    def wait_ready(self) -> float:
+        """Seconds from start to the first 200 of /readyz (fails after READY_WITHIN_S)."""
+
+        def ready() -> bool:
+            assert self.running(), self.logs()
+            try:
+                return httpx.get(f"{self.url}/readyz", timeout=5).status_code == 200
+            except httpx.TransportError:
+                return False
+
+        assert until(ready, READY_WITHIN_S), self.logs()
+        return time.monotonic() - self.started
+
+    def exec(self, *command: str, check: bool = True) -> subprocess.CompletedProcess:
+        return podman.podman("exec", self.name, *command, check=check)
+
+    def logs(self) -> str:
+        result = podman.podman("logs", self.name, check=False)
+        return result.stdout + result.stderr
+
+    def stop(self) -> tuple[float, int]:
+        """``podman stop`` (SIGTERM, SIGKILL after 30 s): (seconds, exit code)."""
+        started = time.monotonic()
+        podman.podman("stop", "--time", "30", self.name, timeout=60)
+        seconds = time.monotonic() - started
+        code = podman.podman("inspect", "--format", "{{.State.ExitCode}}", self.name)
+        return seconds, int(code.stdout.strip())
+
+    def remove(self) -> None:
+        podman.podman("rm", "--force", "--time", "2", self.name, check=False)
 
 
-def unprivileged(command: list[str]) -> tuple[list[str], str]:
-    """The command as uid 65534 with CAP_DAC_READ_SEARCH (see the module docstring)."""
-    setpriv = shutil.which("setpriv")
-    if os.geteuid() == 0 and setpriv:
-        caps = "+dac_read_search"
-        prefix = [setpriv, f"--reuid={NOBODY}", f"--regid={NOBODY}", "--clear-groups"]
-        prefix += [f"--inh-caps={caps}", f"--ambient-caps={caps}", "--"]
-        return prefix + command, f"uid {NOBODY}"
-    return command, f"uid {os.geteuid()} (simulated: HOME unset, unwritable cwd)"
+@pytest.fixture(scope="module")
+def image() -> Iterator[str]:
+    reason = podman.unusable_reason()
+    if reason is not None:
+        pytest.skip(f"podman cannot run containers on this machine: {reason}")
+    started = time.monotonic()
+    tag = podman.build()
+    size_mb = podman.image_size_bytes(tag) / 1e6
+    print(f"image {tag}: built in {time.monotonic() - started:.0f} s, {size_mb:.0f} MB")
+    yield tag
 
 
-def test_the_image_starts_as_a_user_without_home_from_a_read_only_venv() -> None:
-    root = Path(tempfile.mkdtemp(prefix="cablespan-image-"))
-    os.chmod(root, 0o755)
+@pytest.fixture
+def volume() -> Iterator[str]:
+    name = f"cablespan-test-{secrets.token_hex(4)}"
+    podman.podman("volume", "create", name)
+    yield name
+    podman.podman("volume", "rm", "--force", name, check=False)
+
+
+def verify_remotely(url: str, key: str) -> subprocess.CompletedProcess:
+    """``cablespan verify --server URL --mode exact`` of the stabilizer, from this venv."""
+    command = [str(CLI), "verify", "--server", url, "--api-key", key, "--mode", "exact"]
+    command += ["--fail-on", "collision"]
+    return subprocess.run(command, capture_output=True, text=True, timeout=600)
+
+
+@pytest.mark.slow
+@pytest.mark.service
+def test_the_image_serves_verifies_keeps_its_data_and_stops_on_sigterm(
+    image: str, volume: str
+) -> None:
+    container = Container(image, {"CABLESPAN_WORKERS": "2"}, volume=volume)
     try:
-        check_image(root)
-    finally:
-        for path in root.rglob("*"):  # give the write bits back so it can be removed
-            if path.is_dir() and not path.is_symlink():
-                path.chmod(path.stat().st_mode | stat.S_IWUSR)
-        root.chmod(0o755)
-        shutil.rmtree(root, ignore_errors=True)
-
-
-def check_image(root: Path) -> None:
-    config = image_config()
-    sources, wheels, venv = root / "src", root / "wheels", root / "venv"
-    copy_sources(sources)
-    run(
-        [
-            sys.executable,
-            "-m",
-            "pip",
-            "wheel",
-            "--no-deps",
-            "--no-build-isolation",
-            "-q",
-            "--wheel-dir",
-            str(wheels),
-            str(sources),
-        ]
-    )
-    (wheel,) = wheels.glob("cablespan-*.whl")
-    # One import name in site-packages: everything the wheel installs is under cablespan/
-    # (geometry/ and service/ map to cablespan.geometry and cablespan.service).
-    with zipfile.ZipFile(wheel) as archive:
-        names = archive.namelist()
-    tops = {name.split("/", 1)[0] for name in names if ".dist-info/" not in name}
-    assert tops == {"cablespan"}, tops
-    (top_level,) = [n for n in names if n.endswith(".dist-info/top_level.txt")] or [None]
-    if top_level is not None:
-        with zipfile.ZipFile(wheel) as archive:
-            assert archive.read(top_level).decode().split() == ["cablespan"]
-    shipped = [n for n in names if n.endswith(".nbi")]
-    assert any(n.startswith("cablespan/geometry/spans/__pycache__/") for n in shipped), shipped
-    run([sys.executable, "-m", "venv", "--without-pip", str(venv)])
-    python = venv / "bin" / "python"
-    pip = [sys.executable, "-m", "pip", "--python", str(python), "install", "-q", "--no-deps"]
-    import uvicorn
-
-    run([*pip, str(wheel), f"uvicorn=={uvicorn.__version__}"])
-    site = Path(
-        run(
-            [str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"]
-        ).stdout.strip()
-    )
-    (site / "dependencies.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
-    cache, data, workdir = root / "cache", root / "data", root / "srv"
-    paths = {IMAGE_VENV: str(venv), IMAGE_CACHE: str(cache), IMAGE_DATA: str(data)}
-    env = {}
-    for key, value in config["env"].items():
-        value = value.replace("${PATH}", "/usr/bin:/bin")
-        for image_path, local in paths.items():
-            value = value.replace(image_path, local)
-        env[key] = value
-    env["CABLESPAN_AUTH"] = "off"  # as `docker run -e CABLESPAN_AUTH=off`
-    workdir.mkdir()
-    # The image build: `cablespan warmup` with NUMBA_CACHE_DIR='', as root, into the venv.
-    warm_env = {**env, "NUMBA_CACHE_DIR": ""}
-    warm = run([str(venv / "bin" / "cablespan"), "warmup"], env=warm_env, cwd=workdir)
-    assert "NOT COMPILED" not in warm.stdout, warm.stdout
-    assert str(site / "cablespan" / "geometry" / "spans" / "__pycache__") in warm.stdout
-    where = "import cablespan.geometry as g; print(g.__file__)"
-    location = run([str(python), "-c", where], env=env, cwd=workdir)
-    assert location.stdout.strip() == str(site / "cablespan" / "geometry" / "__init__.py")
-    for generic in ("geometry", "service"):  # no generic top-level name is installed
-        probe = f"import importlib.util as u; print(u.find_spec({generic!r}))"
-        assert run([str(python), "-c", probe], env=env, cwd=workdir).stdout.strip() == "None"
-    # The CASPR example ships with the package: found through importlib.resources in
-    # the installed site-packages, and `cablespan spans` reads it (its bodies' q_min/q_max
-    # as the workspace) from there.
-    find = "from importlib import resources as r; print(r.files('cablespan.geometry') / 'data')"
-    caspr = Path(run([str(python), "-c", find], env=env, cwd=workdir).stdout.strip()) / "caspr"
-    assert caspr == site / "cablespan" / "geometry" / "data" / "caspr"
-    assert {"CoGiRo_cables.xml", "CoGiRo_bodies.xml"} <= {p.name for p in caspr.iterdir()}
-    argv = ["spans", "--robot", str(caspr / "CoGiRo_cables.xml"), "--method", "sampled"]
-    own_cache = {**env, "NUMBA_CACHE_DIR": str(root / "caspr-numba")}  # not the image's
-    spans = run([str(venv / "bin" / "cablespan"), *argv, "--samples", "2"], env=own_cache)
-    assert "note: workspace from CASPR bodies q_min/q_max" in spans.stdout, spans.stdout
-    for directory in (cache / "numba", data):
-        directory.mkdir(parents=True)
-    if os.geteuid() == 0:
-        for directory in (cache, cache / "numba", data):
-            os.chown(directory, NOBODY, NOBODY)
-    workdir.chmod(0o555)
-    run(["chmod", "-R", "a-w", str(venv)])
-    port = free_port()
-    cmd = list(config["cmd"])
-    cmd[cmd.index("--host") + 1] = "127.0.0.1"
-    cmd[cmd.index("--port") + 1] = str(port)
-    cmd[0] = shutil.which(cmd[0], path=env["PATH"]) or cmd[0]
-    assert cmd[0] == str(venv / "bin" / "uvicorn")
-    command, who = unprivileged(cmd)
-    print(f"image check: server runs as {who}")
-    log = root / "server.log"
-    with log.open("wb") as out:
-        server = subprocess.Popen(
-            command, cwd=workdir, env=env, stdout=out, stderr=subprocess.STDOUT
+        ready_s = container.wait_ready()
+        print(f"/readyz answered 200 after {ready_s:.1f} s")
+        assert httpx.get(f"{container.url}/readyz").json()["database"] == "ok"
+        # The user, and a site-packages it cannot write.
+        assert container.exec("id", "-u").stdout.strip() == str(IMAGE_UID)
+        probe = (
+            "import pathlib, cablespan\n"
+            "site = pathlib.Path(cablespan.__file__).parents[1]\n"
+            "try:\n"
+            "    (site / 'probe').write_text('x')\n"
+            "except PermissionError:\n"
+            "    print('read-only', site)\n"
         )
-        try:
-            exercise(f"http://127.0.0.1:{port}", server, log)
-        finally:
-            server.send_signal(signal.SIGTERM)
-            code = server.wait(timeout=30)
-    text = log.read_text(errors="replace")
-    # uvicorn re-raises the SIGTERM it handled once its graceful shutdown is complete.
-    assert code in (0, -signal.SIGTERM), text
-    assert "Application shutdown complete" in text, text
-    assert "Traceback" not in text, text
-    # The shipped kernels were used: numba's cache in the image's cache directory was
-    # seeded from them (not compiled: a compile would have taken seconds per kernel).
-    assert list((cache / "numba").rglob("support.support_kernel-*.nbi")), text
+        where = container.exec("python", "-c", probe).stdout.split()
+        assert where[0] == "read-only" and where[1].startswith(f"{IMAGE_VENV}/lib/"), where
+        # Nothing that only building or testing uses: no pip, setuptools, wheel, Cython,
+        # pytest; no lock file, no wheels, no sources.
+        absent = (
+            "import importlib.util as u, sys; "
+            "sys.exit(sum(u.find_spec(m) is not None for m in sys.argv[1:]))"
+        )
+        gone = ("pip", "setuptools", "wheel", "Cython", "pytest", "hypothesis")
+        assert container.exec("python", "-c", absent, *gone, check=False).returncode == 0
+        leftovers = ["/src", "/wheels", "/opt/build", "/tmp/requirements.lock"]
+        found = container.exec("ls", "-d", *leftovers, check=False)
+        assert found.stdout == "", found.stdout
+        # A key for a tenant, then a remote exact verification through the client.
+        made = container.exec("cablespan", "keys", "create", "--tenant", "image")
+        key = made.stdout.strip().splitlines()[-1]
+        remote = verify_remotely(container.url, key)
+        assert remote.returncode == 1, remote.stdout + remote.stderr  # the collision gate
+        assert "verdicts: 1 collision, 23 clear, 0 undecided" in remote.stdout, remote.stdout
+        headers = {"Authorization": f"Bearer {key}"}
+        stored = httpx.get(f"{container.url}/v1/verifications", headers=headers).json()
+        ids = [item["id"] for item in stored["items"]]
+        assert len(ids) == 1, stored
+        # The HEALTHCHECK, run by podman as the engine would (kept by --format docker).
+        config = podman.podman("inspect", "--format", "{{json .Config.Healthcheck}}", image)
+        assert "/readyz" in config.stdout, config.stdout
+        assert podman.podman("healthcheck", "run", container.name).returncode == 0
+        # ... and the command does tell: pointed at a port where nothing listens, it fails.
+        (check,) = json.loads(config.stdout)["Test"][1:2] or [None]
+        command = json.loads(config.stdout)["Test"][1:]
+        assert check == "python", command
+        wrong = podman.podman(
+            "exec", "--env", "UVICORN_PORT=1", container.name, *command, check=False
+        )
+        assert wrong.returncode != 0
+        # Every log line is one JSON object, uvicorn's own included; the access lines
+        # name the tenant.
+        lines = [json.loads(line) for line in container.logs().splitlines() if line.strip()]
+        loggers = {entry["logger"] for entry in lines}
+        assert {"uvicorn.error", "cablespan.access"} <= loggers, loggers
+        started = [e for e in lines if e["message"].startswith("Started server process")]
+        assert started and started[0]["logger"] == "uvicorn.error"
+        verifications = [
+            e for e in lines if e.get("path") == "/v1/verifications" and e["method"] == "POST"
+        ]
+        assert verifications and {e["tenant"] for e in verifications} == {"image"}
+        # SIGTERM: a graceful stop, well before podman's SIGKILL.
+        seconds, code = container.stop()
+        print(f"stopped on SIGTERM in {seconds:.1f} s, exit code {code}")
+        assert seconds < STOP_WITHIN_S
+        assert code in (0, 128 + 15), container.logs()
+        assert "Application shutdown complete" in container.logs()
+        # The data volume outlives the container's stop: the key and the stored
+        # verification are there after a restart.
+        container.start()
+        container.wait_ready()
+        again = httpx.get(f"{container.url}/v1/verifications", headers=headers)
+        assert again.status_code == 200, again.text
+        assert [item["id"] for item in again.json()["items"]] == ids
+    finally:
+        container.remove()
 
 
-def exercise(url: str, server: subprocess.Popen, log: Path) -> None:
-    deadline = time.monotonic() + 60
-    while True:
-        assert server.poll() is None, log.read_text(errors="replace")
-        try:
-            if httpx.get(f"{url}/healthz", timeout=2).status_code == 200:
-                break
-        except httpx.TransportError:
-            pass
-        assert time.monotonic() < deadline, log.read_text(errors="replace")
-        time.sleep(0.1)
-    health = httpx.get(f"{url}/healthz", timeout=5)
-    assert health.json()["status"] == "ok"
-    spans = httpx.post(f"{url}/v1/spans", json={}, timeout=60)
-    assert spans.status_code == 200, spans.text
-    body = spans.json()
-    assert (body["robot"], body["certified"], len(body["spans"])) == ("CoGiRo", True, 8)
-    deadline = time.monotonic() + 60  # the workers may still be starting
-    while (ready := httpx.get(f"{url}/readyz", timeout=5)).status_code != 200:
-        assert time.monotonic() < deadline, ready.text
-        time.sleep(0.2)
-    assert ready.json()["database"] == "ok"
+@pytest.mark.slow
+@pytest.mark.service
+def test_two_containers_of_the_image_share_one_postgresql(image: str, postgres) -> None:
+    database = postgres.new_database()
+    env = {"CABLESPAN_WORKERS": "1", "CABLESPAN_DATABASE_URL": database}
+    first, second = Container(image, env), Container(image, env)
+    try:
+        first.wait_ready()
+        second.wait_ready()
+        assert httpx.get(f"{first.url}/readyz").json()["database"] == "ok"
+        # A key made in one container authenticates on the other: one database.
+        made = first.exec("cablespan", "keys", "create", "--tenant", "shared")
+        headers = {"Authorization": f"Bearer {made.stdout.strip().splitlines()[-1]}"}
+        created = httpx.post(
+            f"{first.url}/v1/devices", json=stabilizer(), headers=headers, timeout=60
+        )
+        assert created.status_code == 201, created.text
+        device_id = created.json()["id"]
+        seen = httpx.get(f"{second.url}/v1/devices/{device_id}", headers=headers)
+        assert seen.status_code == 200, seen.text
+        assert seen.json()["id"] == device_id
+        listed = httpx.get(f"{second.url}/v1/devices", headers=headers).json()
+        assert [item["id"] for item in listed["items"]] == [device_id]
+    finally:
+        first.remove()
+        second.remove()
+        postgres.drop_database(database)

@@ -61,7 +61,9 @@ class Authenticator:
 def current_tenant(request: Request) -> str:
     """FastAPI dependency: the request's tenant id (401 without a valid key)."""
     auth: Authenticator = request.app.state.auth
-    return auth.tenant(request.headers.get("authorization"))
+    tenant = auth.tenant(request.headers.get("authorization"))
+    request.state.tenant = tenant  # for the access line (http.middleware)
+    return tenant
 
 
 async def computing_tenant(request: Request) -> AsyncIterator[str]:
@@ -69,5 +71,6 @@ async def computing_tenant(request: Request) -> AsyncIterator[str]:
     slots while the request runs (401 without a valid key, 429 over the cap)."""
     auth: Authenticator = request.app.state.auth
     tenant = auth.tenant(request.headers.get("authorization"))
+    request.state.tenant = tenant  # for the access line (http.middleware)
     with auth.limiter.slot(tenant):
         yield tenant

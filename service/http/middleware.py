@@ -151,6 +151,9 @@ class AccessLogMiddleware:
                 "status": status,
                 "duration_ms": round(duration_s * 1000, 3),
                 "client": client[0] if client else None,
+                # Set by the auth dependency (http.auth); null when the request was
+                # refused before its key was read (401, 404, 413).
+                "tenant": scope.get("state", {}).get("tenant"),
             }
             access_log.info(
                 "%s %s %s", scope["method"], scope["path"], status, extra={"fields": fields}

@@ -22,7 +22,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import httpx
@@ -41,9 +41,13 @@ class LiveServer:
     """Context manager: start uvicorn, wait for /healthz, stop it on exit."""
 
     def __init__(
-        self, app: str = "cablespan.service.app:app", env: Mapping[str, str] | None = None
+        self,
+        app: str = "cablespan.service.app:app",
+        env: Mapping[str, str] | None = None,
+        args: Sequence[str] = (),
     ) -> None:
         self.app = app
+        self.args = list(args)  # more uvicorn options (a repeated one: the last wins)
         self.env = {**os.environ, **(env or {})}
         self.cwd = REPO  # where uvicorn runs (its import root)
         self.url = ""
@@ -58,6 +62,7 @@ class LiveServer:
                 [
                     *(sys.executable, "-m", "uvicorn", self.app),
                     *("--host", "127.0.0.1", "--port", str(port), "--log-level", "warning"),
+                    *self.args,
                 ],
                 cwd=self.cwd,
                 env=self.env,
