@@ -285,6 +285,7 @@ def test_the_image_serves_verifies_keeps_its_data_and_stops_on_sigterm(
         # A key for a tenant, then a remote exact verification through the client.
         made = container.exec("cablespan", "keys", "create", "--tenant", "image")
         key = made.stdout.strip().splitlines()[-1]
+        tenant_id = re.search(r"^tenant image \((\S+)\)", made.stdout, re.M)[1]
         remote = verify_remotely(container.url, key)
         assert remote.returncode == 1, remote.stdout + remote.stderr  # the collision gate
         assert "verdicts: 1 collision, 23 clear, 0 undecided" in remote.stdout, remote.stdout
@@ -293,15 +294,14 @@ def test_the_image_serves_verifies_keeps_its_data_and_stops_on_sigterm(
         ids = [item["id"] for item in stored["items"]]
         assert len(ids) == 1, stored
         # The HEALTHCHECK, run by podman as the engine would (kept by --format docker).
-        config = podman.podman("inspect", "--format", "{{json .Config.Healthcheck}}", image)
-        assert "/readyz" in config.stdout, config.stdout
+        inspected = podman.podman("image", "inspect", "--format", "{{json .HealthCheck}}", image)
+        health = json.loads(inspected.stdout)
+        assert health["Test"][:2] == ["CMD", "python"], health
+        assert "/readyz" in health["Test"][-1], health
         assert podman.podman("healthcheck", "run", container.name).returncode == 0
         # ... and the command does tell: pointed at a port where nothing listens, it fails.
-        (check,) = json.loads(config.stdout)["Test"][1:2] or [None]
-        command = json.loads(config.stdout)["Test"][1:]
-        assert check == "python", command
         wrong = podman.podman(
-            "exec", "--env", "UVICORN_PORT=1", container.name, *command, check=False
+            "exec", "--env", "UVICORN_PORT=1", container.name, *health["Test"][1:], check=False
         )
         assert wrong.returncode != 0
         # Every log line is one JSON object, uvicorn's own included; the access lines
@@ -314,7 +314,7 @@ def test_the_image_serves_verifies_keeps_its_data_and_stops_on_sigterm(
         verifications = [
             e for e in lines if e.get("path") == "/v1/verifications" and e["method"] == "POST"
         ]
-        assert verifications and {e["tenant"] for e in verifications} == {"image"}
+        assert verifications and {e["tenant"] for e in verifications} == {tenant_id}
         # SIGTERM: a graceful stop, well before podman's SIGKILL.
         seconds, code = container.stop()
         print(f"stopped on SIGTERM in {seconds:.1f} s, exit code {code}")
