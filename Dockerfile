@@ -19,6 +19,10 @@ FROM ${PYTHON_IMAGE} AS builder
 ENV PIP_NO_CACHE_DIR=1 \
     PIP_DISABLE_PIP_VERSION_CHECK=1 \
     PYTHONDONTWRITEBYTECODE=1
+# binutils' strip, for the shared objects below (bookworm's version, as the base's).
+RUN apt-get update \
+    && apt-get install -y --no-install-recommends binutils=2.40-2 \
+    && rm -rf /var/lib/apt/lists/*
 WORKDIR /src
 COPY requirements.lock ./
 # /opt/cablespan, the runtime venv: the locked dependencies (with the build tools,
@@ -29,7 +33,12 @@ COPY . .
 # Install the package (no build isolation: setuptools and wheel come from the lock). Then
 # out go what only building or testing uses: pip, setuptools, wheel, Cython (python-fcl
 # declares it, its compiled module does not import it), the third-party test suites,
-# numpy's C headers and the type stubs. `cablespan warmup` compiles every numba kernel
+# numpy's C headers and the type stubs; the shared objects lose their debug information
+# and static symbol tables (about 120 MB: uvloop, fcl and kiwisolver ship DWARF, llvmlite
+# and pyarrow full symbol tables; the dynamic symbols stay). A file that the loader
+# refuses once stripped (`ld.so --list`) is put back as it was: strip misaligns the
+# segments of some that auditwheel rewrote with patchelf (numpy's OpenBLAS, numba's
+# OpenMP layer). `cablespan warmup` compiles every numba kernel
 # into the package's own __pycache__ (geometry/kernel_cache.py seeds the runtime's
 # NUMBA_CACHE_DIR from there), and uvicorn's log configuration is written
 # (service/logs.py; -P: not the /src tree on sys.path).
@@ -39,6 +48,9 @@ RUN /opt/cablespan/bin/pip install --no-deps --no-build-isolation . \
     && find "$site" -type d -name tests -prune -exec rm -rf {} + \
     && find "$site" -type d -name include -path '*/numpy/*' -prune -exec rm -rf {} + \
     && find "$site" -name '*.pyi' -delete \
+    && find "$site" -type f -name '*.so*' -exec sh -c 'for f; do cp -p "$f" "$f.orig" \
+        && strip --strip-unneeded "$f" && /lib64/ld-linux-x86-64.so.2 --list "$f" >/dev/null 2>&1 \
+        && rm "$f.orig" || mv "$f.orig" "$f"; done' sh {} + \
     && rm -f /opt/cablespan/bin/activate* \
     && NUMBA_CACHE_DIR='' /opt/cablespan/bin/cablespan warmup \
     && /opt/cablespan/bin/python -P -m cablespan.service.logs /opt/cablespan/logging.json

@@ -9,8 +9,9 @@ exit, first on a fresh install (the first call) and then again (a later call):
 * ``clone``: a fresh clone of this commit, then ``cablespan warmup`` (what ``make`` does);
 * ``wheel``: the wheel (built after a warm-up, so it carries the kernels) installed with
   pip into a fresh venv;
-* ``image``: the venv image check of tests/test_image.py: that venv made read-only,
-  run as an unprivileged user without a home directory, an empty ``NUMBA_CACHE_DIR``.
+* ``image``: the image emulated on the host (the real image is built and run by
+  tests/test_image.py): that venv made read-only, run as an unprivileged user without a
+  home directory, an empty ``NUMBA_CACHE_DIR``.
 
 Third-party packages come from this checkout's .venv (a ``.pth`` line or PYTHONPATH), so
 only cablespan itself is fresh. Run: ``.venv/bin/python benchmarks/bench_coldstart.py``;

@@ -46,6 +46,16 @@ IMAGE_UID = 10001
 READY_WITHIN_S = 180
 STOP_WITHIN_S = 10
 CLI = Path(sys.executable).parent / "cablespan"
+# Extension modules that do not load when imported on their own, in any install.
+EXTENSIONS_NOT_LOADED_ALONE = {
+    # numba's optional threading layers: TBB and the system's libgomp are not in the
+    # image (numba runs its own workqueue layer)
+    "numba.np.ufunc.tbbpool",
+    "numba.np.ufunc.omppool",
+    "scipy.linalg._matfuncs_sqrtm_triu",  # a circular import, unless through scipy.linalg
+    "PIL._imagingtk",  # Tk: no tkinter in a server image
+    "matplotlib.backends._tkagg",
+}
 slow_service = [pytest.mark.slow, pytest.mark.service]
 
 
@@ -279,6 +289,14 @@ def test_the_image_serves_verifies_keeps_its_data_and_stops_on_sigterm(
         )
         gone = ("pip", "setuptools", "wheel", "Cython", "pytest", "hypothesis")
         assert container.exec("python", "-c", absent, *gone, check=False).returncode == 0
+        # Every compiled extension module loads (none broken by the pruning or `strip`),
+        # but numba's optional threading layers, the Tk modules and one scipy module that
+        # only loads through its package.
+        output = container.exec("python", "-c", podman.IMPORT_EVERY_EXTENSION).stdout
+        count, *failures = output.splitlines()
+        assert int(count) > 200, output
+        failed = {line.split(":")[0] for line in failures}
+        assert failed <= EXTENSIONS_NOT_LOADED_ALONE, failures
         leftovers = ["/src", "/wheels", "/opt/build", "/tmp/requirements.lock"]
         found = container.exec("ls", "-d", *leftovers, check=False)
         assert found.stdout == "", found.stdout

@@ -35,6 +35,28 @@ HOST_CA_BUNDLE = Path("/etc/ssl/certs/ca-certificates.crt")
 BUILD_TIMEOUT_S = 1800
 
 
+# Run inside the image: import every compiled extension module of its site-packages (a
+# shared object broken by the build's pruning and stripping fails here); prints the count
+# and one line per module that failed.
+IMPORT_EVERY_EXTENSION = """
+import importlib, sysconfig
+from pathlib import Path
+site = Path(sysconfig.get_paths()["purelib"])
+import psycopg  # psycopg_binary's modules refuse to load before it
+names = sorted(
+    ".".join((*p.relative_to(site).parts[:-1], p.name.split(".")[0]))
+    for p in site.rglob("*.cpython-*.so")
+    if not any(part.endswith(".libs") for part in p.relative_to(site).parts)
+)
+print(len(names))
+for name in names:
+    try:
+        importlib.import_module(name)
+    except Exception as error:
+        print(f"{name}: {type(error).__name__}: {error}")
+"""
+
+
 def cgroup_v1() -> bool:
     """Whether /sys/fs/cgroup is the cgroup v1 hierarchy (v2 mounts cgroup2fs there)."""
     return not Path("/sys/fs/cgroup/cgroup.controllers").exists()
