@@ -80,12 +80,21 @@ def log_config(level: str = "info") -> dict[str, Any]:
 
 def configure_logging(level: str = "info") -> None:
     """Route the ``cablespan`` and uvicorn loggers to stderr as JSON lines (`log_config`),
-    keeping the levels uvicorn set on its loggers; idempotent."""
+    keeping the levels uvicorn set on its loggers; idempotent: when every one of them
+    already writes through a JSON handler, only the ``cablespan`` level is set."""
+    # the loggers with handlers of their own (uvicorn.error writes through uvicorn)
+    if all(_writes_json(logging.getLogger(n)) for n in (LOGGER, "uvicorn", "uvicorn.access")):
+        logging.getLogger(LOGGER).setLevel(level.upper())
+        return
     levels = {name: logging.getLogger(name).level for name in UVICORN_LOGGERS}
     logging.config.dictConfig(log_config(level))
     for name, previous in levels.items():
         if previous != logging.NOTSET:
             logging.getLogger(name).setLevel(previous)
+
+
+def _writes_json(logger: logging.Logger) -> bool:
+    return any(isinstance(h.formatter, JsonFormatter) for h in logger.handlers)
 
 
 def main(argv: list[str] | None = None) -> int:
