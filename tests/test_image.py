@@ -289,6 +289,18 @@ def test_the_image_serves_verifies_keeps_its_data_and_stops_on_sigterm(
         )
         gone = ("pip", "setuptools", "wheel", "Cython", "pytest", "hypothesis")
         assert container.exec("python", "-c", absent, *gone, check=False).returncode == 0
+        # One import name in site-packages, and the package's data files shipped with it
+        # (the CASPR example, read through importlib.resources).
+        layout = (
+            "import importlib.util as u, json\n"
+            "from importlib import resources\n"
+            "print([u.find_spec(n) is None for n in ('geometry', 'service')])\n"
+            "caspr = resources.files('cablespan.geometry') / 'data' / 'caspr'\n"
+            "print(json.dumps(sorted(p.name for p in caspr.iterdir())))\n"
+        )
+        generic, caspr = container.exec("python", "-c", layout).stdout.splitlines()
+        assert generic == "[True, True]"
+        assert {"CoGiRo_cables.xml", "CoGiRo_bodies.xml"} <= set(json.loads(caspr)), caspr
         # Every compiled extension module loads (none broken by the pruning or `strip`),
         # but numba's optional threading layers, the Tk modules and one scipy module that
         # only loads through its package.
