@@ -229,7 +229,8 @@ class Container:
         return seconds, int(code.stdout.strip())
 
     def remove(self) -> None:
-        podman.podman("rm", "--force", "--time", "2", self.name, check=False)
+        # --volumes: the anonymous volume of /data too, when no named one was mounted
+        podman.podman("rm", "--force", "--volumes", "--time", "2", self.name, check=False)
 
 
 @pytest.fixture(scope="module")
