@@ -165,7 +165,9 @@ class Authenticator:
 def _resolve(request: Request, scope: str) -> str:
     auth: Authenticator = request.app.state.auth
     address = request.client.host if request.client is not None else None
-    return auth.tenant(request.headers.get("authorization"), scope, address)
+    tenant = auth.tenant(request.headers.get("authorization"), scope, address)
+    request.state.tenant = tenant  # for the access line (http.middleware)
+    return tenant
 
 
 def current_tenant(
