@@ -69,6 +69,12 @@ class Budget:
     cancel: CancelFlag | None = None
     started: float = field(default_factory=time.perf_counter)
 
+    @property
+    def deadline(self) -> float:
+        """The `time.perf_counter` value at which the request's time runs out: passed
+        down to every device, step and pair (docs/exact.md §6.3)."""
+        return self.started + self.time_limit_s
+
     def remaining_s(self) -> float:
         return self.time_limit_s - (time.perf_counter() - self.started)
 
@@ -266,7 +272,9 @@ def _span_rows(span_set: SpanSet, inp: VerifyInput, budget: Budget, progress: Pr
 
         if budget.cancelled():
             raise Cancelled("verification cancelled")
-        verification = verify_spans(span_set, entry.sweep, _span_options(inp, budget), report)
+        verification = verify_spans(
+            span_set, entry.sweep, _span_options(inp, budget), report, deadline=budget.deadline
+        )
         queries += verification.queries
         cut = cut or verification.time_limited
         rows.extend((entry.device.name, p, verification.config_names) for p in verification.pairs)
@@ -317,7 +325,12 @@ def _exact_rows(span_set: SpanSet, inp: VerifyInput, budget: Budget, progress: P
 
         # exact mode's pre-pass: span mode stops a pair once decided (docs/math.md §9)
         span = verify_spans(
-            span_set, entry.sweep, _span_options(inp, budget), prepass_report, prepass=True
+            span_set,
+            entry.sweep,
+            _span_options(inp, budget),
+            prepass_report,
+            prepass=True,
+            deadline=budget.deadline,
         )
         exact_options = ExactOptions(
             tolerance_m=inp.options.tolerance_m,
@@ -328,7 +341,13 @@ def _exact_rows(span_set: SpanSet, inp: VerifyInput, budget: Budget, progress: P
             workers=inp.exact_workers,
         )
         result = verify_exact(
-            span_set, entry.sweep, exact_options, progress=report, cancel=budget.cancel, span=span
+            span_set,
+            entry.sweep,
+            exact_options,
+            progress=report,
+            cancel=budget.cancel,
+            span=span,
+            deadline=budget.deadline,
         )
         nodes += result.nodes
         cut = cut or result.time_limited
@@ -399,6 +418,7 @@ def _summary(rows: list, results: list[dict[str, Any]], verdicts: Sequence[str])
             (r["upper_m"] - r["lower_m"] for r in results if r["verdict"] == "undecided"),
             default=0.0,
         ),
+        "unreached_pairs": sum(not r[1].reached for r in rows),
         "verdicts": {v: sum(r["verdict"] == v for r in results) for v in verdicts},
     }
 

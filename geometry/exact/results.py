@@ -58,6 +58,10 @@ class ExactPairResult:
     witness_kind : "collision" (the witness is a pose and configuration where the
         cable comes within the margin) or "closest_found" (the closest pose and
         configuration found: the pose of the upper bound)
+    reached : False for a pair the request's deadline passed before its search
+        began (`cablespan.geometry.exact.search.unreached_exact`): its lower bound is
+        span mode's (0 when span mode was not reached either), its upper bound the
+        distance at the centre pose, stop_reason "time", no node
     """
 
     cable: str
@@ -75,6 +79,7 @@ class ExactPairResult:
     interval_status: str = "open"
     stop_reason: str = "decided"
     witness_kind: str = "closest_found"
+    reached: bool = True
 
 
 @dataclass(frozen=True, eq=False)

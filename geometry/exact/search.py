@@ -53,6 +53,7 @@ from cablespan.geometry.exact.results import (
 )
 from cablespan.geometry.exact.runner import PairRunner
 from cablespan.geometry.exact.scheduler import DEFAULT_ENGINE, PairEngine, Scheduler
+from cablespan.geometry.exact.unreached import unreached_exact
 from cablespan.geometry.model.sweep import Sweep
 from cablespan.geometry.options import ExactOptions
 from cablespan.geometry.span_mode.search import Verification, verify_spans
@@ -82,6 +83,7 @@ def verify_exact(
     cancel: CancelFlag | None = None,
     span: Verification | None = None,
     engine: PairEngine | None = None,
+    deadline: float | None = None,
 ) -> ExactVerification:
     """Exact verdict for every (cable, link) pair, in cable-major order.
 
@@ -97,6 +99,11 @@ def verify_exact(
     engine : what runs the pairs' rounds (a `PairEngine`, docs/exact.md §6.1); None:
         `scheduler.DEFAULT_ENGINE`, the `Scheduler` on this process's pools that
         the calls passing none share
+    deadline : a `time.perf_counter` value that overrides ``options.time_limit_s``
+        (a request's safety cap passed down to each of its devices, docs/exact.md
+        §6.3); past it before the search starts (span mode's pre-pass included),
+        no pair is searched: each is reported with the bounds of
+        `cablespan.geometry.exact.unreached` (``reached`` False, stop_reason "time")
 
     Two rounds (docs/exact.md §6). First every pair is decided, then the pairs that
     still need work (with ``clearance``, every interval wider than the tolerance)
@@ -117,11 +124,14 @@ def verify_exact(
     """
     options = options or ExactOptions()
     start = time.perf_counter()
-    deadline = start + options.time_limit_s
-    if span is None:
-        span = verify_spans(spans, sweep, options.span_options(), prepass=True)
+    if deadline is None:
+        deadline = start + options.time_limit_s
     if not spans.enclosure.certified:
         raise InputError("method", "exact mode needs certified spans (method 'certified')")
+    if span is None:
+        span = verify_spans(spans, sweep, options.span_options(), prepass=True, deadline=deadline)
+    if time.perf_counter() >= deadline:
+        return unreached_exact(spans, sweep, options, span, start)
     runner = PairRunner(spans, sweep, options, span)
     total = len(span.pairs)
 

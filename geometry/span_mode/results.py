@@ -27,6 +27,9 @@ class PairResult:
         machine), "exhausted" (nothing left to split), or "time" (the wall-clock
         safety cap ``time_limit_s`` cut it: the result may then differ from one
         machine or load to another)
+    reached : False for a pair the request's deadline passed before its search
+        began (`cablespan.geometry.span_mode.unreached`): interval [0, distance at
+        the centre pose], stop_reason "time", no node
     """
 
     cable: str
@@ -41,6 +44,7 @@ class PairResult:
     nodes: int
     queries: int
     stop_reason: str = "decided"
+    reached: bool = True
 
 
 @dataclass(frozen=True)

@@ -96,8 +96,19 @@ def verify_spans(
     options: VerifyOptions | None = None,
     progress: Callable[[int, int], None] | None = None,
     prepass: bool = False,
+    deadline: float | None = None,
 ) -> Verification:
-    """`verify` on a SpanSet: its polyhedra, cable names and cable radii."""
+    """`verify` on a SpanSet: its polyhedra, cable names and cable radii.
+
+    deadline : a `time.perf_counter` value that overrides ``options.time_limit_s``
+        (a request's time cap passed down, docs/exact.md §6.3); already past on
+        entry, no pair is searched: each is reported unreached with the bounds of
+        `cablespan.geometry.span_mode.unreached`.
+    """
+    if deadline is not None and time.perf_counter() >= deadline:
+        from cablespan.geometry.span_mode.unreached import unreached_spans
+
+        return unreached_spans(spans, sweep, options or VerifyOptions())
     return verify(
         spans.polyhedra,
         spans.robot.names,
@@ -107,6 +118,7 @@ def verify_spans(
         progress,
         certified=spans.certified,
         prepass=prepass,
+        deadline=deadline,
     )
 
 
@@ -119,6 +131,7 @@ def verify(
     progress: Callable[[int, int], None] | None = None,
     certified: bool = True,
     prepass: bool = False,
+    deadline: float | None = None,
 ) -> Verification:
     """Certified clearance for every (cable, link) pair, in cable-major order.
 
@@ -135,10 +148,13 @@ def verify(
         `PREPASS_MESH_TRIANGLES` triangles per pair; a pair whose hull does not
         settle it then stops "undecided", left to the exact search. Verdicts and
         bounds stay certified.
+    deadline : a `time.perf_counter` value that overrides ``options.time_limit_s``
+        (the safety cap of a whole request); the pairs it cuts stop with "time"
     """
     options = options or VerifyOptions()
     start = time.perf_counter()
-    deadline = start + options.time_limit_s
+    if deadline is None:
+        deadline = start + options.time_limit_s
     links = [cached(link, LinkGeometry) for link in sweep.device.links]
     span_geoms = [cached(p, SpanGeometry) for p in polyhedra]
     motion = cached(sweep, SweepMotion)

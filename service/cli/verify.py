@@ -432,10 +432,12 @@ def run_verify(args: argparse.Namespace) -> int:
     print_results(args, report, robot, entry, options)
     write_outputs(args, inp, report)
     if report["summary"].get("time_limited"):
+        unreached = report["summary"].get("unreached_pairs", 0)
+        left = f", {unreached} pairs not reached" if unreached else ""
         print(
             "warning: the time limit (--time-limit, a safety cap) cut the verification "
-            "(stop_reason 'time'): the results are partial and may differ on another "
-            "machine or load; raise --time-limit, or lower the node budgets",
+            f"(stop_reason 'time'{left}): the results are partial and may differ on "
+            "another machine or load; raise --time-limit, or lower the node budgets",
             file=sys.stderr,
         )
     failing = [r for r in report["results"] if r["verdict"] in set(args.fail_on)]

@@ -164,6 +164,12 @@ class VerifySummary(BaseModel):
         "range or a paving (stop_reason 'time'): only then may the result differ from "
         "one machine, load or worker count to another."
     )
+    unreached_pairs: int = Field(
+        description="Pairs whose search the request's time cap (time_limit_s, the whole "
+        "request) left unstarted: reported with stop_reason 'time', no node and the "
+        "interval [0 (or span mode's lower bound), the distance at the workspace "
+        "centre]; 0 unless time_limited."
+    )
     verdicts: dict[Literal["clear", "contact", "undecided", "uncertified"], int]
 
 
@@ -281,6 +287,12 @@ class ExactVerifySummary(BaseModel):
         description="The wall-clock safety cap (time_limit_s) cut a pair, an admissible "
         "range or a paving (stop_reason 'time'): only then may the result differ from "
         "one machine, load or worker count to another."
+    )
+    unreached_pairs: int = Field(
+        description="Pairs whose search the request's time cap (time_limit_s, the whole "
+        "request) left unstarted: reported with stop_reason 'time', no node and the "
+        "interval [0 (or span mode's lower bound), the distance at the workspace "
+        "centre]; 0 unless time_limited."
     )
     verdicts: dict[Literal["collision", "clear", "undecided"], int]
 

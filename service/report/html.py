@@ -201,6 +201,8 @@ def _summary_text(report: dict[str, Any], title: dict[str, Any]) -> str:
             "the verification, so the results are partial and may differ on another "
             "machine or load"
         )
+        if s.get("unreached_pairs"):
+            text += f" ({int(s['unreached_pairs'])} pairs not reached)"
     return text
 
 
