@@ -19,7 +19,8 @@ from __future__ import annotations
 
 import re
 import sqlite3
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -46,6 +47,18 @@ class Backend:
 
     def connect(self) -> Any:
         raise NotImplementedError
+
+    @contextmanager
+    def transaction(self, conn: Any) -> Iterator[Any]:
+        """One write transaction on ``conn``: ``begin`` … ``COMMIT``, rolled back
+        when the block raises. Durable once the block has ended without error."""
+        conn.execute(self.begin)
+        try:
+            yield conn
+        except BaseException:
+            conn.execute("ROLLBACK")
+            raise
+        conn.execute("COMMIT")
 
     def schema_version(self, conn: Any) -> int:
         raise NotImplementedError
@@ -156,6 +169,30 @@ class PostgresBackend(Backend):
         except psycopg.Error as exc:
             raise StoreError(f"cannot connect to {self.describe()}: {exc}") from exc
         return PostgresConnection(conn)
+
+    @contextmanager
+    def transaction(self, conn: PostgresConnection) -> Iterator[PostgresConnection]:
+        """One write transaction in pipeline mode (psycopg's `Connection.pipeline`):
+        ``BEGIN``, the block's statements and ``COMMIT`` go to the server without
+        waiting for each answer, so a transaction costs one round trip to the
+        server, plus one for each result the block reads (``fetchone`` flushes the
+        pipeline), instead of one per statement: fewer waits and wake-ups of both
+        processes on a loaded machine. The pipeline's end (a Sync) waits for the
+        ``COMMIT`` and raises any error of the transaction, which is then rolled
+        back, as it is when the block raises: durable once the block has ended
+        without error, as in `Backend.transaction`."""
+        from psycopg.pq import TransactionStatus
+
+        raw = conn.raw
+        try:
+            with raw.pipeline():
+                conn.execute(self.begin)
+                yield conn
+                conn.execute("COMMIT")
+        except BaseException:
+            if raw.info.transaction_status != TransactionStatus.IDLE:
+                raw.execute("ROLLBACK")  # the block raised, or the server refused
+            raise
 
     def lock_schema(self, conn: PostgresConnection) -> None:
         conn.execute(f"SELECT pg_advisory_xact_lock({MIGRATION_LOCK})")

@@ -281,14 +281,8 @@ class Store:
         PostgreSQL … ``COMMIT``); rolled back on error. When the block ends without
         error the transaction is durable."""
         conn = self._connection()
-        with self._write_lock if self._serial else _NO_LOCK:
-            conn.execute(self.backend.begin)
-            try:
-                yield conn
-            except BaseException:
-                conn.execute("ROLLBACK")
-                raise
-            conn.execute("COMMIT")
+        with self._write_lock if self._serial else _NO_LOCK, self.backend.transaction(conn):
+            yield conn
 
     def _one(self, sql: str, params: Sequence[Any] = ()) -> Any:
         return self._connection().execute(sql, params).fetchone()

@@ -146,3 +146,43 @@ def test_the_neutral_sql_is_spelled_for_postgresql():
     assert postgres_sql("CREATE TABLE x (data BLOB NOT NULL, blobs TEXT)") == (
         "CREATE TABLE x (data BYTEA NOT NULL, blobs TEXT)"
     )
+
+
+def test_a_pipelined_write_is_all_or_nothing(database: str, tmp_path):
+    """A write transaction goes to the server in pipeline mode (one round trip, plus
+    one per result read): a block that raises leaves nothing, a statement the server
+    refuses (a duplicate key, seen only at the pipeline's end) raises the backend's
+    IntegrityError and leaves nothing either, a result read inside the block is the
+    row written, and the connection serves the next write."""
+    store = Store(tmp_path, database_url=database)
+    tenant = store.ensure_tenant("alice")
+    with pytest.raises(ValueError), store.write() as conn:
+        conn.execute(
+            "INSERT INTO robots (id, tenant_id, name, summary, document, created_at)"
+            " VALUES ('rob_x', ?, 'x', '{}', '{}', 'now')",
+            (tenant,),
+        )
+        raise ValueError("the block fails after its INSERT")
+    assert store.list_robots(tenant) == []
+    robot = store.add_robot(tenant, "demo", {}, {"cables": []})
+    with pytest.raises(store.backend.IntegrityError), store.write() as conn:
+        conn.execute(
+            "INSERT INTO robots (id, tenant_id, name, summary, document, created_at)"
+            " VALUES ('rob_y', ?, 'y', '{}', '{}', 'now')",
+            (tenant,),
+        )
+        conn.execute(
+            "INSERT INTO robots (id, tenant_id, name, summary, document, created_at)"
+            " VALUES (?, ?, 'dup', '{}', '{}', 'now')",
+            (robot["id"], tenant),
+        )
+    assert [r["id"] for r in store.list_robots(tenant)] == [robot["id"]]
+    with store.write() as conn:
+        row = conn.execute(
+            "UPDATE robots SET name = 'renamed' WHERE id = ? RETURNING name", (robot["id"],)
+        ).fetchone()
+        assert row["name"] == "renamed"
+    store.close()
+    with psycopg.connect(database) as conn:
+        names = conn.execute("SELECT id, name FROM robots").fetchall()
+    assert names == [(robot["id"], "renamed")]
