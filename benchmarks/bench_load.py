@@ -106,7 +106,50 @@ async def load(
         "p50_ms": pct(0.50),
         "p99_ms": pct(0.99),
         "concurrency": concurrency,
+        "latencies_s": latencies,
     }
+
+
+def without_latencies(row: dict) -> dict:
+    return {k: v for k, v in row.items() if k != "latencies_s"}
+
+
+def merged(rows: list[dict]) -> dict:
+    """One row for several runs of the same phase: requests over seconds, the
+    percentiles of all their latencies together."""
+    latencies = sorted(t for row in rows for t in row["latencies_s"])
+    seconds = sum(row["seconds"] for row in rows)
+    failures: dict[int, int] = {}
+    for row in rows:
+        for code, n in row["failures"].items():
+            failures[code] = failures.get(code, 0) + n
+
+    def pct(q: float) -> float:
+        return latencies[min(len(latencies) - 1, int(q * len(latencies)))] * 1e3
+
+    return {
+        "requests": len(latencies),
+        "failures": failures,
+        "seconds": seconds,
+        "per_second": len(latencies) / seconds,
+        "p50_ms": pct(0.50),
+        "p99_ms": pct(0.99),
+        "concurrency": rows[0]["concurrency"],
+        "runs": len(rows),
+    }
+
+
+def reference_loop_s() -> float:
+    """The machine reference: seconds of 2 million pure-Python steps
+    ``x = (x * 1.0000001 + i) % 1000.0`` (the targets' machine: 0.13 s), best of 3."""
+    best = float("inf")
+    for _ in range(3):
+        t0 = time.perf_counter()
+        x = 0.0
+        for i in range(2_000_000):
+            x = (x * 1.0000001 + i) % 1000.0
+        best = min(best, time.perf_counter() - t0)
+    return best
 
 
 def store_device(url: str, device: dict) -> str | None:
@@ -138,6 +181,9 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=100, help="replicas: jobs at the kill")
     parser.add_argument("--kills", type=int, default=50, help="replicas: SIGKILLs")
     parser.add_argument(
+        "--rounds", type=int, default=4, help="replicas: interleaved throughput rounds"
+    )
+    parser.add_argument(
         "--replica-phases",
         default="throughput,takeover,durability",
         help="replicas: the phases to run (a partial run is printed, not recorded)",
@@ -168,9 +214,11 @@ def main() -> None:
                 results["stored"] = {"available": False}
             elif "stored" in phases:
                 body = json.dumps({"device_ids": [device_id], "mode": "span"}).encode()
-                results["stored"] = asyncio.run(load(url, "/v1/verifications", body, *run))
+                stored = asyncio.run(load(url, "/v1/verifications", body, *run))
+                results["stored"] = without_latencies(stored)
             if "inline" in phases:
-                results["inline"] = asyncio.run(load(url, "/v1/verify", inline_body, *run))
+                inline = asyncio.run(load(url, "/v1/verify", inline_body, *run))
+                results["inline"] = without_latencies(inline)
         with tempfile.TemporaryDirectory() as root:
             if "baseline" not in phases:
                 return _report(args, results)
@@ -179,7 +227,8 @@ def main() -> None:
             server.cwd = clone  # the clone's service.app, this venv's packages
             server.env = {**env, "PYTHONPATH": str(clone)}
             with server as url:
-                results["baseline"] = asyncio.run(load(url, "/v1/verify", inline_body, *run))
+                baseline = asyncio.run(load(url, "/v1/verify", inline_body, *run))
+                results["baseline"] = without_latencies(baseline)
     _report(args, results)
 
 
@@ -209,41 +258,75 @@ def replicas(args: argparse.Namespace) -> None:
     run = (args.requests, args.concurrency, args.max_seconds)
     out: dict[str, dict] = {}
     wanted = set(args.replica_phases.split(","))
-    with tempfile.TemporaryDirectory() as root:
+    with tempfile.TemporaryDirectory() as root, PostgresServer() as pg:
         if "throughput" in wanted:
-            env = {**ENV, "CABLESPAN_WORKERS": "2", "CABLESPAN_DATA_DIR": f"{root}/sqlite"}
-            with LiveServer(env=env) as url:
-                wait_ready(url)
-                body = _stored_body(url, device)
-                out["sqlite"] = asyncio.run(load(url, "/v1/verifications", body, *run))
-        with PostgresServer() as pg:
-            if "throughput" in wanted:
-                database = pg.new_database()
-                envs = [replica_env(database, Path(root) / n, **ENV) for n in ("a", "b")]
-                with LiveServer(env=envs[0]) as a, LiveServer(env=envs[1]) as b:
-                    wait_ready(a), wait_ready(b)
-                    body = _stored_body(a, device)
-                    load_ab = load([a, b], "/v1/verifications", body, *run)
-                    out["postgres"] = asyncio.run(load_ab)
-            if "takeover" in wanted:
-                out["takeover"] = takeover(pg.new_database(), Path(root), device, args.jobs)
-            if "durability" in wanted:
-                quiet = {"CABLESPAN_WARM_WORKERS": "0", "CABLESPAN_LOG_LEVEL": "warning"}
-                env = replica_env(pg.new_database(), Path(root) / "kills", **quiet)
-                kills = writes_through_kills(env, args.kills)
-                out["durability"] = {
-                    "kills": args.kills,
-                    "acknowledged": len(kills.acknowledged),
-                    "cut": len(kills.cut),
-                    "lost": len(set(kills.acknowledged) - kills.listed),
-                    "unexpected": len(kills.unexpected),
-                }
+            out.update(throughput(pg, Path(root), device, run, args.rounds))
+        if "takeover" in wanted:
+            out["takeover"] = takeover(pg.new_database(), Path(root), device, args.jobs)
+        if "durability" in wanted:
+            quiet = {"CABLESPAN_WARM_WORKERS": "0", "CABLESPAN_LOG_LEVEL": "warning"}
+            env = replica_env(pg.new_database(), Path(root) / "kills", **quiet)
+            kills = writes_through_kills(env, args.kills)
+            out["durability"] = {
+                "kills": args.kills,
+                "acknowledged": len(kills.acknowledged),
+                "cut": len(kills.cut),
+                "lost": len(set(kills.acknowledged) - kills.listed),
+                "unexpected": len(kills.unexpected),
+            }
     print_replicas(out)
-    if set(out) != {"sqlite", "postgres", "takeover", "durability"}:
+    if not {"sqlite", "postgres", "takeover", "durability"} <= set(out):
         return  # a partial run is not recorded
     ratio = out["postgres"]["per_second"] / out["sqlite"]["per_second"]
     meta = {"cores": os.cpu_count(), "workers": 2, "postgres_over_sqlite": ratio}
     REPLICA_RESULTS.write_text(json.dumps({**meta, "phases": out}, indent=2) + "\n")
+
+
+def throughput(pg: PostgresServer, root: Path, device: dict, run: tuple, rounds: int) -> dict:
+    """The ``sqlite`` and ``postgres`` phases, all three servers up at once and the
+    phases interleaved over ``rounds`` rounds (the first phase alternating), so that
+    both see the same machine: on a shared machine whose load changes from one
+    minute to the next, two phases run minutes apart are not comparable. Each round
+    records the load average and the machine reference before it; the phases'
+    figures merge their rounds, and ``rounds`` keeps each one with its ratio."""
+    env = {**ENV, "CABLESPAN_WORKERS": "2", "CABLESPAN_DATA_DIR": str(root / "sqlite")}
+    database = pg.new_database()
+    envs = [replica_env(database, root / n, **ENV) for n in ("a", "b")]
+    with LiveServer(env=env) as url, LiveServer(env=envs[0]) as a, LiveServer(env=envs[1]) as b:
+        wait_ready(url), wait_ready(a), wait_ready(b)
+        targets = {"sqlite": (url, _stored_body(url, device))}
+        targets["postgres"] = ([a, b], _stored_body(a, device))
+        runs: dict[str, list[dict]] = {"sqlite": [], "postgres": []}
+        log = []
+        for k in range(rounds):
+            machine = {"load_average": list(os.getloadavg()), "reference_loop_s": 0.0}
+            machine["reference_loop_s"] = reference_loop_s()
+            order = ("sqlite", "postgres") if k % 2 == 0 else ("postgres", "sqlite")
+            row = {"round": k, **machine}
+            for name in order:
+                where, body = targets[name]
+                got = asyncio.run(load(where, "/v1/verifications", body, *run))
+                runs[name].append(got)
+                row[name] = without_latencies(got)
+            row["postgres_over_sqlite"] = (
+                row["postgres"]["per_second"] / row["sqlite"]["per_second"]
+            )
+            print(
+                f"round {k}: load {machine['load_average'][0]:.1f}, reference "
+                f"{machine['reference_loop_s']:.3f} s; sqlite {row['sqlite']['per_second']:.1f}"
+                f" /s p99 {row['sqlite']['p99_ms']:.0f} ms; postgres "
+                f"{row['postgres']['per_second']:.1f} /s p99 {row['postgres']['p99_ms']:.0f} ms;"
+                f" ratio {row['postgres_over_sqlite']:.2f}",
+                flush=True,
+            )
+            log.append(row)
+    ratios = sorted(r["postgres_over_sqlite"] for r in log)
+    return {
+        "sqlite": merged(runs["sqlite"]),
+        "postgres": merged(runs["postgres"]),
+        "rounds": log,
+        "median_round_ratio": ratios[len(ratios) // 2],
+    }
 
 
 def _stored_body(url: str, device: dict) -> bytes:
@@ -331,6 +414,12 @@ def print_replicas(out: dict[str, dict]) -> None:
         print(
             f"{name:9} {row['per_second']:8.1f} req/s  p50 {row['p50_ms']:6.1f} ms"
             f"  p99 {row['p99_ms']:6.1f} ms  n {row['requests']}  {row['failures'] or '-'}"
+        )
+    if "median_round_ratio" in out:
+        merged_ratio = out["postgres"]["per_second"] / out["sqlite"]["per_second"]
+        print(
+            f"postgres / sqlite: merged {merged_ratio:.2f}, "
+            f"median of rounds {out['median_round_ratio']:.2f}"
         )
     for name in ("takeover", "durability"):
         if name in out:
