@@ -44,6 +44,8 @@ class Backend:
     # plain READ COMMITTED transaction (PostgreSQL: rows are locked as they are
     # written; conditional UPDATEs make each state change atomic).
     begin: str
+    # Whether a WITH clause may hold an INSERT or UPDATE (PostgreSQL; not SQLite).
+    modifying_with = False
 
     def connect(self) -> Any:
         raise NotImplementedError
@@ -152,6 +154,7 @@ class PostgresBackend(Backend):
 
     name = "postgresql"
     begin = "BEGIN"
+    modifying_with = True
 
     def __init__(self, url: str) -> None:
         import psycopg

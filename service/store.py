@@ -244,6 +244,10 @@ class Store:
         # busy_timeout. PostgreSQL writers run concurrently (row locks).
         self._write_lock = threading.Lock()
         self._serial = isinstance(self.backend, SQLiteBackend)
+        # PostgreSQL runs a change of two tables as one statement (a data-modifying
+        # WITH), atomic on its own: one message and one commit instead of a
+        # transaction of four statements (the two writes of every stored verification).
+        self._one_statement = self.backend.modifying_with
         self._pid = os.getpid()
         self._local = threading.local()
         self._connections: list[Any] = []
@@ -539,27 +543,30 @@ class Store:
         ``owner`` (a replica) the job is created claimed by it for ``lease_s``."""
         verification_id, job_id, created = new_id("ver"), new_id("job"), now()
         expires = now(lease_s) if owner is not None else None
-        with self.write() as conn:
-            conn.execute(
-                "INSERT INTO verifications (id, tenant_id, request, status, report,"
-                " created_at, updated_at) VALUES (?, ?, ?, 'queued', NULL, ?, ?)",
-                (verification_id, tenant, dumps(request), created, created),
-            )
-            conn.execute(
-                "INSERT INTO jobs (id, tenant_id, verification_id, status, progress, error,"
+        verification = (verification_id, tenant, dumps(request), created, created)
+        job = (job_id, tenant, created, created, owner, expires, 0 if owner is None else 1)
+        if self._one_statement:  # one statement, one implicit transaction
+            self._connection().execute(
+                "WITH v AS (INSERT INTO verifications (id, tenant_id, request, status, report,"
+                " created_at, updated_at) VALUES (?, ?, ?, 'queued', NULL, ?, ?) RETURNING id)"
+                " INSERT INTO jobs (id, tenant_id, verification_id, status, progress, error,"
                 " created_at, updated_at, lease_owner, lease_expires_at, attempts)"
-                " VALUES (?, ?, ?, 'queued', '{}', NULL, ?, ?, ?, ?, ?)",
-                (
-                    job_id,
-                    tenant,
-                    verification_id,
-                    created,
-                    created,
-                    owner,
-                    expires,
-                    0 if owner is None else 1,
-                ),
+                " SELECT ?, ?, v.id, 'queued', '{}', NULL, ?, ?, ?, ?, ? FROM v",
+                (*verification, *job),
             )
+        else:
+            with self.write() as conn:
+                conn.execute(
+                    "INSERT INTO verifications (id, tenant_id, request, status, report,"
+                    " created_at, updated_at) VALUES (?, ?, ?, 'queued', NULL, ?, ?)",
+                    verification,
+                )
+                conn.execute(
+                    "INSERT INTO jobs (id, tenant_id, verification_id, status, progress, error,"
+                    " created_at, updated_at, lease_owner, lease_expires_at, attempts)"
+                    " VALUES (?, ?, ?, 'queued', '{}', NULL, ?, ?, ?, ?, ?)",
+                    (*job[:2], verification_id, *job[2:]),
+                )
         return {
             "id": verification_id,
             "status": "queued",
@@ -637,31 +644,40 @@ class Store:
             raise ValueError(f"not a final job status: {status!r}")
         updated = now()
         held, args = _held(owner)
+        job_update = (
+            "UPDATE jobs SET status = ?, error = ?, updated_at = ?,"
+            " progress = coalesce(?, progress), lease_expires_at = NULL"
+            f" WHERE id = ? AND status IN ('queued', 'running'){held}"
+            " RETURNING verification_id"
+        )
+        job_args = (
+            status,
+            None if error is None else dumps(error),
+            updated,
+            None if progress is None else dumps(progress),
+            job_id,
+            *args,
+        )
+        verification_args = (status, None if report is None else dumps(report), updated)
+        if self._one_statement:  # one statement, one implicit transaction
+            row = (
+                self._connection()
+                .execute(
+                    f"WITH j AS ({job_update}) UPDATE verifications SET status = ?,"
+                    " report = ?, updated_at = ? FROM j WHERE verifications.id ="
+                    " j.verification_id RETURNING verifications.id",
+                    (*job_args, *verification_args),
+                )
+                .fetchone()
+            )
+            return None if row is None else updated
         with self.write() as conn:
-            row = conn.execute(
-                "UPDATE jobs SET status = ?, error = ?, updated_at = ?,"
-                " progress = coalesce(?, progress), lease_expires_at = NULL"
-                f" WHERE id = ? AND status IN ('queued', 'running'){held}"
-                " RETURNING verification_id",
-                (
-                    status,
-                    None if error is None else dumps(error),
-                    updated,
-                    None if progress is None else dumps(progress),
-                    job_id,
-                    *args,
-                ),
-            ).fetchone()
+            row = conn.execute(job_update, job_args).fetchone()
             if row is None:
                 return None
             conn.execute(
                 "UPDATE verifications SET status = ?, report = ?, updated_at = ? WHERE id = ?",
-                (
-                    status,
-                    None if report is None else dumps(report),
-                    updated,
-                    row["verification_id"],
-                ),
+                (*verification_args, row["verification_id"]),
             )
         return updated
 
