@@ -8,7 +8,10 @@ its SQL once, in the dialect-neutral subset both understand (``?`` placeholders,
 text times); a backend translates what it must (PostgreSQL: ``%s`` placeholders,
 ``BYTEA``). Only what cannot be neutral is per backend: how a write transaction
 starts, how the schema version is kept, how a migration is locked against another
-process and how a queued job is claimed (`Backend.claim_clause`).
+process, how a queued job is claimed (`Backend.claim_clause`), how a write
+transaction travels (`Backend.transaction`: PostgreSQL's in pipeline mode, one round
+trip) and whether a ``WITH`` may insert or update (`Backend.modifying_with`: on
+PostgreSQL a stored verification's two writes are one statement each).
 
 Durability: SQLite runs in WAL mode with ``synchronous=FULL``; PostgreSQL commits
 with ``synchronous_commit`` on (its default). Either way a committed transaction

@@ -186,3 +186,40 @@ def test_a_pipelined_write_is_all_or_nothing(database: str, tmp_path):
     with psycopg.connect(database) as conn:
         names = conn.execute("SELECT id, name FROM robots").fetchall()
     assert names == [(robot["id"], "renamed")]
+
+
+def test_a_stored_verification_is_written_and_finished_in_one_statement(database, tmp_path):
+    """On PostgreSQL a stored verification's two writes are one statement each (a
+    data-modifying WITH): the verification and its claimed job appear together, and
+    of eight threads finishing the job at once exactly one does, its report stored
+    with its status on both rows."""
+    store = Store(tmp_path, database_url=database)
+    assert store._one_statement
+    tenant = store.ensure_tenant("alice")
+    added = store.add_verification(tenant, {"mode": "span"}, owner="me", lease_s=30.0)
+    with psycopg.connect(database) as conn:
+        row = conn.execute(
+            "SELECT j.status, j.lease_owner, j.attempts, v.status FROM jobs j"
+            " JOIN verifications v ON v.id = j.verification_id WHERE j.id = %s",
+            (added["job_id"],),
+        ).fetchone()
+    assert row == ("queued", "me", 1, "queued")
+    barrier = threading.Barrier(8)
+    won: list[int] = []
+
+    def finish(k: int) -> None:
+        barrier.wait()
+        if store.finish_job(added["job_id"], "succeeded", {"k": k}, None, None, "me"):
+            won.append(k)
+
+    threads = [threading.Thread(target=finish, args=(k,)) for k in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(won) == 1
+    got = store.get_verification(tenant, added["id"])
+    assert (got["status"], got["report"]) == ("succeeded", {"k": won[0]})
+    assert store.get_job(tenant, added["job_id"])["status"] == "succeeded"
+    assert store.finish_job(added["job_id"], "cancelled") is None
+    store.close()
