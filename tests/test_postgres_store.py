@@ -146,3 +146,80 @@ def test_the_neutral_sql_is_spelled_for_postgresql():
     assert postgres_sql("CREATE TABLE x (data BLOB NOT NULL, blobs TEXT)") == (
         "CREATE TABLE x (data BYTEA NOT NULL, blobs TEXT)"
     )
+
+
+def test_a_pipelined_write_is_all_or_nothing(database: str, tmp_path):
+    """A write transaction goes to the server in pipeline mode (one round trip, plus
+    one per result read): a block that raises leaves nothing, a statement the server
+    refuses (a duplicate key, seen only at the pipeline's end) raises the backend's
+    IntegrityError and leaves nothing either, a result read inside the block is the
+    row written, and the connection serves the next write."""
+    store = Store(tmp_path, database_url=database)
+    tenant = store.ensure_tenant("alice")
+    with pytest.raises(ValueError), store.write() as conn:
+        conn.execute(
+            "INSERT INTO robots (id, tenant_id, name, summary, document, created_at)"
+            " VALUES ('rob_x', ?, 'x', '{}', '{}', 'now')",
+            (tenant,),
+        )
+        raise ValueError("the block fails after its INSERT")
+    assert store.list_robots(tenant) == []
+    robot = store.add_robot(tenant, "demo", {}, {"cables": []})
+    with pytest.raises(store.backend.IntegrityError), store.write() as conn:
+        conn.execute(
+            "INSERT INTO robots (id, tenant_id, name, summary, document, created_at)"
+            " VALUES ('rob_y', ?, 'y', '{}', '{}', 'now')",
+            (tenant,),
+        )
+        conn.execute(
+            "INSERT INTO robots (id, tenant_id, name, summary, document, created_at)"
+            " VALUES (?, ?, 'dup', '{}', '{}', 'now')",
+            (robot["id"], tenant),
+        )
+    assert [r["id"] for r in store.list_robots(tenant)] == [robot["id"]]
+    with store.write() as conn:
+        row = conn.execute(
+            "UPDATE robots SET name = 'renamed' WHERE id = ? RETURNING name", (robot["id"],)
+        ).fetchone()
+        assert row["name"] == "renamed"
+    store.close()
+    with psycopg.connect(database) as conn:
+        names = conn.execute("SELECT id, name FROM robots").fetchall()
+    assert names == [(robot["id"], "renamed")]
+
+
+def test_a_stored_verification_is_written_and_finished_in_one_statement(database, tmp_path):
+    """On PostgreSQL a stored verification's two writes are one statement each (a
+    data-modifying WITH): the verification and its claimed job appear together, and
+    of eight threads finishing the job at once exactly one does, its report stored
+    with its status on both rows."""
+    store = Store(tmp_path, database_url=database)
+    assert store._one_statement
+    tenant = store.ensure_tenant("alice")
+    added = store.add_verification(tenant, {"mode": "span"}, owner="me", lease_s=30.0)
+    with psycopg.connect(database) as conn:
+        row = conn.execute(
+            "SELECT j.status, j.lease_owner, j.attempts, v.status FROM jobs j"
+            " JOIN verifications v ON v.id = j.verification_id WHERE j.id = %s",
+            (added["job_id"],),
+        ).fetchone()
+    assert row == ("queued", "me", 1, "queued")
+    barrier = threading.Barrier(8)
+    won: list[int] = []
+
+    def finish(k: int) -> None:
+        barrier.wait()
+        if store.finish_job(added["job_id"], "succeeded", {"k": k}, None, None, "me"):
+            won.append(k)
+
+    threads = [threading.Thread(target=finish, args=(k,)) for k in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(won) == 1
+    got = store.get_verification(tenant, added["id"])
+    assert (got["status"], got["report"]) == ("succeeded", {"k": won[0]})
+    assert store.get_job(tenant, added["job_id"])["status"] == "succeeded"
+    assert store.finish_job(added["job_id"], "cancelled") is None
+    store.close()
