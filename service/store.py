@@ -840,6 +840,23 @@ class Store:
             )
             conn.execute("UPDATE studies SET updated_at = ? WHERE id = ?", (now(), study_id))
 
+    def put_study_points(self, study_id: str, rows: Sequence[dict]) -> None:
+        """Store several points' rows (each with its ``index``) in one transaction,
+        committed before returning: the rows of one Dask task, as `put_study_point`
+        stores one."""
+        if not rows:
+            return
+        stamp = now()
+        with self.write() as conn:
+            for row in rows:
+                conn.execute(
+                    "INSERT INTO study_points (study_id, idx, row, computations, created_at)"
+                    " VALUES (?, ?, ?, 1, ?) ON CONFLICT (study_id, idx)"
+                    " DO UPDATE SET computations = study_points.computations + 1",
+                    (study_id, int(row["index"]), dumps(row), stamp),
+                )
+            conn.execute("UPDATE studies SET updated_at = ? WHERE id = ?", (stamp, study_id))
+
     def study_points(
         self, tenant: str, study_id: str, offset: int = 0, limit: int | None = None
     ) -> list[dict[str, Any]]:

@@ -19,8 +19,8 @@ array whose column ``j`` holds parameter ``j``'s values (docs/studies.md §2):
 
 Every sampler is a function of its arguments only: the same seed gives the same
 points, bit for bit, wherever it runs. `apply_point` writes one point into a copy of
-the base documents; whether the result is a valid design is for the document parsers
-to say.
+the base documents (the parameters' paths copied, the rest shared); whether the
+result is a valid design is for the document parsers to say.
 """
 
 from __future__ import annotations
@@ -206,12 +206,22 @@ def sample(
 
 
 def apply_point(document: Any, parameters: Sequence[Parameter], values: Sequence[float]) -> Any:
-    """A deep copy of ``document`` with each parameter's number replaced by its value
-    (a Python float; an integer-valued list entry stays a float)."""
-    out = copy.deepcopy(document)
+    """``document`` with each parameter's number replaced by its value (a Python float;
+    an integer-valued list entry stays a float). Only the lists and objects on the
+    parameters' paths are copied (shallow copies); every other part (a device's
+    meshes, the robot a parameter does not touch) is the same object as in
+    ``document``, so neither may be changed in place afterwards. Copying the path
+    only keeps a point's cost independent of the size of its meshes."""
+    out = copy.copy(document)
+    copied = {id(out)}  # the copies made (each alive in ``out``: no id is reused)
     for p, value in zip(parameters, values, strict=True):
         parent = out
         for step in p.steps[:-1]:
-            parent = parent[step]
+            child = parent[step]
+            if id(child) not in copied:
+                child = copy.copy(child)
+                copied.add(id(child))
+                parent[step] = child
+            parent = child
         parent[p.steps[-1]] = float(value)
     return out

@@ -47,8 +47,9 @@ def add_study_command(subparsers: argparse._SubParsersAction) -> None:
         "--chunk",
         metavar="N",
         type=int,
-        default=1,
-        help="points per Dask task (default 1; more on a large cluster)",
+        default=None,
+        help="points per Dask task (default: from the number of points, 1 to 16, "
+        "whatever the workers)",
     )
     parser.add_argument("--csv", metavar="FILE", type=Path, help="write the table as CSV")
     parser.add_argument("--parquet", metavar="FILE", type=Path, help="write it as Parquet")
@@ -70,7 +71,7 @@ def run_study_command(args: argparse.Namespace) -> int:
     settings = get_settings()
     if args.workers is not None and args.workers < 0:
         raise InputError("--workers", f"= {args.workers}; expected an integer >= 0")
-    if args.chunk < 1:
+    if args.chunk is not None and args.chunk < 1:
         raise InputError("--chunk", f"= {args.chunk}; expected an integer >= 1")
     if not args.file.is_file():
         raise InputError("FILE", f"= {args.file}: no such file")

@@ -11,9 +11,15 @@ not depend on the order, the worker or the number of workers). Where the points 
   one thread each, started for the study and closed after it.
 
 The base design, its parameters and the settings are scattered to every worker once;
-each task is then one point's values. A worker lost mid-study has its tasks run again
-elsewhere by the scheduler; a point's row is a function of its values only
-(`cablespan.service.studies.points.run_point`), so the rerun gives the same row.
+each task is then the values of a chunk of points (`auto_chunk`: a function of the
+number of points only, never of the workers, so the tasks and the rows are the same on
+any cluster), its rows handed back together (``on_rows``: the service stores a
+chunk's rows in one transaction). The local cluster's workers run one thread each
+with numba's and BLAS's threads pinned to one and Dask's statistical profiler off
+(`WORKER_CONFIG`): two workers on two cores, no oversubscription. A worker lost
+mid-study has its tasks run again elsewhere by the scheduler; a point's row is a
+function of its values only (`cablespan.service.studies.points.run_point`), so the
+rerun gives the same row.
 
 For an optimisation (`Study.optimise`) the population of each generation of
 `cablespan.service.studies.optimiser.optimise` is evaluated the same way.
@@ -37,7 +43,33 @@ if TYPE_CHECKING:
 
 Row = dict[str, Any]
 OnRow = Callable[[Row], None]
+OnRows = Callable[[list[Row]], None]
 CancelFlag = Callable[[], bool]
+
+# Points per task (`auto_chunk`): enough tasks to balance many workers (one per
+# TASKS_PER_CHUNK points), at most MAX_CHUNK points (docs/performance.md, "Design studies").
+MAX_CHUNK = 16
+TASKS_PER_CHUNK = 32
+# The Dask configuration of the local cluster's workers (and the one to give workers
+# started elsewhere, docs/studies.md §4): one thread for numba and BLAS in each worker
+# process, no statistical profiler sampling the worker's stack every 10 ms.
+WORKER_CONFIG: dict[str, Any] = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.nanny.pre-spawn-environ.NUMBA_NUM_THREADS": 1,
+    "distributed.nanny.pre-spawn-environ.OMP_NUM_THREADS": 1,
+    "distributed.nanny.pre-spawn-environ.MKL_NUM_THREADS": 1,
+    "distributed.nanny.pre-spawn-environ.OPENBLAS_NUM_THREADS": 1,
+}
+
+
+def auto_chunk(points: int) -> int:
+    """Points per Dask task for a batch of ``points``: ``ceil(points / 32)``, from 1 to
+    16. A task costs the scheduler about a millisecond and the worker a few (its
+    round trip, the rows' transfer); 16 stabilizer verifications amortise that to a
+    few per cent, and 32 tasks or more keep every worker of a small cluster busy to
+    the end. Independent of the number of workers: the same study gives the same tasks
+    on any cluster (the rows do not depend on the chunking anyway)."""
+    return max(1, min(MAX_CHUNK, -(-int(points) // TASKS_PER_CHUNK)))
 
 
 @contextmanager
@@ -57,13 +89,16 @@ def dask_client(scheduler: str = "", workers: int = 1) -> Iterator[Any]:
         finally:
             client.close()
         return
-    cluster = LocalCluster(
-        n_workers=workers,
-        threads_per_worker=1,
-        processes=True,
-        dashboard_address=None,
-        silence_logs=logging.ERROR,
-    )
+    import dask
+
+    with dask.config.set(WORKER_CONFIG):  # the nannies pass it to their workers
+        cluster = LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+            silence_logs=logging.ERROR,
+        )
     client = Client(cluster)  # not `with`: the service enters and exits in two threads
     try:
         yield client
@@ -73,15 +108,18 @@ def dask_client(scheduler: str = "", workers: int = 1) -> Iterator[Any]:
 
 
 class PointRunner:
-    """Evaluates batches of points, here (``client`` None) or on a Dask client."""
+    """Evaluates batches of points, here (``client`` None) or on a Dask client.
+
+    chunk : points per Dask task (None: `auto_chunk` of each batch's size)
+    """
 
     def __init__(
-        self, study: Study, settings: Settings, client: Any = None, chunk: int = 1
+        self, study: Study, settings: Settings, client: Any = None, chunk: int | None = None
     ) -> None:
         self.study = study
         self.settings = settings
         self.client = client
-        self.chunk = max(1, int(chunk))  # points per task (docs/performance.md)
+        self.chunk = None if chunk is None else max(1, int(chunk))
         self._shared: list[Any] | None = None
         self._token = secrets.token_hex(6)
 
@@ -96,22 +134,28 @@ class PointRunner:
         batch: Sequence[tuple[int, Sequence[float]]],
         on_row: OnRow,
         cancel: CancelFlag | None = None,
+        on_rows: OnRows | None = None,
     ) -> None:
         """Verify each ``(index, values)`` of ``batch``; ``on_row`` gets each row as it
-        completes. `Cancelled` (the unfinished tasks dropped) once ``cancel()`` is true."""
+        completes (``on_rows``, when given, instead gets the rows of each task at once).
+        `Cancelled` (the unfinished tasks dropped) once ``cancel()`` is true."""
         if self.client is None:
             for index, values in batch:
                 if cancel is not None and cancel():
                     raise Cancelled("study cancelled")
-                on_row(
-                    run_point(self.study.base, self.study.parameters, values, index, self.settings)
-                )
+                study = self.study
+                row = run_point(study.base, study.parameters, values, index, self.settings)
+                if on_rows is not None:
+                    on_rows([row])
+                else:
+                    on_row(row)
             return
         from distributed import as_completed
 
         base, parameters, settings = self._scattered()
         items = [(int(index), [float(v) for v in values]) for index, values in batch]
-        chunks = [items[k : k + self.chunk] for k in range(0, len(items), self.chunk)]
+        size = auto_chunk(len(items)) if self.chunk is None else self.chunk
+        chunks = [items[k : k + size] for k in range(0, len(items), size)]
         futures = [
             self.client.submit(
                 run_points,
@@ -129,9 +173,13 @@ class PointRunner:
             for future in pending:
                 if cancel is not None and cancel():
                     raise Cancelled("study cancelled")
-                for row in future.result():
-                    on_row(row)
+                rows = future.result()
                 future.release()
+                if on_rows is not None:
+                    on_rows(rows)
+                else:
+                    for row in rows:
+                        on_row(row)
         finally:
             self.client.cancel([f for f in futures if not f.done()])
 
@@ -146,7 +194,8 @@ def run_study(
     cancel: CancelFlag | None = None,
     rows: Sequence[Row] = (),
     client: Any = None,
-    chunk: int = 1,
+    chunk: int | None = None,
+    on_rows: OnRows | None = None,
 ) -> None:
     """Verify every point of ``study`` whose index is not in ``done``.
 
@@ -156,8 +205,9 @@ def run_study(
     rows : for an optimisation resumed after a restart, the rows already stored (its
         evaluations are replayed from them instead of run again)
     client : a `distributed.Client` to run on (the service's), instead of the above
-    chunk : points per Dask task (1: one task per point; more for a large cluster,
-        whose scheduler would otherwise saturate, docs/performance.md)
+    chunk : points per Dask task (None: `auto_chunk`; docs/performance.md)
+    on_rows : given, gets the rows of each Dask task at once instead of ``on_row``
+        one by one (sampled studies; the service commits them in one transaction)
     """
     scheduler = scheduler or settings.dask_scheduler
     workers = settings.workers if workers is None else workers
@@ -173,7 +223,7 @@ def run_study(
 
         def evaluate(runner: PointRunner) -> None:
             if todo:
-                runner.run(todo, on_row, cancel)
+                runner.run(todo, on_row, cancel, on_rows)
 
     if client is not None:
         evaluate(PointRunner(study, settings, client, chunk))

@@ -67,6 +67,33 @@ links_cache = PreparedCache(8)
 model_cache = PreparedCache(4)
 
 
+# The content hash of each device's ``links`` list, by identity: a point's body
+# shares its base's lists where no parameter changes them
+# (`cablespan.geometry.design.study_space.apply_point`), so the meshes are hashed once
+# per worker, not once per point. Each entry keeps its list alive (no id is reused).
+_links_hashes: dict[int, tuple[Any, str]] = {}
+_LINKS_HASHES = 64
+
+
+def links_hash(links: Any) -> str:
+    """The content id of a device document's ``links`` (hashed once per list object)."""
+    hit = _links_hashes.get(id(links))
+    if hit is not None and hit[0] is links:
+        return hit[1]
+    digest = content_id("links", links)
+    if len(_links_hashes) >= _LINKS_HASHES:
+        _links_hashes.clear()
+    _links_hashes[id(links)] = (links, digest)
+    return digest
+
+
+def _device_key(data: Any, field: str, limits: Any) -> str:
+    """A device document's cache key: its content, the links by `links_hash`."""
+    if isinstance(data, dict) and isinstance(data.get("links"), list):
+        data = {**data, "links": links_hash(data["links"])}
+    return content_id("dev", {"field": field, "limits": repr(limits), "doc": data})
+
+
 def inline_only(spec: dict, field: str) -> bytes:
     """The mesh resolver of a study: its meshes are inline, never files or uploads."""
     raise InputError(field, "a study's meshes must be inline (data_base64 or vertices)")
@@ -133,7 +160,7 @@ def point_input(body: dict[str, Any], settings: Settings) -> Any:
     limits = device_limits(settings, values.get("max_triangles", settings.max_triangles))
     devices = tuple(
         device_cache.get(
-            content_id("dev", {"field": f"devices[{k}]", "limits": repr(limits), "doc": data}),
+            _device_key(data, f"devices[{k}]", limits),
             lambda data=data, k=k: _device(data, f"devices[{k}]", limits, settings),
         )
         for k, data in enumerate(values["devices"])
@@ -164,8 +191,13 @@ def _device(data: Any, field: str, limits: Any, settings: Settings) -> DeviceSwe
         return parse(data)
     links = {"field": field, "limits": repr(limits), "units": data.get("units")}
     links["name"] = data.get("name")
-    key = content_id("lnk", {**links, "links": data["links"]})
-    first = links_cache.get(key, lambda: parse(data))
+    key = content_id("lnk", {**links, "links": links_hash(data["links"])})
+
+    def parse_links() -> DeviceSweep:
+        check_magnitudes(data["links"], f"{field}.links", settings.max_magnitude)
+        return parse(data)
+
+    first = links_cache.get(key, parse_links)
     # the first link keeps a unit box (a device needs one), the others become frames
     meshed = [isinstance(ld, dict) and ("mesh" in ld or "meshes" in ld) for ld in data["links"]]
     first_meshed = meshed.index(True) if True in meshed else -1
@@ -178,7 +210,8 @@ def _device(data: Any, field: str, limits: Any, settings: Settings) -> DeviceSwe
             for k, ld in enumerate(data["links"])
         ],
     }
-    check_magnitudes(data, field, settings.max_magnitude)
+    # the links' numbers were checked with them (parse_links); the rest, every point
+    check_magnitudes({k: v for k, v in data.items() if k != "links"}, field, settings.max_magnitude)
     joints = parse(skeleton).device.joints
     base = first.device
     device = Device(base.name, base.links, joints, base.units, base.frames, base.notes)

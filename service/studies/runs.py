@@ -6,7 +6,8 @@ refuses one over the tenant's quota (``max_concurrent_studies`` unfinished studi
 thread of its own on the service's Dask client: the scheduler of the setting
 ``dask_scheduler``, or a `distributed.LocalCluster` of ``workers`` processes started
 with the first study and closed with the service. Every point's row is committed as
-it completes (`cablespan.service.store.Store.put_study_point`), so a service killed
+its Dask task completes (`cablespan.service.store.Store.put_study_points`, the rows
+of one task in one transaction), so a service killed
 mid-study and started again resumes its unfinished studies (`resume`) without
 recomputing a stored point. Cancelling (`cancel`) marks the study cancelled; its run
 sees it within `CANCEL_POLL_S` and drops its unfinished tasks.
@@ -112,6 +113,7 @@ class StudyRuns:
                 self.settings,
                 lambda row: store.put_study_point(study_id, row["index"], row),
                 done=done,
+                on_rows=lambda rows: store.put_study_points(study_id, rows),
                 client=self.client(),
                 cancel=cancelled,
                 rows=rows,
