@@ -4,25 +4,38 @@ The study: the embedded stabilizer on CoGiRo, its arm_x mount height (the hub's 
 ``devices[0].joints[0].origin.xyz[2]``, -2400 to -2000 mm) and arm_y's turn
 (``devices[0].joints[1].range_deg[1]``, 90 to 360°), a Sobol' sample, each point
 certified in the chosen mode (``--mode exact``: span mode's pre-pass, then exact
-mode decides the rest; ``--mode span``). Measured in one run:
+mode decides the rest; ``--mode span``). Measured in one run, with the machine
+reference (2 million pure-Python steps) and the load average printed beside:
 
-* the verification's own time per point (``timing.verify_s`` of its report) and the
-  wall time per point run here, serially, and on a local Dask cluster of 1 and 2
-  worker processes once warm (every worker holds the span set and the compiled
-  kernels): the per-point overhead is the difference;
-* the speed-up of 2 workers over 1, and whether the rows are the same bit for bit;
+* serially, here: each point's verification alone (wall and CPU time of
+  `verification_report` on the shared span set) and the whole point (`run_point`:
+  the point's body parsed, then verified);
+* on local Dask clusters of 1 and 2 worker processes, kept open together and run
+  in turn ``--repeats`` times (so that the machine's changing load falls on both
+  alike), in two configurations: the **baseline** (one point per task, a plain
+  `LocalCluster` of one thread per worker: what the study engine did before) and
+  **now** (`cablespan.service.studies.engine`: `auto_chunk` points per task, the
+  workers' `WORKER_CONFIG`). For each run: the wall time, and the CPU time of the
+  worker processes and of this process (the client and the scheduler, which a
+  `LocalCluster` runs here): the per-point overhead is that CPU time over the serial
+  verification's, a figure the load inflates far less than wall times;
+* the speed-up of 2 workers over 1 (median over the repeats) and whether the rows are
+  the serial ones bit for bit;
 * the scheduler's cost per task (no-op tasks through the same client);
-* the projected time of a 10,000-point study on this machine.
+* ``--curve N,N,...``: the throughput (points a second) of ``now`` against the
+  number of points and of workers; its largest size projects a 10,000-point study.
 
     .venv/bin/python benchmarks/bench_study.py [--points 200] [--mode exact] [--quick]
+        [--repeats 2] [--curve 100,300,1000]
 
-Writes benchmarks/results/study.json.
+Writes benchmarks/results/study.json (``--output``).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import logging
 import os
 import platform
 import statistics
@@ -32,6 +45,22 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "benchmarks" / "results" / "study.json"
+
+
+def reference_loop_s() -> float:
+    """Seconds of 2 million pure-Python steps (the targets' machine: 0.13 s)."""
+    best = float("inf")
+    for _ in range(3):
+        t0 = time.perf_counter()
+        x = 0.0
+        for i in range(2_000_000):
+            x = (x * 1.0000001 + i) % 1000.0
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def machine() -> dict:
+    return {"load_average": list(os.getloadavg()), "reference_loop_s": reference_loop_s()}
 
 
 def study_document(points: int, mode: str) -> dict:
@@ -46,12 +75,59 @@ def study_document(points: int, mode: str) -> dict:
     }
 
 
+def baseline_client(workers: int):
+    """The baseline: a plain local cluster (Dask's defaults, one thread per worker)."""
+    from distributed import Client, LocalCluster
+
+    cluster = LocalCluster(
+        n_workers=workers,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=None,
+        silence_logs=logging.ERROR,
+    )
+    return cluster, Client(cluster)
+
+
+def now_client(workers: int):
+    """Today's engine: the cluster `dask_client` starts."""
+    from cablespan.service.studies.engine import dask_client
+
+    cm = dask_client("", workers)
+    return cm, cm.__enter__()
+
+
+def timed_run(runner, client, batch) -> tuple[dict, list[dict]]:
+    """One run of ``batch`` on ``runner``: wall, workers' CPU, this process's CPU."""
+    w0 = client.run(time.process_time)
+    m0 = time.process_time()
+    rows: list[dict] = []
+    t0 = time.perf_counter()
+    runner.run(batch, rows.append)
+    wall = time.perf_counter() - t0
+    m1 = time.process_time()
+    w1 = client.run(time.process_time)
+    worker_cpu = sum(w1[k] - w0[k] for k in w1 if k in w0)
+    n = len(batch)
+    figures = {
+        "wall_s": wall,
+        "wall_s_per_point": wall / n,
+        "worker_cpu_s_per_point": worker_cpu / n,
+        "main_cpu_s_per_point": (m1 - m0) / n,
+        "points_per_s": n / wall,
+        "load_average": list(os.getloadavg()),
+    }
+    return figures, rows
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--points", type=int, default=200)
     parser.add_argument("--mode", choices=("span", "exact"), default="exact")
+    parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--tasks", type=int, default=2000, help="no-op tasks for the scheduler")
     parser.add_argument("--quick", action="store_true", help="40 points, 500 no-op tasks")
+    parser.add_argument("--curve", default="", help="point counts of the throughput curve")
     parser.add_argument("--output", type=Path, default=OUT)
     args = parser.parse_args()
     if args.quick:
@@ -60,97 +136,170 @@ def main() -> int:
     from cablespan.geometry.design.study_space import apply_point
     from cablespan.service.settings import Settings
     from cablespan.service.studies.document import load_study
-    from cablespan.service.studies.engine import PointRunner, dask_client
+    from cablespan.service.studies.engine import PointRunner, auto_chunk
     from cablespan.service.studies.points import point_input, run_point
     from cablespan.service.usecases import spans, verification_report
 
+    logging.getLogger("distributed").setLevel(logging.ERROR)
     settings = Settings()
     study = load_study(study_document(args.points, args.mode), settings)
-    load = os.getloadavg()
-    print(f"{args.points} points, {args.mode} mode; load average {load[0]:.2f}", flush=True)
-
-    # serial: each point's verification time and its wall time here
-    run_point(study.base, study.parameters, study.points[0], 0, settings)  # spans, kernels
-    # every point shares the robot and workspace: one span set
-    span_set = spans(point_input(study.base, settings).spans)
-    verify_s, wall_s, serial = [], [], []
-    for i, values in enumerate(study.points):
-        t0 = time.perf_counter()
-        row = run_point(study.base, study.parameters, values, i, settings)
-        wall_s.append(time.perf_counter() - t0)
-        serial.append(row)
-        inp = point_input(apply_point(study.base, study.parameters, values), settings)
-        verify_s.append(verification_report(inp, span_set=span_set)["timing"]["verify_s"])
-    mean_verify = statistics.fmean(verify_s)
-    mean_serial = statistics.fmean(wall_s)
+    start = machine()
     print(
-        f"serial: verification {1e3 * mean_verify:.1f} ms/point, wall {1e3 * mean_serial:.1f} "
-        f"ms/point (overhead {100 * (mean_serial / mean_verify - 1):.1f} %)",
+        f"{args.points} points, {args.mode} mode; load average {start['load_average'][0]:.2f}, "
+        f"reference loop {start['reference_loop_s']:.3f} s",
         flush=True,
     )
 
-    figures: dict = {}
+    # serial: each point's verification alone, and the whole point, wall and CPU
+    run_point(study.base, study.parameters, study.points[0], 0, settings)  # spans, kernels
+    span_set = spans(point_input(study.base, settings).spans)  # one span set for all
+    verify_wall, verify_cpu, point_wall, point_cpu, serial = [], [], [], [], []
+    for i, values in enumerate(study.points):
+        inp = point_input(apply_point(study.base, study.parameters, values), settings)
+        c0, t0 = time.process_time(), time.perf_counter()
+        verification_report(inp, span_set=span_set)
+        verify_wall.append(time.perf_counter() - t0)
+        verify_cpu.append(time.process_time() - c0)
+        c0, t0 = time.process_time(), time.perf_counter()
+        serial.append(run_point(study.base, study.parameters, values, i, settings))
+        point_wall.append(time.perf_counter() - t0)
+        point_cpu.append(time.process_time() - c0)
+    serial_figures = {
+        "verify_wall_s": statistics.fmean(verify_wall),
+        "verify_cpu_s": statistics.fmean(verify_cpu),
+        "point_wall_s": statistics.fmean(point_wall),
+        "point_cpu_s": statistics.fmean(point_cpu),
+    }
+    v_cpu = serial_figures["verify_cpu_s"]
+    print(
+        f"serial: verification {1e3 * v_cpu:.1f} ms CPU "
+        f"({1e3 * serial_figures['verify_wall_s']:.1f}"
+        f" wall) a point; the whole point {1e3 * serial_figures['point_cpu_s']:.1f} ms CPU "
+        f"({1e3 * serial_figures['point_wall_s']:.1f} wall)",
+        flush=True,
+    )
+
     batch = list(enumerate(study.points))
-    for workers in (1, 2):
-        with dask_client("", workers) as client:
-            runner = PointRunner(study, settings, client)
-            client.wait_for_workers(workers)
-            warm = [(-1 - k, study.points[k]) for k in range(2 * workers)]
-            runner.run(warm, lambda row: None)  # every worker: span set, kernels
-            client.run(lambda: None)
-            rows: list[dict] = []
-            t0 = time.perf_counter()
-            runner.run(batch, rows.append)
-            elapsed = time.perf_counter() - t0
-            same = sorted(rows, key=lambda r: r["index"]) == serial
-            entry = {
-                "elapsed_s": elapsed,
-                "per_point_s": elapsed / len(batch),
-                "points_per_s": len(batch) / elapsed,
-                "rows_identical_to_serial": same,
-            }
-            if workers == 2:
-                noop = [client.submit(abs, -k, pure=False) for k in range(args.tasks)]
-                t0 = time.perf_counter()
-                client.gather(noop)
-                entry["scheduler_s_per_task"] = (time.perf_counter() - t0) / args.tasks
-            figures[workers] = entry
-        print(
-            f"{workers} worker(s): {elapsed:.2f} s, {1e3 * entry['per_point_s']:.1f} ms/point, "
-            f"rows identical to serial: {same}",
-            flush=True,
+    configs = {"baseline": (baseline_client, 1), "now": (now_client, None)}
+    open_: dict = {}
+    runners: dict = {}
+    try:
+        for name, (make, chunk) in configs.items():
+            for workers in (1, 2):
+                handle, client = make(workers)
+                open_[name, workers] = (handle, client)
+                client.wait_for_workers(workers)
+                runner = PointRunner(study, settings, client, chunk)
+                # every worker: the span set, the kernels, the device's links
+                runner.run([(-1 - k, study.points[k]) for k in range(4 * workers)], lambda r: None)
+                runners[name, workers] = runner
+        runs: dict = {key: [] for key in runners}
+        identical = {key: True for key in runners}
+        for rep in range(args.repeats):
+            for key, runner in runners.items():
+                figures, rows = timed_run(runner, open_[key][1], batch)
+                same = sorted(rows, key=lambda r: r["index"]) == serial
+                identical[key] = identical[key] and same
+                runs[key].append(figures)
+                print(
+                    f"  rep {rep} {key[0]:8s} {key[1]} worker(s): {figures['wall_s']:.2f} s, "
+                    f"worker CPU {1e3 * figures['worker_cpu_s_per_point']:.1f} + main CPU "
+                    f"{1e3 * figures['main_cpu_s_per_point']:.1f} ms/point, rows = serial: {same}"
+                    f", load {figures['load_average'][0]:.1f}",
+                    flush=True,
+                )
+        client2 = open_["now", 2][1]
+        noop = [client2.submit(abs, -k, pure=False) for k in range(args.tasks)]
+        t0 = time.perf_counter()
+        client2.gather(noop)
+        per_task = (time.perf_counter() - t0) / args.tasks
+        curve = []
+        for n_points in [int(x) for x in args.curve.split(",") if x]:
+            st = load_study(study_document(n_points, args.mode), settings)
+            for workers in (1, 2):
+                runner = PointRunner(st, settings, open_["now", workers][1])
+                figures, rows = timed_run(
+                    runner, open_["now", workers][1], list(enumerate(st.points))
+                )
+                figures.update(points=n_points, workers=workers, chunk=auto_chunk(n_points))
+                figures["failed"] = sum(r["status"] != "ok" for r in rows)
+                curve.append(figures)
+                print(
+                    f"  curve: {n_points} points on {workers} worker(s): {figures['wall_s']:.1f} s,"
+                    f" {figures['points_per_s']:.2f} points/s, load "
+                    f"{figures['load_average'][0]:.1f}",
+                    flush=True,
+                )
+    finally:
+        for handle, client in open_.values():
+            if hasattr(handle, "__exit__"):
+                handle.__exit__(None, None, None)
+            else:
+                client.close()
+                handle.close()
+
+    summary: dict = {}
+    for name in configs:
+        one, two = runs[name, 1], runs[name, 2]
+        cpu_1 = statistics.median(
+            r["worker_cpu_s_per_point"] + r["main_cpu_s_per_point"] for r in one
         )
-    one, two = figures[1], figures[2]
-    # one worker does the points one after the other: its per-point time above the
-    # verification's own is the overhead (parse, scheduling, transfer)
-    overhead = one["per_point_s"] / mean_verify - 1.0
-    speedup = one["elapsed_s"] / two["elapsed_s"]
-    per_task = two["scheduler_s_per_task"]
+        summary[name] = {
+            "chunk": 1 if name == "baseline" else auto_chunk(len(batch)),
+            "speedup_2_over_1": statistics.median(
+                a["wall_s"] / b["wall_s"] for a, b in zip(one, two, strict=True)
+            ),
+            "cpu_s_per_point_1_worker": cpu_1,
+            # CPU a point costs on a worker and the scheduler beyond its serial verification
+            "overhead_cpu_fraction": cpu_1 / v_cpu - 1.0,
+            "overhead_cpu_fraction_vs_serial_point": cpu_1 / serial_figures["point_cpu_s"] - 1.0,
+            "overhead_wall_fraction_1_worker": statistics.median(r["wall_s_per_point"] for r in one)
+            / serial_figures["verify_wall_s"]
+            - 1.0,
+            "wall_s_per_point_2_workers": statistics.median(r["wall_s_per_point"] for r in two),
+            "rows_identical_to_serial": identical[name, 1] and identical[name, 2],
+        }
+        s = summary[name]
+        print(
+            f"{name}: overhead {100 * s['overhead_cpu_fraction']:.1f} % CPU of a verification "
+            f"({100 * s['overhead_cpu_fraction_vs_serial_point']:.1f} % of a serial point; wall "
+            f"{100 * s['overhead_wall_fraction_1_worker']:.1f} %), 2 workers "
+            f"{s['speedup_2_over_1']:.2f}x one, rows identical: {s['rows_identical_to_serial']}"
+        )
+    end = machine()
+    largest = max(curve, key=lambda r: (r["points"], r["workers"])) if curve else None
     result = {
         "machine": {
             "cpu_count": os.cpu_count(),
             "python": sys.version.split()[0],
             "platform": platform.platform(),
-            "load_average_start": load,
+            "start": start,
+            "end": end,
         },
         "points": args.points,
         "mode": args.mode,
-        "verify_s_mean": mean_verify,
-        "serial_wall_s_mean": mean_serial,
-        "workers": figures,
-        "overhead_fraction_1_worker": overhead,
-        "speedup_2_over_1": speedup,
+        "repeats": args.repeats,
+        "serial": serial_figures,
+        "runs": {f"{k[0]}_{k[1]}": v for k, v in runs.items()},
+        "summary": summary,
         "scheduler_s_per_task": per_task,
-        "projected_10000_points_s": 10_000 * two["per_point_s"],
+        "curve": curve,
         # the scheduler hands out 1 / per_task tasks a second; n workers ask for
-        # n / (verification + overhead) of them: it saturates at this many workers
-        "workers_at_scheduler_saturation": one["per_point_s"] / per_task,
+        # n / (chunk · point time) of them: it saturates at this many workers
+        "workers_at_scheduler_saturation_chunk_1": serial_figures["point_wall_s"] / per_task,
+        "workers_at_scheduler_saturation_chunk_16": 16 * serial_figures["point_wall_s"] / per_task,
     }
+    if largest is not None:
+        result["projected_10000_points_s"] = 10_000 / largest["points_per_s"]
     print(
-        f"overhead {100 * overhead:.1f} % of a verification; 2 workers {speedup:.2f}x one; "
-        f"scheduler {1e3 * per_task:.2f} ms/task; 10,000 points ~ "
-        f"{result['projected_10000_points_s'] / 60:.1f} min; scheduler saturates at "
-        f"~{result['workers_at_scheduler_saturation']:.0f} workers"
+        f"scheduler {1e3 * per_task:.2f} ms/task; machine reference {start['reference_loop_s']:.3f}"
+        f" s then {end['reference_loop_s']:.3f} s, load {start['load_average'][0]:.1f} then "
+        f"{end['load_average'][0]:.1f}"
+        + (
+            f"; 10,000 points ~ {result['projected_10000_points_s'] / 60:.1f} min"
+            if largest
+            else ""
+        )
     )
     args.output.parent.mkdir(parents=True, exist_ok=True)
     args.output.write_text(json.dumps(result, indent=2) + "\n")

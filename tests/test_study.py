@@ -270,6 +270,24 @@ def test_two_local_workers_give_the_serial_rows_bit_for_bit(sobol8):
     got: list[dict] = []
     run_study(st, SETTINGS, got.append, workers=2, chunk=3)  # tasks of 3, 3 and 2 points
     assert sorted(got, key=lambda r: r["index"]) == rows
+    batches: list[list[dict]] = []  # the automatic chunk, each task's rows at once
+    run_study(st, SETTINGS, got.append, workers=2, on_rows=batches.append)
+    assert sorted((r for b in batches for r in b), key=lambda r: r["index"]) == rows
+
+
+def test_the_automatic_chunk_depends_on_the_number_of_points_only():
+    from cablespan.service.studies.engine import MAX_CHUNK, auto_chunk
+
+    assert [auto_chunk(n) for n in (1, 8, 32, 33, 64, 200, 1000, 10_000)] == [
+        1,
+        1,
+        1,
+        2,
+        2,
+        7,
+        MAX_CHUNK,
+        MAX_CHUNK,
+    ]
 
 
 def test_a_point_row_depends_on_its_values_only(sobol8):

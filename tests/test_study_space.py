@@ -4,6 +4,8 @@ hand or by counting."""
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from cablespan.geometry.design.study_space import (
@@ -146,6 +148,23 @@ def test_applying_a_point_changes_a_copy_only():
     assert out["safety_margin_m"] == 0.1
     assert DOC["robot"]["cables"][0]["base_anchor"] == [1.0, 2.0, 3.0]
     assert DOC["safety_margin_m"] == 0
+
+
+def test_applying_a_point_copies_only_the_paths_it_changes():
+    """The parts no parameter touches are shared with the base (a device's meshes are
+    not copied for every point); the base never changes."""
+    doc = {
+        "robot": {"cables": [{"base_anchor": [1.0, 2.0, 3.0]}, {"base_anchor": [4.0, 5.0, 6.0]}]},
+        "devices": [{"links": [{"mesh": {"vertices": [[0.0, 0.0, 0.0]]}}]}],
+    }
+    before = json.dumps(doc, sort_keys=True)
+    ps = [parameter("robot.cables[0].base_anchor[1]", {"range": [0, 5]}, doc, "p0")]
+    out = apply_point(doc, ps, [4.5])
+    assert out["robot"]["cables"][0]["base_anchor"] == [1.0, 4.5, 3.0]
+    assert out["robot"]["cables"][0] is not doc["robot"]["cables"][0]
+    assert out["robot"]["cables"][1] is doc["robot"]["cables"][1]
+    assert out["devices"] is doc["devices"]
+    assert json.dumps(doc, sort_keys=True) == before
 
 
 def test_an_unknown_sampler_or_a_missing_count_is_refused():

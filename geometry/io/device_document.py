@@ -542,3 +542,68 @@ def _check_size(n_vertices: int, n_triangles: int, limits: DeviceLimits, mf: str
         raise InputError(
             mf, f"has {n_vertices} vertices; at most {limits.max_vertices} allowed per mesh"
         )
+
+
+# ------------------------------------------------------------------ the writer
+
+
+def device_to_dict(device: Device, description: str | None = None) -> dict[str, Any]:
+    """The device JSON document of ``device`` (the inverse of `device_from_dict`), self-
+    contained: ``units`` "m", each link's mesh inline (its vertices and triangles as
+    parsed: JSON keeps every float64 exactly), each geometry-less link a frame, the
+    joints in their order. It lets a device read from another format (a URDF) be a
+    base of design studies, whose parameters are paths into this document.
+
+    What does not survive exactly, and which way it errs: a joint's ``origin`` becomes
+    ``xyz`` and ``rpy_deg`` (scipy's extrinsic ``"xyz"`` angles of its rotation), the
+    same transform to within a few 1e-16 (metres, radians); a revolute joint's range,
+    written in degrees, is widened by one unit in the last place at each end, so that
+    the document's range read back contains the device's (rounded outward); a curved
+    primitive's circumscribed polyhedron is kept as is (its ``enlarged_m`` is not).
+    """
+    out: dict[str, Any] = {"name": device.name, "units": "m"}
+    if description:
+        out["description"] = description
+    links: list[dict[str, Any]] = [
+        {
+            "name": link.name,
+            "mesh": {
+                "vertices": np.asarray(link.vertices, dtype=np.float64).tolist(),
+                "triangles": np.asarray(link.triangles, dtype=np.int64).tolist(),
+                "units": "m",
+            },
+        }
+        for link in device.links
+    ]
+    links += [{"name": name} for name in device.frames]
+    out["links"] = links
+    out["joints"] = [_joint_dict(j) for j in device.joints]
+    return out
+
+
+def _joint_dict(joint: Joint) -> dict[str, Any]:
+    from scipy.spatial.transform import Rotation
+
+    jd: dict[str, Any] = {"name": joint.name, "parent": joint.parent, "child": joint.child}
+    origin = np.asarray(joint.origin, dtype=np.float64)
+    rpy = Rotation.from_matrix(origin[:3, :3]).as_euler("xyz", degrees=True)
+    jd["origin"] = {"xyz": origin[:3, 3].tolist(), "rpy_deg": [float(a) for a in rpy]}
+    if joint.kind == "fixed":
+        jd["type"] = "fixed"
+        return jd
+    jd["axis"] = np.asarray(joint.axis, dtype=np.float64).tolist()
+    if joint.mimic is not None:
+        jd["type"] = joint.kind
+        offset = math.degrees(joint.offset) if joint.kind == "revolute" else joint.offset
+        jd["mimic"] = {"joint": joint.mimic, "multiplier": joint.multiplier, "offset": offset}
+    elif joint.continuous:
+        jd["type"] = "continuous"
+    elif joint.kind == "revolute":
+        jd["type"] = "revolute"
+        lo = math.nextafter(math.degrees(joint.lower), -math.inf)
+        hi = math.nextafter(math.degrees(joint.upper), math.inf)
+        jd["range_deg"] = [lo, hi]
+    else:
+        jd["type"] = "prismatic"
+        jd["range"] = [float(joint.lower), float(joint.upper)]
+    return jd

@@ -216,19 +216,61 @@ def _check_size(count: int, field: str, settings: Settings, what: str = "points"
         )
 
 
+def urdf_device_document(
+    path: Path, settings: Settings, mount: Any = None, field: str = "urdf_file"
+) -> dict[str, Any]:
+    """A URDF (or xacro) device file as a self-contained device JSON document (its
+    meshes, found as ``cablespan verify --device`` finds them, inline), so that it
+    can be a study's base and its joints' ranges and mount (``joints[0]``, the fixed
+    joint ``mount``) parameters. mount : ``{"xyz": [3] metres, "rpy_deg": [3]}``.
+    The device is read by the URDF reader (`cablespan.geometry.io.urdf`) and written
+    by `cablespan.geometry.io.device_document.device_to_dict` (what it rounds, and
+    which way)."""
+    from cablespan.geometry.io.device_document import device_to_dict
+    from cablespan.service.documents import device_limits, parse_urdf_device
+    from cablespan.service.verify_input import is_urdf_file, urdf_file_sources
+
+    if not path.is_file():
+        raise InputError(field, f"= {path}: no such file")
+    if not is_urdf_file(path):
+        raise InputError(field, f"= {path}: expected a .urdf or .xacro file")
+    sources, _ = urdf_file_sources(path, field=field)
+    limits = device_limits(settings, settings.max_triangles)
+    sweep = parse_urdf_device(
+        sources.urdf, sources.urdf_resolve, limits, field, mount, settings.max_joints
+    )
+    return device_to_dict(sweep.device, f"read from {path.name}")
+
+
 def read_study_file(path: Path, settings: Settings) -> Study:
     """A study file; its devices given by ``"device_file"`` paths (relative to it) are
-    read with their meshes inlined (the command line's convenience)."""
+    read with their meshes inlined, and those given by ``{"urdf_file": PATH, "mount"?:
+    {...}}`` become device documents (`urdf_device_document`): the command line's
+    convenience, the base stays self-contained."""
     data = parse_json(path.read_text(encoding="utf-8"), str(path))
     base = data.get("base") if isinstance(data, dict) else None
     if isinstance(base, dict) and isinstance(base.get("devices"), list):
         devices = []
         for k, dev in enumerate(base["devices"]):
+            field = f"base.devices[{k}]"
             if isinstance(dev, dict) and set(dev) == {"device_file"}:
                 ref = path.parent / str(dev["device_file"])
                 if not ref.is_file():
-                    raise InputError(f"base.devices[{k}].device_file", f"= {ref}: no such file")
+                    raise InputError(f"{field}.device_file", f"= {ref}: no such file")
                 dev = device_document(ref)
+            elif isinstance(dev, dict) and "urdf_file" in dev:
+                extra = sorted(set(dev) - {"urdf_file", "mount"})
+                if extra:
+                    raise InputError(f"{field}.{extra[0]}", "unknown key (urdf_file, mount)")
+                ref = path.parent / str(dev["urdf_file"])
+                try:
+                    dev = urdf_device_document(
+                        ref, settings, dev.get("mount"), f"{field}.urdf_file"
+                    )
+                except InputError as exc:
+                    if not exc.field.startswith("mount"):
+                        raise
+                    raise InputError(f"{field}.{exc.field}", exc.message) from None
             devices.append(dev)
         data = {**data, "base": {**base, "devices": devices}}
     return load_study(data, settings)
