@@ -128,6 +128,7 @@ def main() -> int:
     parser.add_argument("--tasks", type=int, default=2000, help="no-op tasks for the scheduler")
     parser.add_argument("--quick", action="store_true", help="40 points, 500 no-op tasks")
     parser.add_argument("--curve", default="", help="point counts of the throughput curve")
+    parser.add_argument("--big", type=int, default=0, help="then one study this large, 2 workers")
     parser.add_argument("--output", type=Path, default=OUT)
     args = parser.parse_args()
     if args.quick:
@@ -208,11 +209,18 @@ def main() -> int:
                     f", load {figures['load_average'][0]:.1f}",
                     flush=True,
                 )
+        partial = {
+            "start": start,
+            "serial": serial_figures,
+            "runs": {f"{k[0]}_{k[1]}": v for k, v in runs.items()},
+        }
+        save(args.output, partial)
         client2 = open_["now", 2][1]
         noop = [client2.submit(abs, -k, pure=False) for k in range(args.tasks)]
         t0 = time.perf_counter()
         client2.gather(noop)
         per_task = (time.perf_counter() - t0) / args.tasks
+        partial["scheduler_s_per_task"] = per_task
         curve = []
         for n_points in [int(x) for x in args.curve.split(",") if x]:
             st = load_study(study_document(n_points, args.mode), settings)
@@ -230,6 +238,23 @@ def main() -> int:
                     f"{figures['load_average'][0]:.1f}",
                     flush=True,
                 )
+            partial["curve"] = curve
+            save(args.output, partial)
+        if args.big:
+            st = load_study(study_document(args.big, args.mode), settings)
+            runner = PointRunner(st, settings, client2)
+            figures, rows = timed_run(runner, client2, list(enumerate(st.points)))
+            figures.update(points=args.big, workers=2, chunk=auto_chunk(args.big))
+            figures["failed"] = sum(r["status"] != "ok" for r in rows)
+            figures["feasible"] = sum(bool(r["feasible"]) for r in rows)
+            partial["big"] = figures
+            save(args.output, partial)
+            print(
+                f"  {args.big} points on 2 workers: {figures['wall_s'] / 60:.1f} min, "
+                f"{figures['points_per_s']:.2f} points/s, {figures['feasible']} feasible, "
+                f"load {figures['load_average'][0]:.1f}",
+                flush=True,
+            )
     finally:
         for handle, client in open_.values():
             if hasattr(handle, "__exit__"):
@@ -291,6 +316,8 @@ def main() -> int:
     }
     if largest is not None:
         result["projected_10000_points_s"] = 10_000 / largest["points_per_s"]
+    if "big" in partial:
+        result["big"] = partial["big"]
     print(
         f"scheduler {1e3 * per_task:.2f} ms/task; machine reference {start['reference_loop_s']:.3f}"
         f" s then {end['reference_loop_s']:.3f} s, load {start['load_average'][0]:.1f} then "
@@ -301,9 +328,14 @@ def main() -> int:
             else ""
         )
     )
-    args.output.parent.mkdir(parents=True, exist_ok=True)
-    args.output.write_text(json.dumps(result, indent=2) + "\n")
+    save(args.output, result)
     return 0
+
+
+def save(path: Path, result: dict) -> None:
+    """Write the figures so far (a long run keeps what it measured if stopped)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(result, indent=2) + "\n")
 
 
 if __name__ == "__main__":

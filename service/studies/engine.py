@@ -50,11 +50,17 @@ CancelFlag = Callable[[], bool]
 # TASKS_PER_CHUNK points), at most MAX_CHUNK points (docs/performance.md, "Design studies").
 MAX_CHUNK = 16
 TASKS_PER_CHUNK = 32
-# The Dask configuration of the local cluster's workers (and the one to give workers
-# started elsewhere, docs/studies.md §4): one thread for numba and BLAS in each worker
-# process, no statistical profiler sampling the worker's stack every 10 ms.
+# The Dask configuration of the local cluster (and the one to give workers started
+# elsewhere, docs/studies.md §4): one thread for numba and BLAS in each worker
+# process, no statistical profiler sampling the worker's stack every 10 ms, and the
+# event loops' health checks every second instead of every 20-500 ms (idle, they
+# cost a worker and the scheduler's process 14 ms of CPU a second each; 2 and 4 with
+# these, docs/performance.md "Design studies").
 WORKER_CONFIG: dict[str, Any] = {
     "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "2s",
+    "distributed.worker.memory.monitor-interval": "1s",
     "distributed.nanny.pre-spawn-environ.NUMBA_NUM_THREADS": 1,
     "distributed.nanny.pre-spawn-environ.OMP_NUM_THREADS": 1,
     "distributed.nanny.pre-spawn-environ.MKL_NUM_THREADS": 1,
