@@ -183,22 +183,37 @@ def main() -> int:
     batch = list(enumerate(study.points))
     configs = {"baseline": (baseline_client, 1), "now": (now_client, None)}
     open_: dict = {}
-    runners: dict = {}
+
+    def start_cluster(name: str, workers: int) -> PointRunner:
+        make, chunk = configs[name]
+        handle, client = make(workers)
+        open_[name, workers] = (handle, client)
+        client.wait_for_workers(workers)
+        runner = PointRunner(study, settings, client, chunk)
+        # every worker: the span set, the kernels, the device's links
+        warm = [(-1 - k, study.points[k % len(batch)]) for k in range(4 * workers)]
+        runner.run(warm, lambda r: None)
+        return runner
+
+    def stop_cluster(key) -> None:
+        handle, client = open_.pop(key)
+        if hasattr(handle, "__exit__"):
+            handle.__exit__(None, None, None)
+        else:
+            client.close()
+            handle.close()
+
+    keys = [(name, workers) for name in configs for workers in (1, 2)]
     try:
-        for name, (make, chunk) in configs.items():
-            for workers in (1, 2):
-                handle, client = make(workers)
-                open_[name, workers] = (handle, client)
-                client.wait_for_workers(workers)
-                runner = PointRunner(study, settings, client, chunk)
-                # every worker: the span set, the kernels, the device's links
-                runner.run([(-1 - k, study.points[k]) for k in range(4 * workers)], lambda r: None)
-                runners[name, workers] = runner
-        runs: dict = {key: [] for key in runners}
-        identical = {key: True for key in runners}
+        # one cluster at a time (no idle cluster's background in the figures), the
+        # configurations in turn, so that the load's drift falls on all of them
+        runs: dict = {key: [] for key in keys}
+        identical = {key: True for key in keys}
         for rep in range(args.repeats):
-            for key, runner in runners.items():
+            for key in keys:
+                runner = start_cluster(*key)
                 figures, rows = timed_run(runner, open_[key][1], batch)
+                stop_cluster(key)
                 same = sorted(rows, key=lambda r: r["index"]) == serial
                 identical[key] = identical[key] and same
                 runs[key].append(figures)
@@ -209,6 +224,8 @@ def main() -> int:
                     f", load {figures['load_average'][0]:.1f}",
                     flush=True,
                 )
+        for workers in (1, 2):
+            start_cluster("now", workers)
         partial = {
             "start": start,
             "serial": serial_figures,
@@ -256,12 +273,8 @@ def main() -> int:
                 flush=True,
             )
     finally:
-        for handle, client in open_.values():
-            if hasattr(handle, "__exit__"):
-                handle.__exit__(None, None, None)
-            else:
-                client.close()
-                handle.close()
+        for key in list(open_):
+            stop_cluster(key)
 
     summary: dict = {}
     for name in configs:
