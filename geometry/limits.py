@@ -297,6 +297,38 @@ LIMITS: tuple[Limit, ...] = (
         minimum=2,
     ),
     _setting("max_cables", 64, "", "Cables per robot.", "document", integer=True, minimum=1),
+    # Fixed caps of the published document formats (their JSON Schema states them, so
+    # they are not settings): every string and every list of a document has a cap.
+    Limit(
+        "max_name_chars",
+        256,
+        "characters",
+        "A name or an id (robot, cable, device, link, joint, obstacle, study, a file "
+        "field); no control characters (U+0000-U+001F, U+007F-U+009F) nor bidirectional "
+        "controls (U+202A-U+202E, U+2066-U+2069).",
+        "document",
+        integer=True,
+        minimum=1,
+    ),
+    Limit(
+        "max_text_chars",
+        4096,
+        "characters",
+        "Free text (description, note, source); no NUL nor bidirectional controls.",
+        "document",
+        integer=True,
+        minimum=1,
+    ),
+    Limit(
+        "max_list_items",
+        1024,
+        "",
+        "Any list of a document without a cap of its own (a link's shapes, obstacles, "
+        "admissible links, paving pairs, joint ranges and values, study parameters).",
+        "document",
+        integer=True,
+        minimum=1,
+    ),
     _setting(
         "max_magnitude",
         1e9,
@@ -538,6 +570,24 @@ LIMITS: tuple[Limit, ...] = (
         "service",
         kind="text",
         default_text="empty (a local cluster)",
+    ),
+    Limit(
+        "page_items",
+        100,
+        "",
+        "Items of a page of a list (GET /v1/robots ...) when the request gives no limit.",
+        "service",
+        integer=True,
+        minimum=1,
+    ),
+    Limit(
+        "max_page_items",
+        1000,
+        "",
+        "Largest limit of a page of a list.",
+        "service",
+        integer=True,
+        minimum=1,
     ),
     _setting(
         "max_study_points",
@@ -926,8 +976,9 @@ def markdown_table(table: tuple[Limit, ...] = LIMITS) -> str:
                 "|---|---|---|---|---|",
             ]
             for e in entries:
+                env = f"`{e.env}`" if e.setting else "fixed (published in the schema)"
                 lines.append(
-                    f"| `{e.name}` | `{e.env}` | {_default_text(e)} | {e.range_text()} | {e.doc} |"
+                    f"| `{e.name}` | {env} | {_default_text(e)} | {e.range_text()} | {e.doc} |"
                 )
     return "\n".join(lines)
 

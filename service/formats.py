@@ -34,6 +34,7 @@ from cablespan.geometry.model.document_keys import (
     UNIT_SCALE,
 )
 from cablespan.geometry.model.euler import SEQUENCES
+from cablespan.geometry.validation import NAME_REFUSED, TEXT_REFUSED, check_name
 from cablespan.service.problems import field_loc, loc_field
 from pydantic import (
     BaseModel,
@@ -141,7 +142,47 @@ def optional(description: str | None = None) -> Any:
 Number = Annotated[float, Strict(), Field(allow_inf_nan=False)]
 NonNegative = Annotated[float, Strict(), Field(ge=0, allow_inf_nan=False)]
 Length = Annotated[float, Strict(), Field(gt=0, allow_inf_nan=False)]
-Name = Annotated[str, Strict(), Field(min_length=1)]
+MAX_NAME_CHARS = default("max_name_chars")
+MAX_TEXT_CHARS = default("max_text_chars")
+MAX_LIST_ITEMS = default("max_list_items")
+
+
+def _class_pattern(refused: str, repeat: str) -> str:
+    """A JSON Schema pattern (read alike by ECMA-262, Python's re and pydantic's regex)
+    of a string without the `refused` characters (a character class body)."""
+    body = "".join(c if c == "-" else f"\\u{ord(c):04x}" for c in refused)
+    return f"^[^{body}]{repeat}$"
+
+
+def _named(text: bool) -> Callable[[Any], Any]:
+    def check(value: Any) -> Any:
+        if not isinstance(value, str):
+            return value  # pydantic words it ("expected a string, got ['x']")
+        try:
+            return check_name(value, "", MAX_TEXT_CHARS if text else MAX_NAME_CHARS, text)
+        except InputError as exc:
+            raise Refusal(exc.message) from None
+
+    return check
+
+
+# A name or an id: 1 to max_name_chars characters, no control nor bidirectional ones
+# (`cablespan.geometry.validation.check_name`); a Label may be empty (a default name).
+_NAME_FIELD = {"max_length": MAX_NAME_CHARS, "pattern": _class_pattern(NAME_REFUSED, "+")}
+Name = Annotated[str, Strict(), Field(min_length=1, **_NAME_FIELD), BeforeValidator(_named(False))]
+Label = Annotated[
+    str,
+    Strict(),
+    Field(max_length=MAX_NAME_CHARS, pattern=_class_pattern(NAME_REFUSED, "*")),
+    BeforeValidator(_named(True)),
+]
+# Free text: at most max_text_chars characters; tabs and line breaks allowed.
+Text = Annotated[
+    str,
+    Strict(),
+    Field(max_length=MAX_TEXT_CHARS, pattern=_class_pattern(TEXT_REFUSED, "*")),
+    BeforeValidator(_named(True)),
+]
 
 
 def _three(value: Any) -> Any:
@@ -188,6 +229,18 @@ def non_empty(item: Any, what: str) -> Any:
 
 
 Units = choice(tuple(UNIT_SCALE))
+
+
+def capped(items: Any, at_most: int = MAX_LIST_ITEMS) -> Any:
+    """A list type (or `non_empty`'s) of at most `at_most` items (default
+    ``max_list_items``): published as maxItems, refused naming the list."""
+
+    def check(value: Any) -> Any:
+        if isinstance(value, list) and len(value) > at_most:
+            raise Refusal(f"has {len(value)} items; at most {at_most} allowed")
+        return value
+
+    return Annotated[items, Field(max_length=at_most), BeforeValidator(check)]
 
 
 def _euler_message(value: Any) -> str:
@@ -239,21 +292,22 @@ class Open(BaseModel):
 # ------------------------------------------------------------------ robot and workspace
 
 
-class Range3(Open):
+class Range3(Closed):
     """A box: min[k] <= max[k] on each axis (checked by the parser); zero width is allowed."""
 
     min: Vector3
     max: Vector3
 
 
-class Workspace(Open):
+class Workspace(Closed):
     """The paper's box workspace: a position box times an Euler-angle box."""
 
     position: Range3 = Field(description="Platform position p, metres, base frame.")
     orientation: Range3 = Field(
         description="Euler angles, degrees; angle j belongs to letter j of the robot's sequence."
     )
-    source: str | None = Field(
+    note: Text = optional("Free text.")
+    source: Text | None = Field(
         None,
         exclude_if=lambda value: value is None,
         description="Where a robot's default_workspace comes from (e.g. CASPR bodies "
@@ -264,14 +318,14 @@ class Workspace(Open):
 def _cable_name(value: Any) -> Any:
     if isinstance(value, bool) or not isinstance(value, (str, int)) or str(value) == "":
         raise Refusal(f"expected a non-empty string, got {value!r}")
-    return value
+    return _named(False)(value)
 
 
-class Cable(Open):
+class Cable(Closed):
     """One cable, from its base anchor a_i to its platform anchor b_i."""
 
-    name: Annotated[Annotated[str, Field(min_length=1)] | int, BeforeValidator(_cable_name)] = (
-        Field(description="Unique cable name (an integer is read as text).")
+    name: Annotated[Name | int, BeforeValidator(_cable_name)] = Field(
+        description="Unique cable name (an integer is read as text)."
     )
     base_anchor: Vector3 = Field(description="a_i, metres, base frame.")
     platform_anchor: Vector3 = Field(description="b_i, metres, platform frame.")
@@ -286,11 +340,24 @@ def _cables(value: Any) -> Any:
     return value
 
 
-class RobotDocument(Open):
-    """A CDPR in metres. Other keys (``euler_note``, ``platform``...) are ignored."""
+class PlatformNote(Closed):
+    """What a robot file may say about its platform (read by no computation)."""
 
-    name: str = Field("robot", description="Robot name, echoed in the output.")
-    description: str = optional("Free text.")
+    note: Text = optional("Free text.")
+    mass_kg: NonNegative = optional("Platform mass, kg.")
+    com: Vector3 = optional("Centre of mass, metres, platform frame.")
+    initial_pose: Annotated[list[Number], Field(min_length=6, max_length=6)] = optional(
+        "[x, y, z, alpha, beta, gamma] of the platform's initial pose."
+    )
+
+
+class RobotDocument(Closed):
+    """A CDPR in metres. Every key is declared: unknown keys are refused."""
+
+    name: Name = Field("robot", description="Robot name, echoed in the output.")
+    description: Text = optional("Free text.")
+    euler_note: Text = optional("Free text about the Euler convention.")
+    platform: PlatformNote = optional("About the platform (not read by the computations).")
     units: choice(ROBOT_UNITS, lambda v: f"= {v!r}; robot coordinates must be in metres ('m')") = (
         Field("m", description="Coordinates are in metres.")
     )
@@ -407,7 +474,7 @@ class Link(Closed):
 
     name: Name
     mesh: Shape = optional()
-    meshes: non_empty(Shape, "shapes") = optional()
+    meshes: capped(non_empty(Shape, "shapes")) = optional()
 
     @model_validator(mode="before")
     @classmethod
@@ -469,7 +536,7 @@ class Sweep(Closed):
     type: choice(SWEEP_TYPES) = "joints"
     units: Units = optional("Of the poses' xyz and prismatic values (default the device's).")
     poses: non_empty(Pose, "poses") = optional()
-    joint_values: dict[str, Number] = optional(
+    joint_values: Annotated[dict[Name, Number], Field(max_length=MAX_LIST_ITEMS)] = optional(
         "Joint name -> value, degrees (revolute) or units (prismatic); unlisted: 0."
     )
 
@@ -491,7 +558,7 @@ class DeviceDocument(Closed):
     """A device: links with shapes on a tree of joints (parents listed first)."""
 
     name: Name = "device"
-    description: str = optional("Free text.")
+    description: Text = optional("Free text.")
     units: Units = Field(description="Unit of inline arrays, primitives, origins and ranges.")
     links: non_empty(Link, "links")
     joints: list[Joint] = []
@@ -583,7 +650,7 @@ Extent3 = Annotated[list[Extent], Field(min_length=3, max_length=3)]
 class ObstacleBox(Closed):
     """An axis-aligned box of the base frame (a floor, a wall, a fixture's block)."""
 
-    name: str = Field("", description="Reported name (default box[k]).")
+    name: Label = Field("", description="Reported name (default box[k]).")
     center: Point3 = Field(description="Centre, metres, base frame.")
     half_size: Extent3 = Field(description="Half-widths along x, y, z, metres (>= 0).")
 
@@ -592,7 +659,7 @@ class ObstacleCapsule(Closed):
     """The points within ``radius`` of the segment from ``start`` to ``end``: a post or
     a beam (a cylinder lies inside the capsule of its axis and radius)."""
 
-    name: str = Field("", description="Reported name (default capsule[k]).")
+    name: Label = Field("", description="Reported name (default capsule[k]).")
     start: Point3 = Field(description="One end of the axis, metres, base frame.")
     end: Point3 = Field(description="The other end, metres, base frame.")
     radius: Extent = Field(description="Metres (>= 0).")
@@ -603,9 +670,9 @@ class EnvironmentDocument(Closed):
     walls, fixtures. Empty lists check nothing."""
 
     units: Literal["m"] = Field("m", description="Coordinates are in metres.")
-    note: str = optional("Free text.")
-    boxes: list[ObstacleBox] = Field([], description="Axis-aligned boxes.")
-    capsules: list[ObstacleCapsule] = Field([], description="Capsules (posts, beams).")
+    note: Text = optional("Free text.")
+    boxes: capped(list[ObstacleBox]) = Field([], description="Axis-aligned boxes.")
+    capsules: capped(list[ObstacleCapsule]) = Field([], description="Capsules (posts, beams).")
 
 
 class InterferenceRequest(Closed):
@@ -626,7 +693,7 @@ class InterferenceRequest(Closed):
         return data
 
     robot: RobotDocument = optional("The robot (default: the embedded CoGiRo).")
-    robot_id: str = optional("A stored robot instead of ``robot``.")
+    robot_id: Name = optional("A stored robot instead of ``robot``.")
     workspace: Workspace = optional("The workspace (default: the robot's own).")
     cable_cable: bool = Field(True, description="Check every pair of cables.")
     environment: EnvironmentDocument = optional(

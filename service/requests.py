@@ -30,12 +30,15 @@ from cablespan.geometry.limits import default, limit
 from cablespan.service import documents
 from cablespan.service.formats import (
     DOCUMENT_KEYS,
+    MAX_LIST_ITEMS,
     BodyError,
     DeviceDocument,
     Mount,
+    Name,
     RobotDocument,
     Workspace,
     body_errors,
+    capped,
 )
 from cablespan.service.settings import Settings
 from pydantic import (
@@ -55,7 +58,7 @@ from pydantic import (
 # (`cablespan.service.formats`) and handed on as sent: the parsers read them next.
 DOCUMENT_FIELDS = DOCUMENT_KEYS
 
-RobotId = Annotated[str | None, Field(description="A stored robot (rob_…) instead of `robot`.")]
+RobotId = Annotated[Name | None, Field(description="A stored robot (rob_…) instead of `robot`.")]
 MethodType = Annotated[
     Literal["certified", "sampled"],
     Field(
@@ -199,7 +202,7 @@ class VerifyRequest(BaseModel):
         description="Also compute each link's admissible joint ranges (certified by "
         "exact mode, docs/designer.md §4): the response gets `admissible`.",
     )
-    admissible_links: list[str] | None = Field(
+    admissible_links: capped(list[Name]) | None = Field(
         None, description="Admissible ranges of these links only (default: every link)."
     )
     paving: bool = Field(
@@ -208,9 +211,11 @@ class VerifyRequest(BaseModel):
         "collision, span mode's contact) into certified clear, collision and undecided "
         "sub-boxes (docs/designer.md §5): the response gets `paving`.",
     )
-    paving_pairs: list[Annotated[list[str], Field(min_length=2, max_length=2)]] | None = Field(
-        None,
-        description="Pave these [cable, link] pairs instead (implies `paving`).",
+    paving_pairs: capped(list[Annotated[list[Name], Field(min_length=2, max_length=2)]]) | None = (
+        Field(
+            None,
+            description="Pave these [cable, link] pairs instead (implies `paving`).",
+        )
     )
     mount: Mount | None = Field(
         None,
@@ -218,7 +223,11 @@ class VerifyRequest(BaseModel):
         "platform (ignored without one).",
     )
     joint_ranges: (
-        dict[str, Annotated[list[float | str], Field(min_length=2, max_length=2)]] | None
+        Annotated[
+            dict[Name, Annotated[list[float | Name], Field(min_length=2, max_length=2)]],
+            Field(max_length=MAX_LIST_ITEMS),
+        ]
+        | None
     ) = Field(
         None,
         description="Task ranges: {joint name: [lo, hi]}, a sub-range of the joint's "
@@ -226,10 +235,12 @@ class VerifyRequest(BaseModel):
         "(prismatic), or text with a unit: '-30deg', '0.5rad', '120mm', '0.12m' "
         "(docs/configuration.md, Task ranges).",
     )
-    joint_locks: dict[str, float | str] | None = Field(
-        None,
-        description="Locked joints: {joint name: value} within the joint's limits, in the "
-        "units of `joint_ranges`; each becomes a fixed joint.",
+    joint_locks: Annotated[dict[Name, float | Name], Field(max_length=MAX_LIST_ITEMS)] | None = (
+        Field(
+            None,
+            description="Locked joints: {joint name: value} within the joint's limits, in the "
+            "units of `joint_ranges`; each becomes a fixed joint.",
+        )
     )
 
     @model_validator(mode="after")
@@ -388,7 +399,7 @@ def capped_fields(settings: Settings) -> dict[str, Any]:
         ),
         "device_ids": (
             Annotated[
-                list[str],
+                list[Name],
                 Field(
                     min_length=1,
                     max_length=settings.max_devices,

@@ -368,11 +368,16 @@ class Store:
             )
         return {"id": robot_id, **summary, "created_at": created}
 
-    def list_robots(self, tenant: str) -> list[dict[str, Any]]:
+    def list_robots(
+        self, tenant: str, after: Position | None = None, limit: int | None = None
+    ) -> list[dict[str, Any]]:
+        """The tenant's robots in creation order (created_at, id), those after the
+        position `after` only, at most `limit` of them (`cablespan.service.pages`)."""
+        where, params = _after("", after)
         rows = self._all(
-            "SELECT id, summary, created_at FROM robots WHERE tenant_id = ?"
-            " ORDER BY created_at, id",
-            (tenant,),
+            f"SELECT id, summary, created_at FROM robots WHERE tenant_id = ?{where}"
+            f" ORDER BY created_at, id{_limit(limit)}",
+            (tenant, *params),
         )
         return [_public(row) for row in rows]
 
@@ -436,11 +441,15 @@ class Store:
                 )
         return {"id": device_id, **summary, "created_at": created}
 
-    def list_devices(self, tenant: str) -> list[dict[str, Any]]:
+    def list_devices(
+        self, tenant: str, after: Position | None = None, limit: int | None = None
+    ) -> list[dict[str, Any]]:
+        """The tenant's devices, paged as `list_robots`."""
+        where, params = _after("", after)
         rows = self._all(
-            "SELECT id, summary, created_at FROM devices WHERE tenant_id = ?"
-            " ORDER BY created_at, id",
-            (tenant,),
+            f"SELECT id, summary, created_at FROM devices WHERE tenant_id = ?{where}"
+            f" ORDER BY created_at, id{_limit(limit)}",
+            (tenant, *params),
         )
         return [_public(row) for row in rows]
 
@@ -583,13 +592,17 @@ class Store:
         )
         return None if row is None else _verification(row)
 
-    def list_verifications(self, tenant: str) -> list[dict[str, Any]]:
-        """The tenant's verifications, without request and report."""
+    def list_verifications(
+        self, tenant: str, after: Position | None = None, limit: int | None = None
+    ) -> list[dict[str, Any]]:
+        """The tenant's verifications, without request and report, paged as
+        `list_robots`."""
+        where, params = _after("v.", after)
         rows = self._all(
             "SELECT v.id, v.status, v.created_at, v.updated_at, j.id AS job_id"
             " FROM verifications v JOIN jobs j ON j.verification_id = v.id"
-            " WHERE v.tenant_id = ? ORDER BY v.created_at, v.id",
-            (tenant,),
+            f" WHERE v.tenant_id = ?{where} ORDER BY v.created_at, v.id{_limit(limit)}",
+            (tenant, *params),
         )
         return [_verification(row) for row in rows]
 
@@ -788,12 +801,17 @@ class Store:
         )
         return None if row is None else _study(row)
 
-    def list_studies(self, tenant: str) -> list[dict[str, Any]]:
+    def list_studies(
+        self, tenant: str, after: Position | None = None, limit: int | None = None
+    ) -> list[dict[str, Any]]:
+        """The tenant's studies, paged as `list_robots`."""
+        where, params = _after("s.", after)
         rows = self._all(
             "SELECT s.id, s.name, s.status, s.points_total, s.error, s.created_at,"
             " s.updated_at, (SELECT count(*) FROM study_points p WHERE p.study_id = s.id)"
-            " AS points_done FROM studies s WHERE s.tenant_id = ? ORDER BY s.created_at, s.id",
-            (tenant,),
+            f" AS points_done FROM studies s WHERE s.tenant_id = ?{where}"
+            f" ORDER BY s.created_at, s.id{_limit(limit)}",
+            (tenant, *params),
         )
         return [_study(row) for row in rows]
 
@@ -869,6 +887,26 @@ class Store:
             "SELECT idx, computations FROM study_points WHERE study_id = ?", (study_id,)
         )
         return {int(r["idx"]): int(r["computations"]) for r in rows}
+
+
+# A position in a list: (created_at, id) of the last item of a page.
+Position = tuple[str, str]
+
+
+def _after(prefix: str, after: Position | None) -> tuple[str, tuple[Any, ...]]:
+    """The WHERE clause (and its parameters) of the rows after `after` in the order
+    (created_at, id): keyset pagination, stable under inserts."""
+    if after is None:
+        return "", ()
+    created, item = after
+    return (
+        f" AND ({prefix}created_at > ? OR ({prefix}created_at = ? AND {prefix}id > ?))",
+        (created, created, item),
+    )
+
+
+def _limit(limit: int | None) -> str:
+    return "" if limit is None else f" LIMIT {int(limit)}"
 
 
 def _study(row: Any) -> dict[str, Any]:

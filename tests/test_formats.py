@@ -410,9 +410,15 @@ def _parser_reads() -> dict[str, set[str]]:
 
 # object kind -> (the parser's key tuple, the model publishing it)
 KINDS = {
-    "robot": ((*keys.ROBOT_KEYS, *keys.ROBOT_EDGE_KEYS), formats.RobotDocument),
+    "robot": (
+        (*keys.ROBOT_KEYS, *keys.ROBOT_EDGE_KEYS, *keys.ROBOT_NOTE_KEYS),
+        formats.RobotDocument,
+    ),
     "cable": (keys.CABLE_KEYS, formats.Cable),
-    "workspace": ((*keys.WORKSPACE_KEYS, *keys.WORKSPACE_EDGE_KEYS), formats.Workspace),
+    "workspace": (
+        (*keys.WORKSPACE_KEYS, *keys.WORKSPACE_EDGE_KEYS, *keys.WORKSPACE_NOTE_KEYS),
+        formats.Workspace,
+    ),
     "range": (keys.RANGE_KEYS, formats.Range3),
     "device": (keys.DEVICE_KEYS, formats.DeviceDocument),
     "link": (keys.LINK_KEYS, formats.Link),
@@ -428,8 +434,8 @@ KINDS = {
 # Keys no parser reads: free text, and what the edge reads itself (the workspace a
 # robot brings, a workspace's source note).
 NOT_READ = {
-    "robot": {"default_workspace"},
-    "workspace": {"source"},
+    "robot": {"default_workspace", *keys.ROBOT_NOTE_KEYS},
+    "workspace": {"source", *keys.WORKSPACE_NOTE_KEYS},
     "device": {"description"},
 }
 

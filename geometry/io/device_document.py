@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 from cablespan.geometry.errors import InputError
 from cablespan.geometry.io.mesh_files import IMPORT_TYPES, UNIT_SCALE, load_mesh, triangle_count
+from cablespan.geometry.limits import default
 from cablespan.geometry.model.device import (
     CONTINUOUS_RANGE,
     DEFAULT_LIMITS,
@@ -40,7 +41,13 @@ from cablespan.geometry.model.document_keys import (
 )
 from cablespan.geometry.model.primitives import box_mesh, cylinder_mesh, sphere_mesh
 from cablespan.geometry.options import DeviceLimits
-from cablespan.geometry.validation import finite_number, refuse_unknown, require, vector3
+from cablespan.geometry.validation import (
+    check_name,
+    finite_number,
+    refuse_unknown,
+    require,
+    vector3,
+)
 
 
 def device_from_dict(
@@ -109,9 +116,7 @@ def device_from_dict(
     if not isinstance(data, Mapping):
         raise InputError(fp, f"expected an object, got {type(data).__name__}")
     refuse_unknown(data, DEVICE_KEYS, fp)
-    name = data.get("name", "device")
-    if not isinstance(name, str) or not name:
-        raise InputError(f"{fp}.name", f"expected a non-empty string, got {name!r}")
+    name = _name(data.get("name", "device"), f"{fp}.name")
     units = require(data, "units", fp)
     if units not in UNIT_SCALE:
         raise InputError(f"{fp}.units", f"= {units!r}; expected one of {list(UNIT_SCALE)}")
@@ -170,9 +175,10 @@ def device_from_dict(
 
 
 def _name(value: Any, field: str) -> str:
+    """A name: `check_name` (non-empty, capped, no control or bidirectional characters)."""
     if not isinstance(value, str) or not value:
         raise InputError(field, f"expected a non-empty string, got {value!r}")
-    return value
+    return check_name(value, field, default("max_name_chars"))
 
 
 def origin_from_dict(

@@ -44,6 +44,7 @@ import yourdfpy
 from cablespan.geometry.errors import InputError
 from cablespan.geometry.io.device_document import bounded, scaled_vertices
 from cablespan.geometry.io.mesh_files import IMPORT_TYPES, load_mesh, triangle_count
+from cablespan.geometry.limits import default
 from cablespan.geometry.model.device import (
     CONTINUOUS_RANGE,
     DEFAULT_LIMITS,
@@ -54,10 +55,14 @@ from cablespan.geometry.model.device import (
 )
 from cablespan.geometry.model.primitives import box_mesh, cylinder_mesh, sphere_mesh
 from cablespan.geometry.options import DeviceLimits
+from cablespan.geometry.validation import check_name
 from defusedxml import DefusedXmlException
 
 URDF_JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed")
 MOUNT_JOINT = "mount"
+
+
+MAX_NAME_CHARS = default("max_name_chars")  # link and joint names
 
 
 def mesh_reference(filename: str | None, field: str) -> str:
@@ -126,6 +131,7 @@ def device_from_urdf(
     for i, link in enumerate(robot.links):
         if not link.name:
             raise InputError(f"{field}/robot/link[{i + 1}]/@name", "is required")
+        check_name(link.name, f"{field}/robot/link[{i + 1}]/@name", MAX_NAME_CHARS)
         if link.name in links_by_name:
             raise InputError(f"{field}/robot/link[@name='{link.name}']", "is declared twice")
         links_by_name[link.name] = link
@@ -136,6 +142,8 @@ def device_from_urdf(
     joints_by_child: dict[str, object] = {}
     names: set[str] = set()
     for i, joint in enumerate(robot.joints):
+        if joint.name:
+            check_name(joint.name, f"{field}/robot/joint[{i + 1}]/@name", MAX_NAME_CHARS)
         jf = (
             f"{field}/robot/joint[@name='{joint.name}']"
             if joint.name

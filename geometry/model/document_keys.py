@@ -22,16 +22,18 @@ MESH_FORMATS = ("stl", "obj", "ply", "glb", "gltf", "off", "dae")
 SELF_SCALED_FORMATS = ("glb", "gltf", "dae")
 
 # ------------------------------------------------------------------ robot and workspace
-# Other keys of a robot, cable or workspace document are ignored (the shipped CoGiRo
-# file carries notes and a platform description).
+# Unknown keys of a robot, cable, workspace or range are refused, naming the key.
 ROBOT_KEYS = ("name", "description", "units", "euler", "cables", "cable_radius_assumed")
 # Read by the edge, not by robot_from_dict: the workspace of a request that gives none.
 ROBOT_EDGE_KEYS = ("default_workspace",)
+# Read by nothing, allowed: notes (the shipped CoGiRo file carries them).
+ROBOT_NOTE_KEYS = ("euler_note", "platform")
 ROBOT_UNITS = ("m",)
 CABLE_KEYS = ("name", "base_anchor", "platform_anchor", "radius")
 WORKSPACE_KEYS = ("position", "orientation")
 # Read by the edge: where a robot's default_workspace comes from (a note of the result).
 WORKSPACE_EDGE_KEYS = ("source",)
+WORKSPACE_NOTE_KEYS = ("note",)
 RANGE_KEYS = ("min", "max")
 
 # ------------------------------------------------------------------ device

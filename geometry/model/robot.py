@@ -11,8 +11,21 @@ from typing import Any
 
 import numpy as np
 from cablespan.geometry.errors import InputError
+from cablespan.geometry.limits import default
+from cablespan.geometry.model.document_keys import (
+    CABLE_KEYS,
+    ROBOT_EDGE_KEYS,
+    ROBOT_KEYS,
+    ROBOT_NOTE_KEYS,
+)
 from cablespan.geometry.model.euler import EulerConvention
-from cablespan.geometry.validation import finite_number, require, vector3
+from cablespan.geometry.validation import (
+    check_name,
+    finite_number,
+    refuse_unknown,
+    require,
+    vector3,
+)
 
 DEFAULT_CABLE_RADIUS_M = 0.0
 
@@ -88,6 +101,7 @@ def robot_from_dict(data: Any, field_prefix: str = "robot") -> Robot:
     fp = field_prefix
     if not isinstance(data, dict):
         raise InputError(fp, f"expected an object, got {type(data).__name__}")
+    refuse_unknown(data, (*ROBOT_KEYS, *ROBOT_EDGE_KEYS, *ROBOT_NOTE_KEYS), fp)
     units = data.get("units", "m")
     if units != "m":
         raise InputError(f"{fp}.units", f"= {units!r}; robot coordinates must be in metres ('m')")
@@ -109,10 +123,11 @@ def robot_from_dict(data: Any, field_prefix: str = "robot") -> Robot:
     seen: dict[str, int] = {}
     for i, cable in enumerate(cables):
         cf = f"{fp}.cables[{i}]"
-        name = require(cable, "name", cf)
+        name = require(cable, "name", cf)  # an object, or an InputError
+        refuse_unknown(cable, CABLE_KEYS, cf)
         if not isinstance(name, (str, int)) or isinstance(name, bool) or str(name) == "":
             raise InputError(f"{cf}.name", f"expected a non-empty string, got {name!r}")
-        name = str(name)
+        name = check_name(str(name), f"{cf}.name", default("max_name_chars"))
         if name in seen:
             raise InputError(
                 f"{cf}.name", f"duplicate cable name {name!r} (also {fp}.cables[{seen[name]}])"
@@ -125,13 +140,15 @@ def robot_from_dict(data: Any, field_prefix: str = "robot") -> Robot:
         if r < 0:
             raise InputError(f"{cf}.radius", f"= {r:g} must be >= 0")
         radii.append(r)
-    name = data.get("name", "robot")
+    name = check_name(data.get("name", "robot"), f"{fp}.name", default("max_name_chars"))
+    description = data.get("description", "")
+    description = check_name(description, f"{fp}.description", default("max_text_chars"), True)
     return Robot(
-        name=str(name),
+        name=name,
         euler=euler,
         names=tuple(names),
         base_anchors=np.array(base, dtype=np.float64),
         platform_anchors=np.array(plat, dtype=np.float64),
         radii=np.array(radii, dtype=np.float64),
-        description=str(data.get("description", "")),
+        description=description,
     )

@@ -11,7 +11,13 @@ from typing import Any
 
 import numpy as np
 from cablespan.geometry.errors import InputError
-from cablespan.geometry.validation import ordered_range, require, vector3
+from cablespan.geometry.model.document_keys import (
+    RANGE_KEYS,
+    WORKSPACE_EDGE_KEYS,
+    WORKSPACE_KEYS,
+    WORKSPACE_NOTE_KEYS,
+)
+from cablespan.geometry.validation import ordered_range, refuse_unknown, require, vector3
 
 
 @dataclass(frozen=True)
@@ -70,8 +76,12 @@ def workspace_from_dict(data: Any, field_prefix: str = "workspace") -> Workspace
     fp = field_prefix
     if not isinstance(data, dict):
         raise InputError(fp, f"expected an object, got {type(data).__name__}")
+    refuse_unknown(data, (*WORKSPACE_KEYS, *WORKSPACE_EDGE_KEYS, *WORKSPACE_NOTE_KEYS), fp)
     pos = require(data, "position", fp)
     ori = require(data, "orientation", fp)
+    for key, box in (("position", pos), ("orientation", ori)):
+        if isinstance(box, dict):
+            refuse_unknown(box, RANGE_KEYS, f"{fp}.{key}")
     pmin = vector3(require(pos, "min", f"{fp}.position"), f"{fp}.position.min")
     pmax = vector3(require(pos, "max", f"{fp}.position"), f"{fp}.position.max")
     omin = vector3(require(ori, "min", f"{fp}.orientation"), f"{fp}.orientation.min")

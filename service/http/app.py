@@ -1,7 +1,7 @@
 """`create_app`: the FastAPI app of the service, built from one `Settings`.
 
 The app is the edge only: middleware (request id, access log, body cap,
-idempotency keys), the problem+json handlers, and one router per resource. State
+content type, idempotency keys), the problem+json handlers, and one router per resource. State
 for other parts of the service lives on ``app.state``: ``settings`` and ``metrics``
 (`cablespan.service.metrics`, always), ``store`` (the SQLite database of the data
 directory, or the PostgreSQL database of ``settings.database_url``,
@@ -35,6 +35,7 @@ from cablespan.service.http.inline import ClientGone
 from cablespan.service.http.middleware import (
     AccessLogMiddleware,
     BodyLimitMiddleware,
+    ContentTypeMiddleware,
     RequestIdMiddleware,
 )
 from cablespan.service.http.openapi import install_openapi
@@ -146,6 +147,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     # Middleware: the last added runs first. The request id wraps everything so that
     # even a 413 carries it.
     app.add_middleware(IdempotencyMiddleware, pending_s=settings.idempotency_pending_s)
+    app.add_middleware(ContentTypeMiddleware)  # 415 before any body is read
     app.add_middleware(BodyLimitMiddleware, max_body_bytes=settings.max_body_bytes)
     app.add_middleware(AccessLogMiddleware)
     app.add_middleware(RequestIdMiddleware)

@@ -1,10 +1,13 @@
-"""ASGI middleware of the service: the body cap and the request id.
+"""ASGI middleware of the service: the body cap, the content type and the request id.
 
 `BodyLimitMiddleware` counts the bytes of every request body on the ASGI receive
 stream (uvicorn has no body cap): a ``Content-Length`` above the cap is refused at
 once, and a streamed body (chunked, or lying about its length) is cut off as soon
 as the count passes the cap. Either way the answer is a 413 problem+json before
 the body is parsed, on every endpoint.
+
+`ContentTypeMiddleware` answers 415 for a body whose media type the operation does
+not take (its ``requestBody`` in the OpenAPI document).
 
 `RequestIdMiddleware` takes the client's ``X-Request-ID`` (when it is 1 to 128
 printable ASCII characters) or makes a new one, stores it in
@@ -108,6 +111,79 @@ class RequestIdMiddleware:
         await self.app(scope, receive, send_with_id)
 
 
+class ContentTypeMiddleware:
+    """415 for a request body whose ``Content-Type`` the operation does not take.
+
+    The media types an operation takes are those of its ``requestBody`` in the app's
+    OpenAPI document (the published contract: ``application/json``, and
+    ``multipart/form-data`` where uploads are taken), read once. A non-empty body
+    (a ``Content-Length`` above 0, or a chunked one) with another media type, or with
+    none, is refused before it is read; an empty body is the empty object. Parameters
+    of the type (``; charset=utf-8``, ``; boundary=...``) are not compared.
+    """
+
+    BODY_METHODS = ("POST", "PUT", "PATCH")
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+        self._accepted: list[tuple[Any, str, tuple[str, ...]]] | None = None
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http" or scope["method"] not in self.BODY_METHODS:
+            await self.app(scope, receive, send)
+            return
+        length = _header(scope, b"content-length")
+        chunked = "chunked" in (_header(scope, b"transfer-encoding") or "").lower()
+        has_body = chunked or (length is not None and length.strip() not in ("", "0"))
+        accepted = self._for(scope) if has_body else None
+        if accepted is not None:
+            given = (_header(scope, b"content-type") or "").split(";")[0].strip().lower()
+            if given not in accepted:
+                what = f"Content-Type {given!r}" if given else "a body without a Content-Type"
+                detail = f"{what} is not accepted here; send one of {list(accepted)}"
+                await _send_problem(scope, send, 415, detail)
+                return
+        await self.app(scope, receive, send)
+
+    def _for(self, scope: Scope) -> tuple[str, ...] | None:
+        """The media types the matched operation takes (None: no body is declared)."""
+        from starlette.routing import Match
+
+        app = scope.get("app")
+        if app is None:
+            return None
+        if self._accepted is None:
+            self._accepted = _accepted_media_types(app)
+        for route, method, types in self._accepted:
+            if method == scope["method"] and route.matches(scope)[0] == Match.FULL:
+                return types
+        return None
+
+
+def _accepted_media_types(app: Any) -> list[tuple[Any, str, tuple[str, ...]]]:
+    """(route, method, media types of its requestBody) of every documented operation."""
+    paths = app.openapi().get("paths", {})
+    table = []
+    for route in flat_routes(app.routes):
+        operations = paths.get(getattr(route, "path", None), {})
+        for method in getattr(route, "methods", None) or ():
+            body = operations.get(method.lower(), {}).get("requestBody")
+            if body is not None:
+                types = tuple(t.lower() for t in body.get("content", {}))
+                table.append((route, method, types))
+    return table
+
+
+def flat_routes(routes: Any) -> list[Any]:
+    """The routes of an app, those of its included routers in place (FastAPI keeps
+    an included router as one entry holding the router)."""
+    out = []
+    for route in routes:
+        inner = getattr(route, "original_router", None)
+        out.extend(flat_routes(inner.routes) if inner is not None else [route])
+    return out
+
+
 access_log = logging.getLogger("cablespan.access")
 
 
@@ -165,9 +241,14 @@ def _header(scope: Scope, name: bytes) -> str | None:
 
 
 async def _send_too_large(scope: Scope, send: Send, limit: int) -> None:
+    await _send_problem(scope, send, 413, f"request body exceeds the size cap of {limit} bytes")
+
+
+async def _send_problem(scope: Scope, send: Send, status: int, detail: str) -> None:
+    """A problem+json answer sent before the body is read (the connection closes)."""
     body: dict[str, Any] = problem(
-        413,
-        f"request body exceeds the size cap of {limit} bytes",
+        status,
+        detail,
         instance=scope.get("path"),
         request_id=scope.get("state", {}).get("request_id"),
     )
@@ -175,7 +256,7 @@ async def _send_too_large(scope: Scope, send: Send, limit: int) -> None:
     await send(
         {
             "type": "http.response.start",
-            "status": 413,
+            "status": status,
             "headers": [
                 (b"content-type", PROBLEM_MEDIA_TYPE.encode()),
                 (b"content-length", str(len(data)).encode()),

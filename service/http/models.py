@@ -15,6 +15,7 @@ from cablespan.service.formats import (
     BodyError,
     Workspace,
 )
+from cablespan.service.http.pages import Page
 from cablespan.service.requests import check_body
 from pydantic import (
     BaseModel,
@@ -159,8 +160,8 @@ class StoredRobotWithDocument(StoredRobot):
     document: dict = Field(description="The robot document (JSON; CASPR robots converted).")
 
 
-class RobotList(BaseModel):
-    items: list[StoredRobot]
+class RobotList(Page):
+    items: list[StoredRobot] = Field(description="Oldest first (created_at, id).")
 
 
 class StoredDevice(BaseModel):
@@ -180,8 +181,8 @@ class StoredDeviceWithDocument(StoredDevice):
     )
 
 
-class DeviceList(BaseModel):
-    items: list[StoredDevice]
+class DeviceList(Page):
+    items: list[StoredDevice] = Field(description="Oldest first (created_at, id).")
 
 
 class StoredSpans(SpansResponse):
@@ -202,8 +203,8 @@ class StoredVerification(BaseModel):
     updated_at: Timestamp | None = None
 
 
-class VerificationList(BaseModel):
-    items: list[StoredVerification]
+class VerificationList(Page):
+    items: list[StoredVerification] = Field(description="Oldest first (created_at, id).")
 
 
 class JobProgress(BaseModel):

@@ -84,7 +84,8 @@ PROBLEM_SCHEMA = {"$ref": "#/components/schemas/ProblemDetails"}
 def document_edge_statuses(doc: dict[str, Any]) -> None:
     """Document, on every operation of `doc`, the statuses that the edge answers
     outside the route functions: 401 on every ``/v1`` route (the auth dependency),
-    413 wherever a body is read (the body cap, counted on the stream), 429, 503 and
+    413 and 415 wherever a body is read (the body cap, counted on the stream; a
+    media type the operation does not take), 429, 503 and
     500 on `RUNS_ON_WORKERS`, and every 422 as the problem+json it is (FastAPI
     documents its own validation format, which the handlers never send)."""
     for path, operations in doc.get("paths", {}).items():
@@ -94,7 +95,7 @@ def document_edge_statuses(doc: dict[str, Any]) -> None:
             if path.startswith("/v1/"):
                 wanted.append(401)
             if "requestBody" in operation:
-                wanted += [413, 422]
+                wanted += [413, 415, 422]
             if operation.get("operationId") in RUNS_ON_WORKERS:
                 wanted += [429, 503, 500]
             for status, entry in problem_responses(*wanted).items():

@@ -47,6 +47,24 @@ def problem_response(
     )
 
 
+def allowed_methods(app: Any, scope: Any) -> list[str]:
+    """Every method some route of `app` takes on the request's path, sorted (a 405's
+    ``Allow``): Starlette names only the first route whose path matched, and one path
+    may have several routes (``GET`` and ``DELETE /v1/jobs/{job_id}``)."""
+    from cablespan.service.http.middleware import flat_routes
+    from starlette.routing import Match
+
+    methods: set[str] = set()
+    for route in flat_routes(app.routes):
+        route_methods = getattr(route, "methods", None)
+        if not route_methods:
+            continue
+        probe = {**scope, "method": next(iter(route_methods))}
+        if route.matches(probe)[0] == Match.FULL:
+            methods |= set(route_methods)
+    return sorted(methods)
+
+
 def install_handlers(app: FastAPI) -> None:
     """Every error of `app` as problem+json: domain errors by `ERROR_TABLE`,
     request validation as 422, Starlette's HTTP errors (404, 405, 413...) with
@@ -70,6 +88,10 @@ def install_handlers(app: FastAPI) -> None:
     async def http_error(request: Request, exc: HTTPException) -> Response:
         detail = exc.detail if isinstance(exc.detail, str) else str(exc.detail)
         headers = dict(exc.headers) if exc.headers else None
+        if exc.status_code == 405:
+            allowed = allowed_methods(request.app, request.scope)
+            headers = {**(headers or {}), "Allow": ", ".join(allowed)}
+            detail = f"{request.method} is not allowed here; allowed: {', '.join(allowed)}"
         return problem_response(request, problem(exc.status_code, detail), headers)
 
     async def unexpected(request: Request, exc: Exception) -> Response:

@@ -28,7 +28,7 @@ import numpy as np
 from cablespan.geometry.design.study_space import SAMPLERS, Parameter, grid_size, parameter, sample
 from cablespan.geometry.errors import InputError
 from cablespan.service.documents import VERIFY_DEFAULTS, default_robot_dict, parse_json
-from cablespan.service.formats import BodyError, body_errors
+from cablespan.service.formats import BodyError, Name, Text, body_errors, capped
 from pydantic import BaseModel, ConfigDict, Field, Strict, ValidationError
 
 from cablespan.client import device_document
@@ -47,7 +47,7 @@ class _Closed(BaseModel):
 class ParameterSpec(_Closed):
     """One parameter: a path into the base design and a range or a list of values."""
 
-    path: str = Field(description="Path of a number of the base, e.g. devices[0].mount.xyz[2].")
+    path: Name = Field(description="Path of a number of the base, e.g. devices[0].mount.xyz[2].")
     range: Annotated[list[float], Field(min_length=2, max_length=2)] | None = Field(
         None, description="[lower, upper], lower < upper, in the number's own unit."
     )
@@ -87,21 +87,21 @@ class OptimiseSpec(_Closed):
 class ObjectiveSpec(_Closed):
     """One objective of the report's Pareto front: a numeric column and its goal."""
 
-    column: str = Field(description="A parameter's path or a numeric result column.")
+    column: Name = Field(description="A parameter's path or a numeric result column.")
     goal: Literal["max", "min"] = "max"
 
 
 class StudyDocument(_Closed):
     """A design study: a base design, its parameters, and a sampler or an optimiser."""
 
-    name: str = Field("study", description="Echoed in the results and the report.")
-    description: str | None = None
+    name: Name = Field("study", description="Echoed in the results and the report.")
+    description: Text | None = None
     base: dict[str, Any] = Field(
         default_factory=dict,
         description="A POST /v1/verify body; robot, workspace and devices default to the "
         "embedded CoGiRo, its default workspace and the embedded stabilizer.",
     )
-    parameters: Annotated[list[ParameterSpec], Field(min_length=1)]
+    parameters: capped(Annotated[list[ParameterSpec], Field(min_length=1)])
     sampler: SamplerSpec | None = None
     optimise: OptimiseSpec | None = None
     objectives: Annotated[list[ObjectiveSpec], Field(min_length=2, max_length=2)] | None = Field(

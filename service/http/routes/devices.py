@@ -18,6 +18,7 @@ from cablespan.service.documents import parse_body, parse_json
 from cablespan.service.http.auth import current_tenant
 from cablespan.service.http.models import DeviceList, StoredDevice, StoredDeviceWithDocument
 from cablespan.service.http.multipart import is_multipart, parse_form
+from cablespan.service.http.pages import Paged, page_response
 from cablespan.service.problems import NotFound, problem_responses
 from cablespan.service.settings import Settings
 from cablespan.service.store import Store
@@ -81,9 +82,13 @@ async def post_device(request: Request, tenant: str = Depends(current_tenant)) -
     response_model=DeviceList,
     responses=problem_responses(401),
 )
-async def list_devices(request: Request, tenant: str = Depends(current_tenant)) -> dict[str, Any]:
+async def list_devices(
+    request: Request, page: Paged, tenant: str = Depends(current_tenant)
+) -> JSONResponse:
     store: Store = request.app.state.store
-    return {"items": await run_in_threadpool(store.list_devices, tenant)}
+    return await page_response(
+        request, page, lambda after, limit: store.list_devices(tenant, after, limit)
+    )
 
 
 @router.get(

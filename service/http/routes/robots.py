@@ -16,6 +16,7 @@ from cablespan.service.documents import CASPR_FIELDS, parse_body
 from cablespan.service.http.auth import current_tenant
 from cablespan.service.http.models import RobotList, StoredRobot, StoredRobotWithDocument
 from cablespan.service.http.multipart import is_multipart, parse_form
+from cablespan.service.http.pages import Paged, page_response
 from cablespan.service.problems import NotFound, problem_responses
 from cablespan.service.settings import Settings
 from cablespan.service.store import Store
@@ -74,9 +75,13 @@ async def post_robot(request: Request, tenant: str = Depends(current_tenant)) ->
     response_model=RobotList,
     responses=problem_responses(401),
 )
-async def list_robots(request: Request, tenant: str = Depends(current_tenant)) -> dict[str, Any]:
+async def list_robots(
+    request: Request, page: Paged, tenant: str = Depends(current_tenant)
+) -> JSONResponse:
     store: Store = request.app.state.store
-    return {"items": await run_in_threadpool(store.list_robots, tenant)}
+    return await page_response(
+        request, page, lambda after, limit: store.list_robots(tenant, after, limit)
+    )
 
 
 @router.get(

@@ -17,6 +17,7 @@ from typing import Any, Literal
 from cablespan.geometry.design.study_space import apply_point
 from cablespan.service.documents import parse_body
 from cablespan.service.http.auth import current_tenant
+from cablespan.service.http.pages import Page, Paged, page_response
 from cablespan.service.problems import NotFound, problem_responses
 from cablespan.service.store import Store
 from cablespan.service.studies import tables
@@ -46,8 +47,8 @@ class StudyInfo(BaseModel):
     updated_at: str
 
 
-class StudyList(BaseModel):
-    items: list[StudyInfo]
+class StudyList(Page):
+    items: list[StudyInfo] = Field(description="Oldest first (created_at, id).")
 
 
 class StudyResults(BaseModel):
@@ -101,9 +102,13 @@ async def post_study(request: Request, tenant: str = Depends(current_tenant)) ->
     response_model=StudyList,
     responses=problem_responses(401),
 )
-async def list_studies(request: Request, tenant: str = Depends(current_tenant)) -> dict:
+async def list_studies(
+    request: Request, page: Paged, tenant: str = Depends(current_tenant)
+) -> JSONResponse:
     store: Store = request.app.state.store
-    return {"items": await run_in_threadpool(store.list_studies, tenant)}
+    return await page_response(
+        request, page, lambda after, limit: store.list_studies(tenant, after, limit)
+    )
 
 
 @router.get(

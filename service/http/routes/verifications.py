@@ -20,6 +20,7 @@ from cablespan.service.documents import parse_body
 from cablespan.service.executor import PreparedCache
 from cablespan.service.http.auth import current_tenant
 from cablespan.service.http.models import StoredVerification, VerificationList, validate_body
+from cablespan.service.http.pages import Paged, page_response
 from cablespan.service.jobs import JobRunner
 from cablespan.service.problems import NotFound, problem_responses
 from cablespan.service.settings import Settings
@@ -114,10 +115,12 @@ def _public(verification: dict[str, Any]) -> dict[str, Any]:
     responses=problem_responses(401),
 )
 async def list_verifications(
-    request: Request, tenant: str = Depends(current_tenant)
-) -> dict[str, Any]:
+    request: Request, page: Paged, tenant: str = Depends(current_tenant)
+) -> JSONResponse:
     store: Store = request.app.state.store
-    return {"items": await run_in_threadpool(store.list_verifications, tenant)}
+    return await page_response(
+        request, page, lambda after, limit: store.list_verifications(tenant, after, limit)
+    )
 
 
 @router.get(
