@@ -470,6 +470,17 @@ class Client:
     def _json(self, method: str, path: str, **kwargs: Any) -> Any:
         return self.request(method, path, **kwargs).json()
 
+    def pages(self, path: str, page_size: int | None = None) -> Iterator[dict[str, Any]]:
+        """Every item of a list operation (``/v1/robots`` ...), page after page: each
+        page's ``next`` is followed until the last (null). `page_size`: the ``limit``
+        of each page (default: the server's)."""
+        params = {} if page_size is None else {"limit": page_size}
+        url: str | None = path
+        while url is not None:
+            page = self._json("GET", url, params=params if url == path else None)
+            yield from page["items"]
+            url = page.get("next")
+
     # -- health
     def health(self) -> Health:
         data = self._json("GET", "/healthz")
@@ -493,7 +504,8 @@ class Client:
         return _robot(self._json("POST", "/v1/robots", files=files))
 
     def robots(self) -> list[RobotInfo]:
-        return [_robot(r) for r in self._json("GET", "/v1/robots")["items"]]
+        """Every robot of the tenant, oldest first (all pages)."""
+        return [_robot(r) for r in self.pages("/v1/robots")]
 
     def robot(self, robot_id: str) -> RobotInfo:
         return _robot(self._json("GET", f"/v1/robots/{robot_id}"))
@@ -511,7 +523,8 @@ class Client:
         return _device(self._json("POST", "/v1/devices", files=files))
 
     def devices(self) -> list[DeviceInfo]:
-        return [_device(d) for d in self._json("GET", "/v1/devices")["items"]]
+        """Every device of the tenant, oldest first (all pages)."""
+        return [_device(d) for d in self.pages("/v1/devices")]
 
     def device(self, device_id: str) -> DeviceInfo:
         return _device(self._json("GET", f"/v1/devices/{device_id}"))
@@ -584,7 +597,8 @@ class Client:
         return result
 
     def verifications(self) -> list[VerificationResult]:
-        return [_verification(v) for v in self._json("GET", "/v1/verifications")["items"]]
+        """Every verification of the tenant, oldest first (all pages)."""
+        return [_verification(v) for v in self.pages("/v1/verifications")]
 
     def verification(self, verification_id: str) -> VerificationResult:
         return _verification(self._json("GET", f"/v1/verifications/{verification_id}"))
@@ -641,7 +655,8 @@ class Client:
         return _study(self._json("POST", "/v1/studies", json=dict(document)))
 
     def studies(self) -> list[StudyInfo]:
-        return [_study(s) for s in self._json("GET", "/v1/studies")["items"]]
+        """Every study of the tenant, oldest first (all pages)."""
+        return [_study(s) for s in self.pages("/v1/studies")]
 
     def study(self, study_id: str) -> StudyInfo:
         return _study(self._json("GET", f"/v1/studies/{study_id}"))
