@@ -613,6 +613,14 @@ class Client:
     def cancel_job(self, job_id: str) -> Job:
         return _job(self._json("POST", f"/v1/jobs/{job_id}/cancel"))
 
+    def delete_job(self, job_id: str) -> None:
+        """Delete a job and its verification (cancelled first when unfinished)."""
+        self.request("DELETE", f"/v1/jobs/{job_id}")
+
+    def delete_verification(self, verification_id: str) -> None:
+        """Delete a verification and its job (cancelled first when unfinished)."""
+        self.request("DELETE", f"/v1/verifications/{verification_id}")
+
     def poll_job(self, job_id: str) -> Iterator[Job]:
         """The job's states until it is done (the last one yielded is terminal)."""
         delay = POLL_START_S
@@ -662,7 +670,11 @@ class Client:
         return _study(self._json("GET", f"/v1/studies/{study_id}"))
 
     def cancel_study(self, study_id: str) -> StudyInfo:
-        return _study(self._json("DELETE", f"/v1/studies/{study_id}"))
+        return _study(self._json("POST", f"/v1/studies/{study_id}/cancel"))
+
+    def delete_study(self, study_id: str) -> None:
+        """Delete a study and its rows (cancelled first when unfinished)."""
+        self.request("DELETE", f"/v1/studies/{study_id}")
 
     def wait_study(self, study_id: str) -> StudyInfo:
         """Poll a study until it has finished (succeeded, failed or cancelled)."""

@@ -500,6 +500,34 @@ LIMITS: tuple[Limit, ...] = (
         minimum=1,
     ),
     _setting(
+        "tenant_requests_per_s",
+        100.0,
+        "",
+        "Requests per second a tenant may send to /v1 (per replica), on average; more "
+        "are answered 429 with Retry-After.",
+        "service",
+        exclusive_minimum=0,
+    ),
+    _setting(
+        "tenant_request_burst",
+        500,
+        "",
+        "Requests a tenant may send at once above its rate (the token bucket's size).",
+        "service",
+        integer=True,
+        minimum=1,
+    ),
+    _setting(
+        "max_stored_per_tenant",
+        10_000,
+        "",
+        "Robots, devices, verifications and studies a tenant may store, each; one more "
+        "is answered 403 quota-exceeded (delete some first).",
+        "service",
+        integer=True,
+        minimum=1,
+    ),
+    _setting(
         "db_busy_timeout_s",
         10.0,
         "s",

@@ -26,7 +26,7 @@ from typing import Any
 
 from cablespan.geometry.errors import BudgetExceeded, CablespanError, Cancelled, InputError
 from cablespan.service.executor import ExecutorClosed, QueueFull, WorkerCrashed
-from cablespan.service.limiter import TooManyRequests
+from cablespan.service.limiter import QuotaExceeded, TooManyRequests
 
 from cablespan.documents_io import field_loc
 from cablespan.documents_io import loc_field as loc_field  # re-exported: the edges use it
@@ -54,7 +54,8 @@ ERROR_TABLE: dict[type[CablespanError], tuple[int, int]] = {
     BudgetExceeded: (422, EXIT_FAILED),  # the input needs more work than one request may take
     Cancelled: (503, EXIT_FAILED),  # the computation was stopped (client gone, job cancelled)
     NotFound: (404, EXIT_FAILED),  # never 403: another tenant's id is not found either
-    TooManyRequests: (429, EXIT_FAILED),  # the tenant's concurrency cap: Retry-After
+    TooManyRequests: (429, EXIT_FAILED),  # the tenant's concurrency cap or rate: Retry-After
+    QuotaExceeded: (403, EXIT_FAILED),  # the tenant stores its quota of a kind already
     QueueFull: (503, EXIT_FAILED),  # every worker busy and the queue full: Retry-After
     ExecutorClosed: (503, EXIT_FAILED),  # the server is shutting down
     WorkerCrashed: (500, EXIT_FAILED),  # a native crash killed the worker running the task
@@ -69,6 +70,7 @@ ERROR_SLUGS: dict[type[CablespanError], tuple[str, str]] = {
     Cancelled: ("cancelled", "Cancelled"),
     NotFound: ("not-found", "Not found"),
     TooManyRequests: ("too-many-requests", "Too many requests"),
+    QuotaExceeded: ("quota-exceeded", "Quota exceeded"),
     QueueFull: ("service-unavailable", "Service unavailable"),
     ExecutorClosed: ("service-unavailable", "Service unavailable"),
     WorkerCrashed: ("job-failed", "Job failed"),
@@ -78,6 +80,7 @@ ERROR_SLUGS: dict[type[CablespanError], tuple[str, str]] = {
 STATUS_SLUGS: dict[int, tuple[str, str]] = {
     400: ("bad-request", "Bad request"),
     401: ("unauthorized", "Unauthorized"),
+    403: ("forbidden", "Forbidden"),
     404: ("not-found", "Not found"),
     405: ("method-not-allowed", "Method not allowed"),
     413: ("payload-too-large", "Payload too large"),
@@ -92,7 +95,10 @@ STATUS_SLUGS: dict[int, tuple[str, str]] = {
 def problem_responses(*statuses: int) -> dict[int | str, dict[str, Any]]:
     """OpenAPI ``responses`` entries for problem+json errors (`ProblemDetails`)."""
     descriptions = {
+        403: "quota-exceeded: the tenant already stores its quota of this kind.",
         413: "The body exceeds the size cap (counted on the stream).",
+        415: "The body's Content-Type is not one this operation takes.",
+        429: "The tenant's request rate or concurrency cap: retry after Retry-After s.",
         422: "Invalid input (the field in `detail` and `errors[].loc`), or budget exceeded.",
     }
     schema = {"$ref": "#/components/schemas/ProblemDetails"}

@@ -48,6 +48,7 @@ from cablespan.service.database import (
     connect_sqlite,
     run_migrations,
 )
+from cablespan.service.limiter import QuotaExceeded
 
 __all__ = ["DATABASE_FILE", "MIGRATIONS", "SCHEMA_VERSION", "Store", "StoreError", "migrate"]
 
@@ -225,8 +226,12 @@ class Store:
         data_dir: str | Path,
         busy_timeout_ms: int = BUSY_TIMEOUT_MS,
         database_url: str = "",
+        quota: int | None = None,
     ) -> None:
+        """quota : robots, devices, verifications and studies a tenant may store,
+        each (None: no quota); one more raises `QuotaExceeded`."""
         self.data_dir = Path(data_dir)
+        self.quota = quota
         self.busy_timeout_ms = int(busy_timeout_ms)
         self.backend: Backend = backend(self.data_dir, database_url, self.busy_timeout_ms)
         if isinstance(self.backend, SQLiteBackend):
@@ -289,6 +294,19 @@ class Store:
                 conn.execute("ROLLBACK")
                 raise
             conn.execute("COMMIT")
+
+    def _within_quota(self, conn: Any, table: str, tenant: str) -> None:
+        """Raise `QuotaExceeded` when the tenant already has ``quota`` rows in
+        `table` (inside the write transaction that adds one: on SQLite writers are
+        serial, so the count is exact; on PostgreSQL concurrent writers of one tenant
+        may each pass, overshooting by at most their number)."""
+        if self.quota is None:
+            return
+        row = conn.execute(
+            f"SELECT count(*) AS n FROM {table} WHERE tenant_id = ?", (tenant,)
+        ).fetchone()
+        if row["n"] >= self.quota:
+            raise QuotaExceeded(table, self.quota)
 
     def _one(self, sql: str, params: Sequence[Any] = ()) -> Any:
         return self._connection().execute(sql, params).fetchone()
@@ -361,6 +379,7 @@ class Store:
         """Store a robot document; returns the public object (summary + id, created_at)."""
         robot_id, created = new_id("rob"), now()
         with self.write() as conn:
+            self._within_quota(conn, "robots", tenant)
             conn.execute(
                 "INSERT INTO robots (id, tenant_id, name, summary, document, created_at)"
                 " VALUES (?, ?, ?, ?, ?, ?)",
@@ -413,6 +432,7 @@ class Store:
         device_id, created = new_id("dev"), now()
         record, arrays = prepared
         with self.write() as conn:
+            self._within_quota(conn, "devices", tenant)
             conn.execute(
                 "INSERT INTO devices (id, tenant_id, name, summary, document, prepared,"
                 " prepared_arrays, created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
@@ -555,6 +575,7 @@ class Store:
         verification_id, job_id, created = new_id("ver"), new_id("job"), now()
         expires = now(lease_s) if owner is not None else None
         with self.write() as conn:
+            self._within_quota(conn, "verifications", tenant)
             conn.execute(
                 "INSERT INTO verifications (id, tenant_id, request, status, report,"
                 " created_at, updated_at) VALUES (?, ?, ?, 'queued', NULL, ?, ?)",
@@ -605,6 +626,27 @@ class Store:
             (tenant, *params),
         )
         return [_verification(row) for row in rows]
+
+    def delete_verification(
+        self, tenant: str, verification_id: str | None = None, job_id: str | None = None
+    ) -> bool:
+        """Delete a tenant's verification and its job (named by either), in one
+        transaction; False when the tenant has no such verification or job. The
+        caller cancels an unfinished job first (`cablespan.service.jobs.JobRunner`): a
+        late write of a deleted job changes no row."""
+        with self.write() as conn:
+            if job_id is not None:
+                sql = "SELECT verification_id AS v FROM jobs WHERE id = ? AND tenant_id = ?"
+                key = job_id
+            else:
+                sql = "SELECT id AS v FROM verifications WHERE id = ? AND tenant_id = ?"
+                key = verification_id
+            row = conn.execute(sql, (key, tenant)).fetchone()
+            if row is None:
+                return False
+            conn.execute("DELETE FROM jobs WHERE verification_id = ?", (row["v"],))
+            conn.execute("DELETE FROM verifications WHERE id = ?", (row["v"],))
+        return True
 
     def get_job(self, tenant: str, job_id: str) -> dict[str, Any] | None:
         row = self._one(
@@ -782,6 +824,7 @@ class Store:
         """A new queued study; returns it as `get_study` does."""
         study_id, created = new_id("sty"), now()
         with self.write() as conn:
+            self._within_quota(conn, "studies", tenant)
             conn.execute(
                 "INSERT INTO studies (id, tenant_id, name, document, status, points_total,"
                 " error, created_at, updated_at) VALUES (?, ?, ?, ?, 'queued', ?, NULL, ?, ?)",
@@ -814,6 +857,19 @@ class Store:
             (tenant, *params),
         )
         return [_study(row) for row in rows]
+
+    def delete_study(self, tenant: str, study_id: str) -> bool:
+        """Delete a tenant's study and its points in one transaction (False: no such
+        study). A run still going stops at its next poll (the study is gone)."""
+        with self.write() as conn:
+            row = conn.execute(
+                "SELECT id FROM studies WHERE id = ? AND tenant_id = ?", (study_id, tenant)
+            ).fetchone()
+            if row is None:
+                return False
+            conn.execute("DELETE FROM study_points WHERE study_id = ?", (study_id,))
+            conn.execute("DELETE FROM studies WHERE id = ?", (study_id,))
+        return True
 
     def study_document(self, study_id: str) -> Any:
         """The document a study was created with (for its runner)."""
@@ -850,11 +906,12 @@ class Store:
         """Store one point's row, committed before returning; a point stored before
         keeps its first row, and ``computations`` counts the runs that brought one."""
         with self.write() as conn:
-            conn.execute(
+            conn.execute(  # nothing once the study is deleted (its run stops next)
                 "INSERT INTO study_points (study_id, idx, row, computations, created_at)"
-                " VALUES (?, ?, ?, 1, ?) ON CONFLICT (study_id, idx)"
+                " SELECT ?, ?, ?, 1, ? WHERE EXISTS (SELECT 1 FROM studies WHERE id = ?)"
+                " ON CONFLICT (study_id, idx)"
                 " DO UPDATE SET computations = study_points.computations + 1",
-                (study_id, int(index), dumps(row), now()),
+                (study_id, int(index), dumps(row), now(), study_id),
             )
             conn.execute("UPDATE studies SET updated_at = ? WHERE id = ?", (now(), study_id))
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import base64
 import json
+import time
 import warnings
 
 import pytest
@@ -204,6 +205,7 @@ def test_415_is_documented_on_every_operation_with_a_body(app):
         ("DELETE", "/v1/robots/rob_x", "GET"),
         ("PATCH", "/v1/devices", "GET, POST"),
         ("PUT", "/v1/jobs/job_x", "DELETE, GET"),
+        ("POST", "/v1/verifications/ver_x", "DELETE, GET"),
         ("GET", "/v1/jobs/job_x/cancel", "POST"),
         ("POST", "/v1/studies/sty_x", "DELETE, GET"),
         ("DELETE", "/v1/verify", "POST"),
@@ -216,3 +218,133 @@ def test_a_405_lists_every_method_of_the_path(client, method, path, allow):
     assert response.json()["detail"] == f"{method} is not allowed here; allowed: {allow}"
     for other in allow.split(", "):
         assert client.request(other, path).status_code != 405
+
+
+# ----------------------------------------------------------------- DELETE
+
+
+def _verification(client, **extra) -> dict:
+    body = {"robot": ROBOT, "devices": [device()], "method": "sampled", "samples": 2, **extra}
+    response = client.post("/v1/verifications", json=body)
+    assert response.status_code in (201, 202), response.text[:300]
+    return response.json()
+
+
+def _wait(client, job_id: str, until: tuple[str, ...]) -> dict:
+    deadline = time.monotonic() + 120
+    while True:
+        job = client.get(f"/v1/jobs/{job_id}").json()
+        if job["status"] in until:
+            return job
+        assert time.monotonic() < deadline, job
+        time.sleep(0.05)
+
+
+def test_cancel_keeps_the_job_and_delete_removes_it_with_its_verification(client):
+    done = _verification(client)
+    job_id, verification_id = done["job_id"], done["id"]
+    _wait(client, job_id, ("succeeded",))
+    cancelled = client.post(f"/v1/jobs/{job_id}/cancel")  # already finished: unchanged
+    assert cancelled.status_code == 202 and cancelled.json()["status"] == "succeeded"
+    deleted = client.delete(f"/v1/jobs/{job_id}")
+    assert (deleted.status_code, deleted.content) == (204, b"")
+    assert client.get(f"/v1/jobs/{job_id}").status_code == 404
+    assert client.get(f"/v1/verifications/{verification_id}").status_code == 404
+    listed = [v.id for v in Client("http://t", transport=client._transport).verifications()]
+    assert verification_id not in listed
+    assert client.delete(f"/v1/jobs/{job_id}").status_code == 404  # gone: no second delete
+    assert client.post(f"/v1/jobs/{job_id}/cancel").status_code == 404
+
+
+def test_deleting_a_running_job_cancels_it_and_nothing_comes_back(client):
+    long = {"mode": "exact", "clearance": True, "tolerance_m": 1e-8, "time_limit_s": 60}
+    body = {"robot": ROBOT, "devices": [device()], **long}
+    response = client.post("/v1/verifications", json=body)
+    assert response.status_code in (201, 202), response.text[:300]
+    job_id, verification_id = response.json()["job_id"], response.json()["id"]
+    assert client.delete(f"/v1/verifications/{verification_id}").status_code == 204
+    time.sleep(1.0)  # a late end of the cancelled work writes no row
+    assert client.get(f"/v1/jobs/{job_id}").status_code == 404
+    assert client.get(f"/v1/verifications/{verification_id}").status_code == 404
+
+
+def test_delete_is_published_as_204_and_cancel_as_its_own_operation(app):
+    paths = app.openapi()["paths"]
+    for path, operation_id in (
+        ("/v1/jobs/{job_id}", "deleteJob"),
+        ("/v1/verifications/{verification_id}", "deleteVerification"),
+        ("/v1/studies/{study_id}", "deleteStudy"),
+    ):
+        operation = paths[path]["delete"]
+        assert operation["operationId"] == operation_id and "204" in operation["responses"]
+        assert "202" not in operation["responses"]
+    assert paths["/v1/jobs/{job_id}/cancel"]["post"]["operationId"] == "cancelJob"
+    assert paths["/v1/studies/{study_id}/cancel"]["post"]["operationId"] == "cancelStudy"
+
+
+# ----------------------------------------------------------------- tenant quotas
+
+
+def test_a_tenants_request_rate_is_capped_with_retry_after(tmp_path):
+    settings = Settings(
+        auth="off", data_dir=tmp_path, tenant_request_burst=3, tenant_requests_per_s=0.001
+    )
+    capped = TestClient(create_app(settings))
+    statuses = [capped.get("/v1/robots").status_code for _ in range(5)]
+    assert statuses == [200, 200, 200, 429, 429]
+    refused = capped.get("/v1/devices")
+    assert refused.status_code == 429 and int(refused.headers["retry-after"]) >= 1
+    assert refused.json()["type"].endswith("/too-many-requests")
+    assert "0.001 requests per second" in refused.json()["detail"]
+    assert capped.get("/healthz").status_code == 200  # health is never rate limited
+
+
+def test_the_token_bucket_refills_at_its_rate():
+    from cablespan.service.limiter import RateLimited, RequestRate
+
+    now = [0.0]
+    rates = RequestRate(2.0, 2, clock=lambda: now[0])
+    rates.take("a")
+    rates.take("a")
+    with pytest.raises(RateLimited) as caught:
+        rates.take("a")
+    assert caught.value.retry_after_s == 1
+    rates.take("b")  # another tenant has its own bucket
+    now[0] = 0.5  # one token back (2 per second)
+    rates.take("a")
+    with pytest.raises(RateLimited):
+        rates.take("a")
+    now[0] = 100.0  # refilled to the burst, never beyond
+    rates.take("a")
+    rates.take("a")
+    with pytest.raises(RateLimited):
+        rates.take("a")
+
+
+def test_a_tenants_storage_is_capped_per_kind_and_freed_by_delete(tmp_path):
+    quota = TestClient(create_app(Settings(auth="off", data_dir=tmp_path, max_stored_per_tenant=2)))
+    made = [quota.post("/v1/robots", json=ROBOT) for _ in range(2)]
+    assert [r.status_code for r in made] == [201, 201]
+    third = quota.post("/v1/robots", json=ROBOT)
+    assert third.status_code == 403, third.text[:300]
+    assert third.json()["type"].endswith("/quota-exceeded")
+    assert "already stores 2 robots" in third.json()["detail"]
+    assert len(quota.get("/v1/robots").json()["items"]) == 2
+    assert quota.post("/v1/devices", json=device()).status_code == 201  # its own quota
+    body = {"robot": ROBOT, "devices": [device()], "method": "sampled", "samples": 2}
+    jobs = [quota.post("/v1/verifications", json=body).json()["job_id"] for _ in range(2)]
+    assert quota.post("/v1/verifications", json=body).status_code == 403
+    for job_id in jobs:
+        _wait(quota, job_id, ("succeeded", "failed"))
+    assert quota.delete(f"/v1/jobs/{jobs[0]}").status_code == 204
+    assert quota.post("/v1/verifications", json=body).status_code in (201, 202)
+
+
+def test_the_quota_and_the_rate_are_published(app):
+    paths = app.openapi()["paths"]
+    assert "403" in paths["/v1/robots"]["post"]["responses"]
+    assert "403" in paths["/v1/verifications"]["post"]["responses"]
+    for path, operations in paths.items():
+        if path.startswith("/v1/"):
+            for method, operation in operations.items():
+                assert "429" in operation["responses"], (method, path)

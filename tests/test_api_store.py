@@ -277,7 +277,7 @@ def test_a_long_job_reports_progress_and_is_cancelled(alice):
         time.sleep(0.1)
         job = alice.get(f"/v1/jobs/{job_id}").json()
     assert job["status"] == "running" and job["progress"]["pairs_total"] == 24
-    cancelled = alice.delete(f"/v1/jobs/{job_id}")
+    cancelled = alice.post(f"/v1/jobs/{job_id}/cancel")
     assert cancelled.status_code == 202
     assert cancelled.json()["status"] == "cancelled"
     assert cancelled.json()["error"]["type"] == "https://cablespan.dev/problems/cancelled"

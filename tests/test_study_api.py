@@ -121,7 +121,7 @@ def test_a_tenants_second_study_waits_its_turn_and_a_cancelled_study_stops(app_c
     second = app_client.post("/v1/studies", json=study(4))
     assert second.status_code == 429 and "retry-after" in second.headers
     _wait(lambda: app_client.get(f"/v1/studies/{sid}").json(), lambda s: s["points_done"] >= 2)
-    r = app_client.delete(f"/v1/studies/{sid}")
+    r = app_client.post(f"/v1/studies/{sid}/cancel")
     assert r.status_code == 202 and r.json()["status"] == "cancelled"
     time.sleep(2.0)  # the run sees it within CANCEL_POLL_S and stops
     a = app_client.get(f"/v1/studies/{sid}").json()["points_done"]
@@ -129,6 +129,11 @@ def test_a_tenants_second_study_waits_its_turn_and_a_cancelled_study_stops(app_c
     b = app_client.get(f"/v1/studies/{sid}").json()
     assert b["status"] == "cancelled" and a == b["points_done"] < 400
     assert app_client.post("/v1/studies", json=study(2)).status_code == 202  # quota free again
+    # DELETE removes the study and its rows: GET is 404 after it, a second DELETE too.
+    assert app_client.delete(f"/v1/studies/{sid}").status_code == 204
+    assert app_client.get(f"/v1/studies/{sid}").status_code == 404
+    assert app_client.get(f"/v1/studies/{sid}/results").status_code == 404
+    assert app_client.delete(f"/v1/studies/{sid}").status_code == 404
 
 
 def _descendants() -> set[int]:

@@ -40,6 +40,7 @@ from cablespan.service.http.middleware import (
 )
 from cablespan.service.http.openapi import install_openapi
 from cablespan.service.http.problems import install_handlers
+from cablespan.service.http.rates import rate_limited
 from cablespan.service.http.routes import (
     devices,
     docs,
@@ -54,14 +55,14 @@ from cablespan.service.http.routes import (
     verify,
 )
 from cablespan.service.jobs import JobRunner
-from cablespan.service.limiter import TenantLimiter
+from cablespan.service.limiter import RequestRate, TenantLimiter
 from cablespan.service.logs import configure_logging
 from cablespan.service.metrics import Metrics
 from cablespan.service.requests import request_models
 from cablespan.service.settings import Settings, get_settings
 from cablespan.service.store import Store
 from cablespan.service.studies.runs import StudyRuns
-from fastapi import FastAPI, Request
+from fastapi import Depends, FastAPI, Request
 from fastapi.concurrency import run_in_threadpool
 from starlette.responses import Response
 
@@ -94,6 +95,17 @@ ROUTERS = (
     studies.router,
     docs.router,
 )
+# The /v1 routers: each request spends one token of its tenant's rate (service.http.rates).
+RATE_LIMITED = (
+    spans.router,
+    verify.router,
+    interference.router,
+    robots.router,
+    devices.router,
+    verifications.router,
+    jobs.router,
+    studies.router,
+)
 # Status logged for a request whose client hung up before the answer (nginx's 499).
 CLIENT_CLOSED_REQUEST = 499
 
@@ -117,6 +129,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         settings.data_dir,
         busy_timeout_ms=round(settings.db_busy_timeout_s * 1000),
         database_url=settings.database_url,
+        quota=settings.max_stored_per_tenant,
     )
     app.state.auth = Authenticator(
         app.state.store,
@@ -141,8 +154,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     configure_logging(settings.log_level)
     install_handlers(app)
     app.add_exception_handler(ClientGone, _client_gone)
+    app.state.rates = RequestRate(settings.tenant_requests_per_s, settings.tenant_request_burst)
     for router in ROUTERS:
-        app.include_router(router)
+        limited = router in RATE_LIMITED
+        app.include_router(router, dependencies=[Depends(rate_limited)] if limited else None)
     app.mount(docs.ASSETS_PATH, docs.assets(), name="docs-assets")
     # Middleware: the last added runs first. The request id wraps everything so that
     # even a 413 carries it.

@@ -79,11 +79,14 @@ def install_openapi(app: FastAPI, models: RequestModels) -> None:
 # worker killed by a native crash (500 job-failed) answer for them.
 RUNS_ON_WORKERS = ("createSpans", "verify")
 PROBLEM_SCHEMA = {"$ref": "#/components/schemas/ProblemDetails"}
+# Operations that store a resource of the tenant, within its quota (403 beyond).
+STORING = ("createRobot", "createDevice", "createVerification", "createStudy")
 
 
 def document_edge_statuses(doc: dict[str, Any]) -> None:
     """Document, on every operation of `doc`, the statuses that the edge answers
-    outside the route functions: 401 on every ``/v1`` route (the auth dependency),
+    outside the route functions: 401 and 429 on every ``/v1`` route (the auth
+    dependency, the tenant's request rate), 403 on `STORING` (the storage quota),
     413 and 415 wherever a body is read (the body cap, counted on the stream; a
     media type the operation does not take), 429, 503 and
     500 on `RUNS_ON_WORKERS`, and every 422 as the problem+json it is (FastAPI
@@ -93,7 +96,9 @@ def document_edge_statuses(doc: dict[str, Any]) -> None:
             responses = operation.setdefault("responses", {})
             wanted: list[int] = []
             if path.startswith("/v1/"):
-                wanted.append(401)
+                wanted += [401, 429]  # the key; the tenant's request rate
+            if operation.get("operationId") in STORING:
+                wanted.append(403)  # the tenant's storage quota
             if "requestBody" in operation:
                 wanted += [413, 415, 422]
             if operation.get("operationId") in RUNS_ON_WORKERS:

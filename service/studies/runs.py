@@ -100,7 +100,8 @@ class StudyRuns:
                 return True
             now = time.monotonic()
             if now - last[0] >= CANCEL_POLL_S:
-                last[0], last[1] = now, store.study_status(study_id) == "cancelled"
+                status = store.study_status(study_id)  # None: the study was deleted
+                last[0], last[1] = now, status in ("cancelled", None)
             return bool(last[1])
 
         try:

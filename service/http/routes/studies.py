@@ -7,7 +7,8 @@ the field, a study over the tenant's quota a 429. ``GET .../results`` pages the 
 by index (``offset``, ``limit``) as JSON, or downloads them all (``format=csv`` or
 ``parquet``); ``.../report.html`` is the study's report; ``.../points/{index}`` one
 point's row with the ``POST /v1/verify`` body that reproduces its verification;
-``DELETE`` cancels. Thin: `cablespan.service.studies.runs`, `cablespan.service.store`.
+``POST .../cancel`` cancels; ``DELETE`` cancels and deletes the study and its rows.
+Thin: `cablespan.service.studies.runs`, `cablespan.service.store`.
 """
 
 from __future__ import annotations
@@ -210,8 +211,8 @@ async def get_study_point(
     return {"row": row, "verify_request": apply_point(study.base, study.parameters, values)}
 
 
-@router.delete(
-    "/v1/studies/{study_id}",
+@router.post(
+    "/v1/studies/{study_id}/cancel",
     summary="Cancel a study",
     operation_id="cancelStudy",
     status_code=202,
@@ -221,6 +222,25 @@ async def get_study_point(
 async def cancel_study(
     study_id: str, request: Request, tenant: str = Depends(current_tenant)
 ) -> JSONResponse:
+    """202 with the study: ``cancelled``, or its final state if it had already finished."""
     await _study(request, tenant, study_id)
     await run_in_threadpool(_runs(request).cancel, study_id)
     return JSONResponse(await _study(request, tenant, study_id), status_code=202)
+
+
+@router.delete(
+    "/v1/studies/{study_id}",
+    summary="Delete a study and its points (cancelled first if unfinished)",
+    operation_id="deleteStudy",
+    status_code=204,
+    response_class=Response,
+    responses=_ERRORS,
+)
+async def delete_study(study_id: str, request: Request, tenant: str = Depends(current_tenant)):
+    """204: the study and its rows are gone (a GET answers 404)."""
+    await _study(request, tenant, study_id)
+    await run_in_threadpool(_runs(request).cancel, study_id)
+    store: Store = request.app.state.store
+    if not await run_in_threadpool(store.delete_study, tenant, study_id):
+        raise NotFound(f"no study {study_id!r}")
+    return Response(status_code=204)

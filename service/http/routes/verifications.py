@@ -6,8 +6,8 @@ devices are verified from their prepared geometry, decoding no mesh). The
 verification runs as a job (`cablespan.service.jobs`); the answer is 201 with the report
 when it finishes within ``settings.inline_wait_s``, else 202 with the job to follow
 at ``Location: /v1/jobs/{job_id}``. ``GET`` lists them or returns one, with its
-report once done. Thin: `cablespan.service.designs`, `cablespan.service.documents`,
-`cablespan.service.jobs`.
+report once done; ``DELETE`` removes one with its job (cancelled first). Thin:
+`cablespan.service.designs`, `cablespan.service.documents`, `cablespan.service.jobs`.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ from cablespan.service.store import Store
 from cablespan.service.verify_input import verify_input
 from fastapi import APIRouter, Depends, Request
 from fastapi.concurrency import run_in_threadpool
-from fastapi.responses import HTMLResponse, JSONResponse
+from fastapi.responses import HTMLResponse, JSONResponse, Response
 
 router = APIRouter(tags=["verifications"])
 _ERRORS = problem_responses(401, 404)
@@ -138,6 +138,24 @@ async def get_verification(
     if verification is None:
         raise NotFound(f"no verification {verification_id!r}")
     return _public(verification)
+
+
+@router.delete(
+    "/v1/verifications/{verification_id}",
+    summary="Delete a verification and its job (cancelled first if unfinished)",
+    operation_id="deleteVerification",
+    status_code=204,
+    response_class=Response,
+    responses=_ERRORS,
+)
+async def delete_verification(
+    verification_id: str, request: Request, tenant: str = Depends(current_tenant)
+):
+    """204: the verification and its job are gone (GET answers 404 for both)."""
+    runner: JobRunner = request.app.state.jobs
+    if not await runner.delete(tenant, verification_id=verification_id):
+        raise NotFound(f"no verification {verification_id!r}")
+    return Response(status_code=204)
 
 
 @router.get(
