@@ -613,10 +613,6 @@ class Client:
     def cancel_job(self, job_id: str) -> Job:
         return _job(self._json("POST", f"/v1/jobs/{job_id}/cancel"))
 
-    def delete_job(self, job_id: str) -> None:
-        """Delete a job and its verification (cancelled first when unfinished)."""
-        self.request("DELETE", f"/v1/jobs/{job_id}")
-
     def delete_verification(self, verification_id: str) -> None:
         """Delete a verification and its job (cancelled first when unfinished)."""
         self.request("DELETE", f"/v1/verifications/{verification_id}")

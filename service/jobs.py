@@ -194,20 +194,14 @@ class JobRunner:
             job = await asyncio.to_thread(self.store.get_job, tenant, job_id)
         return job
 
-    async def delete(
-        self, tenant: str, job_id: str | None = None, verification_id: str | None = None
-    ) -> bool:
-        """Delete a tenant's job and its verification (named by either), cancelling
-        the job first when it is unfinished; False when the tenant has no such job."""
-        if verification_id is not None:
-            found = await asyncio.to_thread(self.store.get_verification, tenant, verification_id)
-            if found is None:
-                return False
-            job_id = found["job_id"]
-        assert job_id is not None
-        if await self.cancel(tenant, job_id) is None:
+    async def delete(self, tenant: str, verification_id: str) -> bool:
+        """Delete a tenant's verification and its job, cancelling the job first when
+        it is unfinished; False when the tenant has no such verification."""
+        found = await asyncio.to_thread(self.store.get_verification, tenant, verification_id)
+        if found is None:
             return False
-        return await asyncio.to_thread(self.store.delete_verification, tenant, None, job_id)
+        await self.cancel(tenant, found["job_id"])
+        return await asyncio.to_thread(self.store.delete_verification, tenant, verification_id)
 
     def _forget(self, job_id: str) -> None:
         """Drop a job's task from the running ones, if it is the calling task (an

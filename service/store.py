@@ -627,25 +627,20 @@ class Store:
         )
         return [_verification(row) for row in rows]
 
-    def delete_verification(
-        self, tenant: str, verification_id: str | None = None, job_id: str | None = None
-    ) -> bool:
-        """Delete a tenant's verification and its job (named by either), in one
-        transaction; False when the tenant has no such verification or job. The
-        caller cancels an unfinished job first (`cablespan.service.jobs.JobRunner`): a
-        late write of a deleted job changes no row."""
+    def delete_verification(self, tenant: str, verification_id: str) -> bool:
+        """Delete a tenant's verification and its job in one transaction; False when
+        the tenant has no such verification. The caller cancels an unfinished job
+        first (`cablespan.service.jobs.JobRunner.delete`): a late write of a deleted
+        job changes no row."""
         with self.write() as conn:
-            if job_id is not None:
-                sql = "SELECT verification_id AS v FROM jobs WHERE id = ? AND tenant_id = ?"
-                key = job_id
-            else:
-                sql = "SELECT id AS v FROM verifications WHERE id = ? AND tenant_id = ?"
-                key = verification_id
-            row = conn.execute(sql, (key, tenant)).fetchone()
+            row = conn.execute(
+                "SELECT id FROM verifications WHERE id = ? AND tenant_id = ?",
+                (verification_id, tenant),
+            ).fetchone()
             if row is None:
                 return False
-            conn.execute("DELETE FROM jobs WHERE verification_id = ?", (row["v"],))
-            conn.execute("DELETE FROM verifications WHERE id = ?", (row["v"],))
+            conn.execute("DELETE FROM jobs WHERE verification_id = ?", (verification_id,))
+            conn.execute("DELETE FROM verifications WHERE id = ?", (verification_id,))
         return True
 
     def get_job(self, tenant: str, job_id: str) -> dict[str, Any] | None:

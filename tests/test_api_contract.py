@@ -204,7 +204,8 @@ def test_415_is_documented_on_every_operation_with_a_body(app):
         ("PUT", "/v1/robots", "GET, POST"),
         ("DELETE", "/v1/robots/rob_x", "GET"),
         ("PATCH", "/v1/devices", "GET, POST"),
-        ("PUT", "/v1/jobs/job_x", "DELETE, GET"),
+        ("PUT", "/v1/jobs/job_x", "GET"),
+        ("DELETE", "/v1/jobs/job_x", "GET"),
         ("POST", "/v1/verifications/ver_x", "DELETE, GET"),
         ("GET", "/v1/jobs/job_x/cancel", "POST"),
         ("POST", "/v1/studies/sty_x", "DELETE, GET"),
@@ -240,19 +241,20 @@ def _wait(client, job_id: str, until: tuple[str, ...]) -> dict:
         time.sleep(0.05)
 
 
-def test_cancel_keeps_the_job_and_delete_removes_it_with_its_verification(client):
+def test_cancel_keeps_the_job_and_delete_removes_the_verification_with_its_job(client):
     done = _verification(client)
     job_id, verification_id = done["job_id"], done["id"]
     _wait(client, job_id, ("succeeded",))
     cancelled = client.post(f"/v1/jobs/{job_id}/cancel")  # already finished: unchanged
     assert cancelled.status_code == 202 and cancelled.json()["status"] == "succeeded"
-    deleted = client.delete(f"/v1/jobs/{job_id}")
+    deleted = client.delete(f"/v1/verifications/{verification_id}")
     assert (deleted.status_code, deleted.content) == (204, b"")
     assert client.get(f"/v1/jobs/{job_id}").status_code == 404
     assert client.get(f"/v1/verifications/{verification_id}").status_code == 404
     listed = [v.id for v in Client("http://t", transport=client._transport).verifications()]
     assert verification_id not in listed
-    assert client.delete(f"/v1/jobs/{job_id}").status_code == 404  # gone: no second delete
+    again = client.delete(f"/v1/verifications/{verification_id}")
+    assert again.status_code == 404  # gone: nothing to delete a second time
     assert client.post(f"/v1/jobs/{job_id}/cancel").status_code == 404
 
 
@@ -270,8 +272,8 @@ def test_deleting_a_running_job_cancels_it_and_nothing_comes_back(client):
 
 def test_delete_is_published_as_204_and_cancel_as_its_own_operation(app):
     paths = app.openapi()["paths"]
+    assert "delete" not in paths["/v1/jobs/{job_id}"]  # a job goes with its verification
     for path, operation_id in (
-        ("/v1/jobs/{job_id}", "deleteJob"),
         ("/v1/verifications/{verification_id}", "deleteVerification"),
         ("/v1/studies/{study_id}", "deleteStudy"),
     ):
@@ -336,7 +338,8 @@ def test_a_tenants_storage_is_capped_per_kind_and_freed_by_delete(tmp_path):
     assert quota.post("/v1/verifications", json=body).status_code == 403
     for job_id in jobs:
         _wait(quota, job_id, ("succeeded", "failed"))
-    assert quota.delete(f"/v1/jobs/{jobs[0]}").status_code == 204
+    verification_id = quota.get(f"/v1/jobs/{jobs[0]}").json()["verification_id"]
+    assert quota.delete(f"/v1/verifications/{verification_id}").status_code == 204
     assert quota.post("/v1/verifications", json=body).status_code in (201, 202)
 
 

@@ -251,7 +251,7 @@ def test_a_stored_device_is_verified_like_the_one_shot_route_without_reading_its
     ):
         assert bob.get(path).status_code == 404, path
     assert bob.post(f"/v1/jobs/{verification['job_id']}/cancel").status_code == 404
-    assert bob.delete(f"/v1/jobs/{verification['job_id']}").status_code == 404
+    assert bob.delete(f"/v1/verifications/{verification['id']}").status_code == 404
     assert verification["id"] not in [v["id"] for v in bob.get("/v1/verifications").json()["items"]]
     used = bob.post("/v1/verifications", json={**options, "device_ids": [device_id]})
     assert used.status_code == 404 and used.json()["detail"].startswith("device_ids[0]: ")

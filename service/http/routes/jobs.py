@@ -1,8 +1,8 @@
 """``/v1/jobs``: the jobs that compute verifications; status, progress, cancel.
 
-``POST /v1/jobs/{id}/cancel`` cancels (the job stays, ``cancelled``); ``DELETE
-/v1/jobs/{id}`` deletes the job and its verification, cancelling it first when it is
-unfinished: a GET of either is then 404.
+``POST /v1/jobs/{id}/cancel`` cancels (the job stays, ``cancelled``). A job is its
+verification's computation: it is deleted with it (``DELETE /v1/verifications/{id}``,
+which cancels it first when it is unfinished); ``DELETE /v1/jobs/{id}`` is a 405.
 
 Progress is ``{"stage", "pairs_done", "pairs_total", "nodes", "lower_m",
 "upper_m", "elapsed_s", ...}`` as last written by the job (a few times a second).
@@ -22,7 +22,7 @@ from cablespan.service.problems import NotFound, problem_responses
 from cablespan.service.store import Store
 from fastapi import APIRouter, Depends, Request
 from fastapi.concurrency import run_in_threadpool
-from fastapi.responses import JSONResponse, Response
+from fastapi.responses import JSONResponse
 
 router = APIRouter(tags=["jobs"])
 _ERRORS = problem_responses(401, 404)
@@ -66,19 +66,3 @@ async def cancel_job(
 ) -> JSONResponse:
     """202 with the job: ``cancelled``, or its final state if it had already finished."""
     return await _cancel(job_id, request, tenant)
-
-
-@router.delete(
-    "/v1/jobs/{job_id}",
-    summary="Delete a job and its verification (cancelled first if unfinished)",
-    operation_id="deleteJob",
-    status_code=204,
-    response_class=Response,
-    responses=_ERRORS,
-)
-async def delete_job(job_id: str, request: Request, tenant: str = Depends(current_tenant)):
-    """204: the job and its verification are gone (GET answers 404 for both)."""
-    runner: JobRunner = request.app.state.jobs
-    if not await runner.delete(tenant, job_id=job_id):
-        raise NotFound(f"no job {job_id!r}")
-    return Response(status_code=204)

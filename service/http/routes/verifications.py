@@ -153,7 +153,7 @@ async def delete_verification(
 ):
     """204: the verification and its job are gone (GET answers 404 for both)."""
     runner: JobRunner = request.app.state.jobs
-    if not await runner.delete(tenant, verification_id=verification_id):
+    if not await runner.delete(tenant, verification_id):
         raise NotFound(f"no verification {verification_id!r}")
     return Response(status_code=204)
 
