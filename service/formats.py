@@ -132,8 +132,14 @@ def _no_default(schema: dict[str, Any]) -> None:
 
 
 def optional(description: str | None = None) -> Any:
-    """A key the document may leave out (not nullable)."""
-    return Field(None, description=description, json_schema_extra=_no_default)
+    """A key the document may leave out (not nullable; left out of a dump when absent,
+    as where a response echoes a document: a stored robot's workspace)."""
+    return Field(
+        None,
+        description=description,
+        json_schema_extra=_no_default,
+        exclude_if=lambda value: value is None,
+    )
 
 
 # ------------------------------------------------------------------ values

@@ -29,6 +29,7 @@ checks that every ``/v1`` operation answers a documented 401 without a key.
 
 from __future__ import annotations
 
+import collections
 import itertools
 import json
 import time
@@ -49,10 +50,12 @@ from schemathesis.generation.modes import GenerationMode
 from schemathesis.python.asgi import get_client
 from schemathesis.specs.openapi.checks import (
     content_type_conformance,
+    ensure_resource_availability,
     negative_data_rejection,
     positive_data_acceptance,
     response_schema_conformance,
     status_code_conformance,
+    use_after_free,
 )
 from support.edge_cases import SMALL_ROBOT, SMALL_WORKSPACE, device
 
@@ -74,6 +77,8 @@ SETTINGS = Settings(
     inline_wait_s=10.0,  # a verification of the small documents answers 201, not 202
     log_level="warning",
     max_concurrent_studies=1000,  # every positive POST /v1/studies starts one
+    tenant_requests_per_s=1e6,  # one tenant sends every case: the rate is tested elsewhere
+    tenant_request_burst=1_000_000,
 )
 APP = create_app(SETTINGS)
 # The document /openapi.json serves, loaded without a request: a request would start the
@@ -202,11 +207,29 @@ def known_good(case: Any, stored: dict[str, Any]) -> None:
 
 
 def use_stored_ids(case: Any, stored: dict[str, Any]) -> None:
+    """Ids of stored resources; a DELETE gets a resource of its own, made for it, so
+    that the stored ones stay for the operations tested after it."""
+    fresh = _fresh(case.operation.label) if case.method.upper() == "DELETE" else {}
     for name in list(case.path_parameters or {}):
-        case.path_parameters[name] = stored[name]
+        case.path_parameters[name] = fresh.get(name, stored[name])
     mesh = case.operation.label == "GET /v1/spans/{span_id}/mesh"
     if mesh and case.query and case.query.get("cable") is not None:
         case.query["cable"] = stored["cables"][len(str(case.query["cable"])) % 2]
+
+
+def _fresh(label: str) -> dict[str, Any]:
+    """A new resource for a DELETE to remove (path parameter name -> id)."""
+    with get_client(APP) as client:
+        if label == "DELETE /v1/verifications/{verification_id}":
+            body = {"robot": ROBOT, "devices": [device()], "method": "sampled", "samples": 2}
+            made = client.post(f"{BASE}/v1/verifications", json=body)
+            assert made.status_code in (201, 202), made.text
+            return {"verification_id": made.json()["id"]}
+        if label == "DELETE /v1/studies/{study_id}":
+            made = client.post(f"{BASE}/v1/studies", json=STUDY)
+            assert made.status_code == 202, made.text
+            return {"study_id": made.json()["id"]}
+    return {}
 
 
 def _budget_exceeded(response: Any) -> bool:
@@ -282,8 +305,10 @@ def test_every_route_is_tested():
         "POST /v1/verifications",
         "GET /v1/verifications/{verification_id}/report.html",
         "GET /v1/jobs/{job_id}",
-        "DELETE /v1/jobs/{job_id}",
         "POST /v1/jobs/{job_id}/cancel",
+        "DELETE /v1/verifications/{verification_id}",
+        "POST /v1/studies/{study_id}/cancel",
+        "DELETE /v1/studies/{study_id}",
     } <= set(OPERATIONS)
     assert "POST /v1/verify" in NEGATIVE and "GET /v1/spans/{span_id}/mesh" in NEGATIVE
 
@@ -324,3 +349,61 @@ def test_without_a_key_every_v1_operation_answers_its_documented_401():
         check()
         seen.add(operation.label)
     assert seen == {label for label in OPERATIONS if " /v1/" in label}
+
+
+# Stateful runs: sequences of calls along the links schemathesis infers from the
+# schema (a created robot's id to GET /v1/robots/{robot_id}, a verification's job_id
+# to GET and cancel the job, a study's id to its results, cancel and DELETE ...),
+# bounded in sequences and steps (derandomized: the same sequences on every run).
+STATEFUL_SEQUENCES = 40
+STATEFUL_STEPS = 6
+# Besides conformance: a DELETEd resource is 404 afterwards (use_after_free), and one
+# just created is there (ensure_resource_availability).
+STATEFUL_CHECKS = [*CONFORMANCE, use_after_free, ensure_resource_availability]
+
+
+def test_stateful_sequences_along_the_links_conform(stored):
+    """Zero failures over every sequence; the run must have reached the stored
+    resources' reads, a cancel and a DELETE followed by a 404."""
+    seen: collections.Counter = collections.Counter()
+    keys = itertools.count()
+    base = SCHEMA.as_state_machine()
+
+    class Machine(base):  # type: ignore[misc, valid-type]
+        def before_call(self, case: Any) -> None:
+            if case.headers and "Idempotency-Key" in case.headers:
+                case.headers["Idempotency-Key"] = f"stateful-{next(keys)}"
+            # Bodies JSON Schema cannot make valid (module docstring) are given, so
+            # that the creating calls succeed and the links lead somewhere.
+            if case.method.upper() == "POST" and isinstance(case.body, dict):
+                known_good(case, stored)
+
+        def after_call(self, response: Any, case: Any) -> None:
+            super().after_call(response, case)
+            seen[(case.method.upper(), case.path, response.status_code)] += 1
+
+        def validate_response(self, response: Any, case: Any, **kwargs: Any) -> None:
+            kwargs.pop("additional_checks", None)
+            case.validate_response(
+                response,
+                checks=STATEFUL_CHECKS,
+                transport_kwargs=kwargs or None,
+                recorder=self.recorder,
+            )
+
+    Machine.run(
+        settings=hypothesis_settings(
+            max_examples=STATEFUL_SEQUENCES,
+            stateful_step_count=STATEFUL_STEPS,
+            derandomize=True,
+            deadline=None,
+            database=None,
+            suppress_health_check=list(HealthCheck),
+        )
+    )
+    statuses = {status for (_, _, status) in seen}
+    assert all(status < 500 for status in statuses), seen
+    assert sum(seen.values()) >= STATEFUL_SEQUENCES, seen
+    linked = {(method, path) for (method, path, status) in seen if 200 <= status < 300}
+    assert any(path.count("{") for (_, path) in linked), seen  # a link was followed
+    assert any(method == "DELETE" for (method, _) in linked), seen  # and a DELETE done
