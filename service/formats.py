@@ -605,7 +605,9 @@ class CasprUpload(Closed):
 class SpansUpload(CasprUpload):
     """``POST /v1/spans`` as multipart: a CASPR robot and the request's options."""
 
-    request: str = optional("The request JSON without robot or robot_id (optional).")
+    request: str = optional(
+        "The request JSON without robot or robot_id (optional; empty: the empty object)."
+    )
 
 
 class VerifyUpload(Open):
@@ -616,7 +618,8 @@ class VerifyUpload(Open):
     model_config = ConfigDict(json_schema_extra=_mesh_files)
 
     request: str = Field(
-        description="The VerifyRequest JSON (a text or a file field).",
+        description="The VerifyRequest JSON (a text or a file field); empty: the empty "
+        "object, as an empty JSON body.",
         json_schema_extra={"contentMediaType": "application/json"},
     )
     urdf: bytes = optional("A URDF device; its meshes are the other files, by file name.")

@@ -200,3 +200,46 @@ def test_the_published_schema_states_every_cap(client):
     assert schemas["Cable"]["additionalProperties"] is False
     assert schemas["Workspace"]["additionalProperties"] is False
     assert schemas["Range3"]["additionalProperties"] is False
+
+
+# ----------------------------------------------------------------- every field validated
+
+CASPR = REPO / "tests" / "data" / "caspr"
+
+
+def test_an_empty_request_part_is_the_empty_object_as_an_empty_body(client):
+    files = {
+        "request": (None, ""),
+        "cables": ("c.xml", (CASPR / "CoGiRo_cables.xml").read_bytes(), "application/xml"),
+        "bodies": ("b.xml", (CASPR / "CoGiRo_bodies.xml").read_bytes(), "application/xml"),
+    }
+    empty = client.post("/v1/spans", files=files)
+    assert empty.status_code == 200, empty.text[:300]
+    braces = client.post("/v1/spans", files={**files, "request": (None, "{}")})
+    assert braces.status_code == 200
+    assert empty.json()["spans"] == braces.json()["spans"]
+    blank = client.post("/v1/spans", files={**files, "request": (None, " ")})
+    assert "invalid JSON" in refused_at(blank, ["body", "request"])
+
+
+@pytest.mark.parametrize(
+    ("mount", "loc", "message"),
+    [
+        ({"rpy_deg": [False, 0, 0]}, ["body", "mount", "rpy_deg", 0], "expected a number"),
+        ({"xyz": [0, 0]}, ["body", "mount", "xyz"], "expected a list of 3 numbers"),
+        ({"xyz": [0, 0, "1"]}, ["body", "mount", "xyz", 2], "expected a number"),
+        ({"quat": [0, 0, 0, 1]}, ["body", "mount", "quat"], "is not a known key here"),
+    ],
+)
+def test_mount_is_validated_without_a_urdf_part(client, mount, loc, message):
+    body = {"robot": ROBOT, "devices": [device()], "mount": mount}
+    assert message in refused_at(client.post("/v1/verify", json=body), loc)
+
+
+@pytest.mark.parametrize("route", ["/v1/spans", "/v1/verify", "/v1/verifications"])
+def test_a_tolerance_below_the_servers_minimum_is_refused(client, route):
+    body = {"tolerance_m": 1e-300}
+    if route != "/v1/spans":
+        body["devices"] = [device()]
+    message = refused_at(client.post(route, json=body), ["body", "tolerance_m"])
+    assert message == "= 1e-300 is below this server's minimum 1e-09 m"

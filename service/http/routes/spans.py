@@ -79,7 +79,7 @@ async def post_spans(request: Request, tenant: str = Depends(computing_tenant)) 
             raise InputError(name, "unexpected field; expected 'request', 'cables' and 'bodies'")
         if not caspr:
             raise InputError("cables", "is required: the CASPR cables XML file")
-        data = parse_json(text, "request") if text is not None else {}
+        data = parse_json(text, "request") if text else {}  # empty: every default
         data = await run_in_threadpool(with_caspr_upload, data, caspr, settings)
     else:
         data = parse_body(body_bytes)

@@ -147,5 +147,5 @@ async def _multipart(request: Request, body: bytes, settings: Settings):
     uploads.update(form.files)
     if text is None and urdf is None:
         raise InputError("request", "is required: a form field holding the request JSON")
-    data = parse_json(text, "request") if text is not None else {}
+    data = parse_json(text, "request") if text else {}  # empty: every default
     return data, uploads, None if urdf is None else (urdf, form.filenames), caspr
