@@ -59,8 +59,8 @@ def test_document_describes_both_routes_and_resolves_every_ref():
     body_schema = post["requestBody"]["content"]["application/json"]["schema"]
     assert body_schema == {"$ref": "#/components/schemas/SpansRequest"}
     # 500 (a worker crashed), 503 (queue full) and 429: it runs on the worker processes;
-    # 409: a request with the same Idempotency-Key still runs.
-    statuses = {"200", "401", "404", "409", "413", "422", "429", "500", "503"}
+    # 409: a request with the same Idempotency-Key still runs; 415: a media type not taken.
+    statuses = {"200", "401", "404", "409", "413", "415", "422", "429", "500", "503"}
     assert set(post["responses"]) == statuses
     assert {"name": "Idempotency-Key", "in": "header"}.items() <= post["parameters"][0].items()
     for status in ("401", "409", "413", "422", "429", "500", "503"):
