@@ -243,3 +243,20 @@ def test_a_tolerance_below_the_servers_minimum_is_refused(client, route):
         body["devices"] = [device()]
     message = refused_at(client.post(route, json=body), ["body", "tolerance_m"])
     assert message == "= 1e-300 is below this server's minimum 1e-09 m"
+
+
+def test_the_command_line_refuses_the_same_robot_files_with_exit_2(capsys, tmp_path):
+    from cablespan.service.cli import main
+
+    for change, field in (
+        ({"evil": True}, "evil"),
+        ({"name": "a\u202eb"}, "name"),
+        ({"name": ["x"]}, "name"),
+    ):
+        path = tmp_path / "robot.json"
+        path.write_text(json.dumps({**ROBOT, **change}), encoding="utf-8")
+        code = main(["spans", "--robot", str(path), "--method", "sampled", "--samples", "2"])
+        out, err = capsys.readouterr()
+        assert (code, out) == (2, ""), err
+        assert err.startswith("cablespan: error: "), err
+        assert field in err and "Traceback" not in err

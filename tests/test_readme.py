@@ -101,6 +101,7 @@ def test_the_two_commands_are_what_ci_and_the_demo_test_run() -> None:
     assert two.text in section("## Two commands") + "\n"
     makefile = (REPO / "Makefile").read_text(encoding="utf-8")
     assert re.search(r"^run: \$\(STAMP\)\n\t\$\(BIN\)/python examples/demo\.py$", makefile, re.M)
-    assert re.search(r"^test: lint \$\(CHROMIUM\)\n\t\$\(BIN\)/python -m pytest$", makefile, re.M)
+    test_target = r"^test: lint \$\(CHROMIUM\)( postgres)?\n\t\$\(BIN\)/python -m pytest$"
+    assert re.search(test_target, makefile, re.M)
     ci = (REPO / ".ci" / "run").read_text(encoding="utf-8").splitlines()
     assert ci[-1] == "make test"
