@@ -17,6 +17,8 @@ What JSON Schema cannot say is given, not generated, in positive cases:
   closed mesh) are beyond JSON Schema: positive cases get known-good documents
   there, so that positive acceptance tests the options, where the schema and the
   server used to disagree (samples <= 40 published, 15 enforced).
+- Cursors: a list's ``cursor`` is opaque (only a page's ``next_cursor`` is one), so
+  positive cases ask for the first page.
 - Ids: half of the positive cases of an operation with an id in its path use the
   id of a resource that exists (`stored`), so that the 200 answers of the stored
   resources are checked against their schemas too, the other half a generated id
@@ -159,6 +161,10 @@ CASPR_BODIES = (CASPR / "CoGiRo_bodies.xml").read_bytes()
 def known_good(case: Any, stored: dict[str, Any]) -> None:
     """Give a positive case the values JSON Schema cannot describe (module docstring)."""
     label = case.operation.label
+    if case.query and "cursor" in case.query:
+        # A cursor is opaque: only a page's next_cursor is one (another is a 422, as
+        # a generated id is a 404); positive cases start at the first page.
+        del case.query["cursor"]
     body, media = case.body, case.media_type or ""
     if isinstance(body, dict):
         body = dict(body)
