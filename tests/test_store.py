@@ -379,3 +379,44 @@ def test_an_idempotency_key_keeps_the_first_answer_per_tenant(store: Store):
     assert keys.begin(b, "k1", "sha-z", new) is None
     assert keys.begin(b, "k1", "sha-w", old) is None  # stale: taken over
     assert keys.begin(b, "k1", "sha-w", new)["request_sha256"] == "sha-w"
+
+
+def test_lists_page_by_position_in_creation_order(store):
+    a, b = store.ensure_tenant("a"), store.ensure_tenant("b")
+    made = [store.add_robot(a, f"r{k}", {"name": f"r{k}"}, {})["id"] for k in range(5)]
+    store.add_robot(b, "other", {"name": "other"}, {})
+    first = store.list_robots(a, None, 2)
+    assert [r["id"] for r in first] == made[:2]
+    after = (first[-1]["created_at"], first[-1]["id"])
+    assert [r["id"] for r in store.list_robots(a, after, 10)] == made[2:]
+    assert [r["id"] for r in store.list_robots(a)] == made  # no limit: every row
+    verification = store.add_verification(a, {"devices": []})
+    pos = (verification["created_at"], verification["id"])
+    assert store.list_verifications(a, pos, 5) == []
+    assert [v["id"] for v in store.list_verifications(a, None, 5)] == [verification["id"]]
+
+
+def test_the_quota_counts_each_kind_of_a_tenant_and_a_delete_frees_it(open_store, tmp_path):
+    from cablespan.service.limiter import QuotaExceeded
+
+    store = open_store()
+    store.quota = 2
+    a, b = store.ensure_tenant("a"), store.ensure_tenant("b")
+    for _ in range(2):
+        store.add_robot(a, "r", {"name": "r"}, {})
+    with pytest.raises(QuotaExceeded, match="already stores 2 robots"):
+        store.add_robot(a, "r", {"name": "r"}, {})
+    store.add_robot(b, "r", {"name": "r"}, {})  # another tenant's own quota
+    made = [store.add_verification(a, {})["id"] for _ in range(2)]
+    with pytest.raises(QuotaExceeded, match="verifications"):
+        store.add_verification(a, {})
+    assert not store.delete_verification(b, made[0])  # another tenant's: untouched
+    assert store.delete_verification(a, made[0])
+    assert store.get_verification(a, made[0]) is None
+    assert not store.delete_verification(a, made[0])
+    store.add_verification(a, {})
+    study = store.add_study(a, "s", {}, 3)
+    store.put_study_point(study["id"], 0, {"index": 0})
+    assert store.delete_study(a, study["id"]) and store.get_study(a, study["id"]) is None
+    store.put_study_point(study["id"], 1, {"index": 1})  # a late point of a deleted study
+    assert store.study_points(a, study["id"]) == []
