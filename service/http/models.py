@@ -145,6 +145,13 @@ def validate_body(model: type[BaseModel], data: Any, urdf_device: bool = False) 
 Timestamp = str  # ISO 8601 UTC with microseconds, e.g. 2026-12-15T04:20:00.123456Z
 
 
+class StoredWorkspace(Workspace):
+    """A stored robot's ``default_workspace`` as the lists show it: the keys of
+    `Workspace` (a robot stored before a key was refused keeps listing, without it)."""
+
+    model_config = ConfigDict(extra="ignore")
+
+
 class StoredRobot(BaseModel):
     """A stored robot (``POST /v1/robots``, ``GET /v1/robots``)."""
 
@@ -152,7 +159,7 @@ class StoredRobot(BaseModel):
     name: str
     cables: int = Field(description="Number of cables.")
     euler: str = Field(description="Euler sequence (scipy spelling).")
-    workspace: Workspace | None = Field(description="The document's `default_workspace`.")
+    workspace: StoredWorkspace | None = Field(description="The document's `default_workspace`.")
     created_at: Timestamp
 
 
