@@ -48,6 +48,7 @@ from hypothesis import HealthCheck, given
 from hypothesis import settings as hypothesis_settings
 from hypothesis import strategies as st
 from schemathesis.checks import not_a_server_error
+from schemathesis.core.parameters import ParameterLocation
 from schemathesis.generation.modes import GenerationMode
 from schemathesis.python.asgi import get_client
 from schemathesis.specs.openapi.checks import (
@@ -273,7 +274,15 @@ def _run(label: str, mode: GenerationMode, stored: dict[str, Any]) -> dict[int, 
         # Well beyond the inline wait: a verification that runs longer answers 202 then,
         # and the client must not give up first (it did when both were 10 s).
         response = case.call(timeout=SETTINGS.inline_wait_s + 50)
-        statuses[response.status_code] = statuses.get(response.status_code, 0) + 1
+        # A case negative by its headers alone is negative by its Idempotency-Key,
+        # replaced above by a valid one: no longer negative, it is not counted.
+        negative = {
+            location
+            for location, info in (case.meta.components if case.meta else {}).items()
+            if info.mode is GenerationMode.NEGATIVE
+        }
+        if mode is GenerationMode.POSITIVE or negative - {ParameterLocation.HEADER}:
+            statuses[response.status_code] = statuses.get(response.status_code, 0) + 1
         if mode is GenerationMode.NEGATIVE:
             extra = [negative_data_rejection]
         else:
