@@ -56,6 +56,14 @@ BASELINE_COMMIT = "e478e3b"
 RESULTS = REPO / "benchmarks" / "results" / "load.json"
 REPLICA_RESULTS = REPO / "benchmarks" / "results" / "replicas.json"
 
+# One tenant sends the whole load: its request rate and storage quota are lifted (the
+# benchmark measures the server, not the tenant's limits).
+UNLIMITED = {
+    "CABLESPAN_TENANT_REQUESTS_PER_S": "1e9",
+    "CABLESPAN_TENANT_REQUEST_BURST": "1000000000",
+    "CABLESPAN_MAX_STORED_PER_TENANT": "1000000000",
+}
+
 
 async def load(
     url: str | list[str],
@@ -155,6 +163,7 @@ def main() -> None:
         "CABLESPAN_WORKERS": "2",
         "CABLESPAN_AUTH": "off",
         "CABLESPAN_PER_TENANT_CONCURRENCY": "64",
+        **UNLIMITED,
     }
     with tempfile.TemporaryDirectory() as data_dir:
         with LiveServer(env={**env, "CABLESPAN_DATA_DIR": data_dir}) as url:
@@ -200,7 +209,7 @@ def _report(args: argparse.Namespace, results: dict[str, dict]) -> None:
     RESULTS.write_text(json.dumps({**meta, "phases": results}, indent=2) + "\n")
 
 
-ENV = {"CABLESPAN_AUTH": "off", "CABLESPAN_PER_TENANT_CONCURRENCY": "1000"}
+ENV = {"CABLESPAN_AUTH": "off", "CABLESPAN_PER_TENANT_CONCURRENCY": "1000", **UNLIMITED}
 
 
 def replicas(args: argparse.Namespace) -> None:
@@ -304,9 +313,13 @@ async def _submit(a: str, b: str, body: dict, jobs: int) -> list[str]:
 
 
 def _finished_count(client: httpx.Client, url: str) -> int:
-    """Verifications (one per job) in a final state, in one GET."""
-    items = client.get(f"{url}/v1/verifications").json()["items"]
-    return sum(v["status"] in ("succeeded", "failed", "cancelled") for v in items)
+    """Verifications (one per job) in a final state, over every page of the list."""
+    count, path = 0, "/v1/verifications?limit=1000"
+    while path is not None:
+        page = client.get(f"{url}{path}").json()
+        count += sum(v["status"] in ("succeeded", "failed", "cancelled") for v in page["items"])
+        path = page["next"]
+    return count
 
 
 def _finished(log: str) -> list[str]:
