@@ -120,7 +120,11 @@ def writes_through_kills(
                 for t in threads:
                     t.join()
         pid = fs.start()
-        out.listed = {item["id"] for item in clients[0].get("/v1/robots").json()["items"]}
+        path: str | None = "/v1/robots?limit=1000"
+        while path is not None:  # every page of the list
+            page = clients[0].get(path).json()
+            out.listed |= {item["id"] for item in page["items"]}
+            path = page["next"]
         fs.kill(pid)
         for client in clients:
             client.close()
