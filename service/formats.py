@@ -160,10 +160,12 @@ def _class_pattern(refused: str, repeat: str) -> str:
     return f"^[^{body}]{repeat}$"
 
 
-def _named(text: bool) -> Callable[[Any], Any]:
+def _named(text: bool, empty: bool = False) -> Callable[[Any], Any]:
+    """The check of a name (`text` False; `empty`: "" allowed) or of free text."""
+
     def check(value: Any) -> Any:
-        if not isinstance(value, str):
-            return value  # pydantic words it ("expected a string, got ['x']")
+        if not isinstance(value, str) or (empty and value == ""):
+            return value  # pydantic words a wrong type ("expected a string, got ['x']")
         try:
             return check_name(value, "", MAX_TEXT_CHARS if text else MAX_NAME_CHARS, text)
         except InputError as exc:
@@ -180,7 +182,7 @@ Label = Annotated[
     str,
     Strict(),
     Field(max_length=MAX_NAME_CHARS, pattern=_class_pattern(NAME_REFUSED, "*")),
-    BeforeValidator(_named(True)),
+    BeforeValidator(_named(False, empty=True)),
 ]
 # Free text: at most max_text_chars characters; tabs and line breaks allowed.
 Text = Annotated[

@@ -260,3 +260,16 @@ def test_the_command_line_refuses_the_same_robot_files_with_exit_2(capsys, tmp_p
         assert (code, out) == (2, ""), err
         assert err.startswith("cablespan: error: "), err
         assert field in err and "Traceback" not in err
+
+
+def test_obstacle_names_follow_the_name_rule_and_may_be_left_empty(client):
+    box = {"center": [0, 0, 0], "half_size": [0.1, 0.1, 0.1]}
+    for name, loc_ok in (("a\u202eb", False), ("x" * (MAX_NAME + 1), False), ("", True)):
+        body = {"environment": {"boxes": [{**box, "name": name}]}, "max_nodes": 10}
+        response = client.post("/v1/interference", json=body)
+        if loc_ok:
+            assert response.status_code != 422 or all(
+                e["loc"][:3] != ["body", "environment", "boxes"] for e in response.json()["errors"]
+            ), response.text[:300]
+        else:
+            refused_at(response, ["body", "environment", "boxes", 0, "name"])
