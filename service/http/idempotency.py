@@ -85,6 +85,16 @@ class IdempotencyMiddleware:
             await self._answer_stored(scope, send, stored, digest)
             return
         answer: dict[str, Any] = {"status": None, "headers": [], "body": b""}
+        ended = False
+
+        async def end(complete: bool = True) -> None:
+            """Store the answer (a complete one that is kept) or free the key."""
+            nonlocal ended
+            ended = True
+            status, kept = answer["status"], None
+            if complete and status is not None and status < 500 and status not in _TRANSIENT:
+                kept = (status, answer["headers"], answer["body"])
+            await run_in_threadpool(keys.end, tenant, key, kept)
 
         async def capture(message: Message) -> None:
             if message["type"] == "http.response.start":
@@ -96,16 +106,20 @@ class IdempotencyMiddleware:
                 ]
             elif message["type"] == "http.response.body":
                 answer["body"] += message.get("body", b"")
+                if not message.get("more_body", False):
+                    # Stored before the client has the answer: a retry it sends at
+                    # once, to any replica, finds it (not a 409 "still running").
+                    await end()
             await send(message)
 
-        kept = None
         try:
             await self.app(scope, _replay_receive(body, receive), capture)
-            status = answer["status"]
-            if status is not None and status < 500 and status not in _TRANSIENT:
-                kept = (status, answer["headers"], answer["body"])
-        finally:
-            await run_in_threadpool(keys.end, tenant, key, kept)
+        except BaseException:
+            if not ended:
+                await end(complete=False)
+            raise
+        if not ended:
+            await end()
 
     async def _answer_stored(
         self, scope: Scope, send: Send, stored: dict[str, Any], digest: str
