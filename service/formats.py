@@ -292,7 +292,8 @@ class Closed(BaseModel):
 
 
 class Open(BaseModel):
-    """A document object whose other keys are ignored (notes, descriptions)."""
+    """A multipart form whose other parts are taken (the mesh files its documents
+    name); every JSON document is `Closed`."""
 
     model_config = ConfigDict(extra="allow")
 
