@@ -22,7 +22,8 @@ What JSON Schema cannot say is given, not generated, in positive cases:
 - Ids: half of the positive cases of an operation with an id in its path use the
   id of a resource that exists (`stored`), so that the 200 answers of the stored
   resources are checked against their schemas too, the other half a generated id
-  (404). A mesh export of a stored span set names one of its cables, or none.
+  (404). A mesh export of a stored span set names one of its cables, or none, and a
+  GLB export no unit (GLB is in metres; JSON Schema cannot tie `units` to `format`).
 
 The app runs with small caps (`SETTINGS`) and one worker process: the schema it
 publishes bounds every request to a fast one. A second app with authentication on
@@ -222,6 +223,8 @@ def use_stored_ids(case: Any, stored: dict[str, Any]) -> None:
     mesh = case.operation.label == "GET /v1/spans/{span_id}/mesh"
     if mesh and case.query and case.query.get("cable") is not None:
         case.query["cable"] = stored["cables"][len(str(case.query["cable"])) % 2]
+    if mesh and case.query and case.query.get("format", "glb") == "glb":
+        case.query.pop("units", None)  # GLB is in metres (glTF): another unit is a 422
 
 
 def _fresh(label: str) -> dict[str, Any]:
