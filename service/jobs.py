@@ -194,6 +194,15 @@ class JobRunner:
             job = await asyncio.to_thread(self.store.get_job, tenant, job_id)
         return job
 
+    async def delete(self, tenant: str, verification_id: str) -> bool:
+        """Delete a tenant's verification and its job, cancelling the job first when
+        it is unfinished; False when the tenant has no such verification."""
+        found = await asyncio.to_thread(self.store.get_verification, tenant, verification_id)
+        if found is None:
+            return False
+        await self.cancel(tenant, found["job_id"])
+        return await asyncio.to_thread(self.store.delete_verification, tenant, verification_id)
+
     def _forget(self, job_id: str) -> None:
         """Drop a job's task from the running ones, if it is the calling task (an
         older, cancelled task of the same job never drops its successor)."""

@@ -26,7 +26,7 @@ from typing import Any
 
 from cablespan.geometry.errors import BudgetExceeded, CablespanError, Cancelled, InputError
 from cablespan.service.executor import ExecutorClosed, QueueFull, WorkerCrashed
-from cablespan.service.limiter import TooManyRequests
+from cablespan.service.limiter import QuotaExceeded, TooManyRequests
 from cablespan.service.scopes import MissingScope
 from cablespan.service.throttle import TooManyFailures
 
@@ -56,9 +56,10 @@ ERROR_TABLE: dict[type[CablespanError], tuple[int, int]] = {
     BudgetExceeded: (422, EXIT_FAILED),  # the input needs more work than one request may take
     Cancelled: (503, EXIT_FAILED),  # the computation was stopped (client gone, job cancelled)
     NotFound: (404, EXIT_FAILED),  # never 403: another tenant's id is not found either
-    TooManyRequests: (429, EXIT_FAILED),  # the tenant's concurrency cap: Retry-After
+    TooManyRequests: (429, EXIT_FAILED),  # the tenant's concurrency cap or rate: Retry-After
     MissingScope: (403, EXIT_FAILED),  # a valid key without the operation's scope
     TooManyFailures: (429, EXIT_FAILED),  # failed authentications throttled: Retry-After
+    QuotaExceeded: (403, EXIT_FAILED),  # the tenant stores its quota of a kind already
     QueueFull: (503, EXIT_FAILED),  # every worker busy and the queue full: Retry-After
     ExecutorClosed: (503, EXIT_FAILED),  # the server is shutting down
     WorkerCrashed: (500, EXIT_FAILED),  # a native crash killed the worker running the task
@@ -75,6 +76,7 @@ ERROR_SLUGS: dict[type[CablespanError], tuple[str, str]] = {
     TooManyRequests: ("too-many-requests", "Too many requests"),
     MissingScope: ("forbidden", "Forbidden"),
     TooManyFailures: ("too-many-requests", "Too many requests"),
+    QuotaExceeded: ("quota-exceeded", "Quota exceeded"),
     QueueFull: ("service-unavailable", "Service unavailable"),
     ExecutorClosed: ("service-unavailable", "Service unavailable"),
     WorkerCrashed: ("job-failed", "Job failed"),
@@ -99,12 +101,14 @@ STATUS_SLUGS: dict[int, tuple[str, str]] = {
 def problem_responses(*statuses: int) -> dict[int | str, dict[str, Any]]:
     """OpenAPI ``responses`` entries for problem+json errors (`ProblemDetails`)."""
     descriptions = {
+        403: "The key lacks the operation's scope (named in `required_scope`), or "
+        "quota-exceeded: the tenant already stores its quota of this kind.",
         413: "The body exceeds the size cap (counted on the stream).",
         401: "No valid API key (missing, malformed, unknown, revoked or expired).",
-        403: "The key lacks the scope the operation needs (named in `required_scope`).",
+        415: "The body's Content-Type is not one this operation takes.",
         422: "Invalid input (the field in `detail` and `errors[].loc`), or budget exceeded.",
         429: "Too many failed authentications from this address or for this key, or the "
-        "tenant's concurrency cap; retry after `Retry-After` seconds.",
+        "tenant's request rate or concurrency cap; retry after `Retry-After` seconds.",
     }
     schema = {"$ref": "#/components/schemas/ProblemDetails"}
     return {

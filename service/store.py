@@ -54,6 +54,7 @@ from cablespan.service.database import (
     connect_sqlite,
     run_migrations,
 )
+from cablespan.service.limiter import QuotaExceeded
 
 __all__ = ["DATABASE_FILE", "MIGRATIONS", "SCHEMA_VERSION", "Store", "StoreError", "migrate"]
 
@@ -346,8 +347,12 @@ class Store:
         data_dir: str | Path,
         busy_timeout_ms: int = BUSY_TIMEOUT_MS,
         database_url: str = "",
+        quota: int | None = None,
     ) -> None:
+        """quota : robots, devices, verifications and studies a tenant may store,
+        each (None: no quota); one more raises `QuotaExceeded`."""
         self.data_dir = Path(data_dir)
+        self.quota = quota
         self.busy_timeout_ms = int(busy_timeout_ms)
         self.backend: Backend = backend(self.data_dir, database_url, self.busy_timeout_ms)
         if isinstance(self.backend, SQLiteBackend):
@@ -408,6 +413,19 @@ class Store:
         conn = self._connection()
         with self._write_lock if self._serial else _NO_LOCK, self.backend.transaction(conn):
             yield conn
+
+    def _within_quota(self, conn: Any, table: str, tenant: str) -> None:
+        """Raise `QuotaExceeded` when the tenant already has ``quota`` rows in
+        `table` (inside the write transaction that adds one: on SQLite writers are
+        serial, so the count is exact; on PostgreSQL concurrent writers of one tenant
+        may each pass, overshooting by at most their number)."""
+        if self.quota is None:
+            return
+        row = conn.execute(
+            f"SELECT count(*) AS n FROM {table} WHERE tenant_id = ?", (tenant,)
+        ).fetchone()
+        if row["n"] >= self.quota:
+            raise QuotaExceeded(table, self.quota)
 
     def _one(self, sql: str, params: Sequence[Any] = ()) -> Any:
         return self._connection().execute(sql, params).fetchone()
@@ -563,6 +581,7 @@ class Store:
         """Store a robot document; returns the public object (summary + id, created_at)."""
         robot_id, created = new_id("rob"), now()
         with self.write() as conn:
+            self._within_quota(conn, "robots", tenant)
             conn.execute(
                 "INSERT INTO robots (id, tenant_id, name, summary, document, created_at)"
                 " VALUES (?, ?, ?, ?, ?, ?)",
@@ -570,11 +589,16 @@ class Store:
             )
         return {"id": robot_id, **summary, "created_at": created}
 
-    def list_robots(self, tenant: str) -> list[dict[str, Any]]:
+    def list_robots(
+        self, tenant: str, after: Position | None = None, limit: int | None = None
+    ) -> list[dict[str, Any]]:
+        """The tenant's robots in creation order (created_at, id), those after the
+        position `after` only, at most `limit` of them (`cablespan.service.pages`)."""
+        where, params = _after("", after)
         rows = self._all(
-            "SELECT id, summary, created_at FROM robots WHERE tenant_id = ?"
-            " ORDER BY created_at, id",
-            (tenant,),
+            f"SELECT id, summary, created_at FROM robots WHERE tenant_id = ?{where}"
+            f" ORDER BY created_at, id{_limit(limit)}",
+            (tenant, *params),
         )
         return [_public(row) for row in rows]
 
@@ -610,6 +634,7 @@ class Store:
         device_id, created = new_id("dev"), now()
         record, arrays = prepared
         with self.write() as conn:
+            self._within_quota(conn, "devices", tenant)
             conn.execute(
                 "INSERT INTO devices (id, tenant_id, name, summary, document, prepared,"
                 " prepared_arrays, created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
@@ -638,11 +663,15 @@ class Store:
                 )
         return {"id": device_id, **summary, "created_at": created}
 
-    def list_devices(self, tenant: str) -> list[dict[str, Any]]:
+    def list_devices(
+        self, tenant: str, after: Position | None = None, limit: int | None = None
+    ) -> list[dict[str, Any]]:
+        """The tenant's devices, paged as `list_robots`."""
+        where, params = _after("", after)
         rows = self._all(
-            "SELECT id, summary, created_at FROM devices WHERE tenant_id = ?"
-            " ORDER BY created_at, id",
-            (tenant,),
+            f"SELECT id, summary, created_at FROM devices WHERE tenant_id = ?{where}"
+            f" ORDER BY created_at, id{_limit(limit)}",
+            (tenant, *params),
         )
         return [_public(row) for row in rows]
 
@@ -750,6 +779,9 @@ class Store:
         verification = (verification_id, tenant, dumps(request), created, created)
         job = (job_id, tenant, created, created, owner, expires, 0 if owner is None else 1)
         if self._one_statement:  # one statement, one implicit transaction
+            # the quota read before it: concurrent writers of one tenant may each pass,
+            # overshooting by at most their number, as on PostgreSQL in `_within_quota`
+            self._within_quota(self._connection(), "verifications", tenant)
             self._connection().execute(
                 "WITH v AS (INSERT INTO verifications (id, tenant_id, request, status, report,"
                 " created_at, updated_at) VALUES (?, ?, ?, 'queued', NULL, ?, ?) RETURNING id)"
@@ -760,6 +792,7 @@ class Store:
             )
         else:
             with self.write() as conn:
+                self._within_quota(conn, "verifications", tenant)
                 conn.execute(
                     "INSERT INTO verifications (id, tenant_id, request, status, report,"
                     " created_at, updated_at) VALUES (?, ?, ?, 'queued', NULL, ?, ?)",
@@ -788,15 +821,35 @@ class Store:
         )
         return None if row is None else _verification(row)
 
-    def list_verifications(self, tenant: str) -> list[dict[str, Any]]:
-        """The tenant's verifications, without request and report."""
+    def list_verifications(
+        self, tenant: str, after: Position | None = None, limit: int | None = None
+    ) -> list[dict[str, Any]]:
+        """The tenant's verifications, without request and report, paged as
+        `list_robots`."""
+        where, params = _after("v.", after)
         rows = self._all(
             "SELECT v.id, v.status, v.created_at, v.updated_at, j.id AS job_id"
             " FROM verifications v JOIN jobs j ON j.verification_id = v.id"
-            " WHERE v.tenant_id = ? ORDER BY v.created_at, v.id",
-            (tenant,),
+            f" WHERE v.tenant_id = ?{where} ORDER BY v.created_at, v.id{_limit(limit)}",
+            (tenant, *params),
         )
         return [_verification(row) for row in rows]
+
+    def delete_verification(self, tenant: str, verification_id: str) -> bool:
+        """Delete a tenant's verification and its job in one transaction; False when
+        the tenant has no such verification. The caller cancels an unfinished job
+        first (`cablespan.service.jobs.JobRunner.delete`): a late write of a deleted
+        job changes no row."""
+        with self.write() as conn:
+            row = conn.execute(
+                "SELECT id FROM verifications WHERE id = ? AND tenant_id = ?",
+                (verification_id, tenant),
+            ).fetchone()
+            if row is None:
+                return False
+            conn.execute("DELETE FROM jobs WHERE verification_id = ?", (verification_id,))
+            conn.execute("DELETE FROM verifications WHERE id = ?", (verification_id,))
+        return True
 
     def get_job(self, tenant: str, job_id: str) -> dict[str, Any] | None:
         row = self._one(
@@ -983,6 +1036,7 @@ class Store:
         """A new queued study; returns it as `get_study` does."""
         study_id, created = new_id("sty"), now()
         with self.write() as conn:
+            self._within_quota(conn, "studies", tenant)
             conn.execute(
                 "INSERT INTO studies (id, tenant_id, name, document, status, points_total,"
                 " error, created_at, updated_at) VALUES (?, ?, ?, ?, 'queued', ?, NULL, ?, ?)",
@@ -1002,14 +1056,32 @@ class Store:
         )
         return None if row is None else _study(row)
 
-    def list_studies(self, tenant: str) -> list[dict[str, Any]]:
+    def list_studies(
+        self, tenant: str, after: Position | None = None, limit: int | None = None
+    ) -> list[dict[str, Any]]:
+        """The tenant's studies, paged as `list_robots`."""
+        where, params = _after("s.", after)
         rows = self._all(
             "SELECT s.id, s.name, s.status, s.points_total, s.error, s.created_at,"
             " s.updated_at, (SELECT count(*) FROM study_points p WHERE p.study_id = s.id)"
-            " AS points_done FROM studies s WHERE s.tenant_id = ? ORDER BY s.created_at, s.id",
-            (tenant,),
+            f" AS points_done FROM studies s WHERE s.tenant_id = ?{where}"
+            f" ORDER BY s.created_at, s.id{_limit(limit)}",
+            (tenant, *params),
         )
         return [_study(row) for row in rows]
+
+    def delete_study(self, tenant: str, study_id: str) -> bool:
+        """Delete a tenant's study and its points in one transaction (False: no such
+        study). A run still going stops at its next poll (the study is gone)."""
+        with self.write() as conn:
+            row = conn.execute(
+                "SELECT id FROM studies WHERE id = ? AND tenant_id = ?", (study_id, tenant)
+            ).fetchone()
+            if row is None:
+                return False
+            conn.execute("DELETE FROM study_points WHERE study_id = ?", (study_id,))
+            conn.execute("DELETE FROM studies WHERE id = ?", (study_id,))
+        return True
 
     def study_document(self, study_id: str) -> Any:
         """The document a study was created with (for its runner)."""
@@ -1046,11 +1118,12 @@ class Store:
         """Store one point's row, committed before returning; a point stored before
         keeps its first row, and ``computations`` counts the runs that brought one."""
         with self.write() as conn:
-            conn.execute(
+            conn.execute(  # nothing once the study is deleted (its run stops next)
                 "INSERT INTO study_points (study_id, idx, row, computations, created_at)"
-                " VALUES (?, ?, ?, 1, ?) ON CONFLICT (study_id, idx)"
+                " SELECT ?, ?, ?, 1, ? WHERE EXISTS (SELECT 1 FROM studies WHERE id = ?)"
+                " ON CONFLICT (study_id, idx)"
                 " DO UPDATE SET computations = study_points.computations + 1",
-                (study_id, int(index), dumps(row), now()),
+                (study_id, int(index), dumps(row), now(), study_id),
             )
             conn.execute("UPDATE studies SET updated_at = ? WHERE id = ?", (now(), study_id))
 
@@ -1100,6 +1173,26 @@ class Store:
             "SELECT idx, computations FROM study_points WHERE study_id = ?", (study_id,)
         )
         return {int(r["idx"]): int(r["computations"]) for r in rows}
+
+
+# A position in a list: (created_at, id) of the last item of a page.
+Position = tuple[str, str]
+
+
+def _after(prefix: str, after: Position | None) -> tuple[str, tuple[Any, ...]]:
+    """The WHERE clause (and its parameters) of the rows after `after` in the order
+    (created_at, id): keyset pagination, stable under inserts."""
+    if after is None:
+        return "", ()
+    created, item = after
+    return (
+        f" AND ({prefix}created_at > ? OR ({prefix}created_at = ? AND {prefix}id > ?))",
+        (created, created, item),
+    )
+
+
+def _limit(limit: int | None) -> str:
+    return "" if limit is None else f" LIMIT {int(limit)}"
 
 
 def _study(row: Any) -> dict[str, Any]:

@@ -251,7 +251,7 @@ def test_a_stored_device_is_verified_like_the_one_shot_route_without_reading_its
     ):
         assert bob.get(path).status_code == 404, path
     assert bob.post(f"/v1/jobs/{verification['job_id']}/cancel").status_code == 404
-    assert bob.delete(f"/v1/jobs/{verification['job_id']}").status_code == 404
+    assert bob.delete(f"/v1/verifications/{verification['id']}").status_code == 404
     assert verification["id"] not in [v["id"] for v in bob.get("/v1/verifications").json()["items"]]
     used = bob.post("/v1/verifications", json={**options, "device_ids": [device_id]})
     assert used.status_code == 404 and used.json()["detail"].startswith("device_ids[0]: ")
@@ -277,7 +277,7 @@ def test_a_long_job_reports_progress_and_is_cancelled(alice):
         time.sleep(0.1)
         job = alice.get(f"/v1/jobs/{job_id}").json()
     assert job["status"] == "running" and job["progress"]["pairs_total"] == 24
-    cancelled = alice.delete(f"/v1/jobs/{job_id}")
+    cancelled = alice.post(f"/v1/jobs/{job_id}/cancel")
     assert cancelled.status_code == 202
     assert cancelled.json()["status"] == "cancelled"
     assert cancelled.json()["error"]["type"] == "https://cablespan.dev/problems/cancelled"

@@ -1,7 +1,7 @@
 """`create_app`: the FastAPI app of the service, built from one `Settings`.
 
 The app is the edge only: middleware (request id, access log, body cap,
-idempotency keys), the problem+json handlers, and one router per resource. State
+content type, idempotency keys), the problem+json handlers, and one router per resource. State
 for other parts of the service lives on ``app.state``: ``settings`` and ``metrics``
 (`cablespan.service.metrics`, always), ``store`` (the SQLite database of the data
 directory, or the PostgreSQL database of ``settings.database_url``,
@@ -35,6 +35,7 @@ from cablespan.service.http.inline import ClientGone
 from cablespan.service.http.middleware import (
     AccessLogMiddleware,
     BodyLimitMiddleware,
+    ContentTypeMiddleware,
     RequestIdMiddleware,
 )
 from cablespan.service.http.openapi import install_openapi
@@ -54,7 +55,7 @@ from cablespan.service.http.routes import (
     verify,
 )
 from cablespan.service.jobs import JobRunner
-from cablespan.service.limiter import TenantLimiter
+from cablespan.service.limiter import RequestRate, TenantLimiter
 from cablespan.service.logs import configure_logging
 from cablespan.service.metrics import Metrics
 from cablespan.service.requests import request_models
@@ -119,6 +120,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         settings.data_dir,
         busy_timeout_ms=round(settings.db_busy_timeout_s * 1000),
         database_url=settings.database_url,
+        quota=settings.max_stored_per_tenant,
     )
     app.state.auth = Authenticator(
         app.state.store,
@@ -149,12 +151,16 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     configure_logging(settings.log_level)
     install_handlers(app)
     app.add_exception_handler(ClientGone, _client_gone)
+    app.state.rates = RequestRate(settings.tenant_requests_per_s, settings.tenant_request_burst)
+    # Each /v1 request spends one token of its tenant's rate once its key is checked
+    # (service.http.auth).
     for router in ROUTERS:
         app.include_router(router)
     app.mount(docs.ASSETS_PATH, docs.assets(), name="docs-assets")
     # Middleware: the last added runs first. The request id wraps everything so that
     # even a 413 carries it.
     app.add_middleware(IdempotencyMiddleware, pending_s=settings.idempotency_pending_s)
+    app.add_middleware(ContentTypeMiddleware)  # 415 before any body is read
     app.add_middleware(BodyLimitMiddleware, max_body_bytes=settings.max_body_bytes)
     app.add_middleware(AccessLogMiddleware)
     app.add_middleware(RequestIdMiddleware)

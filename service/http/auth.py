@@ -167,6 +167,11 @@ def _resolve(request: Request, scope: str) -> str:
     address = request.client.host if request.client is not None else None
     tenant = auth.tenant(request.headers.get("authorization"), scope, address)
     request.state.tenant = tenant  # for the access line (http.middleware)
+    rates = getattr(request.app.state, "rates", None)
+    if rates is not None and request.url.path.startswith("/v1/"):
+        # one token of the tenant's request rate (service.limiter.RequestRate), spent
+        # here, after the key: a request without a valid key costs no tenant a token
+        rates.take(tenant)
     return tenant
 
 

@@ -15,6 +15,7 @@ from cablespan.service.formats import (
     BodyError,
     Workspace,
 )
+from cablespan.service.http.pages import Page
 from cablespan.service.requests import check_body
 from pydantic import (
     BaseModel,
@@ -147,6 +148,13 @@ def validate_body(model: type[BaseModel], data: Any, urdf_device: bool = False) 
 Timestamp = str  # ISO 8601 UTC with microseconds, e.g. 2026-12-15T04:20:00.123456Z
 
 
+class StoredWorkspace(Workspace):
+    """A stored robot's ``default_workspace`` as the lists show it: the keys of
+    `Workspace` (a robot stored before a key was refused keeps listing, without it)."""
+
+    model_config = ConfigDict(extra="ignore")
+
+
 class StoredRobot(BaseModel):
     """A stored robot (``POST /v1/robots``, ``GET /v1/robots``)."""
 
@@ -154,7 +162,7 @@ class StoredRobot(BaseModel):
     name: str
     cables: int = Field(description="Number of cables.")
     euler: str = Field(description="Euler sequence (scipy spelling).")
-    workspace: Workspace | None = Field(description="The document's `default_workspace`.")
+    workspace: StoredWorkspace | None = Field(description="The document's `default_workspace`.")
     created_at: Timestamp
 
 
@@ -162,8 +170,8 @@ class StoredRobotWithDocument(StoredRobot):
     document: dict = Field(description="The robot document (JSON; CASPR robots converted).")
 
 
-class RobotList(BaseModel):
-    items: list[StoredRobot]
+class RobotList(Page):
+    items: list[StoredRobot] = Field(description="Oldest first (created_at, id).")
 
 
 class StoredDevice(BaseModel):
@@ -183,8 +191,8 @@ class StoredDeviceWithDocument(StoredDevice):
     )
 
 
-class DeviceList(BaseModel):
-    items: list[StoredDevice]
+class DeviceList(Page):
+    items: list[StoredDevice] = Field(description="Oldest first (created_at, id).")
 
 
 class StoredSpans(SpansResponse):
@@ -205,8 +213,8 @@ class StoredVerification(BaseModel):
     updated_at: Timestamp | None = None
 
 
-class VerificationList(BaseModel):
-    items: list[StoredVerification]
+class VerificationList(Page):
+    items: list[StoredVerification] = Field(description="Oldest first (created_at, id).")
 
 
 class JobProgress(BaseModel):

@@ -1,5 +1,9 @@
 """``/v1/jobs``: the jobs that compute verifications; status, progress, cancel.
 
+``POST /v1/jobs/{id}/cancel`` cancels (the job stays, ``cancelled``). A job is its
+verification's computation: it is deleted with it (``DELETE /v1/verifications/{id}``,
+which cancels it first when it is unfinished); ``DELETE /v1/jobs/{id}`` is a 405.
+
 Progress is ``{"stage", "pairs_done", "pairs_total", "nodes", "lower_m",
 "upper_m", "elapsed_s", ...}`` as last written by the job (a few times a second).
 A job whose server died is claimed by another replica (or by the restarted
@@ -49,23 +53,13 @@ async def _cancel(job_id: str, request: Request, tenant: str) -> JSONResponse:
     return JSONResponse(job, status_code=202)
 
 
-_CANCEL = {
-    "status_code": 202,
-    "response_model": Job,
-    "responses": _ERRORS,
-}
-
-
-@router.delete("/v1/jobs/{job_id}", summary="Cancel a job", operation_id="deleteJob", **_CANCEL)
-async def delete_job(
-    job_id: str, request: Request, tenant: str = Depends(verifying_tenant)
-) -> JSONResponse:
-    """202 with the job: ``cancelled``, or its final state if it had already finished."""
-    return await _cancel(job_id, request, tenant)
-
-
 @router.post(
-    "/v1/jobs/{job_id}/cancel", summary="Cancel a job", operation_id="cancelJob", **_CANCEL
+    "/v1/jobs/{job_id}/cancel",
+    summary="Cancel a job",
+    operation_id="cancelJob",
+    status_code=202,
+    response_model=Job,
+    responses=_ERRORS,
 )
 async def cancel_job(
     job_id: str, request: Request, tenant: str = Depends(verifying_tenant)

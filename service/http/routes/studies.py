@@ -7,7 +7,8 @@ the field, a study over the tenant's quota a 429. ``GET .../results`` pages the 
 by index (``offset``, ``limit``) as JSON, or downloads them all (``format=csv`` or
 ``parquet``); ``.../report.html`` is the study's report; ``.../points/{index}`` one
 point's row with the ``POST /v1/verify`` body that reproduces its verification;
-``DELETE`` cancels. Thin: `cablespan.service.studies.runs`, `cablespan.service.store`.
+``POST .../cancel`` cancels; ``DELETE`` cancels and deletes the study and its rows.
+Thin: `cablespan.service.studies.runs`, `cablespan.service.store`.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from typing import Any, Literal
 from cablespan.geometry.design.study_space import apply_point
 from cablespan.service.documents import parse_body
 from cablespan.service.http.auth import current_tenant, verifying_tenant
+from cablespan.service.http.pages import Page, Paged, page_response
 from cablespan.service.problems import NotFound, problem_responses
 from cablespan.service.store import Store
 from cablespan.service.studies import tables
@@ -46,8 +48,8 @@ class StudyInfo(BaseModel):
     updated_at: str
 
 
-class StudyList(BaseModel):
-    items: list[StudyInfo]
+class StudyList(Page):
+    items: list[StudyInfo] = Field(description="Oldest first (created_at, id).")
 
 
 class StudyResults(BaseModel):
@@ -101,9 +103,13 @@ async def post_study(request: Request, tenant: str = Depends(verifying_tenant)) 
     response_model=StudyList,
     responses=problem_responses(401),
 )
-async def list_studies(request: Request, tenant: str = Depends(current_tenant)) -> dict:
+async def list_studies(
+    request: Request, page: Paged, tenant: str = Depends(current_tenant)
+) -> JSONResponse:
     store: Store = request.app.state.store
-    return {"items": await run_in_threadpool(store.list_studies, tenant)}
+    return await page_response(
+        request, page, lambda after, limit: store.list_studies(tenant, after, limit)
+    )
 
 
 @router.get(
@@ -205,8 +211,8 @@ async def get_study_point(
     return {"row": row, "verify_request": apply_point(study.base, study.parameters, values)}
 
 
-@router.delete(
-    "/v1/studies/{study_id}",
+@router.post(
+    "/v1/studies/{study_id}/cancel",
     summary="Cancel a study",
     operation_id="cancelStudy",
     status_code=202,
@@ -216,6 +222,25 @@ async def get_study_point(
 async def cancel_study(
     study_id: str, request: Request, tenant: str = Depends(verifying_tenant)
 ) -> JSONResponse:
+    """202 with the study: ``cancelled``, or its final state if it had already finished."""
     await _study(request, tenant, study_id)
     await run_in_threadpool(_runs(request).cancel, study_id)
     return JSONResponse(await _study(request, tenant, study_id), status_code=202)
+
+
+@router.delete(
+    "/v1/studies/{study_id}",
+    summary="Delete a study and its points (cancelled first if unfinished)",
+    operation_id="deleteStudy",
+    status_code=204,
+    response_class=Response,
+    responses=_ERRORS,
+)
+async def delete_study(study_id: str, request: Request, tenant: str = Depends(verifying_tenant)):
+    """204: the study and its rows are gone (a GET answers 404)."""
+    await _study(request, tenant, study_id)
+    await run_in_threadpool(_runs(request).cancel, study_id)
+    store: Store = request.app.state.store
+    if not await run_in_threadpool(store.delete_study, tenant, study_id):
+        raise NotFound(f"no study {study_id!r}")
+    return Response(status_code=204)
