@@ -341,8 +341,11 @@ def test_a_missing_scope_is_403_problem_json_naming_it(tmp_path):
     assert r.status_code == 201
     robot = r.json()["id"]
     assert client.get(f"/v1/robots/{robot}", headers=bearer(reader)).json()["id"] == robot
-    r = client.delete("/v1/jobs/job_000000000000000000000000", headers=bearer(reader))
+    r = client.post("/v1/jobs/job_000000000000000000000000/cancel", headers=bearer(reader))
     assert r.status_code == 403 and r.json()["required_scope"] == "verify"
+    for gone in ("/v1/verifications/ver_000000000000000000000000", "/v1/studies/std_0"):
+        r = client.delete(gone, headers=bearer(reader))  # deleting needs verify too
+        assert r.status_code == 403 and r.json()["required_scope"] == "verify", gone
     for path in ("/v1/spans", "/v1/verify", "/v1/interference"):  # the computing routes
         r = client.post(path, json={}, headers=bearer(reader))
         assert r.status_code == 403 and r.json()["required_scope"] == "verify", path
