@@ -32,7 +32,7 @@ def clearance_line(summary: dict[str, Any]) -> str:
         f"cable {c['cable']} × {c['link']}"
     )
     n = summary["intervals_not_closed"]
-    line += f"; {n} intervals not closed to the tolerance" if n else ""
+    line += f"; {n} interval{'s' if n > 1 else ''} not closed to the tolerance" if n else ""
     undecided = summary["verdicts"].get("undecided", 0)
     if undecided:
         width = summary["widest_undecided_m"] * 1e3
