@@ -385,6 +385,10 @@ class RobotDocument(Closed):
     default_workspace: Workspace | None = Field(
         None, description="Workspace used when the request gives none."
     )
+    platform_body: ObstacleMesh = optional(
+        "The platform's own body, a mesh in the platform frame, read by the interference "
+        "check (docs/interference.md) when its request gives none."
+    )
 
 
 # ------------------------------------------------------------------ device
@@ -697,6 +701,9 @@ class ObstacleMesh(Closed):
     format: str = optional("The file's format: stl, obj, glb, gltf, ply, off, dae.")
     units: str = optional("m, cm, mm or in (required with data_base64; default m inline).")
     solid: bool = Field(True, description="The mesh bounds a solid (must be closed).")
+
+
+RobotDocument.model_rebuild()  # its platform_body is an ObstacleMesh, defined above
 
 
 class EnvironmentDocument(Closed):

@@ -431,10 +431,10 @@ KINDS = {
     "sweep": (keys.KEYFRAME_SWEEP_KEYS, formats.Sweep),
     "pose": (keys.POSE_KEYS, formats.Pose),
 }
-# Keys no parser reads: free text, and what the edge reads itself (the workspace a
-# robot brings, a workspace's source note).
+# Keys no parser reads: free text, and what the edge reads itself (the workspace and the
+# platform body a robot brings, a workspace's source note).
 NOT_READ = {
-    "robot": {"default_workspace", *keys.ROBOT_NOTE_KEYS},
+    "robot": {*keys.ROBOT_EDGE_KEYS, *keys.ROBOT_NOTE_KEYS},
     "workspace": {"source", *keys.WORKSPACE_NOTE_KEYS},
     "device": {"description"},
 }

@@ -24,8 +24,9 @@ SELF_SCALED_FORMATS = ("glb", "gltf", "dae")
 # ------------------------------------------------------------------ robot and workspace
 # Unknown keys of a robot, cable, workspace or range are refused, naming the key.
 ROBOT_KEYS = ("name", "description", "units", "euler", "cables", "cable_radius_assumed")
-# Read by the edge, not by robot_from_dict: the workspace of a request that gives none.
-ROBOT_EDGE_KEYS = ("default_workspace",)
+# Read by the edge, not by robot_from_dict: the workspace of a request that gives none,
+# and the platform's body of an interference check that gives none.
+ROBOT_EDGE_KEYS = ("default_workspace", "platform_body")
 # Read by nothing, allowed: notes (the shipped CoGiRo file carries them).
 ROBOT_NOTE_KEYS = ("euler_note", "platform")
 ROBOT_UNITS = ("m",)
