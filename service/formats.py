@@ -691,9 +691,9 @@ class ObstacleMesh(Closed):
     shared by two faces running it in opposite directions), checked: a cable inside it
     collides. ``"solid": false`` checks the surface only (a sheet, a panel)."""
 
-    name: str = Field("", description="Reported name (default mesh[k]).")
-    note: str = optional("Free text.")
-    vertices: list[Point3] = optional("Vertices, in ``units`` (default metres).")
+    name: Label = Field("", description="Reported name (default mesh[k]).")
+    note: Text = optional("Free text.")
+    vertices: capped(list[Point3]) = optional("Vertices, in ``units`` (default metres).")
     faces: list[Annotated[list[MeshIndex], Field(min_length=3, max_length=3)]] = optional(
         "Triangles as three vertex indices each."
     )

@@ -177,6 +177,16 @@ CASPR_TRAJECTORY = (
     "</points></linear_spline_trajectory></joint_trajectories></trajectories>"
 )
 CASPR_BODIES = (CASPR / "CoGiRo_bodies.xml").read_bytes()
+# A closed, outward-oriented tetrahedron (metres): an obstacle mesh or a platform body.
+TETRAHEDRON = {
+    "vertices": [[0.0, 0.0, 0.0], [0.1, 0.0, 0.0], [0.0, 0.1, 0.0], [0.0, 0.0, 0.1]],
+    "faces": [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]],
+}
+ENVIRONMENT = {
+    "boxes": [{"name": "floor", "center": [0.0, 0.0, -0.5], "half_size": [8.0, 8.0, 0.5]}],
+    "meshes": [{"name": "fixture", **TETRAHEDRON}],
+}
+PLATFORM_BODY = {"name": "body", **TETRAHEDRON}
 
 
 def known_good(case: Any, stored: dict[str, Any]) -> None:
@@ -230,6 +240,19 @@ def known_good(case: Any, stored: dict[str, Any]) -> None:
             # Task ranges name moving joints, of which the tetrahedron has none.
             body.pop("joint_ranges", None)
             body.pop("joint_locks", None)
+            # A solid obstacle mesh or platform body must be closed and oriented, a
+            # parser's rule beyond JSON Schema: known-good ones (the device's links of an
+            # interference check are the tetrahedron's, as in a verification).
+            if body.get("environment") is not None:
+                body["environment"] = ENVIRONMENT
+            if body.get("platform_body") is not None:
+                body["platform_body"] = PLATFORM_BODY
+            if label == "POST /v1/interference":  # one device, inline or stored
+                if "device_id" in body:
+                    body["device_id"] = stored["device_id"]
+                    body.pop("device", None)
+                elif body.get("device") is not None:
+                    body["device"] = device()
             if label == "POST /v1/trajectory":
                 # Times that increase and keyframes of the device's joints are the
                 # parsers' rules: a known-good path, and the tetrahedron (no joints).
