@@ -7,6 +7,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from cablespan.geometry.interference.results import InterferencePair
 
 VERDICTS = ("collision", "clear", "undecided")
 CHECKS = ("cable-link", "cable-cable", "environment")
@@ -47,7 +48,7 @@ class TrajectoryWitness:
 
 
 @dataclass(frozen=True, eq=False)
-class TrajectoryPair:
+class TrajectoryPair(InterferencePair):
     """The verdict of one pair over the trajectory's time range.
 
     check : "cable-link", "cable-cable" or "environment"; first, second : their names
@@ -67,42 +68,7 @@ class TrajectoryPair:
     witness_kind : "collision" (a time within the margin) or "closest_found"
     """
 
-    check: str
-    first: str
-    second: str
-    verdict: str
-    lower_m: float
-    upper_m: float
-    margin_m: float
-    witness: TrajectoryWitness
-    nodes: int
-    closed: bool
-    stop_reason: str
-    shared: str = ""
-    exit_length_m: float = 0.0
-    witness_kind: str = "closest_found"
-
-    @property
-    def interval_status(self) -> str:
-        return "closed" if self.closed else "open"
-
-    def to_dict(self) -> dict:
-        return {
-            "check": self.check,
-            "first": self.first,
-            "second": self.second,
-            "verdict": self.verdict,
-            "lower_m": float(self.lower_m),
-            "upper_m": float(self.upper_m),
-            "margin_m": float(self.margin_m),
-            "nodes": int(self.nodes),
-            "interval_status": self.interval_status,
-            "stop_reason": self.stop_reason,
-            "shared": self.shared,
-            "exit_length_m": float(self.exit_length_m),
-            "witness_kind": self.witness_kind,
-            "witness": self.witness.to_dict(),
-        }
+    witness: TrajectoryWitness  # the fields, `interval_status` and `to_dict`: InterferencePair's
 
 
 @dataclass(frozen=True, eq=False)
