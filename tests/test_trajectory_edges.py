@@ -305,6 +305,18 @@ def test_cli_and_http_check_the_environment(tmp_path, capsys, http):
     assert answer.status_code == 422 and "environment.boxes[0].half_size" in answer.text
     assert main(["trajectory", "--trajectory", argv[2], "--check", "environment"]) == 2
     assert "--environment" in capsys.readouterr().err
+    # a mesh obstacle is refused along a trajectory, never passed over in silence
+    meshed = {**FRAME, "meshes": [{"vertices": TETRA_VERTICES, "faces": TETRA_FACES}]}
+    answer = http.post("/v1/trajectory", json={**body, "environment": meshed})
+    assert answer.status_code == 422 and "environment.meshes" in answer.text
+    (tmp_path / "meshed.json").write_text(json.dumps(meshed))
+    meshed_argv = ["trajectory", "--trajectory", argv[2], "--check", "environment"]
+    assert main([*meshed_argv, "--environment", str(tmp_path / "meshed.json")]) == 2
+    assert "environment.meshes" in capsys.readouterr().err
+
+
+TETRA_VERTICES = [[0.0, 0.0, 0.0], [0.1, 0.0, 0.0], [0.0, 0.1, 0.0], [0.0, 0.0, 0.1]]
+TETRA_FACES = [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]]
 
 
 def test_http_takes_a_caspr_trajectory(http):

@@ -16,6 +16,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
+from cablespan.geometry.errors import InputError
 from cablespan.geometry.interference.cable_cable import truncated_ends
 from cablespan.geometry.interference.environment import Environment, segment_box
 from cablespan.geometry.interference.segments import segment_segment
@@ -111,7 +112,15 @@ def check_environment(
 ) -> TrajectoryVerification:
     """Every (cable, obstacle) pair along the trajectory: the clearance beyond the base
     anchor's exit length, its certified [lower, upper] over the time range against
-    ``margin_m``, the witness time."""
+    ``margin_m``, the witness time. Boxes and capsules only: mesh obstacles are refused
+    (InputError naming ``environment.meshes``), never passed over in silence."""
+    if environment.meshes:
+        raise InputError(
+            "environment.meshes",
+            "mesh obstacles are not checked along a trajectory (boxes and capsules are); "
+            "enclose each mesh in boxes or capsules, or check it over a workspace box with "
+            "`cablespan interference` (docs/trajectories.md)",
+        )
     check = CableEnvironmentCheck(robot, environment, trajectory, margin_m, exit_length_m)
     pairs = []
     nodes = 0

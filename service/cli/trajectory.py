@@ -105,7 +105,8 @@ def add_trajectory_command(subparsers: argparse._SubParsersAction) -> None:
         "--environment",
         metavar="FILE",
         type=Path,
-        help="obstacles JSON file (boxes and capsules, base frame; docs/interference.md)",
+        help="obstacles JSON file (boxes and capsules, base frame; mesh obstacles are refused "
+        "along a trajectory; docs/interference.md)",
     )
     parser.add_argument(
         "--margin",
