@@ -353,6 +353,36 @@ def task_ranges(args: argparse.Namespace) -> dict[str, Any]:
     return out
 
 
+def add_measure_arguments(parser: argparse.ArgumentParser) -> None:
+    """--margin, --tolerance and --exit-length of the interference and trajectory
+    checks, defaults and bounds from the table of limits."""
+    parser.add_argument(
+        "--margin",
+        metavar="METRES",
+        type=float,
+        default=limit("safety_margin_m").default,
+        help=option_help("safety_margin_m", "clearance required beyond the cable radii"),
+    )
+    parser.add_argument(
+        "--tolerance",
+        metavar="METRES",
+        type=float,
+        default=limit("tolerance_m").default,
+        help=option_help("tolerance_m", "target width of each [lower, upper]"),
+    )
+    parser.add_argument(
+        "--exit-length",
+        metavar="METRES",
+        type=float,
+        default=limit("exit_length_m").default,
+        help=option_help(
+            "exit_length_m",
+            "cable next to a shared anchor (and every base anchor against the environment) "
+            "that is not checked",
+        ),
+    )
+
+
 def add_interference_arguments(parser: argparse.ArgumentParser) -> None:
     """--check, --environment and the options of the interference checks
     (docs/interference.md), defaults and bounds from the table of limits."""
@@ -400,31 +430,7 @@ def add_interference_arguments(parser: argparse.ArgumentParser) -> None:
         help="obstacles JSON file (boxes, capsules and meshes, base frame; a mesh may name a "
         'mesh "file" next to the document, with its "units"; docs/interference.md)',
     )
-    parser.add_argument(
-        "--margin",
-        metavar="METRES",
-        type=float,
-        default=limit("safety_margin_m").default,
-        help=option_help("safety_margin_m", "clearance required beyond the cable radii"),
-    )
-    parser.add_argument(
-        "--tolerance",
-        metavar="METRES",
-        type=float,
-        default=limit("tolerance_m").default,
-        help=option_help("tolerance_m", "target width of each [lower, upper]"),
-    )
-    parser.add_argument(
-        "--exit-length",
-        metavar="METRES",
-        type=float,
-        default=limit("exit_length_m").default,
-        help=option_help(
-            "exit_length_m",
-            "cable next to a shared anchor (and every base anchor against "
-            "the environment) that is not checked",
-        ),
-    )
+    add_measure_arguments(parser)
     parser.add_argument(
         "--interference-max-nodes",
         metavar="N",

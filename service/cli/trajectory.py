@@ -15,6 +15,7 @@ from cablespan.geometry.errors import InputError
 from cablespan.geometry.limits import limit
 from cablespan.geometry.trajectory.results import VERDICTS
 from cablespan.service.cli.arguments import (
+    add_measure_arguments,
     add_package_arguments,
     add_robot_arguments,
     option_help,
@@ -108,27 +109,7 @@ def add_trajectory_command(subparsers: argparse._SubParsersAction) -> None:
         help="obstacles JSON file (boxes and capsules, base frame; mesh obstacles are refused "
         "along a trajectory; docs/interference.md)",
     )
-    parser.add_argument(
-        "--margin",
-        metavar="METRES",
-        type=float,
-        default=limit("safety_margin_m").default,
-        help=option_help("safety_margin_m", "clearance required beyond the cable radii"),
-    )
-    parser.add_argument(
-        "--tolerance",
-        metavar="METRES",
-        type=float,
-        default=limit("tolerance_m").default,
-        help=option_help("tolerance_m", "target width of each [lower, upper]"),
-    )
-    parser.add_argument(
-        "--exit-length",
-        metavar="METRES",
-        type=float,
-        default=limit("exit_length_m").default,
-        help=option_help("exit_length_m", "cable next to a shared anchor that is not checked"),
-    )
+    add_measure_arguments(parser)
     parser.add_argument(
         "--trajectory-max-nodes",
         metavar="N",
