@@ -31,35 +31,16 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import json
-import os
 import platform
 import subprocess
 import sys
 import time
 from pathlib import Path
 
+from machine import machine
+
 HERE = Path(__file__).resolve().parent
 BASELINE_COMMIT = "a72023d"
-
-
-def reference_loop_s() -> float:
-    """Seconds of 2 million pure-Python steps (the targets' machine: 0.13 s)."""
-    best = float("inf")
-    for _ in range(3):
-        t0 = time.perf_counter()
-        x = 0.0
-        for i in range(2_000_000):
-            x = (x * 1.0000001 + i) % 1000.0
-        best = min(best, time.perf_counter() - t0)
-    return best
-
-
-def machine() -> dict:
-    return {
-        "load_average": list(os.getloadavg()),
-        "reference_loop_s": reference_loop_s(),
-        "cores": os.cpu_count(),
-    }
 
 
 def use_tree(root: Path) -> None:

@@ -29,22 +29,12 @@ import tempfile
 import time
 from pathlib import Path
 
+from machine import reference_loop_s
+
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
 BASELINE_COMMIT = "aedd839"
 sys.path.insert(0, str(REPO / "tests"))  # support.postgres
-
-
-def reference_loop_s() -> float:
-    """Seconds of 2 million pure-Python steps (best of 3)."""
-    best = float("inf")
-    for _ in range(3):
-        t0 = time.perf_counter()
-        x = 0.0
-        for i in range(2_000_000):
-            x = (x * 1.0000001 + i) % 1000.0
-        best = min(best, time.perf_counter() - t0)
-    return best
 
 
 def baseline_module():

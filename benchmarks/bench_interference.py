@@ -46,6 +46,7 @@ from cablespan.geometry.interference.environment import (  # noqa: E402
 from cablespan.geometry.interference.segments import segment_segment  # noqa: E402
 from cablespan.geometry.model.robot import robot_from_dict  # noqa: E402
 from cablespan.geometry.model.workspace import Workspace, workspace_from_dict  # noqa: E402
+from machine import reference_loop_s  # noqa: E402 (benchmarks/ is on sys.path)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -66,18 +67,6 @@ def grid_minimum(robot, ws: Workspace, n: int) -> np.ndarray:
             b = np.broadcast_to(robot.base_anchors[j], tips[:, j].shape)
             d, _, _ = segment_segment(a, tips[:, i], b, tips[:, j])
             best[m] = min(best[m], float(d.min()) - robot.radii[i] - robot.radii[j])
-    return best
-
-
-def reference_loop_s() -> float:
-    """Seconds of 2 million pure-Python steps, the best of three."""
-    best = float("inf")
-    for _ in range(3):
-        t0 = time.perf_counter()
-        x = 0.0
-        for i in range(2_000_000):
-            x = (x * 1.0000001 + i) % 1000.0
-        best = min(best, time.perf_counter() - t0)
     return best
 
 

@@ -47,6 +47,7 @@ import httpx
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tests"))
+from machine import reference_loop_s  # noqa: E402 (benchmarks/ is on sys.path)
 from support.documents import stabilizer as stabilizer_document  # noqa: E402
 from support.live_server import LiveServer  # noqa: E402
 from support.postgres import PostgresServer  # noqa: E402
@@ -145,19 +146,6 @@ def merged(rows: list[dict]) -> dict:
         "concurrency": rows[0]["concurrency"],
         "runs": len(rows),
     }
-
-
-def reference_loop_s() -> float:
-    """The machine reference: seconds of 2 million pure-Python steps
-    ``x = (x * 1.0000001 + i) % 1000.0`` (the targets' machine: 0.13 s), best of 3."""
-    best = float("inf")
-    for _ in range(3):
-        t0 = time.perf_counter()
-        x = 0.0
-        for i in range(2_000_000):
-            x = (x * 1.0000001 + i) % 1000.0
-        best = min(best, time.perf_counter() - t0)
-    return best
 
 
 def store_device(url: str, device: dict) -> str | None:

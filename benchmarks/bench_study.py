@@ -43,24 +43,10 @@ import sys
 import time
 from pathlib import Path
 
+from machine import machine
+
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "benchmarks" / "results" / "study.json"
-
-
-def reference_loop_s() -> float:
-    """Seconds of 2 million pure-Python steps (the targets' machine: 0.13 s)."""
-    best = float("inf")
-    for _ in range(3):
-        t0 = time.perf_counter()
-        x = 0.0
-        for i in range(2_000_000):
-            x = (x * 1.0000001 + i) % 1000.0
-        best = min(best, time.perf_counter() - t0)
-    return best
-
-
-def machine() -> dict:
-    return {"load_average": list(os.getloadavg()), "reference_loop_s": reference_loop_s()}
 
 
 def study_document(points: int, mode: str) -> dict:

@@ -39,22 +39,11 @@ from cablespan.geometry.trajectory.cable_cable import (  # noqa: E402
 )
 from cablespan.geometry.trajectory.cable_link import CableLinkCheck, check_cable_link  # noqa: E402
 from cablespan.geometry.trajectory.path import TimeNodes  # noqa: E402
+from machine import reference_loop_s  # noqa: E402 (benchmarks/ is on sys.path)
 
 import cablespan  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def reference_loop_s() -> float:
-    """Seconds of 2 million pure-Python steps (best of 3)."""
-    best = float("inf")
-    for _ in range(3):
-        t0 = time.perf_counter()
-        x = 0.0
-        for i in range(2_000_000):
-            x = (x * 1.0000001 + i) % 1000.0
-        best = min(best, time.perf_counter() - t0)
-    return best
 
 
 def loop_document(device, waypoints: int, turns: tuple[float, ...]) -> dict:
