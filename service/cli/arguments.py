@@ -353,6 +353,18 @@ def task_ranges(args: argparse.Namespace) -> dict[str, Any]:
     return out
 
 
+def option_field(field: str, option_names: dict[str, str]) -> str:
+    """The option behind a field of a request body built from the command line, named
+    with the field (``--environment: environment.boxes[0].center``), or the field
+    itself when no option gave it; ``option_names`` maps a body key to its option."""
+    head, _, rest = field.partition(".")
+    head = head.split("[")[0]
+    option = option_names.get(head)
+    if option is None:
+        return field
+    return f"{option}: {field}" if rest or field != head else option
+
+
 def add_measure_arguments(parser: argparse.ArgumentParser) -> None:
     """--margin, --tolerance and --exit-length of the interference and trajectory
     checks, defaults and bounds from the table of limits."""

@@ -15,6 +15,7 @@ from cablespan.geometry.interference.results import VERDICTS
 from cablespan.service.cli.arguments import (
     add_interference_arguments,
     add_robot_arguments,
+    option_field,
     parse_json,
     read_text,
     robot_documents,
@@ -152,15 +153,6 @@ def platform_body_document(path: Path, units: str | None) -> dict[str, Any]:
     return {"name": "platform body", **_mesh_file(path, "--platform-body"), "units": units}
 
 
-def _option_field(field: str) -> str:
-    head, _, rest = field.partition(".")
-    head = head.split("[")[0]
-    option = OPTION_NAMES.get(head)
-    if option is None:
-        return field
-    return f"{option}: {field}" if rest or field != head else option
-
-
 def run_interference(args: argparse.Namespace) -> int:
     body = interference_body(args)
     try:
@@ -170,7 +162,7 @@ def run_interference(args: argparse.Namespace) -> int:
         inp = interference_input(checked, settings)
         report = interference_report(inp)
     except InputError as exc:
-        raise InputError(_option_field(exc.field), exc.message) from None
+        raise InputError(option_field(exc.field, OPTION_NAMES), exc.message) from None
     if args.html is not None:
         from cablespan.service.report.interference import interference_page
 

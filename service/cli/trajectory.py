@@ -18,6 +18,7 @@ from cablespan.service.cli.arguments import (
     add_measure_arguments,
     add_package_arguments,
     add_robot_arguments,
+    option_field,
     option_help,
     package_arguments,
     parse_json,
@@ -186,12 +187,7 @@ def trajectory_body(args: argparse.Namespace) -> dict[str, Any]:
 def _option_field(field: str) -> str:
     if field.startswith("caspr_trajectory.joint_keyframes"):
         return f"--keyframes: {field[len('caspr_trajectory.') :]}"
-    head, _, rest = field.partition(".")
-    head = head.split("[")[0]
-    option = OPTION_NAMES.get(head)
-    if option is None:
-        return field
-    return f"{option}: {field}" if rest or field != head else option
+    return option_field(field, OPTION_NAMES)
 
 
 def run_trajectory(args: argparse.Namespace) -> int:
