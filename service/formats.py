@@ -767,39 +767,50 @@ class InterferenceRequest(Closed):
     )
 
 
-def interference_request(max_nodes: int, min_tolerance_m: float) -> type[BaseModel]:
-    """`InterferenceRequest` with ``max_nodes <= max_nodes`` (default the smaller of the
-    table's and the cap) and ``tolerance_m >= min_tolerance_m``: a server's caps."""
+def _capped_request(
+    base: type[BaseModel], nodes_limit: str, nodes_text: str, max_nodes: int, min_tolerance_m: float
+) -> type[BaseModel]:
+    """``base`` with ``max_nodes <= max_nodes`` (default the smaller of the table's
+    ``nodes_limit`` and the cap) and ``tolerance_m >= min_tolerance_m``: a server's caps
+    on the body of a check (interference, trajectory)."""
     from pydantic import create_model
 
-    nodes = min(default("interference_max_nodes"), max_nodes)
+    nodes = limit(nodes_limit)
+    tolerance = limit("tolerance_m")
     return create_model(
-        "InterferenceRequest",
-        __base__=InterferenceRequest,
-        __doc__=InterferenceRequest.__doc__,
+        base.__name__,
+        __base__=base,
+        __doc__=base.__doc__,
         __module__=__name__,
         max_nodes=(
             Annotated[
                 int,
-                Field(**limit("interference_max_nodes").bounds(at_most=max_nodes)),
-                BeforeValidator(
-                    lambda v: limit("interference_max_nodes").check(
-                        v, "max_nodes", at_most=max_nodes
-                    )
-                ),
+                Field(**nodes.bounds(at_most=max_nodes)),
+                BeforeValidator(lambda v: nodes.check(v, "max_nodes", at_most=max_nodes)),
             ],
-            Field(nodes, description="Pose boxes per pair before 'undecided'."),
+            Field(min(nodes.default, max_nodes), description=nodes_text),
         ),
         tolerance_m=(
             Annotated[
                 float,
-                Field(**limit("tolerance_m").bounds(at_least=min_tolerance_m)),
+                Field(**tolerance.bounds(at_least=min_tolerance_m)),
                 BeforeValidator(
-                    lambda v: limit("tolerance_m").check(v, "tolerance_m", at_least=min_tolerance_m)
+                    lambda v: tolerance.check(v, "tolerance_m", at_least=min_tolerance_m)
                 ),
             ],
-            Field(default("tolerance_m"), description="Target width of an interval, metres."),
+            Field(tolerance.default, description="Target width of an interval, metres."),
         ),
+    )
+
+
+def interference_request(max_nodes: int, min_tolerance_m: float) -> type[BaseModel]:
+    """`InterferenceRequest` with a server's caps (`_capped_request`)."""
+    return _capped_request(
+        InterferenceRequest,
+        "interference_max_nodes",
+        "Pose boxes per pair before 'undecided'.",
+        max_nodes,
+        min_tolerance_m,
     )
 
 
@@ -954,34 +965,11 @@ class TrajectoryRequest(Closed):
 
 
 def trajectory_request(max_nodes: int, min_tolerance_m: float) -> type[BaseModel]:
-    """`TrajectoryRequest` with ``max_nodes <= max_nodes`` (default the smaller of the
-    table's and the cap) and ``tolerance_m >= min_tolerance_m``: a server's caps."""
-    from pydantic import create_model
-
-    nodes = min(default("trajectory_max_nodes"), max_nodes)
-    return create_model(
-        "TrajectoryRequest",
-        __base__=TrajectoryRequest,
-        __doc__=TrajectoryRequest.__doc__,
-        __module__=__name__,
-        max_nodes=(
-            Annotated[
-                int,
-                Field(**limit("trajectory_max_nodes").bounds(at_most=max_nodes)),
-                BeforeValidator(
-                    lambda v: limit("trajectory_max_nodes").check(v, "max_nodes", at_most=max_nodes)
-                ),
-            ],
-            Field(nodes, description="Time intervals per pair before 'undecided'."),
-        ),
-        tolerance_m=(
-            Annotated[
-                float,
-                Field(**limit("tolerance_m").bounds(at_least=min_tolerance_m)),
-                BeforeValidator(
-                    lambda v: limit("tolerance_m").check(v, "tolerance_m", at_least=min_tolerance_m)
-                ),
-            ],
-            Field(default("tolerance_m"), description="Target width of an interval, metres."),
-        ),
+    """`TrajectoryRequest` with a server's caps (`_capped_request`)."""
+    return _capped_request(
+        TrajectoryRequest,
+        "trajectory_max_nodes",
+        "Time intervals per pair before 'undecided'.",
+        max_nodes,
+        min_tolerance_m,
     )
