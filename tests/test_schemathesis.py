@@ -182,10 +182,10 @@ TETRAHEDRON = {
     "vertices": [[0.0, 0.0, 0.0], [0.1, 0.0, 0.0], [0.0, 0.1, 0.0], [0.0, 0.0, 0.1]],
     "faces": [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]],
 }
-ENVIRONMENT = {
+PRIMITIVES = {
     "boxes": [{"name": "floor", "center": [0.0, 0.0, -0.5], "half_size": [8.0, 8.0, 0.5]}],
-    "meshes": [{"name": "fixture", **TETRAHEDRON}],
 }
+ENVIRONMENT = {**PRIMITIVES, "meshes": [{"name": "fixture", **TETRAHEDRON}]}
 PLATFORM_BODY = {"name": "body", **TETRAHEDRON}
 
 
@@ -243,8 +243,9 @@ def known_good(case: Any, stored: dict[str, Any]) -> None:
             # A solid obstacle mesh or platform body must be closed and oriented, a
             # parser's rule beyond JSON Schema: known-good ones (the device's links of an
             # interference check are the tetrahedron's, as in a verification).
-            if body.get("environment") is not None:
-                body["environment"] = ENVIRONMENT
+            if body.get("environment") is not None:  # meshes are refused along a trajectory
+                trajectory = label == "POST /v1/trajectory"
+                body["environment"] = PRIMITIVES if trajectory else ENVIRONMENT
             if body.get("platform_body") is not None:
                 body["platform_body"] = PLATFORM_BODY
             if label == "POST /v1/interference":  # one device, inline or stored
@@ -253,6 +254,8 @@ def known_good(case: Any, stored: dict[str, Any]) -> None:
                     body.pop("device", None)
                 elif body.get("device") is not None:
                     body["device"] = device()
+                if "device_id" in body or body.get("device") is not None:
+                    body["environment"] = ENVIRONMENT  # a device is checked against it
             if label == "POST /v1/trajectory":
                 # Times that increase and keyframes of the device's joints are the
                 # parsers' rules: a known-good path, and the tetrahedron (no joints).

@@ -23,6 +23,7 @@ from urllib.parse import urlencode
 
 from cablespan.geometry.errors import InputError
 from cablespan.geometry.limits import default
+from cablespan.service.http.auth import current_tenant
 from fastapi import Depends, Query, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
@@ -66,6 +67,10 @@ def decode_cursor(cursor: str) -> tuple[str, str]:
 
 
 def page_query(
+    # the key first (a sub-dependency is solved before this one's query): a request
+    # without a valid key is a 401, never a 422 on its cursor; FastAPI caches it for
+    # the route's own `current_tenant`
+    _tenant: str = Depends(current_tenant),
     limit: int = Query(
         PAGE_ITEMS,
         ge=1,
