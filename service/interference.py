@@ -9,7 +9,7 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-from cablespan.geometry.errors import BudgetExceeded, InputError
+from cablespan.geometry.errors import InputError
 from cablespan.geometry.interference.cable_cable import check_cable_cable
 from cablespan.geometry.interference.device_environment import check_device_environment
 from cablespan.geometry.interference.environment import (
@@ -25,6 +25,7 @@ from cablespan.geometry.model.workspace import Workspace
 from cablespan.service.documents import check_magnitudes, robot_document, workspace_and_notes
 from cablespan.service.formats import EnvironmentDocument, check_document
 from cablespan.service.settings import Settings
+from cablespan.service.usecases import time_checkpoint
 
 
 @dataclass(frozen=True)
@@ -135,14 +136,9 @@ def run_checks(
     """Each requested check, in order; past ``time_limit_s`` (all checks together)
     `BudgetExceeded` (a 422 ``budget-exceeded``, exit code 3), checked between levels
     of the search."""
-    started = time.perf_counter()
-
-    def checkpoint() -> None:
-        if time_limit_s is not None and time.perf_counter() - started > time_limit_s:
-            raise BudgetExceeded(
-                f"the interference checks need more than {time_limit_s:g} s; lower max_nodes "
-                "or the workspace"
-            )
+    checkpoint = time_checkpoint(
+        time_limit_s, "interference checks", "lower max_nodes or the workspace"
+    )
 
     common = {
         "checkpoint": checkpoint,

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from cablespan.geometry.errors import BudgetExceeded, InputError
+from cablespan.geometry.errors import InputError
 from cablespan.geometry.interference.environment import Environment, environment_from_dict
 from cablespan.geometry.io.caspr_trajectory import trajectory_from_caspr
 from cablespan.geometry.io.trajectory_document import joint_keyframes, trajectory_from_dict
@@ -32,6 +32,7 @@ from cablespan.service.documents import (
 )
 from cablespan.service.formats import EnvironmentDocument, check_document
 from cablespan.service.settings import Settings
+from cablespan.service.usecases import time_checkpoint
 
 from cablespan.documents_io import default_device_dict, default_device_mesh, parse_device
 
@@ -191,14 +192,9 @@ def run_checks(
     """Each requested check, in order; past ``time_limit_s`` (all checks together)
     `BudgetExceeded` (a 422 ``budget-exceeded``, exit code 3), checked between levels
     of the search."""
-    started = time.perf_counter()
-
-    def checkpoint() -> None:
-        if time_limit_s is not None and time.perf_counter() - started > time_limit_s:
-            raise BudgetExceeded(
-                f"the trajectory checks need more than {time_limit_s:g} s; lower max_nodes "
-                "or the number of waypoints"
-            )
+    checkpoint = time_checkpoint(
+        time_limit_s, "trajectory checks", "lower max_nodes or the number of waypoints"
+    )
 
     common = {
         "checkpoint": checkpoint,

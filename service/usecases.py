@@ -91,6 +91,18 @@ class Budget:
             )
 
 
+def time_checkpoint(time_limit_s: float | None, checks: str, hint: str) -> Callable[[], None]:
+    """A search's checkpoint: from this call on, past ``time_limit_s`` (None: never) it
+    raises `BudgetExceeded` naming ``checks`` and what to lower (``hint``)."""
+    started = time.perf_counter()
+
+    def checkpoint() -> None:
+        if time_limit_s is not None and time.perf_counter() - started > time_limit_s:
+            raise BudgetExceeded(f"the {checks} need more than {time_limit_s:g} s; {hint}")
+
+    return checkpoint
+
+
 def finite_report(report: Any, path: str = "") -> Any:
     """`report` itself once every number in it is finite.
 
