@@ -1,6 +1,6 @@
 """Cables against the environment along a trajectory (docs/trajectories.md §4.3): every
 (cable, obstacle) pair, the clearance from the cable's axis beyond its base anchor's exit
-length to the obstacle (a box or a capsule of the base frame,
+length to the obstacle (a box, a capsule or a triangle mesh of the base frame,
 `cablespan.geometry.interference.environment.Environment`) minus the cable's radius,
 certified over the trajectory's whole time range.
 
@@ -8,7 +8,9 @@ The measured part of cable i runs from X = a_i + e (P_i − a_i)/|P_i − a_i| t
 P_i(t) = p(t) + R(t) b_i. Over a node P_i moves by at most δ (`TimeNodes.anchor_motion`)
 and X by at most 2eδ/D⁻, D⁻ = |P_i(t_c) − a_i| − δ > e (docs/interference.md §6.2), and
 the obstacle does not move, so the exact distance d_c at t_c (docs/interference.md §6.3)
-gives d_c − max(δ, 2eδ/D⁻) over the node.
+gives d_c − max(δ, 2eδ/D⁻) over the node. A mesh's d_c is the smallest exact
+segment–triangle distance, and 0 for a cable inside a solid mesh
+(`cablespan.geometry.trajectory.cable_mesh`, docs/trajectories.md §4.4).
 """
 
 from __future__ import annotations
@@ -16,12 +18,13 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
-from cablespan.geometry.errors import InputError
 from cablespan.geometry.interference.cable_cable import truncated_ends
+from cablespan.geometry.interference.cable_mesh import MeshSet
 from cablespan.geometry.interference.environment import Environment, segment_box
 from cablespan.geometry.interference.segments import segment_segment
 from cablespan.geometry.model.robot import Robot
 from cablespan.geometry.tolerances import EPS
+from cablespan.geometry.trajectory.cable_mesh import cut_motion, segment_meshes
 from cablespan.geometry.trajectory.path import TimeNodes, Trajectory
 from cablespan.geometry.trajectory.results import TrajectoryPair, TrajectoryVerification
 from cablespan.geometry.trajectory.search import NodeValues, search_times, verdicts, witness_at
@@ -30,7 +33,8 @@ _ROUNDING_ULPS = 64.0
 
 
 class CableEnvironmentCheck:
-    """The (cable, obstacle) pairs along a trajectory, cable-major."""
+    """The (cable, obstacle) pairs along a trajectory, cable-major; the obstacles are
+    the boxes and capsules, then the meshes (`Environment.all_names`)."""
 
     def __init__(
         self,
@@ -42,19 +46,26 @@ class CableEnvironmentCheck:
     ) -> None:
         self.robot = robot
         self.environment = environment
-        n_o = environment.count
+        n_o = environment.count + len(environment.meshes)
+        self.meshes = MeshSet(environment.meshes)
         self.cable = np.repeat(np.arange(robot.n_cables), n_o)
         self.obstacle = np.tile(np.arange(n_o), robot.n_cables)
-        self.is_box = np.array([k == "box" for k in environment.kinds], dtype=bool)
+        self.is_box = np.array(
+            [k == "box" for k in environment.kinds] + [False] * len(environment.meshes),
+            dtype=bool,
+        )
+        self.is_mesh = np.arange(n_o) >= environment.count
         self.margins = np.full(self.cable.shape[0], float(margin_m))
         self.exit_length_m = float(exit_length_m)
         scale = float(np.abs(robot.base_anchors).max()) + float(
             np.abs(robot.platform_anchors).max()
         )
         scale += float(np.abs(trajectory.positions).max())
-        if n_o:
+        if environment.count:
             scale += float(np.abs(environment.lo).max()) + float(np.abs(environment.hi).max())
             scale += float(environment.radius.max())
+        if environment.meshes:
+            scale += float(self.meshes.scale.max())
         self.rounding = _ROUNDING_ULPS * EPS * (scale + 1.0)
 
     def screen(self, pairs: np.ndarray, nodes: TimeNodes) -> None:
@@ -67,10 +78,14 @@ class CableEnvironmentCheck:
         k = obstacles.shape[0]
         x, y = np.empty((k, 3)), np.empty((k, 3))
         box = self.is_box[obstacles]
+        mesh = self.is_mesh[obstacles]
+        if mesh.any():
+            o = obstacles[mesh] - env.count
+            _, x[mesh], y[mesh] = segment_meshes(self.meshes, o, start[mesh], end[mesh])
         if box.any():
             o = obstacles[box]
             _, x[box], y[box] = segment_box(start[box], end[box], env.lo[o], env.hi[o])
-        cap = ~box
+        cap = ~box & ~mesh
         if cap.any():
             o = obstacles[cap]
             d, xc, yc = segment_segment(start[cap], end[cap], env.lo[o], env.hi[o])
@@ -91,11 +106,9 @@ class CableEnvironmentCheck:
         start, end = truncated_ends(a, tips, e, np.ones(pairs.shape[0], dtype=bool))
         dist, x, y = self.nearest(o, start, end)
         delta = nodes.anchor_motion(self.robot.platform_anchors)[np.arange(pairs.shape[0]), i]
-        length_lo = np.linalg.norm(tips - a, axis=1) - delta
-        cut_move = np.where(length_lo > e, 2.0 * e * delta / np.maximum(length_lo, 1e-300), np.inf)
-        cut_move = np.where(e > 0.0, cut_move, 0.0)
+        move = cut_motion(np.linalg.norm(tips - a, axis=1), delta, e)
         radii = self.robot.radii[i]
-        lower = np.maximum(dist - np.maximum(delta, cut_move) - self.rounding, 0.0) - radii
+        lower = np.maximum(dist - move - self.rounding, 0.0) - radii
         return NodeValues(lower, dist - radii, dist, x, y)
 
 
@@ -112,15 +125,7 @@ def check_environment(
 ) -> TrajectoryVerification:
     """Every (cable, obstacle) pair along the trajectory: the clearance beyond the base
     anchor's exit length, its certified [lower, upper] over the time range against
-    ``margin_m``, the witness time. Boxes and capsules only: mesh obstacles are refused
-    (InputError naming ``environment.meshes``), never passed over in silence."""
-    if environment.meshes:
-        raise InputError(
-            "environment.meshes",
-            "mesh obstacles are not checked along a trajectory (boxes and capsules are); "
-            "enclose each mesh in boxes or capsules, or check it over a workspace box with "
-            "`cablespan interference` (docs/trajectories.md)",
-        )
+    ``margin_m``, the witness time; boxes and capsules, then the meshes."""
     check = CableEnvironmentCheck(robot, environment, trajectory, margin_m, exit_length_m)
     pairs = []
     nodes = 0
@@ -135,7 +140,7 @@ def check_environment(
                 TrajectoryPair(
                     check="environment",
                     first=robot.names[check.cable[k]],
-                    second=environment.names[check.obstacle[k]],
+                    second=environment.all_names[check.obstacle[k]],
                     verdict=kinds[k],
                     lower_m=float(outcome.lower[k]),
                     upper_m=float(outcome.upper[k]),

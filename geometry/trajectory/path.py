@@ -322,6 +322,18 @@ class TimeNodes:
         out = move[:, None] + np.minimum(turn, 2.0)[:, None] * perp
         return out * (1.0 + MOTION_ROUNDING_REL) + _rounding(platform_anchors, self.pose[0])
 
+    def body_motion(self, points: np.ndarray) -> np.ndarray:
+        """(k,) bounds of |R(t) x − R(t_c) x| + |p(t) − p(t_c)| over each node for every
+        point x of ``points`` (k, V, 3), platform frame (one set per node: a body placed
+        at t_c; docs/trajectories.md §2.1 with the largest |x_⊥u| of the set), rounded
+        up."""
+        move, turn, axis = self._pose_rates
+        perp = _perpendicular(points, axis).max(axis=1, initial=0.0)
+        out = move + np.minimum(turn, 2.0) * perp
+        scale = np.abs(points).max(axis=(1, 2), initial=0.0)
+        rounding = 64.0 * EPS * (scale + np.abs(self.pose[0]).max(axis=1) + 1.0)
+        return out * (1.0 + MOTION_ROUNDING_REL) + rounding
+
     def joint_motion_box(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The joint values over each node: the box (lo (k, J), hi (k, J)) and the
         largest |q_j(t) − q_j(t_c)| (k, J) (docs/trajectories.md §2.3; linear between

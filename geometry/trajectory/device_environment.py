@@ -1,0 +1,330 @@
+"""A device's links and the platform's body against the environment along a
+trajectory (docs/trajectories.md §4.5): every (body, obstacle) pair, the distance
+between the body and the obstacle (a box, a capsule or a triangle mesh of the base
+frame), certified over the trajectory's whole time range with the joints following
+their keyframes.
+
+A body is a rigid set of points in its own frame: a device link (placed in the
+platform frame by the joints, X(q) = tf_platform_link(q) v) or the platform's body
+(the identity); in the base frame P(t) = p(t) + R(t) X(q(t)). Over a node every point
+of the body moves from its place at t_c by at most
+
+  δ = |p(t) − p(t_c)| + min(|Δφ|, 2) max_v |X_v(q_c)_⊥u| + δ_L
+
+(§2.1 for the pose, §2.3 for the joints: δ_L = Σ_j c_ℓj δq_j; `TimeNodes.body_motion`).
+At a node:
+
+* the attained value is the smallest distance from a vertex of the body's hull at t_c
+  to the obstacle (a real point at a real time: an upper bound);
+* the lower bound is, per piece of the obstacle (the box, the capsule, each triangle of
+  a mesh), the separating plane along the unit n from the body's nearest vertex to the
+  piece at t_c: the piece lies in n·y >= its lowest point along n, the body's hull over
+  the node in n·y <= max_v n·P_v(t_c) + δ; Cauchy–Schwarz bounds every distance by the
+  difference. The smallest over the pieces, less the rounding allowance, holds over the
+  node (as the workspace check's, docs/interference.md §9, with time as the variable).
+
+A solid obstacle counts its inside: a body vertex inside it at t_c is a collision
+(distance 0), and so is a point of the obstacle inside a closed body; over a node whose
+bound is positive the body's hull never meets the obstacle's surface, so it stays on
+the side it has at t_c.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from cablespan.geometry.interference.environment import Environment
+from cablespan.geometry.interference.meshes import (
+    MeshObstacle,
+    closed_and_oriented,
+    point_triangle,
+    winding_numbers,
+)
+from cablespan.geometry.interference.segments import point_segment
+from cablespan.geometry.model.device import Device
+from cablespan.geometry.model.sweep import JointSweep
+from cablespan.geometry.tolerances import EPS
+from cablespan.geometry.trajectory.path import TimeNodes, Trajectory
+from cablespan.geometry.trajectory.results import TrajectoryPair, TrajectoryVerification
+from cablespan.geometry.trajectory.search import NodeValues, search_times, verdicts, witness_at
+
+_ROUNDING_ULPS = 64.0
+# (node, piece, vertex) entries evaluated at once: bounds the memory of a mesh piece.
+_CHUNK = 1 << 21
+
+
+@dataclass(frozen=True, eq=False)
+class TimeBody:
+    """A rigid body checked against the environment along a trajectory.
+
+    name : reported name; points : (V, 3) its hull's vertices, its own frame (metres)
+    link : the device link it is (its frame's placement), or -1 for the platform's body
+    closed : the body as a closed mesh (containment of the obstacle), or None
+    """
+
+    name: str
+    points: np.ndarray
+    link: int
+    closed: MeshObstacle | None
+
+
+def bodies_of(device: Device | None, platform_body: MeshObstacle | None) -> tuple[TimeBody, ...]:
+    """The device's links in order, then the platform's body."""
+    out = []
+    if device is not None:
+        for ell, link in enumerate(device.links):
+            tris = np.asarray(link.triangles)
+            solid = bool(tris.shape[0]) and closed_and_oriented(tris)
+            closed = MeshObstacle(link.name, link.vertices, tris, True) if solid else None
+            out.append(TimeBody(link.name, np.asarray(link.hull_vertices, float), ell, closed))
+    if platform_body is not None:
+        closed = platform_body if platform_body.solid else None
+        out.append(TimeBody(platform_body.name, platform_body.vertices, -1, closed))
+    return tuple(out)
+
+
+def _pieces(environment: Environment) -> list[tuple[str, str, object]]:
+    """(name, kind, data) for every obstacle in `Environment.all_names` order."""
+    out: list[tuple[str, str, object]] = []
+    for k, name in enumerate(environment.names):
+        if environment.kinds[k] == "box":
+            out.append((name, "box", (environment.lo[k], environment.hi[k])))
+        else:
+            data = (environment.lo[k], environment.hi[k], float(environment.radius[k]))
+            out.append((name, "capsule", data))
+    out.extend((m.name, "mesh", m) for m in environment.meshes)
+    return out
+
+
+def _nearest_box(pts: np.ndarray, lo: np.ndarray, hi: np.ndarray):
+    y = np.clip(pts, lo, hi)
+    return np.linalg.norm(pts - y, axis=-1), y
+
+
+def _nearest_capsule(pts: np.ndarray, s: np.ndarray, e: np.ndarray, r: float):
+    flat = pts.reshape(-1, 3)
+    d, y = point_segment(flat, np.broadcast_to(s, flat.shape), np.broadcast_to(e, flat.shape))
+    out = (d > r)[:, None]
+    unit = (flat - y) / np.maximum(d, 1e-300)[:, None]
+    ys = np.where(out, y + r * unit, flat)
+    return np.linalg.norm(flat - ys, axis=1).reshape(pts.shape[:-1]), ys.reshape(pts.shape)
+
+
+def _plane_bounds(pts: np.ndarray, delta: np.ndarray, low, near):
+    """For body points ``pts`` (k, V, 3) at t_c that move by at most ``delta`` (k,):
+    the separating plane's bound against one piece (``low``: (k, 3) unit n -> (k,)
+    the piece's lowest n·y; ``near``: points -> distances and nearest points), and the
+    nearest vertex's distance and points."""
+    d, y = near(pts)
+    rows = np.arange(pts.shape[0])
+    v = np.argmin(d, axis=1)
+    xv, yv = pts[rows, v], y[rows, v]
+    gap = yv - xv
+    gn = np.linalg.norm(gap, axis=1)
+    n = np.where((gn > 0)[:, None], gap / np.maximum(gn, 1e-300)[:, None], [0.0, 0.0, 1.0])
+    n = n / np.linalg.norm(n, axis=1, keepdims=True)
+    body_hi = np.einsum("kvi,ki->kv", pts, n).max(axis=1) + delta
+    sep = np.where(gn > 0, low(n) - body_hi, -np.inf)
+    return sep, np.linalg.norm(xv - yv, axis=1), xv, yv
+
+
+class DeviceEnvironmentCheck:
+    """The (body, obstacle) pairs along a trajectory, body-major."""
+
+    def __init__(
+        self,
+        device: Device | None,
+        platform_body: MeshObstacle | None,
+        environment: Environment,
+        trajectory: Trajectory,
+        margin_m: float,
+    ) -> None:
+        self.device = device
+        self.sweep = JointSweep(device) if device is not None else None
+        self.bodies = bodies_of(device, platform_body)
+        self.obstacles = _pieces(environment)
+        n_b, n_o = len(self.bodies), len(self.obstacles)
+        self.body = np.repeat(np.arange(n_b), n_o)
+        self.obstacle = np.tile(np.arange(n_o), n_b)
+        self.margins = np.full(n_b * n_o, float(margin_m))
+        scale = float(np.abs(trajectory.positions).max())
+        scale += max((float(np.abs(b.points).max()) for b in self.bodies), default=0.0)
+        if self.sweep is not None:
+            scale += float(
+                np.abs(self.sweep.link_transforms(trajectory.joints(trajectory.times)))[
+                    ..., :3, 3
+                ].max(initial=0.0)
+            )
+        for _name, kind, data in self.obstacles:
+            if kind == "mesh":
+                scale += float(np.abs(data.vertices).max())
+            else:
+                scale += float(np.abs(data[0]).max()) + float(np.abs(data[1]).max())
+                scale += data[2] if kind == "capsule" else 0.0
+        self.rounding = _ROUNDING_ULPS * EPS * (scale + 1.0)
+
+    def screen(self, pairs: np.ndarray, nodes: TimeNodes) -> None:
+        return None
+
+    def _placed(self, body: TimeBody, nodes: TimeNodes):
+        """The body's points at t_c (platform frame (k, V, 3)), its placement in the
+        platform frame (k, 4, 4) and the joints' part of its motion δ_L (k,)."""
+        k = nodes.centre.shape[0]
+        tf = np.broadcast_to(np.eye(4), (k, 4, 4))
+        delta_l = np.zeros(k)
+        if body.link >= 0 and self.sweep is not None:
+            tf = self.sweep.link_transforms(nodes.q)[:, body.link]
+            q_lo, q_hi, dq = nodes.joint_motion_box()
+            if dq.shape[1]:
+                coeff = self.sweep.motion_bounds(q_lo, q_hi)[:, body.link]
+                delta_l = np.einsum("kj,kj->k", coeff, dq)
+        pts = np.einsum("kij,vj->kvi", tf[:, :3, :3], body.points) + tf[:, None, :3, 3]
+        return pts, tf, delta_l
+
+    def measure(self, pairs: np.ndarray, nodes: TimeNodes) -> NodeValues:
+        k = pairs.shape[0]
+        lower = np.full(k, -np.inf)
+        dist = np.full(k, np.inf)
+        first = np.zeros((k, 3))
+        second = np.zeros((k, 3))
+        p, rot = nodes.pose
+        for bi in np.unique(self.body[pairs]):
+            sel = np.flatnonzero(self.body[pairs] == bi)
+            body = self.bodies[int(bi)]
+            sub = nodes.take(sel)
+            x_plat, tf, delta_l = self._placed(body, sub)
+            delta = sub.body_motion(x_plat) * (1.0 + 1e-12) + delta_l * (1.0 + 1e-12)
+            pts = p[sel][:, None, :] + np.einsum("kij,kvj->kvi", rot[sel], x_plat)
+            for oi in np.unique(self.obstacle[pairs[sel]]):
+                rows = np.flatnonzero(self.obstacle[pairs[sel]] == oi)
+                idx = sel[rows]
+                lo_, d_, x_, y_ = self._against(int(oi), pts[rows], delta[rows])
+                # containment: the body in a solid obstacle, the obstacle in a closed body
+                _name, kind, data = self.obstacles[int(oi)]
+                probe = pts[rows][:, 0]
+                if kind == "mesh" and data.solid:
+                    inside = np.abs(winding_numbers(probe, data.triangles)) > 0.5
+                    x_[inside], y_[inside] = probe[inside], probe[inside]
+                if body.closed is not None:
+                    point = data.vertices[0] if kind == "mesh" else data[0]
+                    local = np.einsum("kji,kj->ki", rot[idx], point - p[idx])
+                    t = tf[rows]
+                    local = np.einsum("kji,kj->ki", t[:, :3, :3], local - t[:, :3, 3])
+                    inside = np.abs(winding_numbers(local, body.closed.triangles)) > 0.5
+                    x_[inside], y_[inside] = point, point
+                d_ = np.linalg.norm(x_ - y_, axis=1)
+                scale = np.abs(pts[rows]).max(axis=(1, 2)) + delta[rows] + 1.0
+                bound = np.maximum(lo_, 0.0) - self.rounding - _ROUNDING_ULPS * EPS * scale
+                lower[idx] = np.where(d_ == 0.0, np.minimum(bound, 0.0), bound)
+                dist[idx], first[idx], second[idx] = d_, x_, y_
+        return NodeValues(lower, dist, dist, first, second)
+
+    def _against(self, oi: int, pts: np.ndarray, delta: np.ndarray):
+        """The bound over the nodes, the nearest vertex's distance and points for the
+        body points ``pts`` (k, V, 3, base frame, at t_c) against obstacle ``oi``."""
+        _name, kind, data = self.obstacles[oi]
+        if kind == "box":
+            lo, hi = data
+            centre, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+            sep, d, x, y = _plane_bounds(
+                pts,
+                delta,
+                lambda n: n @ centre - np.abs(n) @ half,
+                lambda q: _nearest_box(q, lo, hi),
+            )
+            return sep, d, x, y
+        if kind == "capsule":
+            s, e, r = data
+            return _plane_bounds(
+                pts,
+                delta,
+                lambda n: np.minimum(n @ s, n @ e) - r,
+                lambda q: _nearest_capsule(q, s, e, r),
+            )
+        tris = data.triangles  # (F, 3, 3)
+        k, v = pts.shape[0], pts.shape[1]
+        best = np.full(k, np.inf)
+        best_d = np.full(k, np.inf)
+        bx = np.zeros((k, 3))
+        by = np.zeros((k, 3))
+        step = max(1, _CHUNK // max(1, k * v))
+        rows = np.arange(k)
+        for f0 in range(0, tris.shape[0], step):
+            tri = tris[f0 : f0 + step]  # (f, 3, 3)
+            nf = tri.shape[0]
+            flat = np.broadcast_to(pts[:, None], (k, nf, v, 3)).reshape(-1, 3)
+            corners = [
+                np.broadcast_to(tri[None, :, None, c], (k, nf, v, 3)).reshape(-1, 3)
+                for c in range(3)
+            ]
+            d, y = point_triangle(flat, *corners)
+            d, y = d.reshape(k, nf, v), y.reshape(k, nf, v, 3)
+            j = np.argmin(d, axis=2)  # (k, f) nearest vertex per triangle
+            kk, ff = np.meshgrid(rows, np.arange(nf), indexing="ij")
+            xv, yv = pts[kk, j], y[kk, ff, j]
+            gap = yv - xv
+            gn = np.linalg.norm(gap, axis=2)
+            n = np.where((gn > 0)[..., None], gap / np.maximum(gn, 1e-300)[..., None], 0.0)
+            n[..., 2] = np.where(gn > 0, n[..., 2], 1.0)
+            n = n / np.linalg.norm(n, axis=2, keepdims=True)
+            low = np.einsum("fci,kfi->kfc", tri, n).min(axis=2)
+            high = np.einsum("kvi,kfi->kfv", pts, n).max(axis=2) + delta[:, None]
+            sep = np.where(gn > 0, low - high, -np.inf).min(axis=1)
+            best = np.minimum(best, sep)
+            dd = gn.min(axis=1)
+            fi = np.argmin(gn, axis=1)
+            take = dd < best_d
+            best_d = np.where(take, dd, best_d)
+            bx = np.where(take[:, None], xv[rows, fi], bx)
+            by = np.where(take[:, None], yv[rows, fi], by)
+        return best, best_d, bx, by
+
+
+def check_device_environment(
+    device: Device | None,
+    platform_body: MeshObstacle | None,
+    environment: Environment,
+    trajectory: Trajectory,
+    margin_m: float = 0.0,
+    tolerance_m: float = 1e-3,
+    max_nodes: int = 100_000,
+    checkpoint: Callable[[], None] | None = None,
+    close_intervals: bool = False,
+) -> TrajectoryVerification:
+    """Every (body, obstacle) pair along the trajectory (the device's links in order,
+    then the platform's body; the obstacles as `Environment.all_names`): the distance
+    between the body and the obstacle against ``margin_m``, certified [lower, upper]
+    over the time range, the witness time (docs/trajectories.md §4.5)."""
+    check = DeviceEnvironmentCheck(device, platform_body, environment, trajectory, margin_m)
+    names = () if device is None else tuple(device.joints[j].name for j in device.moving)
+    pairs = []
+    nodes = 0
+    if check.margins.shape[0]:
+        outcome = search_times(
+            check, trajectory, tolerance_m, max_nodes, checkpoint, close_intervals
+        )
+        kinds, closed, reasons = verdicts(outcome, check.margins, tolerance_m)
+        nodes = int(outcome.nodes.sum())
+        for k in range(check.margins.shape[0]):
+            pairs.append(
+                TrajectoryPair(
+                    check="device-environment",
+                    first=check.bodies[check.body[k]].name,
+                    second=check.obstacles[check.obstacle[k]][0],
+                    verdict=kinds[k],
+                    lower_m=float(outcome.lower[k]),
+                    upper_m=float(outcome.upper[k]),
+                    margin_m=float(check.margins[k]),
+                    witness=witness_at(trajectory, names, outcome, k),
+                    nodes=int(outcome.nodes[k]),
+                    closed=closed[k],
+                    stop_reason=reasons[k],
+                    witness_kind="collision" if kinds[k] == "collision" else "closest_found",
+                )
+            )
+    return TrajectoryVerification("device-environment", tuple(pairs), nodes, float(tolerance_m))
+
+
+__all__ = ["DeviceEnvironmentCheck", "TimeBody", "bodies_of", "check_device_environment"]
