@@ -946,8 +946,19 @@ class TrajectoryRequest(Closed):
     cable_link: bool = Field(True, description="Check every cable against every device link.")
     cable_cable: bool = Field(True, description="Check every pair of cables.")
     environment: EnvironmentDocument = optional(
-        "Obstacles: every cable is checked against each along the trajectory, beyond its "
-        "base anchor's exit length."
+        "Obstacles (boxes, capsules, meshes): every cable is checked against each along the "
+        "trajectory, beyond its base anchor's exit length; so are the device's links and the "
+        "platform's body (``device_environment``)."
+    )
+    platform_body: ObstacleMesh = optional(
+        "The platform's own body, a mesh in the platform frame: every cable is checked "
+        "against it along the trajectory beyond its platform anchor's exit length (default: "
+        "the robot document's ``platform_body``)."
+    )
+    device_environment: bool = Field(
+        True,
+        description="With ``environment``: check the device's links (when ``cable_link`` "
+        "runs) and the platform's body against every obstacle.",
     )
     margin_m: Extent = Field(
         default("safety_margin_m"),

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 from cablespan.geometry.errors import InputError
 from cablespan.geometry.interference.environment import Environment, environment_from_dict
+from cablespan.geometry.interference.meshes import MeshObstacle, mesh_from_dict
 from cablespan.geometry.io.caspr_trajectory import trajectory_from_caspr
 from cablespan.geometry.io.trajectory_document import joint_keyframes, trajectory_from_dict
 from cablespan.geometry.model.device import Device
@@ -20,8 +21,10 @@ from cablespan.geometry.model.robot import Robot
 from cablespan.geometry.model.workspace import workspace_from_dict
 from cablespan.geometry.trajectory.cable_cable import check_cable_cable
 from cablespan.geometry.trajectory.cable_link import check_cable_link
+from cablespan.geometry.trajectory.device_environment import check_device_environment
 from cablespan.geometry.trajectory.environment import check_environment
 from cablespan.geometry.trajectory.path import Trajectory
+from cablespan.geometry.trajectory.platform_body import check_platform_body
 from cablespan.geometry.trajectory.results import TrajectoryVerification
 from cablespan.service.documents import (
     MeshResolver,
@@ -51,6 +54,7 @@ class TrajectoryInput:
     exit_length_m: float
     max_nodes: int
     close_intervals: bool
+    platform_body: MeshObstacle | None = None
 
 
 # The documents of a body: the parsers read them as sent, not as the model dumps them.
@@ -63,6 +67,7 @@ DOCUMENTS = (
     "trajectory",
     "caspr_trajectory",
     "environment",
+    "platform_body",
 )
 
 
@@ -107,7 +112,17 @@ def trajectory_input(
         check_document(EnvironmentDocument, body["environment"], "environment")
         environment = environment_from_dict(body["environment"])
         checks = (*checks, "environment")
-    if "cable-link" in checks and device is None:
+    platform_body = platform_body_of(body, settings)
+    if platform_body is not None:
+        checks = (*checks, "cable-platform")
+    if (
+        environment is not None
+        and body.get("device_environment", True)
+        and ("cable-link" in checks or platform_body is not None)
+    ):
+        checks = (*checks, "device-environment")
+    with_device = "cable-link" in checks
+    if with_device and device is None:
         data = body.get("device")
         if data is None:
             parsed = parse_device(
@@ -124,7 +139,7 @@ def trajectory_input(
                 settings.max_magnitude,
             )
         device = parsed.device
-    used = device if "cable-link" in checks else None
+    used = device if with_device else None
     data = body.get("trajectory")
     caspr = body.get("caspr_trajectory")
     if data is None and caspr is None:
@@ -141,7 +156,7 @@ def trajectory_input(
         raise InputError("max_nodes", f"= {max_nodes}; at most {settings.max_nodes} allowed")
     return TrajectoryInput(
         robot=robot,
-        device=device if "cable-link" in checks else None,
+        device=used,
         trajectory=trajectory,
         checks=checks,
         environment=environment,
@@ -150,7 +165,20 @@ def trajectory_input(
         exit_length_m=float(body["exit_length_m"]),
         max_nodes=max_nodes,
         close_intervals=bool(body.get("close_intervals", False)),
+        platform_body=platform_body,
     )
+
+
+def platform_body_of(body: dict[str, Any], settings: Settings) -> MeshObstacle | None:
+    """The request's ``platform_body``, else the robot document's, or None."""
+    data, field = body.get("platform_body"), "platform_body"
+    robot_data = body.get("robot")
+    if data is None and isinstance(robot_data, dict) and "platform_body" in robot_data:
+        data, field = robot_data["platform_body"], "robot.platform_body"
+    if data is None:
+        return None
+    check_magnitudes(data, field, settings.max_magnitude)
+    return mesh_from_dict(data, field, "platform body")
 
 
 def caspr_trajectory(
@@ -215,6 +243,24 @@ def run_checks(
                 inp.trajectory,
                 margin_m=inp.margin_m,
                 exit_length_m=inp.exit_length_m,
+                **common,
+            )
+        elif check == "cable-platform":
+            out[check] = check_platform_body(
+                inp.robot,
+                inp.platform_body,
+                inp.trajectory,
+                margin_m=inp.margin_m,
+                exit_length_m=inp.exit_length_m,
+                **common,
+            )
+        elif check == "device-environment":
+            out[check] = check_device_environment(
+                inp.device,
+                inp.platform_body,
+                inp.environment,
+                inp.trajectory,
+                margin_m=inp.margin_m,
                 **common,
             )
         else:

@@ -243,7 +243,7 @@ def known_good(case: Any, stored: dict[str, Any]) -> None:
             # A solid obstacle mesh or platform body must be closed and oriented, a
             # parser's rule beyond JSON Schema: known-good ones (the device's links of an
             # interference check are the tetrahedron's, as in a verification).
-            if body.get("environment") is not None:  # meshes are refused along a trajectory
+            if body.get("environment") is not None:  # primitives: a trajectory's stay quick
                 trajectory = label == "POST /v1/trajectory"
                 body["environment"] = PRIMITIVES if trajectory else ENVIRONMENT
             if body.get("platform_body") is not None:

@@ -291,10 +291,10 @@ def test_cli_and_http_check_the_environment(tmp_path, capsys, http):
     report = json.loads(capsys.readouterr().out)
     assert [c["check"] for c in report["checks"]] == ["environment"]
     same_pairs(report["checks"][0]["pairs"], expected)
-    # without --check, --environment adds the check to the two others
+    # without --check, --environment adds the checks against it to the two others
     assert main(argv) == 0
     checks = [c["check"] for c in json.loads(capsys.readouterr().out)["checks"]]
-    assert checks == ["cable-link", "cable-cable", "environment"]
+    assert checks == ["cable-link", "cable-cable", "environment", "device-environment"]
     body = {"trajectory": TRAJECTORY, "environment": FRAME, "cable_link": False}
     body["cable_cable"] = False
     answer = http.post("/v1/trajectory", json=body)
@@ -305,14 +305,27 @@ def test_cli_and_http_check_the_environment(tmp_path, capsys, http):
     assert answer.status_code == 422 and "environment.boxes[0].half_size" in answer.text
     assert main(["trajectory", "--trajectory", argv[2], "--check", "environment"]) == 2
     assert "--environment" in capsys.readouterr().err
-    # a mesh obstacle is refused along a trajectory, never passed over in silence
-    meshed = {**FRAME, "meshes": [{"vertices": TETRA_VERTICES, "faces": TETRA_FACES}]}
+    # a mesh obstacle is checked along a trajectory, the same over HTTP, CLI and library
+    meshed = {**FRAME, "meshes": [{"name": "tetra", "vertices": TETRA_VERTICES,
+                                   "faces": TETRA_FACES}]}  # fmt: skip
+    with_mesh = check_environment(robot, environment_from_dict(meshed), tr)
+    assert with_mesh.pairs[13].second == "tetra" and len(with_mesh.pairs) == robot.n_cables * 14
     answer = http.post("/v1/trajectory", json={**body, "environment": meshed})
-    assert answer.status_code == 422 and "environment.meshes" in answer.text
+    assert answer.status_code == 200, answer.text
+    same_pairs(answer.json()["checks"][0]["pairs"], with_mesh)
     (tmp_path / "meshed.json").write_text(json.dumps(meshed))
-    meshed_argv = ["trajectory", "--trajectory", argv[2], "--check", "environment"]
-    assert main([*meshed_argv, "--environment", str(tmp_path / "meshed.json")]) == 2
-    assert "environment.meshes" in capsys.readouterr().err
+    meshed_argv = ["trajectory", "--trajectory", argv[2], "--check", "environment", "--json"]
+    assert main([*meshed_argv, "--environment", str(tmp_path / "meshed.json")]) == 0
+    same_pairs(json.loads(capsys.readouterr().out)["checks"][0]["pairs"], with_mesh)
+    # a solid obstacle mesh that is not closed: 422 / exit 2 naming the field
+    open_mesh = {**FRAME, "meshes": [{"vertices": TETRA_VERTICES, "faces": TETRA_FACES[:3]}]}
+    answer = http.post("/v1/trajectory", json={**body, "environment": open_mesh})
+    assert answer.status_code == 422 and "environment.meshes[0].faces" in answer.text
+    assert "closed" in answer.text
+    (tmp_path / "open.json").write_text(json.dumps(open_mesh))
+    meshed_argv = meshed_argv[:-1]
+    assert main([*meshed_argv, "--environment", str(tmp_path / "open.json")]) == 2
+    assert "environment.meshes[0].faces" in capsys.readouterr().err
 
 
 TETRA_VERTICES = [[0.0, 0.0, 0.0], [0.1, 0.0, 0.0], [0.0, 0.1, 0.0], [0.0, 0.0, 0.1]]

@@ -25,6 +25,7 @@ from cablespan.service.cli.arguments import (
     read_text,
     robot_documents,
 )
+from cablespan.service.cli.interference import inline_mesh_files, platform_body_document
 from cablespan.service.documents import device_limits
 from cablespan.service.formats import trajectory_request
 from cablespan.service.problems import EXIT_GATE, EXIT_PASSED
@@ -49,8 +50,10 @@ OPTION_NAMES = {
     "trajectory": "--trajectory",
     "caspr_trajectory": "--trajectory",
     "environment": "--environment",
+    "platform_body": "--platform-body",
+    "device_environment": "--check",
 }
-CHECKS = ("cable-link", "cable-cable", "environment")
+CHECKS = ("cable-link", "cable-cable", "environment", "cable-platform", "device-environment")
 
 
 def add_trajectory_command(subparsers: argparse._SubParsersAction) -> None:
@@ -98,17 +101,32 @@ def add_trajectory_command(subparsers: argparse._SubParsersAction) -> None:
         action="append",
         choices=CHECKS,
         default=[],
-        help="the check to run (repeatable; default cable-link and cable-cable, and "
-        "environment when --environment is given): cable-link, every cable against every "
-        "device link; cable-cable, every pair of cables; environment, every cable against "
-        "the obstacles of --environment",
+        help="the check to run (repeatable; default cable-link and cable-cable, "
+        "environment and device-environment when --environment is given, cable-platform "
+        "when --platform-body is): cable-link, every cable against every device link; "
+        "cable-cable, every pair of cables; environment, every cable against the obstacles "
+        "of --environment; cable-platform, every cable against --platform-body; "
+        "device-environment, the device's links (with cable-link) and the platform's body "
+        "against the obstacles",
     )
     parser.add_argument(
         "--environment",
         metavar="FILE",
         type=Path,
-        help="obstacles JSON file (boxes and capsules, base frame; mesh obstacles are refused "
-        "along a trajectory; docs/interference.md)",
+        help="obstacles JSON file (boxes, capsules and meshes, base frame; docs/interference.md)",
+    )
+    parser.add_argument(
+        "--platform-body",
+        metavar="FILE",
+        type=Path,
+        help="the platform's own body, a mesh file in the platform frame (STL, OBJ, ... "
+        "with --platform-body-units, or a JSON mesh document; default: the robot "
+        "document's platform_body)",
+    )
+    parser.add_argument(
+        "--platform-body-units",
+        metavar="UNIT",
+        help="units of a --platform-body mesh file (m, mm, cm, in)",
     )
     add_measure_arguments(parser)
     parser.add_argument(
@@ -141,10 +159,13 @@ def trajectory_body(args: argparse.Namespace) -> dict[str, Any]:
     robot_data, workspace_data = robot_documents(args)
     checks = set(args.check or CHECKS[:2])
     if args.environment is not None and not args.check:
-        checks.add("environment")
+        checks |= {"environment", "device-environment"}
+    if args.platform_body is not None and not args.check:
+        checks.add("cable-platform")
     body: dict[str, Any] = {
         "cable_link": "cable-link" in checks,
         "cable_cable": "cable-cable" in checks,
+        "device_environment": "device-environment" in checks,
         "margin_m": args.margin,
         "tolerance_m": args.tolerance,
         "exit_length_m": args.exit_length,
@@ -170,11 +191,18 @@ def trajectory_body(args: argparse.Namespace) -> dict[str, Any]:
             if value is not None:
                 raise InputError(option, "only applies to a CASPR --trajectory (.xml)")
         body["trajectory"] = parse_json(text, str(args.trajectory))
-    if "environment" in checks:
+    if checks & {"environment", "device-environment"}:
         if args.environment is None:
-            raise InputError("--environment", "is required by --check environment")
+            wanted = "environment" if "environment" in checks else "device-environment"
+            raise InputError("--environment", f"is required by --check {wanted}")
         text = read_text(args.environment, "--environment")
-        body["environment"] = parse_json(text, str(args.environment))
+        body["environment"] = inline_mesh_files(
+            parse_json(text, str(args.environment)), args.environment.parent, "--environment"
+        )
+    if args.platform_body is not None:
+        body["platform_body"] = platform_body_document(args.platform_body, args.platform_body_units)
+    elif "cable-platform" in checks and not _robot_has_body(robot_data):
+        raise InputError("--platform-body", "is required by --check cable-platform")
     if robot_data is not None:
         body["robot"] = robot_data
     if workspace_data is not None:
@@ -182,6 +210,10 @@ def trajectory_body(args: argparse.Namespace) -> dict[str, Any]:
     if args.device is not None and not is_urdf_file(args.device):
         body["device"] = parse_json(read_text(args.device, "--device"), str(args.device))
     return body
+
+
+def _robot_has_body(robot_data: Any) -> bool:
+    return isinstance(robot_data, dict) and robot_data.get("platform_body") is not None
 
 
 def _option_field(field: str) -> str:
