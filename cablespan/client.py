@@ -610,8 +610,30 @@ class Client:
     def trajectory(self, **body: Any) -> TrajectoryReport:
         """``POST /v1/trajectory``: every cable against every device link (``cable_link``)
         and every pair of cables (``cable_cable``) along ``trajectory`` (a document of
-        timed poses and joint keyframes), certified between waypoints."""
+        timed poses and joint keyframes), certified between waypoints; with
+        ``environment`` every cable, the device's links and the platform's body
+        (``platform_body``) against the obstacles, and every cable against the body."""
         return TrajectoryReport.from_json(self._json("POST", "/v1/trajectory", json=_present(body)))
+
+    def interference_html(self, **body: Any) -> str:
+        """``POST /v1/interference?format=html``: the HTML report (every pair, the
+        non-clear ones highlighted in 3D; its JSON embedded as ``report-data``)."""
+        return self._html("/v1/interference", body)
+
+    def trajectory_html(self, **body: Any) -> str:
+        """``POST /v1/trajectory?format=html``: the HTML report (every pair with its
+        witness time, the non-clear ones highlighted in 3D on the path)."""
+        return self._html("/v1/trajectory", body)
+
+    def _html(self, path: str, body: dict[str, Any]) -> str:
+        response = self.request(
+            "POST",
+            path,
+            params={"format": "html"},
+            json=_present(body),
+            headers={"Accept": "text/html"},
+        )
+        return response.text
 
     def verify_html(self, **body: Any) -> str:
         """``POST /v1/verify?format=html``: the HTML report of a one-shot verification."""

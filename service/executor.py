@@ -83,6 +83,10 @@ DEFAULT_KINDS: Mapping[str, str] = {
     "verify": "cablespan.service.tasks:verify_task",
     "verify-html": "cablespan.service.tasks:verify_html_task",  # the report and its page
     "spans": "cablespan.service.tasks:spans_task",
+    "interference": "cablespan.service.tasks:interference_task",
+    "interference-html": "cablespan.service.tasks:interference_html_task",
+    "trajectory": "cablespan.service.tasks:trajectory_task",
+    "trajectory-html": "cablespan.service.tasks:trajectory_html_task",
 }
 
 

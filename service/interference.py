@@ -131,13 +131,13 @@ def interference_input(
 
 
 def run_checks(
-    inp: InterferenceInput, time_limit_s: float | None = None
+    inp: InterferenceInput, time_limit_s: float | None = None, cancel: Any = None
 ) -> dict[str, InterferenceVerification]:
     """Each requested check, in order; past ``time_limit_s`` (all checks together)
     `BudgetExceeded` (a 422 ``budget-exceeded``, exit code 3), checked between levels
-    of the search."""
+    of the search; once ``cancel`` is set (a worker's flag), `Cancelled`."""
     checkpoint = time_checkpoint(
-        time_limit_s, "interference checks", "lower max_nodes or the workspace"
+        time_limit_s, "interference checks", "lower max_nodes or the workspace", cancel
     )
 
     common = {
@@ -170,12 +170,12 @@ def run_checks(
 
 
 def interference_report(
-    inp: InterferenceInput, time_limit_s: float | None = None
+    inp: InterferenceInput, time_limit_s: float | None = None, cancel: Any = None
 ) -> dict[str, Any]:
     """The JSON of ``POST /v1/interference``: the overall verdict, every check's pairs
     (`InterferenceVerification.to_dict`) and the time spent (`run_checks`)."""
     started = time.perf_counter()
-    results = run_checks(inp, time_limit_s)
+    results = run_checks(inp, time_limit_s, cancel)
     verdicts = [v.verdict for v in results.values()]
     verdict = next((v for v in ("collision", "undecided") if v in verdicts), "clear")
     out = {

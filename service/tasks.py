@@ -94,6 +94,57 @@ def verify_html_task(payload: Any, context: TaskContext) -> dict[str, Any]:
     return {"report": report, "html": verification_page(inp, report, span_set=span_set)}
 
 
+def interference_result(payload: Mapping[str, Any], html: bool, cancel: Any = None) -> Any:
+    """``POST /v1/interference``: payload ``{"body", "device", "settings"}`` (the
+    validated body with its stored robot in place, the stored device's `DeviceSweep`
+    or None) -> the report JSON, or with ``html`` ``{"report", "html"}``, the report
+    and its page (`cablespan.service.report.interference.interference_page`)."""
+    from cablespan.service.interference import interference_input, interference_report
+
+    settings: Settings = payload["settings"]
+    inp = interference_input(payload["body"], settings, payload.get("device"))
+    report = interference_report(inp, settings.max_time_limit_s, cancel)
+    if not html:
+        return report
+    from cablespan.service.report.interference import interference_page
+
+    device = None if inp.sweep is None else inp.sweep.device
+    page = interference_page(report, inp.robot, inp.environment, inp.platform_body, device)
+    return {"report": report, "html": page}
+
+
+def trajectory_result(payload: Mapping[str, Any], html: bool, cancel: Any = None) -> Any:
+    """``POST /v1/trajectory``: payload ``{"body", "device", "settings"}`` (the stored
+    device's `Device` or None) -> the report JSON, or with ``html`` ``{"report",
+    "html"}`` (`cablespan.service.report.trajectory.trajectory_page`)."""
+    from cablespan.service.trajectory import trajectory_input, trajectory_report
+
+    settings: Settings = payload["settings"]
+    inp = trajectory_input(payload["body"], settings, device=payload.get("device"))
+    report = trajectory_report(inp, settings.max_time_limit_s, cancel)
+    if not html:
+        return report
+    from cablespan.service.report.trajectory import trajectory_page
+
+    return {"report": report, "html": trajectory_page(report, inp)}
+
+
+def interference_task(payload: Mapping[str, Any], context: TaskContext) -> dict[str, Any]:
+    return interference_result(payload, False, context)
+
+
+def interference_html_task(payload: Mapping[str, Any], context: TaskContext) -> dict[str, Any]:
+    return interference_result(payload, True, context)
+
+
+def trajectory_task(payload: Mapping[str, Any], context: TaskContext) -> dict[str, Any]:
+    return trajectory_result(payload, False, context)
+
+
+def trajectory_html_task(payload: Mapping[str, Any], context: TaskContext) -> dict[str, Any]:
+    return trajectory_result(payload, True, context)
+
+
 def _verify_input(payload: Any, context: TaskContext) -> tuple[VerifyInput, float]:
     """The parsed input of a verification task's payload (`verify_task`) and the clock
     reading its time limit starts from."""

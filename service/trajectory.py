@@ -215,13 +215,13 @@ def caspr_trajectory(
 
 
 def run_checks(
-    inp: TrajectoryInput, time_limit_s: float | None = None
+    inp: TrajectoryInput, time_limit_s: float | None = None, cancel: Any = None
 ) -> dict[str, TrajectoryVerification]:
     """Each requested check, in order; past ``time_limit_s`` (all checks together)
     `BudgetExceeded` (a 422 ``budget-exceeded``, exit code 3), checked between levels
-    of the search."""
+    of the search; once ``cancel`` is set (a worker's flag), `Cancelled`."""
     checkpoint = time_checkpoint(
-        time_limit_s, "trajectory checks", "lower max_nodes or the number of waypoints"
+        time_limit_s, "trajectory checks", "lower max_nodes or the number of waypoints", cancel
     )
 
     common = {
@@ -274,12 +274,14 @@ def run_checks(
     return out
 
 
-def trajectory_report(inp: TrajectoryInput, time_limit_s: float | None = None) -> dict[str, Any]:
+def trajectory_report(
+    inp: TrajectoryInput, time_limit_s: float | None = None, cancel: Any = None
+) -> dict[str, Any]:
     """The JSON of ``POST /v1/trajectory``: the overall verdict, the time span, every
     check's pairs (`TrajectoryVerification.to_dict`, with its worst pair and the time of
     it) and the time spent."""
     started = time.perf_counter()
-    results = run_checks(inp, time_limit_s)
+    results = run_checks(inp, time_limit_s, cancel)
     verdicts = [v.verdict for v in results.values()]
     verdict = next((v for v in ("collision", "undecided") if v in verdicts), "clear")
     tr = inp.trajectory

@@ -91,12 +91,17 @@ class Budget:
             )
 
 
-def time_checkpoint(time_limit_s: float | None, checks: str, hint: str) -> Callable[[], None]:
+def time_checkpoint(
+    time_limit_s: float | None, checks: str, hint: str, cancel: CancelFlag | None = None
+) -> Callable[[], None]:
     """A search's checkpoint: from this call on, past ``time_limit_s`` (None: never) it
-    raises `BudgetExceeded` naming ``checks`` and what to lower (``hint``)."""
+    raises `BudgetExceeded` naming ``checks`` and what to lower (``hint``); once
+    ``cancel`` is set (a worker's cancel flag), `Cancelled`."""
     started = time.perf_counter()
 
     def checkpoint() -> None:
+        if cancel is not None and _is_set(cancel):
+            raise Cancelled(f"the {checks} were cancelled")
         if time_limit_s is not None and time.perf_counter() - started > time_limit_s:
             raise BudgetExceeded(f"the {checks} need more than {time_limit_s:g} s; {hint}")
 

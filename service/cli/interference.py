@@ -20,6 +20,7 @@ from cablespan.service.cli.arguments import (
     read_text,
     robot_documents,
 )
+from cablespan.service.cli.remote import add_remote_arguments
 from cablespan.service.formats import interference_request
 from cablespan.service.interference import (
     interference_input,
@@ -72,6 +73,7 @@ def add_interference_command(subparsers: argparse._SubParsersAction) -> None:
         type=Path,
         help="also write the HTML report: every pair, and the non-clear ones in 3D",
     )
+    add_remote_arguments(parser)
     parser.set_defaults(run=run_interference)
 
 
@@ -156,21 +158,35 @@ def platform_body_document(path: Path, units: str | None) -> dict[str, Any]:
 def run_interference(args: argparse.Namespace) -> int:
     body = interference_body(args)
     try:
-        settings = get_settings()
-        model = interference_request(settings.max_nodes, settings.min_tolerance_m)
-        checked = with_documents(check_body(model, body), body)
-        inp = interference_input(checked, settings)
-        report = interference_report(inp)
+        if args.server:  # the same body, outputs and exit codes on a service
+            from cablespan.service.cli.remote import remote_report
+
+            report, page = remote_report(args, "interference", body)
+        else:
+            report, page = _local(args, body)
     except InputError as exc:
         raise InputError(option_field(exc.field, OPTION_NAMES), exc.message) from None
-    if args.html is not None:
-        from cablespan.service.report.interference import interference_page
+    return _outputs(args, report, page)
 
-        page = interference_page(report, inp.robot, inp.environment, inp.platform_body)
-        try:
-            args.html.write_text(page, encoding="utf-8")
-        except OSError as exc:
-            raise InputError("--html", f"cannot write {args.html}: {exc.strerror}") from None
+
+def _local(args: argparse.Namespace, body: dict[str, Any]) -> tuple[dict[str, Any], str | None]:
+    settings = get_settings()
+    model = interference_request(settings.max_nodes, settings.min_tolerance_m)
+    checked = with_documents(check_body(model, body), body)
+    inp = interference_input(checked, settings)
+    report = interference_report(inp)
+    if args.html is None:
+        return report, None
+    from cablespan.service.report.interference import interference_page
+
+    device = None if inp.sweep is None else inp.sweep.device
+    return report, interference_page(report, inp.robot, inp.environment, inp.platform_body, device)
+
+
+def _outputs(args: argparse.Namespace, report: dict[str, Any], page: str | None) -> int:
+    """The page, the table or JSON and the exit code of a report, local or remote."""
+    if page is not None:
+        write_page(args.html, page)
     if args.json:
         print(json.dumps(report, indent=2))
     else:
@@ -179,6 +195,13 @@ def run_interference(args: argparse.Namespace) -> int:
         p for check in report["checks"] for p in check["pairs"] if p["verdict"] in args.fail_on
     ]
     return EXIT_GATE if failing else EXIT_PASSED
+
+
+def write_page(path: Path, page: str) -> None:
+    try:
+        path.write_text(page, encoding="utf-8")
+    except OSError as exc:
+        raise InputError("--html", f"cannot write {path}: {exc.strerror}") from None
 
 
 def interference_table(report: dict[str, Any]) -> str:

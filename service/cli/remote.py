@@ -1,8 +1,9 @@
 """Remote mode of the command line: ``--server URL`` runs a command on a running service.
 
-``cablespan spans --server URL`` and ``cablespan verify --server URL`` read the same
-files as locally (robot, workspace, device with its meshes), send them as documents
-through `cablespan.client.Client` and print the same table, JSON, report and figures.
+``cablespan spans``, ``verify``, ``interference`` and ``trajectory`` with ``--server
+URL`` read the same files as locally (robot, workspace, device with its meshes,
+obstacles, trajectory), send them as documents through `cablespan.client.Client` and
+print the same table, JSON, report and figures, with the same exit codes.
 ``--api-key`` (or ``CABLESPAN_API_KEY``) authenticates; ``CABLESPAN_SERVER`` sets the
 default server. A verification goes through ``POST /v1/verifications`` (a 202 job is
 followed to its end under a progress bar on a terminal, and Ctrl-C cancels it) when the
@@ -87,6 +88,18 @@ def remote_verify(args: argparse.Namespace, body: dict) -> tuple[dict, str | Non
             page = api.verify_html(**body)
             return embedded_json(page, "report-data"), page
         return api.verify(**body).raw, None
+
+
+def remote_report(args: argparse.Namespace, route: str, body: dict) -> tuple[dict, str | None]:
+    """(the JSON of ``POST /v1/<route>`` for `body`, its HTML report when ``--html``
+    asks for it): one computation either way (the page embeds its JSON)."""
+    from cablespan.service.report.html import embedded_json
+
+    with _client(args) as api:
+        if getattr(args, "html", None) is not None:
+            page = getattr(api, f"{route}_html")(**body)
+            return embedded_json(page, "report-data"), page
+        return getattr(api, route)(**body).raw, None
 
 
 def remote_body(args: argparse.Namespace, body: dict[str, Any]) -> dict[str, Any]:

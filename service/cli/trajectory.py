@@ -25,7 +25,12 @@ from cablespan.service.cli.arguments import (
     read_text,
     robot_documents,
 )
-from cablespan.service.cli.interference import inline_mesh_files, platform_body_document
+from cablespan.service.cli.interference import (
+    inline_mesh_files,
+    platform_body_document,
+    write_page,
+)
+from cablespan.service.cli.remote import add_remote_arguments
 from cablespan.service.documents import device_limits
 from cablespan.service.formats import trajectory_request
 from cablespan.service.problems import EXIT_GATE, EXIT_PASSED
@@ -150,6 +155,13 @@ def add_trajectory_command(subparsers: argparse._SubParsersAction) -> None:
         help="exit with code 1 when a pair has this verdict (repeatable; for CI)",
     )
     parser.add_argument("--json", action="store_true", help="print the machine JSON format")
+    parser.add_argument(
+        "--html",
+        metavar="FILE",
+        type=Path,
+        help="also write the HTML report: every pair with its time, the non-clear ones in 3D",
+    )
+    add_remote_arguments(parser)
     parser.set_defaults(run=run_trajectory)
 
 
@@ -225,27 +237,14 @@ def _option_field(field: str) -> str:
 def run_trajectory(args: argparse.Namespace) -> int:
     body = trajectory_body(args)
     try:
-        settings = get_settings()
-        device = None
-        if is_urdf_file(args.device) and body["cable_link"]:
-            packages, xacro_args = package_arguments(args)
-            sources, _ = urdf_file_sources(
-                args.device, packages, None, xacro_args, os.environ.get("ROS_PACKAGE_PATH")
-            )
-            device = parse_urdf_device(
-                sources.urdf,
-                sources.urdf_resolve,
-                device_limits(settings),
-                sources.urdf_field,
-                None,
-                settings.max_joints,
-            ).device
-        model = trajectory_request(settings.max_nodes, settings.min_tolerance_m)
-        checked = with_documents(check_body(model, body), body)
-        resolve = directory_resolver(args.device.parent) if args.device is not None else None
-        report = trajectory_report(trajectory_input(checked, settings, resolve, device))
+        if args.server:  # the same body, outputs and exit codes on a service
+            report, page = _remote(args, body)
+        else:
+            report, page = _local(args, body)
     except InputError as exc:
         raise InputError(_option_field(exc.field), exc.message) from None
+    if page is not None:
+        write_page(args.html, page)
     if args.json:
         print(json.dumps(report, indent=2))
     else:
@@ -254,6 +253,52 @@ def run_trajectory(args: argparse.Namespace) -> int:
         p for check in report["checks"] for p in check["pairs"] if p["verdict"] in args.fail_on
     ]
     return EXIT_GATE if failing else EXIT_PASSED
+
+
+def _remote(args: argparse.Namespace, body: dict[str, Any]) -> tuple[dict[str, Any], str | None]:
+    """The report (and page) from the server: a device JSON file goes with its meshes
+    inline (the server reads no file); a URDF device is not sent over this route."""
+    from cablespan.service.cli.remote import remote_report
+
+    from cablespan.client import device_document
+
+    if args.device is not None and body["cable_link"]:
+        if is_urdf_file(args.device):
+            raise InputError(
+                "--device",
+                "a URDF device is checked along a trajectory locally only (without "
+                "--server); send it as a device JSON file",
+            )
+        body = {**body, "device": device_document(args.device)}
+    return remote_report(args, "trajectory", body)
+
+
+def _local(args: argparse.Namespace, body: dict[str, Any]) -> tuple[dict[str, Any], str | None]:
+    settings = get_settings()
+    device = None
+    if is_urdf_file(args.device) and body["cable_link"]:
+        packages, xacro_args = package_arguments(args)
+        sources, _ = urdf_file_sources(
+            args.device, packages, None, xacro_args, os.environ.get("ROS_PACKAGE_PATH")
+        )
+        device = parse_urdf_device(
+            sources.urdf,
+            sources.urdf_resolve,
+            device_limits(settings),
+            sources.urdf_field,
+            None,
+            settings.max_joints,
+        ).device
+    model = trajectory_request(settings.max_nodes, settings.min_tolerance_m)
+    checked = with_documents(check_body(model, body), body)
+    resolve = directory_resolver(args.device.parent) if args.device is not None else None
+    inp = trajectory_input(checked, settings, resolve, device)
+    report = trajectory_report(inp)
+    if args.html is None:
+        return report, None
+    from cablespan.service.report.trajectory import trajectory_page
+
+    return report, trajectory_page(report, inp)
 
 
 def trajectory_table(report: dict[str, Any]) -> str:

@@ -3,23 +3,30 @@ platform trajectory, certified between waypoints as at them (docs/trajectories.m
 
 Thin: validate the JSON body (`cablespan.service.formats.TrajectoryRequest`), put a
 stored robot (``robot_id``) and a stored device (``device_id``) in place, then
-`cablespan.service.trajectory` in a thread; the node budget (``max_nodes``, held to
-the server's cap) bounds the work, and past the server's ``max_time_limit_s`` the
-answer is a 422 ``budget-exceeded``.
+`cablespan.service.trajectory` on the executor as ``POST /v1/verify`` does
+(`cablespan.service.tasks.trajectory_task`, or `trajectory_html_task` for the HTML
+report, rendered in the worker); the node budget (``max_nodes``, held to the server's
+cap) bounds the work, and past the server's ``max_time_limit_s`` the answer is a 422
+``budget-exceeded``.
 """
 
 from __future__ import annotations
+
+from typing import Literal
 
 from cablespan.service.designs import stored_device, with_stored_robot
 from cablespan.service.documents import parse_body
 from cablespan.service.formats import trajectory_request
 from cablespan.service.http.auth import computing_tenant
+from cablespan.service.http.inline import run_inline
 from cablespan.service.http.models import validate_body
+from cablespan.service.http.routes.verify import wants_html
 from cablespan.service.problems import problem_responses
-from cablespan.service.trajectory import trajectory_input, trajectory_report, with_documents
-from fastapi import APIRouter, Depends, Request
+from cablespan.service.tasks import trajectory_result
+from cablespan.service.trajectory import with_documents
+from fastapi import APIRouter, Depends, Query, Request, Response
 from fastapi.concurrency import run_in_threadpool
-from fastapi.responses import JSONResponse
+from fastapi.responses import HTMLResponse, JSONResponse
 
 router = APIRouter(tags=["trajectory"])
 
@@ -33,8 +40,13 @@ router = APIRouter(tags=["trajectory"])
         200: {
             "description": "Per check, every pair: verdict against the margin, certified "
             "[lower_m, upper_m] over the whole time range, witness time, pose, joints and "
-            "nearest points, stop reason; the closest pair and its time.",
-            "content": {"application/json": {"schema": {"type": "object"}}},
+            "nearest points, stop reason; the closest pair and its time. With "
+            "`?format=html` (or `Accept: text/html`), the self-contained HTML report: every "
+            "pair with its time, and the non-clear ones highlighted in 3D on the path.",
+            "content": {
+                "application/json": {"schema": {"type": "object"}},
+                "text/html": {"schema": {"type": "string"}},
+            },
         },
         **problem_responses(404, 413, 422),
     },
@@ -48,23 +60,38 @@ router = APIRouter(tags=["trajectory"])
     },
 )
 async def post_trajectory(
-    request: Request, tenant: str = Depends(computing_tenant)
-) -> JSONResponse:
+    request: Request,
+    tenant: str = Depends(computing_tenant),
+    format: Literal["json", "html"] | None = Query(
+        None, description="'html': the HTML report instead of the JSON (also Accept: text/html)"
+    ),
+) -> Response:
     """Robot defaults to the embedded CoGiRo, the device to the embedded stabilizer;
-    ``trajectory`` is required."""
+    ``trajectory`` is required. ``?format=html`` returns the HTML report instead of
+    JSON."""
     settings = request.app.state.settings
     store = request.app.state.store
     data = parse_body(await request.body())
     model = trajectory_request(settings.max_nodes, settings.min_tolerance_m)
     body = with_documents(validate_body(model, data), data)
 
-    def compute():
+    def resolve():
         resolved = with_stored_robot(store, tenant, body)
         device = None
         if resolved.get("device_id") is not None and resolved.get("cable_link", True):
             device = stored_device(store, tenant, resolved["device_id"], "device_id").device
-        return trajectory_report(
-            trajectory_input(resolved, settings, device=device), settings.max_time_limit_s
-        )
+        return resolved, device
 
-    return JSONResponse(await run_in_threadpool(compute))
+    resolved, device = await run_in_threadpool(resolve)
+    payload = {"body": resolved, "device": device, "settings": settings}
+    html = wants_html(request, format)
+    kind = "trajectory-html" if html else "trajectory"
+    result = await run_inline(
+        request,
+        tenant,
+        kind,
+        payload,
+        settings.max_time_limit_s,
+        lambda: trajectory_result(payload, html),
+    )
+    return HTMLResponse(result["html"]) if html else JSONResponse(result)
