@@ -1,0 +1,117 @@
+"""Remote = local for the interference and trajectory commands: ``cablespan
+interference --server URL`` and ``cablespan trajectory --server URL`` print the same
+table and JSON, write the same HTML report and exit with the same code as the local
+commands (0 clear, 1 a ``--fail-on`` verdict, 2 bad input, 3 the service cannot do
+it), against a real uvicorn (the `live_server` fixture) whose executor runs the checks
+and renders the page. What differs is only how long each run took (``elapsed_s``).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import pytest
+from cablespan.service.cli import main
+from cablespan.service.report.html import embedded_json
+
+ROOT = Path(__file__).resolve().parents[1]
+FRAME = ROOT / "examples" / "cogiro_frame.json"
+BODY = ROOT / "examples" / "cogiro_platform_body.json"
+ELAPSED = re.compile(r'"elapsed_s": ?[-+0-9.eE]+')
+pytestmark = pytest.mark.slow
+
+TRAJECTORY = {
+    "interpolation": {"position": "linear", "orientation": "slerp", "joints": "linear"},
+    "waypoints": [
+        {"time_s": 0, "position": [-1.0, 0.0, 2.0], "angles_deg": [0, 0, -10]},
+        {"time_s": 5, "position": [0.0, 0.5, 2.2], "angles_deg": [5, 0, 0]},
+        {"time_s": 10, "position": [1.0, 0.0, 2.0], "angles_deg": [0, 5, 10]},
+    ],
+    "joint_keyframes": [
+        {"time_s": 0, "joints": {"spin_x": "0deg", "spin_y": "0deg", "spin_z": "0deg"}},
+        {"time_s": 10, "joints": {"spin_x": "360deg", "spin_y": "180deg", "spin_z": "90deg"}},
+    ],
+}
+
+
+def run_both(live_server, capsys, tmp_path, argv: list[str]) -> dict:
+    """{"local"|"remote": (exit code, stdout, stderr, the page or None)}."""
+    out = {}
+    for where, extra in (("local", []), ("remote", ["--server", live_server])):
+        page = tmp_path / f"{where}.html"
+        html = ["--html", str(page)] if "--html" in argv else []
+        args = [a for a in argv if a != "--html"]
+        code = main([*args, *html, *extra])
+        stdout, stderr = capsys.readouterr()
+        text = page.read_text(encoding="utf-8") if page.exists() else None
+        out[where] = (code, ELAPSED.sub('"elapsed_s": 0', stdout), stderr, text)
+    return out
+
+
+def same_page(local: str, remote: str) -> dict:
+    assert ELAPSED.sub("", remote) == ELAPSED.sub("", local)
+    report = embedded_json(local, "report-data")
+    assert embedded_json(remote, "report-data")["checks"] == report["checks"]
+    return report
+
+
+def test_remote_interference_prints_writes_and_exits_as_local(live_server, capsys, tmp_path):
+    argv = ["interference", "--environment", str(FRAME), "--platform-body", str(BODY)]
+    argv += ["--fail-on", "collision", "--html"]
+    both = run_both(live_server, capsys, tmp_path, argv)
+    (code, out, err, page), (rcode, rout, rerr, rpage) = both["local"], both["remote"]
+    assert code == rcode == 1  # three pairs of cables meet: the gate fails, remote as local
+    assert rout == out and rerr == err == ""
+    report = same_page(page, rpage)
+    kinds = [c["check"] for c in report["checks"]]
+    assert kinds == ["cable-cable", "environment", "cable-platform", "device-environment"]
+    assert "28 pairs: 3 collision, 25 clear, 0 undecided" in out
+    # JSON, no gate: exit 0 both, the same document but for the time taken
+    both = run_both(live_server, capsys, tmp_path, [*argv[:5], "--check", "cable-cable", "--json"])
+    assert both["local"][0] == both["remote"][0] == 0
+    assert both["local"][1] == both["remote"][1]
+    assert json.loads(both["local"][1])["checks"][0]["counts"]["collision"] == 3
+    # bad input: exit 2, the same message naming the option and the field
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"boxes": [{"center": [0, 0, 0]}]}))
+    both = run_both(live_server, capsys, tmp_path, ["interference", "--environment", str(bad)])
+    assert both["local"][0] == both["remote"][0] == 2
+    assert both["local"][2] == both["remote"][2]
+    assert "environment.boxes[0].half_size" in both["remote"][2]
+
+
+def test_remote_trajectory_prints_writes_and_exits_as_local(live_server, capsys, tmp_path):
+    path = tmp_path / "trajectory.json"
+    path.write_text(json.dumps(TRAJECTORY))
+    argv = ["trajectory", "--trajectory", str(path), "--environment", str(FRAME)]
+    argv += ["--platform-body", str(BODY), "--fail-on", "collision", "--html"]
+    both = run_both(live_server, capsys, tmp_path, argv)
+    (code, out, err, page), (rcode, rout, rerr, rpage) = both["local"], both["remote"]
+    assert code == rcode == 1  # cable 8 meets arm_z at t = 2.5 s
+    assert rout == out and rerr == err == ""
+    report = same_page(page, rpage)
+    kinds = [c["check"] for c in report["checks"]]
+    assert kinds == [
+        "cable-link",
+        "cable-cable",
+        "environment",
+        "cable-platform",
+        "device-environment",
+    ]
+    assert "24 pairs: 1 collision, 23 clear, 0 undecided" in out
+    # no gate, JSON: exit 0 both, the same document
+    both = run_both(live_server, capsys, tmp_path, [*argv[:3], "--check", "cable-cable", "--json"])
+    assert both["local"][0] == both["remote"][0] == 0 and both["local"][1] == both["remote"][1]
+    # times that do not increase: exit 2, the same message naming the field
+    bad = json.loads(json.dumps(TRAJECTORY))
+    bad["waypoints"][2]["time_s"] = 4
+    path.write_text(json.dumps(bad))
+    both = run_both(live_server, capsys, tmp_path, argv[:3])
+    assert both["local"][0] == both["remote"][0] == 2
+    assert both["local"][2] == both["remote"][2]
+    assert "trajectory.waypoints[2].time_s" in both["remote"][2]
+    # a service that cannot be reached: exit 3 (the check could not be done)
+    code = main([*argv[:3], "--server", "http://127.0.0.1:9"])
+    assert code == 3 and "127.0.0.1:9" in capsys.readouterr().err
