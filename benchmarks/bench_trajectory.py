@@ -12,7 +12,12 @@ Run: .venv/bin/python benchmarks/bench_trajectory.py [--quick]
 * against each, the sampled check of the same question: the exact distance at the
   waypoints only, and at 10 times per interval, with the same distance kernel: its
   time, the pairs it calls clear that the certified check finds in collision, and how
-  far its minimum lies above the certified lower bound.
+  far its minimum lies above the certified lower bound;
+* the checks against CoGiRo's frame (examples/cogiro_frame.json: 8 posts, 4 beams, the
+  floor) and its platform body (examples/cogiro_platform_body.json) along the dense
+  path: every cable against the frame as primitives and as triangle meshes (the same
+  boxes, 12 triangles each), every cable against the body, the stabilizer's links and
+  the body against the frame, each beside its sampled check at 10 times per interval.
 
 Prints the machine reference (2 million pure-Python steps) and the load average
 beside the figures; writes benchmarks/results/trajectory.json. Nothing here fails on
@@ -32,13 +37,27 @@ for var in ("NUMBA_NUM_THREADS", "OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL
     os.environ.setdefault(var, "1")
 
 import numpy as np  # noqa: E402
+from cablespan.geometry.interference.environment import environment_from_dict  # noqa: E402
+from cablespan.geometry.interference.meshes import box_mesh, mesh_from_dict  # noqa: E402
 from cablespan.geometry.io.trajectory_document import trajectory_from_dict  # noqa: E402
 from cablespan.geometry.trajectory.cable_cable import (  # noqa: E402
     CableCableCheck,
     check_cable_cable,
 )
 from cablespan.geometry.trajectory.cable_link import CableLinkCheck, check_cable_link  # noqa: E402
+from cablespan.geometry.trajectory.device_environment import (  # noqa: E402
+    DeviceEnvironmentCheck,
+    check_device_environment,
+)
+from cablespan.geometry.trajectory.environment import (  # noqa: E402
+    CableEnvironmentCheck,
+    check_environment,
+)
 from cablespan.geometry.trajectory.path import TimeNodes  # noqa: E402
+from cablespan.geometry.trajectory.platform_body import (  # noqa: E402
+    CablePlatformCheck,
+    check_platform_body,
+)
 from machine import reference_loop_s  # noqa: E402 (benchmarks/ is on sys.path)
 
 import cablespan  # noqa: E402
@@ -181,6 +200,74 @@ def run_scene(robot, device, doc, label: str) -> dict:
     return out
 
 
+def frame_documents():
+    """CoGiRo's frame as primitives, the same boxes as meshes (capsules kept), and
+    its platform body."""
+    frame = json.loads((ROOT / "examples" / "cogiro_frame.json").read_text())
+    env = environment_from_dict(frame)
+    meshes = [
+        box_mesh(n, env.lo[k], env.hi[k]).to_dict()
+        for k, n in enumerate(env.names)
+        if env.kinds[k] == "box"
+    ]
+    meshed = {k: v for k, v in frame.items() if k != "boxes"}
+    meshed["meshes"] = meshes
+    body = json.loads((ROOT / "examples" / "cogiro_platform_body.json").read_text())
+    return env, environment_from_dict(meshed), mesh_from_dict(body, "body", "platform body")
+
+
+def run_environment(robot, device, doc) -> list[dict]:
+    """The checks against the frame and the body along the path, each beside its
+    sampled check at 10 times per interval."""
+    tr = trajectory_from_dict(doc, robot, device, cablespan.default_workspace())
+    env, meshed, body = frame_documents()
+    runs = [
+        ("cables × frame (primitives)", lambda: check_environment(robot, env, tr),
+         lambda: CableEnvironmentCheck(robot, env, tr, 0.0, 0.05)),
+        ("cables × frame (meshes)", lambda: check_environment(robot, meshed, tr),
+         lambda: CableEnvironmentCheck(robot, meshed, tr, 0.0, 0.05)),
+        ("cables × platform body", lambda: check_platform_body(robot, body, tr),
+         lambda: CablePlatformCheck(robot, body, tr, 0.0, 0.05)),
+        ("links and body × frame", lambda: check_device_environment(device, body, env, tr),
+         lambda: DeviceEnvironmentCheck(device, body, env, tr, 0.0)),
+    ]  # fmt: skip
+    out = []
+    for name, run, make in runs:
+        started = time.perf_counter()
+        result = run()
+        seconds = time.perf_counter() - started
+        closed = {
+            "cables × frame (primitives)": lambda: check_environment(
+                robot, env, tr, close_intervals=True
+            ),
+            "cables × frame (meshes)": lambda: check_environment(
+                robot, meshed, tr, close_intervals=True
+            ),
+            "cables × platform body": lambda: check_platform_body(
+                robot, body, tr, close_intervals=True
+            ),
+            "links and body × frame": lambda: check_device_environment(
+                device, body, env, tr, close_intervals=True, max_nodes=20_000
+            ),
+        }[name]()
+        check = make()
+        started = time.perf_counter()
+        minimum, n = sampled(check, tr, 10)
+        elapsed = time.perf_counter() - started
+        row = compare("10 per interval", closed, minimum, check.margins, elapsed, n)
+        out.append(
+            {
+                "check": name,
+                "pairs": len(result.pairs),
+                "seconds": seconds,
+                "counts": result.counts(),
+                "nodes": result.nodes,
+                "sampled": row,
+            }
+        )
+    return out
+
+
 def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser()
     parser.add_argument("--quick", action="store_true", help="200 waypoints instead of 1,000")
@@ -195,8 +282,10 @@ def main(argv: list[str]) -> int:
         ),
         run_scene(robot, device, loop_document(device, 30, (3, 5, 7)), "sparse"),
     ]
+    dense = loop_document(device, 200 if args.quick else 1000, (3, 5, 7))
+    environment = run_environment(robot, device, dense)
     machine["load_average_end"] = list(os.getloadavg())
-    figures = {"machine": machine, "scenes": scenes}
+    figures = {"machine": machine, "scenes": scenes, "environment": environment}
     print(
         f"machine: reference loop {machine['reference_loop_s']:.3f} s, load "
         f"{machine['load_average'][0]:.1f} -> {machine['load_average_end'][0]:.1f}"
@@ -219,6 +308,14 @@ def main(argv: list[str]) -> int:
                 f"({row['gap_pair']}); cable-cable "
                 f"{c2['seconds']:.3f} s, missed {c2['missed_collisions']}"
             )
+    for e in environment:
+        row = e["sampled"]
+        print(
+            f"{e['check']}: {e['pairs']} pairs {e['seconds']:.3f} s {e['counts']} "
+            f"({e['nodes']} nodes); sampled 10 per interval {row['seconds']:.3f} s, missed "
+            f"{row['missed_collisions']}, largest gap "
+            f"{row['largest_gap_above_certified_lower_m']:.4f} m"
+        )
     args.output.parent.mkdir(parents=True, exist_ok=True)
     args.output.write_text(json.dumps(figures, indent=2) + "\n")
     return 0

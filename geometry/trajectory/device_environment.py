@@ -149,7 +149,34 @@ class DeviceEnvironmentCheck:
         self.body = np.repeat(np.arange(n_b), n_o)
         self.obstacle = np.tile(np.arange(n_o), n_b)
         self.margins = np.full(n_b * n_o, float(margin_m))
+        # Each body's bounding ball (its own frame), rounded up, for the screen.
+        self.body_link = np.array([b.link for b in self.bodies], dtype=np.int64)
+        self.ball_centre = np.array(
+            [0.5 * (b.points.min(axis=0) + b.points.max(axis=0)) for b in self.bodies]
+        ).reshape(-1, 3)
+        self.ball_radius = np.array(
+            [
+                float(np.linalg.norm(b.points - c, axis=1).max()) * (1.0 + 1e-12)
+                for b, c in zip(self.bodies, self.ball_centre, strict=True)
+            ]
+        )
+        # Each obstacle's box (a capsule: its axis's ends and radius) for the screen.
+        lo, hi, rad, cap = [], [], [], []
+        for _name, kind, data in self.obstacles:
+            if kind == "mesh":
+                lo.append(data.vertices.min(axis=0))
+                hi.append(data.vertices.max(axis=0))
+            else:
+                lo.append(data[0])
+                hi.append(data[1])
+            rad.append(data[2] if kind == "capsule" else 0.0)
+            cap.append(kind == "capsule")
+        self.obstacle_lo = np.array(lo).reshape(-1, 3)
+        self.obstacle_hi = np.array(hi).reshape(-1, 3)
+        self.obstacle_radius = np.array(rad)
+        self.obstacle_capsule = np.array(cap, dtype=bool)
         scale = float(np.abs(trajectory.positions).max())
+
         scale += max((float(np.abs(b.points).max()) for b in self.bodies), default=0.0)
         if self.sweep is not None:
             scale += float(
@@ -165,21 +192,66 @@ class DeviceEnvironmentCheck:
                 scale += data[2] if kind == "capsule" else 0.0
         self.rounding = _ROUNDING_ULPS * EPS * (scale + 1.0)
 
-    def screen(self, pairs: np.ndarray, nodes: TimeNodes) -> None:
-        return None
+    def _motion(self, nodes: TimeNodes):
+        """Per node: the links' placements (k, L, 4, 4) at t_c and the joints' part of
+        every link's motion δ_L (k, L) (docs/trajectories.md §2.3), or None without a
+        device."""
+        if self.sweep is None:
+            return None, None
+        tfs = self.sweep.link_transforms(nodes.q)
+        q_lo, q_hi, dq = nodes.joint_motion_box()
+        if dq.shape[1]:
+            delta_l = np.einsum("klj,kj->kl", self.sweep.motion_bounds(q_lo, q_hi), dq)
+        else:
+            delta_l = np.zeros(tfs.shape[:2])
+        return tfs, delta_l
 
-    def _placed(self, body: TimeBody, nodes: TimeNodes):
-        """The body's points at t_c (platform frame (k, V, 3)), its placement in the
-        platform frame (k, 4, 4) and the joints' part of its motion δ_L (k,)."""
-        k = nodes.centre.shape[0]
+    def screen(self, pairs: np.ndarray, nodes: TimeNodes) -> np.ndarray:
+        """(k,) a certified lower bound per node through the body's bounding ball
+        (centre c, radius r, its own frame): at t_c the body lies in the ball, so its
+        distance to the obstacle is at least dist(c, obstacle) − r (a mesh's: its
+        bounding box's), and over the node every body point moves by at most
+        |Δp| + min(|Δφ|, 2)(|c_platform| + r) + δ_L (§2.1, §2.3)."""
+        tfs, delta_l = self._motion(nodes)
+        p, rot = nodes.pose
+        body, obstacle = self.body[pairs], self.obstacle[pairs]
+        centre = self.ball_centre[body]
+        link = self.body_link[body]
+        k = pairs.shape[0]
+        c_plat = centre.copy()
+        joint_part = np.zeros(k)
+        moved = link >= 0
+        if moved.any() and tfs is not None:
+            rows = np.flatnonzero(moved)
+            tf = tfs[rows, link[rows]]
+            c_plat[rows] = np.einsum("kij,kj->ki", tf[:, :3, :3], centre[rows]) + tf[:, :3, 3]
+            joint_part[rows] = delta_l[rows, link[rows]]
+        radius = self.ball_radius[body]
+        move, turn, _axis = nodes.pose_rates
+        delta = move + np.minimum(turn, 2.0) * (np.linalg.norm(c_plat, axis=1) + radius)
+        delta = (delta + joint_part) * (1.0 + 1e-12)
+        c_base = p + np.einsum("kij,kj->ki", rot, c_plat)
+        lo, hi = self.obstacle_lo[obstacle], self.obstacle_hi[obstacle]
+        d = np.linalg.norm(c_base - np.clip(c_base, lo, hi), axis=1)
+        is_cap = self.obstacle_capsule[obstacle]
+        if is_cap.any():
+            rows = np.flatnonzero(is_cap)
+            dc, _ = point_segment(c_base[rows], lo[rows], hi[rows])
+            d[rows] = dc - self.obstacle_radius[obstacle[rows]]
+        scale = np.abs(c_base).max(axis=1) + radius + delta + 1.0
+        bound = d - radius - delta - self.rounding - _ROUNDING_ULPS * EPS * scale
+        return np.maximum(bound, 0.0)
+
+    def _placed(self, body: TimeBody, rows: np.ndarray, tfs, delta_ls):
+        """The body's points at t_c of the nodes ``rows`` (platform frame (k, V, 3)),
+        its placement in the platform frame (k, 4, 4) and the joints' part of its
+        motion δ_L (k,)."""
+        k = rows.shape[0]
         tf = np.broadcast_to(np.eye(4), (k, 4, 4))
         delta_l = np.zeros(k)
-        if body.link >= 0 and self.sweep is not None:
-            tf = self.sweep.link_transforms(nodes.q)[:, body.link]
-            q_lo, q_hi, dq = nodes.joint_motion_box()
-            if dq.shape[1]:
-                coeff = self.sweep.motion_bounds(q_lo, q_hi)[:, body.link]
-                delta_l = np.einsum("kj,kj->k", coeff, dq)
+        if body.link >= 0 and tfs is not None:
+            tf = tfs[rows, body.link]
+            delta_l = delta_ls[rows, body.link]
         pts = np.einsum("kij,vj->kvi", tf[:, :3, :3], body.points) + tf[:, None, :3, 3]
         return pts, tf, delta_l
 
@@ -190,11 +262,12 @@ class DeviceEnvironmentCheck:
         first = np.zeros((k, 3))
         second = np.zeros((k, 3))
         p, rot = nodes.pose
+        tfs, delta_ls = self._motion(nodes)
         for bi in np.unique(self.body[pairs]):
             sel = np.flatnonzero(self.body[pairs] == bi)
             body = self.bodies[int(bi)]
             sub = nodes.take(sel)
-            x_plat, tf, delta_l = self._placed(body, sub)
+            x_plat, tf, delta_l = self._placed(body, sel, tfs, delta_ls)
             delta = sub.body_motion(x_plat) * (1.0 + 1e-12) + delta_l * (1.0 + 1e-12)
             pts = p[sel][:, None, :] + np.einsum("kij,kvj->kvi", rot[sel], x_plat)
             for oi in np.unique(self.obstacle[pairs[sel]]):

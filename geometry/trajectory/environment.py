@@ -21,7 +21,7 @@ import numpy as np
 from cablespan.geometry.interference.cable_cable import truncated_ends
 from cablespan.geometry.interference.cable_mesh import MeshSet
 from cablespan.geometry.interference.environment import Environment, segment_box
-from cablespan.geometry.interference.segments import segment_segment
+from cablespan.geometry.interference.segments import point_segment, segment_segment
 from cablespan.geometry.model.robot import Robot
 from cablespan.geometry.tolerances import EPS
 from cablespan.geometry.trajectory.cable_mesh import cut_motion, segment_meshes
@@ -66,10 +66,45 @@ class CableEnvironmentCheck:
             scale += float(environment.radius.max())
         if environment.meshes:
             scale += float(self.meshes.scale.max())
+        # Each mesh's bounding ball, rounded up (the screen's).
+        self.ball_centre = np.array(
+            [0.5 * (m.vertices.min(axis=0) + m.vertices.max(axis=0)) for m in environment.meshes]
+        ).reshape(-1, 3)
+        self.ball_radius = np.array(
+            [
+                float(np.linalg.norm(m.vertices - c, axis=1).max()) * (1.0 + 1e-12)
+                for m, c in zip(environment.meshes, self.ball_centre, strict=True)
+            ]
+        )
         self.rounding = _ROUNDING_ULPS * EPS * (scale + 1.0)
 
-    def screen(self, pairs: np.ndarray, nodes: TimeNodes) -> None:
-        return None  # boxes and capsules: the measure is cheap
+    def screen(self, pairs: np.ndarray, nodes: TimeNodes) -> np.ndarray | None:
+        """(k,) a certified lower bound per node for the mesh obstacles through the
+        mesh's bounding ball (centre c, radius R): the clearance is at least
+        dist(measured cable at t_c, c) − R − max(δ, 2eδ/D⁻) − r (−inf for boxes and
+        capsules, whose measure is cheap: they are always measured); None without
+        meshes."""
+        if not self.environment.meshes:
+            return None
+        out = np.full(pairs.shape[0], -np.inf)
+        o = self.obstacle[pairs]
+        rows = np.flatnonzero(self.is_mesh[o])
+        if rows.shape[0] == 0:
+            return out
+        sub = nodes.take(rows)
+        p, rot = sub.pose
+        i = self.cable[pairs[rows]]
+        a = self.robot.base_anchors[i]
+        tips = p + np.einsum("kij,kj->ki", rot, self.robot.platform_anchors[i])
+        e = self.exit_length_m
+        start, end = truncated_ends(a, tips, e, np.ones(rows.shape[0], dtype=bool))
+        m = o[rows] - self.environment.count
+        d, _ = point_segment(self.ball_centre[m], start, end)
+        delta = sub.anchor_motion(self.robot.platform_anchors)[np.arange(rows.shape[0]), i]
+        move = cut_motion(np.linalg.norm(tips - a, axis=1), delta, e)
+        bound = d - self.ball_radius[m] - move - self.rounding
+        out[rows] = np.maximum(bound, 0.0) - self.robot.radii[i]
+        return out
 
     def nearest(self, obstacles: np.ndarray, start: np.ndarray, end: np.ndarray):
         """Distance from the segments [start, end] (k, 3) to obstacles (k,), attained

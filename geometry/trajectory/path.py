@@ -297,6 +297,12 @@ class TimeNodes:
             turn = angle[seg] * (np.maximum(hi - mid, mid - lo) + 8.0 * EPS)
         return move, turn, axis[seg]
 
+    @property
+    def pose_rates(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per node: the bounds of |p(t) − p(t_c)| and of the turn angle's change, and
+        the turn's axis (docs/trajectories.md §2.1), rounded as computed."""
+        return self._pose_rates
+
     def cable_end_motion(self, anchors: np.ndarray) -> np.ndarray:
         """(k, C) bounds of |A_i(t) − A_i(t_c)| over each node, A_i = Rᵀ(a_i − p) the
         base anchors ``anchors`` (C, 3) seen from the platform (docs/trajectories.md
