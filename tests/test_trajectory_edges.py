@@ -216,6 +216,51 @@ def test_http_bad_documents_are_422_naming_the_field(http, body, field):
     assert field in answer.text
 
 
+SMALL_WORKSPACE = {
+    "position": {"min": [-0.5, -0.5, 1.0], "max": [0.5, 0.5, 3.0]},
+    "orientation": {"min": [-20, -20, -20], "max": [20, 20, 20]},
+}
+TILTED = {
+    "position": {"min": [-2, -2, 1.0], "max": [2, 2, 3.0]},
+    "orientation": {"min": [-20, -20, -5], "max": [20, 20, 5]},
+}
+
+
+@pytest.mark.parametrize(
+    ("extra", "field", "words"),
+    [
+        # a waypoint outside the workspace: its position, then its orientation
+        ({"workspace": SMALL_WORKSPACE}, "trajectory.waypoints[0].position[0]", "workspace"),
+        ({"workspace": TILTED}, "trajectory.waypoints[0].angles_deg[2]", "workspace"),
+        # a solid platform body that is not closed
+        (
+            {
+                "platform_body": {
+                    "vertices": [[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0], [0, 0, 0.1]],
+                    "faces": [[0, 2, 1], [0, 1, 3], [0, 3, 2]],
+                }
+            },
+            "platform_body.faces",
+            "closed",
+        ),
+    ],
+)
+def test_poses_outside_the_workspace_and_open_meshes_are_422_and_exit_2(
+    http, tmp_path, capsys, extra, field, words
+):
+    answer = http.post("/v1/trajectory", json={"trajectory": TRAJECTORY, **extra})
+    assert answer.status_code == 422, answer.text
+    assert field in answer.text and words in answer.text
+    argv = ["trajectory", "--trajectory", str(write(tmp_path, TRAJECTORY))]
+    if "workspace" in extra:
+        argv += ["--workspace", str(write(tmp_path, extra["workspace"], "ws.json"))]
+    else:
+        argv += ["--platform-body", str(write(tmp_path, extra["platform_body"], "body.json"))]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert field in err and words in err and "Traceback" not in err
+
+
 def test_client_against_a_live_server(live_server, expected):
     with Client(live_server) as api:
         report = api.trajectory(trajectory=TRAJECTORY)
