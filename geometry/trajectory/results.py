@@ -10,7 +10,7 @@ import numpy as np
 from cablespan.geometry.interference.results import InterferencePair
 
 VERDICTS = ("collision", "clear", "undecided")
-CHECKS = ("cable-link", "cable-cable", "environment")
+CHECKS = ("cable-link", "cable-cable", "environment", "cable-platform", "device-environment")
 
 
 @dataclass(frozen=True, eq=False)
@@ -51,14 +51,19 @@ class TrajectoryWitness:
 class TrajectoryPair(InterferencePair):
     """The verdict of one pair over the trajectory's time range.
 
-    check : "cable-link", "cable-cable" or "environment"; first, second : their names
+    check : one of CHECKS; first, second : their names (a cable and a link, two cables, a
+        cable and an obstacle, a cable and the platform's body, a link or the body and
+        an obstacle)
     lower_m, upper_m : the true minimum over time of the pair's measure lies in
         [lower, upper]; upper is attained at ``witness``. The measure is the distance
         from the cable's axis to the link's mesh (cable-link, as exact mode's pairs:
         the margin is the cable's radius plus the safety margin), or the clearance of
         two cables, axis distance minus both radii (cable-cable), or of a cable beyond
-        its base anchor's exit length and an obstacle, minus its radius (environment;
-        both as the interference checks': the margin is the safety margin)
+        its base anchor's exit length and an obstacle, minus its radius (environment),
+        or beyond its platform anchor's exit length and the platform's body
+        (cable-platform), or the distance between a link or the body and an obstacle
+        (device-environment; all as the interference checks': the margin is the safety
+        margin)
     verdict : "collision" when upper <= margin, "clear" when lower > margin,
         "undecided" otherwise
     nodes : time intervals evaluated; closed : upper − lower <= the tolerance
