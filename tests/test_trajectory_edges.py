@@ -23,6 +23,7 @@ from cablespan.geometry.trajectory.environment import check_environment
 from cablespan.service.cli import main
 from cablespan.service.documents import upload_resolver
 from cablespan.service.http.app import create_app
+from cablespan.service.report.html import embedded_json
 from cablespan.service.settings import Settings
 from fastapi.testclient import TestClient
 from support.scenes import cogiro
@@ -433,3 +434,28 @@ def test_accepted_trajectories_pass_the_published_schema_and_refused_ones_are_na
     request = _published("TrajectoryRequest")
     assert list(request.iter_errors({"trajectory": TRAJECTORY, "caspr_trajectory": {"xml": ""}}))
     assert not list(request.iter_errors({"trajectory": TRAJECTORY}))
+
+
+def test_html_reports_over_http_embed_the_same_checks(http):
+    body = {"trajectory": TRAJECTORY, "environment": FRAME, "cable_cable": False}
+    answer = http.post("/v1/trajectory", json=body)
+    page = http.post("/v1/trajectory?format=html", json=body)
+    assert page.status_code == 200 and page.headers["content-type"].startswith("text/html")
+    report = embedded_json(page.text, "report-data")
+    assert report["checks"] == answer.json()["checks"]
+    kinds = [c["check"] for c in report["checks"]]
+    assert kinds == ["cable-link", "environment", "device-environment"]
+    # each kind's highlighted pair is drawn, labelled by its check
+    names = [t.get("name", "") for t in embedded_json(page.text, "figure-data")["data"]]
+    for kind in kinds:
+        assert any(n.startswith(f"{kind}: ") for n in names), kind
+    # Accept: text/html asks for the page too; a bad document is still a 422
+    same = http.post("/v1/trajectory", json=body, headers={"Accept": "text/html"})
+    assert embedded_json(same.text, "report-data")["checks"] == report["checks"]
+    bad = http.post("/v1/trajectory?format=html", json={"trajectory": {"waypoints": []}})
+    assert bad.status_code == 422 and "trajectory" in bad.text
+    inter = {"environment": FRAME, "cable_cable": False}
+    got = http.post("/v1/interference?format=html", json=inter)
+    assert got.status_code == 200, got.text
+    plain = http.post("/v1/interference", json=inter).json()
+    assert embedded_json(got.text, "report-data")["checks"] == plain["checks"]
