@@ -292,3 +292,72 @@ def _obstacle_distance(env, wall, name, point):
         return abs(float(np.linalg.norm(point - (s + t * (e - s)))) - rad)
     tris = wall.triangles
     return float(point_triangle_distance(point[None], tris[:, 0], tris[:, 1], tris[:, 2]).min())
+
+
+# ------------------------------------------------------------------ CoGiRo with its frame
+
+
+@pytest.mark.slow
+def test_cogiro_frame_as_meshes_and_its_platform_body_hold_against_dense_sampling():
+    import json
+    from pathlib import Path
+
+    from support.scenes import cogiro
+
+    root = Path(__file__).resolve().parents[1]
+    frame = json.loads((root / "examples" / "cogiro_frame.json").read_text())
+    boxes = environment_from_dict({"boxes": frame["boxes"]})
+    meshes = [box_mesh(n, boxes.lo[k], boxes.hi[k]) for k, n in enumerate(boxes.names)]
+    env = environment_from_dict({"meshes": [mesh_document(m) for m in meshes]})
+    body_doc = json.loads((root / "examples" / "cogiro_platform_body.json").read_text())
+    from cablespan.geometry.interference.meshes import mesh_from_dict
+
+    body = mesh_from_dict(body_doc, "body", "platform body")
+    robot, _ = cogiro()
+    doc = document(
+        [0.0, 4.0, 8.0],
+        [[-1.0, 0.0, 2.0], [0.0, 0.5, 2.2], [1.8, -1.2, 1.0]],
+        [[0, 0, -10], [5, 0, 0], [-15, 15, 0]],
+    )
+    tr = trajectory_from_dict(doc, robot)
+    path = ScipyPath(doc)
+    e = 0.05
+    to_frame = check_environment(robot, env, tr, tolerance_m=1e-3, close_intervals=True)
+    to_body = check_platform_body(robot, body, tr, tolerance_m=1e-3, close_intervals=True)
+
+    def frame_clearance(i, mesh):
+        a, b, r = robot.base_anchors[i], robot.platform_anchors[i], robot.radii[i]
+
+        def f(t):
+            p, rot = path.pose(t)
+            tip = p + rot @ b
+            start = a + e * (tip - a) / np.linalg.norm(tip - a)
+            return segment_mesh_distance(start, tip, mesh.vertices, mesh.faces) - r
+
+        return f
+
+    def body_clearance(i):
+        a, b, r = robot.base_anchors[i], robot.platform_anchors[i], robot.radii[i]
+
+        def f(t):
+            p, rot = path.pose(t)
+            tip = p + rot @ b
+            y = tip + e * (a - tip) / np.linalg.norm(a - tip)
+            return segment_mesh_distance(a, y, p + body.vertices @ rot.T, body.faces) - r
+
+        return f
+
+    closest = sorted(to_frame.pairs, key=lambda p: p.lower_m)[:3]
+    for pair in closest:
+        i = robot.names.index(pair.first)
+        f = frame_clearance(i, meshes[boxes.names.index(pair.second)])
+        sampled = sampled_minimum(f, 0.0, 8.0, 401)
+        assert sampled >= pair.lower_m - 1e-9, (pair.first, pair.second)
+        assert f(pair.witness.time_s) == pytest.approx(pair.upper_m, abs=1e-9)
+    for pair in sorted(to_body.pairs, key=lambda p: p.lower_m)[:3]:
+        f = body_clearance(robot.names.index(pair.first))
+        sampled = sampled_minimum(f, 0.0, 8.0, 401)
+        assert sampled >= pair.lower_m - 1e-9, pair.first
+        assert f(pair.witness.time_s) == pytest.approx(pair.upper_m, abs=1e-9)
+        assert pair.closed and pair.upper_m - sampled <= 1e-3 + 1e-9
+    assert min(p.lower_m for p in to_body.pairs) < 0.5  # the closest cables pass the body
