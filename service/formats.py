@@ -958,7 +958,7 @@ class TrajectoryRequest(Closed):
     device_environment: bool = Field(
         True,
         description="With ``environment``: check the device's links (when ``cable_link`` "
-        "runs) and the platform's body against every obstacle.",
+        "runs or a device is given) and the platform's body against every obstacle.",
     )
     margin_m: Extent = Field(
         default("safety_margin_m"),

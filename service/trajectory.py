@@ -115,13 +115,16 @@ def trajectory_input(
     platform_body = platform_body_of(body, settings)
     if platform_body is not None:
         checks = (*checks, "cable-platform")
+    # The device's links go against the environment when the device is checked or
+    # given (a body's ``device``, a stored or URDF ``device``).
+    given = device is not None or body.get("device") is not None
     if (
         environment is not None
         and body.get("device_environment", True)
-        and ("cable-link" in checks or platform_body is not None)
+        and ("cable-link" in checks or given or platform_body is not None)
     ):
         checks = (*checks, "device-environment")
-    with_device = "cable-link" in checks
+    with_device = "cable-link" in checks or ("device-environment" in checks and given)
     if with_device and device is None:
         data = body.get("device")
         if data is None:

@@ -215,6 +215,12 @@ def trajectory_body(args: argparse.Namespace) -> dict[str, Any]:
         body["platform_body"] = platform_body_document(args.platform_body, args.platform_body_units)
     elif "cable-platform" in checks and not _robot_has_body(robot_data):
         raise InputError("--platform-body", "is required by --check cable-platform")
+    alone = "device-environment" in checks and "cable-link" not in checks
+    if alone and args.device is None and "platform_body" not in body:
+        # the embedded stabilizer, as --check cable-link would take it (meshes inline)
+        from cablespan.client import device_document
+
+        body["device"] = device_document(None)
     if robot_data is not None:
         body["robot"] = robot_data
     if workspace_data is not None:
@@ -262,7 +268,7 @@ def _remote(args: argparse.Namespace, body: dict[str, Any]) -> tuple[dict[str, A
 
     from cablespan.client import device_document
 
-    if args.device is not None and body["cable_link"]:
+    if args.device is not None and (body["cable_link"] or body["device_environment"]):
         if is_urdf_file(args.device):
             raise InputError(
                 "--device",
@@ -276,7 +282,7 @@ def _remote(args: argparse.Namespace, body: dict[str, Any]) -> tuple[dict[str, A
 def _local(args: argparse.Namespace, body: dict[str, Any]) -> tuple[dict[str, Any], str | None]:
     settings = get_settings()
     device = None
-    if is_urdf_file(args.device) and body["cable_link"]:
+    if is_urdf_file(args.device) and (body["cable_link"] or body["device_environment"]):
         packages, xacro_args = package_arguments(args)
         sources, _ = urdf_file_sources(
             args.device, packages, None, xacro_args, os.environ.get("ROS_PACKAGE_PATH")

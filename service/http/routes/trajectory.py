@@ -78,7 +78,7 @@ async def post_trajectory(
     def resolve():
         resolved = with_stored_robot(store, tenant, body)
         device = None
-        if resolved.get("device_id") is not None and resolved.get("cable_link", True):
+        if resolved.get("device_id") is not None:
             device = stored_device(store, tenant, resolved["device_id"], "device_id").device
         return resolved, device
 
