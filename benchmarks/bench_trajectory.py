@@ -17,7 +17,8 @@ Run: .venv/bin/python benchmarks/bench_trajectory.py [--quick]
   floor) and its platform body (examples/cogiro_platform_body.json) along the dense
   path: every cable against the frame as primitives and as triangle meshes (the same
   boxes, 12 triangles each), every cable against the body, the stabilizer's links and
-  the body against the frame, each beside its sampled check at 10 times per interval.
+  the body against the frame, each beside its sampled check at 10 times per interval
+  (the links' sampled check is the long part: about 10 minutes under load).
 
 Prints the machine reference (2 million pure-Python steps) and the load average
 beside the figures; writes benchmarks/results/trajectory.json. Nothing here fails on
