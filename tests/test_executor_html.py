@@ -203,3 +203,33 @@ def test_a_worker_crash_under_an_html_request_is_a_500_problem(server) -> None:
     )
     assert again.status_code == 200
     assert embedded_json(again.text, "report-data")["summary"]["verdicts"]["contact"] == 6
+
+
+def test_interference_and_trajectory_run_on_the_worker_json_and_html(server) -> None:
+    url = server[0].url
+    assert until(lambda: not busy(url), 30)
+    trajectory = {
+        "interpolation": {"position": "linear", "orientation": "slerp"},
+        "waypoints": [
+            {"time_s": 0, "position": [-1.0, 0.0, 2.0]},
+            {"time_s": 5, "position": [1.0, 0.5, 2.2], "angles_deg": [5, 0, 0]},
+        ],
+    }
+    calls = [
+        ("interference", "/v1/interference", {}),
+        ("trajectory", "/v1/trajectory", {"trajectory": trajectory, "cable_link": False}),
+    ]
+    for kind, path, body in calls:
+        counts = {}
+        for k in (kind, f"{kind}-html"):
+            labels = {"kind": k, "outcome": "succeeded"}
+            counts[k] = metric(url, "cablespan_task_duration_seconds_count", **labels)
+        answer = httpx.post(f"{url}{path}", json=body, timeout=180)
+        assert answer.status_code == 200, answer.text[:500]
+        page = httpx.post(f"{url}{path}?format=html", json=body, timeout=180)
+        assert page.status_code == 200 and page.headers["content-type"].startswith("text/html")
+        assert embedded_json(page.text, "report-data")["checks"] == answer.json()["checks"]
+        for k in (kind, f"{kind}-html"):  # each ran on the worker, under its own kind
+            labels = {"kind": k, "outcome": "succeeded"}
+            got = metric(url, "cablespan_task_duration_seconds_count", **labels)
+            assert got == counts[k] + 1, k
