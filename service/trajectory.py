@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 from cablespan.geometry.errors import InputError
 from cablespan.geometry.interference.environment import Environment, environment_from_dict
+from cablespan.geometry.interference.meshes import MeshObstacle, mesh_from_dict
 from cablespan.geometry.io.caspr_trajectory import trajectory_from_caspr
 from cablespan.geometry.io.trajectory_document import joint_keyframes, trajectory_from_dict
 from cablespan.geometry.model.device import Device
@@ -20,8 +21,10 @@ from cablespan.geometry.model.robot import Robot
 from cablespan.geometry.model.workspace import workspace_from_dict
 from cablespan.geometry.trajectory.cable_cable import check_cable_cable
 from cablespan.geometry.trajectory.cable_link import check_cable_link
+from cablespan.geometry.trajectory.device_environment import check_device_environment
 from cablespan.geometry.trajectory.environment import check_environment
 from cablespan.geometry.trajectory.path import Trajectory
+from cablespan.geometry.trajectory.platform_body import check_platform_body
 from cablespan.geometry.trajectory.results import TrajectoryVerification
 from cablespan.service.documents import (
     MeshResolver,
@@ -51,6 +54,7 @@ class TrajectoryInput:
     exit_length_m: float
     max_nodes: int
     close_intervals: bool
+    platform_body: MeshObstacle | None = None
 
 
 # The documents of a body: the parsers read them as sent, not as the model dumps them.
@@ -63,6 +67,7 @@ DOCUMENTS = (
     "trajectory",
     "caspr_trajectory",
     "environment",
+    "platform_body",
 )
 
 
@@ -107,7 +112,20 @@ def trajectory_input(
         check_document(EnvironmentDocument, body["environment"], "environment")
         environment = environment_from_dict(body["environment"])
         checks = (*checks, "environment")
-    if "cable-link" in checks and device is None:
+    platform_body = platform_body_of(body, settings)
+    if platform_body is not None:
+        checks = (*checks, "cable-platform")
+    # The device's links go against the environment when the device is checked or
+    # given (a body's ``device``, a stored or URDF ``device``).
+    given = device is not None or body.get("device") is not None
+    if (
+        environment is not None
+        and body.get("device_environment", True)
+        and ("cable-link" in checks or given or platform_body is not None)
+    ):
+        checks = (*checks, "device-environment")
+    with_device = "cable-link" in checks or ("device-environment" in checks and given)
+    if with_device and device is None:
         data = body.get("device")
         if data is None:
             parsed = parse_device(
@@ -124,7 +142,7 @@ def trajectory_input(
                 settings.max_magnitude,
             )
         device = parsed.device
-    used = device if "cable-link" in checks else None
+    used = device if with_device else None
     data = body.get("trajectory")
     caspr = body.get("caspr_trajectory")
     if data is None and caspr is None:
@@ -141,7 +159,7 @@ def trajectory_input(
         raise InputError("max_nodes", f"= {max_nodes}; at most {settings.max_nodes} allowed")
     return TrajectoryInput(
         robot=robot,
-        device=device if "cable-link" in checks else None,
+        device=used,
         trajectory=trajectory,
         checks=checks,
         environment=environment,
@@ -150,7 +168,20 @@ def trajectory_input(
         exit_length_m=float(body["exit_length_m"]),
         max_nodes=max_nodes,
         close_intervals=bool(body.get("close_intervals", False)),
+        platform_body=platform_body,
     )
+
+
+def platform_body_of(body: dict[str, Any], settings: Settings) -> MeshObstacle | None:
+    """The request's ``platform_body``, else the robot document's, or None."""
+    data, field = body.get("platform_body"), "platform_body"
+    robot_data = body.get("robot")
+    if data is None and isinstance(robot_data, dict) and "platform_body" in robot_data:
+        data, field = robot_data["platform_body"], "robot.platform_body"
+    if data is None:
+        return None
+    check_magnitudes(data, field, settings.max_magnitude)
+    return mesh_from_dict(data, field, "platform body")
 
 
 def caspr_trajectory(
@@ -187,13 +218,13 @@ def caspr_trajectory(
 
 
 def run_checks(
-    inp: TrajectoryInput, time_limit_s: float | None = None
+    inp: TrajectoryInput, time_limit_s: float | None = None, cancel: Any = None
 ) -> dict[str, TrajectoryVerification]:
     """Each requested check, in order; past ``time_limit_s`` (all checks together)
     `BudgetExceeded` (a 422 ``budget-exceeded``, exit code 3), checked between levels
-    of the search."""
+    of the search; once ``cancel`` is set (a worker's flag), `Cancelled`."""
     checkpoint = time_checkpoint(
-        time_limit_s, "trajectory checks", "lower max_nodes or the number of waypoints"
+        time_limit_s, "trajectory checks", "lower max_nodes or the number of waypoints", cancel
     )
 
     common = {
@@ -217,6 +248,24 @@ def run_checks(
                 exit_length_m=inp.exit_length_m,
                 **common,
             )
+        elif check == "cable-platform":
+            out[check] = check_platform_body(
+                inp.robot,
+                inp.platform_body,
+                inp.trajectory,
+                margin_m=inp.margin_m,
+                exit_length_m=inp.exit_length_m,
+                **common,
+            )
+        elif check == "device-environment":
+            out[check] = check_device_environment(
+                inp.device,
+                inp.platform_body,
+                inp.environment,
+                inp.trajectory,
+                margin_m=inp.margin_m,
+                **common,
+            )
         else:
             out[check] = check_cable_cable(
                 inp.robot,
@@ -228,12 +277,14 @@ def run_checks(
     return out
 
 
-def trajectory_report(inp: TrajectoryInput, time_limit_s: float | None = None) -> dict[str, Any]:
+def trajectory_report(
+    inp: TrajectoryInput, time_limit_s: float | None = None, cancel: Any = None
+) -> dict[str, Any]:
     """The JSON of ``POST /v1/trajectory``: the overall verdict, the time span, every
     check's pairs (`TrajectoryVerification.to_dict`, with its worst pair and the time of
     it) and the time spent."""
     started = time.perf_counter()
-    results = run_checks(inp, time_limit_s)
+    results = run_checks(inp, time_limit_s, cancel)
     verdicts = [v.verdict for v in results.values()]
     verdict = next((v for v in ("collision", "undecided") if v in verdicts), "clear")
     tr = inp.trajectory

@@ -23,6 +23,7 @@ from cablespan.geometry.trajectory.environment import check_environment
 from cablespan.service.cli import main
 from cablespan.service.documents import upload_resolver
 from cablespan.service.http.app import create_app
+from cablespan.service.report.html import embedded_json
 from cablespan.service.settings import Settings
 from fastapi.testclient import TestClient
 from support.scenes import cogiro
@@ -216,6 +217,51 @@ def test_http_bad_documents_are_422_naming_the_field(http, body, field):
     assert field in answer.text
 
 
+SMALL_WORKSPACE = {
+    "position": {"min": [-0.5, -0.5, 1.0], "max": [0.5, 0.5, 3.0]},
+    "orientation": {"min": [-20, -20, -20], "max": [20, 20, 20]},
+}
+TILTED = {
+    "position": {"min": [-2, -2, 1.0], "max": [2, 2, 3.0]},
+    "orientation": {"min": [-20, -20, -5], "max": [20, 20, 5]},
+}
+
+
+@pytest.mark.parametrize(
+    ("extra", "field", "words"),
+    [
+        # a waypoint outside the workspace: its position, then its orientation
+        ({"workspace": SMALL_WORKSPACE}, "trajectory.waypoints[0].position[0]", "workspace"),
+        ({"workspace": TILTED}, "trajectory.waypoints[0].angles_deg[2]", "workspace"),
+        # a solid platform body that is not closed
+        (
+            {
+                "platform_body": {
+                    "vertices": [[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0], [0, 0, 0.1]],
+                    "faces": [[0, 2, 1], [0, 1, 3], [0, 3, 2]],
+                }
+            },
+            "platform_body.faces",
+            "closed",
+        ),
+    ],
+)
+def test_poses_outside_the_workspace_and_open_meshes_are_422_and_exit_2(
+    http, tmp_path, capsys, extra, field, words
+):
+    answer = http.post("/v1/trajectory", json={"trajectory": TRAJECTORY, **extra})
+    assert answer.status_code == 422, answer.text
+    assert field in answer.text and words in answer.text
+    argv = ["trajectory", "--trajectory", str(write(tmp_path, TRAJECTORY))]
+    if "workspace" in extra:
+        argv += ["--workspace", str(write(tmp_path, extra["workspace"], "ws.json"))]
+    else:
+        argv += ["--platform-body", str(write(tmp_path, extra["platform_body"], "body.json"))]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert field in err and words in err and "Traceback" not in err
+
+
 def test_client_against_a_live_server(live_server, expected):
     with Client(live_server) as api:
         report = api.trajectory(trajectory=TRAJECTORY)
@@ -291,10 +337,10 @@ def test_cli_and_http_check_the_environment(tmp_path, capsys, http):
     report = json.loads(capsys.readouterr().out)
     assert [c["check"] for c in report["checks"]] == ["environment"]
     same_pairs(report["checks"][0]["pairs"], expected)
-    # without --check, --environment adds the check to the two others
+    # without --check, --environment adds the checks against it to the two others
     assert main(argv) == 0
     checks = [c["check"] for c in json.loads(capsys.readouterr().out)["checks"]]
-    assert checks == ["cable-link", "cable-cable", "environment"]
+    assert checks == ["cable-link", "cable-cable", "environment", "device-environment"]
     body = {"trajectory": TRAJECTORY, "environment": FRAME, "cable_link": False}
     body["cable_cable"] = False
     answer = http.post("/v1/trajectory", json=body)
@@ -305,14 +351,27 @@ def test_cli_and_http_check_the_environment(tmp_path, capsys, http):
     assert answer.status_code == 422 and "environment.boxes[0].half_size" in answer.text
     assert main(["trajectory", "--trajectory", argv[2], "--check", "environment"]) == 2
     assert "--environment" in capsys.readouterr().err
-    # a mesh obstacle is refused along a trajectory, never passed over in silence
-    meshed = {**FRAME, "meshes": [{"vertices": TETRA_VERTICES, "faces": TETRA_FACES}]}
+    # a mesh obstacle is checked along a trajectory, the same over HTTP, CLI and library
+    meshed = {**FRAME, "meshes": [{"name": "tetra", "vertices": TETRA_VERTICES,
+                                   "faces": TETRA_FACES}]}  # fmt: skip
+    with_mesh = check_environment(robot, environment_from_dict(meshed), tr)
+    assert with_mesh.pairs[13].second == "tetra" and len(with_mesh.pairs) == robot.n_cables * 14
     answer = http.post("/v1/trajectory", json={**body, "environment": meshed})
-    assert answer.status_code == 422 and "environment.meshes" in answer.text
+    assert answer.status_code == 200, answer.text
+    same_pairs(answer.json()["checks"][0]["pairs"], with_mesh)
     (tmp_path / "meshed.json").write_text(json.dumps(meshed))
-    meshed_argv = ["trajectory", "--trajectory", argv[2], "--check", "environment"]
-    assert main([*meshed_argv, "--environment", str(tmp_path / "meshed.json")]) == 2
-    assert "environment.meshes" in capsys.readouterr().err
+    meshed_argv = ["trajectory", "--trajectory", argv[2], "--check", "environment", "--json"]
+    assert main([*meshed_argv, "--environment", str(tmp_path / "meshed.json")]) == 0
+    same_pairs(json.loads(capsys.readouterr().out)["checks"][0]["pairs"], with_mesh)
+    # a solid obstacle mesh that is not closed: 422 / exit 2 naming the field
+    open_mesh = {**FRAME, "meshes": [{"vertices": TETRA_VERTICES, "faces": TETRA_FACES[:3]}]}
+    answer = http.post("/v1/trajectory", json={**body, "environment": open_mesh})
+    assert answer.status_code == 422 and "environment.meshes[0].faces" in answer.text
+    assert "closed" in answer.text
+    (tmp_path / "open.json").write_text(json.dumps(open_mesh))
+    meshed_argv = meshed_argv[:-1]
+    assert main([*meshed_argv, "--environment", str(tmp_path / "open.json")]) == 2
+    assert "environment.meshes[0].faces" in capsys.readouterr().err
 
 
 TETRA_VERTICES = [[0.0, 0.0, 0.0], [0.1, 0.0, 0.0], [0.0, 0.1, 0.0], [0.0, 0.0, 0.1]]
@@ -375,3 +434,28 @@ def test_accepted_trajectories_pass_the_published_schema_and_refused_ones_are_na
     request = _published("TrajectoryRequest")
     assert list(request.iter_errors({"trajectory": TRAJECTORY, "caspr_trajectory": {"xml": ""}}))
     assert not list(request.iter_errors({"trajectory": TRAJECTORY}))
+
+
+def test_html_reports_over_http_embed_the_same_checks(http):
+    body = {"trajectory": TRAJECTORY, "environment": FRAME, "cable_cable": False}
+    answer = http.post("/v1/trajectory", json=body)
+    page = http.post("/v1/trajectory?format=html", json=body)
+    assert page.status_code == 200 and page.headers["content-type"].startswith("text/html")
+    report = embedded_json(page.text, "report-data")
+    assert report["checks"] == answer.json()["checks"]
+    kinds = [c["check"] for c in report["checks"]]
+    assert kinds == ["cable-link", "environment", "device-environment"]
+    # each kind's highlighted pair is drawn, labelled by its check
+    names = [t.get("name", "") for t in embedded_json(page.text, "figure-data")["data"]]
+    for kind in kinds:
+        assert any(n.startswith(f"{kind}: ") for n in names), kind
+    # Accept: text/html asks for the page too; a bad document is still a 422
+    same = http.post("/v1/trajectory", json=body, headers={"Accept": "text/html"})
+    assert embedded_json(same.text, "report-data")["checks"] == report["checks"]
+    bad = http.post("/v1/trajectory?format=html", json={"trajectory": {"waypoints": []}})
+    assert bad.status_code == 422 and "trajectory" in bad.text
+    inter = {"environment": FRAME, "cable_cable": False}
+    got = http.post("/v1/interference?format=html", json=inter)
+    assert got.status_code == 200, got.text
+    plain = http.post("/v1/interference", json=inter).json()
+    assert embedded_json(got.text, "report-data")["checks"] == plain["checks"]

@@ -297,6 +297,12 @@ class TimeNodes:
             turn = angle[seg] * (np.maximum(hi - mid, mid - lo) + 8.0 * EPS)
         return move, turn, axis[seg]
 
+    @property
+    def pose_rates(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per node: the bounds of |p(t) − p(t_c)| and of the turn angle's change, and
+        the turn's axis (docs/trajectories.md §2.1), rounded as computed."""
+        return self._pose_rates
+
     def cable_end_motion(self, anchors: np.ndarray) -> np.ndarray:
         """(k, C) bounds of |A_i(t) − A_i(t_c)| over each node, A_i = Rᵀ(a_i − p) the
         base anchors ``anchors`` (C, 3) seen from the platform (docs/trajectories.md
@@ -321,6 +327,18 @@ class TimeNodes:
         )
         out = move[:, None] + np.minimum(turn, 2.0)[:, None] * perp
         return out * (1.0 + MOTION_ROUNDING_REL) + _rounding(platform_anchors, self.pose[0])
+
+    def body_motion(self, points: np.ndarray) -> np.ndarray:
+        """(k,) bounds of |R(t) x − R(t_c) x| + |p(t) − p(t_c)| over each node for every
+        point x of ``points`` (k, V, 3), platform frame (one set per node: a body placed
+        at t_c; docs/trajectories.md §2.1 with the largest |x_⊥u| of the set), rounded
+        up."""
+        move, turn, axis = self._pose_rates
+        perp = _perpendicular(points, axis).max(axis=1, initial=0.0)
+        out = move + np.minimum(turn, 2.0) * perp
+        scale = np.abs(points).max(axis=(1, 2), initial=0.0)
+        rounding = 64.0 * EPS * (scale + np.abs(self.pose[0]).max(axis=1) + 1.0)
+        return out * (1.0 + MOTION_ROUNDING_REL) + rounding
 
     def joint_motion_box(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The joint values over each node: the box (lo (k, J), hi (k, J)) and the

@@ -25,6 +25,12 @@ from cablespan.service.cli.arguments import (
     read_text,
     robot_documents,
 )
+from cablespan.service.cli.interference import (
+    inline_mesh_files,
+    platform_body_document,
+    write_page,
+)
+from cablespan.service.cli.remote import add_remote_arguments
 from cablespan.service.documents import device_limits
 from cablespan.service.formats import trajectory_request
 from cablespan.service.problems import EXIT_GATE, EXIT_PASSED
@@ -49,8 +55,10 @@ OPTION_NAMES = {
     "trajectory": "--trajectory",
     "caspr_trajectory": "--trajectory",
     "environment": "--environment",
+    "platform_body": "--platform-body",
+    "device_environment": "--check",
 }
-CHECKS = ("cable-link", "cable-cable", "environment")
+CHECKS = ("cable-link", "cable-cable", "environment", "cable-platform", "device-environment")
 
 
 def add_trajectory_command(subparsers: argparse._SubParsersAction) -> None:
@@ -98,17 +106,32 @@ def add_trajectory_command(subparsers: argparse._SubParsersAction) -> None:
         action="append",
         choices=CHECKS,
         default=[],
-        help="the check to run (repeatable; default cable-link and cable-cable, and "
-        "environment when --environment is given): cable-link, every cable against every "
-        "device link; cable-cable, every pair of cables; environment, every cable against "
-        "the obstacles of --environment",
+        help="the check to run (repeatable; default cable-link and cable-cable, "
+        "environment and device-environment when --environment is given, cable-platform "
+        "when --platform-body is): cable-link, every cable against every device link; "
+        "cable-cable, every pair of cables; environment, every cable against the obstacles "
+        "of --environment; cable-platform, every cable against --platform-body; "
+        "device-environment, the device's links (with cable-link) and the platform's body "
+        "against the obstacles",
     )
     parser.add_argument(
         "--environment",
         metavar="FILE",
         type=Path,
-        help="obstacles JSON file (boxes and capsules, base frame; mesh obstacles are refused "
-        "along a trajectory; docs/interference.md)",
+        help="obstacles JSON file (boxes, capsules and meshes, base frame; docs/interference.md)",
+    )
+    parser.add_argument(
+        "--platform-body",
+        metavar="FILE",
+        type=Path,
+        help="the platform's own body, a mesh file in the platform frame (STL, OBJ, ... "
+        "with --platform-body-units, or a JSON mesh document; default: the robot "
+        "document's platform_body)",
+    )
+    parser.add_argument(
+        "--platform-body-units",
+        metavar="UNIT",
+        help="units of a --platform-body mesh file (m, mm, cm, in)",
     )
     add_measure_arguments(parser)
     parser.add_argument(
@@ -132,6 +155,13 @@ def add_trajectory_command(subparsers: argparse._SubParsersAction) -> None:
         help="exit with code 1 when a pair has this verdict (repeatable; for CI)",
     )
     parser.add_argument("--json", action="store_true", help="print the machine JSON format")
+    parser.add_argument(
+        "--html",
+        metavar="FILE",
+        type=Path,
+        help="also write the HTML report: every pair with its time, the non-clear ones in 3D",
+    )
+    add_remote_arguments(parser)
     parser.set_defaults(run=run_trajectory)
 
 
@@ -141,10 +171,13 @@ def trajectory_body(args: argparse.Namespace) -> dict[str, Any]:
     robot_data, workspace_data = robot_documents(args)
     checks = set(args.check or CHECKS[:2])
     if args.environment is not None and not args.check:
-        checks.add("environment")
+        checks |= {"environment", "device-environment"}
+    if args.platform_body is not None and not args.check:
+        checks.add("cable-platform")
     body: dict[str, Any] = {
         "cable_link": "cable-link" in checks,
         "cable_cable": "cable-cable" in checks,
+        "device_environment": "device-environment" in checks,
         "margin_m": args.margin,
         "tolerance_m": args.tolerance,
         "exit_length_m": args.exit_length,
@@ -170,11 +203,24 @@ def trajectory_body(args: argparse.Namespace) -> dict[str, Any]:
             if value is not None:
                 raise InputError(option, "only applies to a CASPR --trajectory (.xml)")
         body["trajectory"] = parse_json(text, str(args.trajectory))
-    if "environment" in checks:
+    if checks & {"environment", "device-environment"}:
         if args.environment is None:
-            raise InputError("--environment", "is required by --check environment")
+            wanted = "environment" if "environment" in checks else "device-environment"
+            raise InputError("--environment", f"is required by --check {wanted}")
         text = read_text(args.environment, "--environment")
-        body["environment"] = parse_json(text, str(args.environment))
+        body["environment"] = inline_mesh_files(
+            parse_json(text, str(args.environment)), args.environment.parent, "--environment"
+        )
+    if args.platform_body is not None:
+        body["platform_body"] = platform_body_document(args.platform_body, args.platform_body_units)
+    elif "cable-platform" in checks and not _robot_has_body(robot_data):
+        raise InputError("--platform-body", "is required by --check cable-platform")
+    alone = "device-environment" in checks and "cable-link" not in checks
+    if alone and args.device is None and "platform_body" not in body:
+        # the embedded stabilizer, as --check cable-link would take it (meshes inline)
+        from cablespan.client import device_document
+
+        body["device"] = device_document(None)
     if robot_data is not None:
         body["robot"] = robot_data
     if workspace_data is not None:
@@ -182,6 +228,10 @@ def trajectory_body(args: argparse.Namespace) -> dict[str, Any]:
     if args.device is not None and not is_urdf_file(args.device):
         body["device"] = parse_json(read_text(args.device, "--device"), str(args.device))
     return body
+
+
+def _robot_has_body(robot_data: Any) -> bool:
+    return isinstance(robot_data, dict) and robot_data.get("platform_body") is not None
 
 
 def _option_field(field: str) -> str:
@@ -193,27 +243,14 @@ def _option_field(field: str) -> str:
 def run_trajectory(args: argparse.Namespace) -> int:
     body = trajectory_body(args)
     try:
-        settings = get_settings()
-        device = None
-        if is_urdf_file(args.device) and body["cable_link"]:
-            packages, xacro_args = package_arguments(args)
-            sources, _ = urdf_file_sources(
-                args.device, packages, None, xacro_args, os.environ.get("ROS_PACKAGE_PATH")
-            )
-            device = parse_urdf_device(
-                sources.urdf,
-                sources.urdf_resolve,
-                device_limits(settings),
-                sources.urdf_field,
-                None,
-                settings.max_joints,
-            ).device
-        model = trajectory_request(settings.max_nodes, settings.min_tolerance_m)
-        checked = with_documents(check_body(model, body), body)
-        resolve = directory_resolver(args.device.parent) if args.device is not None else None
-        report = trajectory_report(trajectory_input(checked, settings, resolve, device))
+        if args.server:  # the same body, outputs and exit codes on a service
+            report, page = _remote(args, body)
+        else:
+            report, page = _local(args, body)
     except InputError as exc:
         raise InputError(_option_field(exc.field), exc.message) from None
+    if page is not None:
+        write_page(args.html, page)
     if args.json:
         print(json.dumps(report, indent=2))
     else:
@@ -222,6 +259,52 @@ def run_trajectory(args: argparse.Namespace) -> int:
         p for check in report["checks"] for p in check["pairs"] if p["verdict"] in args.fail_on
     ]
     return EXIT_GATE if failing else EXIT_PASSED
+
+
+def _remote(args: argparse.Namespace, body: dict[str, Any]) -> tuple[dict[str, Any], str | None]:
+    """The report (and page) from the server: a device JSON file goes with its meshes
+    inline (the server reads no file); a URDF device is not sent over this route."""
+    from cablespan.service.cli.remote import remote_report
+
+    from cablespan.client import device_document
+
+    if args.device is not None and (body["cable_link"] or body["device_environment"]):
+        if is_urdf_file(args.device):
+            raise InputError(
+                "--device",
+                "a URDF device is checked along a trajectory locally only (without "
+                "--server); send it as a device JSON file",
+            )
+        body = {**body, "device": device_document(args.device)}
+    return remote_report(args, "trajectory", body)
+
+
+def _local(args: argparse.Namespace, body: dict[str, Any]) -> tuple[dict[str, Any], str | None]:
+    settings = get_settings()
+    device = None
+    if is_urdf_file(args.device) and (body["cable_link"] or body["device_environment"]):
+        packages, xacro_args = package_arguments(args)
+        sources, _ = urdf_file_sources(
+            args.device, packages, None, xacro_args, os.environ.get("ROS_PACKAGE_PATH")
+        )
+        device = parse_urdf_device(
+            sources.urdf,
+            sources.urdf_resolve,
+            device_limits(settings),
+            sources.urdf_field,
+            None,
+            settings.max_joints,
+        ).device
+    model = trajectory_request(settings.max_nodes, settings.min_tolerance_m)
+    checked = with_documents(check_body(model, body), body)
+    resolve = directory_resolver(args.device.parent) if args.device is not None else None
+    inp = trajectory_input(checked, settings, resolve, device)
+    report = trajectory_report(inp)
+    if args.html is None:
+        return report, None
+    from cablespan.service.report.trajectory import trajectory_page
+
+    return report, trajectory_page(report, inp)
 
 
 def trajectory_table(report: dict[str, Any]) -> str:
