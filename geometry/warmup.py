@@ -181,6 +181,7 @@ def cache_dirs() -> set[str]:
 def warm_up() -> WarmUp:
     """Run every public compiled path once on a tiny problem (about 1 s once cached)."""
     from cablespan.geometry.exact.search import verify_exact
+    from cablespan.geometry.interference.cable_cable import check_cable_cable
     from cablespan.geometry.io.device_document import device_from_dict
     from cablespan.geometry.kernels.distance import (
         polyhedron_mesh_nearest,
@@ -220,6 +221,8 @@ def warm_up() -> WarmUp:
         triangle_edges(box_triangles),
         triangle_spheres(box, box_triangles),
     )
+    # The cable–cable check's compiled piece bound and segment distances.
+    check_cable_cable(robot, workspace, max_nodes=20)
     for data in _devices():
         device = device_from_dict(data)
         sweep = sweep_from_dict(device, data.get("sweep"))

@@ -239,3 +239,87 @@ def test_a_full_yaw_turn_against_brute_force():
     assert pair.verdict in ("clear", "collision")
     assert brute_force(robot, ws, rng)[0] >= pair.lower_m - 1e-12
     recheck(robot, pair)
+
+
+def _box_distances(robot, i, j, x):
+    """Distance of cables i and j at the poses x (k, 6), by the hand-written oracle
+    and scipy's rotations (independent of the checks' own kernels)."""
+    from scipy.spatial.transform import Rotation
+    from support.oracle import segment_segment_distance
+
+    rot = Rotation.from_euler(robot.euler.sequence, x[:, 3:]).as_matrix()
+    ends_i = x[:, :3] + rot @ robot.platform_anchors[i]
+    ends_j = x[:, :3] + rot @ robot.platform_anchors[j]
+    a_i = np.broadcast_to(robot.base_anchors[i], ends_i.shape)
+    a_j = np.broadcast_to(robot.base_anchors[j], ends_j.shape)
+    return segment_segment_distance(a_i, ends_i, a_j, ends_j)
+
+
+@pytest.mark.parametrize("seq", ["cogiro", "xyz", "ZYX"])
+def test_piece_bound_on_pose_boxes_against_sampling_and_optimisation(seq):
+    """docs/interference.md §4.6 box by box: over random pose boxes of every size, no
+    sampled pose nor a local optimum from the best samples gives two cables closer
+    than the piece bound, and the bound is never below the Lipschitz bound of §4.2
+    (d_c − δ_i − δ_j) that it replaces."""
+    from cablespan.geometry.interference.cable_cable import piece_bound
+    from cablespan.geometry.interference.pose_boxes import (
+        PoseBoxes,
+        box_frames,
+        platform_points,
+        point_displacement,
+    )
+
+    rng = np.random.default_rng(sum(map(ord, seq)))
+    if seq == "cogiro":
+        robot, ws = cogiro()
+        pairs, _ = cable_pairs(robot)
+    else:
+        robot = random_robot(rng, seq)
+        ws = Workspace(
+            np.array([-0.5, -0.5, 1.0]),
+            np.array([0.5, 0.5, 2.0]),
+            np.radians([-30, -30, -90]),
+            np.radians([30, 30, 90]),
+        )
+        pairs = np.array([[0, 1]])
+    lo = np.r_[ws.position_min, ws.angle_min]
+    hi = np.r_[ws.position_max, ws.angle_max]
+    tighter = 0
+    for box in range(12):
+        centre = rng.uniform(lo, hi)
+        half = (hi - lo) * rng.uniform(0.0, 0.5) ** 2 * rng.uniform(0.2, 1.0, 6)
+        b_lo, b_hi = np.maximum(centre - half, lo), np.minimum(centre + half, hi)
+        m = pairs.shape[0]
+        boxes = PoseBoxes(
+            np.tile(b_lo[:3], (m, 1)),
+            np.tile(b_hi[:3], (m, 1)),
+            np.tile(b_lo[3:], (m, 1)),
+            np.tile(b_hi[3:], (m, 1)),
+        )
+        frames = box_frames(boxes, robot.euler)
+        a, b = robot.base_anchors, robot.platform_anchors
+        pi, pj = pairs[:, 0], pairs[:, 1]
+        xi, xj = platform_points(frames, b[pi]), platform_points(frames, b[pj])
+        d_c, qi, qj = segment_segment(a[pi], xi, a[pj], xj)
+        gap = qj - qi
+        n = gap / np.maximum(np.linalg.norm(gap, axis=1), 1e-300)[:, None]
+        n = np.where(np.linalg.norm(gap, axis=1)[:, None] > 0, n, [0.0, 0.0, 1.0])
+        bound = piece_bound(frames, a[pi], b[pi], a[pj], b[pj], n)
+        lipschitz = d_c - point_displacement(frames, b[pi]) - point_displacement(frames, b[pj])
+        assert np.all(bound >= lipschitz - 1e-12)
+        tighter += int(np.sum(bound > lipschitz + 1e-6))
+        samples = rng.uniform(b_lo, b_hi, (400, 6))
+        for k, (i, j) in enumerate(pairs):
+            d = _box_distances(robot, i, j, samples)
+            assert d.min() >= bound[k] - 1e-12, (box, i, j)
+            if d.min() > bound[k] + 0.05:
+                continue  # far from the bound: no optimisation needed to test it
+            start = samples[np.argmin(d)]
+            res = optimize.minimize(
+                lambda x, i=i, j=j: float(_box_distances(robot, i, j, x[None])[0]),
+                start,
+                method="L-BFGS-B",
+                bounds=list(zip(b_lo, b_hi, strict=True)),
+            )
+            assert res.fun >= bound[k] - 1e-12, (box, i, j)
+    assert tighter > 0

@@ -4,8 +4,11 @@ In the base frame cable i is the segment from its fixed base anchor a_i to the
 platform point P_i = p + R(θ) b_i. Over a pose box each P_i has a certified
 support along any direction (`cablespan.geometry.interference.pose_boxes`); the
 segments' supports along the unit n joining their nearest points at the box's
-centre pose give a separating-plane lower bound (§4.1), the endpoints' certified
-displacements a Lipschitz one (§4.2), the larger is kept. The upper bound is the
+centre pose give a separating-plane lower bound (§4.1), the cables' lines another
+(§4.5), and the cables cut into pieces, each pair of pieces bounded by how far their
+relative position moves over the box, a third (§4.6, compiled in
+`cablespan.geometry.kernels.cable_pieces`; it contains the Lipschitz bound of §4.2);
+the largest is kept. The upper bound is the
 exact segment–segment distance at the centre pose (`segments`). Pairs whose spans
 (platform-frame polyhedra, `cablespan.geometry.spans`) are disjoint by more than the
 margin are dismissed before any search (§4.3). Cables sharing an anchor are
@@ -34,6 +37,7 @@ from cablespan.geometry.interference.results import (
 )
 from cablespan.geometry.interference.search import NodeValues, search_pairs
 from cablespan.geometry.interference.segments import segment_segment
+from cablespan.geometry.kernels.cable_pieces import piece_lower_bounds, segment_closest
 from cablespan.geometry.limits import default, limit
 from cablespan.geometry.model.robot import Robot
 from cablespan.geometry.model.workspace import Workspace
@@ -43,6 +47,8 @@ from cablespan.geometry.tolerances import DEFAULT, EPS, Tolerances
 # Two anchors closer than this (metres) are one shared anchor.
 SHARED_ANCHOR_M = 1e-9
 SHARED = {0: "", 1: "base anchor", 2: "platform anchor", 3: "both anchors"}
+# Pieces each cable is cut into for the bound of docs/interference.md §4.6.
+PIECES = 8
 
 
 def cable_pairs(robot: Robot) -> tuple[np.ndarray, np.ndarray]:
@@ -179,6 +185,38 @@ def line_bound(
     return np.where((num > 0) & (den > 0), num / np.maximum(den, 1e-300), 0.0)
 
 
+def piece_bound(
+    frames: PoseBoxFrames,
+    a_i: np.ndarray,
+    b_i: np.ndarray,
+    a_j: np.ndarray,
+    b_j: np.ndarray,
+    n: np.ndarray,
+    pieces: int = PIECES,
+) -> np.ndarray:
+    """Lower bound over each pose box of the distance between the two cables, each cut
+    into ``pieces`` equal pieces along its length (docs/interference.md §4.6): the
+    smallest over the pairs of pieces of their distance at the centre pose (or their
+    gap along the unit ``n``, the larger) less the most their relative position can
+    move over the box. Not rounded: the caller adds the allowance."""
+    grad_i = np.einsum("ki,jkil,kl->kj", n, frames.derivatives, b_i)
+    grad_j = np.einsum("ki,jkil,kl->kj", n, frames.derivatives, b_j)
+    return piece_lower_bounds(
+        np.ascontiguousarray(a_i),
+        platform_points(frames, b_i),
+        np.ascontiguousarray(b_i),
+        np.ascontiguousarray(a_j),
+        platform_points(frames, b_j),
+        np.ascontiguousarray(b_j),
+        np.ascontiguousarray(n),
+        grad_i,
+        grad_j,
+        np.ascontiguousarray(frames.position_half),
+        np.ascontiguousarray(frames.angle_half),
+        pieces,
+    )
+
+
 def exact_poses(positions: np.ndarray, angles: np.ndarray, euler) -> PoseBoxFrames:
     """Zero-width pose boxes at the given poses: a check's ``evaluate`` on them gives
     the clearance at exactly those poses."""
@@ -267,6 +305,8 @@ def check_cable_cable(
 
     def segments(rows, xi, xj):
         i, j, c = pi[rows], pj[rows], cut[rows]
+        if not c.any():
+            return segment_closest(a[i], np.ascontiguousarray(xi), a[j], np.ascontiguousarray(xj))
         si, ei = truncated_ends(a[i], xi, exit_length_m, c == 1)
         sj, ej = truncated_ends(a[j], xj, exit_length_m, c == 1)
         si, ei = np.where((c == 0)[:, None], a[i], si), np.where((c == 0)[:, None], xi, ei)
@@ -306,9 +346,12 @@ def check_cable_cable(
         allowance = tolerances.enclosure_rounding_ulps * EPS * scale
         di = point_displacement(frames, b[i], tolerances)
         dj = point_displacement(frames, b[j], tolerances)
-        lipschitz = np.where(free, dist - di - dj, -np.inf)
+        # §4.6 (it is never below the Lipschitz bound of §4.2, d_c − δ_i − δ_j).
+        pieces = np.full(rows.shape[0], -np.inf)
+        if free.any():
+            pieces = np.where(free, piece_bound(frames, a[i], b[i], a[j], b[j], n), -np.inf)
         line = np.where(free, line_bound(frames, a[i], b[i], a[j], b[j], di, dj, tolerances), 0.0)
-        best = np.maximum(np.maximum(separating, lipschitz), np.maximum(line, 0.0))
+        best = np.maximum(np.maximum(separating, pieces), np.maximum(line, 0.0))
         lower = best - allowance - radii[rows]
         return NodeValues(lower, dist - radii[rows], dist, qi, qj)
 
@@ -337,6 +380,7 @@ def check_cable_cable(
         checkpoint,
         polish,
         close_intervals,
+        polish_all_first=True,
     )
     # Dismissed pairs: one evaluation at the workspace's centre gives the upper bound.
     results: list[InterferencePair | None] = [None] * pairs.shape[0]

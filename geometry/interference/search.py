@@ -80,6 +80,7 @@ def search_pairs(
     close_intervals: bool = False,
     joint_box: tuple[np.ndarray, np.ndarray] | None = None,
     joint_levers: np.ndarray | None = None,
+    polish_all_first: bool = False,
 ) -> SearchOutcome:
     """Search the pairs ``pairs`` (indices into the check's own pair list) over the
     workspace; ``levers`` (m,) metres turns an angle half-width into a length,
@@ -87,7 +88,9 @@ def search_pairs(
     ``close_intervals`` searches on after a verdict, until each interval is within the
     tolerance (the minimum clearance itself, not only its verdict); ``joint_box``
     (lower (J,), upper (J,)) adds a device's joint coordinates to the boxes, each
-    counted as a length by ``joint_levers`` (m, J) metres per unit."""
+    counted as a length by ``joint_levers`` (m, J) metres per unit;
+    ``polish_all_first`` polishes every pair at level 0, decided or not (a check
+    whose first boxes decide most pairs still reports a polished closest pose)."""
     m = int(pairs.shape[0])
     lower = np.full(m, np.inf)
     upper = np.full(m, np.inf)
@@ -133,6 +136,8 @@ def search_pairs(
         first[take] = values.first[rows]
         second[take] = values.second[rows]
         open_ = values.lower <= (np.inf if close_intervals else margins[node_pair])
+        if polish_all_first and level == 0:
+            open_ = np.ones_like(open_)
         if polish is not None and level in POLISH_LEVELS and open_.any():
             # Only pairs that some node leaves open (a lower bound within the margin).
             live = np.unique(node_pair[open_])
