@@ -43,54 +43,152 @@ from cablespan.geometry.interference.environment import (  # noqa: E402
     check_environment,
     environment_from_dict,
 )
-from cablespan.geometry.interference.segments import segment_segment  # noqa: E402
+from cablespan.geometry.kernels.cable_pieces import segment_closest  # noqa: E402
 from cablespan.geometry.model.robot import robot_from_dict  # noqa: E402
 from cablespan.geometry.model.workspace import Workspace, workspace_from_dict  # noqa: E402
 from machine import reference_loop_s  # noqa: E402 (benchmarks/ is on sys.path)
+from numba import njit  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
+# The code before the piece bound (docs/interference.md §4.6), timed beside it.
+BASELINE = "32852cd"
 
 
-def grid_minimum(robot, ws: Workspace, n: int) -> np.ndarray:
-    """Per pair i < j, the smallest clearance over the paper's grid of n⁶ poses."""
-    pairs, _ = cable_pairs(robot)
+def grid_poses(ws: Workspace, n: int) -> np.ndarray:
+    """(n⁶, 6) the paper's grid: n values per workspace axis, positions then angles."""
     axes = [np.linspace(lo, hi, n) for lo, hi in zip(ws.position_min, ws.position_max, strict=True)]
-    ang = [np.linspace(lo, hi, n) for lo, hi in zip(ws.angle_min, ws.angle_max, strict=True)]
-    positions = np.stack([g.ravel() for g in np.meshgrid(*axes, indexing="ij")], axis=1)
-    angles = np.stack([g.ravel() for g in np.meshgrid(*ang, indexing="ij")], axis=1)
+    axes += [np.linspace(lo, hi, n) for lo, hi in zip(ws.angle_min, ws.angle_max, strict=True)]
+    return np.stack([g.ravel() for g in np.meshgrid(*axes, indexing="ij")], axis=1)
+
+
+def grid_minimum(robot, ws: Workspace, n: int, chunk: int = 20_000) -> np.ndarray:
+    """Per pair i < j, the smallest clearance over the paper's grid of n⁶ poses (the
+    compiled segment distance of the check, vectorised over poses)."""
+    pairs, _ = cable_pairs(robot)
+    poses = grid_poses(ws, n)
     best = np.full(pairs.shape[0], np.inf)
-    rot = robot.euler.matrices(angles)  # (n³, 3, 3)
-    for k in range(positions.shape[0]):
-        tips = positions[k] + np.einsum("aij,cj->aci", rot, robot.platform_anchors)
+    for start in range(0, poses.shape[0], chunk):
+        x = poses[start : start + chunk]
+        rot = robot.euler.matrices(x[:, 3:])
+        tips = x[:, None, :3] + np.einsum("kij,cj->kci", rot, robot.platform_anchors)
         for m, (i, j) in enumerate(pairs):
-            a = np.broadcast_to(robot.base_anchors[i], tips[:, i].shape)
-            b = np.broadcast_to(robot.base_anchors[j], tips[:, j].shape)
-            d, _, _ = segment_segment(a, tips[:, i], b, tips[:, j])
+            a = np.ascontiguousarray(np.broadcast_to(robot.base_anchors[i], tips[:, i].shape))
+            b = np.ascontiguousarray(np.broadcast_to(robot.base_anchors[j], tips[:, j].shape))
+            d, _, _ = segment_closest(a, np.ascontiguousarray(tips[:, i]), b, tips[:, j].copy())
             best[m] = min(best[m], float(d.min()) - robot.radii[i] - robot.radii[j])
     return best
 
 
-def link_samples(robot, sweep, env, ws: Workspace, samples: np.ndarray) -> np.ndarray:
-    """(links, obstacles) smallest distance of a link vertex to each obstacle over the
-    sampled (pose, joints) rows: an attained value of the true minimum or above it."""
-    from cablespan.geometry.interference.segments import point_segment
+def budget_grid(robot, ws: Workspace, seconds: float, per_pose_s: float) -> tuple[int, float]:
+    """The finest grid n⁶ that the certified check's time buys at the measured cost of a
+    grid pose (at least n = 2): n and its time."""
+    n = max(2, int((seconds / per_pose_s) ** (1.0 / 6.0)))
+    return n, per_pose_s * n**6
 
+
+def baseline_cable_cable():
+    """The cable–cable check of commit BASELINE (before the piece bound of
+    docs/interference.md §4.6), loaded from git, or None outside a clone."""
+    import importlib.util
+    import subprocess
+    import tempfile
+
+    try:
+        text = subprocess.run(
+            ["git", "show", f"{BASELINE}:geometry/interference/cable_cable.py"],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    path = Path(tempfile.mkdtemp()) / "baseline_cable_cable.py"
+    path.write_text(text)
+    spec = importlib.util.spec_from_file_location("baseline_cable_cable", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.check_cable_cable
+
+
+@njit(cache=False)
+def _link_minimum(verts, offsets, centres, reach, rot, trans, kinds, lo, hi, radius, best):
+    """Update best (L, o) with the smallest distance of a link vertex to each obstacle
+    at each row: rot (k, L, 3, 3), trans (k, L, 3) base-from-link placements. A link
+    whose bounding sphere (centre, reach) is no nearer than the best so far is skipped:
+    none of its vertices is nearer either, so the minimum is the plain loop's."""
+    c = np.empty(3)
+    v = np.empty(3)
+    for row in range(rot.shape[0]):
+        for ell in range(offsets.shape[0] - 1):
+            for m in range(3):
+                c[m] = trans[row, ell, m]
+                for n in range(3):
+                    c[m] += rot[row, ell, m, n] * centres[ell, n]
+            for k in range(kinds.shape[0]):
+                if (
+                    _obstacle_distance(c, kinds[k], lo[k], hi[k], radius[k]) - reach[ell]
+                    >= best[ell, k]
+                ):
+                    continue
+                for q in range(offsets[ell], offsets[ell + 1]):
+                    for m in range(3):
+                        v[m] = trans[row, ell, m]
+                        for n in range(3):
+                            v[m] += rot[row, ell, m, n] * verts[q, n]
+                    d = _obstacle_distance(v, kinds[k], lo[k], hi[k], radius[k])
+                    if d < best[ell, k]:
+                        best[ell, k] = d
+
+
+@njit(cache=False)
+def _obstacle_distance(x, kind, lo, hi, radius):
+    """Distance of the point x to a box (kind 0, corners lo, hi) or a capsule (kind 1,
+    the segment lo–hi with its radius), 0 inside."""
+    if kind == 0:
+        s = 0.0
+        for m in range(3):
+            g = max(lo[m] - x[m], 0.0, x[m] - hi[m])
+            s += g * g
+        return np.sqrt(s)
+    dd = 0.0
+    t = 0.0
+    for m in range(3):
+        dd += (hi[m] - lo[m]) ** 2
+        t += (x[m] - lo[m]) * (hi[m] - lo[m])
+    t = min(max(t / dd, 0.0), 1.0) if dd > 0.0 else 0.0
+    s = 0.0
+    for m in range(3):
+        g = x[m] - (lo[m] + t * (hi[m] - lo[m]))
+        s += g * g
+    return max(np.sqrt(s) - radius, 0.0)
+
+
+def link_samples(robot, sweep, env, ws: Workspace, samples: np.ndarray, chunk: int = 20_000):
+    """(links, obstacles) smallest distance of a link vertex to each obstacle over the
+    sampled (pose, joints) rows: an attained value of the true minimum or above it
+    (compiled, vectorised over rows)."""
     links = sweep.device.links
+    verts = np.concatenate([link.vertices for link in links])
+    offsets = np.r_[0, np.cumsum([link.vertices.shape[0] for link in links])].astype(np.int64)
+    centres = np.array([0.5 * (link.vertices.min(0) + link.vertices.max(0)) for link in links])
+    reach = np.array(
+        [
+            np.linalg.norm(link.vertices - c, axis=1).max()
+            for link, c in zip(links, centres, strict=True)
+        ]
+    ) * (1.0 + 1e-12)
+    kinds = np.array([0 if kind == "box" else 1 for kind in env.kinds], dtype=np.int64)
     best = np.full((len(links), env.count), np.inf)
-    for x in samples:
-        rot = robot.euler.matrices(x[None, 3:6])[0]
-        tfs = sweep.link_transforms(x[None, 6:])[0]
-        for ell, link in enumerate(links):
-            v = (link.vertices @ tfs[ell, :3, :3].T + tfs[ell, :3, 3]) @ rot.T + x[:3]
-            for k in range(env.count):
-                if env.kinds[k] == "box":
-                    d = np.linalg.norm(v - np.clip(v, env.lo[k], env.hi[k]), axis=1)
-                else:
-                    d, _ = point_segment(
-                        v, np.broadcast_to(env.lo[k], v.shape), np.broadcast_to(env.hi[k], v.shape)
-                    )
-                    d = np.maximum(d - env.radius[k], 0.0)
-                best[ell, k] = min(best[ell, k], float(d.min()))
+    for start in range(0, samples.shape[0], chunk):
+        x = samples[start : start + chunk]
+        rot = robot.euler.matrices(x[:, 3:6])
+        tfs = sweep.link_transforms(x[:, 6:])
+        r_bl = np.einsum("kij,kljm->klim", rot, tfs[:, :, :3, :3])
+        t_bl = np.einsum("kij,klj->kli", rot, tfs[:, :, :3, 3]) + x[:, None, :3]
+        _link_minimum(
+            verts, offsets, centres, reach, r_bl, t_bl, kinds, env.lo, env.hi, env.radius, best
+        )
     return best
 
 
@@ -150,27 +248,39 @@ def target_scene(robot, ws: Workspace, frame, grid_n: int) -> dict:
         f"{int((verdicts == 'collision').sum())} certified collisions"
     )
     # The paper's grid of the links: N values per pose axis, the joints at N values too.
-    axes = [np.linspace(a, b, grid_n) for a, b in zip(lo, hi, strict=True)]
-    grid = np.stack([g.ravel() for g in np.meshgrid(*axes[:6], indexing="ij")], axis=1)
-    joints = np.stack([g.ravel() for g in np.meshgrid(*axes[6:], indexing="ij")], axis=1)
-    picks = rng.choice(joints.shape[0], grid.shape[0])
-    rows = np.concatenate([grid, joints[picks]], axis=1)
-    (grid_min, t_grid) = timed(lambda: link_samples(robot, sweep, frame, ws, rows))
-    out["scene_grid"] = {
-        "samples_per_axis": grid_n,
-        "poses": int(rows.shape[0]),
-        "seconds": t_grid,
-        "collisions_called_clear": [
-            (p.first, p.second)
-            for p, g in zip(links.pairs, grid_min.ravel(), strict=True)
-            if p.verdict == "collision" and g > 0
-        ],
-    }
-    print(
-        f"  grid N = {grid_n} of the links ({rows.shape[0]} poses, joints from a grid): "
-        f"{t_grid:.1f} s; certified collisions it calls clear: "
-        f"{out['scene_grid']['collisions_called_clear']}"
-    )
+    t_links = t_total - t_cables
+    lower_links = np.array([p.lower_m for p in links.pairs]).reshape(sampled.shape)
+    for label, n in (("scene_grid", grid_n), ("scene_grid_budget", None)):
+        if n is None:  # as many grid poses as the certified links' check's time buys
+            n, _ = budget_grid(robot, ws, t_links, out["scene_grid"]["seconds"] / grid_n**6)
+        axes = [np.linspace(a, b, n) for a, b in zip(lo, hi, strict=True)]
+        grid = np.stack([g.ravel() for g in np.meshgrid(*axes[:6], indexing="ij")], axis=1)
+        joints = np.stack([g.ravel() for g in np.meshgrid(*axes[6:], indexing="ij")], axis=1)
+        picks = rng.choice(joints.shape[0], grid.shape[0])
+        rows = np.concatenate([grid, joints[picks]], axis=1)
+        (grid_min, t_grid) = timed(lambda rows=rows: link_samples(robot, sweep, frame, ws, rows))
+        out[label] = {
+            "samples_per_axis": n,
+            "poses": int(rows.shape[0]),
+            "seconds": t_grid,
+            "certified_seconds": t_links,
+            "collisions_called_clear": [
+                (p.first, p.second)
+                for p, g in zip(links.pairs, grid_min.ravel(), strict=True)
+                if p.verdict == "collision" and g > 0
+            ],
+            "below_certified_lower": int((grid_min < lower_links - 1e-12).sum()),
+            "grid_minimum_m": grid_min.ravel().tolist(),
+            "certified_lower_m": lower_links.ravel().tolist(),
+            "largest_gap_above_certified_m": float(np.max(grid_min - lower_links)),
+        }
+        print(
+            f"  grid N = {n} of the links ({rows.shape[0]} poses, joints from a grid): "
+            f"{t_grid:.2f} s (certified {t_links:.2f} s); certified collisions it calls "
+            f"clear: {out[label]['collisions_called_clear']}; its minima lie up to "
+            f"{out[label]['largest_gap_above_certified_m']:.4f} m above the certified lower "
+            f"bounds, {out[label]['below_certified_lower']} below"
+        )
     body = mesh_from_dict(
         json.loads((ROOT / "examples/cogiro_platform_body.json").read_text()), "body", "body"
     )
@@ -230,7 +340,7 @@ def main(argv: list[str]) -> int:
     }
     print(f"machine reference loop: {reference:.3f} s; load average {os.getloadavg()}")
     if args.scene:
-        figures.update(target_scene(robot, ws, frame, 4 if args.quick else 5))
+        figures.update(target_scene(robot, ws, frame, 4 if args.quick else 9))
         figures["machine"]["load_average_after"] = os.getloadavg()
         figures["machine"]["reference_loop_after_s"] = reference_loop_s()
         print(f"machine reference loop after: {figures['machine']['reference_loop_after_s']:.3f} s")
@@ -238,6 +348,40 @@ def main(argv: list[str]) -> int:
         out.write_text(json.dumps(figures, indent=2) + "\n")
         print(f"wrote {out}")
         return 0
+    baseline = baseline_cable_cable()
+    yaw = Workspace(
+        ws.position_min,
+        ws.position_max,
+        np.array([ws.angle_min[0], ws.angle_min[1], -np.pi]),
+        np.array([ws.angle_max[0], ws.angle_max[1], np.pi]),
+    )
+    for label, space in (("default", ws), ("full_yaw", yaw)):
+        if baseline is None or (args.quick and label == "full_yaw"):
+            continue
+        # Baseline and today's code alternately, twice each, in the same run.
+        runs = []
+        for _ in range(2):
+            old, t_old = timed(lambda space=space: baseline(robot, space))
+            new, t_new = timed(lambda space=space: check_cable_cable(robot, space))
+            runs.append((t_old, t_new))
+        figures[f"cable_cable_{label}_baseline"] = {
+            "commit": BASELINE,
+            "seconds": [r[0] for r in runs],
+            "seconds_now": [r[1] for r in runs],
+            "nodes": old.nodes,
+            "nodes_now": new.nodes,
+            "same_verdicts": [p.verdict for p in old.pairs] == [p.verdict for p in new.pairs],
+            "lower_m": [p.lower_m for p in old.pairs],
+            "lower_m_now": [p.lower_m for p in new.pairs],
+            "upper_m": [p.upper_m for p in old.pairs],
+            "upper_m_now": [p.upper_m for p in new.pairs],
+        }
+        print(
+            f"cable-cable, {label}: baseline {BASELINE} "
+            f"{', '.join(f'{r[0]:.2f}' for r in runs)} s, {old.nodes} nodes; now "
+            f"{', '.join(f'{r[1]:.2f}' for r in runs)} s, {new.nodes} nodes; same verdicts: "
+            f"{figures[f'cable_cable_{label}_baseline']['same_verdicts']}"
+        )
     cc, t_cc = timed(lambda: check_cable_cable(robot, ws))
     figures["cable_cable_default"] = {
         "seconds": t_cc,
@@ -247,12 +391,6 @@ def main(argv: list[str]) -> int:
     }
     print(f"cable-cable, default workspace: {t_cc:.2f} s, {cc.nodes} nodes, {cc.counts()}")
     if not args.quick:
-        yaw = Workspace(
-            ws.position_min,
-            ws.position_max,
-            np.array([ws.angle_min[0], ws.angle_min[1], -np.pi]),
-            np.array([ws.angle_max[0], ws.angle_max[1], np.pi]),
-        )
         full, t_full = timed(lambda: check_cable_cable(robot, yaw))
         figures["cable_cable_full_yaw"] = {
             "seconds": t_full,
@@ -273,32 +411,41 @@ def main(argv: list[str]) -> int:
     print(f"cables × frame ({len(env.pairs)} pairs): {t_env:.2f} s, {env.counts()}")
     n = 4 if args.quick else 9
     cases = [("default", ws, cc)] + ([] if args.quick else [("full_yaw", yaw, full)])
+    times = {"default": t_cc} | ({} if args.quick else {"full_yaw": t_full})
     for label, space, certified in cases:
         grid, t_grid = timed(lambda space=space: grid_minimum(robot, space, n))
-        missed = [
-            (p.first, p.second)
-            for p, g in zip(certified.pairs, grid, strict=True)
-            if p.verdict == "collision" and g > p.margin_m
-        ]
-        figures[f"grid_{label}"] = {
-            "samples_per_axis": n,
-            "poses": n**6,
-            "seconds": t_grid,
-            "collisions_called_clear": missed,
-            "certified_collisions": certified.counts()["collision"],
-            "grid_minimum_m": grid.tolist(),
-            "certified_lower_m": [p.lower_m for p in certified.pairs],
-            "certified_upper_m": [p.upper_m for p in certified.pairs],
-            "grid_below_certified_lower": int(
-                sum(g < p.lower_m for p, g in zip(certified.pairs, grid, strict=True))
-            ),
-        }
-        print(
-            f"grid N = {n} ({n**6} poses), {label}: {t_grid:.1f} s; of the "
-            f"{certified.counts()['collision']} certified collisions it calls clear "
-            f"{len(missed)}: {missed}"
-        )
-    figures.update(target_scene(robot, ws, frame, min(n, 5)))
+        n_b, _ = budget_grid(robot, space, times[label], t_grid / n**6)
+        small, t_small = timed(lambda space=space, n_b=n_b: grid_minimum(robot, space, n_b))
+        for name, g, k, t in (("", grid, n, t_grid), ("_budget", small, n_b, t_small)):
+            missed = [
+                (p.first, p.second)
+                for p, v in zip(certified.pairs, g, strict=True)
+                if p.verdict == "collision" and v > p.margin_m
+            ]
+            lowers = np.array([p.lower_m for p in certified.pairs])
+            figures[f"grid_{label}{name}"] = {
+                "samples_per_axis": k,
+                "poses": k**6,
+                "seconds": t,
+                "certified_seconds": times[label],
+                "collisions_called_clear": missed,
+                "certified_collisions": certified.counts()["collision"],
+                "grid_minimum_m": g.tolist(),
+                "certified_lower_m": lowers.tolist(),
+                "certified_upper_m": [p.upper_m for p in certified.pairs],
+                "grid_below_certified_lower": int(np.sum(g < lowers)),
+                "largest_gap_above_certified_upper_m": float(
+                    np.max(g - np.array([p.upper_m for p in certified.pairs]))
+                ),
+            }
+            print(
+                f"grid N = {k} ({k**6} poses), {label}: {t:.2f} s (certified "
+                f"{times[label]:.2f} s); of the {certified.counts()['collision']} certified "
+                f"collisions it calls clear {len(missed)}: {missed}; its minima lie up to "
+                f"{figures[f'grid_{label}{name}']['largest_gap_above_certified_upper_m']:.4f} m "
+                "above the certified closest found"
+            )
+    figures.update(target_scene(robot, ws, frame, n))
     figures["machine"]["reference_loop_after_s"] = reference_loop_s()
     args.output.parent.mkdir(parents=True, exist_ok=True)
     args.output.write_text(json.dumps(figures, indent=2) + "\n")
