@@ -250,6 +250,7 @@ def target_scene(robot, ws: Workspace, frame, grid_n: int) -> dict:
     # The paper's grid of the links: N values per pose axis, the joints at N values too.
     t_links = t_total - t_cables
     lower_links = np.array([p.lower_m for p in links.pairs]).reshape(sampled.shape)
+    upper_links = np.array([p.upper_m for p in links.pairs]).reshape(sampled.shape)
     for label, n in (("scene_grid", grid_n), ("scene_grid_budget", None)):
         if n is None:  # as many grid poses as the certified links' check's time buys
             n, _ = budget_grid(robot, ws, t_links, out["scene_grid"]["seconds"] / grid_n**6)
@@ -274,12 +275,23 @@ def target_scene(robot, ws: Workspace, frame, grid_n: int) -> dict:
             "certified_lower_m": lower_links.ravel().tolist(),
             "largest_gap_above_certified_m": float(np.max(grid_min - lower_links)),
         }
+        # Against the certified check's closest found (attained) of the pairs within 1 m.
+        near = upper_links < 1.0
+        above = (grid_min - upper_links)[near]
+        out[label]["near_pairs"] = int(near.sum())
+        out[label]["above_closest_found_m"] = {
+            "max": float(above.max()),
+            "median": float(np.median(above)),
+            "min": float(above.min()),
+        }
         print(
             f"  grid N = {n} of the links ({rows.shape[0]} poses, joints from a grid): "
             f"{t_grid:.2f} s (certified {t_links:.2f} s); certified collisions it calls "
-            f"clear: {out[label]['collisions_called_clear']}; its minima lie up to "
-            f"{out[label]['largest_gap_above_certified_m']:.4f} m above the certified lower "
-            f"bounds, {out[label]['below_certified_lower']} below"
+            f"clear: {out[label]['collisions_called_clear']}; "
+            f"{out[label]['below_certified_lower']} minima below a certified lower bound; "
+            f"over the {int(near.sum())} pairs within 1 m its minima lie "
+            f"{np.median(above) * 1e3:.1f} mm (median), {above.min() * 1e3:.1f} to "
+            f"{above.max() * 1e3:.1f} mm above the certified closest found"
         )
     body = mesh_from_dict(
         json.loads((ROOT / "examples/cogiro_platform_body.json").read_text()), "body", "body"
@@ -411,6 +423,20 @@ def main(argv: list[str]) -> int:
     print(f"cables × frame ({len(env.pairs)} pairs): {t_env:.2f} s, {env.counts()}")
     n = 4 if args.quick else 9
     cases = [("default", ws, cc)] + ([] if args.quick else [("full_yaw", yaw, full)])
+    # The minimum clearance itself (each interval closed to the tolerance): how far
+    # above it the grid's minimum lies is what the grid misses of the true minimum.
+    closed, t_closed = timed(lambda: check_cable_cable(robot, ws, close_intervals=True))
+    figures["cable_cable_default_closed"] = {
+        "seconds": t_closed,
+        "nodes": closed.nodes,
+        "closed_pairs": sum(p.closed for p in closed.pairs),
+        "lower_m": [p.lower_m for p in closed.pairs],
+        "upper_m": [p.upper_m for p in closed.pairs],
+    }
+    print(
+        f"cable-cable, default workspace, intervals closed to 1 mm: {t_closed:.2f} s, "
+        f"{closed.nodes} nodes, {sum(p.closed for p in closed.pairs)} of 28 closed"
+    )
     times = {"default": t_cc} | ({} if args.quick else {"full_yaw": t_full})
     for label, space, certified in cases:
         grid, t_grid = timed(lambda space=space: grid_minimum(robot, space, n))
@@ -438,6 +464,23 @@ def main(argv: list[str]) -> int:
                     np.max(g - np.array([p.upper_m for p in certified.pairs]))
                 ),
             }
+            if label == "default":
+                # Against the closed intervals: the grid's minimum minus the certified
+                # lower bound of the minimum, over the pairs closed to the tolerance.
+                shut = np.array([p.closed for p in closed.pairs])
+                above = g - np.array([p.lower_m for p in closed.pairs])
+                figures[f"grid_{label}{name}"]["above_closed_minimum_m"] = {
+                    "pairs": int(shut.sum()),
+                    "max": float(above[shut].max()),
+                    "median": float(np.median(above[shut])),
+                    "below": int(np.sum(above < 0)),
+                }
+                print(
+                    f"  over the {int(shut.sum())} pairs closed to 1 mm its minima lie "
+                    f"{np.median(above[shut]) * 1e3:.1f} mm (median) and up to "
+                    f"{above[shut].max() * 1e3:.1f} mm above the certified minimum; "
+                    f"{int(np.sum(above < 0))} below it"
+                )
             print(
                 f"grid N = {k} ({k**6} poses), {label}: {t:.2f} s (certified "
                 f"{times[label]:.2f} s); of the {certified.counts()['collision']} certified "
