@@ -8,7 +8,8 @@ install loads compiled kernels from the cache instead of compiling them for 6–
 The problem runs the public paths end to end, as a user's first call would: certified
 and sampled spans, point membership, the exact segment–mesh and span–surface distances,
 span-mode verification and exact mode (decide and clearance) on a convex link on a revolute
-joint, a non-convex link on a prismatic joint (the piece tree) and a keyframed sweep.
+joint, a non-convex link on a prismatic joint (the piece tree) and a keyframed sweep, and
+the cable–cable check (its compiled piece bound and segment distances).
 Then `uncompiled_kernels` lists every kernel of every `geometry` module that is still not
 compiled: a kernel someone adds on a path this problem does not reach shows up there
 (and fails the warm-up's test) instead of silently compiling on a user's first call.

@@ -47,15 +47,32 @@ def _closest_parameters(p0, d0, q0, d1):
 
 
 @njit(cache=True)
-def _segment_distance(p0, d0, q0, d1):
-    """Distance of the segments p0 + t d0 and q0 + v d1 (3-vectors), t, v in [0, 1]:
-    the distance between the two points `_closest_parameters` gives (attained)."""
+def _segment_distance_lower(p0, d0, q0, d1):
+    """A lower bound of the distance of the segments p0 + t d0 and q0 + v d1 (3-vectors),
+    t, v in [0, 1], whatever the rounding of their closest points: the gap along the
+    unit n between the points `_closest_parameters` gives, min over the second segment's
+    ends of n·y less max over the first's (a separating plane, Cauchy–Schwarz). It is
+    the distance, to a few ulps of the coordinates, when those points are the closest;
+    it is still a lower bound when rounding moved them (nearly parallel pieces); 0 when
+    they meet."""
     t, v = _closest_parameters(p0, d0, q0, d1)
-    s = 0.0
+    g0 = (q0[0] + v * d1[0]) - (p0[0] + t * d0[0])
+    g1 = (q0[1] + v * d1[1]) - (p0[1] + t * d0[1])
+    g2 = (q0[2] + v * d1[2]) - (p0[2] + t * d0[2])
+    norm = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
+    if norm == 0.0:
+        return 0.0
+    n_p0 = 0.0
+    n_p1 = 0.0
+    n_q0 = 0.0
+    n_q1 = 0.0
     for k in range(3):
-        g = (p0[k] + t * d0[k]) - (q0[k] + v * d1[k])
-        s += g * g
-    return math.sqrt(s)
+        u = (g0 if k == 0 else (g1 if k == 1 else g2)) / norm
+        n_p0 += u * p0[k]
+        n_p1 += u * (p0[k] + d0[k])
+        n_q0 += u * q0[k]
+        n_q1 += u * (q0[k] + d1[k])
+    return max(min(n_q0, n_q1) - max(n_p0, n_p1), 0.0)
 
 
 @njit(cache=True)
@@ -133,7 +150,7 @@ def piece_lower_bounds(a_i, x_i, b_i, a_j, x_j, b_j, n, grad_i, grad_j, q, h, pi
                     q0[m] = a_j[row, m] + s0 * span
                     q1[m] = (a_j[row, m] + s1 * span) - q0[m]
                 # The pieces p0 + τ p1 and q0 + τ q1, τ in [0, 1].
-                dist = _segment_distance(p0, p1, q0, q1)
+                dist = _segment_distance_lower(p0, p1, q0, q1)
                 # Over the corners (t, s) of the piece pair: the largest |s − t|,
                 # |s b_j − t b_i| and |n·∂_m R (s b_j − t b_i)|, the smallest n·(z − y).
                 gap = 0.0
