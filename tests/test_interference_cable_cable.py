@@ -323,3 +323,34 @@ def test_piece_bound_on_pose_boxes_against_sampling_and_optimisation(seq):
             )
             assert res.fun >= bound[k] - 1e-12, (box, i, j)
     assert tighter > 0
+
+
+def test_piece_bound_of_a_point_box_is_the_segment_distance_never_above():
+    """On zero-width boxes the piece bound is the two segments' distance from below:
+    never above the oracle's (the nearly parallel pairs included, where the clamped
+    closed form loses digits), and within 1e-9 m of it for pairs in general position."""
+    from cablespan.geometry.kernels.cable_pieces import piece_lower_bounds
+    from support.oracle import segment_segment_distance
+
+    rng = np.random.default_rng(3)
+    k = 400
+    a_i = rng.uniform(-6, 6, (k, 3))
+    x_i = rng.uniform(-1, 1, (k, 3))
+    a_j = rng.uniform(-6, 6, (k, 3))
+    x_j = rng.uniform(-1, 1, (k, 3))
+    # A quarter nearly parallel: cable j is cable i turned by 1e-9–1e-5 rad and shifted.
+    par = np.arange(k) < k // 4
+    turn = 10.0 ** rng.uniform(-9, -5, par.sum())
+    axis = np.cross(x_i[par] - a_i[par], rng.normal(size=(par.sum(), 3)))
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    shift = rng.uniform(-0.2, 0.2, (par.sum(), 3))
+    d = x_i[par] - a_i[par]
+    a_j[par] = a_i[par] + shift
+    x_j[par] = a_j[par] + d + turn[:, None] * np.linalg.norm(d, axis=1)[:, None] * axis
+    zero = np.zeros((k, 3))
+    n = np.tile([0.0, 0.0, 1.0], (k, 1))
+    bound = piece_lower_bounds(a_i, x_i, zero, a_j, x_j, zero, n, zero, zero, zero, zero, 8)
+    exact = segment_segment_distance(a_i, x_i, a_j, x_j)
+    assert np.all(bound <= exact + 1e-12)
+    assert np.all(bound[~par] >= exact[~par] - 1e-9)
+    assert np.all(bound[par] >= exact[par] - 1e-6)
