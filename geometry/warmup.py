@@ -8,7 +8,8 @@ install loads compiled kernels from the cache instead of compiling them for 6–
 The problem runs the public paths end to end, as a user's first call would: certified
 and sampled spans, point membership, the exact segment–mesh and span–surface distances,
 span-mode verification and exact mode (decide and clearance) on a convex link on a revolute
-joint, a non-convex link on a prismatic joint (the piece tree) and a keyframed sweep.
+joint, a non-convex link on a prismatic joint (the piece tree) and a keyframed sweep, and
+the cable–cable check (its compiled piece bound and segment distances).
 Then `uncompiled_kernels` lists every kernel of every `geometry` module that is still not
 compiled: a kernel someone adds on a path this problem does not reach shows up there
 (and fails the warm-up's test) instead of silently compiling on a user's first call.
@@ -181,6 +182,7 @@ def cache_dirs() -> set[str]:
 def warm_up() -> WarmUp:
     """Run every public compiled path once on a tiny problem (about 1 s once cached)."""
     from cablespan.geometry.exact.search import verify_exact
+    from cablespan.geometry.interference.cable_cable import check_cable_cable
     from cablespan.geometry.io.device_document import device_from_dict
     from cablespan.geometry.kernels.distance import (
         polyhedron_mesh_nearest,
@@ -220,6 +222,8 @@ def warm_up() -> WarmUp:
         triangle_edges(box_triangles),
         triangle_spheres(box, box_triangles),
     )
+    # The cable–cable check's compiled piece bound and segment distances.
+    check_cable_cable(robot, workspace, max_nodes=20)
     for data in _devices():
         device = device_from_dict(data)
         sweep = sweep_from_dict(device, data.get("sweep"))

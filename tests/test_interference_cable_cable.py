@@ -239,3 +239,118 @@ def test_a_full_yaw_turn_against_brute_force():
     assert pair.verdict in ("clear", "collision")
     assert brute_force(robot, ws, rng)[0] >= pair.lower_m - 1e-12
     recheck(robot, pair)
+
+
+def _box_distances(robot, i, j, x):
+    """Distance of cables i and j at the poses x (k, 6), by the hand-written oracle
+    and scipy's rotations (independent of the checks' own kernels)."""
+    from scipy.spatial.transform import Rotation
+    from support.oracle import segment_segment_distance
+
+    rot = Rotation.from_euler(robot.euler.sequence, x[:, 3:]).as_matrix()
+    ends_i = x[:, :3] + rot @ robot.platform_anchors[i]
+    ends_j = x[:, :3] + rot @ robot.platform_anchors[j]
+    a_i = np.broadcast_to(robot.base_anchors[i], ends_i.shape)
+    a_j = np.broadcast_to(robot.base_anchors[j], ends_j.shape)
+    return segment_segment_distance(a_i, ends_i, a_j, ends_j)
+
+
+@pytest.mark.parametrize("seq", ["cogiro", "xyz", "ZYX"])
+def test_piece_bound_on_pose_boxes_against_sampling_and_optimisation(seq):
+    """docs/interference.md §4.6 box by box: over random pose boxes of every size, no
+    sampled pose nor a local optimum from the best samples gives two cables closer
+    than the piece bound, and the bound is never below the Lipschitz bound of §4.2
+    (d_c − δ_i − δ_j) that it replaces."""
+    from cablespan.geometry.interference.cable_cable import piece_bound
+    from cablespan.geometry.interference.pose_boxes import (
+        PoseBoxes,
+        box_frames,
+        platform_points,
+        point_displacement,
+    )
+
+    rng = np.random.default_rng(sum(map(ord, seq)))
+    if seq == "cogiro":
+        robot, ws = cogiro()
+        pairs, _ = cable_pairs(robot)
+    else:
+        robot = random_robot(rng, seq)
+        ws = Workspace(
+            np.array([-0.5, -0.5, 1.0]),
+            np.array([0.5, 0.5, 2.0]),
+            np.radians([-30, -30, -90]),
+            np.radians([30, 30, 90]),
+        )
+        pairs = np.array([[0, 1]])
+    lo = np.r_[ws.position_min, ws.angle_min]
+    hi = np.r_[ws.position_max, ws.angle_max]
+    tighter = 0
+    for box in range(12):
+        centre = rng.uniform(lo, hi)
+        half = (hi - lo) * rng.uniform(0.0, 0.5) ** 2 * rng.uniform(0.2, 1.0, 6)
+        b_lo, b_hi = np.maximum(centre - half, lo), np.minimum(centre + half, hi)
+        m = pairs.shape[0]
+        boxes = PoseBoxes(
+            np.tile(b_lo[:3], (m, 1)),
+            np.tile(b_hi[:3], (m, 1)),
+            np.tile(b_lo[3:], (m, 1)),
+            np.tile(b_hi[3:], (m, 1)),
+        )
+        frames = box_frames(boxes, robot.euler)
+        a, b = robot.base_anchors, robot.platform_anchors
+        pi, pj = pairs[:, 0], pairs[:, 1]
+        xi, xj = platform_points(frames, b[pi]), platform_points(frames, b[pj])
+        d_c, qi, qj = segment_segment(a[pi], xi, a[pj], xj)
+        gap = qj - qi
+        n = gap / np.maximum(np.linalg.norm(gap, axis=1), 1e-300)[:, None]
+        n = np.where(np.linalg.norm(gap, axis=1)[:, None] > 0, n, [0.0, 0.0, 1.0])
+        bound = piece_bound(frames, a[pi], b[pi], a[pj], b[pj], n)
+        lipschitz = d_c - point_displacement(frames, b[pi]) - point_displacement(frames, b[pj])
+        assert np.all(bound >= lipschitz - 1e-12)
+        tighter += int(np.sum(bound > lipschitz + 1e-6))
+        samples = rng.uniform(b_lo, b_hi, (400, 6))
+        for k, (i, j) in enumerate(pairs):
+            d = _box_distances(robot, i, j, samples)
+            assert d.min() >= bound[k] - 1e-12, (box, i, j)
+            if d.min() > bound[k] + 0.05:
+                continue  # far from the bound: no optimisation needed to test it
+            start = samples[np.argmin(d)]
+            res = optimize.minimize(
+                lambda x, i=i, j=j: float(_box_distances(robot, i, j, x[None])[0]),
+                start,
+                method="L-BFGS-B",
+                bounds=list(zip(b_lo, b_hi, strict=True)),
+            )
+            assert res.fun >= bound[k] - 1e-12, (box, i, j)
+    assert tighter > 0
+
+
+def test_piece_bound_of_a_point_box_is_the_segment_distance_never_above():
+    """On zero-width boxes the piece bound is the two segments' distance from below:
+    never above the oracle's (the nearly parallel pairs included, where the clamped
+    closed form loses digits), and within 1e-9 m of it for pairs in general position."""
+    from cablespan.geometry.kernels.cable_pieces import piece_lower_bounds
+    from support.oracle import segment_segment_distance
+
+    rng = np.random.default_rng(3)
+    k = 400
+    a_i = rng.uniform(-6, 6, (k, 3))
+    x_i = rng.uniform(-1, 1, (k, 3))
+    a_j = rng.uniform(-6, 6, (k, 3))
+    x_j = rng.uniform(-1, 1, (k, 3))
+    # A quarter nearly parallel: cable j is cable i turned by 1e-9–1e-5 rad and shifted.
+    par = np.arange(k) < k // 4
+    turn = 10.0 ** rng.uniform(-9, -5, par.sum())
+    axis = np.cross(x_i[par] - a_i[par], rng.normal(size=(par.sum(), 3)))
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    shift = rng.uniform(-0.2, 0.2, (par.sum(), 3))
+    d = x_i[par] - a_i[par]
+    a_j[par] = a_i[par] + shift
+    x_j[par] = a_j[par] + d + turn[:, None] * np.linalg.norm(d, axis=1)[:, None] * axis
+    zero = np.zeros((k, 3))
+    n = np.tile([0.0, 0.0, 1.0], (k, 1))
+    bound = piece_lower_bounds(a_i, x_i, zero, a_j, x_j, zero, n, zero, zero, zero, zero, 8)
+    exact = segment_segment_distance(a_i, x_i, a_j, x_j)
+    assert np.all(bound <= exact + 1e-12)
+    assert np.all(bound[~par] >= exact[~par] - 1e-9)
+    assert np.all(bound[par] >= exact[par] - 1e-6)
