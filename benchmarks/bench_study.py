@@ -83,9 +83,29 @@ def now_client(workers: int):
     return cm, cm.__enter__()
 
 
+def timed_points(base, parameters, items, settings):
+    """The study's task (`run_points`), its thread's CPU time added up on the worker
+    (``dask_worker.study_task_cpu_s``): the verifications' own cost inside the task,
+    to set beside the worker process's CPU (the difference is Dask's work there)."""
+    from cablespan.service.studies.points import run_points
+    from distributed import get_worker
+
+    c0 = time.thread_time()
+    rows = run_points(base, parameters, items, settings)
+    worker = get_worker()
+    worker.study_task_cpu_s = getattr(worker, "study_task_cpu_s", 0.0) + time.thread_time() - c0
+    return rows
+
+
+def _task_cpu(dask_worker) -> float:
+    return getattr(dask_worker, "study_task_cpu_s", 0.0)
+
+
 def timed_run(runner, client, batch) -> tuple[dict, list[dict]]:
-    """One run of ``batch`` on ``runner``: wall, workers' CPU, this process's CPU."""
+    """One run of ``batch`` on ``runner``: wall, workers' CPU (all of it, and inside
+    the tasks' verifications), this process's CPU (the client and the scheduler)."""
     w0 = client.run(time.process_time)
+    t0_tasks = client.run(_task_cpu)
     m0 = time.process_time()
     rows: list[dict] = []
     t0 = time.perf_counter()
@@ -93,13 +113,19 @@ def timed_run(runner, client, batch) -> tuple[dict, list[dict]]:
     wall = time.perf_counter() - t0
     m1 = time.process_time()
     w1 = client.run(time.process_time)
+    t1_tasks = client.run(_task_cpu)
     worker_cpu = sum(w1[k] - w0[k] for k in w1 if k in w0)
+    task_cpu = sum(t1_tasks[k] - t0_tasks[k] for k in t1_tasks if k in t0_tasks)
     n = len(batch)
     figures = {
         "wall_s": wall,
         "wall_s_per_point": wall / n,
         "worker_cpu_s_per_point": worker_cpu / n,
+        "task_cpu_s_per_point": task_cpu / n,
         "main_cpu_s_per_point": (m1 - m0) / n,
+        # Dask's CPU a point: the worker's outside the verifications, and the
+        # scheduler's and the client's, over the verifications' own inside the tasks
+        "dask_cpu_fraction": (worker_cpu - task_cpu + m1 - m0) / task_cpu,
         "points_per_s": n / wall,
         "load_average": list(os.getloadavg()),
     }
@@ -175,7 +201,7 @@ def main() -> int:
         handle, client = make(workers)
         open_[name, workers] = (handle, client)
         client.wait_for_workers(workers)
-        runner = PointRunner(study, settings, client, chunk)
+        runner = PointRunner(study, settings, client, chunk, task=timed_points)
         # every worker: the span set, the kernels, the device's links
         warm = [(-1 - k, study.points[k % len(batch)]) for k in range(4 * workers)]
         runner.run(warm, lambda r: None)
@@ -205,8 +231,10 @@ def main() -> int:
                 runs[key].append(figures)
                 print(
                     f"  rep {rep} {key[0]:8s} {key[1]} worker(s): {figures['wall_s']:.2f} s, "
-                    f"worker CPU {1e3 * figures['worker_cpu_s_per_point']:.1f} + main CPU "
-                    f"{1e3 * figures['main_cpu_s_per_point']:.1f} ms/point, rows = serial: {same}"
+                    f"worker CPU {1e3 * figures['worker_cpu_s_per_point']:.1f} (in the tasks' "
+                    f"verifications {1e3 * figures['task_cpu_s_per_point']:.1f}) + main CPU "
+                    f"{1e3 * figures['main_cpu_s_per_point']:.1f} ms/point, Dask's CPU "
+                    f"{100 * figures['dask_cpu_fraction']:.1f} %, rows = serial: {same}"
                     f", load {figures['load_average'][0]:.1f}",
                     flush=True,
                 )
@@ -277,6 +305,14 @@ def main() -> int:
             # CPU a point costs on a worker and the scheduler beyond its serial verification
             "overhead_cpu_fraction": cpu_1 / v_cpu - 1.0,
             "overhead_cpu_fraction_vs_serial_point": cpu_1 / serial_figures["point_cpu_s"] - 1.0,
+            # Dask's CPU (worker outside the tasks' verifications, scheduler, client) over
+            # the verifications' inside the tasks, 1 worker: the overhead without the
+            # drift of the machine's load between the serial run and the cluster's
+            "dask_cpu_fraction_1_worker": statistics.median(r["dask_cpu_fraction"] for r in one),
+            "task_over_serial_verification_cpu": statistics.median(
+                r["task_cpu_s_per_point"] for r in one
+            )
+            / v_cpu,
             "overhead_wall_fraction_1_worker": statistics.median(r["wall_s_per_point"] for r in one)
             / serial_figures["verify_wall_s"]
             - 1.0,
@@ -285,7 +321,9 @@ def main() -> int:
         }
         s = summary[name]
         print(
-            f"{name}: overhead {100 * s['overhead_cpu_fraction']:.1f} % CPU of a verification "
+            f"{name}: Dask's CPU {100 * s['dask_cpu_fraction_1_worker']:.1f} % of the tasks' "
+            f"verifications (which took {s['task_over_serial_verification_cpu']:.3f}x the serial "
+            f"CPU); overhead {100 * s['overhead_cpu_fraction']:.1f} % CPU of a verification "
             f"({100 * s['overhead_cpu_fraction_vs_serial_point']:.1f} % of a serial point; wall "
             f"{100 * s['overhead_wall_fraction_1_worker']:.1f} %), 2 workers "
             f"{s['speedup_2_over_1']:.2f}x one, rows identical: {s['rows_identical_to_serial']}"

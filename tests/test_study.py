@@ -281,10 +281,10 @@ def test_the_automatic_chunk_depends_on_the_number_of_points_only():
     assert [auto_chunk(n) for n in (1, 8, 32, 33, 64, 200, 1000, 10_000)] == [
         1,
         1,
-        1,
         2,
-        2,
-        7,
+        3,
+        4,
+        13,
         MAX_CHUNK,
         MAX_CHUNK,
     ]

@@ -46,10 +46,10 @@ OnRow = Callable[[Row], None]
 OnRows = Callable[[list[Row]], None]
 CancelFlag = Callable[[], bool]
 
-# Points per task (`auto_chunk`): enough tasks to balance many workers (one per
+# Points per task (`auto_chunk`): enough tasks to balance a few workers (one per
 # TASKS_PER_CHUNK points), at most MAX_CHUNK points (docs/performance.md, "Design studies").
-MAX_CHUNK = 16
-TASKS_PER_CHUNK = 32
+MAX_CHUNK = 32
+TASKS_PER_CHUNK = 16
 # The Dask configuration of the local cluster (and the one to give workers started
 # elsewhere, docs/studies.md §4): one thread for numba and BLAS in each worker
 # process, no statistical profiler sampling the worker's stack every 10 ms, and the
@@ -69,11 +69,13 @@ WORKER_CONFIG: dict[str, Any] = {
 
 
 def auto_chunk(points: int) -> int:
-    """Points per Dask task for a batch of ``points``: ``ceil(points / 32)``, from 1 to
-    16. A task costs the scheduler about a millisecond and the worker a few (its
-    round trip, the rows' transfer); 16 stabilizer verifications amortise that to a
-    few per cent, and 32 tasks or more keep every worker of a small cluster busy to
-    the end. Independent of the number of workers: the same study gives the same tasks
+    """Points per Dask task for a batch of ``points``: ``ceil(points / 16)``, from 1 to
+    32. A task costs the scheduler's process and the worker 1 to 2 ms of CPU each on
+    a quiet machine, 3 to 5 under load (its round trip, the rows' transfer: measured
+    beside the task's own CPU time by benchmarks/bench_study.py); 32 stabilizer
+    verifications (0.6 s) amortise that to about 1 %, and 16 tasks or more keep every
+    worker of a small cluster busy to the end (the last task's wait is at most one
+    chunk). Independent of the number of workers: the same study gives the same tasks
     on any cluster (the rows do not depend on the chunking anyway)."""
     return max(1, min(MAX_CHUNK, -(-int(points) // TASKS_PER_CHUNK)))
 
@@ -117,12 +119,20 @@ class PointRunner:
     """Evaluates batches of points, here (``client`` None) or on a Dask client.
 
     chunk : points per Dask task (None: `auto_chunk` of each batch's size)
+    task : the function each Dask task runs, with `run_points`'s arguments and result
+        (the benchmark wraps it to time the verifications inside the task)
     """
 
     def __init__(
-        self, study: Study, settings: Settings, client: Any = None, chunk: int | None = None
+        self,
+        study: Study,
+        settings: Settings,
+        client: Any = None,
+        chunk: int | None = None,
+        task: Callable[..., list[Row]] = run_points,
     ) -> None:
         self.study = study
+        self.task = task
         self.settings = settings
         self.client = client
         self.chunk = None if chunk is None else max(1, int(chunk))
@@ -164,7 +174,7 @@ class PointRunner:
         chunks = [items[k : k + size] for k in range(0, len(items), size)]
         futures = [
             self.client.submit(
-                run_points,
+                self.task,
                 base,
                 parameters,
                 chunk,
