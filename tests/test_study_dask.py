@@ -1,101 +1,39 @@
-"""A study on a real Dask cluster started with the ``dask`` command line: a scheduler
-and two worker processes on 127.0.0.1; one worker is SIGKILLed mid-study, and the
-rows are still those of the serial run, bit for bit (issue 20, "Done when")."""
+"""Real Dask clusters started with the ``dask`` command line: a scheduler and two
+worker processes on 127.0.0.1. A study with one worker SIGKILLed mid-study still gives
+the serial run's rows, bit for bit (issue 20, "Done when"); one exact verification's
+pairs fanned out over the workers (`cablespan.geometry.exact.pool.DaskPairPool`) give
+the local pools' results, bit for bit, with or without a worker killed mid-call."""
 
 from __future__ import annotations
 
 import json
 import os
 import signal
-import subprocess
-import sys
-import time
-from pathlib import Path
 
+import numpy as np
 import pytest
+from cablespan.geometry.exact.cluster import dask_engine
+from cablespan.geometry.exact.scheduler import Scheduler
+from cablespan.geometry.exact.search import verify_exact
+from cablespan.geometry.options import ExactOptions
 from cablespan.service.settings import Settings
 from cablespan.service.studies.document import load_study
 from cablespan.service.studies.engine import run_study
+from support.dask_cluster import dask_cluster
+from support.oracle import check_witness
 from support.studies import study
 
 pytestmark = [pytest.mark.slow, pytest.mark.service]
 
-DASK = str(Path(sys.executable).with_name("dask"))
 SETTINGS = Settings()
-
-
-def _wait_for(predicate, what: str, timeout_s: float = 90.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return
-        time.sleep(0.1)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 @pytest.fixture
 def cluster(tmp_path):
     """``dask scheduler`` and two ``dask worker`` processes (one thread each, no nanny:
     a killed worker is not restarted); yields (scheduler file, worker processes)."""
-    sched_file = tmp_path / "scheduler.json"
-    log = open(tmp_path / "dask.log", "wb")  # noqa: SIM115 (closed below)
-    procs = [
-        subprocess.Popen(
-            [
-                DASK,
-                "scheduler",
-                "--host",
-                "127.0.0.1",
-                "--port",
-                "0",
-                "--no-dashboard",
-                "--scheduler-file",
-                str(sched_file),
-            ],
-            stdout=log,
-            stderr=subprocess.STDOUT,
-        )
-    ]
-    try:
-        _wait_for(sched_file.is_file, "the scheduler file")
-        workers = [
-            subprocess.Popen(
-                [
-                    DASK,
-                    "worker",
-                    "--scheduler-file",
-                    str(sched_file),
-                    "--nworkers",
-                    "1",
-                    "--nthreads",
-                    "1",
-                    "--no-nanny",
-                    "--no-dashboard",
-                    "--host",
-                    "127.0.0.1",
-                ],
-                stdout=log,
-                stderr=subprocess.STDOUT,
-            )
-            for _ in range(2)
-        ]
-        procs += workers
-        from distributed import Client
-
-        with Client(scheduler_file=str(sched_file), timeout=60) as client:
-            client.wait_for_workers(2, timeout=90)
-        yield sched_file, workers
-    finally:
-        for proc in reversed(procs):
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGTERM)
-        for proc in procs:
-            try:
-                proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-        log.close()
+    with dask_cluster(tmp_path, 2) as found:
+        yield found
 
 
 def test_a_worker_killed_mid_study_changes_no_row(cluster):
@@ -119,3 +57,73 @@ def test_a_worker_killed_mid_study_changes_no_row(cluster):
     assert workers[1].poll() is None  # the other worker finished the study
     assert sorted(rows, key=lambda r: r["index"]) == serial
     assert json.dumps(sorted(rows, key=lambda r: r["index"])) == json.dumps(serial)
+
+
+def _same_pairs(a, b) -> None:
+    """Two runs of one verification agree bit for bit: each pair's verdict, bounds,
+    nodes, labels and witness, and the nodes in all."""
+    assert a.nodes == b.nodes and len(a.pairs) == len(b.pairs)
+    for p, q in zip(a.pairs, b.pairs, strict=True):
+        assert (p.cable, p.link, p.verdict) == (q.cable, q.link, q.verdict)
+        assert (p.lower_m, p.upper_m, p.nodes) == (q.lower_m, q.upper_m, q.nodes)
+        assert (p.closed, p.stop_reason, p.witness_kind) == (
+            q.closed,
+            q.stop_reason,
+            q.witness_kind,
+        )
+        for name in ("position_m", "angles_rad", "config", "cable_platform", "link_platform"):
+            assert np.array_equal(getattr(p.witness, name), getattr(q.witness, name)), name
+
+
+# the stabilizer's pairs decided, then their clearance narrowed to 5 mm: two rounds a pair
+EXACT = dict(clearance=True, tolerance_m=5e-3, max_nodes=400, time_limit_s=600.0)
+
+
+def test_one_verifications_pairs_fan_out_over_the_cluster_as_the_local_pools(cluster, stabilizer):
+    from distributed import Client, get_task_stream
+
+    robot, _, spans, sweep = stabilizer
+    serial = verify_exact(spans, sweep, ExactOptions(**EXACT), engine=Scheduler())
+    forked = verify_exact(spans, sweep, ExactOptions(workers=2, **EXACT), engine=Scheduler())
+    _same_pairs(serial, forked)
+    sched_file, _ = cluster
+    seen = []
+    with Client(scheduler_file=str(sched_file), timeout=60) as client:
+        with get_task_stream(client) as stream:
+            remote = verify_exact(
+                spans,
+                sweep,
+                ExactOptions(**EXACT),
+                progress=seen.append,
+                engine=dask_engine(client),
+            )
+        rounds = [t for t in stream.data if str(t["key"]).startswith("cablespan-round")]
+        assert not client.who_has()  # the runner and every round's outcome released
+    _same_pairs(serial, remote)
+    for pair in remote.pairs[::4]:
+        check_witness(robot, sweep, pair)
+    assert len({t["worker"] for t in rounds}) == 2  # both workers ran rounds
+    assert len(rounds) >= len(remote.pairs)  # a round a pair at least, each a task
+    assert sorted({r.pair for r in seen}) == list(range(len(remote.pairs)))
+
+
+def test_a_worker_killed_mid_verification_changes_no_pair(cluster, stabilizer):
+    _, _, spans, sweep = stabilizer
+    serial = verify_exact(spans, sweep, ExactOptions(**EXACT), engine=Scheduler())
+    sched_file, workers = cluster
+    killed: list[int] = []
+
+    def progress(report) -> None:
+        if len(killed) == 0 and report.pair >= 4:
+            os.kill(workers[0].pid, signal.SIGKILL)
+            killed.append(report.pair)
+
+    from distributed import Client
+
+    with Client(scheduler_file=str(sched_file), timeout=60) as client:
+        remote = verify_exact(
+            spans, sweep, ExactOptions(**EXACT), progress=progress, engine=dask_engine(client)
+        )
+    assert killed and workers[0].wait(timeout=10) == -signal.SIGKILL
+    assert workers[1].poll() is None
+    _same_pairs(serial, remote)

@@ -1,10 +1,11 @@
 """Where exact mode's pair rounds run (docs/exact.md §6, §6.1).
 
 A pool runs `PairRunner.run` for the scheduler (`cablespan.geometry.exact.scheduler`)
-through the five calls of `PairPool`. Two pools ship: `InlinePool` (one worker, each
-round at once in the caller's process) and `ForkPool` (forked worker processes, each
-keeping the searches it ran). Another engine (the workers of a cluster, say)
-implements `PairPool` and a `PoolFactory`, with one rule: where a worker does not
+through the five calls of `PairPool`. Three pools ship: `InlinePool` (one worker, each
+round at once in the caller's process), `ForkPool` (forked worker processes, each
+keeping the searches it ran) and `DaskPairPool` (the workers of a Dask cluster, through
+a `distributed.Client`; its factory `DaskPools`). Another engine implements `PairPool`
+and a `PoolFactory`, with one rule: where a worker does not
 hold the pair's search, the search resumes from the open nodes of the pair's last
 outcome (``prev["heap_state"]``), so an outcome that may be resumed must carry them
 back. The results are then those of one process.
@@ -12,6 +13,7 @@ back. The results are then those of one process.
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable
 from typing import Protocol
 
@@ -222,6 +224,170 @@ class ForkPool:
                 proc.terminate()
             for proc in self.procs:
                 proc.join()
+
+
+class ShippedRunner:
+    """A call's `PairRunner` as `DaskPairPool` sends it to the workers: its four inputs
+    (spans, sweep, options, span mode's results), all picklable, from which each
+    worker builds its own runner at its first round (the link geometry that the
+    runner derives holds FCL objects, which do not pickle) and keeps it, with the
+    searches it runs, for the call's later rounds there."""
+
+    def __init__(self, runner: PairRunner) -> None:
+        self.parts = (runner.spans, runner.sweep, runner.options, runner.span)
+        self._runner: PairRunner | None = runner
+        self._lock = threading.Lock()
+
+    def __getstate__(self) -> dict:
+        return {"parts": self.parts}
+
+    def __setstate__(self, state: dict) -> None:
+        self.parts = state["parts"]
+        self._runner = None
+        self._lock = threading.Lock()
+
+    def runner(self) -> PairRunner:
+        with self._lock:
+            if self._runner is None:
+                self._runner = PairRunner(*self.parts)
+            return self._runner
+
+
+def dask_round(shipped: ShippedRunner, k, phase, state, max_nodes, time_s) -> dict:
+    """The task of one round on a Dask worker (`DaskPairPool`): ``shipped`` is the
+    worker's copy of the call's runner (scattered once to every worker, the same
+    object for every task there, so the searches it builds stay on the worker); the
+    outcome carries the search's open nodes when the pair may resume (as
+    `worker_loop`'s)."""
+    runner = shipped.runner()
+    out = runner.run(k, phase, state, max_nodes, time_s, lambda *a: None, None)
+    if not (out["more"] or out["reason"] == "time"):
+        out["heap_state"] = None
+    return out
+
+
+class DaskPairPool:
+    """The workers of a Dask cluster (a `distributed.Client`'s), one round a task.
+
+    The call's runner is scattered to every worker once (``broadcast``); worker w of the
+    pool is the cluster's w-th worker (by address), and the round of pair k that the
+    scheduler hands to w is a task that prefers that worker. A round that resumes a
+    pair always carries the open nodes its last outcome sent back (any worker can
+    run it: one lost mid-call has its tasks run again elsewhere by Dask's scheduler,
+    from the same state, to the same outcome). The results are those of one process
+    (docs/exact.md §6). The cancel flag is checked every `CANCEL_POLL_S`; a cancel
+    or an error cancels the running tasks. Progress is reported at the end of each
+    round (by the scheduler).
+
+    size : the pool's workers (None: every worker of the cluster), at most the pairs
+    """
+
+    def __init__(
+        self, client, runner: PairRunner, cancel: CancelFlag | None, size: int | None = None
+    ) -> None:
+        import secrets
+
+        self.client, self.runner, self.cancel = client, runner, cancel
+        addresses = sorted(client.scheduler_info()["workers"])
+        if not addresses:
+            raise RuntimeError("the Dask cluster has no worker")
+        pairs = max(1, len(runner.span.pairs))
+        self.size = max(1, min(len(addresses) if size is None else size, pairs))
+        self.addresses = [addresses[w % len(addresses)] for w in range(self.size)]
+        self.shared = None  # the scattered runner (at the first round)
+        self.busy: dict[int, tuple[int, object]] = {}  # worker → (pair, its future)
+        self.owner: dict[int, int] = {}  # pair → the worker that ran its last round
+        self.token = secrets.token_hex(6)
+        self.rounds = 0
+
+    def idle(self) -> list[int]:
+        return [w for w in range(self.size) if w not in self.busy]
+
+    def pick(self, queue: list[Job], w: int, cost) -> Job:
+        """As `ForkPool.pick`: among the head's cost, a job whose search ``w`` holds."""
+        head = cost(queue[0])
+        j = 0
+        for i, job in enumerate(queue):
+            if cost(job) != head:
+                break
+            if self.owner.get(job[0]) == w:
+                j = i
+                break
+        return queue.pop(j)
+
+    def submit(self, w, k, phase, prev, budget) -> None:
+        if is_cancelled(self.cancel):
+            raise Cancelled("exact verification cancelled")
+        state = None
+        if prev is not None:
+            if prev["heap_state"] is None:
+                raise RuntimeError(f"pair {k}: its last round sent back no open nodes")
+            state = {"heap_state": prev["heap_state"], "best": prev["best"]}
+            state["elapsed"] = prev["elapsed"]
+        if self.shared is None:
+            shipped = ShippedRunner(self.runner)
+            self.shared = self.client.scatter(shipped, broadcast=True, hash=False)
+        self.rounds += 1
+        future = self.client.submit(
+            dask_round,
+            self.shared,
+            k,
+            phase,
+            state,
+            *budget,
+            key=f"cablespan-round-{self.token}-{self.rounds}",
+            workers=[self.addresses[w]],
+            allow_other_workers=True,
+            pure=False,
+        )
+        self.busy[w] = (k, future)
+
+    def collect(self) -> list[tuple[int, dict]]:
+        from distributed import wait
+
+        futures = [future for _, future in self.busy.values()]
+        while True:
+            if is_cancelled(self.cancel):
+                raise Cancelled("exact verification cancelled")
+            try:
+                wait(futures, timeout=CANCEL_POLL_S, return_when="FIRST_COMPLETED")
+            except TimeoutError:
+                continue
+            if any(f.done() for f in futures):
+                break
+        done = []
+        for w, (k, future) in list(self.busy.items()):
+            if not future.done():
+                continue
+            del self.busy[w]
+            out = future.result()  # raises the round's error here
+            future.release()
+            self.owner[k] = w
+            done.append((k, out))
+        return done
+
+    def close(self, stop: bool = False) -> None:
+        """Cancel the rounds still running and release the scattered runner."""
+        running = [future for _, future in self.busy.values()]
+        self.busy.clear()
+        if running:
+            self.client.cancel(running)
+        if self.shared is not None:
+            self.client.cancel([self.shared])
+            self.shared = None
+
+
+class DaskPools:
+    """The `PoolFactory` of `DaskPairPool` on ``client``: every call's pool uses the
+    cluster's workers (``size`` of them, None: all), whatever ``ExactOptions.workers``
+    asks. ``verify_exact(..., engine=Scheduler(pools=DaskPools(client)))``
+    (`cablespan.geometry.exact.cluster.dask_engine`)."""
+
+    def __init__(self, client, size: int | None = None) -> None:
+        self.client, self.size = client, size
+
+    def __call__(self, runner: PairRunner, workers: int, report: Report, cancel) -> PairPool:
+        return DaskPairPool(self.client, runner, cancel, self.size)
 
 
 def open_pool(
