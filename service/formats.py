@@ -643,8 +643,30 @@ class DeviceUpload(Open):
     device: str = Field(description="The device JSON (DeviceDocument).")
 
 
+def _study_files(schema: dict[str, Any]) -> None:
+    """Every other part is a file of the study's base: a URDF or one of its meshes."""
+    schema["additionalProperties"] = {
+        "type": "string",
+        "format": "binary",
+        "description": "A URDF that a base device's `urdf_file` names (by field or file "
+        "name), or one of its meshes (found by file name).",
+    }
+
+
+class StudyUpload(Open):
+    """``POST /v1/studies`` as multipart: the study document and the files of its base
+    devices given as ``{"urdf_file": PART, "mount": ...}`` (docs/studies.md §1)."""
+
+    model_config = ConfigDict(json_schema_extra=_study_files)
+
+    study: str = Field(
+        description="The study document JSON (StudyDocument).",
+        json_schema_extra={"contentMediaType": "application/json"},
+    )
+
+
 # The multipart bodies, published under components/schemas and referenced by the routes.
-UPLOAD_MODELS = (CasprUpload, SpansUpload, VerifyUpload, DeviceUpload)
+UPLOAD_MODELS = (CasprUpload, SpansUpload, VerifyUpload, DeviceUpload, StudyUpload)
 
 
 # ------------------------------------------------------------------ interference

@@ -166,7 +166,7 @@ def test_a_text_plain_body_on_a_json_route_is_415(client):
         ("/v1/spans", "application/x-www-form-urlencoded"),
         ("/v1/verify", "text/xml"),
         ("/v1/devices", None),
-        ("/v1/studies", "multipart/form-data; boundary=x"),
+        ("/v1/studies", "application/x-www-form-urlencoded"),
     ],
 )
 def test_any_media_type_an_operation_does_not_publish_is_415(client, path, content_type):

@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import math
 import shutil
+import time
 from pathlib import Path
 
 import numpy as np
@@ -19,12 +20,14 @@ from cablespan.geometry.model.device import DEFAULT_LIMITS
 from cablespan.service.cli import main
 from cablespan.service.documents import parse_urdf_device
 from cablespan.service.settings import Settings
+from cablespan.service.studies import tables
 from cablespan.service.studies.document import read_study_file
 from cablespan.service.studies.engine import run_study
 from cablespan.service.studies.points import point_input
 from cablespan.service.usecases import verification_report
 from cablespan.service.verify_input import MeshSources, request_input, urdf_file_sources
-from support.documents import DEMO_ROBOT
+from support.documents import DEMO_ROBOT, Client
+from support.live_server import LiveServer
 
 ROOT = Path(__file__).resolve().parents[1]
 ARM = ROOT / "examples" / "arm"
@@ -151,3 +154,66 @@ def test_a_bad_urdf_device_names_its_field_and_the_cli_exits_2(
     assert main(["study", str(path), "--workers", "0", "--quiet"]) == 2
     err = capsys.readouterr().err
     assert field in err and "Traceback" not in err
+
+
+@pytest.mark.slow
+@pytest.mark.service
+def test_a_urdf_uploaded_with_the_study_over_http_runs_as_the_study_file_does(tmp_path):
+    """``POST /v1/studies`` as multipart (a live uvicorn): the study document in a field
+    ``study``, the URDF and its mesh as files; the stored study's rows are those of the
+    same study read from files by the command line, and bad uploads are 422s naming
+    the field."""
+    grid = [{"path": MOUNT_Z, "values": [-0.4, -0.05]}]
+    path = _study_file(tmp_path, {"urdf_file": "arm/arm.urdf", "mount": HUNG}, grid)
+    st = read_study_file(path, SETTINGS)
+    serial: list[dict] = []
+    run_study(st, SETTINGS, serial.append, workers=0)
+    serial.sort(key=lambda r: r["index"])
+    doc = json.loads(path.read_text())
+    doc["base"]["devices"] = [{"urdf_file": "arm.urdf", "mount": HUNG}]
+    files = [
+        ("arm", ("arm.urdf", (ARM / "arm.urdf").read_bytes(), "application/xml")),
+        ("mesh0", ("boom.stl", (ARM / "meshes" / "boom.stl").read_bytes(), "model/stl")),
+    ]
+    env = {
+        "CABLESPAN_AUTH": "off",
+        "CABLESPAN_DATA_DIR": str(tmp_path / "data"),
+        "CABLESPAN_WORKERS": "1",
+        "CABLESPAN_WARM_WORKERS": "false",
+    }
+    with LiveServer(env=env) as url:
+        client = Client(url, None)
+        r = client.post("/v1/studies", files=[("study", (None, json.dumps(doc))), *files])
+        assert r.status_code == 202, r.text
+        sid = r.json()["id"]
+        for _ in range(1200):
+            found = client.get(f"/v1/studies/{sid}").json()
+            if found["status"] not in ("queued", "running"):
+                break
+            time.sleep(0.1)
+        assert found["status"] == "succeeded", found
+        csv = client.get(f"/v1/studies/{sid}/results", params={"format": "csv"}).content
+        assert csv == tables.to_csv(tables.table(serial, st.parameters))
+        # the stored base is the device document, self-contained (the mesh inlined)
+        point = client.get(f"/v1/studies/{sid}/points/1").json()
+        device = point["verify_request"]["devices"][0]
+        assert device["joints"][0]["origin"]["xyz"][2] == -0.05
+        assert device["links"][1]["mesh"]["vertices"]
+
+        def refused(parts, field, words):
+            r = client.post("/v1/studies", files=parts)
+            assert r.status_code == 422, r.text
+            assert field in r.text and words in r.text, r.text
+
+        # a JSON body cannot carry the URDF: its part is missing
+        r = client.post("/v1/studies", json=doc)
+        assert r.status_code == 422 and "base.devices[0].urdf_file" in r.text
+        assert "no such uploaded part" in r.text
+        study_part = ("study", (None, json.dumps(doc)))
+        refused([study_part, files[1]], "base.devices[0].urdf_file", "no such uploaded part")
+        refused([study_part, files[0]], "boom.stl", "")  # the URDF's mesh not uploaded
+        bad = {**doc, "base": {**doc["base"], "devices": [{"urdf_file": "arm", "mount": 1}]}}
+        refused([("study", (None, json.dumps(bad))), *files], "base.devices[0].mount", "")
+        refused(files, "study", "is required")
+        not_urdf = [("arm", ("arm.urdf", b"<robot", "application/xml")), files[1]]
+        refused([study_part, *not_urdf], "base.devices[0].urdf_file", "")

@@ -99,7 +99,9 @@ class StudyDocument(_Closed):
     base: dict[str, Any] = Field(
         default_factory=dict,
         description="A POST /v1/verify body; robot, workspace and devices default to the "
-        "embedded CoGiRo, its default workspace and the embedded stabilizer.",
+        "embedded CoGiRo, its default workspace and the embedded stabilizer. Posted as "
+        'multipart/form-data, a device may be {"urdf_file": PART, "mount": {...}}: the URDF '
+        "in that part, its meshes in the others (docs/studies.md §1).",
     )
     parameters: capped(Annotated[list[ParameterSpec], Field(min_length=1)])
     sampler: SamplerSpec | None = None
@@ -226,8 +228,6 @@ def urdf_device_document(
     The device is read by the URDF reader (`cablespan.geometry.io.urdf`) and written
     by `cablespan.geometry.io.device_document.device_to_dict` (what it rounds, and
     which way)."""
-    from cablespan.geometry.io.device_document import device_to_dict
-    from cablespan.service.documents import device_limits, parse_urdf_device
     from cablespan.service.verify_input import is_urdf_file, urdf_file_sources
 
     if not path.is_file():
@@ -235,11 +235,86 @@ def urdf_device_document(
     if not is_urdf_file(path):
         raise InputError(field, f"= {path}: expected a .urdf or .xacro file")
     sources, _ = urdf_file_sources(path, field=field)
-    limits = device_limits(settings, settings.max_triangles)
-    sweep = parse_urdf_device(
-        sources.urdf, sources.urdf_resolve, limits, field, mount, settings.max_joints
+    return urdf_text_document(
+        sources.urdf, sources.urdf_resolve, settings, mount, field, f"read from {path.name}"
     )
-    return device_to_dict(sweep.device, f"read from {path.name}")
+
+
+def urdf_text_document(
+    text: str | bytes,
+    resolve: Any,
+    settings: Settings,
+    mount: Any = None,
+    field: str = "urdf_file",
+    description: str | None = None,
+) -> dict[str, Any]:
+    """`urdf_device_document` of a URDF's text, its meshes found by ``resolve`` (a
+    mesh resolver: files beside it, or the parts of an upload)."""
+    from cablespan.geometry.io.device_document import device_to_dict
+    from cablespan.service.documents import device_limits, parse_urdf_device
+
+    limits = device_limits(settings, settings.max_triangles)
+    sweep = parse_urdf_device(text, resolve, limits, field, mount, settings.max_joints)
+    return device_to_dict(sweep.device, description)
+
+
+def with_urdf_devices(data: Any, read: Any) -> Any:
+    """The study document ``data`` with each base device given as ``{"urdf_file":
+    NAME, "mount"?: {...}}`` replaced by ``read(name, mount, field)`` (a device
+    document; ``field`` is ``base.devices[k].urdf_file``), an error in the mount
+    named ``base.devices[k].mount...``; the other devices as they are."""
+    base = data.get("base") if isinstance(data, dict) else None
+    if not isinstance(base, dict) or not isinstance(base.get("devices"), list):
+        return data
+    devices = []
+    for k, dev in enumerate(base["devices"]):
+        field = f"base.devices[{k}]"
+        if isinstance(dev, dict) and "urdf_file" in dev:
+            extra = sorted(set(dev) - {"urdf_file", "mount"})
+            if extra:
+                raise InputError(f"{field}.{extra[0]}", "unknown key (urdf_file, mount)")
+            try:
+                dev = read(dev["urdf_file"], dev.get("mount"), f"{field}.urdf_file")
+            except InputError as exc:
+                if not exc.field.startswith("mount"):
+                    raise
+                raise InputError(f"{field}.{exc.field}", exc.message) from None
+        devices.append(dev)
+    return {**data, "base": {**base, "devices": devices}}
+
+
+def uploaded_study(
+    data: Any,
+    uploads: dict[str, bytes],
+    filenames: dict[str, str],
+    settings: Settings,
+) -> Any:
+    """A study document posted with its files (``POST /v1/studies`` as
+    ``multipart/form-data``): each base device ``{"urdf_file": PART, "mount"?:
+    {...}}`` names the part holding a URDF (by its field name or its file name), whose
+    meshes are the other parts, found by file name as ``POST /v1/verify`` finds an
+    uploaded URDF's; it becomes a device document (`urdf_text_document`), so that the
+    stored study is self-contained."""
+    from cablespan.service.documents import urdf_upload_resolver
+
+    by_name = dict(uploads)
+    for part, name in filenames.items():
+        if name and part in uploads:
+            by_name.setdefault(name, uploads[part])
+
+    def read(name: Any, mount: Any, field: str) -> dict[str, Any]:
+        if not isinstance(name, str) or name not in by_name:
+            parts = ", ".join(sorted(by_name)) or "none"
+            raise InputError(
+                field,
+                f"= {name!r}: no such uploaded part (the study's parts: {parts}); post the "
+                "study as multipart/form-data with a 'study' field, the URDF and its meshes",
+            )
+        meshes = {part: blob for part, blob in uploads.items() if by_name[name] is not blob}
+        resolve = urdf_upload_resolver(meshes, filenames)
+        return urdf_text_document(by_name[name], resolve, settings, mount, field, f"from {name}")
+
+    return with_urdf_devices(data, read)
 
 
 def read_study_file(path: Path, settings: Settings) -> Study:
@@ -258,19 +333,10 @@ def read_study_file(path: Path, settings: Settings) -> Study:
                 if not ref.is_file():
                     raise InputError(f"{field}.device_file", f"= {ref}: no such file")
                 dev = device_document(ref)
-            elif isinstance(dev, dict) and "urdf_file" in dev:
-                extra = sorted(set(dev) - {"urdf_file", "mount"})
-                if extra:
-                    raise InputError(f"{field}.{extra[0]}", "unknown key (urdf_file, mount)")
-                ref = path.parent / str(dev["urdf_file"])
-                try:
-                    dev = urdf_device_document(
-                        ref, settings, dev.get("mount"), f"{field}.urdf_file"
-                    )
-                except InputError as exc:
-                    if not exc.field.startswith("mount"):
-                        raise
-                    raise InputError(f"{field}.{exc.field}", exc.message) from None
             devices.append(dev)
         data = {**data, "base": {**base, "devices": devices}}
-    return load_study(data, settings)
+
+    def read(name: Any, mount: Any, field: str) -> dict[str, Any]:
+        return urdf_device_document(path.parent / str(name), settings, mount, field)
+
+    return load_study(with_urdf_devices(data, read), settings)

@@ -1,10 +1,13 @@
 """``/v1/studies``: design studies (docs/studies.md), run on Dask, stored point by point.
 
-``POST`` takes a study document (docs/studies.md §1; the base's meshes inline) and
-answers 202 with the study, to follow at ``Location: /v1/studies/{id}`` (its status
-and progress: ``points_done`` of ``points_total``); a bad document is a 422 naming
-the field, a study over the tenant's quota a 429. ``GET .../results`` pages the rows
-by index (``offset``, ``limit``) as JSON, or downloads them all (``format=csv`` or
+``POST`` takes a study document (docs/studies.md §1; the base's meshes inline), or
+``multipart/form-data`` with the document in a field ``study`` and the files its
+base devices name (``{"urdf_file": PART, "mount": ...}``: a URDF and its meshes, by
+file name, as ``POST /v1/verify`` takes an uploaded URDF), and answers 202 with the
+study, to follow at ``Location: /v1/studies/{id}`` (its status and progress:
+``points_done`` of ``points_total``); a bad document is a 422 naming the field, a
+study over the tenant's quota a 429. ``GET .../results`` pages the rows by index
+(``offset``, ``limit``) as JSON, or downloads them all (``format=csv`` or
 ``parquet``); ``.../report.html`` is the study's report; ``.../points/{index}`` one
 point's row with the ``POST /v1/verify`` body that reproduces its verification;
 ``POST .../cancel`` cancels; ``DELETE`` cancels and deletes the study and its rows.
@@ -16,13 +19,15 @@ from __future__ import annotations
 from typing import Any, Literal
 
 from cablespan.geometry.design.study_space import apply_point
-from cablespan.service.documents import parse_body
+from cablespan.geometry.errors import InputError
+from cablespan.service.documents import parse_body, parse_json
 from cablespan.service.http.auth import current_tenant, verifying_tenant
+from cablespan.service.http.multipart import is_multipart, parse_form
 from cablespan.service.http.pages import Page, Paged, page_response
 from cablespan.service.problems import NotFound, problem_responses
 from cablespan.service.store import Store
 from cablespan.service.studies import tables
-from cablespan.service.studies.document import load_study
+from cablespan.service.studies.document import load_study, uploaded_study
 from cablespan.service.studies.runs import StudyRuns
 from fastapi import APIRouter, Depends, Query, Request
 from fastapi.concurrency import run_in_threadpool
@@ -32,6 +37,7 @@ from pydantic import BaseModel, Field
 router = APIRouter(tags=["studies"])
 _ERRORS = problem_responses(401, 404)
 MAX_PAGE = 1000  # rows of one page of results
+_MULTIPART_SCHEMA = {"$ref": "#/components/schemas/StudyUpload"}  # cablespan.service.formats
 _STATUS = Literal["queued", "running", "succeeded", "failed", "cancelled"]
 
 
@@ -85,13 +91,31 @@ async def _study(request: Request, tenant: str, study_id: str) -> dict[str, Any]
             "required": True,
             "description": "A study document (docs/studies.md §1).",
             "content": {
-                "application/json": {"schema": {"$ref": "#/components/schemas/StudyDocument"}}
+                "application/json": {"schema": {"$ref": "#/components/schemas/StudyDocument"}},
+                "multipart/form-data": {"schema": _MULTIPART_SCHEMA},
             },
         }
     },
 )
 async def post_study(request: Request, tenant: str = Depends(verifying_tenant)) -> JSONResponse:
-    data = parse_body(await request.body())
+    settings = request.app.state.settings
+    body = await request.body()
+    uploads: dict[str, bytes] = {}
+    filenames: dict[str, str] = {}
+    if is_multipart(request.headers):
+        form = await parse_form(
+            request.headers, body, settings.max_uploads, settings.max_body_bytes
+        )
+        text = form.pop("study")
+        if text is None:
+            raise InputError("study", "is required: a form field holding the study document")
+        data = parse_json(text, "study")
+        uploads = {name: value.encode("utf-8") for name, value in form.fields.items()}
+        uploads.update(form.files)
+        filenames = dict(form.filenames)
+    else:
+        data = parse_body(body)
+    data = await run_in_threadpool(uploaded_study, data, uploads, filenames, settings)
     study = await run_in_threadpool(_runs(request).submit, tenant, data)
     return JSONResponse(study, status_code=202, headers={"Location": f"/v1/studies/{study['id']}"})
 
