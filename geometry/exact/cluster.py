@@ -14,7 +14,10 @@ from cablespan.geometry.exact.pool import DaskPools
 from cablespan.geometry.exact.scheduler import RoundMemory, Scheduler
 
 
-def dask_engine(client, workers: int | None = None, memory: RoundMemory | None = None):
+def dask_engine(
+    client, workers: int | None = None, slots: int = 2, memory: RoundMemory | None = None
+) -> Scheduler:
     """A `Scheduler` whose pools are ``client``'s workers (``workers`` of them, None:
-    all); ``memory`` : the order its rounds learn (`RoundMemory`; None: its own)."""
-    return Scheduler(pools=DaskPools(client, workers), memory=memory)
+    all; ``slots`` rounds at once on each, `DaskPairPool`); ``memory`` : the order its
+    rounds learn (`RoundMemory`; None: its own)."""
+    return Scheduler(pools=DaskPools(client, workers, slots), memory=memory)

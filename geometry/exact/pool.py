@@ -279,11 +279,20 @@ class DaskPairPool:
     or an error cancels the running tasks. Progress is reported at the end of each
     round (by the scheduler).
 
-    size : the pool's workers (None: every worker of the cluster), at most the pairs
+    size : the cluster's workers the pool uses (None: all of them)
+    slots : rounds handed to each of those workers at once (the pool's ``size`` is
+        workers × slots, at most the pairs): with 2, a worker has its next round
+        queued while it runs one, instead of idling for each round's trip through
+        the scheduler and back (the results do not depend on it)
     """
 
     def __init__(
-        self, client, runner: PairRunner, cancel: CancelFlag | None, size: int | None = None
+        self,
+        client,
+        runner: PairRunner,
+        cancel: CancelFlag | None,
+        size: int | None = None,
+        slots: int = 2,
     ) -> None:
         import secrets
 
@@ -291,12 +300,15 @@ class DaskPairPool:
         addresses = sorted(client.scheduler_info()["workers"])
         if not addresses:
             raise RuntimeError("the Dask cluster has no worker")
+        if size is not None:
+            addresses = addresses[: max(1, size)]
         pairs = max(1, len(runner.span.pairs))
-        self.size = max(1, min(len(addresses) if size is None else size, pairs))
+        self.size = max(1, min(len(addresses) * max(1, slots), pairs))
+        # pool worker w is the cluster's worker w mod n: slot w // n of it
         self.addresses = [addresses[w % len(addresses)] for w in range(self.size)]
         self.shared = None  # the scattered runner (at the first round)
         self.busy: dict[int, tuple[int, object]] = {}  # worker → (pair, its future)
-        self.owner: dict[int, int] = {}  # pair → the worker that ran its last round
+        self.owner: dict[int, str] = {}  # pair → the address that ran its last round
         self.token = secrets.token_hex(6)
         self.rounds = 0
 
@@ -304,13 +316,14 @@ class DaskPairPool:
         return [w for w in range(self.size) if w not in self.busy]
 
     def pick(self, queue: list[Job], w: int, cost) -> Job:
-        """As `ForkPool.pick`: among the head's cost, a job whose search ``w`` holds."""
+        """As `ForkPool.pick`: among the head's cost, a job whose search ``w``'s worker
+        holds."""
         head = cost(queue[0])
         j = 0
         for i, job in enumerate(queue):
             if cost(job) != head:
                 break
-            if self.owner.get(job[0]) == w:
+            if self.owner.get(job[0]) == self.addresses[w]:
                 j = i
                 break
         return queue.pop(j)
@@ -335,7 +348,7 @@ class DaskPairPool:
             phase,
             state,
             *budget,
-            key=f"cablespan-round-{self.token}-{self.rounds}",
+            key=f"cablespan-round-{self.token}-{self.rounds}-{k}-{phase}",
             workers=[self.addresses[w]],
             allow_other_workers=True,
             pure=False,
@@ -362,7 +375,7 @@ class DaskPairPool:
             del self.busy[w]
             out = future.result()  # raises the round's error here
             future.release()
-            self.owner[k] = w
+            self.owner[k] = self.addresses[w]
             done.append((k, out))
         return done
 
@@ -379,15 +392,16 @@ class DaskPairPool:
 
 class DaskPools:
     """The `PoolFactory` of `DaskPairPool` on ``client``: every call's pool uses the
-    cluster's workers (``size`` of them, None: all), whatever ``ExactOptions.workers``
-    asks. ``verify_exact(..., engine=Scheduler(pools=DaskPools(client)))``
-    (`cablespan.geometry.exact.cluster.dask_engine`)."""
+    cluster's workers (``size`` of them, None: all; ``slots`` rounds at once on each),
+    whatever ``ExactOptions.workers`` asks:
+    ``verify_exact(..., engine=Scheduler(pools=DaskPools(client)))``, or
+    `cablespan.geometry.exact.cluster.dask_engine`."""
 
-    def __init__(self, client, size: int | None = None) -> None:
-        self.client, self.size = client, size
+    def __init__(self, client, size: int | None = None, slots: int = 2) -> None:
+        self.client, self.size, self.slots = client, size, slots
 
     def __call__(self, runner: PairRunner, workers: int, report: Report, cancel) -> PairPool:
-        return DaskPairPool(self.client, runner, cancel, self.size)
+        return DaskPairPool(self.client, runner, cancel, self.size, self.slots)
 
 
 def open_pool(
