@@ -10,18 +10,23 @@ reference (2 million pure-Python steps) and the load average printed beside:
 * serially, here: each point's verification alone (wall and CPU time of
   `verification_report` on the shared span set) and the whole point (`run_point`:
   the point's body parsed, then verified);
-* on local Dask clusters of 1 and 2 worker processes, kept open together and run
-  in turn ``--repeats`` times (so that the machine's changing load falls on both
-  alike), in two configurations: the **baseline** (one point per task, a plain
-  `LocalCluster` of one thread per worker: what the study engine did before) and
-  **now** (`cablespan.service.studies.engine`: `auto_chunk` points per task, the
-  workers' `WORKER_CONFIG`). For each run: the wall time, and the CPU time of the
-  worker processes and of this process (the client and the scheduler, which a
-  `LocalCluster` runs here): the per-point overhead is that CPU time over the serial
-  verification's, a figure the load inflates far less than wall times;
+* on local Dask clusters of 1 and 2 worker processes, one at a time, in turn
+  ``--repeats`` times (so that the machine's changing load falls on all alike), in
+  three configurations: the **baseline** (one point per task, a plain `LocalCluster`
+  of one thread per worker: the study engine before its tuning), **main** (the
+  engine at 32852cd: `WORKER_CONFIG`, ``ceil(points / 32)`` points a task up to 16)
+  and **now** (`cablespan.service.studies.engine`: `auto_chunk` points per task,
+  `WORKER_CONFIG`). For each run: the wall time, and the CPU time of the worker
+  processes (all of it, and that of the verifications inside the tasks,
+  `timed_points`) and of this process (the client and the scheduler, which a
+  `LocalCluster` runs here). Dask's share is the CPU outside the verifications over
+  theirs: the per-point overhead, apart from the load's drift between the serial run
+  and the cluster's (which moves the verifications' own CPU time by ±10 % here);
 * the speed-up of 2 workers over 1 (median over the repeats) and whether the rows are
   the serial ones bit for bit;
 * the scheduler's cost per task (no-op tasks through the same client);
+* the same points verified here and inside one task of the 1-worker cluster, in turn:
+  the verification's own CPU in a worker against this process's, under one load;
 * ``--curve N,N,...``: the throughput (points a second) of ``now`` against the
   number of points and of workers; its largest size projects a 10,000-point study.
 
@@ -150,7 +155,7 @@ def main() -> int:
     from cablespan.service.settings import Settings
     from cablespan.service.studies.document import load_study
     from cablespan.service.studies.engine import PointRunner, auto_chunk
-    from cablespan.service.studies.points import point_input, run_point
+    from cablespan.service.studies.points import point_input, run_point, run_points
     from cablespan.service.usecases import spans, verification_report
 
     logging.getLogger("distributed").setLevel(logging.ERROR)
@@ -193,7 +198,14 @@ def main() -> int:
     )
 
     batch = list(enumerate(study.points))
-    configs = {"baseline": (baseline_client, 1), "now": (now_client, None)}
+    # main: the engine at the start of this session (32852cd): the same cluster as now,
+    # ceil(points / 32) points a task, at most 16
+    main_chunk = max(1, min(16, -(-len(batch) // 32)))
+    configs = {
+        "baseline": (baseline_client, 1),
+        "main": (now_client, main_chunk),
+        "now": (now_client, None),
+    }
     open_: dict = {}
 
     def start_cluster(name: str, workers: int) -> PointRunner:
@@ -252,6 +264,32 @@ def main() -> int:
         client2.gather(noop)
         per_task = (time.perf_counter() - t0) / args.tasks
         partial["scheduler_s_per_task"] = per_task
+        # the same points verified here and inside one task on the 1-worker cluster, in
+        # turn (each pair of runs under the same load): the verification's own CPU in
+        # a worker against this process's
+        client1 = open_["now", 1][1]
+        shared = client1.scatter(
+            [study.base, study.parameters, settings], broadcast=True, hash=False
+        )
+        interleaved = []
+        for _ in range(args.repeats + 1):
+            c0 = time.thread_time()
+            here = run_points(study.base, study.parameters, batch, settings)
+            serial_cpu = time.thread_time() - c0
+            t0 = client1.run(_task_cpu)
+            there = client1.submit(timed_points, *shared[:2], batch, shared[2], pure=False)
+            same = there.result() == here
+            t1 = client1.run(_task_cpu)
+            task_cpu = sum(t1[k] - t0[k] for k in t1)
+            interleaved.append(
+                {"serial_cpu_s": serial_cpu, "task_cpu_s": task_cpu, "same_rows": same}
+            )
+            print(
+                f"  interleaved: here {1e3 * serial_cpu / len(batch):.1f}, in a worker's task "
+                f"{1e3 * task_cpu / len(batch):.1f} ms CPU a point, rows equal: {same}",
+                flush=True,
+            )
+        partial["interleaved"] = interleaved
         curve = []
         for n_points in [int(x) for x in args.curve.split(",") if x]:
             st = load_study(study_document(n_points, args.mode), settings)
@@ -297,7 +335,7 @@ def main() -> int:
             r["worker_cpu_s_per_point"] + r["main_cpu_s_per_point"] for r in one
         )
         summary[name] = {
-            "chunk": 1 if name == "baseline" else auto_chunk(len(batch)),
+            "chunk": configs[name][1] or auto_chunk(len(batch)),
             "speedup_2_over_1": statistics.median(
                 a["wall_s"] / b["wall_s"] for a, b in zip(one, two, strict=True)
             ),
@@ -345,6 +383,12 @@ def main() -> int:
         "runs": {f"{k[0]}_{k[1]}": v for k, v in runs.items()},
         "summary": summary,
         "scheduler_s_per_task": per_task,
+        "interleaved": interleaved,
+        # the verification's CPU inside a worker's task over the same in this process,
+        # measured in turn (median)
+        "task_over_serial_interleaved": statistics.median(
+            r["task_cpu_s"] / r["serial_cpu_s"] for r in interleaved
+        ),
         "curve": curve,
         # the scheduler hands out 1 / per_task tasks a second; n workers ask for
         # n / (chunk · point time) of them: it saturates at this many workers
