@@ -269,9 +269,10 @@ def dask_round(shipped: ShippedRunner, k, phase, state, max_nodes, time_s) -> di
 class DaskPairPool:
     """The workers of a Dask cluster (a `distributed.Client`'s), one round a task.
 
-    The call's runner is scattered to every worker once (``broadcast``); worker w of the
-    pool is the cluster's w-th worker (by address), and the round of pair k that the
-    scheduler hands to w is a task that prefers that worker. A round that resumes a
+    The call's runner (its inputs, `ShippedRunner`) is scattered to every worker once
+    (``broadcast``); worker w of the pool is a slot of the cluster's (w mod n)-th worker
+    (by address), and the round of pair k that the scheduler hands to w is a task that
+    prefers that worker. A round that resumes a
     pair always carries the open nodes its last outcome sent back (any worker can
     run it: one lost mid-call has its tasks run again elsewhere by Dask's scheduler,
     from the same state, to the same outcome). The results are those of one process
@@ -297,7 +298,7 @@ class DaskPairPool:
         import secrets
 
         self.client, self.runner, self.cancel = client, runner, cancel
-        addresses = sorted(client.scheduler_info()["workers"])
+        addresses = sorted(client.nthreads())  # every worker: {address: threads}
         if not addresses:
             raise RuntimeError("the Dask cluster has no worker")
         if size is not None:
