@@ -207,7 +207,7 @@ def known_good(case: Any, stored: dict[str, Any]) -> None:
             else:
                 body = dict(ROBOT)
         elif label == "POST /v1/studies":
-            body = dict(STUDY)
+            body = {"study": json.dumps(STUDY)} if media.startswith("multipart/") else dict(STUDY)
         elif label == "POST /v1/devices":
             body = {"device": json.dumps(device())} if media.startswith("multipart/") else device()
         elif media.startswith("multipart/") and "cables" in body:  # a CASPR robot upload
