@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import time
 
 import numpy as np
 import pytest
@@ -75,6 +76,14 @@ def _same_pairs(a, b) -> None:
             assert np.array_equal(getattr(p.witness, name), getattr(q.witness, name)), name
 
 
+def _released(client, timeout_s: float = 30.0) -> bool:
+    """Whether the cluster holds no data within ``timeout_s`` (releases are messages)."""
+    deadline = time.monotonic() + timeout_s
+    while client.who_has() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    return not client.who_has()
+
+
 # the stabilizer's pairs decided, then their clearance narrowed to 5 mm: two rounds a pair
 EXACT = dict(clearance=True, tolerance_m=5e-3, max_nodes=400, time_limit_s=600.0)
 
@@ -98,7 +107,7 @@ def test_one_verifications_pairs_fan_out_over_the_cluster_as_the_local_pools(clu
                 engine=dask_engine(client),
             )
         rounds = [t for t in stream.data if str(t["key"]).startswith("cablespan-round")]
-        assert not client.who_has()  # the runner and every round's outcome released
+        assert _released(client)  # the runner and every round's outcome
     _same_pairs(serial, remote)
     for pair in remote.pairs[::4]:
         check_witness(robot, sweep, pair)
@@ -127,3 +136,33 @@ def test_a_worker_killed_mid_verification_changes_no_pair(cluster, stabilizer):
     assert killed and workers[0].wait(timeout=10) == -signal.SIGKILL
     assert workers[1].poll() is None
     _same_pairs(serial, remote)
+
+
+def test_a_cancelled_verification_stops_its_rounds_on_the_cluster(cluster, stabilizer):
+    import threading
+
+    from cablespan.geometry.errors import Cancelled
+    from distributed import Client
+
+    _, _, spans, sweep = stabilizer
+    sched_file, _ = cluster
+    stop = threading.Event()
+    long_run = ExactOptions(clearance=True, tolerance_m=1e-9, max_nodes=10**6, time_limit_s=600.0)
+    with Client(scheduler_file=str(sched_file), timeout=60) as client:
+        t0 = time.monotonic()
+        with pytest.raises(Cancelled):
+            verify_exact(
+                spans,
+                sweep,
+                long_run,
+                progress=lambda r: stop.set(),
+                cancel=stop,
+                engine=dask_engine(client),
+            )
+        assert time.monotonic() - t0 < 60  # not the hours the tolerance would take
+        assert _released(client)  # the runner, no round left holding data
+        # the rounds a worker had started stopped too: each worker's one thread is free
+        # for a new task within seconds, not the hours the round's budget allows
+        for address in client.nthreads():
+            done = client.submit(abs, -3, workers=[address], pure=False)
+            assert done.result(timeout=20) == 3

@@ -253,14 +253,42 @@ class ShippedRunner:
             return self._runner
 
 
-def dask_round(shipped: ShippedRunner, k, phase, state, max_nodes, time_s) -> dict:
+class ClusterCancel:
+    """A call's cancel flag as its Dask rounds read it: a `distributed.Event` of the
+    call (set by `DaskPairPool.close` on a cancel or an error), looked up on the
+    scheduler at most every ``every_s`` seconds of a round (a search asks at every
+    node), so that a round still running when its call stops ends within that time
+    instead of holding its worker until its own budget runs out."""
+
+    def __init__(self, name: str, every_s: float = 0.25) -> None:
+        self.name, self.every_s = name, every_s
+        self._next, self._set = 0.0, False
+
+    def __getstate__(self) -> dict:
+        return {"name": self.name, "every_s": self.every_s}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__init__(state["name"], state["every_s"])
+
+    def __call__(self) -> bool:
+        import time
+
+        if not self._set and time.monotonic() >= self._next:
+            from distributed import Event
+
+            self._set = Event(self.name).is_set()
+            self._next = time.monotonic() + self.every_s
+        return self._set
+
+
+def dask_round(shipped: ShippedRunner, k, phase, state, max_nodes, time_s, cancel=None) -> dict:
     """The task of one round on a Dask worker (`DaskPairPool`): ``shipped`` is the
     worker's copy of the call's runner (scattered once to every worker, the same
     object for every task there, so the searches it builds stay on the worker); the
     outcome carries the search's open nodes when the pair may resume (as
     `worker_loop`'s)."""
     runner = shipped.runner()
-    out = runner.run(k, phase, state, max_nodes, time_s, lambda *a: None, None)
+    out = runner.run(k, phase, state, max_nodes, time_s, lambda *a: None, cancel)
     if not (out["more"] or out["reason"] == "time"):
         out["heap_state"] = None
     return out
@@ -312,6 +340,7 @@ class DaskPairPool:
         self.owner: dict[int, str] = {}  # pair → the address that ran its last round
         self.token = secrets.token_hex(6)
         self.rounds = 0
+        self.stop_flag = ClusterCancel(f"cablespan-stop-{self.token}")
 
     def idle(self) -> list[int]:
         return [w for w in range(self.size) if w not in self.busy]
@@ -349,6 +378,7 @@ class DaskPairPool:
             phase,
             state,
             *budget,
+            self.stop_flag,
             key=f"cablespan-round-{self.token}-{self.rounds}-{k}-{phase}",
             workers=[self.addresses[w]],
             allow_other_workers=True,
@@ -381,10 +411,15 @@ class DaskPairPool:
         return done
 
     def close(self, stop: bool = False) -> None:
-        """Cancel the rounds still running and release the scattered runner."""
+        """Cancel the rounds still running (those a worker has started stop at their
+        next look at the call's `ClusterCancel`) and release the scattered runner."""
         running = [future for _, future in self.busy.values()]
         self.busy.clear()
         if running:
+            from distributed import Event
+
+            event = Event(self.stop_flag.name, client=self.client)
+            event.set()
             self.client.cancel(running)
         if self.shared is not None:
             self.client.cancel([self.shared])
