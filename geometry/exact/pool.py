@@ -261,8 +261,11 @@ class ClusterCancel:
     instead of holding its worker until its own budget runs out."""
 
     def __init__(self, name: str, every_s: float = 0.25) -> None:
+        import time
+
         self.name, self.every_s = name, every_s
-        self._next, self._set = 0.0, False
+        # first look after every_s: a round shorter than that never asks the scheduler
+        self._next, self._set = time.monotonic() + every_s, False
 
     def __getstate__(self) -> dict:
         return {"name": self.name, "every_s": self.every_s}
