@@ -10,18 +10,23 @@ reference (2 million pure-Python steps) and the load average printed beside:
 * serially, here: each point's verification alone (wall and CPU time of
   `verification_report` on the shared span set) and the whole point (`run_point`:
   the point's body parsed, then verified);
-* on local Dask clusters of 1 and 2 worker processes, kept open together and run
-  in turn ``--repeats`` times (so that the machine's changing load falls on both
-  alike), in two configurations: the **baseline** (one point per task, a plain
-  `LocalCluster` of one thread per worker: what the study engine did before) and
-  **now** (`cablespan.service.studies.engine`: `auto_chunk` points per task, the
-  workers' `WORKER_CONFIG`). For each run: the wall time, and the CPU time of the
-  worker processes and of this process (the client and the scheduler, which a
-  `LocalCluster` runs here): the per-point overhead is that CPU time over the serial
-  verification's, a figure the load inflates far less than wall times;
+* on local Dask clusters of 1 and 2 worker processes, one at a time, in turn
+  ``--repeats`` times (so that the machine's changing load falls on all alike), in
+  three configurations: the **baseline** (one point per task, a plain `LocalCluster`
+  of one thread per worker: the study engine before its tuning), **main** (the
+  engine at 32852cd: `WORKER_CONFIG`, ``ceil(points / 32)`` points a task up to 16)
+  and **now** (`cablespan.service.studies.engine`: `auto_chunk` points per task,
+  `WORKER_CONFIG`). For each run: the wall time, and the CPU time of the worker
+  processes (all of it, and that of the verifications inside the tasks,
+  `timed_points`) and of this process (the client and the scheduler, which a
+  `LocalCluster` runs here). Dask's share is the CPU outside the verifications over
+  theirs: the per-point overhead, apart from the load's drift between the serial run
+  and the cluster's (which moves the verifications' own CPU time by ±10 % here);
 * the speed-up of 2 workers over 1 (median over the repeats) and whether the rows are
   the serial ones bit for bit;
 * the scheduler's cost per task (no-op tasks through the same client);
+* the same points verified here and inside one task of the 1-worker cluster, in turn:
+  the verification's own CPU in a worker against this process's, under one load;
 * ``--curve N,N,...``: the throughput (points a second) of ``now`` against the
   number of points and of workers; its largest size projects a 10,000-point study.
 
@@ -83,9 +88,29 @@ def now_client(workers: int):
     return cm, cm.__enter__()
 
 
+def timed_points(base, parameters, items, settings):
+    """The study's task (`run_points`), its thread's CPU time added up on the worker
+    (``dask_worker.study_task_cpu_s``): the verifications' own cost inside the task,
+    to set beside the worker process's CPU (the difference is Dask's work there)."""
+    from cablespan.service.studies.points import run_points
+    from distributed import get_worker
+
+    c0 = time.thread_time()
+    rows = run_points(base, parameters, items, settings)
+    worker = get_worker()
+    worker.study_task_cpu_s = getattr(worker, "study_task_cpu_s", 0.0) + time.thread_time() - c0
+    return rows
+
+
+def _task_cpu(dask_worker) -> float:
+    return getattr(dask_worker, "study_task_cpu_s", 0.0)
+
+
 def timed_run(runner, client, batch) -> tuple[dict, list[dict]]:
-    """One run of ``batch`` on ``runner``: wall, workers' CPU, this process's CPU."""
+    """One run of ``batch`` on ``runner``: wall, workers' CPU (all of it, and inside
+    the tasks' verifications), this process's CPU (the client and the scheduler)."""
     w0 = client.run(time.process_time)
+    t0_tasks = client.run(_task_cpu)
     m0 = time.process_time()
     rows: list[dict] = []
     t0 = time.perf_counter()
@@ -93,13 +118,19 @@ def timed_run(runner, client, batch) -> tuple[dict, list[dict]]:
     wall = time.perf_counter() - t0
     m1 = time.process_time()
     w1 = client.run(time.process_time)
+    t1_tasks = client.run(_task_cpu)
     worker_cpu = sum(w1[k] - w0[k] for k in w1 if k in w0)
+    task_cpu = sum(t1_tasks[k] - t0_tasks[k] for k in t1_tasks if k in t0_tasks)
     n = len(batch)
     figures = {
         "wall_s": wall,
         "wall_s_per_point": wall / n,
         "worker_cpu_s_per_point": worker_cpu / n,
+        "task_cpu_s_per_point": task_cpu / n,
         "main_cpu_s_per_point": (m1 - m0) / n,
+        # Dask's CPU a point: the worker's outside the verifications, and the
+        # scheduler's and the client's, over the verifications' own inside the tasks
+        "dask_cpu_fraction": (worker_cpu - task_cpu + m1 - m0) / task_cpu,
         "points_per_s": n / wall,
         "load_average": list(os.getloadavg()),
     }
@@ -124,7 +155,7 @@ def main() -> int:
     from cablespan.service.settings import Settings
     from cablespan.service.studies.document import load_study
     from cablespan.service.studies.engine import PointRunner, auto_chunk
-    from cablespan.service.studies.points import point_input, run_point
+    from cablespan.service.studies.points import point_input, run_point, run_points
     from cablespan.service.usecases import spans, verification_report
 
     logging.getLogger("distributed").setLevel(logging.ERROR)
@@ -167,7 +198,14 @@ def main() -> int:
     )
 
     batch = list(enumerate(study.points))
-    configs = {"baseline": (baseline_client, 1), "now": (now_client, None)}
+    # main: the engine at the start of this session (32852cd): the same cluster as now,
+    # ceil(points / 32) points a task, at most 16
+    main_chunk = max(1, min(16, -(-len(batch) // 32)))
+    configs = {
+        "baseline": (baseline_client, 1),
+        "main": (now_client, main_chunk),
+        "now": (now_client, None),
+    }
     open_: dict = {}
 
     def start_cluster(name: str, workers: int) -> PointRunner:
@@ -175,7 +213,7 @@ def main() -> int:
         handle, client = make(workers)
         open_[name, workers] = (handle, client)
         client.wait_for_workers(workers)
-        runner = PointRunner(study, settings, client, chunk)
+        runner = PointRunner(study, settings, client, chunk, task=timed_points)
         # every worker: the span set, the kernels, the device's links
         warm = [(-1 - k, study.points[k % len(batch)]) for k in range(4 * workers)]
         runner.run(warm, lambda r: None)
@@ -205,8 +243,10 @@ def main() -> int:
                 runs[key].append(figures)
                 print(
                     f"  rep {rep} {key[0]:8s} {key[1]} worker(s): {figures['wall_s']:.2f} s, "
-                    f"worker CPU {1e3 * figures['worker_cpu_s_per_point']:.1f} + main CPU "
-                    f"{1e3 * figures['main_cpu_s_per_point']:.1f} ms/point, rows = serial: {same}"
+                    f"worker CPU {1e3 * figures['worker_cpu_s_per_point']:.1f} (in the tasks' "
+                    f"verifications {1e3 * figures['task_cpu_s_per_point']:.1f}) + main CPU "
+                    f"{1e3 * figures['main_cpu_s_per_point']:.1f} ms/point, Dask's CPU "
+                    f"{100 * figures['dask_cpu_fraction']:.1f} %, rows = serial: {same}"
                     f", load {figures['load_average'][0]:.1f}",
                     flush=True,
                 )
@@ -224,6 +264,32 @@ def main() -> int:
         client2.gather(noop)
         per_task = (time.perf_counter() - t0) / args.tasks
         partial["scheduler_s_per_task"] = per_task
+        # the same points verified here and inside one task on the 1-worker cluster, in
+        # turn (each pair of runs under the same load): the verification's own CPU in
+        # a worker against this process's
+        client1 = open_["now", 1][1]
+        shared = client1.scatter(
+            [study.base, study.parameters, settings], broadcast=True, hash=False
+        )
+        interleaved = []
+        for _ in range(args.repeats + 1):
+            c0 = time.thread_time()
+            here = run_points(study.base, study.parameters, batch, settings)
+            serial_cpu = time.thread_time() - c0
+            t0 = client1.run(_task_cpu)
+            there = client1.submit(timed_points, *shared[:2], batch, shared[2], pure=False)
+            same = there.result() == here
+            t1 = client1.run(_task_cpu)
+            task_cpu = sum(t1[k] - t0[k] for k in t1)
+            interleaved.append(
+                {"serial_cpu_s": serial_cpu, "task_cpu_s": task_cpu, "same_rows": same}
+            )
+            print(
+                f"  interleaved: here {1e3 * serial_cpu / len(batch):.1f}, in a worker's task "
+                f"{1e3 * task_cpu / len(batch):.1f} ms CPU a point, rows equal: {same}",
+                flush=True,
+            )
+        partial["interleaved"] = interleaved
         curve = []
         for n_points in [int(x) for x in args.curve.split(",") if x]:
             st = load_study(study_document(n_points, args.mode), settings)
@@ -269,7 +335,7 @@ def main() -> int:
             r["worker_cpu_s_per_point"] + r["main_cpu_s_per_point"] for r in one
         )
         summary[name] = {
-            "chunk": 1 if name == "baseline" else auto_chunk(len(batch)),
+            "chunk": configs[name][1] or auto_chunk(len(batch)),
             "speedup_2_over_1": statistics.median(
                 a["wall_s"] / b["wall_s"] for a, b in zip(one, two, strict=True)
             ),
@@ -277,6 +343,14 @@ def main() -> int:
             # CPU a point costs on a worker and the scheduler beyond its serial verification
             "overhead_cpu_fraction": cpu_1 / v_cpu - 1.0,
             "overhead_cpu_fraction_vs_serial_point": cpu_1 / serial_figures["point_cpu_s"] - 1.0,
+            # Dask's CPU (worker outside the tasks' verifications, scheduler, client) over
+            # the verifications' inside the tasks, 1 worker: the overhead without the
+            # drift of the machine's load between the serial run and the cluster's
+            "dask_cpu_fraction_1_worker": statistics.median(r["dask_cpu_fraction"] for r in one),
+            "task_over_serial_verification_cpu": statistics.median(
+                r["task_cpu_s_per_point"] for r in one
+            )
+            / v_cpu,
             "overhead_wall_fraction_1_worker": statistics.median(r["wall_s_per_point"] for r in one)
             / serial_figures["verify_wall_s"]
             - 1.0,
@@ -285,7 +359,9 @@ def main() -> int:
         }
         s = summary[name]
         print(
-            f"{name}: overhead {100 * s['overhead_cpu_fraction']:.1f} % CPU of a verification "
+            f"{name}: Dask's CPU {100 * s['dask_cpu_fraction_1_worker']:.1f} % of the tasks' "
+            f"verifications (which took {s['task_over_serial_verification_cpu']:.3f}x the serial "
+            f"CPU); overhead {100 * s['overhead_cpu_fraction']:.1f} % CPU of a verification "
             f"({100 * s['overhead_cpu_fraction_vs_serial_point']:.1f} % of a serial point; wall "
             f"{100 * s['overhead_wall_fraction_1_worker']:.1f} %), 2 workers "
             f"{s['speedup_2_over_1']:.2f}x one, rows identical: {s['rows_identical_to_serial']}"
@@ -307,6 +383,12 @@ def main() -> int:
         "runs": {f"{k[0]}_{k[1]}": v for k, v in runs.items()},
         "summary": summary,
         "scheduler_s_per_task": per_task,
+        "interleaved": interleaved,
+        # the verification's CPU inside a worker's task over the same in this process,
+        # measured in turn (median)
+        "task_over_serial_interleaved": statistics.median(
+            r["task_cpu_s"] / r["serial_cpu_s"] for r in interleaved
+        ),
         "curve": curve,
         # the scheduler hands out 1 / per_task tasks a second; n workers ask for
         # n / (chunk · point time) of them: it saturates at this many workers
