@@ -567,6 +567,17 @@ LIMITS: tuple[Limit, ...] = (
         minimum=1,
     ),
     _setting(
+        "max_stored_bytes_per_tenant",
+        1024 * MIB,
+        "bytes",
+        "Bytes a tenant may store in all (robots, devices with their meshes, "
+        "verifications with their reports, span sets, studies with their points); a "
+        "write that would pass it is answered 403 quota-exceeded.",
+        "service",
+        integer=True,
+        minimum=1,
+    ),
+    _setting(
         "db_busy_timeout_s",
         10.0,
         "s",

@@ -83,6 +83,10 @@ class Backend:
     def describe(self) -> str:
         raise NotImplementedError
 
+    def byte_length(self, column: str) -> str:
+        """SQL for the length in bytes of a text (UTF-8) or binary ``column``."""
+        raise NotImplementedError
+
 
 class SQLiteBackend(Backend):
     """One SQLite file; transactions are explicit (autocommit outside ``BEGIN``)."""
@@ -107,6 +111,10 @@ class SQLiteBackend(Backend):
 
     def describe(self) -> str:
         return str(self.path)
+
+    def byte_length(self, column: str) -> str:
+        # length() of a text counts characters; of a blob, bytes (the file is UTF-8)
+        return f"length(CAST({column} AS BLOB))"
 
 
 def connect_sqlite(path: Path, busy_timeout_ms: int) -> sqlite3.Connection:
@@ -218,6 +226,9 @@ class PostgresBackend(Backend):
     def claim_clause(self) -> str:
         return " FOR UPDATE SKIP LOCKED"
 
+    def byte_length(self, column: str) -> str:
+        return f"octet_length({column})"  # in the database's encoding: UTF-8 as a rule
+
     def describe(self) -> str:
         """The URL without its password."""
         return re.sub(r"://([^:/@]*):[^@]*@", r"://\1:***@", self.url)
@@ -240,9 +251,11 @@ def backend(data_dir: Path, database_url: str, busy_timeout_ms: int) -> Backend:
     )
 
 
-def run_migrations(conn: Any, steps: Sequence[Sequence[str]], target: int, backend: Backend) -> int:
+def run_migrations(conn: Any, steps: Sequence[Sequence[Any]], target: int, backend: Backend) -> int:
     """Run the ``steps`` the database lacks (``steps[k]`` takes version k to k + 1),
-    up to ``target``; returns the version reached. Each step and its version number
+    up to ``target``; returns the version reached. A statement is SQL text, or a
+    function of the backend returning it (where the dialects differ, as
+    `Backend.byte_length`). Each step and its version number
     commit together, so a crash leaves the database at a whole version; two
     processes starting at once migrate one after the other (SQLite's write lock,
     PostgreSQL's advisory lock). A database newer than ``steps`` is a `StoreError`."""
@@ -259,8 +272,8 @@ def run_migrations(conn: Any, steps: Sequence[Sequence[str]], target: int, backe
             if version >= target:
                 conn.execute("ROLLBACK")
                 return version
-            for statement in steps[version]:
-                conn.execute(statement)
+            for statement in steps[version]:  # text, or spelled by the backend
+                conn.execute(statement if isinstance(statement, str) else statement(backend))
             backend.set_schema_version(conn, version + 1)
         except BaseException:
             conn.execute("ROLLBACK")

@@ -9,7 +9,8 @@ dependency that holds a slot for a request is `cablespan.service.http.auth`.
 `RequestRate` is each tenant's request rate (a token bucket; 429 with ``Retry-After``
 when it is spent, spent by `cablespan.service.http.auth`); `QuotaExceeded` is raised by the
 store when a tenant would store more than its quota of one kind of resource
-(``max_stored_per_tenant``; 403, `cablespan.service.store`).
+(``max_stored_per_tenant``; 403, `cablespan.service.store`), `StorageQuotaExceeded`
+when a write would take its stored bytes past ``max_stored_bytes_per_tenant``.
 """
 
 from __future__ import annotations
@@ -121,4 +122,23 @@ class QuotaExceeded(CablespanError):
         self.quota = int(quota)
         super().__init__(
             f"this tenant already stores {self.quota} {kind}, its quota; delete some first"
+        )
+
+
+class StorageQuotaExceeded(QuotaExceeded):
+    """A write would take the bytes the tenant stores past its byte quota
+    (``max_stored_bytes_per_tenant``): delete some first.
+
+    used : the bytes the tenant stores now
+    wanted : the bytes of the refused write
+    """
+
+    def __init__(self, kind: str, used: int, wanted: int, quota: int) -> None:
+        self.kind = kind
+        self.used, self.wanted, self.quota = int(used), int(wanted), int(quota)
+        CablespanError.__init__(
+            self,
+            f"this tenant stores {self.used:,} bytes; this {kind} ({self.wanted:,} bytes) "
+            f"would take it past its quota of {self.quota:,} bytes "
+            "(max_stored_bytes_per_tenant); delete some first",
         )

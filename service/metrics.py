@@ -13,6 +13,10 @@ apps in one process (tests) do not share counters:
 * ``cablespan_queue_depth``, ``cablespan_workers``, ``cablespan_workers_busy`` (gauges)
   and ``cablespan_worker_restarts_total``, ``cablespan_worker_crashes_total`` (counters:
   they only grow over the server's life): read from the executor at scrape time;
+* ``cablespan_tenant_stored_bytes{tenant}`` (gauge): the bytes each tenant stores, as
+  its byte quota counts them (`cablespan.service.store.Store.stored_bytes`), and
+  ``cablespan_tenant_stored_bytes_quota``, that quota: read from the store at scrape
+  time (one grouped query);
 * ``process_cpu_seconds_total``, ``process_resident_memory_bytes``,
   ``process_open_fds``, ``process_start_time_seconds`` (and the virtual memory and fd
   limit): the server process, from /proc (prometheus-client's process collector; absent
@@ -21,6 +25,7 @@ apps in one process (tests) do not share counters:
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable, Iterator, Mapping
 from typing import Any
 
@@ -34,6 +39,8 @@ from prometheus_client import (
 )
 from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily, Metric
 from prometheus_client.registry import Collector
+
+log = logging.getLogger("cablespan.metrics")
 
 # Request latency buckets, seconds: span-mode verifications take milliseconds, exact
 # runs up to the time limit (120 s).
@@ -76,6 +83,11 @@ class Metrics:
         self._stats = executor_stats or (lambda: {})
         self.registry.register(ExecutorCollector(lambda: self._stats()))
         ProcessCollector(registry=self.registry)
+
+    def use_store(self, stored_bytes: Callable[[], Mapping[str, int]], quota: int) -> None:
+        """Read the tenants' stored bytes from `stored_bytes` (tenant name -> bytes)
+        at scrape time; ``quota`` is their limit, each."""
+        self.registry.register(StorageCollector(stored_bytes, quota))
 
     def use_executor(self, executor_stats: Callable[[], Mapping[str, int]]) -> None:
         """Read the executor gauges from `executor_stats` (its ``stats`` method)."""
@@ -127,3 +139,31 @@ class ExecutorCollector(Collector):
             yield GaugeMetricFamily(name, text, value=float(stats.get(key, 0)))
         for name, key, text in EXECUTOR_COUNTERS:
             yield CounterMetricFamily(name, text, value=float(stats.get(key, 0)))
+
+
+class StorageCollector(Collector):
+    """Each tenant's stored bytes and the byte quota, read at scrape time."""
+
+    def __init__(self, stored_bytes: Callable[[], Mapping[str, int]], quota: int) -> None:
+        self._stored_bytes = stored_bytes
+        self._quota = quota
+
+    def collect(self) -> Iterator[Metric]:
+        used = GaugeMetricFamily(
+            "cablespan_tenant_stored_bytes",
+            "Bytes each tenant stores, as its byte quota counts them.",
+            labels=("tenant",),
+        )
+        try:
+            stored = self._stored_bytes()
+        except Exception:  # the database is away: no sample, and /metrics still answers
+            log.warning("stored bytes not read for /metrics", exc_info=True)
+            stored = {}
+        for tenant, n in stored.items():
+            used.add_metric((tenant,), float(n))
+        yield used
+        yield GaugeMetricFamily(
+            "cablespan_tenant_stored_bytes_quota",
+            "Bytes a tenant may store (max_stored_bytes_per_tenant).",
+            value=float(self._quota),
+        )

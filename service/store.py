@@ -18,6 +18,13 @@ job) belongs to one tenant, and every read takes the tenant, so another tenant's
 id is simply not found. Mesh bytes (`blobs`) and computed span sets are stored
 once by content hash underneath and reached only through a tenant's own rows.
 
+Storage quotas: at most ``quota`` rows of each kind a tenant names (robots, devices,
+verifications, studies) and ``byte_quota`` bytes in all (migration 6: each row's
+``stored_bytes``, their sums per tenant in ``tenant_usage``; `Store.stored_bytes` says
+what is counted). A write that would pass either is refused with its transaction;
+the results of admitted work (a report, a study's points) are always stored and
+counted, so a tenant's bytes may pass the quota by them and its next write is refused.
+
 API keys are ``cs_<prefix>_<secret>``: the prefix is a public id, the secret 32
 random bytes; only SHA-256 of the whole key is stored, compared in constant time.
 Each key has scopes (`cablespan.service.scopes`), an optional expiry, a revocation
@@ -54,7 +61,7 @@ from cablespan.service.database import (
     connect_sqlite,
     run_migrations,
 )
-from cablespan.service.limiter import QuotaExceeded
+from cablespan.service.limiter import QuotaExceeded, StorageQuotaExceeded
 
 __all__ = ["DATABASE_FILE", "MIGRATIONS", "SCHEMA_VERSION", "Store", "StoreError", "migrate"]
 
@@ -198,8 +205,75 @@ MIGRATIONS: tuple[tuple[str, ...], ...] = (
         "ALTER TABLE api_keys ADD COLUMN replaced_by TEXT",
         "CREATE INDEX api_keys_by_tenant ON api_keys(tenant_id, created_at)",
     ),
+    # 6: the bytes each tenant stores (the byte quota, ``max_stored_bytes_per_tenant``):
+    # each charged row keeps its own size (``stored_bytes``, what a delete gives back)
+    # and ``tenant_usage`` their sum per tenant, split into shards (`USAGE_SHARDS`) so
+    # that concurrent writers of one tenant do not queue on one row's lock until their
+    # commits. The rows already stored are measured by the database itself.
+    (
+        *(
+            f"ALTER TABLE {table} ADD COLUMN stored_bytes BIGINT NOT NULL DEFAULT 0"
+            for table in ("robots", "devices", "verifications", "studies", "tenant_span_sets")
+        ),
+        """CREATE TABLE tenant_usage (
+            tenant_id TEXT NOT NULL REFERENCES tenants(id),
+            shard INTEGER NOT NULL,
+            stored_bytes BIGINT NOT NULL,
+            PRIMARY KEY (tenant_id, shard))""",
+        lambda b: (
+            f"UPDATE robots SET stored_bytes = {b.byte_length('name')}"
+            f" + {b.byte_length('summary')} + {b.byte_length('document')}"
+        ),
+        lambda b: (
+            f"UPDATE devices SET stored_bytes = {b.byte_length('name')}"
+            f" + {b.byte_length('summary')} + {b.byte_length('document')}"
+            f" + {b.byte_length('prepared')} + {b.byte_length('prepared_arrays')}"
+            " + coalesce((SELECT sum(b.size) FROM device_blobs db JOIN blobs b"
+            " ON b.sha256 = db.blob_sha256 WHERE db.device_id = devices.id), 0)"
+        ),
+        lambda b: (
+            f"UPDATE verifications SET stored_bytes = {b.byte_length('request')}"
+            f" + coalesce({b.byte_length('report')}, 0)"
+        ),
+        lambda b: (
+            f"UPDATE studies SET stored_bytes = {b.byte_length('name')}"
+            f" + {b.byte_length('document')} + coalesce((SELECT sum({b.byte_length('p.row')})"
+            " FROM study_points p WHERE p.study_id = studies.id), 0)"
+        ),
+        lambda b: (
+            f"UPDATE tenant_span_sets SET stored_bytes = {b.byte_length('request')}"
+            f" + (SELECT {b.byte_length('s.result')} FROM span_sets s"
+            " WHERE s.id = tenant_span_sets.span_set_id)"
+        ),
+        "INSERT INTO tenant_usage (tenant_id, shard, stored_bytes) SELECT t.id, 0,"
+        + " + ".join(
+            f" (SELECT coalesce(sum(x.stored_bytes), 0) FROM {table} x WHERE x.tenant_id = t.id)"
+            for table in ("robots", "devices", "verifications", "studies", "tenant_span_sets")
+        )
+        + " FROM tenants t",
+    ),
 )
 SCHEMA_VERSION = len(MIGRATIONS)
+
+# Rows of ``tenant_usage`` per tenant: each thread of each process adds to one of them
+# (`Store._shard`), the quota reads their sum.
+USAGE_SHARDS = 16
+_NO_BYTE_LIMIT = 1 << 62  # the limit of a charge that is never refused
+# Add ``stored_bytes`` to one shard of the tenant's usage, unless the tenant's total
+# would then exceed the limit: no row returned. Parameters: tenant, shard, bytes,
+# bytes, limit, tenant.
+_CHARGE = (
+    "INSERT INTO tenant_usage (tenant_id, shard, stored_bytes) SELECT ?, ?, ?"
+    " WHERE ? <= ? - (SELECT coalesce(sum(u.stored_bytes), 0) FROM tenant_usage u"
+    " WHERE u.tenant_id = ?) ON CONFLICT (tenant_id, shard)"
+    " DO UPDATE SET stored_bytes = tenant_usage.stored_bytes + excluded.stored_bytes"
+)
+
+
+def stored_size(*values: str | bytes | None) -> int:
+    """The bytes a row's stored values take: text in UTF-8, bytes as they are, None
+    nothing (what the byte quota counts, as `Backend.byte_length` measures it)."""
+    return sum(len(v.encode()) if isinstance(v, str) else len(v) for v in values if v is not None)
 
 
 def now(after_s: float = 0.0) -> str:
@@ -348,11 +422,15 @@ class Store:
         busy_timeout_ms: int = BUSY_TIMEOUT_MS,
         database_url: str = "",
         quota: int | None = None,
+        byte_quota: int | None = None,
     ) -> None:
         """quota : robots, devices, verifications and studies a tenant may store,
-        each (None: no quota); one more raises `QuotaExceeded`."""
+        each (None: no quota); one more raises `QuotaExceeded`.
+        byte_quota : the bytes a tenant may store in all (None: no quota; they are
+        counted all the same); a write past it raises `StorageQuotaExceeded`."""
         self.data_dir = Path(data_dir)
         self.quota = quota
+        self.byte_quota = byte_quota
         self.busy_timeout_ms = int(busy_timeout_ms)
         self.backend: Backend = backend(self.data_dir, database_url, self.busy_timeout_ms)
         if isinstance(self.backend, SQLiteBackend):
@@ -395,7 +473,13 @@ class Store:
                     self._migrated = True
                 self._connections.append(conn)
             self._local.conn = conn
+            self._local.shard = (self._pid * 7 + len(self._connections)) % USAGE_SHARDS
         return conn
+
+    def _shard(self) -> int:
+        """This thread's row of a tenant's usage (`USAGE_SHARDS`)."""
+        self._connection()
+        return self._local.shard
 
     def open(self) -> None:
         """Open the database now (creating and migrating it): at start-up, so that an
@@ -426,6 +510,46 @@ class Store:
         ).fetchone()
         if row["n"] >= self.quota:
             raise QuotaExceeded(table, self.quota)
+
+    def _charge(self, conn: Any, tenant: str, kind: str, size: int, check: bool = True) -> None:
+        """Add ``size`` bytes (negative: freed) to the tenant's usage, inside the
+        caller's write transaction; with ``check``, raise `StorageQuotaExceeded`
+        instead when the total would pass ``byte_quota`` (the transaction is then
+        rolled back). The sum is read in the same statement that adds to it: exact
+        on SQLite, whose writers are serial; on PostgreSQL concurrent writers of one
+        tenant may each pass, overshooting by at most their own sizes."""
+        limit = self.byte_quota if check and self.byte_quota is not None else _NO_BYTE_LIMIT
+        shard = self._shard()
+        row = conn.execute(
+            _CHARGE + " RETURNING stored_bytes", (tenant, shard, size, size, limit, tenant)
+        ).fetchone()
+        if row is None:
+            raise StorageQuotaExceeded(kind, self._used(conn, tenant), size, limit)
+
+    @staticmethod
+    def _used(conn: Any, tenant: str) -> int:
+        row = conn.execute(
+            "SELECT coalesce(sum(stored_bytes), 0) AS n FROM tenant_usage WHERE tenant_id = ?",
+            (tenant,),
+        ).fetchone()
+        return int(row["n"])
+
+    def stored_bytes(self, tenant: str) -> int:
+        """The bytes the tenant stores, as the byte quota counts them: each robot
+        (name, summary, document), device (the same, its prepared geometry and its
+        meshes' bytes, each distinct mesh of the device once, whoever else stores it),
+        verification (request and report), span set (request and result, shared or
+        not) and study (name, document, each point's row)."""
+        return self._used(self._connection(), tenant)
+
+    def stored_bytes_by_tenant(self) -> dict[str, int]:
+        """Tenant name -> the bytes it stores (`stored_bytes`), for every tenant that
+        has stored something (and the local tenant)."""
+        rows = self._all(
+            "SELECT t.name, sum(u.stored_bytes) AS n FROM tenant_usage u"
+            " JOIN tenants t ON t.id = u.tenant_id GROUP BY t.name ORDER BY t.name"
+        )
+        return {row["name"]: int(row["n"]) for row in rows}
 
     def _one(self, sql: str, params: Sequence[Any] = ()) -> Any:
         return self._connection().execute(sql, params).fetchone()
@@ -580,12 +704,15 @@ class Store:
     def add_robot(self, tenant: str, name: str, summary: dict, document: Any) -> dict[str, Any]:
         """Store a robot document; returns the public object (summary + id, created_at)."""
         robot_id, created = new_id("rob"), now()
+        texts = (name, dumps(summary), dumps(document))
+        size = stored_size(*texts)
         with self.write() as conn:
             self._within_quota(conn, "robots", tenant)
+            self._charge(conn, tenant, "robot", size)
             conn.execute(
-                "INSERT INTO robots (id, tenant_id, name, summary, document, created_at)"
-                " VALUES (?, ?, ?, ?, ?, ?)",
-                (robot_id, tenant, name, dumps(summary), dumps(document), created),
+                "INSERT INTO robots (id, tenant_id, name, summary, document, created_at,"
+                " stored_bytes) VALUES (?, ?, ?, ?, ?, ?, ?)",
+                (robot_id, tenant, *texts, created, size),
             )
         return {"id": robot_id, **summary, "created_at": created}
 
@@ -633,21 +760,22 @@ class Store:
         """
         device_id, created = new_id("dev"), now()
         record, arrays = prepared
+        values = (
+            name,
+            dumps(summary),
+            dumps(document),
+            json.dumps(record, separators=(",", ":")),
+            arrays,
+        )
+        meshes = {blob_id(data): len(data) for data in blobs}  # each distinct mesh once
+        size = stored_size(*values) + sum(meshes.values())
         with self.write() as conn:
             self._within_quota(conn, "devices", tenant)
+            self._charge(conn, tenant, "device", size)
             conn.execute(
                 "INSERT INTO devices (id, tenant_id, name, summary, document, prepared,"
-                " prepared_arrays, created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
-                (
-                    device_id,
-                    tenant,
-                    name,
-                    dumps(summary),
-                    dumps(document),
-                    json.dumps(record, separators=(",", ":")),
-                    arrays,
-                    created,
-                ),
+                " prepared_arrays, created_at, stored_bytes) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (device_id, tenant, *values, created, size),
             )
             for data in blobs:
                 sha = blob_id(data)
@@ -737,17 +865,21 @@ class Store:
                     " ON CONFLICT (id) DO UPDATE SET computations = span_sets.computations + 1",
                     (span_set_id, dumps(result), created),
                 )
-            conn.execute(
-                "INSERT INTO tenant_span_sets"
-                " (tenant_id, span_set_id, request, created_at) VALUES (?, ?, ?, ?)"
-                " ON CONFLICT DO NOTHING",
-                (tenant, span_set_id, dumps(request), created),
-            )
             row = conn.execute(
                 "SELECT result FROM span_sets WHERE id = ?", (span_set_id,)
             ).fetchone()
-        if row is None:
-            raise ValueError(f"span set {span_set_id} has no stored result")
+            if row is None:
+                raise ValueError(f"span set {span_set_id} has no stored result")
+            request_text = dumps(request)
+            size = stored_size(request_text, row["result"])  # shared or not, the tenant's
+            linked = conn.execute(
+                "INSERT INTO tenant_span_sets"
+                " (tenant_id, span_set_id, request, created_at, stored_bytes)"
+                " VALUES (?, ?, ?, ?, ?) ON CONFLICT DO NOTHING RETURNING span_set_id",
+                (tenant, span_set_id, request_text, created, size),
+            ).fetchone()
+            if linked is not None:  # new to this tenant
+                self._charge(conn, tenant, "span set", size)
         return json.loads(row["result"])
 
     def get_span_set(self, tenant: str, span_set_id: str) -> dict[str, Any] | None:
@@ -776,26 +908,37 @@ class Store:
         ``owner`` (a replica) the job is created claimed by it for ``lease_s``."""
         verification_id, job_id, created = new_id("ver"), new_id("job"), now()
         expires = now(lease_s) if owner is not None else None
-        verification = (verification_id, tenant, dumps(request), created, created)
+        request_text = dumps(request)
+        size = stored_size(request_text)  # and its report, once stored (`finish_job`)
+        verification = (verification_id, tenant, request_text, created, created, size)
         job = (job_id, tenant, created, created, owner, expires, 0 if owner is None else 1)
         if self._one_statement:  # one statement, one implicit transaction
             # the quota read before it: concurrent writers of one tenant may each pass,
             # overshooting by at most their number, as on PostgreSQL in `_within_quota`
-            self._within_quota(self._connection(), "verifications", tenant)
-            self._connection().execute(
-                "WITH v AS (INSERT INTO verifications (id, tenant_id, request, status, report,"
-                " created_at, updated_at) VALUES (?, ?, ?, 'queued', NULL, ?, ?) RETURNING id)"
+            conn = self._connection()
+            self._within_quota(conn, "verifications", tenant)
+            limit = _NO_BYTE_LIMIT if self.byte_quota is None else self.byte_quota
+            charge = (tenant, self._shard(), size, size, limit, tenant)
+            made = conn.execute(
+                f"WITH u AS ({_CHARGE} RETURNING 1 AS charged),"
+                " v AS (INSERT INTO verifications (id, tenant_id, request, status, report,"
+                " created_at, updated_at, stored_bytes)"
+                " SELECT ?, ?, ?, 'queued', NULL, ?, ?, ? FROM u RETURNING id)"
                 " INSERT INTO jobs (id, tenant_id, verification_id, status, progress, error,"
                 " created_at, updated_at, lease_owner, lease_expires_at, attempts)"
-                " SELECT ?, ?, v.id, 'queued', '{}', NULL, ?, ?, ?, ?, ? FROM v",
-                (*verification, *job),
-            )
+                " SELECT ?, ?, v.id, 'queued', '{}', NULL, ?, ?, ?, ?, ? FROM v RETURNING id",
+                (*charge, *verification, *job),
+            ).fetchone()
+            if made is None:  # the byte quota refused the charge: nothing was written
+                raise StorageQuotaExceeded("verification", self._used(conn, tenant), size, limit)
         else:
             with self.write() as conn:
                 self._within_quota(conn, "verifications", tenant)
+                self._charge(conn, tenant, "verification", size)
                 conn.execute(
                     "INSERT INTO verifications (id, tenant_id, request, status, report,"
-                    " created_at, updated_at) VALUES (?, ?, ?, 'queued', NULL, ?, ?)",
+                    " created_at, updated_at, stored_bytes) VALUES (?, ?, ?, 'queued', NULL,"
+                    " ?, ?, ?)",
                     verification,
                 )
                 conn.execute(
@@ -848,7 +991,10 @@ class Store:
             if row is None:
                 return False
             conn.execute("DELETE FROM jobs WHERE verification_id = ?", (verification_id,))
-            conn.execute("DELETE FROM verifications WHERE id = ?", (verification_id,))
+            freed = conn.execute(
+                "DELETE FROM verifications WHERE id = ? RETURNING stored_bytes", (verification_id,)
+            ).fetchone()
+            self._charge(conn, tenant, "verification", -int(freed["stored_bytes"]), check=False)
         return True
 
     def get_job(self, tenant: str, job_id: str) -> dict[str, Any] | None:
@@ -915,15 +1061,30 @@ class Store:
             job_id,
             *args,
         )
-        verification_args = (status, None if report is None else dumps(report), updated)
+        report_text = None if report is None else dumps(report)
+        size = stored_size(report_text)  # charged, never refused: the job was admitted
+        verification_args = (status, report_text, updated, size)
+        verification_update = (
+            "UPDATE verifications SET status = ?, report = ?, updated_at = ?,"
+            " stored_bytes = verifications.stored_bytes + ?"
+        )
         if self._one_statement:  # one statement, one implicit transaction
+            charge, charge_args = "", ()
+            if size:
+                charge = (
+                    ", u AS (INSERT INTO tenant_usage (tenant_id, shard, stored_bytes)"
+                    " SELECT v.tenant_id, ?, ? FROM v ON CONFLICT (tenant_id, shard) DO UPDATE"
+                    " SET stored_bytes = tenant_usage.stored_bytes + excluded.stored_bytes)"
+                )
+                charge_args = (self._shard(), size)
             row = (
                 self._connection()
                 .execute(
-                    f"WITH j AS ({job_update}) UPDATE verifications SET status = ?,"
-                    " report = ?, updated_at = ? FROM j WHERE verifications.id ="
-                    " j.verification_id RETURNING verifications.id",
-                    (*job_args, *verification_args),
+                    f"WITH j AS ({job_update}), v AS ({verification_update} FROM j"
+                    " WHERE verifications.id = j.verification_id"
+                    f" RETURNING verifications.id, verifications.tenant_id){charge}"
+                    " SELECT id FROM v",
+                    (*job_args, *verification_args, *charge_args),
                 )
                 .fetchone()
             )
@@ -932,10 +1093,12 @@ class Store:
             row = conn.execute(job_update, job_args).fetchone()
             if row is None:
                 return None
-            conn.execute(
-                "UPDATE verifications SET status = ?, report = ?, updated_at = ? WHERE id = ?",
+            owned = conn.execute(
+                f"{verification_update} WHERE id = ? RETURNING tenant_id",
                 (*verification_args, row["verification_id"]),
-            )
+            ).fetchone()
+            if size:
+                self._charge(conn, owned["tenant_id"], "report", size, check=False)
         return updated
 
     def fail_unfinished_jobs(self, error: dict) -> int:
@@ -1035,12 +1198,16 @@ class Store:
     def add_study(self, tenant: str, name: str, document: Any, points_total: int) -> dict[str, Any]:
         """A new queued study; returns it as `get_study` does."""
         study_id, created = new_id("sty"), now()
+        document_text = dumps(document)
+        size = stored_size(name, document_text)  # and each point's row (`put_study_point`)
         with self.write() as conn:
             self._within_quota(conn, "studies", tenant)
+            self._charge(conn, tenant, "study", size)
             conn.execute(
                 "INSERT INTO studies (id, tenant_id, name, document, status, points_total,"
-                " error, created_at, updated_at) VALUES (?, ?, ?, ?, 'queued', ?, NULL, ?, ?)",
-                (study_id, tenant, name, dumps(document), int(points_total), created, created),
+                " error, created_at, updated_at, stored_bytes)"
+                " VALUES (?, ?, ?, ?, 'queued', ?, NULL, ?, ?, ?)",
+                (study_id, tenant, name, document_text, int(points_total), created, created, size),
             )
         found = self.get_study(tenant, study_id)
         assert found is not None
@@ -1080,7 +1247,10 @@ class Store:
             if row is None:
                 return False
             conn.execute("DELETE FROM study_points WHERE study_id = ?", (study_id,))
-            conn.execute("DELETE FROM studies WHERE id = ?", (study_id,))
+            freed = conn.execute(
+                "DELETE FROM studies WHERE id = ? RETURNING stored_bytes", (study_id,)
+            ).fetchone()
+            self._charge(conn, tenant, "study", -int(freed["stored_bytes"]), check=False)
         return True
 
     def study_document(self, study_id: str) -> Any:
@@ -1117,15 +1287,18 @@ class Store:
     def put_study_point(self, study_id: str, index: int, row: dict) -> None:
         """Store one point's row, committed before returning; a point stored before
         keeps its first row, and ``computations`` counts the runs that brought one."""
+        text = dumps(row)
         with self.write() as conn:
-            conn.execute(  # nothing once the study is deleted (its run stops next)
+            stored = conn.execute(  # nothing once the study is deleted (its run stops next)
                 "INSERT INTO study_points (study_id, idx, row, computations, created_at)"
                 " SELECT ?, ?, ?, 1, ? WHERE EXISTS (SELECT 1 FROM studies WHERE id = ?)"
                 " ON CONFLICT (study_id, idx)"
-                " DO UPDATE SET computations = study_points.computations + 1",
-                (study_id, int(index), dumps(row), now(), study_id),
-            )
-            conn.execute("UPDATE studies SET updated_at = ? WHERE id = ?", (now(), study_id))
+                " DO UPDATE SET computations = study_points.computations + 1"
+                " RETURNING computations",
+                (study_id, int(index), text, now(), study_id),
+            ).fetchone()
+            new = stored is not None and int(stored["computations"]) == 1
+            self._touch_study(conn, study_id, stored_size(text) if new else 0)
 
     def put_study_points(self, study_id: str, rows: Sequence[dict]) -> None:
         """Store several points' rows (each with its ``index``) in one transaction,
@@ -1133,16 +1306,31 @@ class Store:
         stores one."""
         if not rows:
             return
-        stamp = now()
+        stamp, size = now(), 0
         with self.write() as conn:
             for row in rows:
-                conn.execute(
+                text = dumps(row)
+                stored = conn.execute(
                     "INSERT INTO study_points (study_id, idx, row, computations, created_at)"
                     " VALUES (?, ?, ?, 1, ?) ON CONFLICT (study_id, idx)"
-                    " DO UPDATE SET computations = study_points.computations + 1",
-                    (study_id, int(row["index"]), dumps(row), stamp),
-                )
-            conn.execute("UPDATE studies SET updated_at = ? WHERE id = ?", (stamp, study_id))
+                    " DO UPDATE SET computations = study_points.computations + 1"
+                    " RETURNING computations",
+                    (study_id, int(row["index"]), text, stamp),
+                ).fetchone()
+                if int(stored["computations"]) == 1:  # a new point: its row is stored
+                    size += stored_size(text)
+            self._touch_study(conn, study_id, size, stamp)
+
+    def _touch_study(self, conn: Any, study_id: str, size: int, at: str | None = None) -> None:
+        """A study's rows changed: its ``updated_at``, and ``size`` new bytes of points
+        charged to its tenant (never refused: the study was admitted)."""
+        owned = conn.execute(
+            "UPDATE studies SET updated_at = ?, stored_bytes = stored_bytes + ? WHERE id = ?"
+            " RETURNING tenant_id",
+            (at or now(), size, study_id),
+        ).fetchone()
+        if owned is not None and size:
+            self._charge(conn, owned["tenant_id"], "study point", size, check=False)
 
     def study_points(
         self, tenant: str, study_id: str, offset: int = 0, limit: int | None = None

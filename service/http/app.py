@@ -121,6 +121,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         busy_timeout_ms=round(settings.db_busy_timeout_s * 1000),
         database_url=settings.database_url,
         quota=settings.max_stored_per_tenant,
+        byte_quota=settings.max_stored_bytes_per_tenant,
     )
     app.state.auth = Authenticator(
         app.state.store,
@@ -146,6 +147,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.studies = StudyRuns(app.state.store, settings)  # service.studies.runs
     app.state.jobs.rebuild = lambda tenant, data: verifications.stored_input(app, tenant, data)
     app.state.metrics = Metrics()
+    app.state.metrics.use_store(
+        app.state.store.stored_bytes_by_tenant, settings.max_stored_bytes_per_tenant
+    )
     # Stored devices rebuilt once (service.designs.stored_device), not per verification.
     app.state.devices = PreparedCache(settings.prepared_cache_size)
     configure_logging(settings.log_level)
