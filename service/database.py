@@ -15,7 +15,12 @@ PostgreSQL a stored verification's two writes are one statement each).
 
 Durability: SQLite runs in WAL mode with ``synchronous=FULL``; PostgreSQL commits
 with ``synchronous_commit`` on (its default). Either way a committed transaction
-survives a SIGKILL of the service.
+survives a SIGKILL of the service. A write that nothing acknowledges (a job's
+creation whose answer waits for its end, a heartbeat, a progress report) may commit
+without waiting for the disk (``durable=False``: ``synchronous=NORMAL`` for that
+transaction, ``synchronous_commit = off`` for it on PostgreSQL): it survives a
+SIGKILL of the service all the same, and the next durable commit makes it durable,
+since both databases write their log, and sync it, in commit order.
 """
 
 from __future__ import annotations
@@ -53,17 +58,32 @@ class Backend:
     def connect(self) -> Any:
         raise NotImplementedError
 
+    # A WITH item that makes the statement holding it commit without waiting for its
+    # log to reach the disk (`Backend.transaction` with ``durable=False``), or "".
+    relaxed_with = ""
+
     @contextmanager
-    def transaction(self, conn: Any) -> Iterator[Any]:
+    def transaction(self, conn: Any, durable: bool = True) -> Iterator[Any]:
         """One write transaction on ``conn``: ``begin`` … ``COMMIT``, rolled back
-        when the block raises. Durable once the block has ended without error."""
-        conn.execute(self.begin)
+        when the block raises. Durable once the block has ended without error;
+        with ``durable=False`` its commit does not wait for the disk (it survives
+        a crash of the service, not of the database's machine), and the next
+        durable commit on the database makes it durable too (both logs are
+        written, and made durable, in commit order)."""
+        relaxed = not durable
+        if relaxed:  # WAL mode: the log is synced at the next FULL commit
+            conn.execute("PRAGMA synchronous = NORMAL")
         try:
-            yield conn
-        except BaseException:
-            conn.execute("ROLLBACK")
-            raise
-        conn.execute("COMMIT")
+            conn.execute(self.begin)
+            try:
+                yield conn
+            except BaseException:
+                conn.execute("ROLLBACK")
+                raise
+            conn.execute("COMMIT")
+        finally:
+            if relaxed:
+                conn.execute("PRAGMA synchronous = FULL")
 
     def schema_version(self, conn: Any) -> int:
         raise NotImplementedError
@@ -166,6 +186,8 @@ class PostgresBackend(Backend):
     name = "postgresql"
     begin = "BEGIN"
     modifying_with = True
+    # set_config(..., true) lasts until the end of the statement's own transaction
+    relaxed_with = "relaxed AS (SELECT set_config('synchronous_commit', 'off', true) AS s)"
 
     def __init__(self, url: str) -> None:
         import psycopg
@@ -185,7 +207,9 @@ class PostgresBackend(Backend):
         return PostgresConnection(conn)
 
     @contextmanager
-    def transaction(self, conn: PostgresConnection) -> Iterator[PostgresConnection]:
+    def transaction(
+        self, conn: PostgresConnection, durable: bool = True
+    ) -> Iterator[PostgresConnection]:
         """One write transaction in pipeline mode (psycopg's `Connection.pipeline`):
         ``BEGIN``, the block's statements and ``COMMIT`` go to the server without
         waiting for each answer, so a transaction costs one round trip to the
@@ -201,6 +225,8 @@ class PostgresBackend(Backend):
         try:
             with raw.pipeline():
                 conn.execute(self.begin)
+                if not durable:  # this transaction only (`Backend.transaction`)
+                    conn.execute("SET LOCAL synchronous_commit = off")
                 yield conn
                 conn.execute("COMMIT")
         except BaseException:

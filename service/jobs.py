@@ -160,8 +160,10 @@ class JobRunner:
 
         def create() -> tuple[VerifyInput, dict[str, Any]]:
             payload = prepare()
+            # not durable yet: acknowledged with its end (a durable commit) or after
+            # `Store.make_durable` (a 202, `cablespan.service.http.routes.verifications`)
             return payload, self.store.add_verification(
-                tenant, request, owner=self.replica, lease_s=self.lease_s
+                tenant, request, owner=self.replica, lease_s=self.lease_s, durable=False
             )
 
         try:

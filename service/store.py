@@ -20,8 +20,10 @@ once by content hash underneath and reached only through a tenant's own rows.
 
 Storage quotas: at most ``quota`` rows of each kind a tenant names (robots, devices,
 verifications, studies) and ``byte_quota`` bytes in all (migration 6: each row's
-``stored_bytes``, their sums per tenant in ``tenant_usage``; `Store.stored_bytes` says
-what is counted). A write that would pass either is refused with its transaction;
+``stored_bytes``; the sums of bytes and the rows of each kind per tenant in
+``tenant_usage``, added to by the statement that checks them, so that no write counts
+a tenant's rows; `Store.stored_bytes` says what is counted). A write that would pass
+either is refused with its transaction;
 the results of admitted work (a report, a study's points) are always stored and
 counted, so a tenant's bytes may pass the quota by them and its next write is refused.
 
@@ -205,11 +207,12 @@ MIGRATIONS: tuple[tuple[str, ...], ...] = (
         "ALTER TABLE api_keys ADD COLUMN replaced_by TEXT",
         "CREATE INDEX api_keys_by_tenant ON api_keys(tenant_id, created_at)",
     ),
-    # 6: the bytes each tenant stores (the byte quota, ``max_stored_bytes_per_tenant``):
-    # each charged row keeps its own size (``stored_bytes``, what a delete gives back)
-    # and ``tenant_usage`` their sum per tenant, split into shards (`USAGE_SHARDS`) so
-    # that concurrent writers of one tenant do not queue on one row's lock until their
-    # commits. The rows already stored are measured by the database itself.
+    # 6: what each tenant stores, for its quotas: each charged row keeps its own size
+    # (``stored_bytes``, what a delete gives back) and ``tenant_usage`` the sums per
+    # tenant, bytes and rows of each counted kind (so that no write counts a tenant's
+    # rows), split into shards (`USAGE_SHARDS`) so that concurrent writers of one tenant
+    # do not queue on one row's lock until their commits. The rows already stored are
+    # measured and counted by the database itself.
     (
         *(
             f"ALTER TABLE {table} ADD COLUMN stored_bytes BIGINT NOT NULL DEFAULT 0"
@@ -218,7 +221,11 @@ MIGRATIONS: tuple[tuple[str, ...], ...] = (
         """CREATE TABLE tenant_usage (
             tenant_id TEXT NOT NULL REFERENCES tenants(id),
             shard INTEGER NOT NULL,
-            stored_bytes BIGINT NOT NULL,
+            stored_bytes BIGINT NOT NULL DEFAULT 0,
+            robots BIGINT NOT NULL DEFAULT 0,
+            devices BIGINT NOT NULL DEFAULT 0,
+            verifications BIGINT NOT NULL DEFAULT 0,
+            studies BIGINT NOT NULL DEFAULT 0,
             PRIMARY KEY (tenant_id, shard))""",
         lambda b: (
             f"UPDATE robots SET stored_bytes = {b.byte_length('name')}"
@@ -245,10 +252,15 @@ MIGRATIONS: tuple[tuple[str, ...], ...] = (
             f" + (SELECT {b.byte_length('s.result')} FROM span_sets s"
             " WHERE s.id = tenant_span_sets.span_set_id)"
         ),
-        "INSERT INTO tenant_usage (tenant_id, shard, stored_bytes) SELECT t.id, 0,"
+        "INSERT INTO tenant_usage (tenant_id, shard, stored_bytes, robots, devices,"
+        " verifications, studies) SELECT t.id, 0,"
         + " + ".join(
             f" (SELECT coalesce(sum(x.stored_bytes), 0) FROM {table} x WHERE x.tenant_id = t.id)"
             for table in ("robots", "devices", "verifications", "studies", "tenant_span_sets")
+        )
+        + "".join(
+            f", (SELECT count(*) FROM {table} x WHERE x.tenant_id = t.id)"
+            for table in ("robots", "devices", "verifications", "studies")
         )
         + " FROM tenants t",
     ),
@@ -256,18 +268,33 @@ MIGRATIONS: tuple[tuple[str, ...], ...] = (
 SCHEMA_VERSION = len(MIGRATIONS)
 
 # Rows of ``tenant_usage`` per tenant: each thread of each process adds to one of them
-# (`Store._shard`), the quota reads their sum.
+# (`Store._shard`), the quotas read their sums.
 USAGE_SHARDS = 16
-_NO_BYTE_LIMIT = 1 << 62  # the limit of a charge that is never refused
-# Add ``stored_bytes`` to one shard of the tenant's usage, unless the tenant's total
-# would then exceed the limit: no row returned. Parameters: tenant, shard, bytes,
-# bytes, limit, tenant.
-_CHARGE = (
-    "INSERT INTO tenant_usage (tenant_id, shard, stored_bytes) SELECT ?, ?, ?"
-    " WHERE ? <= ? - (SELECT coalesce(sum(u.stored_bytes), 0) FROM tenant_usage u"
-    " WHERE u.tenant_id = ?) ON CONFLICT (tenant_id, shard)"
-    " DO UPDATE SET stored_bytes = tenant_usage.stored_bytes + excluded.stored_bytes"
-)
+_NO_LIMIT = 1 << 62  # the limit of a charge that is never refused
+COUNTED = ("robots", "devices", "verifications", "studies")  # the row quota's kinds
+
+
+def _charge_sql(table: str | None) -> str:
+    """One statement adding bytes (and, for a `COUNTED` ``table``, rows) to one shard
+    of a tenant's usage, unless the tenant's sums would then pass their limits: no
+    row inserted or updated. Parameters: tenant, shard, bytes, [rows,] then tenant,
+    bytes, byte limit, [tenant, rows, row limit]."""
+    columns, values, sums = "stored_bytes", "?", ["stored_bytes"]
+    update = "stored_bytes = tenant_usage.stored_bytes + excluded.stored_bytes"
+    if table is not None:
+        columns, values, sums = f"{columns}, {table}", "?, ?", [*sums, table]
+        update += f", {table} = tenant_usage.{table} + excluded.{table}"
+    within = " AND ".join(
+        f"(SELECT coalesce(sum(u.{c}), 0) FROM tenant_usage u WHERE u.tenant_id = ?) + ? <= ?"
+        for c in sums
+    )
+    return (
+        f"INSERT INTO tenant_usage (tenant_id, shard, {columns}) SELECT ?, ?, {values}"
+        f" WHERE {within} ON CONFLICT (tenant_id, shard) DO UPDATE SET {update}"
+    )
+
+
+_CHARGES = {table: _charge_sql(table) for table in (*COUNTED, None)}
 
 
 def stored_size(*values: str | bytes | None) -> int:
@@ -490,49 +517,82 @@ class Store:
         return self.backend.schema_version(self._connection())
 
     @contextmanager
-    def write(self) -> Iterator[Any]:
+    def write(self, durable: bool = True) -> Iterator[Any]:
         """One write transaction (``BEGIN IMMEDIATE`` on SQLite, ``BEGIN`` on
         PostgreSQL … ``COMMIT``); rolled back on error. When the block ends without
-        error the transaction is durable."""
+        error the transaction is durable (``durable=False``: once the next durable
+        commit has ended, `cablespan.service.database.Backend.transaction`)."""
         conn = self._connection()
-        with self._write_lock if self._serial else _NO_LOCK, self.backend.transaction(conn):
+        lock = self._write_lock if self._serial else _NO_LOCK
+        with lock, self.backend.transaction(conn, durable):
             yield conn
 
-    def _within_quota(self, conn: Any, table: str, tenant: str) -> None:
-        """Raise `QuotaExceeded` when the tenant already has ``quota`` rows in
-        `table` (inside the write transaction that adds one: on SQLite writers are
-        serial, so the count is exact; on PostgreSQL concurrent writers of one tenant
-        may each pass, overshooting by at most their number)."""
-        if self.quota is None:
-            return
-        row = conn.execute(
-            f"SELECT count(*) AS n FROM {table} WHERE tenant_id = ?", (tenant,)
-        ).fetchone()
-        if row["n"] >= self.quota:
-            raise QuotaExceeded(table, self.quota)
+    def make_durable(self, job_id: str) -> None:
+        """Commit, durably, a write of the job's row that changes nothing: every
+        commit before it is then on disk too (PostgreSQL flushes its log up to this
+        commit, SQLite syncs its whole log file). Before a job created with
+        ``durable=False`` is acknowledged without its result (a 202)."""
+        with self.write() as conn:
+            conn.execute("UPDATE jobs SET updated_at = updated_at WHERE id = ?", (job_id,))
 
-    def _charge(self, conn: Any, tenant: str, kind: str, size: int, check: bool = True) -> None:
-        """Add ``size`` bytes (negative: freed) to the tenant's usage, inside the
-        caller's write transaction; with ``check``, raise `StorageQuotaExceeded`
-        instead when the total would pass ``byte_quota`` (the transaction is then
-        rolled back). The sum is read in the same statement that adds to it: exact
-        on SQLite, whose writers are serial; on PostgreSQL concurrent writers of one
-        tenant may each pass, overshooting by at most their own sizes."""
-        limit = self.byte_quota if check and self.byte_quota is not None else _NO_BYTE_LIMIT
-        shard = self._shard()
-        row = conn.execute(
-            _CHARGE + " RETURNING stored_bytes", (tenant, shard, size, size, limit, tenant)
-        ).fetchone()
-        if row is None:
-            raise StorageQuotaExceeded(kind, self._used(conn, tenant), size, limit)
+    def _charge_statement(
+        self, tenant: str, size: int, table: str | None, rows: int, check: bool
+    ) -> tuple[str, tuple[Any, ...]]:
+        """The statement of `_charge` and its parameters."""
+        byte_limit = self.byte_quota if check and self.byte_quota is not None else _NO_LIMIT
+        params: tuple[Any, ...] = (tenant, self._shard(), size)
+        if table is not None:
+            params += (rows,)
+        params += (tenant, size, byte_limit)
+        if table is not None:
+            row_limit = self.quota if check and self.quota is not None else _NO_LIMIT
+            params += (tenant, rows, row_limit)
+        return _CHARGES[table], params
+
+    def _charge(
+        self,
+        conn: Any,
+        tenant: str,
+        kind: str,
+        size: int,
+        table: str | None = None,
+        rows: int = 0,
+        check: bool = True,
+    ) -> None:
+        """Add ``size`` bytes and ``rows`` rows of ``table`` (one of `COUNTED`; negative:
+        freed) to the tenant's usage, inside the caller's write transaction; with
+        ``check``, raise `QuotaExceeded` (``quota`` rows of the table) or
+        `StorageQuotaExceeded` (``byte_quota`` bytes) instead when a sum would pass
+        its quota (the transaction is then rolled back). The sums are read in the
+        statement that adds to them: exact on SQLite, whose writers are serial; on
+        PostgreSQL concurrent writers of one tenant may each pass, overshooting by
+        at most their own rows and sizes."""
+        sql, params = self._charge_statement(tenant, size, table, rows, check)
+        if conn.execute(sql + " RETURNING shard", params).fetchone() is None:
+            raise self._refusal(conn, tenant, kind, size, table)
+
+    def _refusal(
+        self, conn: Any, tenant: str, kind: str, size: int, table: str | None
+    ) -> QuotaExceeded:
+        """Which quota refused a charge, as its error."""
+        used = self._usage(conn, tenant)
+        if table is not None and self.quota is not None and used[table] >= self.quota:
+            return QuotaExceeded(table, self.quota)
+        limit = _NO_LIMIT if self.byte_quota is None else self.byte_quota
+        return StorageQuotaExceeded(kind, used["stored_bytes"], size, limit)
 
     @staticmethod
-    def _used(conn: Any, tenant: str) -> int:
+    def _usage(conn: Any, tenant: str) -> dict[str, int]:
+        columns = ", ".join(f"coalesce(sum({c}), 0) AS {c}" for c in ("stored_bytes", *COUNTED))
         row = conn.execute(
-            "SELECT coalesce(sum(stored_bytes), 0) AS n FROM tenant_usage WHERE tenant_id = ?",
-            (tenant,),
+            f"SELECT {columns} FROM tenant_usage WHERE tenant_id = ?", (tenant,)
         ).fetchone()
-        return int(row["n"])
+        return {key: int(row[key]) for key in ("stored_bytes", *COUNTED)}
+
+    def usage(self, tenant: str) -> dict[str, int]:
+        """What the tenant stores, as its quotas count it: ``stored_bytes``
+        (`stored_bytes`) and its rows of each kind of `COUNTED`."""
+        return self._usage(self._connection(), tenant)
 
     def stored_bytes(self, tenant: str) -> int:
         """The bytes the tenant stores, as the byte quota counts them: each robot
@@ -540,7 +600,7 @@ class Store:
         meshes' bytes, each distinct mesh of the device once, whoever else stores it),
         verification (request and report), span set (request and result, shared or
         not) and study (name, document, each point's row)."""
-        return self._used(self._connection(), tenant)
+        return self.usage(tenant)["stored_bytes"]
 
     def stored_bytes_by_tenant(self) -> dict[str, int]:
         """Tenant name -> the bytes it stores (`stored_bytes`), for every tenant that
@@ -690,7 +750,7 @@ class Store:
 
     def touch_api_key(self, prefix: str, at: str | None = None) -> None:
         """Record a use of the key of ``prefix`` (its ``last_used_at``)."""
-        with self.write() as conn:
+        with self.write(durable=False) as conn:  # nothing acknowledges it
             conn.execute(
                 "UPDATE api_keys SET last_used_at = ? WHERE prefix = ?", (at or now(), prefix)
             )
@@ -707,8 +767,7 @@ class Store:
         texts = (name, dumps(summary), dumps(document))
         size = stored_size(*texts)
         with self.write() as conn:
-            self._within_quota(conn, "robots", tenant)
-            self._charge(conn, tenant, "robot", size)
+            self._charge(conn, tenant, "robot", size, "robots", 1)
             conn.execute(
                 "INSERT INTO robots (id, tenant_id, name, summary, document, created_at,"
                 " stored_bytes) VALUES (?, ?, ?, ?, ?, ?, ?)",
@@ -770,8 +829,7 @@ class Store:
         meshes = {blob_id(data): len(data) for data in blobs}  # each distinct mesh once
         size = stored_size(*values) + sum(meshes.values())
         with self.write() as conn:
-            self._within_quota(conn, "devices", tenant)
-            self._charge(conn, tenant, "device", size)
+            self._charge(conn, tenant, "device", size, "devices", 1)
             conn.execute(
                 "INSERT INTO devices (id, tenant_id, name, summary, document, prepared,"
                 " prepared_arrays, created_at, stored_bytes) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
@@ -901,11 +959,19 @@ class Store:
     # ------------------------------------------------------ verifications, jobs
 
     def add_verification(
-        self, tenant: str, request: Any, owner: str | None = None, lease_s: float = 0.0
+        self,
+        tenant: str,
+        request: Any,
+        owner: str | None = None,
+        lease_s: float = 0.0,
+        durable: bool = True,
     ) -> dict[str, Any]:
         """A new verification with its queued job, as `get_verification` shows it
         without request and report (``id``, ``status``, ``job_id``, times). With an
-        ``owner`` (a replica) the job is created claimed by it for ``lease_s``."""
+        ``owner`` (a replica) the job is created claimed by it for ``lease_s``.
+        ``durable=False``: the commit does not wait for the disk (`write`); the
+        caller makes it durable before it acknowledges the job: with its end
+        (`finish_job` commits durably) or with `make_durable`."""
         verification_id, job_id, created = new_id("ver"), new_id("job"), now()
         expires = now(lease_s) if owner is not None else None
         request_text = dumps(request)
@@ -913,28 +979,26 @@ class Store:
         verification = (verification_id, tenant, request_text, created, created, size)
         job = (job_id, tenant, created, created, owner, expires, 0 if owner is None else 1)
         if self._one_statement:  # one statement, one implicit transaction
-            # the quota read before it: concurrent writers of one tenant may each pass,
-            # overshooting by at most their number, as on PostgreSQL in `_within_quota`
             conn = self._connection()
-            self._within_quota(conn, "verifications", tenant)
-            limit = _NO_BYTE_LIMIT if self.byte_quota is None else self.byte_quota
-            charge = (tenant, self._shard(), size, size, limit, tenant)
+            charge, charge_args = self._charge_statement(tenant, size, "verifications", 1, True)
+            relaxed = not durable and bool(self.backend.relaxed_with)
             made = conn.execute(
-                f"WITH u AS ({_CHARGE} RETURNING 1 AS charged),"
+                f"WITH {self.backend.relaxed_with + ', ' if relaxed else ''}"
+                f"u AS ({charge} RETURNING shard),"
                 " v AS (INSERT INTO verifications (id, tenant_id, request, status, report,"
                 " created_at, updated_at, stored_bytes)"
-                " SELECT ?, ?, ?, 'queued', NULL, ?, ?, ? FROM u RETURNING id)"
+                f" SELECT ?, ?, ?, 'queued', NULL, ?, ?, ? FROM u{', relaxed' if relaxed else ''}"
+                " RETURNING id)"
                 " INSERT INTO jobs (id, tenant_id, verification_id, status, progress, error,"
                 " created_at, updated_at, lease_owner, lease_expires_at, attempts)"
                 " SELECT ?, ?, v.id, 'queued', '{}', NULL, ?, ?, ?, ?, ? FROM v RETURNING id",
-                (*charge, *verification, *job),
+                (*charge_args, *verification, *job),
             ).fetchone()
-            if made is None:  # the byte quota refused the charge: nothing was written
-                raise StorageQuotaExceeded("verification", self._used(conn, tenant), size, limit)
+            if made is None:  # a quota refused the charge: nothing was written
+                raise self._refusal(conn, tenant, "verification", size, "verifications")
         else:
-            with self.write() as conn:
-                self._within_quota(conn, "verifications", tenant)
-                self._charge(conn, tenant, "verification", size)
+            with self.write(durable) as conn:
+                self._charge(conn, tenant, "verification", size, "verifications", 1)
                 conn.execute(
                     "INSERT INTO verifications (id, tenant_id, request, status, report,"
                     " created_at, updated_at, stored_bytes) VALUES (?, ?, ?, 'queued', NULL,"
@@ -994,7 +1058,8 @@ class Store:
             freed = conn.execute(
                 "DELETE FROM verifications WHERE id = ? RETURNING stored_bytes", (verification_id,)
             ).fetchone()
-            self._charge(conn, tenant, "verification", -int(freed["stored_bytes"]), check=False)
+            size = -int(freed["stored_bytes"])
+            self._charge(conn, tenant, "verification", size, "verifications", -1, check=False)
         return True
 
     def get_job(self, tenant: str, job_id: str) -> dict[str, Any] | None:
@@ -1011,7 +1076,7 @@ class Store:
         progress is running, and so is its verification."""
         updated = now()
         held, args = _held(owner)
-        with self.write() as conn:
+        with self.write(durable=False) as conn:  # nothing acknowledges it
             started = conn.execute(
                 f"UPDATE jobs SET status = 'running', updated_at = ? WHERE id = ?"
                 f" AND status = 'queued'{held} RETURNING verification_id",
@@ -1165,7 +1230,7 @@ class Store:
         ids = tuple(job_ids)
         if not ids:
             return set()
-        with self.write() as conn:
+        with self.write(durable=False) as conn:  # nothing acknowledges it
             rows = conn.execute(
                 "UPDATE jobs SET lease_expires_at = ? WHERE lease_owner = ?"
                 " AND status IN ('queued', 'running') AND lease_expires_at IS NOT NULL"
@@ -1201,8 +1266,7 @@ class Store:
         document_text = dumps(document)
         size = stored_size(name, document_text)  # and each point's row (`put_study_point`)
         with self.write() as conn:
-            self._within_quota(conn, "studies", tenant)
-            self._charge(conn, tenant, "study", size)
+            self._charge(conn, tenant, "study", size, "studies", 1)
             conn.execute(
                 "INSERT INTO studies (id, tenant_id, name, document, status, points_total,"
                 " error, created_at, updated_at, stored_bytes)"
@@ -1250,7 +1314,8 @@ class Store:
             freed = conn.execute(
                 "DELETE FROM studies WHERE id = ? RETURNING stored_bytes", (study_id,)
             ).fetchone()
-            self._charge(conn, tenant, "study", -int(freed["stored_bytes"]), check=False)
+            size = -int(freed["stored_bytes"])
+            self._charge(conn, tenant, "study", size, "studies", -1, check=False)
         return True
 
     def study_document(self, study_id: str) -> Any:

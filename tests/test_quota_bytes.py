@@ -208,8 +208,17 @@ def test_rows_stored_before_migration_6_are_measured_by_the_database(open_store)
         assert (
             old.stored_bytes(tenant) == source.stored_bytes(tenant) == counted_by_hand(old, tenant)
         )
+        rows = {
+            t: count_rows(old, t, tenant) for t in ("robots", "devices", "verifications", "studies")
+        }
+        assert old.usage(tenant) == source.usage(tenant)
+        assert old.usage(tenant) == {"stored_bytes": old.stored_bytes(tenant), **rows}
     for table in ("robots", "devices", "verifications", "studies", "tenant_span_sets"):
         assert row_sizes(old, table) == row_sizes(source, table), table
+
+
+def count_rows(store: Store, table: str, tenant: str) -> int:
+    return store._one(f"SELECT count(*) AS n FROM {table} WHERE tenant_id = ?", (tenant,))["n"]
 
 
 def row_sizes(store: Store, table: str) -> list[tuple]:

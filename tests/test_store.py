@@ -420,3 +420,33 @@ def test_the_quota_counts_each_kind_of_a_tenant_and_a_delete_frees_it(open_store
     assert store.delete_study(a, study["id"]) and store.get_study(a, study["id"]) is None
     store.put_study_point(study["id"], 1, {"index": 1})  # a late point of a deleted study
     assert store.study_points(a, study["id"]) == []
+
+
+def _commit_mode(store: Store) -> str:
+    """How this thread's connection commits: SQLite's ``synchronous`` (2 = FULL),
+    PostgreSQL's ``synchronous_commit``."""
+    if store.backend.name == "sqlite":
+        return str(store._one("PRAGMA synchronous")[0])
+    return store._one("SHOW synchronous_commit")["synchronous_commit"]
+
+
+def test_a_relaxed_write_leaves_the_connection_durable(store: Store):
+    """A job created without waiting for the disk (``durable=False``, its answer
+    waits for its end) and the heartbeat's and progress writes relax their own
+    commit only: every write after them on the same connection is durable again,
+    also after a relaxed write that failed."""
+    durable = _commit_mode(store)
+    assert durable in ("2", "on")
+    tenant = store.ensure_tenant("a")
+    made = store.add_verification(tenant, {"devices": []}, owner="r", lease_s=30, durable=False)
+    assert _commit_mode(store) == durable
+    store.set_job_progress(made["job_id"], {"done": 1}, owner="r")
+    assert store.renew_leases("r", [made["job_id"]], 30) == {made["job_id"]}
+    assert _commit_mode(store) == durable
+    store.make_durable(made["job_id"])
+    assert store.get_job(tenant, made["job_id"])["status"] == "running"
+    store.byte_quota = 1  # the next creation is refused inside its relaxed transaction
+    with pytest.raises(Exception, match="quota"):
+        store.add_verification(tenant, {"devices": []}, durable=False)
+    assert _commit_mode(store) == durable
+    assert [v["id"] for v in store.list_verifications(tenant)] == [made["id"]]

@@ -72,6 +72,9 @@ async def post_verification(
         if done["status"] == "succeeded":
             headers = {"Location": f"/v1/verifications/{verification_id}"}
             return JSONResponse(done, status_code=201, headers=headers)
+    # the job was stored without waiting for the disk (`JobRunner.submit`): durable
+    # before it is acknowledged without its result
+    await run_in_threadpool(store.make_durable, job_id)
     job = await run_in_threadpool(store.get_job, tenant, job_id)
     status = job["status"] if job is not None else "queued"
     body = {"id": verification_id, "status": status, "job_id": job_id}
