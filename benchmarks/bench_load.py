@@ -22,6 +22,9 @@ real PostgreSQL server (tests/support/postgres.py) and measures, in the same run
 * ``sqlite``: the ``stored`` load against one server on SQLite (2 workers);
 * ``postgres``: the same load spread over two replicas (1 worker each, so the same
   2 workers) on one PostgreSQL database, each request to the next replica in turn;
+  each round prints (and replicas.json keeps) the CPU milliseconds per request of
+  each setup's processes, from /proc: the servers' event loops ("main") and workers
+  ("children"), the PostgreSQL server (postmaster and backends) and this client;
 * ``takeover``: ``--jobs`` stored verifications queued as jobs across the two
   replicas all at once, one replica SIGKILLed as soon as they are queued; every job
   must end ``succeeded``, each finished exactly once (the replicas' "finished" log
@@ -280,6 +283,69 @@ def replicas(args: argparse.Namespace) -> None:
     REPLICA_RESULTS.write_text(json.dumps({**meta, "phases": out}, indent=2) + "\n")
 
 
+CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
+
+
+def process_tree(pid: int) -> list[int]:
+    """``pid`` and its descendants, from /proc (every thread's children: the
+    executor's workers are started from a thread)."""
+    out = [pid]
+    try:
+        for tid in os.listdir(f"/proc/{pid}/task"):
+            with open(f"/proc/{pid}/task/{tid}/children") as f:
+                for child in f.read().split():
+                    out += process_tree(int(child))
+    except (FileNotFoundError, ProcessLookupError):
+        pass
+    return out
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU seconds of one process so far (0 once it is gone)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+    except FileNotFoundError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / CLOCK_TICKS
+
+
+class CpuSplit:
+    """CPU seconds spent by groups of process trees between `start` and `stop`:
+    {group: {"main": the root processes, "children": their descendants}}."""
+
+    def __init__(self, groups: dict[str, list[int]]) -> None:
+        self.groups = groups
+        self._before: dict[int, float] = {}
+
+    def _now(self) -> dict[int, float]:
+        return {
+            p: cpu_seconds(p)
+            for roots in self.groups.values()
+            for r in roots
+            for p in process_tree(r)
+        }
+
+    def start(self) -> None:
+        self._before = self._now()
+
+    def stop(self, requests: int) -> dict[str, dict[str, float]]:
+        """Milliseconds of CPU per request of each group, main and children."""
+        after, out = self._now(), {}
+        for name, roots in self.groups.items():
+            main = children = 0.0
+            for r in roots:
+                for p in process_tree(r):
+                    spent = after.get(p, 0.0) - self._before.get(p, 0.0)
+                    if p == r:
+                        main += spent
+                    else:
+                        children += spent
+            scale = 1e3 / max(1, requests)
+            out[name] = {"main_ms": main * scale, "children_ms": children * scale}
+        return out
+
+
 def throughput(pg: PostgresServer, root: Path, device: dict, run: tuple, rounds: int) -> dict:
     """The ``sqlite`` and ``postgres`` phases, all three servers up at once and the
     phases interleaved over ``rounds`` rounds (the first phase alternating), so that
@@ -290,12 +356,18 @@ def throughput(pg: PostgresServer, root: Path, device: dict, run: tuple, rounds:
     env = {**ENV, "CABLESPAN_WORKERS": "2", "CABLESPAN_DATA_DIR": str(root / "sqlite")}
     database = pg.new_database()
     envs = [replica_env(database, root / n, **ENV) for n in ("a", "b")]
-    with LiveServer(env=env) as url, LiveServer(env=envs[0]) as a, LiveServer(env=envs[1]) as b:
+    server, ra, rb = LiveServer(env=env), LiveServer(env=envs[0]), LiveServer(env=envs[1])
+    with server as url, ra as a, rb as b:
         wait_ready(url), wait_ready(a), wait_ready(b)
         targets = {"sqlite": (url, _stored_body(url, device))}
         targets["postgres"] = ([a, b], _stored_body(a, device))
         runs: dict[str, list[dict]] = {"sqlite": [], "postgres": []}
         log = []
+        # CPU per request of each setup's processes: the SQLite server (event loop,
+        # workers), the two replicas, the PostgreSQL server (postmaster, backends).
+        postmaster = int((pg.root / "data" / "postmaster.pid").read_text().split()[0])
+        servers = {"sqlite": [server.pid], "replicas": [ra.pid, rb.pid]}
+        cpu = CpuSplit({**servers, "postgresql": [postmaster], "client": [os.getpid()]})
         for k in range(rounds):
             machine = {"load_average": list(os.getloadavg()), "reference_loop_s": 0.0}
             machine["reference_loop_s"] = reference_loop_s()
@@ -303,7 +375,14 @@ def throughput(pg: PostgresServer, root: Path, device: dict, run: tuple, rounds:
             row = {"round": k, **machine}
             for name in order:
                 where, body = targets[name]
+                cpu.start()
                 got = asyncio.run(load(where, "/v1/verifications", body, *run))
+                split = cpu.stop(got["requests"])
+                split["client"]["children_ms"] = 0.0  # the servers, counted above
+                got["cpu_ms_per_request"] = split
+                got["cpu_ms_total"] = sum(
+                    sum(split[g].values()) for g in ("sqlite", "replicas", "postgresql")
+                )
                 runs[name].append(got)
                 row[name] = without_latencies(got)
             row["postgres_over_sqlite"] = (
@@ -317,6 +396,18 @@ def throughput(pg: PostgresServer, root: Path, device: dict, run: tuple, rounds:
                 f" ratio {row['postgres_over_sqlite']:.2f}",
                 flush=True,
             )
+            for name in order:
+                split = row[name]["cpu_ms_per_request"]
+                parts = ", ".join(
+                    f"{g} {v['main_ms']:.2f}+{v['children_ms']:.2f}"
+                    for g, v in split.items()
+                    if v["main_ms"] + v["children_ms"] > 0.05
+                )
+                print(
+                    f"  {name}: CPU ms per request (main+children) {parts};"
+                    f" servers {row[name]['cpu_ms_total']:.2f}",
+                    flush=True,
+                )
             log.append(row)
     ratios = sorted(r["postgres_over_sqlite"] for r in log)
     return {
