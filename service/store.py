@@ -18,6 +18,15 @@ job) belongs to one tenant, and every read takes the tenant, so another tenant's
 id is simply not found. Mesh bytes (`blobs`) and computed span sets are stored
 once by content hash underneath and reached only through a tenant's own rows.
 
+Storage quotas: at most ``quota`` rows of each kind a tenant names (robots, devices,
+verifications, studies) and ``byte_quota`` bytes in all (migration 6: each row's
+``stored_bytes``; the sums of bytes and the rows of each kind per tenant in
+``tenant_usage``, added to by the statement that checks them, so that no write counts
+a tenant's rows; `Store.stored_bytes` says what is counted). A write that would pass
+either is refused with its transaction;
+the results of admitted work (a report, a study's points) are always stored and
+counted, so a tenant's bytes may pass the quota by them and its next write is refused.
+
 API keys are ``cs_<prefix>_<secret>``: the prefix is a public id, the secret 32
 random bytes; only SHA-256 of the whole key is stored, compared in constant time.
 Each key has scopes (`cablespan.service.scopes`), an optional expiry, a revocation
@@ -54,7 +63,7 @@ from cablespan.service.database import (
     connect_sqlite,
     run_migrations,
 )
-from cablespan.service.limiter import QuotaExceeded
+from cablespan.service.limiter import QuotaExceeded, StorageQuotaExceeded
 
 __all__ = ["DATABASE_FILE", "MIGRATIONS", "SCHEMA_VERSION", "Store", "StoreError", "migrate"]
 
@@ -198,8 +207,100 @@ MIGRATIONS: tuple[tuple[str, ...], ...] = (
         "ALTER TABLE api_keys ADD COLUMN replaced_by TEXT",
         "CREATE INDEX api_keys_by_tenant ON api_keys(tenant_id, created_at)",
     ),
+    # 6: what each tenant stores, for its quotas: each charged row keeps its own size
+    # (``stored_bytes``, what a delete gives back) and ``tenant_usage`` the sums per
+    # tenant, bytes and rows of each counted kind (so that no write counts a tenant's
+    # rows), split into shards (`USAGE_SHARDS`) so that concurrent writers of one tenant
+    # do not queue on one row's lock until their commits. The rows already stored are
+    # measured and counted by the database itself.
+    (
+        *(
+            f"ALTER TABLE {table} ADD COLUMN stored_bytes BIGINT NOT NULL DEFAULT 0"
+            for table in ("robots", "devices", "verifications", "studies", "tenant_span_sets")
+        ),
+        """CREATE TABLE tenant_usage (
+            tenant_id TEXT NOT NULL REFERENCES tenants(id),
+            shard INTEGER NOT NULL,
+            stored_bytes BIGINT NOT NULL DEFAULT 0,
+            robots BIGINT NOT NULL DEFAULT 0,
+            devices BIGINT NOT NULL DEFAULT 0,
+            verifications BIGINT NOT NULL DEFAULT 0,
+            studies BIGINT NOT NULL DEFAULT 0,
+            PRIMARY KEY (tenant_id, shard))""",
+        lambda b: (
+            f"UPDATE robots SET stored_bytes = {b.byte_length('name')}"
+            f" + {b.byte_length('summary')} + {b.byte_length('document')}"
+        ),
+        lambda b: (
+            f"UPDATE devices SET stored_bytes = {b.byte_length('name')}"
+            f" + {b.byte_length('summary')} + {b.byte_length('document')}"
+            f" + {b.byte_length('prepared')} + {b.byte_length('prepared_arrays')}"
+            " + coalesce((SELECT sum(b.size) FROM device_blobs db JOIN blobs b"
+            " ON b.sha256 = db.blob_sha256 WHERE db.device_id = devices.id), 0)"
+        ),
+        lambda b: (
+            f"UPDATE verifications SET stored_bytes = {b.byte_length('request')}"
+            f" + coalesce({b.byte_length('report')}, 0)"
+        ),
+        lambda b: (
+            f"UPDATE studies SET stored_bytes = {b.byte_length('name')}"
+            f" + {b.byte_length('document')} + coalesce((SELECT sum({b.byte_length('p.row')})"
+            " FROM study_points p WHERE p.study_id = studies.id), 0)"
+        ),
+        lambda b: (
+            f"UPDATE tenant_span_sets SET stored_bytes = {b.byte_length('request')}"
+            f" + (SELECT {b.byte_length('s.result')} FROM span_sets s"
+            " WHERE s.id = tenant_span_sets.span_set_id)"
+        ),
+        "INSERT INTO tenant_usage (tenant_id, shard, stored_bytes, robots, devices,"
+        " verifications, studies) SELECT t.id, 0,"
+        + " + ".join(
+            f" (SELECT coalesce(sum(x.stored_bytes), 0) FROM {table} x WHERE x.tenant_id = t.id)"
+            for table in ("robots", "devices", "verifications", "studies", "tenant_span_sets")
+        )
+        + "".join(
+            f", (SELECT count(*) FROM {table} x WHERE x.tenant_id = t.id)"
+            for table in ("robots", "devices", "verifications", "studies")
+        )
+        + " FROM tenants t",
+    ),
 )
 SCHEMA_VERSION = len(MIGRATIONS)
+
+# Rows of ``tenant_usage`` per tenant: each thread of each process adds to one of them
+# (`Store._shard`), the quotas read their sums.
+USAGE_SHARDS = 16
+_NO_LIMIT = 1 << 62  # the limit of a charge that is never refused
+COUNTED = ("robots", "devices", "verifications", "studies")  # the row quota's kinds
+
+
+def _charge_sql(table: str | None) -> str:
+    """One statement adding bytes (and, for a `COUNTED` ``table``, rows) to one shard
+    of a tenant's usage, unless the tenant's sums would then pass their limits: no
+    row inserted or updated. Parameters: tenant, shard, bytes, [rows,] then tenant,
+    bytes, byte limit, [tenant, rows, row limit]."""
+    columns, values, sums = "stored_bytes", "?", ["stored_bytes"]
+    update = "stored_bytes = tenant_usage.stored_bytes + excluded.stored_bytes"
+    if table is not None:
+        columns, values, sums = f"{columns}, {table}", "?, ?", [*sums, table]
+        update += f", {table} = tenant_usage.{table} + excluded.{table}"
+    within = " AND ".join(
+        f"(SELECT coalesce(sum(u.{c}), 0) FROM tenant_usage u WHERE u.tenant_id = ?) + ? <= ?"
+        for c in sums
+    )
+    return (
+        f"INSERT INTO tenant_usage (tenant_id, shard, {columns}) SELECT ?, ?, {values}"
+        f" WHERE {within} ON CONFLICT (tenant_id, shard) DO UPDATE SET {update}"
+    )
+
+
+_CHARGES = {table: _charge_sql(table) for table in (*COUNTED, None)}
+
+
+def stored_size(*values: str | bytes | None) -> int:
+    """The bytes a row's stored values take: text in UTF-8, bytes as they are, None
+    nothing (what the byte quota counts, as `Backend.byte_length` measures it)."""
+    return sum(len(v.encode()) if isinstance(v, str) else len(v) for v in values if v is not None)
 
 
 def now(after_s: float = 0.0) -> str:
@@ -348,11 +449,15 @@ class Store:
         busy_timeout_ms: int = BUSY_TIMEOUT_MS,
         database_url: str = "",
         quota: int | None = None,
+        byte_quota: int | None = None,
     ) -> None:
         """quota : robots, devices, verifications and studies a tenant may store,
-        each (None: no quota); one more raises `QuotaExceeded`."""
+        each (None: no quota); one more raises `QuotaExceeded`.
+        byte_quota : the bytes a tenant may store in all (None: no quota; they are
+        counted all the same); a write past it raises `StorageQuotaExceeded`."""
         self.data_dir = Path(data_dir)
         self.quota = quota
+        self.byte_quota = byte_quota
         self.busy_timeout_ms = int(busy_timeout_ms)
         self.backend: Backend = backend(self.data_dir, database_url, self.busy_timeout_ms)
         if isinstance(self.backend, SQLiteBackend):
@@ -395,7 +500,13 @@ class Store:
                     self._migrated = True
                 self._connections.append(conn)
             self._local.conn = conn
+            self._local.shard = (self._pid * 7 + len(self._connections)) % USAGE_SHARDS
         return conn
+
+    def _shard(self) -> int:
+        """This thread's row of a tenant's usage (`USAGE_SHARDS`)."""
+        self._connection()
+        return self._local.shard
 
     def open(self) -> None:
         """Open the database now (creating and migrating it): at start-up, so that an
@@ -406,26 +517,99 @@ class Store:
         return self.backend.schema_version(self._connection())
 
     @contextmanager
-    def write(self) -> Iterator[Any]:
+    def write(self, durable: bool = True) -> Iterator[Any]:
         """One write transaction (``BEGIN IMMEDIATE`` on SQLite, ``BEGIN`` on
         PostgreSQL … ``COMMIT``); rolled back on error. When the block ends without
-        error the transaction is durable."""
+        error the transaction is durable (``durable=False``: once the next durable
+        commit has ended, `cablespan.service.database.Backend.transaction`)."""
         conn = self._connection()
-        with self._write_lock if self._serial else _NO_LOCK, self.backend.transaction(conn):
+        lock = self._write_lock if self._serial else _NO_LOCK
+        with lock, self.backend.transaction(conn, durable):
             yield conn
 
-    def _within_quota(self, conn: Any, table: str, tenant: str) -> None:
-        """Raise `QuotaExceeded` when the tenant already has ``quota`` rows in
-        `table` (inside the write transaction that adds one: on SQLite writers are
-        serial, so the count is exact; on PostgreSQL concurrent writers of one tenant
-        may each pass, overshooting by at most their number)."""
-        if self.quota is None:
-            return
+    def make_durable(self, job_id: str) -> None:
+        """Commit, durably, a write of the job's row that changes nothing: every
+        commit before it is then on disk too (PostgreSQL flushes its log up to this
+        commit, SQLite syncs its whole log file). Before a job created with
+        ``durable=False`` is acknowledged without its result (a 202)."""
+        with self.write() as conn:
+            conn.execute("UPDATE jobs SET updated_at = updated_at WHERE id = ?", (job_id,))
+
+    def _charge_statement(
+        self, tenant: str, size: int, table: str | None, rows: int, check: bool
+    ) -> tuple[str, tuple[Any, ...]]:
+        """The statement of `_charge` and its parameters."""
+        byte_limit = self.byte_quota if check and self.byte_quota is not None else _NO_LIMIT
+        params: tuple[Any, ...] = (tenant, self._shard(), size)
+        if table is not None:
+            params += (rows,)
+        params += (tenant, size, byte_limit)
+        if table is not None:
+            row_limit = self.quota if check and self.quota is not None else _NO_LIMIT
+            params += (tenant, rows, row_limit)
+        return _CHARGES[table], params
+
+    def _charge(
+        self,
+        conn: Any,
+        tenant: str,
+        kind: str,
+        size: int,
+        table: str | None = None,
+        rows: int = 0,
+        check: bool = True,
+    ) -> None:
+        """Add ``size`` bytes and ``rows`` rows of ``table`` (one of `COUNTED`; negative:
+        freed) to the tenant's usage, inside the caller's write transaction; with
+        ``check``, raise `QuotaExceeded` (``quota`` rows of the table) or
+        `StorageQuotaExceeded` (``byte_quota`` bytes) instead when a sum would pass
+        its quota (the transaction is then rolled back). The sums are read in the
+        statement that adds to them: exact on SQLite, whose writers are serial; on
+        PostgreSQL concurrent writers of one tenant may each pass, overshooting by
+        at most their own rows and sizes."""
+        sql, params = self._charge_statement(tenant, size, table, rows, check)
+        if conn.execute(sql + " RETURNING shard", params).fetchone() is None:
+            raise self._refusal(conn, tenant, kind, size, table)
+
+    def _refusal(
+        self, conn: Any, tenant: str, kind: str, size: int, table: str | None
+    ) -> QuotaExceeded:
+        """Which quota refused a charge, as its error."""
+        used = self._usage(conn, tenant)
+        if table is not None and self.quota is not None and used[table] >= self.quota:
+            return QuotaExceeded(table, self.quota)
+        limit = _NO_LIMIT if self.byte_quota is None else self.byte_quota
+        return StorageQuotaExceeded(kind, used["stored_bytes"], size, limit)
+
+    @staticmethod
+    def _usage(conn: Any, tenant: str) -> dict[str, int]:
+        columns = ", ".join(f"coalesce(sum({c}), 0) AS {c}" for c in ("stored_bytes", *COUNTED))
         row = conn.execute(
-            f"SELECT count(*) AS n FROM {table} WHERE tenant_id = ?", (tenant,)
+            f"SELECT {columns} FROM tenant_usage WHERE tenant_id = ?", (tenant,)
         ).fetchone()
-        if row["n"] >= self.quota:
-            raise QuotaExceeded(table, self.quota)
+        return {key: int(row[key]) for key in ("stored_bytes", *COUNTED)}
+
+    def usage(self, tenant: str) -> dict[str, int]:
+        """What the tenant stores, as its quotas count it: ``stored_bytes``
+        (`stored_bytes`) and its rows of each kind of `COUNTED`."""
+        return self._usage(self._connection(), tenant)
+
+    def stored_bytes(self, tenant: str) -> int:
+        """The bytes the tenant stores, as the byte quota counts them: each robot
+        (name, summary, document), device (the same, its prepared geometry and its
+        meshes' bytes, each distinct mesh of the device once, whoever else stores it),
+        verification (request and report), span set (request and result, shared or
+        not) and study (name, document, each point's row)."""
+        return self.usage(tenant)["stored_bytes"]
+
+    def stored_bytes_by_tenant(self) -> dict[str, int]:
+        """Tenant name -> the bytes it stores (`stored_bytes`), for every tenant that
+        has stored something (and the local tenant)."""
+        rows = self._all(
+            "SELECT t.name, sum(u.stored_bytes) AS n FROM tenant_usage u"
+            " JOIN tenants t ON t.id = u.tenant_id GROUP BY t.name ORDER BY t.name"
+        )
+        return {row["name"]: int(row["n"]) for row in rows}
 
     def _one(self, sql: str, params: Sequence[Any] = ()) -> Any:
         return self._connection().execute(sql, params).fetchone()
@@ -566,7 +750,7 @@ class Store:
 
     def touch_api_key(self, prefix: str, at: str | None = None) -> None:
         """Record a use of the key of ``prefix`` (its ``last_used_at``)."""
-        with self.write() as conn:
+        with self.write(durable=False) as conn:  # nothing acknowledges it
             conn.execute(
                 "UPDATE api_keys SET last_used_at = ? WHERE prefix = ?", (at or now(), prefix)
             )
@@ -580,12 +764,14 @@ class Store:
     def add_robot(self, tenant: str, name: str, summary: dict, document: Any) -> dict[str, Any]:
         """Store a robot document; returns the public object (summary + id, created_at)."""
         robot_id, created = new_id("rob"), now()
+        texts = (name, dumps(summary), dumps(document))
+        size = stored_size(*texts)
         with self.write() as conn:
-            self._within_quota(conn, "robots", tenant)
+            self._charge(conn, tenant, "robot", size, "robots", 1)
             conn.execute(
-                "INSERT INTO robots (id, tenant_id, name, summary, document, created_at)"
-                " VALUES (?, ?, ?, ?, ?, ?)",
-                (robot_id, tenant, name, dumps(summary), dumps(document), created),
+                "INSERT INTO robots (id, tenant_id, name, summary, document, created_at,"
+                " stored_bytes) VALUES (?, ?, ?, ?, ?, ?, ?)",
+                (robot_id, tenant, *texts, created, size),
             )
         return {"id": robot_id, **summary, "created_at": created}
 
@@ -633,21 +819,21 @@ class Store:
         """
         device_id, created = new_id("dev"), now()
         record, arrays = prepared
+        values = (
+            name,
+            dumps(summary),
+            dumps(document),
+            json.dumps(record, separators=(",", ":")),
+            arrays,
+        )
+        meshes = {blob_id(data): len(data) for data in blobs}  # each distinct mesh once
+        size = stored_size(*values) + sum(meshes.values())
         with self.write() as conn:
-            self._within_quota(conn, "devices", tenant)
+            self._charge(conn, tenant, "device", size, "devices", 1)
             conn.execute(
                 "INSERT INTO devices (id, tenant_id, name, summary, document, prepared,"
-                " prepared_arrays, created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
-                (
-                    device_id,
-                    tenant,
-                    name,
-                    dumps(summary),
-                    dumps(document),
-                    json.dumps(record, separators=(",", ":")),
-                    arrays,
-                    created,
-                ),
+                " prepared_arrays, created_at, stored_bytes) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (device_id, tenant, *values, created, size),
             )
             for data in blobs:
                 sha = blob_id(data)
@@ -737,17 +923,21 @@ class Store:
                     " ON CONFLICT (id) DO UPDATE SET computations = span_sets.computations + 1",
                     (span_set_id, dumps(result), created),
                 )
-            conn.execute(
-                "INSERT INTO tenant_span_sets"
-                " (tenant_id, span_set_id, request, created_at) VALUES (?, ?, ?, ?)"
-                " ON CONFLICT DO NOTHING",
-                (tenant, span_set_id, dumps(request), created),
-            )
             row = conn.execute(
                 "SELECT result FROM span_sets WHERE id = ?", (span_set_id,)
             ).fetchone()
-        if row is None:
-            raise ValueError(f"span set {span_set_id} has no stored result")
+            if row is None:
+                raise ValueError(f"span set {span_set_id} has no stored result")
+            request_text = dumps(request)
+            size = stored_size(request_text, row["result"])  # shared or not, the tenant's
+            linked = conn.execute(
+                "INSERT INTO tenant_span_sets"
+                " (tenant_id, span_set_id, request, created_at, stored_bytes)"
+                " VALUES (?, ?, ?, ?, ?) ON CONFLICT DO NOTHING RETURNING span_set_id",
+                (tenant, span_set_id, request_text, created, size),
+            ).fetchone()
+            if linked is not None:  # new to this tenant
+                self._charge(conn, tenant, "span set", size)
         return json.loads(row["result"])
 
     def get_span_set(self, tenant: str, span_set_id: str) -> dict[str, Any] | None:
@@ -769,33 +959,50 @@ class Store:
     # ------------------------------------------------------ verifications, jobs
 
     def add_verification(
-        self, tenant: str, request: Any, owner: str | None = None, lease_s: float = 0.0
+        self,
+        tenant: str,
+        request: Any,
+        owner: str | None = None,
+        lease_s: float = 0.0,
+        durable: bool = True,
     ) -> dict[str, Any]:
         """A new verification with its queued job, as `get_verification` shows it
         without request and report (``id``, ``status``, ``job_id``, times). With an
-        ``owner`` (a replica) the job is created claimed by it for ``lease_s``."""
+        ``owner`` (a replica) the job is created claimed by it for ``lease_s``.
+        ``durable=False``: the commit does not wait for the disk (`write`); the
+        caller makes it durable before it acknowledges the job: with its end
+        (`finish_job` commits durably) or with `make_durable`."""
         verification_id, job_id, created = new_id("ver"), new_id("job"), now()
         expires = now(lease_s) if owner is not None else None
-        verification = (verification_id, tenant, dumps(request), created, created)
+        request_text = dumps(request)
+        size = stored_size(request_text)  # and its report, once stored (`finish_job`)
+        verification = (verification_id, tenant, request_text, created, created, size)
         job = (job_id, tenant, created, created, owner, expires, 0 if owner is None else 1)
         if self._one_statement:  # one statement, one implicit transaction
-            # the quota read before it: concurrent writers of one tenant may each pass,
-            # overshooting by at most their number, as on PostgreSQL in `_within_quota`
-            self._within_quota(self._connection(), "verifications", tenant)
-            self._connection().execute(
-                "WITH v AS (INSERT INTO verifications (id, tenant_id, request, status, report,"
-                " created_at, updated_at) VALUES (?, ?, ?, 'queued', NULL, ?, ?) RETURNING id)"
+            conn = self._connection()
+            charge, charge_args = self._charge_statement(tenant, size, "verifications", 1, True)
+            relaxed = not durable and bool(self.backend.relaxed_with)
+            made = conn.execute(
+                f"WITH {self.backend.relaxed_with + ', ' if relaxed else ''}"
+                f"u AS ({charge} RETURNING shard),"
+                " v AS (INSERT INTO verifications (id, tenant_id, request, status, report,"
+                " created_at, updated_at, stored_bytes)"
+                f" SELECT ?, ?, ?, 'queued', NULL, ?, ?, ? FROM u{', relaxed' if relaxed else ''}"
+                " RETURNING id)"
                 " INSERT INTO jobs (id, tenant_id, verification_id, status, progress, error,"
                 " created_at, updated_at, lease_owner, lease_expires_at, attempts)"
-                " SELECT ?, ?, v.id, 'queued', '{}', NULL, ?, ?, ?, ?, ? FROM v",
-                (*verification, *job),
-            )
+                " SELECT ?, ?, v.id, 'queued', '{}', NULL, ?, ?, ?, ?, ? FROM v RETURNING id",
+                (*charge_args, *verification, *job),
+            ).fetchone()
+            if made is None:  # a quota refused the charge: nothing was written
+                raise self._refusal(conn, tenant, "verification", size, "verifications")
         else:
-            with self.write() as conn:
-                self._within_quota(conn, "verifications", tenant)
+            with self.write(durable) as conn:
+                self._charge(conn, tenant, "verification", size, "verifications", 1)
                 conn.execute(
                     "INSERT INTO verifications (id, tenant_id, request, status, report,"
-                    " created_at, updated_at) VALUES (?, ?, ?, 'queued', NULL, ?, ?)",
+                    " created_at, updated_at, stored_bytes) VALUES (?, ?, ?, 'queued', NULL,"
+                    " ?, ?, ?)",
                     verification,
                 )
                 conn.execute(
@@ -848,7 +1055,11 @@ class Store:
             if row is None:
                 return False
             conn.execute("DELETE FROM jobs WHERE verification_id = ?", (verification_id,))
-            conn.execute("DELETE FROM verifications WHERE id = ?", (verification_id,))
+            freed = conn.execute(
+                "DELETE FROM verifications WHERE id = ? RETURNING stored_bytes", (verification_id,)
+            ).fetchone()
+            size = -int(freed["stored_bytes"])
+            self._charge(conn, tenant, "verification", size, "verifications", -1, check=False)
         return True
 
     def get_job(self, tenant: str, job_id: str) -> dict[str, Any] | None:
@@ -865,7 +1076,7 @@ class Store:
         progress is running, and so is its verification."""
         updated = now()
         held, args = _held(owner)
-        with self.write() as conn:
+        with self.write(durable=False) as conn:  # nothing acknowledges it
             started = conn.execute(
                 f"UPDATE jobs SET status = 'running', updated_at = ? WHERE id = ?"
                 f" AND status = 'queued'{held} RETURNING verification_id",
@@ -915,15 +1126,30 @@ class Store:
             job_id,
             *args,
         )
-        verification_args = (status, None if report is None else dumps(report), updated)
+        report_text = None if report is None else dumps(report)
+        size = stored_size(report_text)  # charged, never refused: the job was admitted
+        verification_args = (status, report_text, updated, size)
+        verification_update = (
+            "UPDATE verifications SET status = ?, report = ?, updated_at = ?,"
+            " stored_bytes = verifications.stored_bytes + ?"
+        )
         if self._one_statement:  # one statement, one implicit transaction
+            charge, charge_args = "", ()
+            if size:
+                charge = (
+                    ", u AS (INSERT INTO tenant_usage (tenant_id, shard, stored_bytes)"
+                    " SELECT v.tenant_id, ?, ? FROM v ON CONFLICT (tenant_id, shard) DO UPDATE"
+                    " SET stored_bytes = tenant_usage.stored_bytes + excluded.stored_bytes)"
+                )
+                charge_args = (self._shard(), size)
             row = (
                 self._connection()
                 .execute(
-                    f"WITH j AS ({job_update}) UPDATE verifications SET status = ?,"
-                    " report = ?, updated_at = ? FROM j WHERE verifications.id ="
-                    " j.verification_id RETURNING verifications.id",
-                    (*job_args, *verification_args),
+                    f"WITH j AS ({job_update}), v AS ({verification_update} FROM j"
+                    " WHERE verifications.id = j.verification_id"
+                    f" RETURNING verifications.id, verifications.tenant_id){charge}"
+                    " SELECT id FROM v",
+                    (*job_args, *verification_args, *charge_args),
                 )
                 .fetchone()
             )
@@ -932,10 +1158,12 @@ class Store:
             row = conn.execute(job_update, job_args).fetchone()
             if row is None:
                 return None
-            conn.execute(
-                "UPDATE verifications SET status = ?, report = ?, updated_at = ? WHERE id = ?",
+            owned = conn.execute(
+                f"{verification_update} WHERE id = ? RETURNING tenant_id",
                 (*verification_args, row["verification_id"]),
-            )
+            ).fetchone()
+            if size:
+                self._charge(conn, owned["tenant_id"], "report", size, check=False)
         return updated
 
     def fail_unfinished_jobs(self, error: dict) -> int:
@@ -1002,7 +1230,7 @@ class Store:
         ids = tuple(job_ids)
         if not ids:
             return set()
-        with self.write() as conn:
+        with self.write(durable=False) as conn:  # nothing acknowledges it
             rows = conn.execute(
                 "UPDATE jobs SET lease_expires_at = ? WHERE lease_owner = ?"
                 " AND status IN ('queued', 'running') AND lease_expires_at IS NOT NULL"
@@ -1035,12 +1263,15 @@ class Store:
     def add_study(self, tenant: str, name: str, document: Any, points_total: int) -> dict[str, Any]:
         """A new queued study; returns it as `get_study` does."""
         study_id, created = new_id("sty"), now()
+        document_text = dumps(document)
+        size = stored_size(name, document_text)  # and each point's row (`put_study_point`)
         with self.write() as conn:
-            self._within_quota(conn, "studies", tenant)
+            self._charge(conn, tenant, "study", size, "studies", 1)
             conn.execute(
                 "INSERT INTO studies (id, tenant_id, name, document, status, points_total,"
-                " error, created_at, updated_at) VALUES (?, ?, ?, ?, 'queued', ?, NULL, ?, ?)",
-                (study_id, tenant, name, dumps(document), int(points_total), created, created),
+                " error, created_at, updated_at, stored_bytes)"
+                " VALUES (?, ?, ?, ?, 'queued', ?, NULL, ?, ?, ?)",
+                (study_id, tenant, name, document_text, int(points_total), created, created, size),
             )
         found = self.get_study(tenant, study_id)
         assert found is not None
@@ -1080,7 +1311,11 @@ class Store:
             if row is None:
                 return False
             conn.execute("DELETE FROM study_points WHERE study_id = ?", (study_id,))
-            conn.execute("DELETE FROM studies WHERE id = ?", (study_id,))
+            freed = conn.execute(
+                "DELETE FROM studies WHERE id = ? RETURNING stored_bytes", (study_id,)
+            ).fetchone()
+            size = -int(freed["stored_bytes"])
+            self._charge(conn, tenant, "study", size, "studies", -1, check=False)
         return True
 
     def study_document(self, study_id: str) -> Any:
@@ -1117,15 +1352,18 @@ class Store:
     def put_study_point(self, study_id: str, index: int, row: dict) -> None:
         """Store one point's row, committed before returning; a point stored before
         keeps its first row, and ``computations`` counts the runs that brought one."""
+        text = dumps(row)
         with self.write() as conn:
-            conn.execute(  # nothing once the study is deleted (its run stops next)
+            stored = conn.execute(  # nothing once the study is deleted (its run stops next)
                 "INSERT INTO study_points (study_id, idx, row, computations, created_at)"
                 " SELECT ?, ?, ?, 1, ? WHERE EXISTS (SELECT 1 FROM studies WHERE id = ?)"
                 " ON CONFLICT (study_id, idx)"
-                " DO UPDATE SET computations = study_points.computations + 1",
-                (study_id, int(index), dumps(row), now(), study_id),
-            )
-            conn.execute("UPDATE studies SET updated_at = ? WHERE id = ?", (now(), study_id))
+                " DO UPDATE SET computations = study_points.computations + 1"
+                " RETURNING computations",
+                (study_id, int(index), text, now(), study_id),
+            ).fetchone()
+            new = stored is not None and int(stored["computations"]) == 1
+            self._touch_study(conn, study_id, stored_size(text) if new else 0)
 
     def put_study_points(self, study_id: str, rows: Sequence[dict]) -> None:
         """Store several points' rows (each with its ``index``) in one transaction,
@@ -1133,16 +1371,31 @@ class Store:
         stores one."""
         if not rows:
             return
-        stamp = now()
+        stamp, size = now(), 0
         with self.write() as conn:
             for row in rows:
-                conn.execute(
+                text = dumps(row)
+                stored = conn.execute(
                     "INSERT INTO study_points (study_id, idx, row, computations, created_at)"
                     " VALUES (?, ?, ?, 1, ?) ON CONFLICT (study_id, idx)"
-                    " DO UPDATE SET computations = study_points.computations + 1",
-                    (study_id, int(row["index"]), dumps(row), stamp),
-                )
-            conn.execute("UPDATE studies SET updated_at = ? WHERE id = ?", (stamp, study_id))
+                    " DO UPDATE SET computations = study_points.computations + 1"
+                    " RETURNING computations",
+                    (study_id, int(row["index"]), text, stamp),
+                ).fetchone()
+                if int(stored["computations"]) == 1:  # a new point: its row is stored
+                    size += stored_size(text)
+            self._touch_study(conn, study_id, size, stamp)
+
+    def _touch_study(self, conn: Any, study_id: str, size: int, at: str | None = None) -> None:
+        """A study's rows changed: its ``updated_at``, and ``size`` new bytes of points
+        charged to its tenant (never refused: the study was admitted)."""
+        owned = conn.execute(
+            "UPDATE studies SET updated_at = ?, stored_bytes = stored_bytes + ? WHERE id = ?"
+            " RETURNING tenant_id",
+            (at or now(), size, study_id),
+        ).fetchone()
+        if owned is not None and size:
+            self._charge(conn, owned["tenant_id"], "study point", size, check=False)
 
     def study_points(
         self, tenant: str, study_id: str, offset: int = 0, limit: int | None = None
