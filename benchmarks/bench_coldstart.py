@@ -13,6 +13,18 @@ exit, first on a fresh install (the first call) and then again (a later call):
   tests/test_image.py): that venv made read-only, run as an unprivileged user without a
   home directory, an empty ``NUMBA_CACHE_DIR``.
 
+``--ratio`` measures instead the whole command line against its in-process warm figure
+(issue 17: at most 1.5×), this tree beside the baseline ``RATIO_BASELINE`` (a ``git
+archive`` under /tmp, its kernels compiled by an untimed first call), the two trees
+alternately in the same run: for ``cablespan verify --mode exact --clearance
+--tolerance 0.0001`` (the stabilizer's 24 pairs to 0.1 mm) and ``cablespan spans``, one
+new process running the tree's own ``python -m cablespan.service.cli`` from start to
+exit, against the same command called twice in one process, the second call timed
+(imports done, kernels loaded). CPU seconds (user + system) are the figures; each is the
+median of ``--repeats`` processes, the machine reference and the load average beside
+it. The JSON outputs of both trees (``--json``, without their seconds) must be the same
+bytes, or the run fails. Results in benchmarks/results/coldstart_ratio.json.
+
 Third-party packages come from this checkout's .venv (a ``.pth`` line or PYTHONPATH), so
 only cablespan itself is fresh. Run: ``.venv/bin/python benchmarks/bench_coldstart.py``;
 results in benchmarks/results/coldstart.json. Target: first call <= 2 s in every case.
@@ -22,11 +34,13 @@ Each figure is wall time and CPU time (user + system) of the process: on the sha
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import resource
 import shutil
 import stat
+import statistics
 import subprocess
 import sys
 import sysconfig
@@ -35,6 +49,18 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
+HERE = REPO / "benchmarks"
+sys.path.insert(0, str(HERE))
+from bench_arms import baseline_tree  # noqa: E402
+from machine import machine  # noqa: E402
+
+RATIO_BASELINE = "32852cd"  # main when issue 17's start-up round began
+RATIO_RESULTS = REPO / "benchmarks" / "results" / "coldstart_ratio.json"
+RATIO_TARGET = 1.5
+RATIO_CALLS = {
+    "verify_exact_clearance": ["verify", "--mode", "exact", "--clearance", "--tolerance", "0.0001"],
+    "spans": ["spans"],
+}
 BASELINE_COMMIT = "e478e3b"
 RESULTS = REPO / "benchmarks" / "results" / "coldstart.json"
 NOBODY = 65534
@@ -186,7 +212,128 @@ def case_image(root: Path, wheel: Path) -> dict[str, float]:
     return first_and_later(command, workdir, env)
 
 
+def _tree_prologue(root: Path, argv: list[str]) -> str:
+    """Python source that imports cablespan from the source tree ``root`` with ``argv``
+    as its command line."""
+    return (
+        "import sys; from pathlib import Path; "
+        f"sys.path.insert(0, {str(HERE)!r}); from bench_arms import use_tree; "
+        f"use_tree(Path({str(root)!r})); sys.argv = ['cablespan', *{argv!r}]; "
+    )
+
+
+def tree_process(root: Path, argv: list[str]) -> dict:
+    """One new process running tree ``root``'s own ``python -m cablespan.service.cli``
+    (its ``__main__``, so its own way of exiting) on ``argv``: CPU and wall seconds,
+    exit code and output."""
+    main_file = root / "service" / "cli" / "__main__.py"
+    code = _tree_prologue(root, argv) + f"import runpy; runpy.run_path({str(main_file)!r})"
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    start = time.perf_counter()
+    done = subprocess.run(
+        [sys.executable, "-c", code], env=clean_env(), capture_output=True, text=True
+    )
+    wall = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if done.returncode not in (0, 1):
+        raise RuntimeError(f"{argv} failed in {root}:\n{done.stdout}\n{done.stderr}")
+    cpu = after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime
+    return {"cpu_s": cpu, "wall_s": wall, "exit": done.returncode, "stdout": done.stdout}
+
+
+def tree_warm(root: Path, argv: list[str]) -> dict:
+    """The same command twice in one process of tree ``root``, the second call timed."""
+    code = _tree_prologue(root, argv) + (
+        "import io, contextlib, time; from cablespan.service.cli import main\n"
+        "out = io.StringIO()\n"
+        "with contextlib.redirect_stdout(out): main(sys.argv[1:])\n"
+        "t, c = time.perf_counter(), time.process_time()\n"
+        "with contextlib.redirect_stdout(out): main(sys.argv[1:])\n"
+        "print(time.perf_counter() - t, time.process_time() - c)\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code], env=clean_env(), capture_output=True, text=True, check=True
+    )
+    wall, cpu = (float(v) for v in done.stdout.split()[-2:])
+    return {"cpu_s": cpu, "wall_s": wall}
+
+
+def without_seconds(value):
+    """A JSON result without its durations (the one part that may differ run to run)."""
+    if isinstance(value, dict):
+        return {
+            k: without_seconds(v)
+            for k, v in value.items()
+            if k not in ("timing", "elapsed_s", "seconds") and not k.endswith("_ms")
+        }
+    if isinstance(value, list):
+        return [without_seconds(v) for v in value]
+    return value
+
+
+def ratio_main(repeats: int, baseline: Path) -> None:
+    trees = {"current": REPO, "baseline": baseline_tree(baseline, RATIO_BASELINE)}
+    for root in trees.values():  # untimed: a tree without cached kernels compiles them
+        for argv in RATIO_CALLS.values():
+            tree_process(root, argv)
+    results: dict = {"target": RATIO_TARGET, "baseline_commit": RATIO_BASELINE, "calls": {}}
+    for name, argv in RATIO_CALLS.items():
+        json_out = {
+            tree: json.loads(tree_process(root, [*argv, "--json"])["stdout"])
+            for tree, root in trees.items()
+        }
+        same = json.dumps(without_seconds(json_out["current"]), sort_keys=True) == json.dumps(
+            without_seconds(json_out["baseline"]), sort_keys=True
+        )
+        if not same:
+            raise RuntimeError(f"{name}: the JSON results of the two trees differ")
+        runs: dict[str, dict[str, list]] = {t: {"process": [], "warm": []} for t in trees}
+        first_lines: dict[str, str] = {}
+        for _ in range(repeats):  # the trees alternately, so both see the same load
+            for tree, root in trees.items():
+                m = machine()
+                proc = tree_process(root, argv)
+                runs[tree]["process"].append({**proc, "machine": m, "stdout": None})
+                first_lines[tree] = proc["stdout"].splitlines()[0]
+                runs[tree]["warm"].append({**tree_warm(root, argv), "machine": machine()})
+        row = {"json_identical": same}
+        for tree, r in runs.items():
+            process = statistics.median(x["cpu_s"] for x in r["process"])
+            warm = statistics.median(x["cpu_s"] for x in r["warm"])
+            row[tree] = {
+                "process_cpu_s": process,
+                "warm_cpu_s": warm,
+                "ratio_cpu": process / warm,
+                "first_line": first_lines[tree],
+                "runs": r,
+            }
+        results["calls"][name] = row
+    print("whole command line against its in-process warm figure, CPU seconds (median of "
+          f"{repeats}); target <= {RATIO_TARGET}x")  # fmt: skip
+    for name, row in results["calls"].items():
+        for tree in trees:
+            r = row[tree]
+            refs = [x["machine"]["reference_loop_s"] for x in r["runs"]["process"]]
+            loads = [x["machine"]["load_average"][0] for x in r["runs"]["process"]]
+            print(
+                f"{name:24} {tree:8} process {r['process_cpu_s']:.2f} s, warm "
+                f"{r['warm_cpu_s']:.2f} s, ratio {r['ratio_cpu']:.2f} | reference loop "
+                f"{min(refs):.3f}-{max(refs):.3f} s, load {min(loads):.1f}-{max(loads):.1f}"
+            )
+            print(f"{'':24} {tree:8} {r['first_line'][:150]}")
+        print(f"{name:24} JSON results identical: {row['json_identical']}")
+    RATIO_RESULTS.write_text(json.dumps(results, indent=2) + "\n")
+
+
 def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--ratio", action="store_true", help="the 1.5x start-up ratio only")
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--baseline", type=Path, default=Path(f"/tmp/cablespan-{RATIO_BASELINE}"))
+    args = parser.parse_args()
+    if args.ratio:
+        ratio_main(args.repeats, args.baseline)
+        return
     root = Path(tempfile.mkdtemp(prefix="cablespan-coldstart-"))
     os.chmod(root, 0o755)
     try:

@@ -8,15 +8,23 @@ subcommands are in `cablespan.service.cli.arguments`.
 Every bad input ends the process with exit code 2 and one line on stderr,
 ``cablespan: error: <field>: <what is wrong>`` (with ``--json``, one JSON object), never
 a traceback; the exit codes are `cablespan.service.problems`' ``EXIT_*``.
+
+The console script is `run`: `main`, then `exit_now`, which ends the process without
+the interpreter's teardown (see its docstring: about 0.1–0.3 s of CPU once numba's
+kernels are loaded). Tests call `main`, which returns.
 """
 
 from __future__ import annotations
 
 import argparse
+import atexit
 import json
+import logging
 import os
 import sys
+import threading
 from collections.abc import Callable, Sequence
+from typing import NoReturn
 
 from cablespan.geometry.errors import CablespanError, InputError
 from cablespan.service import __version__
@@ -90,6 +98,37 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_FAILED
 
 
+def run() -> NoReturn:
+    """The ``cablespan`` console script (and ``python -m cablespan.service.cli``): `main`
+    on ``sys.argv``, then `exit_now` with its exit code."""
+    exit_now(main())
+
+
+def exit_now(code: int) -> NoReturn:
+    """End the process with exit code ``code`` as the interpreter would, minus its
+    teardown.
+
+    Python's own exit waits for the non-daemon threads, runs the `atexit` handlers
+    (here: the service's leftover-worker reaper, multiprocessing's, logging's, numba's
+    and llvmlite's), flushes stdout and stderr, then frees every module and object one
+    by one. That last part does nothing a user sees (every file this command line
+    writes is closed when written) and costs 0.1 s of CPU after the imports alone, 0.2–0.3 s
+    once numba has loaded compiled kernels (LLVM's code and memory managers are torn
+    down). So this does the rest in that order and ends with `os._exit`. A process that
+    still runs a non-daemon thread exits the ordinary way."""
+    others = [t for t in threading.enumerate() if t is not threading.current_thread()]
+    if any(t.is_alive() and not t.daemon for t in others):
+        sys.exit(code)
+    atexit._run_exitfuncs()
+    logging.shutdown()
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except BrokenPipeError:  # the reader left: what Python's own exit would report
+        code = code or EXIT_FAILED
+    os._exit(code)
+
+
 def _slug(exc: CablespanError) -> str:
     """What went wrong, as the service's problem types name it; a remote error keeps
     the service's own."""
@@ -117,4 +156,4 @@ def _fail(
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    run()

@@ -1,7 +1,5 @@
 """``python -m cablespan.service.cli``."""
 
-import sys
+from cablespan.service.cli import run
 
-from cablespan.service.cli import main
-
-sys.exit(main())
+run()

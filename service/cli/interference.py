@@ -20,17 +20,7 @@ from cablespan.service.cli.arguments import (
     read_text,
     robot_documents,
 )
-from cablespan.service.formats import interference_request
-from cablespan.service.interference import (
-    interference_input,
-    interference_report,
-    with_documents,
-)
 from cablespan.service.problems import EXIT_GATE, EXIT_PASSED
-from cablespan.service.requests import check_body
-from cablespan.service.settings import get_settings
-
-from cablespan.client import device_document
 
 # Body fields and the options that set them (errors name the option).
 OPTION_NAMES = {
@@ -107,6 +97,8 @@ def interference_body(args: argparse.Namespace) -> dict[str, Any]:
     elif "cable-platform" in checks:
         raise InputError("--platform-body", "is required by --check cable-platform")
     if args.device is not None:
+        from cablespan.client import device_document
+
         try:
             body["device"] = device_document(args.device)
         except FileNotFoundError:
@@ -154,6 +146,16 @@ def platform_body_document(path: Path, units: str | None) -> dict[str, Any]:
 
 
 def run_interference(args: argparse.Namespace) -> int:
+    # Imported here: the other commands never load the interference checks' modules.
+    from cablespan.service.formats import interference_request
+    from cablespan.service.interference import (
+        interference_input,
+        interference_report,
+        with_documents,
+    )
+    from cablespan.service.requests import check_body
+    from cablespan.service.settings import get_settings
+
     body = interference_body(args)
     try:
         settings = get_settings()

@@ -26,11 +26,8 @@ from cablespan.service.cli.arguments import (
     robot_documents,
 )
 from cablespan.service.documents import device_limits
-from cablespan.service.formats import trajectory_request
 from cablespan.service.problems import EXIT_GATE, EXIT_PASSED
-from cablespan.service.requests import check_body
 from cablespan.service.settings import get_settings
-from cablespan.service.trajectory import trajectory_input, trajectory_report, with_documents
 from cablespan.service.verify_input import is_urdf_file, urdf_file_sources
 
 from cablespan.documents_io import directory_resolver, parse_urdf_device
@@ -191,6 +188,11 @@ def _option_field(field: str) -> str:
 
 
 def run_trajectory(args: argparse.Namespace) -> int:
+    # Imported here: the other commands never load the trajectory checks' modules.
+    from cablespan.service.formats import trajectory_request
+    from cablespan.service.requests import check_body
+    from cablespan.service.trajectory import trajectory_input, trajectory_report, with_documents
+
     body = trajectory_body(args)
     try:
         settings = get_settings()
