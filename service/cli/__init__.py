@@ -9,15 +9,18 @@ Every bad input ends the process with exit code 2 and one line on stderr,
 ``cablespan: error: <field>: <what is wrong>`` (with ``--json``, one JSON object), never
 a traceback; the exit codes are `cablespan.service.problems`' ``EXIT_*``.
 
-The console script is `run`: `main`, then `exit_now`, which ends the process without
-the interpreter's teardown (see its docstring: about 0.1–0.3 s of CPU once numba's
-kernels are loaded). Tests call `main`, which returns.
+The console script is `run`: `main` with the cyclic garbage collector paused while the
+command's modules import (`start_up`), then `exit_now`, which ends the process without
+the interpreter's teardown. This package's own imports are light (the subcommands load
+in `build_parser`) so that the pause covers them. Tests call `main`, which returns.
 """
 
 from __future__ import annotations
 
 import argparse
 import atexit
+import gc
+import importlib
 import json
 import logging
 import os
@@ -25,17 +28,6 @@ import sys
 import threading
 from collections.abc import Callable, Sequence
 from typing import NoReturn
-
-from cablespan.geometry.errors import CablespanError, InputError
-from cablespan.service import __version__
-from cablespan.service.cli.interference import add_interference_command
-from cablespan.service.cli.keys import add_keys_command
-from cablespan.service.cli.spans import add_spans_command
-from cablespan.service.cli.study import add_study_command
-from cablespan.service.cli.trajectory import add_trajectory_command
-from cablespan.service.cli.verify import add_verify_command
-from cablespan.service.cli.warmup import add_warmup_command
-from cablespan.service.problems import EXIT_FAILED, EXIT_INPUT, error_slug, exit_code
 
 PROG = "cablespan"
 # Fields named by the geometry core that are command-line options here.
@@ -51,26 +43,30 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(message)
 
 
-SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
-    add_spans_command,
-    add_verify_command,
-    add_interference_command,
-    add_trajectory_command,
-    add_keys_command,
-    add_warmup_command,
-    add_study_command,
+# Each subcommand: the module of this package and its ``add_<name>_command``.
+SUBCOMMANDS: tuple[str, ...] = (
+    "spans",
+    "verify",
+    "interference",
+    "trajectory",
+    "keys",
+    "warmup",
+    "study",
 )
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from cablespan.service import __version__
+
     parser = _Parser(
         prog=PROG,
         description="Certified cable-span polyhedra of cable-driven parallel robots.",
     )
     parser.add_argument("--version", action="version", version=f"{PROG} {__version__}")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for add_command in SUBCOMMANDS:
-        add_command(subparsers)
+    for name in SUBCOMMANDS:
+        module = importlib.import_module(f"{__name__}.{name}")
+        getattr(module, f"add_{name}_command")(subparsers)
     return parser
 
 
@@ -79,10 +75,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     verdict occurred, 2 bad input, 3 the verification could not be done (a budget, the
     service failed or could not be reached; `cablespan.service.problems.EXIT_FAILED`).
     With ``--json`` an error is one JSON object on stderr, else one line."""
+    return _main(argv, lambda: None)
+
+
+def _main(argv: Sequence[str] | None, parsed: Callable[[], None]) -> int:
+    """`main`, calling ``parsed()`` once the command line is parsed (its modules loaded)
+    and before the command runs."""
+    from cablespan.geometry.errors import CablespanError, InputError
+    from cablespan.service.problems import EXIT_FAILED, EXIT_INPUT, exit_code
+
     argv = sys.argv[1:] if argv is None else list(argv)
     as_json = "--json" in argv
     try:
         args = build_parser().parse_args(argv)
+        parsed()
         return args.run(args)
     except UsageError as exc:
         return _fail(str(exc), EXIT_INPUT, as_json)
@@ -100,8 +106,24 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def run() -> NoReturn:
     """The ``cablespan`` console script (and ``python -m cablespan.service.cli``): `main`
-    on ``sys.argv``, then `exit_now` with its exit code."""
-    exit_now(main())
+    on ``sys.argv`` within `start_up`, then `exit_now` with its exit code."""
+    gc.disable()
+    exit_now(_main(None, start_up))
+
+
+def start_up() -> None:
+    """End the command line's start-up: the collector, paused by `run` while the
+    command's modules imported, resumes with every object made so far frozen.
+
+    Importing numpy, numba, scipy, pydantic and this package makes about 130,000 objects
+    that the collector tracks and that live as long as the process; the collector would
+    walk them again and again while they are made (each full collection visits every
+    tracked object) and at every later full collection. `gc.freeze` moves them to a
+    permanent generation that collections skip: about 0.09 s less CPU per process for
+    the stabilizer's exact clearance (docs/performance.md), the same results.
+    Collections of the command's own objects go on as before."""
+    gc.freeze()
+    gc.enable()
 
 
 def exit_now(code: int) -> NoReturn:
@@ -125,13 +147,17 @@ def exit_now(code: int) -> NoReturn:
         sys.stdout.flush()
         sys.stderr.flush()
     except BrokenPipeError:  # the reader left: what Python's own exit would report
+        from cablespan.service.problems import EXIT_FAILED
+
         code = code or EXIT_FAILED
     os._exit(code)
 
 
-def _slug(exc: CablespanError) -> str:
+def _slug(exc: Exception) -> str:
     """What went wrong, as the service's problem types name it; a remote error keeps
     the service's own."""
+    from cablespan.service.problems import error_slug
+
     from cablespan.client import ServiceUnreachable
 
     if isinstance(exc, ServiceUnreachable):

@@ -1,0 +1,124 @@
+"""The console script's start-up and exit (`cablespan.service.cli.run`): the collector
+paused while the command's modules import, then frozen; the process ended by
+`exit_now` without the interpreter's teardown. None of it may change what a command
+prints or returns: the installed ``cablespan`` gives the same JSON, bit for bit
+without its seconds, and the same exit codes as `main` called in-process."""
+
+from __future__ import annotations
+
+import contextlib
+import gc
+import io
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from cablespan.service.cli import main, start_up
+
+CONSOLE_SCRIPT = Path(sys.executable).parent / "cablespan"
+
+
+def without_seconds(value):
+    """A JSON result without its durations (the one part that differs run to run)."""
+    if isinstance(value, dict):
+        return {
+            k: without_seconds(v)
+            for k, v in value.items()
+            if k not in ("timing", "elapsed_s", "seconds") and not k.endswith("_ms")
+        }
+    if isinstance(value, list):
+        return [without_seconds(v) for v in value]
+    return value
+
+
+def in_process(argv: list[str]) -> tuple[int, str]:
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        code = main(argv)
+    return code, out.getvalue()
+
+
+def canonical(text: str) -> str:
+    return json.dumps(without_seconds(json.loads(text)), sort_keys=True)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "argv, expected_exit",
+    [
+        (["spans", "--json"], 0),
+        (["verify", "--mode", "exact", "--fail-on", "collision", "--json"], 1),
+        (["verify", "--mode", "exact", "--clearance", "--tolerance", "0.0001", "--json"], 0),
+    ],
+)
+def test_console_script_gives_main_s_json_and_exit_code(argv, expected_exit):
+    """The stabilizer's exact answers and CoGiRo's spans through the installed script
+    (a pipe: stdout is flushed before the process ends) against `main` in-process."""
+    done = subprocess.run([str(CONSOLE_SCRIPT), *argv], capture_output=True, text=True)
+    code, text = in_process(argv)
+    assert done.returncode == code == expected_exit, done.stderr
+    assert done.stderr == ""
+    assert canonical(done.stdout) == canonical(text)
+    if argv[0] == "verify":  # a real answer, not two empty ones
+        verdicts = json.loads(text)["summary"]["verdicts"]
+        assert verdicts["collision"] == 1 and verdicts["clear"] == 23
+
+
+def _python(code: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+
+
+def test_exit_now_runs_atexit_flushes_and_keeps_the_exit_code():
+    """What Python's own exit does that a user sees: the atexit handlers (the service's
+    worker reaper is one), buffered output on both streams, the exit code."""
+    done = _python(
+        "import atexit, sys\n"
+        "from cablespan.service.cli import exit_now\n"
+        "atexit.register(lambda: print('handler ran'))\n"
+        "print('x' * 100_000)\n"
+        "print('on stderr', file=sys.stderr, end='')\n"
+        "exit_now(3)\n"
+    )
+    assert done.returncode == 3
+    assert done.stdout == "x" * 100_000 + "\nhandler ran\n"
+    assert done.stderr == "on stderr"
+
+
+def test_exit_now_waits_for_a_running_non_daemon_thread():
+    done = _python(
+        "import threading, time\n"
+        "from cablespan.service.cli import exit_now\n"
+        "threading.Thread(target=lambda: (time.sleep(0.3), print('thread done'))).start()\n"
+        "exit_now(0)\n"
+    )
+    assert done.returncode == 0
+    assert done.stdout == "thread done\n"
+
+
+def test_start_up_resumes_the_collector_with_the_start_up_objects_frozen():
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        start_up()
+        assert gc.isenabled()
+        assert gc.get_freeze_count() > 10_000  # this process's modules, at least
+    finally:
+        gc.unfreeze()
+        if not was_enabled:
+            gc.disable()
+
+
+def test_the_command_line_package_imports_no_subcommand_until_parsing():
+    """`run` pauses the collector before the subcommands import: the package itself
+    loads neither them nor numpy."""
+    done = _python(
+        "import sys\n"
+        "import cablespan.service.cli\n"
+        "heavy = [m for m in sys.modules if m.startswith('cablespan.service.cli.')\n"
+        "         or m in ('numpy', 'numba', 'scipy', 'pydantic')]\n"
+        "print(heavy)\n"
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout == "[]\n"
