@@ -141,7 +141,7 @@ def run_case(args: list[str], folder: Path) -> dict:
         "sha256": hashlib.sha256(canonical).hexdigest(),
         "bytes": len(canonical),
         "verdicts": summary.get("verdicts"),
-        "nodes": summary.get("nodes"),
+        "nodes": report.get("nodes"),
         "wall_s": wall,
         "cpu_s": after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime,
         "machine": m,
