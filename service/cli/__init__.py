@@ -1,4 +1,4 @@
-"""The ``cablespan`` command line: `main` (the console script).
+"""The ``cablespan`` command line: `run` (the console script) and `main` (what it runs).
 
 Each subcommand is a module of this package with one ``add_<name>_command(subparsers)``
 function that declares its arguments and sets ``run`` to a function of the parsed
@@ -22,7 +22,6 @@ import atexit
 import gc
 import importlib
 import json
-import logging
 import os
 import sys
 import threading
@@ -134,15 +133,14 @@ def exit_now(code: int) -> NoReturn:
     (here: the service's leftover-worker reaper, multiprocessing's, logging's, numba's
     and llvmlite's), flushes stdout and stderr, then frees every module and object one
     by one. That last part does nothing a user sees (every file this command line
-    writes is closed when written) and costs 0.1 s of CPU after the imports alone, 0.2–0.3 s
-    once numba has loaded compiled kernels (LLVM's code and memory managers are torn
-    down). So this does the rest in that order and ends with `os._exit`. A process that
-    still runs a non-daemon thread exits the ordinary way."""
+    writes is closed when written) and costs 0.1 s of CPU after the imports alone,
+    0.2–0.3 s once numba has loaded compiled kernels. So this does the rest in that
+    order and ends with `os._exit`. A process that still runs a non-daemon thread exits
+    the ordinary way."""
     others = [t for t in threading.enumerate() if t is not threading.current_thread()]
     if any(t.is_alive() and not t.daemon for t in others):
         sys.exit(code)
-    atexit._run_exitfuncs()
-    logging.shutdown()
+    atexit._run_exitfuncs()  # logging's shutdown among them
     try:
         sys.stdout.flush()
         sys.stderr.flush()
