@@ -97,6 +97,15 @@ def _devices() -> list[dict]:
     ]
 
 
+def start_numba() -> None:
+    """numba's one-time start-up in this process (its typing and lowering registries,
+    which the first kernel a process runs pays for, about 0.13 s of CPU), by running the
+    smallest compiled kernel (one placement about an axis) once; nothing is kept."""
+    from cablespan.geometry.model.sweep import axis_turns
+
+    axis_turns(np.zeros(1), np.array([0.0, 0.0, 1.0]), np.zeros(3), np.eye(4))
+
+
 _SPAN_KERNELS_LOADED = []
 
 

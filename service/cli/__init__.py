@@ -74,12 +74,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     verdict occurred, 2 bad input, 3 the verification could not be done (a budget, the
     service failed or could not be reached; `cablespan.service.problems.EXIT_FAILED`).
     With ``--json`` an error is one JSON object on stderr, else one line."""
-    return _main(argv, lambda: None)
+    return _main(argv, lambda args: None)
 
 
-def _main(argv: Sequence[str] | None, parsed: Callable[[], None]) -> int:
-    """`main`, calling ``parsed()`` once the command line is parsed (its modules loaded)
-    and before the command runs."""
+def _main(argv: Sequence[str] | None, parsed: Callable[[argparse.Namespace], None]) -> int:
+    """`main`, calling ``parsed(args)`` once the command line is parsed (its modules
+    loaded) and before the command runs."""
     from cablespan.geometry.errors import CablespanError, InputError
     from cablespan.service.problems import EXIT_FAILED, EXIT_INPUT, exit_code
 
@@ -87,7 +87,7 @@ def _main(argv: Sequence[str] | None, parsed: Callable[[], None]) -> int:
     as_json = "--json" in argv
     try:
         args = build_parser().parse_args(argv)
-        parsed()
+        parsed(args)
         return args.run(args)
     except UsageError as exc:
         return _fail(str(exc), EXIT_INPUT, as_json)
@@ -110,9 +110,12 @@ def run() -> NoReturn:
     exit_now(_main(None, start_up))
 
 
-def start_up() -> None:
+def start_up(args: argparse.Namespace | None = None) -> None:
     """End the command line's start-up: the collector, paused by `run` while the
-    command's modules imported, resumes with every object made so far frozen.
+    command's modules imported, resumes with every object made so far frozen. A local
+    command that sets ``starts_numba`` (``cablespan verify``) runs numba's one-time
+    start-up first, within the pause (`cablespan.geometry.warmup.start_numba`: about
+    35 ms less CPU); ``cablespan spans`` does not, as it reports that start-up apart.
 
     Importing numpy, numba, scipy, pydantic and this package makes about 130,000 objects
     that the collector tracks and that live as long as the process; the collector would
@@ -121,6 +124,10 @@ def start_up() -> None:
     permanent generation that collections skip: about 0.09 s less CPU per process for
     the stabilizer's exact clearance (docs/performance.md), the same results.
     Collections of the command's own objects go on as before."""
+    if args is not None and getattr(args, "starts_numba", False) and not args.server:
+        from cablespan.geometry.warmup import start_numba
+
+        start_numba()
     gc.freeze()
     gc.enable()
 

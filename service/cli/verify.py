@@ -317,7 +317,7 @@ def add_verify_command(subparsers: argparse._SubParsersAction) -> None:
         "(GLB, --scene's and --swept-format glb's, is always metres)",
     )
     add_remote_arguments(parser)
-    parser.set_defaults(run=run_verify)
+    parser.set_defaults(run=run_verify, starts_numba=True)  # see cli.start_up
 
 
 def verify_request(args: argparse.Namespace) -> tuple[dict[str, Any], MeshSources]:
