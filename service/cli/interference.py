@@ -21,17 +21,7 @@ from cablespan.service.cli.arguments import (
     robot_documents,
 )
 from cablespan.service.cli.remote import add_remote_arguments
-from cablespan.service.formats import interference_request
-from cablespan.service.interference import (
-    interference_input,
-    interference_report,
-    with_documents,
-)
 from cablespan.service.problems import EXIT_GATE, EXIT_PASSED
-from cablespan.service.requests import check_body
-from cablespan.service.settings import get_settings
-
-from cablespan.client import device_document
 
 # Body fields and the options that set them (errors name the option).
 OPTION_NAMES = {
@@ -109,6 +99,8 @@ def interference_body(args: argparse.Namespace) -> dict[str, Any]:
     elif "cable-platform" in checks:
         raise InputError("--platform-body", "is required by --check cable-platform")
     if args.device is not None:
+        from cablespan.client import device_document
+
         try:
             body["device"] = device_document(args.device)
         except FileNotFoundError:
@@ -170,6 +162,16 @@ def run_interference(args: argparse.Namespace) -> int:
 
 
 def _local(args: argparse.Namespace, body: dict[str, Any]) -> tuple[dict[str, Any], str | None]:
+    # Imported here: the other commands never load the interference checks' modules.
+    from cablespan.service.formats import interference_request
+    from cablespan.service.interference import (
+        interference_input,
+        interference_report,
+        with_documents,
+    )
+    from cablespan.service.requests import check_body
+    from cablespan.service.settings import get_settings
+
     settings = get_settings()
     model = interference_request(settings.max_nodes, settings.min_tolerance_m)
     checked = with_documents(check_body(model, body), body)

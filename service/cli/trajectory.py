@@ -32,11 +32,8 @@ from cablespan.service.cli.interference import (
 )
 from cablespan.service.cli.remote import add_remote_arguments
 from cablespan.service.documents import device_limits
-from cablespan.service.formats import trajectory_request
 from cablespan.service.problems import EXIT_GATE, EXIT_PASSED
-from cablespan.service.requests import check_body
 from cablespan.service.settings import get_settings
-from cablespan.service.trajectory import trajectory_input, trajectory_report, with_documents
 from cablespan.service.verify_input import is_urdf_file, urdf_file_sources
 
 from cablespan.documents_io import directory_resolver, parse_urdf_device
@@ -280,6 +277,11 @@ def _remote(args: argparse.Namespace, body: dict[str, Any]) -> tuple[dict[str, A
 
 
 def _local(args: argparse.Namespace, body: dict[str, Any]) -> tuple[dict[str, Any], str | None]:
+    # Imported here: the other commands never load the trajectory checks' modules.
+    from cablespan.service.formats import trajectory_request
+    from cablespan.service.requests import check_body
+    from cablespan.service.trajectory import trajectory_input, trajectory_report, with_documents
+
     settings = get_settings()
     device = None
     if is_urdf_file(args.device) and (body["cable_link"] or body["device_environment"]):
