@@ -15,7 +15,7 @@ from cablespan.geometry.errors import Cancelled, InputError
 from cablespan.geometry.exact.pieces import piece_tree
 from cablespan.geometry.exact.pool import ForkPool, open_pool
 from cablespan.geometry.exact.runner import PairRunner
-from cablespan.geometry.exact.scheduler import DEFAULT_ENGINE, Scheduler
+from cablespan.geometry.exact.scheduler import DEFAULT_ENGINE, Scheduler, decision_stages
 from cablespan.geometry.exact.search import verify_exact
 from cablespan.geometry.kernels.distance import segments_tree_nearest
 from cablespan.geometry.model.device import make_link
@@ -394,3 +394,48 @@ def test_per_pair_time_and_bad_options():
         ExactOptions(pair_time_limit_s=-1.0)
     with pytest.raises(InputError, match="max_total_nodes"):
         ExactOptions(max_total_nodes=0)
+
+
+def test_decision_stages_grow_to_the_pair_budget():
+    """The decisions' node caps: 512, ×4 each, below the pair's budget, then it."""
+    assert decision_stages(50_000) == [512, 2048, 8192, 32768, 50_000]
+    assert decision_stages(512) == [512]
+    assert decision_stages(100) == [100]
+
+
+def test_a_decision_in_stages_splits_the_nodes_of_one_round():
+    """A decision stopped at a stage's cap (512 nodes) and resumed to the pair's budget
+    ends bit for bit where one round over the whole budget does (the batches near a
+    stage's end are sized by the budget, so the same nodes are split): the UR5 at ±30°,
+    cable 7 × wrist_3_link, undecided after 1,200 nodes either way; and a pair that
+    decides within the stage stops there."""
+    from cablespan.geometry.spans.span_set import compute_spans
+    from support.robot_packages import arm_scene
+
+    robot, ws, sweep = arm_scene("ur5", "home30")
+    spans = compute_spans(robot, ws)
+    opts = ExactOptions(max_nodes=1200)
+    span = verify_spans(spans, sweep, opts.span_options())
+    k = [(p.cable, p.link) for p in span.pairs].index(("7", "wrist_3_link"))
+
+    def quiet(*_):
+        return None
+
+    whole = PairRunner(spans, sweep, opts, span).run(k, "decide", None, 1200, 600.0, quiet, None)
+    staged_runner = PairRunner(spans, sweep, opts, span)
+    first = staged_runner.run(k, "decide", None, 512, 600.0, quiet, None)
+    assert first["reason"] == "nodes" and 512 <= first["nodes"] < 520 and first["more"]
+    sent = pickle.dumps(first)  # its open nodes as another worker receives them
+    # resumed in the process that holds the search, or elsewhere from its open nodes
+    for runner, state in ((staged_runner, first), (PairRunner(spans, sweep, opts, span), None)):
+        state = pickle.loads(sent) if state is None else state
+        out = runner.run(k, "decide", state, 1200, 600.0, quiet, None)
+        assert (out["lower"], out["nodes"], out["reason"]) == (
+            whole["lower"],
+            whole["nodes"],
+            whole["reason"],
+        )
+        assert out["best"].distance_m == whole["best"].distance_m
+        assert np.array_equal(out["best"].config, whole["best"].config)
+        assert np.array_equal(out["best"].position_m, whole["best"].position_m)
+    assert whole["reason"] == "nodes" and whole["nodes"] >= 1200

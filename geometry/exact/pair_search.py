@@ -187,11 +187,18 @@ class PairSearch:
         self.queue.restore(state)
         self.best = state["best"]
 
-    def advance(self, max_nodes: int, deadline: float, report, cancel) -> str:
+    def advance(
+        self, max_nodes: int, deadline: float, report, cancel, budget: int | None = None
+    ) -> str:
         """Best-first search from where it stopped until `done` or a budget runs out:
         ``max_nodes`` nodes in all (this pair's), or the wall-clock ``deadline``.
-        Returns why it stopped: "done", "nodes", "time" or "exhausted" (nothing
-        left to split: zero-width boxes)."""
+        ``budget`` (default ``max_nodes``): the pair's whole node budget, which sizes
+        the batches near its end; a ``max_nodes`` below it (a stage of the decisions,
+        docs/exact.md §6.2) stops the search between two batches at or past
+        ``max_nodes``, where the search over the whole budget would pass, so that
+        resumed it splits the same nodes. Returns why it stopped: "done", "nodes",
+        "time" or "exhausted" (nothing left to split: zero-width boxes)."""
+        budget = max_nodes if budget is None else max(budget, max_nodes)
         opts, queue, geometry = self.options, self.queue, self.geometry
         if queue.heap is None:
             lo0, hi0 = geometry.lo0, geometry.hi0
@@ -218,7 +225,7 @@ class PairSearch:
             # Every open node below the threshold must be split sooner or later
             # (unless the upper bound drops first): split up to a batch growing with
             # the search, and at most what the node budget leaves.
-            cap = min(_BATCH, max(1, (max_nodes - queue.nodes) // 2))
+            cap = min(_BATCH, max(1, (budget - queue.nodes) // 2))
             picked = queue.pop(cap, self.threshold())
             lo = np.stack([p[2] for p in picked])
             hi = np.stack([p[3] for p in picked])

@@ -101,11 +101,15 @@ class PairRunner:
                 "heap_state": None,
             }
         search.clearance = opts.clearance and phase == "refine"
+        # Without a total budget a round's cap is a stage of the pair's own budget
+        # (docs/exact.md §6.2): the batches are sized by that budget.
+        budget = opts.max_nodes if opts.max_total_nodes is None else max_nodes
         reason = search.advance(
             max_nodes,
             t0 + time_s,
             lambda nodes, lower, upper: report(k, nodes, lower, upper),
             cancel,
+            budget,
         )
         lower = search.lower()
         upper = search.best.distance_m

@@ -96,6 +96,24 @@ def pass_shares(
     return {k: min(options.max_nodes, done[k] + share) for k in pairs}
 
 
+# The stages of the decisions without a total budget (docs/exact.md §6.2): every pair
+# first within `_FIRST_STAGE` nodes, then the pairs still undecided within
+# `_STAGE_GROWTH` times as many, and so on up to ``max_nodes``.
+_FIRST_STAGE = 512
+_STAGE_GROWTH = 4
+
+
+def decision_stages(max_nodes: int) -> list[int]:
+    """The node caps of the decisions' stages: `_FIRST_STAGE`, × `_STAGE_GROWTH`
+    each, below ``max_nodes``, then ``max_nodes``. A function of the options alone."""
+    stages = []
+    cap = _FIRST_STAGE
+    while cap < max_nodes:
+        stages.append(cap)
+        cap *= _STAGE_GROWTH
+    return [*stages, max_nodes]
+
+
 def round_time(options: ExactOptions, deadline: float, out: dict | None) -> float:
     """Seconds the next round of a pair may run: the call's time cap left, within the
     pair's own cap ``pair_time_limit_s`` (both safety caps, docs/exact.md §6.2)."""
@@ -122,7 +140,8 @@ def schedule(
     nodes, in the order of ``rank(pair, round)`` (stable). With ``follow_up`` (the
     caps do not depend on other pairs: no total budget), a decision whose outcome
     asks for more queues that pair's refine round within ``options.max_nodes``,
-    which starts once no decision waits. Records each pair's outcome in
+    which starts once no decision waits (not one that stopped at its stage's cap
+    below it: the next stage resumes that decision). Records each pair's outcome in
     ``outcomes`` and each decision's nodes in ``decided`` (docs/exact.md §6)."""
     waiting = sorted(jobs, key=lambda job: rank(*job))
     follow: list[tuple[int, str]] = []
@@ -147,7 +166,8 @@ def schedule(
             outcomes[k] = out
             best = out["best"].distance_m
             report(k, out["nodes"], min(out["lower"], best), best)
-            if follow_up and out["more"]:
+            staged = out["reason"] == "nodes" and int(out["nodes"]) < options.max_nodes
+            if follow_up and out["more"] and not staged:
                 caps[k] = options.max_nodes
                 bisect.insort(follow, (k, "refine"), key=cost)
 
@@ -211,8 +231,10 @@ class Scheduler:
             upper = out["best"].distance_m
             return upper > runner.margins[k] >= min(out["lower"], upper)
 
-        def run_pass(phase: str, pairs: list[int], first: bool) -> bool:
+        def run_pass(phase: str, pairs: list[int], first: bool, cap: int | None = None) -> bool:
             caps = pass_shares(options, pairs, outcomes, first)
+            if cap is not None:
+                caps = {k: min(c, cap) for k, c in caps.items()}
             if not caps:
                 return False
             jobs = [(k, phase) for k in pairs]
@@ -226,7 +248,21 @@ class Scheduler:
             # Decisions first, pass after pass while the total budget lasts, so that a
             # collision the plain decision finds is never lost to another pair's
             # refinement; then (clearance) the refinements (docs/exact.md §6).
-            going = run_pass("decide", list(range(total)), True)
+            if shared:
+                going = run_pass("decide", list(range(total)), True)
+            else:
+                # Each pair's budget in stages (docs/exact.md §6.2): every pair is
+                # decided within the first stage's nodes before any pair takes more,
+                # so that a time cap cuts the few long pairs, not the many short ones
+                # queued behind them. Resumed, a search splits the same nodes as in
+                # one round, so the stages change no result that the cap does not cut.
+                pairs = list(range(total))
+                for cap in decision_stages(options.max_nodes):
+                    run_pass("decide", pairs, True, cap)
+                    pairs = [k for k in range(total) if room(k) and undecided(k)]
+                    if not pairs:
+                        break
+                going = False
             while shared and going:
                 again = [k for k in range(total) if room(k) and undecided(k)]
                 going = bool(again) and run_pass("decide", again, False)
