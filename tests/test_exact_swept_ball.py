@@ -22,6 +22,12 @@ def ur5_full():
 
 
 @pytest.fixture(scope="module")
+def ur5_home30():
+    robot, ws, sweep = arm_scene("ur5", "home30")
+    return compute_spans(robot, ws), sweep
+
+
+@pytest.fixture(scope="module")
 def panda_full():
     robot, ws, sweep = arm_scene("panda", "full")
     return compute_spans(robot, ws), sweep
@@ -29,17 +35,21 @@ def panda_full():
 
 @pytest.mark.slow
 @pytest.mark.parametrize(
-    "arm, link",
+    "scene, link",
     [
-        ("ur5", "upper_arm_link"),
-        ("ur5", "wrist_1_link"),
-        ("ur5", "ee_link"),
-        ("panda", "panda_leftfinger"),  # a prismatic joint last
-        ("panda", "panda_rightfinger"),  # a mimic of that joint
+        ("ur5_full", "upper_arm_link"),
+        ("ur5_full", "wrist_1_link"),
+        ("ur5_full", "ee_link"),
+        ("ur5_home30", "wrist_3_link"),  # reduced ranges: the first joint's arc (§8.8)
+        ("panda_full", "panda_leftfinger"),  # a prismatic joint last
+        ("panda_full", "panda_rightfinger"),  # a mimic of that joint
     ],
 )
-def test_swept_ball_holds_under_sampling_and_local_optimisation(request, arm, link):
-    spans, sweep = request.getfixturevalue(f"{arm}_full")
+def test_swept_ball_holds_under_sampling_and_local_optimisation(request, scene, link):
+    """The swept ball and its plane bound, with the first joint's exact arc
+    (docs/exact.md §8.4, §8.8): no sampled or locally optimised configuration of the
+    box puts a link point below the bound along n or outside the ball."""
+    spans, sweep = request.getfixturevalue(scene)
     names = [lk.name for lk in sweep.device.links]
     ell = names.index(link)
     s = pair_search(spans, sweep, 1, ell)
@@ -65,6 +75,11 @@ def test_swept_ball_holds_under_sampling_and_local_optimisation(request, arm, li
     bound, loss = s.bounds.swept_ball_bound(piece, n, centre_min, swept)
     assert np.all(loss >= 0.0) and np.all(loss.sum(axis=1) >= centre_min - bound - 1e-12)
     ball_o, ball_r = swept[0], swept[1]
+    slack = g.pieces.slack[piece]
+    plain = np.einsum("ki,ki->k", ball_o, n) - ball_r - slack
+    assert np.all(bound >= plain) and swept[3] is not None
+    if scene == "ur5_home30":  # below half a turn the arc is tighter than its ball
+        assert np.all(bound[3:] > plain[3:] + 1e-6)
 
     def placed(q):
         tf = sweep.link_transforms(g.configs(q[None]))[0, ell]

@@ -250,8 +250,10 @@ class NodeBounds:
         o + (w·u)u + cos(ĥ) w⊥, radius r + |w⊥| sin ĥ, w = c − o, w⊥ its part normal
         to u, ĥ = min(h, π/2); a prismatic one sliding by ±h: the same centre, radius
         r + h (h scaled by a mimic joint's |multiplier|). Returns centres (k, 3),
-        radii (k,) (rounded up) and each coordinate's growth of the radius (k, J′),
-        its share of the bound's loss."""
+        radii (k,) (rounded up), each coordinate's growth of the radius (k, J′),
+        its share of the bound's loss, and, when the path's first joint is
+        revolute, the ball before that joint's sweep with the joint's axis, point
+        and half-turn (the exact arc of docs/exact.md §8.8), else None."""
         g = self.geometry
         tree = g.pieces
         axes, origins = frames
@@ -259,10 +261,13 @@ class NodeBounds:
         c = np.einsum("kij,kj->ki", lrot, tree.ball_centre[piece]) + lt
         r = tree.ball_radius[piece] + g.rounding
         growth = np.zeros_like(half_q)
+        outer = None
         for a in range(column.shape[0] - 1, -1, -1):
             h = half_q[:, column[a]] * scale[a]
             if revolute[a]:
                 u, o = axes[:, a], origins[:, a]
+                if a == 0:
+                    outer = (c, r, u, o, h)
                 w = c - o
                 par = np.einsum("ki,ki->k", w, u)
                 perp = w - par[:, None] * u
@@ -274,15 +279,18 @@ class NodeBounds:
                 grow = h * np.linalg.norm(axes[:, a], axis=1)
             r = (r + grow) * (1.0 + 1e-12) + g.rounding
             growth[:, column[a]] += grow
-        return c, r, growth
+        return c, r, growth, outer
 
     def swept_ball_bound(self, piece, n, centre, swept):
         """n·y >= n·c − r over the node for every point y of the piece, (c, r) its
         swept ball (`swept_ball`, docs/exact.md §8.4), minus the piece's slack (k,),
         and its loss by joint (k, J′): each joint's growth of the radius, the rest of
         the loss against n·y(q_c) (``centre``) shared in proportion to them."""
-        c, r, growth = swept
-        bound = np.einsum("ki,ki->k", c, n) - r - self.geometry.pieces.slack[piece]
+        c, r, growth, outer = swept
+        bound = np.einsum("ki,ki->k", c, n) - r
+        if outer is not None:  # the first joint's arc, exactly (docs/exact.md §8.8)
+            bound = np.maximum(bound, outer_arc_bound(n, *outer, self.geometry.rounding))
+        bound = bound - self.geometry.pieces.slack[piece]
         total = growth.sum(axis=1)
         rest = np.maximum(centre - bound - total, 0.0)
         scale = np.where(total > 0.0, 1.0 + rest / np.where(total > 0.0, total, 1.0), 0.0)
@@ -447,6 +455,29 @@ class NodeBounds:
             self.cover_table = np.full((children.shape[0], frontier.shape[1]), -1, dtype=np.int64)
             self.cover_table[inner] = frontier
         return self.cover_table
+
+
+def outer_arc_bound(n, c, r, u, o, h, rounding: float) -> np.ndarray:
+    """(k,) a lower bound of n·y over the ball (c, r) (k, 3), (k,) turned about the
+    axis (u, o) (k, 3) each by every angle |φ| ≤ h (k,): the centre moves on the arc
+    o + (w·u)u + cos φ w⊥ + sin φ u × w⊥ (w = c − o, w⊥ its part normal to u), along
+    n as n·o + (w·u)(n·u) + α cos φ + β sin φ (α = n·w⊥, β = n·(u × w⊥)), whose
+    minimum over |φ| ≤ h is −√(α² + β²) when the phase of that minimum lies within
+    h, else the value at an end (docs/exact.md §8.8); minus r and a rounding
+    allowance of ``rounding`` plus 1e-12 of the terms' size (rounded down)."""
+    w = c - o
+    par = np.einsum("ki,ki->k", w, u)
+    perp = w - par[:, None] * u
+    alpha = np.einsum("ki,ki->k", n, perp)
+    beta = np.einsum("ki,ki->k", n, np.cross(u, perp))
+    amp = np.hypot(alpha, beta)
+    # the phase of the minimum, in (−π, π]: α cos φ + β sin φ = amp cos(φ − φ₀)
+    phase = np.arctan2(-beta, -alpha)
+    ends = np.minimum(alpha * np.cos(h) + beta * np.sin(h), alpha * np.cos(h) - beta * np.sin(h))
+    arc = np.where(np.abs(phase) <= h, -amp, ends)
+    base = np.einsum("ki,ki->k", n, o) + par * np.einsum("ki,ki->k", n, u)
+    size = np.abs(base) + np.abs(par) + amp + r + np.linalg.norm(o, axis=1)
+    return base + arc - r - rounding * 4.0 - 1e-12 * size
 
 
 def cover_gains(bound, group, parent, threshold) -> np.ndarray:
