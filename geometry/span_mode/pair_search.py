@@ -21,6 +21,11 @@ from cablespan.geometry.span_mode.oracle import PairOracle
 # its interval is wider than the tolerance (the convex stabilizer's pairs close
 # within 20; a link on a chain of two joints may need 10^4).
 PREPASS_CLOSING_NODES = 256
+# Exact mode's pre-pass: nodes per pair (within ``options.max_nodes``) after which an
+# undecided pair is left to the exact search, whose bounds on a chain are sharper (the
+# Panda at ±30°: five pairs took 50,000 nodes each, 69 s of a 30 s call, and stayed
+# undecided; within 2,048, 10 s, two of its 39 span-clear pairs are left to exact mode).
+PREPASS_MAX_NODES = 2048
 
 
 def search_pair(
@@ -44,9 +49,10 @@ def search_pair(
     `SweepMotion`; deadline : `time.perf_counter()` value after which the search
     stops (a safety cap: its ``stop_reason`` is then "time"; the node budget
     ``options.max_nodes`` is what stops it otherwise); prepass : exact mode's
-    pre-pass (`PREPASS_CLOSING_NODES`).
+    pre-pass (`PREPASS_CLOSING_NODES`, `PREPASS_MAX_NODES`).
     """
     tol = options.tolerance_m
+    max_nodes = min(options.max_nodes, PREPASS_MAX_NODES) if prepass else options.max_nodes
     dims = np.flatnonzero((coeff > 0) & (hi_box > lo_box))
     base = 0.5 * (lo_box + hi_box)
     # One revolute coordinate alone turning this link about a fixed axis: the arc's
@@ -163,7 +169,7 @@ def search_pair(
         if (closed and decided) or oracle.stuck:
             reason = "decided" if decided else "exhausted"
             break
-        if nodes >= options.max_nodes or dims.shape[0] == 0:
+        if nodes >= max_nodes or dims.shape[0] == 0:
             reason = "nodes" if dims.shape[0] else "exhausted"
             break
         if time.perf_counter() > deadline:  # the safety cap: the result says so

@@ -143,7 +143,8 @@ def verify(
         (sampled spans) a pair that would be "clear" is "uncertified"
     prepass : exact mode's pre-pass (docs/math.md §9): a pair stops once its verdict
         is decided and either its interval is closed or it has used
-        `PREPASS_CLOSING_NODES` nodes (the interval may stay wider), and a
+        `PREPASS_CLOSING_NODES` nodes (the interval may stay wider), an undecided
+        pair stops at `PREPASS_MAX_NODES` nodes (within ``options.max_nodes``), and a
         non-convex link's mesh is searched beyond its hull for at most
         `PREPASS_MESH_TRIANGLES` triangles per pair; a pair whose hull does not
         settle it then stops "undecided", left to the exact search. Verdicts and
