@@ -439,3 +439,26 @@ def test_a_decision_in_stages_splits_the_nodes_of_one_round():
         assert np.array_equal(out["best"].config, whole["best"].config)
         assert np.array_equal(out["best"].position_m, whole["best"].position_m)
     assert whole["reason"] == "nodes" and whole["nodes"] >= 1200
+
+
+@pytest.mark.service
+def test_an_arm_gives_the_same_results_on_one_and_two_workers():
+    """The UR5 at ±30° about home, 600 nodes per pair (its decisions in two stages,
+    512 then 600): every pair's verdict, bounds, nodes and witness the same in one
+    process and in two workers, and every witness re-checks by the hand-written
+    distance."""
+    from cablespan.geometry.spans.span_set import compute_spans
+    from support.robot_packages import arm_scene
+
+    robot, ws, sweep = arm_scene("ur5", "home30")
+    spans = compute_spans(robot, ws)
+    opts = dict(max_nodes=600, time_limit_s=600.0)
+    serial = verify_exact(spans, sweep, ExactOptions(**opts))
+    both = verify_exact(spans, sweep, ExactOptions(workers=2, **opts))
+    assert serial.nodes == both.nodes and not both.time_limited
+    staged = [p for p in serial.pairs if p.nodes > 512]
+    assert staged  # some pairs went on past the first stage
+    for a, b in zip(serial.pairs, both.pairs, strict=True):
+        same_result(a, b)
+    for pair in staged:
+        check_witness(robot, sweep, pair)
