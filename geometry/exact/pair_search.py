@@ -202,8 +202,16 @@ class PairSearch:
         opts, queue, geometry = self.options, self.queue, self.geometry
         if queue.heap is None:
             lo0, hi0 = geometry.lo0, geometry.hi0
-            self.upper.scatter()
+            # Without clearance the root is bounded first: a pair it proves clear
+            # needs no witness search, whose scattered starts cost most of such a
+            # pair's time (docs/exact.md §8.2); any other pair scatters before its
+            # first split. Such a clear pair's witness is the root centre's, polished.
+            scatter_first = opts.clearance
+            if scatter_first:
+                self.upper.scatter()
             lower, score, tri = self.evaluate(lo0[None, :], hi0[None, :])
+            if not scatter_first and not float(lower[0]) > self.margin:
+                self.upper.scatter()
             self.upper.polish_best()
             queue.heap = [(float(lower[0]), 0, lo0, hi0, score[0], int(tri[0]))]
             queue.counter, queue.nodes = 1, 1
