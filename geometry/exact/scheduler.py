@@ -6,7 +6,9 @@ pair's last outcome. The engine shipped, `Scheduler`, runs the pairs' rounds (de
 every pair, then refine those that need it) on a pool from its `PoolFactory`
 (`cablespan.geometry.exact.pool.open_pool` by default). Every budget that changes a
 result counts nodes, never seconds (docs/exact.md §6.2): a pair's round stops at
-``max_nodes`` nodes of that pair, and a total budget ``max_total_nodes`` is shared in
+``max_nodes`` nodes of that pair (without a total budget, its decision in stages of
+512, 2,048, ... nodes, `decision_stages`, every pair's stage before any pair's next,
+each resumed exactly), and a total budget ``max_total_nodes`` is shared in
 passes, each pass giving every pair that can still use nodes the same share of what
 the earlier passes left, computed before the pass starts (`pass_shares`). So the
 nodes each pair gets, hence every verdict, bound, witness and node count, depend
