@@ -96,21 +96,55 @@ class NodeBounds:
         """Lower bounds on the distance from every cable of nodes ``rows`` to pieces
         ``piece`` (each within its hull), and split scores (len(rows), D)."""
         g = self.geometry
-        lo, hi, half = nodes.lo[rows], nodes.hi[rows], nodes.half[rows]
+        half = nodes.half[rows]
         ends, lrot, lt = nodes.ends[rows], nodes.lrot[rows], nodes.lt[rows]
         ok = dist > 0.0
         if not ok.any():
-            return np.zeros(rows.shape[0]), np.zeros((rows.shape[0], lo.shape[1]))
+            return np.zeros(rows.shape[0]), np.zeros((rows.shape[0], half.shape[1]))
         n = np.where(ok[:, None], m_pt - s_pt, 1.0)
         n = np.ascontiguousarray(n / np.linalg.norm(n, axis=1)[:, None])
-        rows_c = np.ascontiguousarray(rows, dtype=np.int64)
-        frames = nodes.frames.arrays()
         joints = swept = None
         if nodes.joint_axes is not None:
             joints = (nodes.joint_axes[rows], nodes.joint_origins[rows])
         if nodes.path_axes is not None:
             path = (nodes.path_axes[rows], nodes.path_origins[rows])
             swept = self.swept_ball(piece, lrot, lt, half[:, 6:], path)
+        lower, score = self.planes(nodes, rows, piece, dist, n, tau, joints, swept)
+        if swept is not None:
+            # Where those planes bound nothing (at most 0), the same planes along the
+            # direction from the centre's cable to the swept ball's centre
+            # (docs/exact.md §8.9): any unit n gives a valid bound, and over a wide
+            # joint box this one faces where the piece may be, not where it is at the
+            # centre. The larger bound is kept, with its scores.
+            z = segment_points(g.apex, ends, swept[0])
+            towards = swept[0] - z
+            length = np.linalg.norm(towards, axis=1)
+            need = np.flatnonzero((lower <= 0.0) & (length > 0.0) & ok)
+            if need.shape[0]:
+                n_ball = np.ascontiguousarray(towards[need] / length[need, None])
+                sub_j = None if joints is None else (joints[0][need], joints[1][need])
+                c, r, growth, outer = swept
+                sub_o = None if outer is None else tuple(a[need] for a in outer)
+                sub_s = (c[need], r[need], growth[need], sub_o)
+                low2, score2 = self.planes(
+                    nodes, rows[need], piece[need], dist[need], n_ball, tau, sub_j, sub_s
+                )
+                use = low2 > lower[need]
+                lower = lower.copy()
+                score = score.copy()
+                lower[need] = np.where(use, low2, lower[need])
+                score[need] = np.where(use[:, None], score2, score[need])
+        return lower, score
+
+    def planes(self, nodes, rows, piece, dist, n, tau, joints, swept):
+        """The planes of docs/exact.md §1.1–1.2 of pieces ``piece`` against the cables
+        of nodes ``rows`` for the unit directions n (len(rows), 3): lower bounds and
+        split scores (`planes.plane_bounds`)."""
+        g = self.geometry
+        lo, hi, half = nodes.lo[rows], nodes.hi[rows], nodes.half[rows]
+        ends, lrot, lt = nodes.ends[rows], nodes.lrot[rows], nodes.lt[rows]
+        rows_c = np.ascontiguousarray(rows, dtype=np.int64)
+        frames = nodes.frames.arrays()
         # (1) a plane through b tilted away from the cable (docs/exact.md §1.1)
         tilt_n, tilt_share = self.tilt(n, ends, nodes.frames, rows_c)
         tilt_min, tilt_joint = self.link_bounds(piece, lrot, lt, tilt_n, half[:, 6:], joints, swept)
@@ -455,6 +489,14 @@ class NodeBounds:
             self.cover_table = np.full((children.shape[0], frontier.shape[1]), -1, dtype=np.int64)
             self.cover_table[inner] = frontier
         return self.cover_table
+
+
+def segment_points(b: np.ndarray, ends: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """(k, 3) the points of the segments b → ends (k, 3) nearest to points (k, 3)."""
+    v = ends - b
+    vv = np.einsum("ki,ki->k", v, v)
+    t = np.einsum("ki,ki->k", points - b, v) / np.where(vv > 0.0, vv, 1.0)
+    return b + np.clip(t, 0.0, 1.0)[:, None] * v
 
 
 def outer_arc_bound(n, c, r, u, o, h, rounding: float) -> np.ndarray:
