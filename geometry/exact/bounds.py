@@ -96,21 +96,55 @@ class NodeBounds:
         """Lower bounds on the distance from every cable of nodes ``rows`` to pieces
         ``piece`` (each within its hull), and split scores (len(rows), D)."""
         g = self.geometry
-        lo, hi, half = nodes.lo[rows], nodes.hi[rows], nodes.half[rows]
+        half = nodes.half[rows]
         ends, lrot, lt = nodes.ends[rows], nodes.lrot[rows], nodes.lt[rows]
         ok = dist > 0.0
         if not ok.any():
-            return np.zeros(rows.shape[0]), np.zeros((rows.shape[0], lo.shape[1]))
+            return np.zeros(rows.shape[0]), np.zeros((rows.shape[0], half.shape[1]))
         n = np.where(ok[:, None], m_pt - s_pt, 1.0)
         n = np.ascontiguousarray(n / np.linalg.norm(n, axis=1)[:, None])
-        rows_c = np.ascontiguousarray(rows, dtype=np.int64)
-        frames = nodes.frames.arrays()
         joints = swept = None
         if nodes.joint_axes is not None:
             joints = (nodes.joint_axes[rows], nodes.joint_origins[rows])
         if nodes.path_axes is not None:
             path = (nodes.path_axes[rows], nodes.path_origins[rows])
             swept = self.swept_ball(piece, lrot, lt, half[:, 6:], path)
+        lower, score = self.planes(nodes, rows, piece, dist, n, tau, joints, swept)
+        if swept is not None:
+            # Where those planes bound nothing (at most 0), the same planes along the
+            # direction from the centre's cable to the swept ball's centre
+            # (docs/exact.md §8.9): any unit n gives a valid bound, and over a wide
+            # joint box this one faces where the piece may be, not where it is at the
+            # centre. The larger bound is kept, with its scores.
+            z = segment_points(g.apex, ends, swept[0])
+            towards = swept[0] - z
+            length = np.linalg.norm(towards, axis=1)
+            need = np.flatnonzero((lower <= 0.0) & (length > 0.0) & ok)
+            if need.shape[0]:
+                n_ball = np.ascontiguousarray(towards[need] / length[need, None])
+                sub_j = None if joints is None else (joints[0][need], joints[1][need])
+                c, r, growth, outer = swept
+                sub_o = None if outer is None else tuple(a[need] for a in outer)
+                sub_s = (c[need], r[need], growth[need], sub_o)
+                low2, score2 = self.planes(
+                    nodes, rows[need], piece[need], dist[need], n_ball, tau, sub_j, sub_s
+                )
+                use = low2 > lower[need]
+                lower = lower.copy()
+                score = score.copy()
+                lower[need] = np.where(use, low2, lower[need])
+                score[need] = np.where(use[:, None], score2, score[need])
+        return lower, score
+
+    def planes(self, nodes, rows, piece, dist, n, tau, joints, swept):
+        """The planes of docs/exact.md §1.1–1.2 of pieces ``piece`` against the cables
+        of nodes ``rows`` for the unit directions n (len(rows), 3): lower bounds and
+        split scores (`planes.plane_bounds`)."""
+        g = self.geometry
+        lo, hi, half = nodes.lo[rows], nodes.hi[rows], nodes.half[rows]
+        ends, lrot, lt = nodes.ends[rows], nodes.lrot[rows], nodes.lt[rows]
+        rows_c = np.ascontiguousarray(rows, dtype=np.int64)
+        frames = nodes.frames.arrays()
         # (1) a plane through b tilted away from the cable (docs/exact.md §1.1)
         tilt_n, tilt_share = self.tilt(n, ends, nodes.frames, rows_c)
         tilt_min, tilt_joint = self.link_bounds(piece, lrot, lt, tilt_n, half[:, 6:], joints, swept)
@@ -250,8 +284,10 @@ class NodeBounds:
         o + (w·u)u + cos(ĥ) w⊥, radius r + |w⊥| sin ĥ, w = c − o, w⊥ its part normal
         to u, ĥ = min(h, π/2); a prismatic one sliding by ±h: the same centre, radius
         r + h (h scaled by a mimic joint's |multiplier|). Returns centres (k, 3),
-        radii (k,) (rounded up) and each coordinate's growth of the radius (k, J′),
-        its share of the bound's loss."""
+        radii (k,) (rounded up), each coordinate's growth of the radius (k, J′),
+        its share of the bound's loss, and, when the path's first joint is
+        revolute, the ball before that joint's sweep with the joint's axis, point
+        and half-turn (the exact arc of docs/exact.md §8.8), else None."""
         g = self.geometry
         tree = g.pieces
         axes, origins = frames
@@ -259,10 +295,13 @@ class NodeBounds:
         c = np.einsum("kij,kj->ki", lrot, tree.ball_centre[piece]) + lt
         r = tree.ball_radius[piece] + g.rounding
         growth = np.zeros_like(half_q)
+        outer = None
         for a in range(column.shape[0] - 1, -1, -1):
             h = half_q[:, column[a]] * scale[a]
             if revolute[a]:
                 u, o = axes[:, a], origins[:, a]
+                if a == 0:
+                    outer = (c, r, u, o, h)
                 w = c - o
                 par = np.einsum("ki,ki->k", w, u)
                 perp = w - par[:, None] * u
@@ -274,15 +313,18 @@ class NodeBounds:
                 grow = h * np.linalg.norm(axes[:, a], axis=1)
             r = (r + grow) * (1.0 + 1e-12) + g.rounding
             growth[:, column[a]] += grow
-        return c, r, growth
+        return c, r, growth, outer
 
     def swept_ball_bound(self, piece, n, centre, swept):
         """n·y >= n·c − r over the node for every point y of the piece, (c, r) its
         swept ball (`swept_ball`, docs/exact.md §8.4), minus the piece's slack (k,),
         and its loss by joint (k, J′): each joint's growth of the radius, the rest of
         the loss against n·y(q_c) (``centre``) shared in proportion to them."""
-        c, r, growth = swept
-        bound = np.einsum("ki,ki->k", c, n) - r - self.geometry.pieces.slack[piece]
+        c, r, growth, outer = swept
+        bound = np.einsum("ki,ki->k", c, n) - r
+        if outer is not None:  # the first joint's arc, exactly (docs/exact.md §8.8)
+            bound = np.maximum(bound, outer_arc_bound(n, *outer, self.geometry.rounding))
+        bound = bound - self.geometry.pieces.slack[piece]
         total = growth.sum(axis=1)
         rest = np.maximum(centre - bound - total, 0.0)
         scale = np.where(total > 0.0, 1.0 + rest / np.where(total > 0.0, total, 1.0), 0.0)
@@ -447,6 +489,37 @@ class NodeBounds:
             self.cover_table = np.full((children.shape[0], frontier.shape[1]), -1, dtype=np.int64)
             self.cover_table[inner] = frontier
         return self.cover_table
+
+
+def segment_points(b: np.ndarray, ends: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """(k, 3) the points of the segments b → ends (k, 3) nearest to points (k, 3)."""
+    v = ends - b
+    vv = np.einsum("ki,ki->k", v, v)
+    t = np.einsum("ki,ki->k", points - b, v) / np.where(vv > 0.0, vv, 1.0)
+    return b + np.clip(t, 0.0, 1.0)[:, None] * v
+
+
+def outer_arc_bound(n, c, r, u, o, h, rounding: float) -> np.ndarray:
+    """(k,) a lower bound of n·y over the ball (c, r) (k, 3), (k,) turned about the
+    axis (u, o) (k, 3) each by every angle |φ| ≤ h (k,): the centre moves on the arc
+    o + (w·u)u + cos φ w⊥ + sin φ u × w⊥ (w = c − o, w⊥ its part normal to u), along
+    n as n·o + (w·u)(n·u) + α cos φ + β sin φ (α = n·w⊥, β = n·(u × w⊥)), whose
+    minimum over |φ| ≤ h is −√(α² + β²) when the phase of that minimum lies within
+    h, else the value at an end (docs/exact.md §8.8); minus r and a rounding
+    allowance of ``rounding`` plus 1e-12 of the terms' size (rounded down)."""
+    w = c - o
+    par = np.einsum("ki,ki->k", w, u)
+    perp = w - par[:, None] * u
+    alpha = np.einsum("ki,ki->k", n, perp)
+    beta = np.einsum("ki,ki->k", n, np.cross(u, perp))
+    amp = np.hypot(alpha, beta)
+    # the phase of the minimum, in (−π, π]: α cos φ + β sin φ = amp cos(φ − φ₀)
+    phase = np.arctan2(-beta, -alpha)
+    ends = np.minimum(alpha * np.cos(h) + beta * np.sin(h), alpha * np.cos(h) - beta * np.sin(h))
+    arc = np.where(np.abs(phase) <= h, -amp, ends)
+    base = np.einsum("ki,ki->k", n, o) + par * np.einsum("ki,ki->k", n, u)
+    size = np.abs(base) + np.abs(par) + amp + r + np.linalg.norm(o, axis=1)
+    return base + arc - r - rounding * 4.0 - 1e-12 * size
 
 
 def cover_gains(bound, group, parent, threshold) -> np.ndarray:
