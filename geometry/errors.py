@@ -36,3 +36,19 @@ class Cancelled(CablespanError):
 
 class SweptVolumeError(CablespanError):
     """A display-only swept volume could not be built (manifold3d reported a failure)."""
+
+
+class ClusterUnavailable(CablespanError):
+    """The Dask scheduler a computation is to fan out to cannot be reached, or has no
+    worker (the service answers 503 with ``Retry-After``: retry once it is back).
+
+    address : the scheduler's address (or scheduler file) as configured
+    reason : what failed
+    """
+
+    retry_after_s = 5
+
+    def __init__(self, address: str, reason: str) -> None:
+        self.address = address
+        self.reason = reason
+        super().__init__(f"the Dask scheduler {address} is unavailable: {reason}")

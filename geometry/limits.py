@@ -638,6 +638,17 @@ LIMITS: tuple[Limit, ...] = (
         kind="text",
         default_text="empty (a local cluster)",
     ),
+    _setting(
+        "exact_fanout",
+        True,
+        "",
+        "With `dask_scheduler` given: the pairs of each exact-mode verification "
+        "(POST /v1/verify, jobs) run on that cluster's workers, through one client per "
+        "service worker (same results); an unreachable scheduler is a 503. Off, or "
+        "without a scheduler: in the service's worker process.",
+        "service",
+        kind="flag",
+    ),
     Limit(
         "page_items",
         100,

@@ -237,6 +237,15 @@ class TaskContext:
     _send: Callable[[tuple], None]
     _last_sent: float = 0.0
     _pending: dict | None = None
+    # the worker's link to the Dask scheduler exact mode fans out to (None: none)
+    cluster: Any = None
+
+    def exact_engine(self) -> Any:
+        """The engine of the task's exact-mode calls: this worker's client of the
+        executor's ``cluster`` (opened at the first call, then reused:
+        `cablespan.geometry.exact.cluster.ClusterLink`), or None (run here). Raises
+        `ClusterUnavailable` when that scheduler cannot be reached."""
+        return None if self.cluster is None else self.cluster.engine()
 
     def cancelled(self) -> bool:
         """True once the task is cancelled; pass it as the engine's ``cancel`` flag."""
@@ -297,7 +306,12 @@ def _decode_error(encoded: tuple) -> BaseException:
 
 
 def _worker_main(
-    conn: Any, cancel_word: Any, kinds: Mapping[str, str], cache_size: int, warm_up: bool
+    conn: Any,
+    cancel_word: Any,
+    kinds: Mapping[str, str],
+    cache_size: int,
+    warm_up: bool,
+    cluster: str = "",
 ) -> None:
     """Loop of one worker process: receive a task, run it, send the result."""
     # The parent decides when workers stop (aclose); a terminal's Ctrl-C goes to the
@@ -306,6 +320,11 @@ def _worker_main(
     prepared = PreparedCache(cache_size)
     shared = SharedValues(cache_size)
     functions: dict[str, Callable[[Any, TaskContext], Any]] = {}
+    link = None
+    if cluster:  # connects at the first exact-mode task, then reused
+        from cablespan.geometry.exact.cluster import ClusterLink
+
+        link = ClusterLink(cluster)
     for kind, target in kinds.items():  # import the task modules before saying ready
         with contextlib.suppress(Exception):  # reported when a task of that kind comes
             functions[kind] = resolve_kind(target)
@@ -332,6 +351,7 @@ def _worker_main(
             _seq=seq,
             _cancel_word=cancel_word,
             _send=conn.send,
+            cluster=link,
         )
         try:
             function = functions.get(kind) or resolve_kind(kinds[kind])
@@ -403,6 +423,9 @@ class LocalProcessExecutor:
     on_finish : called as ``on_finish(task, outcome, duration_s)`` when a task that
         reached a worker ends; outcome ``succeeded``, ``failed``, ``cancelled``,
         ``crashed`` or ``timeout`` (the metrics of `cablespan.service.metrics`)
+    cluster : the Dask scheduler (address or scheduler file) the tasks' exact-mode
+        pairs fan out to, through one client per worker (`TaskContext.exact_engine`);
+        empty: they run in the worker
     """
 
     def __init__(
@@ -417,6 +440,7 @@ class LocalProcessExecutor:
         time_limit_slack_s: float = TIME_LIMIT_SLACK_S,
         warm_up: bool = False,
         on_finish: Callable[[Task, str, float], None] | None = None,
+        cluster: str = "",
     ) -> None:
         if start_method not in ("forkserver", "spawn"):
             raise ValueError(f"start_method = {start_method!r}; expected forkserver or spawn")
@@ -428,6 +452,7 @@ class LocalProcessExecutor:
         self.time_limit_slack_s = time_limit_slack_s
         self.warm_up = warm_up
         self.on_finish = on_finish
+        self.cluster = cluster
         self._context = multiprocessing.get_context(start_method)
         if start_method == "forkserver":
             modules = sorted({target.partition(":")[0] for target in self.kinds.values()})
@@ -557,7 +582,14 @@ class LocalProcessExecutor:
         cancel_word = self._context.RawValue("q", 0)
         process = self._context.Process(
             target=_worker_main,
-            args=(child_conn, cancel_word, self.kinds, self.prepared_cache_size, self.warm_up),
+            args=(
+                child_conn,
+                cancel_word,
+                self.kinds,
+                self.prepared_cache_size,
+                self.warm_up,
+                self.cluster,
+            ),
             name="cablespan-worker",
         )
         process.start()

@@ -24,7 +24,13 @@ from __future__ import annotations
 import re
 from typing import Any
 
-from cablespan.geometry.errors import BudgetExceeded, CablespanError, Cancelled, InputError
+from cablespan.geometry.errors import (
+    BudgetExceeded,
+    CablespanError,
+    Cancelled,
+    ClusterUnavailable,
+    InputError,
+)
 from cablespan.service.executor import ExecutorClosed, QueueFull, WorkerCrashed
 from cablespan.service.limiter import QuotaExceeded, TooManyRequests
 from cablespan.service.scopes import MissingScope
@@ -62,6 +68,7 @@ ERROR_TABLE: dict[type[CablespanError], tuple[int, int]] = {
     QuotaExceeded: (403, EXIT_FAILED),  # the tenant stores its quota of a kind already
     QueueFull: (503, EXIT_FAILED),  # every worker busy and the queue full: Retry-After
     ExecutorClosed: (503, EXIT_FAILED),  # the server is shutting down
+    ClusterUnavailable: (503, EXIT_FAILED),  # the Dask scheduler to fan out to: Retry-After
     WorkerCrashed: (500, EXIT_FAILED),  # a native crash killed the worker running the task
     # anything else, on the command line also the service's errors and an unreachable
     # service (cablespan.client.ApiError, ServiceUnreachable)
@@ -79,6 +86,7 @@ ERROR_SLUGS: dict[type[CablespanError], tuple[str, str]] = {
     QuotaExceeded: ("quota-exceeded", "Quota exceeded"),
     QueueFull: ("service-unavailable", "Service unavailable"),
     ExecutorClosed: ("service-unavailable", "Service unavailable"),
+    ClusterUnavailable: ("service-unavailable", "Service unavailable"),
     WorkerCrashed: ("job-failed", "Job failed"),
     CablespanError: ("internal-error", "Internal error"),
 }

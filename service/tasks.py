@@ -166,10 +166,16 @@ def _verify_input(payload: Any, context: TaskContext) -> tuple[VerifyInput, floa
 
 
 def _verify_report(inp: VerifyInput, started: float, context: TaskContext) -> dict[str, Any]:
+    # Exact mode's pairs fan out to the executor's Dask cluster when it has one: the
+    # worker's client, opened here before any work so that an unreachable scheduler
+    # fails the task at once (`ClusterUnavailable`, 503).
+    engine = context.exact_engine() if inp.mode == "exact" else None
     budget = Budget(inp.options.time_limit_s, context, started)
     span_key = ("span-set", _digest(inp.spans))
     span_set = context.prepared.get(span_key, lambda: spans(inp.spans, budget))
-    return verification_report(inp, context.progress, context, started=started, span_set=span_set)
+    return verification_report(
+        inp, context.progress, context, started=started, span_set=span_set, engine=engine
+    )
 
 
 @dataclass(frozen=True)

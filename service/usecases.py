@@ -31,6 +31,7 @@ from cablespan.geometry.options import ExactOptions, VerifyOptions
 from cablespan.service.documents import SpansInput, VerifyInput
 
 if TYPE_CHECKING:
+    from cablespan.geometry.exact.scheduler import PairEngine
     from cablespan.geometry.exact.search import ExactPairResult, ExactProgress
     from cablespan.geometry.span_mode.search import PairResult
     from cablespan.geometry.spans.span_set import SpanSet
@@ -183,11 +184,15 @@ def verification_report(
     cancel: CancelFlag | None = None,
     started: float | None = None,
     span_set: SpanSet | None = None,
+    engine: PairEngine | None = None,
 ) -> dict[str, Any]:
     """Spans of the robot over the workspace, then each device, span or exact mode.
 
     ``span_set``: the spans of ``inp.spans`` computed earlier (a worker's prepared
-    geometry, `cablespan.service.tasks`); computed here when None.
+    geometry, `cablespan.service.tasks`); computed here when None. ``engine``: where
+    exact mode's pairs run (`verify_exact`'s; None: this process, as
+    ``inp.exact_workers`` says), e.g. a Dask cluster's
+    (`cablespan.geometry.exact.cluster.dask_engine`); the results do not depend on it.
 
     The time limit of ``inp.options`` covers everything from ``started`` (the
     `time.perf_counter` at which the caller began parsing): spans, all devices.
@@ -205,7 +210,7 @@ def verification_report(
     if progress is not None:
         progress({"stage": "spans", "elapsed_s": t1 - budget.started})
     if inp.mode == "exact":
-        rows, verdicts, count, pens, cut = _exact_rows(span_set, inp, budget, progress)
+        rows, verdicts, count, pens, cut = _exact_rows(span_set, inp, budget, progress, engine)
         results = [_exact_result(name, pair, config) for name, pair, config in rows]
         for result, pen in zip(results, pens, strict=True):
             result["penetration"] = pen
@@ -298,7 +303,13 @@ def _span_rows(span_set: SpanSet, inp: VerifyInput, budget: Budget, progress: Pr
     return rows, VERDICTS, queries, cut
 
 
-def _exact_rows(span_set: SpanSet, inp: VerifyInput, budget: Budget, progress: Progress | None):
+def _exact_rows(
+    span_set: SpanSet,
+    inp: VerifyInput,
+    budget: Budget,
+    progress: Progress | None,
+    engine: PairEngine | None = None,
+):
     from cablespan.geometry.exact.search import VERDICTS, verify_exact
     from cablespan.geometry.span_mode.search import verify_spans
 
@@ -364,6 +375,7 @@ def _exact_rows(span_set: SpanSet, inp: VerifyInput, budget: Budget, progress: P
             progress=report,
             cancel=budget.cancel,
             span=span,
+            engine=engine,
             deadline=budget.deadline,
         )
         nodes += result.nodes

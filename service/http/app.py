@@ -180,6 +180,7 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
         prepared_cache_size=settings.prepared_cache_size,
         warm_up=settings.warm_workers,
         on_finish=lambda task, outcome, s: app_metrics.observe_task(task.kind, outcome, s),
+        cluster=settings.dask_scheduler if settings.exact_fanout else "",
     )
     await executor.start()  # the workers start in the background; /readyz tells when
     app_metrics.use_executor(executor.stats)
