@@ -397,7 +397,8 @@ class DaskPairPool:
             if is_cancelled(self.cancel):
                 raise Cancelled("exact verification cancelled")
             try:
-                wait(futures, timeout=CANCEL_POLL_S, return_when="FIRST_COMPLETED")
+                with self.client.as_current():  # `wait` asks for the current client
+                    wait(futures, timeout=CANCEL_POLL_S, return_when="FIRST_COMPLETED")
             except TimeoutError:
                 continue
             if any(f.done() for f in futures):

@@ -1,0 +1,190 @@
+"""The service fanning one exact verification's pairs out over a Dask cluster (issue 20):
+a real ``dask scheduler`` and two ``dask worker`` processes on 127.0.0.1, real uvicorn
+servers given that scheduler (``CABLESPAN_DASK_SCHEDULER``) with the fan-out on and off
+(``CABLESPAN_EXACT_FANOUT``). The reports are the same JSON either way (sync and job),
+the rounds ran on the cluster's workers only with the fan-out on, a cancelled job frees
+the workers, a computation already inside a Dask worker does not fan out again, and an
+unreachable scheduler is a 503 problem."""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+import httpx
+import pytest
+from cablespan.geometry.errors import Cancelled
+from cablespan.geometry.exact.cluster import ClusterLink
+from cablespan.geometry.exact.pool import DaskPools
+from support.dask_cluster import dask_cluster, wait_for
+from support.live_server import LiveServer, free_port
+
+from cablespan.client import Client, device_document
+
+pytestmark = [pytest.mark.slow, pytest.mark.service]
+
+# the stabilizer's pairs decided, then their clearance narrowed to 5 mm: two rounds a pair
+EXACT = {"mode": "exact", "clearance": True, "tolerance_m": 5e-3, "time_limit_s": 300.0}
+# never closes: every round runs to its node budget, far longer than the test waits
+LONG = {
+    "mode": "exact",
+    "clearance": True,
+    "tolerance_m": 1e-8,
+    "exact_max_nodes": 200_000,  # the cap
+    "time_limit_s": 300.0,
+}
+
+
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory):
+    """(scheduler file, the two worker processes) of a cluster started with ``dask``."""
+    with dask_cluster(tmp_path_factory.mktemp("fanout-dask"), 2) as found:
+        yield found
+
+
+@pytest.fixture(scope="module")
+def dask_client(cluster):
+    from distributed import Client as DaskClient
+
+    with DaskClient(scheduler_file=str(cluster[0]), timeout=60) as client:
+        yield client
+
+
+@contextmanager
+def _server(tmp_path_factory, **env: str) -> Iterator[str]:
+    """A uvicorn server of one worker process; its log is printed at its end (pytest shows it when a test fails)."""
+    base = {
+        "CABLESPAN_AUTH": "off",
+        "CABLESPAN_DATA_DIR": str(tmp_path_factory.mktemp("fanout-data")),
+        "CABLESPAN_WORKERS": "1",
+        "CABLESPAN_INLINE_WAIT_S": "0",  # every verification job answers 202
+    }
+    server = LiveServer(env={**base, **env})
+    with server as url:
+        try:
+            yield url
+        finally:  # shown by pytest when a test fails
+            server._log.seek(0)
+            print(server._log.read().decode(errors="replace")[-20000:])
+
+
+@pytest.fixture(scope="module")
+def fanout_server(cluster, tmp_path_factory):
+    with _server(tmp_path_factory, CABLESPAN_DASK_SCHEDULER=str(cluster[0])) as url:
+        yield url
+
+
+@pytest.fixture(scope="module")
+def local_server(cluster, tmp_path_factory):
+    """The same scheduler given, the fan-out off: the pairs run in the server's worker."""
+    env = {"CABLESPAN_DASK_SCHEDULER": str(cluster[0]), "CABLESPAN_EXACT_FANOUT": "off"}
+    with _server(tmp_path_factory, **env) as url:
+        yield url
+
+
+def _rounds(stream) -> list[dict]:
+    return [t for t in stream.data if str(t["key"]).startswith("cablespan-round")]
+
+
+def _without_timing(report: dict) -> dict:
+    return {key: value for key, value in report.items() if key != "timing"}
+
+
+def _released(client, timeout_s: float = 30.0) -> bool:
+    """Whether the cluster holds no data within ``timeout_s`` (releases are messages)."""
+    deadline = time.monotonic() + timeout_s
+    while client.who_has() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    return not client.who_has()
+
+
+def test_the_pairs_fan_out_over_the_cluster_with_the_same_reports(
+    dask_client, fanout_server, local_server
+):
+    from distributed import get_task_stream
+
+    body = {"devices": [device_document()], **EXACT}
+    with get_task_stream(dask_client) as stream:
+        with Client(local_server, progress=False) as api:
+            local = api.verify(**body).raw
+            local_job = api.create_verification(**body).report
+    assert _rounds(stream) == []  # fan-out off: nothing ran on the cluster
+    with get_task_stream(dask_client) as stream:
+        with Client(fanout_server, progress=False) as api:
+            remote = api.verify(**body).raw
+            remote_job = api.create_verification(**body).report
+    rounds = _rounds(stream)
+    pairs = len(remote["results"])
+    assert pairs == 24 and remote["summary"]["verdicts"]["collision"] == 1
+    # verdicts, bounds, nodes, witnesses, penetration: the same JSON
+    assert _without_timing(remote) == _without_timing(local)
+    assert _without_timing(remote_job) == _without_timing(local_job) == _without_timing(local)
+    assert remote["nodes"] == sum(r["nodes"] for r in remote["results"]) > 0
+    # the rounds of both verifications ran on the cluster, a task each, on both workers
+    assert len(rounds) >= 2 * pairs
+    assert {t["worker"] for t in rounds} == set(dask_client.nthreads())
+    assert _released(dask_client)  # each call's runner and outcomes released
+
+
+def test_a_cancelled_job_frees_the_clusters_workers(dask_client, fanout_server):
+    with Client(fanout_server, progress=False) as api:
+        job = api.create_verification(wait=False, devices=[device_document()], **LONG)
+        assert job.job_id
+
+        def rounds_running() -> bool:
+            keys = [k for keys in dask_client.processing().values() for k in keys]
+            return any(str(k).startswith("cablespan-round") for k in keys)
+
+        wait_for(rounds_running, "the job's rounds on the cluster", 120)
+        t0 = time.monotonic()
+        api.cancel_job(job.job_id)
+        with pytest.raises(Cancelled):
+            api.wait_job(job.job_id)
+        assert api.job(job.job_id).status == "cancelled"
+    # the rounds a worker had started stop too: each worker's one thread takes a new
+    # task within seconds, not at the end of the rounds' budgets (minutes)
+    for address in dask_client.nthreads():
+        done = dask_client.submit(abs, -3, workers=[address], pure=False)
+        assert done.result(timeout=30) == 3
+    assert time.monotonic() - t0 < 60
+    assert _released(dask_client)
+
+
+def _engine_here(address: str) -> object:
+    return ClusterLink(address).engine()
+
+
+def test_a_computation_inside_a_dask_worker_does_not_fan_out(cluster, dask_client):
+    import cloudpickle
+
+    address = str(cluster[0])
+    link = ClusterLink(address)
+    try:
+        engine = link.engine()  # out of a worker: the cluster's engine, one client kept
+        assert isinstance(engine.pools, DaskPools)
+        assert link.engine() is engine and link.connections == 1
+    finally:
+        link.close()
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])  # the workers lack tests/
+    try:
+        inside = dask_client.submit(_engine_here, address, pure=False).result(timeout=60)
+    finally:
+        cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
+    assert inside is None  # a study point on a worker verifies there, never fans out
+
+
+def test_an_unreachable_scheduler_is_a_503_problem(tmp_path_factory):
+    address = f"tcp://127.0.0.1:{free_port()}"  # nothing listens there
+    with _server(tmp_path_factory, CABLESPAN_DASK_SCHEDULER=address) as url:
+        body = {"devices": [device_document()], **EXACT}
+        response = httpx.post(f"{url}/v1/verify", json=body, timeout=120)
+        assert response.status_code == 503, response.text[:300]
+        problem = response.json()
+        assert problem["type"].endswith("/service-unavailable")
+        assert address in problem["detail"] and response.headers["Retry-After"] == "5"
+        # span mode needs no cluster: answered as ever
+        spans = httpx.post(f"{url}/v1/verify", json={"devices": [device_document()]}, timeout=120)
+        assert spans.status_code == 200
+        assert spans.json()["summary"]["verdicts"]["clear"] > 0
