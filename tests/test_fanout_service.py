@@ -8,7 +8,6 @@ unreachable scheduler is a 503 problem."""
 
 from __future__ import annotations
 
-import sys
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -16,7 +15,7 @@ from contextlib import contextmanager
 import httpx
 import pytest
 from cablespan.geometry.errors import Cancelled
-from cablespan.geometry.exact.cluster import ClusterLink
+from cablespan.geometry.exact.cluster import ClusterLink, in_dask_worker
 from cablespan.geometry.exact.pool import DaskPools
 from support.dask_cluster import dask_cluster, wait_for
 from support.live_server import LiveServer, free_port
@@ -54,7 +53,9 @@ def dask_client(cluster):
 
 @contextmanager
 def _server(tmp_path_factory, **env: str) -> Iterator[str]:
-    """A uvicorn server of one worker process; its log is printed at its end (pytest shows it when a test fails)."""
+    """A uvicorn server of one worker process, once that worker is ready (before, a
+    request runs in the server's thread, never fanned out); its log is printed at its
+    end (pytest shows it when a test fails)."""
     base = {
         "CABLESPAN_AUTH": "off",
         "CABLESPAN_DATA_DIR": str(tmp_path_factory.mktemp("fanout-data")),
@@ -63,6 +64,8 @@ def _server(tmp_path_factory, **env: str) -> Iterator[str]:
     }
     server = LiveServer(env={**base, **env})
     with server as url:
+        ready = lambda: httpx.get(f"{url}/readyz", timeout=10).status_code == 200  # noqa: E731
+        wait_for(ready, "the server's worker", 120)
         try:
             yield url
         finally:  # shown by pytest when a test fails
@@ -106,15 +109,13 @@ def test_the_pairs_fan_out_over_the_cluster_with_the_same_reports(
     from distributed import get_task_stream
 
     body = {"devices": [device_document()], **EXACT}
-    with get_task_stream(dask_client) as stream:
-        with Client(local_server, progress=False) as api:
-            local = api.verify(**body).raw
-            local_job = api.create_verification(**body).report
+    with get_task_stream(dask_client) as stream, Client(local_server, progress=False) as api:
+        local = api.verify(**body).raw
+        local_job = api.create_verification(**body).report
     assert _rounds(stream) == []  # fan-out off: nothing ran on the cluster
-    with get_task_stream(dask_client) as stream:
-        with Client(fanout_server, progress=False) as api:
-            remote = api.verify(**body).raw
-            remote_job = api.create_verification(**body).report
+    with get_task_stream(dask_client) as stream, Client(fanout_server, progress=False) as api:
+        remote = api.verify(**body).raw
+        remote_job = api.create_verification(**body).report
     rounds = _rounds(stream)
     pairs = len(remote["results"])
     assert pairs == 24 and remote["summary"]["verdicts"]["collision"] == 1
@@ -148,31 +149,26 @@ def test_a_cancelled_job_frees_the_clusters_workers(dask_client, fanout_server):
     for address in dask_client.nthreads():
         done = dask_client.submit(abs, -3, workers=[address], pure=False)
         assert done.result(timeout=30) == 3
-    assert time.monotonic() - t0 < 60
-    assert _released(dask_client)
-
-
-def _engine_here(address: str) -> object:
-    return ClusterLink(address).engine()
+        done.release()
+    assert time.monotonic() - t0 < 15
+    assert _released(dask_client)  # the job's runner and rounds, cancelled
 
 
 def test_a_computation_inside_a_dask_worker_does_not_fan_out(cluster, dask_client):
-    import cloudpickle
-
-    address = str(cluster[0])
-    link = ClusterLink(address)
+    link = ClusterLink(str(cluster[0]))
     try:
         engine = link.engine()  # out of a worker: the cluster's engine, one client kept
-        assert isinstance(engine.pools, DaskPools)
+        assert isinstance(engine.pools, DaskPools) and engine.pools.client.status == "running"
         assert link.engine() is engine and link.connections == 1
+        # the same link's engine asked from a task on a worker (a study point): none,
+        # so the point's verification runs on that worker and never fans out again
+        inside = dask_client.submit(link.engine, pure=False)
+        assert inside.result(timeout=60) is None
+        inside.release()
+        assert dask_client.submit(in_dask_worker, pure=False).result(timeout=60) is True
+        assert not in_dask_worker()
     finally:
         link.close()
-    cloudpickle.register_pickle_by_value(sys.modules[__name__])  # the workers lack tests/
-    try:
-        inside = dask_client.submit(_engine_here, address, pure=False).result(timeout=60)
-    finally:
-        cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
-    assert inside is None  # a study point on a worker verifies there, never fans out
 
 
 def test_an_unreachable_scheduler_is_a_503_problem(tmp_path_factory):

@@ -69,6 +69,10 @@ class ClusterLink:
         self._engine: Scheduler | None = None
         self._lock = threading.Lock()
 
+    def __reduce__(self):
+        """A link sent to another process is a new one there, not yet connected."""
+        return (type(self), (self.address, self.connect_timeout_s))
+
     def engine(self) -> Scheduler | None:
         """The engine of this process's exact-mode calls: on the cluster, or None (run
         locally) inside a Dask worker or when no address is set."""
