@@ -26,12 +26,13 @@ pytestmark = [pytest.mark.slow, pytest.mark.service]
 
 # the stabilizer's pairs decided, then their clearance narrowed to 5 mm: two rounds a pair
 EXACT = {"mode": "exact", "clearance": True, "tolerance_m": 5e-3, "time_limit_s": 300.0}
-# never closes: every round runs to its node budget, far longer than the test waits
+# never closes: the refine round of the pairs near a cable runs to its node budget
+# (minutes; the server's cap on nodes raised for it), far longer than the test waits
 LONG = {
     "mode": "exact",
     "clearance": True,
     "tolerance_m": 1e-8,
-    "exact_max_nodes": 200_000,  # the cap
+    "exact_max_nodes": 20_000_000,
     "time_limit_s": 300.0,
 }
 
@@ -75,7 +76,8 @@ def _server(tmp_path_factory, **env: str) -> Iterator[str]:
 
 @pytest.fixture(scope="module")
 def fanout_server(cluster, tmp_path_factory):
-    with _server(tmp_path_factory, CABLESPAN_DASK_SCHEDULER=str(cluster[0])) as url:
+    env = {"CABLESPAN_DASK_SCHEDULER": str(cluster[0]), "CABLESPAN_MAX_NODES": "20000000"}
+    with _server(tmp_path_factory, **env) as url:
         yield url
 
 
@@ -134,11 +136,17 @@ def test_a_cancelled_job_frees_the_clusters_workers(dask_client, fanout_server):
         job = api.create_verification(wait=False, devices=[device_document()], **LONG)
         assert job.job_id
 
-        def rounds_running() -> bool:
-            keys = [k for keys in dask_client.processing().values() for k in keys]
-            return any(str(k).startswith("cablespan-round") for k in keys)
+        first_seen: dict[str, float] = {}
 
-        wait_for(rounds_running, "the job's rounds on the cluster", 120)
+        def long_round() -> bool:  # a refine round running for 5 s (most close sooner)
+            now = time.monotonic()
+            running = {str(k) for keys in dask_client.processing().values() for k in keys}
+            for key in running:
+                if key.endswith("-refine"):
+                    first_seen.setdefault(key, now)
+            return any(now - first_seen[key] > 5 for key in running & set(first_seen))
+
+        wait_for(long_round, "a long refine round of the job on the cluster", 180)
         t0 = time.monotonic()
         api.cancel_job(job.job_id)
         with pytest.raises(Cancelled):
