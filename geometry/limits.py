@@ -632,8 +632,9 @@ LIMITS: tuple[Limit, ...] = (
         "dask_scheduler",
         "",
         "",
-        "Design studies: the address of an existing Dask scheduler (tcp://host:8786); "
-        "empty: a local cluster of `workers` worker processes, started with the study.",
+        "Design studies and exact mode's fan-out (`exact_fanout`): the address of an "
+        "existing Dask scheduler (tcp://host:8786) or its scheduler file; empty: a local "
+        "cluster of `workers` worker processes, started with the study, and no fan-out.",
         "service",
         kind="text",
         default_text="empty (a local cluster)",

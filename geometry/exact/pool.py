@@ -257,8 +257,10 @@ class ClusterCancel:
     """A call's cancel flag as its Dask rounds read it: a `distributed.Event` of the
     call (set by `DaskPairPool.close` on a cancel or an error), looked up on the
     scheduler at most every ``every_s`` seconds of a round (a search asks at every
-    node), so that a round still running when its call stops ends within that time
-    instead of holding its worker until its own budget runs out."""
+    node), or the round's own task cancelled or released on its worker (its client
+    gone: a service worker killed mid-call), so that a round still running when its
+    call stops ends within that time instead of holding its worker until its own
+    budget runs out."""
 
     def __init__(self, name: str, every_s: float = 0.25) -> None:
         import time
@@ -279,9 +281,23 @@ class ClusterCancel:
         if not self._set and time.monotonic() >= self._next:
             from distributed import Event
 
-            self._set = Event(self.name).is_set()
+            self._set = _task_released() or Event(self.name).is_set()
             self._next = time.monotonic() + self.every_s
         return self._set
+
+
+def _task_released() -> bool:
+    """Whether the Dask task running this code was cancelled or released on its worker:
+    its client cancelled it, or went away (closed, or its process killed before it
+    could set the call's event); False outside a Dask task."""
+    try:
+        from distributed import get_worker
+        from distributed.worker import thread_state
+
+        task = get_worker().state.tasks.get(thread_state.key)
+    except (ImportError, ValueError, AttributeError):  # not in a worker's task
+        return False
+    return task is None or task.state not in ("executing", "long-running", "resumed")
 
 
 def dask_round(shipped: ShippedRunner, k, phase, state, max_nodes, time_s, cancel=None) -> dict:
