@@ -8,11 +8,17 @@ unreachable scheduler is a 503 problem."""
 
 from __future__ import annotations
 
+import contextlib
+import json
+import signal
+import socket
 import time
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 
 import httpx
+import psutil
 import pytest
 from cablespan.geometry.errors import Cancelled
 from cablespan.geometry.exact.cluster import ClusterLink, in_dask_worker
@@ -53,7 +59,7 @@ def dask_client(cluster):
 
 
 @contextmanager
-def _server(tmp_path_factory, **env: str) -> Iterator[str]:
+def _server(tmp_path_factory, **env: str) -> Iterator[LiveServer]:
     """A uvicorn server of one worker process, once that worker is ready (before, a
     request runs in the server's thread, never fanned out); its log is printed at its
     end (pytest shows it when a test fails)."""
@@ -68,7 +74,7 @@ def _server(tmp_path_factory, **env: str) -> Iterator[str]:
         ready = lambda: httpx.get(f"{url}/readyz", timeout=10).status_code == 200  # noqa: E731
         wait_for(ready, "the server's worker", 120)
         try:
-            yield url
+            yield server
         finally:  # shown by pytest when a test fails
             server._log.seek(0)
             print(server._log.read().decode(errors="replace")[-20000:])
@@ -77,16 +83,16 @@ def _server(tmp_path_factory, **env: str) -> Iterator[str]:
 @pytest.fixture(scope="module")
 def fanout_server(cluster, tmp_path_factory):
     env = {"CABLESPAN_DASK_SCHEDULER": str(cluster[0]), "CABLESPAN_MAX_NODES": "20000000"}
-    with _server(tmp_path_factory, **env) as url:
-        yield url
+    with _server(tmp_path_factory, **env) as server:
+        yield server
 
 
 @pytest.fixture(scope="module")
 def local_server(cluster, tmp_path_factory):
     """The same scheduler given, the fan-out off: the pairs run in the server's worker."""
     env = {"CABLESPAN_DASK_SCHEDULER": str(cluster[0]), "CABLESPAN_EXACT_FANOUT": "off"}
-    with _server(tmp_path_factory, **env) as url:
-        yield url
+    with _server(tmp_path_factory, **env) as server:
+        yield server.url
 
 
 def _rounds(stream) -> list[dict]:
@@ -115,7 +121,7 @@ def test_the_pairs_fan_out_over_the_cluster_with_the_same_reports(
         local = api.verify(**body).raw
         local_job = api.create_verification(**body).report
     assert _rounds(stream) == []  # fan-out off: nothing ran on the cluster
-    with get_task_stream(dask_client) as stream, Client(fanout_server, progress=False) as api:
+    with get_task_stream(dask_client) as stream, Client(fanout_server.url, progress=False) as api:
         remote = api.verify(**body).raw
         remote_job = api.create_verification(**body).report
     rounds = _rounds(stream)
@@ -131,35 +137,81 @@ def test_the_pairs_fan_out_over_the_cluster_with_the_same_reports(
     assert _released(dask_client)  # each call's runner and outcomes released
 
 
-def test_a_cancelled_job_frees_the_clusters_workers(dask_client, fanout_server):
-    with Client(fanout_server, progress=False) as api:
-        job = api.create_verification(wait=False, devices=[device_document()], **LONG)
-        assert job.job_id
+def _wait_for_a_long_round(dask_client) -> None:
+    """Until a refine round has run on the cluster for 5 s (most close sooner)."""
+    first_seen: dict[str, float] = {}
 
-        first_seen: dict[str, float] = {}
+    def long_round() -> bool:
+        now = time.monotonic()
+        running = {str(k) for keys in dask_client.processing().values() for k in keys}
+        for key in running:
+            if key.endswith("-refine"):
+                first_seen.setdefault(key, now)
+        return any(now - first_seen[key] > 5 for key in running & set(first_seen))
 
-        def long_round() -> bool:  # a refine round running for 5 s (most close sooner)
-            now = time.monotonic()
-            running = {str(k) for keys in dask_client.processing().values() for k in keys}
-            for key in running:
-                if key.endswith("-refine"):
-                    first_seen.setdefault(key, now)
-            return any(now - first_seen[key] > 5 for key in running & set(first_seen))
+    wait_for(long_round, "a long refine round on the cluster", 180)
 
-        wait_for(long_round, "a long refine round of the job on the cluster", 180)
-        t0 = time.monotonic()
-        api.cancel_job(job.job_id)
-        with pytest.raises(Cancelled):
-            api.wait_job(job.job_id)
-        assert api.job(job.job_id).status == "cancelled"
-    # the rounds a worker had started stop too: each worker's one thread takes a new
-    # task within seconds, not at the end of the rounds' budgets (minutes)
+
+def _assert_freed(dask_client, t0: float) -> None:
+    """The rounds a worker had started stopped too: each worker's one thread takes a
+    new task within seconds of ``t0``, not at the end of the rounds' budgets
+    (minutes), and the cluster holds none of the call's data."""
     for address in dask_client.nthreads():
         done = dask_client.submit(abs, -3, workers=[address], pure=False)
         assert done.result(timeout=30) == 3
         done.release()
     assert time.monotonic() - t0 < 15
-    assert _released(dask_client)  # the job's runner and rounds, cancelled
+    assert _released(dask_client)
+
+
+def test_a_cancelled_job_frees_the_clusters_workers(dask_client, fanout_server):
+    with Client(fanout_server.url, progress=False) as api:
+        job = api.create_verification(wait=False, devices=[device_document()], **LONG)
+        assert job.job_id
+        _wait_for_a_long_round(dask_client)
+        t0 = time.monotonic()
+        api.cancel_job(job.job_id)
+        with pytest.raises(Cancelled):
+            api.wait_job(job.job_id)
+        assert api.job(job.job_id).status == "cancelled"
+    _assert_freed(dask_client, t0)
+
+
+def test_a_client_hanging_up_frees_the_clusters_workers(dask_client, fanout_server):
+    body = json.dumps({"devices": [device_document()], **LONG}).encode()
+    host, port = fanout_server.url.removeprefix("http://").split(":")
+    with socket.create_connection((host, int(port)), timeout=10) as sock:
+        head = f"POST /v1/verify HTTP/1.1\r\nHost: {host}\r\n"
+        head += f"Content-Type: application/json\r\nContent-Length: {len(body)}\r\n\r\n"
+        sock.sendall(head.encode() + body)
+        _wait_for_a_long_round(dask_client)
+        t0 = time.monotonic()
+    _assert_freed(dask_client, t0)  # hung up: the route cancelled its task
+
+
+def _fanout_process(server: LiveServer, scheduler_port: int) -> psutil.Process:
+    """The server's worker process that holds a client of the scheduler."""
+    assert server._process is not None
+    for child in psutil.Process(server._process.pid).children(recursive=True):
+        with contextlib.suppress(psutil.Error):
+            if any(c.raddr and c.raddr.port == scheduler_port for c in child.net_connections()):
+                return child
+    raise AssertionError("no process of the server is connected to the scheduler")
+
+
+def test_a_killed_service_worker_frees_the_clusters_workers(dask_client, fanout_server):
+    port = int(dask_client.scheduler.address.rsplit(":", 1)[1])
+    body = {"devices": [device_document()], **LONG}
+    with ThreadPoolExecutor(1) as pool:
+        answer = pool.submit(httpx.post, f"{fanout_server.url}/v1/verify", json=body, timeout=300)
+        _wait_for_a_long_round(dask_client)
+        victim = _fanout_process(fanout_server, port)
+        t0 = time.monotonic()
+        victim.send_signal(signal.SIGKILL)  # no time to set the call's event
+        response = answer.result(timeout=120)
+    assert response.status_code == 500 and response.json()["type"].endswith("/job-failed")
+    # the scheduler released the dead client's tasks; the running rounds saw it
+    _assert_freed(dask_client, t0)
 
 
 def test_a_computation_inside_a_dask_worker_does_not_fan_out(cluster, dask_client):
@@ -181,7 +233,8 @@ def test_a_computation_inside_a_dask_worker_does_not_fan_out(cluster, dask_clien
 
 def test_an_unreachable_scheduler_is_a_503_problem(tmp_path_factory):
     address = f"tcp://127.0.0.1:{free_port()}"  # nothing listens there
-    with _server(tmp_path_factory, CABLESPAN_DASK_SCHEDULER=address) as url:
+    with _server(tmp_path_factory, CABLESPAN_DASK_SCHEDULER=address) as server:
+        url = server.url
         body = {"devices": [device_document()], **EXACT}
         response = httpx.post(f"{url}/v1/verify", json=body, timeout=120)
         assert response.status_code == 503, response.text[:300]
