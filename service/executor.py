@@ -31,6 +31,10 @@ Workers start with the ``forkserver`` method (``fork`` of a process holding thre
 FCL or numba state is unsafe): a server process imports the task modules once and
 each worker is forked from it, so replacing a crashed worker takes milliseconds.
 
+Given a Dask scheduler (``cluster``), each worker holds one client of it, opened at its
+first exact-mode task and reused (`TaskContext.exact_engine`): that task's pairs run on
+the cluster's workers (docs/studies.md §4.1).
+
 A task kind is a function ``fn(payload, context) -> result`` named ``"module:function"``
 in the executor's ``kinds`` table (`DEFAULT_KINDS`: `cablespan.service.tasks`, over the use cases
 of `cablespan.service.usecases`). Payloads and results cross a pipe, so they must pickle: parsed
