@@ -80,7 +80,7 @@ class ClusterLink:
             return None
         with self._lock:
             client = self._client
-            if client is None or client.status not in ("running", "connecting"):
+            if client is None or client.status != "running":  # none yet, or lost
                 client = self._connect()
             try:
                 workers = client.nthreads()
