@@ -643,11 +643,23 @@ LIMITS: tuple[Limit, ...] = (
         "dask_scheduler",
         "",
         "",
-        "Design studies: the address of an existing Dask scheduler (tcp://host:8786); "
-        "empty: a local cluster of `workers` worker processes, started with the study.",
+        "Design studies and exact mode's fan-out (`exact_fanout`): the address of an "
+        "existing Dask scheduler (tcp://host:8786) or its scheduler file; empty: a local "
+        "cluster of `workers` worker processes, started with the study, and no fan-out.",
         "service",
         kind="text",
         default_text="empty (a local cluster)",
+    ),
+    _setting(
+        "exact_fanout",
+        True,
+        "",
+        "With `dask_scheduler` given: the pairs of each exact-mode verification "
+        "(POST /v1/verify, jobs) run on that cluster's workers, through one client per "
+        "service worker (same results); an unreachable scheduler is a 503. Off, or "
+        "without a scheduler: in the service's worker process.",
+        "service",
+        kind="flag",
     ),
     Limit(
         "page_items",
