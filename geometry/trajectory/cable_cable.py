@@ -21,8 +21,8 @@ from cablespan.geometry.interference.segments import segment_segment
 from cablespan.geometry.model.robot import Robot
 from cablespan.geometry.tolerances import EPS
 from cablespan.geometry.trajectory.path import TimeNodes, Trajectory
-from cablespan.geometry.trajectory.results import TrajectoryPair, TrajectoryVerification
-from cablespan.geometry.trajectory.search import NodeValues, search_times, verdicts, witness_at
+from cablespan.geometry.trajectory.results import TrajectoryVerification
+from cablespan.geometry.trajectory.search import NodeValues, certify_pairs
 
 _ROUNDING_ULPS = 64.0
 
@@ -95,30 +95,19 @@ def check_cable_cable(
     """Every pair of cables along the trajectory: the clearance's certified
     [lower, upper] over the time range against ``margin_m``, the witness time."""
     check = CableCableCheck(robot, trajectory, margin_m, exit_length_m)
-    outcome = search_times(check, trajectory, tolerance_m, max_nodes, checkpoint, close_intervals)
-    kinds, closed, reasons = verdicts(outcome, check.margins, tolerance_m)
-    pairs = []
-    for k in range(check.margins.shape[0]):
-        i, j = check.pairs[k]
-        shared = SHARED[int(check.shared[k])]
-        pairs.append(
-            TrajectoryPair(
-                check="cable-cable",
-                first=robot.names[i],
-                second=robot.names[j],
-                verdict=kinds[k],
-                lower_m=float(outcome.lower[k]),
-                upper_m=float(outcome.upper[k]),
-                margin_m=float(check.margins[k]),
-                witness=witness_at(trajectory, (), outcome, k),
-                nodes=int(outcome.nodes[k]),
-                closed=closed[k],
-                stop_reason=reasons[k],
-                shared=shared,
-                exit_length_m=float(exit_length_m) if shared else 0.0,
-                witness_kind="collision" if kinds[k] == "collision" else "closest_found",
-            )
-        )
-    return TrajectoryVerification(
-        "cable-cable", tuple(pairs), int(outcome.nodes.sum()), float(tolerance_m)
+
+    def shared(k: int) -> dict[str, object]:
+        anchor = SHARED[int(check.shared[k])]
+        return {"shared": anchor, "exit_length_m": float(exit_length_m) if anchor else 0.0}
+
+    return certify_pairs(
+        "cable-cable",
+        check,
+        trajectory,
+        lambda k: (robot.names[check.pairs[k][0]], robot.names[check.pairs[k][1]]),
+        tolerance_m,
+        max_nodes,
+        checkpoint,
+        close_intervals,
+        extra=shared,
     )

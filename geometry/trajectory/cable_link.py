@@ -36,8 +36,8 @@ from cablespan.geometry.model.sweep import JointSweep
 from cablespan.geometry.span_mode.link_geometry import LinkGeometry
 from cablespan.geometry.tolerances import EPS
 from cablespan.geometry.trajectory.path import TimeNodes, Trajectory
-from cablespan.geometry.trajectory.results import TrajectoryPair, TrajectoryVerification
-from cablespan.geometry.trajectory.search import NodeValues, search_times, verdicts, witness_at
+from cablespan.geometry.trajectory.results import TrajectoryVerification
+from cablespan.geometry.trajectory.search import NodeValues, certify_pairs
 
 # Rounding allowance of a node's bound, in ulps of the scene's scale: the pose and the
 # link's placement at t_c, the transform into the link frame and the distance are a
@@ -282,28 +282,14 @@ def check_cable_link(
     (cable radius + ``safety_margin_m``), the certified [lower, upper] of the axis–mesh
     distance over the whole time range, the witness time (docs/trajectories.md)."""
     check = CableLinkCheck(robot, device, trajectory, safety_margin_m)
-    outcome = search_times(check, trajectory, tolerance_m, max_nodes, checkpoint, close_intervals)
-    kinds, closed, reasons = verdicts(outcome, check.margins, tolerance_m)
-    names = tuple(device.joints[j].name for j in device.moving)
-    pairs = []
-    for k in range(check.margins.shape[0]):
-        witness = witness_at(trajectory, names, outcome, k)
-        pairs.append(
-            TrajectoryPair(
-                check="cable-link",
-                first=robot.names[check.cable[k]],
-                second=device.links[check.link[k]].name,
-                verdict=kinds[k],
-                lower_m=float(outcome.lower[k]),
-                upper_m=float(outcome.upper[k]),
-                margin_m=float(check.margins[k]),
-                witness=witness,
-                nodes=int(outcome.nodes[k]),
-                closed=closed[k],
-                stop_reason=reasons[k],
-                witness_kind="collision" if kinds[k] == "collision" else "closest_found",
-            )
-        )
-    return TrajectoryVerification(
-        "cable-link", tuple(pairs), int(outcome.nodes.sum()), float(tolerance_m)
+    return certify_pairs(
+        "cable-link",
+        check,
+        trajectory,
+        lambda k: (robot.names[check.cable[k]], device.links[check.link[k]].name),
+        tolerance_m,
+        max_nodes,
+        checkpoint,
+        close_intervals,
+        joint_names=tuple(device.joints[j].name for j in device.moving),
     )

@@ -47,8 +47,8 @@ from cablespan.geometry.model.device import Device
 from cablespan.geometry.model.sweep import JointSweep
 from cablespan.geometry.tolerances import EPS
 from cablespan.geometry.trajectory.path import TimeNodes, Trajectory
-from cablespan.geometry.trajectory.results import TrajectoryPair, TrajectoryVerification
-from cablespan.geometry.trajectory.search import NodeValues, search_times, verdicts, witness_at
+from cablespan.geometry.trajectory.results import TrajectoryVerification
+from cablespan.geometry.trajectory.search import NodeValues, certify_pairs
 
 _ROUNDING_ULPS = 64.0
 # (node, piece, vertex) entries evaluated at once: bounds the memory of a mesh piece.
@@ -371,33 +371,17 @@ def check_device_environment(
     between the body and the obstacle against ``margin_m``, certified [lower, upper]
     over the time range, the witness time (docs/trajectories.md §4.5)."""
     check = DeviceEnvironmentCheck(device, platform_body, environment, trajectory, margin_m)
-    names = () if device is None else tuple(device.joints[j].name for j in device.moving)
-    pairs = []
-    nodes = 0
-    if check.margins.shape[0]:
-        outcome = search_times(
-            check, trajectory, tolerance_m, max_nodes, checkpoint, close_intervals
-        )
-        kinds, closed, reasons = verdicts(outcome, check.margins, tolerance_m)
-        nodes = int(outcome.nodes.sum())
-        for k in range(check.margins.shape[0]):
-            pairs.append(
-                TrajectoryPair(
-                    check="device-environment",
-                    first=check.bodies[check.body[k]].name,
-                    second=check.obstacles[check.obstacle[k]][0],
-                    verdict=kinds[k],
-                    lower_m=float(outcome.lower[k]),
-                    upper_m=float(outcome.upper[k]),
-                    margin_m=float(check.margins[k]),
-                    witness=witness_at(trajectory, names, outcome, k),
-                    nodes=int(outcome.nodes[k]),
-                    closed=closed[k],
-                    stop_reason=reasons[k],
-                    witness_kind="collision" if kinds[k] == "collision" else "closest_found",
-                )
-            )
-    return TrajectoryVerification("device-environment", tuple(pairs), nodes, float(tolerance_m))
+    return certify_pairs(
+        "device-environment",
+        check,
+        trajectory,
+        lambda k: (check.bodies[check.body[k]].name, check.obstacles[check.obstacle[k]][0]),
+        tolerance_m,
+        max_nodes,
+        checkpoint,
+        close_intervals,
+        joint_names=() if device is None else tuple(device.joints[j].name for j in device.moving),
+    )
 
 
 __all__ = ["DeviceEnvironmentCheck", "TimeBody", "bodies_of", "check_device_environment"]

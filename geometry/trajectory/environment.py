@@ -26,8 +26,8 @@ from cablespan.geometry.model.robot import Robot
 from cablespan.geometry.tolerances import EPS
 from cablespan.geometry.trajectory.cable_mesh import cut_motion, segment_meshes
 from cablespan.geometry.trajectory.path import TimeNodes, Trajectory
-from cablespan.geometry.trajectory.results import TrajectoryPair, TrajectoryVerification
-from cablespan.geometry.trajectory.search import NodeValues, search_times, verdicts, witness_at
+from cablespan.geometry.trajectory.results import TrajectoryVerification
+from cablespan.geometry.trajectory.search import NodeValues, certify_pairs
 
 _ROUNDING_ULPS = 64.0
 
@@ -162,30 +162,14 @@ def check_environment(
     anchor's exit length, its certified [lower, upper] over the time range against
     ``margin_m``, the witness time; boxes and capsules, then the meshes."""
     check = CableEnvironmentCheck(robot, environment, trajectory, margin_m, exit_length_m)
-    pairs = []
-    nodes = 0
-    if check.margins.shape[0]:
-        outcome = search_times(
-            check, trajectory, tolerance_m, max_nodes, checkpoint, close_intervals
-        )
-        kinds, closed, reasons = verdicts(outcome, check.margins, tolerance_m)
-        nodes = int(outcome.nodes.sum())
-        for k in range(check.margins.shape[0]):
-            pairs.append(
-                TrajectoryPair(
-                    check="environment",
-                    first=robot.names[check.cable[k]],
-                    second=environment.all_names[check.obstacle[k]],
-                    verdict=kinds[k],
-                    lower_m=float(outcome.lower[k]),
-                    upper_m=float(outcome.upper[k]),
-                    margin_m=float(check.margins[k]),
-                    witness=witness_at(trajectory, (), outcome, k),
-                    nodes=int(outcome.nodes[k]),
-                    closed=closed[k],
-                    stop_reason=reasons[k],
-                    exit_length_m=float(exit_length_m),
-                    witness_kind="collision" if kinds[k] == "collision" else "closest_found",
-                )
-            )
-    return TrajectoryVerification("environment", tuple(pairs), nodes, float(tolerance_m))
+    return certify_pairs(
+        "environment",
+        check,
+        trajectory,
+        lambda k: (robot.names[check.cable[k]], environment.all_names[check.obstacle[k]]),
+        tolerance_m,
+        max_nodes,
+        checkpoint,
+        close_intervals,
+        extra=lambda k: {"exit_length_m": float(exit_length_m)},
+    )

@@ -24,8 +24,8 @@ from cablespan.geometry.model.robot import Robot
 from cablespan.geometry.tolerances import EPS
 from cablespan.geometry.trajectory.cable_mesh import cut_motion, segment_meshes
 from cablespan.geometry.trajectory.path import TimeNodes, Trajectory
-from cablespan.geometry.trajectory.results import TrajectoryPair, TrajectoryVerification
-from cablespan.geometry.trajectory.search import NodeValues, search_times, verdicts, witness_at
+from cablespan.geometry.trajectory.results import TrajectoryVerification
+from cablespan.geometry.trajectory.search import NodeValues, certify_pairs
 
 _ROUNDING_ULPS = 64.0
 
@@ -89,29 +89,16 @@ def check_platform_body(
     beyond the platform anchor's exit length, its certified [lower, upper] over the
     time range against ``margin_m``, the witness time (docs/trajectories.md §4.4)."""
     check = CablePlatformCheck(robot, body, trajectory, margin_m, exit_length_m)
-    outcome = search_times(check, trajectory, tolerance_m, max_nodes, checkpoint, close_intervals)
-    kinds, closed, reasons = verdicts(outcome, check.margins, tolerance_m)
-    pairs = []
-    for k in range(check.margins.shape[0]):
-        pairs.append(
-            TrajectoryPair(
-                check="cable-platform",
-                first=robot.names[k],
-                second=body.name,
-                verdict=kinds[k],
-                lower_m=float(outcome.lower[k]),
-                upper_m=float(outcome.upper[k]),
-                margin_m=float(check.margins[k]),
-                witness=witness_at(trajectory, (), outcome, k),
-                nodes=int(outcome.nodes[k]),
-                closed=closed[k],
-                stop_reason=reasons[k],
-                exit_length_m=float(exit_length_m),
-                witness_kind="collision" if kinds[k] == "collision" else "closest_found",
-            )
-        )
-    return TrajectoryVerification(
-        "cable-platform", tuple(pairs), int(outcome.nodes.sum()), float(tolerance_m)
+    return certify_pairs(
+        "cable-platform",
+        check,
+        trajectory,
+        lambda k: (robot.names[k], body.name),
+        tolerance_m,
+        max_nodes,
+        checkpoint,
+        close_intervals,
+        extra=lambda k: {"exit_length_m": float(exit_length_m)},
     )
 
 

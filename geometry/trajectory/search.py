@@ -17,13 +17,17 @@ cover the time range, so the bound holds over all of it.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
 from cablespan.geometry.trajectory.path import TimeNodes, Trajectory, interval_nodes
-from cablespan.geometry.trajectory.results import TrajectoryWitness
+from cablespan.geometry.trajectory.results import (
+    TrajectoryPair,
+    TrajectoryVerification,
+    TrajectoryWitness,
+)
 
 # Golden-section steps of the final polish, and the ratio (√5 − 1)/2.
 POLISH_STEPS = 24
@@ -240,3 +244,48 @@ def witness_at(
         first_base=outcome.first[k],
         second_base=outcome.second[k],
     )
+
+
+def certify_pairs(
+    kind: str,
+    check: TimeCheck,
+    trajectory: Trajectory,
+    label: Callable[[int], tuple[str, str]],
+    tolerance_m: float,
+    max_nodes: int,
+    checkpoint: Callable[[], None] | None,
+    close_intervals: bool,
+    joint_names: tuple[str, ...] = (),
+    extra: Callable[[int], Mapping[str, object]] | None = None,
+) -> TrajectoryVerification:
+    """The search over time of every pair of ``check`` and one `TrajectoryPair` each:
+    ``label(k)`` names pair k's two things, ``joint_names`` the joints its witness
+    reports, ``extra(k)`` the check's own fields (a shared anchor, an exit length)."""
+    pairs = []
+    nodes = 0
+    if check.margins.shape[0]:
+        outcome = search_times(
+            check, trajectory, tolerance_m, max_nodes, checkpoint, close_intervals
+        )
+        kinds, closed, reasons = verdicts(outcome, check.margins, tolerance_m)
+        nodes = int(outcome.nodes.sum())
+        for k in range(check.margins.shape[0]):
+            first, second = label(k)
+            pairs.append(
+                TrajectoryPair(
+                    check=kind,
+                    first=first,
+                    second=second,
+                    verdict=kinds[k],
+                    lower_m=float(outcome.lower[k]),
+                    upper_m=float(outcome.upper[k]),
+                    margin_m=float(check.margins[k]),
+                    witness=witness_at(trajectory, joint_names, outcome, k),
+                    nodes=int(outcome.nodes[k]),
+                    closed=closed[k],
+                    stop_reason=reasons[k],
+                    witness_kind="collision" if kinds[k] == "collision" else "closest_found",
+                    **(extra(k) if extra is not None else {}),
+                )
+            )
+    return TrajectoryVerification(kind, tuple(pairs), nodes, float(tolerance_m))
