@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from cablespan.geometry.exact.search import ExactOptions, verify_exact
+from cablespan.geometry.exact.upper import SCATTER_AFTER_NODES
 from cablespan.geometry.model.robot import Robot
 from cablespan.geometry.spans.span_set import compute_spans
 from scipy.optimize import minimize
@@ -80,8 +81,9 @@ def test_witnesses_recheck_and_no_sample_beats_a_lower_bound(ur5_home30):
 def test_the_root_finds_the_pandas_finger_collision():
     """The Panda over its full ranges, cable 7 × the right finger (a mimic joint after
     seven revolute ones, whose contact 255 Sobol points alone missed): exact mode's root
-    (its Sobol points and the paired starts of docs/exact.md §8.6) finds the collision
-    at one node, with a witness that re-checks to 1e-9 m."""
+    (its Sobol points and the paired starts of docs/exact.md §8.6), scattered once the
+    search has split `SCATTER_AFTER_NODES` nodes undecided (§8.10), finds the collision
+    then, with a witness that re-checks to 1e-9 m."""
     full, ws, sweep = arm_scene("panda", "full")
     robot = Robot(
         "cogiro-7",
@@ -92,7 +94,8 @@ def test_the_root_finds_the_pandas_finger_collision():
         full.radii[[6]],
     )
     spans = compute_spans(robot, ws)
-    res = verify_exact(spans, sweep, ExactOptions(max_nodes=1, time_limit_s=600.0))
+    cap = SCATTER_AFTER_NODES + 8  # one batch past it: 4 nodes split in two
+    res = verify_exact(spans, sweep, ExactOptions(max_nodes=cap, time_limit_s=600.0))
     (pair,) = [p for p in res.pairs if p.link == "panda_rightfinger"]
-    assert pair.verdict == "collision" and pair.nodes == 1
+    assert pair.verdict == "collision" and pair.nodes <= cap
     assert check_witness(robot, sweep, pair) <= pair.margin_m

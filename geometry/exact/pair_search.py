@@ -20,7 +20,7 @@ from cablespan.geometry.exact.bounds import NodeBounds
 from cablespan.geometry.exact.cancel import is_cancelled
 from cablespan.geometry.exact.pair import PairGeometry
 from cablespan.geometry.exact.results import Witness
-from cablespan.geometry.exact.upper import UpperBound
+from cablespan.geometry.exact.upper import SCATTER_AFTER_NODES, UpperBound
 from cablespan.geometry.model.sweep import Sweep
 from cablespan.geometry.options import ExactOptions
 from cablespan.geometry.span_mode.search import LinkGeometry
@@ -181,11 +181,12 @@ class PairSearch:
 
     def state(self) -> dict:
         """What `restore` needs to resume this search (picklable)."""
-        return {**self.queue.state(), "best": self.best}
+        return {**self.queue.state(), "best": self.best, "scattered": self.upper.scattered}
 
     def restore(self, state: dict) -> None:
         self.queue.restore(state)
         self.best = state["best"]
+        self.upper.scattered = state["scattered"]
 
     def advance(
         self, max_nodes: int, deadline: float, report, cancel, budget: int | None = None
@@ -204,19 +205,22 @@ class PairSearch:
             lo0, hi0 = geometry.lo0, geometry.hi0
             # Without clearance the root is bounded first: a pair it proves clear
             # needs no witness search, whose scattered starts cost most of such a
-            # pair's time (docs/exact.md §8.2); any other pair scatters before its
-            # first split. Such a clear pair's witness is the root centre's, polished.
-            scatter_first = opts.clearance
-            if scatter_first:
+            # pair's time (docs/exact.md §8.2); any other pair scatters once its
+            # search has split `SCATTER_AFTER_NODES` nodes undecided (§8.10). Such
+            # a clear pair's witness is the best centre's, polished.
+            if opts.clearance:
                 self.upper.scatter()
             lower, score, tri = self.evaluate(lo0[None, :], hi0[None, :])
-            if not scatter_first and not float(lower[0]) > self.margin:
-                self.upper.scatter()
             self.upper.polish_best()
             queue.heap = [(float(lower[0]), 0, lo0, hi0, score[0], int(tri[0]))]
             queue.counter, queue.nodes = 1, 1
         next_report = (queue.nodes // opts.progress_every + 1) * opts.progress_every
         while True:
+            if not self.upper.scattered and queue.nodes >= SCATTER_AFTER_NODES and not self.done():
+                # at a node count, whatever the rounds: a resumed search scatters
+                # where the whole one would
+                self.upper.scatter()
+                self.upper.polish_best()
             if self.done():
                 return "done"
             if queue.nodes >= max_nodes:

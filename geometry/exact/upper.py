@@ -36,6 +36,10 @@ _CONFIGS_LOG2 = 8
 _PROXY_LEVELS = 2
 _PROXY_MEASURED = 128
 _PROXY_POLISHED = 3
+# Nodes that a pair's search on a joint chain splits before it scatters, unless its
+# clearance is asked (docs/exact.md §8.10): most pairs of an arm that the root does
+# not prove clear are proved clear within a few dozen nodes, without a witness search.
+SCATTER_AFTER_NODES = 64
 # Gradient steps of the root's polishes on a joint chain (its many coordinates need
 # more than `_POLISH_STEPS` to reach the nearby minimum).
 _CHAIN_POLISH_STEPS = 16
@@ -68,6 +72,7 @@ class UpperBound:
     def __init__(self, geometry: PairGeometry) -> None:
         self.geometry = geometry
         self.best: Witness | None = None
+        self.scattered = False  # whether `scatter` ran (part of the search's state)
 
     def centres(self, x: np.ndarray, hints: np.ndarray | None = None) -> Centres:
         """The cable at poses x (k, D) against the link at their configurations
@@ -122,6 +127,7 @@ class UpperBound:
         scrambling); only attained values are kept. One fixed axis: nothing (its
         search finds its minima fast, and its results stay as they were)."""
         g = self.geometry
+        self.scattered = True
         if g.dims.shape[0] < 2:
             return
         free = g.split_dims

@@ -26,6 +26,12 @@ PREPASS_CLOSING_NODES = 256
 # Panda at ±30°: five pairs took 50,000 nodes each, 69 s of a 30 s call, and stayed
 # undecided; within 2,048, 10 s, two of its 39 span-clear pairs are left to exact mode).
 PREPASS_MAX_NODES = 2048
+# The same two caps for a link that two or more coordinates move (a joint chain),
+# where exact mode's own search is the cheaper one: on the Panda at ±30° the pre-pass
+# took 1.5 s of 4 s with the caps above, and exact mode then split 2,043 nodes;
+# with these, 0.1 s and 2,056 nodes, the same verdicts (docs/exact.md §8.10).
+PREPASS_CHAIN_CLOSING_NODES = 16
+PREPASS_CHAIN_MAX_NODES = 64
 
 
 def search_pair(
@@ -49,11 +55,15 @@ def search_pair(
     `SweepMotion`; deadline : `time.perf_counter()` value after which the search
     stops (a safety cap: its ``stop_reason`` is then "time"; the node budget
     ``options.max_nodes`` is what stops it otherwise); prepass : exact mode's
-    pre-pass (`PREPASS_CLOSING_NODES`, `PREPASS_MAX_NODES`).
+    pre-pass (`PREPASS_CLOSING_NODES`, `PREPASS_MAX_NODES`; on a link that two or
+    more coordinates move, `PREPASS_CHAIN_CLOSING_NODES`, `PREPASS_CHAIN_MAX_NODES`).
     """
     tol = options.tolerance_m
-    max_nodes = min(options.max_nodes, PREPASS_MAX_NODES) if prepass else options.max_nodes
     dims = np.flatnonzero((coeff > 0) & (hi_box > lo_box))
+    chained = dims.shape[0] >= 2
+    closing_nodes = PREPASS_CHAIN_CLOSING_NODES if chained else PREPASS_CLOSING_NODES
+    prepass_nodes = PREPASS_CHAIN_MAX_NODES if chained else PREPASS_MAX_NODES
+    max_nodes = min(options.max_nodes, prepass_nodes) if prepass else options.max_nodes
     base = 0.5 * (lo_box + hi_box)
     # One revolute coordinate alone turning this link about a fixed axis: the arc's
     # exact extreme along n bounds the whole sub-box (docs/exact.md §1).
@@ -164,7 +174,7 @@ def search_pair(
         low = heap[0][0]
         upper = best["upper"]
         # Exact mode's pre-pass closes the interval only while it is cheap.
-        closed = low >= upper - tol or (prepass and nodes >= PREPASS_CLOSING_NODES)
+        closed = low >= upper - tol or (prepass and nodes >= closing_nodes)
         decided = low > margin or upper <= margin
         if (closed and decided) or oracle.stuck:
             reason = "decided" if decided else "exhausted"
