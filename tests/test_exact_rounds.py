@@ -441,6 +441,43 @@ def test_a_decision_in_stages_splits_the_nodes_of_one_round():
     assert whole["reason"] == "nodes" and whole["nodes"] >= 1200
 
 
+def test_a_search_stopped_before_its_scatter_resumes_as_if_never_stopped():
+    """The scatter of a chain's pair runs once its search has split
+    `SCATTER_AFTER_NODES` nodes undecided (docs/exact.md §8.10), whatever the rounds:
+    the UR5 at ±30°, cable 7 × wrist_3_link, stopped at 40 nodes (not scattered yet)
+    and resumed elsewhere from its pickled state to 200 nodes, ends bit for bit where
+    one round of 200 nodes does, and both have scattered."""
+    from cablespan.geometry.exact.upper import SCATTER_AFTER_NODES
+    from cablespan.geometry.spans.span_set import compute_spans
+    from support.robot_packages import arm_scene
+
+    robot, ws, sweep = arm_scene("ur5", "home30")
+    spans = compute_spans(robot, ws)
+    opts = ExactOptions(max_nodes=200)
+    span = verify_spans(spans, sweep, opts.span_options())
+    k = [(p.cable, p.link) for p in span.pairs].index(("7", "wrist_3_link"))
+
+    def quiet(*_):
+        return None
+
+    whole = PairRunner(spans, sweep, opts, span).run(k, "decide", None, 200, 600.0, quiet, None)
+    first = PairRunner(spans, sweep, opts, span).run(k, "decide", None, 40, 600.0, quiet, None)
+    assert first["nodes"] < SCATTER_AFTER_NODES < whole["nodes"]
+    assert not first["heap_state"]["scattered"] and whole["heap_state"]["scattered"]
+    state = pickle.loads(pickle.dumps(first))
+    out = PairRunner(spans, sweep, opts, span).run(k, "decide", state, 200, 600.0, quiet, None)
+    assert out["heap_state"]["scattered"]
+    assert (out["lower"], out["nodes"], out["reason"]) == (
+        whole["lower"],
+        whole["nodes"],
+        whole["reason"],
+    )
+    assert out["best"].distance_m == whole["best"].distance_m
+    assert np.array_equal(out["best"].config, whole["best"].config)
+    # the scatter found a nearer witness than the centres of the first 40 nodes
+    assert whole["best"].distance_m < first["best"].distance_m
+
+
 @pytest.mark.service
 def test_an_arm_gives_the_same_results_on_one_and_two_workers():
     """The UR5 at ±30° about home, 600 nodes per pair (its decisions in two stages,
