@@ -81,6 +81,30 @@ def _devices() -> list[dict]:
                 },
             ],
         },
+        {  # a chain of two revolute joints: the last joint's exact arc (exact.md §8.11)
+            "name": "chain",
+            "units": "m",
+            "links": [{"name": "upper", "mesh": box}, {"name": "fore", "mesh": box}],
+            "joints": [
+                {
+                    "name": "shoulder",
+                    "type": "revolute",
+                    "child": "upper",
+                    "origin": {"xyz": [0.0, 0.0, -0.5], "rpy_deg": [0, 0, 0]},
+                    "axis": [0, 0, 1],
+                    "range_deg": [-30, 30],
+                },
+                {
+                    "name": "elbow",
+                    "type": "revolute",
+                    "parent": "upper",
+                    "child": "fore",
+                    "origin": {"xyz": [0.2, 0.0, -0.1], "rpy_deg": [0, 0, 0]},
+                    "axis": [0, 1, 0],
+                    "range_deg": [-30, 30],
+                },
+            ],
+        },
         {
             "name": "keyframed",
             "units": "m",

@@ -24,6 +24,7 @@ from cablespan.geometry.exact.planes import cable_cut, plane_bounds, tilt_planes
 from cablespan.geometry.exact.upper import Centres
 from cablespan.geometry.kernels.containment import UNDETERMINED
 from cablespan.geometry.kernels.distance import chain_extremes, swept_extremes
+from cablespan.geometry.kernels.extremes import last_arc_extremes
 from cablespan.geometry.spans.enclosure import SubboxFrames, subbox_frames
 from cablespan.geometry.tolerances import EPS
 
@@ -69,6 +70,7 @@ class NodeBounds:
     def __init__(self, geometry: PairGeometry) -> None:
         self.geometry = geometry
         self.cover_table: np.ndarray | None = None  # `covers`, built at first use
+        self.last_arc_ok: bool | None = None  # `last_arc`, at first use
 
     def node_bounds(self, lo, hi, centres: Centres, tau: float, threshold: float):
         """Sub-boxes (k, D) with the measurements at their centres → certified lower
@@ -263,6 +265,28 @@ class NodeBounds:
         use = taylor > motion
         link_min = np.where(use, taylor, motion)
         joint = np.where(use[:, None], loss + quad_j, h * coeff)
+        if self.last_arc():
+            # the last joint's turn exactly, the others' terms at their worst over it
+            # (docs/exact.md §8.11): no second-order term in the last coordinate
+            arc_first, arc_loss = last_arc_extremes(
+                tree.points,
+                tree.pt_start[piece],
+                tree.pt_stop[piece],
+                lrot,
+                lt,
+                np.ascontiguousarray(n),
+                axes,
+                origins,
+                revolute,
+                h,
+            )
+            h_up = h.copy()
+            h_up[:, -1] = 0.0
+            quad_up = 0.5 * (h_up @ bound) * h_up
+            arc = arc_first - quad_up.sum(axis=1) - 4.0 * allowance - slack
+            use = arc > link_min
+            link_min = np.where(use, arc, link_min)
+            joint = np.where(use[:, None], arc_loss + quad_up, joint)
         if g.reach is not None:
             reach, reach_joint = self.reach_bounds(piece, n, h, origins, centre, allowance)
             use = reach > link_min
@@ -274,6 +298,21 @@ class NodeBounds:
             link_min = np.where(use, ball_bound, link_min)
             joint = np.where(use[:, None], ball_joint, joint)
         return link_min, joint
+
+    def last_arc(self) -> bool:
+        """Whether the link's chain ends in a revolute joint, its most distal moving
+        joint, whose turn the bound of docs/exact.md §8.11 takes exactly."""
+        if self.last_arc_ok is None:
+            g = self.geometry
+            joints, _, revolute, _ = g.chain
+            device = g.sweep.device
+            path = device.chain(g.ell)
+            depth = [path.index(j) for j in joints]
+            plain = all(device.joints[j].mimic is None for j in path)
+            self.last_arc_ok = bool(
+                plain and len(joints) >= 2 and revolute[-1] and depth[-1] == max(depth)
+            )
+        return self.last_arc_ok
 
     def swept_ball(self, piece, lrot, lt, half_q, frames):
         """Balls holding pieces ``piece`` over the node's whole configuration box, by

@@ -3,7 +3,9 @@
 * `swept_extremes`, `arc_extreme`: the exact minimum of n·y over points y turned by
   |φ| <= h about a fixed axis, each a sinusoid in φ (docs/exact.md §1);
 * `chain_extremes`: the first-order part of the second-order lower bound of n·y(q)
-  over a box of a joint chain's coordinates (docs/exact.md §7).
+  over a box of a joint chain's coordinates (docs/exact.md §7);
+* `last_arc_extremes`: the same with the chain's last revolute joint taken exactly
+  (docs/exact.md §8.11).
 
 Span mode and exact mode subtract the span's support along n from them to bound the
 distance over a sub-box (docs/math.md §5).
@@ -174,3 +176,106 @@ def chain_extremes(points, starts, stops, rots, ts, normals, axes, origins, revo
             else:
                 loss[k, j] = -co[j] * halves[k, j]
     return centre, first, loss
+
+
+@njit(cache=True)
+def _sinusoid_range(a, b, c, h):
+    """(min, max) of a + b cos φ + c sin φ over |φ| <= h (0 <= h <= π): the ends, and
+    the extremes a ± √(b² + c²) where their phases lie within h."""
+    ch, sh = np.cos(h), np.sin(h)
+    v1 = a + b * ch + c * sh
+    v2 = a + b * ch - c * sh
+    lo, hi = min(v1, v2), max(v1, v2)
+    amp = np.sqrt(b * b + c * c)
+    top = np.arctan2(c, b)  # b cos φ + c sin φ = amp cos(φ − top)
+    if abs(top) <= h:
+        hi = max(hi, a + amp)
+    bottom = top - np.pi if top > 0.0 else top + np.pi
+    if abs(bottom) <= h:
+        lo = min(lo, a - amp)
+    return lo, hi
+
+
+@njit(cache=True)
+def last_arc_extremes(points, starts, stops, rots, ts, normals, axes, origins, revolute, halves):
+    """`chain_extremes` with the chain's last coordinate (a revolute joint, the most
+    distal of the link's moving joints) taken exactly (docs/exact.md §8.11).
+
+    Arguments as `chain_extremes`'s, the last coordinate revolute. With y(φ) each placed
+    point turned by φ, |φ| <= h_L, about the last joint's axis (u_L, o_L) and every other
+    coordinate at q_c: returns (k,) min over points of [min_φ n·y(φ) − Σ_{j<L} max_φ
+    |∂_j(n·y)(φ)| h_j], each a sinusoid in φ taken exactly, and (k, J) the terms at the
+    point attaining it: max_φ |∂_j| h_j for j < L, and n·y(0) − min_φ n·y(φ) for L.
+    h_L is taken at most π.
+    """
+    k_n, j_n = rots.shape[0], axes.shape[1]
+    last = j_n - 1
+    first = np.empty(k_n)
+    loss = np.zeros((k_n, j_n))
+    cr = np.empty((j_n, 3))
+    co = np.empty(j_n)
+    for k in range(k_n):
+        rot = rots[k]
+        n0, n1, n2 = normals[k, 0], normals[k, 1], normals[k, 2]
+        for j in range(j_n):
+            u0, u1, u2 = axes[k, j, 0], axes[k, j, 1], axes[k, j, 2]
+            if revolute[j]:
+                cr[j, 0] = n1 * u2 - n2 * u1
+                cr[j, 1] = n2 * u0 - n0 * u2
+                cr[j, 2] = n0 * u1 - n1 * u0
+                co[j] = cr[j, 0] * origins[k, j, 0] + cr[j, 1] * origins[k, j, 1]
+                co[j] += cr[j, 2] * origins[k, j, 2]
+            else:
+                cr[j, 0] = cr[j, 1] = cr[j, 2] = 0.0
+                co[j] = -abs(n0 * u0 + n1 * u1 + n2 * u2)  # |n·u_j| as a constant
+        a0, a1, a2 = axes[k, last, 0], axes[k, last, 1], axes[k, last, 2]
+        o0, o1, o2 = origins[k, last, 0], origins[k, last, 1], origins[k, last, 2]
+        h = min(halves[k, last], np.pi)
+        best = np.inf
+        for i in range(starts[k], stops[k]):
+            p0, p1, p2 = points[i, 0], points[i, 1], points[i, 2]
+            y0 = rot[0, 0] * p0 + rot[0, 1] * p1 + rot[0, 2] * p2 + ts[k, 0]
+            y1 = rot[1, 0] * p0 + rot[1, 1] * p1 + rot[1, 2] * p2 + ts[k, 1]
+            y2 = rot[2, 0] * p0 + rot[2, 1] * p1 + rot[2, 2] * p2 + ts[k, 2]
+            # y(φ) = b + cos φ w⊥ + sin φ (u × w⊥), b = o + (w·u)u, w = y − o
+            w0, w1, w2 = y0 - o0, y1 - o1, y2 - o2
+            par = w0 * a0 + w1 * a1 + w2 * a2
+            b0, b1, b2 = o0 + par * a0, o1 + par * a1, o2 + par * a2
+            q0, q1, q2 = w0 - par * a0, w1 - par * a1, w2 - par * a2
+            s0 = a1 * q2 - a2 * q1
+            s1 = a2 * q0 - a0 * q2
+            s2 = a0 * q1 - a1 * q0
+            f, _ = _sinusoid_range(
+                n0 * b0 + n1 * b1 + n2 * b2,
+                n0 * q0 + n1 * q1 + n2 * q2,
+                n0 * s0 + n1 * s1 + n2 * s2,
+                h,
+            )
+            arc = f
+            for j in range(last):
+                if revolute[j]:
+                    lo, hi = _sinusoid_range(
+                        cr[j, 0] * b0 + cr[j, 1] * b1 + cr[j, 2] * b2 - co[j],
+                        cr[j, 0] * q0 + cr[j, 1] * q1 + cr[j, 2] * q2,
+                        cr[j, 0] * s0 + cr[j, 1] * s1 + cr[j, 2] * s2,
+                        h,
+                    )
+                    f -= max(abs(lo), abs(hi)) * halves[k, j]
+                else:
+                    f += co[j] * halves[k, j]
+            if f < best:
+                best = f
+                for j in range(last):
+                    if revolute[j]:
+                        lo, hi = _sinusoid_range(
+                            cr[j, 0] * b0 + cr[j, 1] * b1 + cr[j, 2] * b2 - co[j],
+                            cr[j, 0] * q0 + cr[j, 1] * q1 + cr[j, 2] * q2,
+                            cr[j, 0] * s0 + cr[j, 1] * s1 + cr[j, 2] * s2,
+                            h,
+                        )
+                        loss[k, j] = max(abs(lo), abs(hi)) * halves[k, j]
+                    else:
+                        loss[k, j] = -co[j] * halves[k, j]
+                loss[k, last] = max(n0 * y0 + n1 * y1 + n2 * y2 - arc, 0.0)
+        first[k] = best
+    return first, loss
