@@ -179,19 +179,18 @@ def chain_extremes(points, starts, stops, rots, ts, normals, axes, origins, revo
 
 
 @njit(cache=True)
-def _sinusoid_range(a, b, c, h):
-    """(min, max) of a + b cos φ + c sin φ over |φ| <= h (0 <= h <= π): the ends, and
-    the extremes a ± √(b² + c²) where their phases lie within h."""
-    ch, sh = np.cos(h), np.sin(h)
+def _sinusoid_range(a, b, c, ch, sh):
+    """(min, max) of a + b cos φ + c sin φ over |φ| <= h (0 <= h <= π; ch, sh = cos h,
+    sin h): the ends, and a ± √(b² + c²) where the phase of that extreme lies within h
+    (b cos φ + c sin φ = amp cos(φ − φ₀): the maximum's phase φ₀ is within h when
+    b >= amp cos h, the minimum's φ₀ ± π when −b >= amp cos h)."""
     v1 = a + b * ch + c * sh
     v2 = a + b * ch - c * sh
     lo, hi = min(v1, v2), max(v1, v2)
     amp = np.sqrt(b * b + c * c)
-    top = np.arctan2(c, b)  # b cos φ + c sin φ = amp cos(φ − top)
-    if abs(top) <= h:
+    if b >= amp * ch:
         hi = max(hi, a + amp)
-    bottom = top - np.pi if top > 0.0 else top + np.pi
-    if abs(bottom) <= h:
+    if -b >= amp * ch:
         lo = min(lo, a - amp)
     return lo, hi
 
@@ -231,6 +230,7 @@ def last_arc_extremes(points, starts, stops, rots, ts, normals, axes, origins, r
         a0, a1, a2 = axes[k, last, 0], axes[k, last, 1], axes[k, last, 2]
         o0, o1, o2 = origins[k, last, 0], origins[k, last, 1], origins[k, last, 2]
         h = min(halves[k, last], np.pi)
+        ch, sh = np.cos(h), np.sin(h)
         best = np.inf
         for i in range(starts[k], stops[k]):
             p0, p1, p2 = points[i, 0], points[i, 1], points[i, 2]
@@ -249,7 +249,8 @@ def last_arc_extremes(points, starts, stops, rots, ts, normals, axes, origins, r
                 n0 * b0 + n1 * b1 + n2 * b2,
                 n0 * q0 + n1 * q1 + n2 * q2,
                 n0 * s0 + n1 * s1 + n2 * s2,
-                h,
+                ch,
+                sh,
             )
             arc = f
             for j in range(last):
@@ -258,7 +259,8 @@ def last_arc_extremes(points, starts, stops, rots, ts, normals, axes, origins, r
                         cr[j, 0] * b0 + cr[j, 1] * b1 + cr[j, 2] * b2 - co[j],
                         cr[j, 0] * q0 + cr[j, 1] * q1 + cr[j, 2] * q2,
                         cr[j, 0] * s0 + cr[j, 1] * s1 + cr[j, 2] * s2,
-                        h,
+                        ch,
+                        sh,
                     )
                     f -= max(abs(lo), abs(hi)) * halves[k, j]
                 else:
@@ -271,7 +273,8 @@ def last_arc_extremes(points, starts, stops, rots, ts, normals, axes, origins, r
                             cr[j, 0] * b0 + cr[j, 1] * b1 + cr[j, 2] * b2 - co[j],
                             cr[j, 0] * q0 + cr[j, 1] * q1 + cr[j, 2] * q2,
                             cr[j, 0] * s0 + cr[j, 1] * s1 + cr[j, 2] * s2,
-                            h,
+                            ch,
+                            sh,
                         )
                         loss[k, j] = max(abs(lo), abs(hi)) * halves[k, j]
                     else:
