@@ -66,6 +66,7 @@ def test_last_arc_bound_holds_under_sampling_and_local_optimisation(request, sce
     swept = None
     if g.path is not None:
         swept = s.bounds.swept_ball(piece, lrot, lt, h, g.path_frames(q_c))
+    s.bounds.third = False  # the gain against §7–§8.4 (the third-order bound §8.12 aside)
     bound, loss = s.bounds.chain_bounds(piece, lrot, lt, n, h, joints, swept)
     s.bounds.last_arc_ok = False
     before, _ = s.bounds.chain_bounds(piece, lrot, lt, n, h, joints, swept)

@@ -24,7 +24,8 @@ from cablespan.geometry.exact.planes import cable_cut, plane_bounds, tilt_planes
 from cablespan.geometry.exact.upper import Centres
 from cablespan.geometry.kernels.containment import UNDETERMINED
 from cablespan.geometry.kernels.distance import chain_extremes, swept_extremes
-from cablespan.geometry.kernels.extremes import last_arc_extremes
+from cablespan.geometry.kernels.extremes import chain_extremes3, last_arc_extremes
+from cablespan.geometry.model.motion import chain_third_order
 from cablespan.geometry.spans.enclosure import SubboxFrames, subbox_frames
 from cablespan.geometry.tolerances import EPS
 
@@ -71,6 +72,7 @@ class NodeBounds:
         self.geometry = geometry
         self.cover_table: np.ndarray | None = None  # `covers`, built at first use
         self.last_arc_ok: bool | None = None  # `last_arc`, at first use
+        self.third = None  # `third_order`, at first use (False: none)
 
     def node_bounds(self, lo, hi, centres: Centres, tau: float, threshold: float):
         """Sub-boxes (k, D) with the measurements at their centres → certified lower
@@ -265,6 +267,12 @@ class NodeBounds:
         use = taylor > motion
         link_min = np.where(use, taylor, motion)
         joint = np.where(use[:, None], loss + quad_j, h * coeff)
+        third = self.third_order_bound(piece, lrot, lt, n, h, joints, allowance)
+        if third is not None:
+            quad, quad_joint = third
+            use = quad > link_min
+            link_min = np.where(use, quad, link_min)
+            joint = np.where(use[:, None], quad_joint, joint)
         if self.last_arc():
             # the last joint's turn exactly, the others' terms at their worst over it
             # (docs/exact.md §8.11): no second-order term in the last coordinate
@@ -298,6 +306,52 @@ class NodeBounds:
             link_min = np.where(use, ball_bound, link_min)
             joint = np.where(use[:, None], ball_joint, joint)
         return link_min, joint
+
+    def third_order_bound(self, piece, lrot, lt, n, h, joints, allowance):
+        """The third-order bound of docs/exact.md §8.12 on n·y over the box q_c ± h
+        for pieces ``piece`` placed at q_c (``joints``: the chain's axes and points
+        there), rounding ``allowance`` (k,) of §7: (k,) lower bounds and (k, J′) each
+        coordinate's share of the loss, or None where the bound does not apply."""
+        third = self.third_order()
+        if third is None:
+            return None
+        g = self.geometry
+        tree = g.pieces
+        _, _, revolute, _ = g.chain
+        axes, origins = joints
+        rank, cubic = third
+        first, loss = chain_extremes3(
+            tree.points,
+            tree.pt_start[piece],
+            tree.pt_stop[piece],
+            lrot,
+            lt,
+            np.ascontiguousarray(n),
+            axes,
+            origins,
+            revolute,
+            rank,
+            h,
+        )
+        # the remainder, Σ_abc T_abc h_a h_b h_c, shared by its first index
+        cube_j = np.einsum("abc,ka,kb,kc->ka", cubic, h, h, h)
+        # each point sums up to J + J(J+1)/2 terms of size at most scale·(1 + Σh)²
+        bound = first - cube_j.sum(axis=1) - 8.0 * allowance * (1.0 + h.sum(axis=1))
+        bound = bound - tree.slack[piece]
+        return bound, loss + cube_j
+
+    def third_order(self):
+        """(rank, T) for the third-order bound of docs/exact.md §8.12 on this link's
+        joint chain, or None (no chain, or a mimic joint on its path): rank (J′,) each
+        coordinate's depth along the path, T (J′, J′, J′) with T_abc bounding
+        |∂_a∂_b∂_c y| / 6 over the box for every point y of the link."""
+        if self.third is None:
+            g = self.geometry
+            third = None
+            if g.chain is not None:
+                third = chain_third_order(g.sweep, g.ell, g.dims, g.dep_coeff)
+            self.third = False if third is None else third
+        return self.third or None
 
     def last_arc(self) -> bool:
         """Whether the link's chain ends in a revolute joint, its most distal moving

@@ -105,6 +105,25 @@ def _arc_min(points, start, stop, rot, t, n, axis, origin, half, revolute):
     return centre, low
 
 
+@njit(cache=True)
+def _joint_normals(n, axes, origins, revolute, cr, co):
+    """Fill cr (J, 3) and co (J,) for one node so that a point y's first-order term
+    along n is n·∂_j y = cr_j·y − co_j: for a revolute j, cr_j = n × u_j and
+    co_j = cr_j·o_j ((n × u_j)·(y − o_j) = n·(u_j × (y − o_j))); for a prismatic j,
+    cr_j = 0 and co_j = −|n·u_j| (its term's magnitude, a constant)."""
+    n0, n1, n2 = n[0], n[1], n[2]
+    for j in range(axes.shape[0]):
+        u0, u1, u2 = axes[j, 0], axes[j, 1], axes[j, 2]
+        if revolute[j]:
+            cr[j, 0] = n1 * u2 - n2 * u1
+            cr[j, 1] = n2 * u0 - n0 * u2
+            cr[j, 2] = n0 * u1 - n1 * u0
+            co[j] = cr[j, 0] * origins[j, 0] + cr[j, 1] * origins[j, 1] + cr[j, 2] * origins[j, 2]
+        else:
+            cr[j, 0] = cr[j, 1] = cr[j, 2] = 0.0
+            co[j] = -abs(n0 * u0 + n1 * u1 + n2 * u2)  # |n·u_j| as a constant
+
+
 @njit(cache=True, nogil=True)
 def chain_extremes(points, starts, stops, rots, ts, normals, axes, origins, revolute, halves):
     """Second-order lower bounds on n·y(q) over a box of a joint chain's coordinates.
@@ -131,17 +150,7 @@ def chain_extremes(points, starts, stops, rots, ts, normals, axes, origins, revo
     for k in range(k_n):
         rot = rots[k]
         n0, n1, n2 = normals[k, 0], normals[k, 1], normals[k, 2]
-        for j in range(j_n):
-            u0, u1, u2 = axes[k, j, 0], axes[k, j, 1], axes[k, j, 2]
-            if revolute[j]:
-                cr[j, 0] = n1 * u2 - n2 * u1
-                cr[j, 1] = n2 * u0 - n0 * u2
-                cr[j, 2] = n0 * u1 - n1 * u0
-                co[j] = cr[j, 0] * origins[k, j, 0] + cr[j, 1] * origins[k, j, 1]
-                co[j] += cr[j, 2] * origins[k, j, 2]
-            else:
-                cr[j, 0] = cr[j, 1] = cr[j, 2] = 0.0
-                co[j] = -abs(n0 * u0 + n1 * u1 + n2 * u2)  # |n·u_j| as a constant
+        _joint_normals(normals[k], axes[k], origins[k], revolute, cr, co)
         best_c = np.inf
         best_f = np.inf
         arg = starts[k]
@@ -216,17 +225,7 @@ def last_arc_extremes(points, starts, stops, rots, ts, normals, axes, origins, r
     for k in range(k_n):
         rot = rots[k]
         n0, n1, n2 = normals[k, 0], normals[k, 1], normals[k, 2]
-        for j in range(j_n):
-            u0, u1, u2 = axes[k, j, 0], axes[k, j, 1], axes[k, j, 2]
-            if revolute[j]:
-                cr[j, 0] = n1 * u2 - n2 * u1
-                cr[j, 1] = n2 * u0 - n0 * u2
-                cr[j, 2] = n0 * u1 - n1 * u0
-                co[j] = cr[j, 0] * origins[k, j, 0] + cr[j, 1] * origins[k, j, 1]
-                co[j] += cr[j, 2] * origins[k, j, 2]
-            else:
-                cr[j, 0] = cr[j, 1] = cr[j, 2] = 0.0
-                co[j] = -abs(n0 * u0 + n1 * u1 + n2 * u2)  # |n·u_j| as a constant
+        _joint_normals(normals[k], axes[k], origins[k], revolute, cr, co)
         a0, a1, a2 = axes[k, last, 0], axes[k, last, 1], axes[k, last, 2]
         o0, o1, o2 = origins[k, last, 0], origins[k, last, 1], origins[k, last, 2]
         h = min(halves[k, last], np.pi)
@@ -280,5 +279,89 @@ def last_arc_extremes(points, starts, stops, rots, ts, normals, axes, origins, r
                     else:
                         loss[k, j] = -co[j] * halves[k, j]
                 loss[k, last] = max(n0 * y0 + n1 * y1 + n2 * y2 - arc, 0.0)
+        first[k] = best
+    return first, loss
+
+
+@njit(cache=True, nogil=True)
+def chain_extremes3(
+    points, starts, stops, rots, ts, normals, axes, origins, revolute, rank, halves
+):
+    """The quadratic part of the third-order lower bound of n·y(q) over a box of a
+    joint chain's coordinates (docs/exact.md §8.12).
+
+    Arguments as `chain_extremes`'s, and rank : (J,) each coordinate's depth along the
+    link's path (smaller: nearer the root). Per placed point y at q_c, with
+    v_j = ∂_j y (u_j × (y − o_j), or u_j for a prismatic j), g_j = n·v_j and, for
+    a upstream of b (or a = b), H_ab = (n × u_a)·v_b when a is revolute, else 0 (the
+    exact second derivatives of n·y at q_c): returns (k,) min over points of
+
+        n·y(q_c) + Σ_a min_{|Δ| <= h_a} (g_a Δ + ½ H_aa Δ²) − Σ_{a<b} |H_ab| h_a h_b,
+
+    a lower bound of the second-order Taylor polynomial over the box (the caller
+    subtracts the third-order remainder), and (k, J) each coordinate's share of its
+    loss at the point attaining it: −min_Δ(...) + ½ Σ_{b≠a} |H_ab| h_a h_b.
+    """
+    k_n, j_n = rots.shape[0], axes.shape[1]
+    first = np.empty(k_n)
+    loss = np.zeros((k_n, j_n))
+    cr = np.empty((j_n, 3))
+    co = np.empty(j_n)
+    v = np.empty((j_n, 3))
+    grad = np.empty(j_n)
+    one = np.empty(j_n)
+    cross = np.empty(j_n)
+    for k in range(k_n):
+        rot = rots[k]
+        n0, n1, n2 = normals[k, 0], normals[k, 1], normals[k, 2]
+        _joint_normals(normals[k], axes[k], origins[k], revolute, cr, co)
+        best = np.inf
+        for i in range(starts[k], stops[k]):
+            p0, p1, p2 = points[i, 0], points[i, 1], points[i, 2]
+            y0 = rot[0, 0] * p0 + rot[0, 1] * p1 + rot[0, 2] * p2 + ts[k, 0]
+            y1 = rot[1, 0] * p0 + rot[1, 1] * p1 + rot[1, 2] * p2 + ts[k, 1]
+            y2 = rot[2, 0] * p0 + rot[2, 1] * p1 + rot[2, 2] * p2 + ts[k, 2]
+            for j in range(j_n):
+                u0, u1, u2 = axes[k, j, 0], axes[k, j, 1], axes[k, j, 2]
+                if revolute[j]:
+                    w0 = y0 - origins[k, j, 0]
+                    w1 = y1 - origins[k, j, 1]
+                    w2 = y2 - origins[k, j, 2]
+                    v[j, 0] = u1 * w2 - u2 * w1
+                    v[j, 1] = u2 * w0 - u0 * w2
+                    v[j, 2] = u0 * w1 - u1 * w0
+                else:
+                    v[j, 0], v[j, 1], v[j, 2] = u0, u1, u2
+                grad[j] = n0 * v[j, 0] + n1 * v[j, 1] + n2 * v[j, 2]
+                cross[j] = 0.0
+            f = n0 * y0 + n1 * y1 + n2 * y2
+            for a in range(j_n):
+                for b in range(a, j_n):
+                    up, down = (a, b) if rank[a] <= rank[b] else (b, a)
+                    if not revolute[up]:
+                        continue
+                    hab = cr[up, 0] * v[down, 0] + cr[up, 1] * v[down, 1]
+                    hab += cr[up, 2] * v[down, 2]
+                    h_a, h_b = halves[k, a], halves[k, b]
+                    if a == b:
+                        # min of g Δ + ½ H Δ² over |Δ| <= h: the vertex when H > 0
+                        # and it lies inside, else an end
+                        g = grad[a]
+                        if hab > 0.0 and abs(g) < hab * h_a:
+                            one[a] = g * g / (2.0 * hab)
+                        else:
+                            one[a] = abs(g) * h_a - 0.5 * hab * h_a * h_a
+                    else:
+                        t = abs(hab) * h_a * h_b
+                        cross[a] += 0.5 * t
+                        cross[b] += 0.5 * t
+            for a in range(j_n):
+                if not revolute[a]:  # H_aa = 0: the linear term alone
+                    one[a] = abs(grad[a]) * halves[k, a]
+                f -= one[a] + cross[a]
+            if f < best:
+                best = f
+                for a in range(j_n):
+                    loss[k, a] = one[a] + cross[a]
         first[k] = best
     return first, loss

@@ -77,12 +77,22 @@ class SweepMotion:
         self._placers: dict[tuple[int, int], tuple | None] = {}
         self._chains: dict[int, tuple | None] = {}
         self._reaches: dict[tuple, tuple | None] = {}
+        self._thirds: dict[tuple, tuple | None] = {}
 
     def chain(self, ell: int, dims: np.ndarray):
         """`chain_bounds` of link ell over its moving coordinates ``dims``, built once."""
         if ell not in self._chains:
             self._chains[ell] = chain_bounds(self.sweep, ell, dims, self.coeffs[ell])
         return self._chains[ell]
+
+    def third(self, ell: int, dims: np.ndarray):
+        """`chain_third_order` of link ell over its moving coordinates ``dims``, built
+        once."""
+        key = (ell, tuple(int(d) for d in dims))
+        if key not in self._thirds:
+            dep = self.coeffs[ell][np.asarray(dims)]
+            self._thirds[key] = chain_third_order(self.sweep, ell, np.asarray(dims), dep)
+        return self._thirds[key]
 
     def reach(self, ell: int, dims: np.ndarray):
         """`chain_reach` of link ell over its moving coordinates ``dims``, built once."""
@@ -144,6 +154,50 @@ def revolute_placer(
         return axis_turns(np.ascontiguousarray(values[:, 0], dtype=np.float64), u, o, tf0)
 
     return place, u, o
+
+
+def chain_third_order(sweep: Sweep, ell: int, dims: np.ndarray, dep_coeff: np.ndarray):
+    """`third_order_terms` of link ℓ's chain over its coordinates ``dims`` (dep_coeff:
+    their motion coefficients over the box), or None: where `chain_bounds` is None, or
+    a mimic joint lies on the path (it would move the link by a coordinate that the
+    derivatives of docs/exact.md §8.12 do not follow)."""
+    if not isinstance(sweep, JointSweep) or dims.shape[0] == 0:
+        return None
+    device = sweep.device
+    path = device.chain(ell)
+    if any(device.joints[j].mimic is not None for j in path):
+        return None
+    joints = [device.moving[int(c)] for c in dims]
+    kinds = [device.joints[j].kind for j in joints]
+    if any(k not in ("revolute", "prismatic") for k in kinds) or any(j not in path for j in joints):
+        return None
+    depth = np.array([path.index(j) for j in joints])
+    revolute = np.array([k == "revolute" for k in kinds])
+    return third_order_terms(depth, revolute, np.asarray(dep_coeff, dtype=np.float64))
+
+
+def third_order_terms(depth: np.ndarray, revolute: np.ndarray, coeff: np.ndarray):
+    """(rank, T) of the third-order bound of docs/exact.md §8.12 for a chain's
+    coordinates (each a revolute or prismatic joint on the link's path, none a mimic):
+    depth (J′,) each one's position along the path, revolute (J′,) its kind, coeff
+    (J′,) its motion coefficient over the box (for a revolute one, the largest
+    distance of a link point from its axis).
+
+    Sorted by depth, s₀ <= s₁ <= s₂, ∂_{s₀}∂_{s₁}∂_{s₂} y = u_{s₀} × (u_{s₁} × v),
+    v = u_{s₂} × (y − o_{s₂}) (revolute s₂) or u_{s₂} (prismatic), and 0 when s₀ or
+    s₁ is prismatic (a translation turns no vector): each joint turns the vectors
+    carried below it, ∂_a V = u_a × V. So |∂³y| <= coeff[s₂] (revolute s₂), 1
+    (prismatic s₂) or 0. T is that bound over 6 (the Lagrange remainder's factorial),
+    rounded up by a relative 1e-12; rank the depths as int64."""
+    m = depth.shape[0]
+    cube = np.zeros((m, m, m))
+    for a in range(m):
+        for b in range(m):
+            for c in range(m):
+                s0, s1, s2 = sorted((a, b, c), key=lambda j: depth[j])
+                if revolute[s0] and revolute[s1]:
+                    cube[a, b, c] = coeff[s2] if revolute[s2] else 1.0
+    return np.asarray(depth, dtype=np.int64), cube * ((1.0 + 1e-12) / 6.0)
 
 
 def chain_bounds(sweep: Sweep, ell: int, dims: np.ndarray, coeff: np.ndarray):

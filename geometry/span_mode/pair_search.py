@@ -10,7 +10,7 @@ import time
 
 import numpy as np
 from cablespan.geometry.derived_cache import cached
-from cablespan.geometry.kernels.extremes import arc_extreme, chain_extremes
+from cablespan.geometry.kernels.extremes import arc_extreme, chain_extremes, chain_extremes3
 from cablespan.geometry.model.motion import Kinematics, SweepMotion
 from cablespan.geometry.model.sweep import Sweep
 from cablespan.geometry.options import VerifyOptions
@@ -75,6 +75,8 @@ def search_pair(
     chain = motion.chain(ell, dims) if arc is None else None
     # and on an all-revolute chain the distal reach (docs/exact.md §8)
     reach = motion.reach(ell, dims) if chain is not None else None
+    # and, with no mimic joint on its path, the third-order bound (docs/exact.md §8.12)
+    third = motion.third(ell, dims) if chain is not None else None
 
     def place(values: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         """(k, 4, 4) the link's placements, and (k, J′, 4, 4) its chain's joint frames
@@ -141,6 +143,26 @@ def search_pair(
             taylor_loss = first_loss[0] + curvature
             if taylor > bound:
                 bound, loss = taylor, taylor_loss
+            if third is not None:
+                # the exact second derivatives at q_c and a third-order remainder
+                rank, cubic = third
+                quad_first, quad_loss = chain_extremes3(
+                    hull,
+                    *hull_range,
+                    np.ascontiguousarray(rot)[None],
+                    np.ascontiguousarray(t)[None],
+                    np.ascontiguousarray(n)[None],
+                    u[None],
+                    o[None],
+                    revolute,
+                    rank,
+                    np.ascontiguousarray(half)[None],
+                )
+                cube = np.einsum("abc,a,b,c->a", cubic, half, half, half)
+                quad = float(quad_first[0]) - float(cube.sum()) - support
+                quad -= 8.0 * allowance * (1.0 + float(half.sum()))
+                if quad > bound:
+                    bound, loss = quad, quad_loss[0] + cube
             if reach is not None:
                 # every hull point within U_a + tail_a + ρ of o_a(q_c), for every
                 # joint a of the chain (docs/exact.md §8)
