@@ -190,18 +190,19 @@ def uncompiled_kernels() -> tuple[str, ...]:
 
     A kernel called only from other kernels is compiled into its callers (a cached
     caller carries it), so its own dispatcher may stay empty: it counts as compiled
-    when a compiled kernel of the same module names it.
+    when a compiled kernel names it, a kernel of the same module or one it imports.
     """
     found = kernels()
+    by_id = {id(d): name for name, d in found.items()}
     done = {name for name, d in found.items() if d.signatures}
     grew = True
     while grew:
         grew = False
         for name in list(done):
-            module = name.rpartition(".")[0]
-            for called in found[name].py_func.__code__.co_names:
-                callee = f"{module}.{called}"
-                if callee in found and callee not in done:
+            func = found[name].py_func
+            for called in func.__code__.co_names:
+                callee = by_id.get(id(func.__globals__.get(called)))
+                if callee is not None and callee not in done:
                     done.add(callee)
                     grew = True
     return tuple(sorted(set(found) - done))

@@ -22,9 +22,11 @@ import numpy as np
 from cablespan.geometry.exact.pair import PairGeometry
 from cablespan.geometry.exact.planes import cable_cut, plane_bounds, tilt_planes
 from cablespan.geometry.exact.upper import Centres
+from cablespan.geometry.kernels.chain_bounds import chain_link_bounds
 from cablespan.geometry.kernels.containment import UNDETERMINED
-from cablespan.geometry.kernels.distance import chain_extremes, swept_extremes
-from cablespan.geometry.kernels.extremes import chain_extremes3, last_arc_extremes
+from cablespan.geometry.kernels.distance import swept_extremes
+from cablespan.geometry.kernels.extremes import chain_extremes3
+from cablespan.geometry.kernels.link_balls import holding_balls, swept_balls
 from cablespan.geometry.model.motion import chain_third_order
 from cablespan.geometry.spans.enclosure import SubboxFrames, subbox_frames
 from cablespan.geometry.tolerances import EPS
@@ -44,6 +46,12 @@ _FORCED_PIECES = 4
 _TILT_STEPS = 5
 # Bisection steps of the tilted plane's angle once a Newton step has passed.
 _TILT_BISECTIONS = 2
+# The arrays `chain_link_bounds` is given for a bound that does not apply (unused).
+_NO_VEC = np.zeros(0)
+_NO_ROWS = np.zeros((0, 3))
+_NO_SQUARE = np.zeros((0, 0))
+_NO_CUBE = np.zeros((0, 0, 0))
+_NO_INT = np.zeros(0, dtype=np.int64)
 
 
 @dataclass(frozen=True, eq=False)
@@ -113,7 +121,9 @@ class NodeBounds:
         if nodes.path_axes is not None:
             path = (nodes.path_axes[rows], nodes.path_origins[rows])
             swept = self.swept_ball(piece, lrot, lt, half[:, 6:], path)
-        lower, score = self.planes(nodes, rows, piece, dist, n, tau, joints, swept)
+        # the ball holding each piece over Q′ (the cable's cut, §1.2): n plays no part
+        held = self.ball(piece, lrot, lt, half[:, 6:], joints, swept)
+        lower, score = self.planes(nodes, rows, piece, dist, n, tau, joints, swept, held)
         if swept is not None:
             # Where those planes bound nothing (at most 0), the same planes along the
             # direction from the centre's cable to the swept ball's centre
@@ -130,8 +140,9 @@ class NodeBounds:
                 c, r, growth, outer = swept
                 sub_o = None if outer is None else tuple(a[need] for a in outer)
                 sub_s = (c[need], r[need], growth[need], sub_o)
+                sub_h = (held[0][need], held[1][need])
                 low2, score2 = self.planes(
-                    nodes, rows[need], piece[need], dist[need], n_ball, tau, sub_j, sub_s
+                    nodes, rows[need], piece[need], dist[need], n_ball, tau, sub_j, sub_s, sub_h
                 )
                 use = low2 > lower[need]
                 lower = lower.copy()
@@ -140,10 +151,11 @@ class NodeBounds:
                 score[need] = np.where(use[:, None], score2, score[need])
         return lower, score
 
-    def planes(self, nodes, rows, piece, dist, n, tau, joints, swept):
+    def planes(self, nodes, rows, piece, dist, n, tau, joints, swept, held):
         """The planes of docs/exact.md §1.1–1.2 of pieces ``piece`` against the cables
         of nodes ``rows`` for the unit directions n (len(rows), 3): lower bounds and
-        split scores (`planes.plane_bounds`)."""
+        split scores (`planes.plane_bounds`); held : the balls holding the pieces
+        over Q′ (`ball`)."""
         g = self.geometry
         lo, hi, half = nodes.lo[rows], nodes.hi[rows], nodes.half[rows]
         ends, lrot, lt = nodes.ends[rows], nodes.lrot[rows], nodes.lt[rows]
@@ -151,11 +163,29 @@ class NodeBounds:
         frames = nodes.frames.arrays()
         # (1) a plane through b tilted away from the cable (docs/exact.md §1.1)
         tilt_n, tilt_share = self.tilt(n, ends, nodes.frames, rows_c)
-        tilt_min, tilt_joint = self.link_bounds(piece, lrot, lt, tilt_n, half[:, 6:], joints, swept)
         # (2) the plane normal to the centre's nearest points, the cable cut at t_hi
         # (the rest is farther than τ from a ball holding the piece, §1.2)
-        link_min, joint_loss = self.link_bounds(piece, lrot, lt, n, half[:, 6:], joints, swept)
-        ball_o, ball_r = self.ball(piece, lrot, lt, half[:, 6:], joints, swept)
+        if joints is not None and g.chain is not None:
+            # both planes' link bounds in one call, the tilted one only where a tilted
+            # plane passed (`plane_bounds` uses it nowhere else)
+            k = rows.shape[0]
+            passed = np.flatnonzero(np.isfinite(tilt_share[:, 0]))
+            both = np.concatenate([tilt_n[passed], n])
+            which = np.concatenate([passed, np.arange(k)])
+            mins, losses = self.chain_bounds(
+                piece, lrot, lt, both, half[:, 6:], joints, swept, which
+            )
+            tilt_min = np.full(k, -np.inf)
+            tilt_joint = np.zeros((k, losses.shape[1]))
+            tilt_min[passed] = mins[: passed.shape[0]]
+            tilt_joint[passed] = losses[: passed.shape[0]]
+            link_min, joint_loss = mins[passed.shape[0] :], losses[passed.shape[0] :]
+        else:
+            tilt_min, tilt_joint = self.link_bounds(
+                piece, lrot, lt, tilt_n, half[:, 6:], joints, swept
+            )
+            link_min, joint_loss = self.link_bounds(piece, lrot, lt, n, half[:, 6:], joints, swept)
+        ball_o, ball_r = held
         return plane_bounds(
             np.ascontiguousarray(dist, dtype=np.float64),
             n,
@@ -238,74 +268,89 @@ class NodeBounds:
             joint = np.where(use[:, None], ball_joint, joint)
         return link_min, joint
 
-    def chain_bounds(self, piece, lrot, lt, n, half_q, joints, swept=None):
+    def chain_bounds(self, piece, lrot, lt, n, half_q, joints, swept=None, rows=None):
         """`link_bounds` on a joint chain (docs/exact.md §7): per point,
-        n·y(q) >= n·y(q_c) − Σ_j |∂_j(n·y)(q_c)| h_j − ½ Σ_ab M_ab h_a h_b."""
+        n·y(q) >= n·y(q_c) − Σ_j |∂_j(n·y)(q_c)| h_j − ½ Σ_ab M_ab h_a h_b, and the
+        better bounds of §8 (the distal reach), §8.4 and §8.8 (the swept ball,
+        ``swept``), §8.11 (the last joint's arc) and §8.12 (third order) where they
+        apply, in one compiled call (`cablespan.geometry.kernels.chain_bounds`).
+        rows : (m,) the node (of the k of ``piece``, ``lrot``, ``lt``, ``half_q``,
+        ``joints`` and ``swept``) of each direction n (m, 3), or None (m = k, one
+        each): both planes of a node are bounded in one call (`planes`)."""
         g = self.geometry
         tree = g.pieces
         _, _, revolute, bound = g.chain
         axes, origins = joints
-        h = np.ascontiguousarray(half_q)
-        centre, first, loss = chain_extremes(
+        h = np.ascontiguousarray(half_q, dtype=np.float64)
+        k = h.shape[0]
+        if rows is None:
+            rows = np.arange(k)
+        # the products over the node batch, by numpy (their summation order is
+        # numpy's, the kernel takes them as they are)
+        hm, hc = h @ bound, h @ g.dep_coeff
+        third = self.third_order()
+        rank, cube = _NO_INT, _NO_SQUARE
+        if third is not None:
+            rank = third[0]
+            cube = np.einsum("abc,ka,kb,kc->ka", third[1], h, h, h)
+        last_arc = self.last_arc()
+        hm_up = _NO_SQUARE
+        if last_arc:
+            h_up = h.copy()
+            h_up[:, -1] = 0.0
+            hm_up = h_up @ bound
+        reach = g.reach is not None
+        lever, tail, last, upstream = _NO_SQUARE, _NO_VEC, _NO_VEC, _NO_SQUARE
+        if reach:
+            lever, tail, last, _ = g.reach
+            upstream = np.minimum(h, 2.0) @ lever
+        outer = None if swept is None else swept[3]
+        swept_c, swept_r, growth = (_NO_ROWS, _NO_VEC, _NO_SQUARE) if swept is None else swept[:3]
+        oc, orad, ou, oo, oh = (_NO_ROWS, _NO_VEC, _NO_ROWS, _NO_ROWS, _NO_VEC)
+        if outer is not None:
+            oc, orad, ou, oo, oh = outer
+        f64 = np.float64
+        return chain_link_bounds(
             tree.points,
-            tree.pt_start[piece],
-            tree.pt_stop[piece],
+            tree.pt_start,
+            tree.pt_stop,
+            tree.slack,
+            tree.ball_centre,
+            tree.ball_radius,
+            np.ascontiguousarray(piece, dtype=np.int64),
+            np.ascontiguousarray(rows, dtype=np.int64),
+            np.ascontiguousarray(n, dtype=f64),
             lrot,
             lt,
-            np.ascontiguousarray(n),
             axes,
             origins,
             revolute,
             h,
+            g.dep_coeff,
+            g.rounding,
+            np.ascontiguousarray(hm),
+            np.ascontiguousarray(hc),
+            third is not None,
+            rank,
+            np.ascontiguousarray(cube),
+            last_arc,
+            np.ascontiguousarray(hm_up),
+            reach,
+            lever,
+            tail,
+            last,
+            np.ascontiguousarray(upstream),
+            swept is not None,
+            np.ascontiguousarray(swept_c, dtype=f64),
+            np.ascontiguousarray(swept_r, dtype=f64),
+            np.ascontiguousarray(growth, dtype=f64),
+            outer is not None,
+            np.ascontiguousarray(oc, dtype=f64),
+            np.ascontiguousarray(orad, dtype=f64),
+            np.ascontiguousarray(ou, dtype=f64),
+            np.ascontiguousarray(oo, dtype=f64),
+            np.ascontiguousarray(oh, dtype=f64),
         )
-        coeff = g.dep_coeff
-        quad_j = 0.5 * (h @ bound) * h  # (k, J′), sums to ½ hᵀMh
-        slack = tree.slack[piece]
-        allowance = g.rounding * (1.0 + h.sum(axis=1))
-        taylor = first - quad_j.sum(axis=1) - allowance - slack
-        motion = centre - h @ coeff - slack
-        use = taylor > motion
-        link_min = np.where(use, taylor, motion)
-        joint = np.where(use[:, None], loss + quad_j, h * coeff)
-        third = self.third_order_bound(piece, lrot, lt, n, h, joints, allowance)
-        if third is not None:
-            quad, quad_joint = third
-            use = quad > link_min
-            link_min = np.where(use, quad, link_min)
-            joint = np.where(use[:, None], quad_joint, joint)
-        if self.last_arc():
-            # the last joint's turn exactly, the others' terms at their worst over it
-            # (docs/exact.md §8.11): no second-order term in the last coordinate
-            arc_first, arc_loss = last_arc_extremes(
-                tree.points,
-                tree.pt_start[piece],
-                tree.pt_stop[piece],
-                lrot,
-                lt,
-                np.ascontiguousarray(n),
-                axes,
-                origins,
-                revolute,
-                h,
-            )
-            h_up = h.copy()
-            h_up[:, -1] = 0.0
-            quad_up = 0.5 * (h_up @ bound) * h_up
-            arc = arc_first - quad_up.sum(axis=1) - 4.0 * allowance - slack
-            use = arc > link_min
-            link_min = np.where(use, arc, link_min)
-            joint = np.where(use[:, None], arc_loss + quad_up, joint)
-        if g.reach is not None:
-            reach, reach_joint = self.reach_bounds(piece, n, h, origins, centre, allowance)
-            use = reach > link_min
-            link_min = np.where(use, reach, link_min)
-            joint = np.where(use[:, None], reach_joint, joint)
-        if swept is not None:
-            ball_bound, ball_joint = self.swept_ball_bound(piece, n, centre, swept)
-            use = ball_bound > link_min
-            link_min = np.where(use, ball_bound, link_min)
-            joint = np.where(use[:, None], ball_joint, joint)
-        return link_min, joint
 
     def third_order_bound(self, piece, lrot, lt, n, h, joints, allowance):
         """The third-order bound of docs/exact.md §8.12 on n·y over the box q_c ± h
@@ -380,33 +425,27 @@ class NodeBounds:
         radii (k,) (rounded up), each coordinate's growth of the radius (k, J′),
         its share of the bound's loss, and, when the path's first joint is
         revolute, the ball before that joint's sweep with the joint's axis, point
-        and half-turn (the exact arc of docs/exact.md §8.8), else None."""
+        and half-turn (the exact arc of docs/exact.md §8.8), else None. Compiled:
+        `cablespan.geometry.kernels.link_balls.swept_balls`."""
         g = self.geometry
         tree = g.pieces
         axes, origins = frames
         _, column, scale, revolute = g.path
-        c = np.einsum("kij,kj->ki", lrot, tree.ball_centre[piece]) + lt
-        r = tree.ball_radius[piece] + g.rounding
-        growth = np.zeros_like(half_q)
-        outer = None
-        for a in range(column.shape[0] - 1, -1, -1):
-            h = half_q[:, column[a]] * scale[a]
-            if revolute[a]:
-                u, o = axes[:, a], origins[:, a]
-                if a == 0:
-                    outer = (c, r, u, o, h)
-                w = c - o
-                par = np.einsum("ki,ki->k", w, u)
-                perp = w - par[:, None] * u
-                rho = np.linalg.norm(perp, axis=1)
-                turn = np.minimum(h, 0.5 * np.pi)
-                grow = rho * np.sin(turn)
-                c = o + par[:, None] * u + np.cos(turn)[:, None] * perp
-            else:
-                grow = h * np.linalg.norm(axes[:, a], axis=1)
-            r = (r + grow) * (1.0 + 1e-12) + g.rounding
-            growth[:, column[a]] += grow
-        return c, r, growth, outer
+        c, r, growth, *outer = swept_balls(
+            tree.ball_centre,
+            tree.ball_radius,
+            np.ascontiguousarray(piece, dtype=np.int64),
+            lrot,
+            lt,
+            np.ascontiguousarray(half_q, dtype=np.float64),
+            axes,
+            origins,
+            column,
+            scale,
+            revolute,
+            g.rounding,
+        )
+        return c, r, growth, tuple(outer) if revolute[0] else None
 
     def swept_ball_bound(self, piece, n, centre, swept):
         """n·y >= n·c − r over the node for every point y of the piece, (c, r) its
@@ -457,29 +496,36 @@ class NodeBounds:
         their balls placed at q_c, grown by the motion bound δ (docs/math.md §4–5);
         on an all-revolute chain (``joints`` its axes and points at q_c) the smaller
         of that and the best joint's reach ball, centre o_a(q_c), radius
-        U_a + tail_a + ρ(P) (docs/exact.md §8)."""
+        U_a + tail_a + ρ(P) (docs/exact.md §8); where ``swept`` (`swept_ball`) is
+        smaller than the first, that. Compiled:
+        `cablespan.geometry.kernels.link_balls.holding_balls`."""
         g = self.geometry
         tree = g.pieces
-        coeff = g.dep_coeff
-        delta = half_q @ coeff if half_q.shape[1] else np.zeros(lt.shape[0])
-        centre = np.einsum("kij,kj->ki", lrot, tree.ball_centre[piece]) + lt
-        radius = tree.ball_radius[piece] + delta + g.rounding
-        if swept is not None:  # the nested swept ball (§8.4) where it is smaller
-            use = swept[1] < radius
-            centre = np.where(use[:, None], swept[0], centre)
-            radius = np.where(use, swept[1], radius)
-        if joints is None or g.reach is None:
-            return centre, radius
-        lever, tail, last, _ = g.reach
-        origins = joints[1]
-        rho = np.linalg.norm(tree.ball_centre[piece] - last, axis=1) + tree.ball_radius[piece]
-        reach = np.minimum(half_q, 2.0) @ lever + tail  # (k, J′)
-        best = np.argmin(reach, axis=1)
-        rows = np.arange(lt.shape[0])
-        r_reach = reach[rows, best] + rho + g.rounding * (1.0 + half_q.sum(axis=1))
-        use = r_reach < radius
-        centre = np.where(use[:, None], origins[rows, best], centre)
-        return centre, np.where(use, r_reach, radius)
+        k = piece.shape[0]
+        delta = half_q @ g.dep_coeff if half_q.shape[1] else np.zeros(k)
+        reach = joints is not None and g.reach is not None
+        lengths, last, origins = _NO_SQUARE, _NO_VEC, np.zeros((k, 0, 3))
+        if reach:
+            lever, tail, last, _ = g.reach
+            lengths = np.minimum(half_q, 2.0) @ lever + tail  # (k, J′): U_a + tail_a
+            origins = joints[1]
+        return holding_balls(
+            tree.ball_centre,
+            tree.ball_radius,
+            np.ascontiguousarray(piece, dtype=np.int64),
+            lrot,
+            lt,
+            np.ascontiguousarray(half_q, dtype=np.float64),
+            np.ascontiguousarray(delta, dtype=np.float64),
+            g.rounding,
+            swept is not None,
+            _NO_ROWS if swept is None else swept[0],
+            _NO_VEC if swept is None else swept[1],
+            reach,
+            np.ascontiguousarray(lengths),
+            last,
+            origins,
+        )
 
     def t_high(self, ends, p_c, half, ball_o, ball_r, tau):
         """(k,) t_hi in [0, 1]: for t >= t_hi every cable point b + t(A − b), A over
