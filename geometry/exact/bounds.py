@@ -121,9 +121,7 @@ class NodeBounds:
         if nodes.path_axes is not None:
             path = (nodes.path_axes[rows], nodes.path_origins[rows])
             swept = self.swept_ball(piece, lrot, lt, half[:, 6:], path)
-        # the ball holding each piece over Q′ (the cable's cut, §1.2): n plays no part
-        held = self.ball(piece, lrot, lt, half[:, 6:], joints, swept)
-        lower, score = self.planes(nodes, rows, piece, dist, n, tau, joints, swept, held)
+        lower, score = self.planes(nodes, rows, piece, dist, n, tau, joints, swept)
         if swept is not None:
             # Where those planes bound nothing (at most 0), the same planes along the
             # direction from the centre's cable to the swept ball's centre
@@ -140,9 +138,8 @@ class NodeBounds:
                 c, r, growth, outer = swept
                 sub_o = None if outer is None else tuple(a[need] for a in outer)
                 sub_s = (c[need], r[need], growth[need], sub_o)
-                sub_h = (held[0][need], held[1][need])
                 low2, score2 = self.planes(
-                    nodes, rows[need], piece[need], dist[need], n_ball, tau, sub_j, sub_s, sub_h
+                    nodes, rows[need], piece[need], dist[need], n_ball, tau, sub_j, sub_s
                 )
                 use = low2 > lower[need]
                 lower = lower.copy()
@@ -151,11 +148,10 @@ class NodeBounds:
                 score[need] = np.where(use[:, None], score2, score[need])
         return lower, score
 
-    def planes(self, nodes, rows, piece, dist, n, tau, joints, swept, held):
+    def planes(self, nodes, rows, piece, dist, n, tau, joints, swept):
         """The planes of docs/exact.md §1.1–1.2 of pieces ``piece`` against the cables
         of nodes ``rows`` for the unit directions n (len(rows), 3): lower bounds and
-        split scores (`planes.plane_bounds`); held : the balls holding the pieces
-        over Q′ (`ball`)."""
+        split scores (`planes.plane_bounds`)."""
         g = self.geometry
         lo, hi, half = nodes.lo[rows], nodes.hi[rows], nodes.half[rows]
         ends, lrot, lt = nodes.ends[rows], nodes.lrot[rows], nodes.lt[rows]
@@ -185,7 +181,7 @@ class NodeBounds:
                 piece, lrot, lt, tilt_n, half[:, 6:], joints, swept
             )
             link_min, joint_loss = self.link_bounds(piece, lrot, lt, n, half[:, 6:], joints, swept)
-        ball_o, ball_r = held
+        ball_o, ball_r = self.ball(piece, lrot, lt, half[:, 6:], joints, swept)
         return plane_bounds(
             np.ascontiguousarray(dist, dtype=np.float64),
             n,

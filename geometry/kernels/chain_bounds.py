@@ -6,11 +6,12 @@ coordinates, every bound of docs/exact.md §7–§8.12 combined in one compiled 
 motion bound and the second-order bound (§7), the third-order bound (§8.12), the
 last joint's exact arc (§8.11), the distal reach bound (§8) and the nested swept ball
 with its first joint's exact arc (§8.4, §8.8). The point loops are the kernels of
-`cablespan.geometry.kernels.extremes`; what this module adds is the per-row
-arithmetic that combines them, the same operations in the same order as the
-documented formulas (so the same values up to the last few ulps of a sum's order),
-written row by row: over a node batch of a handful of rows, numpy spent more in
-dispatch than in arithmetic.
+`cablespan.geometry.kernels.extremes`; this module adds the per-row arithmetic that
+combines them, written row by row (over a node batch of a handful of rows numpy spent
+more in dispatch than in arithmetic).
+The operations are the documented formulas' in numpy's order (`dot3`, `row_sum`; the
+batch's matrix products are numpy's, from the caller), so the values are numpy's to
+the bit and a search's node counts are those of the numpy formulas.
 """
 
 from __future__ import annotations
