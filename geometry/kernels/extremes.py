@@ -311,6 +311,16 @@ def chain_extremes3(
     grad = np.empty(j_n)
     one = np.empty(j_n)
     cross = np.empty(j_n)
+    # the pairs a <= b whose upstream one is revolute (H_ab = 0 otherwise), in order
+    pairs = np.empty((j_n * (j_n + 1) // 2, 4), dtype=np.int64)
+    n_pairs = 0
+    for a in range(j_n):
+        for b in range(a, j_n):
+            up, down = (a, b) if rank[a] <= rank[b] else (b, a)
+            if revolute[up]:
+                pairs[n_pairs, 0], pairs[n_pairs, 1] = a, b
+                pairs[n_pairs, 2], pairs[n_pairs, 3] = up, down
+                n_pairs += 1
     for k in range(k_n):
         rot = rots[k]
         n0, n1, n2 = normals[k, 0], normals[k, 1], normals[k, 2]
@@ -335,26 +345,23 @@ def chain_extremes3(
                 grad[j] = n0 * v[j, 0] + n1 * v[j, 1] + n2 * v[j, 2]
                 cross[j] = 0.0
             f = n0 * y0 + n1 * y1 + n2 * y2
-            for a in range(j_n):
-                for b in range(a, j_n):
-                    up, down = (a, b) if rank[a] <= rank[b] else (b, a)
-                    if not revolute[up]:
-                        continue
-                    hab = cr[up, 0] * v[down, 0] + cr[up, 1] * v[down, 1]
-                    hab += cr[up, 2] * v[down, 2]
-                    h_a, h_b = halves[k, a], halves[k, b]
-                    if a == b:
-                        # min of g Δ + ½ H Δ² over |Δ| <= h: the vertex when H > 0
-                        # and it lies inside, else an end
-                        g = grad[a]
-                        if hab > 0.0 and abs(g) < hab * h_a:
-                            one[a] = g * g / (2.0 * hab)
-                        else:
-                            one[a] = abs(g) * h_a - 0.5 * hab * h_a * h_a
+            for q in range(n_pairs):
+                a, b, up, down = pairs[q, 0], pairs[q, 1], pairs[q, 2], pairs[q, 3]
+                hab = cr[up, 0] * v[down, 0] + cr[up, 1] * v[down, 1]
+                hab += cr[up, 2] * v[down, 2]
+                h_a, h_b = halves[k, a], halves[k, b]
+                if a == b:
+                    # min of g Δ + ½ H Δ² over |Δ| <= h: the vertex when H > 0
+                    # and it lies inside, else an end
+                    g = grad[a]
+                    if hab > 0.0 and abs(g) < hab * h_a:
+                        one[a] = g * g / (2.0 * hab)
                     else:
-                        t = abs(hab) * h_a * h_b
-                        cross[a] += 0.5 * t
-                        cross[b] += 0.5 * t
+                        one[a] = abs(g) * h_a - 0.5 * hab * h_a * h_a
+                else:
+                    t = abs(hab) * h_a * h_b
+                    cross[a] += 0.5 * t
+                    cross[b] += 0.5 * t
             for a in range(j_n):
                 if not revolute[a]:  # H_aa = 0: the linear term alone
                     one[a] = abs(grad[a]) * halves[k, a]
