@@ -33,7 +33,6 @@ def _tilt_check(idx, b, e, u, apex, rows, frames, box_min, box_max, rounding, ou
     """Try the tilted normals cos β e − sin β u at rows ``idx`` (angles b): where
     the certified support of the sub-box along one stays on b's side, keep it
     (out: normals, shares, passed angle, failed angle). Returns (ok, gap)."""
-    js, axes, v, vnorm, center, half, hsum, arc, last_range, position_half, allowance = frames
     out_n, out_share, passed_at, failed = out
     m = idx.shape[0]
     cand = np.empty((m, 3))
@@ -41,10 +40,7 @@ def _tilt_check(idx, b, e, u, apex, rows, frames, box_min, box_max, rounding, ou
         c, s = math.cos(b[r]), math.sin(b[r])
         for a in range(3):
             cand[r, a] = c * e[idx[r], a] - s * u[idx[r], a]
-    sup, share, _, _, _ = support_kernel(
-        rows[idx], js, axes, v, vnorm, center, half, hsum, arc, last_range, position_half,
-        allowance, cand,
-    )  # fmt: skip
+    sup, share, _, _, _ = support_kernel(rows[idx], *frames, cand)
     ok = np.empty(m, dtype=np.bool_)
     gap = np.empty(m)
     for r in range(m):
@@ -106,11 +102,7 @@ def tilt_planes(n, ends, apex, rows, frames, box_min, box_max, rounding, steps, 
         for a in range(3):
             e[r, a] /= scale
         beta0[r] = math.atan2(-dot, mn[r])
-    js, axes, v, vnorm, center, half, hsum, arc, last_range, position_half, allowance = frames
-    sup_e, _, _, _, _ = support_kernel(
-        rows, js, axes, v, vnorm, center, half, hsum, arc, last_range, position_half,
-        allowance, e,
-    )  # fmt: skip
+    sup_e, _, _, _, _ = support_kernel(rows, *frames, e)
     start = np.empty(k)
     beta = np.empty(k)
     for r in range(k):
@@ -238,11 +230,7 @@ def plane_bounds(
     jd = tilt_joint.shape[1]
     bound = np.zeros(k)
     score = np.zeros((k, 6 + jd))
-    js, axes, v, vnorm, center, hw, hsum, arc, last_range, position_half, allowance = frames
-    support, share, _, _, _ = support_kernel(
-        rows, js, axes, v, vnorm, center, hw, hsum, arc, last_range, position_half, allowance,
-        n,
-    )  # fmt: skip
+    support, share, _, _, _ = support_kernel(rows, *frames, n)
     t_hi = cable_cut(ends, apex, anchor, p_c, half, ball_o, ball_r, tau, rounding)
     for r in range(k):
         if not dist[r] > 0.0:

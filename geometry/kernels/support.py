@@ -66,16 +66,48 @@ def arc_argmax(a, b, lo, hi):
 
 
 @njit(cache=True)
-def support_kernel(
-    rows, js, axes, v, vnorm, center, half, hsum, arc, last_range, position_half, allowance, n
-):
-    """Compiled body of `support_along` (the bound of `subbox_support`, corner by
-    corner). Also returns, for the enclosure, the value attained at the head's
-    centre with the best last angle, that angle (k,) and its corner."""
-    j0, j1, j3, ax3 = js[0], js[1], js[2], axes[2]
-    k_n = n.shape[0]
+def frame_matrices(js, axes, center):
+    """The direction-free rotation products of `support_kernel` for k sub-boxes, at
+    their angle centres (k, 3): Q = M1 M2 and R = Q M3 (k, 3, 3), dQ (k, 2, 3, 3) its
+    derivatives by the first two factors' angles and dR (k, 3, 3, 3) R's by each of
+    the three (M_f the Euler sequence's factor f, angle ``js[f]`` about axis
+    ``axes[f]``). Computed once per sub-box, not once per direction."""
+    k_n = center.shape[0]
+    qs = np.empty((k_n, 3, 3))
+    rs = np.empty((k_n, 3, 3))
+    dqs = np.empty((k_n, 2, 3, 3))
+    drs = np.empty((k_n, 3, 3, 3))
     mats = np.empty((3, 3, 3))
     ders = np.empty((3, 3, 3))
+    q = np.empty((3, 3))
+    dq = np.empty((2, 3, 3))
+    for k in range(k_n):
+        for f in range(3):
+            _factor(center[k, js[f]], axes[f], mats[f])
+            _factor_derivative(center[k, js[f]], axes[f], ders[f])
+        q[:] = mats[0] @ mats[1]
+        qs[k] = q
+        rs[k] = q @ mats[2]
+        dq[0] = ders[0] @ mats[1]
+        dq[1] = mats[0] @ ders[1]
+        dqs[k] = dq
+        drs[k, 0] = dq[0] @ mats[2]
+        drs[k, 1] = dq[1] @ mats[2]
+        drs[k, 2] = q @ ders[2]
+    return qs, rs, dqs, drs
+
+
+@njit(cache=True)
+def support_kernel(
+    rows, js, axes, v, vnorm, center, half, hsum, arc, last_range, position_half, allowance,
+    qs, rs, dqs, drs, n,
+):  # fmt: skip
+    """Compiled body of `support_along` (the bound of `subbox_support`, corner by
+    corner), qs, rs, dqs, drs the sub-boxes' `frame_matrices`. Also returns, for the
+    enclosure, the value attained at the head's centre with the best last angle, that
+    angle (k,) and its corner."""
+    j0, j1, j3, ax3 = js[0], js[1], js[2], axes[2]
+    k_n = n.shape[0]
     r = np.empty((3, 3))
     dr = np.empty((3, 3, 3))  # dR / d(angle of factor f), f = 0, 1, 2
     q = np.empty((3, 3))
@@ -95,16 +127,10 @@ def support_kernel(
     coef = np.empty((3, 3))  # [function, partial 0, partial 1] x [perp, cross, par]
     for i in range(k_n):
         k = rows[i]
-        for f in range(3):
-            _factor(center[k, js[f]], axes[f], mats[f])
-            _factor_derivative(center[k, js[f]], axes[f], ders[f])
-        q[:] = mats[0] @ mats[1]
-        r[:] = q @ mats[2]
-        dq[0] = ders[0] @ mats[1]
-        dq[1] = mats[0] @ ders[1]
-        dr[0] = dq[0] @ mats[2]
-        dr[1] = dq[1] @ mats[2]
-        dr[2] = q @ ders[2]
+        q[:] = qs[k]
+        r[:] = rs[k]
+        dq[:] = dqs[k]
+        dr[:] = drs[k]
         for a in range(3):
             rn[a] = r[a, 0] * n[i, 0] + r[a, 1] * n[i, 1] + r[a, 2] * n[i, 2]
             for f in range(3):

@@ -35,6 +35,7 @@ from cablespan.geometry.kernels.support import (
     arc_argmax,
     arc_bound,
     ascend_kernel,
+    frame_matrices,
     support_kernel,
 )
 from cablespan.geometry.limits import default, limit
@@ -329,7 +330,8 @@ class SubboxFrames:
     vectors v = a − c (k, 8, 3) and their norms, the angle centres and (widened)
     half-widths and their sums, the last angle's widened arc and true range (k, 2),
     the position half-widths, the rounding allowance (k, 8), and the Euler
-    sequence's factors (angle index and axis of M1, M2, M3)."""
+    sequence's factors (angle index and axis of M1, M2, M3) and their products at the
+    angle centres (`frame_matrices`, once per sub-box whatever the directions)."""
 
     v: np.ndarray
     vnorm: np.ndarray
@@ -342,6 +344,7 @@ class SubboxFrames:
     allowance: np.ndarray
     factor_angles: np.ndarray
     factor_axes: np.ndarray
+    matrices: tuple  # `frame_matrices` at the angle centres: Q, R, dQ, dR
 
     def arrays(self) -> tuple:
         """The arrays in the order the support kernel takes them (after ``rows``)."""
@@ -357,6 +360,7 @@ class SubboxFrames:
             self.last_range,
             self.position_half,
             self.allowance,
+            *self.matrices,
         )
 
 
@@ -401,6 +405,8 @@ def _frames(v, vnorm, position_half, angle_lo, angle_hi, euler, tolerances) -> S
     allowance = (
         tolerances.enclosure_rounding_ulps * EPS * vnorm * (1.0 + hsum + hsum * hsum)[:, None]
     )
+    js = np.array([j for j, _ in euler.factors], dtype=np.int64)
+    axes = np.array([x for _, x in euler.factors], dtype=np.int64)
     return SubboxFrames(
         v,
         vnorm,
@@ -411,8 +417,9 @@ def _frames(v, vnorm, position_half, angle_lo, angle_hi, euler, tolerances) -> S
         last_range,
         position_half,
         allowance,
-        np.array([j for j, _ in euler.factors], dtype=np.int64),
-        np.array([x for _, x in euler.factors], dtype=np.int64),
+        js,
+        axes,
+        frame_matrices(js, axes, np.ascontiguousarray(center)),
     )
 
 
