@@ -40,6 +40,10 @@ _DESCEND_GAIN = 0.25
 # A node refines the pieces whose bound is at most 0 whatever their cover paid only
 # while at most this many of its pieces at one level are so (docs/exact.md §1.3).
 _FORCED_PIECES = 4
+# The turns (radians) of the pattern search over the planes' direction n of a piece
+# still below the threshold (docs/exact.md §8.13): at each, n tilted both ways about
+# two axes normal to it, the best kept.
+_DIRECTION_STEPS = (0.15,)
 # Newton steps of the tilted plane's angle before giving up on it for a node.
 _TILT_STEPS = 5
 # Bisection steps of the tilted plane's angle once a Newton step has passed.
@@ -96,9 +100,11 @@ class NodeBounds:
         lower = np.where(held == UNDETERMINED, 0.0, lower)
         return lower, score
 
-    def piece_bound(self, nodes, rows, piece, dist, s_pt, m_pt, tau):
+    def piece_bound(self, nodes, rows, piece, dist, s_pt, m_pt, tau, threshold=None):
         """Lower bounds on the distance from every cable of nodes ``rows`` to pieces
-        ``piece`` (each within its hull), and split scores (len(rows), D)."""
+        ``piece`` (each within its hull), and split scores (len(rows), D); on a joint
+        chain, where the root piece's bound is below ``threshold`` (when given), the
+        best of a pattern search over the planes' direction (`search_directions`)."""
         g = self.geometry
         half = nodes.half[rows]
         ends, lrot, lt = nodes.ends[rows], nodes.lrot[rows], nodes.lt[rows]
@@ -138,6 +144,90 @@ class NodeBounds:
                 score = score.copy()
                 lower[need] = np.where(use, low2, lower[need])
                 score[need] = np.where(use[:, None], score2, score[need])
+                n = n.copy()
+                n[need] = np.where(use[:, None], n_ball, n[need])
+        if threshold is not None and g.chain is not None:
+            # on a joint chain, the root piece's direction searched (docs/exact.md §8.13)
+            lower, score = self.search_directions(
+                nodes, rows, piece, dist, n, lower, score, tau, joints, swept, threshold
+            )
+        return lower, score
+
+    def search_directions(
+        self, nodes, rows, piece, dist, n, lower, score, tau, joints, swept, threshold
+    ):
+        """Where the root piece's bound is still below ``threshold``, a pattern search
+        over the planes' direction (docs/exact.md §8.13): at each turn of `_DIRECTION_STEPS`,
+        n tilted by it both ways about two axes normal to n, the best of those and n
+        kept with its scores. Any unit n gives a valid pair of planes (§1), so each
+        kept bound is valid; the search only picks which."""
+        need = np.flatnonzero((lower < threshold) & (dist > 0.0) & (piece == 0))
+        if need.shape[0] == 0:
+            return lower, score
+        lower, score = lower.copy(), score.copy()
+        best_n = n[need].copy()
+        best, best_sc = lower[need], score[need]
+        # two unit vectors normal to n, by the coordinate axis least along it
+        axis = np.eye(3)[np.argmin(np.abs(best_n), axis=1)]
+        a1 = np.cross(best_n, axis)
+        a1 /= np.linalg.norm(a1, axis=1)[:, None]
+        a2 = np.cross(best_n, a1)
+        m = need.shape[0]
+        sub_rows = np.tile(rows[need], 4)
+        sub_piece = np.tile(piece[need], 4)
+        sub_dist = np.tile(dist[need], 4)
+        sub_j = (
+            None
+            if joints is None
+            else (np.tile(joints[0][need], (4, 1, 1)), np.tile(joints[1][need], (4, 1, 1)))
+        )
+        sub_s = None
+        if swept is not None:
+            c, r, growth, outer = swept
+            sub_o = (
+                None
+                if outer is None
+                else tuple(np.tile(a[need], (4,) + (1,) * (a.ndim - 1)) for a in outer)
+            )
+            sub_s = (
+                np.tile(c[need], (4, 1)),
+                np.tile(r[need], 4),
+                np.tile(growth[need], (4, 1)),
+                sub_o,
+            )
+        for step in _DIRECTION_STEPS:
+            cs, sn = np.cos(step), np.sin(step)
+            # n cos s ± a sin s: unit, since a ⊥ n; the turned basis follows a move
+            cands = np.concatenate(
+                [
+                    cs * best_n + sn * a1,
+                    cs * best_n - sn * a1,
+                    cs * best_n + sn * a2,
+                    cs * best_n - sn * a2,
+                ]
+            )
+            low_c, sc_c = self.planes(
+                nodes, sub_rows, sub_piece, sub_dist, np.ascontiguousarray(cands), tau, sub_j, sub_s
+            )
+            low_c = low_c.reshape(4, m)
+            k = np.argmax(low_c, axis=0)
+            top = low_c[k, np.arange(m)]
+            move = top > best
+            if not move.any():
+                continue
+            pick = k * m + np.arange(m)
+            new_n = cands[pick]
+            first = k < 2  # turned about a1: a1 turns too; about a2: a2 turns
+            sign = np.where(k % 2 == 0, 1.0, -1.0)[:, None]
+            turned = np.where(
+                first[:, None], cs * a1 - sign * sn * best_n, cs * a2 - sign * sn * best_n
+            )
+            a1 = np.where((move & first)[:, None], turned, a1)
+            a2 = np.where((move & ~first)[:, None], turned, a2)
+            best_n = np.where(move[:, None], new_n, best_n)
+            best = np.where(move, top, best)
+            best_sc = np.where(move[:, None], sc_c[pick], best_sc)
+        lower[need], score[need] = best, best_sc
         return lower, score
 
     def planes(self, nodes, rows, piece, dist, n, tau, joints, swept):
@@ -518,7 +608,7 @@ class NodeBounds:
         while True:
             if levels:
                 d, sp, mp, _ = g.nearest(nodes.lrot[rows], nodes.lt[rows], nodes.ends[rows], piece)
-            b, sc = self.piece_bound(nodes, rows, piece, d, sp, mp, tau)
+            b, sc = self.piece_bound(nodes, rows, piece, d, sp, mp, tau, threshold)
             if levels:  # the pieces of a cover that did not pay stop here
                 up_b, _, up_refine, up_group = levels[-1]
                 gains = cover_gains(b, up_group, up_b[up_refine], threshold)[up_group]
