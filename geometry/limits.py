@@ -656,8 +656,8 @@ LIMITS: tuple[Limit, ...] = (
         "",
         "With `dask_scheduler` given: the pairs of each exact-mode verification "
         "(POST /v1/verify, jobs) run on that cluster's workers, through one client per "
-        "service worker (same results); an unreachable scheduler is a 503. Off, or "
-        "without a scheduler: in the service's worker process.",
+        "service worker (same results); a scheduler unreachable, or lost mid-call, is a "
+        "503. Off, or without a scheduler: in the service's worker process.",
         "service",
         kind="flag",
     ),

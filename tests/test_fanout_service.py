@@ -4,7 +4,8 @@ servers given that scheduler (``CABLESPAN_DASK_SCHEDULER``) with the fan-out on 
 (``CABLESPAN_EXACT_FANOUT``). The reports are the same JSON either way (sync and job),
 the rounds ran on the cluster's workers only with the fan-out on, a cancelled job frees
 the workers, a computation already inside a Dask worker does not fan out again, and an
-unreachable scheduler is a 503 problem."""
+unreachable scheduler is a 503 problem, at the start of a call as when its scheduler or
+its last worker is killed mid-call (a request's 503, a job's failed state)."""
 
 from __future__ import annotations
 
@@ -22,8 +23,8 @@ import psutil
 import pytest
 from cablespan.geometry.errors import Cancelled
 from cablespan.geometry.exact.cluster import ClusterLink, in_dask_worker
-from cablespan.geometry.exact.pool import DaskPools
-from support.dask_cluster import dask_cluster, wait_for
+from cablespan.geometry.exact.pool import CLUSTER_ANSWER_S, DaskPools
+from support.dask_cluster import dask_cluster, scheduler_process, wait_for
 from support.live_server import LiveServer, free_port
 
 from cablespan.client import Client, device_document
@@ -245,3 +246,115 @@ def test_an_unreachable_scheduler_is_a_503_problem(tmp_path_factory):
         spans = httpx.post(f"{url}/v1/verify", json={"devices": [device_document()]}, timeout=120)
         assert spans.status_code == 200
         assert spans.json()["summary"]["verdicts"]["clear"] > 0
+
+
+# --------------------------------------------------- a cluster lost mid-call
+
+
+@pytest.fixture(scope="module")
+def lost_cluster_dir(tmp_path_factory):
+    """Where each test below starts a cluster of its own (the same scheduler file each
+    time: the server below is given it once)."""
+    return tmp_path_factory.mktemp("lost-dask")
+
+
+@pytest.fixture(scope="module")
+def lost_server(lost_cluster_dir, tmp_path_factory):
+    env = {
+        "CABLESPAN_DASK_SCHEDULER": str(lost_cluster_dir / "scheduler.json"),
+        "CABLESPAN_MAX_NODES": "20000000",
+    }
+    with _server(tmp_path_factory, **env) as server:
+        yield server
+
+
+def _a_round_runs(client) -> None:
+    """Until one of the call's rounds runs on a worker of ``client``'s cluster."""
+    running = lambda: any(  # noqa: E731
+        str(k).startswith("cablespan-round") for ks in client.processing().values() for k in ks
+    )
+    wait_for(running, "a round on the cluster", 40)
+
+
+def _names_the_lost_scheduler(problem: dict, sched_file) -> None:
+    assert problem["status"] == 503 and problem["type"].endswith("/service-unavailable")
+    assert str(sched_file) in problem["detail"] and "mid-call" in problem["detail"]
+
+
+def test_a_scheduler_killed_mid_call_is_a_503_problem(lost_cluster_dir, lost_server):
+    """The scheduler SIGKILLed while the pairs' rounds run: the request ends at once
+    with the 503 of an unreachable scheduler, naming it (before: a 500)."""
+    from distributed import Client as DaskClient
+
+    body = {"devices": [device_document()], **LONG}
+    with (
+        dask_cluster(lost_cluster_dir, 1) as (sched_file, _),
+        DaskClient(scheduler_file=str(sched_file), timeout=30) as watch,
+        ThreadPoolExecutor(1) as pool,
+    ):
+        url = f"{lost_server.url}/v1/verify"
+        answer = pool.submit(httpx.post, url, json=body, timeout=120)
+        _a_round_runs(watch)
+        scheduler_process(sched_file).send_signal(signal.SIGKILL)
+        t0 = time.monotonic()
+        response = answer.result(timeout=60)
+        waited_s = time.monotonic() - t0
+    assert response.status_code == 503, response.text[:500]
+    assert response.headers["Retry-After"] == "5"
+    _names_the_lost_scheduler(response.json(), sched_file)
+    assert waited_s < 20  # not at the end of the rounds' budgets nor of the time cap
+
+
+def test_the_last_worker_killed_mid_job_fails_the_job_with_the_503_problem(
+    lost_cluster_dir, lost_server
+):
+    """The cluster's only worker SIGKILLed while a job's rounds run on it (the call's
+    runner lost with it, so no other worker can take them): the job ends ``failed``
+    with the scheduler's 503 problem, not a time-capped report."""
+    from distributed import Client as DaskClient
+
+    with (
+        dask_cluster(lost_cluster_dir, 1) as (sched_file, workers),
+        DaskClient(scheduler_file=str(sched_file), timeout=30) as watch,
+        Client(lost_server.url, progress=False) as api,
+    ):
+        job = api.create_verification(wait=False, devices=[device_document()], **LONG)
+        _a_round_runs(watch)
+        workers[0].send_signal(signal.SIGKILL)
+        deadline = time.monotonic() + 30
+        while not (state := api.job(job.job_id)).done:
+            assert time.monotonic() < deadline, state
+            time.sleep(0.2)
+        report = api.verification(job.id).report if state.status == "succeeded" else None
+    assert state.status == "failed", report
+    assert state.error is not None
+    _names_the_lost_scheduler(state.error, sched_file)
+
+
+def test_a_scheduler_that_hangs_mid_call_is_a_503_problem(lost_cluster_dir, lost_server):
+    """The scheduler SIGSTOPped while the rounds run (its connections stay open, no
+    round comes back): within `CLUSTER_ANSWER_S` of its last answer the request ends
+    with the same 503, not at its time cap with every pair cut ("time")."""
+    from distributed import Client as DaskClient
+
+    body = {"devices": [device_document()], **LONG, "time_limit_s": 45.0}
+    with (
+        dask_cluster(lost_cluster_dir, 1) as (sched_file, _),
+        DaskClient(scheduler_file=str(sched_file), timeout=30) as watch,
+        ThreadPoolExecutor(1) as pool,
+    ):
+        scheduler = scheduler_process(sched_file)
+        url = f"{lost_server.url}/v1/verify"
+        answer = pool.submit(httpx.post, url, json=body, timeout=120)
+        _a_round_runs(watch)
+        scheduler.send_signal(signal.SIGSTOP)
+        t0 = time.monotonic()
+        try:
+            response = answer.result(timeout=90)
+        finally:
+            scheduler.send_signal(signal.SIGKILL)  # stopped: it would not see a SIGTERM
+        waited_s = time.monotonic() - t0
+    assert response.status_code == 503, response.text[:500]
+    _names_the_lost_scheduler(response.json(), sched_file)
+    assert "stopped answering" in response.json()["detail"]
+    assert waited_s < CLUSTER_ANSWER_S + 10  # its time cap is 45 s

@@ -30,12 +30,17 @@ CONNECT_TIMEOUT_S = 10.0
 
 
 def dask_engine(
-    client, workers: int | None = None, slots: int = 2, memory: RoundMemory | None = None
+    client,
+    workers: int | None = None,
+    slots: int = 2,
+    memory: RoundMemory | None = None,
+    address: str | None = None,
 ) -> Scheduler:
     """A `Scheduler` whose pools are ``client``'s workers (``workers`` of them, None:
     all; ``slots`` rounds at once on each, `DaskPairPool`); ``memory`` : the order its
-    rounds learn (`RoundMemory`; None: its own)."""
-    return Scheduler(pools=DaskPools(client, workers, slots), memory=memory)
+    rounds learn (`RoundMemory`; None: its own); ``address`` : how a cluster lost
+    mid-call is named (`ClusterUnavailable`; None: the client's scheduler address)."""
+    return Scheduler(pools=DaskPools(client, workers, slots, address), memory=memory)
 
 
 def in_dask_worker() -> bool:
@@ -57,7 +62,8 @@ class ClusterLink:
     `engine` opens the client at its first call (``connect_timeout_s``), then returns
     the same engine (`dask_engine`, one `RoundMemory` for the process's calls) until
     the client is lost, when the next call connects again. Raises `ClusterUnavailable`
-    when the scheduler does not answer or has no worker. Safe across threads.
+    when the scheduler does not answer or has no worker; the engine's calls raise it
+    too when the cluster fails mid-call (`DaskPairPool`). Safe across threads.
     """
 
     def __init__(self, address: str, connect_timeout_s: float = CONNECT_TIMEOUT_S) -> None:
@@ -104,7 +110,7 @@ class ClusterLink:
         except (OSError, TimeoutError, ValueError) as exc:
             raise ClusterUnavailable(self.address, str(exc) or type(exc).__name__) from exc
         self._client, self.connections = client, self.connections + 1
-        self._engine = dask_engine(client, memory=self.memory)
+        self._engine = dask_engine(client, memory=self.memory, address=self.address)
         return client
 
     def close(self) -> None:

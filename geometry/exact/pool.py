@@ -15,14 +15,20 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Callable
+from concurrent.futures import CancelledError
 from typing import Protocol
 
-from cablespan.geometry.errors import Cancelled
+from cablespan.geometry.errors import Cancelled, ClusterUnavailable
 from cablespan.geometry.exact.cancel import CancelFlag, is_cancelled
 from cablespan.geometry.exact.runner import PairRunner
 
 # Seconds between two looks at the cancel flag while the workers run.
 CANCEL_POLL_S = 0.02
+# `DaskPairPool` while it waits for rounds: seconds between two looks at the scheduler,
+# and seconds it has to answer one (or to have a worker again) before the call fails
+# with `ClusterUnavailable` (a cluster that fails mid-call is an error, not a time cap).
+CLUSTER_LOOK_S = 1.0
+CLUSTER_ANSWER_S = 10.0
 
 Job = tuple[int, str]  # (pair index, round: "decide" or "refine")
 Report = Callable[[int, int, float, float], None]  # (pair, nodes, lower, upper)
@@ -325,13 +331,18 @@ class DaskPairPool:
     from the same state, to the same outcome). The results are those of one process
     (docs/exact.md §6). The cancel flag is checked every `CANCEL_POLL_S`; a cancel
     or an error cancels the running tasks. Progress is reported at the end of each
-    round (by the scheduler).
+    round (by the scheduler). A cluster that fails mid-call, so that the call cannot
+    finish on it (its scheduler lost, or the last worker that held its runner, or a
+    round that killed its workers: Dask's ``KilledWorker``), raises
+    `ClusterUnavailable` naming ``address`` at once, never a time-capped result.
 
     size : the cluster's workers the pool uses (None: all of them)
     slots : rounds handed to each of those workers at once (the pool's ``size`` is
         workers × slots, at most the pairs): with 2, a worker has its next round
         queued while it runs one, instead of idling for each round's trip through
         the scheduler and back (the results do not depend on it)
+    address : how `ClusterUnavailable` names the scheduler (None: the client's
+        scheduler address; the service passes its configured one)
     """
 
     def __init__(
@@ -341,10 +352,13 @@ class DaskPairPool:
         cancel: CancelFlag | None,
         size: int | None = None,
         slots: int = 2,
+        address: str | None = None,
     ) -> None:
         import secrets
+        import time
 
         self.client, self.runner, self.cancel = client, runner, cancel
+        self.address = address if address is not None else str(client.scheduler.address)
         addresses = sorted(client.nthreads())  # every worker: {address: threads}
         if not addresses:
             raise RuntimeError("the Dask cluster has no worker")
@@ -360,6 +374,9 @@ class DaskPairPool:
         self.token = secrets.token_hex(6)
         self.rounds = 0
         self.stop_flag = ClusterCancel(f"cablespan-stop-{self.token}")
+        self._gone = False  # lost mid-call (`_lost`)
+        self._next_look = 0.0  # when `_check_cluster` next asks the scheduler
+        self._workers_seen = time.monotonic()  # when the scheduler last had a worker
 
     def idle(self) -> list[int]:
         return [w for w in range(self.size) if w not in self.busy]
@@ -386,23 +403,29 @@ class DaskPairPool:
                 raise RuntimeError(f"pair {k}: its last round sent back no open nodes")
             state = {"heap_state": prev["heap_state"], "best": prev["best"]}
             state["elapsed"] = prev["elapsed"]
-        if self.shared is None:
-            shipped = ShippedRunner(self.runner)
-            self.shared = self.client.scatter(shipped, broadcast=True, hash=False)
-        self.rounds += 1
-        future = self.client.submit(
-            dask_round,
-            self.shared,
-            k,
-            phase,
-            state,
-            *budget,
-            self.stop_flag,
-            key=f"cablespan-round-{self.token}-{self.rounds}-{k}-{phase}",
-            workers=[self.addresses[w]],
-            allow_other_workers=True,
-            pure=False,
-        )
+        self._check_cluster()
+        try:
+            if self.shared is None:
+                shipped = ShippedRunner(self.runner)
+                self.shared = self.client.scatter(shipped, broadcast=True, hash=False)
+            self.rounds += 1
+            future = self.client.submit(
+                dask_round,
+                self.shared,
+                k,
+                phase,
+                state,
+                *budget,
+                self.stop_flag,
+                key=f"cablespan-round-{self.token}-{self.rounds}-{k}-{phase}",
+                workers=[self.addresses[w]],
+                allow_other_workers=True,
+                pure=False,
+            )
+        except (OSError, TimeoutError) as exc:  # distributed's CommClosedError is an OSError
+            raise self._lost(
+                f"sending pair {k}'s round failed: {exc or type(exc).__name__}"
+            ) from exc
         self.busy[w] = (k, future)
 
     def collect(self) -> list[tuple[int, dict]]:
@@ -412,11 +435,14 @@ class DaskPairPool:
         while True:
             if is_cancelled(self.cancel):
                 raise Cancelled("exact verification cancelled")
+            self._check_cluster()
             try:
                 with self.client.as_current():  # `wait` asks for the current client
                     wait(futures, timeout=CANCEL_POLL_S, return_when="FIRST_COMPLETED")
             except TimeoutError:
                 continue
+            except CancelledError as exc:  # some of them cancelled by Dask: lost
+                raise self._lost(f"its rounds were lost: {_cancel_reason(exc)}") from exc
             if any(f.done() for f in futures):
                 break
         done = []
@@ -424,26 +450,99 @@ class DaskPairPool:
             if not future.done():
                 continue
             del self.busy[w]
-            out = future.result()  # raises the round's error here
+            out = self._outcome(k, future)  # raises the round's error here
             future.release()
             self.owner[k] = self.addresses[w]
             done.append((k, out))
         return done
 
+    def _outcome(self, k: int, future) -> dict:
+        """The outcome of pair k's finished round. A round that Dask cancelled (this
+        pool cancels only the rounds it no longer waits for) was lost with the
+        cluster: its scheduler gone (``scheduler-connection-lost``), or the call's
+        runner with the last worker that held it; one that killed the workers that ran
+        it is Dask's ``KilledWorker``. Both are `ClusterUnavailable`; a round's own
+        error is raised as it is."""
+        from distributed import KilledWorker
+
+        try:
+            return future.result()
+        except CancelledError as exc:
+            raise self._lost(f"pair {k}'s round was lost: {_cancel_reason(exc)}") from exc
+        except KilledWorker as exc:
+            raise self._lost(f"pair {k}'s round killed the workers that ran it ({exc})") from exc
+
+    def _check_cluster(self) -> None:
+        """`ClusterUnavailable` once the cluster cannot finish the call: the client has
+        lost its scheduler (Dask then cancels the call's rounds and reconnects in the
+        background, or closes), or, looked at every `CLUSTER_LOOK_S` while the pool
+        waits, the scheduler has not answered within `CLUSTER_ANSWER_S` (a scheduler
+        that hangs keeps its connections open) or has had no worker for that long."""
+        import time
+
+        status = self.client.status
+        if status != "running":
+            raise self._lost(f"the connection to the scheduler was lost (client {status})")
+        now = time.monotonic()
+        if now < self._next_look:
+            return
+        try:
+            info = self.client.sync(
+                self.client.scheduler.identity, n_workers=0, callback_timeout=CLUSTER_ANSWER_S
+            )
+        except (OSError, TimeoutError) as exc:
+            why = f"{exc}" if isinstance(exc, OSError) else f"no answer in {CLUSTER_ANSWER_S:g} s"
+            raise self._lost(f"the scheduler stopped answering ({why})") from exc
+        now = time.monotonic()
+        self._next_look = now + CLUSTER_LOOK_S
+        if info.get("n_workers", 0) > 0:
+            self._workers_seen = now
+        elif now - self._workers_seen > CLUSTER_ANSWER_S:
+            raise self._lost(f"the cluster has had no worker for {CLUSTER_ANSWER_S:g} s")
+
+    def _lost(self, reason: str) -> ClusterUnavailable:
+        self._gone = True  # `close` asks the scheduler nothing more
+        return ClusterUnavailable(self.address, f"lost mid-call: {reason}")
+
     def close(self, stop: bool = False) -> None:
         """Cancel the rounds still running (those a worker has started stop at their
-        next look at the call's `ClusterCancel`) and release the scattered runner."""
+        next look at the call's `ClusterCancel`) and release the scattered runner;
+        nothing to do on a cluster lost mid-call (its tasks are gone with it)."""
         running = [future for _, future in self.busy.values()]
         self.busy.clear()
-        if running:
-            from distributed import Event
+        shared, self.shared = self.shared, None
+        if self._gone or self.client.status != "running":
+            return
+        try:
+            if running:
+                from distributed import Event
 
-            event = Event(self.stop_flag.name, client=self.client)
-            event.set()
-            self.client.cancel(running)
-        if self.shared is not None:
-            self.client.cancel([self.shared])
-            self.shared = None
+                event = Event(self.stop_flag.name, client=self.client)
+                event.set()
+                self.client.cancel(running)
+            if shared is not None:
+                self.client.cancel([shared])
+        except (OSError, TimeoutError):  # lost meanwhile: its tasks went with it
+            pass
+
+
+# Dask's reasons for cancelling a client's futures, as a user reads them.
+_CANCEL_REASONS = {
+    "scheduler-connection-lost": "the connection to the scheduler was lost",
+    "already forgotten": "the call's data was lost with the workers that held it",
+    "lost dependencies": "the call's data was lost with the workers that held it",
+}
+
+
+def _cancel_reason(exc: BaseException) -> str:
+    """Why Dask cancelled a call's futures (a ``FutureCancelledError``'s reason, or
+    those of a ``FuturesCancelledError``'s groups), in words, Dask's own in brackets."""
+    reasons = [getattr(exc, "reason", None)]
+    reasons += [group.reason for group in getattr(exc, "error_groups", ())]
+    found = sorted({r for r in reasons if r})
+    if not found:
+        return "its tasks were cancelled by the scheduler"
+    return "; ".join(f"{_CANCEL_REASONS.get(r, 'cancelled by Dask')} ({r})" for r in found)
 
 
 class DaskPools:
@@ -453,11 +552,13 @@ class DaskPools:
     ``verify_exact(..., engine=Scheduler(pools=DaskPools(client)))``, or
     `cablespan.geometry.exact.cluster.dask_engine`."""
 
-    def __init__(self, client, size: int | None = None, slots: int = 2) -> None:
-        self.client, self.size, self.slots = client, size, slots
+    def __init__(
+        self, client, size: int | None = None, slots: int = 2, address: str | None = None
+    ) -> None:
+        self.client, self.size, self.slots, self.address = client, size, slots, address
 
     def __call__(self, runner: PairRunner, workers: int, report: Report, cancel) -> PairPool:
-        return DaskPairPool(self.client, runner, cancel, self.size, self.slots)
+        return DaskPairPool(self.client, runner, cancel, self.size, self.slots, self.address)
 
 
 def open_pool(

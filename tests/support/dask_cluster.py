@@ -1,6 +1,7 @@
 """A real Dask cluster for the tests: ``dask scheduler`` and ``dask worker`` processes
 on 127.0.0.1 started from the command line (one thread each, no nanny: a killed
-worker is not restarted)."""
+worker is not restarted); `scheduler_process` finds the scheduler's process (a test
+that kills it mid-call)."""
 
 from __future__ import annotations
 
@@ -13,6 +14,17 @@ from contextlib import contextmanager
 from pathlib import Path
 
 DASK = str(Path(sys.executable).with_name("dask"))
+
+
+def scheduler_process(sched_file: Path):
+    """The ``dask scheduler`` process of `dask_cluster` that writes ``sched_file`` (a
+    child of this process: psutil.Process)."""
+    import psutil
+
+    for child in psutil.Process().children():
+        if str(sched_file) in child.cmdline() and "scheduler" in child.cmdline():
+            return child
+    raise AssertionError(f"no dask scheduler process writes {sched_file}")
 
 
 def wait_for(predicate, what: str, timeout_s: float = 90.0) -> None:
@@ -28,6 +40,7 @@ def wait_for(predicate, what: str, timeout_s: float = 90.0) -> None:
 def dask_cluster(directory: Path, workers: int = 2) -> Iterator[tuple[Path, list]]:
     """Yields (the scheduler file, the worker processes); stops them all on exit."""
     sched_file = directory / "scheduler.json"
+    sched_file.unlink(missing_ok=True)  # a killed scheduler's: the new one writes its own
     log = open(directory / "dask.log", "wb")  # noqa: SIM115 (closed below)
     scheduler = [DASK, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard"]
     procs = [
