@@ -652,18 +652,39 @@ class Client:
         """``POST /v1/verify`` (multipart) of a URDF device and the mesh files it names
         (by file name; ``mount`` in ``body`` places its root link): the `Report`, or
         with ``html`` the HTML report."""
+        response = self._urdf_form("/v1/verify", urdf, meshes, html, body)
+        return response.text if html else Report.from_json(response.json())
+
+    def trajectory_urdf(
+        self, urdf: str | bytes, meshes: Mapping[str, bytes], html: bool = False, **body: Any
+    ) -> Any:
+        """``POST /v1/trajectory`` (multipart) with a URDF device and the mesh files it
+        names (by file name) instead of ``device`` / ``device_id``: the
+        `TrajectoryReport`, or with ``html`` the HTML report."""
+        response = self._urdf_form("/v1/trajectory", urdf, meshes, html, body)
+        return response.text if html else TrajectoryReport.from_json(response.json())
+
+    def _urdf_form(
+        self,
+        path: str,
+        urdf: str | bytes,
+        meshes: Mapping[str, bytes],
+        html: bool,
+        body: dict[str, Any],
+    ) -> httpx.Response:
+        """A route's multipart request: ``request`` (the body's JSON), ``urdf`` and the
+        meshes, each part named by its reference."""
         files = {"urdf": ("robot.urdf", _bytes(urdf), "application/xml")}
         for name, data in meshes.items():
             files[name] = (name, data, "application/octet-stream")
-        response = self.request(
+        return self.request(
             "POST",
-            "/v1/verify",
+            path,
             params={"format": "html"} if html else None,
             data={"request": json.dumps(_present(body))},
             files=files,
             headers={"Accept": "text/html"} if html else None,
         )
-        return response.text if html else Report.from_json(response.json())
 
     # -- stored verifications and jobs
     def create_verification(self, wait: bool = True, **body: Any) -> VerificationResult:

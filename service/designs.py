@@ -84,14 +84,14 @@ def create_caspr_robot(
 
 
 def with_stored_robot(store: Store, tenant: str, data: Any) -> Any:
-    """A request body whose ``robot_id`` is replaced by the stored ``robot`` document
-    (unchanged when it has no ``robot_id``). 404 for an id the tenant does not own."""
+    """A validated request body whose ``robot_id`` is replaced by the stored ``robot``
+    document (unchanged when it has no ``robot_id``; its model refused ``robot`` with
+    it, `cablespan.service.formats.ROBOT_OR_ID`). 404 for an id the tenant does not
+    own."""
     if not isinstance(data, Mapping) or data.get("robot_id") is None:
         return data
     data = dict(data)
     robot_id = data.pop("robot_id")
-    if data.get("robot") is not None:
-        raise InputError("robot_id", "give either robot or robot_id, not both")
     if not isinstance(robot_id, str):
         raise InputError("robot_id", f"expected a robot id string, got {robot_id!r}")
     stored = store.get_robot(tenant, robot_id)

@@ -19,7 +19,8 @@ Validation only: the parsers receive the document as sent, never a dump of the m
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from typing import Annotated, Any, Literal
 
 from cablespan.geometry.errors import InputError
@@ -296,6 +297,55 @@ class Open(BaseModel):
     name); every JSON document is `Closed`."""
 
     model_config = ConfigDict(extra="allow")
+
+
+# ------------------------------------------------------------------ inline or by id
+
+
+@dataclass(frozen=True)
+class InlineOrId:
+    """Two keys of a request body that give one thing inline or by its stored id
+    (``robot`` / ``robot_id``, ``device`` / ``device_id``, ``devices`` / ``device_ids``):
+    they exclude each other by presence (a null counts, as the published schema says),
+    and the refusal names the id key; a ``required`` pair refuses neither, naming the
+    inline key. Every route with such a pair checks it here (`check_alternatives`,
+    in its model's ``mode="before"`` validator) and publishes it (`alternatives_schema`)."""
+
+    inline: str
+    by_id: str
+    required: bool = False
+
+    def check(self, data: Mapping[str, Any]) -> None:
+        inline, by_id = self.inline in data, self.by_id in data
+        if inline and by_id:
+            raise InputError(self.by_id, f"give either {self.inline} or {self.by_id}, not both")
+        if self.required and not (inline or by_id):
+            raise InputError(self.inline, f"is required, or {self.by_id} instead")
+
+    def schema(self) -> dict[str, Any]:
+        """The rule as JSON Schema (by presence, as `check` applies it)."""
+        if self.required:
+            return {"oneOf": [{"required": [self.inline]}, {"required": [self.by_id]}]}
+        return {"not": {"required": [self.inline, self.by_id]}}
+
+
+ROBOT_OR_ID = InlineOrId("robot", "robot_id")
+DEVICE_OR_ID = InlineOrId("device", "device_id")
+DEVICES_OR_IDS = InlineOrId("devices", "device_ids", required=True)
+
+
+def check_alternatives(data: Any, *pairs: InlineOrId) -> Any:
+    """`data` unchanged once each pair's rule holds (a body that is not an object is
+    left to the model, which names it)."""
+    if isinstance(data, Mapping):
+        for pair in pairs:
+            pair.check(data)
+    return data
+
+
+def alternatives_schema(*pairs: InlineOrId) -> list[dict[str, Any]]:
+    """The pairs' rules as the ``allOf`` items of a model's JSON Schema."""
+    return [pair.schema() for pair in pairs]
 
 
 # ------------------------------------------------------------------ robot and workspace
@@ -665,8 +715,30 @@ class StudyUpload(Open):
     )
 
 
+class TrajectoryUpload(Open):
+    """``POST /v1/trajectory`` as multipart: the request JSON and a URDF device
+    (``urdf``, instead of ``device`` / ``device_id``) with its meshes, the other files
+    (by file name, as ``POST /v1/verify``'s), or the meshes a ``device``'s ``upload``
+    fields name. ``cablespan trajectory --server`` sends a URDF ``--device`` so."""
+
+    model_config = ConfigDict(json_schema_extra=_mesh_files)
+
+    request: str = Field(
+        description="The TrajectoryRequest JSON (a text or a file field).",
+        json_schema_extra={"contentMediaType": "application/json"},
+    )
+    urdf: bytes = optional("A URDF device; its meshes are the other files, by file name.")
+
+
 # The multipart bodies, published under components/schemas and referenced by the routes.
-UPLOAD_MODELS = (CasprUpload, SpansUpload, VerifyUpload, DeviceUpload, StudyUpload)
+UPLOAD_MODELS = (
+    CasprUpload,
+    SpansUpload,
+    VerifyUpload,
+    DeviceUpload,
+    StudyUpload,
+    TrajectoryUpload,
+)
 
 
 # ------------------------------------------------------------------ interference
@@ -745,16 +817,15 @@ class InterferenceRequest(Closed):
     model, ``max_nodes`` and ``tolerance_m`` bounded by its settings."""
 
     model_config = ConfigDict(
-        extra="forbid", json_schema_extra={"not": {"required": ["robot", "robot_id"]}}
+        extra="forbid",
+        json_schema_extra={"allOf": alternatives_schema(ROBOT_OR_ID, DEVICE_OR_ID)},
     )
 
     @model_validator(mode="before")
     @classmethod
-    def _robot_or_robot_id(cls, data: Any) -> Any:
-        """``robot`` and ``robot_id`` exclude each other (by presence, as published)."""
-        if isinstance(data, dict) and "robot" in data and "robot_id" in data:
-            raise InputError("robot_id", "give either robot or robot_id, not both")
-        return data
+    def _inline_or_id(cls, data: Any) -> Any:
+        """``robot`` / ``robot_id`` and ``device`` / ``device_id`` exclude each other."""
+        return check_alternatives(data, ROBOT_OR_ID, DEVICE_OR_ID)
 
     robot: RobotDocument = optional("The robot (default: the embedded CoGiRo).")
     robot_id: Name = optional("A stored robot instead of ``robot``.")
@@ -930,8 +1001,7 @@ class TrajectoryRequest(Closed):
         extra="forbid",
         json_schema_extra={
             "allOf": [
-                {"not": {"required": ["robot", "robot_id"]}},
-                {"not": {"required": ["device", "device_id"]}},
+                *alternatives_schema(ROBOT_OR_ID, DEVICE_OR_ID),
                 {"oneOf": [{"required": ["trajectory"]}, {"required": ["caspr_trajectory"]}]},
             ]
         },
@@ -940,16 +1010,13 @@ class TrajectoryRequest(Closed):
     @model_validator(mode="before")
     @classmethod
     def _one_of_each(cls, data: Any) -> Any:
-        """``robot`` / ``robot_id`` and ``device`` / ``device_id`` exclude each other."""
-        if isinstance(data, dict):
-            if "robot" in data and "robot_id" in data:
-                raise InputError("robot_id", "give either robot or robot_id, not both")
-            if "device" in data and "device_id" in data:
-                raise InputError("device_id", "give either device or device_id, not both")
-            if ("trajectory" in data) == ("caspr_trajectory" in data):
-                raise InputError(
-                    "trajectory", "give either trajectory or caspr_trajectory (exactly one)"
-                )
+        """``robot`` / ``robot_id`` and ``device`` / ``device_id`` exclude each other;
+        exactly one of ``trajectory`` and ``caspr_trajectory``."""
+        check_alternatives(data, ROBOT_OR_ID, DEVICE_OR_ID)
+        if isinstance(data, dict) and ("trajectory" in data) == ("caspr_trajectory" in data):
+            raise InputError(
+                "trajectory", "give either trajectory or caspr_trajectory (exactly one)"
+            )
         return data
 
     robot: RobotDocument = optional("The robot (default: the embedded CoGiRo).")

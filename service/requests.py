@@ -21,7 +21,6 @@ Framework-free (pydantic only): the command line and the worker processes use it
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Annotated, Any, Literal
 
@@ -29,16 +28,20 @@ from cablespan.geometry.errors import InputError
 from cablespan.geometry.limits import default, limit
 from cablespan.service import documents
 from cablespan.service.formats import (
+    DEVICES_OR_IDS,
     DOCUMENT_KEYS,
     MAX_LIST_ITEMS,
+    ROBOT_OR_ID,
     BodyError,
     DeviceDocument,
     Mount,
     Name,
     RobotDocument,
     Workspace,
+    alternatives_schema,
     body_errors,
     capped,
+    check_alternatives,
 )
 from cablespan.service.settings import Settings
 from pydantic import (
@@ -133,13 +136,6 @@ _EXACT_NEEDS_CERTIFIED = {
 }
 
 
-def _robot_or_robot_id(data: Mapping[str, Any]) -> None:
-    """``robot`` and ``robot_id`` exclude each other (by presence, as the published
-    ``not: {required: [robot, robot_id]}`` says)."""
-    if "robot" in data and "robot_id" in data:
-        raise InputError("robot_id", "give either robot or robot_id, not both")
-
-
 def _devices_required(schema: dict[str, Any]) -> None:
     """``devices`` is required in a JSON body (a multipart ``urdf`` part may stand in
     for it, `validate_body`'s ``urdf_device``): published as required, no default."""
@@ -154,7 +150,7 @@ class SpansRequest(BaseModel):
         extra="forbid",
         json_schema_extra={
             "examples": [{}, {"method": "sampled", "samples": 3}],
-            "not": {"required": ["robot", "robot_id"]},
+            **ROBOT_OR_ID.schema(),
         },
     )
 
@@ -162,8 +158,7 @@ class SpansRequest(BaseModel):
     @classmethod
     def _known_keys(cls, data: Any) -> Any:
         data = documents.request_object(data, tuple(cls.model_fields))
-        _robot_or_robot_id(data)
-        return data
+        return check_alternatives(data, ROBOT_OR_ID)
 
     robot: RobotDocument | None = Field(None, description=_ROBOT)
     robot_id: RobotId = None
@@ -262,8 +257,7 @@ class VerificationRequest(VerifyRequest):
             "examples": [VERIFY_EXAMPLE],
             "allOf": [
                 {"not": _EXACT_NEEDS_CERTIFIED},
-                {"not": {"required": ["robot", "robot_id"]}},
-                {"oneOf": [{"required": ["devices"]}, {"required": ["device_ids"]}]},
+                *alternatives_schema(ROBOT_OR_ID, DEVICES_OR_IDS),
             ],
         },
     )
@@ -272,10 +266,7 @@ class VerificationRequest(VerifyRequest):
     @classmethod
     def _known_keys(cls, data: Any, info: ValidationInfo) -> Any:
         data = documents.request_object(data, tuple(cls.model_fields))
-        _robot_or_robot_id(data)
-        if ("devices" in data) == ("device_ids" in data):
-            raise InputError("devices", "give either devices or device_ids (exactly one)")
-        return data
+        return check_alternatives(data, ROBOT_OR_ID, DEVICES_OR_IDS)
 
     robot_id: RobotId = None
 

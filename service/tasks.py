@@ -31,7 +31,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from cablespan.service.documents import VerifyInput, spans_input
+from cablespan.service.documents import VerifyInput, spans_input, upload_resolver
 from cablespan.service.executor import TaskContext
 from cablespan.service.settings import Settings
 from cablespan.service.usecases import Budget, spans, spans_report, verification_report
@@ -114,13 +114,23 @@ def interference_result(payload: Mapping[str, Any], html: bool, cancel: Any = No
 
 
 def trajectory_result(payload: Mapping[str, Any], html: bool, cancel: Any = None) -> Any:
-    """``POST /v1/trajectory``: payload ``{"body", "device", "settings"}`` (the stored
-    device's `Device` or None) -> the report JSON, or with ``html`` ``{"report",
-    "html"}`` (`cablespan.service.report.trajectory.trajectory_page`)."""
-    from cablespan.service.trajectory import trajectory_input, trajectory_report
+    """``POST /v1/trajectory``: payload ``{"body", "device", "urdf", "uploads",
+    "settings"}`` (the stored device's `Device` or None; a multipart ``urdf`` part's
+    text and the parts' file names, or None; the multipart files, or None) -> the
+    report JSON, or with ``html`` ``{"report", "html"}``
+    (`cablespan.service.report.trajectory.trajectory_page`)."""
+    from cablespan.service.trajectory import (
+        trajectory_input,
+        trajectory_report,
+        uploaded_urdf_device,
+    )
 
     settings: Settings = payload["settings"]
-    inp = trajectory_input(payload["body"], settings, device=payload.get("device"))
+    device, uploads = payload.get("device"), payload.get("uploads")
+    if payload.get("urdf") is not None:
+        device = uploaded_urdf_device(payload["urdf"], uploads, settings)
+    resolve = upload_resolver(uploads) if uploads is not None else None
+    inp = trajectory_input(payload["body"], settings, resolve, device)
     report = trajectory_report(inp, settings.max_time_limit_s, cancel)
     if not html:
         return report

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -32,12 +33,18 @@ from cablespan.service.documents import (
     device_limits,
     robot_document,
     upload_resolver,
+    urdf_upload_resolver,
 )
 from cablespan.service.formats import EnvironmentDocument, check_document
 from cablespan.service.settings import Settings
 from cablespan.service.usecases import time_checkpoint
 
-from cablespan.documents_io import default_device_dict, default_device_mesh, parse_device
+from cablespan.documents_io import (
+    default_device_dict,
+    default_device_mesh,
+    parse_device,
+    parse_urdf_device,
+)
 
 
 @dataclass(frozen=True)
@@ -89,10 +96,12 @@ def trajectory_input(
     """The core values of a validated body: the documents through their parsers,
     naming the field on error; the node budget held to the server's ``max_nodes``.
 
-    resolve : where the device document's ``file`` meshes come from (the command line's
-        directory; over HTTP none: inline meshes and primitives only)
-    device : an already parsed device (a stored one, or the command line's URDF) used
-        instead of the body's ``device``
+    resolve : where the device document's ``file`` or ``upload`` meshes come from (the
+        command line's directory; over HTTP a multipart body's files, else none: inline
+        meshes and primitives only)
+    device : an already parsed device (a stored one, or a URDF: the command line's
+        file, a multipart ``urdf`` part, `uploaded_urdf_device`) used instead of the
+        body's ``device``
     """
     robot = robot_document(
         body.get("robot"), max_cables=settings.max_cables, max_magnitude=settings.max_magnitude
@@ -170,6 +179,20 @@ def trajectory_input(
         close_intervals=bool(body.get("close_intervals", False)),
         platform_body=platform_body,
     )
+
+
+def uploaded_urdf_device(
+    urdf: tuple[str | bytes, Mapping[str, str]],
+    uploads: Mapping[str, bytes] | None,
+    settings: Settings,
+) -> Device:
+    """The device of a multipart ``urdf`` part (its text, the parts' file names), its
+    meshes found among the uploads by file name as ``POST /v1/verify`` finds them; its
+    errors name ``urdf``."""
+    text, filenames = urdf
+    resolve = urdf_upload_resolver(uploads or {}, filenames)
+    limits = device_limits(settings)
+    return parse_urdf_device(text, resolve, limits, "urdf", None, settings.max_joints).device
 
 
 def platform_body_of(body: dict[str, Any], settings: Settings) -> MeshObstacle | None:

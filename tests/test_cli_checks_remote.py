@@ -115,3 +115,52 @@ def test_remote_trajectory_prints_writes_and_exits_as_local(live_server, capsys,
     # a service that cannot be reached: exit 3 (the check could not be done)
     code = main([*argv[:3], "--server", "http://127.0.0.1:9"])
     assert code == 3 and "127.0.0.1:9" in capsys.readouterr().err
+
+
+ARM = ROOT / "examples" / "arm" / "arm.urdf"  # a package:// STL mesh, a mimic joint
+ARM_TRAJECTORY = {
+    "interpolation": {"position": "linear", "orientation": "slerp"},
+    "waypoints": [
+        {"time_s": 0, "position": [-1.0, 0.0, 2.0], "angles_deg": [0, 0, -10]},
+        {"time_s": 10, "position": [1.0, 0.0, 2.0], "angles_deg": [0, 5, 10]},
+    ],
+    "joint_keyframes": [
+        {"time_s": 0, "joints": {"turn": "0deg", "tilt": "0deg", "finger_a": 0.0}},
+        {"time_s": 10, "joints": {"turn": "180deg", "tilt": "20deg", "finger_a": 0.02}},
+    ],
+}
+
+
+def test_remote_trajectory_takes_a_urdf_device_as_local(live_server, capsys, tmp_path):
+    """A URDF --device goes to the server with its mesh (a multipart urdf part): the
+    same table, JSON, page and exit codes as the local command (before: exit 2)."""
+    path = tmp_path / "trajectory.json"
+    path.write_text(json.dumps(ARM_TRAJECTORY))
+    argv = ["trajectory", "--trajectory", str(path), "--device", str(ARM)]
+    gate = [*argv, "--check", "cable-link", "--margin", "0.15", "--fail-on", "collision"]
+    both = run_both(live_server, capsys, tmp_path, [*gate, "--html"])
+    (code, out, err, page), (rcode, rout, rerr, rpage) = both["local"], both["remote"]
+    assert code == rcode == 1  # cable 7 within 0.15 m of the gripper and its fingers
+    assert rout == out and rerr == err == ""
+    assert "device example_arm" in out and "40 pairs: 3 collision, 37 clear" in out
+    report = same_page(page, rpage)
+    assert {p["second"] for p in report["checks"][0]["pairs"]} == {
+        "base_link",
+        "boom",
+        "gripper",
+        "finger_a",
+        "finger_b",
+    }
+    # JSON, both checks, no gate: exit 0 both, the same document
+    both = run_both(live_server, capsys, tmp_path, [*argv, "--json"])
+    assert both["local"][0] == both["remote"][0] == 0
+    assert both["local"][1] == both["remote"][1]
+    assert json.loads(both["remote"][1])["device"] == "example_arm"
+    # a keyframe without one of the URDF's moving joints: exit 2, the same message
+    bad = json.loads(json.dumps(ARM_TRAJECTORY))
+    del bad["joint_keyframes"][1]["joints"]["tilt"]
+    path.write_text(json.dumps(bad))
+    both = run_both(live_server, capsys, tmp_path, argv)
+    assert both["local"][0] == both["remote"][0] == 2
+    assert both["local"][2] == both["remote"][2]
+    assert "trajectory.joint_keyframes[1].joints.tilt" in both["remote"][2]

@@ -28,6 +28,7 @@ from cablespan.service.settings import Settings
 from fastapi.testclient import TestClient
 from support.scenes import cogiro
 
+import cablespan
 from cablespan.client import Client, RemoteInputError
 from cablespan.documents_io import default_device_dict, default_device_mesh, parse_device
 
@@ -459,3 +460,41 @@ def test_html_reports_over_http_embed_the_same_checks(http):
     assert got.status_code == 200, got.text
     plain = http.post("/v1/interference", json=inter).json()
     assert embedded_json(got.text, "report-data")["checks"] == plain["checks"]
+
+
+ARM = ROOT / "examples" / "arm"
+ARM_PATH = {
+    "interpolation": {"position": "linear", "orientation": "slerp"},
+    "waypoints": [
+        {"time_s": 0.0, "position": [-1.0, 0.0, 2.0], "angles_deg": [0, 0, -10]},
+        {"time_s": 10.0, "position": [1.0, 0.0, 2.0], "angles_deg": [0, 5, 10]},
+    ],
+    "joint_keyframes": [
+        {"time_s": 0.0, "joints": {"turn": "0deg", "tilt": "0deg", "finger_a": 0.0}},
+        {"time_s": 10.0, "joints": {"turn": "180deg", "tilt": "20deg", "finger_a": 0.02}},
+    ],
+}
+
+
+def test_http_takes_a_urdf_part_with_its_meshes(http):
+    """A multipart body: ``request``, the URDF as ``urdf`` and its package:// mesh as a
+    file part named by its reference (as ``POST /v1/verify`` takes one); the pairs are
+    the library's on the same URDF read from disk."""
+    robot, _ = cogiro()
+    device = cablespan.load_urdf(ARM / "arm.urdf").device
+    expected = check_cable_link(robot, device, trajectory_from_dict(ARM_PATH, robot, device))
+    request = json.dumps({"trajectory": ARM_PATH, "cable_cable": False})
+    urdf = ("arm.urdf", (ARM / "arm.urdf").read_bytes(), "application/xml")
+    mesh = ("boom.stl", (ARM / "meshes" / "boom.stl").read_bytes(), "model/stl")
+    files = {"urdf": urdf, "package://example_arm/meshes/boom.stl": mesh}
+    answer = http.post("/v1/trajectory", data={"request": request}, files=files)
+    assert answer.status_code == 200, answer.text
+    assert answer.json()["device"] == "example_arm"
+    same_pairs(answer.json()["checks"][0]["pairs"], expected)
+    # its mesh left out: a 422 naming the part; a CASPR robot part: refused, named
+    missing = http.post("/v1/trajectory", data={"request": request}, files={"urdf": urdf})
+    assert missing.status_code == 422 and missing.json()["detail"].startswith("urdf")
+    assert "boom.stl" in missing.json()["detail"]
+    caspr = {**files, "cables": ("c.xml", b"<cables/>", "application/xml")}
+    refused = http.post("/v1/trajectory", data={"request": request}, files=caspr)
+    assert refused.status_code == 422 and refused.json()["detail"].startswith("cables: ")

@@ -2,8 +2,10 @@
 
 ``cablespan spans``, ``verify``, ``interference`` and ``trajectory`` with ``--server
 URL`` read the same files as locally (robot, workspace, device with its meshes,
-obstacles, trajectory), send them as documents through `cablespan.client.Client` and
-print the same table, JSON, report and figures, with the same exit codes.
+obstacles, trajectory), send them as documents through `cablespan.client.Client` (a
+URDF device of ``verify`` and ``trajectory`` as a multipart ``urdf`` part with its
+meshes, `urdf_files`) and print the same table, JSON, report and figures, with the
+same exit codes.
 ``--api-key`` (or ``CABLESPAN_API_KEY``) authenticates; ``CABLESPAN_SERVER`` sets the
 default server. A verification goes through ``POST /v1/verifications`` (a 202 job is
 followed to its end under a progress bar on a terminal, and Ctrl-C cancels it) when the
@@ -36,7 +38,7 @@ def add_remote_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _client(args: argparse.Namespace):
+def client(args: argparse.Namespace):
     from cablespan.client import Client
 
     # The command line draws its own progress (`cablespan.service.cli.console.Steps`):
@@ -53,7 +55,7 @@ def remote_spans(args: argparse.Namespace, robot: Any, workspace: Any, tolerance
         "samples": args.samples,
         "tolerance_m": tolerance_m,
     }
-    with _client(args) as api:
+    with client(args) as api:
         return api.compute_spans(**body).raw
 
 
@@ -70,12 +72,12 @@ def remote_verify(args: argparse.Namespace, body: dict) -> tuple[dict, str | Non
     want_html = getattr(args, "report", None) is not None
     if _is_urdf(args):  # one-shot multipart: the URDF and the meshes it names
         urdf, meshes = urdf_files(args)
-        with _client(args) as api:
+        with client(args) as api:
             if want_html:  # one computation: the page embeds its JSON
                 page = api.verify_urdf(urdf, meshes, html=True, **body)
                 return embedded_json(page, "report-data"), page
             return api.verify_urdf(urdf, meshes, **body).raw, None
-    with _client(args) as api:
+    with client(args) as api:
         try:
             result = api.create_verification(**body)
         except ApiError as exc:
@@ -95,7 +97,7 @@ def remote_report(args: argparse.Namespace, route: str, body: dict) -> tuple[dic
     asks for it): one computation either way (the page embeds its JSON)."""
     from cablespan.service.report.html import embedded_json
 
-    with _client(args) as api:
+    with client(args) as api:
         if getattr(args, "html", None) is not None:
             page = getattr(api, f"{route}_html")(**body)
             return embedded_json(page, "report-data"), page
@@ -133,8 +135,9 @@ def urdf_files(args: argparse.Namespace) -> tuple[bytes, dict[str, bytes]]:
     from cablespan.service.verify_input import urdf_file_sources
 
     packages, xacro_args = package_arguments(args)
+    mesh_dir = getattr(args, "mesh_dir", None)  # verify's --mesh-dir (trajectory has none)
     sources, roots = urdf_file_sources(
-        args.device, packages, args.mesh_dir, xacro_args, os.environ.get("ROS_PACKAGE_PATH")
+        args.device, packages, mesh_dir, xacro_args, os.environ.get("ROS_PACKAGE_PATH")
     )
     text = sources.urdf if isinstance(sources.urdf, bytes) else str(sources.urdf).encode()
     meshes: dict[str, bytes] = {}

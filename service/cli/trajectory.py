@@ -30,7 +30,7 @@ from cablespan.service.cli.interference import (
     platform_body_document,
     write_page,
 )
-from cablespan.service.cli.remote import add_remote_arguments
+from cablespan.service.cli.remote import add_remote_arguments, client
 from cablespan.service.documents import device_limits
 from cablespan.service.problems import EXIT_GATE, EXIT_PASSED
 from cablespan.service.settings import get_settings
@@ -54,6 +54,7 @@ OPTION_NAMES = {
     "environment": "--environment",
     "platform_body": "--platform-body",
     "device_environment": "--check",
+    "urdf": "--device",  # a URDF --device sent to a server (a multipart urdf part)
 }
 CHECKS = ("cable-link", "cable-cable", "environment", "cable-platform", "device-environment")
 
@@ -260,20 +261,25 @@ def run_trajectory(args: argparse.Namespace) -> int:
 
 def _remote(args: argparse.Namespace, body: dict[str, Any]) -> tuple[dict[str, Any], str | None]:
     """The report (and page) from the server: a device JSON file goes with its meshes
-    inline (the server reads no file); a URDF device is not sent over this route."""
-    from cablespan.service.cli.remote import remote_report
+    inline (the server reads no file); a URDF device (a xacro file expanded here) as a
+    multipart ``urdf`` part with the mesh files it names, read through the same package
+    roots as `_local` reads them (`cablespan.service.cli.remote.urdf_files`)."""
+    from cablespan.service.cli.remote import remote_report, urdf_files
+    from cablespan.service.report.html import embedded_json
 
     from cablespan.client import device_document
 
-    if args.device is not None and (body["cable_link"] or body["device_environment"]):
-        if is_urdf_file(args.device):
-            raise InputError(
-                "--device",
-                "a URDF device is checked along a trajectory locally only (without "
-                "--server); send it as a device JSON file",
-            )
-        body = {**body, "device": device_document(args.device)}
-    return remote_report(args, "trajectory", body)
+    wanted = body["cable_link"] or body["device_environment"]
+    if args.device is None or not wanted:
+        return remote_report(args, "trajectory", body)
+    if not is_urdf_file(args.device):
+        return remote_report(args, "trajectory", {**body, "device": device_document(args.device)})
+    urdf, meshes = urdf_files(args)
+    with client(args) as api:
+        if args.html is not None:  # one computation: the page embeds its JSON
+            page = api.trajectory_urdf(urdf, meshes, html=True, **body)
+            return embedded_json(page, "report-data"), page
+        return api.trajectory_urdf(urdf, meshes, **body).raw, None
 
 
 def _local(args: argparse.Namespace, body: dict[str, Any]) -> tuple[dict[str, Any], str | None]:

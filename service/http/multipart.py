@@ -4,9 +4,10 @@ from __future__ import annotations
 
 from collections.abc import AsyncIterator
 from dataclasses import dataclass, field
+from typing import Any
 
 from cablespan.geometry.errors import InputError
-from cablespan.service.documents import CASPR_FIELDS
+from cablespan.service.documents import CASPR_FIELDS, parse_json
 from starlette.datastructures import Headers, UploadFile
 from starlette.formparsers import MultiPartException, MultiPartParser
 
@@ -65,3 +66,34 @@ async def parse_form(headers: Headers, body: bytes, max_parts: int, max_part_byt
     finally:
         await form.close()
     return result
+
+
+@dataclass
+class RequestForm:
+    """A computing route's multipart body (``POST /v1/verify``, ``POST /v1/trajectory``):
+    the ``request`` field's JSON (empty: every default), every other part as the mesh
+    files that ``upload`` references name (a text part counts as a file: the
+    published schema cannot tell them apart), the ``urdf`` part with the parts' file
+    names (or None), and the CASPR robot parts ``cables`` and ``bodies``."""
+
+    data: Any
+    uploads: dict[str, bytes]
+    urdf: tuple[str | bytes, dict[str, str]] | None
+    caspr: dict[str, str | bytes]
+
+
+async def request_form(
+    headers: Headers, body: bytes, max_parts: int, max_part_bytes: int
+) -> RequestForm:
+    """The `RequestForm` of a multipart body; without a ``request`` field, a ``urdf``
+    part is required (an InputError naming ``request`` otherwise)."""
+    form = await parse_form(headers, body, max_parts, max_part_bytes)
+    text = form.pop("request")
+    urdf = form.pop("urdf")
+    caspr = form.pop_caspr()
+    uploads = {name: value.encode("utf-8") for name, value in form.fields.items()}
+    uploads.update(form.files)
+    if text is None and urdf is None:
+        raise InputError("request", "is required: a form field holding the request JSON")
+    data = parse_json(text, "request") if text else {}  # empty: every default
+    return RequestForm(data, uploads, None if urdf is None else (urdf, form.filenames), caspr)

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 from typing import Literal
 
-from cablespan.geometry.errors import InputError
 from cablespan.service.designs import stored_device, with_stored_robot
 from cablespan.service.documents import parse_body
 from cablespan.service.formats import interference_request
@@ -79,9 +78,7 @@ async def post_interference(
     def resolve():
         resolved = with_stored_robot(store, tenant, body)
         device = None
-        if resolved.get("device_id") is not None:
-            if resolved.get("device") is not None:
-                raise InputError("device_id", "give either device or device_id, not both")
+        if resolved.get("device_id") is not None:  # not with device: the model refused it
             device = stored_device(
                 store, tenant, resolved["device_id"], "device_id", request.app.state.devices
             )

@@ -20,12 +20,11 @@ from __future__ import annotations
 import time
 from typing import Any, Literal
 
-from cablespan.geometry.errors import InputError
-from cablespan.service.documents import parse_body, parse_json, with_caspr_upload
+from cablespan.service.documents import parse_body, with_caspr_upload
 from cablespan.service.http.auth import computing_tenant
 from cablespan.service.http.inline import run_inline
 from cablespan.service.http.models import validate_body
-from cablespan.service.http.multipart import is_multipart, parse_form
+from cablespan.service.http.multipart import is_multipart, request_form
 from cablespan.service.http.results import VerifyOutput
 from cablespan.service.problems import problem_responses
 from cablespan.service.settings import Settings
@@ -89,8 +88,11 @@ async def post_verify(
     uploads: dict[str, bytes] | None = None
     urdf = None
     if is_multipart(request.headers):
-        data, uploads, urdf, caspr = await _multipart(request, body, settings)
-        data = await run_in_threadpool(with_caspr_upload, data, caspr, settings)
+        form = await request_form(
+            request.headers, body, settings.max_uploads, settings.max_body_bytes
+        )
+        uploads, urdf = form.uploads, form.urdf
+        data = await run_in_threadpool(with_caspr_upload, form.data, form.caspr, settings)
     else:
         data = parse_body(body)
 
@@ -132,20 +134,3 @@ def wants_html(request: Request, fmt: str | None) -> bool:
         return fmt == "html"
     accept = request.headers.get("accept", "")
     return "text/html" in accept and "application/json" not in accept
-
-
-async def _multipart(request: Request, body: bytes, settings: Settings):
-    """The ``request`` field's JSON (a text or a file field), every other part as the
-    mesh files that ``upload`` references name (a text part counts as a file: the
-    published schema cannot tell them apart), the ``urdf`` part with the parts' file
-    names (or None), and the CASPR robot parts ``cables`` and ``bodies``."""
-    form = await parse_form(request.headers, body, settings.max_uploads, settings.max_body_bytes)
-    text = form.pop("request")
-    urdf = form.pop("urdf")
-    caspr = form.pop_caspr()
-    uploads = {name: value.encode("utf-8") for name, value in form.fields.items()}
-    uploads.update(form.files)
-    if text is None and urdf is None:
-        raise InputError("request", "is required: a form field holding the request JSON")
-    data = parse_json(text, "request") if text else {}  # empty: every default
-    return data, uploads, None if urdf is None else (urdf, form.filenames), caspr
