@@ -187,6 +187,11 @@ PRIMITIVES = {
 }
 ENVIRONMENT = {**PRIMITIVES, "meshes": [{"name": "fixture", **TETRAHEDRON}]}
 PLATFORM_BODY = {"name": "body", **TETRAHEDRON}
+# A URDF device of one box link, without meshes (a multipart ``urdf`` part).
+BOX_URDF = (
+    b'<robot name="box"><link name="tip"><collision><origin xyz="0 0 -0.2"/><geometry>'
+    b'<box size="0.05 0.05 0.05"/></geometry></collision></link></robot>'
+)
 
 
 def known_good(case: Any, stored: dict[str, Any]) -> None:
@@ -210,6 +215,13 @@ def known_good(case: Any, stored: dict[str, Any]) -> None:
             body = {"study": json.dumps(STUDY)} if media.startswith("multipart/") else dict(STUDY)
         elif label == "POST /v1/devices":
             body = {"device": json.dumps(device())} if media.startswith("multipart/") else device()
+        elif media.startswith("multipart/") and label == "POST /v1/trajectory":
+            # the device as a URDF part (one fixed link), else inline, on a known path
+            if "urdf" in body:
+                request = {"trajectory": TRAJECTORY}
+                body = {"request": json.dumps(request), "urdf": BOX_URDF}
+            else:
+                body = {"request": json.dumps({"trajectory": TRAJECTORY, "device": device()})}
         elif media.startswith("multipart/") and "cables" in body:  # a CASPR robot upload
             request = json.dumps({"method": "sampled", "samples": 2})
             body = {"request": request, "cables": CASPR_CABLES, "bodies": CASPR_BODIES}
