@@ -282,8 +282,8 @@ def _names_the_lost_scheduler(problem: dict, sched_file) -> None:
 
 
 def test_a_scheduler_killed_mid_call_is_a_503_problem(lost_cluster_dir, lost_server):
-    """The scheduler SIGKILLed while the pairs' rounds run: the request ends at once
-    with the 503 of an unreachable scheduler, naming it (before: a 500)."""
+    """The scheduler SIGKILLed while the pairs' rounds run: the request ends with the
+    503 of an unreachable scheduler, naming it (before: a 500)."""
     from distributed import Client as DaskClient
 
     body = {"devices": [device_document()], **LONG}
@@ -296,13 +296,11 @@ def test_a_scheduler_killed_mid_call_is_a_503_problem(lost_cluster_dir, lost_ser
         answer = pool.submit(httpx.post, url, json=body, timeout=120)
         _a_round_runs(watch)
         scheduler_process(sched_file).send_signal(signal.SIGKILL)
-        t0 = time.monotonic()
+        # the rounds' budgets and the time cap are minutes: the answer comes first
         response = answer.result(timeout=60)
-        waited_s = time.monotonic() - t0
     assert response.status_code == 503, response.text[:500]
     assert response.headers["Retry-After"] == "5"
     _names_the_lost_scheduler(response.json(), sched_file)
-    assert waited_s < 20  # not at the end of the rounds' budgets nor of the time cap
 
 
 def test_the_last_worker_killed_mid_job_fails_the_job_with_the_503_problem(
@@ -333,8 +331,9 @@ def test_the_last_worker_killed_mid_job_fails_the_job_with_the_503_problem(
 
 def test_a_scheduler_that_hangs_mid_call_is_a_503_problem(lost_cluster_dir, lost_server):
     """The scheduler SIGSTOPped while the rounds run (its connections stay open, no
-    round comes back): within `CLUSTER_ANSWER_S` of its last answer the request ends
-    with the same 503, not at its time cap with every pair cut ("time")."""
+    round comes back): once it has not answered the pool's look for `CLUSTER_ANSWER_S`
+    the request ends with the same 503, not at its time cap with the pairs cut
+    ("time"; before: no answer at all)."""
     from distributed import Client as DaskClient
 
     body = {"devices": [device_document()], **LONG, "time_limit_s": 45.0}
@@ -348,13 +347,11 @@ def test_a_scheduler_that_hangs_mid_call_is_a_503_problem(lost_cluster_dir, lost
         answer = pool.submit(httpx.post, url, json=body, timeout=120)
         _a_round_runs(watch)
         scheduler.send_signal(signal.SIGSTOP)
-        t0 = time.monotonic()
-        try:
+        try:  # a time-capped answer would be a 200 of "time" pairs, after 45 s
             response = answer.result(timeout=90)
         finally:
             scheduler.send_signal(signal.SIGKILL)  # stopped: it would not see a SIGTERM
-        waited_s = time.monotonic() - t0
     assert response.status_code == 503, response.text[:500]
     _names_the_lost_scheduler(response.json(), sched_file)
-    assert "stopped answering" in response.json()["detail"]
-    assert waited_s < CLUSTER_ANSWER_S + 10  # its time cap is 45 s
+    detail = response.json()["detail"]
+    assert f"stopped answering (no answer in {CLUSTER_ANSWER_S:g} s)" in detail

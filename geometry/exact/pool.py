@@ -442,7 +442,7 @@ class DaskPairPool:
             except TimeoutError:
                 continue
             except CancelledError as exc:  # some of them cancelled by Dask: lost
-                raise self._lost(f"its rounds were lost: {_cancel_reason(exc)}") from exc
+                raise self._lost(_cancel_reason(exc)) from exc
             if any(f.done() for f in futures):
                 break
         done = []
@@ -468,7 +468,7 @@ class DaskPairPool:
         try:
             return future.result()
         except CancelledError as exc:
-            raise self._lost(f"pair {k}'s round was lost: {_cancel_reason(exc)}") from exc
+            raise self._lost(_cancel_reason(exc)) from exc
         except KilledWorker as exc:
             raise self._lost(f"pair {k}'s round killed the workers that ran it ({exc})") from exc
 
@@ -491,7 +491,8 @@ class DaskPairPool:
                 self.client.scheduler.identity, n_workers=0, callback_timeout=CLUSTER_ANSWER_S
             )
         except (OSError, TimeoutError) as exc:
-            why = f"{exc}" if isinstance(exc, OSError) else f"no answer in {CLUSTER_ANSWER_S:g} s"
+            timed_out = isinstance(exc, TimeoutError)  # (an OSError too, in Python 3)
+            why = f"no answer in {CLUSTER_ANSWER_S:g} s" if timed_out else f"{exc}"
             raise self._lost(f"the scheduler stopped answering ({why})") from exc
         now = time.monotonic()
         self._next_look = now + CLUSTER_LOOK_S
