@@ -409,6 +409,24 @@ def _held_by(leaves, node_children, levels) -> np.ndarray:
     return held
 
 
+def triangle_tree(vertices: np.ndarray, triangles: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The median-split tree of a mesh's triangles with a ball about each node, in the
+    order `segments_tree_nearest` takes it after the vertices (as
+    `Pieces.tree_arrays`): triangles (reordered), their spheres' centroids and radii,
+    each node's range tri_start, tri_stop, its children (−1 for a leaf) and its ball
+    (centre, radius), the root being node 0. Any mesh: no patches, no pieces.
+
+    vertices : (V, 3) float64; triangles : (T, 3) int64, T >= 1
+    """
+    verts = np.ascontiguousarray(vertices, dtype=np.float64)
+    tris = np.asarray(triangles, dtype=np.int64)
+    order, start, stop, children, levels = median_tree(verts, tris)
+    tris_p = np.ascontiguousarray(tris[order])
+    centroids, radii = triangle_spheres(verts, tris_p)
+    centre, radius = _node_balls(centroids, radii, start, stop, levels)
+    return tris_p, centroids, radii, start, stop, children, centre, radius
+
+
 def piece_tree(link: LinkGeometry) -> Pieces:
     """The tree of the link's triangles with a ball per node: its convex patches
     first (`patches`: the bodies, each closed one cut along loops of concave edges;

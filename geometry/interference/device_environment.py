@@ -32,10 +32,16 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from cablespan.geometry.interference.body_distance import (
+    capsule_nearest,
+    mesh_nearest,
+    triangle_surface,
+)
 from cablespan.geometry.interference.cable_mesh import outcome_pairs
 from cablespan.geometry.interference.environment import Environment
 from cablespan.geometry.interference.meshes import (
     MeshObstacle,
+    box_mesh,
     closed_and_oriented,
     point_triangle,
     winding_numbers,
@@ -58,11 +64,38 @@ class Body:
     name : reported name; vertices : (V, 3) metres, its own frame
     link : index of the device link it is (its frame's placement), or -1 for the
         platform's body (its frame is the platform's)
+    triangles : (T, 3) int64 its faces (T may be 0: a body of vertices only)
     """
 
     name: str
     vertices: np.ndarray
     link: int
+    triangles: np.ndarray
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    """(k, 3) the rows of v made unit; (0, 0, 1) for a zero row."""
+    norm = np.linalg.norm(v, axis=1)
+    n = np.where((norm > 0)[:, None], v / np.maximum(norm, 1e-300)[:, None], [0, 0, 1.0])
+    return n / np.linalg.norm(n, axis=1, keepdims=True)
+
+
+def _body_hi(n, sub, pos, qh, x_rot, spread) -> np.ndarray:
+    """(ks,) the highest n·P of the body's hull over the nodes ``sub`` (§9): n (ks, 3)
+    unit, pos, qh the boxes' centre positions and half-widths, x_rot the rotated
+    vertices at the centre, spread the turn and joint terms."""
+    return (
+        np.einsum("ki,ki->k", n, pos[sub])
+        + np.einsum("ki,ki->k", np.abs(n), qh[sub])
+        + np.einsum("kvi,ki->kv", x_rot[sub], n).max(axis=1)
+        + spread[sub]
+    )
+
+
+def _box_faces(box: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """The box [lo, hi] as its 8 corners and 12 triangles."""
+    mesh = box_mesh("box", *box)
+    return mesh.vertices, mesh.faces
 
 
 def _obstacles(environment: Environment) -> list[tuple[str, str, object]]:
@@ -103,13 +136,13 @@ def check_device_environment(
     closed: list[MeshObstacle | None] = []
     if sweep is not None:
         for ell, link in enumerate(sweep.device.links):
-            bodies.append(Body(link.name, link.vertices, ell))
+            bodies.append(Body(link.name, link.vertices, ell, link.triangles))
             solid = closed_and_oriented(link.triangles) if link.triangles.shape[0] else False
             closed.append(
                 MeshObstacle(link.name, link.vertices, link.triangles, True) if solid else None
             )
     if platform_body is not None:
-        bodies.append(Body(platform_body.name, platform_body.vertices, -1))
+        bodies.append(Body(platform_body.name, platform_body.vertices, -1, platform_body.faces))
         closed.append(platform_body if platform_body.solid else None)
     obstacles = _obstacles(environment)
     n_b, n_o = len(bodies), len(obstacles)
@@ -124,11 +157,15 @@ def check_device_environment(
         coeffs = np.zeros((0, 0))
     n_j = j_lo.shape[0]
 
+    def placements(body: Body, q: np.ndarray) -> np.ndarray:
+        """(k, 4, 4) the body's frame in the platform frame at the joints q (k, J)."""
+        if body.link < 0 or sweep is None:
+            return np.broadcast_to(np.eye(4), (q.shape[0], 4, 4))
+        return sweep.link_transforms(q)[:, body.link]
+
     def placed(body: Body, q: np.ndarray) -> np.ndarray:
         """(k, V, 3) the body's vertices in the platform frame at the joints q (k, J)."""
-        if body.link < 0 or sweep is None:
-            return np.broadcast_to(body.vertices, (q.shape[0], *body.vertices.shape))
-        tf = sweep.link_transforms(q)[:, body.link]
+        tf = placements(body, q)
         return np.einsum("kij,vj->kvi", tf[:, :3, :3], body.vertices) + tf[:, None, :3, 3]
 
     def pieces_of(o: int):
@@ -182,6 +219,15 @@ def check_device_environment(
         return out
 
     pieces = [pieces_of(o) for o in range(n_o)]
+    surfaces = [triangle_surface(b.vertices, b.triangles) for b in bodies]
+    obstacle_surfaces = [
+        triangle_surface(data.vertices, data.faces)
+        if kind == "mesh"
+        else triangle_surface(*_box_faces(data))
+        if kind == "box"
+        else None
+        for _name, kind, data in obstacles
+    ]
 
     def evaluate(rows: np.ndarray, frames: PoseBoxFrames) -> NodeValues:
         k = rows.shape[0]
@@ -193,59 +239,86 @@ def check_device_environment(
             sel_b = np.flatnonzero(bod[rows] == bi)
             body = bodies[bi]
             q = frames.joints[sel_b] if n_j else np.zeros((sel_b.shape[0], 0))
-            x_plat = placed(body, q)  # (kb, V, 3)
+            tf = placements(body, q)  # (kb, 4, 4) platform from body
+            x_plat = np.einsum("kij,vj->kvi", tf[:, :3, :3], body.vertices) + tf[:, None, :3, 3]
             rot, pos = frames.rotation[sel_b], frames.position[sel_b]
             x_rot = np.einsum("kij,kvj->kvi", rot, x_plat)
             pts = pos[:, None, :] + x_rot  # base frame
+            # base from body: the placement of the body's own frame at each centre
+            rot_b = np.einsum("kij,kjl->kil", rot, tf[:, :3, :3])
+            trans_b = np.einsum("kij,kj->ki", rot, tf[:, :3, 3]) + pos
             rho = np.linalg.norm(x_plat, axis=2).max(axis=1)
             hs = frames.angle_sum[sel_b]
             spread = rho * np.minimum(hs, 2.0)
             if body.link >= 0 and n_j:
                 spread = spread + frames.joint_half[sel_b] @ coeffs[body.link]
             qh = frames.position_half[sel_b]
+            hull = (pos, qh, x_rot, spread)
+
             for oi in np.unique(obs[rows[sel_b]]):
                 sub = np.flatnonzero(obs[rows[sel_b]] == oi)
                 idx = sel_b[sub]
-                best_lo = np.full(sub.shape[0], np.inf)
-                best_d = np.full(sub.shape[0], np.inf)
-                bx = np.zeros((sub.shape[0], 3))
-                by = np.zeros((sub.shape[0], 3))
+                ks = sub.shape[0]
+                best_lo = np.full(ks, np.inf)
+                best_d = np.full(ks, np.inf)
+                bx = np.zeros((ks, 3))
+                by = np.zeros((ks, 3))
+                to_vertex = np.full((ks, body.vertices.shape[0]), np.inf)
+                r_ = np.arange(ks)
                 for low, near in pieces[oi]:
                     d, y = near(pts[sub])  # (ks, V), (ks, V, 3)
+                    to_vertex = np.minimum(to_vertex, d)
                     v = np.argmin(d, axis=1)
-                    r_ = np.arange(sub.shape[0])
                     dv, xv, yv = d[r_, v], pts[sub][r_, v], y[r_, v]
-                    gap = yv - xv
-                    gn = np.linalg.norm(gap, axis=1)
-                    n = np.where(
-                        (gn > 0)[:, None], gap / np.maximum(gn, 1e-300)[:, None], [0, 0, 1.0]
-                    )
-                    n = n / np.linalg.norm(n, axis=1, keepdims=True)
-                    body_hi = (
-                        np.einsum("ki,ki->k", n, pos[sub])
-                        + np.einsum("ki,ki->k", np.abs(n), qh[sub])
-                        + np.einsum("kvi,ki->kv", x_rot[sub], n).max(axis=1)
-                        + spread[sub]
-                    )
-                    sep = low(n) - body_hi
+                    sep = low(_unit(yv - xv)) - _body_hi(_unit(yv - xv), sub, *hull)
                     best_lo = np.minimum(best_lo, sep)
                     take = dv < best_d
                     best_d = np.where(take, dv, best_d)
                     bx = np.where(take[:, None], xv, bx)
                     by = np.where(take[:, None], yv, by)
+                _name, kind, data = obstacles[oi]
+                # The exact distance of the body's triangles (§9.1): never above the
+                # vertices' (it keeps them where it is not smaller).
+                surface = surfaces[bi]
+                if surface is not None:
+                    if kind == "capsule":
+                        de, xe, ye = capsule_nearest(
+                            surface, rot_b[sub], trans_b[sub], data[0], data[1], data[2]
+                        )
+                    else:
+                        de, xe, ye = mesh_nearest(
+                            surface,
+                            obstacle_surfaces[oi],
+                            pts[sub],
+                            to_vertex,
+                            best_d,
+                            rot_b[sub],
+                            trans_b[sub],
+                        )
+                    take = de < best_d
+                    best_d = np.where(take, de, best_d)
+                    bx = np.where(take[:, None], xe, bx)
+                    by = np.where(take[:, None], ye, by)
+                    # The planes again along the nearest pair's direction (any unit
+                    # direction gives a sound bound): the larger bound is kept.
+                    gap = by - bx
+                    ok = np.linalg.norm(gap, axis=1) > 0.0
+                    if ok.any():
+                        n = _unit(gap)
+                        hi_n = _body_hi(n, sub, *hull)
+                        along = np.full(ks, np.inf)
+                        for low, _near in pieces[oi]:
+                            along = np.minimum(along, low(n) - hi_n)
+                        best_lo = np.where(ok, np.maximum(best_lo, along), best_lo)
                 # Containment: a body vertex inside a solid mesh, or the obstacle inside
                 # a closed body.
-                _name, kind, data = obstacles[oi]
                 if kind == "mesh" and data.solid:
                     probe = pts[sub][:, 0]
                     inside = np.abs(winding_numbers(probe, data.triangles)) > 0.5
                     bx[inside], by[inside], best_d[inside] = probe[inside], probe[inside], 0.0
                 if closed[bi] is not None:
                     point = data.vertices[0] if kind == "mesh" else data[0]
-                    local = np.einsum("kji,kj->ki", rot[sub], point - pos[sub])
-                    if body.link >= 0 and n_j:
-                        tf = sweep.link_transforms(q[sub])[:, body.link]
-                        local = np.einsum("kji,kj->ki", tf[:, :3, :3], local - tf[:, :3, 3])
+                    local = np.einsum("kji,kj->ki", rot_b[sub], point - trans_b[sub])
                     inside = np.abs(winding_numbers(local, closed[bi].triangles)) > 0.5
                     bx[inside], by[inside], best_d[inside] = point, point, 0.0
                 scale = (

@@ -2,8 +2,10 @@
 
 Nothing here imports cablespan.geometry.kernels.distance or FCL: point–segment, segment–segment
 (clamped closed form), point–triangle (projection + edges), segment–triangle
-(Möller–Trumbore crossing test + features) and triangle–triangle distances in
-plain numpy, vectorised over the leading axis. On top of them: the distance of one
+(Möller–Trumbore crossing test + features), triangle–triangle and triangle–box
+(slab clipping + features) distances in plain numpy, vectorised over the leading
+axis; the distance of a triangle mesh (its vertices and triangles) to a solid box, a
+capsule or another mesh. On top of them: the distance of one
 cable to one link at a pose and configuration (`oracle_distance`), an exact-mode
 witness re-checked with it (`check_witness`), and cable ends rotated by scipy's
 `Rotation.from_euler` (`scipy_ends`).
@@ -109,6 +111,95 @@ def triangle_triangle_distance(t1: np.ndarray, t2: np.ndarray) -> np.ndarray:
         best = np.minimum(
             best, segment_triangle_distance(t2[..., i, :], t2[..., j, :], *np.moveaxis(t1, -2, 0))
         )
+    return best
+
+
+def segment_meets_box(p0, p1, lo, hi) -> np.ndarray:
+    """The segments p0p1 (..., 3) meet the solid box [lo, hi]: Liang–Barsky clipping of
+    the parameter interval [0, 1] by the three slabs."""
+    d = p1 - p0
+    t0 = np.zeros(np.broadcast_shapes(p0.shape, p1.shape)[:-1])
+    t1 = np.ones_like(t0)
+    ok = np.ones(t0.shape, dtype=bool)
+    for i in range(3):
+        di, pi = d[..., i], p0[..., i]
+        flat = np.abs(di) <= 1e-300
+        ok &= ~flat | ((pi >= lo[i]) & (pi <= hi[i]))
+        safe = np.where(flat, 1.0, di)
+        ta, tb = (lo[i] - pi) / safe, (hi[i] - pi) / safe
+        t0 = np.where(flat, t0, np.maximum(t0, np.minimum(ta, tb)))
+        t1 = np.where(flat, t1, np.minimum(t1, np.maximum(ta, tb)))
+    return ok & (t0 <= t1)
+
+
+def box_corners_edges(lo, hi) -> tuple[np.ndarray, np.ndarray]:
+    """The box's 8 corners (8, 3) and its 12 edges as corner index pairs (12, 2)."""
+    corners = np.array([[(hi if (c >> k) & 1 else lo)[k] for k in range(3)] for c in range(8)])
+    edges = [(a, a | (1 << k)) for a in range(8) for k in range(3) if not (a >> k) & 1]
+    return corners, np.array(edges)
+
+
+def triangle_box_distance(tri: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """tri (k, 3, 3) → (k,) distances to the solid box [lo, hi]: 0 when a triangle edge
+    meets the box (slab clipping) or a box edge crosses the triangle (Möller–Trumbore);
+    otherwise the smallest of the corner pairs that can be nearest for two disjoint
+    convex polytopes: triangle vertex–box (the clamp), box corner–triangle, triangle
+    edge–box edge (a pair of interior points of a face and of anything else can be
+    slid to one of these)."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    corners, edges = box_corners_edges(lo, hi)
+    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+    meets = np.zeros(tri.shape[0], dtype=bool)
+    for p, q in ((a, b), (b, c), (c, a)):
+        meets |= segment_meets_box(p, q, lo, hi)
+    for i, j in edges:
+        e0 = np.broadcast_to(corners[i], a.shape)
+        e1 = np.broadcast_to(corners[j], a.shape)
+        meets |= segment_crosses_triangle(e0, e1, a, b, c)
+    best = np.full(tri.shape[0], np.inf)
+    for v in (a, b, c):
+        best = np.minimum(best, np.linalg.norm(v - np.clip(v, lo, hi), axis=-1))
+    for x in corners:
+        best = np.minimum(best, point_triangle_distance(np.broadcast_to(x, a.shape), a, b, c))
+    for p, q in ((a, b), (b, c), (c, a)):
+        for i, j in edges:
+            e0 = np.broadcast_to(corners[i], a.shape)
+            e1 = np.broadcast_to(corners[j], a.shape)
+            best = np.minimum(best, segment_segment_distance(p, q, e0, e1))
+    return np.where(meets, 0.0, best)
+
+
+def mesh_box_distance(vertices, triangles, lo, hi) -> float:
+    """Distance of a triangle mesh (every vertex and every triangle) to the solid box."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    best = float(np.linalg.norm(vertices - np.clip(vertices, lo, hi), axis=1).min())
+    if len(triangles):
+        best = min(best, float(triangle_box_distance(vertices[triangles], lo, hi).min()))
+    return best
+
+
+def mesh_capsule_distance(vertices, triangles, start, end, radius) -> float:
+    """Distance of a triangle mesh to the capsule of axis [start, end] and radius."""
+    axis = float(
+        point_segment_distance(
+            vertices, np.broadcast_to(start, vertices.shape), np.broadcast_to(end, vertices.shape)
+        ).min()
+    )
+    if len(triangles):
+        axis = min(
+            axis, segment_mesh_distance(np.asarray(start), np.asarray(end), vertices, triangles)
+        )
+    return max(axis - radius, 0.0)
+
+
+def mesh_mesh_distance(vertices, triangles, other_vertices, other_triangles) -> float:
+    """Distance of two triangle surfaces (each its vertices and triangles), by brute
+    force over the triangle pairs."""
+    tp, tm = vertices[triangles], other_vertices[other_triangles]
+    best = np.inf
+    for start in range(0, tm.shape[0], 256):
+        chunk = tm[start : start + 256]
+        best = min(best, float(triangle_triangle_distance(tp[:, None], chunk[None, :]).min()))
     return best
 
 
