@@ -2,11 +2,12 @@
 CoGiRo's platform (tests/support/robot_packages.py), every joint within ±3° of its
 elbow-up home, over a small workspace 1.0–1.1 m up, next to a table, a post and the
 floor (docs/interference.md §9). For every (link, obstacle) pair: the witness re-checks
-to 1e-9 m (a vertex of the link placed at the witness pose and joints, its distance to
-the obstacle by the test oracle), and dense sampling of workspace × joints (uniform and
-the box's corners) followed by local optimisation from the nearest samples never finds
-a distance of the link's triangles to the obstacle below the reported lower bound. The
-budget counts nodes, so the result is the same on any machine."""
+to 1e-9 m (a point of the link's triangles placed at the witness pose and joints, the
+distance of the placed link to the obstacle by the test oracle's triangle–box and
+segment–triangle distances, never above its nearest vertex's), and dense sampling of
+workspace × joints (uniform and the box's corners) followed by local optimisation from
+the nearest samples never finds a distance of the link's triangles to the obstacle below
+the reported lower bound. The budget counts nodes, so the result is the same on any machine."""
 
 from __future__ import annotations
 
@@ -18,7 +19,13 @@ from cablespan.geometry.interference.meshes import box_mesh
 from cablespan.geometry.model.sweep import JointSweep
 from cablespan.geometry.model.workspace import Workspace
 from scipy.optimize import minimize
-from support.oracle import segment_triangle_distance, triangle_triangle_distance
+from support.oracle import (
+    mesh_box_distance,
+    mesh_capsule_distance,
+    point_triangle_distance,
+    segment_triangle_distance,
+    triangle_triangle_distance,
+)
 from support.robot_packages import ARMS, arm_sweep
 from support.scenes import cogiro
 
@@ -105,17 +112,32 @@ def test_ur5_links_against_the_environment_decide_and_witnesses_recheck(ur5_scen
     counts = result.counts()
     # The floor and the post are clear of every link; the table is touched by the wrist.
     assert counts["collision"] >= 1 and counts["clear"] >= 2 * len(links)
+    # The verdicts the vertices' attained value gave before the triangles' (§9.1): the
+    # nearest features of these links are vertices, so nothing changes.
+    assert counts == {"collision": 1, "clear": 18, "undecided": 5}
     for pair in result.pairs:
         ell = [lk.name for lk in links].index(pair.first)
         k = env.names.index(pair.second)
         w = pair.witness
         x = np.r_[w.position_m, w.angles_rad, np.asarray(w.joints)]
         verts = _placed(robot, sweep, x)[ell]
-        # The first point is a vertex of the link there, the second on the obstacle,
-        # at the distance reported, which is that vertex's distance to the obstacle.
-        assert np.linalg.norm(verts - w.first_base, axis=1).min() <= 1e-9
+        # The first point is on the link there, the second on the obstacle, at the
+        # distance reported, which is the placed link's distance to the obstacle.
+        tris = verts[links[ell].triangles]
+        on = point_triangle_distance(
+            np.broadcast_to(w.first_base, tris[:, 0].shape), tris[:, 0], tris[:, 1], tris[:, 2]
+        )
+        assert on.min() <= 1e-9
         assert np.linalg.norm(w.first_base - w.second_base) == pytest.approx(pair.upper_m, abs=1e-9)
-        assert _vertex_distance(env, k, w.first_base[None]) == pytest.approx(pair.upper_m, abs=1e-9)
+        assert _vertex_distance(env, k, w.second_base[None]) <= 1e-9
+        if env.kinds[k] == "box":
+            oracle = mesh_box_distance(verts, links[ell].triangles, env.lo[k], env.hi[k])
+        else:
+            oracle = mesh_capsule_distance(
+                verts, links[ell].triangles, env.lo[k], env.hi[k], env.radius[k]
+            )
+        assert oracle == pytest.approx(pair.upper_m, abs=1e-9)
+        assert pair.upper_m <= _vertex_distance(env, k, verts) + 1e-12
         assert pair.lower_m <= pair.upper_m
         if pair.verdict == "clear":
             assert pair.lower_m > pair.margin_m

@@ -26,6 +26,9 @@ from cablespan.geometry.model.robot import Robot
 from cablespan.geometry.model.workspace import Workspace
 from scipy.optimize import minimize
 from support.oracle import (
+    mesh_box_distance,
+    mesh_capsule_distance,
+    point_triangle_distance,
     segment_mesh_distance,
     segment_triangle_distance,
     triangle_triangle_distance,
@@ -316,15 +319,28 @@ def test_stabilizer_links_against_the_frame_against_sampling(stabilizer):
                     )
                 assert max(d, 0.0) >= pair.lower_m - 1e-12, (link.name, name)
     for pair in result.pairs:
-        # Each witness: a link vertex at the witness placement, its distance attained.
+        # Each witness: a point of the link's triangles at the witness placement, its
+        # distance attained and equal to the oracle's distance of the placed link.
         w = pair.witness
         ell = [lk.name for lk in links].index(pair.first)
+        k = names.index(pair.second)
         q = np.asarray(w.joints)
         rot = robot.euler.matrices(w.angles_rad[None])[0]
         tf = sweep.link_transforms(q[None])[0, ell]
         verts = (links[ell].vertices @ tf[:3, :3].T + tf[:3, 3]) @ rot.T + w.position_m
-        assert np.linalg.norm(verts - w.first_base, axis=1).min() <= 1e-9
+        tris = verts[links[ell].triangles]
+        on = point_triangle_distance(
+            np.broadcast_to(w.first_base, tris[:, 0].shape), tris[:, 0], tris[:, 1], tris[:, 2]
+        )
+        assert on.min() <= 1e-9
         assert np.linalg.norm(w.first_base - w.second_base) == pytest.approx(pair.upper_m, abs=1e-9)
+        if env.kinds[k] == "box":
+            oracle = mesh_box_distance(verts, links[ell].triangles, env.lo[k], env.hi[k])
+        else:
+            oracle = mesh_capsule_distance(
+                verts, links[ell].triangles, env.lo[k], env.hi[k], env.radius[k]
+            )
+        assert oracle == pytest.approx(pair.upper_m, abs=1e-9)
 
 
 @pytest.mark.parametrize(
