@@ -37,7 +37,11 @@ from dataclasses import dataclass
 import numpy as np
 from cablespan.geometry.exact.pieces import triangle_tree
 from cablespan.geometry.interference.segments import point_segment
-from cablespan.geometry.kernels.distance import segments_tree_nearest, triangle_edges
+from cablespan.geometry.kernels.distance import segments_tree_nearest
+
+# Body edges measured first per node (those of smallest bound) when more may come
+# nearer than the vertices: the rest are culled again by the distance they give.
+_FIRST = 8
 
 
 @dataclass(frozen=True, eq=False)
@@ -45,21 +49,21 @@ class TriangleSurface:
     """A triangle mesh prepared for exact distances: its ball tree and its edges.
 
     vertices : (V, 3) float64, its own frame; edges : (E, 2) int64
-    lengths, mid, half : (E,), (E, 3), (E,) each edge's length, midpoint, half-length
+    lengths : (E,) each edge's length
     tree : `cablespan.geometry.exact.pieces.triangle_tree` of its triangles
+    edge_triangle, vertex_triangle : (E,), (V,) a triangle (tree order) holding each
+        edge and each vertex (−1: none), to seed a search near a known point
+    low, high : (3,) the corners of the vertices' bounding box
     """
 
     vertices: np.ndarray
     edges: np.ndarray
     lengths: np.ndarray
-    mid: np.ndarray
-    half: np.ndarray
     tree: tuple[np.ndarray, ...]
-
-    @property
-    def ball(self) -> tuple[np.ndarray, float]:
-        """A ball holding every triangle (the tree's root): centre (3,), radius."""
-        return self.tree[6][0], float(self.tree[7][0])
+    edge_triangle: np.ndarray
+    vertex_triangle: np.ndarray
+    low: np.ndarray
+    high: np.ndarray
 
 
 def triangle_surface(vertices: np.ndarray, triangles: np.ndarray) -> TriangleSurface | None:
@@ -69,15 +73,30 @@ def triangle_surface(vertices: np.ndarray, triangles: np.ndarray) -> TriangleSur
     if tris.shape[0] == 0:
         return None
     v = np.ascontiguousarray(vertices, dtype=np.float64)
-    edges = triangle_edges(tris)
-    a, b = v[edges[:, 0]], v[edges[:, 1]]
-    lengths = np.linalg.norm(b - a, axis=1)
-    return TriangleSurface(v, edges, lengths, 0.5 * (a + b), 0.5 * lengths, triangle_tree(v, tris))
+    tree = triangle_tree(v, tris)
+    ordered = tree[0]
+    slots = np.sort(np.stack([ordered, np.roll(ordered, -1, axis=1)], axis=2), axis=2)
+    keys = slots.reshape(-1, 2)
+    edges, first = np.unique(keys, axis=0, return_index=True)
+    vertex_triangle = np.full(v.shape[0], -1, dtype=np.int64)
+    vertex_triangle[ordered.ravel()[::-1]] = np.repeat(np.arange(ordered.shape[0]), 3)[::-1]
+    lengths = np.linalg.norm(v[edges[:, 1]] - v[edges[:, 0]], axis=1)
+    return TriangleSurface(
+        v,
+        np.ascontiguousarray(edges, dtype=np.int64),
+        lengths,
+        tree,
+        (first // 3).astype(np.int64),
+        vertex_triangle,
+        v.min(axis=0),
+        v.max(axis=0),
+    )
 
 
-def _tree_nearest(p0: np.ndarray, p1: np.ndarray, surface: TriangleSurface):
+def _tree_nearest(p0: np.ndarray, p1: np.ndarray, surface: TriangleSurface, hints=None):
     """Exact distances of the segments p0[k]p1[k] to the surface's triangles (its own
-    frame): distances, segment points, surface points."""
+    frame): distances, segment points, surface points. hints : (k,) a triangle to
+    measure first (it only seeds the search: the minimum is the same)."""
     n = p0.shape[0]
     d, s_pt, m_pt, _ = segments_tree_nearest(
         np.ascontiguousarray(p0, dtype=np.float64),
@@ -85,14 +104,14 @@ def _tree_nearest(p0: np.ndarray, p1: np.ndarray, surface: TriangleSurface):
         surface.vertices,
         *surface.tree,
         np.zeros(n, dtype=np.int64),
-        np.full(n, -1, dtype=np.int64),
+        np.full(n, -1, dtype=np.int64) if hints is None else np.ascontiguousarray(hints),
     )
     return d, s_pt, m_pt
 
 
-def _keep_smallest(d, x, y, rows, dd, xs, ys) -> None:
-    """In place: for each row, the smallest candidate dd (with its points xs, ys) where
-    it is below d[row]."""
+def _keep_smallest(d, x, y, rows, dd, xs, ys, ids=None, tags=None) -> None:
+    """In place: for each row, the smallest candidate dd (with its points xs, ys, and
+    its tag into ids) where it is below d[row]."""
     if rows.shape[0] == 0:
         return
     order = np.lexsort((dd, rows))
@@ -101,6 +120,8 @@ def _keep_smallest(d, x, y, rows, dd, xs, ys) -> None:
     better = dd[first] < d[r]
     r, first = r[better], first[better]
     d[r], x[r], y[r] = dd[first], xs[first], ys[first]
+    if ids is not None:
+        ids[r] = tags[first]
 
 
 def _to_body(points: np.ndarray, rot: np.ndarray, trans: np.ndarray) -> np.ndarray:
@@ -112,6 +133,14 @@ def _to_base(points: np.ndarray, rot: np.ndarray, trans: np.ndarray) -> np.ndarr
     return np.einsum("kij,kj->ki", rot, points) + trans
 
 
+def _aabb_gap(p0: np.ndarray, p1: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
+    """(...,) the distance between the bounding box of each segment p0p1 (..., 3) and
+    the box [low, high]: a lower bound of the distance of any point of the segment to
+    anything in the box."""
+    gaps = np.maximum(np.maximum(low - np.maximum(p0, p1), np.minimum(p0, p1) - high), 0.0)
+    return np.sqrt(np.einsum("...i,...i->...", gaps, gaps))
+
+
 def capsule_nearest(
     body: TriangleSurface,
     rot: np.ndarray,
@@ -119,15 +148,19 @@ def capsule_nearest(
     start: np.ndarray,
     end: np.ndarray,
     radius: float,
+    nearest_vertex: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The exact distance of the body's triangles, placed by rot (k, 3, 3) and trans
     (k, 3), to the capsule of axis [start, end] (base frame) and ``radius``:
     distances (k,), the body's points and the capsule's (k, 3) each, base frame (the
-    same point twice, distance 0, where the body reaches within the radius)."""
+    same point twice, distance 0, where the body reaches within the radius).
+    nearest_vertex : (k,) optional, the body's vertex nearest the capsule in each row
+    (its triangle is measured first)."""
     k = rot.shape[0]
     s_l = _to_body(np.broadcast_to(start, (k, 3)), rot, trans)
     e_l = _to_body(np.broadcast_to(end, (k, 3)), rot, trans)
-    _, _, m_pt = _tree_nearest(s_l, e_l, body)
+    hints = None if nearest_vertex is None else body.vertex_triangle[nearest_vertex]
+    _, _, m_pt = _tree_nearest(s_l, e_l, body, hints)
     x = _to_base(m_pt, rot, trans)
     da, a = point_segment(x, np.broadcast_to(start, x.shape), np.broadcast_to(end, x.shape))
     inside = da <= radius
@@ -156,25 +189,56 @@ def mesh_nearest(
     d = np.full(k, np.inf)
     x = np.zeros((k, 3))
     y = np.zeros((k, 3))
+    # The body's edges against the obstacle's tree, each culled by the smaller of its
+    # two lower bounds: its ends' distances, and the gap between its bounding box and
+    # the obstacle's (exact for a box seen across one face).
     ea, eb = body.edges[:, 0], body.edges[:, 1]
     reach = 0.5 * (vertex_distance[:, ea] + vertex_distance[:, eb] - body.lengths)
     rows, cols = np.nonzero(reach < best[:, None])
+    pa, pb = points[rows, ea[cols]], points[rows, eb[cols]]
+    reach[rows, cols] = np.maximum(
+        reach[rows, cols], _aabb_gap(pa, pb, obstacle.low, obstacle.high)
+    )
+    todo = reach < best[:, None]
+    edge = np.full(k, -1, dtype=np.int64)
+    if todo.sum() > _FIRST * k:
+        # The edges of smallest bound first: their distance usually culls the rest.
+        near = np.argpartition(reach, _FIRST - 1, axis=1)[:, :_FIRST]
+        rows = np.repeat(np.arange(k), _FIRST)
+        cols = near.ravel()
+        keep = todo[rows, cols]
+        rows, cols = rows[keep], cols[keep]
+        todo[rows, cols] = False
+        dd, sp, mp = _tree_nearest(points[rows, ea[cols]], points[rows, eb[cols]], obstacle)
+        _keep_smallest(d, x, y, rows, dd, sp, mp, edge, cols)
+        todo &= reach < np.minimum(best, d)[:, None]
+    rows, cols = np.nonzero(todo)
     if rows.shape[0]:
         dd, sp, mp = _tree_nearest(points[rows, ea[cols]], points[rows, eb[cols]], obstacle)
-        _keep_smallest(d, x, y, rows, dd, sp, mp)
-    centre, rho = body.ball
+        _keep_smallest(d, x, y, rows, dd, sp, mp, edge, cols)
+    # The obstacle's edges against the body's tree: culled by the body's ball (base
+    # frame), then by the body's bounding box (its own frame); the body's triangle
+    # nearest so far (of its best edge or vertex) is measured first.
+    limit = np.minimum(best, d)
+    centre, rho = body.tree[6][0], float(body.tree[7][0])
     c = np.einsum("kij,j->ki", rot, centre) + trans
-    gap = (
-        np.linalg.norm(obstacle.mid[None, :, :] - c[:, None, :], axis=2)
-        - obstacle.half[None, :]
-        - rho
-    )
-    rows, cols = np.nonzero(gap < np.minimum(best, d)[:, None])
+    oa = obstacle.vertices[obstacle.edges[:, 0]]
+    ob = obstacle.vertices[obstacle.edges[:, 1]]
+    mid, half = 0.5 * (oa + ob), 0.5 * obstacle.lengths
+    gap = np.linalg.norm(mid[None, :, :] - c[:, None, :], axis=2) - half[None, :] - rho
+    rows, cols = np.nonzero(gap < limit[:, None])
     if rows.shape[0]:
         r, t = rot[rows], trans[rows]
-        a = _to_body(obstacle.vertices[obstacle.edges[cols, 0]], r, t)
-        b = _to_body(obstacle.vertices[obstacle.edges[cols, 1]], r, t)
-        dd, sp, mp = _tree_nearest(a, b, body)
+        a = _to_body(oa[cols], r, t)
+        b = _to_body(ob[cols], r, t)
+        keep = _aabb_gap(a, b, body.low, body.high) < limit[rows]
+        rows, cols, a, b, r, t = rows[keep], cols[keep], a[keep], b[keep], r[keep], t[keep]
+        seed = np.where(
+            edge >= 0,
+            body.edge_triangle[np.maximum(edge, 0)],
+            body.vertex_triangle[np.argmin(vertex_distance, axis=1)],
+        )
+        dd, sp, mp = _tree_nearest(a, b, body, seed[rows])
         _keep_smallest(d, x, y, rows, dd, _to_base(mp, r, t), _to_base(sp, r, t))
     found = np.isfinite(d)
     d[found] = np.linalg.norm(x[found] - y[found], axis=1)

@@ -283,7 +283,13 @@ def check_device_environment(
                 if surface is not None:
                     if kind == "capsule":
                         de, xe, ye = capsule_nearest(
-                            surface, rot_b[sub], trans_b[sub], data[0], data[1], data[2]
+                            surface,
+                            rot_b[sub],
+                            trans_b[sub],
+                            data[0],
+                            data[1],
+                            data[2],
+                            np.argmin(to_vertex, axis=1),
                         )
                     else:
                         de, xe, ye = mesh_nearest(
