@@ -327,3 +327,44 @@ def test_the_bound_holds_against_sampling_of_the_workspace_and_joints():
         tf = sweep.link_transforms(q[None])[0, 0]
         verts = link.vertices @ tf[:3, :3].T + tf[:3, 3] + p
         assert mesh_capsule_distance(verts, link.triangles, s, e, r) >= pair.lower_m - 1e-12
+
+
+def test_the_plate_bound_holds_against_sampling_of_the_workspace():
+    """Over random positions of the plate (and the box's corners), the oracle's distance
+    of the plate to the hill is never below the certified lower bound."""
+    robot, _ = cogiro()
+    doc = {"name": "hill", "vertices": HILL_V.tolist(), "faces": HILL_F.tolist(), "solid": False}
+    env = environment_from_dict({"units": "m", "meshes": [doc]})
+    plate = box_mesh("plate", np.array([-0.25, -0.25, -0.32]), np.array([0.25, 0.25, -0.3]))
+    lo, hi = np.array([-0.1, -0.05, 0.55]), np.array([0.1, 0.05, 0.62])
+    ws = Workspace(lo, hi, np.zeros(3), np.zeros(3))
+    result = check_device_environment(
+        robot, ws, env, None, platform_body=plate, tolerance_m=1e-3, close_intervals=True
+    )
+    pair = result.pairs[0]
+    rng = np.random.default_rng(9)
+    corners = np.array(np.meshgrid(*zip(lo, hi, strict=True))).reshape(3, -1).T
+    for p in np.concatenate([corners, rng.uniform(lo, hi, (12, 3))]):
+        d = mesh_mesh_distance(plate.vertices + p, plate.faces, HILL_V, HILL_F)
+        assert d >= pair.lower_m - 1e-12
+    assert pair.lower_m <= 0.03 <= pair.upper_m  # the plate's lowest pose: 0.55 − 0.32 − 0.2
+
+
+def test_chunked_rows_give_the_same_distances(monkeypatch):
+    """`mesh_nearest` takes its rows in chunks to bound memory: the same answer."""
+    import cablespan.geometry.interference.body_distance as body_distance
+
+    rng = np.random.default_rng(4)
+    verts, faces = _body()
+    surface = triangle_surface(verts, faces)
+    box = box_mesh("o", np.array([-0.1, -0.4, -0.5]), np.array([0.5, 0.4, -0.25]))
+    obstacle = triangle_surface(box.vertices, box.faces)
+    rot, trans = _placements(rng, 16)
+    pts = np.einsum("kij,vj->kvi", rot, verts) + trans[:, None]
+    to_vertex = np.linalg.norm(pts - np.clip(pts, box.vertices[0], box.vertices[7]), axis=2)
+    args = (surface, obstacle, pts, to_vertex, np.full(16, np.inf), rot, trans)
+    whole = mesh_nearest(*args)
+    monkeypatch.setattr(body_distance, "_CHUNK", 40)
+    parts = mesh_nearest(*args)
+    for a, b in zip(whole, parts, strict=True):
+        assert np.array_equal(a, b)

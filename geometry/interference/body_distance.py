@@ -42,6 +42,8 @@ from cablespan.geometry.kernels.distance import segments_tree_nearest
 # Body edges measured first per node (those of smallest bound) when more may come
 # nearer than the vertices: the rest are culled again by the distance they give.
 _FIRST = 8
+# (row, edge) entries of the culling bounds held at once (memory, not the result).
+_CHUNK = 1 << 20
 
 
 @dataclass(frozen=True, eq=False)
@@ -160,13 +162,14 @@ def capsule_nearest(
     s_l = _to_body(np.broadcast_to(start, (k, 3)), rot, trans)
     e_l = _to_body(np.broadcast_to(end, (k, 3)), rot, trans)
     hints = None if nearest_vertex is None else body.vertex_triangle[nearest_vertex]
-    _, _, m_pt = _tree_nearest(s_l, e_l, body, hints)
+    dt, _, m_pt = _tree_nearest(s_l, e_l, body, hints)
     x = _to_base(m_pt, rot, trans)
     da, a = point_segment(x, np.broadcast_to(start, x.shape), np.broadcast_to(end, x.shape))
     inside = da <= radius
     u = (x - a) / np.where(inside, 1.0, da)[:, None]
     y = np.where(inside[:, None], x, a + radius * u)
-    return np.linalg.norm(x - y, axis=1), x, y
+    # A row the tree could not measure (a degenerate triangle's NaN) gives nothing.
+    return np.where(np.isfinite(dt), np.linalg.norm(x - y, axis=1), np.inf), x, y
 
 
 def mesh_nearest(
@@ -184,7 +187,28 @@ def mesh_nearest(
 
     points : (k, V, 3) the body's vertices placed (base frame); vertex_distance :
     (k, V) their distances to the obstacle (culling only); rot, trans : the placements
-    (base from body)."""
+    (base from body). Rows are taken in chunks (`_CHUNK` edge entries at a time)."""
+    k = points.shape[0]
+    step = max(1, _CHUNK // max(body.edges.shape[0], obstacle.edges.shape[0], 1))
+    if k > step:
+        parts = [
+            _mesh_nearest(
+                body,
+                obstacle,
+                points[s : s + step],
+                vertex_distance[s : s + step],
+                best[s : s + step],
+                rot[s : s + step],
+                trans[s : s + step],
+            )
+            for s in range(0, k, step)
+        ]
+        return tuple(np.concatenate(c) for c in zip(*parts, strict=True))
+    return _mesh_nearest(body, obstacle, points, vertex_distance, best, rot, trans)
+
+
+def _mesh_nearest(body, obstacle, points, vertex_distance, best, rot, trans):
+    """`mesh_nearest` on one chunk of rows."""
     k = points.shape[0]
     d = np.full(k, np.inf)
     x = np.zeros((k, 3))

@@ -1,25 +1,28 @@
 """A device's links and the platform's body against the environment, over the
 workspace × the device's joint box (docs/interference.md §9).
 
-A body is a rigid set of vertices in its own frame: a device link (placed in the
+A body is a rigid set of vertices and triangles in its own frame: a device link (placed in the
 platform frame by the joint chain, ``tf_platform_link(q)``) or the platform's body
 (placed by the identity). At a pose x = (p, θ) and joints q its vertex v is at
 P = p + R(θ) X(q), X(q) = tf_platform_link(q) v, in the base frame. The search runs
 over boxes of (p, θ, q) (`cablespan.geometry.interference.search` with the joint
 coordinates added). At a node:
 
-* the attained value is the smallest distance of a body vertex at the centre
-  placement to the obstacle (a real point of the body at a real placement, so an
-  upper bound of the true minimum; it exceeds the true distance by at most the
-  tessellation's sag when the nearest feature is a face or an edge);
+* the attained value is the distance of the body, its vertices and its triangles, at
+  the centre placement to the obstacle (`cablespan.geometry.interference.body_distance`,
+  §9.1: the exact segment–triangle distances of the capsule's axis, or of the edges of
+  each mesh against the other's triangles, through ball trees), a real pair of points
+  at a real placement, so an upper bound of the true minimum, and never above the
+  nearest vertex's distance;
 * the lower bound is a separating plane per piece of the obstacle (the box, the
-  capsule, each triangle of a mesh), along the direction from the body's nearest
-  vertex to the piece at the centre: the piece lies in n·y >= its lowest point, the
+  capsule, each triangle of a mesh): the piece lies in n·y >= its lowest point, the
   body's convex hull in n·y <= n·p_c + Σ_k |n_k| q_k + max_v n·R(θ_c)X(q_c) +
   ρ·min(Σh, 2) + Σ_j c_j h_j, with ρ = max_v |X(q_c)| (the mean-value bound of a
   rotation, docs/interference.md §3.2) and c the joint motion coefficients over the
   whole joint box (docs/math.md §4). Cauchy–Schwarz bounds every distance by the
-  difference. The smallest over the pieces, rounded down, is the node's bound.
+  difference, for any unit n: along the direction from the body's nearest vertex to
+  each piece, and along the direction of the attained value's pair of points, the
+  larger of the two smallest-over-the-pieces bounds, rounded down, is the node's.
 
 A solid obstacle counts its inside: a body vertex inside it at the centre is a
 collision (distance 0); over a box whose bound is positive the body's hull never
