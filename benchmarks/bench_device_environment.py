@@ -8,12 +8,14 @@ Run: .venv/bin/python benchmarks/bench_device_environment.py [--repeats N]
   CoGiRo's platform, every joint ±3° about its home, a 0.2 × 0.2 × 0.1 m workspace with
   ±2° of tilt, against a floor, a table and a post, 1,500 boxes a pair;
 * the stabilizer scene of bench_interference.py --scene: the stabilizer's 3 links over
-  their full turns against examples/cogiro_frame.json, CoGiRo's default workspace;
+  their full turns against examples/cogiro_frame.json, CoGiRo's default workspace; and
+  the same with the frame's boxes as 12-triangle meshes and the platform body of
+  examples/cogiro_platform_body.json as a fourth body (mesh against mesh);
 * the face and edge contacts of tests/test_device_environment_faces.py (a rolled bar's
   edge over a capsule and over a box, a plate over a coarse hill), to 1 mm with
   ``close_intervals`` and at a margin inside the true minimum: interval, verdict, nodes.
 
-Each time is the best of ``--repeats`` runs, the two versions interleaved; the machine
+Each time is the best of ``--repeats`` rounds, each round running both versions in turn; the machine
 reference (2 million pure-Python steps) and the load average are printed before and
 after. Writes benchmarks/results/device_environment.json. Nothing fails on a slow
 machine.
@@ -101,16 +103,32 @@ def ur5_scene():
     return dict(robot=robot, workspace=ws, environment=env, sweep=sweep, max_nodes=1500)
 
 
-def stabilizer_scene():
+def stabilizer_scene(meshed: bool = False):
+    """The stabilizer against the frame; ``meshed``: the frame's boxes as 12-triangle
+    meshes (capsules kept) and the platform body of examples/cogiro_platform_body.json
+    checked too."""
     import stabilizer
+    from cablespan.geometry.interference.meshes import mesh_from_dict
     from support.scenes import cogiro
 
     from cablespan.loaders import default_workspace
 
     robot, _ = cogiro()
-    frame = environment_from_dict(json.loads((ROOT / "examples/cogiro_frame.json").read_text()))
+    doc = json.loads((ROOT / "examples/cogiro_frame.json").read_text())
+    frame = environment_from_dict(doc)
     sweep = JointSweep(stabilizer.stabilizer_device())
-    return dict(robot=robot, workspace=default_workspace(), environment=frame, sweep=sweep)
+    scene = dict(robot=robot, workspace=default_workspace(), environment=frame, sweep=sweep)
+    if meshed:
+        meshes = [
+            box_mesh(n, frame.lo[k], frame.hi[k]).to_dict()
+            for k, n in enumerate(frame.names)
+            if frame.kinds[k] == "box"
+        ]
+        doc = {**{k: v for k, v in doc.items() if k != "boxes"}, "meshes": meshes}
+        body = json.loads((ROOT / "examples/cogiro_platform_body.json").read_text())
+        scene["environment"] = environment_from_dict(doc)
+        scene["platform_body"] = mesh_from_dict(body, "body", "platform body")
+    return scene
 
 
 BAR = {
@@ -179,13 +197,16 @@ def face_scenes():
     ]  # fmt: skip
 
 
-def best_of(fn, repeats):
-    best, out = np.inf, None
+def interleaved(fns, repeats):
+    """Run each of fns in turn, ``repeats`` rounds (so that a change of load hits them
+    alike): for each, its last result and its best time."""
+    best, out = [np.inf] * len(fns), [None] * len(fns)
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t0)
-    return out, best
+        for i, fn in enumerate(fns):
+            t0 = time.perf_counter()
+            out[i] = fn()
+            best[i] = min(best[i], time.perf_counter() - t0)
+    return list(zip(out, best, strict=True))
 
 
 def summary(result) -> dict:
@@ -211,14 +232,21 @@ def main(argv: list[str]) -> int:
     old = baseline_check()
     versions = (("baseline " + BASELINE, old), ("this tree", check_device_environment))
     out: dict = {"machine_before": before, "baseline": BASELINE, "scenes": {}, "faces": []}
-    for label, scene in (("ur5", ur5_scene()), ("stabilizer", stabilizer_scene())):
+    scenes = (
+        ("ur5", ur5_scene()),
+        ("stabilizer", stabilizer_scene()),
+        ("stabilizer+body, meshed frame", stabilizer_scene(meshed=True)),
+    )
+    for label, scene in scenes:
         for fn in (old, check_device_environment):  # warm both (numba, caches)
             fn(**scene)
         rows = {}
-        for name, fn in versions:
-            result, seconds = best_of(lambda fn=fn, scene=scene: fn(**scene), args.repeats)
+        timed = interleaved(
+            [lambda fn=fn, scene=scene: fn(**scene) for _, fn in versions], args.repeats
+        )
+        for (name, _fn), (result, seconds) in zip(versions, timed, strict=True):
             rows[name] = {"seconds": seconds, **summary(result)}
-            print(f"{label:10s} {name:18s} {seconds:6.2f} s  {result.nodes:6d} nodes  "
+            print(f"{label:30s} {name:18s} {seconds:6.2f} s  {result.nodes:6d} nodes  "
                   f"{result.counts()}")  # fmt: skip
         changed = [
             (a[0], a[1], a[2], b[2], a[4], b[4])

@@ -81,7 +81,8 @@ def triangle_surface(vertices: np.ndarray, triangles: np.ndarray) -> TriangleSur
     keys = slots.reshape(-1, 2)
     edges, first = np.unique(keys, axis=0, return_index=True)
     vertex_triangle = np.full(v.shape[0], -1, dtype=np.int64)
-    vertex_triangle[ordered.ravel()[::-1]] = np.repeat(np.arange(ordered.shape[0]), 3)[::-1]
+    used, slot = np.unique(ordered.ravel(), return_index=True)
+    vertex_triangle[used] = slot // 3
     lengths = np.linalg.norm(v[edges[:, 1]] - v[edges[:, 0]], axis=1)
     return TriangleSurface(
         v,
