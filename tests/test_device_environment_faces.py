@@ -368,3 +368,29 @@ def test_chunked_rows_give_the_same_distances(monkeypatch):
     parts = mesh_nearest(*args)
     for a, b in zip(whole, parts, strict=True):
         assert np.array_equal(a, b)
+
+
+def test_search_seeds_hold_their_edge_and_vertex_and_skip_flat_triangles():
+    """Each edge's and vertex's seed triangle holds it and has an area; a body with a
+    flat triangle (three collinear corners) still measures exactly."""
+    verts, faces = _body()
+    # a flat triangle along the edge 0–1 (its third corner the edge's midpoint)
+    verts = np.concatenate([verts, [0.5 * (verts[0] + verts[1])]])
+    faces = np.concatenate([faces, [[0, 1, 8]]])
+    surface = triangle_surface(verts, faces)
+    ordered = surface.tree[0]
+    t = verts[ordered]
+    area = np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1)
+    for (a, b), tri in zip(surface.edges, surface.edge_triangle, strict=True):
+        if tri >= 0:
+            assert {a, b} <= set(ordered[tri]) and area[tri] > 0.0
+    assert (surface.edge_triangle >= 0).sum() == surface.edges.shape[0] - 2  # 0–8, 1–8
+    for v, tri in enumerate(surface.vertex_triangle):
+        assert (v in ordered[tri]) if v < 8 else tri == -1
+    rng = np.random.default_rng(6)
+    rot, trans = _placements(rng, 12)
+    s, e, r = np.array([-0.4, 0.0, 0.35]), np.array([0.4, 0.2, 0.3]), 0.05
+    d, _, _ = capsule_nearest(surface, rot, trans, s, e, r, np.zeros(12, dtype=np.int64))
+    for k in range(12):
+        placed = verts @ rot[k].T + trans[k]
+        assert d[k] == pytest.approx(mesh_capsule_distance(placed, faces, s, e, r), abs=1e-12)

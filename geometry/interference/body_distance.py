@@ -77,23 +77,37 @@ def triangle_surface(vertices: np.ndarray, triangles: np.ndarray) -> TriangleSur
     v = np.ascontiguousarray(vertices, dtype=np.float64)
     tree = triangle_tree(v, tris)
     ordered = tree[0]
-    slots = np.sort(np.stack([ordered, np.roll(ordered, -1, axis=1)], axis=2), axis=2)
-    keys = slots.reshape(-1, 2)
-    edges, first = np.unique(keys, axis=0, return_index=True)
+    keys = np.sort(np.stack([ordered, np.roll(ordered, -1, axis=1)], axis=2), axis=2)
+    edges = np.unique(keys.reshape(-1, 2), axis=0)
+    # Seeds: a triangle with an area (a degenerate one measures NaN, which would hold
+    # a search at its seed), the first in tree order holding each edge and vertex.
+    t = v[ordered]
+    area = np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1)
+    good = np.flatnonzero(area > 0.0)
+    edge_triangle = np.full(edges.shape[0], -1, dtype=np.int64)
+    seen, first = np.unique(keys[good].reshape(-1, 2), axis=0, return_index=True)
+    edge_triangle[_rows_in(edges, seen)] = good[first // 3]
     vertex_triangle = np.full(v.shape[0], -1, dtype=np.int64)
-    used, slot = np.unique(ordered.ravel(), return_index=True)
-    vertex_triangle[used] = slot // 3
+    used, first = np.unique(ordered[good].ravel(), return_index=True)
+    vertex_triangle[used] = good[first // 3]
     lengths = np.linalg.norm(v[edges[:, 1]] - v[edges[:, 0]], axis=1)
     return TriangleSurface(
         v,
         np.ascontiguousarray(edges, dtype=np.int64),
         lengths,
         tree,
-        (first // 3).astype(np.int64),
+        edge_triangle,
         vertex_triangle,
         v.min(axis=0),
         v.max(axis=0),
     )
+
+
+def _rows_in(rows: np.ndarray, sub: np.ndarray) -> np.ndarray:
+    """Indices into ``rows`` (n, 2) sorted lexicographically and unique of each row of
+    ``sub`` (m, 2), every one of which is among them."""
+    n = int(max(rows.max(), 0)) + 1
+    return np.searchsorted(rows[:, 0] * n + rows[:, 1], sub[:, 0] * n + sub[:, 1])
 
 
 def _tree_nearest(p0: np.ndarray, p1: np.ndarray, surface: TriangleSurface, hints=None):
