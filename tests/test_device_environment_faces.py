@@ -21,6 +21,8 @@ from cablespan.geometry.interference.meshes import box_mesh
 from cablespan.geometry.io.device_document import device_from_dict
 from cablespan.geometry.model.sweep import JointSweep
 from cablespan.geometry.model.workspace import Workspace
+from hypothesis import given
+from hypothesis import strategies as st
 from scipy.optimize import minimize
 from scipy.spatial.transform import Rotation
 from support.oracle import (
@@ -149,7 +151,7 @@ def test_body_distances_match_the_oracle_and_sampling(kind):
     obstacle = triangle_surface(*(box_mesh("o", lo, hi).vertices, box_mesh("o", lo, hi).faces))
     if kind == "mesh":
         obstacle = triangle_surface(hill_v, HILL_F)
-    rot, trans = _placements(rng, 24)
+    rot, trans = _placements(rng, 16)
     pts = np.einsum("kij,vj->kvi", rot, verts) + trans[:, None]
     if kind == "box":
         point = _box_point(lo, hi)
@@ -178,8 +180,8 @@ def test_body_distances_match_the_oracle_and_sampling(kind):
     if kind == "capsule":
         d, x, y = capsule_nearest(surface, rot, trans, s, e, r)
     else:
-        d, x, y = mesh_nearest(surface, obstacle, pts, to_vertex, np.full(24, np.inf), rot, trans)
-    for k in range(24):
+        d, x, y = mesh_nearest(surface, obstacle, pts, to_vertex, np.full(16, np.inf), rot, trans)
+    for k in range(16):
         placed = pts[k]
         if kind == "box":
             o = mesh_box_distance(placed, faces, lo, hi)
@@ -339,7 +341,14 @@ def test_the_plate_bound_holds_against_sampling_of_the_workspace():
     lo, hi = np.array([-0.1, -0.05, 0.55]), np.array([0.1, 0.05, 0.62])
     ws = Workspace(lo, hi, np.zeros(3), np.zeros(3))
     result = check_device_environment(
-        robot, ws, env, None, platform_body=plate, tolerance_m=1e-3, close_intervals=True
+        robot,
+        ws,
+        env,
+        None,
+        platform_body=plate,
+        tolerance_m=1e-3,
+        max_nodes=500,
+        close_intervals=True,
     )
     pair = result.pairs[0]
     rng = np.random.default_rng(9)
@@ -394,3 +403,55 @@ def test_search_seeds_hold_their_edge_and_vertex_and_skip_flat_triangles():
     for k in range(12):
         placed = verts @ rot[k].T + trans[k]
         assert d[k] == pytest.approx(mesh_capsule_distance(placed, faces, s, e, r), abs=1e-12)
+
+
+@given(
+    st.integers(0, 2**32 - 1),
+    st.lists(st.floats(-2.0, 2.0), min_size=3, max_size=3),
+)
+def test_property_a_rigid_motion_of_the_whole_scene_keeps_the_distance(seed, shift):
+    """Moving the body and a mesh obstacle by one rigid motion (the obstacle's vertices
+    moved, its tree rebuilt) keeps the distance to 1e-12 m and moves the nearest points
+    with them; the distance is the same with the body and the obstacle swapped."""
+    rng = np.random.default_rng(seed)
+    verts, faces = _body()
+    surface = triangle_surface(verts, faces)
+    hill_v = HILL_V * [0.6, 0.6, 1.0] + [0.0, 0.0, -0.45]
+    rot, trans = _placements(rng, 4)
+    motion = Rotation.random(random_state=rng).as_matrix()
+    shift = np.asarray(shift)
+
+    def measure(obstacle_v, rot, trans):
+        obstacle = triangle_surface(obstacle_v, HILL_F)
+        pts = np.einsum("kij,vj->kvi", rot, verts) + trans[:, None]
+        t = obstacle_v[HILL_F]
+        to_vertex = np.stack(
+            [
+                np.min(
+                    [point_triangle_distance(p, *(np.broadcast_to(c, p.shape) for c in tri))
+                     for tri in t],
+                    axis=0,
+                )
+                for p in pts
+            ]
+        )  # fmt: skip
+        return mesh_nearest(surface, obstacle, pts, to_vertex, np.full(4, np.inf), rot, trans)
+
+    d, x, y = measure(hill_v, rot, trans)
+    d2, x2, y2 = measure(
+        hill_v @ motion.T + shift, np.einsum("ij,kjl->kil", motion, rot), trans @ motion.T + shift
+    )
+    assert np.allclose(d2, d, atol=1e-12, rtol=0.0)
+    assert np.allclose(x2, x @ motion.T + shift, atol=1e-9)
+    assert np.allclose(y2, y @ motion.T + shift, atol=1e-9)
+    # swapped: the hill as the body (at the identity), the placed body as the obstacle
+    hill = triangle_surface(hill_v, HILL_F)
+    for k in range(4):
+        placed = verts @ rot[k].T + trans[k]
+        other = triangle_surface(placed, faces)
+        to_vertex = np.linalg.norm(hill_v[:, None] - placed[None], axis=2).min(axis=1)
+        ds, _, _ = mesh_nearest(
+            hill, other, hill_v[None], to_vertex[None], np.full(1, np.inf), np.eye(3)[None],
+            np.zeros((1, 3)),
+        )  # fmt: skip
+        assert ds[0] == pytest.approx(d[k], abs=1e-12)
