@@ -223,6 +223,11 @@ def check_device_environment(
 
     pieces = [pieces_of(o) for o in range(n_o)]
     surfaces = [triangle_surface(b.vertices, b.triangles) for b in bodies]
+    # A mesh obstacle's triangles' corners (the lowest along n over all its pieces).
+    corners = [
+        data.vertices[np.unique(data.faces)] if kind == "mesh" else None
+        for _name, kind, data in obstacles
+    ]
     obstacle_surfaces = [
         triangle_surface(data.vertices, data.faces)
         if kind == "mesh"
@@ -315,9 +320,11 @@ def check_device_environment(
                     if ok.any():
                         n = _unit(gap)
                         hi_n = _body_hi(n, sub, *hull)
-                        along = np.full(ks, np.inf)
-                        for low, _near in pieces[oi]:
-                            along = np.minimum(along, low(n) - hi_n)
+                        if kind == "mesh":
+                            # every triangle along one n: the lowest of their vertices
+                            along = (n @ corners[oi].T).min(axis=1) - hi_n
+                        else:
+                            along = pieces[oi][0][0](n) - hi_n
                         best_lo = np.where(ok, np.maximum(best_lo, along), best_lo)
                 # Containment: a body vertex inside a solid mesh, or the obstacle inside
                 # a closed body.
