@@ -35,7 +35,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from cablespan.geometry.derived_cache import cached
 from cablespan.geometry.interference.body_distance import (
+    TriangleSurface,
     capsule_nearest,
     mesh_nearest,
     triangle_surface,
@@ -95,6 +97,16 @@ def _body_hi(n, sub, pos, qh, x_rot, spread) -> np.ndarray:
     )
 
 
+def _link_surface(link) -> TriangleSurface | None:
+    """A device link's triangles prepared for exact distances (built once per link)."""
+    return triangle_surface(link.vertices, link.triangles)
+
+
+def _mesh_surface(mesh: MeshObstacle) -> TriangleSurface | None:
+    """A mesh's triangles prepared for exact distances (built once per mesh)."""
+    return triangle_surface(mesh.vertices, mesh.faces)
+
+
 def _box_faces(box: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """The box [lo, hi] as its 8 corners and 12 triangles."""
     mesh = box_mesh("box", *box)
@@ -136,16 +148,19 @@ def check_device_environment(
     tolerance_m = limit("tolerance_m").check(tolerance_m, "tolerance_m")
     max_nodes = limit("interference_max_nodes").check(max_nodes, "max_nodes")
     bodies: list[Body] = []
+    surfaces: list[TriangleSurface | None] = []
     closed: list[MeshObstacle | None] = []
     if sweep is not None:
         for ell, link in enumerate(sweep.device.links):
             bodies.append(Body(link.name, link.vertices, ell, link.triangles))
+            surfaces.append(cached(link, _link_surface))
             solid = closed_and_oriented(link.triangles) if link.triangles.shape[0] else False
             closed.append(
                 MeshObstacle(link.name, link.vertices, link.triangles, True) if solid else None
             )
     if platform_body is not None:
         bodies.append(Body(platform_body.name, platform_body.vertices, -1, platform_body.faces))
+        surfaces.append(cached(platform_body, _mesh_surface))
         closed.append(platform_body if platform_body.solid else None)
     obstacles = _obstacles(environment)
     n_b, n_o = len(bodies), len(obstacles)
@@ -222,14 +237,13 @@ def check_device_environment(
         return out
 
     pieces = [pieces_of(o) for o in range(n_o)]
-    surfaces = [triangle_surface(b.vertices, b.triangles) for b in bodies]
     # A mesh obstacle's triangles' corners (the lowest along n over all its pieces).
     corners = [
         data.vertices[np.unique(data.faces)] if kind == "mesh" else None
         for _name, kind, data in obstacles
     ]
     obstacle_surfaces = [
-        triangle_surface(data.vertices, data.faces)
+        cached(data, _mesh_surface)
         if kind == "mesh"
         else triangle_surface(*_box_faces(data))
         if kind == "box"
