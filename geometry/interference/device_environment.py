@@ -1,9 +1,9 @@
 """A device's links and the platform's body against the environment, over the
 workspace × the device's joint box (docs/interference.md §9).
 
-A body is a rigid set of vertices and triangles in its own frame: a device link (placed in the
-platform frame by the joint chain, ``tf_platform_link(q)``) or the platform's body
-(placed by the identity). At a pose x = (p, θ) and joints q its vertex v is at
+A body is a rigid set of vertices and triangles in its own frame: a device link
+(placed in the platform frame by the joint chain, ``tf_platform_link(q)``) or the
+platform's body (placed by the identity). At a pose x = (p, θ) and joints q its vertex v is at
 P = p + R(θ) X(q), X(q) = tf_platform_link(q) v, in the base frame. The search runs
 over boxes of (p, θ, q) (`cablespan.geometry.interference.search` with the joint
 coordinates added). At a node:
@@ -292,7 +292,8 @@ def check_device_environment(
                     to_vertex = np.minimum(to_vertex, d)
                     v = np.argmin(d, axis=1)
                     dv, xv, yv = d[r_, v], pts[sub][r_, v], y[r_, v]
-                    sep = low(_unit(yv - xv)) - _body_hi(_unit(yv - xv), sub, *hull)
+                    n = _unit(yv - xv)
+                    sep = low(n) - _body_hi(n, sub, *hull)
                     best_lo = np.minimum(best_lo, sep)
                     take = dv < best_d
                     best_d = np.where(take, dv, best_d)
