@@ -10,12 +10,13 @@ import contextlib
 import gc
 import io
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
-from cablespan.service.cli import main, start_up
+from cablespan.service.cli import BLAS_THREAD_VARIABLES, SUBCOMMANDS, main, start_up
 
 CONSOLE_SCRIPT = Path(sys.executable).parent / "cablespan"
 
@@ -122,3 +123,76 @@ def test_the_command_line_package_imports_no_subcommand_until_parsing():
     )
     assert done.returncode == 0, done.stderr
     assert done.stdout == "[]\n"
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["spans", "--samples", "3", "--method", "sampled", "--json"],
+        ["verify", "--mode", "exact", "--clearance", "--tolerance", "0.0001"],
+        ["verify", "--tolerance", "-1"],
+        ["verify", "--no-such-option"],
+        ["verify"],
+        ["no-such-command"],
+        ["--json", "spans"],
+    ],
+)
+def test_a_parser_of_the_named_command_alone_parses_as_the_whole_one(argv):
+    """`build_parser(argv)` declares only the subcommand ``argv`` starts with: the same
+    namespace, or the same usage error, as the parser of every subcommand."""
+    from cablespan.service.cli import UsageError, build_parser
+
+    def parsed(parser):
+        try:
+            return vars(parser.parse_args(argv))
+        except UsageError as exc:
+            return f"usage error: {exc}"
+
+    assert parsed(build_parser(argv)) == parsed(build_parser())
+    choices = build_parser(argv)._subparsers._group_actions[0].choices
+    assert list(choices) == ([argv[0]] if argv[0] in SUBCOMMANDS else list(SUBCOMMANDS))
+
+
+def test_a_command_imports_no_other_command_s_module():
+    done = _python(
+        "import sys\n"
+        "from cablespan.service.cli import main\n"
+        "main(['spans', '--samples', '2', '--method', 'sampled', '--json'])\n"
+        "print(sorted(m for m in sys.modules if m.startswith('cablespan.service.cli.')))\n"
+    )
+    assert done.returncode == 0, done.stderr
+    loaded = done.stdout.splitlines()[-1]
+    assert "cablespan.service.cli.spans" in loaded
+    for other in set(SUBCOMMANDS) - {"spans"}:
+        assert f"cablespan.service.cli.{other}'" not in loaded
+
+
+BLAS_REPORT = (
+    "import atexit, os, sys\n"
+    "atexit.register(lambda: print(os.environ.get('OPENBLAS_NUM_THREADS'),\n"
+    "                              len(os.listdir('/proc/self/task')), file=sys.stderr))\n"
+    "sys.argv = ['cablespan', 'spans', '--json']\n"
+    "from cablespan.service.cli import run\n"
+    "run()\n"
+)
+
+
+def test_the_console_script_runs_blas_on_one_thread_unless_told_otherwise():
+    """`run` sets ``OPENBLAS_NUM_THREADS=1`` before numpy and scipy load their
+    OpenBLAS: the process ends with its main thread alone; a thread count the user set
+    (``OMP_NUM_THREADS`` here) is left as it is."""
+    env = {k: v for k, v in os.environ.items() if k not in BLAS_THREAD_VARIABLES}
+    done = subprocess.run(
+        [sys.executable, "-c", BLAS_REPORT], env=env, capture_output=True, text=True
+    )
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout)["robot"] == "CoGiRo"
+    assert done.stderr.split() == ["1", "1"]
+    told = subprocess.run(
+        [sys.executable, "-c", BLAS_REPORT],
+        env={**env, "OMP_NUM_THREADS": "2"},
+        capture_output=True,
+        text=True,
+    )
+    assert told.returncode == 0, told.stderr
+    assert told.stderr.split()[0] == "None"

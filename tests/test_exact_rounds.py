@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import multiprocessing
 import pickle
+import subprocess
+import sys
 import threading
 
 import numpy as np
@@ -499,3 +501,51 @@ def test_an_arm_gives_the_same_results_on_one_and_two_workers():
         same_result(a, b)
     for pair in staged:
         check_witness(robot, sweep, pair)
+
+
+def test_a_runner_scatters_exactly_when_one_of_its_searches_does(stabilizer):
+    """`PairRunner.scatters` (whether the fork pool imports scipy.stats before it forks)
+    against each pair's own rule (its search scatters on two moving coordinates or
+    more): the stabilizer's arms turn on one joint each, the UR5's links on a chain."""
+    from cablespan.geometry.spans.span_set import compute_spans
+    from support.robot_packages import arm_scene
+
+    _robot, _ws, spans, sweep = stabilizer
+    robot, ws, arm = arm_scene("ur5", "home30")
+    for spans_k, sweep_k, expected in ((spans, sweep, False), (None, arm, True)):
+        spans_k = spans_k if spans_k is not None else compute_spans(robot, ws)
+        opts = ExactOptions(max_nodes=50)
+        span = verify_spans(spans_k, sweep_k, opts.span_options())
+        runner = PairRunner(spans_k, sweep_k, opts, span)
+        own = [runner.search(k).upper.geometry.dims.shape[0] >= 2 for k in range(len(span.pairs))]
+        assert runner.scatters is any(own) is expected
+
+
+@pytest.mark.service
+def test_the_fork_pool_imports_the_sobol_points_once_before_it_forks():
+    """A chain's exact search in two workers: scipy.stats is loaded in the parent (each
+    forked worker inherits it) though the parent runs no search; a device on single
+    joints leaves it out (warm-up's chain and box devices, in a fresh process)."""
+    code = (
+        "import sys\n"
+        "from cablespan.geometry import warmup\n"
+        "from cablespan.geometry.exact.search import verify_exact\n"
+        "from cablespan.geometry.io.device_document import device_from_dict\n"
+        "from cablespan.geometry.model.robot import robot_from_dict\n"
+        "from cablespan.geometry.model.sweep import sweep_from_dict\n"
+        "from cablespan.geometry.model.workspace import workspace_from_dict\n"
+        "from cablespan.geometry.options import ExactOptions\n"
+        "from cablespan.geometry.spans.span_set import compute_spans\n"
+        "spans = compute_spans(robot_from_dict(warmup._ROBOT),\n"
+        "                      workspace_from_dict(warmup._WORKSPACE))\n"
+        "data = {d['name']: d for d in warmup._devices()}[sys.argv[1]]\n"
+        "sweep = sweep_from_dict(device_from_dict(data), data.get('sweep'))\n"
+        "opts = ExactOptions(workers=2, max_nodes=100, clearance=True, tolerance_m=1e-2)\n"
+        "verify_exact(spans, sweep, opts)\n"
+        "print('scipy.stats' in sys.modules)\n"
+    )
+    for device, loaded in (("chain", "True"), ("arm", "False")):
+        done = subprocess.run(
+            [sys.executable, "-c", code, device], capture_output=True, text=True, check=True
+        )
+        assert done.stdout.strip() == loaded, done.stderr

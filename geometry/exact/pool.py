@@ -140,6 +140,10 @@ class ForkPool:
         import gc
         import multiprocessing
 
+        if self.runner.scatters:
+            # Imported once here rather than in every worker (0.4–0.55 s of CPU each).
+            from scipy.stats import qmc  # noqa: F401
+
         context = multiprocessing.get_context("fork")
         # Objects in the permanent generation are never scanned by the worker's garbage
         # collector, so it does not copy the pages it shares with this process.

@@ -41,6 +41,16 @@ class PairRunner:
         ]
         self.searches: dict[int, PairSearch] = {}
 
+    @property
+    def scatters(self) -> bool:
+        """Whether a pair's search may scatter Sobol starts over its box
+        (`cablespan.geometry.exact.upper.UpperBound.scatter`, which imports
+        ``scipy.stats``): a link that two coordinates or more move."""
+        lower = np.asarray(self.sweep.lower, dtype=np.float64)
+        upper = np.asarray(self.sweep.upper, dtype=np.float64)
+        moving = (np.asarray(self.coeffs) > 0) & (upper > lower)[None, :]
+        return bool((moving.sum(axis=1) >= 2).any())
+
     def search(self, k: int) -> PairSearch:
         """Pair k's search (span mode's k-th pair), built at its first round."""
         found = self.searches.get(k)

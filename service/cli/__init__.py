@@ -54,7 +54,12 @@ SUBCOMMANDS: tuple[str, ...] = (
 )
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
+    """The command line's parser, every subcommand declared; given the command line
+    ``argv`` whose first word is a subcommand, that one alone (only its module is
+    imported: parsing ``argv`` gives the same result and the same errors, as argparse
+    reads nothing of the other subcommands then). Help before the command, or an
+    unknown command, declares them all."""
     from cablespan.service import __version__
 
     parser = _Parser(
@@ -63,7 +68,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"{PROG} {__version__}")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for name in SUBCOMMANDS:
+    named = [argv[0]] if argv and argv[0] in SUBCOMMANDS else SUBCOMMANDS
+    for name in named:
         module = importlib.import_module(f"{__name__}.{name}")
         getattr(module, f"add_{name}_command")(subparsers)
     return parser
@@ -86,7 +92,7 @@ def _main(argv: Sequence[str] | None, parsed: Callable[[argparse.Namespace], Non
     argv = sys.argv[1:] if argv is None else list(argv)
     as_json = "--json" in argv
     try:
-        args = build_parser().parse_args(argv)
+        args = build_parser(argv).parse_args(argv)
         parsed(args)
         return args.run(args)
     except UsageError as exc:
@@ -103,10 +109,23 @@ def _main(argv: Sequence[str] | None, parsed: Callable[[argparse.Namespace], Non
         return EXIT_FAILED
 
 
+# What OpenBLAS (numpy's and scipy's own copy) reads its thread count from, in order.
+BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "GOTO_NUM_THREADS", "OMP_NUM_THREADS")
+
+
 def run() -> NoReturn:
     """The ``cablespan`` console script (and ``python -m cablespan.service.cli``): `main`
-    on ``sys.argv`` within `start_up`, then `exit_now` with its exit code."""
+    on ``sys.argv`` within `start_up`, then `exit_now` with its exit code.
+
+    The command's BLAS runs on one thread unless one of `BLAS_THREAD_VARIABLES` says
+    otherwise: numpy and scipy each load an OpenBLAS that starts a pool of threads (one
+    per core) when imported, about 0.04 s of CPU each on two cores, for products of
+    3 × 3 to n × 3 matrices that OpenBLAS computes on one thread anyway (the same
+    bytes out; docs/performance.md). Worker processes inherit it (Dask's own workers
+    are set to one thread as well)."""
     gc.disable()
+    if not any(os.environ.get(name) for name in BLAS_THREAD_VARIABLES):
+        os.environ["OPENBLAS_NUM_THREADS"] = "1"
     exit_now(_main(None, start_up))
 
 
