@@ -43,6 +43,34 @@ HERE = Path(__file__).resolve().parent
 BASELINE_COMMIT = "a72023d"
 
 
+class _TreeFinder:
+    """Finds ``cablespan`` and its geometry and service packages in a source tree, at
+    their first import (see `find_tree`)."""
+
+    def __init__(self, root: Path) -> None:
+        self.folders = {
+            "cablespan": root / "cablespan",
+            "cablespan.geometry": root / "geometry",
+            "cablespan.service": root / "service",
+        }
+
+    def find_spec(self, name, path=None, target=None):
+        folder = self.folders.get(name)
+        if folder is None:
+            return None
+        return importlib.util.spec_from_file_location(
+            name, folder / "__init__.py", submodule_search_locations=[str(folder)]
+        )
+
+
+def find_tree(root: Path) -> None:
+    """Import ``cablespan`` from the source tree ``root`` instead of the installed one,
+    as `use_tree` does, but only when the program imports it (as an installed package
+    is): a command line run this way imports what the console script does, in the
+    same order (numpy and numba within its own start-up)."""
+    sys.meta_path.insert(0, _TreeFinder(root))
+
+
 def use_tree(root: Path) -> None:
     """Import ``cablespan`` (and its geometry and service packages) from the source tree
     ``root`` instead of the installed one: the package layout of pyproject.toml."""

@@ -54,7 +54,7 @@ sys.path.insert(0, str(HERE))
 from bench_arms import baseline_tree  # noqa: E402
 from machine import machine  # noqa: E402
 
-RATIO_BASELINE = "32852cd"  # main when issue 17's start-up round began
+RATIO_BASELINE = "183ba42"  # main when session 11's start-up round began (32852cd in session 10)
 RATIO_RESULTS = REPO / "benchmarks" / "results" / "coldstart_ratio.json"
 RATIO_TARGET = 1.5
 RATIO_CALLS = {
@@ -217,8 +217,9 @@ def _tree_prologue(root: Path, argv: list[str]) -> str:
     as its command line."""
     return (
         "import sys; from pathlib import Path; "
-        f"sys.path.insert(0, {str(HERE)!r}); from bench_arms import use_tree; "
-        f"use_tree(Path({str(root)!r})); sys.argv = ['cablespan', *{argv!r}]; "
+        f"sys.path.insert(0, {str(HERE)!r}); from bench_arms import find_tree; "
+        f"find_tree(Path({str(root)!r})); sys.path.pop(0); "
+        f"sys.argv = ['cablespan', *{argv!r}]; "
     )
 
 

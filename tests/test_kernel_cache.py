@@ -145,3 +145,62 @@ def test_the_import_does_not_fail_without_a_writable_package_or_home(tmp_path: P
     assert (certified, writable) == ("True", "False")
     assert Path(path) == package / "cablespan" / "geometry" / "kernels" / "__pycache__"
     assert not list(package.rglob("*.nbi"))
+
+
+# Every kernel run from the cache (the warm-up), then CoGiRo's spans and the stabilizer's
+# exact clearance; whether numba's registries were installed, before and after a
+# function compiled in the same process. With "refresh", numba's own load (which
+# refreshes the whole target context first) replaces the package's.
+LOADS = """
+import hashlib, sys
+import numba.core.caching as caching
+numba_load = caching.Cache.load_overload
+import numpy as np
+from numba import njit
+from numba.core.base import builtin_registry
+from numba.core.registry import cpu_target
+import cablespan
+from cablespan.geometry.warmup import kernels, warm_up
+if sys.argv[1] == "refresh":
+    caching.Cache.load_overload = numba_load
+result = warm_up()
+found = kernels()
+hits = sum(sum(d._cache_hits.values()) for d in found.values())
+misses = sum(sum(d._cache_misses.values()) for d in found.values())
+installed = builtin_registry in cpu_target.target_context._registries
+spans = cablespan.compute_spans(cablespan.cogiro(), cablespan.default_workspace())
+exact = cablespan.verify_exact(spans, cablespan.stabilizer().sweep,
+                               cablespan.ExactOptions(clearance=True, tolerance_m=1e-3))
+digest = hashlib.sha256()
+for poly in spans.polyhedra:
+    digest.update(poly.vertices.tobytes())
+for pair in exact.pairs:
+    digest.update(np.array([pair.lower_m, pair.upper_m, pair.nodes]).tobytes())
+print(list(result.uncompiled), hits > 0, misses, installed, digest.hexdigest())
+@njit
+def doubled_sum(a):
+    return np.sum(a * 2.0)
+print(doubled_sum(np.arange(4.0)), builtin_registry in cpu_target.target_context._registries)
+"""
+
+
+@pytest.mark.slow
+def test_cached_kernels_load_without_numba_s_registries_and_give_the_same_bytes() -> None:
+    """Every kernel of the package loads from the cache and runs with numba's typing and
+    lowering registries never installed (`kernel_cache._load_without_refresh`): no
+    symbol is missing, nothing compiles, and the spans and exact bounds are the bytes
+    numba's own load (which installs them first) gives; a function compiled later in
+    the process gets them from numba's compiler as before."""
+    env = base_env()
+    ours = subprocess.run(
+        [sys.executable, "-c", LOADS, "package"], capture_output=True, text=True, env=env
+    )
+    numba_s = subprocess.run(
+        [sys.executable, "-c", LOADS, "refresh"], capture_output=True, text=True, env=env
+    )
+    assert ours.returncode == 0 and numba_s.returncode == 0, ours.stderr + numba_s.stderr
+    first, later = ours.stdout.splitlines()
+    uncompiled, hit, misses, installed, digest = first.rsplit(" ", 4)
+    assert (uncompiled, hit, misses, installed) == ("[]", "True", "0", "False")
+    assert later == "12.0 True"
+    assert numba_s.stdout.splitlines()[0] == f"[] True 0 True {digest}"
