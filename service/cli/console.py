@@ -20,20 +20,14 @@ import io
 import sys
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from rich.console import Console
-from rich.progress import (
-    BarColumn,
-    MofNCompleteColumn,
-    Progress,
-    SpinnerColumn,
-    TaskID,
-    TextColumn,
-    TimeElapsedColumn,
-)
 from rich.table import Table
 from rich.text import Text
+
+if TYPE_CHECKING:
+    from rich.progress import Progress, TaskID
 
 # How each stage of the use cases' progress dicts is named on its bar.
 STAGE_NAMES = {
@@ -81,7 +75,16 @@ class Steps:
         self.enabled = enabled
         self._tasks: dict[str, TaskID] = {}
         self._progress: Progress | None = None
-        if enabled:
+        if enabled:  # rich's progress display loads only for a terminal
+            from rich.progress import (
+                BarColumn,
+                MofNCompleteColumn,
+                Progress,
+                SpinnerColumn,
+                TextColumn,
+                TimeElapsedColumn,
+            )
+
             self._progress = Progress(
                 SpinnerColumn(finished_text="✓"),
                 TextColumn("{task.description}"),
