@@ -20,10 +20,13 @@ alternately in the same run: for ``cablespan verify --mode exact --clearance
 --tolerance 0.0001`` (the stabilizer's 24 pairs to 0.1 mm) and ``cablespan spans``, one
 new process running the tree's own ``python -m cablespan.service.cli`` from start to
 exit, against the same command called twice in one process, the second call timed
-(imports done, kernels loaded). CPU seconds (user + system) are the figures; each is the
-median of ``--repeats`` processes, the machine reference and the load average beside
-it. The JSON outputs of both trees (``--json``, without their seconds) must be the same
-bytes, or the run fails. Results in benchmarks/results/coldstart_ratio.json.
+(imports done, kernels loaded). Each process finds its tree's packages when it first
+imports them (`bench_arms.find_tree`), as an installed console script does: numpy,
+numba and the rest load within the command line's own start-up. CPU seconds (user +
+system) are the figures; each is the median of ``--repeats`` processes, the machine
+reference and the load average beside it. The JSON outputs of both trees (``--json``,
+without their seconds) must be the same bytes, or the run fails. Results in
+benchmarks/results/coldstart_ratio.json.
 
 Third-party packages come from this checkout's .venv (a ``.pth`` line or PYTHONPATH), so
 only cablespan itself is fresh. Run: ``.venv/bin/python benchmarks/bench_coldstart.py``;
