@@ -23,10 +23,11 @@ exit, against the same command called twice in one process, the second call time
 (imports done, kernels loaded). Each process finds its tree's packages when it first
 imports them (`bench_arms.find_tree`), as an installed console script does: numpy,
 numba and the rest load within the command line's own start-up. CPU seconds (user +
-system) are the figures; each is the median of ``--repeats`` processes, the machine
-reference and the load average beside it. The JSON outputs of both trees (``--json``,
-without their seconds) must be the same bytes, or the run fails. Results in
-benchmarks/results/coldstart_ratio.json.
+system) are the figures; each is the median of ``--repeats`` processes (and, as the
+least figure is the one the machine's other jobs added least to, the ratio of the least
+of each beside it), the machine reference and the load average beside it. The JSON
+outputs of both trees (``--json``, without their seconds) must be the same bytes, or
+the run fails. Results in benchmarks/results/coldstart_ratio.json.
 
 Third-party packages come from this checkout's .venv (a ``.pth`` line or PYTHONPATH), so
 only cablespan itself is fresh. Run: ``.venv/bin/python benchmarks/bench_coldstart.py``;
@@ -304,10 +305,16 @@ def ratio_main(repeats: int, baseline: Path) -> None:
         for tree, r in runs.items():
             process = statistics.median(x["cpu_s"] for x in r["process"])
             warm = statistics.median(x["cpu_s"] for x in r["warm"])
+            best_process = min(x["cpu_s"] for x in r["process"])
+            best_warm = min(x["cpu_s"] for x in r["warm"])
             row[tree] = {
                 "process_cpu_s": process,
                 "warm_cpu_s": warm,
                 "ratio_cpu": process / warm,
+                # the least CPU of each (what the other jobs on the machine added least to)
+                "best_process_cpu_s": best_process,
+                "best_warm_cpu_s": best_warm,
+                "ratio_best_cpu": best_process / best_warm,
                 "first_line": first_lines[tree],
                 "runs": r,
             }
@@ -321,7 +328,9 @@ def ratio_main(repeats: int, baseline: Path) -> None:
             loads = [x["machine"]["load_average"][0] for x in r["runs"]["process"]]
             print(
                 f"{name:24} {tree:8} process {r['process_cpu_s']:.2f} s, warm "
-                f"{r['warm_cpu_s']:.2f} s, ratio {r['ratio_cpu']:.2f} | reference loop "
+                f"{r['warm_cpu_s']:.2f} s, ratio {r['ratio_cpu']:.2f} (least of each "
+                f"{r['best_process_cpu_s']:.2f}, {r['best_warm_cpu_s']:.2f} s: "
+                f"{r['ratio_best_cpu']:.2f}) | reference loop "
                 f"{min(refs):.3f}-{max(refs):.3f} s, load {min(loads):.1f}-{max(loads):.1f}"
             )
             print(f"{'':24} {tree:8} {r['first_line'][:150]}")
