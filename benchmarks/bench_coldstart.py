@@ -20,10 +20,14 @@ alternately in the same run: for ``cablespan verify --mode exact --clearance
 --tolerance 0.0001`` (the stabilizer's 24 pairs to 0.1 mm) and ``cablespan spans``, one
 new process running the tree's own ``python -m cablespan.service.cli`` from start to
 exit, against the same command called twice in one process, the second call timed
-(imports done, kernels loaded). CPU seconds (user + system) are the figures; each is the
-median of ``--repeats`` processes, the machine reference and the load average beside
-it. The JSON outputs of both trees (``--json``, without their seconds) must be the same
-bytes, or the run fails. Results in benchmarks/results/coldstart_ratio.json.
+(imports done, kernels loaded). Each process finds its tree's packages when it first
+imports them (`bench_arms.find_tree`), as an installed console script does: numpy,
+numba and the rest load within the command line's own start-up. CPU seconds (user +
+system) are the figures; each is the median of ``--repeats`` processes (and, as the
+least figure is the one the machine's other jobs added least to, the ratio of the least
+of each beside it), the machine reference and the load average beside it. The JSON
+outputs of both trees (``--json``, without their seconds) must be the same bytes, or
+the run fails. Results in benchmarks/results/coldstart_ratio.json.
 
 Third-party packages come from this checkout's .venv (a ``.pth`` line or PYTHONPATH), so
 only cablespan itself is fresh. Run: ``.venv/bin/python benchmarks/bench_coldstart.py``;
@@ -54,7 +58,7 @@ sys.path.insert(0, str(HERE))
 from bench_arms import baseline_tree  # noqa: E402
 from machine import machine  # noqa: E402
 
-RATIO_BASELINE = "32852cd"  # main when issue 17's start-up round began
+RATIO_BASELINE = "183ba42"  # main when session 11's start-up round began (32852cd in session 10)
 RATIO_RESULTS = REPO / "benchmarks" / "results" / "coldstart_ratio.json"
 RATIO_TARGET = 1.5
 RATIO_CALLS = {
@@ -217,8 +221,9 @@ def _tree_prologue(root: Path, argv: list[str]) -> str:
     as its command line."""
     return (
         "import sys; from pathlib import Path; "
-        f"sys.path.insert(0, {str(HERE)!r}); from bench_arms import use_tree; "
-        f"use_tree(Path({str(root)!r})); sys.argv = ['cablespan', *{argv!r}]; "
+        f"sys.path.insert(0, {str(HERE)!r}); from bench_arms import find_tree; "
+        f"find_tree(Path({str(root)!r})); sys.path.pop(0); "
+        f"sys.argv = ['cablespan', *{argv!r}]; "
     )
 
 
@@ -300,10 +305,16 @@ def ratio_main(repeats: int, baseline: Path) -> None:
         for tree, r in runs.items():
             process = statistics.median(x["cpu_s"] for x in r["process"])
             warm = statistics.median(x["cpu_s"] for x in r["warm"])
+            best_process = min(x["cpu_s"] for x in r["process"])
+            best_warm = min(x["cpu_s"] for x in r["warm"])
             row[tree] = {
                 "process_cpu_s": process,
                 "warm_cpu_s": warm,
                 "ratio_cpu": process / warm,
+                # the least CPU of each (what the other jobs on the machine added least to)
+                "best_process_cpu_s": best_process,
+                "best_warm_cpu_s": best_warm,
+                "ratio_best_cpu": best_process / best_warm,
                 "first_line": first_lines[tree],
                 "runs": r,
             }
@@ -317,7 +328,9 @@ def ratio_main(repeats: int, baseline: Path) -> None:
             loads = [x["machine"]["load_average"][0] for x in r["runs"]["process"]]
             print(
                 f"{name:24} {tree:8} process {r['process_cpu_s']:.2f} s, warm "
-                f"{r['warm_cpu_s']:.2f} s, ratio {r['ratio_cpu']:.2f} | reference loop "
+                f"{r['warm_cpu_s']:.2f} s, ratio {r['ratio_cpu']:.2f} (least of each "
+                f"{r['best_process_cpu_s']:.2f}, {r['best_warm_cpu_s']:.2f} s: "
+                f"{r['ratio_best_cpu']:.2f}) | reference loop "
                 f"{min(refs):.3f}-{max(refs):.3f} s, load {min(loads):.1f}-{max(loads):.1f}"
             )
             print(f"{'':24} {tree:8} {r['first_line'][:150]}")
