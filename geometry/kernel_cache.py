@@ -178,8 +178,6 @@ def _make_locator_class() -> type:
     class KernelCacheLocator(_CacheLocator):
         """numba cache locator for the kernels of `geometry` (see the module docstring)."""
 
-        cablespan = True  # a kernel of this package (`_load_without_refresh`)
-
         def __init__(self, py_func: Any, py_file: str, path: Path, writable: bool) -> None:
             self._py_file = py_file
             self._lineno = py_func.__code__.co_firstlineno
@@ -230,45 +228,6 @@ def _skip_read_only_saves(cache_class: type) -> None:
     cache_class.save_overload = save_overload
 
 
-def _runtime_only(target_context: Any) -> None:
-    """What the machine code of a cached kernel needs of numba before it is linked: its
-    runtime (NRT: the allocation and reference-counting functions it calls) and every
-    symbol numba's modules add to LLVM's table when imported. numba adds its C helpers,
-    math functions and Python's exception types when it creates its contexts; the NRT
-    functions are added here; hashing's secrets when ``numba.cpython.hashing`` is
-    imported (the one module of numba's registries that adds any; the parallel
-    back-end's, the other, serves ``parallel=True``, which no kernel here uses). The
-    modules whose globals a kernel's environment holds are imported by numba as it
-    rebuilds that environment."""
-    import numba.cpython.hashing  # noqa: F401  (its secrets: ``_numba_hashsecret_*``)
-    from numba.core.runtime import rtsys
-
-    rtsys.initialize(target_context)
-
-
-def _load_without_refresh(cache_class: type) -> None:
-    """numba refreshes its whole target context before it loads any cached kernel: it
-    imports and installs every typing and lowering registry, which only compiling
-    reads (about 0.08 s of CPU at the first kernel of a process, docs/performance.md).
-    For the kernels of this package the load prepares `_runtime_only` instead; a
-    kernel that is not cached compiles as before (numba's compiler refreshes both
-    contexts first), so does any other package's kernel. The machine code loaded is the
-    same bytes either way."""
-    load = cache_class.load_overload
-    if getattr(load, "_cablespan", False):
-        return
-
-    def load_overload(self: Any, sig: Any, target_context: Any) -> Any:
-        if not getattr(self._impl.locator, "cablespan", False):
-            return load(self, sig, target_context)
-        _runtime_only(target_context)
-        with self._guard_against_spurious_io_errors():
-            return self._load_overload(sig, target_context)
-
-    load_overload._cablespan = True  # type: ignore[attr-defined]
-    cache_class.load_overload = load_overload
-
-
 @functools.lru_cache(maxsize=1)
 def install() -> type:
     """Put `KernelCacheLocator` first in numba's locators (idempotent); returns it."""
@@ -278,5 +237,4 @@ def install() -> type:
     locator = _make_locator_class()
     impl._locator_classes = [locator, *impl._locator_classes]
     _skip_read_only_saves(caching.Cache)
-    _load_without_refresh(caching.Cache)
     return locator
