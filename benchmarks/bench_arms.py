@@ -3,7 +3,8 @@ span mode and exact mode, this tree against the baseline commit in the same run.
 
 Run: .venv/bin/python benchmarks/bench_arms.py [--quick] [--time-limit S] [--workers N]
      [--arms ur5,panda] [--ranges full,home30 | none] [--scaling] [--no-baseline]
-     [--baseline-commit C] [--max-nodes N]
+     [--baseline-commit C] [--max-nodes N] [--curves joints,triangles]
+     [--subdivisions 0,1,2,3,4] [--baseline-curves joints] [--output PATH]
 
 Each arm hangs under the platform (mount 0 0 -0.05 180 0 0, tests/support/robot_packages.py)
 over CoGiRo's default workspace, with its full URDF joint ranges ("full") and with
@@ -17,7 +18,10 @@ beside every figure: the reference loop (2 million steps of
 
 ``--scaling`` adds the curves: the Panda at ±30° with joints 1 → 7 moving (the others
 locked at the centre of their range) and the UR5 at ±30° with every mesh subdivided
-0, 1 and 2 times (×1, ×4, ×16 triangles), span and exact mode each.
+0 to 4 times (×1 to ×256 triangles: about 700 to 180,000 per link), span and exact
+mode each, with the links' piece trees built (and timed) before them; the baseline
+side runs ``--baseline-curves`` only (by default the joints curve). Each point goes to
+stderr as soon as it is measured.
 
 The baseline (``--baseline-commit``, by default a72023d, the code before the arms work)
 runs in a subprocess from a ``git archive`` of that commit under /tmp (``--baseline DIR``
@@ -32,6 +36,7 @@ import argparse
 import importlib.util
 import json
 import platform
+import resource
 import subprocess
 import sys
 import time
@@ -122,37 +127,113 @@ def measure_scene(arm: str, ranges: str, time_limit: float, workers: int) -> dic
     }
 
 
+SUBDIVISIONS = (0, 1, 2, 3, 4)  # --subdivisions: the triangles curve's points
+CURVES = ("joints", "triangles")  # --curves: the scaling curves to run
+
+
+def _spread(values: list[int]) -> dict:
+    """min / median / max of a list of counts."""
+    ordered = sorted(values)
+    k = len(ordered)
+    median = ordered[k // 2] if k % 2 else 0.5 * (ordered[k // 2 - 1] + ordered[k // 2])
+    return {"min": ordered[0], "median": median, "max": ordered[-1]}
+
+
+def _cpu_s() -> float:
+    """CPU seconds of this process and of its finished children (exact mode's forked
+    workers are joined at the end of each call): the work, less the machine's load."""
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + children.ru_utime + children.ru_stime
+
+
+def scaling_point(robot, ws, sweep, time_limit: float, workers: int) -> dict:
+    """One point of a curve: the links' piece trees built first (timed apart, then
+    inherited by exact mode's forked workers), span mode, exact mode (decide), each
+    under the same time limit (a safety cap: a pair it cuts stops on "time", its nodes
+    kept), with every pair's verdicts, nodes and stop reasons."""
+    from cablespan.geometry.derived_cache import cached
+    from cablespan.geometry.exact.pieces import piece_tree
+    from cablespan.geometry.exact.search import verify_exact
+    from cablespan.geometry.options import VerifyOptions
+    from cablespan.geometry.span_mode.search import LinkGeometry, verify_spans
+    from cablespan.geometry.spans.span_set import compute_spans
+
+    m = machine()
+    spans = compute_spans(robot, ws)
+    t0, c0 = time.perf_counter(), _cpu_s()
+    for link in sweep.device.links:
+        cached(cached(link, LinkGeometry), piece_tree)
+    pieces_s, pieces_cpu = time.perf_counter() - t0, _cpu_s() - c0
+    t0, c0 = time.perf_counter(), _cpu_s()
+    span = verify_spans(spans, sweep, VerifyOptions(time_limit_s=time_limit))
+    span_s, span_cpu = time.perf_counter() - t0, _cpu_s() - c0
+    t0, c0 = time.perf_counter(), _cpu_s()
+    res = verify_exact(spans, sweep, _exact_options(time_limit, workers))
+    exact_s, exact_cpu = time.perf_counter() - t0, _cpu_s() - c0
+    tris = [int(lk.triangles.shape[0]) for lk in sweep.device.links]
+    pairs = [
+        {
+            "cable": e.cable,
+            "link": e.link,
+            "span": s.verdict,
+            "span_nodes": int(s.nodes),
+            "exact": e.verdict,
+            "lower_m": e.lower_m,
+            "upper_m": e.upper_m,
+            "nodes": int(e.nodes),
+            "stop_reason": e.stop_reason,
+        }
+        for s, e in zip(span.pairs, res.pairs, strict=True)
+    ]
+    if [(s.cable, s.link) for s in span.pairs] != [(r["cable"], r["link"]) for r in pairs]:
+        raise RuntimeError("span and exact mode list the pairs in different orders")
+    return {
+        "triangles": sum(tris),
+        "triangles_per_link": _spread(tris),
+        "pieces_seconds": pieces_s,
+        "pieces_cpu_seconds": pieces_cpu,
+        "span_seconds": span_s,
+        "span_cpu_seconds": span_cpu,
+        "span_verdicts": span.counts(),
+        "span_nodes": sum(r["span_nodes"] for r in pairs),
+        "span_time_cut": bool(span.time_limited),
+        "exact_seconds": exact_s,
+        "exact_cpu_seconds": exact_cpu,
+        "exact_verdicts": res.counts(),
+        "exact_nodes": int(res.nodes),
+        "exact_time_cut": sum(r["stop_reason"] == "time" for r in pairs),
+        "widest_undecided_m": max(
+            (r["upper_m"] - r["lower_m"] for r in pairs if r["exact"] == "undecided"), default=0.0
+        ),
+        "machine": m,
+        "pairs": pairs,
+    }
+
+
 def measure_scaling(time_limit: float, workers: int) -> dict:
     """Span and exact mode (decide) as the chain grows (the Panda at ±30° about home,
     joints 1 → 7 moving, the others locked) and as the meshes grow (the UR5 at ±30°,
-    every link subdivided 0, 1, 2 times: ×1, ×4, ×16 triangles)."""
-    from cablespan.geometry.exact.search import verify_exact
-    from cablespan.geometry.span_mode.search import verify_spans
-    from cablespan.geometry.spans.span_set import compute_spans
+    every link subdivided `SUBDIVISIONS` times: ×1, ×4, ×16, ×64, ×256 triangles).
+    Each point is printed to stderr as soon as it is measured."""
     from support.robot_packages import arm_scene, locked_beyond, subdivided
 
-    def one(robot, ws, sweep) -> dict:
-        spans = compute_spans(robot, ws)
-        t0 = time.perf_counter()
-        span = verify_spans(spans, sweep)
-        span_s = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        res = verify_exact(spans, sweep, _exact_options(time_limit, workers))
-        return {
-            "span_seconds": span_s,
-            "span_verdicts": span.counts(),
-            "exact_seconds": time.perf_counter() - t0,
-            "exact_verdicts": res.counts(),
-            "exact_nodes": int(res.nodes),
-            "triangles": int(sum(lk.triangles.shape[0] for lk in sweep.device.links)),
-            "machine": machine(),
-        }
+    def point(key: str, value: int, robot, ws, sweep) -> dict:
+        row = {key: value, **scaling_point(robot, ws, sweep, time_limit, workers)}
+        print(json.dumps({k: v for k, v in row.items() if k != "pairs"}), file=sys.stderr)
+        return row
 
-    robot, ws, panda = arm_scene("panda", "home30")
-    joints = [{"joints": k, **one(robot, ws, locked_beyond(panda, k))} for k in range(1, 8)]
-    robot, ws, ur5 = arm_scene("ur5", "home30")
-    meshes = [{"subdivisions": t, **one(robot, ws, subdivided(ur5, t))} for t in range(3)]
-    return {"joints": joints, "triangles": meshes}
+    out = {}
+    if "joints" in CURVES:
+        robot, ws, panda = arm_scene("panda", "home30")
+        out["joints"] = [
+            point("joints", k, robot, ws, locked_beyond(panda, k)) for k in range(1, 8)
+        ]
+    if "triangles" in CURVES:
+        robot, ws, ur5 = arm_scene("ur5", "home30")
+        out["triangles"] = [
+            point("subdivisions", t, robot, ws, subdivided(ur5, t)) for t in SUBDIVISIONS
+        ]
+    return out
 
 
 def warm() -> None:
@@ -217,11 +298,15 @@ def show_pairs(s: dict) -> None:
 
 
 def _scaling_row(row: dict) -> str:
-    m = row["machine"]
+    m, per = row["machine"], row["triangles_per_link"]
     return (
-        f"span {row['span_seconds']:.2f} s {row['span_verdicts']}; exact "
-        f"{row['exact_seconds']:.2f} s {row['exact_verdicts']}, {row['exact_nodes']} nodes | "
-        f"load {m['load_average'][0]:.1f}, reference loop {m['reference_loop_s']:.3f} s"
+        f"{row['triangles']} triangles ({per['min']}/{per['median']}/{per['max']} per link), "
+        f"pieces {row['pieces_seconds']:.2f} s (CPU {row['pieces_cpu_seconds']:.2f} s); span "
+        f"{row['span_seconds']:.2f} s (CPU {row['span_cpu_seconds']:.2f} s) {row['span_verdicts']}"
+        f", {row['span_nodes']} nodes; exact {row['exact_seconds']:.2f} s (CPU "
+        f"{row['exact_cpu_seconds']:.2f} s) {row['exact_verdicts']}, {row['exact_nodes']} nodes, "
+        f"{row['exact_time_cut']} cut by time | load {m['load_average'][0]:.1f}, "
+        f"reference loop {m['reference_loop_s']:.3f} s"
     )
 
 
@@ -236,13 +321,18 @@ def main() -> None:
     parser.add_argument("--baseline", type=Path, help="its copy (default /tmp/cablespan-COMMIT)")
     parser.add_argument("--no-baseline", action="store_true")
     parser.add_argument("--pairs", action="store_true", help="print every pair")
-    parser.add_argument("--scaling", action="store_true", help="joints 1 → 7, triangles ×1 → ×16")
+    parser.add_argument("--scaling", action="store_true", help="joints 1 → 7, triangles ×1 → ×256")
+    parser.add_argument("--curves", default="joints,triangles", help="with --scaling")
+    parser.add_argument("--baseline-curves", default="joints", help="the baseline's curves")
+    parser.add_argument("--subdivisions", default="0,1,2,3,4")
     parser.add_argument("--output", type=Path, default=HERE / "results" / "arms.json")
     parser.add_argument("--max-nodes", type=int, help="exact mode's nodes per pair")
     parser.add_argument("--measure", type=Path, help=argparse.SUPPRESS)  # subprocess mode
     args = parser.parse_args()
-    global MAX_NODES
+    global MAX_NODES, CURVES, SUBDIVISIONS
     MAX_NODES = args.max_nodes
+    CURVES = tuple(args.curves.split(","))
+    SUBDIVISIONS = tuple(int(t) for t in args.subdivisions.split(","))
     if args.baseline is None:
         args.baseline = Path(f"/tmp/cablespan-{args.baseline_commit}")
     if args.quick:
@@ -256,15 +346,17 @@ def main() -> None:
         return
 
     def run(root: Path) -> dict:
+        curves = args.curves if root == HERE.parent else args.baseline_curves
         cmd = [sys.executable, str(Path(__file__).resolve()), "--measure", str(root)]
+        cmd += ["--curves", curves, "--subdivisions", args.subdivisions]
         cmd += ["--arms", args.arms, "--ranges", args.ranges]
         cmd += ["--time-limit", str(args.time_limit), "--workers", str(args.workers)]
         cmd += ["--quick"] if args.quick else []
         cmd += ["--scaling"] if args.scaling else []
         cmd += [] if args.max_nodes is None else ["--max-nodes", str(args.max_nodes)]
-        done = subprocess.run(cmd, capture_output=True, text=True)
+        done = subprocess.run(cmd, stdout=subprocess.PIPE, text=True)  # stderr: progress
         if done.returncode != 0:
-            sys.exit(f"{root}: exit {done.returncode}\n{done.stderr}")
+            sys.exit(f"{root}: exit {done.returncode}")
         data = json.loads(done.stdout.strip().splitlines()[-1])
         # each side's figures as soon as they exist (a long run keeps the first side)
         side = args.output.with_suffix(f".{'current' if root == HERE.parent else 'baseline'}.json")
@@ -284,13 +376,14 @@ def main() -> None:
         for row in data.get("scaling", {}).get("joints", []):
             print(f"[{side}] Panda ±30°, {row['joints']} joints: {_scaling_row(row)}")
         for row in data.get("scaling", {}).get("triangles", []):
-            print(f"[{side}] UR5 ±30°, {row['triangles']} triangles: {_scaling_row(row)}")
+            print(f"[{side}] UR5 ±30°, ×{4 ** row['subdivisions']}: {_scaling_row(row)}")
     out = {
         "machine": {"python": sys.version.split()[0], "platform": platform.platform()},
         "baseline_commit": args.baseline_commit,
         "time_limit_s": args.time_limit,
         "workers": args.workers,
         "max_nodes": args.max_nodes,
+        "command": " ".join(sys.argv[1:]),
         **sides,
     }
     args.output.parent.mkdir(parents=True, exist_ok=True)
