@@ -35,6 +35,7 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import json
+import multiprocessing
 import platform
 import resource
 import subprocess
@@ -140,8 +141,11 @@ def _spread(values: list[int]) -> dict:
 
 
 def _cpu_s() -> float:
-    """CPU seconds of this process and of its finished children (exact mode's forked
-    workers are joined at the end of each call): the work, less the machine's load."""
+    """CPU seconds of this process and of its children that have exited (exact mode's
+    forked workers, reaped here first: they exit at the end of each call, and
+    multiprocessing would only wait for them later): the work, less the machine's load."""
+    while multiprocessing.active_children():  # reaps the workers that have exited
+        time.sleep(0.01)
     children = resource.getrusage(resource.RUSAGE_CHILDREN)
     return time.process_time() + children.ru_utime + children.ru_stime
 
