@@ -35,7 +35,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from cablespan.geometry.derived_cache import cached
 from cablespan.geometry.exact.pieces import triangle_tree
+from cablespan.geometry.interference.meshes import MeshObstacle, box_mesh
 from cablespan.geometry.interference.segments import point_segment
 from cablespan.geometry.kernels.distance import segments_tree_nearest
 
@@ -101,6 +103,74 @@ def triangle_surface(vertices: np.ndarray, triangles: np.ndarray) -> TriangleSur
         v.min(axis=0),
         v.max(axis=0),
     )
+
+
+def link_surface(link) -> TriangleSurface | None:
+    """A device link's triangles prepared for exact distances (cache it per link)."""
+    return triangle_surface(link.vertices, link.triangles)
+
+
+def mesh_surface(mesh: MeshObstacle) -> TriangleSurface | None:
+    """A mesh's triangles prepared for exact distances (cache it per mesh)."""
+    return triangle_surface(mesh.vertices, mesh.faces)
+
+
+def obstacle_surface(kind: str, data) -> TriangleSurface | None:
+    """An obstacle's triangles for `body_nearest`: a mesh's (``data`` a
+    `MeshObstacle`, built once per mesh), a box's 12 (``data`` its corners (lo, hi));
+    None for a capsule (measured by its axis)."""
+    if kind == "mesh":
+        return cached(data, mesh_surface)
+    if kind == "box":
+        box = box_mesh("box", *data)
+        return triangle_surface(box.vertices, box.faces)
+    return None
+
+
+def lowest_along(kind: str, data, n: np.ndarray) -> np.ndarray:
+    """(k,) the obstacle's lowest n·y for the unit directions n (k, 3): the box [lo, hi]
+    n·centre − |n|·half, the capsule (s, e, r) min(n·s, n·e) − r, a mesh the lowest of
+    its triangles' corners (every triangle along one n). The obstacle lies in
+    n·y >= it: one side of every separating plane of docs/interference.md §9."""
+    if kind == "box":
+        lo, hi = data
+        return n @ (0.5 * (lo + hi)) - np.abs(n) @ (0.5 * (hi - lo))
+    if kind == "capsule":
+        s, e, r = data
+        return np.minimum(n @ s, n @ e) - r
+    return (n @ cached(data, _corners).T).min(axis=1)
+
+
+def _corners(mesh: MeshObstacle) -> np.ndarray:
+    """(C, 3) the vertices of a mesh's triangles."""
+    return mesh.vertices[np.unique(mesh.faces)]
+
+
+def body_nearest(
+    body: TriangleSurface,
+    kind: str,
+    data,
+    obstacle: TriangleSurface | None,
+    points: np.ndarray,
+    vertex_distance: np.ndarray,
+    best: np.ndarray,
+    rot: np.ndarray,
+    trans: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The exact distance of the placed body's triangles to one obstacle (§9.1), the
+    one call of every search (the workspace's, the trajectory's): distances (k,), the
+    body's points and the obstacle's (k, 3), base frame; inf where a mesh or a box is
+    not nearer than ``best`` (k,) (the vertices' distance, kept by the caller).
+
+    kind, data : as `lowest_along`; obstacle : `obstacle_surface` of it
+    points : (k, V, 3) the body's vertices placed (base frame, in ``body.vertices``'
+    order); vertex_distance : (k, V) their distances to the obstacle (culling and
+    seeds); rot, trans : (k, 3, 3), (k, 3) the placements (base from body)."""
+    if kind == "capsule":
+        return capsule_nearest(
+            body, rot, trans, data[0], data[1], data[2], np.argmin(vertex_distance, axis=1)
+        )
+    return mesh_nearest(body, obstacle, points, vertex_distance, best, rot, trans)
 
 
 def _rows_in(rows: np.ndarray, sub: np.ndarray) -> np.ndarray:
@@ -284,4 +354,14 @@ def _mesh_nearest(body, obstacle, points, vertex_distance, best, rot, trans):
     return d, x, y
 
 
-__all__ = ["TriangleSurface", "capsule_nearest", "mesh_nearest", "triangle_surface"]
+__all__ = [
+    "TriangleSurface",
+    "body_nearest",
+    "capsule_nearest",
+    "link_surface",
+    "lowest_along",
+    "mesh_nearest",
+    "mesh_surface",
+    "obstacle_surface",
+    "triangle_surface",
+]

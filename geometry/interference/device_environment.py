@@ -38,15 +38,16 @@ import numpy as np
 from cablespan.geometry.derived_cache import cached
 from cablespan.geometry.interference.body_distance import (
     TriangleSurface,
-    capsule_nearest,
-    mesh_nearest,
-    triangle_surface,
+    body_nearest,
+    link_surface,
+    lowest_along,
+    mesh_surface,
+    obstacle_surface,
 )
 from cablespan.geometry.interference.cable_mesh import outcome_pairs
 from cablespan.geometry.interference.environment import Environment
 from cablespan.geometry.interference.meshes import (
     MeshObstacle,
-    box_mesh,
     closed_and_oriented,
     point_triangle,
     winding_numbers,
@@ -97,22 +98,6 @@ def _body_hi(n, sub, pos, qh, x_rot, spread) -> np.ndarray:
     )
 
 
-def _link_surface(link) -> TriangleSurface | None:
-    """A device link's triangles prepared for exact distances (built once per link)."""
-    return triangle_surface(link.vertices, link.triangles)
-
-
-def _mesh_surface(mesh: MeshObstacle) -> TriangleSurface | None:
-    """A mesh's triangles prepared for exact distances (built once per mesh)."""
-    return triangle_surface(mesh.vertices, mesh.faces)
-
-
-def _box_faces(box: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """The box [lo, hi] as its 8 corners and 12 triangles."""
-    mesh = box_mesh("box", *box)
-    return mesh.vertices, mesh.faces
-
-
 def _obstacles(environment: Environment) -> list[tuple[str, str, object]]:
     """(name, kind, data) for every obstacle: boxes (lo, hi), capsules (s, e, r),
     meshes (`MeshObstacle`)."""
@@ -153,14 +138,14 @@ def check_device_environment(
     if sweep is not None:
         for ell, link in enumerate(sweep.device.links):
             bodies.append(Body(link.name, link.vertices, ell, link.triangles))
-            surfaces.append(cached(link, _link_surface))
+            surfaces.append(cached(link, link_surface))
             solid = closed_and_oriented(link.triangles) if link.triangles.shape[0] else False
             closed.append(
                 MeshObstacle(link.name, link.vertices, link.triangles, True) if solid else None
             )
     if platform_body is not None:
         bodies.append(Body(platform_body.name, platform_body.vertices, -1, platform_body.faces))
-        surfaces.append(cached(platform_body, _mesh_surface))
+        surfaces.append(cached(platform_body, mesh_surface))
         closed.append(platform_body if platform_body.solid else None)
     obstacles = _obstacles(environment)
     n_b, n_o = len(bodies), len(obstacles)
@@ -237,19 +222,7 @@ def check_device_environment(
         return out
 
     pieces = [pieces_of(o) for o in range(n_o)]
-    # A mesh obstacle's triangles' corners (the lowest along n over all its pieces).
-    corners = [
-        data.vertices[np.unique(data.faces)] if kind == "mesh" else None
-        for _name, kind, data in obstacles
-    ]
-    obstacle_surfaces = [
-        cached(data, _mesh_surface)
-        if kind == "mesh"
-        else triangle_surface(*_box_faces(data))
-        if kind == "box"
-        else None
-        for _name, kind, data in obstacles
-    ]
+    obstacle_surfaces = [obstacle_surface(kind, data) for _name, kind, data in obstacles]
 
     def evaluate(rows: np.ndarray, frames: PoseBoxFrames) -> NodeValues:
         k = rows.shape[0]
@@ -304,26 +277,17 @@ def check_device_environment(
                 # vertices' (it keeps them where it is not smaller).
                 surface = surfaces[bi]
                 if surface is not None:
-                    if kind == "capsule":
-                        de, xe, ye = capsule_nearest(
-                            surface,
-                            rot_b[sub],
-                            trans_b[sub],
-                            data[0],
-                            data[1],
-                            data[2],
-                            np.argmin(to_vertex, axis=1),
-                        )
-                    else:
-                        de, xe, ye = mesh_nearest(
-                            surface,
-                            obstacle_surfaces[oi],
-                            pts[sub],
-                            to_vertex,
-                            best_d,
-                            rot_b[sub],
-                            trans_b[sub],
-                        )
+                    de, xe, ye = body_nearest(
+                        surface,
+                        kind,
+                        data,
+                        obstacle_surfaces[oi],
+                        pts[sub],
+                        to_vertex,
+                        best_d,
+                        rot_b[sub],
+                        trans_b[sub],
+                    )
                     take = de < best_d
                     best_d = np.where(take, de, best_d)
                     bx = np.where(take[:, None], xe, bx)
@@ -334,12 +298,7 @@ def check_device_environment(
                     ok = np.linalg.norm(gap, axis=1) > 0.0
                     if ok.any():
                         n = _unit(gap)
-                        hi_n = _body_hi(n, sub, *hull)
-                        if kind == "mesh":
-                            # every triangle along one n: the lowest of their vertices
-                            along = (n @ corners[oi].T).min(axis=1) - hi_n
-                        else:
-                            along = pieces[oi][0][0](n) - hi_n
+                        along = lowest_along(kind, data, n) - _body_hi(n, sub, *hull)
                         best_lo = np.where(ok, np.maximum(best_lo, along), best_lo)
                 # Containment: a body vertex inside a solid mesh, or the obstacle inside
                 # a closed body.
