@@ -250,22 +250,24 @@ def test_links_and_the_platform_body_against_the_environment_hold_against_dense_
         f = distance(pair.first, pair.second)
         sampled = sampled_minimum(f, 0.0, 2.0, 241)
         assert sampled >= pair.lower_m - 1e-9, (pair.first, pair.second)
-        # the witness: a vertex of the body at the witness time, the distance attained
+        # the witness: a point of the body's triangles at the witness time, the
+        # distance attained
         w = pair.witness
         tris = placed(pair.first, w.time_s)
-        verts = tris.reshape(-1, 3)
-        assert np.min(np.linalg.norm(verts - w.first_base, axis=1)) <= 1e-9
+        on_body = point_triangle_distance(
+            np.broadcast_to(w.first_base, tris[:, 0].shape), tris[:, 0], tris[:, 1], tris[:, 2]
+        )
+        assert float(on_body.min()) <= 1e-9
         assert np.linalg.norm(w.first_base - w.second_base) == pytest.approx(pair.upper_m, abs=1e-9)
         if pair.verdict == "collision":  # a vertex in the obstacle at the witness time
             assert f(w.time_s) <= pair.margin_m + 1e-9 and pair.upper_m <= pair.margin_m
         else:
             assert pair.verdict == "clear"
             assert _obstacle_distance(env, wall, pair.second, w.second_base) <= 1e-9
-            # the upper bound is a vertex's: in this scene the box's and the capsule's
-            # nearest points are the cube's vertices, so the interval closes on the
-            # true minimum (the wall's nearest point is its own corner: it does not)
-            if pair.second != "wall":
-                assert pair.closed and pair.upper_m - sampled <= 1e-3 + 1e-9
+            # the upper bound is the triangles' exact distance: the interval closes on
+            # the true minimum, the wall's too (its nearest point is its own corner,
+            # over a face of the cube: the vertices alone did not close it)
+            assert pair.closed and pair.upper_m - sampled <= 1e-3 + 1e-9
     by_name = {(p.first, p.second): p for p in result.pairs}
     # the arm's cube passes over the crate's top as it turns: within 10 cm, tested close
     # the arm's cube passes the crate's side as it turns (tested close), and runs into

@@ -14,14 +14,18 @@ of the body moves from its place at t_c by at most
 (§2.1 for the pose, §2.3 for the joints: δ_L = Σ_j c_ℓj δq_j; `TimeNodes.body_motion`).
 At a node:
 
-* the attained value is the smallest distance from a vertex of the body's hull at t_c
-  to the obstacle (a real point at a real time: an upper bound);
+* the attained value is the distance of the body, its vertices and its triangles, at
+  t_c to the obstacle (`cablespan.geometry.interference.body_distance.body_nearest`, the
+  workspace check's, docs/interference.md §9.1): a real pair of points at a real time,
+  an upper bound, never above the nearest vertex's distance;
 * the lower bound is, per piece of the obstacle (the box, the capsule, each triangle of
   a mesh), the separating plane along the unit n from the body's nearest vertex to the
   piece at t_c: the piece lies in n·y >= its lowest point along n, the body's hull over
   the node in n·y <= max_v n·P_v(t_c) + δ; Cauchy–Schwarz bounds every distance by the
-  difference. The smallest over the pieces, less the rounding allowance, holds over the
-  node (as the workspace check's, docs/interference.md §9, with time as the variable).
+  difference. The smallest over the pieces, and the plane along the attained pair's
+  direction (the whole obstacle on one side), the larger of the two less the rounding
+  allowance, holds over the node (as the workspace check's, docs/interference.md §9,
+  with time as the variable).
 
 A solid obstacle counts its inside: a body vertex inside it at t_c is a collision
 (distance 0), and so is a point of the obstacle inside a closed body; over a node whose
@@ -35,6 +39,15 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from cablespan.geometry.derived_cache import cached
+from cablespan.geometry.interference.body_distance import (
+    TriangleSurface,
+    body_nearest,
+    link_surface,
+    lowest_along,
+    mesh_surface,
+    obstacle_surface,
+)
 from cablespan.geometry.interference.environment import Environment
 from cablespan.geometry.interference.meshes import (
     MeshObstacle,
@@ -59,15 +72,20 @@ _CHUNK = 1 << 21
 class TimeBody:
     """A rigid body checked against the environment along a trajectory.
 
-    name : reported name; points : (V, 3) its hull's vertices, its own frame (metres)
+    name : reported name; points : (H, 3) its hull's vertices, its own frame (metres)
     link : the device link it is (its frame's placement), or -1 for the platform's body
     closed : the body as a closed mesh (containment of the obstacle), or None
+    vertices : (V, 3) all its vertices, its own frame (the distances' and the
+        triangles' order)
+    surface : its triangles prepared for exact distances, or None (vertices only)
     """
 
     name: str
     points: np.ndarray
     link: int
     closed: MeshObstacle | None
+    vertices: np.ndarray
+    surface: TriangleSurface | None
 
 
 def bodies_of(device: Device | None, platform_body: MeshObstacle | None) -> tuple[TimeBody, ...]:
@@ -78,10 +96,15 @@ def bodies_of(device: Device | None, platform_body: MeshObstacle | None) -> tupl
             tris = np.asarray(link.triangles)
             solid = bool(tris.shape[0]) and closed_and_oriented(tris)
             closed = MeshObstacle(link.name, link.vertices, tris, True) if solid else None
-            out.append(TimeBody(link.name, np.asarray(link.hull_vertices, float), ell, closed))
+            hull = np.asarray(link.hull_vertices, float)
+            vertices = np.asarray(link.vertices, float)
+            surface = cached(link, link_surface)
+            out.append(TimeBody(link.name, hull, ell, closed, vertices, surface))
     if platform_body is not None:
         closed = platform_body if platform_body.solid else None
-        out.append(TimeBody(platform_body.name, platform_body.vertices, -1, closed))
+        v = platform_body.vertices
+        surface = cached(platform_body, mesh_surface)
+        out.append(TimeBody(platform_body.name, v, -1, closed, v, surface))
     return tuple(out)
 
 
@@ -112,22 +135,28 @@ def _nearest_capsule(pts: np.ndarray, s: np.ndarray, e: np.ndarray, r: float):
     return np.linalg.norm(flat - ys, axis=1).reshape(pts.shape[:-1]), ys.reshape(pts.shape)
 
 
-def _plane_bounds(pts: np.ndarray, delta: np.ndarray, low, near):
-    """For body points ``pts`` (k, V, 3) at t_c that move by at most ``delta`` (k,):
-    the separating plane's bound against one piece (``low``: (k, 3) unit n -> (k,)
-    the piece's lowest n·y; ``near``: points -> distances and nearest points), and the
-    nearest vertex's distance and points."""
-    d, y = near(pts)
-    rows = np.arange(pts.shape[0])
-    v = np.argmin(d, axis=1)
-    xv, yv = pts[rows, v], y[rows, v]
-    gap = yv - xv
+def _unit(gap: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(k, 3) the rows of gap made unit ((0, 0, 1) for a zero row) and (k,) their
+    lengths."""
     gn = np.linalg.norm(gap, axis=1)
     n = np.where((gn > 0)[:, None], gap / np.maximum(gn, 1e-300)[:, None], [0.0, 0.0, 1.0])
-    n = n / np.linalg.norm(n, axis=1, keepdims=True)
-    body_hi = np.einsum("kvi,ki->kv", pts, n).max(axis=1) + delta
+    return n / np.linalg.norm(n, axis=1, keepdims=True), gn
+
+
+def _plane_bounds(verts: np.ndarray, hull: np.ndarray, delta: np.ndarray, low, near):
+    """For a body at t_c, its vertices ``verts`` (k, V, 3) and its hull's ``hull``
+    (k, H, 3), every point moving by at most ``delta`` (k,): the separating plane's
+    bound against one piece (``low``: (k, 3) unit n -> (k,) the piece's lowest n·y;
+    ``near``: points -> distances and nearest points), the nearest vertex's distance
+    and points, and every vertex's distance (k, V)."""
+    d, y = near(verts)
+    rows = np.arange(verts.shape[0])
+    v = np.argmin(d, axis=1)
+    xv, yv = verts[rows, v], y[rows, v]
+    n, gn = _unit(yv - xv)
+    body_hi = np.einsum("kvi,ki->kv", hull, n).max(axis=1) + delta
     sep = np.where(gn > 0, low(n) - body_hi, -np.inf)
-    return sep, np.linalg.norm(xv - yv, axis=1), xv, yv
+    return sep, np.linalg.norm(xv - yv, axis=1), xv, yv, d
 
 
 class DeviceEnvironmentCheck:
@@ -145,6 +174,7 @@ class DeviceEnvironmentCheck:
         self.sweep = JointSweep(device) if device is not None else None
         self.bodies = bodies_of(device, platform_body)
         self.obstacles = _pieces(environment)
+        self.surfaces = [obstacle_surface(kind, data) for _name, kind, data in self.obstacles]
         n_b, n_o = len(self.bodies), len(self.obstacles)
         self.body = np.repeat(np.arange(n_b), n_o)
         self.obstacle = np.tile(np.arange(n_o), n_b)
@@ -243,17 +273,18 @@ class DeviceEnvironmentCheck:
         return np.maximum(bound, 0.0)
 
     def _placed(self, body: TimeBody, rows: np.ndarray, tfs, delta_ls):
-        """The body's points at t_c of the nodes ``rows`` (platform frame (k, V, 3)),
-        its placement in the platform frame (k, 4, 4) and the joints' part of its
-        motion δ_L (k,)."""
+        """The body's hull points and vertices at t_c of the nodes ``rows`` (platform
+        frame (k, H, 3) and (k, V, 3)), its placement in the platform frame (k, 4, 4)
+        and the joints' part of its motion δ_L (k,)."""
         k = rows.shape[0]
         tf = np.broadcast_to(np.eye(4), (k, 4, 4))
         delta_l = np.zeros(k)
         if body.link >= 0 and tfs is not None:
             tf = tfs[rows, body.link]
             delta_l = delta_ls[rows, body.link]
-        pts = np.einsum("kij,vj->kvi", tf[:, :3, :3], body.points) + tf[:, None, :3, 3]
-        return pts, tf, delta_l
+        hull = np.einsum("kij,vj->kvi", tf[:, :3, :3], body.points) + tf[:, None, :3, 3]
+        verts = np.einsum("kij,vj->kvi", tf[:, :3, :3], body.vertices) + tf[:, None, :3, 3]
+        return hull, verts, tf, delta_l
 
     def measure(self, pairs: np.ndarray, nodes: TimeNodes) -> NodeValues:
         k = pairs.shape[0]
@@ -267,15 +298,45 @@ class DeviceEnvironmentCheck:
             sel = np.flatnonzero(self.body[pairs] == bi)
             body = self.bodies[int(bi)]
             sub = nodes.take(sel)
-            x_plat, tf, delta_l = self._placed(body, sel, tfs, delta_ls)
-            delta = sub.body_motion(x_plat) * (1.0 + 1e-12) + delta_l * (1.0 + 1e-12)
-            pts = p[sel][:, None, :] + np.einsum("kij,kvj->kvi", rot[sel], x_plat)
+            hull_plat, verts_plat, tf, delta_l = self._placed(body, sel, tfs, delta_ls)
+            delta = sub.body_motion(hull_plat) * (1.0 + 1e-12) + delta_l * (1.0 + 1e-12)
+            hull = p[sel][:, None, :] + np.einsum("kij,kvj->kvi", rot[sel], hull_plat)
+            pts = p[sel][:, None, :] + np.einsum("kij,kvj->kvi", rot[sel], verts_plat)
+            # base from body: the placement of the body's own frame at each t_c
+            rot_b = np.einsum("kij,kjl->kil", rot[sel], tf[:, :3, :3])
+            trans_b = np.einsum("kij,kj->ki", rot[sel], tf[:, :3, 3]) + p[sel]
             for oi in np.unique(self.obstacle[pairs[sel]]):
                 rows = np.flatnonzero(self.obstacle[pairs[sel]] == oi)
                 idx = sel[rows]
-                lo_, d_, x_, y_ = self._against(int(oi), pts[rows], delta[rows])
-                # containment: the body in a solid obstacle, the obstacle in a closed body
+                lo_, d_, x_, y_, to_vertex = self._against(
+                    int(oi), pts[rows], hull[rows], delta[rows]
+                )
                 _name, kind, data = self.obstacles[int(oi)]
+                if body.surface is not None:
+                    # The exact distance of the body's triangles (docs/interference.md
+                    # §9.1), kept where it is below the vertices'; then the planes again
+                    # along the nearest pair's direction (any unit n gives a sound
+                    # bound): the larger bound is kept.
+                    de, xe, ye = body_nearest(
+                        body.surface,
+                        kind,
+                        data,
+                        self.surfaces[int(oi)],
+                        pts[rows],
+                        to_vertex,
+                        d_,
+                        rot_b[rows],
+                        trans_b[rows],
+                    )
+                    take = de < d_
+                    d_ = np.where(take, de, d_)
+                    x_ = np.where(take[:, None], xe, x_)
+                    y_ = np.where(take[:, None], ye, y_)
+                    n, gn = _unit(y_ - x_)
+                    hi_n = np.einsum("kvi,ki->kv", hull[rows], n).max(axis=1) + delta[rows]
+                    along = lowest_along(kind, data, n) - hi_n
+                    lo_ = np.where(gn > 0.0, np.maximum(lo_, along), lo_)
+                # containment: the body in a solid obstacle, the obstacle in a closed body
                 probe = pts[rows][:, 0]
                 if kind == "mesh" and data.solid:
                     inside = np.abs(winding_numbers(probe, data.triangles)) > 0.5
@@ -288,30 +349,38 @@ class DeviceEnvironmentCheck:
                     inside = np.abs(winding_numbers(local, body.closed.triangles)) > 0.5
                     x_[inside], y_[inside] = point, point
                 d_ = np.linalg.norm(x_ - y_, axis=1)
-                scale = np.abs(pts[rows]).max(axis=(1, 2)) + delta[rows] + 1.0
+                scale = (
+                    np.abs(hull[rows]).max(axis=(1, 2))
+                    + np.abs(x_).max(axis=1)
+                    + np.abs(y_).max(axis=1)
+                    + delta[rows]
+                    + 1.0
+                )
                 bound = np.maximum(lo_, 0.0) - self.rounding - _ROUNDING_ULPS * EPS * scale
                 lower[idx] = np.where(d_ == 0.0, np.minimum(bound, 0.0), bound)
                 dist[idx], first[idx], second[idx] = d_, x_, y_
         return NodeValues(lower, dist, dist, first, second)
 
-    def _against(self, oi: int, pts: np.ndarray, delta: np.ndarray):
-        """The bound over the nodes, the nearest vertex's distance and points for the
-        body points ``pts`` (k, V, 3, base frame, at t_c) against obstacle ``oi``."""
+    def _against(self, oi: int, pts: np.ndarray, hull: np.ndarray, delta: np.ndarray):
+        """The bound over the nodes, the nearest vertex's distance and points, and every
+        vertex's distance (k, V) for the body's vertices ``pts`` (k, V, 3) and hull points
+        ``hull`` (k, H, 3) (base frame, at t_c) against obstacle ``oi``."""
         _name, kind, data = self.obstacles[oi]
         if kind == "box":
             lo, hi = data
             centre, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
-            sep, d, x, y = _plane_bounds(
+            return _plane_bounds(
                 pts,
+                hull,
                 delta,
                 lambda n: n @ centre - np.abs(n) @ half,
                 lambda q: _nearest_box(q, lo, hi),
             )
-            return sep, d, x, y
         if kind == "capsule":
             s, e, r = data
             return _plane_bounds(
                 pts,
+                hull,
                 delta,
                 lambda n: np.minimum(n @ s, n @ e) - r,
                 lambda q: _nearest_capsule(q, s, e, r),
@@ -320,6 +389,7 @@ class DeviceEnvironmentCheck:
         k, v = pts.shape[0], pts.shape[1]
         best = np.full(k, np.inf)
         best_d = np.full(k, np.inf)
+        to_vertex = np.full((k, v), np.inf)
         bx = np.zeros((k, 3))
         by = np.zeros((k, 3))
         step = max(1, _CHUNK // max(1, k * v))
@@ -334,6 +404,7 @@ class DeviceEnvironmentCheck:
             ]
             d, y = point_triangle(flat, *corners)
             d, y = d.reshape(k, nf, v), y.reshape(k, nf, v, 3)
+            to_vertex = np.minimum(to_vertex, d.min(axis=1))
             j = np.argmin(d, axis=2)  # (k, f) nearest vertex per triangle
             kk, ff = np.meshgrid(rows, np.arange(nf), indexing="ij")
             xv, yv = pts[kk, j], y[kk, ff, j]
@@ -343,7 +414,7 @@ class DeviceEnvironmentCheck:
             n[..., 2] = np.where(gn > 0, n[..., 2], 1.0)
             n = n / np.linalg.norm(n, axis=2, keepdims=True)
             low = np.einsum("fci,kfi->kfc", tri, n).min(axis=2)
-            high = np.einsum("kvi,kfi->kfv", pts, n).max(axis=2) + delta[:, None]
+            high = np.einsum("kvi,kfi->kfv", hull, n).max(axis=2) + delta[:, None]
             sep = np.where(gn > 0, low - high, -np.inf).min(axis=1)
             best = np.minimum(best, sep)
             dd = gn.min(axis=1)
@@ -352,7 +423,7 @@ class DeviceEnvironmentCheck:
             best_d = np.where(take, dd, best_d)
             bx = np.where(take[:, None], xv[rows, fi], bx)
             by = np.where(take[:, None], yv[rows, fi], by)
-        return best, best_d, bx, by
+        return best, best_d, bx, by, to_vertex
 
 
 def check_device_environment(
