@@ -96,8 +96,10 @@ def bodies_of(device: Device | None, platform_body: MeshObstacle | None) -> tupl
             tris = np.asarray(link.triangles)
             solid = bool(tris.shape[0]) and closed_and_oriented(tris)
             closed = MeshObstacle(link.name, link.vertices, tris, True) if solid else None
-            hull = np.asarray(link.hull_vertices, float)
             vertices = np.asarray(link.vertices, float)
+            hull = np.asarray(link.hull_vertices, float)
+            if hull.shape == vertices.shape and np.array_equal(hull, vertices):
+                hull = vertices  # one array: placed once
             surface = cached(link, link_surface)
             out.append(TimeBody(link.name, hull, ell, closed, vertices, surface))
     if platform_body is not None:
@@ -282,8 +284,10 @@ class DeviceEnvironmentCheck:
         if body.link >= 0 and tfs is not None:
             tf = tfs[rows, body.link]
             delta_l = delta_ls[rows, body.link]
-        hull = np.einsum("kij,vj->kvi", tf[:, :3, :3], body.points) + tf[:, None, :3, 3]
         verts = np.einsum("kij,vj->kvi", tf[:, :3, :3], body.vertices) + tf[:, None, :3, 3]
+        if body.points is body.vertices:
+            return verts, verts, tf, delta_l
+        hull = np.einsum("kij,vj->kvi", tf[:, :3, :3], body.points) + tf[:, None, :3, 3]
         return hull, verts, tf, delta_l
 
     def measure(self, pairs: np.ndarray, nodes: TimeNodes) -> NodeValues:
@@ -300,8 +304,10 @@ class DeviceEnvironmentCheck:
             sub = nodes.take(sel)
             hull_plat, verts_plat, tf, delta_l = self._placed(body, sel, tfs, delta_ls)
             delta = sub.body_motion(hull_plat) * (1.0 + 1e-12) + delta_l * (1.0 + 1e-12)
-            hull = p[sel][:, None, :] + np.einsum("kij,kvj->kvi", rot[sel], hull_plat)
             pts = p[sel][:, None, :] + np.einsum("kij,kvj->kvi", rot[sel], verts_plat)
+            hull = pts
+            if hull_plat is not verts_plat:
+                hull = p[sel][:, None, :] + np.einsum("kij,kvj->kvi", rot[sel], hull_plat)
             # base from body: the placement of the body's own frame at each t_c
             rot_b = np.einsum("kij,kjl->kil", rot[sel], tf[:, :3, :3])
             trans_b = np.einsum("kij,kj->ki", rot[sel], tf[:, :3, 3]) + p[sel]
