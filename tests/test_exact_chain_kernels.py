@@ -1,4 +1,4 @@
-"""The compiled chain bounds (docs/exact.md §8.13) against the documented formulas
+"""The compiled chain bounds (docs/exact.md §8.14) against the documented formulas
 written out in numpy here: `NodeBounds.chain_bounds` (`kernels/chain_bounds`), the swept
 ball and the holding ball (`kernels/link_balls`) on example-robot-data's UR5 and Panda
 under CoGiRo's platform (tests/support/robot_packages.py), for random sub-boxes of the

@@ -1,25 +1,28 @@
 """A device's links and the platform's body against the environment, over the
 workspace × the device's joint box (docs/interference.md §9).
 
-A body is a rigid set of vertices in its own frame: a device link (placed in the
-platform frame by the joint chain, ``tf_platform_link(q)``) or the platform's body
-(placed by the identity). At a pose x = (p, θ) and joints q its vertex v is at
+A body is a rigid set of vertices and triangles in its own frame: a device link
+(placed in the platform frame by the joint chain, ``tf_platform_link(q)``) or the
+platform's body (placed by the identity). At a pose x = (p, θ) and joints q its vertex v is at
 P = p + R(θ) X(q), X(q) = tf_platform_link(q) v, in the base frame. The search runs
 over boxes of (p, θ, q) (`cablespan.geometry.interference.search` with the joint
 coordinates added). At a node:
 
-* the attained value is the smallest distance of a body vertex at the centre
-  placement to the obstacle (a real point of the body at a real placement, so an
-  upper bound of the true minimum; it exceeds the true distance by at most the
-  tessellation's sag when the nearest feature is a face or an edge);
+* the attained value is the distance of the body, its vertices and its triangles, at
+  the centre placement to the obstacle (`cablespan.geometry.interference.body_distance`,
+  §9.1: the exact segment–triangle distances of the capsule's axis, or of the edges of
+  each mesh against the other's triangles, through ball trees), a real pair of points
+  at a real placement, so an upper bound of the true minimum, and never above the
+  nearest vertex's distance;
 * the lower bound is a separating plane per piece of the obstacle (the box, the
-  capsule, each triangle of a mesh), along the direction from the body's nearest
-  vertex to the piece at the centre: the piece lies in n·y >= its lowest point, the
+  capsule, each triangle of a mesh): the piece lies in n·y >= its lowest point, the
   body's convex hull in n·y <= n·p_c + Σ_k |n_k| q_k + max_v n·R(θ_c)X(q_c) +
   ρ·min(Σh, 2) + Σ_j c_j h_j, with ρ = max_v |X(q_c)| (the mean-value bound of a
   rotation, docs/interference.md §3.2) and c the joint motion coefficients over the
   whole joint box (docs/math.md §4). Cauchy–Schwarz bounds every distance by the
-  difference. The smallest over the pieces, rounded down, is the node's bound.
+  difference, for any unit n: along the direction from the body's nearest vertex to
+  each piece, and along the direction of the attained value's pair of points, the
+  larger of the two smallest-over-the-pieces bounds, rounded down, is the node's.
 
 A solid obstacle counts its inside: a body vertex inside it at the centre is a
 collision (distance 0); over a box whose bound is positive the body's hull never
@@ -32,6 +35,15 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from cablespan.geometry.derived_cache import cached
+from cablespan.geometry.interference.body_distance import (
+    TriangleSurface,
+    body_nearest,
+    link_surface,
+    lowest_along,
+    mesh_surface,
+    obstacle_surface,
+)
 from cablespan.geometry.interference.cable_mesh import outcome_pairs
 from cablespan.geometry.interference.environment import Environment
 from cablespan.geometry.interference.meshes import (
@@ -58,11 +70,32 @@ class Body:
     name : reported name; vertices : (V, 3) metres, its own frame
     link : index of the device link it is (its frame's placement), or -1 for the
         platform's body (its frame is the platform's)
+    triangles : (T, 3) int64 its faces (T may be 0: a body of vertices only)
     """
 
     name: str
     vertices: np.ndarray
     link: int
+    triangles: np.ndarray
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    """(k, 3) the rows of v made unit; (0, 0, 1) for a zero row."""
+    norm = np.linalg.norm(v, axis=1)
+    n = np.where((norm > 0)[:, None], v / np.maximum(norm, 1e-300)[:, None], [0, 0, 1.0])
+    return n / np.linalg.norm(n, axis=1, keepdims=True)
+
+
+def _body_hi(n, sub, pos, qh, x_rot, spread) -> np.ndarray:
+    """(ks,) the highest n·P of the body's hull over the nodes ``sub`` (§9): n (ks, 3)
+    unit, pos, qh the boxes' centre positions and half-widths, x_rot the rotated
+    vertices at the centre, spread the turn and joint terms."""
+    return (
+        np.einsum("ki,ki->k", n, pos[sub])
+        + np.einsum("ki,ki->k", np.abs(n), qh[sub])
+        + np.einsum("kvi,ki->kv", x_rot[sub], n).max(axis=1)
+        + spread[sub]
+    )
 
 
 def _obstacles(environment: Environment) -> list[tuple[str, str, object]]:
@@ -100,16 +133,19 @@ def check_device_environment(
     tolerance_m = limit("tolerance_m").check(tolerance_m, "tolerance_m")
     max_nodes = limit("interference_max_nodes").check(max_nodes, "max_nodes")
     bodies: list[Body] = []
+    surfaces: list[TriangleSurface | None] = []
     closed: list[MeshObstacle | None] = []
     if sweep is not None:
         for ell, link in enumerate(sweep.device.links):
-            bodies.append(Body(link.name, link.vertices, ell))
+            bodies.append(Body(link.name, link.vertices, ell, link.triangles))
+            surfaces.append(cached(link, link_surface))
             solid = closed_and_oriented(link.triangles) if link.triangles.shape[0] else False
             closed.append(
                 MeshObstacle(link.name, link.vertices, link.triangles, True) if solid else None
             )
     if platform_body is not None:
-        bodies.append(Body(platform_body.name, platform_body.vertices, -1))
+        bodies.append(Body(platform_body.name, platform_body.vertices, -1, platform_body.faces))
+        surfaces.append(cached(platform_body, mesh_surface))
         closed.append(platform_body if platform_body.solid else None)
     obstacles = _obstacles(environment)
     n_b, n_o = len(bodies), len(obstacles)
@@ -124,11 +160,15 @@ def check_device_environment(
         coeffs = np.zeros((0, 0))
     n_j = j_lo.shape[0]
 
+    def placements(body: Body, q: np.ndarray) -> np.ndarray:
+        """(k, 4, 4) the body's frame in the platform frame at the joints q (k, J)."""
+        if body.link < 0 or sweep is None:
+            return np.broadcast_to(np.eye(4), (q.shape[0], 4, 4))
+        return sweep.link_transforms(q)[:, body.link]
+
     def placed(body: Body, q: np.ndarray) -> np.ndarray:
         """(k, V, 3) the body's vertices in the platform frame at the joints q (k, J)."""
-        if body.link < 0 or sweep is None:
-            return np.broadcast_to(body.vertices, (q.shape[0], *body.vertices.shape))
-        tf = sweep.link_transforms(q)[:, body.link]
+        tf = placements(body, q)
         return np.einsum("kij,vj->kvi", tf[:, :3, :3], body.vertices) + tf[:, None, :3, 3]
 
     def pieces_of(o: int):
@@ -182,6 +222,7 @@ def check_device_environment(
         return out
 
     pieces = [pieces_of(o) for o in range(n_o)]
+    obstacle_surfaces = [obstacle_surface(kind, data) for _name, kind, data in obstacles]
 
     def evaluate(rows: np.ndarray, frames: PoseBoxFrames) -> NodeValues:
         k = rows.shape[0]
@@ -193,59 +234,81 @@ def check_device_environment(
             sel_b = np.flatnonzero(bod[rows] == bi)
             body = bodies[bi]
             q = frames.joints[sel_b] if n_j else np.zeros((sel_b.shape[0], 0))
-            x_plat = placed(body, q)  # (kb, V, 3)
+            tf = placements(body, q)  # (kb, 4, 4) platform from body
+            x_plat = np.einsum("kij,vj->kvi", tf[:, :3, :3], body.vertices) + tf[:, None, :3, 3]
             rot, pos = frames.rotation[sel_b], frames.position[sel_b]
             x_rot = np.einsum("kij,kvj->kvi", rot, x_plat)
             pts = pos[:, None, :] + x_rot  # base frame
+            # base from body: the placement of the body's own frame at each centre
+            rot_b = np.einsum("kij,kjl->kil", rot, tf[:, :3, :3])
+            trans_b = np.einsum("kij,kj->ki", rot, tf[:, :3, 3]) + pos
             rho = np.linalg.norm(x_plat, axis=2).max(axis=1)
             hs = frames.angle_sum[sel_b]
             spread = rho * np.minimum(hs, 2.0)
             if body.link >= 0 and n_j:
                 spread = spread + frames.joint_half[sel_b] @ coeffs[body.link]
             qh = frames.position_half[sel_b]
+            hull = (pos, qh, x_rot, spread)
+
             for oi in np.unique(obs[rows[sel_b]]):
                 sub = np.flatnonzero(obs[rows[sel_b]] == oi)
                 idx = sel_b[sub]
-                best_lo = np.full(sub.shape[0], np.inf)
-                best_d = np.full(sub.shape[0], np.inf)
-                bx = np.zeros((sub.shape[0], 3))
-                by = np.zeros((sub.shape[0], 3))
+                ks = sub.shape[0]
+                best_lo = np.full(ks, np.inf)
+                best_d = np.full(ks, np.inf)
+                bx = np.zeros((ks, 3))
+                by = np.zeros((ks, 3))
+                to_vertex = np.full((ks, body.vertices.shape[0]), np.inf)
+                r_ = np.arange(ks)
                 for low, near in pieces[oi]:
                     d, y = near(pts[sub])  # (ks, V), (ks, V, 3)
+                    to_vertex = np.minimum(to_vertex, d)
                     v = np.argmin(d, axis=1)
-                    r_ = np.arange(sub.shape[0])
                     dv, xv, yv = d[r_, v], pts[sub][r_, v], y[r_, v]
-                    gap = yv - xv
-                    gn = np.linalg.norm(gap, axis=1)
-                    n = np.where(
-                        (gn > 0)[:, None], gap / np.maximum(gn, 1e-300)[:, None], [0, 0, 1.0]
-                    )
-                    n = n / np.linalg.norm(n, axis=1, keepdims=True)
-                    body_hi = (
-                        np.einsum("ki,ki->k", n, pos[sub])
-                        + np.einsum("ki,ki->k", np.abs(n), qh[sub])
-                        + np.einsum("kvi,ki->kv", x_rot[sub], n).max(axis=1)
-                        + spread[sub]
-                    )
-                    sep = low(n) - body_hi
+                    n = _unit(yv - xv)
+                    sep = low(n) - _body_hi(n, sub, *hull)
                     best_lo = np.minimum(best_lo, sep)
                     take = dv < best_d
                     best_d = np.where(take, dv, best_d)
                     bx = np.where(take[:, None], xv, bx)
                     by = np.where(take[:, None], yv, by)
+                _name, kind, data = obstacles[oi]
+                # The exact distance of the body's triangles (§9.1): never above the
+                # vertices' (it keeps them where it is not smaller).
+                surface = surfaces[bi]
+                if surface is not None:
+                    de, xe, ye = body_nearest(
+                        surface,
+                        kind,
+                        data,
+                        obstacle_surfaces[oi],
+                        pts[sub],
+                        to_vertex,
+                        best_d,
+                        rot_b[sub],
+                        trans_b[sub],
+                    )
+                    take = de < best_d
+                    best_d = np.where(take, de, best_d)
+                    bx = np.where(take[:, None], xe, bx)
+                    by = np.where(take[:, None], ye, by)
+                    # The planes again along the nearest pair's direction (any unit
+                    # direction gives a sound bound): the larger bound is kept.
+                    gap = by - bx
+                    ok = np.linalg.norm(gap, axis=1) > 0.0
+                    if ok.any():
+                        n = _unit(gap)
+                        along = lowest_along(kind, data, n) - _body_hi(n, sub, *hull)
+                        best_lo = np.where(ok, np.maximum(best_lo, along), best_lo)
                 # Containment: a body vertex inside a solid mesh, or the obstacle inside
                 # a closed body.
-                _name, kind, data = obstacles[oi]
                 if kind == "mesh" and data.solid:
                     probe = pts[sub][:, 0]
                     inside = np.abs(winding_numbers(probe, data.triangles)) > 0.5
                     bx[inside], by[inside], best_d[inside] = probe[inside], probe[inside], 0.0
                 if closed[bi] is not None:
                     point = data.vertices[0] if kind == "mesh" else data[0]
-                    local = np.einsum("kji,kj->ki", rot[sub], point - pos[sub])
-                    if body.link >= 0 and n_j:
-                        tf = sweep.link_transforms(q[sub])[:, body.link]
-                        local = np.einsum("kji,kj->ki", tf[:, :3, :3], local - tf[:, :3, 3])
+                    local = np.einsum("kji,kj->ki", rot_b[sub], point - trans_b[sub])
                     inside = np.abs(winding_numbers(local, closed[bi].triangles)) > 0.5
                     bx[inside], by[inside], best_d[inside] = point, point, 0.0
                 scale = (
