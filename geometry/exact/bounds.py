@@ -140,10 +140,7 @@ class NodeBounds:
             need = np.flatnonzero((lower <= 0.0) & (length > 0.0) & ok)
             if need.shape[0]:
                 n_ball = np.ascontiguousarray(towards[need] / length[need, None])
-                sub_j = None if joints is None else (joints[0][need], joints[1][need])
-                c, r, growth, outer = swept
-                sub_o = None if outer is None else tuple(a[need] for a in outer)
-                sub_s = (c[need], r[need], growth[need], sub_o)
+                sub_j, sub_s = _take_rows(joints, swept, need)
                 low2, score2 = self.planes(
                     nodes, rows[need], piece[need], dist[need], n_ball, tau, sub_j, sub_s
                 )
@@ -165,10 +162,10 @@ class NodeBounds:
         self, nodes, rows, piece, dist, n, lower, score, tau, joints, swept, threshold
     ):
         """Where the root piece's bound is still below ``threshold``, a pattern search
-        over the planes' direction (docs/exact.md §8.13): at each turn of `_DIRECTION_STEPS`,
-        n tilted by it both ways about two axes normal to n, the best of those and n
-        kept with its scores. Any unit n gives a valid pair of planes (§1), so each
-        kept bound is valid; the search only picks which."""
+        over the planes' direction (docs/exact.md §8.13): at each turn of
+        `_DIRECTION_STEPS`, n tilted by it both ways about two axes normal to n, the
+        best of those and n kept with its scores. Any unit n gives a valid pair of
+        planes (§1), so each kept bound is valid; the search only picks which."""
         need = np.flatnonzero((lower < threshold) & (dist > 0.0) & (piece == 0))
         if need.shape[0] == 0:
             return lower, score
@@ -181,28 +178,9 @@ class NodeBounds:
         a1 /= np.linalg.norm(a1, axis=1)[:, None]
         a2 = np.cross(best_n, a1)
         m = need.shape[0]
-        sub_rows = np.tile(rows[need], 4)
-        sub_piece = np.tile(piece[need], 4)
-        sub_dist = np.tile(dist[need], 4)
-        sub_j = (
-            None
-            if joints is None
-            else (np.tile(joints[0][need], (4, 1, 1)), np.tile(joints[1][need], (4, 1, 1)))
-        )
-        sub_s = None
-        if swept is not None:
-            c, r, growth, outer = swept
-            sub_o = (
-                None
-                if outer is None
-                else tuple(np.tile(a[need], (4,) + (1,) * (a.ndim - 1)) for a in outer)
-            )
-            sub_s = (
-                np.tile(c[need], (4, 1)),
-                np.tile(r[need], 4),
-                np.tile(growth[need], (4, 1)),
-                sub_o,
-            )
+        four = np.tile(need, 4)  # the four turned directions of each row, block by block
+        sub_j, sub_s = _take_rows(joints, swept, four)
+        sub_rows, sub_piece, sub_dist = rows[four], piece[four], dist[four]
         for step in _DIRECTION_STEPS:
             cs, sn = np.cos(step), np.sin(step)
             # n cos s ± a sin s: unit, since a ⊥ n; the turned basis follows a move
@@ -714,6 +692,18 @@ class NodeBounds:
             self.cover_table = np.full((children.shape[0], frontier.shape[1]), -1, dtype=np.int64)
             self.cover_table[inner] = frontier
         return self.cover_table
+
+
+def _take_rows(joints, swept, index):
+    """The chain's joint frames and the swept balls (`NodeBounds.swept_ball`'s tuple,
+    its outer arc included) of the rows ``index`` of a `piece_bound` call; each None
+    stays None."""
+    sub_j = None if joints is None else (joints[0][index], joints[1][index])
+    if swept is None:
+        return sub_j, None
+    c, r, growth, outer = swept
+    sub_o = None if outer is None else tuple(a[index] for a in outer)
+    return sub_j, (c[index], r[index], growth[index], sub_o)
 
 
 def segment_points(b: np.ndarray, ends: np.ndarray, points: np.ndarray) -> np.ndarray:
