@@ -25,7 +25,10 @@ budgets so that the benchmark ends in minutes):
   0.5 m and 20°;
 * example-robot-data's UR5 (6 joints) and Panda (7 joints and a finger) under CoGiRo
   (``--mount 0 0 -0.05 180 0 0``, full URDF ranges, the default workspace), exact mode
-  with ``--arm-nodes`` nodes per pair.
+  with ``--arm-nodes`` nodes per pair;
+* the same arms with every joint limited to ±30° about home (``--joint NAME=LO:HI``),
+  exact mode with the default node budgets (every pair decided), and the UR5 over its
+  full ranges with 2,000 nodes per pair.
 
 Beside every run: wall and CPU seconds, the machine reference (2 million pure-Python
 steps, 0.13 s on the targets' machine) and the load average. Writes
@@ -53,7 +56,7 @@ sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(REPO / "tests"))
 from machine import machine  # noqa: E402
 from support.doc_examples import files  # noqa: E402
-from support.robot_packages import MOUNT, PACKAGE, PANDA, SHARE, UR5  # noqa: E402
+from support.robot_packages import MOUNT, PACKAGE, PANDA, SHARE, UR5, arm_sweep  # noqa: E402
 
 RESULTS = HERE / "results" / "determinism.json"
 ARM = REPO / "examples" / "arm" / "arm.urdf"
@@ -86,7 +89,24 @@ def cases(folder: Path, arm_nodes: int) -> dict[str, list[str]]:
         ],
         "UR5 exact mode": ["--device", str(UR5), *package, *mount, *arm_exact],
         "Panda exact mode": ["--device", str(PANDA), *package, *mount, *arm_exact],
+        # issue 17's ±30° targets, every pair decided within the default node budgets
+        "UR5 ±30° exact mode": ["--device", str(UR5), *package, *mount, "--mode", "exact",
+                                *home30("ur5")],
+        "Panda ±30° exact mode": ["--device", str(PANDA), *package, *mount, "--mode", "exact",
+                                  *home30("panda")],
+        "UR5 full ranges at 2000 nodes per pair": [
+            "--device", str(UR5), *package, *mount, "--mode", "exact",
+            "--exact-max-nodes", "2000",
+        ],
     }  # fmt: skip
+
+
+def home30(arm: str) -> list[str]:
+    """``--joint NAME=LO:HI`` for every joint of ``arm`` limited to ±30° about its home
+    configuration (tests/support/robot_packages.py's "home30" ranges), in radians."""
+    sweep = arm_sweep(arm, "home30")
+    ranges = zip(sweep.names, sweep.lower.tolist(), sweep.upper.tolist(), strict=True)
+    return [f"--joint={name}={lo!r}:{hi!r}" for name, lo, hi in ranges]
 
 
 @contextlib.contextmanager
