@@ -36,32 +36,66 @@ def _close(a, b) -> bool:
 
 
 def _swept_ball(bounds, piece, lrot, lt, half_q, frames):
-    """The nested swept ball of §8.4 (`NodeBounds.swept_ball`), in numpy."""
+    """The nested swept ball of §8.4 with §8.15's arc reach and §8.16's split gains
+    (`NodeBounds.swept_ball`), in numpy."""
     g = bounds.geometry
     tree = g.pieces
     axes, origins = frames
     _, column, scale, revolute = g.path
     c = np.einsum("kij,kj->ki", lrot, tree.ball_centre[piece]) + lt
     r = tree.ball_radius[piece] + g.rounding
-    growth = np.zeros_like(half_q)
-    outer = None
+    gains = np.zeros_like(half_q)
+    outer = prev = None
     for a in range(column.shape[0] - 1, -1, -1):
         h = half_q[:, column[a]] * scale[a]
         if revolute[a]:
             u, o = axes[:, a], origins[:, a]
             if a == 0:
                 outer = (c, r, u, o, h)
+            swept = (c, r, u, o, h)
             w = c - o
             par = np.einsum("ki,ki->k", w, u)
             perp = w - par[:, None] * u
             turn = np.minimum(h, 0.5 * np.pi)
-            grow = np.linalg.norm(perp, axis=1) * np.sin(turn)
+            rho = np.linalg.norm(perp, axis=1)
+            grow = rho * np.sin(turn)
             c = o + par[:, None] * u + np.cos(turn)[:, None] * perp
+            r_ball = (r + grow) * (1.0 + 1e-12) + g.rounding
+            if prev is not None:  # §8.15: the last joint's arc of balls, from the new centre
+                reach = _arc_reach(c, *prev)
+                chord = 2.0 * rho * np.cos(turn) * np.sin(0.5 * np.minimum(h, np.pi))
+                r_arc = (reach + chord) * (1.0 + 1e-12) + 2.0 * g.rounding
+                r_ball = np.where(r_arc < r_ball, r_arc, r_ball)
+            r = r_ball
+            prev = swept
+            # §8.16: what halving the range takes off the radius; nothing below a turn
+            gain = np.where(h < np.pi, rho * (np.sin(turn) - np.sin(0.5 * turn)), 0.0)
         else:
             grow = h * np.linalg.norm(axes[:, a], axis=1)
-        r = (r + grow) * (1.0 + 1e-12) + g.rounding
-        growth[:, column[a]] += grow
-    return c, r, growth, outer
+            r = (r + grow) * (1.0 + 1e-12) + g.rounding
+            prev = None
+            gain = 0.5 * grow
+        gains[:, column[a]] += gain
+    return c, r, gains, outer
+
+
+def _arc_reach(x, c, r, u, o, h):
+    """The farthest distance from x (k, 3) to the ball (c, r) turned about (u, o) by
+    |φ| <= h (§8.15), in numpy: the largest value of the sinusoid
+    |P|² + |w⊥|² − 2 cos φ P·w⊥ − 2 sin φ P·(u × w⊥) over the arc, square-rooted, + r."""
+    w = c - o
+    par = np.einsum("ki,ki->k", w, u)
+    q = w - par[:, None] * u
+    s = np.cross(u, q)
+    e = x - o - par[:, None] * u
+    base = np.einsum("ki,ki->k", e, e) + np.einsum("ki,ki->k", q, q)
+    b = -2.0 * np.einsum("ki,ki->k", e, q)
+    sn = -2.0 * np.einsum("ki,ki->k", e, s)
+    t = np.minimum(h, np.pi)
+    top = np.maximum(b * np.cos(t) + sn * np.sin(t), b * np.cos(t) - sn * np.sin(t))
+    amp = np.sqrt(b * b + sn * sn)
+    top = np.where(b >= amp * np.cos(t), amp, top)
+    return np.sqrt(np.maximum(base + top, 0.0)) + r
 
 
 def _ball(bounds, piece, lrot, lt, half_q, joints, swept):

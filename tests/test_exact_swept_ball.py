@@ -73,7 +73,12 @@ def test_swept_ball_holds_under_sampling_and_local_optimisation(request, scene, 
     centre_min = np.min(np.einsum("vi,kji,kj->kv", verts, tfs[:, :3, :3], n), axis=1)
     centre_min += np.einsum("ki,ki->k", tfs[:, :3, 3], n)
     bound, loss = s.bounds.swept_ball_bound(piece, n, centre_min, swept)
-    assert np.all(loss >= 0.0) and np.all(loss.sum(axis=1) >= centre_min - bound - 1e-12)
+    # the loss shared by the joints' split gains (§8.16): in full where a split can
+    # shrink the ball, nowhere where none can (every joint over a whole turn)
+    gain = swept[2].sum(axis=1) > 0.0
+    assert np.all(loss >= 0.0)
+    assert np.all(loss.sum(axis=1)[gain] >= (centre_min - bound - 1e-12)[gain])
+    assert np.all(loss[~gain] == 0.0)
     ball_o, ball_r = swept[0], swept[1]
     slack = g.pieces.slack[piece]
     plain = np.einsum("ki,ki->k", ball_o, n) - ball_r - slack
@@ -135,3 +140,84 @@ def test_one_turn_ranges_hold_every_placement(ur5_full):
     a = sweep.link_transforms(q)
     b = sweep.link_transforms(reduced)
     assert np.max(np.abs(a - b)) < 1e-9
+
+
+def _plain_nested_radius(g, piece_c, piece_r, frames, half):
+    """The ball of §8.4 alone (no arc reach of §8.15) before the path's first joint,
+    for one node: the piece's ball swept joint by joint, radius + |w⊥| sin ĥ."""
+    axes, origins = frames
+    _, column, scale, revolute = g.path
+    c, r = piece_c.copy(), piece_r
+    for a in range(column.shape[0] - 1, 0, -1):
+        h = half[column[a]] * scale[a]
+        u, o = axes[0, a], origins[0, a]
+        assert revolute[a]
+        w = c - o
+        perp = w - (w @ u) * u
+        turn = min(h, 0.5 * np.pi)
+        r = r + np.linalg.norm(perp) * np.sin(turn)
+        c = o + (w @ u) * u + np.cos(turn) * perp
+    return r
+
+
+def test_arc_reach_tightens_the_ball_over_whole_turns(ur5_full):
+    """Over whole turns of the UR5's six joints, the ball holding wrist_3_link over
+    joints 2–6 before the first joint's turn (docs/exact.md §8.15) lies within 25 mm of
+    the farthest point found from its centre (6,000 samples, a third with the elbow
+    straight, then L-BFGS-B from the ten farthest), never inside it, and is more than 30 mm
+    smaller than the ball of §8.4 alone (whose wrist offsets add up instead of
+    combining at right angles)."""
+    spans, sweep = ur5_full
+    names = [lk.name for lk in sweep.device.links]
+    ell = names.index("wrist_3_link")
+    s = pair_search(spans, sweep, 7, ell)
+    g = s.geometry
+    lo0, hi0 = g.lo0[6:], g.hi0[6:]
+    q_c, h = (0.5 * (lo0 + hi0))[None], (0.5 * (hi0 - lo0))[None]
+    tfs = g.place(q_c)
+    frames = g.path_frames(q_c)
+    piece = np.zeros(1, dtype=np.int64)
+    swept = s.bounds.swept_ball(piece, tfs[:, :3, :3], tfs[:, :3, 3], h, frames)
+    outer_c, outer_r = swept[3][0][0], float(swept[3][1][0])
+    tree = g.pieces
+    piece_c = tfs[0, :3, :3] @ tree.ball_centre[0] + tfs[0, :3, 3]
+    plain = _plain_nested_radius(g, piece_c, float(tree.ball_radius[0]), frames, h[0])
+    assert outer_r < plain - 0.03
+
+    verts = sweep.device.links[ell].vertices
+
+    def far(q: np.ndarray) -> float:
+        tf = sweep.link_transforms(g.configs(q[None]))[0, ell]
+        return float(np.max(np.linalg.norm(verts @ tf[:3, :3].T + tf[:3, 3] - outer_c, axis=1)))
+
+    rng = np.random.default_rng(3)
+    qs = rng.uniform(lo0, hi0, (6000, lo0.shape[0]))
+    # the ball holds the link over the other joints with the first at its centre value
+    qs[:, 0] = q_c[0, 0]
+    # the elbow straight (the arm at full stretch) in a third of them
+    qs[:2000, 2] = lo0[2] + np.mod(-lo0[2], 2.0 * np.pi)
+    values = np.array([far(q) for q in qs])
+    best = float(values.max())
+    bounds = list(zip(lo0, hi0, strict=True))
+    bounds[0] = (q_c[0, 0], q_c[0, 0])
+    for start in qs[np.argsort(values)[-10:]]:
+        res = minimize(lambda q: -far(q), start, method="L-BFGS-B", bounds=bounds)
+        best = max(best, -float(res.fun))
+    assert best <= outer_r
+    assert outer_r <= best + 0.025
+
+
+def test_whole_turns_split_the_workspace_first(ur5_full):
+    """Cable 8 against the UR5's wrist_3_link over whole turns of its six joints, clear
+    by 43 mm (benchmarks/arms_truth.py): no split of a whole turn shrinks the swept
+    ball, so its joints have no share of the loss (docs/exact.md §8.16), the search
+    splits the workspace where the cable passes the arm's reach, and the pair is
+    proved clear within 100 nodes (8,000 nodes left it at a lower bound of 0 when a
+    whole turn's share was the ball's whole growth)."""
+    spans, sweep = ur5_full
+    ell = [lk.name for lk in sweep.device.links].index("wrist_3_link")
+    s = pair_search(spans, sweep, 7, ell, clearance=False)
+    reason = s.advance(100, float("inf"), lambda *a: None, None)
+    assert reason == "done"
+    assert s.lower() > s.margin
+    assert s.nodes <= 100

@@ -369,7 +369,7 @@ class NodeBounds:
             lever, tail, last, _ = g.reach
             upstream = np.minimum(h, 2.0) @ lever
         outer = None if swept is None else swept[3]
-        swept_c, swept_r, growth = (_NO_ROWS, _NO_VEC, _NO_SQUARE) if swept is None else swept[:3]
+        swept_c, swept_r, gains = (_NO_ROWS, _NO_VEC, _NO_SQUARE) if swept is None else swept[:3]
         oc, orad, ou, oo, oh = (_NO_ROWS, _NO_VEC, _NO_ROWS, _NO_ROWS, _NO_VEC)
         if outer is not None:
             oc, orad, ou, oo, oh = outer
@@ -407,7 +407,7 @@ class NodeBounds:
             swept is not None,
             np.ascontiguousarray(swept_c, dtype=f64),
             np.ascontiguousarray(swept_r, dtype=f64),
-            np.ascontiguousarray(growth, dtype=f64),
+            np.ascontiguousarray(gains, dtype=f64),
             outer is not None,
             np.ascontiguousarray(oc, dtype=f64),
             np.ascontiguousarray(orad, dtype=f64),
@@ -485,17 +485,20 @@ class NodeBounds:
         range held in a ball again. A revolute joint turning by ±h: centre
         o + (w·u)u + cos(ĥ) w⊥, radius r + |w⊥| sin ĥ, w = c − o, w⊥ its part normal
         to u, ĥ = min(h, π/2); a prismatic one sliding by ±h: the same centre, radius
-        r + h (h scaled by a mimic joint's |multiplier|). Returns centres (k, 3),
-        radii (k,) (rounded up), each coordinate's growth of the radius (k, J′),
-        its share of the bound's loss, and, when the path's first joint is
-        revolute, the ball before that joint's sweep with the joint's axis, point
-        and half-turn (the exact arc of docs/exact.md §8.8), else None. Compiled:
+        r + h (h scaled by a mimic joint's |multiplier|); after a revolute joint, a
+        revolute one's radius is at most the farthest distance from its centre to
+        the last joint's arc of balls (§8.15). Returns centres (k, 3), radii (k,)
+        (rounded up), each coordinate's split gain (k, J′: what halving its range
+        would take off the radius, §8.16), which shares the bound's loss, and, when
+        the path's first joint is revolute, the ball before that joint's sweep with
+        the joint's axis, point and half-turn (the exact arc of docs/exact.md §8.8),
+        else None. Compiled:
         `cablespan.geometry.kernels.link_balls.swept_balls`."""
         g = self.geometry
         tree = g.pieces
         axes, origins = frames
         _, column, scale, revolute = g.path
-        c, r, growth, *outer = swept_balls(
+        c, r, gains, *outer = swept_balls(
             tree.ball_centre,
             tree.ball_radius,
             np.ascontiguousarray(piece, dtype=np.int64),
@@ -509,22 +512,22 @@ class NodeBounds:
             revolute,
             g.rounding,
         )
-        return c, r, growth, tuple(outer) if revolute[0] else None
+        return c, r, gains, tuple(outer) if revolute[0] else None
 
     def swept_ball_bound(self, piece, n, centre, swept):
         """n·y >= n·c − r over the node for every point y of the piece, (c, r) its
         swept ball (`swept_ball`, docs/exact.md §8.4), minus the piece's slack (k,),
-        and its loss by joint (k, J′): each joint's growth of the radius, the rest of
-        the loss against n·y(q_c) (``centre``) shared in proportion to them."""
-        c, r, growth, outer = swept
+        and its loss by joint (k, J′): the loss against n·y(q_c) (``centre``) shared in
+        proportion to the joints' split gains (docs/exact.md §8.16)."""
+        c, r, gains, outer = swept
         bound = np.einsum("ki,ki->k", c, n) - r
         if outer is not None:  # the first joint's arc, exactly (docs/exact.md §8.8)
             bound = np.maximum(bound, outer_arc_bound(n, *outer, self.geometry.rounding))
         bound = bound - self.geometry.pieces.slack[piece]
-        total = growth.sum(axis=1)
+        total = gains.sum(axis=1)
         rest = np.maximum(centre - bound - total, 0.0)
         scale = np.where(total > 0.0, 1.0 + rest / np.where(total > 0.0, total, 1.0), 0.0)
-        return bound, growth * scale[:, None]
+        return bound, gains * scale[:, None]
 
     def reach_bounds(self, piece, n, h, origins, centre, allowance):
         """The distal reach bound of an all-revolute chain (docs/exact.md §8): for each
@@ -701,9 +704,9 @@ def _take_rows(joints, swept, index):
     sub_j = None if joints is None else (joints[0][index], joints[1][index])
     if swept is None:
         return sub_j, None
-    c, r, growth, outer = swept
+    c, r, gains, outer = swept
     sub_o = None if outer is None else tuple(a[index] for a in outer)
-    return sub_j, (c[index], r[index], growth[index], sub_o)
+    return sub_j, (c[index], r[index], gains[index], sub_o)
 
 
 def segment_points(b: np.ndarray, ends: np.ndarray, points: np.ndarray) -> np.ndarray:

@@ -96,7 +96,7 @@ def outer_arc_min(n, c, r, u, o, h, rounding):
 def chain_link_bounds(
     points, pt_start, pt_stop, slack, ball_centre, ball_radius, piece, rows, normals, rots,
     ts, axes, origins, revolute, halves, coeff, rounding, hm, hc, third, rank, cube,
-    last_arc, hm_up, reach, lever, tail, last, upstream, swept, swept_c, swept_r, growth,
+    last_arc, hm_up, reach, lever, tail, last, upstream, swept, swept_c, swept_r, gains,
     outer, outer_c, outer_r, outer_u, outer_o, outer_h,
 ):  # fmt: skip
     """min over the node's joint box of n·y for every point y of a piece, for m rows,
@@ -115,8 +115,8 @@ def chain_link_bounds(
     Σ_bc T_abc h_a h_b h_c by first index); ``last_arc`` the last joint's exact turn of
     §8.11 (hm_up (k, J): h′M, h′ = h with its last coordinate 0); ``reach`` the distal
     reach of §8 (lever (J, J), tail (J,), last (3,), upstream (k, J) = min(h, 2) lever);
-    ``swept`` the nested swept ball of §8.4 (swept_c (k, 3), swept_r (k,), growth
-    (k, J)) and, with ``outer``, its first joint's exact arc of §8.8 (outer_c,
+    ``swept`` the nested swept ball of §8.4 (swept_c (k, 3), swept_r (k,), its split
+    gains (k, J), §8.16) and, with ``outer``, its first joint's exact arc of §8.8 (outer_c,
     outer_u, outer_o (k, 3), outer_r, outer_h (k,)).
 
     Per row, with A = rounding (1 + Σ h), s the piece's slack and c, f, ℓ
@@ -230,10 +230,10 @@ def chain_link_bounds(
             value = value - s
             if value > best:
                 best = value
-                total = row_sum(growth[k])
+                total = row_sum(gains[k])
                 rest = max(centre[i] - value - total, 0.0)
                 scale = 1.0 + rest / total if total > 0.0 else 0.0
                 for j in range(jn):
-                    joint[i, j] = growth[k, j] * scale
+                    joint[i, j] = gains[k, j] * scale
         link_min[i] = best
     return link_min, joint

@@ -22,6 +22,38 @@ from numba import njit
 
 
 @njit(cache=True)
+def arc_reach(x0, x1, x2, c, r, u, o, h):
+    """The farthest distance from the point x to a ball (c, r) turned about the axis
+    (u, o) by every angle |φ| <= h (docs/exact.md §8.15): the centre moves on
+    c(φ) = o + (w·u)u + cos φ w⊥ + sin φ u × w⊥ (w = c − o), and with
+    P = x − o − (w·u)u, |x − c(φ)|² = |P|² + |w⊥|² − 2 cos φ P·w⊥ − 2 sin φ P·(u × w⊥),
+    a sinusoid whose maximum over |φ| <= min(h, π) is its largest end value, or
+    |P|² + |w⊥|² + 2√((P·w⊥)² + (P·(u × w⊥))²) where the phase of that maximum lies
+    within the arc; its square root plus r (not rounded: the caller rounds up)."""
+    w0, w1, w2 = c[0] - o[0], c[1] - o[1], c[2] - o[2]
+    par = dot3(w0, w1, w2, u[0], u[1], u[2])
+    q0, q1, q2 = w0 - par * u[0], w1 - par * u[1], w2 - par * u[2]
+    s0 = u[1] * q2 - u[2] * q1
+    s1 = u[2] * q0 - u[0] * q2
+    s2 = u[0] * q1 - u[1] * q0
+    e0 = x0 - o[0] - par * u[0]
+    e1 = x1 - o[1] - par * u[1]
+    e2 = x2 - o[2] - par * u[2]
+    base = (e0 * e0 + e1 * e1 + e2 * e2) + (q0 * q0 + q1 * q1 + q2 * q2)
+    b = -2.0 * dot3(e0, e1, e2, q0, q1, q2)
+    s = -2.0 * dot3(e0, e1, e2, s0, s1, s2)
+    t = min(h, np.pi)
+    ct, st = math.cos(t), math.sin(t)
+    top = max(b * ct + s * st, b * ct - s * st)
+    amp = math.sqrt(b * b + s * s)
+    # b cos φ + s sin φ = amp cos(φ − φ₀): its maximum φ₀ lies within ±t when
+    # b >= amp cos t (as `cablespan.geometry.kernels.extremes._sinusoid_range`)
+    if b >= amp * ct:
+        top = amp
+    return math.sqrt(max(base + top, 0.0)) + r
+
+
+@njit(cache=True)
 def swept_balls(
     ball_centre, ball_radius, piece, rots, ts, halves, axes, origins, column, scale, revolute,
     rounding,
@@ -37,16 +69,23 @@ def swept_balls(
 
     A revolute joint turning by ±h: centre o + (w·u)u + cos(ĥ) w⊥, radius
     (r + |w⊥| sin ĥ)(1 + 1e-12) + rounding, w = c − o, w⊥ its part normal to u,
-    ĥ = min(h, π/2); a prismatic one sliding by ±h: the same centre, the radius grown
-    by h |u|. Returns centres (k, 3), radii (k,), each coordinate's growth of the
-    radius (k, J), and the ball before the first joint's sweep (k, 3), (k,) with that
+    ĥ = min(h, π/2), or, when the joint before it (downstream) was revolute too and it
+    is smaller, the farthest distance from the new centre to that joint's arc of balls
+    plus the chord the new centre's own turn sweeps (`arc_reach`, docs/exact.md §8.15);
+    a prismatic one sliding by ±h: the same centre, the radius grown by h |u|. Returns
+    centres (k, 3), radii (k,), each coordinate's split gain (k, J) (what halving its
+    range would take off the radius, the share that chooses the split: docs/exact.md
+    §8.16), and the ball before the first joint's sweep (k, 3), (k,) with that
     joint's axis and point (k, 3) each and half-turn (k,) (meaningful where the first
     joint is revolute: the exact arc of docs/exact.md §8.8).
     """
     k_n = piece.shape[0]
+    swept_c = np.empty(3)
+    prev_c, prev_u, prev_o = np.empty(3), np.empty(3), np.empty(3)
+    swept_r = prev_r = prev_h = 0.0
     c_out = np.empty((k_n, 3))
     r_out = np.empty(k_n)
-    growth = np.zeros((k_n, halves.shape[1]))
+    gains = np.zeros((k_n, halves.shape[1]))
     outer_c = np.zeros((k_n, 3))
     outer_r = np.zeros(k_n)
     outer_u = np.zeros((k_n, 3))
@@ -60,6 +99,9 @@ def swept_balls(
         c1 = dot3(rot[1, 0], rot[1, 1], rot[1, 2], b0, b1, b2) + ts[k, 1]
         c2 = dot3(rot[2, 0], rot[2, 1], rot[2, 2], b0, b1, b2) + ts[k, 2]
         r = ball_radius[p] + rounding
+        # the ball the last revolute step swept, its axis, point and half-turn
+        # (arc_reach's arc of balls); none before the first step or after a prismatic one
+        last_arc = False
         for a in range(column.shape[0] - 1, -1, -1):
             h = halves[k, column[a]] * scale[a]
             u0, u1, u2 = axes[k, a, 0], axes[k, a, 1], axes[k, a, 2]
@@ -71,6 +113,7 @@ def swept_balls(
                     outer_u[k, 0], outer_u[k, 1], outer_u[k, 2] = u0, u1, u2
                     outer_o[k, 0], outer_o[k, 1], outer_o[k, 2] = o0, o1, o2
                     outer_h[k] = h
+                swept_c[0], swept_c[1], swept_c[2], swept_r = c0, c1, c2, r
                 w0, w1, w2 = c0 - o0, c1 - o1, c2 - o2
                 par = dot3(w0, w1, w2, u0, u1, u2)
                 p0, p1, p2 = w0 - par * u0, w1 - par * u1, w2 - par * u2
@@ -81,13 +124,35 @@ def swept_balls(
                 c0 = o0 + par * u0 + ct * p0
                 c1 = o1 + par * u1 + ct * p1
                 c2 = o2 + par * u2 + ct * p2
+                r_ball = (r + grow) * (1.0 + 1e-12) + rounding
+                if last_arc:
+                    reach = arc_reach(c0, c1, c2, prev_c, prev_r, prev_u, prev_o, prev_h)
+                    # the new centre turns with this joint: a chord of its circle
+                    chord = 2.0 * rho * ct * math.sin(0.5 * min(h, np.pi))
+                    r_arc = (reach + chord) * (1.0 + 1e-12) + 2.0 * rounding
+                    if r_arc < r_ball:
+                        r_ball = r_arc
+                r = r_ball
+                prev_c[0], prev_c[1], prev_c[2] = swept_c[0], swept_c[1], swept_c[2]
+                prev_r = swept_r
+                prev_u[0], prev_u[1], prev_u[2] = u0, u1, u2
+                prev_o[0], prev_o[1], prev_o[2] = o0, o1, o2
+                prev_h = h
+                last_arc = True
             else:
                 grow = h * math.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
-            r = (r + grow) * (1.0 + 1e-12) + rounding
-            growth[k, column[a]] += grow
+                r = (r + grow) * (1.0 + 1e-12) + rounding
+                last_arc = False
+            # the joint's share for branching: what halving its range takes off
+            # the radius (docs/exact.md §8.16)
+            if revolute[a]:
+                gain = rho * (math.sin(turn) - math.sin(0.5 * turn)) if h < np.pi else 0.0
+            else:
+                gain = 0.5 * grow
+            gains[k, column[a]] += gain
         c_out[k, 0], c_out[k, 1], c_out[k, 2] = c0, c1, c2
         r_out[k] = r
-    return c_out, r_out, growth, outer_c, outer_r, outer_u, outer_o, outer_h
+    return c_out, r_out, gains, outer_c, outer_r, outer_u, outer_o, outer_h
 
 
 @njit(cache=True)
