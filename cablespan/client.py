@@ -659,8 +659,9 @@ class Client:
         self, urdf: str | bytes, meshes: Mapping[str, bytes], html: bool = False, **body: Any
     ) -> Any:
         """``POST /v1/trajectory`` (multipart) with a URDF device and the mesh files it
-        names (by file name) instead of ``device`` / ``device_id``: the
-        `TrajectoryReport`, or with ``html`` the HTML report."""
+        names (by file name; ``mount`` in ``body`` places its root link, as in
+        `verify_urdf`) instead of ``device`` / ``device_id``: the `TrajectoryReport`, or
+        with ``html`` the HTML report."""
         response = self._urdf_form("/v1/trajectory", urdf, meshes, html, body)
         return response.text if html else TrajectoryReport.from_json(response.json())
 

@@ -459,6 +459,13 @@ class Mount(Closed):
     rpy_deg: Vector3 = Field([0.0, 0.0, 0.0], description="URDF roll-pitch-yaw, degrees.")
 
 
+# The ``mount`` key of the requests that take a multipart ``urdf`` part (``POST
+# /v1/verify``, ``POST /v1/trajectory``): one field, one wording.
+MOUNT_DESCRIPTION = (
+    "With a multipart `urdf` part: the URDF root link's pose on the platform (ignored without one)."
+)
+
+
 class Cylinder(Closed):
     """Axis z, centred on the shape's origin."""
 
@@ -1028,6 +1035,7 @@ class TrajectoryRequest(Closed):
         "The device (inline meshes or primitives; default: the embedded stabilizer)."
     )
     device_id: str = optional("A stored device instead of ``device``.")
+    mount: Mount | None = Field(None, description=MOUNT_DESCRIPTION)
     trajectory: TrajectoryDocument = optional("The platform path and joint keyframes.")
     caspr_trajectory: CasprTrajectory = optional(
         "A CASPR trajectories file's spline trajectory instead of ``trajectory``."

@@ -31,6 +31,7 @@ from cablespan.service.formats import (
     DEVICES_OR_IDS,
     DOCUMENT_KEYS,
     MAX_LIST_ITEMS,
+    MOUNT_DESCRIPTION,
     ROBOT_OR_ID,
     BodyError,
     DeviceDocument,
@@ -212,11 +213,7 @@ class VerifyRequest(BaseModel):
             description="Pave these [cable, link] pairs instead (implies `paving`).",
         )
     )
-    mount: Mount | None = Field(
-        None,
-        description="With a multipart `urdf` part: the URDF root link's pose on the "
-        "platform (ignored without one).",
-    )
+    mount: Mount | None = Field(None, description=MOUNT_DESCRIPTION)
     joint_ranges: (
         Annotated[
             dict[Name, Annotated[list[float | Name], Field(min_length=2, max_length=2)]],

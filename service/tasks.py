@@ -116,9 +116,9 @@ def interference_result(payload: Mapping[str, Any], html: bool, cancel: Any = No
 def trajectory_result(payload: Mapping[str, Any], html: bool, cancel: Any = None) -> Any:
     """``POST /v1/trajectory``: payload ``{"body", "device", "urdf", "uploads",
     "settings"}`` (the stored device's `Device` or None; a multipart ``urdf`` part's
-    text and the parts' file names, or None; the multipart files, or None) -> the
-    report JSON, or with ``html`` ``{"report", "html"}``
-    (`cablespan.service.report.trajectory.trajectory_page`)."""
+    text and the parts' file names, or None, placed by the body's ``mount``; the
+    multipart files, or None) -> the report JSON, or with ``html`` ``{"report",
+    "html"}`` (`cablespan.service.report.trajectory.trajectory_page`)."""
     from cablespan.service.trajectory import (
         trajectory_input,
         trajectory_report,
@@ -128,7 +128,8 @@ def trajectory_result(payload: Mapping[str, Any], html: bool, cancel: Any = None
     settings: Settings = payload["settings"]
     device, uploads = payload.get("device"), payload.get("uploads")
     if payload.get("urdf") is not None:
-        device = uploaded_urdf_device(payload["urdf"], uploads, settings)
+        mount = payload["body"].get("mount")
+        device = uploaded_urdf_device(payload["urdf"], uploads, settings, mount)
     resolve = upload_resolver(uploads) if uploads is not None else None
     inp = trajectory_input(payload["body"], settings, resolve, device)
     report = trajectory_report(inp, settings.max_time_limit_s, cancel)

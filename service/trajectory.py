@@ -71,6 +71,7 @@ DOCUMENTS = (
     "workspace",
     "device",
     "device_id",
+    "mount",
     "trajectory",
     "caspr_trajectory",
     "environment",
@@ -185,14 +186,16 @@ def uploaded_urdf_device(
     urdf: tuple[str | bytes, Mapping[str, str]],
     uploads: Mapping[str, bytes] | None,
     settings: Settings,
+    mount: Any = None,
 ) -> Device:
     """The device of a multipart ``urdf`` part (its text, the parts' file names), its
-    meshes found among the uploads by file name as ``POST /v1/verify`` finds them; its
-    errors name ``urdf``."""
+    meshes found among the uploads by file name and its root link placed by the body's
+    ``mount`` (``{"xyz", "rpy_deg"}``, as sent) as ``POST /v1/verify`` does; its errors
+    name ``urdf`` (the mount's ``mount...``)."""
     text, filenames = urdf
     resolve = urdf_upload_resolver(uploads or {}, filenames)
     limits = device_limits(settings)
-    return parse_urdf_device(text, resolve, limits, "urdf", None, settings.max_joints).device
+    return parse_urdf_device(text, resolve, limits, "urdf", mount, settings.max_joints).device
 
 
 def platform_body_of(body: dict[str, Any], settings: Settings) -> MeshObstacle | None:

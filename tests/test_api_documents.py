@@ -29,6 +29,14 @@ ROBOT = {**SMALL_ROBOT, "default_workspace": SMALL_WORKSPACE}
 MAX_NAME = default("max_name_chars")
 MAX_TEXT = default("max_text_chars")
 MAX_LIST = default("max_list_items")
+# A trajectory of two waypoints inside the small robot's workspace.
+PATH = {
+    "interpolation": {"position": "linear", "orientation": "slerp"},
+    "waypoints": [
+        {"time_s": 0, "position": [0.0, 0.0, 1.1], "angles_deg": [0, 0, 0]},
+        {"time_s": 1, "position": [0.1, 0.0, 1.1], "angles_deg": [0, 0, 5]},
+    ],
+}
 
 
 @pytest.fixture(scope="module")
@@ -231,9 +239,15 @@ def test_an_empty_request_part_is_the_empty_object_as_an_empty_body(client):
         ({"quat": [0, 0, 0, 1]}, ["body", "mount", "quat"], "is not a known key here"),
     ],
 )
-def test_mount_is_validated_without_a_urdf_part(client, mount, loc, message):
+@pytest.mark.parametrize("route", ["/v1/verify", "/v1/trajectory"])
+def test_mount_is_validated_without_a_urdf_part(client, mount, loc, message, route):
+    """The same field, the same refusals on both routes that take a URDF part."""
     body = {"robot": ROBOT, "devices": [device()], "mount": mount}
-    assert message in refused_at(client.post("/v1/verify", json=body), loc)
+    if route == "/v1/trajectory":  # a valid body but for its mount
+        body = {"robot": ROBOT, "trajectory": PATH, "cable_link": False, "mount": mount}
+    response = client.post(route, json=body)
+    assert message in refused_at(response, loc)
+    assert {tuple(e["loc"][:2]) for e in response.json()["errors"]} == {("body", "mount")}
 
 
 @pytest.mark.parametrize("route", ["/v1/spans", "/v1/verify", "/v1/verifications"])

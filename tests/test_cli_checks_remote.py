@@ -164,3 +164,25 @@ def test_remote_trajectory_takes_a_urdf_device_as_local(live_server, capsys, tmp
     assert both["local"][0] == both["remote"][0] == 2
     assert both["local"][2] == both["remote"][2]
     assert "trajectory.joint_keyframes[1].joints.tilt" in both["remote"][2]
+
+
+def test_remote_trajectory_takes_the_mount_of_a_urdf_device_as_local(live_server, capsys, tmp_path):
+    """--mount goes to the server as the body's ``mount`` beside the urdf part (as
+    ``cablespan verify --server`` sends it): the same JSON as locally, and not the
+    unmounted device's; a bad mount exits 2 with the same message both ways."""
+    path = tmp_path / "trajectory.json"
+    path.write_text(json.dumps(ARM_TRAJECTORY))
+    argv = ["trajectory", "--trajectory", str(path), "--device", str(ARM), "--check", "cable-link"]
+    mount = ["--mount", "0.1", "0", "-0.05", "180", "0", "45"]
+    both = run_both(live_server, capsys, tmp_path, [*argv, *mount, "--json"])
+    assert both["local"][0] == both["remote"][0] == 0
+    assert both["local"][1] == both["remote"][1] and both["remote"][2] == ""
+    plain = run_both(live_server, capsys, tmp_path, [*argv, "--json"])
+    assert plain["local"][1] == plain["remote"][1]
+    mounted, unmounted = (json.loads(b["remote"][1])["checks"][0]["pairs"] for b in (both, plain))
+    assert [p["lower_m"] for p in mounted] != [p["lower_m"] for p in unmounted]
+    for bad in (["0", "0", "nan", "0", "0", "0"], ["0", "0", "0", "0", "3e9", "0"]):
+        both = run_both(live_server, capsys, tmp_path, [*argv, "--mount", *bad])
+        assert both["local"][0] == both["remote"][0] == 2
+        assert both["local"][2] == both["remote"][2]
+        assert "--mount: mount." in both["remote"][2]

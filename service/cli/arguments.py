@@ -284,6 +284,36 @@ def package_arguments(args: argparse.Namespace) -> tuple[dict[str, Path], dict[s
     return packages, xacro_args
 
 
+def add_mount_argument(parser: argparse.ArgumentParser) -> None:
+    """--mount X Y Z ROLL PITCH YAW: a URDF device's root link on the platform, the
+    request's ``mount`` (`mount_document`; ``cablespan verify`` and ``cablespan
+    trajectory``)."""
+    parser.add_argument(
+        "--mount",
+        metavar="V",
+        type=float,
+        nargs=6,
+        help="URDF: the root link's pose on the platform, x y z (metres) roll pitch yaw "
+        "(degrees, URDF convention) (default: 0 0 0 0 0 0)",
+    )
+
+
+def mount_document(args: argparse.Namespace) -> dict[str, list[float]] | None:
+    """The request's ``mount`` of --mount, ``{"xyz": [3] metres, "rpy_deg": [3]
+    degrees}`` as given (the request model and the URDF reader validate it: a
+    non-finite value names --mount), or None without --mount; InputError naming
+    --mount when ``args.device`` is not a URDF or xacro file (a device document places
+    its links by its own joints)."""
+    from cablespan.service.verify_input import is_urdf_file
+
+    mount = getattr(args, "mount", None)
+    if mount is None:
+        return None
+    if not is_urdf_file(args.device):
+        raise InputError("--mount", "only applies to a URDF or xacro --device")
+    return {"xyz": list(mount[:3]), "rpy_deg": list(mount[3:])}
+
+
 def add_quiet_argument(parser: argparse.ArgumentParser) -> None:
     """--quiet: no progress bar and no stderr note; errors and the results stay."""
     parser.add_argument(

@@ -16,8 +16,10 @@ from cablespan.geometry.limits import limit
 from cablespan.geometry.trajectory.results import VERDICTS
 from cablespan.service.cli.arguments import (
     add_measure_arguments,
+    add_mount_argument,
     add_package_arguments,
     add_robot_arguments,
+    mount_document,
     option_field,
     option_help,
     package_arguments,
@@ -49,6 +51,7 @@ OPTION_NAMES = {
     "robot": "--robot",
     "workspace": "--workspace",
     "device": "--device",
+    "mount": "--mount",
     "trajectory": "--trajectory",
     "caspr_trajectory": "--trajectory",
     "environment": "--environment",
@@ -99,6 +102,7 @@ def add_trajectory_command(subparsers: argparse._SubParsersAction) -> None:
         "(default: the embedded stabilizer)",
     )
     add_package_arguments(parser)
+    add_mount_argument(parser)
     parser.add_argument(
         "--check",
         action="append",
@@ -165,7 +169,8 @@ def add_trajectory_command(subparsers: argparse._SubParsersAction) -> None:
 
 def trajectory_body(args: argparse.Namespace) -> dict[str, Any]:
     """The request body the options describe (``POST /v1/trajectory``'s), without a
-    URDF device (read by `run_trajectory`)."""
+    URDF device (read by `run_trajectory`) but with its --mount (the body's
+    ``mount``, as ``cablespan verify`` sends it)."""
     robot_data, workspace_data = robot_documents(args)
     checks = set(args.check or CHECKS[:2])
     if args.environment is not None and not args.check:
@@ -225,6 +230,9 @@ def trajectory_body(args: argparse.Namespace) -> dict[str, Any]:
         body["workspace"] = workspace_data
     if args.device is not None and not is_urdf_file(args.device):
         body["device"] = parse_json(read_text(args.device, "--device"), str(args.device))
+    mount = mount_document(args)
+    if mount is not None:
+        body["mount"] = mount
     return body
 
 
@@ -289,6 +297,9 @@ def _local(args: argparse.Namespace, body: dict[str, Any]) -> tuple[dict[str, An
     from cablespan.service.trajectory import trajectory_input, trajectory_report, with_documents
 
     settings = get_settings()
+    # The body first, then the URDF placed by its checked ``mount``: the server's order.
+    model = trajectory_request(settings.max_nodes, settings.min_tolerance_m)
+    checked = with_documents(check_body(model, body), body)
     device = None
     if is_urdf_file(args.device) and (body["cable_link"] or body["device_environment"]):
         packages, xacro_args = package_arguments(args)
@@ -300,11 +311,9 @@ def _local(args: argparse.Namespace, body: dict[str, Any]) -> tuple[dict[str, An
             sources.urdf_resolve,
             device_limits(settings),
             sources.urdf_field,
-            None,
+            checked.get("mount"),
             settings.max_joints,
         ).device
-    model = trajectory_request(settings.max_nodes, settings.min_tolerance_m)
-    checked = with_documents(check_body(model, body), body)
     resolve = directory_resolver(args.device.parent) if args.device is not None else None
     inp = trajectory_input(checked, settings, resolve, device)
     report = trajectory_report(inp)

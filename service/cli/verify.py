@@ -26,11 +26,13 @@ from cablespan.geometry.exact.results import VERDICTS as EXACT_VERDICTS
 from cablespan.geometry.options import MAX_WORKERS, VerifyOptions
 from cablespan.geometry.span_mode.results import VERDICTS as SPAN_VERDICTS
 from cablespan.service.cli.arguments import (
+    add_mount_argument,
     add_package_arguments,
     add_quiet_argument,
     add_robot_arguments,
     add_span_method_arguments,
     add_task_range_arguments,
+    mount_document,
     option_help,
     package_arguments,
     read_text,
@@ -133,14 +135,7 @@ def add_verify_command(subparsers: argparse._SubParsersAction) -> None:
         "it; package://pkg/x.stl is then DIR/x.stl (default: the URDF file's directory)",
     )
     add_package_arguments(parser)
-    parser.add_argument(
-        "--mount",
-        metavar="V",
-        type=float,
-        nargs=6,
-        help="URDF: the root link's pose on the platform, x y z (metres) roll pitch yaw "
-        "(degrees, URDF convention) (default: 0 0 0 0 0 0)",
-    )
+    add_mount_argument(parser)
     parser.add_argument(
         "--fail-on",
         metavar="VERDICT",
@@ -332,9 +327,10 @@ def verify_request(args: argparse.Namespace) -> tuple[dict[str, Any], MeshSource
         body["robot"] = robot_data
     if workspace_data is not None:
         body["workspace"] = workspace_data
+    mount = mount_document(args)
+    if mount is not None:
+        body["mount"] = mount
     if is_urdf_file(args.device):
-        if args.mount is not None:
-            body["mount"] = {"xyz": list(args.mount[:3]), "rpy_deg": list(args.mount[3:])}
         packages, xacro_args = package_arguments(args)
         sources, _ = urdf_file_sources(
             args.device, packages, args.mesh_dir, xacro_args, os.environ.get("ROS_PACKAGE_PATH")
