@@ -37,9 +37,10 @@ from dataclasses import dataclass
 import numpy as np
 from cablespan.geometry.derived_cache import cached
 from cablespan.geometry.exact.pieces import triangle_tree
-from cablespan.geometry.interference.meshes import MeshObstacle, box_mesh
+from cablespan.geometry.interference.meshes import MeshObstacle, box_mesh, closed_and_oriented
 from cablespan.geometry.interference.segments import point_segment
 from cablespan.geometry.kernels.distance import segments_tree_nearest
+from cablespan.geometry.model.device import Device
 
 # Body edges measured first per node (those of smallest bound) when more may come
 # nearer than the vertices: the rest are culled again by the distance they give.
@@ -113,6 +114,54 @@ def link_surface(link) -> TriangleSurface | None:
 def mesh_surface(mesh: MeshObstacle) -> TriangleSurface | None:
     """A mesh's triangles prepared for exact distances (cache it per mesh)."""
     return triangle_surface(mesh.vertices, mesh.faces)
+
+
+@dataclass(frozen=True, eq=False)
+class Body:
+    """A rigid body checked against the environment, over a workspace
+    (`cablespan.geometry.interference.device_environment`) or along a trajectory
+    (`cablespan.geometry.trajectory.device_environment`).
+
+    name : reported name
+    link : the device link it is (its frame's placement), or -1 for the platform's body
+    vertices : (V, 3) float64 all its vertices, its own frame, metres (the distances'
+        and the triangles' order)
+    hull : (H, 3) float64 its convex hull's vertices, its own frame (``vertices``
+        itself when they are the same: placed once)
+    closed : the body as a closed mesh (containment of an obstacle), or None
+    surface : its triangles prepared for exact distances, or None (vertices only)
+    """
+
+    name: str
+    link: int
+    vertices: np.ndarray
+    hull: np.ndarray
+    closed: MeshObstacle | None
+    surface: TriangleSurface | None
+
+
+def bodies_of(device: Device | None, platform_body: MeshObstacle | None) -> tuple[Body, ...]:
+    """The device's links in order, then the platform's body: a link is closed when
+    its triangles are closed and consistently oriented, the platform's body when it
+    is solid; the surfaces are cached on the link or mesh."""
+    out = []
+    if device is not None:
+        for ell, link in enumerate(device.links):
+            tris = np.asarray(link.triangles)
+            solid = bool(tris.shape[0]) and closed_and_oriented(tris)
+            closed = MeshObstacle(link.name, link.vertices, tris, True) if solid else None
+            vertices = np.asarray(link.vertices, float)
+            hull = np.asarray(link.hull_vertices, float)
+            if hull.shape == vertices.shape and np.array_equal(hull, vertices):
+                hull = vertices  # one array: placed once
+            surface = cached(link, link_surface)
+            out.append(Body(link.name, ell, vertices, hull, closed, surface))
+    if platform_body is not None:
+        closed = platform_body if platform_body.solid else None
+        v = platform_body.vertices
+        surface = cached(platform_body, mesh_surface)
+        out.append(Body(platform_body.name, -1, v, v, closed, surface))
+    return tuple(out)
 
 
 def obstacle_surface(kind: str, data) -> TriangleSurface | None:
@@ -355,7 +404,9 @@ def _mesh_nearest(body, obstacle, points, vertex_distance, best, rot, trans):
 
 
 __all__ = [
+    "Body",
     "TriangleSurface",
+    "bodies_of",
     "body_nearest",
     "capsule_nearest",
     "link_surface",

@@ -32,23 +32,19 @@ meets the obstacle's surface, so it stays on the side of its centre.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
-from cablespan.geometry.derived_cache import cached
 from cablespan.geometry.interference.body_distance import (
-    TriangleSurface,
+    Body,
+    bodies_of,
     body_nearest,
-    link_surface,
     lowest_along,
-    mesh_surface,
     obstacle_surface,
 )
 from cablespan.geometry.interference.cable_mesh import outcome_pairs
 from cablespan.geometry.interference.environment import Environment
 from cablespan.geometry.interference.meshes import (
     MeshObstacle,
-    closed_and_oriented,
     point_triangle,
     winding_numbers,
 )
@@ -61,22 +57,6 @@ from cablespan.geometry.model.robot import Robot
 from cablespan.geometry.model.sweep import Sweep
 from cablespan.geometry.model.workspace import Workspace
 from cablespan.geometry.tolerances import DEFAULT, EPS, Tolerances
-
-
-@dataclass(frozen=True, eq=False)
-class Body:
-    """A rigid body checked against the environment.
-
-    name : reported name; vertices : (V, 3) metres, its own frame
-    link : index of the device link it is (its frame's placement), or -1 for the
-        platform's body (its frame is the platform's)
-    triangles : (T, 3) int64 its faces (T may be 0: a body of vertices only)
-    """
-
-    name: str
-    vertices: np.ndarray
-    link: int
-    triangles: np.ndarray
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -98,21 +78,6 @@ def _body_hi(n, sub, pos, qh, x_rot, spread) -> np.ndarray:
     )
 
 
-def _obstacles(environment: Environment) -> list[tuple[str, str, object]]:
-    """(name, kind, data) for every obstacle: boxes (lo, hi), capsules (s, e, r),
-    meshes (`MeshObstacle`)."""
-    out: list[tuple[str, str, object]] = []
-    for k, name in enumerate(environment.names):
-        if environment.kinds[k] == "box":
-            out.append((name, "box", (environment.lo[k], environment.hi[k])))
-        else:
-            out.append(
-                (name, "capsule", (environment.lo[k], environment.hi[k], environment.radius[k]))
-            )
-    out.extend((m.name, "mesh", m) for m in environment.meshes)
-    return out
-
-
 def check_device_environment(
     robot: Robot,
     workspace: Workspace,
@@ -132,22 +97,8 @@ def check_device_environment(
     margin_m = limit("safety_margin_m").check(margin_m, "margin_m")
     tolerance_m = limit("tolerance_m").check(tolerance_m, "tolerance_m")
     max_nodes = limit("interference_max_nodes").check(max_nodes, "max_nodes")
-    bodies: list[Body] = []
-    surfaces: list[TriangleSurface | None] = []
-    closed: list[MeshObstacle | None] = []
-    if sweep is not None:
-        for ell, link in enumerate(sweep.device.links):
-            bodies.append(Body(link.name, link.vertices, ell, link.triangles))
-            surfaces.append(cached(link, link_surface))
-            solid = closed_and_oriented(link.triangles) if link.triangles.shape[0] else False
-            closed.append(
-                MeshObstacle(link.name, link.vertices, link.triangles, True) if solid else None
-            )
-    if platform_body is not None:
-        bodies.append(Body(platform_body.name, platform_body.vertices, -1, platform_body.faces))
-        surfaces.append(cached(platform_body, mesh_surface))
-        closed.append(platform_body if platform_body.solid else None)
-    obstacles = _obstacles(environment)
+    bodies = bodies_of(None if sweep is None else sweep.device, platform_body)
+    obstacles = environment.obstacles()
     n_b, n_o = len(bodies), len(obstacles)
     bod = np.repeat(np.arange(n_b), n_o)
     obs = np.tile(np.arange(n_o), n_b)
@@ -275,7 +226,7 @@ def check_device_environment(
                 _name, kind, data = obstacles[oi]
                 # The exact distance of the body's triangles (§9.1): never above the
                 # vertices' (it keeps them where it is not smaller).
-                surface = surfaces[bi]
+                surface = bodies[bi].surface
                 if surface is not None:
                     de, xe, ye = body_nearest(
                         surface,
@@ -306,10 +257,10 @@ def check_device_environment(
                     probe = pts[sub][:, 0]
                     inside = np.abs(winding_numbers(probe, data.triangles)) > 0.5
                     bx[inside], by[inside], best_d[inside] = probe[inside], probe[inside], 0.0
-                if closed[bi] is not None:
+                if bodies[bi].closed is not None:
                     point = data.vertices[0] if kind == "mesh" else data[0]
                     local = np.einsum("kji,kj->ki", rot_b[sub], point - trans_b[sub])
-                    inside = np.abs(winding_numbers(local, closed[bi].triangles)) > 0.5
+                    inside = np.abs(winding_numbers(local, bodies[bi].closed.triangles)) > 0.5
                     bx[inside], by[inside], best_d[inside] = point, point, 0.0
                 scale = (
                     np.abs(pos[sub]).sum(1)
@@ -385,4 +336,4 @@ def _with_joints(pair, joints: np.ndarray, names: tuple[str, ...]):
     return replace(pair, witness=replace(pair.witness, joints=joints, joint_names=names))
 
 
-__all__ = ["Body", "check_device_environment"]
+__all__ = ["check_device_environment"]

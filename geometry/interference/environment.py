@@ -79,6 +79,19 @@ class Environment:
         """Boxes and capsules, then the meshes."""
         return self.names + tuple(m.name for m in self.meshes)
 
+    def obstacles(self) -> list[tuple[str, str, Any]]:
+        """(name, kind, data) for every obstacle in `all_names` order: a box's corners
+        ``(lo, hi)``, a capsule's axis and radius ``(p0, p1, r)``, a mesh's
+        `MeshObstacle` (kind ``"mesh"``)."""
+        out: list[tuple[str, str, Any]] = []
+        for k, name in enumerate(self.names):
+            if self.kinds[k] == "box":
+                out.append((name, "box", (self.lo[k], self.hi[k])))
+            else:
+                out.append((name, "capsule", (self.lo[k], self.hi[k], float(self.radius[k]))))
+        out.extend((m.name, "mesh", m) for m in self.meshes)
+        return out
+
     def to_dict(self) -> dict[str, Any]:
         boxes, capsules = [], []
         for k, name in enumerate(self.names):

@@ -36,22 +36,18 @@ the side it has at t_c.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
-from cablespan.geometry.derived_cache import cached
 from cablespan.geometry.interference.body_distance import (
-    TriangleSurface,
+    Body,
+    bodies_of,
     body_nearest,
-    link_surface,
     lowest_along,
-    mesh_surface,
     obstacle_surface,
 )
 from cablespan.geometry.interference.environment import Environment
 from cablespan.geometry.interference.meshes import (
     MeshObstacle,
-    closed_and_oriented,
     point_triangle,
     winding_numbers,
 )
@@ -66,61 +62,6 @@ from cablespan.geometry.trajectory.search import NodeValues, certify_pairs
 _ROUNDING_ULPS = 64.0
 # (node, piece, vertex) entries evaluated at once: bounds the memory of a mesh piece.
 _CHUNK = 1 << 21
-
-
-@dataclass(frozen=True, eq=False)
-class TimeBody:
-    """A rigid body checked against the environment along a trajectory.
-
-    name : reported name; points : (H, 3) its hull's vertices, its own frame (metres)
-    link : the device link it is (its frame's placement), or -1 for the platform's body
-    closed : the body as a closed mesh (containment of the obstacle), or None
-    vertices : (V, 3) all its vertices, its own frame (the distances' and the
-        triangles' order)
-    surface : its triangles prepared for exact distances, or None (vertices only)
-    """
-
-    name: str
-    points: np.ndarray
-    link: int
-    closed: MeshObstacle | None
-    vertices: np.ndarray
-    surface: TriangleSurface | None
-
-
-def bodies_of(device: Device | None, platform_body: MeshObstacle | None) -> tuple[TimeBody, ...]:
-    """The device's links in order, then the platform's body."""
-    out = []
-    if device is not None:
-        for ell, link in enumerate(device.links):
-            tris = np.asarray(link.triangles)
-            solid = bool(tris.shape[0]) and closed_and_oriented(tris)
-            closed = MeshObstacle(link.name, link.vertices, tris, True) if solid else None
-            vertices = np.asarray(link.vertices, float)
-            hull = np.asarray(link.hull_vertices, float)
-            if hull.shape == vertices.shape and np.array_equal(hull, vertices):
-                hull = vertices  # one array: placed once
-            surface = cached(link, link_surface)
-            out.append(TimeBody(link.name, hull, ell, closed, vertices, surface))
-    if platform_body is not None:
-        closed = platform_body if platform_body.solid else None
-        v = platform_body.vertices
-        surface = cached(platform_body, mesh_surface)
-        out.append(TimeBody(platform_body.name, v, -1, closed, v, surface))
-    return tuple(out)
-
-
-def _pieces(environment: Environment) -> list[tuple[str, str, object]]:
-    """(name, kind, data) for every obstacle in `Environment.all_names` order."""
-    out: list[tuple[str, str, object]] = []
-    for k, name in enumerate(environment.names):
-        if environment.kinds[k] == "box":
-            out.append((name, "box", (environment.lo[k], environment.hi[k])))
-        else:
-            data = (environment.lo[k], environment.hi[k], float(environment.radius[k]))
-            out.append((name, "capsule", data))
-    out.extend((m.name, "mesh", m) for m in environment.meshes)
-    return out
 
 
 def _nearest_box(pts: np.ndarray, lo: np.ndarray, hi: np.ndarray):
@@ -175,7 +116,7 @@ class DeviceEnvironmentCheck:
         self.device = device
         self.sweep = JointSweep(device) if device is not None else None
         self.bodies = bodies_of(device, platform_body)
-        self.obstacles = _pieces(environment)
+        self.obstacles = environment.obstacles()
         self.surfaces = [obstacle_surface(kind, data) for _name, kind, data in self.obstacles]
         n_b, n_o = len(self.bodies), len(self.obstacles)
         self.body = np.repeat(np.arange(n_b), n_o)
@@ -184,11 +125,11 @@ class DeviceEnvironmentCheck:
         # Each body's bounding ball (its own frame), rounded up, for the screen.
         self.body_link = np.array([b.link for b in self.bodies], dtype=np.int64)
         self.ball_centre = np.array(
-            [0.5 * (b.points.min(axis=0) + b.points.max(axis=0)) for b in self.bodies]
+            [0.5 * (b.hull.min(axis=0) + b.hull.max(axis=0)) for b in self.bodies]
         ).reshape(-1, 3)
         self.ball_radius = np.array(
             [
-                float(np.linalg.norm(b.points - c, axis=1).max()) * (1.0 + 1e-12)
+                float(np.linalg.norm(b.hull - c, axis=1).max()) * (1.0 + 1e-12)
                 for b, c in zip(self.bodies, self.ball_centre, strict=True)
             ]
         )
@@ -209,7 +150,7 @@ class DeviceEnvironmentCheck:
         self.obstacle_capsule = np.array(cap, dtype=bool)
         scale = float(np.abs(trajectory.positions).max())
 
-        scale += max((float(np.abs(b.points).max()) for b in self.bodies), default=0.0)
+        scale += max((float(np.abs(b.hull).max()) for b in self.bodies), default=0.0)
         if self.sweep is not None:
             scale += float(
                 np.abs(self.sweep.link_transforms(trajectory.joints(trajectory.times)))[
@@ -274,7 +215,7 @@ class DeviceEnvironmentCheck:
         bound = d - radius - delta - self.rounding - _ROUNDING_ULPS * EPS * scale
         return np.maximum(bound, 0.0)
 
-    def _placed(self, body: TimeBody, rows: np.ndarray, tfs, delta_ls):
+    def _placed(self, body: Body, rows: np.ndarray, tfs, delta_ls):
         """The body's hull points and vertices at t_c of the nodes ``rows`` (platform
         frame (k, H, 3) and (k, V, 3)), its placement in the platform frame (k, 4, 4)
         and the joints' part of its motion δ_L (k,)."""
@@ -285,9 +226,9 @@ class DeviceEnvironmentCheck:
             tf = tfs[rows, body.link]
             delta_l = delta_ls[rows, body.link]
         verts = np.einsum("kij,vj->kvi", tf[:, :3, :3], body.vertices) + tf[:, None, :3, 3]
-        if body.points is body.vertices:
+        if body.hull is body.vertices:
             return verts, verts, tf, delta_l
-        hull = np.einsum("kij,vj->kvi", tf[:, :3, :3], body.points) + tf[:, None, :3, 3]
+        hull = np.einsum("kij,vj->kvi", tf[:, :3, :3], body.hull) + tf[:, None, :3, 3]
         return hull, verts, tf, delta_l
 
     def measure(self, pairs: np.ndarray, nodes: TimeNodes) -> NodeValues:
@@ -461,4 +402,4 @@ def check_device_environment(
     )
 
 
-__all__ = ["DeviceEnvironmentCheck", "TimeBody", "bodies_of", "check_device_environment"]
+__all__ = ["DeviceEnvironmentCheck", "check_device_environment"]
