@@ -110,6 +110,7 @@ def run_case(spec: str, leaves: int, checked: int) -> dict:
     width = np.where(g.hi0 > g.lo0, g.hi0 - g.lo0, 1.0)
     depth = np.log2(width / np.maximum(hi - lo, 1e-300))
     depth = np.where(g.hi0 > g.lo0, depth, 0.0)
+    checked = min(checked, len(pick))
     minima = np.array([leaf_minimum(search, lo[j], hi[j], rng) for j in range(checked)])
     sound = bool(np.all(bound[:checked] <= minima))
     result = {
