@@ -186,3 +186,28 @@ def test_remote_trajectory_takes_the_mount_of_a_urdf_device_as_local(live_server
         assert both["local"][0] == both["remote"][0] == 2
         assert both["local"][2] == both["remote"][2]
         assert "--mount: mount." in both["remote"][2]
+
+
+def test_trajectory_finds_a_urdf_devices_meshes_through_mesh_dir(live_server, capsys, tmp_path):
+    """A URDF copied away from its meshes: without --mesh-dir its package:// mesh is not
+    found (exit 2 naming it, locally and through the server); with --mesh-dir at the
+    meshes' folder (as ``cablespan verify --mesh-dir``) the trajectory is checked, the
+    same JSON both ways and the same as the URDF in place."""
+    path = tmp_path / "trajectory.json"
+    path.write_text(json.dumps(ARM_TRAJECTORY))
+    away = tmp_path / "away"
+    away.mkdir()
+    copy = away / "arm.urdf"
+    copy.write_bytes(ARM.read_bytes())
+    argv = ["trajectory", "--trajectory", str(path), "--check", "cable-link", "--json"]
+    lost = run_both(live_server, capsys, tmp_path, [*argv, "--device", str(copy)])
+    assert lost["local"][0] == lost["remote"][0] == 2
+    for where in ("local", "remote"):  # the package its mesh names is not found
+        assert "example_arm" in lost[where][2] and "--package" in lost[where][2]
+    found = run_both(
+        live_server, capsys, tmp_path, [*argv, "--device", str(copy), "--mesh-dir", str(ARM.parent)]
+    )
+    assert found["local"][0] == found["remote"][0] == 0
+    assert found["local"][1] == found["remote"][1] and found["remote"][2] == ""
+    in_place = run_both(live_server, capsys, tmp_path, [*argv, "--device", str(ARM)])
+    assert json.loads(found["local"][1])["checks"] == json.loads(in_place["local"][1])["checks"]

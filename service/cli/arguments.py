@@ -248,9 +248,19 @@ def _caspr_field(field: str, cables: Path, bodies: Path | None) -> str:
 
 
 def add_package_arguments(parser: argparse.ArgumentParser) -> None:
-    """--package NAME=DIR and --xacro-arg NAME=VALUE (repeatable): the package roots
-    of a URDF device's ``package://`` meshes and xacro ``$(find)``, and the values of
-    a xacro file's arguments (`cablespan.geometry.io.packages`)."""
+    """--mesh-dir DIR, --package NAME=DIR and --xacro-arg NAME=VALUE (repeatable): the
+    directory of a URDF device's relative meshes, the package roots of its
+    ``package://`` meshes and xacro ``$(find)``, and the values of a xacro file's
+    arguments (`cablespan.geometry.io.packages`; ``cablespan verify`` and ``cablespan
+    trajectory``)."""
+    parser.add_argument(
+        "--mesh-dir",
+        metavar="DIR",
+        type=Path,
+        help="URDF: the directory of its relative mesh paths and the root of any package "
+        "not found by --package, its own package or ROS_PACKAGE_PATH, never read outside "
+        "it; package://pkg/x.stl is then DIR/x.stl (default: the URDF file's directory)",
+    )
     parser.add_argument(
         "--package",
         metavar="NAME=DIR",

@@ -135,7 +135,7 @@ def urdf_files(args: argparse.Namespace) -> tuple[bytes, dict[str, bytes]]:
     from cablespan.service.verify_input import urdf_file_sources
 
     packages, xacro_args = package_arguments(args)
-    mesh_dir = getattr(args, "mesh_dir", None)  # verify's --mesh-dir (trajectory has none)
+    mesh_dir = getattr(args, "mesh_dir", None)
     sources, roots = urdf_file_sources(
         args.device, packages, mesh_dir, xacro_args, os.environ.get("ROS_PACKAGE_PATH")
     )

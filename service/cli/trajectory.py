@@ -98,7 +98,8 @@ def add_trajectory_command(subparsers: argparse._SubParsersAction) -> None:
         "--device",
         metavar="FILE",
         type=Path,
-        help="device JSON file (mesh 'file' paths relative to it) or URDF file "
+        help="device JSON file (mesh 'file' paths relative to it) or URDF file (meshes "
+        "found through --package, its own package, ROS_PACKAGE_PATH or --mesh-dir) "
         "(default: the embedded stabilizer)",
     )
     add_package_arguments(parser)
@@ -304,7 +305,7 @@ def _local(args: argparse.Namespace, body: dict[str, Any]) -> tuple[dict[str, An
     if is_urdf_file(args.device) and (body["cable_link"] or body["device_environment"]):
         packages, xacro_args = package_arguments(args)
         sources, _ = urdf_file_sources(
-            args.device, packages, None, xacro_args, os.environ.get("ROS_PACKAGE_PATH")
+            args.device, packages, args.mesh_dir, xacro_args, os.environ.get("ROS_PACKAGE_PATH")
         )
         device = parse_urdf_device(
             sources.urdf,

@@ -126,14 +126,6 @@ def add_verify_command(subparsers: argparse._SubParsersAction) -> None:
         "found through --package, its own package, ROS_PACKAGE_PATH or --mesh-dir) "
         "(default: the embedded stabilizer)",
     )
-    parser.add_argument(
-        "--mesh-dir",
-        metavar="DIR",
-        type=Path,
-        help="URDF: the directory of its relative mesh paths and the root of any package "
-        "not found by --package, its own package or ROS_PACKAGE_PATH, never read outside "
-        "it; package://pkg/x.stl is then DIR/x.stl (default: the URDF file's directory)",
-    )
     add_package_arguments(parser)
     add_mount_argument(parser)
     parser.add_argument(
