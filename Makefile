@@ -13,6 +13,11 @@ STAMP := $(VENV)/.installed
 
 CHROMIUM := /usr/bin/chromium
 
+# pytest-xdist: the suite on two worker processes; the tests of a module that share a
+# module-scoped fixture stay on one worker (tests/README.md, tests/conftest.py).
+# `make test XDIST=` runs it in one process.
+XDIST ?= -n 2 --dist loadgroup
+
 .PHONY: run test test-fast lint bench openapi docs clean lock wheel postgres podman image
 
 $(STAMP): pyproject.toml
@@ -63,10 +68,10 @@ image: $(STAMP) podman
 	$(BIN)/python tests/support/podman.py
 
 test: lint $(CHROMIUM) postgres podman
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest $(XDIST)
 
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -m "not slow and not service and not browser"
+	$(BIN)/python -m pytest $(XDIST) -m "not slow and not service and not browser"
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_spans.py

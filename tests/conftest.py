@@ -122,8 +122,29 @@ def postgres() -> Iterator[object]:
         yield server
 
 
-def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """A test that uses the real uvicorn server (`live_server`) is a service test."""
+def _module_wide_fixture(item: pytest.Item) -> bool:
+    """Whether `item` uses a module- or class-scoped fixture defined in its own module
+    (a cluster, servers, a built image, a scene): such a module is one xdist group."""
+    info = getattr(item, "_fixtureinfo", None)
+    if info is None:
+        return False
+    own = item.nodeid.split("::", 1)[0]
+    for defs in info.name2fixturedefs.values():
+        for fixturedef in defs:
+            if fixturedef.scope in ("module", "class") and fixturedef.baseid.startswith(own):
+                return True
+    return False
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """A test that uses the real uvicorn server (`live_server`) is a service test.
+
+    Under pytest-xdist's ``--dist loadgroup`` (``make test``), the tests of a module
+    whose tests share a module- or class-scoped fixture form one group, run by one
+    worker, so that the fixture is set up once; every other test is handed out alone to
+    whichever worker is free (tests/README.md)."""
     for item in items:
         if {"live_server", "postgres"} & set(getattr(item, "fixturenames", ())):
             item.add_marker(pytest.mark.service)
+        if config.pluginmanager.hasplugin("xdist") and _module_wide_fixture(item):
+            item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::", 1)[0]))

@@ -86,7 +86,15 @@ def scratch(example: Example, tmp_path_factory: pytest.TempPathFactory) -> Path:
     return _SCRATCH[example.page]
 
 
-@pytest.mark.parametrize("example", EXAMPLES, ids=[e.where for e in EXAMPLES])
+# A page's examples share its scratch directory and run in order: under pytest-xdist
+# one worker runs them all (tests/README.md).
+@pytest.mark.parametrize(
+    "example",
+    [
+        pytest.param(e, id=e.where, marks=pytest.mark.xdist_group(f"docs-examples:{e.page}"))
+        for e in EXAMPLES
+    ],
+)
 def test_docs_example(example: Example, scratch: Path, live_server: str) -> None:
     if re.search(r"\bjq\b", example.code) and shutil.which("jq") is None:
         pytest.skip("jq is not installed")

@@ -103,7 +103,9 @@ def test_the_two_commands_are_what_ci_and_the_demo_test_run() -> None:
     assert re.search(r"^run: \$\(STAMP\)\n\t\$\(BIN\)/python examples/demo\.py$", makefile, re.M)
     # `make test` lints, installs what the suite's real components need (chromium,
     # PostgreSQL, podman), then runs every test.
-    test = r"^test: lint \$\(CHROMIUM\)(?: [a-z]+)*\n\t\$\(BIN\)/python -m pytest$"
+    test = r"^test: lint \$\(CHROMIUM\)(?: [a-z]+)*\n\t\$\(BIN\)/python -m pytest \$\(XDIST\)$"
     assert re.search(test, makefile, re.M)
+    # on two pytest-xdist workers (tests/README.md)
+    assert re.search(r"^XDIST \?= -n 2 --dist loadgroup$", makefile, re.M)
     ci = (REPO / ".ci" / "run").read_text(encoding="utf-8").splitlines()
     assert ci[-1] == "make test"
