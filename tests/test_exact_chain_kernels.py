@@ -68,8 +68,10 @@ def _swept_ball(bounds, piece, lrot, lt, half_q, frames):
                 r_ball = np.where(r_arc < r_ball, r_arc, r_ball)
             r = r_ball
             prev = swept
-            # §8.16: what halving the range takes off the radius; nothing below a turn
-            gain = np.where(h < np.pi, rho * (np.sin(turn) - np.sin(0.5 * turn)), 0.0)
+            # §8.16: what halving the range takes off the radius below ĥ; nothing for a
+            # whole turn, but of the path's first joint (its arc is exact, §8.8)
+            whole = (h >= np.pi) & (a > 0)
+            gain = np.where(whole, 0.0, rho * (np.sin(turn) - np.sin(0.5 * turn)))
         else:
             grow = h * np.linalg.norm(axes[:, a], axis=1)
             r = (r + grow) * (1.0 + 1e-12) + g.rounding

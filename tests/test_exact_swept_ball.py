@@ -73,12 +73,12 @@ def test_swept_ball_holds_under_sampling_and_local_optimisation(request, scene, 
     centre_min = np.min(np.einsum("vi,kji,kj->kv", verts, tfs[:, :3, :3], n), axis=1)
     centre_min += np.einsum("ki,ki->k", tfs[:, :3, 3], n)
     bound, loss = s.bounds.swept_ball_bound(piece, n, centre_min, swept)
-    # the loss shared by the joints' split gains (§8.16): in full where a split can
-    # shrink the ball, nowhere where none can (every joint over a whole turn)
-    gain = swept[2].sum(axis=1) > 0.0
-    assert np.all(loss >= 0.0)
-    assert np.all(loss.sum(axis=1)[gain] >= (centre_min - bound - 1e-12)[gain])
-    assert np.all(loss[~gain] == 0.0)
+    # the loss shared by the joints' split gains (§8.16): at most the larger of the
+    # loss and the gains, nothing where no split can shrink the ball
+    total = swept[2].sum(axis=1)
+    top = np.maximum(np.maximum(centre_min - bound, 0.0), total) * (1 + 1e-9) + 1e-12
+    assert np.all(loss >= 0.0) and np.all(loss.sum(axis=1) <= top)
+    assert np.all(loss[total == 0.0] == 0.0)
     ball_o, ball_r = swept[0], swept[1]
     slack = g.pieces.slack[piece]
     plain = np.einsum("ki,ki->k", ball_o, n) - ball_r - slack

@@ -526,7 +526,7 @@ class NodeBounds:
         bound = bound - self.geometry.pieces.slack[piece]
         total = gains.sum(axis=1)
         rest = np.maximum(centre - bound - total, 0.0)
-        scale = np.where(total > 0.0, 1.0 + rest / np.where(total > 0.0, total, 1.0), 0.0)
+        scale = np.where(total > 0.0, 1.0 + rest / np.maximum(total, r), 0.0)
         return bound, gains * scale[:, None]
 
     def reach_bounds(self, piece, n, h, origins, centre, allowance):

@@ -232,7 +232,7 @@ def chain_link_bounds(
                 best = value
                 total = row_sum(gains[k])
                 rest = max(centre[i] - value - total, 0.0)
-                scale = 1.0 + rest / total if total > 0.0 else 0.0
+                scale = 1.0 + rest / max(total, swept_r[k]) if total > 0.0 else 0.0
                 for j in range(jn):
                     joint[i, j] = gains[k, j] * scale
         link_min[i] = best

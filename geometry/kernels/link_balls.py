@@ -146,7 +146,10 @@ def swept_balls(
             # the joint's share for branching: what halving its range takes off
             # the radius (docs/exact.md §8.16)
             if revolute[a]:
-                gain = rho * (math.sin(turn) - math.sin(0.5 * turn)) if h < np.pi else 0.0
+                # the path's first joint's arc is taken exactly (§8.8): halving a whole
+                # turn halves that arc, so it keeps the gain of one halving below ĥ
+                whole = h >= np.pi and a > 0
+                gain = 0.0 if whole else rho * (math.sin(turn) - math.sin(0.5 * turn))
             else:
                 gain = 0.5 * grow
             gains[k, column[a]] += gain
