@@ -99,9 +99,10 @@ def swept_balls(
         c1 = dot3(rot[1, 0], rot[1, 1], rot[1, 2], b0, b1, b2) + ts[k, 1]
         c2 = dot3(rot[2, 0], rot[2, 1], rot[2, 2], b0, b1, b2) + ts[k, 2]
         r = ball_radius[p] + rounding
-        # the ball the last revolute step swept, its axis, point and half-turn
-        # (arc_reach's arc of balls); none before the first step or after a prismatic one
-        last_arc = False
+        # whether prev_* hold the ball the last step swept, a revolute one, with its
+        # axis, point and half-turn (arc_reach's arc of balls): not before the first
+        # step, nor after a prismatic one
+        after_revolute = False
         for a in range(column.shape[0] - 1, -1, -1):
             h = halves[k, column[a]] * scale[a]
             u0, u1, u2 = axes[k, a, 0], axes[k, a, 1], axes[k, a, 2]
@@ -125,7 +126,7 @@ def swept_balls(
                 c1 = o1 + par * u1 + ct * p1
                 c2 = o2 + par * u2 + ct * p2
                 r_ball = (r + grow) * (1.0 + 1e-12) + rounding
-                if last_arc:
+                if after_revolute:
                     reach = arc_reach(c0, c1, c2, prev_c, prev_r, prev_u, prev_o, prev_h)
                     # the new centre turns with this joint: a chord of its circle
                     chord = 2.0 * rho * ct * math.sin(0.5 * min(h, np.pi))
@@ -138,11 +139,11 @@ def swept_balls(
                 prev_u[0], prev_u[1], prev_u[2] = u0, u1, u2
                 prev_o[0], prev_o[1], prev_o[2] = o0, o1, o2
                 prev_h = h
-                last_arc = True
+                after_revolute = True
             else:
                 grow = h * math.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
                 r = (r + grow) * (1.0 + 1e-12) + rounding
-                last_arc = False
+                after_revolute = False
             # the joint's share for branching: what halving its range takes off
             # the radius (docs/exact.md §8.16)
             if revolute[a]:
