@@ -26,9 +26,17 @@ from cablespan.geometry.options import ExactOptions
 from cablespan.geometry.span_mode.search import LinkGeometry
 from cablespan.geometry.spans.span_set import SpanSet
 
-# Nodes split per step of the search: the children of the BATCH open nodes with
-# the smallest lower bounds are evaluated together (vectorised).
+# Nodes split per step of the search: the children of the open nodes with the smallest
+# lower bounds are evaluated together (vectorised): _BATCH of them; in a decision, one
+# per _BATCH_GROWTH nodes the search has evaluated, from _BATCH up to _BATCH_MAX. There
+# every open node below the margin is split sooner or later whatever the order, so a
+# larger batch only saves the interpreter's per-step cost on a long search
+# (docs/exact.md §8.17); it grows with the node count alone, so a resumed search
+# batches as the whole one. With the clearance asked, the threshold follows the upper
+# bound down and a larger batch would split nodes that a better witness closes.
 _BATCH = 4
+_BATCH_GROWTH = 32
+_BATCH_MAX = 32
 
 
 class NodeQueue:
@@ -237,7 +245,10 @@ class PairSearch:
             # Every open node below the threshold must be split sooner or later
             # (unless the upper bound drops first): split up to a batch growing with
             # the search, and at most what the node budget leaves.
-            cap = min(_BATCH, max(1, (budget - queue.nodes) // 2))
+            grown = _BATCH
+            if not self.clearance:  # a fixed threshold, the margin (see `_BATCH`)
+                grown = min(max(_BATCH, queue.nodes // _BATCH_GROWTH), _BATCH_MAX)
+            cap = min(grown, max(1, (budget - queue.nodes) // 2))
             picked = queue.pop(cap, self.threshold())
             lo = np.stack([p[2] for p in picked])
             hi = np.stack([p[3] for p in picked])

@@ -29,8 +29,10 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import ConvexHull, QhullError
 
-# Pieces with more points than this keep only their hull's vertices.
-_HULL_ABOVE_POINTS = 2048
+# Pieces with more points than this keep only their hull's vertices: every per-point
+# bound is concave in the point, so its minimum over the hull is at a hull vertex and
+# the other points cannot lower it (docs/exact.md §8.17).
+_HULL_ABOVE_POINTS = 24
 
 
 @dataclass(frozen=True, eq=False)

@@ -148,12 +148,40 @@ def chain_link_bounds(
     centre, first, loss = chain_extremes(*args, h_m)
     if third:
         first3, loss3 = chain_extremes3(*args, rank, h_m)
-    if last_arc:
-        arc_first, arc_loss = last_arc_extremes(*args, h_m)
     link_min = np.empty(m)
     joint = np.empty((m, jn))
     quad = np.empty(jn)
     part = np.empty(jn)
+    # §8.11's bound is computed only on the rows where it may beat §7 and §8.12: at the
+    # point attaining `chain_extremes`'s minimum, min_φ n·y(φ) <= n·y(q_c) and
+    # max_φ |∂_j(n·y)(φ)| >= |∂_j(n·y)(q_c)|, so its first part is at most
+    # first + loss[L] there (docs/exact.md §8.17); a row whose bound that cap keeps
+    # below the best by far more than rounding gets the same result without it.
+    arc_row = np.full(m, -1, dtype=np.int64)
+    if last_arc:
+        n_arc = 0
+        for i in range(m):
+            k = rows[i]
+            h = halves[k]
+            s = slack[piece[k]]
+            allowance = rounding * (1.0 + row_sum(h))
+            for j in range(jn):
+                quad[j] = 0.5 * hm[k, j] * h[j]
+            best = max(first[i] - row_sum(quad) - allowance - s, centre[i] - hc[k] - s)
+            if third:
+                value = first3[i] - row_sum(cube[k]) - 8.0 * allowance * (1.0 + row_sum(h)) - s
+                best = max(best, value)
+            for j in range(jn):
+                quad[j] = 0.5 * hm_up[k, j] * (0.0 if j == jn - 1 else h[j])
+            cap = first[i] + loss[i, jn - 1] - row_sum(quad) - 4.0 * allowance - s
+            if cap + 1e-9 * (1.0 + abs(cap) + abs(best)) >= best:
+                arc_row[i] = n_arc
+                n_arc += 1
+        take = np.flatnonzero(arc_row >= 0)
+        arc_first, arc_loss = last_arc_extremes(
+            points, starts[take], stops[take], rots_m[take], ts_m[take], normals[take],
+            axes_m[take], origins_m[take], revolute, h_m[take],
+        )  # fmt: skip
     for i in range(m):
         k = rows[i]
         p = piece[k]
@@ -184,15 +212,16 @@ def chain_link_bounds(
                 best = value
                 for j in range(jn):
                     joint[i, j] = loss3[i, j] + cube[k, j]
-        if last_arc:  # the last joint's turn exactly (§8.11)
+        if last_arc and arc_row[i] >= 0:  # the last joint's turn exactly (§8.11)
+            r = arc_row[i]
             for j in range(jn):
                 quad[j] = 0.5 * hm_up[k, j] * (0.0 if j == jn - 1 else h[j])
             quad_sum = row_sum(quad)
-            value = arc_first[i] - quad_sum - 4.0 * allowance - s
+            value = arc_first[r] - quad_sum - 4.0 * allowance - s
             if value > best:
                 best = value
                 for j in range(jn):
-                    joint[i, j] = arc_loss[i, j] + quad[j]
+                    joint[i, j] = arc_loss[r, j] + quad[j]
         if reach:  # the distal reach of an all-revolute chain (§8)
             d0 = ball_centre[p, 0] - last[0]
             d1 = ball_centre[p, 1] - last[1]
