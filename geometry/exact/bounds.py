@@ -41,7 +41,7 @@ _DESCEND = 3
 _DESCEND_GAIN = 0.25
 # A node refines the pieces whose bound is at most 0 whatever their cover paid only
 # while at most this many of its pieces at one level are so (docs/exact.md §1.3).
-_FORCED_PIECES = 4
+_FORCED_PIECES = 2
 # The turns (radians) of the pattern search over the planes' direction n of a piece
 # still below the threshold (docs/exact.md §8.13): at each, n tilted both ways about
 # two axes normal to it, the best kept.
