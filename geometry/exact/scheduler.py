@@ -137,39 +137,70 @@ def schedule(
     decided,
     caps: dict[int, int],
     follow_up: bool,
+    stages: list[int] | None = None,
 ) -> None:
     """One pass over ``jobs`` ((pair, round)) on ``pool``, pair k within ``caps[k]``
     nodes, in the order of ``rank(pair, round)`` (stable). With ``follow_up`` (the
     caps do not depend on other pairs: no total budget), a decision whose outcome
     asks for more queues that pair's refine round within ``options.max_nodes``,
     which starts once no decision waits (not one that stopped at its stage's cap
-    below it: the next stage resumes that decision). Records each pair's outcome in
-    ``outcomes`` and each decision's nodes in ``decided`` (docs/exact.md §6)."""
-    waiting = sorted(jobs, key=lambda job: rank(*job))
+    below it: the next stage resumes that decision). With ``stages`` (the decisions'
+    caps, `decision_stages`; ``caps`` the first), a decision stopped at its stage's
+    cap below ``max_nodes`` (so undecided) queues its next stage at once: no worker
+    waits for the others at a stage's end. While rounds of an earlier stage wait, a
+    later stage's round starts only on one of ``pool.size − 1`` workers (the furthest
+    stage first), so that at least one keeps to the earliest stage; with one worker
+    the stages run in order. Records
+    each pair's outcome in ``outcomes`` and each decision's nodes in ``decided``
+    (docs/exact.md §6)."""
+    stage: dict[int, int] = {}  # pair → the index of its decision's stage
+
+    def cost(job: tuple[int, str]):
+        return (stage.get(job[0], 0) if job[1] == "decide" else 0, rank(*job))
+
+    waiting = sorted(jobs, key=cost)
     follow: list[tuple[int, str]] = []
     running: dict[int, str] = {}  # pair → its round
 
-    def cost(job: tuple[int, str]):
-        return rank(*job)
+    def ahead() -> list[tuple[int, str]]:
+        """The waiting decisions of a later stage than the first waiting one, the
+        furthest stage first, while fewer than ``pool.size − 1`` such rounds run: a
+        pair that has shown itself long resumes at once on the other workers, and
+        one worker at least keeps to the earliest stage."""
+        if not stages or pool.size < 2 or not waiting:
+            return []
+        first = stage.get(waiting[0][0], 0)
+        busy = sum(1 for j, ph in running.items() if ph == "decide" and stage.get(j, 0) > first)
+        if busy >= pool.size - 1:
+            return []
+        later = [job for job in waiting if stage.get(job[0], 0) > first]
+        return sorted(later, key=lambda job: (-stage[job[0]], rank(*job)))
 
     while waiting or follow or running:
         for w in pool.idle():
-            queue = waiting or follow
+            queue = ahead() or waiting or follow
             if not queue:
                 break
             k, phase = pool.pick(queue, w, cost)
+            if queue is not waiting and phase == "decide":
+                waiting.remove((k, phase))
             prev = outcomes.get(k)
             cap = caps.get(k, options.max_nodes)
             pool.submit(w, k, phase, prev, (cap, round_time(options, deadline, prev)))
             running[k] = phase
         for k, out in pool.collect():
-            if running.pop(k) == "decide":
+            phase = running.pop(k)
+            if phase == "decide":
                 decided[k] = out["nodes"]
             outcomes[k] = out
             best = out["best"].distance_m
             report(k, out["nodes"], min(out["lower"], best), best)
             staged = out["reason"] == "nodes" and int(out["nodes"]) < options.max_nodes
-            if follow_up and out["more"] and not staged:
+            if stages and staged and phase == "decide":
+                stage[k] = next(i for i, c in enumerate(stages) if c > caps[k])
+                caps[k] = stages[stage[k]]
+                bisect.insort(waiting, (k, "decide"), key=cost)
+            elif follow_up and out["more"] and not staged:
                 caps[k] = options.max_nodes
                 bisect.insort(follow, (k, "refine"), key=cost)
 
@@ -253,17 +284,20 @@ class Scheduler:
             if shared:
                 going = run_pass("decide", list(range(total)), True)
             else:
-                # Each pair's budget in stages (docs/exact.md §6.2): every pair is
-                # decided within the first stage's nodes before any pair takes more,
-                # so that a time cap cuts the few long pairs, not the many short ones
-                # queued behind them. Resumed, a search splits the same nodes as in
-                # one round, so the stages change no result that the cap does not cut.
-                pairs = list(range(total))
-                for cap in decision_stages(options.max_nodes):
-                    run_pass("decide", pairs, True, cap)
-                    pairs = [k for k in range(total) if room(k) and undecided(k)]
-                    if not pairs:
-                        break
+                # Each pair's budget in stages (docs/exact.md §6.2): every pair's round
+                # of a stage starts before any round of a later stage, so that a time
+                # cap cuts the few long pairs, not the many short ones queued behind
+                # them; a pair's next stage queues as soon as its last ends, so no
+                # worker waits for the others at a stage's end. Resumed, a search
+                # splits the same nodes as in one round, so the stages change no
+                # result that the cap does not cut.
+                stages = decision_stages(options.max_nodes)
+                caps = {k: stages[0] for k in range(total)}
+                jobs = [(k, "decide") for k in range(total)]
+                schedule(
+                    pool, jobs, outcomes, deadline, options, report, rank, decided, caps, True,
+                    stages,
+                )  # fmt: skip
                 going = False
             while shared and going:
                 again = [k for k in range(total) if room(k) and undecided(k)]
