@@ -11,7 +11,9 @@ over CoGiRo's default workspace, with its full URDF joint ranges ("full") and wi
 every joint limited to ±30° about a home configuration ("home30"). For each: span
 mode (`verify_spans`), then exact mode (`verify_exact`, decide, the given time limit
 and workers), with every pair's verdict, bounds, nodes, seconds and stop reason, and
-for each colliding pair the seconds its search took to find the witness. Printed
+for each colliding pair the seconds its search took to find the witness; then the same
+exact call again in the same process, as a design loop makes it (its rounds ordered by
+the first call's, docs/exact.md §6.1; the benchmark fails if its results differ). Printed
 beside every figure: the reference loop (2 million steps of
 ``x = (x * 1.0000001 + i) % 1000.0`` in pure Python; the issue's targets assume
 0.13 s) and the load average, measured before each side runs.
@@ -136,6 +138,15 @@ def measure_scene(arm: str, ranges: str, time_limit: float, workers: int) -> dic
     t0 = time.perf_counter()
     res = verify_exact(spans, sweep, _exact_options(time_limit, workers))
     exact_s = time.perf_counter() - t0
+    # the same call again in this process, as a design loop makes it: its rounds
+    # ordered by what the first call's took (docs/exact.md §6.1); the same results
+    t0 = time.perf_counter()
+    again = verify_exact(spans, sweep, _exact_options(time_limit, workers))
+    again_s = time.perf_counter() - t0
+    same = _pair_rows(again)
+    assert [(r["verdict"], r["nodes"], r["lower_m"], r["upper_m"]) for r in same] == [
+        (r["verdict"], r["nodes"], r["lower_m"], r["upper_m"]) for r in _pair_rows(res)
+    ] or any(r["stop_reason"] == "time" for r in same + _pair_rows(res))
     rows = _pair_rows(res)
     undecided = [r for r in rows if r["verdict"] == "undecided"]
     collide = [r for r in rows if r["verdict"] == "collision"]
@@ -148,6 +159,7 @@ def measure_scene(arm: str, ranges: str, time_limit: float, workers: int) -> dic
         "span_seconds": span_s,
         "span_verdicts": span.counts() if hasattr(span, "counts") else None,
         "exact_seconds": exact_s,
+        "exact_again_seconds": again_s,
         "exact_verdicts": res.counts(),
         "exact_nodes": int(res.nodes),
         "widest_undecided_m": max((r["upper_m"] - r["lower_m"] for r in undecided), default=0.0),
@@ -313,7 +325,8 @@ def show(side: str, s: dict) -> None:
     m = s["machine"]
     print(
         f"[{side}] {s['arm']} {s['ranges']} ({s['joints']} joints, {s['triangles']} triangles): "
-        f"span {s['span_seconds']:.1f} s; exact {s['exact_seconds']:.1f} s {s['exact_verdicts']}"
+        f"span {s['span_seconds']:.1f} s; exact {s['exact_seconds']:.1f} s"
+        f" (again {s.get('exact_again_seconds', float('nan')):.1f} s) {s['exact_verdicts']}"
         f", {s['exact_nodes']} nodes, widest undecided {s['widest_undecided_m'] * 1e3:.1f} mm,"
         f" slowest witness {s['slowest_witness_s']:.2f} s | load {m['load_average'][0]:.1f},"
         f" reference loop {m['reference_loop_s']:.3f} s"
