@@ -202,24 +202,35 @@ def body_nearest(
     obstacle: TriangleSurface | None,
     points: np.ndarray,
     vertex_distance: np.ndarray,
-    best: np.ndarray,
+    best: tuple[np.ndarray, np.ndarray, np.ndarray],
     rot: np.ndarray,
     trans: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The exact distance of the placed body's triangles to one obstacle (§9.1), the
-    one call of every search (the workspace's, the trajectory's): distances (k,), the
-    body's points and the obstacle's (k, 3), base frame; inf where a mesh or a box is
-    not nearer than ``best`` (k,) (the vertices' distance, kept by the caller).
+    one call of every search (the workspace's, the trajectory's), kept where it is
+    below the best so far: ``best`` (distances (k,), the body's points and the
+    obstacle's (k, 3), base frame; the vertices', from the caller) with the triangles'
+    distance and points where they are nearer (a mesh or a box not nearer than the
+    best is not measured through).
 
     kind, data : as `lowest_along`; obstacle : `obstacle_surface` of it
     points : (k, V, 3) the body's vertices placed (base frame, in ``body.vertices``'
     order); vertex_distance : (k, V) their distances to the obstacle (culling and
     seeds); rot, trans : (k, 3, 3), (k, 3) the placements (base from body)."""
+    best_d, best_x, best_y = best
     if kind == "capsule":
-        return capsule_nearest(
+        found = capsule_nearest(
             body, rot, trans, data[0], data[1], data[2], np.argmin(vertex_distance, axis=1)
         )
-    return mesh_nearest(body, obstacle, points, vertex_distance, best, rot, trans)
+    else:
+        found = mesh_nearest(body, obstacle, points, vertex_distance, best_d, rot, trans)
+    d, x, y = found
+    take = d < best_d
+    return (
+        np.where(take, d, best_d),
+        np.where(take[:, None], x, best_x),
+        np.where(take[:, None], y, best_y),
+    )
 
 
 def _rows_in(rows: np.ndarray, sub: np.ndarray) -> np.ndarray:

@@ -228,21 +228,17 @@ def check_device_environment(
                 # vertices' (it keeps them where it is not smaller).
                 surface = bodies[bi].surface
                 if surface is not None:
-                    de, xe, ye = body_nearest(
+                    best_d, bx, by = body_nearest(
                         surface,
                         kind,
                         data,
                         obstacle_surfaces[oi],
                         pts[sub],
                         to_vertex,
-                        best_d,
+                        (best_d, bx, by),
                         rot_b[sub],
                         trans_b[sub],
                     )
-                    take = de < best_d
-                    best_d = np.where(take, de, best_d)
-                    bx = np.where(take[:, None], xe, bx)
-                    by = np.where(take[:, None], ye, by)
                     # The planes again along the nearest pair's direction (any unit
                     # direction gives a sound bound): the larger bound is kept.
                     gap = by - bx

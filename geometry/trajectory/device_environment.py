@@ -264,21 +264,17 @@ class DeviceEnvironmentCheck:
                     # §9.1), kept where it is below the vertices'; then the planes again
                     # along the nearest pair's direction (any unit n gives a sound
                     # bound): the larger bound is kept.
-                    de, xe, ye = body_nearest(
+                    d_, x_, y_ = body_nearest(
                         body.surface,
                         kind,
                         data,
                         self.surfaces[int(oi)],
                         pts[rows],
                         to_vertex,
-                        d_,
+                        (d_, x_, y_),
                         rot_b[rows],
                         trans_b[rows],
                     )
-                    take = de < d_
-                    d_ = np.where(take, de, d_)
-                    x_ = np.where(take[:, None], xe, x_)
-                    y_ = np.where(take[:, None], ye, y_)
                     n, gn = _unit(y_ - x_)
                     hi_n = np.einsum("kvi,ki->kv", hull[rows], n).max(axis=1) + delta[rows]
                     along = lowest_along(kind, data, n) - hi_n
