@@ -23,6 +23,7 @@ from cablespan.service.report.figures import HIGHLIGHT
 from cablespan.service.report.html import embedded_json
 from matplotlib.colors import to_rgb
 from support.browser import open_page
+from support.documents import stabilizer_trajectory
 from support.pixels import assert_not_blank, png_pixels
 
 from cablespan.client import Client, device_document
@@ -33,18 +34,7 @@ FRAME = ROOT / "examples" / "cogiro_frame.json"
 BODY = ROOT / "examples" / "cogiro_platform_body.json"
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
-TRAJECTORY = {
-    "interpolation": {"position": "linear", "orientation": "slerp", "joints": "linear"},
-    "waypoints": [
-        {"time_s": 0, "position": [-1.0, 0.0, 2.0], "angles_deg": [0, 0, -10]},
-        {"time_s": 5, "position": [0.0, 0.5, 2.2], "angles_deg": [5, 0, 0]},
-        {"time_s": 10, "position": [1.0, 0.0, 2.0], "angles_deg": [0, 5, 10]},
-    ],
-    "joint_keyframes": [
-        {"time_s": 0, "joints": {"spin_x": "0deg", "spin_y": "0deg", "spin_z": "0deg"}},
-        {"time_s": 10, "joints": {"spin_x": "360deg", "spin_y": "180deg", "spin_z": "90deg"}},
-    ],
-}
+TRAJECTORY = stabilizer_trajectory()
 
 
 def documents() -> dict:

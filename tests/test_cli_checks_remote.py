@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 from cablespan.service.cli import main
 from cablespan.service.report.html import embedded_json
+from support.documents import stabilizer_trajectory
 
 ROOT = Path(__file__).resolve().parents[1]
 FRAME = ROOT / "examples" / "cogiro_frame.json"
@@ -22,18 +23,7 @@ BODY = ROOT / "examples" / "cogiro_platform_body.json"
 ELAPSED = re.compile(r'"elapsed_s": ?[-+0-9.eE]+')
 pytestmark = pytest.mark.slow
 
-TRAJECTORY = {
-    "interpolation": {"position": "linear", "orientation": "slerp", "joints": "linear"},
-    "waypoints": [
-        {"time_s": 0, "position": [-1.0, 0.0, 2.0], "angles_deg": [0, 0, -10]},
-        {"time_s": 5, "position": [0.0, 0.5, 2.2], "angles_deg": [5, 0, 0]},
-        {"time_s": 10, "position": [1.0, 0.0, 2.0], "angles_deg": [0, 5, 10]},
-    ],
-    "joint_keyframes": [
-        {"time_s": 0, "joints": {"spin_x": "0deg", "spin_y": "0deg", "spin_z": "0deg"}},
-        {"time_s": 10, "joints": {"spin_x": "360deg", "spin_y": "180deg", "spin_z": "90deg"}},
-    ],
-}
+TRAJECTORY = stabilizer_trajectory()
 
 
 def run_both(live_server, capsys, tmp_path, argv: list[str]) -> dict:

@@ -26,6 +26,7 @@ from cablespan.service.http.app import create_app
 from cablespan.service.report.html import embedded_json
 from cablespan.service.settings import Settings
 from fastapi.testclient import TestClient
+from support.documents import stabilizer_trajectory
 from support.scenes import cogiro
 
 import cablespan
@@ -33,18 +34,7 @@ from cablespan.client import Client, RemoteInputError
 from cablespan.documents_io import default_device_dict, default_device_mesh, parse_device
 
 NAMES = ("spin_x", "spin_y", "spin_z")
-TRAJECTORY = {
-    "interpolation": {"position": "linear", "orientation": "slerp"},
-    "waypoints": [
-        {"time_s": 0.0, "position": [-1.0, 0.0, 2.0], "angles_deg": [0, 0, -10]},
-        {"time_s": 5.0, "position": [0.0, 0.5, 2.2], "angles_deg": [5, 0, 0]},
-        {"time_s": 10.0, "position": [1.0, 0.0, 2.0], "angles_deg": [0, 5, 10]},
-    ],
-    "joint_keyframes": [
-        {"time_s": 0.0, "joints": dict.fromkeys(NAMES, "0deg")},
-        {"time_s": 10.0, "joints": {"spin_x": "360deg", "spin_y": "180deg", "spin_z": "90deg"}},
-    ],
-}
+TRAJECTORY = stabilizer_trajectory()
 
 
 def stabilizer():

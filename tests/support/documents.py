@@ -1,6 +1,6 @@
 """Documents for the HTTP tests of a real server: the README's demo robot, the shipped
 stabilizer as a multipart upload or as one base64 document, a long exact-mode
-request, and an httpx client for one tenant."""
+request, the stabilizer's example trajectory, and an httpx client for one tenant."""
 
 from __future__ import annotations
 
@@ -15,6 +15,27 @@ REPO = Path(__file__).resolve().parents[2]
 
 
 STABILIZER = REPO / "geometry" / "data" / "stabilizer"
+
+
+def stabilizer_trajectory() -> dict:
+    """A trajectory of CoGiRo's platform with the stabilizer's three arms turning
+    (a new dict each call, so that a test may change its own): three waypoints over
+    10 s, each arm a whole turn or less."""
+    return {
+        "interpolation": {"position": "linear", "orientation": "slerp", "joints": "linear"},
+        "waypoints": [
+            {"time_s": 0.0, "position": [-1.0, 0.0, 2.0], "angles_deg": [0, 0, -10]},
+            {"time_s": 5.0, "position": [0.0, 0.5, 2.2], "angles_deg": [5, 0, 0]},
+            {"time_s": 10.0, "position": [1.0, 0.0, 2.0], "angles_deg": [0, 5, 10]},
+        ],
+        "joint_keyframes": [
+            {"time_s": 0.0, "joints": {"spin_x": "0deg", "spin_y": "0deg", "spin_z": "0deg"}},
+            {
+                "time_s": 10.0,
+                "joints": {"spin_x": "360deg", "spin_y": "180deg", "spin_z": "90deg"},
+            },
+        ],
+    }
 
 
 CORNERS = {
