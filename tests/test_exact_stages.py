@@ -1,14 +1,15 @@
-"""The order of the decisions' stages on the workers (docs/exact.md §6.2), with a pool
+"""The order of the rounds on the workers (docs/exact.md §6.1, §6.2). With a pool
 whose rounds take as long as the nodes they split: a pair stopped at a stage's cap
 resumes at once, on all workers but one while rounds of an earlier stage wait, and in
-stage order on one worker. The order never changes a result (every round resumes
-exactly: tests/test_exact_rounds.py); here only the order is checked."""
+stage order on one worker; and a first call's pairs go by the coordinates that move
+their link. The order never changes a result (every round resumes exactly:
+tests/test_exact_rounds.py); here only the order is checked."""
 
 from __future__ import annotations
 
 from types import SimpleNamespace
 
-from cablespan.geometry.exact.scheduler import decision_stages, schedule
+from cablespan.geometry.exact.scheduler import RoundMemory, decision_stages, schedule
 from cablespan.geometry.options import ExactOptions
 
 
@@ -119,3 +120,18 @@ def test_two_long_pairs_leave_one_worker_to_the_first_stage():
         if t <= last_first:
             assert later_running(pool, t) <= 1
     assert all(cap <= 50_000 for *_, cap in pool.log)
+
+
+def test_a_first_call_takes_the_links_that_more_coordinates_move_first():
+    """Pairs not seen before, with nothing run yet, go by the coordinates that move
+    their link, most first (then in order: the sort is stable); a pair seen in an
+    earlier call comes after them, whatever its prior."""
+    memory = RoundMemory()
+    keys = [("1", f"link{j}", False) for j in range(4)]
+    memory.remember(keys[3], 900, 0)
+    priors = [1, 6, 3, 7]
+    ranks = [memory.rank(key, "decide", None, p) for key, p in zip(keys, priors, strict=True)]
+    assert sorted(range(4), key=ranks.__getitem__) == [1, 2, 0, 3]
+    # a resumed decision goes by its nodes first, the prior only among equals
+    done = {"nodes": 600}
+    assert memory.rank(keys[0], "decide", done, 1) < memory.rank(keys[1], "decide", None, 6)

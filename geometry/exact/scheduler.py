@@ -28,6 +28,7 @@ import threading
 import time
 from typing import Protocol
 
+import numpy as np
 from cablespan.geometry.exact.cancel import CancelFlag
 from cablespan.geometry.exact.pool import PairPool, PoolFactory, Report, open_pool
 from cablespan.geometry.exact.runner import PairRunner
@@ -66,15 +67,16 @@ class RoundMemory:
                 self._last.pop(next(iter(self._last)))
             self._last[key] = {"decide": decide, "refine": refine}
 
-    def rank(self, key: PairKey, phase: str, out: dict | None) -> tuple:
+    def rank(self, key: PairKey, phase: str, out: dict | None, prior: int = 0) -> tuple:
         """Sort key of a pair's round on the workers: a pair not seen in an earlier
-        call first (its refine round by its decision's nodes, most first: ``out`` is
-        its last outcome), then the others by the nodes that round took last time,
-        most first."""
+        call first (by the nodes of its last round, most first: ``out`` is its last
+        outcome; then by ``prior``, most first: the coordinates that move its link,
+        whose searches are the longest), then the others by the nodes that round took
+        last time, most first."""
         last = self.get(key)
         if last is None:
-            return (0, -out["nodes"] if out is not None else 0)
-        return (1, -last[phase])
+            return (0, -out["nodes"] if out is not None else 0, -prior)
+        return (1, -last[phase], 0)
 
 
 def pass_shares(
@@ -248,10 +250,16 @@ class Scheduler:
         pool = self.pools(runner, min(options.workers, total), report, cancel)
         shared = options.max_total_nodes is not None
 
+        # the coordinates that move each pair's link (`RoundMemory.rank`'s prior)
+        moving = [
+            int(np.count_nonzero(runner.coeffs[runner.link_names.index(p.link)]))
+            for p in runner.span.pairs
+        ]
+
         def rank(k: int, phase: str):
             if pool.size <= 1:  # one process: the pairs in order
                 return 0
-            return self.memory.rank(keys[k], phase, outcomes.get(k))
+            return self.memory.rank(keys[k], phase, outcomes.get(k), moving[k])
 
         def room(k: int) -> bool:
             """Whether another round of pair k may change its result: its last round
