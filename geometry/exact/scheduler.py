@@ -152,9 +152,8 @@ def schedule(
     waits for the others at a stage's end. While rounds of an earlier stage wait, a
     later stage's round starts only on one of ``pool.size − 1`` workers (the furthest
     stage first), so that at least one keeps to the earliest stage; with one worker
-    the stages run in order. Records
-    each pair's outcome in ``outcomes`` and each decision's nodes in ``decided``
-    (docs/exact.md §6)."""
+    the stages run in order. Records each pair's outcome in ``outcomes`` and each
+    decision's nodes in ``decided`` (docs/exact.md §6)."""
     stage: dict[int, int] = {}  # pair → the index of its decision's stage
 
     def cost(job: tuple[int, str]):
@@ -292,13 +291,13 @@ class Scheduler:
             if shared:
                 going = run_pass("decide", list(range(total)), True)
             else:
-                # Each pair's budget in stages (docs/exact.md §6.2): every pair's round
-                # of a stage starts before any round of a later stage, so that a time
-                # cap cuts the few long pairs, not the many short ones queued behind
-                # them; a pair's next stage queues as soon as its last ends, so no
-                # worker waits for the others at a stage's end. Resumed, a search
-                # splits the same nodes as in one round, so the stages change no
-                # result that the cap does not cut.
+                # Each pair's budget in stages (docs/exact.md §6.2): on one worker at
+                # least, every pair's round of a stage starts before any round of a
+                # later stage, so that a time cap cuts the few long pairs, not the many
+                # short ones queued behind them; a pair's next stage queues as soon as
+                # its last ends, so no worker waits for the others at a stage's end.
+                # Resumed, a search splits the same nodes as in one round, so the
+                # stages change no result that the cap does not cut.
                 stages = decision_stages(options.max_nodes)
                 caps = {k: stages[0] for k in range(total)}
                 jobs = [(k, "decide") for k in range(total)]
