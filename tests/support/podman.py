@@ -33,6 +33,11 @@ MIRROR = "http://deb.debian.org/debian"
 HOST_CA_BUNDLE = Path("/etc/ssl/certs/ca-certificates.crt")
 # Building takes minutes (pip installs the locked dependencies, numba compiles kernels).
 BUILD_TIMEOUT_S = 1800
+# Untagged images older than this are removed after each build: a build of a changed tree
+# leaves the last image untagged and its builder stage behind (about 2.9 GB between them),
+# which filled the disk after a dozen builds; the layer cache of the builds within this
+# age stays, so a rebuild with unchanged sources still takes seconds.
+PRUNE_UNTAGGED_AFTER = "6h"
 
 
 # Run inside the image: import every compiled extension module of its site-packages (a
@@ -146,7 +151,8 @@ def ensure_base() -> str:
 
 def build(tag: str = IMAGE, context: Path = REPO) -> str:
     """Build the Dockerfile of `context` on `ensure_base`; returns `tag`. Podman's layer
-    cache makes a rebuild with unchanged sources take seconds."""
+    cache makes a rebuild with unchanged sources take seconds; then the untagged images
+    older than `PRUNE_UNTAGGED_AFTER` go."""
     base = ensure_base()
     podman(
         "build",
@@ -161,6 +167,8 @@ def build(tag: str = IMAGE, context: Path = REPO) -> str:
         str(context),
         timeout=BUILD_TIMEOUT_S,
     )
+    # untagged images of builds older than PRUNE_UNTAGGED_AFTER (never a tagged one)
+    podman("image", "prune", "--force", "--filter", f"until={PRUNE_UNTAGGED_AFTER}", check=False)
     return tag
 
 
