@@ -143,11 +143,12 @@ def measure_scene(arm: str, ranges: str, time_limit: float, workers: int) -> dic
     t0 = time.perf_counter()
     again = verify_exact(spans, sweep, _exact_options(time_limit, workers))
     again_s = time.perf_counter() - t0
-    same = _pair_rows(again)
-    assert [(r["verdict"], r["nodes"], r["lower_m"], r["upper_m"]) for r in same] == [
-        (r["verdict"], r["nodes"], r["lower_m"], r["upper_m"]) for r in _pair_rows(res)
-    ] or any(r["stop_reason"] == "time" for r in same + _pair_rows(res))
-    rows = _pair_rows(res)
+    rows, same = _pair_rows(res), _pair_rows(again)
+
+    def results(table: list[dict]) -> list[tuple]:
+        return [(r["verdict"], r["nodes"], r["lower_m"], r["upper_m"]) for r in table]
+
+    assert results(same) == results(rows) or any(r["stop_reason"] == "time" for r in rows + same)
     undecided = [r for r in rows if r["verdict"] == "undecided"]
     collide = [r for r in rows if r["verdict"] == "collision"]
     return {

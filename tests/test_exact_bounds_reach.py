@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from cablespan.geometry.spans.span_set import compute_spans
 from scipy.optimize import minimize
+from support.joint_boxes import joint_boxes, unit_directions
 from support.pair_search import pair_search
 from support.robot_packages import arm_scene
 
@@ -35,12 +36,8 @@ def test_reach_bound_holds_under_sampling_and_local_optimisation(ur5_full, link)
     rng = np.random.default_rng(17 + ell)
     k = 8
     frac = rng.choice([1.0, 0.3, 0.05], (k, 1))
-    centre = rng.uniform(lo0, hi0, (k, lo0.shape[0]))
-    half = 0.5 * frac * (hi0 - lo0)
-    lo, hi = np.maximum(centre - half, lo0), np.minimum(centre + half, hi0)
-    q_c, h = 0.5 * (lo + hi), 0.5 * (hi - lo)
-    n = rng.normal(size=(k, 3))
-    n /= np.linalg.norm(n, axis=1)[:, None]
+    lo, hi, q_c, h = joint_boxes(rng, lo0, hi0, frac)
+    n = unit_directions(rng, k)
     axes, origins = g.joint_frames(q_c)
     tfs = g.place(q_c)
     centre_min = np.min(np.einsum("vi,kji,kj->kv", verts, tfs[:, :3, :3], n), axis=1)

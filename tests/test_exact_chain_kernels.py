@@ -21,6 +21,7 @@ from cablespan.geometry.kernels.extremes import (
     last_arc_extremes,
 )
 from cablespan.geometry.spans.span_set import compute_spans
+from support.joint_boxes import joint_boxes, unit_directions
 from support.pair_search import pair_search
 from support.robot_packages import arm_scene
 
@@ -199,12 +200,8 @@ def test_compiled_chain_bounds_equal_the_numpy_formulas(scenes, scene, link):
     lo0, hi0 = g.lo0[6:], g.hi0[6:]
     k = 24
     frac = rng.choice([1.0, 0.3, 0.05, 0.01], (k, 1))
-    centre = rng.uniform(lo0, hi0, (k, lo0.shape[0]))
-    half = 0.5 * frac * (hi0 - lo0)
-    lo, hi = np.maximum(centre - half, lo0), np.minimum(centre + half, hi0)
-    q_c, h = 0.5 * (lo + hi), 0.5 * (hi - lo)
-    n = rng.normal(size=(k, 3))
-    n /= np.linalg.norm(n, axis=1)[:, None]
+    _, _, q_c, h = joint_boxes(rng, lo0, hi0, frac)
+    n = unit_directions(rng, k)
     tfs = g.place(q_c)
     lrot, lt = tfs[:, :3, :3], tfs[:, :3, 3]
     joints = g.joint_frames(q_c)

@@ -18,6 +18,7 @@ from support.pair_search import pair_search
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 from exact_scenes import chain_scene, keyframe_scene
+from support.joint_boxes import joint_boxes, unit_directions
 
 
 @pytest.mark.parametrize(("seed", "kinds"), [(1, "RPR"), (2, "RRR"), (3, "RR"), (4, "RPR")])
@@ -34,12 +35,8 @@ def test_chain_bound_holds_under_sampling_and_local_optimisation(seed, kinds):
     lo0, hi0 = g.lo0[6:], g.hi0[6:]
     k = 8
     frac = rng.choice([1.0, 0.3, 0.05], (k, 1))
-    centre = rng.uniform(lo0, hi0, (k, lo0.shape[0]))
-    half = 0.5 * frac * (hi0 - lo0)
-    lo, hi = np.maximum(centre - half, lo0), np.minimum(centre + half, hi0)
-    q_c, h = 0.5 * (lo + hi), 0.5 * (hi - lo)
-    n = rng.normal(size=(k, 3))
-    n /= np.linalg.norm(n, axis=1)[:, None]
+    lo, hi, q_c, h = joint_boxes(rng, lo0, hi0, frac)
+    n = unit_directions(rng, k)
     tfs = g.place(q_c)
     axes, origins = g.joint_frames(q_c)
     piece = np.zeros(k, dtype=np.int64)

@@ -15,6 +15,7 @@ from cablespan.geometry.exact import pieces as pieces_module
 from cablespan.geometry.exact.bounds import NodeBounds
 from cablespan.geometry.span_mode.search import LinkGeometry
 from cablespan.geometry.spans.span_set import compute_spans
+from support.joint_boxes import joint_boxes, unit_directions
 from support.pair_search import pair_search
 from support.robot_packages import arm_scene
 
@@ -53,12 +54,8 @@ def test_hull_vertices_give_every_points_bound(scenes, ranges, link, monkeypatch
     lo0, hi0 = g.lo0[6:], g.hi0[6:]
     k = 48
     frac = rng.choice([1.0, 0.3, 0.05, 0.01], (k, 1))
-    centre = rng.uniform(lo0, hi0, (k, lo0.shape[0]))
-    half = 0.5 * frac * (hi0 - lo0)
-    lo, hi = np.maximum(centre - half, lo0), np.minimum(centre + half, hi0)
-    q_c, h = 0.5 * (lo + hi), 0.5 * (hi - lo)
-    n = rng.normal(size=(k, 3))
-    n /= np.linalg.norm(n, axis=1)[:, None]
+    _, _, q_c, h = joint_boxes(rng, lo0, hi0, frac)
+    n = unit_directions(rng, k)
     tfs = g.place(q_c)
     lrot, lt = tfs[:, :3, :3], tfs[:, :3, 3]
     joints = g.joint_frames(q_c)

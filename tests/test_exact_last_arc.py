@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from cablespan.geometry.spans.span_set import compute_spans
 from scipy.optimize import minimize
+from support.joint_boxes import joint_boxes, unit_directions
 from support.pair_search import pair_search
 from support.robot_packages import arm_scene
 
@@ -52,13 +53,8 @@ def test_last_arc_bound_holds_under_sampling_and_local_optimisation(request, sce
     rng = np.random.default_rng(41 + ell)
     k = 12
     frac = np.repeat([[1.0], [0.25], [0.06], [0.015]], 3, axis=0)
-    centre = rng.uniform(lo0, hi0, (k, lo0.shape[0]))
-    half = 0.5 * frac * (hi0 - lo0)
-    lo, hi = np.maximum(centre - half, lo0), np.minimum(centre + half, hi0)
-    lo[0], hi[0] = lo0, hi0
-    q_c, h = 0.5 * (lo + hi), 0.5 * (hi - lo)
-    n = rng.normal(size=(k, 3))
-    n /= np.linalg.norm(n, axis=1)[:, None]
+    lo, hi, q_c, h = joint_boxes(rng, lo0, hi0, frac, whole_first=True)
+    n = unit_directions(rng, k)
     tfs = g.place(q_c)
     joints = g.joint_frames(q_c)
     piece = np.zeros(k, dtype=np.int64)

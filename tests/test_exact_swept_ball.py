@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from cablespan.geometry.spans.span_set import compute_spans
 from scipy.optimize import minimize
+from support.joint_boxes import joint_boxes, unit_directions
 from support.pair_search import pair_search
 from support.robot_packages import arm_scene
 
@@ -60,13 +61,8 @@ def test_swept_ball_holds_under_sampling_and_local_optimisation(request, scene, 
     rng = np.random.default_rng(29 + ell)
     k = 9
     frac = np.repeat([[1.0], [0.2], [0.03]], 3, axis=0)  # whole turns down to a few degrees
-    centre = rng.uniform(lo0, hi0, (k, lo0.shape[0]))
-    half = 0.5 * frac * (hi0 - lo0)
-    lo, hi = np.maximum(centre - half, lo0), np.minimum(centre + half, hi0)
-    lo[0], hi[0] = lo0, hi0
-    q_c, h = 0.5 * (lo + hi), 0.5 * (hi - lo)
-    n = rng.normal(size=(k, 3))
-    n /= np.linalg.norm(n, axis=1)[:, None]
+    lo, hi, q_c, h = joint_boxes(rng, lo0, hi0, frac, whole_first=True)
+    n = unit_directions(rng, k)
     tfs = g.place(q_c)
     piece = np.zeros(k, dtype=np.int64)
     swept = s.bounds.swept_ball(piece, tfs[:, :3, :3], tfs[:, :3, 3], h, g.path_frames(q_c))

@@ -20,6 +20,7 @@ from support.robot_packages import arm_scene
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 from exact_scenes import chain_scene
+from support.joint_boxes import joint_boxes
 
 
 def _scene(name: str):
@@ -33,11 +34,7 @@ def _scene(name: str):
 
 def _boxes(rng, lo0, hi0, fracs):
     frac = np.repeat(np.asarray(fracs)[:, None], 3, axis=0)
-    k = frac.shape[0]
-    centre = rng.uniform(lo0, hi0, (k, lo0.shape[0]))
-    half = 0.5 * frac * (hi0 - lo0)
-    lo, hi = np.maximum(centre - half, lo0), np.minimum(centre + half, hi0)
-    lo[0], hi[0] = lo0, hi0
+    lo, hi, _, _ = joint_boxes(rng, lo0, hi0, frac, whole_first=True)
     return lo, hi
 
 

@@ -156,38 +156,14 @@ def chain_link_bounds(
     # point attaining `chain_extremes`'s minimum, min_φ n·y(φ) <= n·y(q_c) and
     # max_φ |∂_j(n·y)(φ)| >= |∂_j(n·y)(q_c)|, so its first part is at most
     # first + loss[L] there (docs/exact.md §8.17); a row whose bound that cap keeps
-    # below the best by far more than rounding gets the same result without it.
+    # below the best by far more than rounding gets the same result without it. So the
+    # rows go twice: §7 and §8.12 first, then the arc's rows at once, then the rest.
     arc_row = np.full(m, -1, dtype=np.int64)
-    if last_arc:
-        n_arc = 0
-        for i in range(m):
-            k = rows[i]
-            h = halves[k]
-            s = slack[piece[k]]
-            allowance = rounding * (1.0 + row_sum(h))
-            for j in range(jn):
-                quad[j] = 0.5 * hm[k, j] * h[j]
-            best = max(first[i] - row_sum(quad) - allowance - s, centre[i] - hc[k] - s)
-            if third:
-                value = first3[i] - row_sum(cube[k]) - 8.0 * allowance * (1.0 + row_sum(h)) - s
-                best = max(best, value)
-            for j in range(jn):
-                quad[j] = 0.5 * hm_up[k, j] * (0.0 if j == jn - 1 else h[j])
-            cap = first[i] + loss[i, jn - 1] - row_sum(quad) - 4.0 * allowance - s
-            if cap + 1e-9 * (1.0 + abs(cap) + abs(best)) >= best:
-                arc_row[i] = n_arc
-                n_arc += 1
-        take = np.flatnonzero(arc_row >= 0)
-        arc_first, arc_loss = last_arc_extremes(
-            points, starts[take], stops[take], rots_m[take], ts_m[take], normals[take],
-            axes_m[take], origins_m[take], revolute, h_m[take],
-        )  # fmt: skip
+    n_arc = 0
     for i in range(m):
         k = rows[i]
-        p = piece[k]
         h = halves[k]
-        n0, n1, n2 = normals[i, 0], normals[i, 1], normals[i, 2]
-        s = slack[p]
+        s = slack[piece[k]]
         hsum = row_sum(h)
         allowance = rounding * (1.0 + hsum)
         # the second-order bound (§7) against the motion bound
@@ -212,6 +188,28 @@ def chain_link_bounds(
                 best = value
                 for j in range(jn):
                     joint[i, j] = loss3[i, j] + cube[k, j]
+        link_min[i] = best
+        if last_arc:
+            for j in range(jn):
+                quad[j] = 0.5 * hm_up[k, j] * (0.0 if j == jn - 1 else h[j])
+            cap = first[i] + loss[i, jn - 1] - row_sum(quad) - 4.0 * allowance - s
+            if cap + 1e-9 * (1.0 + abs(cap) + abs(best)) >= best:
+                arc_row[i] = n_arc
+                n_arc += 1
+    if last_arc:
+        take = np.flatnonzero(arc_row >= 0)
+        arc_first, arc_loss = last_arc_extremes(
+            points, starts[take], stops[take], rots_m[take], ts_m[take], normals[take],
+            axes_m[take], origins_m[take], revolute, h_m[take],
+        )  # fmt: skip
+    for i in range(m):
+        k = rows[i]
+        p = piece[k]
+        h = halves[k]
+        n0, n1, n2 = normals[i, 0], normals[i, 1], normals[i, 2]
+        s = slack[p]
+        allowance = rounding * (1.0 + row_sum(h))
+        best = link_min[i]
         if last_arc and arc_row[i] >= 0:  # the last joint's turn exactly (§8.11)
             r = arc_row[i]
             for j in range(jn):
