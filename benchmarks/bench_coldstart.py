@@ -27,7 +27,13 @@ system) are the figures; each is the median of ``--repeats`` processes (and, as 
 least figure is the one the machine's other jobs added least to, the ratio of the least
 of each beside it), the machine reference and the load average beside it. The JSON
 outputs of both trees (``--json``, without their seconds) must be the same bytes, or
-the run fails. Results in benchmarks/results/coldstart_ratio.json.
+the run fails. Beside them, each repeat times the **library floor** of each command: one
+new process that imports, in the same order, every module the command's own process had
+loaded when it exited except cablespan's (numpy, numba, scipy, pydantic, rich, FCL and
+the standard library's), then runs numba's one-time start-up on a one-line kernel from
+numba's cache; the ratio it prints is what a command line adding nothing of its own
+(no module, no kernel, no first-call work) would have against this tree's warm figure.
+Results in benchmarks/results/coldstart_ratio.json.
 
 Third-party packages come from this checkout's .venv (a ``.pth`` line or PYTHONPATH), so
 only cablespan itself is fresh. Run: ``.venv/bin/python benchmarks/bench_coldstart.py``;
@@ -276,11 +282,84 @@ def without_seconds(value):
     return value
 
 
+def loaded_modules(root: Path, argv: list[str], out: Path) -> list[str]:
+    """The modules a new process of tree ``root`` running ``argv`` has loaded when it
+    exits, in the order they were imported, without this package's own (written to
+    ``out`` by an exit handler: `exit_now` runs them)."""
+    code = _tree_prologue(root, argv) + (
+        "import atexit, json\n"
+        "def _dump():\n"
+        f"    names = [n for n in list(sys.modules) if not n.startswith(('cablespan', "
+        f"'__main__', '__editable__', 'bench_arms', 'machine', '<'))]\n"
+        f"    open({str(out)!r}, 'w').write(json.dumps(names))\n"
+        "atexit.register(_dump)\n"
+        f"import runpy; runpy.run_path({str(root / 'service' / 'cli' / '__main__.py')!r})"
+    )
+    done = subprocess.run([sys.executable, "-c", code], env=clean_env(), capture_output=True)
+    if done.returncode not in (0, 1):
+        raise RuntimeError(f"{argv} failed in {root}: {done.stderr.decode()[-2000:]}")
+    return json.loads(out.read_text())
+
+
+# A process that imports ``names`` in order (the modules another process had loaded, not
+# cablespan's) then runs numba's one-time start-up through a one-line cached kernel.
+_FLOOR = """
+import gc, importlib, os, sys
+gc.disable()
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+names = {names!r}
+missed = 0
+for name in names:
+    if name in sys.modules:
+        continue
+    try:
+        importlib.import_module(name)
+    except Exception:
+        missed += 1
+sys.path.insert(0, {kernel_dir!r})
+if {start_numba!r}:
+    import numpy, floor_kernel
+    floor_kernel.one(numpy.zeros(1))
+print(len(names), missed, flush=True)
+os._exit(0)
+"""
+
+
+def library_floor(names: list[str], work: Path, start_numba: bool) -> dict:
+    """CPU and wall seconds of one new process that loads only the libraries of a
+    command (`loaded_modules`; this package's modules and kernels left out) and, with
+    ``start_numba``, runs numba's one-time start-up (its typing and lowering
+    registries, paid at the first kernel a process runs) on a one-line kernel from
+    numba's cache in ``work``: the least any command line on these libraries spends
+    before its own work."""
+    (work / "floor_kernel.py").write_text(
+        "from numba import njit\n\n\n@njit(cache=True)\ndef one(x):\n    return x[0] + 1.0\n"
+    )
+    code = _FLOOR.format(names=names, kernel_dir=str(work), start_numba=start_numba)
+    env = clean_env(NUMBA_CACHE_DIR=str(work / "numba-cache"))
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    start = time.perf_counter()
+    done = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
+    )
+    wall = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    total, missed = (int(v) for v in done.stdout.split()[-2:])
+    cpu = after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime
+    return {"cpu_s": cpu, "wall_s": wall, "modules": total, "not_importable": missed}
+
+
 def ratio_main(repeats: int, baseline: Path) -> None:
     trees = {"current": REPO, "baseline": baseline_tree(baseline, RATIO_BASELINE)}
     for root in trees.values():  # untimed: a tree without cached kernels compiles them
         for argv in RATIO_CALLS.values():
             tree_process(root, argv)
+    work = Path(tempfile.mkdtemp(prefix="cablespan-floor-"))
+    libraries = {
+        name: loaded_modules(REPO, argv, work / f"{name}.json") for name, argv in RATIO_CALLS.items()
+    }
+    for names in libraries.values():  # untimed: numba compiles the one-line kernel once
+        library_floor(names, work, True)
     results: dict = {"target": RATIO_TARGET, "baseline_commit": RATIO_BASELINE, "calls": {}}
     for name, argv in RATIO_CALLS.items():
         json_out = {
@@ -293,6 +372,7 @@ def ratio_main(repeats: int, baseline: Path) -> None:
         if not same:
             raise RuntimeError(f"{name}: the JSON results of the two trees differ")
         runs: dict[str, dict[str, list]] = {t: {"process": [], "warm": []} for t in trees}
+        floors: dict[str, list] = {"imports": [], "imports_and_numba": []}
         first_lines: dict[str, str] = {}
         for _ in range(repeats):  # the trees alternately, so both see the same load
             for tree, root in trees.items():
@@ -301,7 +381,26 @@ def ratio_main(repeats: int, baseline: Path) -> None:
                 runs[tree]["process"].append({**proc, "machine": m, "stdout": None})
                 first_lines[tree] = proc["stdout"].splitlines()[0]
                 runs[tree]["warm"].append({**tree_warm(root, argv), "machine": machine()})
+            for kind, start_numba in (("imports", False), ("imports_and_numba", True)):
+                floors[kind].append(library_floor(libraries[name], work, start_numba))
         row = {"json_identical": same}
+        warm_best = min(x["cpu_s"] for x in runs["current"]["warm"])
+        warm_median = statistics.median(x["cpu_s"] for x in runs["current"]["warm"])
+        floor = {}
+        for kind, values in floors.items():
+            median = statistics.median(x["cpu_s"] for x in values)
+            least = min(x["cpu_s"] for x in values)
+            floor[kind] = {
+                "cpu_s": median,
+                "least_cpu_s": least,
+                # the ratio a command line that added nothing to these libraries would have
+                "ratio_cpu": (warm_median + median) / warm_median,
+                "ratio_best_cpu": (warm_best + least) / warm_best,
+                "modules": values[0]["modules"],
+                "not_importable": values[0]["not_importable"],
+                "runs": values,
+            }
+        row["library_floor"] = floor
         for tree, r in runs.items():
             process = statistics.median(x["cpu_s"] for x in r["process"])
             warm = statistics.median(x["cpu_s"] for x in r["warm"])
@@ -334,7 +433,15 @@ def ratio_main(repeats: int, baseline: Path) -> None:
                 f"{min(refs):.3f}-{max(refs):.3f} s, load {min(loads):.1f}-{max(loads):.1f}"
             )
             print(f"{'':24} {tree:8} {r['first_line'][:150]}")
+        for kind, f in row["library_floor"].items():
+            print(
+                f"{name:24} floor    {kind}: {f['cpu_s']:.2f} s (least {f['least_cpu_s']:.2f} s; "
+                f"{f['modules']} modules, {f['not_importable']} not importable alone): the "
+                f"ratio with nothing of cablespan's {f['ratio_cpu']:.2f} "
+                f"(least {f['ratio_best_cpu']:.2f})"
+            )
         print(f"{name:24} JSON results identical: {row['json_identical']}")
+    shutil.rmtree(work, ignore_errors=True)
     RATIO_RESULTS.write_text(json.dumps(results, indent=2) + "\n")
 
 

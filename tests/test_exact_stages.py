@@ -123,15 +123,19 @@ def test_two_long_pairs_leave_one_worker_to_the_first_stage():
 
 
 def test_a_first_call_takes_the_links_that_more_coordinates_move_first():
-    """Pairs not seen before, with nothing run yet, go by the coordinates that move
-    their link, most first (then in order: the sort is stable); a pair seen in an
-    earlier call comes after them, whatever its prior."""
+    """Pairs not seen before, with nothing run yet, go by their prior (the scheduler's
+    (−moving coordinates, height of the probe above the margin)), smallest first: the
+    links that more coordinates move first, the nearest probe among equals (then in
+    order: the sort is stable); a pair seen in an earlier call comes after them,
+    whatever its prior."""
     memory = RoundMemory()
-    keys = [("1", f"link{j}", False) for j in range(4)]
+    keys = [("1", f"link{j}", False) for j in range(5)]
     memory.remember(keys[3], 900, 0)
-    priors = [1, 6, 3, 7]
+    priors = [(-1, 0.0), (-6, 0.3), (-3, 0.0), (-7, 0.0), (-6, 0.01)]
     ranks = [memory.rank(key, "decide", None, p) for key, p in zip(keys, priors, strict=True)]
-    assert sorted(range(4), key=ranks.__getitem__) == [1, 2, 0, 3]
+    assert sorted(range(5), key=ranks.__getitem__) == [4, 1, 2, 0, 3]
     # a resumed decision goes by its nodes first, the prior only among equals
     done = {"nodes": 600}
-    assert memory.rank(keys[0], "decide", done, 1) < memory.rank(keys[1], "decide", None, 6)
+    assert memory.rank(keys[0], "decide", done, (-1, 0.0)) < memory.rank(
+        keys[1], "decide", None, (-6, 0.0)
+    )

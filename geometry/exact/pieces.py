@@ -97,7 +97,8 @@ def _hull_points(points: np.ndarray) -> tuple[np.ndarray, float]:
         return points, 0.0
     dropped = np.ones(points.shape[0], dtype=bool)
     dropped[hull.vertices] = False
-    return points[hull.vertices], _outside(points[dropped], points[hull.vertices])
+    kept = points[hull.vertices]
+    return kept, _outside(points[dropped], kept, hull.equations)
 
 
 def _rows_not_in(points: np.ndarray, rows: np.ndarray) -> np.ndarray:
@@ -108,15 +109,19 @@ def _rows_not_in(points: np.ndarray, rows: np.ndarray) -> np.ndarray:
     return points[~np.isin(as_void(points), as_void(rows))]
 
 
-def _outside(points: np.ndarray, vertices: np.ndarray) -> float:
+def _outside(points: np.ndarray, vertices: np.ndarray, eq: np.ndarray | None = None) -> float:
     """max over points of their distance beyond the facets of conv(vertices) (>= 0),
-    grown by a rounding allowance; every point lies within it of that hull."""
+    grown by a rounding allowance; every point lies within it of that hull. eq : those
+    facets when known (Qhull's unit outward normals and offsets, n·x + d <= 0 inside:
+    the facets of a hull of more points, whose vertices ``vertices`` are), else
+    computed."""
     if points.shape[0] == 0:
         return 0.0
-    try:
-        eq = ConvexHull(vertices).equations  # unit outward normals, n·x + d <= 0 inside
-    except QhullError:
-        return float("inf")
+    if eq is None:
+        try:
+            eq = ConvexHull(vertices).equations
+        except QhullError:
+            return float("inf")
     excess = max(
         float(np.max(chunk @ eq[:, :3].T + eq[:, 3]))
         for chunk in np.array_split(points, max(1, points.shape[0] // 1024))

@@ -51,6 +51,17 @@ class PairRunner:
         moving = (np.asarray(self.coeffs) > 0) & (upper > lower)[None, :]
         return bool((moving.sum(axis=1) >= 2).any())
 
+    def nearness(self, k: int) -> float:
+        """How far above its margin a few Sobol points bring pair k's cable to its
+        link (`UpperBound.probe`, metres; its search built, its state untouched), or
+        inf for a pair whose decision ends at once: span mode proved it clear (no
+        clearance asked), or a probe point already collides. Orders a first call's
+        rounds, the nearest first (docs/exact.md §6); never changes a result."""
+        if self.span.pairs[k].verdict == "clear" and not self.options.clearance:
+            return float("inf")
+        height = self.search(k).upper.probe() - self.margins[k]
+        return height if height > 0.0 else float("inf")
+
     def search(self, k: int) -> PairSearch:
         """Pair k's search (span mode's k-th pair), built at its first round."""
         found = self.searches.get(k)

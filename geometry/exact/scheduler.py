@@ -67,16 +67,16 @@ class RoundMemory:
                 self._last.pop(next(iter(self._last)))
             self._last[key] = {"decide": decide, "refine": refine}
 
-    def rank(self, key: PairKey, phase: str, out: dict | None, prior: int = 0) -> tuple:
+    def rank(self, key: PairKey, phase: str, out: dict | None, prior: tuple = ()) -> tuple:
         """Sort key of a pair's round on the workers: a pair not seen in an earlier
         call first (by the nodes of its last round, most first: ``out`` is its last
-        outcome; then by ``prior``, most first: the coordinates that move its link,
-        whose searches are the longest), then the others by the nodes that round took
-        last time, most first."""
+        outcome; then by ``prior``, smallest first: the scheduler's guess of the
+        longest searches, `Scheduler.run`), then the others by the nodes that round
+        took last time, most first."""
         last = self.get(key)
         if last is None:
-            return (0, -out["nodes"] if out is not None else 0, -prior)
-        return (1, -last[phase], 0)
+            return (0, -out["nodes"] if out is not None else 0, prior)
+        return (1, -last[phase], ())
 
 
 def pass_shares(
@@ -246,19 +246,28 @@ class Scheduler:
         keys = [(p.cable, p.link, bool(options.clearance)) for p in runner.span.pairs]
         outcomes: dict[int, dict] = {}
         decided: dict[int, int] = {}  # the nodes of each pair's decision
-        pool = self.pools(runner, min(options.workers, total), report, cancel)
-        shared = options.max_total_nodes is not None
-
-        # the coordinates that move each pair's link (`RoundMemory.rank`'s prior)
+        size = min(options.workers, total)
+        # The guess of the longest searches among the pairs no earlier call has seen
+        # (`RoundMemory.rank`'s prior, docs/exact.md §6): the link that more
+        # coordinates move first, then on a joint chain the pair whose probe came
+        # nearest above its margin (`PairRunner.nearness`). Probed before the pool
+        # starts, so that forked workers inherit the searches it built.
         moving = [
             int(np.count_nonzero(runner.coeffs[runner.link_names.index(p.link)]))
             for p in runner.span.pairs
         ]
+        near = [0.0] * total
+        if size > 1 and runner.scatters:
+            for k in range(total):
+                if self.memory.get(keys[k]) is None:
+                    near[k] = runner.nearness(k)
+        pool = self.pools(runner, size, report, cancel)
+        shared = options.max_total_nodes is not None
 
         def rank(k: int, phase: str):
             if pool.size <= 1:  # one process: the pairs in order
                 return 0
-            return self.memory.rank(keys[k], phase, outcomes.get(k), moving[k])
+            return self.memory.rank(keys[k], phase, outcomes.get(k), (-moving[k], near[k]))
 
         def room(k: int) -> bool:
             """Whether another round of pair k may change its result: its last round
