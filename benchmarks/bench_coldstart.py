@@ -356,7 +356,8 @@ def ratio_main(repeats: int, baseline: Path) -> None:
             tree_process(root, argv)
     work = Path(tempfile.mkdtemp(prefix="cablespan-floor-"))
     libraries = {
-        name: loaded_modules(REPO, argv, work / f"{name}.json") for name, argv in RATIO_CALLS.items()
+        name: loaded_modules(REPO, argv, work / f"{name}.json")
+        for name, argv in RATIO_CALLS.items()
     }
     for names in libraries.values():  # untimed: numba compiles the one-line kernel once
         library_floor(names, work, True)

@@ -504,9 +504,10 @@ def test_an_arm_gives_the_same_results_on_one_and_two_workers():
 
 
 def test_a_runner_scatters_exactly_when_one_of_its_searches_does(stabilizer):
-    """`PairRunner.scatters` (whether the fork pool imports scipy.stats before it forks)
-    against each pair's own rule (its search scatters on two moving coordinates or
-    more): the stabilizer's arms turn on one joint each, the UR5's links on a chain."""
+    """`PairRunner.scatters` (whether the searches scatter Sobol starts, and a first
+    call guesses its longest pairs) against each pair's own rule (its search scatters
+    on two moving coordinates or more): the stabilizer's arms turn on one joint each,
+    the UR5's links on a chain."""
     from cablespan.geometry.spans.span_set import compute_spans
     from support.robot_packages import arm_scene
 
@@ -523,12 +524,14 @@ def test_a_runner_scatters_exactly_when_one_of_its_searches_does(stabilizer):
 
 @pytest.mark.service
 def test_the_fork_pool_imports_the_sobol_points_once_before_it_forks():
-    """A chain's exact search in two workers: scipy.stats is loaded in the parent (each
-    forked worker inherits it) though the parent runs no search; a device on single
-    joints leaves it out (warm-up's chain and box devices, in a fresh process)."""
+    """A chain's exact search in two workers reads its Sobol points from the shipped
+    table and never loads scipy.stats; with a table too small for its box (cut here to
+    3 dimensions) scipy.stats is loaded in the parent (each forked worker inherits it)
+    though the parent runs no search; a device on single joints leaves it out (warm-up's
+    chain and box devices, in a fresh process)."""
     code = (
         "import sys\n"
-        "from cablespan.geometry import warmup\n"
+        "from cablespan.geometry import sobol, warmup\n"
         "from cablespan.geometry.exact.search import verify_exact\n"
         "from cablespan.geometry.io.device_document import device_from_dict\n"
         "from cablespan.geometry.model.robot import robot_from_dict\n"
@@ -536,6 +539,7 @@ def test_the_fork_pool_imports_the_sobol_points_once_before_it_forks():
         "from cablespan.geometry.model.workspace import workspace_from_dict\n"
         "from cablespan.geometry.options import ExactOptions\n"
         "from cablespan.geometry.spans.span_set import compute_spans\n"
+        "sobol.TABLE_DIMS = int(sys.argv[2])\n"
         "spans = compute_spans(robot_from_dict(warmup._ROBOT),\n"
         "                      workspace_from_dict(warmup._WORKSPACE))\n"
         "data = {d['name']: d for d in warmup._devices()}[sys.argv[1]]\n"
@@ -544,8 +548,9 @@ def test_the_fork_pool_imports_the_sobol_points_once_before_it_forks():
         "verify_exact(spans, sweep, opts)\n"
         "print('scipy.stats' in sys.modules)\n"
     )
-    for device, loaded in (("chain", "True"), ("arm", "False")):
+    cases = (("chain", "32", "False"), ("chain", "3", "True"), ("arm", "3", "False"))
+    for device, dims, loaded in cases:
         done = subprocess.run(
-            [sys.executable, "-c", code, device], capture_output=True, text=True, check=True
+            [sys.executable, "-c", code, device, dims], capture_output=True, text=True, check=True
         )
-        assert done.stdout.strip() == loaded, done.stderr
+        assert done.stdout.strip() == loaded, (device, dims, done.stderr)

@@ -146,7 +146,7 @@ class ForkPool:
         import gc
         import multiprocessing
 
-        if self.runner.scatters:
+        if self.runner.sobol_from_scipy:
             # Imported once here rather than in every worker (0.4–0.55 s of CPU each).
             from scipy.stats import qmc  # noqa: F401
 

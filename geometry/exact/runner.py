@@ -13,11 +13,18 @@ import time
 
 import numpy as np
 from cablespan.geometry.derived_cache import cached
+from cablespan.geometry.exact.bounds import segment_points
+from cablespan.geometry.exact.pair import one_turn
 from cablespan.geometry.exact.pair_search import PairSearch
 from cablespan.geometry.model.sweep import Sweep
 from cablespan.geometry.options import ExactOptions
+from cablespan.geometry.sobol import covers, sobol
 from cablespan.geometry.span_mode.search import LinkGeometry, Verification
 from cablespan.geometry.spans.span_set import SpanSet
+
+# A first call's guess of the longest searches (`PairRunner.nearness`): 2**GUESS_LOG2 − 1
+# Sobol points of the whole box.
+GUESS_LOG2 = 4
 
 
 class PairRunner:
@@ -44,23 +51,58 @@ class PairRunner:
     @property
     def scatters(self) -> bool:
         """Whether a pair's search may scatter Sobol starts over its box
-        (`cablespan.geometry.exact.upper.UpperBound.scatter`, which imports
-        ``scipy.stats``): a link that two coordinates or more move."""
+        (`cablespan.geometry.exact.upper.UpperBound.scatter`): a link that two
+        coordinates or more move."""
         lower = np.asarray(self.sweep.lower, dtype=np.float64)
         upper = np.asarray(self.sweep.upper, dtype=np.float64)
         moving = (np.asarray(self.coeffs) > 0) & (upper > lower)[None, :]
         return bool((moving.sum(axis=1) >= 2).any())
 
-    def nearness(self, k: int) -> float:
-        """How far above its margin a few Sobol points bring pair k's cable to its
-        link (`UpperBound.probe`, metres; its search built, its state untouched), or
-        inf for a pair whose decision ends at once: span mode proved it clear (no
-        clearance asked), or a probe point already collides. Orders a first call's
-        rounds, the nearest first (docs/exact.md §6); never changes a result."""
-        if self.span.pairs[k].verdict == "clear" and not self.options.clearance:
-            return float("inf")
-        height = self.search(k).upper.probe() - self.margins[k]
-        return height if height > 0.0 else float("inf")
+    @property
+    def sobol_from_scipy(self) -> bool:
+        """Whether the searches may need Sobol points beyond the shipped table
+        (`cablespan.geometry.sobol`; scipy.stats computes those): they scatter, and
+        the box (6 pose coordinates and the configuration's) has more dimensions than
+        the table."""
+        return self.scatters and not covers(6 + len(self.sweep.names))
+
+    def nearness(self) -> list[float]:
+        """A guess, per pair, of how far above its margin the cable passes from the
+        link (metres): the least distance from the cable to the link's hull vertices
+        at the first 2**`GUESS_LOG2` unscrambled Sobol points of the workspace ×
+        configuration box but its corner (one set for every pair); inf for a pair
+        whose decision ends at once (span mode proved it clear with no clearance
+        asked, or a point already within the margin). Not a bound of anything and no
+        search is built: it only orders a first call's rounds on several workers,
+        the nearest first (docs/exact.md §6)."""
+        robot, ws, sweep = self.spans.robot, self.spans.workspace, self.sweep
+        lo_q = np.asarray(sweep.lower, dtype=np.float64)
+        hi_q = one_turn(sweep, lo_q, np.asarray(sweep.upper, dtype=np.float64))
+        lo = np.concatenate([ws.position_min, ws.angle_min, lo_q])
+        hi = np.concatenate([ws.position_max, ws.angle_max, hi_q])
+        free = np.flatnonzero(hi > lo)
+        n = 2**GUESS_LOG2 - 1
+        x = np.repeat(0.5 * (lo + hi)[None], n, axis=0)
+        if free.shape[0]:
+            points = sobol(free.shape[0], GUESS_LOG2)[1:]
+            x[:, free] = lo[free] + points * (hi[free] - lo[free])
+        rots = robot.euler.matrices(x[:, 3:6])
+        tfs = sweep.link_transforms(x[:, 6:])  # (n, L, 4, 4)
+        near = []
+        for k, pair in enumerate(self.span.pairs):
+            if pair.verdict == "clear" and not self.options.clearance:
+                near.append(float("inf"))
+                continue
+            i, ell = self.names.index(pair.cable), self.link_names.index(pair.link)
+            ends = np.einsum("ki,kij->kj", robot.base_anchors[i] - x[:, :3], rots)
+            hull = self.links[ell].hull
+            verts = np.einsum("kij,vj->kvi", tfs[:, ell, :3, :3], hull) + tfs[:, ell, None, :3, 3]
+            b = robot.platform_anchors[i]
+            flat = verts.reshape(-1, 3)
+            nearest = segment_points(b, np.repeat(ends, hull.shape[0], axis=0), flat)
+            height = float(np.linalg.norm(flat - nearest, axis=1).min()) - self.margins[k]
+            near.append(height if height > 0.0 else float("inf"))
+        return near
 
     def search(self, k: int) -> PairSearch:
         """Pair k's search (span mode's k-th pair), built at its first round."""

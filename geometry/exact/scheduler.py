@@ -246,23 +246,20 @@ class Scheduler:
         keys = [(p.cable, p.link, bool(options.clearance)) for p in runner.span.pairs]
         outcomes: dict[int, dict] = {}
         decided: dict[int, int] = {}  # the nodes of each pair's decision
-        size = min(options.workers, total)
+        pool = self.pools(runner, min(options.workers, total), report, cancel)
+        shared = options.max_total_nodes is not None
+
         # The guess of the longest searches among the pairs no earlier call has seen
         # (`RoundMemory.rank`'s prior, docs/exact.md §6): the link that more
-        # coordinates move first, then on a joint chain the pair whose probe came
-        # nearest above its margin (`PairRunner.nearness`). Probed before the pool
-        # starts, so that forked workers inherit the searches it built.
+        # coordinates move first, then on a joint chain the pair whose cable a few
+        # sample points bring nearest above its margin (`PairRunner.nearness`).
         moving = [
             int(np.count_nonzero(runner.coeffs[runner.link_names.index(p.link)]))
             for p in runner.span.pairs
         ]
         near = [0.0] * total
-        if size > 1 and runner.scatters:
-            for k in range(total):
-                if self.memory.get(keys[k]) is None:
-                    near[k] = runner.nearness(k)
-        pool = self.pools(runner, size, report, cancel)
-        shared = options.max_total_nodes is not None
+        if pool.size > 1 and runner.scatters and any(self.memory.get(q) is None for q in keys):
+            near = runner.nearness()
 
         def rank(k: int, phase: str):
             if pool.size <= 1:  # one process: the pairs in order

@@ -15,6 +15,7 @@ import numpy as np
 from cablespan.geometry.exact.pair import PairGeometry
 from cablespan.geometry.exact.results import Witness
 from cablespan.geometry.kernels.containment import INSIDE
+from cablespan.geometry.sobol import sobol
 
 # Gradient steps of the upper bound's polish, and step halvings per step. Fewer steps
 # cost the stabilizer nothing, but with 4 the finned arm's cable 7 pair never found its
@@ -43,26 +44,6 @@ SCATTER_AFTER_NODES = 64
 # Gradient steps of the root's polishes on a joint chain (its many coordinates need
 # more than `_POLISH_STEPS` to reach the nearby minimum).
 _CHAIN_POLISH_STEPS = 16
-
-
-# A first call's probe of each pair (`UpperBound.probe`): 2**_PROBE_LOG2 − 1 Sobol points.
-_PROBE_LOG2 = 4
-
-
-def sobol_box(g: PairGeometry, log2: int) -> np.ndarray:
-    """(2**log2 − 1, D) poses × configurations: the first 2**log2 unscrambled Sobol
-    points of the box of pair geometry ``g`` over its coordinates of positive width,
-    but the first (a corner), the box's centre in the others. Deterministic. Imports
-    ``scipy.stats`` (only chains scatter or probe: a one-joint device never pays)."""
-    from scipy.stats import qmc
-
-    free = g.split_dims
-    n = 2**log2 - 1
-    x = np.repeat(0.5 * (g.lo0 + g.hi0)[None], n, axis=0)
-    if free.shape[0]:
-        points = qmc.Sobol(free.shape[0], scramble=False).random_base2(log2)[1:]
-        x[:, free] = g.lo0[free] + points * (g.hi0[free] - g.lo0[free])
-    return x
 
 
 class Centres(NamedTuple):
@@ -98,15 +79,6 @@ class UpperBound:
         """The cable at poses x (k, D) against the link at their configurations
         (``hints``: see `PairGeometry.nearest`). Keeps the best as the pair's witness
         (an attained value)."""
-        found = self.distances(x, hints)
-        j = int(np.argmin(found.dist))
-        if self.best is None or found.dist[j] < self.best.distance_m:
-            q = self.geometry.configs(x[j : j + 1, 6:])[0]
-            self.keep(float(found.dist[j]), x[j], q, found.s_pt[j], found.m_pt[j], found.rots[j])
-        return found
-
-    def distances(self, x: np.ndarray, hints: np.ndarray | None = None) -> Centres:
-        """As `centres`, keeping nothing."""
         g = self.geometry
         k = x.shape[0]
         rots = g.euler.matrices(x[:, 3:6])
@@ -120,13 +92,11 @@ class UpperBound:
             dist[inside] = 0.0
             s_pt[inside] = g.apex
             m_pt[inside] = g.apex
+        j = int(np.argmin(dist))
+        if self.best is None or dist[j] < self.best.distance_m:
+            q = g.configs(x[j : j + 1, 6:])[0]
+            self.keep(float(dist[j]), x[j], q, s_pt[j], m_pt[j], rots[j])
         return Centres(dist, s_pt, m_pt, rots, ends, tfs, tri, held)
-
-    def probe(self) -> float:
-        """The least exact distance at the 2**`_PROBE_LOG2` − 1 Sobol points of the
-        pair's box (`sobol_box`), kept nowhere: the search's state is untouched. A
-        first call's schedule ranks its pairs by it (docs/exact.md §6)."""
-        return float(self.distances(sobol_box(self.geometry, _PROBE_LOG2)).dist.min())
 
     def keep(self, d, x, q, ps, pl, rot) -> None:
         """Keep distance d, attained at pose x and configuration q (J,) between the
@@ -161,7 +131,10 @@ class UpperBound:
         self.scattered = True
         if g.dims.shape[0] < 2:
             return
-        x = sobol_box(g, _SCATTER_LOG2)
+        free = g.split_dims
+        points = sobol(free.shape[0], _SCATTER_LOG2)[1:]
+        x = np.repeat(0.5 * (g.lo0 + g.hi0)[None], points.shape[0], axis=0)
+        x[:, free] = g.lo0[free] + points * (g.hi0[free] - g.lo0[free])
         dist = self.centres(x).dist
         for j in np.argsort(dist, kind="stable")[:_SCATTER_POLISHED]:
             self.polish(x[j], _CHAIN_POLISH_STEPS)
@@ -179,18 +152,16 @@ class UpperBound:
         ranked by the smallest distance from the cable segment to the link's piece
         balls `_PROXY_LEVELS` down the tree, less their radii (docs/exact.md §8.6);
         the best `_PROXY_MEASURED`. Only chooses where to measure."""
-        from scipy.stats import qmc  # only chains pair starts (see `scatter`)
-
         g = self.geometry
         ws_dims = g.split_dims[g.split_dims < 6]
         q_dims = g.split_dims[g.split_dims >= 6]
         mid = 0.5 * (g.lo0 + g.hi0)
         poses = np.repeat(mid[None, :6], 1, axis=0)
         if ws_dims.shape[0]:
-            pts = qmc.Sobol(ws_dims.shape[0], scramble=False).random_base2(_POSES_LOG2)
+            pts = sobol(ws_dims.shape[0], _POSES_LOG2)
             poses = np.repeat(mid[None, :6], pts.shape[0], axis=0)
             poses[:, ws_dims] = g.lo0[ws_dims] + pts * (g.hi0[ws_dims] - g.lo0[ws_dims])
-        pts = qmc.Sobol(q_dims.shape[0], scramble=False).random_base2(_CONFIGS_LOG2)
+        pts = sobol(q_dims.shape[0], _CONFIGS_LOG2)
         configs = np.repeat(mid[None, 6:], pts.shape[0], axis=0)
         configs[:, q_dims - 6] = g.lo0[q_dims] + pts * (g.hi0[q_dims] - g.lo0[q_dims])
         rots = g.euler.matrices(poses[:, 3:6])
