@@ -40,6 +40,7 @@ import json
 import multiprocessing
 import platform
 import resource
+import statistics
 import subprocess
 import sys
 import time
@@ -334,6 +335,45 @@ def show(side: str, s: dict) -> None:
     )
 
 
+# The machine the targets assume runs `machine.reference_loop` in this many seconds.
+REFERENCE_S = 0.13
+
+
+def alternations(runs: list[dict]) -> list[dict]:
+    """Per scene, over the runs of one tree: the least of each timed figure and its
+    median scaled to `REFERENCE_S` by the reference loop measured beside it; the node
+    counts, which must be the same in every run."""
+    rows = []
+    for k, first in enumerate(runs[0]["scenes"]):
+        scenes = [r["scenes"][k] for r in runs]
+        nodes = {s["exact_nodes"] for s in scenes}
+        if len(nodes) != 1:
+            raise RuntimeError(f"{first['arm']} {first['ranges']}: node counts differ: {nodes}")
+        row = {"arm": first["arm"], "ranges": first["ranges"], "exact_nodes": nodes.pop()}
+        for name in ("exact_seconds", "exact_again_seconds"):
+            values = [s[name] for s in scenes]
+            scaled = [s[name] * REFERENCE_S / s["machine"]["reference_loop_s"] for s in scenes]
+            row[name] = {
+                "least": min(values),
+                "scaled_median": statistics.median(scaled),
+                "runs": values,
+                "reference_loops": [s["machine"]["reference_loop_s"] for s in scenes],
+            }
+        rows.append(row)
+    return rows
+
+
+def _alternation_row(row: dict, n: int) -> str:
+    first, again = row["exact_seconds"], row["exact_again_seconds"]
+    refs = first["reference_loops"]
+    return (
+        f"{row['arm']} {row['ranges']}, {n} runs: exact first call least {first['least']:.2f} s"
+        f" (median scaled to {REFERENCE_S} s: {first['scaled_median']:.2f} s), again least "
+        f"{again['least']:.2f} s ({again['scaled_median']:.2f} s), {row['exact_nodes']} nodes"
+        f" | reference loop {min(refs):.3f}-{max(refs):.3f} s"
+    )
+
+
 def show_pairs(s: dict) -> None:
     for r in s["pairs"]:
         print(
@@ -373,6 +413,13 @@ def main() -> None:
     parser.add_argument("--subdivisions", default="0,1,2,3,4")
     parser.add_argument("--output", type=Path, default=HERE / "results" / "arms.json")
     parser.add_argument("--max-nodes", type=int, help="exact mode's nodes per pair")
+    parser.add_argument(
+        "--alternate",
+        type=int,
+        default=1,
+        help="run the two trees N times each, alternately, and report the least and the "
+        "scaled median of each figure (the machine's speed drifts within a run)",
+    )
     parser.add_argument("--measure", type=Path, help=argparse.SUPPRESS)  # subprocess mode
     args = parser.parse_args()
     global MAX_NODES, CURVES, SUBDIVISIONS
@@ -410,14 +457,25 @@ def main() -> None:
         side.write_text(json.dumps(data, indent=2) + "\n")
         return data
 
-    sides = {"current": run(HERE.parent)}
+    trees = {"current": HERE.parent}
     if not args.no_baseline:
-        sides["baseline"] = run(baseline_tree(args.baseline, args.baseline_commit))
+        trees["baseline"] = baseline_tree(args.baseline, args.baseline_commit)
+    repeats: dict[str, list[dict]] = {side: [] for side in trees}
+    for _ in range(max(args.alternate, 1)):  # the trees alternately, so both see the drift
+        for side, root in trees.items():
+            repeats[side].append(run(root))
+    sides = {side: runs[-1] for side, runs in repeats.items()}
+    if args.alternate > 1:
+        for side, runs in repeats.items():
+            sides[side] = {**runs[-1], "alternations": alternations(runs)}
     for k in range(len(scenes)):
         for side, data in sides.items():
             show(side, data["scenes"][k])
             if args.pairs:
                 show_pairs(data["scenes"][k])
+    for side, data in sides.items():
+        for row in data.get("alternations", []):
+            print(f"[{side}] {_alternation_row(row, len(repeats[side]))}")
     for side, data in sides.items():
         for row in data.get("scaling", {}).get("joints", []):
             print(f"[{side}] Panda ±30°, {row['joints']} joints: {_scaling_row(row)}")

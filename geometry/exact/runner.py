@@ -88,17 +88,20 @@ class PairRunner:
             x[:, free] = lo[free] + points * (hi[free] - lo[free])
         rots = robot.euler.matrices(x[:, 3:6])
         tfs = sweep.link_transforms(x[:, 6:])  # (n, L, 4, 4)
+        placed: dict[int, np.ndarray] = {}  # link → its hull vertices at the points (n·V, 3)
         near = []
         for k, pair in enumerate(self.span.pairs):
             if pair.verdict == "clear" and not self.options.clearance:
                 near.append(float("inf"))
                 continue
             i, ell = self.names.index(pair.cable), self.link_names.index(pair.link)
-            ends = np.einsum("ki,kij->kj", robot.base_anchors[i] - x[:, :3], rots)
             hull = self.links[ell].hull
-            verts = np.einsum("kij,vj->kvi", tfs[:, ell, :3, :3], hull) + tfs[:, ell, None, :3, 3]
+            if ell not in placed:
+                verts = np.einsum("kij,vj->kvi", tfs[:, ell, :3, :3], hull)
+                placed[ell] = (verts + tfs[:, ell, None, :3, 3]).reshape(-1, 3)
+            flat = placed[ell]
+            ends = np.einsum("ki,kij->kj", robot.base_anchors[i] - x[:, :3], rots)
             b = robot.platform_anchors[i]
-            flat = verts.reshape(-1, 3)
             nearest = segment_points(b, np.repeat(ends, hull.shape[0], axis=0), flat)
             height = float(np.linalg.norm(flat - nearest, axis=1).min()) - self.margins[k]
             near.append(height if height > 0.0 else float("inf"))
