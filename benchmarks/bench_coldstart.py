@@ -85,17 +85,26 @@ def clean_env(**extra: str) -> dict[str, str]:
     return env
 
 
-def timed(command: list[str], cwd: Path, env: dict[str, str]) -> tuple[float, float]:
-    """(wall seconds, CPU seconds) of one process: on a shared machine the CPU time is
-    the figure that does not depend on what else runs."""
+def run_timed(
+    command: list[str], env: dict[str, str], cwd: Path | None = None
+) -> tuple[subprocess.CompletedProcess, float, float]:
+    """One process (output captured as text), its wall seconds and its CPU seconds
+    (user + system, of it and of the children it waited for): on a shared machine the
+    CPU time is the figure that does not depend on what else runs."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
-    result = subprocess.run(command, cwd=cwd, env=env, capture_output=True, text=True)
-    elapsed = time.perf_counter() - start
+    done = subprocess.run(command, cwd=cwd, env=env, capture_output=True, text=True)
+    wall = time.perf_counter() - start
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime
+    return done, wall, cpu
+
+
+def timed(command: list[str], cwd: Path, env: dict[str, str]) -> tuple[float, float]:
+    """(wall seconds, CPU seconds) of one verify process (`run_timed`)."""
+    result, elapsed, cpu = run_timed(command, env, cwd)
     if result.returncode != 0 or "verdicts:" not in result.stdout:
         raise RuntimeError(f"{command} failed:\n{result.stdout}\n{result.stderr}")
-    cpu = after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime
     return elapsed, cpu
 
 
@@ -239,16 +248,9 @@ def tree_process(root: Path, argv: list[str]) -> dict:
     exit code and output."""
     main_file = root / "service" / "cli" / "__main__.py"
     code = _tree_prologue(root, argv) + f"import runpy; runpy.run_path({str(main_file)!r})"
-    before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    start = time.perf_counter()
-    done = subprocess.run(
-        [sys.executable, "-c", code], env=clean_env(), capture_output=True, text=True
-    )
-    wall = time.perf_counter() - start
-    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    done, wall, cpu = run_timed([sys.executable, "-c", code], clean_env())
     if done.returncode not in (0, 1):
         raise RuntimeError(f"{argv} failed in {root}:\n{done.stdout}\n{done.stderr}")
-    cpu = after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime
     return {"cpu_s": cpu, "wall_s": wall, "exit": done.returncode, "stdout": done.stdout}
 
 
@@ -325,27 +327,28 @@ os._exit(0)
 """
 
 
+def write_floor_kernel(work: Path) -> None:
+    """The floor's one-line kernel, written once: numba's cache index keys on its
+    source file's time stamp, so writing it again would make the next process compile
+    it rather than load it."""
+    (work / "floor_kernel.py").write_text(
+        "from numba import njit\n\n\n@njit(cache=True)\ndef one(x):\n    return x[0] + 1.0\n"
+    )
+
+
 def library_floor(names: list[str], work: Path, start_numba: bool) -> dict:
     """CPU and wall seconds of one new process that loads only the libraries of a
     command (`loaded_modules`; this package's modules and kernels left out) and, with
     ``start_numba``, runs numba's one-time start-up (its typing and lowering
-    registries, paid at the first kernel a process runs) on a one-line kernel from
-    numba's cache in ``work``: the least any command line on these libraries spends
-    before its own work."""
-    (work / "floor_kernel.py").write_text(
-        "from numba import njit\n\n\n@njit(cache=True)\ndef one(x):\n    return x[0] + 1.0\n"
-    )
+    registries, paid at the first kernel a process runs) on the one-line kernel of
+    `write_floor_kernel` from numba's cache in ``work``: the least any command line on
+    these libraries spends before its own work."""
     code = _FLOOR.format(names=names, kernel_dir=str(work), start_numba=start_numba)
     env = clean_env(NUMBA_CACHE_DIR=str(work / "numba-cache"))
-    before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    start = time.perf_counter()
-    done = subprocess.run(
-        [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
-    )
-    wall = time.perf_counter() - start
-    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    done, wall, cpu = run_timed([sys.executable, "-c", code], env)
+    if done.returncode != 0:
+        raise RuntimeError(f"the library floor failed:\n{done.stderr[-2000:]}")
     total, missed = (int(v) for v in done.stdout.split()[-2:])
-    cpu = after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime
     return {"cpu_s": cpu, "wall_s": wall, "modules": total, "not_importable": missed}
 
 
@@ -359,6 +362,7 @@ def ratio_main(repeats: int, baseline: Path) -> None:
         name: loaded_modules(REPO, argv, work / f"{name}.json")
         for name, argv in RATIO_CALLS.items()
     }
+    write_floor_kernel(work)
     for names in libraries.values():  # untimed: numba compiles the one-line kernel once
         library_floor(names, work, True)
     results: dict = {"target": RATIO_TARGET, "baseline_commit": RATIO_BASELINE, "calls": {}}

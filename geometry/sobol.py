@@ -38,7 +38,7 @@ def sobol(d: int, m: int) -> np.ndarray:
     shipped table when it covers (d, m), else from scipy."""
     if d < 1 or m < 0:
         raise ValueError(f"Sobol points need d >= 1 and m >= 0 (got d={d}, m={m})")
-    if d <= TABLE_DIMS and m <= TABLE_LOG2:
+    if covers(d, m):
         return _table()[: 2**m, :d] * 2.0**-BITS
     return from_scipy(d, m)
 

@@ -89,6 +89,10 @@ class PairRunner:
         rots = robot.euler.matrices(x[:, 3:6])
         tfs = sweep.link_transforms(x[:, 6:])  # (n, L, 4, 4)
         placed: dict[int, np.ndarray] = {}  # link → its hull vertices at the points (n·V, 3)
+        # cable → its far end A = Rᵀ(a − p) at the points (n, 3)
+        ends = {
+            i: np.einsum("ki,kij->kj", a - x[:, :3], rots) for i, a in enumerate(robot.base_anchors)
+        }
         near = []
         for k, pair in enumerate(self.span.pairs):
             if pair.verdict == "clear" and not self.options.clearance:
@@ -100,9 +104,8 @@ class PairRunner:
                 verts = np.einsum("kij,vj->kvi", tfs[:, ell, :3, :3], hull)
                 placed[ell] = (verts + tfs[:, ell, None, :3, 3]).reshape(-1, 3)
             flat = placed[ell]
-            ends = np.einsum("ki,kij->kj", robot.base_anchors[i] - x[:, :3], rots)
             b = robot.platform_anchors[i]
-            nearest = segment_points(b, np.repeat(ends, hull.shape[0], axis=0), flat)
+            nearest = segment_points(b, np.repeat(ends[i], hull.shape[0], axis=0), flat)
             height = float(np.linalg.norm(flat - nearest, axis=1).min()) - self.margins[k]
             near.append(height if height > 0.0 else float("inf"))
         return near
