@@ -371,9 +371,9 @@ def ratio_main(repeats: int, baseline: Path) -> None:
             tree: json.loads(tree_process(root, [*argv, "--json"])["stdout"])
             for tree, root in trees.items()
         }
-        same = json.dumps(without_seconds(json_out["current"]), sort_keys=True) == json.dumps(
-            without_seconds(json_out["baseline"]), sort_keys=True
-        )
+        # The same values (Python's ==, so a zero's sign aside: the penetration
+        # direction of a tree since 2026-12-24 writes 0.0 where Qhull's facet had -0.0).
+        same = without_seconds(json_out["current"]) == without_seconds(json_out["baseline"])
         if not same:
             raise RuntimeError(f"{name}: the JSON results of the two trees differ")
         runs: dict[str, dict[str, list]] = {t: {"process": [], "warm": []} for t in trees}

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from cablespan.geometry.errors import InputError
-from cablespan.geometry.model.euler import SEQUENCES, EulerConvention
+from cablespan.geometry.model.euler import SEQUENCES, EulerConvention, rpy_matrix
 from scipy.spatial.transform import Rotation
 
 _BASES = ("xyz", "xzy", "yxz", "yzx", "zxy", "zyx", "xyx", "xzx", "yxy", "yzy", "zxz", "zyz")
@@ -95,3 +95,17 @@ def test_unknown_sequence_raises_input_error(bad):
         EulerConvention(bad)
     assert exc.value.field == "euler"
     assert repr(bad) in exc.value.message
+
+
+def test_rpy_matrix_is_scipys_bit_for_bit():
+    """URDF joint origins are placed with scipy's arithmetic (quaternions), not with
+    `EulerConvention.matrices`' factor products, which differ in the last bits."""
+    rng = np.random.default_rng(7)
+    angles = rng.uniform(-np.pi, np.pi, (3000, 3))
+    angles[:500] = np.round(angles[:500] / (np.pi / 2)) * 1.5707963  # URDF-style values
+    angles[500:800] = np.round(angles[500:800] / (np.pi / 2)) * (np.pi / 2)
+    angles[800:900] = np.deg2rad(np.round(rng.uniform(-180.0, 180.0, (100, 3))))
+    angles[900:1000] = rng.uniform(-1e-8, 1e-8, (100, 3))
+    angles[1000:1100] = rng.uniform(-7.0, 7.0, (100, 3))
+    for rpy in angles:
+        assert np.array_equal(rpy_matrix(rpy), Rotation.from_euler("xyz", rpy).as_matrix())

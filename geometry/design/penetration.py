@@ -22,9 +22,9 @@ allowance for the float64 plane offsets.
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import ConvexHull, QhullError
+from cablespan.geometry.hull import HullError, convex_hull
 
-# Qhull's plane offsets are accurate to a few ulps of the coordinates' magnitude.
+# The hull's plane offsets are accurate to a few ulps of the coordinates' magnitude.
 _ROUND_REL = 1e-12
 
 
@@ -39,8 +39,8 @@ def penetration(
     a = np.asarray(segment_end, dtype=np.float64)
     diff = np.concatenate([y - b, y - a])
     try:
-        hull = ConvexHull(diff)
-    except (QhullError, ValueError):
+        hull = convex_hull(diff)
+    except HullError:
         return 0.0, np.zeros(3)
     eq = hull.equations  # n·x + d <= 0 inside, |n| = 1
     dist = -eq[:, 3]
@@ -48,4 +48,4 @@ def penetration(
     if dist[k] <= 0:
         return 0.0, np.zeros(3)
     scale = float(np.abs(diff).max())
-    return float(dist[k] + _ROUND_REL * scale), eq[k, :3].copy()
+    return float(dist[k] + _ROUND_REL * scale), eq[k, :3] + 0.0  # + 0.0: no -0.0 in a report

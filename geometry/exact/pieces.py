@@ -21,13 +21,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from cablespan.geometry.components import component_labels
+from cablespan.geometry.hull import HullError, convex_hull
 from cablespan.geometry.kernels.distance import triangle_spheres
 from cablespan.geometry.model.device import is_convex_solid
 from cablespan.geometry.span_mode.link_geometry import LinkGeometry
 from cablespan.geometry.tolerances import EPS
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
-from scipy.spatial import ConvexHull, QhullError
 
 # Pieces with more points than this keep only their hull's vertices: every per-point
 # bound is concave in the point, so its minimum over the hull is at a hull vertex and
@@ -51,7 +50,7 @@ class Pieces:
     ball_centre, ball_radius : (P, 3), (P,) a ball holding each piece's points
     children : (P, 2) a piece's two halves; −1 where the search may not descend
     slack : (P,) how far any vertex of a piece's triangles lies outside the hull of
-        its points (Qhull's hull may leave points outside by rounding; 0 when the
+        its points (the hull may leave points outside by rounding; 0 when the
         points are all the vertices); subtracted from the piece's plane bounds
     """
 
@@ -92,8 +91,8 @@ def _hull_points(points: np.ndarray) -> tuple[np.ndarray, float]:
     if points.shape[0] <= _HULL_ABOVE_POINTS:
         return points, 0.0
     try:
-        hull = ConvexHull(points)
-    except QhullError:  # flat or degenerate: every point is a safe superset
+        hull = convex_hull(points)
+    except HullError:  # flat or degenerate: every point is a safe superset
         return points, 0.0
     dropped = np.ones(points.shape[0], dtype=bool)
     dropped[hull.vertices] = False
@@ -112,15 +111,15 @@ def _rows_not_in(points: np.ndarray, rows: np.ndarray) -> np.ndarray:
 def _outside(points: np.ndarray, vertices: np.ndarray, eq: np.ndarray | None = None) -> float:
     """max over points of their distance beyond the facets of conv(vertices) (>= 0),
     grown by a rounding allowance; every point lies within it of that hull. eq : those
-    facets when known (Qhull's unit outward normals and offsets, n·x + d <= 0 inside:
+    facets when known (`Hull.equations`: unit outward normals and offsets, n·x + d <= 0 inside:
     the facets of a hull of more points, whose vertices ``vertices`` are), else
     computed."""
     if points.shape[0] == 0:
         return 0.0
     if eq is None:
         try:
-            eq = ConvexHull(vertices).equations
-        except QhullError:
+            eq = convex_hull(vertices).equations
+        except HullError:
             return float("inf")
     excess = max(
         float(np.max(chunk @ eq[:, :3].T + eq[:, 3]))
@@ -298,9 +297,7 @@ def _shared_edges(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def _labels(t_n: int, joined: np.ndarray) -> np.ndarray:
     """(T,) connected-component labels (0 .. C − 1) of T triangles joined in pairs."""
-    graph = coo_matrix((np.ones(joined.shape[0]), (joined[:, 0], joined[:, 1])), (t_n, t_n))
-    _, label = connected_components(graph, directed=False)
-    return label.astype(np.int64)
+    return component_labels(t_n, joined)
 
 
 def _ranges(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:

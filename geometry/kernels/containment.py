@@ -28,8 +28,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
+from cablespan.geometry.components import component_labels
 
 OUTSIDE, INSIDE, UNDETERMINED = 0, 1, -1
 # A winding number this far from an integer means the point is (within rounding) on
@@ -79,8 +78,7 @@ def closed_mesh(vertices: np.ndarray, triangles: np.ndarray) -> ClosedMesh | Non
         return None
     v = np.ascontiguousarray(vertices, dtype=np.float64)
     edges = np.concatenate([t[:, [0, 1]], t[:, [1, 2]]])
-    graph = coo_matrix((np.ones(edges.shape[0]), (edges[:, 0], edges[:, 1])), (len(v), len(v)))
-    _, label = connected_components(graph, directed=False)
+    label = component_labels(len(v), edges)
     tri_label = label[t[:, 0]]
     shells = tuple(np.ascontiguousarray(t[tri_label == s]) for s in np.unique(tri_label))
     used = v[np.unique(t)]

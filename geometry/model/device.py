@@ -27,10 +27,10 @@ from functools import cached_property
 
 import numpy as np
 from cablespan.geometry.errors import InputError
+from cablespan.geometry.hull import HullError, convex_hull
 from cablespan.geometry.kernels.containment import is_closed_oriented
+from cablespan.geometry.model.euler import rpy_matrix
 from cablespan.geometry.options import DeviceLimits
-from scipy.spatial import ConvexHull, QhullError
-from scipy.spatial.transform import Rotation
 
 DEFAULT_LIMITS = DeviceLimits()
 
@@ -252,7 +252,7 @@ def joint_motion(kind: str, axis: np.ndarray, values: np.ndarray) -> np.ndarray:
 def pose_matrix(xyz: np.ndarray, rpy_rad: np.ndarray) -> np.ndarray:
     """(4, 4) transform from a translation and URDF roll-pitch-yaw (extrinsic x-y-z)."""
     tf = np.eye(4)
-    tf[:3, :3] = Rotation.from_euler("xyz", rpy_rad).as_matrix()
+    tf[:3, :3] = rpy_matrix(rpy_rad)
     tf[:3, 3] = xyz
     return tf
 
@@ -354,10 +354,10 @@ def _hull(v: np.ndarray) -> tuple[np.ndarray, float]:
     """Vertices of conv(v) and its volume. A flat or collinear set keeps all its
     distinct points (their hull is the same set's hull) and has volume 0."""
     try:
-        hull = ConvexHull(v)
-    except (QhullError, ValueError):
+        hull = convex_hull(v)
+    except HullError:
         return np.unique(v, axis=0), 0.0
-    return np.ascontiguousarray(v[hull.vertices]), float(hull.volume)
+    return np.ascontiguousarray(v[hull.vertices]), hull.volume
 
 
 def _mesh_volume(v: np.ndarray, t: np.ndarray) -> float:

@@ -136,3 +136,54 @@ def _elementary_derivative(axis: int, c: np.ndarray, s: np.ndarray) -> np.ndarra
     m[:, i, k] = -c
     m[:, k, i] = c
     return m
+
+
+def rpy_matrix(rpy_rad: np.ndarray) -> np.ndarray:
+    """(3, 3) the rotation of URDF roll-pitch-yaw angles (radians; extrinsic x-y-z,
+    R = Rz(yaw) Ry(pitch) Rx(roll)) exactly as scipy's
+    ``Rotation.from_euler("xyz", rpy).as_matrix()`` computes it, bit for bit
+    (tests/test_euler.py): the product of the three elementary unit quaternions
+    (cos(θ/2), sin(θ/2) along the axis), then the quaternion's matrix. Joint origins
+    are placed this way so that a link's pose, and every bound derived from it, is the
+    same whichever way it is computed; the factor products of `EulerConvention.matrices`
+    differ from it in the last bits. Done here rather than by scipy.spatial, whose import
+    costs a new process 0.07 s of CPU."""
+    angles = np.asarray(rpy_rad, dtype=np.float64).reshape(3)
+    quat = _elementary_quat(0, angles[0])
+    for axis in (1, 2):
+        quat = _quat_product(_elementary_quat(axis, angles[axis]), quat)
+    x, y, z, w = quat
+    x2, y2, z2, w2 = x * x, y * y, z * z, w * w
+    xy, zw, xz, yw, yz, xw = x * y, z * w, x * z, y * w, y * z, x * w
+    return np.array(
+        [
+            [x2 - y2 - z2 + w2, 2 * (xy - zw), 2 * (xz + yw)],
+            [2 * (xy + zw), -x2 + y2 - z2 + w2, 2 * (yz - xw)],
+            [2 * (xz - yw), 2 * (yz + xw), -x2 - y2 + z2 + w2],
+        ]
+    )
+
+
+def _elementary_quat(axis: int, angle: float) -> np.ndarray:
+    """(x, y, z, w) of the turn by ``angle`` about coordinate axis ``axis``."""
+    quat = np.zeros(4)
+    quat[3] = np.cos(angle / 2.0)
+    quat[axis] = np.sin(angle / 2.0)
+    return quat
+
+
+def _quat_product(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """The quaternion product p q, in scipy's order of operations."""
+    cross = (
+        p[1] * q[2] - p[2] * q[1],
+        p[2] * q[0] - p[0] * q[2],
+        p[0] * q[1] - p[1] * q[0],
+    )
+    return np.array(
+        [
+            p[3] * q[0] + q[3] * p[0] + cross[0],
+            p[3] * q[1] + q[3] * p[1] + cross[1],
+            p[3] * q[2] + q[3] * p[2] + cross[2],
+            p[3] * q[3] - p[0] * q[0] - p[1] * q[1] - p[2] * q[2],
+        ]
+    )

@@ -32,7 +32,6 @@ from cablespan.geometry.model.document_keys import (
 from cablespan.geometry.model.task_ranges import with_task_ranges
 from cablespan.geometry.validation import finite_number, refuse_unknown, require, vector3
 from numba import njit
-from scipy.spatial.transform import Rotation
 
 # Every motion coefficient is multiplied by (1 + this): the float64 evaluation of a
 # handful of norms, products and sums of metre-sized values is off by a few ulps
@@ -304,6 +303,8 @@ class KeyframeSweep:
         r = self.poses[:, :3, :3]
         if r.shape[0] < 2:
             return np.zeros((0, 3))
+        from scipy.spatial.transform import Rotation  # keyframe sweeps only: 0.07 s to import
+
         rel = np.swapaxes(r[:-1], 1, 2) @ r[1:]
         return Rotation.from_matrix(rel).as_rotvec()
 
@@ -314,6 +315,8 @@ class KeyframeSweep:
         if n_seg == 0:
             return np.broadcast_to(self.poses[0], (s.shape[0], 4, 4)).copy()
         m = np.clip(np.floor(s).astype(np.int64), 0, n_seg - 1)
+        from scipy.spatial.transform import Rotation
+
         u = s - m
         t0, t1 = self.poses[m, :3, 3], self.poses[m + 1, :3, 3]
         rot = (

@@ -11,6 +11,7 @@ import functools
 from dataclasses import dataclass
 
 import numpy as np
+from cablespan.geometry.hull import HullError, convex_hull
 from cablespan.geometry.kernels.containment import ClosedMesh, closed_mesh
 from cablespan.geometry.kernels.distance import (
     closest_point_on_polyhedron,
@@ -22,7 +23,6 @@ from cablespan.geometry.kernels.distance import (
 from cablespan.geometry.model.device import Link
 from cablespan.geometry.span_mode import fcl_adapter
 from cablespan.geometry.spans.polyhedron import SpanPolyhedron
-from scipy.spatial import ConvexHull
 
 # Triangles per cluster of a non-convex link.
 _CLUSTER_TRIANGLES = 128
@@ -80,7 +80,7 @@ class LinkGeometry:
         pick = np.unique(np.linspace(0, k - 1, min(k, _COARSE_VERTICES)).astype(np.int64))
         try:
             self.coarse = fcl_adapter.collision_object(_hull_convex(self.hull[pick]))
-        except Exception:  # flat subset: scipy cannot hull it; use the BVH mesh
+        except HullError:  # flat subset: no solid hull; use the BVH mesh
             self.coarse = None
         self.scale = float(np.abs(link.vertices).max()) + 1.0
         self.vertices = np.ascontiguousarray(link.vertices, dtype=np.float64)
@@ -88,8 +88,8 @@ class LinkGeometry:
         self.equations = None
         if self.convex:
             try:
-                self.equations = ConvexHull(self.hull).equations
-            except Exception:  # flat hull: holds no span vertex in its interior
+                self.equations = convex_hull(self.hull).equations
+            except HullError:  # flat hull: holds no span vertex in its interior
                 self.equations = None
 
     @functools.cached_property
@@ -121,11 +121,7 @@ class LinkGeometry:
 
 def _hull_convex(points: np.ndarray):
     """FCL Convex of the convex hull of points, triangles oriented outward."""
-    hull = ConvexHull(points)
-    tri = hull.simplices.copy()
-    a, b, c = points[tri[:, 0]], points[tri[:, 1]], points[tri[:, 2]]
-    flip = np.einsum("ij,ij->i", np.cross(b - a, c - a), hull.equations[:, :3]) < 0
-    tri[flip] = tri[flip][:, [0, 2, 1]]
+    tri = convex_hull(points).simplices
     return fcl_adapter.convex(points, tuple(map(tuple, tri.tolist())))
 
 

@@ -1,0 +1,176 @@
+"""Convex hulls of 3-D point sets: the one place that computes them.
+
+Link hulls (span mode's supports and containment), piece hulls (exact mode), FCL's
+convex shapes and the penetration depth all take their hull from `convex_hull`.
+
+manifold3d's QuickHull computes the hull; this module then checks it against every
+input point, because QuickHull works to a tolerance: on near-coplanar points it may
+leave a point up to about 1e-8 m outside the hull it returns, and on coplanar points
+its surface may even be non-convex (manifold3d issue #1785). The check: every point
+lies on the inner side of every facet's plane, to within `EXCESS_EPS` units of
+rounding of the coordinates' magnitude. A surface whose vertices are input points and
+whose planes hold every input point on their inner side bounds the intersection of
+those half-spaces, which contains conv(points) and is the convex polytope the surface
+encloses; so the facets, vertices and volume are those of conv(points) up to that
+rounding. Qhull (through scipy.spatial, imported only then) computes any hull the
+check refuses. docs/exact.md §6.2 states what the callers need of a hull.
+
+Why not Qhull alone: importing scipy.spatial costs a new process 0.07–0.09 s of CPU
+(scipy.sparse, scipy.special and scipy.spatial's own modules), a tenth of the
+stabilizer's whole exact clearance; manifold3d imports in 4 ms and its hull is about
+twice as fast (docs/performance.md). On the stabilizer's and the example arms' links
+and pieces the checked hulls have the same vertices as Qhull's; where the check fails
+(20 of 318 hulls of the UR5's), Qhull's are used.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import manifold3d
+import numpy as np
+from cablespan.geometry.tolerances import EPS
+
+# A facet plane may pass an input point by at most this many units of rounding of
+# the coordinates' magnitude (max |x| + 1). Qhull's own facets pass the points of
+# the example arms' hulls by at most 0.19 of them.
+EXCESS_EPS = 4.0
+# Points checked against every facet at a time (bounds the check's memory).
+_CHECK_ROWS = 4096
+
+
+class HullError(ValueError):
+    """The points are flat, collinear, too few or not finite: they have no solid hull."""
+
+
+@dataclass(frozen=True)
+class Hull:
+    """The convex hull of a point set, by indices into those points.
+
+    vertices : (h,) int64, ascending: the points that are vertices of the hull (one of
+        each set of bit-identical points).
+    simplices : (f, 3) int64: triangular facets, counter-clockwise seen from outside.
+    equations : (f, 4): unit outward normals n and offsets d of the facets' planes,
+        n·x + d <= 0 inside.
+    volume : the hull's volume (> 0).
+    """
+
+    vertices: np.ndarray
+    simplices: np.ndarray
+    equations: np.ndarray
+    volume: float
+
+
+def convex_hull(points: np.ndarray) -> Hull:
+    """The `Hull` of points (n, 3); `HullError` when they have no solid hull."""
+    p = np.ascontiguousarray(points, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 3 or p.shape[0] < 4:
+        raise HullError("a solid hull needs at least 4 points in 3-D")
+    if not np.all(np.isfinite(p)):
+        raise HullError("the points are not all finite")
+    hull = _manifold_hull(p)
+    if hull is None:
+        raise HullError("the points are flat or collinear")
+    if hull is _REFUSED:
+        return _qhull(p)
+    return hull
+
+
+def max_excess(points: np.ndarray, equations: np.ndarray) -> float:
+    """max over points (n, 3) and facets of n·x + d (< 0 when every point is strictly
+    inside), in chunks of points."""
+    worst = -np.inf
+    for start in range(0, points.shape[0], _CHECK_ROWS):
+        chunk = points[start : start + _CHECK_ROWS]
+        worst = max(worst, float(np.max(chunk @ equations[:, :3].T + equations[:, 3])))
+    return worst
+
+
+_REFUSED = object()
+
+
+def _manifold_hull(p: np.ndarray):
+    """manifold3d's hull of p as a `Hull` if it passes the check; None when it has no
+    volume (p flat or collinear); `_REFUSED` when the check fails."""
+    solid = manifold3d.Manifold.hull_points(p)
+    if solid.status() != manifold3d.Error.NoError or solid.is_empty():
+        return None
+    volume = float(solid.volume())
+    if not volume > 0.0:
+        return None
+    mesh = solid.to_mesh64()
+    verts = np.asarray(mesh.vert_properties, dtype=np.float64)[:, :3]
+    tri = np.asarray(mesh.tri_verts, dtype=np.int64)
+    index = _indices_of(verts, p)
+    if index is None or tri.shape[0] < 4:
+        return _REFUSED
+    equations = _planes(verts[tri])
+    if equations is None:
+        return _REFUSED
+    scale = float(np.abs(p).max()) + 1.0
+    if not max_excess(p, equations) <= EXCESS_EPS * EPS * scale:
+        return _REFUSED
+    simplices = index[tri]
+    return Hull(np.sort(np.unique(index)), simplices, equations, volume)
+
+
+def _planes(corners: np.ndarray) -> np.ndarray | None:
+    """(f, 4) unit normals and offsets of the planes of triangles (f, 3, 3), their
+    corners counter-clockwise seen from the side the normal points to; None if one
+    has no area.
+
+    Each normal is the cross product of the two edges leaving the corner opposite the
+    longest edge, the best conditioned of the three: a computed cross product u × w
+    errs by about eps·|u||w| while its length is twice the area whichever corner is
+    used, so the two shortest edges err least. Hulls of long point sets (a link's
+    Minkowski difference with a cable) have sliver facets whose plane, from the first
+    corner, passes far points by 470 units of rounding; from this corner by 1."""
+    f = corners.shape[0]
+    opposite = np.stack(
+        [
+            np.sum((corners[:, 2] - corners[:, 1]) ** 2, axis=1),
+            np.sum((corners[:, 0] - corners[:, 2]) ** 2, axis=1),
+            np.sum((corners[:, 1] - corners[:, 0]) ** 2, axis=1),
+        ],
+        axis=1,
+    )
+    k = np.argmax(opposite, axis=1)
+    rows = np.arange(f)
+    origin = corners[rows, k]
+    normal = np.cross(corners[rows, (k + 1) % 3] - origin, corners[rows, (k + 2) % 3] - origin)
+    length = np.sqrt(np.einsum("ij,ij->i", normal, normal))
+    if not np.all(length > 0.0):
+        return None
+    normal /= length[:, None]
+    equations = np.empty((f, 4))
+    equations[:, :3] = normal
+    equations[:, 3] = -np.einsum("ij,ij->i", normal, origin)
+    return equations
+
+
+def _indices_of(rows: np.ndarray, points: np.ndarray) -> np.ndarray | None:
+    """(k,) for each of rows (k, 3) the index of the first point (n, 3) equal to it bit
+    for bit; None if some row is not one of the points."""
+    as_void = lambda a: np.ascontiguousarray(a).view(np.dtype((np.void, 24)))[:, 0]  # noqa: E731
+    keys, first = np.unique(as_void(points), return_index=True)
+    wanted = as_void(rows)
+    at = np.searchsorted(keys, wanted)
+    at = np.minimum(at, keys.shape[0] - 1)
+    if not np.all(keys[at] == wanted):
+        return None
+    return first[at].astype(np.int64)
+
+
+def _qhull(p: np.ndarray) -> Hull:
+    """Qhull's hull of p (scipy.spatial), facets turned outward."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    try:
+        qh = ConvexHull(p)
+    except (QhullError, ValueError) as exc:
+        raise HullError(f"the points have no solid hull: {exc}") from None
+    tri = qh.simplices.astype(np.int64)
+    a, b, c = p[tri[:, 0]], p[tri[:, 1]], p[tri[:, 2]]
+    flip = np.einsum("ij,ij->i", np.cross(b - a, c - a), qh.equations[:, :3]) < 0
+    tri[flip] = tri[flip][:, [0, 2, 1]]
+    return Hull(np.sort(qh.vertices.astype(np.int64)), tri, np.array(qh.equations), float(qh.volume))
