@@ -173,4 +173,5 @@ def _qhull(p: np.ndarray) -> Hull:
     a, b, c = p[tri[:, 0]], p[tri[:, 1]], p[tri[:, 2]]
     flip = np.einsum("ij,ij->i", np.cross(b - a, c - a), qh.equations[:, :3]) < 0
     tri[flip] = tri[flip][:, [0, 2, 1]]
-    return Hull(np.sort(qh.vertices.astype(np.int64)), tri, np.array(qh.equations), float(qh.volume))
+    vertices = np.sort(qh.vertices.astype(np.int64))
+    return Hull(vertices, tri, np.array(qh.equations), float(qh.volume))

@@ -52,7 +52,7 @@ def test_random_sets_match_qhull(seed):
         points = rng.normal(size=(n, 3))
         points /= np.linalg.norm(points, axis=1)[:, None]
     else:  # a long, thin box in metres far from the origin, with duplicates
-        points = rng.uniform([0, 0, 0], [6.0, 0.01, 0.02], (n, 3)) + [2.0, -3.0, 1.0]
+        points = rng.uniform([0, 0, 0], [6.0, 0.01, 0.02], (n, 3)) + np.array([2.0, -3.0, 1.0])
         points = np.vstack([points, points[:10]])
     _check_against_qhull(points)
 
