@@ -80,9 +80,11 @@ def max_excess(points: np.ndarray, equations: np.ndarray) -> float:
     """max over points (n, 3) and facets of n·x + d (< 0 when every point is strictly
     inside), in chunks of points."""
     worst = -np.inf
+    normals_t = np.ascontiguousarray(equations[:, :3].T)
     for start in range(0, points.shape[0], _CHECK_ROWS):
-        chunk = points[start : start + _CHECK_ROWS]
-        worst = max(worst, float(np.max(chunk @ equations[:, :3].T + equations[:, 3])))
+        excess = points[start : start + _CHECK_ROWS] @ normals_t
+        excess += equations[:, 3]
+        worst = max(worst, float(excess.max()))
     return worst
 
 
