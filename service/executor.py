@@ -66,8 +66,14 @@ from collections.abc import Callable, Hashable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
-from cablespan.geometry.errors import BudgetExceeded, CablespanError, Cancelled
+from cablespan.geometry.errors import BudgetExceeded, Cancelled
 from cablespan.geometry.limits import default
+
+# The executor's failures, re-exported: callers import them from here.
+from cablespan.service.executor_errors import ExecutorClosed as ExecutorClosed
+from cablespan.service.executor_errors import ExecutorError as ExecutorError
+from cablespan.service.executor_errors import QueueFull as QueueFull
+from cablespan.service.executor_errors import WorkerCrashed as WorkerCrashed
 
 # A running task whose worker has not stopped this long after its cancel flag was set
 # is killed (SIGKILL) and the worker replaced.
@@ -107,38 +113,6 @@ class Task:
     # is sent to a worker once and kept there (`TaskContext.shared`), so that a design
     # verified again does not cross the pipe again. Keys name immutable content.
     shared: Mapping[Hashable, Any] = field(default_factory=dict)
-
-
-class ExecutorError(CablespanError):
-    """The executor could not run a task (as opposed to the task failing)."""
-
-
-class QueueFull(ExecutorError):
-    """Every worker is busy and the queue holds ``queue_size`` tasks: retry later."""
-
-    def __init__(self, retry_after_s: int, queue_size: int) -> None:
-        self.retry_after_s = retry_after_s
-        self.queue_size = queue_size
-        super().__init__(
-            f"the work queue is full ({queue_size} tasks waiting); retry in {retry_after_s} s"
-        )
-
-
-class WorkerCrashed(ExecutorError):
-    """The worker process died while running the task (a native crash or a kill)."""
-
-    def __init__(self, task_id: str, exitcode: int | None) -> None:
-        self.task_id = task_id
-        self.exitcode = exitcode
-        if exitcode is not None and exitcode < 0:
-            how = f"killed by signal {signal.Signals(-exitcode).name}"
-        else:
-            how = f"exit code {exitcode}"
-        super().__init__(f"the worker process running task {task_id} died ({how})")
-
-
-class ExecutorClosed(ExecutorError):
-    """The executor is shutting down and takes no more tasks."""
 
 
 class TimeLimitExceeded(BudgetExceeded):

@@ -31,7 +31,7 @@ from cablespan.geometry.errors import (
     ClusterUnavailable,
     InputError,
 )
-from cablespan.service.executor import ExecutorClosed, QueueFull, WorkerCrashed
+from cablespan.service.executor_errors import ExecutorClosed, QueueFull, WorkerCrashed
 from cablespan.service.limiter import QuotaExceeded, TooManyRequests
 from cablespan.service.scopes import MissingScope
 from cablespan.service.throttle import TooManyFailures
