@@ -3,24 +3,25 @@
 Link hulls (span mode's supports and containment), piece hulls (exact mode), FCL's
 convex shapes and the penetration depth all take their hull from `convex_hull`.
 
-manifold3d's QuickHull computes the hull; this module then checks it against every
+manifold3d's QuickHull proposes the hull; this module then checks it against every
 input point, because QuickHull works to a tolerance: on near-coplanar points it may
-leave a point up to about 1e-8 m outside the hull it returns, and on coplanar points
-its surface may even be non-convex (manifold3d issue #1785). The check: every point
-lies on the inner side of every facet's plane, to within `EXCESS_EPS` units of
-rounding of the coordinates' magnitude. A surface whose vertices are input points and
-whose planes hold every input point on their inner side bounds the intersection of
-those half-spaces, which contains conv(points) and is the convex polytope the surface
-encloses; so the facets, vertices and volume are those of conv(points) up to that
-rounding. Qhull (through scipy.spatial, imported only then) computes any hull the
-check refuses. docs/exact.md §6.2 states what the callers need of a hull.
+leave a point about 1e-8 m outside the hull it returns, and on coplanar points its
+surface may even be non-convex (manifold3d issue #1785). The check: the surface's
+vertices are input points (bit for bit), and every input point lies on the inner
+side of every facet's plane to within `EXCESS_EPS` units of rounding of the
+coordinates' magnitude. In exact arithmetic a closed surface that passes it is the
+boundary of conv(points) (docs/math.md §10), so its vertices, facets and volume are
+the hull's; in floating point that holds to the allowance, of the size Qhull's own
+facets have. Qhull (through scipy.spatial, imported only then) computes any hull
+the check refuses.
 
 Why not Qhull alone: importing scipy.spatial costs a new process 0.07–0.09 s of CPU
-(scipy.sparse, scipy.special and scipy.spatial's own modules), a tenth of the
-stabilizer's whole exact clearance; manifold3d imports in 4 ms and its hull is about
-twice as fast (docs/performance.md). On the stabilizer's and the example arms' links
-and pieces the checked hulls have the same vertices as Qhull's; where the check fails
-(20 of 318 hulls of the UR5's), Qhull's are used.
+(scipy.sparse, scipy.special and scipy.spatial's own modules), about a twentieth of the
+stabilizer's whole exact clearance on the command line; manifold3d imports in 4 ms,
+and its hull with the check takes about as long as Qhull's (3.5 ms against 3.1 ms on
+a 642-point link). On the stabilizer's links every hull passes, with the same vertices
+as Qhull's; of the 309 hulls of an exact verification of the UR5 (its links and
+pieces) the check refuses 10 (near-coplanar points on flat faces), which Qhull computes.
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ from cablespan.geometry.tolerances import EPS
 
 # A facet plane may pass an input point by at most this many units of rounding of
 # the coordinates' magnitude (max |x| + 1). Qhull's own facets pass the points of
-# the example arms' hulls by at most 0.19 of them.
+# the UR5's and the stabilizer's hulls by at most 0.19 of them, the checked ones by 1.03.
 EXCESS_EPS = 4.0
 # Points checked against every facet at a time (bounds the check's memory).
 _CHECK_ROWS = 4096
