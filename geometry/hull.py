@@ -13,7 +13,7 @@ coordinates' magnitude. In exact arithmetic a closed surface that passes it is t
 boundary of conv(points) (docs/math.md §10), so its vertices, facets and volume are
 the hull's; in floating point that holds to the allowance, of the size Qhull's own
 facets have. Qhull (through scipy.spatial, imported only then) computes any hull
-the check refuses.
+the check refuses, and any hull too large to check cheaply (`CHECK_PAIRS`).
 
 Why not Qhull alone: importing scipy.spatial costs a new process 0.07–0.09 s of CPU
 (scipy.sparse, scipy.special and scipy.spatial's own modules), about a twentieth of the
@@ -38,6 +38,12 @@ from cablespan.geometry.tolerances import EPS
 EXCESS_EPS = 4.0
 # Points checked against every facet at a time (bounds the check's memory).
 _CHECK_ROWS = 4096
+# The check computes every point-facet pair, about 1.3 ns each: a hull whose check
+# would compute more (a finely meshed convex link of 50,000 vertices and 100,000
+# facets) is Qhull's, which costs less there. Balls about blocks of points do not
+# settle enough pairs to pay: on a hull's surface a block's ball crosses the planes of
+# every facet within tens of degrees.
+CHECK_PAIRS = 1 << 24
 
 
 class HullError(ValueError):
@@ -69,17 +75,13 @@ def convex_hull(points: np.ndarray) -> Hull:
         raise HullError("a solid hull needs at least 4 points in 3-D")
     if not np.all(np.isfinite(p)):
         raise HullError("the points are not all finite")
-    hull = _manifold_hull(p)
-    if hull is None:
-        raise HullError("the points are flat or collinear")
-    if hull is _REFUSED:
-        return _qhull(p)
-    return hull
+    hull = _checked_quickhull(p)
+    return hull if hull is not None else _qhull(p)
 
 
-def max_excess(points: np.ndarray, equations: np.ndarray) -> float:
+def facet_excess(points: np.ndarray, equations: np.ndarray) -> float:
     """max over points (n, 3) and facets of n·x + d (< 0 when every point is strictly
-    inside), in chunks of points."""
+    inside), every pair computed, in chunks of points."""
     worst = -np.inf
     normals_t = np.ascontiguousarray(equations[:, :3].T)
     for start in range(0, points.shape[0], _CHECK_ROWS):
@@ -89,32 +91,27 @@ def max_excess(points: np.ndarray, equations: np.ndarray) -> float:
     return worst
 
 
-_REFUSED = object()
-
-
-def _manifold_hull(p: np.ndarray):
-    """manifold3d's hull of p as a `Hull` if it passes the check; None when it has no
-    volume (p flat or collinear); `_REFUSED` when the check fails."""
+def _checked_quickhull(p: np.ndarray) -> Hull | None:
+    """manifold3d's hull of p as a `Hull` if it passes the check, None if it does not
+    (or if checking it would compute more than `CHECK_PAIRS` point-facet pairs);
+    `HullError` when it has no volume (p flat or collinear)."""
     solid = manifold3d.Manifold.hull_points(p)
-    if solid.status() != manifold3d.Error.NoError or solid.is_empty():
-        return None
-    volume = float(solid.volume())
-    if not volume > 0.0:
-        return None
+    volume = float(solid.volume()) if solid.status() == manifold3d.Error.NoError else 0.0
+    if solid.is_empty() or not volume > 0.0:
+        raise HullError("the points are flat or collinear")
     mesh = solid.to_mesh64()
     verts = np.asarray(mesh.vert_properties, dtype=np.float64)[:, :3]
     tri = np.asarray(mesh.tri_verts, dtype=np.int64)
+    if tri.shape[0] < 4 or p.shape[0] * tri.shape[0] > CHECK_PAIRS:
+        return None
     index = _indices_of(verts, p)
-    if index is None or tri.shape[0] < 4:
-        return _REFUSED
     equations = _planes(verts[tri])
-    if equations is None:
-        return _REFUSED
+    if index is None or equations is None:
+        return None
     scale = float(np.abs(p).max()) + 1.0
-    if not max_excess(p, equations) <= EXCESS_EPS * EPS * scale:
-        return _REFUSED
-    simplices = index[tri]
-    return Hull(np.sort(np.unique(index)), simplices, equations, volume)
+    if not facet_excess(p, equations) <= EXCESS_EPS * EPS * scale:
+        return None
+    return Hull(np.unique(index), index[tri], equations, volume)
 
 
 def _planes(corners: np.ndarray) -> np.ndarray | None:
@@ -129,18 +126,14 @@ def _planes(corners: np.ndarray) -> np.ndarray | None:
     Minkowski difference with a cable) have sliver facets whose plane, from the first
     corner, passes far points by 470 units of rounding; from this corner by 1."""
     f = corners.shape[0]
-    opposite = np.stack(
-        [
-            np.sum((corners[:, 2] - corners[:, 1]) ** 2, axis=1),
-            np.sum((corners[:, 0] - corners[:, 2]) ** 2, axis=1),
-            np.sum((corners[:, 1] - corners[:, 0]) ** 2, axis=1),
-        ],
-        axis=1,
-    )
-    k = np.argmax(opposite, axis=1)
+    a, b, c = corners[:, 0], corners[:, 1], corners[:, 2]
+    e0, e1, e2 = c - b, a - c, b - a  # the edges opposite corners 0, 1, 2
+    # (b − a) × (c − a) = e1 × e2 at corner 0, e2 × e0 at corner 1, e0 × e1 at corner 2
+    k = np.argmax(np.stack([np.einsum("ij,ij->i", e, e) for e in (e0, e1, e2)], axis=1), axis=1)
+    crosses = np.stack([np.cross(e1, e2), np.cross(e2, e0), np.cross(e0, e1)])
     rows = np.arange(f)
+    normal = crosses[k, rows]
     origin = corners[rows, k]
-    normal = np.cross(corners[rows, (k + 1) % 3] - origin, corners[rows, (k + 2) % 3] - origin)
     length = np.sqrt(np.einsum("ij,ij->i", normal, normal))
     if not np.all(length > 0.0):
         return None

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from cablespan.geometry import hull as hull_module
 from cablespan.geometry.exact import pieces as pieces_module
-from cablespan.geometry.hull import EXCESS_EPS, HullError, convex_hull, max_excess
+from cablespan.geometry.hull import EXCESS_EPS, HullError, convex_hull, facet_excess
 from cablespan.geometry.span_mode.link_geometry import LinkGeometry
 from cablespan.geometry.tolerances import EPS
 from scipy.spatial import ConvexHull
@@ -26,7 +26,7 @@ def _check_against_qhull(points: np.ndarray) -> None:
     assert np.all(np.diff(hull.vertices) > 0)
     assert hull.volume == pytest.approx(qh.volume, rel=1e-12)
     scale = float(np.abs(points).max()) + 1.0
-    assert max_excess(points, hull.equations) <= EXCESS_EPS * EPS * scale
+    assert facet_excess(points, hull.equations) <= EXCESS_EPS * EPS * scale
     assert np.allclose(np.linalg.norm(hull.equations[:, :3], axis=1), 1.0, atol=1e-14)
     # each facet's corners are counter-clockwise seen from outside, on its plane
     a, b, c = (points[hull.simplices[:, i]] for i in range(3))
@@ -73,7 +73,7 @@ def test_arm_links_and_pieces_match_qhull_or_fall_back(monkeypatch):
     assert len(sets) > 50
     refused = 0
     for points in sets:
-        if hull_module._manifold_hull(np.ascontiguousarray(points)) is hull_module._REFUSED:
+        if hull_module._checked_quickhull(np.ascontiguousarray(points)) is None:
             refused += 1
         _check_against_qhull(points)
     # manifold3d's QuickHull leaves near-coplanar points outside on some of them:
@@ -86,10 +86,10 @@ def test_near_coplanar_point_left_out_by_manifold_is_refused():
     # drops it, so its hull would leave that point outside
     cube = np.array([[x, y, z] for x in (0.0, 0.1) for y in (0.0, 0.1) for z in (0.0, 0.1)])
     points = np.vstack([cube, [[0.05, 0.05, 0.1 + 1e-9]]])
-    assert hull_module._manifold_hull(points) is hull_module._REFUSED
+    assert hull_module._checked_quickhull(points) is None
     hull = convex_hull(points)
     assert 8 in hull.vertices
-    assert max_excess(points, hull.equations) <= EXCESS_EPS * EPS * 1.1
+    assert facet_excess(points, hull.equations) <= EXCESS_EPS * EPS * 1.1
 
 
 @pytest.mark.parametrize(
@@ -105,3 +105,13 @@ def test_near_coplanar_point_left_out_by_manifold_is_refused():
 def test_no_solid_hull_raises(points):
     with pytest.raises(HullError):
         convex_hull(points)
+
+
+def test_large_hull_is_qhulls(monkeypatch):
+    """A hull whose check would visit more than `CHECK_PAIRS` point-facet pairs is
+    Qhull's (the same hull, by its own rounding)."""
+    points = np.random.default_rng(3).normal(size=(400, 3))
+    assert hull_module._checked_quickhull(points) is not None
+    monkeypatch.setattr(hull_module, "CHECK_PAIRS", 400 * 20)
+    assert hull_module._checked_quickhull(points) is None
+    _check_against_qhull(points)
