@@ -167,6 +167,23 @@ def test_a_command_imports_no_other_command_s_module():
         assert f"cablespan.service.cli.{other}'" not in loaded
 
 
+def test_the_stabilizer_s_exact_clearance_imports_neither_scipy_spatial_nor_sparse():
+    """The hulls (geometry/hull.py), the mesh components (geometry/components.py) and
+    the URDF rotations (`rpy_matrix`) of a verification need neither: importing them
+    would cost each command line 0.07–0.09 s of CPU (docs/performance.md). The rest of
+    the executor stays out as well."""
+    done = _python(
+        "import sys, io, contextlib\n"
+        "from cablespan.service.cli import main\n"
+        "with contextlib.redirect_stdout(io.StringIO()):\n"
+        "    main(['verify', '--mode', 'exact', '--clearance', '--tolerance', '1e-4', '--json'])\n"
+        "print(sorted(m for m in sys.modules if m.startswith(('scipy.spatial', 'scipy.sparse',\n"
+        "      'cablespan.service.executor')) and m != 'cablespan.service.executor_errors'))\n"
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.splitlines()[-1] == "[]"
+
+
 BLAS_REPORT = (
     "import atexit, os, sys\n"
     "atexit.register(lambda: print(os.environ.get('OPENBLAS_NUM_THREADS'),\n"
