@@ -419,6 +419,11 @@ def ratio_main(repeats: int, baseline: Path) -> None:
                 "best_process_cpu_s": best_process,
                 "best_warm_cpu_s": best_warm,
                 "ratio_best_cpu": best_process / best_warm,
+                # each process against the warm call timed right after it, the median of
+                # those ratios: what a slow drift of the machine's speed moves least
+                "ratio_paired_cpu": statistics.median(
+                    a["cpu_s"] / b["cpu_s"] for a, b in zip(r["process"], r["warm"], strict=True)
+                ),
                 "first_line": first_lines[tree],
                 "runs": r,
             }
@@ -434,7 +439,7 @@ def ratio_main(repeats: int, baseline: Path) -> None:
                 f"{name:24} {tree:8} process {r['process_cpu_s']:.2f} s, warm "
                 f"{r['warm_cpu_s']:.2f} s, ratio {r['ratio_cpu']:.2f} (least of each "
                 f"{r['best_process_cpu_s']:.2f}, {r['best_warm_cpu_s']:.2f} s: "
-                f"{r['ratio_best_cpu']:.2f}) | reference loop "
+                f"{r['ratio_best_cpu']:.2f}; paired {r['ratio_paired_cpu']:.2f}) | reference loop "
                 f"{min(refs):.3f}-{max(refs):.3f} s, load {min(loads):.1f}-{max(loads):.1f}"
             )
             print(f"{'':24} {tree:8} {r['first_line'][:150]}")
