@@ -18,8 +18,9 @@ the check refuses, and any hull too large to check cheaply (`CHECK_PAIRS`).
 Why not Qhull alone: importing scipy.spatial costs a new process 0.07–0.09 s of CPU
 (scipy.sparse, scipy.special and scipy.spatial's own modules), about a twentieth of the
 stabilizer's whole exact clearance on the command line; manifold3d imports in 4 ms,
-and its hull with the check takes about as long as Qhull's (3.5 ms against 3.1 ms on
-a 642-point link). On the stabilizer's links every hull passes, with the same vertices
+and its hull with the check takes about as long as Qhull's (2.7 ms against 2.7 ms on
+a 642-point link of the stabilizer, 4.2 ms against 3.7 ms on a 1,284-point Minkowski
+difference; the planes and the check are compiled loops, which leave BLAS alone). On the stabilizer's links every hull passes, with the same vertices
 as Qhull's; of the 309 hulls of an exact verification of the UR5 (its links and
 pieces) the check refuses 10 (near-coplanar points on flat faces), which Qhull computes.
 """
@@ -30,15 +31,15 @@ from dataclasses import dataclass
 
 import manifold3d
 import numpy as np
+from cablespan.geometry.kernels.distance import facet_excess as _facet_excess
+from cablespan.geometry.kernels.distance import facet_planes as _facet_planes
 from cablespan.geometry.tolerances import EPS
 
 # A facet plane may pass an input point by at most this many units of rounding of
 # the coordinates' magnitude (max |x| + 1). Qhull's own facets pass the points of
 # the UR5's and the stabilizer's hulls by at most 0.19 of them, the checked ones by 1.03.
 EXCESS_EPS = 4.0
-# Points checked against every facet at a time (bounds the check's memory).
-_CHECK_ROWS = 4096
-# The check computes every point-facet pair, about 1.3 ns each: a hull whose check
+# The check computes every point-facet pair, about 1 ns each: a hull whose check
 # would compute more (a finely meshed convex link of 50,000 vertices and 100,000
 # facets) is Qhull's, which costs less there. Balls about blocks of points do not
 # settle enough pairs to pay: on a hull's surface a block's ball crosses the planes of
@@ -81,14 +82,9 @@ def convex_hull(points: np.ndarray) -> Hull:
 
 def facet_excess(points: np.ndarray, equations: np.ndarray) -> float:
     """max over points (n, 3) and facets of n·x + d (< 0 when every point is strictly
-    inside), every pair computed, in chunks of points."""
-    worst = -np.inf
-    normals_t = np.ascontiguousarray(equations[:, :3].T)
-    for start in range(0, points.shape[0], _CHECK_ROWS):
-        excess = points[start : start + _CHECK_ROWS] @ normals_t
-        excess += equations[:, 3]
-        worst = max(worst, float(excess.max()))
-    return worst
+    inside), every pair computed (a compiled loop: `kernels.distance.facet_excess`)."""
+    eq = np.ascontiguousarray(equations, dtype=np.float64)
+    return float(_facet_excess(eq, np.ascontiguousarray(points, dtype=np.float64)))
 
 
 def _checked_quickhull(p: np.ndarray) -> Hull | None:
@@ -105,43 +101,16 @@ def _checked_quickhull(p: np.ndarray) -> Hull | None:
     if tri.shape[0] < 4 or p.shape[0] * tri.shape[0] > CHECK_PAIRS:
         return None
     index = _indices_of(verts, p)
-    equations = _planes(verts[tri])
-    if index is None or equations is None:
+    # Each normal from the corner opposite the longest edge: a computed cross product
+    # u × w errs by about eps·|u||w|, and a triangle's area is the same from any
+    # corner, so the two shortest edges err least (docs/math.md §10).
+    equations = _facet_planes(verts, tri)
+    if index is None or not np.all(np.any(equations[:, :3] != 0.0, axis=1)):
         return None
     scale = float(np.abs(p).max()) + 1.0
     if not facet_excess(p, equations) <= EXCESS_EPS * EPS * scale:
         return None
-    return Hull(np.unique(index), index[tri], equations, volume)
-
-
-def _planes(corners: np.ndarray) -> np.ndarray | None:
-    """(f, 4) unit normals and offsets of the planes of triangles (f, 3, 3), their
-    corners counter-clockwise seen from the side the normal points to; None if one
-    has no area.
-
-    Each normal is the cross product of the two edges leaving the corner opposite the
-    longest edge, the best conditioned of the three: a computed cross product u × w
-    errs by about eps·|u||w| while its length is twice the area whichever corner is
-    used, so the two shortest edges err least. Hulls of long point sets (a link's
-    Minkowski difference with a cable) have sliver facets whose plane, from the first
-    corner, passes far points by 470 units of rounding; from this corner by 1."""
-    f = corners.shape[0]
-    a, b, c = corners[:, 0], corners[:, 1], corners[:, 2]
-    e0, e1, e2 = c - b, a - c, b - a  # the edges opposite corners 0, 1, 2
-    # (b − a) × (c − a) = e1 × e2 at corner 0, e2 × e0 at corner 1, e0 × e1 at corner 2
-    k = np.argmax(np.stack([np.einsum("ij,ij->i", e, e) for e in (e0, e1, e2)], axis=1), axis=1)
-    crosses = np.stack([np.cross(e1, e2), np.cross(e2, e0), np.cross(e0, e1)])
-    rows = np.arange(f)
-    normal = crosses[k, rows]
-    origin = corners[rows, k]
-    length = np.sqrt(np.einsum("ij,ij->i", normal, normal))
-    if not np.all(length > 0.0):
-        return None
-    normal /= length[:, None]
-    equations = np.empty((f, 4))
-    equations[:, :3] = normal
-    equations[:, 3] = -np.einsum("ij,ij->i", normal, origin)
-    return equations
+    return Hull(np.sort(index), index[tri], equations, volume)
 
 
 def _indices_of(rows: np.ndarray, points: np.ndarray) -> np.ndarray | None:

@@ -6,6 +6,8 @@ to the polyhedron, computed without FCL.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from cablespan.geometry.kernels.extremes import (  # moved; still importable from here
     arc_extreme as arc_extreme,
@@ -242,6 +244,55 @@ def max_excess(normals, offsets, point):
         e -= offsets[f]
         if e > best:
             best = e
+    return best
+
+
+@njit(cache=True)
+def facet_planes(verts, tri):
+    """(f, 4) unit normals n and offsets d (n·x + d = 0 on the plane) of triangles tri
+    (f, 3) of verts (v, 3), each counter-clockwise seen from the side n points to; a row
+    of zeros for a triangle with no area. The normal is the cross product of the two
+    edges leaving the corner opposite the longest edge (docs/math.md §10: they err
+    least); the plane passes through that corner."""
+    f_n = tri.shape[0]
+    out = np.zeros((f_n, 4))
+    for f in range(f_n):
+        # the corner k opposite the longest edge, then the next two counter-clockwise
+        longest = -1.0
+        k = 0
+        for c in range(3):
+            i, j = tri[f, (c + 1) % 3], tri[f, (c + 2) % 3]
+            e = 0.0
+            for a in range(3):
+                e += (verts[j, a] - verts[i, a]) ** 2
+            if e > longest:
+                longest = e
+                k = c
+        o, p, q = tri[f, k], tri[f, (k + 1) % 3], tri[f, (k + 2) % 3]
+        ux, uy, uz = verts[p, 0] - verts[o, 0], verts[p, 1] - verts[o, 1], verts[p, 2] - verts[o, 2]
+        wx, wy, wz = verts[q, 0] - verts[o, 0], verts[q, 1] - verts[o, 1], verts[q, 2] - verts[o, 2]
+        nx, ny, nz = uy * wz - uz * wy, uz * wx - ux * wz, ux * wy - uy * wx
+        length = math.sqrt(nx * nx + ny * ny + nz * nz)
+        if not length > 0.0:
+            continue
+        nx, ny, nz = nx / length, ny / length, nz / length
+        out[f, 0], out[f, 1], out[f, 2] = nx, ny, nz
+        out[f, 3] = -(nx * verts[o, 0] + ny * verts[o, 1] + nz * verts[o, 2])
+    return out
+
+
+@njit(cache=True)
+def facet_excess(equations, points):
+    """max over points (k, 3) and planes (f, 4) of n·x + d (<= 0 when every point is on
+    every plane's inner side): the check of `cablespan.geometry.hull`, in a loop that
+    neither allocates nor hands BLAS a product to spread over threads."""
+    best = -np.inf
+    for i in range(points.shape[0]):
+        x, y, z = points[i, 0], points[i, 1], points[i, 2]
+        for f in range(equations.shape[0]):
+            e = equations[f, 0] * x + equations[f, 1] * y + equations[f, 2] * z + equations[f, 3]
+            if e > best:
+                best = e
     return best
 
 
