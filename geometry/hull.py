@@ -20,9 +20,10 @@ Why not Qhull alone: importing scipy.spatial costs a new process 0.07–0.09 s o
 stabilizer's whole exact clearance on the command line; manifold3d imports in 4 ms,
 and its hull with the check takes about as long as Qhull's (2.7 ms against 2.7 ms on
 a 642-point link of the stabilizer, 4.2 ms against 3.7 ms on a 1,284-point Minkowski
-difference; the planes and the check are compiled loops, which leave BLAS alone). On the stabilizer's links every hull passes, with the same vertices
-as Qhull's; of the 309 hulls of an exact verification of the UR5 (its links and
-pieces) the check refuses 10 (near-coplanar points on flat faces), which Qhull computes.
+difference; the planes and the check are compiled loops, which leave BLAS alone). On
+the stabilizer's links every hull passes, with the same vertices as Qhull's; of the
+309 hulls of an exact verification of the UR5 (its links and pieces) the check refuses
+10 (near-coplanar points on flat faces), which Qhull computes.
 """
 
 from __future__ import annotations
