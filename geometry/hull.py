@@ -114,12 +114,17 @@ def _checked_quickhull(p: np.ndarray) -> Hull | None:
     return Hull(np.sort(index), index[tri], equations, volume)
 
 
+def row_keys(points: np.ndarray) -> np.ndarray:
+    """(n,) one opaque key per row of points (n, 3): two keys are equal exactly when
+    the rows are equal bit for bit (for `np.unique`, `np.isin`, sorting)."""
+    return np.ascontiguousarray(points, dtype=np.float64).view(np.dtype((np.void, 24)))[:, 0]
+
+
 def _indices_of(rows: np.ndarray, points: np.ndarray) -> np.ndarray | None:
     """(k,) for each of rows (k, 3) the index of the first point (n, 3) equal to it bit
     for bit; None if some row is not one of the points."""
-    as_void = lambda a: np.ascontiguousarray(a).view(np.dtype((np.void, 24)))[:, 0]  # noqa: E731
-    keys, first = np.unique(as_void(points), return_index=True)
-    wanted = as_void(rows)
+    keys, first = np.unique(row_keys(points), return_index=True)
+    wanted = row_keys(rows)
     at = np.searchsorted(keys, wanted)
     at = np.minimum(at, keys.shape[0] - 1)
     if not np.all(keys[at] == wanted):

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from cablespan.geometry.components import component_labels
-from cablespan.geometry.hull import HullError, convex_hull
+from cablespan.geometry.hull import HullError, convex_hull, row_keys
 from cablespan.geometry.kernels.distance import triangle_spheres
 from cablespan.geometry.model.device import is_convex_solid
 from cablespan.geometry.span_mode.link_geometry import LinkGeometry
@@ -102,10 +102,7 @@ def _hull_points(points: np.ndarray) -> tuple[np.ndarray, float]:
 
 def _rows_not_in(points: np.ndarray, rows: np.ndarray) -> np.ndarray:
     """The points (n, 3) that are not, bit for bit, one of ``rows`` (m, 3)."""
-    as_void = lambda a: np.ascontiguousarray(a, dtype=np.float64).view(  # noqa: E731
-        np.dtype((np.void, 24))
-    )[:, 0]
-    return points[~np.isin(as_void(points), as_void(rows))]
+    return points[~np.isin(row_keys(points), row_keys(rows))]
 
 
 def _outside(points: np.ndarray, vertices: np.ndarray, eq: np.ndarray | None = None) -> float:
