@@ -125,7 +125,13 @@ def _devices() -> list[dict]:
 def start_numba() -> None:
     """numba's one-time start-up in this process (its typing and lowering registries,
     which the first kernel a process runs pays for, about 0.13 s of CPU), by running the
-    smallest compiled kernel (one placement about an axis) once; nothing is kept."""
+    smallest compiled kernel (one placement about an axis) once; nothing is kept. With
+    the kernels compiled ahead of time (`cablespan.geometry.compiled`) there is no such
+    start-up, and this does nothing."""
+    from cablespan.geometry import compiled
+
+    if compiled.mode() == "aot":
+        return
     from cablespan.geometry.model.sweep import axis_turns
 
     axis_turns(np.zeros(1), np.array([0.0, 0.0, 1.0]), np.zeros(3), np.eye(4))

@@ -41,6 +41,7 @@ def python(code: str, env: dict[str, str], **kwargs) -> subprocess.CompletedProc
 def base_env() -> dict[str, str]:
     env = {k: v for k, v in os.environ.items() if not k.startswith(("NUMBA_", "HOME", "XDG_"))}
     env["PYTHONPATH"] = str(REPO)
+    env["CABLESPAN_KERNELS"] = "jit"  # numba's cache, not the ahead-of-time module
     return env
 
 

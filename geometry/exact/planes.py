@@ -12,13 +12,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from cablespan.geometry.compiled import kernel
 from cablespan.geometry.kernels.support import support_kernel
-from numba import njit
 
 _HALF_PI = 0.5 * math.pi
 
 
-@njit(cache=True)
+@kernel
 def _box_support(n, box_min, box_max, rounding):
     """max over the whole workspace's certified box of n·A, rounded up (valid for
     every sub-box)."""
@@ -28,7 +28,7 @@ def _box_support(n, box_min, box_max, rounding):
     return np.nextafter(s, np.inf) + rounding
 
 
-@njit(cache=True)
+@kernel
 def _tilt_check(idx, b, e, u, apex, rows, frames, box_min, box_max, rounding, out):
     """Try the tilted normals cos β e − sin β u at rows ``idx`` (angles b): where
     the certified support of the sub-box along one stays on b's side, keep it
@@ -58,7 +58,7 @@ def _tilt_check(idx, b, e, u, apex, rows, frames, box_min, box_max, rounding, ou
     return ok, gap
 
 
-@njit(cache=True)
+@kernel
 def tilt_planes(n, ends, apex, rows, frames, box_min, box_max, rounding, steps, bisections):
     """Planes through b that no cable of the sub-box crosses (docs/exact.md §1.1).
 
@@ -130,7 +130,7 @@ def tilt_planes(n, ends, apex, rows, frames, box_min, box_max, rounding, steps, 
             keep[r] = (not ok[r]) and newton < _HALF_PI
         active = active[keep]
     # Newton overshoots: bisect between the last failure and the pass.
-    for _ in range(bisections):
+    for _bisection in range(bisections):
         idx = np.flatnonzero(np.isfinite(passed_at) & np.isfinite(failed))
         if idx.shape[0] == 0:
             break
@@ -139,7 +139,7 @@ def tilt_planes(n, ends, apex, rows, frames, box_min, box_max, rounding, steps, 
     return out_n, out_share
 
 
-@njit(cache=True)
+@kernel
 def cable_cut(ends, apex, anchor, p_c, half, ball_o, ball_r, tau, rounding):
     """(k,) t_hi in [0, 1]: for t >= t_hi every cable point b + t(A − b), A over
     the sub-box, is at least τ from the ball (o, r) that holds the link
@@ -202,7 +202,7 @@ def cable_cut(ends, apex, anchor, p_c, half, ball_o, ball_r, tau, rounding):
     return out
 
 
-@njit(cache=True)
+@kernel
 def plane_bounds(
     dist, n, ends, p_c, half, rows, frames, apex, anchor, box_min, box_max, tilt_n, tilt_share,
     tilt_min, tilt_joint, link_min, joint_loss, ball_o, ball_r, tau, rounding,

@@ -11,14 +11,14 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from cablespan.geometry.compiled import kernel
 
 _EPS = float(np.finfo(np.float64).eps)
 # Squared lengths below this (m²) make a segment a point (as `segments`).
 _POINT_SQ = 1e-30
 
 
-@njit(cache=True)
+@kernel
 def _closest_parameters(p0, d0, q0, d1):
     """The parameters (t, v) of the closest points of p0 + t d0 and q0 + v d1, t, v in
     [0, 1]: the clamped solution of the 2 × 2 normal equations (Ericson, Real-Time
@@ -46,7 +46,7 @@ def _closest_parameters(p0, d0, q0, d1):
     return t, v
 
 
-@njit(cache=True)
+@kernel
 def _segment_distance_lower(p0, d0, q0, d1):
     """A lower bound of the distance of the segments p0 + t d0 and q0 + v d1 (3-vectors),
     t, v in [0, 1], whatever the rounding of their closest points: the gap along the
@@ -75,7 +75,7 @@ def _segment_distance_lower(p0, d0, q0, d1):
     return max(min(n_q0, n_q1) - max(n_p0, n_p1), 0.0)
 
 
-@njit(cache=True)
+@kernel
 def segment_closest(p0, p1, q0, q1):
     """Closest points of the segments [p0, p1] and [q0, q1], each (k, 3): distance (k,),
     the point on the first (k, 3), the point on the second (k, 3); the distance is the
@@ -101,7 +101,7 @@ def segment_closest(p0, p1, q0, q1):
     return dist, x, y
 
 
-@njit(cache=True)
+@kernel
 def piece_lower_bounds(a_i, x_i, b_i, a_j, x_j, b_j, n, grad_i, grad_j, q, h, pieces):
     """Lower bound of the distance of two cables over each of k pose boxes
     (docs/interference.md §4.6), before the caller's rounding allowance.

@@ -19,15 +19,15 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from cablespan.geometry.compiled import kernel
 from cablespan.geometry.kernels.extremes import (
     chain_extremes,
     chain_extremes3,
     last_arc_extremes,
 )
-from numba import njit
 
 
-@njit(cache=True)
+@kernel
 def dot3(a0, a1, a2, b0, b1, b2):
     """a·b of two 3-vectors, summed as numpy's einsum sums three products,
     (a0 b0 + a2 b2) + a1 b1, so that these kernels give the values the numpy
@@ -35,7 +35,7 @@ def dot3(a0, a1, a2, b0, b1, b2):
     return (a0 * b0 + a2 * b2) + a1 * b1
 
 
-@njit(cache=True)
+@kernel
 def row_sum(x):
     """Σ x of a short row (J,), summed as numpy sums a row of up to 128 numbers (its
     pairwise sum: in order below 8, else in 8 running sums, then the rest in order),
@@ -62,7 +62,7 @@ def row_sum(x):
     return res
 
 
-@njit(cache=True)
+@kernel
 def outer_arc_min(n, c, r, u, o, h, rounding):
     """A lower bound of n·y over the ball (c, r) turned about the axis (u, o) by every
     angle |φ| <= h (all (3,) but r, h): the centre moves on the arc o + (w·u)u +
@@ -92,7 +92,7 @@ def outer_arc_min(n, c, r, u, o, h, rounding):
     return base + arc - r - rounding * 4.0 - 1e-12 * size
 
 
-@njit(cache=True)
+@kernel
 def chain_link_bounds(
     points, pt_start, pt_stop, slack, ball_centre, ball_radius, piece, rows, normals, rots,
     ts, axes, origins, revolute, halves, coeff, rounding, hm, hc, third, rank, cube,

@@ -9,12 +9,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from cablespan.geometry.compiled import kernel
 from cablespan.geometry.kernels.extremes import (  # moved; still importable from here
     arc_extreme as arc_extreme,
 )
 from cablespan.geometry.kernels.extremes import chain_extremes as chain_extremes
 from cablespan.geometry.kernels.extremes import swept_extremes as swept_extremes
-from numba import njit
 
 
 def closest_points_on_triangles(
@@ -61,7 +61,7 @@ def closest_points_on_triangles(
     return out
 
 
-@njit(cache=True)
+@kernel
 def _closest_on_triangle(p, a, b, c):
     """Ericson's closest point on triangle (a, b, c) to p (Real-Time Collision Detection, 5.1.5)."""
     ab0, ab1, ab2 = b[0] - a[0], b[1] - a[1], b[2] - a[2]
@@ -103,7 +103,7 @@ def _closest_on_triangle(p, a, b, c):
     )
 
 
-@njit(cache=True)
+@kernel
 def _closest_on_polyhedron(point, vertices, triangles, normals, offsets, tri_face):
     """Compiled kernel of `closest_point_on_polyhedron` (see there)."""
     nf = normals.shape[0]
@@ -169,7 +169,7 @@ def closest_point_on_polyhedron(
     return q[k], float(np.sqrt(d2[k]))
 
 
-@njit(cache=True)
+@kernel
 def refine_plane_certificate(
     hull,
     rot,
@@ -235,7 +235,7 @@ def refine_plane_certificate(
     return max(min(lower, upper), 0.0), upper, p_span, p_link, best_n
 
 
-@njit(cache=True)
+@kernel
 def max_excess(normals, offsets, point):
     """Largest halfspace violation max_k n_k·x − o_k of a point (<= 0 inside)."""
     best = -np.inf
@@ -247,7 +247,7 @@ def max_excess(normals, offsets, point):
     return best
 
 
-@njit(cache=True)
+@kernel
 def facet_planes(verts, tri):
     """(f, 4) unit normals n and offsets d (n·x + d = 0 on the plane) of triangles tri
     (f, 3) of verts (v, 3), each counter-clockwise seen from the side n points to; a row
@@ -281,7 +281,7 @@ def facet_planes(verts, tri):
     return out
 
 
-@njit(cache=True)
+@kernel
 def facet_excess(equations, points):
     """max over points (k, 3) and planes (f, 4) of n·x + d (<= 0 when every point is on
     every plane's inner side): the check of `cablespan.geometry.hull`, in a loop that
@@ -296,7 +296,7 @@ def facet_excess(equations, points):
     return best
 
 
-@njit(cache=True)
+@kernel
 def _seg_seg(p0, p1, q0x, q0y, q0z, q1x, q1y, q1z):
     """Closest points of segment p0p1 (arrays) and q0q1 (scalars), Ericson 5.1.9.
 
@@ -306,7 +306,7 @@ def _seg_seg(p0, p1, q0x, q0y, q0z, q1x, q1y, q1z):
     return _seg_seg_s(p0[0], p0[1], p0[2], d1x, d1y, d1z, q0x, q0y, q0z, q1x, q1y, q1z)
 
 
-@njit(cache=True)
+@kernel
 def _segment_triangle(p0, p1, a, b, c, out):
     """Squared distance between segment p0p1 and triangle abc; out[0:3] gets the
     segment's closest point and out[3:6] the triangle's.
@@ -350,7 +350,7 @@ def _segment_triangle(p0, p1, a, b, c, out):
     return best
 
 
-@njit(cache=True)
+@kernel
 def segments_mesh_nearest_ranges(p0, p1, vertices, triangles, centroids, radii, starts, stops):
     """Closest points between each segment p0[k]p1[k] and the triangles
     starts[k] <= t < stops[k] of a mesh (see `segments_mesh_nearest`).
@@ -453,7 +453,7 @@ def triangle_spheres(vertices: np.ndarray, triangles: np.ndarray) -> tuple[np.nd
     return np.ascontiguousarray(centroids), radii * (1.0 + 1e-12) + 1e-12
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def segments_tree_nearest(
     p0,
     p1,
@@ -557,7 +557,7 @@ def segments_tree_nearest(
     return dist, out_s, out_m, out_t
 
 
-@njit(cache=True, nogil=True, inline="always")
+@kernel(nogil=True, inline="always")
 def _ball_gap(a0, dx, dy, dz, dd, centre, radius, node):
     """Distance from the segment a0 + s(d), s in [0, 1], to ball `node`'s centre,
     minus its radius: a lower bound on the distance to anything in the ball."""
@@ -571,7 +571,7 @@ def _ball_gap(a0, dx, dy, dz, dd, centre, radius, node):
     return np.sqrt(ex * ex + ey * ey + ez * ez) - radius[node]
 
 
-@njit(cache=True, nogil=True, inline="always")
+@kernel(nogil=True, inline="always")
 def _pt_tri(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
     """`_closest_on_triangle` on scalars (Ericson 5.1.5): the closest point."""
     abx, aby, abz = bx - ax, by - ay, bz - az
@@ -609,7 +609,7 @@ def _pt_tri(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
     return ax + abx * v + acx * w, ay + aby * v + acy * w, az + abz * v + acz * w
 
 
-@njit(cache=True, nogil=True, inline="always")
+@kernel(nogil=True, inline="always")
 def _seg_seg_s(px, py, pz, d1x, d1y, d1z, qx, qy, qz, q1x, q1y, q1z):
     """`_seg_seg` on scalars: segment p + s·d1 against q → q1; (d², s point, q point)."""
     d2x, d2y, d2z = q1x - qx, q1y - qy, q1z - qz
@@ -644,7 +644,7 @@ def _seg_seg_s(px, py, pz, d1x, d1y, d1z, qx, qy, qz, q1x, q1y, q1z):
     return (sx - ox) ** 2 + (sy - oy) ** 2 + (sz - oz) ** 2, sx, sy, sz, ox, oy, oz
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def segment_triangle_s(p0, p1, vertices, tri, out):
     """`_segment_triangle` (the same seven candidates, exact minimum) on scalars, for
     the triangle with vertex ids tri (3,): squared distance, nearest points in out."""
@@ -694,7 +694,7 @@ def segment_triangle_s(p0, p1, vertices, tri, out):
     return best
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def edges_polyhedron_nearest(
     points, edges, vertices, triangles, normals, offsets, tri_face, best, slack
 ):
@@ -732,7 +732,7 @@ def edges_polyhedron_nearest(
                 worst = e
         top[i] = worst
     pair = np.empty(6)
-    keep = np.empty(6)
+    keep = np.zeros(6)  # returned as is (zeros) when nothing is found
     found = False
     for k in range(edges.shape[0]):
         if best <= 0.0:

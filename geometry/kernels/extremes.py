@@ -14,10 +14,10 @@ distance over a sub-box (docs/math.md §5).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from cablespan.geometry.compiled import kernel
 
 
-@njit(cache=True)
+@kernel
 def swept_extremes(points, starts, stops, rots, ts, normals, axis, origin, halves, revolute):
     """Extremes along −n of point sets placed at k poses, and swept about an axis.
 
@@ -53,14 +53,14 @@ def swept_extremes(points, starts, stops, rots, ts, normals, axis, origin, halve
     return centre, swept
 
 
-@njit(cache=True)
+@kernel
 def arc_extreme(points, rot, t, n, axis, origin, half):
     """`swept_extremes` of one pose, all points: (min over points y of n·y at the
     placement (rot, t), min of n·y(φ) over |φ| <= half turned about (axis, origin))."""
     return _arc_min(points, 0, points.shape[0], rot, t, n, axis, origin, half, True)
 
 
-@njit(cache=True)
+@kernel
 def _arc_min(points, start, stop, rot, t, n, axis, origin, half, revolute):
     """One pose of `swept_extremes`: points[start:stop] placed by (rot, t)."""
     n0, n1, n2 = n[0], n[1], n[2]
@@ -105,7 +105,7 @@ def _arc_min(points, start, stop, rot, t, n, axis, origin, half, revolute):
     return centre, low
 
 
-@njit(cache=True)
+@kernel
 def _joint_normals(n, axes, origins, revolute, cr, co):
     """Fill cr (J, 3) and co (J,) for one node so that a point y's first-order term
     along n is n·∂_j y = cr_j·y − co_j: for a revolute j, cr_j = n × u_j and
@@ -124,7 +124,7 @@ def _joint_normals(n, axes, origins, revolute, cr, co):
             co[j] = -abs(n0 * u0 + n1 * u1 + n2 * u2)  # |n·u_j| as a constant
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def chain_extremes(points, starts, stops, rots, ts, normals, axes, origins, revolute, halves):
     """Second-order lower bounds on n·y(q) over a box of a joint chain's coordinates.
 
@@ -187,7 +187,7 @@ def chain_extremes(points, starts, stops, rots, ts, normals, axes, origins, revo
     return centre, first, loss
 
 
-@njit(cache=True)
+@kernel
 def _sinusoid_range(a, b, c, ch, sh):
     """(min, max) of a + b cos φ + c sin φ over |φ| <= h (0 <= h <= π; ch, sh = cos h,
     sin h): the ends, and a ± √(b² + c²) where the phase of that extreme lies within h
@@ -204,7 +204,7 @@ def _sinusoid_range(a, b, c, ch, sh):
     return lo, hi
 
 
-@njit(cache=True)
+@kernel
 def last_arc_extremes(points, starts, stops, rots, ts, normals, axes, origins, revolute, halves):
     """`chain_extremes` with the chain's last coordinate (a revolute joint, the most
     distal of the link's moving joints) taken exactly (docs/exact.md §8.11).
@@ -283,7 +283,7 @@ def last_arc_extremes(points, starts, stops, rots, ts, normals, axes, origins, r
     return first, loss
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def chain_extremes3(
     points, starts, stops, rots, ts, normals, axes, origins, revolute, rank, halves
 ):

@@ -16,12 +16,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from cablespan.geometry.compiled import kernel
 
 FIXED, REVOLUTE, PRISMATIC = 0, 1, 2
 
 
-@njit(cache=True)
+@kernel
 def joint_frames(q, parents, origins, kinds, axes, columns, mults, offsets, mimic):
     """(k, J) configurations → (k, N, 4, 4) tf_platform_child of every joint.
 
@@ -63,17 +63,17 @@ def joint_frames(q, parents, origins, kinds, axes, columns, mults, offsets, mimi
                     motion[a, b] = 1.0 if a == b else 0.0
             x, y, z = axes[j, 0], axes[j, 1], axes[j, 2]
             if kinds[j] == REVOLUTE:
-                c, s = math.cos(v), math.sin(v)
-                t = 1.0 - c
-                motion[0, 0] = c + t * x * x
-                motion[0, 1] = -s * z + t * x * y
-                motion[0, 2] = s * y + t * x * z
-                motion[1, 0] = s * z + t * y * x
-                motion[1, 1] = c + t * y * y
-                motion[1, 2] = -s * x + t * y * z
-                motion[2, 0] = -s * y + t * z * x
-                motion[2, 1] = s * x + t * z * y
-                motion[2, 2] = c + t * z * z
+                cos_v, sin_v = math.cos(v), math.sin(v)
+                t = 1.0 - cos_v
+                motion[0, 0] = cos_v + t * x * x
+                motion[0, 1] = -sin_v * z + t * x * y
+                motion[0, 2] = sin_v * y + t * x * z
+                motion[1, 0] = sin_v * z + t * y * x
+                motion[1, 1] = cos_v + t * y * y
+                motion[1, 2] = -sin_v * x + t * y * z
+                motion[2, 0] = -sin_v * y + t * z * x
+                motion[2, 1] = sin_v * x + t * z * y
+                motion[2, 2] = cos_v + t * z * z
             else:
                 motion[0, 3] = v * x
                 motion[1, 3] = v * y

@@ -17,11 +17,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from cablespan.geometry.compiled import kernel
 from cablespan.geometry.kernels.chain_bounds import dot3, row_sum
-from numba import njit
 
 
-@njit(cache=True)
+@kernel
 def arc_reach(x0, x1, x2, c, r, u, o, h):
     """The farthest distance from the point x to a ball (c, r) turned about the axis
     (u, o) by every angle |φ| <= h (docs/exact.md §8.15): the centre moves on
@@ -53,7 +53,7 @@ def arc_reach(x0, x1, x2, c, r, u, o, h):
     return math.sqrt(max(base + top, 0.0)) + r
 
 
-@njit(cache=True)
+@kernel
 def swept_balls(
     ball_centre, ball_radius, piece, rots, ts, halves, axes, origins, column, scale, revolute,
     rounding,
@@ -159,7 +159,7 @@ def swept_balls(
     return c_out, r_out, gains, outer_c, outer_r, outer_u, outer_o, outer_h
 
 
-@njit(cache=True)
+@kernel
 def holding_balls(
     ball_centre, ball_radius, piece, rots, ts, halves, delta, rounding, swept, swept_c,
     swept_r, reach, lengths, last, origins,

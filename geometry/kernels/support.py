@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from cablespan.geometry.compiled import kernel
 
 TWO_PI = 2.0 * math.pi
 # An arc counts as holding the sinusoid's peak when the peak's sine distance to an
@@ -24,7 +24,7 @@ ARC_SLACK = 1e-9
 GAUSS_NEWTON_STEPS = 12
 
 
-@njit(cache=True)
+@kernel
 def arc_bound(a, b, c, cos_lo, sin_lo, cos_hi, sin_hi, width):
     """Upper bound on max over γ ∈ [lo, hi] of a cos γ + b sin γ + c, before rounding
     (docs/orientation.md §2); the arc is given by its ends' cosines and sines and
@@ -52,7 +52,7 @@ def arc_bound(a, b, c, cos_lo, sin_lo, cos_hi, sin_hi, width):
     return max(a * cos_lo + b * sin_lo, a * cos_hi + b * sin_hi) + c
 
 
-@njit(cache=True)
+@kernel
 def arc_argmax(a, b, lo, hi):
     """A maximiser of a cos γ + b sin γ over γ ∈ [lo, hi] (attained values only)."""
     if hi <= lo:
@@ -65,7 +65,7 @@ def arc_argmax(a, b, lo, hi):
     return hi
 
 
-@njit(cache=True)
+@kernel
 def frame_matrices(js, axes, center):
     """The direction-free rotation products of `support_kernel` for k sub-boxes, at
     their angle centres (k, 3): Q = M1 M2 and R = Q M3 (k, 3, 3), dQ (k, 2, 3, 3) its
@@ -97,7 +97,7 @@ def frame_matrices(js, axes, center):
     return qs, rs, dqs, drs
 
 
-@njit(cache=True)
+@kernel
 def support_kernel(
     rows, js, axes, v, vnorm, center, half, hsum, arc, last_range, position_half, allowance,
     qs, rs, dqs, drs, n,
@@ -256,7 +256,7 @@ def support_kernel(
     return support, share, attained, gamma, corner
 
 
-@njit(cache=True)
+@kernel
 def _factor(ang, ax, out):
     """The elementary rotation by ang about axis ax, written into out (3, 3)."""
     c, s = math.cos(ang), math.sin(ang)
@@ -271,7 +271,7 @@ def _factor(ang, ax, out):
     out[p2, p1] = s
 
 
-@njit(cache=True)
+@kernel
 def _factor_derivative(ang, ax, out):
     """d/d(ang) of `_factor`: [u]× M, written into out (3, 3)."""
     c, s = math.cos(ang), math.sin(ang)
@@ -285,21 +285,21 @@ def _factor_derivative(ang, ax, out):
     out[p2, p1] = c
 
 
-@njit(cache=True)
+@kernel
 def _apply(m, x, out):
     """out = m x (3, 3) @ (3,), out may not alias x."""
     for a in range(3):
         out[a] = m[a, 0] * x[0] + m[a, 1] * x[1] + m[a, 2] * x[2]
 
 
-@njit(cache=True)
+@kernel
 def _apply_t(m, x, out):
     """out = mᵀ x."""
     for a in range(3):
         out[a] = m[0, a] * x[0] + m[1, a] * x[1] + m[2, a] * x[2]
 
 
-@njit(cache=True)
+@kernel
 def _direction(js, axes, n, th, mats, out, tmp):
     """out = R(θ) n; mats receives the three factors."""
     for g in range(3):
@@ -309,7 +309,7 @@ def _direction(js, axes, n, th, mats, out, tmp):
     _apply(mats[0], tmp, out)
 
 
-@njit(cache=True)
+@kernel
 def ascend_kernel(js, axes, v, n, theta, lo, hi, sweeps):
     """Compiled body of `ascend`: θ (k, 3) updated in place.
 

@@ -20,6 +20,7 @@ from functools import cached_property
 from typing import Any, Protocol
 
 import numpy as np
+from cablespan.geometry.compiled import kernel
 from cablespan.geometry.errors import InputError
 from cablespan.geometry.model.device import Device, pose_matrix
 from cablespan.geometry.model.document_keys import (
@@ -31,7 +32,6 @@ from cablespan.geometry.model.document_keys import (
 )
 from cablespan.geometry.model.task_ranges import with_task_ranges
 from cablespan.geometry.validation import finite_number, refuse_unknown, require, vector3
-from numba import njit
 
 # Every motion coefficient is multiplied by (1 + this): the float64 evaluation of a
 # handful of norms, products and sums of metre-sized values is off by a few ulps
@@ -58,7 +58,7 @@ class Sweep(Protocol):
     def motion_bounds(self, lower: np.ndarray, upper: np.ndarray) -> np.ndarray: ...
 
 
-@njit(cache=True)
+@kernel
 def axis_turns(q, u, o, tf0):
     """(k, 4, 4) placements [R(u, q_k) | o − R(u, q_k) o] · tf0: tf0 (4, 4) turned by
     each angle q (k,) about the unit axis u through o (Rodrigues' formula,

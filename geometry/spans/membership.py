@@ -41,10 +41,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from cablespan.geometry.compiled import kernel
 from cablespan.geometry.errors import InputError
 from cablespan.geometry.spans.polyhedron import SpanPolyhedron
 from cablespan.geometry.tolerances import DEFAULT, EPS
-from numba import njit
 
 # Rows of points per block in the numpy reference: bounds its (rows, faces) scratch.
 _NUMPY_BLOCK_ROWS = 65_536
@@ -249,7 +249,7 @@ def _dual_bound(
     return float(bounds.min())
 
 
-@njit(cache=True)
+@kernel
 def _membership_kernel(points, box, normals, offsets, starts, tol, block_rows, face_block, out):
     """out[k, i] = point k passes span i's six box sides and its faces starts[i]:starts[i+1].
 
