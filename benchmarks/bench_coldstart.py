@@ -30,9 +30,11 @@ outputs of both trees (``--json``, without their seconds) must be the same bytes
 the run fails. Beside them, each repeat times the **library floor** of each command: one
 new process that imports, in the same order, every module the command's own process had
 loaded when it exited except cablespan's (numpy, numba, scipy, pydantic, rich, FCL and
-the standard library's), then runs numba's one-time start-up on a one-line kernel from
-numba's cache; the ratio it prints is what a command line adding nothing of its own
-(no module, no kernel, no first-call work) would have against this tree's warm figure.
+the standard library's), then, where the command itself loads numba, runs numba's
+one-time start-up on a one-line kernel from numba's cache (a tree whose kernels run from
+the module compiled ahead of time loads no numba); the ratio it prints is what a command
+line adding nothing of its own (no module, no kernel, no first-call work) would have
+against this tree's warm figure.
 Results in benchmarks/results/coldstart_ratio.json.
 
 Third-party packages come from this checkout's .venv (a ``.pth`` line or PYTHONPATH), so
@@ -387,6 +389,9 @@ def ratio_main(repeats: int, baseline: Path) -> None:
                 first_lines[tree] = proc["stdout"].splitlines()[0]
                 runs[tree]["warm"].append({**tree_warm(root, argv), "machine": machine()})
             for kind, start_numba in (("imports", False), ("imports_and_numba", True)):
+                # numba's start-up only where the command itself loads numba (a tree whose
+                # kernels run from the module compiled ahead of time does not)
+                start_numba = start_numba and "numba" in libraries[name]
                 floors[kind].append(library_floor(libraries[name], work, start_numba))
         row = {"json_identical": same}
         warm_best = min(x["cpu_s"] for x in runs["current"]["warm"])

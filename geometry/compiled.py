@@ -8,7 +8,8 @@ ahead of time"):
   kernel, for every argument type the warm-up problem calls it with, into one extension
   module, ``__pycache__/kernels_aot_<fingerprint>`` next to this file, with a manifest
   (`MANIFEST`) naming each export and its argument types. A process that finds a manifest
-  matching this source tree loads that module (about 1 ms) and never imports numba: the
+  matching this source tree loads that module (a few milliseconds, the fingerprint
+included) and never imports numba: the
   command line then skips numba's import, its start-up (its typing and lowering
   registries, which import scipy.linalg) and the loading of each cached kernel, about
   0.3 s of CPU per process.
@@ -28,9 +29,10 @@ holds one, so that numba can compile a kernel that calls another. The export's o
 argument conversion checks little (only an array's item size), so this exact check is
 what keeps a call from reading an array with the wrong layout.
 
-An export is also the same code whatever the machine's load, as a cached kernel is: the
-module is built for the generic x86-64 (or aarch64) processor, without fast-math, so it
-runs on any processor of the architecture and rounds as the just-in-time kernel does.
+Like numba's cached kernels, the module is built for the processor it is built on (its
+model and flags are in the fingerprint, so another processor runs numba's kernels), and
+without fast-math, so it rounds as the just-in-time kernel does; it does not depend on
+the machine's load.
 """
 
 from __future__ import annotations
@@ -43,6 +45,7 @@ import os
 import platform
 import sys
 import sysconfig
+import threading
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -77,6 +80,7 @@ class _Record:
 
 _RECORDS: dict[str, _Record] = {}
 _STATE: dict[str, Any] = {}  # "aot": the loaded module and manifest, or None; "jit": True
+_SWITCH = threading.Lock()
 
 
 def source_files() -> list[Path]:
@@ -179,27 +183,28 @@ def switch_to_jit() -> None:
     holds an ahead-of-time function gets the dispatcher in its place (so numba can compile
     a kernel that calls another), and the functions themselves call it for any argument
     types they have no export for."""
-    if _STATE.get("jit"):
-        return
-    for record in _RECORDS.values():
-        if record.dispatcher is None:
-            record.dispatcher = _jit_dispatcher(record)
-    by_wrapper = {id(r.wrapper): r for r in _RECORDS.values() if r.wrapper is not None}
-    for name, module in list(sys.modules.items()):
-        if not name.startswith("cablespan.") or module is None:
-            continue
-        for attr, value in list(vars(module).items()):
-            record = by_wrapper.get(id(value))
-            if record is not None and value is record.wrapper:
-                setattr(module, attr, record.dispatcher)
-    _STATE["jit"] = True
+    with _SWITCH:  # two threads falling back at once switch once
+        if _STATE.get("jit"):
+            return
+        for record in _RECORDS.values():
+            if record.dispatcher is None:
+                record.dispatcher = _jit_dispatcher(record)
+        by_wrapper = {id(r.wrapper): r for r in _RECORDS.values() if r.wrapper is not None}
+        for name, module in list(sys.modules.items()):
+            if not name.startswith("cablespan.") or module is None:
+                continue
+            for attr, value in list(vars(module).items()):
+                record = by_wrapper.get(id(value))
+                if record is not None and value is record.wrapper:
+                    setattr(module, attr, record.dispatcher)
+        _STATE["jit"] = True
 
 
 def _fallback(record: _Record) -> Callable:
-    def call(*args: Any) -> Any:
+    def call(*args: Any, **kwargs: Any) -> Any:
         _STATE.setdefault("fallbacks", []).append(record.name)
         switch_to_jit()
-        return record.dispatcher(*args)
+        return record.dispatcher(*args, **kwargs)
 
     return call
 
@@ -245,7 +250,10 @@ def _check(spec: list, value: str, names: dict[str, Any]) -> str:
 
 def _wrapper(record: _Record, module: Any, exports: list[dict]) -> Callable:
     """The Python function that calls the export matching its arguments' exact types,
-    else numba's dispatcher (`switch_to_jit`)."""
+    else numba's dispatcher (`switch_to_jit`). A kernel without exports (one only other
+    kernels call) gets the fallback itself, without a function compiled for it."""
+    if not exports:
+        return _named(_fallback(record), record)
     import inspect
 
     params = list(inspect.signature(record.func).parameters.values())
@@ -277,7 +285,11 @@ def _wrapper(record: _Record, module: Any, exports: list[dict]) -> Callable:
     lines.append(f"    return _jit({', '.join(args)})")
     namespace = dict(names)
     exec(compile("\n".join(lines) + "\n", f"<kernel {record.name}>", "exec"), namespace)
-    wrapper = namespace[record.func.__name__]
+    return _named(namespace[record.func.__name__], record)
+
+
+def _named(wrapper: Any, record: _Record) -> Callable:
+    """`wrapper` with the kernel's name, documentation and source function."""
     wrapper.__module__ = record.func.__module__
     wrapper.__qualname__ = record.func.__qualname__
     wrapper.__doc__ = record.func.__doc__
@@ -291,7 +303,9 @@ def describe(numba_type: Any) -> list | None:
     module cannot take it (the kernel then keeps numba's dispatcher for it)."""
     from numba import types
 
-    if isinstance(numba_type, types.Array):
+    # exactly these classes: a named tuple or a record array is typed apart by numba, and
+    # a plain tuple or array must never reach an export compiled for one
+    if type(numba_type) is types.Array:
         if numba_type.dtype not in (types.float64, types.int64, types.boolean):
             return None
         dtype = {types.float64: "float64", types.int64: "int64", types.boolean: "bool"}
@@ -303,7 +317,7 @@ def describe(numba_type: Any) -> list | None:
             not numba_type.mutable,
             bool(numba_type.aligned),
         ]
-    if isinstance(numba_type, types.BaseTuple):
+    if type(numba_type) in (types.Tuple, types.UniTuple):
         parts = [describe(t) for t in numba_type.types]
         return None if any(p is None for p in parts) else ["tuple", parts]
     if numba_type == types.float64:

@@ -132,7 +132,10 @@ def build_in_subprocess() -> dict:
     import subprocess
 
     env = {**os.environ, compiled.MODE_VARIABLE: "jit"}
-    argv = [sys.executable, "-m", "cablespan.geometry.compiled_build"]
+    # not ``-m``: that puts the working directory first on the path, and a source tree
+    # there (the image's build runs in one) has a top-level cablespan/ of its own
+    code = "import sys; del sys.path[0]; from cablespan.geometry.compiled_build import main; "
+    argv = [sys.executable, "-c", code + "sys.exit(main())"]
     done = subprocess.run(argv, env=env, capture_output=True, text=True, check=False)
     try:
         return json.loads(done.stdout.strip().splitlines()[-1])
