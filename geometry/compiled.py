@@ -183,6 +183,8 @@ def switch_to_jit() -> None:
     holds an ahead-of-time function gets the dispatcher in its place (so numba can compile
     a kernel that calls another), and the functions themselves call it for any argument
     types they have no export for."""
+    if _STATE.get("jit"):  # switched already: no lock on every later fallback call
+        return
     with _SWITCH:  # two threads falling back at once switch once
         if _STATE.get("jit"):
             return
@@ -202,11 +204,20 @@ def switch_to_jit() -> None:
 
 def _fallback(record: _Record) -> Callable:
     def call(*args: Any, **kwargs: Any) -> Any:
-        _STATE.setdefault("fallbacks", []).append(record.name)
+        _STATE.setdefault("fallbacks", {}).setdefault(record.name, None)
         switch_to_jit()
         return record.dispatcher(*args, **kwargs)
 
     return call
+
+
+# The names the generated checks (`_check`) refer to, besides each dtype they add.
+CHECK_NAMES: dict[str, Any] = {
+    "_ndarray": np.ndarray,
+    "_np_float64": np.float64,
+    "_np_int64": np.int64,
+    "_np_bool": np.bool_,
+}
 
 
 # Argument types as the manifest writes them (`describe`), and the check of each.
@@ -257,13 +268,7 @@ def _wrapper(record: _Record, module: Any, exports: list[dict]) -> Callable:
     import inspect
 
     params = list(inspect.signature(record.func).parameters.values())
-    names: dict[str, Any] = {
-        "_ndarray": np.ndarray,
-        "_np_float64": np.float64,
-        "_np_int64": np.int64,
-        "_np_bool": np.bool_,
-        "_jit": _fallback(record),
-    }
+    names: dict[str, Any] = {**CHECK_NAMES, "_jit": _fallback(record)}
     args = [p.name for p in params]
     header = []
     for p in params:
@@ -331,7 +336,8 @@ def describe(numba_type: Any) -> list | None:
 
 def fallbacks() -> list[str]:
     """The kernels called, ahead of time, with argument types they have no export for
-    (each such call ran numba's dispatcher), in call order."""
+    (such calls ran numba's dispatcher), each once, in the order of their first such
+    call."""
     return list(_STATE.get("fallbacks", []))
 
 

@@ -35,7 +35,7 @@ def build() -> dict:
     """Warm up, then compile and write the module and manifest; what was done."""
     from cablespan.geometry.warmup import cache_dirs, warm_up
 
-    if compiled.mode() != "jit" or os.environ.get(compiled.MODE_VARIABLE) != "jit":
+    if os.environ.get(compiled.MODE_VARIABLE) != "jit":
         raise RuntimeError(f"run with {compiled.MODE_VARIABLE}=jit")
     start = time.perf_counter()
     result = warm_up()
@@ -103,7 +103,6 @@ def build() -> dict:
     manifest = {
         "fingerprint": fingerprint,
         "module": name,
-        "format": compiled.BUILD_FORMAT,
         "exports": exports,
     }
     partial = target / f".{compiled.MANIFEST}.{os.getpid()}.tmp"

@@ -17,21 +17,9 @@ from pathlib import Path
 
 import pytest
 from cablespan.service.cli import BLAS_THREAD_VARIABLES, SUBCOMMANDS, main, start_up
+from support.json_results import without_seconds
 
 CONSOLE_SCRIPT = Path(sys.executable).parent / "cablespan"
-
-
-def without_seconds(value):
-    """A JSON result without its durations (the one part that differs run to run)."""
-    if isinstance(value, dict):
-        return {
-            k: without_seconds(v)
-            for k, v in value.items()
-            if k not in ("timing", "elapsed_s", "seconds") and not k.endswith("_ms")
-        }
-    if isinstance(value, list):
-        return [without_seconds(v) for v in value]
-    return value
 
 
 def in_process(argv: list[str]) -> tuple[int, str]:

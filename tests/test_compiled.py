@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from cablespan.geometry import compiled
+from support.json_results import without_seconds
 
 REPO = Path(__file__).resolve().parents[1]
 STALE_HINT = "the ahead-of-time kernels are missing or stale: run `cablespan warmup`"
@@ -74,18 +75,6 @@ print(json.dumps({
 STABILIZER = ["verify", "--mode", "exact", "--clearance", "--tolerance", "1e-4", "--json"]
 
 
-def _without_seconds(value):
-    if isinstance(value, dict):
-        return {
-            k: _without_seconds(v)
-            for k, v in value.items()
-            if not k.endswith(("_s", "_ms")) and k not in ("elapsed", "timing")
-        }
-    if isinstance(value, list):
-        return [_without_seconds(v) for v in value]
-    return value
-
-
 @pytest.mark.slow
 def test_the_command_line_runs_without_numba_and_gives_numba_s_results():
     """The stabilizer's exact clearance: no numba module loaded, no call left to numba's
@@ -97,7 +86,7 @@ def test_the_command_line_runs_without_numba_and_gives_numba_s_results():
     jit = last_json(run(CLI_REPORT, *STABILIZER, **{compiled.MODE_VARIABLE: "jit"}))
     assert jit["mode"] == "jit"
     assert "numba" in jit["numba"]
-    assert _without_seconds(ahead["result"]) == _without_seconds(jit["result"])
+    assert without_seconds(ahead["result"]) == without_seconds(jit["result"])
 
 
 # Every ahead-of-time call of the warm-up problem, then each again through numba's own
@@ -215,8 +204,7 @@ def test_the_argument_check_is_numba_s_typing_exactly():
             specs.append(spec)
     assert len(specs) >= 12
     for spec in specs:
-        names = {"_ndarray": np.ndarray, "_np_float64": np.float64, "_np_int64": np.int64}
-        names["_np_bool"] = np.bool_
+        names = dict(compiled.CHECK_NAMES)
         check = compiled._check(spec, "value", names)
         test = eval(compile(f"lambda value: {check}", "<check>", "eval"), names)
         for value in SAMPLES:
